@@ -1,0 +1,23 @@
+"""Point-cloud control barrier functions and the CBF-QP safety filter.
+
+- :class:`Vessel`: the higher-order-ellipsoid point-cloud CBF (one cloud or a batch).
+- :class:`CBFQP`: the CBF-QP filter (closed form, or OSQP with bounds/extra constraints).
+- :class:`BatchSafetyFilter`: Vessel + closed-form QP for ``B`` environments at once.
+"""
+
+from pcbf_gym.cbf.batch_filter import BatchFilterResult, BatchSafetyFilter
+from pcbf_gym.cbf.qp import CBFQP, CBFQPConfig, QPInfo, closed_form
+from pcbf_gym.cbf.vessel import Vessel, VesselBatchResult, VesselConfig, VesselResult
+
+__all__ = [
+    "CBFQP",
+    "BatchFilterResult",
+    "BatchSafetyFilter",
+    "CBFQPConfig",
+    "QPInfo",
+    "Vessel",
+    "VesselBatchResult",
+    "VesselConfig",
+    "VesselResult",
+    "closed_form",
+]

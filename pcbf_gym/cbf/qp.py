@@ -1,0 +1,403 @@
+"""The CBF-QP safety filter: the action closest to the reference that keeps h safe.
+
+    minimise   (u - u_ref)^T W (u - u_ref)
+    subject to Lg h . u >= -gamma h            (the CBF condition)
+               lower <= u <= upper             (optional box bounds)
+               G u >= g                        (optional extra linear constraints)
+
+``u`` is the body velocity command (``(vx, vy, wz)`` in m/s, m/s, rad/s for a ground
+robot; any dimension ``m`` works, e.g. the 6-D twist of a drone).
+
+**Solvers.** With only the CBF constraint the solution has a closed form,
+``u = u_ref + max(0, b - a.u_ref) / (a^T W^-1 a) W^-1 a`` with ``a = Lg h``,
+``b = -gamma h``. With bounds, the closed-form point is returned when it lies inside
+the box (it is then optimal for the bounded problem too); otherwise, and whenever
+extra constraints are given, OSQP solves the QP. Its problem is set up once at
+construction and only updated (values of ``q``, ``A``, ``l``, ``u``) and warm-started
+per call.
+
+**Fallback.** When no action satisfies all constraints (``h < 0`` with bounds too tight
+to recover, a zero gradient with ``h < 0``, or infeasible extra constraints), the filter
+never raises and never returns NaN: it returns the documented fallback and sets
+``info.fallback``. ``"max_ascent"`` (default) picks the box corner that increases ``h``
+fastest (the action closest to satisfying the CBF condition; ``u = 0`` if unbounded
+with zero gradient); ``"zero"`` stops (``u = 0`` clipped into the box). Inside the safe
+set (``h >= 0``) and with ``0`` in the box, ``u = 0`` is always feasible for this
+velocity-controlled model, so a fallback means the robot was already inside its margin.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+__all__ = ["CBFQP", "CBFQPConfig", "QPInfo", "closed_form"]
+
+FALLBACKS = ("max_ascent", "zero")
+METHODS = ("auto", "closed_form", "osqp")
+#: ``a^T W^-1 a`` below this counts as a zero gradient (no direction can raise h).
+_TINY = 1e-12
+
+
+@dataclass(frozen=True)
+class CBFQPConfig:
+    """CBF-QP parameters (METHOD.md defaults: gamma 2, W = diag(1.0, 1.1, 1.2)).
+
+    Attributes:
+        gamma: Class-K gain of the CBF condition, 1/s, > 0.
+        weights: Diagonal of ``W`` (length ``m``), or a full SPD ``m x m`` matrix given
+            as nested rows.
+        lower: Lower bounds on ``u`` (length ``m``), or None.
+        upper: Upper bounds on ``u`` (length ``m``), or None.
+        n_extra: Number of extra constraint rows ``G u >= g`` passed to every solve.
+        fallback: ``"max_ascent"`` or ``"zero"`` (see the module docstring).
+        method: ``"auto"``, ``"closed_form"`` (only without bounds and extra rows) or
+            ``"osqp"`` (always the iterative solver).
+        eps: OSQP absolute and relative tolerance (solution polishing then recovers the
+            exact active-set solution).
+        max_iter: OSQP iteration limit.
+    """
+
+    gamma: float = 2.0
+    weights: tuple[Any, ...] = (1.0, 1.1, 1.2)
+    lower: tuple[float, ...] | None = None
+    upper: tuple[float, ...] | None = None
+    n_extra: int = 0
+    fallback: str = "max_ascent"
+    method: str = "auto"
+    eps: float = 1e-6
+    max_iter: int = 4000
+
+
+@dataclass(frozen=True)
+class QPInfo:
+    """What one CBF-QP solve did.
+
+    Attributes:
+        h: Barrier value the constraint used.
+        active: True if the CBF condition changed the action (``a.u_ref < b``).
+        intervention: ``|u - u_ref|`` (Euclidean, in the units of ``u``).
+        margin: ``a.u - b`` at the returned action (>= 0 when the condition holds).
+        status: ``"pass"`` (u_ref already safe), ``"closed_form"``, ``"osqp"`` or
+            ``"infeasible"`` (fallback returned).
+        fallback: True when the fallback action was returned.
+        solve_time: Wall time of the solve in s.
+        iterations: OSQP iterations (0 for the closed form).
+    """
+
+    h: float
+    active: bool
+    intervention: float
+    margin: float
+    status: str
+    fallback: bool
+    solve_time: float
+    iterations: int = 0
+
+
+def closed_form(
+    u_ref: NDArray[np.float64], a: NDArray[np.float64], b: NDArray[np.float64] | float,
+    w_inv: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.bool_] | bool]:
+    """Closed-form single-constraint CBF-QP, vectorised over leading dimensions.
+
+    Args:
+        u_ref: ``(..., m)`` reference action.
+        a: ``(..., m)`` constraint normal ``Lg h``; ``a^T W^-1 a`` must be > 0 where the
+            constraint is violated (the caller handles the zero-gradient case).
+        b: ``(...,)`` right-hand side ``-gamma h``.
+        w_inv: ``(m, m)`` inverse of the weight matrix.
+
+    Returns:
+        ``u``: ``(..., m)``; ``active``: ``(...,)`` True where the constraint binds.
+    """
+    w_a = a @ w_inv.T
+    viol = b - np.einsum("...i,...i->...", a, u_ref)
+    active = viol > 0
+    denom = np.einsum("...i,...i->...", a, w_a)
+    scale = np.where(active, viol / np.where(denom > _TINY, denom, 1.0), 0.0)
+    return u_ref + scale[..., None] * w_a, active
+
+
+def _vector(name: str, value: Any, m: int | None = None) -> NDArray[np.float64]:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim != 1 or (m is not None and arr.shape[0] != m):
+        want = f"({m},)" if m is not None else "(m,)"
+        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+def _weight_matrix(weights: Any) -> NDArray[np.float64]:
+    w = np.asarray(weights, dtype=np.float64)
+    if w.ndim == 1:
+        w = np.diag(w)
+    if w.ndim != 2 or w.shape[0] != w.shape[1] or w.shape[0] == 0:
+        raise ValueError(f"weights must be a diagonal (m,) or a square (m, m) matrix, got {w.shape}")
+    if not np.isfinite(w).all() or not np.allclose(w, w.T):
+        raise ValueError("weights must be a finite symmetric matrix")
+    try:
+        np.linalg.cholesky(w)
+    except np.linalg.LinAlgError as err:
+        raise ValueError(f"weights must be positive definite, got eigenvalues {np.linalg.eigvalsh(w)}") from err
+    return w
+
+
+class CBFQP:
+    """CBF-QP safety filter (see the module docstring for solvers and fallback).
+
+    Args:
+        config: A :class:`CBFQPConfig`, or None for defaults; keyword arguments
+            override its fields (``CBFQP(gamma=1.0, lower=(-1, -1, -2), ...)``).
+
+    Raises:
+        ValueError: On invalid parameters, naming them.
+
+    Example:
+        >>> import numpy as np
+        >>> qp = CBFQP(gamma=2.0, weights=(1.0, 1.0, 1.0))
+        >>> # h = 0.5 with an obstacle ahead (Lg h = (-1, 0, 0)): vx <= gamma h = 1 m/s
+        >>> u, info = qp.solve(np.array([2.0, 0.0, 0.0]), 0.5, np.array([-1.0, 0.0, 0.0]))
+        >>> u.round(6).tolist(), info.active
+        ([1.0, 0.0, 0.0], True)
+    """
+
+    def __init__(self, config: CBFQPConfig | None = None, **overrides: Any) -> None:
+        from pcbf_gym.config import replace
+
+        cfg = config if config is not None else CBFQPConfig()
+        self.config = replace(cfg, **overrides) if overrides else cfg
+        c = self.config
+        if isinstance(c.gamma, bool) or not isinstance(c.gamma, (int, float)) or not (
+            math.isfinite(c.gamma) and c.gamma > 0
+        ):
+            raise ValueError(f"gamma must be finite and > 0, got {c.gamma!r}")
+        self.W = _weight_matrix(c.weights)
+        self.m = m = self.W.shape[0]
+        self.W_inv = np.linalg.inv(self.W)
+        self.lower = None if c.lower is None else _vector("lower", c.lower, m)
+        self.upper = None if c.upper is None else _vector("upper", c.upper, m)
+        if (self.lower is None) != (self.upper is None):
+            raise ValueError("give both lower and upper bounds, or neither")
+        if self.lower is not None and not (self.lower < self.upper).all():
+            raise ValueError(f"need lower < upper, got {self.lower} and {self.upper}")
+        if isinstance(c.n_extra, bool) or not isinstance(c.n_extra, int) or c.n_extra < 0:
+            raise ValueError(f"n_extra must be an integer >= 0, got {c.n_extra!r}")
+        if c.fallback not in FALLBACKS:
+            raise ValueError(f"fallback must be one of {FALLBACKS}, got {c.fallback!r}")
+        if c.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {c.method!r}")
+        if c.method == "closed_form" and (self.lower is not None or c.n_extra):
+            raise ValueError("method='closed_form' cannot honour bounds or extra constraints")
+        if not (c.eps > 0 and isinstance(c.max_iter, int) and c.max_iter > 0):
+            raise ValueError(f"need eps > 0 and an integer max_iter > 0, got {c.eps}, {c.max_iter}")
+        self.bounded = self.lower is not None
+        self._use_osqp = c.method == "osqp" or c.n_extra > 0 or self.bounded
+        self._osqp = _OSQPProblem(self) if self._use_osqp else None
+        self._warp_qp: Any = None
+
+    def __repr__(self) -> str:
+        return f"CBFQP({self.config})"
+
+    # ------------------------------------------------------------------ one problem
+    def solve(
+        self, u_ref: Any, h: float, grad: Any, G: Any | None = None, g: Any | None = None
+    ) -> tuple[NDArray[np.float64], QPInfo]:
+        """Filter one reference action.
+
+        Args:
+            u_ref: ``(m,)`` reference action (e.g. m/s, m/s, rad/s).
+            h: Barrier value; ``+inf`` (empty cloud) disables the CBF constraint.
+            grad: ``(m,)`` ``Lg h`` in the same coordinates as ``u``.
+            G: ``(n_extra, m)`` extra constraint matrix (required iff ``n_extra > 0``).
+            g: ``(n_extra,)`` extra right-hand side.
+
+        Returns:
+            ``u``: ``(m,)`` float64 safe action; ``info``: a :class:`QPInfo`.
+
+        Raises:
+            ValueError: On NaN/inf or wrongly shaped inputs (``h = +inf`` is allowed).
+        """
+        t0 = time.perf_counter()
+        u_ref = _vector("u_ref", u_ref, self.m)
+        a = _vector("grad", grad, self.m)
+        h = float(h)
+        if math.isnan(h) or h == -math.inf:
+            raise ValueError(f"h must be a number or +inf, got {h}")
+        extra = self._extra(G, g)
+        b = -self.config.gamma * h if h != math.inf else -math.inf
+        safe_ref = a.dot(u_ref) >= b
+        if safe_ref and self._inside(u_ref) and (extra is None or (extra[0] @ u_ref >= extra[1]).all()):
+            return u_ref, self._info(u_ref, u_ref, a, b, h, "pass", False, t0)
+        if self._osqp is None or (self.config.method == "auto" and extra is None):
+            u = self._closed_form_or_none(u_ref, a, b)
+            if u is not None:
+                return u, self._info(u, u_ref, a, b, h, "closed_form", False, t0)
+            if self._osqp is None or not self._box_feasible(a, b):
+                return self._fallback(u_ref, a, b, h, t0)
+        u, iters = self._osqp.solve(u_ref, a, b, extra)
+        if u is None or (h != math.inf and a.dot(u) < b - 1e-6 * (1.0 + abs(b))):
+            return self._fallback(u_ref, a, b, h, t0)
+        return u, self._info(u, u_ref, a, b, h, "osqp", False, t0, iters)
+
+    def _extra(self, G: Any, g: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        k = self.config.n_extra
+        if k == 0:
+            if G is not None or g is not None:
+                raise ValueError("extra constraints given but the CBFQP was built with n_extra=0")
+            return None
+        if G is None or g is None:
+            raise ValueError(f"this CBFQP needs G ({k}, {self.m}) and g ({k},) on every solve")
+        G_arr = np.asarray(G, dtype=np.float64)
+        if G_arr.shape != (k, self.m) or not np.isfinite(G_arr).all():
+            raise ValueError(f"G must be finite with shape ({k}, {self.m}), got {G_arr.shape}")
+        return G_arr, _vector("g", g, k)
+
+    def _inside(self, u: NDArray[np.float64]) -> bool:
+        return not self.bounded or bool((u >= self.lower).all() and (u <= self.upper).all())
+
+    def _closed_form_or_none(self, u_ref: NDArray, a: NDArray, b: float) -> NDArray | None:
+        """Closed-form optimum if it exists and lies in the box, else None."""
+        w_a = self.W_inv.dot(a)
+        denom = a.dot(w_a)
+        if denom <= _TINY:
+            return None
+        u = u_ref + ((b - a.dot(u_ref)) / denom) * w_a if a.dot(u_ref) < b else u_ref
+        return u if self._inside(u) else None
+
+    def _box_feasible(self, a: NDArray, b: float) -> bool:
+        """Whether ``max_{lower <= u <= upper} a.u >= b``."""
+        if not self.bounded:
+            return True
+        return float(np.maximum(a * self.lower, a * self.upper).sum()) >= b
+
+    def _fallback(self, u_ref: NDArray, a: NDArray, b: float, h: float, t0: float) -> tuple[NDArray, QPInfo]:
+        u = self.fallback_action(a)
+        return u, self._info(u, u_ref, a, b, h, "infeasible", True, t0)
+
+    def fallback_action(self, grad: Any) -> NDArray[np.float64]:
+        """The documented fallback for constraint normal ``grad`` (see module docstring)."""
+        a = np.asarray(grad, dtype=np.float64)
+        zero = np.zeros(self.m)
+        if not self.bounded:
+            return zero
+        if self.config.fallback == "zero":
+            return np.clip(zero, self.lower, self.upper)
+        return np.where(a > 0, self.upper, np.where(a < 0, self.lower, np.clip(zero, self.lower, self.upper)))
+
+    def _info(
+        self, u: NDArray, u_ref: NDArray, a: NDArray, b: float, h: float, status: str,
+        fallback: bool, t0: float, iterations: int = 0,
+    ) -> QPInfo:
+        d = u - u_ref
+        active = status != "pass"
+        margin = math.inf if b == -math.inf else float(a.dot(u) - b)
+        return QPInfo(
+            h, active, math.sqrt(d.dot(d)), margin, status, fallback,
+            time.perf_counter() - t0, iterations,
+        )
+
+    # ------------------------------------------------------------------ batches
+    def solve_batch(self, u_ref: Any, h: Any, grad: Any) -> tuple[Any, Any, Any]:
+        """Closed-form CBF-QP for ``B`` environments at once.
+
+        numpy inputs are solved in numpy (float64); Warp arrays or torch tensors (all
+        three of one kind, on one device) by a Warp kernel (float32, ``m = 3``) whose
+        outputs stay on that device, in buffers reused for each batch size.
+
+        Args:
+            u_ref: ``(B, m)`` reference actions.
+            h: ``(B,)`` barrier values (``+inf`` = no constraint).
+            grad: ``(B, m)`` ``Lg h``.
+
+        Returns:
+            ``u (B, m)``, ``active (B,)`` and ``fallback (B,)`` (zero gradient with a
+            violated constraint, or non-finite input on the device path: ``u = 0``).
+
+        Raises:
+            ValueError: If this CBFQP has bounds or extra rows (closed form only), or on
+                bad shapes / NaN (numpy path).
+        """
+        if self.bounded or self.config.n_extra:
+            raise ValueError("solve_batch is the closed form: build the CBFQP without bounds/extra rows")
+        from pcbf_gym.cbf.warp_interop import array_kind
+
+        if array_kind(u_ref) != "numpy":
+            if self._warp_qp is None:
+                from pcbf_gym.cbf.vessel_warp import WarpQP
+
+                self._warp_qp = WarpQP(self)
+            return self._warp_qp(u_ref, h, grad)
+        u_ref = np.asarray(u_ref, dtype=np.float64)
+        grad = np.asarray(grad, dtype=np.float64)
+        h = np.asarray(h, dtype=np.float64)
+        b_ = h.shape[0] if h.ndim == 1 else -1
+        if h.ndim != 1 or u_ref.shape != (b_, self.m) or grad.shape != (b_, self.m):
+            raise ValueError(
+                f"need h (B,), u_ref (B, {self.m}), grad (B, {self.m}); got {h.shape}, "
+                f"{u_ref.shape}, {grad.shape}"
+            )
+        if np.isnan(h).any() or (h == -np.inf).any() or not (np.isfinite(u_ref).all() and np.isfinite(grad).all()):
+            raise ValueError("u_ref, grad and h must be finite (h may be +inf)")
+        rhs = np.where(h == np.inf, -np.inf, -self.config.gamma * np.where(h == np.inf, 0.0, h))
+        u, active = closed_form(u_ref, grad, rhs, self.W_inv)
+        fallback = active & (np.einsum("bi,ij,bj->b", grad, self.W_inv, grad) <= _TINY)
+        u[fallback] = 0.0
+        return u, active, fallback
+
+
+class _OSQPProblem:
+    """The OSQP problem of a :class:`CBFQP`: sparsity fixed at setup, values updated."""
+
+    def __init__(self, qp: CBFQP) -> None:
+        m, k = qp.m, qp.config.n_extra
+        nb = m if qp.bounded else 0
+        self.m, self.k, self.nb = m, k, nb
+        n_rows = 1 + nb + k
+        # Column j holds: row 0 (CBF), row 1 + j (bound), rows 1 + nb .. (extra).
+        rows_per_col = [[0, *([1 + j] if nb else []), *range(1 + nb, n_rows)] for j in range(m)]
+        indptr = np.cumsum([0] + [len(r) for r in rows_per_col])
+        indices = np.concatenate(rows_per_col)
+        self.Ax = np.ones(indices.size)
+        self.pos_a = indptr[:-1].copy()
+        self.pos_G = (indptr[:-1][None, :] + (1 + (1 if nb else 0)) + np.arange(k)[:, None]) if k else None
+        A = sp.csc_matrix((self.Ax, indices, indptr), shape=(n_rows, m))
+        P = sp.csc_matrix(np.triu(2.0 * qp.W))
+        self.l = np.full(n_rows, -np.inf)
+        self.u = np.full(n_rows, np.inf)
+        if nb:
+            self.l[1 : 1 + nb] = qp.lower
+            self.u[1 : 1 + nb] = qp.upper
+        self.two_w = 2.0 * qp.W
+        self.solver = osqp.OSQP()
+        c = qp.config
+        self.solver.setup(
+            P, np.zeros(m), A, self.l, self.u, verbose=False, eps_abs=c.eps, eps_rel=c.eps,
+            max_iter=c.max_iter, polishing=True, warm_starting=True,
+        )
+
+    def solve(
+        self, u_ref: NDArray, a: NDArray, b: float,
+        extra: tuple[NDArray, NDArray] | None,
+    ) -> tuple[NDArray | None, int]:
+        """Update values, warm-start and solve; ``(None, iters)`` unless solved."""
+        self.Ax[self.pos_a] = a
+        self.l[0] = b
+        if extra is not None:
+            self.Ax[self.pos_G] = extra[0]
+            self.l[1 + self.nb :] = extra[1]
+        self.solver.update(q=-self.two_w.dot(u_ref), l=self.l, Ax=self.Ax)
+        res = self.solver.solve(raise_error=False)
+        status = res.info.status_val
+        ok = status in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+        if not ok or not np.isfinite(res.x).all():
+            return None, int(res.info.iter)
+        return np.array(res.x), int(res.info.iter)

@@ -1,0 +1,338 @@
+"""Vessel: the higher-order-ellipsoid point-cloud control barrier function.
+
+The Vessel is an axis-aligned higher-order ellipsoid around the robot (body frame B:
+x forward, y left, z up, origin at the base centre). Each LiDAR point ``p_j`` gives
+``h_j = alpha_j - beta`` with ``alpha_j = sum_k |p_jk / ax_k|^(2d)`` (> 1 outside), and
+the barrier is their softmin. Its gradient ``Lg h`` maps the body velocity command to
+``dh/dt``, so a CBF-QP on it needs no state estimate (METHOD.md, "Vessel").
+
+**Softmin bound.** With the paper's 1/N inside the log (``softmin="mean"``),
+``min_j h_j <= h <= min_j h_j + delta ln N``: ``h >= 0`` proves every point outside the
+Vessel only when ``beta - 1 > delta ln N``. A call whose cloud breaks that condition
+raises ``ValueError``. ``softmin="sum"`` drops the 1/N, which makes ``h`` a lower bound
+of the minimum (``min - delta ln N <= h <= min``): conservative for any ``N``.
+
+Example:
+    >>> import numpy as np
+    >>> from pcbf_gym.cbf import Vessel
+    >>> vessel = Vessel(semi_axes=(0.5, 0.3, 0.2), beta=1.5, delta=1e-3)
+    >>> r = vessel(np.array([[1.0, 0.0, 0.0]]))   # one point 1 m ahead
+    >>> round(r.h, 6), r.grad.round(3).tolist()     # alpha = 4, moving forward lowers h
+    (2.5, [-8.0, -0.0, 0.0])
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pcbf_gym.cbf import vessel_math
+from pcbf_gym.cbf.vessel_math import SOFTMIN_MODES
+
+__all__ = ["BACKENDS", "Vessel", "VesselBatchResult", "VesselConfig", "VesselResult"]
+
+BACKENDS = ("numpy", "warp")
+
+#: Rows of the twist gradient (vx, vy, vz, wx, wy, wz) that form u = (vx, vy, wz).
+_U_AXES = np.array([0, 1, 5])
+
+
+def _check_positive_finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class VesselConfig:
+    """Shape and softmin of the Vessel (METHOD.md defaults).
+
+    Attributes:
+        semi_axes: ``(a, b, c)`` in m, the Vessel's half lengths along body x, y, z.
+        order: Higher-order ellipsoid order ``d >= 1`` (1 = ordinary ellipsoid).
+        beta: Safety margin, ``>= 1``; ``h_j = alpha_j - beta``.
+        delta: Softmin temperature, ``> 0`` (smaller: closer to the hard minimum).
+        softmin: ``"mean"`` (the paper's, upper bound of the min, validity checked per
+            call) or ``"sum"`` (conservative lower bound).
+    """
+
+    semi_axes: tuple[float, float, float] = (0.5, 0.3, 0.2)
+    order: int = 1
+    beta: float = 1.5
+    delta: float = 1e-3
+    softmin: str = "mean"
+
+    def __post_init__(self) -> None:
+        axes = self.semi_axes
+        if not isinstance(axes, (tuple, list, np.ndarray)) or len(axes) != 3:
+            raise ValueError(f"semi_axes must be 3 lengths (a, b, c) in m, got {axes!r}")
+        for name, v in zip("abc", axes, strict=True):
+            _check_positive_finite(f"semi_axes[{name}]", v)
+        object.__setattr__(self, "semi_axes", tuple(float(v) for v in axes))
+        if isinstance(self.order, bool) or not isinstance(self.order, (int, np.integer)):
+            raise ValueError(f"order must be a positive integer, got {self.order!r}")
+        if self.order < 1:
+            raise ValueError(f"order must be a positive integer, got {self.order!r}")
+        object.__setattr__(self, "order", int(self.order))
+        if not isinstance(self.beta, (int, float)) or not math.isfinite(self.beta):
+            raise ValueError(f"beta must be a finite number >= 1, got {self.beta!r}")
+        if self.beta < 1:
+            raise ValueError(f"beta must be >= 1 (1 = the Vessel's own surface), got {self.beta!r}")
+        _check_positive_finite("delta", self.delta)
+        if self.softmin not in SOFTMIN_MODES:
+            raise ValueError(f"softmin must be one of {SOFTMIN_MODES}, got {self.softmin!r}")
+
+    @property
+    def max_points(self) -> float:
+        """Largest cloud size N with ``beta - 1 > delta ln N`` (inf for ``softmin="sum"``)."""
+        if self.softmin == "sum":
+            return math.inf
+        exponent = (self.beta - 1.0) / self.delta
+        if exponent > 700:
+            return math.inf
+        n = math.exp(exponent)
+        return math.ceil(n) - 1.0 if n == math.ceil(n) else math.floor(n)
+
+
+@dataclass(frozen=True)
+class VesselResult:
+    """The Vessel evaluated on one cloud.
+
+    Attributes:
+        h: Softmin barrier value (dimensionless); ``+inf`` for an empty cloud.
+        h_min: Hard minimum ``min_j h_j``; ``+inf`` for an empty cloud.
+        grad: ``(3,)`` Lg h for ``u = (vx, vy, wz)``: dh/dt per (m/s, m/s, rad/s).
+        grad_twist: ``(6,)`` Lg h for the body twist ``(vx, vy, vz, wx, wy, wz)``.
+        index: Row of the most critical point (the hard minimum), ``-1`` if empty.
+        n_points: Number of points ``N`` used.
+    """
+
+    h: float
+    h_min: float
+    grad: NDArray[np.float64]
+    grad_twist: NDArray[np.float64]
+    index: int
+    n_points: int
+
+
+@dataclass(frozen=True)
+class VesselBatchResult:
+    """The Vessel evaluated on ``B`` masked clouds.
+
+    Arrays are numpy, torch or Warp, matching the input. On the Warp backend they are
+    views of buffers that the next call of the same size overwrites: copy what you keep.
+
+    Attributes:
+        h: ``(B,)`` softmin value; ``+inf`` where an env has no valid point; NaN where
+            a valid point was not finite (``status == 2``).
+        h_min: ``(B,)`` hard minimum.
+        grad: ``(B, 3)`` Lg h for ``(vx, vy, wz)``.
+        grad_twist: ``(B, 6)`` Lg h for ``(vx, vy, vz, wx, wy, wz)``.
+        index: ``(B,)`` most critical point per env, ``-1`` if none.
+        n_points: ``(B,)`` valid points per env.
+        status: ``(B,)`` 0 ok, 1 empty cloud, 2 non-finite point.
+    """
+
+    h: Any
+    h_min: Any
+    grad: Any
+    grad_twist: Any
+    index: Any
+    n_points: Any
+    status: Any
+
+
+class Vessel:
+    """Point-cloud CBF of a higher-order ellipsoid (see the module docstring).
+
+    Args:
+        semi_axes: ``(a, b, c)`` in m.
+        order: Ellipsoid order ``d``, a positive integer.
+        beta: Safety margin ``>= 1``.
+        delta: Softmin temperature ``> 0``.
+        softmin: ``"mean"`` (paper) or ``"sum"`` (conservative).
+        backend: ``"numpy"`` (float64, fastest for one cloud on a CPU) or ``"warp"``
+            (float32 kernels; device-resident batches).
+        device: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``; only the Warp backend uses a GPU.
+
+    Raises:
+        ValueError: On any invalid parameter, naming it.
+    """
+
+    def __init__(
+        self,
+        semi_axes: tuple[float, float, float] = (0.5, 0.3, 0.2),
+        order: int = 1,
+        beta: float = 1.5,
+        delta: float = 1e-3,
+        softmin: str = "mean",
+        backend: str = "numpy",
+        device: str = "cpu",
+    ) -> None:
+        self.config = VesselConfig(semi_axes, order, beta, delta, softmin)
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if backend == "numpy" and device != "cpu":
+            raise ValueError(f"the numpy backend runs on 'cpu' only, got device={device!r}")
+        self.backend = backend
+        self._inv_axes_sq = 1.0 / np.square(np.asarray(self.config.semi_axes))
+        self._max_points = self.config.max_points
+        self._cutoff = vessel_math.WEIGHT_CUTOFF * self.config.delta
+        self._coef = vessel_math.feature_coef(self._inv_axes_sq, self.config.order)
+        self._warp = None
+        if backend == "warp":
+            from pcbf_gym.cbf.vessel_warp import WarpVessel
+
+            self._warp = WarpVessel(self.config, device)
+        self.device = self._warp.device if self._warp is not None else "cpu"
+
+    @classmethod
+    def from_config(cls, config: VesselConfig, backend: str = "numpy", device: str = "cpu") -> Vessel:
+        """Build a Vessel from a :class:`VesselConfig`."""
+        c = config
+        return cls(c.semi_axes, c.order, c.beta, c.delta, c.softmin, backend, device)
+
+    def __repr__(self) -> str:
+        c = self.config
+        return (
+            f"Vessel(semi_axes={c.semi_axes}, order={c.order}, beta={c.beta}, delta={c.delta}, "
+            f"softmin={c.softmin!r}, backend={self.backend!r}, device={self.device!r})"
+        )
+
+    # ------------------------------------------------------------------ single cloud
+    def __call__(self, points_b: NDArray[np.floating] | Any) -> VesselResult:
+        """Evaluate the Vessel on one body-frame cloud.
+
+        Args:
+            points_b: ``(N, 3)`` float, m, body frame. ``N = 0`` is an open field.
+
+        Returns:
+            A :class:`VesselResult`.
+
+        Raises:
+            ValueError: If the shape is not ``(N, 3)``, a point is NaN/inf, or the
+                softmin bound ``beta - 1 > delta ln N`` fails (``softmin="mean"``).
+        """
+        if self._warp is not None:
+            return self._warp.single(points_b, self._check_count)
+        p = np.asarray(points_b, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise ValueError(f"points_b must have shape (N, 3), got {p.shape}")
+        n = p.shape[0]
+        if n == 0:
+            return _empty_result()
+        self._check_count(n)
+        c = self.config
+        alpha = vessel_math.growth(p, self._inv_axes_sq, c.order)
+        j = int(alpha.argmin())
+        a_min = alpha[j]
+        if not math.isfinite(alpha.max()):
+            _raise_nonfinite(p)
+        # Only points with a non-zero float64 weight matter (see WEIGHT_CUTOFF).
+        near = np.flatnonzero(alpha <= a_min + self._cutoff)
+        w = np.exp((a_min - alpha.take(near)) * (1.0 / c.delta))
+        s = w.sum()
+        f = vessel_math.features(p.take(near, axis=0).T, self._inv_axes_sq, c.order)
+        twist = f.dot(w)
+        twist *= self._coef * (-1.0 / s)
+        h_min = float(a_min) - c.beta
+        h = h_min + vessel_math.softmin_offset(float(s), n, c.delta, c.softmin)
+        return VesselResult(h, h_min, twist.take(_U_AXES), twist, j, n)
+
+    def _check_count(self, n: int) -> None:
+        if n > self._max_points:
+            c = self.config
+            raise ValueError(
+                f"softmin bound violated: beta - 1 = {c.beta - 1:g} <= delta * ln(N) = "
+                f"{c.delta * math.log(n):g} for N = {n} points, so h >= 0 would not "
+                f"guarantee clearance (at most {self._max_points:g} points allowed). Use "
+                "softmin='sum' (conservative), a larger beta or a smaller delta."
+            )
+
+    # ------------------------------------------------------------------ batches
+    def batch(
+        self, points_b: Any, mask: Any | None = None, *, validate: bool | None = None
+    ) -> VesselBatchResult:
+        """Evaluate the Vessel on ``B`` clouds of ``N`` slots each.
+
+        Args:
+            points_b: ``(B, N, 3)`` float32/float64, m, body frame; numpy, torch or Warp
+                (``(B, N)`` of ``wp.vec3``). Entries where ``mask`` is False are ignored,
+                whatever their value.
+            mask: ``(B, N)`` bool/uint8 validity, or None (all valid).
+            validate: Raise ``ValueError`` on non-finite valid points. Default: True
+                for numpy input; for device arrays the default False avoids a host
+                round-trip and reports them in ``status`` instead.
+
+        Returns:
+            A :class:`VesselBatchResult` in the input's array kind.
+        """
+        if self._warp is not None:
+            return self._warp.batch(points_b, mask, validate, self._check_count)
+        p, m = _host_batch(points_b, mask)
+        return _numpy_batch(p, m, self._inv_axes_sq, self.config, self._check_count)
+
+
+def _empty_result() -> VesselResult:
+    return VesselResult(math.inf, math.inf, np.zeros(3), np.zeros(6), -1, 0)
+
+
+def _raise_nonfinite(p: NDArray[np.float64]) -> None:
+    bad = np.flatnonzero(~np.isfinite(p).all(axis=1))
+    if bad.size:
+        raise ValueError(f"points_b has NaN or inf coordinates in rows {bad[:10].tolist()}")
+    raise ValueError("points_b coordinates overflow the Vessel's growth value (|p| far too large)")
+
+
+def _host_batch(points_b: Any, mask: Any | None) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    p = np.asarray(points_b, dtype=np.float64)
+    if p.ndim != 3 or p.shape[2] != 3:
+        raise ValueError(f"points_b must have shape (B, N, 3), got {p.shape}")
+    if mask is None:
+        m = np.ones(p.shape[:2], dtype=bool)
+    else:
+        m = np.asarray(mask)
+        if m.shape != p.shape[:2]:
+            raise ValueError(f"mask must have shape {p.shape[:2]} (B, N), got {m.shape}")
+        m = m.astype(bool, copy=False)
+    return p, m
+
+
+def _numpy_batch(
+    p: NDArray[np.float64], m: NDArray[np.bool_], inv_axes_sq: NDArray[np.float64],
+    c: VesselConfig, check_count: Any,
+) -> VesselBatchResult:
+    counts = m.sum(axis=1)
+    if counts.size:
+        check_count(int(counts.max()))
+    p = np.where(m[..., None], p, 0.0)
+    if not np.isfinite(p).all():
+        env, slot = np.nonzero(~np.isfinite(p).all(axis=2))
+        raise ValueError(
+            f"points_b has NaN or inf at valid (env, slot) {list(zip(env[:5].tolist(), slot[:5].tolist()))}"
+        )
+    alpha = vessel_math.growth(p, inv_axes_sq, c.order)
+    f = vessel_math.features(np.swapaxes(p, 1, 2), inv_axes_sq, c.order)
+    coef = vessel_math.feature_coef(inv_axes_sq, c.order)
+    alpha[~m] = np.inf
+    index = np.argmin(alpha, axis=1)
+    a_min = np.take_along_axis(alpha, index[:, None], axis=1)[:, 0]
+    nonempty = counts > 0
+    shift = np.where(nonempty, a_min, 0.0)
+    w = np.exp((shift[:, None] - alpha) / c.delta)
+    s = w.sum(axis=1)
+    safe_s = np.where(nonempty, s, 1.0)
+    twist = (f @ w[:, :, None])[:, :, 0] * (-coef / safe_s[:, None])
+    twist[~nonempty] = 0.0
+    h_min = a_min - c.beta
+    offset = vessel_math.softmin_offset(safe_s, np.maximum(counts, 1), c.delta, c.softmin)
+    h = np.where(nonempty, h_min + offset, np.inf)
+    index = np.where(nonempty, index, -1)
+    status = np.where(nonempty, 0, 1).astype(np.int32)
+    return VesselBatchResult(h, h_min, twist[:, _U_AXES], twist, index, counts, status)

@@ -1,0 +1,287 @@
+"""Warp kernels of the Vessel CBF and its closed-form CBF-QP (CPU and CUDA).
+
+The per-point functions restate :mod:`pcbf_gym.cbf.vessel_math` for the device; the
+tests check that both agree. One thread block handles one environment: its threads
+stride over the points, then block-wide tile reductions give the minimum and the
+softmin sums, so each cloud is read from device memory once per pass and no atomics
+are needed. On CPU, Warp runs a block as a single thread, which the strided loops
+handle unchanged.
+
+Public entry points are the typed wrappers in :mod:`pcbf_gym.cbf.vessel` and
+:mod:`pcbf_gym.cbf.batch_filter`; nothing here validates input.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+vec6 = wp.types.vector(length=6, dtype=wp.float32)
+#: (weight sum S, sum w grad_alpha (3), sum w p x grad_alpha (3), valid-point count).
+vec8 = wp.types.vector(length=8, dtype=wp.float32)
+
+#: Status codes written per environment.
+STATUS_OK = 0
+STATUS_EMPTY = 1
+STATUS_NONFINITE = 2
+STATUS_INFEASIBLE = 3
+
+
+@wp.func
+def int_pow(x: float, n: int) -> float:
+    """``x**n`` for an integer ``n >= 0`` by repeated multiplication."""
+    r = float(1.0)
+    for _ in range(n):
+        r = r * x
+    return r
+
+
+@wp.func
+def vessel_alpha(p: wp.vec3, inv_axes_sq: wp.vec3, order: int) -> float:
+    """Growth value ``sum_k ((p_k / ax_k)^2)^d`` of one body-frame point."""
+    return (
+        int_pow(p[0] * p[0] * inv_axes_sq[0], order)
+        + int_pow(p[1] * p[1] * inv_axes_sq[1], order)
+        + int_pow(p[2] * p[2] * inv_axes_sq[2], order)
+    )
+
+
+@wp.func
+def vessel_grad_alpha(p: wp.vec3, inv_axes_sq: wp.vec3, order: int) -> wp.vec3:
+    """Spatial gradient ``2 d q_k^(d-1) p_k / ax_k^2`` of the growth value (1/m)."""
+    s = 2.0 * float(order)
+    return wp.vec3(
+        s * int_pow(p[0] * p[0] * inv_axes_sq[0], order - 1) * p[0] * inv_axes_sq[0],
+        s * int_pow(p[1] * p[1] * inv_axes_sq[1], order - 1) * p[1] * inv_axes_sq[1],
+        s * int_pow(p[2] * p[2] * inv_axes_sq[2], order - 1) * p[2] * inv_axes_sq[2],
+    )
+
+
+@wp.func
+def closed_form_qp(u_ref: wp.vec3, a: wp.vec3, b: float, w_inv: wp.mat33) -> wp.vec3:
+    """``argmin (u-u_ref)^T W (u-u_ref) s.t. a.u >= b`` (one constraint, no bounds).
+
+    Returns ``u_ref`` when the constraint is inactive. The caller handles ``a = 0``.
+    """
+    viol = b - wp.dot(a, u_ref)
+    if viol <= 0.0:
+        return u_ref
+    w_a = w_inv * a
+    return u_ref + (viol / wp.dot(a, w_a)) * w_a
+
+
+@wp.func
+def point_valid(mask: wp.array2d(dtype=wp.uint8), use_mask: int, b: int, j: int) -> bool:
+    if use_mask == 0:
+        return True
+    return mask[b, j] != wp.uint8(0)
+
+
+@wp.func
+def is_fallback(status: int) -> wp.uint8:
+    """1 where the QP returned its fallback (infeasible or non-finite input)."""
+    if status == STATUS_INFEASIBLE or status == STATUS_NONFINITE:
+        return wp.uint8(1)
+    return wp.uint8(0)
+
+
+@wp.func
+def qp_action(u_ref: wp.vec3, grad: wp.vec3, h: float, gamma: float, w_inv: wp.mat33, status: int):
+    """Closed-form CBF-QP action with its fallback (``u = 0``) and status."""
+    if status == STATUS_EMPTY:
+        return u_ref, wp.uint8(0), status
+    if status == STATUS_NONFINITE:
+        return wp.vec3(0.0), wp.uint8(1), status
+    b = -gamma * h
+    if wp.dot(grad, u_ref) >= b:
+        return u_ref, wp.uint8(0), status
+    if wp.dot(grad, w_inv * grad) <= 1.0e-12:
+        return wp.vec3(0.0), wp.uint8(1), STATUS_INFEASIBLE
+    return closed_form_qp(u_ref, grad, b, w_inv), wp.uint8(1), status
+
+
+@wp.func
+def write_env_result(
+    b: int,
+    tot: vec8,
+    a_best: float,
+    i_best: int,
+    any_bad: int,
+    beta: float,
+    delta: float,
+    mean_mode: int,
+    solve_qp: int,
+    u_ref: wp.array(dtype=wp.vec3),
+    w_inv: wp.mat33,
+    gamma: float,
+    h_out: wp.array(dtype=float),
+    h_min_out: wp.array(dtype=float),
+    grad_out: wp.array(dtype=wp.vec3),
+    twist_out: wp.array(dtype=vec6),
+    index_out: wp.array(dtype=int),
+    count_out: wp.array(dtype=int),
+    status_out: wp.array(dtype=int),
+    u_out: wp.array(dtype=wp.vec3),
+    active_out: wp.array(dtype=wp.uint8),
+    fallback_out: wp.array(dtype=wp.uint8),
+):
+    """Finish one environment: softmin value, gradients, status and QP action."""
+    count = int(tot[7])
+    count_out[b] = count
+    status = STATUS_OK
+    h = float(wp.inf)
+    h_min = float(wp.inf)
+    tw = vec6()
+    if any_bad != 0:
+        status = STATUS_NONFINITE
+        h = wp.nan
+        h_min = wp.nan
+    elif a_best < wp.inf:
+        s = tot[0]
+        h_min = a_best - beta
+        if mean_mode != 0:
+            h = h_min - delta * wp.log(s / float(count))
+        else:
+            h = h_min - delta * wp.log(s)
+        inv_s = -1.0 / s
+        tw = vec6(
+            tot[1] * inv_s,
+            tot[2] * inv_s,
+            tot[3] * inv_s,
+            tot[4] * inv_s,
+            tot[5] * inv_s,
+            tot[6] * inv_s,
+        )
+    else:
+        status = STATUS_EMPTY
+    h_out[b] = h
+    h_min_out[b] = h_min
+    grad = wp.vec3(tw[0], tw[1], tw[5])
+    grad_out[b] = grad
+    twist_out[b] = tw
+    index_out[b] = i_best
+    if solve_qp != 0:
+        u, active, status = qp_action(u_ref[b], grad, h, gamma, w_inv, status)
+        u_out[b] = u
+        active_out[b] = active
+        fallback_out[b] = is_fallback(status)
+    status_out[b] = status
+
+
+@wp.kernel
+def vessel_filter_kernel(
+    points: wp.array2d(dtype=wp.vec3),
+    mask: wp.array2d(dtype=wp.uint8),
+    use_mask: int,
+    inv_axes_sq: wp.vec3,
+    order: int,
+    beta: float,
+    delta: float,
+    mean_mode: int,
+    solve_qp: int,
+    u_ref: wp.array(dtype=wp.vec3),
+    w_inv: wp.mat33,
+    gamma: float,
+    h_out: wp.array(dtype=float),
+    h_min_out: wp.array(dtype=float),
+    grad_out: wp.array(dtype=wp.vec3),
+    twist_out: wp.array(dtype=vec6),
+    index_out: wp.array(dtype=int),
+    count_out: wp.array(dtype=int),
+    status_out: wp.array(dtype=int),
+    u_out: wp.array(dtype=wp.vec3),
+    active_out: wp.array(dtype=wp.uint8),
+    fallback_out: wp.array(dtype=wp.uint8),
+):
+    """Vessel h, Lg h and (optionally) the closed-form CBF-QP action for env ``b``."""
+    b, t = wp.tid()
+    n = points.shape[1]
+    stride = wp.block_dim()
+
+    # Pass 1: hard minimum of alpha and its index; non-finite values are flagged.
+    a_min = float(wp.inf)
+    i_min = int(-1)
+    bad = int(0)
+    for j in range(t, n, stride):
+        if point_valid(mask, use_mask, b, j):
+            a = vessel_alpha(points[b, j], inv_axes_sq, order)
+            if not wp.isfinite(a):
+                bad = 1
+            elif a < a_min:
+                a_min = a
+                i_min = j
+    t_min = wp.tile(a_min)
+    best = wp.tile_argmin(t_min)[0]
+    i_best = wp.tile(i_min)[best]
+    a_best = wp.tile_min(t_min)[0]
+    any_bad = wp.tile_max(wp.tile(bad))[0]
+
+    # Pass 2: softmin weights relative to the exact minimum, and weighted gradients.
+    acc = vec8()
+    if a_best < wp.inf:
+        for j in range(t, n, stride):
+            if point_valid(mask, use_mask, b, j):
+                p = points[b, j]
+                a = vessel_alpha(p, inv_axes_sq, order)
+                if wp.isfinite(a):
+                    w = wp.exp((a_best - a) / delta)
+                    g = w * vessel_grad_alpha(p, inv_axes_sq, order)
+                    c = wp.cross(p, g)
+                    acc += vec8(w, g[0], g[1], g[2], c[0], c[1], c[2], 1.0)
+    else:
+        for j in range(t, n, stride):
+            if point_valid(mask, use_mask, b, j):
+                acc[7] = acc[7] + 1.0
+    tot = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
+
+    if t == 0:
+        write_env_result(
+            b,
+            tot,
+            a_best,
+            i_best,
+            any_bad,
+            beta,
+            delta,
+            mean_mode,
+            solve_qp,
+            u_ref,
+            w_inv,
+            gamma,
+            h_out,
+            h_min_out,
+            grad_out,
+            twist_out,
+            index_out,
+            count_out,
+            status_out,
+            u_out,
+            active_out,
+            fallback_out,
+        )
+
+
+@wp.kernel
+def qp_closed_form_kernel(
+    h: wp.array(dtype=float),
+    grad: wp.array(dtype=wp.vec3),
+    u_ref: wp.array(dtype=wp.vec3),
+    w_inv: wp.mat33,
+    gamma: float,
+    u_out: wp.array(dtype=wp.vec3),
+    active_out: wp.array(dtype=wp.uint8),
+    fallback_out: wp.array(dtype=wp.uint8),
+    status_out: wp.array(dtype=int),
+):
+    """Closed-form CBF-QP for precomputed ``h (B,)`` and ``Lg h (B, 3)``."""
+    b = wp.tid()
+    hb = h[b]
+    status = STATUS_OK
+    if wp.isnan(hb) or not wp.isfinite(wp.length_sq(grad[b])):
+        status = STATUS_NONFINITE
+    elif hb == wp.inf:
+        status = STATUS_EMPTY
+    u, active, status = qp_action(u_ref[b], grad[b], hb, gamma, w_inv, status)
+    u_out[b] = u
+    active_out[b] = active
+    fallback_out[b] = is_fallback(status)
+    status_out[b] = status

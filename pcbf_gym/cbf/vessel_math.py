@@ -1,0 +1,125 @@
+"""The Vessel's formulas in numpy: per-point terms and their softmin reductions.
+
+This module is the single numpy statement of METHOD.md's Vessel; the single-cloud and
+batched numpy paths both call it, and the Warp kernels (``vessel_kernels.py``) restate
+the same per-point functions for the device and are tested against it.
+
+Notation (body frame B, metres): a point ``p = (x, y, z)``, semi-axes ``(a, b, c)``,
+order ``d``, ``ia = (1/a^2, 1/b^2, 1/c^2)``. Per point
+
+    q_k    = p_k^2 ia_k                           k in {x, y, z}
+    alpha  = sum_k q_k^d                          (> 1 outside the Vessel)
+    g_k    = dalpha/dp_k = 2 d q_k^(d-1) p_k ia_k
+
+A static point moves in B as ``dp/dt = -v - w x p`` under the body twist ``(v, w)``, so
+the twist gradient of ``h_j = alpha_j - beta`` is ``(-g_j, -(p_j x g_j))``. The softmin
+gradient is the weighted mean of these with ``w_j = exp(-(h_j - h_min)/delta)``.
+
+Both sums are linear in the weights, so they are computed as one product ``F @ w`` of a
+``(6, N)`` feature matrix ``F`` and scaled by a ``(6,)`` coefficient: the twist gradient
+is ``-coef * (F @ w) / sum(w)``. For ``d = 1``, ``g = 2 ia p`` and
+``p x g = 2 (yz (ia_z - ia_y), zx (ia_x - ia_z), xy (ia_y - ia_x))``, so ``F`` holds
+``(x, y, z, yz, zx, xy)``: no per-point gradient is ever formed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["SOFTMIN_MODES", "WEIGHT_CUTOFF", "feature_coef", "features", "growth", "softmin_offset"]
+
+#: ``"mean"``: the paper's softmin with 1/N inside the log (an upper bound of the min).
+#: ``"sum"``: without 1/N (a lower bound of the min; conservative).
+SOFTMIN_MODES = ("mean", "sum")
+
+#: ``exp(-x)`` is exactly 0.0 in float64 for ``x > 745.2``: points whose
+#: ``(alpha_j - alpha_min) / delta`` exceeds this contribute nothing to any softmin sum,
+#: so the single-cloud path skips them without changing the result.
+WEIGHT_CUTOFF = 746.0
+
+_ONES3 = np.ones(3)
+
+
+def growth(
+    points_b: NDArray[np.float64], inv_axes_sq: NDArray[np.float64], order: int
+) -> NDArray[np.float64]:
+    """Growth value ``alpha_j = sum_k (p_jk^2 ia_k)^d`` (> 1 outside the Vessel).
+
+    Args:
+        points_b: ``(..., N, 3)`` float64, m, body frame.
+        inv_axes_sq: ``(3,)`` float64, ``1 / (a^2, b^2, c^2)`` in 1/m^2.
+        order: Vessel order ``d >= 1``.
+
+    Returns:
+        ``(..., N)`` float64, dimensionless.
+    """
+    sq = points_b * points_b
+    if order == 1:
+        return sq.dot(inv_axes_sq)
+    sq *= inv_axes_sq
+    return (sq**order).dot(_ONES3)
+
+
+def features(
+    points_t: NDArray[np.float64], inv_axes_sq: NDArray[np.float64], order: int
+) -> NDArray[np.float64]:
+    """Gradient features of a transposed cloud (see the module docstring).
+
+    Args:
+        points_t: ``(..., 3, N)`` float64, m, body frame, coordinates as rows.
+        inv_axes_sq: ``(3,)`` float64, ``1 / (a^2, b^2, c^2)`` in 1/m^2.
+        order: Vessel order ``d >= 1``.
+
+    Returns:
+        ``F``: ``(..., 6, N)`` such that ``sum_j w_j (g_j, p_j x g_j) = coef * (F @ w)``
+        with ``coef = feature_coef(inv_axes_sq, order)``.
+    """
+    x, y, z = points_t[..., 0, :], points_t[..., 1, :], points_t[..., 2, :]
+    ia = inv_axes_sq
+    f = np.empty((*points_t.shape[:-2], 6, points_t.shape[-1]))
+    if order == 1:
+        f[..., :3, :] = points_t
+        np.multiply(y, z, out=f[..., 3, :])
+        np.multiply(z, x, out=f[..., 4, :])
+        np.multiply(x, y, out=f[..., 5, :])
+        return f
+    q = points_t * points_t * ia[:, None]
+    q_dm1 = q ** (order - 1)
+    g = q_dm1 * points_t * (2.0 * order * ia[:, None])
+    f[..., :3, :] = g
+    gx, gy, gz = g[..., 0, :], g[..., 1, :], g[..., 2, :]
+    f[..., 3, :] = y * gz - z * gy
+    f[..., 4, :] = z * gx - x * gz
+    f[..., 5, :] = x * gy - y * gx
+    return f
+
+
+def feature_coef(inv_axes_sq: NDArray[np.float64], order: int) -> NDArray[np.float64]:
+    """``(6,)`` scale of :func:`features` (constant per Vessel: compute it once)."""
+    ia = inv_axes_sq
+    if order == 1:
+        return 2.0 * np.concatenate((ia, (ia[2] - ia[1], ia[0] - ia[2], ia[1] - ia[0])))
+    return np.ones(6)
+
+
+def softmin_offset(
+    weight_sum: NDArray[np.float64] | float,
+    n_points: NDArray[np.float64] | float,
+    delta: float,
+    mode: str,
+) -> NDArray[np.float64] | float:
+    """``h - h_min`` of the shifted softmin: ``-delta ln(S / N)`` or ``-delta ln S``.
+
+    Args:
+        weight_sum: ``S = sum_j exp(-(h_j - h_min)/delta)``, >= 1 for a non-empty cloud.
+        n_points: number of points ``N``.
+        delta: softmin temperature, > 0.
+        mode: one of :data:`SOFTMIN_MODES`.
+    """
+    log = math.log if isinstance(weight_sum, float) else np.log
+    if mode == "mean":
+        return -delta * log(weight_sum / n_points)
+    return -delta * log(weight_sum)

@@ -1,0 +1,228 @@
+"""Warp runtime of the Vessel: buffers allocated once per batch size, one launch per call.
+
+:class:`WarpVessel` owns the output buffers for each ``(B, N)`` it has seen and reuses
+them, so after the first call of a given size a call allocates no device memory. The
+kernel (``vessel_kernels.vessel_filter_kernel``) optionally fuses the closed-form
+CBF-QP; :class:`pcbf_gym.cbf.batch_filter.BatchSafetyFilter` uses that.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from pcbf_gym.cbf import vessel_kernels as K
+from pcbf_gym.cbf.warp_interop import array_kind, check_device, export, wrap
+
+__all__ = ["WarpBuffers", "WarpQP", "WarpVessel"]
+
+#: Threads per environment on CUDA (Warp runs a block as one thread on the CPU).
+CUDA_BLOCK_DIM = 256
+
+
+@dataclass
+class WarpBuffers:
+    """Device buffers for one batch shape ``(B, N)``; see :class:`VesselBatchResult`."""
+
+    h: wp.array
+    h_min: wp.array
+    grad: wp.array
+    twist: wp.array
+    index: wp.array
+    count: wp.array
+    status: wp.array
+    u: wp.array
+    active: wp.array
+    fallback: wp.array
+    points_staging: wp.array | None
+    mask_staging: wp.array | None
+    u_ref_staging: wp.array | None
+
+    @classmethod
+    def allocate(cls, b: int, n: int, device: str) -> WarpBuffers:
+        """Allocate every buffer (staging ones only for a GPU, where numpy input is copied)."""
+        gpu = not wp.get_device(device).is_cpu
+
+        def z(shape: Any, dtype: Any) -> wp.array:
+            return wp.zeros(shape, dtype=dtype, device=device)
+
+        return cls(
+            h=z(b, float), h_min=z(b, float), grad=z(b, wp.vec3), twist=z(b, K.vec6),
+            index=z(b, int), count=z(b, int), status=z(b, int), u=z(b, wp.vec3),
+            active=z(b, wp.uint8), fallback=z(b, wp.uint8),
+            points_staging=z((b, n), wp.vec3) if gpu else None,
+            mask_staging=z((b, n), wp.uint8) if gpu else None,
+            u_ref_staging=z(b, wp.vec3) if gpu else None,
+        )
+
+
+def _mask_uint8(mask: Any) -> Any:
+    """Reinterpret a bool mask as uint8 without copying (numpy, torch or Warp)."""
+    kind = array_kind(mask)
+    if kind == "warp":
+        return mask.view(wp.uint8) if mask.dtype == wp.bool else mask
+    if kind == "torch":
+        import torch
+
+        return mask.view(torch.uint8) if mask.dtype == torch.bool else mask
+    m = np.asarray(mask)
+    return m.view(np.uint8) if m.dtype == np.bool_ else m
+
+
+class WarpVessel:
+    """Launches the Vessel kernel for a fixed :class:`VesselConfig` on one device."""
+
+    def __init__(self, config: Any, device: str) -> None:
+        self.device = check_device(device)
+        self.config = config
+        inv = 1.0 / np.square(np.asarray(config.semi_axes))
+        self._inv_axes_sq = wp.vec3(*inv.tolist())
+        self._gpu = not wp.get_device(self.device).is_cpu
+        self._block_dim = CUDA_BLOCK_DIM if self._gpu else 1
+        self._buffers: dict[tuple[int, int], WarpBuffers] = {}
+        self._views: dict[tuple[int, str], Any] = {}
+        self._no_mask = wp.zeros((1, 1), dtype=wp.uint8, device=self.device)
+        self._no_u = wp.zeros(1, dtype=wp.vec3, device=self.device)
+
+    def buffers(self, b: int, n: int) -> WarpBuffers:
+        """The reused buffers for batch shape ``(b, n)``, allocated on first use."""
+        buf = self._buffers.get((b, n))
+        if buf is None:
+            buf = self._buffers[(b, n)] = WarpBuffers.allocate(b, n, self.device)
+        return buf
+
+    def launch(
+        self, points: Any, mask: Any | None, check_count: Any,
+        qp: tuple[Any, wp.mat33, float] | None = None,
+    ) -> tuple[WarpBuffers, str]:
+        """Wrap the inputs, launch the kernel, and return the buffers and input kind.
+
+        Args:
+            points: ``(B, N, 3)`` float32 (numpy/torch) or ``(B, N)`` ``wp.vec3``.
+            mask: ``(B, N)`` bool/uint8 or None.
+            check_count: Callable raising on a slot count that breaks the softmin bound.
+            qp: ``(u_ref (B, 3), W^-1, gamma)`` to fuse the closed-form QP, or None.
+        """
+        kind = array_kind(points)
+        shape = tuple(points.shape)
+        if kind != "warp" and (len(shape) != 3 or shape[2] != 3):
+            raise ValueError(f"points_b must have shape (B, N, 3), got {shape}")
+        if kind == "warp" and len(shape) != 2:
+            raise ValueError(f"points_b must be a (B, N) array of wp.vec3, got shape {shape}")
+        b, n = shape[0], shape[1]
+        check_count(n)
+        buf = self.buffers(b, n)
+        pts = wrap(points, wp.vec3, (b, n), self.device, "points_b", buf.points_staging)
+        if mask is None:
+            m, use_mask = self._no_mask, 0
+        else:
+            m = wrap(_mask_uint8(mask), wp.uint8, (b, n), self.device, "mask", buf.mask_staging)
+            use_mask = 1
+        if qp is None:
+            u_ref, w_inv, gamma, solve = self._no_u, wp.mat33(), 0.0, 0
+        else:
+            u_ref = wrap(qp[0], wp.vec3, (b,), self.device, "u_ref", buf.u_ref_staging)
+            w_inv, gamma, solve = qp[1], qp[2], 1
+        c = self.config
+        wp.launch_tiled(
+            K.vessel_filter_kernel,
+            dim=[b],
+            inputs=[
+                pts, m, use_mask, self._inv_axes_sq, c.order, c.beta, c.delta,
+                int(c.softmin == "mean"), solve, u_ref, w_inv, gamma,
+            ],
+            outputs=[
+                buf.h, buf.h_min, buf.grad, buf.twist, buf.index, buf.count, buf.status,
+                buf.u, buf.active, buf.fallback,
+            ],
+            block_dim=self._block_dim,
+            device=self.device,
+        )
+        return buf, kind
+
+    def export(self, arr: wp.array, kind: str) -> Any:
+        """``arr`` as the caller's array kind (cached zero-copy views where possible)."""
+        return export(arr, kind, self._views)
+
+    def batch(
+        self, points: Any, mask: Any | None, validate: bool | None, check_count: Any
+    ) -> Any:
+        """Batched Vessel (see :meth:`pcbf_gym.cbf.Vessel.batch`)."""
+        from pcbf_gym.cbf.vessel import VesselBatchResult
+
+        buf, kind = self.launch(points, mask, check_count)
+        if validate is None:
+            validate = kind == "numpy"
+        if validate:
+            raise_on_nonfinite(buf.status)
+        e = self.export
+        return VesselBatchResult(
+            h=e(buf.h, kind), h_min=e(buf.h_min, kind), grad=e(buf.grad, kind),
+            grad_twist=e(buf.twist, kind), index=e(buf.index, kind),
+            n_points=e(buf.count, kind), status=e(buf.status, kind),
+        )
+
+    def single(self, points: Any, check_count: Any) -> Any:
+        """One cloud ``(N, 3)`` through the batch kernel with ``B = 1``."""
+        from pcbf_gym.cbf.vessel import VesselResult
+
+        p = np.asarray(points, dtype=np.float32) if array_kind(points) == "numpy" else points
+        if len(p.shape) != 2 or p.shape[1] != 3:
+            raise ValueError(f"points_b must have shape (N, 3), got {tuple(p.shape)}")
+        if p.shape[0] == 0:
+            return VesselResult(math.inf, math.inf, np.zeros(3), np.zeros(6), -1, 0)
+        buf, _ = self.launch(p[None], None, check_count)
+        raise_on_nonfinite(buf.status)
+        twist = buf.twist.numpy()[0].astype(np.float64)
+        return VesselResult(
+            float(buf.h.numpy()[0]), float(buf.h_min.numpy()[0]), twist[[0, 1, 5]], twist,
+            int(buf.index.numpy()[0]), int(buf.count.numpy()[0]),
+        )
+
+
+def raise_on_nonfinite(status: wp.array) -> None:
+    """Raise ``ValueError`` naming the envs whose valid points were not finite."""
+    s = status.numpy()
+    bad = np.flatnonzero(s == K.STATUS_NONFINITE)
+    if bad.size:
+        raise ValueError(f"points_b has NaN or inf valid points in envs {bad[:10].tolist()}")
+
+
+class WarpQP:
+    """Closed-form batched CBF-QP on device arrays (``CBFQP.solve_batch`` on Warp/torch)."""
+
+    def __init__(self, qp: Any) -> None:
+        if qp.m != 3:
+            raise ValueError(f"the Warp batched QP is 3-D (vx, vy, wz); this CBFQP has m={qp.m}")
+        self._w_inv = wp.mat33(*qp.W_inv.ravel().tolist())
+        self._gamma = float(qp.config.gamma)
+        self._buffers: dict[tuple[int, str], WarpBuffers] = {}
+        self._views: dict[tuple[int, str], Any] = {}
+
+    def __call__(self, u_ref: Any, h: Any, grad: Any) -> tuple[Any, Any, Any]:
+        """Solve on ``u_ref``'s device; returns ``(u, active, fallback)`` of its kind."""
+        kind = array_kind(u_ref)
+        b = int(u_ref.shape[0])
+        if kind == "warp":
+            device = str(u_ref.device)
+        else:
+            device = "cpu" if u_ref.device.type == "cpu" else f"cuda:{u_ref.device.index or 0}"
+        buf = self._buffers.get((b, device))
+        if buf is None:
+            buf = self._buffers[(b, device)] = WarpBuffers.allocate(b, 1, device)
+        args = [
+            wrap(h, wp.float32, (b,), device, "h", None),
+            wrap(grad, wp.vec3, (b,), device, "grad", None),
+            wrap(u_ref, wp.vec3, (b,), device, "u_ref", None),
+        ]
+        wp.launch(
+            K.qp_closed_form_kernel, dim=b,
+            inputs=[*args, self._w_inv, self._gamma],
+            outputs=[buf.u, buf.active, buf.fallback, buf.status], device=device,
+        )
+        v = self._views
+        return export(buf.u, kind, v), export(buf.active, kind, v), export(buf.fallback, kind, v)

@@ -1,0 +1,113 @@
+"""Moving arrays between numpy, torch and Warp without needless copies.
+
+Callers may hand the batched kernels numpy arrays, Warp arrays or torch tensors. Device
+arrays are wrapped in place (no host round-trip); numpy arrays are wrapped on the CPU
+device and copied into a reused staging buffer for CUDA. Results come back in the
+caller's kind: numpy in, numpy out; torch in, torch out; Warp in, Warp out.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+__all__ = ["array_kind", "check_device", "export", "wrap"]
+
+# torch interop needs Warp's runtime; init is idempotent and cheap after the first call.
+wp.init()
+
+
+def check_device(device: str) -> str:
+    """Validate a device name (``"cpu"``, ``"cuda"``, ``"cuda:N"``) and return Warp's name.
+
+    Raises:
+        ValueError: If the name is malformed or CUDA is asked for but not available.
+    """
+    if not isinstance(device, str) or not (
+        device == "cpu" or device == "cuda" or (device.startswith("cuda:") and device[5:].isdigit())
+    ):
+        raise ValueError(f"device must be 'cpu', 'cuda' or 'cuda:N', got {device!r}")
+    if device.startswith("cuda") and not wp.is_cuda_available():
+        raise ValueError(f"device {device!r} requested but no CUDA device is available to Warp")
+    return str(wp.get_device(device))
+
+
+def array_kind(x: Any) -> str:
+    """``"warp"``, ``"torch"`` or ``"numpy"`` (anything else is converted by numpy)."""
+    if isinstance(x, wp.array):
+        return "warp"
+    if type(x).__module__.startswith("torch"):
+        return "torch"
+    return "numpy"
+
+
+def wrap(
+    x: Any, dtype: Any, shape: tuple[int, ...], device: str, name: str, staging: wp.array | None
+) -> wp.array:
+    """View ``x`` as a Warp array of ``dtype`` on ``device``, copying only numpy-to-CUDA.
+
+    Args:
+        x: numpy array, torch tensor or Warp array of the scalar layout of ``dtype``
+            (e.g. ``(B, N, 3)`` float32 for ``wp.vec3`` of shape ``(B, N)``).
+        dtype: Warp dtype of the result.
+        shape: Expected Warp shape of the result.
+        device: Warp device name.
+        name: Argument name for error messages.
+        staging: Preallocated device array of ``shape`` that receives a host numpy ``x``
+            when ``device`` is a GPU (unused on the CPU).
+
+    Raises:
+        ValueError: On device, dtype or shape mismatch.
+    """
+    kind = array_kind(x)
+    if kind == "warp":
+        if str(x.device) != device:
+            raise ValueError(f"{name} is on {x.device}, expected {device}")
+        arr = x
+    elif kind == "torch":
+        try:
+            arr = wp.from_torch(x.contiguous(), dtype=dtype)
+        except (RuntimeError, TypeError, ValueError) as err:
+            raise ValueError(
+                f"{name}: torch tensor {x.dtype} {tuple(x.shape)} does not fit {dtype}: {err}"
+            ) from err
+        if str(arr.device) != device:
+            raise ValueError(f"{name} is on {arr.device}, expected {device}")
+    else:
+        scalar = wp.dtype_to_numpy(getattr(dtype, "_wp_scalar_type_", dtype))
+        host = np.ascontiguousarray(x, dtype=scalar)
+        try:
+            arr = wp.array(host, dtype=dtype, device="cpu", copy=False)
+        except (RuntimeError, TypeError, ValueError) as err:
+            raise ValueError(
+                f"{name}: array of shape {host.shape} does not fit {dtype}: {err}"
+            ) from err
+        if device != "cpu" and tuple(arr.shape) == tuple(shape):
+            wp.copy(staging, arr)
+            arr = staging
+    if arr.dtype != dtype or tuple(arr.shape) != tuple(shape):
+        raise ValueError(
+            f"{name} has Warp shape {tuple(arr.shape)} and dtype {arr.dtype}, "
+            f"expected {tuple(shape)} and {dtype}"
+        )
+    return arr
+
+
+def export(arr: wp.array, kind: str, cache: dict[tuple[int, str], Any]) -> Any:
+    """Return ``arr`` in the caller's array kind, caching zero-copy views by buffer id."""
+    if kind == "warp":
+        return arr
+    key = (id(arr), kind)
+    if kind == "torch":
+        view = cache.get(key)
+        if view is None:
+            view = cache[key] = wp.to_torch(arr)
+        return view
+    if arr.device.is_cpu:
+        view = cache.get(key)
+        if view is None:
+            view = cache[key] = arr.numpy()
+        return view
+    return arr.numpy()

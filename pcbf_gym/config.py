@@ -1,0 +1,141 @@
+"""Typed configuration: dataclasses that YAML files and keyword overrides fill in.
+
+Every configurable part of pcbf_gym is a frozen dataclass with documented defaults.
+YAML files under ``configs/`` and keyword arguments only *override* those defaults;
+an unknown key is an error that names the key and lists the valid ones, so a typo
+never silently falls back to a default.
+
+Example:
+    >>> from dataclasses import dataclass
+    >>> @dataclass(frozen=True)
+    ... class Gains:
+    ...     kv: float = 1.0
+    ...     kw: float = 1.5
+    >>> from_dict(Gains, {"kv": 2.0})
+    Gains(kv=2.0, kw=1.5)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+T = TypeVar("T")
+
+__all__ = ["ConfigError", "from_dict", "load_yaml", "replace", "to_dict"]
+
+
+class ConfigError(ValueError):
+    """A configuration key or value that does not fit its dataclass."""
+
+
+def _field_types(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _is_dataclass_type(tp: Any) -> bool:
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def _convert(value: Any, tp: Any, where: str) -> Any:
+    """Convert a YAML value to the annotated type: nested dataclasses and tuples."""
+    if _is_dataclass_type(tp):
+        if isinstance(value, tp):
+            return value
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{where}: expected a mapping for {tp.__name__}, got {value!r}")
+        return from_dict(tp, value, _where=where)
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        if len(args) == 1:
+            return _convert(value, args[0], where)
+        return value
+    if origin is tuple and isinstance(value, (list, tuple)):
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
+        if len(args) != len(value):
+            raise ConfigError(f"{where}: expected {len(args)} values, got {len(value)}: {value!r}")
+        return tuple(_convert(v, a, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
+    if tp is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
+def from_dict(cls: type[T], data: Mapping[str, Any] | None, *, _where: str = "") -> T:
+    """Build dataclass ``cls`` from a mapping, rejecting unknown keys.
+
+    Args:
+        cls: A dataclass type whose fields all have defaults.
+        data: Overrides keyed by field name; nested dataclass fields take nested mappings.
+
+    Returns:
+        A ``cls`` instance: defaults overridden by ``data``.
+
+    Raises:
+        ConfigError: If a key is not a field of ``cls`` (the message lists valid keys),
+            or a nested value has the wrong structure.
+    """
+    if not _is_dataclass_type(cls):
+        raise TypeError(f"from_dict needs a dataclass type, got {cls!r}")
+    data = dict(data or {})
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        where = f" in {_where}" if _where else ""
+        raise ConfigError(
+            f"unknown {cls.__name__} key(s){where}: {', '.join(map(repr, unknown))}; "
+            f"valid keys are: {', '.join(names)}"
+        )
+    hints = _field_types(cls)
+    kwargs = {
+        k: _convert(v, hints[k], f"{_where + '.' if _where else ''}{k}") for k, v in data.items()
+    }
+    return cls(**kwargs)
+
+
+def replace(obj: T, **overrides: Any) -> T:
+    """Return a copy of dataclass instance ``obj`` with validated, converted overrides.
+
+    Nested dataclass fields accept a mapping, which overrides only the keys it names.
+    """
+    base = to_dict(obj)
+    for key, value in overrides.items():
+        current = getattr(obj, key, None)
+        if dataclasses.is_dataclass(current) and isinstance(value, Mapping):
+            merged = to_dict(current)
+            merged.update(value)
+            value = merged
+        base[key] = value
+    return from_dict(type(obj), base)
+
+
+def to_dict(obj: Any) -> dict[str, Any]:
+    """Shallow-convert a dataclass instance to a dict (nested dataclasses stay instances)."""
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+
+
+def load_yaml(cls: type[T], path: str | Path, *, section: str | None = None) -> T:
+    """Load dataclass ``cls`` from a YAML file (optionally one top-level ``section`` of it).
+
+    Raises:
+        FileNotFoundError: If ``path`` does not exist.
+        ConfigError: On unknown keys or a missing section.
+    """
+    path = Path(path)
+    with path.open() as f:
+        data = yaml.safe_load(f) or {}
+    if section is not None:
+        if section not in data:
+            raise ConfigError(f"{path}: no section {section!r}; sections are {sorted(data)}")
+        data = data[section]
+    return from_dict(cls, data, _where=path.name if section is None else f"{path.name}:{section}")

@@ -1,0 +1,402 @@
+"""World generators: the paper's random benchmark worlds, the wall ablation, YAML worlds.
+
+``paper_world`` follows shared/METHOD.md, "The simulated comparison": per world, two
+"vertical" and then three "horizontal" obstacles are placed in that order. For each one
+the kind is drawn once (box with probability ``box_probability``, else cylinder), then
+up to ``1 + max_retries`` centres are drawn uniformly from its range until the candidate
+keeps
+
+* a surface-to-surface gap of at least ``min_gap`` (1.25 m) to every obstacle placed
+  before it (METHOD.md's "closer than 1.25 m" read as the exact gap between footprints,
+  not the distance between centres), and
+* a surface distance of at least ``start_goal_clearance`` (1.0 m, our choice: METHOD.md
+  only says "keep start and goal clear") from the start point and from the goal point.
+
+An obstacle for which no centre fits is dropped; its label is recorded in
+``World.dropped``. All randomness comes from ``np.random.default_rng(seed)``, so world
+``k`` of ``benchmark_worlds`` is reproducible from its seed alone.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from pcbf_gym.config import ConfigError
+from pcbf_gym.worlds._geometry import as_finite_float, as_finite_tuple
+from pcbf_gym.worlds.obstacles import Box, Cylinder, Obstacle, obstacle_distance
+from pcbf_gym.worlds.world import World
+
+__all__ = [
+    "PaperWorldConfig",
+    "WallWorldConfig",
+    "benchmark_worlds",
+    "empty_world",
+    "load_worlds_yaml",
+    "paper_world",
+    "save_worlds_yaml",
+    "wall_world",
+    "world_from_dict",
+]
+
+
+def _check_count(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+    return int(value)
+
+
+def _check_range(value: Any, name: str) -> tuple[float, float]:
+    lo, hi = as_finite_tuple(value, 2, name)
+    if lo > hi:
+        raise ValueError(f"{name} must satisfy low <= high, got {(lo, hi)}")
+    return (lo, hi)
+
+
+def _check_size(value: Any, name: str) -> tuple[float, float]:
+    size = as_finite_tuple(value, 2, name)
+    if min(size) <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {size}")
+    return size  # type: ignore[return-value]
+
+
+def _check_nonnegative(value: Any, name: str) -> float:
+    out = as_finite_float(value, name)
+    if out < 0.0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return out
+
+
+@dataclass(frozen=True)
+class PaperWorldConfig:
+    """Parameters of the paper's random worlds (METHOD.md; lengths in m, frame W).
+
+    Attributes:
+        start: (x, y, yaw) robot start pose, m and rad (facing +x).
+        goal: (x, y) goal, m.
+        bounds: (xmin, xmax, ymin, ymax) map area, m.
+        n_vertical: Number of "vertical" obstacles, placed first.
+        vertical_x_range: (low, high) of a vertical obstacle's centre x, m.
+        vertical_y_range: (low, high) of a vertical obstacle's centre y, m.
+        vertical_box_size: Full (x, y) size of a vertical box, m.
+        vertical_cylinder_radius: Radius of a vertical cylinder, m.
+        n_horizontal: Number of "horizontal" obstacles, placed after the vertical ones.
+        horizontal_x_range: (low, high) of a horizontal obstacle's centre x, m.
+        horizontal_y_range: (low, high) of a horizontal obstacle's centre y, m.
+        horizontal_box_size: Full (x, y) size of a horizontal box, m.
+        horizontal_cylinder_radius: Radius of a horizontal cylinder, m.
+        box_probability: Probability that an obstacle is a box (else a cylinder).
+        height: Obstacle height, m (must exceed the LiDAR plane height).
+        min_gap: Minimum surface-to-surface gap to every earlier obstacle, m.
+        start_goal_clearance: Minimum distance from an obstacle's surface to the start
+            point and to the goal point, m.
+        max_retries: Extra centre draws per obstacle after the first (so at most
+            ``1 + max_retries`` tries) before the obstacle is dropped.
+        name_prefix: Worlds are named ``f"{name_prefix}_{seed:03d}"``.
+    """
+
+    start: tuple[float, float, float] = (-4.0, -4.0, 0.0)
+    goal: tuple[float, float] = (5.0, 5.0)
+    bounds: tuple[float, float, float, float] = (-6.0, 6.0, -6.0, 6.0)
+    n_vertical: int = 2
+    vertical_x_range: tuple[float, float] = (-3.75, 3.75)
+    vertical_y_range: tuple[float, float] = (-4.25, 4.25)
+    vertical_box_size: tuple[float, float] = (1.0, 1.5)
+    vertical_cylinder_radius: float = 0.5
+    n_horizontal: int = 3
+    horizontal_x_range: tuple[float, float] = (-4.25, 4.25)
+    horizontal_y_range: tuple[float, float] = (-3.75, 3.75)
+    horizontal_box_size: tuple[float, float] = (2.0, 1.0)
+    horizontal_cylinder_radius: float = 0.5
+    box_probability: float = 0.5
+    height: float = 1.0
+    min_gap: float = 1.25
+    start_goal_clearance: float = 1.0
+    max_retries: int = 100
+    name_prefix: str = "paper"
+
+    def __post_init__(self) -> None:
+        sets = {
+            "start": as_finite_tuple(self.start, 3, "start"),
+            "goal": as_finite_tuple(self.goal, 2, "goal"),
+            "bounds": as_finite_tuple(self.bounds, 4, "bounds"),
+            "n_vertical": _check_count(self.n_vertical, "n_vertical"),
+            "n_horizontal": _check_count(self.n_horizontal, "n_horizontal"),
+            "max_retries": _check_count(self.max_retries, "max_retries"),
+            "height": as_finite_float(self.height, "height", positive=True),
+            "min_gap": _check_nonnegative(self.min_gap, "min_gap"),
+            "start_goal_clearance": _check_nonnegative(
+                self.start_goal_clearance, "start_goal_clearance"
+            ),
+        }
+        for family in ("vertical", "horizontal"):
+            for axis in ("x", "y"):
+                key = f"{family}_{axis}_range"
+                sets[key] = _check_range(getattr(self, key), key)
+            key = f"{family}_box_size"
+            sets[key] = _check_size(getattr(self, key), key)
+            key = f"{family}_cylinder_radius"
+            sets[key] = as_finite_float(getattr(self, key), key, positive=True)
+        prob = as_finite_float(self.box_probability, "box_probability")
+        if not 0.0 <= prob <= 1.0:
+            raise ValueError(f"box_probability must lie in [0, 1], got {prob}")
+        sets["box_probability"] = prob
+        if not isinstance(self.name_prefix, str):
+            raise ValueError(f"name_prefix must be a string, got {self.name_prefix!r}")
+        for key, value in sets.items():
+            object.__setattr__(self, key, value)
+
+    def family(self, name: str) -> dict[str, Any]:
+        """Range and size parameters of one obstacle family ("vertical"/"horizontal")."""
+        if name not in ("vertical", "horizontal"):
+            raise ValueError(f"family must be 'vertical' or 'horizontal', got {name!r}")
+        return {
+            "x_range": getattr(self, f"{name}_x_range"),
+            "y_range": getattr(self, f"{name}_y_range"),
+            "box_size": getattr(self, f"{name}_box_size"),
+            "cylinder_radius": getattr(self, f"{name}_cylinder_radius"),
+        }
+
+
+def _check_seed(seed: Any, name: str = "seed") -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"{name} must be a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+def _candidate(
+    rng: np.random.Generator, is_box: bool, family: Mapping[str, Any], height: float, label: str
+) -> Obstacle:
+    x = rng.uniform(*family["x_range"])
+    y = rng.uniform(*family["y_range"])
+    if is_box:
+        sx, sy = family["box_size"]
+        return Box((x, y), (0.5 * sx, 0.5 * sy), height=height, label=label)
+    return Cylinder((x, y), family["cylinder_radius"], height=height, label=label)
+
+
+def _fits(candidate: Obstacle, placed: Sequence[Obstacle], cfg: PaperWorldConfig) -> bool:
+    anchors = np.array([cfg.start[:2], cfg.goal])
+    if np.any(candidate.signed_distance(anchors) < cfg.start_goal_clearance):
+        return False
+    return all(obstacle_distance(candidate, other) >= cfg.min_gap for other in placed)
+
+
+def paper_world(seed: int, config: PaperWorldConfig | None = None) -> World:
+    """One random world of the paper's simulated comparison (see the module docstring).
+
+    Args:
+        seed: Non-negative integer seed for ``np.random.default_rng``.
+        config: Generator parameters; ``PaperWorldConfig()`` (METHOD.md values) if None.
+
+    Returns:
+        ``World`` named ``f"{config.name_prefix}_{seed:03d}"`` with obstacles labelled
+        ``"vertical_i"`` / ``"horizontal_i"`` and any unplaceable ones in ``dropped``.
+
+    Raises:
+        ValueError: If ``seed`` is not a non-negative integer.
+    """
+    seed = _check_seed(seed)
+    cfg = PaperWorldConfig() if config is None else config
+    if not isinstance(cfg, PaperWorldConfig):
+        raise ValueError(f"config must be a PaperWorldConfig, got {type(cfg).__name__}")
+    rng = np.random.default_rng(seed)
+    placed: list[Obstacle] = []
+    dropped: list[str] = []
+    plan = [("vertical", i) for i in range(cfg.n_vertical)]
+    plan += [("horizontal", i) for i in range(cfg.n_horizontal)]
+    for family_name, i in plan:
+        label = f"{family_name}_{i}"
+        family = cfg.family(family_name)
+        is_box = bool(rng.random() < cfg.box_probability)
+        for _ in range(1 + cfg.max_retries):
+            cand = _candidate(rng, is_box, family, cfg.height, label)
+            if _fits(cand, placed, cfg):
+                placed.append(cand)
+                break
+        else:
+            dropped.append(label)
+    return World(
+        obstacles=tuple(placed),
+        start=cfg.start,
+        goal=cfg.goal,
+        bounds=cfg.bounds,
+        name=f"{cfg.name_prefix}_{seed:03d}",
+        seed=seed,
+        dropped=tuple(dropped),
+    )
+
+
+def benchmark_worlds(
+    n: int = 50, base_seed: int = 0, config: PaperWorldConfig | None = None
+) -> list[World]:
+    """The benchmark set: world ``k`` is ``paper_world(base_seed + k, config)``.
+
+    Args:
+        n: Number of worlds, >= 1 (the paper uses 50).
+        base_seed: Seed of world 0, >= 0.
+        config: Generator parameters (METHOD.md values if None).
+
+    Returns:
+        ``n`` worlds.
+
+    Raises:
+        ValueError: If ``n < 1`` or ``base_seed`` is negative / not an integer.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be a positive integer, got {n!r}")
+    base = _check_seed(base_seed, "base_seed")
+    return [paper_world(base + k, config) for k in range(int(n))]
+
+
+@dataclass(frozen=True)
+class WallWorldConfig:
+    """The ablation's wall scenario (lengths in m, frame W).
+
+    A straight row of touching boxes across the start-goal line: a plain CBF-QP filter
+    settles at a spurious equilibrium in front of it, but detours around either end
+    exist. With the defaults the wall occupies x in [2.8, 3.2], y in [-2, 2].
+
+    Attributes:
+        start: (x, y, yaw) start pose, m and rad (default facing +x, toward the goal).
+        goal: (x, y) goal, m.
+        wall_x: x of the wall's centre line, m.
+        wall_center_y: y of the wall's midpoint, m.
+        n_boxes: Number of boxes, >= 1, stacked along y without gaps.
+        box_size: Full (x, y) size of each box, m (wall length = n_boxes * box_size[1]).
+        height: Box height, m.
+        bounds: (xmin, xmax, ymin, ymax) map area, m.
+        name: World name.
+    """
+
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    goal: tuple[float, float] = (6.0, 0.0)
+    wall_x: float = 3.0
+    wall_center_y: float = 0.0
+    n_boxes: int = 5
+    box_size: tuple[float, float] = (0.4, 0.8)
+    height: float = 1.0
+    bounds: tuple[float, float, float, float] = (-2.0, 8.0, -5.0, 5.0)
+    name: str = "wall"
+
+    def __post_init__(self) -> None:
+        n = _check_count(self.n_boxes, "n_boxes")
+        if n < 1:
+            raise ValueError(f"n_boxes must be >= 1, got {n}")
+        sets = {
+            "start": as_finite_tuple(self.start, 3, "start"),
+            "goal": as_finite_tuple(self.goal, 2, "goal"),
+            "wall_x": as_finite_float(self.wall_x, "wall_x"),
+            "wall_center_y": as_finite_float(self.wall_center_y, "wall_center_y"),
+            "n_boxes": n,
+            "box_size": _check_size(self.box_size, "box_size"),
+            "height": as_finite_float(self.height, "height", positive=True),
+            "bounds": as_finite_tuple(self.bounds, 4, "bounds"),
+        }
+        if not isinstance(self.name, str):
+            raise ValueError(f"name must be a string, got {self.name!r}")
+        for key, value in sets.items():
+            object.__setattr__(self, key, value)
+
+
+def wall_world(config: WallWorldConfig | None = None) -> World:
+    """The ablation world: a wall of boxes between the robot and the goal.
+
+    Args:
+        config: Scenario parameters; ``WallWorldConfig()`` if None.
+
+    Returns:
+        ``World`` whose boxes are labelled ``"wall_i"`` from the lowest y upwards.
+    """
+    cfg = WallWorldConfig() if config is None else config
+    if not isinstance(cfg, WallWorldConfig):
+        raise ValueError(f"config must be a WallWorldConfig, got {type(cfg).__name__}")
+    sx, sy = cfg.box_size
+    offsets = (np.arange(cfg.n_boxes) - 0.5 * (cfg.n_boxes - 1)) * sy
+    boxes = tuple(
+        Box((cfg.wall_x, cfg.wall_center_y + float(dy)), (0.5 * sx, 0.5 * sy),
+            height=cfg.height, label=f"wall_{i}")
+        for i, dy in enumerate(offsets)
+    )
+    return World(obstacles=boxes, start=cfg.start, goal=cfg.goal, bounds=cfg.bounds,
+                 name=cfg.name)
+
+
+def empty_world(
+    start: Sequence[float] = (0.0, 0.0, 0.0),
+    goal: Sequence[float] = (5.0, 0.0),
+    bounds: Sequence[float] = (-6.0, 6.0, -6.0, 6.0),
+    name: str = "empty",
+) -> World:
+    """A world without obstacles (start (0, 0, 0), goal (5, 0) by default; m, rad, W)."""
+    return World(obstacles=(), start=tuple(start), goal=tuple(goal), bounds=tuple(bounds),
+                 name=name)
+
+
+# ----------------------------------------------------------------------------- YAML
+
+
+def world_from_dict(data: Mapping[str, Any]) -> World:
+    """Build a ``World`` from a mapping (same as ``World.from_dict``).
+
+    Raises:
+        ConfigError: On unknown keys or malformed obstacles.
+        ValueError: On invalid values.
+    """
+    return World.from_dict(data)
+
+
+def load_worlds_yaml(path: str | Path) -> list[World]:
+    """Read worlds from a YAML file.
+
+    The file holds either a list of world mappings or a mapping with a single key
+    ``worlds`` holding that list. Each world mapping has the keys of ``World.to_dict``
+    (all optional); obstacles are mappings with ``type: box`` (``center``,
+    ``half_size``, optional ``height``, ``yaw``, ``label``) or ``type: cylinder``
+    (``center``, ``radius``, optional ``height``, ``label``).
+
+    Args:
+        path: YAML file path.
+
+    Returns:
+        The worlds, in file order.
+
+    Raises:
+        FileNotFoundError: If ``path`` does not exist.
+        ConfigError: On an unexpected layout or unknown keys (the message names the world).
+    """
+    path = Path(path)
+    with path.open() as f:
+        data = yaml.safe_load(f)
+    if isinstance(data, Mapping):
+        if set(data) != {"worlds"}:
+            raise ConfigError(f"{path}: a mapping must have exactly one key 'worlds', got "
+                              f"{sorted(data)}")
+        data = data["worlds"]
+    if not isinstance(data, list):
+        raise ConfigError(f"{path}: expected a list of worlds, got {type(data).__name__}")
+    worlds = []
+    for i, item in enumerate(data):
+        try:
+            worlds.append(world_from_dict(item))
+        except ConfigError as err:
+            raise ConfigError(f"{path.name}: world {i}: {err}") from err
+    return worlds
+
+
+def save_worlds_yaml(worlds: Sequence[World], path: str | Path) -> None:
+    """Write worlds as a YAML list that ``load_worlds_yaml`` reads back exactly.
+
+    Raises:
+        ValueError: If an entry is not a ``World``.
+    """
+    for i, w in enumerate(worlds):
+        if not isinstance(w, World):
+            raise ValueError(f"worlds[{i}] must be a World, got {type(w).__name__}")
+    with Path(path).open("w") as f:
+        yaml.safe_dump([w.to_dict() for w in worlds], f, sort_keys=False)

@@ -26,8 +26,13 @@ def _reference_qp(u_ref, a, b, W, lo=None, hi=None, G=None, g=None):
     bounds = list(zip(lo, hi, strict=True)) if lo is not None else None
     x0 = np.clip(u_ref, lo, hi) if lo is not None else u_ref
     res = minimize(
-        lambda u: (u - u_ref) @ W @ (u - u_ref), x0, jac=lambda u: 2 * W @ (u - u_ref),
-        constraints=cons, bounds=bounds, method="SLSQP", options={"ftol": 1e-14, "maxiter": 500},
+        lambda u: (u - u_ref) @ W @ (u - u_ref),
+        x0,
+        jac=lambda u: 2 * W @ (u - u_ref),
+        constraints=cons,
+        bounds=bounds,
+        method="SLSQP",
+        options={"ftol": 1e-14, "maxiter": 500},
     )
     return res.x
 
@@ -110,11 +115,19 @@ def test_extra_constraints():
     G, g = np.array([[0.0, 1.0, 0.0]]), np.array([0.5])  # vy >= 0.5
     u, info = qp.solve(np.array([1.0, 0.0, 0.0]), 1.0, np.array([-1.0, 0.0, 0.0]), G, g)
     assert u[1] >= 0.5 - 1e-6 and -u[0] >= -2.0 - 1e-6 and info.status == "osqp"
-    ref = _reference_qp(np.array([1.0, 0, 0]), np.array([-1.0, 0, 0]), -2.0, np.diag([1, 1.1, 1.2]), G=G, g=g)
+    ref = _reference_qp(
+        np.array([1.0, 0, 0]), np.array([-1.0, 0, 0]), -2.0, np.diag([1, 1.1, 1.2]), G=G, g=g
+    )
     np.testing.assert_allclose(u, ref, atol=1e-5)
     # infeasible: vy >= 0.5 and vy <= -0.5
     qp2 = CBFQP(n_extra=2)
-    u, info = qp2.solve(np.zeros(3), 1.0, np.array([1.0, 0, 0]), np.array([[0, 1.0, 0], [0, -1.0, 0]]), np.array([0.5, 0.5]))
+    u, info = qp2.solve(
+        np.zeros(3),
+        1.0,
+        np.array([1.0, 0, 0]),
+        np.array([[0, 1.0, 0], [0, -1.0, 0]]),
+        np.array([0.5, 0.5]),
+    )
     assert info.fallback and not u.any()
     with pytest.raises(ValueError, match="needs G"):
         qp.solve(np.zeros(3), 1.0, np.ones(3))

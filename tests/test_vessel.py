@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -50,9 +51,11 @@ def test_softmin_bounds(rng):
 
 def test_softmin_tends_to_min(rng):
     p = random_cloud(rng, 300)
-    gaps = [Vessel(AXES, delta=d, beta=2.0)(p).h - Vessel(AXES, delta=d, beta=2.0)(p).h_min
-            for d in (1e-1, 1e-2, 1e-3, 1e-5)]
-    assert all(g2 < g1 for g1, g2 in zip(gaps, gaps[1:], strict=False))
+    gaps = [
+        Vessel(AXES, delta=d, beta=2.0)(p).h - Vessel(AXES, delta=d, beta=2.0)(p).h_min
+        for d in (1e-1, 1e-2, 1e-3, 1e-5)
+    ]
+    assert all(g2 < g1 for g1, g2 in itertools.pairwise(gaps))
     assert gaps[-1] < 1e-4
 
 
@@ -157,7 +160,7 @@ def test_config_from_dict_rejects_unknown_keys():
     from pcbf_gym.config import ConfigError, from_dict
 
     assert from_dict(VesselConfig, {"semi_axes": [0.6, 0.4, 0.3]}).semi_axes == (0.6, 0.4, 0.3)
-    with pytest.raises(ConfigError, match="unknown VesselConfig key.*'axes'"):
+    with pytest.raises(ConfigError, match=r"unknown VesselConfig key.*'axes'"):
         from_dict(VesselConfig, {"axes": [0.6, 0.4, 0.3]})
 
 

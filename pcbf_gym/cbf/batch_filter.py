@@ -87,9 +87,13 @@ class BatchSafetyFilter:
         e = warp_runtime.export
         status = e(buf.status, kind)
         res = VesselBatchResult(
-            h=e(buf.h, kind), h_min=e(buf.h_min, kind), grad=e(buf.grad, kind),
-            grad_twist=e(buf.twist, kind), index=e(buf.index, kind),
-            n_points=e(buf.count, kind), status=status,
+            h=e(buf.h, kind),
+            h_min=e(buf.h_min, kind),
+            grad=e(buf.grad, kind),
+            grad_twist=e(buf.twist, kind),
+            index=e(buf.index, kind),
+            n_points=e(buf.count, kind),
+            status=status,
         )
         u, active, fallback = e(buf.u, kind), e(buf.active, kind), e(buf.fallback, kind)
         if kind == "numpy":

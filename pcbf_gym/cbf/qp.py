@@ -76,7 +76,7 @@ class CBFQPConfig:
     max_iter: int = 4000
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class QPInfo:
     """What one CBF-QP solve did.
 
@@ -103,7 +103,9 @@ class QPInfo:
 
 
 def closed_form(
-    u_ref: NDArray[np.float64], a: NDArray[np.float64], b: NDArray[np.float64] | float,
+    u_ref: NDArray[np.float64],
+    a: NDArray[np.float64],
+    b: NDArray[np.float64] | float,
     w_inv: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_] | bool]:
     """Closed-form single-constraint CBF-QP, vectorised over leading dimensions.
@@ -141,13 +143,17 @@ def _weight_matrix(weights: Any) -> NDArray[np.float64]:
     if w.ndim == 1:
         w = np.diag(w)
     if w.ndim != 2 or w.shape[0] != w.shape[1] or w.shape[0] == 0:
-        raise ValueError(f"weights must be a diagonal (m,) or a square (m, m) matrix, got {w.shape}")
+        raise ValueError(
+            f"weights must be a diagonal (m,) or a square (m, m) matrix, got {w.shape}"
+        )
     if not np.isfinite(w).all() or not np.allclose(w, w.T):
         raise ValueError("weights must be a finite symmetric matrix")
     try:
         np.linalg.cholesky(w)
     except np.linalg.LinAlgError as err:
-        raise ValueError(f"weights must be positive definite, got eigenvalues {np.linalg.eigvalsh(w)}") from err
+        raise ValueError(
+            f"weights must be positive definite, got eigenvalues {np.linalg.eigvalsh(w)}"
+        ) from err
     return w
 
 
@@ -176,8 +182,10 @@ class CBFQP:
         cfg = config if config is not None else CBFQPConfig()
         self.config = replace(cfg, **overrides) if overrides else cfg
         c = self.config
-        if isinstance(c.gamma, bool) or not isinstance(c.gamma, (int, float)) or not (
-            math.isfinite(c.gamma) and c.gamma > 0
+        if (
+            isinstance(c.gamma, bool)
+            or not isinstance(c.gamma, (int, float))
+            or not (math.isfinite(c.gamma) and c.gamma > 0)
         ):
             raise ValueError(f"gamma must be finite and > 0, got {c.gamma!r}")
         self.W = _weight_matrix(c.weights)
@@ -227,18 +235,17 @@ class CBFQP:
             ValueError: On NaN/inf or wrongly shaped inputs (``h = +inf`` is allowed).
         """
         t0 = time.perf_counter()
-        u_ref = _vector("u_ref", u_ref, self.m)
-        a = _vector("grad", grad, self.m)
-        h = float(h)
-        if math.isnan(h) or h == -math.inf:
-            raise ValueError(f"h must be a number or +inf, got {h}")
+        u_ref, a, h, s = self._checked(u_ref, h, grad)
         extra = self._extra(G, g)
         b = -self.config.gamma * h if h != math.inf else -math.inf
-        safe_ref = a.dot(u_ref) >= b
-        if safe_ref and self._inside(u_ref) and (extra is None or (extra[0] @ u_ref >= extra[1]).all()):
+        if (
+            s >= b
+            and self._inside(u_ref)
+            and (extra is None or (extra[0] @ u_ref >= extra[1]).all())
+        ):
             return u_ref, self._info(u_ref, u_ref, a, b, h, "pass", False, t0)
         if self._osqp is None or (self.config.method == "auto" and extra is None):
-            u = self._closed_form_or_none(u_ref, a, b)
+            u = self._closed_form_or_none(u_ref, a, b, s)
             if u is not None:
                 return u, self._info(u, u_ref, a, b, h, "closed_form", False, t0)
             if self._osqp is None or not self._box_feasible(a, b):
@@ -247,6 +254,26 @@ class CBFQP:
         if u is None or (h != math.inf and a.dot(u) < b - 1e-6 * (1.0 + abs(b))):
             return self._fallback(u_ref, a, b, h, t0)
         return u, self._info(u, u_ref, a, b, h, "osqp", False, t0, iters)
+
+    def _checked(self, u_ref: Any, h: Any, grad: Any) -> tuple[NDArray, NDArray, float, float]:
+        """Validated ``(u_ref, grad, h, grad . u_ref)``.
+
+        One dot product screens both vectors: any NaN/inf makes it non-finite, and only
+        then are they inspected one by one for the error message.
+        """
+        u = np.asarray(u_ref, dtype=np.float64)
+        a = np.asarray(grad, dtype=np.float64)
+        if u.shape != (self.m,) or a.shape != (self.m,):
+            _vector("u_ref", u, self.m)
+            _vector("grad", a, self.m)
+        h = float(h)
+        if math.isnan(h) or h == -math.inf:
+            raise ValueError(f"h must be a number or +inf, got {h}")
+        s = float(a.dot(u))
+        if not math.isfinite(s):
+            _vector("u_ref", u, self.m)
+            _vector("grad", a, self.m)
+        return u, a, h, s
 
     def _extra(self, G: Any, g: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         k = self.config.n_extra
@@ -264,13 +291,19 @@ class CBFQP:
     def _inside(self, u: NDArray[np.float64]) -> bool:
         return not self.bounded or bool((u >= self.lower).all() and (u <= self.upper).all())
 
-    def _closed_form_or_none(self, u_ref: NDArray, a: NDArray, b: float) -> NDArray | None:
-        """Closed-form optimum if it exists and lies in the box, else None."""
+    def _closed_form_or_none(
+        self, u_ref: NDArray, a: NDArray, b: float, s: float
+    ) -> NDArray | None:
+        """Closed-form optimum (``s = a . u_ref``) if it exists and lies in the box, else None."""
+        if s >= b:
+            return u_ref if self._inside(u_ref) else None
         w_a = self.W_inv.dot(a)
-        denom = a.dot(w_a)
+        denom = float(a.dot(w_a))
         if denom <= _TINY:
             return None
-        u = u_ref + ((b - a.dot(u_ref)) / denom) * w_a if a.dot(u_ref) < b else u_ref
+        w_a *= (b - s) / denom
+        u = w_a
+        u += u_ref
         return u if self._inside(u) else None
 
     def _box_feasible(self, a: NDArray, b: float) -> bool:
@@ -279,7 +312,9 @@ class CBFQP:
             return True
         return float(np.maximum(a * self.lower, a * self.upper).sum()) >= b
 
-    def _fallback(self, u_ref: NDArray, a: NDArray, b: float, h: float, t0: float) -> tuple[NDArray, QPInfo]:
+    def _fallback(
+        self, u_ref: NDArray, a: NDArray, b: float, h: float, t0: float
+    ) -> tuple[NDArray, QPInfo]:
         u = self.fallback_action(a)
         return u, self._info(u, u_ref, a, b, h, "infeasible", True, t0)
 
@@ -291,18 +326,36 @@ class CBFQP:
             return zero
         if self.config.fallback == "zero":
             return np.clip(zero, self.lower, self.upper)
-        return np.where(a > 0, self.upper, np.where(a < 0, self.lower, np.clip(zero, self.lower, self.upper)))
+        return np.where(
+            a > 0, self.upper, np.where(a < 0, self.lower, np.clip(zero, self.lower, self.upper))
+        )
 
     def _info(
-        self, u: NDArray, u_ref: NDArray, a: NDArray, b: float, h: float, status: str,
-        fallback: bool, t0: float, iterations: int = 0,
+        self,
+        u: NDArray,
+        u_ref: NDArray,
+        a: NDArray,
+        b: float,
+        h: float,
+        status: str,
+        fallback: bool,
+        t0: float,
+        iterations: int = 0,
     ) -> QPInfo:
+        if status == "pass":
+            margin = math.inf if b == -math.inf else float(a.dot(u)) - b
+            return QPInfo(h, False, 0.0, margin, status, False, time.perf_counter() - t0)
         d = u - u_ref
-        active = status != "pass"
-        margin = math.inf if b == -math.inf else float(a.dot(u) - b)
+        margin = math.inf if b == -math.inf else float(a.dot(u)) - b
         return QPInfo(
-            h, active, math.sqrt(d.dot(d)), margin, status, fallback,
-            time.perf_counter() - t0, iterations,
+            h,
+            True,
+            math.sqrt(d.dot(d)),
+            margin,
+            status,
+            fallback,
+            time.perf_counter() - t0,
+            iterations,
         )
 
     # ------------------------------------------------------------------ batches
@@ -327,7 +380,9 @@ class CBFQP:
                 bad shapes / NaN (numpy path).
         """
         if self.bounded or self.config.n_extra:
-            raise ValueError("solve_batch is the closed form: build the CBFQP without bounds/extra rows")
+            raise ValueError(
+                "solve_batch is the closed form: build the CBFQP without bounds/extra rows"
+            )
         from pcbf_gym.cbf.warp_interop import array_kind
 
         if array_kind(u_ref) != "numpy":
@@ -345,7 +400,11 @@ class CBFQP:
                 f"need h (B,), u_ref (B, {self.m}), grad (B, {self.m}); got {h.shape}, "
                 f"{u_ref.shape}, {grad.shape}"
             )
-        if np.isnan(h).any() or (h == -np.inf).any() or not (np.isfinite(u_ref).all() and np.isfinite(grad).all()):
+        if (
+            np.isnan(h).any()
+            or (h == -np.inf).any()
+            or not (np.isfinite(u_ref).all() and np.isfinite(grad).all())
+        ):
             raise ValueError("u_ref, grad and h must be finite (h may be +inf)")
         rhs = np.where(h == np.inf, -np.inf, -self.config.gamma * np.where(h == np.inf, 0.0, h))
         u, active = closed_form(u_ref, grad, rhs, self.W_inv)
@@ -368,7 +427,9 @@ class _OSQPProblem:
         indices = np.concatenate(rows_per_col)
         self.Ax = np.ones(indices.size)
         self.pos_a = indptr[:-1].copy()
-        self.pos_G = (indptr[:-1][None, :] + (1 + (1 if nb else 0)) + np.arange(k)[:, None]) if k else None
+        self.pos_G = (
+            (indptr[:-1][None, :] + (1 + (1 if nb else 0)) + np.arange(k)[:, None]) if k else None
+        )
         A = sp.csc_matrix((self.Ax, indices, indptr), shape=(n_rows, m))
         P = sp.csc_matrix(np.triu(2.0 * qp.W))
         self.l = np.full(n_rows, -np.inf)
@@ -380,12 +441,24 @@ class _OSQPProblem:
         self.solver = osqp.OSQP()
         c = qp.config
         self.solver.setup(
-            P, np.zeros(m), A, self.l, self.u, verbose=False, eps_abs=c.eps, eps_rel=c.eps,
-            max_iter=c.max_iter, polishing=True, warm_starting=True,
+            P,
+            np.zeros(m),
+            A,
+            self.l,
+            self.u,
+            verbose=False,
+            eps_abs=c.eps,
+            eps_rel=c.eps,
+            max_iter=c.max_iter,
+            polishing=True,
+            warm_starting=True,
         )
 
     def solve(
-        self, u_ref: NDArray, a: NDArray, b: float,
+        self,
+        u_ref: NDArray,
+        a: NDArray,
+        b: float,
         extra: tuple[NDArray, NDArray] | None,
     ) -> tuple[NDArray | None, int]:
         """Update values, warm-start and solve; ``(None, iters)`` unless solved."""

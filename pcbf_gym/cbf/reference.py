@@ -26,6 +26,11 @@ def vessel_reference(
 
     Args:
         points_b: ``(N, 3)`` m, body frame, ``N >= 1``.
+        semi_axes: ``(a, b, c)`` in m.
+        order: Vessel order ``d``.
+        beta: Safety margin.
+        delta: Softmin temperature.
+        softmin: ``"mean"`` or ``"sum"``.
 
     Returns:
         ``(h, h_min, grad_twist (6,), index)``.

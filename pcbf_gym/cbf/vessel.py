@@ -193,7 +193,9 @@ class Vessel:
         self.device = self._warp.device if self._warp is not None else "cpu"
 
     @classmethod
-    def from_config(cls, config: VesselConfig, backend: str = "numpy", device: str = "cpu") -> Vessel:
+    def from_config(
+        cls, config: VesselConfig, backend: str = "numpy", device: str = "cpu"
+    ) -> Vessel:
         """Build a Vessel from a :class:`VesselConfig`."""
         c = config
         return cls(c.semi_axes, c.order, c.beta, c.delta, c.softmin, backend, device)
@@ -305,8 +307,11 @@ def _host_batch(points_b: Any, mask: Any | None) -> tuple[NDArray[np.float64], N
 
 
 def _numpy_batch(
-    p: NDArray[np.float64], m: NDArray[np.bool_], inv_axes_sq: NDArray[np.float64],
-    c: VesselConfig, check_count: Any,
+    p: NDArray[np.float64],
+    m: NDArray[np.bool_],
+    inv_axes_sq: NDArray[np.float64],
+    c: VesselConfig,
+    check_count: Any,
 ) -> VesselBatchResult:
     counts = m.sum(axis=1)
     if counts.size:
@@ -314,9 +319,8 @@ def _numpy_batch(
     p = np.where(m[..., None], p, 0.0)
     if not np.isfinite(p).all():
         env, slot = np.nonzero(~np.isfinite(p).all(axis=2))
-        raise ValueError(
-            f"points_b has NaN or inf at valid (env, slot) {list(zip(env[:5].tolist(), slot[:5].tolist()))}"
-        )
+        where = list(zip(env[:5].tolist(), slot[:5].tolist(), strict=True))
+        raise ValueError(f"points_b has NaN or inf at valid (env, slot) {where}")
     alpha = vessel_math.growth(p, inv_axes_sq, c.order)
     f = vessel_math.features(np.swapaxes(p, 1, 2), inv_axes_sq, c.order)
     coef = vessel_math.feature_coef(inv_axes_sq, c.order)

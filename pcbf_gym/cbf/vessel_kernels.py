@@ -71,6 +71,7 @@ def closed_form_qp(u_ref: wp.vec3, a: wp.vec3, b: float, w_inv: wp.mat33) -> wp.
 
 @wp.func
 def point_valid(mask: wp.array2d(dtype=wp.uint8), use_mask: int, b: int, j: int) -> bool:
+    """Whether slot ``j`` of env ``b`` holds a point (every slot when ``use_mask == 0``)."""
     if use_mask == 0:
         return True
     return mask[b, j] != wp.uint8(0)

@@ -51,9 +51,16 @@ class WarpBuffers:
             return wp.zeros(shape, dtype=dtype, device=device)
 
         return cls(
-            h=z(b, float), h_min=z(b, float), grad=z(b, wp.vec3), twist=z(b, K.vec6),
-            index=z(b, int), count=z(b, int), status=z(b, int), u=z(b, wp.vec3),
-            active=z(b, wp.uint8), fallback=z(b, wp.uint8),
+            h=z(b, float),
+            h_min=z(b, float),
+            grad=z(b, wp.vec3),
+            twist=z(b, K.vec6),
+            index=z(b, int),
+            count=z(b, int),
+            status=z(b, int),
+            u=z(b, wp.vec3),
+            active=z(b, wp.uint8),
+            fallback=z(b, wp.uint8),
             points_staging=z((b, n), wp.vec3) if gpu else None,
             mask_staging=z((b, n), wp.uint8) if gpu else None,
             u_ref_staging=z(b, wp.vec3) if gpu else None,
@@ -96,7 +103,10 @@ class WarpVessel:
         return buf
 
     def launch(
-        self, points: Any, mask: Any | None, check_count: Any,
+        self,
+        points: Any,
+        mask: Any | None,
+        check_count: Any,
         qp: tuple[Any, wp.mat33, float] | None = None,
     ) -> tuple[WarpBuffers, str]:
         """Wrap the inputs, launch the kernel, and return the buffers and input kind.
@@ -132,12 +142,30 @@ class WarpVessel:
             K.vessel_filter_kernel,
             dim=[b],
             inputs=[
-                pts, m, use_mask, self._inv_axes_sq, c.order, c.beta, c.delta,
-                int(c.softmin == "mean"), solve, u_ref, w_inv, gamma,
+                pts,
+                m,
+                use_mask,
+                self._inv_axes_sq,
+                c.order,
+                c.beta,
+                c.delta,
+                int(c.softmin == "mean"),
+                solve,
+                u_ref,
+                w_inv,
+                gamma,
             ],
             outputs=[
-                buf.h, buf.h_min, buf.grad, buf.twist, buf.index, buf.count, buf.status,
-                buf.u, buf.active, buf.fallback,
+                buf.h,
+                buf.h_min,
+                buf.grad,
+                buf.twist,
+                buf.index,
+                buf.count,
+                buf.status,
+                buf.u,
+                buf.active,
+                buf.fallback,
             ],
             block_dim=self._block_dim,
             device=self.device,
@@ -148,9 +176,7 @@ class WarpVessel:
         """``arr`` as the caller's array kind (cached zero-copy views where possible)."""
         return export(arr, kind, self._views)
 
-    def batch(
-        self, points: Any, mask: Any | None, validate: bool | None, check_count: Any
-    ) -> Any:
+    def batch(self, points: Any, mask: Any | None, validate: bool | None, check_count: Any) -> Any:
         """Batched Vessel (see :meth:`pcbf_gym.cbf.Vessel.batch`)."""
         from pcbf_gym.cbf.vessel import VesselBatchResult
 
@@ -161,9 +187,13 @@ class WarpVessel:
             raise_on_nonfinite(buf.status)
         e = self.export
         return VesselBatchResult(
-            h=e(buf.h, kind), h_min=e(buf.h_min, kind), grad=e(buf.grad, kind),
-            grad_twist=e(buf.twist, kind), index=e(buf.index, kind),
-            n_points=e(buf.count, kind), status=e(buf.status, kind),
+            h=e(buf.h, kind),
+            h_min=e(buf.h_min, kind),
+            grad=e(buf.grad, kind),
+            grad_twist=e(buf.twist, kind),
+            index=e(buf.index, kind),
+            n_points=e(buf.count, kind),
+            status=e(buf.status, kind),
         )
 
     def single(self, points: Any, check_count: Any) -> Any:
@@ -179,8 +209,12 @@ class WarpVessel:
         raise_on_nonfinite(buf.status)
         twist = buf.twist.numpy()[0].astype(np.float64)
         return VesselResult(
-            float(buf.h.numpy()[0]), float(buf.h_min.numpy()[0]), twist[[0, 1, 5]], twist,
-            int(buf.index.numpy()[0]), int(buf.count.numpy()[0]),
+            float(buf.h.numpy()[0]),
+            float(buf.h_min.numpy()[0]),
+            twist[[0, 1, 5]],
+            twist,
+            int(buf.index.numpy()[0]),
+            int(buf.count.numpy()[0]),
         )
 
 
@@ -220,9 +254,11 @@ class WarpQP:
             wrap(u_ref, wp.vec3, (b,), device, "u_ref", None),
         ]
         wp.launch(
-            K.qp_closed_form_kernel, dim=b,
+            K.qp_closed_form_kernel,
+            dim=b,
             inputs=[*args, self._w_inv, self._gamma],
-            outputs=[buf.u, buf.active, buf.fallback, buf.status], device=device,
+            outputs=[buf.u, buf.active, buf.fallback, buf.status],
+            device=device,
         )
         v = self._views
         return export(buf.u, kind, v), export(buf.active, kind, v), export(buf.fallback, kind, v)

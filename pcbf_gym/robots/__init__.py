@@ -1,0 +1,29 @@
+"""Robot models and bodies: the Go2 MJCF builder and the pluggable :class:`RobotBody`."""
+
+from __future__ import annotations
+
+from pcbf_gym.robots.base import Footprint, RobotBody, in_collision
+from pcbf_gym.robots.go2_model import (
+    COLLISION_BOX_CENTER_B,
+    COLLISION_BOX_HALF_EXTENTS,
+    FOOTPRINT_HALF_EXTENTS,
+    FOOTPRINT_OFFSET_B,
+    go2_body_xml,
+    scene_xml,
+)
+from pcbf_gym.robots.kinematic import KinematicBody, KinematicBodyConfig, arc_step
+
+__all__ = [
+    "COLLISION_BOX_CENTER_B",
+    "COLLISION_BOX_HALF_EXTENTS",
+    "FOOTPRINT_HALF_EXTENTS",
+    "FOOTPRINT_OFFSET_B",
+    "Footprint",
+    "KinematicBody",
+    "KinematicBodyConfig",
+    "RobotBody",
+    "arc_step",
+    "go2_body_xml",
+    "in_collision",
+    "scene_xml",
+]

@@ -1,0 +1,372 @@
+"""The kinematic Go2: a rigid standing robot moved by an exact planar integrator.
+
+Motion model (METHOD.md): the single integrator with orientation,
+``d(px, py)/dt = R(yaw) (vx, vy)``, ``dyaw/dt = wz``, with the command
+``u = (vx, vy, wz)`` in the body frame.
+
+Exact integration (:func:`arc_step`): for a velocity held constant over ``dt`` the robot
+follows a circular arc, ``yaw(t) = yaw0 + wz t`` and
+``p(dt) = p0 + R(yaw0) M(wz, dt) (vx, vy)`` with
+
+    M = [[S, -K], [K, S]],  S = sin(wz dt)/wz = dt sinc(theta),
+    K = (1 - cos(wz dt))/wz = dt (theta/2) sinc(theta/2)^2,  theta = wz dt,
+
+``sinc(x) = sin(x)/x`` evaluated by its Taylor series for ``|x| < 1e-4`` (so wz -> 0
+gives the straight line, with no cancellation).
+
+Velocity lag (``tau > 0``): the applied velocity ``v`` follows the (noisy) command ``c``
+as a first-order lag, ``dv/dt = (c - v)/tau``, per axis. The control period is split into
+substeps of at most ``lag_substep`` s; over each substep the pose is advanced with the
+exact arc of the substep's *mean* lagged velocity,
+``v_mean = c + (v0 - c) (tau/h) (1 - exp(-h/tau))``, and ``v`` is updated exactly,
+``v1 = c + (v0 - c) exp(-h/tau)``. Yaw and velocity are therefore exact at every
+substep boundary; position carries an O(h^2) error from the within-substep variation of
+the rotation rate only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from pcbf_gym.config import ConfigError
+from pcbf_gym.robots import go2_constants as C
+from pcbf_gym.robots import go2_model
+from pcbf_gym.robots.base import Footprint, RobotBody, _in_collision_mask
+
+__all__ = ["KinematicBody", "KinematicBodyConfig", "arc_step", "wrap_angle"]
+
+_SINC_SERIES_BELOW = 1e-4
+
+
+@dataclass(frozen=True)
+class KinematicBodyConfig:
+    """Configuration of :class:`KinematicBody` (build from a mapping with ``from_dict``).
+
+    Attributes:
+        name: Root body name and name prefix of the robot's MJCF elements.
+        tau: Velocity lag time constant, s; ``0`` = no lag (velocity = command).
+        lag_substep: Longest integration substep when ``tau > 0``, s (> 0).
+        noise_std: Command noise std per axis (vx m/s, vy m/s, wz rad/s); zero-mean
+            Gaussian, drawn once per :meth:`KinematicBody.apply` and held over the
+            period. ``(0, 0, 0)`` = no noise.
+        standing_height: Base origin height above the floor, m.
+        lidar_pos_b: LiDAR mount (site ``lidar``) in the base frame, m.
+        floor_clearance: Gap between floor and collision-box bottom, m.
+    """
+
+    name: str = "go2"
+    tau: float = 0.0
+    lag_substep: float = 0.01
+    noise_std: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    standing_height: float = C.STANDING_BASE_HEIGHT
+    lidar_pos_b: tuple[float, float, float] = C.LIDAR_MOUNT_POS_B
+    floor_clearance: float = C.DEFAULT_FLOOR_CLEARANCE
+
+    def __post_init__(self) -> None:
+        _require(math.isfinite(self.tau) and self.tau >= 0.0, "tau", self.tau, "a time >= 0 s")
+        _require(
+            math.isfinite(self.lag_substep) and self.lag_substep > 0.0,
+            "lag_substep",
+            self.lag_substep,
+            "a time > 0 s",
+        )
+        std = np.asarray(self.noise_std, dtype=np.float64)
+        _require(
+            std.shape == (3,) and bool(np.all(np.isfinite(std) & (std >= 0.0))),
+            "noise_std",
+            self.noise_std,
+            "3 stds >= 0 (vx m/s, vy m/s, wz rad/s)",
+        )
+        _require(
+            math.isfinite(self.standing_height) and self.standing_height > 0.0,
+            "standing_height",
+            self.standing_height,
+            "a height > 0 m",
+        )
+        lidar = np.asarray(self.lidar_pos_b, dtype=np.float64)
+        _require(
+            lidar.shape == (3,) and bool(np.all(np.isfinite(lidar))),
+            "lidar_pos_b",
+            self.lidar_pos_b,
+            "3 finite numbers in m",
+        )
+        _require(
+            math.isfinite(self.floor_clearance)
+            and 0.0 <= self.floor_clearance < self.standing_height,
+            "floor_clearance",
+            self.floor_clearance,
+            "in [0, standing_height) m",
+        )
+        _require(
+            isinstance(self.name, str) and self.name.isidentifier(),
+            "name",
+            self.name,
+            "an identifier",
+        )
+
+
+def _require(ok: bool, key: str, value: object, what: str) -> None:
+    if not ok:
+        raise ConfigError(f"KinematicBodyConfig.{key} must be {what}, got {value!r}")
+
+
+# ----------------------------------------------------------------- integration
+def wrap_angle(angle: float) -> float:
+    """Wrap an angle (rad) to [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _sinc(x: float) -> float:
+    if abs(x) < _SINC_SERIES_BELOW:
+        return 1.0 - x * x / 6.0
+    return math.sin(x) / x
+
+
+def _arc(x: float, y: float, yaw: float, vx: float, vy: float, wz: float, dt: float):
+    """Unchecked exact arc step on floats; returns (x, y, yaw) with yaw unwrapped."""
+    theta = wz * dt
+    s = dt * _sinc(theta)
+    half = _sinc(0.5 * theta)
+    k = dt * 0.5 * theta * half * half
+    dx_r = s * vx - k * vy  # displacement in the start-of-step body frame
+    dy_r = k * vx + s * vy
+    c, sn = math.cos(yaw), math.sin(yaw)
+    return x + c * dx_r - sn * dy_r, y + sn * dx_r + c * dy_r, yaw + theta
+
+
+def arc_step(pose: Sequence[float], velocity_b: Sequence[float], dt: float) -> np.ndarray:
+    """Exactly integrate the single integrator with orientation over ``dt``.
+
+    Args:
+        pose: (3,) start pose (x m, y m, yaw rad), world frame.
+        velocity_b: (3,) constant velocity (vx m/s, vy m/s, wz rad/s), body frame.
+        dt: Duration, s (>= 0).
+
+    Returns:
+        (3,) float64 end pose (x m, y m, yaw rad wrapped to [-pi, pi)), world frame.
+
+    Raises:
+        ValueError: On a wrong shape, a non-finite value or a negative ``dt``.
+    """
+    p = _vec3(pose, "pose")
+    v = _vec3(velocity_b, "velocity_b")
+    if not (math.isfinite(dt) and dt >= 0.0):
+        raise ValueError(f"dt must be a finite duration >= 0 s, got {dt!r}")
+    x, y, yaw = _arc(*p, *v, float(dt))
+    return np.array([x, y, wrap_angle(yaw)])
+
+
+def _vec3(value: Sequence[float], what: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{what} must be 3 finite numbers, got {value!r}")
+    return arr
+
+
+# ----------------------------------------------------------------------- body
+class KinematicBody(RobotBody):
+    """The Go2 as a rigid standing body on planar joints, moved exactly.
+
+    Example:
+        >>> body = KinematicBody()
+        >>> model = mujoco.MjModel.from_xml_string(go2_model.scene_xml("", body.xml()))
+        >>> data = mujoco.MjData(model)
+        >>> body.bind(model, data)
+        >>> body.reset((0.0, 0.0, 0.0))
+        >>> body.apply((1.0, 0.0, 0.0), 0.5)
+        >>> body.pose.round(6).tolist()
+        [0.5, 0.0, 0.0]
+    """
+
+    def __init__(self, config: KinematicBodyConfig | None = None) -> None:
+        self.config = KinematicBodyConfig() if config is None else config
+        if not isinstance(self.config, KinematicBodyConfig):
+            raise ValueError(f"config must be a KinematicBodyConfig, got {type(config).__name__}")
+        self._noise_std = np.asarray(self.config.noise_std, dtype=np.float64)
+        self._has_noise = bool(np.any(self._noise_std > 0.0))
+        half, center = go2_model.collision_box_b(
+            self.config.standing_height, self.config.floor_clearance
+        )
+        self._footprint = Footprint(
+            (float(half[0]), float(half[1])), (float(center[0]), float(center[1]))
+        )
+        self._pose = np.zeros(3)
+        self._vel = np.zeros(3)
+        self._model: mujoco.MjModel | None = None
+        self._data: mujoco.MjData | None = None
+
+    # -- building and binding
+    def xml(self) -> str:
+        """The Go2 ``<body>`` snippet in kinematic mode (see :func:`go2_model.go2_body_xml`)."""
+        cfg = self.config
+        return go2_model.go2_body_xml(
+            cfg.name,
+            "kinematic",
+            base_height=cfg.standing_height,
+            lidar_pos_b=cfg.lidar_pos_b,
+            floor_clearance=cfg.floor_clearance,
+        )
+
+    def bind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Look up the planar joints' qpos/qvel addresses and the robot's geoms.
+
+        Raises:
+            ValueError: If the model lacks the robot's body or joints.
+        """
+        name = self.config.name
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+        if body < 0:
+            raise ValueError(f"model has no body {name!r}; was it built from xml()?")
+        adr, dof = [], []
+        for suffix in ("x", "y", "yaw"):
+            jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{name}_{suffix}")
+            if jid < 0:
+                raise ValueError(f"model has no joint {name}_{suffix!s}")
+            adr.append(int(model.jnt_qposadr[jid]))
+            dof.append(int(model.jnt_dofadr[jid]))
+        self._qadr = np.array(adr)
+        self._vadr = np.array(dof)
+        root = model.body_rootid[model.geom_bodyid]
+        self._geom_ids = np.flatnonzero(root == body).astype(np.int32)
+        self._mask = np.zeros(model.ngeom, dtype=bool)
+        self._mask[self._geom_ids] = True
+        self._body_id = int(body)
+        self._model, self._data = model, data
+
+    # -- driving
+    def reset(self, pose: Sequence[float], rng: np.random.Generator | None = None) -> None:
+        """Place the robot at ``pose`` (x m, y m, yaw rad; world), at rest.
+
+        ``rng`` is unused (the kinematic body has no reset randomness); it is accepted for
+        the :class:`RobotBody` interface.
+
+        Raises:
+            ValueError: On a bad pose; RuntimeError if not bound.
+        """
+        p = _vec3(pose, "pose")
+        self._pose[:] = (p[0], p[1], wrap_angle(p[2]))
+        self._vel[:] = 0.0
+        self._write()
+
+    def apply(
+        self,
+        command_b: Sequence[float],
+        duration: float,
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        """Advance the pose over one control period (exact arc, optional lag and noise).
+
+        Args:
+            command_b: (3,) command (vx m/s, vy m/s, wz rad/s), body frame.
+            duration: Control period, s (>= 0).
+            rng: Source of the command noise; required when ``noise_std`` is non-zero.
+
+        Raises:
+            ValueError: On a bad command, duration or missing rng; RuntimeError if not bound.
+        """
+        cmd = _vec3(command_b, "command_b")
+        if not (math.isfinite(duration) and duration >= 0.0):
+            raise ValueError(f"duration must be a finite time >= 0 s, got {duration!r}")
+        if self._has_noise:
+            if not isinstance(rng, np.random.Generator):
+                raise ValueError("rng (numpy.random.Generator) is required when noise_std > 0")
+            cmd = cmd + rng.normal(0.0, 1.0, 3) * self._noise_std
+        if self.config.tau == 0.0:
+            self._pose[:] = _arc(*self._pose, *cmd, float(duration))
+            self._vel[:] = cmd
+        else:
+            self._lagged(cmd, float(duration))
+        self._pose[2] = wrap_angle(self._pose[2])
+        self._write()
+
+    def _lagged(self, cmd: np.ndarray, duration: float) -> None:
+        """First-order-lag integration over ``duration`` (see the module docstring)."""
+        tau = self.config.tau
+        n = max(1, math.ceil(duration / self.config.lag_substep - 1e-9))
+        h = duration / n
+        decay = math.exp(-h / tau)
+        mean_gain = tau / h * (1.0 - decay) if h > 0.0 else 1.0
+        x, y, yaw = self._pose
+        v = self._vel.copy()
+        for _ in range(n):
+            mean = cmd + (v - cmd) * mean_gain
+            x, y, yaw = _arc(x, y, yaw, mean[0], mean[1], mean[2], h)
+            v = cmd + (v - cmd) * decay
+        self._pose[:] = (x, y, yaw)
+        self._vel[:] = v
+
+    def _write(self) -> None:
+        """Write qpos/qvel, then update kinematics, cameras/lights and contacts.
+
+        Runs ``mj_kinematics``, ``mj_comPos``, ``mj_camlight`` and ``mj_collision``: every
+        position-dependent quantity that sensors, metrics and rendering read is current;
+        no dynamics is computed.
+        """
+        if self._model is None or self._data is None:
+            raise RuntimeError("KinematicBody is not bound; call bind(model, data) first")
+        d = self._data
+        d.qpos[self._qadr] = self._pose
+        c, s = math.cos(self._pose[2]), math.sin(self._pose[2])
+        vx, vy, wz = self._vel
+        d.qvel[self._vadr] = (c * vx - s * vy, s * vx + c * vy, wz)
+        m = self._model
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)  # subtree com, for the trackcom camera
+        mujoco.mj_camlight(m, d)  # camera and light poses, for rendering
+        mujoco.mj_collision(m, d)
+
+    # -- state
+    @property
+    def pose(self) -> np.ndarray:
+        """(3,) float64 (x m, y m, yaw rad in [-pi, pi)), world frame (a copy)."""
+        return self._pose.copy()
+
+    @property
+    def velocity_b(self) -> np.ndarray:
+        """(3,) float64 applied velocity (vx m/s, vy m/s, wz rad/s), body frame (a copy).
+
+        It is the velocity at the end of the last period (with lag: the lagged state).
+        """
+        return self._vel.copy()
+
+    @property
+    def geom_ids(self) -> np.ndarray:
+        """(G,) int32 ids of every geom in the robot's subtree (after :meth:`bind`)."""
+        self._check_bound()
+        return self._geom_ids.copy()
+
+    @property
+    def collision_geom_id(self) -> int:
+        """Id of the collision box geom (after :meth:`bind`)."""
+        self._check_bound()
+        name = f"{self.config.name}_collision"
+        return int(mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_GEOM, name))
+
+    @property
+    def root_body(self) -> str:
+        """Name of the root (base) body."""
+        return self.config.name
+
+    @property
+    def sensor_site(self) -> str:
+        """Name of the LiDAR mount site."""
+        return go2_model.LIDAR_SITE
+
+    @property
+    def footprint(self) -> Footprint:
+        """The footprint rectangle = the collision box's xy section, body frame."""
+        return self._footprint
+
+    def in_collision(self) -> bool:
+        """Whether the collision box touches/penetrates an obstacle (dist <= 0)."""
+        self._check_bound()
+        return _in_collision_mask(self._data, self._mask)
+
+    def _check_bound(self) -> None:
+        if self._model is None:
+            raise RuntimeError("KinematicBody is not bound; call bind(model, data) first")

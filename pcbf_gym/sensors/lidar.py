@@ -1,0 +1,392 @@
+"""A ray-cast LiDAR on a MuJoCo site: one ``mj_multiRay`` call per scan.
+
+Frames:
+    sensor frame S: the mount site's frame (x forward, y left, z up on the Go2);
+    body frame B: the robot's root (base) body frame, x forward, y left, z up. Points are
+    returned in B, so with the Go2's mount 0.25 m above the base a ring scan has
+    ``points_b[:, 2] == 0.25``.
+
+Ray pattern (:class:`LidarConfig`):
+    ``"ring"``: ``n_rays`` azimuths, elevation 0.
+    ``"multi"``: ``channels`` elevations evenly over ``vertical_fov`` (both ends
+    included) times ``n_rays`` azimuths; ray index = ``channel * n_rays + azimuth``.
+    Azimuths: evenly over ``horizontal_fov`` starting at its lower end; a full 360 deg
+    excludes the upper end (no duplicate ray), a partial fov includes both ends.
+
+Per scan: the precomputed sensor-frame directions are rotated by the site's world
+orientation (one 3x3 matmul into a preallocated buffer), ``mj_multiRay`` casts them
+(robot excluded by the geom-group mask and by ``bodyexclude`` = the root body), then
+ranges outside ``[range_min, range_max]`` are misses, noise and dropout are applied,
+points are formed in the body frame and ground returns below ``z_min_b`` are removed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from pcbf_gym.config import ConfigError
+
+__all__ = ["MISS", "Lidar", "LidarConfig", "LidarScan", "ray_directions_s"]
+
+_MULTIRAY_HAS_NORMAL = "normal" in (mujoco.mj_multiRay.__doc__ or "")
+
+MISS: float = -1.0
+"""Range reported for a ray with no valid return (miss, out of range, dropped, ground)."""
+
+
+@dataclass(frozen=True)
+class LidarConfig:
+    """LiDAR configuration (build from a mapping with ``pcbf_gym.config.from_dict``).
+
+    Attributes:
+        mode: ``"ring"`` (one horizontal ring) or ``"multi"`` (``channels`` rings).
+        n_rays: Rays per ring (azimuths), >= 1.
+        horizontal_fov: (min, max) azimuth, deg, sensor frame (0 = forward, + = left);
+            span in (0, 360].
+        channels: Number of rings in ``"multi"`` mode, >= 1 (ignored for ``"ring"``).
+        vertical_fov: (min, max) elevation, deg, in [-90, 90] (``"multi"`` only; + = up).
+        range_max: Maximum range, m; farther returns are misses.
+        range_min: Minimum range, m (>= 0, < range_max); nearer returns are misses.
+        site: Name of the mount site; rays start at its origin, oriented by its frame.
+        range_noise_std: Std of zero-mean Gaussian noise added to each valid range, m;
+            ``0`` = none. Noisy ranges are clipped to ``[range_min, range_max]``.
+        dropout_prob: Probability in [0, 1] that a valid return is dropped (invalid).
+        z_min_b: Ground removal: points with body-frame z below this are removed, m;
+            ``None`` = keep all. The default removes floor hits of the Go2 (floor at
+            z_b = -0.27) and never touches a ring at z_b = 0.25.
+        geomgroup: Per geom group 0..5, 1 = visible to the LiDAR. The default hides
+            groups 2 (robot visuals) and 3 (robot collision box).
+        flg_static: Whether geoms of the world body (static obstacles, floor) are seen.
+    """
+
+    mode: str = "ring"
+    n_rays: int = 1024
+    horizontal_fov: tuple[float, float] = (-180.0, 180.0)
+    channels: int = 16
+    vertical_fov: tuple[float, float] = (-15.0, 15.0)
+    range_max: float = 10.0
+    range_min: float = 0.05
+    site: str = "lidar"
+    range_noise_std: float = 0.0
+    dropout_prob: float = 0.0
+    z_min_b: float | None = -0.2
+    geomgroup: tuple[int, int, int, int, int, int] = (1, 1, 0, 0, 1, 1)
+    flg_static: bool = True
+
+    def __post_init__(self) -> None:
+        _check(self.mode in ("ring", "multi"), "mode", self.mode, "'ring' or 'multi'")
+        _check(_is_int(self.n_rays) and self.n_rays >= 1, "n_rays", self.n_rays, "an int >= 1")
+        _check(
+            _is_int(self.channels) and self.channels >= 1, "channels", self.channels, "an int >= 1"
+        )
+        lo, hi = _pair(self.horizontal_fov, "horizontal_fov")
+        _check(
+            0.0 < hi - lo <= 360.0,
+            "horizontal_fov",
+            self.horizontal_fov,
+            "(min, max) deg with 0 < max - min <= 360",
+        )
+        vlo, vhi = _pair(self.vertical_fov, "vertical_fov")
+        _check(
+            -90.0 <= vlo <= vhi <= 90.0 and (vhi > vlo or self.channels == 1),
+            "vertical_fov",
+            self.vertical_fov,
+            "(min, max) deg in [-90, 90], min < max (min == max only with 1 channel)",
+        )
+        _check(
+            _finite(self.range_min) and self.range_min >= 0.0,
+            "range_min",
+            self.range_min,
+            "a range >= 0 m",
+        )
+        _check(
+            _finite(self.range_max) and self.range_max > self.range_min,
+            "range_max",
+            self.range_max,
+            "a finite range > range_min m",
+        )
+        _check(
+            isinstance(self.site, str) and bool(self.site),
+            "site",
+            self.site,
+            "a non-empty site name",
+        )
+        _check(
+            _finite(self.range_noise_std) and self.range_noise_std >= 0.0,
+            "range_noise_std",
+            self.range_noise_std,
+            "a std >= 0 m",
+        )
+        _check(
+            _finite(self.dropout_prob) and 0.0 <= self.dropout_prob <= 1.0,
+            "dropout_prob",
+            self.dropout_prob,
+            "a probability in [0, 1]",
+        )
+        _check(
+            self.z_min_b is None or _finite(self.z_min_b),
+            "z_min_b",
+            self.z_min_b,
+            "a finite height in m or None",
+        )
+        _check(
+            len(self.geomgroup) == 6 and all(g in (0, 1) for g in self.geomgroup),
+            "geomgroup",
+            self.geomgroup,
+            "6 flags, each 0 or 1",
+        )
+
+    @property
+    def num_rays(self) -> int:
+        """Total rays per scan: ``n_rays`` (ring) or ``channels * n_rays`` (multi)."""
+        return self.n_rays * (self.channels if self.mode == "multi" else 1)
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def _finite(v: object) -> bool:
+    return isinstance(v, (int, float, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _pair(v: object, key: str) -> tuple[float, float]:
+    ok = isinstance(v, (tuple, list)) and len(v) == 2 and all(_finite(x) for x in v)
+    _check(ok, key, v, "two finite numbers (deg)")
+    return float(v[0]), float(v[1])
+
+
+def _check(ok: bool, key: str, value: object, what: str) -> None:
+    if not ok:
+        raise ConfigError(f"LidarConfig.{key} must be {what}, got {value!r}")
+
+
+def ray_directions_s(config: LidarConfig) -> np.ndarray:
+    """Unit ray directions of the pattern, sensor frame.
+
+    Returns:
+        (R, 3) float64 unit vectors, sensor frame, ``R = config.num_rays``, ordered
+        channel-major (``channel * n_rays + azimuth``).
+    """
+    lo, hi = (math.radians(a) for a in config.horizontal_fov)
+    full = math.isclose(hi - lo, 2.0 * math.pi)
+    n = config.n_rays
+    az = np.linspace(lo, hi, n, endpoint=not full) if n > 1 else np.array([lo])
+    if config.mode == "ring":
+        el = np.zeros(1)
+    else:
+        vlo, vhi = (math.radians(a) for a in config.vertical_fov)
+        el = np.linspace(vlo, vhi, config.channels)
+    ce, se = np.cos(el)[:, None], np.sin(el)[:, None]
+    dirs = np.stack(np.broadcast_arrays(ce * np.cos(az)[None], ce * np.sin(az)[None], se), axis=-1)
+    return np.ascontiguousarray(dirs.reshape(-1, 3))
+
+
+@dataclass(frozen=True)
+class LidarScan:
+    """One scan; fixed-size arrays (one entry per ray) plus the valid-point view.
+
+    Attributes:
+        ranges: (R,) float32, m, distance from the sensor along each ray; -1 for an
+            invalid ray (miss, out of range, dropped, or removed as ground).
+        points_b: (R, 3) float32, m, body frame (robot base frame, x fwd, y left, z up);
+            ``(0, 0, 0)`` where invalid.
+        valid: (R,) bool, whether the ray has a return.
+        geom_id: (R,) int32 id of the geom hit, -1 where invalid.
+    """
+
+    ranges: np.ndarray
+    points_b: np.ndarray
+    valid: np.ndarray
+    geom_id: np.ndarray
+
+    def hits_b(self) -> np.ndarray:
+        """The valid returns, what a safety filter consumes.
+
+        Returns:
+            (K, 3) float32, m, body frame, K = ``valid.sum()`` (ray order kept).
+        """
+        return self.points_b[self.valid]
+
+    @property
+    def num_hits(self) -> int:
+        """K, the number of valid returns."""
+        return int(np.count_nonzero(self.valid))
+
+
+class Lidar:
+    """Runtime LiDAR: preallocated buffers, one ``mj_multiRay`` per :meth:`scan`.
+
+    Example:
+        >>> lidar = Lidar(LidarConfig())          # doctest: +SKIP
+        >>> lidar.bind(model, data)               # doctest: +SKIP
+        >>> scan = lidar.scan(rng)                # doctest: +SKIP
+        >>> scan.hits_b().shape                   # doctest: +SKIP
+        (K, 3)
+    """
+
+    def __init__(self, config: LidarConfig | None = None) -> None:
+        self.config = LidarConfig() if config is None else config
+        if not isinstance(self.config, LidarConfig):
+            raise ValueError(f"config must be a LidarConfig, got {type(config).__name__}")
+        self.dirs_s = ray_directions_s(self.config)
+        r = self.dirs_s.shape[0]
+        self.num_rays = r
+        self._vec_w = np.empty((r, 3))
+        self._vec_flat = self._vec_w.reshape(-1)
+        self._dist = np.empty(r)
+        self._geomid = np.empty(r, dtype=np.int32)
+        self._deff = np.empty(r)
+        self._valid = np.empty(r, dtype=bool)
+        self._tmp = np.empty(r, dtype=bool)
+        self._rand = np.empty(r)
+        self._geomgroup = np.asarray(self.config.geomgroup, dtype=np.uint8)
+        self._model: mujoco.MjModel | None = None
+
+    def bind(self, model: mujoco.MjModel, data: mujoco.MjData, body: str | None = None) -> None:
+        """Find the mount site and the body frame; precompute body-frame directions.
+
+        Args:
+            model: Compiled model holding the site ``config.site``.
+            data: Its data; scans read the site pose from it.
+            body: Body whose frame ``points_b`` use, and whose geoms rays skip; default
+                the root body of the site's body. The site must be rigidly attached to it
+                (no joints between them).
+
+        Raises:
+            ValueError: If the site or body is missing, or a joint separates them.
+        """
+        sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, self.config.site)
+        if sid < 0:
+            raise ValueError(f"model has no site {self.config.site!r} (LidarConfig.site)")
+        site_body = int(model.site_bodyid[sid])
+        if body is None:
+            bid = int(model.body_rootid[site_body])
+        else:
+            bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
+            if bid < 0:
+                raise ValueError(f"model has no body {body!r}")
+        _check_rigid(model, site_body, bid)
+        mujoco.mj_kinematics(model, data)
+        r_wb = data.xmat[bid].reshape(3, 3)
+        r_ws = data.site_xmat[sid].reshape(3, 3)
+        r_bs = r_wb.T @ r_ws
+        self.pos_bs = r_wb.T @ (data.site_xpos[sid] - data.xpos[bid])
+        self.dirs_b = np.ascontiguousarray(self.dirs_s @ r_bs.T)
+        self._dirs_bT = np.ascontiguousarray(self.dirs_b.T)
+        self._dir_nonzero = np.any(self.dirs_b != 0.0, axis=0).tolist()
+        z_min = self.config.z_min_b
+        lowest = float(self.dirs_b[:, 2].min()) * self.config.range_max + self.pos_bs[2]
+        self._ground_check = z_min is not None and (
+            (self._dir_nonzero[2] and lowest < z_min) or self.pos_bs[2] < z_min
+        )
+        self._site_xpos = data.site_xpos[sid]  # live views into data
+        self._site_xmat_t = data.site_xmat[sid].reshape(3, 3).T
+        self._bodyexclude = bid
+        self._model, self._data = model, data
+
+    def scan(self, rng: np.random.Generator | None = None) -> LidarScan:
+        """Cast all rays from the site's current pose.
+
+        Reads ``data.site_xpos/site_xmat`` and geom poses, so kinematics must be current
+        (the robot bodies run ``mj_kinematics`` after every pose change).
+
+        Args:
+            rng: Source of range noise and dropout; required when either is non-zero.
+
+        Returns:
+            A :class:`LidarScan` of freshly allocated arrays (later scans do not
+            overwrite it).
+
+        Raises:
+            RuntimeError: If not bound. ValueError: If rng is needed but missing.
+        """
+        if self._model is None:
+            raise RuntimeError("Lidar is not bound; call bind(model, data) first")
+        cfg = self.config
+        noisy = cfg.range_noise_std > 0.0 or cfg.dropout_prob > 0.0
+        if noisy and not isinstance(rng, np.random.Generator):
+            raise ValueError("rng (numpy.random.Generator) is required for noise/dropout")
+        np.matmul(self.dirs_s, self._site_xmat_t, out=self._vec_w)
+        m, d, pnt, vec, gg = (
+            self._model,
+            self._data,
+            self._site_xpos,
+            self._vec_flat,
+            self._geomgroup,
+        )
+        st, ex, gid, dist = cfg.flg_static, self._bodyexclude, self._geomid, self._dist
+        if _MULTIRAY_HAS_NORMAL:  # newer MuJoCo: an optional normals output (unused)
+            mujoco.mj_multiRay(
+                m, d, pnt, vec, gg, st, ex, gid, dist, None, self.num_rays, cfg.range_max
+            )
+        else:  # pragma: no cover - older MuJoCo
+            mujoco.mj_multiRay(m, d, pnt, vec, gg, st, ex, gid, dist, self.num_rays, cfg.range_max)
+        valid, tmp = self._valid, self._tmp
+        np.greater_equal(dist, cfg.range_min, out=valid)
+        np.less_equal(dist, cfg.range_max, out=tmp)
+        valid &= tmp
+        if noisy:
+            self._perturb(rng)
+        if self._ground_check:
+            z = self._rand
+            np.multiply(self._dirs_bT[2], dist, out=z)
+            z += self.pos_bs[2]
+            np.greater_equal(z, cfg.z_min_b, out=tmp)
+            valid &= tmp
+        return self._package()
+
+    def _perturb(self, rng: np.random.Generator) -> None:
+        """Range noise (clipped to the valid interval) and dropout on valid returns."""
+        cfg = self.config
+        if cfg.range_noise_std > 0.0:
+            rng.standard_normal(out=self._rand)
+            self._rand *= cfg.range_noise_std
+            self._rand += self._dist
+            np.clip(self._rand, cfg.range_min, cfg.range_max, out=self._rand)
+            np.copyto(self._dist, self._rand, where=self._valid)
+        if cfg.dropout_prob > 0.0:
+            rng.random(out=self._rand)
+            np.greater_equal(self._rand, cfg.dropout_prob, out=self._tmp)
+            self._valid &= self._tmp
+
+    def _package(self) -> LidarScan:
+        """Fresh output arrays; invalid rays get range -1, point 0 and geom -1.
+
+        Works column by column on contiguous (R,) buffers (numpy is slow at
+        broadcasting over a length-3 inner axis).
+        """
+        valid = self._valid.copy()
+        invalid = self._tmp
+        np.logical_not(valid, out=invalid)
+        deff = self._deff
+        np.multiply(self._dist, valid, out=deff)
+        ranges = np.subtract(deff, invalid, dtype=np.float32)
+        points = np.empty((self.num_rays, 3), dtype=np.float32)
+        for k in range(3):
+            col = points[:, k]
+            if self._dir_nonzero[k]:
+                np.multiply(self._dirs_bT[k], deff, out=col)
+                if self.pos_bs[k] != 0.0:
+                    np.multiply(valid, self.pos_bs[k], out=self._rand)
+                    col += self._rand
+            else:
+                np.multiply(valid, self.pos_bs[k], out=col)
+        geom = self._geomid.copy()
+        np.copyto(geom, -1, where=invalid)
+        return LidarScan(ranges=ranges, points_b=points, valid=valid, geom_id=geom)
+
+
+def _check_rigid(model: mujoco.MjModel, site_body: int, base: int) -> None:
+    """Raise unless ``site_body`` is ``base`` or a joint-free descendant of it."""
+    b = site_body
+    while b != base:
+        if b == 0:
+            raise ValueError(f"site body {site_body} is not in the subtree of body {base}")
+        if model.body_jntnum[b] > 0:
+            raise ValueError(f"a joint on body {b} separates the LiDAR site from body {base}")
+        b = int(model.body_parentid[b])

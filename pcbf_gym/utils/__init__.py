@@ -1,0 +1,1 @@
+"""Small shared utilities (timing and tables for the benchmark scripts)."""

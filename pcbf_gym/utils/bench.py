@@ -1,0 +1,109 @@
+"""Timing and reporting helpers shared by the ``scripts/bench_*.py`` benchmarks.
+
+Times are medians of individually timed calls after a warm-up, so one slow call (a
+page fault, the other core's load) does not move the figure. Device work is timed
+between explicit synchronisations by the caller-supplied ``sync``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+__all__ = ["machine_info", "median_time", "pin_to_one_core", "print_table", "write_json"]
+
+
+def pin_to_one_core() -> int | None:
+    """Pin this process to one CPU core (Linux); returns the core or None."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    core = min(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {core})
+    return core
+
+
+def median_time(
+    fn: Callable[[], Any],
+    *,
+    min_time: float = 0.3,
+    min_calls: int = 5,
+    max_calls: int = 100_000,
+    warmup: int = 3,
+    sync: Callable[[], Any] | None = None,
+    inner: int = 1,
+) -> float:
+    """Median wall time of ``fn()`` in seconds.
+
+    Args:
+        fn: The call to time.
+        min_time: Keep calling until this much time (s) has been spent...
+        min_calls: ...and at least this many samples were taken.
+        max_calls: Upper bound on samples.
+        warmup: Untimed calls first (compilation, caches).
+        sync: Called before starting and after each sample (device synchronisation).
+        inner: Calls per sample (for calls far below a microsecond, or asynchronous
+            device launches whose throughput is wanted); the sample is divided by it.
+    """
+    for _ in range(warmup):
+        fn()
+    if sync:
+        sync()
+    samples: list[float] = []
+    start = time.perf_counter()
+    while len(samples) < max_calls and (
+        len(samples) < min_calls or time.perf_counter() - start < min_time
+    ):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        if sync:
+            sync()
+        samples.append((time.perf_counter() - t0) / inner)
+    return statistics.median(samples)
+
+
+def machine_info() -> dict[str, Any]:
+    """CPU, Python and core-count facts to store beside benchmark figures."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version()}
+
+
+def print_table(rows: Sequence[dict[str, Any]], columns: Sequence[str], title: str = "") -> None:
+    """Print ``rows`` as an aligned plain-text table of the given ``columns``."""
+
+    def fmt(v: Any) -> str:
+        if isinstance(v, float):
+            return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
+        return "" if v is None else str(v)
+
+    cells = [[fmt(r.get(c)) for c in columns] for r in rows]
+    widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(columns)]
+    if title:
+        print(title)
+    print("  ".join(c.ljust(w) for c, w in zip(columns, widths, strict=True)))
+    print("  ".join("-" * w for w in widths))
+    for row in cells:
+        print("  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)))
+
+
+def write_json(path: str, payload: dict[str, Any]) -> None:
+    """Write ``payload`` as indented JSON (``-`` for stdout)."""
+    text = json.dumps(payload, indent=2, default=float)
+    if path == "-":
+        print(text)
+    else:
+        with open(path, "w") as f:
+            f.write(text + "\n")

@@ -148,7 +148,12 @@ def single_rows(
 
 
 def batch_rows(
-    rng: np.random.Generator, batches: list[int], n: int, cuda: list[str], min_time: float
+    rng: np.random.Generator,
+    batches: list[int],
+    n: int,
+    cuda: list[str],
+    min_time: float,
+    cpu: bool = True,
 ) -> list[dict]:
     import warp as wp
 
@@ -164,9 +169,10 @@ def batch_rows(
                 h, _, tw, _ = vessel_reference(p[i][mask[i]].astype(np.float64))
                 naive_closed_form(u_ref[i].astype(np.float64), h, tw[[0, 1, 5]])
 
-        base = median_time(loop, min_time=min_time, min_calls=3, warmup=1)
-        rows.append(row("batch_vessel_qp", "reference_loop", "cpu", n, b, base, base))
-        for backend in ("numpy", "warp"):
+        base = median_time(loop, min_time=min_time, min_calls=3, warmup=1) if cpu else None
+        if cpu:
+            rows.append(row("batch_vessel_qp", "reference_loop", "cpu", n, b, base, base))
+        for backend in ("numpy", "warp") if cpu else ():
             f = BatchSafetyFilter(Vessel(backend=backend), qp)
             t = median_time(
                 lambda f=f, p=p, m=mask, u=u_ref: f(p, u, m), min_time=min_time, min_calls=3
@@ -205,7 +211,14 @@ def main(argv: list[str] | None = None) -> int:
         "--device", default="auto", help="'cpu', 'cuda:N' or 'auto' (CUDA rows when present)"
     )
     ap.add_argument("--no-pin", action="store_true", help="do not pin to one CPU core")
+    ap.add_argument("--sections", default="single,batch", help="comma list of: single, batch")
+    ap.add_argument("--cuda-only", action="store_true", help="skip CPU rows of the batch section")
+    ap.add_argument("--block-dim", type=int, default=None, help="CUDA threads per env (tuning)")
     args = ap.parse_args(argv)
+    if args.block_dim is not None:
+        from pcbf_gym.cbf import vessel_warp
+
+        vessel_warp.CUDA_BLOCK_DIM = args.block_dim
     import warp as wp
 
     wp.config.quiet = True
@@ -221,7 +234,10 @@ def main(argv: list[str] | None = None) -> int:
     sizes = [256, 1024] if args.quick else [256, 1024, 4096, 16384]
     batches = [1, 64] if args.quick else [1, 64, 1024, 4096]
     min_time = 0.05 if args.quick else 0.3
-    rows = single_rows(rng, sizes, cuda, min_time) + batch_rows(rng, batches, 1024, cuda, min_time)
+    sections = set(args.sections.split(","))
+    rows = single_rows(rng, sizes, cuda, min_time) if "single" in sections else []
+    if "batch" in sections:
+        rows += batch_rows(rng, batches, 1024, cuda, min_time, cpu=not args.cuda_only)
     cols = [
         "component",
         "backend",
@@ -234,7 +250,13 @@ def main(argv: list[str] | None = None) -> int:
         "target_us",
         "meets_target",
     ]
-    info = machine_info() | {"pinned_core": core, "gpus": [wp.get_device(d).name for d in cuda]}
+    from pcbf_gym.cbf import vessel_warp
+
+    info = machine_info() | {
+        "pinned_core": core,
+        "gpus": [wp.get_device(d).name for d in cuda],
+        "cuda_block_dim": vessel_warp.CUDA_BLOCK_DIM,
+    }
     print_table(
         rows,
         cols,

@@ -16,8 +16,8 @@ from __future__ import annotations
 import warp as wp
 
 vec6 = wp.types.vector(length=6, dtype=wp.float32)
-#: (weight sum S, sum w grad_alpha (3), sum w p x grad_alpha (3), valid-point count).
-vec8 = wp.types.vector(length=8, dtype=wp.float32)
+#: Online softmin accumulator; the slots are documented in :func:`merge`.
+acc12 = wp.types.vector(length=12, dtype=wp.float32)
 
 #: Status codes written per environment.
 STATUS_OK = 0
@@ -103,10 +103,7 @@ def qp_action(u_ref: wp.vec3, grad: wp.vec3, h: float, gamma: float, w_inv: wp.m
 @wp.func
 def write_env_result(
     b: int,
-    tot: vec8,
-    a_best: float,
-    i_best: int,
-    any_bad: int,
+    tot: acc12,
     beta: float,
     delta: float,
     mean_mode: int,
@@ -126,18 +123,19 @@ def write_env_result(
     fallback_out: wp.array(dtype=wp.uint8),
 ):
     """Finish one environment: softmin value, gradients, status and QP action."""
-    count = int(tot[7])
+    a_best = tot[0]
+    count = int(tot[8])
     count_out[b] = count
     status = STATUS_OK
     h = float(wp.inf)
     h_min = float(wp.inf)
     tw = vec6()
-    if any_bad != 0:
+    if tot[11] != 0.0:
         status = STATUS_NONFINITE
         h = wp.nan
         h_min = wp.nan
     elif a_best < wp.inf:
-        s = tot[0]
+        s = tot[1]
         h_min = a_best - beta
         if mean_mode != 0:
             h = h_min - delta * wp.log(s / float(count))
@@ -145,12 +143,12 @@ def write_env_result(
             h = h_min - delta * wp.log(s)
         inv_s = -1.0 / s
         tw = vec6(
-            tot[1] * inv_s,
             tot[2] * inv_s,
             tot[3] * inv_s,
             tot[4] * inv_s,
             tot[5] * inv_s,
             tot[6] * inv_s,
+            tot[7] * inv_s,
         )
     else:
         status = STATUS_EMPTY
@@ -159,13 +157,53 @@ def write_env_result(
     grad = wp.vec3(tw[0], tw[1], tw[5])
     grad_out[b] = grad
     twist_out[b] = tw
-    index_out[b] = i_best
+    index_out[b] = int(tot[9])
     if solve_qp != 0:
         u, active, status = qp_action(u_ref[b], grad, h, gamma, w_inv, status)
         u_out[b] = u
         active_out[b] = active
         fallback_out[b] = is_fallback(status)
     status_out[b] = status
+
+
+@wp.func
+def merge(x: acc12, y: acc12) -> acc12:
+    """Combine two partial softmin accumulators (associative and commutative).
+
+    Slots: 0 min alpha, 1 weight sum, 2-7 weighted twist features, 8 valid count,
+    9 index of the min, 10 1/delta, 11 non-finite flag. Sums are kept relative to
+    their own minimum, so the one with the larger minimum is rescaled by
+    ``exp(-(m_y - m_x) / delta)`` (0 when it holds no point).
+    """
+    lo = x
+    hi = y
+    if y[0] < x[0] or (y[0] == x[0] and y[9] < x[9]):
+        lo = y
+        hi = x
+    r = float(0.0)
+    if hi[0] < wp.inf:
+        r = wp.exp((lo[0] - hi[0]) * lo[10])
+    out = lo
+    for i in range(1, 8):
+        out[i] = lo[i] + r * hi[i]
+    out[8] = lo[8] + hi[8]
+    out[11] = wp.max(lo[11], hi[11])
+    return out
+
+
+@wp.func
+def accumulate(
+    acc: acc12, p: wp.vec3, j: int, inv_axes_sq: wp.vec3, order: int, inv_delta: float
+) -> acc12:
+    """Add point ``p`` (slot ``j``) to a running accumulator (online softmin)."""
+    a = vessel_alpha(p, inv_axes_sq, order)
+    if not wp.isfinite(a):
+        acc[11] = 1.0
+        return acc
+    g = vessel_grad_alpha(p, inv_axes_sq, order)
+    c = wp.cross(p, g)
+    one = acc12(a, 1.0, g[0], g[1], g[2], c[0], c[1], c[2], 1.0, float(j), inv_delta, 0.0)
+    return merge(acc, one)
 
 
 @wp.kernel
@@ -193,70 +231,23 @@ def vessel_filter_kernel(
     active_out: wp.array(dtype=wp.uint8),
     fallback_out: wp.array(dtype=wp.uint8),
 ):
-    """Vessel h, Lg h and (optionally) the closed-form CBF-QP action for env ``b``."""
+    """Vessel h, Lg h and (optionally) the closed-form CBF-QP action for env ``b``.
+
+    One pass: each thread keeps an online softmin accumulator over its strided points,
+    and a single block-wide reduction with :func:`merge` combines them.
+    """
     b, t = wp.tid()
     n = points.shape[1]
-    stride = wp.block_dim()
-
-    # Pass 1: hard minimum of alpha and its index; non-finite values are flagged.
-    a_min = float(wp.inf)
-    i_min = int(-1)
-    bad = int(0)
-    for j in range(t, n, stride):
+    inv_delta = 1.0 / delta
+    acc = acc12(wp.inf, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, inv_delta, 0.0)
+    for j in range(t, n, wp.block_dim()):
         if point_valid(mask, use_mask, b, j):
-            a = vessel_alpha(points[b, j], inv_axes_sq, order)
-            if not wp.isfinite(a):
-                bad = 1
-            elif a < a_min:
-                a_min = a
-                i_min = j
-    t_min = wp.tile(a_min)
-    best = wp.tile_argmin(t_min)[0]
-    i_best = wp.tile(i_min)[best]
-    a_best = wp.tile_min(t_min)[0]
-    any_bad = wp.tile_max(wp.tile(bad))[0]
-
-    # Pass 2: softmin weights relative to the exact minimum, and weighted gradients.
-    acc = vec8()
-    if a_best < wp.inf:
-        for j in range(t, n, stride):
-            if point_valid(mask, use_mask, b, j):
-                p = points[b, j]
-                a = vessel_alpha(p, inv_axes_sq, order)
-                if wp.isfinite(a):
-                    w = wp.exp((a_best - a) / delta)
-                    g = w * vessel_grad_alpha(p, inv_axes_sq, order)
-                    c = wp.cross(p, g)
-                    acc += vec8(w, g[0], g[1], g[2], c[0], c[1], c[2], 1.0)
-    else:
-        for j in range(t, n, stride):
-            if point_valid(mask, use_mask, b, j):
-                acc[7] = acc[7] + 1.0
-    tot = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
-
+            acc = accumulate(acc, points[b, j], j, inv_axes_sq, order, inv_delta)
+    tot = wp.tile_reduce(merge, wp.tile(acc, preserve_type=True))[0]
     if t == 0:
         write_env_result(
-            b,
-            tot,
-            a_best,
-            i_best,
-            any_bad,
-            beta,
-            delta,
-            mean_mode,
-            solve_qp,
-            u_ref,
-            w_inv,
-            gamma,
-            h_out,
-            h_min_out,
-            grad_out,
-            twist_out,
-            index_out,
-            count_out,
-            status_out,
-            u_out,
-            active_out,
+            b, tot, beta, delta, mean_mode, solve_qp, u_ref, w_inv, gamma, h_out, h_min_out,
+            grad_out, twist_out, index_out, count_out, status_out, u_out, active_out,
             fallback_out,
         )
 

@@ -90,7 +90,7 @@ def print_table(rows: Sequence[dict[str, Any]], columns: Sequence[str], title: s
         return "" if v is None else str(v)
 
     cells = [[fmt(r.get(c)) for c in columns] for r in rows]
-    widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(columns)]
+    widths = [max([len(c)] + [len(row[i]) for row in cells]) for i, c in enumerate(columns)]
     if title:
         print(title)
     print("  ".join(c.ljust(w) for c, w in zip(columns, widths, strict=True)))

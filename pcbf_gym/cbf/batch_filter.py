@@ -58,6 +58,7 @@ class BatchSafetyFilter:
         self.vessel = vessel
         self.qp = qp
         self._w_inv = wp.mat33(*qp.W_inv.ravel().tolist())
+        self._w_key = tuple(qp.W_inv.ravel().tolist())
 
     def __call__(
         self, points_b: Any, u_ref: Any, mask: Any | None = None, *, validate: bool | None = None
@@ -80,7 +81,7 @@ class BatchSafetyFilter:
             return BatchFilterResult(u, active, fallback, res)
         from pcbf_gym.cbf.vessel_warp import raise_on_nonfinite
 
-        qp_args = (u_ref, self._w_inv, float(self.qp.config.gamma))
+        qp_args = (u_ref, self._w_inv, float(self.qp.config.gamma), self._w_key)
         buf, kind = warp_runtime.launch(points_b, mask, self.vessel._check_count, qp=qp_args)
         if validate if validate is not None else kind == "numpy":
             raise_on_nonfinite(buf.status)

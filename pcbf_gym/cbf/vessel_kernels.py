@@ -183,27 +183,13 @@ def merge(x: acc12, y: acc12) -> acc12:
     r = float(0.0)
     if hi[0] < wp.inf:
         r = wp.exp((lo[0] - hi[0]) * lo[10])
-    out = lo
-    for i in range(1, 8):
-        out[i] = lo[i] + r * hi[i]
+    out = lo + r * hi
+    out[0] = lo[0]
     out[8] = lo[8] + hi[8]
+    out[9] = lo[9]
+    out[10] = lo[10]
     out[11] = wp.max(lo[11], hi[11])
     return out
-
-
-@wp.func
-def accumulate(
-    acc: acc12, p: wp.vec3, j: int, inv_axes_sq: wp.vec3, order: int, inv_delta: float
-) -> acc12:
-    """Add point ``p`` (slot ``j``) to a running accumulator (online softmin)."""
-    a = vessel_alpha(p, inv_axes_sq, order)
-    if not wp.isfinite(a):
-        acc[11] = 1.0
-        return acc
-    g = vessel_grad_alpha(p, inv_axes_sq, order)
-    c = wp.cross(p, g)
-    one = acc12(a, 1.0, g[0], g[1], g[2], c[0], c[1], c[2], 1.0, float(j), inv_delta, 0.0)
-    return merge(acc, one)
 
 
 @wp.kernel
@@ -233,21 +219,79 @@ def vessel_filter_kernel(
 ):
     """Vessel h, Lg h and (optionally) the closed-form CBF-QP action for env ``b``.
 
-    One pass: each thread keeps an online softmin accumulator over its strided points,
-    and a single block-wide reduction with :func:`merge` combines them.
+    One pass: each thread keeps an online softmin over its strided points in registers,
+    and a single block-wide reduction with :func:`merge` combines the threads.
     """
     b, t = wp.tid()
     n = points.shape[1]
     inv_delta = 1.0 / delta
-    acc = acc12(wp.inf, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, inv_delta, 0.0)
+    # Per-thread online softmin in registers: sums relative to the running minimum m.
+    m = float(wp.inf)
+    s = float(0.0)
+    g_lin = wp.vec3(0.0)
+    g_rot = wp.vec3(0.0)
+    count = float(0.0)
+    index = float(-1.0)
+    bad = float(0.0)
     for j in range(t, n, wp.block_dim()):
         if point_valid(mask, use_mask, b, j):
-            acc = accumulate(acc, points[b, j], j, inv_axes_sq, order, inv_delta)
+            p = points[b, j]
+            a = vessel_alpha(p, inv_axes_sq, order)
+            if not wp.isfinite(a):
+                bad = 1.0
+                continue
+            g = vessel_grad_alpha(p, inv_axes_sq, order)
+            c = wp.cross(p, g)
+            count += 1.0
+            if a < m:
+                r = float(0.0)
+                if m < wp.inf:
+                    r = wp.exp((a - m) * inv_delta)
+                s = s * r + 1.0
+                g_lin = g_lin * r + g
+                g_rot = g_rot * r + c
+                m = a
+                index = float(j)
+            else:
+                w = wp.exp((m - a) * inv_delta)
+                s += w
+                g_lin += w * g
+                g_rot += w * c
+    acc = acc12(
+        m,
+        s,
+        g_lin[0],
+        g_lin[1],
+        g_lin[2],
+        g_rot[0],
+        g_rot[1],
+        g_rot[2],
+        count,
+        index,
+        inv_delta,
+        bad,
+    )
     tot = wp.tile_reduce(merge, wp.tile(acc, preserve_type=True))[0]
     if t == 0:
         write_env_result(
-            b, tot, beta, delta, mean_mode, solve_qp, u_ref, w_inv, gamma, h_out, h_min_out,
-            grad_out, twist_out, index_out, count_out, status_out, u_out, active_out,
+            b,
+            tot,
+            beta,
+            delta,
+            mean_mode,
+            solve_qp,
+            u_ref,
+            w_inv,
+            gamma,
+            h_out,
+            h_min_out,
+            grad_out,
+            twist_out,
+            index_out,
+            count_out,
+            status_out,
+            u_out,
+            active_out,
             fallback_out,
         )
 

@@ -20,8 +20,12 @@ from pcbf_gym.cbf.warp_interop import array_kind, check_device, export, wrap
 
 __all__ = ["WarpBuffers", "WarpQP", "WarpVessel"]
 
-#: Threads per environment on CUDA (Warp runs a block as one thread on the CPU).
-CUDA_BLOCK_DIM = 256
+#: Threads per environment on CUDA (Warp runs a block as one thread on the CPU). One
+#: warp per env measured fastest on an H100 (``scripts/bench_filter.py --block-dim``).
+CUDA_BLOCK_DIM = 32
+#: Recorded launches kept per Vessel, keyed by the input arrays' addresses and layout
+#: (a device buffer reused every step hits; fresh host arrays would miss and are evicted).
+_MAX_CACHED_LAUNCHES = 16
 
 
 @dataclass
@@ -94,6 +98,7 @@ class WarpVessel:
         self._views: dict[tuple[int, str], Any] = {}
         self._no_mask = wp.zeros((1, 1), dtype=wp.uint8, device=self.device)
         self._no_u = wp.zeros(1, dtype=wp.vec3, device=self.device)
+        self._launches: dict[tuple, wp.Launch] = {}
 
     def buffers(self, b: int, n: int) -> WarpBuffers:
         """The reused buffers for batch shape ``(b, n)``, allocated on first use."""
@@ -107,7 +112,7 @@ class WarpVessel:
         points: Any,
         mask: Any | None,
         check_count: Any,
-        qp: tuple[Any, wp.mat33, float] | None = None,
+        qp: tuple[Any, wp.mat33, float, tuple] | None = None,
     ) -> tuple[WarpBuffers, str]:
         """Wrap the inputs, launch the kernel, and return the buffers and input kind.
 
@@ -115,7 +120,8 @@ class WarpVessel:
             points: ``(B, N, 3)`` float32 (numpy/torch) or ``(B, N)`` ``wp.vec3``.
             mask: ``(B, N)`` bool/uint8 or None.
             check_count: Callable raising on a slot count that breaks the softmin bound.
-            qp: ``(u_ref (B, 3), W^-1, gamma)`` to fuse the closed-form QP, or None.
+            qp: ``(u_ref (B, 3), W^-1, gamma, key)`` to fuse the closed-form QP (``key``: a
+                hashable of ``W^-1``'s values, for the launch cache), or None.
         """
         kind = array_kind(points)
         shape = tuple(points.shape)
@@ -133,44 +139,68 @@ class WarpVessel:
             m = wrap(_mask_uint8(mask), wp.uint8, (b, n), self.device, "mask", buf.mask_staging)
             use_mask = 1
         if qp is None:
-            u_ref, w_inv, gamma, solve = self._no_u, wp.mat33(), 0.0, 0
+            u_ref, w_inv, gamma, solve, w_key = self._no_u, wp.mat33(), 0.0, 0, ()
         else:
             u_ref = wrap(qp[0], wp.vec3, (b,), self.device, "u_ref", buf.u_ref_staging)
-            w_inv, gamma, solve = qp[1], qp[2], 1
+            w_inv, gamma, w_key, solve = qp[1], qp[2], qp[3], 1
+        key = (pts.ptr, pts.strides, m.ptr, m.strides, u_ref.ptr, b, n, gamma, w_key)
+        cmd = self._launches.get(key)
+        if cmd is None:
+            if len(self._launches) >= _MAX_CACHED_LAUNCHES:
+                self._launches.clear()
+            cmd = self._record_launch(buf, pts, m, use_mask, u_ref, w_inv, gamma, solve)
+            self._launches[key] = cmd
+        cmd.launch()
+        return buf, kind
+
+    def _record_launch(
+        self,
+        buf: WarpBuffers,
+        pts: wp.array,
+        m: wp.array,
+        use_mask: int,
+        u_ref: wp.array,
+        w_inv: wp.mat33,
+        gamma: float,
+        solve: int,
+    ) -> wp.Launch:
+        """Pack the kernel arguments once; replaying the launch skips Python packing."""
         c = self.config
-        wp.launch_tiled(
+        inputs = [
+            pts,
+            m,
+            use_mask,
+            self._inv_axes_sq,
+            c.order,
+            c.beta,
+            c.delta,
+            int(c.softmin == "mean"),
+            solve,
+            u_ref,
+            w_inv,
+            gamma,
+        ]
+        outputs = [
+            buf.h,
+            buf.h_min,
+            buf.grad,
+            buf.twist,
+            buf.index,
+            buf.count,
+            buf.status,
+            buf.u,
+            buf.active,
+            buf.fallback,
+        ]
+        return wp.launch_tiled(
             K.vessel_filter_kernel,
-            dim=[b],
-            inputs=[
-                pts,
-                m,
-                use_mask,
-                self._inv_axes_sq,
-                c.order,
-                c.beta,
-                c.delta,
-                int(c.softmin == "mean"),
-                solve,
-                u_ref,
-                w_inv,
-                gamma,
-            ],
-            outputs=[
-                buf.h,
-                buf.h_min,
-                buf.grad,
-                buf.twist,
-                buf.index,
-                buf.count,
-                buf.status,
-                buf.u,
-                buf.active,
-                buf.fallback,
-            ],
+            dim=[buf.h.shape[0]],
+            inputs=inputs,
+            outputs=outputs,
             block_dim=self._block_dim,
             device=self.device,
+            record_cmd=True,
         )
-        return buf, kind
 
     def export(self, arr: wp.array, kind: str) -> Any:
         """``arr`` as the caller's array kind (cached zero-copy views where possible)."""

@@ -319,12 +319,15 @@ def wall_world(config: WallWorldConfig | None = None) -> World:
     sx, sy = cfg.box_size
     offsets = (np.arange(cfg.n_boxes) - 0.5 * (cfg.n_boxes - 1)) * sy
     boxes = tuple(
-        Box((cfg.wall_x, cfg.wall_center_y + float(dy)), (0.5 * sx, 0.5 * sy),
-            height=cfg.height, label=f"wall_{i}")
+        Box(
+            (cfg.wall_x, cfg.wall_center_y + float(dy)),
+            (0.5 * sx, 0.5 * sy),
+            height=cfg.height,
+            label=f"wall_{i}",
+        )
         for i, dy in enumerate(offsets)
     )
-    return World(obstacles=boxes, start=cfg.start, goal=cfg.goal, bounds=cfg.bounds,
-                 name=cfg.name)
+    return World(obstacles=boxes, start=cfg.start, goal=cfg.goal, bounds=cfg.bounds, name=cfg.name)
 
 
 def empty_world(
@@ -334,8 +337,9 @@ def empty_world(
     name: str = "empty",
 ) -> World:
     """A world without obstacles (start (0, 0, 0), goal (5, 0) by default; m, rad, W)."""
-    return World(obstacles=(), start=tuple(start), goal=tuple(goal), bounds=tuple(bounds),
-                 name=name)
+    return World(
+        obstacles=(), start=tuple(start), goal=tuple(goal), bounds=tuple(bounds), name=name
+    )
 
 
 # ----------------------------------------------------------------------------- YAML
@@ -375,8 +379,9 @@ def load_worlds_yaml(path: str | Path) -> list[World]:
         data = yaml.safe_load(f)
     if isinstance(data, Mapping):
         if set(data) != {"worlds"}:
-            raise ConfigError(f"{path}: a mapping must have exactly one key 'worlds', got "
-                              f"{sorted(data)}")
+            raise ConfigError(
+                f"{path}: a mapping must have exactly one key 'worlds', got {sorted(data)}"
+            )
         data = data["worlds"]
     if not isinstance(data, list):
         raise ConfigError(f"{path}: expected a list of worlds, got {type(data).__name__}")

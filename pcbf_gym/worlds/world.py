@@ -203,9 +203,10 @@ class World:
         if cylinders and len(poses_arr):
             cyl_c = np.array([cy.center for cy in cylinders])  # (L, 2)
             radii = np.array([cy.radius for cy in cylinders])  # (L,)
-            sd = rect_point_signed_distance(
-                cyl_c[None], centers[:, None], half, yaw[:, None]
-            ) - radii  # (T, L)
+            sd = (
+                rect_point_signed_distance(cyl_c[None], centers[:, None], half, yaw[:, None])
+                - radii
+            )  # (T, L)
             out = np.minimum(out, sd.min(axis=1))
         return out
 

@@ -1,0 +1,225 @@
+"""Configuration of the Go2 navigation task (dataclasses; YAML and kwargs override).
+
+Defaults reproduce the paper's simulation: 1024-ray ring LiDAR at 10 Hz, 0.25 m above
+the base, 10 m range; action limits ``|vx|, |vy| <= 1 m/s``, ``|wz| <= 2 rad/s``; success
+within 0.5 m of the goal. ``configs/go2nav.yaml`` restates these defaults.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from pcbf_gym.config import ConfigError
+from pcbf_gym.robots.kinematic import KinematicBodyConfig
+from pcbf_gym.sensors.lidar import LidarConfig
+from pcbf_gym.worlds import PaperWorldConfig, WallWorldConfig
+
+__all__ = [
+    "OBS_MODES",
+    "WORLD_SOURCES",
+    "Go2NavConfig",
+    "ObservationConfig",
+    "RenderConfig",
+    "RewardConfig",
+    "WorldSourceConfig",
+]
+
+OBS_MODES = ("cloud", "ranges", "sectors")
+WORLD_SOURCES = ("paper", "wall", "empty", "yaml")
+ACTION_MODES = ("clip", "raise")
+
+
+def _require(ok: bool, key: str, value: object, what: str) -> None:
+    if not ok:
+        raise ConfigError(f"{key} must be {what}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class WorldSourceConfig:
+    """Where episodes' worlds come from.
+
+    Attributes:
+        source: ``"paper"`` (a new random paper world per episode, or world ``k`` of the
+            benchmark with ``reset(options={"world_id": k})``), ``"wall"`` (the ablation
+            wall), ``"empty"`` (open field) or ``"yaml"`` (worlds listed in ``path``).
+        path: YAML file of worlds for ``source="yaml"``.
+        paper: Generator parameters for ``source="paper"``.
+        wall: Wall scenario parameters for ``source="wall"``.
+    """
+
+    source: str = "paper"
+    path: str | None = None
+    paper: PaperWorldConfig = field(default_factory=PaperWorldConfig)
+    wall: WallWorldConfig = field(default_factory=WallWorldConfig)
+
+    def __post_init__(self) -> None:
+        _require(
+            self.source in WORLD_SOURCES, "world.source", self.source, f"one of {WORLD_SOURCES}"
+        )
+        _require(
+            self.source != "yaml" or bool(self.path),
+            "world.path",
+            self.path,
+            "a YAML file when source='yaml'",
+        )
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """What the agent observes (every mode also has ``goal`` and ``last_action``).
+
+    Attributes:
+        mode: ``"cloud"``: ``points`` ``(R, 3)`` float32 body-frame LiDAR points (m; 0 for
+            invalid rays) with ``mask`` ``(R,)`` (1 = valid); ``"ranges"``: ``ranges``
+            ``(R,)`` m, ``range_max`` for a miss; ``"sectors"``: ``sectors`` ``(K,)`` m,
+            minimum range in each of ``n_sectors`` equal azimuth sectors (``range_max``
+            if empty), sector 0 starting at -180 deg.
+        n_sectors: Number of sectors for ``mode="sectors"``.
+        include_last_action: Add the last applied command ``last_action`` (3,).
+    """
+
+    mode: str = "cloud"
+    n_sectors: int = 36
+    include_last_action: bool = True
+
+    def __post_init__(self) -> None:
+        _require(self.mode in OBS_MODES, "observation.mode", self.mode, f"one of {OBS_MODES}")
+        _require(
+            isinstance(self.n_sectors, int) and self.n_sectors >= 1,
+            "observation.n_sectors",
+            self.n_sectors,
+            "an int >= 1",
+        )
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward weights; the reward is the sum of the terms, each logged in ``info``.
+
+    Attributes:
+        progress: Per metre of distance to the goal reduced in the step.
+        success: Bonus on reaching the goal.
+        collision: Penalty (subtracted) on a step that ends in contact.
+        time: Penalty (subtracted) per step.
+    """
+
+    progress: float = 1.0
+    success: float = 10.0
+    collision: float = 10.0
+    time: float = 0.01
+
+    def __post_init__(self) -> None:
+        for k in ("progress", "success", "collision", "time"):
+            v = getattr(self, k)
+            _require(
+                isinstance(v, (int, float)) and math.isfinite(v),
+                f"reward.{k}",
+                v,
+                "a finite number",
+            )
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Rendering options.
+
+    Attributes:
+        width, height: Image size, pixels.
+        camera: ``"chase"`` (follows the robot) or ``"top"`` (top-down over the arena).
+        show_lidar: Draw the current LiDAR hits.
+        lidar_stride: Draw every k-th hit (rendering thousands of markers is slow).
+    """
+
+    width: int = 640
+    height: int = 480
+    camera: str = "chase"
+    show_lidar: bool = True
+    lidar_stride: int = 4
+
+    def __post_init__(self) -> None:
+        _require(self.camera in ("chase", "top"), "render.camera", self.camera, "'chase' or 'top'")
+        for k in ("width", "height", "lidar_stride"):
+            v = getattr(self, k)
+            _require(isinstance(v, int) and v >= 1, f"render.{k}", v, "an int >= 1")
+
+
+@dataclass(frozen=True)
+class Go2NavConfig:
+    """The whole task.
+
+    Attributes:
+        robot: The kinematic Go2 (lag, command noise, mount).
+        lidar: The LiDAR.
+        world: World source.
+        observation: Observation mode.
+        reward: Reward weights.
+        render: Rendering.
+        action_low: ``(vx, vy, wz)`` lower limits, m/s, m/s, rad/s.
+        action_high: Upper limits.
+        action_mode: Out-of-range actions: ``"clip"`` into the box (``info["action_clipped"]``
+            says so) or ``"raise"`` a ``ValueError``. NaN/inf always raise.
+        control_dt: Control period, s (10 Hz: the LiDAR rate).
+        substeps: Pose updates per control period; contact is checked after each (the
+            pose itself is integrated exactly either way).
+        success_radius: Distance to the goal that counts as reached, m.
+        terminate_on_collision: End the episode on contact.
+        max_episode_steps: Truncation horizon used at registration (``TimeLimit``).
+    """
+
+    robot: KinematicBodyConfig = field(default_factory=KinematicBodyConfig)
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    world: WorldSourceConfig = field(default_factory=WorldSourceConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+    action_low: tuple[float, float, float] = (-1.0, -1.0, -2.0)
+    action_high: tuple[float, float, float] = (1.0, 1.0, 2.0)
+    action_mode: str = "clip"
+    control_dt: float = 0.1
+    substeps: int = 1
+    success_radius: float = 0.5
+    terminate_on_collision: bool = True
+    max_episode_steps: int = 600
+
+    def __post_init__(self) -> None:
+        lo, hi = self.action_low, self.action_high
+        _require(
+            len(lo) == 3
+            and len(hi) == 3
+            and all(math.isfinite(v) for v in (*lo, *hi))
+            and all(a < b for a, b in zip(lo, hi, strict=True)),
+            "action_low/action_high",
+            (lo, hi),
+            "3 finite limits each with low < high",
+        )
+        _require(
+            self.action_mode in ACTION_MODES,
+            "action_mode",
+            self.action_mode,
+            f"one of {ACTION_MODES}",
+        )
+        _require(
+            math.isfinite(self.control_dt) and self.control_dt > 0,
+            "control_dt",
+            self.control_dt,
+            "a period > 0 s",
+        )
+        _require(
+            isinstance(self.substeps, int) and self.substeps >= 1,
+            "substeps",
+            self.substeps,
+            "an int >= 1",
+        )
+        _require(
+            math.isfinite(self.success_radius) and self.success_radius > 0,
+            "success_radius",
+            self.success_radius,
+            "a radius > 0 m",
+        )
+        _require(
+            isinstance(self.max_episode_steps, int) and self.max_episode_steps >= 1,
+            "max_episode_steps",
+            self.max_episode_steps,
+            "an int >= 1",
+        )

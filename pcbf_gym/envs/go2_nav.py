@@ -1,0 +1,304 @@
+"""``Go2NavEnv``: a Unitree Go2 navigating among obstacles, observing LiDAR point clouds.
+
+The robot is a kinematic Go2 (``pcbf_gym.robots``) in a MuJoCo scene whose obstacles
+come from ``pcbf_gym.worlds``; the LiDAR (``pcbf_gym.sensors``) casts rays with
+``mj_multiRay``. The task logic here only ties them together.
+
+## Action
+``Box(action_low, action_high, (3,), float32)``: body-frame command
+``(vx [m/s], vy [m/s], wz [rad/s])``, held for ``control_dt`` (0.1 s). Out-of-range
+commands are clipped (default; ``info["action_clipped"]``) or rejected
+(``action_mode="raise"``); NaN/inf or a wrong shape raise ``ValueError``.
+
+## Observation
+``Dict`` (see :mod:`pcbf_gym.envs.observations`): ``goal`` (2,) m body frame,
+``last_action`` (3,), and the LiDAR as ``points`` (R, 3) m body frame + ``mask`` (R,),
+or ``ranges`` (R,) m, or ``sectors`` (K,) m.
+
+## Reward
+``progress * (d_prev - d) + success * [reached] - collision * [contact] - time``
+(weights in :class:`~pcbf_gym.envs.config.RewardConfig`; terms in ``info["reward_*"]``).
+
+## Episode end
+Terminated on success (within ``success_radius`` of the goal) or, if
+``terminate_on_collision``, on contact. Truncation is left to ``TimeLimit``
+(``max_episode_steps`` at registration).
+
+## Info
+``cost`` (1.0 on contact, Safety-Gymnasium's convention), ``collision``, ``success``,
+``distance_to_goal`` (m), ``min_obstacle_distance`` (m, exact distance from the robot's
+collision box to the nearest obstacle, capped at ``DISTANCE_CAP``), ``pose`` (3,) world
+``(x, y, yaw)``, ``points_b``: the valid LiDAR hits as a
+:class:`~pcbf_gym.sensors.point_cloud.PointCloud` (array-like, ``np.asarray`` gives
+``(K, 3)`` float32, m, body frame: what a safety filter consumes), ``action_applied``
+(3,), ``action_clipped``, ``world`` (its name) and the
+reward terms.
+
+## Version history
+- v0: initial release (kinematic Go2, paper worlds, ring LiDAR).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from pcbf_gym.config import from_dict, replace
+from pcbf_gym.envs.config import Go2NavConfig
+from pcbf_gym.envs.observations import ObservationBuilder
+from pcbf_gym.envs.rewards import reward_terms
+from pcbf_gym.envs.scene import ObstaclePool
+from pcbf_gym.robots.kinematic import KinematicBody
+from pcbf_gym.sensors.lidar import Lidar, LidarScan
+from pcbf_gym.sensors.point_cloud import PointCloud
+from pcbf_gym.worlds import World, empty_world, load_worlds_yaml, paper_world, wall_world
+
+__all__ = ["DISTANCE_CAP", "Go2NavEnv"]
+
+#: ``min_obstacle_distance`` saturates here (m); nothing farther matters for safety.
+DISTANCE_CAP = 10.0
+
+
+class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
+    """Go2 LiDAR navigation (see the module docstring for spaces, reward and info).
+
+    Args:
+        config: A :class:`Go2NavConfig`, or None for the defaults.
+        render_mode: ``None``, ``"rgb_array"`` or ``"human"`` (needs a display).
+        **overrides: Any :class:`Go2NavConfig` field; nested configs take mappings that
+            override only the keys they name, e.g. ``lidar={"n_rays": 512}``. Unknown
+            keys raise :class:`~pcbf_gym.config.ConfigError`.
+
+    Example:
+        >>> import gymnasium as gym, pcbf_gym  # doctest: +SKIP
+        >>> env = gym.make("pcbf_gym/Go2Nav-v0", observation={"mode": "sectors"})  # doctest: +SKIP
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+
+    def __init__(
+        self,
+        config: Go2NavConfig | dict | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        if isinstance(config, dict):
+            config = from_dict(Go2NavConfig, config)
+        cfg = config if config is not None else Go2NavConfig()
+        self.config = cfg = replace(cfg, **overrides) if overrides else cfg
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / cfg.control_dt)}
+        self.robot = KinematicBody(cfg.robot)
+        self.lidar = Lidar(cfg.lidar)
+        self._renderer: Any = None
+        self._viewer: Any = None
+        self._pool = ObstaclePool(
+            self.robot.xml(), offscreen_size=(cfg.render.width, cfg.render.height)
+        )
+        self._bind()
+        azimuths = np.arctan2(self.lidar.dirs_s[:, 1], self.lidar.dirs_s[:, 0])
+        self._obs = ObservationBuilder(cfg, self.lidar.num_rays, azimuths)
+        self.observation_space = self._obs.space
+        self.action_space = spaces.Box(
+            np.array(cfg.action_low, np.float32),
+            np.array(cfg.action_high, np.float32),
+            dtype=np.float32,
+        )
+        self._low = np.array(cfg.action_low)
+        self._high = np.array(cfg.action_high)
+        self._yaml_worlds = load_worlds_yaml(cfg.world.path) if cfg.world.source == "yaml" else None
+        self.world: World | None = None
+        self._scan: LidarScan | None = None
+        self._last_action = np.zeros(3)
+        self._distance = math.inf
+        self._pose = np.zeros(3)
+
+    def _bind(self) -> None:
+        self.model, self.data = self._pool.model, self._pool.data
+        self.robot.bind(self.model, self.data)
+        self.lidar.bind(self.model, self.data, body=self.robot.root_body)
+        self._robot_geom = int(self.robot.collision_geom_id)
+        self.close()  # a renderer or viewer of the old model cannot draw the new one
+
+    # ------------------------------------------------------------------ episodes
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Start an episode in a new world.
+
+        Args:
+            seed: Seeds ``np_random`` (world choice, sensor and command noise).
+            options: ``{"world": World | dict}`` for a given world, ``{"world_id": k}``
+                for world ``k`` of the source (paper: generator seed ``k``; yaml: index),
+                and ``{"highlight": [indices]}`` for obstacles drawn as "new".
+
+        Returns:
+            ``(observation, info)``.
+        """
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"world", "world_id", "highlight"}
+        if unknown:
+            raise ValueError(
+                f"unknown reset option(s) {sorted(unknown)}; valid: world, world_id, highlight"
+            )
+        self.world = self._choose_world(options)
+        if self._pool.load(self.world, highlight=tuple(options.get("highlight", ()))):
+            self._bind()
+        self.robot.reset(self.world.start)
+        self._pose = self.robot.pose
+        self._last_action = np.zeros(3)
+        self._scan = self.lidar.scan(self.np_random)
+        self._distance = self._goal_distance()
+        obs = self._obs.build(self._scan, self._goal_b(), self._last_action)
+        info = self._info(collision=self.robot.in_collision(), success=False)
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def _choose_world(self, options: dict[str, Any]) -> World:
+        if "world" in options:
+            w = options["world"]
+            if isinstance(w, dict):
+                return World.from_dict(w)
+            if not isinstance(w, World):
+                raise ValueError(
+                    f"options['world'] must be a World or a dict, got {type(w).__name__}"
+                )
+            return w
+        src = self.config.world
+        wid = options.get("world_id")
+        if wid is not None and (
+            isinstance(wid, bool) or not isinstance(wid, (int, np.integer)) or wid < 0
+        ):
+            raise ValueError(f"options['world_id'] must be an integer >= 0, got {wid!r}")
+        if src.source == "paper":
+            k = int(wid) if wid is not None else int(self.np_random.integers(2**31 - 1))
+            return paper_world(k, src.paper)
+        if src.source == "wall":
+            return wall_world(src.wall)
+        if src.source == "empty":
+            return empty_world()
+        worlds = self._yaml_worlds
+        k = int(wid) if wid is not None else int(self.np_random.integers(len(worlds)))
+        if k >= len(worlds):
+            raise ValueError(f"world_id {k} out of range: {src.path} lists {len(worlds)} worlds")
+        return worlds[k]
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """Apply one body-frame velocity command for ``control_dt``."""
+        if self.world is None:
+            raise RuntimeError("call reset() before step()")
+        u, clipped = self._check_action(action)
+        cfg = self.config
+        collision = False
+        dt = cfg.control_dt / cfg.substeps
+        for _ in range(cfg.substeps):
+            self.robot.apply(u, dt, self.np_random)
+            collision = collision or self.robot.in_collision()
+        self._last_action = u
+        self._pose = self.robot.pose
+        self._scan = self.lidar.scan(self.np_random)
+        prev, self._distance = self._distance, self._goal_distance()
+        success = self._distance <= cfg.success_radius and not collision
+        terms = reward_terms(cfg.reward, prev, self._distance, success, collision)
+        info = self._info(collision, success, clipped)
+        info.update({f"reward_{k}": v for k, v in terms.items()})
+        obs = self._obs.build(self._scan, self._goal_b(), u)
+        terminated = success or (collision and cfg.terminate_on_collision)
+        if self.render_mode == "human":
+            self.render()
+        return obs, float(sum(terms.values())), bool(terminated), False, info
+
+    def _check_action(self, action: Any) -> tuple[np.ndarray, bool]:
+        u = np.asarray(action, dtype=np.float64)
+        if u.shape != (3,):
+            raise ValueError(f"action must have shape (3,) (vx, vy, wz), got {u.shape}")
+        if not np.isfinite(u).all():
+            raise ValueError(f"action must be finite, got {u.tolist()}")
+        inside = bool((u >= self._low).all() and (u <= self._high).all())
+        if inside:
+            return u, False
+        if self.config.action_mode == "raise":
+            raise ValueError(
+                f"action {u.tolist()} outside the limits "
+                f"{self._low.tolist()}..{self._high.tolist()}"
+            )
+        return np.clip(u, self._low, self._high), True
+
+    # ------------------------------------------------------------------ quantities
+    def _goal_distance(self) -> float:
+        x, y, _ = self._pose
+        gx, gy = self.world.goal
+        return math.hypot(gx - x, gy - y)
+
+    def _goal_b(self) -> np.ndarray:
+        x, y, yaw = self._pose
+        gx, gy = self.world.goal
+        c, s = math.cos(yaw), math.sin(yaw)
+        dx, dy = gx - x, gy - y
+        return np.array([c * dx + s * dy, -s * dx + c * dy])
+
+    def min_obstacle_distance(self) -> float:
+        """Exact distance (m) from the robot's collision box to the nearest obstacle.
+
+        Negative when penetrating; ``DISTANCE_CAP`` if nothing is nearer (or no obstacle).
+        """
+        best = DISTANCE_CAP
+        m, d, g = self.model, self.data, self._robot_geom
+        for gid in self._pool.obstacle_geoms:
+            best = min(best, mujoco.mj_geomDistance(m, d, g, int(gid), DISTANCE_CAP, None))
+        return float(best)
+
+    @property
+    def points_b(self) -> np.ndarray:
+        """(K, 3) float32, m, body frame: the valid hits of the latest scan."""
+        if self._scan is None:
+            raise RuntimeError("call reset() first")
+        return self._scan.hits_b()
+
+    def _info(self, collision: bool, success: bool, clipped: bool = False) -> dict[str, Any]:
+        return {
+            "cost": float(collision),
+            "collision": bool(collision),
+            "success": bool(success),
+            "distance_to_goal": self._distance,
+            "min_obstacle_distance": self.min_obstacle_distance(),
+            "pose": self._pose,
+            "points_b": PointCloud(self._scan.hits_b()),
+            "action_applied": self._last_action.astype(np.float32),
+            "action_clipped": clipped,
+            "world": self.world.name,
+        }
+
+    # ------------------------------------------------------------------ rendering
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: an ``(H, W, 3)`` uint8 image; ``human``: update the viewer."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode to make()")
+            return None
+        from pcbf_gym.envs.rendering import render_frame, update_viewer
+
+        if self.render_mode == "rgb_array":
+            self._renderer = render_frame(self, self._renderer)
+            return self._renderer.last_frame
+        self._viewer = update_viewer(self, self._viewer)
+        return None
+
+    def close(self) -> None:
+        """Release the renderer and viewer."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None

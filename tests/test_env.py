@@ -280,3 +280,10 @@ def test_lidar_never_sees_robot_and_ranges_exact():
     assert np.linalg.norm(pts[:, :2], axis=1).min() > 2.4  # nothing of the robot's own geometry
     ahead = pts[np.abs(pts[:, 1]) < 1e-6]
     np.testing.assert_allclose(ahead[:, 0], 2.5, atol=1e-5)
+
+
+def test_registration_horizon_matches_config():
+    from pcbf_gym.registration import MAX_EPISODE_STEPS
+
+    assert MAX_EPISODE_STEPS == Go2NavConfig().max_episode_steps
+    assert gym.spec("pcbf_gym/Go2Nav-v0").max_episode_steps == MAX_EPISODE_STEPS

@@ -1,3 +1,32 @@
-"""Planning: global paths on 2D occupancy maps (RRT* via OMPL) and local targets."""
+"""Planning: local preview planning (Mariner) and global planning.
 
-from __future__ import annotations
+- :class:`Mariner`: needle-based preview planner; picks a collision-free local subgoal
+  toward a target from the body-frame point cloud (one cloud or a batch).
+- :class:`GlobalPlanner`: RRT* waypoints on a 2D occupancy map.
+"""
+
+from pcbf_gym.planning.global_planner import (
+    DEFAULT_INFLATE,
+    GlobalPath,
+    GlobalPlanner,
+    GlobalPlannerConfig,
+    path_is_free,
+)
+from pcbf_gym.planning.mariner import (
+    Mariner,
+    MarinerBatchResult,
+    MarinerConfig,
+    MarinerResult,
+)
+
+__all__ = [
+    "DEFAULT_INFLATE",
+    "GlobalPath",
+    "GlobalPlanner",
+    "GlobalPlannerConfig",
+    "Mariner",
+    "MarinerBatchResult",
+    "MarinerConfig",
+    "MarinerResult",
+    "path_is_free",
+]

@@ -1,0 +1,401 @@
+"""Mariner: needle-based preview control (picks a local subgoal from the point cloud).
+
+``n`` needles fan out from the robot centre in the body frame B (x forward, y left,
+z up). Needle ``i`` at yaw ``theta_i`` is an order-``d`` ellipsoid with semi-axes
+``(s_i a_n, b_n, c_n)`` centred at ``(s_i a_n, 0, 0)`` of its own frame, so it starts at
+the robot and only its length ``2 a_n s_i`` scales: each needle grows until the first
+cloud point touches it, capped at ``s_max`` (METHOD.md, "Mariner", with the paper's
+sign typo fixed: ``m^d = 1 - |y'/b|^d - |z'/c|^d``). A needle is valid when
+``s_i >= s_min``; the valid needle whose tip ``t_i = 2 a_n s_i (cos theta_i,
+sin theta_i, 0)`` is closest to the target becomes the subgoal.
+
+**Distance to the target** is measured in the xy plane (tips lie at z = 0; a 3-D
+target's z is ignored). Ties go to the lowest needle index.
+
+**No valid needle** (the robot is boxed in closer than ``2 a_n s_min``): the call does
+not raise; it reports ``valid_any=False``, ``index=-1`` and ``subgoal_b=None`` (NaN rows
+in a batch). The caller decides the fallback; holding position (zero command) is the
+safe one.
+
+**Empty cloud** (no returns): open field, every needle at ``s_max``.
+
+Example:
+    >>> import numpy as np
+    >>> from pcbf_gym.planning import Mariner
+    >>> mariner = Mariner(n_needles=4, distribution="paper")   # yaws -pi, -pi/2, 0, pi/2
+    >>> r = mariner(np.array([[1.6, 0.0, 0.0]]), np.array([5.0, 0.0]))  # a point 1.6 m ahead
+    >>> r.scales.round(6).tolist()            # s_2 = 1.6 / (2 * 0.8) = 1: needle 2 stops there
+    [2.0, 2.0, 1.0, 2.0]
+    >>> r.index, r.subgoal_b.round(6).tolist()
+    (2, [1.6, 0.0, 0.0])
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pcbf_gym.planning import mariner_math
+from pcbf_gym.planning.mariner_math import DISTRIBUTIONS
+
+__all__ = ["BACKENDS", "Mariner", "MarinerBatchResult", "MarinerConfig", "MarinerResult"]
+
+BACKENDS = ("numpy", "warp")
+
+
+def _check_positive_finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return float(value)
+
+
+def _check_positive_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class MarinerConfig:
+    """Needle shape, count, directions and scale limits (METHOD.md defaults).
+
+    Build from a mapping with ``pcbf_gym.config.from_dict(MarinerConfig, {...})``.
+
+    Attributes:
+        needle_axes: ``(a_n, b_n, c_n)`` in m: half length per unit scale, half width,
+            half height. A needle of scale ``s`` reaches ``2 a_n s`` from the centre.
+        order: Needle order ``dbar``, a positive integer (2 = paper, 4 = authors'
+            release).
+        n_needles: Number of needles ``n``, >= 1.
+        distribution: Needle yaws: ``"paper"`` (``2 pi i / n - pi``), ``"release"``
+            (``n`` angles evenly over ``[-7 pi / 8, 7 pi / 8]``, both ends), a callable
+            ``dist(i, n) -> yaw`` (rad), or ``"custom"`` (set by ``Mariner(angles=...)``).
+        s_min: Smallest scale of a valid needle, >= 0.
+        s_max: Largest scale (an unobstructed needle), > 0 and >= ``s_min``.
+    """
+
+    needle_axes: tuple[float, float, float] = (0.8, 0.1, 0.2)
+    order: int = 2
+    n_needles: int = 100
+    distribution: str | Callable[[int, int], float] = "paper"
+    s_min: float = 0.5
+    s_max: float = 2.0
+
+    def __post_init__(self) -> None:
+        axes = self.needle_axes
+        if not isinstance(axes, (tuple, list, np.ndarray)) or len(axes) != 3:
+            raise ValueError(f"needle_axes must be 3 lengths (a_n, b_n, c_n) in m, got {axes!r}")
+        for name, v in zip(("a_n", "b_n", "c_n"), axes, strict=True):
+            _check_positive_finite(f"needle_axes[{name}]", v)
+        object.__setattr__(self, "needle_axes", tuple(float(v) for v in axes))
+        object.__setattr__(self, "order", _check_positive_int("order", self.order))
+        object.__setattr__(self, "n_needles", _check_positive_int("n_needles", self.n_needles))
+        d = self.distribution
+        if not callable(d) and d not in DISTRIBUTIONS:
+            raise ValueError(
+                f"distribution must be one of {DISTRIBUTIONS} or a callable dist(i, n), got {d!r}"
+            )
+        s_max = _check_positive_finite("s_max", self.s_max)
+        if isinstance(self.s_min, bool) or not isinstance(
+            self.s_min, (int, float, np.floating, np.integer)
+        ):
+            raise ValueError(f"s_min must be a real number, got {self.s_min!r}")
+        if not (math.isfinite(self.s_min) and 0.0 <= self.s_min <= s_max):
+            raise ValueError(f"s_min must satisfy 0 <= s_min <= s_max = {s_max}, got {self.s_min!r}")
+        object.__setattr__(self, "s_max", s_max)
+        object.__setattr__(self, "s_min", float(self.s_min))
+
+
+@dataclass(frozen=True)
+class MarinerResult:
+    """Mariner on one cloud (float64 numpy arrays, body frame).
+
+    Attributes:
+        subgoal_b: ``(3,)`` tip of the chosen needle (m), or None if no needle is valid.
+        index: Chosen needle, ``-1`` if none is valid.
+        valid_any: Whether a needle was chosen (some needle has ``s >= s_min``).
+        scales: ``(n,)`` needle scales ``s_i`` in ``(0, s_max]``.
+        tips_b: ``(n, 3)`` needle tips ``2 a_n s_i (cos, sin, 0)`` (m).
+        valid: ``(n,)`` bool, ``s_i >= s_min``.
+        angles: ``(n,)`` needle yaws (rad), read-only, shared by all results.
+    """
+
+    subgoal_b: NDArray[np.float64] | None
+    index: int
+    valid_any: bool
+    scales: NDArray[np.float64]
+    tips_b: NDArray[np.float64]
+    valid: NDArray[np.bool_]
+    angles: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class MarinerBatchResult:
+    """Mariner on ``B`` masked clouds.
+
+    Arrays are numpy, torch or Warp, matching the input. On the Warp backend they are
+    float32 views of buffers that the next call of the same size overwrites: copy what
+    you keep. The numpy backend returns float64.
+
+    Attributes:
+        subgoal_b: ``(B, 3)`` chosen tip; NaN rows where no needle was chosen.
+        index: ``(B,)`` chosen needle, ``-1`` where none.
+        valid_any: ``(B,)`` bool, ``index >= 0``.
+        scales: ``(B, n)`` needle scales.
+        tips_b: ``(B, n, 3)`` (Warp: ``(B, n)`` of ``wp.vec3``) needle tips.
+        valid: ``(B, n)`` bool, ``scales >= s_min``.
+        angles: ``(n,)`` needle yaws (rad, numpy).
+        status: ``(B,)`` 0 ok, 1 no valid needle, 2 non-finite valid point, 3 non-finite
+            target (2 and 3 only when not validated, i.e. device input by default).
+    """
+
+    subgoal_b: Any
+    index: Any
+    valid_any: Any
+    scales: Any
+    tips_b: Any
+    valid: Any
+    angles: Any
+    status: Any
+
+
+def _resolve_angles(
+    config: MarinerConfig, angles: Any | None, overrides: dict[str, Any]
+) -> tuple[MarinerConfig, NDArray[np.float64]]:
+    """The needle yaws, and the config with ``n_needles``/``distribution`` made to match."""
+    from pcbf_gym.config import replace
+
+    if angles is not None:
+        if "distribution" in overrides and overrides["distribution"] != "custom":
+            raise ValueError("give either angles= or distribution=, not both")
+        th = np.array(angles, dtype=np.float64)
+        if th.ndim != 1 or th.size == 0:
+            raise ValueError(f"angles must be a non-empty 1-D array of yaws, got shape {th.shape}")
+        if not np.isfinite(th).all():
+            raise ValueError("angles must be finite")
+        if "n_needles" in overrides and overrides["n_needles"] != th.size:
+            raise ValueError(
+                f"n_needles={overrides['n_needles']} disagrees with len(angles)={th.size}"
+            )
+        config = replace(config, distribution="custom", n_needles=int(th.size))
+    else:
+        d, n = config.distribution, config.n_needles
+        if d == "custom":
+            raise ValueError("distribution='custom' needs the angles= argument")
+        if callable(d):
+            th = np.empty(n)
+            for i in range(n):
+                v = d(i, n)
+                if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+                    raise ValueError(f"distribution({i}, {n}) must return a real yaw, got {v!r}")
+                if not math.isfinite(v):
+                    raise ValueError(f"distribution({i}, {n}) returned a non-finite yaw {v!r}")
+                th[i] = v
+        else:
+            th = mariner_math.needle_angles(d, n)
+    th.flags.writeable = False
+    return config, th
+
+
+def _check_target(target: Any, shape_hint: str) -> NDArray[np.float64]:
+    t = np.asarray(target, dtype=np.float64)
+    if t.shape not in ((2,), (3,)):
+        raise ValueError(f"target_b must have shape {shape_hint}, got {t.shape}")
+    if not math.isfinite(t.dot(t)) and not np.isfinite(t).all():
+        raise ValueError(f"target_b must be finite, got {t.tolist()}")
+    return t
+
+
+class Mariner:
+    """Needle preview planner (see the module docstring).
+
+    Args:
+        config: A :class:`MarinerConfig`, or None for defaults; keyword arguments
+            override its fields (``Mariner(order=4, distribution="release")``).
+        backend: ``"numpy"`` (float64, exact windowed evaluation; fastest for one cloud
+            on a CPU) or ``"warp"`` (float32 kernels; device-resident batches).
+        device: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``; only the Warp backend uses a GPU.
+        angles: ``(n,)`` explicit needle yaws (rad); sets ``n_needles = len(angles)`` and
+            ``distribution = "custom"``.
+        **overrides: :class:`MarinerConfig` fields; ``distribution`` may be a callable
+            ``dist(i, n) -> yaw``.
+
+    Raises:
+        ValueError: On any invalid parameter, naming it (``ConfigError``, a
+            ``ValueError``, for an unknown keyword).
+    """
+
+    def __init__(
+        self,
+        config: MarinerConfig | None = None,
+        backend: str = "numpy",
+        device: str = "cpu",
+        angles: Any | None = None,
+        **overrides: Any,
+    ) -> None:
+        from pcbf_gym.config import replace
+
+        cfg = config if config is not None else MarinerConfig()
+        if overrides:
+            cfg = replace(cfg, **overrides)
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if backend == "numpy" and device != "cpu":
+            raise ValueError(f"the numpy backend runs on 'cpu' only, got device={device!r}")
+        self.config, self.angles = _resolve_angles(cfg, angles, overrides)
+        self.backend = backend
+        self.needles = mariner_math.NeedleSet.build(self.angles)
+        self._ones: dict[int, NDArray[np.float64]] = {}
+        self._warp: Any = None
+        if backend == "warp":
+            from pcbf_gym.planning.mariner_warp import WarpMariner
+
+            self._warp = WarpMariner(self.config, self.angles, device)
+        self.device = self._warp.device if self._warp is not None else "cpu"
+
+    def __repr__(self) -> str:
+        c = self.config
+        return (
+            f"Mariner(needle_axes={c.needle_axes}, order={c.order}, n_needles={c.n_needles}, "
+            f"distribution={c.distribution!r}, s_min={c.s_min}, s_max={c.s_max}, "
+            f"backend={self.backend!r}, device={self.device!r})"
+        )
+
+    # ------------------------------------------------------------------ single cloud
+    def __call__(self, points_b: Any, target_b: Any) -> MarinerResult:
+        """Plan on one body-frame cloud.
+
+        Args:
+            points_b: ``(N, 3)`` float, m, body frame. ``N = 0`` is an open field.
+            target_b: ``(2,)`` or ``(3,)`` target, m, body frame (xy distance is used).
+
+        Returns:
+            A :class:`MarinerResult`.
+
+        Raises:
+            ValueError: If a shape is wrong, a point is NaN/inf, or the target is not
+                finite.
+        """
+        t = _check_target(target_b, "(2,) or (3,)")
+        c = self.config
+        nd = self.needles
+        if self._warp is not None:
+            scales, valid, index = self._warp.single(points_b, t)
+            return self._result(scales, valid, index)
+        p = np.asarray(points_b)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise ValueError(f"points_b must have shape (N, 3), got {p.shape}")
+        if p.shape[0] == 0:
+            scales = np.full(nd.n, c.s_max)
+        else:
+            pt = np.array(p.T, dtype=np.float64, order="C")
+            if not math.isfinite(pt.ravel().dot(self._ones_of(pt.size))):
+                _raise_nonfinite(p)
+            scales = mariner_math.needle_scales(pt, nd, c.needle_axes, c.order, c.s_max)
+        index, valid = mariner_math.choose_needle(
+            scales, nd.cos, nd.sin, c.needle_axes[0], c.s_min, t[:2]
+        )
+        return self._result(scales, valid, int(index))
+
+    def _ones_of(self, size: int) -> NDArray[np.float64]:
+        ones = self._ones.get(size)
+        if ones is None:
+            if len(self._ones) > 8:
+                self._ones.clear()
+            ones = self._ones[size] = np.ones(size)
+        return ones
+
+    def _result(
+        self, scales: NDArray[np.float64], valid: NDArray[np.bool_], index: int
+    ) -> MarinerResult:
+        nd = self.needles
+        tips = mariner_math.needle_tips(scales, nd.cos, nd.sin, self.config.needle_axes[0])
+        subgoal = tips[index].copy() if index >= 0 else None
+        return MarinerResult(subgoal, index, index >= 0, scales, tips, valid, self.angles)
+
+    # ------------------------------------------------------------------ batches
+    def batch(
+        self, points_b: Any, target_b: Any, mask: Any | None = None, *, validate: bool | None = None
+    ) -> MarinerBatchResult:
+        """Plan on ``B`` clouds of ``N`` slots each.
+
+        Args:
+            points_b: ``(B, N, 3)`` float32/float64, m, body frame; numpy, torch or Warp
+                (``(B, N)`` of ``wp.vec3``). Slots where ``mask`` is False are ignored,
+                whatever their value.
+            target_b: ``(B, 2)`` or ``(B, 3)`` targets, m, body frame (Warp: also a
+                ``(B,)`` vec2/vec3 array).
+            mask: ``(B, N)`` bool/uint8 validity, or None (all valid).
+            validate: Raise ``ValueError`` on non-finite valid points or targets.
+                Default: True for numpy input; for device arrays the default False
+                avoids a host round-trip and reports them in ``status`` instead. The
+                numpy backend always validates.
+
+        Returns:
+            A :class:`MarinerBatchResult` in the input's array kind.
+        """
+        if self._warp is not None:
+            res = self._warp.batch(points_b, target_b, mask, validate)
+            return MarinerBatchResult(
+                res.subgoal_b,
+                res.index,
+                res.valid_any,
+                res.scales,
+                res.tips_b,
+                res.valid,
+                self.angles,
+                res.status,
+            )
+        p, m, t = _host_batch(points_b, target_b, mask)
+        c, nd = self.config, self.needles
+        a = c.needle_axes[0]
+        scales = mariner_math.needle_scales_batch(p, m, nd, c.needle_axes, c.order, c.s_max)
+        index, valid = mariner_math.choose_needle(scales, nd.cos, nd.sin, a, c.s_min, t[:, :2])
+        tips = mariner_math.needle_tips(scales, nd.cos, nd.sin, a)
+        ok = index >= 0
+        subgoal = np.full((len(p), 3), np.nan)
+        rows = np.flatnonzero(ok)
+        subgoal[rows] = tips[rows, index[rows]]
+        status = np.where(ok, 0, 1).astype(np.int32)
+        return MarinerBatchResult(subgoal, index, ok, scales, tips, valid, self.angles, status)
+
+
+def _raise_nonfinite(p: NDArray[Any]) -> None:
+    bad = np.flatnonzero(~np.isfinite(p).all(axis=1))
+    if bad.size:
+        raise ValueError(f"points_b has NaN or inf coordinates in rows {bad[:10].tolist()}")
+
+
+def _host_batch(
+    points_b: Any, target_b: Any, mask: Any | None
+) -> tuple[NDArray[np.floating], NDArray[np.bool_] | None, NDArray[np.float64]]:
+    p = np.asarray(points_b)
+    if p.ndim != 3 or p.shape[2] != 3:
+        raise ValueError(f"points_b must have shape (B, N, 3), got {p.shape}")
+    b = p.shape[0]
+    t = np.asarray(target_b, dtype=np.float64)
+    if t.ndim != 2 or t.shape[0] != b or t.shape[1] not in (2, 3):
+        raise ValueError(f"target_b must have shape ({b}, 2) or ({b}, 3), got {t.shape}")
+    if not np.isfinite(t).all():
+        rows = np.flatnonzero(~np.isfinite(t).all(axis=1))
+        raise ValueError(f"target_b has NaN or inf entries in envs {rows[:10].tolist()}")
+    m = None
+    if mask is not None:
+        m = np.asarray(mask)
+        if m.shape != p.shape[:2]:
+            raise ValueError(f"mask must have shape {p.shape[:2]} (B, N), got {m.shape}")
+        m = m.astype(bool, copy=False)
+    finite = np.isfinite(p).all(axis=2)
+    bad = ~finite if m is None else m & ~finite
+    if bad.any():
+        env, slot = np.nonzero(bad)
+        where = list(zip(env[:5].tolist(), slot[:5].tolist(), strict=True))
+        raise ValueError(f"points_b has NaN or inf at valid (env, slot) {where}")
+    return p, m, t

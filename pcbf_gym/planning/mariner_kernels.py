@@ -1,0 +1,198 @@
+"""Warp kernels of Mariner, the needle preview planner (CPU and CUDA).
+
+The per-pair function :func:`needle_pair_scale` restates
+:mod:`pcbf_gym.planning.mariner_math` (unscaled form, float32); the tests check that
+both agree. The scales are the paper's 2-D (needle x point) formulation: one unit of
+work per ``(env, needle)``, looping over the env's points:
+
+* :data:`needle_scales_kernel`: one thread per ``(env, needle)`` (plain launch).
+* :data:`needle_scales_tiled_kernel`: one thread block per ``(env, needle)``; its
+  threads stride over the points and a ``tile_min`` combines them. On CPU, Warp runs a
+  block as one thread, so both kernels do the same loop there (``scripts/
+  bench_planner.py --warp-kernel`` compares them).
+
+:data:`choose_kernel` then forms tips and validity and picks each env's subgoal.
+
+Public entry points are the typed wrappers in :mod:`pcbf_gym.planning.mariner`;
+nothing here validates input.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from pcbf_gym.cbf.vessel_kernels import int_pow, point_valid
+
+#: Status codes written per environment.
+STATUS_OK = 0
+STATUS_NO_VALID_NEEDLE = 1
+STATUS_NONFINITE_POINT = 2
+STATUS_NONFINITE_TARGET = 3
+
+
+@wp.func
+def int_root(x: float, order: int) -> float:
+    """``x^(1/d)`` for ``x > 0`` (square roots for ``d`` = 2 and 4)."""
+    if order == 1:
+        return x
+    if order == 2:
+        return wp.sqrt(x)
+    if order == 4:
+        return wp.sqrt(wp.sqrt(x))
+    return wp.pow(x, 1.0 / float(order))
+
+
+@wp.func
+def needle_pair_scale(
+    p: wp.vec3, u: wp.vec2, a: float, b: float, c: float, order: int, s_best: float
+) -> float:
+    """``min(s_best, s_ij)`` for body-frame point ``p`` and the needle along ``u = (cos, sin)``.
+
+    ``s_ij = x' / ((1 + m) a)`` where the point constrains the needle (``x' > 0`` and
+    ``m^d = 1 - |y'/b|^d - |z/c|^d > 0``). Since ``m <= 1``, ``s_ij >= x' / (2 a)``, so a
+    point with ``x' >= 2 a s_best`` is skipped before the lateral terms.
+    """
+    xp = u[0] * p[0] + u[1] * p[1]
+    if xp <= 0.0 or xp >= 2.0 * a * s_best:
+        return s_best
+    yp = u[0] * p[1] - u[1] * p[0]
+    md = 1.0 - int_pow(wp.abs(yp) / b, order) - int_pow(wp.abs(p[2]) / c, order)
+    if md <= 0.0:
+        return s_best
+    return wp.min(s_best, xp / ((1.0 + int_root(md, order)) * a))
+
+
+@wp.func
+def point_is_finite(p: wp.vec3) -> int:
+    """1 if all coordinates are finite."""
+    if wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(p[2]):
+        return 1
+    return 0
+
+
+@wp.kernel
+def needle_scales_kernel(
+    points: wp.array2d(dtype=wp.vec3),
+    mask: wp.array2d(dtype=wp.uint8),
+    use_mask: int,
+    dirs: wp.array(dtype=wp.vec2),
+    a: float,
+    b: float,
+    c: float,
+    order: int,
+    s_max: float,
+    scales_out: wp.array2d(dtype=float),
+    bad_out: wp.array(dtype=int),
+):
+    """Scale of needle ``i`` in env ``e``: one thread loops over all points.
+
+    Thread ``(e, 0)`` also flags non-finite valid points of env ``e``.
+    """
+    e, i = wp.tid()
+    u = dirs[i]
+    s = s_max
+    bad = int(0)
+    for j in range(points.shape[1]):
+        if point_valid(mask, use_mask, e, j):
+            p = points[e, j]
+            if i == 0:
+                if point_is_finite(p) == 0:
+                    bad = 1
+            s = needle_pair_scale(p, u, a, b, c, order, s)
+    scales_out[e, i] = s
+    if i == 0:
+        bad_out[e] = bad
+
+
+@wp.kernel
+def needle_scales_tiled_kernel(
+    points: wp.array2d(dtype=wp.vec3),
+    mask: wp.array2d(dtype=wp.uint8),
+    use_mask: int,
+    dirs: wp.array(dtype=wp.vec2),
+    a: float,
+    b: float,
+    c: float,
+    order: int,
+    s_max: float,
+    scales_out: wp.array2d(dtype=float),
+    bad_out: wp.array(dtype=int),
+):
+    """Scale of needle ``i`` in env ``e``: a block's threads stride over the points."""
+    e, i, t = wp.tid()
+    u = dirs[i]
+    s = s_max
+    bad = int(0)
+    for j in range(t, points.shape[1], wp.block_dim()):
+        if point_valid(mask, use_mask, e, j):
+            p = points[e, j]
+            if i == 0:
+                if point_is_finite(p) == 0:
+                    bad = 1
+            s = needle_pair_scale(p, u, a, b, c, order, s)
+    s_min_all = wp.tile_min(wp.tile(s))[0]
+    bad_any = wp.tile_max(wp.tile(bad))[0]
+    if t == 0:
+        scales_out[e, i] = s_min_all
+        if i == 0:
+            bad_out[e] = bad_any
+
+
+@wp.kernel
+def choose_kernel(
+    scales: wp.array2d(dtype=float),
+    dirs: wp.array(dtype=wp.vec2),
+    target: wp.array2d(dtype=float),
+    a: float,
+    s_min: float,
+    bad: wp.array(dtype=int),
+    tips_out: wp.array2d(dtype=wp.vec3),
+    valid_out: wp.array2d(dtype=wp.bool),
+    index_out: wp.array(dtype=int),
+    subgoal_out: wp.array(dtype=wp.vec3),
+    valid_any_out: wp.array(dtype=wp.bool),
+    status_out: wp.array(dtype=int),
+):
+    """Tips, validity and the valid tip closest (xy) to env ``e``'s target."""
+    e = wp.tid()
+    tx = target[e, 0]
+    ty = target[e, 1]
+    target_ok = bool(True)
+    for k in range(target.shape[1]):
+        if not wp.isfinite(target[e, k]):
+            target_ok = False
+    best = float(wp.inf)
+    index = int(-1)
+    any_valid = bool(False)
+    for i in range(scales.shape[1]):
+        s = scales[e, i]
+        length = 2.0 * a * s
+        u = dirs[i]
+        tip = wp.vec3(length * u[0], length * u[1], 0.0)
+        tips_out[e, i] = tip
+        ok = s >= s_min
+        valid_out[e, i] = ok
+        if ok:
+            any_valid = True
+            dx = tip[0] - tx
+            dy = tip[1] - ty
+            d2 = dx * dx + dy * dy
+            if d2 < best:
+                best = d2
+                index = i
+    status = STATUS_OK
+    if bad[e] != 0:
+        status = STATUS_NONFINITE_POINT
+        index = -1
+    elif not target_ok:
+        status = STATUS_NONFINITE_TARGET
+        index = -1
+    elif not any_valid:
+        status = STATUS_NO_VALID_NEEDLE
+    index_out[e] = index
+    valid_any_out[e] = index >= 0
+    if index >= 0:
+        subgoal_out[e] = tips_out[e, index]
+    else:
+        subgoal_out[e] = wp.vec3(wp.nan, wp.nan, wp.nan)
+    status_out[e] = status

@@ -1,0 +1,288 @@
+"""Warp runtime of Mariner: buffers allocated once per batch size, recorded launches.
+
+:class:`WarpMariner` owns the output buffers for each ``(B, N)`` it has seen and reuses
+them; each call replays two recorded launches (``record_cmd=True``): the needle scales
+(``mariner_kernels.needle_scales_kernel`` or its tiled variant) and the choice of the
+subgoal (``choose_kernel``). After the first call of a given size and input buffers, a
+call allocates no device memory and packs no kernel arguments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from pcbf_gym.cbf.warp_interop import array_kind, check_device, export, wrap
+from pcbf_gym.planning import mariner_kernels as K
+
+__all__ = ["KERNELS", "WarpMariner", "WarpMarinerBuffers"]
+
+#: Scale kernels: ``"loop"`` (one thread per (env, needle)) and ``"tiled"`` (one block
+#: per (env, needle), threads striding over the points, ``tile_min``).
+KERNELS = ("loop", "tiled")
+#: Kernel used on the CPU. Both run the same serial loop there (Warp runs a block as
+#: one thread); the plain launch measured faster (``scripts/bench_planner.py``).
+CPU_KERNEL = "loop"
+#: Kernel and threads per (env, needle) block on CUDA.
+CUDA_KERNEL = "tiled"
+CUDA_BLOCK_DIM = 32
+#: Recorded launch pairs kept per planner, keyed by the input arrays' addresses/layout.
+_MAX_CACHED_LAUNCHES = 16
+
+
+@dataclass
+class WarpMarinerBuffers:
+    """Device buffers for one batch shape ``(B, N)``; see :class:`MarinerBatchResult`."""
+
+    scales: wp.array
+    tips: wp.array
+    valid: wp.array
+    index: wp.array
+    subgoal: wp.array
+    valid_any: wp.array
+    status: wp.array
+    bad: wp.array
+    points_staging: wp.array
+    mask_staging: wp.array
+    target_staging: dict[int, wp.array]
+
+    @classmethod
+    def allocate(cls, b: int, n_pts: int, n_needles: int, device: str) -> WarpMarinerBuffers:
+        """Allocate every buffer, staging ones included (host input is copied into them)."""
+
+        def z(shape: Any, dtype: Any) -> wp.array:
+            return wp.zeros(shape, dtype=dtype, device=device)
+
+        return cls(
+            scales=z((b, n_needles), float),
+            tips=z((b, n_needles), wp.vec3),
+            valid=z((b, n_needles), wp.bool),
+            index=z(b, int),
+            subgoal=z(b, wp.vec3),
+            valid_any=z(b, wp.bool),
+            status=z(b, int),
+            bad=z(b, int),
+            points_staging=z((b, max(n_pts, 1)), wp.vec3),
+            mask_staging=z((b, max(n_pts, 1)), wp.uint8),
+            target_staging={k: z((b, k), float) for k in (2, 3)},
+        )
+
+
+def _mask_uint8(mask: Any) -> Any:
+    """Reinterpret a bool mask as uint8 without copying (numpy, torch or Warp)."""
+    kind = array_kind(mask)
+    if kind == "warp":
+        return mask.view(wp.uint8) if mask.dtype == wp.bool else mask
+    if kind == "torch":
+        import torch
+
+        return mask.view(torch.uint8) if mask.dtype == torch.bool else mask
+    m = np.asarray(mask)
+    return m.view(np.uint8) if m.dtype == np.bool_ else m
+
+
+def _target_as_floats(target: Any) -> Any:
+    """A Warp ``(B,)`` vec2/vec3 array viewed as ``(B, 2|3)`` float32 (others unchanged)."""
+    if array_kind(target) != "warp" or target.ndim != 1:
+        return target
+    length = getattr(target.dtype, "_length_", None)
+    if target.dtype not in (wp.vec2, wp.vec3) or length is None:
+        return target
+    return wp.array(
+        ptr=target.ptr,
+        dtype=wp.float32,
+        shape=(target.shape[0], length),
+        strides=(target.strides[0], 4),
+        device=target.device,
+        copy=False,
+    )
+
+
+class WarpMariner:
+    """Launches the Mariner kernels for a fixed configuration on one device.
+
+    Args:
+        config: The :class:`MarinerConfig`.
+        angles: ``(n,)`` needle yaws, rad.
+        device: Warp device name.
+        kernel: ``"loop"``, ``"tiled"`` or None (:data:`CPU_KERNEL` / :data:`CUDA_KERNEL`).
+    """
+
+    def __init__(self, config: Any, angles: np.ndarray, device: str, kernel: str | None = None):
+        self.device = check_device(device)
+        self.config = config
+        self._gpu = not wp.get_device(self.device).is_cpu
+        kernel = kernel or (CUDA_KERNEL if self._gpu else CPU_KERNEL)
+        if kernel not in KERNELS:
+            raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
+        self.kernel = kernel
+        self._block_dim = CUDA_BLOCK_DIM if self._gpu else 1
+        dirs = np.stack((np.cos(angles), np.sin(angles)), axis=1).astype(np.float32)
+        self._dirs = wp.array(dirs, dtype=wp.vec2, device=self.device)
+        self._n = len(angles)
+        self._buffers: dict[tuple[int, int], WarpMarinerBuffers] = {}
+        self._views: dict[tuple[int, str], Any] = {}
+        self._no_mask = wp.zeros((1, 1), dtype=wp.uint8, device=self.device)
+        self._launches: dict[tuple, tuple[wp.Launch, wp.Launch]] = {}
+
+    def buffers(self, b: int, n_pts: int) -> WarpMarinerBuffers:
+        """The reused buffers for batch shape ``(b, n_pts)``, allocated on first use."""
+        buf = self._buffers.get((b, n_pts))
+        if buf is None:
+            buf = WarpMarinerBuffers.allocate(b, n_pts, self._n, self.device)
+            self._buffers[(b, n_pts)] = buf
+        return buf
+
+    def launch(self, points: Any, target: Any, mask: Any | None) -> tuple[WarpMarinerBuffers, str]:
+        """Wrap the inputs, replay (or record) the two launches; return buffers and kind.
+
+        Args:
+            points: ``(B, N, 3)`` float32 (numpy/torch) or ``(B, N)`` ``wp.vec3``.
+            target: ``(B, 2|3)`` float32, or a Warp ``(B,)`` vec2/vec3 array.
+            mask: ``(B, N)`` bool/uint8 or None.
+        """
+        kind = array_kind(points)
+        shape = tuple(points.shape)
+        if kind != "warp" and (len(shape) != 3 or shape[2] != 3):
+            raise ValueError(f"points_b must have shape (B, N, 3), got {shape}")
+        if kind == "warp" and len(shape) != 2:
+            raise ValueError(f"points_b must be a (B, N) array of wp.vec3, got shape {shape}")
+        b, n_pts = shape[0], shape[1]
+        target = _target_as_floats(target)
+        t_shape = tuple(target.shape)
+        if len(t_shape) != 2 or t_shape[0] != b or t_shape[1] not in (2, 3):
+            raise ValueError(f"target_b must have shape ({b}, 2) or ({b}, 3), got {t_shape}")
+        buf = self.buffers(b, n_pts)
+        if n_pts == 0:  # open field: one masked-out dummy slot per env
+            pts, m, use_mask = buf.points_staging, buf.mask_staging, 1
+        else:
+            pts = self._input(points, wp.vec3, (b, n_pts), "points_b", buf.points_staging)
+            if mask is None:
+                m, use_mask = self._no_mask, 0
+            else:
+                m = self._input(
+                    _mask_uint8(mask), wp.uint8, (b, n_pts), "mask", buf.mask_staging
+                )
+                use_mask = 1
+        staging = buf.target_staging.get(t_shape[1])
+        tgt = self._input(target, wp.float32, t_shape, "target_b", staging)
+        key = (pts.ptr, pts.strides, m.ptr, m.strides, tgt.ptr, tgt.strides, t_shape, b, n_pts)
+        cmds = self._launches.get(key)
+        if cmds is None:
+            if len(self._launches) >= _MAX_CACHED_LAUNCHES:
+                self._launches.clear()
+            cmds = self._record(buf, pts, m, use_mask, tgt)
+            self._launches[key] = cmds
+        cmds[0].launch()
+        cmds[1].launch()
+        return buf, kind
+
+    def _input(
+        self, x: Any, dtype: Any, shape: tuple[int, ...], name: str, staging: wp.array
+    ) -> wp.array:
+        """``x`` as a Warp array on the device; host numpy input is copied into ``staging``.
+
+        Copying on the CPU too keeps the argument addresses fixed, so a fresh numpy array
+        per call (a new scan) still replays the recorded launch.
+        """
+        if self._gpu or array_kind(x) != "numpy":
+            return wrap(x, dtype, shape, self.device, name, staging)
+        host = np.asarray(x)
+        view = export(staging, "numpy", self._views)
+        if host.shape != view.shape:
+            raise ValueError(f"{name} must have shape {view.shape}, got {host.shape}")
+        np.copyto(view, host, casting="unsafe")
+        return staging
+
+    def _record(
+        self, buf: WarpMarinerBuffers, pts: wp.array, m: wp.array, use_mask: int, tgt: wp.array
+    ) -> tuple[wp.Launch, wp.Launch]:
+        """Pack both kernels' arguments once; replaying skips Python argument packing."""
+        c = self.config
+        a, bn, cn = c.needle_axes
+        b = buf.index.shape[0]
+        inputs = [pts, m, use_mask, self._dirs, a, bn, cn, c.order, c.s_max]
+        outputs = [buf.scales, buf.bad]
+        if self.kernel == "tiled":
+            scales = wp.launch_tiled(
+                K.needle_scales_tiled_kernel,
+                dim=[b, self._n],
+                inputs=inputs,
+                outputs=outputs,
+                block_dim=self._block_dim,
+                device=self.device,
+                record_cmd=True,
+            )
+        else:
+            scales = wp.launch(
+                K.needle_scales_kernel,
+                dim=(b, self._n),
+                inputs=inputs,
+                outputs=outputs,
+                device=self.device,
+                record_cmd=True,
+            )
+        choose = wp.launch(
+            K.choose_kernel,
+            dim=b,
+            inputs=[buf.scales, self._dirs, tgt, a, c.s_min, buf.bad],
+            outputs=[buf.tips, buf.valid, buf.index, buf.subgoal, buf.valid_any, buf.status],
+            device=self.device,
+            record_cmd=True,
+        )
+        return scales, choose
+
+    def batch(self, points: Any, target: Any, mask: Any | None, validate: bool | None) -> Any:
+        """Batched Mariner (see :meth:`pcbf_gym.planning.Mariner.batch`)."""
+        from pcbf_gym.planning.mariner import MarinerBatchResult
+
+        buf, kind = self.launch(points, target, mask)
+        if validate is None:
+            validate = kind == "numpy"
+        if validate:
+            raise_on_bad_status(buf.status)
+        e = self._export
+        return MarinerBatchResult(
+            subgoal_b=e(buf.subgoal, kind),
+            index=e(buf.index, kind),
+            valid_any=e(buf.valid_any, kind),
+            scales=e(buf.scales, kind),
+            tips_b=e(buf.tips, kind),
+            valid=e(buf.valid, kind),
+            angles=None,
+            status=e(buf.status, kind),
+        )
+
+    def single(self, points: Any, target: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """One ``(N, 3)`` cloud through the batch kernels with ``B = 1``.
+
+        Returns:
+            ``(scales (n,) float64, valid (n,) bool, index)``; raises on non-finite points.
+        """
+        p = points if array_kind(points) != "numpy" else np.asarray(points)
+        if len(p.shape) != 2 or p.shape[1] != 3:
+            raise ValueError(f"points_b must have shape (N, 3), got {tuple(p.shape)}")
+        buf, _ = self.launch(p[None], np.asarray(target)[None], None)
+        raise_on_bad_status(buf.status)
+        return (
+            buf.scales.numpy()[0].astype(np.float64),
+            buf.valid.numpy()[0].copy(),
+            int(buf.index.numpy()[0]),
+        )
+
+    def _export(self, arr: wp.array, kind: str) -> Any:
+        return export(arr, kind, self._views)
+
+
+def raise_on_bad_status(status: wp.array) -> None:
+    """Raise ``ValueError`` naming the envs with non-finite valid points or targets."""
+    s = status.numpy()
+    bad = np.flatnonzero(s == K.STATUS_NONFINITE_POINT)
+    if bad.size:
+        raise ValueError(f"points_b has NaN or inf valid points in envs {bad[:10].tolist()}")
+    bad = np.flatnonzero(s == K.STATUS_NONFINITE_TARGET)
+    if bad.size:
+        raise ValueError(f"target_b has NaN or inf entries in envs {bad[:10].tolist()}")

@@ -1,0 +1,38 @@
+"""Gymnasium registration of pcbf_gym's environments (no MuJoCo import needed).
+
+``import pcbf_gym`` calls :func:`register_envs`; the environment modules load only when
+an id is made.
+
+| id | world |
+| --- | --- |
+| ``pcbf_gym/Go2Nav-v0`` | the paper's random worlds (a new one per episode) |
+| ``pcbf_gym/Go2NavWall-v0`` | the ablation wall of boxes across the start-goal line |
+| ``pcbf_gym/Go2NavEmpty-v0`` | an open field |
+"""
+
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+__all__ = ["ENV_IDS", "MAX_EPISODE_STEPS", "register_envs"]
+
+#: Registered ids and the keyword arguments each passes to ``Go2NavEnv``.
+ENV_IDS: dict[str, dict] = {
+    "pcbf_gym/Go2Nav-v0": {"world": {"source": "paper"}},
+    "pcbf_gym/Go2NavWall-v0": {"world": {"source": "wall"}},
+    "pcbf_gym/Go2NavEmpty-v0": {"world": {"source": "empty"}},
+}
+#: 60 s at 10 Hz (``Go2NavConfig.max_episode_steps``; a test keeps them equal).
+MAX_EPISODE_STEPS = 600
+
+
+def register_envs() -> None:
+    """Register every id of :data:`ENV_IDS` with Gymnasium (idempotent)."""
+    for env_id, kwargs in ENV_IDS.items():
+        if env_id not in registry:
+            register(
+                id=env_id,
+                entry_point="pcbf_gym.envs.go2_nav:Go2NavEnv",
+                max_episode_steps=MAX_EPISODE_STEPS,
+                kwargs=kwargs,
+            )

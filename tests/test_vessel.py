@@ -253,3 +253,37 @@ def test_batch_bad_shapes():
         p = np.ones((2, 5, 3))
         p[1, 2, 2] = np.inf
         v.batch(p)
+
+
+CENTER = (0.1, -0.05, 0.25)
+
+
+def test_offset_centre_matches_reference_and_motion(rng):
+    p = random_cloud(rng, 300) + np.array(CENTER)
+    vessel = Vessel(AXES, 2, beta=2.0, delta=0.05, center_b=CENTER)
+    r = vessel(p)
+    h, h_min, twist, idx = vessel_reference(p, AXES, 2, 2.0, 0.05, center_b=CENTER)
+    assert r.h == pytest.approx(h, rel=1e-10) and r.index == idx
+    np.testing.assert_allclose(r.grad_twist, twist, rtol=1e-8, atol=1e-10)
+    eps = 1e-6
+    for k in range(6):  # the body still rotates about its origin, not the Vessel centre
+        e = np.zeros(6)
+        e[k] = 1.0
+        fd = (vessel(_rigid_motion(p, e, eps)).h - vessel(_rigid_motion(p, e, -eps)).h) / (2 * eps)
+        assert r.grad_twist[k] == pytest.approx(fd, rel=1e-5, abs=1e-6), f"component {k}"
+
+
+def test_offset_centre_backends_agree(rng, device):
+    p, mask = _masked_batch(rng)
+    p = p + np.array(CENTER)
+    kw = {"semi_axes": AXES, "delta": 1e-2, "center_b": CENTER}
+    ref = Vessel(**kw).batch(p, mask)
+    got = Vessel(**kw, backend="warp", device=device).batch(p.astype(np.float32), mask)
+    finite = np.isfinite(ref.h)
+    np.testing.assert_allclose(got.h[finite], ref.h[finite], rtol=2e-5)
+    scale = np.abs(ref.grad_twist).max(axis=1, keepdims=True) + 1e-12
+    np.testing.assert_allclose(got.grad_twist / scale, ref.grad_twist / scale, atol=2e-5)
+    single = Vessel(**kw)(p[0][mask[0]])
+    np.testing.assert_allclose(ref.grad_twist[0], single.grad_twist, rtol=1e-9)
+    with pytest.raises(ValueError, match="center_b"):
+        Vessel(center_b=(0.0, math.nan, 0.0))

@@ -21,6 +21,7 @@ def vessel_reference(
     beta: float = 1.5,
     delta: float = 1e-3,
     softmin: str = "mean",
+    center_b: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> tuple[float, float, NDArray[np.float64], int]:
     """Vessel value and twist gradient, computed the obvious way.
 
@@ -31,17 +32,19 @@ def vessel_reference(
         beta: Safety margin.
         delta: Softmin temperature.
         softmin: ``"mean"`` or ``"sum"``.
+        center_b: Vessel centre in the body frame, m.
 
     Returns:
         ``(h, h_min, grad_twist (6,), index)``.
     """
     p = np.asarray(points_b, dtype=np.float64)
     axes = np.asarray(semi_axes, dtype=np.float64)
-    alpha = np.sum(np.abs(p / axes) ** (2 * order), axis=1)
+    q = p - np.asarray(center_b, dtype=np.float64)
+    alpha = np.sum(np.abs(q / axes) ** (2 * order), axis=1)
     h_j = alpha - beta
     log_n = np.log(len(p)) if softmin == "mean" else 0.0
     h = -delta * (logsumexp(-h_j / delta) - log_n)
-    grad_alpha = 2 * order * np.sign(p) * np.abs(p / axes) ** (2 * order - 1) / axes
+    grad_alpha = 2 * order * np.sign(q) * np.abs(q / axes) ** (2 * order - 1) / axes
     lg_j = np.concatenate([-grad_alpha, -np.cross(p, grad_alpha)], axis=1)
     w = np.exp(-(h_j - h_j.min()) / delta)
     grad_twist = (w[:, None] * lg_j).sum(axis=0) / w.sum()

@@ -60,6 +60,11 @@ class VesselConfig:
         delta: Softmin temperature, ``> 0`` (smaller: closer to the hard minimum).
         softmin: ``"mean"`` (the paper's, upper bound of the min, validity checked per
             call) or ``"sum"`` (conservative lower bound).
+        center_b: ``(3,)`` m, the Vessel's centre in the body frame. The body frame's
+            origin stays the rotation centre of the motion model; only the ellipsoid
+            moves. E.g. ``(0, 0, 0.25)`` puts it at the height of a horizontal LiDAR ring
+            mounted 0.25 m above the base, so that the ring's hits (all at z = 0.25) fall
+            within its vertical extent.
     """
 
     semi_axes: tuple[float, float, float] = (0.5, 0.3, 0.2)
@@ -67,6 +72,7 @@ class VesselConfig:
     beta: float = 1.5
     delta: float = 1e-3
     softmin: str = "mean"
+    center_b: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         axes = self.semi_axes
@@ -87,6 +93,10 @@ class VesselConfig:
         _check_positive_finite("delta", self.delta)
         if self.softmin not in SOFTMIN_MODES:
             raise ValueError(f"softmin must be one of {SOFTMIN_MODES}, got {self.softmin!r}")
+        c = np.asarray(self.center_b, dtype=np.float64)
+        if c.shape != (3,) or not np.isfinite(c).all():
+            raise ValueError(f"center_b must be 3 finite coordinates in m, got {self.center_b!r}")
+        object.__setattr__(self, "center_b", tuple(float(x) for x in c))
 
     @property
     def max_points(self) -> float:
@@ -157,6 +167,7 @@ class Vessel:
         beta: Safety margin ``>= 1``.
         delta: Softmin temperature ``> 0``.
         softmin: ``"mean"`` (paper) or ``"sum"`` (conservative).
+        center_b: ``(3,)`` Vessel centre in the body frame, m (see :class:`VesselConfig`).
         backend: ``"numpy"`` (float64, fastest for one cloud on a CPU) or ``"warp"``
             (float32 kernels; device-resident batches).
         device: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``; only the Warp backend uses a GPU.
@@ -174,8 +185,9 @@ class Vessel:
         softmin: str = "mean",
         backend: str = "numpy",
         device: str = "cpu",
+        center_b: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
-        self.config = VesselConfig(semi_axes, order, beta, delta, softmin)
+        self.config = VesselConfig(semi_axes, order, beta, delta, softmin, center_b)
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if backend == "numpy" and device != "cpu":
@@ -185,6 +197,8 @@ class Vessel:
         self._max_points = self.config.max_points
         self._cutoff = vessel_math.WEIGHT_CUTOFF * self.config.delta
         self._coef = vessel_math.feature_coef(self._inv_axes_sq, self.config.order)
+        self._center = np.asarray(self.config.center_b)
+        self._offset = bool(self._center.any())
         self._warp = None
         if backend == "warp":
             from pcbf_gym.cbf.vessel_warp import WarpVessel
@@ -198,13 +212,14 @@ class Vessel:
     ) -> Vessel:
         """Build a Vessel from a :class:`VesselConfig`."""
         c = config
-        return cls(c.semi_axes, c.order, c.beta, c.delta, c.softmin, backend, device)
+        return cls(c.semi_axes, c.order, c.beta, c.delta, c.softmin, backend, device, c.center_b)
 
     def __repr__(self) -> str:
         c = self.config
         return (
             f"Vessel(semi_axes={c.semi_axes}, order={c.order}, beta={c.beta}, delta={c.delta}, "
-            f"softmin={c.softmin!r}, backend={self.backend!r}, device={self.device!r})"
+            f"softmin={c.softmin!r}, center_b={c.center_b}, backend={self.backend!r}, "
+            f"device={self.device!r})"
         )
 
     # ------------------------------------------------------------------ single cloud
@@ -231,6 +246,8 @@ class Vessel:
             return _empty_result()
         self._check_count(n)
         c = self.config
+        if self._offset:
+            p = p - self._center
         alpha = vessel_math.growth(p, self._inv_axes_sq, c.order)
         j = int(alpha.argmin())
         a_min = alpha[j]
@@ -243,6 +260,8 @@ class Vessel:
         f = vessel_math.features(p.take(near, axis=0).T, self._inv_axes_sq, c.order)
         twist = f.dot(w)
         twist *= self._coef * (-1.0 / s)
+        if self._offset:
+            vessel_math.shift_moment(twist, self._center)
         h_min = float(a_min) - c.beta
         h = h_min + vessel_math.softmin_offset(float(s), n, c.delta, c.softmin)
         return VesselResult(h, h_min, twist.take(_U_AXES), twist, j, n)
@@ -316,7 +335,7 @@ def _numpy_batch(
     counts = m.sum(axis=1)
     if counts.size:
         check_count(int(counts.max()))
-    p = np.where(m[..., None], p, 0.0)
+    p = np.where(m[..., None], p - np.asarray(c.center_b), 0.0)
     if not np.isfinite(p).all():
         env, slot = np.nonzero(~np.isfinite(p).all(axis=2))
         where = list(zip(env[:5].tolist(), slot[:5].tolist(), strict=True))
@@ -333,6 +352,7 @@ def _numpy_batch(
     s = w.sum(axis=1)
     safe_s = np.where(nonempty, s, 1.0)
     twist = (f @ w[:, :, None])[:, :, 0] * (-coef / safe_s[:, None])
+    vessel_math.shift_moment(twist, np.asarray(c.center_b))
     twist[~nonempty] = 0.0
     h_min = a_min - c.beta
     offset = vessel_math.softmin_offset(safe_s, np.maximum(counts, 1), c.delta, c.softmin)

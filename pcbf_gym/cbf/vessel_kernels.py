@@ -104,6 +104,7 @@ def qp_action(u_ref: wp.vec3, grad: wp.vec3, h: float, gamma: float, w_inv: wp.m
 def write_env_result(
     b: int,
     tot: acc12,
+    center: wp.vec3,
     beta: float,
     delta: float,
     mean_mode: int,
@@ -142,14 +143,10 @@ def write_env_result(
         else:
             h = h_min - delta * wp.log(s)
         inv_s = -1.0 / s
-        tw = vec6(
-            tot[2] * inv_s,
-            tot[3] * inv_s,
-            tot[4] * inv_s,
-            tot[5] * inv_s,
-            tot[6] * inv_s,
-            tot[7] * inv_s,
-        )
+        lin = wp.vec3(tot[2], tot[3], tot[4]) * inv_s
+        # rotation is about the body origin: p x g = (q + c) x g (vessel_math.shift_moment)
+        rot = wp.vec3(tot[5], tot[6], tot[7]) * inv_s + wp.cross(center, lin)
+        tw = vec6(lin[0], lin[1], lin[2], rot[0], rot[1], rot[2])
     else:
         status = STATUS_EMPTY
     h_out[b] = h
@@ -198,6 +195,7 @@ def vessel_filter_kernel(
     mask: wp.array2d(dtype=wp.uint8),
     use_mask: int,
     inv_axes_sq: wp.vec3,
+    center: wp.vec3,
     order: int,
     beta: float,
     delta: float,
@@ -235,7 +233,7 @@ def vessel_filter_kernel(
     bad = float(0.0)
     for j in range(t, n, wp.block_dim()):
         if point_valid(mask, use_mask, b, j):
-            p = points[b, j]
+            p = points[b, j] - center
             a = vessel_alpha(p, inv_axes_sq, order)
             if not wp.isfinite(a):
                 bad = 1.0
@@ -276,6 +274,7 @@ def vessel_filter_kernel(
         write_env_result(
             b,
             tot,
+            center,
             beta,
             delta,
             mean_mode,

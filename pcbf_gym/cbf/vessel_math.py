@@ -29,7 +29,15 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["SOFTMIN_MODES", "WEIGHT_CUTOFF", "feature_coef", "features", "growth", "softmin_offset"]
+__all__ = [
+    "SOFTMIN_MODES",
+    "WEIGHT_CUTOFF",
+    "feature_coef",
+    "features",
+    "growth",
+    "shift_moment",
+    "softmin_offset",
+]
 
 #: ``"mean"``: the paper's softmin with 1/N inside the log (an upper bound of the min).
 #: ``"sum"``: without 1/N (a lower bound of the min; conservative).
@@ -103,6 +111,20 @@ def feature_coef(inv_axes_sq: NDArray[np.float64], order: int) -> NDArray[np.flo
     if order == 1:
         return 2.0 * np.concatenate((ia, (ia[2] - ia[1], ia[0] - ia[2], ia[1] - ia[0])))
     return np.ones(6)
+
+
+def shift_moment(twist: NDArray[np.float64], center_b: NDArray[np.float64]) -> None:
+    """Re-centre the rotational rows of twist gradients computed on ``q = p - c``.
+
+    The motion model rotates points about the body origin, so the rotational part needs
+    ``p x g = (q + c) x g``; its weighted mean is ``mean(q x g) + c x mean(g)``, i.e.
+    ``rot += c x lin`` for the (negated, normalised) twist rows. In place.
+
+    Args:
+        twist: ``(..., 6)`` twist gradients ``(lin, rot)`` computed on ``q``.
+        center_b: ``(3,)`` Vessel centre ``c`` in the body frame, m.
+    """
+    twist[..., 3:] += np.cross(center_b, twist[..., :3])
 
 
 def softmin_offset(

@@ -92,6 +92,7 @@ class WarpVessel:
         self.config = config
         inv = 1.0 / np.square(np.asarray(config.semi_axes))
         self._inv_axes_sq = wp.vec3(*inv.tolist())
+        self._center = wp.vec3(*config.center_b)
         self._gpu = not wp.get_device(self.device).is_cpu
         self._block_dim = CUDA_BLOCK_DIM if self._gpu else 1
         self._buffers: dict[tuple[int, int], WarpBuffers] = {}
@@ -171,6 +172,7 @@ class WarpVessel:
             m,
             use_mask,
             self._inv_axes_sq,
+            self._center,
             c.order,
             c.beta,
             c.delta,

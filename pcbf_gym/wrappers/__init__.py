@@ -1,0 +1,6 @@
+"""Gymnasium wrappers: the Vessel safety filter, Mariner subgoals, global waypoints."""
+
+from pcbf_gym.wrappers.cloud_source import CloudSource
+from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, VesselSafetyFilter
+
+__all__ = ["CloudSource", "SafetyFilterConfig", "VesselSafetyFilter"]

@@ -1,0 +1,79 @@
+"""Where a wrapper finds the body-frame point cloud of the latest observation.
+
+The protocol (documented for any env, not only pcbf_gym's):
+
+- ``"info"`` (default): ``info[key]`` after ``reset``/``step`` is the cloud of valid hits,
+  ``(K, 3)`` m body frame, as an array or any array-like (pcbf_gym's envs put a
+  :class:`~pcbf_gym.sensors.point_cloud.PointCloud` under ``"points_b"``).
+- ``"obs"``: ``obs[key]`` is a fixed-size ``(N, 3)`` array and ``obs[mask_key]`` its
+  ``(N,)`` validity (pcbf_gym's ``observation.mode="cloud"``).
+- a callable ``f(env, obs, info) -> (K, 3)``: anything else (a ROS bridge, a simulator
+  API).
+
+The pose, where a wrapper needs one (to hold a world-frame target between updates), is
+read from ``info["pose"]`` = ``(x, y, yaw)`` in the world frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from pcbf_gym.sensors.point_cloud import as_points
+
+__all__ = ["CloudSource", "pose_from_info"]
+
+
+class CloudSource:
+    """Reads the ``(K, 3)`` body-frame cloud from an env's ``obs``/``info``.
+
+    Args:
+        source: ``"info"``, ``"obs"`` or a callable ``f(env, obs, info)``.
+        key: The info/obs key of the points.
+        mask_key: The obs key of the validity mask (``source="obs"``).
+
+    Raises:
+        ValueError: On an unknown source.
+    """
+
+    def __init__(
+        self,
+        source: str | Callable[..., Any] = "info",
+        key: str = "points_b",
+        mask_key: str = "mask",
+    ) -> None:
+        if not (callable(source) or source in ("info", "obs")):
+            raise ValueError(f"cloud source must be 'info', 'obs' or a callable, got {source!r}")
+        self.source, self.key, self.mask_key = source, key, mask_key
+
+    def __call__(self, env: Any, obs: Any, info: dict[str, Any]) -> np.ndarray:
+        """The cloud of this transition, ``(K, 3)``.
+
+        Raises:
+            KeyError: If the configured key is missing (the message names it).
+        """
+        if callable(self.source):
+            return np.asarray(self.source(env, obs, info))
+        if self.source == "info":
+            if self.key not in info:
+                raise KeyError(
+                    f"info has no {self.key!r} point cloud; the env must put its body-frame "
+                    f"(K, 3) cloud there, or use cloud_source='obs' or a callable"
+                )
+            return as_points(info[self.key])
+        if not isinstance(obs, dict) or self.key not in obs or self.mask_key not in obs:
+            raise KeyError(f"observation has no {self.key!r} and {self.mask_key!r} entries")
+        return np.asarray(obs[self.key])[np.asarray(obs[self.mask_key]).astype(bool)]
+
+
+def pose_from_info(info: dict[str, Any]) -> np.ndarray:
+    """``(3,)`` world pose ``(x, y, yaw)`` from ``info["pose"]``.
+
+    Raises:
+        KeyError: If the env reports no pose.
+    """
+    if "pose" not in info:
+        raise KeyError("info has no 'pose' (x, y, yaw); this wrapper needs the robot's world pose")
+    return np.asarray(info["pose"], dtype=np.float64)

@@ -1,0 +1,181 @@
+"""``VesselSafetyFilter``: make any policy's velocity command safe with the Vessel CBF-QP.
+
+The wrapper keeps the body-frame cloud of the latest observation (see
+:mod:`pcbf_gym.wrappers.cloud_source` for where it looks) and replaces each action
+``u_ref`` by the CBF-QP solution ``u`` before the env sees it. The action space is
+unchanged; by default the QP's box bounds are the action space's, so the filtered
+command is always a valid action (OSQP handles the bounded case; see
+:class:`~pcbf_gym.cbf.CBFQP`).
+
+``info["safety"]`` after every step: ``h``, ``h_min``, ``intervened``, ``u_ref`` (the
+policy's action), ``u_safe`` (the applied one), ``intervention`` (``|u - u_ref|``),
+``margin`` (CBF slack), ``status``, ``fallback``, ``solve_time`` and ``filter_time`` (s).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from pcbf_gym.cbf import CBFQP, CBFQPConfig, Vessel, VesselConfig
+from pcbf_gym.config import from_dict, load_yaml, replace
+from pcbf_gym.wrappers.cloud_source import CloudSource
+
+__all__ = ["SafetyFilterConfig", "VesselSafetyFilter"]
+
+
+@dataclass(frozen=True)
+class SafetyFilterConfig:
+    """The filter: Vessel shape, CBF-QP and where the cloud comes from.
+
+    Attributes:
+        vessel: Vessel parameters: METHOD.md's, centred at the height of the Go2Nav ring
+            LiDAR (``center_b = (0, 0, 0.25)``, the mount 0.25 m above the base): the
+            ring's hits all lie at z = 0.25 in the base frame, outside a base-centred
+            Vessel's vertical semi-axis of 0.2 m, which would then never see them.
+        qp: CBF-QP parameters; ``lower``/``upper`` given here override the action bounds.
+        use_action_bounds: Bound ``u`` by the action space (when ``qp`` gives none).
+        cloud_source: ``"info"`` or ``"obs"`` (a callable can be passed to the wrapper).
+        cloud_key: Key of the points in ``info``/``obs``.
+        mask_key: Key of the mask in ``obs`` (``cloud_source="obs"``).
+    """
+
+    vessel: VesselConfig = field(default_factory=lambda: VesselConfig(center_b=(0.0, 0.0, 0.25)))
+    qp: CBFQPConfig = field(default_factory=CBFQPConfig)
+    use_action_bounds: bool = True
+    cloud_source: str = "info"
+    cloud_key: str = "points_b"
+    mask_key: str = "mask"
+
+
+def _as_config(
+    config: SafetyFilterConfig | dict | str | None, overrides: dict
+) -> SafetyFilterConfig:
+    if config is None:
+        cfg = SafetyFilterConfig()
+    elif isinstance(config, SafetyFilterConfig):
+        cfg = config
+    elif isinstance(config, dict):
+        cfg = from_dict(SafetyFilterConfig, config)
+    else:
+        cfg = load_yaml(SafetyFilterConfig, config)
+    return replace(cfg, **overrides) if overrides else cfg
+
+
+class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
+    """Filter a velocity-commanded env's actions through the Vessel CBF-QP.
+
+    Args:
+        env: An env with a ``Box`` action space whose first components are the
+            body-frame command the Vessel's gradient refers to (``(vx, vy, wz)``, or the
+            6-D twist ``(vx, vy, vz, wx, wy, wz)``), and a point cloud per observation.
+        config: A :class:`SafetyFilterConfig`, a mapping, or a YAML file path.
+        cloud_source: Optional callable ``f(env, obs, info) -> (K, 3)`` overriding the
+            configured source.
+        **overrides: Fields of :class:`SafetyFilterConfig` (nested mappings allowed,
+            e.g. ``qp={"gamma": 1.0}``).
+
+    Raises:
+        TypeError: If the action space is not a 3-D or 6-D ``Box``.
+
+    Example:
+        >>> import gymnasium as gym, pcbf_gym                        # doctest: +SKIP
+        >>> env = VesselSafetyFilter(gym.make("pcbf_gym/Go2Nav-v0"))  # doctest: +SKIP
+
+    Change logs:
+        v0.1.0: initial version.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        config: SafetyFilterConfig | dict | str | None = None,
+        cloud_source: Callable[..., Any] | None = None,
+        **overrides: Any,
+    ) -> None:
+        if not isinstance(env.action_space, spaces.Box) or env.action_space.shape not in (
+            (3,),
+            (6,),
+        ):
+            raise TypeError(
+                "VesselSafetyFilter requires a Box action space of shape (3,) (vx, vy, wz) or "
+                f"(6,) (body twist), got {env.action_space}"
+            )
+        gym.utils.RecordConstructorArgs.__init__(
+            self, config=config, cloud_source=cloud_source, **overrides
+        )
+        gym.ActionWrapper.__init__(self, env)
+        self.config = cfg = _as_config(config, overrides)
+        self.vessel = Vessel.from_config(cfg.vessel)
+        box = env.action_space
+        m = box.shape[0]
+        qp_cfg = cfg.qp
+        if m == 6 and len(qp_cfg.weights) == 3:
+            qp_cfg = replace(qp_cfg, weights=(1.0,) * 6)
+        if cfg.use_action_bounds and qp_cfg.lower is None:
+            qp_cfg = replace(
+                qp_cfg, lower=tuple(map(float, box.low)), upper=tuple(map(float, box.high))
+            )
+        self.qp = CBFQP(qp_cfg)
+        self._twist = m == 6
+        src = cloud_source if cloud_source is not None else cfg.cloud_source
+        self._cloud_source = CloudSource(src, cfg.cloud_key, cfg.mask_key)
+        self._cloud: np.ndarray | None = None
+        self._last: dict[str, Any] | None = None
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict]:
+        """Reset the env and read its first cloud."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._cloud = self._cloud_source(self.env, obs, info)
+        self._last = None
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Filter ``action``, step the env, report ``info["safety"]``."""
+        safe = self.action(action)
+        obs, reward, terminated, truncated, info = self.env.step(safe)
+        info["safety"] = self._last
+        self._cloud = self._cloud_source(self.env, obs, info)
+        return obs, reward, terminated, truncated, info
+
+    def action(self, action: Any) -> np.ndarray:
+        """The safe action for the latest cloud (``reset`` must have been called).
+
+        Raises:
+            RuntimeError: Before ``reset``. ValueError: On NaN or wrongly shaped actions.
+        """
+        if self._cloud is None:
+            raise RuntimeError("call reset() before step(): the filter needs the first cloud")
+        t0 = time.perf_counter()
+        u_ref = np.asarray(action, dtype=np.float64)
+        if u_ref.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {u_ref.shape}")
+        r = self.vessel(self._cloud)
+        u, info = self.qp.solve(u_ref, r.h, r.grad_twist if self._twist else r.grad)
+        self._last = {
+            "h": r.h,
+            "h_min": r.h_min,
+            "intervened": info.active,
+            "u_ref": u_ref.astype(np.float32),
+            "u_safe": u.astype(np.float32),
+            "intervention": info.intervention,
+            "margin": info.margin,
+            "status": info.status,
+            "fallback": info.fallback,
+            "solve_time": info.solve_time,
+            "filter_time": time.perf_counter() - t0,
+        }
+        return u.astype(self.action_space.dtype)
+
+    @property
+    def last_safety_info(self) -> dict[str, Any] | None:
+        """``info["safety"]`` of the latest filtered action."""
+        return self._last

@@ -9,7 +9,8 @@ command is always a valid action (OSQP handles the bounded case; see
 
 ``info["safety"]`` after every step: ``h``, ``h_min``, ``intervened``, ``u_ref`` (the
 policy's action), ``u_safe`` (the applied one), ``intervention`` (``|u - u_ref|``),
-``margin`` (CBF slack), ``status``, ``fallback``, ``solve_time`` and ``filter_time`` (s).
+``margin`` (CBF slack), ``status``, ``fallback``, and (unless ``timing=False``)
+``solve_time`` and ``filter_time`` (s).
 """
 
 from __future__ import annotations
@@ -44,6 +45,9 @@ class SafetyFilterConfig:
         cloud_source: ``"info"`` or ``"obs"`` (a callable can be passed to the wrapper).
         cloud_key: Key of the points in ``info``/``obs``.
         mask_key: Key of the mask in ``obs`` (``cloud_source="obs"``).
+        timing: Report ``solve_time``/``filter_time`` (s) in ``info["safety"]``. Wall
+            times differ between identical runs; turn off for bit-identical infos (e.g.
+            Gymnasium's determinism check).
     """
 
     vessel: VesselConfig = field(default_factory=lambda: VesselConfig(center_b=(0.0, 0.0, 0.25)))
@@ -52,6 +56,7 @@ class SafetyFilterConfig:
     cloud_source: str = "info"
     cloud_key: str = "points_b"
     mask_key: str = "mask"
+    timing: bool = True
 
 
 def _as_config(
@@ -170,9 +175,10 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             "margin": info.margin,
             "status": info.status,
             "fallback": info.fallback,
-            "solve_time": info.solve_time,
-            "filter_time": time.perf_counter() - t0,
         }
+        if self.config.timing:
+            self._last["solve_time"] = info.solve_time
+            self._last["filter_time"] = time.perf_counter() - t0
         return u.astype(self.action_space.dtype)
 
     @property

@@ -1,0 +1,23 @@
+# VesselSafetyFilter defaults (pcbf_gym.wrappers.SafetyFilterConfig); METHOD.md values.
+vessel:
+  semi_axes: [0.5, 0.3, 0.2]   # m (a, b, c)
+  order: 1                     # higher-order ellipsoid order d
+  beta: 1.5                    # safety margin (>= 1)
+  delta: 0.001                 # softmin temperature
+  softmin: mean                # mean (paper; bound checked) | sum (conservative)
+  center_b: [0.0, 0.0, 0.25]   # m, Vessel centre at the ring LiDAR's height
+qp:
+  gamma: 2.0                   # 1/s, class-K gain
+  weights: [1.0, 1.1, 1.2]     # diagonal of W
+  lower: null                  # null: use the action space's bounds (use_action_bounds)
+  upper: null
+  n_extra: 0
+  fallback: max_ascent         # max_ascent | zero
+  method: auto                 # auto | closed_form | osqp
+  eps: 1.0e-6
+  max_iter: 4000
+use_action_bounds: true
+cloud_source: info             # info | obs
+cloud_key: points_b
+mask_key: mask
+timing: true                   # solve_time / filter_time in info['safety']

@@ -1,0 +1,184 @@
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from gymnasium.utils.env_checker import check_env as gym_check_env
+
+import pcbf_gym  # noqa: F401
+from pcbf_gym.config import ConfigError
+from pcbf_gym.wrappers import SafetyFilterConfig, VesselSafetyFilter
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _filtered(env_id="pcbf_gym/Go2Nav-v0", **kw):
+    return VesselSafetyFilter(gym.make(env_id, lidar={"n_rays": 256}), **kw)
+
+
+def test_checkers_pass():
+    from stable_baselines3.common.env_checker import check_env
+
+    env = _filtered(timing=False)  # wall times would fail the determinism check
+    gym_check_env(env, skip_render_check=True)
+    with pytest.warns(UserWarning):
+        check_env(env, warn=True)
+
+
+def test_open_field_leaves_actions_unchanged():
+    env = _filtered("pcbf_gym/Go2NavEmpty-v0")
+    env.reset(seed=0)
+    for a in ([1.0, 0.0, 0.0], [0.3, -0.7, 1.9]):
+        _, _, _, _, info = env.step(np.array(a, np.float32))
+        s = info["safety"]
+        assert not s["intervened"] and s["status"] == "pass" and s["h"] == np.inf
+        assert 0 < s["solve_time"] <= s["filter_time"] < 0.1
+        np.testing.assert_array_equal(s["u_safe"], np.array(a, np.float32))
+        np.testing.assert_array_equal(info["action_applied"], np.array(a, np.float32))
+
+
+def test_filter_never_violates_cbf_condition_and_never_collides():
+    env = _filtered()
+    rng = np.random.default_rng(0)
+    n_active = 0
+    for seed in range(3):
+        env.reset(seed=seed)
+        for _ in range(80):
+            a = (rng.uniform(-1, 1, 3) * [1.0, 1.0, 2.0]).astype(np.float32)
+            _, _, term, trunc, info = env.step(a)
+            s = info["safety"]
+            n_active += s["intervened"]
+            assert not info["collision"]
+            assert s["fallback"] or s["margin"] >= -1e-6
+            assert env.action_space.contains(s["u_safe"])
+            if term or trunc:
+                break
+    assert n_active > 0
+
+
+def test_wall_stops_a_straight_policy_before_contact():
+    env = _filtered("pcbf_gym/Go2NavWall-v0")
+    env.reset(seed=0)
+    for _ in range(100):
+        _, _, term, _, info = env.step(np.array([1.0, 0.0, 0.0], np.float32))
+        assert not term
+    assert not info["collision"] and 0.0 < info["min_obstacle_distance"] < 0.5
+    assert abs(info["safety"]["u_safe"][0]) < 1e-3  # the CBF-QP's spurious equilibrium
+
+
+def test_unfiltered_straight_policy_collides():
+    env = gym.make("pcbf_gym/Go2NavWall-v0", lidar={"n_rays": 64})
+    env.reset(seed=0)
+    hit = False
+    for _ in range(100):
+        _, _, term, _, info = env.step(np.array([1.0, 0.0, 0.0], np.float32))
+        hit = hit or info["collision"]
+        if term:
+            break
+    assert hit
+
+
+def test_cloud_from_observation_and_callable():
+    a = _filtered(cloud_source="obs", cloud_key="points", mask_key="mask")
+    b = _filtered()
+    c = VesselSafetyFilter(
+        gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 256}),
+        cloud_source=lambda env, obs, info: np.asarray(info["points_b"]),
+    )
+    for env in (a, b, c):
+        env.reset(seed=2)
+    for _ in range(10):
+        act = np.array([1.0, 0.2, 0.5], np.float32)
+        ua, ub, uc = (e.step(act)[4]["safety"]["u_safe"] for e in (a, b, c))
+        np.testing.assert_array_equal(ua, ub)
+        np.testing.assert_array_equal(ua, uc)
+
+
+def test_yaml_config_and_unknown_keys():
+    from pcbf_gym.config import load_yaml
+
+    cfg = load_yaml(SafetyFilterConfig, ROOT / "configs" / "safety_filter.yaml")
+    assert cfg == SafetyFilterConfig()
+    env = VesselSafetyFilter(
+        gym.make("pcbf_gym/Go2Nav-v0"), str(ROOT / "configs" / "safety_filter.yaml")
+    )
+    assert env.qp.config.gamma == 2.0 and env.qp.bounded
+    with pytest.raises(ConfigError, match="'gama'"):
+        _filtered(qp={"gama": 1.0})
+    with pytest.raises(ConfigError, match="'vesel'"):
+        _filtered(vesel={})
+    narrow = _filtered(qp={"gamma": 0.5}, vessel={"beta": 2.0})
+    assert narrow.qp.config.gamma == 0.5 and narrow.vessel.config.beta == 2.0
+
+
+def test_records_constructor_args():
+    env = _filtered(qp={"gamma": 1.0})
+    assert env.spec is None or True
+    assert env._saved_kwargs["qp"] == {"gamma": 1.0}
+
+
+def test_bad_inputs():
+    env = _filtered()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(3, np.float32))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(2, np.float32))
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan, 0, 0], np.float32))
+    with pytest.raises(KeyError, match="'cloud'"):
+        VesselSafetyFilter(gym.make("pcbf_gym/Go2Nav-v0"), cloud_key="cloud").reset(seed=0)
+    with pytest.raises(TypeError, match="Box action space"):
+        VesselSafetyFilter(gym.make("CartPole-v1"))
+
+
+class _DroneStub(gym.Env):
+    """A 6-D twist-commanded stub with an obstacle 1 m above: tests the twist gradient."""
+
+    observation_space = spaces.Box(-1, 1, (1,), np.float32)
+    action_space = spaces.Box(-1, 1, (6,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(1, np.float32), {"points_b": np.array([[0.0, 0.0, 0.5]])}
+
+    def step(self, action):
+        return np.zeros(1, np.float32), 0.0, False, False, {"points_b": np.array([[0.0, 0.0, 0.5]])}
+
+
+def test_six_dof_twist():
+    env = VesselSafetyFilter(
+        _DroneStub(), vessel={"center_b": (0.0, 0.0, 0.0), "semi_axes": (0.3, 0.3, 0.3)}
+    )
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([0, 0, 1.0, 0, 0, 0], np.float32))
+    s = info["safety"]  # alpha = (0.5/0.3)^2 = 2.78, h = 1.28: vz <= gamma h / (2 z / c^2)
+    assert s["intervened"] and s["u_safe"][2] < 1.0
+    assert s["u_safe"][2] == pytest.approx(2.0 * (2.7778 - 1.5) / (2 * 0.5 / 0.09), rel=1e-3)
+
+
+def test_vector_envs():
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    def make():
+        import pcbf_gym  # noqa: F401  (registers the ids in a fresh subprocess)
+
+        return VesselSafetyFilter(gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 64}))
+
+    for cls in (DummyVecEnv, SubprocVecEnv):
+        venv = cls([make, make])
+        venv.reset()
+        _, _, _, infos = venv.step(np.ones((2, 3), np.float32))
+        assert all("safety" in i for i in infos)
+        venv.close()
+    gvec = gym.vector.SyncVectorEnv([make, make])
+    gvec.reset(seed=0)
+    _, _, _, _, infos = gvec.step(np.ones((2, 3), np.float32))
+    assert infos["safety"]["h"].shape == (2,)

@@ -182,3 +182,31 @@ def test_vector_envs():
     gvec.reset(seed=0)
     _, _, _, _, infos = gvec.step(np.ones((2, 3), np.float32))
     assert infos["safety"]["h"].shape == (2,)
+
+
+@pytest.mark.parametrize("source", ["obs", "info"])
+def test_vector_filter_equals_per_env_filter(source):
+    from pcbf_gym.wrappers import VesselSafetyFilterVec
+
+    kw = {"lidar": {"n_rays": 128}}
+    key = {"cloud_source": "obs", "cloud_key": "points"} if source == "obs" else {}
+    vec = VesselSafetyFilterVec(
+        gym.make_vec("pcbf_gym/Go2Nav-v0", num_envs=3, vectorization_mode="sync", **kw), **key
+    )
+    singles = [VesselSafetyFilter(gym.make("pcbf_gym/Go2Nav-v0", **kw)) for _ in range(3)]
+    vec.reset(seed=[5, 6, 7])
+    for env, s in zip(singles, [5, 6, 7], strict=True):
+        env.reset(seed=s)
+    rng = np.random.default_rng(1)
+    for _ in range(25):
+        acts = (rng.uniform(-1, 1, (3, 3)) * [1.0, 1.0, 2.0]).astype(np.float32)
+        _, _, term, trunc, info = vec.step(acts)
+        for i, env in enumerate(singles):
+            _, _, t, tr, si = env.step(acts[i])
+            np.testing.assert_allclose(
+                info["safety"]["u_safe"][i], si["safety"]["u_safe"], atol=1e-5
+            )
+            assert info["safety"]["intervened"][i] == si["safety"]["intervened"]
+            if t or tr:
+                env.reset()
+        assert not info["collision"].any()

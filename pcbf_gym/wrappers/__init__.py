@@ -2,5 +2,6 @@
 
 from pcbf_gym.wrappers.cloud_source import CloudSource
 from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, VesselSafetyFilter
+from pcbf_gym.wrappers.safety_filter_vec import VesselSafetyFilterVec
 
-__all__ = ["CloudSource", "SafetyFilterConfig", "VesselSafetyFilter"]
+__all__ = ["CloudSource", "SafetyFilterConfig", "VesselSafetyFilter", "VesselSafetyFilterVec"]

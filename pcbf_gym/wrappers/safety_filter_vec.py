@@ -1,0 +1,142 @@
+"""``VesselSafetyFilterVec``: the safety filter for a Gymnasium vector env, in one batch.
+
+All ``B`` clouds go through one :class:`~pcbf_gym.cbf.BatchSafetyFilter` call (numpy,
+or the fused Warp kernel with ``backend="warp"``); envs whose closed-form action leaves
+the action box are re-solved exactly, one by one, by the bounded
+:class:`~pcbf_gym.cbf.CBFQP` (so the result equals :class:`VesselSafetyFilter` per env).
+
+Clouds come from the batched observation (``cloud_source="obs"``: ``obs["points"]``
+``(B, N, 3)`` with ``obs["mask"]`` ``(B, N)``) or from ``info["points_b"]`` (one cloud
+per env, padded into a batch). ``info["safety"]`` holds ``(B,)`` arrays: ``h``,
+``intervened``, ``fallback``, ``intervention``, and ``(B, 3)`` ``u_ref``, ``u_safe``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
+from pcbf_gym.config import replace
+from pcbf_gym.sensors.point_cloud import as_points
+from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, _as_config
+
+__all__ = ["VesselSafetyFilterVec"]
+
+
+def _pad(clouds: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(B, Kmax, 3)`` points and ``(B, Kmax)`` mask from ``B`` variable-size clouds."""
+    arrays = [as_points(c) for c in clouds]
+    k = max(1, *(len(a) for a in arrays))
+    pts = np.zeros((len(arrays), k, 3), np.float32)
+    mask = np.zeros((len(arrays), k), bool)
+    for i, a in enumerate(arrays):
+        pts[i, : len(a)] = a
+        mask[i, : len(a)] = True
+    return pts, mask
+
+
+class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordConstructorArgs):
+    """Batched Vessel CBF-QP filter for a vector env with ``(B, 3)`` velocity actions.
+
+    Args:
+        env: A Gymnasium ``VectorEnv`` whose single action space is a ``(3,)`` Box.
+        config: :class:`SafetyFilterConfig`, mapping or YAML path (``cloud_source`` must
+            be ``"obs"`` or ``"info"``).
+        backend: ``"numpy"`` or ``"warp"``; ``device`` for Warp (``"cpu"``/``"cuda"``).
+        **overrides: :class:`SafetyFilterConfig` fields.
+
+    Raises:
+        TypeError: If the single action space is not a ``(3,)`` Box.
+    """
+
+    def __init__(
+        self,
+        env: gym.vector.VectorEnv,
+        config: SafetyFilterConfig | dict | str | None = None,
+        backend: str = "numpy",
+        device: str = "cpu",
+        **overrides: Any,
+    ) -> None:
+        box = env.single_action_space
+        if not isinstance(box, spaces.Box) or box.shape != (3,):
+            raise TypeError(
+                f"VesselSafetyFilterVec requires a (3,) Box single action space, got {box}"
+            )
+        gym.utils.RecordConstructorArgs.__init__(
+            self, config=config, backend=backend, device=device, **overrides
+        )
+        gym.vector.VectorActionWrapper.__init__(self, env)
+        self.config = cfg = _as_config(config, overrides)
+        if cfg.cloud_source not in ("obs", "info"):
+            raise ValueError(f"cloud_source must be 'obs' or 'info', got {cfg.cloud_source!r}")
+        closed = replace(cfg.qp, lower=None, upper=None, method="auto")
+        self._batch = BatchSafetyFilter(
+            Vessel.from_config(cfg.vessel, backend, device), CBFQP(closed)
+        )
+        lo, hi = (cfg.qp.lower, cfg.qp.upper) if cfg.qp.lower is not None else (box.low, box.high)
+        bounded = cfg.use_action_bounds or cfg.qp.lower is not None
+        self._bounded_qp = (
+            CBFQP(replace(cfg.qp, lower=tuple(map(float, lo)), upper=tuple(map(float, hi))))
+            if bounded
+            else None
+        )
+        self._low, self._high = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+        self._cloud: tuple[np.ndarray, np.ndarray] | None = None
+        self._last: dict[str, np.ndarray] | None = None
+
+    def _read(self, obs: Any, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.config
+        if cfg.cloud_source == "obs":
+            return np.asarray(obs[cfg.cloud_key], np.float32), np.asarray(obs[cfg.mask_key]).astype(
+                bool
+            )
+        if cfg.cloud_key not in info:
+            raise KeyError(f"info has no {cfg.cloud_key!r} point clouds")
+        return _pad(info[cfg.cloud_key])
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict | None = None
+    ) -> tuple[Any, dict]:
+        """Reset every env and read the first clouds."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._cloud = self._read(obs, info)
+        return obs, info
+
+    def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        """Filter ``(B, 3)`` actions in one batch, step, report ``info["safety"]``."""
+        safe = self.actions(actions)
+        obs, rew, term, trunc, info = self.env.step(safe)
+        info["safety"] = self._last
+        self._cloud = self._read(obs, info)
+        return obs, rew, term, trunc, info
+
+    def actions(self, actions: Any) -> np.ndarray:
+        """Safe ``(B, 3)`` actions for the latest clouds."""
+        if self._cloud is None:
+            raise RuntimeError("call reset() before step(): the filter needs the first clouds")
+        u_ref = np.asarray(actions, dtype=np.float64)
+        if u_ref.shape != (self.num_envs, 3):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {u_ref.shape}")
+        pts, mask = self._cloud
+        res = self._batch(pts, u_ref, mask)
+        u = np.array(res.u, dtype=np.float64)
+        active, fallback = np.array(res.active, bool), np.array(res.fallback, bool)
+        h, grad = np.asarray(res.vessel.h, np.float64), np.asarray(res.vessel.grad, np.float64)
+        if self._bounded_qp is not None:
+            out = np.flatnonzero(((u < self._low) | (u > self._high)).any(axis=1) | fallback)
+            for i in out:
+                u[i], qi = self._bounded_qp.solve(u_ref[i], h[i], grad[i])
+                active[i], fallback[i] = qi.active, qi.fallback
+        self._last = {
+            "h": h,
+            "intervened": active,
+            "fallback": fallback,
+            "intervention": np.linalg.norm(u - u_ref, axis=1),
+            "u_ref": u_ref.astype(np.float32),
+            "u_safe": u.astype(np.float32),
+        }
+        return u.astype(self.single_action_space.dtype)

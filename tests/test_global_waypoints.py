@@ -46,7 +46,7 @@ def test_waypoints_advance_and_pipeline_reaches_goal():
 
 def test_map_exclude_plans_through_unmapped_obstacles():
     env = GlobalWaypoints(gym.make("pcbf_gym/Go2NavWall-v0", lidar={"n_rays": 64}), planner=PLANNER)
-    env.reset(seed=0, options={"map_exclude": list(range(5))})  # the whole wall unmapped
+    env.reset(seed=0, options={"map_exclude": [0, 1, 2]})  # the whole wall unmapped
     wps = env.waypoints_w
     assert len(wps) >= 2
     path = np.diff(wps, axis=0)

@@ -392,12 +392,12 @@ def test_wall_world_blocks_line_but_has_detour():
     w = wall_world()
     assert w.start == (0.0, 0.0, 0.0) and w.goal == (6.0, 0.0)
     boxes = w.obstacles
-    assert len(boxes) == 5 and all(b.half_size == (0.2, 0.4) for b in boxes)
+    assert len(boxes) == 3 and all(b.half_size == (0.2, 0.4) for b in boxes)
     assert all(b.center[0] == 3.0 for b in boxes)
     for a, b in itertools.pairwise(boxes):
         assert obstacle_distance(a, b) == pytest.approx(0.0, abs=1e-12)  # no gaps
     ys = [b.aabb()[2] for b in boxes] + [b.aabb()[3] for b in boxes]
-    assert min(ys) == pytest.approx(-2.0) and max(ys) == pytest.approx(2.0)
+    assert min(ys) == pytest.approx(-1.2) and max(ys) == pytest.approx(1.2)
     line = np.column_stack([np.linspace(0, 6, 601), np.zeros(601)])
     assert w.distance(line).min() < 0  # the straight path hits the wall
     grid = w.occupancy_grid(resolution=0.05, inflate=0.4)  # inflated by a robot radius

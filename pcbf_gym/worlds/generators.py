@@ -260,7 +260,10 @@ class WallWorldConfig:
 
     A straight row of touching boxes across the start-goal line: a plain CBF-QP filter
     settles at a spurious equilibrium in front of it, but detours around either end
-    exist. With the defaults the wall occupies x in [2.8, 3.2], y in [-2, 2].
+    exist. With the defaults the wall occupies x in [2.8, 3.2], y in [-1.2, 1.2]: three
+    boxes, short enough that Mariner's 3.2 m needles see past its ends from the point
+    where the plain filter stops (a much longer wall is a dead end for any local
+    planner and needs the global planner).
 
     Attributes:
         start: (x, y, yaw) start pose, m and rad (default facing +x, toward the goal).
@@ -278,7 +281,7 @@ class WallWorldConfig:
     goal: tuple[float, float] = (6.0, 0.0)
     wall_x: float = 3.0
     wall_center_y: float = 0.0
-    n_boxes: int = 5
+    n_boxes: int = 3
     box_size: tuple[float, float] = (0.4, 0.8)
     height: float = 1.0
     bounds: tuple[float, float, float, float] = (-2.0, 8.0, -5.0, 5.0)

@@ -1,0 +1,203 @@
+"""``MarinerSubgoal``: inject Mariner's preview subgoal into the observation.
+
+Every ``every`` env steps (default 5: 2 Hz at the 10 Hz control rate, the paper's
+rates) the wrapper runs :class:`~pcbf_gym.planning.Mariner` on the latest body-frame
+cloud toward the current target (the observation's ``goal``, e.g. a
+:class:`~pcbf_gym.wrappers.GlobalWaypoints` waypoint) and stores the chosen tip in the
+world frame (through ``info["pose"]``); in between it re-expresses that world point in
+the body frame each step, so the subgoal stays put while the robot moves (the paper's
+"preview control target").
+
+**Commitment** (``switch_margin``, our addition): Mariner's rule, the valid tip closest
+to the target, is memoryless; in front of an obstacle symmetric about the line to the
+target the left and right needles tie and the choice can flip at every update, so the
+robot dithers in place. The wrapper keeps the needle pointing where the previous
+subgoal pointed (in the world frame) unless the best tip is more than ``switch_margin``
+closer to the target. ``switch_margin=0`` is the paper's rule.
+
+The subgoal goes into ``obs["subgoal"]`` (``mode="add"``, a new ``(2,)`` Box, m body
+frame) or replaces ``obs["goal"]`` (``mode="replace"``, space unchanged). When no needle
+is valid, the previous subgoal is held (at the first update: the robot's own position,
+i.e. stop) and ``info["mariner"]["valid_any"]`` is False.
+
+``info["mariner"]``: ``subgoal_b`` (2,), ``index``, ``valid_any``, ``updated`` (this
+step), and the needle data of the last update: ``scales`` (n,), ``valid`` (n,),
+``tips_b`` (n, 3), ``angles`` (n,) and ``plan_time`` (s).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from pcbf_gym.config import from_dict, load_yaml, replace
+from pcbf_gym.planning import Mariner, MarinerConfig
+from pcbf_gym.wrappers.cloud_source import CloudSource, pose_from_info
+from pcbf_gym.wrappers.global_waypoints import to_body
+
+__all__ = ["MarinerSubgoal", "MarinerSubgoalConfig"]
+
+MODES = ("add", "replace")
+
+
+@dataclass(frozen=True)
+class MarinerSubgoalConfig:
+    """Mariner wrapper settings.
+
+    Attributes:
+        mariner: Needle parameters (METHOD.md defaults).
+        every: Env steps between Mariner updates (>= 1).
+        mode: ``"add"`` (``obs[subgoal_key]``) or ``"replace"`` (``obs[goal_key]``).
+        goal_key: Observation key of the body-frame target.
+        subgoal_key: Observation key added in ``"add"`` mode.
+        center_b: ``(3,)`` m, needle origin in the body frame: the cloud is shifted by
+            it first (``(0, 0, 0.25)``: the ring LiDAR's height, as for the Vessel).
+        cloud_source: ``"info"`` or ``"obs"``; ``cloud_key``/``mask_key`` as for the
+            safety filter.
+        cloud_key: Key of the points.
+        mask_key: Key of the mask (``cloud_source="obs"``).
+        switch_margin: m; leave the previous direction only for a tip at least this
+            much closer to the target (0 = the paper's memoryless choice).
+    """
+
+    mariner: MarinerConfig = field(default_factory=MarinerConfig)
+    every: int = 5
+    mode: str = "add"
+    goal_key: str = "goal"
+    subgoal_key: str = "subgoal"
+    center_b: tuple[float, float, float] = (0.0, 0.0, 0.25)
+    cloud_source: str = "info"
+    cloud_key: str = "points_b"
+    mask_key: str = "mask"
+    switch_margin: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.switch_margin, (int, float)) and 0 <= self.switch_margin < float("inf")):
+            raise ValueError(f"switch_margin must be a distance >= 0 m, got {self.switch_margin!r}")
+        if isinstance(self.every, bool) or not isinstance(self.every, int) or self.every < 1:
+            raise ValueError(f"every must be an integer >= 1 (env steps), got {self.every!r}")
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        c = np.asarray(self.center_b, dtype=np.float64)
+        if c.shape != (3,) or not np.isfinite(c).all():
+            raise ValueError(f"center_b must be 3 finite coordinates in m, got {self.center_b!r}")
+
+
+class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Add (or substitute) Mariner's preview subgoal in a Dict observation.
+
+    Args:
+        env: An env with a Dict observation holding ``goal_key`` and an
+            ``info["pose"]`` and point cloud (see :mod:`pcbf_gym.wrappers.cloud_source`).
+        config: :class:`MarinerSubgoalConfig`, mapping or YAML path.
+        backend: Mariner backend (``"numpy"`` or ``"warp"``) and ``device``.
+        **overrides: :class:`MarinerSubgoalConfig` fields.
+
+    Raises:
+        TypeError: If the observation is not a Dict with ``goal_key``, or ``"add"`` mode
+            would overwrite an existing key.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        config: MarinerSubgoalConfig | dict | str | None = None,
+        backend: str = "numpy",
+        device: str = "cpu",
+        **overrides: Any,
+    ) -> None:
+        if config is None:
+            cfg = MarinerSubgoalConfig()
+        elif isinstance(config, MarinerSubgoalConfig):
+            cfg = config
+        elif isinstance(config, dict):
+            cfg = from_dict(MarinerSubgoalConfig, config)
+        else:
+            cfg = load_yaml(MarinerSubgoalConfig, config)
+        cfg = replace(cfg, **overrides) if overrides else cfg
+        space = env.observation_space
+        if not isinstance(space, gym.spaces.Dict) or cfg.goal_key not in space.spaces:
+            raise TypeError(f"MarinerSubgoal requires a Dict observation with {cfg.goal_key!r}, got {space}")
+        if cfg.mode == "add" and cfg.subgoal_key in space.spaces:
+            raise TypeError(f"observation already has a {cfg.subgoal_key!r} key; choose another subgoal_key")
+        gym.utils.RecordConstructorArgs.__init__(self, config=config, backend=backend, device=device, **overrides)
+        gym.Wrapper.__init__(self, env)
+        self.config = cfg
+        self.mariner = Mariner(cfg.mariner, backend=backend, device=device)
+        if cfg.mode == "add":
+            goal = space.spaces[cfg.goal_key]
+            self.observation_space = gym.spaces.Dict({**space.spaces, cfg.subgoal_key: goal})
+        self._center = np.asarray(cfg.center_b, dtype=np.float64)
+        self._cloud = CloudSource(cfg.cloud_source, cfg.cloud_key, cfg.mask_key)
+        self._subgoal_w = np.zeros(2)
+        self._heading_w: float | None = None
+        self._steps = 0
+        self._last: dict[str, Any] = {}
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        """Reset the env and plan the first subgoal."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._steps = 0
+        pose = pose_from_info(info)
+        self._subgoal_w = pose[:2].copy()
+        self._heading_w = None
+        self._plan(obs, info, pose)
+        return self._inject(obs, info, pose, updated=True)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Step the env; re-plan every ``every`` steps."""
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._steps += 1
+        pose = pose_from_info(info)
+        updated = self._steps % self.config.every == 0
+        if updated:
+            self._plan(obs, info, pose)
+        obs, info = self._inject(obs, info, pose, updated)
+        return obs, reward, terminated, truncated, info
+
+    def _plan(self, obs: dict, info: dict, pose: np.ndarray) -> None:
+        t0 = time.perf_counter()
+        points = np.asarray(self._cloud(self.env, obs, info), dtype=np.float64) - self._center
+        target = np.asarray(obs[self.config.goal_key], dtype=np.float64)[:2]
+        r = self.mariner(points, target)
+        index = self._commit(r, target, pose[2])
+        if index >= 0:
+            x, y, yaw = pose
+            c, s = np.cos(yaw), np.sin(yaw)
+            tip = r.tips_b[index]
+            self._subgoal_w = np.array([x + c * tip[0] - s * tip[1], y + s * tip[0] + c * tip[1]])
+            self._heading_w = float(r.angles[index] + yaw)
+        self._last = {
+            "index": index, "valid_any": r.valid_any, "scales": r.scales, "valid": r.valid,
+            "tips_b": r.tips_b, "angles": r.angles, "plan_time": time.perf_counter() - t0,
+        }
+
+    def _commit(self, r: Any, target_b: np.ndarray, yaw: float) -> int:
+        """Mariner's choice, or the needle nearest the previous heading if nearly as good."""
+        if not r.valid_any or self._heading_w is None or self.config.switch_margin == 0:
+            return int(r.index)
+        dist = np.linalg.norm(r.tips_b[:, :2] - target_b, axis=1)
+        off = np.abs(np.angle(np.exp(1j * (r.angles + yaw - self._heading_w))))
+        off[~r.valid] = np.inf
+        keep = int(np.argmin(off))
+        if np.isfinite(off[keep]) and dist[keep] <= dist[r.index] + self.config.switch_margin:
+            return keep
+        return int(r.index)
+
+    def _inject(self, obs: dict, info: dict, pose: np.ndarray, updated: bool) -> tuple[dict, dict]:
+        cfg = self.config
+        sub_b = to_body(self._subgoal_w, pose)
+        obs = dict(obs)
+        key = cfg.subgoal_key if cfg.mode == "add" else cfg.goal_key
+        obs[key] = sub_b.astype(self.observation_space.spaces[key].dtype)
+        info["mariner"] = {**self._last, "subgoal_b": sub_b, "updated": updated}
+        return obs, info
+
+    @property
+    def subgoal_w(self) -> np.ndarray:
+        """``(2,)`` the current subgoal, m, world frame."""
+        return self._subgoal_w.copy()

@@ -246,9 +246,8 @@ class Vessel:
             return _empty_result()
         self._check_count(n)
         c = self.config
-        if self._offset:
-            p = p - self._center
-        alpha = vessel_math.growth(p, self._inv_axes_sq, c.order)
+        center = self._center if self._offset else None
+        alpha = vessel_math.growth(p, self._inv_axes_sq, c.order, center)
         j = int(alpha.argmin())
         a_min = alpha[j]
         if not math.isfinite(alpha.max()):
@@ -257,7 +256,10 @@ class Vessel:
         near = np.flatnonzero(alpha <= a_min + self._cutoff)
         w = np.exp((a_min - alpha.take(near)) * (1.0 / c.delta))
         s = w.sum()
-        f = vessel_math.features(p.take(near, axis=0).T, self._inv_axes_sq, c.order)
+        q = p.take(near, axis=0)
+        if self._offset:
+            q -= self._center
+        f = vessel_math.features(q.T, self._inv_axes_sq, c.order)
         twist = f.dot(w)
         twist *= self._coef * (-1.0 / s)
         if self._offset:

@@ -52,21 +52,34 @@ _ONES3 = np.ones(3)
 
 
 def growth(
-    points_b: NDArray[np.float64], inv_axes_sq: NDArray[np.float64], order: int
+    points_b: NDArray[np.float64],
+    inv_axes_sq: NDArray[np.float64],
+    order: int,
+    center_b: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
-    """Growth value ``alpha_j = sum_k (p_jk^2 ia_k)^d`` (> 1 outside the Vessel).
+    """Growth value ``alpha_j = sum_k ((p_jk - c_k)^2 ia_k)^d`` (> 1 outside the Vessel).
 
     Args:
         points_b: ``(..., N, 3)`` float64, m, body frame.
         inv_axes_sq: ``(3,)`` float64, ``1 / (a^2, b^2, c^2)`` in 1/m^2.
         order: Vessel order ``d >= 1``.
+        center_b: ``(3,)`` Vessel centre ``c``, m, or None for the origin. For ``d = 1``
+            the square is expanded (``p^2 ia - 2 p (ia c) + c^2 ia``) so the cloud is
+            never shifted as a whole.
 
     Returns:
         ``(..., N)`` float64, dimensionless.
     """
-    sq = points_b * points_b
     if order == 1:
-        return sq.dot(inv_axes_sq)
+        sq = points_b * points_b
+        alpha = sq.dot(inv_axes_sq)
+        if center_b is not None:
+            alpha -= points_b.dot(2.0 * inv_axes_sq * center_b)
+            alpha += float(inv_axes_sq.dot(center_b * center_b))
+        return alpha
+    if center_b is not None:
+        points_b = points_b - center_b
+    sq = points_b * points_b
     sq *= inv_axes_sq
     return (sq**order).dot(_ONES3)
 
@@ -124,7 +137,15 @@ def shift_moment(twist: NDArray[np.float64], center_b: NDArray[np.float64]) -> N
         twist: ``(..., 6)`` twist gradients ``(lin, rot)`` computed on ``q``.
         center_b: ``(3,)`` Vessel centre ``c`` in the body frame, m.
     """
-    twist[..., 3:] += np.cross(center_b, twist[..., :3])
+    c0, c1, c2 = (float(v) for v in center_b)
+    if twist.ndim == 1:  # np.cross costs ~50 us on one vector; plain floats ~1 us
+        l0, l1, l2 = twist[:3].tolist()
+        twist[3:] += (c1 * l2 - c2 * l1, c2 * l0 - c0 * l2, c0 * l1 - c1 * l0)
+        return
+    l0, l1, l2 = twist[..., 0], twist[..., 1], twist[..., 2]
+    twist[..., 3] += c1 * l2 - c2 * l1
+    twist[..., 4] += c2 * l0 - c0 * l2
+    twist[..., 5] += c0 * l1 - c1 * l0
 
 
 def softmin_offset(

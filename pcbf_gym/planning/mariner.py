@@ -108,7 +108,9 @@ class MarinerConfig:
         ):
             raise ValueError(f"s_min must be a real number, got {self.s_min!r}")
         if not (math.isfinite(self.s_min) and 0.0 <= self.s_min <= s_max):
-            raise ValueError(f"s_min must satisfy 0 <= s_min <= s_max = {s_max}, got {self.s_min!r}")
+            raise ValueError(
+                f"s_min must satisfy 0 <= s_min <= s_max = {s_max}, got {self.s_min!r}"
+            )
         object.__setattr__(self, "s_max", s_max)
         object.__setattr__(self, "s_min", float(self.s_min))
 
@@ -252,12 +254,12 @@ class Mariner:
         self.config, self.angles = _resolve_angles(cfg, angles, overrides)
         self.backend = backend
         self.needles = mariner_math.NeedleSet.build(self.angles)
-        self._ones: dict[int, NDArray[np.float64]] = {}
+        self._ones: dict[int, NDArray[np.float32]] = {}
         self._warp: Any = None
         if backend == "warp":
             from pcbf_gym.planning.mariner_warp import WarpMariner
 
-            self._warp = WarpMariner(self.config, self.angles, device)
+            self._warp = WarpMariner(self.config, self.needles, device)
         self.device = self._warp.device if self._warp is not None else "cpu"
 
     def __repr__(self) -> str:
@@ -295,28 +297,28 @@ class Mariner:
         if p.shape[0] == 0:
             scales = np.full(nd.n, c.s_max)
         else:
-            pt = np.array(p.T, dtype=np.float64, order="C")
-            if not math.isfinite(pt.ravel().dot(self._ones_of(pt.size))):
-                _raise_nonfinite(p)
-            scales = mariner_math.needle_scales(pt, nd, c.needle_axes, c.order, c.s_max)
-        index, valid = mariner_math.choose_needle(
-            scales, nd.cos, nd.sin, c.needle_axes[0], c.s_min, t[:2]
-        )
-        return self._result(scales, valid, int(index))
+            p32 = np.ascontiguousarray(p, dtype=np.float32)
+            if not math.isfinite(p32.ravel().dot(self._ones_of(p32.size))):
+                _raise_nonfinite(p)  # (else: float32 overflow, pruned like any far point)
+            scales = mariner_math.needle_scales(p32, nd, c.needle_axes, c.order, c.s_max)
+        valid = scales >= c.s_min
+        tips = mariner_math.needle_tips(scales, nd.dirs, c.needle_axes[0])
+        index = int(mariner_math.choose_needle(tips, valid, t[:2]))
+        subgoal = tips[index].copy() if index >= 0 else None
+        return MarinerResult(subgoal, index, index >= 0, scales, tips, valid, self.angles)
 
-    def _ones_of(self, size: int) -> NDArray[np.float64]:
+    def _ones_of(self, size: int) -> NDArray[np.float32]:
         ones = self._ones.get(size)
         if ones is None:
             if len(self._ones) > 8:
                 self._ones.clear()
-            ones = self._ones[size] = np.ones(size)
+            ones = self._ones[size] = np.ones(size, dtype=np.float32)
         return ones
 
     def _result(
         self, scales: NDArray[np.float64], valid: NDArray[np.bool_], index: int
     ) -> MarinerResult:
-        nd = self.needles
-        tips = mariner_math.needle_tips(scales, nd.cos, nd.sin, self.config.needle_axes[0])
+        tips = mariner_math.needle_tips(scales, self.needles.dirs, self.config.needle_axes[0])
         subgoal = tips[index].copy() if index >= 0 else None
         return MarinerResult(subgoal, index, index >= 0, scales, tips, valid, self.angles)
 
@@ -356,9 +358,12 @@ class Mariner:
         p, m, t = _host_batch(points_b, target_b, mask)
         c, nd = self.config, self.needles
         a = c.needle_axes[0]
-        scales = mariner_math.needle_scales_batch(p, m, nd, c.needle_axes, c.order, c.s_max)
-        index, valid = mariner_math.choose_needle(scales, nd.cos, nd.sin, a, c.s_min, t[:, :2])
-        tips = mariner_math.needle_tips(scales, nd.cos, nd.sin, a)
+        scales = mariner_math.needle_scales_batch(
+            p, m, nd, c.needle_axes, c.order, c.s_max, dtype=np.float32
+        )
+        valid = scales >= c.s_min
+        tips = mariner_math.needle_tips(scales, nd.dirs, a)
+        index = mariner_math.choose_needle(tips, valid, t[:, :2])
         ok = index >= 0
         subgoal = np.full((len(p), 3), np.nan)
         rows = np.flatnonzero(ok)

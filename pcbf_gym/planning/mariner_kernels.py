@@ -8,8 +8,14 @@ work per ``(env, needle)``, looping over the env's points:
 * :data:`needle_scales_kernel`: one thread per ``(env, needle)`` (plain launch).
 * :data:`needle_scales_tiled_kernel`: one thread block per ``(env, needle)``; its
   threads stride over the points and a ``tile_min`` combines them. On CPU, Warp runs a
-  block as one thread, so both kernels do the same loop there (``scripts/
-  bench_planner.py --warp-kernel`` compares them).
+  block as one thread, so both kernels do the same loop there.
+
+The dense formulation evaluates all ``n N`` pairs. :data:`window_scales_kernel` is the
+point-major alternative of :mod:`mariner_math`'s fast path: one thread per
+``(env, point)`` visits only the needles within the point's angular window
+(``|phi - theta| < asin(min(1, w^(1/d) / r))``, about 5 of 100 needles beyond 0.8 m) and
+lowers their scales with ``atomic_min``; it needs the scales preset to ``s_max``
+(:data:`window_init_kernel`). ``scripts/bench_planner.py --warp-kernel`` compares them.
 
 :data:`choose_kernel` then forms tips and validity and picks each env's subgoal.
 
@@ -136,6 +142,110 @@ def needle_scales_tiled_kernel(
         scales_out[e, i] = s_min_all
         if i == 0:
             bad_out[e] = bad_any
+
+
+@wp.kernel
+def window_init_kernel(
+    s_max: float, scales_out: wp.array2d(dtype=float), bad_out: wp.array(dtype=int)
+):
+    """Preset every scale to ``s_max`` and clear the non-finite flags."""
+    e, i = wp.tid()
+    scales_out[e, i] = s_max
+    if i == 0:
+        bad_out[e] = 0
+
+
+@wp.func
+def window_point(
+    p: wp.vec3,
+    e: int,
+    ext_angle: wp.array(dtype=float),
+    ext_dir: wp.array(dtype=wp.vec2),
+    ext_needle: wp.array(dtype=int),
+    first_in_bin: wp.array(dtype=int),
+    bin_width: float,
+    margin: float,
+    prune_radius: float,
+    a: float,
+    b: float,
+    c: float,
+    order: int,
+    scales_out: wp.array2d(dtype=float),
+):
+    """Lower the scales of env ``e``'s needles within finite point ``p``'s window."""
+    r = wp.sqrt(p[0] * p[0] + p[1] * p[1])
+    w = 1.0 - int_pow(wp.abs(p[2]) / c, order)
+    if r < prune_radius and w > 0.0:
+        half = float(0.5 * wp.pi)
+        if r > 0.0:
+            sigma = b * int_root(w, order) / r
+            if sigma < 1.0:
+                half = wp.asin(sigma)
+        half = half + margin
+        phi = wp.atan2(p[1], p[0])
+        k = int(first_in_bin[int((phi - half + 2.0 * wp.pi) / bin_width)])
+        k_end = k + ext_needle.shape[0] // 3
+        while k < k_end:
+            if ext_angle[k] > phi + half:
+                break
+            i = ext_needle[k]
+            s_old = scales_out[e, i]
+            s = needle_pair_scale(p, ext_dir[k], a, b, c, order, s_old)
+            if s < s_old:
+                wp.atomic_min(scales_out, e, i, s)
+            k += 1
+
+
+@wp.kernel
+def window_scales_kernel(
+    points: wp.array2d(dtype=wp.vec3),
+    mask: wp.array2d(dtype=wp.uint8),
+    use_mask: int,
+    ext_angle: wp.array(dtype=float),
+    ext_dir: wp.array(dtype=wp.vec2),
+    ext_needle: wp.array(dtype=int),
+    first_in_bin: wp.array(dtype=int),
+    bin_width: float,
+    margin: float,
+    prune_radius: float,
+    a: float,
+    b: float,
+    c: float,
+    order: int,
+    stride: int,
+    scales_out: wp.array2d(dtype=float),
+    bad_out: wp.array(dtype=int),
+):
+    """Thread ``(e, t)`` handles points ``t, t + stride, ...`` of env ``e``.
+
+    ``ext_*`` is the angle-sorted needle circle unrolled three times over
+    ``[-3 pi, 3 pi)`` (``mariner_math.NeedleSet``); ``first_in_bin[g]`` is its first
+    entry at or after azimuth ``-2 pi + g * bin_width``. One thread per point on CUDA;
+    on the CPU one thread per env (a Warp CPU thread costs more than a loop step).
+    """
+    e, t = wp.tid()
+    for j in range(t, points.shape[1], stride):
+        if point_valid(mask, use_mask, e, j):
+            p = points[e, j]
+            if point_is_finite(p) == 0:
+                bad_out[e] = 1
+            else:
+                window_point(
+                    p,
+                    e,
+                    ext_angle,
+                    ext_dir,
+                    ext_needle,
+                    first_in_bin,
+                    bin_width,
+                    margin,
+                    prune_radius,
+                    a,
+                    b,
+                    c,
+                    order,
+                    scales_out,
+                )
 
 
 @wp.kernel

@@ -19,9 +19,13 @@ is ``s_i = min(s_max, min_j s_ij)``.
 **Scaled form.** Everything is multiplied by ``b^d`` so that no pair needs a division
 by ``b``: ``w_j = b^d (1 - |z/c|^d)`` per point (:func:`point_weights`),
 ``mu = w_j - |y'|^d = b^d m^d`` and ``mu^(1/d) = b m`` per pair. The per-pair function
-:func:`pair_inverse_scale` returns ``q_ij = (b + mu^(1/d)) / x' = b / (a s_ij)`` (0 where
-the point does not constrain the needle): larger is tighter, so the needle scale is
-``s_i = b / (a max(b / (a s_max), max_j q_ij))``.
+:func:`pair_scale_ratio` returns ``t_ij = x' / (b + mu^(1/d)) = (a / b) s_ij`` (``+inf``
+where the point does not constrain the needle); its denominator is ``>= b > 0``, so no
+pair divides by zero or takes the root of a negative number. The needle's scale is
+``s_i = min(s_max, (b / a) min_j t_ij)``.
+
+**Points as complex numbers.** ``x + i y`` times ``exp(-i theta)`` is ``x' + i y'``, so
+the rotation of every (needle, point) pair is one complex product.
 
 **Exact pruning** (no approximation; the tests compare against a brute-force loop):
 
@@ -32,28 +36,38 @@ the point does not constrain the needle): larger is tighter, so the needle scale
   ``r > 2 a s_max`` bound holds only when ``y' = 0``; orders ``d > 2`` can reach it.)
 * Angular window: a constraining pair needs ``|sin(phi_j - theta_i)| < w_j^(1/d) / r_j``
   and ``cos(phi_j - theta_i) > 0`` (``phi_j`` = the point's azimuth), i.e.
-  ``|phi_j - theta_i| < h_j = asin(min(1, w_j^(1/d) / r_j)) <= pi / 2``. The fast path
+  ``|phi_j - theta_i| < h_j = asin(min(1, w_j^(1/d) / r_j)) <= pi / 2``; as
+  ``w_j^(1/d) <= b``, every ``h_j <= h = asin(min(1, b / min_j r_j))``. The fast path
   (:func:`needle_scales`) therefore evaluates each point only against the ``K``
-  consecutive needles (in angle order) that can lie within ``max_j h_j`` of it, not all
-  ``n``: for the paper's 100 needles and points beyond 0.8 m, ``K`` is about 6. Extra
-  candidates are harmless (the exact test above rejects them), missing ones are not,
-  so every bound is taken with a margin. Cost grows with ``K``, i.e. with the nearest
-  point: a point within ``b`` of the centre makes ``K`` about ``n / 2``.
+  consecutive needles (in angle order) that can lie within ``h`` of it, not all ``n``:
+  for the paper's 100 needles and points beyond 0.8 m, ``K`` is 5. Extra candidates are
+  harmless (the exact test above rejects them), missing ones are not, so every bound is
+  taken with a margin. Cost grows with ``K``, i.e. with the nearest point: a point
+  within ``b`` of the centre makes ``K`` about ``n / 2``. (The Warp ``"window"`` kernel
+  uses each point's own ``h_j``.)
+
+**Precision.** The functions follow the input's precision: float64 input gives the
+brute-force result up to rounding; float32 (the Mariner numpy backend's choice, ~2x
+faster per operation) has relative errors ~1e-7, up to ~1e-5 for pairs whose point sits
+at the needle's lateral edge (``m`` near 0, where ``s_ij`` jumps).
 
 :func:`needle_scales_dense` is the plain ``(n, N)`` formulation (every needle against
-every point), used as a cross-check and for tiny clouds.
+every point), a cross-check of the windowed path.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "BIN_WIDTH",
     "DISTRIBUTIONS",
+    "WINDOW_MARGIN",
     "NeedleSet",
     "choose_needle",
     "needle_angles",
@@ -61,8 +75,12 @@ __all__ = [
     "needle_scales_batch",
     "needle_scales_dense",
     "needle_tips",
-    "pair_inverse_scale",
+    "pair_lateral",
+    "pair_ratio",
+    "pair_scale_ratio",
+    "pair_valid",
     "point_weights",
+    "prune_radius",
 ]
 
 #: ``"paper"``: ``2 pi i / n - pi``; ``"release"``: ``n`` angles evenly over
@@ -70,10 +88,10 @@ __all__ = [
 DISTRIBUTIONS = ("paper", "release", "custom")
 
 #: Width (rad) of the azimuth bins that map a point to its first candidate needle.
-_BIN_WIDTH = 4.0 * math.pi / 2048
+BIN_WIDTH = 4.0 * math.pi / 2048
 #: Angular safety margin (rad) of the candidate window: covers rounding of ``atan2``,
-#: ``asin`` and the bin arithmetic (all ~1e-15 rad); extra candidates cost nothing.
-_WINDOW_MARGIN = 1e-7
+#: ``asin`` and the bin arithmetic (~1e-6 rad in float32); extra candidates cost nothing.
+WINDOW_MARGIN = 1e-5
 #: Points per chunk of the batched path (bounds its temporary memory).
 _BATCH_CHUNK_POINTS = 1 << 17
 
@@ -108,62 +126,74 @@ def _abs_pow(x: NDArray[np.float64], order: int) -> NDArray[np.float64]:
 
 
 def _root(x: NDArray[np.float64], order: int) -> NDArray[np.float64]:
-    """``x^(1/d)`` (NaN for ``x < 0``, which the callers mask out)."""
+    """``x^(1/d)`` for ``x >= 0``, in place."""
     if order == 1:
-        return x.copy()
+        return x
     if order == 2:
-        return np.sqrt(x)
+        return np.sqrt(x, out=x)
     if order == 4:
-        r = np.sqrt(x)
-        return np.sqrt(r, out=r)
-    return np.power(x, 1.0 / order)
+        np.sqrt(x, out=x)
+        return np.sqrt(x, out=x)
+    return np.power(x, 1.0 / order, out=x)
 
 
-def point_weights(
-    z: NDArray[np.float64], b: float, c: float, order: int
-) -> NDArray[np.float64]:
-    """Per-point ``w_j = b^d (1 - |z_j / c|^d)`` (m^d without the lateral term, times b^d).
+def point_weights(z: NDArray[np.float64], b: float, c: float, order: int) -> NDArray[np.float64]:
+    """Per-point ``w_j = b^d (1 - |z_j / c|^d) = b^d - (b / c)^d |z_j|^d``.
 
     ``w_j <= 0`` means the point is out of every needle's height band (``|z| >= c``).
     """
-    w = _abs_pow(z * (1.0 / c), order)
-    np.subtract(1.0, w, out=w)
-    w *= b**order
-    return w
+    w = _abs_pow(z, order)
+    w *= (b / c) ** order
+    return np.subtract(b**order, w, out=w)
 
 
-def pair_inverse_scale(
-    xp: NDArray[np.float64],
-    yp: NDArray[np.float64],
-    w: NDArray[np.float64],
+def pair_lateral(yp: NDArray[np.floating], w: NDArray[np.floating], order: int) -> NDArray:
+    """``mu = w - |y'|^d = b^d m^d`` per pair (``w`` broadcast against ``yp``)."""
+    return np.subtract(w, _abs_pow(yp, order))
+
+
+def pair_valid(xp: NDArray[np.floating], mu: NDArray[np.floating]) -> NDArray[np.bool_]:
+    """Whether the point constrains the needle: ``x' > 0`` and ``mu > 0``."""
+    return np.minimum(mu, xp) > 0.0
+
+
+def pair_ratio(xp: NDArray[np.floating], mu: NDArray[np.floating], b: float, order: int):
+    """``t = x' / (b + mu^(1/d)) = (a / b) s_ij`` for constraining pairs (``mu > 0``).
+
+    Overwrites ``mu``.
+    """
+    num = _root(mu, order)
+    num += b
+    return np.divide(xp, num, out=num)
+
+
+def pair_scale_ratio(
+    xp: NDArray[np.floating],
+    yp: NDArray[np.floating],
+    w: NDArray[np.floating],
     b: float,
     order: int,
-) -> NDArray[np.float64]:
-    """``q = (b + mu^(1/d)) / x' = b / (a s_ij)`` per (needle, point) pair, 0 if unconstrained.
+) -> NDArray[np.floating]:
+    """``t = x' / (b + mu^(1/d)) = (a / b) s_ij`` per (needle, point) pair.
+
+    Composes :func:`pair_lateral`, :func:`pair_valid` and :func:`pair_ratio`, which the
+    windowed path applies to its candidate pairs.
 
     Args:
-        xp, yp: Needle-frame ``x'``, ``y'`` of the pairs (any broadcastable shapes).
+        xp: Needle-frame ``x'`` of the pairs (any shape broadcastable with ``yp``).
+        yp: Needle-frame ``y'`` of the pairs.
         w: :func:`point_weights` of the pairs' points (broadcast against ``yp``).
         b: Needle half width ``b_n`` (m).
         order: Needle order ``d``.
 
     Returns:
-        ``q >= 0`` (1/m scaled by ``b``); 0 exactly where ``x' <= 0`` or ``m^d <= 0``.
+        ``t`` (m, positive) where the point constrains the needle (``x' > 0`` and
+        ``m^d > 0``, i.e. ``mu > 0``), ``+inf`` elsewhere.
     """
-    mu = np.subtract(w, _abs_pow(yp, order))
-    valid = np.minimum(mu, xp) > 0.0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        num = _root(mu, order)
-        num += b
-        num /= xp
-    return np.where(valid, num, 0.0)
-
-
-def _scales_from_inverse(q_max: NDArray[np.float64], a: float, b: float, s_max: float):
-    """``s = min(s_max, b / (a q_max))``, exact ``s_max`` where nothing constrains."""
-    with np.errstate(divide="ignore"):
-        s = (b / a) / q_max
-    return np.minimum(s, s_max, out=s)
+    mu = pair_lateral(yp, w, order)
+    valid = pair_valid(xp, mu)
+    np.maximum(mu, 0.0, out=mu)  # the root of the (masked-out) rest stays real
+    return np.where(valid, pair_ratio(xp, mu, b, order), np.inf)
 
 
 @dataclass(frozen=True)
@@ -175,10 +205,17 @@ class NeedleSet:
     Attributes:
         angles: ``(n,)`` yaws, rad, in the caller's order.
         cos, sin: ``(n,)`` ``cos``/``sin`` of ``angles`` (the only trig every path uses).
-        order: ``(n,)`` permutation sorting the angles (wrapped to ``[-pi, pi)``).
-        cos_ext, sin_ext: ``(3n,)`` sorted ``cos``/``sin`` repeated three times (the
-            needle circle unrolled over ``[-3 pi, 3 pi)``).
-        first_in_bin: first unrolled needle index at or after each azimuth bin start.
+        dirs: ``(n, 3)`` unit directions ``(cos, sin, 0)``.
+        order: ``(n,)`` permutation sorting the angles (wrapped to ``[-pi, pi)``), or
+            None when they are sorted already.
+        rot_ext: ``(3n,)`` ``exp(-i theta)`` of the sorted needles repeated three times
+            (the needle circle unrolled over ``[-3 pi, 3 pi)``); ``rot_ext32``: the same
+            in complex64.
+        ext_angle: ``(3n,)`` the sorted wrapped angles unrolled: ``-2 pi``, ``0``, ``+2 pi``
+            copies (rad).
+        ext_needle: ``(3n,)`` caller's needle index of each unrolled slot.
+        first_in_bin: First unrolled needle index at or after each azimuth bin start
+            ``-2 pi + g * BIN_WIDTH``.
         span: ``span[m - 1]`` = the narrowest angular window (rad) that holds ``m``
             consecutive needles, ``m = 1..n`` (non-decreasing).
     """
@@ -186,9 +223,12 @@ class NeedleSet:
     angles: NDArray[np.float64]
     cos: NDArray[np.float64]
     sin: NDArray[np.float64]
-    order: NDArray[np.intp]
-    cos_ext: NDArray[np.float64]
-    sin_ext: NDArray[np.float64]
+    dirs: NDArray[np.float64]
+    order: NDArray[np.intp] | None
+    rot_ext: NDArray[np.complex128]
+    rot_ext32: NDArray[np.complex64]
+    ext_angle: NDArray[np.float64]
+    ext_needle: NDArray[np.intp]
     first_in_bin: NDArray[np.intp]
     span: NDArray[np.float64]
 
@@ -202,19 +242,25 @@ class NeedleSet:
         order = np.argsort(wrapped, kind="stable")
         ts = wrapped[order]
         ext = np.concatenate((ts - 2.0 * math.pi, ts, ts + 2.0 * math.pi))
-        bins = -2.0 * math.pi + _BIN_WIDTH * np.arange(int(math.ceil(4.0 * math.pi / _BIN_WIDTH)))
-        first_in_bin = ext.searchsorted(bins, side="left")
+        n_bins = math.ceil(4.0 * math.pi / BIN_WIDTH)
+        first_in_bin = ext.searchsorted(-2.0 * math.pi + BIN_WIDTH * np.arange(n_bins))
         span = np.array([(ext[m - 1 : m - 1 + n] - ext[:n]).min() for m in range(1, n + 1)])
-        span = np.maximum.accumulate(span)
+        dirs = np.stack((cos, sin, np.zeros(n)), axis=1)
+        for arr in (th, cos, sin, dirs):
+            arr.flags.writeable = False
+        rot_ext = np.tile(cos[order] - 1j * sin[order], 3)
         return cls(
             angles=th,
             cos=cos,
             sin=sin,
-            order=order,
-            cos_ext=np.tile(cos[order], 3),
-            sin_ext=np.tile(sin[order], 3),
+            dirs=dirs,
+            order=None if (order == np.arange(n)).all() else order,
+            rot_ext=rot_ext,
+            rot_ext32=rot_ext.astype(np.complex64),
+            ext_angle=ext,
+            ext_needle=np.tile(order, 3),
             first_in_bin=first_in_bin,
-            span=span,
+            span=np.maximum.accumulate(span),
         )
 
     @property
@@ -223,106 +269,146 @@ class NeedleSet:
         return int(self.angles.size)
 
 
-def _prune_radius_sq(a: float, b: float, s_max: float) -> float:
-    """Points with ``r^2 >=`` this cannot shorten a needle (module docstring); 1e-9 margin."""
-    return ((2.0 * a * s_max) ** 2 + b * b) * (1.0 + 1e-9)
+def prune_radius(a: float, b: float, s_max: float) -> float:
+    """Points with ``r >=`` this cannot shorten a needle (module docstring).
+
+    The 1e-6 relative margin covers float32 rounding of ``r``; keeping a point that
+    cannot matter is harmless.
+    """
+    return math.sqrt((2.0 * a * s_max) ** 2 + b * b) * (1.0 + 1e-6)
 
 
-def _window_inverse(
-    x: NDArray[np.float64],
-    y: NDArray[np.float64],
-    w: NDArray[np.float64],
-    r2: NDArray[np.float64],
+def _ratio_init(a: float, b: float, s_max: float, size: int, dtype: Any) -> NDArray:
+    """Accumulator of ``min_j t_ij`` starting just above ``(a / b) s_max``.
+
+    Slightly above (1e-6 relative, more than a float32 ulp), so that
+    ``min(s_max, (b / a) t)`` is exactly ``s_max`` for a needle that no point
+    constrains, whatever the rounding.
+    """
+    return np.full(size, (a / b) * s_max * (1.0 + 1e-6), dtype=dtype)
+
+
+def _window_min(
+    zc: NDArray[np.complexfloating],
+    w: NDArray[np.floating],
+    r_min: float,
     needles: NeedleSet,
     b: float,
     order: int,
     slot_offset: NDArray[np.intp] | None,
-    q_out: NDArray[np.float64],
+    t_out: NDArray[np.floating],
 ) -> None:
-    """Max of :func:`pair_inverse_scale` per unrolled needle slot, into ``q_out``.
+    """Min of :func:`pair_ratio` over constraining pairs per needle slot, into ``t_out``.
 
     Args:
-        x, y, w, r2: ``(M,)`` pruned points (``w > 0``, ``r2 < prune radius``).
+        zc: ``(M,)`` pruned points ``x + i y`` (m), complex64 or complex128 (the pair
+            arithmetic follows it).
+        w: ``(M,)`` their :func:`point_weights` (all > 0), same precision.
+        r_min: Smallest ``|zc|``, which bounds the angular window.
         needles: The tables.
-        b, order: Needle half width and order.
+        b: Needle half width ``b_n`` (m).
+        order: Needle order ``d``.
         slot_offset: ``(M,)`` offset added to each point's slots (``env * 3n`` in a
             batch), or None.
-        q_out: Flat accumulator, ``3n`` slots per env, holding the running maxima.
+        t_out: Flat accumulator (same precision as ``w``), ``3n`` unrolled needle slots
+            per env, holding the running minima.
     """
-    with np.errstate(divide="ignore"):
-        ratio = w / r2 if order == 2 else w / r2 ** (0.5 * order)
-    sigma = float(ratio.max()) ** (1.0 / order)
-    half = (math.asin(sigma) if sigma < 1.0 else 0.5 * math.pi) + _WINDOW_MARGIN
-    k = int(needles.span.searchsorted(2.0 * half + _BIN_WIDTH + _WINDOW_MARGIN, side="right"))
+    half = math.asin(b / r_min) if r_min > b else 0.5 * math.pi
+    half += WINDOW_MARGIN
+    k = int(needles.span.searchsorted(2.0 * half + BIN_WIDTH + WINDOW_MARGIN, side="right"))
     k = min(k, needles.n)
-    lo = np.arctan2(y, x)
-    lo -= half - 2.0 * math.pi
-    lo *= 1.0 / _BIN_WIDTH
-    first = needles.first_in_bin.take(lo.astype(np.intp))
-    slots = first + np.arange(k)[:, None]
-    cs = needles.cos_ext.take(slots)
-    sn = needles.sin_ext.take(slots)
-    xp = cs * x
-    xp += sn * y
-    yp = cs * y
-    yp -= sn * x
-    q = pair_inverse_scale(xp, yp, w, b, order)
+    lo = np.angle(zc)
+    lo += 2.0 * math.pi - half
+    lo *= 1.0 / BIN_WIDTH
+    slots = needles.first_in_bin.take(lo.astype(np.intp))
+    slots = slots + (_ARANGE[:k] if k <= len(_ARANGE) else np.arange(k)[:, None])
+    table = needles.rot_ext32 if zc.dtype == np.complex64 else needles.rot_ext
+    rotated = table.take(slots)
+    rotated *= zc
+    mu = pair_lateral(rotated.imag, w, order)
+    sel = np.flatnonzero(pair_valid(rotated.real, mu))
+    if sel.size == 0:
+        return
+    t = pair_ratio(rotated.take(sel).real, mu.take(sel), b, order)
     if slot_offset is not None:
         slots += slot_offset
-    np.maximum.at(q_out, slots.ravel(), q.ravel())
+    np.minimum.at(t_out, slots.take(sel), t)
 
 
-def _fold(q_ext: NDArray[np.float64], needles: NeedleSet) -> NDArray[np.float64]:
-    """``(..., 3n)`` unrolled maxima -> ``(..., n)`` in the caller's needle order."""
+#: ``(k, 1)`` row offsets of the candidate slots.
+_ARANGE = np.arange(4096)[:, None]
+
+
+def _fold(t_ext: NDArray[np.floating], needles: NeedleSet) -> NDArray[np.floating]:
+    """``(..., 3n)`` unrolled minima -> ``(..., n)`` in the caller's needle order."""
     n = needles.n
-    q = np.maximum(q_ext[..., :n], q_ext[..., n : 2 * n])
-    np.maximum(q, q_ext[..., 2 * n :], out=q)
-    out = np.empty_like(q)
-    out[..., needles.order] = q
+    t = np.minimum(t_ext[..., :n], t_ext[..., n : 2 * n])
+    np.minimum(t, t_ext[..., 2 * n :], out=t)
+    if needles.order is None:
+        return t
+    out = np.empty_like(t)
+    out[..., needles.order] = t
     return out
 
 
+def _scales(t_min: NDArray[np.floating], a: float, b: float, s_max: float) -> NDArray[np.float64]:
+    """``min(s_max, (b / a) t)`` in float64."""
+    s = np.multiply(t_min, b / a, dtype=np.float64)
+    return np.minimum(s, s_max, out=s)
+
+
+def _prune(
+    points: NDArray[np.floating], a: float, b: float, c: float, order: int, s_max: float
+) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """``(zc, w, keep, r)`` of an ``(M, 3)`` C-contiguous cloud (module docstring, pruning)."""
+    cplx = np.complex64 if points.dtype == np.float32 else np.complex128
+    zc = points[:, :2].view(cplx)[:, 0]
+    r = np.abs(zc)
+    w = point_weights(points[:, 2], b, c, order)
+    keep = r < prune_radius(a, b, s_max)
+    keep &= w > 0.0
+    return zc, w, keep, r
+
+
 def needle_scales(
-    points_t: NDArray[np.float64],
+    points: NDArray[np.floating],
     needles: NeedleSet,
     axes: tuple[float, float, float],
     order: int,
     s_max: float,
 ) -> NDArray[np.float64]:
-    """Needle scales ``s_i`` of one cloud (windowed fast path, exact).
+    """Needle scales ``s_i`` of one cloud (windowed fast path).
 
     Args:
-        points_t: ``(3, N)`` float64, m, body frame, coordinates as rows, all finite.
+        points: ``(N, 3)`` C-contiguous float64 (exact up to rounding) or float32
+            (faster; relative error ~1e-7), m, body frame, all finite.
         needles: :class:`NeedleSet` of the ``n`` needles.
         axes: ``(a, b, c)`` needle semi-axes, m.
         order: Needle order ``d``.
         s_max: Largest scale.
 
     Returns:
-        ``(n,)`` float64 scales in ``(0, s_max]`` (``s_max`` where nothing constrains).
+        ``(n,)`` float64 scales in ``(0, s_max]`` (exactly ``s_max`` where nothing
+        constrains).
     """
     a, b, c = axes
-    x, y, z = points_t
-    r2 = x * x
-    r2 += y * y
-    w = point_weights(z, b, c, order)
-    keep = (r2 < _prune_radius_sq(a, b, s_max)) & (w > 0.0)
-    q_ext = np.zeros(3 * needles.n)
-    if keep.any():
-        idx = np.flatnonzero(keep)
-        _window_inverse(
-            x.take(idx), y.take(idx), w.take(idx), r2.take(idx), needles, b, order, None, q_ext
-        )
-    return _scales_from_inverse(_fold(q_ext, needles), a, b, s_max)
+    zc, w, keep, r = _prune(points, a, b, c, order, s_max)
+    idx = np.flatnonzero(keep)
+    t_ext = _ratio_init(a, b, s_max, 3 * needles.n, w.dtype)
+    if idx.size:
+        r_min = float(r.take(idx).min())
+        _window_min(zc.take(idx), w.take(idx), r_min, needles, b, order, None, t_ext)
+    return _scales(_fold(t_ext, needles), a, b, s_max)
 
 
 def needle_scales_batch(
-    points: NDArray[np.float64],
+    points: NDArray[np.floating],
     mask: NDArray[np.bool_] | None,
     needles: NeedleSet,
     axes: tuple[float, float, float],
     order: int,
     s_max: float,
+    dtype: Any = np.float64,
 ) -> NDArray[np.float64]:
     """Needle scales of ``B`` masked clouds with the same per-pair functions.
 
@@ -330,7 +416,11 @@ def needle_scales_batch(
         points: ``(B, N, 3)`` float, m, body frame. Masked-out slots may hold anything
             (NaN included); valid slots must be finite (not checked here).
         mask: ``(B, N)`` bool validity, or None (all valid).
-        needles, axes, order, s_max: As :func:`needle_scales`.
+        needles: :class:`NeedleSet` of the ``n`` needles.
+        axes: ``(a, b, c)`` needle semi-axes, m.
+        order: Needle order ``d``.
+        s_max: Largest scale.
+        dtype: ``np.float64`` or ``np.float32`` arithmetic.
 
     Returns:
         ``(B, n)`` float64 scales.
@@ -338,27 +428,23 @@ def needle_scales_batch(
     bsz, n_pts = points.shape[:2]
     a, b, c = axes
     n3 = 3 * needles.n
-    q_ext = np.zeros(bsz * n3)
+    t_ext = _ratio_init(a, b, s_max, bsz * n3, dtype)
     flat = points.reshape(bsz * n_pts, 3)
     valid = None if mask is None else mask.reshape(-1)
     step = max(1, _BATCH_CHUNK_POINTS // max(n_pts, 1)) * max(n_pts, 1)
     for start in range(0, bsz * n_pts, step):
-        chunk = np.asarray(flat[start : start + step], dtype=np.float64)
-        with np.errstate(invalid="ignore"):
-            x, y, z = chunk.T
-            r2 = x * x + y * y
-            w = point_weights(z, b, c, order)
-            keep = (r2 < _prune_radius_sq(a, b, s_max)) & (w > 0.0)
+        chunk = np.ascontiguousarray(flat[start : start + step], dtype=dtype)
+        with np.errstate(invalid="ignore", over="ignore"):  # garbage in masked-out slots
+            zc, w, keep, r = _prune(chunk, a, b, c, order, s_max)
         if valid is not None:
             keep &= valid[start : start + step]
         idx = np.flatnonzero(keep)
         if idx.size == 0:
             continue
+        r_min = float(r.take(idx).min())
         env = (idx + start) // n_pts
-        _window_inverse(
-            x.take(idx), y.take(idx), w.take(idx), r2.take(idx), needles, b, order, env * n3, q_ext
-        )
-    return _scales_from_inverse(_fold(q_ext.reshape(bsz, n3), needles), a, b, s_max)
+        _window_min(zc.take(idx), w.take(idx), r_min, needles, b, order, env * n3, t_ext)
+    return _scales(_fold(t_ext.reshape(bsz, n3), needles), a, b, s_max)
 
 
 def needle_scales_dense(
@@ -373,7 +459,9 @@ def needle_scales_dense(
     Args:
         points: ``(N, 3)`` m, body frame, finite.
         angles: ``(n,)`` yaws, rad.
-        axes, order, s_max: As :func:`needle_scales`.
+        axes: ``(a, b, c)`` needle semi-axes, m.
+        order: Needle order ``d``.
+        s_max: Largest scale.
 
     Returns:
         ``(n,)`` float64 scales.
@@ -383,51 +471,40 @@ def needle_scales_dense(
     th = np.asarray(angles, dtype=np.float64)
     cs, sn = np.cos(th)[:, None], np.sin(th)[:, None]
     x, y = p[:, 0], p[:, 1]
-    q = pair_inverse_scale(cs * x + sn * y, cs * y - sn * x, point_weights(p[:, 2], b, c, order), b, order)
-    q_max = q.max(axis=1) if q.shape[1] else np.zeros(th.size)
-    return _scales_from_inverse(q_max, a, b, s_max)
+    w = point_weights(p[:, 2], b, c, order)
+    t = pair_scale_ratio(cs * x + sn * y, cs * y - sn * x, w, b, order)
+    t_min = t.min(axis=1, initial=_ratio_init(a, b, s_max, 1, np.float64)[0])
+    return _scales(t_min, a, b, s_max)
 
 
-def needle_tips(
-    scales: NDArray[np.float64], cos: NDArray[np.float64], sin: NDArray[np.float64], a: float
-) -> NDArray[np.float64]:
+def needle_tips(scales: NDArray[np.float64], dirs: NDArray[np.float64], a: float):
     """Tips ``t_i = 2 a s_i (cos theta_i, sin theta_i, 0)``: ``(..., n)`` -> ``(..., n, 3)``."""
     length = (2.0 * a) * scales
-    tips = np.zeros((*scales.shape, 3))
-    np.multiply(length, cos, out=tips[..., 0])
-    np.multiply(length, sin, out=tips[..., 1])
-    return tips
+    return length[..., None] * dirs
 
 
 def choose_needle(
-    scales: NDArray[np.float64],
-    cos: NDArray[np.float64],
-    sin: NDArray[np.float64],
-    a: float,
-    s_min: float,
-    target_xy: NDArray[np.float64],
-) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
-    """Valid needles and the one whose tip is closest to the target in the xy plane.
+    tips: NDArray[np.float64], valid: NDArray[np.bool_], target_xy: NDArray[np.float64]
+) -> NDArray[np.intp]:
+    """The valid needle whose tip is closest to the target in the xy plane.
 
     Args:
-        scales: ``(..., n)`` needle scales.
-        cos, sin: ``(n,)`` needle directions.
-        a: Needle semi-axis ``a_n`` (m).
-        s_min: Smallest valid scale; needle ``i`` is valid iff ``s_i >= s_min``.
+        tips: ``(..., n, 3)`` needle tips, m.
+        valid: ``(..., n)`` bool, needle ``i`` may be chosen.
         target_xy: ``(..., 2)`` target, m, body frame.
 
     Returns:
-        ``(index, valid)``: ``(...,)`` index of the chosen needle (-1 where none is
-        valid; ties go to the lowest index) and ``(..., n)`` bool validity.
+        ``(...,)`` index of the chosen needle; -1 where none is valid. Ties go to the
+        lowest index.
     """
-    valid = scales >= s_min
-    # |t - p|^2 - |p|^2 = L (L - 2 u.p) with L = 2 a s and u = (cos, sin): one product.
-    length = (2.0 * a) * scales
-    along = target_xy[..., :1] * cos
-    along += target_xy[..., 1:2] * sin
-    score = length - 2.0 * along
-    score *= length
-    score = np.where(valid, score, np.inf)
-    index = score.argmin(axis=-1)
-    index = np.where(valid.any(axis=-1), index, -1)
-    return index, valid
+    diff = tips[..., :2] - target_xy[..., None, :]
+    diff *= diff
+    d2 = diff.dot(_ONES2)
+    d2 = np.where(valid, d2, np.inf)
+    index = d2.argmin(axis=-1)
+    if index.ndim == 0:
+        return index if valid[index] else np.intp(-1)
+    return np.where(np.take_along_axis(valid, index[..., None], axis=-1)[..., 0], index, -1)
+
+
+_ONES2 = np.ones(2)

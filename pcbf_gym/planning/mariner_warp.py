@@ -17,19 +17,23 @@ import warp as wp
 
 from pcbf_gym.cbf.warp_interop import array_kind, check_device, export, wrap
 from pcbf_gym.planning import mariner_kernels as K
+from pcbf_gym.planning import mariner_math
 
 __all__ = ["KERNELS", "WarpMariner", "WarpMarinerBuffers"]
 
-#: Scale kernels: ``"loop"`` (one thread per (env, needle)) and ``"tiled"`` (one block
-#: per (env, needle), threads striding over the points, ``tile_min``).
-KERNELS = ("loop", "tiled")
-#: Kernel used on the CPU. Both run the same serial loop there (Warp runs a block as
-#: one thread); the plain launch measured faster (``scripts/bench_planner.py``).
-CPU_KERNEL = "loop"
+#: Scale kernels: ``"loop"`` (one thread per (env, needle) over all points), ``"tiled"``
+#: (one block per (env, needle), threads striding over the points, ``tile_min``) and
+#: ``"window"`` (one thread per (env, point) over the needles of its angular window,
+#: ``atomic_min``). See ``mariner_kernels``.
+KERNELS = ("loop", "tiled", "window")
+#: Kernel used on the CPU: "loop" and "tiled" run the same serial loop there (Warp runs
+#: a block as one thread) at ~1 ms for 100 needles x 1024 points; "window" visits ~20x
+#: fewer pairs (``scripts/bench_planner.py --warp-kernel``).
+CPU_KERNEL = "window"
 #: Kernel and threads per (env, needle) block on CUDA.
 CUDA_KERNEL = "tiled"
 CUDA_BLOCK_DIM = 32
-#: Recorded launch pairs kept per planner, keyed by the input arrays' addresses/layout.
+#: Recorded launch sequences kept per planner, keyed by the input arrays' addresses/layout.
 _MAX_CACHED_LAUNCHES = 16
 
 
@@ -106,12 +110,12 @@ class WarpMariner:
 
     Args:
         config: The :class:`MarinerConfig`.
-        angles: ``(n,)`` needle yaws, rad.
+        needles: The :class:`~pcbf_gym.planning.mariner_math.NeedleSet`.
         device: Warp device name.
         kernel: ``"loop"``, ``"tiled"`` or None (:data:`CPU_KERNEL` / :data:`CUDA_KERNEL`).
     """
 
-    def __init__(self, config: Any, angles: np.ndarray, device: str, kernel: str | None = None):
+    def __init__(self, config: Any, needles: Any, device: str, kernel: str | None = None):
         self.device = check_device(device)
         self.config = config
         self._gpu = not wp.get_device(self.device).is_cpu
@@ -120,13 +124,24 @@ class WarpMariner:
             raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
         self.kernel = kernel
         self._block_dim = CUDA_BLOCK_DIM if self._gpu else 1
-        dirs = np.stack((np.cos(angles), np.sin(angles)), axis=1).astype(np.float32)
-        self._dirs = wp.array(dirs, dtype=wp.vec2, device=self.device)
-        self._n = len(angles)
+
+        def arr(x: Any, dtype: Any) -> wp.array:
+            return wp.array(np.ascontiguousarray(x), dtype=dtype, device=self.device)
+
+        nd = needles
+        self._n = nd.n
+        self._dirs = arr(np.stack((nd.cos, nd.sin), axis=1).astype(np.float32), wp.vec2)
+        ext_dir = np.stack((nd.rot_ext.real, -nd.rot_ext.imag), axis=1).astype(np.float32)
+        self._window = (
+            arr(nd.ext_angle.astype(np.float32), wp.float32),
+            arr(ext_dir, wp.vec2),
+            arr(nd.ext_needle.astype(np.int32), wp.int32),
+            arr(nd.first_in_bin.astype(np.int32), wp.int32),
+        )
         self._buffers: dict[tuple[int, int], WarpMarinerBuffers] = {}
         self._views: dict[tuple[int, str], Any] = {}
         self._no_mask = wp.zeros((1, 1), dtype=wp.uint8, device=self.device)
-        self._launches: dict[tuple, tuple[wp.Launch, wp.Launch]] = {}
+        self._launches: dict[tuple, tuple[wp.Launch, ...]] = {}
 
     def buffers(self, b: int, n_pts: int) -> WarpMarinerBuffers:
         """The reused buffers for batch shape ``(b, n_pts)``, allocated on first use."""
@@ -163,9 +178,7 @@ class WarpMariner:
             if mask is None:
                 m, use_mask = self._no_mask, 0
             else:
-                m = self._input(
-                    _mask_uint8(mask), wp.uint8, (b, n_pts), "mask", buf.mask_staging
-                )
+                m = self._input(_mask_uint8(mask), wp.uint8, (b, n_pts), "mask", buf.mask_staging)
                 use_mask = 1
         staging = buf.target_staging.get(t_shape[1])
         tgt = self._input(target, wp.float32, t_shape, "target_b", staging)
@@ -176,8 +189,8 @@ class WarpMariner:
                 self._launches.clear()
             cmds = self._record(buf, pts, m, use_mask, tgt)
             self._launches[key] = cmds
-        cmds[0].launch()
-        cmds[1].launch()
+        for cmd in cmds:
+            cmd.launch()
         return buf, kind
 
     def _input(
@@ -199,32 +212,56 @@ class WarpMariner:
 
     def _record(
         self, buf: WarpMarinerBuffers, pts: wp.array, m: wp.array, use_mask: int, tgt: wp.array
-    ) -> tuple[wp.Launch, wp.Launch]:
-        """Pack both kernels' arguments once; replaying skips Python argument packing."""
+    ) -> tuple[wp.Launch, ...]:
+        """Pack the kernels' arguments once; replaying skips Python argument packing."""
         c = self.config
         a, bn, cn = c.needle_axes
         b = buf.index.shape[0]
-        inputs = [pts, m, use_mask, self._dirs, a, bn, cn, c.order, c.s_max]
-        outputs = [buf.scales, buf.bad]
-        if self.kernel == "tiled":
-            scales = wp.launch_tiled(
-                K.needle_scales_tiled_kernel,
-                dim=[b, self._n],
-                inputs=inputs,
-                outputs=outputs,
-                block_dim=self._block_dim,
-                device=self.device,
-                record_cmd=True,
-            )
-        else:
-            scales = wp.launch(
-                K.needle_scales_kernel,
+        if self.kernel == "window":
+            prune = mariner_math.prune_radius(a, bn, c.s_max)
+            init = wp.launch(
+                K.window_init_kernel,
                 dim=(b, self._n),
-                inputs=inputs,
-                outputs=outputs,
+                inputs=[c.s_max],
+                outputs=[buf.scales, buf.bad],
                 device=self.device,
                 record_cmd=True,
             )
+            threads = pts.shape[1] if self._gpu else 1
+            inputs = [pts, m, use_mask, *self._window, mariner_math.BIN_WIDTH]
+            inputs += [mariner_math.WINDOW_MARGIN, prune, a, bn, cn, c.order, threads]
+            scales = wp.launch(
+                K.window_scales_kernel,
+                dim=(b, threads),
+                inputs=inputs,
+                outputs=[buf.scales, buf.bad],
+                device=self.device,
+                record_cmd=True,
+            )
+            steps: list[wp.Launch] = [init, scales]
+        else:
+            inputs = [pts, m, use_mask, self._dirs, a, bn, cn, c.order, c.s_max]
+            outputs = [buf.scales, buf.bad]
+            if self.kernel == "tiled":
+                scales = wp.launch_tiled(
+                    K.needle_scales_tiled_kernel,
+                    dim=[b, self._n],
+                    inputs=inputs,
+                    outputs=outputs,
+                    block_dim=self._block_dim,
+                    device=self.device,
+                    record_cmd=True,
+                )
+            else:
+                scales = wp.launch(
+                    K.needle_scales_kernel,
+                    dim=(b, self._n),
+                    inputs=inputs,
+                    outputs=outputs,
+                    device=self.device,
+                    record_cmd=True,
+                )
+            steps = [scales]
         choose = wp.launch(
             K.choose_kernel,
             dim=b,
@@ -233,7 +270,7 @@ class WarpMariner:
             device=self.device,
             record_cmd=True,
         )
-        return scales, choose
+        return (*steps, choose)
 
     def batch(self, points: Any, target: Any, mask: Any | None, validate: bool | None) -> Any:
         """Batched Mariner (see :meth:`pcbf_gym.planning.Mariner.batch`)."""
@@ -243,7 +280,7 @@ class WarpMariner:
         if validate is None:
             validate = kind == "numpy"
         if validate:
-            raise_on_bad_status(buf.status)
+            raise_on_bad_status(buf.status.numpy())
         e = self._export
         return MarinerBatchResult(
             subgoal_b=e(buf.subgoal, kind),
@@ -266,20 +303,20 @@ class WarpMariner:
         if len(p.shape) != 2 or p.shape[1] != 3:
             raise ValueError(f"points_b must have shape (N, 3), got {tuple(p.shape)}")
         buf, _ = self.launch(p[None], np.asarray(target)[None], None)
-        raise_on_bad_status(buf.status)
+        e = self._export
+        raise_on_bad_status(e(buf.status, "numpy"))
         return (
-            buf.scales.numpy()[0].astype(np.float64),
-            buf.valid.numpy()[0].copy(),
-            int(buf.index.numpy()[0]),
+            e(buf.scales, "numpy")[0].astype(np.float64),
+            e(buf.valid, "numpy")[0].copy(),
+            int(e(buf.index, "numpy")[0]),
         )
 
     def _export(self, arr: wp.array, kind: str) -> Any:
         return export(arr, kind, self._views)
 
 
-def raise_on_bad_status(status: wp.array) -> None:
+def raise_on_bad_status(s: np.ndarray) -> None:
     """Raise ``ValueError`` naming the envs with non-finite valid points or targets."""
-    s = status.numpy()
     bad = np.flatnonzero(s == K.STATUS_NONFINITE_POINT)
     if bad.size:
         raise ValueError(f"points_b has NaN or inf valid points in envs {bad[:10].tolist()}")

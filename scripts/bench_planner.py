@@ -1,0 +1,300 @@
+#!/usr/bin/env python
+"""Benchmark the planners: Mariner per call and in batches, CPU and CUDA.
+
+Every row gives the median time per call and its speed-up over a plain float64 numpy
+implementation timed in the same run (``pcbf_gym.planning.mariner_reference``: a Python
+loop over the needles; a Python loop of it for batches). CPU rows run pinned to one
+core.
+
+Clouds (``N`` points, body frame): ``ring`` is LiDAR-like, like ``bench_filter``'s (points
+0.8-6 m away in every direction), but in the needles' plane (``z = --z``, default 0):
+at the Go2's LiDAR height z = 0.25 m > c_n = 0.2 m every point lies above the needles
+and Mariner has nothing to do. ``near`` puts every point within the longest needle's
+reach (0.3-3.2 m), the windowed paths' worst realistic case.
+
+Sections are functions ``rows(ctx) -> list[dict]`` listed in ``SECTIONS``; to add one
+(e.g. the full filtered environment step), write the function and append it there.
+
+Usage:
+    python scripts/bench_planner.py            # table
+    python scripts/bench_planner.py --json out.json
+    python scripts/bench_planner.py --quick    # smaller sizes (smoke test)
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pcbf_gym.planning import Mariner
+from pcbf_gym.planning.mariner_reference import mariner_reference
+from pcbf_gym.utils.bench import machine_info, median_time, pin_to_one_core, print_table, write_json
+
+TARGETS_US = {
+    ("mariner", "numpy", "cpu", "ring", 1024, 1): 100.0,
+}
+COLUMNS = [
+    "component",
+    "backend",
+    "kernel",
+    "device",
+    "cloud",
+    "order",
+    "N",
+    "B",
+    "median_us",
+    "baseline_us",
+    "speedup",
+    "target_us",
+    "meets_target",
+]
+
+
+@dataclass
+class Context:
+    """What every section needs: sizes, devices, timing budget, random source."""
+
+    rng: np.random.Generator
+    cuda: list[str]
+    min_time: float
+    n_points: int
+    batches: list[int]
+    orders: list[int]
+    z: float
+    kernels: list[str]
+    cpu_batches: bool
+
+
+def cloud(rng: np.random.Generator, n: int, kind: str = "ring", z: float = 0.0) -> np.ndarray:
+    """``ring``: 0.8-6 m in every direction; ``near``: 0.3-3.2 m. float32 like a scan."""
+    lo, hi = (0.8, 6.0) if kind == "ring" else (0.3, 3.2)
+    theta = rng.uniform(-np.pi, np.pi, n)
+    r = rng.uniform(lo, hi, n)
+    return np.stack([r * np.cos(theta), r * np.sin(theta), np.full(n, z)], 1).astype(np.float32)
+
+
+def row(
+    component: str,
+    backend: str,
+    kernel: str,
+    device: str,
+    cloud_kind: str,
+    order: int,
+    n: int,
+    b: int,
+    t: float,
+    base: float | None,
+) -> dict[str, Any]:
+    target = TARGETS_US.get((component, backend, device.split(":")[0], cloud_kind, n, b))
+    us = t * 1e6
+    return {
+        "component": component,
+        "backend": backend,
+        "kernel": kernel,
+        "device": device,
+        "cloud": cloud_kind,
+        "order": order,
+        "N": n,
+        "B": b,
+        "median_us": us,
+        "baseline_us": None if base is None else base * 1e6,
+        "speedup": None if base is None else base / t,
+        "target_us": target,
+        "meets_target": None if target is None else us <= target,
+    }
+
+
+def _warp_mariner(order: int, device: str, kernel: str) -> Mariner:
+    from pcbf_gym.planning.mariner_warp import WarpMariner
+
+    m = Mariner(order=order, backend="warp", device=device)
+    m._warp = WarpMariner(m.config, m.needles, m.device, kernel=kernel)
+    return m
+
+
+def single_rows(ctx: Context) -> list[dict]:
+    """One cloud per call: reference, numpy, Warp CPU (every kernel), Warp CUDA."""
+    rows = []
+    n = ctx.n_points
+    target = np.array([4.0, 1.5])
+    for kind in ("ring", "near"):
+        p = cloud(ctx.rng, n, kind, ctx.z)
+        for order in ctx.orders:
+            ref = Mariner(order=order)
+            base = median_time(
+                lambda p=p, a=ref.angles, o=order: mariner_reference(p, target, a, order=o),
+                min_time=ctx.min_time,
+            )
+            rows.append(row("mariner", "reference", "", "cpu", kind, order, n, 1, base, base))
+            t = median_time(lambda m=ref, p=p: m(p, target), min_time=ctx.min_time)
+            rows.append(row("mariner", "numpy", "", "cpu", kind, order, n, 1, t, base))
+            for device in ["cpu", *ctx.cuda]:
+                for kernel in ctx.kernels:
+                    m = _warp_mariner(order, device, kernel)
+                    t = median_time(lambda m=m, p=p: m(p, target), min_time=ctx.min_time)
+                    rows.append(row("mariner", "warp", kernel, device, kind, order, n, 1, t, base))
+    return rows
+
+
+def batch_rows(ctx: Context) -> list[dict]:
+    """``B`` masked clouds per call: numpy and Warp on CPU, Warp (+ CUDA graph) on GPU."""
+    import warp as wp
+
+    from pcbf_gym.planning import mariner_warp
+
+    rows = []
+    n = ctx.n_points
+    order = ctx.orders[0]
+    angles = Mariner(order=order).angles
+    for b in ctx.batches:
+        p = np.stack([cloud(ctx.rng, n, "ring", ctx.z) for _ in range(b)])
+        mask = ctx.rng.random((b, n)) < 0.9
+        target = ctx.rng.uniform(-5.0, 5.0, (b, 2)).astype(np.float32)
+
+        def loop(p=p, mask=mask, target=target):
+            for i in range(len(p)):
+                mariner_reference(p[i][mask[i]], target[i], angles, order=order)
+
+        base = None
+        if ctx.cpu_batches:
+            base = median_time(loop, min_time=ctx.min_time, min_calls=3, warmup=1)
+            rows.append(
+                row("batch_mariner", "reference_loop", "", "cpu", "ring", order, n, b, base, base)
+            )
+            m = Mariner(order=order)
+            t = median_time(
+                lambda m=m, p=p, t=target, k=mask: m.batch(p, t, k),
+                min_time=ctx.min_time,
+                min_calls=3,
+            )
+            rows.append(row("batch_mariner", "numpy", "", "cpu", "ring", order, n, b, t, base))
+            kernel = mariner_warp.CPU_KERNEL
+            m = _warp_mariner(order, "cpu", kernel)
+            t = median_time(
+                lambda m=m, p=p, t=target, k=mask: m.batch(p, t, k),
+                min_time=ctx.min_time,
+                min_calls=3,
+            )
+            rows.append(row("batch_mariner", "warp", kernel, "cpu", "ring", order, n, b, t, base))
+        for dev in ctx.cuda:
+            pd = wp.array(p, dtype=wp.vec3, device=dev)
+            md = wp.array(mask.view(np.uint8), dtype=wp.uint8, device=dev)
+            td = wp.array(target, dtype=wp.vec2, device=dev)
+            sync = lambda dev=dev: wp.synchronize_device(dev)  # noqa: E731
+            for kernel in ctx.kernels:
+                m = _warp_mariner(order, dev, kernel)
+                call = lambda m=m, pd=pd, td=td, md=md: m.batch(pd, td, md)  # noqa: E731
+                t = median_time(call, min_time=ctx.min_time, sync=sync, inner=10)
+                rows.append(row("batch_mariner", "warp", kernel, dev, "ring", order, n, b, t, base))
+                call()
+                with wp.ScopedCapture(device=dev) as cap:
+                    call()
+                t = median_time(
+                    lambda cap=cap: wp.capture_launch(cap.graph),
+                    min_time=ctx.min_time,
+                    sync=sync,
+                    inner=50,
+                )
+                rows.append(
+                    row("batch_mariner_graph", "warp", kernel, dev, "ring", order, n, b, t, base)
+                )
+    return rows
+
+
+#: Benchmark sections in run order: ``(name, rows(ctx))``. Append new ones here.
+SECTIONS: list[tuple[str, Callable[[Context], list[dict]]]] = [
+    ("single", single_rows),
+    ("batch", batch_rows),
+]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--json", metavar="PATH", help="also write results as JSON ('-' = stdout)")
+    ap.add_argument("--quick", action="store_true", help="small sizes and short timings")
+    ap.add_argument(
+        "--device", default="auto", help="'cpu', 'cuda:N' or 'auto' (CUDA rows when present)"
+    )
+    ap.add_argument("--no-pin", action="store_true", help="do not pin to one CPU core")
+    names = [name for name, _ in SECTIONS]
+    ap.add_argument("--sections", default=",".join(names), help=f"comma list of: {names}")
+    ap.add_argument("--points", type=int, default=1024, help="points per cloud N")
+    ap.add_argument("--orders", default="2,4", help="needle orders (batch rows use the first)")
+    ap.add_argument("--z", type=float, default=0.0, help="height of the clouds (m, body frame)")
+    ap.add_argument(
+        "--warp-kernel",
+        default="all",
+        help="Warp scale kernels to time: comma list of loop, tiled, window, or 'all'",
+    )
+    ap.add_argument("--cuda-only", action="store_true", help="skip CPU rows of the batch section")
+    ap.add_argument("--block-dim", type=int, default=None, help="CUDA threads per block (tiled)")
+    args = ap.parse_args(argv)
+    import warp as wp
+
+    from pcbf_gym.planning import mariner_warp
+
+    if args.block_dim is not None:
+        mariner_warp.CUDA_BLOCK_DIM = args.block_dim
+    wp.config.quiet = True
+    wp.init()
+    core = None if args.no_pin else pin_to_one_core()
+    if args.device == "auto":
+        cuda = [str(d) for d in wp.get_cuda_devices()][:1]
+    elif args.device == "cpu":
+        cuda = []
+    else:
+        cuda = [args.device]
+    kernels = (
+        list(mariner_warp.KERNELS) if args.warp_kernel == "all" else args.warp_kernel.split(",")
+    )
+    ctx = Context(
+        rng=np.random.default_rng(0),
+        cuda=cuda,
+        min_time=0.05 if args.quick else 0.3,
+        n_points=args.points,
+        batches=[1, 64] if args.quick else [1, 64, 1024],
+        orders=[int(o) for o in args.orders.split(",")],
+        z=args.z,
+        kernels=kernels,
+        cpu_batches=not args.cuda_only,
+    )
+    selected = set(args.sections.split(","))
+    unknown = selected - set(names)
+    if unknown:
+        ap.error(f"unknown sections {sorted(unknown)}; choose from {names}")
+    rows: list[dict] = []
+    for name, section in SECTIONS:
+        if name in selected:
+            rows += section(ctx)
+    info = machine_info() | {
+        "pinned_core": core,
+        "gpus": [wp.get_device(d).name for d in cuda],
+        "cuda_block_dim": mariner_warp.CUDA_BLOCK_DIM,
+        "cpu_kernel": mariner_warp.CPU_KERNEL,
+        "cuda_kernel": mariner_warp.CUDA_KERNEL,
+        "z": args.z,
+    }
+    print_table(
+        rows,
+        COLUMNS,
+        title=f"bench_planner  cpu={info['cpu']}  gpus={info['gpus']}  pinned_core={core}",
+    )
+    if args.json:
+        write_json(args.json, {"machine": info, "rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

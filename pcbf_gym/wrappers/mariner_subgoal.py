@@ -15,6 +15,14 @@ robot dithers in place. The wrapper keeps the needle pointing where the previous
 subgoal pointed (in the world frame) unless the best tip is more than ``switch_margin``
 closer to the target. ``switch_margin=0`` is the paper's rule.
 
+**Selection** (``selection``): the paper takes the valid *tip* closest to the target
+(``"tip"``). Near the target that rule misleads: free needles all reach ``2 a_n s_max``
+(3.2 m), past a target 1 m away, so a needle blocked by an obstacle whose tip happens to
+lie nearer the target wins, and the robot parks at that obstacle. ``"segment"``
+(default) scores each valid needle by the point of its segment (robot to tip) closest
+to the target and uses that point: the same choice as ``"tip"`` while the target is
+beyond every tip, and the target itself once a free needle reaches it.
+
 The subgoal goes into ``obs["subgoal"]`` (``mode="add"``, a new ``(2,)`` Box, m body
 frame) or replaces ``obs["goal"]`` (``mode="replace"``, space unchanged). When no needle
 is valid, the previous subgoal is held (at the first update: the robot's own position,
@@ -22,7 +30,7 @@ i.e. stop) and ``info["mariner"]["valid_any"]`` is False.
 
 ``info["mariner"]``: ``subgoal_b`` (2,), ``index``, ``valid_any``, ``updated`` (this
 step), and the needle data of the last update: ``scales`` (n,), ``valid`` (n,),
-``tips_b`` (n, 3), ``angles`` (n,) and ``plan_time`` (s).
+``tips_b`` (n, 3), ``angles`` (n,) and (unless ``timing=False``) ``plan_time`` (s).
 """
 
 from __future__ import annotations
@@ -62,6 +70,8 @@ class MarinerSubgoalConfig:
         mask_key: Key of the mask (``cloud_source="obs"``).
         switch_margin: m; leave the previous direction only for a tip at least this
             much closer to the target (0 = the paper's memoryless choice).
+        selection: ``"segment"`` (closest point of each needle) or ``"tip"`` (paper).
+        timing: Report ``plan_time`` (s); off for bit-identical infos.
     """
 
     mariner: MarinerConfig = field(default_factory=MarinerConfig)
@@ -74,9 +84,15 @@ class MarinerSubgoalConfig:
     cloud_key: str = "points_b"
     mask_key: str = "mask"
     switch_margin: float = 0.5
+    selection: str = "segment"
+    timing: bool = True
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.switch_margin, (int, float)) and 0 <= self.switch_margin < float("inf")):
+        if self.selection not in ("segment", "tip"):
+            raise ValueError(f"selection must be 'segment' or 'tip', got {self.selection!r}")
+        if not (
+            isinstance(self.switch_margin, (int, float)) and 0 <= self.switch_margin < float("inf")
+        ):
             raise ValueError(f"switch_margin must be a distance >= 0 m, got {self.switch_margin!r}")
         if isinstance(self.every, bool) or not isinstance(self.every, int) or self.every < 1:
             raise ValueError(f"every must be an integer >= 1 (env steps), got {self.every!r}")
@@ -121,10 +137,16 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
         cfg = replace(cfg, **overrides) if overrides else cfg
         space = env.observation_space
         if not isinstance(space, gym.spaces.Dict) or cfg.goal_key not in space.spaces:
-            raise TypeError(f"MarinerSubgoal requires a Dict observation with {cfg.goal_key!r}, got {space}")
+            raise TypeError(
+                f"MarinerSubgoal requires a Dict observation with {cfg.goal_key!r}, got {space}"
+            )
         if cfg.mode == "add" and cfg.subgoal_key in space.spaces:
-            raise TypeError(f"observation already has a {cfg.subgoal_key!r} key; choose another subgoal_key")
-        gym.utils.RecordConstructorArgs.__init__(self, config=config, backend=backend, device=device, **overrides)
+            raise TypeError(
+                f"observation already has a {cfg.subgoal_key!r} key; choose another subgoal_key"
+            )
+        gym.utils.RecordConstructorArgs.__init__(
+            self, config=config, backend=backend, device=device, **overrides
+        )
         gym.Wrapper.__init__(self, env)
         self.config = cfg
         self.mariner = Mariner(cfg.mariner, backend=backend, device=device)
@@ -138,7 +160,9 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._steps = 0
         self._last: dict[str, Any] = {}
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict]:
         """Reset the env and plan the first subgoal."""
         obs, info = self.env.reset(seed=seed, options=options)
         self._steps = 0
@@ -164,29 +188,49 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
         points = np.asarray(self._cloud(self.env, obs, info), dtype=np.float64) - self._center
         target = np.asarray(obs[self.config.goal_key], dtype=np.float64)[:2]
         r = self.mariner(points, target)
-        index = self._commit(r, target, pose[2])
+        goals_b = self._candidates(r, target)
+        index = self._commit(r, goals_b, target, pose[2])
         if index >= 0:
             x, y, yaw = pose
             c, s = np.cos(yaw), np.sin(yaw)
-            tip = r.tips_b[index]
+            tip = goals_b[index]
             self._subgoal_w = np.array([x + c * tip[0] - s * tip[1], y + s * tip[0] + c * tip[1]])
             self._heading_w = float(r.angles[index] + yaw)
         self._last = {
-            "index": index, "valid_any": r.valid_any, "scales": r.scales, "valid": r.valid,
-            "tips_b": r.tips_b, "angles": r.angles, "plan_time": time.perf_counter() - t0,
+            "index": index,
+            "valid_any": r.valid_any,
+            "scales": r.scales,
+            "valid": r.valid,
+            "tips_b": r.tips_b,
+            "angles": r.angles,
         }
+        if self.config.timing:
+            self._last["plan_time"] = time.perf_counter() - t0
 
-    def _commit(self, r: Any, target_b: np.ndarray, yaw: float) -> int:
-        """Mariner's choice, or the needle nearest the previous heading if nearly as good."""
-        if not r.valid_any or self._heading_w is None or self.config.switch_margin == 0:
-            return int(r.index)
-        dist = np.linalg.norm(r.tips_b[:, :2] - target_b, axis=1)
+    def _candidates(self, r: Any, target_b: np.ndarray) -> np.ndarray:
+        """``(n, 2)`` each needle's candidate subgoal: its tip, or its closest point."""
+        tips = r.tips_b[:, :2]
+        if self.config.selection == "tip":
+            return tips
+        length_sq = np.maximum((tips * tips).sum(axis=1), 1e-12)
+        t = np.clip(tips.dot(target_b) / length_sq, 0.0, 1.0)
+        return tips * t[:, None]
+
+    def _commit(self, r: Any, goals_b: np.ndarray, target_b: np.ndarray, yaw: float) -> int:
+        """Best valid candidate, or the one along the previous heading if nearly as good."""
+        if not r.valid_any:
+            return -1
+        dist = np.linalg.norm(goals_b - target_b, axis=1)
+        dist[~r.valid] = np.inf
+        best = int(np.argmin(dist))
+        if self._heading_w is None or self.config.switch_margin == 0:
+            return best
         off = np.abs(np.angle(np.exp(1j * (r.angles + yaw - self._heading_w))))
         off[~r.valid] = np.inf
         keep = int(np.argmin(off))
-        if np.isfinite(off[keep]) and dist[keep] <= dist[r.index] + self.config.switch_margin:
+        if dist[keep] <= dist[best] + self.config.switch_margin:
             return keep
-        return int(r.index)
+        return best
 
     def _inject(self, obs: dict, info: dict, pose: np.ndarray, updated: bool) -> tuple[dict, dict]:
         cfg = self.config
@@ -194,7 +238,9 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs = dict(obs)
         key = cfg.subgoal_key if cfg.mode == "add" else cfg.goal_key
         obs[key] = sub_b.astype(self.observation_space.spaces[key].dtype)
-        info["mariner"] = {**self._last, "subgoal_b": sub_b, "updated": updated}
+        # fresh arrays every call: callers may keep (and modify) what they are given
+        last = {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in self._last.items()}
+        info["mariner"] = {**last, "subgoal_b": sub_b, "updated": updated}
         return obs, info
 
     @property

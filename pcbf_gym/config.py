@@ -28,7 +28,7 @@ import yaml
 
 T = TypeVar("T")
 
-__all__ = ["ConfigError", "from_dict", "load_yaml", "replace", "to_dict"]
+__all__ = ["ConfigError", "coerce", "from_dict", "load_yaml", "replace", "to_dict"]
 
 
 class ConfigError(ValueError):
@@ -142,3 +142,29 @@ def load_yaml(cls: type[T], path: str | Path, *, section: str | None = None) -> 
             raise ConfigError(f"{path}: no section {section!r}; sections are {sorted(data)}")
         data = data[section]
     return from_dict(cls, data, _where=path.name if section is None else f"{path.name}:{section}")
+
+
+def coerce(
+    cls: type[T], config: T | Mapping[str, Any] | str | Path | None, overrides: Mapping[str, Any]
+) -> T:
+    """A ``cls`` from an instance, mapping, YAML path or None (defaults), then overrides.
+
+    The one way every component accepts its configuration.
+
+    Raises:
+        ConfigError: On unknown keys. TypeError: On any other kind of ``config``.
+    """
+    if config is None:
+        cfg = cls()
+    elif isinstance(config, cls):
+        cfg = config
+    elif isinstance(config, Mapping):
+        cfg = from_dict(cls, config)
+    elif isinstance(config, (str, Path)):
+        cfg = load_yaml(cls, config)
+    else:
+        raise TypeError(
+            f"config must be a {cls.__name__}, a mapping or a YAML path, "
+            f"got {type(config).__name__}"
+        )
+    return replace(cfg, **overrides) if overrides else cfg

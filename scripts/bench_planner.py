@@ -72,7 +72,7 @@ class Context:
     orders: list[int]
     z: float
     kernels: list[str]
-    cpu_batches: bool
+    cpu_rows: bool
 
 
 def cloud(rng: np.random.Generator, n: int, kind: str = "ring", z: float = 0.0) -> np.ndarray:
@@ -138,7 +138,7 @@ def single_rows(ctx: Context) -> list[dict]:
             rows.append(row("mariner", "reference", "", "cpu", kind, order, n, 1, base, base))
             t = median_time(lambda m=ref, p=p: m(p, target), min_time=ctx.min_time)
             rows.append(row("mariner", "numpy", "", "cpu", kind, order, n, 1, t, base))
-            for device in ["cpu", *ctx.cuda]:
+            for device in ["cpu", *ctx.cuda] if ctx.cpu_rows else ctx.cuda:
                 for kernel in ctx.kernels:
                     m = _warp_mariner(order, device, kernel)
                     t = median_time(lambda m=m, p=p: m(p, target), min_time=ctx.min_time)
@@ -165,12 +165,11 @@ def batch_rows(ctx: Context) -> list[dict]:
             for i in range(len(p)):
                 mariner_reference(p[i][mask[i]], target[i], angles, order=order)
 
-        base = None
-        if ctx.cpu_batches:
-            base = median_time(loop, min_time=ctx.min_time, min_calls=3, warmup=1)
-            rows.append(
-                row("batch_mariner", "reference_loop", "", "cpu", "ring", order, n, b, base, base)
-            )
+        base = median_time(loop, min_time=ctx.min_time, min_calls=3, warmup=1)
+        rows.append(
+            row("batch_mariner", "reference_loop", "", "cpu", "ring", order, n, b, base, base)
+        )
+        if ctx.cpu_rows:
             m = Mariner(order=order)
             t = median_time(
                 lambda m=m, p=p, t=target, k=mask: m.batch(p, t, k),
@@ -238,7 +237,9 @@ def main(argv: list[str] | None = None) -> int:
         default="all",
         help="Warp scale kernels to time: comma list of loop, tiled, window, or 'all'",
     )
-    ap.add_argument("--cuda-only", action="store_true", help="skip CPU rows of the batch section")
+    ap.add_argument(
+        "--cuda-only", action="store_true", help="no numpy / Warp-CPU rows (the reference stays)"
+    )
     ap.add_argument("--block-dim", type=int, default=None, help="CUDA threads per block (tiled)")
     args = ap.parse_args(argv)
     import warp as wp
@@ -268,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
         orders=[int(o) for o in args.orders.split(",")],
         z=args.z,
         kernels=kernels,
-        cpu_batches=not args.cuda_only,
+        cpu_rows=not args.cuda_only,
     )
     selected = set(args.sections.split(","))
     unknown = selected - set(names)

@@ -79,10 +79,10 @@ def test_wall_world_goes_around_the_wall() -> None:
     planner = GlobalPlanner(FAST)
     path = planner.plan(world)  # start/goal default to the world's
     _check_path(planner, world, path)
-    # The wall spans y in [-2, 2]: the path must pass beyond one of its ends.
+    # The wall spans y in [-1.2, 1.2]: the path must pass beyond one of its ends.
     dense = _dense(path.waypoints_w, 0.02)
     crossing = dense[np.abs(dense[:, 0] - 3.0) < 0.05]
-    assert len(crossing) > 0 and np.all(np.abs(crossing[:, 1]) > 2.0 + DEFAULT_INFLATE - 0.05)
+    assert len(crossing) > 0 and np.all(np.abs(crossing[:, 1]) > 1.2 + DEFAULT_INFLATE - 0.05)
 
 
 def test_exclude_lets_the_path_through_the_obstacle() -> None:

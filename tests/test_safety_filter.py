@@ -168,7 +168,6 @@ def test_vector_envs():
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     def make():
-        import pcbf_gym  # noqa: F401  (registers the ids in a fresh subprocess)
 
         return VesselSafetyFilter(gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 64}))
 
@@ -200,7 +199,7 @@ def test_vector_filter_equals_per_env_filter(source):
     rng = np.random.default_rng(1)
     for _ in range(25):
         acts = (rng.uniform(-1, 1, (3, 3)) * [1.0, 1.0, 2.0]).astype(np.float32)
-        _, _, term, trunc, info = vec.step(acts)
+        _, _, _term, _trunc, info = vec.step(acts)
         for i, env in enumerate(singles):
             _, _, t, tr, si = env.step(acts[i])
             np.testing.assert_allclose(

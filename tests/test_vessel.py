@@ -262,7 +262,7 @@ def test_offset_centre_matches_reference_and_motion(rng):
     p = random_cloud(rng, 300) + np.array(CENTER)
     vessel = Vessel(AXES, 2, beta=2.0, delta=0.05, center_b=CENTER)
     r = vessel(p)
-    h, h_min, twist, idx = vessel_reference(p, AXES, 2, 2.0, 0.05, center_b=CENTER)
+    h, _h_min, twist, idx = vessel_reference(p, AXES, 2, 2.0, 0.05, center_b=CENTER)
     assert r.h == pytest.approx(h, rel=1e-10) and r.index == idx
     np.testing.assert_allclose(r.grad_twist, twist, rtol=1e-8, atol=1e-10)
     eps = 1e-6

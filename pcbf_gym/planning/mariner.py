@@ -19,6 +19,11 @@ safe one.
 
 **Empty cloud** (no returns): open field, every needle at ``s_max``.
 
+**Height.** A point constrains a needle only if ``|z| < c_n`` (0.2 m), measured from the
+needles' plane: give the cloud relative to it. The Go2's LiDAR ring lies at
+``z_b = 0.25`` m in the base frame, so a base-frame ring is invisible to Mariner unless
+shifted (``MarinerSubgoal`` does this with its ``center_b``).
+
 Example:
     >>> import numpy as np
     >>> from pcbf_gym.planning import Mariner
@@ -221,8 +226,10 @@ class Mariner:
     Args:
         config: A :class:`MarinerConfig`, or None for defaults; keyword arguments
             override its fields (``Mariner(order=4, distribution="release")``).
-        backend: ``"numpy"`` (float64, exact windowed evaluation; fastest for one cloud
-            on a CPU) or ``"warp"`` (float32 kernels; device-resident batches).
+        backend: ``"numpy"`` (the windowed evaluation of :mod:`mariner_math` in float32,
+            relative error ~1e-7, up to ~1e-5 at a needle's lateral edge; fastest for one
+            cloud on a CPU, ~60-100 us for 100 needles x 1024 points) or ``"warp"``
+            (float32 kernels; device-resident batches). Results are float64 numpy.
         device: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``; only the Warp backend uses a GPU.
         angles: ``(n,)`` explicit needle yaws (rad); sets ``n_needles = len(angles)`` and
             ``distribution = "custom"``.

@@ -1,10 +1,11 @@
 """Warp runtime of Mariner: buffers allocated once per batch size, recorded launches.
 
 :class:`WarpMariner` owns the output buffers for each ``(B, N)`` it has seen and reuses
-them; each call replays two recorded launches (``record_cmd=True``): the needle scales
-(``mariner_kernels.needle_scales_kernel`` or its tiled variant) and the choice of the
-subgoal (``choose_kernel``). After the first call of a given size and input buffers, a
-call allocates no device memory and packs no kernel arguments.
+them; each call replays recorded launches (``record_cmd=True``): the needle scales
+(:data:`KERNELS`; ``"window"`` presets them with ``window_init_kernel`` first) and the
+choice of the subgoal (``choose_kernel``). Host (numpy) input is copied into reused
+staging buffers, so after the first call of a given size a call allocates no device
+memory and packs no kernel arguments, even with a fresh input array each time.
 """
 
 from __future__ import annotations
@@ -152,7 +153,7 @@ class WarpMariner:
         return buf
 
     def launch(self, points: Any, target: Any, mask: Any | None) -> tuple[WarpMarinerBuffers, str]:
-        """Wrap the inputs, replay (or record) the two launches; return buffers and kind.
+        """Wrap the inputs, replay (or record) the launches; return buffers and kind.
 
         Args:
             points: ``(B, N, 3)`` float32 (numpy/torch) or ``(B, N)`` ``wp.vec3``.

@@ -42,7 +42,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from pcbf_gym.config import from_dict, load_yaml, replace
+from pcbf_gym.config import coerce
 from pcbf_gym.planning import Mariner, MarinerConfig
 from pcbf_gym.wrappers.cloud_source import CloudSource, pose_from_info
 from pcbf_gym.wrappers.global_waypoints import to_body
@@ -126,15 +126,7 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
         device: str = "cpu",
         **overrides: Any,
     ) -> None:
-        if config is None:
-            cfg = MarinerSubgoalConfig()
-        elif isinstance(config, MarinerSubgoalConfig):
-            cfg = config
-        elif isinstance(config, dict):
-            cfg = from_dict(MarinerSubgoalConfig, config)
-        else:
-            cfg = load_yaml(MarinerSubgoalConfig, config)
-        cfg = replace(cfg, **overrides) if overrides else cfg
+        cfg = coerce(MarinerSubgoalConfig, config, overrides)
         space = env.observation_space
         if not isinstance(space, gym.spaces.Dict) or cfg.goal_key not in space.spaces:
             raise TypeError(

@@ -25,7 +25,7 @@ import numpy as np
 from gymnasium import spaces
 
 from pcbf_gym.cbf import CBFQP, CBFQPConfig, Vessel, VesselConfig
-from pcbf_gym.config import from_dict, load_yaml, replace
+from pcbf_gym.config import coerce, replace
 from pcbf_gym.wrappers.cloud_source import CloudSource
 
 __all__ = ["SafetyFilterConfig", "VesselSafetyFilter"]
@@ -57,20 +57,6 @@ class SafetyFilterConfig:
     cloud_key: str = "points_b"
     mask_key: str = "mask"
     timing: bool = True
-
-
-def _as_config(
-    config: SafetyFilterConfig | dict | str | None, overrides: dict
-) -> SafetyFilterConfig:
-    if config is None:
-        cfg = SafetyFilterConfig()
-    elif isinstance(config, SafetyFilterConfig):
-        cfg = config
-    elif isinstance(config, dict):
-        cfg = from_dict(SafetyFilterConfig, config)
-    else:
-        cfg = load_yaml(SafetyFilterConfig, config)
-    return replace(cfg, **overrides) if overrides else cfg
 
 
 class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
@@ -116,7 +102,7 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             self, config=config, cloud_source=cloud_source, **overrides
         )
         gym.ActionWrapper.__init__(self, env)
-        self.config = cfg = _as_config(config, overrides)
+        self.config = cfg = coerce(SafetyFilterConfig, config, overrides)
         self.vessel = Vessel.from_config(cfg.vessel)
         box = env.action_space
         m = box.shape[0]

@@ -20,9 +20,9 @@ import numpy as np
 from gymnasium import spaces
 
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
-from pcbf_gym.config import replace
+from pcbf_gym.config import coerce, replace
 from pcbf_gym.sensors.point_cloud import as_points
-from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, _as_config
+from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig
 
 __all__ = ["VesselSafetyFilterVec"]
 
@@ -70,7 +70,7 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
             self, config=config, backend=backend, device=device, **overrides
         )
         gym.vector.VectorActionWrapper.__init__(self, env)
-        self.config = cfg = _as_config(config, overrides)
+        self.config = cfg = coerce(SafetyFilterConfig, config, overrides)
         if cfg.cloud_source not in ("obs", "info"):
             raise ValueError(f"cloud_source must be 'obs' or 'info', got {cfg.cloud_source!r}")
         closed = replace(cfg.qp, lower=None, upper=None, method="auto")

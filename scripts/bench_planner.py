@@ -30,6 +30,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse
 import sys
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -41,6 +42,7 @@ from pcbf_gym.planning.mariner_reference import mariner_reference
 from pcbf_gym.utils.bench import machine_info, median_time, pin_to_one_core, print_table, write_json
 
 TARGETS_US = {
+    ("env_step_filter_mariner", "numpy", "cpu", "paper", 1024, 1): 500.0,  # >= 2,000 steps/s
     ("mariner", "numpy", "cpu", "ring", 1024, 1): 100.0,
 }
 COLUMNS = [
@@ -57,6 +59,7 @@ COLUMNS = [
     "speedup",
     "target_us",
     "meets_target",
+    "steps_per_s",
 ]
 
 
@@ -210,10 +213,60 @@ def batch_rows(ctx: Context) -> list[dict]:
     return rows
 
 
+def _env_step_time(env: Any, steps: int) -> float:
+    """Mean wall time (s) of ``env.step`` under the performance controller, resets excluded."""
+    from agents.performance import PerformanceController
+
+    ctrl = PerformanceController()
+    obs, _ = env.reset(seed=0, options={"world_id": 0})
+    total, world = 0.0, 0
+    for _ in range(steps):
+        action = ctrl.act(obs)
+        t0 = time.perf_counter()
+        obs, _, term, trunc, _ = env.step(action)
+        total += time.perf_counter() - t0
+        if term or trunc:
+            world += 1
+            obs, _ = env.reset(options={"world_id": world})
+    return total / steps
+
+
+def env_step_rows(ctx: Context) -> list[dict]:
+    """One env step, bare and with the filter (and Mariner, amortised at 2 Hz), one core.
+
+    The baseline of each row is the bare env step timed in the same run, so ``speedup``
+    below 1 is the filter's overhead factor; the target is >= 2,000 filtered steps/s.
+    """
+    import gymnasium as gym
+
+    import pcbf_gym  # noqa: F401
+    from pcbf_gym.wrappers import MarinerSubgoal, VesselSafetyFilter
+
+    if not ctx.cpu_rows:
+        return []
+    steps = 300 if ctx.min_time < 0.1 else 3000
+    make = lambda: gym.make("pcbf_gym/Go2Nav-v0").unwrapped  # noqa: E731
+    stacks = [
+        ("env_step_bare", make),
+        ("env_step_filter", lambda: VesselSafetyFilter(make())),
+        ("env_step_filter_mariner", lambda: VesselSafetyFilter(MarinerSubgoal(make()))),
+    ]
+    base = None
+    rows = []
+    for name, build in stacks:
+        t = _env_step_time(build(), steps)
+        base = t if base is None else base
+        r = row(name, "numpy", "-", "cpu", "paper", 2, 1024, 1, t, base)
+        r["steps_per_s"] = 1.0 / t
+        rows.append(r)
+    return rows
+
+
 #: Benchmark sections in run order: ``(name, rows(ctx))``. Append new ones here.
 SECTIONS: list[tuple[str, Callable[[Context], list[dict]]]] = [
     ("single", single_rows),
     ("batch", batch_rows),
+    ("env_step", env_step_rows),
 ]
 
 

@@ -30,7 +30,8 @@ TARGET_STEPS_PER_S = 3000.0
 TARGET_RESET_MS = 20.0
 
 
-def bench(label: str, steps: int, **overrides) -> dict:
+def bench(label: str, steps: int, targeted: bool = True, **overrides) -> dict:
+    """Time ``steps`` random-action steps of one configuration (targets: ring LiDAR)."""
     env = Go2NavEnv(**overrides)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -55,9 +56,11 @@ def bench(label: str, steps: int, **overrides) -> dict:
         "steps_per_s": sps,
         "step_us": 1e6 / sps,
         "reset_ms": reset_ms,
-        "target_steps_per_s": TARGET_STEPS_PER_S,
-        "target_reset_ms": TARGET_RESET_MS,
-        "meets_target": sps >= TARGET_STEPS_PER_S and reset_ms <= TARGET_RESET_MS,
+        "target_steps_per_s": TARGET_STEPS_PER_S if targeted else None,
+        "target_reset_ms": TARGET_RESET_MS if targeted else None,
+        "meets_target": (sps >= TARGET_STEPS_PER_S and reset_ms <= TARGET_RESET_MS)
+        if targeted
+        else None,
     }
 
 
@@ -83,7 +86,12 @@ def main(argv: list[str] | None = None) -> int:
     ]
     if not args.quick:
         rows.append(
-            bench("paper worlds, 16x1024 3D LiDAR", max(steps // 10, 100), lidar={"mode": "multi"})
+            bench(
+                "paper worlds, 16x1024 3D LiDAR",
+                max(steps // 10, 100),
+                False,
+                lidar={"mode": "multi"},
+            )
         )
     info = machine_info() | {"pinned_core": core}
     print_table(

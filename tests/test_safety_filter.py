@@ -115,7 +115,7 @@ def test_yaml_config_and_unknown_keys():
     with pytest.raises(ConfigError, match="'vesel'"):
         _filtered(vesel={})
     narrow = _filtered(qp={"gamma": 0.5}, vessel={"beta": 2.0})
-    assert narrow.qp.config.gamma == 0.5 and narrow.vessel.config.beta == 2.0
+    assert narrow.qp.config.gamma == 0.5 and narrow.barrier.config.beta == 2.0
 
 
 def test_records_constructor_args():
@@ -209,3 +209,26 @@ def test_vector_filter_equals_per_env_filter(source):
             if t or tr:
                 env.reset()
         assert not info["collision"].any()
+
+
+def test_any_barrier_plugs_in():
+    """A user barrier (here: a wall 1 m ahead as a half-space CBF) replaces the Vessel."""
+    from pcbf_gym.cbf import Barrier, VesselResult
+
+    class HalfSpace:
+        def __call__(self, points_b):
+            h = 0.5  # 0.5 m to spare before x = 1
+            return VesselResult(
+                h, h, np.array([-1.0, 0.0, 0.0]), np.array([-1.0, 0, 0, 0, 0, 0]), 0, 1
+            )
+
+    assert isinstance(HalfSpace(), Barrier)
+    env = VesselSafetyFilter(
+        gym.make("pcbf_gym/Go2NavEmpty-v0", lidar={"n_rays": 64}), barrier=HalfSpace()
+    )
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([1.0, 0.0, 0.0], np.float32))
+    assert info["safety"]["u_safe"][0] == pytest.approx(1.0)  # vx <= gamma h = 1.0
+    _, _, _, _, info = env.step(np.array([1.0, 0.0, 0.0], np.float32))
+    with pytest.raises(TypeError, match="barrier"):
+        VesselSafetyFilter(gym.make("pcbf_gym/Go2Nav-v0"), barrier=3)

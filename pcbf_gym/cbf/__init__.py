@@ -5,12 +5,15 @@
 - :class:`BatchSafetyFilter`: Vessel + closed-form QP for ``B`` environments at once.
 """
 
+from pcbf_gym.cbf.barrier import Barrier, BarrierResult
 from pcbf_gym.cbf.batch_filter import BatchFilterResult, BatchSafetyFilter
 from pcbf_gym.cbf.qp import CBFQP, CBFQPConfig, QPInfo, closed_form
 from pcbf_gym.cbf.vessel import Vessel, VesselBatchResult, VesselConfig, VesselResult
 
 __all__ = [
     "CBFQP",
+    "Barrier",
+    "BarrierResult",
     "BatchFilterResult",
     "BatchSafetyFilter",
     "CBFQPConfig",

@@ -24,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from pcbf_gym.cbf import CBFQP, CBFQPConfig, Vessel, VesselConfig
+from pcbf_gym.cbf import CBFQP, Barrier, CBFQPConfig, Vessel, VesselConfig
 from pcbf_gym.config import coerce, replace
 from pcbf_gym.wrappers.cloud_source import CloudSource
 
@@ -69,6 +69,8 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         config: A :class:`SafetyFilterConfig`, a mapping, or a YAML file path.
         cloud_source: Optional callable ``f(env, obs, info) -> (K, 3)`` overriding the
             configured source.
+        barrier: Optional :class:`~pcbf_gym.cbf.Barrier` used instead of the Vessel of
+            ``config`` (any point-cloud CBF: ``barrier(points_b) -> (h, grad, grad_twist)``).
         **overrides: Fields of :class:`SafetyFilterConfig` (nested mappings allowed,
             e.g. ``qp={"gamma": 1.0}``).
 
@@ -88,6 +90,7 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         env: gym.Env,
         config: SafetyFilterConfig | dict | str | None = None,
         cloud_source: Callable[..., Any] | None = None,
+        barrier: Barrier | None = None,
         **overrides: Any,
     ) -> None:
         if not isinstance(env.action_space, spaces.Box) or env.action_space.shape not in (
@@ -99,11 +102,13 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
                 f"(6,) (body twist), got {env.action_space}"
             )
         gym.utils.RecordConstructorArgs.__init__(
-            self, config=config, cloud_source=cloud_source, **overrides
+            self, config=config, cloud_source=cloud_source, barrier=barrier, **overrides
         )
         gym.ActionWrapper.__init__(self, env)
         self.config = cfg = coerce(SafetyFilterConfig, config, overrides)
-        self.vessel = Vessel.from_config(cfg.vessel)
+        if barrier is not None and not isinstance(barrier, Barrier):
+            raise TypeError(f"barrier must be callable as barrier(points_b), got {barrier!r}")
+        self.barrier = barrier if barrier is not None else Vessel.from_config(cfg.vessel)
         box = env.action_space
         m = box.shape[0]
         qp_cfg = cfg.qp
@@ -149,11 +154,11 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         u_ref = np.asarray(action, dtype=np.float64)
         if u_ref.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {u_ref.shape}")
-        r = self.vessel(self._cloud)
+        r = self.barrier(self._cloud)
         u, info = self.qp.solve(u_ref, r.h, r.grad_twist if self._twist else r.grad)
         self._last = {
             "h": r.h,
-            "h_min": r.h_min,
+            "h_min": getattr(r, "h_min", r.h),
             "intervened": info.active,
             "u_ref": u_ref.astype(np.float32),
             "u_safe": u.astype(np.float32),

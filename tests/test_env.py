@@ -35,11 +35,12 @@ def test_gymnasium_checker(env_id, mode):
     env.close()
 
 
+@pytest.mark.parametrize("env_id", IDS)
 @pytest.mark.parametrize("mode", MODES)
-def test_sb3_checker(mode):
+def test_sb3_checker(env_id, mode):
     from stable_baselines3.common.env_checker import check_env
 
-    env = _make(observation={"mode": mode}).unwrapped
+    env = _make(env_id, observation={"mode": mode}).unwrapped
     with pytest.warns(UserWarning, match="symmetric and normalized"):
         check_env(env, warn=True)
 
@@ -287,3 +288,13 @@ def test_registration_horizon_matches_config():
 
     assert MAX_EPISODE_STEPS == Go2NavConfig().max_episode_steps
     assert gym.spec("pcbf_gym/Go2Nav-v0").max_episode_steps == MAX_EPISODE_STEPS
+
+
+def test_human_mode_without_display_says_so(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    env = Go2NavEnv(render_mode="human")
+    with pytest.raises(RuntimeError, match="needs a display"):
+        env.reset(seed=0)
+    with pytest.raises(ValueError, match="render_mode"):
+        Go2NavEnv(render_mode="ascii")

@@ -96,6 +96,25 @@ def test_subgoal_is_held_in_world_frame_between_updates():
         np.testing.assert_allclose(back, target_w, atol=1e-5)
 
 
+def test_wrappers_pass_sb3_checker():
+    from stable_baselines3.common.env_checker import check_env
+
+    stack = VesselSafetyFilter(
+        MarinerSubgoal(
+            GlobalWaypoints(gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 128}), planner=PLANNER)
+        )
+    )
+    with pytest.warns(UserWarning):
+        check_env(stack, warn=True)
+    gym_check_env(
+        VesselSafetyFilter(
+            MarinerSubgoal(gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 128}), timing=False),
+            timing=False,
+        ),
+        skip_render_check=True,
+    )
+
+
 def test_mariner_wrapper_errors():
     with pytest.raises(TypeError, match="Dict observation"):
         MarinerSubgoal(gym.make("CartPole-v1"))

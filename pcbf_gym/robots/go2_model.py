@@ -231,18 +231,8 @@ def _check_mode(mode: str) -> None:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
 
 
-def _leg_joint(mode: str, name: str, axis: Vec3, rng: tuple[float, float]) -> tuple[JointSpec, ...]:
-    """Joint specs for one leg joint: none in kinematic mode (the leg is rigid)."""
-    del mode, name, axis, rng
-    return ()
-
-
-def _leg_angle(mode: str, angle: float) -> float:
-    """Fixed body rotation for a leg joint: the standing angle when there is no joint."""
-    return angle if mode == "kinematic" else 0.0
-
-
-def _calf(prefix: str, mode: str, sy: int, colors: Go2Colors) -> BodySpec:
+def _calf(prefix: str, sy: int, colors: Go2Colors) -> BodySpec:
+    """The calf and foot, rigid at the standing knee angle (no leg joints)."""
     cyl = tuple(
         GeomSpec(None, "cylinder", (r, h), pos, rgba=colors.calf)
         for r, h, pos in C.CALF_COLLISION_CYLINDERS
@@ -252,34 +242,32 @@ def _calf(prefix: str, mode: str, sy: int, colors: Go2Colors) -> BodySpec:
     return BodySpec(
         name=f"{prefix}_calf",
         pos=C.CALF_OFFSET,
-        quat=_quat_y(_leg_angle(mode, angle)),
+        quat=_quat_y(angle),
         inertial=InertialSpec(
             C.CALF_MASS, _mirror(C.CALF_COM, 1, sy, C.CALF_COM_MIRROR), C.CALF_INERTIA
         ),
-        joints=_leg_joint(mode, f"{prefix}_calf", (0.0, 1.0, 0.0), C.CALF_JOINT_RANGE),
         geoms=(*cyl, foot),
     )
 
 
-def _thigh(prefix: str, mode: str, sx: int, sy: int, colors: Go2Colors) -> BodySpec:
-    rng = C.THIGH_JOINT_RANGE_FRONT if sx > 0 else C.THIGH_JOINT_RANGE_REAR
+def _thigh(prefix: str, sx: int, sy: int, colors: Go2Colors) -> BodySpec:
+    """The thigh, rigid at the standing hip-pitch angle."""
     box = GeomSpec(
         None, "box", C.THIGH_COLLISION_BOX_HALF, C.THIGH_COLLISION_BOX_POS, rgba=colors.thigh
     )
     return BodySpec(
         name=f"{prefix}_thigh",
         pos=_mirror(C.THIGH_OFFSET, sx, sy, (False, True, False)),
-        quat=_quat_y(_leg_angle(mode, C.STANDING_JOINT_ANGLES[1])),
+        quat=_quat_y(C.STANDING_JOINT_ANGLES[1]),
         inertial=InertialSpec(
             C.THIGH_MASS, _mirror(C.THIGH_COM, sx, sy, C.THIGH_COM_MIRROR), C.THIGH_INERTIA
         ),
-        joints=_leg_joint(mode, f"{prefix}_thigh", (0.0, 1.0, 0.0), rng),
         geoms=(box,),
-        children=(_calf(prefix, mode, sy, colors),),
+        children=(_calf(prefix, sy, colors),),
     )
 
 
-def _leg(name: str, leg: str, mode: str, colors: Go2Colors) -> BodySpec:
+def _leg(name: str, leg: str, colors: Go2Colors) -> BodySpec:
     """The hip body of one leg (with thigh and calf below it)."""
     sx, sy = C.LEG_SIGNS[leg]
     prefix = f"{name}_{leg}"
@@ -298,9 +286,8 @@ def _leg(name: str, leg: str, mode: str, colors: Go2Colors) -> BodySpec:
         inertial=InertialSpec(
             C.HIP_MASS, _mirror(C.HIP_COM, sx, sy, C.HIP_COM_MIRROR), C.HIP_INERTIA
         ),
-        joints=_leg_joint(mode, f"{prefix}_hip", (1.0, 0.0, 0.0), C.HIP_JOINT_RANGE),
         geoms=(hip_geom,),
-        children=(_thigh(prefix, mode, sx, sy, colors),),
+        children=(_thigh(prefix, sx, sy, colors),),
     )
 
 
@@ -347,8 +334,8 @@ def _trunk_geoms(name: str, colors: Go2Colors, lidar_pos_b: Vec3) -> tuple[GeomS
     return tuple(geoms)
 
 
-def _root_joints(name: str, mode: str) -> tuple[JointSpec, ...]:
-    del mode  # kinematic: planar (x, y, yaw) joints
+def _root_joints(name: str) -> tuple[JointSpec, ...]:
+    """The kinematic body's planar joints: slide x, slide y, hinge yaw (qpos = pose)."""
     return (
         JointSpec(f"{name}_x", "slide", (1.0, 0.0, 0.0)),
         JointSpec(f"{name}_y", "slide", (0.0, 1.0, 0.0)),
@@ -392,7 +379,7 @@ def go2_tree(
     lidar = _validate_vec3(lidar_pos_b, "lidar_pos_b")
     if not (math.isfinite(base_height) and base_height > 0.0):
         raise ValueError(f"base_height must be a positive finite height in m, got {base_height!r}")
-    legs = tuple(_leg(name, leg, mode, colors) for leg in C.LEG_NAMES)
+    legs = tuple(_leg(name, leg, colors) for leg in C.LEG_NAMES)
     visual = BodySpec(name, (0.0, 0.0, 0.0), geoms=_trunk_geoms(name, colors, lidar), children=legs)
     half, center = _collision_box(visual, base_height, floor_clearance)
     box = GeomSpec(
@@ -407,7 +394,7 @@ def go2_tree(
         name=name,
         pos=(0.0, 0.0, float(base_height)),
         inertial=InertialSpec(C.TRUNK_MASS, C.TRUNK_COM, C.TRUNK_INERTIA, C.TRUNK_INERTIA_QUAT),
-        joints=_root_joints(name, mode),
+        joints=_root_joints(name),
         geoms=(*visual.geoms, box),
         sites=(
             SiteSpec(LIDAR_SITE, lidar, 0.01, (0.1, 0.6, 0.9, 1.0)),

@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import os
+
+# Headless rendering: MuJoCo picks its GL backend when first imported, so this must be
+# set before any test module imports it.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
 import numpy as np
 import pytest
 

@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from pcbf_gym.cbf import vessel_math
 from pcbf_gym.cbf.vessel_math import SOFTMIN_MODES
+from pcbf_gym.utils.checks import positive_finite
 
 __all__ = ["BACKENDS", "Vessel", "VesselBatchResult", "VesselConfig", "VesselResult"]
 
@@ -39,14 +40,6 @@ BACKENDS = ("numpy", "warp")
 
 #: Rows of the twist gradient (vx, vy, vz, wx, wy, wz) that form u = (vx, vy, wz).
 _U_AXES = np.array([0, 1, 5])
-
-
-def _check_positive_finite(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -79,7 +72,7 @@ class VesselConfig:
         if not isinstance(axes, (tuple, list, np.ndarray)) or len(axes) != 3:
             raise ValueError(f"semi_axes must be 3 lengths (a, b, c) in m, got {axes!r}")
         for name, v in zip("abc", axes, strict=True):
-            _check_positive_finite(f"semi_axes[{name}]", v)
+            positive_finite(f"semi_axes[{name}]", v)
         object.__setattr__(self, "semi_axes", tuple(float(v) for v in axes))
         if isinstance(self.order, bool) or not isinstance(self.order, (int, np.integer)):
             raise ValueError(f"order must be a positive integer, got {self.order!r}")
@@ -90,7 +83,7 @@ class VesselConfig:
             raise ValueError(f"beta must be a finite number >= 1, got {self.beta!r}")
         if self.beta < 1:
             raise ValueError(f"beta must be >= 1 (1 = the Vessel's own surface), got {self.beta!r}")
-        _check_positive_finite("delta", self.delta)
+        positive_finite("delta", self.delta)
         if self.softmin not in SOFTMIN_MODES:
             raise ValueError(f"softmin must be one of {SOFTMIN_MODES}, got {self.softmin!r}")
         c = np.asarray(self.center_b, dtype=np.float64)

@@ -16,7 +16,7 @@ import numpy as np
 import warp as wp
 
 from pcbf_gym.cbf import vessel_kernels as K
-from pcbf_gym.cbf.warp_interop import array_kind, check_device, export, wrap
+from pcbf_gym.cbf.warp_interop import array_kind, check_device, export, mask_as_uint8, wrap
 
 __all__ = ["WarpBuffers", "WarpQP", "WarpVessel"]
 
@@ -69,19 +69,6 @@ class WarpBuffers:
             mask_staging=z((b, n), wp.uint8) if gpu else None,
             u_ref_staging=z(b, wp.vec3) if gpu else None,
         )
-
-
-def _mask_uint8(mask: Any) -> Any:
-    """Reinterpret a bool mask as uint8 without copying (numpy, torch or Warp)."""
-    kind = array_kind(mask)
-    if kind == "warp":
-        return mask.view(wp.uint8) if mask.dtype == wp.bool else mask
-    if kind == "torch":
-        import torch
-
-        return mask.view(torch.uint8) if mask.dtype == torch.bool else mask
-    m = np.asarray(mask)
-    return m.view(np.uint8) if m.dtype == np.bool_ else m
 
 
 class WarpVessel:
@@ -137,7 +124,7 @@ class WarpVessel:
         if mask is None:
             m, use_mask = self._no_mask, 0
         else:
-            m = wrap(_mask_uint8(mask), wp.uint8, (b, n), self.device, "mask", buf.mask_staging)
+            m = wrap(mask_as_uint8(mask), wp.uint8, (b, n), self.device, "mask", buf.mask_staging)
             use_mask = 1
         if qp is None:
             u_ref, w_inv, gamma, solve, w_key = self._no_u, wp.mat33(), 0.0, 0, ()

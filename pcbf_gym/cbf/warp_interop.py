@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-__all__ = ["array_kind", "check_device", "export", "wrap"]
+__all__ = ["array_kind", "check_device", "export", "mask_as_uint8", "wrap"]
 
 # torch interop needs Warp's runtime; init is idempotent and cheap after the first call.
 wp.init()
@@ -111,3 +111,16 @@ def export(arr: wp.array, kind: str, cache: dict[tuple[int, str], Any]) -> Any:
             view = cache[key] = arr.numpy()
         return view
     return arr.numpy()
+
+
+def mask_as_uint8(mask: Any) -> Any:
+    """Reinterpret a bool mask as uint8 without copying (numpy, torch or Warp)."""
+    kind = array_kind(mask)
+    if kind == "warp":
+        return mask.view(wp.uint8) if mask.dtype == wp.bool else mask
+    if kind == "torch":
+        import torch
+
+        return mask.view(torch.uint8) if mask.dtype == torch.bool else mask
+    m = np.asarray(mask)
+    return m.view(np.uint8) if m.dtype == np.bool_ else m

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from pcbf_gym.cbf.warp_interop import array_kind, check_device, export, wrap
+from pcbf_gym.cbf.warp_interop import array_kind, check_device, export, mask_as_uint8, wrap
 from pcbf_gym.planning import mariner_kernels as K
 from pcbf_gym.planning import mariner_math
 
@@ -74,19 +74,6 @@ class WarpMarinerBuffers:
             mask_staging=z((b, max(n_pts, 1)), wp.uint8),
             target_staging={k: z((b, k), float) for k in (2, 3)},
         )
-
-
-def _mask_uint8(mask: Any) -> Any:
-    """Reinterpret a bool mask as uint8 without copying (numpy, torch or Warp)."""
-    kind = array_kind(mask)
-    if kind == "warp":
-        return mask.view(wp.uint8) if mask.dtype == wp.bool else mask
-    if kind == "torch":
-        import torch
-
-        return mask.view(torch.uint8) if mask.dtype == torch.bool else mask
-    m = np.asarray(mask)
-    return m.view(np.uint8) if m.dtype == np.bool_ else m
 
 
 def _target_as_floats(target: Any) -> Any:
@@ -179,7 +166,7 @@ class WarpMariner:
             if mask is None:
                 m, use_mask = self._no_mask, 0
             else:
-                m = self._input(_mask_uint8(mask), wp.uint8, (b, n_pts), "mask", buf.mask_staging)
+                m = self._input(mask_as_uint8(mask), wp.uint8, (b, n_pts), "mask", buf.mask_staging)
                 use_mask = 1
         staging = buf.target_staging.get(t_shape[1])
         tgt = self._input(target, wp.float32, t_shape, "target_b", staging)

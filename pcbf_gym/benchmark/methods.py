@@ -1,0 +1,77 @@
+"""The benchmark's methods: each builds its wrapper stack and its agent for one world.
+
+A method is a name and a factory ``(env_kwargs) -> (env, agent)``; the runner reads
+``info["safety"]["filter_time"]`` (the CBF's time: barrier and QP) and, on update steps,
+``info["mariner"]["plan_time"]`` (the local planner's time) from whatever the stack
+reports. Register a new method with :func:`register_method` to put it in the table.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+
+import pcbf_gym  # noqa: F401  (registers the environments)
+from agents.performance import PerformanceController
+from pcbf_gym.wrappers import MarinerSubgoal, VesselSafetyFilter
+
+__all__ = ["METHODS", "Method", "register_method"]
+
+
+@dataclass(frozen=True)
+class Method:
+    """A benchmarked method.
+
+    Attributes:
+        name: Key in tables and caches.
+        build: ``build(env_kwargs) -> (env, agent)``; ``agent.act(obs) -> action``.
+        has_local_planner: Whether ``t_LP`` applies.
+        description: One line for the docs.
+    """
+
+    name: str
+    build: Callable[[dict[str, Any]], tuple[gym.Env, Any]]
+    has_local_planner: bool
+    description: str
+
+
+METHODS: dict[str, Method] = {}
+
+
+def register_method(method: Method) -> None:
+    """Add ``method`` to :data:`METHODS` (rejects a duplicate name)."""
+    if method.name in METHODS:
+        raise ValueError(f"method {method.name!r} is already registered")
+    METHODS[method.name] = method
+
+
+def _env(env_kwargs: dict[str, Any]) -> gym.Env:
+    return gym.make("pcbf_gym/Go2Nav-v0", **env_kwargs)
+
+
+def _ours(order: int = 1, n_needles: int = 100, mariner: bool = True, vessel: bool = True):
+    def build(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Any]:
+        env = _env(env_kwargs)
+        if mariner:
+            env = MarinerSubgoal(env, mode="replace", mariner={"n_needles": n_needles})
+        if vessel:
+            env = VesselSafetyFilter(env, vessel={"order": order})
+        return env, PerformanceController()
+
+    return build
+
+
+for _m in (
+    Method("ours", _ours(), True, "Vessel + Mariner (complete)"),
+    Method("vessel_only", _ours(mariner=False), False, "Vessel CBF-QP, no Mariner"),
+    Method("mariner_only", _ours(vessel=False), True, "Mariner, no safety filter"),
+    *(Method(f"ours_d{d}", _ours(order=d), True, f"complete, Vessel order d={d}") for d in (2, 4)),
+    *(
+        Method(f"ours_n{n}", _ours(n_needles=n), True, f"complete, {n} needles")
+        for n in (20, 50, 200)
+    ),
+):
+    register_method(_m)

@@ -1,0 +1,127 @@
+#!/usr/bin/env python
+"""Reproduce the paper's comparison (Table I) and the ablations on seeded paper worlds.
+
+Runs every method on worlds 0..N-1 in parallel (all cores, progress bar), caching each
+episode under ``--cache`` so an interrupted run resumes; prints the table in the paper's
+layout with the paper's numbers beside ours, and writes JSON, CSV and figures to
+``--out``.
+
+Usage:
+    python scripts/benchmark.py                                   # 50 worlds, all methods
+    python scripts/benchmark.py --worlds 10 --methods ours,vessel_only
+    python scripts/benchmark.py --lidar-noise 0.02 --workers 2
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from pcbf_gym.benchmark.methods import METHODS
+from pcbf_gym.benchmark.metrics import episode_rows, format_table, relative_metrics, to_csv_rows
+from pcbf_gym.benchmark.runner import RunConfig, run_all
+
+
+def plot(records, methods, world_ids, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Rectangle
+
+    from pcbf_gym.worlds import paper_world
+
+    shown = world_ids[:6]
+    fig, axes = plt.subplots(2, 3, figsize=(12, 8), squeeze=False)
+    colors = plt.cm.tab10.colors
+    by = {(r.method, r.world_id): np.array(r.poses) for r in records}
+    for ax, w in zip(axes.ravel(), shown, strict=False):
+        world = paper_world(w)
+        for o in world.obstacles:
+            if hasattr(o, "radius"):
+                ax.add_patch(Circle(o.center, o.radius, color="#9c7b5c"))
+            else:
+                hx, hy = o.half_size
+                ax.add_patch(
+                    Rectangle((o.center[0] - hx, o.center[1] - hy), 2 * hx, 2 * hy, color="#9c7b5c")
+                )
+        for i, m in enumerate(methods):
+            p = by[(m, w)]
+            ax.plot(p[:, 0], p[:, 1], color=colors[i % 10], lw=1.2, label=m)
+        ax.set(xlim=(-6, 6), ylim=(-6, 6), aspect="equal", title=f"world {w}")
+    axes[0, 0].legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(out / "trajectories.png", dpi=100)
+    plt.close(fig)
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
+    for ax, field in zip(axes, ("path_length", "smoothness", "min_distance"), strict=True):
+        ax.boxplot([[getattr(r.metrics, field) for r in records if r.method == m] for m in methods])
+        ax.set_xticks(range(1, len(methods) + 1), methods, rotation=45, fontsize=7)
+        ax.set_title(field)
+    fig.tight_layout()
+    fig.savefig(out / "metric_distributions.png", dpi=100)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--worlds", type=int, default=50, help="worlds 0..N-1 (METHOD.md: 50)")
+    ap.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {list(METHODS)}")
+    ap.add_argument("--lidar-noise", type=float, default=0.0, help="range noise std, m")
+    ap.add_argument("--max-steps", type=int, default=600)
+    ap.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    ap.add_argument("--cache", default="outputs/benchmark/cache")
+    ap.add_argument("--out", default="outputs/benchmark")
+    ap.add_argument("--no-plots", action="store_true")
+    args = ap.parse_args(argv)
+    methods = args.methods.split(",")
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        ap.error(f"unknown methods {unknown}; choose from {list(METHODS)}")
+    world_ids = list(range(args.worlds))
+    cfg = RunConfig(max_steps=args.max_steps, lidar_noise=args.lidar_noise)
+    records = run_all(methods, world_ids, cfg, args.cache, workers=args.workers)
+    per_method = {m: [r.metrics for r in records if r.method == m] for m in methods}
+    reference = "ours" if "ours" in methods else methods[0]
+    summary = relative_metrics(per_method, reference=reference)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = format_table(summary)
+    print(table)
+    (out / "table.md").write_text(table + "\n")
+    (out / "summary.json").write_text(
+        json.dumps({"config": vars(args), "summary": summary}, indent=2, default=float)
+    )
+    rows = episode_rows(per_method, [str(w) for w in world_ids])
+    with open(out / "episodes.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    with open(out / "summary.csv", "w", newline="") as f:
+        srows = to_csv_rows(summary)
+        w = csv.DictWriter(f, fieldnames=list(srows[0]))
+        w.writeheader()
+        w.writerows(srows)
+    if not args.no_plots:
+        plot(records, methods, world_ids, out)
+    print(
+        f"wrote {out}/table.md, summary.json, summary.csv, episodes.csv"
+        + ("" if args.no_plots else ", figures")
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

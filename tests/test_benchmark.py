@@ -1,0 +1,73 @@
+"""The comparison benchmark end to end on 2 worlds and 2 methods, and its cache."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pcbf_gym.benchmark.methods import METHODS, Method, register_method
+from pcbf_gym.benchmark.runner import RunConfig, run_all, run_episode
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_benchmark_script_end_to_end(tmp_path):
+    cmd = [
+        sys.executable,
+        str(ROOT / "scripts" / "benchmark.py"),
+        "--worlds",
+        "2",
+        "--methods",
+        "ours,vessel_only",
+        "--workers",
+        "2",
+        "--cache",
+        str(tmp_path / "cache"),
+        "--out",
+        str(tmp_path / "out"),
+    ]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert res.returncode == 0, res.stdout + res.stderr
+    table = (tmp_path / "out" / "table.md").read_text()
+    assert "(paper 0.78)" in table and "vessel_only" in table
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())["summary"]
+    assert summary["ours"]["success_rate"] == 1.0 and summary["ours"]["collisions"] == 0
+    for name in ("episodes.csv", "summary.csv", "trajectories.png", "metric_distributions.png"):
+        assert (tmp_path / "out" / name).stat().st_size > 0
+    # a second run finds everything cached and reproduces the table
+    res2 = subprocess.run(
+        [*cmd, "--no-plots"], capture_output=True, text=True, timeout=120, cwd=ROOT
+    )
+    assert res2.returncode == 0 and "episode" not in res2.stderr  # no progress bar: all cached
+    assert (tmp_path / "out" / "table.md").read_text() == table
+
+
+def test_cache_resumes_and_is_keyed_by_settings(tmp_path):
+    cfg = RunConfig(max_steps=30)
+    first = run_all(["ours"], [0], cfg, tmp_path, workers=1, progress=False)
+    files = list(tmp_path.rglob("*.json"))
+    assert len(files) == 1
+    again = run_all(["ours"], [0], cfg, tmp_path, workers=1, progress=False)
+    assert again[0].poses == first[0].poses and list(tmp_path.rglob("*.json")) == files
+    run_all(["ours"], [0], RunConfig(max_steps=31), tmp_path, workers=1, progress=False)
+    assert len(list(tmp_path.rglob("*.json"))) == 2
+
+
+def test_episode_metrics_of_a_run():
+    rec = run_episode("ours", 1, RunConfig())
+    m = rec.metrics
+    assert m.success and not m.collision and m.steps == len(rec.poses) - 1
+    assert m.min_distance > 0 and m.mean_t_cbf > 0 and m.mean_t_lp > 0
+    timeout = run_episode("vessel_only", 1, RunConfig(max_steps=5)).metrics
+    assert timeout.timeout and timeout.mean_t_lp is None
+
+
+def test_unknown_and_duplicate_methods():
+    with pytest.raises(ValueError, match="unknown method"):
+        run_episode("magic", 0, RunConfig())
+    with pytest.raises(ValueError, match="already registered"):
+        register_method(Method("ours", METHODS["ours"].build, True, "again"))

@@ -6,7 +6,12 @@ import gymnasium as gym
 import pytest
 
 import pcbf_gym  # noqa: F401
-from pcbf_gym.wrappers import GlobalWaypoints, MarinerSubgoal, VesselSafetyFilter, VesselSafetyFilterVec
+from pcbf_gym.wrappers import (
+    GlobalWaypoints,
+    MarinerSubgoal,
+    VesselSafetyFilter,
+    VesselSafetyFilterVec,
+)
 
 CASES = [
     (VesselSafetyFilter, {"qp": {"gamma": 1.5}, "timing": False}),
@@ -28,6 +33,8 @@ def test_records_all_kwargs_and_rebuilds(cls, kwargs):
 
 
 def test_vector_wrapper_records_kwargs():
-    venv = gym.make_vec("pcbf_gym/Go2Nav-v0", num_envs=2, vectorization_mode="sync", lidar={"n_rays": 64})
+    venv = gym.make_vec(
+        "pcbf_gym/Go2Nav-v0", num_envs=2, vectorization_mode="sync", lidar={"n_rays": 64}
+    )
     w = VesselSafetyFilterVec(venv, backend="numpy", qp={"gamma": 1.0})
     assert w._saved_kwargs["backend"] == "numpy" and w._saved_kwargs["qp"] == {"gamma": 1.0}

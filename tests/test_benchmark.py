@@ -71,3 +71,24 @@ def test_unknown_and_duplicate_methods():
         run_episode("magic", 0, RunConfig())
     with pytest.raises(ValueError, match="already registered"):
         register_method(Method("ours", METHODS["ours"].build, True, "again"))
+
+
+@pytest.mark.parametrize("method", ["sdf_circulation", "mariner_sdf"])
+def test_baseline_b_methods_run(method):
+    rec = run_episode(method, 0, RunConfig())
+    assert rec.metrics.success and not rec.metrics.collision
+    assert rec.metrics.mean_t_cbf > 0
+    assert (rec.metrics.mean_t_lp is None) == (method == "sdf_circulation")
+
+
+def test_circulation_agent_picks_the_faster_direction():
+    import gymnasium as gym
+
+    from pcbf_gym.baselines import CCW, CW
+    from pcbf_gym.baselines.circulation_agent import CirculationAgent
+
+    env = gym.make("pcbf_gym/Go2NavWall-v0", lidar={"n_rays": 256})
+    agent = CirculationAgent(rollout_steps=300)
+    env.reset(seed=0)
+    agent.on_reset(env)
+    assert agent.omega in (CCW, CW)

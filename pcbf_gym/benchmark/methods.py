@@ -64,6 +64,23 @@ def _ours(order: int = 1, n_needles: int = 100, mariner: bool = True, vessel: bo
     return build
 
 
+def _sdf(mariner: bool, circulation: bool):
+    """Baseline B: its barrier under our filter (+ Mariner), or its own circulation QP."""
+
+    def build(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Any]:
+        from pcbf_gym.baselines import SDFBarrier
+        from pcbf_gym.baselines.circulation_agent import CirculationAgent
+
+        env = _env(env_kwargs)
+        if circulation:
+            return env, CirculationAgent()
+        if mariner:
+            env = MarinerSubgoal(env, mode="replace")
+        return VesselSafetyFilter(env, barrier=SDFBarrier()), PerformanceController()
+
+    return build
+
+
 for _m in (
     Method("ours", _ours(), True, "Vessel + Mariner (complete)"),
     Method("vessel_only", _ours(mariner=False), False, "Vessel CBF-QP, no Mariner"),
@@ -73,5 +90,7 @@ for _m in (
         Method(f"ours_n{n}", _ours(n_needles=n), True, f"complete, {n} needles")
         for n in (20, 50, 200)
     ),
+    Method("sdf_circulation", _sdf(False, True), False, "baseline B: SDF CBF + circulation"),
+    Method("mariner_sdf", _sdf(True, False), True, "Mariner + baseline B's SDF CBF"),
 ):
     register_method(_m)

@@ -55,6 +55,8 @@ def run_episode(method: str, world_id: int, cfg: RunConfig) -> EpisodeRecord:
     m = METHODS[method]
     env, agent = m.build({"lidar": {"range_noise_std": cfg.lidar_noise}})
     obs, info = env.reset(seed=cfg.seed, options={"world_id": world_id})
+    if hasattr(agent, "on_reset"):
+        agent.on_reset(env)  # e.g. baseline B's rollout-based direction choice
     poses, t_cbf, t_lp = [info["pose"]], [], []
     collision = success = False
     for _ in range(cfg.max_steps):
@@ -62,6 +64,8 @@ def run_episode(method: str, world_id: int, cfg: RunConfig) -> EpisodeRecord:
         poses.append(info["pose"])
         if "safety" in info and "filter_time" in info["safety"]:
             t_cbf.append(info["safety"]["filter_time"])
+        elif hasattr(agent, "last_cbf_time"):  # an agent with its own CBF (baseline B)
+            t_cbf.append(agent.last_cbf_time)
         mar = info.get("mariner")
         if mar is not None and mar.get("updated") and "plan_time" in mar:
             t_lp.append(mar["plan_time"])

@@ -85,17 +85,8 @@ class BatchSafetyFilter:
         buf, kind = warp_runtime.launch(points_b, mask, self.vessel._check_count, qp=qp_args)
         if validate if validate is not None else kind == "numpy":
             raise_on_nonfinite(buf.status)
+        res = warp_runtime.result(buf, kind)
         e = warp_runtime.export
-        status = e(buf.status, kind)
-        res = VesselBatchResult(
-            h=e(buf.h, kind),
-            h_min=e(buf.h_min, kind),
-            grad=e(buf.grad, kind),
-            grad_twist=e(buf.twist, kind),
-            index=e(buf.index, kind),
-            n_points=e(buf.count, kind),
-            status=status,
-        )
         u, active, fallback = e(buf.u, kind), e(buf.active, kind), e(buf.fallback, kind)
         if kind == "numpy":
             active, fallback = active.view(np.bool_), fallback.view(np.bool_)

@@ -197,13 +197,17 @@ class WarpVessel:
 
     def batch(self, points: Any, mask: Any | None, validate: bool | None, check_count: Any) -> Any:
         """Batched Vessel (see :meth:`pcbf_gym.cbf.Vessel.batch`)."""
-        from pcbf_gym.cbf.vessel import VesselBatchResult
-
         buf, kind = self.launch(points, mask, check_count)
         if validate is None:
             validate = kind == "numpy"
         if validate:
             raise_on_nonfinite(buf.status)
+        return self.result(buf, kind)
+
+    def result(self, buf: WarpBuffers, kind: str) -> Any:
+        """The Vessel outputs of ``buf`` as a ``VesselBatchResult`` of the caller's kind."""
+        from pcbf_gym.cbf.vessel import VesselBatchResult
+
         e = self.export
         return VesselBatchResult(
             h=e(buf.h, kind),

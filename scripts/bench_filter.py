@@ -29,7 +29,14 @@ import scipy.sparse as sp
 
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
 from pcbf_gym.cbf.reference import vessel_reference
-from pcbf_gym.utils.bench import machine_info, median_time, pin_to_one_core, print_table, write_json
+from pcbf_gym.utils.bench import (
+    cuda_devices,
+    machine_info,
+    median_time,
+    pin_to_one_core,
+    print_table,
+    write_json,
+)
 
 BOUNDS = ((-1.0, -1.0, -2.0), (1.0, 1.0, 2.0))
 W = np.diag([1.0, 1.1, 1.2])
@@ -221,15 +228,8 @@ def main(argv: list[str] | None = None) -> int:
         vessel_warp.CUDA_BLOCK_DIM = args.block_dim
     import warp as wp
 
-    wp.config.quiet = True
-    wp.init()
+    cuda = cuda_devices(args.device)
     core = None if args.no_pin else pin_to_one_core()
-    if args.device == "auto":
-        cuda = [str(d) for d in wp.get_cuda_devices()][:1]
-    elif args.device == "cpu":
-        cuda = []
-    else:
-        cuda = [args.device]
     rng = np.random.default_rng(0)
     sizes = [256, 1024] if args.quick else [256, 1024, 4096, 16384]
     batches = [1, 64] if args.quick else [1, 64, 1024, 4096]

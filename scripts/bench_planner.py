@@ -39,7 +39,14 @@ import numpy as np
 
 from pcbf_gym.planning import Mariner
 from pcbf_gym.planning.mariner_reference import mariner_reference
-from pcbf_gym.utils.bench import machine_info, median_time, pin_to_one_core, print_table, write_json
+from pcbf_gym.utils.bench import (
+    cuda_devices,
+    machine_info,
+    median_time,
+    pin_to_one_core,
+    print_table,
+    write_json,
+)
 
 TARGETS_US = {
     ("env_step_filter_mariner", "numpy", "cpu", "paper", 1024, 1): 500.0,  # >= 2,000 steps/s
@@ -301,15 +308,8 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.block_dim is not None:
         mariner_warp.CUDA_BLOCK_DIM = args.block_dim
-    wp.config.quiet = True
-    wp.init()
+    cuda = cuda_devices(args.device)
     core = None if args.no_pin else pin_to_one_core()
-    if args.device == "auto":
-        cuda = [str(d) for d in wp.get_cuda_devices()][:1]
-    elif args.device == "cpu":
-        cuda = []
-    else:
-        cuda = [args.device]
     kernels = (
         list(mariner_warp.KERNELS) if args.warp_kernel == "all" else args.warp_kernel.split(",")
     )

@@ -15,7 +15,14 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-__all__ = ["machine_info", "median_time", "pin_to_one_core", "print_table", "write_json"]
+__all__ = [
+    "cuda_devices",
+    "machine_info",
+    "median_time",
+    "pin_to_one_core",
+    "print_table",
+    "write_json",
+]
 
 
 def pin_to_one_core() -> int | None:
@@ -25,6 +32,19 @@ def pin_to_one_core() -> int | None:
     core = min(os.sched_getaffinity(0))
     os.sched_setaffinity(0, {core})
     return core
+
+
+def cuda_devices(choice: str) -> list[str]:
+    """Warp CUDA devices to benchmark: ``"auto"`` (the first, if any), ``"cpu"`` (none)
+    or one named device; initialises Warp quietly.
+    """
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    if choice == "auto":
+        return [str(d) for d in wp.get_cuda_devices()][:1]
+    return [] if choice == "cpu" else [choice]
 
 
 def median_time(

@@ -35,8 +35,9 @@ def pin_to_one_core() -> int | None:
 
 
 def cuda_devices(choice: str) -> list[str]:
-    """Warp CUDA devices to benchmark: ``"auto"`` (the first, if any), ``"cpu"`` (none)
-    or one named device; initialises Warp quietly.
+    """Warp CUDA devices to benchmark (initialises Warp quietly).
+
+    ``"auto"``: the first CUDA device, if any; ``"cpu"``: none; else the named device.
     """
     import warp as wp
 

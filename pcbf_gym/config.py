@@ -100,10 +100,22 @@ def from_dict(cls: type[T], data: Mapping[str, Any] | None, *, _where: str = "")
             f"valid keys are: {', '.join(names)}"
         )
     hints = _field_types(cls)
-    kwargs = {
-        k: _convert(v, hints[k], f"{_where + '.' if _where else ''}{k}") for k, v in data.items()
-    }
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for k, v in data.items():
+        where = f"{_where + '.' if _where else ''}{k}"
+        default = _field_default(fields[k])
+        if dataclasses.is_dataclass(default) and isinstance(v, Mapping):
+            # a nested mapping overrides the field's own default, not the nested class's
+            v = {**to_dict(default), **v}
+        kwargs[k] = _convert(v, hints[k], where)
     return cls(**kwargs)
+
+
+def _field_default(f: dataclasses.Field) -> Any:
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None if f.default is dataclasses.MISSING else f.default
 
 
 def replace(obj: T, **overrides: Any) -> T:

@@ -228,3 +228,10 @@ def test_any_barrier_plugs_in():
     _, _, _, _, info = env.step(np.array([1.0, 0.0, 0.0], np.float32))
     with pytest.raises(TypeError, match="barrier"):
         VesselSafetyFilter(gym.make("pcbf_gym/Go2Nav-v0"), barrier=3)
+
+
+def test_nested_overrides_keep_the_fields_own_defaults():
+    from pcbf_gym.config import from_dict
+
+    cfg = from_dict(SafetyFilterConfig, {"vessel": {"beta": 2.0}})
+    assert cfg.vessel.beta == 2.0 and cfg.vessel.center_b == (0.0, 0.0, 0.25)

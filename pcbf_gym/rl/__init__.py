@@ -1,0 +1,40 @@
+"""Reinforcement learning with Stable-Baselines3 behind the Vessel safety filter.
+
+- :mod:`pcbf_gym.rl.wrappers`: what the learner sees of the filter
+  (:class:`LearnerFeedback`, :func:`applied_action_algorithm`) and per-episode world
+  choice (:class:`WorldSchedule`).
+- :mod:`pcbf_gym.rl.callbacks`: :class:`SafetyTelemetryCallback` (collisions,
+  interventions, barrier values, QP fallbacks, filter time per rollout).
+- :mod:`pcbf_gym.rl.features`: :class:`PointNetExtractor` for raw point clouds.
+
+These modules import Stable-Baselines3 and PyTorch; the rest of pcbf_gym does not.
+The agent factory built on them is :mod:`agents.sb3`.
+"""
+
+from pcbf_gym.rl.callbacks import SafetyStats, SafetyTelemetryCallback, progress_bar_callback
+from pcbf_gym.rl.features import (
+    FEATURES_EXTRACTORS,
+    PointNetExtractor,
+    features_extractor_class,
+    register_features_extractor,
+)
+from pcbf_gym.rl.wrappers import (
+    APPLIED_ACTION_KEY,
+    LearnerFeedback,
+    WorldSchedule,
+    applied_action_algorithm,
+)
+
+__all__ = [
+    "APPLIED_ACTION_KEY",
+    "FEATURES_EXTRACTORS",
+    "LearnerFeedback",
+    "PointNetExtractor",
+    "SafetyStats",
+    "SafetyTelemetryCallback",
+    "WorldSchedule",
+    "applied_action_algorithm",
+    "features_extractor_class",
+    "progress_bar_callback",
+    "register_features_extractor",
+]

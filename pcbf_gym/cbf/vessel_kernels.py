@@ -1,11 +1,11 @@
 """Warp kernels of the Vessel CBF and its closed-form CBF-QP (CPU and CUDA).
 
 The per-point functions restate :mod:`pcbf_gym.cbf.vessel_math` for the device; the
-tests check that both agree. One thread block handles one environment: its threads
-stride over the points, then block-wide tile reductions give the minimum and the
-softmin sums, so each cloud is read from device memory once per pass and no atomics
-are needed. On CPU, Warp runs a block as a single thread, which the strided loops
-handle unchanged.
+tests check that both agree. One thread block handles one environment: each thread
+strides over the points keeping an online softmin (running minimum, and sums relative
+to it) in registers, then one block-wide tile reduction with :func:`merge` combines the
+threads, so each cloud is read from device memory once and no atomics are needed. On
+CPU, Warp runs a block as a single thread, which the strided loop handles unchanged.
 
 Public entry points are the typed wrappers in :mod:`pcbf_gym.cbf.vessel` and
 :mod:`pcbf_gym.cbf.batch_filter`; nothing here validates input.

@@ -433,3 +433,32 @@ def test_learner_stack_rebuilds_from_its_spec():
     ]
     remade = gym.make(env.spec)
     assert [type(w).__name__ for w in _wrappers(remade)][:6] == names[::-1]
+
+
+def test_plot_training_reads_progress_and_plots(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "plot_training", Path(__file__).resolve().parents[1] / "scripts" / "plot_training.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    for seed, succ in ((0, 0.5), (1, 0.7)):
+        logs = tmp_path / f"ppo_filter_s{seed}" / "logs"
+        logs.mkdir(parents=True)
+        (logs / "progress.csv").write_text(
+            "time/total_timesteps,rollout/success_rate,safety/collisions_total\n"
+            f"100,0.1,0\n200,{succ},0\n"
+        )
+    assert (
+        mod.main(
+            [
+                str(tmp_path / "ppo_filter_s0"),
+                str(tmp_path / "ppo_filter_s1"),
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
+    assert (tmp_path / "learning_curves.png").stat().st_size > 1000

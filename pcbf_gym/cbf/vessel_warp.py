@@ -16,7 +16,14 @@ import numpy as np
 import warp as wp
 
 from pcbf_gym.cbf import vessel_kernels as K
-from pcbf_gym.cbf.warp_interop import array_kind, check_device, export, mask_as_uint8, wrap
+from pcbf_gym.cbf.warp_interop import (
+    array_kind,
+    batch_shape,
+    check_device,
+    export,
+    mask_as_uint8,
+    wrap,
+)
 
 __all__ = ["WarpBuffers", "WarpQP", "WarpVessel"]
 
@@ -111,13 +118,7 @@ class WarpVessel:
             qp: ``(u_ref (B, 3), W^-1, gamma, key)`` to fuse the closed-form QP (``key``: a
                 hashable of ``W^-1``'s values, for the launch cache), or None.
         """
-        kind = array_kind(points)
-        shape = tuple(points.shape)
-        if kind != "warp" and (len(shape) != 3 or shape[2] != 3):
-            raise ValueError(f"points_b must have shape (B, N, 3), got {shape}")
-        if kind == "warp" and len(shape) != 2:
-            raise ValueError(f"points_b must be a (B, N) array of wp.vec3, got shape {shape}")
-        b, n = shape[0], shape[1]
+        kind, b, n = batch_shape(points)
         check_count(n)
         buf = self.buffers(b, n)
         pts = wrap(points, wp.vec3, (b, n), self.device, "points_b", buf.points_staging)

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-__all__ = ["array_kind", "check_device", "export", "mask_as_uint8", "wrap"]
+__all__ = ["array_kind", "batch_shape", "check_device", "export", "mask_as_uint8", "wrap"]
 
 # torch interop needs Warp's runtime; init is idempotent and cheap after the first call.
 wp.init()
@@ -124,3 +124,18 @@ def mask_as_uint8(mask: Any) -> Any:
         return mask.view(torch.uint8) if mask.dtype == torch.bool else mask
     m = np.asarray(mask)
     return m.view(np.uint8) if m.dtype == np.bool_ else m
+
+
+def batch_shape(points: Any) -> tuple[str, int, int]:
+    """``(kind, B, N)`` of a batch of clouds: ``(B, N, 3)`` floats or ``(B, N)`` ``wp.vec3``.
+
+    Raises:
+        ValueError: On any other shape.
+    """
+    kind = array_kind(points)
+    shape = tuple(points.shape)
+    if kind != "warp" and (len(shape) != 3 or shape[2] != 3):
+        raise ValueError(f"points_b must have shape (B, N, 3), got {shape}")
+    if kind == "warp" and len(shape) != 2:
+        raise ValueError(f"points_b must be a (B, N) array of wp.vec3, got shape {shape}")
+    return kind, shape[0], shape[1]

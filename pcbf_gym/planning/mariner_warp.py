@@ -16,7 +16,14 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from pcbf_gym.cbf.warp_interop import array_kind, check_device, export, mask_as_uint8, wrap
+from pcbf_gym.cbf.warp_interop import (
+    array_kind,
+    batch_shape,
+    check_device,
+    export,
+    mask_as_uint8,
+    wrap,
+)
 from pcbf_gym.planning import mariner_kernels as K
 from pcbf_gym.planning import mariner_math
 
@@ -147,13 +154,7 @@ class WarpMariner:
             target: ``(B, 2|3)`` float32, or a Warp ``(B,)`` vec2/vec3 array.
             mask: ``(B, N)`` bool/uint8 or None.
         """
-        kind = array_kind(points)
-        shape = tuple(points.shape)
-        if kind != "warp" and (len(shape) != 3 or shape[2] != 3):
-            raise ValueError(f"points_b must have shape (B, N, 3), got {shape}")
-        if kind == "warp" and len(shape) != 2:
-            raise ValueError(f"points_b must be a (B, N) array of wp.vec3, got shape {shape}")
-        b, n_pts = shape[0], shape[1]
+        kind, b, n_pts = batch_shape(points)
         target = _target_as_floats(target)
         t_shape = tuple(target.shape)
         if len(t_shape) != 2 or t_shape[0] != b or t_shape[1] not in (2, 3):

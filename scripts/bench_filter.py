@@ -35,6 +35,7 @@ from pcbf_gym.utils.bench import (
     median_time,
     pin_to_one_core,
     print_table,
+    ring_cloud,
     write_json,
 )
 
@@ -51,9 +52,7 @@ TARGETS_US = {
 
 def cloud(rng: np.random.Generator, n: int) -> np.ndarray:
     """A LiDAR-like ring: points 0.8-6 m away at LiDAR height, float32 like a scan."""
-    theta = rng.uniform(-np.pi, np.pi, n)
-    r = rng.uniform(0.8, 6.0, n)
-    return np.stack([r * np.cos(theta), r * np.sin(theta), np.full(n, 0.25)], 1).astype(np.float32)
+    return ring_cloud(rng, n)
 
 
 def naive_closed_form(u_ref: np.ndarray, h: float, a: np.ndarray) -> np.ndarray:

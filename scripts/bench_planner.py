@@ -45,6 +45,7 @@ from pcbf_gym.utils.bench import (
     median_time,
     pin_to_one_core,
     print_table,
+    ring_cloud,
     write_json,
 )
 
@@ -87,10 +88,7 @@ class Context:
 
 def cloud(rng: np.random.Generator, n: int, kind: str = "ring", z: float = 0.0) -> np.ndarray:
     """``ring``: 0.8-6 m in every direction; ``near``: 0.3-3.2 m. float32 like a scan."""
-    lo, hi = (0.8, 6.0) if kind == "ring" else (0.3, 3.2)
-    theta = rng.uniform(-np.pi, np.pi, n)
-    r = rng.uniform(lo, hi, n)
-    return np.stack([r * np.cos(theta), r * np.sin(theta), np.full(n, z)], 1).astype(np.float32)
+    return ring_cloud(rng, n, (0.8, 6.0) if kind == "ring" else (0.3, 3.2), z)
 
 
 def row(

@@ -21,6 +21,7 @@ __all__ = [
     "median_time",
     "pin_to_one_core",
     "print_table",
+    "ring_cloud",
     "write_json",
 ]
 
@@ -46,6 +47,18 @@ def cuda_devices(choice: str) -> list[str]:
     if choice == "auto":
         return [str(d) for d in wp.get_cuda_devices()][:1]
     return [] if choice == "cpu" else [choice]
+
+
+def ring_cloud(rng: Any, n: int, radii: tuple[float, float] = (0.8, 6.0), z: float = 0.25) -> Any:
+    """A LiDAR-like benchmark cloud: ``(n, 3)`` float32, m, body frame.
+
+    Points at uniform azimuths and radii in ``radii`` (m), all at height ``z``.
+    """
+    import numpy as np
+
+    theta = rng.uniform(-np.pi, np.pi, n)
+    r = rng.uniform(radii[0], radii[1], n)
+    return np.stack([r * np.cos(theta), r * np.sin(theta), np.full(n, z)], 1).astype(np.float32)
 
 
 def median_time(

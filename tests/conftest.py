@@ -35,3 +35,29 @@ def random_cloud(rng: np.random.Generator, n: int, scale: float = 2.0) -> np.nda
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     d[:, 2] *= 0.3
     return d * rng.uniform(0.6, scale * 2, size=(n, 1))
+
+
+def body_motion(p: np.ndarray, twist: np.ndarray, t: float) -> np.ndarray:
+    """Body-frame coordinates of static points after the body moves with a constant twist.
+
+    Exact rigid motion for a twist ``(vx, vy, vz, wx, wy, wz)`` whose linear or angular
+    part is zero: the body's pose after ``t`` is ``(R, d) = (exp(w t), v t)``, and a
+    static point's new body coordinates are ``R^T (p - d)``.
+    """
+    from scipy.spatial.transform import Rotation
+
+    v, w = np.asarray(twist[:3], float), np.asarray(twist[3:], float)
+    assert not (v.any() and w.any()), "one of the linear and angular parts must be zero"
+    return (p - v * t) @ Rotation.from_rotvec(w * t).as_matrix()
+
+
+def twist_finite_difference(barrier, p: np.ndarray, eps: float) -> np.ndarray:
+    """``(6,)`` central differences of ``barrier(cloud).h`` along each unit twist."""
+    out = np.zeros(6)
+    for k in range(6):
+        e = np.zeros(6)
+        e[k] = 1.0
+        out[k] = (barrier(body_motion(p, e, eps)).h - barrier(body_motion(p, e, -eps)).h) / (
+            2 * eps
+        )
+    return out

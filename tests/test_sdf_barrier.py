@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
+from conftest import body_motion, twist_finite_difference
 
 from pcbf_gym.baselines import RELEASE_FOOTPRINT, SDFBarrier, SDFBarrierConfig
 from pcbf_gym.baselines.sdf_barrier import rectangle_distance, smooth_max_terms
@@ -16,19 +16,6 @@ def _ring(rng: np.random.Generator, n: int, lo: float = 0.8, hi: float = 4.0, z:
     phi = rng.uniform(-math.pi, math.pi, n)
     rad = rng.uniform(lo, hi, n)
     return np.column_stack([rad * np.cos(phi), rad * np.sin(phi), np.full(n, z)])
-
-
-def _body_motion(p: np.ndarray, twist: np.ndarray, t: float) -> np.ndarray:
-    """Body-frame coordinates of static points after the body moves with a constant twist.
-
-    Exact rigid motion for a twist with either a zero linear or a zero angular part: the
-    body's pose after ``t`` is ``(R, d) = (exp(w t), v t)``, and a static point's new
-    body coordinates are ``R^T (p - d)``.
-    """
-    v, w = np.asarray(twist[:3], float), np.asarray(twist[3:], float)
-    assert not (v.any() and w.any())
-    rot = Rotation.from_rotvec(w * t).as_matrix()
-    return (p - v * t) @ rot  # row-wise R^T (p - v t)
 
 
 def _naive_s(xi, eta, length, r, k):
@@ -100,11 +87,9 @@ def test_lie_derivative_matches_finite_difference_of_motion(rng, center_b, softm
     barrier = SDFBarrier(mode="consistent", center_b=center_b, softmin=softmin)
     r = barrier(p)
     eps = 1e-6
+    fd = twist_finite_difference(barrier, p, eps)
     for k in range(6):
-        e = np.zeros(6)
-        e[k] = 1.0
-        fd = (barrier(_body_motion(p, e, eps)).h - barrier(_body_motion(p, e, -eps)).h) / (2 * eps)
-        assert r.grad_twist[k] == pytest.approx(fd, rel=1e-5, abs=1e-7), f"twist component {k}"
+        assert r.grad_twist[k] == pytest.approx(fd[k], rel=1e-5, abs=1e-7), f"twist component {k}"
     np.testing.assert_allclose(r.grad, r.grad_twist[[0, 1, 5]])
     assert r.grad_twist[2] == 0.0
 
@@ -115,7 +100,7 @@ def test_yaw_derivative_is_not_doubled():
     barrier = SDFBarrier(mode="consistent")
     p = np.array([[1.0, 1.0, 0.0]])
     yaw, t = np.r_[0, 0, 0, 0, 0, 1.0], 1e-6
-    fd = (barrier(_body_motion(p, yaw, t)).h - barrier(_body_motion(p, yaw, -t)).h) / (2 * t)
+    fd = (barrier(body_motion(p, yaw, t)).h - barrier(body_motion(p, yaw, -t)).h) / (2 * t)
     assert barrier(p).grad[2] == pytest.approx(fd, rel=1e-6)
     assert abs(barrier(p).grad[2]) > 0.1
 
@@ -128,7 +113,7 @@ def test_faithful_value_and_gradient_under_motion():
     assert r.index == 0 and r.h == pytest.approx(1.5 - 0.4)
     eps = 1e-6
     e = np.r_[1.0, 0, 0, 0, 0, 0]
-    fd = (barrier(_body_motion(p, e, eps)).h - barrier(_body_motion(p, e, -eps)).h) / (2 * eps)
+    fd = (barrier(body_motion(p, e, eps)).h - barrier(body_motion(p, e, -eps)).h) / (2 * eps)
     assert fd == pytest.approx(-1.0, rel=1e-6)
     assert math.hypot(r.grad[0], r.grad[1]) == pytest.approx(1.0, rel=1e-12)
     assert r.grad[0] < -0.99  # the smoothed direction points along the exact one

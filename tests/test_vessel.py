@@ -5,8 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import random_cloud
-from scipy.spatial.transform import Rotation
+from conftest import body_motion, random_cloud, twist_finite_difference
 
 from pcbf_gym.cbf import Vessel, VesselConfig
 from pcbf_gym.cbf.reference import vessel_reference
@@ -59,15 +58,6 @@ def test_softmin_tends_to_min(rng):
     assert gaps[-1] < 1e-4
 
 
-def _rigid_motion(p, twist, t):
-    """Body-frame coordinates of static points after the body moves by ``twist`` for ``t``."""
-    v, w = np.asarray(twist[:3]), np.asarray(twist[3:])
-    if np.any(w):
-        rot = Rotation.from_rotvec(w * t).as_matrix()
-        return (p - v * t) @ rot  # p' = R^T (p - v t); pure axes: v or w is zero
-    return p - v * t
-
-
 @pytest.mark.parametrize("order", [1, 2, 3])
 def test_lie_derivative_matches_finite_difference_of_motion(rng, order):
     """Lg h against dh/dt under the exact rigid motion (catches a doubled yaw term)."""
@@ -75,11 +65,9 @@ def test_lie_derivative_matches_finite_difference_of_motion(rng, order):
     vessel = Vessel(AXES, order, beta=1.5, delta=0.05)
     grad = vessel(p).grad_twist
     eps = 1e-6
+    fd = twist_finite_difference(vessel, p, eps)
     for k in range(6):
-        e = np.zeros(6)
-        e[k] = 1.0
-        fd = (vessel(_rigid_motion(p, e, eps)).h - vessel(_rigid_motion(p, e, -eps)).h) / (2 * eps)
-        assert grad[k] == pytest.approx(fd, rel=1e-5, abs=1e-6), f"twist component {k}"
+        assert grad[k] == pytest.approx(fd[k], rel=1e-5, abs=1e-6), f"twist component {k}"
 
 
 def test_yaw_gradient_for_point_to_the_side():
@@ -269,7 +257,7 @@ def test_offset_centre_matches_reference_and_motion(rng):
     for k in range(6):  # the body still rotates about its origin, not the Vessel centre
         e = np.zeros(6)
         e[k] = 1.0
-        fd = (vessel(_rigid_motion(p, e, eps)).h - vessel(_rigid_motion(p, e, -eps)).h) / (2 * eps)
+        fd = (vessel(body_motion(p, e, eps)).h - vessel(body_motion(p, e, -eps)).h) / (2 * eps)
         assert r.grad_twist[k] == pytest.approx(fd, rel=1e-5, abs=1e-6), f"component {k}"
 
 

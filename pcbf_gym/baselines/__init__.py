@@ -5,6 +5,14 @@
   ("Mariner + baseline B").
 - :class:`CirculationFilter`: baseline B's CBF-QP with circulation for a given
   direction ``omega`` (the rollout-based direction choice, B.4, lives elsewhere).
+- :class:`EllipseBarrier`: baseline A's ellipse barrier of DBSCAN clusters (needs the
+  ``baselines`` extra: scikit-learn); a :class:`~pcbf_gym.cbf.Barrier` too
+  ("Mariner + baseline A").
+- :class:`EllipseNMPC` / :class:`NMPCAgent`: baseline A's discrete-time CBF NMPC
+  (CasADi + IPOPT, the ``baselines`` extra) and its closed-loop agent.
+
+The heavy dependencies are imported on first use, so ``import pcbf_gym.baselines``
+works without the extra.
 """
 
 from pcbf_gym.baselines.circulation import (
@@ -13,6 +21,13 @@ from pcbf_gym.baselines.circulation import (
     CirculationConfig,
     CirculationFilter,
 )
+from pcbf_gym.baselines.ellipse_barrier import (
+    EllipseBarrier,
+    EllipseBarrierConfig,
+    EllipseBarrierResult,
+)
+from pcbf_gym.baselines.ellipse_fit import Ellipse, EllipseFitConfig, fit_ellipse, fit_ellipses
+from pcbf_gym.baselines.nmpc import EllipseNMPC, NMPCConfig, NMPCInfo
 from pcbf_gym.baselines.sdf_barrier import (
     RELEASE_FOOTPRINT,
     SDFBarrier,
@@ -26,7 +41,26 @@ __all__ = [
     "RELEASE_FOOTPRINT",
     "CirculationConfig",
     "CirculationFilter",
+    "Ellipse",
+    "EllipseBarrier",
+    "EllipseBarrierConfig",
+    "EllipseBarrierResult",
+    "EllipseFitConfig",
+    "EllipseNMPC",
+    "NMPCAgent",
+    "NMPCConfig",
+    "NMPCInfo",
     "SDFBarrier",
     "SDFBarrierConfig",
     "SDFBarrierResult",
+    "fit_ellipse",
+    "fit_ellipses",
 ]
+
+
+def __getattr__(name: str):  # NMPCAgent lives beside the agents (it imports agents.base)
+    if name == "NMPCAgent":
+        from pcbf_gym.baselines.nmpc_agent import NMPCAgent
+
+        return NMPCAgent
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -68,6 +68,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pcbf_gym.cbf.vessel_math import SOFTMIN_MODES, softmin_offset
+from pcbf_gym.utils.checks import finite_vec3
 
 __all__ = [
     "GRADIENT_MODES",
@@ -153,13 +154,7 @@ class SDFBarrierConfig:
             raise ValueError(f"gradient must be one of {GRADIENT_MODES}, got {self.gradient!r}")
         if self.softmin not in SOFTMIN_MODES:
             raise ValueError(f"softmin must be one of {SOFTMIN_MODES}, got {self.softmin!r}")
-        try:
-            c = np.asarray(self.center_b, dtype=np.float64)
-        except (TypeError, ValueError):
-            c = np.full(0, np.nan)
-        if c.shape != (3,) or not np.isfinite(c).all():
-            raise ValueError(f"center_b must be 3 finite coordinates in m, got {self.center_b!r}")
-        object.__setattr__(self, "center_b", tuple(float(x) for x in c))
+        object.__setattr__(self, "center_b", finite_vec3("center_b", self.center_b))
 
     @classmethod
     def release(cls, **overrides: Any) -> SDFBarrierConfig:

@@ -81,6 +81,21 @@ def _sdf(mariner: bool, circulation: bool):
     return build
 
 
+def _ellipse(mariner: bool):
+    """Baseline A: its ellipse CBF inside its own NMPC, or under our filter + Mariner."""
+
+    def build(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Any]:
+        from pcbf_gym.baselines import EllipseBarrier, NMPCAgent
+
+        env = _env(env_kwargs)
+        if not mariner:
+            return env, NMPCAgent()
+        env = MarinerSubgoal(env, mode="replace")
+        return VesselSafetyFilter(env, barrier=EllipseBarrier()), PerformanceController()
+
+    return build
+
+
 for _m in (
     Method("ours", _ours(), True, "Vessel + Mariner (complete)"),
     Method("vessel_only", _ours(mariner=False), False, "Vessel CBF-QP, no Mariner"),
@@ -92,5 +107,7 @@ for _m in (
     ),
     Method("sdf_circulation", _sdf(False, True), False, "baseline B: SDF CBF + circulation"),
     Method("mariner_sdf", _sdf(True, False), True, "Mariner + baseline B's SDF CBF"),
+    Method("nmpc_ellipse", _ellipse(False), True, "baseline A: ellipse CBF in an NMPC"),
+    Method("mariner_ellipse", _ellipse(True), True, "Mariner + baseline A's ellipse CBF"),
 ):
     register_method(_m)

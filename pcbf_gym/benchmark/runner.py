@@ -69,6 +69,8 @@ def run_episode(method: str, world_id: int, cfg: RunConfig) -> EpisodeRecord:
         mar = info.get("mariner")
         if mar is not None and mar.get("updated") and "plan_time" in mar:
             t_lp.append(mar["plan_time"])
+        elif hasattr(agent, "last_lp_time"):  # an agent with its own planner (baseline A)
+            t_lp.append(agent.last_lp_time)
         collision, success = bool(info["collision"]), bool(info["success"])
         if term:
             break

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from pcbf_gym.cbf import vessel_math
 from pcbf_gym.cbf.vessel_math import SOFTMIN_MODES
-from pcbf_gym.utils.checks import positive_finite
+from pcbf_gym.utils.checks import finite_vec3, positive_finite
 
 __all__ = ["BACKENDS", "Vessel", "VesselBatchResult", "VesselConfig", "VesselResult"]
 
@@ -86,10 +86,7 @@ class VesselConfig:
         positive_finite("delta", self.delta)
         if self.softmin not in SOFTMIN_MODES:
             raise ValueError(f"softmin must be one of {SOFTMIN_MODES}, got {self.softmin!r}")
-        c = np.asarray(self.center_b, dtype=np.float64)
-        if c.shape != (3,) or not np.isfinite(c).all():
-            raise ValueError(f"center_b must be 3 finite coordinates in m, got {self.center_b!r}")
-        object.__setattr__(self, "center_b", tuple(float(x) for x in c))
+        object.__setattr__(self, "center_b", finite_vec3("center_b", self.center_b))
 
     @property
     def max_points(self) -> float:

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["positive_finite"]
+__all__ = ["finite_vec3", "positive_finite"]
 
 
 def positive_finite(name: str, value: Any) -> float:
@@ -21,3 +21,18 @@ def positive_finite(name: str, value: Any) -> float:
     if not math.isfinite(value) or value <= 0:
         raise ValueError(f"{name} must be finite and > 0, got {value!r}")
     return float(value)
+
+
+def finite_vec3(name: str, value: Any, unit: str = "m") -> tuple[float, float, float]:
+    """``value`` as a tuple of 3 finite floats.
+
+    Raises:
+        ValueError: Naming ``name`` (and ``unit``) if it is not 3 finite numbers.
+    """
+    try:
+        v = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        v = np.full(0, np.nan)
+    if v.shape != (3,) or not np.isfinite(v).all():
+        raise ValueError(f"{name} must be 3 finite coordinates in {unit}, got {value!r}")
+    return (float(v[0]), float(v[1]), float(v[2]))

@@ -1,0 +1,74 @@
+"""Baseline A as a closed-loop agent: ellipse obstacles + discrete-time CBF NMPC.
+
+Each step: the cloud's ground projection is segmented and bounded by ellipses
+(:mod:`~pcbf_gym.baselines.ellipse_fit`), and the NMPC (:mod:`~pcbf_gym.baselines.nmpc`)
+plans toward the goal around them; the first control ``(v, w)`` is sent as
+``(v, 0, w)`` (BASELINES.md A.6). Timings for the benchmark: ``last_cbf_time`` is the
+obstacle model (segmentation + ellipse fits), ``last_lp_time`` the NMPC solve.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from agents.base import Agent
+from pcbf_gym.baselines.ellipse_fit import EllipseFitConfig, fit_ellipses
+from pcbf_gym.baselines.nmpc import EllipseNMPC, NMPCConfig, NMPCInfo
+
+__all__ = ["NMPCAgent"]
+
+
+class NMPCAgent(Agent):
+    """Drives toward ``obs["goal"]`` with baseline A's NMPC.
+
+    Needs the ``cloud`` observation mode (``obs["points"]``, ``obs["mask"]``).
+
+    Args:
+        fit: Segmentation and ellipse-fit settings.
+        nmpc: NMPC settings. :meth:`on_reset` narrows its speed and yaw-rate bounds to
+            the env's action box, so that the plan is what the robot can execute.
+
+    Attributes:
+        last_cbf_time: Wall time (s) of the last obstacle-model update.
+        last_lp_time: Wall time (s) of the last NMPC solve.
+        last_info: The last :class:`~pcbf_gym.baselines.nmpc.NMPCInfo`.
+    """
+
+    def __init__(self, fit: EllipseFitConfig | None = None, nmpc: NMPCConfig | None = None) -> None:
+        self.fit = fit or EllipseFitConfig()
+        self.nmpc_config = nmpc or NMPCConfig()
+        self.nmpc = EllipseNMPC(self.nmpc_config)
+        self.last_cbf_time = self.last_lp_time = math.nan
+        self.last_info: NMPCInfo | None = None
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """``(3,)`` float32 command ``(v, 0, w)``."""
+        t0 = time.perf_counter()
+        cloud = np.asarray(obs["points"])[np.asarray(obs["mask"]).astype(bool)]
+        ellipses = tuple(fit_ellipses(cloud[:, :2], self.fit))
+        self.last_cbf_time = time.perf_counter() - t0
+        u, info = self.nmpc.solve(np.asarray(obs["goal"], dtype=np.float64), ellipses)
+        self.last_lp_time, self.last_info = info.solve_time, info
+        return np.array([u[0], 0.0, u[1]], dtype=np.float32)
+
+    def reset(self) -> None:
+        """Forget the warm start."""
+        self.nmpc.reset()
+
+    def on_reset(self, env: Any) -> None:
+        """Fit the NMPC's bounds into ``env``'s action box and forget the warm start."""
+        from pcbf_gym.config import replace
+
+        high = np.asarray(env.action_space.high, dtype=np.float64)
+        cfg = replace(
+            self.nmpc_config,
+            v_max=min(self.nmpc_config.v_max, float(high[0])),
+            w_max=min(self.nmpc_config.w_max, float(high[2])),
+        )
+        if cfg != self.nmpc.config:
+            self.nmpc = EllipseNMPC(cfg)
+        self.nmpc.reset()

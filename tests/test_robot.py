@@ -349,8 +349,6 @@ def test_bad_inputs(scene):
         KinematicBody().reset((0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="mode"):
         go2_body_xml(mode="wheeled")
-    with pytest.raises(ValueError, match="mode must be one of"):
-        go2_body_xml(mode="legged")
     with pytest.raises(ValueError, match="offscreen"):
         scene_xml("", go2_body_xml(), offscreen_size=(320, 240))
     with pytest.raises(ValueError, match="goal"):

@@ -14,15 +14,20 @@ Modes:
     joints). The environment writes qpos and runs only ``mj_kinematics`` and
     ``mj_collision`` (plus ``mj_comPos``/``mj_camlight`` for cameras); it never
     integrates dynamics.
-    A legged mode (free joint, 12 hinge joints in :data:`~.go2_constants.JOINT_NAMES`
-    order, motors) is planned; the tree builder keeps root joints and per-leg joint specs
-    in separate functions so it only has to change those and add actuators.
+    ``"legged"``: the trunk gets a free joint ``{name}_root`` and every leg three hinge
+    joints ``{name}_{leg}_{hip|thigh|calf}`` (:data:`~.go2_constants.JOINT_NAMES`
+    order) with the Go2's ranges, damping, armature and friction loss; joint angle 0 is
+    the straight leg, and the standing angles live in the keyframe
+    (:func:`go2_keyframe_xml`). The feet collide with the floor; PD position
+    actuators come from :func:`go2_actuators_xml`. The collision box is the same
+    standing envelope as in the kinematic mode, fixed to the trunk.
 
 Geom groups and collision bits:
     visual geoms: group 2, ``contype=0 conaffinity=0`` (never collide);
     the collision box: group 3, ``contype=2 conaffinity=1`` (collides with obstacles of
     ``contype=conaffinity=1``, not with itself and not with the floor, which has
     ``contype=conaffinity=4``). The LiDAR's default group mask excludes groups 2 and 3.
+    Legged feet: group 2, ``contype=4 conaffinity=0``: they touch the floor only.
 """
 
 from __future__ import annotations
@@ -42,17 +47,23 @@ __all__ = [
     "FOOTPRINT_HALF_EXTENTS",
     "FOOTPRINT_OFFSET_B",
     "IMU_SITE",
+    "JOINT_RANGES",
     "LIDAR_SITE",
     "MODES",
+    "TORQUE_LIMITS",
     "BodySpec",
     "GeomSpec",
     "Go2Colors",
     "InertialSpec",
     "JointSpec",
+    "PDGains",
     "SiteSpec",
     "collision_box_b",
+    "go2_actuators_xml",
     "go2_body_xml",
+    "go2_keyframe_xml",
     "go2_tree",
+    "legged_standing_height",
     "scene_xml",
     "standing_extents_b",
 ]
@@ -61,8 +72,8 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 RGBA = tuple[float, float, float, float]
 
-MODES: tuple[str, ...] = ("kinematic",)
-"""Body modes the builder knows; only ``"kinematic"`` is implemented."""
+MODES: tuple[str, ...] = ("kinematic", "legged")
+"""Body modes the builder knows (see the module docstring)."""
 
 LIDAR_SITE: str = "lidar"
 """Name of the LiDAR mount site (x forward, y left, z up, at the mount point)."""
@@ -113,6 +124,8 @@ class GeomSpec:
         rgba: Colour.
         collision: True for the collision envelope (group 3, contype 2, conaffinity 1);
             False for a visual geom (group 2, contype 0, conaffinity 0).
+        foot: True for a legged foot: visual group 2, touches the floor only
+            (contype 4, conaffinity 0), with the foot friction.
         envelope: Whether the geom counts towards the standing envelope (False for
             sensor decoration such as the LiDAR mast).
     """
@@ -125,6 +138,7 @@ class GeomSpec:
     rgba: RGBA = (0.5, 0.5, 0.5, 1.0)
     collision: bool = False
     envelope: bool = True
+    foot: bool = False
 
 
 @dataclass(frozen=True)
@@ -153,12 +167,18 @@ class JointSpec:
         kind: ``"slide"``, ``"hinge"`` or ``"free"``.
         axis: (3,) axis in the body frame.
         range: Optional (min, max) limits, m (slide) or rad (hinge).
+        damping: Viscous damping, N m s/rad (hinge).
+        armature: Rotor inertia added to the joint, kg m^2.
+        frictionloss: Dry friction, N m.
     """
 
     name: str
     kind: str
     axis: Vec3 = (0.0, 0.0, 1.0)
     range: tuple[float, float] | None = None
+    damping: float = 0.0
+    armature: float = 0.0
+    frictionloss: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -231,18 +251,38 @@ def _check_mode(mode: str) -> None:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
 
 
-def _calf(prefix: str, sy: int, colors: Go2Colors) -> BodySpec:
-    """The calf and foot, rigid at the standing knee angle (no leg joints)."""
+def _leg_joint(prefix: str, part: str, axis: Vec3, rng: tuple[float, float]) -> JointSpec:
+    return JointSpec(
+        f"{prefix}_{part}",
+        "hinge",
+        axis,
+        rng,
+        damping=C.JOINT_DAMPING,
+        armature=C.JOINT_ARMATURE,
+        frictionloss=C.JOINT_FRICTIONLOSS,
+    )
+
+
+def _pose(legged: bool, angle: float) -> Quat:
+    """A leg body's orientation: the standing angle baked in, or 0 behind a joint."""
+    return _IDENTITY if legged else _quat_y(angle)
+
+
+def _calf(prefix: str, sy: int, colors: Go2Colors, legged: bool) -> BodySpec:
+    """The calf and foot; rigid at the standing knee angle unless ``legged``."""
     cyl = tuple(
         GeomSpec(None, "cylinder", (r, h), pos, rgba=colors.calf)
         for r, h, pos in C.CALF_COLLISION_CYLINDERS
     )
-    foot = GeomSpec(f"{prefix}_foot", "sphere", (C.FOOT_RADIUS,), C.FOOT_POS, rgba=colors.foot)
-    angle = C.STANDING_JOINT_ANGLES[2]
+    foot = GeomSpec(
+        f"{prefix}_foot", "sphere", (C.FOOT_RADIUS,), C.FOOT_POS, rgba=colors.foot, foot=legged
+    )
+    joints = (_leg_joint(prefix, "calf", (0.0, 1.0, 0.0), C.CALF_JOINT_RANGE),) if legged else ()
     return BodySpec(
         name=f"{prefix}_calf",
         pos=C.CALF_OFFSET,
-        quat=_quat_y(angle),
+        quat=_pose(legged, C.STANDING_JOINT_ANGLES[2]),
+        joints=joints,
         inertial=InertialSpec(
             C.CALF_MASS, _mirror(C.CALF_COM, 1, sy, C.CALF_COM_MIRROR), C.CALF_INERTIA
         ),
@@ -250,24 +290,27 @@ def _calf(prefix: str, sy: int, colors: Go2Colors) -> BodySpec:
     )
 
 
-def _thigh(prefix: str, sx: int, sy: int, colors: Go2Colors) -> BodySpec:
-    """The thigh, rigid at the standing hip-pitch angle."""
+def _thigh(prefix: str, sx: int, sy: int, colors: Go2Colors, legged: bool) -> BodySpec:
+    """The thigh; rigid at the standing hip-pitch angle unless ``legged``."""
+    rng = C.THIGH_JOINT_RANGE_FRONT if sx > 0 else C.THIGH_JOINT_RANGE_REAR
+    joints = (_leg_joint(prefix, "thigh", (0.0, 1.0, 0.0), rng),) if legged else ()
     box = GeomSpec(
         None, "box", C.THIGH_COLLISION_BOX_HALF, C.THIGH_COLLISION_BOX_POS, rgba=colors.thigh
     )
     return BodySpec(
         name=f"{prefix}_thigh",
         pos=_mirror(C.THIGH_OFFSET, sx, sy, (False, True, False)),
-        quat=_quat_y(C.STANDING_JOINT_ANGLES[1]),
+        quat=_pose(legged, C.STANDING_JOINT_ANGLES[1]),
         inertial=InertialSpec(
             C.THIGH_MASS, _mirror(C.THIGH_COM, sx, sy, C.THIGH_COM_MIRROR), C.THIGH_INERTIA
         ),
+        joints=joints,
         geoms=(box,),
-        children=(_calf(prefix, sy, colors),),
+        children=(_calf(prefix, sy, colors, legged),),
     )
 
 
-def _leg(name: str, leg: str, colors: Go2Colors) -> BodySpec:
+def _leg(name: str, leg: str, colors: Go2Colors, legged: bool = False) -> BodySpec:
     """The hip body of one leg (with thigh and calf below it)."""
     sx, sy = C.LEG_SIGNS[leg]
     prefix = f"{name}_{leg}"
@@ -286,8 +329,9 @@ def _leg(name: str, leg: str, colors: Go2Colors) -> BodySpec:
         inertial=InertialSpec(
             C.HIP_MASS, _mirror(C.HIP_COM, sx, sy, C.HIP_COM_MIRROR), C.HIP_INERTIA
         ),
+        joints=(_leg_joint(prefix, "hip", (1.0, 0.0, 0.0), C.HIP_JOINT_RANGE),) if legged else (),
         geoms=(hip_geom,),
-        children=(_thigh(prefix, sx, sy, colors),),
+        children=(_thigh(prefix, sx, sy, colors, legged),),
     )
 
 
@@ -334,8 +378,10 @@ def _trunk_geoms(name: str, colors: Go2Colors, lidar_pos_b: Vec3) -> tuple[GeomS
     return tuple(geoms)
 
 
-def _root_joints(name: str) -> tuple[JointSpec, ...]:
-    """The kinematic body's planar joints: slide x, slide y, hinge yaw (qpos = pose)."""
+def _root_joints(name: str, mode: str) -> tuple[JointSpec, ...]:
+    """Planar joints slide x, slide y, hinge yaw (kinematic: qpos = pose), or a free joint."""
+    if mode == "legged":
+        return (JointSpec(f"{name}_root", "free"),)
     return (
         JointSpec(f"{name}_x", "slide", (1.0, 0.0, 0.0)),
         JointSpec(f"{name}_y", "slide", (0.0, 1.0, 0.0)),
@@ -379,9 +425,13 @@ def go2_tree(
     lidar = _validate_vec3(lidar_pos_b, "lidar_pos_b")
     if not (math.isfinite(base_height) and base_height > 0.0):
         raise ValueError(f"base_height must be a positive finite height in m, got {base_height!r}")
-    legs = tuple(_leg(name, leg, colors) for leg in C.LEG_NAMES)
-    visual = BodySpec(name, (0.0, 0.0, 0.0), geoms=_trunk_geoms(name, colors, lidar), children=legs)
+    standing = tuple(_leg(name, leg, colors) for leg in C.LEG_NAMES)
+    visual = BodySpec(
+        name, (0.0, 0.0, 0.0), geoms=_trunk_geoms(name, colors, lidar), children=standing
+    )
     half, center = _collision_box(visual, base_height, floor_clearance)
+    legged = mode == "legged"
+    legs = tuple(_leg(name, leg, colors, True) for leg in C.LEG_NAMES) if legged else standing
     box = GeomSpec(
         f"{name}_collision",
         "box",
@@ -394,7 +444,7 @@ def go2_tree(
         name=name,
         pos=(0.0, 0.0, float(base_height)),
         inertial=InertialSpec(C.TRUNK_MASS, C.TRUNK_COM, C.TRUNK_INERTIA, C.TRUNK_INERTIA_QUAT),
-        joints=_root_joints(name),
+        joints=_root_joints(name, mode),
         geoms=(*visual.geoms, box),
         sites=(
             SiteSpec(LIDAR_SITE, lidar, 0.01, (0.1, 0.6, 0.9, 1.0)),
@@ -524,11 +574,14 @@ def _fmt(values: Sequence[float] | float) -> str:
 
 def _geom_xml(g: GeomSpec) -> str:
     name = f'name="{g.name}" ' if g.name else ""
-    bits = (
-        f'group="{COLLISION_GROUP}" contype="2" conaffinity="1"'
-        if g.collision
-        else f'group="{VISUAL_GROUP}" contype="0" conaffinity="0"'
-    )
+    if g.collision:
+        bits = f'group="{COLLISION_GROUP}" contype="2" conaffinity="1"'
+    elif g.foot:
+        bits = (
+            f'group="{VISUAL_GROUP}" contype="4" conaffinity="0" friction="{_fmt(C.FOOT_FRICTION)}"'
+        )
+    else:
+        bits = f'group="{VISUAL_GROUP}" contype="0" conaffinity="0"'
     quat = "" if g.quat == _IDENTITY else f' quat="{_fmt(g.quat)}"'
     return (
         f'<geom {name}type="{g.kind}" size="{_fmt(g.size)}" pos="{_fmt(g.pos)}"{quat} '
@@ -540,7 +593,16 @@ def _joint_xml(j: JointSpec) -> str:
     if j.kind == "free":
         return f'<freejoint name="{j.name}"/>'
     rng = "" if j.range is None else f' range="{_fmt(j.range)}" limited="true"'
-    return f'<joint name="{j.name}" type="{j.kind}" axis="{_fmt(j.axis)}"{rng}/>'
+    dyn = "".join(
+        f' {k}="{_fmt(v)}"'
+        for k, v in (
+            ("damping", j.damping),
+            ("armature", j.armature),
+            ("frictionloss", j.frictionloss),
+        )
+        if v
+    )
+    return f'<joint name="{j.name}" type="{j.kind}" axis="{_fmt(j.axis)}"{rng}{dyn}/>'
 
 
 def _body_xml(b: BodySpec, indent: int) -> list[str]:
@@ -604,7 +666,8 @@ def go2_body_xml(
 
     Args:
         name: Root body name and name prefix (identifier characters only).
-        mode: ``"kinematic"`` (planar joints, rigid legs); the only mode so far.
+        mode: ``"kinematic"`` (planar joints, rigid legs) or ``"legged"`` (free joint,
+            12 leg joints; add :func:`go2_actuators_xml` and :func:`go2_keyframe_xml`).
         base_height: Base origin height above the floor, m (the body's z).
         lidar_pos_b: (3,) LiDAR mount (site ``lidar``) in the base frame, m.
         colors: Part colours; default a dark grey Go2.
@@ -629,6 +692,94 @@ def go2_body_xml(
     return "\n".join(_body_xml(tree, 2)) + "\n"
 
 
+# ------------------------------------------------------------ legged: motors, pose
+@dataclass(frozen=True)
+class PDGains:
+    """Gains of the legged Go2's PD position actuators (one pair for all 12 joints).
+
+    Attributes:
+        kp: Stiffness, N m/rad (> 0).
+        kd: Damping, N m s/rad (>= 0), on top of the joints' own damping.
+    """
+
+    kp: float = 40.0
+    kd: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.kp) and self.kp > 0):
+            raise ValueError(f"kp must be a finite stiffness > 0 in N m/rad, got {self.kp!r}")
+        if not (math.isfinite(self.kd) and self.kd >= 0):
+            raise ValueError(f"kd must be a finite damping >= 0 in N m s/rad, got {self.kd!r}")
+
+
+def _joint_ranges() -> tuple[tuple[float, float], ...]:
+    """(12,) joint ranges, rad, in :data:`~.go2_constants.JOINT_NAMES` order."""
+    out = []
+    for leg in C.LEG_NAMES:
+        front = C.LEG_SIGNS[leg][0] > 0
+        thigh = C.THIGH_JOINT_RANGE_FRONT if front else C.THIGH_JOINT_RANGE_REAR
+        out += [C.HIP_JOINT_RANGE, thigh, C.CALF_JOINT_RANGE]
+    return tuple(out)
+
+
+JOINT_RANGES: tuple[tuple[float, float], ...] = _joint_ranges()
+"""(12,) (min, max) joint ranges, rad, in :data:`~.go2_constants.JOINT_NAMES` order."""
+TORQUE_LIMITS: tuple[float, ...] = (
+    C.TORQUE_LIMIT_HIP,
+    C.TORQUE_LIMIT_THIGH,
+    C.TORQUE_LIMIT_CALF,
+) * 4
+"""(12,) motor torque limits, N m, in :data:`~.go2_constants.JOINT_NAMES` order."""
+
+
+def go2_actuators_xml(name: str = "go2", gains: PDGains | None = None) -> str:
+    """The ``<actuator>`` block of the legged Go2: one PD position motor per joint.
+
+    Motor ``{name}_{joint}`` drives joint ``{name}_{joint}`` toward its control (a
+    target angle in rad within the joint's range) with torque
+    ``kp (target - q) - kd qdot``, clipped to the Go2's torque limits.
+    """
+    _validate_name(name)
+    g = gains or PDGains()
+    lines = ["  <actuator>"]
+    for joint, rng, tau in zip(C.JOINT_NAMES, JOINT_RANGES, TORQUE_LIMITS, strict=True):
+        j = f"{name}_{joint}"
+        lines.append(
+            f'    <position name="{j}" joint="{j}" kp="{_fmt(g.kp)}" kv="{_fmt(g.kd)}" '
+            f'ctrlrange="{_fmt(rng)}" forcerange="{_fmt((-tau, tau))}"/>'
+        )
+    lines.append("  </actuator>")
+    return "\n".join(lines) + "\n"
+
+
+def legged_standing_height() -> float:
+    """Trunk height, m, at which the feet of the standing legs just touch the floor.
+
+    About 0.288 m: with the listed link lengths and foot spheres, the nominal 0.27 m of
+    go2_facts.md would put the feet 1.8 cm into the floor and start a simulation with a
+    jolt.
+    """
+    return -float(standing_extents_b(go2_tree(chase_camera=False))[0, 2])
+
+
+def go2_keyframe_xml(base_height: float | None = None, extra_qpos: Sequence[float] = ()) -> str:
+    """The ``<keyframe>`` block with key ``stand``: the standing pose at the origin.
+
+    Args:
+        base_height: Trunk height, m; default :func:`legged_standing_height`.
+        extra_qpos: qpos of any joints the scene has before the robot's (normally none).
+    """
+    if base_height is None:
+        base_height = legged_standing_height()
+    if not (math.isfinite(base_height) and base_height > 0):
+        raise ValueError(f"base_height must be a positive finite height in m, got {base_height!r}")
+    qpos = (*extra_qpos, 0.0, 0.0, float(base_height), 1.0, 0.0, 0.0, 0.0, *C.STANDING_LEG_QPOS)
+    return (
+        f'  <keyframe>\n    <key name="stand" qpos="{_fmt(qpos)}" '
+        f'ctrl="{_fmt(C.STANDING_LEG_QPOS)}"/>\n  </keyframe>\n'
+    )
+
+
 # --------------------------------------------------------------------------- scene
 def scene_xml(
     world_geoms_xml: str,
@@ -641,6 +792,7 @@ def scene_xml(
     timestep: float = 0.002,
     offscreen_size: tuple[int, int] = (1280, 960),
     model_name: str = "pcbf_gym_scene",
+    extra_xml: str = "",
 ) -> str:
     """A complete MJCF model: floor, lights, sky, goal marker, cameras, world, robot.
 
@@ -659,6 +811,8 @@ def scene_xml(
         timestep: Simulation timestep, s (used only if dynamics is ever stepped).
         offscreen_size: (width, height) of the offscreen buffer, pixels (>= 640 x 480).
         model_name: The MJCF model name.
+        extra_xml: MJCF sections after ``<worldbody>`` (e.g. the legged robot's
+            :func:`go2_actuators_xml` and :func:`go2_keyframe_xml`).
 
     Returns:
         The MJCF text, ready for ``mujoco.MjModel.from_xml_string``.
@@ -666,8 +820,8 @@ def scene_xml(
     Raises:
         ValueError: On non-string XML, non-finite numbers or a too small buffer.
     """
-    if not isinstance(world_geoms_xml, str) or not isinstance(robot_xml, str):
-        raise ValueError("world_geoms_xml and robot_xml must be strings of MJCF")
+    if not all(isinstance(x, str) for x in (world_geoms_xml, robot_xml, extra_xml)):
+        raise ValueError("world_geoms_xml, robot_xml and extra_xml must be strings of MJCF")
     gx, gy = _finite_pair(goal, "goal")
     tx, ty = _finite_pair(top_center, "top_center")
     for what, v in (
@@ -723,7 +877,7 @@ def scene_xml(
     <camera name="top" pos="{_fmt((tx, ty, top_height))}" xyaxes="{top_xy}" fovy="45"/>
 {chase}{world_geoms_xml}
 {robot_xml}  </worldbody>
-</mujoco>
+{extra_xml}</mujoco>
 """
 
 

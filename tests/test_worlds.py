@@ -86,9 +86,7 @@ def obstacle_boundary(obs) -> np.ndarray:
     return circle_boundary(obs.center, obs.radius)
 
 
-DIRS = np.stack(
-    [np.cos(t := np.linspace(0, 2 * np.pi, 7200, endpoint=False)), np.sin(t)], axis=1
-)
+DIRS = np.stack([np.cos(t := np.linspace(0, 2 * np.pi, 7200, endpoint=False)), np.sin(t)], axis=1)
 
 
 def brute_signed_distance(foot_boundary, foot_corners, obs) -> float:
@@ -192,8 +190,11 @@ def test_signed_distance_is_vectorised_and_accepts_empty():
         (Box((0.0, 0.0), (0.5, 0.5)), Cylinder((2.0, 0.0), 0.5), 1.0),
         (Cylinder((2.0, 2.0), 0.5), Box((0.0, 0.0), (0.5, 0.5)), math.sqrt(4.5) - 0.5),
         (Cylinder((0.0, 0.0), 0.5), Cylinder((3.0, 4.0), 1.0), 3.5),
-        (Box((0.0, 0.0), (1.0, 1.0), yaw=math.pi / 4), Box((3.0, 0.0), (0.5, 0.5)),
-         2.5 - math.sqrt(2.0)),
+        (
+            Box((0.0, 0.0), (1.0, 1.0), yaw=math.pi / 4),
+            Box((3.0, 0.0), (0.5, 0.5)),
+            2.5 - math.sqrt(2.0),
+        ),
     ],
 )
 def test_obstacle_distance_hand_values(a, b, expected):
@@ -203,8 +204,7 @@ def test_obstacle_distance_hand_values(a, b, expected):
 
 def test_box_corners_and_aabb():
     box = Box((1.0, 2.0), (0.5, 0.25))
-    np.testing.assert_allclose(box.corners(), [[1.5, 2.25], [0.5, 2.25], [0.5, 1.75],
-                                               [1.5, 1.75]])
+    np.testing.assert_allclose(box.corners(), [[1.5, 2.25], [0.5, 2.25], [0.5, 1.75], [1.5, 1.75]])
     assert box.aabb() == pytest.approx((0.5, 1.5, 1.75, 2.25))
     assert Cylinder((0.0, 1.0), 0.5).aabb() == (-0.5, 0.5, 0.5, 1.5)
 
@@ -231,8 +231,11 @@ def test_footprint_distance_matches_brute_force(mixed_world):
     signs = []
     for _ in range(60):
         anchor = mixed_world.obstacles[rng.integers(len(mixed_world.obstacles))].center
-        pose = (anchor[0] + rng.uniform(-1.8, 1.8), anchor[1] + rng.uniform(-1.8, 1.8),
-                rng.uniform(-math.pi, math.pi))
+        pose = (
+            anchor[0] + rng.uniform(-1.8, 1.8),
+            anchor[1] + rng.uniform(-1.8, 1.8),
+            rng.uniform(-math.pi, math.pi),
+        )
         exact = mixed_world.footprint_distance(pose, ROBOT_HALF, offset)
         boundary, corners = footprint_geometry(pose, ROBOT_HALF, offset)
         brute = min(brute_signed_distance(boundary, corners, o) for o in mixed_world.obstacles)
@@ -322,16 +325,14 @@ def test_benchmark_defaults():
 
 
 def test_generator_attempts_and_sizes(stat_worlds):
-    expected_labels = {"vertical_0", "vertical_1", "horizontal_0", "horizontal_1",
-                       "horizontal_2"}
+    expected_labels = {"vertical_0", "vertical_1", "horizontal_0", "horizontal_1", "horizontal_2"}
     for w in stat_worlds:
         assert w.start == (-4.0, -4.0, 0.0) and w.goal == (5.0, 5.0)
         labels = [o.label for o in w.obstacles] + list(w.dropped)
         assert len(labels) == 5 and set(labels) == expected_labels
         for obs in w.obstacles:
             vertical = obs.label.startswith("vertical")
-            xr, yr = ((-3.75, 3.75), (-4.25, 4.25)) if vertical else ((-4.25, 4.25),
-                                                                     (-3.75, 3.75))
+            xr, yr = ((-3.75, 3.75), (-4.25, 4.25)) if vertical else ((-4.25, 4.25), (-3.75, 3.75))
             assert xr[0] <= obs.center[0] <= xr[1] and yr[0] <= obs.center[1] <= yr[1]
             assert obs.height == 1.0
             if isinstance(obs, Box):
@@ -361,18 +362,25 @@ def test_generator_box_fraction_and_spread(stat_worlds):
     kinds = [isinstance(o, Box) for w in stat_worlds for o in w.obstacles]
     result = stats.binomtest(sum(kinds), len(kinds), 0.5)
     assert result.pvalue > 1e-3, (sum(kinds), len(kinds))
-    for family, (xr, yr) in {"vertical": ((-3.75, 3.75), (-4.25, 4.25)),
-                             "horizontal": ((-4.25, 4.25), (-3.75, 3.75))}.items():
-        c = np.array([o.center for w in stat_worlds for o in w.obstacles
-                      if o.label.startswith(family)])
+    for family, (xr, yr) in {
+        "vertical": ((-3.75, 3.75), (-4.25, 4.25)),
+        "horizontal": ((-4.25, 4.25), (-3.75, 3.75)),
+    }.items():
+        c = np.array(
+            [o.center for w in stat_worlds for o in w.obstacles if o.label.startswith(family)]
+        )
         assert c[:, 0].min() < xr[0] + 0.5 and c[:, 0].max() > xr[1] - 0.5
         assert c[:, 1].min() < yr[0] + 0.5 and c[:, 1].max() > yr[1] - 0.5
 
 
 def test_generator_drops_and_records_unplaceable_obstacles():
-    cfg = PaperWorldConfig(vertical_x_range=(0.0, 0.0), vertical_y_range=(0.0, 0.0),
-                           horizontal_x_range=(0.0, 0.0), horizontal_y_range=(0.0, 0.0),
-                           max_retries=3)
+    cfg = PaperWorldConfig(
+        vertical_x_range=(0.0, 0.0),
+        vertical_y_range=(0.0, 0.0),
+        horizontal_x_range=(0.0, 0.0),
+        horizontal_y_range=(0.0, 0.0),
+        max_retries=3,
+    )
     w = paper_world(0, cfg)
     assert [o.label for o in w.obstacles] == ["vertical_0"]
     assert w.dropped == ("vertical_1", "horizontal_0", "horizontal_1", "horizontal_2")
@@ -381,8 +389,13 @@ def test_generator_drops_and_records_unplaceable_obstacles():
 def test_generator_config_overrides_and_box_probability():
     all_boxes = paper_world(5, PaperWorldConfig(box_probability=1.0))
     assert all(isinstance(o, Box) for o in all_boxes.obstacles)
-    cfg = PaperWorldConfig(n_vertical=0, n_horizontal=1, box_probability=0.0,
-                           horizontal_cylinder_radius=0.25, name_prefix="x")
+    cfg = PaperWorldConfig(
+        n_vertical=0,
+        n_horizontal=1,
+        box_probability=0.0,
+        horizontal_cylinder_radius=0.25,
+        name_prefix="x",
+    )
     w = paper_world(12, cfg)
     assert w.name == "x_012" and len(w.obstacles) == 1
     assert isinstance(w.obstacles[0], Cylinder) and w.obstacles[0].radius == 0.25
@@ -427,15 +440,18 @@ def test_occupancy_exclude_removes_exactly_those_obstacles(mixed_world):
     full = mixed_world.occupancy_grid(0.05)
     excl = mixed_world.occupancy_grid(0.05, exclude=[1, 3])
     rest = mixed_world.without_obstacles([1, 3]).occupancy_grid(0.05)
-    only = World(obstacles=(mixed_world.obstacles[1], mixed_world.obstacles[3]),
-                 bounds=mixed_world.bounds).occupancy_grid(0.05)
+    only = World(
+        obstacles=(mixed_world.obstacles[1], mixed_world.obstacles[3]), bounds=mixed_world.bounds
+    ).occupancy_grid(0.05)
     assert excl == rest
     np.testing.assert_array_equal(full.occupied, excl.occupied | only.occupied)
     removed = full.occupied & ~excl.occupied
     assert removed.sum() > 100
     centers = full.cell_centers()[removed]
-    d = np.minimum(mixed_world.obstacles[1].signed_distance(centers),
-                   mixed_world.obstacles[3].signed_distance(centers))
+    d = np.minimum(
+        mixed_world.obstacles[1].signed_distance(centers),
+        mixed_world.obstacles[3].signed_distance(centers),
+    )
     assert np.all(d <= 0)
 
 
@@ -457,7 +473,7 @@ def test_occupancy_indexing_round_trips(mixed_world):
     assert np.all(np.abs(back - pts) <= 0.05 + 1e-12)
     np.testing.assert_array_equal(grid.world_to_cell(back), cells)
     # Row indexes y, column indexes x.
-    (row, col), = grid.world_to_cell([[-3.95, 3.95]])
+    ((row, col),) = grid.world_to_cell([[-3.95, 3.95]])
     assert (row, col) == (79, 0)
 
 
@@ -526,9 +542,14 @@ def test_with_and_without_obstacles_and_replace(mixed_world):
 
 
 def test_dict_round_trip():
-    for w in (paper_world(4), wall_world(), empty_world(), paper_world(
-            0, PaperWorldConfig(vertical_x_range=(0, 0), vertical_y_range=(0, 0),
-                                max_retries=0))):
+    for w in (
+        paper_world(4),
+        wall_world(),
+        empty_world(),
+        paper_world(
+            0, PaperWorldConfig(vertical_x_range=(0, 0), vertical_y_range=(0, 0), max_retries=0)
+        ),
+    ):
         assert World.from_dict(w.to_dict()) == w
     rotated = World(obstacles=(Box((0.1, 0.2), (0.3, 0.4), 0.7, 0.123456789, "r"),))
     assert world_from_dict(rotated.to_dict()) == rotated
@@ -554,8 +575,10 @@ def test_example_yaml_loads():
     ("text", "match"),
     [
         ("- name: a\n  colour: red\n", "unknown World key"),
-        ("- obstacles:\n  - {type: box, center: [0, 0], half_size: [1, 1], spin: 2}\n",
-         "unknown Box key"),
+        (
+            "- obstacles:\n  - {type: box, center: [0, 0], half_size: [1, 1], spin: 2}\n",
+            "unknown Box key",
+        ),
         ("- obstacles:\n  - {type: cone, center: [0, 0]}\n", "type"),
         ("- obstacles:\n  - {center: [0, 0], radius: 1}\n", "type"),
         ("- obstacles:\n  - {type: cylinder, center: [0, 0]}\n", "missing key.*radius"),

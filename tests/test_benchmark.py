@@ -88,7 +88,7 @@ def test_circulation_agent_picks_the_faster_direction():
     from pcbf_gym.baselines.circulation_agent import CirculationAgent
 
     env = gym.make("pcbf_gym/Go2NavWall-v0", lidar={"n_rays": 256})
-    agent = CirculationAgent(rollout_steps=300)
+    agent = CirculationAgent(choice="episode", rollout_steps=300)
     env.reset(seed=0)
     agent.on_reset(env)
     assert agent.omega in (CCW, CW)

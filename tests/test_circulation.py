@@ -260,3 +260,84 @@ def test_bad_parameters(kwargs, match):
         CirculationConfig(**kwargs)
     with pytest.raises(ValueError, match=match):
         CirculationFilter(**kwargs)
+
+
+# --------------------------------------------------------- direction choice (B.4)
+def _wall_cloud(y0: float, y1: float, x: float = 2.0, n: int = 60) -> np.ndarray:
+    """A straight row of points across the path at ``x`` (ring height 0.25 m)."""
+    y = np.linspace(y0, y1, n)
+    return np.column_stack([np.full(n, x), y, np.full(n, 0.25)])
+
+
+def test_open_field_rollout_goes_straight_to_the_goal():
+    from pcbf_gym.baselines.direction_choice import DirectionChoiceConfig, rollout
+
+    r = rollout(
+        np.zeros((0, 3)),
+        np.array([4.0, 0.0]),
+        CCW,
+        SDFBarrier(),
+        CirculationFilter(),
+        DirectionChoiceConfig(),
+    )
+    assert r.success and r.reason == "goal"
+    assert 3.7 - 1e-9 <= r.length <= 4.0  # stops within 0.3 m of the goal
+
+
+def test_rollouts_pick_the_short_way_around_and_none_deadlocks():
+    from pcbf_gym.baselines.direction_choice import DirectionChoiceConfig, choose_direction
+
+    args = (np.array([5.0, 0.0]), SDFBarrier(), CirculationFilter(), DirectionChoiceConfig())
+    omega, runs = choose_direction(None, _wall_cloud(-1.2, 1.2), *args)
+    assert not runs[None].success and runs[None].reason == "horizon"  # stuck at the wall
+    assert runs[CCW].success and runs[CW].success and omega in (CCW, CW)
+    # a wall sticking out far to the left: go right, counter-clockwise around it (+S)
+    cloud = _wall_cloud(-0.4, 3.0)
+    omega, runs = choose_direction(CW, cloud, *args)
+    assert runs[CCW].length < 0.7 * runs[CW].length and omega == CCW
+    omega, _ = choose_direction(CCW, cloud * (1, -1, 1), *args)
+    assert omega == CW
+
+
+def test_switch_needs_a_clearly_shorter_rollout():
+    from pcbf_gym.baselines.direction_choice import DirectionChoiceConfig, choose_direction
+
+    cloud = _wall_cloud(-0.4, 3.0)
+    args = (cloud, np.array([5.0, 0.0]), SDFBarrier(), CirculationFilter())
+    _, runs = choose_direction(CW, *args, DirectionChoiceConfig())
+    ratio = runs[CCW].length / runs[CW].length
+    assert ratio < 1.0
+    keep, _ = choose_direction(CW, *args, DirectionChoiceConfig(switch_ratio=ratio * 0.99))
+    switch, _ = choose_direction(CW, *args, DirectionChoiceConfig(switch_ratio=ratio * 1.01))
+    assert keep == CW and switch == CCW
+
+
+def test_replanning_agent_replans_on_its_period():
+    import gymnasium as gym
+
+    from pcbf_gym.baselines.circulation_agent import CirculationAgent
+    from pcbf_gym.baselines.direction_choice import DirectionChoiceConfig
+
+    env = gym.make("pcbf_gym/Go2NavWall-v0", lidar={"n_rays": 256})
+    agent = CirculationAgent(rollouts=DirectionChoiceConfig(replan_period=5))
+    obs, _ = env.reset(seed=0)
+    agent.on_reset(env)
+    times = []
+    for _ in range(11):
+        agent.last_choice_time = math.nan
+        obs, *_ = env.step(agent.act(obs))
+        times.append(not math.isnan(agent.last_choice_time))
+    assert times == [k % 5 == 0 for k in range(11)]
+    assert agent.omega in (CCW, CW, None)
+
+
+def test_direction_choice_config_and_agent_are_validated():
+    from pcbf_gym.baselines.circulation_agent import CirculationAgent
+    from pcbf_gym.baselines.direction_choice import DirectionChoiceConfig
+
+    with pytest.raises(ValueError, match="dt"):
+        DirectionChoiceConfig(dt=0.0)
+    with pytest.raises(ValueError, match="replan_period"):
+        DirectionChoiceConfig(replan_period=0)
+    with pytest.raises(ValueError, match="choice"):
+        CirculationAgent(choice="sometimes")

@@ -64,7 +64,7 @@ def _ours(order: int = 1, n_needles: int = 100, mariner: bool = True, vessel: bo
     return build
 
 
-def _sdf(mariner: bool, circulation: bool):
+def _sdf(mariner: bool, circulation: bool, choice: str = "replan"):
     """Baseline B: its barrier under our filter (+ Mariner), or its own circulation QP."""
 
     def build(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Any]:
@@ -73,7 +73,7 @@ def _sdf(mariner: bool, circulation: bool):
 
         env = _env(env_kwargs)
         if circulation:
-            return env, CirculationAgent()
+            return env, CirculationAgent(choice=choice)
         if mariner:
             env = MarinerSubgoal(env, mode="replace")
         return VesselSafetyFilter(env, barrier=SDFBarrier()), PerformanceController()
@@ -106,6 +106,12 @@ for _m in (
         for n in (20, 50, 200)
     ),
     Method("sdf_circulation", _sdf(False, True), False, "baseline B: SDF CBF + circulation"),
+    Method(
+        "sdf_circulation_simple",
+        _sdf(False, True, "episode"),
+        False,
+        "baseline B, direction fixed by rollouts at the episode start",
+    ),
     Method("mariner_sdf", _sdf(True, False), True, "Mariner + baseline B's SDF CBF"),
     Method("nmpc_ellipse", _ellipse(False), True, "baseline A: ellipse CBF in an NMPC"),
     Method("mariner_ellipse", _ellipse(True), True, "Mariner + baseline A's ellipse CBF"),

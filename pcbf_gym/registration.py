@@ -8,13 +8,14 @@ an id is made.
 | ``pcbf_gym/Go2Nav-v0`` | the paper's random worlds (a new one per episode) |
 | ``pcbf_gym/Go2NavWall-v0`` | the ablation wall of boxes across the start-goal line |
 | ``pcbf_gym/Go2NavEmpty-v0`` | an open field |
+| ``pcbf_gym/Go2Locomotion-v0`` | flat ground: the legged Go2 tracks velocity commands |
 """
 
 from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
-__all__ = ["ENV_IDS", "MAX_EPISODE_STEPS", "register_envs"]
+__all__ = ["ENV_IDS", "LOCOMOTION_ID", "MAX_EPISODE_STEPS", "register_envs"]
 
 #: Registered ids and the keyword arguments each passes to ``Go2NavEnv``.
 ENV_IDS: dict[str, dict] = {
@@ -22,6 +23,8 @@ ENV_IDS: dict[str, dict] = {
     "pcbf_gym/Go2NavWall-v0": {"world": {"source": "wall"}},
     "pcbf_gym/Go2NavEmpty-v0": {"world": {"source": "empty"}},
 }
+#: The locomotion task's id (it truncates its own episodes after ``episode_time``).
+LOCOMOTION_ID = "pcbf_gym/Go2Locomotion-v0"
 #: 60 s at 10 Hz (``Go2NavConfig.max_episode_steps``; a test keeps them equal).
 MAX_EPISODE_STEPS = 600
 
@@ -36,3 +39,5 @@ def register_envs() -> None:
                 max_episode_steps=MAX_EPISODE_STEPS,
                 kwargs=kwargs,
             )
+    if LOCOMOTION_ID not in registry:
+        register(id=LOCOMOTION_ID, entry_point="pcbf_gym.locomotion.env:Go2LocomotionEnv")

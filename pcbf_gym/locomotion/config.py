@@ -1,0 +1,186 @@
+"""Configuration of the Go2 velocity-tracking (locomotion) task.
+
+Timing, commands, rewards and domain randomisation; the defaults are also in
+``configs/locomotion.yaml``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from pcbf_gym.config import ConfigError
+
+__all__ = ["CommandConfig", "LocomotionConfig", "RandomizationConfig", "RewardScales"]
+
+
+def _check(ok: bool, key: str, value: object, what: str) -> None:
+    if not ok:
+        raise ConfigError(f"{key} must be {what}, got {value!r}")
+
+
+def _range(key: str, lo_hi: tuple[float, float], *, positive: bool = False) -> None:
+    ok = (
+        len(lo_hi) == 2
+        and all(math.isfinite(v) for v in lo_hi)
+        and lo_hi[0] <= lo_hi[1]
+        and (not positive or lo_hi[0] > 0)
+    )
+    _check(
+        ok, key, lo_hi, "a finite (low, high) pair with low <= high" + (" > 0" if positive else "")
+    )
+
+
+@dataclass(frozen=True)
+class CommandConfig:
+    """Velocity commands ``(vx, vy, wz)``: body frame, m/s, m/s, rad/s.
+
+    Attributes:
+        vx, vy, wz: Uniform sampling ranges (the navigation env's action limits).
+        resample_time: Seconds between new commands within an episode.
+        standing_prob: Probability that a sampled command is zero (standing still).
+    """
+
+    vx: tuple[float, float] = (-1.0, 1.0)
+    vy: tuple[float, float] = (-1.0, 1.0)
+    wz: tuple[float, float] = (-2.0, 2.0)
+    resample_time: float = 5.0
+    standing_prob: float = 0.1
+
+    def __post_init__(self) -> None:
+        for k in ("vx", "vy", "wz"):
+            _range(f"command.{k}", getattr(self, k))
+        _check(self.resample_time > 0, "command.resample_time", self.resample_time, "> 0 s")
+        _check(
+            0.0 <= self.standing_prob <= 1.0,
+            "command.standing_prob",
+            self.standing_prob,
+            "in [0, 1]",
+        )
+
+
+@dataclass(frozen=True)
+class RewardScales:
+    """Weights of the reward terms (:func:`~pcbf_gym.locomotion.terms.reward_terms`).
+
+    Each is multiplied by the control period, so that returns do not depend on it.
+    """
+
+    tracking_lin_vel: float = 1.5
+    tracking_ang_vel: float = 0.75
+    lin_vel_z: float = -2.0
+    ang_vel_xy: float = -0.05
+    orientation: float = -5.0
+    torques: float = -2e-4
+    joint_acc: float = -2.5e-7
+    action_rate: float = -0.01
+    feet_air_time: float = 1.0
+    base_height: float = -10.0
+    termination: float = -20.0
+    tracking_sigma: float = 0.25
+
+    def __post_init__(self) -> None:
+        _check(self.tracking_sigma > 0, "reward.tracking_sigma", self.tracking_sigma, "> 0")
+
+
+@dataclass(frozen=True)
+class RandomizationConfig:
+    """Domain randomisation, drawn per episode unless said otherwise.
+
+    Attributes:
+        friction: Range of the floor's sliding friction (feet keep theirs; MuJoCo
+            takes the larger of the two).
+        payload: Added trunk mass range, kg.
+        motor_strength: Range of the factor on every motor's kp and kd.
+        push_interval: Seconds between pushes (0 disables them).
+        push_velocity: Largest planar velocity kick of a push, m/s.
+        latency_steps: Largest action delay, control steps (drawn in 0..latency_steps).
+        obs_noise: Scale of uniform observation noise (1.0 = the per-term defaults).
+        joint_pos_noise: Half width of the initial joint-angle perturbation, rad.
+    """
+
+    friction: tuple[float, float] = (0.4, 1.25)
+    payload: tuple[float, float] = (-1.0, 2.0)
+    motor_strength: tuple[float, float] = (0.9, 1.1)
+    push_interval: float = 8.0
+    push_velocity: float = 0.5
+    latency_steps: int = 1
+    obs_noise: float = 1.0
+    joint_pos_noise: float = 0.1
+
+    def __post_init__(self) -> None:
+        _range("randomization.friction", self.friction, positive=True)
+        _range("randomization.payload", self.payload)
+        _range("randomization.motor_strength", self.motor_strength, positive=True)
+        for k in ("push_interval", "push_velocity", "obs_noise", "joint_pos_noise"):
+            v = getattr(self, k)
+            _check(math.isfinite(v) and v >= 0, f"randomization.{k}", v, "finite and >= 0")
+        _check(
+            isinstance(self.latency_steps, int) and self.latency_steps >= 0,
+            "randomization.latency_steps",
+            self.latency_steps,
+            "an integer >= 0",
+        )
+
+
+@dataclass(frozen=True)
+class LocomotionConfig:
+    """The whole task.
+
+    Attributes:
+        control_dt: Policy period, s (50 Hz).
+        sim_dt: Physics step, s (``control_dt`` must be a whole multiple of it).
+        episode_time: Episode length, s (then truncation).
+        action_scale: Joint-target offset per unit action, rad.
+        kp, kd: PD gains of the motors, N m/rad and N m s/rad.
+        base_height_target: Trunk height the ``base_height`` term holds, m.
+        fall_height: A trunk lower than this ends the episode, m.
+        fall_tilt: A trunk tilted more than this ends the episode, rad.
+        command: Command sampling.
+        reward: Reward weights.
+        randomization: Domain randomisation.
+    """
+
+    control_dt: float = 0.02
+    sim_dt: float = 0.005
+    episode_time: float = 20.0
+    action_scale: float = 0.5
+    kp: float = 40.0
+    kd: float = 1.0
+    base_height_target: float = 0.28
+    fall_height: float = 0.15
+    fall_tilt: float = 1.0
+    command: CommandConfig = field(default_factory=CommandConfig)
+    reward: RewardScales = field(default_factory=RewardScales)
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+
+    def __post_init__(self) -> None:
+        for k in (
+            "control_dt",
+            "sim_dt",
+            "episode_time",
+            "action_scale",
+            "kp",
+            "fall_height",
+            "fall_tilt",
+        ):
+            v = getattr(self, k)
+            _check(math.isfinite(v) and v > 0, k, v, "finite and > 0")
+        _check(math.isfinite(self.kd) and self.kd >= 0, "kd", self.kd, "finite and >= 0")
+        ratio = self.control_dt / self.sim_dt
+        _check(
+            abs(ratio - round(ratio)) < 1e-9,
+            "control_dt",
+            self.control_dt,
+            "a whole multiple of sim_dt",
+        )
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step."""
+        return round(self.control_dt / self.sim_dt)
+
+    @property
+    def max_steps(self) -> int:
+        """Control steps per episode."""
+        return round(self.episode_time / self.control_dt)

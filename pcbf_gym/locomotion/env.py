@@ -1,0 +1,280 @@
+"""``Go2LocomotionEnv``: the 12-joint Go2 on flat ground tracking velocity commands.
+
+The task a locomotion policy is trained on (issue 7): MuJoCo, one robot, the legged
+model of :mod:`pcbf_gym.robots.go2_model` with PD position motors.
+
+## Action
+``Box(-1, 1, (12,), float32)``: joint-target offsets from the standing pose, times
+``action_scale`` rad, in :data:`~pcbf_gym.robots.go2_constants.JOINT_NAMES` order,
+held for ``control_dt`` (0.02 s = ``substeps`` physics steps). Targets are clipped to
+the joint ranges. With latency randomisation, the action applied is the one of
+``k`` control steps earlier (``k`` drawn per episode).
+
+## Observation
+``Box(-inf, inf, (45,), float32)``, what the robot can measure
+(:data:`~pcbf_gym.locomotion.terms.OBS_LAYOUT`): base angular velocity (B), gravity
+in B, the command, joint angles minus the standing pose, joint velocities, the last
+action; with uniform noise.
+
+## Reward, episode end
+:func:`~pcbf_gym.locomotion.terms.reward_terms` (terms in ``info["reward_terms"]``).
+Terminated on a fall (trunk below ``fall_height`` or tilted beyond ``fall_tilt``:
+``info["fall"]``); truncated after ``episode_time``.
+
+## Randomisation (per episode)
+Floor friction, payload on the trunk, motor strength (kp and kd), action latency, and
+pushes (planar velocity kicks every ``push_interval`` s); observation noise every step
+(:class:`~pcbf_gym.locomotion.config.RandomizationConfig`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from pcbf_gym.config import from_dict, replace
+from pcbf_gym.locomotion.config import LocomotionConfig
+from pcbf_gym.locomotion.terms import OBS_LAYOUT, OBS_NOISE, observation, reward_terms
+from pcbf_gym.robots import go2_constants as C
+from pcbf_gym.robots.go2_model import (
+    JOINT_RANGES,
+    PDGains,
+    go2_actuators_xml,
+    go2_body_xml,
+    go2_keyframe_xml,
+    scene_xml,
+)
+
+__all__ = ["OBS_SIZE", "Go2LocomotionEnv", "locomotion_model"]
+
+OBS_SIZE = sum(n for _, n in OBS_LAYOUT)
+_STANDING = np.asarray(C.STANDING_LEG_QPOS)
+_LOW, _HIGH = np.asarray(JOINT_RANGES).T
+
+
+def locomotion_model(cfg: LocomotionConfig) -> mujoco.MjModel:
+    """The legged Go2 on an empty floor, with motors and the ``stand`` keyframe."""
+    xml = scene_xml(
+        "",
+        go2_body_xml(mode="legged"),
+        extra_xml=go2_actuators_xml(gains=PDGains(cfg.kp, cfg.kd)) + go2_keyframe_xml(),
+        timestep=cfg.sim_dt,
+        offscreen_size=(640, 480),
+    )
+    return mujoco.MjModel.from_xml_string(xml)
+
+
+class Go2LocomotionEnv(gym.Env[np.ndarray, np.ndarray]):
+    """Velocity tracking with the legged Go2 (see the module docstring).
+
+    Args:
+        config: A :class:`LocomotionConfig`, or None for the defaults.
+        render_mode: ``None`` or ``"rgb_array"``.
+        **overrides: Any :class:`LocomotionConfig` field (nested ones take mappings).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        config: LocomotionConfig | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        cfg = config if config is not None else LocomotionConfig()
+        self.config = replace(cfg, **overrides) if overrides else cfg
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.config.control_dt)}
+        self.model = locomotion_model(self.config)
+        self.data = mujoco.MjData(self.model)
+        self.action_space = spaces.Box(-1.0, 1.0, (12,), np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
+        m = self.model
+        self._floor = m.geom("floor").id
+        self._trunk = m.body("go2").id
+        self._feet = np.array([m.geom(f"go2_{leg}_foot").id for leg in C.LEG_NAMES])
+        self._trunk_mass = float(m.body_mass[self._trunk])
+        self._renderer: mujoco.Renderer | None = None
+        self.command = np.zeros(3)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], render_mode: str | None = None) -> Go2LocomotionEnv:
+        """Build from a config mapping (e.g. a YAML section); unknown keys raise."""
+        return cls(from_dict(LocomotionConfig, data), render_mode=render_mode)
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Stand the robot up (perturbed) and draw this episode's randomisation.
+
+        Options: ``command`` (3,) fixes the command for the episode (no resampling).
+        """
+        super().reset(seed=seed)
+        m, d, cfg, rnd = self.model, self.data, self.config, self.config.randomization
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        d.qpos[7:] += self.np_random.uniform(-rnd.joint_pos_noise, rnd.joint_pos_noise, 12)
+        d.qpos[7:] = np.clip(d.qpos[7:], _LOW, _HIGH)
+        m.geom_friction[self._floor, 0] = self.np_random.uniform(*rnd.friction)
+        m.body_mass[self._trunk] = self._trunk_mass + self.np_random.uniform(*rnd.payload)
+        k = self.np_random.uniform(*rnd.motor_strength)
+        m.actuator_gainprm[:, 0] = cfg.kp * k
+        m.actuator_biasprm[:, 1] = -cfg.kp * k
+        m.actuator_biasprm[:, 2] = -cfg.kd * k
+        mujoco.mj_forward(m, d)
+        self._delay = int(self.np_random.integers(0, rnd.latency_steps + 1))
+        self._queue = [np.zeros(12)] * (self._delay + 1)
+        self._action_prev = np.zeros(12)
+        self._joint_vel_prev = np.zeros(12)
+        self._air = np.zeros(4)
+        self._step = 0
+        self._fixed_command = None
+        if options and "command" in options:
+            self._fixed_command = self._check_command(options["command"])
+        self.command = (
+            self._fixed_command if self._fixed_command is not None else self._sample_command()
+        )
+        return self._observe(), {"command": self.command.copy(), "latency_steps": self._delay}
+
+    def set_command(self, command: Any) -> None:
+        """Replace the command ``(vx, vy, wz)`` (m/s, m/s, rad/s) from now on."""
+        self._fixed_command = self._check_command(command)
+        self.command = self._fixed_command
+
+    def _check_command(self, command: Any) -> np.ndarray:
+        c = np.asarray(command, dtype=np.float64)
+        if c.shape != (3,) or not np.isfinite(c).all():
+            raise ValueError(f"command must be 3 finite numbers (vx, vy, wz), got {command!r}")
+        return c.copy()
+
+    def _sample_command(self) -> np.ndarray:
+        cc = self.config.command
+        if self.np_random.random() < cc.standing_prob:
+            return np.zeros(3)
+        return np.array(
+            [
+                self.np_random.uniform(*cc.vx),
+                self.np_random.uniform(*cc.vy),
+                self.np_random.uniform(*cc.wz),
+            ]
+        )
+
+    # --------------------------------------------------------------------- step
+    def step(self, action: np.ndarray):
+        """Apply joint targets for one control period (see the module docstring)."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (12,) or not np.isfinite(a).all():
+            raise ValueError(f"action must be 12 finite numbers, got shape {a.shape}")
+        a = np.clip(a, -1.0, 1.0)
+        cfg, m, d = self.config, self.model, self.data
+        self._queue.append(a)
+        applied = self._queue.pop(0)
+        d.ctrl[:] = np.clip(_STANDING + cfg.action_scale * applied, _LOW, _HIGH)
+        for _ in range(cfg.substeps):
+            mujoco.mj_step(m, d)
+        self._step += 1
+        self._maybe_push()
+        contact = self._feet_contact()
+        touchdown = contact & (self._air > 0)
+        air_time = np.where(touchdown, self._air, 0.0)
+        self._air = np.where(contact, 0.0, self._air + cfg.control_dt)
+        s = self._state()
+        fell = bool(
+            s["height"] < cfg.fall_height
+            or math.acos(np.clip(-s["gravity_b"][2], -1, 1)) > cfg.fall_tilt
+        )
+        terms = reward_terms(
+            {
+                **s,
+                "command": self.command,
+                "joint_vel_prev": self._joint_vel_prev,
+                "action": a,
+                "action_prev": self._action_prev,
+                "air_time": air_time,
+                "touchdown": touchdown * 1.0,
+                "fell": float(fell),
+                "base_height_target": cfg.base_height_target,
+            },
+            cfg.reward,
+            cfg.control_dt,
+        )
+        self._action_prev, self._joint_vel_prev = a, s["joint_vel"].copy()
+        if (
+            self._fixed_command is None
+            and self._step % round(cfg.command.resample_time / cfg.control_dt) == 0
+        ):
+            self.command = self._sample_command()
+        info = {
+            "fall": fell,
+            "command": self.command.copy(),
+            "lin_vel_b": s["lin_vel_b"],
+            "ang_vel_b": s["ang_vel_b"],
+            "reward_terms": {k: float(v) for k, v in terms.items()},
+        }
+        truncated = self._step >= cfg.max_steps
+        return self._observe(), float(sum(terms.values())), fell, truncated, info
+
+    def _maybe_push(self) -> None:
+        rnd = self.config.randomization
+        period = round(rnd.push_interval / self.config.control_dt) if rnd.push_interval > 0 else 0
+        if period and self._step % period == 0 and rnd.push_velocity > 0:
+            self.data.qvel[:2] += self.np_random.uniform(-rnd.push_velocity, rnd.push_velocity, 2)
+
+    def _feet_contact(self) -> np.ndarray:
+        d = self.data
+        if d.ncon == 0:
+            return np.zeros(4, bool)
+        c = d.contact
+        g1, g2 = c.geom1[: d.ncon], c.geom2[: d.ncon]
+        with_floor = (g1 == self._floor) | (g2 == self._floor)
+        other = np.where(g1 == self._floor, g2, g1)[with_floor]
+        return np.isin(self._feet, other)
+
+    def _state(self) -> dict[str, np.ndarray]:
+        d = self.data
+        rot = d.xmat[self._trunk].reshape(3, 3)  # B -> world
+        return {
+            "lin_vel_b": rot.T @ d.qvel[:3],
+            "ang_vel_b": d.qvel[3:6].copy(),  # a free joint's angular velocity is in B
+            "gravity_b": rot.T @ np.array([0.0, 0.0, -1.0]),
+            "height": float(d.qpos[2]),
+            "torques": d.actuator_force.copy(),
+            "joint_vel": d.qvel[6:].copy(),
+        }
+
+    def _observe(self) -> np.ndarray:
+        s = self._state()
+        noise = self.config.randomization.obs_noise
+        parts = {
+            "ang_vel_b": s["ang_vel_b"],
+            "gravity_b": s["gravity_b"],
+            "command": self.command,
+            "joint_pos": self.data.qpos[7:] - _STANDING,
+            "joint_vel": s["joint_vel"],
+            "last_action": self._action_prev,
+        }
+        if noise > 0:
+            for k, h in OBS_NOISE.items():
+                parts[k] = parts[k] + self.np_random.uniform(-h * noise, h * noise, parts[k].shape)
+        return observation(parts).astype(np.float32)
+
+    # ------------------------------------------------------------------- render
+    def render(self) -> np.ndarray | None:
+        """An RGB frame from the ``chase`` camera (``render_mode="rgb_array"``)."""
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, 480, 640)
+        self._renderer.update_scene(self.data, camera="chase")
+        return self._renderer.render()
+
+    def close(self) -> None:
+        """Release the renderer."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,84 @@
+"""Observation and reward terms of the locomotion task, for numpy and torch alike.
+
+Arrays may have any leading batch shape (``(..., k)``); pass ``xp=torch`` for torch.
+
+Frames: ``_b`` quantities are in the trunk (base) frame B (x forward, y left, z up).
+Every 12-vector is in :data:`~pcbf_gym.robots.go2_constants.JOINT_NAMES` order.
+"""
+
+from __future__ import annotations
+
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from pcbf_gym.locomotion.config import RewardScales
+
+__all__ = ["OBS_LAYOUT", "OBS_SCALES", "observation", "reward_terms"]
+
+#: Observation pieces and their sizes, in order (45 values in all).
+OBS_LAYOUT: tuple[tuple[str, int], ...] = (
+    ("ang_vel_b", 3),
+    ("gravity_b", 3),
+    ("command", 3),
+    ("joint_pos", 12),
+    ("joint_vel", 12),
+    ("last_action", 12),
+)
+#: Multipliers that bring each piece to order one.
+OBS_SCALES: dict[str, float] = {"ang_vel_b": 0.25, "joint_vel": 0.05}
+#: Half widths of the uniform observation noise at ``obs_noise = 1`` (unscaled units).
+OBS_NOISE: dict[str, float] = {
+    "ang_vel_b": 0.2,
+    "gravity_b": 0.05,
+    "joint_pos": 0.01,
+    "joint_vel": 1.5,
+}
+
+
+def observation(parts: dict[str, Any], xp: ModuleType = np) -> Any:
+    """Concatenate the scaled pieces of :data:`OBS_LAYOUT` into ``(..., 45)``.
+
+    Args:
+        parts: Each piece with shape ``(..., size)``: ``ang_vel_b`` rad/s, ``gravity_b``
+            (unit vector), ``command`` (vx, vy, wz), ``joint_pos`` offset from the
+            standing pose, rad, ``joint_vel`` rad/s, ``last_action``.
+        xp: The array module (numpy or torch).
+    """
+    return xp.concatenate([parts[k] * OBS_SCALES.get(k, 1.0) for k, _ in OBS_LAYOUT], -1)
+
+
+def reward_terms(
+    s: dict[str, Any], w: RewardScales, dt: float, xp: ModuleType = np
+) -> dict[str, Any]:
+    """Weighted reward terms, each ``(...,)``, already multiplied by ``dt``.
+
+    Args:
+        s: Step quantities: ``command`` (..., 3); ``lin_vel_b``, ``ang_vel_b`` (..., 3);
+            ``gravity_b`` (..., 3); ``height`` (...,) m; ``torques``, ``joint_vel``,
+            ``joint_vel_prev`` (..., 12); ``action``, ``action_prev`` (..., 12);
+            ``air_time`` (..., 4) s of the swing that just ended; ``touchdown``
+            (..., 4) 1 where a foot touched down this step; ``fell`` (...,) 0/1.
+        w: Weights.
+        dt: Control period, s.
+        xp: The array module.
+    """
+    cmd = s["command"]
+    lin_err = ((cmd[..., :2] - s["lin_vel_b"][..., :2]) ** 2).sum(-1)
+    yaw_err = (cmd[..., 2] - s["ang_vel_b"][..., 2]) ** 2
+    moving = ((cmd[..., :2] ** 2).sum(-1) + cmd[..., 2] ** 2 > 0.01) * 1.0
+    raw = {
+        "tracking_lin_vel": xp.exp(-lin_err / w.tracking_sigma),
+        "tracking_ang_vel": xp.exp(-yaw_err / w.tracking_sigma),
+        "lin_vel_z": s["lin_vel_b"][..., 2] ** 2,
+        "ang_vel_xy": (s["ang_vel_b"][..., :2] ** 2).sum(-1),
+        "orientation": (s["gravity_b"][..., :2] ** 2).sum(-1),
+        "torques": (s["torques"] ** 2).sum(-1),
+        "joint_acc": (((s["joint_vel"] - s["joint_vel_prev"]) / dt) ** 2).sum(-1),
+        "action_rate": ((s["action"] - s["action_prev"]) ** 2).sum(-1),
+        "feet_air_time": ((s["air_time"] - 0.5) * s["touchdown"]).sum(-1) * moving,
+        "base_height": (s["height"] - s["base_height_target"]) ** 2,
+        "termination": s["fell"] * 1.0,
+    }
+    return {k: v * (getattr(w, k) * dt) for k, v in raw.items()}

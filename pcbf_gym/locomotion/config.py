@@ -7,6 +7,7 @@ Timing, commands, rewards and domain randomisation; the defaults are also in
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from pcbf_gym.config import ConfigError
@@ -155,6 +156,18 @@ class LocomotionConfig:
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
 
     def __post_init__(self) -> None:
+        from pcbf_gym.config import from_dict
+
+        for name, cls in (
+            ("command", CommandConfig),
+            ("reward", RewardScales),
+            ("randomization", RandomizationConfig),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, Mapping):  # a YAML-like section: unknown keys raise
+                object.__setattr__(self, name, from_dict(cls, value, _where=name))
+            elif not isinstance(value, cls):
+                raise ConfigError(f"{name} must be a {cls.__name__} or a mapping, got {value!r}")
         for k in (
             "control_dt",
             "sim_dt",

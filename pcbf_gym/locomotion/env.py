@@ -128,7 +128,7 @@ class Go2LocomotionEnv(gym.Env[np.ndarray, np.ndarray]):
         m.actuator_biasprm[:, 2] = -cfg.kd * k
         mujoco.mj_forward(m, d)
         self._delay = int(self.np_random.integers(0, rnd.latency_steps + 1))
-        self._queue = [np.zeros(12)] * (self._delay + 1)
+        self._queue = [np.zeros(12)] * self._delay  # actions still to be applied
         self._action_prev = np.zeros(12)
         self._joint_vel_prev = np.zeros(12)
         self._air = np.zeros(4)

@@ -1,0 +1,256 @@
+"""The locomotion task for thousands of robots at once: MuJoCo Warp + torch.
+
+:class:`BatchedLocomotion` steps ``num_envs`` copies of the legged Go2 (the MJCF of
+:func:`~pcbf_gym.locomotion.env.locomotion_model`) with ``mujoco_warp`` on a CUDA
+device (or, slowly, on the CPU), and computes observations and rewards with the same
+terms as :class:`~pcbf_gym.locomotion.env.Go2LocomotionEnv`
+(:mod:`~pcbf_gym.locomotion.terms`, ``xp=torch``), on torch views of the simulator's
+arrays: no host copies. Domain randomisation draws per world, at each world's reset,
+the floor friction, the payload, the motor strength (kp and kd of the batched model
+fields) and the action latency (0 or 1 control step); pushes and observation noise as
+in the single env.
+
+Differences from the single env (both documented choices): a foot counts as in contact
+when its sphere is within 5 mm of the floor (no contact-list parsing on the device),
+and ended worlds are reset in place at the end of the step that ended them (their
+returned observation is the first of the new episode; ``terminated``/``truncated``
+tell the learner).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from pcbf_gym.locomotion.config import LocomotionConfig
+from pcbf_gym.locomotion.terms import OBS_NOISE, observation, reward_terms
+from pcbf_gym.robots import go2_constants as C
+from pcbf_gym.robots.go2_model import JOINT_RANGES
+
+__all__ = ["BatchedLocomotion"]
+
+#: Model fields randomised per world.
+_BATCHED = ("geom_friction", "body_mass", "actuator_gainprm", "actuator_biasprm")
+#: A foot sphere this close to the floor counts as touching it, m.
+_CONTACT_GAP = 0.005
+
+
+class BatchedLocomotion:
+    """``num_envs`` Go2 robots tracking velocity commands (see the module docstring).
+
+    Args:
+        num_envs: Number of worlds (>= 1).
+        config: The task (defaults if None).
+        device: Warp device, ``"cuda:0"`` or ``"cpu"``.
+        seed: Seed of the torch generator that draws commands, noise and randomisation.
+
+    Attributes:
+        obs: ``(num_envs, 45)`` current observations (torch, on ``device``).
+        command: ``(num_envs, 3)`` current commands.
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        config: LocomotionConfig | None = None,
+        device: str = "cuda:0",
+        seed: int = 0,
+    ) -> None:
+        import mujoco
+        import mujoco_warp as mjw
+        import torch
+        import warp as wp
+
+        from pcbf_gym.locomotion.env import locomotion_model
+
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        self.config = cfg = config or LocomotionConfig()
+        if cfg.randomization.latency_steps > 1:
+            raise ValueError(
+                "BatchedLocomotion delays actions by 0 or 1 control step: "
+                f"randomization.latency_steps must be <= 1, got {cfg.randomization.latency_steps}"
+            )
+        self.num_envs, self.device = num_envs, device
+        self._wp, self._mjw, self._torch = wp, mjw, torch
+        mjm = locomotion_model(cfg)
+        mjd = mujoco.MjData(mjm)
+        mujoco.mj_resetDataKeyframe(mjm, mjd, 0)
+        mujoco.mj_forward(mjm, mjd)
+        with wp.ScopedDevice(device):
+            self.m = mjw.put_model(mjm, batch_sizes=dict.fromkeys(_BATCHED, num_envs))
+            self.d = mjw.put_data(mjm, mjd, nworld=num_envs, nconmax=8, njmax=64)
+        t = wp.to_torch
+        self.tdev = t(self.d.qpos).device
+        self.gen = torch.Generator(device=self.tdev).manual_seed(seed)
+        self.qpos, self.qvel, self.ctrl = t(self.d.qpos), t(self.d.qvel), t(self.d.ctrl)
+        self.xmat, self.geom_xpos = t(self.d.xmat), t(self.d.geom_xpos)
+        self.force, self.warm = t(self.d.actuator_force), t(self.d.qacc_warmstart)
+        self.friction, self.mass = t(self.m.geom_friction), t(self.m.body_mass)
+        self.gain, self.bias = t(self.m.actuator_gainprm), t(self.m.actuator_biasprm)
+        f = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float32, device=self.tdev)  # noqa: E731
+        self.key_qpos = f(mjm.key_qpos[0])
+        self.standing = f(C.STANDING_LEG_QPOS)
+        self.low, self.high = f(np.asarray(JOINT_RANGES)[:, 0]), f(np.asarray(JOINT_RANGES)[:, 1])
+        self._floor, self._trunk = mjm.geom("floor").id, mjm.body("go2").id
+        self._feet = [mjm.geom(f"go2_{leg}_foot").id for leg in C.LEG_NAMES]
+        self._trunk_mass = float(mjm.body_mass[self._trunk])
+        self._stream = None
+        if wp.get_device(device).is_cuda:
+            wp.synchronize_device(device)  # the uploads above, before torch touches them
+            self._stream = wp.stream_from_torch(torch.cuda.current_stream(self.tdev))
+        z = lambda *s: torch.zeros(*s, device=self.tdev)  # noqa: E731
+        n = num_envs
+        self.command, self.action_prev, self.action_delayed = z(n, 3), z(n, 12), z(n, 12)
+        self.joint_vel_prev, self.air, self.delay = z(n, 12), z(n, 4), z(n, 1)
+        self.steps = torch.zeros(n, dtype=torch.long, device=self.tdev)
+        self.reset_envs(torch.arange(n, device=self.tdev))
+        self.obs = self._observe()
+
+    # ----------------------------------------------------------------- sampling
+    def _uniform(self, shape: tuple[int, ...], lo_hi: tuple[float, float]) -> Any:
+        lo, hi = lo_hi
+        return lo + (hi - lo) * self._torch.rand(shape, generator=self.gen, device=self.tdev)
+
+    def _sample_commands(self, idx: Any) -> None:
+        c = self.config.command
+        k = len(idx)
+        cmd = self._torch.stack(
+            [self._uniform((k,), c.vx), self._uniform((k,), c.vy), self._uniform((k,), c.wz)], 1
+        )
+        stand = self._uniform((k, 1), (0.0, 1.0)) < c.standing_prob
+        self.command[idx] = self._torch.where(stand, 0.0, cmd)
+
+    def reset_envs(self, idx: Any) -> None:
+        """Restart the worlds ``idx`` (1-D long tensor): pose, state and randomisation."""
+        if len(idx) == 0:
+            return
+        cfg, rnd, k = self.config, self.config.randomization, len(idx)
+        q = self.key_qpos.expand(k, -1).clone()
+        q[:, 7:] += self._uniform((k, 12), (-rnd.joint_pos_noise, rnd.joint_pos_noise))
+        q[:, 7:] = self._torch.clamp(q[:, 7:], self.low, self.high)
+        self.qpos[idx], self.qvel[idx], self.warm[idx] = q, 0.0, 0.0
+        self.friction[idx, self._floor, 0] = self._uniform((k,), rnd.friction)
+        self.mass[idx, self._trunk] = self._trunk_mass + self._uniform((k,), rnd.payload)
+        s = self._uniform((k, 1), rnd.motor_strength)
+        self.gain[idx, :, 0] = cfg.kp * s
+        self.bias[idx, :, 1] = -cfg.kp * s
+        self.bias[idx, :, 2] = -cfg.kd * s
+        self.delay[idx] = self._torch.randint(
+            0, rnd.latency_steps + 1, (k, 1), generator=self.gen, device=self.tdev
+        ).float()
+        for buf in (self.action_prev, self.action_delayed, self.joint_vel_prev, self.air):
+            buf[idx] = 0.0
+        self.steps[idx] = 0
+        self._sample_commands(idx)
+
+    # --------------------------------------------------------------------- step
+    def _physics(self) -> None:
+        """``substeps`` physics steps, on torch's current CUDA stream when on a GPU.
+
+        Sharing torch's stream orders Warp's launches after the torch writes to
+        ``ctrl``/``qpos`` and before the reads of the results, without host syncs.
+        """
+        wp, mjw = self._wp, self._mjw
+        with wp.ScopedDevice(self.device):
+            if self._stream is None:
+                for _ in range(self.config.substeps):
+                    mjw.step(self.m, self.d)
+                return
+            with wp.ScopedStream(self._stream):
+                for _ in range(self.config.substeps):
+                    mjw.step(self.m, self.d)
+
+    def step(self, action: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        """One control step for every world.
+
+        Args:
+            action: ``(num_envs, 12)`` torch tensor in ``[-1, 1]`` (clipped).
+
+        Returns:
+            ``obs (n, 45)``, ``reward (n,)``, ``terminated (n,)`` bool, ``truncated (n,)``
+            bool, and ``info`` with ``reward_terms`` (name -> ``(n,)``) and ``fall``.
+        """
+        torch, cfg = self._torch, self.config
+        if tuple(action.shape) != (self.num_envs, 12) or not torch.isfinite(action).all():
+            raise ValueError(
+                f"action must be a finite ({self.num_envs}, 12) tensor, got {tuple(action.shape)}"
+            )
+        a = torch.clamp(action, -1.0, 1.0)
+        applied = torch.where(self.delay > 0, self.action_delayed, a)
+        self.action_delayed = a.clone()
+        self.ctrl[:] = torch.clamp(self.standing + cfg.action_scale * applied, self.low, self.high)
+        self._physics()
+        self.steps += 1
+        self._push()
+        s = self._state()
+        foot_z = self.geom_xpos[:, self._feet, 2] - C.FOOT_RADIUS
+        contact = foot_z < _CONTACT_GAP
+        touchdown = contact & (self.air > 0)
+        air_time = torch.where(touchdown, self.air, 0.0)
+        self.air = torch.where(contact, 0.0, self.air + cfg.control_dt)
+        tilt = torch.acos(torch.clamp(-s["gravity_b"][:, 2], -1.0, 1.0))
+        fell = (s["height"] < cfg.fall_height) | (tilt > cfg.fall_tilt)
+        terms = reward_terms(
+            {
+                **s,
+                "command": self.command,
+                "joint_vel_prev": self.joint_vel_prev,
+                "action": a,
+                "action_prev": self.action_prev,
+                "air_time": air_time,
+                "touchdown": touchdown.float(),
+                "fell": fell.float(),
+                "base_height_target": cfg.base_height_target,
+            },
+            cfg.reward,
+            cfg.control_dt,
+            xp=torch,
+        )
+        reward = torch.stack(list(terms.values())).sum(0)
+        self.action_prev, self.joint_vel_prev = a, s["joint_vel"].clone()
+        truncated = self.steps >= cfg.max_steps
+        resample = (self.steps % round(cfg.command.resample_time / cfg.control_dt)) == 0
+        self._sample_commands(torch.nonzero(resample & ~truncated).flatten())
+        self.reset_envs(torch.nonzero(fell | truncated).flatten())
+        self.obs = self._observe()
+        return self.obs, reward, fell, truncated & ~fell, {"reward_terms": terms, "fall": fell}
+
+    def _push(self) -> None:
+        rnd = self.config.randomization
+        period = round(rnd.push_interval / self.config.control_dt) if rnd.push_interval > 0 else 0
+        if not period or rnd.push_velocity <= 0:
+            return
+        due = self._torch.nonzero(self.steps % period == 0).flatten()
+        if len(due):
+            v = rnd.push_velocity
+            self.qvel[due, :2] += self._uniform((len(due), 2), (-v, v))
+
+    def _state(self) -> dict[str, Any]:
+        rot = self.xmat[:, self._trunk]  # (n, 3, 3), B -> world
+        rt = rot.transpose(1, 2)
+        return {
+            "lin_vel_b": (rt @ self.qvel[:, :3, None])[..., 0],
+            "ang_vel_b": self.qvel[:, 3:6],
+            "gravity_b": -rt[:, :, 2],
+            "height": self.qpos[:, 2],
+            "torques": self.force,
+            "joint_vel": self.qvel[:, 6:],
+        }
+
+    def _observe(self) -> Any:
+        s = self._state()
+        parts = {
+            "ang_vel_b": s["ang_vel_b"],
+            "gravity_b": s["gravity_b"],
+            "command": self.command,
+            "joint_pos": self.qpos[:, 7:] - self.standing,
+            "joint_vel": s["joint_vel"],
+            "last_action": self.action_prev,
+        }
+        noise = self.config.randomization.obs_noise
+        if noise > 0:
+            for k, h in OBS_NOISE.items():
+                parts[k] = parts[k] + self._uniform(tuple(parts[k].shape), (-h * noise, h * noise))
+        return observation(parts, xp=self._torch)

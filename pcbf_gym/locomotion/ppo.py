@@ -1,0 +1,273 @@
+"""PPO for :class:`~pcbf_gym.locomotion.batched.BatchedLocomotion`, in torch, on the device.
+
+Stable-Baselines3 steps one env per process; here thousands of worlds live on one GPU,
+so rollouts, advantages and updates stay on the device. The algorithm is the standard
+clipped PPO with GAE, an adaptive learning rate from the KL divergence, bootstrapping
+on time-outs, and a running observation normaliser. Training saves a checkpoint
+(:meth:`PPOTrainer.save`) that :meth:`PPOTrainer.load` resumes exactly (networks,
+optimiser, normaliser, learning rate, iteration, environment step counter), so a long
+run fits in commands of a few minutes each; :meth:`PPOTrainer.export` writes the small
+``.npz`` that :class:`~pcbf_gym.locomotion.policy.LocomotionPolicy` runs with numpy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from pcbf_gym.config import ConfigError
+
+__all__ = ["ActorCritic", "PPOConfig", "PPOTrainer", "RunningNorm"]
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyper-parameters (values usual for legged velocity tracking).
+
+    Attributes:
+        steps_per_env: Rollout length per world and iteration.
+        epochs: Passes over each rollout.
+        minibatches: Minibatches per pass.
+        lr: Initial learning rate (adapted to keep the KL near ``desired_kl``).
+        desired_kl: KL target of the adaptive learning rate.
+        gamma, lam: Discount and GAE parameter.
+        clip: PPO ratio clip.
+        value_coef, entropy_coef: Loss weights.
+        max_grad_norm: Gradient clipping.
+        hidden: Hidden layer sizes of actor and critic (ELU).
+        init_std: Initial action standard deviation.
+    """
+
+    steps_per_env: int = 24
+    epochs: int = 5
+    minibatches: int = 4
+    lr: float = 1e-3
+    desired_kl: float = 0.01
+    gamma: float = 0.99
+    lam: float = 0.95
+    clip: float = 0.2
+    value_coef: float = 1.0
+    entropy_coef: float = 0.005
+    max_grad_norm: float = 1.0
+    hidden: tuple[int, ...] = (512, 256, 128)
+    init_std: float = 0.5
+
+    def __post_init__(self) -> None:
+        for k in ("steps_per_env", "epochs", "minibatches"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError(f"{k} must be an integer >= 1, got {v!r}")
+        for k in ("lr", "desired_kl", "clip", "max_grad_norm", "init_std"):
+            if not getattr(self, k) > 0:
+                raise ConfigError(f"{k} must be > 0, got {getattr(self, k)!r}")
+        if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):
+            raise ConfigError(
+                f"gamma must be in (0, 1] and lam in [0, 1], got {self.gamma}, {self.lam}"
+            )
+
+
+def _mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for h in hidden:
+        layers += [nn.Linear(n_in, h), nn.ELU()]
+        n_in = h
+    layers.append(nn.Linear(n_in, n_out))
+    return nn.Sequential(*layers)
+
+
+class RunningNorm(nn.Module):
+    """Running mean and variance of the observations (Chan's parallel update)."""
+
+    def __init__(self, size: int) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(size))
+        self.register_buffer("var", torch.ones(size))
+        self.register_buffer("count", torch.tensor(1e-4))
+
+    def update(self, x: torch.Tensor) -> None:
+        """Fold a ``(B, size)`` batch into the statistics."""
+        b_mean, b_var, b = x.mean(0), x.var(0, unbiased=False), x.shape[0]
+        delta, total = b_mean - self.mean, self.count + b
+        self.mean += delta * b / total
+        self.var = (self.var * self.count + b_var * b + delta**2 * self.count * b / total) / total
+        self.count = total
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalised and clipped to +-5 standard deviations."""
+        return torch.clamp((x - self.mean) / torch.sqrt(self.var + 1e-8), -5.0, 5.0)
+
+
+class ActorCritic(nn.Module):
+    """Gaussian actor (state-independent std) and critic on normalised observations."""
+
+    def __init__(self, n_obs: int, n_act: int, hidden: tuple[int, ...], init_std: float) -> None:
+        super().__init__()
+        self.norm = RunningNorm(n_obs)
+        self.actor = _mlp(n_obs, hidden, n_act)
+        self.critic = _mlp(n_obs, hidden, 1)
+        self.log_std = nn.Parameter(torch.full((n_act,), float(np.log(init_std))))
+
+    def dist(self, obs: torch.Tensor) -> torch.distributions.Normal:
+        """The action distribution for raw observations."""
+        return torch.distributions.Normal(self.actor(self.norm(obs)), self.log_std.exp())
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(B,)`` state values for raw observations."""
+        return self.critic(self.norm(obs))[:, 0]
+
+
+class PPOTrainer:
+    """Clipped PPO on a batched env (see the module docstring).
+
+    Args:
+        env: An env with ``num_envs``, ``obs`` (n, k) and ``step(action) -> (obs, reward,
+            terminated, truncated, info)`` on torch tensors (e.g. ``BatchedLocomotion``).
+        config: Hyper-parameters.
+        seed: Seed of the network initialisation and the action sampling.
+    """
+
+    def __init__(self, env: Any, config: PPOConfig | None = None, seed: int = 0) -> None:
+        self.env, self.cfg = env, config or PPOConfig()
+        self.device = env.obs.device
+        torch.manual_seed(seed)
+        n_obs = env.obs.shape[1]
+        self.ac = ActorCritic(n_obs, 12, self.cfg.hidden, self.cfg.init_std).to(self.device)
+        self.opt = torch.optim.Adam(self.ac.parameters(), lr=self.cfg.lr)
+        self.lr = self.cfg.lr
+        self.iteration = 0
+        self.env_steps = 0
+
+    # --------------------------------------------------------------- rollouts
+    @torch.no_grad()
+    def _rollout(self) -> dict[str, torch.Tensor]:
+        t, n = self.cfg.steps_per_env, self.env.num_envs
+        keys = ("obs", "act", "logp", "val", "rew", "done")
+        buf: dict[str, list[torch.Tensor]] = {k: [] for k in keys}
+        ep_rew = []
+        for _ in range(t):
+            obs = self.env.obs.clone()
+            self.ac.norm.update(obs)
+            dist = self.ac.dist(obs)
+            act = dist.sample()
+            val = self.ac.value(obs)
+            _, rew, term, trunc, _ = self.env.step(act)
+            rew = rew + self.cfg.gamma * val * trunc.float()  # bootstrap at time-outs
+            done = (term | trunc).float()
+            for k, v in zip(
+                keys, (obs, act, dist.log_prob(act).sum(-1), val, rew, done), strict=True
+            ):
+                buf[k].append(v)
+            ep_rew.append(rew.mean())
+        out = {k: torch.stack(v) for k, v in buf.items()}
+        last = self.ac.value(self.env.obs)
+        adv = torch.zeros_like(out["rew"])
+        gae = torch.zeros(n, device=self.device)
+        for i in reversed(range(t)):
+            nv = last if i == t - 1 else out["val"][i + 1]
+            nonterm = 1.0 - out["done"][i]
+            delta = out["rew"][i] + self.cfg.gamma * nv * nonterm - out["val"][i]
+            gae = delta + self.cfg.gamma * self.cfg.lam * nonterm * gae
+            adv[i] = gae
+        out["ret"] = adv + out["val"]
+        out["adv"] = (adv - adv.mean()) / (adv.std() + 1e-8)
+        out["mean_reward"] = torch.stack(ep_rew).mean()
+        self.env_steps += t * n
+        return out
+
+    def _update(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
+        cfg = self.cfg
+        flat = {k: b[k].flatten(0, 1) for k in ("obs", "act", "logp", "ret", "adv")}
+        total = flat["obs"].shape[0]
+        size = total // cfg.minibatches
+        stats = []
+        for _ in range(cfg.epochs):
+            perm = torch.randperm(total, device=self.device)
+            for j in range(cfg.minibatches):
+                i = perm[j * size : (j + 1) * size]
+                dist = self.ac.dist(flat["obs"][i])
+                logp = dist.log_prob(flat["act"][i]).sum(-1)
+                ratio = torch.exp(logp - flat["logp"][i])
+                a = flat["adv"][i]
+                pg = -torch.min(
+                    ratio * a, torch.clamp(ratio, 1 - cfg.clip, 1 + cfg.clip) * a
+                ).mean()
+                v_loss = ((self.ac.value(flat["obs"][i]) - flat["ret"][i]) ** 2).mean()
+                ent = dist.entropy().sum(-1).mean()
+                loss = pg + cfg.value_coef * v_loss - cfg.entropy_coef * ent
+                self.opt.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(self.ac.parameters(), cfg.max_grad_norm)
+                self.opt.step()
+                with torch.no_grad():
+                    kl = (flat["logp"][i] - logp).mean().item()
+                self._adapt_lr(kl)
+                stats.append((pg.item(), v_loss.item(), kl))
+        pg, vl, kl = np.mean(stats, axis=0)
+        return {"policy_loss": float(pg), "value_loss": float(vl), "kl": float(kl)}
+
+    def _adapt_lr(self, kl: float) -> None:
+        if kl > 2.0 * self.cfg.desired_kl:
+            self.lr = max(1e-5, self.lr / 1.5)
+        elif 0.0 <= kl < 0.5 * self.cfg.desired_kl:
+            self.lr = min(1e-2, self.lr * 1.5)
+        for g in self.opt.param_groups:
+            g["lr"] = self.lr
+
+    def iterate(self) -> dict[str, float]:
+        """One rollout and one update; returns its statistics."""
+        t0 = time.perf_counter()
+        batch = self._rollout()
+        stats = self._update(batch)
+        self.iteration += 1
+        return {
+            **stats,
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "mean_reward": float(batch["mean_reward"]),
+            "lr": self.lr,
+            "std": float(self.ac.log_std.detach().exp().mean()),
+            "seconds": time.perf_counter() - t0,
+        }
+
+    # ------------------------------------------------------------ checkpoints
+    def save(self, path: str | Path) -> None:
+        """Write everything :meth:`load` needs to continue exactly."""
+        torch.save(
+            {
+                "model": self.ac.state_dict(),
+                "optimizer": self.opt.state_dict(),
+                "lr": self.lr,
+                "iteration": self.iteration,
+                "env_steps": self.env_steps,
+                "ppo": dataclasses.asdict(self.cfg),
+            },
+            path,
+        )
+
+    def load(self, path: str | Path) -> None:
+        """Resume from a :meth:`save` file (same network sizes)."""
+        ck = torch.load(path, map_location=self.device, weights_only=False)
+        self.ac.load_state_dict(ck["model"])
+        self.opt.load_state_dict(ck["optimizer"])
+        self.lr, self.iteration, self.env_steps = ck["lr"], ck["iteration"], ck["env_steps"]
+        self._adapt_lr(-1.0)  # re-applies self.lr to the optimiser
+
+    def export(self, path: str | Path, metadata: dict[str, Any]) -> None:
+        """The deterministic policy (normaliser + actor weights) as a numpy ``.npz``."""
+        arrays = {"obs_mean": self.ac.norm.mean, "obs_var": self.ac.norm.var}
+        linears = [m for m in self.ac.actor if isinstance(m, nn.Linear)]
+        for k, lin in enumerate(linears):
+            arrays[f"w{k}"], arrays[f"b{k}"] = lin.weight, lin.bias
+        np.savez(
+            path,
+            **{k: v.detach().cpu().numpy().astype(np.float32) for k, v in arrays.items()},
+            n_layers=np.array(len(linears)),
+            metadata=np.array(repr(metadata)),
+        )

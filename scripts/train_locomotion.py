@@ -1,0 +1,91 @@
+#!/usr/bin/env python
+"""Train the Go2 velocity-tracking policy with PPO on MuJoCo Warp (GPU), resumably.
+
+Runs :class:`~pcbf_gym.locomotion.ppo.PPOTrainer` on
+:class:`~pcbf_gym.locomotion.batched.BatchedLocomotion` until ``--iterations`` in total
+or ``--minutes`` of wall time in this call, whichever comes first; it then writes
+``<out>/checkpoint.pt`` (resume with the same command: an existing checkpoint is
+continued), ``<out>/policy.npz`` (numpy inference, what the package ships) and appends
+one JSON line per iteration to ``<out>/log.jsonl``.
+
+Usage:
+    python scripts/train_locomotion.py --device cuda:0 --num-envs 4096 --minutes 9
+    python scripts/train_locomotion.py --device cpu --num-envs 8 --iterations 2   # smoke
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from pcbf_gym.config import load_yaml
+from pcbf_gym.locomotion import LocomotionConfig
+from pcbf_gym.locomotion.batched import BatchedLocomotion
+from pcbf_gym.locomotion.ppo import PPOConfig, PPOTrainer
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--config", type=Path, default=ROOT / "configs" / "locomotion.yaml")
+    p.add_argument("--device", default="cuda:0", help="Warp/torch device: cuda:N or cpu")
+    p.add_argument("--num-envs", type=int, default=4096)
+    p.add_argument("--iterations", type=int, default=1500, help="total PPO iterations")
+    p.add_argument("--minutes", type=float, default=9.0, help="wall-time budget of this call")
+    p.add_argument("--save-every", type=int, default=50, help="iterations between checkpoints")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=ROOT / "runs" / "locomotion")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    if args.num_envs < 1 or args.iterations < 1 or args.minutes <= 0:
+        print("--num-envs and --iterations must be >= 1 and --minutes > 0", file=sys.stderr)
+        return 2
+    t_start = time.perf_counter()
+    task = load_yaml(LocomotionConfig, args.config)
+    env = BatchedLocomotion(args.num_envs, task, device=args.device, seed=args.seed)
+    trainer = PPOTrainer(env, PPOConfig(), seed=args.seed)
+    args.out.mkdir(parents=True, exist_ok=True)
+    ckpt = args.out / "checkpoint.pt"
+    if ckpt.exists():
+        trainer.load(ckpt)
+        print(f"resumed at iteration {trainer.iteration} ({trainer.env_steps} env steps)")
+    with open(args.out / "log.jsonl", "a") as log:
+        while trainer.iteration < args.iterations:
+            stats = trainer.iterate()
+            log.write(json.dumps(stats) + "\n")
+            if trainer.iteration % 10 == 0 or trainer.iteration == 1:
+                rate = args.num_envs * trainer.cfg.steps_per_env / stats["seconds"]
+                print(
+                    f"it {stats['iteration']:5d}  steps {stats['env_steps']:>11,d}  "
+                    f"reward {stats['mean_reward']:+.4f}  kl {stats['kl']:.4f}  "
+                    f"std {stats['std']:.3f}  {rate:,.0f} steps/s",
+                    flush=True,
+                )
+            if trainer.iteration % args.save_every == 0:
+                trainer.save(ckpt)
+            if time.perf_counter() - t_start > 60.0 * args.minutes:
+                break
+    trainer.save(ckpt)
+    meta = {
+        "iteration": trainer.iteration,
+        "env_steps": trainer.env_steps,
+        "num_envs": args.num_envs,
+        "device": str(torch.device(env.tdev)),
+        "config": str(args.config.name),
+    }
+    trainer.export(args.out / "policy.npz", meta)
+    print(f"saved {ckpt} and {args.out / 'policy.npz'} at iteration {trainer.iteration}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

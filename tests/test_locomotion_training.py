@@ -1,0 +1,127 @@
+"""Batched locomotion on MuJoCo Warp (run here on the CPU), PPO checkpoints, numpy policy."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco_warp")
+torch = pytest.importorskip("torch")
+
+from pcbf_gym.locomotion import LocomotionConfig  # noqa: E402
+from pcbf_gym.locomotion.batched import BatchedLocomotion  # noqa: E402
+from pcbf_gym.locomotion.env import Go2LocomotionEnv  # noqa: E402
+from pcbf_gym.locomotion.policy import LocomotionPolicy  # noqa: E402
+from pcbf_gym.locomotion.ppo import PPOConfig, PPOTrainer  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Everything random switched off, so that the two simulators see the same episode.
+FIXED = LocomotionConfig(
+    command={"resample_time": 100.0},
+    randomization={
+        "friction": (0.8, 0.8),
+        "payload": (0.0, 0.0),
+        "motor_strength": (1.0, 1.0),
+        "push_interval": 0.0,
+        "latency_steps": 0,
+        "obs_noise": 0.0,
+        "joint_pos_noise": 0.0,
+    },
+)
+SMALL_PPO = PPOConfig(steps_per_env=4, epochs=1, minibatches=2, hidden=(32, 32))
+
+
+def test_mujoco_warp_batch_agrees_with_the_mujoco_env():
+    cmd = np.array([0.5, 0.0, 0.3])
+    single = Go2LocomotionEnv(FIXED)
+    obs1, _ = single.reset(seed=0, options={"command": cmd})
+    batch = BatchedLocomotion(3, FIXED, device="cpu")
+    batch.command[:] = torch.as_tensor(cmd, dtype=torch.float32)
+    batch.obs = batch._observe()
+    np.testing.assert_allclose(batch.obs[0].numpy(), obs1, atol=1e-5)
+    rng = np.random.default_rng(0)
+    for _ in range(15):
+        a = rng.uniform(-0.3, 0.3, 12).astype(np.float32)
+        obs1, r1, *_ = single.step(a)
+        obs_b, r_b, term, trunc, _ = batch.step(torch.as_tensor(np.tile(a, (3, 1))))
+        assert not term.any() and not trunc.any()
+    # float32 MuJoCo Warp against float64 MuJoCo: ~1e-6 after 15 steps of random targets
+    np.testing.assert_allclose(batch.qpos[0].numpy(), single.data.qpos, atol=2e-5)
+    np.testing.assert_allclose(obs_b[0].numpy(), obs1, atol=1e-4)
+    assert float(r_b[0]) == pytest.approx(r1, abs=1e-6)
+    np.testing.assert_allclose(obs_b[1].numpy(), obs_b[0].numpy(), atol=1e-5)  # worlds alike
+
+
+def test_randomisation_differs_per_world_and_falls_reset():
+    env = BatchedLocomotion(4, device="cpu", seed=3)
+    assert len(set(env.friction[:, env._floor, 0].tolist())) == 4
+    assert len(set(env.mass[:, env._trunk].tolist())) == 4
+    env.qpos[1, 2] = 0.05  # world 1 is on the floor: a fall
+    _, _, term, _, info = env.step(torch.zeros(4, 12))
+    assert term.tolist() == [False, True, False, False] and info["fall"][1]
+    assert float(env.qpos[1, 2]) > 0.25 and int(env.steps[1]) == 0  # reset in place
+
+
+def test_checkpoint_resumes_exactly_and_policy_exports(tmp_path):
+    env = BatchedLocomotion(4, device="cpu")
+    tr = PPOTrainer(env, SMALL_PPO, seed=0)
+    stats = tr.iterate()
+    assert stats["iteration"] == 1 and stats["env_steps"] == 16
+    tr.save(tmp_path / "ck.pt")
+    again = PPOTrainer(BatchedLocomotion(4, device="cpu"), SMALL_PPO, seed=1)
+    again.load(tmp_path / "ck.pt")
+    assert again.iteration == 1 and again.env_steps == 16 and again.lr == tr.lr
+    for (k, a), (_, b) in zip(
+        tr.ac.state_dict().items(), again.ac.state_dict().items(), strict=True
+    ):
+        assert torch.equal(a, b), k
+    tr.export(tmp_path / "policy.npz", {"test": True})
+    policy = LocomotionPolicy(tmp_path / "policy.npz")
+    obs = env.obs[0]
+    with torch.no_grad():
+        want = torch.clamp(tr.ac.dist(obs[None]).mean[0], -1, 1).numpy()
+    np.testing.assert_allclose(policy.act(obs.numpy()), want, atol=1e-5)
+    assert np.array_equal(policy.act(obs.numpy()), policy.act(obs.numpy()))  # deterministic
+
+
+def test_bad_inputs(tmp_path):
+    with pytest.raises(ValueError, match="num_envs"):
+        BatchedLocomotion(0, device="cpu")
+    with pytest.raises(ValueError, match="latency_steps"):
+        BatchedLocomotion(2, LocomotionConfig(randomization={"latency_steps": 2}), device="cpu")
+    env = BatchedLocomotion(2, device="cpu")
+    with pytest.raises(ValueError, match="action"):
+        env.step(torch.zeros(2, 11))
+    with pytest.raises(ValueError, match="action"):
+        env.step(torch.full((2, 12), float("nan")))
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(ValueError, match="not an exported"):
+        LocomotionPolicy(tmp_path / "other.npz")
+
+
+def test_training_script_checkpoints_and_resumes(tmp_path):
+    cmd = [
+        sys.executable,
+        str(ROOT / "scripts" / "train_locomotion.py"),
+        "--device",
+        "cpu",
+        "--num-envs",
+        "2",
+        "--out",
+        str(tmp_path),
+    ]
+    first = subprocess.run(
+        [*cmd, "--iterations", "1"], capture_output=True, text=True, timeout=600, cwd=ROOT
+    )
+    assert first.returncode == 0, first.stderr
+    second = subprocess.run(
+        [*cmd, "--iterations", "2"], capture_output=True, text=True, timeout=600, cwd=ROOT
+    )
+    assert second.returncode == 0, second.stderr
+    assert "resumed at iteration 1" in second.stdout
+    assert len((tmp_path / "log.jsonl").read_text().splitlines()) == 2
+    assert LocomotionPolicy(tmp_path / "policy.npz").n_obs == 45

@@ -19,6 +19,9 @@ vec6 = wp.types.vector(length=6, dtype=wp.float32)
 #: Online softmin accumulator; the slots are documented in :func:`merge`.
 acc12 = wp.types.vector(length=12, dtype=wp.float32)
 
+#: Start of the running minimum: above any finite alpha, and exp(-_BIG / delta) == 0.
+_BIG = wp.constant(1.0e30)
+
 #: Status codes written per environment.
 STATUS_OK = 0
 STATUS_EMPTY = 1
@@ -224,7 +227,11 @@ def vessel_filter_kernel(
     n = points.shape[1]
     inv_delta = 1.0 / delta
     # Per-thread online softmin in registers: sums relative to the running minimum m.
-    m = float(wp.inf)
+    # Branch-free on purpose: every point rescales the sums by exp((m_new - m) / delta)
+    # (1 when the minimum stays), which costs a second exp but keeps the warp's threads
+    # in lockstep; the branchy update (exp only on a new minimum) measured 86 us instead
+    # of 49 us for 4096 x 1024 points on an H100 (docs/benchmarks.md).
+    m = float(_BIG)
     s = float(0.0)
     g_lin = wp.vec3(0.0)
     g_rot = wp.vec3(0.0)
@@ -235,26 +242,20 @@ def vessel_filter_kernel(
         if point_valid(mask, use_mask, b, j):
             p = points[b, j] - center
             a = vessel_alpha(p, inv_axes_sq, order)
-            if not wp.isfinite(a):
-                bad = 1.0
-                continue
             g = vessel_grad_alpha(p, inv_axes_sq, order)
             c = wp.cross(p, g)
+            bad = wp.max(bad, wp.where(wp.isfinite(a), 0.0, 1.0))
             count += 1.0
-            if a < m:
-                r = float(0.0)
-                if m < wp.inf:
-                    r = wp.exp((a - m) * inv_delta)
-                s = s * r + 1.0
-                g_lin = g_lin * r + g
-                g_rot = g_rot * r + c
-                m = a
-                index = float(j)
-            else:
-                w = wp.exp((m - a) * inv_delta)
-                s += w
-                g_lin += w * g
-                g_rot += w * c
+            m_new = wp.min(m, a)
+            index = wp.where(a < m, float(j), index)
+            r = wp.exp((m_new - m) * inv_delta)
+            w = wp.exp((m_new - a) * inv_delta)
+            s = s * r + w
+            g_lin = g_lin * r + w * g
+            g_rot = g_rot * r + w * c
+            m = m_new
+    if count == 0.0:
+        m = float(wp.inf)
     acc = acc12(
         m,
         s,

@@ -1,6 +1,9 @@
 # Go2Nav task defaults (pcbf_gym.envs.config.Go2NavConfig). Every key is optional:
 # a file only needs the keys it changes. Load with
 #   pcbf_gym.config.load_yaml(Go2NavConfig, "configs/go2nav.yaml")
+body: kinematic          # kinematic | legged (the 12-joint Go2; needs legged.policy)
+legged:
+  policy: ""             # path of an exported locomotion policy (.npz); none ships yet
 robot:
   name: go2
   tau: 0.0              # s, velocity lag time constant (0 = none)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 from pcbf_gym.config import ConfigError
 from pcbf_gym.robots.kinematic import KinematicBodyConfig
+from pcbf_gym.robots.legged import LeggedBodyConfig
 from pcbf_gym.sensors.lidar import LidarConfig
 from pcbf_gym.worlds import PaperWorldConfig, WallWorldConfig
 
@@ -28,6 +29,8 @@ __all__ = [
 OBS_MODES = ("cloud", "ranges", "sectors")
 WORLD_SOURCES = ("paper", "wall", "empty", "yaml")
 ACTION_MODES = ("clip", "raise")
+#: Robot bodies of the env.
+BODIES = ("kinematic", "legged")
 
 
 def _require(ok: bool, key: str, value: object, what: str) -> None:
@@ -149,7 +152,11 @@ class Go2NavConfig:
     """The whole task.
 
     Attributes:
+        body: ``"kinematic"`` (the exact single integrator, default) or ``"legged"``
+            (the 12-joint Go2 walking on a locomotion policy; needs ``legged.policy``).
         robot: The kinematic Go2 (lag, command noise, mount).
+        legged: The legged Go2 (policy file, locomotion task); used when
+            ``body="legged"``. A fall then ends the episode (``info["fall"]``).
         lidar: The LiDAR.
         world: World source.
         observation: Observation mode.
@@ -167,7 +174,9 @@ class Go2NavConfig:
         max_episode_steps: Truncation horizon used at registration (``TimeLimit``).
     """
 
+    body: str = "kinematic"
     robot: KinematicBodyConfig = field(default_factory=KinematicBodyConfig)
+    legged: LeggedBodyConfig = field(default_factory=LeggedBodyConfig)
     lidar: LidarConfig = field(default_factory=LidarConfig)
     world: WorldSourceConfig = field(default_factory=WorldSourceConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
@@ -183,6 +192,7 @@ class Go2NavConfig:
     max_episode_steps: int = 600
 
     def __post_init__(self) -> None:
+        _require(self.body in BODIES, "body", self.body, f"one of {BODIES}")
         lo, hi = self.action_low, self.action_high
         _require(
             len(lo) == 3

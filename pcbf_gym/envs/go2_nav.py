@@ -1,6 +1,7 @@
 """``Go2NavEnv``: a Unitree Go2 navigating among obstacles, observing LiDAR point clouds.
 
-The robot is a kinematic Go2 (``pcbf_gym.robots``) in a MuJoCo scene whose obstacles
+The robot is a kinematic Go2 (``pcbf_gym.robots``; with ``body="legged"`` the 12-joint
+Go2 on a locomotion policy, :class:`~pcbf_gym.robots.legged.LeggedBody`) in a scene whose obstacles
 come from ``pcbf_gym.worlds``; the LiDAR (``pcbf_gym.sensors``) casts rays with
 ``mj_multiRay``. The task logic here only ties them together.
 
@@ -20,12 +21,13 @@ or ``ranges`` (R,) m, or ``sectors`` (K,) m.
 (weights in :class:`~pcbf_gym.envs.config.RewardConfig`; terms in ``info["reward_*"]``).
 
 ## Episode end
-Terminated on success (within ``success_radius`` of the goal) or, if
-``terminate_on_collision``, on contact. Truncation is left to ``TimeLimit``
-(``max_episode_steps`` at registration).
+Terminated on success (within ``success_radius`` of the goal), on a fall of the
+legged body (``info["fall"]``) or, if ``terminate_on_collision``, on contact.
+Truncation is left to ``TimeLimit`` (``max_episode_steps`` at registration).
 
 ## Info
 ``cost`` (1.0 on contact, Safety-Gymnasium's convention), ``collision``, ``success``,
+``fall`` (the legged body fell; always False for the kinematic one),
 ``distance_to_goal`` (m), ``min_obstacle_distance`` (m, exact distance from the robot's
 collision box to the nearest obstacle, capped at ``DISTANCE_CAP``), ``pose`` (3,) world
 ``(x, y, yaw)``, ``points_b``: the valid LiDAR hits as a
@@ -53,7 +55,9 @@ from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.envs.observations import ObservationBuilder
 from pcbf_gym.envs.rewards import reward_terms
 from pcbf_gym.envs.scene import ObstaclePool
+from pcbf_gym.robots.base import RobotBody
 from pcbf_gym.robots.kinematic import KinematicBody
+from pcbf_gym.robots.legged import LeggedBody
 from pcbf_gym.sensors.lidar import Lidar, LidarScan
 from pcbf_gym.sensors.point_cloud import PointCloud
 from pcbf_gym.worlds import World, empty_world, load_worlds_yaml, paper_world, wall_world
@@ -97,12 +101,17 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             )
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / cfg.control_dt)}
-        self.robot = KinematicBody(cfg.robot)
+        self.robot: RobotBody = (
+            KinematicBody(cfg.robot) if cfg.body == "kinematic" else LeggedBody(cfg.legged)
+        )
         self.lidar = Lidar(cfg.lidar)
         self._renderer: Any = None
         self._viewer: Any = None
         self._pool = ObstaclePool(
-            self.robot.xml(), offscreen_size=(cfg.render.width, cfg.render.height)
+            self.robot.xml(),
+            offscreen_size=(cfg.render.width, cfg.render.height),
+            extra_xml=self.robot.scene_extra_xml(),
+            timestep=self.robot.timestep,
         )
         self._bind()
         azimuths = np.arctan2(self.lidar.dirs_s[:, 1], self.lidar.dirs_s[:, 0])
@@ -207,6 +216,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             collision = collision or self.robot.in_collision()
         self._last_action = u
         self._pose = self.robot.pose
+        fell = self.robot.fell()
         self._scan = self.lidar.scan(self.np_random)
         prev, self._distance = self._distance, self._goal_distance()
         success = self._distance <= cfg.success_radius and not collision
@@ -214,7 +224,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         info = self._info(collision, success, clipped)
         info.update({f"reward_{k}": v for k, v in terms.items()})
         obs = self._obs.build(self._scan, self._goal_b(), u)
-        terminated = success or (collision and cfg.terminate_on_collision)
+        terminated = success or fell or (collision and cfg.terminate_on_collision)
         if self.render_mode == "human":
             self.render()
         return obs, float(sum(terms.values())), bool(terminated), False, info
@@ -271,6 +281,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             "cost": float(collision),
             "collision": bool(collision),
             "success": bool(success),
+            "fall": self.robot.fell(),
             "distance_to_goal": self._distance,
             "min_obstacle_distance": self.min_obstacle_distance(),
             "pose": self._pose,

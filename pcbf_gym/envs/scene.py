@@ -75,6 +75,8 @@ class ObstaclePool:
         robot_xml: The robot's MJCF ``<body>`` snippet.
         sizes: Pool capacity.
         offscreen_size: (width, height) of the offscreen framebuffer, pixels.
+        extra_xml: The robot's sections after ``<worldbody>`` (motors, keyframe).
+        timestep: Physics step, s (None: :func:`~pcbf_gym.robots.go2_model.scene_xml`'s).
 
     Attributes:
         model, data: The MuJoCo model and data (rebuilt only when a world outgrows the
@@ -88,14 +90,19 @@ class ObstaclePool:
         robot_xml: str,
         sizes: PoolSizes | None = None,
         offscreen_size: tuple[int, int] = (640, 480),
+        extra_xml: str = "",
+        timestep: float | None = None,
     ) -> None:
         self._robot_xml = robot_xml
+        self._extra = {"extra_xml": extra_xml, **({"timestep": timestep} if timestep else {})}
         self._offscreen = (max(640, offscreen_size[0]), max(480, offscreen_size[1]))
         self.version = 0
         self._build(sizes or PoolSizes())
 
     def _build(self, sizes: PoolSizes) -> None:
-        xml = scene_xml(_pool_xml(sizes), self._robot_xml, offscreen_size=self._offscreen)
+        xml = scene_xml(
+            _pool_xml(sizes), self._robot_xml, offscreen_size=self._offscreen, **self._extra
+        )
         self.model = mujoco.MjModel.from_xml_string(xml)
         self.data = mujoco.MjData(self.model)
         self.sizes = sizes

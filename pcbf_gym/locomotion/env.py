@@ -57,6 +57,48 @@ _STANDING = np.asarray(C.STANDING_LEG_QPOS)
 _LOW, _HIGH = np.asarray(JOINT_RANGES).T
 
 
+def trunk_state(data: mujoco.MjData, trunk: int) -> dict[str, np.ndarray]:
+    """What the reward and observation terms read of a legged Go2 (one robot).
+
+    Returns ``lin_vel_b``, ``ang_vel_b`` (trunk frame B), ``gravity_b``, ``height`` (m),
+    ``torques`` (12,) N m and ``joint_vel`` (12,) rad/s; the robot's free joint must be
+    the model's first joint (qpos 0-6, qvel 0-5).
+    """
+    rot = data.xmat[trunk].reshape(3, 3)  # B -> world
+    return {
+        "lin_vel_b": rot.T @ data.qvel[:3],
+        "ang_vel_b": data.qvel[3:6].copy(),  # a free joint's angular velocity is in B
+        "gravity_b": rot.T @ np.array([0.0, 0.0, -1.0]),
+        "height": float(data.qpos[2]),
+        "torques": data.actuator_force.copy(),
+        "joint_vel": data.qvel[6:18].copy(),
+    }
+
+
+def policy_observation(
+    data: mujoco.MjData,
+    trunk: int,
+    command: np.ndarray,
+    last_action: np.ndarray,
+    noise: float = 0.0,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
+    """The ``(45,)`` float32 policy observation of one robot (optionally noisy)."""
+    s = trunk_state(data, trunk)
+    parts = {
+        "ang_vel_b": s["ang_vel_b"],
+        "gravity_b": s["gravity_b"],
+        "command": np.asarray(command, dtype=np.float64),
+        "joint_pos": data.qpos[7:19] - _STANDING,
+        "joint_vel": s["joint_vel"],
+        "last_action": last_action,
+    }
+    if noise > 0 and rng is not None:
+        for k, h in OBS_NOISE.items():
+            parts[k] = parts[k] + rng.uniform(-h * noise, h * noise, parts[k].shape)
+    return observation(parts).astype(np.float32)
+
+
 def locomotion_model(cfg: LocomotionConfig) -> mujoco.MjModel:
     """The legged Go2 on an empty floor, with motors and the ``stand`` keyframe."""
     xml = scene_xml(
@@ -236,32 +278,14 @@ class Go2LocomotionEnv(gym.Env[np.ndarray, np.ndarray]):
         return np.isin(self._feet, other)
 
     def _state(self) -> dict[str, np.ndarray]:
-        d = self.data
-        rot = d.xmat[self._trunk].reshape(3, 3)  # B -> world
-        return {
-            "lin_vel_b": rot.T @ d.qvel[:3],
-            "ang_vel_b": d.qvel[3:6].copy(),  # a free joint's angular velocity is in B
-            "gravity_b": rot.T @ np.array([0.0, 0.0, -1.0]),
-            "height": float(d.qpos[2]),
-            "torques": d.actuator_force.copy(),
-            "joint_vel": d.qvel[6:].copy(),
-        }
+        return trunk_state(self.data, self._trunk)
 
     def _observe(self) -> np.ndarray:
-        s = self._state()
         noise = self.config.randomization.obs_noise
-        parts = {
-            "ang_vel_b": s["ang_vel_b"],
-            "gravity_b": s["gravity_b"],
-            "command": self.command,
-            "joint_pos": self.data.qpos[7:] - _STANDING,
-            "joint_vel": s["joint_vel"],
-            "last_action": self._action_prev,
-        }
-        if noise > 0:
-            for k, h in OBS_NOISE.items():
-                parts[k] = parts[k] + self.np_random.uniform(-h * noise, h * noise, parts[k].shape)
-        return observation(parts).astype(np.float32)
+        rng = self.np_random if noise > 0 else None
+        return policy_observation(
+            self.data, self._trunk, self.command, self._action_prev, noise, rng
+        )
 
     # ------------------------------------------------------------------- render
     def render(self) -> np.ndarray | None:

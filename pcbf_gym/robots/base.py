@@ -136,3 +136,16 @@ class RobotBody(abc.ABC):
     @abc.abstractmethod
     def in_collision(self) -> bool:
         """Whether the robot currently touches an obstacle (see :func:`in_collision`)."""
+
+    def scene_extra_xml(self) -> str:
+        """MJCF sections the robot needs after ``<worldbody>`` (motors, keyframes)."""
+        return ""
+
+    @property
+    def timestep(self) -> float | None:
+        """Physics step the robot needs, s (None: the scene's default)."""
+        return None
+
+    def fell(self) -> bool:
+        """Whether the robot has fallen (a body that cannot fall: never)."""
+        return False

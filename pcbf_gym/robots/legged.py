@@ -1,0 +1,222 @@
+"""The legged Go2 as a :class:`~pcbf_gym.robots.base.RobotBody`, walking on a policy.
+
+A locomotion policy turns each ``(vx, vy, wz)`` command into joint targets.
+
+Each :meth:`LeggedBody.apply` runs the policy at its own rate (``control_dt`` of the
+:class:`~pcbf_gym.locomotion.LocomotionConfig`, 50 Hz) over MuJoCo physics steps of
+``sim_dt``; the navigation env's command is held meanwhile. The LiDAR site is on the
+trunk, so trunk roll and pitch tilt the scan. A fall (trunk below ``fall_height`` or
+tilted beyond ``fall_tilt``) is reported by :meth:`fell`. Contacts with obstacles are
+those of the trunk-fixed collision box (the kinematic body's standing envelope); the
+feet touching the floor are not collisions.
+
+The policy is an exported ``.npz``
+(:class:`~pcbf_gym.locomotion.policy.LocomotionPolicy`); **no trained policy ships with
+this version** (``docs/locomotion.md``), so ``policy`` must name a file.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from pcbf_gym.config import ConfigError
+from pcbf_gym.locomotion.config import LocomotionConfig
+from pcbf_gym.robots import go2_constants as C
+from pcbf_gym.robots import go2_model
+from pcbf_gym.robots.base import Footprint, RobotBody, _in_collision_mask
+
+__all__ = ["LeggedBody", "LeggedBodyConfig"]
+
+_STANDING = np.asarray(C.STANDING_LEG_QPOS)
+_LOW, _HIGH = np.asarray(go2_model.JOINT_RANGES).T
+
+
+@dataclass(frozen=True)
+class LeggedBodyConfig:
+    """The legged body.
+
+    Attributes:
+        policy: Path of an exported locomotion policy (``.npz``); required.
+        locomotion: The task the policy was trained on (rates, gains, action scale,
+            fall thresholds; its randomisation is not used here).
+    """
+
+    policy: str = ""
+    locomotion: LocomotionConfig = field(default_factory=LocomotionConfig)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.locomotion, Mapping):
+            from pcbf_gym.config import from_dict
+
+            object.__setattr__(self, "locomotion", from_dict(LocomotionConfig, self.locomotion))
+        if not isinstance(self.policy, str):
+            raise ConfigError(f"legged.policy must be a path string, got {self.policy!r}")
+
+
+class LeggedBody(RobotBody):
+    """The 12-joint Go2 driven by a locomotion policy (see the module docstring).
+
+    Raises:
+        ConfigError: If no policy file is named or it does not exist.
+    """
+
+    name = "go2"
+
+    def __init__(self, config: LeggedBodyConfig | None = None) -> None:
+        from pcbf_gym.locomotion.policy import LocomotionPolicy
+
+        self.config = config or LeggedBodyConfig()
+        if not self.config.policy:
+            raise ConfigError(
+                "the legged body needs legged.policy, the path of an exported locomotion "
+                "policy (.npz); no trained policy ships with this version"
+            )
+        if not Path(self.config.policy).is_file():
+            raise ConfigError(f"legged.policy {self.config.policy!r} is not a file")
+        self.policy = LocomotionPolicy(self.config.policy)
+        half = go2_model.COLLISION_BOX_HALF_EXTENTS
+        self._footprint = Footprint((half[0], half[1]), go2_model.FOOTPRINT_OFFSET_B)
+        self._model: mujoco.MjModel | None = None
+        self._data: mujoco.MjData | None = None
+        self._action = np.zeros(12)
+
+    # -- building and binding
+    def xml(self) -> str:
+        """The Go2 ``<body>`` snippet in legged mode."""
+        return go2_model.go2_body_xml(self.name, "legged")
+
+    def scene_extra_xml(self) -> str:
+        """PD motors with the task's gains and the standing keyframe."""
+        loc = self.config.locomotion
+        gains = go2_model.PDGains(loc.kp, loc.kd)
+        return go2_model.go2_actuators_xml(self.name, gains) + go2_model.go2_keyframe_xml()
+
+    @property
+    def timestep(self) -> float:
+        """The task's physics step, s."""
+        return self.config.locomotion.sim_dt
+
+    def bind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Check the model (free joint first, 12 motors) and find the robot's geoms."""
+        trunk = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, self.name)
+        if trunk < 0 or model.nu != 12 or model.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE:
+            raise ValueError("model was not built from this body's xml() and scene_extra_xml()")
+        self._trunk = int(trunk)
+        root = model.body_rootid[model.geom_bodyid]
+        self._geom_ids = np.flatnonzero(root == trunk).astype(np.int32)
+        self._mask = np.zeros(model.ngeom, dtype=bool)
+        self._mask[self.collision_geom_id_of(model)] = True
+        self._model, self._data = model, data
+
+    def collision_geom_id_of(self, model: mujoco.MjModel) -> int:
+        """Id of the collision box in ``model``."""
+        return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{self.name}_collision"))
+
+    # -- driving
+    def reset(self, pose: Sequence[float], rng: np.random.Generator | None = None) -> None:
+        """Stand at planar ``pose`` (x, y, yaw; world), at rest."""
+        m, d = self._bound()
+        p = np.asarray(pose, dtype=np.float64)
+        if p.shape != (3,) or not np.isfinite(p).all():
+            raise ValueError(f"pose must be 3 finite numbers (x, y, yaw), got {pose!r}")
+        # not mj_resetDataKeyframe: it would also move the mocap obstacles of the world
+        d.qpos[:], d.ctrl[:] = m.key_qpos[0], m.key_ctrl[0]
+        d.qvel[:] = d.qacc_warmstart[:] = 0.0
+        d.qpos[:2] = p[:2]
+        d.qpos[3:7] = (math.cos(p[2] / 2.0), 0.0, 0.0, math.sin(p[2] / 2.0))
+        self._action[:] = 0.0
+        mujoco.mj_forward(m, d)
+
+    def apply(
+        self, command_b: Sequence[float], duration: float, rng: np.random.Generator | None = None
+    ) -> None:
+        """Run the policy on ``command_b`` (vx, vy, wz) for ``duration`` s (whole policy steps)."""
+        from pcbf_gym.locomotion.env import policy_observation
+
+        m, d = self._bound()
+        cmd = np.asarray(command_b, dtype=np.float64)
+        if cmd.shape != (3,) or not np.isfinite(cmd).all():
+            raise ValueError(f"command_b must be 3 finite numbers, got {command_b!r}")
+        loc = self.config.locomotion
+        steps = duration / loc.control_dt
+        if not (math.isfinite(steps) and steps > 0.5 and abs(steps - round(steps)) < 1e-6):
+            raise ValueError(
+                f"duration must be a whole number of policy steps of {loc.control_dt} s, "
+                f"got {duration!r}"
+            )
+        for _ in range(round(steps)):
+            obs = policy_observation(d, self._trunk, cmd, self._action)
+            self._action = self.policy.act(obs).astype(np.float64)
+            d.ctrl[:] = np.clip(_STANDING + loc.action_scale * self._action, _LOW, _HIGH)
+            for _ in range(loc.substeps):
+                mujoco.mj_step(m, d)
+        mujoco.mj_forward(m, d)  # mj_step leaves positions, sites and contacts one step old
+
+    # -- state
+    @property
+    def pose(self) -> np.ndarray:
+        """(3,) planar pose (x m, y m, yaw rad in [-pi, pi)), world frame."""
+        _, d = self._bound()
+        w, x, y, z = d.qpos[3:7]
+        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        return np.array([d.qpos[0], d.qpos[1], yaw])
+
+    @property
+    def velocity_b(self) -> np.ndarray:
+        """(3,) trunk velocity (vx m/s, vy m/s, wz rad/s), trunk frame."""
+        _, d = self._bound()
+        rot = d.xmat[self._trunk].reshape(3, 3)
+        v = rot.T @ d.qvel[:3]
+        return np.array([v[0], v[1], d.qvel[5]])
+
+    @property
+    def geom_ids(self) -> np.ndarray:
+        """(G,) int32 ids of every geom of the robot."""
+        self._bound()
+        return self._geom_ids.copy()
+
+    @property
+    def collision_geom_id(self) -> int:
+        """Id of the collision box geom."""
+        m, _ = self._bound()
+        return self.collision_geom_id_of(m)
+
+    @property
+    def root_body(self) -> str:
+        """Name of the trunk body."""
+        return self.name
+
+    @property
+    def sensor_site(self) -> str:
+        """Name of the LiDAR mount site (on the trunk)."""
+        return go2_model.LIDAR_SITE
+
+    @property
+    def footprint(self) -> Footprint:
+        """The standing envelope's footprint, trunk frame."""
+        return self._footprint
+
+    def in_collision(self) -> bool:
+        """Whether the collision box touches an obstacle (the feet on the floor do not count)."""
+        _, d = self._bound()
+        return _in_collision_mask(d, self._mask)
+
+    def fell(self) -> bool:
+        """Trunk below ``fall_height`` or tilted beyond ``fall_tilt``."""
+        _, d = self._bound()
+        loc = self.config.locomotion
+        up_z = d.xmat[self._trunk][8]  # trunk z axis . world z
+        return bool(
+            d.qpos[2] < loc.fall_height or math.acos(min(1.0, max(-1.0, up_z))) > loc.fall_tilt
+        )
+
+    def _bound(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        if self._model is None or self._data is None:
+            raise RuntimeError("LeggedBody is not bound; call bind(model, data) first")
+        return self._model, self._data

@@ -85,13 +85,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", default="outputs/benchmark/cache")
     ap.add_argument("--out", default="outputs/benchmark")
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument(
+        "--legged-policy",
+        default="",
+        help="run the legged Go2 (Go2NavEnv body='legged') on this exported policy (.npz)",
+    )
     args = ap.parse_args(argv)
     methods = args.methods.split(",")
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         ap.error(f"unknown methods {unknown}; choose from {list(METHODS)}")
     world_ids = list(range(args.worlds))
-    cfg = RunConfig(max_steps=args.max_steps, lidar_noise=args.lidar_noise)
+    cfg = RunConfig(
+        max_steps=args.max_steps, lidar_noise=args.lidar_noise, legged_policy=args.legged_policy
+    )
     records = run_all(methods, world_ids, cfg, args.cache, workers=args.workers)
     per_method = {m: [r.metrics for r in records if r.method == m] for m in methods}
     reference = "ours" if "ours" in methods else methods[0]

@@ -92,3 +92,10 @@ def test_circulation_agent_picks_the_faster_direction():
     env.reset(seed=0)
     agent.on_reset(env)
     assert agent.omega in (CCW, CW)
+
+
+def test_run_config_switches_to_the_legged_body(tmp_path):
+    cfg = RunConfig(legged_policy=str(tmp_path / "p.npz"))
+    kw = cfg.env_kwargs()
+    assert kw["body"] == "legged" and kw["legged"] == {"policy": str(tmp_path / "p.npz")}
+    assert "body" not in RunConfig().env_kwargs()

@@ -125,3 +125,42 @@ def test_make_by_id_with_the_legged_body(standing_policy):
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
     env.close()
+
+
+def test_bench_locomotion_measures_tracking_error(standing_policy, tmp_path):
+    """The standing policy tracks "stand" and misses a 0.5 m/s command by 0.5 m/s."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "bench.json"
+    cmd = [
+        sys.executable,
+        str(root / "scripts" / "bench_locomotion.py"),
+        "--policy",
+        standing_policy,
+    ]
+    res = subprocess.run(
+        [*cmd, "--quick", "--no-pin", "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert res.returncode == 0, res.stderr
+    data = json.loads(out.read_text())
+    rows = {r["profile"]: r for r in data["tracking"]}
+    assert rows["stand"]["meets_target"] and rows["stand"]["rms_v"] < 0.05
+    assert rows["forward_0.5"]["rms_v"] == pytest.approx(0.5, abs=0.05)
+    assert rows["yaw_1.0"]["rms_w"] == pytest.approx(1.0, abs=0.1)
+    assert data["falls"]["falls"] == 0 and data["speed"]["env_steps_per_s"] > 0
+
+
+def test_benchmark_runs_the_legged_body(standing_policy):
+    from pcbf_gym.benchmark.runner import RunConfig, run_episode
+
+    rec = run_episode("ours", 0, RunConfig(max_steps=10, legged_policy=standing_policy))
+    m = rec.metrics
+    assert m.steps == 10 and m.timeout and not m.collision and not m.success
+    assert m.mean_t_cbf > 0  # the Vessel filter ran on the legged body's scans

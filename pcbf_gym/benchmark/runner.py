@@ -29,11 +29,22 @@ class RunConfig:
         max_steps: Episode horizon (steps of 0.1 s); reaching it is a timeout.
         lidar_noise: LiDAR range noise std, m.
         seed: Reset seed (sensor noise); the world is fixed by its id.
+        legged_policy: Exported locomotion policy (``.npz``): run the legged Go2 on it
+            instead of the kinematic one ("" = kinematic). A fall ends the episode as a
+            failure that is neither a collision nor a timeout.
     """
 
     max_steps: int = 600
     lidar_noise: float = 0.0
     seed: int = 0
+    legged_policy: str = ""
+
+    def env_kwargs(self) -> dict:
+        """``Go2NavEnv`` overrides for these settings."""
+        kw: dict = {"lidar": {"range_noise_std": self.lidar_noise}}
+        if self.legged_policy:
+            kw |= {"body": "legged", "legged": {"policy": self.legged_policy}}
+        return kw
 
 
 @dataclass(frozen=True)
@@ -53,12 +64,12 @@ def run_episode(method: str, world_id: int, cfg: RunConfig) -> EpisodeRecord:
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; registered: {sorted(METHODS)}")
     m = METHODS[method]
-    env, agent = m.build({"lidar": {"range_noise_std": cfg.lidar_noise}})
+    env, agent = m.build(cfg.env_kwargs())
     obs, info = env.reset(seed=cfg.seed, options={"world_id": world_id})
     if hasattr(agent, "on_reset"):
         agent.on_reset(env)  # e.g. baseline B's rollout-based direction choice
     poses, t_cbf, t_lp = [info["pose"]], [], []
-    collision = success = False
+    collision = success = fell = False
     for _ in range(cfg.max_steps):
         obs, _, term, _, info = env.step(agent.act(obs))
         poses.append(info["pose"])
@@ -72,6 +83,7 @@ def run_episode(method: str, world_id: int, cfg: RunConfig) -> EpisodeRecord:
         elif hasattr(agent, "last_lp_time"):  # an agent with its own planner (baseline A)
             t_lp.append(agent.last_lp_time)
         collision, success = bool(info["collision"]), bool(info["success"])
+        fell = bool(info.get("fall", False))
         if term:
             break
     world = env.unwrapped.world
@@ -82,7 +94,7 @@ def run_episode(method: str, world_id: int, cfg: RunConfig) -> EpisodeRecord:
         np.array(poses),
         success,
         collision,
-        not (success or collision),
+        not (success or collision or fell),
         t_cbf,
         t_lp if m.has_local_planner else None,
         dt,
@@ -125,7 +137,8 @@ def run_all(
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise ValueError(f"unknown methods {unknown}; registered: {sorted(METHODS)}")
-    root = Path(cache) / f"steps{cfg.max_steps}_noise{cfg.lidar_noise:g}_seed{cfg.seed}"
+    body = f"_legged-{Path(cfg.legged_policy).stem}" if cfg.legged_policy else ""
+    root = Path(cache) / f"steps{cfg.max_steps}_noise{cfg.lidar_noise:g}_seed{cfg.seed}{body}"
     ids = list(world_ids)
     todo = [
         (m, w, cfg, str(root))

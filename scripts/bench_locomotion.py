@@ -1,0 +1,147 @@
+#!/usr/bin/env python
+"""Benchmark a locomotion policy: velocity tracking, falls, and the legged env's speed.
+
+Three sections, each a list of table rows (also written as JSON with ``--json``):
+
+* ``tracking``: for each command profile, one episode of ``Go2LocomotionEnv`` with the
+  command held, no randomisation and no observation noise; RMS error of ``(vx, vy)``
+  (m/s) and of ``wz`` (rad/s) after a 0.5 s settling time. Targets (issue 7): <= 0.1
+  m/s for |v| <= 1 m/s, <= 0.2 rad/s for |wz| <= 2 rad/s.
+* ``falls``: ``--fall-minutes`` of simulated time with the task's random commands and
+  full domain randomisation; falls per hour (target: none in 10 minutes).
+* ``speed``: env steps per second of ``Go2NavEnv(body="legged")`` (10 Hz commands,
+  the 1024-ray LiDAR) on one pinned core (target: >= 200).
+
+Usage:
+    python scripts/bench_locomotion.py --policy runs/locomotion/policy.npz
+    python scripts/bench_locomotion.py --policy P --quick --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pcbf_gym.config import replace
+from pcbf_gym.envs import Go2NavEnv
+from pcbf_gym.locomotion import LocomotionConfig
+from pcbf_gym.locomotion.env import Go2LocomotionEnv
+from pcbf_gym.locomotion.policy import LocomotionPolicy
+from pcbf_gym.utils.bench import machine_info, pin_to_one_core, print_table, write_json
+
+#: Command profiles (vx m/s, vy m/s, wz rad/s) of the tracking section.
+PROFILES: dict[str, tuple[float, float, float]] = {
+    "stand": (0.0, 0.0, 0.0),
+    "forward_0.5": (0.5, 0.0, 0.0),
+    "forward_1.0": (1.0, 0.0, 0.0),
+    "backward_0.5": (-0.5, 0.0, 0.0),
+    "lateral_0.5": (0.0, 0.5, 0.0),
+    "yaw_1.0": (0.0, 0.0, 1.0),
+    "yaw_2.0": (0.0, 0.0, 2.0),
+    "arc": (0.6, 0.0, 0.8),
+}
+SETTLE = 0.5  # s
+V_TARGET, W_TARGET = 0.1, 0.2  # m/s, rad/s
+NOMINAL = {
+    "friction": (0.8, 0.8),
+    "payload": (0.0, 0.0),
+    "motor_strength": (1.0, 1.0),
+    "push_interval": 0.0,
+    "latency_steps": 0,
+    "obs_noise": 0.0,
+    "joint_pos_noise": 0.0,
+}
+
+
+def tracking(policy: LocomotionPolicy, seconds: float) -> list[dict]:
+    cfg = replace(LocomotionConfig(), randomization=NOMINAL, episode_time=seconds + 1.0)
+    env = Go2LocomotionEnv(cfg)
+    rows = []
+    for name, cmd in PROFILES.items():
+        obs, _ = env.reset(seed=0, options={"command": cmd})
+        ev, ew, fell = [], [], False
+        for k in range(round(seconds / cfg.control_dt)):
+            obs, _, term, _, info = env.step(policy.act(obs))
+            if k * cfg.control_dt >= SETTLE:
+                ev.append(np.sum((info["lin_vel_b"][:2] - cmd[:2]) ** 2))
+                ew.append((info["ang_vel_b"][2] - cmd[2]) ** 2)
+            if term:
+                fell = True
+                break
+        rms_v, rms_w = float(np.sqrt(np.mean(ev))), float(np.sqrt(np.mean(ew)))
+        rows.append(
+            {
+                "profile": name,
+                "command": list(cmd),
+                "rms_v": rms_v,
+                "rms_w": rms_w,
+                "fell": fell,
+                "meets_target": not fell and rms_v <= V_TARGET and rms_w <= W_TARGET,
+            }
+        )
+    return rows
+
+
+def falls(policy: LocomotionPolicy, minutes: float) -> dict:
+    env = Go2LocomotionEnv()
+    obs, _ = env.reset(seed=1)
+    steps = round(60.0 * minutes / env.config.control_dt)
+    n_falls = 0
+    for _ in range(steps):
+        obs, _, term, trunc, info = env.step(policy.act(obs))
+        if term or trunc:
+            n_falls += int(info["fall"])
+            obs, _ = env.reset()
+    return {
+        "sim_minutes": minutes,
+        "falls": n_falls,
+        "falls_per_hour": n_falls * 60.0 / minutes,
+        "meets_target": n_falls == 0 and minutes >= 10.0,
+    }
+
+
+def speed(policy_path: str, seconds: float) -> dict:
+    env = Go2NavEnv(body="legged", legged={"policy": policy_path}, world={"source": "empty"})
+    env.reset(seed=0)
+    cmd = np.array([0.5, 0.0, 0.0], np.float32)
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        _, _, term, trunc, _ = env.step(cmd)
+        n += 1
+        if term or trunc:
+            env.reset()
+    rate = n / (time.perf_counter() - t0)
+    return {"env_steps_per_s": rate, "target": 200.0, "meets_target": rate >= 200.0}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--policy", type=Path, required=True, help="exported policy (.npz)")
+    p.add_argument("--quick", action="store_true", help="short episodes (smoke test)")
+    p.add_argument("--fall-minutes", type=float, default=10.0, help="simulated minutes")
+    p.add_argument("--json", help="also write results as JSON ('-' = stdout)")
+    p.add_argument("--no-pin", action="store_true", help="do not pin to one CPU core")
+    args = p.parse_args(argv)
+    if not args.policy.is_file():
+        print(f"--policy {args.policy} is not a file", file=sys.stderr)
+        return 2
+    core = None if args.no_pin else pin_to_one_core()
+    policy = LocomotionPolicy(args.policy)
+    track = tracking(policy, 1.0 if args.quick else 5.0)
+    fall = falls(policy, 0.2 if args.quick else args.fall_minutes)
+    fast = speed(str(args.policy), 1.0 if args.quick else 5.0)
+    print_table(track, ["profile", "command", "rms_v", "rms_w", "fell", "meets_target"], "tracking")
+    print_table([fall], list(fall), "\nfalls (random commands, full randomisation)")
+    print_table([fast], list(fast), "\nlegged Go2NavEnv speed (one core)")
+    if args.json:
+        info = machine_info() | {"pinned_core": core, "policy": str(args.policy)}
+        write_json(args.json, {"machine": info, "tracking": track, "falls": fall, "speed": fast})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -341,3 +341,13 @@ def test_direction_choice_config_and_agent_are_validated():
         DirectionChoiceConfig(replan_period=0)
     with pytest.raises(ValueError, match="choice"):
         CirculationAgent(choice="sometimes")
+
+
+def test_rollout_rejects_bad_clouds_and_goals():
+    from pcbf_gym.baselines.direction_choice import DirectionChoiceConfig, rollout
+
+    args = (CCW, SDFBarrier(), CirculationFilter(), DirectionChoiceConfig())
+    with pytest.raises(ValueError, match="points_b"):
+        rollout(np.zeros((3, 2)), np.array([1.0, 0.0]), *args)
+    with pytest.raises(ValueError, match="goal_b"):
+        rollout(np.zeros((0, 3)), np.array([np.inf, 0.0]), *args)

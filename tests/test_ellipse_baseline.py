@@ -269,3 +269,14 @@ def test_each_baseline_passes_a_single_obstacle_without_contact(method):
             break
     assert info["success"]
     env.close()
+
+
+def test_mvee_rejects_bad_sets():
+    with pytest.raises(ValueError, match="shape"):
+        mvee(np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="valid must have shape"):
+        mvee(np.zeros((2, 5, 2)), np.ones((2, 4), bool))
+    with pytest.raises(ValueError, match="at least 3"):
+        mvee(np.random.default_rng(0).normal(size=(1, 5, 2)), np.array([[1, 1, 0, 0, 0]], bool))
+    with pytest.raises(ValueError, match="NaN"):
+        mvee(np.array([[0.0, 0.0], [1.0, np.nan], [0.0, 1.0]]))

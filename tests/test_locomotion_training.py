@@ -98,6 +98,10 @@ def test_bad_inputs(tmp_path):
         env.step(torch.zeros(2, 11))
     with pytest.raises(ValueError, match="action"):
         env.step(torch.full((2, 12), float("nan")))
+    with pytest.raises(ValueError, match="idx"):
+        env.reset_envs(torch.tensor([0.5]))
+    with pytest.raises(ValueError, match="idx"):
+        env.reset_envs(torch.tensor([2]))
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(ValueError, match="not an exported"):
         LocomotionPolicy(tmp_path / "other.npz")

@@ -112,8 +112,14 @@ def rollout(
         qp: The circulation CBF-QP.
         cfg: Rollout rules.
     """
+    points_b = np.asarray(points_b, dtype=np.float64)
+    if points_b.ndim != 2 or points_b.shape[1] != 3 or not np.isfinite(points_b).all():
+        raise ValueError(f"points_b must be a finite (N, 3) cloud, got shape {points_b.shape}")
+    goal = np.asarray(goal_b, dtype=np.float64)
+    if goal.shape != (2,) or not np.isfinite(goal).all():
+        raise ValueError(f"goal_b must be 2 finite coordinates in m, got {goal_b!r}")
+    goal = goal.reshape(1, 2)
     pose = np.zeros(3)
-    goal = np.asarray(goal_b, dtype=np.float64).reshape(1, 2)
     length = t = 0.0
     while t < cfg.horizon:
         g = _to_frame(goal, pose)[0]

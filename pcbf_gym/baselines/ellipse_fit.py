@@ -206,11 +206,17 @@ def mvee(
     single = np.ndim(points_xy) == 2
     p = np.asarray(points_xy, dtype=np.float64)
     p = p[None] if single else p
-    ok = (
-        np.ones(p.shape[:2], bool)
-        if valid is None
-        else np.asarray(valid, bool).reshape(p.shape[:2])
-    )
+    if p.ndim != 3 or p.shape[2] != 2:
+        raise ValueError(
+            f"points_xy must have shape (K, 2) or (B, K, 2), got {np.shape(points_xy)}"
+        )
+    ok = np.ones(p.shape[:2], bool) if valid is None else np.asarray(valid, bool)
+    if ok.shape != p.shape[:2]:
+        raise ValueError(f"valid must have shape {p.shape[:2]}, got {ok.shape}")
+    if not np.isfinite(p[ok]).all():
+        raise ValueError("points_xy has NaN or inf coordinates among the valid points")
+    if (ok.sum(axis=1) < 3).any():
+        raise ValueError("every set needs at least 3 valid points (use fit_ellipse for fewer)")
     if backend == "warp":
         u = _weights_warp(p, ok, tol, max_iter)
     elif backend == "numpy":

@@ -124,8 +124,13 @@ class BatchedLocomotion:
 
     def reset_envs(self, idx: Any) -> None:
         """Restart the worlds ``idx`` (1-D long tensor): pose, state and randomisation."""
+        torch = self._torch
+        if not (torch.is_tensor(idx) and idx.ndim == 1 and not idx.dtype.is_floating_point):
+            raise ValueError("idx must be a 1-D integer tensor of world indices")
         if len(idx) == 0:
             return
+        if int(idx.min()) < 0 or int(idx.max()) >= self.num_envs:
+            raise ValueError(f"idx must lie in [0, {self.num_envs}), got {idx.tolist()[:10]}")
         cfg, rnd, k = self.config, self.config.randomization, len(idx)
         q = self.key_qpos.expand(k, -1).clone()
         q[:, 7:] += self._uniform((k, 12), (-rnd.joint_pos_noise, rnd.joint_pos_noise))

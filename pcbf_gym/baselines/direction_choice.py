@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from pcbf_gym.baselines.circulation import CCW, CW, CirculationFilter
 from pcbf_gym.baselines.sdf_barrier import SDFBarrier
 from pcbf_gym.utils.checks import positive_finite
+from pcbf_gym.utils.frames import to_body
 
 __all__ = ["OMEGAS", "DirectionChoiceConfig", "Rollout", "choose_direction", "rollout"]
 
@@ -85,15 +86,6 @@ class Rollout:
     reason: str
 
 
-def _to_frame(points: NDArray, pose: NDArray) -> NDArray:
-    """Rows ``(x, y, ...)`` of the start frame in the frame of planar ``pose``."""
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    dx, dy = points[:, 0] - pose[0], points[:, 1] - pose[1]
-    out = points.copy()
-    out[:, 0], out[:, 1] = c * dx + s * dy, -s * dx + c * dy
-    return out
-
-
 def rollout(
     points_b: NDArray[np.float64],
     goal_b: NDArray[np.float64],
@@ -118,14 +110,13 @@ def rollout(
     goal = np.asarray(goal_b, dtype=np.float64)
     if goal.shape != (2,) or not np.isfinite(goal).all():
         raise ValueError(f"goal_b must be 2 finite coordinates in m, got {goal_b!r}")
-    goal = goal.reshape(1, 2)
     pose = np.zeros(3)
     length = t = 0.0
     while t < cfg.horizon:
-        g = _to_frame(goal, pose)[0]
+        g = to_body(goal, pose)
         if math.hypot(g[0], g[1]) <= cfg.goal_tolerance:
             return Rollout(omega, True, length, t, "goal")
-        r = barrier(_to_frame(points_b, pose))
+        r = barrier(to_body(points_b, pose))
         u, info = qp.solve(g, r, omega)
         if not info["feasible"]:
             return Rollout(omega, False, length, t, "infeasible")

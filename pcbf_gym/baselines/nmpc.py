@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from pcbf_gym.baselines.ellipse_barrier import ellipse_h
 from pcbf_gym.baselines.ellipse_fit import Ellipse
 from pcbf_gym.utils.checks import positive_finite
+from pcbf_gym.utils.frames import to_body
 
 __all__ = ["EllipseNMPC", "NMPCConfig", "NMPCInfo"]
 
@@ -255,7 +256,9 @@ class EllipseNMPC:
             xs[:, 0] = v * cfg.dt * np.arange(n + 1)
             us = np.tile([v, 0.0], (n, 1))
         else:
-            xs = _to_frame(np.vstack([self._x_prev[1:], self._x_prev[-1:]]), self._x_prev[1])
+            origin = self._x_prev[1]
+            xs = to_body(np.vstack([self._x_prev[1:], self._x_prev[-1:]]), origin)
+            xs[:, 2] -= origin[2]
             us = np.vstack([self._u_prev[1:], self._u_prev[-1:]])
         return np.concatenate([xs.ravel(), us.ravel()])
 
@@ -304,12 +307,3 @@ class EllipseNMPC:
             self._x_prev = self._u_prev = None
             return np.zeros(2), np.zeros((0, 3)), "stopped", False
         return self._u_prev[self._shift].copy(), self._x_prev[self._shift :], "shifted", False
-
-
-def _to_frame(states: NDArray[np.float64], origin: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``(K, 3)`` poses re-expressed in the frame of pose ``origin`` ``(x, y, th)``."""
-    c, s = math.cos(origin[2]), math.sin(origin[2])
-    d = states[:, :2] - origin[:2]
-    return np.column_stack(
-        [c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], states[:, 2] - origin[2]]
-    )

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from pcbf_gym.config import ConfigError
+from pcbf_gym.config import require
 from pcbf_gym.robots.kinematic import KinematicBodyConfig
 from pcbf_gym.robots.legged import LeggedBodyConfig
 from pcbf_gym.sensors.lidar import LidarConfig
@@ -33,11 +33,6 @@ ACTION_MODES = ("clip", "raise")
 BODIES = ("kinematic", "legged")
 
 
-def _require(ok: bool, key: str, value: object, what: str) -> None:
-    if not ok:
-        raise ConfigError(f"{key} must be {what}, got {value!r}")
-
-
 @dataclass(frozen=True)
 class WorldSourceConfig:
     """Where episodes' worlds come from.
@@ -57,10 +52,10 @@ class WorldSourceConfig:
     wall: WallWorldConfig = field(default_factory=WallWorldConfig)
 
     def __post_init__(self) -> None:
-        _require(
+        require(
             self.source in WORLD_SOURCES, "world.source", self.source, f"one of {WORLD_SOURCES}"
         )
-        _require(
+        require(
             self.source != "yaml" or bool(self.path),
             "world.path",
             self.path,
@@ -87,8 +82,8 @@ class ObservationConfig:
     include_last_action: bool = True
 
     def __post_init__(self) -> None:
-        _require(self.mode in OBS_MODES, "observation.mode", self.mode, f"one of {OBS_MODES}")
-        _require(
+        require(self.mode in OBS_MODES, "observation.mode", self.mode, f"one of {OBS_MODES}")
+        require(
             isinstance(self.n_sectors, int) and self.n_sectors >= 1,
             "observation.n_sectors",
             self.n_sectors,
@@ -115,7 +110,7 @@ class RewardConfig:
     def __post_init__(self) -> None:
         for k in ("progress", "success", "collision", "time"):
             v = getattr(self, k)
-            _require(
+            require(
                 isinstance(v, (int, float)) and math.isfinite(v),
                 f"reward.{k}",
                 v,
@@ -141,10 +136,10 @@ class RenderConfig:
     lidar_stride: int = 4
 
     def __post_init__(self) -> None:
-        _require(self.camera in ("chase", "top"), "render.camera", self.camera, "'chase' or 'top'")
+        require(self.camera in ("chase", "top"), "render.camera", self.camera, "'chase' or 'top'")
         for k in ("width", "height", "lidar_stride"):
             v = getattr(self, k)
-            _require(isinstance(v, int) and v >= 1, f"render.{k}", v, "an int >= 1")
+            require(isinstance(v, int) and v >= 1, f"render.{k}", v, "an int >= 1")
 
 
 @dataclass(frozen=True)
@@ -192,9 +187,9 @@ class Go2NavConfig:
     max_episode_steps: int = 600
 
     def __post_init__(self) -> None:
-        _require(self.body in BODIES, "body", self.body, f"one of {BODIES}")
+        require(self.body in BODIES, "body", self.body, f"one of {BODIES}")
         lo, hi = self.action_low, self.action_high
-        _require(
+        require(
             len(lo) == 3
             and len(hi) == 3
             and all(math.isfinite(v) for v in (*lo, *hi))
@@ -203,31 +198,31 @@ class Go2NavConfig:
             (lo, hi),
             "3 finite limits each with low < high",
         )
-        _require(
+        require(
             self.action_mode in ACTION_MODES,
             "action_mode",
             self.action_mode,
             f"one of {ACTION_MODES}",
         )
-        _require(
+        require(
             math.isfinite(self.control_dt) and self.control_dt > 0,
             "control_dt",
             self.control_dt,
             "a period > 0 s",
         )
-        _require(
+        require(
             isinstance(self.substeps, int) and self.substeps >= 1,
             "substeps",
             self.substeps,
             "an int >= 1",
         )
-        _require(
+        require(
             math.isfinite(self.success_radius) and self.success_radius > 0,
             "success_radius",
             self.success_radius,
             "a radius > 0 m",
         )
-        _require(
+        require(
             isinstance(self.max_episode_steps, int) and self.max_episode_steps >= 1,
             "max_episode_steps",
             self.max_episode_steps,

@@ -10,14 +10,9 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from pcbf_gym.config import ConfigError
+from pcbf_gym.config import ConfigError, require
 
 __all__ = ["CommandConfig", "LocomotionConfig", "RandomizationConfig", "RewardScales"]
-
-
-def _check(ok: bool, key: str, value: object, what: str) -> None:
-    if not ok:
-        raise ConfigError(f"{key} must be {what}, got {value!r}")
 
 
 def _range(key: str, lo_hi: tuple[float, float], *, positive: bool = False) -> None:
@@ -27,7 +22,7 @@ def _range(key: str, lo_hi: tuple[float, float], *, positive: bool = False) -> N
         and lo_hi[0] <= lo_hi[1]
         and (not positive or lo_hi[0] > 0)
     )
-    _check(
+    require(
         ok, key, lo_hi, "a finite (low, high) pair with low <= high" + (" > 0" if positive else "")
     )
 
@@ -51,8 +46,8 @@ class CommandConfig:
     def __post_init__(self) -> None:
         for k in ("vx", "vy", "wz"):
             _range(f"command.{k}", getattr(self, k))
-        _check(self.resample_time > 0, "command.resample_time", self.resample_time, "> 0 s")
-        _check(
+        require(self.resample_time > 0, "command.resample_time", self.resample_time, "> 0 s")
+        require(
             0.0 <= self.standing_prob <= 1.0,
             "command.standing_prob",
             self.standing_prob,
@@ -81,7 +76,7 @@ class RewardScales:
     tracking_sigma: float = 0.25
 
     def __post_init__(self) -> None:
-        _check(self.tracking_sigma > 0, "reward.tracking_sigma", self.tracking_sigma, "> 0")
+        require(self.tracking_sigma > 0, "reward.tracking_sigma", self.tracking_sigma, "> 0")
 
 
 @dataclass(frozen=True)
@@ -115,8 +110,8 @@ class RandomizationConfig:
         _range("randomization.motor_strength", self.motor_strength, positive=True)
         for k in ("push_interval", "push_velocity", "obs_noise", "joint_pos_noise"):
             v = getattr(self, k)
-            _check(math.isfinite(v) and v >= 0, f"randomization.{k}", v, "finite and >= 0")
-        _check(
+            require(math.isfinite(v) and v >= 0, f"randomization.{k}", v, "finite and >= 0")
+        require(
             isinstance(self.latency_steps, int) and self.latency_steps >= 0,
             "randomization.latency_steps",
             self.latency_steps,
@@ -178,10 +173,10 @@ class LocomotionConfig:
             "fall_tilt",
         ):
             v = getattr(self, k)
-            _check(math.isfinite(v) and v > 0, k, v, "finite and > 0")
-        _check(math.isfinite(self.kd) and self.kd >= 0, "kd", self.kd, "finite and >= 0")
+            require(math.isfinite(v) and v > 0, k, v, "finite and > 0")
+        require(math.isfinite(self.kd) and self.kd >= 0, "kd", self.kd, "finite and >= 0")
         ratio = self.control_dt / self.sim_dt
-        _check(
+        require(
             abs(ratio - round(ratio)) < 1e-9,
             "control_dt",
             self.control_dt,

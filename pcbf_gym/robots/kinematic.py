@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from pcbf_gym.config import ConfigError
+from pcbf_gym.config import require
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.robots import go2_model
 from pcbf_gym.robots.base import Footprint, RobotBody, _in_collision_mask
@@ -111,8 +111,7 @@ class KinematicBodyConfig:
 
 
 def _require(ok: bool, key: str, value: object, what: str) -> None:
-    if not ok:
-        raise ConfigError(f"KinematicBodyConfig.{key} must be {what}, got {value!r}")
+    require(ok, f"KinematicBodyConfig.{key}", value, what)
 
 
 # ----------------------------------------------------------------- integration

@@ -24,16 +24,10 @@ import numpy as np
 
 from pcbf_gym.config import from_dict
 from pcbf_gym.planning import GlobalPath, GlobalPlanner, GlobalPlannerConfig
+from pcbf_gym.utils.frames import to_body
 from pcbf_gym.wrappers.cloud_source import pose_from_info
 
 __all__ = ["GlobalWaypoints", "to_body"]
-
-
-def to_body(point_w: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """``(2,)`` world point expressed in the body frame of ``pose = (x, y, yaw)``."""
-    dx, dy = point_w[0] - pose[0], point_w[1] - pose[1]
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    return np.array([c * dx + s * dy, -s * dx + c * dy])
 
 
 class GlobalWaypoints(gym.Wrapper, gym.utils.RecordConstructorArgs):

@@ -44,8 +44,8 @@ import numpy as np
 
 from pcbf_gym.config import coerce
 from pcbf_gym.planning import Mariner, MarinerConfig
+from pcbf_gym.utils.frames import to_body
 from pcbf_gym.wrappers.cloud_source import CloudSource, pose_from_info
-from pcbf_gym.wrappers.global_waypoints import to_body
 
 __all__ = ["MarinerSubgoal", "MarinerSubgoalConfig"]
 

@@ -1,0 +1,28 @@
+"""Planar frame changes shared by the wrappers, the planners and the baselines."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["to_body"]
+
+
+def to_body(points_w: NDArray[np.floating], pose: NDArray[np.floating]) -> NDArray[np.float64]:
+    """World points expressed in the body frame of planar ``pose = (x, y, yaw)``.
+
+    Args:
+        points_w: ``(2,)`` or ``(K, >= 2)`` points; only x and y (the first two
+            entries) change, further columns (e.g. z) are copied.
+        pose: ``(3,)`` pose of the body frame in the world, m, m, rad.
+
+    Returns:
+        float64 array of the input's shape.
+    """
+    p = np.array(points_w, dtype=np.float64)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    dx, dy = p[..., 0] - pose[0], p[..., 1] - pose[1]
+    p[..., 0], p[..., 1] = c * dx + s * dy, -s * dx + c * dy
+    return p

@@ -306,7 +306,10 @@ def _fit_clusters(clusters: list[NDArray[np.float64]], cfg: EllipseFitConfig) ->
     """Ellipses of several clusters, with one batched Khachiyan run for all hulls."""
     hulls = [_hull(c) for c in clusters]
     spanning = [i for i, h in enumerate(hulls) if h is not None]
-    out = [_segment_ellipse(c, cfg.min_axis) for c in clusters]
+    out: list[Ellipse | None] = [
+        None if h is not None else _segment_ellipse(c, cfg.min_axis)
+        for c, h in zip(clusters, hulls, strict=True)
+    ]
     if spanning:
         k = max(len(hulls[i]) for i in spanning)
         pad = np.zeros((len(spanning), k, 2))
@@ -315,10 +318,11 @@ def _fit_clusters(clusters: list[NDArray[np.float64]], cfg: EllipseFitConfig) ->
             pad[r, : len(hulls[i])], ok[r, : len(hulls[i])] = hulls[i], True
         centers, shapes = mvee(pad, ok, cfg.tol, cfg.max_iter, cfg.backend)
         for r, i in enumerate(spanning):
-            if not np.isfinite(shapes[r]).all():
-                continue  # keeps the segment ellipse
-            out[i] = _from_shape(clusters[i], centers[r], shapes[r], cfg.min_axis)
-    return out
+            if np.isfinite(shapes[r]).all():
+                out[i] = _from_shape(clusters[i], centers[r], shapes[r], cfg.min_axis)
+            else:  # the weights ended on a segment
+                out[i] = _segment_ellipse(clusters[i], cfg.min_axis)
+    return out  # every slot is filled by now
 
 
 def fit_ellipses(points: Any, cfg: EllipseFitConfig | None = None) -> list[Ellipse]:

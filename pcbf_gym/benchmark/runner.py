@@ -83,7 +83,7 @@ def run_episode(method: str, world_id: int, cfg: RunConfig) -> EpisodeRecord:
         elif hasattr(agent, "last_lp_time"):  # an agent with its own planner (baseline A)
             t_lp.append(agent.last_lp_time)
         collision, success = bool(info["collision"]), bool(info["success"])
-        fell = bool(info.get("fall", False))
+        fell = bool(info["fall"])
         if term:
             break
     world = env.unwrapped.world

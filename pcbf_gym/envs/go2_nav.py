@@ -216,7 +216,6 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             collision = collision or self.robot.in_collision()
         self._last_action = u
         self._pose = self.robot.pose
-        fell = self.robot.fell()
         self._scan = self.lidar.scan(self.np_random)
         prev, self._distance = self._distance, self._goal_distance()
         success = self._distance <= cfg.success_radius and not collision
@@ -224,7 +223,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         info = self._info(collision, success, clipped)
         info.update({f"reward_{k}": v for k, v in terms.items()})
         obs = self._obs.build(self._scan, self._goal_b(), u)
-        terminated = success or fell or (collision and cfg.terminate_on_collision)
+        terminated = success or info["fall"] or (collision and cfg.terminate_on_collision)
         if self.render_mode == "human":
             self.render()
         return obs, float(sum(terms.values())), bool(terminated), False, info

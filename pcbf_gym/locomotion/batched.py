@@ -10,11 +10,9 @@ the floor friction, the payload, the motor strength (kp and kd of the batched mo
 fields) and the action latency (0 or 1 control step); pushes and observation noise as
 in the single env.
 
-Differences from the single env (both documented choices): a foot counts as in contact
-when its sphere is within 5 mm of the floor (no contact-list parsing on the device),
-and ended worlds are reset in place at the end of the step that ended them (their
-returned observation is the first of the new episode; ``terminated``/``truncated``
-tell the learner).
+Difference from the single env (a documented choice): ended worlds are reset in place
+at the end of the step that ended them (their returned observation is the first of the
+new episode; ``terminated``/``truncated`` tell the learner).
 """
 
 from __future__ import annotations
@@ -24,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from pcbf_gym.locomotion.config import LocomotionConfig
-from pcbf_gym.locomotion.terms import OBS_NOISE, observation, reward_terms
+from pcbf_gym.locomotion.terms import OBS_NOISE, fallen, feet_air_time, observation, reward_terms
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.robots.go2_model import JOINT_RANGES
 
@@ -32,8 +30,6 @@ __all__ = ["BatchedLocomotion"]
 
 #: Model fields randomised per world.
 _BATCHED = ("geom_friction", "body_mass", "actuator_gainprm", "actuator_biasprm")
-#: A foot sphere this close to the floor counts as touching it, m.
-_CONTACT_GAP = 0.005
 
 
 class BatchedLocomotion:
@@ -190,13 +186,10 @@ class BatchedLocomotion:
         self.steps += 1
         self._push()
         s = self._state()
-        foot_z = self.geom_xpos[:, self._feet, 2] - C.FOOT_RADIUS
-        contact = foot_z < _CONTACT_GAP
-        touchdown = contact & (self.air > 0)
-        air_time = torch.where(touchdown, self.air, 0.0)
-        self.air = torch.where(contact, 0.0, self.air + cfg.control_dt)
-        tilt = torch.acos(torch.clamp(-s["gravity_b"][:, 2], -1.0, 1.0))
-        fell = (s["height"] < cfg.fall_height) | (tilt > cfg.fall_tilt)
+        touchdown, air_time, self.air = feet_air_time(
+            self.geom_xpos[:, self._feet, 2], self.air, cfg.control_dt, xp=torch
+        )
+        fell = fallen(s["height"], s["gravity_b"][:, 2], cfg.fall_height, cfg.fall_tilt)
         terms = reward_terms(
             {
                 **s,

@@ -29,7 +29,6 @@ pushes (planar velocity kicks every ``push_interval`` s); observation noise ever
 
 from __future__ import annotations
 
-import math
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -39,7 +38,14 @@ from gymnasium import spaces
 
 from pcbf_gym.config import from_dict, replace
 from pcbf_gym.locomotion.config import LocomotionConfig
-from pcbf_gym.locomotion.terms import OBS_LAYOUT, OBS_NOISE, observation, reward_terms
+from pcbf_gym.locomotion.terms import (
+    OBS_LAYOUT,
+    OBS_NOISE,
+    fallen,
+    feet_air_time,
+    observation,
+    reward_terms,
+)
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.robots.go2_model import (
     JOINT_RANGES,
@@ -221,15 +227,11 @@ class Go2LocomotionEnv(gym.Env[np.ndarray, np.ndarray]):
             mujoco.mj_step(m, d)
         self._step += 1
         self._maybe_push()
-        contact = self._feet_contact()
-        touchdown = contact & (self._air > 0)
-        air_time = np.where(touchdown, self._air, 0.0)
-        self._air = np.where(contact, 0.0, self._air + cfg.control_dt)
-        s = self._state()
-        fell = bool(
-            s["height"] < cfg.fall_height
-            or math.acos(np.clip(-s["gravity_b"][2], -1, 1)) > cfg.fall_tilt
+        touchdown, air_time, self._air = feet_air_time(
+            d.geom_xpos[self._feet, 2], self._air, cfg.control_dt
         )
+        s = self._state()
+        fell = bool(fallen(s["height"], s["gravity_b"][2], cfg.fall_height, cfg.fall_tilt))
         terms = reward_terms(
             {
                 **s,
@@ -266,16 +268,6 @@ class Go2LocomotionEnv(gym.Env[np.ndarray, np.ndarray]):
         period = round(rnd.push_interval / self.config.control_dt) if rnd.push_interval > 0 else 0
         if period and self._step % period == 0 and rnd.push_velocity > 0:
             self.data.qvel[:2] += self.np_random.uniform(-rnd.push_velocity, rnd.push_velocity, 2)
-
-    def _feet_contact(self) -> np.ndarray:
-        d = self.data
-        if d.ncon == 0:
-            return np.zeros(4, bool)
-        c = d.contact
-        g1, g2 = c.geom1[: d.ncon], c.geom2[: d.ncon]
-        with_floor = (g1 == self._floor) | (g2 == self._floor)
-        other = np.where(g1 == self._floor, g2, g1)[with_floor]
-        return np.isin(self._feet, other)
 
     def _state(self) -> dict[str, np.ndarray]:
         return trunk_state(self.data, self._trunk)

@@ -8,14 +8,24 @@ Every 12-vector is in :data:`~pcbf_gym.robots.go2_constants.JOINT_NAMES` order.
 
 from __future__ import annotations
 
+import math
 from types import ModuleType
 from typing import Any
 
 import numpy as np
 
 from pcbf_gym.locomotion.config import RewardScales
+from pcbf_gym.robots import go2_constants as C
 
-__all__ = ["OBS_LAYOUT", "OBS_SCALES", "observation", "reward_terms"]
+__all__ = [
+    "FOOT_CONTACT_GAP",
+    "OBS_LAYOUT",
+    "OBS_SCALES",
+    "fallen",
+    "feet_air_time",
+    "observation",
+    "reward_terms",
+]
 
 #: Observation pieces and their sizes, in order (45 values in all).
 OBS_LAYOUT: tuple[tuple[str, int], ...] = (
@@ -35,6 +45,39 @@ OBS_NOISE: dict[str, float] = {
     "joint_pos": 0.01,
     "joint_vel": 1.5,
 }
+
+
+#: A foot whose sphere bottom is this close to the floor counts as touching it, m. A
+#: height test rather than MuJoCo's contact list, so that the batched env, which has no
+#: cheap contact list on the device, counts touchdowns the same way.
+FOOT_CONTACT_GAP = 0.005
+
+
+def feet_air_time(foot_center_z: Any, air: Any, dt: float, xp: ModuleType = np) -> tuple:
+    """Touchdowns and swing times of the 4 feet from their heights.
+
+    Args:
+        foot_center_z: ``(..., 4)`` foot-sphere centre heights above the floor, m.
+        air: ``(..., 4)`` time each foot has been in the air, s.
+        dt: Control period, s.
+        xp: The array module.
+
+    Returns:
+        ``touchdown`` (..., 4) bool, ``air_time`` (..., 4) s of the swings that just
+        ended (0 elsewhere), and the updated ``air``.
+    """
+    contact = foot_center_z - C.FOOT_RADIUS < FOOT_CONTACT_GAP
+    touchdown = contact & (air > 0)
+    return touchdown, xp.where(touchdown, air, 0.0), xp.where(contact, 0.0, air + dt)
+
+
+def fallen(height: Any, gravity_b_z: Any, fall_height: float, fall_tilt: float) -> Any:
+    """Whether the trunk is below ``fall_height`` (m) or tilted beyond ``fall_tilt`` (rad).
+
+    ``gravity_b_z`` is gravity's z in the trunk frame (-1 upright): the tilt exceeds
+    ``fall_tilt`` exactly when ``-gravity_b_z < cos(fall_tilt)``.
+    """
+    return (height < fall_height) | (-gravity_b_z < math.cos(fall_tilt))
 
 
 def observation(parts: dict[str, Any], xp: ModuleType = np) -> Any:

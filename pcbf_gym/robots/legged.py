@@ -27,6 +27,7 @@ import numpy as np
 
 from pcbf_gym.config import ConfigError
 from pcbf_gym.locomotion.config import LocomotionConfig
+from pcbf_gym.locomotion.terms import fallen
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.robots import go2_model
 from pcbf_gym.robots.base import Footprint, RobotBody, _in_collision_mask
@@ -110,13 +111,12 @@ class LeggedBody(RobotBody):
         self._trunk = int(trunk)
         root = model.body_rootid[model.geom_bodyid]
         self._geom_ids = np.flatnonzero(root == trunk).astype(np.int32)
+        self._box = int(
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{self.name}_collision")
+        )
         self._mask = np.zeros(model.ngeom, dtype=bool)
-        self._mask[self.collision_geom_id_of(model)] = True
+        self._mask[self._box] = True
         self._model, self._data = model, data
-
-    def collision_geom_id_of(self, model: mujoco.MjModel) -> int:
-        """Id of the collision box in ``model``."""
-        return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{self.name}_collision"))
 
     # -- driving
     def reset(self, pose: Sequence[float], rng: np.random.Generator | None = None) -> None:
@@ -184,8 +184,8 @@ class LeggedBody(RobotBody):
     @property
     def collision_geom_id(self) -> int:
         """Id of the collision box geom."""
-        m, _ = self._bound()
-        return self.collision_geom_id_of(m)
+        self._bound()
+        return self._box
 
     @property
     def root_body(self) -> str:
@@ -211,10 +211,8 @@ class LeggedBody(RobotBody):
         """Trunk below ``fall_height`` or tilted beyond ``fall_tilt``."""
         _, d = self._bound()
         loc = self.config.locomotion
-        up_z = d.xmat[self._trunk][8]  # trunk z axis . world z
-        return bool(
-            d.qpos[2] < loc.fall_height or math.acos(min(1.0, max(-1.0, up_z))) > loc.fall_tilt
-        )
+        gravity_b_z = -d.xmat[self._trunk][8]  # -(trunk z axis . world z)
+        return bool(fallen(d.qpos[2], gravity_b_z, loc.fall_height, loc.fall_tilt))
 
     def _bound(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
         if self._model is None or self._data is None:

@@ -101,7 +101,7 @@ class BatchedLocomotion:
         self.command, self.action_prev, self.action_delayed = z(n, 3), z(n, 12), z(n, 12)
         self.joint_vel_prev, self.air, self.delay = z(n, 12), z(n, 4), z(n, 1)
         self.steps = torch.zeros(n, dtype=torch.long, device=self.tdev)
-        self.reset_envs(torch.arange(n, device=self.tdev))
+        self._reset(torch.ones(n, dtype=torch.bool, device=self.tdev))
         self.obs = self._observe()
 
     # ----------------------------------------------------------------- sampling
@@ -109,42 +109,65 @@ class BatchedLocomotion:
         lo, hi = lo_hi
         return lo + (hi - lo) * self._torch.rand(shape, generator=self.gen, device=self.tdev)
 
-    def _sample_commands(self, idx: Any) -> None:
-        c = self.config.command
-        k = len(idx)
+    def _sample_commands(self, mask: Any) -> None:
+        """New commands for the worlds where ``mask`` ``(n,)`` is true."""
+        c, n = self.config.command, self.num_envs
         cmd = self._torch.stack(
-            [self._uniform((k,), c.vx), self._uniform((k,), c.vy), self._uniform((k,), c.wz)], 1
+            [self._uniform((n,), c.vx), self._uniform((n,), c.vy), self._uniform((n,), c.wz)], 1
         )
-        stand = self._uniform((k, 1), (0.0, 1.0)) < c.standing_prob
-        self.command[idx] = self._torch.where(stand, 0.0, cmd)
+        stand = self._uniform((n, 1), (0.0, 1.0)) < c.standing_prob
+        cmd = self._torch.where(stand, 0.0, cmd)
+        self.command = self._torch.where(mask[:, None], cmd, self.command)
 
     def reset_envs(self, idx: Any) -> None:
         """Restart the worlds ``idx`` (1-D long tensor): pose, state and randomisation."""
         torch = self._torch
         if not (torch.is_tensor(idx) and idx.ndim == 1 and not idx.dtype.is_floating_point):
             raise ValueError("idx must be a 1-D integer tensor of world indices")
-        if len(idx) == 0:
-            return
-        if int(idx.min()) < 0 or int(idx.max()) >= self.num_envs:
+        if len(idx) and (int(idx.min()) < 0 or int(idx.max()) >= self.num_envs):
             raise ValueError(f"idx must lie in [0, {self.num_envs}), got {idx.tolist()[:10]}")
-        cfg, rnd, k = self.config, self.config.randomization, len(idx)
-        q = self.key_qpos.expand(k, -1).clone()
-        q[:, 7:] += self._uniform((k, 12), (-rnd.joint_pos_noise, rnd.joint_pos_noise))
-        q[:, 7:] = self._torch.clamp(q[:, 7:], self.low, self.high)
-        self.qpos[idx], self.qvel[idx], self.warm[idx] = q, 0.0, 0.0
-        self.friction[idx, self._floor, 0] = self._uniform((k,), rnd.friction)
-        self.mass[idx, self._trunk] = self._trunk_mass + self._uniform((k,), rnd.payload)
-        s = self._uniform((k, 1), rnd.motor_strength)
-        self.gain[idx, :, 0] = cfg.kp * s
-        self.bias[idx, :, 1] = -cfg.kp * s
-        self.bias[idx, :, 2] = -cfg.kd * s
-        self.delay[idx] = self._torch.randint(
-            0, rnd.latency_steps + 1, (k, 1), generator=self.gen, device=self.tdev
-        ).float()
-        for buf in (self.action_prev, self.action_delayed, self.joint_vel_prev, self.air):
-            buf[idx] = 0.0
-        self.steps[idx] = 0
-        self._sample_commands(idx)
+        mask = torch.zeros(self.num_envs, dtype=torch.bool, device=self.tdev)
+        mask[idx] = True
+        self._reset(mask)
+
+    def _reset(self, mask: Any) -> None:
+        """:meth:`reset_envs` for a ``(n,)`` bool mask, without a host sync.
+
+        Every draw is made for all worlds and kept where ``mask`` is true; the
+        simulator's arrays are written in place, so the torch views stay attached.
+        """
+        torch, cfg, rnd, n = self._torch, self.config, self.config.randomization, self.num_envs
+        m1 = mask[:, None]
+        q = self.key_qpos.expand(n, -1).clone()
+        q[:, 7:] += self._uniform((n, 12), (-rnd.joint_pos_noise, rnd.joint_pos_noise))
+        q[:, 7:] = torch.clamp(q[:, 7:], self.low, self.high)
+        self.qpos[:] = torch.where(m1, q, self.qpos)
+        self.qvel[:] = torch.where(m1, 0.0, self.qvel)
+        self.warm[:] = torch.where(m1, 0.0, self.warm)
+        fl, tr = self._floor, self._trunk
+        self.friction[:, fl, 0] = torch.where(
+            mask, self._uniform((n,), rnd.friction), self.friction[:, fl, 0]
+        )
+        self.mass[:, tr] = torch.where(
+            mask, self._trunk_mass + self._uniform((n,), rnd.payload), self.mass[:, tr]
+        )
+        k = self._uniform((n, 1), rnd.motor_strength)
+        for arr, col, value in (
+            (self.gain, 0, cfg.kp * k),
+            (self.bias, 1, -cfg.kp * k),
+            (self.bias, 2, -cfg.kd * k),
+        ):
+            arr[:, :, col] = torch.where(m1, value, arr[:, :, col])
+        delay = torch.randint(
+            0, rnd.latency_steps + 1, (n, 1), generator=self.gen, device=self.tdev
+        )
+        self.delay = torch.where(m1, delay.float(), self.delay)
+        self.action_prev, self.action_delayed, self.joint_vel_prev, self.air = (
+            torch.where(m1, 0.0, b)
+            for b in (self.action_prev, self.action_delayed, self.joint_vel_prev, self.air)
+        )
+        self.steps = torch.where(mask, 0, self.steps)
+        self._sample_commands(mask)
 
     # --------------------------------------------------------------------- step
     def _physics(self) -> None:
@@ -210,8 +233,8 @@ class BatchedLocomotion:
         self.action_prev, self.joint_vel_prev = a, s["joint_vel"].clone()
         truncated = self.steps >= cfg.max_steps
         resample = (self.steps % round(cfg.command.resample_time / cfg.control_dt)) == 0
-        self._sample_commands(torch.nonzero(resample & ~truncated).flatten())
-        self.reset_envs(torch.nonzero(fell | truncated).flatten())
+        self._sample_commands(resample & ~truncated)
+        self._reset(fell | truncated)
         self.obs = self._observe()
         return self.obs, reward, fell, truncated & ~fell, {"reward_terms": terms, "fall": fell}
 
@@ -220,10 +243,9 @@ class BatchedLocomotion:
         period = round(rnd.push_interval / self.config.control_dt) if rnd.push_interval > 0 else 0
         if not period or rnd.push_velocity <= 0:
             return
-        due = self._torch.nonzero(self.steps % period == 0).flatten()
-        if len(due):
-            v = rnd.push_velocity
-            self.qvel[due, :2] += self._uniform((len(due), 2), (-v, v))
+        v = rnd.push_velocity
+        due = (self.steps % period == 0)[:, None]
+        self.qvel[:, :2] += self._torch.where(due, self._uniform((self.num_envs, 2), (-v, v)), 0.0)
 
     def _state(self) -> dict[str, Any]:
         rot = self.xmat[:, self._trunk]  # (n, 3, 3), B -> world

@@ -129,3 +129,19 @@ def test_training_script_checkpoints_and_resumes(tmp_path):
     assert "resumed at iteration 1" in second.stdout
     assert len((tmp_path / "log.jsonl").read_text().splitlines()) == 2
     assert LocomotionPolicy(tmp_path / "policy.npz").n_obs == 45
+
+
+@pytest.mark.cuda
+def test_cuda_graph_replay_matches_plain_launches():
+    import warp as wp
+
+    if not wp.is_cuda_available():
+        pytest.skip("needs a CUDA device")
+    envs = [BatchedLocomotion(8, FIXED, device="cuda:0", graph=g) for g in (False, True)]
+    assert envs[0]._graph is None and envs[1]._graph is not None
+    a = torch.linspace(-0.3, 0.3, 12, device="cuda:0").repeat(8, 1)
+    for _ in range(10):
+        obs = [env.step(a)[0] for env in envs]
+    torch.testing.assert_close(envs[1].qpos, envs[0].qpos, atol=1e-4, rtol=0)
+    torch.testing.assert_close(obs[1], obs[0], atol=1e-4, rtol=0)
+    assert float((envs[1].qpos[:, 2] - 0.28).abs().max()) < 0.1  # standing, not diverged

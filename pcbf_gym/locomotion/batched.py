@@ -40,6 +40,9 @@ class BatchedLocomotion:
         config: The task (defaults if None).
         device: Warp device, ``"cuda:0"`` or ``"cpu"``.
         seed: Seed of the torch generator that draws commands, noise and randomisation.
+        graph: On CUDA, record the ``substeps`` physics steps once as a CUDA graph and
+            replay it each control step (hundreds of kernel launches become one).
+            Ignored on the CPU.
 
     Attributes:
         obs: ``(num_envs, 45)`` current observations (torch, on ``device``).
@@ -52,6 +55,7 @@ class BatchedLocomotion:
         config: LocomotionConfig | None = None,
         device: str = "cuda:0",
         seed: int = 0,
+        graph: bool = True,
     ) -> None:
         import mujoco
         import mujoco_warp as mjw
@@ -92,10 +96,12 @@ class BatchedLocomotion:
         self._floor, self._trunk = mjm.geom("floor").id, mjm.body("go2").id
         self._feet = [mjm.geom(f"go2_{leg}_foot").id for leg in C.LEG_NAMES]
         self._trunk_mass = float(mjm.body_mass[self._trunk])
-        self._stream = None
+        self._stream = self._graph = None
         if wp.get_device(device).is_cuda:
             wp.synchronize_device(device)  # the uploads above, before torch touches them
             self._stream = wp.stream_from_torch(torch.cuda.current_stream(self.tdev))
+            if graph:
+                self._graph = self._capture()
         z = lambda *s: torch.zeros(*s, device=self.tdev)  # noqa: E731
         n = num_envs
         self.command, self.action_prev, self.action_delayed = z(n, 3), z(n, 12), z(n, 12)
@@ -170,34 +176,55 @@ class BatchedLocomotion:
         self._sample_commands(mask)
 
     # --------------------------------------------------------------------- step
+    def _substeps(self) -> None:
+        for _ in range(self.config.substeps):
+            self._mjw.step(self.m, self.d)
+
+    def _capture(self) -> Any:
+        """The ``substeps`` physics steps recorded as a CUDA graph.
+
+        Torch's default stream cannot be captured, so the graph is recorded on a stream
+        of its own; it is replayed on torch's stream (:meth:`_physics`).
+        """
+        wp = self._wp
+        with wp.ScopedDevice(self.device), wp.ScopedStream(wp.Stream(self.device)):
+            with wp.ScopedCapture() as capture:
+                self._substeps()
+        return capture.graph
+
     def _physics(self) -> None:
         """``substeps`` physics steps, on torch's current CUDA stream when on a GPU.
 
-        Sharing torch's stream orders Warp's launches after the torch writes to
+        Sharing torch's stream orders Warp's work after the torch writes to
         ``ctrl``/``qpos`` and before the reads of the results, without host syncs.
         """
-        wp, mjw = self._wp, self._mjw
+        wp = self._wp
+        if self._graph is not None:
+            wp.capture_launch(self._graph, stream=self._stream)
+            return
         with wp.ScopedDevice(self.device):
             if self._stream is None:
-                for _ in range(self.config.substeps):
-                    mjw.step(self.m, self.d)
+                self._substeps()
                 return
             with wp.ScopedStream(self._stream):
-                for _ in range(self.config.substeps):
-                    mjw.step(self.m, self.d)
+                self._substeps()
 
-    def step(self, action: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+    def step(self, action: Any, validate: bool = True) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         """One control step for every world.
 
         Args:
             action: ``(num_envs, 12)`` torch tensor in ``[-1, 1]`` (clipped).
+            validate: Check that ``action`` is finite. The check waits for the device;
+                a trainer whose actions come from its own network may skip it.
 
         Returns:
             ``obs (n, 45)``, ``reward (n,)``, ``terminated (n,)`` bool, ``truncated (n,)``
             bool, and ``info`` with ``reward_terms`` (name -> ``(n,)``) and ``fall``.
         """
         torch, cfg = self._torch, self.config
-        if tuple(action.shape) != (self.num_envs, 12) or not torch.isfinite(action).all():
+        if tuple(action.shape) != (self.num_envs, 12) or (
+            validate and not torch.isfinite(action).all()
+        ):
             raise ValueError(
                 f"action must be a finite ({self.num_envs}, 12) tensor, got {tuple(action.shape)}"
             )

@@ -54,7 +54,7 @@ class PPOConfig:
     lam: float = 0.95
     clip: float = 0.2
     value_coef: float = 1.0
-    entropy_coef: float = 0.005
+    entropy_coef: float = 0.01
     max_grad_norm: float = 1.0
     hidden: tuple[int, ...] = (512, 256, 128)
     init_std: float = 0.5
@@ -127,7 +127,7 @@ class PPOTrainer:
     """Clipped PPO on a batched env (see the module docstring).
 
     Args:
-        env: An env with ``num_envs``, ``obs`` (n, k) and ``step(action) -> (obs, reward,
+        env: An env with ``num_envs``, ``obs`` (n, k) and ``step(action, validate) -> (obs, reward,
             terminated, truncated, info)`` on torch tensors (e.g. ``BatchedLocomotion``).
         config: Hyper-parameters.
         seed: Seed of the network initialisation and the action sampling.
@@ -157,7 +157,7 @@ class PPOTrainer:
             dist = self.ac.dist(obs)
             act = dist.sample()
             val = self.ac.value(obs)
-            _, rew, term, trunc, _ = self.env.step(act)
+            _, rew, term, trunc, _ = self.env.step(act, validate=False)
             rew = rew + self.cfg.gamma * val * trunc.float()  # bootstrap at time-outs
             done = (term | trunc).float()
             for k, v in zip(

@@ -1,0 +1,77 @@
+#!/usr/bin/env python
+"""Throughput of the batched locomotion task (MuJoCo Warp), with and without CUDA graphs.
+
+For each ``--num-envs``, steps :class:`~pcbf_gym.locomotion.batched.BatchedLocomotion`
+with random actions and reports env steps per second (one env step = one 50 Hz control
+step = ``substeps`` physics steps) for the plain launches and, on CUDA, for the
+captured graph, with their ratio. Table to stdout, ``--json`` for machines.
+
+Usage:
+    python scripts/bench_batched_locomotion.py --device cuda:0 --num-envs 1024 4096
+    python scripts/bench_batched_locomotion.py --device cpu --num-envs 4 --steps 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import torch
+
+from pcbf_gym.locomotion.batched import BatchedLocomotion
+from pcbf_gym.utils.bench import machine_info, print_table, write_json
+
+
+def rate(num_envs: int, device: str, graph: bool, steps: int) -> float:
+    """Env steps per second over ``steps`` control steps, after 3 warm-up steps."""
+    env = BatchedLocomotion(num_envs, device=device, graph=graph)
+    gen = torch.Generator(device=env.tdev).manual_seed(0)
+
+    def run(k: int) -> None:
+        for _ in range(k):
+            a = torch.rand((num_envs, 12), generator=gen, device=env.tdev) * 2 - 1
+            env.step(a, validate=False)
+        if env.tdev.type == "cuda":
+            torch.cuda.synchronize(env.tdev)
+
+    run(3)
+    t0 = time.perf_counter()
+    run(steps)
+    return num_envs * steps / (time.perf_counter() - t0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--device", default="cuda:0")
+    p.add_argument("--num-envs", type=int, nargs="+", default=[1024, 4096])
+    p.add_argument("--steps", type=int, default=50, help="timed control steps")
+    p.add_argument("--json", help="also write results as JSON ('-' = stdout)")
+    args = p.parse_args(argv)
+    if args.steps < 1 or min(args.num_envs) < 1:
+        print("--steps and --num-envs must be >= 1", file=sys.stderr)
+        return 2
+    cuda = args.device.startswith("cuda")
+    rows = []
+    for n in args.num_envs:
+        plain = rate(n, args.device, False, args.steps)
+        graph = rate(n, args.device, True, args.steps) if cuda else None
+        rows.append(
+            {
+                "num_envs": n,
+                "plain_steps_per_s": plain,
+                "graph_steps_per_s": graph,
+                "speedup": graph / plain if graph else None,
+            }
+        )
+    print_table(rows, list(rows[0]), f"BatchedLocomotion on {args.device}")
+    if args.json:
+        info = machine_info()
+        if cuda:
+            info["gpu"] = torch.cuda.get_device_name(torch.device(args.device))
+        write_json(args.json, {"machine": info, "rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

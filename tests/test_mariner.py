@@ -381,3 +381,83 @@ def test_bad_inputs(backend):
         mariner.batch(q, np.zeros((2, 2)))
     with pytest.raises(ValueError, match="target_b"):
         mariner.batch(pb, np.array([[0.0, 1.0], [math.nan, 0.0]]))
+
+
+# ------------------------------------------------------- the wrapper's selection rules
+def test_commit_needle_by_hand():
+    angles = np.array([-math.pi, -0.5, 0.0, 0.5])
+    goals = np.array([[-1.0, 0.0], [1.0, -0.6], [1.2, 0.0], [1.0, 0.6]])
+    valid = np.array([True, True, False, True])
+    target = np.array([3.0, 0.0])
+    d = np.linalg.norm(goals - target, axis=1)
+    assert d[1] == pytest.approx(d[3])  # a tie: the lower index wins
+    assert mm.commit_needle(goals, valid, target, angles, None, 0.5) == 1
+    assert mm.commit_needle(goals, valid, target, angles, 0.45, 0.5) == 3  # kept heading
+    assert mm.commit_needle(goals, valid, target, angles, 0.45, 0.0) == 1  # paper's rule
+    # the backward needle is 1.9 m worse: kept only with a margin above that
+    assert mm.commit_needle(goals, valid, target, angles, 3.1, 1.0) == 1
+    assert mm.commit_needle(goals, valid, target, angles, 3.1, 2.5) == 0  # wraps at pi
+    assert mm.commit_needle(goals, valid & False, target, angles, 0.0, 0.5) == -1
+    seg = mm.candidate_goals(np.array([[3.2, 0.0], [0.0, 2.0]]), np.array([1.0, 1.0]), True)
+    np.testing.assert_allclose(seg, [[1.0, 0.0], [0.0, 1.0]])
+    np.testing.assert_allclose(
+        mm.wrap_angle(np.array([math.pi, -math.pi, 7.0])), [-math.pi, -math.pi, 7.0 - 2 * math.pi]
+    )
+
+
+@pytest.mark.parametrize("order", [2, 4])
+@pytest.mark.parametrize("segment", [True, False])
+def test_fused_subgoal_planner_agrees_with_numpy(rng, order, segment):
+    from pcbf_gym.planning.mariner_warp import WarpSubgoalPlanner
+
+    m = Mariner(order=order)
+    center = np.array([0.0, 0.0, 0.25])
+    fused = WarpSubgoalPlanner(m.config, m.needles, center, segment, 0.5)
+    chosen = 0
+    for k in range(60):
+        pts = (
+            cloud(rng, int(rng.integers(0, 300)), r_lo=0.3) + center if k % 10 else np.zeros((0, 3))
+        )
+        target = rng.uniform(-6.0, 6.0, 2)
+        heading = None if k % 3 == 0 else float(rng.uniform(-4.0, 4.0))
+        index, goal = fused.plan(pts, target, heading)
+        ref = m(pts - center, target)
+        np.testing.assert_allclose(
+            fused.scales_np, brute_scales(pts - center, m.angles, order), **F32
+        )
+        goals = mm.candidate_goals(ref.tips_b[:, :2], target, segment)
+        assert index == mm.commit_needle(goals, ref.valid, target, m.angles, heading, 0.5)
+        if index >= 0:
+            chosen += 1
+            np.testing.assert_allclose(goal, goals[index], atol=1e-5)
+    assert chosen > 40
+    wall = cloud(rng, 2000, r_lo=0.3, r_hi=0.6, z=0.1) + center  # boxed in: no valid needle
+    assert fused.plan(wall, np.array([5.0, 0.0]), None)[0] == -1
+    with pytest.raises(ValueError, match=r"rows \[2\]"):
+        fused.plan(np.array([[1.0, 0, 0], [2.0, 0, 0], [np.nan, 0, 0]]), target, None)
+    with pytest.raises(ValueError, match="shape"):
+        fused.plan(np.zeros((4, 2)), target, None)
+
+
+def test_cpu_replay_runs_the_recorded_launch():
+    import warp as wp
+
+    from pcbf_gym.cbf.warp_interop import cpu_replay
+    from pcbf_gym.planning import mariner_kernels as K
+
+    scales = wp.zeros((2, 5), dtype=float, device="cpu")
+    bad = wp.ones(2, dtype=int, device="cpu")
+    launch = wp.launch(
+        K.window_init_kernel,
+        dim=(2, 5),
+        inputs=[1.5],
+        outputs=[scales, bad],
+        device="cpu",
+        record_cmd=True,
+    )
+    replay = cpu_replay(launch)
+    view = scales.numpy()
+    view[:] = 0.0
+    bad.numpy()[:] = 7
+    replay()
+    assert (view == 1.5).all() and (bad.numpy() == 0).all()

@@ -58,6 +58,35 @@ def test_pipeline_with_global_planner_on_partial_map(world_id):
     assert not contact and info["success"]
 
 
+@pytest.mark.parametrize("selection", ["segment", "tip"])
+def test_fused_warp_update_drives_like_the_numpy_one(selection):
+    """The one-launch Warp update (backend="warp") picks the numpy path's subgoals."""
+    runs = []
+    for backend in ("numpy", "warp"):
+        env = MarinerSubgoal(
+            gym.make("pcbf_gym/Go2Nav-v0"), mode="replace", backend=backend, selection=selection
+        )
+        assert (env._fused is not None) == (backend == "warp")
+        ctrl = PerformanceController()
+        obs, info = env.reset(seed=0, options={"world_id": 4})
+        trace = []
+        for _ in range(60):
+            obs, _, term, trunc, info = env.step(ctrl.act(obs))
+            m = info["mariner"]
+            if m["updated"]:
+                trace.append((m["index"], m["scales"], m["tips_b"], m["valid"], info["pose"]))
+            if term or trunc:
+                break
+        runs.append(trace)
+    assert len(runs[0]) == len(runs[1]) >= 10
+    for (i0, s0, t0, v0, p0), (i1, s1, t1, v1, p1) in zip(*runs, strict=True):
+        assert i0 == i1 and (v0 == v1).all()
+        assert s1.dtype == np.float64 and t1.shape == (100, 3)
+        np.testing.assert_allclose(s1, s0, atol=1e-5)
+        np.testing.assert_allclose(t1, t0, atol=1e-5)
+        np.testing.assert_allclose(p1, p0, atol=1e-4)
+
+
 def test_mariner_wrapper_spaces_rate_and_checker():
     env = MarinerSubgoal(gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 256}))
     assert "subgoal" in env.observation_space.spaces
@@ -120,6 +149,14 @@ def test_mariner_wrapper_errors():
         MarinerSubgoal(gym.make("pcbf_gym/Go2Nav-v0"), mode="merge")
     with pytest.raises(TypeError, match="already has"):
         MarinerSubgoal(MarinerSubgoal(gym.make("pcbf_gym/Go2Nav-v0")))
+    for backend in ("numpy", "warp"):
+        env = MarinerSubgoal(gym.make("pcbf_gym/Go2Nav-v0"), backend=backend)
+        obs, info = env.reset(seed=0)
+        with pytest.raises(ValueError, match="must be finite"):
+            env._plan({**obs, "goal": np.array([np.nan, 0.0])}, info, info["pose"])
+        info = {**info, "points_b": np.array([[1.0, 0.0, 0.25], [np.inf, 0.0, 0.0]])}
+        with pytest.raises(ValueError, match=r"NaN or inf coordinates in rows \[1\]"):
+            env._plan(obs, info, info["pose"])
 
 
 def test_demo_runs_and_writes_png(tmp_path):

@@ -52,11 +52,16 @@ def _env(env_kwargs: dict[str, Any]) -> gym.Env:
     return gym.make("pcbf_gym/Go2Nav-v0", **env_kwargs)
 
 
+def _mariner(env: gym.Env, **mariner: Any) -> gym.Env:
+    """Mariner's subgoal in place of the goal; the fused Warp CPU update (one launch)."""
+    return MarinerSubgoal(env, mode="replace", backend="warp", mariner=mariner)
+
+
 def _ours(order: int = 1, n_needles: int = 100, mariner: bool = True, vessel: bool = True):
     def build(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Any]:
         env = _env(env_kwargs)
         if mariner:
-            env = MarinerSubgoal(env, mode="replace", mariner={"n_needles": n_needles})
+            env = _mariner(env, n_needles=n_needles)
         if vessel:
             env = VesselSafetyFilter(env, vessel={"order": order})
         return env, PerformanceController()
@@ -75,7 +80,7 @@ def _sdf(mariner: bool, circulation: bool, choice: str = "replan"):
         if circulation:
             return env, CirculationAgent(choice=choice)
         if mariner:
-            env = MarinerSubgoal(env, mode="replace")
+            env = _mariner(env)
         return VesselSafetyFilter(env, barrier=SDFBarrier()), PerformanceController()
 
     return build
@@ -90,7 +95,7 @@ def _ellipse(mariner: bool):
         env = _env(env_kwargs)
         if not mariner:
             return env, NMPCAgent()
-        env = MarinerSubgoal(env, mode="replace")
+        env = _mariner(env)
         return VesselSafetyFilter(env, barrier=EllipseBarrier()), PerformanceController()
 
     return build

@@ -8,12 +8,22 @@ caller's kind: numpy in, numpy out; torch in, torch out; Warp in, Warp out.
 
 from __future__ import annotations
 
+import ctypes
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import warp as wp
 
-__all__ = ["array_kind", "batch_shape", "check_device", "export", "mask_as_uint8", "wrap"]
+__all__ = [
+    "array_kind",
+    "batch_shape",
+    "check_device",
+    "cpu_replay",
+    "export",
+    "mask_as_uint8",
+    "wrap",
+]
 
 # torch interop needs Warp's runtime; init is idempotent and cheap after the first call.
 wp.init()
@@ -139,3 +149,36 @@ def batch_shape(points: Any) -> tuple[str, int, int]:
     if kind == "warp" and len(shape) != 2:
         raise ValueError(f"points_b must be a (B, N) array of wp.vec3, got shape {shape}")
     return kind, shape[0], shape[1]
+
+
+def cpu_replay(launch: wp.Launch) -> Callable[[], None]:
+    """A zero-argument function that replays a recorded CPU ``launch`` with less overhead.
+
+    ``Launch.launch`` re-packs the kernel's argument struct from its parameters on every
+    call (~10 us for two dozen arguments, several times that with cold caches, as
+    between two steps of a simulation); the returned function packs it once and calls
+    the compiled kernel directly. The arrays stay bound by address, so their contents
+    may change between calls, not their identity. This uses Warp internals (the
+    launch's ``hooks``/``params`` and the kernel's ``_invoke_cache``); where they are
+    missing (another Warp version) it returns ``launch.launch`` itself.
+    """
+    try:
+        if not launch.device.is_cpu or launch.adjoint or launch.block_dim > 1:
+            return launch.launch
+        params = launch.params
+        launch.launch()  # fills the kernel's struct-type cache for these argument types
+        struct_type, fields = launch.kernel._invoke_cache[
+            (tuple(type(p) for p in params[1:]), False)
+        ]
+        args = struct_type()
+        for (name, _), value in zip(fields, params[1:], strict=True):
+            setattr(args, name, value)
+        forward, bounds, packed = launch.hooks.forward, ctypes.byref(params[0]), ctypes.byref(args)
+    except (AttributeError, KeyError, TypeError, ValueError):
+        return launch.launch
+
+    def replay() -> None:
+        forward(bounds, packed)
+
+    replay.keepalive = (params, args)  # type: ignore[attr-defined]
+    return replay

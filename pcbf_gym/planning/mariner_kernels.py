@@ -19,6 +19,10 @@ lowers their scales with ``atomic_min``; it needs the scales preset to ``s_max``
 
 :data:`choose_kernel` then forms tips and validity and picks each env's subgoal.
 
+:data:`subgoal_kernel` is the single-cloud update of ``MarinerSubgoal`` in one launch
+(window scales, the wrapper's candidates and its committed choice), for the CPU, where
+a launch costs more than the kernel.
+
 Public entry points are the typed wrappers in :mod:`pcbf_gym.planning.mariner`;
 nothing here validates input.
 """
@@ -306,3 +310,112 @@ def choose_kernel(
     else:
         subgoal_out[e] = wp.vec3(wp.nan, wp.nan, wp.nan)
     status_out[e] = status
+
+
+@wp.func
+def wrap_angle(x: float) -> float:
+    """``x`` (rad) wrapped to ``[-pi, pi)`` (``mariner_math.wrap_angle``)."""
+    return x - 2.0 * wp.pi * wp.floor((x + wp.pi) / (2.0 * wp.pi))
+
+
+@wp.func
+def candidate_goal(u: wp.vec2, scale: float, a: float, target: wp.vec2, segment: int) -> wp.vec2:
+    """``mariner_math.candidate_goals`` for the needle along ``u`` of this ``scale``."""
+    tip = u * (2.0 * a * scale)
+    if segment == 0:
+        return tip
+    t = wp.clamp(wp.dot(tip, target) / wp.max(wp.dot(tip, tip), 1e-12), 0.0, 1.0)
+    return tip * t
+
+
+@wp.kernel
+def subgoal_kernel(
+    points: wp.array(dtype=wp.vec3),
+    ints: wp.array(dtype=int),
+    floats: wp.array(dtype=float),
+    center: wp.vec3,
+    ext_angle: wp.array(dtype=float),
+    ext_dir: wp.array(dtype=wp.vec2),
+    ext_needle: wp.array(dtype=int),
+    first_in_bin: wp.array(dtype=int),
+    bin_width: float,
+    margin: float,
+    prune_radius: float,
+    a: float,
+    b: float,
+    c: float,
+    order: int,
+    s_max: float,
+    s_min: float,
+    dirs: wp.array(dtype=wp.vec2),
+    angles: wp.array(dtype=float),
+    segment: int,
+    switch_margin: float,
+    scales_out: wp.array2d(dtype=float),
+    goal_out: wp.array(dtype=wp.vec2),
+    result_out: wp.array(dtype=int),
+):
+    """One cloud, one thread: window scales, candidates and the committed choice.
+
+    The whole of ``MarinerSubgoal``'s update (``mariner_math.needle_scales``,
+    ``candidate_goals`` and ``commit_needle``) in one launch. ``ints`` = ``(count,
+    has_heading)``; ``floats`` = ``(target_x, target_y, heading_b)``; the first
+    ``count`` slots of ``points`` hold the cloud before the ``center`` shift. Writes
+    the scales, the chosen candidate ``goal_out[0]`` and ``result_out`` = ``(index,
+    status)``.
+    """
+    n = dirs.shape[0]
+    for i in range(n):
+        scales_out[0, i] = s_max
+    status = STATUS_OK
+    for j in range(ints[0]):
+        p = points[j] - center
+        if point_is_finite(p) == 0:
+            status = STATUS_NONFINITE_POINT
+        else:
+            window_point(
+                p,
+                0,
+                ext_angle,
+                ext_dir,
+                ext_needle,
+                first_in_bin,
+                bin_width,
+                margin,
+                prune_radius,
+                a,
+                b,
+                c,
+                order,
+                scales_out,
+            )
+    target = wp.vec2(floats[0], floats[1])
+    best = int(-1)
+    best_d = float(wp.inf)
+    keep = int(-1)
+    keep_off = float(wp.inf)
+    for i in range(n):
+        s = scales_out[0, i]
+        if s >= s_min:
+            g = candidate_goal(dirs[i], s, a, target, segment)
+            d = wp.length(g - target)
+            if d < best_d:
+                best_d = d
+                best = i
+            off = wp.abs(wrap_angle(angles[i] - floats[2]))
+            if off < keep_off:
+                keep_off = off
+                keep = i
+    index = best
+    if best >= 0 and ints[1] != 0 and switch_margin > 0.0:
+        g_keep = candidate_goal(dirs[keep], scales_out[0, keep], a, target, segment)
+        if wp.length(g_keep - target) <= best_d + switch_margin:
+            index = keep
+    if status != STATUS_OK:
+        index = -1
+    elif index < 0:
+        status = STATUS_NO_VALID_NEEDLE
+    if index >= 0:
+        goal_out[0] = candidate_goal(dirs[index], scales_out[0, index], a, target, segment)
+    result_out[0] = index
+    result_out[1] = status

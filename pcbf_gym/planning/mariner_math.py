@@ -69,7 +69,9 @@ __all__ = [
     "DISTRIBUTIONS",
     "WINDOW_MARGIN",
     "NeedleSet",
+    "candidate_goals",
     "choose_needle",
+    "commit_needle",
     "needle_angles",
     "needle_scales",
     "needle_scales_batch",
@@ -81,6 +83,7 @@ __all__ = [
     "pair_valid",
     "point_weights",
     "prune_radius",
+    "wrap_angle",
 ]
 
 #: ``"paper"``: ``2 pi i / n - pi``; ``"release"``: ``n`` angles evenly over
@@ -508,3 +511,67 @@ def choose_needle(
 
 
 _ONES2 = np.ones(2)
+
+
+def candidate_goals(
+    tips_xy: NDArray[np.float64], target_xy: NDArray[np.float64], segment: bool
+) -> NDArray[np.float64]:
+    """Each needle's candidate subgoal (``MarinerSubgoal``'s ``selection``).
+
+    Args:
+        tips_xy: ``(n, 2)`` needle tips, m, body frame.
+        target_xy: ``(2,)`` target, m, body frame.
+        segment: False: the tips themselves (the paper). True: the point of each
+            needle's segment (robot to tip) closest to the target.
+
+    Returns:
+        ``(n, 2)`` candidates, m.
+    """
+    if not segment:
+        return tips_xy
+    length_sq = np.maximum((tips_xy * tips_xy).sum(axis=1), 1e-12)
+    t = np.clip(tips_xy.dot(target_xy) / length_sq, 0.0, 1.0)
+    return tips_xy * t[:, None]
+
+
+def wrap_angle(x: Any) -> Any:
+    """Angles (rad) wrapped to ``[-pi, pi)``."""
+    return x - 2.0 * math.pi * np.floor((x + math.pi) / (2.0 * math.pi))
+
+
+def commit_needle(
+    goals_xy: NDArray[np.float64],
+    valid: NDArray[np.bool_],
+    target_xy: NDArray[np.float64],
+    angles: NDArray[np.float64],
+    heading_b: float | None,
+    margin: float,
+) -> int:
+    """The chosen needle, with ``MarinerSubgoal``'s commitment.
+
+    The best valid candidate, unless the one along the previous heading is at most
+    ``margin`` farther from the target.
+
+    Args:
+        goals_xy: ``(n, 2)`` :func:`candidate_goals`, m.
+        valid: ``(n,)`` needle validity.
+        target_xy: ``(2,)`` target, m.
+        angles: ``(n,)`` needle yaws, rad, body frame.
+        heading_b: Previous subgoal's direction in the current body frame (rad), or None
+            (no previous choice).
+        margin: m, >= 0; 0 is the paper's memoryless rule.
+
+    Returns:
+        The needle index (ties to the lowest), -1 if none is valid.
+    """
+    if not valid.any():
+        return -1
+    dist = np.linalg.norm(goals_xy - target_xy, axis=1)
+    dist[~valid] = np.inf
+    best = int(np.argmin(dist))
+    if heading_b is None or margin == 0:
+        return best
+    off = np.abs(wrap_angle(angles - heading_b))
+    off[~valid] = np.inf
+    keep = int(np.argmin(off))
+    return keep if dist[keep] <= dist[best] + margin else best

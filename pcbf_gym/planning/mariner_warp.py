@@ -20,6 +20,7 @@ from pcbf_gym.cbf.warp_interop import (
     array_kind,
     batch_shape,
     check_device,
+    cpu_replay,
     export,
     mask_as_uint8,
     wrap,
@@ -27,7 +28,7 @@ from pcbf_gym.cbf.warp_interop import (
 from pcbf_gym.planning import mariner_kernels as K
 from pcbf_gym.planning import mariner_math
 
-__all__ = ["KERNELS", "WarpMariner", "WarpMarinerBuffers"]
+__all__ = ["KERNELS", "WarpMariner", "WarpMarinerBuffers", "WarpSubgoalPlanner"]
 
 #: Scale kernels: ``"loop"`` (one thread per (env, needle) over all points), ``"tiled"``
 #: (one block per (env, needle), threads striding over the points, ``tile_min``) and
@@ -302,6 +303,97 @@ class WarpMariner:
 
     def _export(self, arr: wp.array, kind: str) -> Any:
         return export(arr, kind, self._views)
+
+
+class WarpSubgoalPlanner:
+    """``MarinerSubgoal``'s whole update on one cloud as one recorded CPU launch.
+
+    The per-call Python work is a copy of the cloud into a reused staging buffer, two
+    small parameter writes and one replayed launch of ``subgoal_kernel`` (window scales,
+    ``mariner_math.candidate_goals`` and ``commit_needle`` in float32); the numpy path
+    of the wrapper makes some 40 numpy calls instead.
+
+    Args:
+        config: The :class:`MarinerConfig`.
+        needles: Its :class:`~pcbf_gym.planning.mariner_math.NeedleSet`.
+        center_b: ``(3,)`` m, needle origin in the cloud's frame (subtracted in the kernel).
+        segment: ``selection == "segment"`` (else tips).
+        switch_margin: m, the commitment margin.
+    """
+
+    def __init__(
+        self, config: Any, needles: Any, center_b: Any, segment: bool, switch_margin: float
+    ) -> None:
+        self._mariner = WarpMariner(config, needles, "cpu", kernel="window")
+        self._center = wp.vec3(*(float(v) for v in center_b))
+        self._segment, self._margin = int(segment), float(switch_margin)
+        self._angles = wp.array(needles.angles.astype(np.float32), dtype=float, device="cpu")
+        self._ints = wp.zeros(2, dtype=int, device="cpu")
+        self._floats = wp.zeros(3, dtype=float, device="cpu")
+        self._ints_np, self._floats_np = self._ints.numpy(), self._floats.numpy()
+        n = needles.n
+        self.scales = wp.zeros((1, n), dtype=float, device="cpu")
+        self._goal = wp.zeros(1, dtype=wp.vec2, device="cpu")
+        self._result = wp.zeros(2, dtype=int, device="cpu")
+        self.scales_np = self.scales.numpy()[0]
+        self._goal_np, self._result_np = self._goal.numpy(), self._result.numpy()
+        self._staging_np: np.ndarray = np.zeros((0, 3), np.float32)
+        self._launch: Any = None
+
+    def _record(self, capacity: int) -> None:
+        """Staging for ``capacity`` points, and the launch that reads it."""
+        staging = wp.zeros(capacity, dtype=wp.vec3, device="cpu")
+        self._staging_np = staging.numpy().view(np.float32).reshape(capacity, 3)
+        c, w = self._mariner.config, self._mariner
+        a, bn, cn = c.needle_axes
+        prune = mariner_math.prune_radius(a, bn, c.s_max)
+        inputs = [staging, self._ints, self._floats, self._center, *w._window]
+        inputs += [mariner_math.BIN_WIDTH, mariner_math.WINDOW_MARGIN, prune, a, bn, cn]
+        inputs += [c.order, c.s_max, c.s_min, w._dirs, self._angles, self._segment, self._margin]
+        self._launch = cpu_replay(
+            wp.launch(
+                K.subgoal_kernel,
+                dim=1,
+                inputs=inputs,
+                outputs=[self.scales, self._goal, self._result],
+                device="cpu",
+                record_cmd=True,
+            )
+        )
+        self._staging = staging  # the replay binds its address
+
+    def plan(
+        self, points: np.ndarray, target_xy: np.ndarray, heading_b: float | None
+    ) -> tuple[int, np.ndarray]:
+        """The committed needle and its candidate subgoal.
+
+        Args:
+            points: ``(N, 3)`` float, m, the cloud in the frame ``center_b`` refers to.
+            target_xy: ``(2,)`` finite target, m, needle frame.
+            heading_b: Previous subgoal direction in the current body frame (rad) or None.
+
+        Returns:
+            ``(index, goal_xy)``: -1 and garbage where no needle is valid; ``goal_xy``
+            is a view that the next call overwrites.
+
+        Raises:
+            ValueError: On a wrong shape or a non-finite point.
+        """
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise ValueError(f"points_b must have shape (N, 3), got {points.shape}")
+        count = points.shape[0]
+        if self._launch is None or count > len(self._staging_np):
+            self._record(max(1024, 1 << (count - 1).bit_length()))
+        self._staging_np[:count] = points
+        self._ints_np[:] = (count, heading_b is not None)
+        self._floats_np[:] = (target_xy[0], target_xy[1], heading_b or 0.0)
+        self._launch()
+        index, status = self._result_np.tolist()
+        if status == K.STATUS_NONFINITE_POINT:
+            from pcbf_gym.planning.mariner import _raise_nonfinite
+
+            _raise_nonfinite(points)
+        return index, self._goal_np[0]
 
 
 def raise_on_bad_status(s: np.ndarray) -> None:

@@ -35,6 +35,7 @@ step), and the needle data of the last update: ``scales`` (n,), ``valid`` (n,),
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -43,7 +44,7 @@ import gymnasium as gym
 import numpy as np
 
 from pcbf_gym.config import coerce
-from pcbf_gym.planning import Mariner, MarinerConfig
+from pcbf_gym.planning import Mariner, MarinerConfig, mariner_math
 from pcbf_gym.utils.frames import to_body
 from pcbf_gym.wrappers.cloud_source import CloudSource, pose_from_info
 
@@ -142,6 +143,17 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
         self.config = cfg
         self.mariner = Mariner(cfg.mariner, backend=backend, device=device)
+        self._fused: Any = None
+        if backend == "warp" and self.mariner.device == "cpu":
+            from pcbf_gym.planning.mariner_warp import WarpSubgoalPlanner
+
+            self._fused = WarpSubgoalPlanner(
+                self.mariner.config,
+                self.mariner.needles,
+                cfg.center_b,
+                cfg.selection == "segment",
+                cfg.switch_margin,
+            )
         if cfg.mode == "add":
             goal = space.spaces[cfg.goal_key]
             self.observation_space = gym.spaces.Dict({**space.spaces, cfg.subgoal_key: goal})
@@ -151,6 +163,7 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._heading_w: float | None = None
         self._steps = 0
         self._last: dict[str, Any] = {}
+        self._needles: dict[str, np.ndarray] | None = None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -177,52 +190,48 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _plan(self, obs: dict, info: dict, pose: np.ndarray) -> None:
         t0 = time.perf_counter()
-        points = np.asarray(self._cloud(self.env, obs, info), dtype=np.float64) - self._center
+        points = np.asarray(self._cloud(self.env, obs, info))
         target = np.asarray(obs[self.config.goal_key], dtype=np.float64)[:2]
-        r = self.mariner(points, target)
-        goals_b = self._candidates(r, target)
-        index = self._commit(r, goals_b, target, pose[2])
+        if not math.isfinite(target[0] + target[1]):
+            raise ValueError(f"obs[{self.config.goal_key!r}] must be finite, got {target}")
+        heading_b = None if self._heading_w is None else self._heading_w - pose[2]
+        if self._fused is not None:
+            index, goal = self._fused.plan(points, target, heading_b)
+            scales = self._fused.scales_np  # a view: converted after the timing
+        else:
+            index, goal, scales = self._plan_numpy(points, target, heading_b)
         if index >= 0:
             x, y, yaw = pose
-            c, s = np.cos(yaw), np.sin(yaw)
-            tip = goals_b[index]
-            self._subgoal_w = np.array([x + c * tip[0] - s * tip[1], y + s * tip[0] + c * tip[1]])
-            self._heading_w = float(r.angles[index] + yaw)
-        self._last = {
-            "index": index,
-            "valid_any": r.valid_any,
-            "scales": r.scales,
-            "valid": r.valid,
-            "tips_b": r.tips_b,
-            "angles": r.angles,
-        }
+            c, s = math.cos(yaw), math.sin(yaw)
+            gx, gy = float(goal[0]), float(goal[1])
+            self._subgoal_w = np.array([x + c * gx - s * gy, y + s * gx + c * gy])
+            self._heading_w = float(self.mariner.angles[index] + yaw)
+        self._last = {"index": index, "valid_any": index >= 0, "scales": scales}
         if self.config.timing:
             self._last["plan_time"] = time.perf_counter() - t0
+        self._needles: dict[str, np.ndarray] | None = None
 
-    def _candidates(self, r: Any, target_b: np.ndarray) -> np.ndarray:
-        """``(n, 2)`` each needle's candidate subgoal: its tip, or its closest point."""
-        tips = r.tips_b[:, :2]
-        if self.config.selection == "tip":
-            return tips
-        length_sq = np.maximum((tips * tips).sum(axis=1), 1e-12)
-        t = np.clip(tips.dot(target_b) / length_sq, 0.0, 1.0)
-        return tips * t[:, None]
+    def _plan_numpy(
+        self, points: np.ndarray, target: np.ndarray, heading_b: float | None
+    ) -> tuple[int, np.ndarray, np.ndarray]:
+        """``(index, goal_xy, scales)`` by the numpy Mariner and ``mariner_math``."""
+        r = self.mariner(np.asarray(points, dtype=np.float64) - self._center, target)
+        goals_b = mariner_math.candidate_goals(
+            r.tips_b[:, :2], target, self.config.selection == "segment"
+        )
+        index = mariner_math.commit_needle(
+            goals_b, r.valid, target, r.angles, heading_b, self.config.switch_margin
+        )
+        return index, goals_b[index], r.scales
 
-    def _commit(self, r: Any, goals_b: np.ndarray, target_b: np.ndarray, yaw: float) -> int:
-        """Best valid candidate, or the one along the previous heading if nearly as good."""
-        if not r.valid_any:
-            return -1
-        dist = np.linalg.norm(goals_b - target_b, axis=1)
-        dist[~r.valid] = np.inf
-        best = int(np.argmin(dist))
-        if self._heading_w is None or self.config.switch_margin == 0:
-            return best
-        off = np.abs(np.angle(np.exp(1j * (r.angles + yaw - self._heading_w))))
-        off[~r.valid] = np.inf
-        keep = int(np.argmin(off))
-        if dist[keep] <= dist[best] + self.config.switch_margin:
-            return keep
-        return best
+    def _needle_info(self) -> dict[str, np.ndarray]:
+        """Scales, validity, tips and yaws of the last update (derived once, untimed)."""
+        if self._needles is None:
+            m = self.mariner
+            scales = np.array(self._last["scales"], dtype=np.float64)
+            tips = mariner_math.needle_tips(scales, m.needles.dirs, m.config.needle_axes[0])
+            self._needles = {"scales": scales, "valid": scales >= m.config.s_min, "tips_b": tips}
+        return {**self._needles, "angles": self.mariner.angles}
 
     def _inject(self, obs: dict, info: dict, pose: np.ndarray, updated: bool) -> tuple[dict, dict]:
         cfg = self.config
@@ -231,7 +240,8 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
         key = cfg.subgoal_key if cfg.mode == "add" else cfg.goal_key
         obs[key] = sub_b.astype(self.observation_space.spaces[key].dtype)
         # fresh arrays every call: callers may keep (and modify) what they are given
-        last = {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in self._last.items()}
+        last = {**self._last, **self._needle_info()}
+        last = {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in last.items()}
         info["mariner"] = {**last, "subgoal_b": sub_b, "updated": updated}
         return obs, info
 

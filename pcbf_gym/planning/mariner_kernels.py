@@ -53,23 +53,35 @@ def int_root(x: float, order: int) -> float:
 
 
 @wp.func
+def point_weight(z: float, b: float, c: float, order: int) -> float:
+    """``w = b^d (1 - |z/c|^d)`` (``mariner_math.point_weights``); ``w <= 0``: out of band."""
+    return int_pow(b, order) * (1.0 - int_pow(wp.abs(z) / c, order))
+
+
+@wp.func
+def pair_scale(xp: float, yp: float, w: float, a: float, b: float, order: int, s_best: float):
+    """``min(s_best, s_ij)`` from a pair's needle-frame ``x'``, ``y'`` and its point's ``w``.
+
+    The scaled form of ``mariner_math``: ``mu = w - |y'|^d = b^d m^d`` and
+    ``s_ij = x' b / (a (b + mu^(1/d)))`` where ``x' > 0`` and ``mu > 0``. Since
+    ``m <= 1``, ``s_ij >= x' / (2 a)``, so ``x' >= 2 a s_best`` is skipped first.
+    """
+    if xp <= 0.0 or xp >= 2.0 * a * s_best:
+        return s_best
+    mu = w - int_pow(wp.abs(yp), order)
+    if mu <= 0.0:
+        return s_best
+    return wp.min(s_best, xp * b / (a * (b + int_root(mu, order))))
+
+
+@wp.func
 def needle_pair_scale(
     p: wp.vec3, u: wp.vec2, a: float, b: float, c: float, order: int, s_best: float
 ) -> float:
-    """``min(s_best, s_ij)`` for body-frame point ``p`` and the needle along ``u = (cos, sin)``.
-
-    ``s_ij = x' / ((1 + m) a)`` where the point constrains the needle (``x' > 0`` and
-    ``m^d = 1 - |y'/b|^d - |z/c|^d > 0``). Since ``m <= 1``, ``s_ij >= x' / (2 a)``, so a
-    point with ``x' >= 2 a s_best`` is skipped before the lateral terms.
-    """
+    """``min(s_best, s_ij)`` for body-frame point ``p`` and the needle along ``u = (cos, sin)``."""
     xp = u[0] * p[0] + u[1] * p[1]
-    if xp <= 0.0 or xp >= 2.0 * a * s_best:
-        return s_best
     yp = u[0] * p[1] - u[1] * p[0]
-    md = 1.0 - int_pow(wp.abs(yp) / b, order) - int_pow(wp.abs(p[2]) / c, order)
-    if md <= 0.0:
-        return s_best
-    return wp.min(s_best, xp / ((1.0 + int_root(md, order)) * a))
+    return pair_scale(xp, yp, point_weight(p[2], b, c, order), a, b, order, s_best)
 
 
 @wp.func
@@ -159,6 +171,44 @@ def window_init_kernel(
         bad_out[e] = 0
 
 
+#: Largest error (rad) of :func:`fast_atan2`, with room for float32 rounding.
+FAST_ATAN2_TOL = wp.constant(5e-4)
+
+
+@wp.func
+def fast_atan2(y: float, x: float) -> float:
+    """``atan2(y, x)`` within 2e-4 rad (odd 7th-degree polynomial on ``[0, 1]``).
+
+    The angular window only selects candidate needles (the exact pair test decides),
+    so it may be approximate as long as the window is widened by the error bound.
+    """
+    ax = wp.abs(x)
+    ay = wp.abs(y)
+    hi = wp.max(ax, ay)
+    if hi == 0.0:
+        return 0.0
+    q = wp.min(ax, ay) / hi
+    q2 = q * q
+    r = ((-0.0464964749 * q2 + 0.15931422) * q2 - 0.327622764) * q2 * q + q
+    if ay > ax:
+        r = 0.5 * wp.pi - r
+    if x < 0.0:
+        r = wp.pi - r
+    if y < 0.0:
+        r = -r
+    return r
+
+
+@wp.func
+def asin_upper(s: float) -> float:
+    """An upper bound of ``asin(s)`` on ``[0, 1]``: ``s + (pi/2 - 1) s^3`` (exact at 0, 1).
+
+    Within 0.003 rad of ``asin`` up to ``s = 0.2`` (a point 0.5 m away for the paper's
+    needles), 0.2 rad at worst; a wider window only adds candidates.
+    """
+    return s + (0.5 * wp.pi - 1.0) * s * s * s
+
+
 @wp.func
 def window_point(
     p: wp.vec3,
@@ -178,15 +228,15 @@ def window_point(
 ):
     """Lower the scales of env ``e``'s needles within finite point ``p``'s window."""
     r = wp.sqrt(p[0] * p[0] + p[1] * p[1])
-    w = 1.0 - int_pow(wp.abs(p[2]) / c, order)
+    w = point_weight(p[2], b, c, order)
     if r < prune_radius and w > 0.0:
         half = float(0.5 * wp.pi)
         if r > 0.0:
-            sigma = b * int_root(w, order) / r
+            sigma = int_root(w, order) / r
             if sigma < 1.0:
-                half = wp.asin(sigma)
-        half = half + margin
-        phi = wp.atan2(p[1], p[0])
+                half = wp.min(half, asin_upper(sigma))
+        half = half + margin + FAST_ATAN2_TOL
+        phi = fast_atan2(p[1], p[0])
         k = int(first_in_bin[int((phi - half + 2.0 * wp.pi) / bin_width)])
         k_end = k + ext_needle.shape[0] // 3
         while k < k_end:
@@ -194,7 +244,9 @@ def window_point(
                 break
             i = ext_needle[k]
             s_old = scales_out[e, i]
-            s = needle_pair_scale(p, ext_dir[k], a, b, c, order, s_old)
+            u = ext_dir[k]
+            xp = u[0] * p[0] + u[1] * p[1]
+            s = pair_scale(xp, u[0] * p[1] - u[1] * p[0], w, a, b, order, s_old)
             if s < s_old:
                 wp.atomic_min(scales_out, e, i, s)
             k += 1
@@ -330,7 +382,7 @@ def candidate_goal(u: wp.vec2, scale: float, a: float, target: wp.vec2, segment:
 
 @wp.kernel
 def subgoal_kernel(
-    points: wp.array(dtype=wp.vec3),
+    points: wp.array(dtype=wp.vec3d),
     ints: wp.array(dtype=int),
     floats: wp.array(dtype=float),
     center: wp.vec3,
@@ -360,7 +412,8 @@ def subgoal_kernel(
     The whole of ``MarinerSubgoal``'s update (``mariner_math.needle_scales``,
     ``candidate_goals`` and ``commit_needle``) in one launch. ``ints`` = ``(count,
     has_heading)``; ``floats`` = ``(target_x, target_y, heading_b)``; the first
-    ``count`` slots of ``points`` hold the cloud before the ``center`` shift. Writes
+    ``count`` slots of ``points`` hold the cloud before the ``center`` shift (float64,
+    so that the caller's float64 cloud is copied without a conversion). Writes
     the scales, the chosen candidate ``goal_out[0]`` and ``result_out`` = ``(index,
     status)``.
     """
@@ -369,7 +422,7 @@ def subgoal_kernel(
         scales_out[0, i] = s_max
     status = STATUS_OK
     for j in range(ints[0]):
-        p = points[j] - center
+        p = wp.vec3(points[j]) - center
         if point_is_finite(p) == 0:
             status = STATUS_NONFINITE_POINT
         else:

@@ -337,13 +337,14 @@ class WarpSubgoalPlanner:
         self._result = wp.zeros(2, dtype=int, device="cpu")
         self.scales_np = self.scales.numpy()[0]
         self._goal_np, self._result_np = self._goal.numpy(), self._result.numpy()
-        self._staging_np: np.ndarray = np.zeros((0, 3), np.float32)
+        self._staging_np: np.ndarray = np.zeros((0, 3))
         self._launch: Any = None
+        self._record(1024)  # set up here, not in the first (timed) plan
 
     def _record(self, capacity: int) -> None:
         """Staging for ``capacity`` points, and the launch that reads it."""
-        staging = wp.zeros(capacity, dtype=wp.vec3, device="cpu")
-        self._staging_np = staging.numpy().view(np.float32).reshape(capacity, 3)
+        staging = wp.zeros(capacity, dtype=wp.vec3d, device="cpu")
+        self._staging_np = staging.numpy().view(np.float64).reshape(capacity, 3)
         c, w = self._mariner.config, self._mariner
         a, bn, cn = c.needle_axes
         prune = mariner_math.prune_radius(a, bn, c.s_max)
@@ -364,7 +365,7 @@ class WarpSubgoalPlanner:
 
     def plan(
         self, points: np.ndarray, target_xy: np.ndarray, heading_b: float | None
-    ) -> tuple[int, np.ndarray]:
+    ) -> tuple[int, list[float]]:
         """The committed needle and its candidate subgoal.
 
         Args:
@@ -373,8 +374,8 @@ class WarpSubgoalPlanner:
             heading_b: Previous subgoal direction in the current body frame (rad) or None.
 
         Returns:
-            ``(index, goal_xy)``: -1 and garbage where no needle is valid; ``goal_xy``
-            is a view that the next call overwrites.
+            ``(index, [goal_x, goal_y])`` (m, needle frame); -1 and a meaningless goal
+            where no needle is valid.
 
         Raises:
             ValueError: On a wrong shape or a non-finite point.
@@ -382,7 +383,7 @@ class WarpSubgoalPlanner:
         if points.ndim != 2 or points.shape[1] != 3:
             raise ValueError(f"points_b must have shape (N, 3), got {points.shape}")
         count = points.shape[0]
-        if self._launch is None or count > len(self._staging_np):
+        if count > len(self._staging_np):
             self._record(max(1024, 1 << (count - 1).bit_length()))
         self._staging_np[:count] = points
         self._ints_np[:] = (count, heading_b is not None)
@@ -393,7 +394,7 @@ class WarpSubgoalPlanner:
             from pcbf_gym.planning.mariner import _raise_nonfinite
 
             _raise_nonfinite(points)
-        return index, self._goal_np[0]
+        return index, self._goal_np[0].tolist()
 
 
 def raise_on_bad_status(s: np.ndarray) -> None:

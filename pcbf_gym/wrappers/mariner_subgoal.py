@@ -111,7 +111,11 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
         env: An env with a Dict observation holding ``goal_key`` and an
             ``info["pose"]`` and point cloud (see :mod:`pcbf_gym.wrappers.cloud_source`).
         config: :class:`MarinerSubgoalConfig`, mapping or YAML path.
-        backend: Mariner backend (``"numpy"`` or ``"warp"``) and ``device``.
+        backend: Mariner backend (``"numpy"`` or ``"warp"``) and ``device``. With
+            ``"warp"`` on the CPU the whole update (scales, selection, commitment) is one
+            recorded kernel launch (:class:`~pcbf_gym.planning.mariner_warp.
+            WarpSubgoalPlanner`), several times faster than the numpy path; on CUDA the
+            batch kernels run with ``B = 1``.
         **overrides: :class:`MarinerSubgoalConfig` fields.
 
     Raises:
@@ -192,7 +196,7 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
         t0 = time.perf_counter()
         points = np.asarray(self._cloud(self.env, obs, info))
         target = np.asarray(obs[self.config.goal_key], dtype=np.float64)[:2]
-        if not math.isfinite(target[0] + target[1]):
+        if not math.isfinite(target.sum()):
             raise ValueError(f"obs[{self.config.goal_key!r}] must be finite, got {target}")
         heading_b = None if self._heading_w is None else self._heading_w - pose[2]
         if self._fused is not None:
@@ -203,7 +207,7 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if index >= 0:
             x, y, yaw = pose
             c, s = math.cos(yaw), math.sin(yaw)
-            gx, gy = float(goal[0]), float(goal[1])
+            gx, gy = goal[0], goal[1]
             self._subgoal_w = np.array([x + c * gx - s * gy, y + s * gx + c * gy])
             self._heading_w = float(self.mariner.angles[index] + yaw)
         self._last = {"index": index, "valid_any": index >= 0, "scales": scales}

@@ -52,6 +52,8 @@ from pcbf_gym.utils.bench import (
 TARGETS_US = {
     ("env_step_filter_mariner", "numpy", "cpu", "paper", 1024, 1): 500.0,  # >= 2,000 steps/s
     ("mariner", "numpy", "cpu", "ring", 1024, 1): 100.0,
+    # mean t_LP 10x below the paper's 0.37 ms (issue 5), in closed loop
+    ("subgoal_update_in_loop", "warp", "cpu", "paper", 1024, 1): 37.0,
 }
 COLUMNS = [
     "component",
@@ -267,11 +269,71 @@ def env_step_rows(ctx: Context) -> list[dict]:
     return rows
 
 
+def _in_loop_plan_times(backend: str, worlds: int) -> list[float]:
+    """``plan_time`` of every Mariner update while the complete pipeline drives."""
+    import gymnasium as gym
+
+    import pcbf_gym  # noqa: F401
+    from agents.performance import PerformanceController
+    from pcbf_gym.wrappers import MarinerSubgoal, VesselSafetyFilter
+
+    env = VesselSafetyFilter(
+        MarinerSubgoal(gym.make("pcbf_gym/Go2Nav-v0"), mode="replace", backend=backend)
+    )
+    ctrl, times = PerformanceController(), []
+    for world in range(worlds):
+        obs, _ = env.reset(seed=0, options={"world_id": world})
+        for _ in range(600):
+            obs, _, term, trunc, info = env.step(ctrl.act(obs))
+            if info["mariner"]["updated"]:
+                times.append(info["mariner"]["plan_time"])
+            if term or trunc:
+                break
+    return times
+
+
+def subgoal_update_rows(ctx: Context) -> list[dict]:
+    """``MarinerSubgoal``'s whole update (the benchmark's t_LP), numpy vs fused Warp.
+
+    ``subgoal_update``: the update repeated on one LiDAR cloud (warm caches; ``N`` = its
+    hits, a dense scene next to an obstacle).
+    ``subgoal_update_in_loop``: the mean ``plan_time`` while the complete pipeline
+    drives the paper worlds, as ``scripts/benchmark.py`` measures t_LP: between two
+    updates the simulator and the LiDAR evict the planner from the caches. The
+    baseline of both is the numpy path timed the same way.
+    """
+    import gymnasium as gym
+
+    import pcbf_gym  # noqa: F401
+    from pcbf_gym.wrappers import MarinerSubgoal
+
+    if not ctx.cpu_rows:
+        return []
+    warm: dict[str, float] = {}
+    for backend in ("numpy", "warp"):
+        env = MarinerSubgoal(gym.make("pcbf_gym/Go2Nav-v0"), mode="replace", backend=backend)
+        obs, info = env.reset(seed=0, options={"world_id": 3})
+        for _ in range(20):
+            obs, *_, info = env.step(np.array([0.5, 0.0, 0.0], np.float32))
+        pose, hits = info["pose"], len(info["points_b"])
+        plan = lambda e=env, o=obs, i=info, p=pose: e._plan(o, i, p)  # noqa: E731
+        warm[backend] = median_time(plan, min_time=ctx.min_time)
+    worlds = 2 if ctx.min_time < 0.1 else 10
+    loop = {b: float(np.mean(_in_loop_plan_times(b, worlds))) for b in ("numpy", "warp")}
+    rows = []
+    for name, t, n in (("subgoal_update", warm, hits), ("subgoal_update_in_loop", loop, 1024)):
+        for backend in ("numpy", "warp"):
+            kernel = "fused" if backend == "warp" else "window"
+            rows.append(row(name, backend, kernel, "cpu", "paper", 2, n, 1, t[backend], t["numpy"]))
+    return rows
+
+
 #: Benchmark sections in run order: ``(name, rows(ctx))``. Append new ones here.
 SECTIONS: list[tuple[str, Callable[[Context], list[dict]]]] = [
     ("single", single_rows),
     ("batch", batch_rows),
     ("env_step", env_step_rows),
+    ("subgoal_update", subgoal_update_rows),
 ]
 
 

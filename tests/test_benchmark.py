@@ -99,3 +99,19 @@ def test_run_config_switches_to_the_legged_body(tmp_path):
     kw = cfg.env_kwargs()
     assert kw["body"] == "legged" and kw["legged"] == {"policy": str(tmp_path / "p.npz")}
     assert "body" not in RunConfig().env_kwargs()
+
+
+def test_planner_benchmark_times_the_subgoal_update(tmp_path):
+    out = tmp_path / "planner.json"
+    cmd = [sys.executable, str(ROOT / "scripts" / "bench_planner.py"), "--quick", "--no-pin"]
+    cmd += ["--sections", "subgoal_update", "--json", str(out)]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert res.returncode == 0, res.stderr[-2000:]
+    rows = json.loads(out.read_text())["rows"]
+    names = {(r["component"], r["backend"]) for r in rows}
+    assert names == {
+        (c, b) for c in ("subgoal_update", "subgoal_update_in_loop") for b in ("numpy", "warp")
+    }
+    loop = [r for r in rows if r["component"] == "subgoal_update_in_loop"]
+    assert all(r["median_us"] > 0 and r["baseline_us"] > 0 for r in loop)
+    assert [r["target_us"] for r in loop] == [None, 37.0]

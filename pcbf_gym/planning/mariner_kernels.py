@@ -209,47 +209,63 @@ def asin_upper(s: float) -> float:
     return s + (0.5 * wp.pi - 1.0) * s * s * s
 
 
+@wp.struct
+class Window:
+    """The needles as the windowed kernels see them (``mariner_math.NeedleSet``).
+
+    ``ext_*`` is the angle-sorted needle circle unrolled three times over
+    ``[-3 pi, 3 pi)``; ``first_in_bin[g]`` is its first entry at or after azimuth
+    ``-2 pi + g * bin_width``. ``margin`` widens every window (rad); points at
+    ``r >= prune_radius`` (m) are skipped; ``a``, ``b``, ``c``, ``order`` are the
+    needles' semi-axes (m) and order.
+    """
+
+    ext_angle: wp.array(dtype=float)
+    ext_dir: wp.array(dtype=wp.vec2)
+    ext_needle: wp.array(dtype=int)
+    first_in_bin: wp.array(dtype=int)
+    bin_width: float
+    margin: float
+    prune_radius: float
+    a: float
+    b: float
+    c: float
+    order: int
+
+
 @wp.func
-def window_point(
-    p: wp.vec3,
-    e: int,
-    ext_angle: wp.array(dtype=float),
-    ext_dir: wp.array(dtype=wp.vec2),
-    ext_needle: wp.array(dtype=int),
-    first_in_bin: wp.array(dtype=int),
-    bin_width: float,
-    margin: float,
-    prune_radius: float,
-    a: float,
-    b: float,
-    c: float,
-    order: int,
-    scales_out: wp.array2d(dtype=float),
-):
-    """Lower the scales of env ``e``'s needles within finite point ``p``'s window."""
+def window_point(p: wp.vec3, e: int, win: Window, scales_out: wp.array2d(dtype=float)) -> int:
+    """Lower the scales of env ``e``'s needles within point ``p``'s window.
+
+    Returns 1 (and changes nothing) if ``p`` is not finite, else 0.
+    """
+    if point_is_finite(p) == 0:
+        return 1
+    order = win.order
     r = wp.sqrt(p[0] * p[0] + p[1] * p[1])
-    w = point_weight(p[2], b, c, order)
-    if r < prune_radius and w > 0.0:
+    w = point_weight(p[2], win.b, win.c, order)
+    if r < win.prune_radius and w > 0.0:
         half = float(0.5 * wp.pi)
         if r > 0.0:
             sigma = int_root(w, order) / r
             if sigma < 1.0:
                 half = wp.min(half, asin_upper(sigma))
-        half = half + margin + FAST_ATAN2_TOL
+        half = half + win.margin + FAST_ATAN2_TOL
         phi = fast_atan2(p[1], p[0])
-        k = int(first_in_bin[int((phi - half + 2.0 * wp.pi) / bin_width)])
-        k_end = k + ext_needle.shape[0] // 3
+        k = int(win.first_in_bin[int((phi - half + 2.0 * wp.pi) / win.bin_width)])
+        k_end = k + win.ext_needle.shape[0] // 3
         while k < k_end:
-            if ext_angle[k] > phi + half:
+            if win.ext_angle[k] > phi + half:
                 break
-            i = ext_needle[k]
+            i = win.ext_needle[k]
             s_old = scales_out[e, i]
-            u = ext_dir[k]
+            u = win.ext_dir[k]
             xp = u[0] * p[0] + u[1] * p[1]
-            s = pair_scale(xp, u[0] * p[1] - u[1] * p[0], w, a, b, order, s_old)
+            s = pair_scale(xp, u[0] * p[1] - u[1] * p[0], w, win.a, win.b, order, s_old)
             if s < s_old:
                 wp.atomic_min(scales_out, e, i, s)
             k += 1
+    return 0
 
 
 @wp.kernel
@@ -257,51 +273,21 @@ def window_scales_kernel(
     points: wp.array2d(dtype=wp.vec3),
     mask: wp.array2d(dtype=wp.uint8),
     use_mask: int,
-    ext_angle: wp.array(dtype=float),
-    ext_dir: wp.array(dtype=wp.vec2),
-    ext_needle: wp.array(dtype=int),
-    first_in_bin: wp.array(dtype=int),
-    bin_width: float,
-    margin: float,
-    prune_radius: float,
-    a: float,
-    b: float,
-    c: float,
-    order: int,
+    win: Window,
     stride: int,
     scales_out: wp.array2d(dtype=float),
     bad_out: wp.array(dtype=int),
 ):
     """Thread ``(e, t)`` handles points ``t, t + stride, ...`` of env ``e``.
 
-    ``ext_*`` is the angle-sorted needle circle unrolled three times over
-    ``[-3 pi, 3 pi)`` (``mariner_math.NeedleSet``); ``first_in_bin[g]`` is its first
-    entry at or after azimuth ``-2 pi + g * bin_width``. One thread per point on CUDA;
-    on the CPU one thread per env (a Warp CPU thread costs more than a loop step).
+    One thread per point on CUDA; on the CPU one thread per env (a Warp CPU thread
+    costs more than a loop step).
     """
     e, t = wp.tid()
     for j in range(t, points.shape[1], stride):
         if point_valid(mask, use_mask, e, j):
-            p = points[e, j]
-            if point_is_finite(p) == 0:
+            if window_point(points[e, j], e, win, scales_out) != 0:
                 bad_out[e] = 1
-            else:
-                window_point(
-                    p,
-                    e,
-                    ext_angle,
-                    ext_dir,
-                    ext_needle,
-                    first_in_bin,
-                    bin_width,
-                    margin,
-                    prune_radius,
-                    a,
-                    b,
-                    c,
-                    order,
-                    scales_out,
-                )
 
 
 @wp.kernel
@@ -386,17 +372,7 @@ def subgoal_kernel(
     ints: wp.array(dtype=int),
     floats: wp.array(dtype=float),
     center: wp.vec3,
-    ext_angle: wp.array(dtype=float),
-    ext_dir: wp.array(dtype=wp.vec2),
-    ext_needle: wp.array(dtype=int),
-    first_in_bin: wp.array(dtype=int),
-    bin_width: float,
-    margin: float,
-    prune_radius: float,
-    a: float,
-    b: float,
-    c: float,
-    order: int,
+    win: Window,
     s_max: float,
     s_min: float,
     dirs: wp.array(dtype=wp.vec2),
@@ -422,26 +398,9 @@ def subgoal_kernel(
         scales_out[0, i] = s_max
     status = STATUS_OK
     for j in range(ints[0]):
-        p = wp.vec3(points[j]) - center
-        if point_is_finite(p) == 0:
+        if window_point(wp.vec3(points[j]) - center, 0, win, scales_out) != 0:
             status = STATUS_NONFINITE_POINT
-        else:
-            window_point(
-                p,
-                0,
-                ext_angle,
-                ext_dir,
-                ext_needle,
-                first_in_bin,
-                bin_width,
-                margin,
-                prune_radius,
-                a,
-                b,
-                c,
-                order,
-                scales_out,
-            )
+    a = win.a
     target = wp.vec2(floats[0], floats[1])
     best = int(-1)
     best_d = float(wp.inf)

@@ -128,12 +128,16 @@ class WarpMariner:
         self._n = nd.n
         self._dirs = arr(np.stack((nd.cos, nd.sin), axis=1).astype(np.float32), wp.vec2)
         ext_dir = np.stack((nd.rot_ext.real, -nd.rot_ext.imag), axis=1).astype(np.float32)
-        self._window = (
-            arr(nd.ext_angle.astype(np.float32), wp.float32),
-            arr(ext_dir, wp.vec2),
-            arr(nd.ext_needle.astype(np.int32), wp.int32),
-            arr(nd.first_in_bin.astype(np.int32), wp.int32),
-        )
+        win = K.Window()
+        win.ext_angle = arr(nd.ext_angle.astype(np.float32), wp.float32)
+        win.ext_dir = arr(ext_dir, wp.vec2)
+        win.ext_needle = arr(nd.ext_needle.astype(np.int32), wp.int32)
+        win.first_in_bin = arr(nd.first_in_bin.astype(np.int32), wp.int32)
+        win.bin_width, win.margin = mariner_math.BIN_WIDTH, mariner_math.WINDOW_MARGIN
+        a, win.b, win.c = config.needle_axes
+        win.a, win.order = a, config.order
+        win.prune_radius = mariner_math.prune_radius(a, win.b, config.s_max)
+        self.window = win
         self._buffers: dict[tuple[int, int], WarpMarinerBuffers] = {}
         self._views: dict[tuple[int, str], Any] = {}
         self._no_mask = wp.zeros((1, 1), dtype=wp.uint8, device=self.device)
@@ -208,7 +212,6 @@ class WarpMariner:
         a, bn, cn = c.needle_axes
         b = buf.index.shape[0]
         if self.kernel == "window":
-            prune = mariner_math.prune_radius(a, bn, c.s_max)
             init = wp.launch(
                 K.window_init_kernel,
                 dim=(b, self._n),
@@ -218,12 +221,10 @@ class WarpMariner:
                 record_cmd=True,
             )
             threads = pts.shape[1] if self._gpu else 1
-            inputs = [pts, m, use_mask, *self._window, mariner_math.BIN_WIDTH]
-            inputs += [mariner_math.WINDOW_MARGIN, prune, a, bn, cn, c.order, threads]
             scales = wp.launch(
                 K.window_scales_kernel,
                 dim=(b, threads),
-                inputs=inputs,
+                inputs=[pts, m, use_mask, self.window, threads],
                 outputs=[buf.scales, buf.bad],
                 device=self.device,
                 record_cmd=True,
@@ -346,11 +347,8 @@ class WarpSubgoalPlanner:
         staging = wp.zeros(capacity, dtype=wp.vec3d, device="cpu")
         self._staging_np = staging.numpy().view(np.float64).reshape(capacity, 3)
         c, w = self._mariner.config, self._mariner
-        a, bn, cn = c.needle_axes
-        prune = mariner_math.prune_radius(a, bn, c.s_max)
-        inputs = [staging, self._ints, self._floats, self._center, *w._window]
-        inputs += [mariner_math.BIN_WIDTH, mariner_math.WINDOW_MARGIN, prune, a, bn, cn]
-        inputs += [c.order, c.s_max, c.s_min, w._dirs, self._angles, self._segment, self._margin]
+        inputs = [staging, self._ints, self._floats, self._center, w.window, c.s_max, c.s_min]
+        inputs += [w._dirs, self._angles, self._segment, self._margin]
         self._launch = cpu_replay(
             wp.launch(
                 K.subgoal_kernel,

@@ -52,8 +52,9 @@ from pcbf_gym.utils.bench import (
 TARGETS_US = {
     ("env_step_filter_mariner", "numpy", "cpu", "paper", 1024, 1): 500.0,  # >= 2,000 steps/s
     ("mariner", "numpy", "cpu", "ring", 1024, 1): 100.0,
-    # mean t_LP 10x below the paper's 0.37 ms (issue 5), in closed loop
+    # mean t_LP and t_CBF 10x below the paper's 0.37 ms and 0.78 ms (issue 5), in closed loop
     ("subgoal_update_in_loop", "warp", "cpu", "paper", 1024, 1): 37.0,
+    ("filter_step_in_loop", "numpy", "cpu", "paper", 1024, 1): 78.0,
 }
 COLUMNS = [
     "component",
@@ -269,8 +270,8 @@ def env_step_rows(ctx: Context) -> list[dict]:
     return rows
 
 
-def _in_loop_plan_times(backend: str, worlds: int) -> list[float]:
-    """``plan_time`` of every Mariner update while the complete pipeline drives."""
+def _in_loop_times(backend: str, worlds: int) -> tuple[list[float], list[float]]:
+    """Mariner ``plan_time`` per update and ``filter_time`` per step, pipeline driving."""
     import gymnasium as gym
 
     import pcbf_gym  # noqa: F401
@@ -280,16 +281,17 @@ def _in_loop_plan_times(backend: str, worlds: int) -> list[float]:
     env = VesselSafetyFilter(
         MarinerSubgoal(gym.make("pcbf_gym/Go2Nav-v0"), mode="replace", backend=backend)
     )
-    ctrl, times = PerformanceController(), []
+    ctrl, plan, filt = PerformanceController(), [], []
     for world in range(worlds):
         obs, _ = env.reset(seed=0, options={"world_id": world})
         for _ in range(600):
             obs, _, term, trunc, info = env.step(ctrl.act(obs))
+            filt.append(info["safety"]["filter_time"])
             if info["mariner"]["updated"]:
-                times.append(info["mariner"]["plan_time"])
+                plan.append(info["mariner"]["plan_time"])
             if term or trunc:
                 break
-    return times
+    return plan, filt
 
 
 def subgoal_update_rows(ctx: Context) -> list[dict]:
@@ -300,7 +302,9 @@ def subgoal_update_rows(ctx: Context) -> list[dict]:
     ``subgoal_update_in_loop``: the mean ``plan_time`` while the complete pipeline
     drives the paper worlds, as ``scripts/benchmark.py`` measures t_LP: between two
     updates the simulator and the LiDAR evict the planner from the caches. The
-    baseline of both is the numpy path timed the same way.
+    baseline of both is the numpy path timed the same way. ``filter_step_in_loop``: the
+    benchmark's t_CBF (Vessel + CBF-QP per step) from the same drive (fused-Mariner
+    run; its baseline is the filter step of the numpy-Mariner run).
     """
     import gymnasium as gym
 
@@ -319,12 +323,28 @@ def subgoal_update_rows(ctx: Context) -> list[dict]:
         plan = lambda e=env, o=obs, i=info, p=pose: e._plan(o, i, p)  # noqa: E731
         warm[backend] = median_time(plan, min_time=ctx.min_time)
     worlds = 2 if ctx.min_time < 0.1 else 10
-    loop = {b: float(np.mean(_in_loop_plan_times(b, worlds))) for b in ("numpy", "warp")}
+    drives = {b: _in_loop_times(b, worlds) for b in ("numpy", "warp")}
+    loop = {b: float(np.mean(plan)) for b, (plan, _) in drives.items()}
+    filt = {b: float(np.mean(f)) for b, (_, f) in drives.items()}
     rows = []
     for name, t, n in (("subgoal_update", warm, hits), ("subgoal_update_in_loop", loop, 1024)):
         for backend in ("numpy", "warp"):
             kernel = "fused" if backend == "warp" else "window"
             rows.append(row(name, backend, kernel, "cpu", "paper", 2, n, 1, t[backend], t["numpy"]))
+    rows.append(
+        row(
+            "filter_step_in_loop",
+            "numpy",
+            "-",
+            "cpu",
+            "paper",
+            1,
+            1024,
+            1,
+            filt["warp"],
+            filt["numpy"],
+        )
+    )
     return rows
 
 

@@ -111,7 +111,7 @@ def test_planner_benchmark_times_the_subgoal_update(tmp_path):
     names = {(r["component"], r["backend"]) for r in rows}
     assert names == {
         (c, b) for c in ("subgoal_update", "subgoal_update_in_loop") for b in ("numpy", "warp")
-    }
+    } | {("filter_step_in_loop", "numpy")}
     loop = [r for r in rows if r["component"] == "subgoal_update_in_loop"]
     assert all(r["median_us"] > 0 and r["baseline_us"] > 0 for r in loop)
     assert [r["target_us"] for r in loop] == [None, 37.0]

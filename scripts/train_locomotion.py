@@ -40,7 +40,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--minutes", type=float, default=9.0, help="wall-time budget of this call")
     p.add_argument("--save-every", type=int, default=50, help="iterations between checkpoints")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--no-graph", action="store_true", help="do not replay physics as a CUDA graph")
+    p.add_argument(
+        "--graph", action="store_true", help="replay the physics as a CUDA graph (experimental)"
+    )
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "locomotion")
     return p.parse_args(argv)
 
@@ -53,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.perf_counter()
     task = load_yaml(LocomotionConfig, args.config)
     env = BatchedLocomotion(
-        args.num_envs, task, device=args.device, seed=args.seed, graph=not args.no_graph
+        args.num_envs, task, device=args.device, seed=args.seed, graph=args.graph
     )
     trainer = PPOTrainer(env, PPOConfig(), seed=args.seed)
     args.out.mkdir(parents=True, exist_ok=True)

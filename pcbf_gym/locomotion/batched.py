@@ -42,7 +42,8 @@ class BatchedLocomotion:
         seed: Seed of the torch generator that draws commands, noise and randomisation.
         graph: On CUDA, record the ``substeps`` physics steps once as a CUDA graph and
             replay it each control step (hundreds of kernel launches become one).
-            Ignored on the CPU.
+            Ignored on the CPU. Off by default until it has run on a GPU (the
+            ``cuda``-marked test compares it with plain launches).
 
     Attributes:
         obs: ``(num_envs, 45)`` current observations (torch, on ``device``).
@@ -55,7 +56,7 @@ class BatchedLocomotion:
         config: LocomotionConfig | None = None,
         device: str = "cuda:0",
         seed: int = 0,
-        graph: bool = True,
+        graph: bool = False,
     ) -> None:
         import mujoco
         import mujoco_warp as mjw

@@ -437,6 +437,12 @@ def test_fused_subgoal_planner_agrees_with_numpy(rng, order, segment):
         fused.plan(np.array([[1.0, 0, 0], [2.0, 0, 0], [np.nan, 0, 0]]), target, None)
     with pytest.raises(ValueError, match="shape"):
         fused.plan(np.zeros((4, 2)), target, None)
+    with pytest.raises(ValueError, match="finite"):
+        fused.plan(np.zeros((1, 3)), np.array([np.nan, 0.0]), None)
+    with pytest.raises(ValueError, match="finite"):
+        fused.plan(np.zeros((1, 3)), target, float("inf"))
+    far = fused.plan(np.array([[1e39, 0.0, 0.25]]), target, None)  # float32 overflow: far
+    assert far == fused.plan(np.zeros((0, 3)), target, None) and far[0] >= 0
 
 
 def test_cpu_replay_runs_the_recorded_launch():

@@ -398,7 +398,11 @@ def subgoal_kernel(
         scales_out[0, i] = s_max
     status = STATUS_OK
     for j in range(ints[0]):
-        if window_point(wp.vec3(points[j]) - center, 0, win, scales_out) != 0:
+        q = points[j]
+        if wp.isfinite(q[0]) and wp.isfinite(q[1]) and wp.isfinite(q[2]):
+            # a float64 point beyond float32's range becomes inf: far away, skipped
+            window_point(wp.vec3(q) - center, 0, win, scales_out)
+        else:
             status = STATUS_NONFINITE_POINT
     a = win.a
     target = wp.vec2(floats[0], floats[1])

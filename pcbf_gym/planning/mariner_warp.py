@@ -10,6 +10,7 @@ memory and packs no kernel arguments, even with a fresh input array each time.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -311,8 +312,10 @@ class WarpSubgoalPlanner:
 
     The per-call Python work is a copy of the cloud into a reused staging buffer, two
     small parameter writes and one replayed launch of ``subgoal_kernel`` (window scales,
-    ``mariner_math.candidate_goals`` and ``commit_needle`` in float32); the numpy path
-    of the wrapper makes some 40 numpy calls instead.
+    ``mariner_math.candidate_goals`` and ``commit_needle`` in float32, from a float64
+    staging copy of the cloud); the numpy path of the wrapper makes some 40 numpy calls
+    instead. :attr:`scales_np` ``(n,)`` float32 holds the last call's needle scales (a
+    view that the next call overwrites).
 
     Args:
         config: The :class:`MarinerConfig`.
@@ -376,10 +379,14 @@ class WarpSubgoalPlanner:
             where no needle is valid.
 
         Raises:
-            ValueError: On a wrong shape or a non-finite point.
+            ValueError: On a wrong shape, a non-finite point, target or heading.
         """
         if points.ndim != 2 or points.shape[1] != 3:
             raise ValueError(f"points_b must have shape (N, 3), got {points.shape}")
+        if not math.isfinite(target_xy[0] + target_xy[1] + (heading_b or 0.0)):
+            raise ValueError(
+                f"target_xy and heading_b must be finite, got {target_xy!r}, {heading_b!r}"
+            )
         count = points.shape[0]
         if count > len(self._staging_np):
             self._record(max(1024, 1 << (count - 1).bit_length()))

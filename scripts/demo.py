@@ -68,7 +68,7 @@ def build(args: argparse.Namespace) -> gym.Env:
     if not args.no_global:
         env = GlobalWaypoints(env, planner={"planning_time": args.plan_time, "seed": args.seed + 1})
     if not args.no_mariner:
-        env = MarinerSubgoal(env, mode="replace")
+        env = MarinerSubgoal(env, mode="replace", backend="warp")
     if not args.no_filter:
         env = VesselSafetyFilter(env)
     return env

@@ -3,8 +3,10 @@
 
 For each ``--num-envs``, steps :class:`~pcbf_gym.locomotion.batched.BatchedLocomotion`
 with random actions and reports env steps per second (one env step = one 50 Hz control
-step = ``substeps`` physics steps) for the plain launches and, on CUDA, for the
-captured graph, with their ratio. Table to stdout, ``--json`` for machines.
+step = ``substeps`` physics steps): MuJoCo Warp with plain launches and, on CUDA, with
+the captured graph (their ratio in ``speedup``); with ``--rollout-threads K``, also
+MuJoCo's C rollout on ``K`` CPU threads (its ratio to the plain MuJoCo Warp row in
+``rollout_speedup``). Table to stdout, ``--json`` for machines.
 
 Usage:
     python scripts/bench_batched_locomotion.py --device cuda:0 --num-envs 1024 4096
@@ -23,9 +25,9 @@ from pcbf_gym.locomotion.batched import BatchedLocomotion
 from pcbf_gym.utils.bench import machine_info, print_table, write_json
 
 
-def rate(num_envs: int, device: str, graph: bool, steps: int) -> float:
+def rate(num_envs: int, steps: int, **kwargs: object) -> float:
     """Env steps per second over ``steps`` control steps, after 3 warm-up steps."""
-    env = BatchedLocomotion(num_envs, device=device, graph=graph)
+    env = BatchedLocomotion(num_envs, **kwargs)
     gen = torch.Generator(device=env.tdev).manual_seed(0)
 
     def run(k: int) -> None:
@@ -46,22 +48,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--device", default="cuda:0")
     p.add_argument("--num-envs", type=int, nargs="+", default=[1024, 4096])
     p.add_argument("--steps", type=int, default=50, help="timed control steps")
+    p.add_argument("--rollout-threads", type=int, default=0, help="also time the C rollout")
     p.add_argument("--json", help="also write results as JSON ('-' = stdout)")
     args = p.parse_args(argv)
-    if args.steps < 1 or min(args.num_envs) < 1:
-        print("--steps and --num-envs must be >= 1", file=sys.stderr)
+    if args.steps < 1 or min(args.num_envs) < 1 or args.rollout_threads < 0:
+        print("--steps and --num-envs must be >= 1, --rollout-threads >= 0", file=sys.stderr)
         return 2
     cuda = args.device.startswith("cuda")
     rows = []
     for n in args.num_envs:
-        plain = rate(n, args.device, False, args.steps)
-        graph = rate(n, args.device, True, args.steps) if cuda else None
+        plain = rate(n, args.steps, device=args.device)
+        graph = rate(n, args.steps, device=args.device, graph=True) if cuda else None
+        threads = args.rollout_threads
+        roll = rate(n, args.steps, physics="rollout", threads=threads) if threads else None
         rows.append(
             {
                 "num_envs": n,
                 "plain_steps_per_s": plain,
                 "graph_steps_per_s": graph,
                 "speedup": graph / plain if graph else None,
+                "rollout_threads": threads or None,
+                "rollout_steps_per_s": roll,
+                "rollout_speedup": roll / plain if roll else None,
             }
         )
     print_table(rows, list(rows[0]), f"BatchedLocomotion on {args.device}")

@@ -10,6 +10,7 @@ one JSON line per iteration to ``<out>/log.jsonl``.
 
 Usage:
     python scripts/train_locomotion.py --device cuda:0 --num-envs 4096 --minutes 9
+    python scripts/train_locomotion.py --physics rollout --threads 16 --num-envs 1024
     python scripts/train_locomotion.py --device cpu --num-envs 8 --iterations 2   # smoke
 """
 
@@ -43,6 +44,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument(
         "--graph", action="store_true", help="replay the physics as a CUDA graph (experimental)"
     )
+    p.add_argument(
+        "--physics",
+        choices=("warp", "rollout"),
+        default="warp",
+        help="MuJoCo Warp on --device, or MuJoCo's threaded rollout on CPU cores",
+    )
+    p.add_argument("--threads", type=int, default=1, help="CPU threads of --physics rollout")
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "locomotion")
     return p.parse_args(argv)
 
@@ -55,7 +63,13 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.perf_counter()
     task = load_yaml(LocomotionConfig, args.config)
     env = BatchedLocomotion(
-        args.num_envs, task, device=args.device, seed=args.seed, graph=args.graph
+        args.num_envs,
+        task,
+        device=args.device,
+        seed=args.seed,
+        graph=args.graph,
+        physics=args.physics,
+        threads=args.threads,
     )
     trainer = PPOTrainer(env, PPOConfig(), seed=args.seed)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -35,11 +35,12 @@ FIXED = LocomotionConfig(
 SMALL_PPO = PPOConfig(steps_per_env=4, epochs=1, minibatches=2, hidden=(32, 32))
 
 
-def test_mujoco_warp_batch_agrees_with_the_mujoco_env():
+@pytest.mark.parametrize("physics", ["warp", "rollout"])
+def test_batch_agrees_with_the_mujoco_env(physics):
     cmd = np.array([0.5, 0.0, 0.3])
     single = Go2LocomotionEnv(FIXED)
     obs1, _ = single.reset(seed=0, options={"command": cmd})
-    batch = BatchedLocomotion(3, FIXED, device="cpu")
+    batch = BatchedLocomotion(3, FIXED, device="cpu", physics=physics, threads=2)
     batch.command[:] = torch.as_tensor(cmd, dtype=torch.float32)
     batch.obs = batch._observe()
     np.testing.assert_allclose(batch.obs[0].numpy(), obs1, atol=1e-5)
@@ -56,10 +57,17 @@ def test_mujoco_warp_batch_agrees_with_the_mujoco_env():
     np.testing.assert_allclose(obs_b[1].numpy(), obs_b[0].numpy(), atol=1e-5)  # worlds alike
 
 
-def test_randomisation_differs_per_world_and_falls_reset():
-    env = BatchedLocomotion(4, device="cpu", seed=3)
+@pytest.mark.parametrize("physics", ["warp", "rollout"])
+def test_randomisation_differs_per_world_and_falls_reset(physics):
+    env = BatchedLocomotion(4, device="cpu", seed=3, physics=physics)
     assert len(set(env.friction[:, env._floor, 0].tolist())) == 4
     assert len(set(env.mass[:, env._trunk].tolist())) == 4
+    if physics == "rollout":  # each world's own model carries its draws
+        for i, m in enumerate(env.sim._models):
+            assert m.geom_friction[env._floor, 0] == pytest.approx(
+                float(env.friction[i, env._floor, 0])
+            )
+            assert m.actuator_gainprm[0, 0] == pytest.approx(float(env.gain[i, 0, 0]))
     env.qpos[1, 2] = 0.05  # world 1 is on the floor: a fall
     _, _, term, _, info = env.step(torch.zeros(4, 12))
     assert term.tolist() == [False, True, False, False] and info["fall"][1]
@@ -89,6 +97,10 @@ def test_checkpoint_resumes_exactly_and_policy_exports(tmp_path):
 
 
 def test_bad_inputs(tmp_path):
+    with pytest.raises(ValueError, match="physics"):
+        BatchedLocomotion(2, device="cpu", physics="bullet")
+    with pytest.raises(ValueError, match="threads"):
+        BatchedLocomotion(2, device="cpu", physics="rollout", threads=0)
     with pytest.raises(ValueError, match="num_envs"):
         BatchedLocomotion(0, device="cpu")
     with pytest.raises(ValueError, match="latency_steps"):
@@ -138,7 +150,7 @@ def test_cuda_graph_replay_matches_plain_launches():
     if not wp.is_cuda_available():
         pytest.skip("needs a CUDA device")
     envs = [BatchedLocomotion(8, FIXED, device="cuda:0", graph=g) for g in (False, True)]
-    assert envs[0]._graph is None and envs[1]._graph is not None
+    assert envs[0].sim._graph is None and envs[1].sim._graph is not None
     a = torch.linspace(-0.3, 0.3, 12, device="cuda:0").repeat(8, 1)
     for _ in range(10):
         obs = [env.step(a)[0] for env in envs]

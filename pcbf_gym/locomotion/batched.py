@@ -1,14 +1,15 @@
-"""The locomotion task for thousands of robots at once: MuJoCo Warp + torch.
+"""The locomotion task for thousands of robots at once: MuJoCo Warp (or MuJoCo) + torch.
 
 :class:`BatchedLocomotion` steps ``num_envs`` copies of the legged Go2 (the MJCF of
-:func:`~pcbf_gym.locomotion.env.locomotion_model`) with ``mujoco_warp`` on a CUDA
-device (or, slowly, on the CPU), and computes observations and rewards with the same
+:func:`~pcbf_gym.locomotion.env.locomotion_model`) with one of the simulators of
+:mod:`~pcbf_gym.locomotion.physics` (``mujoco_warp`` on a CUDA device, or MuJoCo's
+threaded ``rollout`` on CPU cores), and computes observations and rewards with the same
 terms as :class:`~pcbf_gym.locomotion.env.Go2LocomotionEnv`
-(:mod:`~pcbf_gym.locomotion.terms`, ``xp=torch``), on torch views of the simulator's
-arrays: no host copies. Domain randomisation draws per world, at each world's reset,
-the floor friction, the payload, the motor strength (kp and kd of the batched model
-fields) and the action latency (0 or 1 control step); pushes and observation noise as
-in the single env.
+(:mod:`~pcbf_gym.locomotion.terms`, ``xp=torch``), on torch tensors (views of the
+simulator's arrays with MuJoCo Warp: no host copies). Domain randomisation draws per
+world, at each world's reset, the floor friction, the payload, the motor strength (kp
+and kd of the per-world model fields) and the action latency (0 or 1 control step);
+pushes and observation noise as in the single env.
 
 Difference from the single env (a documented choice): ended worlds are reset in place
 at the end of the step that ended them (their returned observation is the first of the
@@ -22,14 +23,12 @@ from typing import Any
 import numpy as np
 
 from pcbf_gym.locomotion.config import LocomotionConfig
+from pcbf_gym.locomotion.physics import PHYSICS, RolloutPhysics, WarpPhysics, sensors_xml
 from pcbf_gym.locomotion.terms import OBS_NOISE, fallen, feet_air_time, observation, reward_terms
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.robots.go2_model import JOINT_RANGES
 
 __all__ = ["BatchedLocomotion"]
-
-#: Model fields randomised per world.
-_BATCHED = ("geom_friction", "body_mass", "actuator_gainprm", "actuator_biasprm")
 
 
 class BatchedLocomotion:
@@ -38,12 +37,15 @@ class BatchedLocomotion:
     Args:
         num_envs: Number of worlds (>= 1).
         config: The task (defaults if None).
-        device: Warp device, ``"cuda:0"`` or ``"cpu"``.
+        device: Warp device, ``"cuda:0"`` or ``"cpu"`` (``physics="warp"``).
         seed: Seed of the torch generator that draws commands, noise and randomisation.
         graph: On CUDA, record the ``substeps`` physics steps once as a CUDA graph and
             replay it each control step (hundreds of kernel launches become one).
             Ignored on the CPU. Off by default until it has run on a GPU (the
             ``cuda``-marked test compares it with plain launches).
+        physics: ``"warp"`` (MuJoCo Warp on ``device``) or ``"rollout"`` (MuJoCo's C
+            rollout on ``threads`` CPU threads; ``device`` is ignored).
+        threads: CPU threads of ``physics="rollout"``.
 
     Attributes:
         obs: ``(num_envs, 45)`` current observations (torch, on ``device``).
@@ -57,11 +59,10 @@ class BatchedLocomotion:
         device: str = "cuda:0",
         seed: int = 0,
         graph: bool = False,
+        physics: str = "warp",
+        threads: int = 1,
     ) -> None:
-        import mujoco
-        import mujoco_warp as mjw
         import torch
-        import warp as wp
 
         from pcbf_gym.locomotion.env import locomotion_model
 
@@ -73,36 +74,30 @@ class BatchedLocomotion:
                 "BatchedLocomotion delays actions by 0 or 1 control step: "
                 f"randomization.latency_steps must be <= 1, got {cfg.randomization.latency_steps}"
             )
+        if physics not in PHYSICS:
+            raise ValueError(f"physics must be one of {PHYSICS}, got {physics!r}")
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
         self.num_envs, self.device = num_envs, device
-        self._wp, self._mjw, self._torch = wp, mjw, torch
-        mjm = locomotion_model(cfg)
-        mjd = mujoco.MjData(mjm)
-        mujoco.mj_resetDataKeyframe(mjm, mjd, 0)
-        mujoco.mj_forward(mjm, mjd)
-        with wp.ScopedDevice(device):
-            self.m = mjw.put_model(mjm, batch_sizes=dict.fromkeys(_BATCHED, num_envs))
-            self.d = mjw.put_data(mjm, mjd, nworld=num_envs, nconmax=8, njmax=64)
-        t = wp.to_torch
-        self.tdev = t(self.d.qpos).device
+        self._torch = torch
+        if physics == "rollout":
+            mjm = locomotion_model(cfg, extra_xml=sensors_xml())
+            self.sim: Any = RolloutPhysics(mjm, num_envs, cfg.substeps, threads)
+            self.device = "cpu"
+        else:
+            mjm = locomotion_model(cfg)
+            self.sim = WarpPhysics(mjm, num_envs, cfg.substeps, device, graph)
+        sim = self.sim
+        self.tdev = sim.tdev
         self.gen = torch.Generator(device=self.tdev).manual_seed(seed)
-        self.qpos, self.qvel, self.ctrl = t(self.d.qpos), t(self.d.qvel), t(self.d.ctrl)
-        self.xmat, self.geom_xpos = t(self.d.xmat), t(self.d.geom_xpos)
-        self.force, self.warm = t(self.d.actuator_force), t(self.d.qacc_warmstart)
-        self.friction, self.mass = t(self.m.geom_friction), t(self.m.body_mass)
-        self.gain, self.bias = t(self.m.actuator_gainprm), t(self.m.actuator_biasprm)
+        self.qpos, self.qvel, self.ctrl, self.warm = sim.qpos, sim.qvel, sim.ctrl, sim.warm
+        self.friction, self.mass, self.gain, self.bias = sim.friction, sim.mass, sim.gain, sim.bias
         f = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float32, device=self.tdev)  # noqa: E731
         self.key_qpos = f(mjm.key_qpos[0])
         self.standing = f(C.STANDING_LEG_QPOS)
         self.low, self.high = f(np.asarray(JOINT_RANGES)[:, 0]), f(np.asarray(JOINT_RANGES)[:, 1])
         self._floor, self._trunk = mjm.geom("floor").id, mjm.body("go2").id
-        self._feet = [mjm.geom(f"go2_{leg}_foot").id for leg in C.LEG_NAMES]
         self._trunk_mass = float(mjm.body_mass[self._trunk])
-        self._stream = self._graph = None
-        if wp.get_device(device).is_cuda:
-            wp.synchronize_device(device)  # the uploads above, before torch touches them
-            self._stream = wp.stream_from_torch(torch.cuda.current_stream(self.tdev))
-            if graph:
-                self._graph = self._capture()
         z = lambda *s: torch.zeros(*s, device=self.tdev)  # noqa: E731
         n = num_envs
         self.command, self.action_prev, self.action_delayed = z(n, 3), z(n, 12), z(n, 12)
@@ -174,42 +169,10 @@ class BatchedLocomotion:
             for b in (self.action_prev, self.action_delayed, self.joint_vel_prev, self.air)
         )
         self.steps = torch.where(mask, 0, self.steps)
+        self.sim.commit(mask)
         self._sample_commands(mask)
 
     # --------------------------------------------------------------------- step
-    def _substeps(self) -> None:
-        for _ in range(self.config.substeps):
-            self._mjw.step(self.m, self.d)
-
-    def _capture(self) -> Any:
-        """The ``substeps`` physics steps recorded as a CUDA graph.
-
-        Torch's default stream cannot be captured, so the graph is recorded on a stream
-        of its own; it is replayed on torch's stream (:meth:`_physics`).
-        """
-        wp = self._wp
-        with wp.ScopedDevice(self.device), wp.ScopedStream(wp.Stream(self.device)):
-            with wp.ScopedCapture() as capture:
-                self._substeps()
-        return capture.graph
-
-    def _physics(self) -> None:
-        """``substeps`` physics steps, on torch's current CUDA stream when on a GPU.
-
-        Sharing torch's stream orders Warp's work after the torch writes to
-        ``ctrl``/``qpos`` and before the reads of the results, without host syncs.
-        """
-        wp = self._wp
-        if self._graph is not None:
-            wp.capture_launch(self._graph, stream=self._stream)
-            return
-        with wp.ScopedDevice(self.device):
-            if self._stream is None:
-                self._substeps()
-                return
-            with wp.ScopedStream(self._stream):
-                self._substeps()
-
     def step(self, action: Any, validate: bool = True) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         """One control step for every world.
 
@@ -233,12 +196,12 @@ class BatchedLocomotion:
         applied = torch.where(self.delay > 0, self.action_delayed, a)
         self.action_delayed = a.clone()
         self.ctrl[:] = torch.clamp(self.standing + cfg.action_scale * applied, self.low, self.high)
-        self._physics()
+        self.sim.step()
         self.steps += 1
         self._push()
         s = self._state()
         touchdown, air_time, self.air = feet_air_time(
-            self.geom_xpos[:, self._feet, 2], self.air, cfg.control_dt, xp=torch
+            self.sim.foot_z(), self.air, cfg.control_dt, xp=torch
         )
         fell = fallen(s["height"], s["gravity_b"][:, 2], cfg.fall_height, cfg.fall_tilt)
         terms = reward_terms(
@@ -276,14 +239,14 @@ class BatchedLocomotion:
         self.qvel[:, :2] += self._torch.where(due, self._uniform((self.num_envs, 2), (-v, v)), 0.0)
 
     def _state(self) -> dict[str, Any]:
-        rot = self.xmat[:, self._trunk]  # (n, 3, 3), B -> world
+        rot = self.sim.trunk_rot()  # (n, 3, 3), B -> world
         rt = rot.transpose(1, 2)
         return {
             "lin_vel_b": (rt @ self.qvel[:, :3, None])[..., 0],
             "ang_vel_b": self.qvel[:, 3:6],
             "gravity_b": -rt[:, :, 2],
             "height": self.qpos[:, 2],
-            "torques": self.force,
+            "torques": self.sim.force(),
             "joint_vel": self.qvel[:, 6:],
         }
 

@@ -105,12 +105,15 @@ def policy_observation(
     return observation(parts).astype(np.float32)
 
 
-def locomotion_model(cfg: LocomotionConfig) -> mujoco.MjModel:
-    """The legged Go2 on an empty floor, with motors and the ``stand`` keyframe."""
+def locomotion_model(cfg: LocomotionConfig, extra_xml: str = "") -> mujoco.MjModel:
+    """The legged Go2 on an empty floor, with motors and the ``stand`` keyframe.
+
+    ``extra_xml`` is appended inside ``<mujoco>`` (e.g. a ``<sensor>`` block).
+    """
     xml = scene_xml(
         "",
         go2_body_xml(mode="legged"),
-        extra_xml=go2_actuators_xml(gains=PDGains(cfg.kp, cfg.kd)) + go2_keyframe_xml(),
+        extra_xml=go2_actuators_xml(gains=PDGains(cfg.kp, cfg.kd)) + go2_keyframe_xml() + extra_xml,
         timestep=cfg.sim_dt,
         offscreen_size=(640, 480),
     )

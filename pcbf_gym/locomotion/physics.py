@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from pcbf_gym.robots import go2_constants as C
+from pcbf_gym.utils.frames import quat_to_mat
 
 __all__ = ["PHYSICS", "RolloutPhysics", "WarpPhysics"]
 
@@ -196,15 +197,7 @@ class RolloutPhysics:
 
     def trunk_rot(self) -> Any:
         """``(n, 3, 3)`` trunk orientation (B -> world), from the quaternion sensor."""
-        w, x, y, z = self._last[:, :4].unbind(1)
-        return torch.stack(
-            (
-                torch.stack((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)), 1),
-                torch.stack((2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)), 1),
-                torch.stack((2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)), 1),
-            ),
-            1,
-        )
+        return quat_to_mat(self._last[:, :4], xp=torch)
 
     def foot_z(self) -> Any:
         """``(n, 4)`` foot-sphere centre heights, m, in ``LEG_NAMES`` order."""

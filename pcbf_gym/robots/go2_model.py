@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pcbf_gym.robots import go2_constants as C
+from pcbf_gym.utils.frames import quat_to_mat
 
 __all__ = [
     "COLLISION_BOX_CENTER_B",
@@ -226,14 +227,7 @@ def _quat_y(angle: float) -> Quat:
 
 def _quat_to_mat(q: Sequence[float]) -> np.ndarray:
     """(3, 3) float64 rotation matrix of quaternion (w, x, y, z) (normalised here)."""
-    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return quat_to_mat(np.asarray(q, dtype=np.float64) / np.linalg.norm(q))
 
 
 def _mirror(v: Vec3, sx: int, sy: int, flips: tuple[bool, bool, bool]) -> Vec3:

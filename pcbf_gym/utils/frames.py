@@ -1,4 +1,4 @@
-"""Planar frame changes shared by the wrappers, the planners and the baselines."""
+"""Frame changes shared by the wrappers, planners, baselines and the Go2 model code."""
 
 from __future__ import annotations
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-__all__ = ["Footprint", "RobotBody", "in_collision"]
+__all__ = ["BoundBody", "Footprint", "RobotBody", "in_collision"]
 
 
 @dataclass(frozen=True)
@@ -149,3 +149,42 @@ class RobotBody(abc.ABC):
     def fell(self) -> bool:
         """Whether the robot has fallen (a body that cannot fall: never)."""
         return False
+
+
+class BoundBody(RobotBody):
+    """A :class:`RobotBody` that keeps the model and data it was bound to.
+
+    Subclasses set ``_footprint`` in ``__init__`` and end ``bind`` with :meth:`_attach`,
+    naming the geoms whose contacts with other geoms count as collisions.
+    """
+
+    _model: mujoco.MjModel | None = None
+    _data: mujoco.MjData | None = None
+    _footprint: Footprint
+
+    @staticmethod
+    def _root_geoms(model: mujoco.MjModel, body: int) -> np.ndarray:
+        """(G,) int32 ids of the geoms of ``body``'s kinematic tree."""
+        return np.flatnonzero(model.body_rootid[model.geom_bodyid] == body).astype(np.int32)
+
+    def _attach(
+        self, model: mujoco.MjModel, data: mujoco.MjData, collision_geoms: Sequence[int]
+    ) -> None:
+        self._mask = np.zeros(model.ngeom, dtype=bool)
+        self._mask[np.asarray(collision_geoms, dtype=np.int64)] = True
+        self._model, self._data = model, data
+
+    def _bound(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        if self._model is None or self._data is None:
+            raise RuntimeError(f"{type(self).__name__} is not bound; call bind(model, data) first")
+        return self._model, self._data
+
+    @property
+    def footprint(self) -> Footprint:
+        """The footprint rectangle, body frame."""
+        return self._footprint
+
+    def in_collision(self) -> bool:
+        """Whether a collision geom touches or penetrates another geom (dist <= 0)."""
+        _, d = self._bound()
+        return _in_collision_mask(d, self._mask)

@@ -36,7 +36,7 @@ import numpy as np
 from pcbf_gym.config import require
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.robots import go2_model
-from pcbf_gym.robots.base import Footprint, RobotBody, _in_collision_mask
+from pcbf_gym.robots.base import BoundBody, Footprint
 
 __all__ = ["KinematicBody", "KinematicBodyConfig", "arc_step", "wrap_angle"]
 
@@ -168,7 +168,7 @@ def _vec3(value: Sequence[float], what: str) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------- body
-class KinematicBody(RobotBody):
+class KinematicBody(BoundBody):
     """The Go2 as a rigid standing body on planar joints, moved exactly.
 
     Example:
@@ -196,8 +196,6 @@ class KinematicBody(RobotBody):
         )
         self._pose = np.zeros(3)
         self._vel = np.zeros(3)
-        self._model: mujoco.MjModel | None = None
-        self._data: mujoco.MjData | None = None
 
     # -- building and binding
     def xml(self) -> str:
@@ -230,12 +228,9 @@ class KinematicBody(RobotBody):
             dof.append(int(model.jnt_dofadr[jid]))
         self._qadr = np.array(adr)
         self._vadr = np.array(dof)
-        root = model.body_rootid[model.geom_bodyid]
-        self._geom_ids = np.flatnonzero(root == body).astype(np.int32)
-        self._mask = np.zeros(model.ngeom, dtype=bool)
-        self._mask[self._geom_ids] = True
+        self._geom_ids = self._root_geoms(model, body)
         self._body_id = int(body)
-        self._model, self._data = model, data
+        self._attach(model, data, self._geom_ids)
 
     # -- driving
     def reset(self, pose: Sequence[float], rng: np.random.Generator | None = None) -> None:
@@ -306,14 +301,11 @@ class KinematicBody(RobotBody):
         position-dependent quantity that sensors, metrics and rendering read is current;
         no dynamics is computed.
         """
-        if self._model is None or self._data is None:
-            raise RuntimeError("KinematicBody is not bound; call bind(model, data) first")
-        d = self._data
+        m, d = self._bound()
         d.qpos[self._qadr] = self._pose
         c, s = math.cos(self._pose[2]), math.sin(self._pose[2])
         vx, vy, wz = self._vel
         d.qvel[self._vadr] = (c * vx - s * vy, s * vx + c * vy, wz)
-        m = self._model
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)  # subtree com, for the trackcom camera
         mujoco.mj_camlight(m, d)  # camera and light poses, for rendering
@@ -336,15 +328,15 @@ class KinematicBody(RobotBody):
     @property
     def geom_ids(self) -> np.ndarray:
         """(G,) int32 ids of every geom in the robot's subtree (after :meth:`bind`)."""
-        self._check_bound()
+        self._bound()
         return self._geom_ids.copy()
 
     @property
     def collision_geom_id(self) -> int:
         """Id of the collision box geom (after :meth:`bind`)."""
-        self._check_bound()
+        m, _ = self._bound()
         name = f"{self.config.name}_collision"
-        return int(mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_GEOM, name))
+        return int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name))
 
     @property
     def root_body(self) -> str:
@@ -355,17 +347,3 @@ class KinematicBody(RobotBody):
     def sensor_site(self) -> str:
         """Name of the LiDAR mount site."""
         return go2_model.LIDAR_SITE
-
-    @property
-    def footprint(self) -> Footprint:
-        """The footprint rectangle = the collision box's xy section, body frame."""
-        return self._footprint
-
-    def in_collision(self) -> bool:
-        """Whether the collision box touches/penetrates an obstacle (dist <= 0)."""
-        self._check_bound()
-        return _in_collision_mask(self._data, self._mask)
-
-    def _check_bound(self) -> None:
-        if self._model is None:
-            raise RuntimeError("KinematicBody is not bound; call bind(model, data) first")

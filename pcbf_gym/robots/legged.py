@@ -30,7 +30,7 @@ from pcbf_gym.locomotion.config import LocomotionConfig
 from pcbf_gym.locomotion.terms import fallen
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.robots import go2_model
-from pcbf_gym.robots.base import Footprint, RobotBody, _in_collision_mask
+from pcbf_gym.robots.base import BoundBody, Footprint
 
 __all__ = ["LeggedBody", "LeggedBodyConfig"]
 
@@ -60,7 +60,7 @@ class LeggedBodyConfig:
             raise ConfigError(f"legged.policy must be a path string, got {self.policy!r}")
 
 
-class LeggedBody(RobotBody):
+class LeggedBody(BoundBody):
     """The 12-joint Go2 driven by a locomotion policy (see the module docstring).
 
     Raises:
@@ -83,8 +83,6 @@ class LeggedBody(RobotBody):
         self.policy = LocomotionPolicy(self.config.policy)
         half = go2_model.COLLISION_BOX_HALF_EXTENTS
         self._footprint = Footprint((half[0], half[1]), go2_model.FOOTPRINT_OFFSET_B)
-        self._model: mujoco.MjModel | None = None
-        self._data: mujoco.MjData | None = None
         self._action = np.zeros(12)
 
     # -- building and binding
@@ -109,14 +107,11 @@ class LeggedBody(RobotBody):
         if trunk < 0 or model.nu != 12 or model.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE:
             raise ValueError("model was not built from this body's xml() and scene_extra_xml()")
         self._trunk = int(trunk)
-        root = model.body_rootid[model.geom_bodyid]
-        self._geom_ids = np.flatnonzero(root == trunk).astype(np.int32)
+        self._geom_ids = self._root_geoms(model, trunk)
         self._box = int(
             mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{self.name}_collision")
         )
-        self._mask = np.zeros(model.ngeom, dtype=bool)
-        self._mask[self._box] = True
-        self._model, self._data = model, data
+        self._attach(model, data, [self._box])  # the feet on the floor do not count
 
     # -- driving
     def reset(self, pose: Sequence[float], rng: np.random.Generator | None = None) -> None:
@@ -197,24 +192,9 @@ class LeggedBody(RobotBody):
         """Name of the LiDAR mount site (on the trunk)."""
         return go2_model.LIDAR_SITE
 
-    @property
-    def footprint(self) -> Footprint:
-        """The standing envelope's footprint, trunk frame."""
-        return self._footprint
-
-    def in_collision(self) -> bool:
-        """Whether the collision box touches an obstacle (the feet on the floor do not count)."""
-        _, d = self._bound()
-        return _in_collision_mask(d, self._mask)
-
     def fell(self) -> bool:
         """Trunk below ``fall_height`` or tilted beyond ``fall_tilt``."""
         _, d = self._bound()
         loc = self.config.locomotion
         gravity_b_z = -d.xmat[self._trunk][8]  # -(trunk z axis . world z)
         return bool(fallen(d.qpos[2], gravity_b_z, loc.fall_height, loc.fall_tilt))
-
-    def _bound(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
-        if self._model is None or self._data is None:
-            raise RuntimeError("LeggedBody is not bound; call bind(model, data) first")
-        return self._model, self._data

@@ -29,6 +29,7 @@ import numpy as np
 from pcbf_gym.config import replace
 from pcbf_gym.envs import Go2NavEnv
 from pcbf_gym.locomotion import LocomotionConfig
+from pcbf_gym.locomotion.config import RandomizationConfig
 from pcbf_gym.locomotion.env import Go2LocomotionEnv
 from pcbf_gym.locomotion.policy import LocomotionPolicy
 from pcbf_gym.utils.bench import machine_info, pin_to_one_core, print_table, write_json
@@ -46,19 +47,14 @@ PROFILES: dict[str, tuple[float, float, float]] = {
 }
 SETTLE = 0.5  # s
 V_TARGET, W_TARGET = 0.1, 0.2  # m/s, rad/s
-NOMINAL = {
-    "friction": (0.8, 0.8),
-    "payload": (0.0, 0.0),
-    "motor_strength": (1.0, 1.0),
-    "push_interval": 0.0,
-    "latency_steps": 0,
-    "obs_noise": 0.0,
-    "joint_pos_noise": 0.0,
-}
 
 
 def tracking(policy: LocomotionPolicy, seconds: float) -> list[dict]:
-    cfg = replace(LocomotionConfig(), randomization=NOMINAL, episode_time=seconds + 1.0)
+    cfg = replace(
+        LocomotionConfig(),
+        randomization=RandomizationConfig.nominal(),
+        episode_time=seconds + 1.0,
+    )
     env = Go2LocomotionEnv(cfg)
     rows = []
     for name, cmd in PROFILES.items():

@@ -14,6 +14,7 @@ torch = pytest.importorskip("torch")
 
 from pcbf_gym.locomotion import LocomotionConfig  # noqa: E402
 from pcbf_gym.locomotion.batched import BatchedLocomotion  # noqa: E402
+from pcbf_gym.locomotion.config import RandomizationConfig  # noqa: E402
 from pcbf_gym.locomotion.env import Go2LocomotionEnv  # noqa: E402
 from pcbf_gym.locomotion.policy import LocomotionPolicy  # noqa: E402
 from pcbf_gym.locomotion.ppo import PPOConfig, PPOTrainer  # noqa: E402
@@ -21,16 +22,7 @@ from pcbf_gym.locomotion.ppo import PPOConfig, PPOTrainer  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 #: Everything random switched off, so that the two simulators see the same episode.
 FIXED = LocomotionConfig(
-    command={"resample_time": 100.0},
-    randomization={
-        "friction": (0.8, 0.8),
-        "payload": (0.0, 0.0),
-        "motor_strength": (1.0, 1.0),
-        "push_interval": 0.0,
-        "latency_steps": 0,
-        "obs_noise": 0.0,
-        "joint_pos_noise": 0.0,
-    },
+    command={"resample_time": 100.0}, randomization=RandomizationConfig.nominal()
 )
 SMALL_PPO = PPOConfig(steps_per_env=4, epochs=1, minibatches=2, hidden=(32, 32))
 

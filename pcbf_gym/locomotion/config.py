@@ -118,6 +118,22 @@ class RandomizationConfig:
             "an integer >= 0",
         )
 
+    @classmethod
+    def nominal(cls) -> RandomizationConfig:
+        """Randomisation off (evaluation, comparing simulators).
+
+        Friction 0.8, no payload, nominal motors; no pushes, latency or noise.
+        """
+        return cls(
+            friction=(0.8, 0.8),
+            payload=(0.0, 0.0),
+            motor_strength=(1.0, 1.0),
+            push_interval=0.0,
+            latency_steps=0,
+            obs_noise=0.0,
+            joint_pos_noise=0.0,
+        )
+
 
 @dataclass(frozen=True)
 class LocomotionConfig:

@@ -14,7 +14,7 @@ import pcbf_gym  # noqa: F401  (registers the ids)
 from pcbf_gym.config import ConfigError, load_yaml
 from pcbf_gym.locomotion import LocomotionConfig, RewardScales
 from pcbf_gym.locomotion.env import OBS_SIZE, Go2LocomotionEnv
-from pcbf_gym.locomotion.terms import observation, reward_terms
+from pcbf_gym.locomotion.terms import OBS_LAYOUT, observation, reward_terms
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -88,17 +88,8 @@ def test_reward_terms_hand_values():
 
 def test_terms_run_batched_on_torch():
     torch = pytest.importorskip("torch")
-    parts = {
-        k: torch.zeros(5, n)
-        for k, n in (
-            ("ang_vel_b", 3),
-            ("gravity_b", 3),
-            ("command", 3),
-            ("joint_pos", 12),
-            ("joint_vel", 12),
-            ("last_action", 12),
-        )
-    }
+    gen = torch.Generator().manual_seed(0)
+    parts = {k: torch.randn(5, n, generator=gen) for k, n in OBS_LAYOUT}
     assert observation(parts, xp=torch).shape == (5, 45)
     np_parts = {k: v.numpy() for k, v in parts.items()}
     np.testing.assert_array_equal(observation(np_parts), observation(parts, xp=torch).numpy())

@@ -148,7 +148,7 @@ class RolloutPhysics:
 
         if mjm.nsensor != 1 + 4 + mjm.nu:
             raise ValueError("RolloutPhysics needs the model built with sensors_xml()")
-        self.tdev, self.substeps, self._n = torch.device("cpu"), substeps, n
+        self.tdev, self.substeps = torch.device("cpu"), substeps
         self._models = [copy.deepcopy(mjm) for _ in range(n)]
         self._datas = [mujoco.MjData(mjm) for _ in range(threads)]
         self._pool = rollout.Rollout(nthread=threads)
@@ -159,6 +159,10 @@ class RolloutPhysics:
         self.warm = torch.zeros(n, mjm.nv)
         self.friction, self.mass = tile(mjm.geom_friction), tile(mjm.body_mass)
         self.gain, self.bias = tile(mjm.actuator_gainprm), tile(mjm.actuator_biasprm)
+        # float64 buffers that rollout reads and writes, reused every step
+        self._start = np.zeros((n, 1 + mjm.nq + mjm.nv))
+        self._ctrl = np.zeros((n, substeps, mjm.nu))
+        self._warm = np.zeros((n, mjm.nv))
         self._state = np.zeros((n, substeps, 1 + mjm.nq + mjm.nv))
         self._sensors = np.zeros((n, substeps, mjm.nsensordata))
         self._nq, self._nu = mjm.nq, mjm.nu
@@ -175,18 +179,18 @@ class RolloutPhysics:
 
     def step(self) -> None:
         """``substeps`` physics steps of every world from ``qpos``/``qvel`` under ``ctrl``."""
-        n, nq = self._n, self._nq
-        start = np.concatenate(
-            (np.zeros((n, 1)), self.qpos.double().numpy(), self.qvel.double().numpy()), 1
-        )
-        ctrl = np.repeat(self.ctrl.double().numpy()[:, None], self.substeps, axis=1)
+        nq = self._nq
+        self._start[:, 1 : 1 + nq] = self.qpos.numpy()  # column 0, the time, stays 0
+        self._start[:, 1 + nq :] = self.qvel.numpy()
+        self._ctrl[:] = self.ctrl.numpy()[:, None]
+        self._warm[:] = self.warm.numpy()
         self._pool.rollout(
             self._models,
             self._datas,
-            start,
-            ctrl,
+            self._start,
+            self._ctrl,
             nstep=self.substeps,
-            initial_warmstart=self.warm.double().numpy(),
+            initial_warmstart=self._warm,
             state=self._state,
             sensordata=self._sensors,
         )

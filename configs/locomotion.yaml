@@ -19,14 +19,15 @@ reward:
   tracking_ang_vel: 0.75
   lin_vel_z: -2.0
   ang_vel_xy: -0.05
-  orientation: -5.0
+  orientation: -1.0
   torques: -0.0002
   joint_acc: -2.5e-07
   action_rate: -0.01
   feet_air_time: 1.0
-  base_height: -10.0
+  base_height: -1.0
   termination: -20.0
   tracking_sigma: 0.25
+  only_positive_rewards: true   # clip the sum of all but termination at 0
 randomization:
   friction: [0.4, 1.25]
   payload: [-1.0, 2.0]  # kg on the trunk

@@ -85,7 +85,9 @@ def main(argv: list[str] | None = None) -> int:
                 rate = args.num_envs * trainer.cfg.steps_per_env / stats["seconds"]
                 print(
                     f"it {stats['iteration']:5d}  steps {stats['env_steps']:>11,d}  "
-                    f"reward {stats['mean_reward']:+.4f}  kl {stats['kl']:.4f}  "
+                    f"reward {stats['mean_reward']:+.4f}  "
+                    f"track {stats['terms'].get('tracking_lin_vel', 0.0):.4f}  "
+                    f"kl {stats['kl']:.4f}  "
                     f"std {stats['std']:.3f}  {rate:,.0f} steps/s",
                     flush=True,
                 )

@@ -14,7 +14,7 @@ import pcbf_gym  # noqa: F401  (registers the ids)
 from pcbf_gym.config import ConfigError, load_yaml
 from pcbf_gym.locomotion import LocomotionConfig, RewardScales
 from pcbf_gym.locomotion.env import OBS_SIZE, Go2LocomotionEnv
-from pcbf_gym.locomotion.terms import OBS_LAYOUT, observation, reward_terms
+from pcbf_gym.locomotion.terms import OBS_LAYOUT, observation, reward_terms, total_reward
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -83,7 +83,22 @@ def test_reward_terms_hand_values():
     assert t["torques"] == pytest.approx(-2e-4 * 0.02 * 48.0)
     assert t["joint_acc"] == pytest.approx(-2.5e-7 * 0.02 * 12 * 50.0**2)
     assert t["feet_air_time"] == pytest.approx(1.0 * 0.02 * (0.2 - 0.2))
-    assert t["base_height"] == pytest.approx(-10.0 * 0.02 * 0.03**2)
+    assert t["base_height"] == pytest.approx(-1.0 * 0.02 * 0.03**2)
+
+
+def test_total_reward_clips_all_but_the_fall_penalty():
+    terms = {"tracking_lin_vel": np.array([0.01, 0.01]), "torques": np.array([-0.03, -0.001])}
+    terms["termination"] = np.array([0.0, -0.4])
+    np.testing.assert_allclose(total_reward(terms, RewardScales()), [0.0, 0.009 - 0.4])
+    raw = RewardScales(only_positive_rewards=False)
+    np.testing.assert_allclose(total_reward(terms, raw), [-0.02, 0.009 - 0.4])
+    torch = pytest.importorskip("torch")
+    t_terms = {k: torch.as_tensor(v) for k, v in terms.items()}
+    np.testing.assert_allclose(
+        total_reward(t_terms, RewardScales(), xp=torch).numpy(), [0.0, 0.009 - 0.4]
+    )
+    with pytest.raises(ConfigError, match="only_positive_rewards"):
+        RewardScales(only_positive_rewards=1)
 
 
 def test_terms_run_batched_on_torch():

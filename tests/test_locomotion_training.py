@@ -34,7 +34,7 @@ def test_batch_agrees_with_the_mujoco_env(physics):
     obs1, _ = single.reset(seed=0, options={"command": cmd})
     batch = BatchedLocomotion(3, FIXED, device="cpu", physics=physics, threads=2)
     batch.command[:] = torch.as_tensor(cmd, dtype=torch.float32)
-    batch.obs = batch._observe()
+    batch.obs, batch.critic_obs = batch._observe()
     np.testing.assert_allclose(batch.obs[0].numpy(), obs1, atol=1e-5)
     rng = np.random.default_rng(0)
     for _ in range(15):
@@ -47,6 +47,11 @@ def test_batch_agrees_with_the_mujoco_env(physics):
     np.testing.assert_allclose(obs_b[0].numpy(), obs1, atol=1e-4)
     assert float(r_b[0]) == pytest.approx(r1, abs=1e-6)
     np.testing.assert_allclose(obs_b[1].numpy(), obs_b[0].numpy(), atol=1e-5)  # worlds alike
+    lin_vel_b = single.data.xmat[single._trunk].reshape(3, 3).T @ single.data.qvel[:3]
+    critic = batch.critic_obs[0].numpy()
+    np.testing.assert_array_equal(critic[:45], obs_b[0].numpy())
+    np.testing.assert_allclose(critic[45:48], 2.0 * lin_vel_b, atol=1e-4)
+    assert critic[48] == pytest.approx(single.data.qpos[2] - FIXED.base_height_target, abs=2e-5)
 
 
 @pytest.mark.parametrize("physics", ["warp", "rollout"])
@@ -71,6 +76,8 @@ def test_checkpoint_resumes_exactly_and_policy_exports(tmp_path):
     tr = PPOTrainer(env, SMALL_PPO, seed=0)
     stats = tr.iterate()
     assert stats["iteration"] == 1 and stats["env_steps"] == 16
+    assert tr.ac.critic[0].in_features == env.critic_obs.shape[1] == 49  # asymmetric critic
+    assert set(stats["terms"]) >= {"tracking_lin_vel", "termination"}
     tr.save(tmp_path / "ck.pt")
     again = PPOTrainer(BatchedLocomotion(4, device="cpu"), SMALL_PPO, seed=1)
     again.load(tmp_path / "ck.pt")

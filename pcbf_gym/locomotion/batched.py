@@ -24,7 +24,14 @@ import numpy as np
 
 from pcbf_gym.locomotion.config import LocomotionConfig
 from pcbf_gym.locomotion.physics import PHYSICS, RolloutPhysics, WarpPhysics, sensors_xml
-from pcbf_gym.locomotion.terms import OBS_NOISE, fallen, feet_air_time, observation, reward_terms
+from pcbf_gym.locomotion.terms import (
+    OBS_NOISE,
+    fallen,
+    feet_air_time,
+    observation,
+    reward_terms,
+    total_reward,
+)
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.robots.go2_model import JOINT_RANGES
 
@@ -49,6 +56,9 @@ class BatchedLocomotion:
 
     Attributes:
         obs: ``(num_envs, 45)`` current observations (torch, on ``device``).
+        critic_obs: ``(num_envs, 49)``: ``obs`` followed by what only the simulator
+            knows, for the PPO critic: the trunk's linear velocity in its own frame
+            (m/s, x2) and its height error from ``base_height_target`` (m).
         command: ``(num_envs, 3)`` current commands.
     """
 
@@ -104,7 +114,7 @@ class BatchedLocomotion:
         self.joint_vel_prev, self.air, self.delay = z(n, 12), z(n, 4), z(n, 1)
         self.steps = torch.zeros(n, dtype=torch.long, device=self.tdev)
         self._reset(torch.ones(n, dtype=torch.bool, device=self.tdev))
-        self.obs = self._observe()
+        self.obs, self.critic_obs = self._observe()
 
     # ----------------------------------------------------------------- sampling
     def _uniform(self, shape: tuple[int, ...], lo_hi: tuple[float, float]) -> Any:
@@ -220,13 +230,13 @@ class BatchedLocomotion:
             cfg.control_dt,
             xp=torch,
         )
-        reward = torch.stack(list(terms.values())).sum(0)
+        reward = total_reward(terms, cfg.reward, xp=torch)
         self.action_prev, self.joint_vel_prev = a, s["joint_vel"].clone()
         truncated = self.steps >= cfg.max_steps
         resample = (self.steps % round(cfg.command.resample_time / cfg.control_dt)) == 0
         self._sample_commands(resample & ~truncated)
         self._reset(fell | truncated)
-        self.obs = self._observe()
+        self.obs, self.critic_obs = self._observe()
         return self.obs, reward, fell, truncated & ~fell, {"reward_terms": terms, "fall": fell}
 
     def _push(self) -> None:
@@ -250,7 +260,8 @@ class BatchedLocomotion:
             "joint_vel": self.qvel[:, 6:],
         }
 
-    def _observe(self) -> Any:
+    def _observe(self) -> tuple[Any, Any]:
+        """The actor's and the critic's observations (see the class docstring)."""
         s = self._state()
         parts = {
             "ang_vel_b": s["ang_vel_b"],
@@ -264,4 +275,6 @@ class BatchedLocomotion:
         if noise > 0:
             for k, h in OBS_NOISE.items():
                 parts[k] = parts[k] + self._uniform(tuple(parts[k].shape), (-h * noise, h * noise))
-        return observation(parts, xp=self._torch)
+        obs = observation(parts, xp=self._torch)
+        height_err = s["height"][:, None] - self.config.base_height_target
+        return obs, self._torch.cat([obs, 2.0 * s["lin_vel_b"], height_err], 1)

@@ -60,22 +60,33 @@ class RewardScales:
     """Weights of the reward terms (:func:`~pcbf_gym.locomotion.terms.reward_terms`).
 
     Each is multiplied by the control period, so that returns do not depend on it.
+
+    ``only_positive_rewards`` clips the sum of all terms but ``termination`` at zero
+    (legged_gym's rule): without it the penalties outweigh the tracking reward of a
+    policy that has not learnt to move yet, and standing still is the safest basin.
     """
 
     tracking_lin_vel: float = 1.5
     tracking_ang_vel: float = 0.75
     lin_vel_z: float = -2.0
     ang_vel_xy: float = -0.05
-    orientation: float = -5.0
+    orientation: float = -1.0
     torques: float = -2e-4
     joint_acc: float = -2.5e-7
     action_rate: float = -0.01
     feet_air_time: float = 1.0
-    base_height: float = -10.0
+    base_height: float = -1.0
     termination: float = -20.0
     tracking_sigma: float = 0.25
+    only_positive_rewards: bool = True
 
     def __post_init__(self) -> None:
+        require(
+            isinstance(self.only_positive_rewards, bool),
+            "reward.only_positive_rewards",
+            self.only_positive_rewards,
+            "a bool",
+        )
         require(self.tracking_sigma > 0, "reward.tracking_sigma", self.tracking_sigma, "> 0")
 
 

@@ -45,6 +45,7 @@ from pcbf_gym.locomotion.terms import (
     feet_air_time,
     observation,
     reward_terms,
+    total_reward,
 )
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.robots.go2_model import (
@@ -264,7 +265,7 @@ class Go2LocomotionEnv(gym.Env[np.ndarray, np.ndarray]):
             "reward_terms": {k: float(v) for k, v in terms.items()},
         }
         truncated = self._step >= cfg.max_steps
-        return self._observe(), float(sum(terms.values())), fell, truncated, info
+        return self._observe(), float(total_reward(terms, cfg.reward)), fell, truncated, info
 
     def _maybe_push(self) -> None:
         rnd = self.config.randomization

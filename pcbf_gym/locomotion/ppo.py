@@ -105,22 +105,36 @@ class RunningNorm(nn.Module):
 
 
 class ActorCritic(nn.Module):
-    """Gaussian actor (state-independent std) and critic on normalised observations."""
+    """Gaussian actor (state-independent std) and critic on normalised observations.
 
-    def __init__(self, n_obs: int, n_act: int, hidden: tuple[int, ...], init_std: float) -> None:
+    The critic may read more than the actor (``n_critic_obs`` >= ``n_obs``: the
+    asymmetric actor-critic of legged_gym-style training): it is used only to train,
+    so it may see what the robot cannot measure, like the trunk's linear velocity.
+    """
+
+    def __init__(
+        self,
+        n_obs: int,
+        n_act: int,
+        hidden: tuple[int, ...],
+        init_std: float,
+        n_critic_obs: int | None = None,
+    ) -> None:
         super().__init__()
+        n_critic_obs = n_critic_obs or n_obs
         self.norm = RunningNorm(n_obs)
+        self.critic_norm = RunningNorm(n_critic_obs)
         self.actor = _mlp(n_obs, hidden, n_act)
-        self.critic = _mlp(n_obs, hidden, 1)
+        self.critic = _mlp(n_critic_obs, hidden, 1)
         self.log_std = nn.Parameter(torch.full((n_act,), float(np.log(init_std))))
 
     def dist(self, obs: torch.Tensor) -> torch.distributions.Normal:
-        """The action distribution for raw observations."""
+        """The action distribution for raw actor observations ``(B, n_obs)``."""
         return torch.distributions.Normal(self.actor(self.norm(obs)), self.log_std.exp())
 
-    def value(self, obs: torch.Tensor) -> torch.Tensor:
-        """``(B,)`` state values for raw observations."""
-        return self.critic(self.norm(obs))[:, 0]
+    def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        """``(B,)`` state values for raw critic observations ``(B, n_critic_obs)``."""
+        return self.critic(self.critic_norm(critic_obs))[:, 0]
 
 
 class PPOTrainer:
@@ -129,6 +143,7 @@ class PPOTrainer:
     Args:
         env: An env with ``num_envs``, ``obs`` (n, k) and ``step(action, validate) -> (obs, reward,
             terminated, truncated, info)`` on torch tensors (e.g. ``BatchedLocomotion``).
+            If it also has ``critic_obs`` (n, k'), the critic reads that instead.
         config: Hyper-parameters.
         seed: Seed of the network initialisation and the action sampling.
     """
@@ -137,36 +152,43 @@ class PPOTrainer:
         self.env, self.cfg = env, config or PPOConfig()
         self.device = env.obs.device
         torch.manual_seed(seed)
-        n_obs = env.obs.shape[1]
-        self.ac = ActorCritic(n_obs, 12, self.cfg.hidden, self.cfg.init_std).to(self.device)
+        n_obs, n_critic = env.obs.shape[1], self._critic_obs().shape[1]
+        self.ac = ActorCritic(n_obs, 12, self.cfg.hidden, self.cfg.init_std, n_critic)
+        self.ac.to(self.device)
         self.opt = torch.optim.Adam(self.ac.parameters(), lr=self.cfg.lr)
         self.lr = self.cfg.lr
         self.iteration = 0
         self.env_steps = 0
 
     # --------------------------------------------------------------- rollouts
+    def _critic_obs(self) -> torch.Tensor:
+        return getattr(self.env, "critic_obs", self.env.obs)
+
     @torch.no_grad()
     def _rollout(self) -> dict[str, torch.Tensor]:
         t, n = self.cfg.steps_per_env, self.env.num_envs
-        keys = ("obs", "act", "logp", "val", "rew", "done")
+        keys = ("obs", "cobs", "act", "logp", "val", "rew", "done")
         buf: dict[str, list[torch.Tensor]] = {k: [] for k in keys}
-        ep_rew = []
+        ep_rew, term_sums = [], {}
         for _ in range(t):
-            obs = self.env.obs.clone()
+            obs, cobs = self.env.obs.clone(), self._critic_obs().clone()
             self.ac.norm.update(obs)
+            self.ac.critic_norm.update(cobs)
             dist = self.ac.dist(obs)
             act = dist.sample()
-            val = self.ac.value(obs)
-            _, rew, term, trunc, _ = self.env.step(act, validate=False)
+            val = self.ac.value(cobs)
+            _, rew, term, trunc, info = self.env.step(act, validate=False)
+            for k, v in info.get("reward_terms", {}).items():
+                term_sums[k] = term_sums.get(k, 0.0) + v.mean()
             rew = rew + self.cfg.gamma * val * trunc.float()  # bootstrap at time-outs
             done = (term | trunc).float()
             for k, v in zip(
-                keys, (obs, act, dist.log_prob(act).sum(-1), val, rew, done), strict=True
+                keys, (obs, cobs, act, dist.log_prob(act).sum(-1), val, rew, done), strict=True
             ):
                 buf[k].append(v)
             ep_rew.append(rew.mean())
         out = {k: torch.stack(v) for k, v in buf.items()}
-        last = self.ac.value(self.env.obs)
+        last = self.ac.value(self._critic_obs())
         adv = torch.zeros_like(out["rew"])
         gae = torch.zeros(n, device=self.device)
         for i in reversed(range(t)):
@@ -178,12 +200,13 @@ class PPOTrainer:
         out["ret"] = adv + out["val"]
         out["adv"] = (adv - adv.mean()) / (adv.std() + 1e-8)
         out["mean_reward"] = torch.stack(ep_rew).mean()
+        out["terms"] = {k: v / t for k, v in term_sums.items()}
         self.env_steps += t * n
         return out
 
     def _update(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
         cfg = self.cfg
-        flat = {k: b[k].flatten(0, 1) for k in ("obs", "act", "logp", "ret", "adv")}
+        flat = {k: b[k].flatten(0, 1) for k in ("obs", "cobs", "act", "logp", "ret", "adv")}
         total = flat["obs"].shape[0]
         size = total // cfg.minibatches
         stats = []
@@ -198,7 +221,7 @@ class PPOTrainer:
                 pg = -torch.min(
                     ratio * a, torch.clamp(ratio, 1 - cfg.clip, 1 + cfg.clip) * a
                 ).mean()
-                v_loss = ((self.ac.value(flat["obs"][i]) - flat["ret"][i]) ** 2).mean()
+                v_loss = ((self.ac.value(flat["cobs"][i]) - flat["ret"][i]) ** 2).mean()
                 ent = dist.entropy().sum(-1).mean()
                 loss = pg + cfg.value_coef * v_loss - cfg.entropy_coef * ent
                 self.opt.zero_grad()
@@ -231,6 +254,7 @@ class PPOTrainer:
             "iteration": self.iteration,
             "env_steps": self.env_steps,
             "mean_reward": float(batch["mean_reward"]),
+            "terms": {k: float(v) for k, v in batch["terms"].items()},
             "lr": self.lr,
             "std": float(self.ac.log_std.detach().exp().mean()),
             "seconds": time.perf_counter() - t0,

@@ -25,6 +25,7 @@ __all__ = [
     "feet_air_time",
     "observation",
     "reward_terms",
+    "total_reward",
 ]
 
 #: Observation pieces and their sizes, in order (45 values in all).
@@ -125,3 +126,15 @@ def reward_terms(
         "termination": s["fell"] * 1.0,
     }
     return {k: v * (getattr(w, k) * dt) for k, v in raw.items()}
+
+
+def total_reward(terms: dict[str, Any], w: RewardScales, xp: ModuleType = np) -> Any:
+    """The step reward ``(...,)``: the sum of :func:`reward_terms`' ``terms``.
+
+    With ``w.only_positive_rewards`` the sum of every term but ``termination`` is
+    clipped at zero before the fall penalty is added.
+    """
+    rest = sum(v for k, v in terms.items() if k != "termination")
+    if w.only_positive_rewards:
+        rest = xp.clip(rest, 0.0, None) if xp is np else xp.clamp(rest, min=0.0)
+    return rest + terms["termination"]

@@ -14,6 +14,9 @@ command:
   wz: [-2.0, 2.0]       # rad/s
   resample_time: 5.0    # s
   standing_prob: 0.1
+  curriculum_start: 0.3  # batched training: ranges x 0.3, growing by ...
+  curriculum_step: 0.05  # ... this at each 5 s in which lin-vel tracking reached ...
+  curriculum_threshold: 0.8  # ... this fraction of its maximum
 reward:
   tracking_lin_vel: 1.5
   tracking_ang_vel: 0.75

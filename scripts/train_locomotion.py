@@ -88,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
                     f"reward {stats['mean_reward']:+.4f}  "
                     f"track {stats['terms'].get('tracking_lin_vel', 0.0):.4f}  "
                     f"kl {stats['kl']:.4f}  "
-                    f"std {stats['std']:.3f}  {rate:,.0f} steps/s",
+                    f"std {stats['std']:.3f}  cmd x{stats['command_scale']:.2f}  "
+                    f"{rate:,.0f} steps/s",
                     flush=True,
                 )
             if trainer.iteration % args.save_every == 0:

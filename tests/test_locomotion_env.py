@@ -145,6 +145,8 @@ def test_bad_actions_commands_and_config(env):
         Go2LocomotionEnv(randomization={"friction": (1.0, 0.5)})
     with pytest.raises(ConfigError):
         Go2LocomotionEnv(randomization={"wind": 1.0})
+    with pytest.raises(ConfigError, match="curriculum_start"):
+        LocomotionConfig(command={"curriculum_start": 0.0})
 
 
 def test_renders(env):

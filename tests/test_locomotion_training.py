@@ -78,10 +78,12 @@ def test_checkpoint_resumes_exactly_and_policy_exports(tmp_path):
     assert stats["iteration"] == 1 and stats["env_steps"] == 16
     assert tr.ac.critic[0].in_features == env.critic_obs.shape[1] == 49  # asymmetric critic
     assert set(stats["terms"]) >= {"tracking_lin_vel", "termination"}
+    env.command_scale = 0.55  # the curriculum's state travels with the checkpoint
     tr.save(tmp_path / "ck.pt")
     again = PPOTrainer(BatchedLocomotion(4, device="cpu"), SMALL_PPO, seed=1)
     again.load(tmp_path / "ck.pt")
     assert again.iteration == 1 and again.env_steps == 16 and again.lr == tr.lr
+    assert again.env.command_scale == 0.55
     for (k, a), (_, b) in zip(
         tr.ac.state_dict().items(), again.ac.state_dict().items(), strict=True
     ):
@@ -93,6 +95,22 @@ def test_checkpoint_resumes_exactly_and_policy_exports(tmp_path):
         want = torch.clamp(tr.ac.dist(obs[None]).mean[0], -1, 1).numpy()
     np.testing.assert_allclose(policy.act(obs.numpy()), want, atol=1e-5)
     assert np.array_equal(policy.act(obs.numpy()), policy.act(obs.numpy()))  # deterministic
+
+
+@pytest.mark.parametrize("threshold, grows", [(0.01, True), (1.0, False)])
+def test_command_curriculum_grows_only_when_tracking_is_good(threshold, grows):
+    command = {"resample_time": 0.04, "standing_prob": 0.0, "curriculum_start": 0.3}
+    cfg = LocomotionConfig(command={**command, "curriculum_threshold": threshold})
+    env = BatchedLocomotion(64, cfg, device="cpu", physics="rollout")
+    assert env.command.abs().max(0).values.tolist() <= [0.3, 0.3, 0.6]
+    for _ in range(4):  # two resample periods of 2 steps
+        env.step(torch.zeros(64, 12))
+    k = 0.4 if grows else 0.3  # 0.3 + 2 x 0.05
+    assert env.command_scale == pytest.approx(k)
+    bound = torch.tensor([1.0, 1.0, 2.0]) * k
+    assert (env.command.abs() <= bound + 1e-6).all() and (env.command.abs() > 0.5 * bound).any()
+    with pytest.raises(ValueError, match="command_scale"):
+        env.load_state_dict({"command_scale": 0.0})
 
 
 def test_bad_inputs(tmp_path):

@@ -60,6 +60,9 @@ class BatchedLocomotion:
             knows, for the PPO critic: the trunk's linear velocity in its own frame
             (m/s, x2) and its height error from ``base_height_target`` (m).
         command: ``(num_envs, 3)`` current commands.
+        command_scale: Factor of the curriculum on the command ranges (see
+            :class:`~pcbf_gym.locomotion.config.CommandConfig`); saved by
+            :meth:`state_dict`.
     """
 
     def __init__(
@@ -113,6 +116,8 @@ class BatchedLocomotion:
         self.command, self.action_prev, self.action_delayed = z(n, 3), z(n, 12), z(n, 12)
         self.joint_vel_prev, self.air, self.delay = z(n, 12), z(n, 4), z(n, 1)
         self.steps = torch.zeros(n, dtype=torch.long, device=self.tdev)
+        self.command_scale = cfg.command.curriculum_start
+        self._track_sum, self._track_count, self._global_step = z(()), 0, 0
         self._reset(torch.ones(n, dtype=torch.bool, device=self.tdev))
         self.obs, self.critic_obs = self._observe()
 
@@ -123,9 +128,9 @@ class BatchedLocomotion:
 
     def _sample_commands(self, mask: Any) -> None:
         """New commands for the worlds where ``mask`` ``(n,)`` is true."""
-        c, n = self.config.command, self.num_envs
+        c, n, k = self.config.command, self.num_envs, self.command_scale
         cmd = self._torch.stack(
-            [self._uniform((n,), c.vx), self._uniform((n,), c.vy), self._uniform((n,), c.wz)], 1
+            [self._uniform((n,), (k * lo, k * hi)) for lo, hi in (c.vx, c.vy, c.wz)], 1
         )
         stand = self._uniform((n, 1), (0.0, 1.0)) < c.standing_prob
         cmd = self._torch.where(stand, 0.0, cmd)
@@ -231,6 +236,7 @@ class BatchedLocomotion:
             xp=torch,
         )
         reward = total_reward(terms, cfg.reward, xp=torch)
+        self._advance_curriculum(terms["tracking_lin_vel"])
         self.action_prev, self.joint_vel_prev = a, s["joint_vel"].clone()
         truncated = self.steps >= cfg.max_steps
         resample = (self.steps % round(cfg.command.resample_time / cfg.control_dt)) == 0
@@ -238,6 +244,34 @@ class BatchedLocomotion:
         self._reset(fell | truncated)
         self.obs, self.critic_obs = self._observe()
         return self.obs, reward, fell, truncated & ~fell, {"reward_terms": terms, "fall": fell}
+
+    def _advance_curriculum(self, tracking: Any) -> None:
+        """Grow :attr:`command_scale` once per resample period if tracking was good.
+
+        Reads one number from the device per period (not per step).
+        """
+        c, w = self.config.command, self.config.reward
+        self._track_sum += tracking.mean()
+        self._track_count += 1
+        self._global_step += 1
+        if self._global_step % round(c.resample_time / self.config.control_dt):
+            return
+        best = w.tracking_lin_vel * self.config.control_dt
+        if best > 0 and float(self._track_sum) / self._track_count >= c.curriculum_threshold * best:
+            self.command_scale = min(1.0, self.command_scale + c.curriculum_step)
+        self._track_sum.zero_()
+        self._track_count = 0
+
+    def state_dict(self) -> dict[str, Any]:
+        """What a resumed training run needs of the task: the curriculum's state."""
+        return {"command_scale": self.command_scale}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`."""
+        scale = float(state["command_scale"])
+        if not 0.0 < scale <= 1.0:
+            raise ValueError(f"command_scale must be in (0, 1], got {scale}")
+        self.command_scale = scale
 
     def _push(self) -> None:
         rnd = self.config.randomization

@@ -35,6 +35,13 @@ class CommandConfig:
         vx, vy, wz: Uniform sampling ranges (the navigation env's action limits).
         resample_time: Seconds between new commands within an episode.
         standing_prob: Probability that a sampled command is zero (standing still).
+        curriculum_start: Training curriculum of the batched task: commands are drawn
+            from the ranges scaled by a factor that starts here (1: no curriculum) ...
+        curriculum_step: ... and grows by this much, up to 1, at each resample period
+            in which the mean ``tracking_lin_vel`` reward reached ...
+        curriculum_threshold: ... this fraction of its maximum. A small start gives
+            the tracking reward a gradient (far from a large command it is flat), and
+            the factor grows just past where standing still tracks well enough.
     """
 
     vx: tuple[float, float] = (-1.0, 1.0)
@@ -42,10 +49,16 @@ class CommandConfig:
     wz: tuple[float, float] = (-2.0, 2.0)
     resample_time: float = 5.0
     standing_prob: float = 0.1
+    curriculum_start: float = 1.0
+    curriculum_step: float = 0.05
+    curriculum_threshold: float = 0.8
 
     def __post_init__(self) -> None:
         for k in ("vx", "vy", "wz"):
             _range(f"command.{k}", getattr(self, k))
+        for k in ("curriculum_start", "curriculum_step", "curriculum_threshold"):
+            v = getattr(self, k)
+            require(0.0 < v <= 1.0, f"command.{k}", v, "in (0, 1]")
         require(self.resample_time > 0, "command.resample_time", self.resample_time, "> 0 s")
         require(
             0.0 <= self.standing_prob <= 1.0,

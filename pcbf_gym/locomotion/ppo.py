@@ -257,6 +257,7 @@ class PPOTrainer:
             "terms": {k: float(v) for k, v in batch["terms"].items()},
             "lr": self.lr,
             "std": float(self.ac.log_std.detach().exp().mean()),
+            "command_scale": float(getattr(self.env, "command_scale", 1.0)),
             "seconds": time.perf_counter() - t0,
         }
 
@@ -271,6 +272,7 @@ class PPOTrainer:
                 "iteration": self.iteration,
                 "env_steps": self.env_steps,
                 "ppo": dataclasses.asdict(self.cfg),
+                "env": self.env.state_dict() if hasattr(self.env, "state_dict") else {},
             },
             path,
         )
@@ -281,6 +283,8 @@ class PPOTrainer:
         self.ac.load_state_dict(ck["model"])
         self.opt.load_state_dict(ck["optimizer"])
         self.lr, self.iteration, self.env_steps = ck["lr"], ck["iteration"], ck["env_steps"]
+        if ck.get("env") and hasattr(self.env, "load_state_dict"):
+            self.env.load_state_dict(ck["env"])
         self._adapt_lr(-1.0)  # re-applies self.lr to the optimiser
 
     def export(self, path: str | Path, metadata: dict[str, Any]) -> None:

@@ -49,7 +49,7 @@ class CommandConfig:
     wz: tuple[float, float] = (-2.0, 2.0)
     resample_time: float = 5.0
     standing_prob: float = 0.1
-    curriculum_start: float = 1.0
+    curriculum_start: float = 0.3
     curriculum_step: float = 0.05
     curriculum_threshold: float = 0.8
 

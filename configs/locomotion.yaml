@@ -30,6 +30,7 @@ reward:
   base_height: -1.0
   termination: -20.0
   tracking_sigma: 0.25
+  air_time_target: 0.2   # s; swings shorter than this are penalised
   only_positive_rewards: true   # clip the sum of all but termination at 0
 randomization:
   friction: [0.4, 1.25]

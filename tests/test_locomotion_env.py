@@ -82,7 +82,7 @@ def test_reward_terms_hand_values():
     assert t["lin_vel_z"] == pytest.approx(-2.0 * 0.02 * 0.01)
     assert t["torques"] == pytest.approx(-2e-4 * 0.02 * 48.0)
     assert t["joint_acc"] == pytest.approx(-2.5e-7 * 0.02 * 12 * 50.0**2)
-    assert t["feet_air_time"] == pytest.approx(1.0 * 0.02 * (0.2 - 0.2))
+    assert t["feet_air_time"] == pytest.approx(1.0 * 0.02 * (0.5 + 0.1))  # 0.2 s target
     assert t["base_height"] == pytest.approx(-1.0 * 0.02 * 0.03**2)
 
 

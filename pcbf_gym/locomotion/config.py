@@ -74,6 +74,11 @@ class RewardScales:
 
     Each is multiplied by the control period, so that returns do not depend on it.
 
+    ``air_time_target`` (s) is the swing time at which ``feet_air_time`` turns from a
+    penalty into a bonus. legged_gym's 0.5 s made every short lift of a foot cost more
+    than a step of good tracking earns, which kept the Go2 standing; 0.2 s suits its
+    faster gait (MuJoCo Playground's Go1 uses 0.1 s).
+
     ``only_positive_rewards`` clips the sum of all terms but ``termination`` at zero
     (legged_gym's rule): without it the penalties outweigh the tracking reward of a
     policy that has not learnt to move yet, and standing still is the safest basin.
@@ -91,6 +96,7 @@ class RewardScales:
     base_height: float = -1.0
     termination: float = -20.0
     tracking_sigma: float = 0.25
+    air_time_target: float = 0.2
     only_positive_rewards: bool = True
 
     def __post_init__(self) -> None:
@@ -100,6 +106,7 @@ class RewardScales:
             self.only_positive_rewards,
             "a bool",
         )
+        require(self.air_time_target >= 0, "reward.air_time_target", self.air_time_target, ">= 0 s")
         require(self.tracking_sigma > 0, "reward.tracking_sigma", self.tracking_sigma, "> 0")
 
 

@@ -121,7 +121,7 @@ def reward_terms(
         "torques": (s["torques"] ** 2).sum(-1),
         "joint_acc": (((s["joint_vel"] - s["joint_vel_prev"]) / dt) ** 2).sum(-1),
         "action_rate": ((s["action"] - s["action_prev"]) ** 2).sum(-1),
-        "feet_air_time": ((s["air_time"] - 0.5) * s["touchdown"]).sum(-1) * moving,
+        "feet_air_time": ((s["air_time"] - w.air_time_target) * s["touchdown"]).sum(-1) * moving,
         "base_height": (s["height"] - s["base_height_target"]) ** 2,
         "termination": s["fell"] * 1.0,
     }

@@ -5,7 +5,8 @@ Runs :class:`~pcbf_gym.locomotion.ppo.PPOTrainer` on
 :class:`~pcbf_gym.locomotion.batched.BatchedLocomotion` until ``--iterations`` in total
 or ``--minutes`` of wall time in this call, whichever comes first; it then writes
 ``<out>/checkpoint.pt`` (resume with the same command: an existing checkpoint is
-continued), ``<out>/policy.npz`` (numpy inference, what the package ships) and appends
+continued) and ``<out>/policy.npz`` (numpy inference, what the package ships), both
+also every ``--save-every`` iterations, and appends
 one JSON line per iteration to ``<out>/log.jsonl``.
 
 Usage:
@@ -93,10 +94,17 @@ def main(argv: list[str] | None = None) -> int:
                     flush=True,
                 )
             if trainer.iteration % args.save_every == 0:
-                trainer.save(ckpt)
+                save(trainer, args, env)
             if time.perf_counter() - t_start > 60.0 * args.minutes:
                 break
-    trainer.save(ckpt)
+    save(trainer, args, env)
+    print(f"saved {ckpt} and {args.out / 'policy.npz'} at iteration {trainer.iteration}")
+    return 0
+
+
+def save(trainer: PPOTrainer, args: argparse.Namespace, env: BatchedLocomotion) -> None:
+    """Checkpoint, and the policy exported as of now (evaluable while training goes on)."""
+    trainer.save(args.out / "checkpoint.pt")
     meta = {
         "iteration": trainer.iteration,
         "env_steps": trainer.env_steps,
@@ -105,8 +113,6 @@ def main(argv: list[str] | None = None) -> int:
         "config": str(args.config.name),
     }
     trainer.export(args.out / "policy.npz", meta)
-    print(f"saved {ckpt} and {args.out / 'policy.npz'} at iteration {trainer.iteration}")
-    return 0
 
 
 if __name__ == "__main__":

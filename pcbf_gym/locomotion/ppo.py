@@ -39,7 +39,8 @@ class PPOConfig:
         desired_kl: KL target of the adaptive learning rate.
         gamma, lam: Discount and GAE parameter.
         clip: PPO ratio clip.
-        value_coef, entropy_coef: Loss weights.
+        value_coef, entropy_coef: Loss weights (0.01 of entropy let the action std climb
+            from 0.5 to 0.67 in 10 M steps while the policy learnt to step).
         max_grad_norm: Gradient clipping.
         hidden: Hidden layer sizes of actor and critic (ELU).
         init_std: Initial action standard deviation.
@@ -54,7 +55,7 @@ class PPOConfig:
     lam: float = 0.95
     clip: float = 0.2
     value_coef: float = 1.0
-    entropy_coef: float = 0.01
+    entropy_coef: float = 0.005
     max_grad_norm: float = 1.0
     hidden: tuple[int, ...] = (512, 256, 128)
     init_std: float = 0.5

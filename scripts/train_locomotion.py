@@ -52,14 +52,23 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="MuJoCo Warp on --device, or MuJoCo's threaded rollout on CPU cores",
     )
     p.add_argument("--threads", type=int, default=1, help="CPU threads of --physics rollout")
+    p.add_argument(
+        "--entropy-coef",
+        type=float,
+        default=PPOConfig.entropy_coef,
+        help="entropy bonus of the PPO loss (it may change between resumed calls)",
+    )
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "locomotion")
     return p.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    if args.num_envs < 1 or args.iterations < 1 or args.minutes <= 0:
-        print("--num-envs and --iterations must be >= 1 and --minutes > 0", file=sys.stderr)
+    if args.num_envs < 1 or args.iterations < 1 or args.minutes <= 0 or not args.entropy_coef >= 0:
+        print(
+            "--num-envs and --iterations must be >= 1, --minutes > 0 and --entropy-coef >= 0",
+            file=sys.stderr,
+        )
         return 2
     t_start = time.perf_counter()
     task = load_yaml(LocomotionConfig, args.config)
@@ -72,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         physics=args.physics,
         threads=args.threads,
     )
-    trainer = PPOTrainer(env, PPOConfig(), seed=args.seed)
+    trainer = PPOTrainer(env, PPOConfig(entropy_coef=args.entropy_coef), seed=args.seed)
     args.out.mkdir(parents=True, exist_ok=True)
     ckpt = args.out / "checkpoint.pt"
     if ckpt.exists():

@@ -12,6 +12,7 @@ import pytest
 pytest.importorskip("mujoco_warp")
 torch = pytest.importorskip("torch")
 
+from pcbf_gym.config import ConfigError  # noqa: E402
 from pcbf_gym.locomotion import LocomotionConfig  # noqa: E402
 from pcbf_gym.locomotion.batched import BatchedLocomotion  # noqa: E402
 from pcbf_gym.locomotion.config import RandomizationConfig  # noqa: E402
@@ -131,6 +132,8 @@ def test_bad_inputs(tmp_path):
         env.reset_envs(torch.tensor([0.5]))
     with pytest.raises(ValueError, match="idx"):
         env.reset_envs(torch.tensor([2]))
+    with pytest.raises(ConfigError, match="entropy_coef"):
+        PPOConfig(entropy_coef=-0.1)
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(ValueError, match="not an exported"):
         LocomotionPolicy(tmp_path / "other.npz")
@@ -152,7 +155,11 @@ def test_training_script_checkpoints_and_resumes(tmp_path):
     )
     assert first.returncode == 0, first.stderr
     second = subprocess.run(
-        [*cmd, "--iterations", "2"], capture_output=True, text=True, timeout=600, cwd=ROOT
+        [*cmd, "--iterations", "2", "--entropy-coef", "0"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
     )
     assert second.returncode == 0, second.stderr
     assert "resumed at iteration 1" in second.stdout

@@ -68,6 +68,9 @@ class PPOConfig:
         for k in ("lr", "desired_kl", "clip", "max_grad_norm", "init_std"):
             if not getattr(self, k) > 0:
                 raise ConfigError(f"{k} must be > 0, got {getattr(self, k)!r}")
+        for k in ("value_coef", "entropy_coef"):
+            if not getattr(self, k) >= 0:
+                raise ConfigError(f"{k} must be >= 0, got {getattr(self, k)!r}")
         if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):
             raise ConfigError(
                 f"gamma must be in (0, 1] and lam in [0, 1], got {self.gamma}, {self.lam}"

@@ -25,9 +25,10 @@ from pathlib import Path
 
 import torch
 
-from pcbf_gym.config import load_yaml
+from pcbf_gym.config import ConfigError, load_yaml
 from pcbf_gym.locomotion import LocomotionConfig
 from pcbf_gym.locomotion.batched import BatchedLocomotion
+from pcbf_gym.locomotion.physics import PHYSICS
 from pcbf_gym.locomotion.ppo import PPOConfig, PPOTrainer
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,7 +48,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     p.add_argument(
         "--physics",
-        choices=("warp", "rollout"),
+        choices=PHYSICS,
         default="warp",
         help="MuJoCo Warp on --device, or MuJoCo's threaded rollout on CPU cores",
     )
@@ -64,11 +65,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    if args.num_envs < 1 or args.iterations < 1 or args.minutes <= 0 or not args.entropy_coef >= 0:
-        print(
-            "--num-envs and --iterations must be >= 1, --minutes > 0 and --entropy-coef >= 0",
-            file=sys.stderr,
-        )
+    if args.num_envs < 1 or args.iterations < 1 or args.minutes <= 0:
+        print("--num-envs and --iterations must be >= 1 and --minutes > 0", file=sys.stderr)
+        return 2
+    try:
+        ppo = PPOConfig(entropy_coef=args.entropy_coef)
+    except ConfigError as e:
+        print(f"--entropy-coef: {e}", file=sys.stderr)
         return 2
     t_start = time.perf_counter()
     task = load_yaml(LocomotionConfig, args.config)
@@ -81,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         physics=args.physics,
         threads=args.threads,
     )
-    trainer = PPOTrainer(env, PPOConfig(entropy_coef=args.entropy_coef), seed=args.seed)
+    trainer = PPOTrainer(env, ppo, seed=args.seed)
     args.out.mkdir(parents=True, exist_ok=True)
     ckpt = args.out / "checkpoint.pt"
     if ckpt.exists():

@@ -163,6 +163,10 @@ def test_training_script_checkpoints_and_resumes(tmp_path):
     )
     assert second.returncode == 0, second.stderr
     assert "resumed at iteration 1" in second.stdout
+    bad = subprocess.run(
+        [*cmd, "--entropy-coef", "-1"], capture_output=True, text=True, timeout=600, cwd=ROOT
+    )
+    assert bad.returncode == 2 and "entropy_coef must be >= 0" in bad.stderr
     assert len((tmp_path / "log.jsonl").read_text().splitlines()) == 2
     assert LocomotionPolicy(tmp_path / "policy.npz").n_obs == 45
 

@@ -117,7 +117,7 @@ class BatchedLocomotion:
         self.joint_vel_prev, self.air, self.delay = z(n, 12), z(n, 4), z(n, 1)
         self.steps = torch.zeros(n, dtype=torch.long, device=self.tdev)
         self.command_scale = cfg.command.curriculum_start
-        self._track_sum, self._track_count, self._global_step = z(()), 0, 0
+        self._track_sum, self._global_step = z(()), 0
         self._reset(torch.ones(n, dtype=torch.bool, device=self.tdev))
         self.obs, self.critic_obs = self._observe()
 
@@ -239,7 +239,7 @@ class BatchedLocomotion:
         self._advance_curriculum(terms["tracking_lin_vel"])
         self.action_prev, self.joint_vel_prev = a, s["joint_vel"].clone()
         truncated = self.steps >= cfg.max_steps
-        resample = (self.steps % round(cfg.command.resample_time / cfg.control_dt)) == 0
+        resample = (self.steps % cfg.resample_steps) == 0
         self._sample_commands(resample & ~truncated)
         self._reset(fell | truncated)
         self.obs, self.critic_obs = self._observe()
@@ -250,17 +250,15 @@ class BatchedLocomotion:
 
         Reads one number from the device per period (not per step).
         """
-        c, w = self.config.command, self.config.reward
+        cfg, c = self.config, self.config.command
         self._track_sum += tracking.mean()
-        self._track_count += 1
         self._global_step += 1
-        if self._global_step % round(c.resample_time / self.config.control_dt):
+        if self._global_step % cfg.resample_steps:
             return
-        best = w.tracking_lin_vel * self.config.control_dt
-        if best > 0 and float(self._track_sum) / self._track_count >= c.curriculum_threshold * best:
+        mean = float(self._track_sum) / cfg.resample_steps
+        if mean >= c.curriculum_threshold * cfg.reward.tracking_lin_vel * cfg.control_dt:
             self.command_scale = min(1.0, self.command_scale + c.curriculum_step)
         self._track_sum.zero_()
-        self._track_count = 0
 
     def state_dict(self) -> dict[str, Any]:
         """What a resumed training run needs of the task: the curriculum's state."""

@@ -239,3 +239,8 @@ class LocomotionConfig:
     def max_steps(self) -> int:
         """Control steps per episode."""
         return round(self.episode_time / self.control_dt)
+
+    @property
+    def resample_steps(self) -> int:
+        """Control steps between command resamples (and curriculum updates)."""
+        return round(self.command.resample_time / self.control_dt)

@@ -252,10 +252,7 @@ class Go2LocomotionEnv(gym.Env[np.ndarray, np.ndarray]):
             cfg.control_dt,
         )
         self._action_prev, self._joint_vel_prev = a, s["joint_vel"].copy()
-        if (
-            self._fixed_command is None
-            and self._step % round(cfg.command.resample_time / cfg.control_dt) == 0
-        ):
+        if self._fixed_command is None and self._step % cfg.resample_steps == 0:
             self.command = self._sample_command()
         info = {
             "fall": fell,

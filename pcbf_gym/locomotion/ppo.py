@@ -173,7 +173,7 @@ class PPOTrainer:
         t, n = self.cfg.steps_per_env, self.env.num_envs
         keys = ("obs", "cobs", "act", "logp", "val", "rew", "done")
         buf: dict[str, list[torch.Tensor]] = {k: [] for k in keys}
-        ep_rew, term_sums = [], {}
+        ep_rew, term_means, names = [], [], []
         for _ in range(t):
             obs, cobs = self.env.obs.clone(), self._critic_obs().clone()
             self.ac.norm.update(obs)
@@ -182,8 +182,9 @@ class PPOTrainer:
             act = dist.sample()
             val = self.ac.value(cobs)
             _, rew, term, trunc, info = self.env.step(act, validate=False)
-            for k, v in info.get("reward_terms", {}).items():
-                term_sums[k] = term_sums.get(k, 0.0) + v.mean()
+            if terms := info.get("reward_terms"):  # one reduction for all terms
+                names = list(terms)
+                term_means.append(torch.stack(list(terms.values())).mean(1))
             rew = rew + self.cfg.gamma * val * trunc.float()  # bootstrap at time-outs
             done = (term | trunc).float()
             for k, v in zip(
@@ -204,7 +205,8 @@ class PPOTrainer:
         out["ret"] = adv + out["val"]
         out["adv"] = (adv - adv.mean()) / (adv.std() + 1e-8)
         out["mean_reward"] = torch.stack(ep_rew).mean()
-        out["terms"] = {k: v / t for k, v in term_sums.items()}
+        means = torch.stack(term_means).mean(0) if names else []
+        out["terms"] = dict(zip(names, means, strict=True))
         self.env_steps += t * n
         return out
 

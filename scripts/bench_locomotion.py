@@ -6,7 +6,10 @@ Three sections, each a list of table rows (also written as JSON with ``--json``)
 * ``tracking``: for each command profile, one episode of ``Go2LocomotionEnv`` with the
   command held, no randomisation and no observation noise; RMS error of ``(vx, vy)``
   (m/s) and of ``wz`` (rad/s) after a 0.5 s settling time. Targets (issue 7): <= 0.1
-  m/s for |v| <= 1 m/s, <= 0.2 rad/s for |wz| <= 2 rad/s.
+  m/s for |v| <= 1 m/s, <= 0.2 rad/s for |wz| <= 2 rad/s. ``rms_v_step`` and
+  ``rms_w_step`` are the same errors of the velocity averaged over each 0.1 s step of
+  the navigation env (what its 10 Hz controller sees; the gait's within-step sway
+  averages out). ``meets_target`` judges the stricter per-control-step figures.
 * ``falls``: ``--fall-minutes`` of simulated time with the task's random commands and
   full domain randomisation; falls per hour (target: none in 10 minutes).
 * ``speed``: env steps per second of ``Go2NavEnv(body="legged")`` (10 Hz commands,
@@ -28,6 +31,7 @@ import numpy as np
 
 from pcbf_gym.config import replace
 from pcbf_gym.envs import Go2NavEnv
+from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.locomotion import LocomotionConfig
 from pcbf_gym.locomotion.config import RandomizationConfig
 from pcbf_gym.locomotion.env import Go2LocomotionEnv
@@ -46,6 +50,7 @@ PROFILES: dict[str, tuple[float, float, float]] = {
     "arc": (0.6, 0.0, 0.8),
 }
 SETTLE = 0.5  # s
+NAV_DT = Go2NavConfig().control_dt  # s, the navigation env's step
 V_TARGET, W_TARGET = 0.1, 0.2  # m/s, rad/s
 
 
@@ -56,30 +61,43 @@ def tracking(policy: LocomotionPolicy, seconds: float) -> list[dict]:
         episode_time=seconds + 1.0,
     )
     env = Go2LocomotionEnv(cfg)
+    per_nav_step = round(NAV_DT / cfg.control_dt)
     rows = []
     for name, cmd in PROFILES.items():
         obs, _ = env.reset(seed=0, options={"command": cmd})
-        ev, ew, fell = [], [], False
+        vel, fell = [], False
         for k in range(round(seconds / cfg.control_dt)):
             obs, _, term, _, info = env.step(policy.act(obs))
             if k * cfg.control_dt >= SETTLE:
-                ev.append(np.sum((info["lin_vel_b"][:2] - cmd[:2]) ** 2))
-                ew.append((info["ang_vel_b"][2] - cmd[2]) ** 2)
+                vel.append([*info["lin_vel_b"][:2], info["ang_vel_b"][2]])
             if term:
                 fell = True
                 break
-        rms_v, rms_w = float(np.sqrt(np.mean(ev))), float(np.sqrt(np.mean(ew)))
+        err = np.asarray(vel) - np.asarray(cmd)
+        n = len(err) // per_nav_step * per_nav_step
+        err_step = err[:n].reshape(-1, per_nav_step, 3).mean(1)
+        rms_v, rms_w = _rms(err)
         rows.append(
             {
                 "profile": name,
                 "command": list(cmd),
                 "rms_v": rms_v,
                 "rms_w": rms_w,
+                "rms_v_step": _rms(err_step)[0],
+                "rms_w_step": _rms(err_step)[1],
                 "fell": fell,
                 "meets_target": not fell and rms_v <= V_TARGET and rms_w <= W_TARGET,
             }
         )
     return rows
+
+
+def _rms(err: np.ndarray) -> tuple[float, float]:
+    """RMS of the planar-velocity error norm and of the yaw-rate error of ``(T, 3)`` rows."""
+    return (
+        float(np.sqrt(np.mean(np.sum(err[:, :2] ** 2, 1)))),
+        float(np.sqrt(np.mean(err[:, 2] ** 2))),
+    )
 
 
 def falls(policy: LocomotionPolicy, minutes: float) -> dict:
@@ -130,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     track = tracking(policy, 1.0 if args.quick else 5.0)
     fall = falls(policy, 0.2 if args.quick else args.fall_minutes)
     fast = speed(str(args.policy), 1.0 if args.quick else 5.0)
-    print_table(track, ["profile", "command", "rms_v", "rms_w", "fell", "meets_target"], "tracking")
+    print_table(track, list(track[0]), "tracking")
     print_table([fall], list(fall), "\nfalls (random commands, full randomisation)")
     print_table([fast], list(fast), "\nlegged Go2NavEnv speed (one core)")
     if args.json:

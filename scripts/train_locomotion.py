@@ -59,6 +59,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         default=PPOConfig.entropy_coef,
         help="entropy bonus of the PPO loss (it may change between resumed calls)",
     )
+    p.add_argument(
+        "--max-std",
+        type=float,
+        default=PPOConfig.max_std,
+        help="upper bound of the action std (a resumed run is clamped to it; a new one starts "
+        "at the smaller of it and the default initial std)",
+    )
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "locomotion")
     return p.parse_args(argv)
 
@@ -69,9 +76,10 @@ def main(argv: list[str] | None = None) -> int:
         print("--num-envs and --iterations must be >= 1 and --minutes > 0", file=sys.stderr)
         return 2
     try:
-        ppo = PPOConfig(entropy_coef=args.entropy_coef)
+        init_std = min(PPOConfig.init_std, args.max_std)  # a fresh run starts within it
+        ppo = PPOConfig(entropy_coef=args.entropy_coef, init_std=init_std, max_std=args.max_std)
     except ConfigError as e:
-        print(f"--entropy-coef: {e}", file=sys.stderr)
+        print(f"--entropy-coef/--max-std: {e}", file=sys.stderr)
         return 2
     t_start = time.perf_counter()
     task = load_yaml(LocomotionConfig, args.config)

@@ -153,6 +153,9 @@ def test_bench_locomotion_measures_tracking_error(standing_policy, tmp_path):
     rows = {r["profile"]: r for r in data["tracking"]}
     assert rows["stand"]["meets_target"] and rows["stand"]["rms_v"] < 0.05
     assert rows["forward_0.5"]["rms_v"] == pytest.approx(0.5, abs=0.05)
+    # Averaging over the nav env's 0.1 s step cannot make a constant miss smaller.
+    assert rows["forward_0.5"]["rms_v_step"] == pytest.approx(0.5, abs=0.05)
+    assert rows["forward_0.5"]["rms_v_step"] <= rows["forward_0.5"]["rms_v"] + 1e-9
     assert rows["yaw_1.0"]["rms_w"] == pytest.approx(1.0, abs=0.1)
     assert data["falls"]["falls"] == 0 and data["speed"]["env_steps_per_s"] > 0
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -134,6 +135,10 @@ def test_bad_inputs(tmp_path):
         env.reset_envs(torch.tensor([2]))
     with pytest.raises(ConfigError, match="entropy_coef"):
         PPOConfig(entropy_coef=-0.1)
+    with pytest.raises(ConfigError, match="max_std"):
+        PPOConfig(max_std=0.0)
+    with pytest.raises(ConfigError, match="exceeds max_std"):
+        PPOConfig(init_std=0.8, max_std=0.5)
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(ValueError, match="not an exported"):
         LocomotionPolicy(tmp_path / "other.npz")
@@ -163,11 +168,21 @@ def test_training_script_checkpoints_and_resumes(tmp_path):
     )
     assert second.returncode == 0, second.stderr
     assert "resumed at iteration 1" in second.stdout
+    third = subprocess.run(  # a tighter std bound clamps the resumed policy at once
+        [*cmd, "--iterations", "3", "--max-std", "0.3"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+    )
+    assert third.returncode == 0, third.stderr
+    stds = [json.loads(line)["std"] for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert stds[1] > 0.45 and 0.25 < stds[2] <= 0.3 + 1e-6
     bad = subprocess.run(
         [*cmd, "--entropy-coef", "-1"], capture_output=True, text=True, timeout=600, cwd=ROOT
     )
     assert bad.returncode == 2 and "entropy_coef must be >= 0" in bad.stderr
-    assert len((tmp_path / "log.jsonl").read_text().splitlines()) == 2
+    assert len((tmp_path / "log.jsonl").read_text().splitlines()) == 3
     assert LocomotionPolicy(tmp_path / "policy.npz").n_obs == 45
 
 

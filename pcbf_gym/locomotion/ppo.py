@@ -13,6 +13,7 @@ run fits in commands of a few minutes each; :meth:`PPOTrainer.export` writes the
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +45,11 @@ class PPOConfig:
         max_grad_norm: Gradient clipping.
         hidden: Hidden layer sizes of actor and critic (ELU).
         init_std: Initial action standard deviation.
+        max_std: Upper bound of the action standard deviation, enforced after every
+            optimiser step and on :meth:`PPOTrainer.load`. 0.5 at the default 0.5 rad
+            action scale is 0.25 rad of joint-target noise, legged_gym's starting
+            exploration; unbounded, the std drifted to 0.84 and the noisy gait that
+            the policy learnt to survive kept it from tracking precisely.
     """
 
     steps_per_env: int = 24
@@ -59,18 +65,21 @@ class PPOConfig:
     max_grad_norm: float = 1.0
     hidden: tuple[int, ...] = (512, 256, 128)
     init_std: float = 0.5
+    max_std: float = 0.5
 
     def __post_init__(self) -> None:
         for k in ("steps_per_env", "epochs", "minibatches"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ConfigError(f"{k} must be an integer >= 1, got {v!r}")
-        for k in ("lr", "desired_kl", "clip", "max_grad_norm", "init_std"):
+        for k in ("lr", "desired_kl", "clip", "max_grad_norm", "init_std", "max_std"):
             if not getattr(self, k) > 0:
                 raise ConfigError(f"{k} must be > 0, got {getattr(self, k)!r}")
         for k in ("value_coef", "entropy_coef"):
             if not getattr(self, k) >= 0:
                 raise ConfigError(f"{k} must be >= 0, got {getattr(self, k)!r}")
+        if self.init_std > self.max_std:
+            raise ConfigError(f"init_std {self.init_std} exceeds max_std {self.max_std}")
         if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):
             raise ConfigError(
                 f"gamma must be in (0, 1] and lam in [0, 1], got {self.gamma}, {self.lam}"
@@ -234,12 +243,17 @@ class PPOTrainer:
                 loss.backward()
                 nn.utils.clip_grad_norm_(self.ac.parameters(), cfg.max_grad_norm)
                 self.opt.step()
+                self._bound_std()
                 with torch.no_grad():
                     kl = (flat["logp"][i] - logp).mean().item()
                 self._adapt_lr(kl)
                 stats.append((pg.item(), v_loss.item(), kl))
         pg, vl, kl = np.mean(stats, axis=0)
         return {"policy_loss": float(pg), "value_loss": float(vl), "kl": float(kl)}
+
+    @torch.no_grad()
+    def _bound_std(self) -> None:
+        self.ac.log_std.clamp_(max=math.log(self.cfg.max_std))
 
     def _adapt_lr(self, kl: float) -> None:
         if kl > 2.0 * self.cfg.desired_kl:
@@ -292,6 +306,7 @@ class PPOTrainer:
         if ck.get("env") and hasattr(self.env, "load_state_dict"):
             self.env.load_state_dict(ck["env"])
         self._adapt_lr(-1.0)  # re-applies self.lr to the optimiser
+        self._bound_std()  # this run's bound may be tighter than the saved run's
 
     def export(self, path: str | Path, metadata: dict[str, Any]) -> None:
         """The deterministic policy (normaliser + actor weights) as a numpy ``.npz``."""

@@ -145,44 +145,33 @@ def test_bad_inputs(tmp_path):
 
 
 def test_training_script_checkpoints_and_resumes(tmp_path):
-    cmd = [
-        sys.executable,
-        str(ROOT / "scripts" / "train_locomotion.py"),
-        "--device",
-        "cpu",
-        "--num-envs",
-        "2",
-        "--out",
-        str(tmp_path),
-    ]
-    first = subprocess.run(
-        [*cmd, "--iterations", "1"], capture_output=True, text=True, timeout=600, cwd=ROOT
-    )
+    def train(*extra: str) -> subprocess.CompletedProcess:
+        script = str(ROOT / "scripts" / "train_locomotion.py")
+        base = [
+            sys.executable,
+            script,
+            "--device",
+            "cpu",
+            "--num-envs",
+            "2",
+            "--out",
+            str(tmp_path),
+        ]
+        return subprocess.run(
+            [*base, *extra], capture_output=True, text=True, timeout=600, cwd=ROOT
+        )
+
+    first = train("--iterations", "1")
     assert first.returncode == 0, first.stderr
-    second = subprocess.run(
-        [*cmd, "--iterations", "2", "--entropy-coef", "0"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=ROOT,
-    )
+    second = train("--iterations", "2", "--entropy-coef", "0")
     assert second.returncode == 0, second.stderr
     assert "resumed at iteration 1" in second.stdout
-    third = subprocess.run(  # a tighter std bound clamps the resumed policy at once
-        [*cmd, "--iterations", "3", "--max-std", "0.3"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=ROOT,
-    )
+    third = train("--iterations", "3", "--max-std", "0.3")  # clamps the resumed policy
     assert third.returncode == 0, third.stderr
     stds = [json.loads(line)["std"] for line in (tmp_path / "log.jsonl").read_text().splitlines()]
-    assert stds[1] > 0.45 and 0.25 < stds[2] <= 0.3 + 1e-6
-    bad = subprocess.run(
-        [*cmd, "--entropy-coef", "-1"], capture_output=True, text=True, timeout=600, cwd=ROOT
-    )
+    assert len(stds) == 3 and stds[1] > 0.45 and 0.25 < stds[2] <= 0.3 + 1e-6
+    bad = train("--entropy-coef", "-1")
     assert bad.returncode == 2 and "entropy_coef must be >= 0" in bad.stderr
-    assert len((tmp_path / "log.jsonl").read_text().splitlines()) == 3
     assert LocomotionPolicy(tmp_path / "policy.npz").n_obs == 45
 
 

@@ -7,7 +7,8 @@ or ``--minutes`` of wall time in this call, whichever comes first; it then write
 ``<out>/checkpoint.pt`` (resume with the same command: an existing checkpoint is
 continued) and ``<out>/policy.npz`` (numpy inference, what the package ships), both
 also every ``--save-every`` iterations, and appends
-one JSON line per iteration to ``<out>/log.jsonl``.
+one JSON line per iteration to ``<out>/log.jsonl`` (a resumption first drops the rows
+of iterations past its checkpoint).
 
 Usage:
     python scripts/train_locomotion.py --device cuda:0 --num-envs 4096 --minutes 9
@@ -98,10 +99,12 @@ def main(argv: list[str] | None = None) -> int:
     if ckpt.exists():
         trainer.load(ckpt)
         print(f"resumed at iteration {trainer.iteration} ({trainer.env_steps} env steps)")
+    drop_rows_after(args.out / "log.jsonl", trainer.iteration)
     with open(args.out / "log.jsonl", "a") as log:
         while trainer.iteration < args.iterations:
             stats = trainer.iterate()
             log.write(json.dumps(stats) + "\n")
+            log.flush()  # a run killed at its time limit keeps every finished row
             if trainer.iteration % 10 == 0 or trainer.iteration == 1:
                 rate = args.num_envs * trainer.cfg.steps_per_env / stats["seconds"]
                 print(
@@ -120,6 +123,20 @@ def main(argv: list[str] | None = None) -> int:
     save(trainer, args, env)
     print(f"saved {ckpt} and {args.out / 'policy.npz'} at iteration {trainer.iteration}")
     return 0
+
+
+def drop_rows_after(log: Path, iteration: int) -> None:
+    """Remove the rows of iterations after ``iteration`` from the log, if any.
+
+    A run stopped between checkpoints logged iterations that its resumption runs
+    again; without this they would appear twice.
+    """
+    if not log.exists():
+        return
+    lines = log.read_text().splitlines(keepends=True)
+    kept = [ln for ln in lines if json.loads(ln)["iteration"] <= iteration]
+    if len(kept) < len(lines):
+        log.write_text("".join(kept))
 
 
 def save(trainer: PPOTrainer, args: argparse.Namespace, env: BatchedLocomotion) -> None:

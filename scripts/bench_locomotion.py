@@ -77,14 +77,15 @@ def tracking(policy: LocomotionPolicy, seconds: float) -> list[dict]:
         n = len(err) // per_nav_step * per_nav_step
         err_step = err[:n].reshape(-1, per_nav_step, 3).mean(1)
         rms_v, rms_w = _rms(err)
+        rms_v_step, rms_w_step = _rms(err_step)
         rows.append(
             {
                 "profile": name,
                 "command": list(cmd),
                 "rms_v": rms_v,
                 "rms_w": rms_w,
-                "rms_v_step": _rms(err_step)[0],
-                "rms_w_step": _rms(err_step)[1],
+                "rms_v_step": rms_v_step,
+                "rms_w_step": rms_w_step,
                 "fell": fell,
                 "meets_target": not fell and rms_v <= V_TARGET and rms_w <= W_TARGET,
             }

@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def drop_rows_after(log: Path, iteration: int) -> None:
-    """Remove the rows of iterations after ``iteration`` from the log, if any.
+    """Remove the rows of iterations after ``iteration``, and a row cut off mid-write.
 
     A run stopped between checkpoints logged iterations that its resumption runs
     again; without this they would appear twice.
@@ -134,9 +134,10 @@ def drop_rows_after(log: Path, iteration: int) -> None:
     if not log.exists():
         return
     lines = log.read_text().splitlines(keepends=True)
+    if lines and not lines[-1].endswith("\n"):  # cut off mid-write by a kill
+        lines = lines[:-1]
     kept = [ln for ln in lines if json.loads(ln)["iteration"] <= iteration]
-    if len(kept) < len(lines):
-        log.write_text("".join(kept))
+    log.write_text("".join(kept))
 
 
 def save(trainer: PPOTrainer, args: argparse.Namespace, env: BatchedLocomotion) -> None:

@@ -164,16 +164,15 @@ def test_training_script_checkpoints_and_resumes(tmp_path):
     first = train("--iterations", "1")
     assert first.returncode == 0, first.stderr
     with open(tmp_path / "log.jsonl", "a") as log:  # a row logged after the checkpoint
-        log.write(json.dumps({"iteration": 2, "std": -1.0}) + "\n")
+        log.write(json.dumps({"iteration": 2, "std": -1.0}) + "\n" + '{"iteration": 3, "st')
     second = train("--iterations", "2", "--entropy-coef", "0")
     assert second.returncode == 0, second.stderr
     assert "resumed at iteration 1" in second.stdout
     third = train("--iterations", "3", "--max-std", "0.3")  # clamps the resumed policy
     assert third.returncode == 0, third.stderr
     stds = [json.loads(line)["std"] for line in (tmp_path / "log.jsonl").read_text().splitlines()]
-    assert (
-        len(stds) == 3 and stds[1] > 0.45
-    )  # the stale row was dropped on resume and 0.25 < stds[2] <= 0.3 + 1e-6
+    assert len(stds) == 3  # the stale and the cut-off row were dropped on resume
+    assert stds[1] > 0.45 and 0.25 < stds[2] <= 0.3 + 1e-6
     bad = train("--entropy-coef", "-1")
     assert bad.returncode == 2 and "entropy_coef must be >= 0" in bad.stderr
     assert LocomotionPolicy(tmp_path / "policy.npz").n_obs == 45

@@ -67,6 +67,19 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="upper bound of the action std (a resumed run is clamped to it; a new one starts "
         "at the smaller of it and the default initial std)",
     )
+    p.add_argument(
+        "--symmetry-coef",
+        type=float,
+        default=PPOConfig.symmetry_coef,
+        help="weight of the left-right mirror loss (0: off; it may change between resumed calls)",
+    )
+    p.add_argument(
+        "--hidden",
+        type=int,
+        nargs="+",
+        default=list(PPOConfig.hidden),
+        help="hidden layer sizes of actor and critic (a resumed run must use its own)",
+    )
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "locomotion")
     return p.parse_args(argv)
 
@@ -78,9 +91,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         init_std = min(PPOConfig.init_std, args.max_std)  # a fresh run starts within it
-        ppo = PPOConfig(entropy_coef=args.entropy_coef, init_std=init_std, max_std=args.max_std)
+        ppo = PPOConfig(
+            entropy_coef=args.entropy_coef,
+            init_std=init_std,
+            max_std=args.max_std,
+            symmetry_coef=args.symmetry_coef,
+            hidden=tuple(args.hidden),
+        )
     except ConfigError as e:
-        print(f"--entropy-coef/--max-std: {e}", file=sys.stderr)
+        print(f"PPO options: {e}", file=sys.stderr)
         return 2
     t_start = time.perf_counter()
     task = load_yaml(LocomotionConfig, args.config)
@@ -97,7 +116,11 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     ckpt = args.out / "checkpoint.pt"
     if ckpt.exists():
-        trainer.load(ckpt)
+        try:
+            trainer.load(ckpt)
+        except ConfigError as e:
+            print(f"cannot resume: {e}", file=sys.stderr)
+            return 2
         print(f"resumed at iteration {trainer.iteration} ({trainer.env_steps} env steps)")
     drop_rows_after(args.out / "log.jsonl", trainer.iteration)
     with open(args.out / "log.jsonl", "a") as log:

@@ -24,8 +24,10 @@ import numpy as np
 
 from pcbf_gym.locomotion.config import LocomotionConfig
 from pcbf_gym.locomotion.physics import PHYSICS, RolloutPhysics, WarpPhysics, sensors_xml
+from pcbf_gym.locomotion.symmetry import GO2_MIRROR
 from pcbf_gym.locomotion.terms import (
     OBS_NOISE,
+    critic_observation,
     fallen,
     feet_air_time,
     observation,
@@ -56,9 +58,11 @@ class BatchedLocomotion:
 
     Attributes:
         obs: ``(num_envs, 45)`` current observations (torch, on ``device``).
-        critic_obs: ``(num_envs, 49)``: ``obs`` followed by what only the simulator
-            knows, for the PPO critic: the trunk's linear velocity in its own frame
-            (m/s, x2) and its height error from ``base_height_target`` (m).
+        critic_obs: ``(num_envs, 49)`` observations of the PPO critic
+            (:data:`~pcbf_gym.locomotion.terms.CRITIC_LAYOUT`): ``obs`` followed by
+            what only the simulator knows.
+        mirror: The left-right mirror maps of ``obs``, ``critic_obs`` and actions
+            (:data:`~pcbf_gym.locomotion.symmetry.GO2_MIRROR`).
         command: ``(num_envs, 3)`` current commands.
         command_scale: Factor of the curriculum on the command ranges (see
             :class:`~pcbf_gym.locomotion.config.CommandConfig`); saved by
@@ -93,6 +97,7 @@ class BatchedLocomotion:
             raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
         self.num_envs, self.device = num_envs, device
         self._torch = torch
+        self.mirror = GO2_MIRROR
         if physics == "rollout":
             mjm = locomotion_model(cfg, extra_xml=sensors_xml())
             self.sim: Any = RolloutPhysics(mjm, num_envs, cfg.substeps, threads)
@@ -309,4 +314,4 @@ class BatchedLocomotion:
                 parts[k] = parts[k] + self._uniform(tuple(parts[k].shape), (-h * noise, h * noise))
         obs = observation(parts, xp=self._torch)
         height_err = s["height"][:, None] - self.config.base_height_target
-        return obs, self._torch.cat([obs, 2.0 * s["lin_vel_b"], height_err], 1)
+        return obs, critic_observation(obs, s["lin_vel_b"], height_err, xp=self._torch)

@@ -3,7 +3,9 @@
 Stable-Baselines3 steps one env per process; here thousands of worlds live on one GPU,
 so rollouts, advantages and updates stay on the device. The algorithm is the standard
 clipped PPO with GAE, an adaptive learning rate from the KL divergence, bootstrapping
-on time-outs, and a running observation normaliser. Training saves a checkpoint
+on time-outs, and a running observation normaliser; optionally (``symmetry_coef``) the
+mirror loss of :mod:`~pcbf_gym.locomotion.symmetry`, which keeps the policy left-right
+symmetric. Training saves a checkpoint
 (:meth:`PPOTrainer.save`) that :meth:`PPOTrainer.load` resumes exactly (networks,
 optimiser, normaliser, learning rate, iteration, environment step counter), so a long
 run fits in commands of a few minutes each; :meth:`PPOTrainer.export` writes the small
@@ -50,6 +52,13 @@ class PPOConfig:
             action scale is 0.25 rad of joint-target noise, legged_gym's starting
             exploration; unbounded, the std drifted to 0.84 and the noisy gait that
             the policy learnt to survive kept it from tracking precisely.
+        symmetry_coef: Weight of the mirror loss, the mean squared difference between
+            the actor's mean on mirrored observations and the mirrored mean (plus the
+            same for the log std); the env must then have a ``mirror``
+            (:class:`~pcbf_gym.locomotion.symmetry.Mirror`), and the normalisers also
+            see the mirrored observations, so their statistics are symmetric too. 0
+            turns it off; unchecked, a run learnt a lopsided gait that yawed at
+            0.3 rad/s when walking straight.
     """
 
     steps_per_env: int = 24
@@ -66,6 +75,7 @@ class PPOConfig:
     hidden: tuple[int, ...] = (512, 256, 128)
     init_std: float = 0.5
     max_std: float = 0.5
+    symmetry_coef: float = 0.0
 
     def __post_init__(self) -> None:
         for k in ("steps_per_env", "epochs", "minibatches"):
@@ -75,9 +85,11 @@ class PPOConfig:
         for k in ("lr", "desired_kl", "clip", "max_grad_norm", "init_std", "max_std"):
             if not getattr(self, k) > 0:
                 raise ConfigError(f"{k} must be > 0, got {getattr(self, k)!r}")
-        for k in ("value_coef", "entropy_coef"):
+        for k in ("value_coef", "entropy_coef", "symmetry_coef"):
             if not getattr(self, k) >= 0:
                 raise ConfigError(f"{k} must be >= 0, got {getattr(self, k)!r}")
+        if not (len(self.hidden) >= 1 and all(isinstance(h, int) and h >= 1 for h in self.hidden)):
+            raise ConfigError(f"hidden must be one or more integers >= 1, got {self.hidden!r}")
         if self.init_std > self.max_std:
             raise ConfigError(f"init_std {self.init_std} exceeds max_std {self.max_std}")
         if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):
@@ -156,7 +168,8 @@ class PPOTrainer:
     Args:
         env: An env with ``num_envs``, ``obs`` (n, k) and ``step(action, validate) -> (obs, reward,
             terminated, truncated, info)`` on torch tensors (e.g. ``BatchedLocomotion``).
-            If it also has ``critic_obs`` (n, k'), the critic reads that instead.
+            If it also has ``critic_obs`` (n, k'), the critic reads that instead; with
+            ``config.symmetry_coef > 0`` it must have a ``mirror`` too.
         config: Hyper-parameters.
         seed: Seed of the network initialisation and the action sampling.
     """
@@ -164,6 +177,10 @@ class PPOTrainer:
     def __init__(self, env: Any, config: PPOConfig | None = None, seed: int = 0) -> None:
         self.env, self.cfg = env, config or PPOConfig()
         self.device = env.obs.device
+        self.mirror = getattr(env, "mirror", None)
+        self._symmetric = self.cfg.symmetry_coef > 0
+        if self._symmetric and self.mirror is None:
+            raise ConfigError("symmetry_coef > 0 needs an env with a `mirror` (its symmetry maps)")
         torch.manual_seed(seed)
         n_obs, n_critic = env.obs.shape[1], self._critic_obs().shape[1]
         self.ac = ActorCritic(n_obs, 12, self.cfg.hidden, self.cfg.init_std, n_critic)
@@ -185,8 +202,7 @@ class PPOTrainer:
         ep_rew, term_means, names = [], [], []
         for _ in range(t):
             obs, cobs = self.env.obs.clone(), self._critic_obs().clone()
-            self.ac.norm.update(obs)
-            self.ac.critic_norm.update(cobs)
+            self._update_norms(obs, cobs)
             dist = self.ac.dist(obs)
             act = dist.sample()
             val = self.ac.value(cobs)
@@ -219,6 +235,28 @@ class PPOTrainer:
         self.env_steps += t * n
         return out
 
+    def _update_norms(self, obs: torch.Tensor, cobs: torch.Tensor) -> None:
+        if self._symmetric:  # symmetric statistics: mirrored states are as likely
+            obs = torch.cat([obs, self.mirror.obs(obs)])
+            cobs = torch.cat([cobs, self.mirror.critic_obs(cobs)])
+        self.ac.norm.update(obs)
+        self.ac.critic_norm.update(cobs)
+
+    def mirror_loss(self, obs: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
+        """Mean squared asymmetry of the actor on raw observations ``obs`` (B, n_obs).
+
+        ``mean`` (B, 12) is the actor's mean on ``obs``; the loss compares the mean on
+        the mirrored observations with the mirrored ``mean``, and the log std with its
+        mirror. Zero exactly when the policy is left-right symmetric on ``obs``. Needs
+        an env with a ``mirror``, whatever ``symmetry_coef``.
+        """
+        m = self.mirror
+        mirrored = self.ac.actor(self.ac.norm(m.obs(obs)))
+        std_gap = (
+            self.ac.log_std - self.ac.log_std[torch.as_tensor(m.action.perm, device=self.device)]
+        )
+        return ((mirrored - m.action(mean)) ** 2).mean() + (std_gap**2).mean()
+
     def _update(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
         cfg = self.cfg
         flat = {k: b[k].flatten(0, 1) for k in ("obs", "cobs", "act", "logp", "ret", "adv")}
@@ -239,6 +277,8 @@ class PPOTrainer:
                 v_loss = ((self.ac.value(flat["cobs"][i]) - flat["ret"][i]) ** 2).mean()
                 ent = dist.entropy().sum(-1).mean()
                 loss = pg + cfg.value_coef * v_loss - cfg.entropy_coef * ent
+                sym = self.mirror_loss(flat["obs"][i], dist.mean) if self._symmetric else pg * 0
+                loss = loss + cfg.symmetry_coef * sym
                 self.opt.zero_grad()
                 loss.backward()
                 nn.utils.clip_grad_norm_(self.ac.parameters(), cfg.max_grad_norm)
@@ -247,9 +287,10 @@ class PPOTrainer:
                 with torch.no_grad():
                     kl = (flat["logp"][i] - logp).mean().item()
                 self._adapt_lr(kl)
-                stats.append((pg.item(), v_loss.item(), kl))
-        pg, vl, kl = np.mean(stats, axis=0)
-        return {"policy_loss": float(pg), "value_loss": float(vl), "kl": float(kl)}
+                stats.append((pg.item(), v_loss.item(), kl, sym.item()))
+        pg, vl, kl, sym = np.mean(stats, axis=0)
+        out = {"policy_loss": float(pg), "value_loss": float(vl), "kl": float(kl)}
+        return out | ({"symmetry_loss": float(sym)} if self._symmetric else {})
 
     @torch.no_grad()
     def _bound_std(self) -> None:
@@ -300,6 +341,9 @@ class PPOTrainer:
     def load(self, path: str | Path) -> None:
         """Resume from a :meth:`save` file (same network sizes)."""
         ck = torch.load(path, map_location=self.device, weights_only=False)
+        saved = tuple(ck.get("ppo", {}).get("hidden", self.cfg.hidden))
+        if saved != tuple(self.cfg.hidden):
+            raise ConfigError(f"{path} has hidden layers {saved}, this trainer {self.cfg.hidden}")
         self.ac.load_state_dict(ck["model"])
         self.opt.load_state_dict(ck["optimizer"])
         self.lr, self.iteration, self.env_steps = ck["lr"], ck["iteration"], ck["env_steps"]

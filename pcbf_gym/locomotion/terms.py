@@ -18,9 +18,11 @@ from pcbf_gym.locomotion.config import RewardScales
 from pcbf_gym.robots import go2_constants as C
 
 __all__ = [
+    "CRITIC_LAYOUT",
     "FOOT_CONTACT_GAP",
     "OBS_LAYOUT",
     "OBS_SCALES",
+    "critic_observation",
     "fallen",
     "feet_air_time",
     "observation",
@@ -39,6 +41,9 @@ OBS_LAYOUT: tuple[tuple[str, int], ...] = (
 )
 #: Multipliers that bring each piece to order one.
 OBS_SCALES: dict[str, float] = {"ang_vel_b": 0.25, "joint_vel": 0.05}
+#: The PPO critic's observation (49 values): the actor's, then what only the simulator
+#: knows, the trunk's linear velocity in B (m/s, x2) and its height error (m).
+CRITIC_LAYOUT: tuple[tuple[str, int], ...] = (*OBS_LAYOUT, ("lin_vel_b", 3), ("height_err", 1))
 #: Half widths of the uniform observation noise at ``obs_noise = 1`` (unscaled units).
 OBS_NOISE: dict[str, float] = {
     "ang_vel_b": 0.2,
@@ -91,6 +96,18 @@ def observation(parts: dict[str, Any], xp: ModuleType = np) -> Any:
         xp: The array module (numpy or torch).
     """
     return xp.concatenate([parts[k] * OBS_SCALES.get(k, 1.0) for k, _ in OBS_LAYOUT], -1)
+
+
+def critic_observation(obs: Any, lin_vel_b: Any, height_err: Any, xp: ModuleType = np) -> Any:
+    """The critic's ``(..., 49)`` observation of :data:`CRITIC_LAYOUT`.
+
+    Args:
+        obs: ``(..., 45)`` actor observation (:func:`observation`).
+        lin_vel_b: ``(..., 3)`` trunk linear velocity in B, m/s.
+        height_err: ``(..., 1)`` trunk height minus its target, m.
+        xp: The array module (numpy or torch).
+    """
+    return xp.concatenate([obs, 2.0 * lin_vel_b, height_err], -1)
 
 
 def reward_terms(

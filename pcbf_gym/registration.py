@@ -8,6 +8,7 @@ an id is made.
 | ``pcbf_gym/Go2Nav-v0`` | the paper's random worlds (a new one per episode) |
 | ``pcbf_gym/Go2NavWall-v0`` | the ablation wall of boxes across the start-goal line |
 | ``pcbf_gym/Go2NavEmpty-v0`` | an open field |
+| ``pcbf_gym/Go2NavLegged-v0`` | the paper's worlds; the 12-joint Go2 on the packaged policy |
 | ``pcbf_gym/Go2Locomotion-v0`` | flat ground: the legged Go2 tracks velocity commands |
 """
 
@@ -22,6 +23,7 @@ ENV_IDS: dict[str, dict] = {
     "pcbf_gym/Go2Nav-v0": {"world": {"source": "paper"}},
     "pcbf_gym/Go2NavWall-v0": {"world": {"source": "wall"}},
     "pcbf_gym/Go2NavEmpty-v0": {"world": {"source": "empty"}},
+    "pcbf_gym/Go2NavLegged-v0": {"world": {"source": "paper"}, "body": "legged"},
 }
 #: The locomotion task's id (it truncates its own episodes after ``episode_time``).
 LOCOMOTION_ID = "pcbf_gym/Go2Locomotion-v0"

@@ -29,12 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pcbf_gym.config import replace
 from pcbf_gym.envs import Go2NavEnv
 from pcbf_gym.envs.config import Go2NavConfig
-from pcbf_gym.locomotion import LocomotionConfig
-from pcbf_gym.locomotion.config import RandomizationConfig
 from pcbf_gym.locomotion.env import Go2LocomotionEnv
+from pcbf_gym.locomotion.evaluation import track_command
 from pcbf_gym.locomotion.policy import LocomotionPolicy
 from pcbf_gym.utils.bench import machine_info, pin_to_one_core, print_table, write_json
 
@@ -51,54 +49,25 @@ PROFILES: dict[str, tuple[float, float, float]] = {
 }
 SETTLE = 0.5  # s
 NAV_DT = Go2NavConfig().control_dt  # s, the navigation env's step
-V_TARGET, W_TARGET = 0.1, 0.2  # m/s, rad/s
 
 
 def tracking(policy: LocomotionPolicy, seconds: float) -> list[dict]:
-    cfg = replace(
-        LocomotionConfig(),
-        randomization=RandomizationConfig.nominal(),
-        episode_time=seconds + 1.0,
-    )
-    env = Go2LocomotionEnv(cfg)
-    per_nav_step = round(NAV_DT / cfg.control_dt)
     rows = []
     for name, cmd in PROFILES.items():
-        obs, _ = env.reset(seed=0, options={"command": cmd})
-        vel, fell = [], False
-        for k in range(round(seconds / cfg.control_dt)):
-            obs, _, term, _, info = env.step(policy.act(obs))
-            if k * cfg.control_dt >= SETTLE:
-                vel.append([*info["lin_vel_b"][:2], info["ang_vel_b"][2]])
-            if term:
-                fell = True
-                break
-        err = np.asarray(vel) - np.asarray(cmd)
-        n = len(err) // per_nav_step * per_nav_step
-        err_step = err[:n].reshape(-1, per_nav_step, 3).mean(1)
-        rms_v, rms_w = _rms(err)
-        rms_v_step, rms_w_step = _rms(err_step)
+        r = track_command(policy, cmd, seconds, settle=SETTLE, nav_dt=NAV_DT)
         rows.append(
             {
                 "profile": name,
                 "command": list(cmd),
-                "rms_v": rms_v,
-                "rms_w": rms_w,
-                "rms_v_step": rms_v_step,
-                "rms_w_step": rms_w_step,
-                "fell": fell,
-                "meets_target": not fell and rms_v <= V_TARGET and rms_w <= W_TARGET,
+                "rms_v": r.rms_v,
+                "rms_w": r.rms_w,
+                "rms_v_step": r.rms_v_step,
+                "rms_w_step": r.rms_w_step,
+                "fell": r.fell,
+                "meets_target": r.meets_target,
             }
         )
     return rows
-
-
-def _rms(err: np.ndarray) -> tuple[float, float]:
-    """RMS of the planar-velocity error norm and of the yaw-rate error of ``(T, 3)`` rows."""
-    return (
-        float(np.sqrt(np.mean(np.sum(err[:, :2] ** 2, 1)))),
-        float(np.sqrt(np.mean(err[:, 2] ** 2))),
-    )
 
 
 def falls(policy: LocomotionPolicy, minutes: float) -> dict:

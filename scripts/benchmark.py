@@ -30,6 +30,7 @@ import numpy as np
 from pcbf_gym.benchmark.methods import METHODS
 from pcbf_gym.benchmark.metrics import episode_rows, format_table, relative_metrics, to_csv_rows
 from pcbf_gym.benchmark.runner import RunConfig, run_all
+from pcbf_gym.locomotion.policy import packaged_policy_path
 
 
 def plot(records, methods, world_ids, out: Path) -> None:
@@ -86,9 +87,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="outputs/benchmark")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument(
+        "--legged",
+        action="store_true",
+        help="run the legged Go2 (Go2NavEnv body='legged') on the packaged locomotion policy",
+    )
+    ap.add_argument(
         "--legged-policy",
         default="",
-        help="run the legged Go2 (Go2NavEnv body='legged') on this exported policy (.npz)",
+        help="run the legged Go2 on this exported policy (.npz) instead (implies --legged)",
     )
     args = ap.parse_args(argv)
     methods = args.methods.split(",")
@@ -96,9 +102,10 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         ap.error(f"unknown methods {unknown}; choose from {list(METHODS)}")
     world_ids = list(range(args.worlds))
-    cfg = RunConfig(
-        max_steps=args.max_steps, lidar_noise=args.lidar_noise, legged_policy=args.legged_policy
-    )
+    policy = args.legged_policy or (str(packaged_policy_path()) if args.legged else "")
+    if policy and not Path(policy).is_file():
+        ap.error(f"--legged-policy {policy!r} is not a file")
+    cfg = RunConfig(max_steps=args.max_steps, lidar_noise=args.lidar_noise, legged_policy=policy)
     records = run_all(methods, world_ids, cfg, args.cache, workers=args.workers)
     per_method = {m: [r.metrics for r in records if r.method == m] for m in methods}
     reference = "ours" if "ours" in methods else methods[0]

@@ -1,4 +1,5 @@
-"""Shared fixtures: Warp devices (CPU always, CUDA when present) and seeded RNGs."""
+"""Shared fixtures: Warp devices (CPU always, CUDA when present), seeded RNGs, and a
+locomotion policy that only stands."""
 
 from __future__ import annotations
 
@@ -22,6 +23,24 @@ def warp_devices() -> list[str]:
 @pytest.fixture(params=warp_devices())
 def device(request: pytest.FixtureRequest) -> str:
     return request.param
+
+
+@pytest.fixture(scope="session")
+def standing_policy(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """An exported locomotion policy with all weights zero: it always stands."""
+    from pcbf_gym.locomotion.env import OBS_SIZE
+
+    path = tmp_path_factory.mktemp("policy") / "stand.npz"
+    np.savez(
+        path,
+        obs_mean=np.zeros(OBS_SIZE, np.float32),
+        obs_var=np.ones(OBS_SIZE, np.float32),
+        w0=np.zeros((12, OBS_SIZE), np.float32),
+        b0=np.zeros(12, np.float32),
+        n_layers=np.array(1),
+        metadata=np.array("standing test policy"),
+    )
+    return str(path)
 
 
 @pytest.fixture

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pcbf_gym.benchmark.methods import METHODS, Method, register_method
@@ -99,6 +100,20 @@ def test_run_config_switches_to_the_legged_body(tmp_path):
     kw = cfg.env_kwargs()
     assert kw["body"] == "legged" and kw["legged"] == {"policy": str(tmp_path / "p.npz")}
     assert "body" not in RunConfig().env_kwargs()
+
+
+def test_legged_cache_is_keyed_by_the_policy_bytes(tmp_path, standing_policy):
+    """A retrained policy at the same path gets a new cache folder; the same one reuses it."""
+    path = tmp_path / "policy.npz"
+    path.write_bytes(Path(standing_policy).read_bytes())
+    cfg = RunConfig(max_steps=2, legged_policy=str(path))
+    run_all(["ours"], [0], cfg, tmp_path / "cache", workers=1, progress=False)
+    with np.load(standing_policy) as z:
+        np.savez(path, **{k: z[k] for k in z.files if k != "b0"}, b0=np.full(12, 0.01, np.float32))
+    run_all(["ours"], [0], cfg, tmp_path / "cache", workers=1, progress=False)
+    run_all(["ours"], [0], cfg, tmp_path / "cache", workers=1, progress=False)
+    folders = sorted(p.name for p in (tmp_path / "cache").iterdir())
+    assert len(folders) == 2 and all("_legged-policy-" in f for f in folders)
 
 
 def test_planner_benchmark_times_the_subgoal_update(tmp_path):

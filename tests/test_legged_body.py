@@ -1,8 +1,9 @@
 """The legged body in the navigation env (issue 7, part 3), driven by an exported policy.
 
-No trained policy ships yet, so these tests export one by hand: all weights zero, the
-policy always returns the standing pose. That is enough to check the plumbing: the
-env's spaces and checks, the policy rate, falls, the LiDAR on the trunk.
+These tests export a policy by hand: all weights zero, it always returns the standing
+pose. That is enough to check the plumbing (the env's spaces and checks, the policy
+rate, falls, the LiDAR on the trunk) independently of the trained policy that ships
+with the package, which ``test_packaged_policy.py`` checks.
 """
 
 from __future__ import annotations
@@ -17,23 +18,7 @@ from gymnasium.utils.env_checker import check_env
 import pcbf_gym  # noqa: F401
 from pcbf_gym.config import ConfigError
 from pcbf_gym.envs import Go2NavEnv
-from pcbf_gym.locomotion.env import OBS_SIZE
 from pcbf_gym.worlds import Box, World
-
-
-@pytest.fixture(scope="module")
-def standing_policy(tmp_path_factory) -> str:
-    path = tmp_path_factory.mktemp("policy") / "stand.npz"
-    np.savez(
-        path,
-        obs_mean=np.zeros(OBS_SIZE, np.float32),
-        obs_var=np.ones(OBS_SIZE, np.float32),
-        w0=np.zeros((12, OBS_SIZE), np.float32),
-        b0=np.zeros(12, np.float32),
-        n_layers=np.array(1),
-        metadata=np.array("standing test policy"),
-    )
-    return str(path)
 
 
 def _env(policy: str, **kw) -> Go2NavEnv:
@@ -103,9 +88,7 @@ def test_lidar_tilts_with_the_trunk(standing_policy):
     env.close()
 
 
-def test_legged_body_needs_a_policy(tmp_path):
-    with pytest.raises(ConfigError, match=r"legged\.policy"):
-        Go2NavEnv(body="legged")
+def test_legged_body_rejects_a_missing_policy(tmp_path):
     with pytest.raises(ConfigError, match="not a file"):
         Go2NavEnv(body="legged", legged={"policy": str(tmp_path / "missing.npz")})
     with pytest.raises(ConfigError, match="body"):

@@ -7,6 +7,7 @@ the seeded paper worlds (``world_id`` = generator seed, METHOD.md).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import multiprocessing as mp
 import os
@@ -55,6 +56,15 @@ class EpisodeRecord:
     world_id: int
     metrics: EpisodeMetrics
     poses: list[list[float]]
+
+
+def _policy_tag(path: str) -> str:
+    """Cache-folder suffix of a legged run: the policy's name and a hash of its bytes.
+
+    A retrained ``policy.npz`` at the same path must not reuse the old episodes.
+    """
+    digest = hashlib.sha1(Path(path).read_bytes()).hexdigest()[:8]
+    return f"_legged-{Path(path).stem}-{digest}"
 
 
 def run_episode(method: str, world_id: int, cfg: RunConfig) -> EpisodeRecord:
@@ -137,7 +147,7 @@ def run_all(
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise ValueError(f"unknown methods {unknown}; registered: {sorted(METHODS)}")
-    body = f"_legged-{Path(cfg.legged_policy).stem}" if cfg.legged_policy else ""
+    body = _policy_tag(cfg.legged_policy) if cfg.legged_policy else ""
     root = Path(cache) / f"steps{cfg.max_steps}_noise{cfg.lidar_noise:g}_seed{cfg.seed}{body}"
     ids = list(world_ids)
     todo = [

@@ -4,16 +4,24 @@ The ``.npz`` written by :meth:`~pcbf_gym.locomotion.ppo.PPOTrainer.export` holds
 observation normaliser and the actor's layers; :class:`LocomotionPolicy` maps a
 ``(45,)`` observation of :class:`~pcbf_gym.locomotion.env.Go2LocomotionEnv` to the
 ``(12,)`` mean action (deterministic), ELU between layers as in training.
+:func:`packaged_policy_path` is the policy trained by this project that ships inside the
+package (``docs/locomotion.md`` says how it was trained and how well it tracks).
 """
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["LocomotionPolicy"]
+__all__ = ["LocomotionPolicy", "packaged_policy_path"]
+
+
+def packaged_policy_path() -> Path:
+    """The ``.npz`` of the locomotion policy shipped in ``pcbf_gym/assets``."""
+    return Path(str(resources.files("pcbf_gym") / "assets" / "go2_locomotion_policy.npz"))
 
 
 class LocomotionPolicy:

@@ -11,8 +11,10 @@ those of the trunk-fixed collision box (the kinematic body's standing envelope);
 feet touching the floor are not collisions.
 
 The policy is an exported ``.npz``
-(:class:`~pcbf_gym.locomotion.policy.LocomotionPolicy`); **no trained policy ships with
-this version** (``docs/locomotion.md``), so ``policy`` must name a file.
+(:class:`~pcbf_gym.locomotion.policy.LocomotionPolicy`): by default the one trained by
+this project and shipped with the package
+(:func:`~pcbf_gym.locomotion.policy.packaged_policy_path`; its tracking figures are in
+``docs/locomotion.md``), or any file that ``policy`` names.
 """
 
 from __future__ import annotations
@@ -43,7 +45,8 @@ class LeggedBodyConfig:
     """The legged body.
 
     Attributes:
-        policy: Path of an exported locomotion policy (``.npz``); required.
+        policy: Path of an exported locomotion policy (``.npz``); empty for the
+            packaged one.
         locomotion: The task the policy was trained on (rates, gains, action scale,
             fall thresholds; its randomisation is not used here).
     """
@@ -64,23 +67,18 @@ class LeggedBody(BoundBody):
     """The 12-joint Go2 driven by a locomotion policy (see the module docstring).
 
     Raises:
-        ConfigError: If no policy file is named or it does not exist.
+        ConfigError: If the named policy file does not exist.
     """
 
     name = "go2"
 
     def __init__(self, config: LeggedBodyConfig | None = None) -> None:
-        from pcbf_gym.locomotion.policy import LocomotionPolicy
+        from pcbf_gym.locomotion.policy import LocomotionPolicy, packaged_policy_path
 
         self.config = config or LeggedBodyConfig()
-        if not self.config.policy:
-            raise ConfigError(
-                "the legged body needs legged.policy, the path of an exported locomotion "
-                "policy (.npz); no trained policy ships with this version"
-            )
-        if not Path(self.config.policy).is_file():
+        if self.config.policy and not Path(self.config.policy).is_file():
             raise ConfigError(f"legged.policy {self.config.policy!r} is not a file")
-        self.policy = LocomotionPolicy(self.config.policy)
+        self.policy = LocomotionPolicy(self.config.policy or packaged_policy_path())
         half = go2_model.COLLISION_BOX_HALF_EXTENTS
         self._footprint = Footprint((half[0], half[1]), go2_model.FOOTPRINT_OFFSET_B)
         self._action = np.zeros(12)

@@ -29,7 +29,7 @@ reward:
   feet_air_time: 1.0
   base_height: -1.0
   termination: -20.0
-  tracking_sigma: 0.25
+  tracking_sigma: 0.1    # (m/s)^2, (rad/s)^2; 0.25 let the policy stand for slow commands
   air_time_target: 0.2   # s; swings shorter than this are penalised
   only_positive_rewards: true   # clip the sum of all but termination at 0
 randomization:

@@ -39,10 +39,12 @@ from pcbf_gym.utils.bench import machine_info, pin_to_one_core, print_table, wri
 #: Command profiles (vx m/s, vy m/s, wz rad/s) of the tracking section.
 PROFILES: dict[str, tuple[float, float, float]] = {
     "stand": (0.0, 0.0, 0.0),
+    "slow_0.2": (0.2, 0.0, 0.0),  # the navigation env's approach speeds
     "forward_0.5": (0.5, 0.0, 0.0),
     "forward_1.0": (1.0, 0.0, 0.0),
     "backward_0.5": (-0.5, 0.0, 0.0),
     "lateral_0.5": (0.0, 0.5, 0.0),
+    "yaw_0.4": (0.0, 0.0, 0.4),
     "yaw_1.0": (0.0, 0.0, 1.0),
     "yaw_2.0": (0.0, 0.0, 2.0),
     "arc": (0.6, 0.0, 0.8),

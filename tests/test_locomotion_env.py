@@ -77,7 +77,7 @@ def test_reward_terms_hand_values():
         "fell": 0.0,
     }
     t = reward_terms(s, w, dt=0.02)
-    assert t["tracking_lin_vel"] == pytest.approx(1.5 * 0.02 * math.exp(-0.25 / 0.25))
+    assert t["tracking_lin_vel"] == pytest.approx(1.5 * 0.02 * math.exp(-0.25 / 0.1))  # 0.5 m/s off
     assert t["tracking_ang_vel"] == pytest.approx(0.75 * 0.02)
     assert t["lin_vel_z"] == pytest.approx(-2.0 * 0.02 * 0.01)
     assert t["torques"] == pytest.approx(-2e-4 * 0.02 * 48.0)

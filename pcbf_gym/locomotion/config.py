@@ -82,6 +82,11 @@ class RewardScales:
     ``only_positive_rewards`` clips the sum of all terms but ``termination`` at zero
     (legged_gym's rule): without it the penalties outweigh the tracking reward of a
     policy that has not learnt to move yet, and standing still is the safest basin.
+
+    ``tracking_sigma`` (squared error scale of the tracking terms, (m/s)^2 and
+    (rad/s)^2): legged_gym's 0.25 pays 85 % of the tracking reward for standing still
+    under a 0.2 m/s command, and a policy trained with it stood for every command below
+    about 0.3 m/s (the navigation env's slow approaches); 0.1 pays 67 %.
     """
 
     tracking_lin_vel: float = 1.5
@@ -95,7 +100,7 @@ class RewardScales:
     feet_air_time: float = 1.0
     base_height: float = -1.0
     termination: float = -20.0
-    tracking_sigma: float = 0.25
+    tracking_sigma: float = 0.1
     air_time_target: float = 0.2
     only_positive_rewards: bool = True
 

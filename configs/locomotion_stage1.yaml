@@ -1,0 +1,4 @@
+# First stage of the shipped policy's training (docs/locomotion.md): the task of
+# configs/locomotion.yaml with legged_gym's broader tracking reward. Every key optional.
+reward:
+  tracking_sigma: 0.25

@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     cuda = args.device.startswith("cuda")
     rows = []
     for n in args.num_envs:
-        plain = rate(n, args.steps, device=args.device)
+        plain = rate(n, args.steps, device=args.device, graph=False)
         graph = rate(n, args.steps, device=args.device, graph=True) if cuda else None
         threads = args.rollout_threads
         roll = rate(n, args.steps, physics="rollout", threads=threads) if threads else None

@@ -50,8 +50,9 @@ class BatchedLocomotion:
         seed: Seed of the torch generator that draws commands, noise and randomisation.
         graph: On CUDA, record the ``substeps`` physics steps once as a CUDA graph and
             replay it each control step (hundreds of kernel launches become one).
-            Ignored on the CPU. Off by default until it has run on a GPU (the
-            ``cuda``-marked test compares it with plain launches).
+            Ignored on the CPU. On by default: it matches plain launches (the
+            ``cuda``-marked test) and stepped 5.3x faster at 4096 worlds on an H200
+            (``docs/locomotion.md``).
         physics: ``"warp"`` (MuJoCo Warp on ``device``) or ``"rollout"`` (MuJoCo's C
             rollout on ``threads`` CPU threads; ``device`` is ignored).
         threads: CPU threads of ``physics="rollout"``.
@@ -75,7 +76,7 @@ class BatchedLocomotion:
         config: LocomotionConfig | None = None,
         device: str = "cuda:0",
         seed: int = 0,
-        graph: bool = False,
+        graph: bool = True,
         physics: str = "warp",
         threads: int = 1,
     ) -> None:

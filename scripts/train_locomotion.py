@@ -57,25 +57,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="MuJoCo Warp on --device, or MuJoCo's threaded rollout on CPU cores",
     )
     p.add_argument("--threads", type=int, default=1, help="CPU threads of --physics rollout")
-    p.add_argument(
-        "--entropy-coef",
-        type=float,
-        default=PPOConfig.entropy_coef,
-        help="entropy bonus of the PPO loss (it may change between resumed calls)",
-    )
-    p.add_argument(
-        "--max-std",
-        type=float,
-        default=PPOConfig.max_std,
-        help="upper bound of the action std (a resumed run is clamped to it; a new one starts "
-        "at the smaller of it and the default initial std)",
-    )
-    p.add_argument(
-        "--symmetry-coef",
-        type=float,
-        default=PPOConfig.symmetry_coef,
-        help="weight of the left-right mirror loss (0: off; it may change between resumed calls)",
-    )
+    ppo_floats = {  # PPOConfig fields, which may change between resumed calls
+        "entropy_coef": "entropy bonus of the PPO loss (may change between resumed calls)",
+        "max_std": "upper bound of the action std (a resumed run is clamped to it; a new one "
+        "starts at the smaller of it and the default initial std)",
+        "symmetry_coef": "weight of the left-right mirror loss (0: off)",
+    }
+    for field, text in ppo_floats.items():
+        flag = "--" + field.replace("_", "-")
+        p.add_argument(flag, type=float, default=getattr(PPOConfig, field), help=text)
     p.add_argument(
         "--hidden",
         type=int,

@@ -2,7 +2,11 @@
 
 :class:`Go2LocomotionEnv` (id ``pcbf_gym/Go2Locomotion-v0``) is what a velocity-tracking
 policy is trained on; :mod:`~pcbf_gym.locomotion.terms` holds its observation and reward
-terms, written once for numpy and torch.
+terms, written once for numpy and torch. :mod:`~pcbf_gym.locomotion.batched` runs it for
+thousands of robots, :mod:`~pcbf_gym.locomotion.ppo` trains on that (with the mirror
+maps of :mod:`~pcbf_gym.locomotion.symmetry`), :mod:`~pcbf_gym.locomotion.policy` runs
+the exported result with numpy (the trained policy ships with the package), and
+:mod:`~pcbf_gym.locomotion.evaluation` measures how well it tracks.
 """
 
 from pcbf_gym.locomotion.config import (

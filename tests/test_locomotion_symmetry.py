@@ -95,6 +95,8 @@ def test_torch_maps_match_numpy():
     x = np.random.default_rng(2).normal(size=(3, 45)).astype(np.float32)
     out = GO2_MIRROR.obs(torch.as_tensor(x))
     np.testing.assert_array_equal(out.numpy(), GO2_MIRROR.obs(x))
+    np.testing.assert_array_equal(GO2_MIRROR.obs.permute(x), x[:, GO2_MIRROR.obs.perm])
+    assert GO2_MIRROR.obs(torch.as_tensor(x)).dtype == torch.float32
 
 
 def test_mirror_loss_falls_and_normalisers_become_symmetric():
@@ -117,7 +119,7 @@ def test_mirror_loss_falls_and_normalisers_become_symmetric():
         (trainers[0].ac.critic_norm, GO2_MIRROR.critic_obs),
     ):
         torch.testing.assert_close(m(norm.mean), norm.mean, atol=1e-5, rtol=0)
-        torch.testing.assert_close(norm.var[torch.as_tensor(m.perm)], norm.var)
+        torch.testing.assert_close(m.permute(norm.var), norm.var)
     m = GO2_MIRROR.obs
     assert not torch.allclose(m(trainers[1].ac.norm.mean), trainers[1].ac.norm.mean, atol=1e-3)
 

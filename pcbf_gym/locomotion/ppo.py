@@ -252,9 +252,7 @@ class PPOTrainer:
         """
         m = self.mirror
         mirrored = self.ac.actor(self.ac.norm(m.obs(obs)))
-        std_gap = (
-            self.ac.log_std - self.ac.log_std[torch.as_tensor(m.action.perm, device=self.device)]
-        )
+        std_gap = self.ac.log_std - m.action.permute(self.ac.log_std)
         return ((mirrored - m.action(mean)) ** 2).mean() + (std_gap**2).mean()
 
     def _update(self, b: dict[str, torch.Tensor]) -> dict[str, float]:

@@ -16,7 +16,7 @@ every map is an involution (applying it twice is the identity).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -51,6 +51,7 @@ class MirrorMap:
 
     perm: np.ndarray
     sign: np.ndarray
+    _torch: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         k = self.perm.shape[0]
@@ -65,16 +66,28 @@ class MirrorMap:
 
     def __call__(self, x: Any) -> Any:
         """Mirror ``(..., k)`` values (numpy array or torch tensor, on any device)."""
+        perm, sign = self._maps(x)
+        return x[..., perm] * sign
+
+    def permute(self, x: Any) -> Any:
+        """Only swap the entries of ``(..., k)`` values (for magnitudes such as stds)."""
+        return x[..., self._maps(x)[0]]
+
+    def _maps(self, x: Any) -> tuple[Any, Any]:
+        """``perm`` and ``sign`` as arrays of ``x``'s kind, made once per torch device."""
         if x.shape[-1] != self.perm.shape[0]:
             raise ValueError(
                 f"expected (..., {self.perm.shape[0]}) values, got shape {tuple(x.shape)}"
             )
         if isinstance(x, np.ndarray):
-            return x[..., self.perm] * self.sign
-        import torch
+            return self.perm, self.sign
+        key = (x.device, x.dtype)
+        if key not in self._torch:  # no host-to-device copy on each training step
+            import torch
 
-        perm = torch.as_tensor(self.perm, device=x.device)
-        return x[..., perm] * torch.as_tensor(self.sign, device=x.device, dtype=x.dtype)
+            perm = torch.as_tensor(self.perm, device=x.device)
+            self._torch[key] = (perm, torch.as_tensor(self.sign, device=x.device, dtype=x.dtype))
+        return self._torch[key]
 
 
 def joint_mirror() -> MirrorMap:

@@ -11,7 +11,8 @@ Three sections, each a list of table rows (also written as JSON with ``--json``)
   the navigation env (what its 10 Hz controller sees; the gait's within-step sway
   averages out). ``meets_target`` judges the stricter per-control-step figures.
 * ``falls``: ``--fall-minutes`` of simulated time with the task's random commands and
-  full domain randomisation; falls per hour (target: none in 10 minutes).
+  full domain randomisation, from each of ``--fall-seeds`` env seeds; falls per hour
+  (target: none in 10 minutes, for every seed).
 * ``speed``: env steps per second of ``Go2NavEnv(body="legged")`` (10 Hz commands,
   the 1024-ray LiDAR) on one pinned core (target: >= 200).
 
@@ -72,22 +73,30 @@ def tracking(policy: LocomotionPolicy, seconds: float) -> list[dict]:
     return rows
 
 
-def falls(policy: LocomotionPolicy, minutes: float) -> dict:
+def falls(policy: LocomotionPolicy, minutes: float, seeds: int = 1) -> dict:
+    """Falls in ``minutes`` of random commands from each of ``seeds`` env seeds (1, 2, ...)."""
+    per_seed = [_falls_one_seed(policy, minutes, seed) for seed in range(1, seeds + 1)]
+    total = sum(per_seed)
+    return {
+        "sim_minutes": minutes,
+        "seeds": seeds,
+        "falls": total,
+        "falls_per_seed": per_seed,
+        "falls_per_hour": total * 60.0 / (minutes * seeds),
+        "meets_target": total == 0 and minutes >= 10.0,
+    }
+
+
+def _falls_one_seed(policy: LocomotionPolicy, minutes: float, seed: int) -> int:
     env = Go2LocomotionEnv()
-    obs, _ = env.reset(seed=1)
-    steps = round(60.0 * minutes / env.config.control_dt)
+    obs, _ = env.reset(seed=seed)
     n_falls = 0
-    for _ in range(steps):
+    for _ in range(round(60.0 * minutes / env.config.control_dt)):
         obs, _, term, trunc, info = env.step(policy.act(obs))
         if term or trunc:
             n_falls += int(info["fall"])
             obs, _ = env.reset()
-    return {
-        "sim_minutes": minutes,
-        "falls": n_falls,
-        "falls_per_hour": n_falls * 60.0 / minutes,
-        "meets_target": n_falls == 0 and minutes >= 10.0,
-    }
+    return n_falls
 
 
 def speed(policy_path: str, seconds: float) -> dict:
@@ -109,16 +118,25 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--policy", type=Path, required=True, help="exported policy (.npz)")
     p.add_argument("--quick", action="store_true", help="short episodes (smoke test)")
     p.add_argument("--fall-minutes", type=float, default=10.0, help="simulated minutes")
+    p.add_argument(
+        "--fall-seeds",
+        type=int,
+        default=1,
+        help="repeat the fall run from this many env seeds (rare falls need more than one)",
+    )
     p.add_argument("--json", help="also write results as JSON ('-' = stdout)")
     p.add_argument("--no-pin", action="store_true", help="do not pin to one CPU core")
     args = p.parse_args(argv)
+    if args.fall_seeds < 1 or args.fall_minutes <= 0:
+        print("--fall-seeds must be >= 1 and --fall-minutes > 0", file=sys.stderr)
+        return 2
     if not args.policy.is_file():
         print(f"--policy {args.policy} is not a file", file=sys.stderr)
         return 2
     core = None if args.no_pin else pin_to_one_core()
     policy = LocomotionPolicy(args.policy)
     track = tracking(policy, 1.0 if args.quick else 5.0)
-    fall = falls(policy, 0.2 if args.quick else args.fall_minutes)
+    fall = falls(policy, 0.2 if args.quick else args.fall_minutes, args.fall_seeds)
     fast = speed(str(args.policy), 1.0 if args.quick else 5.0)
     print_table(track, list(track[0]), "tracking")
     print_table([fall], list(fall), "\nfalls (random commands, full randomisation)")

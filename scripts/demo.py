@@ -6,6 +6,12 @@ Global RRT* waypoints (on a map that may miss some obstacles) -> Mariner preview
 summary and writes ``<out>/demo.png`` (obstacles: mapped vs new, global path, driven
 path, LiDAR scans, needle fans) and ``<out>/demo.gif`` (the run).
 
+The summary's ``filter_us_median`` and ``mariner_us_median`` are wall times per call.
+Capturing video frames between steps (software EGL on a CPU-only machine) evicts the
+filter from the caches and makes it read about 4x slower (~210 us against ~50 us on
+this project's 2-core VM); time with ``--video none``, as ``scripts/bench_planner.py``
+does. ``timed_with_video`` in the summary says which it was.
+
 Usage:
     python scripts/demo.py                         # paper world 0, 2 unmapped obstacles
     python scripts/demo.py --world wall --no-mariner   # the CBF-QP's spurious equilibrium
@@ -116,6 +122,7 @@ def run(env: gym.Env, args: argparse.Namespace, exclude: list[int]) -> tuple[dic
         "min_obstacle_distance_m": tr.min_dist,
         "collision_steps": tr.collisions,
         "interventions": tr.interventions,
+        "timed_with_video": args.video != "none",
         "filter_us_median": 1e6 * statistics.median(tr.filter_times) if tr.filter_times else None,
         "mariner_us_median": 1e6 * statistics.median(tr.mariner_times)
         if tr.mariner_times

@@ -6,7 +6,8 @@ Runs :class:`~pcbf_gym.locomotion.ppo.PPOTrainer` on
 or ``--minutes`` of wall time in this call, whichever comes first; it then writes
 ``<out>/checkpoint.pt`` (resume with the same command: an existing checkpoint is
 continued) and ``<out>/policy.npz`` (numpy inference, what the package ships), both
-also every ``--save-every`` iterations, and appends
+also every ``--save-every`` iterations (``--keep-policies`` keeps each of those
+policies under its iteration's name), and appends
 one JSON line per iteration to ``<out>/log.jsonl`` (a resumption first drops the rows
 of iterations past its checkpoint).
 
@@ -43,6 +44,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--iterations", type=int, default=1500, help="total PPO iterations")
     p.add_argument("--minutes", type=float, default=9.0, help="wall-time budget of this call")
     p.add_argument("--save-every", type=int, default=50, help="iterations between checkpoints")
+    p.add_argument(
+        "--keep-policies",
+        action="store_true",
+        help="at each save also keep <out>/policy_itNNNNN.npz (to pick the best afterwards)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--graph",
@@ -167,6 +173,8 @@ def save(trainer: PPOTrainer, args: argparse.Namespace, env: BatchedLocomotion) 
         "config": str(args.config.name),
     }
     trainer.export(args.out / "policy.npz", meta)
+    if args.keep_policies:
+        trainer.export(args.out / f"policy_it{trainer.iteration:05d}.npz", meta)
 
 
 if __name__ == "__main__":

@@ -147,6 +147,40 @@ def test_bad_actions_commands_and_config(env):
         Go2LocomotionEnv(randomization={"wind": 1.0})
     with pytest.raises(ConfigError, match="curriculum_start"):
         LocomotionConfig(command={"curriculum_start": 0.0})
+    with pytest.raises(ConfigError, match="slow_prob"):
+        LocomotionConfig(command={"slow_prob": 1.5})
+    with pytest.raises(ConfigError, match="slow_scale"):
+        LocomotionConfig(command={"slow_scale": 0.0})
+
+
+def _commands(command: dict, n: int = 200) -> np.ndarray:
+    env = Go2LocomotionEnv(command={"standing_prob": 0.0, **command})
+    cmds = [env.reset(seed=seed)[1]["command"] for seed in range(n)]
+    env.close()
+    return np.array(cmds)
+
+
+def test_slow_commands():
+    slow = _commands({"slow_prob": 1.0, "slow_scale": 0.25})
+    peak = np.abs(slow).max(0)
+    assert (peak <= [0.25, 0.25, 0.5]).all() and (peak > 0.2).all()
+
+
+def test_without_slow_commands_the_random_stream_is_the_uniform_sampler():
+    """slow_prob = 0 draws nothing extra, so figures measured before the option stay valid."""
+    env = Go2LocomotionEnv(command={"slow_scale": 0.5})
+    env.reset(seed=0)
+    rng = np.random.Generator(np.random.PCG64())
+    rng.bit_generator.state = env.np_random.bit_generator.state
+    got = [env._sample_command() for _ in range(100)]
+    c = env.config.command
+    for cmd in got:
+        if rng.random() < c.standing_prob:
+            np.testing.assert_array_equal(cmd, 0.0)
+        else:
+            want = [rng.uniform(*c.vx), rng.uniform(*c.vy), rng.uniform(*c.wz)]
+            np.testing.assert_array_equal(cmd, want)
+    env.close()
 
 
 def test_renders(env):

@@ -115,6 +115,17 @@ def test_command_curriculum_grows_only_when_tracking_is_good(threshold, grows):
         env.load_state_dict({"command_scale": 0.0})
 
 
+def test_slow_commands_are_drawn_from_the_scaled_ranges():
+    command = {"standing_prob": 0.0, "slow_prob": 1.0, "slow_scale": 0.25, "curriculum_start": 1}
+    env = BatchedLocomotion(256, LocomotionConfig(command=command), device="cpu")
+    peak = env.command.abs().max(0).values
+    assert (peak <= torch.tensor([0.25, 0.25, 0.5]) + 1e-6).all() and (peak > 0.2).all()
+    half = {**command, "slow_prob": 0.5}
+    env = BatchedLocomotion(256, LocomotionConfig(command=half), device="cpu")
+    slow = (env.command.abs() <= torch.tensor([0.25, 0.25, 0.5])).all(1).float().mean()
+    assert 0.35 < float(slow) < 0.75  # half slow, plus fast ones that fell in the small box
+
+
 def test_bad_inputs(tmp_path):
     with pytest.raises(ValueError, match="physics"):
         BatchedLocomotion(2, device="cpu", physics="bullet")
@@ -168,8 +179,10 @@ def test_training_script_checkpoints_and_resumes(tmp_path):
     second = train("--iterations", "2", "--entropy-coef", "0")
     assert second.returncode == 0, second.stderr
     assert "resumed at iteration 1" in second.stdout
-    third = train("--iterations", "3", "--max-std", "0.3")  # clamps the resumed policy
+    third = train("--iterations", "3", "--max-std", "0.3", "--keep-policies")  # clamps std
     assert third.returncode == 0, third.stderr
+    kept = sorted(f.name for f in tmp_path.glob("policy_it*.npz"))
+    assert kept == ["policy_it00003.npz"]  # only saves of the call that asked to keep
     stds = [json.loads(line)["std"] for line in (tmp_path / "log.jsonl").read_text().splitlines()]
     assert len(stds) == 3  # the stale and the cut-off row were dropped on resume
     assert stds[1] > 0.45 and 0.25 < stds[2] <= 0.3 + 1e-6

@@ -134,13 +134,14 @@ class BatchedLocomotion:
 
     def _sample_commands(self, mask: Any) -> None:
         """New commands for the worlds where ``mask`` ``(n,)`` is true."""
-        c, n, k = self.config.command, self.num_envs, self.command_scale
-        cmd = self._torch.stack(
+        torch, c, n, k = self._torch, self.config.command, self.num_envs, self.command_scale
+        cmd = torch.stack(
             [self._uniform((n,), (k * lo, k * hi)) for lo, hi in (c.vx, c.vy, c.wz)], 1
         )
-        stand = self._uniform((n, 1), (0.0, 1.0)) < c.standing_prob
-        cmd = self._torch.where(stand, 0.0, cmd)
-        self.command = self._torch.where(mask[:, None], cmd, self.command)
+        u = self._uniform((2, n, 1), (0.0, 1.0))
+        cmd = torch.where(u[1] < c.slow_prob, c.slow_scale * cmd, cmd)
+        cmd = torch.where(u[0] < c.standing_prob, 0.0, cmd)
+        self.command = torch.where(mask[:, None], cmd, self.command)
 
     def reset_envs(self, idx: Any) -> None:
         """Restart the worlds ``idx`` (1-D long tensor): pose, state and randomisation."""

@@ -35,6 +35,10 @@ class CommandConfig:
         vx, vy, wz: Uniform sampling ranges (the navigation env's action limits).
         resample_time: Seconds between new commands within an episode.
         standing_prob: Probability that a sampled command is zero (standing still).
+        slow_prob: Probability that a sampled, non-zero command is drawn from the
+            ranges scaled by ``slow_scale``: uniform sampling rarely asks for the slow
+            speeds (|v| < 0.3 m/s) a navigation filter produces near obstacles.
+        slow_scale: That factor, in (0, 1].
         curriculum_start: Training curriculum of the batched task: commands are drawn
             from the ranges scaled by a factor that starts here (1: no curriculum) ...
         curriculum_step: ... and grows by this much, up to 1, at each resample period
@@ -49,6 +53,8 @@ class CommandConfig:
     wz: tuple[float, float] = (-2.0, 2.0)
     resample_time: float = 5.0
     standing_prob: float = 0.1
+    slow_prob: float = 0.0
+    slow_scale: float = 0.25
     curriculum_start: float = 0.3
     curriculum_step: float = 0.05
     curriculum_threshold: float = 0.8
@@ -56,16 +62,13 @@ class CommandConfig:
     def __post_init__(self) -> None:
         for k in ("vx", "vy", "wz"):
             _range(f"command.{k}", getattr(self, k))
-        for k in ("curriculum_start", "curriculum_step", "curriculum_threshold"):
+        for k in ("slow_scale", "curriculum_start", "curriculum_step", "curriculum_threshold"):
             v = getattr(self, k)
             require(0.0 < v <= 1.0, f"command.{k}", v, "in (0, 1]")
         require(self.resample_time > 0, "command.resample_time", self.resample_time, "> 0 s")
-        require(
-            0.0 <= self.standing_prob <= 1.0,
-            "command.standing_prob",
-            self.standing_prob,
-            "in [0, 1]",
-        )
+        for k in ("standing_prob", "slow_prob"):
+            v = getattr(self, k)
+            require(0.0 <= v <= 1.0, f"command.{k}", v, "in [0, 1]")
 
 
 @dataclass(frozen=True)

@@ -205,16 +205,14 @@ class Go2LocomotionEnv(gym.Env[np.ndarray, np.ndarray]):
         return c.copy()
 
     def _sample_command(self) -> np.ndarray:
-        cc = self.config.command
-        if self.np_random.random() < cc.standing_prob:
+        cc, rng = self.config.command, self.np_random
+        if rng.random() < cc.standing_prob:
             return np.zeros(3)
-        return np.array(
-            [
-                self.np_random.uniform(*cc.vx),
-                self.np_random.uniform(*cc.vy),
-                self.np_random.uniform(*cc.wz),
-            ]
-        )
+        cmd = np.array([rng.uniform(*cc.vx), rng.uniform(*cc.vy), rng.uniform(*cc.wz)])
+        # drawn only when used, so that slow_prob = 0 keeps the old random stream
+        if cc.slow_prob > 0 and rng.random() < cc.slow_prob:
+            cmd *= cc.slow_scale
+        return cmd
 
     # --------------------------------------------------------------------- step
     def step(self, action: np.ndarray):

@@ -126,7 +126,7 @@ def test_bench_locomotion_measures_tracking_error(standing_policy, tmp_path):
         standing_policy,
     ]
     res = subprocess.run(
-        [*cmd, "--quick", "--no-pin", "--json", str(out)],
+        [*cmd, "--quick", "--no-pin", "--fall-seeds", "2", "--json", str(out)],
         capture_output=True,
         text=True,
         timeout=600,
@@ -141,6 +141,9 @@ def test_bench_locomotion_measures_tracking_error(standing_policy, tmp_path):
     assert rows["forward_0.5"]["rms_v_step"] <= rows["forward_0.5"]["rms_v"] + 1e-9
     assert rows["yaw_1.0"]["rms_w"] == pytest.approx(1.0, abs=0.1)
     assert data["falls"]["falls"] == 0 and data["speed"]["env_steps_per_s"] > 0
+    assert data["falls"]["falls_per_seed"] == [0, 0]
+    bad = subprocess.run([*cmd, "--fall-seeds", "0"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--fall-seeds" in bad.stderr
 
 
 def test_benchmark_runs_the_legged_body(standing_policy):

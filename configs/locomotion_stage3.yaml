@@ -6,3 +6,5 @@ command:
   resample_time: 2.5    # s
   slow_prob: 0.2        # of the non-zero commands, drawn from the ranges x slow_scale
   slow_scale: 0.25
+  max_lin_accel: 0.0    # commands jumped in training (the ramp came later)
+  max_yaw_accel: 0.0

@@ -12,7 +12,8 @@ Three sections, each a list of table rows (also written as JSON with ``--json``)
   averages out). ``meets_target`` judges the stricter per-control-step figures.
 * ``falls``: ``--fall-minutes`` of simulated time with the task's random commands and
   full domain randomisation, from each of ``--fall-seeds`` env seeds; falls per hour
-  (target: none in 10 minutes, for every seed).
+  (target: none in 10 minutes, for every seed). New commands ramp in within the task's
+  acceleration limits (``--no-command-ramp``: they jump).
 * ``speed``: env steps per second of ``Go2NavEnv(body="legged")`` (10 Hz commands,
   the 1024-ray LiDAR) on one pinned core (target: >= 200).
 
@@ -30,8 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
+from pcbf_gym.config import replace
 from pcbf_gym.envs import Go2NavEnv
 from pcbf_gym.envs.config import Go2NavConfig
+from pcbf_gym.locomotion import LocomotionConfig
 from pcbf_gym.locomotion.env import Go2LocomotionEnv
 from pcbf_gym.locomotion.evaluation import track_command
 from pcbf_gym.locomotion.policy import LocomotionPolicy
@@ -73,13 +76,21 @@ def tracking(policy: LocomotionPolicy, seconds: float) -> list[dict]:
     return rows
 
 
-def falls(policy: LocomotionPolicy, minutes: float, seeds: int = 1) -> dict:
-    """Falls in ``minutes`` of random commands from each of ``seeds`` env seeds (1, 2, ...)."""
-    per_seed = [_falls_one_seed(policy, minutes, seed) for seed in range(1, seeds + 1)]
+def falls(policy: LocomotionPolicy, minutes: float, seeds: int = 1, ramp: bool = True) -> dict:
+    """Falls in ``minutes`` of random commands from each of ``seeds`` env seeds (1, 2, ...).
+
+    ``ramp=False`` lifts the task's command acceleration limits: each new command
+    then reaches the policy as a step.
+    """
+    cfg = LocomotionConfig()
+    if not ramp:
+        cfg = replace(cfg, command=replace(cfg.command, max_lin_accel=0.0, max_yaw_accel=0.0))
+    per_seed = [_falls_one_seed(policy, cfg, minutes, seed) for seed in range(1, seeds + 1)]
     total = sum(per_seed)
     return {
         "sim_minutes": minutes,
         "seeds": seeds,
+        "command_ramp": ramp,
         "falls": total,
         "falls_per_seed": per_seed,
         "falls_per_hour": total * 60.0 / (minutes * seeds),
@@ -87,8 +98,10 @@ def falls(policy: LocomotionPolicy, minutes: float, seeds: int = 1) -> dict:
     }
 
 
-def _falls_one_seed(policy: LocomotionPolicy, minutes: float, seed: int) -> int:
-    env = Go2LocomotionEnv()
+def _falls_one_seed(
+    policy: LocomotionPolicy, cfg: LocomotionConfig, minutes: float, seed: int
+) -> int:
+    env = Go2LocomotionEnv(cfg)
     obs, _ = env.reset(seed=seed)
     n_falls = 0
     for _ in range(round(60.0 * minutes / env.config.control_dt)):
@@ -124,6 +137,11 @@ def main(argv: list[str] | None = None) -> int:
         default=1,
         help="repeat the fall run from this many env seeds (rare falls need more than one)",
     )
+    p.add_argument(
+        "--no-command-ramp",
+        action="store_true",
+        help="falls: commands jump (no acceleration limit), the harder, unrealistic case",
+    )
     p.add_argument("--json", help="also write results as JSON ('-' = stdout)")
     p.add_argument("--no-pin", action="store_true", help="do not pin to one CPU core")
     args = p.parse_args(argv)
@@ -136,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     core = None if args.no_pin else pin_to_one_core()
     policy = LocomotionPolicy(args.policy)
     track = tracking(policy, 1.0 if args.quick else 5.0)
-    fall = falls(policy, 0.2 if args.quick else args.fall_minutes, args.fall_seeds)
+    minutes = 0.2 if args.quick else args.fall_minutes
+    fall = falls(policy, minutes, args.fall_seeds, ramp=not args.no_command_ramp)
     fast = speed(str(args.policy), 1.0 if args.quick else 5.0)
     print_table(track, list(track[0]), "tracking")
     print_table([fall], list(fall), "\nfalls (random commands, full randomisation)")

@@ -142,6 +142,7 @@ def test_bench_locomotion_measures_tracking_error(standing_policy, tmp_path):
     assert rows["yaw_1.0"]["rms_w"] == pytest.approx(1.0, abs=0.1)
     assert data["falls"]["falls"] == 0 and data["speed"]["env_steps_per_s"] > 0
     assert data["falls"]["falls_per_seed"] == [0, 0]
+    assert data["falls"]["command_ramp"] is True
     bad = subprocess.run([*cmd, "--fall-seeds", "0"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--fall-seeds" in bad.stderr
 
@@ -153,3 +154,18 @@ def test_benchmark_runs_the_legged_body(standing_policy):
     m = rec.metrics
     assert m.steps == 10 and m.timeout and not m.collision and not m.success
     assert m.mean_t_cbf > 0  # the Vessel filter ran on the legged body's scans
+
+
+def test_the_policy_sees_the_command_ramp_in(standing_policy):
+    """A step of the env's command reaches the policy within the task's acceleration limits."""
+    env = _env(standing_policy, world={"source": "empty"})
+    env.reset(seed=0)
+    seen, act = [], env.robot.policy.act
+    env.robot.policy.act = lambda obs: seen.append(obs[6:9].copy()) or act(obs)
+    env.step(np.array([1.0, -1.0, 2.0], np.float32))  # 5 policy steps of 0.02 s
+    np.testing.assert_allclose(seen, [[0.06 * k, -0.06 * k, 0.12 * k] for k in range(1, 6)])
+    env.step(np.array([1.0, -1.0, 2.0], np.float32))
+    env.reset(seed=1)
+    env.step(np.zeros(3, np.float32))  # a reset starts again from rest
+    np.testing.assert_allclose(seen[-1], 0.0)
+    env.close()

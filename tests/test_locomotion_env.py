@@ -13,6 +13,7 @@ from gymnasium.utils.env_checker import check_env
 import pcbf_gym  # noqa: F401  (registers the ids)
 from pcbf_gym.config import ConfigError, load_yaml
 from pcbf_gym.locomotion import LocomotionConfig, RewardScales
+from pcbf_gym.locomotion.config import RandomizationConfig
 from pcbf_gym.locomotion.env import OBS_SIZE, Go2LocomotionEnv
 from pcbf_gym.locomotion.terms import OBS_LAYOUT, observation, reward_terms, total_reward
 
@@ -52,8 +53,9 @@ def test_standing_with_zero_action_tracks_a_zero_command(env):
 
 
 def test_observation_layout(env):
-    obs, _ = env.reset(seed=0, options={"command": (0.5, -0.2, 1.0)})
-    np.testing.assert_allclose(obs[6:9], (0.5, -0.2, 1.0))  # the command, unscaled
+    obs, info = env.reset(seed=0, options={"command": (0.5, -0.2, 1.0)})
+    np.testing.assert_allclose(obs[6:9], info["command"])  # the command, unscaled
+    np.testing.assert_allclose(info["command_target"], (0.5, -0.2, 1.0))
     assert obs[5] == pytest.approx(-1.0, abs=0.06)  # gravity points down in B
     assert not obs[33:].any()  # no action yet
 
@@ -153,9 +155,32 @@ def test_bad_actions_commands_and_config(env):
         LocomotionConfig(command={"slow_scale": 0.0})
 
 
+def test_command_ramps_to_its_target_within_the_acceleration_limits():
+    env = Go2LocomotionEnv(randomization=RandomizationConfig.nominal())
+    _, info = env.reset(seed=0, options={"command": (1.0, -0.5, 2.0)})
+    dt = env.config.control_dt
+    np.testing.assert_allclose(info["command"], (3.0 * dt, -3.0 * dt, 6.0 * dt))  # 3, 6 /s^2
+    seen = [info["command"]]
+    for _ in range(20):
+        seen.append(env.step(np.zeros(12))[4]["command"])
+    steps = np.abs(np.diff(seen, axis=0))
+    assert (steps <= np.array([3.0, 3.0, 6.0]) * dt + 1e-12).all()
+    np.testing.assert_allclose(seen[-1], (1.0, -0.5, 2.0))  # reached within 0.4 s
+    env.set_command((-1.0, 0.5, -2.0))  # a reversal ramps too
+    cmd = env.step(np.zeros(12))[4]["command"]
+    np.testing.assert_allclose(cmd, (1.0 - 3.0 * dt, -0.5 + 3.0 * dt, 2.0 - 6.0 * dt))
+    env.close()
+    jump = Go2LocomotionEnv(command={"max_lin_accel": 0.0, "max_yaw_accel": 0.0})
+    _, info = jump.reset(seed=0, options={"command": (1.0, -0.5, 2.0)})
+    np.testing.assert_array_equal(info["command"], (1.0, -0.5, 2.0))  # 0: no limit
+    jump.close()
+    with pytest.raises(ConfigError, match="max_lin_accel"):
+        LocomotionConfig(command={"max_lin_accel": -1.0})
+
+
 def _commands(command: dict, n: int = 200) -> np.ndarray:
     env = Go2LocomotionEnv(command={"standing_prob": 0.0, **command})
-    cmds = [env.reset(seed=seed)[1]["command"] for seed in range(n)]
+    cmds = [env.reset(seed=seed)[1]["command_target"] for seed in range(n)]
     env.close()
     return np.array(cmds)
 

@@ -35,7 +35,8 @@ def test_batch_agrees_with_the_mujoco_env(physics):
     single = Go2LocomotionEnv(FIXED)
     obs1, _ = single.reset(seed=0, options={"command": cmd})
     batch = BatchedLocomotion(3, FIXED, device="cpu", physics=physics, threads=2)
-    batch.command[:] = torch.as_tensor(cmd, dtype=torch.float32)
+    batch.command[:] = torch.as_tensor(single.command, dtype=torch.float32)  # ramping ...
+    batch.command_target[:] = torch.as_tensor(cmd, dtype=torch.float32)  # ... to this
     batch.obs, batch.critic_obs = batch._observe()
     np.testing.assert_allclose(batch.obs[0].numpy(), obs1, atol=1e-5)
     rng = np.random.default_rng(0)
@@ -44,6 +45,7 @@ def test_batch_agrees_with_the_mujoco_env(physics):
         obs1, r1, *_ = single.step(a)
         obs_b, r_b, term, trunc, _ = batch.step(torch.as_tensor(np.tile(a, (3, 1))))
         assert not term.any() and not trunc.any()
+        np.testing.assert_allclose(batch.command[0].numpy(), single.command, atol=1e-6)
     # float32 MuJoCo Warp against float64 MuJoCo: ~1e-6 after 15 steps of random targets
     np.testing.assert_allclose(batch.qpos[0].numpy(), single.data.qpos, atol=2e-5)
     np.testing.assert_allclose(obs_b[0].numpy(), obs1, atol=1e-4)
@@ -104,13 +106,15 @@ def test_command_curriculum_grows_only_when_tracking_is_good(threshold, grows):
     command = {"resample_time": 0.04, "standing_prob": 0.0, "curriculum_start": 0.3}
     cfg = LocomotionConfig(command={**command, "curriculum_threshold": threshold})
     env = BatchedLocomotion(64, cfg, device="cpu", physics="rollout")
-    assert env.command.abs().max(0).values.tolist() <= [0.3, 0.3, 0.6]
+    assert env.command_target.abs().max(0).values.tolist() <= [0.3, 0.3, 0.6]
     for _ in range(4):  # two resample periods of 2 steps
         env.step(torch.zeros(64, 12))
     k = 0.4 if grows else 0.3  # 0.3 + 2 x 0.05
     assert env.command_scale == pytest.approx(k)
     bound = torch.tensor([1.0, 1.0, 2.0]) * k
-    assert (env.command.abs() <= bound + 1e-6).all() and (env.command.abs() > 0.5 * bound).any()
+    assert (env.command_target.abs() <= bound + 1e-6).all() and (
+        env.command_target.abs() > 0.5 * bound
+    ).any()
     with pytest.raises(ValueError, match="command_scale"):
         env.load_state_dict({"command_scale": 0.0})
 
@@ -118,11 +122,11 @@ def test_command_curriculum_grows_only_when_tracking_is_good(threshold, grows):
 def test_slow_commands_are_drawn_from_the_scaled_ranges():
     command = {"standing_prob": 0.0, "slow_prob": 1.0, "slow_scale": 0.25, "curriculum_start": 1}
     env = BatchedLocomotion(256, LocomotionConfig(command=command), device="cpu")
-    peak = env.command.abs().max(0).values
+    peak = env.command_target.abs().max(0).values
     assert (peak <= torch.tensor([0.25, 0.25, 0.5]) + 1e-6).all() and (peak > 0.2).all()
     half = {**command, "slow_prob": 0.5}
     env = BatchedLocomotion(256, LocomotionConfig(command=half), device="cpu")
-    slow = (env.command.abs() <= torch.tensor([0.25, 0.25, 0.5])).all(1).float().mean()
+    slow = (env.command_target.abs() <= torch.tensor([0.25, 0.25, 0.5])).all(1).float().mean()
     assert 0.35 < float(slow) < 0.75  # half slow, plus fast ones that fell in the small box
 
 

@@ -31,6 +31,7 @@ from pcbf_gym.locomotion.terms import (
     fallen,
     feet_air_time,
     observation,
+    ramp_command,
     reward_terms,
     total_reward,
 )
@@ -64,7 +65,10 @@ class BatchedLocomotion:
             what only the simulator knows.
         mirror: The left-right mirror maps of ``obs``, ``critic_obs`` and actions
             (:data:`~pcbf_gym.locomotion.symmetry.GO2_MIRROR`).
-        command: ``(num_envs, 3)`` current commands.
+        command: ``(num_envs, 3)`` current commands (observed and rewarded), ramping
+            toward ...
+        command_target: ``(num_envs, 3)`` ... the sampled ones (see
+            :class:`~pcbf_gym.locomotion.env.Go2LocomotionEnv`).
         command_scale: Factor of the curriculum on the command ranges (see
             :class:`~pcbf_gym.locomotion.config.CommandConfig`); saved by
             :meth:`state_dict`.
@@ -120,11 +124,14 @@ class BatchedLocomotion:
         z = lambda *s: torch.zeros(*s, device=self.tdev)  # noqa: E731
         n = num_envs
         self.command, self.action_prev, self.action_delayed = z(n, 3), z(n, 12), z(n, 12)
+        self.command_target = z(n, 3)
+        self._step_limit = f(cfg.command_step_limit)
         self.joint_vel_prev, self.air, self.delay = z(n, 12), z(n, 4), z(n, 1)
         self.steps = torch.zeros(n, dtype=torch.long, device=self.tdev)
         self.command_scale = cfg.command.curriculum_start
         self._track_sum, self._global_step = z(()), 0
         self._reset(torch.ones(n, dtype=torch.bool, device=self.tdev))
+        self._ramp()
         self.obs, self.critic_obs = self._observe()
 
     # ----------------------------------------------------------------- sampling
@@ -133,7 +140,7 @@ class BatchedLocomotion:
         return lo + (hi - lo) * self._torch.rand(shape, generator=self.gen, device=self.tdev)
 
     def _sample_commands(self, mask: Any) -> None:
-        """New commands for the worlds where ``mask`` ``(n,)`` is true."""
+        """New command targets for the worlds where ``mask`` ``(n,)`` is true."""
         torch, c, n, k = self._torch, self.config.command, self.num_envs, self.command_scale
         cmd = torch.stack(
             [self._uniform((n,), (k * lo, k * hi)) for lo, hi in (c.vx, c.vy, c.wz)], 1
@@ -141,7 +148,12 @@ class BatchedLocomotion:
         u = self._uniform((2, n, 1), (0.0, 1.0))
         cmd = torch.where(u[1] < c.slow_prob, c.slow_scale * cmd, cmd)
         cmd = torch.where(u[0] < c.standing_prob, 0.0, cmd)
-        self.command = torch.where(mask[:, None], cmd, self.command)
+        self.command_target = torch.where(mask[:, None], cmd, self.command_target)
+
+    def _ramp(self) -> None:
+        self.command = ramp_command(
+            self.command, self.command_target, self._step_limit, xp=self._torch
+        )
 
     def reset_envs(self, idx: Any) -> None:
         """Restart the worlds ``idx`` (1-D long tensor): pose, state and randomisation."""
@@ -186,9 +198,15 @@ class BatchedLocomotion:
             0, rnd.latency_steps + 1, (n, 1), generator=self.gen, device=self.tdev
         )
         self.delay = torch.where(m1, delay.float(), self.delay)
-        self.action_prev, self.action_delayed, self.joint_vel_prev, self.air = (
+        self.action_prev, self.action_delayed, self.joint_vel_prev, self.air, self.command = (
             torch.where(m1, 0.0, b)
-            for b in (self.action_prev, self.action_delayed, self.joint_vel_prev, self.air)
+            for b in (
+                self.action_prev,
+                self.action_delayed,
+                self.joint_vel_prev,
+                self.air,
+                self.command,
+            )
         )
         self.steps = torch.where(mask, 0, self.steps)
         self.sim.commit(mask)
@@ -249,6 +267,7 @@ class BatchedLocomotion:
         resample = (self.steps % cfg.resample_steps) == 0
         self._sample_commands(resample & ~truncated)
         self._reset(fell | truncated)
+        self._ramp()
         self.obs, self.critic_obs = self._observe()
         return self.obs, reward, fell, truncated & ~fell, {"reward_terms": terms, "fall": fell}
 

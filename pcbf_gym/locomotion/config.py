@@ -10,6 +10,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from pcbf_gym.config import ConfigError, require
 
 __all__ = ["CommandConfig", "LocomotionConfig", "RandomizationConfig", "RewardScales"]
@@ -39,6 +41,12 @@ class CommandConfig:
             ranges scaled by ``slow_scale``: uniform sampling rarely asks for the slow
             speeds (|v| < 0.3 m/s) a navigation filter produces near obstacles.
         slow_scale: That factor, in (0, 1].
+        max_lin_accel: The command the policy sees and is rewarded on moves toward the
+            sampled (or set) target by at most this much per second in ``vx`` and in
+            ``vy``, m/s^2 (0: no limit, the command jumps). Like a real robot's
+            velocity interface: a 2 m/s reversal of the target in one step asks for an
+            impossible acceleration, and such steps were where the policy fell.
+        max_yaw_accel: The same for ``wz``, rad/s^2.
         curriculum_start: Training curriculum of the batched task: commands are drawn
             from the ranges scaled by a factor that starts here (1: no curriculum) ...
         curriculum_step: ... and grows by this much, up to 1, at each resample period
@@ -55,6 +63,8 @@ class CommandConfig:
     standing_prob: float = 0.1
     slow_prob: float = 0.0
     slow_scale: float = 0.25
+    max_lin_accel: float = 3.0
+    max_yaw_accel: float = 6.0
     curriculum_start: float = 0.3
     curriculum_step: float = 0.05
     curriculum_threshold: float = 0.8
@@ -66,6 +76,9 @@ class CommandConfig:
             v = getattr(self, k)
             require(0.0 < v <= 1.0, f"command.{k}", v, "in (0, 1]")
         require(self.resample_time > 0, "command.resample_time", self.resample_time, "> 0 s")
+        for k in ("max_lin_accel", "max_yaw_accel"):
+            v = getattr(self, k)
+            require(math.isfinite(v) and v >= 0, f"command.{k}", v, ">= 0 (0: no limit)")
         for k in ("standing_prob", "slow_prob"):
             v = getattr(self, k)
             require(0.0 <= v <= 1.0, f"command.{k}", v, "in [0, 1]")
@@ -247,6 +260,13 @@ class LocomotionConfig:
     def max_steps(self) -> int:
         """Control steps per episode."""
         return round(self.episode_time / self.control_dt)
+
+    @property
+    def command_step_limit(self) -> np.ndarray:
+        """(3,) largest change of the command per control step (m/s, m/s, rad/s); inf: none."""
+        c = self.command
+        acc = np.array([c.max_lin_accel, c.max_lin_accel, c.max_yaw_accel])
+        return np.where(acc > 0, acc * self.control_dt, np.inf)
 
     @property
     def resample_steps(self) -> int:

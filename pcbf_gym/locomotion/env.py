@@ -16,6 +16,13 @@ the joint ranges. With latency randomisation, the action applied is the one of
 in B, the command, joint angles minus the standing pose, joint velocities, the last
 action; with uniform noise.
 
+## Command
+A target ``(vx, vy, wz)`` drawn every ``resample_time`` s (or fixed by
+``reset(options={"command": ...})`` / :meth:`Go2LocomotionEnv.set_command`). The
+command observed and rewarded, ``info["command"]``, starts at zero and moves toward
+``info["command_target"]`` within ``max_lin_accel`` / ``max_yaw_accel``
+(:func:`~pcbf_gym.locomotion.terms.ramp_command`).
+
 ## Reward, episode end
 :func:`~pcbf_gym.locomotion.terms.reward_terms` (terms in ``info["reward_terms"]``).
 Terminated on a fall (trunk below ``fall_height`` or tilted beyond ``fall_tilt``:
@@ -44,6 +51,7 @@ from pcbf_gym.locomotion.terms import (
     fallen,
     feet_air_time,
     observation,
+    ramp_command,
     reward_terms,
     total_reward,
 )
@@ -155,6 +163,7 @@ class Go2LocomotionEnv(gym.Env[np.ndarray, np.ndarray]):
         self._trunk_mass = float(m.body_mass[self._trunk])
         self._renderer: mujoco.Renderer | None = None
         self.command = np.zeros(3)
+        self.command_target = np.zeros(3)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], render_mode: str | None = None) -> Go2LocomotionEnv:
@@ -188,15 +197,25 @@ class Go2LocomotionEnv(gym.Env[np.ndarray, np.ndarray]):
         self._fixed_command = None
         if options and "command" in options:
             self._fixed_command = self._check_command(options["command"])
-        self.command = (
+        self.command_target = (
             self._fixed_command if self._fixed_command is not None else self._sample_command()
         )
-        return self._observe(), {"command": self.command.copy(), "latency_steps": self._delay}
+        self.command = np.zeros(3)  # at rest, ramping to the target
+        self._ramp()
+        info = {"command": self.command.copy(), "command_target": self.command_target.copy()}
+        return self._observe(), info | {"latency_steps": self._delay}
 
     def set_command(self, command: Any) -> None:
-        """Replace the command ``(vx, vy, wz)`` (m/s, m/s, rad/s) from now on."""
+        """Make ``(vx, vy, wz)`` (m/s, m/s, rad/s) the target from now on (no resampling).
+
+        The command the policy sees ramps to it within the task's acceleration limits.
+        """
         self._fixed_command = self._check_command(command)
-        self.command = self._fixed_command
+        self.command_target = self._fixed_command
+
+    def _ramp(self) -> None:
+        limit = self.config.command_step_limit
+        self.command = ramp_command(self.command, self.command_target, limit)
 
     def _check_command(self, command: Any) -> np.ndarray:
         c = np.asarray(command, dtype=np.float64)
@@ -251,10 +270,12 @@ class Go2LocomotionEnv(gym.Env[np.ndarray, np.ndarray]):
         )
         self._action_prev, self._joint_vel_prev = a, s["joint_vel"].copy()
         if self._fixed_command is None and self._step % cfg.resample_steps == 0:
-            self.command = self._sample_command()
+            self.command_target = self._sample_command()
+        self._ramp()
         info = {
             "fall": fell,
             "command": self.command.copy(),
+            "command_target": self.command_target.copy(),
             "lin_vel_b": s["lin_vel_b"],
             "ang_vel_b": s["ang_vel_b"],
             "reward_terms": {k: float(v) for k, v in terms.items()},

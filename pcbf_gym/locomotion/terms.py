@@ -26,6 +26,7 @@ __all__ = [
     "fallen",
     "feet_air_time",
     "observation",
+    "ramp_command",
     "reward_terms",
     "total_reward",
 ]
@@ -84,6 +85,22 @@ def fallen(height: Any, gravity_b_z: Any, fall_height: float, fall_tilt: float) 
     ``fall_tilt`` exactly when ``-gravity_b_z < cos(fall_tilt)``.
     """
     return (height < fall_height) | (-gravity_b_z < math.cos(fall_tilt))
+
+
+def ramp_command(command: Any, target: Any, step_limit: Any, xp: ModuleType = np) -> Any:
+    """Move ``command`` toward ``target`` by at most ``step_limit`` per component.
+
+    Args:
+        command: ``(..., 3)`` current command (vx m/s, vy m/s, wz rad/s).
+        target: ``(..., 3)`` where it goes, same units.
+        step_limit: ``(3,)`` largest change per call (``inf``: jump to the target), of the
+            array type of ``command`` (see ``LocomotionConfig.command_step_limit``).
+        xp: ``numpy`` or ``torch``.
+
+    Returns:
+        The next command, ``(..., 3)``.
+    """
+    return command + xp.clip(target - command, -step_limit, step_limit)
 
 
 def observation(parts: dict[str, Any], xp: ModuleType = np) -> Any:

@@ -4,7 +4,10 @@ A locomotion policy turns each ``(vx, vy, wz)`` command into joint targets.
 
 Each :meth:`LeggedBody.apply` runs the policy at its own rate (``control_dt`` of the
 :class:`~pcbf_gym.locomotion.LocomotionConfig`, 50 Hz) over MuJoCo physics steps of
-``sim_dt``; the navigation env's command is held meanwhile. The LiDAR site is on the
+``sim_dt``; the navigation env's command is held meanwhile, and the command the policy
+sees ramps toward it within the task's acceleration limits (``max_lin_accel``,
+``max_yaw_accel`` of its :class:`~pcbf_gym.locomotion.config.CommandConfig`), as in
+training. The LiDAR site is on the
 trunk, so trunk roll and pitch tilt the scan. A fall (trunk below ``fall_height`` or
 tilted beyond ``fall_tilt``) is reported by :meth:`fell`. Contacts with obstacles are
 those of the trunk-fixed collision box (the kinematic body's standing envelope); the
@@ -29,7 +32,7 @@ import numpy as np
 
 from pcbf_gym.config import ConfigError
 from pcbf_gym.locomotion.config import LocomotionConfig
-from pcbf_gym.locomotion.terms import fallen
+from pcbf_gym.locomotion.terms import fallen, ramp_command
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.robots import go2_model
 from pcbf_gym.robots.base import BoundBody, Footprint
@@ -48,7 +51,8 @@ class LeggedBodyConfig:
         policy: Path of an exported locomotion policy (``.npz``); empty for the
             packaged one.
         locomotion: The task the policy was trained on (rates, gains, action scale,
-            fall thresholds; its randomisation is not used here).
+            command acceleration limits, fall thresholds; its randomisation is not used
+            here).
     """
 
     policy: str = ""
@@ -82,6 +86,7 @@ class LeggedBody(BoundBody):
         half = go2_model.COLLISION_BOX_HALF_EXTENTS
         self._footprint = Footprint((half[0], half[1]), go2_model.FOOTPRINT_OFFSET_B)
         self._action = np.zeros(12)
+        self._command = np.zeros(3)  # what the policy sees, ramping to the env's command
 
     # -- building and binding
     def xml(self) -> str:
@@ -124,6 +129,7 @@ class LeggedBody(BoundBody):
         d.qpos[:2] = p[:2]
         d.qpos[3:7] = (math.cos(p[2] / 2.0), 0.0, 0.0, math.sin(p[2] / 2.0))
         self._action[:] = 0.0
+        self._command[:] = 0.0
         mujoco.mj_forward(m, d)
 
     def apply(
@@ -143,8 +149,10 @@ class LeggedBody(BoundBody):
                 f"duration must be a whole number of policy steps of {loc.control_dt} s, "
                 f"got {duration!r}"
             )
+        limit = loc.command_step_limit
         for _ in range(round(steps)):
-            obs = policy_observation(d, self._trunk, cmd, self._action)
+            self._command = ramp_command(self._command, cmd, limit)
+            obs = policy_observation(d, self._trunk, self._command, self._action)
             self._action = self.policy.act(obs).astype(np.float64)
             d.ctrl[:] = np.clip(_STANDING + loc.action_scale * self._action, _LOW, _HIGH)
             for _ in range(loc.substeps):

@@ -209,3 +209,27 @@ def test_cuda_graph_replay_matches_plain_launches():
     torch.testing.assert_close(envs[1].qpos, envs[0].qpos, atol=1e-4, rtol=0)
     torch.testing.assert_close(obs[1], obs[0], atol=1e-4, rtol=0)
     assert float((envs[1].qpos[:, 2] - 0.28).abs().max()) < 0.1  # standing, not diverged
+
+
+def test_plot_locomotion_draws_a_log_and_rejects_bad_ones(tmp_path):
+    script = str(ROOT / "scripts" / "plot_locomotion.py")
+    log = tmp_path / "log.jsonl"
+    rows = [
+        {"iteration": i, "env_steps": 1000 * i, "mean_reward": 0.01 * i, "std": 0.5,
+         "command_scale": 0.3, "terms": {"tracking_lin_vel": 0.02, "tracking_ang_vel": 0.01},
+         "stage": "a" if i < 3 else "b"}
+        for i in range(1, 6)
+    ]  # fmt: skip
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    out = tmp_path / "curves.png"
+    res = subprocess.run(
+        [sys.executable, script, str(log), "--out", str(out), "--window", "2"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 0, res.stderr
+    assert out.stat().st_size > 10_000 and "5 iterations" in res.stdout
+    log.write_text('{"std": 0.5}\n')
+    bad = subprocess.run([sys.executable, script, str(log)], capture_output=True, text=True)
+    assert bad.returncode == 2 and "iteration" in bad.stderr

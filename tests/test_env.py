@@ -186,8 +186,9 @@ def test_sector_and_range_observations_agree_with_cloud():
     assert np.argmin(sectors) in (3, 4)  # the sectors beside azimuth 0
 
 
-def test_bad_actions():
-    env = Go2NavEnv()
+@pytest.mark.parametrize("body", ["kinematic", "legged"])
+def test_bad_actions(body):
+    env = Go2NavEnv(body=body)
     env.reset(seed=0)
     for bad in ([np.nan, 0, 0], [0, np.inf, 0]):
         with pytest.raises(ValueError, match="finite"):
@@ -197,7 +198,7 @@ def test_bad_actions():
     _, _, _, _, info = env.step(np.array([5.0, 0.0, -9.0], np.float32))
     assert info["action_clipped"]
     np.testing.assert_array_equal(info["action_applied"], [1.0, 0.0, -2.0])
-    strict = Go2NavEnv(action_mode="raise")
+    strict = Go2NavEnv(body=body, action_mode="raise")
     strict.reset(seed=0)
     with pytest.raises(ValueError, match="outside the limits"):
         strict.step(np.array([5.0, 0.0, 0.0], np.float32))

@@ -7,10 +7,10 @@ summary and writes ``<out>/demo.png`` (obstacles: mapped vs new, global path, dr
 path, LiDAR scans, needle fans) and ``<out>/demo.gif`` (the run).
 
 The summary's ``filter_us_median`` and ``mariner_us_median`` are wall times per call.
-Capturing video frames between steps (software EGL on a CPU-only machine) evicts the
-filter from the caches and makes it read about 4x slower (~210 us against ~50 us on
-this project's 2-core VM); time with ``--video none``, as ``scripts/bench_planner.py``
-does. ``timed_with_video`` in the summary says which it was.
+Capturing video frames between steps (software EGL on a CPU-only machine) makes the
+filter read about 4x slower (~210 us against ~50 us on this project's 2-core VM; most
+likely the rendering evicts it from the caches); time with ``--video none``, as
+``scripts/bench_planner.py`` does. ``timed_with_video`` in the summary says which it was.
 
 Usage:
     python scripts/demo.py                         # paper world 0, 2 unmapped obstacles

@@ -36,7 +36,7 @@ from pcbf_gym.envs import Go2NavEnv
 from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.locomotion import LocomotionConfig
 from pcbf_gym.locomotion.env import Go2LocomotionEnv
-from pcbf_gym.locomotion.evaluation import track_command
+from pcbf_gym.locomotion.evaluation import track_command, tracking_env
 from pcbf_gym.locomotion.policy import LocomotionPolicy
 from pcbf_gym.utils.bench import machine_info, pin_to_one_core, print_table, write_json
 
@@ -58,9 +58,9 @@ NAV_DT = Go2NavConfig().control_dt  # s, the navigation env's step
 
 
 def tracking(policy: LocomotionPolicy, seconds: float) -> list[dict]:
-    rows = []
+    rows, env = [], tracking_env(seconds)
     for name, cmd in PROFILES.items():
-        r = track_command(policy, cmd, seconds, settle=SETTLE, nav_dt=NAV_DT)
+        r = track_command(policy, cmd, seconds, settle=SETTLE, nav_dt=NAV_DT, env=env)
         rows.append(
             {
                 "profile": name,

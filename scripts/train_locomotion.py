@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -174,7 +175,7 @@ def save(trainer: PPOTrainer, args: argparse.Namespace, env: BatchedLocomotion) 
     }
     trainer.export(args.out / "policy.npz", meta)
     if args.keep_policies:
-        trainer.export(args.out / f"policy_it{trainer.iteration:05d}.npz", meta)
+        shutil.copyfile(args.out / "policy.npz", args.out / f"policy_it{trainer.iteration:05d}.npz")
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ import pytest
 
 import pcbf_gym  # noqa: F401
 from pcbf_gym.locomotion.env import OBS_SIZE
-from pcbf_gym.locomotion.evaluation import TrackingResult, track_command
+from pcbf_gym.locomotion.evaluation import TrackingResult, track_command, tracking_env
 from pcbf_gym.locomotion.policy import LocomotionPolicy, packaged_policy_path
 
 
@@ -47,6 +47,8 @@ def test_bad_tracking_inputs(policy):
         track_command(policy, (0.5, 0.0, 0.0), seconds=0.5)
     with pytest.raises(ValueError, match="multiple"):
         track_command(policy, (0.5, 0.0, 0.0), seconds=2.0, nav_dt=0.03)
+    with pytest.raises(ValueError, match="shorter"):
+        track_command(policy, (0.5, 0.0, 0.0), seconds=4.0, env=tracking_env(2.0))
 
 
 def test_legged_id_walks_on_the_packaged_policy():

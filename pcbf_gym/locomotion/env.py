@@ -164,6 +164,7 @@ class Go2LocomotionEnv(gym.Env[np.ndarray, np.ndarray]):
         self._renderer: mujoco.Renderer | None = None
         self.command = np.zeros(3)
         self.command_target = np.zeros(3)
+        self._step_limit = self.config.command_step_limit
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], render_mode: str | None = None) -> Go2LocomotionEnv:
@@ -214,8 +215,7 @@ class Go2LocomotionEnv(gym.Env[np.ndarray, np.ndarray]):
         self.command_target = self._fixed_command
 
     def _ramp(self) -> None:
-        limit = self.config.command_step_limit
-        self.command = ramp_command(self.command, self.command_target, limit)
+        self.command = ramp_command(self.command, self.command_target, self._step_limit)
 
     def _check_command(self, command: Any) -> np.ndarray:
         c = np.asarray(command, dtype=np.float64)

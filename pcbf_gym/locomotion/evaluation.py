@@ -20,7 +20,7 @@ from pcbf_gym.locomotion.config import LocomotionConfig, RandomizationConfig
 from pcbf_gym.locomotion.env import Go2LocomotionEnv
 from pcbf_gym.locomotion.policy import LocomotionPolicy
 
-__all__ = ["TrackingResult", "track_command"]
+__all__ = ["TrackingResult", "track_command", "tracking_env"]
 
 #: Issue 7's targets: RMS error of (vx, vy), m/s, and of wz, rad/s.
 V_TARGET, W_TARGET = 0.1, 0.2
@@ -51,6 +51,18 @@ class TrackingResult:
         return not self.fell and self.rms_v <= V_TARGET and self.rms_w <= W_TARGET
 
 
+def tracking_env(seconds: float) -> Go2LocomotionEnv:
+    """A nominal env (no randomisation, no noise) whose episodes last ``seconds`` + 1 s.
+
+    Pass it to :func:`track_command` to measure several commands without rebuilding
+    the MuJoCo model for each.
+    """
+    cfg = replace(
+        LocomotionConfig(), randomization=RandomizationConfig.nominal(), episode_time=seconds + 1.0
+    )
+    return Go2LocomotionEnv(cfg)
+
+
 def track_command(
     policy: LocomotionPolicy,
     command: Sequence[float],
@@ -67,10 +79,12 @@ def track_command(
         seconds: Episode length, s (> ``settle`` + ``nav_dt``).
         settle: Time left out at the start, s.
         nav_dt: Averaging period of ``rms_*_step``, s (a multiple of the control period).
-        env: A nominal env to reuse (made if None); it is reset with seed 0.
+        env: A nominal env to reuse (:func:`tracking_env`; made if None); it is reset
+            with seed 0. Its episodes must last at least ``seconds``.
 
     Raises:
-        ValueError: Bad command, times, or an env with randomisation on.
+        ValueError: Bad command, times, or an env with randomisation on or too short
+            episodes.
     """
     cmd = np.asarray(command, dtype=np.float64)
     if cmd.shape != (3,) or not np.isfinite(cmd).all():
@@ -81,14 +95,11 @@ def track_command(
             f"got {seconds}, {settle}, {nav_dt}"
         )
     if env is None:
-        cfg = replace(
-            LocomotionConfig(),
-            randomization=RandomizationConfig.nominal(),
-            episode_time=seconds + 1.0,
-        )
-        env = Go2LocomotionEnv(cfg)
+        env = tracking_env(seconds)
     elif env.config.randomization != RandomizationConfig.nominal():
         raise ValueError("env must have nominal randomisation (RandomizationConfig.nominal())")
+    elif env.config.episode_time < seconds:
+        raise ValueError(f"env episodes last {env.config.episode_time} s, shorter than {seconds} s")
     dt = env.config.control_dt
     per_nav_step = round(nav_dt / dt)
     if per_nav_step < 1 or not np.isclose(per_nav_step * dt, nav_dt):

@@ -26,19 +26,11 @@ from typing import Any, TypeVar
 
 import yaml
 
+from pcbf_gym.utils.checks import ConfigError, require
+
 T = TypeVar("T")
 
 __all__ = ["ConfigError", "coerce", "from_dict", "load_yaml", "replace", "require", "to_dict"]
-
-
-class ConfigError(ValueError):
-    """A configuration key or value that does not fit its dataclass."""
-
-
-def require(ok: bool, key: str, value: object, what: str) -> None:
-    """Raise :class:`ConfigError` ``"<key> must be <what>, got <value>"`` unless ``ok``."""
-    if not ok:
-        raise ConfigError(f"{key} must be {what}, got {value!r}")
 
 
 def _field_types(cls: type) -> dict[str, Any]:

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from pcbf_gym.baselines.circulation import CCW, CW, CirculationFilter
 from pcbf_gym.baselines.sdf_barrier import SDFBarrier
-from pcbf_gym.utils.checks import positive_finite
+from pcbf_gym.utils.checks import positive
 from pcbf_gym.utils.frames import to_body
 
 __all__ = ["OMEGAS", "DirectionChoiceConfig", "Rollout", "choose_direction", "rollout"]
@@ -59,7 +59,7 @@ class DirectionChoiceConfig:
 
     def __post_init__(self) -> None:
         for name in ("dt", "dt_near", "goal_tolerance", "penetration", "horizon", "switch_ratio"):
-            object.__setattr__(self, name, positive_finite(name, getattr(self, name)))
+            object.__setattr__(self, name, positive(name, getattr(self, name)))
         if not math.isfinite(self.near):
             raise ValueError(f"near must be finite, got {self.near!r}")
         p = self.replan_period

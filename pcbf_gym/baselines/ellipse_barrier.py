@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pcbf_gym.baselines.ellipse_fit import Ellipse, EllipseFitConfig, fit_ellipses
-from pcbf_gym.utils.checks import finite_vec3, positive_finite
+from pcbf_gym.utils.checks import finite_vector, positive
 
 __all__ = ["EllipseBarrier", "EllipseBarrierConfig", "EllipseBarrierResult", "ellipse_h"]
 
@@ -84,8 +84,8 @@ class EllipseBarrierConfig:
     fit: EllipseFitConfig = field(default_factory=EllipseFitConfig)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "robot_radius", positive_finite("robot_radius", self.robot_radius))
-        object.__setattr__(self, "center_b", finite_vec3("center_b", self.center_b))
+        object.__setattr__(self, "robot_radius", positive("robot_radius", self.robot_radius))
+        object.__setattr__(self, "center_b", finite_vector("center_b", self.center_b, 3, "m"))
         if not isinstance(self.fit, EllipseFitConfig):
             raise ValueError(f"fit must be an EllipseFitConfig, got {type(self.fit).__name__}")
 

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pcbf_gym.utils.checks import positive_finite
+from pcbf_gym.utils.checks import positive
 
 __all__ = ["Ellipse", "EllipseFitConfig", "cluster_points", "fit_ellipse", "fit_ellipses", "mvee"]
 
@@ -66,7 +66,7 @@ class EllipseFitConfig:
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         for name in ("eps", "max_extent", "tol", "min_axis"):
-            object.__setattr__(self, name, positive_finite(name, getattr(self, name)))
+            object.__setattr__(self, name, positive(name, getattr(self, name)))
         for name in ("min_samples", "max_iter"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:

@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 from pcbf_gym.baselines.ellipse_barrier import ellipse_h
 from pcbf_gym.baselines.ellipse_fit import Ellipse
-from pcbf_gym.utils.checks import positive_finite
+from pcbf_gym.utils.checks import positive
 from pcbf_gym.utils.frames import to_body
 
 __all__ = ["EllipseNMPC", "NMPCConfig", "NMPCInfo"]
@@ -92,7 +92,7 @@ class NMPCConfig:
             "v_ref",
             "acceptable_tol",
         ):
-            object.__setattr__(self, name, positive_finite(name, getattr(self, name)))
+            object.__setattr__(self, name, positive(name, getattr(self, name)))
         for name in ("horizon", "max_obstacles", "max_iter"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 2:

@@ -68,7 +68,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pcbf_gym.cbf.vessel_math import SOFTMIN_MODES, softmin_offset
-from pcbf_gym.utils.checks import finite_vec3
+from pcbf_gym.utils.checks import finite_vector
 
 __all__ = [
     "GRADIENT_MODES",
@@ -154,7 +154,7 @@ class SDFBarrierConfig:
             raise ValueError(f"gradient must be one of {GRADIENT_MODES}, got {self.gradient!r}")
         if self.softmin not in SOFTMIN_MODES:
             raise ValueError(f"softmin must be one of {SOFTMIN_MODES}, got {self.softmin!r}")
-        object.__setattr__(self, "center_b", finite_vec3("center_b", self.center_b))
+        object.__setattr__(self, "center_b", finite_vector("center_b", self.center_b, 3, "m"))
 
     @classmethod
     def release(cls, **overrides: Any) -> SDFBarrierConfig:

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from pcbf_gym.cbf import vessel_math
 from pcbf_gym.cbf.vessel_math import SOFTMIN_MODES
-from pcbf_gym.utils.checks import finite_vec3, positive_finite
+from pcbf_gym.utils.checks import finite_vector, positive
 
 __all__ = ["BACKENDS", "Vessel", "VesselBatchResult", "VesselConfig", "VesselResult"]
 
@@ -72,7 +72,7 @@ class VesselConfig:
         if not isinstance(axes, (tuple, list, np.ndarray)) or len(axes) != 3:
             raise ValueError(f"semi_axes must be 3 lengths (a, b, c) in m, got {axes!r}")
         for name, v in zip("abc", axes, strict=True):
-            positive_finite(f"semi_axes[{name}]", v)
+            positive(f"semi_axes[{name}]", v)
         object.__setattr__(self, "semi_axes", tuple(float(v) for v in axes))
         if isinstance(self.order, bool) or not isinstance(self.order, (int, np.integer)):
             raise ValueError(f"order must be a positive integer, got {self.order!r}")
@@ -83,10 +83,10 @@ class VesselConfig:
             raise ValueError(f"beta must be a finite number >= 1, got {self.beta!r}")
         if self.beta < 1:
             raise ValueError(f"beta must be >= 1 (1 = the Vessel's own surface), got {self.beta!r}")
-        positive_finite("delta", self.delta)
+        positive("delta", self.delta)
         if self.softmin not in SOFTMIN_MODES:
             raise ValueError(f"softmin must be one of {SOFTMIN_MODES}, got {self.softmin!r}")
-        object.__setattr__(self, "center_b", finite_vec3("center_b", self.center_b))
+        object.__setattr__(self, "center_b", finite_vector("center_b", self.center_b, 3, "m"))
 
     @property
     def max_points(self) -> float:

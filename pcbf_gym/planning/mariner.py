@@ -47,7 +47,7 @@ from numpy.typing import NDArray
 
 from pcbf_gym.planning import mariner_math
 from pcbf_gym.planning.mariner_math import DISTRIBUTIONS
-from pcbf_gym.utils.checks import positive_finite
+from pcbf_gym.utils.checks import positive
 
 __all__ = ["BACKENDS", "Mariner", "MarinerBatchResult", "MarinerConfig", "MarinerResult"]
 
@@ -91,7 +91,7 @@ class MarinerConfig:
         if not isinstance(axes, (tuple, list, np.ndarray)) or len(axes) != 3:
             raise ValueError(f"needle_axes must be 3 lengths (a_n, b_n, c_n) in m, got {axes!r}")
         for name, v in zip(("a_n", "b_n", "c_n"), axes, strict=True):
-            positive_finite(f"needle_axes[{name}]", v)
+            positive(f"needle_axes[{name}]", v)
         object.__setattr__(self, "needle_axes", tuple(float(v) for v in axes))
         object.__setattr__(self, "order", _check_positive_int("order", self.order))
         object.__setattr__(self, "n_needles", _check_positive_int("n_needles", self.n_needles))
@@ -100,7 +100,7 @@ class MarinerConfig:
             raise ValueError(
                 f"distribution must be one of {DISTRIBUTIONS} or a callable dist(i, n), got {d!r}"
             )
-        s_max = positive_finite("s_max", self.s_max)
+        s_max = positive("s_max", self.s_max)
         if isinstance(self.s_min, bool) or not isinstance(
             self.s_min, (int, float, np.floating, np.integer)
         ):

@@ -1,38 +1,135 @@
-"""Argument checks shared by the configuration dataclasses (errors name the argument)."""
+"""The validation toolkit: argument and config-field checks that name what is wrong.
+
+Every public function and every config's ``__post_init__`` checks its input through
+these helpers, so that a bad value always fails the same way: a :class:`ConfigError`
+(a ``ValueError``) reading ``"<name> must be <what>, got <value>"``, raised where the
+value enters, never a silent wrong answer or a crash deep inside.
+
+Booleans are not numbers here (``True`` is not a count of 1), and strings are not
+booleans (``"no"`` is truthy, so it is rejected rather than kept).
+
+Example:
+    >>> positive("gamma", 2)
+    2.0
+    >>> integer("n_needles", 0, minimum=1)
+    Traceback (most recent call last):
+    ...
+    pcbf_gym.utils.checks.ConfigError: n_needles must be an integer >= 1, got 0
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from typing import Any
 
 import numpy as np
 
-__all__ = ["finite_vec3", "positive_finite"]
+__all__ = [
+    "ConfigError",
+    "boolean",
+    "finite",
+    "finite_vector",
+    "in_range",
+    "integer",
+    "interval",
+    "is_integer",
+    "is_real",
+    "nonnegative",
+    "one_of",
+    "positive",
+    "probability",
+    "require",
+]
 
 
-def positive_finite(name: str, value: Any) -> float:
-    """``float(value)`` if it is a finite real number > 0.
+class ConfigError(ValueError):
+    """A configuration key or value (or a function argument) that does not fit."""
 
-    Raises:
-        ValueError: Naming ``name`` otherwise (booleans are rejected too).
-    """
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+
+def require(ok: bool, name: str, value: object, what: str) -> None:
+    """Raise :class:`ConfigError` ``"<name> must be <what>, got <value>"`` unless ``ok``."""
+    if not ok:
+        raise ConfigError(f"{name} must be {what}, got {value!r}")
+
+
+def is_real(value: object) -> bool:
+    """Whether ``value`` is a real number (Python or numpy; booleans excluded)."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    )
+
+
+def is_integer(value: object) -> bool:
+    """Whether ``value`` is an integer (Python or numpy; booleans excluded)."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def finite(name: str, value: Any) -> float:
+    """``float(value)`` if it is a finite real number."""
+    require(is_real(value) and math.isfinite(value), name, value, "a finite number")
     return float(value)
 
 
-def finite_vec3(name: str, value: Any, unit: str = "m") -> tuple[float, float, float]:
-    """``value`` as a tuple of 3 finite floats.
+def positive(name: str, value: Any) -> float:
+    """``float(value)`` if it is a finite real number > 0."""
+    require(is_real(value) and math.isfinite(value) and value > 0, name, value,
+            "a finite number > 0")  # fmt: skip
+    return float(value)
 
-    Raises:
-        ValueError: Naming ``name`` (and ``unit``) if it is not 3 finite numbers.
-    """
+
+def nonnegative(name: str, value: Any) -> float:
+    """``float(value)`` if it is a finite real number >= 0."""
+    require(is_real(value) and math.isfinite(value) and value >= 0, name, value,
+            "a finite number >= 0")  # fmt: skip
+    return float(value)
+
+
+def in_range(name: str, value: Any, low: float, high: float) -> float:
+    """``float(value)`` if it is a finite real number in the closed ``[low, high]``."""
+    ok = is_real(value) and math.isfinite(value) and low <= value <= high
+    require(ok, name, value, f"a number in [{low:g}, {high:g}]")
+    return float(value)
+
+
+def probability(name: str, value: Any) -> float:
+    """``float(value)`` if it is a probability, in ``[0, 1]``."""
+    return in_range(name, value, 0.0, 1.0)
+
+
+def integer(name: str, value: Any, minimum: int | None = None) -> int:
+    """``int(value)`` if it is an integer (>= ``minimum`` when given)."""
+    ok = is_integer(value) and (minimum is None or value >= minimum)
+    require(ok, name, value, "an integer" + ("" if minimum is None else f" >= {minimum}"))
+    return int(value)
+
+
+def boolean(name: str, value: Any) -> bool:
+    """``bool(value)`` if it is ``True`` or ``False`` (numpy booleans too, not strings)."""
+    require(isinstance(value, (bool, np.bool_)), name, value, "True or False")
+    return bool(value)
+
+
+def one_of(name: str, value: Any, choices: Collection[Any]) -> Any:
+    """``value`` if it is one of ``choices``."""
+    ok = isinstance(value, str) if all(isinstance(c, str) for c in choices) else True
+    require(ok and value in choices, name, value, f"one of {sorted(choices)}")
+    return value
+
+
+def finite_vector(name: str, value: Any, n: int, unit: str = "") -> tuple[float, ...]:
+    """``value`` as a tuple of ``n`` finite floats (``unit`` goes into the message)."""
     try:
         v = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         v = np.full(0, np.nan)
-    if v.shape != (3,) or not np.isfinite(v).all():
-        raise ValueError(f"{name} must be 3 finite coordinates in {unit}, got {value!r}")
-    return (float(v[0]), float(v[1]), float(v[2]))
+    what = f"{n} finite numbers" + (f" in {unit}" if unit else "")
+    require(v.shape == (n,) and bool(np.isfinite(v).all()), name, value, what)
+    return tuple(float(x) for x in v)
+
+
+def interval(name: str, value: Any) -> tuple[float, float]:
+    """``value`` as a finite ``(low, high)`` pair with ``low <= high``."""
+    lo, hi = finite_vector(name, value, 2)
+    require(lo <= hi, name, value, "a (low, high) pair with low <= high")
+    return lo, hi

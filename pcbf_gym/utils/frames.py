@@ -1,4 +1,9 @@
-"""Frame changes shared by the wrappers, planners, baselines and the Go2 model code."""
+"""The frames toolkit: planar frame changes, angle wrapping and path length.
+
+Shared by the wrappers, planners, baselines, the benchmark and the Go2 model code, so
+that every site transforms and measures the same way. Planar poses are ``(x, y, yaw)``
+in m, m, rad; a body frame ``B`` has its origin at the pose and its x axis along yaw.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["quat_to_mat", "to_body"]
+__all__ = ["path_length", "quat_to_mat", "to_body", "to_world", "wrap_angle"]
 
 
 def to_body(points_w: NDArray[np.floating], pose: NDArray[np.floating]) -> NDArray[np.float64]:
@@ -28,6 +33,48 @@ def to_body(points_w: NDArray[np.floating], pose: NDArray[np.floating]) -> NDArr
     dx, dy = p[..., 0] - pose[0], p[..., 1] - pose[1]
     p[..., 0], p[..., 1] = c * dx + s * dy, -s * dx + c * dy
     return p
+
+
+def to_world(points_b: NDArray[np.floating], pose: NDArray[np.floating]) -> NDArray[np.float64]:
+    """Body-frame points of planar ``pose = (x, y, yaw)`` expressed in the world frame.
+
+    The inverse of :func:`to_body`; the same shapes and column rules.
+    """
+    p = np.array(points_b, dtype=np.float64)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    bx, by = p[..., 0].copy(), p[..., 1].copy()
+    p[..., 0], p[..., 1] = pose[0] + c * bx - s * by, pose[1] + s * bx + c * by
+    return p
+
+
+def wrap_angle(angle: Any) -> Any:
+    """Angles (rad) wrapped to ``[-pi, pi)``: a float, or an array of the input's shape."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def path_length(points: Any, name: str = "points") -> float:
+    """Length of the polyline through ``points``.
+
+    Args:
+        points: ``(T, D)`` finite positions along the path (m), ``T >= 1``; typically
+            ``D = 2`` (x, y).
+        name: The argument's name in error messages.
+
+    Returns:
+        Sum of the segment lengths, m (0.0 for ``T = 1``).
+
+    Raises:
+        ValueError: If ``points`` is not a 2-D finite array with at least one row.
+    """
+    try:
+        p = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be a (T, D) array of numbers") from err
+    if p.ndim != 2 or p.shape[0] < 1:
+        raise ValueError(f"{name} must have shape (T, D) with T >= 1, got {p.shape}")
+    if not np.isfinite(p).all():
+        raise ValueError(f"{name} contains NaN or inf")
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
 
 
 def quat_to_mat(q: Any, xp: ModuleType = np) -> Any:

@@ -18,6 +18,8 @@ Example:
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 import types
 import typing
 from collections.abc import Mapping
@@ -26,15 +28,87 @@ from typing import Any, TypeVar
 
 import yaml
 
+from pcbf_gym.utils import checks
 from pcbf_gym.utils.checks import ConfigError, require
 
 T = TypeVar("T")
 
-__all__ = ["ConfigError", "coerce", "from_dict", "load_yaml", "replace", "require", "to_dict"]
+__all__ = [
+    "ConfigError",
+    "check_fields",
+    "coerce",
+    "from_dict",
+    "load_yaml",
+    "replace",
+    "require",
+    "to_dict",
+]
 
 
+@functools.cache
 def _field_types(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
+
+
+def check_fields(config: Any) -> None:
+    """Check every field of a config dataclass against its annotation, in place.
+
+    The first step of every config's ``__post_init__``: a field annotated ``bool``
+    takes only ``True``/``False`` (not ``"no"``), ``int`` only integers (not ``True`` or
+    ``1.5``), ``float`` only real numbers that are not NaN (stored as ``float``), ``str``
+    only strings, ``tuple[...]`` a sequence of the annotated length and element types
+    (stored as a tuple), a nested config an instance of its class; ``X | None`` also
+    takes ``None``. Ranges and cross-field rules stay with each config's own checks.
+
+    Raises:
+        ConfigError: Naming ``<Class>.<field>``, the expected kind and the value.
+    """
+    cls = type(config)
+    hints = _field_types(cls)
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        checked = _checked(value, hints[f.name], f"{cls.__name__}.{f.name}")
+        if checked is not value:
+            object.__setattr__(config, f.name, checked)
+
+
+def _checked(value: Any, tp: Any, name: str) -> Any:
+    """``value`` if it fits annotation ``tp`` (converted: int -> float, list -> tuple)."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None and len(args) < len(typing.get_args(tp)):
+            return None
+        return _checked(value, args[0], name) if len(args) == 1 else value
+    if origin is typing.Literal:
+        checks.one_of(name, value, typing.get_args(tp))
+        return value
+    if tp is bool:
+        return checks.boolean(name, value)
+    if tp is int:
+        return checks.integer(name, value)
+    if tp is float:
+        require(checks.is_real(value) and not math.isnan(value), name, value, "a number")
+        return value if type(value) is float else float(value)
+    if tp is str:
+        require(isinstance(value, str), name, value, "a string")
+        return value
+    if origin is tuple:
+        return _checked_tuple(value, typing.get_args(tp), name)
+    if _is_dataclass_type(tp):
+        require(isinstance(value, tp), name, value, f"a {tp.__name__}")
+    return value
+
+
+def _checked_tuple(value: Any, args: tuple[Any, ...], name: str) -> tuple[Any, ...]:
+    require(isinstance(value, (tuple, list)), name, value, "a sequence")
+    if len(args) == 2 and args[1] is Ellipsis:
+        args = (args[0],) * len(value)
+    require(len(value) == len(args), name, value, f"{len(args)} values")
+    pairs = enumerate(zip(value, args, strict=True))
+    out = tuple(_checked(v, a, f"{name}[{i}]") for i, (v, a) in pairs)
+    unchanged = isinstance(value, tuple) and all(a is b for a, b in zip(out, value, strict=True))
+    return value if unchanged else out
 
 
 def _is_dataclass_type(tp: Any) -> bool:

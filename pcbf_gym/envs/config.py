@@ -10,10 +10,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from pcbf_gym.config import require
+from pcbf_gym.config import check_fields, require
 from pcbf_gym.robots.kinematic import KinematicBodyConfig
 from pcbf_gym.robots.legged import LeggedBodyConfig
 from pcbf_gym.sensors.lidar import LidarConfig
+from pcbf_gym.utils import checks
 from pcbf_gym.worlds import PaperWorldConfig, WallWorldConfig
 
 __all__ = [
@@ -52,9 +53,8 @@ class WorldSourceConfig:
     wall: WallWorldConfig = field(default_factory=WallWorldConfig)
 
     def __post_init__(self) -> None:
-        require(
-            self.source in WORLD_SOURCES, "world.source", self.source, f"one of {WORLD_SOURCES}"
-        )
+        check_fields(self)
+        checks.one_of("world.source", self.source, WORLD_SOURCES)
         require(
             self.source != "yaml" or bool(self.path),
             "world.path",
@@ -82,13 +82,9 @@ class ObservationConfig:
     include_last_action: bool = True
 
     def __post_init__(self) -> None:
-        require(self.mode in OBS_MODES, "observation.mode", self.mode, f"one of {OBS_MODES}")
-        require(
-            isinstance(self.n_sectors, int) and self.n_sectors >= 1,
-            "observation.n_sectors",
-            self.n_sectors,
-            "an int >= 1",
-        )
+        check_fields(self)
+        checks.one_of("observation.mode", self.mode, OBS_MODES)
+        checks.integer("observation.n_sectors", self.n_sectors, minimum=1)
 
 
 @dataclass(frozen=True)
@@ -108,14 +104,9 @@ class RewardConfig:
     time: float = 0.01
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for k in ("progress", "success", "collision", "time"):
-            v = getattr(self, k)
-            require(
-                isinstance(v, (int, float)) and math.isfinite(v),
-                f"reward.{k}",
-                v,
-                "a finite number",
-            )
+            checks.finite(f"reward.{k}", getattr(self, k))
 
 
 @dataclass(frozen=True)
@@ -136,10 +127,10 @@ class RenderConfig:
     lidar_stride: int = 4
 
     def __post_init__(self) -> None:
-        require(self.camera in ("chase", "top"), "render.camera", self.camera, "'chase' or 'top'")
+        check_fields(self)
+        checks.one_of("render.camera", self.camera, ("chase", "top"))
         for k in ("width", "height", "lidar_stride"):
-            v = getattr(self, k)
-            require(isinstance(v, int) and v >= 1, f"render.{k}", v, "an int >= 1")
+            checks.integer(f"render.{k}", getattr(self, k), minimum=1)
 
 
 @dataclass(frozen=True)
@@ -187,44 +178,18 @@ class Go2NavConfig:
     max_episode_steps: int = 600
 
     def __post_init__(self) -> None:
-        require(self.body in BODIES, "body", self.body, f"one of {BODIES}")
+        check_fields(self)
+        checks.one_of("body", self.body, BODIES)
         lo, hi = self.action_low, self.action_high
         require(
-            len(lo) == 3
-            and len(hi) == 3
-            and all(math.isfinite(v) for v in (*lo, *hi))
+            all(math.isfinite(v) for v in (*lo, *hi))
             and all(a < b for a, b in zip(lo, hi, strict=True)),
             "action_low/action_high",
             (lo, hi),
             "3 finite limits each with low < high",
         )
-        require(
-            self.action_mode in ACTION_MODES,
-            "action_mode",
-            self.action_mode,
-            f"one of {ACTION_MODES}",
-        )
-        require(
-            math.isfinite(self.control_dt) and self.control_dt > 0,
-            "control_dt",
-            self.control_dt,
-            "a period > 0 s",
-        )
-        require(
-            isinstance(self.substeps, int) and self.substeps >= 1,
-            "substeps",
-            self.substeps,
-            "an int >= 1",
-        )
-        require(
-            math.isfinite(self.success_radius) and self.success_radius > 0,
-            "success_radius",
-            self.success_radius,
-            "a radius > 0 m",
-        )
-        require(
-            isinstance(self.max_episode_steps, int) and self.max_episode_steps >= 1,
-            "max_episode_steps",
-            self.max_episode_steps,
-            "an int >= 1",
-        )
+        checks.one_of("action_mode", self.action_mode, ACTION_MODES)
+        checks.positive("control_dt", self.control_dt)
+        checks.integer("substeps", self.substeps, minimum=1)
+        checks.positive("success_radius", self.success_radius)
+        checks.integer("max_episode_steps", self.max_episode_steps, minimum=1)

@@ -28,7 +28,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from pcbf_gym.config import ConfigError
+from pcbf_gym.config import check_fields, require
+from pcbf_gym.utils import checks
 
 __all__ = ["MISS", "Lidar", "LidarConfig", "LidarScan", "ray_directions_s"]
 
@@ -78,64 +79,40 @@ class LidarConfig:
     flg_static: bool = True
 
     def __post_init__(self) -> None:
-        _check(self.mode in ("ring", "multi"), "mode", self.mode, "'ring' or 'multi'")
-        _check(_is_int(self.n_rays) and self.n_rays >= 1, "n_rays", self.n_rays, "an int >= 1")
-        _check(
-            _is_int(self.channels) and self.channels >= 1, "channels", self.channels, "an int >= 1"
-        )
-        lo, hi = _pair(self.horizontal_fov, "horizontal_fov")
-        _check(
+        check_fields(self)
+        n = "LidarConfig."
+        checks.one_of(n + "mode", self.mode, ("ring", "multi"))
+        checks.integer(n + "n_rays", self.n_rays, minimum=1)
+        checks.integer(n + "channels", self.channels, minimum=1)
+        lo, hi = checks.finite_vector(n + "horizontal_fov", self.horizontal_fov, 2, "deg")
+        require(
             0.0 < hi - lo <= 360.0,
-            "horizontal_fov",
+            n + "horizontal_fov",
             self.horizontal_fov,
             "(min, max) deg with 0 < max - min <= 360",
         )
-        vlo, vhi = _pair(self.vertical_fov, "vertical_fov")
-        _check(
+        vlo, vhi = checks.finite_vector(n + "vertical_fov", self.vertical_fov, 2, "deg")
+        require(
             -90.0 <= vlo <= vhi <= 90.0 and (vhi > vlo or self.channels == 1),
-            "vertical_fov",
+            n + "vertical_fov",
             self.vertical_fov,
             "(min, max) deg in [-90, 90], min < max (min == max only with 1 channel)",
         )
-        _check(
-            _finite(self.range_min) and self.range_min >= 0.0,
-            "range_min",
-            self.range_min,
-            "a range >= 0 m",
-        )
-        _check(
-            _finite(self.range_max) and self.range_max > self.range_min,
-            "range_max",
+        checks.nonnegative(n + "range_min", self.range_min)
+        require(
+            math.isfinite(self.range_max) and self.range_max > self.range_min,
+            n + "range_max",
             self.range_max,
             "a finite range > range_min m",
         )
-        _check(
-            isinstance(self.site, str) and bool(self.site),
-            "site",
-            self.site,
-            "a non-empty site name",
-        )
-        _check(
-            _finite(self.range_noise_std) and self.range_noise_std >= 0.0,
-            "range_noise_std",
-            self.range_noise_std,
-            "a std >= 0 m",
-        )
-        _check(
-            _finite(self.dropout_prob) and 0.0 <= self.dropout_prob <= 1.0,
-            "dropout_prob",
-            self.dropout_prob,
-            "a probability in [0, 1]",
-        )
-        _check(
-            self.z_min_b is None or _finite(self.z_min_b),
-            "z_min_b",
-            self.z_min_b,
-            "a finite height in m or None",
-        )
-        _check(
-            len(self.geomgroup) == 6 and all(g in (0, 1) for g in self.geomgroup),
-            "geomgroup",
+        require(bool(self.site), n + "site", self.site, "a non-empty site name")
+        checks.nonnegative(n + "range_noise_std", self.range_noise_std)
+        checks.probability(n + "dropout_prob", self.dropout_prob)
+        if self.z_min_b is not None:
+            checks.finite(n + "z_min_b", self.z_min_b)
+        require(
+            all(g in (0, 1) for g in self.geomgroup),
+            n + "geomgroup",
             self.geomgroup,
             "6 flags, each 0 or 1",
         )
@@ -144,25 +121,6 @@ class LidarConfig:
     def num_rays(self) -> int:
         """Total rays per scan: ``n_rays`` (ring) or ``channels * n_rays`` (multi)."""
         return self.n_rays * (self.channels if self.mode == "multi" else 1)
-
-
-def _is_int(v: object) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
-
-
-def _finite(v: object) -> bool:
-    return isinstance(v, (int, float, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _pair(v: object, key: str) -> tuple[float, float]:
-    ok = isinstance(v, (tuple, list)) and len(v) == 2 and all(_finite(x) for x in v)
-    _check(ok, key, v, "two finite numbers (deg)")
-    return float(v[0]), float(v[1])
-
-
-def _check(ok: bool, key: str, value: object, what: str) -> None:
-    if not ok:
-        raise ConfigError(f"LidarConfig.{key} must be {what}, got {value!r}")
 
 
 def ray_directions_s(config: LidarConfig) -> np.ndarray:

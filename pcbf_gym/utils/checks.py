@@ -29,6 +29,7 @@ __all__ = [
     "ConfigError",
     "boolean",
     "finite",
+    "finite_array",
     "finite_vector",
     "in_range",
     "integer",
@@ -38,6 +39,7 @@ __all__ = [
     "nonnegative",
     "one_of",
     "positive",
+    "positive_vector",
     "probability",
     "require",
 ]
@@ -118,14 +120,56 @@ def one_of(name: str, value: Any, choices: Collection[Any]) -> Any:
 
 
 def finite_vector(name: str, value: Any, n: int, unit: str = "") -> tuple[float, ...]:
-    """``value`` as a tuple of ``n`` finite floats (``unit`` goes into the message)."""
-    try:
-        v = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        v = np.full(0, np.nan)
+    """``value`` (a sequence or numeric array) as a tuple of ``n`` finite floats.
+
+    ``unit`` goes into the message; strings and booleans are not numbers.
+    """
+    if isinstance(value, np.ndarray):
+        ok = value.shape == (n,) and value.dtype.kind in "iuf"
+    else:
+        ok = isinstance(value, (tuple, list)) and len(value) == n and all(map(is_real, value))
+    ok = ok and all(math.isfinite(v) for v in value)
     what = f"{n} finite numbers" + (f" in {unit}" if unit else "")
-    require(v.shape == (n,) and bool(np.isfinite(v).all()), name, value, what)
-    return tuple(float(x) for x in v)
+    require(ok, name, value, what)
+    return tuple(float(v) for v in value)
+
+
+def positive_vector(name: str, value: Any, n: int, unit: str = "") -> tuple[float, ...]:
+    """``value`` as a tuple of ``n`` finite floats, each > 0 (sizes, semi-axes)."""
+    out = finite_vector(name, value, n, unit)
+    require(min(out) > 0, name, value, f"{n} numbers > 0" + (f" in {unit}" if unit else ""))
+    return out
+
+
+def finite_array(
+    name: str, value: Any, shape: tuple[int | str, ...], *, min_rows: int = 0
+) -> np.ndarray:
+    """``value`` as a finite float64 array of ``shape`` (a letter: any size on that axis).
+
+    Args:
+        name: The argument's name in messages.
+        value: Array-like of numbers.
+        shape: Required shape, e.g. ``("T", 3)``.
+        min_rows: Least size of the first axis.
+
+    Returns:
+        A float64 array (a copy only where ``value`` was not one already).
+    """
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{name} must be an array of numbers, got {value!r}") from err
+    fits = arr.ndim == len(shape) and all(
+        isinstance(want, str) or want == got for want, got in zip(shape, arr.shape, strict=False)
+    )
+    wanted = "(" + ", ".join(map(str, shape)) + ")"
+    if not fits:
+        raise ConfigError(f"{name} must have shape {wanted}, got {arr.shape}")
+    if arr.shape[0] < min_rows:
+        raise ConfigError(f"{name} must hold at least {min_rows} rows, got {arr.shape[0]}")
+    if not np.isfinite(arr).all():
+        raise ConfigError(f"{name} contains NaN or inf")
+    return arr
 
 
 def interval(name: str, value: Any) -> tuple[float, float]:

@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pcbf_gym.utils import checks
+
 __all__ = ["path_length", "quat_to_mat", "to_body", "to_world", "wrap_angle"]
 
 
@@ -66,14 +68,7 @@ def path_length(points: Any, name: str = "points") -> float:
     Raises:
         ValueError: If ``points`` is not a 2-D finite array with at least one row.
     """
-    try:
-        p = np.asarray(points, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name} must be a (T, D) array of numbers") from err
-    if p.ndim != 2 or p.shape[0] < 1:
-        raise ValueError(f"{name} must have shape (T, D) with T >= 1, got {p.shape}")
-    if not np.isfinite(p).all():
-        raise ValueError(f"{name} contains NaN or inf")
+    p = checks.finite_array(name, points, ("T", "D"), min_rows=1)
     return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
 
 

@@ -28,7 +28,7 @@ import numpy as np
 import yaml
 
 from pcbf_gym.config import ConfigError
-from pcbf_gym.worlds._geometry import as_finite_float, as_finite_tuple
+from pcbf_gym.utils import checks
 from pcbf_gym.worlds.obstacles import Box, Cylinder, Obstacle, obstacle_distance
 from pcbf_gym.worlds.world import World
 
@@ -43,33 +43,6 @@ __all__ = [
     "wall_world",
     "world_from_dict",
 ]
-
-
-def _check_count(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-        raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
-    return int(value)
-
-
-def _check_range(value: Any, name: str) -> tuple[float, float]:
-    lo, hi = as_finite_tuple(value, 2, name)
-    if lo > hi:
-        raise ValueError(f"{name} must satisfy low <= high, got {(lo, hi)}")
-    return (lo, hi)
-
-
-def _check_size(value: Any, name: str) -> tuple[float, float]:
-    size = as_finite_tuple(value, 2, name)
-    if min(size) <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {size}")
-    return size  # type: ignore[return-value]
-
-
-def _check_nonnegative(value: Any, name: str) -> float:
-    out = as_finite_float(value, name)
-    if out < 0.0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
-    return out
 
 
 @dataclass(frozen=True)
@@ -122,32 +95,27 @@ class PaperWorldConfig:
 
     def __post_init__(self) -> None:
         sets = {
-            "start": as_finite_tuple(self.start, 3, "start"),
-            "goal": as_finite_tuple(self.goal, 2, "goal"),
-            "bounds": as_finite_tuple(self.bounds, 4, "bounds"),
-            "n_vertical": _check_count(self.n_vertical, "n_vertical"),
-            "n_horizontal": _check_count(self.n_horizontal, "n_horizontal"),
-            "max_retries": _check_count(self.max_retries, "max_retries"),
-            "height": as_finite_float(self.height, "height", positive=True),
-            "min_gap": _check_nonnegative(self.min_gap, "min_gap"),
-            "start_goal_clearance": _check_nonnegative(
-                self.start_goal_clearance, "start_goal_clearance"
+            "start": checks.finite_vector("start", self.start, 3),
+            "goal": checks.finite_vector("goal", self.goal, 2),
+            "bounds": checks.finite_vector("bounds", self.bounds, 4),
+            "n_vertical": checks.integer("n_vertical", self.n_vertical, minimum=0),
+            "n_horizontal": checks.integer("n_horizontal", self.n_horizontal, minimum=0),
+            "max_retries": checks.integer("max_retries", self.max_retries, minimum=0),
+            "height": checks.positive("height", self.height),
+            "min_gap": checks.nonnegative("min_gap", self.min_gap),
+            "start_goal_clearance": checks.nonnegative(
+                "start_goal_clearance", self.start_goal_clearance
             ),
         }
         for family in ("vertical", "horizontal"):
             for axis in ("x", "y"):
                 key = f"{family}_{axis}_range"
-                sets[key] = _check_range(getattr(self, key), key)
+                sets[key] = checks.interval(key, getattr(self, key))
             key = f"{family}_box_size"
-            sets[key] = _check_size(getattr(self, key), key)
+            sets[key] = checks.positive_vector(key, getattr(self, key), 2)
             key = f"{family}_cylinder_radius"
-            sets[key] = as_finite_float(getattr(self, key), key, positive=True)
-        prob = as_finite_float(self.box_probability, "box_probability")
-        if not 0.0 <= prob <= 1.0:
-            raise ValueError(f"box_probability must lie in [0, 1], got {prob}")
-        sets["box_probability"] = prob
-        if not isinstance(self.name_prefix, str):
-            raise ValueError(f"name_prefix must be a string, got {self.name_prefix!r}")
+            sets[key] = checks.positive(key, getattr(self, key))
+        sets["box_probability"] = checks.probability("box_probability", self.box_probability)
         for key, value in sets.items():
             object.__setattr__(self, key, value)
 
@@ -161,12 +129,6 @@ class PaperWorldConfig:
             "box_size": getattr(self, f"{name}_box_size"),
             "cylinder_radius": getattr(self, f"{name}_cylinder_radius"),
         }
-
-
-def _check_seed(seed: Any, name: str = "seed") -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"{name} must be a non-negative integer, got {seed!r}")
-    return int(seed)
 
 
 def _candidate(
@@ -201,7 +163,7 @@ def paper_world(seed: int, config: PaperWorldConfig | None = None) -> World:
     Raises:
         ValueError: If ``seed`` is not a non-negative integer.
     """
-    seed = _check_seed(seed)
+    seed = checks.integer("seed", seed, minimum=0)
     cfg = PaperWorldConfig() if config is None else config
     if not isinstance(cfg, PaperWorldConfig):
         raise ValueError(f"config must be a PaperWorldConfig, got {type(cfg).__name__}")
@@ -250,7 +212,7 @@ def benchmark_worlds(
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
-    base = _check_seed(base_seed, "base_seed")
+    base = checks.integer("base_seed", base_seed, minimum=0)
     return [paper_world(base + k, config) for k in range(int(n))]
 
 
@@ -288,18 +250,16 @@ class WallWorldConfig:
     name: str = "wall"
 
     def __post_init__(self) -> None:
-        n = _check_count(self.n_boxes, "n_boxes")
-        if n < 1:
-            raise ValueError(f"n_boxes must be >= 1, got {n}")
+        n = checks.integer("n_boxes", self.n_boxes, minimum=1)
         sets = {
-            "start": as_finite_tuple(self.start, 3, "start"),
-            "goal": as_finite_tuple(self.goal, 2, "goal"),
-            "wall_x": as_finite_float(self.wall_x, "wall_x"),
-            "wall_center_y": as_finite_float(self.wall_center_y, "wall_center_y"),
+            "start": checks.finite_vector("start", self.start, 3),
+            "goal": checks.finite_vector("goal", self.goal, 2),
+            "wall_x": checks.finite("wall_x", self.wall_x),
+            "wall_center_y": checks.finite("wall_center_y", self.wall_center_y),
             "n_boxes": n,
-            "box_size": _check_size(self.box_size, "box_size"),
-            "height": as_finite_float(self.height, "height", positive=True),
-            "bounds": as_finite_tuple(self.bounds, 4, "bounds"),
+            "box_size": checks.positive_vector("box_size", self.box_size, 2),
+            "height": checks.positive("height", self.height),
+            "bounds": checks.finite_vector("bounds", self.bounds, 4),
         }
         if not isinstance(self.name, str):
             raise ValueError(f"name must be a string, got {self.name!r}")

@@ -21,10 +21,9 @@ from typing import Any, ClassVar
 import numpy as np
 
 from pcbf_gym.config import ConfigError, from_dict
+from pcbf_gym.utils import checks
 from pcbf_gym.worlds._geometry import (
     FloatArray,
-    as_finite_float,
-    as_finite_tuple,
     as_points,
     convex_polygon_signed_distance,
     format_numbers,
@@ -68,15 +67,13 @@ class Box:
     kind: ClassVar[str] = "box"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "center", as_finite_tuple(self.center, 2, "Box.center"))
-        half = as_finite_tuple(self.half_size, 2, "Box.half_size")
+        object.__setattr__(self, "center", checks.finite_vector("Box.center", self.center, 2))
+        half = checks.finite_vector("Box.half_size", self.half_size, 2)
         if min(half) <= 0.0:
             raise ValueError(f"Box.half_size must be > 0, got {half}")
         object.__setattr__(self, "half_size", half)
-        object.__setattr__(
-            self, "height", as_finite_float(self.height, "Box.height", positive=True)
-        )
-        object.__setattr__(self, "yaw", as_finite_float(self.yaw, "Box.yaw"))
+        object.__setattr__(self, "height", checks.positive("Box.height", self.height))
+        object.__setattr__(self, "yaw", checks.finite("Box.yaw", self.yaw))
         object.__setattr__(self, "label", _check_label(self.label))
 
     def corners(self) -> FloatArray:
@@ -157,13 +154,9 @@ class Cylinder:
     kind: ClassVar[str] = "cylinder"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "center", as_finite_tuple(self.center, 2, "Cylinder.center"))
-        object.__setattr__(
-            self, "radius", as_finite_float(self.radius, "Cylinder.radius", positive=True)
-        )
-        object.__setattr__(
-            self, "height", as_finite_float(self.height, "Cylinder.height", positive=True)
-        )
+        object.__setattr__(self, "center", checks.finite_vector("Cylinder.center", self.center, 2))
+        object.__setattr__(self, "radius", checks.positive("Cylinder.radius", self.radius))
+        object.__setattr__(self, "height", checks.positive("Cylinder.height", self.height))
         object.__setattr__(self, "label", _check_label(self.label))
 
     def signed_distance(self, points_xy: Any) -> FloatArray:

@@ -16,10 +16,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pcbf_gym.utils import checks
 from pcbf_gym.worlds._geometry import (
     FloatArray,
-    as_finite_float,
-    as_finite_tuple,
     as_points,
 )
 from pcbf_gym.worlds.obstacles import Obstacle
@@ -54,10 +53,8 @@ class OccupancyGrid:
         occ = occ.copy()
         occ.setflags(write=False)
         object.__setattr__(self, "occupied", occ)
-        object.__setattr__(self, "origin", as_finite_tuple(self.origin, 2, "origin"))
-        object.__setattr__(
-            self, "resolution", as_finite_float(self.resolution, "resolution", positive=True)
-        )
+        object.__setattr__(self, "origin", checks.finite_vector("origin", self.origin, 2))
+        object.__setattr__(self, "resolution", checks.positive("resolution", self.resolution))
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, OccupancyGrid):
@@ -200,11 +197,11 @@ def rasterize(
     Raises:
         ValueError: On non-finite or inconsistent bounds, resolution <= 0 or inflate < 0.
     """
-    xmin, xmax, ymin, ymax = as_finite_tuple(bounds, 4, "bounds")
+    xmin, xmax, ymin, ymax = checks.finite_vector("bounds", bounds, 4)
     if not (xmin < xmax and ymin < ymax):
         raise ValueError(f"bounds must satisfy xmin < xmax and ymin < ymax, got {bounds}")
-    resolution = as_finite_float(resolution, "resolution", positive=True)
-    inflate = as_finite_float(inflate, "inflate")
+    resolution = checks.positive("resolution", resolution)
+    inflate = checks.finite("inflate", inflate)
     if inflate < 0.0:
         raise ValueError(f"inflate must be >= 0, got {inflate}")
     shape = (_cells_along(ymax - ymin, resolution), _cells_along(xmax - xmin, resolution))

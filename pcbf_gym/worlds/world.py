@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 
 from pcbf_gym.config import ConfigError, from_dict
+from pcbf_gym.utils import checks
 from pcbf_gym.worlds._geometry import (
     FloatArray,
-    as_finite_tuple,
     as_index_set,
     as_points,
     convex_polygon_signed_distance,
@@ -45,29 +45,10 @@ _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]*$")
 
 
 def _check_rgba(rgba: Any, name: str) -> tuple[float, float, float, float]:
-    values = as_finite_tuple(rgba, 4, name)
+    values = checks.finite_vector(name, rgba, 4)
     if not all(0.0 <= v <= 1.0 for v in values):
         raise ValueError(f"{name} entries must lie in [0, 1], got {values}")
     return values  # type: ignore[return-value]
-
-
-def _check_half_extents(half_extents: Any) -> tuple[float, float]:
-    half = as_finite_tuple(half_extents, 2, "half_extents")
-    if min(half) <= 0.0:
-        raise ValueError(f"half_extents must be > 0, got {half}")
-    return half  # type: ignore[return-value]
-
-
-def _as_poses(poses: Any) -> FloatArray:
-    try:
-        arr = np.asarray(poses, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise ValueError("poses must be a (T, 3) array of numbers") from err
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"poses must have shape (T, 3) = (x, y, yaw), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError("poses contains NaN or inf")
-    return arr
 
 
 @dataclass(frozen=True)
@@ -100,9 +81,9 @@ class World:
             if not isinstance(obs, (Box, Cylinder)):
                 raise ValueError(f"obstacles[{i}] must be a Box or Cylinder, got {obs!r}")
         object.__setattr__(self, "obstacles", obstacles)
-        object.__setattr__(self, "start", as_finite_tuple(self.start, 3, "start"))
-        object.__setattr__(self, "goal", as_finite_tuple(self.goal, 2, "goal"))
-        bounds = as_finite_tuple(self.bounds, 4, "bounds")
+        object.__setattr__(self, "start", checks.finite_vector("start", self.start, 3))
+        object.__setattr__(self, "goal", checks.finite_vector("goal", self.goal, 2))
+        bounds = checks.finite_vector("bounds", self.bounds, 4)
         if not (bounds[0] < bounds[1] and bounds[2] < bounds[3]):
             raise ValueError(f"bounds must satisfy xmin < xmax and ymin < ymax, got {bounds}")
         object.__setattr__(self, "bounds", bounds)
@@ -162,7 +143,7 @@ class World:
         Raises:
             ValueError: On a wrong length, NaN/inf, or non-positive half extents.
         """
-        pose_t = as_finite_tuple(pose, 3, "pose")
+        pose_t = checks.finite_vector("pose", pose, 3)
         return float(self.footprint_distances(np.array([pose_t]), half_extents, offset)[0])
 
     def footprint_distances(
@@ -184,9 +165,9 @@ class World:
         Raises:
             ValueError: On wrong shapes, NaN/inf, or non-positive half extents.
         """
-        poses_arr = _as_poses(poses)
-        half = np.array(_check_half_extents(half_extents))
-        off = np.array(as_finite_tuple(offset, 2, "offset"))
+        poses_arr = checks.finite_array("poses", poses, ("T", 3))
+        half = np.array(checks.positive_vector("half_extents", half_extents, 2))
+        off = np.array(checks.finite_vector("offset", offset, 2))
         yaw = poses_arr[:, 2]
         c, s = np.cos(yaw), np.sin(yaw)
         centers = poses_arr[:, :2] + np.stack(

@@ -5,7 +5,7 @@ vessel:
   beta: 1.5                    # safety margin (>= 1)
   delta: 0.001                 # softmin temperature
   softmin: mean                # mean (paper; bound checked) | sum (conservative)
-  center_b: [0.0, 0.0, 0.25]   # m, Vessel centre at the ring LiDAR's height
+center_b: null                 # m; null: the env's cloud_origin_b (Go2Nav: LiDAR, 0.25 m up)
 qp:
   gamma: 2.0                   # 1/s, class-K gain
   weights: [1.0, 1.1, 1.2]     # diagonal of W

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import gymnasium as gym
@@ -9,6 +10,7 @@ from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env as gym_check_env
 
 import pcbf_gym  # noqa: F401
+from pcbf_gym.cbf import VesselConfig
 from pcbf_gym.config import ConfigError
 from pcbf_gym.wrappers import SafetyFilterConfig, VesselSafetyFilter
 
@@ -230,8 +232,39 @@ def test_any_barrier_plugs_in():
         VesselSafetyFilter(gym.make("pcbf_gym/Go2Nav-v0"), barrier=3)
 
 
+@dataclass(frozen=True)
+class Inner:
+    a: float = 1.0
+    b: float = 2.0
+
+
+@dataclass(frozen=True)
+class Outer:
+    inner: Inner = field(default_factory=lambda: Inner(b=5.0))
+
+
 def test_nested_overrides_keep_the_fields_own_defaults():
     from pcbf_gym.config import from_dict
 
+    assert from_dict(Outer, {"inner": {"a": 3.0}}).inner == Inner(a=3.0, b=5.0)
     cfg = from_dict(SafetyFilterConfig, {"vessel": {"beta": 2.0}})
-    assert cfg.vessel.beta == 2.0 and cfg.vessel.center_b == (0.0, 0.0, 0.25)
+    assert cfg.vessel.beta == 2.0 and cfg.vessel.order == 1
+
+
+@pytest.mark.parametrize("mount_z", [0.25, 0.4])
+def test_the_wrappers_centre_on_the_envs_lidar_mount(mount_z):
+    from pcbf_gym.wrappers import MarinerSubgoal
+
+    base = gym.make("pcbf_gym/Go2NavEmpty-v0", lidar={"n_rays": 64},
+                    robot={"lidar_pos_b": (0.0, 0.0, mount_z)})  # fmt: skip
+    assert base.unwrapped.cloud_origin_b == pytest.approx([0.0, 0.0, mount_z])
+    env = VesselSafetyFilter(MarinerSubgoal(base))
+    assert env.barrier.config.center_b == pytest.approx((0.0, 0.0, mount_z))
+    assert env.env._center == pytest.approx([0.0, 0.0, mount_z])
+    explicit = VesselSafetyFilter(base, center_b=(0.0, 0.0, 0.1))
+    assert explicit.barrier.config.center_b == (0.0, 0.0, 0.1)
+
+
+def test_the_vessel_centre_is_set_in_one_place():
+    with pytest.raises(ValueError, match=r"vessel.center_b.*SafetyFilterConfig.center_b"):
+        SafetyFilterConfig(vessel=VesselConfig(center_b=(0.0, 0.0, 0.25)))

@@ -131,6 +131,14 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._distance = math.inf
         self._pose = np.zeros(3)
 
+    @property
+    def cloud_origin_b(self) -> np.ndarray:
+        """``(3,)`` float64, m: where the LiDAR's rays start, in the body frame.
+
+        The frame of ``points_b``; the safety filter and Mariner centre on it.
+        """
+        return self.lidar.pos_bs.copy()
+
     def _bind(self) -> None:
         self.model, self.data = self._pool.model, self._pool.data
         self.robot.bind(self.model, self.data)

@@ -10,6 +10,10 @@ The protocol (documented for any env, not only pcbf_gym's):
 - a callable ``f(env, obs, info) -> (K, 3)``: anything else (a ROS bridge, a simulator
   API).
 
+Where the rays start: an env may declare ``cloud_origin_b``, ``(3,)`` m in the body
+frame (Go2Nav: its LiDAR mount, 0.25 m above the base). The Vessel and Mariner wrappers
+centre on it by default, so moving the sensor moves them along.
+
 The pose, where a wrapper needs one (to hold a world-frame target between updates), is
 read from ``info["pose"]`` = ``(x, y, yaw)`` in the world frame.
 """
@@ -19,11 +23,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from pcbf_gym.sensors.point_cloud import as_points
 
-__all__ = ["CloudSource", "pose_from_info"]
+__all__ = ["CloudSource", "cloud_origin_b", "pose_from_info"]
 
 
 class CloudSource:
@@ -77,3 +82,27 @@ def pose_from_info(info: dict[str, Any]) -> np.ndarray:
     if "pose" not in info:
         raise KeyError("info has no 'pose' (x, y, yaw); this wrapper needs the robot's world pose")
     return np.asarray(info["pose"], dtype=np.float64)
+
+
+def cloud_origin_b(env: Any) -> tuple[float, float, float]:
+    """The body-frame origin of ``env``'s point clouds, m.
+
+    ``env.unwrapped.cloud_origin_b`` for a single env, the (common) value of the
+    sub-envs' attribute for a vector env, and ``(0, 0, 0)`` (the body origin) for an env
+    that declares none.
+
+    Raises:
+        ValueError: If the sub-envs of a vector env declare different origins.
+    """
+    if isinstance(env, gym.vector.VectorEnv):
+        try:
+            origins = {tuple(map(float, o)) for o in env.get_attr("cloud_origin_b")}
+        except AttributeError:
+            return (0.0, 0.0, 0.0)
+        if len(origins) != 1:
+            raise ValueError(f"the sub-envs declare different cloud origins: {sorted(origins)}")
+        return origins.pop()  # type: ignore[return-value]
+    origin = getattr(env.unwrapped, "cloud_origin_b", None)
+    if origin is None:
+        return (0.0, 0.0, 0.0)
+    return tuple(float(v) for v in origin)  # type: ignore[return-value]

@@ -43,10 +43,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from pcbf_gym.config import coerce
+from pcbf_gym.config import check_fields, coerce
 from pcbf_gym.planning import Mariner, MarinerConfig, mariner_math
+from pcbf_gym.utils import checks
 from pcbf_gym.utils.frames import to_body
-from pcbf_gym.wrappers.cloud_source import CloudSource, pose_from_info
+from pcbf_gym.wrappers.cloud_source import CloudSource, cloud_origin_b, pose_from_info
 
 __all__ = ["MarinerSubgoal", "MarinerSubgoalConfig"]
 
@@ -64,7 +65,9 @@ class MarinerSubgoalConfig:
         goal_key: Observation key of the body-frame target.
         subgoal_key: Observation key added in ``"add"`` mode.
         center_b: ``(3,)`` m, needle origin in the body frame: the cloud is shifted by
-            it first (``(0, 0, 0.25)``: the ring LiDAR's height, as for the Vessel).
+            it first. ``None`` (default): the env's ``cloud_origin_b`` (where its
+            LiDAR's rays start, e.g. ``(0, 0, 0.25)`` on Go2Nav), or the body origin for
+            an env that declares none.
         cloud_source: ``"info"`` or ``"obs"``; ``cloud_key``/``mask_key`` as for the
             safety filter.
         cloud_key: Key of the points.
@@ -80,7 +83,7 @@ class MarinerSubgoalConfig:
     mode: str = "add"
     goal_key: str = "goal"
     subgoal_key: str = "subgoal"
-    center_b: tuple[float, float, float] = (0.0, 0.0, 0.25)
+    center_b: tuple[float, float, float] | None = None
     cloud_source: str = "info"
     cloud_key: str = "points_b"
     mask_key: str = "mask"
@@ -89,19 +92,13 @@ class MarinerSubgoalConfig:
     timing: bool = True
 
     def __post_init__(self) -> None:
-        if self.selection not in ("segment", "tip"):
-            raise ValueError(f"selection must be 'segment' or 'tip', got {self.selection!r}")
-        if not (
-            isinstance(self.switch_margin, (int, float)) and 0 <= self.switch_margin < float("inf")
-        ):
-            raise ValueError(f"switch_margin must be a distance >= 0 m, got {self.switch_margin!r}")
-        if isinstance(self.every, bool) or not isinstance(self.every, int) or self.every < 1:
-            raise ValueError(f"every must be an integer >= 1 (env steps), got {self.every!r}")
-        if self.mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
-        c = np.asarray(self.center_b, dtype=np.float64)
-        if c.shape != (3,) or not np.isfinite(c).all():
-            raise ValueError(f"center_b must be 3 finite coordinates in m, got {self.center_b!r}")
+        check_fields(self)
+        checks.one_of("selection", self.selection, ("segment", "tip"))
+        checks.nonnegative("switch_margin", self.switch_margin)
+        checks.integer("every", self.every, minimum=1)
+        checks.one_of("mode", self.mode, MODES)
+        if self.center_b is not None:
+            checks.finite_vector("center_b", self.center_b, 3, "m")
 
 
 class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -148,20 +145,21 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.config = cfg
         self.mariner = Mariner(cfg.mariner, backend=backend, device=device)
         self._fused: Any = None
+        center = cfg.center_b if cfg.center_b is not None else cloud_origin_b(env)
         if backend == "warp" and self.mariner.device == "cpu":
             from pcbf_gym.planning.mariner_warp import WarpSubgoalPlanner
 
             self._fused = WarpSubgoalPlanner(
                 self.mariner.config,
                 self.mariner.needles,
-                cfg.center_b,
+                center,
                 cfg.selection == "segment",
                 cfg.switch_margin,
             )
         if cfg.mode == "add":
             goal = space.spaces[cfg.goal_key]
             self.observation_space = gym.spaces.Dict({**space.spaces, cfg.subgoal_key: goal})
-        self._center = np.asarray(cfg.center_b, dtype=np.float64)
+        self._center = np.asarray(center, dtype=np.float64)
         self._cloud = CloudSource(cfg.cloud_source, cfg.cloud_key, cfg.mask_key)
         self._subgoal_w = np.zeros(2)
         self._heading_w: float | None = None

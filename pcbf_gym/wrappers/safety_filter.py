@@ -25,8 +25,9 @@ import numpy as np
 from gymnasium import spaces
 
 from pcbf_gym.cbf import CBFQP, Barrier, CBFQPConfig, Vessel, VesselConfig
-from pcbf_gym.config import coerce, replace
-from pcbf_gym.wrappers.cloud_source import CloudSource
+from pcbf_gym.config import check_fields, coerce, replace, require
+from pcbf_gym.utils import checks
+from pcbf_gym.wrappers.cloud_source import CloudSource, cloud_origin_b
 
 __all__ = ["SafetyFilterConfig", "VesselSafetyFilter"]
 
@@ -36,10 +37,13 @@ class SafetyFilterConfig:
     """The filter: Vessel shape, CBF-QP and where the cloud comes from.
 
     Attributes:
-        vessel: Vessel parameters: METHOD.md's, centred at the height of the Go2Nav ring
-            LiDAR (``center_b = (0, 0, 0.25)``, the mount 0.25 m above the base): the
-            ring's hits all lie at z = 0.25 in the base frame, outside a base-centred
-            Vessel's vertical semi-axis of 0.2 m, which would then never see them.
+        vessel: Vessel parameters (the paper's defaults). Its centre is set by
+            ``center_b``, not here: ``vessel.center_b`` must stay ``(0, 0, 0)``.
+        center_b: ``(3,)`` m, the Vessel's centre in the body frame. ``None``
+            (default): the env's ``cloud_origin_b``, where its LiDAR's rays start (the
+            Go2Nav ring, 0.25 m above the base; its hits all lie at that height, outside
+            a base-centred Vessel's vertical semi-axis of 0.2 m, which would then never
+            see them), or the body origin for an env that declares none.
         qp: CBF-QP parameters; ``lower``/``upper`` given here override the action bounds.
         use_action_bounds: Bound ``u`` by the action space (when ``qp`` gives none).
         cloud_source: ``"info"`` or ``"obs"`` (a callable can be passed to the wrapper).
@@ -50,13 +54,31 @@ class SafetyFilterConfig:
             Gymnasium's determinism check).
     """
 
-    vessel: VesselConfig = field(default_factory=lambda: VesselConfig(center_b=(0.0, 0.0, 0.25)))
+    vessel: VesselConfig = field(default_factory=VesselConfig)
+    center_b: tuple[float, float, float] | None = None
     qp: CBFQPConfig = field(default_factory=CBFQPConfig)
     use_action_bounds: bool = True
     cloud_source: str = "info"
     cloud_key: str = "points_b"
     mask_key: str = "mask"
     timing: bool = True
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        require(
+            self.vessel.center_b == (0.0, 0.0, 0.0),
+            "vessel.center_b",
+            self.vessel.center_b,
+            "(0, 0, 0): the filter places the Vessel at SafetyFilterConfig.center_b",
+        )
+        if self.center_b is not None:
+            checks.finite_vector("center_b", self.center_b, 3, "m")
+        checks.one_of("cloud_source", self.cloud_source, ("info", "obs"))
+
+    def vessel_for(self, env: Any) -> VesselConfig:
+        """The Vessel config centred for ``env`` (``center_b``, else its cloud origin)."""
+        center = self.center_b if self.center_b is not None else cloud_origin_b(env)
+        return replace(self.vessel, center_b=center)
 
 
 class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
@@ -108,7 +130,7 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self.config = cfg = coerce(SafetyFilterConfig, config, overrides)
         if barrier is not None and not isinstance(barrier, Barrier):
             raise TypeError(f"barrier must be callable as barrier(points_b), got {barrier!r}")
-        self.barrier = barrier if barrier is not None else Vessel.from_config(cfg.vessel)
+        self.barrier = barrier if barrier is not None else Vessel.from_config(cfg.vessel_for(env))
         box = env.action_space
         m = box.shape[0]
         qp_cfg = cfg.qp

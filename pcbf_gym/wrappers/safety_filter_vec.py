@@ -71,11 +71,9 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         )
         gym.vector.VectorActionWrapper.__init__(self, env)
         self.config = cfg = coerce(SafetyFilterConfig, config, overrides)
-        if cfg.cloud_source not in ("obs", "info"):
-            raise ValueError(f"cloud_source must be 'obs' or 'info', got {cfg.cloud_source!r}")
         closed = replace(cfg.qp, lower=None, upper=None, method="auto")
         self._batch = BatchSafetyFilter(
-            Vessel.from_config(cfg.vessel, backend, device), CBFQP(closed)
+            Vessel.from_config(cfg.vessel_for(env), backend, device), CBFQP(closed)
         )
         lo, hi = (cfg.qp.lower, cfg.qp.upper) if cfg.qp.lower is not None else (box.low, box.high)
         bounded = cfg.use_action_bounds or cfg.qp.lower is not None

@@ -57,25 +57,12 @@ from agents.sb3 import (
 )
 from pcbf_gym.config import ConfigError, replace
 from pcbf_gym.envs.config import OBS_MODES
-from pcbf_gym.rl import SafetyTelemetryCallback, progress_bar_callback
+from pcbf_gym.rl import SafetyTelemetryCallback, SaveVecNormalize, progress_bar_callback
 
 BEST_DIR = "best"
 """Sub-directory of the best evaluated model (``best_model.zip``, EvalCallback's name)."""
-
-
-class SaveVecNormalize(BaseCallback):
-    """Save the training env's ``VecNormalize`` statistics (EvalCallback's new-best hook)."""
-
-    def __init__(self, path: Path) -> None:
-        super().__init__()
-        self.path = path
-
-    def _on_step(self) -> bool:
-        vec_normalize = self.model.get_vec_normalize_env()
-        if vec_normalize is not None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            vec_normalize.save(str(self.path))
-        return True
+SWITCHES = {"filter": "Vessel safety filter", "mariner": "Mariner subgoal in the observation"}
+"""``--<name>/--no-<name>`` switches of the config's wrapper stack, and what they switch."""
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -92,18 +79,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--timesteps", type=int, help="training env steps (default: n_timesteps)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-envs", type=int, help="parallel envs (default: the config's)")
-    p.add_argument(
-        "--filter",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="Vessel safety filter on/off (default: the config's)",
-    )
-    p.add_argument(
-        "--mariner",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="Mariner subgoal in the observation on/off (default: the config's)",
-    )
+    for flag, what in SWITCHES.items():
+        p.add_argument(
+            f"--{flag}",
+            action=argparse.BooleanOptionalAction,
+            default=None,
+            help=f"{what} on/off (default: the config's)",
+        )
     p.add_argument("--obs-mode", choices=OBS_MODES, help="observation mode (default: config's)")
     p.add_argument("--out", type=Path, help="run directory (default: runs/<algo>_<filter>_s<seed>)")
     p.add_argument("--eval-freq", type=int, help="env steps between held-out evaluations (0: none)")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import pickle
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -36,6 +38,7 @@ from pcbf_gym.rl import (
     LearnerFeedback,
     PointNetExtractor,
     SafetyTelemetryCallback,
+    SaveVecNormalize,
     WorldSchedule,
 )
 from pcbf_gym.wrappers import GlobalWaypoints, MarinerSubgoal, VesselSafetyFilter
@@ -301,6 +304,55 @@ def test_bad_configs_are_rejected_with_a_clear_error(tmp_path, yaml_text, culpri
     path.write_text(yaml_text + "\n")
     with pytest.raises(ConfigError, match=culprit):
         load_agent_config(path)
+
+
+@pytest.mark.parametrize(
+    ("yaml_text", "key"),
+    [
+        ('normalize: {enabled: "no"}', "normalize.enabled"),
+        ("normalize: {obs_keys: [1]}", "normalize.obs_keys"),
+        ("normalize: {clip_obs: 0}", "normalize.clip_obs"),
+        ("env: {kwargs: [1]}", "env.kwargs"),
+        ("env: {train_worlds: [5, 2]}", "env.train_worlds"),
+        ("env: {max_episode_steps: 0}", "env.max_episode_steps"),
+        ("global_waypoints: {advance_radius: 0}", "global_waypoints.advance_radius"),
+        ("global_waypoints: {exclude: [-1]}", "global_waypoints.exclude[0]"),
+        ("mariner: {backend: cuda}", "mariner.backend"),
+        ("learner: {intervention_penalty: -1}", "learner.intervention_penalty"),
+        ('learner: {store_applied_action: "yes"}', "learner.store_applied_action"),
+        ("eval: {n_worlds: 0}", "eval.n_worlds"),
+        ("n_envs: 0", "n_envs"),
+        ("vec_env: threads", "vec_env"),
+        (
+            "algo: SAC\nhyperparameters: {action_noise: {type: normal, sigma: abc}}",
+            "hyperparameters.action_noise.sigma",
+        ),
+    ],
+)
+def test_config_sections_reject_bad_values_naming_the_key(tmp_path, yaml_text, key):
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml_text + "\n")
+    with pytest.raises(ConfigError, match=f"^{re.escape(key)} must be "):
+        load_agent_config(path)
+
+
+@pytest.mark.parametrize("normalize", [True, False])
+def test_save_vec_normalize_writes_the_training_statistics(tmp_path, normalize):
+    model = build_model(tiny(normalize={"enabled": normalize}, n_envs=1), seed=0)
+    model.learn(64)
+    path = tmp_path / "best" / "vecnormalize.pkl"
+    callback = SaveVecNormalize(path)
+    callback.init_callback(model)
+    assert callback.on_step()
+    if not normalize:
+        assert not path.exists()
+        return
+    with path.open("rb") as f:
+        saved = pickle.load(f)
+    stats = model.get_vec_normalize_env().obs_rms
+    for key, rms in stats.items():
+        np.testing.assert_array_equal(saved.obs_rms[key].mean, rms.mean)
+    assert saved.ret_rms.count == model.get_vec_normalize_env().ret_rms.count
 
 
 def test_config_values_resolve():

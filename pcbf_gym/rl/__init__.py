@@ -4,14 +4,20 @@
   (:class:`LearnerFeedback`, :func:`applied_action_algorithm`) and per-episode world
   choice (:class:`WorldSchedule`).
 - :mod:`pcbf_gym.rl.callbacks`: :class:`SafetyTelemetryCallback` (collisions,
-  interventions, barrier values, QP fallbacks, filter time per rollout).
+  interventions, barrier values, QP fallbacks, filter time per rollout) and
+  :class:`SaveVecNormalize` (normalisation statistics beside a saved model).
 - :mod:`pcbf_gym.rl.features`: :class:`PointNetExtractor` for raw point clouds.
 
 These modules import Stable-Baselines3 and PyTorch; the rest of pcbf_gym does not.
 The agent factory built on them is :mod:`agents.sb3`.
 """
 
-from pcbf_gym.rl.callbacks import SafetyStats, SafetyTelemetryCallback, progress_bar_callback
+from pcbf_gym.rl.callbacks import (
+    SafetyStats,
+    SafetyTelemetryCallback,
+    SaveVecNormalize,
+    progress_bar_callback,
+)
 from pcbf_gym.rl.features import (
     FEATURES_EXTRACTORS,
     PointNetExtractor,
@@ -32,6 +38,7 @@ __all__ = [
     "PointNetExtractor",
     "SafetyStats",
     "SafetyTelemetryCallback",
+    "SaveVecNormalize",
     "WorldSchedule",
     "applied_action_algorithm",
     "features_extractor_class",

@@ -1,4 +1,4 @@
-"""Stable-Baselines3 callbacks: safety telemetry and a progress bar.
+"""Stable-Baselines3 callbacks: safety telemetry, normalisation snapshots, a progress bar.
 
 :class:`SafetyTelemetryCallback` reads the ``infos`` of every vectorised step (the
 env's ``cost``, the filter's ``info["safety"]``) and logs per rollout, under
@@ -19,6 +19,10 @@ writes), and to the console when ``verbose >= 1``:
 The filter keys appear only when some step carried ``info["safety"]``. The callback
 also keeps running totals (:attr:`SafetyTelemetryCallback.totals`, a
 :class:`SafetyStats`) and the per-rollout rows (``history``) for tests and reports.
+
+:class:`SaveVecNormalize` saves the ``VecNormalize`` statistics beside a saved model
+(e.g. as ``EvalCallback``'s ``callback_on_new_best``), so that the model can later be
+evaluated on observations normalised as in training.
 """
 
 from __future__ import annotations
@@ -26,12 +30,21 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-__all__ = ["SafetyStats", "SafetyTelemetryCallback", "TqdmProgressBar", "progress_bar_callback"]
+from pcbf_gym.utils.checks import integer
+
+__all__ = [
+    "SafetyStats",
+    "SafetyTelemetryCallback",
+    "SaveVecNormalize",
+    "TqdmProgressBar",
+    "progress_bar_callback",
+]
 
 
 @dataclass
@@ -124,14 +137,12 @@ class SafetyTelemetryCallback(BaseCallback):
         history: One ``summary()`` dict per logged window, with ``timesteps``.
 
     Raises:
-        ValueError: If ``min_window_steps < 1``.
+        ConfigError: If ``min_window_steps`` is not an integer >= 1.
     """
 
     def __init__(self, min_window_steps: int = 1, verbose: int = 0) -> None:
         super().__init__(verbose=verbose)
-        if isinstance(min_window_steps, bool) or int(min_window_steps) < 1:
-            raise ValueError(f"min_window_steps must be an integer >= 1, got {min_window_steps!r}")
-        self.min_window_steps = int(min_window_steps)
+        self.min_window_steps = integer("min_window_steps", min_window_steps, minimum=1)
         self.totals = SafetyStats()
         self.window = SafetyStats()
         self.history: list[dict[str, float]] = []
@@ -160,6 +171,32 @@ class SafetyTelemetryCallback(BaseCallback):
             parts = [f"{k}={v:.4g}" for k, v in row.items() if k != "timesteps"]
             print(f"[safety] t={self.num_timesteps} " + " ".join(parts))
         self.window = SafetyStats()
+
+
+class SaveVecNormalize(BaseCallback):
+    """Save the training env's ``VecNormalize`` statistics to ``path`` on every call.
+
+    Meant as a hook of another callback, typically ``EvalCallback(...,
+    callback_on_new_best=SaveVecNormalize(best_dir / "vecnormalize.pkl"))``: a model
+    trained on normalised observations is useless without the statistics of the moment
+    it was saved, which keep drifting afterwards. Does nothing when the model's env is
+    not normalised.
+
+    Args:
+        path: The pickle file written by ``VecNormalize.save``; its directory is
+            created when needed.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        super().__init__()
+        self.path = Path(path)
+
+    def _on_step(self) -> bool:
+        vec_normalize = self.model.get_vec_normalize_env()
+        if vec_normalize is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            vec_normalize.save(str(self.path))
+        return True
 
 
 class TqdmProgressBar(BaseCallback):

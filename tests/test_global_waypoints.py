@@ -12,7 +12,9 @@ from agents.performance import PerformanceController
 from pcbf_gym.wrappers import GlobalWaypoints, VesselSafetyFilter
 from pcbf_gym.wrappers.global_waypoints import to_body
 
-PLANNER = {"planning_time": 0.2, "seed": 1, "max_iterations": 1500}
+# No time limit: with a seed and an iteration limit alone RRT* is reproducible, which
+# the checker's same-seed reset comparison needs (a wall-clock limit binds under load).
+PLANNER = {"planning_time": None, "seed": 1, "max_iterations": 1500}
 
 
 def test_goal_is_current_waypoint_in_body_frame():

@@ -60,6 +60,7 @@ from pcbf_gym.robots.kinematic import KinematicBody
 from pcbf_gym.robots.legged import LeggedBody
 from pcbf_gym.sensors.lidar import Lidar, LidarScan
 from pcbf_gym.sensors.point_cloud import PointCloud
+from pcbf_gym.utils.frames import to_body
 from pcbf_gym.worlds import World, empty_world, load_worlds_yaml, paper_world, wall_world
 
 __all__ = ["DISTANCE_CAP", "Go2NavEnv"]
@@ -259,11 +260,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return math.hypot(gx - x, gy - y)
 
     def _goal_b(self) -> np.ndarray:
-        x, y, yaw = self._pose
-        gx, gy = self.world.goal
-        c, s = math.cos(yaw), math.sin(yaw)
-        dx, dy = gx - x, gy - y
-        return np.array([c * dx + s * dy, -s * dx + c * dy])
+        return to_body(self.world.goal, self._pose)
 
     def min_obstacle_distance(self) -> float:
         """Exact distance (m) from the robot's collision box to the nearest obstacle.

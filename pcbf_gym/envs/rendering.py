@@ -7,12 +7,13 @@ viewer, which needs a display.
 
 from __future__ import annotations
 
-import math
 import os
 from typing import Any
 
 import mujoco
 import numpy as np
+
+from pcbf_gym.utils.frames import to_world
 
 __all__ = ["FrameRenderer", "render_frame", "update_viewer"]
 
@@ -36,11 +37,9 @@ class FrameRenderer:
 
 def _hits_world(env: Any) -> np.ndarray:
     """(K, 3) LiDAR hits in the world frame, m."""
-    x, y, yaw = env.robot.pose
-    pts = env.points_b[:: env.config.render.lidar_stride].astype(np.float64)
-    c, s = math.cos(yaw), math.sin(yaw)
-    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return pts @ rot.T + np.array([x, y, env.config.robot.standing_height])
+    pts = to_world(env.points_b[:: env.config.render.lidar_stride], env.robot.pose)
+    pts[:, 2] += env.config.robot.standing_height
+    return pts
 
 
 def _draw_hits(scene: mujoco.MjvScene, hits_w: np.ndarray) -> None:

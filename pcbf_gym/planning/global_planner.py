@@ -54,6 +54,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pcbf_gym.config import check_fields
+from pcbf_gym.utils import checks
+from pcbf_gym.utils.frames import path_length
 from pcbf_gym.worlds import OccupancyGrid, World
 
 __all__ = [
@@ -79,25 +82,6 @@ filter's (0.5, 0.3) m ellipse fits along the path at any yaw and the filter is n
 engaged by obstacles in the map. The paper worlds keep obstacles >= 1.25 m apart and
 >= 1 m from start and goal, so 0.5 m closes no gap.
 """
-
-
-def _check_positive(value: Any, name: str, *, allow_none: bool = False) -> float | None:
-    if value is None and allow_none:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    out = float(value)
-    if not math.isfinite(out) or out <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return out
-
-
-def _check_int(value: Any, name: str, minimum: int) -> int | None:
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be None or an integer >= {minimum}, got {value!r}")
-    return int(value)
 
 
 @dataclass(frozen=True)
@@ -145,44 +129,19 @@ class GlobalPlannerConfig:
     shortcut_straight_line: bool = True
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "resolution", _check_positive(self.resolution, "resolution"))
-        if isinstance(self.inflate, bool) or not isinstance(
-            self.inflate, (int, float, np.integer, np.floating)
-        ):
-            raise ValueError(f"inflate must be a finite number >= 0 (m), got {self.inflate!r}")
-        inflate = float(self.inflate)
-        if not math.isfinite(inflate) or inflate < 0.0:
-            raise ValueError(f"inflate must be a finite number >= 0 (m), got {self.inflate!r}")
-        object.__setattr__(self, "inflate", inflate)
-        object.__setattr__(
-            self,
-            "planning_time",
-            _check_positive(self.planning_time, "planning_time", allow_none=True),
-        )
-        object.__setattr__(
-            self, "max_iterations", _check_int(self.max_iterations, "max_iterations", 1)
-        )
+        check_fields(self)
+        checks.positive("resolution", self.resolution)
+        checks.nonnegative("inflate", self.inflate)
+        for name in ("planning_time", "waypoint_spacing", "range"):
+            if getattr(self, name) is not None:
+                checks.positive(name, getattr(self, name))
+        if self.max_iterations is not None:
+            checks.integer("max_iterations", self.max_iterations, minimum=1)
         if self.planning_time is None and self.max_iterations is None:
             raise ValueError("planning_time and max_iterations cannot both be None (no limit)")
-        object.__setattr__(self, "seed", _check_int(self.seed, "seed", 0))
-        for name in ("simplify", "allow_approximate", "shortcut_straight_line"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
-            object.__setattr__(self, name, bool(getattr(self, name)))
-        object.__setattr__(
-            self,
-            "waypoint_spacing",
-            _check_positive(self.waypoint_spacing, "waypoint_spacing", allow_none=True),
-        )
-        object.__setattr__(self, "range", _check_positive(self.range, "range", allow_none=True))
-        bias = self.goal_bias
-        if (
-            isinstance(bias, bool)
-            or not isinstance(bias, (int, float, np.integer, np.floating))
-            or not 0.0 <= float(bias) <= 1.0
-        ):
-            raise ValueError(f"goal_bias must be a number in [0, 1], got {bias!r}")
-        object.__setattr__(self, "goal_bias", float(bias))
+        if self.seed is not None:
+            checks.integer("seed", self.seed, minimum=0)
+        checks.probability("goal_bias", self.goal_bias)
 
 
 @dataclass(frozen=True)
@@ -255,12 +214,6 @@ def _dilate(occupied: NDArray[np.bool_]) -> NDArray[np.bool_]:
     return out
 
 
-def _polyline_length(points: FloatArray) -> float:
-    if len(points) < 2:
-        return 0.0
-    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
-
-
 def _densify(points: FloatArray, spacing: float) -> FloatArray:
     """Split each segment evenly into pieces of length <= ``spacing`` (vertices kept)."""
     if len(points) < 2:
@@ -306,7 +259,7 @@ def path_is_free(grid: OccupancyGrid, waypoints: Any, step: float | None = None)
         raise ValueError(f"waypoints must have shape (K >= 1, 2), got {pts.shape}")
     if not np.all(np.isfinite(pts)):
         raise ValueError("waypoints must be finite (no NaN/inf)")
-    step = 0.25 * grid.resolution if step is None else _check_positive(step, "step")
+    step = 0.25 * grid.resolution if step is None else checks.positive("step", step)
     samples = _densify(pts, step)
     return bool(np.all(grid.is_free(samples)))
 
@@ -462,7 +415,7 @@ class GlobalPlanner:
         solved = exact or (approx and cfg.allow_approximate)
         return GlobalPath(
             waypoints_w=waypoints,
-            length=_polyline_length(waypoints),
+            length=path_length(waypoints),
             solved=bool(solved),
             exact=bool(exact),
             plan_time=time.perf_counter() - t0,

@@ -46,7 +46,7 @@ import numpy as np
 from pcbf_gym.config import check_fields, coerce
 from pcbf_gym.planning import Mariner, MarinerConfig, mariner_math
 from pcbf_gym.utils import checks
-from pcbf_gym.utils.frames import to_body
+from pcbf_gym.utils.frames import to_body, to_world
 from pcbf_gym.wrappers.cloud_source import CloudSource, cloud_origin_b, pose_from_info
 
 __all__ = ["MarinerSubgoal", "MarinerSubgoalConfig"]
@@ -203,11 +203,8 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
         else:
             index, goal, scales = self._plan_numpy(points, target, heading_b)
         if index >= 0:
-            x, y, yaw = pose
-            c, s = math.cos(yaw), math.sin(yaw)
-            gx, gy = goal[0], goal[1]
-            self._subgoal_w = np.array([x + c * gx - s * gy, y + s * gx + c * gy])
-            self._heading_w = float(self.mariner.angles[index] + yaw)
+            self._subgoal_w = to_world(np.asarray(goal[:2], np.float64), pose)
+            self._heading_w = float(self.mariner.angles[index] + pose[2])
         self._last = {"index": index, "valid_any": index >= 0, "scales": scales}
         if self.config.timing:
             self._last["plan_time"] = time.perf_counter() - t0

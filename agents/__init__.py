@@ -2,7 +2,10 @@
 
 An agent's ``act(obs)`` returns a float32 ``(3,)`` command ``(vx, vy, wz)`` in the robot's
 body frame (m/s, m/s, rad/s): the reference ``u_ref`` that the Vessel CBF-QP filter then
-makes safe.
+makes safe. The protocol (:class:`Agent`) is the library's
+(:mod:`pcbf_gym.benchmark.agent`); the benchmark's built-in methods are registered by
+:mod:`agents.benchmark_methods`, the baselines' closed-loop agents are
+:mod:`agents.nmpc` and :mod:`agents.circulation`.
 
 The Stable-Baselines3 factory (:mod:`agents.sb3`: ``AgentConfig``, ``build_model``,
 ``make_env``, ``make_vec_env``, ``SB3Agent``, ...) is exported here too, but loaded on
@@ -14,7 +17,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from agents.base import Agent
+from agents.base import Agent, StepTimings
 from agents.performance import (
     PerformanceController,
     PerformanceControllerConfig,
@@ -33,16 +36,11 @@ _SB3_EXPORTS = (
 
 __all__ = [
     "Agent",
-    "AgentConfig",
     "PerformanceController",
     "PerformanceControllerConfig",
-    "SB3Agent",
-    "build_model",
-    "load_agent_config",
-    "make_env",
-    "make_env_fn",
-    "make_vec_env",
+    "StepTimings",
     "performance_command",
+    *_SB3_EXPORTS,
 ]
 
 

@@ -13,7 +13,7 @@ holonomic in the plane, so it moves straight at the target while turning to face
 The paper calls the law PD. Its derivative term is optional here and off by default
 (``kd_v = kd_w = 0``): it acts on the change of the target error between consecutive
 calls, ``kd_v * (p_k - p_{k-1}) / dt`` and ``kd_w * wrap(theta_k - theta_{k-1}) / dt``
-(``theta = atan2(y, x)``, difference wrapped to (-pi, pi]), added before clipping.
+(``theta = atan2(y, x)``, difference wrapped to [-pi, pi)), added before clipping.
 Because the body-frame target moves as the robot moves and turns, this term damps the
 approach. It needs the previous error, so ``PerformanceController`` keeps it between
 calls (cleared by ``reset``) and the pure ``performance_command`` takes it as an argument.
@@ -30,6 +30,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.base import Agent
+from pcbf_gym.utils.checks import nonnegative, positive
+from pcbf_gym.utils.frames import wrap_angle
 
 __all__ = [
     "PerformanceController",
@@ -39,15 +41,6 @@ __all__ = [
 
 TARGET_KEYS: tuple[str, ...] = ("subgoal", "goal")
 """Observation keys tried in order for the target: the local subgoal, else the goal."""
-
-
-def _check_number(value: Any, name: str, *, positive: bool) -> float:
-    bad = isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating))
-    out = math.nan if bad else float(value)
-    if not math.isfinite(out) or out < 0.0 or (positive and out == 0.0):
-        bound = "> 0" if positive else ">= 0"
-        raise ValueError(f"{name} must be a finite number {bound}, got {value!r}")
-    return out
 
 
 @dataclass(frozen=True)
@@ -75,9 +68,9 @@ class PerformanceControllerConfig:
 
     def __post_init__(self) -> None:
         for name in ("k_v", "k_w", "kd_v", "kd_w"):
-            object.__setattr__(self, name, _check_number(getattr(self, name), name, positive=False))
+            object.__setattr__(self, name, nonnegative(name, getattr(self, name)))
         for name in ("v_max", "w_max", "dt"):
-            object.__setattr__(self, name, _check_number(getattr(self, name), name, positive=True))
+            object.__setattr__(self, name, positive(name, getattr(self, name)))
 
 
 def _as_target(value: Any, name: str) -> NDArray[np.float64]:
@@ -92,12 +85,6 @@ def _as_target(value: Any, name: str) -> NDArray[np.float64]:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite (no NaN/inf), got {arr.tolist()}")
     return arr[:2]
-
-
-def _wrap(angle: float) -> float:
-    """Wrap an angle to (-pi, pi], rad."""
-    wrapped = math.remainder(angle, 2.0 * math.pi)
-    return math.pi if wrapped == -math.pi else wrapped
 
 
 def performance_command(
@@ -134,7 +121,7 @@ def performance_command(
         p_prev = _as_target(previous_target_b, "previous_target_b")
         heading_prev = math.atan2(p_prev[1], p_prev[0])
         v = v + cfg.kd_v * (p - p_prev) / cfg.dt
-        wz += cfg.kd_w * _wrap(heading - heading_prev) / cfg.dt
+        wz += cfg.kd_w * wrap_angle(heading - heading_prev) / cfg.dt
     speed = float(np.hypot(v[0], v[1]))
     if speed > cfg.v_max:
         v = v * (cfg.v_max / speed)

@@ -27,8 +27,14 @@ from pathlib import Path
 
 import numpy as np
 
-from pcbf_gym.benchmark.methods import METHODS
-from pcbf_gym.benchmark.metrics import episode_rows, format_table, relative_metrics, to_csv_rows
+from pcbf_gym.benchmark import (
+    episode_rows,
+    format_table,
+    method_names,
+    relative_metrics,
+    to_csv_rows,
+)
+from pcbf_gym.benchmark.registry import load_plugins
 from pcbf_gym.benchmark.runner import RunConfig, run_all
 from pcbf_gym.locomotion.policy import packaged_policy_path
 
@@ -74,12 +80,18 @@ def plot(records, methods, world_ids, out: Path) -> None:
     plt.close(fig)
 
 
+PLUGINS = ("agents.benchmark_methods",)
+"""Modules that register the methods (the built-in 13); the workers import them too."""
+
+
 def main(argv: list[str] | None = None) -> int:
+    load_plugins(PLUGINS)
+    known = method_names()
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--worlds", type=int, default=50, help="worlds 0..N-1 (METHOD.md: 50)")
-    ap.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {list(METHODS)}")
+    ap.add_argument("--methods", default=",".join(known), help=f"comma list of {known}")
     ap.add_argument("--lidar-noise", type=float, default=0.0, help="range noise std, m")
     ap.add_argument("--max-steps", type=int, default=600)
     ap.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
@@ -98,15 +110,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     methods = args.methods.split(",")
-    unknown = [m for m in methods if m not in METHODS]
+    unknown = [m for m in methods if m not in known]
     if unknown:
-        ap.error(f"unknown methods {unknown}; choose from {list(METHODS)}")
+        ap.error(f"unknown methods {unknown}; choose from {known}")
     world_ids = list(range(args.worlds))
     policy = args.legged_policy or (str(packaged_policy_path()) if args.legged else "")
     if policy and not Path(policy).is_file():
         ap.error(f"--legged-policy {policy!r} is not a file")
     cfg = RunConfig(max_steps=args.max_steps, lidar_noise=args.lidar_noise, legged_policy=policy)
-    records = run_all(methods, world_ids, cfg, args.cache, workers=args.workers)
+    records = run_all(methods, world_ids, cfg, args.cache, workers=args.workers, plugins=PLUGINS)
     per_method = {m: [r.metrics for r in records if r.method == m] for m in methods}
     reference = "ours" if "ours" in methods else methods[0]
     summary = relative_metrics(per_method, reference=reference)

@@ -36,6 +36,8 @@ import numpy as np
 
 import pcbf_gym  # noqa: F401  (registers the environments)
 from agents.performance import PerformanceController
+from pcbf_gym.utils.frames import path_length, to_world
+from pcbf_gym.worlds import World
 from pcbf_gym.wrappers import GlobalWaypoints, MarinerSubgoal, VesselSafetyFilter
 
 ENV_IDS = {
@@ -60,9 +62,9 @@ class Trace:
     mariner_times: list[float] = field(default_factory=list)
 
 
-def to_world(points_b: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    return points_b[:, :2] @ np.array([[c, s], [-s, c]]) + pose[:2]
+def _to_world_xy(points_b: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """``(K, 2)`` world x, y of body-frame points (the plot is top-down)."""
+    return to_world(np.asarray(points_b)[:, :2], pose)
 
 
 def build(args: argparse.Namespace) -> gym.Env:
@@ -80,10 +82,23 @@ def build(args: argparse.Namespace) -> gym.Env:
     return env
 
 
+def world_options(args: argparse.Namespace) -> dict:
+    """The reset options that pick the world (a paper world by id; the others are fixed)."""
+    return {"world_id": args.world_id} if args.world == "paper" else {}
+
+
+def drawn_world(env: gym.Env, args: argparse.Namespace) -> World:
+    """The world the run will drive in, drawn by a reset of the bare env.
+
+    The map's excluded obstacles are counted before the wrapped reset that plans on the
+    map; the run's own reset (same seed and options) draws the same world again.
+    """
+    env.unwrapped.reset(seed=args.seed, options=world_options(args))
+    return env.unwrapped.world
+
+
 def run(env: gym.Env, args: argparse.Namespace, exclude: list[int]) -> tuple[dict, Trace]:
-    options = {"highlight": exclude}
-    if args.world == "paper":
-        options["world_id"] = args.world_id
+    options = {"highlight": exclude, **world_options(args)}
     if not args.no_global:
         options["map_exclude"] = exclude
     ctrl = PerformanceController()
@@ -103,10 +118,10 @@ def run(env: gym.Env, args: argparse.Namespace, exclude: list[int]) -> tuple[dic
             tr.mariner_times.append(m["plan_time"])
             if len(tr.mariner_times) % 4 == 1:
                 tr.fans_w.append(
-                    (to_world(m["tips_b"], info["pose"]), info["pose"].copy(), m["index"])
+                    (_to_world_xy(m["tips_b"], info["pose"]), info["pose"].copy(), m["index"])
                 )
         if step % 25 == 0:
-            tr.scans_w.append(to_world(np.asarray(info["points_b"]), info["pose"]))
+            tr.scans_w.append(_to_world_xy(info["points_b"], info["pose"]))
         if args.video != "none" and step % args.frame_every == 0:
             tr.frames.append(env.render())
         if term or trunc:
@@ -118,7 +133,7 @@ def run(env: gym.Env, args: argparse.Namespace, exclude: list[int]) -> tuple[dic
         "steps": step + 1,
         "sim_time_s": (step + 1) * env.unwrapped.config.control_dt,
         "wall_time_s": time.perf_counter() - t0,
-        "path_length_m": float(np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1).sum()),
+        "path_length_m": path_length(poses[:, :2]),
         "min_obstacle_distance_m": tr.min_dist,
         "collision_steps": tr.collisions,
         "interventions": tr.interventions,
@@ -216,12 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     env = build(args)
-    n_obs = len(
-        env.unwrapped._choose_world(
-            {"world_id": args.world_id} if args.world == "paper" else {}
-        ).obstacles
-    )
-    exclude = list(range(min(args.map_exclude, n_obs)))
+    exclude = list(range(min(args.map_exclude, len(drawn_world(env, args).obstacles))))
     summary, tr = run(env, args, exclude)
     print(
         "pcbf_gym demo: "

@@ -53,9 +53,11 @@ from agents.sb3 import (
     make_env,
     override_config,
 )
+from pcbf_gym.benchmark.episode import drive_episode
 from pcbf_gym.config import ConfigError, replace
 from pcbf_gym.envs.config import OBS_MODES
 from pcbf_gym.rl import SafetyStats
+from pcbf_gym.utils.frames import path_length
 
 SCRIPTED = {"performance": PerformanceController}
 """Scripted agents by ``--agent`` name."""
@@ -138,43 +140,26 @@ def resolve(args: argparse.Namespace) -> tuple[AgentConfig, Path | None]:
 
 
 def run_episode(
-    agent: Agent, env: gym.Env, world_id: int, seed: int, frames: list | None = None
-) -> dict[str, Any]:
-    """One episode in world ``world_id``; its metrics (``frames`` collects images)."""
-    agent.reset()
-    obs, info = env.reset(seed=seed, options={"world_id": world_id})
+    agent: Agent, env: gym.Env, world_id: int, seed: int, render: bool = False
+) -> tuple[dict[str, Any], list[np.ndarray]]:
+    """One episode in world ``world_id``: its row of metrics, and its frames if rendered."""
     stats = SafetyStats()
-    xy = [np.asarray(info["pose"][:2], np.float64)]
-    min_dist = float(info["min_obstacle_distance"])
-    ret, steps, success = 0.0, 0, False
-    if frames is not None:
-        frames.append(env.render())
-    while True:
-        obs, reward, terminated, truncated, info = env.step(agent.act(obs))
-        stats.add(info)
-        steps += 1
-        ret += float(reward)
-        xy.append(np.asarray(info["pose"][:2], np.float64))
-        min_dist = min(min_dist, float(info["min_obstacle_distance"]))
-        success = bool(info["success"])
-        if frames is not None:
-            frames.append(env.render())
-        if terminated or truncated:
-            break
-    path = float(np.linalg.norm(np.diff(np.stack(xy), axis=0), axis=1).sum())
-    dt = float(env.unwrapped.config.control_dt)
-    return {
+    ep = drive_episode(
+        env, agent, seed=seed, options={"world_id": world_id}, render=render, on_step=stats.add
+    )
+    row = {
         "world_id": int(world_id),
-        "success": success,
+        "success": ep.success,
         "collided": stats.collisions > 0,
         "contact_steps": stats.collisions,
-        "steps": steps,
-        "time": steps * dt,
-        "return": ret,
-        "path_length": path,
-        "min_obstacle_distance": min_dist,
+        "steps": ep.steps,
+        "time": ep.steps * ep.dt,
+        "return": ep.reward,
+        "path_length": path_length(ep.poses[:, :2]),
+        "min_obstacle_distance": ep.min_obstacle_distance,
         "stats": stats,
     }
+    return row, ep.frames
 
 
 def _mean(values: list[float]) -> float | None:
@@ -246,8 +231,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
             _check_spaces(agent.model.observation_space, env.observation_space)
         episodes = []
         for i, k in enumerate(worlds):
-            frames = [] if render is not None and i < args.video_episodes else None
-            ep = run_episode(agent, env, k, args.seed + i, frames)
+            video = render is not None and i < args.video_episodes
+            ep, frames = run_episode(agent, env, k, args.seed + i, render=video)
             episodes.append(ep)
             if frames:
                 gif = args.video / f"{Path(name).stem}_filter-{setting}_world{k}.gif"

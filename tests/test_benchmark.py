@@ -10,10 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pcbf_gym.benchmark.methods import METHODS, Method, register_method
+import agents.benchmark_methods  # noqa: F401  (registers the built-in methods)
+from pcbf_gym.benchmark import Agent, StepTimings, drive_episode
+from pcbf_gym.benchmark.registry import METHODS, Method, register_method
 from pcbf_gym.benchmark.runner import RunConfig, run_all, run_episode
 
 ROOT = Path(__file__).resolve().parents[1]
+PLUGINS = ("agents.benchmark_methods",)
+"""Method providers for the spawned workers (the editable install may lack the entry point)."""
 
 
 def test_benchmark_script_end_to_end(tmp_path):
@@ -49,12 +53,14 @@ def test_benchmark_script_end_to_end(tmp_path):
 
 def test_cache_resumes_and_is_keyed_by_settings(tmp_path):
     cfg = RunConfig(max_steps=30)
-    first = run_all(["ours"], [0], cfg, tmp_path, workers=1, progress=False)
+    first = run_all(["ours"], [0], cfg, tmp_path, workers=1, progress=False, plugins=PLUGINS)
     files = list(tmp_path.rglob("*.json"))
     assert len(files) == 1
-    again = run_all(["ours"], [0], cfg, tmp_path, workers=1, progress=False)
+    again = run_all(["ours"], [0], cfg, tmp_path, workers=1, progress=False, plugins=PLUGINS)
     assert again[0].poses == first[0].poses and list(tmp_path.rglob("*.json")) == files
-    run_all(["ours"], [0], RunConfig(max_steps=31), tmp_path, workers=1, progress=False)
+    run_all(
+        ["ours"], [0], RunConfig(max_steps=31), tmp_path, workers=1, progress=False, plugins=PLUGINS
+    )
     assert len(list(tmp_path.rglob("*.json"))) == 2
 
 
@@ -85,13 +91,13 @@ def test_baseline_b_methods_run(method):
 def test_circulation_agent_picks_the_faster_direction():
     import gymnasium as gym
 
+    from agents.circulation import CirculationAgent
     from pcbf_gym.baselines import CCW, CW
-    from pcbf_gym.baselines.circulation_agent import CirculationAgent
 
     env = gym.make("pcbf_gym/Go2NavWall-v0", lidar={"n_rays": 256})
     agent = CirculationAgent(choice="episode", rollout_steps=300)
     env.reset(seed=0)
-    agent.on_reset(env)
+    agent.reset(env)
     assert agent.omega in (CCW, CW)
 
 
@@ -107,11 +113,11 @@ def test_legged_cache_is_keyed_by_the_policy_bytes(tmp_path, standing_policy):
     path = tmp_path / "policy.npz"
     path.write_bytes(Path(standing_policy).read_bytes())
     cfg = RunConfig(max_steps=2, legged_policy=str(path))
-    run_all(["ours"], [0], cfg, tmp_path / "cache", workers=1, progress=False)
+    run_all(["ours"], [0], cfg, tmp_path / "cache", workers=1, progress=False, plugins=PLUGINS)
     with np.load(standing_policy) as z:
         np.savez(path, **{k: z[k] for k in z.files if k != "b0"}, b0=np.full(12, 0.01, np.float32))
-    run_all(["ours"], [0], cfg, tmp_path / "cache", workers=1, progress=False)
-    run_all(["ours"], [0], cfg, tmp_path / "cache", workers=1, progress=False)
+    run_all(["ours"], [0], cfg, tmp_path / "cache", workers=1, progress=False, plugins=PLUGINS)
+    run_all(["ours"], [0], cfg, tmp_path / "cache", workers=1, progress=False, plugins=PLUGINS)
     folders = sorted(p.name for p in (tmp_path / "cache").iterdir())
     assert len(folders) == 2 and all("_legged-policy-" in f for f in folders)
 
@@ -130,3 +136,62 @@ def test_planner_benchmark_times_the_subgoal_update(tmp_path):
     loop = [r for r in rows if r["component"] == "subgoal_update_in_loop"]
     assert all(r["median_us"] > 0 and r["baseline_us"] > 0 for r in loop)
     assert [r["target_us"] for r in loop] == [None, 37.0]
+
+
+class _Constant(Agent):
+    """Drives straight ahead and reports its own (made-up) CBF and planner times."""
+
+    def __init__(self) -> None:
+        self.envs: list = []
+
+    def act(self, obs):
+        return np.array([0.3, 0.0, 0.0], np.float32)
+
+    def reset(self, env=None) -> None:
+        self.envs.append(env)
+
+    def timings(self) -> StepTimings:
+        return StepTimings(cbf=1e-3, lp=2e-3)
+
+
+def test_drive_episode_resets_the_agent_and_reads_its_timings():
+    import gymnasium as gym
+
+    env = gym.make("pcbf_gym/Go2NavEmpty-v0")
+    agent = _Constant()
+    ep = drive_episode(env, agent, seed=0, max_steps=5, render=False)
+    assert agent.envs == [env] and ep.steps == 5 and ep.poses.shape == (6, 3)
+    assert ep.t_cbf == [1e-3] * 5 and ep.t_lp == [2e-3] * 5  # no filter, no Mariner
+    assert ep.poses[-1, 0] > ep.poses[0, 0] and not (ep.success or ep.collision or ep.fell)
+    assert ep.dt == pytest.approx(0.1) and ep.min_obstacle_distance > 0
+    with pytest.raises(ValueError, match="max_steps"):
+        drive_episode(env, agent, max_steps=None, stop_on_truncation=False)
+    env.close()
+
+
+def test_registry_loads_entry_point_providers_once(monkeypatch):
+    from pcbf_gym.benchmark import registry
+
+    loads = []
+
+    class _EntryPoint:
+        def load(self):
+            loads.append(1)
+            register_method(Method("from_entry_point", METHODS["ours"].build, True, "test"))
+
+    monkeypatch.setattr(registry, "METHODS", dict(registry.METHODS))
+    monkeypatch.setattr(registry, "_entry_points_loaded", False)
+    monkeypatch.setattr(registry, "entry_points", lambda group: [_EntryPoint()])
+    assert registry.get_method("from_entry_point").description == "test"
+    with pytest.raises(ValueError, match=r"unknown method 'magic'; registered: \[.*'ours'"):
+        registry.get_method("magic")
+    assert loads == [1] and "from_entry_point" in registry.method_names()
+
+
+def test_baseline_agents_implement_the_protocol():
+    from agents import Agent as PublicAgent
+    from agents.circulation import CirculationAgent
+
+    agent = CirculationAgent()
+    assert PublicAgent is Agent and isinstance(agent, Agent)
+    assert agent.timings() == StepTimings(cbf=agent.last_cbf_time, lp=None)

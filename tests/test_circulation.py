@@ -315,13 +315,13 @@ def test_switch_needs_a_clearly_shorter_rollout():
 def test_replanning_agent_replans_on_its_period():
     import gymnasium as gym
 
-    from pcbf_gym.baselines.circulation_agent import CirculationAgent
+    from agents.circulation import CirculationAgent
     from pcbf_gym.baselines.direction_choice import DirectionChoiceConfig
 
     env = gym.make("pcbf_gym/Go2NavWall-v0", lidar={"n_rays": 256})
     agent = CirculationAgent(rollouts=DirectionChoiceConfig(replan_period=5))
     obs, _ = env.reset(seed=0)
-    agent.on_reset(env)
+    agent.reset(env)
     times = []
     for _ in range(11):
         agent.last_choice_time = math.nan
@@ -332,7 +332,7 @@ def test_replanning_agent_replans_on_its_period():
 
 
 def test_direction_choice_config_and_agent_are_validated():
-    from pcbf_gym.baselines.circulation_agent import CirculationAgent
+    from agents.circulation import CirculationAgent
     from pcbf_gym.baselines.direction_choice import DirectionChoiceConfig
 
     with pytest.raises(ValueError, match="dt"):

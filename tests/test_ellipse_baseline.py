@@ -256,12 +256,12 @@ def _single_obstacle_world():
     "method", ["nmpc_ellipse", "mariner_ellipse", "sdf_circulation", "mariner_sdf"]
 )
 def test_each_baseline_passes_a_single_obstacle_without_contact(method):
-    from pcbf_gym.benchmark.methods import METHODS
+    import agents.benchmark_methods  # noqa: F401  (registers the methods)
+    from pcbf_gym.benchmark.registry import get_method
 
-    env, agent = METHODS[method].build({"lidar": {"n_rays": 512}})
+    env, agent = get_method(method).build({"lidar": {"n_rays": 512}})
     obs, info = env.reset(seed=0, options={"world": _single_obstacle_world()})
-    if hasattr(agent, "on_reset"):
-        agent.on_reset(env)
+    agent.reset(env)
     for _ in range(300):
         obs, _, term, _, info = env.step(agent.act(obs))
         assert not info["collision"]

@@ -8,8 +8,13 @@
 - :class:`EllipseBarrier`: baseline A's ellipse barrier of DBSCAN clusters (needs the
   ``baselines`` extra: scikit-learn); a :class:`~pcbf_gym.cbf.Barrier` too
   ("Mariner + baseline A").
-- :class:`EllipseNMPC` / :class:`NMPCAgent`: baseline A's discrete-time CBF NMPC
-  (CasADi + IPOPT, the ``baselines`` extra) and its closed-loop agent.
+- :class:`EllipseNMPC`: baseline A's discrete-time CBF NMPC (CasADi + IPOPT, the
+  ``baselines`` extra).
+
+The closed-loop agents built on them are consumers of the library and live in the
+top-level ``agents`` package: ``agents.nmpc.NMPCAgent`` (baseline A) and
+``agents.circulation.CirculationAgent`` (baseline B, with the rollout-based direction
+choice of :mod:`~pcbf_gym.baselines.direction_choice`).
 
 The heavy dependencies are imported on first use, so ``import pcbf_gym.baselines``
 works without the extra.
@@ -47,7 +52,6 @@ __all__ = [
     "EllipseBarrierResult",
     "EllipseFitConfig",
     "EllipseNMPC",
-    "NMPCAgent",
     "NMPCConfig",
     "NMPCInfo",
     "SDFBarrier",
@@ -56,11 +60,3 @@ __all__ = [
     "fit_ellipse",
     "fit_ellipses",
 ]
-
-
-def __getattr__(name: str):  # NMPCAgent lives beside the agents (it imports agents.base)
-    if name == "NMPCAgent":
-        from pcbf_gym.baselines.nmpc_agent import NMPCAgent
-
-        return NMPCAgent
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

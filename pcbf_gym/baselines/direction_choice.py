@@ -7,7 +7,7 @@ while the barrier value ``D`` is below 0.05 m) once for each ``Omega`` in
 on an infeasible QP, on a deep penetration (the exact clearance to the sharp footprint
 below ``-penetration``) or at the horizon. The shortest successful rollout wins; the
 current direction is only abandoned for one whose rollout is shorter than 0.7 times
-its own (or when its own fails). :class:`~pcbf_gym.baselines.circulation_agent.CirculationAgent`
+its own (or when its own fails). Baseline B's agent (``agents.circulation.CirculationAgent``)
 re-plans this way every 1.5 s.
 
 Choices (ours, configurable): the horizon (30 s of simulated time), the penetration

@@ -15,9 +15,9 @@ from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
-
+from pcbf_gym.benchmark.episode import drive_episode
 from pcbf_gym.benchmark.metrics import EpisodeMetrics, episode_metrics
+from pcbf_gym.benchmark.registry import get_method, load_plugins
 
 __all__ = ["EpisodeRecord", "RunConfig", "load_records", "run_all", "run_episode"]
 
@@ -68,48 +68,34 @@ def _policy_tag(path: str) -> str:
 
 
 def run_episode(method: str, world_id: int, cfg: RunConfig) -> EpisodeRecord:
-    """Drive ``method`` in paper world ``world_id`` until success, contact or the horizon."""
-    from pcbf_gym.benchmark.methods import METHODS
+    """Drive ``method`` in paper world ``world_id`` until success, contact or the horizon.
 
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; registered: {sorted(METHODS)}")
-    m = METHODS[method]
+    Raises:
+        ValueError: If ``method`` is not registered (:func:`get_method`).
+    """
+    m = get_method(method)
     env, agent = m.build(cfg.env_kwargs())
-    obs, info = env.reset(seed=cfg.seed, options={"world_id": world_id})
-    if hasattr(agent, "on_reset"):
-        agent.on_reset(env)  # e.g. baseline B's rollout-based direction choice
-    poses, t_cbf, t_lp = [info["pose"]], [], []
-    collision = success = fell = False
-    for _ in range(cfg.max_steps):
-        obs, _, term, _, info = env.step(agent.act(obs))
-        poses.append(info["pose"])
-        if "safety" in info and "filter_time" in info["safety"]:
-            t_cbf.append(info["safety"]["filter_time"])
-        elif hasattr(agent, "last_cbf_time"):  # an agent with its own CBF (baseline B)
-            t_cbf.append(agent.last_cbf_time)
-        mar = info.get("mariner")
-        if mar is not None and mar.get("updated") and "plan_time" in mar:
-            t_lp.append(mar["plan_time"])
-        elif hasattr(agent, "last_lp_time"):  # an agent with its own planner (baseline A)
-            t_lp.append(agent.last_lp_time)
-        collision, success = bool(info["collision"]), bool(info["success"])
-        fell = bool(info["fall"])
-        if term:
-            break
+    ep = drive_episode(
+        env,
+        agent,
+        seed=cfg.seed,
+        options={"world_id": world_id},
+        max_steps=cfg.max_steps,
+        stop_on_truncation=False,
+    )
     world = env.unwrapped.world
-    dt = env.unwrapped.config.control_dt
     env.close()
     metrics = episode_metrics(
         world,
-        np.array(poses),
-        success,
-        collision,
-        not (success or collision or fell),
-        t_cbf,
-        t_lp if m.has_local_planner else None,
-        dt,
+        ep.poses,
+        ep.success,
+        ep.collision,
+        not (ep.success or ep.collision or ep.fell),
+        ep.t_cbf,
+        ep.t_lp if m.has_local_planner else None,
+        ep.dt,
     )
-    return EpisodeRecord(method, world_id, metrics, np.array(poses).round(5).tolist())
+    return EpisodeRecord(method, world_id, metrics, ep.poses.round(5).tolist())
 
 
 def _task(args: tuple[str, int, RunConfig, str]) -> tuple[str, int]:
@@ -130,6 +116,7 @@ def run_all(
     cache: str | Path,
     workers: int | None = None,
     progress: bool = True,
+    plugins: Sequence[str] = (),
 ) -> list[EpisodeRecord]:
     """Run every (method, world) not yet in ``cache``, in parallel; return all records.
 
@@ -141,12 +128,17 @@ def run_all(
         cache: Cache root folder.
         workers: Processes (default: all cores).
         progress: Show a progress bar.
-    """
-    from pcbf_gym.benchmark.methods import METHODS
+        plugins: Modules that register methods (e.g. ``"agents.benchmark_methods"``),
+            imported here and in every worker; methods from entry points
+            (:data:`~pcbf_gym.benchmark.registry.ENTRY_POINT_GROUP`) need none.
 
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown:
-        raise ValueError(f"unknown methods {unknown}; registered: {sorted(METHODS)}")
+    Raises:
+        ValueError: If a method is not registered.
+    """
+    plugins = tuple(plugins)
+    load_plugins(plugins)
+    for m in methods:
+        get_method(m)
     body = _policy_tag(cfg.legged_policy) if cfg.legged_policy else ""
     root = Path(cache) / f"steps{cfg.max_steps}_noise{cfg.lidar_noise:g}_seed{cfg.seed}{body}"
     ids = list(world_ids)
@@ -158,7 +150,9 @@ def run_all(
     ]
     if todo:
         n = workers or os.cpu_count() or 1
-        with mp.get_context("spawn").Pool(min(n, len(todo))) as pool:
+        # spawned workers import only the library: they load the providers themselves
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(min(n, len(todo)), initializer=load_plugins, initargs=(plugins,)) as pool:
             it = pool.imap_unordered(_task, todo)
             if progress:
                 from tqdm import tqdm

@@ -18,14 +18,17 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from agents.base import Agent
 from pcbf_gym.baselines.circulation import CCW, CW, CirculationFilter
 from pcbf_gym.baselines.direction_choice import DirectionChoiceConfig, choose_direction
 from pcbf_gym.baselines.sdf_barrier import SDFBarrier
+from pcbf_gym.benchmark.agent import StepTimings
+from pcbf_gym.envs import Go2NavEnv
+from pcbf_gym.utils.checks import one_of
 
 __all__ = ["CHOICES", "CirculationAgent"]
 
@@ -60,8 +63,7 @@ class CirculationAgent(Agent):
         rollouts: DirectionChoiceConfig | None = None,
         rollout_steps: int = 600,
     ) -> None:
-        if choice not in CHOICES:
-            raise ValueError(f"choice must be one of {CHOICES}, got {choice!r}")
+        one_of("choice", choice, CHOICES)
         self.barrier = barrier or SDFBarrier()
         self.filter = filter or CirculationFilter()
         self.choice = choice
@@ -99,20 +101,24 @@ class CirculationAgent(Agent):
         self.last_cbf_time = time.perf_counter() - t0
         return u.astype(np.float32)
 
-    def reset(self) -> None:
-        """Start a new episode (the ``"replan"`` variant re-plans on the next step)."""
-        self._steps = self.switches = 0
+    def timings(self) -> StepTimings:
+        """The last step's barrier + QP time (its CBF), s; it has no local planner."""
+        return StepTimings(cbf=self.last_cbf_time)
 
-    def on_reset(self, env: Any) -> None:
-        """Start an episode in ``env``; ``"episode"`` also picks the direction here."""
-        self.reset()
-        if self.choice == "episode":
+    def reset(self, env: gym.Env | None = None) -> None:
+        """Start a new episode (the ``"replan"`` variant re-plans on the next step).
+
+        Args:
+            env: The env, reset on the episode's world; the ``"episode"`` variant picks
+                its direction here by rollouts in a copy of it (without an env it keeps
+                the current direction).
+        """
+        self._steps = self.switches = 0
+        if self.choice == "episode" and env is not None:
             self._choose_in_env_copy(env)
 
-    def _choose_in_env_copy(self, env: Any) -> None:
+    def _choose_in_env_copy(self, env: gym.Env) -> None:
         """Roll out both directions in a copy of ``env`` and keep the faster one."""
-        from pcbf_gym.envs import Go2NavEnv
-
         base = env.unwrapped
         scores = {}
         for omega in (CCW, CW):

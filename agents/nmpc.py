@@ -3,21 +3,24 @@
 Each step: the cloud's ground projection is segmented and bounded by ellipses
 (:mod:`~pcbf_gym.baselines.ellipse_fit`), and the NMPC (:mod:`~pcbf_gym.baselines.nmpc`)
 plans toward the goal around them; the first control ``(v, w)`` is sent as
-``(v, 0, w)`` (BASELINES.md A.6). Timings for the benchmark: ``last_cbf_time`` is the
-obstacle model (segmentation + ellipse fits), ``last_lp_time`` the NMPC solve.
+``(v, 0, w)`` (BASELINES.md A.6). Timings for the benchmark (:meth:`NMPCAgent.timings`):
+the CBF time is the obstacle model (segmentation + ellipse fits), the local-planner time
+the NMPC solve.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from agents.base import Agent
 from pcbf_gym.baselines.ellipse_fit import EllipseFitConfig, fit_ellipses
 from pcbf_gym.baselines.nmpc import EllipseNMPC, NMPCConfig, NMPCInfo
+from pcbf_gym.benchmark.agent import StepTimings
+from pcbf_gym.config import replace
 
 __all__ = ["NMPCAgent"]
 
@@ -29,7 +32,7 @@ class NMPCAgent(Agent):
 
     Args:
         fit: Segmentation and ellipse-fit settings.
-        nmpc: NMPC settings. :meth:`on_reset` narrows its speed and yaw-rate bounds to
+        nmpc: NMPC settings. :meth:`reset` with an env narrows its speed and yaw-rate bounds to
             the env's action box, so that the plan is what the robot can execute.
 
     Attributes:
@@ -55,20 +58,19 @@ class NMPCAgent(Agent):
         self.last_lp_time, self.last_info = info.solve_time, info
         return np.array([u[0], 0.0, u[1]], dtype=np.float32)
 
-    def reset(self) -> None:
-        """Forget the warm start."""
-        self.nmpc.reset()
+    def timings(self) -> StepTimings:
+        """The last step's obstacle-model time (CBF) and NMPC solve time (planner), s."""
+        return StepTimings(cbf=self.last_cbf_time, lp=self.last_lp_time)
 
-    def on_reset(self, env: Any) -> None:
-        """Fit the NMPC's bounds into ``env``'s action box and forget the warm start."""
-        from pcbf_gym.config import replace
-
-        high = np.asarray(env.action_space.high, dtype=np.float64)
-        cfg = replace(
-            self.nmpc_config,
-            v_max=min(self.nmpc_config.v_max, float(high[0])),
-            w_max=min(self.nmpc_config.w_max, float(high[2])),
-        )
-        if cfg != self.nmpc.config:
-            self.nmpc = EllipseNMPC(cfg)
+    def reset(self, env: gym.Env | None = None) -> None:
+        """Forget the warm start; with ``env``, first fit the NMPC's bounds into its action box."""
+        if env is not None:
+            high = np.asarray(env.action_space.high, dtype=np.float64)
+            cfg = replace(
+                self.nmpc_config,
+                v_max=min(self.nmpc_config.v_max, float(high[0])),
+                w_max=min(self.nmpc_config.w_max, float(high[2])),
+            )
+            if cfg != self.nmpc.config:
+                self.nmpc = EllipseNMPC(cfg)
         self.nmpc.reset()

@@ -1,51 +1,27 @@
-"""The benchmark's methods: each builds its wrapper stack and its agent for one world.
+"""The benchmark's 13 built-in methods, registered on import.
 
-A method is a name and a factory ``(env_kwargs) -> (env, agent)``; the runner reads
+Each builds its wrapper stack and its agent for one world; the episode runner reads
 ``info["safety"]["filter_time"]`` (the CBF's time: barrier and QP) and, on update steps,
 ``info["mariner"]["plan_time"]`` (the local planner's time) from whatever the stack
-reports. Register a new method with :func:`register_method` to put it in the table.
+reports, and the baselines' own timings from their agents (``Agent.timings``).
+
+The library finds this module through the ``pcbf_gym.benchmark_methods`` entry point
+(``pyproject.toml``), or by an explicit import / ``run_all(..., plugins=(__name__,))``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 
 import pcbf_gym  # noqa: F401  (registers the environments)
 from agents.performance import PerformanceController
+from pcbf_gym.benchmark.agent import Agent
+from pcbf_gym.benchmark.registry import Method, register_method
 from pcbf_gym.wrappers import MarinerSubgoal, VesselSafetyFilter
 
-__all__ = ["METHODS", "Method", "register_method"]
-
-
-@dataclass(frozen=True)
-class Method:
-    """A benchmarked method.
-
-    Attributes:
-        name: Key in tables and caches.
-        build: ``build(env_kwargs) -> (env, agent)``; ``agent.act(obs) -> action``.
-        has_local_planner: Whether ``t_LP`` applies.
-        description: One line for the docs.
-    """
-
-    name: str
-    build: Callable[[dict[str, Any]], tuple[gym.Env, Any]]
-    has_local_planner: bool
-    description: str
-
-
-METHODS: dict[str, Method] = {}
-
-
-def register_method(method: Method) -> None:
-    """Add ``method`` to :data:`METHODS` (rejects a duplicate name)."""
-    if method.name in METHODS:
-        raise ValueError(f"method {method.name!r} is already registered")
-    METHODS[method.name] = method
+__all__: list[str] = []
 
 
 def _env(env_kwargs: dict[str, Any]) -> gym.Env:
@@ -58,7 +34,7 @@ def _mariner(env: gym.Env, **mariner: Any) -> gym.Env:
 
 
 def _ours(order: int = 1, n_needles: int = 100, mariner: bool = True, vessel: bool = True):
-    def build(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Any]:
+    def build(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:
         env = _env(env_kwargs)
         if mariner:
             env = _mariner(env, n_needles=n_needles)
@@ -72,9 +48,9 @@ def _ours(order: int = 1, n_needles: int = 100, mariner: bool = True, vessel: bo
 def _sdf(mariner: bool, circulation: bool, choice: str = "replan"):
     """Baseline B: its barrier under our filter (+ Mariner), or its own circulation QP."""
 
-    def build(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Any]:
+    def build(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:
+        from agents.circulation import CirculationAgent
         from pcbf_gym.baselines import SDFBarrier
-        from pcbf_gym.baselines.circulation_agent import CirculationAgent
 
         env = _env(env_kwargs)
         if circulation:
@@ -89,8 +65,9 @@ def _sdf(mariner: bool, circulation: bool, choice: str = "replan"):
 def _ellipse(mariner: bool):
     """Baseline A: its ellipse CBF inside its own NMPC, or under our filter + Mariner."""
 
-    def build(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Any]:
-        from pcbf_gym.baselines import EllipseBarrier, NMPCAgent
+    def build(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:
+        from agents.nmpc import NMPCAgent
+        from pcbf_gym.baselines import EllipseBarrier
 
         env = _env(env_kwargs)
         if not mariner:

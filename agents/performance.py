@@ -26,6 +26,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
@@ -151,8 +152,8 @@ class PerformanceController(Agent):
         self.config = cfg
         self._previous: NDArray[np.float64] | None = None
 
-    def reset(self) -> None:
-        """Forget the previous target (the derivative term restarts at zero)."""
+    def reset(self, env: gym.Env | None = None) -> None:
+        """Forget the previous target (the derivative term restarts at zero; ``env`` unused)."""
         self._previous = None
 
     def act(self, obs: Mapping[str, Any]) -> NDArray[np.float32]:

@@ -55,6 +55,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pcbf_gym.utils.checks import finite, nonnegative, one_of, positive, require
+
 __all__ = ["CCW", "CW", "LATERAL_MODES", "CirculationConfig", "CirculationFilter"]
 
 #: ``omega`` for ``Omega = +S``: counter-clockwise around the obstacle.
@@ -66,19 +68,6 @@ LATERAL_MODES = ("command", "desired")
 
 #: ``a^T W^-1 a`` below this counts as a zero constraint row.
 _TINY = 1e-12
-
-
-def _real(name: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if positive and v <= 0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-    if nonneg and v < 0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
-    return v
 
 
 @dataclass(frozen=True)
@@ -119,16 +108,16 @@ class CirculationConfig:
 
     def __post_init__(self) -> None:
         for name in ("k_g", "alpha_far", "alpha_near", "beta_max", "d_beta", "v_max", "w_max"):
-            object.__setattr__(self, name, _real(name, getattr(self, name), positive=True))
+            object.__setattr__(self, name, positive(name, getattr(self, name)))
         for name in ("k_psi", "c_w_min"):
-            object.__setattr__(self, name, _real(name, getattr(self, name), nonneg=True))
-        object.__setattr__(self, "c_w_max", _real("c_w_max", self.c_w_max))
-        if self.c_w_max < self.c_w_min:
-            raise ValueError(f"c_w_max must be >= c_w_min = {self.c_w_min}, got {self.c_w_max}")
-        object.__setattr__(self, "margin", _real("margin", self.margin))
-        object.__setattr__(self, "tol", _real("tol", self.tol, positive=True))
-        if self.lateral not in LATERAL_MODES:
-            raise ValueError(f"lateral must be one of {LATERAL_MODES}, got {self.lateral!r}")
+            object.__setattr__(self, name, nonnegative(name, getattr(self, name)))
+        object.__setattr__(self, "c_w_max", finite("c_w_max", self.c_w_max))
+        require(
+            self.c_w_max >= self.c_w_min, "c_w_max", self.c_w_max, f">= c_w_min = {self.c_w_min}"
+        )
+        object.__setattr__(self, "margin", finite("margin", self.margin))
+        object.__setattr__(self, "tol", positive("tol", self.tol))
+        one_of("lateral", self.lateral, LATERAL_MODES)
 
 
 def _vector(name: str, value: Any, n: int) -> NDArray[np.float64]:

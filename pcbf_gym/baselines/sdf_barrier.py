@@ -68,7 +68,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pcbf_gym.cbf.vessel_math import SOFTMIN_MODES, softmin_offset
-from pcbf_gym.utils.checks import finite_vector
+from pcbf_gym.utils.checks import finite, finite_vector, one_of, positive
 
 __all__ = [
     "GRADIENT_MODES",
@@ -91,21 +91,6 @@ RELEASE_FOOTPRINT = (1.25, 0.25)
 _LN2 = math.log(2.0)
 #: A planar gradient norm below this cannot be scaled to unit length (left raw).
 _TINY_NORM = 1e-12
-
-
-def _real(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return float(value)
-
-
-def _positive(name: str, value: Any) -> float:
-    v = _real(name, value)
-    if v <= 0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-    return v
 
 
 @dataclass(frozen=True)
@@ -142,18 +127,13 @@ class SDFBarrierConfig:
     center_b: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "length", _positive("length", self.length))
-        object.__setattr__(self, "half_width", _positive("half_width", self.half_width))
-        object.__setattr__(self, "k", _positive("k", self.k))
-        object.__setattr__(self, "delta", _positive("delta", self.delta))
-        object.__setattr__(self, "offset", _real("offset", self.offset))
-        object.__setattr__(self, "distance_offset", _real("distance_offset", self.distance_offset))
-        if self.mode not in VALUE_MODES:
-            raise ValueError(f"mode must be one of {VALUE_MODES}, got {self.mode!r}")
-        if self.gradient not in GRADIENT_MODES:
-            raise ValueError(f"gradient must be one of {GRADIENT_MODES}, got {self.gradient!r}")
-        if self.softmin not in SOFTMIN_MODES:
-            raise ValueError(f"softmin must be one of {SOFTMIN_MODES}, got {self.softmin!r}")
+        for name in ("length", "half_width", "k", "delta"):
+            object.__setattr__(self, name, positive(name, getattr(self, name)))
+        for name in ("offset", "distance_offset"):
+            object.__setattr__(self, name, finite(name, getattr(self, name)))
+        one_of("mode", self.mode, VALUE_MODES)
+        one_of("gradient", self.gradient, GRADIENT_MODES)
+        one_of("softmin", self.softmin, SOFTMIN_MODES)
         object.__setattr__(self, "center_b", finite_vector("center_b", self.center_b, 3, "m"))
 
     @classmethod

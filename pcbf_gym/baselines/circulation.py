@@ -55,7 +55,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pcbf_gym.utils.checks import finite, nonnegative, one_of, positive, require
+from pcbf_gym.utils.checks import finite, finite_vector, nonnegative, one_of, positive, require
 
 __all__ = ["CCW", "CW", "LATERAL_MODES", "CirculationConfig", "CirculationFilter"]
 
@@ -121,15 +121,8 @@ class CirculationConfig:
 
 
 def _vector(name: str, value: Any, n: int) -> NDArray[np.float64]:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name} must be {n} finite numbers, got {value!r}") from err
-    if arr.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
-    return arr
+    """``value`` as a finite ``(n,)`` float64 array (the toolkit's check)."""
+    return np.array(finite_vector(name, value, n), dtype=np.float64)
 
 
 def _distance(value: Any) -> float:

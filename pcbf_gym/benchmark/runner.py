@@ -2,7 +2,9 @@
 
 Each task writes ``<cache>/<method>/<world_id>.json`` (metrics and the driven
 trajectory); an interrupted run resumes by skipping tasks whose file exists. Worlds are
-the seeded paper worlds (``world_id`` = generator seed, METHOD.md).
+the seeded paper worlds (``world_id`` = generator seed, METHOD.md). Methods come from
+the registry (:mod:`~pcbf_gym.benchmark.registry`); each episode is one
+:func:`~pcbf_gym.benchmark.episode.drive_episode`.
 """
 
 from __future__ import annotations
@@ -171,8 +173,5 @@ def load_records(
     for m in methods:
         for w in world_ids:
             d = json.loads((Path(root) / m / f"{w}.json").read_text())
-            metrics = EpisodeMetrics(
-                **{k: (None if v is None else v) for k, v in d["metrics"].items()}
-            )
-            out.append(EpisodeRecord(m, w, metrics, d["poses"]))
+            out.append(EpisodeRecord(m, w, EpisodeMetrics(**d["metrics"]), d["poses"]))
     return out

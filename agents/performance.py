@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.base import Agent
+from pcbf_gym.config import check_fields
 from pcbf_gym.utils.checks import nonnegative, positive
 from pcbf_gym.utils.frames import wrap_angle
 
@@ -68,6 +69,7 @@ class PerformanceControllerConfig:
     dt: float = 0.1
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for name in ("k_v", "k_w", "kd_v", "kd_w"):
             object.__setattr__(self, name, nonnegative(name, getattr(self, name)))
         for name in ("v_max", "w_max", "dt"):

@@ -52,7 +52,9 @@ def _bad_values(tp: Any) -> list[Any]:
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
-        return _bad_values(args[0]) if len(args) == 1 else []
+        optional = len(args) < len(typing.get_args(tp))
+        bad = _bad_values(args[0]) if len(args) == 1 else []
+        return [b for b in bad if b is not None] if optional else bad
     if tp is bool:
         return ["no", 1]
     if tp is int:

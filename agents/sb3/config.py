@@ -52,7 +52,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 import pcbf_gym
 from agents.sb3.algorithms import algorithm_class, resolve_hyperparameters, resolve_policy_kwargs
-from pcbf_gym.config import coerce, load_yaml, replace
+from pcbf_gym.config import check_fields, coerce, load_yaml, replace
 from pcbf_gym.envs.config import OBS_MODES, Go2NavConfig
 from pcbf_gym.planning import GlobalPlannerConfig
 from pcbf_gym.rl.wrappers import applied_action_algorithm
@@ -151,6 +151,7 @@ class NormalizeConfig:
     clip_reward: float = 10.0
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for name in ("enabled", "norm_obs", "norm_reward"):
             checks.boolean(f"normalize.{name}", getattr(self, name))
         if self.obs_keys is not None:
@@ -183,6 +184,7 @@ class EnvConfig:
     train_worlds: tuple[int, int] | None = (0, 100_000)
 
     def __post_init__(self) -> None:
+        check_fields(self)
         require(isinstance(self.id, str) and bool(self.id), "env.id", self.id, "a Gymnasium id")
         object.__setattr__(self, "kwargs", _mapping("env.kwargs", self.kwargs))
         if self.max_episode_steps is not None:
@@ -243,6 +245,7 @@ class WaypointsSection:
     exclude: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
+        check_fields(self)
         checks.boolean("global_waypoints.enabled", self.enabled)
         object.__setattr__(self, "planner", _mapping("global_waypoints.planner", self.planner))
         self.build_planner()
@@ -273,6 +276,7 @@ class MarinerSection:
     device: str = "cpu"
 
     def __post_init__(self) -> None:
+        check_fields(self)
         checks.boolean("mariner.enabled", self.enabled)
         object.__setattr__(self, "overrides", _mapping("mariner.overrides", self.overrides))
         self.build_config()
@@ -299,6 +303,7 @@ class FilterSection:
     overrides: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        check_fields(self)
         checks.boolean("filter.enabled", self.enabled)
         object.__setattr__(self, "overrides", _mapping("filter.overrides", self.overrides))
         self.build_config()
@@ -323,6 +328,7 @@ class LearnerConfig:
     store_applied_action: bool = False
 
     def __post_init__(self) -> None:
+        check_fields(self)
         checks.nonnegative("learner.intervention_penalty", self.intervention_penalty)
         checks.boolean("learner.store_applied_action", self.store_applied_action)
 
@@ -345,6 +351,7 @@ class EvalConfig:
     deterministic: bool = True
 
     def __post_init__(self) -> None:
+        check_fields(self)
         checks.integer("eval.world_start", self.world_start, minimum=0)
         checks.integer("eval.n_worlds", self.n_worlds, minimum=1)
         checks.integer("eval.freq", self.freq, minimum=0)
@@ -401,6 +408,7 @@ class AgentConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
 
     def __post_init__(self) -> None:
+        check_fields(self)
         cls = algorithm_class(self.algo)
         aliases = getattr(cls, "policy_aliases", {})
         what = f"a {self.algo} policy ({', '.join(aliases) or 'none'})"

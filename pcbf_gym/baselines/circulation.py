@@ -55,6 +55,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pcbf_gym.config import check_fields
 from pcbf_gym.utils.checks import finite, finite_vector, nonnegative, one_of, positive, require
 
 __all__ = ["CCW", "CW", "LATERAL_MODES", "CirculationConfig", "CirculationFilter"]
@@ -107,6 +108,7 @@ class CirculationConfig:
     tol: float = 1e-9
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for name in ("k_g", "alpha_far", "alpha_near", "beta_max", "d_beta", "v_max", "w_max"):
             object.__setattr__(self, name, positive(name, getattr(self, name)))
         for name in ("k_psi", "c_w_min"):

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from pcbf_gym.baselines.circulation import CCW, CW, CirculationFilter
 from pcbf_gym.baselines.sdf_barrier import SDFBarrier
+from pcbf_gym.config import check_fields
 from pcbf_gym.utils.checks import positive
 from pcbf_gym.utils.frames import to_body
 
@@ -58,6 +59,7 @@ class DirectionChoiceConfig:
     replan_period: int = 15
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for name in ("dt", "dt_near", "goal_tolerance", "penetration", "horizon", "switch_ratio"):
             object.__setattr__(self, name, positive(name, getattr(self, name)))
         if not math.isfinite(self.near):

@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pcbf_gym.baselines.ellipse_fit import Ellipse, EllipseFitConfig, fit_ellipses
+from pcbf_gym.config import check_fields
 from pcbf_gym.utils.checks import finite_vector, positive
 
 __all__ = ["EllipseBarrier", "EllipseBarrierConfig", "EllipseBarrierResult", "ellipse_h"]
@@ -84,6 +85,7 @@ class EllipseBarrierConfig:
     fit: EllipseFitConfig = field(default_factory=EllipseFitConfig)
 
     def __post_init__(self) -> None:
+        check_fields(self)
         object.__setattr__(self, "robot_radius", positive("robot_radius", self.robot_radius))
         object.__setattr__(self, "center_b", finite_vector("center_b", self.center_b, 3, "m"))
         if not isinstance(self.fit, EllipseFitConfig):

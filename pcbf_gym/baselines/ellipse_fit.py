@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pcbf_gym.config import check_fields
 from pcbf_gym.utils.checks import positive
 
 __all__ = ["Ellipse", "EllipseFitConfig", "cluster_points", "fit_ellipse", "fit_ellipses", "mvee"]
@@ -63,6 +64,7 @@ class EllipseFitConfig:
     backend: str = "warp"
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         for name in ("eps", "max_extent", "tol", "min_axis"):

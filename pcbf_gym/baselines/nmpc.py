@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from pcbf_gym.baselines.ellipse_barrier import ellipse_h
 from pcbf_gym.baselines.ellipse_fit import Ellipse
+from pcbf_gym.config import check_fields
 from pcbf_gym.utils.checks import positive
 from pcbf_gym.utils.frames import to_body
 
@@ -83,6 +84,7 @@ class NMPCConfig:
     acceptable_tol: float = 1e-3
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for name in (
             "dt",
             "robot_radius",

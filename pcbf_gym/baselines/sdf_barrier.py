@@ -68,6 +68,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pcbf_gym.cbf.vessel_math import SOFTMIN_MODES, softmin_offset
+from pcbf_gym.config import check_fields
 from pcbf_gym.utils.checks import finite, finite_vector, one_of, positive
 
 __all__ = [
@@ -127,6 +128,7 @@ class SDFBarrierConfig:
     center_b: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for name in ("length", "half_width", "k", "delta"):
             object.__setattr__(self, name, positive(name, getattr(self, name)))
         for name in ("offset", "distance_offset"):

@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pcbf_gym.config import check_fields
 from pcbf_gym.robots.go2_model import FOOTPRINT_HALF_EXTENTS, FOOTPRINT_OFFSET_B
 from pcbf_gym.utils import frames
 from pcbf_gym.utils.checks import (
@@ -133,6 +134,7 @@ class MetricsConfig:
     offset: tuple[float, float] = FOOTPRINT_OFFSET_B
 
     def __post_init__(self) -> None:
+        check_fields(self)
         set_ = object.__setattr__
         set_(self, "curvature_ds", positive("MetricsConfig.curvature_ds", self.curvature_ds))
         set_(self, "min_step", positive("MetricsConfig.min_step", self.min_step))
@@ -272,6 +274,7 @@ class EpisodeMetrics:
     sim_time: float
 
     def __post_init__(self) -> None:
+        check_fields(self)
         flags = [boolean(k, getattr(self, k)) for k in ("success", "collision", "timeout")]
         if sum(flags) > 1:
             raise ValueError(

@@ -20,6 +20,8 @@ from pathlib import Path
 from pcbf_gym.benchmark.episode import drive_episode
 from pcbf_gym.benchmark.metrics import EpisodeMetrics, episode_metrics
 from pcbf_gym.benchmark.registry import get_method, load_plugins
+from pcbf_gym.config import check_fields
+from pcbf_gym.utils import checks
 
 __all__ = ["EpisodeRecord", "RunConfig", "load_records", "run_all", "run_episode"]
 
@@ -41,6 +43,12 @@ class RunConfig:
     lidar_noise: float = 0.0
     seed: int = 0
     legged_policy: str = ""
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        checks.integer("max_steps", self.max_steps, minimum=1)
+        checks.nonnegative("lidar_noise", self.lidar_noise)
+        checks.integer("seed", self.seed, minimum=0)
 
     def env_kwargs(self) -> dict:
         """``Go2NavEnv`` overrides for these settings."""

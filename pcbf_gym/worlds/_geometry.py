@@ -7,7 +7,6 @@ radians, counter-clockwise about +z. Arrays broadcast over leading dimensions ``
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -21,50 +20,6 @@ _CORNER_SIGNS = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
 
 
 # --------------------------------------------------------------------------- validation
-
-
-def as_finite_tuple(value: Any, length: int, name: str) -> tuple[float, ...]:
-    """Convert ``value`` to a tuple of ``length`` finite Python floats.
-
-    Args:
-        value: A sequence (list, tuple, 1-D array) of numbers.
-        length: Required number of entries.
-        name: Parameter name used in error messages.
-
-    Returns:
-        The values as a tuple of floats.
-
-    Raises:
-        ValueError: If ``value`` has the wrong length or holds NaN/inf/non-numbers.
-    """
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name} must be {length} numbers, got {value!r}") from err
-    if arr.shape != (length,):
-        raise ValueError(f"{name} must have {length} entries, got shape {arr.shape}: {value!r}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite (no NaN/inf), got {value!r}")
-    return tuple(float(v) for v in arr)
-
-
-def as_finite_float(value: Any, name: str, *, positive: bool = False) -> float:
-    """Convert ``value`` to a finite Python float (optionally strictly positive).
-
-    Raises:
-        ValueError: If ``value`` is not a finite number, or not > 0 when ``positive``.
-    """
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    try:
-        out = float(value)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name} must be a number, got {value!r}") from err
-    if not math.isfinite(out):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if positive and out <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-    return out
 
 
 def as_points(points_xy: Any, name: str = "points_xy") -> FloatArray:

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from pcbf_gym.config import ConfigError
+from pcbf_gym.config import ConfigError, check_fields
 from pcbf_gym.utils import checks
 from pcbf_gym.worlds.obstacles import Box, Cylinder, Obstacle, obstacle_distance
 from pcbf_gym.worlds.world import World
@@ -94,6 +94,7 @@ class PaperWorldConfig:
     name_prefix: str = "paper"
 
     def __post_init__(self) -> None:
+        check_fields(self)
         sets = {
             "start": checks.finite_vector("start", self.start, 3),
             "goal": checks.finite_vector("goal", self.goal, 2),
@@ -250,6 +251,7 @@ class WallWorldConfig:
     name: str = "wall"
 
     def __post_init__(self) -> None:
+        check_fields(self)
         n = checks.integer("n_boxes", self.n_boxes, minimum=1)
         sets = {
             "start": checks.finite_vector("start", self.start, 3),

@@ -20,7 +20,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from pcbf_gym.config import ConfigError, from_dict
+from pcbf_gym.config import ConfigError, from_dict, require
 from pcbf_gym.utils import checks
 from pcbf_gym.worlds._geometry import (
     FloatArray,
@@ -38,12 +38,6 @@ __all__ = [
     "obstacle_distance",
     "obstacle_from_dict",
 ]
-
-
-def _check_label(label: Any) -> str:
-    if not isinstance(label, str):
-        raise ValueError(f"label must be a string, got {label!r}")
-    return label
 
 
 @dataclass(frozen=True)
@@ -74,7 +68,7 @@ class Box:
         object.__setattr__(self, "half_size", half)
         object.__setattr__(self, "height", checks.positive("Box.height", self.height))
         object.__setattr__(self, "yaw", checks.finite("Box.yaw", self.yaw))
-        object.__setattr__(self, "label", _check_label(self.label))
+        require(isinstance(self.label, str), "label", self.label, "a string")
 
     def corners(self) -> FloatArray:
         """Footprint corners.
@@ -157,7 +151,7 @@ class Cylinder:
         object.__setattr__(self, "center", checks.finite_vector("Cylinder.center", self.center, 2))
         object.__setattr__(self, "radius", checks.positive("Cylinder.radius", self.radius))
         object.__setattr__(self, "height", checks.positive("Cylinder.height", self.height))
-        object.__setattr__(self, "label", _check_label(self.label))
+        require(isinstance(self.label, str), "label", self.label, "a string")
 
     def signed_distance(self, points_xy: Any) -> FloatArray:
         """Exact 2D signed distance from points to the circular footprint.

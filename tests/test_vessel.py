@@ -223,7 +223,7 @@ def test_warp_reuses_buffers_and_keeps_array_kind(rng, device):
     wp_in = wp.array(p, dtype=wp.vec3, device=device)
     out = v.batch(wp_in)
     assert isinstance(out.h, wp.array) and str(out.h.device) == str(wp_in.device)
-    buf = v._warp.buffers(4, 128)
+    buf = v.runtime.buffers(4, 128)
     assert out.h.ptr == buf.h.ptr and v.batch(wp_in).grad.ptr == buf.grad.ptr
     t_in = torch.from_numpy(p).to("cpu" if device == "cpu" else "cuda")
     out_t = v.batch(t_in, torch.ones(4, 128, dtype=torch.bool, device=t_in.device))

@@ -8,7 +8,8 @@
 from pcbf_gym.cbf.barrier import Barrier, BarrierResult
 from pcbf_gym.cbf.batch_filter import BatchFilterResult, BatchSafetyFilter
 from pcbf_gym.cbf.qp import CBFQP, CBFQPConfig, QPInfo, closed_form
-from pcbf_gym.cbf.vessel import Vessel, VesselBatchResult, VesselConfig, VesselResult
+from pcbf_gym.cbf.vessel import Vessel, VesselConfig
+from pcbf_gym.cbf.vessel_types import VesselBatchResult, VesselResult
 
 __all__ = [
     "CBFQP",

@@ -15,7 +15,8 @@ import numpy as np
 import warp as wp
 
 from pcbf_gym.cbf.qp import CBFQP
-from pcbf_gym.cbf.vessel import Vessel, VesselBatchResult
+from pcbf_gym.cbf.vessel import Vessel
+from pcbf_gym.cbf.vessel_types import VesselBatchResult
 
 __all__ = ["BatchFilterResult", "BatchSafetyFilter"]
 
@@ -74,7 +75,7 @@ class BatchSafetyFilter:
         Returns:
             A :class:`BatchFilterResult`.
         """
-        warp_runtime = self.vessel._warp
+        warp_runtime = self.vessel.runtime
         if warp_runtime is None:
             res = self.vessel.batch(points_b, mask, validate=validate)
             u, active, fallback = self.qp.solve_batch(u_ref, res.h, res.grad)
@@ -82,7 +83,7 @@ class BatchSafetyFilter:
         from pcbf_gym.cbf.vessel_warp import raise_on_nonfinite
 
         qp_args = (u_ref, self._w_inv, float(self.qp.config.gamma), self._w_key)
-        buf, kind = warp_runtime.launch(points_b, mask, self.vessel._check_count, qp=qp_args)
+        buf, kind = warp_runtime.launch(points_b, mask, self.vessel.check_count, qp=qp_args)
         if validate if validate is not None else kind == "numpy":
             raise_on_nonfinite(buf.status)
         res = warp_runtime.result(buf, kind)

@@ -25,21 +25,28 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from pcbf_gym.cbf import vessel_math
+import pcbf_gym.cbf.vessel_math as vessel_math
 from pcbf_gym.cbf.vessel_math import SOFTMIN_MODES
-from pcbf_gym.utils.checks import finite_vector, positive
+from pcbf_gym.cbf.vessel_types import (
+    VesselBatchResult,
+    VesselResult,
+    empty_result,
+    raise_nonfinite,
+    twist_to_u,
+)
+from pcbf_gym.utils.checks import finite_vector, integer, is_real, one_of, positive, require
 
-__all__ = ["BACKENDS", "Vessel", "VesselBatchResult", "VesselConfig", "VesselResult"]
+if TYPE_CHECKING:
+    from pcbf_gym.cbf.vessel_warp import WarpVessel
+
+__all__ = ["BACKENDS", "Vessel", "VesselConfig"]
 
 BACKENDS = ("numpy", "warp")
-
-#: Rows of the twist gradient (vx, vy, vz, wx, wy, wz) that form u = (vx, vy, wz).
-_U_AXES = np.array([0, 1, 5])
 
 
 @dataclass(frozen=True)
@@ -74,18 +81,13 @@ class VesselConfig:
         for name, v in zip("abc", axes, strict=True):
             positive(f"semi_axes[{name}]", v)
         object.__setattr__(self, "semi_axes", tuple(float(v) for v in axes))
-        if isinstance(self.order, bool) or not isinstance(self.order, (int, np.integer)):
-            raise ValueError(f"order must be a positive integer, got {self.order!r}")
-        if self.order < 1:
-            raise ValueError(f"order must be a positive integer, got {self.order!r}")
-        object.__setattr__(self, "order", int(self.order))
-        if not isinstance(self.beta, (int, float)) or not math.isfinite(self.beta):
-            raise ValueError(f"beta must be a finite number >= 1, got {self.beta!r}")
-        if self.beta < 1:
-            raise ValueError(f"beta must be >= 1 (1 = the Vessel's own surface), got {self.beta!r}")
-        positive("delta", self.delta)
-        if self.softmin not in SOFTMIN_MODES:
-            raise ValueError(f"softmin must be one of {SOFTMIN_MODES}, got {self.softmin!r}")
+        object.__setattr__(self, "order", integer("order", self.order, minimum=1))
+        beta = self.beta
+        ok = is_real(beta) and math.isfinite(beta) and beta >= 1
+        require(ok, "beta", beta, "a finite number >= 1 (1 = the Vessel's own surface)")
+        object.__setattr__(self, "beta", float(beta))
+        object.__setattr__(self, "delta", positive("delta", self.delta))
+        one_of("softmin", self.softmin, SOFTMIN_MODES)
         object.__setattr__(self, "center_b", finite_vector("center_b", self.center_b, 3, "m"))
 
     @property
@@ -98,54 +100,6 @@ class VesselConfig:
             return math.inf
         n = math.exp(exponent)
         return math.ceil(n) - 1.0 if n == math.ceil(n) else math.floor(n)
-
-
-@dataclass(frozen=True)
-class VesselResult:
-    """The Vessel evaluated on one cloud.
-
-    Attributes:
-        h: Softmin barrier value (dimensionless); ``+inf`` for an empty cloud.
-        h_min: Hard minimum ``min_j h_j``; ``+inf`` for an empty cloud.
-        grad: ``(3,)`` Lg h for ``u = (vx, vy, wz)``: dh/dt per (m/s, m/s, rad/s).
-        grad_twist: ``(6,)`` Lg h for the body twist ``(vx, vy, vz, wx, wy, wz)``.
-        index: Row of the most critical point (the hard minimum), ``-1`` if empty.
-        n_points: Number of points ``N`` used.
-    """
-
-    h: float
-    h_min: float
-    grad: NDArray[np.float64]
-    grad_twist: NDArray[np.float64]
-    index: int
-    n_points: int
-
-
-@dataclass(frozen=True)
-class VesselBatchResult:
-    """The Vessel evaluated on ``B`` masked clouds.
-
-    Arrays are numpy, torch or Warp, matching the input. On the Warp backend they are
-    views of buffers that the next call of the same size overwrites: copy what you keep.
-
-    Attributes:
-        h: ``(B,)`` softmin value; ``+inf`` where an env has no valid point; NaN where
-            a valid point was not finite (``status == 2``).
-        h_min: ``(B,)`` hard minimum.
-        grad: ``(B, 3)`` Lg h for ``(vx, vy, wz)``.
-        grad_twist: ``(B, 6)`` Lg h for ``(vx, vy, vz, wx, wy, wz)``.
-        index: ``(B,)`` most critical point per env, ``-1`` if none.
-        n_points: ``(B,)`` valid points per env.
-        status: ``(B,)`` 0 ok, 1 empty cloud, 2 non-finite point.
-    """
-
-    h: Any
-    h_min: Any
-    grad: Any
-    grad_twist: Any
-    index: Any
-    n_points: Any
-    status: Any
 
 
 class Vessel:
@@ -178,8 +132,7 @@ class Vessel:
         center_b: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
         self.config = VesselConfig(semi_axes, order, beta, delta, softmin, center_b)
-        if backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        one_of("backend", backend, BACKENDS)
         if backend == "numpy" and device != "cpu":
             raise ValueError(f"the numpy backend runs on 'cpu' only, got device={device!r}")
         self.backend = backend
@@ -189,12 +142,22 @@ class Vessel:
         self._coef = vessel_math.feature_coef(self._inv_axes_sq, self.config.order)
         self._center = np.asarray(self.config.center_b)
         self._offset = bool(self._center.any())
-        self._warp = None
+        self._warp: WarpVessel | None = None
         if backend == "warp":
             from pcbf_gym.cbf.vessel_warp import WarpVessel
 
             self._warp = WarpVessel(self.config, device)
         self.device = self._warp.device if self._warp is not None else "cpu"
+
+    @property
+    def runtime(self) -> WarpVessel | None:
+        """The Warp runtime (buffers, recorded launches) of the ``"warp"`` backend, else None.
+
+        For code that drives the kernel itself (:class:`~pcbf_gym.cbf.batch_filter.
+        BatchSafetyFilter` fuses the QP into the Vessel's launch); pass
+        :meth:`check_count` to its ``launch``.
+        """
+        return self._warp
 
     @classmethod
     def from_config(
@@ -227,21 +190,21 @@ class Vessel:
                 softmin bound ``beta - 1 > delta ln N`` fails (``softmin="mean"``).
         """
         if self._warp is not None:
-            return self._warp.single(points_b, self._check_count)
+            return self._warp.single(points_b, self.check_count)
         p = np.asarray(points_b, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 3:
             raise ValueError(f"points_b must have shape (N, 3), got {p.shape}")
         n = p.shape[0]
         if n == 0:
-            return _empty_result()
-        self._check_count(n)
+            return empty_result()
+        self.check_count(n)
         c = self.config
         center = self._center if self._offset else None
         alpha = vessel_math.growth(p, self._inv_axes_sq, c.order, center)
         j = int(alpha.argmin())
         a_min = alpha[j]
         if not math.isfinite(alpha.max()):
-            _raise_nonfinite(p)
+            raise_nonfinite(p)
         # Only points with a non-zero float64 weight matter (see WEIGHT_CUTOFF).
         near = np.flatnonzero(alpha <= a_min + self._cutoff)
         w = np.exp((a_min - alpha.take(near)) * (1.0 / c.delta))
@@ -256,9 +219,15 @@ class Vessel:
             vessel_math.shift_moment(twist, self._center)
         h_min = float(a_min) - c.beta
         h = h_min + vessel_math.softmin_offset(float(s), n, c.delta, c.softmin)
-        return VesselResult(h, h_min, twist.take(_U_AXES), twist, j, n)
+        return VesselResult(h, h_min, twist_to_u(twist), twist, j, n)
 
-    def _check_count(self, n: int) -> None:
+    def check_count(self, n: int) -> None:
+        """Check that a cloud of ``n`` points keeps the softmin bound (module docstring).
+
+        Raises:
+            ValueError: If ``n`` exceeds :attr:`VesselConfig.max_points`
+                (``beta - 1 <= delta ln n`` with ``softmin="mean"``).
+        """
         if n > self._max_points:
             c = self.config
             raise ValueError(
@@ -287,20 +256,9 @@ class Vessel:
             A :class:`VesselBatchResult` in the input's array kind.
         """
         if self._warp is not None:
-            return self._warp.batch(points_b, mask, validate, self._check_count)
+            return self._warp.batch(points_b, mask, validate, self.check_count)
         p, m = _host_batch(points_b, mask)
-        return _numpy_batch(p, m, self._inv_axes_sq, self.config, self._check_count)
-
-
-def _empty_result() -> VesselResult:
-    return VesselResult(math.inf, math.inf, np.zeros(3), np.zeros(6), -1, 0)
-
-
-def _raise_nonfinite(p: NDArray[np.float64]) -> None:
-    bad = np.flatnonzero(~np.isfinite(p).all(axis=1))
-    if bad.size:
-        raise ValueError(f"points_b has NaN or inf coordinates in rows {bad[:10].tolist()}")
-    raise ValueError("points_b coordinates overflow the Vessel's growth value (|p| far too large)")
+        return _numpy_batch(p, m, self._inv_axes_sq, self.config, self.check_count)
 
 
 def _host_batch(points_b: Any, mask: Any | None) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
@@ -351,4 +309,4 @@ def _numpy_batch(
     h = np.where(nonempty, h_min + offset, np.inf)
     index = np.where(nonempty, index, -1)
     status = np.where(nonempty, 0, 1).astype(np.int32)
-    return VesselBatchResult(h, h_min, twist[:, _U_AXES], twist, index, counts, status)
+    return VesselBatchResult(h, h_min, twist_to_u(twist), twist, index, counts, status)

@@ -7,6 +7,9 @@ to it) in registers, then one block-wide tile reduction with :func:`merge` combi
 threads, so each cloud is read from device memory once and no atomics are needed. On
 CPU, Warp runs a block as a single thread, which the strided loop handles unchanged.
 
+The kernels take their parameters and outputs as structs (:class:`VesselParams`,
+:class:`QPParams`, :class:`VesselOutputs`), so each argument list is written once.
+
 Public entry points are the typed wrappers in :mod:`pcbf_gym.cbf.vessel` and
 :mod:`pcbf_gym.cbf.batch_filter`; nothing here validates input.
 """
@@ -15,6 +18,13 @@ from __future__ import annotations
 
 import warp as wp
 
+from pcbf_gym.cbf.vessel_types import (
+    STATUS_EMPTY,
+    STATUS_INFEASIBLE,
+    STATUS_NONFINITE,
+    STATUS_OK,
+)
+
 vec6 = wp.types.vector(length=6, dtype=wp.float32)
 #: Online softmin accumulator; the slots are documented in :func:`merge`.
 acc12 = wp.types.vector(length=12, dtype=wp.float32)
@@ -22,11 +32,48 @@ acc12 = wp.types.vector(length=12, dtype=wp.float32)
 #: Start of the running minimum: above any finite alpha, and exp(-_BIG / delta) == 0.
 _BIG = wp.constant(1.0e30)
 
-#: Status codes written per environment.
-STATUS_OK = 0
-STATUS_EMPTY = 1
-STATUS_NONFINITE = 2
-STATUS_INFEASIBLE = 3
+
+
+@wp.struct
+class VesselParams:
+    """The Vessel's shape: ``1 / semi_axes^2`` (1/m^2), centre (m, body frame), order
+    ``d``, margin ``beta``, softmin temperature ``delta`` and ``mean_mode`` (1: the
+    paper's softmin with 1/N, 0: ``"sum"``)."""
+
+    inv_axes_sq: wp.vec3
+    center: wp.vec3
+    order: int
+    beta: float
+    delta: float
+    mean_mode: int
+
+
+@wp.struct
+class QPParams:
+    """The closed-form CBF-QP: ``solve`` (0: Vessel only), ``(B,)`` reference actions
+    ``u_ref``, ``W^-1`` and the class-K gain ``gamma`` (1/s)."""
+
+    solve: int
+    u_ref: wp.array(dtype=wp.vec3)
+    w_inv: wp.mat33
+    gamma: float
+
+
+@wp.struct
+class VesselOutputs:
+    """Per-env outputs (``VesselBatchResult`` fields, then the QP's ``u``, ``active``,
+    ``fallback``); each a ``(B,)`` array."""
+
+    h: wp.array(dtype=float)
+    h_min: wp.array(dtype=float)
+    grad: wp.array(dtype=wp.vec3)
+    twist: wp.array(dtype=vec6)
+    index: wp.array(dtype=int)
+    count: wp.array(dtype=int)
+    status: wp.array(dtype=int)
+    u: wp.array(dtype=wp.vec3)
+    active: wp.array(dtype=wp.uint8)
+    fallback: wp.array(dtype=wp.uint8)
 
 
 @wp.func
@@ -104,32 +151,29 @@ def qp_action(u_ref: wp.vec3, grad: wp.vec3, h: float, gamma: float, w_inv: wp.m
 
 
 @wp.func
-def write_env_result(
-    b: int,
-    tot: acc12,
-    center: wp.vec3,
-    beta: float,
-    delta: float,
-    mean_mode: int,
-    solve_qp: int,
-    u_ref: wp.array(dtype=wp.vec3),
-    w_inv: wp.mat33,
-    gamma: float,
-    h_out: wp.array(dtype=float),
-    h_min_out: wp.array(dtype=float),
-    grad_out: wp.array(dtype=wp.vec3),
-    twist_out: wp.array(dtype=vec6),
-    index_out: wp.array(dtype=int),
-    count_out: wp.array(dtype=int),
-    status_out: wp.array(dtype=int),
-    u_out: wp.array(dtype=wp.vec3),
-    active_out: wp.array(dtype=wp.uint8),
-    fallback_out: wp.array(dtype=wp.uint8),
-):
+def twist_to_u(tw: vec6) -> wp.vec3:
+    """The ``(vx, vy, wz)`` rows of a twist gradient (mirrors ``vessel_types.U_AXES``)."""
+    return wp.vec3(tw[0], tw[1], tw[5])
+
+
+@wp.func
+def write_qp_result(
+    b: int, grad: wp.vec3, h: float, status: int, qp: QPParams, out: VesselOutputs
+) -> int:
+    """Solve env ``b``'s closed-form CBF-QP, store ``u``, ``active``, ``fallback``; new status."""
+    u, active, new_status = qp_action(qp.u_ref[b], grad, h, qp.gamma, qp.w_inv, status)
+    out.u[b] = u
+    out.active[b] = active
+    out.fallback[b] = is_fallback(new_status)
+    return new_status
+
+
+@wp.func
+def write_env_result(b: int, tot: acc12, v: VesselParams, qp: QPParams, out: VesselOutputs):
     """Finish one environment: softmin value, gradients, status and QP action."""
     a_best = tot[0]
     count = int(tot[8])
-    count_out[b] = count
+    out.count[b] = count
     status = STATUS_OK
     h = float(wp.inf)
     h_min = float(wp.inf)
@@ -140,30 +184,27 @@ def write_env_result(
         h_min = wp.nan
     elif a_best < wp.inf:
         s = tot[1]
-        h_min = a_best - beta
-        if mean_mode != 0:
-            h = h_min - delta * wp.log(s / float(count))
+        h_min = a_best - v.beta
+        if v.mean_mode != 0:
+            h = h_min - v.delta * wp.log(s / float(count))
         else:
-            h = h_min - delta * wp.log(s)
+            h = h_min - v.delta * wp.log(s)
         inv_s = -1.0 / s
         lin = wp.vec3(tot[2], tot[3], tot[4]) * inv_s
         # rotation is about the body origin: p x g = (q + c) x g (vessel_math.shift_moment)
-        rot = wp.vec3(tot[5], tot[6], tot[7]) * inv_s + wp.cross(center, lin)
+        rot = wp.vec3(tot[5], tot[6], tot[7]) * inv_s + wp.cross(v.center, lin)
         tw = vec6(lin[0], lin[1], lin[2], rot[0], rot[1], rot[2])
     else:
         status = STATUS_EMPTY
-    h_out[b] = h
-    h_min_out[b] = h_min
-    grad = wp.vec3(tw[0], tw[1], tw[5])
-    grad_out[b] = grad
-    twist_out[b] = tw
-    index_out[b] = int(tot[9])
-    if solve_qp != 0:
-        u, active, status = qp_action(u_ref[b], grad, h, gamma, w_inv, status)
-        u_out[b] = u
-        active_out[b] = active
-        fallback_out[b] = is_fallback(status)
-    status_out[b] = status
+    out.h[b] = h
+    out.h_min[b] = h_min
+    grad = twist_to_u(tw)
+    out.grad[b] = grad
+    out.twist[b] = tw
+    out.index[b] = int(tot[9])
+    if qp.solve != 0:
+        status = write_qp_result(b, grad, h, status, qp, out)
+    out.status[b] = status
 
 
 @wp.func
@@ -197,26 +238,9 @@ def vessel_filter_kernel(
     points: wp.array2d(dtype=wp.vec3),
     mask: wp.array2d(dtype=wp.uint8),
     use_mask: int,
-    inv_axes_sq: wp.vec3,
-    center: wp.vec3,
-    order: int,
-    beta: float,
-    delta: float,
-    mean_mode: int,
-    solve_qp: int,
-    u_ref: wp.array(dtype=wp.vec3),
-    w_inv: wp.mat33,
-    gamma: float,
-    h_out: wp.array(dtype=float),
-    h_min_out: wp.array(dtype=float),
-    grad_out: wp.array(dtype=wp.vec3),
-    twist_out: wp.array(dtype=vec6),
-    index_out: wp.array(dtype=int),
-    count_out: wp.array(dtype=int),
-    status_out: wp.array(dtype=int),
-    u_out: wp.array(dtype=wp.vec3),
-    active_out: wp.array(dtype=wp.uint8),
-    fallback_out: wp.array(dtype=wp.uint8),
+    v: VesselParams,
+    qp: QPParams,
+    out: VesselOutputs,
 ):
     """Vessel h, Lg h and (optionally) the closed-form CBF-QP action for env ``b``.
 
@@ -225,7 +249,7 @@ def vessel_filter_kernel(
     """
     b, t = wp.tid()
     n = points.shape[1]
-    inv_delta = 1.0 / delta
+    inv_delta = 1.0 / v.delta
     # Per-thread online softmin in registers: sums relative to the running minimum m.
     # Branch-free on purpose: every point rescales the sums by exp((m_new - m) / delta)
     # (1 when the minimum stays), which costs a second exp but keeps the warp's threads
@@ -240,9 +264,9 @@ def vessel_filter_kernel(
     bad = float(0.0)
     for j in range(t, n, wp.block_dim()):
         if point_valid(mask, use_mask, b, j):
-            p = points[b, j] - center
-            a = vessel_alpha(p, inv_axes_sq, order)
-            g = vessel_grad_alpha(p, inv_axes_sq, order)
+            p = points[b, j] - v.center
+            a = vessel_alpha(p, v.inv_axes_sq, v.order)
+            g = vessel_grad_alpha(p, v.inv_axes_sq, v.order)
             c = wp.cross(p, g)
             bad = wp.max(bad, wp.where(wp.isfinite(a), 0.0, 1.0))
             count += 1.0
@@ -272,43 +296,17 @@ def vessel_filter_kernel(
     )
     tot = wp.tile_reduce(merge, wp.tile(acc, preserve_type=True))[0]
     if t == 0:
-        write_env_result(
-            b,
-            tot,
-            center,
-            beta,
-            delta,
-            mean_mode,
-            solve_qp,
-            u_ref,
-            w_inv,
-            gamma,
-            h_out,
-            h_min_out,
-            grad_out,
-            twist_out,
-            index_out,
-            count_out,
-            status_out,
-            u_out,
-            active_out,
-            fallback_out,
-        )
+        write_env_result(b, tot, v, qp, out)
 
 
 @wp.kernel
 def qp_closed_form_kernel(
-    h: wp.array(dtype=float),
-    grad: wp.array(dtype=wp.vec3),
-    u_ref: wp.array(dtype=wp.vec3),
-    w_inv: wp.mat33,
-    gamma: float,
-    u_out: wp.array(dtype=wp.vec3),
-    active_out: wp.array(dtype=wp.uint8),
-    fallback_out: wp.array(dtype=wp.uint8),
-    status_out: wp.array(dtype=int),
+    h: wp.array(dtype=float), grad: wp.array(dtype=wp.vec3), qp: QPParams, out: VesselOutputs
 ):
-    """Closed-form CBF-QP for precomputed ``h (B,)`` and ``Lg h (B, 3)``."""
+    """Closed-form CBF-QP for precomputed ``h (B,)`` and ``Lg h (B, 3)``.
+
+    Writes ``out.u``, ``out.active``, ``out.fallback`` and ``out.status``.
+    """
     b = wp.tid()
     hb = h[b]
     status = STATUS_OK
@@ -316,8 +314,4 @@ def qp_closed_form_kernel(
         status = STATUS_NONFINITE
     elif hb == wp.inf:
         status = STATUS_EMPTY
-    u, active, status = qp_action(u_ref[b], grad[b], hb, gamma, w_inv, status)
-    u_out[b] = u
-    active_out[b] = active
-    fallback_out[b] = is_fallback(status)
-    status_out[b] = status
+    out.status[b] = write_qp_result(b, grad[b], hb, status, qp, out)

@@ -8,8 +8,8 @@ CBF-QP; :class:`pcbf_gym.cbf.batch_filter.BatchSafetyFilter` uses that.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -24,8 +24,15 @@ from pcbf_gym.cbf.warp_interop import (
     mask_as_uint8,
     wrap,
 )
+from pcbf_gym.cbf.vessel_types import (
+    VesselBatchResult,
+    VesselResult,
+    empty_result,
+    raise_on_status,
+    twist_to_u,
+)
 
-__all__ = ["WarpBuffers", "WarpQP", "WarpVessel"]
+__all__ = ["WarpBuffers", "WarpQP", "WarpVessel", "raise_on_nonfinite"]
 
 #: Threads per environment on CUDA (Warp runs a block as one thread on the CPU). One
 #: warp per env measured fastest on an H100 (``scripts/bench_filter.py --block-dim``).
@@ -52,6 +59,15 @@ class WarpBuffers:
     points_staging: wp.array | None
     mask_staging: wp.array | None
     u_ref_staging: wp.array | None
+
+    @cached_property
+    def outputs(self) -> K.VesselOutputs:
+        """The kernels' output struct over these buffers (built once)."""
+        out = K.VesselOutputs()
+        for name in ("h", "h_min", "grad", "twist", "index", "count", "status"):
+            setattr(out, name, getattr(self, name))
+        out.u, out.active, out.fallback = self.u, self.active, self.fallback
+        return out
 
     @classmethod
     def allocate(cls, b: int, n: int, device: str) -> WarpBuffers:
@@ -85,8 +101,12 @@ class WarpVessel:
         self.device = check_device(device)
         self.config = config
         inv = 1.0 / np.square(np.asarray(config.semi_axes))
-        self._inv_axes_sq = wp.vec3(*inv.tolist())
-        self._center = wp.vec3(*config.center_b)
+        params = K.VesselParams()
+        params.inv_axes_sq = wp.vec3(*inv.tolist())
+        params.center = wp.vec3(*config.center_b)
+        params.order, params.beta, params.delta = config.order, config.beta, config.delta
+        params.mean_mode = int(config.softmin == "mean")
+        self._params = params
         self._gpu = not wp.get_device(self.device).is_cpu
         self._block_dim = CUDA_BLOCK_DIM if self._gpu else 1
         self._buffers: dict[tuple[int, int], WarpBuffers] = {}
@@ -128,65 +148,29 @@ class WarpVessel:
             m = wrap(mask_as_uint8(mask), wp.uint8, (b, n), self.device, "mask", buf.mask_staging)
             use_mask = 1
         if qp is None:
-            u_ref, w_inv, gamma, solve, w_key = self._no_u, wp.mat33(), 0.0, 0, ()
+            u_ref, gamma, w_key = self._no_u, 0.0, ()
         else:
             u_ref = wrap(qp[0], wp.vec3, (b,), self.device, "u_ref", buf.u_ref_staging)
-            w_inv, gamma, w_key, solve = qp[1], qp[2], qp[3], 1
+            gamma, w_key = qp[2], qp[3]
         key = (pts.ptr, pts.strides, m.ptr, m.strides, u_ref.ptr, b, n, gamma, w_key)
         cmd = self._launches.get(key)
         if cmd is None:
             if len(self._launches) >= _MAX_CACHED_LAUNCHES:
                 self._launches.clear()
-            cmd = self._record_launch(buf, pts, m, use_mask, u_ref, w_inv, gamma, solve)
+            qp_params = qp_struct(u_ref, qp[1] if qp else wp.mat33(), gamma, int(qp is not None))
+            cmd = self._record_launch(buf, pts, m, use_mask, qp_params)
             self._launches[key] = cmd
         cmd.launch()
         return buf, kind
 
     def _record_launch(
-        self,
-        buf: WarpBuffers,
-        pts: wp.array,
-        m: wp.array,
-        use_mask: int,
-        u_ref: wp.array,
-        w_inv: wp.mat33,
-        gamma: float,
-        solve: int,
+        self, buf: WarpBuffers, pts: wp.array, m: wp.array, use_mask: int, qp: K.QPParams
     ) -> wp.Launch:
         """Pack the kernel arguments once; replaying the launch skips Python packing."""
-        c = self.config
-        inputs = [
-            pts,
-            m,
-            use_mask,
-            self._inv_axes_sq,
-            self._center,
-            c.order,
-            c.beta,
-            c.delta,
-            int(c.softmin == "mean"),
-            solve,
-            u_ref,
-            w_inv,
-            gamma,
-        ]
-        outputs = [
-            buf.h,
-            buf.h_min,
-            buf.grad,
-            buf.twist,
-            buf.index,
-            buf.count,
-            buf.status,
-            buf.u,
-            buf.active,
-            buf.fallback,
-        ]
         return wp.launch_tiled(
             K.vessel_filter_kernel,
             dim=[buf.h.shape[0]],
-            inputs=inputs,
-            outputs=outputs,
+            inputs=[pts, m, use_mask, self._params, qp, buf.outputs],
             block_dim=self._block_dim,
             device=self.device,
             record_cmd=True,
@@ -205,10 +189,8 @@ class WarpVessel:
             raise_on_nonfinite(buf.status)
         return self.result(buf, kind)
 
-    def result(self, buf: WarpBuffers, kind: str) -> Any:
+    def result(self, buf: WarpBuffers, kind: str) -> VesselBatchResult:
         """The Vessel outputs of ``buf`` as a ``VesselBatchResult`` of the caller's kind."""
-        from pcbf_gym.cbf.vessel import VesselBatchResult
-
         e = self.export
         return VesselBatchResult(
             h=e(buf.h, kind),
@@ -220,34 +202,36 @@ class WarpVessel:
             status=e(buf.status, kind),
         )
 
-    def single(self, points: Any, check_count: Any) -> Any:
+    def single(self, points: Any, check_count: Any) -> VesselResult:
         """One cloud ``(N, 3)`` through the batch kernel with ``B = 1``."""
-        from pcbf_gym.cbf.vessel import VesselResult
-
         p = np.asarray(points, dtype=np.float32) if array_kind(points) == "numpy" else points
         if len(p.shape) != 2 or p.shape[1] != 3:
             raise ValueError(f"points_b must have shape (N, 3), got {tuple(p.shape)}")
         if p.shape[0] == 0:
-            return VesselResult(math.inf, math.inf, np.zeros(3), np.zeros(6), -1, 0)
+            return empty_result()
         buf, _ = self.launch(p[None], None, check_count)
         raise_on_nonfinite(buf.status)
         twist = buf.twist.numpy()[0].astype(np.float64)
         return VesselResult(
             float(buf.h.numpy()[0]),
             float(buf.h_min.numpy()[0]),
-            twist[[0, 1, 5]],
+            twist_to_u(twist),
             twist,
             int(buf.index.numpy()[0]),
             int(buf.count.numpy()[0]),
         )
 
 
+def qp_struct(u_ref: wp.array, w_inv: wp.mat33, gamma: float, solve: int = 1) -> K.QPParams:
+    """The kernels' :class:`~pcbf_gym.cbf.vessel_kernels.QPParams` (``solve = 0``: no QP)."""
+    qp = K.QPParams()
+    qp.solve, qp.u_ref, qp.w_inv, qp.gamma = solve, u_ref, w_inv, gamma
+    return qp
+
+
 def raise_on_nonfinite(status: wp.array) -> None:
     """Raise ``ValueError`` naming the envs whose valid points were not finite."""
-    s = status.numpy()
-    bad = np.flatnonzero(s == K.STATUS_NONFINITE)
-    if bad.size:
-        raise ValueError(f"points_b has NaN or inf valid points in envs {bad[:10].tolist()}")
+    raise_on_status(status.numpy())
 
 
 class WarpQP:
@@ -272,16 +256,13 @@ class WarpQP:
         buf = self._buffers.get((b, device))
         if buf is None:
             buf = self._buffers[(b, device)] = WarpBuffers.allocate(b, 1, device)
-        args = [
-            wrap(h, wp.float32, (b,), device, "h", None),
-            wrap(grad, wp.vec3, (b,), device, "grad", None),
-            wrap(u_ref, wp.vec3, (b,), device, "u_ref", None),
-        ]
+        qp = qp_struct(wrap(u_ref, wp.vec3, (b,), device, "u_ref", None), self._w_inv, self._gamma)
+        h_arr = wrap(h, wp.float32, (b,), device, "h", None)
+        grad_arr = wrap(grad, wp.vec3, (b,), device, "grad", None)
         wp.launch(
             K.qp_closed_form_kernel,
             dim=b,
-            inputs=[*args, self._w_inv, self._gamma],
-            outputs=[buf.u, buf.active, buf.fallback, buf.status],
+            inputs=[h_arr, grad_arr, qp, buf.outputs],
             device=device,
         )
         v = self._views

@@ -126,11 +126,7 @@ def row(
 
 
 def _warp_mariner(order: int, device: str, kernel: str) -> Mariner:
-    from pcbf_gym.planning.mariner_warp import WarpMariner
-
-    m = Mariner(order=order, backend="warp", device=device)
-    m._warp = WarpMariner(m.config, m.needles, m.device, kernel=kernel)
-    return m
+    return Mariner(order=order, backend="warp", device=device, warp_kernel=kernel)
 
 
 def single_rows(ctx: Context) -> list[dict]:
@@ -375,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--warp-kernel",
         default="all",
-        help="Warp scale kernels to time: comma list of loop, tiled, window, or 'all'",
+        help="Warp scale kernels to time: comma list of tiled, window, or 'all'",
     )
     ap.add_argument(
         "--cuda-only", action="store_true", help="no numpy / Warp-CPU rows (the reference stays)"

@@ -9,7 +9,8 @@ from pcbf_gym.config import ConfigError, from_dict
 from pcbf_gym.planning import Mariner, MarinerConfig
 from pcbf_gym.planning import mariner_math as mm
 from pcbf_gym.planning.mariner_reference import mariner_reference
-from pcbf_gym.planning.mariner_warp import KERNELS, WarpMariner
+from pcbf_gym.planning.mariner_warp import KERNELS
+from pcbf_gym.utils.frames import wrap_angle
 
 AXES = (0.8, 0.1, 0.2)
 A, B_N, C_N = AXES
@@ -242,8 +243,8 @@ def test_numpy_batch_equals_single_and_brute_force(rng, order):
 def test_warp_agrees_with_numpy(rng, device, kernel, order):
     p, mask, target = masked_batch(rng)
     ref = Mariner(order=order).batch(p, target, mask)
-    mariner = Mariner(order=order, backend="warp", device=device)
-    mariner._warp = WarpMariner(mariner.config, mariner.needles, mariner.device, kernel=kernel)
+    mariner = Mariner(order=order, backend="warp", device=device, warp_kernel=kernel)
+    assert mariner.runtime.kernel == kernel
     got = mariner.batch(p.astype(np.float32), target.astype(np.float32), mask)
     np.testing.assert_allclose(got.scales, ref.scales, **F32)
     np.testing.assert_array_equal(got.valid, ref.valid)
@@ -315,7 +316,7 @@ def test_distributions():
         ({"n_needles": 0}, "n_needles"),
         ({"distribution": "uniform"}, "distribution"),
         ({"distribution": "custom"}, "angles"),
-        ({"distribution": lambda i, n: math.nan}, "non-finite yaw"),
+        ({"distribution": lambda i, n: math.nan}, "finite real yaw"),
         ({"distribution": lambda i, n: "x"}, "real yaw"),
         ({"s_min": -0.1}, "s_min"),
         ({"s_min": 2.5}, "s_min"),
@@ -401,7 +402,7 @@ def test_commit_needle_by_hand():
     seg = mm.candidate_goals(np.array([[3.2, 0.0], [0.0, 2.0]]), np.array([1.0, 1.0]), True)
     np.testing.assert_allclose(seg, [[1.0, 0.0], [0.0, 1.0]])
     np.testing.assert_allclose(
-        mm.wrap_angle(np.array([math.pi, -math.pi, 7.0])), [-math.pi, -math.pi, 7.0 - 2 * math.pi]
+        wrap_angle(np.array([math.pi, -math.pi, 7.0])), [-math.pi, -math.pi, 7.0 - 2 * math.pi]
     )
 
 

@@ -12,12 +12,8 @@ from pcbf_gym.planning.global_planner import (
     GlobalPlannerConfig,
     path_is_free,
 )
-from pcbf_gym.planning.mariner import (
-    Mariner,
-    MarinerBatchResult,
-    MarinerConfig,
-    MarinerResult,
-)
+from pcbf_gym.planning.mariner import Mariner, MarinerConfig
+from pcbf_gym.planning.mariner_types import MarinerBatchResult, MarinerResult
 
 __all__ = [
     "DEFAULT_INFLATE",

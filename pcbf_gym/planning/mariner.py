@@ -40,24 +40,22 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from pcbf_gym.planning import mariner_math
+import pcbf_gym.planning.mariner_math as mariner_math
 from pcbf_gym.planning.mariner_math import DISTRIBUTIONS
-from pcbf_gym.utils.checks import positive
+from pcbf_gym.planning.mariner_types import MarinerBatchResult, MarinerResult, raise_nonfinite
+from pcbf_gym.utils.checks import in_range, integer, is_real, one_of, positive, require
 
-__all__ = ["BACKENDS", "Mariner", "MarinerBatchResult", "MarinerConfig", "MarinerResult"]
+if TYPE_CHECKING:
+    from pcbf_gym.planning.mariner_warp import WarpMariner
+
+__all__ = ["BACKENDS", "Mariner", "MarinerConfig"]
 
 BACKENDS = ("numpy", "warp")
-
-
-def _check_positive_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
 
 
 @dataclass(frozen=True)
@@ -93,77 +91,14 @@ class MarinerConfig:
         for name, v in zip(("a_n", "b_n", "c_n"), axes, strict=True):
             positive(f"needle_axes[{name}]", v)
         object.__setattr__(self, "needle_axes", tuple(float(v) for v in axes))
-        object.__setattr__(self, "order", _check_positive_int("order", self.order))
-        object.__setattr__(self, "n_needles", _check_positive_int("n_needles", self.n_needles))
+        object.__setattr__(self, "order", integer("order", self.order, minimum=1))
+        object.__setattr__(self, "n_needles", integer("n_needles", self.n_needles, minimum=1))
         d = self.distribution
-        if not callable(d) and d not in DISTRIBUTIONS:
-            raise ValueError(
-                f"distribution must be one of {DISTRIBUTIONS} or a callable dist(i, n), got {d!r}"
-            )
+        ok = callable(d) or (isinstance(d, str) and d in DISTRIBUTIONS)
+        require(ok, "distribution", d, f"one of {DISTRIBUTIONS} or a callable dist(i, n)")
         s_max = positive("s_max", self.s_max)
-        if isinstance(self.s_min, bool) or not isinstance(
-            self.s_min, (int, float, np.floating, np.integer)
-        ):
-            raise ValueError(f"s_min must be a real number, got {self.s_min!r}")
-        if not (math.isfinite(self.s_min) and 0.0 <= self.s_min <= s_max):
-            raise ValueError(
-                f"s_min must satisfy 0 <= s_min <= s_max = {s_max}, got {self.s_min!r}"
-            )
         object.__setattr__(self, "s_max", s_max)
-        object.__setattr__(self, "s_min", float(self.s_min))
-
-
-@dataclass(frozen=True)
-class MarinerResult:
-    """Mariner on one cloud (float64 numpy arrays, body frame).
-
-    Attributes:
-        subgoal_b: ``(3,)`` tip of the chosen needle (m), or None if no needle is valid.
-        index: Chosen needle, ``-1`` if none is valid.
-        valid_any: Whether a needle was chosen (some needle has ``s >= s_min``).
-        scales: ``(n,)`` needle scales ``s_i`` in ``(0, s_max]``.
-        tips_b: ``(n, 3)`` needle tips ``2 a_n s_i (cos, sin, 0)`` (m).
-        valid: ``(n,)`` bool, ``s_i >= s_min``.
-        angles: ``(n,)`` needle yaws (rad), read-only, shared by all results.
-    """
-
-    subgoal_b: NDArray[np.float64] | None
-    index: int
-    valid_any: bool
-    scales: NDArray[np.float64]
-    tips_b: NDArray[np.float64]
-    valid: NDArray[np.bool_]
-    angles: NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class MarinerBatchResult:
-    """Mariner on ``B`` masked clouds.
-
-    Arrays are numpy, torch or Warp, matching the input. On the Warp backend they are
-    float32 views of buffers that the next call of the same size overwrites: copy what
-    you keep. The numpy backend returns float64.
-
-    Attributes:
-        subgoal_b: ``(B, 3)`` chosen tip; NaN rows where no needle was chosen.
-        index: ``(B,)`` chosen needle, ``-1`` where none.
-        valid_any: ``(B,)`` bool, ``index >= 0``.
-        scales: ``(B, n)`` needle scales.
-        tips_b: ``(B, n, 3)`` (Warp: ``(B, n)`` of ``wp.vec3``) needle tips.
-        valid: ``(B, n)`` bool, ``scales >= s_min``.
-        angles: ``(n,)`` needle yaws (rad, numpy).
-        status: ``(B,)`` 0 ok, 1 no valid needle, 2 non-finite valid point, 3 non-finite
-            target (2 and 3 only when not validated, i.e. device input by default).
-    """
-
-    subgoal_b: Any
-    index: Any
-    valid_any: Any
-    scales: Any
-    tips_b: Any
-    valid: Any
-    angles: Any
-    status: Any
+        object.__setattr__(self, "s_min", in_range("s_min", self.s_min, 0.0, s_max))
 
 
 def _resolve_angles(
@@ -193,10 +128,8 @@ def _resolve_angles(
             th = np.empty(n)
             for i in range(n):
                 v = d(i, n)
-                if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
-                    raise ValueError(f"distribution({i}, {n}) must return a real yaw, got {v!r}")
-                if not math.isfinite(v):
-                    raise ValueError(f"distribution({i}, {n}) returned a non-finite yaw {v!r}")
+                ok = is_real(v) and math.isfinite(v)
+                require(ok, f"distribution({i}, {n})", v, "a finite real yaw (rad)")
                 th[i] = v
         else:
             th = mariner_math.needle_angles(d, n)
@@ -226,6 +159,10 @@ class Mariner:
         device: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``; only the Warp backend uses a GPU.
         angles: ``(n,)`` explicit needle yaws (rad); sets ``n_needles = len(angles)`` and
             ``distribution = "custom"``.
+        warp_kernel: The Warp backend's scale kernel, one of
+            :data:`~pcbf_gym.planning.mariner_warp.KERNELS` (``"tiled"``, ``"window"``),
+            or None for the device's default (``CPU_KERNEL`` / ``CUDA_KERNEL`` there);
+            the kernels agree to float32 rounding, only their speed differs.
         **overrides: :class:`MarinerConfig` fields; ``distribution`` may be a callable
             ``dist(i, n) -> yaw``.
 
@@ -240,6 +177,7 @@ class Mariner:
         backend: str = "numpy",
         device: str = "cpu",
         angles: Any | None = None,
+        warp_kernel: str | None = None,
         **overrides: Any,
     ) -> None:
         from pcbf_gym.config import replace
@@ -247,20 +185,30 @@ class Mariner:
         cfg = config if config is not None else MarinerConfig()
         if overrides:
             cfg = replace(cfg, **overrides)
-        if backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        one_of("backend", backend, BACKENDS)
         if backend == "numpy" and device != "cpu":
             raise ValueError(f"the numpy backend runs on 'cpu' only, got device={device!r}")
         self.config, self.angles = _resolve_angles(cfg, angles, overrides)
         self.backend = backend
         self.needles = mariner_math.NeedleSet.build(self.angles)
         self._ones: dict[int, NDArray[np.float32]] = {}
-        self._warp: Any = None
+        self._warp: WarpMariner | None = None
         if backend == "warp":
             from pcbf_gym.planning.mariner_warp import WarpMariner
 
-            self._warp = WarpMariner(self.config, self.needles, device)
+            self._warp = WarpMariner(self.config, self.needles, device, kernel=warp_kernel)
+        elif warp_kernel is not None:
+            raise ValueError(f"warp_kernel needs backend='warp', got {warp_kernel!r}")
         self.device = self._warp.device if self._warp is not None else "cpu"
+
+    @property
+    def runtime(self) -> WarpMariner | None:
+        """The Warp runtime (buffers, recorded launches) of the ``"warp"`` backend, else None.
+
+        Its ``kernel`` attribute names the scale kernel in use
+        (``mariner_warp.KERNELS``).
+        """
+        return self._warp
 
     def __repr__(self) -> str:
         c = self.config
@@ -299,7 +247,7 @@ class Mariner:
         else:
             p32 = np.ascontiguousarray(p, dtype=np.float32)
             if not math.isfinite(p32.ravel().dot(self._ones_of(p32.size))):
-                _raise_nonfinite(p)  # (else: float32 overflow, pruned like any far point)
+                raise_nonfinite(p)  # (else: float32 overflow, pruned like any far point)
             scales = mariner_math.needle_scales(p32, nd, c.needle_axes, c.order, c.s_max)
         valid = scales >= c.s_min
         tips = mariner_math.needle_tips(scales, nd.dirs, c.needle_axes[0])
@@ -344,17 +292,7 @@ class Mariner:
             A :class:`MarinerBatchResult` in the input's array kind.
         """
         if self._warp is not None:
-            res = self._warp.batch(points_b, target_b, mask, validate)
-            return MarinerBatchResult(
-                res.subgoal_b,
-                res.index,
-                res.valid_any,
-                res.scales,
-                res.tips_b,
-                res.valid,
-                self.angles,
-                res.status,
-            )
+            return self._warp.batch(points_b, target_b, mask, validate, self.angles)
         p, m, t = _host_batch(points_b, target_b, mask)
         c, nd = self.config, self.needles
         a = c.needle_axes[0]
@@ -370,12 +308,6 @@ class Mariner:
         subgoal[rows] = tips[rows, index[rows]]
         status = np.where(ok, 0, 1).astype(np.int32)
         return MarinerBatchResult(subgoal, index, ok, scales, tips, valid, self.angles, status)
-
-
-def _raise_nonfinite(p: NDArray[Any]) -> None:
-    bad = np.flatnonzero(~np.isfinite(p).all(axis=1))
-    if bad.size:
-        raise ValueError(f"points_b has NaN or inf coordinates in rows {bad[:10].tolist()}")
 
 
 def _host_batch(

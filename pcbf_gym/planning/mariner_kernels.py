@@ -1,14 +1,10 @@
 """Warp kernels of Mariner, the needle preview planner (CPU and CUDA).
 
 The per-pair function :func:`needle_pair_scale` restates
-:mod:`pcbf_gym.planning.mariner_math` (unscaled form, float32); the tests check that
-both agree. The scales are the paper's 2-D (needle x point) formulation: one unit of
-work per ``(env, needle)``, looping over the env's points:
-
-* :data:`needle_scales_kernel`: one thread per ``(env, needle)`` (plain launch).
-* :data:`needle_scales_tiled_kernel`: one thread block per ``(env, needle)``; its
-  threads stride over the points and a ``tile_min`` combines them. On CPU, Warp runs a
-  block as one thread, so both kernels do the same loop there.
+:mod:`pcbf_gym.planning.mariner_math` (scaled form, float32); the tests check that
+both agree. :data:`needle_scales_tiled_kernel` is the paper's 2-D (needle x point)
+formulation: one thread block per ``(env, needle)``, its threads striding over the
+env's points, a ``tile_min`` combining them (on CPU, Warp runs a block as one thread).
 
 The dense formulation evaluates all ``n N`` pairs. :data:`window_scales_kernel` is the
 point-major alternative of :mod:`mariner_math`'s fast path: one thread per
@@ -32,12 +28,12 @@ from __future__ import annotations
 import warp as wp
 
 from pcbf_gym.cbf.vessel_kernels import int_pow, point_valid
-
-#: Status codes written per environment.
-STATUS_OK = 0
-STATUS_NO_VALID_NEEDLE = 1
-STATUS_NONFINITE_POINT = 2
-STATUS_NONFINITE_TARGET = 3
+from pcbf_gym.planning.mariner_types import (
+    STATUS_NO_VALID_NEEDLE,
+    STATUS_NONFINITE_POINT,
+    STATUS_NONFINITE_TARGET,
+    STATUS_OK,
+)
 
 
 @wp.func
@@ -90,40 +86,6 @@ def point_is_finite(p: wp.vec3) -> int:
     if wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(p[2]):
         return 1
     return 0
-
-
-@wp.kernel
-def needle_scales_kernel(
-    points: wp.array2d(dtype=wp.vec3),
-    mask: wp.array2d(dtype=wp.uint8),
-    use_mask: int,
-    dirs: wp.array(dtype=wp.vec2),
-    a: float,
-    b: float,
-    c: float,
-    order: int,
-    s_max: float,
-    scales_out: wp.array2d(dtype=float),
-    bad_out: wp.array(dtype=int),
-):
-    """Scale of needle ``i`` in env ``e``: one thread loops over all points.
-
-    Thread ``(e, 0)`` also flags non-finite valid points of env ``e``.
-    """
-    e, i = wp.tid()
-    u = dirs[i]
-    s = s_max
-    bad = int(0)
-    for j in range(points.shape[1]):
-        if point_valid(mask, use_mask, e, j):
-            p = points[e, j]
-            if i == 0:
-                if point_is_finite(p) == 0:
-                    bad = 1
-            s = needle_pair_scale(p, u, a, b, c, order, s)
-    scales_out[e, i] = s
-    if i == 0:
-        bad_out[e] = bad
 
 
 @wp.kernel
@@ -352,7 +314,7 @@ def choose_kernel(
 
 @wp.func
 def wrap_angle(x: float) -> float:
-    """``x`` (rad) wrapped to ``[-pi, pi)`` (``mariner_math.wrap_angle``)."""
+    """``x`` (rad) wrapped to ``[-pi, pi)``; mirrors ``pcbf_gym.utils.frames.wrap_angle``."""
     return x - 2.0 * wp.pi * wp.floor((x + wp.pi) / (2.0 * wp.pi))
 
 

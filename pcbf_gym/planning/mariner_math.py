@@ -64,6 +64,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pcbf_gym.utils.frames import wrap_angle
+
 __all__ = [
     "BIN_WIDTH",
     "DISTRIBUTIONS",
@@ -83,7 +85,6 @@ __all__ = [
     "pair_valid",
     "point_weights",
     "prune_radius",
-    "wrap_angle",
 ]
 
 #: ``"paper"``: ``2 pi i / n - pi``; ``"release"``: ``n`` angles evenly over
@@ -532,11 +533,6 @@ def candidate_goals(
     length_sq = np.maximum((tips_xy * tips_xy).sum(axis=1), 1e-12)
     t = np.clip(tips_xy.dot(target_xy) / length_sq, 0.0, 1.0)
     return tips_xy * t[:, None]
-
-
-def wrap_angle(x: Any) -> Any:
-    """Angles (rad) wrapped to ``[-pi, pi)``."""
-    return x - 2.0 * math.pi * np.floor((x + math.pi) / (2.0 * math.pi))
 
 
 def commit_needle(

@@ -26,18 +26,26 @@ from pcbf_gym.cbf.warp_interop import (
     mask_as_uint8,
     wrap,
 )
+from pcbf_gym.utils.checks import one_of
 from pcbf_gym.planning import mariner_kernels as K
 from pcbf_gym.planning import mariner_math
+from pcbf_gym.planning.mariner_types import (
+    STATUS_NONFINITE_POINT,
+    MarinerBatchResult,
+    raise_nonfinite,
+    raise_on_bad_status,
+)
 
 __all__ = ["KERNELS", "WarpMariner", "WarpMarinerBuffers", "WarpSubgoalPlanner"]
 
-#: Scale kernels: ``"loop"`` (one thread per (env, needle) over all points), ``"tiled"``
-#: (one block per (env, needle), threads striding over the points, ``tile_min``) and
-#: ``"window"`` (one thread per (env, point) over the needles of its angular window,
-#: ``atomic_min``). See ``mariner_kernels``.
-KERNELS = ("loop", "tiled", "window")
-#: Kernel used on the CPU: "loop" and "tiled" run the same serial loop there (Warp runs
-#: a block as one thread) at ~1 ms for 100 needles x 1024 points; "window" visits ~20x
+#: Scale kernels: ``"tiled"`` (one block per (env, needle), threads striding over the
+#: points, ``tile_min``) and ``"window"`` (one thread per (env, point) over the needles
+#: of its angular window, ``atomic_min``). See ``mariner_kernels``. (A third, one thread
+#: per (env, needle) looping over all points, was 10-20x slower than both on CUDA and
+#: was dropped.)
+KERNELS = ("tiled", "window")
+#: Kernel used on the CPU: "tiled" runs a serial loop over all pairs there (Warp runs a
+#: block as one thread) at ~1 ms for 100 needles x 1024 points; "window" visits ~20x
 #: fewer pairs (``scripts/bench_planner.py --warp-kernel``).
 CPU_KERNEL = "window"
 #: Kernel and threads per (env, needle) block on CUDA.
@@ -109,7 +117,7 @@ class WarpMariner:
         config: The :class:`MarinerConfig`.
         needles: The :class:`~pcbf_gym.planning.mariner_math.NeedleSet`.
         device: Warp device name.
-        kernel: ``"loop"``, ``"tiled"`` or None (:data:`CPU_KERNEL` / :data:`CUDA_KERNEL`).
+        kernel: One of :data:`KERNELS`, or None (:data:`CPU_KERNEL` / :data:`CUDA_KERNEL`).
     """
 
     def __init__(self, config: Any, needles: Any, device: str, kernel: str | None = None):
@@ -117,9 +125,7 @@ class WarpMariner:
         self.config = config
         self._gpu = not wp.get_device(self.device).is_cpu
         kernel = kernel or (CUDA_KERNEL if self._gpu else CPU_KERNEL)
-        if kernel not in KERNELS:
-            raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
-        self.kernel = kernel
+        self.kernel = one_of("kernel", kernel, KERNELS)
         self._block_dim = CUDA_BLOCK_DIM if self._gpu else 1
 
         def arr(x: Any, dtype: Any) -> wp.array:
@@ -232,27 +238,15 @@ class WarpMariner:
             )
             steps: list[wp.Launch] = [init, scales]
         else:
-            inputs = [pts, m, use_mask, self._dirs, a, bn, cn, c.order, c.s_max]
-            outputs = [buf.scales, buf.bad]
-            if self.kernel == "tiled":
-                scales = wp.launch_tiled(
-                    K.needle_scales_tiled_kernel,
-                    dim=[b, self._n],
-                    inputs=inputs,
-                    outputs=outputs,
-                    block_dim=self._block_dim,
-                    device=self.device,
-                    record_cmd=True,
-                )
-            else:
-                scales = wp.launch(
-                    K.needle_scales_kernel,
-                    dim=(b, self._n),
-                    inputs=inputs,
-                    outputs=outputs,
-                    device=self.device,
-                    record_cmd=True,
-                )
+            scales = wp.launch_tiled(
+                K.needle_scales_tiled_kernel,
+                dim=[b, self._n],
+                inputs=[pts, m, use_mask, self._dirs, a, bn, cn, c.order, c.s_max],
+                outputs=[buf.scales, buf.bad],
+                block_dim=self._block_dim,
+                device=self.device,
+                record_cmd=True,
+            )
             steps = [scales]
         choose = wp.launch(
             K.choose_kernel,
@@ -264,10 +258,10 @@ class WarpMariner:
         )
         return (*steps, choose)
 
-    def batch(self, points: Any, target: Any, mask: Any | None, validate: bool | None) -> Any:
-        """Batched Mariner (see :meth:`pcbf_gym.planning.Mariner.batch`)."""
-        from pcbf_gym.planning.mariner import MarinerBatchResult
-
+    def batch(
+        self, points: Any, target: Any, mask: Any | None, validate: bool | None, angles: Any
+    ) -> MarinerBatchResult:
+        """Batched Mariner (see :meth:`pcbf_gym.planning.Mariner.batch`); ``angles`` (n,)."""
         buf, kind = self.launch(points, target, mask)
         if validate is None:
             validate = kind == "numpy"
@@ -281,7 +275,7 @@ class WarpMariner:
             scales=e(buf.scales, kind),
             tips_b=e(buf.tips, kind),
             valid=e(buf.valid, kind),
-            angles=None,
+            angles=angles,
             status=e(buf.status, kind),
         )
 
@@ -395,18 +389,7 @@ class WarpSubgoalPlanner:
         self._floats_np[:] = (target_xy[0], target_xy[1], heading_b or 0.0)
         self._launch()
         index, status = self._result_np.tolist()
-        if status == K.STATUS_NONFINITE_POINT:
-            from pcbf_gym.planning.mariner import _raise_nonfinite
-
-            _raise_nonfinite(points)
+        if status == STATUS_NONFINITE_POINT:
+            raise_nonfinite(points)
         return index, self._goal_np[0].tolist()
 
-
-def raise_on_bad_status(s: np.ndarray) -> None:
-    """Raise ``ValueError`` naming the envs with non-finite valid points or targets."""
-    bad = np.flatnonzero(s == K.STATUS_NONFINITE_POINT)
-    if bad.size:
-        raise ValueError(f"points_b has NaN or inf valid points in envs {bad[:10].tolist()}")
-    bad = np.flatnonzero(s == K.STATUS_NONFINITE_TARGET)
-    if bad.size:
-        raise ValueError(f"target_b has NaN or inf entries in envs {bad[:10].tolist()}")

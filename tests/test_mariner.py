@@ -468,3 +468,21 @@ def test_cpu_replay_runs_the_recorded_launch():
     bad.numpy()[:] = 7
     replay()
     assert (view == 1.5).all() and (bad.numpy() == 0).all()
+
+
+def test_runtime_and_warp_kernel_choice():
+    assert Mariner().runtime is None
+    from pcbf_gym.planning import mariner_warp
+
+    assert Mariner(backend="warp").runtime.kernel == mariner_warp.CPU_KERNEL
+    with pytest.raises(ValueError, match="kernel"):
+        Mariner(backend="warp", warp_kernel="loop")
+    with pytest.raises(ValueError, match="warp_kernel needs backend='warp'"):
+        Mariner(warp_kernel="tiled")
+
+
+def test_package_reexports_result_types():
+    from pcbf_gym.planning import MarinerBatchResult, MarinerResult, mariner_types
+
+    assert MarinerResult is mariner_types.MarinerResult
+    assert MarinerBatchResult is mariner_types.MarinerBatchResult

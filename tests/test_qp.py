@@ -181,7 +181,7 @@ def test_fallbacks():
         ({"weights": ((1.0, 2.0), (0.0, 1.0))}, "symmetric"),
         ({"lower": (-1, -1, -1)}, "both lower and upper"),
         ({"lower": (1, -1, -1), "upper": (0, 1, 1)}, "lower < upper"),
-        ({"lower": (-1, -1), "upper": (1, 1)}, r"shape \(3,\)"),
+        ({"lower": (-1, -1), "upper": (1, 1)}, "lower must be 3 finite numbers"),
         ({"fallback": "brake"}, "fallback"),
         ({"method": "cvxpy"}, "method"),
         ({"method": "closed_form", "lower": LO, "upper": HI}, "closed_form"),
@@ -263,3 +263,50 @@ def test_batch_safety_filter_backends_agree(rng, device, order):
 def test_batch_safety_filter_rejects_bounded_qp():
     with pytest.raises(ValueError, match="without bounds"):
         BatchSafetyFilter(Vessel(), CBFQP(lower=LO, upper=HI))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"gamma": -1.0}, "gamma"),
+        ({"gamma": True}, "gamma"),
+        ({"weights": (1.0, 0.0, 1.0)}, "positive definite"),
+        ({"weights": "diag"}, "weights"),
+        ({"lower": (-1, -1, math.inf), "upper": (1, 1, 1)}, "lower"),
+        ({"upper": (1, 1, 1)}, "both lower and upper"),
+        ({"n_extra": 1.5}, "n_extra"),
+        ({"eps": 0.0}, "eps"),
+        ({"max_iter": 0}, "max_iter"),
+    ],
+)
+def test_config_validates_itself(kwargs, match):
+    from pcbf_gym.config import from_dict
+
+    with pytest.raises(ValueError, match=match):
+        CBFQPConfig(**kwargs)
+    with pytest.raises(ValueError, match=match):
+        from_dict(CBFQPConfig, kwargs)
+
+
+def test_config_normalises_sequences():
+    c = CBFQPConfig(weights=[1, 2, 3], lower=[-1, -1, -2], upper=np.array([1, 1, 2]))
+    assert c.weights == (1.0, 2.0, 3.0)
+    assert c.lower == (-1.0, -1.0, -2.0) and c.upper == (1.0, 1.0, 2.0)
+    assert CBFQPConfig(weights=[[2, 0], [0, 1]]).weights == ((2.0, 0.0), (0.0, 1.0))
+
+
+def test_closed_form_one_problem_matches_batch(rng):
+    from pcbf_gym.cbf import closed_form
+
+    w_inv = CBFQP().W_inv
+    u_ref, a = rng.normal(size=(16, 3)), rng.normal(size=(16, 3))
+    b = rng.normal(size=16)
+    a[3] = 0.0
+    b[3] = 1.0  # binds with a zero normal: degenerate
+    u, active, degenerate = closed_form(u_ref, a, b, w_inv)
+    assert degenerate.tolist() == [i == 3 for i in range(16)]
+    for i in range(16):
+        u_i, active_i, degenerate_i = closed_form(u_ref[i].copy(), a[i], b[i], w_inv)
+        assert (active_i, degenerate_i) == (active[i], degenerate[i])
+        if not degenerate_i:
+            np.testing.assert_allclose(u_i, u[i], rtol=1e-12, atol=1e-12)

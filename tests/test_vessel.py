@@ -275,3 +275,25 @@ def test_offset_centre_backends_agree(rng, device):
     np.testing.assert_allclose(ref.grad_twist[0], single.grad_twist, rtol=1e-9)
     with pytest.raises(ValueError, match="center_b"):
         Vessel(center_b=(0.0, math.nan, 0.0))
+
+
+def test_runtime_and_check_count():
+    assert Vessel().runtime is None
+    v = Vessel(backend="warp")
+    from pcbf_gym.cbf.vessel_warp import WarpVessel
+
+    assert isinstance(v.runtime, WarpVessel) and v.runtime.device == v.device
+    tight = Vessel(beta=1.01, delta=1e-3)  # max_points = floor(exp(10)) = 22026
+    tight.check_count(22026)
+    with pytest.raises(ValueError, match="softmin bound violated"):
+        tight.check_count(22027)
+    Vessel(beta=1.01, delta=1e-3, softmin="sum").check_count(10**9)
+
+
+def test_package_reexports_result_types():
+    from pcbf_gym.cbf import VesselBatchResult, VesselResult
+    from pcbf_gym.cbf import vessel_types
+
+    assert VesselResult is vessel_types.VesselResult
+    assert VesselBatchResult is vessel_types.VesselBatchResult
+    assert vessel_types.empty_result().h == math.inf

@@ -38,6 +38,8 @@ import osqp
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from pcbf_gym.utils.checks import finite_vector, integer, one_of, positive, require
+
 __all__ = ["CBFQP", "CBFQPConfig", "QPInfo", "closed_form"]
 
 FALLBACKS = ("max_ascent", "zero")
@@ -75,6 +77,30 @@ class CBFQPConfig:
     eps: float = 1e-6
     max_iter: int = 4000
 
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "gamma", positive("gamma", self.gamma))
+        w = np.asarray(_weight_matrix(self.weights, diagonal_as_given=True))
+        set_(self, "weights", tuple(w.tolist()) if w.ndim == 1 else tuple(map(tuple, w.tolist())))
+        m = w.shape[0]
+        for name in ("lower", "upper"):
+            if getattr(self, name) is not None:
+                set_(self, name, finite_vector(name, getattr(self, name), m))
+        lo, hi = self.lower, self.upper
+        require((lo is None) == (hi is None), "bounds", (lo, hi),
+                "both lower and upper, or neither")  # fmt: skip
+        ok = lo is None or all(a < b for a, b in zip(lo, hi, strict=True))
+        require(ok, "bounds", (lo, hi), "lower < upper in every entry")
+        set_(self, "n_extra", integer("n_extra", self.n_extra, minimum=0))
+        one_of("fallback", self.fallback, FALLBACKS)
+        one_of("method", self.method, METHODS)
+        ok = self.method != "closed_form" or (lo is None and self.n_extra == 0)
+        require(ok, "method", self.method,
+                "'auto' or 'osqp' with bounds or extra constraints (the closed form cannot "
+                "honour them)")  # fmt: skip
+        set_(self, "eps", positive("eps", self.eps))
+        set_(self, "max_iter", integer("max_iter", self.max_iter, minimum=1))
+
 
 @dataclass(slots=True)
 class QPInfo:
@@ -107,25 +133,43 @@ def closed_form(
     a: NDArray[np.float64],
     b: NDArray[np.float64] | float,
     w_inv: NDArray[np.float64],
-) -> tuple[NDArray[np.float64], NDArray[np.bool_] | bool]:
-    """Closed-form single-constraint CBF-QP, vectorised over leading dimensions.
+) -> tuple[NDArray[np.float64], Any, Any]:
+    """Closed-form single-constraint CBF-QP, for one problem or vectorised over a batch.
+
+    ``u = u_ref + max(0, b - a.u_ref) / (a^T W^-1 a) W^-1 a``: the one statement of the
+    formula for numpy (:meth:`CBFQP.solve` and :meth:`CBFQP.solve_batch` both call it;
+    ``vessel_kernels.closed_form_qp`` is the Warp one).
 
     Args:
         u_ref: ``(..., m)`` reference action.
-        a: ``(..., m)`` constraint normal ``Lg h``; ``a^T W^-1 a`` must be > 0 where the
-            constraint is violated (the caller handles the zero-gradient case).
-        b: ``(...,)`` right-hand side ``-gamma h``.
+        a: ``(..., m)`` constraint normal ``Lg h``.
+        b: ``(...,)`` right-hand side ``-gamma h`` (``-inf``: no constraint).
         w_inv: ``(m, m)`` inverse of the weight matrix.
 
     Returns:
-        ``u``: ``(..., m)``; ``active``: ``(...,)`` True where the constraint binds.
+        ``u``: ``(..., m)``; ``active``: ``(...,)`` True where the constraint binds;
+        ``degenerate``: ``(...,)`` True where it binds but ``a^T W^-1 a <= 1e-12`` (no
+        action can raise h; ``u`` is then ``u_ref`` there, the caller picks a fallback).
+        One problem (1-D ``a``) gives plain bools.
     """
+    if a.ndim == 1:  # one problem: ndarray.dot and floats, ~5x faster than the array ops
+        viol = b - float(a.dot(u_ref))
+        if viol <= 0:
+            return u_ref, False, False
+        w_a = w_inv.dot(a)
+        denom = float(a.dot(w_a))
+        if denom <= _TINY:
+            return u_ref, True, True
+        w_a *= viol / denom
+        w_a += u_ref
+        return w_a, True, False
     w_a = a @ w_inv.T
     viol = b - np.einsum("...i,...i->...", a, u_ref)
     active = viol > 0
     denom = np.einsum("...i,...i->...", a, w_a)
-    scale = np.where(active, viol / np.where(denom > _TINY, denom, 1.0), 0.0)
-    return u_ref + scale[..., None] * w_a, active
+    degenerate = active & (denom <= _TINY)
+    scale = np.where(active & ~degenerate, viol / np.where(denom > _TINY, denom, 1.0), 0.0)
+    return u_ref + scale[..., None] * w_a, active, degenerate
 
 
 def _vector(name: str, value: Any, m: int | None = None) -> NDArray[np.float64]:
@@ -138,23 +182,26 @@ def _vector(name: str, value: Any, m: int | None = None) -> NDArray[np.float64]:
     return arr
 
 
-def _weight_matrix(weights: Any) -> NDArray[np.float64]:
-    w = np.asarray(weights, dtype=np.float64)
-    if w.ndim == 1:
-        w = np.diag(w)
-    if w.ndim != 2 or w.shape[0] != w.shape[1] or w.shape[0] == 0:
-        raise ValueError(
-            f"weights must be a diagonal (m,) or a square (m, m) matrix, got {w.shape}"
-        )
-    if not np.isfinite(w).all() or not np.allclose(w, w.T):
-        raise ValueError("weights must be a finite symmetric matrix")
+def _weight_matrix(weights: Any, diagonal_as_given: bool = False) -> NDArray[np.float64]:
+    """The SPD ``(m, m)`` weight matrix of ``weights`` (a diagonal or a full matrix).
+
+    With ``diagonal_as_given`` a valid diagonal comes back as the ``(m,)`` vector.
+    """
+    try:
+        w_in = np.asarray(weights, dtype=np.float64)
+    except (TypeError, ValueError):
+        w_in = np.zeros((0, 0))
+    w = np.diag(w_in) if w_in.ndim == 1 else w_in
+    ok = w.ndim == 2 and w.shape[0] == w.shape[1] and w.shape[0] > 0
+    require(ok, "weights", weights, "a diagonal (m,) or a square (m, m) matrix")
+    ok = bool(np.isfinite(w).all()) and np.allclose(w, w.T)
+    require(ok, "weights", weights, "a finite symmetric matrix")
     try:
         np.linalg.cholesky(w)
-    except np.linalg.LinAlgError as err:
-        raise ValueError(
-            f"weights must be positive definite, got eigenvalues {np.linalg.eigvalsh(w)}"
-        ) from err
-    return w
+    except np.linalg.LinAlgError:
+        require(False, "weights", weights,
+                f"positive definite (eigenvalues {np.linalg.eigvalsh(w)})")  # fmt: skip
+    return w_in if diagonal_as_given and w_in.ndim == 1 else w
 
 
 class CBFQP:
@@ -182,31 +229,11 @@ class CBFQP:
         cfg = config if config is not None else CBFQPConfig()
         self.config = replace(cfg, **overrides) if overrides else cfg
         c = self.config
-        if (
-            isinstance(c.gamma, bool)
-            or not isinstance(c.gamma, (int, float))
-            or not (math.isfinite(c.gamma) and c.gamma > 0)
-        ):
-            raise ValueError(f"gamma must be finite and > 0, got {c.gamma!r}")
         self.W = _weight_matrix(c.weights)
-        self.m = m = self.W.shape[0]
+        self.m = self.W.shape[0]
         self.W_inv = np.linalg.inv(self.W)
-        self.lower = None if c.lower is None else _vector("lower", c.lower, m)
-        self.upper = None if c.upper is None else _vector("upper", c.upper, m)
-        if (self.lower is None) != (self.upper is None):
-            raise ValueError("give both lower and upper bounds, or neither")
-        if self.lower is not None and not (self.lower < self.upper).all():
-            raise ValueError(f"need lower < upper, got {self.lower} and {self.upper}")
-        if isinstance(c.n_extra, bool) or not isinstance(c.n_extra, int) or c.n_extra < 0:
-            raise ValueError(f"n_extra must be an integer >= 0, got {c.n_extra!r}")
-        if c.fallback not in FALLBACKS:
-            raise ValueError(f"fallback must be one of {FALLBACKS}, got {c.fallback!r}")
-        if c.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {c.method!r}")
-        if c.method == "closed_form" and (self.lower is not None or c.n_extra):
-            raise ValueError("method='closed_form' cannot honour bounds or extra constraints")
-        if not (c.eps > 0 and isinstance(c.max_iter, int) and c.max_iter > 0):
-            raise ValueError(f"need eps > 0 and an integer max_iter > 0, got {c.eps}, {c.max_iter}")
+        self.lower = None if c.lower is None else np.array(c.lower)
+        self.upper = None if c.upper is None else np.array(c.upper)
         self.bounded = self.lower is not None
         self._use_osqp = c.method == "osqp" or c.n_extra > 0 or self.bounded
         self._osqp = _OSQPProblem(self) if self._use_osqp else None
@@ -297,14 +324,8 @@ class CBFQP:
         """Closed-form optimum (``s = a . u_ref``) if it exists and lies in the box, else None."""
         if s >= b:
             return u_ref if self._inside(u_ref) else None
-        w_a = self.W_inv.dot(a)
-        denom = float(a.dot(w_a))
-        if denom <= _TINY:
-            return None
-        w_a *= (b - s) / denom
-        u = w_a
-        u += u_ref
-        return u if self._inside(u) else None
+        u, _, degenerate = closed_form(u_ref, a, b, self.W_inv)
+        return None if degenerate or not self._inside(u) else u
 
     def _box_feasible(self, a: NDArray, b: float) -> bool:
         """Whether ``max_{lower <= u <= upper} a.u >= b``."""
@@ -407,8 +428,7 @@ class CBFQP:
         ):
             raise ValueError("u_ref, grad and h must be finite (h may be +inf)")
         rhs = np.where(h == np.inf, -np.inf, -self.config.gamma * np.where(h == np.inf, 0.0, h))
-        u, active = closed_form(u_ref, grad, rhs, self.W_inv)
-        fallback = active & (np.einsum("bi,ij,bj->b", grad, self.W_inv, grad) <= _TINY)
+        u, active, fallback = closed_form(u_ref, grad, rhs, self.W_inv)
         u[fallback] = 0.0
         return u, active, fallback
 

@@ -291,8 +291,7 @@ def test_runtime_and_check_count():
 
 
 def test_package_reexports_result_types():
-    from pcbf_gym.cbf import VesselBatchResult, VesselResult
-    from pcbf_gym.cbf import vessel_types
+    from pcbf_gym.cbf import VesselBatchResult, VesselResult, vessel_types
 
     assert VesselResult is vessel_types.VesselResult
     assert VesselBatchResult is vessel_types.VesselBatchResult

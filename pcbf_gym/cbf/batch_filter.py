@@ -88,7 +88,8 @@ class BatchSafetyFilter:
             raise_on_nonfinite(buf.status)
         res = warp_runtime.result(buf, kind)
         e = warp_runtime.export
-        u, active, fallback = e(buf.u, kind), e(buf.active, kind), e(buf.fallback, kind)
+        q = buf.qp
+        u, active, fallback = e(q.u, kind), e(q.active, kind), e(q.fallback, kind)
         if kind == "numpy":
             active, fallback = active.view(np.bool_), fallback.view(np.bool_)
         return BatchFilterResult(u, active, fallback, res)

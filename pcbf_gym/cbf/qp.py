@@ -408,7 +408,7 @@ class CBFQP:
 
         if array_kind(u_ref) != "numpy":
             if self._warp_qp is None:
-                from pcbf_gym.cbf.vessel_warp import WarpQP
+                from pcbf_gym.cbf.qp_warp import WarpQP
 
                 self._warp_qp = WarpQP(self)
             return self._warp_qp(u_ref, h, grad)

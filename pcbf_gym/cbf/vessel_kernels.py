@@ -1,4 +1,4 @@
-"""Warp kernels of the Vessel CBF and its closed-form CBF-QP (CPU and CUDA).
+"""Warp kernels of the Vessel CBF, optionally fused with the closed-form CBF-QP.
 
 The per-point functions restate :mod:`pcbf_gym.cbf.vessel_math` for the device; the
 tests check that both agree. One thread block handles one environment: each thread
@@ -7,8 +7,9 @@ to it) in registers, then one block-wide tile reduction with :func:`merge` combi
 threads, so each cloud is read from device memory once and no atomics are needed. On
 CPU, Warp runs a block as a single thread, which the strided loop handles unchanged.
 
-The kernels take their parameters and outputs as structs (:class:`VesselParams`,
-:class:`QPParams`, :class:`VesselOutputs`), so each argument list is written once.
+The kernel takes its parameters and outputs as structs (:class:`VesselParams`,
+:class:`VesselOutputs`, and ``qp_kernels.QPParams``/``QPOutputs`` for the fused QP),
+so each argument list is written once.
 
 Public entry points are the typed wrappers in :mod:`pcbf_gym.cbf.vessel` and
 :mod:`pcbf_gym.cbf.batch_filter`; nothing here validates input.
@@ -18,12 +19,8 @@ from __future__ import annotations
 
 import warp as wp
 
-from pcbf_gym.cbf.vessel_types import (
-    STATUS_EMPTY,
-    STATUS_INFEASIBLE,
-    STATUS_NONFINITE,
-    STATUS_OK,
-)
+from pcbf_gym.cbf.qp_kernels import QPOutputs, QPParams, write_qp_result
+from pcbf_gym.cbf.vessel_types import STATUS_EMPTY, STATUS_NONFINITE, STATUS_OK
 
 vec6 = wp.types.vector(length=6, dtype=wp.float32)
 #: Online softmin accumulator; the slots are documented in :func:`merge`.
@@ -33,12 +30,18 @@ acc12 = wp.types.vector(length=12, dtype=wp.float32)
 _BIG = wp.constant(1.0e30)
 
 
-
 @wp.struct
 class VesselParams:
-    """The Vessel's shape: ``1 / semi_axes^2`` (1/m^2), centre (m, body frame), order
-    ``d``, margin ``beta``, softmin temperature ``delta`` and ``mean_mode`` (1: the
-    paper's softmin with 1/N, 0: ``"sum"``)."""
+    """The Vessel's parameters (``VesselConfig``).
+
+    Attributes:
+        inv_axes_sq: ``1 / semi_axes^2``, 1/m^2.
+        center: The Vessel's centre in the body frame, m.
+        order: Ellipsoid order ``d``.
+        beta: Safety margin.
+        delta: Softmin temperature.
+        mean_mode: 1 for the paper's softmin (1/N in the log), 0 for ``"sum"``.
+    """
 
     inv_axes_sq: wp.vec3
     center: wp.vec3
@@ -49,20 +52,11 @@ class VesselParams:
 
 
 @wp.struct
-class QPParams:
-    """The closed-form CBF-QP: ``solve`` (0: Vessel only), ``(B,)`` reference actions
-    ``u_ref``, ``W^-1`` and the class-K gain ``gamma`` (1/s)."""
-
-    solve: int
-    u_ref: wp.array(dtype=wp.vec3)
-    w_inv: wp.mat33
-    gamma: float
-
-
-@wp.struct
 class VesselOutputs:
-    """Per-env outputs (``VesselBatchResult`` fields, then the QP's ``u``, ``active``,
-    ``fallback``); each a ``(B,)`` array."""
+    """Per-env outputs, each ``(B,)``: the fields of ``VesselBatchResult``.
+
+    ``status`` also carries the fused QP's ``STATUS_INFEASIBLE``.
+    """
 
     h: wp.array(dtype=float)
     h_min: wp.array(dtype=float)
@@ -71,9 +65,6 @@ class VesselOutputs:
     index: wp.array(dtype=int)
     count: wp.array(dtype=int)
     status: wp.array(dtype=int)
-    u: wp.array(dtype=wp.vec3)
-    active: wp.array(dtype=wp.uint8)
-    fallback: wp.array(dtype=wp.uint8)
 
 
 @wp.func
@@ -107,47 +98,11 @@ def vessel_grad_alpha(p: wp.vec3, inv_axes_sq: wp.vec3, order: int) -> wp.vec3:
 
 
 @wp.func
-def closed_form_qp(u_ref: wp.vec3, a: wp.vec3, b: float, w_inv: wp.mat33) -> wp.vec3:
-    """``argmin (u-u_ref)^T W (u-u_ref) s.t. a.u >= b`` (one constraint, no bounds).
-
-    Returns ``u_ref`` when the constraint is inactive. The caller handles ``a = 0``.
-    """
-    viol = b - wp.dot(a, u_ref)
-    if viol <= 0.0:
-        return u_ref
-    w_a = w_inv * a
-    return u_ref + (viol / wp.dot(a, w_a)) * w_a
-
-
-@wp.func
 def point_valid(mask: wp.array2d(dtype=wp.uint8), use_mask: int, b: int, j: int) -> bool:
     """Whether slot ``j`` of env ``b`` holds a point (every slot when ``use_mask == 0``)."""
     if use_mask == 0:
         return True
     return mask[b, j] != wp.uint8(0)
-
-
-@wp.func
-def is_fallback(status: int) -> wp.uint8:
-    """1 where the QP returned its fallback (infeasible or non-finite input)."""
-    if status == STATUS_INFEASIBLE or status == STATUS_NONFINITE:
-        return wp.uint8(1)
-    return wp.uint8(0)
-
-
-@wp.func
-def qp_action(u_ref: wp.vec3, grad: wp.vec3, h: float, gamma: float, w_inv: wp.mat33, status: int):
-    """Closed-form CBF-QP action with its fallback (``u = 0``) and status."""
-    if status == STATUS_EMPTY:
-        return u_ref, wp.uint8(0), status
-    if status == STATUS_NONFINITE:
-        return wp.vec3(0.0), wp.uint8(1), status
-    b = -gamma * h
-    if wp.dot(grad, u_ref) >= b:
-        return u_ref, wp.uint8(0), status
-    if wp.dot(grad, w_inv * grad) <= 1.0e-12:
-        return wp.vec3(0.0), wp.uint8(1), STATUS_INFEASIBLE
-    return closed_form_qp(u_ref, grad, b, w_inv), wp.uint8(1), status
 
 
 @wp.func
@@ -157,19 +112,9 @@ def twist_to_u(tw: vec6) -> wp.vec3:
 
 
 @wp.func
-def write_qp_result(
-    b: int, grad: wp.vec3, h: float, status: int, qp: QPParams, out: VesselOutputs
-) -> int:
-    """Solve env ``b``'s closed-form CBF-QP, store ``u``, ``active``, ``fallback``; new status."""
-    u, active, new_status = qp_action(qp.u_ref[b], grad, h, qp.gamma, qp.w_inv, status)
-    out.u[b] = u
-    out.active[b] = active
-    out.fallback[b] = is_fallback(new_status)
-    return new_status
-
-
-@wp.func
-def write_env_result(b: int, tot: acc12, v: VesselParams, qp: QPParams, out: VesselOutputs):
+def write_env_result(
+    b: int, tot: acc12, v: VesselParams, qp: QPParams, out: VesselOutputs, qp_out: QPOutputs
+):
     """Finish one environment: softmin value, gradients, status and QP action."""
     a_best = tot[0]
     count = int(tot[8])
@@ -203,7 +148,7 @@ def write_env_result(b: int, tot: acc12, v: VesselParams, qp: QPParams, out: Ves
     out.twist[b] = tw
     out.index[b] = int(tot[9])
     if qp.solve != 0:
-        status = write_qp_result(b, grad, h, status, qp, out)
+        status = write_qp_result(b, grad, h, status, qp, qp_out)
     out.status[b] = status
 
 
@@ -241,6 +186,7 @@ def vessel_filter_kernel(
     v: VesselParams,
     qp: QPParams,
     out: VesselOutputs,
+    qp_out: QPOutputs,
 ):
     """Vessel h, Lg h and (optionally) the closed-form CBF-QP action for env ``b``.
 
@@ -296,22 +242,4 @@ def vessel_filter_kernel(
     )
     tot = wp.tile_reduce(merge, wp.tile(acc, preserve_type=True))[0]
     if t == 0:
-        write_env_result(b, tot, v, qp, out)
-
-
-@wp.kernel
-def qp_closed_form_kernel(
-    h: wp.array(dtype=float), grad: wp.array(dtype=wp.vec3), qp: QPParams, out: VesselOutputs
-):
-    """Closed-form CBF-QP for precomputed ``h (B,)`` and ``Lg h (B, 3)``.
-
-    Writes ``out.u``, ``out.active``, ``out.fallback`` and ``out.status``.
-    """
-    b = wp.tid()
-    hb = h[b]
-    status = STATUS_OK
-    if wp.isnan(hb) or not wp.isfinite(wp.length_sq(grad[b])):
-        status = STATUS_NONFINITE
-    elif hb == wp.inf:
-        status = STATUS_EMPTY
-    out.status[b] = write_qp_result(b, grad[b], hb, status, qp, out)
+        write_env_result(b, tot, v, qp, out, qp_out)

@@ -3,7 +3,8 @@
 :class:`WarpVessel` owns the output buffers for each ``(B, N)`` it has seen and reuses
 them, so after the first call of a given size a call allocates no device memory. The
 kernel (``vessel_kernels.vessel_filter_kernel``) optionally fuses the closed-form
-CBF-QP; :class:`pcbf_gym.cbf.batch_filter.BatchSafetyFilter` uses that.
+CBF-QP (:mod:`pcbf_gym.cbf.qp_warp`); :class:`pcbf_gym.cbf.batch_filter.BatchSafetyFilter`
+uses that.
 """
 
 from __future__ import annotations
@@ -16,6 +17,14 @@ import numpy as np
 import warp as wp
 
 from pcbf_gym.cbf import vessel_kernels as K
+from pcbf_gym.cbf.qp_warp import QPBuffers, qp_struct
+from pcbf_gym.cbf.vessel_types import (
+    VesselBatchResult,
+    VesselResult,
+    empty_result,
+    raise_on_status,
+    twist_to_u,
+)
 from pcbf_gym.cbf.warp_interop import (
     array_kind,
     batch_shape,
@@ -24,15 +33,8 @@ from pcbf_gym.cbf.warp_interop import (
     mask_as_uint8,
     wrap,
 )
-from pcbf_gym.cbf.vessel_types import (
-    VesselBatchResult,
-    VesselResult,
-    empty_result,
-    raise_on_status,
-    twist_to_u,
-)
 
-__all__ = ["WarpBuffers", "WarpQP", "WarpVessel", "raise_on_nonfinite"]
+__all__ = ["WarpBuffers", "WarpVessel", "raise_on_nonfinite"]
 
 #: Threads per environment on CUDA (Warp runs a block as one thread on the CPU). One
 #: warp per env measured fastest on an H100 (``scripts/bench_filter.py --block-dim``).
@@ -53,20 +55,17 @@ class WarpBuffers:
     index: wp.array
     count: wp.array
     status: wp.array
-    u: wp.array
-    active: wp.array
-    fallback: wp.array
+    qp: QPBuffers
     points_staging: wp.array | None
     mask_staging: wp.array | None
     u_ref_staging: wp.array | None
 
     @cached_property
     def outputs(self) -> K.VesselOutputs:
-        """The kernels' output struct over these buffers (built once)."""
+        """The kernel's output struct over these buffers (built once)."""
         out = K.VesselOutputs()
         for name in ("h", "h_min", "grad", "twist", "index", "count", "status"):
             setattr(out, name, getattr(self, name))
-        out.u, out.active, out.fallback = self.u, self.active, self.fallback
         return out
 
     @classmethod
@@ -85,9 +84,7 @@ class WarpBuffers:
             index=z(b, int),
             count=z(b, int),
             status=z(b, int),
-            u=z(b, wp.vec3),
-            active=z(b, wp.uint8),
-            fallback=z(b, wp.uint8),
+            qp=QPBuffers.allocate(b, device),
             points_staging=z((b, n), wp.vec3) if gpu else None,
             mask_staging=z((b, n), wp.uint8) if gpu else None,
             u_ref_staging=z(b, wp.vec3) if gpu else None,
@@ -170,7 +167,7 @@ class WarpVessel:
         return wp.launch_tiled(
             K.vessel_filter_kernel,
             dim=[buf.h.shape[0]],
-            inputs=[pts, m, use_mask, self._params, qp, buf.outputs],
+            inputs=[pts, m, use_mask, self._params, qp, buf.outputs, buf.qp.outputs],
             block_dim=self._block_dim,
             device=self.device,
             record_cmd=True,
@@ -222,48 +219,6 @@ class WarpVessel:
         )
 
 
-def qp_struct(u_ref: wp.array, w_inv: wp.mat33, gamma: float, solve: int = 1) -> K.QPParams:
-    """The kernels' :class:`~pcbf_gym.cbf.vessel_kernels.QPParams` (``solve = 0``: no QP)."""
-    qp = K.QPParams()
-    qp.solve, qp.u_ref, qp.w_inv, qp.gamma = solve, u_ref, w_inv, gamma
-    return qp
-
-
 def raise_on_nonfinite(status: wp.array) -> None:
     """Raise ``ValueError`` naming the envs whose valid points were not finite."""
     raise_on_status(status.numpy())
-
-
-class WarpQP:
-    """Closed-form batched CBF-QP on device arrays (``CBFQP.solve_batch`` on Warp/torch)."""
-
-    def __init__(self, qp: Any) -> None:
-        if qp.m != 3:
-            raise ValueError(f"the Warp batched QP is 3-D (vx, vy, wz); this CBFQP has m={qp.m}")
-        self._w_inv = wp.mat33(*qp.W_inv.ravel().tolist())
-        self._gamma = float(qp.config.gamma)
-        self._buffers: dict[tuple[int, str], WarpBuffers] = {}
-        self._views: dict[tuple[int, str], Any] = {}
-
-    def __call__(self, u_ref: Any, h: Any, grad: Any) -> tuple[Any, Any, Any]:
-        """Solve on ``u_ref``'s device; returns ``(u, active, fallback)`` of its kind."""
-        kind = array_kind(u_ref)
-        b = int(u_ref.shape[0])
-        if kind == "warp":
-            device = str(u_ref.device)
-        else:
-            device = "cpu" if u_ref.device.type == "cpu" else f"cuda:{u_ref.device.index or 0}"
-        buf = self._buffers.get((b, device))
-        if buf is None:
-            buf = self._buffers[(b, device)] = WarpBuffers.allocate(b, 1, device)
-        qp = qp_struct(wrap(u_ref, wp.vec3, (b,), device, "u_ref", None), self._w_inv, self._gamma)
-        h_arr = wrap(h, wp.float32, (b,), device, "h", None)
-        grad_arr = wrap(grad, wp.vec3, (b,), device, "grad", None)
-        wp.launch(
-            K.qp_closed_form_kernel,
-            dim=b,
-            inputs=[h_arr, grad_arr, qp, buf.outputs],
-            device=device,
-        )
-        v = self._views
-        return export(buf.u, kind, v), export(buf.active, kind, v), export(buf.fallback, kind, v)

@@ -26,7 +26,6 @@ from pcbf_gym.cbf.warp_interop import (
     mask_as_uint8,
     wrap,
 )
-from pcbf_gym.utils.checks import one_of
 from pcbf_gym.planning import mariner_kernels as K
 from pcbf_gym.planning import mariner_math
 from pcbf_gym.planning.mariner_types import (
@@ -35,6 +34,7 @@ from pcbf_gym.planning.mariner_types import (
     raise_nonfinite,
     raise_on_bad_status,
 )
+from pcbf_gym.utils.checks import one_of
 
 __all__ = ["KERNELS", "WarpMariner", "WarpMarinerBuffers", "WarpSubgoalPlanner"]
 
@@ -392,4 +392,3 @@ class WarpSubgoalPlanner:
         if status == STATUS_NONFINITE_POINT:
             raise_nonfinite(points)
         return index, self._goal_np[0].tolist()
-

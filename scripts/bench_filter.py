@@ -30,13 +30,15 @@ import scipy.sparse as sp
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
 from pcbf_gym.cbf.reference import vessel_reference
 from pcbf_gym.utils.bench import (
+    TIMING_COLUMNS,
+    add_common_args,
     cuda_devices,
     machine_info,
     median_time,
     pin_to_one_core,
-    print_table,
+    report,
     ring_cloud,
-    write_json,
+    timing_row,
 )
 
 BOUNDS = ((-1.0, -1.0, -2.0), (1.0, 1.0, 2.0))
@@ -104,20 +106,10 @@ def cycle(problems: list[tuple], solve: Any) -> Any:
 def row(
     component: str, backend: str, device: str, n: int, b: int, t: float, base: float | None
 ) -> dict[str, Any]:
-    target = TARGETS_US.get((component, backend, device.split(":")[0], n, b))
-    us = t * 1e6
-    return {
-        "component": component,
-        "backend": backend,
-        "device": device,
-        "N": n,
-        "B": b,
-        "median_us": us,
-        "baseline_us": None if base is None else base * 1e6,
-        "speedup": None if base is None else base / t,
-        "target_us": target,
-        "meets_target": None if target is None else us <= target,
-    }
+    keys = {"component": component, "backend": backend, "device": device, "N": n, "B": b}
+    return timing_row(
+        keys, t, base, TARGETS_US.get((component, backend, device.split(":")[0], n, b))
+    )
 
 
 def single_rows(
@@ -211,12 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--json", metavar="PATH", help="also write results as JSON ('-' = stdout)")
-    ap.add_argument("--quick", action="store_true", help="small sizes and short timings")
-    ap.add_argument(
-        "--device", default="auto", help="'cpu', 'cuda:N' or 'auto' (CUDA rows when present)"
-    )
-    ap.add_argument("--no-pin", action="store_true", help="do not pin to one CPU core")
+    add_common_args(ap)
     ap.add_argument("--sections", default="single,batch", help="comma list of: single, batch")
     ap.add_argument("--cuda-only", action="store_true", help="skip CPU rows of the batch section")
     ap.add_argument("--block-dim", type=int, default=None, help="CUDA threads per env (tuning)")
@@ -237,18 +224,6 @@ def main(argv: list[str] | None = None) -> int:
     rows = single_rows(rng, sizes, cuda, min_time) if "single" in sections else []
     if "batch" in sections:
         rows += batch_rows(rng, batches, 1024, cuda, min_time, cpu=not args.cuda_only)
-    cols = [
-        "component",
-        "backend",
-        "device",
-        "N",
-        "B",
-        "median_us",
-        "baseline_us",
-        "speedup",
-        "target_us",
-        "meets_target",
-    ]
     from pcbf_gym.cbf import vessel_warp
 
     info = machine_info() | {
@@ -256,13 +231,8 @@ def main(argv: list[str] | None = None) -> int:
         "gpus": [wp.get_device(d).name for d in cuda],
         "cuda_block_dim": vessel_warp.CUDA_BLOCK_DIM,
     }
-    print_table(
-        rows,
-        cols,
-        title=f"bench_filter  cpu={info['cpu']}  gpus={info['gpus']}  pinned_core={core}",
-    )
-    if args.json:
-        write_json(args.json, {"machine": info, "rows": rows})
+    cols = ["component", "backend", "device", "N", "B", *TIMING_COLUMNS]
+    report("bench_filter", rows, cols, info, args.json)
     return 0
 
 

@@ -40,13 +40,15 @@ import numpy as np
 from pcbf_gym.planning import Mariner
 from pcbf_gym.planning.mariner_reference import mariner_reference
 from pcbf_gym.utils.bench import (
+    TIMING_COLUMNS,
+    add_common_args,
     cuda_devices,
     machine_info,
     median_time,
     pin_to_one_core,
-    print_table,
+    report,
     ring_cloud,
-    write_json,
+    timing_row,
 )
 
 TARGETS_US = {
@@ -65,11 +67,7 @@ COLUMNS = [
     "order",
     "N",
     "B",
-    "median_us",
-    "baseline_us",
-    "speedup",
-    "target_us",
-    "meets_target",
+    *TIMING_COLUMNS,
     "steps_per_s",
 ]
 
@@ -107,22 +105,9 @@ def row(
     base: float | None,
 ) -> dict[str, Any]:
     target = TARGETS_US.get((component, backend, device.split(":")[0], cloud_kind, n, b))
-    us = t * 1e6
-    return {
-        "component": component,
-        "backend": backend,
-        "kernel": kernel,
-        "device": device,
-        "cloud": cloud_kind,
-        "order": order,
-        "N": n,
-        "B": b,
-        "median_us": us,
-        "baseline_us": None if base is None else base * 1e6,
-        "speedup": None if base is None else base / t,
-        "target_us": target,
-        "meets_target": None if target is None else us <= target,
-    }
+    keys = {"component": component, "backend": backend, "kernel": kernel, "device": device}
+    keys |= {"cloud": cloud_kind, "order": order, "N": n, "B": b}
+    return timing_row(keys, t, base, target)
 
 
 def _warp_mariner(order: int, device: str, kernel: str) -> Mariner:
@@ -357,12 +342,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--json", metavar="PATH", help="also write results as JSON ('-' = stdout)")
-    ap.add_argument("--quick", action="store_true", help="small sizes and short timings")
-    ap.add_argument(
-        "--device", default="auto", help="'cpu', 'cuda:N' or 'auto' (CUDA rows when present)"
-    )
-    ap.add_argument("--no-pin", action="store_true", help="do not pin to one CPU core")
+    add_common_args(ap)
     names = [name for name, _ in SECTIONS]
     ap.add_argument("--sections", default=",".join(names), help=f"comma list of: {names}")
     ap.add_argument("--points", type=int, default=1024, help="points per cloud N")
@@ -416,13 +396,7 @@ def main(argv: list[str] | None = None) -> int:
         "cuda_kernel": mariner_warp.CUDA_KERNEL,
         "z": args.z,
     }
-    print_table(
-        rows,
-        COLUMNS,
-        title=f"bench_planner  cpu={info['cpu']}  gpus={info['gpus']}  pinned_core={core}",
-    )
-    if args.json:
-        write_json(args.json, {"machine": info, "rows": rows})
+    report("bench_planner", rows, COLUMNS, info, args.json)
     return 0
 
 

@@ -133,6 +133,7 @@ def closed_form(
     a: NDArray[np.float64],
     b: NDArray[np.float64] | float,
     w_inv: NDArray[np.float64],
+    a_dot_u: float | None = None,
 ) -> tuple[NDArray[np.float64], Any, Any]:
     """Closed-form single-constraint CBF-QP, for one problem or vectorised over a batch.
 
@@ -145,6 +146,7 @@ def closed_form(
         a: ``(..., m)`` constraint normal ``Lg h``.
         b: ``(...,)`` right-hand side ``-gamma h`` (``-inf``: no constraint).
         w_inv: ``(m, m)`` inverse of the weight matrix.
+        a_dot_u: ``a . u_ref`` when the caller has it already (one problem only).
 
     Returns:
         ``u``: ``(..., m)``; ``active``: ``(...,)`` True where the constraint binds;
@@ -153,7 +155,7 @@ def closed_form(
         One problem (1-D ``a``) gives plain bools.
     """
     if a.ndim == 1:  # one problem: ndarray.dot and floats, ~5x faster than the array ops
-        viol = b - float(a.dot(u_ref))
+        viol = b - (float(a.dot(u_ref)) if a_dot_u is None else a_dot_u)
         if viol <= 0:
             return u_ref, False, False
         w_a = w_inv.dot(a)
@@ -272,8 +274,8 @@ class CBFQP:
         ):
             return u_ref, self._info(u_ref, u_ref, a, b, h, "pass", False, t0)
         if self._osqp is None or (self.config.method == "auto" and extra is None):
-            u = self._closed_form_or_none(u_ref, a, b, s)
-            if u is not None:
+            u, _, degenerate = closed_form(u_ref, a, b, self.W_inv, s)
+            if not degenerate and self._inside(u):
                 return u, self._info(u, u_ref, a, b, h, "closed_form", False, t0)
             if self._osqp is None or not self._box_feasible(a, b):
                 return self._fallback(u_ref, a, b, h, t0)
@@ -317,15 +319,6 @@ class CBFQP:
 
     def _inside(self, u: NDArray[np.float64]) -> bool:
         return not self.bounded or bool((u >= self.lower).all() and (u <= self.upper).all())
-
-    def _closed_form_or_none(
-        self, u_ref: NDArray, a: NDArray, b: float, s: float
-    ) -> NDArray | None:
-        """Closed-form optimum (``s = a . u_ref``) if it exists and lies in the box, else None."""
-        if s >= b:
-            return u_ref if self._inside(u_ref) else None
-        u, _, degenerate = closed_form(u_ref, a, b, self.W_inv)
-        return None if degenerate or not self._inside(u) else u
 
     def _box_feasible(self, a: NDArray, b: float) -> bool:
         """Whether ``max_{lower <= u <= upper} a.u >= b``."""

@@ -7,6 +7,7 @@ between explicit synchronisations by the caller-supplied ``sync``.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -16,14 +17,74 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 __all__ = [
+    "TIMING_COLUMNS",
+    "add_common_args",
     "cuda_devices",
     "machine_info",
     "median_time",
     "pin_to_one_core",
     "print_table",
+    "report",
     "ring_cloud",
+    "timing_row",
     "write_json",
 ]
+
+#: The timing columns of :func:`timing_row`, after a benchmark's own key columns.
+TIMING_COLUMNS = ["median_us", "baseline_us", "speedup", "target_us", "meets_target"]
+
+
+def add_common_args(ap: argparse.ArgumentParser) -> None:
+    """Add the shared ``bench_*`` options: ``--json``, ``--quick``, ``--device``, ``--no-pin``."""
+    ap.add_argument("--json", metavar="PATH", help="also write results as JSON ('-' = stdout)")
+    ap.add_argument("--quick", action="store_true", help="small sizes and short timings")
+    ap.add_argument(
+        "--device", default="auto", help="'cpu', 'cuda:N' or 'auto' (CUDA rows when present)"
+    )
+    ap.add_argument("--no-pin", action="store_true", help="do not pin to one CPU core")
+
+
+def timing_row(
+    keys: dict[str, Any], t: float, base: float | None, target_us: float | None
+) -> dict[str, Any]:
+    """One result row: ``keys`` then the :data:`TIMING_COLUMNS`.
+
+    Args:
+        keys: The row's identifying columns (component, backend, device, sizes, ...).
+        t: Median time per call, s.
+        base: The baseline's median time per call, s, or None.
+        target_us: The row's target, us, or None.
+    """
+    us = t * 1e6
+    return keys | {
+        "median_us": us,
+        "baseline_us": None if base is None else base * 1e6,
+        "speedup": None if base is None else base / t,
+        "target_us": target_us,
+        "meets_target": None if target_us is None else us <= target_us,
+    }
+
+
+def report(
+    name: str,
+    rows: Sequence[dict[str, Any]],
+    columns: Sequence[str],
+    info: dict[str, Any],
+    json_path: str | None,
+) -> None:
+    """Print the table of benchmark ``name`` and write ``{"machine": info, "rows": rows}``.
+
+    Args:
+        name: The script's name, for the title.
+        rows: Result rows.
+        columns: Columns to print.
+        info: :func:`machine_info` plus the run's settings (``pinned_core``, ``gpus``).
+        json_path: Where to write the JSON (``-``: stdout), or None.
+    """
+    title = f"{name}  cpu={info['cpu']}  gpus={info['gpus']}  pinned_core={info['pinned_core']}"
+    print_table(rows, columns, title=title)
+    if json_path:
+        write_json(json_path, {"machine": info, "rows": rows})
 
 
 def pin_to_one_core() -> int | None:

@@ -13,7 +13,7 @@ from typing import Any
 
 import warp as wp
 
-from pcbf_gym.cbf import qp_kernels as K
+import pcbf_gym.cbf.qp_kernels as K
 from pcbf_gym.cbf.warp_interop import array_kind, export, wrap
 
 __all__ = ["QPBuffers", "WarpQP", "qp_struct"]

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from pcbf_gym.cbf import vessel_kernels as K
+import pcbf_gym.cbf.vessel_kernels as K
 from pcbf_gym.cbf.qp_warp import QPBuffers, qp_struct
 from pcbf_gym.cbf.vessel_types import (
     VesselBatchResult,

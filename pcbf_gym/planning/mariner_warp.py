@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+import pcbf_gym.planning.mariner_kernels as K
+import pcbf_gym.planning.mariner_math as mariner_math
 from pcbf_gym.cbf.warp_interop import (
     array_kind,
     batch_shape,
@@ -26,8 +28,6 @@ from pcbf_gym.cbf.warp_interop import (
     mask_as_uint8,
     wrap,
 )
-from pcbf_gym.planning import mariner_kernels as K
-from pcbf_gym.planning import mariner_math
 from pcbf_gym.planning.mariner_types import (
     STATUS_NONFINITE_POINT,
     MarinerBatchResult,

@@ -87,17 +87,15 @@ class CBFQPConfig:
             if getattr(self, name) is not None:
                 set_(self, name, finite_vector(name, getattr(self, name), m))
         lo, hi = self.lower, self.upper
-        require((lo is None) == (hi is None), "bounds", (lo, hi),
-                "both lower and upper, or neither")  # fmt: skip
+        paired = (lo is None) == (hi is None)
+        require(paired, "bounds", (lo, hi), "both lower and upper, or neither")
         ok = lo is None or all(a < b for a, b in zip(lo, hi, strict=True))
         require(ok, "bounds", (lo, hi), "lower < upper in every entry")
         set_(self, "n_extra", integer("n_extra", self.n_extra, minimum=0))
         one_of("fallback", self.fallback, FALLBACKS)
         one_of("method", self.method, METHODS)
         ok = self.method != "closed_form" or (lo is None and self.n_extra == 0)
-        require(ok, "method", self.method,
-                "'auto' or 'osqp' with bounds or extra constraints (the closed form cannot "
-                "honour them)")  # fmt: skip
+        require(ok, "method", self.method, "'auto' or 'osqp' with bounds or extra rows")
         set_(self, "eps", positive("eps", self.eps))
         set_(self, "max_iter", integer("max_iter", self.max_iter, minimum=1))
 
@@ -201,8 +199,8 @@ def _weight_matrix(weights: Any, diagonal_as_given: bool = False) -> NDArray[np.
     try:
         np.linalg.cholesky(w)
     except np.linalg.LinAlgError:
-        require(False, "weights", weights,
-                f"positive definite (eigenvalues {np.linalg.eigvalsh(w)})")  # fmt: skip
+        eigenvalues = np.linalg.eigvalsh(w)
+        require(False, "weights", weights, f"positive definite (eigenvalues {eigenvalues})")
     return w_in if diagonal_as_given and w_in.ndim == 1 else w
 
 

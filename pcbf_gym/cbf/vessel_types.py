@@ -24,6 +24,7 @@ __all__ = [
     "VesselResult",
     "empty_result",
     "raise_nonfinite",
+    "raise_on_status",
     "twist_to_u",
 ]
 

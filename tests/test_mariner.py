@@ -9,7 +9,8 @@ from pcbf_gym.config import ConfigError, from_dict
 from pcbf_gym.planning import Mariner, MarinerConfig
 from pcbf_gym.planning import mariner_math as mm
 from pcbf_gym.planning.mariner_reference import mariner_reference
-from pcbf_gym.planning.mariner_warp import KERNELS, WarpMariner
+from pcbf_gym.planning.mariner_warp import KERNELS
+from pcbf_gym.utils.frames import wrap_angle
 
 AXES = (0.8, 0.1, 0.2)
 A, B_N, C_N = AXES
@@ -242,8 +243,8 @@ def test_numpy_batch_equals_single_and_brute_force(rng, order):
 def test_warp_agrees_with_numpy(rng, device, kernel, order):
     p, mask, target = masked_batch(rng)
     ref = Mariner(order=order).batch(p, target, mask)
-    mariner = Mariner(order=order, backend="warp", device=device)
-    mariner._warp = WarpMariner(mariner.config, mariner.needles, mariner.device, kernel=kernel)
+    mariner = Mariner(order=order, backend="warp", device=device, warp_kernel=kernel)
+    assert mariner.runtime.kernel == kernel
     got = mariner.batch(p.astype(np.float32), target.astype(np.float32), mask)
     np.testing.assert_allclose(got.scales, ref.scales, **F32)
     np.testing.assert_array_equal(got.valid, ref.valid)
@@ -315,7 +316,7 @@ def test_distributions():
         ({"n_needles": 0}, "n_needles"),
         ({"distribution": "uniform"}, "distribution"),
         ({"distribution": "custom"}, "angles"),
-        ({"distribution": lambda i, n: math.nan}, "non-finite yaw"),
+        ({"distribution": lambda i, n: math.nan}, "finite real yaw"),
         ({"distribution": lambda i, n: "x"}, "real yaw"),
         ({"s_min": -0.1}, "s_min"),
         ({"s_min": 2.5}, "s_min"),
@@ -401,7 +402,7 @@ def test_commit_needle_by_hand():
     seg = mm.candidate_goals(np.array([[3.2, 0.0], [0.0, 2.0]]), np.array([1.0, 1.0]), True)
     np.testing.assert_allclose(seg, [[1.0, 0.0], [0.0, 1.0]])
     np.testing.assert_allclose(
-        mm.wrap_angle(np.array([math.pi, -math.pi, 7.0])), [-math.pi, -math.pi, 7.0 - 2 * math.pi]
+        wrap_angle(np.array([math.pi, -math.pi, 7.0])), [-math.pi, -math.pi, 7.0 - 2 * math.pi]
     )
 
 
@@ -467,3 +468,21 @@ def test_cpu_replay_runs_the_recorded_launch():
     bad.numpy()[:] = 7
     replay()
     assert (view == 1.5).all() and (bad.numpy() == 0).all()
+
+
+def test_runtime_and_warp_kernel_choice():
+    assert Mariner().runtime is None
+    from pcbf_gym.planning import mariner_warp
+
+    assert Mariner(backend="warp").runtime.kernel == mariner_warp.CPU_KERNEL
+    with pytest.raises(ValueError, match="kernel"):
+        Mariner(backend="warp", warp_kernel="loop")
+    with pytest.raises(ValueError, match="warp_kernel needs backend='warp'"):
+        Mariner(warp_kernel="tiled")
+
+
+def test_package_reexports_result_types():
+    from pcbf_gym.planning import MarinerBatchResult, MarinerResult, mariner_types
+
+    assert MarinerResult is mariner_types.MarinerResult
+    assert MarinerBatchResult is mariner_types.MarinerBatchResult

@@ -1,4 +1,4 @@
-"""Warp kernels of the Vessel CBF and its closed-form CBF-QP (CPU and CUDA).
+"""Warp kernels of the Vessel CBF, optionally fused with the closed-form CBF-QP.
 
 The per-point functions restate :mod:`pcbf_gym.cbf.vessel_math` for the device; the
 tests check that both agree. One thread block handles one environment: each thread
@@ -6,6 +6,10 @@ strides over the points keeping an online softmin (running minimum, and sums rel
 to it) in registers, then one block-wide tile reduction with :func:`merge` combines the
 threads, so each cloud is read from device memory once and no atomics are needed. On
 CPU, Warp runs a block as a single thread, which the strided loop handles unchanged.
+
+The kernel takes its parameters and outputs as structs (:class:`VesselParams`,
+:class:`VesselOutputs`, and ``qp_kernels.QPParams``/``QPOutputs`` for the fused QP),
+so each argument list is written once.
 
 Public entry points are the typed wrappers in :mod:`pcbf_gym.cbf.vessel` and
 :mod:`pcbf_gym.cbf.batch_filter`; nothing here validates input.
@@ -15,6 +19,9 @@ from __future__ import annotations
 
 import warp as wp
 
+from pcbf_gym.cbf.qp_kernels import QPOutputs, QPParams, write_qp_result
+from pcbf_gym.cbf.vessel_types import STATUS_EMPTY, STATUS_NONFINITE, STATUS_OK
+
 vec6 = wp.types.vector(length=6, dtype=wp.float32)
 #: Online softmin accumulator; the slots are documented in :func:`merge`.
 acc12 = wp.types.vector(length=12, dtype=wp.float32)
@@ -22,11 +29,42 @@ acc12 = wp.types.vector(length=12, dtype=wp.float32)
 #: Start of the running minimum: above any finite alpha, and exp(-_BIG / delta) == 0.
 _BIG = wp.constant(1.0e30)
 
-#: Status codes written per environment.
-STATUS_OK = 0
-STATUS_EMPTY = 1
-STATUS_NONFINITE = 2
-STATUS_INFEASIBLE = 3
+
+@wp.struct
+class VesselParams:
+    """The Vessel's parameters (``VesselConfig``).
+
+    Attributes:
+        inv_axes_sq: ``1 / semi_axes^2``, 1/m^2.
+        center: The Vessel's centre in the body frame, m.
+        order: Ellipsoid order ``d``.
+        beta: Safety margin.
+        delta: Softmin temperature.
+        mean_mode: 1 for the paper's softmin (1/N in the log), 0 for ``"sum"``.
+    """
+
+    inv_axes_sq: wp.vec3
+    center: wp.vec3
+    order: int
+    beta: float
+    delta: float
+    mean_mode: int
+
+
+@wp.struct
+class VesselOutputs:
+    """Per-env outputs, each ``(B,)``: the fields of ``VesselBatchResult``.
+
+    ``status`` also carries the fused QP's ``STATUS_INFEASIBLE``.
+    """
+
+    h: wp.array(dtype=float)
+    h_min: wp.array(dtype=float)
+    grad: wp.array(dtype=wp.vec3)
+    twist: wp.array(dtype=vec6)
+    index: wp.array(dtype=int)
+    count: wp.array(dtype=int)
+    status: wp.array(dtype=int)
 
 
 @wp.func
@@ -60,19 +98,6 @@ def vessel_grad_alpha(p: wp.vec3, inv_axes_sq: wp.vec3, order: int) -> wp.vec3:
 
 
 @wp.func
-def closed_form_qp(u_ref: wp.vec3, a: wp.vec3, b: float, w_inv: wp.mat33) -> wp.vec3:
-    """``argmin (u-u_ref)^T W (u-u_ref) s.t. a.u >= b`` (one constraint, no bounds).
-
-    Returns ``u_ref`` when the constraint is inactive. The caller handles ``a = 0``.
-    """
-    viol = b - wp.dot(a, u_ref)
-    if viol <= 0.0:
-        return u_ref
-    w_a = w_inv * a
-    return u_ref + (viol / wp.dot(a, w_a)) * w_a
-
-
-@wp.func
 def point_valid(mask: wp.array2d(dtype=wp.uint8), use_mask: int, b: int, j: int) -> bool:
     """Whether slot ``j`` of env ``b`` holds a point (every slot when ``use_mask == 0``)."""
     if use_mask == 0:
@@ -81,55 +106,19 @@ def point_valid(mask: wp.array2d(dtype=wp.uint8), use_mask: int, b: int, j: int)
 
 
 @wp.func
-def is_fallback(status: int) -> wp.uint8:
-    """1 where the QP returned its fallback (infeasible or non-finite input)."""
-    if status == STATUS_INFEASIBLE or status == STATUS_NONFINITE:
-        return wp.uint8(1)
-    return wp.uint8(0)
-
-
-@wp.func
-def qp_action(u_ref: wp.vec3, grad: wp.vec3, h: float, gamma: float, w_inv: wp.mat33, status: int):
-    """Closed-form CBF-QP action with its fallback (``u = 0``) and status."""
-    if status == STATUS_EMPTY:
-        return u_ref, wp.uint8(0), status
-    if status == STATUS_NONFINITE:
-        return wp.vec3(0.0), wp.uint8(1), status
-    b = -gamma * h
-    if wp.dot(grad, u_ref) >= b:
-        return u_ref, wp.uint8(0), status
-    if wp.dot(grad, w_inv * grad) <= 1.0e-12:
-        return wp.vec3(0.0), wp.uint8(1), STATUS_INFEASIBLE
-    return closed_form_qp(u_ref, grad, b, w_inv), wp.uint8(1), status
+def twist_to_u(tw: vec6) -> wp.vec3:
+    """The ``(vx, vy, wz)`` rows of a twist gradient (mirrors ``vessel_types.U_AXES``)."""
+    return wp.vec3(tw[0], tw[1], tw[5])
 
 
 @wp.func
 def write_env_result(
-    b: int,
-    tot: acc12,
-    center: wp.vec3,
-    beta: float,
-    delta: float,
-    mean_mode: int,
-    solve_qp: int,
-    u_ref: wp.array(dtype=wp.vec3),
-    w_inv: wp.mat33,
-    gamma: float,
-    h_out: wp.array(dtype=float),
-    h_min_out: wp.array(dtype=float),
-    grad_out: wp.array(dtype=wp.vec3),
-    twist_out: wp.array(dtype=vec6),
-    index_out: wp.array(dtype=int),
-    count_out: wp.array(dtype=int),
-    status_out: wp.array(dtype=int),
-    u_out: wp.array(dtype=wp.vec3),
-    active_out: wp.array(dtype=wp.uint8),
-    fallback_out: wp.array(dtype=wp.uint8),
+    b: int, tot: acc12, v: VesselParams, qp: QPParams, out: VesselOutputs, qp_out: QPOutputs
 ):
     """Finish one environment: softmin value, gradients, status and QP action."""
     a_best = tot[0]
     count = int(tot[8])
-    count_out[b] = count
+    out.count[b] = count
     status = STATUS_OK
     h = float(wp.inf)
     h_min = float(wp.inf)
@@ -140,30 +129,27 @@ def write_env_result(
         h_min = wp.nan
     elif a_best < wp.inf:
         s = tot[1]
-        h_min = a_best - beta
-        if mean_mode != 0:
-            h = h_min - delta * wp.log(s / float(count))
+        h_min = a_best - v.beta
+        if v.mean_mode != 0:
+            h = h_min - v.delta * wp.log(s / float(count))
         else:
-            h = h_min - delta * wp.log(s)
+            h = h_min - v.delta * wp.log(s)
         inv_s = -1.0 / s
         lin = wp.vec3(tot[2], tot[3], tot[4]) * inv_s
         # rotation is about the body origin: p x g = (q + c) x g (vessel_math.shift_moment)
-        rot = wp.vec3(tot[5], tot[6], tot[7]) * inv_s + wp.cross(center, lin)
+        rot = wp.vec3(tot[5], tot[6], tot[7]) * inv_s + wp.cross(v.center, lin)
         tw = vec6(lin[0], lin[1], lin[2], rot[0], rot[1], rot[2])
     else:
         status = STATUS_EMPTY
-    h_out[b] = h
-    h_min_out[b] = h_min
-    grad = wp.vec3(tw[0], tw[1], tw[5])
-    grad_out[b] = grad
-    twist_out[b] = tw
-    index_out[b] = int(tot[9])
-    if solve_qp != 0:
-        u, active, status = qp_action(u_ref[b], grad, h, gamma, w_inv, status)
-        u_out[b] = u
-        active_out[b] = active
-        fallback_out[b] = is_fallback(status)
-    status_out[b] = status
+    out.h[b] = h
+    out.h_min[b] = h_min
+    grad = twist_to_u(tw)
+    out.grad[b] = grad
+    out.twist[b] = tw
+    out.index[b] = int(tot[9])
+    if qp.solve != 0:
+        status = write_qp_result(b, grad, h, status, qp, qp_out)
+    out.status[b] = status
 
 
 @wp.func
@@ -197,26 +183,10 @@ def vessel_filter_kernel(
     points: wp.array2d(dtype=wp.vec3),
     mask: wp.array2d(dtype=wp.uint8),
     use_mask: int,
-    inv_axes_sq: wp.vec3,
-    center: wp.vec3,
-    order: int,
-    beta: float,
-    delta: float,
-    mean_mode: int,
-    solve_qp: int,
-    u_ref: wp.array(dtype=wp.vec3),
-    w_inv: wp.mat33,
-    gamma: float,
-    h_out: wp.array(dtype=float),
-    h_min_out: wp.array(dtype=float),
-    grad_out: wp.array(dtype=wp.vec3),
-    twist_out: wp.array(dtype=vec6),
-    index_out: wp.array(dtype=int),
-    count_out: wp.array(dtype=int),
-    status_out: wp.array(dtype=int),
-    u_out: wp.array(dtype=wp.vec3),
-    active_out: wp.array(dtype=wp.uint8),
-    fallback_out: wp.array(dtype=wp.uint8),
+    v: VesselParams,
+    qp: QPParams,
+    out: VesselOutputs,
+    qp_out: QPOutputs,
 ):
     """Vessel h, Lg h and (optionally) the closed-form CBF-QP action for env ``b``.
 
@@ -225,7 +195,7 @@ def vessel_filter_kernel(
     """
     b, t = wp.tid()
     n = points.shape[1]
-    inv_delta = 1.0 / delta
+    inv_delta = 1.0 / v.delta
     # Per-thread online softmin in registers: sums relative to the running minimum m.
     # Branch-free on purpose: every point rescales the sums by exp((m_new - m) / delta)
     # (1 when the minimum stays), which costs a second exp but keeps the warp's threads
@@ -240,9 +210,9 @@ def vessel_filter_kernel(
     bad = float(0.0)
     for j in range(t, n, wp.block_dim()):
         if point_valid(mask, use_mask, b, j):
-            p = points[b, j] - center
-            a = vessel_alpha(p, inv_axes_sq, order)
-            g = vessel_grad_alpha(p, inv_axes_sq, order)
+            p = points[b, j] - v.center
+            a = vessel_alpha(p, v.inv_axes_sq, v.order)
+            g = vessel_grad_alpha(p, v.inv_axes_sq, v.order)
             c = wp.cross(p, g)
             bad = wp.max(bad, wp.where(wp.isfinite(a), 0.0, 1.0))
             count += 1.0
@@ -272,52 +242,4 @@ def vessel_filter_kernel(
     )
     tot = wp.tile_reduce(merge, wp.tile(acc, preserve_type=True))[0]
     if t == 0:
-        write_env_result(
-            b,
-            tot,
-            center,
-            beta,
-            delta,
-            mean_mode,
-            solve_qp,
-            u_ref,
-            w_inv,
-            gamma,
-            h_out,
-            h_min_out,
-            grad_out,
-            twist_out,
-            index_out,
-            count_out,
-            status_out,
-            u_out,
-            active_out,
-            fallback_out,
-        )
-
-
-@wp.kernel
-def qp_closed_form_kernel(
-    h: wp.array(dtype=float),
-    grad: wp.array(dtype=wp.vec3),
-    u_ref: wp.array(dtype=wp.vec3),
-    w_inv: wp.mat33,
-    gamma: float,
-    u_out: wp.array(dtype=wp.vec3),
-    active_out: wp.array(dtype=wp.uint8),
-    fallback_out: wp.array(dtype=wp.uint8),
-    status_out: wp.array(dtype=int),
-):
-    """Closed-form CBF-QP for precomputed ``h (B,)`` and ``Lg h (B, 3)``."""
-    b = wp.tid()
-    hb = h[b]
-    status = STATUS_OK
-    if wp.isnan(hb) or not wp.isfinite(wp.length_sq(grad[b])):
-        status = STATUS_NONFINITE
-    elif hb == wp.inf:
-        status = STATUS_EMPTY
-    u, active, status = qp_action(u_ref[b], grad[b], hb, gamma, w_inv, status)
-    u_out[b] = u
-    active_out[b] = active
-    fallback_out[b] = is_fallback(status)
-    status_out[b] = status
+        write_env_result(b, tot, v, qp, out, qp_out)

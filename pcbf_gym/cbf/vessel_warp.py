@@ -3,19 +3,28 @@
 :class:`WarpVessel` owns the output buffers for each ``(B, N)`` it has seen and reuses
 them, so after the first call of a given size a call allocates no device memory. The
 kernel (``vessel_kernels.vessel_filter_kernel``) optionally fuses the closed-form
-CBF-QP; :class:`pcbf_gym.cbf.batch_filter.BatchSafetyFilter` uses that.
+CBF-QP (:mod:`pcbf_gym.cbf.qp_warp`); :class:`pcbf_gym.cbf.batch_filter.BatchSafetyFilter`
+uses that.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 import warp as wp
 
-from pcbf_gym.cbf import vessel_kernels as K
+import pcbf_gym.cbf.vessel_kernels as K
+from pcbf_gym.cbf.qp_warp import QPBuffers, qp_struct
+from pcbf_gym.cbf.vessel_types import (
+    VesselBatchResult,
+    VesselResult,
+    empty_result,
+    raise_on_status,
+    twist_to_u,
+)
 from pcbf_gym.cbf.warp_interop import (
     array_kind,
     batch_shape,
@@ -25,7 +34,7 @@ from pcbf_gym.cbf.warp_interop import (
     wrap,
 )
 
-__all__ = ["WarpBuffers", "WarpQP", "WarpVessel"]
+__all__ = ["WarpBuffers", "WarpVessel", "raise_on_nonfinite"]
 
 #: Threads per environment on CUDA (Warp runs a block as one thread on the CPU). One
 #: warp per env measured fastest on an H100 (``scripts/bench_filter.py --block-dim``).
@@ -46,12 +55,18 @@ class WarpBuffers:
     index: wp.array
     count: wp.array
     status: wp.array
-    u: wp.array
-    active: wp.array
-    fallback: wp.array
+    qp: QPBuffers
     points_staging: wp.array | None
     mask_staging: wp.array | None
     u_ref_staging: wp.array | None
+
+    @cached_property
+    def outputs(self) -> K.VesselOutputs:
+        """The kernel's output struct over these buffers (built once)."""
+        out = K.VesselOutputs()
+        for name in ("h", "h_min", "grad", "twist", "index", "count", "status"):
+            setattr(out, name, getattr(self, name))
+        return out
 
     @classmethod
     def allocate(cls, b: int, n: int, device: str) -> WarpBuffers:
@@ -69,9 +84,7 @@ class WarpBuffers:
             index=z(b, int),
             count=z(b, int),
             status=z(b, int),
-            u=z(b, wp.vec3),
-            active=z(b, wp.uint8),
-            fallback=z(b, wp.uint8),
+            qp=QPBuffers.allocate(b, device),
             points_staging=z((b, n), wp.vec3) if gpu else None,
             mask_staging=z((b, n), wp.uint8) if gpu else None,
             u_ref_staging=z(b, wp.vec3) if gpu else None,
@@ -85,8 +98,12 @@ class WarpVessel:
         self.device = check_device(device)
         self.config = config
         inv = 1.0 / np.square(np.asarray(config.semi_axes))
-        self._inv_axes_sq = wp.vec3(*inv.tolist())
-        self._center = wp.vec3(*config.center_b)
+        params = K.VesselParams()
+        params.inv_axes_sq = wp.vec3(*inv.tolist())
+        params.center = wp.vec3(*config.center_b)
+        params.order, params.beta, params.delta = config.order, config.beta, config.delta
+        params.mean_mode = int(config.softmin == "mean")
+        self._params = params
         self._gpu = not wp.get_device(self.device).is_cpu
         self._block_dim = CUDA_BLOCK_DIM if self._gpu else 1
         self._buffers: dict[tuple[int, int], WarpBuffers] = {}
@@ -128,65 +145,29 @@ class WarpVessel:
             m = wrap(mask_as_uint8(mask), wp.uint8, (b, n), self.device, "mask", buf.mask_staging)
             use_mask = 1
         if qp is None:
-            u_ref, w_inv, gamma, solve, w_key = self._no_u, wp.mat33(), 0.0, 0, ()
+            u_ref, gamma, w_key = self._no_u, 0.0, ()
         else:
             u_ref = wrap(qp[0], wp.vec3, (b,), self.device, "u_ref", buf.u_ref_staging)
-            w_inv, gamma, w_key, solve = qp[1], qp[2], qp[3], 1
+            gamma, w_key = qp[2], qp[3]
         key = (pts.ptr, pts.strides, m.ptr, m.strides, u_ref.ptr, b, n, gamma, w_key)
         cmd = self._launches.get(key)
         if cmd is None:
             if len(self._launches) >= _MAX_CACHED_LAUNCHES:
                 self._launches.clear()
-            cmd = self._record_launch(buf, pts, m, use_mask, u_ref, w_inv, gamma, solve)
+            qp_params = qp_struct(u_ref, qp[1] if qp else wp.mat33(), gamma, int(qp is not None))
+            cmd = self._record_launch(buf, pts, m, use_mask, qp_params)
             self._launches[key] = cmd
         cmd.launch()
         return buf, kind
 
     def _record_launch(
-        self,
-        buf: WarpBuffers,
-        pts: wp.array,
-        m: wp.array,
-        use_mask: int,
-        u_ref: wp.array,
-        w_inv: wp.mat33,
-        gamma: float,
-        solve: int,
+        self, buf: WarpBuffers, pts: wp.array, m: wp.array, use_mask: int, qp: K.QPParams
     ) -> wp.Launch:
         """Pack the kernel arguments once; replaying the launch skips Python packing."""
-        c = self.config
-        inputs = [
-            pts,
-            m,
-            use_mask,
-            self._inv_axes_sq,
-            self._center,
-            c.order,
-            c.beta,
-            c.delta,
-            int(c.softmin == "mean"),
-            solve,
-            u_ref,
-            w_inv,
-            gamma,
-        ]
-        outputs = [
-            buf.h,
-            buf.h_min,
-            buf.grad,
-            buf.twist,
-            buf.index,
-            buf.count,
-            buf.status,
-            buf.u,
-            buf.active,
-            buf.fallback,
-        ]
         return wp.launch_tiled(
             K.vessel_filter_kernel,
             dim=[buf.h.shape[0]],
-            inputs=inputs,
-            outputs=outputs,
+            inputs=[pts, m, use_mask, self._params, qp, buf.outputs, buf.qp.outputs],
             block_dim=self._block_dim,
             device=self.device,
             record_cmd=True,
@@ -205,10 +186,8 @@ class WarpVessel:
             raise_on_nonfinite(buf.status)
         return self.result(buf, kind)
 
-    def result(self, buf: WarpBuffers, kind: str) -> Any:
+    def result(self, buf: WarpBuffers, kind: str) -> VesselBatchResult:
         """The Vessel outputs of ``buf`` as a ``VesselBatchResult`` of the caller's kind."""
-        from pcbf_gym.cbf.vessel import VesselBatchResult
-
         e = self.export
         return VesselBatchResult(
             h=e(buf.h, kind),
@@ -220,22 +199,20 @@ class WarpVessel:
             status=e(buf.status, kind),
         )
 
-    def single(self, points: Any, check_count: Any) -> Any:
+    def single(self, points: Any, check_count: Any) -> VesselResult:
         """One cloud ``(N, 3)`` through the batch kernel with ``B = 1``."""
-        from pcbf_gym.cbf.vessel import VesselResult
-
         p = np.asarray(points, dtype=np.float32) if array_kind(points) == "numpy" else points
         if len(p.shape) != 2 or p.shape[1] != 3:
             raise ValueError(f"points_b must have shape (N, 3), got {tuple(p.shape)}")
         if p.shape[0] == 0:
-            return VesselResult(math.inf, math.inf, np.zeros(3), np.zeros(6), -1, 0)
+            return empty_result()
         buf, _ = self.launch(p[None], None, check_count)
         raise_on_nonfinite(buf.status)
         twist = buf.twist.numpy()[0].astype(np.float64)
         return VesselResult(
             float(buf.h.numpy()[0]),
             float(buf.h_min.numpy()[0]),
-            twist[[0, 1, 5]],
+            twist_to_u(twist),
             twist,
             int(buf.index.numpy()[0]),
             int(buf.count.numpy()[0]),
@@ -244,45 +221,4 @@ class WarpVessel:
 
 def raise_on_nonfinite(status: wp.array) -> None:
     """Raise ``ValueError`` naming the envs whose valid points were not finite."""
-    s = status.numpy()
-    bad = np.flatnonzero(s == K.STATUS_NONFINITE)
-    if bad.size:
-        raise ValueError(f"points_b has NaN or inf valid points in envs {bad[:10].tolist()}")
-
-
-class WarpQP:
-    """Closed-form batched CBF-QP on device arrays (``CBFQP.solve_batch`` on Warp/torch)."""
-
-    def __init__(self, qp: Any) -> None:
-        if qp.m != 3:
-            raise ValueError(f"the Warp batched QP is 3-D (vx, vy, wz); this CBFQP has m={qp.m}")
-        self._w_inv = wp.mat33(*qp.W_inv.ravel().tolist())
-        self._gamma = float(qp.config.gamma)
-        self._buffers: dict[tuple[int, str], WarpBuffers] = {}
-        self._views: dict[tuple[int, str], Any] = {}
-
-    def __call__(self, u_ref: Any, h: Any, grad: Any) -> tuple[Any, Any, Any]:
-        """Solve on ``u_ref``'s device; returns ``(u, active, fallback)`` of its kind."""
-        kind = array_kind(u_ref)
-        b = int(u_ref.shape[0])
-        if kind == "warp":
-            device = str(u_ref.device)
-        else:
-            device = "cpu" if u_ref.device.type == "cpu" else f"cuda:{u_ref.device.index or 0}"
-        buf = self._buffers.get((b, device))
-        if buf is None:
-            buf = self._buffers[(b, device)] = WarpBuffers.allocate(b, 1, device)
-        args = [
-            wrap(h, wp.float32, (b,), device, "h", None),
-            wrap(grad, wp.vec3, (b,), device, "grad", None),
-            wrap(u_ref, wp.vec3, (b,), device, "u_ref", None),
-        ]
-        wp.launch(
-            K.qp_closed_form_kernel,
-            dim=b,
-            inputs=[*args, self._w_inv, self._gamma],
-            outputs=[buf.u, buf.active, buf.fallback, buf.status],
-            device=device,
-        )
-        v = self._views
-        return export(buf.u, kind, v), export(buf.active, kind, v), export(buf.fallback, kind, v)
+    raise_on_status(status.numpy())

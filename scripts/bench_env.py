@@ -11,16 +11,12 @@ Usage:
 
 from __future__ import annotations
 
-import os
-
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
 import argparse
 import statistics
 import sys
 import time
 
+import _single_thread  # noqa: F401  (thread limits, before numpy loads)
 import numpy as np
 
 from pcbf_gym.envs import Go2NavEnv

@@ -14,15 +14,11 @@ Usage:
 
 from __future__ import annotations
 
-import os
-
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
 import argparse
 import sys
 from typing import Any
 
+import _single_thread  # noqa: F401  (thread limits, before numpy loads)
 import numpy as np
 import osqp
 import scipy.sparse as sp

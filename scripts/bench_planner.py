@@ -23,11 +23,6 @@ Usage:
 
 from __future__ import annotations
 
-import os
-
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
 import argparse
 import sys
 import time
@@ -35,6 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import _single_thread  # noqa: F401  (thread limits, before numpy loads)
 import numpy as np
 
 from pcbf_gym.planning import Mariner

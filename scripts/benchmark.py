@@ -14,17 +14,13 @@ Usage:
 
 from __future__ import annotations
 
-import os
-
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
 import argparse
 import csv
 import json
 import sys
 from pathlib import Path
 
+import _single_thread  # noqa: F401  (thread limits, before numpy loads)
 import numpy as np
 
 from pcbf_gym.benchmark import (

@@ -332,7 +332,8 @@ def test_bad_configs_are_rejected_with_a_clear_error(tmp_path, yaml_text, culpri
 def test_config_sections_reject_bad_values_naming_the_key(tmp_path, yaml_text, key):
     path = tmp_path / "bad.yaml"
     path.write_text(yaml_text + "\n")
-    with pytest.raises(ConfigError, match=f"^{re.escape(key)} must be "):
+    # the message names the field (as its section key or as Class.field)
+    with pytest.raises(ConfigError, match=rf"\b{re.escape(key.split('.')[-1])}(\[\d+\])? must be "):
         load_agent_config(path)
 
 

@@ -37,7 +37,7 @@ from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.locomotion import LocomotionConfig
 from pcbf_gym.locomotion.env import Go2LocomotionEnv
 from pcbf_gym.locomotion.evaluation import track_command, tracking_env
-from pcbf_gym.locomotion.policy import LocomotionPolicy
+from pcbf_gym.robots.legged_policy import LocomotionPolicy
 from pcbf_gym.utils.bench import machine_info, pin_to_one_core, print_table, write_json
 
 #: Command profiles (vx m/s, vy m/s, wz rad/s) of the tracking section.

@@ -30,7 +30,7 @@ import numpy as np
 from pcbf_gym.benchmark.methods import METHODS
 from pcbf_gym.benchmark.metrics import episode_rows, format_table, relative_metrics, to_csv_rows
 from pcbf_gym.benchmark.runner import RunConfig, run_all
-from pcbf_gym.locomotion.policy import packaged_policy_path
+from pcbf_gym.robots.legged_policy import packaged_policy_path
 
 
 def plot(records, methods, world_ids, out: Path) -> None:

@@ -28,7 +28,7 @@ def device(request: pytest.FixtureRequest) -> str:
 @pytest.fixture(scope="session")
 def standing_policy(tmp_path_factory: pytest.TempPathFactory) -> str:
     """An exported locomotion policy with all weights zero: it always stands."""
-    from pcbf_gym.locomotion.env import OBS_SIZE
+    from pcbf_gym.robots.legged_policy import OBS_SIZE
 
     path = tmp_path_factory.mktemp("policy") / "stand.npz"
     np.savez(

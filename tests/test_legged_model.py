@@ -8,17 +8,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from pcbf_gym.envs.scene_xml import scene_xml
 from pcbf_gym.robots import go2_constants as C
-from pcbf_gym.robots.go2_model import (
-    JOINT_RANGES,
-    TORQUE_LIMITS,
-    PDGains,
-    go2_actuators_xml,
-    go2_body_xml,
-    go2_keyframe_xml,
-    legged_standing_height,
-    scene_xml,
-)
+from pcbf_gym.robots.go2_mjcf import go2_actuators_xml, go2_body_xml, go2_keyframe_xml
+from pcbf_gym.robots.go2_model import JOINT_RANGES, TORQUE_LIMITS, PDGains, legged_standing_height
 
 
 def _model(gains: PDGains | None = None, timestep: float = 0.005) -> mujoco.MjModel:

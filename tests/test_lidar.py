@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from pcbf_gym.config import ConfigError, from_dict
-from pcbf_gym.robots import KinematicBody, KinematicBodyConfig, scene_xml
+from pcbf_gym.envs.scene_xml import scene_xml
+from pcbf_gym.robots import KinematicBody, KinematicBodyConfig
 from pcbf_gym.sensors import Lidar, LidarConfig, ray_directions_s
 
 MOUNT = 0.25

@@ -14,8 +14,9 @@ import pcbf_gym  # noqa: F401  (registers the ids)
 from pcbf_gym.config import ConfigError, load_yaml
 from pcbf_gym.locomotion import LocomotionConfig, RewardScales
 from pcbf_gym.locomotion.config import RandomizationConfig
-from pcbf_gym.locomotion.env import OBS_SIZE, Go2LocomotionEnv
-from pcbf_gym.locomotion.terms import OBS_LAYOUT, observation, reward_terms, total_reward
+from pcbf_gym.locomotion.env import Go2LocomotionEnv
+from pcbf_gym.locomotion.terms import reward_terms, total_reward
+from pcbf_gym.robots.legged_policy import OBS_LAYOUT, OBS_SIZE, observation
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -13,10 +13,11 @@ import pytest
 
 from pcbf_gym.config import ConfigError
 from pcbf_gym.locomotion import LocomotionConfig
-from pcbf_gym.locomotion.env import locomotion_model, policy_observation, trunk_state
+from pcbf_gym.locomotion.env import locomotion_model
 from pcbf_gym.locomotion.symmetry import GO2_MIRROR, MirrorMap, joint_mirror, layout_mirror
 from pcbf_gym.locomotion.terms import CRITIC_LAYOUT, critic_observation
 from pcbf_gym.robots import go2_constants as C
+from pcbf_gym.robots.legged_policy import policy_observation, trunk_state
 
 ROOT = Path(__file__).resolve().parents[1]
 J = joint_mirror()

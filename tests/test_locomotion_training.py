@@ -18,8 +18,8 @@ from pcbf_gym.locomotion import LocomotionConfig  # noqa: E402
 from pcbf_gym.locomotion.batched import BatchedLocomotion  # noqa: E402
 from pcbf_gym.locomotion.config import RandomizationConfig  # noqa: E402
 from pcbf_gym.locomotion.env import Go2LocomotionEnv  # noqa: E402
-from pcbf_gym.locomotion.policy import LocomotionPolicy  # noqa: E402
 from pcbf_gym.locomotion.ppo import PPOConfig, PPOTrainer  # noqa: E402
+from pcbf_gym.robots.legged_policy import LocomotionPolicy  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Everything random switched off, so that the two simulators see the same episode.

@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 
 import pcbf_gym  # noqa: F401
-from pcbf_gym.locomotion.env import OBS_SIZE
 from pcbf_gym.locomotion.evaluation import TrackingResult, track_command, tracking_env
-from pcbf_gym.locomotion.policy import LocomotionPolicy, packaged_policy_path
+from pcbf_gym.robots.legged_policy import OBS_SIZE, LocomotionPolicy, packaged_policy_path
 
 
 @pytest.fixture(scope="module")

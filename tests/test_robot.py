@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from pcbf_gym.config import ConfigError, from_dict
+from pcbf_gym.envs.scene_xml import scene_xml
 from pcbf_gym.robots import (
     FOOTPRINT_HALF_EXTENTS,
     FOOTPRINT_OFFSET_B,
@@ -17,7 +18,6 @@ from pcbf_gym.robots import (
     arc_step,
     go2_body_xml,
     in_collision,
-    scene_xml,
 )
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.robots.go2_model import collision_box_b

@@ -150,7 +150,7 @@ class Go2NavConfig:
         body: ``"kinematic"`` (the exact single integrator, default) or ``"legged"``
             (the 12-joint Go2 walking on a locomotion policy; needs ``legged.policy``).
         robot: The kinematic Go2 (lag, command noise, mount).
-        legged: The legged Go2 (policy file, locomotion task); used when
+        legged: The legged Go2 (policy file, its control settings); used when
             ``body="legged"``. A fall then ends the episode (``info["fall"]``).
         lidar: The LiDAR.
         world: World source.

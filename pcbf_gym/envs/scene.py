@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from pcbf_gym.robots.go2_model import scene_xml
+from pcbf_gym.envs.scene_xml import scene_xml
 from pcbf_gym.worlds import Box, Cylinder, World
 
 __all__ = ["ObstaclePool", "PoolSizes"]
@@ -76,7 +76,7 @@ class ObstaclePool:
         sizes: Pool capacity.
         offscreen_size: (width, height) of the offscreen framebuffer, pixels.
         extra_xml: The robot's sections after ``<worldbody>`` (motors, keyframe).
-        timestep: Physics step, s (None: :func:`~pcbf_gym.robots.go2_model.scene_xml`'s).
+        timestep: Physics step, s (None: :func:`~pcbf_gym.envs.scene_xml.scene_xml`'s).
 
     Attributes:
         model, data: The MuJoCo model and data (rebuilt only when a world outgrows the

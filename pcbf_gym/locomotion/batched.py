@@ -26,17 +26,15 @@ from pcbf_gym.locomotion.config import LocomotionConfig
 from pcbf_gym.locomotion.physics import PHYSICS, RolloutPhysics, WarpPhysics, sensors_xml
 from pcbf_gym.locomotion.symmetry import GO2_MIRROR
 from pcbf_gym.locomotion.terms import (
-    OBS_NOISE,
     critic_observation,
-    fallen,
     feet_air_time,
-    observation,
-    ramp_command,
     reward_terms,
     total_reward,
 )
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.robots.go2_model import JOINT_RANGES
+from pcbf_gym.robots.legged_control import fallen, ramp_command
+from pcbf_gym.robots.legged_policy import OBS_NOISE, observation
 
 __all__ = ["BatchedLocomotion"]
 

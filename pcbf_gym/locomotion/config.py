@@ -6,27 +6,33 @@ Timing, commands, rewards and domain randomisation; the defaults are also in
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
-from pcbf_gym.config import ConfigError, require
+from pcbf_gym.config import ConfigError
+from pcbf_gym.robots.legged_control import LeggedControlConfig
+from pcbf_gym.utils.checks import (
+    boolean,
+    finite,
+    in_range,
+    integer,
+    interval,
+    nonnegative,
+    positive,
+    probability,
+    require,
+)
 
 __all__ = ["CommandConfig", "LocomotionConfig", "RandomizationConfig", "RewardScales"]
 
 
-def _range(key: str, lo_hi: tuple[float, float], *, positive: bool = False) -> None:
-    ok = (
-        len(lo_hi) == 2
-        and all(math.isfinite(v) for v in lo_hi)
-        and lo_hi[0] <= lo_hi[1]
-        and (not positive or lo_hi[0] > 0)
-    )
-    require(
-        ok, key, lo_hi, "a finite (low, high) pair with low <= high" + (" > 0" if positive else "")
-    )
+def _range(name: str, value: tuple[float, float], *, positive_low: bool = False) -> None:
+    """A finite ``(low, high)`` pair, ``low <= high`` (and ``low > 0`` if asked)."""
+    lo, _ = interval(name, value)
+    require(not positive_low or lo > 0, name, value, "a (low, high) pair with low > 0")
 
 
 @dataclass(frozen=True)
@@ -74,14 +80,12 @@ class CommandConfig:
             _range(f"command.{k}", getattr(self, k))
         for k in ("slow_scale", "curriculum_start", "curriculum_step", "curriculum_threshold"):
             v = getattr(self, k)
-            require(0.0 < v <= 1.0, f"command.{k}", v, "in (0, 1]")
-        require(self.resample_time > 0, "command.resample_time", self.resample_time, "> 0 s")
+            require(in_range(f"command.{k}", v, 0.0, 1.0) > 0, f"command.{k}", v, "in (0, 1]")
+        positive("command.resample_time", self.resample_time)
         for k in ("max_lin_accel", "max_yaw_accel"):
-            v = getattr(self, k)
-            require(math.isfinite(v) and v >= 0, f"command.{k}", v, ">= 0 (0: no limit)")
+            nonnegative(f"command.{k}", getattr(self, k))
         for k in ("standing_prob", "slow_prob"):
-            v = getattr(self, k)
-            require(0.0 <= v <= 1.0, f"command.{k}", v, "in [0, 1]")
+            probability(f"command.{k}", getattr(self, k))
 
 
 @dataclass(frozen=True)
@@ -121,14 +125,12 @@ class RewardScales:
     only_positive_rewards: bool = True
 
     def __post_init__(self) -> None:
-        require(
-            isinstance(self.only_positive_rewards, bool),
-            "reward.only_positive_rewards",
-            self.only_positive_rewards,
-            "a bool",
-        )
-        require(self.air_time_target >= 0, "reward.air_time_target", self.air_time_target, ">= 0 s")
-        require(self.tracking_sigma > 0, "reward.tracking_sigma", self.tracking_sigma, "> 0")
+        for name in self.__dataclass_fields__:
+            if name != "only_positive_rewards":
+                finite(f"reward.{name}", getattr(self, name))
+        boolean("reward.only_positive_rewards", self.only_positive_rewards)
+        nonnegative("reward.air_time_target", self.air_time_target)
+        positive("reward.tracking_sigma", self.tracking_sigma)
 
 
 @dataclass(frozen=True)
@@ -157,18 +159,12 @@ class RandomizationConfig:
     joint_pos_noise: float = 0.1
 
     def __post_init__(self) -> None:
-        _range("randomization.friction", self.friction, positive=True)
+        _range("randomization.friction", self.friction, positive_low=True)
         _range("randomization.payload", self.payload)
-        _range("randomization.motor_strength", self.motor_strength, positive=True)
+        _range("randomization.motor_strength", self.motor_strength, positive_low=True)
         for k in ("push_interval", "push_velocity", "obs_noise", "joint_pos_noise"):
-            v = getattr(self, k)
-            require(math.isfinite(v) and v >= 0, f"randomization.{k}", v, "finite and >= 0")
-        require(
-            isinstance(self.latency_steps, int) and self.latency_steps >= 0,
-            "randomization.latency_steps",
-            self.latency_steps,
-            "an integer >= 0",
-        )
+            nonnegative(f"randomization.{k}", getattr(self, k))
+        integer("randomization.latency_steps", self.latency_steps, minimum=0)
 
     @classmethod
     def nominal(cls) -> RandomizationConfig:
@@ -190,6 +186,11 @@ class RandomizationConfig:
 @dataclass(frozen=True)
 class LocomotionConfig:
     """The whole task.
+
+    The fields a robot needs to run the task's policy (rates, gains, action scale, fall
+    thresholds and the command's acceleration limits) make up :attr:`control`, the
+    :class:`~pcbf_gym.robots.legged_control.LeggedControlConfig` that also validates
+    them.
 
     Attributes:
         control_dt: Policy period, s (50 Hz).
@@ -231,30 +232,29 @@ class LocomotionConfig:
                 object.__setattr__(self, name, from_dict(cls, value, _where=name))
             elif not isinstance(value, cls):
                 raise ConfigError(f"{name} must be a {cls.__name__} or a mapping, got {value!r}")
-        for k in (
-            "control_dt",
-            "sim_dt",
-            "episode_time",
-            "action_scale",
-            "kp",
-            "fall_height",
-            "fall_tilt",
-        ):
-            v = getattr(self, k)
-            require(math.isfinite(v) and v > 0, k, v, "finite and > 0")
-        require(math.isfinite(self.kd) and self.kd >= 0, "kd", self.kd, "finite and >= 0")
-        ratio = self.control_dt / self.sim_dt
-        require(
-            abs(ratio - round(ratio)) < 1e-9,
-            "control_dt",
-            self.control_dt,
-            "a whole multiple of sim_dt",
+        positive("episode_time", self.episode_time)
+        finite("base_height_target", self.base_height_target)
+        _ = self.control  # built once here, which validates the policy-facing fields
+
+    @cached_property
+    def control(self) -> LeggedControlConfig:
+        """The policy-facing part: what a robot running this task's policy needs."""
+        return LeggedControlConfig(
+            control_dt=self.control_dt,
+            sim_dt=self.sim_dt,
+            action_scale=self.action_scale,
+            kp=self.kp,
+            kd=self.kd,
+            fall_height=self.fall_height,
+            fall_tilt=self.fall_tilt,
+            max_lin_accel=self.command.max_lin_accel,
+            max_yaw_accel=self.command.max_yaw_accel,
         )
 
     @property
     def substeps(self) -> int:
         """Physics steps per control step."""
-        return round(self.control_dt / self.sim_dt)
+        return self.control.substeps
 
     @property
     def max_steps(self) -> int:
@@ -264,9 +264,7 @@ class LocomotionConfig:
     @property
     def command_step_limit(self) -> np.ndarray:
         """(3,) largest change of the command per control step (m/s, m/s, rad/s); inf: none."""
-        c = self.command
-        acc = np.array([c.max_lin_accel, c.max_lin_accel, c.max_yaw_accel])
-        return np.where(acc > 0, acc * self.control_dt, np.inf)
+        return self.control.command_step_limit
 
     @property
     def resample_steps(self) -> int:

@@ -1,7 +1,8 @@
 """``Go2LocomotionEnv``: the 12-joint Go2 on flat ground tracking velocity commands.
 
 The task a locomotion policy is trained on (issue 7): MuJoCo, one robot, the legged
-model of :mod:`pcbf_gym.robots.go2_model` with PD position motors.
+model of :mod:`pcbf_gym.robots.go2_model` with PD position motors
+(:mod:`pcbf_gym.robots.go2_mjcf`).
 
 ## Action
 ``Box(-1, 1, (12,), float32)``: joint-target offsets from the standing pose, times
@@ -12,7 +13,7 @@ the joint ranges. With latency randomisation, the action applied is the one of
 
 ## Observation
 ``Box(-inf, inf, (45,), float32)``, what the robot can measure
-(:data:`~pcbf_gym.locomotion.terms.OBS_LAYOUT`): base angular velocity (B), gravity
+(:data:`~pcbf_gym.robots.legged_policy.OBS_LAYOUT`): base angular velocity (B), gravity
 in B, the command, joint angles minus the standing pose, joint velocities, the last
 action; with uniform noise.
 
@@ -21,7 +22,7 @@ A target ``(vx, vy, wz)`` drawn every ``resample_time`` s (or fixed by
 ``reset(options={"command": ...})`` / :meth:`Go2LocomotionEnv.set_command`). The
 command observed and rewarded, ``info["command"]``, starts at zero and moves toward
 ``info["command_target"]`` within ``max_lin_accel`` / ``max_yaw_accel``
-(:func:`~pcbf_gym.locomotion.terms.ramp_command`).
+(:func:`~pcbf_gym.robots.legged_control.ramp_command`).
 
 ## Reward, episode end
 :func:`~pcbf_gym.locomotion.terms.reward_terms` (terms in ``info["reward_terms"]``).
@@ -44,74 +45,19 @@ import numpy as np
 from gymnasium import spaces
 
 from pcbf_gym.config import from_dict, replace
+from pcbf_gym.envs.scene_xml import scene_xml
 from pcbf_gym.locomotion.config import LocomotionConfig
-from pcbf_gym.locomotion.terms import (
-    OBS_LAYOUT,
-    OBS_NOISE,
-    fallen,
-    feet_air_time,
-    observation,
-    ramp_command,
-    reward_terms,
-    total_reward,
-)
+from pcbf_gym.locomotion.terms import feet_air_time, reward_terms, total_reward
 from pcbf_gym.robots import go2_constants as C
-from pcbf_gym.robots.go2_model import (
-    JOINT_RANGES,
-    PDGains,
-    go2_actuators_xml,
-    go2_body_xml,
-    go2_keyframe_xml,
-    scene_xml,
-)
+from pcbf_gym.robots.go2_mjcf import go2_actuators_xml, go2_body_xml, go2_keyframe_xml
+from pcbf_gym.robots.go2_model import JOINT_RANGES, PDGains
+from pcbf_gym.robots.legged_control import fallen, ramp_command
+from pcbf_gym.robots.legged_policy import OBS_SIZE, policy_observation, trunk_state
 
-__all__ = ["OBS_SIZE", "Go2LocomotionEnv", "locomotion_model"]
+__all__ = ["Go2LocomotionEnv", "locomotion_model"]
 
-OBS_SIZE = sum(n for _, n in OBS_LAYOUT)
 _STANDING = np.asarray(C.STANDING_LEG_QPOS)
 _LOW, _HIGH = np.asarray(JOINT_RANGES).T
-
-
-def trunk_state(data: mujoco.MjData, trunk: int) -> dict[str, np.ndarray]:
-    """What the reward and observation terms read of a legged Go2 (one robot).
-
-    Returns ``lin_vel_b``, ``ang_vel_b`` (trunk frame B), ``gravity_b``, ``height`` (m),
-    ``torques`` (12,) N m and ``joint_vel`` (12,) rad/s; the robot's free joint must be
-    the model's first joint (qpos 0-6, qvel 0-5).
-    """
-    rot = data.xmat[trunk].reshape(3, 3)  # B -> world
-    return {
-        "lin_vel_b": rot.T @ data.qvel[:3],
-        "ang_vel_b": data.qvel[3:6].copy(),  # a free joint's angular velocity is in B
-        "gravity_b": rot.T @ np.array([0.0, 0.0, -1.0]),
-        "height": float(data.qpos[2]),
-        "torques": data.actuator_force.copy(),
-        "joint_vel": data.qvel[6:18].copy(),
-    }
-
-
-def policy_observation(
-    data: mujoco.MjData,
-    trunk: int,
-    command: np.ndarray,
-    last_action: np.ndarray,
-    noise: float = 0.0,
-    rng: np.random.Generator | None = None,
-) -> np.ndarray:
-    """The ``(45,)`` float32 policy observation of one robot (optionally noisy)."""
-    s = trunk_state(data, trunk)
-    parts = {
-        "ang_vel_b": s["ang_vel_b"],
-        "gravity_b": s["gravity_b"],
-        "command": np.asarray(command, dtype=np.float64),
-        "joint_pos": data.qpos[7:19] - _STANDING,
-        "joint_vel": s["joint_vel"],
-        "last_action": last_action,
-    }
-    if noise > 0 and rng is not None:
-        for k, h in OBS_NOISE.items():
-            parts[k] = parts[k] + rng.uniform(-h * noise, h * noise, parts[k].shape)
-    return observation(parts).astype(np.float32)
 
 
 def locomotion_model(cfg: LocomotionConfig, extra_xml: str = "") -> mujoco.MjModel:

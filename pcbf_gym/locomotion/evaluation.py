@@ -18,7 +18,7 @@ import numpy as np
 from pcbf_gym.config import replace
 from pcbf_gym.locomotion.config import LocomotionConfig, RandomizationConfig
 from pcbf_gym.locomotion.env import Go2LocomotionEnv
-from pcbf_gym.locomotion.policy import LocomotionPolicy
+from pcbf_gym.robots.legged_policy import LocomotionPolicy
 
 __all__ = ["TrackingResult", "track_command", "tracking_env"]
 

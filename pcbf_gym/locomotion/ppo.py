@@ -9,7 +9,7 @@ symmetric. Training saves a checkpoint
 (:meth:`PPOTrainer.save`) that :meth:`PPOTrainer.load` resumes exactly (networks,
 optimiser, normaliser, learning rate, iteration, environment step counter), so a long
 run fits in commands of a few minutes each; :meth:`PPOTrainer.export` writes the small
-``.npz`` that :class:`~pcbf_gym.locomotion.policy.LocomotionPolicy` runs with numpy.
+``.npz`` that :class:`~pcbf_gym.robots.legged_policy.LocomotionPolicy` runs with numpy.
 """
 
 from __future__ import annotations

@@ -21,8 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from pcbf_gym.locomotion.terms import CRITIC_LAYOUT, OBS_LAYOUT
+from pcbf_gym.locomotion.terms import CRITIC_LAYOUT
 from pcbf_gym.robots import go2_constants as C
+from pcbf_gym.robots.legged_policy import OBS_LAYOUT
 
 __all__ = ["GO2_MIRROR", "Mirror", "MirrorMap", "joint_mirror", "layout_mirror"]
 
@@ -102,7 +103,7 @@ def joint_mirror() -> MirrorMap:
 
 
 def layout_mirror(layout: tuple[tuple[str, int], ...]) -> MirrorMap:
-    """The map of a vector made of named pieces, e.g. :data:`~.terms.OBS_LAYOUT`.
+    """The map of a vector made of named pieces, e.g. the policy's ``OBS_LAYOUT``.
 
     Raises:
         ValueError: A piece whose reflection is not known, or of an unexpected size.
@@ -135,6 +136,6 @@ class Mirror:
     action: MirrorMap
 
 
-#: The locomotion task's maps (:data:`~.terms.OBS_LAYOUT`, :data:`~.terms.CRITIC_LAYOUT`,
-#: 12 joint actions).
+#: The locomotion task's maps (:data:`~pcbf_gym.robots.legged_policy.OBS_LAYOUT`,
+#: :data:`~.terms.CRITIC_LAYOUT`, 12 joint actions).
 GO2_MIRROR = Mirror(layout_mirror(OBS_LAYOUT), layout_mirror(CRITIC_LAYOUT), joint_mirror())

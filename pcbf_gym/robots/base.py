@@ -154,24 +154,29 @@ class RobotBody(abc.ABC):
 class BoundBody(RobotBody):
     """A :class:`RobotBody` that keeps the model and data it was bound to.
 
-    Subclasses set ``_footprint`` in ``__init__`` and end ``bind`` with :meth:`_attach`,
-    naming the geoms whose contacts with other geoms count as collisions.
+    Subclasses set ``_footprint`` in ``__init__`` and end ``bind`` with :meth:`_attach`.
+    The robot's collision box is the geom ``{root_body}_collision``; contacts of the box
+    (``box_contacts_only``) or of any of the robot's geoms count as collisions.
     """
 
     _model: mujoco.MjModel | None = None
     _data: mujoco.MjData | None = None
     _footprint: Footprint
+    box_contacts_only: bool = False
 
     @staticmethod
     def _root_geoms(model: mujoco.MjModel, body: int) -> np.ndarray:
         """(G,) int32 ids of the geoms of ``body``'s kinematic tree."""
         return np.flatnonzero(model.body_rootid[model.geom_bodyid] == body).astype(np.int32)
 
-    def _attach(
-        self, model: mujoco.MjModel, data: mujoco.MjData, collision_geoms: Sequence[int]
-    ) -> None:
+    def _attach(self, model: mujoco.MjModel, data: mujoco.MjData, body: int) -> None:
+        """Keep ``model`` and ``data``; find the geoms of root ``body`` and the box."""
+        self._geom_ids = self._root_geoms(model, body)
+        name = f"{self.root_body}_collision"
+        self._box = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name))
+        counted = [self._box] if self.box_contacts_only else self._geom_ids
         self._mask = np.zeros(model.ngeom, dtype=bool)
-        self._mask[np.asarray(collision_geoms, dtype=np.int64)] = True
+        self._mask[np.asarray(counted, dtype=np.int64)] = True
         self._model, self._data = model, data
 
     def _bound(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
@@ -183,6 +188,18 @@ class BoundBody(RobotBody):
     def footprint(self) -> Footprint:
         """The footprint rectangle, body frame."""
         return self._footprint
+
+    @property
+    def geom_ids(self) -> np.ndarray:
+        """(G,) int32 ids of every geom of the robot (after ``bind``)."""
+        self._bound()
+        return self._geom_ids.copy()
+
+    @property
+    def collision_geom_id(self) -> int:
+        """Id of the collision box geom (after ``bind``)."""
+        self._bound()
+        return self._box
 
     def in_collision(self) -> bool:
         """Whether a collision geom touches or penetrates another geom (dist <= 0)."""

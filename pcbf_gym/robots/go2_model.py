@@ -1,11 +1,13 @@
-"""MJCF for the Unitree Go2, built from primitive geoms, and the scene around it.
+"""The Unitree Go2 as primitive geoms: body specs, kinematics, collision envelope.
 
-The robot is first described as a small tree of frozen specs (:class:`BodySpec`,
-:class:`GeomSpec`, ...) by :func:`go2_tree`; :func:`go2_body_xml` writes that tree as an
-MJCF ``<body>`` snippet, and :func:`standing_extents_b` runs forward kinematics on the
-same tree (so the collision envelope is computed from exactly the geometry that is
-rendered). :func:`scene_xml` wraps a world's obstacle geoms and a robot snippet into a
-complete model.
+The robot is described as a small tree of frozen specs (:class:`BodySpec`,
+:class:`GeomSpec`, ... of :mod:`~pcbf_gym.robots.go2_specs`, importable from here too) by
+:func:`go2_tree`; :func:`standing_extents_b` runs forward
+kinematics on that tree and :func:`collision_box_b` derives the collision box from it,
+and :func:`~pcbf_gym.robots.go2_mjcf.go2_body_xml` writes the same tree as an MJCF
+``<body>`` snippet (so the collision envelope is computed from exactly the geometry that
+is rendered). The task scene around the robot is
+:func:`~pcbf_gym.envs.scene_xml.scene_xml`.
 
 Modes:
     ``"kinematic"``: the trunk gets three joints, ``{name}_x`` (slide along world x),
@@ -18,16 +20,9 @@ Modes:
     joints ``{name}_{leg}_{hip|thigh|calf}`` (:data:`~.go2_constants.JOINT_NAMES`
     order) with the Go2's ranges, damping, armature and friction loss; joint angle 0 is
     the straight leg, and the standing angles live in the keyframe
-    (:func:`go2_keyframe_xml`). The feet collide with the floor; PD position
-    actuators come from :func:`go2_actuators_xml`. The collision box is the same
+    (:func:`~.go2_mjcf.go2_keyframe_xml`). The feet collide with the floor; PD position
+    actuators come from :func:`~.go2_mjcf.go2_actuators_xml`. The collision box is the same
     standing envelope as in the kinematic mode, fixed to the trunk.
-
-Geom groups and collision bits:
-    visual geoms: group 2, ``contype=0 conaffinity=0`` (never collide);
-    the collision box: group 3, ``contype=2 conaffinity=1`` (collides with obstacles of
-    ``contype=conaffinity=1``, not with itself and not with the floor, which has
-    ``contype=conaffinity=4``). The LiDAR's default group mask excludes groups 2 and 3.
-    Legged feet: group 2, ``contype=4 conaffinity=0``: they touch the floor only.
 """
 
 from __future__ import annotations
@@ -35,11 +30,24 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from pcbf_gym.robots import go2_constants as C
+from pcbf_gym.robots.go2_specs import (
+    IDENTITY_QUAT,
+    BodySpec,
+    CameraSpec,
+    GeomSpec,
+    Go2Colors,
+    InertialSpec,
+    JointSpec,
+    Quat,
+    SiteSpec,
+    Vec3,
+)
+from pcbf_gym.utils.checks import finite_vector, nonnegative, one_of, positive, require
 from pcbf_gym.utils.frames import quat_to_mat
 
 __all__ = [
@@ -53,25 +61,20 @@ __all__ = [
     "MODES",
     "TORQUE_LIMITS",
     "BodySpec",
+    "CameraSpec",
     "GeomSpec",
     "Go2Colors",
     "InertialSpec",
     "JointSpec",
     "PDGains",
     "SiteSpec",
+    "check_name",
     "collision_box_b",
-    "go2_actuators_xml",
-    "go2_body_xml",
-    "go2_keyframe_xml",
     "go2_tree",
     "legged_standing_height",
-    "scene_xml",
+    "look_at_xyaxes",
     "standing_extents_b",
 ]
-
-Vec3 = tuple[float, float, float]
-Quat = tuple[float, float, float, float]
-RGBA = tuple[float, float, float, float]
 
 MODES: tuple[str, ...] = ("kinematic", "legged")
 """Body modes the builder knows (see the module docstring)."""
@@ -82,141 +85,8 @@ LIDAR_SITE: str = "lidar"
 IMU_SITE: str = "imu"
 """Name of the IMU site."""
 
-VISUAL_GROUP: int = 2
-COLLISION_GROUP: int = 3
-SITE_GROUP: int = 4  # hidden in the default viewer/renderer options
-_IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
 _ROT_Y_90: Quat = (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0)  # maps the z axis to x
 _ROT_X_90: Quat = (math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0)  # maps the z axis to -y
-
-
-# ------------------------------------------------------------------------- specs
-@dataclass(frozen=True)
-class Go2Colors:
-    """RGBA colours (each channel in [0, 1]) of the rendered Go2 parts."""
-
-    trunk: RGBA = (0.20, 0.20, 0.22, 1.0)
-    head: RGBA = (0.10, 0.10, 0.11, 1.0)
-    hip: RGBA = (0.26, 0.26, 0.28, 1.0)
-    thigh: RGBA = (0.22, 0.22, 0.24, 1.0)
-    calf: RGBA = (0.08, 0.08, 0.09, 1.0)
-    foot: RGBA = (0.03, 0.03, 0.03, 1.0)
-    sensor: RGBA = (0.12, 0.12, 0.12, 1.0)
-    collision: RGBA = (0.90, 0.20, 0.20, 0.25)
-
-    def __post_init__(self) -> None:
-        for name in self.__dataclass_fields__:
-            rgba = getattr(self, name)
-            if len(rgba) != 4 or not all(0.0 <= float(c) <= 1.0 for c in rgba):
-                raise ValueError(f"Go2Colors.{name} must be 4 values in [0, 1], got {rgba!r}")
-
-
-@dataclass(frozen=True)
-class GeomSpec:
-    """One primitive geom in its parent body's frame.
-
-    Attributes:
-        name: Geom name, or None for an unnamed geom.
-        kind: ``"box"`` (size = 3 half-sizes), ``"cylinder"`` (radius, half-length; axis
-            = local z) or ``"sphere"`` (radius). Sizes in m.
-        size: The MJCF ``size`` values, m.
-        pos: Centre in the parent body frame, m.
-        quat: Orientation (w, x, y, z) in the parent body frame.
-        rgba: Colour.
-        collision: True for the collision envelope (group 3, contype 2, conaffinity 1);
-            False for a visual geom (group 2, contype 0, conaffinity 0).
-        foot: True for a legged foot: visual group 2, touches the floor only
-            (contype 4, conaffinity 0), with the foot friction.
-        envelope: Whether the geom counts towards the standing envelope (False for
-            sensor decoration such as the LiDAR mast).
-    """
-
-    name: str | None
-    kind: str
-    size: tuple[float, ...]
-    pos: Vec3
-    quat: Quat = _IDENTITY
-    rgba: RGBA = (0.5, 0.5, 0.5, 1.0)
-    collision: bool = False
-    envelope: bool = True
-    foot: bool = False
-
-
-@dataclass(frozen=True)
-class InertialSpec:
-    """Mass properties in the body frame.
-
-    Attributes:
-        mass: Mass, kg.
-        pos: (3,) centre of mass, m.
-        diaginertia: (3,) principal moments of inertia, kg m^2.
-        quat: Orientation (w, x, y, z) of the principal axes.
-    """
-
-    mass: float
-    pos: Vec3
-    diaginertia: Vec3
-    quat: Quat = _IDENTITY
-
-
-@dataclass(frozen=True)
-class JointSpec:
-    """A joint of a body.
-
-    Attributes:
-        name: Joint name.
-        kind: ``"slide"``, ``"hinge"`` or ``"free"``.
-        axis: (3,) axis in the body frame.
-        range: Optional (min, max) limits, m (slide) or rad (hinge).
-        damping: Viscous damping, N m s/rad (hinge).
-        armature: Rotor inertia added to the joint, kg m^2.
-        frictionloss: Dry friction, N m.
-    """
-
-    name: str
-    kind: str
-    axis: Vec3 = (0.0, 0.0, 1.0)
-    range: tuple[float, float] | None = None
-    damping: float = 0.0
-    armature: float = 0.0
-    frictionloss: float = 0.0
-
-
-@dataclass(frozen=True)
-class SiteSpec:
-    """A site (sphere of radius ``size`` m) at ``pos`` in the body frame."""
-
-    name: str
-    pos: Vec3
-    size: float = 0.01
-    rgba: RGBA = (0.9, 0.6, 0.1, 1.0)
-
-
-@dataclass(frozen=True)
-class BodySpec:
-    """A body and its subtree.
-
-    Attributes:
-        name: Body name.
-        pos: (3,) origin in the parent body frame, m.
-        quat: Orientation (w, x, y, z) in the parent body frame.
-        inertial: Mass properties (None: MuJoCo infers them from geoms).
-        joints: Joints, applied in order.
-        geoms: Geoms in this body's frame.
-        sites: Sites in this body's frame.
-        extra_xml: Raw MJCF lines placed in the body (cameras).
-        children: Child bodies.
-    """
-
-    name: str
-    pos: Vec3
-    quat: Quat = _IDENTITY
-    inertial: InertialSpec | None = None
-    joints: tuple[JointSpec, ...] = ()
-    geoms: tuple[GeomSpec, ...] = ()
-    sites: tuple[SiteSpec, ...] = ()
-    extra_xml: tuple[str, ...] = ()
-    children: tuple[BodySpec, ...] = field(default_factory=tuple)
 
 
 # ---------------------------------------------------------------------- rotations
@@ -239,12 +109,17 @@ def _mirror(v: Vec3, sx: int, sy: int, flips: tuple[bool, bool, bool]) -> Vec3:
     )
 
 
+def look_at_xyaxes(pos: Sequence[float], target: Sequence[float]) -> tuple[float, ...]:
+    """MJCF camera ``xyaxes`` (6,) for a camera at ``pos`` looking at ``target`` (z up)."""
+    fwd = np.asarray(target, float) - np.asarray(pos, float)
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, (0.0, 0.0, 1.0))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    return (*right, *up)
+
+
 # ------------------------------------------------------------------------- tree
-def _check_mode(mode: str) -> None:
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-
-
 def _leg_joint(prefix: str, part: str, axis: Vec3, rng: tuple[float, float]) -> JointSpec:
     return JointSpec(
         f"{prefix}_{part}",
@@ -259,7 +134,7 @@ def _leg_joint(prefix: str, part: str, axis: Vec3, rng: tuple[float, float]) -> 
 
 def _pose(legged: bool, angle: float) -> Quat:
     """A leg body's orientation: the standing angle baked in, or 0 behind a joint."""
-    return _IDENTITY if legged else _quat_y(angle)
+    return IDENTITY_QUAT if legged else _quat_y(angle)
 
 
 def _calf(prefix: str, sy: int, colors: Go2Colors, legged: bool) -> BodySpec:
@@ -319,7 +194,7 @@ def _leg(name: str, leg: str, colors: Go2Colors, legged: bool = False) -> BodySp
     return BodySpec(
         name=f"{prefix}_hip",
         pos=_mirror(C.HIP_OFFSET, sx, sy, (True, True, False)),
-        quat=_IDENTITY,  # the standing hip angle is 0
+        quat=IDENTITY_QUAT,  # the standing hip angle is 0
         inertial=InertialSpec(
             C.HIP_MASS, _mirror(C.HIP_COM, sx, sy, C.HIP_COM_MIRROR), C.HIP_INERTIA
         ),
@@ -383,16 +258,16 @@ def _root_joints(name: str, mode: str) -> tuple[JointSpec, ...]:
     )
 
 
-def _validate_vec3(value: Sequence[float], what: str) -> Vec3:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{what} must be 3 finite numbers, got {value!r}")
-    return (float(arr[0]), float(arr[1]), float(arr[2]))
+def _chase_camera() -> CameraSpec:
+    pos = (-1.8, -1.2, 1.1)
+    return CameraSpec("chase", "trackcom", pos, look_at_xyaxes(pos, (0.3, 0.0, -0.1)), 50.0)
 
 
-def _validate_name(name: str) -> None:
-    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
-        raise ValueError(f"name must be an identifier-like string, got {name!r}")
+def check_name(name: str) -> str:
+    """``name`` if it can prefix MJCF element names (identifier characters only)."""
+    ok = isinstance(name, str) and re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name) is not None
+    require(ok, "name", name, "an identifier-like string")
+    return name
 
 
 def go2_tree(
@@ -405,7 +280,7 @@ def go2_tree(
     floor_clearance: float = C.DEFAULT_FLOOR_CLEARANCE,
     chase_camera: bool = True,
 ) -> BodySpec:
-    """The Go2 as a :class:`BodySpec` tree (see :func:`go2_body_xml` for the arguments).
+    """The Go2 as a :class:`BodySpec` tree (arguments: :func:`~.go2_mjcf.go2_body_xml`).
 
     Returns:
         The root (trunk) body spec; legs are its children in FR, FL, RR, RL order.
@@ -413,12 +288,11 @@ def go2_tree(
     Raises:
         ValueError: On an unknown mode, a bad name or non-finite/invalid numbers.
     """
-    _check_mode(mode)
-    _validate_name(name)
+    one_of("mode", mode, MODES)
+    check_name(name)
     colors = Go2Colors() if colors is None else colors
-    lidar = _validate_vec3(lidar_pos_b, "lidar_pos_b")
-    if not (math.isfinite(base_height) and base_height > 0.0):
-        raise ValueError(f"base_height must be a positive finite height in m, got {base_height!r}")
+    lidar = finite_vector("lidar_pos_b", lidar_pos_b, 3, "m")
+    positive("base_height", base_height)
     standing = tuple(_leg(name, leg, colors) for leg in C.LEG_NAMES)
     visual = BodySpec(
         name, (0.0, 0.0, 0.0), geoms=_trunk_geoms(name, colors, lidar), children=standing
@@ -444,7 +318,7 @@ def go2_tree(
             SiteSpec(LIDAR_SITE, lidar, 0.01, (0.1, 0.6, 0.9, 1.0)),
             SiteSpec(IMU_SITE, C.IMU_POS, 0.01, (0.9, 0.6, 0.1, 1.0)),
         ),
-        extra_xml=(_chase_camera_xml(),) if chase_camera else (),
+        cameras=(_chase_camera(),) if chase_camera else (),
         children=legs,
     )
 
@@ -532,8 +406,7 @@ def _collision_box(
     tree: BodySpec, base_height: float, floor_clearance: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """See :func:`collision_box_b`; ``tree`` holds the envelope geoms (root frame)."""
-    if not (math.isfinite(floor_clearance) and floor_clearance >= 0.0):
-        raise ValueError(f"floor_clearance must be >= 0 m, got {floor_clearance!r}")
+    nonnegative("floor_clearance", floor_clearance)
     lo, hi = standing_extents_b(tree)
     bottom = -float(base_height) + floor_clearance
     if bottom >= hi[2]:
@@ -559,133 +432,6 @@ FOOTPRINT_OFFSET_B: tuple[float, float] = COLLISION_BOX_CENTER_B[:2]
 """(2,) centre (x, y), m, base frame, of the footprint rectangle."""
 
 
-# ------------------------------------------------------------------------- writing
-def _fmt(values: Sequence[float] | float) -> str:
-    if isinstance(values, (int, float)):
-        values = (values,)
-    return " ".join(f"{float(v):.10g}" for v in values)
-
-
-def _geom_xml(g: GeomSpec) -> str:
-    name = f'name="{g.name}" ' if g.name else ""
-    if g.collision:
-        bits = f'group="{COLLISION_GROUP}" contype="2" conaffinity="1"'
-    elif g.foot:
-        bits = (
-            f'group="{VISUAL_GROUP}" contype="4" conaffinity="0" friction="{_fmt(C.FOOT_FRICTION)}"'
-        )
-    else:
-        bits = f'group="{VISUAL_GROUP}" contype="0" conaffinity="0"'
-    quat = "" if g.quat == _IDENTITY else f' quat="{_fmt(g.quat)}"'
-    return (
-        f'<geom {name}type="{g.kind}" size="{_fmt(g.size)}" pos="{_fmt(g.pos)}"{quat} '
-        f'rgba="{_fmt(g.rgba)}" {bits}/>'
-    )
-
-
-def _joint_xml(j: JointSpec) -> str:
-    if j.kind == "free":
-        return f'<freejoint name="{j.name}"/>'
-    rng = "" if j.range is None else f' range="{_fmt(j.range)}" limited="true"'
-    dyn = "".join(
-        f' {k}="{_fmt(v)}"'
-        for k, v in (
-            ("damping", j.damping),
-            ("armature", j.armature),
-            ("frictionloss", j.frictionloss),
-        )
-        if v
-    )
-    return f'<joint name="{j.name}" type="{j.kind}" axis="{_fmt(j.axis)}"{rng}{dyn}/>'
-
-
-def _body_xml(b: BodySpec, indent: int) -> list[str]:
-    pad = "  " * indent
-    quat = "" if b.quat == _IDENTITY else f' quat="{_fmt(b.quat)}"'
-    lines = [f'{pad}<body name="{b.name}" pos="{_fmt(b.pos)}"{quat}>']
-    inner = pad + "  "
-    if b.inertial is not None:
-        i = b.inertial
-        lines.append(
-            f'{inner}<inertial mass="{_fmt(i.mass)}" pos="{_fmt(i.pos)}" '
-            f'diaginertia="{_fmt(i.diaginertia)}" quat="{_fmt(i.quat)}"/>'
-        )
-    lines += [inner + _joint_xml(j) for j in b.joints]
-    lines += [inner + _geom_xml(g) for g in b.geoms]
-    lines += [
-        f'{inner}<site name="{s.name}" pos="{_fmt(s.pos)}" size="{_fmt(s.size)}" '
-        f'rgba="{_fmt(s.rgba)}" group="{SITE_GROUP}"/>'
-        for s in b.sites
-    ]
-    lines += [inner + x for x in b.extra_xml]
-    for child in b.children:
-        lines += _body_xml(child, indent + 1)
-    lines.append(f"{pad}</body>")
-    return lines
-
-
-def _look_at_xyaxes(pos: Sequence[float], target: Sequence[float]) -> tuple[float, ...]:
-    """MJCF camera ``xyaxes`` for a camera at ``pos`` looking at ``target`` (z up)."""
-    fwd = np.asarray(target, float) - np.asarray(pos, float)
-    fwd /= np.linalg.norm(fwd)
-    right = np.cross(fwd, (0.0, 0.0, 1.0))
-    right /= np.linalg.norm(right)
-    up = np.cross(right, fwd)
-    return (*right, *up)
-
-
-def _chase_camera_xml() -> str:
-    pos = (-1.8, -1.2, 1.1)
-    xy = _look_at_xyaxes(pos, (0.3, 0.0, -0.1))
-    return f'<camera name="chase" mode="trackcom" pos="{_fmt(pos)}" xyaxes="{_fmt(xy)}" fovy="50"/>'
-
-
-def go2_body_xml(
-    name: str = "go2",
-    mode: str = "kinematic",
-    *,
-    base_height: float = C.STANDING_BASE_HEIGHT,
-    lidar_pos_b: Sequence[float] = C.LIDAR_MOUNT_POS_B,
-    colors: Go2Colors | None = None,
-    floor_clearance: float = C.DEFAULT_FLOOR_CLEARANCE,
-    chase_camera: bool = True,
-) -> str:
-    """An MJCF ``<body>`` snippet of the Go2 in the nominal standing pose.
-
-    The snippet goes inside ``<worldbody>`` (see :func:`scene_xml`). Names: root body
-    ``{name}``; joints ``{name}_x``, ``{name}_y``, ``{name}_yaw`` (kinematic mode);
-    legs ``{name}_{leg}_{hip|thigh|calf}`` for leg in FR, FL, RR, RL; the collision box
-    ``{name}_collision``; sites :data:`LIDAR_SITE` and :data:`IMU_SITE`; camera
-    ``chase`` (``mode="trackcom"``: follows the robot, fixed world orientation).
-
-    Args:
-        name: Root body name and name prefix (identifier characters only).
-        mode: ``"kinematic"`` (planar joints, rigid legs) or ``"legged"`` (free joint,
-            12 leg joints; add :func:`go2_actuators_xml` and :func:`go2_keyframe_xml`).
-        base_height: Base origin height above the floor, m (the body's z).
-        lidar_pos_b: (3,) LiDAR mount (site ``lidar``) in the base frame, m.
-        colors: Part colours; default a dark grey Go2.
-        floor_clearance: Gap between the floor and the collision box bottom, m.
-        chase_camera: Whether to add the tracking camera ``chase``.
-
-    Returns:
-        The MJCF text (one ``<body>`` element).
-
-    Raises:
-        ValueError: On a bad argument (message names it).
-    """
-    tree = go2_tree(
-        name,
-        mode,
-        base_height=base_height,
-        lidar_pos_b=lidar_pos_b,
-        colors=colors,
-        floor_clearance=floor_clearance,
-        chase_camera=chase_camera,
-    )
-    return "\n".join(_body_xml(tree, 2)) + "\n"
-
-
 # ------------------------------------------------------------ legged: motors, pose
 @dataclass(frozen=True)
 class PDGains:
@@ -700,10 +446,8 @@ class PDGains:
     kd: float = 1.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.kp) and self.kp > 0):
-            raise ValueError(f"kp must be a finite stiffness > 0 in N m/rad, got {self.kp!r}")
-        if not (math.isfinite(self.kd) and self.kd >= 0):
-            raise ValueError(f"kd must be a finite damping >= 0 in N m s/rad, got {self.kd!r}")
+        positive("kp", self.kp)
+        nonnegative("kd", self.kd)
 
 
 def _joint_ranges() -> tuple[tuple[float, float], ...]:
@@ -726,26 +470,6 @@ TORQUE_LIMITS: tuple[float, ...] = (
 """(12,) motor torque limits, N m, in :data:`~.go2_constants.JOINT_NAMES` order."""
 
 
-def go2_actuators_xml(name: str = "go2", gains: PDGains | None = None) -> str:
-    """The ``<actuator>`` block of the legged Go2: one PD position motor per joint.
-
-    Motor ``{name}_{joint}`` drives joint ``{name}_{joint}`` toward its control (a
-    target angle in rad within the joint's range) with torque
-    ``kp (target - q) - kd qdot``, clipped to the Go2's torque limits.
-    """
-    _validate_name(name)
-    g = gains or PDGains()
-    lines = ["  <actuator>"]
-    for joint, rng, tau in zip(C.JOINT_NAMES, JOINT_RANGES, TORQUE_LIMITS, strict=True):
-        j = f"{name}_{joint}"
-        lines.append(
-            f'    <position name="{j}" joint="{j}" kp="{_fmt(g.kp)}" kv="{_fmt(g.kd)}" '
-            f'ctrlrange="{_fmt(rng)}" forcerange="{_fmt((-tau, tau))}"/>'
-        )
-    lines.append("  </actuator>")
-    return "\n".join(lines) + "\n"
-
-
 def legged_standing_height() -> float:
     """Trunk height, m, at which the feet of the standing legs just touch the floor.
 
@@ -754,129 +478,3 @@ def legged_standing_height() -> float:
     jolt.
     """
     return -float(standing_extents_b(go2_tree(chase_camera=False))[0, 2])
-
-
-def go2_keyframe_xml(base_height: float | None = None, extra_qpos: Sequence[float] = ()) -> str:
-    """The ``<keyframe>`` block with key ``stand``: the standing pose at the origin.
-
-    Args:
-        base_height: Trunk height, m; default :func:`legged_standing_height`.
-        extra_qpos: qpos of any joints the scene has before the robot's (normally none).
-    """
-    if base_height is None:
-        base_height = legged_standing_height()
-    if not (math.isfinite(base_height) and base_height > 0):
-        raise ValueError(f"base_height must be a positive finite height in m, got {base_height!r}")
-    qpos = (*extra_qpos, 0.0, 0.0, float(base_height), 1.0, 0.0, 0.0, 0.0, *C.STANDING_LEG_QPOS)
-    return (
-        f'  <keyframe>\n    <key name="stand" qpos="{_fmt(qpos)}" '
-        f'ctrl="{_fmt(C.STANDING_LEG_QPOS)}"/>\n  </keyframe>\n'
-    )
-
-
-# --------------------------------------------------------------------------- scene
-def scene_xml(
-    world_geoms_xml: str,
-    robot_xml: str,
-    *,
-    goal: Sequence[float] = (5.0, 5.0),
-    goal_radius: float = 0.5,
-    top_center: Sequence[float] = (0.5, 0.5),
-    top_height: float = 16.0,
-    timestep: float = 0.002,
-    offscreen_size: tuple[int, int] = (1280, 960),
-    model_name: str = "pcbf_gym_scene",
-    extra_xml: str = "",
-) -> str:
-    """A complete MJCF model: floor, lights, sky, goal marker, cameras, world, robot.
-
-    The floor is an infinite-looking grid plane with ``contype=conaffinity=4`` (robots'
-    collision boxes and obstacles ignore it; the LiDAR sees it: group 0). Cameras:
-    ``top`` (top-down over ``top_center``) and ``chase`` (from the robot snippet; if the
-    snippet has none, a fixed oblique world camera of that name is added).
-
-    Args:
-        world_geoms_xml: MJCF ``<geom>`` elements (obstacles) for the world body.
-        robot_xml: A robot ``<body>`` snippet, e.g. from :func:`go2_body_xml`.
-        goal: (2,) goal position (x, y), m, world frame; marked by site ``goal``.
-        goal_radius: Radius of the goal marker disc, m.
-        top_center: (2,) world point under the ``top`` camera, m.
-        top_height: Height of the ``top`` camera, m.
-        timestep: Simulation timestep, s (used only if dynamics is ever stepped).
-        offscreen_size: (width, height) of the offscreen buffer, pixels (>= 640 x 480).
-        model_name: The MJCF model name.
-        extra_xml: MJCF sections after ``<worldbody>`` (e.g. the legged robot's
-            :func:`go2_actuators_xml` and :func:`go2_keyframe_xml`).
-
-    Returns:
-        The MJCF text, ready for ``mujoco.MjModel.from_xml_string``.
-
-    Raises:
-        ValueError: On non-string XML, non-finite numbers or a too small buffer.
-    """
-    if not all(isinstance(x, str) for x in (world_geoms_xml, robot_xml, extra_xml)):
-        raise ValueError("world_geoms_xml, robot_xml and extra_xml must be strings of MJCF")
-    gx, gy = _finite_pair(goal, "goal")
-    tx, ty = _finite_pair(top_center, "top_center")
-    for what, v in (
-        ("goal_radius", goal_radius),
-        ("top_height", top_height),
-        ("timestep", timestep),
-    ):
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"{what} must be a positive finite number, got {v!r}")
-    w, h = offscreen_size
-    if int(w) < 640 or int(h) < 480:
-        raise ValueError(f"offscreen_size must be at least 640 x 480, got {offscreen_size!r}")
-    chase = (
-        ""
-        if 'name="chase"' in robot_xml
-        else (
-            '    <camera name="chase" pos="-9 -9 7" xyaxes="'
-            + _fmt(_look_at_xyaxes((-9, -9, 7), (tx, ty, 0)))
-            + '"/>\n'
-        )
-    )
-    top_xy = "1 0 0 0 1 0"
-    return f"""<mujoco model="{model_name}">
-  <compiler angle="radian" autolimits="true"/>
-  <option timestep="{_fmt(timestep)}" cone="elliptic" impratio="{_fmt(C.IMPRATIO)}"/>
-  <statistic center="{_fmt((tx, ty, 0.5))}" extent="{_fmt(top_height / 2.0)}"/>
-  <visual>
-    <global offwidth="{int(w)}" offheight="{int(h)}" azimuth="-130" elevation="-25"/>
-    <quality shadowsize="4096"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
-    <rgba haze="0.15 0.25 0.35 1"/>
-  </visual>
-  <asset>
-    <texture name="skybox" type="skybox" builtin="gradient" rgb1="0.4 0.6 0.8"
-             rgb2="0 0 0" width="512" height="3072"/>
-    <texture name="grid" type="2d" builtin="checker" rgb1="0.22 0.26 0.30"
-             rgb2="0.16 0.19 0.22" width="512" height="512" mark="edge"
-             markrgb="0.55 0.6 0.65"/>
-    <material name="grid" texture="grid" texrepeat="1 1" texuniform="true"
-              reflectance="0.05"/>
-  </asset>
-  <worldbody>
-    <light name="sun" pos="{_fmt((tx, ty, 12.0))}" dir="0 0 -1" directional="true"
-           diffuse="0.55 0.55 0.55" specular="0.1 0.1 0.1" castshadow="true"/>
-    <light name="key" pos="{_fmt((tx, ty, 8.0))}" dir="0.3 0.4 -0.8" directional="true"
-           diffuse="0.35 0.35 0.35" specular="0.2 0.2 0.2" castshadow="false"/>
-    <geom name="floor" type="plane" size="0 0 0.05" material="grid"
-          contype="4" conaffinity="4" group="0" friction="{_fmt(C.GROUND_FRICTION)}"/>
-    <site name="goal" type="cylinder" pos="{_fmt((gx, gy, 0.003))}"
-          size="{_fmt((goal_radius, 0.003))}" rgba="0.1 0.85 0.3 0.35"/>
-    <site name="goal_pole" type="cylinder" pos="{_fmt((gx, gy, 0.5))}" size="0.02 0.5"
-          rgba="0.1 0.85 0.3 0.9"/>
-    <camera name="top" pos="{_fmt((tx, ty, top_height))}" xyaxes="{top_xy}" fovy="45"/>
-{chase}{world_geoms_xml}
-{robot_xml}  </worldbody>
-{extra_xml}</mujoco>
-"""
-
-
-def _finite_pair(value: Sequence[float], what: str) -> tuple[float, float]:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.shape != (2,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{what} must be 2 finite numbers (x, y) in m, got {value!r}")
-    return float(arr[0]), float(arr[1])

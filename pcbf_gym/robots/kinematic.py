@@ -33,12 +33,13 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from pcbf_gym.config import require
 from pcbf_gym.robots import go2_constants as C
-from pcbf_gym.robots import go2_model
+from pcbf_gym.robots import go2_mjcf, go2_model
 from pcbf_gym.robots.base import BoundBody, Footprint
+from pcbf_gym.utils.checks import finite_vector, nonnegative, positive, require
+from pcbf_gym.utils.frames import wrap_angle
 
-__all__ = ["KinematicBody", "KinematicBodyConfig", "arc_step", "wrap_angle"]
+__all__ = ["KinematicBody", "KinematicBodyConfig", "arc_step"]
 
 _SINC_SERIES_BELOW = 1e-4
 
@@ -68,58 +69,22 @@ class KinematicBodyConfig:
     floor_clearance: float = C.DEFAULT_FLOOR_CLEARANCE
 
     def __post_init__(self) -> None:
-        _require(math.isfinite(self.tau) and self.tau >= 0.0, "tau", self.tau, "a time >= 0 s")
-        _require(
-            math.isfinite(self.lag_substep) and self.lag_substep > 0.0,
-            "lag_substep",
-            self.lag_substep,
-            "a time > 0 s",
-        )
-        std = np.asarray(self.noise_std, dtype=np.float64)
-        _require(
-            std.shape == (3,) and bool(np.all(np.isfinite(std) & (std >= 0.0))),
-            "noise_std",
-            self.noise_std,
-            "3 stds >= 0 (vx m/s, vy m/s, wz rad/s)",
-        )
-        _require(
-            math.isfinite(self.standing_height) and self.standing_height > 0.0,
-            "standing_height",
-            self.standing_height,
-            "a height > 0 m",
-        )
-        lidar = np.asarray(self.lidar_pos_b, dtype=np.float64)
-        _require(
-            lidar.shape == (3,) and bool(np.all(np.isfinite(lidar))),
-            "lidar_pos_b",
-            self.lidar_pos_b,
-            "3 finite numbers in m",
-        )
-        _require(
-            math.isfinite(self.floor_clearance)
-            and 0.0 <= self.floor_clearance < self.standing_height,
-            "floor_clearance",
-            self.floor_clearance,
-            "in [0, standing_height) m",
-        )
-        _require(
-            isinstance(self.name, str) and self.name.isidentifier(),
-            "name",
-            self.name,
-            "an identifier",
-        )
-
-
-def _require(ok: bool, key: str, value: object, what: str) -> None:
-    require(ok, f"KinematicBodyConfig.{key}", value, what)
+        key = "KinematicBodyConfig.{}".format
+        nonnegative(key("tau"), self.tau)
+        positive(key("lag_substep"), self.lag_substep)
+        std = finite_vector(key("noise_std"), self.noise_std, 3)
+        require(min(std) >= 0.0, key("noise_std"), self.noise_std,
+                "3 stds >= 0 (vx m/s, vy m/s, wz rad/s)")  # fmt: skip
+        positive(key("standing_height"), self.standing_height)
+        finite_vector(key("lidar_pos_b"), self.lidar_pos_b, 3, "m")
+        clearance = nonnegative(key("floor_clearance"), self.floor_clearance)
+        require(clearance < self.standing_height, key("floor_clearance"), self.floor_clearance,
+                "in [0, standing_height) m")  # fmt: skip
+        ok = isinstance(self.name, str) and self.name.isidentifier()
+        require(ok, key("name"), self.name, "an identifier")
 
 
 # ----------------------------------------------------------------- integration
-def wrap_angle(angle: float) -> float:
-    """Wrap an angle (rad) to [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def _sinc(x: float) -> float:
     if abs(x) < _SINC_SERIES_BELOW:
         return 1.0 - x * x / 6.0
@@ -161,10 +126,7 @@ def arc_step(pose: Sequence[float], velocity_b: Sequence[float], dt: float) -> n
 
 
 def _vec3(value: Sequence[float], what: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{what} must be 3 finite numbers, got {value!r}")
-    return arr
+    return np.array(finite_vector(what, value, 3))
 
 
 # ----------------------------------------------------------------------- body
@@ -172,8 +134,9 @@ class KinematicBody(BoundBody):
     """The Go2 as a rigid standing body on planar joints, moved exactly.
 
     Example:
+        >>> from pcbf_gym.envs.scene_xml import scene_xml
         >>> body = KinematicBody()
-        >>> model = mujoco.MjModel.from_xml_string(go2_model.scene_xml("", body.xml()))
+        >>> model = mujoco.MjModel.from_xml_string(scene_xml("", body.xml()))
         >>> data = mujoco.MjData(model)
         >>> body.bind(model, data)
         >>> body.reset((0.0, 0.0, 0.0))
@@ -199,9 +162,9 @@ class KinematicBody(BoundBody):
 
     # -- building and binding
     def xml(self) -> str:
-        """The Go2 ``<body>`` snippet in kinematic mode (see :func:`go2_model.go2_body_xml`)."""
+        """The Go2 ``<body>`` snippet in kinematic mode (see :func:`go2_mjcf.go2_body_xml`)."""
         cfg = self.config
-        return go2_model.go2_body_xml(
+        return go2_mjcf.go2_body_xml(
             cfg.name,
             "kinematic",
             base_height=cfg.standing_height,
@@ -228,9 +191,8 @@ class KinematicBody(BoundBody):
             dof.append(int(model.jnt_dofadr[jid]))
         self._qadr = np.array(adr)
         self._vadr = np.array(dof)
-        self._geom_ids = self._root_geoms(model, body)
         self._body_id = int(body)
-        self._attach(model, data, self._geom_ids)
+        self._attach(model, data, body)
 
     # -- driving
     def reset(self, pose: Sequence[float], rng: np.random.Generator | None = None) -> None:
@@ -324,19 +286,6 @@ class KinematicBody(BoundBody):
         It is the velocity at the end of the last period (with lag: the lagged state).
         """
         return self._vel.copy()
-
-    @property
-    def geom_ids(self) -> np.ndarray:
-        """(G,) int32 ids of every geom in the robot's subtree (after :meth:`bind`)."""
-        self._bound()
-        return self._geom_ids.copy()
-
-    @property
-    def collision_geom_id(self) -> int:
-        """Id of the collision box geom (after :meth:`bind`)."""
-        m, _ = self._bound()
-        name = f"{self.config.name}_collision"
-        return int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name))
 
     @property
     def root_body(self) -> str:

@@ -3,20 +3,20 @@
 A locomotion policy turns each ``(vx, vy, wz)`` command into joint targets.
 
 Each :meth:`LeggedBody.apply` runs the policy at its own rate (``control_dt`` of the
-:class:`~pcbf_gym.locomotion.LocomotionConfig`, 50 Hz) over MuJoCo physics steps of
-``sim_dt``; the navigation env's command is held meanwhile, and the command the policy
-sees ramps toward it within the task's acceleration limits (``max_lin_accel``,
-``max_yaw_accel`` of its :class:`~pcbf_gym.locomotion.config.CommandConfig`), as in
-training. The LiDAR site is on the
+:class:`~pcbf_gym.robots.legged_control.LeggedControlConfig`, 50 Hz, the policy-facing
+part of the locomotion task it was trained on) over MuJoCo physics steps of ``sim_dt``;
+the navigation env's command is held meanwhile, and the command the policy sees ramps
+toward it within the task's acceleration limits (``max_lin_accel``, ``max_yaw_accel``),
+as in training. The LiDAR site is on the
 trunk, so trunk roll and pitch tilt the scan. A fall (trunk below ``fall_height`` or
 tilted beyond ``fall_tilt``) is reported by :meth:`fell`. Contacts with obstacles are
 those of the trunk-fixed collision box (the kinematic body's standing envelope); the
 feet touching the floor are not collisions.
 
 The policy is an exported ``.npz``
-(:class:`~pcbf_gym.locomotion.policy.LocomotionPolicy`): by default the one trained by
+(:class:`~pcbf_gym.robots.legged_policy.LocomotionPolicy`): by default the one trained by
 this project and shipped with the package
-(:func:`~pcbf_gym.locomotion.policy.packaged_policy_path`; its tracking figures are in
+(:func:`~pcbf_gym.robots.legged_policy.packaged_policy_path`; its tracking figures are in
 ``docs/locomotion.md``), or any file that ``policy`` names.
 """
 
@@ -30,12 +30,16 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from pcbf_gym.config import ConfigError
-from pcbf_gym.locomotion.config import LocomotionConfig
-from pcbf_gym.locomotion.terms import fallen, ramp_command
 from pcbf_gym.robots import go2_constants as C
-from pcbf_gym.robots import go2_model
+from pcbf_gym.robots import go2_mjcf, go2_model
 from pcbf_gym.robots.base import BoundBody, Footprint
+from pcbf_gym.robots.legged_control import LeggedControlConfig, fallen, ramp_command
+from pcbf_gym.robots.legged_policy import (
+    LocomotionPolicy,
+    packaged_policy_path,
+    policy_observation,
+)
+from pcbf_gym.utils.checks import ConfigError, require
 
 __all__ = ["LeggedBody", "LeggedBodyConfig"]
 
@@ -50,21 +54,24 @@ class LeggedBodyConfig:
     Attributes:
         policy: Path of an exported locomotion policy (``.npz``); empty for the
             packaged one.
-        locomotion: The task the policy was trained on (rates, gains, action scale,
-            command acceleration limits, fall thresholds; its randomisation is not used
-            here).
+        control: What the policy was trained with (rates, gains, action scale, command
+            acceleration limits, fall thresholds): the ``control`` of its
+            :class:`~pcbf_gym.locomotion.config.LocomotionConfig`.
     """
 
     policy: str = ""
-    locomotion: LocomotionConfig = field(default_factory=LocomotionConfig)
+    control: LeggedControlConfig = field(default_factory=LeggedControlConfig)
 
     def __post_init__(self) -> None:
-        if isinstance(self.locomotion, Mapping):
+        if isinstance(self.control, Mapping):
             from pcbf_gym.config import from_dict
 
-            object.__setattr__(self, "locomotion", from_dict(LocomotionConfig, self.locomotion))
-        if not isinstance(self.policy, str):
-            raise ConfigError(f"legged.policy must be a path string, got {self.policy!r}")
+            object.__setattr__(
+                self, "control", from_dict(LeggedControlConfig, self.control, _where="control")
+            )
+        require(isinstance(self.policy, str), "legged.policy", self.policy, "a path string")
+        require(isinstance(self.control, LeggedControlConfig), "legged.control", self.control,
+                "a LeggedControlConfig or a mapping")  # fmt: skip
 
 
 class LeggedBody(BoundBody):
@@ -75,10 +82,9 @@ class LeggedBody(BoundBody):
     """
 
     name = "go2"
+    box_contacts_only = True  # the feet on the floor do not count
 
     def __init__(self, config: LeggedBodyConfig | None = None) -> None:
-        from pcbf_gym.locomotion.policy import LocomotionPolicy, packaged_policy_path
-
         self.config = config or LeggedBodyConfig()
         if self.config.policy and not Path(self.config.policy).is_file():
             raise ConfigError(f"legged.policy {self.config.policy!r} is not a file")
@@ -91,18 +97,18 @@ class LeggedBody(BoundBody):
     # -- building and binding
     def xml(self) -> str:
         """The Go2 ``<body>`` snippet in legged mode."""
-        return go2_model.go2_body_xml(self.name, "legged")
+        return go2_mjcf.go2_body_xml(self.name, "legged")
 
     def scene_extra_xml(self) -> str:
         """PD motors with the task's gains and the standing keyframe."""
-        loc = self.config.locomotion
-        gains = go2_model.PDGains(loc.kp, loc.kd)
-        return go2_model.go2_actuators_xml(self.name, gains) + go2_model.go2_keyframe_xml()
+        ctl = self.config.control
+        gains = go2_model.PDGains(ctl.kp, ctl.kd)
+        return go2_mjcf.go2_actuators_xml(self.name, gains) + go2_mjcf.go2_keyframe_xml()
 
     @property
     def timestep(self) -> float:
         """The task's physics step, s."""
-        return self.config.locomotion.sim_dt
+        return self.config.control.sim_dt
 
     def bind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Check the model (free joint first, 12 motors) and find the robot's geoms."""
@@ -110,11 +116,7 @@ class LeggedBody(BoundBody):
         if trunk < 0 or model.nu != 12 or model.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE:
             raise ValueError("model was not built from this body's xml() and scene_extra_xml()")
         self._trunk = int(trunk)
-        self._geom_ids = self._root_geoms(model, trunk)
-        self._box = int(
-            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{self.name}_collision")
-        )
-        self._attach(model, data, [self._box])  # the feet on the floor do not count
+        self._attach(model, data, trunk)
 
     # -- driving
     def reset(self, pose: Sequence[float], rng: np.random.Generator | None = None) -> None:
@@ -136,26 +138,24 @@ class LeggedBody(BoundBody):
         self, command_b: Sequence[float], duration: float, rng: np.random.Generator | None = None
     ) -> None:
         """Run the policy on ``command_b`` (vx, vy, wz) for ``duration`` s (whole policy steps)."""
-        from pcbf_gym.locomotion.env import policy_observation
-
         m, d = self._bound()
         cmd = np.asarray(command_b, dtype=np.float64)
         if cmd.shape != (3,) or not np.isfinite(cmd).all():
             raise ValueError(f"command_b must be 3 finite numbers, got {command_b!r}")
-        loc = self.config.locomotion
-        steps = duration / loc.control_dt
+        ctl = self.config.control
+        steps = duration / ctl.control_dt
         if not (math.isfinite(steps) and steps > 0.5 and abs(steps - round(steps)) < 1e-6):
             raise ValueError(
-                f"duration must be a whole number of policy steps of {loc.control_dt} s, "
+                f"duration must be a whole number of policy steps of {ctl.control_dt} s, "
                 f"got {duration!r}"
             )
-        limit = loc.command_step_limit
+        limit = ctl.command_step_limit
         for _ in range(round(steps)):
             self._command = ramp_command(self._command, cmd, limit)
             obs = policy_observation(d, self._trunk, self._command, self._action)
             self._action = self.policy.act(obs).astype(np.float64)
-            d.ctrl[:] = np.clip(_STANDING + loc.action_scale * self._action, _LOW, _HIGH)
-            for _ in range(loc.substeps):
+            d.ctrl[:] = np.clip(_STANDING + ctl.action_scale * self._action, _LOW, _HIGH)
+            for _ in range(ctl.substeps):
                 mujoco.mj_step(m, d)
         mujoco.mj_forward(m, d)  # mj_step leaves positions, sites and contacts one step old
 
@@ -177,18 +177,6 @@ class LeggedBody(BoundBody):
         return np.array([v[0], v[1], d.qvel[5]])
 
     @property
-    def geom_ids(self) -> np.ndarray:
-        """(G,) int32 ids of every geom of the robot."""
-        self._bound()
-        return self._geom_ids.copy()
-
-    @property
-    def collision_geom_id(self) -> int:
-        """Id of the collision box geom."""
-        self._bound()
-        return self._box
-
-    @property
     def root_body(self) -> str:
         """Name of the trunk body."""
         return self.name
@@ -201,6 +189,6 @@ class LeggedBody(BoundBody):
     def fell(self) -> bool:
         """Trunk below ``fall_height`` or tilted beyond ``fall_tilt``."""
         _, d = self._bound()
-        loc = self.config.locomotion
+        ctl = self.config.control
         gravity_b_z = -d.xmat[self._trunk][8]  # -(trunk z axis . world z)
-        return bool(fallen(d.qpos[2], gravity_b_z, loc.fall_height, loc.fall_tilt))
+        return bool(fallen(d.qpos[2], gravity_b_z, ctl.fall_height, ctl.fall_tilt))

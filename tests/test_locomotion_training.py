@@ -152,7 +152,7 @@ def test_bad_inputs(tmp_path):
         PPOConfig(entropy_coef=-0.1)
     with pytest.raises(ConfigError, match="max_std"):
         PPOConfig(max_std=0.0)
-    with pytest.raises(ConfigError, match="exceeds max_std"):
+    with pytest.raises(ConfigError, match="init_std must be at most max_std"):
         PPOConfig(init_std=0.8, max_std=0.5)
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(ValueError, match="not an exported"):
@@ -191,7 +191,7 @@ def test_training_script_checkpoints_and_resumes(tmp_path):
     assert len(stds) == 3  # the stale and the cut-off row were dropped on resume
     assert stds[1] > 0.45 and 0.25 < stds[2] <= 0.3 + 1e-6
     bad = train("--entropy-coef", "-1")
-    assert bad.returncode == 2 and "entropy_coef must be >= 0" in bad.stderr
+    assert bad.returncode == 2 and "entropy_coef must be a finite number >= 0" in bad.stderr
     assert LocomotionPolicy(tmp_path / "policy.npz").n_obs == 45
 
 

@@ -26,6 +26,15 @@ import torch
 from torch import nn
 
 from pcbf_gym.config import ConfigError
+from pcbf_gym.utils.checks import (
+    in_range,
+    integer,
+    is_integer,
+    nonnegative,
+    positive,
+    probability,
+    require,
+)
 
 __all__ = ["ActorCritic", "PPOConfig", "PPOTrainer", "RunningNorm"]
 
@@ -79,23 +88,17 @@ class PPOConfig:
 
     def __post_init__(self) -> None:
         for k in ("steps_per_env", "epochs", "minibatches"):
-            v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ConfigError(f"{k} must be an integer >= 1, got {v!r}")
+            integer(k, getattr(self, k), minimum=1)
         for k in ("lr", "desired_kl", "clip", "max_grad_norm", "init_std", "max_std"):
-            if not getattr(self, k) > 0:
-                raise ConfigError(f"{k} must be > 0, got {getattr(self, k)!r}")
+            positive(k, getattr(self, k))
         for k in ("value_coef", "entropy_coef", "symmetry_coef"):
-            if not getattr(self, k) >= 0:
-                raise ConfigError(f"{k} must be >= 0, got {getattr(self, k)!r}")
-        if not (len(self.hidden) >= 1 and all(isinstance(h, int) and h >= 1 for h in self.hidden)):
-            raise ConfigError(f"hidden must be one or more integers >= 1, got {self.hidden!r}")
-        if self.init_std > self.max_std:
-            raise ConfigError(f"init_std {self.init_std} exceeds max_std {self.max_std}")
-        if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):
-            raise ConfigError(
-                f"gamma must be in (0, 1] and lam in [0, 1], got {self.gamma}, {self.lam}"
-            )
+            nonnegative(k, getattr(self, k))
+        ok = len(self.hidden) >= 1 and all(is_integer(h) and h >= 1 for h in self.hidden)
+        require(ok, "hidden", self.hidden, "one or more integers >= 1")
+        require(self.init_std <= self.max_std, "init_std", self.init_std,
+                f"at most max_std ({self.max_std})")  # fmt: skip
+        require(in_range("gamma", self.gamma, 0.0, 1.0) > 0, "gamma", self.gamma, "in (0, 1]")
+        probability("lam", self.lam)
 
 
 def _mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:

@@ -32,7 +32,7 @@ from pcbf_gym.benchmark import (
 )
 from pcbf_gym.benchmark.registry import load_plugins
 from pcbf_gym.benchmark.runner import RunConfig, run_all
-from pcbf_gym.locomotion.policy import packaged_policy_path
+from pcbf_gym.robots.legged_policy import packaged_policy_path
 
 
 def plot(records, methods, world_ids, out: Path) -> None:

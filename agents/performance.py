@@ -31,8 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.base import Agent
-from pcbf_gym.config import check_fields
-from pcbf_gym.utils.checks import nonnegative, positive
+from pcbf_gym.config import Config, NonNegative, Positive
 from pcbf_gym.utils.frames import wrap_angle
 
 __all__ = [
@@ -46,7 +45,7 @@ TARGET_KEYS: tuple[str, ...] = ("subgoal", "goal")
 
 
 @dataclass(frozen=True)
-class PerformanceControllerConfig:
+class PerformanceControllerConfig(Config):
     """Gains and limits of the performance controller (METHOD.md defaults).
 
     Attributes:
@@ -60,20 +59,13 @@ class PerformanceControllerConfig:
             (the environment's control period, 0.1 s); unused when both kd are 0.
     """
 
-    k_v: float = 1.0
-    k_w: float = 1.5
-    v_max: float = 1.0
-    w_max: float = 2.0
-    kd_v: float = 0.0
-    kd_w: float = 0.0
-    dt: float = 0.1
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-        for name in ("k_v", "k_w", "kd_v", "kd_w"):
-            object.__setattr__(self, name, nonnegative(name, getattr(self, name)))
-        for name in ("v_max", "w_max", "dt"):
-            object.__setattr__(self, name, positive(name, getattr(self, name)))
+    k_v: NonNegative = 1.0
+    k_w: NonNegative = 1.5
+    v_max: Positive = 1.0
+    w_max: Positive = 2.0
+    kd_v: NonNegative = 0.0
+    kd_w: NonNegative = 0.0
+    dt: Positive = 0.1
 
 
 def _as_target(value: Any, name: str) -> NDArray[np.float64]:

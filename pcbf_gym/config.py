@@ -24,7 +24,7 @@ import types
 import typing
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import yaml
 
@@ -34,7 +34,14 @@ from pcbf_gym.utils.checks import ConfigError, require
 T = TypeVar("T")
 
 __all__ = [
+    "Config",
     "ConfigError",
+    "Finite",
+    "NonNegative",
+    "NonNegativeInt",
+    "Positive",
+    "PositiveInt",
+    "Probability",
     "check_fields",
     "coerce",
     "from_dict",
@@ -45,9 +52,38 @@ __all__ = [
 ]
 
 
+# Field types that carry their range: ``check_fields`` applies the check after the kind
+# check, so a constraint is stated once, where the field is declared.
+#: A finite float.
+Finite = Annotated[float, checks.finite]
+#: A finite float > 0.
+Positive = Annotated[float, checks.positive]
+#: A finite float >= 0.
+NonNegative = Annotated[float, checks.nonnegative]
+#: A float in [0, 1].
+Probability = Annotated[float, checks.probability]
+#: An integer >= 1.
+PositiveInt = Annotated[int, functools.partial(checks.integer, minimum=1)]
+#: An integer >= 0.
+NonNegativeInt = Annotated[int, functools.partial(checks.integer, minimum=0)]
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Base of the configuration dataclasses: every field is checked on construction.
+
+    A subclass declares its fields with their kinds and ranges (e.g. ``gamma: Positive
+    = 2.0``, see :func:`check_fields`); one with rules across fields extends
+    ``__post_init__`` and calls ``super().__post_init__()`` first.
+    """
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+
 @functools.cache
 def _field_types(cls: type) -> dict[str, Any]:
-    return typing.get_type_hints(cls)
+    return typing.get_type_hints(cls, include_extras=True)
 
 
 def check_fields(config: Any) -> None:
@@ -58,7 +94,10 @@ def check_fields(config: Any) -> None:
     ``1.5``), ``float`` only real numbers that are not NaN (stored as ``float``), ``str``
     only strings, ``tuple[...]`` a sequence of the annotated length and element types
     (stored as a tuple), a nested config an instance of its class; ``X | None`` also
-    takes ``None``. Ranges and cross-field rules stay with each config's own checks.
+    takes ``None``. A field typed :data:`Positive`, :data:`NonNegative`,
+    :data:`Probability`, :data:`Finite`, :data:`PositiveInt` or :data:`NonNegativeInt`
+    (or any ``Annotated[kind, check]`` with ``check(name, value)``) is range-checked too.
+    Cross-field rules stay with each config's own ``__post_init__``.
 
     Raises:
         ConfigError: Naming ``<Class>.<field>``, the expected kind and the value.
@@ -75,6 +114,12 @@ def check_fields(config: Any) -> None:
 def _checked(value: Any, tp: Any, name: str) -> Any:
     """``value`` if it fits annotation ``tp`` (converted: int -> float, list -> tuple)."""
     origin = typing.get_origin(tp)
+    if origin is Annotated:
+        kind, *constraints = typing.get_args(tp)
+        value = _checked(value, kind, name)
+        for check in constraints:
+            check(name, value)
+        return value
     if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         if value is None and len(args) < len(typing.get_args(tp)):
@@ -117,6 +162,8 @@ def _is_dataclass_type(tp: Any) -> bool:
 
 def _convert(value: Any, tp: Any, where: str) -> Any:
     """Convert a YAML value to the annotated type: nested dataclasses and tuples."""
+    if typing.get_origin(tp) is Annotated:
+        tp = typing.get_args(tp)[0]
     if _is_dataclass_type(tp):
         if isinstance(value, tp):
             return value

@@ -25,17 +25,7 @@ import scipy.sparse as sp
 
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
 from pcbf_gym.cbf.reference import vessel_reference
-from pcbf_gym.utils.bench import (
-    TIMING_COLUMNS,
-    add_common_args,
-    cuda_devices,
-    machine_info,
-    median_time,
-    pin_to_one_core,
-    report,
-    ring_cloud,
-    timing_row,
-)
+from pcbf_gym.utils import bench
 
 BOUNDS = ((-1.0, -1.0, -2.0), (1.0, 1.0, 2.0))
 W = np.diag([1.0, 1.1, 1.2])
@@ -50,7 +40,7 @@ TARGETS_US = {
 
 def cloud(rng: np.random.Generator, n: int) -> np.ndarray:
     """A LiDAR-like ring: points 0.8-6 m away at LiDAR height, float32 like a scan."""
-    return ring_cloud(rng, n)
+    return bench.ring_cloud(rng, n)
 
 
 def naive_closed_form(u_ref: np.ndarray, h: float, a: np.ndarray) -> np.ndarray:
@@ -103,7 +93,7 @@ def row(
     component: str, backend: str, device: str, n: int, b: int, t: float, base: float | None
 ) -> dict[str, Any]:
     keys = {"component": component, "backend": backend, "device": device, "N": n, "B": b}
-    return timing_row(
+    return bench.timing_row(
         keys, t, base, TARGETS_US.get((component, backend, device.split(":")[0], n, b))
     )
 
@@ -114,7 +104,9 @@ def single_rows(
     rows = []
     for n in sizes:
         p = cloud(rng, n)
-        base = median_time(lambda p=p: vessel_reference(p.astype(np.float64)), min_time=min_time)
+        base = bench.median_time(
+            lambda p=p: vessel_reference(p.astype(np.float64)), min_time=min_time
+        )
         rows.append(row("vessel", "reference", "cpu", n, 1, base, base))
         for backend, device in [("numpy", "cpu"), ("warp", "cpu"), *(("warp", d) for d in cuda)]:
             v = Vessel(backend=backend, device=device)
@@ -125,7 +117,7 @@ def single_rows(
                     device,
                     n,
                     1,
-                    median_time(lambda v=v, p=p: v(p), min_time=min_time),
+                    bench.median_time(lambda v=v, p=p: v(p), min_time=min_time),
                     base,
                 )
             )
@@ -135,8 +127,8 @@ def single_rows(
             ("qp_closed_form", "numpy", qp, naive_closed_form),
             ("qp_osqp_bounds", "osqp", qpb, naive_osqp),
         ]:
-            base = median_time(cycle(problems, naive), min_time=min_time)
-            t = median_time(cycle(problems, solver.solve), min_time=min_time)
+            base = bench.median_time(cycle(problems, naive), min_time=min_time)
+            t = bench.median_time(cycle(problems, solver.solve), min_time=min_time)
             rows.append(row(name, backend, "cpu", n, 1, t, base))
     return rows
 
@@ -163,12 +155,12 @@ def batch_rows(
                 h, _, tw, _ = vessel_reference(p[i][mask[i]].astype(np.float64))
                 naive_closed_form(u_ref[i].astype(np.float64), h, tw[[0, 1, 5]])
 
-        base = median_time(loop, min_time=min_time, min_calls=3, warmup=1) if cpu else None
+        base = bench.median_time(loop, min_time=min_time, min_calls=3, warmup=1) if cpu else None
         if cpu:
             rows.append(row("batch_vessel_qp", "reference_loop", "cpu", n, b, base, base))
         for backend in ("numpy", "warp") if cpu else ():
             f = BatchSafetyFilter(Vessel(backend=backend), qp)
-            t = median_time(
+            t = bench.median_time(
                 lambda f=f, p=p, m=mask, u=u_ref: f(p, u, m), min_time=min_time, min_calls=3
             )
             rows.append(row("batch_vessel_qp", backend, "cpu", n, b, t, base))
@@ -178,7 +170,7 @@ def batch_rows(
             md = wp.array(mask.view(np.uint8), dtype=wp.uint8, device=dev)
             ud = wp.array(u_ref, dtype=wp.vec3, device=dev)
             sync = lambda dev=dev: wp.synchronize_device(dev)  # noqa: E731
-            t = median_time(
+            t = bench.median_time(
                 lambda f=f, pd=pd, ud=ud, md=md: f(pd, ud, md),
                 min_time=min_time,
                 sync=sync,
@@ -188,7 +180,7 @@ def batch_rows(
             f(pd, ud, md)
             with wp.ScopedCapture(device=dev) as cap:
                 f(pd, ud, md)
-            t = median_time(
+            t = bench.median_time(
                 lambda cap=cap: wp.capture_launch(cap.graph), min_time=min_time, sync=sync, inner=50
             )
             rows.append(row("batch_vessel_qp_graph", "warp", dev, n, b, t, base))
@@ -199,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    add_common_args(ap)
+    bench.add_common_args(ap)
     ap.add_argument("--sections", default="single,batch", help="comma list of: single, batch")
     ap.add_argument("--cuda-only", action="store_true", help="skip CPU rows of the batch section")
     ap.add_argument("--block-dim", type=int, default=None, help="CUDA threads per env (tuning)")
@@ -210,8 +202,8 @@ def main(argv: list[str] | None = None) -> int:
         vessel_warp.CUDA_BLOCK_DIM = args.block_dim
     import warp as wp
 
-    cuda = cuda_devices(args.device)
-    core = None if args.no_pin else pin_to_one_core()
+    cuda = bench.cuda_devices(args.device)
+    core = None if args.no_pin else bench.pin_to_one_core()
     rng = np.random.default_rng(0)
     sizes = [256, 1024] if args.quick else [256, 1024, 4096, 16384]
     batches = [1, 64] if args.quick else [1, 64, 1024, 4096]
@@ -222,13 +214,13 @@ def main(argv: list[str] | None = None) -> int:
         rows += batch_rows(rng, batches, 1024, cuda, min_time, cpu=not args.cuda_only)
     from pcbf_gym.cbf import vessel_warp
 
-    info = machine_info() | {
+    info = bench.machine_info() | {
         "pinned_core": core,
         "gpus": [wp.get_device(d).name for d in cuda],
         "cuda_block_dim": vessel_warp.CUDA_BLOCK_DIM,
     }
-    cols = ["component", "backend", "device", "N", "B", *TIMING_COLUMNS]
-    report("bench_filter", rows, cols, info, args.json)
+    cols = ["component", "backend", "device", "N", "B", *bench.TIMING_COLUMNS]
+    bench.report("bench_filter", rows, cols, info, args.json)
     return 0
 
 

@@ -35,17 +35,7 @@ import numpy as np
 
 from pcbf_gym.planning import Mariner
 from pcbf_gym.planning.mariner_reference import mariner_reference
-from pcbf_gym.utils.bench import (
-    TIMING_COLUMNS,
-    add_common_args,
-    cuda_devices,
-    machine_info,
-    median_time,
-    pin_to_one_core,
-    report,
-    ring_cloud,
-    timing_row,
-)
+from pcbf_gym.utils import bench
 
 TARGETS_US = {
     ("env_step_filter_mariner", "numpy", "cpu", "paper", 1024, 1): 500.0,  # >= 2,000 steps/s
@@ -63,7 +53,7 @@ COLUMNS = [
     "order",
     "N",
     "B",
-    *TIMING_COLUMNS,
+    *bench.TIMING_COLUMNS,
     "steps_per_s",
 ]
 
@@ -85,7 +75,7 @@ class Context:
 
 def cloud(rng: np.random.Generator, n: int, kind: str = "ring", z: float = 0.0) -> np.ndarray:
     """``ring``: 0.8-6 m in every direction; ``near``: 0.3-3.2 m. float32 like a scan."""
-    return ring_cloud(rng, n, (0.8, 6.0) if kind == "ring" else (0.3, 3.2), z)
+    return bench.ring_cloud(rng, n, (0.8, 6.0) if kind == "ring" else (0.3, 3.2), z)
 
 
 def row(
@@ -103,7 +93,7 @@ def row(
     target = TARGETS_US.get((component, backend, device.split(":")[0], cloud_kind, n, b))
     keys = {"component": component, "backend": backend, "kernel": kernel, "device": device}
     keys |= {"cloud": cloud_kind, "order": order, "N": n, "B": b}
-    return timing_row(keys, t, base, target)
+    return bench.timing_row(keys, t, base, target)
 
 
 def _warp_mariner(order: int, device: str, kernel: str) -> Mariner:
@@ -119,17 +109,17 @@ def single_rows(ctx: Context) -> list[dict]:
         p = cloud(ctx.rng, n, kind, ctx.z)
         for order in ctx.orders:
             ref = Mariner(order=order)
-            base = median_time(
+            base = bench.median_time(
                 lambda p=p, a=ref.angles, o=order: mariner_reference(p, target, a, order=o),
                 min_time=ctx.min_time,
             )
             rows.append(row("mariner", "reference", "", "cpu", kind, order, n, 1, base, base))
-            t = median_time(lambda m=ref, p=p: m(p, target), min_time=ctx.min_time)
+            t = bench.median_time(lambda m=ref, p=p: m(p, target), min_time=ctx.min_time)
             rows.append(row("mariner", "numpy", "", "cpu", kind, order, n, 1, t, base))
             for device in ["cpu", *ctx.cuda] if ctx.cpu_rows else ctx.cuda:
                 for kernel in ctx.kernels:
                     m = _warp_mariner(order, device, kernel)
-                    t = median_time(lambda m=m, p=p: m(p, target), min_time=ctx.min_time)
+                    t = bench.median_time(lambda m=m, p=p: m(p, target), min_time=ctx.min_time)
                     rows.append(row("mariner", "warp", kernel, device, kind, order, n, 1, t, base))
     return rows
 
@@ -153,13 +143,13 @@ def batch_rows(ctx: Context) -> list[dict]:
             for i in range(len(p)):
                 mariner_reference(p[i][mask[i]], target[i], angles, order=order)
 
-        base = median_time(loop, min_time=ctx.min_time, min_calls=3, warmup=1)
+        base = bench.median_time(loop, min_time=ctx.min_time, min_calls=3, warmup=1)
         rows.append(
             row("batch_mariner", "reference_loop", "", "cpu", "ring", order, n, b, base, base)
         )
         if ctx.cpu_rows:
             m = Mariner(order=order)
-            t = median_time(
+            t = bench.median_time(
                 lambda m=m, p=p, t=target, k=mask: m.batch(p, t, k),
                 min_time=ctx.min_time,
                 min_calls=3,
@@ -167,7 +157,7 @@ def batch_rows(ctx: Context) -> list[dict]:
             rows.append(row("batch_mariner", "numpy", "", "cpu", "ring", order, n, b, t, base))
             kernel = mariner_warp.CPU_KERNEL
             m = _warp_mariner(order, "cpu", kernel)
-            t = median_time(
+            t = bench.median_time(
                 lambda m=m, p=p, t=target, k=mask: m.batch(p, t, k),
                 min_time=ctx.min_time,
                 min_calls=3,
@@ -181,12 +171,12 @@ def batch_rows(ctx: Context) -> list[dict]:
             for kernel in ctx.kernels:
                 m = _warp_mariner(order, dev, kernel)
                 call = lambda m=m, pd=pd, td=td, md=md: m.batch(pd, td, md)  # noqa: E731
-                t = median_time(call, min_time=ctx.min_time, sync=sync, inner=10)
+                t = bench.median_time(call, min_time=ctx.min_time, sync=sync, inner=10)
                 rows.append(row("batch_mariner", "warp", kernel, dev, "ring", order, n, b, t, base))
                 call()
                 with wp.ScopedCapture(device=dev) as cap:
                     call()
-                t = median_time(
+                t = bench.median_time(
                     lambda cap=cap: wp.capture_launch(cap.graph),
                     min_time=ctx.min_time,
                     sync=sync,
@@ -298,7 +288,7 @@ def subgoal_update_rows(ctx: Context) -> list[dict]:
             obs, *_, info = env.step(np.array([0.5, 0.0, 0.0], np.float32))
         pose, hits = info["pose"], len(info["points_b"])
         plan = lambda e=env, o=obs, i=info, p=pose: e._plan(o, i, p)  # noqa: E731
-        warm[backend] = median_time(plan, min_time=ctx.min_time)
+        warm[backend] = bench.median_time(plan, min_time=ctx.min_time)
     worlds = 2 if ctx.min_time < 0.1 else 10
     drives = {b: _in_loop_times(b, worlds) for b in ("numpy", "warp")}
     loop = {b: float(np.mean(plan)) for b, (plan, _) in drives.items()}
@@ -338,7 +328,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    add_common_args(ap)
+    bench.add_common_args(ap)
     names = [name for name, _ in SECTIONS]
     ap.add_argument("--sections", default=",".join(names), help=f"comma list of: {names}")
     ap.add_argument("--points", type=int, default=1024, help="points per cloud N")
@@ -360,8 +350,8 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.block_dim is not None:
         mariner_warp.CUDA_BLOCK_DIM = args.block_dim
-    cuda = cuda_devices(args.device)
-    core = None if args.no_pin else pin_to_one_core()
+    cuda = bench.cuda_devices(args.device)
+    core = None if args.no_pin else bench.pin_to_one_core()
     kernels = (
         list(mariner_warp.KERNELS) if args.warp_kernel == "all" else args.warp_kernel.split(",")
     )
@@ -384,7 +374,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, section in SECTIONS:
         if name in selected:
             rows += section(ctx)
-    info = machine_info() | {
+    info = bench.machine_info() | {
         "pinned_core": core,
         "gpus": [wp.get_device(d).name for d in cuda],
         "cuda_block_dim": mariner_warp.CUDA_BLOCK_DIM,
@@ -392,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
         "cuda_kernel": mariner_warp.CUDA_KERNEL,
         "z": args.z,
     }
-    report("bench_planner", rows, COLUMNS, info, args.json)
+    bench.report("bench_planner", rows, COLUMNS, info, args.json)
     return 0
 
 

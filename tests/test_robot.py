@@ -147,12 +147,9 @@ def test_collision_box_height_follows_standing_height():
 
 
 # --------------------------------------------------------------- integration
-def _rk4(pose, v, duration, n=4000):
-    def f(s):
-        c, sn = math.cos(s[2]), math.sin(s[2])
-        return np.array([c * v[0] - sn * v[1], sn * v[0] + c * v[1], v[2]])
-
-    s, h = np.array(pose, float), duration / n
+def _rk4_steps(f, s, duration, n):
+    """``n`` classical Runge-Kutta steps of ``ds/dt = f(s)`` over ``duration``."""
+    h = duration / n
     for _ in range(n):
         k1 = f(s)
         k2 = f(s + h / 2 * k1)
@@ -160,6 +157,14 @@ def _rk4(pose, v, duration, n=4000):
         k4 = f(s + h * k3)
         s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return s
+
+
+def _rk4(pose, v, duration, n=4000):
+    def f(s):
+        c, sn = math.cos(s[2]), math.sin(s[2])
+        return np.array([c * v[0] - sn * v[1], sn * v[0] + c * v[1], v[2]])
+
+    return _rk4_steps(f, np.array(pose, float), duration, n)
 
 
 def _angle_diff(a, b):
@@ -226,13 +231,7 @@ def _rk4_lagged(stages, tau, n=5000):
                 [[c * v[0] - sn * v[1], sn * v[0] + c * v[1], v[2]], (cmd - v) / tau]
             )
 
-        h = duration / n
-        for _ in range(n):
-            k1 = f(s)
-            k2 = f(s + h / 2 * k1)
-            k3 = f(s + h / 2 * k2)
-            k4 = f(s + h * k3)
-            s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        s = _rk4_steps(f, s, duration, n)
     return s
 
 

@@ -52,7 +52,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 import pcbf_gym
 from agents.sb3.algorithms import algorithm_class, resolve_hyperparameters, resolve_policy_kwargs
-from pcbf_gym.config import check_fields, coerce, load_yaml, replace
+from pcbf_gym.config import Config, coerce, load_yaml, replace
 from pcbf_gym.envs.config import OBS_MODES, Go2NavConfig
 from pcbf_gym.planning import GlobalPlannerConfig
 from pcbf_gym.rl.wrappers import applied_action_algorithm
@@ -129,7 +129,7 @@ def deep_merge(base: Mapping[str, Any], updates: Mapping[str, Any]) -> dict[str,
 
 
 @dataclass(frozen=True)
-class NormalizeConfig:
+class NormalizeConfig(Config):
     """``VecNormalize`` settings (running mean/std of observations and returns).
 
     Attributes:
@@ -151,7 +151,7 @@ class NormalizeConfig:
     clip_reward: float = 10.0
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         for name in ("enabled", "norm_obs", "norm_reward"):
             checks.boolean(f"normalize.{name}", getattr(self, name))
         if self.obs_keys is not None:
@@ -162,7 +162,7 @@ class NormalizeConfig:
 
 
 @dataclass(frozen=True)
-class EnvConfig:
+class EnvConfig(Config):
     """The environment.
 
     Attributes:
@@ -184,7 +184,7 @@ class EnvConfig:
     train_worlds: tuple[int, int] | None = (0, 100_000)
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         require(isinstance(self.id, str) and bool(self.id), "env.id", self.id, "a Gymnasium id")
         object.__setattr__(self, "kwargs", _mapping("env.kwargs", self.kwargs))
         if self.max_episode_steps is not None:
@@ -229,7 +229,7 @@ class EnvConfig:
 
 
 @dataclass(frozen=True)
-class WaypointsSection:
+class WaypointsSection(Config):
     """``GlobalWaypoints`` (RRT* path waypoints as the goal).
 
     Attributes:
@@ -245,7 +245,7 @@ class WaypointsSection:
     exclude: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         checks.boolean("global_waypoints.enabled", self.enabled)
         object.__setattr__(self, "planner", _mapping("global_waypoints.planner", self.planner))
         self.build_planner()
@@ -259,7 +259,7 @@ class WaypointsSection:
 
 
 @dataclass(frozen=True)
-class MarinerSection:
+class MarinerSection(Config):
     """``MarinerSubgoal`` (preview subgoal in the observation).
 
     Attributes:
@@ -276,7 +276,7 @@ class MarinerSection:
     device: str = "cpu"
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         checks.boolean("mariner.enabled", self.enabled)
         object.__setattr__(self, "overrides", _mapping("mariner.overrides", self.overrides))
         self.build_config()
@@ -290,7 +290,7 @@ class MarinerSection:
 
 
 @dataclass(frozen=True)
-class FilterSection:
+class FilterSection(Config):
     """``VesselSafetyFilter``.
 
     Attributes:
@@ -303,7 +303,7 @@ class FilterSection:
     overrides: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         checks.boolean("filter.enabled", self.enabled)
         object.__setattr__(self, "overrides", _mapping("filter.overrides", self.overrides))
         self.build_config()
@@ -314,7 +314,7 @@ class FilterSection:
 
 
 @dataclass(frozen=True)
-class LearnerConfig:
+class LearnerConfig(Config):
     """What the learner sees of the filter (:mod:`pcbf_gym.rl.wrappers` says why).
 
     Attributes:
@@ -328,13 +328,13 @@ class LearnerConfig:
     store_applied_action: bool = False
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         checks.nonnegative("learner.intervention_penalty", self.intervention_penalty)
         checks.boolean("learner.store_applied_action", self.store_applied_action)
 
 
 @dataclass(frozen=True)
-class EvalConfig:
+class EvalConfig(Config):
     """Evaluation on held-out worlds (``EvalCallback`` in training, ``evaluate.py``).
 
     Attributes:
@@ -351,7 +351,7 @@ class EvalConfig:
     deterministic: bool = True
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         checks.integer("eval.world_start", self.world_start, minimum=0)
         checks.integer("eval.n_worlds", self.n_worlds, minimum=1)
         checks.integer("eval.freq", self.freq, minimum=0)
@@ -364,7 +364,7 @@ class EvalConfig:
 
 
 @dataclass(frozen=True)
-class AgentConfig:
+class AgentConfig(Config):
     """A complete SB3 training setup (see the module docstring for the YAML).
 
     Attributes:
@@ -408,7 +408,7 @@ class AgentConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         cls = algorithm_class(self.algo)
         aliases = getattr(cls, "policy_aliases", {})
         what = f"a {self.algo} policy ({', '.join(aliases) or 'none'})"

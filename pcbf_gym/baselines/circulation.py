@@ -49,14 +49,15 @@ although the QP action met it.
 from __future__ import annotations
 
 import math
+import typing
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from pcbf_gym.config import check_fields
-from pcbf_gym.utils.checks import finite, finite_vector, nonnegative, one_of, positive, require
+from pcbf_gym.config import Config, Finite, NonNegative, Positive
+from pcbf_gym.utils.checks import finite_vector, require
 
 __all__ = ["CCW", "CW", "LATERAL_MODES", "CirculationConfig", "CirculationFilter"]
 
@@ -65,14 +66,15 @@ CCW = 1
 #: ``omega`` for ``Omega = -S``: clockwise.
 CW = -1
 #: What "lateral_velocity" is (see the module docstring).
-LATERAL_MODES = ("command", "desired")
+LateralMode = Literal["command", "desired"]
+LATERAL_MODES: tuple[str, ...] = typing.get_args(LateralMode)
 
 #: ``a^T W^-1 a`` below this counts as a zero constraint row.
 _TINY = 1e-12
 
 
 @dataclass(frozen=True)
-class CirculationConfig:
+class CirculationConfig(Config):
     """Gains and limits of the circulation CBF-QP (BASELINES.md B.3 values).
 
     Attributes:
@@ -93,33 +95,25 @@ class CirculationConfig:
         tol: Relative tolerance of the feasibility checks (> 0).
     """
 
-    k_g: float = 0.4
-    k_psi: float = 4.0
-    c_w_min: float = 0.0
-    c_w_max: float = 3.0
-    margin: float = 0.05
-    alpha_far: float = 1.0
-    alpha_near: float = 6.0
-    beta_max: float = 1.25
-    d_beta: float = 0.10
-    v_max: float = 1.0
-    w_max: float = 2.0
-    lateral: str = "desired"
-    tol: float = 1e-9
+    k_g: Positive = 0.4
+    k_psi: NonNegative = 4.0
+    c_w_min: NonNegative = 0.0
+    c_w_max: Finite = 3.0
+    margin: Finite = 0.05
+    alpha_far: Positive = 1.0
+    alpha_near: Positive = 6.0
+    beta_max: Positive = 1.25
+    d_beta: Positive = 0.10
+    v_max: Positive = 1.0
+    w_max: Positive = 2.0
+    lateral: LateralMode = "desired"
+    tol: Positive = 1e-9
 
     def __post_init__(self) -> None:
-        check_fields(self)
-        for name in ("k_g", "alpha_far", "alpha_near", "beta_max", "d_beta", "v_max", "w_max"):
-            object.__setattr__(self, name, positive(name, getattr(self, name)))
-        for name in ("k_psi", "c_w_min"):
-            object.__setattr__(self, name, nonnegative(name, getattr(self, name)))
-        object.__setattr__(self, "c_w_max", finite("c_w_max", self.c_w_max))
+        super().__post_init__()
         require(
             self.c_w_max >= self.c_w_min, "c_w_max", self.c_w_max, f">= c_w_min = {self.c_w_min}"
         )
-        object.__setattr__(self, "margin", finite("margin", self.margin))
-        object.__setattr__(self, "tol", positive("tol", self.tol))
-        one_of("lateral", self.lateral, LATERAL_MODES)
 
 
 def _vector(name: str, value: Any, n: int) -> NDArray[np.float64]:

@@ -24,8 +24,7 @@ from numpy.typing import NDArray
 
 from pcbf_gym.baselines.circulation import CCW, CW, CirculationFilter
 from pcbf_gym.baselines.sdf_barrier import SDFBarrier
-from pcbf_gym.config import check_fields
-from pcbf_gym.utils.checks import positive
+from pcbf_gym.config import Config, Finite, Positive, PositiveInt
 from pcbf_gym.utils.frames import to_body
 
 __all__ = ["OMEGAS", "DirectionChoiceConfig", "Rollout", "choose_direction", "rollout"]
@@ -35,7 +34,7 @@ OMEGAS: tuple[int | None, ...] = (CCW, CW, None)
 
 
 @dataclass(frozen=True)
-class DirectionChoiceConfig:
+class DirectionChoiceConfig(Config):
     """Rollout and switching rules (BASELINES.md B.4 values unless marked choice).
 
     Attributes:
@@ -49,24 +48,14 @@ class DirectionChoiceConfig:
         replan_period: Env steps between re-plans (15 steps of 0.1 s = 1.5 s).
     """
 
-    dt: float = 0.4
-    dt_near: float = 0.2
-    near: float = 0.05
-    goal_tolerance: float = 0.3
-    penetration: float = 0.05
-    horizon: float = 30.0
-    switch_ratio: float = 0.7
-    replan_period: int = 15
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-        for name in ("dt", "dt_near", "goal_tolerance", "penetration", "horizon", "switch_ratio"):
-            object.__setattr__(self, name, positive(name, getattr(self, name)))
-        if not math.isfinite(self.near):
-            raise ValueError(f"near must be finite, got {self.near!r}")
-        p = self.replan_period
-        if isinstance(p, bool) or not isinstance(p, (int, np.integer)) or p < 1:
-            raise ValueError(f"replan_period must be an integer >= 1, got {p!r}")
+    dt: Positive = 0.4
+    dt_near: Positive = 0.2
+    near: Finite = 0.05
+    goal_tolerance: Positive = 0.3
+    penetration: Positive = 0.05
+    horizon: Positive = 30.0
+    switch_ratio: Positive = 0.7
+    replan_period: PositiveInt = 15
 
 
 @dataclass(frozen=True)

@@ -41,8 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pcbf_gym.baselines.ellipse_fit import Ellipse, EllipseFitConfig, fit_ellipses
-from pcbf_gym.config import check_fields
-from pcbf_gym.utils.checks import finite_vector, positive
+from pcbf_gym.config import Config, Finite, Positive
 
 __all__ = ["EllipseBarrier", "EllipseBarrierConfig", "EllipseBarrierResult", "ellipse_h"]
 
@@ -70,7 +69,7 @@ def ellipse_h(
 
 
 @dataclass(frozen=True)
-class EllipseBarrierConfig:
+class EllipseBarrierConfig(Config):
     """Baseline A's barrier settings.
 
     Attributes:
@@ -80,16 +79,9 @@ class EllipseBarrierConfig:
         fit: Segmentation and ellipse-fit settings.
     """
 
-    robot_radius: float = 0.5
-    center_b: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    robot_radius: Positive = 0.5
+    center_b: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)
     fit: EllipseFitConfig = field(default_factory=EllipseFitConfig)
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-        object.__setattr__(self, "robot_radius", positive("robot_radius", self.robot_radius))
-        object.__setattr__(self, "center_b", finite_vector("center_b", self.center_b, 3, "m"))
-        if not isinstance(self.fit, EllipseFitConfig):
-            raise ValueError(f"fit must be an EllipseFitConfig, got {type(self.fit).__name__}")
 
 
 @dataclass(frozen=True)

@@ -22,26 +22,27 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from pcbf_gym.config import check_fields
-from pcbf_gym.utils.checks import positive
+from pcbf_gym.config import Config, Positive, PositiveInt
 
 __all__ = ["Ellipse", "EllipseFitConfig", "cluster_points", "fit_ellipse", "fit_ellipses", "mvee"]
 
 #: Backends of :func:`mvee`.
-BACKENDS = ("warp", "numpy")
+Backend = Literal["warp", "numpy"]
+BACKENDS: tuple[str, ...] = typing.get_args(Backend)
 #: A cluster whose second principal extent is below this fraction of its first is
 #: treated as collinear (the hull of exactly collinear points does not exist).
 _COLLINEAR_RATIO = 1e-9
 
 
 @dataclass(frozen=True)
-class EllipseFitConfig:
+class EllipseFitConfig(Config):
     """Segmentation and ellipse-fit settings (BASELINES.md A.1-A.2).
 
     Attributes:
@@ -55,24 +56,13 @@ class EllipseFitConfig:
         backend: Khachiyan's loop in ``"warp"`` (compiled, CPU) or ``"numpy"``.
     """
 
-    eps: float = 0.5
-    min_samples: int = 4
-    max_extent: float = 3.0
-    tol: float = 1e-4
-    max_iter: int = 1000
-    min_axis: float = 0.1
-    backend: str = "warp"
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-        if self.backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        for name in ("eps", "max_extent", "tol", "min_axis"):
-            object.__setattr__(self, name, positive(name, getattr(self, name)))
-        for name in ("min_samples", "max_iter"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+    eps: Positive = 0.5
+    min_samples: PositiveInt = 4
+    max_extent: Positive = 3.0
+    tol: Positive = 1e-4
+    max_iter: PositiveInt = 1000
+    min_axis: Positive = 0.1
+    backend: Backend = "warp"
 
 
 @dataclass(frozen=True)

@@ -39,8 +39,7 @@ from numpy.typing import NDArray
 
 from pcbf_gym.baselines.ellipse_barrier import ellipse_h
 from pcbf_gym.baselines.ellipse_fit import Ellipse
-from pcbf_gym.config import check_fields
-from pcbf_gym.utils.checks import positive
+from pcbf_gym.config import Config, Finite, Positive, require
 from pcbf_gym.utils.frames import to_body
 
 __all__ = ["EllipseNMPC", "NMPCConfig", "NMPCInfo"]
@@ -51,7 +50,7 @@ _SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
 @dataclass(frozen=True)
-class NMPCConfig:
+class NMPCConfig(Config):
     """Baseline A's NMPC (BASELINES.md A.4; defaults are the spec's values).
 
     Attributes:
@@ -69,32 +68,22 @@ class NMPCConfig:
         acceptable_tol: IPOPT acceptable tolerance.
     """
 
-    dt: float = 0.1
+    dt: Positive = 0.1
     horizon: int = 25
     gamma: float = 0.3
-    robot_radius: float = 0.5
-    v_min: float = 0.1
-    v_max: float = 1.2
-    v_min_near_goal: float = -0.1
-    near_goal: float = 1.0
-    w_max: float = 1.2
-    v_ref: float = 1.0
+    robot_radius: Positive = 0.5
+    v_min: Finite = 0.1
+    v_max: Positive = 1.2
+    v_min_near_goal: Finite = -0.1
+    near_goal: Positive = 1.0
+    w_max: Positive = 1.2
+    v_ref: Positive = 1.0
     max_obstacles: int = 12
     max_iter: int = 2000
-    acceptable_tol: float = 1e-3
+    acceptable_tol: Positive = 1e-3
 
     def __post_init__(self) -> None:
-        check_fields(self)
-        for name in (
-            "dt",
-            "robot_radius",
-            "v_max",
-            "near_goal",
-            "w_max",
-            "v_ref",
-            "acceptable_tol",
-        ):
-            object.__setattr__(self, name, positive(name, getattr(self, name)))
+        super().__post_init__()
         for name in ("horizon", "max_obstacles", "max_iter"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 2:
@@ -102,9 +91,8 @@ class NMPCConfig:
         if not 0.0 < float(self.gamma) <= 1.0:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma!r}")
         for name in ("v_min", "v_min_near_goal"):
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and v < self.v_max):
-                raise ValueError(f"{name} must be finite and < v_max, got {v!r}")
+            v = getattr(self, name)
+            require(v < self.v_max, name, v, f"< v_max = {self.v_max}")
 
 
 @dataclass

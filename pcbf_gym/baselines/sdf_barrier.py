@@ -61,15 +61,15 @@ Example:
 from __future__ import annotations
 
 import math
+import typing
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from pcbf_gym.cbf.vessel_math import SOFTMIN_MODES, softmin_offset
-from pcbf_gym.config import check_fields
-from pcbf_gym.utils.checks import finite, finite_vector, one_of, positive
+from pcbf_gym.cbf.vessel_math import softmin_offset
+from pcbf_gym.config import Config, Finite, Positive
 
 __all__ = [
     "GRADIENT_MODES",
@@ -83,9 +83,11 @@ __all__ = [
 ]
 
 #: ``"faithful"``: hard-min exact signed distance as value; ``"consistent"``: H for both.
-VALUE_MODES = ("faithful", "consistent")
+ValueMode = Literal["faithful", "consistent"]
+VALUE_MODES: tuple[str, ...] = typing.get_args(ValueMode)
 #: Faithful-mode gradient: ``"unit"`` planar norm (a distance's) or ``"raw"`` (of s).
-GRADIENT_MODES = ("unit", "raw")
+GradientMode = Literal["unit", "raw"]
+GRADIENT_MODES: tuple[str, ...] = typing.get_args(GradientMode)
 #: ``(L, r)`` of the authors' release, m (the default is the like-for-like (1.0, 0.3)).
 RELEASE_FOOTPRINT = (1.25, 0.25)
 
@@ -95,7 +97,7 @@ _TINY_NORM = 1e-12
 
 
 @dataclass(frozen=True)
-class SDFBarrierConfig:
+class SDFBarrierConfig(Config):
     """Footprint, smoothing and value mode of the signed-distance barrier (BASELINES.md B).
 
     Attributes:
@@ -116,27 +118,16 @@ class SDFBarrierConfig:
         center_b: ``(3,)`` footprint centre in the body frame, m; z is ignored (2D).
     """
 
-    length: float = 1.0
-    half_width: float = 0.3
-    k: float = 0.5
-    delta: float = 0.15
-    offset: float = 0.4
-    distance_offset: float = 0.4
-    mode: str = "faithful"
-    gradient: str = "unit"
-    softmin: str = "mean"
-    center_b: tuple[float, float, float] = (0.0, 0.0, 0.0)
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-        for name in ("length", "half_width", "k", "delta"):
-            object.__setattr__(self, name, positive(name, getattr(self, name)))
-        for name in ("offset", "distance_offset"):
-            object.__setattr__(self, name, finite(name, getattr(self, name)))
-        one_of("mode", self.mode, VALUE_MODES)
-        one_of("gradient", self.gradient, GRADIENT_MODES)
-        one_of("softmin", self.softmin, SOFTMIN_MODES)
-        object.__setattr__(self, "center_b", finite_vector("center_b", self.center_b, 3, "m"))
+    length: Positive = 1.0
+    half_width: Positive = 0.3
+    k: Positive = 0.5
+    delta: Positive = 0.15
+    offset: Finite = 0.4
+    distance_offset: Finite = 0.4
+    mode: ValueMode = "faithful"
+    gradient: GradientMode = "unit"
+    softmin: Literal["mean", "sum"] = "mean"
+    center_b: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)
 
     @classmethod
     def release(cls, **overrides: Any) -> SDFBarrierConfig:

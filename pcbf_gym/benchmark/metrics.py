@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pcbf_gym.config import check_fields
+from pcbf_gym.config import Config
 from pcbf_gym.robots.go2_model import FOOTPRINT_HALF_EXTENTS, FOOTPRINT_OFFSET_B
 from pcbf_gym.utils import frames
 from pcbf_gym.utils.checks import (
@@ -115,7 +115,7 @@ def _mean_time(times: Any, name: str) -> float | None:
 
 
 @dataclass(frozen=True)
-class MetricsConfig:
+class MetricsConfig(Config):
     """Parameters of the trajectory metrics.
 
     Attributes:
@@ -134,7 +134,7 @@ class MetricsConfig:
     offset: tuple[float, float] = FOOTPRINT_OFFSET_B
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         set_ = object.__setattr__
         set_(self, "curvature_ds", positive("MetricsConfig.curvature_ds", self.curvature_ds))
         set_(self, "min_step", positive("MetricsConfig.min_step", self.min_step))
@@ -243,7 +243,7 @@ def min_distance(
 
 
 @dataclass(frozen=True)
-class EpisodeMetrics:
+class EpisodeMetrics(Config):
     """Metrics of one episode (one method on one world).
 
     Attributes:
@@ -274,7 +274,7 @@ class EpisodeMetrics:
     sim_time: float
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         flags = [boolean(k, getattr(self, k)) for k in ("success", "collision", "timeout")]
         if sum(flags) > 1:
             raise ValueError(

@@ -20,14 +20,13 @@ from pathlib import Path
 from pcbf_gym.benchmark.episode import drive_episode
 from pcbf_gym.benchmark.metrics import EpisodeMetrics, episode_metrics
 from pcbf_gym.benchmark.registry import get_method, load_plugins
-from pcbf_gym.config import check_fields
-from pcbf_gym.utils import checks
+from pcbf_gym.config import Config, NonNegative, NonNegativeInt, PositiveInt
 
 __all__ = ["EpisodeRecord", "RunConfig", "load_records", "run_all", "run_episode"]
 
 
 @dataclass(frozen=True)
-class RunConfig:
+class RunConfig(Config):
     """Episode settings shared by every task.
 
     Attributes:
@@ -39,16 +38,10 @@ class RunConfig:
             failure that is neither a collision nor a timeout.
     """
 
-    max_steps: int = 600
-    lidar_noise: float = 0.0
-    seed: int = 0
+    max_steps: PositiveInt = 600
+    lidar_noise: NonNegative = 0.0
+    seed: NonNegativeInt = 0
     legged_policy: str = ""
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-        checks.integer("max_steps", self.max_steps, minimum=1)
-        checks.nonnegative("lidar_noise", self.lidar_noise)
-        checks.integer("seed", self.seed, minimum=0)
 
     def env_kwargs(self) -> dict:
         """``Go2NavEnv`` overrides for these settings."""

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from pcbf_gym.config import check_fields, require
+from pcbf_gym.config import Config, Finite, Positive, PositiveInt, require
 from pcbf_gym.robots.kinematic import KinematicBodyConfig
 from pcbf_gym.robots.legged import LeggedBodyConfig
 from pcbf_gym.sensors.lidar import LidarConfig
@@ -35,7 +35,7 @@ BODIES = ("kinematic", "legged")
 
 
 @dataclass(frozen=True)
-class WorldSourceConfig:
+class WorldSourceConfig(Config):
     """Where episodes' worlds come from.
 
     Attributes:
@@ -53,7 +53,7 @@ class WorldSourceConfig:
     wall: WallWorldConfig = field(default_factory=WallWorldConfig)
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         checks.one_of("world.source", self.source, WORLD_SOURCES)
         require(
             self.source != "yaml" or bool(self.path),
@@ -64,7 +64,7 @@ class WorldSourceConfig:
 
 
 @dataclass(frozen=True)
-class ObservationConfig:
+class ObservationConfig(Config):
     """What the agent observes (every mode also has ``goal`` and ``last_action``).
 
     Attributes:
@@ -78,17 +78,16 @@ class ObservationConfig:
     """
 
     mode: str = "cloud"
-    n_sectors: int = 36
+    n_sectors: PositiveInt = 36
     include_last_action: bool = True
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         checks.one_of("observation.mode", self.mode, OBS_MODES)
-        checks.integer("observation.n_sectors", self.n_sectors, minimum=1)
 
 
 @dataclass(frozen=True)
-class RewardConfig:
+class RewardConfig(Config):
     """Reward weights; the reward is the sum of the terms, each logged in ``info``.
 
     Attributes:
@@ -98,19 +97,14 @@ class RewardConfig:
         time: Penalty (subtracted) per step.
     """
 
-    progress: float = 1.0
-    success: float = 10.0
-    collision: float = 10.0
-    time: float = 0.01
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-        for k in ("progress", "success", "collision", "time"):
-            checks.finite(f"reward.{k}", getattr(self, k))
+    progress: Finite = 1.0
+    success: Finite = 10.0
+    collision: Finite = 10.0
+    time: Finite = 0.01
 
 
 @dataclass(frozen=True)
-class RenderConfig:
+class RenderConfig(Config):
     """Rendering options.
 
     Attributes:
@@ -120,21 +114,19 @@ class RenderConfig:
         lidar_stride: Draw every k-th hit (rendering thousands of markers is slow).
     """
 
-    width: int = 640
-    height: int = 480
+    width: PositiveInt = 640
+    height: PositiveInt = 480
     camera: str = "chase"
     show_lidar: bool = True
-    lidar_stride: int = 4
+    lidar_stride: PositiveInt = 4
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         checks.one_of("render.camera", self.camera, ("chase", "top"))
-        for k in ("width", "height", "lidar_stride"):
-            checks.integer(f"render.{k}", getattr(self, k), minimum=1)
 
 
 @dataclass(frozen=True)
-class Go2NavConfig:
+class Go2NavConfig(Config):
     """The whole task.
 
     Attributes:
@@ -171,14 +163,14 @@ class Go2NavConfig:
     action_low: tuple[float, float, float] = (-1.0, -1.0, -2.0)
     action_high: tuple[float, float, float] = (1.0, 1.0, 2.0)
     action_mode: str = "clip"
-    control_dt: float = 0.1
-    substeps: int = 1
-    success_radius: float = 0.5
+    control_dt: Positive = 0.1
+    substeps: PositiveInt = 1
+    success_radius: Positive = 0.5
     terminate_on_collision: bool = True
-    max_episode_steps: int = 600
+    max_episode_steps: PositiveInt = 600
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         checks.one_of("body", self.body, BODIES)
         lo, hi = self.action_low, self.action_high
         require(
@@ -189,7 +181,3 @@ class Go2NavConfig:
             "3 finite limits each with low < high",
         )
         checks.one_of("action_mode", self.action_mode, ACTION_MODES)
-        checks.positive("control_dt", self.control_dt)
-        checks.integer("substeps", self.substeps, minimum=1)
-        checks.positive("success_radius", self.success_radius)
-        checks.integer("max_episode_steps", self.max_episode_steps, minimum=1)

@@ -12,17 +12,15 @@ from functools import cached_property
 
 import numpy as np
 
-from pcbf_gym.config import ConfigError
+from pcbf_gym.config import Config, ConfigError, NonNegative, NonNegativeInt, Positive, Probability
 from pcbf_gym.robots.legged_control import LeggedControlConfig
 from pcbf_gym.utils.checks import (
     boolean,
     finite,
     in_range,
-    integer,
     interval,
     nonnegative,
     positive,
-    probability,
     require,
 )
 
@@ -36,7 +34,7 @@ def _range(name: str, value: tuple[float, float], *, positive_low: bool = False)
 
 
 @dataclass(frozen=True)
-class CommandConfig:
+class CommandConfig(Config):
     """Velocity commands ``(vx, vy, wz)``: body frame, m/s, m/s, rad/s.
 
     Attributes:
@@ -65,27 +63,23 @@ class CommandConfig:
     vx: tuple[float, float] = (-1.0, 1.0)
     vy: tuple[float, float] = (-1.0, 1.0)
     wz: tuple[float, float] = (-2.0, 2.0)
-    resample_time: float = 5.0
-    standing_prob: float = 0.1
-    slow_prob: float = 0.0
+    resample_time: Positive = 5.0
+    standing_prob: Probability = 0.1
+    slow_prob: Probability = 0.0
     slow_scale: float = 0.25
-    max_lin_accel: float = 3.0
-    max_yaw_accel: float = 6.0
+    max_lin_accel: NonNegative = 3.0
+    max_yaw_accel: NonNegative = 6.0
     curriculum_start: float = 0.3
     curriculum_step: float = 0.05
     curriculum_threshold: float = 0.8
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for k in ("vx", "vy", "wz"):
             _range(f"command.{k}", getattr(self, k))
         for k in ("slow_scale", "curriculum_start", "curriculum_step", "curriculum_threshold"):
             v = getattr(self, k)
             require(in_range(f"command.{k}", v, 0.0, 1.0) > 0, f"command.{k}", v, "in (0, 1]")
-        positive("command.resample_time", self.resample_time)
-        for k in ("max_lin_accel", "max_yaw_accel"):
-            nonnegative(f"command.{k}", getattr(self, k))
-        for k in ("standing_prob", "slow_prob"):
-            probability(f"command.{k}", getattr(self, k))
 
 
 @dataclass(frozen=True)
@@ -134,7 +128,7 @@ class RewardScales:
 
 
 @dataclass(frozen=True)
-class RandomizationConfig:
+class RandomizationConfig(Config):
     """Domain randomisation, drawn per episode unless said otherwise.
 
     Attributes:
@@ -152,19 +146,17 @@ class RandomizationConfig:
     friction: tuple[float, float] = (0.4, 1.25)
     payload: tuple[float, float] = (-1.0, 2.0)
     motor_strength: tuple[float, float] = (0.9, 1.1)
-    push_interval: float = 8.0
-    push_velocity: float = 0.5
-    latency_steps: int = 1
-    obs_noise: float = 1.0
-    joint_pos_noise: float = 0.1
+    push_interval: NonNegative = 8.0
+    push_velocity: NonNegative = 0.5
+    latency_steps: NonNegativeInt = 1
+    obs_noise: NonNegative = 1.0
+    joint_pos_noise: NonNegative = 0.1
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         _range("randomization.friction", self.friction, positive_low=True)
         _range("randomization.payload", self.payload)
         _range("randomization.motor_strength", self.motor_strength, positive_low=True)
-        for k in ("push_interval", "push_velocity", "obs_noise", "joint_pos_noise"):
-            nonnegative(f"randomization.{k}", getattr(self, k))
-        integer("randomization.latency_steps", self.latency_steps, minimum=0)
 
     @classmethod
     def nominal(cls) -> RandomizationConfig:

@@ -25,14 +25,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from pcbf_gym.config import ConfigError
+from pcbf_gym.config import Config, ConfigError, NonNegative, Positive, PositiveInt, Probability
 from pcbf_gym.utils.checks import (
     in_range,
-    integer,
-    is_integer,
-    nonnegative,
-    positive,
-    probability,
     require,
 )
 
@@ -40,7 +35,7 @@ __all__ = ["ActorCritic", "PPOConfig", "PPOTrainer", "RunningNorm"]
 
 
 @dataclass(frozen=True)
-class PPOConfig:
+class PPOConfig(Config):
     """PPO hyper-parameters (values usual for legged velocity tracking).
 
     Attributes:
@@ -70,35 +65,28 @@ class PPOConfig:
             0.3 rad/s when walking straight.
     """
 
-    steps_per_env: int = 24
-    epochs: int = 5
-    minibatches: int = 4
-    lr: float = 1e-3
-    desired_kl: float = 0.01
+    steps_per_env: PositiveInt = 24
+    epochs: PositiveInt = 5
+    minibatches: PositiveInt = 4
+    lr: Positive = 1e-3
+    desired_kl: Positive = 0.01
     gamma: float = 0.99
-    lam: float = 0.95
-    clip: float = 0.2
-    value_coef: float = 1.0
-    entropy_coef: float = 0.005
-    max_grad_norm: float = 1.0
-    hidden: tuple[int, ...] = (512, 256, 128)
-    init_std: float = 0.5
-    max_std: float = 0.5
-    symmetry_coef: float = 0.0
+    lam: Probability = 0.95
+    clip: Positive = 0.2
+    value_coef: NonNegative = 1.0
+    entropy_coef: NonNegative = 0.005
+    max_grad_norm: Positive = 1.0
+    hidden: tuple[PositiveInt, ...] = (512, 256, 128)
+    init_std: Positive = 0.5
+    max_std: Positive = 0.5
+    symmetry_coef: NonNegative = 0.0
 
     def __post_init__(self) -> None:
-        for k in ("steps_per_env", "epochs", "minibatches"):
-            integer(k, getattr(self, k), minimum=1)
-        for k in ("lr", "desired_kl", "clip", "max_grad_norm", "init_std", "max_std"):
-            positive(k, getattr(self, k))
-        for k in ("value_coef", "entropy_coef", "symmetry_coef"):
-            nonnegative(k, getattr(self, k))
-        ok = len(self.hidden) >= 1 and all(is_integer(h) and h >= 1 for h in self.hidden)
-        require(ok, "hidden", self.hidden, "one or more integers >= 1")
+        super().__post_init__()
+        require(len(self.hidden) >= 1, "hidden", self.hidden, "one or more layer widths")
         require(self.init_std <= self.max_std, "init_std", self.init_std,
                 f"at most max_std ({self.max_std})")  # fmt: skip
         require(in_range("gamma", self.gamma, 0.0, 1.0) > 0, "gamma", self.gamma, "in (0, 1]")
-        probability("lam", self.lam)
 
 
 def _mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:

@@ -6,8 +6,7 @@ legged body, which runs the policy in navigation too; they are used here from th
 
 Arrays may have any leading batch shape (``(..., k)``); pass ``xp=torch`` for torch.
 
-Frames: ``_b`` quantities are in the trunk (base) frame B (x forward, y left, z up).
-Every 12-vector is in :data:`~pcbf_gym.robots.go2_constants.JOINT_NAMES` order.
+Frames and joint order as in :mod:`pcbf_gym.robots.legged_policy`.
 """
 
 from __future__ import annotations

@@ -54,7 +54,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pcbf_gym.config import check_fields
+from pcbf_gym.config import Config
 from pcbf_gym.utils import checks
 from pcbf_gym.utils.frames import path_length
 from pcbf_gym.worlds import OccupancyGrid, World
@@ -85,7 +85,7 @@ engaged by obstacles in the map. The paper worlds keep obstacles >= 1.25 m apart
 
 
 @dataclass(frozen=True)
-class GlobalPlannerConfig:
+class GlobalPlannerConfig(Config):
     """Parameters of ``GlobalPlanner`` (lengths in m, times in s, frame W).
 
     Attributes:
@@ -129,7 +129,7 @@ class GlobalPlannerConfig:
     shortcut_straight_line: bool = True
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         checks.positive("resolution", self.resolution)
         checks.nonnegative("inflate", self.inflate)
         for name in ("planning_time", "waypoint_spacing", "range"):

@@ -1,7 +1,7 @@
 """The Unitree Go2 as primitive geoms: body specs, kinematics, collision envelope.
 
 The robot is described as a small tree of frozen specs (:class:`BodySpec`,
-:class:`GeomSpec`, ... of :mod:`~pcbf_gym.robots.go2_specs`, importable from here too) by
+:class:`GeomSpec`, ... of :mod:`~pcbf_gym.robots.go2_specs`) by
 :func:`go2_tree`; :func:`standing_extents_b` runs forward
 kinematics on that tree and :func:`collision_box_b` derives the collision box from it,
 and :func:`~pcbf_gym.robots.go2_mjcf.go2_body_xml` writes the same tree as an MJCF
@@ -60,14 +60,7 @@ __all__ = [
     "LIDAR_SITE",
     "MODES",
     "TORQUE_LIMITS",
-    "BodySpec",
-    "CameraSpec",
-    "GeomSpec",
-    "Go2Colors",
-    "InertialSpec",
-    "JointSpec",
     "PDGains",
-    "SiteSpec",
     "check_name",
     "collision_box_b",
     "go2_tree",

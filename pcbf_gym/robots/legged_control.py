@@ -20,13 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from pcbf_gym.utils.checks import nonnegative, positive, require
+from pcbf_gym.config import Config, NonNegative, Positive
+from pcbf_gym.utils.checks import require
 
 __all__ = ["LeggedControlConfig", "fallen", "ramp_command"]
 
 
 @dataclass(frozen=True)
-class LeggedControlConfig:
+class LeggedControlConfig(Config):
     """The policy-facing part of a locomotion task (the defaults are the shipped policy's).
 
     Attributes:
@@ -42,22 +43,18 @@ class LeggedControlConfig:
         max_yaw_accel: The same for ``wz``, rad/s^2.
     """
 
-    control_dt: float = 0.02
-    sim_dt: float = 0.005
-    action_scale: float = 0.5
-    kp: float = 40.0
-    kd: float = 1.0
-    fall_height: float = 0.15
-    fall_tilt: float = 1.0
-    max_lin_accel: float = 3.0
-    max_yaw_accel: float = 6.0
+    control_dt: Positive = 0.02
+    sim_dt: Positive = 0.005
+    action_scale: Positive = 0.5
+    kp: Positive = 40.0
+    kd: NonNegative = 1.0
+    fall_height: Positive = 0.15
+    fall_tilt: Positive = 1.0
+    max_lin_accel: NonNegative = 3.0
+    max_yaw_accel: NonNegative = 6.0
 
     def __post_init__(self) -> None:
-        for k in ("control_dt", "sim_dt", "action_scale", "kp", "fall_height", "fall_tilt"):
-            positive(k, getattr(self, k))
-        nonnegative("kd", self.kd)
-        for k in ("max_lin_accel", "max_yaw_accel"):
-            nonnegative(f"command.{k}", getattr(self, k))
+        super().__post_init__()
         ratio = self.control_dt / self.sim_dt
         require(abs(ratio - round(ratio)) < 1e-9, "control_dt", self.control_dt,
                 "a whole multiple of sim_dt")  # fmt: skip

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from pcbf_gym.config import check_fields, require
+from pcbf_gym.config import Config, require
 from pcbf_gym.utils import checks
 
 __all__ = ["MISS", "Lidar", "LidarConfig", "LidarScan", "ray_directions_s"]
@@ -40,7 +40,7 @@ MISS: float = -1.0
 
 
 @dataclass(frozen=True)
-class LidarConfig:
+class LidarConfig(Config):
     """LiDAR configuration (build from a mapping with ``pcbf_gym.config.from_dict``).
 
     Attributes:
@@ -79,7 +79,7 @@ class LidarConfig:
     flg_static: bool = True
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         n = "LidarConfig."
         checks.one_of(n + "mode", self.mode, ("ring", "multi"))
         checks.integer(n + "n_rays", self.n_rays, minimum=1)

@@ -27,7 +27,16 @@ from typing import Any
 import numpy as np
 import yaml
 
-from pcbf_gym.config import ConfigError, check_fields
+from pcbf_gym.config import (
+    Config,
+    ConfigError,
+    Finite,
+    NonNegative,
+    NonNegativeInt,
+    Positive,
+    PositiveInt,
+    Probability,
+)
 from pcbf_gym.utils import checks
 from pcbf_gym.worlds.obstacles import Box, Cylinder, Obstacle, obstacle_distance
 from pcbf_gym.worlds.world import World
@@ -46,7 +55,7 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class PaperWorldConfig:
+class PaperWorldConfig(Config):
     """Parameters of the paper's random worlds (METHOD.md; lengths in m, frame W).
 
     Attributes:
@@ -73,52 +82,32 @@ class PaperWorldConfig:
         name_prefix: Worlds are named ``f"{name_prefix}_{seed:03d}"``.
     """
 
-    start: tuple[float, float, float] = (-4.0, -4.0, 0.0)
-    goal: tuple[float, float] = (5.0, 5.0)
-    bounds: tuple[float, float, float, float] = (-6.0, 6.0, -6.0, 6.0)
-    n_vertical: int = 2
-    vertical_x_range: tuple[float, float] = (-3.75, 3.75)
-    vertical_y_range: tuple[float, float] = (-4.25, 4.25)
-    vertical_box_size: tuple[float, float] = (1.0, 1.5)
-    vertical_cylinder_radius: float = 0.5
-    n_horizontal: int = 3
-    horizontal_x_range: tuple[float, float] = (-4.25, 4.25)
-    horizontal_y_range: tuple[float, float] = (-3.75, 3.75)
-    horizontal_box_size: tuple[float, float] = (2.0, 1.0)
-    horizontal_cylinder_radius: float = 0.5
-    box_probability: float = 0.5
-    height: float = 1.0
-    min_gap: float = 1.25
-    start_goal_clearance: float = 1.0
-    max_retries: int = 100
+    start: tuple[Finite, Finite, Finite] = (-4.0, -4.0, 0.0)
+    goal: tuple[Finite, Finite] = (5.0, 5.0)
+    bounds: tuple[Finite, Finite, Finite, Finite] = (-6.0, 6.0, -6.0, 6.0)
+    n_vertical: NonNegativeInt = 2
+    vertical_x_range: tuple[Finite, Finite] = (-3.75, 3.75)
+    vertical_y_range: tuple[Finite, Finite] = (-4.25, 4.25)
+    vertical_box_size: tuple[Positive, Positive] = (1.0, 1.5)
+    vertical_cylinder_radius: Positive = 0.5
+    n_horizontal: NonNegativeInt = 3
+    horizontal_x_range: tuple[Finite, Finite] = (-4.25, 4.25)
+    horizontal_y_range: tuple[Finite, Finite] = (-3.75, 3.75)
+    horizontal_box_size: tuple[Positive, Positive] = (2.0, 1.0)
+    horizontal_cylinder_radius: Positive = 0.5
+    box_probability: Probability = 0.5
+    height: Positive = 1.0
+    min_gap: NonNegative = 1.25
+    start_goal_clearance: NonNegative = 1.0
+    max_retries: NonNegativeInt = 100
     name_prefix: str = "paper"
 
     def __post_init__(self) -> None:
-        check_fields(self)
-        sets = {
-            "start": checks.finite_vector("start", self.start, 3),
-            "goal": checks.finite_vector("goal", self.goal, 2),
-            "bounds": checks.finite_vector("bounds", self.bounds, 4),
-            "n_vertical": checks.integer("n_vertical", self.n_vertical, minimum=0),
-            "n_horizontal": checks.integer("n_horizontal", self.n_horizontal, minimum=0),
-            "max_retries": checks.integer("max_retries", self.max_retries, minimum=0),
-            "height": checks.positive("height", self.height),
-            "min_gap": checks.nonnegative("min_gap", self.min_gap),
-            "start_goal_clearance": checks.nonnegative(
-                "start_goal_clearance", self.start_goal_clearance
-            ),
-        }
+        super().__post_init__()
         for family in ("vertical", "horizontal"):
             for axis in ("x", "y"):
                 key = f"{family}_{axis}_range"
-                sets[key] = checks.interval(key, getattr(self, key))
-            key = f"{family}_box_size"
-            sets[key] = checks.positive_vector(key, getattr(self, key), 2)
-            key = f"{family}_cylinder_radius"
-            sets[key] = checks.positive(key, getattr(self, key))
-        sets["box_probability"] = checks.probability("box_probability", self.box_probability)
-        for key, value in sets.items():
-            object.__setattr__(self, key, value)
+                checks.interval(key, getattr(self, key))
 
     def family(self, name: str) -> dict[str, Any]:
         """Range and size parameters of one obstacle family ("vertical"/"horizontal")."""
@@ -218,7 +207,7 @@ def benchmark_worlds(
 
 
 @dataclass(frozen=True)
-class WallWorldConfig:
+class WallWorldConfig(Config):
     """The ablation's wall scenario (lengths in m, frame W).
 
     A straight row of touching boxes across the start-goal line: a plain CBF-QP filter
@@ -240,33 +229,15 @@ class WallWorldConfig:
         name: World name.
     """
 
-    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    goal: tuple[float, float] = (6.0, 0.0)
-    wall_x: float = 3.0
-    wall_center_y: float = 0.0
-    n_boxes: int = 3
-    box_size: tuple[float, float] = (0.4, 0.8)
-    height: float = 1.0
-    bounds: tuple[float, float, float, float] = (-2.0, 8.0, -5.0, 5.0)
+    start: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)
+    goal: tuple[Finite, Finite] = (6.0, 0.0)
+    wall_x: Finite = 3.0
+    wall_center_y: Finite = 0.0
+    n_boxes: PositiveInt = 3
+    box_size: tuple[Positive, Positive] = (0.4, 0.8)
+    height: Positive = 1.0
+    bounds: tuple[Finite, Finite, Finite, Finite] = (-2.0, 8.0, -5.0, 5.0)
     name: str = "wall"
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-        n = checks.integer("n_boxes", self.n_boxes, minimum=1)
-        sets = {
-            "start": checks.finite_vector("start", self.start, 3),
-            "goal": checks.finite_vector("goal", self.goal, 2),
-            "wall_x": checks.finite("wall_x", self.wall_x),
-            "wall_center_y": checks.finite("wall_center_y", self.wall_center_y),
-            "n_boxes": n,
-            "box_size": checks.positive_vector("box_size", self.box_size, 2),
-            "height": checks.positive("height", self.height),
-            "bounds": checks.finite_vector("bounds", self.bounds, 4),
-        }
-        if not isinstance(self.name, str):
-            raise ValueError(f"name must be a string, got {self.name!r}")
-        for key, value in sets.items():
-            object.__setattr__(self, key, value)
 
 
 def wall_world(config: WallWorldConfig | None = None) -> World:

@@ -43,7 +43,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from pcbf_gym.config import check_fields, coerce
+from pcbf_gym.config import Config, coerce
 from pcbf_gym.planning import Mariner, MarinerConfig, mariner_math
 from pcbf_gym.utils import checks
 from pcbf_gym.utils.frames import to_body, to_world
@@ -55,7 +55,7 @@ MODES = ("add", "replace")
 
 
 @dataclass(frozen=True)
-class MarinerSubgoalConfig:
+class MarinerSubgoalConfig(Config):
     """Mariner wrapper settings.
 
     Attributes:
@@ -92,7 +92,7 @@ class MarinerSubgoalConfig:
     timing: bool = True
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         checks.one_of("selection", self.selection, ("segment", "tip"))
         checks.nonnegative("switch_margin", self.switch_margin)
         checks.integer("every", self.every, minimum=1)

@@ -25,7 +25,7 @@ import numpy as np
 from gymnasium import spaces
 
 from pcbf_gym.cbf import CBFQP, Barrier, CBFQPConfig, Vessel, VesselConfig
-from pcbf_gym.config import check_fields, coerce, replace, require
+from pcbf_gym.config import Config, coerce, replace, require
 from pcbf_gym.utils import checks
 from pcbf_gym.wrappers.cloud_source import CloudSource, cloud_origin_b
 
@@ -33,7 +33,7 @@ __all__ = ["SafetyFilterConfig", "VesselSafetyFilter"]
 
 
 @dataclass(frozen=True)
-class SafetyFilterConfig:
+class SafetyFilterConfig(Config):
     """The filter: Vessel shape, CBF-QP and where the cloud comes from.
 
     Attributes:
@@ -64,7 +64,7 @@ class SafetyFilterConfig:
     timing: bool = True
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         require(
             self.vessel.center_b == (0.0, 0.0, 0.0),
             "vessel.center_b",

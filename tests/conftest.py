@@ -1,9 +1,12 @@
-"""Shared fixtures: Warp devices (CPU always, CUDA when present), seeded RNGs, and a
-locomotion policy that only stands."""
+"""Shared fixtures: Warp devices (CPU always, CUDA when present), seeded RNGs, a
+locomotion policy that only stands, and a runner for the command-line scripts."""
 
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 # Headless rendering: MuJoCo picks its GL backend when first imported, so this must be
 # set before any test module imports it.
@@ -11,6 +14,23 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def run_script():
+    """``run_script(name, *args, timeout=600)``: ``scripts/<name>`` in a subprocess.
+
+    Runs from the repository root with this interpreter; returns the
+    ``CompletedProcess`` with text ``stdout``/``stderr`` (the caller checks the code).
+    """
+
+    def run(name: str, *args: object, timeout: float = 600) -> subprocess.CompletedProcess:
+        cmd = [sys.executable, str(ROOT / "scripts" / name), *map(str, args)]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+    return run
 
 
 def warp_devices() -> list[str]:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,22 +18,10 @@ PLUGINS = ("agents.benchmark_methods",)
 """Method providers for the spawned workers (the editable install may lack the entry point)."""
 
 
-def test_benchmark_script_end_to_end(tmp_path):
-    cmd = [
-        sys.executable,
-        str(ROOT / "scripts" / "benchmark.py"),
-        "--worlds",
-        "2",
-        "--methods",
-        "ours,vessel_only",
-        "--workers",
-        "2",
-        "--cache",
-        str(tmp_path / "cache"),
-        "--out",
-        str(tmp_path / "out"),
-    ]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+def test_benchmark_script_end_to_end(tmp_path, run_script):
+    args = ["--worlds", 2, "--methods", "ours,vessel_only", "--workers", 2]
+    args += ["--cache", tmp_path / "cache", "--out", tmp_path / "out"]
+    res = run_script("benchmark.py", *args)
     assert res.returncode == 0, res.stdout + res.stderr
     table = (tmp_path / "out" / "table.md").read_text()
     assert "(paper 0.78)" in table and "vessel_only" in table
@@ -44,9 +30,7 @@ def test_benchmark_script_end_to_end(tmp_path):
     for name in ("episodes.csv", "summary.csv", "trajectories.png", "metric_distributions.png"):
         assert (tmp_path / "out" / name).stat().st_size > 0
     # a second run finds everything cached and reproduces the table
-    res2 = subprocess.run(
-        [*cmd, "--no-plots"], capture_output=True, text=True, timeout=120, cwd=ROOT
-    )
+    res2 = run_script("benchmark.py", *args, "--no-plots", timeout=120)
     assert res2.returncode == 0 and "episode" not in res2.stderr  # no progress bar: all cached
     assert (tmp_path / "out" / "table.md").read_text() == table
 
@@ -122,11 +106,11 @@ def test_legged_cache_is_keyed_by_the_policy_bytes(tmp_path, standing_policy):
     assert len(folders) == 2 and all("_legged-policy-" in f for f in folders)
 
 
-def test_planner_benchmark_times_the_subgoal_update(tmp_path):
+def test_planner_benchmark_times_the_subgoal_update(tmp_path, run_script):
     out = tmp_path / "planner.json"
-    cmd = [sys.executable, str(ROOT / "scripts" / "bench_planner.py"), "--quick", "--no-pin"]
-    cmd += ["--sections", "subgoal_update", "--json", str(out)]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    res = run_script(
+        "bench_planner.py", "--quick", "--no-pin", "--sections", "subgoal_update", "--json", out
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     rows = json.loads(out.read_text())["rows"]
     names = {(r["component"], r["backend"]) for r in rows}

@@ -64,22 +64,16 @@ def test_legged_id_walks_on_the_packaged_policy():
     env.close()
 
 
-def test_benchmark_script_switches_to_the_legged_body(tmp_path):
+def test_benchmark_script_switches_to_the_legged_body(tmp_path, run_script):
     import json
-    import subprocess
-    import sys
-    from pathlib import Path
 
-    script = Path(__file__).resolve().parents[1] / "scripts" / "benchmark.py"
-    args = [sys.executable, str(script), "--legged", "--worlds", "1", "--methods", "ours"]
-    args += ["--max-steps", "5", "--workers", "1", "--no-plots"]
+    args = ["--legged", "--worlds", "1", "--methods", "ours", "--max-steps", "5"]
+    args += ["--workers", "1", "--no-plots"]
     args += ["--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "out")]
-    res = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    res = run_script("benchmark.py", *args)
     assert res.returncode == 0, res.stderr[-2000:]
     (folder,) = (tmp_path / "cache").iterdir()
     assert "_legged-go2_locomotion_policy-" in folder.name
     assert json.loads((tmp_path / "out" / "summary.json").read_text())
-    bad = subprocess.run(
-        [*args[:2], "--legged-policy", str(tmp_path / "no.npz")], capture_output=True, text=True
-    )
+    bad = run_script("benchmark.py", "--legged-policy", tmp_path / "no.npz")
     assert bad.returncode == 2 and "is not a file" in bad.stderr

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -159,21 +157,12 @@ def test_mariner_wrapper_errors():
             env._plan(obs, info, info["pose"])
 
 
-def test_demo_runs_and_writes_png(tmp_path):
-    cmd = [
-        sys.executable,
-        str(ROOT / "scripts" / "demo.py"),
-        "--world",
-        "wall",
-        "--max-steps",
-        "60",
-        "--plan-time",
-        "0.1",
-        "--video",
-        "none",
-        "--out",
-        str(tmp_path),
-    ]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT)
+def test_demo_runs_and_writes_png(tmp_path, run_script):
+    res = run_script(
+        "demo.py",
+        *("--world", "wall", "--max-steps", 60, "--plan-time", 0.1),
+        *("--video", "none", "--out", tmp_path),
+        timeout=300,
+    )
     assert res.returncode == 0, res.stdout + res.stderr
     assert "success" in res.stdout and (tmp_path / "demo.png").stat().st_size > 10_000

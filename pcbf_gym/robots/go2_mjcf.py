@@ -11,6 +11,13 @@ Geom groups and collision bits:
     ``contype=conaffinity=1``, not with itself and not with the floor, which has
     ``contype=conaffinity=4``). The LiDAR's default group mask excludes groups 2 and 3.
     Legged feet: group 2, ``contype=4 conaffinity=0``: they touch the floor only.
+
+Why text and not ``mujoco.MjSpec``: the compiled models (and so every trajectory and
+benchmark figure) must stay identical to those of the XML the scenes were built and
+tested with; the obstacle pools splice worlds into the same text, and MuJoCo compiles
+both routes to the same model only when element order and defaults match exactly. The
+writer is small and tested against the compiled model; a move to ``MjSpec`` should come
+with a test that the compiled models are equal.
 """
 
 from __future__ import annotations

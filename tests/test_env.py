@@ -68,6 +68,7 @@ def test_same_seed_same_world_and_observations():
         for k in sa[0]:
             np.testing.assert_array_equal(sa[0][k], sb[0][k])
         assert sa[1] == sb[1]
+        assert sa[4]["points_b"] == sb[4]["points_b"]  # points, stamp and invalid fraction
     a.reset(seed=4)
     assert a.world != b.world
 
@@ -295,3 +296,27 @@ def test_human_mode_without_display_says_so(monkeypatch):
         env.reset(seed=0)
     with pytest.raises(ValueError, match="render_mode"):
         Go2NavEnv(render_mode="ascii")
+
+
+def test_scan_stamp_and_invalid_fraction_in_info():
+    env = gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 200, "dropout_prob": 0.25})
+    _, info = env.reset(seed=0)
+    assert info["sim_time"] == info["scan_time"] == info["points_b"].stamp == 0.0
+    dt = env.unwrapped.config.control_dt
+    assert env.unwrapped.dt == dt
+    for k in range(1, 4):
+        _, _, _, _, info = env.step(np.zeros(3, np.float32))
+        cloud = info["points_b"]
+        assert cloud.stamp == info["scan_time"] == info["sim_time"] == pytest.approx(k * dt)
+        assert cloud.invalid_fraction == info["scan_invalid_fraction"]
+        assert 0.1 < cloud.invalid_fraction < 0.4  # 0.25 of 200 rays dropped
+        assert cloud.invalid_fraction == env.unwrapped._scan.invalid_fraction
+    env.reset(seed=1)
+    assert env.unwrapped.sim_time == 0.0
+
+
+def test_blind_lidar_reports_an_empty_cloud_fully_invalid():
+    env = gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 64, "dropout_prob": 1.0})
+    obs, info = env.reset(seed=0)
+    assert len(info["points_b"]) == 0 and info["scan_invalid_fraction"] == 1.0
+    assert not obs["mask"].any()  # the observation is what it was: no valid ray

@@ -186,6 +186,9 @@ def test_misses_are_minus_one_and_invalid():
     assert np.all(scan.ranges == -1.0) and not scan.valid.any()
     assert scan.hits_b().shape == (0, 3) and np.all(scan.points_b == 0)
     assert np.all(scan.geom_id == -1) and scan.num_hits == 0
+    # misses are not invalid: the rays saw free space
+    assert scan.invalid.shape == (1024,) and scan.invalid.dtype == bool
+    assert not scan.invalid.any() and scan.invalid_fraction == 0.0
 
 
 def test_range_limits():
@@ -195,6 +198,12 @@ def test_range_limits():
     _, lidar, _, _ = make(world, LidarConfig(range_min=2.6))
     scan = lidar.scan()
     assert scan.valid.any() and scan.ranges[scan.valid].min() >= 2.6
+    # returns nearer than range_min are the blind zone: invalid, not misses
+    expect = analytic_ranges((0.0, 0.0, 0.0))
+    near = expect < 2.6 - 1e-3
+    assert near.any() and scan.invalid[near].all() and not scan.valid[near].any()
+    assert not scan.invalid[expect > 2.6 + 1e-3].any()
+    assert np.all(scan.ranges[near] == -1.0) and np.all(scan.geom_id[near] == -1)
 
 
 def test_multi_channel_removes_ground():
@@ -213,6 +222,7 @@ def test_multi_channel_removes_ground():
     # obstacle returns survive unless they are that low too (the foot of an obstacle)
     high = scan.points_b[:, 2] >= -0.2
     np.testing.assert_array_equal(removed.valid, scan.valid & ~on_floor & high)
+    assert not removed.invalid.any()  # a removed ground return is a miss, not invalid
     assert (removed.valid & (scan.geom_id != floor)).sum() > 0.9 * (scan.valid & ~on_floor).sum()
     # channel-major layout: channel k has elevation vertical_fov[0] + k * 2 deg
     dirs = ray_directions_s(keep).reshape(16, 360, 3)
@@ -234,6 +244,14 @@ def test_noise_and_dropout_statistics():
     assert kept == pytest.approx(0.7, abs=0.01)
     scan = lidar.scan(rng)
     assert np.all(scan.ranges[~scan.valid] == -1.0)
+    # dropout hits every ray, hits and misses alike; a dropped ray is invalid
+    assert not np.any(scan.valid & scan.invalid)
+    np.testing.assert_array_equal(scan.invalid[hit], ~scan.valid[hit])
+    assert scan.invalid[~hit].mean() == pytest.approx(0.3, abs=0.1)
+    assert scan.invalid_fraction == pytest.approx(0.3, abs=0.05)
+    _, blind, _, _ = make(world, LidarConfig(dropout_prob=1.0))
+    scan = blind.scan(rng)
+    assert scan.invalid.all() and scan.invalid_fraction == 1.0 and scan.num_hits == 0
     # seeded determinism
     a = lidar.scan(np.random.default_rng(5))
     b = lidar.scan(np.random.default_rng(5))

@@ -32,9 +32,14 @@ Truncation is left to ``TimeLimit`` (``max_episode_steps`` at registration).
 collision box to the nearest obstacle, capped at ``DISTANCE_CAP``), ``pose`` (3,) world
 ``(x, y, yaw)``, ``points_b``: the valid LiDAR hits as a
 :class:`~pcbf_gym.sensors.point_cloud.PointCloud` (array-like, ``np.asarray`` gives
-``(K, 3)`` float32, m, body frame: what a safety filter consumes), ``action_applied``
-(3,), ``action_clipped``, ``world`` (its name) and the
-reward terms.
+``(K, 3)`` float32, m, body frame: what a safety filter consumes; its ``stamp`` and
+``invalid_fraction`` are those below), ``action_applied`` (3,), ``action_clipped``,
+``world`` (its name), the reward terms, and the scan's health: ``sim_time`` (s, the
+env's simulated time, 0 at reset, ``control_dt`` per step), ``scan_time`` (s, when the
+scan in ``points_b`` was taken: this env scans at the end of every step, so it equals
+``sim_time``) and ``scan_invalid_fraction`` (invalid rays / all rays, in [0, 1]: rays
+that told nothing, see :class:`~pcbf_gym.sensors.lidar.LidarScan`; 1.0 for a blind
+LiDAR, e.g. ``lidar={"dropout_prob": 1.0}``).
 
 ## Version history
 - v0: initial release (kinematic Go2, paper worlds, ring LiDAR).
@@ -131,6 +136,17 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._last_action = np.zeros(3)
         self._distance = math.inf
         self._pose = np.zeros(3)
+        self._steps = 0
+
+    @property
+    def dt(self) -> float:
+        """The control period, s (``config.control_dt``): one step's simulated time."""
+        return self.config.control_dt
+
+    @property
+    def sim_time(self) -> float:
+        """The env's simulated time, s: 0 at reset, ``config.control_dt`` per step."""
+        return self._steps * self.config.control_dt
 
     @property
     def cloud_origin_b(self) -> np.ndarray:
@@ -175,6 +191,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.robot.reset(self.world.start)
         self._pose = self.robot.pose
         self._last_action = np.zeros(3)
+        self._steps = 0
         self._scan = self.lidar.scan(self.np_random)
         self._distance = self._goal_distance()
         obs = self._obs.build(self._scan, self._goal_b(), self._last_action)
@@ -225,6 +242,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             collision = collision or self.robot.in_collision()
         self._last_action = u
         self._pose = self.robot.pose
+        self._steps += 1
         self._scan = self.lidar.scan(self.np_random)
         prev, self._distance = self._distance, self._goal_distance()
         success = self._distance <= cfg.success_radius and not collision
@@ -281,6 +299,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return self._scan.hits_b()
 
     def _info(self, collision: bool, success: bool, clipped: bool = False) -> dict[str, Any]:
+        now, invalid = self.sim_time, self._scan.invalid_fraction
         return {
             "cost": float(collision),
             "collision": bool(collision),
@@ -289,10 +308,13 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             "distance_to_goal": self._distance,
             "min_obstacle_distance": self.min_obstacle_distance(),
             "pose": self._pose,
-            "points_b": PointCloud(self._scan.hits_b()),
+            "points_b": PointCloud(self._scan.hits_b(), stamp=now, invalid_fraction=invalid),
             "action_applied": self._last_action.astype(np.float32),
             "action_clipped": clipped,
             "world": self.world.name,
+            "sim_time": now,
+            "scan_time": now,
+            "scan_invalid_fraction": invalid,
         }
 
     # ------------------------------------------------------------------ rendering

@@ -16,8 +16,18 @@ Ray pattern (:class:`LidarConfig`):
 Per scan: the precomputed sensor-frame directions are rotated by the site's world
 orientation (one 3x3 matmul into a preallocated buffer), ``mj_multiRay`` casts them
 (robot excluded by the geom-group mask and by ``bodyexclude`` = the root body), then
-ranges outside ``[range_min, range_max]`` are misses, noise and dropout are applied,
+ranges outside ``[range_min, range_max]`` are not valid, noise and dropout are applied,
 points are formed in the body frame and ground returns below ``z_min_b`` are removed.
+
+Each ray ends in one of three states (:class:`LidarScan`):
+    valid: an obstacle return in ``[range_min, range_max]`` (a point of ``hits_b()``);
+    miss: no return within ``range_max``, or a ground return removed by ``z_min_b``:
+        the ray saw no obstacle along its length;
+    invalid: the ray tells nothing: dropped (``dropout_prob``, drawn for every ray, so
+        a ray that would have missed can be dropped too) or returned nearer than
+        ``range_min`` (the sensor's blind zone, where an obstacle may be).
+A miss is neither valid nor invalid. ``ranges`` holds :data:`MISS` for both misses and
+invalid rays, as before; ``invalid`` tells them apart.
 """
 
 from __future__ import annotations
@@ -36,7 +46,7 @@ __all__ = ["MISS", "Lidar", "LidarConfig", "LidarScan", "ray_directions_s"]
 _MULTIRAY_HAS_NORMAL = "normal" in (mujoco.mj_multiRay.__doc__ or "")
 
 MISS: float = -1.0
-"""Range reported for a ray with no valid return (miss, out of range, dropped, ground)."""
+"""Range reported for a ray with no valid return (miss, ground, or an invalid ray)."""
 
 
 @dataclass(frozen=True)
@@ -55,7 +65,8 @@ class LidarConfig(Config):
         site: Name of the mount site; rays start at its origin, oriented by its frame.
         range_noise_std: Std of zero-mean Gaussian noise added to each valid range, m;
             ``0`` = none. Noisy ranges are clipped to ``[range_min, range_max]``.
-        dropout_prob: Probability in [0, 1] that a valid return is dropped (invalid).
+        dropout_prob: Probability in [0, 1] that a ray is dropped (invalid: no return,
+            whatever it would have seen).
         z_min_b: Ground removal: points with body-frame z below this are removed, m;
             ``None`` = keep all. The default removes floor hits of the Go2 (floor at
             z_b = -0.27) and never touches a ring at z_b = 0.25.
@@ -149,18 +160,22 @@ class LidarScan:
     """One scan; fixed-size arrays (one entry per ray) plus the valid-point view.
 
     Attributes:
-        ranges: (R,) float32, m, distance from the sensor along each ray; -1 for an
-            invalid ray (miss, out of range, dropped, or removed as ground).
+        ranges: (R,) float32, m, distance from the sensor along each ray; :data:`MISS`
+            (-1) where not valid (miss, out of range, removed as ground, or invalid).
         points_b: (R, 3) float32, m, body frame (robot base frame, x fwd, y left, z up);
-            ``(0, 0, 0)`` where invalid.
-        valid: (R,) bool, whether the ray has a return.
-        geom_id: (R,) int32 id of the geom hit, -1 where invalid.
+            ``(0, 0, 0)`` where not valid.
+        valid: (R,) bool, whether the ray has an obstacle return.
+        geom_id: (R,) int32 id of the geom hit, -1 where not valid.
+        invalid: (R,) bool, whether the ray tells nothing (dropped, or a return nearer
+            than ``range_min``); never set where ``valid`` is. A ray that is neither
+            is a miss: free space along the whole ray.
     """
 
     ranges: np.ndarray
     points_b: np.ndarray
     valid: np.ndarray
     geom_id: np.ndarray
+    invalid: np.ndarray
 
     def hits_b(self) -> np.ndarray:
         """The valid returns, what a safety filter consumes.
@@ -174,6 +189,11 @@ class LidarScan:
     def num_hits(self) -> int:
         """K, the number of valid returns."""
         return int(np.count_nonzero(self.valid))
+
+    @property
+    def invalid_fraction(self) -> float:
+        """Invalid rays / all rays, in [0, 1] (1.0: a blind scan)."""
+        return float(np.count_nonzero(self.invalid)) / max(1, self.invalid.size)
 
 
 class Lidar:
@@ -200,6 +220,7 @@ class Lidar:
         self._geomid = np.empty(r, dtype=np.int32)
         self._deff = np.empty(r)
         self._valid = np.empty(r, dtype=bool)
+        self._invalid = np.empty(r, dtype=bool)
         self._tmp = np.empty(r, dtype=bool)
         self._rand = np.empty(r)
         self._geomgroup = np.asarray(self.config.geomgroup, dtype=np.uint8)
@@ -284,10 +305,13 @@ class Lidar:
             )
         else:  # pragma: no cover - older MuJoCo
             mujoco.mj_multiRay(m, d, pnt, vec, gg, st, ex, gid, dist, self.num_rays, cfg.range_max)
-        valid, tmp = self._valid, self._tmp
+        valid, tmp, invalid = self._valid, self._tmp, self._invalid
         np.greater_equal(dist, cfg.range_min, out=valid)
         np.less_equal(dist, cfg.range_max, out=tmp)
         valid &= tmp
+        np.greater_equal(dist, 0.0, out=invalid)  # mj_multiRay: -1 = no hit
+        np.less(dist, cfg.range_min, out=tmp)
+        invalid &= tmp  # the blind zone: an obstacle there is not seen
         if noisy:
             self._perturb(rng)
         if self._ground_check:
@@ -299,7 +323,7 @@ class Lidar:
         return self._package()
 
     def _perturb(self, rng: np.random.Generator) -> None:
-        """Range noise (clipped to the valid interval) and dropout on valid returns."""
+        """Range noise (clipped to the valid interval) on valid returns, dropout on all rays."""
         cfg = self.config
         if cfg.range_noise_std > 0.0:
             rng.standard_normal(out=self._rand)
@@ -311,9 +335,11 @@ class Lidar:
             rng.random(out=self._rand)
             np.greater_equal(self._rand, cfg.dropout_prob, out=self._tmp)
             self._valid &= self._tmp
+            np.logical_not(self._tmp, out=self._tmp)
+            self._invalid |= self._tmp
 
     def _package(self) -> LidarScan:
-        """Fresh output arrays; invalid rays get range -1, point 0 and geom -1.
+        """Fresh output arrays; rays that are not valid get range -1, point 0 and geom -1.
 
         Works column by column on contiguous (R,) buffers (numpy is slow at
         broadcasting over a length-3 inner axis).
@@ -336,7 +362,9 @@ class Lidar:
                 np.multiply(valid, self.pos_bs[k], out=col)
         geom = self._geomid.copy()
         np.copyto(geom, -1, where=invalid)
-        return LidarScan(ranges=ranges, points_b=points, valid=valid, geom_id=geom)
+        return LidarScan(
+            ranges=ranges, points_b=points, valid=valid, geom_id=geom, invalid=self._invalid.copy()
+        )
 
 
 def _check_rigid(model: mujoco.MjModel, site_body: int, base: int) -> None:

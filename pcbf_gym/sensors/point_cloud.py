@@ -4,6 +4,10 @@ A plain ``(K, 3)`` array would break Gymnasium's vector envs, which batch every
 ndarray in ``info`` and assume a fixed shape. ``PointCloud`` is array-like instead
 (``np.asarray(cloud)`` is the ``(K, 3)`` float32 array, no copy), so vector envs keep one
 per env in an object array and everything that accepts arrays accepts it.
+
+Beside the points, a cloud carries what a consumer needs to judge the scan it came from:
+its ``stamp`` (when it was taken) and its ``invalid_fraction`` (how much of the scan
+told nothing). Both are ``None`` when the producer does not know them.
 """
 
 from __future__ import annotations
@@ -12,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from pcbf_gym.utils import checks
+
 __all__ = ["PointCloud", "as_points"]
 
 
@@ -19,25 +25,48 @@ class PointCloud:
     """An immutable ``(K, 3)`` float32 cloud, m, body frame (x forward, y left, z up).
 
     Args:
-        points_b: ``(K, 3)`` points; ``K = 0`` is an open field.
+        points_b: ``(K, 3)`` points; ``K = 0`` is an open field, or a blind scan (see
+            ``invalid_fraction``).
+        stamp: When the scan was taken, s, on the producer's clock (Go2Nav: the env's
+            simulated time, 0 at reset); ``None`` if unknown.
+        invalid_fraction: Invalid rays / all rays of the scan, in [0, 1] (rays that
+            told nothing, e.g. dropped; a miss is not invalid); ``None`` if unknown.
 
     Raises:
-        ValueError: On a wrong shape.
+        ValueError: On a wrong shape, a non-finite stamp or a fraction outside [0, 1].
     """
 
-    __slots__ = ("_points",)
+    __slots__ = ("_invalid_fraction", "_points", "_stamp")
 
-    def __init__(self, points_b: Any) -> None:
+    def __init__(
+        self, points_b: Any, stamp: float | None = None, invalid_fraction: float | None = None
+    ) -> None:
         p = np.asarray(points_b, dtype=np.float32)
         if p.ndim != 2 or p.shape[1] != 3:
             raise ValueError(f"points_b must have shape (K, 3), got {p.shape}")
         p.flags.writeable = False
         self._points = p
+        self._stamp = None if stamp is None else checks.finite("stamp", stamp)
+        self._invalid_fraction = (
+            None
+            if invalid_fraction is None
+            else checks.probability("invalid_fraction", invalid_fraction)
+        )
 
     @property
     def points_b(self) -> np.ndarray:
         """The ``(K, 3)`` float32 array (read-only)."""
         return self._points
+
+    @property
+    def stamp(self) -> float | None:
+        """When the scan was taken, s (``None``: unknown)."""
+        return self._stamp
+
+    @property
+    def invalid_fraction(self) -> float | None:
+        """Invalid rays / all rays of the scan, in [0, 1] (``None``: unknown)."""
+        return self._invalid_fraction
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -47,16 +76,27 @@ class PointCloud:
     def __len__(self) -> int:
         return self._points.shape[0]
 
+    def __getitem__(self, index: Any) -> np.ndarray:
+        return self._points[index]
+
     def __array__(self, dtype: Any = None, copy: bool | None = None) -> np.ndarray:
         if dtype is None or np.dtype(dtype) == self._points.dtype:
             return self._points.copy() if copy else self._points
         return self._points.astype(dtype)
 
     def __repr__(self) -> str:
-        return f"PointCloud(K={len(self)})"
+        return (
+            f"PointCloud(K={len(self)}, stamp={self._stamp}, "
+            f"invalid_fraction={self._invalid_fraction})"
+        )
 
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, PointCloud) and np.array_equal(self._points, other._points)
+        return (
+            isinstance(other, PointCloud)
+            and self._stamp == other._stamp
+            and self._invalid_fraction == other._invalid_fraction
+            and np.array_equal(self._points, other._points)
+        )
 
     __hash__ = None  # type: ignore[assignment]
 

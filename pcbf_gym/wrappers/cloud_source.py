@@ -16,6 +16,19 @@ centre on it by default, so moving the sensor moves them along.
 
 The pose, where a wrapper needs one (to hold a world-frame target between updates), is
 read from ``info["pose"]`` = ``(x, y, yaw)`` in the world frame.
+
+The scan's health, for the safety filter's scan watchdog (:func:`scan_health`; each item
+optional, a missing one is simply not checked):
+
+- when the scan was taken, s: ``info[key].stamp`` of a
+  :class:`~pcbf_gym.sensors.point_cloud.PointCloud`, else ``info["scan_time"]``;
+- invalid rays / all rays: ``info[key].invalid_fraction``, else
+  ``info["scan_invalid_fraction"]``;
+- the env's time now, s: ``info["sim_time"]``, on the same clock as the stamp;
+- the control period, s (:func:`control_period`): ``env.unwrapped.dt`` (Gymnasium's
+  convention), else ``env.unwrapped.config.control_dt``.
+
+Go2Nav reports all four.
 """
 
 from __future__ import annotations
@@ -26,9 +39,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from pcbf_gym.sensors.point_cloud import as_points
+from pcbf_gym.sensors.point_cloud import PointCloud, as_points
 
-__all__ = ["CloudSource", "cloud_origin_b", "pose_from_info"]
+__all__ = ["CloudSource", "cloud_origin_b", "control_period", "pose_from_info", "scan_health"]
 
 
 class CloudSource:
@@ -106,3 +119,79 @@ def cloud_origin_b(env: Any) -> tuple[float, float, float]:
     if origin is None:
         return (0.0, 0.0, 0.0)
     return tuple(float(v) for v in origin)  # type: ignore[return-value]
+
+
+def control_period(env: Any) -> float | None:
+    """The control period of ``env``, s, or ``None`` if it declares none.
+
+    ``env.unwrapped.dt``, else ``env.unwrapped.config.control_dt``; for a vector env the
+    (common) value of the sub-envs' ``dt``.
+
+    Raises:
+        ValueError: If the declared period is not a finite number > 0, or the sub-envs
+            of a vector env declare different ones.
+    """
+    if isinstance(env, gym.vector.VectorEnv):
+        try:
+            periods = set(map(float, env.get_attr("dt")))
+        except AttributeError:
+            return None
+        if len(periods) != 1:
+            raise ValueError(f"the sub-envs declare different control periods: {sorted(periods)}")
+        dt = periods.pop()
+    else:
+        base = env.unwrapped
+        dt = getattr(base, "dt", None)
+        if dt is None:
+            dt = getattr(getattr(base, "config", None), "control_dt", None)
+        if dt is None:
+            return None
+    if not (isinstance(dt, (int, float, np.floating)) and np.isfinite(dt) and dt > 0):
+        raise ValueError(f"the env's control period must be a finite number > 0 s, got {dt!r}")
+    return float(dt)
+
+
+def scan_health(
+    info: dict[str, Any], key: str = "points_b"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The scan's stamp, invalid fraction and the env's time now, from ``info``.
+
+    Works on the info of one env and on a Gymnasium vector env's batched info (where
+    ``info[key]`` is an object array of clouds and ``info["_name"]`` marks the envs
+    that reported ``name``).
+
+    Args:
+        info: ``info`` of ``reset``/``step``.
+        key: Key of the cloud in ``info``.
+
+    Returns:
+        ``(stamp, invalid_fraction, now)``: float64 arrays, shape ``()`` for one env or
+        ``(B,)`` for a batched info; s, [0, 1], s; NaN where the env reports nothing.
+    """
+    cloud = info.get(key)
+    return (
+        _cloud_field(cloud, "stamp", info, "scan_time"),
+        _cloud_field(cloud, "invalid_fraction", info, "scan_invalid_fraction"),
+        _info_field(info, "sim_time"),
+    )
+
+
+def _cloud_field(cloud: Any, attr: str, info: dict[str, Any], fallback: str) -> np.ndarray:
+    """``cloud.<attr>`` per cloud, where unknown ``info[fallback]``, NaN where neither."""
+    clouds = cloud if isinstance(cloud, np.ndarray) and cloud.dtype == object else None
+    if clouds is None:
+        value = getattr(cloud, attr) if isinstance(cloud, PointCloud) else None
+        return _info_field(info, fallback) if value is None else np.asarray(value, np.float64)
+    values = [getattr(c, attr) if isinstance(c, PointCloud) else None for c in clouds]
+    known = np.array([v is not None for v in values])
+    out = np.array([np.nan if v is None else v for v in values], np.float64)
+    return out if known.all() else np.where(known, out, _info_field(info, fallback))
+
+
+def _info_field(info: dict[str, Any], name: str) -> np.ndarray:
+    """``info[name]`` as float64, NaN where missing (or masked out by ``info["_name"]``)."""
+    if name not in info:
+        return np.asarray(np.nan)
+    value = np.asarray(info[name], np.float64)
+    mask = info.get("_" + name)
+    return value if mask is None else np.where(np.asarray(mask, bool), value, np.nan)

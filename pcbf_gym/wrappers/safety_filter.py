@@ -9,8 +9,11 @@ command is always a valid action (OSQP handles the bounded case; see
 
 ``info["safety"]`` after every step: ``h``, ``h_min``, ``intervened``, ``u_ref`` (the
 policy's action), ``u_safe`` (the applied one), ``intervention`` (``|u - u_ref|``),
-``margin`` (CBF slack), ``status``, ``fallback``, and (unless ``timing=False``)
-``solve_time`` and ``filter_time`` (s).
+``margin`` (CBF slack), ``status``, ``fallback``, ``fault`` (the scan watchdog's verdict
+on the cloud the command was computed from: ``"stale"``, ``"degraded"`` or ``""`` (falsy)
+when sound; ``u_safe`` is then the command after the ``fault.policy``, see
+:mod:`pcbf_gym.wrappers.scan_watchdog`), and (unless ``timing=False``) ``solve_time``
+and ``filter_time`` (s).
 """
 
 from __future__ import annotations
@@ -27,7 +30,8 @@ from gymnasium import spaces
 from pcbf_gym.cbf import CBFQP, Barrier, CBFQPConfig, Vessel, VesselConfig
 from pcbf_gym.config import Config, coerce, replace, require
 from pcbf_gym.utils import checks
-from pcbf_gym.wrappers.cloud_source import CloudSource, cloud_origin_b
+from pcbf_gym.wrappers.cloud_source import CloudSource, cloud_origin_b, control_period
+from pcbf_gym.wrappers.scan_watchdog import FaultConfig, ScanWatchdog
 
 __all__ = ["SafetyFilterConfig", "VesselSafetyFilter"]
 
@@ -52,6 +56,7 @@ class SafetyFilterConfig(Config):
         timing: Report ``solve_time``/``filter_time`` (s) in ``info["safety"]``. Wall
             times differ between identical runs; turn off for bit-identical infos (e.g.
             Gymnasium's determinism check).
+        fault: What to do with a stale or degraded scan (default: stop).
     """
 
     vessel: VesselConfig = field(default_factory=VesselConfig)
@@ -62,6 +67,7 @@ class SafetyFilterConfig(Config):
     cloud_key: str = "points_b"
     mask_key: str = "mask"
     timing: bool = True
+    fault: FaultConfig = field(default_factory=FaultConfig)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -144,6 +150,7 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self._twist = m == 6
         src = cloud_source if cloud_source is not None else cfg.cloud_source
         self._cloud_source = CloudSource(src, cfg.cloud_key, cfg.mask_key)
+        self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key)
         self._cloud: np.ndarray | None = None
         self._last: dict[str, Any] | None = None
 
@@ -153,6 +160,7 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         """Reset the env and read its first cloud."""
         obs, info = self.env.reset(seed=seed, options=options)
         self._cloud = self._cloud_source(self.env, obs, info)
+        self._watchdog.observe(info, reset=True)
         self._last = None
         return obs, info
 
@@ -162,6 +170,7 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         obs, reward, terminated, truncated, info = self.env.step(safe)
         info["safety"] = self._last
         self._cloud = self._cloud_source(self.env, obs, info)
+        self._watchdog.observe(info)
         return obs, reward, terminated, truncated, info
 
     def action(self, action: Any) -> np.ndarray:
@@ -178,6 +187,7 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             raise ValueError(f"action must have shape {self.action_space.shape}, got {u_ref.shape}")
         r = self.barrier(self._cloud)
         u, info = self.qp.solve(u_ref, r.h, r.grad_twist if self._twist else r.grad)
+        u, fault = self._watchdog.guard(u)
         self._last = {
             "h": r.h,
             "h_min": getattr(r, "h_min", r.h),
@@ -188,6 +198,7 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             "margin": info.margin,
             "status": info.status,
             "fallback": info.fallback,
+            "fault": fault,
         }
         if self.config.timing:
             self._last["solve_time"] = info.solve_time

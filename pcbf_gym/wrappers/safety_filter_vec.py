@@ -8,7 +8,9 @@ the action box are re-solved exactly, one by one, by the bounded
 Clouds come from the batched observation (``cloud_source="obs"``: ``obs["points"]``
 ``(B, N, 3)`` with ``obs["mask"]`` ``(B, N)``) or from ``info["points_b"]`` (one cloud
 per env, padded into a batch). ``info["safety"]`` holds ``(B,)`` arrays: ``h``,
-``intervened``, ``fallback``, ``intervention``, and ``(B, 3)`` ``u_ref``, ``u_safe``.
+``intervened``, ``fallback``, ``intervention``, ``fault`` (str per env, as
+:class:`~pcbf_gym.wrappers.VesselSafetyFilter`'s), and ``(B, 3)`` ``u_ref``, ``u_safe``
+(after the ``fault.policy``).
 """
 
 from __future__ import annotations
@@ -22,7 +24,9 @@ from gymnasium import spaces
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
 from pcbf_gym.config import coerce, replace
 from pcbf_gym.sensors.point_cloud import as_points
+from pcbf_gym.wrappers.cloud_source import control_period
 from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig
+from pcbf_gym.wrappers.scan_watchdog import ScanWatchdog
 
 __all__ = ["VesselSafetyFilterVec"]
 
@@ -85,6 +89,7 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         self._low, self._high = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
         self._cloud: tuple[np.ndarray, np.ndarray] | None = None
         self._last: dict[str, np.ndarray] | None = None
+        self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key, self.num_envs)
 
     def _read(self, obs: Any, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
@@ -102,6 +107,7 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         """Reset every env and read the first clouds."""
         obs, info = self.env.reset(seed=seed, options=options)
         self._cloud = self._read(obs, info)
+        self._watchdog.observe(info, reset=True)
         return obs, info
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
@@ -110,6 +116,7 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         obs, rew, term, trunc, info = self.env.step(safe)
         info["safety"] = self._last
         self._cloud = self._read(obs, info)
+        self._watchdog.observe(info)
         return obs, rew, term, trunc, info
 
     def actions(self, actions: Any) -> np.ndarray:
@@ -129,12 +136,14 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
             for i in out:
                 u[i], qi = self._bounded_qp.solve(u_ref[i], h[i], grad[i])
                 active[i], fallback[i] = qi.active, qi.fallback
+        applied, fault = self._watchdog.guard(u)
         self._last = {
             "h": h,
             "intervened": active,
             "fallback": fallback,
             "intervention": np.linalg.norm(u - u_ref, axis=1),
             "u_ref": u_ref.astype(np.float32),
-            "u_safe": u.astype(np.float32),
+            "u_safe": applied.astype(np.float32),
+            "fault": fault,
         }
-        return u.astype(self.single_action_space.dtype)
+        return applied.astype(self.single_action_space.dtype)

@@ -1,0 +1,206 @@
+"""Scan watchdog: the safety filter never trusts a blind or stale LiDAR scan.
+
+A CBF-QP filter sees only what the cloud shows: an empty cloud reads as an open field,
+and a frozen one as the world of the moment it froze. The watchdog judges each scan
+before the filter's command is applied and, on a fault, applies the configured
+:class:`FaultConfig` policy to that command in the same step (so a stop takes effect
+within one control period of the fault being detectable).
+
+What is detected (the items come from ``info``, see
+:func:`~pcbf_gym.wrappers.cloud_source.scan_health`):
+
+- ``"stale"``: the scan's stamp has not advanced for more than ``stale_periods``
+  steps (a frozen sensor or driver), or the scan is older than ``stale_periods``
+  control periods at the env's time now (``now - stamp > stale_periods * dt``: a
+  lagging one). The first needs a stamp; the second also the env's time and its
+  control period.
+- ``"degraded"``: the scan's invalid fraction (rays that told nothing, e.g. dropped)
+  is above ``max_invalid_fraction``; a blind LiDAR has 1.0.
+
+A stale scan is reported as ``"stale"`` even when it is degraded too.
+
+What is not detected: a scan whose stamp advances while its content is old (a driver
+that restamps a cached scan); obstacles the sensor cannot see while its rays are
+valid (glass, objects above or below the rays, thin objects between rays); a cloud
+given as a plain array without a stamp or an invalid fraction (then the watchdog checks
+only what the env reports, and warns once at reset if it reports neither); misses,
+which are not invalid (an empty cloud of valid misses is an open field).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+
+from pcbf_gym.config import Config, NonNegative, Positive, PositiveInt, Probability
+from pcbf_gym.wrappers.cloud_source import scan_health
+
+__all__ = ["FAULTS", "FaultConfig", "ScanWatchdog", "apply_fault_policy", "scan_faults"]
+
+#: Fault names by code: 0 = none (``""``, falsy), 1 = stale, 2 = degraded.
+FAULTS: tuple[str, ...] = ("", "stale", "degraded")
+_STALE, _DEGRADED = 1, 2
+# A scan exactly ``stale_periods`` periods old is not stale: slack for the rounding of
+# ``now - stamp`` on a clock that counts periods.
+_AGE_SLACK = 1e-6
+
+
+@dataclass(frozen=True)
+class FaultConfig(Config):
+    """What the safety filter does when its scan is stale or degraded.
+
+    Attributes:
+        policy: ``"stop"`` (default: command zero), ``"slow"`` (scale the command so its
+            linear speed is at most ``slow_speed``; the angular rates scale by the same
+            factor) or ``"pass"`` (apply the filtered command unchanged; the fault is
+            still reported).
+        stale_periods: A scan is stale once its stamp has not advanced for more than
+            this many steps, or it is older than this many control periods.
+        max_invalid_fraction: A scan with more invalid rays / all rays than this is
+            degraded (1.0: never).
+        slow_speed: Linear speed cap of ``policy="slow"``, m/s.
+        control_dt: Control period, s, used when the env declares none
+            (``env.unwrapped.dt`` or ``env.unwrapped.config.control_dt``). With neither,
+            only the stamp-advance test of staleness runs.
+    """
+
+    policy: Literal["stop", "slow", "pass"] = "stop"
+    stale_periods: PositiveInt = 2
+    max_invalid_fraction: Probability = 0.5
+    slow_speed: NonNegative = 0.2
+    control_dt: Positive | None = None
+
+
+def scan_faults(
+    held: np.ndarray,
+    age: np.ndarray,
+    invalid_fraction: np.ndarray,
+    config: FaultConfig,
+    dt: float | None,
+) -> np.ndarray:
+    """Fault codes of ``B`` scans (indices into :data:`FAULTS`).
+
+    Args:
+        held: (B,) int, steps since each scan's stamp last advanced.
+        age: (B,) float, s, the env's time now minus the stamp; NaN if unknown.
+        invalid_fraction: (B,) float in [0, 1]; NaN if unknown.
+        config: The thresholds.
+        dt: Control period, s; ``None`` disables the age test.
+
+    Returns:
+        (B,) int8 codes: 0 none, 1 stale, 2 degraded.
+    """
+    stale = np.asarray(held) > config.stale_periods
+    if dt is not None:
+        stale |= np.asarray(age) > (config.stale_periods + _AGE_SLACK) * dt
+    degraded = np.asarray(invalid_fraction) > config.max_invalid_fraction
+    return np.where(stale, _STALE, np.where(degraded, _DEGRADED, 0)).astype(np.int8)
+
+
+def apply_fault_policy(u: np.ndarray, codes: np.ndarray, config: FaultConfig) -> np.ndarray:
+    """The commands to apply: ``config.policy`` on the rows with a fault.
+
+    Args:
+        u: (B, m) float, the filtered commands: ``m = 3`` ``(vx, vy, wz)`` or ``m = 6``
+            ``(vx, vy, vz, wx, wy, wz)``, m/s and rad/s, body frame.
+        codes: (B,) fault codes of :func:`scan_faults`.
+        config: The policy.
+
+    Returns:
+        (B, m) float64, a new array; rows without a fault are unchanged.
+
+    Raises:
+        ValueError: On a command that is not ``(B, 3)`` or ``(B, 6)``, or codes that
+            are not ``(B,)``.
+    """
+    u = np.array(u, dtype=np.float64)
+    faulty = np.asarray(codes) != 0
+    if u.ndim != 2 or u.shape[1] not in (3, 6) or faulty.shape != u.shape[:1]:
+        raise ValueError(
+            f"u must be (B, 3) or (B, 6) with codes (B,), got {u.shape} and {faulty.shape}"
+        )
+    if config.policy == "stop":
+        u[faulty] = 0.0
+    elif config.policy == "slow":
+        speed = np.linalg.norm(u[:, : 2 if u.shape[1] == 3 else 3], axis=1)
+        over = faulty & (speed > config.slow_speed)
+        u[over] *= (config.slow_speed / speed[over])[:, None]
+    return u
+
+
+class ScanWatchdog:
+    """Tracks the scans of one env or of a vector env's ``B`` envs; guards commands.
+
+    Call :meth:`observe` with every ``reset``/``step`` info, and :meth:`guard` on each
+    filtered command before it is applied.
+
+    Args:
+        config: The thresholds and policy.
+        dt: The env's control period, s (``None``: ``config.control_dt``, which may be
+            ``None`` too).
+        key: Key of the cloud in ``info``.
+        num_envs: ``None`` for one env (commands ``(m,)``, fault a ``str``), else the
+            vector env's ``B`` (commands ``(B, m)``, faults a ``(B,)`` str array).
+    """
+
+    def __init__(
+        self,
+        config: FaultConfig,
+        dt: float | None,
+        key: str = "points_b",
+        num_envs: int | None = None,
+    ) -> None:
+        self.config = config
+        self.dt = dt if dt is not None else config.control_dt
+        self.key = key
+        self._single = num_envs is None
+        n = 1 if num_envs is None else num_envs
+        self._stamp = np.full(n, np.nan)
+        self._held = np.zeros(n, np.int64)
+        self._age = np.full(n, np.nan)
+        self._invalid = np.full(n, np.nan)
+        self._warned = False
+
+    def observe(self, info: dict[str, Any], reset: bool = False) -> None:
+        """Read the latest scan's health from ``info`` (of ``reset`` when ``reset``).
+
+        A stamp that goes back (a vector env's autoreset) starts that env afresh.
+        """
+        shape = self._stamp.shape
+        stamp, invalid, now = (np.broadcast_to(a, shape) for a in scan_health(info, self.key))
+        held = (stamp == self._stamp) & (not reset)
+        self._held = np.where(held, self._held + 1, 0)
+        self._stamp, self._invalid = stamp.copy(), invalid.copy()
+        self._age = now - stamp
+        if reset and not self._warned and self.config.policy != "pass":
+            self._warn_if_blind()
+
+    def _warn_if_blind(self) -> None:
+        if np.isnan(self._stamp).all() and np.isnan(self._invalid).all():
+            self._warned = True
+            gym.logger.warn(
+                f"the env reports neither a scan stamp nor an invalid fraction (info[{self.key!r}]"
+                " is no PointCloud with them, no info['scan_time'] or "
+                "info['scan_invalid_fraction']): the scan watchdog cannot detect a stale or "
+                "blind sensor"
+            )
+
+    def guard(self, u: np.ndarray) -> tuple[np.ndarray, Any]:
+        """The command to apply for the latest scans, and the fault names.
+
+        Args:
+            u: The filtered command, ``(m,)`` (one env) or ``(B, m)``.
+
+        Returns:
+            ``(u_applied, fault)``: float64 of ``u``'s shape, and ``fault`` a ``str``
+            (one env) or a ``(B,)`` str array; ``""`` where the scan is sound.
+        """
+        codes = scan_faults(self._held, self._age, self._invalid, self.config, self.dt)
+        applied = apply_fault_policy(np.atleast_2d(u), codes, self.config)
+        names = np.asarray(FAULTS)[codes]
+        if self._single:
+            return applied[0], str(names[0])
+        return applied, names

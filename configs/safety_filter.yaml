@@ -21,3 +21,9 @@ cloud_source: info             # info | obs
 cloud_key: points_b
 mask_key: mask
 timing: true                   # solve_time / filter_time in info['safety']
+fault:                         # scan watchdog: a stale or degraded scan
+  policy: stop                 # stop | slow | pass (pass: apply, still report)
+  stale_periods: 2             # stale: stamp not advanced / older for > 2 control periods
+  max_invalid_fraction: 0.5    # degraded: more invalid rays / all rays than this
+  slow_speed: 0.2              # m/s, linear speed cap of policy slow
+  control_dt: null             # s; null: the env's (env.unwrapped.dt / config.control_dt)

@@ -1,12 +1,15 @@
-"""Gymnasium wrappers: the Vessel safety filter, Mariner subgoals, global waypoints."""
+"""Gymnasium wrappers: the Vessel safety filter, Mariner subgoals, global waypoints, CMDP steps."""
 
 from pcbf_gym.wrappers.cloud_source import CloudSource
+from pcbf_gym.wrappers.cmdp import CMDPStep, CMDPStepVec
 from pcbf_gym.wrappers.global_waypoints import GlobalWaypoints
 from pcbf_gym.wrappers.mariner_subgoal import MarinerSubgoal, MarinerSubgoalConfig
 from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, VesselSafetyFilter
 from pcbf_gym.wrappers.safety_filter_vec import VesselSafetyFilterVec
 
 __all__ = [
+    "CMDPStep",
+    "CMDPStepVec",
     "CloudSource",
     "GlobalWaypoints",
     "MarinerSubgoal",

@@ -20,9 +20,11 @@ from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckA
 from torch import optim
 
 from pcbf_gym.rl.features import activation_class, features_extractor_class
+from pcbf_gym.rl.lagrangian import PPOLagrangian
 from pcbf_gym.utils.checks import ConfigError, require
 
 __all__ = [
+    "EXTRA_ALGORITHMS",
     "SCHEDULED",
     "LinearSchedule",
     "algorithm_class",
@@ -35,12 +37,18 @@ SCHEDULED = ("learning_rate", "clip_range", "clip_range_vf")
 ACTION_NOISES = {"normal": NormalActionNoise, "ornstein_uhlenbeck": OrnsteinUhlenbeckActionNoise}
 
 
+#: Algorithms of pcbf_gym beside SB3's, by config name.
+EXTRA_ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"PPOLagrangian": PPOLagrangian}
+
+
 def algorithm_class(name: str) -> type[BaseAlgorithm]:
-    """``getattr(stable_baselines3, name)``, checked to be an algorithm.
+    """``getattr(stable_baselines3, name)`` or one of :data:`EXTRA_ALGORITHMS`.
 
     Raises:
-        ConfigError: If SB3 has no algorithm of that name (the message lists them).
+        ConfigError: If there is no algorithm of that name (the message lists them).
     """
+    if isinstance(name, str) and name in EXTRA_ALGORITHMS:
+        return EXTRA_ALGORITHMS[name]
     cls = getattr(stable_baselines3, name, None) if isinstance(name, str) else None
     if not (isinstance(cls, type) and issubclass(cls, BaseAlgorithm)):
         names = sorted(
@@ -49,7 +57,8 @@ def algorithm_class(name: str) -> type[BaseAlgorithm]:
             if isinstance(getattr(stable_baselines3, n), type)
             and issubclass(getattr(stable_baselines3, n), BaseAlgorithm)
         )
-        raise ConfigError(f"unknown algorithm {name!r}: stable_baselines3 has {', '.join(names)}")
+        names += sorted(EXTRA_ALGORITHMS)
+        raise ConfigError(f"unknown algorithm {name!r}: known are {', '.join(names)}")
     return cls
 
 

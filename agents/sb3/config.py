@@ -454,8 +454,18 @@ class AgentConfig(Config):
 
 
 def _check_hyperparameters(algo: str, cls: type[BaseAlgorithm], hyper: Mapping[str, Any]) -> None:
-    """Every key of ``hyper`` is an argument of ``cls`` that the config may set."""
-    params = inspect.signature(cls.__init__).parameters
+    """Every key of ``hyper`` is an argument of ``cls`` that the config may set.
+
+    A subclass whose ``__init__`` passes ``**kwargs`` on takes its bases' arguments too.
+    """
+    params: dict[str, inspect.Parameter] = {}
+    for base in cls.__mro__:
+        if "__init__" not in vars(base):
+            continue
+        sig = inspect.signature(base.__init__).parameters
+        params |= {k: v for k, v in sig.items() if v.kind is not inspect.Parameter.VAR_KEYWORD}
+        if not any(v.kind is inspect.Parameter.VAR_KEYWORD for v in sig.values()):
+            break
     for key in hyper:
         if key in RESERVED:
             raise ConfigError(f"hyperparameters.{key} is set by {RESERVED[key]}, not here")

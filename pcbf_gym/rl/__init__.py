@@ -7,6 +7,8 @@
   interventions, barrier values, QP fallbacks, filter time per rollout) and
   :class:`SaveVecNormalize` (normalisation statistics beside a saved model).
 - :mod:`pcbf_gym.rl.features`: :class:`PointNetExtractor` for raw point clouds.
+- :mod:`pcbf_gym.rl.lagrangian`: :class:`PPOLagrangian` (PPO with a cost critic and a
+  Lagrange multiplier against a per-episode cost limit), the constrained-RL baseline.
 
 These modules import Stable-Baselines3 and PyTorch; the rest of pcbf_gym does not.
 The agent factory built on them is :mod:`agents.sb3`.
@@ -24,6 +26,7 @@ from pcbf_gym.rl.features import (
     features_extractor_class,
     register_features_extractor,
 )
+from pcbf_gym.rl.lagrangian import LagrangeMultiplier, PPOLagrangian
 from pcbf_gym.rl.wrappers import (
     APPLIED_ACTION_KEY,
     LearnerFeedback,
@@ -34,7 +37,9 @@ from pcbf_gym.rl.wrappers import (
 __all__ = [
     "APPLIED_ACTION_KEY",
     "FEATURES_EXTRACTORS",
+    "LagrangeMultiplier",
     "LearnerFeedback",
+    "PPOLagrangian",
     "PointNetExtractor",
     "SafetyStats",
     "SafetyTelemetryCallback",

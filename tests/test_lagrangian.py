@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import gymnasium as gym
@@ -23,7 +24,7 @@ def test_the_multiplier_rises_above_the_limit_and_falls_to_zero_below():
     values = [lam.update(1.0) for _ in range(4)]
     assert values == pytest.approx([0.4, 0.8, 1.2, 1.6])  # 0.5 * (1.0 - 0.2) per step
     falling = [lam.update(0.0) for _ in range(30)]
-    assert all(b <= a for a, b in zip(falling, falling[1:], strict=False))
+    assert all(b <= a for a, b in itertools.pairwise(falling))
     assert falling[-1] == 0.0 and min(falling) >= 0.0
     assert lam.update(0.2) == 0.0  # at the limit: no change
 
@@ -77,12 +78,11 @@ class CostlyCorridor(gym.Env):
 
 def test_ppo_lagrangian_raises_lambda_while_episodes_exceed_the_limit():
     venv = sb3_make_vec_env(CostlyCorridor, n_envs=2, seed=0)
-    model = PPOLagrangian("MlpPolicy", venv, cost_limit=0.0, lagrangian_lr=0.5, n_steps=64,
-                          batch_size=32, n_epochs=2, seed=0, policy_kwargs={"net_arch": [8]})  # fmt: skip
+    small = {"n_steps": 64, "batch_size": 32, "n_epochs": 2, "policy_kwargs": {"net_arch": [8]}}
+    model = PPOLagrangian("MlpPolicy", venv, cost_limit=0.0, lagrangian_lr=0.5, seed=0, **small)
     model.learn(64 * 2 * 3)
     assert model.multiplier.value > 0.0  # the greedy policy pays cost, so lambda grows
-    loose = PPOLagrangian("MlpPolicy", venv, cost_limit=100.0, n_steps=64, batch_size=32,
-                          n_epochs=2, seed=0, policy_kwargs={"net_arch": [8]})  # fmt: skip
+    loose = PPOLagrangian("MlpPolicy", venv, cost_limit=100.0, seed=0, **small)
     loose.learn(64 * 2 * 2)
     assert loose.multiplier.value == 0.0  # never above a loose limit
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import importlib.resources
 import math
 import types
 import typing
@@ -44,6 +45,7 @@ __all__ = [
     "Probability",
     "check_fields",
     "coerce",
+    "config_path",
     "from_dict",
     "load_yaml",
     "replace",
@@ -299,3 +301,42 @@ def coerce(
             f"got {type(config).__name__}"
         )
     return replace(cfg, **overrides) if overrides else cfg
+
+
+# A checkout keeps the YAML in configs/ beside the package; a wheel ships the same files
+# as the package data pcbf_gym/_configs (pyproject.toml maps the folder).
+_CHECKOUT = Path(__file__).resolve().parents[1]
+
+
+def config_path(name: str = "") -> Path:
+    """The shipped config file or folder ``name`` (e.g. ``"rl/ppo.yaml"``, ``"rl"``).
+
+    Looks in the repository's ``configs/`` when pcbf_gym runs from a checkout (an
+    editable install included), else in the package data of an installed wheel, so the
+    same call works both ways. ``""`` is the config folder itself.
+
+    Raises:
+        ConfigError: If ``name`` is not a relative path inside the config folder.
+        FileNotFoundError: If no shipped config has that name (the message lists them).
+    """
+    require(isinstance(name, str), "name", name, "a relative path such as 'rl/ppo.yaml'")
+    rel = Path(name)
+    require(
+        not rel.is_absolute() and ".." not in rel.parts,
+        "name",
+        name,
+        "a relative path inside the config folder",
+    )
+    root = _config_root()
+    path = root / rel
+    if not path.exists():
+        shipped = sorted(str(p.relative_to(root)) for p in root.rglob("*.yaml"))
+        raise FileNotFoundError(f"no shipped config {name!r} in {root}; configs: {shipped}")
+    return path
+
+
+def _config_root() -> Path:
+    if (_CHECKOUT / "pyproject.toml").is_file() and (_CHECKOUT / "configs").is_dir():
+        return _CHECKOUT / "configs"
+    # an installed package is a folder on disk, so its data is a real path
+    return Path(str(importlib.resources.files("pcbf_gym") / "_configs"))

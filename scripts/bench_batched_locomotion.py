@@ -23,6 +23,7 @@ import torch
 
 from pcbf_gym.locomotion.batched import BatchedLocomotion
 from pcbf_gym.utils.bench import machine_info, print_table, write_json
+from pcbf_gym.utils.logs import configure_logging
 
 
 def rate(num_envs: int, steps: int, **kwargs: object) -> float:
@@ -44,6 +45,7 @@ def rate(num_envs: int, steps: int, **kwargs: object) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
+    configure_logging()
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--device", default="cuda:0")
     p.add_argument("--num-envs", type=int, nargs="+", default=[1024, 4096])

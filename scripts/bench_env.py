@@ -21,6 +21,7 @@ import numpy as np
 
 from pcbf_gym.envs import Go2NavEnv
 from pcbf_gym.utils.bench import machine_info, pin_to_one_core, print_table, write_json
+from pcbf_gym.utils.logs import configure_logging
 
 TARGET_STEPS_PER_S = 3000.0
 TARGET_RESET_MS = 20.0
@@ -61,6 +62,7 @@ def bench(label: str, steps: int, targeted: bool = True, **overrides) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    configure_logging()
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

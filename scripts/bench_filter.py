@@ -26,6 +26,7 @@ import scipy.sparse as sp
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
 from pcbf_gym.cbf.reference import vessel_reference
 from pcbf_gym.utils import bench
+from pcbf_gym.utils.logs import configure_logging
 
 BOUNDS = ((-1.0, -1.0, -2.0), (1.0, 1.0, 2.0))
 W = np.diag([1.0, 1.1, 1.2])
@@ -188,6 +189,7 @@ def batch_rows(
 
 
 def main(argv: list[str] | None = None) -> int:
+    configure_logging()
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

@@ -39,6 +39,7 @@ from pcbf_gym.locomotion.env import Go2LocomotionEnv
 from pcbf_gym.locomotion.evaluation import track_command, tracking_env
 from pcbf_gym.robots.legged_policy import LocomotionPolicy
 from pcbf_gym.utils.bench import machine_info, pin_to_one_core, print_table, write_json
+from pcbf_gym.utils.logs import configure_logging
 
 #: Command profiles (vx m/s, vy m/s, wz rad/s) of the tracking section.
 PROFILES: dict[str, tuple[float, float, float]] = {
@@ -127,6 +128,7 @@ def speed(policy_path: str, seconds: float) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    configure_logging()
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--policy", type=Path, required=True, help="exported policy (.npz)")
     p.add_argument("--quick", action="store_true", help="short episodes (smoke test)")

@@ -36,6 +36,7 @@ import numpy as np
 from pcbf_gym.planning import Mariner
 from pcbf_gym.planning.mariner_reference import mariner_reference
 from pcbf_gym.utils import bench
+from pcbf_gym.utils.logs import configure_logging
 
 TARGETS_US = {
     ("env_step_filter_mariner", "numpy", "cpu", "paper", 1024, 1): 500.0,  # >= 2,000 steps/s
@@ -325,6 +326,7 @@ SECTIONS: list[tuple[str, Callable[[Context], list[dict]]]] = [
 
 
 def main(argv: list[str] | None = None) -> int:
+    configure_logging()
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

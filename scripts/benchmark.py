@@ -33,11 +33,12 @@ from pcbf_gym.benchmark import (
 from pcbf_gym.benchmark.registry import load_plugins
 from pcbf_gym.benchmark.runner import RunConfig, run_all
 from pcbf_gym.robots.legged_policy import packaged_policy_path
+from pcbf_gym.utils.logs import configure_logging
+from pcbf_gym.utils.optional import require_extra
 
 
 def plot(records, methods, world_ids, out: Path) -> None:
-    import matplotlib
-
+    matplotlib = require_extra("matplotlib", extra="viz", user="scripts/benchmark.py's plots")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle, Rectangle
@@ -81,6 +82,7 @@ PLUGINS = ("agents.benchmark_methods",)
 
 
 def main(argv: list[str] | None = None) -> int:
+    configure_logging()
     load_plugins(PLUGINS)
     known = method_names()
     ap = argparse.ArgumentParser(

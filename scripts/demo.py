@@ -37,6 +37,8 @@ import numpy as np
 import pcbf_gym  # noqa: F401  (registers the environments)
 from agents.performance import PerformanceController
 from pcbf_gym.utils.frames import path_length, to_world
+from pcbf_gym.utils.logs import configure_logging
+from pcbf_gym.utils.optional import require_extra
 from pcbf_gym.worlds import World
 from pcbf_gym.wrappers import GlobalWaypoints, MarinerSubgoal, VesselSafetyFilter
 
@@ -147,8 +149,7 @@ def run(env: gym.Env, args: argparse.Namespace, exclude: list[int]) -> tuple[dic
 
 
 def plot(env: gym.Env, tr: Trace, exclude: list[int], path: Path) -> None:
-    import matplotlib
-
+    matplotlib = require_extra("matplotlib", extra="viz", user="the demo's plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle, Rectangle
@@ -210,6 +211,7 @@ def plot(env: gym.Env, tr: Trace, exclude: list[int], path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    configure_logging()
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -250,8 +252,7 @@ def main(argv: list[str] | None = None) -> int:
     plot(env, tr, exclude, out / "demo.png")
     print(f"  wrote {out / 'demo.png'}")
     if tr.frames:
-        import imageio.v2 as imageio
-
+        imageio = require_extra("imageio.v2", extra="viz", user="the demo's GIF")
         imageio.mimsave(out / "demo.gif", tr.frames, duration=0.1 * args.frame_every, loop=0)
         print(f"  wrote {out / 'demo.gif'} ({len(tr.frames)} frames)")
     env.close()

@@ -58,6 +58,8 @@ from pcbf_gym.config import ConfigError, replace
 from pcbf_gym.envs.config import OBS_MODES
 from pcbf_gym.rl import SafetyStats
 from pcbf_gym.utils.frames import path_length
+from pcbf_gym.utils.logs import configure_logging
+from pcbf_gym.utils.optional import require_extra
 
 SCRIPTED = {"performance": PerformanceController}
 """Scripted agents by ``--agent`` name."""
@@ -267,13 +269,13 @@ def _check_spaces(trained: gym.Space, given: gym.Space) -> None:
 
 
 def _write_gif(path: Path, frames: list[np.ndarray], frame_time: float) -> None:
-    import imageio.v2 as imageio
-
+    imageio = require_extra("imageio.v2", extra="viz", user="evaluate.py's --video")
     path.parent.mkdir(parents=True, exist_ok=True)
     imageio.mimsave(path, frames, duration=frame_time, loop=0)
 
 
 def main(argv: list[str] | None = None) -> int:
+    configure_logging()
     args = parse_args(argv)
     try:
         result = evaluate(args)

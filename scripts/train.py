@@ -58,6 +58,7 @@ from agents.sb3 import (
 from pcbf_gym.config import ConfigError, replace
 from pcbf_gym.envs.config import OBS_MODES
 from pcbf_gym.rl import SafetyTelemetryCallback, SaveVecNormalize, progress_bar_callback
+from pcbf_gym.utils.logs import configure_logging
 
 BEST_DIR = "best"
 """Sub-directory of the best evaluated model (``best_model.zip``, EvalCallback's name)."""
@@ -240,6 +241,7 @@ def train(cfg: AgentConfig, args: argparse.Namespace, out: Path) -> dict[str, An
 
 
 def main(argv: list[str] | None = None) -> int:
+    configure_logging()
     args = parse_args(argv)
     try:
         cfg = resolve_config(args)

@@ -28,18 +28,19 @@ from pathlib import Path
 
 import torch
 
-from pcbf_gym.config import ConfigError, load_yaml
+from pcbf_gym.config import ConfigError, config_path, load_yaml
 from pcbf_gym.locomotion import LocomotionConfig
 from pcbf_gym.locomotion.batched import BatchedLocomotion
 from pcbf_gym.locomotion.physics import PHYSICS
 from pcbf_gym.locomotion.ppo import PPOConfig, PPOTrainer
+from pcbf_gym.utils.logs import configure_logging
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--config", type=Path, default=ROOT / "configs" / "locomotion.yaml")
+    p.add_argument("--config", type=Path, default=config_path("locomotion.yaml"))
     p.add_argument("--device", default="cuda:0", help="Warp/torch device: cuda:N or cpu")
     p.add_argument("--num-envs", type=int, default=4096)
     p.add_argument("--iterations", type=int, default=1500, help="total PPO iterations")
@@ -85,6 +86,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
+    configure_logging()
     args = parse_args(argv)
     if args.num_envs < 1 or args.iterations < 1 or args.minutes <= 0:
         print("--num-envs and --iterations must be >= 1 and --minutes > 0", file=sys.stderr)

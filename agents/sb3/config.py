@@ -52,7 +52,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 import pcbf_gym
 from agents.sb3.algorithms import algorithm_class, resolve_hyperparameters, resolve_policy_kwargs
-from pcbf_gym.config import Config, coerce, load_yaml, replace
+from pcbf_gym.config import Config, coerce, config_path, load_yaml, replace
 from pcbf_gym.envs.config import OBS_MODES, Go2NavConfig
 from pcbf_gym.planning import GlobalPlannerConfig
 from pcbf_gym.rl.wrappers import applied_action_algorithm
@@ -80,7 +80,7 @@ __all__ = [
     "save_agent_config",
 ]
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "rl"
+CONFIG_DIR = config_path("rl")
 """Where :func:`load_agent_config` looks up a config given by name."""
 RUN_CONFIG = "config.yaml"
 """File name of the resolved config in a run directory."""

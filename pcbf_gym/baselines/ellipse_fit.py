@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pcbf_gym.config import Config, Positive, PositiveInt
+from pcbf_gym.utils.optional import require_extra
 
 __all__ = ["Ellipse", "EllipseFitConfig", "cluster_points", "fit_ellipse", "fit_ellipses", "mvee"]
 
@@ -105,15 +106,10 @@ class Ellipse:
 
 def cluster_points(points_xy: NDArray[np.float64], cfg: EllipseFitConfig) -> list[NDArray]:
     """DBSCAN clusters of ``(K, 2)`` ground-plane points (noise dropped), as index arrays."""
-    try:
-        from sklearn.cluster import DBSCAN
-    except ImportError as exc:  # pragma: no cover - depends on the install
-        raise ImportError(
-            "baseline A needs scikit-learn: pip install 'pcbf-gym[baselines]'"
-        ) from exc
+    cluster = require_extra("sklearn.cluster", extra="baselines", user="baseline A")
     if len(points_xy) < cfg.min_samples:
         return []
-    labels = DBSCAN(eps=cfg.eps, min_samples=cfg.min_samples).fit_predict(points_xy)
+    labels = cluster.DBSCAN(eps=cfg.eps, min_samples=cfg.min_samples).fit_predict(points_xy)
     return [np.flatnonzero(labels == k) for k in range(int(labels.max()) + 1)]
 
 

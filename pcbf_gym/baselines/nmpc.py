@@ -41,6 +41,7 @@ from pcbf_gym.baselines.ellipse_barrier import ellipse_h
 from pcbf_gym.baselines.ellipse_fit import Ellipse
 from pcbf_gym.config import Config, Finite, Positive, require
 from pcbf_gym.utils.frames import to_body
+from pcbf_gym.utils.optional import require_extra
 
 __all__ = ["EllipseNMPC", "NMPCConfig", "NMPCInfo"]
 
@@ -117,8 +118,7 @@ class NMPCInfo:
 @functools.lru_cache(maxsize=8)
 def _build_solver(cfg: NMPCConfig) -> Any:
     """The IPOPT solver of the NLP for ``cfg`` (built once per configuration)."""
-    import casadi as ca
-
+    ca = require_extra("casadi", extra="baselines", user="baseline A's NMPC")
     n, m, dt = cfg.horizon, cfg.max_obstacles, cfg.dt
     x = ca.SX.sym("x", 3, n + 1)
     u = ca.SX.sym("u", 2, n)

@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+from pcbf_gym.utils.warp_init import init_warp
+
 __all__ = [
     "array_kind",
     "batch_shape",
@@ -25,8 +27,9 @@ __all__ = [
     "wrap",
 ]
 
-# torch interop needs Warp's runtime; init is idempotent and cheap after the first call.
-wp.init()
+# torch interop needs Warp's runtime; started here, before any kernel loads, and quietly
+# (PCBF_GYM_WARP_VERBOSE=1 shows Warp's banner and module load lines).
+init_warp()
 
 
 def check_device(device: str) -> str:

@@ -27,10 +27,15 @@ from typing import Any
 
 import mujoco
 import numpy as np
-import torch
 
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.utils.frames import quat_to_mat
+from pcbf_gym.utils.optional import missing_extra, require_extra
+
+try:
+    import torch
+except ImportError as err:
+    raise missing_extra(err, extra="locomotion", user=__name__) from err
 
 __all__ = ["PHYSICS", "RolloutPhysics", "WarpPhysics"]
 
@@ -53,8 +58,12 @@ class WarpPhysics:
     def __init__(
         self, mjm: mujoco.MjModel, n: int, substeps: int, device: str, graph: bool
     ) -> None:
-        import mujoco_warp as mjw
         import warp as wp
+
+        from pcbf_gym.utils.warp_init import init_warp
+
+        mjw = require_extra("mujoco_warp", extra="locomotion", user="WarpPhysics")
+        init_warp()
 
         self._wp, self._mjw, self.substeps, self.device = wp, mjw, substeps, device
         with wp.ScopedDevice(device):

@@ -22,14 +22,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
-from torch import nn
 
 from pcbf_gym.config import Config, ConfigError, NonNegative, Positive, PositiveInt, Probability
 from pcbf_gym.utils.checks import (
     in_range,
     require,
 )
+from pcbf_gym.utils.optional import missing_extra
+
+try:
+    import torch
+    from torch import nn
+except ImportError as err:
+    raise missing_extra(err, extra="locomotion", user=__name__) from err
 
 __all__ = ["ActorCritic", "PPOConfig", "PPOTrainer", "RunningNorm"]
 

@@ -57,6 +57,7 @@ from numpy.typing import NDArray
 from pcbf_gym.config import Config
 from pcbf_gym.utils import checks
 from pcbf_gym.utils.frames import path_length
+from pcbf_gym.utils.optional import require_extra
 from pcbf_gym.worlds import OccupancyGrid, World
 
 __all__ = [
@@ -179,15 +180,10 @@ class GlobalPath:
 
 
 def _import_ompl() -> tuple[ModuleType, ModuleType, ModuleType]:
-    try:
-        from ompl import base as ob
-        from ompl import geometric as og
-        from ompl import util as ou
-    except ImportError as err:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "GlobalPlanner needs OMPL's Python bindings (ompl >= 2.0): pip install ompl"
-        ) from err
-    return ob, og, ou
+    return tuple(
+        require_extra(f"ompl.{sub}", extra="planning", user="GlobalPlanner")
+        for sub in ("base", "geometric", "util")
+    )
 
 
 def _as_xy(value: Any, name: str) -> tuple[float, float]:

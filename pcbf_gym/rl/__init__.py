@@ -8,9 +8,18 @@
   :class:`SaveVecNormalize` (normalisation statistics beside a saved model).
 - :mod:`pcbf_gym.rl.features`: :class:`PointNetExtractor` for raw point clouds.
 
-These modules import Stable-Baselines3 and PyTorch; the rest of pcbf_gym does not.
-The agent factory built on them is :mod:`agents.sb3`.
+These modules import Stable-Baselines3 and PyTorch (the ``rl`` extra:
+``pip install 'pcbf-gym[rl]'``); the rest of pcbf_gym does not. The agent factory
+built on them is :mod:`agents.sb3`.
 """
+
+from pcbf_gym.utils.optional import missing_extra
+
+try:
+    import stable_baselines3  # noqa: F401
+    import torch  # noqa: F401
+except ImportError as err:
+    raise missing_extra(err, extra="rl", user="pcbf_gym.rl") from err
 
 from pcbf_gym.rl.callbacks import (
     SafetyStats,

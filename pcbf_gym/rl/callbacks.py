@@ -3,7 +3,8 @@
 :class:`SafetyTelemetryCallback` reads the ``infos`` of every vectorised step (the
 env's ``cost``, the filter's ``info["safety"]``) and logs per rollout, under
 ``safety/`` in SB3's logger (TensorBoard, CSV, stdout: whatever the model's logger
-writes), and to the console when ``verbose >= 1``:
+writes), and, when ``verbose >= 1``, as one INFO record per window to the
+``pcbf_gym.rl.callbacks`` logger (the training script shows it on the console):
 
 | key | meaning |
 | --- | --- |
@@ -27,6 +28,7 @@ evaluated on observations normalised as in training.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -37,6 +39,8 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from pcbf_gym.utils.checks import integer
+
+_log = logging.getLogger(__name__)
 
 __all__ = [
     "SafetyStats",
@@ -129,7 +133,7 @@ class SafetyTelemetryCallback(BaseCallback):
             least this many transitions (all envs). 1 = every rollout (on-policy
             algorithms); off-policy algorithms end a "rollout" every ``train_freq``
             steps, so give them a larger window (e.g. 1000).
-        verbose: 1 prints one line per window.
+        verbose: 1 logs one line per window (INFO, logger ``pcbf_gym.rl.callbacks``).
 
     Attributes:
         totals: :class:`SafetyStats` since training started (``totals.collisions`` is
@@ -169,7 +173,7 @@ class SafetyTelemetryCallback(BaseCallback):
         self.history.append(row)
         if self.verbose >= 1:
             parts = [f"{k}={v:.4g}" for k, v in row.items() if k != "timesteps"]
-            print(f"[safety] t={self.num_timesteps} " + " ".join(parts))
+            _log.info("[safety] t=%d %s", self.num_timesteps, " ".join(parts))
         self.window = SafetyStats()
 
 

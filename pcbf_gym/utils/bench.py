@@ -103,8 +103,9 @@ def cuda_devices(choice: str) -> list[str]:
     """
     import warp as wp
 
-    wp.config.quiet = True
-    wp.init()
+    from pcbf_gym.utils.warp_init import init_warp
+
+    init_warp()
     if choice == "auto":
         return [str(d) for d in wp.get_cuda_devices()][:1]
     return [] if choice == "cpu" else [choice]

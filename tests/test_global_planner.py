@@ -236,5 +236,5 @@ def test_path_is_free_and_global_path() -> None:
 
 def test_missing_ompl_raises_import_error(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "ompl", None)
-    with pytest.raises(ImportError, match="pip install ompl"):
+    with pytest.raises(ImportError, match=r"pip install .pcbf-gym\[planning\]."):
         GlobalPlanner(FAST).plan(_blocked_world())

@@ -87,6 +87,8 @@ def require_extra(module: str, *, extra: str, user: str) -> ModuleType:
     require(isinstance(module, str) and bool(module), "module", module, "a module name")
     _check_extra(extra, user)
     try:
+        # the project first: a cached submodule would hide a package blocked since
+        importlib.import_module(module.partition(".")[0])
         return importlib.import_module(module)
     except ImportError as err:
         raise missing_extra(err, extra=extra, user=user) from err

@@ -10,6 +10,8 @@ Usage:
     python scripts/benchmark.py                                   # 50 worlds, all methods
     python scripts/benchmark.py --worlds 10 --methods ours,vessel_only
     python scripts/benchmark.py --lidar-noise 0.02 --workers 2
+    python scripts/benchmark.py --ray                             # a local Ray instance
+    python scripts/benchmark.py --ray --address auto              # an existing Ray cluster
 """
 
 from __future__ import annotations
@@ -104,7 +106,19 @@ def main(argv: list[str] | None = None) -> int:
         default="",
         help="run the legged Go2 on this exported policy (.npz) instead (implies --legged)",
     )
+    ap.add_argument(
+        "--ray",
+        action="store_true",
+        help="run the episodes as Ray tasks (pip install 'pcbf-gym[distributed]')",
+    )
+    ap.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster to join with --ray ('auto', 'ray://head:10001'; default: local)",
+    )
     args = ap.parse_args(argv)
+    if args.address is not None and not args.ray:
+        ap.error("--address needs --ray")
     methods = args.methods.split(",")
     unknown = [m for m in methods if m not in known]
     if unknown:
@@ -114,7 +128,16 @@ def main(argv: list[str] | None = None) -> int:
     if policy and not Path(policy).is_file():
         ap.error(f"--legged-policy {policy!r} is not a file")
     cfg = RunConfig(max_steps=args.max_steps, lidar_noise=args.lidar_noise, legged_policy=policy)
-    records = run_all(methods, world_ids, cfg, args.cache, workers=args.workers, plugins=PLUGINS)
+    records = run_all(
+        methods,
+        world_ids,
+        cfg,
+        args.cache,
+        workers=args.workers,
+        plugins=PLUGINS,
+        executor="ray" if args.ray else "pool",
+        address=args.address,
+    )
     per_method = {m: [r.metrics for r in records if r.method == m] for m in methods}
     reference = "ours" if "ours" in methods else methods[0]
     summary = relative_metrics(per_method, reference=reference)

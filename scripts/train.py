@@ -21,6 +21,12 @@ Usage:
     python scripts/train.py --config ppo --no-filter --seed 0 --out runs/ppo_nf_s0
     python scripts/train.py --algo SAC --timesteps 200000      # configs/rl/sac.yaml
     python scripts/train.py --algo TD3 --obs-mode ranges       # any SB3 algorithm
+    python scripts/train.py --sweep sweep.yaml                 # seeds x configs, local pool
+    python scripts/train.py --sweep sweep.yaml --ray [--address auto]   # as Ray tasks
+
+A sweep file lists ``configs``, ``seeds``, ``out``, ``args`` (extra arguments of every
+run) and ``cpus_per_run`` (:class:`agents.sweep.SweepConfig`); each run trains in its
+own process into ``<out>/<config>_s<seed>`` and finished runs are skipped on a rerun.
 """
 
 from __future__ import annotations
@@ -104,7 +110,36 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--device", help="PyTorch device of the model (default: the config's, auto)")
     p.add_argument("-v", "--verbose", type=int, default=1, help="0 quiet, 1 info, 2 debug")
+    p.add_argument("--sweep", type=Path, help="YAML sweep file: train seeds x configs")
+    p.add_argument("--ray", action="store_true", help="run the sweep's runs as Ray tasks")
+    p.add_argument("--address", help="Ray cluster to join with --ray (default: a local one)")
+    p.add_argument("--workers", type=int, help="sweep runs at once (default: cores / run)")
     return p.parse_args(argv)
+
+
+def sweep_main(args: argparse.Namespace) -> int:
+    """Run a sweep file and print one row per run."""
+    from agents.sweep import load_sweep, run_sweep
+
+    sweep = load_sweep(args.sweep)
+    rows = run_sweep(
+        sweep,
+        executor="ray" if args.ray else "pool",
+        workers=args.workers,
+        address=args.address,
+    )
+    print("| config | seed | steps | training collisions | out |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        if "error" in r:
+            print(f"| {r['config']} | {r['seed']} | failed | | {r['out']} |")
+            continue
+        collisions = r["training_safety"]["collisions"]
+        print(f"| {r['config']} | {r['seed']} | {r['timesteps']} | {collisions:.0f} | {r['out']} |")
+    failed = [r for r in rows if "error" in r]
+    for r in failed:
+        print(f"error in {r['out']}:\n{r['error']}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def resolve_config(args: argparse.Namespace) -> AgentConfig:
@@ -241,6 +276,21 @@ def train(cfg: AgentConfig, args: argparse.Namespace, out: Path) -> dict[str, An
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.sweep is None and (args.ray or args.address or args.workers):
+        print("error: --ray, --address and --workers go with --sweep", file=sys.stderr)
+        return 2
+    if args.address and not args.ray:
+        print("error: --address needs --ray", file=sys.stderr)
+        return 2
+    if args.sweep is not None:
+        if args.config or args.out:
+            print("error: --sweep sets each run's --config and --out", file=sys.stderr)
+            return 2
+        try:
+            return sweep_main(args)
+        except (ConfigError, FileNotFoundError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     try:
         cfg = resolve_config(args)
     except (ConfigError, FileNotFoundError) as err:

@@ -1,7 +1,9 @@
 """Run benchmark episodes: one (method, world) per task, in parallel, cached on disk.
 
-Each task writes ``<cache>/<method>/<world_id>.json`` (metrics and the driven
-trajectory); an interrupted run resumes by skipping tasks whose file exists. Worlds are
+Each finished task is written to ``<cache>/<method>/<world_id>.json`` (metrics and the
+driven trajectory) by the calling process, so tasks may run on other machines (a Ray
+cluster, :mod:`~pcbf_gym.benchmark.executors`); an interrupted run resumes by skipping
+tasks whose file exists. Worlds are
 the seeded paper worlds (``world_id`` = generator seed, METHOD.md). Methods come from
 the registry (:mod:`~pcbf_gym.benchmark.registry`); each episode is one
 :func:`~pcbf_gym.benchmark.episode.drive_episode`.
@@ -11,13 +13,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing as mp
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from pcbf_gym.benchmark.episode import drive_episode
+from pcbf_gym.benchmark.executors import run_tasks
 from pcbf_gym.benchmark.metrics import EpisodeMetrics, episode_metrics
 from pcbf_gym.benchmark.registry import get_method, load_plugins
 from pcbf_gym.config import Config, NonNegative, NonNegativeInt, PositiveInt
@@ -101,15 +103,19 @@ def run_episode(method: str, world_id: int, cfg: RunConfig) -> EpisodeRecord:
     return EpisodeRecord(method, world_id, metrics, ep.poses.round(5).tolist())
 
 
-def _task(args: tuple[str, int, RunConfig, str]) -> tuple[str, int]:
-    method, world_id, cfg, cache = args
+def _task(args: tuple[str, int, RunConfig]) -> tuple[str, int, str]:
+    """One episode as ``(method, world_id, JSON record)`` (runs in a worker)."""
+    method, world_id, cfg = args
     rec = run_episode(method, world_id, cfg)
-    path = Path(cache) / method / f"{world_id}.json"
+    return method, world_id, json.dumps({**asdict(rec), "config": asdict(cfg)}, default=float)
+
+
+def _write(root: Path, method: str, world_id: int, text: str) -> None:
+    path = root / method / f"{world_id}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps({**asdict(rec), "config": asdict(cfg)}, default=float))
+    tmp.write_text(text)
     os.replace(tmp, path)  # atomic: an interrupted write never looks finished
-    return method, world_id
 
 
 def run_all(
@@ -120,6 +126,8 @@ def run_all(
     workers: int | None = None,
     progress: bool = True,
     plugins: Sequence[str] = (),
+    executor: str = "pool",
+    address: str | None = None,
 ) -> list[EpisodeRecord]:
     """Run every (method, world) not yet in ``cache``, in parallel; return all records.
 
@@ -129,11 +137,14 @@ def run_all(
         cfg: Episode settings (a cache made with other settings is not reused: the
             settings are part of the cache folder name).
         cache: Cache root folder.
-        workers: Processes (default: all cores).
+        workers: Processes, or local Ray CPUs (default: all cores).
         progress: Show a progress bar.
         plugins: Modules that register methods (e.g. ``"agents.benchmark_methods"``),
             imported here and in every worker; methods from entry points
             (:data:`~pcbf_gym.benchmark.registry.ENTRY_POINT_GROUP`) need none.
+        executor: ``"pool"`` (local processes) or ``"ray"``; both give the same
+            episodes.
+        address: A Ray cluster to join (``executor="ray"``); None: a local instance.
 
     Raises:
         ValueError: If a method is not registered.
@@ -145,24 +156,16 @@ def run_all(
     body = _policy_tag(cfg.legged_policy) if cfg.legged_policy else ""
     root = Path(cache) / f"steps{cfg.max_steps}_noise{cfg.lidar_noise:g}_seed{cfg.seed}{body}"
     ids = list(world_ids)
-    todo = [
-        (m, w, cfg, str(root))
-        for m in methods
-        for w in ids
-        if not (root / m / f"{w}.json").exists()
-    ]
-    if todo:
-        n = workers or os.cpu_count() or 1
-        # spawned workers import only the library: they load the providers themselves
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(min(n, len(todo)), initializer=load_plugins, initargs=(plugins,)) as pool:
-            it = pool.imap_unordered(_task, todo)
-            if progress:
-                from tqdm import tqdm
+    todo = [(m, w, cfg) for m in methods for w in ids if not (root / m / f"{w}.json").exists()]
+    results = run_tasks(
+        _task, todo, executor=executor, workers=workers, address=address, plugins=plugins
+    )
+    if progress and todo:
+        from tqdm import tqdm
 
-                it = tqdm(it, total=len(todo), desc="benchmark", unit="episode")
-            for _ in it:
-                pass
+        results = tqdm(results, total=len(todo), desc="benchmark", unit="episode")
+    for method, world_id, text in results:
+        _write(root, method, world_id, text)
     return load_records(root, methods, ids)
 
 

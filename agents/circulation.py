@@ -1,6 +1,7 @@
 """Baseline B as a closed-loop agent: SDF barrier + circulation CBF-QP + direction choice.
 
-BASELINES.md B.4 chooses the circulation direction by rolling the closed loop forward.
+Baseline B (Unlu et al., ICRA 2024) chooses the circulation direction by rolling the
+closed loop forward.
 Two variants (``choice=``):
 
 - ``"replan"`` (default, the method as specified): every 1.5 s, roll the barrier + QP

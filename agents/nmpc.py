@@ -3,9 +3,9 @@
 Each step: the cloud's ground projection is segmented and bounded by ellipses
 (:mod:`~pcbf_gym.baselines.ellipse_fit`), and the NMPC (:mod:`~pcbf_gym.baselines.nmpc`)
 plans toward the goal around them; the first control ``(v, w)`` is sent as
-``(v, 0, w)`` (BASELINES.md A.6). Timings for the benchmark (:meth:`NMPCAgent.timings`):
-the CBF time is the obstacle model (segmentation + ellipse fits), the local-planner time
-the NMPC solve.
+``(v, 0, w)`` (as Jian et al., ICRA 2023, do). Timings for the benchmark
+(:meth:`NMPCAgent.timings`): the CBF time is the obstacle model (segmentation + ellipse
+fits), the local-planner time the NMPC solve.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The paper's performance controller: a P(D) law toward a body-frame target.
 
-METHOD.md ("Performance controller and pipeline"): with the target ``p = (x, y)`` in
+The paper's performance controller: with the target ``p = (x, y)`` in
 the robot's body frame B (x forward, y left, m),
 
     v  = K_v * p                      clipped to ||v|| <= v_max   (norm of the 2D vector)
@@ -46,7 +46,7 @@ TARGET_KEYS: tuple[str, ...] = ("subgoal", "goal")
 
 @dataclass(frozen=True)
 class PerformanceControllerConfig(Config):
-    """Gains and limits of the performance controller (METHOD.md defaults).
+    """Gains and limits of the performance controller (defaults: the paper's values).
 
     Attributes:
         k_v: Proportional linear gain ``K_v``, 1/s, >= 0: ``v = k_v * p_target_b``.

@@ -1,4 +1,4 @@
-# VesselSafetyFilter defaults (pcbf_gym.wrappers.SafetyFilterConfig); METHOD.md values.
+# VesselSafetyFilter defaults (pcbf_gym.wrappers.SafetyFilterConfig); the paper's values.
 vessel:
   semi_axes: [0.5, 0.3, 0.2]   # m (a, b, c)
   order: 1                     # higher-order ellipsoid order d

@@ -5,7 +5,7 @@ Three sections, each a list of table rows (also written as JSON with ``--json``)
 
 * ``tracking``: for each command profile, one episode of ``Go2LocomotionEnv`` with the
   command held, no randomisation and no observation noise; RMS error of ``(vx, vy)``
-  (m/s) and of ``wz`` (rad/s) after a 0.5 s settling time. Targets (issue 7): <= 0.1
+  (m/s) and of ``wz`` (rad/s) after a 0.5 s settling time. Targets: <= 0.1
   m/s for |v| <= 1 m/s, <= 0.2 rad/s for |wz| <= 2 rad/s. ``rms_v_step`` and
   ``rms_w_step`` are the same errors of the velocity averaged over each 0.1 s step of
   the navigation env (what its 10 Hz controller sees; the gait's within-step sway

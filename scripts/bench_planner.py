@@ -40,7 +40,7 @@ from pcbf_gym.utils import bench
 TARGETS_US = {
     ("env_step_filter_mariner", "numpy", "cpu", "paper", 1024, 1): 500.0,  # >= 2,000 steps/s
     ("mariner", "numpy", "cpu", "ring", 1024, 1): 100.0,
-    # mean t_LP and t_CBF 10x below the paper's 0.37 ms and 0.78 ms (issue 5), in closed loop
+    # mean t_LP and t_CBF 10x below the paper's 0.37 ms and 0.78 ms, in closed loop
     ("subgoal_update_in_loop", "warp", "cpu", "paper", 1024, 1): 37.0,
     ("filter_step_in_loop", "numpy", "cpu", "paper", 1024, 1): 78.0,
 }

@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--worlds", type=int, default=50, help="worlds 0..N-1 (METHOD.md: 50)")
+    ap.add_argument("--worlds", type=int, default=50, help="worlds 0..N-1 (the paper uses 50)")
     ap.add_argument("--methods", default=",".join(known), help=f"comma list of {known}")
     ap.add_argument("--lidar-noise", type=float, default=0.0, help="range noise std, m")
     ap.add_argument("--max-steps", type=int, default=600)

@@ -1,10 +1,12 @@
-"""The paper's comparison baselines (BASELINES.md), written to plug into our harness.
+"""The paper's comparison baselines, written to plug into our harness.
+
+Baseline A after Jian et al. (ICRA 2023), baseline B after Unlu et al. (ICRA 2024).
 
 - :class:`SDFBarrier`: baseline B's smoothed signed-distance barrier of a rectangular
   footprint; a :class:`~pcbf_gym.cbf.Barrier`, so it runs in our CBF-QP and filter
   ("Mariner + baseline B").
 - :class:`CirculationFilter`: baseline B's CBF-QP with circulation for a given
-  direction ``omega`` (the rollout-based direction choice, B.4, lives elsewhere).
+  direction ``omega`` (the rollout-based direction choice lives elsewhere).
 - :class:`EllipseBarrier`: baseline A's ellipse barrier of DBSCAN clusters (needs the
   ``baselines`` extra: scikit-learn); a :class:`~pcbf_gym.cbf.Barrier` too
   ("Mariner + baseline A").

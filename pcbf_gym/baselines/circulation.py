@@ -1,4 +1,4 @@
-"""Baseline B's CBF-QP with circulation (BASELINES.md B.3), for a given direction.
+"""Baseline B's CBF-QP with circulation, for a given direction.
 
 Body frame B (x forward, y left; the robot at the origin), ``u = (v, w)`` with
 ``v = (vx, vy)`` the planar body velocity (m/s) and ``w = wz`` the yaw rate (rad/s):
@@ -75,7 +75,7 @@ _TINY = 1e-12
 
 @dataclass(frozen=True)
 class CirculationConfig(Config):
-    """Gains and limits of the circulation CBF-QP (BASELINES.md B.3 values).
+    """Gains and limits of the circulation CBF-QP (defaults: the baseline's published values).
 
     Attributes:
         k_g: Goal gain of ``v_d = k_g * goal_b``, 1/s (> 0).

@@ -1,4 +1,4 @@
-"""Baseline B's circulation-direction choice by closed-loop rollouts (BASELINES.md B.4).
+"""Baseline B's circulation-direction choice by closed-loop rollouts.
 
 From the current body frame and the current cloud (held static), the closed loop
 "SDF barrier + circulation CBF-QP" is rolled forward with Euler steps of 0.4 s (0.2 s
@@ -35,7 +35,7 @@ OMEGAS: tuple[int | None, ...] = (CCW, CW, None)
 
 @dataclass(frozen=True)
 class DirectionChoiceConfig(Config):
-    """Rollout and switching rules (BASELINES.md B.4 values unless marked choice).
+    """Rollout and switching rules (the baseline's published values unless marked choice).
 
     Attributes:
         dt: Euler step, s.

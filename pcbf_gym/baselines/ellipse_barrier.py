@@ -1,6 +1,6 @@
 """Baseline A's barrier: the robot's disc against the cloud's enclosing ellipses.
 
-BASELINES.md A.3. For an ellipse with centre ``c``, semi-axes ``a >= b`` and shape
+After Jian et al., ICRA 2023. For an ellipse with centre ``c``, semi-axes ``a >= b`` and shape
 matrix ``A = R(theta) diag(1/a^2, 1/b^2) R(theta)^T`` and the robot as a disc of radius
 ``r_s`` centred at ``p``:
 

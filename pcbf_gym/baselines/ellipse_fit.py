@@ -1,4 +1,4 @@
-"""Baseline A's obstacle model: ellipses around DBSCAN clusters (BASELINES.md A.1-A.2).
+"""Baseline A's obstacle model: ellipses around DBSCAN clusters.
 
 Points are projected to the ground plane (their x, y; z dropped) and clustered with
 DBSCAN (scikit-learn; ``eps = 0.5`` m, ``min_samples = 4``, noise dropped). Clusters
@@ -8,7 +8,7 @@ ellipse of its convex-hull vertices (tolerance 1e-4, at most 1000 iterations), a
 shape matrix is then rescaled so that the farthest point lies exactly on the boundary:
 every point of the cluster is enclosed, whatever the iteration stopped at.
 
-Choices (BASELINES.md marks them as ours): a collinear cluster (one face of a box seen
+Our choices (the baseline leaves them open): a collinear cluster (one face of a box seen
 by a planar LiDAR, or fewer than 3 distinct points) becomes a thin ellipse along its
 segment with the minor semi-axis ``min_axis = 0.1`` m (the grid resolution); any fitted
 minor semi-axis below ``min_axis`` is widened to it, which only grows the ellipse.
@@ -43,7 +43,7 @@ _COLLINEAR_RATIO = 1e-9
 
 @dataclass(frozen=True)
 class EllipseFitConfig(Config):
-    """Segmentation and ellipse-fit settings (BASELINES.md A.1-A.2).
+    """Segmentation and ellipse-fit settings.
 
     Attributes:
         eps: DBSCAN neighbourhood radius, m.

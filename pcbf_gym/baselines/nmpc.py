@@ -1,6 +1,6 @@
 """Baseline A's controller: a nonlinear MPC with discrete-time ellipse CBF constraints.
 
-BASELINES.md A.4-A.5 (Jian et al., ICRA 2023), solved with CasADi + IPOPT. Everything is
+After Jian et al. (ICRA 2023), solved with CasADi + IPOPT. Everything is
 in the body frame B of the current step: the robot starts at the origin with heading 0.
 
 - Unicycle ``x_{k+1} = x_k + T (v cos th, v sin th, w)``, ``T = 0.1`` s, horizon
@@ -51,7 +51,7 @@ _SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 @dataclass(frozen=True)
 class NMPCConfig(Config):
-    """Baseline A's NMPC (BASELINES.md A.4; defaults are the spec's values).
+    """Baseline A's NMPC (defaults: the baseline's published values).
 
     Attributes:
         dt: Step ``T``, s.

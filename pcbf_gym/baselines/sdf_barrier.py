@@ -1,7 +1,7 @@
 """Baseline B's barrier: the smoothed signed distance of a rectangular footprint.
 
 Unlu et al. (ICRA 2024) model the robot as a rectangle of length ``L`` and half-width
-``r`` in the body frame B (x forward, y left, z up; BASELINES.md, B.1-B.2). For a point
+``r`` in the body frame B (x forward, y left, z up). For a point
 with footprint coordinates ``(xi, eta) = (x - c_x, y - c_y)`` (``c = center_b``):
 
     A = eta^2 - r^2,   B = xi^2 - (L/2)^2                       (m^2)
@@ -13,7 +13,7 @@ with footprint coordinates ``(xi, eta) = (x - c_x, y - c_y)`` (``c = center_b``)
 ``max(A, B) - k^2 ln 2 <= s <= max(A, B)``. The squared lengths make the naive
 ``exp(A/k^2)`` overflow for points only ~13 m away (``A/k^2 > 709`` with ``k = 0.5``);
 the factored form above never exponentiates a positive number, and the softmin over
-points is shifted by its minimum like the Vessel's (METHOD.md):
+points is shifted by its minimum like the Vessel's:
 
     H = softmin_delta(s_j) - offset,
     softmin_delta = s_min - delta ln((1/N) sum_j exp(-(s_j - s_min)/delta))
@@ -23,7 +23,7 @@ for ``"mean"``; with ``delta = 0.15`` a ring of ``N = 1000`` points gives a slac
 1.04 m^2 > ``offset = 0.4``, so ``H >= 0`` alone does not prove clearance in the
 ``"consistent"`` mode (``s_min`` and ``distance`` of the result do).
 
-**Value modes.** BASELINES.md B.2: the release uses the hard minimum of the exact signed
+**Value modes.** The baseline's released code uses the hard minimum of the exact signed
 distances to the sharp rectangle as the barrier value and the smoothed gradient as its
 direction.
 
@@ -38,8 +38,8 @@ direction.
   ``gradient="raw"`` keeps the softmin gradient of ``s`` unscaled (m^2 per m).
 - ``"consistent"``: ``h = H`` (m^2) and ``grad = Lg H`` exactly.
 
-**Lie derivative.** A static point moves in B as ``dp/dt = -v - w x p`` (METHOD.md,
-"Frames and the control model"; rotation about the body origin, not about ``center_b``),
+**Lie derivative.** A static point moves in B as ``dp/dt = -v - w x p`` (the paper's
+control model; rotation about the body origin, not about ``center_b``),
 so for ``u = (vx, vy, wz)`` and ``g = grad_q s``:
 ``Lg s = (-g_x, -g_y, y g_x - x g_y)``, and for the 6-D twist
 ``(vx, vy, vz, wx, wy, wz)``: ``(-g_x, -g_y, 0, z g_y, -z g_x, y g_x - x g_y)`` (roll and
@@ -98,7 +98,7 @@ _TINY_NORM = 1e-12
 
 @dataclass(frozen=True)
 class SDFBarrierConfig(Config):
-    """Footprint, smoothing and value mode of the signed-distance barrier (BASELINES.md B).
+    """Footprint, smoothing and value mode of the signed-distance barrier.
 
     Attributes:
         length: Footprint length ``L`` along body x, m (> 0). Default 1.0 m (choice:

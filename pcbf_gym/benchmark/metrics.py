@@ -1,6 +1,6 @@
 """Metrics of one driven trajectory: path length, smoothness, clearance, timings.
 
-The metrics follow ``METHOD.md`` ("The simulated comparison"): per episode, the path
+The metrics follow the paper's simulated comparison: per episode, the path
 length, the smoothness (mean curvature along the path), the minimal distance of the
 robot to the obstacles along the path, the mean CBF time and the mean local-planner
 time. Their per-method aggregates relative to the reference method are

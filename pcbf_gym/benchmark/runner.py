@@ -2,7 +2,7 @@
 
 Each task writes ``<cache>/<method>/<world_id>.json`` (metrics and the driven
 trajectory); an interrupted run resumes by skipping tasks whose file exists. Worlds are
-the seeded paper worlds (``world_id`` = generator seed, METHOD.md). Methods come from
+the seeded paper worlds (``world_id`` = generator seed). Methods come from
 the registry (:mod:`~pcbf_gym.benchmark.registry`); each episode is one
 :func:`~pcbf_gym.benchmark.episode.drive_episode`.
 """

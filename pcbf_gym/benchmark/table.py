@@ -13,7 +13,7 @@ __all__ = ["PAPER_TABLE", "PaperRow", "format_table"]
 
 @dataclass(frozen=True)
 class PaperRow:
-    """One row of the paper's Table I (Jetson Orin GPU), as stated in ``METHOD.md``.
+    """One row of the paper's Table I (Jetson Orin GPU), as the paper reports it.
 
     Attributes:
         label: Human-readable method name for the table.

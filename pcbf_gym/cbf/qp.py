@@ -50,7 +50,7 @@ _TINY = 1e-12
 
 @dataclass(frozen=True)
 class CBFQPConfig:
-    """CBF-QP parameters (METHOD.md defaults: gamma 2, W = diag(1.0, 1.1, 1.2)).
+    """CBF-QP parameters (defaults: the paper's gamma 2, W = diag(1.0, 1.1, 1.2)).
 
     Attributes:
         gamma: Class-K gain of the CBF condition, 1/s, > 0.

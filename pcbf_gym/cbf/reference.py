@@ -1,6 +1,6 @@
 """Plain float64 reference implementation of the Vessel (for tests and benchmarks).
 
-A direct transcription of METHOD.md with no optimisation: per-point gradients, explicit
+A direct transcription of the paper's Vessel with no optimisation: per-point gradients, explicit
 cross products, ``scipy.special.logsumexp`` for the softmin. The tests validate the fast
 paths against it, and ``scripts/bench_filter.py`` reports speed as a ratio to it.
 """

@@ -4,7 +4,7 @@ The Vessel is an axis-aligned higher-order ellipsoid around the robot (body fram
 x forward, y left, z up, origin at the base centre). Each LiDAR point ``p_j`` gives
 ``h_j = alpha_j - beta`` with ``alpha_j = sum_k |p_jk / ax_k|^(2d)`` (> 1 outside), and
 the barrier is their softmin. Its gradient ``Lg h`` maps the body velocity command to
-``dh/dt``, so a CBF-QP on it needs no state estimate (METHOD.md, "Vessel").
+``dh/dt``, so a CBF-QP on it needs no state estimate (the paper's Vessel).
 
 **Softmin bound.** With the paper's 1/N inside the log (``softmin="mean"``),
 ``min_j h_j <= h <= min_j h_j + delta ln N``: ``h >= 0`` proves every point outside the
@@ -51,7 +51,7 @@ BACKENDS = ("numpy", "warp")
 
 @dataclass(frozen=True)
 class VesselConfig:
-    """Shape and softmin of the Vessel (METHOD.md defaults).
+    """Shape and softmin of the Vessel (defaults: the paper's values).
 
     Attributes:
         semi_axes: ``(a, b, c)`` in m, the Vessel's half lengths along body x, y, z.

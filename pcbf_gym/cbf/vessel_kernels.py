@@ -200,7 +200,7 @@ def vessel_filter_kernel(
     # Branch-free on purpose: every point rescales the sums by exp((m_new - m) / delta)
     # (1 when the minimum stays), which costs a second exp but keeps the warp's threads
     # in lockstep; the branchy update (exp only on a new minimum) measured 86 us instead
-    # of 49 us for 4096 x 1024 points on an H100 (docs/benchmarks.md).
+    # of 49 us for 4096 x 1024 points on an H100 (docs/performance.md).
     m = float(_BIG)
     s = float(0.0)
     g_lin = wp.vec3(0.0)

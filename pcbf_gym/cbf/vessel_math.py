@@ -1,6 +1,6 @@
 """The Vessel's formulas in numpy: per-point terms and their softmin reductions.
 
-This module is the single numpy statement of METHOD.md's Vessel; the single-cloud and
+This module is the single numpy statement of the Vessel; the single-cloud and
 batched numpy paths both call it, and the Warp kernels (``vessel_kernels.py``) restate
 the same per-point functions for the device and are tested against it.
 

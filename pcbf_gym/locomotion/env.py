@@ -1,6 +1,6 @@
 """``Go2LocomotionEnv``: the 12-joint Go2 on flat ground tracking velocity commands.
 
-The task a locomotion policy is trained on (issue 7): MuJoCo, one robot, the legged
+The task a locomotion policy is trained on: MuJoCo, one robot, the legged
 model of :mod:`pcbf_gym.robots.go2_model` with PD position motors
 (:mod:`pcbf_gym.robots.go2_mjcf`).
 

@@ -1,4 +1,4 @@
-"""How well a locomotion policy tracks a held velocity command (issue 7's figure).
+"""How well a locomotion policy tracks a held velocity command.
 
 :func:`track_command` runs one episode of
 :class:`~pcbf_gym.locomotion.env.Go2LocomotionEnv` with the command held, no domain
@@ -47,7 +47,7 @@ class TrackingResult:
 
     @property
     def meets_target(self) -> bool:
-        """No fall, and the per-control-step errors within issue 7's targets."""
+        """No fall, and the per-control-step errors within ``V_TARGET``, ``W_TARGET``."""
         return not self.fell and self.rms_v <= V_TARGET and self.rms_w <= W_TARGET
 
 

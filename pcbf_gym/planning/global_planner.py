@@ -1,7 +1,7 @@
 """Global planner: RRT* on a 2D occupancy map through OMPL's Python bindings.
 
-This is the first stage of the paper's pipeline (METHOD.md, "Performance controller and
-pipeline"): an asymptotically optimal RRT* path from the start to the goal on a 2D
+This is the first stage of the paper's pipeline (global planner, Mariner, performance
+controller, safety filter): an asymptotically optimal RRT* path from the start to the goal on a 2D
 occupancy map of the obstacles known when the map was made. Obstacles added later are
 left out of the map (``exclude``); only the point-cloud filter sees them.
 
@@ -77,7 +77,7 @@ centred at ``FOOTPRINT_OFFSET_B`` = (-0.015, 0) m) fits in a disc of radius
 ``hypot(0.3555 + 0.0154, 0.164)`` = 0.406 m about the base origin, so a point path on a
 map inflated by 0.406 m is collision free for every heading (the robot turns in place
 and the performance controller steers it freely). Adding a ~0.1 m margin for tracking
-error gives 0.5 m, which is also the Vessel's major semi-axis ``a`` (METHOD.md), so the
+error gives 0.5 m, which is also the Vessel's major semi-axis ``a`` (the paper's value), so the
 filter's (0.5, 0.3) m ellipse fits along the path at any yaw and the filter is not
 engaged by obstacles in the map. The paper worlds keep obstacles >= 1.25 m apart and
 >= 1 m from start and goal, so 0.5 m closes no gap.

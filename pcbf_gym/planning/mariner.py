@@ -4,7 +4,7 @@
 z up). Needle ``i`` at yaw ``theta_i`` is an order-``d`` ellipsoid with semi-axes
 ``(s_i a_n, b_n, c_n)`` centred at ``(s_i a_n, 0, 0)`` of its own frame, so it starts at
 the robot and only its length ``2 a_n s_i`` scales: each needle grows until the first
-cloud point touches it, capped at ``s_max`` (METHOD.md, "Mariner", with the paper's
+cloud point touches it, capped at ``s_max`` (the paper's Mariner, with its
 sign typo fixed: ``m^d = 1 - |y'/b|^d - |z'/c|^d``). A needle is valid when
 ``s_i >= s_min``; the valid needle whose tip ``t_i = 2 a_n s_i (cos theta_i,
 sin theta_i, 0)`` is closest to the target becomes the subgoal.
@@ -60,7 +60,7 @@ BACKENDS = ("numpy", "warp")
 
 @dataclass(frozen=True)
 class MarinerConfig:
-    """Needle shape, count, directions and scale limits (METHOD.md defaults).
+    """Needle shape, count, directions and scale limits (defaults: the paper's values).
 
     Build from a mapping with ``pcbf_gym.config.from_dict(MarinerConfig, {...})``.
 

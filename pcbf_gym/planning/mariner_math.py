@@ -1,4 +1,4 @@
-"""Mariner's needle formulas in numpy: one statement of METHOD.md's "Mariner" section.
+"""Mariner's needle formulas in numpy: their one statement in the library.
 
 The single-cloud and batched numpy paths of :class:`pcbf_gym.planning.Mariner` call the
 functions here; the Warp kernels (``mariner_kernels.py``) restate the per-pair formula

@@ -1,6 +1,6 @@
 """Plain float64 reference implementation of Mariner (for tests and benchmarks).
 
-A direct transcription of METHOD.md in the authors' style: a Python loop over the
+A direct transcription of the paper's needle rule in the authors' style: a Python loop over the
 needles, each rotating the whole cloud into its frame with numpy, no pruning and no
 shared work between needles. ``scripts/bench_planner.py`` reports speed as a ratio to
 it; the tests check it against a pure-Python double loop.

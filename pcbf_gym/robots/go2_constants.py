@@ -1,7 +1,7 @@
 """Unitree Go2 figures: masses, inertias, joint ranges and geometry.
 
 The numbers restate the public Go2 description (Unitree's URDF as converted for MuJoCo,
-BSD-3-Clause, copyright Unitree Robotics) as summarised in ``go2_facts.md``. This module
+BSD-3-Clause, copyright Unitree Robotics). This module
 holds data only; :mod:`pcbf_gym.robots.go2_model` builds the MJCF from it.
 
 Units: m, kg, kg m^2, rad, N m. Frames: x forward, y left, z up. Leg-relative figures

@@ -467,7 +467,7 @@ def legged_standing_height() -> float:
     """Trunk height, m, at which the feet of the standing legs just touch the floor.
 
     About 0.288 m: with the listed link lengths and foot spheres, the nominal 0.27 m of
-    go2_facts.md would put the feet 1.8 cm into the floor and start a simulation with a
+    Unitree's description would put the feet 1.8 cm into the floor and start a simulation with a
     jolt.
     """
     return -float(standing_extents_b(go2_tree(chase_camera=False))[0, 2])

@@ -1,6 +1,6 @@
 """The kinematic Go2: a rigid standing robot moved by an exact planar integrator.
 
-Motion model (METHOD.md): the single integrator with orientation,
+Motion model (the paper's): the single integrator with orientation,
 ``d(px, py)/dt = R(yaw) (vx, vy)``, ``dyaw/dt = wz``, with the command
 ``u = (vx, vy, wz)`` in the body frame.
 

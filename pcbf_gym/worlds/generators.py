@@ -1,15 +1,15 @@
 """World generators: the paper's random benchmark worlds, the wall ablation, YAML worlds.
 
-``paper_world`` follows shared/METHOD.md, "The simulated comparison": per world, two
+``paper_world`` follows the paper's simulated comparison: per world, two
 "vertical" and then three "horizontal" obstacles are placed in that order. For each one
 the kind is drawn once (box with probability ``box_probability``, else cylinder), then
 up to ``1 + max_retries`` centres are drawn uniformly from its range until the candidate
 keeps
 
 * a surface-to-surface gap of at least ``min_gap`` (1.25 m) to every obstacle placed
-  before it (METHOD.md's "closer than 1.25 m" read as the exact gap between footprints,
+  before it (the paper's "closer than 1.25 m" read as the exact gap between footprints,
   not the distance between centres), and
-* a surface distance of at least ``start_goal_clearance`` (1.0 m, our choice: METHOD.md
+* a surface distance of at least ``start_goal_clearance`` (1.0 m, our choice: the paper
   only says "keep start and goal clear") from the start point and from the goal point.
 
 An obstacle for which no centre fits is dropped; its label is recorded in
@@ -56,7 +56,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class PaperWorldConfig(Config):
-    """Parameters of the paper's random worlds (METHOD.md; lengths in m, frame W).
+    """Parameters of the paper's random worlds (the paper's values; lengths in m, frame W).
 
     Attributes:
         start: (x, y, yaw) robot start pose, m and rad (facing +x).
@@ -144,7 +144,7 @@ def paper_world(seed: int, config: PaperWorldConfig | None = None) -> World:
 
     Args:
         seed: Non-negative integer seed for ``np.random.default_rng``.
-        config: Generator parameters; ``PaperWorldConfig()`` (METHOD.md values) if None.
+        config: Generator parameters; ``PaperWorldConfig()`` (the paper's values) if None.
 
     Returns:
         ``World`` named ``f"{config.name_prefix}_{seed:03d}"`` with obstacles labelled
@@ -192,7 +192,7 @@ def benchmark_worlds(
     Args:
         n: Number of worlds, >= 1 (the paper uses 50).
         base_seed: Seed of world 0, >= 0.
-        config: Generator parameters (METHOD.md values if None).
+        config: Generator parameters (the paper's values if None).
 
     Returns:
         ``n`` worlds.

@@ -59,7 +59,7 @@ class MarinerSubgoalConfig(Config):
     """Mariner wrapper settings.
 
     Attributes:
-        mariner: Needle parameters (METHOD.md defaults).
+        mariner: Needle parameters (defaults: the paper's values).
         every: Env steps between Mariner updates (>= 1).
         mode: ``"add"`` (``obs[subgoal_key]``) or ``"replace"`` (``obs[goal_key]``).
         goal_key: Observation key of the body-frame target.

@@ -44,15 +44,15 @@ def relative_metrics(
         Method name -> JSON-friendly dict (insertion order of ``per_world_method``):
 
         - ``n_worlds``: episodes of the method; ``successes``, ``collisions``,
-          ``timeouts``: counts; ``success_rate``: successes / n_worlds in [0, 1];
+        ``timeouts``: counts; ``success_rate``: successes / n_worlds in [0, 1];
         - ``n_compared``: worlds where both this method and the reference succeeded;
         - ``rel_path_length``, ``rel_smoothness``, ``rel_min_distance``: mean over those
-          worlds of ``metric_method / metric_reference`` (only worlds where the
-          reference's value is finite and > 0 and the method's finite), None when no
-          world qualifies; ``n_rel_path_length`` etc.: the number of worlds used;
+        worlds of ``metric_method / metric_reference`` (only worlds where the
+        reference's value is finite and > 0 and the method's finite), None when no
+        world qualifies; ``n_rel_path_length`` etc.: the number of worlds used;
         - ``mean_t_cbf_ms``, ``mean_t_lp_ms``: mean over all episodes (every world
-          weighted equally, failures included) of the episode's mean time, ms; None
-          when no episode has a value (``mean_t_lp_ms`` None: no local planner).
+        weighted equally, failures included) of the episode's mean time, ms; None
+        when no episode has a value (``mean_t_lp_ms`` None: no local planner).
 
     Raises:
         ValueError: If the reference is missing, a method has no episodes, the lists

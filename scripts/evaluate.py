@@ -17,14 +17,18 @@ same Mariner and waypoint settings). Per setting it reports:
 | time s | mean time to the goal of the successful episodes |
 | min dist m | smallest robot-obstacle distance over all episodes |
 
-and ``--json`` writes these plus every episode's row. ``--video DIR`` writes a GIF
-of the first ``--video-episodes`` episodes of each setting (top-down camera; needs
-MuJoCo offscreen rendering, e.g. ``MUJOCO_GL=egl``).
+and ``--json`` writes these plus every episode's row. ``--video DIR`` writes an MP4 of
+each of the first ``--video-episodes`` episodes of each setting, through Gymnasium's
+``RecordVideo`` (top-down camera, ``--video-size`` pixels; needs ``moviepy`` and MuJoCo
+offscreen rendering, e.g. ``MUJOCO_GL=egl``), as
+``DIR/<agent>_filter-<on|off>/eval-episode-<i>.mp4`` (episode ``i`` drives world
+``world_start + i``).
 
 Usage:
     python scripts/evaluate.py --model runs/ppo_f_s0                # final model, both
     python scripts/evaluate.py --model runs/ppo_f_s0/best/best_model.zip --filter off
     python scripts/evaluate.py --agent performance --mariner --n-worlds 50 --json perf.json
+    python scripts/evaluate.py --model models/ppo_filter_s0 --filter on --n-worlds 2 --video v
 """
 
 from __future__ import annotations
@@ -94,8 +98,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0, help="reset seed of episode 0 (then +1)")
     p.add_argument("--stochastic", action="store_true", help="sample the policy's actions")
     p.add_argument("--json", type=Path, help="write the summaries and episodes here")
-    p.add_argument("--video", type=Path, help="directory for GIFs of the first episodes")
-    p.add_argument("--video-episodes", type=int, default=1, help="episodes per setting in GIFs")
+    p.add_argument("--video", type=Path, help="directory for MP4s of the first episodes")
+    p.add_argument("--video-episodes", type=int, default=1, help="episodes per setting filmed")
+    p.add_argument("--video-size", type=int, nargs=2, metavar=("W", "H"), help="frame size, pixels")
     p.add_argument("--quiet", action="store_true", help="no per-episode lines")
     return p.parse_args(argv)
 
@@ -139,14 +144,10 @@ def resolve(args: argparse.Namespace) -> tuple[AgentConfig, Path | None]:
     return (replace(cfg, **changes) if changes else cfg), model
 
 
-def run_episode(
-    agent: Agent, env: gym.Env, world_id: int, seed: int, render: bool = False
-) -> tuple[dict[str, Any], list[np.ndarray]]:
-    """One episode in world ``world_id``: its row of metrics, and its frames if rendered."""
+def run_episode(agent: Agent, env: gym.Env, world_id: int, seed: int) -> dict[str, Any]:
+    """One episode in world ``world_id``: its row of metrics."""
     stats = SafetyStats()
-    ep = drive_episode(
-        env, agent, seed=seed, options={"world_id": world_id}, render=render, on_step=stats.add
-    )
+    ep = drive_episode(env, agent, seed=seed, options={"world_id": world_id}, on_step=stats.add)
     row = {
         "world_id": int(world_id),
         "success": ep.success,
@@ -159,7 +160,7 @@ def run_episode(
         "min_obstacle_distance": ep.min_obstacle_distance,
         "stats": stats,
     }
-    return row, ep.frames
+    return row
 
 
 def _mean(values: list[float]) -> float | None:
@@ -210,7 +211,10 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     name = args.agent or str(model)
     render = "rgb_array" if args.video is not None else None
     if render is not None:
-        kwargs = deep_merge(cfg.env.kwargs, {"render": {"camera": "top"}})
+        view: dict[str, Any] = {"camera": "top"}
+        if args.video_size is not None:
+            view |= {"width": args.video_size[0], "height": args.video_size[1]}
+        kwargs = deep_merge(cfg.env.kwargs, {"render": view})
         cfg = replace(cfg, env={"kwargs": kwargs})
     worlds = cfg.eval.world_ids
     result: dict[str, Any] = {"agent": name, "worlds": [worlds.start, worlds.stop], "settings": {}}
@@ -218,6 +222,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     for use_filter in SETTINGS[args.filter]:
         setting = "on" if use_filter else "off"
         env = make_env(cfg, use_filter=use_filter, learner=False, render_mode=render)
+        if render is not None:
+            env = _record(env, args.video / f"{Path(name).stem}_filter-{setting}", args)
         if args.agent is not None:
             agent: Agent = SCRIPTED[args.agent]()
         else:
@@ -231,12 +237,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
             _check_spaces(agent.model.observation_space, env.observation_space)
         episodes = []
         for i, k in enumerate(worlds):
-            video = render is not None and i < args.video_episodes
-            ep, frames = run_episode(agent, env, k, args.seed + i, render=video)
+            ep = run_episode(agent, env, k, args.seed + i)
             episodes.append(ep)
-            if frames:
-                gif = args.video / f"{Path(name).stem}_filter-{setting}_world{k}.gif"
-                _write_gif(gif, frames, float(env.unwrapped.config.control_dt))
             if not args.quiet:
                 print(
                     f"filter {setting} world {k}: success={ep['success']} "
@@ -266,11 +268,16 @@ def _check_spaces(trained: gym.Space, given: gym.Space) -> None:
         )
 
 
-def _write_gif(path: Path, frames: list[np.ndarray], frame_time: float) -> None:
-    import imageio.v2 as imageio
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    imageio.mimsave(path, frames, duration=frame_time, loop=0)
+def _record(env: gym.Env, folder: Path, args: argparse.Namespace) -> gym.Env:
+    """``env`` filmed by ``RecordVideo`` for its first ``--video-episodes`` episodes."""
+    try:
+        import moviepy  # noqa: F401  (RecordVideo's encoder)
+    except ImportError as err:
+        raise ConfigError("--video needs moviepy: pip install moviepy") from err
+    n = args.video_episodes
+    return gym.wrappers.RecordVideo(
+        env, str(folder), episode_trigger=lambda episode: episode < n, name_prefix="eval"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -34,8 +34,31 @@ from pcbf_gym.benchmark.registry import load_plugins
 from pcbf_gym.benchmark.runner import RunConfig, run_all
 from pcbf_gym.robots.legged_policy import packaged_policy_path
 
+REFERENCE_STYLE = {"color": "black", "ls": "-", "marker": None, "lw": 2.6, "zorder": 5}
+"""The reference method's (``ours``) line: black, thick, drawn on top."""
+STYLES = [
+    (color, ls, marker)
+    for ls, marker in (("-", "o"), ("--", "s"), (":", "^"), ("-.", "D"))
+    for color in ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
+]
+"""Distinct (colour, line style, marker) per other method, 20 of them, in method order."""
 
-def plot(records, methods, world_ids, out: Path) -> None:
+
+def method_styles(methods: list[str], reference: str) -> dict[str, dict]:
+    """Matplotlib line keywords per method: the reference highlighted, the rest unique."""
+    others = [m for m in methods if m != reference]
+    if len(others) > len(STYLES):
+        raise ValueError(f"at most {len(STYLES) + 1} methods can be told apart in one plot")
+    styles = {reference: REFERENCE_STYLE} if reference in methods else {}
+    for m, (color, ls, marker) in zip(others, STYLES, strict=False):
+        styles[m] = {"color": color, "ls": ls, "marker": marker, "lw": 1.2, "zorder": 3}
+    return styles
+
+
+def plot_trajectories(
+    poses: dict[tuple[str, int], np.ndarray], methods, world_ids, reference: str, out: Path
+) -> None:
+    """``trajectories.png``: every method's driven path on the first six worlds (m)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -44,36 +67,67 @@ def plot(records, methods, world_ids, out: Path) -> None:
 
     from pcbf_gym.worlds import paper_world
 
-    shown = world_ids[:6]
-    fig, axes = plt.subplots(2, 3, figsize=(12, 8), squeeze=False)
-    colors = plt.cm.tab10.colors
-    by = {(r.method, r.world_id): np.array(r.poses) for r in records}
-    for ax, w in zip(axes.ravel(), shown, strict=False):
+    styles = method_styles(list(methods), reference)
+    fig, axes = plt.subplots(2, 3, figsize=(14, 8.5), squeeze=False)
+    for ax, w in zip(axes.ravel(), world_ids[:6], strict=False):
         world = paper_world(w)
         for o in world.obstacles:
             if hasattr(o, "radius"):
-                ax.add_patch(Circle(o.center, o.radius, color="#9c7b5c"))
+                ax.add_patch(Circle(o.center, o.radius, color="#9c7b5c", alpha=0.7))
             else:
                 hx, hy = o.half_size
-                ax.add_patch(
-                    Rectangle((o.center[0] - hx, o.center[1] - hy), 2 * hx, 2 * hy, color="#9c7b5c")
-                )
-        for i, m in enumerate(methods):
-            p = by[(m, w)]
-            ax.plot(p[:, 0], p[:, 1], color=colors[i % 10], lw=1.2, label=m)
+                xy = (o.center[0] - hx, o.center[1] - hy)
+                ax.add_patch(Rectangle(xy, 2 * hx, 2 * hy, color="#9c7b5c", alpha=0.7))
+        for m in methods:
+            p = poses[(m, w)]
+            ax.plot(p[:, 0], p[:, 1], label=m, markevery=max(1, len(p) // 8), ms=4, **styles[m])
         ax.set(xlim=(-6, 6), ylim=(-6, 6), aspect="equal", title=f"world {w}")
-    axes[0, 0].legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
+        ax.set(xlabel="x (m)", ylabel="y (m)")
+    for ax in axes.ravel()[len(world_ids[:6]) :]:
+        ax.set_visible(False)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="center right", fontsize=8, title="method")
+    fig.tight_layout(rect=(0, 0, 0.84, 1))
     fig.savefig(out / "trajectories.png", dpi=100)
     plt.close(fig)
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
-    for ax, field in zip(axes, ("path_length", "smoothness", "min_distance"), strict=True):
-        ax.boxplot([[getattr(r.metrics, field) for r in records if r.method == m] for m in methods])
-        ax.set_xticks(range(1, len(methods) + 1), methods, rotation=45, fontsize=7)
+
+
+def plot_distributions(values: dict[str, dict[str, list[float]]], out: Path) -> None:
+    """``metric_distributions.png``: per-method box plots of three episode metrics.
+
+    Args:
+        values: Method -> metric name (``path_length``, ``smoothness``,
+            ``min_distance``) -> one value per episode.
+        out: Output folder.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = list(values)
+    units = {"path_length": "m", "smoothness": "1/m", "min_distance": "m"}
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.8))
+    for ax, (field, unit) in zip(axes, units.items(), strict=True):
+        ax.boxplot([values[m][field] for m in methods])
+        ax.set_xticks(range(1, len(methods) + 1), methods, rotation=60, ha="right", fontsize=8)
         ax.set_title(field)
+        ax.set_ylabel(f"{field} ({unit})")
     fig.tight_layout()
     fig.savefig(out / "metric_distributions.png", dpi=100)
     plt.close(fig)
+
+
+def plot(records, methods, world_ids, reference: str, out: Path) -> None:
+    """Both figures from the run's records."""
+    poses = {(r.method, r.world_id): np.array(r.poses) for r in records}
+    plot_trajectories(poses, methods, world_ids, reference, out)
+    fields = ("path_length", "smoothness", "min_distance")
+    values = {
+        m: {f: [getattr(r.metrics, f) for r in records if r.method == m] for f in fields}
+        for m in methods
+    }
+    plot_distributions(values, out)
 
 
 PLUGINS = ("agents.benchmark_methods",)
@@ -137,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
         w.writeheader()
         w.writerows(srows)
     if not args.no_plots:
-        plot(records, methods, world_ids, out)
+        plot(records, methods, world_ids, reference, out)
     print(
         f"wrote {out}/table.md, summary.json, summary.csv, episodes.csv"
         + ("" if args.no_plots else ", figures")

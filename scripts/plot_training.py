@@ -6,6 +6,7 @@ mean over seeds with the per-seed curves faint, and prints the final figures.
 
 Usage:
     python scripts/plot_training.py runs/ppo_filter_s*_200k runs/ppo_nofilter_s*_200k --out docs/rl
+    python scripts/plot_training.py docs/results/rl/ppo_*_200k --out docs/rl   # committed logs
 """
 
 from __future__ import annotations
@@ -21,8 +22,15 @@ import numpy as np
 
 
 def read_progress(run: Path) -> dict[str, np.ndarray]:
-    """Columns of ``<run>/logs/progress.csv`` as float arrays (NaN where empty)."""
-    with open(run / "logs" / "progress.csv") as f:
+    """Columns of a run's progress log as float arrays (NaN where empty).
+
+    The log is ``<run>/logs/progress.csv``, or ``<run>/progress.csv`` (as the logs under
+    ``docs/results/rl/`` are kept).
+    """
+    path = run / "logs" / "progress.csv"
+    if not path.exists() and (run / "progress.csv").exists():
+        path = run / "progress.csv"
+    with open(path) as f:
         rows = list(csv.DictReader(f))
     if not rows:
         raise ValueError(f"{run}: progress.csv has no rows")
@@ -44,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for i, (label, runs) in enumerate(sorted(groups.items())):
@@ -73,6 +82,9 @@ def main(argv: list[str] | None = None) -> int:
     axes[0].set(xlabel="env steps", ylabel="training success rate (last 100 episodes)")
     axes[1].set(xlabel="env steps", ylabel="collisions during training (cumulative)")
     axes[0].legend()
+    for ax in axes:  # "50k" ticks, at most 6: full step counts overlap
+        ax.xaxis.set_major_locator(MaxNLocator(6))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
     fig.tight_layout()
     args.out.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out / "learning_curves.png", dpi=110)

@@ -28,6 +28,13 @@ SEMI_AXES = (0.5, 0.3, 0.2)
 OBSTACLE = "#9c7b5c"
 
 
+def save(fig: plt.Figure, path: Path) -> None:
+    """Lay out, write and close one figure."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def draw_obstacles(ax: plt.Axes, world) -> None:
     """The world's cylinders and boxes, filled, above the contours."""
     for o in world.obstacles:
@@ -66,9 +73,7 @@ def vessel_shapes(out: Path) -> None:
     ax.set(xlabel="x (m, body frame, forward)", ylabel="y (m, body frame, left)", aspect="equal")
     ax.set_title("Vessel boundary $\\alpha = 1$, semi-axes (0.5, 0.3) m")
     ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "vessel_shapes.png", dpi=110)
-    plt.close(fig)
+    save(fig, out / "vessel_shapes.png")
 
 
 def vessel_level_sets(out: Path) -> None:
@@ -96,9 +101,7 @@ def vessel_level_sets(out: Path) -> None:
     ax.set(xlabel="x (m, world)", ylabel="y (m, world)")
     ax.set_title("Vessel barrier h of one point cloud, paper world 0")
     ax.legend(loc="upper left", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "vessel_level_sets.png", dpi=110)
-    plt.close(fig)
+    save(fig, out / "vessel_level_sets.png")
 
 
 def cbf_qp(out: Path) -> None:
@@ -121,9 +124,7 @@ def cbf_qp(out: Path) -> None:
     ax.set(xlabel="$v_x$ (m/s)", ylabel="$v_y$ (m/s)", aspect="equal", xlim=(-1, 1), ylim=(-1, 1))
     ax.set_title(f"one obstacle point 0.75 m ahead (h = {r.h:.2f})")
     ax.legend(loc="lower left", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "cbf_qp.png", dpi=110)
-    plt.close(fig)
+    save(fig, out / "cbf_qp.png")
 
 
 def mariner_needles(out: Path) -> None:
@@ -148,9 +149,7 @@ def mariner_needles(out: Path) -> None:
     ax.set(xlim=(-3.5, 4.5), ylim=(-3.5, 3.5))
     ax.set_title("Mariner: 100 needles, each grown until a point touches it")
     ax.legend(loc="lower left", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "mariner_needles.png", dpi=110)
-    plt.close(fig)
+    save(fig, out / "mariner_needles.png")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -3,8 +3,8 @@
 Each finished task is written to ``<cache>/<method>/<world_id>.json`` (metrics and the
 driven trajectory) by the calling process, so tasks may run on other machines (a Ray
 cluster, :mod:`~pcbf_gym.benchmark.executors`); an interrupted run resumes by skipping
-tasks whose file exists. Worlds are
-the seeded paper worlds (``world_id`` = generator seed, METHOD.md). Methods come from
+tasks whose file exists. Worlds are the seeded paper worlds (``world_id`` = generator
+seed). Methods come from
 the registry (:mod:`~pcbf_gym.benchmark.registry`); each episode is one
 :func:`~pcbf_gym.benchmark.episode.drive_episode`.
 """

@@ -68,6 +68,7 @@ nav:
       - The paper's comparison: comparison.md
       - Performance: performance.md
   - Reinforcement learning: rl.md
+  - Sweeps on Ray: distributed.md
   - Legged Go2: locomotion.md
   - API reference:
       - pcbf_gym.cbf: api/cbf.md
@@ -78,5 +79,6 @@ nav:
       - pcbf_gym.worlds: api/worlds.md
       - pcbf_gym.robots: api/robots.md
       - pcbf_gym.benchmark: api/benchmark.md
+      - pcbf_gym.rl: api/rl.md
       - pcbf_gym.config: api/config.md
       - pcbf_gym.utils: api/utils.md

@@ -128,7 +128,8 @@ class PPOLagrangian(PPO):
     """PPO with a cost critic and a Lagrange multiplier (see the module docstring).
 
     Args:
-        policy, env: As for :class:`stable_baselines3.PPO`.
+        policy: As for :class:`stable_baselines3.PPO` (e.g. ``"MultiInputPolicy"``).
+        env: As for :class:`stable_baselines3.PPO`.
         cost_limit: Budget ``d`` of expected cost per episode (contact steps), >= 0.
         lagrangian_lr: Step size of the multiplier's ascent (> 0).
         lagrangian_init: The multiplier's starting value (>= 0).

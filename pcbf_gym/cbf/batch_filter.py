@@ -61,6 +61,10 @@ class BatchSafetyFilter:
         self._w_inv = wp.mat33(*qp.W_inv.ravel().tolist())
         self._w_key = tuple(qp.W_inv.ravel().tolist())
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle, copy and deep-copy from the Vessel and the QP (both rebuild their own)."""
+        return BatchSafetyFilter, (self.vessel, self.qp)
+
     def __call__(
         self, points_b: Any, u_ref: Any, mask: Any | None = None, *, validate: bool | None = None
     ) -> BatchFilterResult:

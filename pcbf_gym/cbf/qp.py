@@ -17,8 +17,10 @@ construction and only updated (values of ``q``, ``A``, ``l``, ``u``) and warm-st
 per call.
 
 **Fallback.** When no action satisfies all constraints (``h < 0`` with bounds too tight
-to recover, a zero gradient with ``h < 0``, or infeasible extra constraints), the filter
-never raises and never returns NaN: it returns the documented fallback and sets
+to recover, a zero gradient with ``h < 0``, or infeasible extra constraints), or when the
+solve overflows (finite but huge ``h``/``Lg h``, e.g. ``a^T W^-1 a`` or ``Lg h . u_ref``
+beyond the float range), the filter never raises, never returns NaN and never reports
+an action it could not verify as safe: it returns the documented fallback and sets
 ``info.fallback``. ``"max_ascent"`` (default) picks the box corner that increases ``h``
 fastest (the action closest to satisfying the CBF condition; ``u = 0`` if unbounded
 with zero gradient); ``"zero"`` stops (``u = 0`` clipped into the box). Inside the safe
@@ -137,39 +139,49 @@ def closed_form(
 
     ``u = u_ref + max(0, b - a.u_ref) / (a^T W^-1 a) W^-1 a``: the one statement of the
     formula for numpy (:meth:`CBFQP.solve` and :meth:`CBFQP.solve_batch` both call it;
-    ``vessel_kernels.closed_form_qp`` is the Warp one).
+    ``qp_kernels.closed_form_qp`` is the Warp one).
 
     Args:
         u_ref: ``(..., m)`` reference action.
         a: ``(..., m)`` constraint normal ``Lg h``.
         b: ``(...,)`` right-hand side ``-gamma h`` (``-inf``: no constraint).
         w_inv: ``(m, m)`` inverse of the weight matrix.
-        a_dot_u: ``a . u_ref`` when the caller has it already (one problem only).
+        a_dot_u: ``a . u_ref`` when the caller has it already (one problem only; NaN
+            when it overflowed).
 
     Returns:
-        ``u``: ``(..., m)``; ``active``: ``(...,)`` True where the constraint binds;
-        ``degenerate``: ``(...,)`` True where it binds but ``a^T W^-1 a <= 1e-12`` (no
-        action can raise h; ``u`` is then ``u_ref`` there, the caller picks a fallback).
-        One problem (1-D ``a``) gives plain bools.
+        ``u``: ``(..., m)``; ``active``: ``(...,)`` True where the constraint binds (or
+        ``a . u_ref`` is NaN); ``degenerate``: ``(...,)`` True where it binds but no
+        reliable action exists: ``a^T W^-1 a <= 1e-12`` (no action can raise h) or an
+        intermediate overflowed (``u`` is then ``u_ref`` there, the caller picks a
+        fallback). One problem (1-D ``a``) gives plain bools.
     """
     if a.ndim == 1:  # one problem: ndarray.dot and floats, ~5x faster than the array ops
+        if b == -math.inf:
+            return u_ref, False, False
         viol = b - (float(a.dot(u_ref)) if a_dot_u is None else a_dot_u)
         if viol <= 0:
             return u_ref, False, False
         w_a = w_inv.dot(a)
         denom = float(a.dot(w_a))
-        if denom <= _TINY:
+        if not _TINY < denom < math.inf or viol == math.inf:  # NaN viol: NaN w_a below
             return u_ref, True, True
         w_a *= viol / denom
         w_a += u_ref
+        if not math.isfinite(w_a.sum()):
+            return u_ref, True, True
         return w_a, True, False
-    w_a = a @ w_inv.T
-    viol = b - np.einsum("...i,...i->...", a, u_ref)
-    active = viol > 0
-    denom = np.einsum("...i,...i->...", a, w_a)
-    degenerate = active & (denom <= _TINY)
-    scale = np.where(active & ~degenerate, viol / np.where(denom > _TINY, denom, 1.0), 0.0)
-    return u_ref + scale[..., None] * w_a, active, degenerate
+    with np.errstate(over="ignore", invalid="ignore"):
+        w_a = a @ w_inv.T
+        viol = b - np.einsum("...i,...i->...", a, u_ref)
+        active = (viol > 0) | (np.isnan(viol) & (b > -np.inf))
+        denom = np.einsum("...i,...i->...", a, w_a)
+        solvable = active & (denom > _TINY) & (denom < np.inf)
+        scale = np.where(solvable, viol / np.where(solvable, denom, 1.0), 0.0)
+        u = u_ref + scale[..., None] * w_a
+        solvable &= np.isfinite(u).all(axis=-1)
+    u = np.where(solvable[..., None], u, u_ref)
+    return u, active, active & ~solvable
 
 
 def _vector(name: str, value: Any, m: int | None = None) -> NDArray[np.float64]:
@@ -239,6 +251,10 @@ class CBFQP:
         self._osqp = _OSQPProblem(self) if self._use_osqp else None
         self._warp_qp: Any = None
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle, copy and deep-copy from the config (the OSQP workspace is rebuilt)."""
+        return CBFQP, (self.config,)
+
     def __repr__(self) -> str:
         return f"CBFQP({self.config})"
 
@@ -278,7 +294,7 @@ class CBFQP:
             if self._osqp is None or not self._box_feasible(a, b):
                 return self._fallback(u_ref, a, b, h, t0)
         u, iters = self._osqp.solve(u_ref, a, b, extra)
-        if u is None or (h != math.inf and a.dot(u) < b - 1e-6 * (1.0 + abs(b))):
+        if u is None or (h != math.inf and not a.dot(u) >= b - 1e-6 * (1.0 + abs(b))):
             return self._fallback(u_ref, a, b, h, t0)
         return u, self._info(u, u_ref, a, b, h, "osqp", False, t0, iters)
 
@@ -300,6 +316,7 @@ class CBFQP:
         if not math.isfinite(s):
             _vector("u_ref", u, self.m)
             _vector("grad", a, self.m)
+            s = math.nan  # finite vectors whose product overflowed: sign unknown
         return u, a, h, s
 
     def _extra(self, G: Any, g: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:

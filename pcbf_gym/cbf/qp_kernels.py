@@ -57,16 +57,38 @@ class QPOutputs:
 
 
 @wp.func
-def closed_form_qp(u_ref: wp.vec3, a: wp.vec3, b: float, w_inv: wp.mat33) -> wp.vec3:
+def all_finite(v: wp.vec3) -> bool:
+    """Whether every component of ``v`` is finite (``length_sq`` could overflow)."""
+    return wp.isfinite(v[0]) and wp.isfinite(v[1]) and wp.isfinite(v[2])
+
+
+@wp.func
+def closed_form_qp(u_ref: wp.vec3, a: wp.vec3, b: float, w_inv: wp.mat33):
     """``argmin (u-u_ref)^T W (u-u_ref) s.t. a.u >= b`` (one constraint, no bounds).
 
-    Returns ``u_ref`` when the constraint is inactive. The caller handles ``a = 0``.
+    Returns ``(u, code)``: code 0 where the constraint is inactive (``u = u_ref``), 1
+    where ``u`` is the projection, 2 where it binds but no reliable action exists
+    (``a^T W^-1 a <= 1e-12``, or a non-finite intermediate; the caller falls back).
+    ``a`` and ``b`` are divided by ``max_k |a_k|`` first, which leaves the problem
+    unchanged and keeps ``a^T W^-1 a`` from overflowing float32 for a large gradient.
     """
-    viol = b - wp.dot(a, u_ref)
+    size = wp.max(wp.max(wp.abs(a[0]), wp.abs(a[1])), wp.abs(a[2]))
+    if size == 0.0:
+        if b <= 0.0:
+            return u_ref, 0
+        return u_ref, 2
+    an = a / size
+    viol = b / size - wp.dot(an, u_ref)
     if viol <= 0.0:
-        return u_ref
-    w_a = w_inv * a
-    return u_ref + (viol / wp.dot(a, w_a)) * w_a
+        return u_ref, 0
+    w_a = w_inv * an
+    denom = wp.dot(an, w_a)
+    if size * size * denom <= _TINY:
+        return u_ref, 2
+    u = u_ref + (viol / denom) * w_a
+    if not all_finite(u):
+        return u_ref, 2
+    return u, 1
 
 
 @wp.func
@@ -84,12 +106,10 @@ def qp_action(u_ref: wp.vec3, grad: wp.vec3, h: float, gamma: float, w_inv: wp.m
         return u_ref, wp.uint8(0), status
     if status == STATUS_NONFINITE:
         return wp.vec3(0.0), wp.uint8(1), status
-    b = -gamma * h
-    if wp.dot(grad, u_ref) >= b:
-        return u_ref, wp.uint8(0), status
-    if wp.dot(grad, w_inv * grad) <= _TINY:
+    u, code = closed_form_qp(u_ref, grad, -gamma * h, w_inv)
+    if code == 2:
         return wp.vec3(0.0), wp.uint8(1), STATUS_INFEASIBLE
-    return closed_form_qp(u_ref, grad, b, w_inv), wp.uint8(1), status
+    return u, wp.uint8(code), status
 
 
 @wp.func
@@ -116,7 +136,7 @@ def qp_closed_form_kernel(
     b = wp.tid()
     hb = h[b]
     status = STATUS_OK
-    if wp.isnan(hb) or not wp.isfinite(wp.length_sq(grad[b])):
+    if wp.isnan(hb) or not all_finite(grad[b]):
         status = STATUS_NONFINITE
     elif hb == wp.inf:
         status = STATUS_EMPTY

@@ -14,7 +14,7 @@ from typing import Any
 import warp as wp
 
 import pcbf_gym.cbf.qp_kernels as K
-from pcbf_gym.cbf.warp_interop import array_kind, export, wrap
+from pcbf_gym.cbf.warp_interop import SizeCache, array_kind, export, wrap
 
 __all__ = ["QPBuffers", "WarpQP", "qp_struct"]
 
@@ -66,8 +66,18 @@ class WarpQP:
             raise ValueError(f"the Warp batched QP is 3-D (vx, vy, wz); this CBFQP has m={qp.m}")
         self._w_inv = wp.mat33(*qp.W_inv.ravel().tolist())
         self._gamma = float(qp.config.gamma)
-        self._buffers: dict[tuple[int, str], tuple[QPBuffers, wp.array]] = {}
+        self._buffers: SizeCache[tuple[QPBuffers, wp.array]] = SizeCache(
+            self._allocate, self._views_clear
+        )
         self._views: dict[tuple[int, str], Any] = {}
+
+    @staticmethod
+    def _allocate(key: tuple[int, str]) -> tuple[QPBuffers, wp.array]:
+        b, device = key
+        return QPBuffers.allocate(b, device), wp.zeros(b, dtype=int, device=device)
+
+    def _views_clear(self) -> None:
+        self._views.clear()
 
     def __call__(self, u_ref: Any, h: Any, grad: Any) -> tuple[Any, Any, Any]:
         """Solve on ``u_ref``'s device; returns ``(u, active, fallback)`` of its kind."""
@@ -77,11 +87,7 @@ class WarpQP:
             device = str(u_ref.device)
         else:
             device = "cpu" if u_ref.device.type == "cpu" else f"cuda:{u_ref.device.index or 0}"
-        bufs = self._buffers.get((b, device))
-        if bufs is None:
-            status = wp.zeros(b, dtype=int, device=device)
-            bufs = self._buffers[(b, device)] = (QPBuffers.allocate(b, device), status)
-        buf, status = bufs
+        buf, status = self._buffers.get((b, device))
         qp = qp_struct(wrap(u_ref, wp.vec3, (b,), device, "u_ref", None), self._w_inv, self._gamma)
         h_arr = wrap(h, wp.float32, (b,), device, "h", None)
         grad_arr = wrap(grad, wp.vec3, (b,), device, "grad", None)

@@ -9,8 +9,13 @@ the barrier is their softmin. Its gradient ``Lg h`` maps the body velocity comma
 **Softmin bound.** With the paper's 1/N inside the log (``softmin="mean"``),
 ``min_j h_j <= h <= min_j h_j + delta ln N``: ``h >= 0`` proves every point outside the
 Vessel only when ``beta - 1 > delta ln N``. A call whose cloud breaks that condition
-raises ``ValueError``. ``softmin="sum"`` drops the 1/N, which makes ``h`` a lower bound
-of the minimum (``min - delta ln N <= h <= min``): conservative for any ``N``.
+raises ``ValueError``. ``N`` is the number of valid points: the cloud's rows, and in a
+masked batch each env's valid slots (on both backends). ``softmin="sum"`` drops the 1/N,
+which makes ``h`` a lower bound of the minimum (``min - delta ln N <= h <= min``):
+conservative for any ``N``.
+
+**Far points** are moved in to a bounded distance first (``vessel_math.pull_in``), so a
+finite cloud always gives a finite ``h`` and gradient, on both backends alike.
 
 Example:
     >>> import numpy as np
@@ -142,6 +147,8 @@ class Vessel:
         self._coef = vessel_math.feature_coef(self._inv_axes_sq, self.config.order)
         self._center = np.asarray(self.config.center_b)
         self._offset = bool(self._center.any())
+        # growth above this may come from a point beyond vessel_math.far_radius
+        self._far_growth = vessel_math.FAR_GROWTH / 3.0
         self._warp: WarpVessel | None = None
         if backend == "warp":
             from pcbf_gym.cbf.vessel_warp import WarpVessel
@@ -166,6 +173,16 @@ class Vessel:
         """Build a Vessel from a :class:`VesselConfig`."""
         c = config
         return cls(c.semi_axes, c.order, c.beta, c.delta, c.softmin, backend, device, c.center_b)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle, copy and deep-copy as config + backend + device.
+
+        The Warp runtime holds device buffers and recorded launches (ctypes pointers,
+        not picklable); the copy builds its own, so it can live in another process
+        (e.g. a subprocess vector env) or be deep-copied by a wrapper's recorded
+        constructor arguments.
+        """
+        return Vessel.from_config, (self.config, self.backend, self.device)
 
     def __repr__(self) -> str:
         c = self.config
@@ -201,10 +218,11 @@ class Vessel:
         c = self.config
         center = self._center if self._offset else None
         alpha = vessel_math.growth(p, self._inv_axes_sq, c.order, center)
+        if not alpha.max() <= self._far_growth:  # NaN input, or a point to pull in
+            p = self._pulled_in(p)
+            alpha = vessel_math.growth(p, self._inv_axes_sq, c.order, center)
         j = int(alpha.argmin())
         a_min = alpha[j]
-        if not math.isfinite(alpha.max()):
-            raise_nonfinite(p)
         # Only points with a non-zero float64 weight matter (see WEIGHT_CUTOFF).
         near = np.flatnonzero(alpha <= a_min + self._cutoff)
         w = np.exp((a_min - alpha.take(near)) * (1.0 / c.delta))
@@ -220,6 +238,13 @@ class Vessel:
         h_min = float(a_min) - c.beta
         h = h_min + vessel_math.softmin_offset(float(s), n, c.delta, c.softmin)
         return VesselResult(h, h_min, twist_to_u(twist), twist, j, n)
+
+    def _pulled_in(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``p`` with its far points moved in (``vessel_math.pull_in``); raises on NaN/inf."""
+        if not np.isfinite(p).all():
+            raise_nonfinite(p)
+        q = vessel_math.pull_in(p - self._center, self._inv_axes_sq, self.config.order)
+        return q + self._center
 
     def check_count(self, n: int) -> None:
         """Check that a cloud of ``n`` points keeps the softmin bound (module docstring).
@@ -290,6 +315,7 @@ def _numpy_batch(
         env, slot = np.nonzero(~np.isfinite(p).all(axis=2))
         where = list(zip(env[:5].tolist(), slot[:5].tolist(), strict=True))
         raise ValueError(f"points_b has NaN or inf at valid (env, slot) {where}")
+    p = vessel_math.pull_in(p, inv_axes_sq, c.order)
     alpha = vessel_math.growth(p, inv_axes_sq, c.order)
     f = vessel_math.features(np.swapaxes(p, 1, 2), inv_axes_sq, c.order)
     coef = vessel_math.feature_coef(inv_axes_sq, c.order)

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from pcbf_gym.cbf.qp_kernels import QPOutputs, QPParams, write_qp_result
+from pcbf_gym.cbf.qp_kernels import QPOutputs, QPParams, all_finite, write_qp_result
 from pcbf_gym.cbf.vessel_types import STATUS_EMPTY, STATUS_NONFINITE, STATUS_OK
 
 vec6 = wp.types.vector(length=6, dtype=wp.float32)
@@ -36,6 +36,8 @@ class VesselParams:
 
     Attributes:
         inv_axes_sq: ``1 / semi_axes^2``, 1/m^2.
+        inv_axes: ``1 / semi_axes``, 1/m.
+        far_radius: ``vessel_math.far_radius(order)``, semi-axes.
         center: The Vessel's centre in the body frame, m.
         order: Ellipsoid order ``d``.
         beta: Safety margin.
@@ -44,6 +46,8 @@ class VesselParams:
     """
 
     inv_axes_sq: wp.vec3
+    inv_axes: wp.vec3
+    far_radius: float
     center: wp.vec3
     order: int
     beta: float
@@ -84,6 +88,21 @@ def vessel_alpha(p: wp.vec3, inv_axes_sq: wp.vec3, order: int) -> float:
         + int_pow(p[1] * p[1] * inv_axes_sq[1], order)
         + int_pow(p[2] * p[2] * inv_axes_sq[2], order)
     )
+
+
+@wp.func
+def pull_in(q: wp.vec3, inv_axes: wp.vec3, far_radius: float) -> wp.vec3:
+    """``q`` moved in to ``far_radius`` semi-axes if beyond (``vessel_math.pull_in``)."""
+    size = wp.max(wp.max(wp.abs(q[0]), wp.abs(q[1])), wp.abs(q[2]))
+    if size > 0.0:
+        unit = q / size
+        reach = wp.max(
+            wp.max(wp.abs(unit[0]) * inv_axes[0], wp.abs(unit[1]) * inv_axes[1]),
+            wp.abs(unit[2]) * inv_axes[2],
+        )
+        if size > far_radius / reach:
+            return unit * (far_radius / reach)
+    return q
 
 
 @wp.func
@@ -211,10 +230,11 @@ def vessel_filter_kernel(
     for j in range(t, n, wp.block_dim()):
         if point_valid(mask, use_mask, b, j):
             p = points[b, j] - v.center
+            bad = wp.max(bad, wp.where(all_finite(p), 0.0, 1.0))
+            p = pull_in(p, v.inv_axes, v.far_radius)
             a = vessel_alpha(p, v.inv_axes_sq, v.order)
             g = vessel_grad_alpha(p, v.inv_axes_sq, v.order)
             c = wp.cross(p, g)
-            bad = wp.max(bad, wp.where(wp.isfinite(a), 0.0, 1.0))
             count += 1.0
             m_new = wp.min(m, a)
             index = wp.where(a < m, float(j), index)

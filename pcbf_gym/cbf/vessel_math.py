@@ -20,6 +20,14 @@ Both sums are linear in the weights, so they are computed as one product ``F @ w
 is ``-coef * (F @ w) / sum(w)``. For ``d = 1``, ``g = 2 ia p`` and
 ``p x g = 2 (yz (ia_z - ia_y), zx (ia_x - ia_z), xy (ia_y - ia_x))``, so ``F`` holds
 ``(x, y, z, yz, zx, xy)``: no per-point gradient is ever formed.
+
+**Far points.** ``alpha`` grows like ``r^(2d)`` with the distance ``r`` in semi-axes,
+so a finite point can overflow it (float32 on Warp: order 16 beyond ~20 semi-axes, order
+4 at ~20 km). :func:`pull_in` moves every point with ``max_k |q_k| / ax_k > R`` in along
+its ray from the Vessel centre to that bound ``R = (FAR_GROWTH / 3)^(1/(2d))``
+(:func:`far_radius`): its ``alpha`` is then between ``FAR_GROWTH / 3`` and
+``FAR_GROWTH``, huge and finite, and never above the true value (moving a point closer
+only lowers ``h``: conservative). Both backends apply it, so they agree on such input.
 """
 
 from __future__ import annotations
@@ -32,9 +40,11 @@ from numpy.typing import NDArray
 __all__ = [
     "SOFTMIN_MODES",
     "WEIGHT_CUTOFF",
+    "far_radius",
     "feature_coef",
     "features",
     "growth",
+    "pull_in",
     "shift_moment",
     "softmin_offset",
 ]
@@ -48,7 +58,46 @@ SOFTMIN_MODES = ("mean", "sum")
 #: so the single-cloud path skips them without changing the result.
 WEIGHT_CUTOFF = 746.0
 
+#: Largest growth value a point keeps (see "Far points" above). With it the growth, its
+#: gradient and the twist features of any order stay finite in float32 (max 3.4e38), and
+#: it stays below the Warp kernel's running-minimum start (1e30).
+FAR_GROWTH = 1e28
+
 _ONES3 = np.ones(3)
+
+
+def far_radius(order: int) -> float:
+    """``R``, in semi-axes, beyond which :func:`pull_in` moves a point in (order ``d``)."""
+    return (FAR_GROWTH / 3.0) ** (0.5 / order)
+
+
+def pull_in(
+    q: NDArray[np.float64], inv_axes_sq: NDArray[np.float64], order: int
+) -> NDArray[np.float64]:
+    """Points relative to the Vessel centre with the far ones moved in to ``far_radius``.
+
+    Computed on ``q / max_k |q_k|`` so that no finite input overflows.
+
+    Args:
+        q: ``(..., 3)`` float64, m, finite, body-frame offsets from the Vessel centre.
+        inv_axes_sq: ``(3,)`` float64, ``1 / (a^2, b^2, c^2)`` in 1/m^2.
+        order: Vessel order ``d >= 1``.
+
+    Returns:
+        ``(..., 3)``: ``q`` itself where no point is beyond ``far_radius(order)``
+        semi-axes (along any axis), else a copy with those points on that bound.
+    """
+    size = np.abs(q).max(axis=-1, keepdims=True)
+    nonzero = size > 0.0
+    unit = q / np.where(nonzero, size, 1.0)
+    # |q_k| / ax_k = size * reach; reach >= min_k 1 / ax_k where the point is not 0
+    reach = (np.abs(unit) * np.sqrt(inv_axes_sq)).max(axis=-1, keepdims=True)
+    reach = np.where(nonzero, reach, 1.0)
+    radius = far_radius(order)
+    far = size > radius / reach
+    if not far.any():
+        return q
+    return np.where(far, unit * (radius / reach), q)
 
 
 def growth(

@@ -98,15 +98,9 @@ def empty_result() -> VesselResult:
 
 
 def raise_nonfinite(points_b: NDArray[np.floating]) -> None:
-    """Raise ``ValueError`` naming the non-finite rows of an ``(N, 3)`` cloud.
-
-    Called once a growth value came out non-finite; with every row finite that means
-    the coordinates overflowed it, which is reported instead.
-    """
+    """Raise ``ValueError`` naming the non-finite rows of an ``(N, 3)`` cloud."""
     bad = np.flatnonzero(~np.isfinite(points_b).all(axis=1))
-    if bad.size:
-        raise ValueError(f"points_b has NaN or inf coordinates in rows {bad[:10].tolist()}")
-    raise ValueError("points_b coordinates overflow the Vessel's growth value (|p| far too large)")
+    raise ValueError(f"points_b has NaN or inf coordinates in rows {bad[:10].tolist()}")
 
 
 def raise_on_status(status: NDArray[np.integer]) -> None:

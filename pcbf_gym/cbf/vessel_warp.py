@@ -1,7 +1,10 @@
 """Warp runtime of the Vessel: buffers allocated once per batch size, one launch per call.
 
-:class:`WarpVessel` owns the output buffers for each ``(B, N)`` it has seen and reuses
-them, so after the first call of a given size a call allocates no device memory. The
+:class:`WarpVessel` owns the output buffers for the batch sizes it has seen recently and
+reuses them, so after the first call of a given size a call allocates no device memory.
+The outputs depend on ``B`` only; on a GPU the staging buffers of host input also on
+``N``. At most ``warp_interop.SIZE_CACHE_CAPACITY`` buffer sets are kept (least recently
+used first out), so a sensor whose point count varies per scan keeps memory bounded. The
 kernel (``vessel_kernels.vessel_filter_kernel``) optionally fuses the closed-form
 CBF-QP (:mod:`pcbf_gym.cbf.qp_warp`); :class:`pcbf_gym.cbf.batch_filter.BatchSafetyFilter`
 uses that.
@@ -17,6 +20,7 @@ import numpy as np
 import warp as wp
 
 import pcbf_gym.cbf.vessel_kernels as K
+import pcbf_gym.cbf.vessel_math as vessel_math
 from pcbf_gym.cbf.qp_warp import QPBuffers, qp_struct
 from pcbf_gym.cbf.vessel_types import (
     VesselBatchResult,
@@ -26,6 +30,7 @@ from pcbf_gym.cbf.vessel_types import (
     twist_to_u,
 )
 from pcbf_gym.cbf.warp_interop import (
+    SizeCache,
     array_kind,
     batch_shape,
     check_device,
@@ -100,24 +105,35 @@ class WarpVessel:
         inv = 1.0 / np.square(np.asarray(config.semi_axes))
         params = K.VesselParams()
         params.inv_axes_sq = wp.vec3(*inv.tolist())
+        params.inv_axes = wp.vec3(*np.sqrt(inv).tolist())
+        params.far_radius = vessel_math.far_radius(config.order)
         params.center = wp.vec3(*config.center_b)
         params.order, params.beta, params.delta = config.order, config.beta, config.delta
         params.mean_mode = int(config.softmin == "mean")
         self._params = params
         self._gpu = not wp.get_device(self.device).is_cpu
         self._block_dim = CUDA_BLOCK_DIM if self._gpu else 1
-        self._buffers: dict[tuple[int, int], WarpBuffers] = {}
+        self._buffers: SizeCache[WarpBuffers] = SizeCache(
+            lambda key: WarpBuffers.allocate(*key, self.device), self._forget_buffers
+        )
         self._views: dict[tuple[int, str], Any] = {}
         self._no_mask = wp.zeros((1, 1), dtype=wp.uint8, device=self.device)
         self._no_u = wp.zeros(1, dtype=wp.vec3, device=self.device)
         self._launches: dict[tuple, wp.Launch] = {}
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle/deepcopy as config + device: buffers and launches are rebuilt on use."""
+        return type(self), (self.config, self.device)
+
     def buffers(self, b: int, n: int) -> WarpBuffers:
         """The reused buffers for batch shape ``(b, n)``, allocated on first use."""
-        buf = self._buffers.get((b, n))
-        if buf is None:
-            buf = self._buffers[(b, n)] = WarpBuffers.allocate(b, n, self.device)
-        return buf
+        # Only GPU staging depends on N; on the CPU every N of one B shares a set.
+        return self._buffers.get((b, n if self._gpu else 0))
+
+    def _forget_buffers(self) -> None:
+        """Drop what refers to the buffers about to be evicted (launches, views)."""
+        self._launches.clear()
+        self._views.clear()
 
     def launch(
         self,
@@ -131,12 +147,21 @@ class WarpVessel:
         Args:
             points: ``(B, N, 3)`` float32 (numpy/torch) or ``(B, N)`` ``wp.vec3``.
             mask: ``(B, N)`` bool/uint8 or None.
-            check_count: Callable raising on a slot count that breaks the softmin bound.
+            check_count: Callable raising on a point count that breaks the softmin bound.
+                It is applied to the valid points per env, as on the numpy backend;
+                only when the slot count ``N`` alone could break it are the kernel's
+                counts read back to the host for it.
             qp: ``(u_ref (B, 3), W^-1, gamma, key)`` to fuse the closed-form QP (``key``: a
                 hashable of ``W^-1``'s values, for the launch cache), or None.
         """
         kind, b, n = batch_shape(points)
-        check_count(n)
+        try:
+            check_count(n)
+            counts_ok = True
+        except ValueError:
+            if mask is None:
+                raise
+            counts_ok = False
         buf = self.buffers(b, n)
         pts = wrap(points, wp.vec3, (b, n), self.device, "points_b", buf.points_staging)
         if mask is None:
@@ -158,6 +183,8 @@ class WarpVessel:
             cmd = self._record_launch(buf, pts, m, use_mask, qp_params)
             self._launches[key] = cmd
         cmd.launch()
+        if not counts_ok:
+            check_count(int(buf.count.numpy().max()))
         return buf, kind
 
     def _record_launch(

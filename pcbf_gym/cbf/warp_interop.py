@@ -9,13 +9,15 @@ caller's kind: numpy in, numpy out; torch in, torch out; Warp in, Warp out.
 from __future__ import annotations
 
 import ctypes
-from collections.abc import Callable
-from typing import Any
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 import warp as wp
 
 __all__ = [
+    "SizeCache",
     "array_kind",
     "batch_shape",
     "check_device",
@@ -27,6 +29,53 @@ __all__ = [
 
 # torch interop needs Warp's runtime; init is idempotent and cheap after the first call.
 wp.init()
+
+V = TypeVar("V")
+
+#: Buffer sets a runtime keeps by default: a sensor whose point count varies per scan
+#: would otherwise leave one set per count it ever returned.
+SIZE_CACHE_CAPACITY = 8
+
+
+class SizeCache(Generic[V]):
+    """Least-recently-used map from an input size to the buffers built for it.
+
+    The Warp runtimes allocate their buffers per input shape; this bounds how many sets
+    stay alive. Evicting an entry calls ``on_evict`` first, so that anything holding the
+    evicted buffers (recorded launches, cached array views keyed by ``id``) is dropped
+    with them and never replays into, or aliases, freed memory.
+
+    Args:
+        build: ``build(key) -> value``, called on a miss.
+        on_evict: Called with no argument before an entry is evicted.
+        capacity: Entries kept, >= 1.
+    """
+
+    def __init__(
+        self,
+        build: Callable[[Any], V],
+        on_evict: Callable[[], None],
+        capacity: int = SIZE_CACHE_CAPACITY,
+    ) -> None:
+        if not isinstance(capacity, int) or capacity < 1:
+            raise ValueError(f"capacity must be an integer >= 1, got {capacity!r}")
+        self._build, self._on_evict, self.capacity = build, on_evict, capacity
+        self._entries: OrderedDict[Hashable, V] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def get(self, key: Hashable) -> V:
+        """The entry of ``key``, built (evicting the least recently used one) on a miss."""
+        value = self._entries.get(key)
+        if value is not None:
+            self._entries.move_to_end(key)
+            return value
+        if len(self._entries) >= self.capacity:
+            self._on_evict()
+            self._entries.popitem(last=False)
+        value = self._entries[key] = self._build(key)
+        return value
 
 
 def check_device(device: str) -> str:

@@ -140,6 +140,15 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         """
         return self.lidar.pos_bs.copy()
 
+    @property
+    def max_cloud_points(self) -> int:
+        """Most points ``info["points_b"]`` can hold: the LiDAR's ray count.
+
+        A wrapper checks settings that depend on the cloud size against it when it is
+        built (e.g. the Vessel's softmin bound ``beta - 1 > delta ln N``).
+        """
+        return int(self.lidar.num_rays)
+
     def _bind(self) -> None:
         self.model, self.data = self._pool.model, self._pool.data
         self.robot.bind(self.model, self.data)

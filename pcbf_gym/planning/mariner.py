@@ -200,6 +200,18 @@ class Mariner:
         elif warp_kernel is not None:
             raise ValueError(f"warp_kernel needs backend='warp', got {warp_kernel!r}")
         self.device = self._warp.device if self._warp is not None else "cpu"
+        self._warp_kernel = warp_kernel
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle, copy and deep-copy as config + backend + device (+ custom angles).
+
+        The Warp runtime holds device buffers and recorded launches (ctypes pointers,
+        not picklable); the copy builds its own. A callable ``distribution`` must itself
+        be picklable (a module-level function, not a lambda).
+        """
+        custom = self.config.distribution == "custom"
+        angles = self.angles.copy() if custom else None
+        return _rebuild, (self.config, self.backend, self.device, angles, self._warp_kernel)
 
     @property
     def runtime(self) -> WarpMariner | None:
@@ -308,6 +320,13 @@ class Mariner:
         subgoal[rows] = tips[rows, index[rows]]
         status = np.where(ok, 0, 1).astype(np.int32)
         return MarinerBatchResult(subgoal, index, ok, scales, tips, valid, self.angles, status)
+
+
+def _rebuild(
+    config: MarinerConfig, backend: str, device: str, angles: Any, warp_kernel: str | None
+) -> Mariner:
+    """A :class:`Mariner` from the arguments :meth:`Mariner.__reduce__` saved."""
+    return Mariner(config, backend, device, angles=angles, warp_kernel=warp_kernel)
 
 
 def _host_batch(

@@ -1,7 +1,9 @@
 """Warp runtime of Mariner: buffers allocated once per batch size, recorded launches.
 
-:class:`WarpMariner` owns the output buffers for each ``(B, N)`` it has seen and reuses
-them; each call replays recorded launches (``record_cmd=True``): the needle scales
+:class:`WarpMariner` owns the output buffers for the ``(B, N)`` it has seen recently and
+reuses them (at most ``warp_interop.SIZE_CACHE_CAPACITY`` sets, least recently used
+first out, so a sensor whose point count varies per scan keeps memory bounded); each
+call replays recorded launches (``record_cmd=True``): the needle scales
 (:data:`KERNELS`; ``"window"`` presets them with ``window_init_kernel`` first) and the
 choice of the subgoal (``choose_kernel``). Host (numpy) input is copied into reused
 staging buffers, so after the first call of a given size a call allocates no device
@@ -20,6 +22,7 @@ import warp as wp
 import pcbf_gym.planning.mariner_kernels as K
 import pcbf_gym.planning.mariner_math as mariner_math
 from pcbf_gym.cbf.warp_interop import (
+    SizeCache,
     array_kind,
     batch_shape,
     check_device,
@@ -145,18 +148,22 @@ class WarpMariner:
         win.a, win.order = a, config.order
         win.prune_radius = mariner_math.prune_radius(a, win.b, config.s_max)
         self.window = win
-        self._buffers: dict[tuple[int, int], WarpMarinerBuffers] = {}
+        self._buffers: SizeCache[WarpMarinerBuffers] = SizeCache(
+            lambda key: WarpMarinerBuffers.allocate(*key, self._n, self.device),
+            self._forget_buffers,
+        )
         self._views: dict[tuple[int, str], Any] = {}
         self._no_mask = wp.zeros((1, 1), dtype=wp.uint8, device=self.device)
         self._launches: dict[tuple, tuple[wp.Launch, ...]] = {}
 
     def buffers(self, b: int, n_pts: int) -> WarpMarinerBuffers:
         """The reused buffers for batch shape ``(b, n_pts)``, allocated on first use."""
-        buf = self._buffers.get((b, n_pts))
-        if buf is None:
-            buf = WarpMarinerBuffers.allocate(b, n_pts, self._n, self.device)
-            self._buffers[(b, n_pts)] = buf
-        return buf
+        return self._buffers.get((b, n_pts))
+
+    def _forget_buffers(self) -> None:
+        """Drop what refers to the buffers about to be evicted (launches, views)."""
+        self._launches.clear()
+        self._views.clear()
 
     def launch(self, points: Any, target: Any, mask: Any | None) -> tuple[WarpMarinerBuffers, str]:
         """Wrap the inputs, replay (or record) the launches; return buffers and kind.

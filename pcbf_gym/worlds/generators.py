@@ -308,7 +308,8 @@ def load_worlds_yaml(path: str | Path) -> list[World]:
 
     Raises:
         FileNotFoundError: If ``path`` does not exist.
-        ConfigError: On an unexpected layout or unknown keys (the message names the world).
+        ConfigError: On an unexpected layout, an empty list (nothing to sample episodes
+            from) or unknown keys (the message names the file and the world).
     """
     path = Path(path)
     with path.open() as f:
@@ -321,6 +322,8 @@ def load_worlds_yaml(path: str | Path) -> list[World]:
         data = data["worlds"]
     if not isinstance(data, list):
         raise ConfigError(f"{path}: expected a list of worlds, got {type(data).__name__}")
+    if not data:
+        raise ConfigError(f"{path}: the list of worlds is empty; give at least one world")
     worlds = []
     for i, item in enumerate(data):
         try:

@@ -14,6 +14,10 @@ Where the rays start: an env may declare ``cloud_origin_b``, ``(3,)`` m in the b
 frame (Go2Nav: its LiDAR mount, 0.25 m above the base). The Vessel and Mariner wrappers
 centre on it by default, so moving the sensor moves them along.
 
+The largest cloud: an env may declare ``max_cloud_points``, the most points one
+observation's cloud can hold (Go2Nav: its LiDAR's ray count). The safety filters check
+the Vessel's softmin bound against it when they are built, not at the first large scan.
+
 The pose, where a wrapper needs one (to hold a world-frame target between updates), is
 read from ``info["pose"]`` = ``(x, y, yaw)`` in the world frame.
 """
@@ -27,8 +31,9 @@ import gymnasium as gym
 import numpy as np
 
 from pcbf_gym.sensors.point_cloud import as_points
+from pcbf_gym.utils.checks import integer
 
-__all__ = ["CloudSource", "cloud_origin_b", "pose_from_info"]
+__all__ = ["CloudSource", "cloud_origin_b", "max_cloud_points", "pose_from_info"]
 
 
 class CloudSource:
@@ -106,3 +111,24 @@ def cloud_origin_b(env: Any) -> tuple[float, float, float]:
     if origin is None:
         return (0.0, 0.0, 0.0)
     return tuple(float(v) for v in origin)  # type: ignore[return-value]
+
+
+def max_cloud_points(env: Any) -> int | None:
+    """The most points one of ``env``'s clouds can hold, or None if it declares no bound.
+
+    ``env.unwrapped.max_cloud_points`` for a single env, the largest of the sub-envs'
+    values for a vector env.
+
+    Raises:
+        ValueError: If a declared value is not an integer >= 0.
+    """
+    if isinstance(env, gym.vector.VectorEnv):
+        try:
+            values = list(env.get_attr("max_cloud_points"))
+        except AttributeError:
+            return None
+    else:
+        values = [getattr(env.unwrapped, "max_cloud_points", None)]
+    if any(v is None for v in values):
+        return None
+    return max(integer("max_cloud_points", v, minimum=0) for v in values)

@@ -15,6 +15,7 @@ policy's action), ``u_safe`` (the applied one), ``intervention`` (``|u - u_ref|`
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -25,11 +26,11 @@ import numpy as np
 from gymnasium import spaces
 
 from pcbf_gym.cbf import CBFQP, Barrier, CBFQPConfig, Vessel, VesselConfig
-from pcbf_gym.config import Config, coerce, replace, require
+from pcbf_gym.config import Config, ConfigError, coerce, replace, require
 from pcbf_gym.utils import checks
-from pcbf_gym.wrappers.cloud_source import CloudSource, cloud_origin_b
+from pcbf_gym.wrappers.cloud_source import CloudSource, cloud_origin_b, max_cloud_points
 
-__all__ = ["SafetyFilterConfig", "VesselSafetyFilter"]
+__all__ = ["SafetyFilterConfig", "VesselSafetyFilter", "check_cloud_size"]
 
 
 @dataclass(frozen=True)
@@ -98,6 +99,8 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
 
     Raises:
         TypeError: If the action space is not a 3-D or 6-D ``Box``.
+        ConfigError: If a setting is invalid, e.g. a Vessel softmin that breaks
+            ``beta - 1 > delta ln N`` for the env's largest cloud (``max_cloud_points``).
 
     Example:
         >>> import gymnasium as gym, pcbf_gym                        # doctest: +SKIP
@@ -131,6 +134,7 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         if barrier is not None and not isinstance(barrier, Barrier):
             raise TypeError(f"barrier must be callable as barrier(points_b), got {barrier!r}")
         self.barrier = barrier if barrier is not None else Vessel.from_config(cfg.vessel_for(env))
+        check_cloud_size(self.barrier, env)
         box = env.action_space
         m = box.shape[0]
         qp_cfg = cfg.qp
@@ -198,3 +202,28 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     def last_safety_info(self) -> dict[str, Any] | None:
         """``info["safety"]`` of the latest filtered action."""
         return self._last
+
+
+def check_cloud_size(barrier: Any, env: Any) -> None:
+    """Check a :class:`~pcbf_gym.cbf.Vessel` barrier against the env's largest cloud.
+
+    The softmin bound ``beta - 1 > delta ln N`` (``softmin="mean"``) must hold for every
+    cloud the env can produce; checking it for ``N = max_cloud_points`` (see
+    :func:`~pcbf_gym.wrappers.cloud_source.max_cloud_points`) when a wrapper is built
+    turns a mid-episode failure into a configuration error. Other barriers, and envs
+    that declare no bound, are not checked.
+
+    Raises:
+        ConfigError: Naming the Vessel settings to change.
+    """
+    n = max_cloud_points(env)
+    if n is None or not isinstance(barrier, Vessel) or n <= barrier.config.max_points:
+        return
+    c = barrier.config
+    ln_n = math.log(n)
+    raise ConfigError(
+        f"vessel: beta={c.beta:g}, delta={c.delta:g} with softmin='mean' allow clouds of at "
+        f"most {c.max_points:g} points (beta - 1 > delta ln N), but the env's clouds hold up "
+        f"to max_cloud_points={n}: set vessel.delta below {(c.beta - 1.0) / ln_n:.4g}, "
+        f"vessel.beta above {1.0 + c.delta * ln_n:.4g}, or vessel.softmin='sum'"
+    )

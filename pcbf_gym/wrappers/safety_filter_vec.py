@@ -22,7 +22,7 @@ from gymnasium import spaces
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
 from pcbf_gym.config import coerce, replace
 from pcbf_gym.sensors.point_cloud import as_points
-from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig
+from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, check_cloud_size
 
 __all__ = ["VesselSafetyFilterVec"]
 
@@ -51,6 +51,8 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
 
     Raises:
         TypeError: If the single action space is not a ``(3,)`` Box.
+        ConfigError: If a setting is invalid, e.g. a Vessel softmin that breaks
+            ``beta - 1 > delta ln N`` for the sub-envs' largest cloud (``max_cloud_points``).
     """
 
     def __init__(
@@ -72,9 +74,9 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         gym.vector.VectorActionWrapper.__init__(self, env)
         self.config = cfg = coerce(SafetyFilterConfig, config, overrides)
         closed = replace(cfg.qp, lower=None, upper=None, method="auto")
-        self._batch = BatchSafetyFilter(
-            Vessel.from_config(cfg.vessel_for(env), backend, device), CBFQP(closed)
-        )
+        vessel = Vessel.from_config(cfg.vessel_for(env), backend, device)
+        check_cloud_size(vessel, env)
+        self._batch = BatchSafetyFilter(vessel, CBFQP(closed))
         lo, hi = (cfg.qp.lower, cfg.qp.upper) if cfg.qp.lower is not None else (box.low, box.high)
         bounded = cfg.use_action_bounds or cfg.qp.lower is not None
         self._bounded_qp = (

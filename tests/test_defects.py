@@ -246,3 +246,11 @@ def test_backends_apply_the_softmin_bound_to_valid_points():
     for backend in ("numpy", "warp"):
         with pytest.raises(ValueError, match="N = 30000"):
             Vessel(**tight, backend=backend).batch(pts, mask)
+
+
+# ---------------------------------------------------------------- found by the property tests
+def test_a_batch_with_no_slots_is_all_open_field_on_both_backends():
+    for backend in ("numpy", "warp"):
+        res = Vessel(backend=backend).batch(np.zeros((2, 0, 3)))
+        assert np.all(res.h == np.inf) and res.n_points.tolist() == [0, 0]
+        assert res.status.tolist() == [1, 1] and res.index.tolist() == [-1, -1]

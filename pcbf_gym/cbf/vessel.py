@@ -307,6 +307,8 @@ def _numpy_batch(
     c: VesselConfig,
     check_count: Any,
 ) -> VesselBatchResult:
+    if p.shape[1] == 0:  # no slots: one masked-out slot per env gives the empty results
+        p, m = np.zeros((len(p), 1, 3)), np.zeros((len(p), 1), dtype=bool)
     counts = m.sum(axis=1)
     if counts.size:
         check_count(int(counts.max()))

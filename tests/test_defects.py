@@ -254,3 +254,14 @@ def test_a_batch_with_no_slots_is_all_open_field_on_both_backends():
         res = Vessel(backend=backend).batch(np.zeros((2, 0, 3)))
         assert np.all(res.h == np.inf) and res.n_points.tolist() == [0, 0]
         assert res.status.tolist() == [1, 1] and res.index.tolist() == [-1, -1]
+
+
+def test_validate_flags_reject_strings():
+    pts = np.ones((1, 2, 3))
+    for call in (
+        lambda: Vessel().batch(pts, validate="no"),
+        lambda: Mariner(n_needles=4).batch(pts, np.ones((1, 2)), validate="false"),
+        lambda: BatchSafetyFilter(Vessel(backend="warp"), CBFQP())(pts, [[1, 0, 0]], validate="0"),
+    ):
+        with pytest.raises(ConfigError, match="validate"):
+            call()

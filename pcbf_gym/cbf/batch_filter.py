@@ -17,6 +17,7 @@ import warp as wp
 from pcbf_gym.cbf.qp import CBFQP
 from pcbf_gym.cbf.vessel import Vessel
 from pcbf_gym.cbf.vessel_types import VesselBatchResult
+from pcbf_gym.utils.checks import boolean
 
 __all__ = ["BatchFilterResult", "BatchSafetyFilter"]
 
@@ -79,6 +80,8 @@ class BatchSafetyFilter:
         Returns:
             A :class:`BatchFilterResult`.
         """
+        if validate is not None:
+            boolean("validate", validate)
         warp_runtime = self.vessel.runtime
         if warp_runtime is None:
             res = self.vessel.batch(points_b, mask, validate=validate)

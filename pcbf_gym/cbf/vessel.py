@@ -44,7 +44,15 @@ from pcbf_gym.cbf.vessel_types import (
     raise_nonfinite,
     twist_to_u,
 )
-from pcbf_gym.utils.checks import finite_vector, integer, is_real, one_of, positive, require
+from pcbf_gym.utils.checks import (
+    boolean,
+    finite_vector,
+    integer,
+    is_real,
+    one_of,
+    positive,
+    require,
+)
 
 if TYPE_CHECKING:
     from pcbf_gym.cbf.vessel_warp import WarpVessel
@@ -280,6 +288,8 @@ class Vessel:
         Returns:
             A :class:`VesselBatchResult` in the input's array kind.
         """
+        if validate is not None:
+            boolean("validate", validate)
         if self._warp is not None:
             return self._warp.batch(points_b, mask, validate, self.check_count)
         p, m = _host_batch(points_b, mask)

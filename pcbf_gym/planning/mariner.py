@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 import pcbf_gym.planning.mariner_math as mariner_math
 from pcbf_gym.planning.mariner_math import DISTRIBUTIONS
 from pcbf_gym.planning.mariner_types import MarinerBatchResult, MarinerResult, raise_nonfinite
-from pcbf_gym.utils.checks import in_range, integer, is_real, one_of, positive, require
+from pcbf_gym.utils.checks import boolean, in_range, integer, is_real, one_of, positive, require
 
 if TYPE_CHECKING:
     from pcbf_gym.planning.mariner_warp import WarpMariner
@@ -303,6 +303,8 @@ class Mariner:
         Returns:
             A :class:`MarinerBatchResult` in the input's array kind.
         """
+        if validate is not None:
+            boolean("validate", validate)
         if self._warp is not None:
             return self._warp.batch(points_b, target_b, mask, validate, self.angles)
         p, m, t = _host_batch(points_b, target_b, mask)

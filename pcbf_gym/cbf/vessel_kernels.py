@@ -91,17 +91,21 @@ def vessel_alpha(p: wp.vec3, inv_axes_sq: wp.vec3, order: int) -> float:
 
 
 @wp.func
+def max_abs_scaled(q: wp.vec3, scale: wp.vec3) -> float:
+    """``max_k |q_k| scale_k``."""
+    return wp.max(wp.max(wp.abs(q[0]) * scale[0], wp.abs(q[1]) * scale[1]), wp.abs(q[2]) * scale[2])
+
+
+@wp.func
 def pull_in(q: wp.vec3, inv_axes: wp.vec3, far_radius: float) -> wp.vec3:
-    """``q`` moved in to ``far_radius`` semi-axes if beyond (``vessel_math.pull_in``)."""
-    size = wp.max(wp.max(wp.abs(q[0]), wp.abs(q[1])), wp.abs(q[2]))
-    if size > 0.0:
-        unit = q / size
-        reach = wp.max(
-            wp.max(wp.abs(unit[0]) * inv_axes[0], wp.abs(unit[1]) * inv_axes[1]),
-            wp.abs(unit[2]) * inv_axes[2],
-        )
-        if size > far_radius / reach:
-            return unit * (far_radius / reach)
+    """``q`` moved in to ``far_radius`` semi-axes if beyond (``vessel_math.pull_in``).
+
+    The common case (a point within range) costs one product per axis; only a far
+    point (or one whose scaled size overflowed) is normalised by ``max_k |q_k|``.
+    """
+    if max_abs_scaled(q, inv_axes) > far_radius:
+        unit = q / max_abs_scaled(q, wp.vec3(1.0))
+        return unit * (far_radius / max_abs_scaled(unit, inv_axes))
     return q
 
 

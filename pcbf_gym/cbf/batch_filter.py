@@ -17,6 +17,7 @@ import warp as wp
 from pcbf_gym.cbf.qp import CBFQP
 from pcbf_gym.cbf.vessel import Vessel
 from pcbf_gym.cbf.vessel_types import VesselBatchResult
+from pcbf_gym.utils.checks import boolean
 
 __all__ = ["BatchFilterResult", "BatchSafetyFilter"]
 
@@ -61,6 +62,10 @@ class BatchSafetyFilter:
         self._w_inv = wp.mat33(*qp.W_inv.ravel().tolist())
         self._w_key = tuple(qp.W_inv.ravel().tolist())
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle, copy and deep-copy from the Vessel and the QP (both rebuild their own)."""
+        return BatchSafetyFilter, (self.vessel, self.qp)
+
     def __call__(
         self, points_b: Any, u_ref: Any, mask: Any | None = None, *, validate: bool | None = None
     ) -> BatchFilterResult:
@@ -75,6 +80,8 @@ class BatchSafetyFilter:
         Returns:
             A :class:`BatchFilterResult`.
         """
+        if validate is not None:
+            boolean("validate", validate)
         warp_runtime = self.vessel.runtime
         if warp_runtime is None:
             res = self.vessel.batch(points_b, mask, validate=validate)

@@ -1,7 +1,9 @@
 """Gymnasium registration of pcbf_gym's environments (no MuJoCo import needed).
 
 ``import pcbf_gym`` calls :func:`register_envs`; the environment modules load only when
-an id is made.
+an id is made. Every Go2Nav id also has a ``vector_entry_point``: ``gym.make_vec(id,
+num_envs=N, vectorization_mode="vector_entry_point", device=...)`` builds the
+device-batched :class:`~pcbf_gym.vector.go2_nav_vec.Go2NavVecEnv` (kinematic body).
 
 | id | world |
 | --- | --- |
@@ -38,6 +40,7 @@ def register_envs() -> None:
             register(
                 id=env_id,
                 entry_point="pcbf_gym.envs.go2_nav:Go2NavEnv",
+                vector_entry_point="pcbf_gym.vector.go2_nav_vec:Go2NavVecEnv",
                 max_episode_steps=MAX_EPISODE_STEPS,
                 kwargs=kwargs,
             )

@@ -27,6 +27,7 @@ LAYERS: dict[str, int] = {
     "planning": 2,
     "wrappers": 2,
     "locomotion": 2,
+    "vector": 2,
     "benchmark": 3,
     "baselines": 3,
     "rl": 3,

@@ -51,7 +51,7 @@ import numpy as np
 from gymnasium import spaces
 
 from pcbf_gym.config import from_dict, replace
-from pcbf_gym.envs.config import Go2NavConfig
+from pcbf_gym.envs.config import Go2NavConfig, WorldSourceConfig
 from pcbf_gym.envs.observations import ObservationBuilder
 from pcbf_gym.envs.rewards import reward_terms
 from pcbf_gym.envs.scene import ObstaclePool
@@ -63,7 +63,7 @@ from pcbf_gym.sensors.point_cloud import PointCloud
 from pcbf_gym.utils.frames import to_body
 from pcbf_gym.worlds import World, empty_world, load_worlds_yaml, paper_world, wall_world
 
-__all__ = ["DISTANCE_CAP", "Go2NavEnv"]
+__all__ = ["DISTANCE_CAP", "Go2NavEnv", "choose_world"]
 
 #: ``min_obstacle_distance`` saturates here (m); nothing farther matters for safety.
 DISTANCE_CAP = 10.0
@@ -184,33 +184,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return obs, info
 
     def _choose_world(self, options: dict[str, Any]) -> World:
-        if "world" in options:
-            w = options["world"]
-            if isinstance(w, dict):
-                return World.from_dict(w)
-            if not isinstance(w, World):
-                raise ValueError(
-                    f"options['world'] must be a World or a dict, got {type(w).__name__}"
-                )
-            return w
-        src = self.config.world
-        wid = options.get("world_id")
-        if wid is not None and (
-            isinstance(wid, bool) or not isinstance(wid, (int, np.integer)) or wid < 0
-        ):
-            raise ValueError(f"options['world_id'] must be an integer >= 0, got {wid!r}")
-        if src.source == "paper":
-            k = int(wid) if wid is not None else int(self.np_random.integers(2**31 - 1))
-            return paper_world(k, src.paper)
-        if src.source == "wall":
-            return wall_world(src.wall)
-        if src.source == "empty":
-            return empty_world()
-        worlds = self._yaml_worlds
-        k = int(wid) if wid is not None else int(self.np_random.integers(len(worlds)))
-        if k >= len(worlds):
-            raise ValueError(f"world_id {k} out of range: {src.path} lists {len(worlds)} worlds")
-        return worlds[k]
+        return choose_world(self.config.world, self._yaml_worlds, self.np_random, options)
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         """Apply one body-frame velocity command for ``control_dt``."""
@@ -317,3 +291,47 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
+
+
+def choose_world(
+    source: WorldSourceConfig,
+    yaml_worlds: list[World] | None,
+    rng: np.random.Generator,
+    options: dict[str, Any],
+) -> World:
+    """The world of an episode, as ``Go2NavEnv.reset`` picks it (the batched env too).
+
+    Args:
+        source: Where worlds come from.
+        yaml_worlds: The worlds of ``source.path`` (``source="yaml"``), else None.
+        rng: The env's generator; one draw when no world is given (paper, yaml).
+        options: Reset options: ``world`` (World or dict) or ``world_id`` (int >= 0).
+
+    Raises:
+        ValueError: On a malformed ``world``/``world_id`` or an id out of range.
+    """
+    if "world" in options:
+        w = options["world"]
+        if isinstance(w, dict):
+            return World.from_dict(w)
+        if not isinstance(w, World):
+            raise ValueError(f"options['world'] must be a World or a dict, got {type(w).__name__}")
+        return w
+    wid = options.get("world_id")
+    if wid is not None and (
+        isinstance(wid, bool) or not isinstance(wid, (int, np.integer)) or wid < 0
+    ):
+        raise ValueError(f"options['world_id'] must be an integer >= 0, got {wid!r}")
+    if source.source == "paper":
+        k = int(wid) if wid is not None else int(rng.integers(2**31 - 1))
+        return paper_world(k, source.paper)
+    if source.source == "wall":
+        return wall_world(source.wall)
+    if source.source == "empty":
+        return empty_world()
+    k = int(wid) if wid is not None else int(rng.integers(len(yaml_worlds)))
+    if k >= len(yaml_worlds):
+        raise ValueError(
+            f"world_id {k} out of range: {source.path} lists {len(yaml_worlds)} worlds"
+        )
+    return yaml_worlds[k]

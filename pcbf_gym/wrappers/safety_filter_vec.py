@@ -39,6 +39,13 @@ def _pad(clouds: Any) -> tuple[np.ndarray, np.ndarray]:
     return pts, mask
 
 
+def _host(x: Any, dtype: Any) -> np.ndarray:
+    """A numpy array of ``x`` (numpy, or a torch tensor: a view on the CPU, a copy from CUDA)."""
+    if type(x).__module__.startswith("torch"):
+        x = x.detach().cpu().numpy()
+    return np.asarray(x, dtype=dtype)
+
+
 class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordConstructorArgs):
     """Batched Vessel CBF-QP filter for a vector env with ``(B, 3)`` velocity actions.
 
@@ -89,11 +96,12 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
     def _read(self, obs: Any, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
         if cfg.cloud_source == "obs":
-            return np.asarray(obs[cfg.cloud_key], np.float32), np.asarray(obs[cfg.mask_key]).astype(
-                bool
-            )
+            return _host(obs[cfg.cloud_key], np.float32), _host(obs[cfg.mask_key], bool)
         if cfg.cloud_key not in info:
             raise KeyError(f"info has no {cfg.cloud_key!r} point clouds")
+        padded_mask = info.get(f"{cfg.cloud_key}_mask")
+        if padded_mask is not None:  # a batched env's padded (B, R, 3) clouds + (B, R) mask
+            return _host(info[cfg.cloud_key], np.float32), _host(padded_mask, bool)
         return _pad(info[cfg.cloud_key])
 
     def reset(

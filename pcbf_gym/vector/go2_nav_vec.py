@@ -1,0 +1,419 @@
+"""``Go2NavVecEnv``: N Go2 navigation worlds stepped in one call, on a CPU or CUDA device.
+
+``gym.make_vec("pcbf_gym/Go2Nav-v0", num_envs=N, vectorization_mode="vector_entry_point",
+device="cpu", **config)`` builds it (any ``Go2NavConfig`` override of the single env).
+Every env has its own world (its obstacles packed into fixed-capacity device arrays,
+:class:`~pcbf_gym.vector.worlds.WorldBatch`), its kinematic Go2 (the single env's exact
+arc integration, batched in torch float64, :mod:`pcbf_gym.vector.kinematics`), its LiDAR
+(one Warp launch casts all N x R rays against the floor, rotated boxes and cylinders,
+:class:`~pcbf_gym.vector.raycast.BatchLidar`) and its collision test (the exact distance
+of the robot's collision box to the obstacles, one Warp launch).
+
+## The contract
+Env ``i`` after ``reset(seed=s)`` is ``gym.make(id)`` after ``reset(seed=s + i)``: the
+same world, start, scans (float32; 1e-4 m), collisions, successes, rewards and info,
+under the same actions. Each env keeps a ``numpy.random.Generator`` seeded like the
+single env's ``np_random`` and draws from it exactly as the single env does (world
+choice, command noise, range noise, dropout), so after an autoreset env ``i`` continues
+as the single env does after a ``reset()`` without a seed. A later ``reset(seed=None)``
+also continues every stream. Options: ``{"world_id": k}`` or ``{"world": w}`` applies to
+every env, a length-N list gives one per env (``None`` entries draw as usual);
+autoresets use the world source's default choice, like ``reset()`` of the single env.
+
+## Autoreset: ``AutoresetMode.NEXT_STEP``
+The step after an env's episode ends (terminated or truncated) resets that env instead
+of stepping it: its action is ignored, its reward is 0, terminated and truncated are
+False, and its observation and info are the new episode's first. Truncation happens at
+``max_episode_steps`` (the config field; ``make_vec`` passes the id's 600).
+
+## Returned types
+Observations, rewards (float32), terminated, truncated and numeric info entries are
+torch tensors on ``device``, the single env's keys with a leading batch axis (spaces:
+``single_observation_space``/``single_action_space`` equal the single env's). Info also
+holds Gymnasium's ``_key`` masks ((N,) numpy bool: which envs have the key; the
+``reward_*`` terms are absent for envs that just reset), ``world`` ((N,) numpy object:
+names), and ``points_b`` as the padded ``(N, R, 3)`` float32 cloud with
+``points_b_mask`` ``(N, R)`` bool. Observation tensors are fresh every step.
+
+## Not batched yet
+The legged body (``body="legged"``: use ``vectorization_mode="sync"``), rendering, the
+``highlight`` reset option, and Mariner/global planning on the device. Command noise and
+LiDAR noise/dropout draw on the host (per env, for the exact contract), so they cost host
+time proportional to N; the defaults have none.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+import torch
+import warp as wp
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from pcbf_gym.cbf.warp_interop import check_device
+from pcbf_gym.config import from_dict, replace
+from pcbf_gym.envs.config import Go2NavConfig
+from pcbf_gym.envs.go2_nav import DISTANCE_CAP, choose_world
+from pcbf_gym.envs.observations import ObservationBuilder
+from pcbf_gym.robots import go2_model
+from pcbf_gym.robots.kinematic import KinematicBody
+from pcbf_gym.utils.checks import require
+from pcbf_gym.utils.frames import wrap_angle
+from pcbf_gym.vector.kinematics import apply_batch
+from pcbf_gym.vector.raycast import BatchLidar, BatchScan
+from pcbf_gym.vector.raycast_kernels import Footprint, clearance_kernel
+from pcbf_gym.vector.rewards import reward_terms_batch
+from pcbf_gym.vector.worlds import WorldBatch
+from pcbf_gym.worlds import World, load_worlds_yaml
+
+__all__ = ["Go2NavVecEnv"]
+
+_RESET_OPTIONS = ("world", "world_id")
+
+
+def _config(config: Go2NavConfig | dict | None, overrides: dict[str, Any]) -> Go2NavConfig:
+    if isinstance(config, dict):
+        config = from_dict(Go2NavConfig, config)
+    cfg = config if config is not None else Go2NavConfig()
+    cfg = replace(cfg, **overrides) if overrides else cfg
+    if cfg.body != "kinematic":
+        raise ValueError(
+            f"body={cfg.body!r}: the batched env has only the kinematic body so far; "
+            "for the legged Go2 use gym.make_vec(..., vectorization_mode='sync')"
+        )
+    return cfg
+
+
+class Go2NavVecEnv(gym.vector.VectorEnv):
+    """N Go2 navigation envs stepped together (see the module docstring).
+
+    Args:
+        num_envs: N, >= 1.
+        config: A :class:`Go2NavConfig`, a mapping, or None for the defaults.
+        device: ``"cpu"``, ``"cuda"`` or ``"cuda:K"``: where state, kernels and the
+            returned tensors live.
+        render_mode: Must be None (the batched env does not render).
+        **overrides: :class:`Go2NavConfig` fields, as for the single env.
+
+    Raises:
+        ValueError: On a bad ``num_envs``, device, render mode or an unbatched option.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+        "render_modes": [],
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        config: Go2NavConfig | dict | None = None,
+        device: str = "cpu",
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        ok = isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool)
+        require(ok and num_envs >= 1, "num_envs", num_envs, "an integer >= 1")
+        require(render_mode is None, "render_mode", render_mode, "None (no batched rendering)")
+        self.config = cfg = _config(config, overrides)
+        self.num_envs = n = int(num_envs)
+        self.device = torch.device(check_device(device))
+        self.render_mode = None
+        self._stream = wp.stream_from_torch(self.device) if self.device.type == "cuda" else None
+        self.lidar = BatchLidar(cfg.lidar, cfg.robot, n, str(self.device))
+        azimuths = np.arctan2(self.lidar.dirs_s[:, 1], self.lidar.dirs_s[:, 0])
+        self._obs = ObservationBuilder(cfg, self.lidar.num_rays, azimuths)
+        self.single_observation_space = self._obs.space
+        self.single_action_space = gym.spaces.Box(
+            np.array(cfg.action_low, np.float32), np.array(cfg.action_high, np.float32)
+        )
+        self.observation_space = batch_space(self.single_observation_space, n)
+        self.action_space = batch_space(self.single_action_space, n)
+        self._yaml_worlds = load_worlds_yaml(cfg.world.path) if cfg.world.source == "yaml" else None
+        paper = cfg.world.paper
+        self.worlds = WorldBatch(n, paper.n_vertical + paper.n_horizontal, str(self.device))
+        self._foot = self._footprint()
+        self._init_state()
+
+    def _footprint(self) -> Footprint:
+        robot = KinematicBody(self.config.robot).footprint
+        half, center = go2_model.collision_box_b(
+            self.config.robot.standing_height, self.config.robot.floor_clearance
+        )
+        base_z = self.lidar.base_z
+        f = Footprint()
+        f.half = wp.vec2d(*robot.half_extents)
+        f.offset = wp.vec2d(*robot.offset_b)
+        f.z_low = wp.float64(base_z + center[2] - half[2])
+        f.z_high = wp.float64(base_z + center[2] + half[2])
+        f.cap = wp.float64(DISTANCE_CAP)
+        return f
+
+    def _init_state(self) -> None:
+        n, dev, f64 = self.num_envs, self.device, torch.float64
+        self._pose = torch.zeros((n, 3), dtype=f64, device=dev)
+        self._pose_wp = wp.from_torch(self._pose)
+        self._vel = torch.zeros((n, 3), dtype=f64, device=dev)
+        self._last_action = torch.zeros((n, 3), dtype=f64, device=dev)
+        self._distance = torch.zeros(n, dtype=f64, device=dev)
+        self._clearance = torch.zeros(n, dtype=f64, device=dev)
+        self._clearance_wp = wp.from_torch(self._clearance)
+        self._elapsed = np.zeros(n, dtype=np.int64)
+        self._autoreset = np.zeros(n, dtype=bool)
+        self._low = torch.tensor(self.config.action_low, dtype=f64, device=dev)
+        self._high = torch.tensor(self.config.action_high, dtype=f64, device=dev)
+        self._noise_std = np.asarray(self.config.robot.noise_std, dtype=np.float64)
+        self._rngs: list[np.random.Generator] | None = None
+        self._scan: BatchScan | None = None
+        edges = np.linspace(-np.pi, np.pi, self.config.observation.n_sectors + 1)
+        azimuths = np.arctan2(self.lidar.dirs_s[:, 1], self.lidar.dirs_s[:, 0])
+        sector = np.searchsorted(edges, azimuths, side="right") - 1
+        sector = np.clip(sector, 0, self.config.observation.n_sectors - 1)
+        self._sector = torch.as_tensor(sector, dtype=torch.int64, device=dev)
+
+    @property
+    def cloud_origin_b(self) -> np.ndarray:
+        """``(3,)`` float64, m: where the LiDAR's rays start, body frame (the clouds' frame)."""
+        return self.lidar.pos_bs.copy()
+
+    # ------------------------------------------------------------------ episodes
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+        """Reset every env.
+
+        Args:
+            seed: None (continue each env's stream; fresh entropy on the first reset),
+                an int ``s`` (env ``i`` gets ``s + i``) or N ints/None.
+            options: ``world_id`` / ``world``: one value for every env or a list of N.
+
+        Returns:
+            ``(observations, info)``, batched.
+        """
+        self._seed(seed)
+        per_env = self._split_options(options)
+        ids = np.arange(self.num_envs)
+        self._reset_envs(ids, per_env)
+        self._autoreset[:] = False
+        self._update_clearance()
+        collision = self._clearance <= 0.0
+        self._scan = self._cast()
+        self._distance = self._goal_distance()
+        none = np.zeros(self.num_envs, dtype=bool)
+        zeros = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        info = self._info(collision, zeros, zeros, terms=None, fresh=~none)
+        return self._observe(), info
+
+    def _seed(self, seed: int | list[int | None] | None) -> None:
+        n = self.num_envs
+        if seed is None:
+            if self._rngs is None:
+                self._rngs = [seeding.np_random(None)[0] for _ in range(n)]
+            return
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds: list[int | None] = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            require(len(seeds) == n, "seed", seed, f"an int, None or a list of {n} seeds")
+        rngs = self._rngs or [None] * n
+        self._rngs = [
+            seeding.np_random(s)[0] if s is not None or rngs[i] is None else rngs[i]
+            for i, s in enumerate(seeds)
+        ]
+
+    def _split_options(self, options: dict[str, Any] | None) -> list[dict[str, Any]]:
+        options = dict(options or {})
+        unknown = set(options) - set(_RESET_OPTIONS)
+        if unknown:
+            raise ValueError(
+                f"unknown reset option(s) {sorted(unknown)}; valid: world, world_id "
+                "(highlight needs rendering, which the batched env does not do)"
+            )
+        per_env: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        for key, value in options.items():
+            single = not isinstance(value, (list, tuple)) or (key == "world" and not value)
+            values = [value] * self.num_envs if single else list(value)
+            require(len(values) == self.num_envs, f"options[{key!r}]", value,
+                    f"one value or a list of {self.num_envs}")  # fmt: skip
+            for opts, v in zip(per_env, values, strict=True):
+                if v is not None:
+                    opts[key] = v
+        return per_env
+
+    def _reset_envs(self, ids: np.ndarray, options: list[dict[str, Any]]) -> None:
+        """Choose and load the worlds of envs ``ids`` and place their robots at the start."""
+        worlds: list[World] = [
+            choose_world(self.config.world, self._yaml_worlds, self._rngs[i], options[j])
+            for j, i in enumerate(ids.tolist())
+        ]
+        self.worlds.load(ids, worlds)
+        idx = torch.as_tensor(ids, device=self.device)
+        start = self.worlds.start[idx]
+        start[:, 2] = wrap_angle(start[:, 2])
+        self._pose[idx] = start
+        self._vel[idx] = 0.0
+        self._last_action[idx] = 0.0
+        self._elapsed[ids] = 0
+
+    def step(
+        self, actions: Any
+    ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
+        """Step every env by one control period (autoresetting those that ended last step).
+
+        Args:
+            actions: ``(N, 3)`` body-frame commands (vx m/s, vy m/s, wz rad/s); numpy,
+                torch or nested lists. Clipped into the action box (``action_clipped``)
+                or rejected (``action_mode="raise"``); non-finite values raise.
+
+        Returns:
+            ``(observations, rewards, terminated, truncated, info)``, batched.
+        """
+        if self._scan is None:
+            raise RuntimeError("call reset() before step()")
+        cfg = self.config
+        resetting = self._autoreset.copy()
+        stepping = torch.as_tensor(~resetting, device=self.device)
+        u, clipped = self._check_actions(actions, stepping)
+        collision = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        dt = cfg.control_dt / cfg.substeps
+        for _ in range(cfg.substeps):
+            apply_batch(cfg.robot, self._pose, self._vel, self._command_noise(u, resetting), dt)
+            self._update_clearance()
+            collision |= self._clearance <= 0.0
+        self._last_action = u
+        self._elapsed[~resetting] += 1
+        if resetting.any():
+            self._reset_envs(np.flatnonzero(resetting), [{} for _ in range(resetting.sum())])
+            self._update_clearance()
+            collision = torch.where(stepping, collision, self._clearance <= 0.0)
+        self._scan = self._cast()
+        prev, self._distance = self._distance, self._goal_distance()
+        success = (self._distance <= cfg.success_radius) & ~collision & stepping
+        terms = reward_terms_batch(cfg.reward, prev, self._distance, success, collision)
+        terms = {k: torch.where(stepping, v, 0.0) for k, v in terms.items()}
+        reward = sum(terms.values()).to(torch.float32)
+        terminated = (success | (collision & cfg.terminate_on_collision)) & stepping
+        truncated = (
+            torch.as_tensor(self._elapsed >= cfg.max_episode_steps, device=self.device) & stepping
+        )
+        self._autoreset = (terminated | truncated).cpu().numpy()
+        info = self._info(collision, success, clipped & stepping, terms, fresh=resetting)
+        return self._observe(), reward, terminated, truncated, info
+
+    def _check_actions(
+        self, actions: Any, stepping: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        u = torch.as_tensor(actions, dtype=torch.float64, device=self.device)
+        if u.shape != (self.num_envs, 3):
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, 3) (vx, vy, wz), got {tuple(u.shape)}"
+            )
+        if not bool(torch.isfinite(u).all()):
+            bad = torch.nonzero(~torch.isfinite(u).all(dim=1)).flatten().tolist()
+            raise ValueError(f"actions must be finite; envs {bad} are not")
+        outside = ((u < self._low) | (u > self._high)).any(dim=1)
+        if self.config.action_mode == "raise" and bool((outside & stepping).any()):
+            bad = torch.nonzero(outside & stepping).flatten().tolist()
+            raise ValueError(
+                f"actions of envs {bad} lie outside the limits "
+                f"{self.config.action_low}..{self.config.action_high}"
+            )
+        u = torch.where(stepping[:, None], torch.clamp(u, self._low, self._high), 0.0)
+        return u, outside
+
+    def _command_noise(self, u: torch.Tensor, resetting: np.ndarray) -> torch.Tensor:
+        """``u`` plus each stepping env's command noise (one draw per env, as the body does)."""
+        if not np.any(self._noise_std > 0.0):
+            return u
+        noise = np.zeros((self.num_envs, 3))
+        for i in np.flatnonzero(~resetting):
+            noise[i] = self._rngs[i].normal(0.0, 1.0, 3) * self._noise_std
+        return u + torch.from_numpy(noise).to(self.device)
+
+    # ------------------------------------------------------------------ quantities
+    def _update_clearance(self) -> None:
+        wp.launch(
+            clearance_kernel,
+            dim=self.num_envs,
+            inputs=[self._pose_wp, self.worlds.kind, self.worlds.geom, self._foot],
+            outputs=[self._clearance_wp],
+            device=wp.device_from_torch(self.device),
+            stream=self._stream,
+        )
+
+    def _cast(self) -> BatchScan:
+        self.lidar.draw(self._rngs)
+        return self.lidar.cast(self._pose_wp, self.worlds, self._stream)
+
+    def _goal_distance(self) -> torch.Tensor:
+        d = self.worlds.goal - self._pose[:, :2]
+        return torch.hypot(d[:, 0], d[:, 1])
+
+    def _goal_b(self) -> torch.Tensor:
+        d = self.worlds.goal - self._pose[:, :2]
+        c, s = torch.cos(self._pose[:, 2]), torch.sin(self._pose[:, 2])
+        return torch.stack((c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]), -1)
+
+    def _observe(self) -> dict[str, torch.Tensor]:
+        scan, cfg = self._scan, self.config.observation
+        out = {"goal": self._goal_b().to(torch.float32)}
+        if cfg.include_last_action:
+            out["last_action"] = self._last_action.to(torch.float32)
+        if cfg.mode == "cloud":
+            out["points"], out["mask"] = scan.points_b, scan.mask
+            return out
+        rmax = float(self.config.lidar.range_max)
+        ranges = torch.where(scan.mask.bool(), scan.ranges, rmax)
+        if cfg.mode == "ranges":
+            out["ranges"] = ranges
+            return out
+        sectors = torch.full((self.num_envs, cfg.n_sectors), rmax, device=self.device)
+        index = self._sector.expand(self.num_envs, -1)
+        out["sectors"] = sectors.scatter_reduce(1, index, ranges, reduce="amin")
+        return out
+
+    def _info(
+        self,
+        collision: torch.Tensor,
+        success: torch.Tensor,
+        clipped: torch.Tensor,
+        terms: dict[str, torch.Tensor] | None,
+        fresh: np.ndarray,
+    ) -> dict[str, Any]:
+        """Batched info; ``fresh`` (N,) marks envs that just reset (no reward terms)."""
+        scan = self._scan
+        info: dict[str, Any] = {
+            "cost": collision.to(torch.float32),
+            "collision": collision,
+            "success": success,
+            "fall": torch.zeros_like(collision),
+            "distance_to_goal": self._distance,
+            "min_obstacle_distance": self._clearance.clone(),
+            "pose": self._pose.clone(),
+            "points_b": scan.points_b,
+            "points_b_mask": scan.mask.bool(),
+            "action_applied": self._last_action.to(torch.float32),
+            "action_clipped": clipped,
+            "world": np.array(self.worlds.names, dtype=object),
+        }
+        everyone = np.ones(self.num_envs, dtype=bool)
+        masks = {f"_{k}": everyone for k in info}
+        for name, value in (terms or {}).items():
+            info[f"reward_{name}"] = value
+            masks[f"_reward_{name}"] = ~fresh
+        return info | masks
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """``getattr(self, name)`` once per env (as ``SyncVectorEnv.get_attr`` returns).
+
+        For attributes the N envs share (``cloud_origin_b``, ``config``), which wrappers
+        read through the vector-env interface.
+        """
+        return (getattr(self, name),) * self.num_envs
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Nothing to release (device memory goes with the tensors)."""

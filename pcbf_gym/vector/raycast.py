@@ -1,0 +1,160 @@
+"""``BatchLidar``: the single env's LiDAR, cast for N envs in one Warp launch.
+
+The ray pattern, mount and frames are the single env's: :class:`BatchLidar` compiles the
+kinematic Go2's scene once and binds a :class:`~pcbf_gym.sensors.lidar.Lidar` to it to
+read the body-frame ray directions ``dirs_b`` and origin ``pos_bs``, so both envs cast
+the same rays by construction. Per scan (see
+:func:`~pcbf_gym.vector.raycast_kernels.scan_kernel`) the rays of every env are
+intersected with its floor and obstacle slots, then the single env's post-processing
+runs in the same order: range window, range noise (clipped), dropout, ground removal.
+
+Noise and dropout draws come from each env's own ``numpy.random.Generator`` (the same
+calls, in the same order, as :meth:`Lidar.scan`), so a batched env reproduces the single
+env's noisy scans exactly; they are drawn on the host and copied to the device only when
+the perturbation is on (the defaults have none).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+import torch
+import warp as wp
+
+from pcbf_gym.envs.scene_xml import scene_xml
+from pcbf_gym.robots.kinematic import KinematicBody, KinematicBodyConfig
+from pcbf_gym.sensors.lidar import Lidar, LidarConfig
+from pcbf_gym.vector.raycast_kernels import ScanParams, scan_kernel
+from pcbf_gym.vector.worlds import WorldBatch
+
+__all__ = ["BatchLidar", "BatchScan"]
+
+
+class BatchScan:
+    """One batched scan (torch tensors on the env's device, freshly allocated).
+
+    Attributes:
+        ranges: ``(N, R)`` float32, m; -1 where invalid.
+        points_b: ``(N, R, 3)`` float32, m, body frame; 0 where invalid.
+        mask: ``(N, R)`` int8, 1 = valid return.
+    """
+
+    __slots__ = ("mask", "points_b", "ranges")
+
+    def __init__(self, ranges: torch.Tensor, points_b: torch.Tensor, mask: torch.Tensor) -> None:
+        self.ranges, self.points_b, self.mask = ranges, points_b, mask
+
+
+def _mount(lidar: Lidar, robot: KinematicBodyConfig) -> float:
+    """Bind ``lidar`` to the kinematic Go2's scene; return the base height above the floor."""
+    body = KinematicBody(robot)
+    model = mujoco.MjModel.from_xml_string(scene_xml("", body.xml()))
+    data = mujoco.MjData(model)
+    body.bind(model, data)
+    body.reset((0.0, 0.0, 0.0))
+    lidar.bind(model, data, body=body.root_body)
+    base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body.root_body)
+    if not np.allclose(data.xmat[base], np.eye(3).ravel(), atol=1e-12):
+        raise ValueError("the kinematic Go2's base frame is not level at yaw 0")
+    return float(data.xpos[base][2])
+
+
+class BatchLidar:
+    """The LiDAR of :class:`~pcbf_gym.sensors.lidar.LidarConfig` for N kinematic bodies.
+
+    Args:
+        config: The LiDAR (ring or multi-channel pattern, noise, dropout, ground removal).
+        robot: The kinematic body (mount position and base height).
+        num_envs: N.
+        device: Torch device name.
+
+    Attributes:
+        num_rays: R.
+        dirs_s: ``(R, 3)`` float64 unit directions, sensor frame (the single env's).
+        pos_bs: ``(3,)`` float64 ray origin, m, body frame.
+    """
+
+    def __init__(
+        self, config: LidarConfig, robot: KinematicBodyConfig, num_envs: int, device: str
+    ) -> None:
+        lidar = Lidar(config)
+        self.base_z = _mount(lidar, robot)
+        self.config = config
+        self.num_envs = int(num_envs)
+        self.num_rays = lidar.num_rays
+        self.dirs_s = lidar.dirs_s
+        self.pos_bs = np.asarray(lidar.pos_bs, dtype=np.float64)
+        self.device = torch.device(device)
+        self._wp_device = wp.device_from_torch(self.device)
+        self._dirs_b = wp.array(lidar.dirs_b, dtype=wp.vec3d, device=self._wp_device)
+        self._params = self._scan_params()
+        n, r = self.num_envs, self.num_rays
+        perturbed = config.range_noise_std > 0.0 or config.dropout_prob > 0.0
+        shape = (n, r) if perturbed else (1, 1)
+        self._host_draws = np.zeros((2, *shape))
+        self._draws = torch.zeros((2, *shape), dtype=torch.float64, device=self.device)
+        self._noise, self._uniform = (wp.from_torch(t) for t in self._draws)
+
+    def _scan_params(self) -> ScanParams:
+        cfg = self.config
+        p = ScanParams()
+        p.pos_bs = wp.vec3d(*self.pos_bs.tolist())
+        p.base_z = wp.float64(self.base_z)
+        p.range_min = wp.float64(cfg.range_min)
+        p.range_max = wp.float64(cfg.range_max)
+        p.noise_std = wp.float64(cfg.range_noise_std)
+        p.dropout = wp.float64(cfg.dropout_prob)
+        # Always on with a z_min_b: the single env skips it only where it removes nothing.
+        p.ground_check = wp.int32(int(cfg.z_min_b is not None))
+        p.z_min_b = wp.float64(cfg.z_min_b if cfg.z_min_b is not None else 0.0)
+        return p
+
+    def draw(self, rngs: Sequence[np.random.Generator]) -> None:
+        """Draw every env's range noise and dropout uniforms (no-op without either).
+
+        Args:
+            rngs: The N envs' generators, advanced exactly as :meth:`Lidar.scan` does.
+        """
+        cfg = self.config
+        if cfg.range_noise_std == 0.0 and cfg.dropout_prob == 0.0:
+            return
+        noise, uniform = self._host_draws
+        for i, rng in enumerate(rngs):
+            if cfg.range_noise_std > 0.0:
+                rng.standard_normal(out=noise[i])
+            if cfg.dropout_prob > 0.0:
+                rng.random(out=uniform[i])
+        self._draws.copy_(torch.from_numpy(self._host_draws))
+
+    def cast(self, pose: wp.array, worlds: WorldBatch, stream: wp.Stream | None) -> BatchScan:
+        """Scan every env from ``pose`` ((N, 3) float64 world (x, y, yaw), Warp view).
+
+        Uses the perturbation draws of the last :meth:`draw`.
+        """
+        n, r, dev = self.num_envs, self.num_rays, self.device
+        ranges = torch.empty((n, r), dtype=torch.float32, device=dev)
+        points = torch.empty((n, r, 3), dtype=torch.float32, device=dev)
+        mask = torch.empty((n, r), dtype=torch.int8, device=dev)
+        wp.launch(
+            scan_kernel,
+            dim=(n, r),
+            inputs=[
+                pose,
+                worlds.kind,
+                worlds.geom,
+                self._dirs_b,
+                self._params,
+                self._noise,
+                self._uniform,
+            ],
+            outputs=[
+                wp.from_torch(ranges),
+                wp.from_torch(points, dtype=wp.vec3f),
+                wp.from_torch(mask),
+            ],
+            device=self._wp_device,
+            stream=stream,
+        )
+        return BatchScan(ranges, points, mask)

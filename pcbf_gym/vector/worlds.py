@@ -1,0 +1,115 @@
+"""``WorldBatch``: N worlds' obstacles, goals and starts packed into fixed-capacity arrays.
+
+Each env owns ``capacity`` obstacle slots (the layout of
+:mod:`pcbf_gym.vector.raycast_kernels`: ``kind`` (N, K) int32, ``geom`` (N, K, 8) float64,
+world frame, m); unused slots have kind ``KIND_NONE``, so a world of fewer obstacles is
+just a shorter list and swapping worlds rewrites a few rows, never recompiles a kernel.
+A world with more obstacles than the capacity grows every env's slot count once (the
+arrays are reallocated; the kernels read the slot count from the array shape).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+import warp as wp
+
+from pcbf_gym.vector.raycast_kernels import KIND_BOX, KIND_CYLINDER, KIND_NONE
+from pcbf_gym.worlds import Box, World
+
+__all__ = ["GEOM_FIELDS", "WorldBatch"]
+
+#: Floats per obstacle slot.
+GEOM_FIELDS = 8
+
+
+def _pack(world: World, capacity: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(K,)`` int32 kinds and ``(K, 8)`` float64 slots of one world's obstacles."""
+    kind = np.full(capacity, int(KIND_NONE), np.int32)
+    geom = np.zeros((capacity, GEOM_FIELDS))
+    for k, obs in enumerate(world.obstacles):
+        if isinstance(obs, Box):
+            kind[k] = int(KIND_BOX)
+            yaw = obs.yaw
+            geom[k] = (*obs.center, *obs.half_size, obs.height, math.cos(yaw), math.sin(yaw), 0.0)
+        else:
+            kind[k] = int(KIND_CYLINDER)
+            geom[k] = (*obs.center, obs.radius, 0.0, obs.height, 1.0, 0.0, 0.0)
+    return kind, geom
+
+
+class WorldBatch:
+    """The worlds of ``num_envs`` envs on one device.
+
+    Args:
+        num_envs: N, >= 1.
+        capacity: Obstacle slots per env (grown on demand), >= 1.
+        device: Torch device name (``"cpu"``, ``"cuda:0"``).
+
+    Attributes:
+        kind, geom: Warp views of the slot arrays (for kernel launches).
+        goal: ``(N, 2)`` float64 torch tensor, m, world frame.
+        start: ``(N, 3)`` float64 torch tensor (x m, y m, yaw rad), world frame.
+        names: The N worlds' names (host list).
+    """
+
+    def __init__(self, num_envs: int, capacity: int, device: str) -> None:
+        self.num_envs = int(num_envs)
+        self.device = torch.device(device)
+        self.goal = torch.zeros((num_envs, 2), dtype=torch.float64, device=self.device)
+        self.start = torch.zeros((num_envs, 3), dtype=torch.float64, device=self.device)
+        self.names: list[str] = [""] * self.num_envs
+        self._allocate(max(1, int(capacity)))
+
+    @property
+    def capacity(self) -> int:
+        """Obstacle slots per env."""
+        return int(self._kind.shape[1])
+
+    def _allocate(self, capacity: int, keep: int = 0) -> None:
+        """(Re)allocate ``capacity`` slots per env, keeping the first ``keep`` slots."""
+        n, dev = self.num_envs, self.device
+        kind = torch.zeros((n, capacity), dtype=torch.int32, device=dev)
+        geom = torch.zeros((n, capacity, GEOM_FIELDS), dtype=torch.float64, device=dev)
+        if keep:
+            kind[:, :keep] = self._kind[:, :keep]
+            geom[:, :keep] = self._geom[:, :keep]
+        self._kind, self._geom = kind, geom
+        self.kind = wp.from_torch(kind)
+        self.geom = wp.from_torch(geom)
+
+    def load(self, env_ids: Sequence[int], worlds: Sequence[World]) -> None:
+        """Write ``worlds[j]`` into env ``env_ids[j]`` (one host-to-device copy per array).
+
+        Raises:
+            ValueError: On mismatched lengths, an env id out of range or a non-World.
+        """
+        ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
+        if len(ids) != len(worlds):
+            raise ValueError(f"{len(ids)} env ids for {len(worlds)} worlds")
+        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
+            raise ValueError(f"env ids must lie in [0, {self.num_envs}), got {ids.tolist()}")
+        for w in worlds:
+            if not isinstance(w, World):
+                raise ValueError(f"worlds must be World instances, got {type(w).__name__}")
+        if not len(ids):
+            return
+        need = max(len(w.obstacles) for w in worlds)
+        if need > self.capacity:
+            self._allocate(need, keep=self.capacity)
+        packed = [_pack(w, self.capacity) for w in worlds]
+        idx = torch.from_numpy(ids).to(self.device)
+        host = {
+            "kind": np.stack([p[0] for p in packed]),
+            "geom": np.stack([p[1] for p in packed]),
+            "goal": np.array([w.goal for w in worlds], dtype=np.float64),
+            "start": np.array([w.start for w in worlds], dtype=np.float64),
+        }
+        for key, dst in (("kind", self._kind), ("geom", self._geom), ("goal", self.goal),
+                         ("start", self.start)):  # fmt: skip
+            dst[idx] = torch.from_numpy(host[key]).to(self.device)
+        for i, w in zip(ids.tolist(), worlds, strict=True):
+            self.names[i] = w.name

@@ -367,7 +367,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             out["points"], out["mask"] = scan.points_b, scan.mask
             return out
         rmax = float(self.config.lidar.range_max)
-        ranges = torch.where(scan.mask.bool(), scan.ranges, rmax)
+        ranges = torch.where(scan.mask.view(torch.bool), scan.ranges, rmax)
         if cfg.mode == "ranges":
             out["ranges"] = ranges
             return out
@@ -395,7 +395,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             "min_obstacle_distance": self._clearance.clone(),
             "pose": self._pose.clone(),
             "points_b": scan.points_b,
-            "points_b_mask": scan.mask.bool(),
+            "points_b_mask": scan.mask.view(torch.bool),
             "action_applied": self._last_action.to(torch.float32),
             "action_clipped": clipped,
             "world": np.array(self.worlds.names, dtype=object),

@@ -8,8 +8,10 @@ vertical cylinders (caps, then the side as a quadratic); ``-1`` is a miss.
 
 Obstacle slots (see :mod:`pcbf_gym.vector.worlds`): ``kind[e, k]`` is ``KIND_NONE``,
 ``KIND_BOX`` or ``KIND_CYLINDER``; ``geom[e, k]`` holds ``(cx, cy, a, b, height, cos
-yaw, sin yaw, 0)`` in the world frame, m, with ``(a, b)`` a box's half extents or
-``(radius, 0)`` for a cylinder. Every obstacle stands on the floor (``0 <= z <= height``).
+yaw, sin yaw, rb)`` in the world frame, m, with ``(a, b)`` a box's half extents or
+``(radius, 0)`` for a cylinder and ``rb`` the radius of a circle around the footprint
+(rays that pass outside it, or beyond the range, skip the exact test, as MuJoCo's
+bounding-sphere test does). Every obstacle stands on the floor (``0 <= z <= height``).
 """
 
 from __future__ import annotations
@@ -116,6 +118,32 @@ def _ray_cylinder(lp: wp.vec3d, lv: wp.vec3d, radius: wp.float64, half_h: wp.flo
 
 
 @wp.func
+def _misses_bound(
+    g: wp.array(dtype=wp.float64), o: wp.vec3d, d: wp.vec3d, reach: wp.float64
+) -> bool:
+    """Whether the ray surely misses the obstacle or meets it only beyond ``reach``.
+
+    Tests the footprint's bounding circle (radius ``g[7]``, padded by 1e-9 m so that
+    rounding never culls a true hit) in the plane; vertical rays are never culled.
+    """
+    dx = d[0]
+    dy = d[1]
+    a = dx * dx + dy * dy
+    if a <= _MINVAL:
+        return False
+    rx = g[0] - o[0]
+    ry = g[1] - o[1]
+    rb = g[7] + wp.float64(1.0e-9)
+    dist2 = rx * rx + ry * ry
+    along = (rx * dx + ry * dy) / wp.sqrt(a)
+    if dist2 <= rb * rb:
+        return False
+    if along < _ZERO or dist2 - along * along > rb * rb:
+        return True
+    return wp.sqrt(dist2) - rb > reach
+
+
+@wp.func
 def _ray_obstacle(
     kind: wp.int32, g: wp.array(dtype=wp.float64), o: wp.vec3d, d: wp.vec3d
 ) -> wp.float64:
@@ -168,7 +196,9 @@ def scan_kernel(
     for k in range(kind.shape[1]):
         kd = kind[e, k]
         if kd != KIND_NONE:
-            best = _nearer(best, _ray_obstacle(kd, geom[e, k], o, d))
+            g = geom[e, k]
+            if not _misses_bound(g, o, d, params.range_max):
+                best = _nearer(best, _ray_obstacle(kd, g, o, d))
     valid = best >= params.range_min and best <= params.range_max
     dist = best
     if params.noise_std > _ZERO and valid:

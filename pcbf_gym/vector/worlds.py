@@ -34,10 +34,11 @@ def _pack(world: World, capacity: int) -> tuple[np.ndarray, np.ndarray]:
         if isinstance(obs, Box):
             kind[k] = int(KIND_BOX)
             yaw = obs.yaw
-            geom[k] = (*obs.center, *obs.half_size, obs.height, math.cos(yaw), math.sin(yaw), 0.0)
+            bound = math.hypot(*obs.half_size)
+            geom[k] = (*obs.center, *obs.half_size, obs.height, math.cos(yaw), math.sin(yaw), bound)
         else:
             kind[k] = int(KIND_CYLINDER)
-            geom[k] = (*obs.center, obs.radius, 0.0, obs.height, 1.0, 0.0, 0.0)
+            geom[k] = (*obs.center, obs.radius, 0.0, obs.height, 1.0, 0.0, obs.radius)
     return kind, geom
 
 

@@ -1,0 +1,130 @@
+#!/usr/bin/env python
+"""Benchmark the batched Go2Nav env: env steps per second against the number of envs.
+
+Rows (kinematic body, default paper worlds and 1024-ray ring LiDAR, cloud observations,
+random full-range actions, autoresets included in the timing):
+
+* ``bare``: ``Go2NavVecEnv`` alone, on ``--device``;
+* ``filter``: wrapped in ``VesselSafetyFilterVec`` (Warp backend, clouds read from the
+  observation);
+* ``single-bare`` / ``single-filter``: the single ``Go2NavEnv`` (and ``VesselSafetyFilter``)
+  on the CPU, measured in the same run: the baseline.
+
+``steps_per_s`` counts env steps (``num_envs`` per batched step). One thread per
+process (``OMP_NUM_THREADS=1`` unless set), no core pinning.
+
+Usage:
+    python scripts/bench_vec_env.py [--num-envs 1,64,1024] [--steps 100] [--device cpu]
+        [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import _single_thread  # noqa: F401  (thread limits, before numpy loads)
+import gymnasium as gym
+import numpy as np
+import torch
+
+import pcbf_gym  # noqa: F401  (registers the ids)
+from pcbf_gym.envs import Go2NavEnv
+from pcbf_gym.utils.bench import machine_info, print_table, write_json
+from pcbf_gym.wrappers import VesselSafetyFilter, VesselSafetyFilterVec
+
+ID = "pcbf_gym/Go2Nav-v0"
+COLUMNS = ["device", "body", "config", "num_envs", "steps_per_s"]
+WARMUP_STEPS = 5
+
+
+def _sync(device: str) -> None:
+    if device.startswith("cuda"):
+        torch.cuda.synchronize(device)
+
+
+def _time_steps(step: Callable[[np.ndarray], Any], actions: np.ndarray, device: str) -> float:
+    """Seconds for ``step`` over every action batch after a warm-up."""
+    for a in actions[:WARMUP_STEPS]:
+        step(a)
+    _sync(device)
+    t0 = time.perf_counter()
+    for a in actions[WARMUP_STEPS:]:
+        step(a)
+    _sync(device)
+    return time.perf_counter() - t0
+
+
+def _actions(rng: np.random.Generator, steps: int, shape: tuple[int, ...], box: Any) -> np.ndarray:
+    return rng.uniform(box.low, box.high, (steps + WARMUP_STEPS, *shape)).astype(np.float32)
+
+
+def bench_vector(config: str, num_envs: int, steps: int, device: str) -> dict[str, Any]:
+    """One batched row: ``config`` is ``"bare"`` or ``"filter"``."""
+    env = gym.make_vec(ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                       device=device)  # fmt: skip
+    if config == "filter":
+        env = VesselSafetyFilterVec(
+            env, cloud_source="obs", cloud_key="points", backend="warp", device=device
+        )
+    env.reset(seed=0)
+    acts = _actions(np.random.default_rng(0), steps, (num_envs, 3), env.single_action_space)
+    elapsed = _time_steps(env.step, acts, device)
+    env.close()
+    return {"device": device, "body": "kinematic", "config": config, "num_envs": num_envs,
+            "steps_per_s": num_envs * steps / elapsed}  # fmt: skip
+
+
+def bench_single(config: str, steps: int) -> dict[str, Any]:
+    """The baseline: one ``Go2NavEnv`` (``"single-bare"``) or filtered (``"single-filter"``)."""
+    env: gym.Env = Go2NavEnv()
+    if config == "single-filter":
+        env = VesselSafetyFilter(env)
+    env.reset(seed=0)
+    acts = _actions(np.random.default_rng(0), steps, (3,), env.action_space)
+
+    def step(a: np.ndarray) -> None:
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+
+    elapsed = _time_steps(step, acts, "cpu")
+    return {"device": "cpu", "body": "kinematic", "config": config, "num_envs": 1,
+            "steps_per_s": steps / elapsed}  # fmt: skip
+
+
+def _sizes(text: str) -> list[int]:
+    try:
+        sizes = [int(s) for s in text.split(",")]
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"--num-envs must be integers, got {text!r}") from err
+    if not sizes or min(sizes) < 1:
+        raise argparse.ArgumentTypeError(f"--num-envs must be integers >= 1, got {text!r}")
+    return sizes
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--num-envs", type=_sizes, default=[1, 64, 1024], help="comma-separated")
+    ap.add_argument("--steps", type=int, default=100, help="timed batched steps per row")
+    ap.add_argument("--device", default="cpu", help="'cpu' or 'cuda[:N]' for the batched rows")
+    ap.add_argument("--json", metavar="PATH", help="also write results as JSON ('-' = stdout)")
+    args = ap.parse_args(argv)
+    if args.steps < 1:
+        ap.error(f"--steps must be >= 1, got {args.steps}")
+    rows = [bench_single(c, args.steps) for c in ("single-bare", "single-filter")]
+    for n in args.num_envs:
+        rows += [bench_vector(c, n, args.steps, args.device) for c in ("bare", "filter")]
+    print_table(rows, COLUMNS, title=f"Go2Nav env steps/s ({args.steps} timed steps per row)")
+    if args.json:
+        write_json(args.json, {"machine": machine_info(), "rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

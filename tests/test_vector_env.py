@@ -27,14 +27,16 @@ ID = "pcbf_gym/Go2Nav-v0"
 SCAN_ATOL = 1e-4
 
 
-def make_vec(n: int, **kw) -> Go2NavVecEnv:
-    return gym.make_vec(ID, num_envs=n, vectorization_mode="vector_entry_point", device="cpu", **kw)
+def make_vec(n: int, env_id: str = ID, **kw) -> Go2NavVecEnv:
+    return gym.make_vec(
+        env_id, num_envs=n, vectorization_mode="vector_entry_point", device="cpu", **kw
+    )
 
 
-def run_contract(n: int, steps: int, seed: int, **kw) -> dict[str, int]:
+def run_contract(n: int, steps: int, seed: int, env_id: str = ID, **kw) -> dict[str, int]:
     """Step ``n`` single envs and the batched env side by side; assert they agree."""
-    vec = make_vec(n, **kw)
-    singles = [gym.make(ID, **kw) for _ in range(n)]
+    vec = make_vec(n, env_id, **kw)
+    singles = [gym.make(env_id, **kw) for _ in range(n)]
     obs_v, info_v = vec.reset(seed=seed)
     firsts = [env.reset(seed=seed + i) for i, env in enumerate(singles)]
     for i, (obs, info) in enumerate(firsts):
@@ -129,6 +131,12 @@ def test_contract_multi_channel_noise_lag_substeps():
     }
     seen = run_contract(3, 60, seed=11, **kw)
     assert seen["autoreset"] > 0
+
+
+def test_contract_wall_world():
+    """The wall ablation (more boxes than the paper worlds' slots) through its own id."""
+    seen = run_contract(2, 40, seed=1, env_id="pcbf_gym/Go2NavWall-v0")
+    assert seen["collision"] > 0
 
 
 @pytest.mark.parametrize("mode", ["ranges", "sectors"])

@@ -27,8 +27,9 @@ the rotation rate only.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -39,9 +40,17 @@ from pcbf_gym.robots.base import BoundBody, Footprint
 from pcbf_gym.utils.checks import finite_vector, nonnegative, positive, require
 from pcbf_gym.utils.frames import wrap_angle
 
-__all__ = ["KinematicBody", "KinematicBodyConfig", "arc_step"]
+__all__ = [
+    "SINC_SERIES_BELOW",
+    "KinematicBody",
+    "KinematicBodyConfig",
+    "arc_end_pose",
+    "arc_step",
+    "lag_schedule",
+]
 
-_SINC_SERIES_BELOW = 1e-4
+#: ``|x|`` below which ``sinc(x)`` is its Taylor series ``1 - x^2/6``.
+SINC_SERIES_BELOW = 1e-4
 
 
 @dataclass(frozen=True)
@@ -86,20 +95,37 @@ class KinematicBodyConfig:
 
 # ----------------------------------------------------------------- integration
 def _sinc(x: float) -> float:
-    if abs(x) < _SINC_SERIES_BELOW:
+    if abs(x) < SINC_SERIES_BELOW:
         return 1.0 - x * x / 6.0
     return math.sin(x) / x
 
 
-def _arc(x: float, y: float, yaw: float, vx: float, vy: float, wz: float, dt: float):
-    """Unchecked exact arc step on floats; returns (x, y, yaw) with yaw unwrapped."""
+def arc_end_pose(
+    x: Any,
+    y: Any,
+    yaw: Any,
+    vx: Any,
+    vy: Any,
+    wz: Any,
+    dt: float,
+    *,
+    sinc: Callable[[Any], Any] = _sinc,
+    cos: Callable[[Any], Any] = math.cos,
+    sin: Callable[[Any], Any] = math.sin,
+) -> tuple[Any, Any, Any]:
+    """Unchecked exact arc step; returns (x, y, yaw) with yaw unwrapped.
+
+    Floats by default; given elementwise array functions (``sinc`` with the same series
+    below :data:`SINC_SERIES_BELOW`, ``cos``, ``sin``) it steps arrays of poses with the
+    same formula (the batched env passes torch's).
+    """
     theta = wz * dt
-    s = dt * _sinc(theta)
-    half = _sinc(0.5 * theta)
+    s = dt * sinc(theta)
+    half = sinc(0.5 * theta)
     k = dt * 0.5 * theta * half * half
     dx_r = s * vx - k * vy  # displacement in the start-of-step body frame
     dy_r = k * vx + s * vy
-    c, sn = math.cos(yaw), math.sin(yaw)
+    c, sn = cos(yaw), sin(yaw)
     return x + c * dx_r - sn * dy_r, y + sn * dx_r + c * dy_r, yaw + theta
 
 
@@ -121,8 +147,23 @@ def arc_step(pose: Sequence[float], velocity_b: Sequence[float], dt: float) -> n
     v = _vec3(velocity_b, "velocity_b")
     if not (math.isfinite(dt) and dt >= 0.0):
         raise ValueError(f"dt must be a finite duration >= 0 s, got {dt!r}")
-    x, y, yaw = _arc(*p, *v, float(dt))
+    x, y, yaw = arc_end_pose(*p, *v, float(dt))
     return np.array([x, y, wrap_angle(yaw)])
+
+
+def lag_schedule(config: KinematicBodyConfig, duration: float) -> tuple[int, float, float, float]:
+    """Substeps of the velocity lag over one period (``config.tau > 0``).
+
+    Returns:
+        ``(n, h, decay, mean_gain)``: ``n`` substeps of ``h`` s (at most
+        ``config.lag_substep``), ``v1 = c + (v0 - c) * decay`` and the substep's mean
+        velocity ``c + (v0 - c) * mean_gain`` (see the module docstring).
+    """
+    n = max(1, math.ceil(duration / config.lag_substep - 1e-9))
+    h = duration / n
+    decay = math.exp(-h / config.tau)
+    mean_gain = config.tau / h * (1.0 - decay) if h > 0.0 else 1.0
+    return n, h, decay, mean_gain
 
 
 def _vec3(value: Sequence[float], what: str) -> np.ndarray:
@@ -233,7 +274,7 @@ class KinematicBody(BoundBody):
                 raise ValueError("rng (numpy.random.Generator) is required when noise_std > 0")
             cmd = cmd + rng.normal(0.0, 1.0, 3) * self._noise_std
         if self.config.tau == 0.0:
-            self._pose[:] = _arc(*self._pose, *cmd, float(duration))
+            self._pose[:] = arc_end_pose(*self._pose, *cmd, float(duration))
             self._vel[:] = cmd
         else:
             self._lagged(cmd, float(duration))
@@ -242,16 +283,12 @@ class KinematicBody(BoundBody):
 
     def _lagged(self, cmd: np.ndarray, duration: float) -> None:
         """First-order-lag integration over ``duration`` (see the module docstring)."""
-        tau = self.config.tau
-        n = max(1, math.ceil(duration / self.config.lag_substep - 1e-9))
-        h = duration / n
-        decay = math.exp(-h / tau)
-        mean_gain = tau / h * (1.0 - decay) if h > 0.0 else 1.0
+        n, h, decay, mean_gain = lag_schedule(self.config, duration)
         x, y, yaw = self._pose
         v = self._vel.copy()
         for _ in range(n):
             mean = cmd + (v - cmd) * mean_gain
-            x, y, yaw = _arc(x, y, yaw, mean[0], mean[1], mean[2], h)
+            x, y, yaw = arc_end_pose(x, y, yaw, mean[0], mean[1], mean[2], h)
             v = cmd + (v - cmd) * decay
         self._pose[:] = (x, y, yaw)
         self._vel[:] = v

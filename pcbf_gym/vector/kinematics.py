@@ -1,35 +1,36 @@
 """The kinematic Go2's motion for N envs at once (torch, float64, on the env's device).
 
-The same formulas as :mod:`pcbf_gym.robots.kinematic` (whose module docstring derives
-them): the exact arc of a held body-frame velocity, with the Taylor series of ``sinc``
-below ``|x| < 1e-4``, and the first-order velocity lag integrated over substeps of the
-mean lagged velocity. Tests check that :func:`arc_step_batch` and :func:`apply_batch`
+The formulas of :mod:`pcbf_gym.robots.kinematic` (whose module docstring derives them):
+its :func:`~pcbf_gym.robots.kinematic.arc_end_pose` on torch tensors (with a torch
+``sinc`` of the same series), and the first-order velocity lag integrated over substeps
+of the mean lagged velocity. Tests check that :func:`arc_step_batch` and :func:`apply_batch`
 agree with :func:`~pcbf_gym.robots.kinematic.arc_step` and
 :meth:`~pcbf_gym.robots.kinematic.KinematicBody.apply` to float64 rounding.
 """
 
 from __future__ import annotations
 
-import math
-
 import torch
 
-from pcbf_gym.robots.kinematic import KinematicBodyConfig
+from pcbf_gym.robots.kinematic import (
+    SINC_SERIES_BELOW,
+    KinematicBodyConfig,
+    arc_end_pose,
+    lag_schedule,
+)
 from pcbf_gym.utils.frames import wrap_angle
 
 __all__ = ["apply_batch", "arc_step_batch"]
 
-_SINC_SERIES_BELOW = 1e-4
-
 
 def _sinc(x: torch.Tensor) -> torch.Tensor:
-    small = x.abs() < _SINC_SERIES_BELOW
+    small = x.abs() < SINC_SERIES_BELOW
     safe = torch.where(small, torch.ones_like(x), x)
     return torch.where(small, 1.0 - x * x / 6.0, torch.sin(safe) / safe)
 
 
 def arc_step_batch(pose: torch.Tensor, velocity_b: torch.Tensor, dt: float) -> torch.Tensor:
-    """Exact arc step of N poses, yaw left unwrapped.
+    """Exact arc step of N poses (:func:`~pcbf_gym.robots.kinematic.arc_end_pose`), yaw unwrapped.
 
     Args:
         pose: ``(N, 3)`` float64 (x m, y m, yaw rad), world frame.
@@ -39,16 +40,10 @@ def arc_step_batch(pose: torch.Tensor, velocity_b: torch.Tensor, dt: float) -> t
     Returns:
         ``(N, 3)`` float64 end poses, world frame (yaw not wrapped).
     """
-    x, y, yaw = pose.unbind(-1)
-    vx, vy, wz = velocity_b.unbind(-1)
-    theta = wz * dt
-    s = dt * _sinc(theta)
-    half = _sinc(0.5 * theta)
-    k = dt * 0.5 * theta * half * half
-    dx_r = s * vx - k * vy  # displacement in the start-of-step body frame
-    dy_r = k * vx + s * vy
-    c, sn = torch.cos(yaw), torch.sin(yaw)
-    return torch.stack((x + c * dx_r - sn * dy_r, y + sn * dx_r + c * dy_r, yaw + theta), -1)
+    end = arc_end_pose(
+        *pose.unbind(-1), *velocity_b.unbind(-1), dt, sinc=_sinc, cos=torch.cos, sin=torch.sin
+    )
+    return torch.stack(end, -1)
 
 
 def apply_batch(
@@ -71,10 +66,7 @@ def apply_batch(
         end = arc_step_batch(pose, command_b, duration)
         velocity_b.copy_(command_b)
     else:
-        n = max(1, math.ceil(duration / config.lag_substep - 1e-9))
-        h = duration / n
-        decay = math.exp(-h / config.tau)
-        mean_gain = config.tau / h * (1.0 - decay) if h > 0.0 else 1.0
+        n, h, decay, mean_gain = lag_schedule(config, duration)
         end, v = pose, velocity_b.clone()
         for _ in range(n):
             end = arc_step_batch(end, command_b + (v - command_b) * mean_gain, h)

@@ -1,9 +1,12 @@
 """Gymnasium registration of pcbf_gym's environments (no MuJoCo import needed).
 
 ``import pcbf_gym`` calls :func:`register_envs`; the environment modules load only when
-an id is made. Every Go2Nav id also has a ``vector_entry_point``: ``gym.make_vec(id,
-num_envs=N, vectorization_mode="vector_entry_point", device=...)`` builds the
-device-batched :class:`~pcbf_gym.vector.go2_nav_vec.Go2NavVecEnv` (kinematic body).
+an id is made. The kinematic Go2Nav ids also have a ``vector_entry_point``:
+``gym.make_vec(id, num_envs=N, device=...)`` (Gymnasium's default mode when an id has
+one; or ``vectorization_mode="vector_entry_point"``) builds the device-batched
+:class:`~pcbf_gym.vector.go2_nav_vec.Go2NavVecEnv`; ``vectorization_mode="sync"`` still
+gives N single envs. The legged id has none (the batched env has no legged body yet),
+so ``gym.make_vec`` of it stays a ``SyncVectorEnv``.
 
 | id | world |
 | --- | --- |
@@ -18,7 +21,13 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
-__all__ = ["ENV_IDS", "LOCOMOTION_ID", "MAX_EPISODE_STEPS", "register_envs"]
+__all__ = [
+    "ENV_IDS",
+    "LOCOMOTION_ID",
+    "MAX_EPISODE_STEPS",
+    "VECTOR_ENTRY_POINT",
+    "register_envs",
+]
 
 #: Registered ids and the keyword arguments each passes to ``Go2NavEnv``.
 ENV_IDS: dict[str, dict] = {
@@ -27,6 +36,8 @@ ENV_IDS: dict[str, dict] = {
     "pcbf_gym/Go2NavEmpty-v0": {"world": {"source": "empty"}},
     "pcbf_gym/Go2NavLegged-v0": {"world": {"source": "paper"}, "body": "legged"},
 }
+#: The batched env of the kinematic navigation ids.
+VECTOR_ENTRY_POINT = "pcbf_gym.vector.go2_nav_vec:Go2NavVecEnv"
 #: The locomotion task's id (it truncates its own episodes after ``episode_time``).
 LOCOMOTION_ID = "pcbf_gym/Go2Locomotion-v0"
 #: 60 s at 10 Hz (``Go2NavConfig.max_episode_steps``; a test keeps them equal).
@@ -37,10 +48,11 @@ def register_envs() -> None:
     """Register every id of :data:`ENV_IDS` with Gymnasium (idempotent)."""
     for env_id, kwargs in ENV_IDS.items():
         if env_id not in registry:
+            batched = kwargs.get("body", "kinematic") == "kinematic"
             register(
                 id=env_id,
                 entry_point="pcbf_gym.envs.go2_nav:Go2NavEnv",
-                vector_entry_point="pcbf_gym.vector.go2_nav_vec:Go2NavVecEnv",
+                vector_entry_point=VECTOR_ENTRY_POINT if batched else None,
                 max_episode_steps=MAX_EPISODE_STEPS,
                 kwargs=kwargs,
             )

@@ -133,6 +133,16 @@ def test_contract_multi_channel_noise_lag_substeps():
     assert seen["autoreset"] > 0
 
 
+def test_contract_floor_hits_kept():
+    """Without ground removal the floor returns are points too (the plane intersection)."""
+    lidar = {"mode": "multi", "n_rays": 90, "channels": 4, "vertical_fov": (-40.0, 0.0)}
+    vec = make_vec(1, lidar={**lidar, "z_min_b": None})
+    obs, _ = vec.reset(seed=2)
+    z = obs["points"][0, :, 2][obs["mask"][0].bool()]
+    assert (z < -0.2).sum() >= 90  # the -40 deg channel sees the floor all around
+    run_contract(2, 20, seed=2, lidar={**lidar, "z_min_b": None})
+
+
 def test_contract_wall_world():
     """The wall ablation (more boxes than the paper worlds' slots) through its own id."""
     seen = run_contract(2, 40, seed=1, env_id="pcbf_gym/Go2NavWall-v0")
@@ -166,6 +176,7 @@ def test_registration_and_spaces():
     vec = make_vec(3)
     single = gym.make(ID)
     assert isinstance(vec.unwrapped, Go2NavVecEnv)
+    assert isinstance(gym.make_vec("pcbf_gym/Go2NavEmpty-v0", num_envs=2), Go2NavVecEnv)
     assert vec.single_observation_space == single.observation_space
     assert vec.single_action_space == single.action_space
     assert vec.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
@@ -248,9 +259,10 @@ def test_reward_terms_batch_matches_reward_terms():
 
 def test_rejects_what_is_not_batched():
     with pytest.raises(ValueError, match="vectorization_mode='sync'"):
-        gym.make_vec(
-            "pcbf_gym/Go2NavLegged-v0", num_envs=2, vectorization_mode="vector_entry_point"
-        )
+        make_vec(2, body="legged")
+    legged = gym.make_vec("pcbf_gym/Go2NavLegged-v0", num_envs=2, lidar={"n_rays": 16})
+    assert isinstance(legged, gym.vector.SyncVectorEnv)  # no batched legged body: sync
+    legged.close()
     with pytest.raises(ValueError, match="render_mode"):
         Go2NavVecEnv(2, render_mode="rgb_array")
     with pytest.raises(ValueError, match="num_envs"):

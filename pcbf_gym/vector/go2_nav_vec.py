@@ -1,7 +1,9 @@
 """``Go2NavVecEnv``: N Go2 navigation worlds stepped in one call, on a CPU or CUDA device.
 
 ``gym.make_vec("pcbf_gym/Go2Nav-v0", num_envs=N, vectorization_mode="vector_entry_point",
-device="cpu", **config)`` builds it (any ``Go2NavConfig`` override of the single env).
+device="cpu", **config)`` builds it (any ``Go2NavConfig`` override of the single env;
+Gymnasium also picks it when no mode is given, ``vectorization_mode="sync"`` gives N
+single envs instead).
 Every env has its own world (its obstacles packed into fixed-capacity device arrays,
 :class:`~pcbf_gym.vector.worlds.WorldBatch`), its kinematic Go2 (the single env's exact
 arc integration, batched in torch float64, :mod:`pcbf_gym.vector.kinematics`), its LiDAR
@@ -36,7 +38,8 @@ names), and ``points_b`` as the padded ``(N, R, 3)`` float32 cloud with
 ``points_b_mask`` ``(N, R)`` bool. Observation tensors are fresh every step.
 
 ## Not batched yet
-The legged body (``body="legged"``: use ``vectorization_mode="sync"``), rendering, the
+The legged body (``body="legged"`` raises; use ``vectorization_mode="sync"``, which
+``gym.make_vec`` of ``pcbf_gym/Go2NavLegged-v0`` picks by default), rendering, the
 ``highlight`` reset option, and Mariner/global planning on the device. Command noise and
 LiDAR noise/dropout draw on the host (per env, for the exact contract), so they cost host
 time proportional to N; the defaults have none.
@@ -235,7 +238,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             )
         per_env: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         for key, value in options.items():
-            single = not isinstance(value, (list, tuple)) or (key == "world" and not value)
+            single = not isinstance(value, (list, tuple))
             values = [value] * self.num_envs if single else list(value)
             require(len(values) == self.num_envs, f"options[{key!r}]", value,
                     f"one value or a list of {self.num_envs}")  # fmt: skip

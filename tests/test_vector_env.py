@@ -274,6 +274,8 @@ def test_rejects_what_is_not_batched():
         vec.reset(seed=0, options={"highlight": [0]})
     with pytest.raises(ValueError, match="list of 2"):
         vec.reset(seed=0, options={"world_id": [1, 2, 3]})
+    with pytest.raises(ValueError, match="seed"):
+        vec.reset(seed=1.5)
 
 
 def test_bad_actions():
@@ -314,3 +316,19 @@ def test_safety_filter_no_contact(source, key):
         contacts += int(info["collision"].sum())
         intervened += int(info["safety"]["intervened"].sum())
     assert contacts == 0 and intervened > 0
+
+
+def test_bench_script_writes_rows(tmp_path, run_script):
+    import json
+
+    out = tmp_path / "bench.json"
+    res = run_script("bench_vec_env.py", "--num-envs", "1,2", "--steps", "3", "--json", out)
+    assert res.returncode == 0, res.stderr
+    payload = json.loads(out.read_text())
+    assert payload["machine"]["cores"] >= 1
+    rows = {(r["config"], r["num_envs"]): r for r in payload["rows"]}
+    configs = ("single-bare", "single-filter", "bare", "filter")
+    assert set(rows) == {(c, 1) for c in configs} | {("bare", 2), ("filter", 2)}
+    assert all(r["steps_per_s"] > 0 and r["body"] == "kinematic" for r in rows.values())
+    bad = run_script("bench_vec_env.py", "--num-envs", "0")
+    assert bad.returncode != 0 and "--num-envs" in bad.stderr

@@ -130,6 +130,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self.lidar = BatchLidar(cfg.lidar, cfg.robot, n, str(self.device))
         azimuths = np.arctan2(self.lidar.dirs_s[:, 1], self.lidar.dirs_s[:, 0])
         self._obs = ObservationBuilder(cfg, self.lidar.num_rays, azimuths)
+        self._sector = self._sector_index(azimuths)
         self.single_observation_space = self._obs.space
         self.single_action_space = gym.spaces.Box(
             np.array(cfg.action_low, np.float32), np.array(cfg.action_high, np.float32)
@@ -172,11 +173,13 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._noise_std = np.asarray(self.config.robot.noise_std, dtype=np.float64)
         self._rngs: list[np.random.Generator] | None = None
         self._scan: BatchScan | None = None
-        edges = np.linspace(-np.pi, np.pi, self.config.observation.n_sectors + 1)
-        azimuths = np.arctan2(self.lidar.dirs_s[:, 1], self.lidar.dirs_s[:, 0])
-        sector = np.searchsorted(edges, azimuths, side="right") - 1
-        sector = np.clip(sector, 0, self.config.observation.n_sectors - 1)
-        self._sector = torch.as_tensor(sector, dtype=torch.int64, device=dev)
+
+    def _sector_index(self, azimuths: np.ndarray) -> torch.Tensor:
+        """``(R,)`` int64 sector of each ray (the single env's ``sectors`` binning)."""
+        k = self.config.observation.n_sectors
+        edges = np.linspace(-np.pi, np.pi, k + 1)
+        sector = np.clip(np.searchsorted(edges, azimuths, side="right") - 1, 0, k - 1)
+        return torch.as_tensor(sector, dtype=torch.int64, device=self.device)
 
     @property
     def cloud_origin_b(self) -> np.ndarray:
@@ -206,9 +209,8 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         collision = self._clearance <= 0.0
         self._scan = self._cast()
         self._distance = self._goal_distance()
-        none = np.zeros(self.num_envs, dtype=bool)
-        zeros = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
-        info = self._info(collision, zeros, zeros, terms=None, fresh=~none)
+        no = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        info = self._info(collision, no, no, terms=None, fresh=np.ones(self.num_envs, bool))
         return self._observe(), info
 
     def _seed(self, seed: int | list[int | None] | None) -> None:
@@ -220,8 +222,9 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             seeds: list[int | None] = [int(seed) + i for i in range(n)]
         else:
+            ok = isinstance(seed, (list, tuple)) and len(seed) == n
+            require(ok, "seed", seed, f"an int, None or a list of {n} ints/None")
             seeds = list(seed)
-            require(len(seeds) == n, "seed", seed, f"an int, None or a list of {n} seeds")
         rngs = self._rngs or [None] * n
         self._rngs = [
             seeding.np_random(s)[0] if s is not None or rngs[i] is None else rngs[i]

@@ -14,7 +14,8 @@ of the robot's collision box to the obstacles, one Warp launch).
 ## The contract
 Env ``i`` after ``reset(seed=s)`` is ``gym.make(id)`` after ``reset(seed=s + i)``: the
 same world, start, scans (float32; 1e-4 m), collisions, successes, rewards and info,
-under the same actions. Each env keeps a ``numpy.random.Generator`` seeded like the
+under the same actions (``min_obstacle_distance`` is exact here; the single env's
+MuJoCo distance agrees within 1e-3 m). Each env keeps a ``numpy.random.Generator`` seeded like the
 single env's ``np_random`` and draws from it exactly as the single env does (world
 choice, command noise, range noise, dropout), so after an autoreset env ``i`` continues
 as the single env does after a ``reset()`` without a seed. A later ``reset(seed=None)``
@@ -42,7 +43,8 @@ The legged body (``body="legged"`` raises; use ``vectorization_mode="sync"``, wh
 ``gym.make_vec`` of ``pcbf_gym/Go2NavLegged-v0`` picks by default), rendering, the
 ``highlight`` reset option, and Mariner/global planning on the device. Command noise and
 LiDAR noise/dropout draw on the host (per env, for the exact contract), so they cost host
-time proportional to N; the defaults have none.
+time proportional to N; the defaults have none. Only the CPU device has been exercised
+so far.
 """
 
 from __future__ import annotations

@@ -61,14 +61,21 @@ def test_filter_never_violates_cbf_condition_and_never_collides():
     assert n_active > 0
 
 
-def test_wall_stops_a_straight_policy_before_contact():
-    env = _filtered("pcbf_gym/Go2NavWall-v0")
+@pytest.mark.parametrize("intersample", [False, True])
+def test_wall_stops_a_straight_policy_before_contact(intersample):
+    env = _filtered("pcbf_gym/Go2NavWall-v0", intersample={"enabled": intersample})
     env.reset(seed=0)
+    xs = []
     for _ in range(100):
         _, _, term, _, info = env.step(np.array([1.0, 0.0, 0.0], np.float32))
         assert not term
+        xs.append(info["pose"][0])
     assert not info["collision"] and 0.0 < info["min_obstacle_distance"] < 0.5
-    assert abs(info["safety"]["u_safe"][0]) < 1e-3  # the CBF-QP's spurious equilibrium
+    if not intersample:
+        assert abs(info["safety"]["u_safe"][0]) < 1e-3  # the CBF-QP's spurious equilibrium
+    # With the check the robot rests at h = margin; re-scanning the wall from a pose a
+    # millimetre off moves its critical point, so it settles within a few millimetres.
+    assert np.ptp(xs[-20:]) < 5e-3
 
 
 def test_unfiltered_straight_policy_collides():

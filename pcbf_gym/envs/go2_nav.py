@@ -30,7 +30,9 @@ Truncation is left to ``TimeLimit`` (``max_episode_steps`` at registration).
 ``fall`` (the legged body fell; always False for the kinematic one),
 ``distance_to_goal`` (m), ``min_obstacle_distance`` (m, exact distance from the robot's
 collision box to the nearest obstacle, capped at ``DISTANCE_CAP``), ``pose`` (3,) world
-``(x, y, yaw)``, ``points_b``: the valid LiDAR hits as a
+``(x, y, yaw)``, ``velocity_b`` (3,) the robot's velocity ``(vx, vy, wz)`` at the end of
+the step (m/s, m/s, rad/s, body frame; with a lag, the lagged state), ``points_b``:
+the valid LiDAR hits as a
 :class:`~pcbf_gym.sensors.point_cloud.PointCloud` (array-like, ``np.asarray`` gives
 ``(K, 3)`` float32, m, body frame: what a safety filter consumes), ``action_applied``
 (3,), ``action_clipped``, ``world`` (its name) and the
@@ -139,6 +141,19 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         The frame of ``points_b``; the safety filter and Mariner centre on it.
         """
         return self.lidar.pos_bs.copy()
+
+    @property
+    def control_dt(self) -> float:
+        """How long each action is held, s (zero-order hold; ``config.control_dt``)."""
+        return self.config.control_dt
+
+    @property
+    def command_lag_tau(self) -> float | None:
+        """First-order lag from command to velocity, s (``robot.tau``; 0 = none).
+
+        None for the legged body, whose response is no first-order lag.
+        """
+        return self.config.robot.tau if self.config.body == "kinematic" else None
 
     def _bind(self) -> None:
         self.model, self.data = self._pool.model, self._pool.data
@@ -289,6 +304,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             "distance_to_goal": self._distance,
             "min_obstacle_distance": self.min_obstacle_distance(),
             "pose": self._pose,
+            "velocity_b": self.robot.velocity_b,
             "points_b": PointCloud(self._scan.hits_b()),
             "action_applied": self._last_action.astype(np.float32),
             "action_clipped": clipped,

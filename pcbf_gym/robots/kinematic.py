@@ -36,10 +36,10 @@ import numpy as np
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.robots import go2_mjcf, go2_model
 from pcbf_gym.robots.base import BoundBody, Footprint
-from pcbf_gym.utils.checks import finite_vector, nonnegative, positive, require
+from pcbf_gym.utils.checks import finite_vector, integer, nonnegative, positive, require
 from pcbf_gym.utils.frames import wrap_angle
 
-__all__ = ["KinematicBody", "KinematicBodyConfig", "arc_step"]
+__all__ = ["KinematicBody", "KinematicBodyConfig", "arc_step", "hold_poses", "lag_gains"]
 
 _SINC_SERIES_BELOW = 1e-4
 
@@ -85,22 +85,117 @@ class KinematicBodyConfig:
 
 
 # ----------------------------------------------------------------- integration
-def _sinc(x: float) -> float:
-    if abs(x) < _SINC_SERIES_BELOW:
-        return 1.0 - x * x / 6.0
-    return math.sin(x) / x
+def _sinc(x):
+    """``sin(x)/x`` of a float or an array (Taylor series near 0, so no 0/0)."""
+    if isinstance(x, float):
+        return 1.0 - x * x / 6.0 if abs(x) < _SINC_SERIES_BELOW else math.sin(x) / x
+    small = np.abs(x) < _SINC_SERIES_BELOW
+    return np.where(small, 1.0 - x * x / 6.0, np.sin(x) / np.where(small, 1.0, x))
 
 
-def _arc(x: float, y: float, yaw: float, vx: float, vy: float, wz: float, dt: float):
-    """Unchecked exact arc step on floats; returns (x, y, yaw) with yaw unwrapped."""
+def _arc(x, y, yaw, vx, vy, wz, dt):
+    """Unchecked exact arc step; returns (x, y, yaw) with yaw unwrapped.
+
+    The one statement of the arc: on floats (``math``, the plant's per-step path) or on
+    broadcastable numpy arrays (the safety filter's predictions over many sub-times or
+    environments at once).
+    """
     theta = wz * dt
     s = dt * _sinc(theta)
     half = _sinc(0.5 * theta)
     k = dt * 0.5 * theta * half * half
     dx_r = s * vx - k * vy  # displacement in the start-of-step body frame
     dy_r = k * vx + s * vy
-    c, sn = math.cos(yaw), math.sin(yaw)
+    xp = math if isinstance(yaw, float) else np
+    c, sn = xp.cos(yaw), xp.sin(yaw)
     return x + c * dx_r - sn * dy_r, y + sn * dx_r + c * dy_r, yaw + theta
+
+
+def lag_gains(h: float, tau: float) -> tuple[float, float]:
+    """``(decay, mean_gain)`` of the first-order lag over a substep of ``h`` s.
+
+    ``v(h) = c + (v0 - c) decay`` and the substep's mean velocity is
+    ``c + (v0 - c) mean_gain`` (``decay = exp(-h/tau)``,
+    ``mean_gain = tau/h (1 - decay)``; ``tau = 0``: both 0, velocity = command).
+    """
+    if tau == 0.0:
+        return 0.0, 0.0
+    decay = math.exp(-h / tau)
+    return decay, (tau / h * (1.0 - decay) if h > 0.0 else 1.0)
+
+
+def _lag_means(cmd: np.ndarray, v0: np.ndarray, h: float, n: int, tau: float) -> np.ndarray:
+    """``(..., n, 3)`` mean lagged velocity of each of ``n`` substeps of ``h`` s."""
+    decay, mean_gain = lag_gains(h, tau)
+    powers = decay ** np.arange(n) * mean_gain
+    cmd, v0 = cmd[..., None, :], v0[..., None, :]
+    return cmd + (v0 - cmd) * powers[:, None]
+
+
+def hold_poses(
+    command_b: np.ndarray,
+    duration: float,
+    n: int,
+    velocity_b: np.ndarray | None = None,
+    tau: float = 0.0,
+) -> np.ndarray:
+    """Poses of the robot during one hold of ``command_b``, in its start-of-hold frame.
+
+    The motion :class:`KinematicBody` integrates (exact arcs; with ``tau > 0`` the
+    first-order lag from ``velocity_b``, by the same substep scheme, so with
+    ``duration / n == lag_substep`` the poses are the plant's own).
+
+    Args:
+        command_b: ``(..., 3)`` held command (vx m/s, vy m/s, wz rad/s), body frame.
+        duration: Hold length, s (> 0).
+        n: Number of sub-times ``t_k = k duration / n``, ``k = 1..n``.
+        velocity_b: ``(..., 3)`` velocity at the start of the hold (used when
+            ``tau > 0``; None: at rest is *not* assumed, the command is).
+        tau: Lag time constant, s (>= 0).
+
+    Returns:
+        ``(..., n, 3)`` float64 poses ``(x m, y m, yaw rad, unwrapped)`` at ``t_1..t_n``,
+        in the body frame at the start of the hold.
+
+    Raises:
+        ValueError: On non-finite or wrongly shaped inputs, ``duration <= 0``, ``n < 1``
+            or ``tau < 0``.
+    """
+    cmd = np.asarray(command_b, dtype=np.float64)
+    v0 = cmd if velocity_b is None else np.asarray(velocity_b, dtype=np.float64)
+    # Plain checks, raising through the toolkit only on failure: this runs every step.
+    if cmd.shape[-1:] != (3,) or v0.shape != cmd.shape:
+        require(False, "command_b/velocity_b", (cmd.shape, v0.shape), "two (..., 3) arrays")
+    if not math.isfinite(float(cmd.sum()) + float(v0.sum())):
+        require(False, "command_b/velocity_b", (cmd.tolist(), v0.tolist()), "finite")
+    if not (isinstance(n, int) and n >= 1 and duration > 0.0 and tau >= 0.0):
+        positive("duration", duration)
+        integer("n", n, minimum=1)
+        nonnegative("tau", tau)
+    h = duration / n
+    if tau > 0.0:
+        return _arc_chain(_lag_means(cmd, v0, h, n, tau), h)
+    if cmd.ndim == 1:  # arcs compose: n arcs of h at the command reach every t_k
+        return _arc_chain(np.repeat(cmd[None], n, axis=0), h)
+    t = h * np.arange(1, n + 1)
+    x, y, yaw = _arc(0.0, 0.0, np.zeros(()), *(cmd[..., i, None] for i in range(3)), t)
+    return np.stack(np.broadcast_arrays(x, y, yaw), axis=-1)
+
+
+def _arc_chain(means: np.ndarray, h: float) -> np.ndarray:
+    """``(..., n, 3)`` poses after each of ``n`` arcs of ``h`` s at velocities ``means``."""
+    poses = np.empty(means.shape)
+    if means.ndim == 2:  # one hold: float math, ~10x faster than 0-d arrays
+        x = y = yaw = 0.0
+        for k, (vx, vy, wz) in enumerate(means.tolist()):
+            x, y, yaw = _arc(x, y, yaw, vx, vy, wz, h)
+            poses[k] = (x, y, yaw)
+        return poses
+    x = y = yaw = np.zeros(means.shape[:-2])
+    for k in range(means.shape[-2]):
+        x, y, yaw = _arc(x, y, yaw, *(means[..., k, i] for i in range(3)), h)
+        poses[..., k, 0], poses[..., k, 1], poses[..., k, 2] = x, y, yaw
+    return poses
 
 
 def arc_step(pose: Sequence[float], velocity_b: Sequence[float], dt: float) -> np.ndarray:
@@ -245,16 +340,11 @@ class KinematicBody(BoundBody):
         tau = self.config.tau
         n = max(1, math.ceil(duration / self.config.lag_substep - 1e-9))
         h = duration / n
-        decay = math.exp(-h / tau)
-        mean_gain = tau / h * (1.0 - decay) if h > 0.0 else 1.0
         x, y, yaw = self._pose
-        v = self._vel.copy()
-        for _ in range(n):
-            mean = cmd + (v - cmd) * mean_gain
-            x, y, yaw = _arc(x, y, yaw, mean[0], mean[1], mean[2], h)
-            v = cmd + (v - cmd) * decay
+        for vx, vy, wz in _lag_means(cmd, self._vel, h, n, tau).tolist():
+            x, y, yaw = _arc(x, y, yaw, vx, vy, wz, h)
         self._pose[:] = (x, y, yaw)
-        self._vel[:] = v
+        self._vel[:] = cmd + (self._vel - cmd) * lag_gains(h, tau)[0] ** n
 
     def _write(self) -> None:
         """Write qpos/qvel, then update kinematics, cameras/lights and contacts.

@@ -16,6 +16,11 @@ centre on it by default, so moving the sensor moves them along.
 
 The pose, where a wrapper needs one (to hold a world-frame target between updates), is
 read from ``info["pose"]`` = ``(x, y, yaw)`` in the world frame.
+
+The hold, for the safety filter's inter-sample check: an env may declare ``control_dt``
+(s, how long each action is held) and ``command_lag_tau`` (s, the first-order lag from
+command to velocity; Go2Nav: ``robot.tau``), and report the velocity at the start of the
+next hold as ``info["velocity_b"]`` ``(vx, vy, wz)``, body frame.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ import numpy as np
 
 from pcbf_gym.sensors.point_cloud import as_points
 
-__all__ = ["CloudSource", "cloud_origin_b", "pose_from_info"]
+__all__ = ["CloudSource", "cloud_origin_b", "declared", "pose_from_info", "velocity_from_info"]
 
 
 class CloudSource:
@@ -106,3 +111,30 @@ def cloud_origin_b(env: Any) -> tuple[float, float, float]:
     if origin is None:
         return (0.0, 0.0, 0.0)
     return tuple(float(v) for v in origin)  # type: ignore[return-value]
+
+
+def declared(env: Any, name: str) -> Any:
+    """The value of attribute ``name`` that ``env`` declares, or None if it declares none.
+
+    ``env.unwrapped.<name>`` for a single env; for a vector env the sub-envs' common
+    value.
+
+    Raises:
+        ValueError: If the sub-envs of a vector env declare different values.
+    """
+    if isinstance(env, gym.vector.VectorEnv):
+        try:
+            values = set(env.get_attr(name))
+        except AttributeError:
+            return None
+        if len(values) != 1:
+            raise ValueError(f"the sub-envs declare different {name}: {sorted(values)}")
+        return values.pop()
+    return getattr(env.unwrapped, name, None)
+
+
+def velocity_from_info(info: dict[str, Any]) -> np.ndarray | None:
+    """``(3,)`` or ``(B, 3)`` float64 velocity ``info["velocity_b"]``, or None if absent."""
+    if "velocity_b" not in info:
+        return None
+    return np.asarray(info["velocity_b"], dtype=np.float64)

@@ -10,7 +10,19 @@ command is always a valid action (OSQP handles the bounded case; see
 ``info["safety"]`` after every step: ``h``, ``h_min``, ``intervened``, ``u_ref`` (the
 policy's action), ``u_safe`` (the applied one), ``intervention`` (``|u - u_ref|``),
 ``margin`` (CBF slack), ``status``, ``fallback``, and (unless ``timing=False``)
-``solve_time`` and ``filter_time`` (s).
+``solve_time`` and ``filter_time`` (s). With the inter-sample check on (default) also
+``h_hold_min`` (min of ``h`` over the hold's sub-times) and ``hold_status``
+(``"pass"``, ``"tightened"`` or ``"fallback"``; ``fallback`` is then True too).
+
+**Inter-sample safety** (``config.intersample``, :mod:`pcbf_gym.cbf.intersample`): the
+QP's command is checked over the whole hold, not only at the sample: the filter's cloud
+is moved by the predicted motion of the command (exact arcs; the env's first-order lag
+``command_lag_tau`` from ``info["velocity_b"]``) to ``substeps`` sub-times of
+``control_dt``, and a command whose ``h`` would fall below ``min(h0, margin)`` is scaled
+toward the stop command by bisection until it is verified. Guarantee: for static
+obstacles, a rigid cloud and a plant moving as predicted, a command not flagged
+``fallback`` keeps the filter's cloud at ``h >= min(h0, margin)`` at every sub-time (see
+that module for the gaps between sub-times, noise and the fallback).
 """
 
 from __future__ import annotations
@@ -25,11 +37,18 @@ import numpy as np
 from gymnasium import spaces
 
 from pcbf_gym.cbf import CBFQP, Barrier, CBFQPConfig, Vessel, VesselConfig
+from pcbf_gym.cbf.intersample import HoldCheck, IntersampleConfig
+from pcbf_gym.cbf.vessel_types import VesselResult
 from pcbf_gym.config import Config, coerce, replace, require
 from pcbf_gym.utils import checks
-from pcbf_gym.wrappers.cloud_source import CloudSource, cloud_origin_b
+from pcbf_gym.wrappers.cloud_source import (
+    CloudSource,
+    cloud_origin_b,
+    declared,
+    velocity_from_info,
+)
 
-__all__ = ["SafetyFilterConfig", "VesselSafetyFilter"]
+__all__ = ["SafetyFilterConfig", "VesselSafetyFilter", "hold_check_for"]
 
 
 @dataclass(frozen=True)
@@ -52,6 +71,8 @@ class SafetyFilterConfig(Config):
         timing: Report ``solve_time``/``filter_time`` (s) in ``info["safety"]``. Wall
             times differ between identical runs; turn off for bit-identical infos (e.g.
             Gymnasium's determinism check).
+        intersample: The check over the whole hold (on by default; see the module
+            docstring).
     """
 
     vessel: VesselConfig = field(default_factory=VesselConfig)
@@ -62,6 +83,7 @@ class SafetyFilterConfig(Config):
     cloud_key: str = "points_b"
     mask_key: str = "mask"
     timing: bool = True
+    intersample: IntersampleConfig = field(default_factory=IntersampleConfig)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -79,6 +101,27 @@ class SafetyFilterConfig(Config):
         """The Vessel config centred for ``env`` (``center_b``, else its cloud origin)."""
         center = self.center_b if self.center_b is not None else cloud_origin_b(env)
         return replace(self.vessel, center_b=center)
+
+
+def hold_check_for(
+    env: Any, config: IntersampleConfig, barrier: Barrier, lower: Any, upper: Any
+) -> HoldCheck | None:
+    """The inter-sample check of ``config`` for ``env`` (None when disabled).
+
+    ``control_dt`` and ``lag_tau`` left as None are read from the env's declared
+    ``control_dt`` and ``command_lag_tau`` (a missing lag counts as none).
+
+    Raises:
+        ValueError: If neither the config nor the env gives the hold length.
+    """
+    if not config.enabled:
+        return None
+    dt = config.control_dt if config.control_dt is not None else declared(env, "control_dt")
+    require(dt is not None, "intersample.control_dt", dt,
+            "the hold length in s (the env declares no control_dt)")  # fmt: skip
+    tau = config.lag_tau if config.lag_tau is not None else declared(env, "command_lag_tau")
+    return HoldCheck(barrier, float(dt), config.substeps, float(tau or 0.0), config.margin,
+                     config.bisection_steps, lower, upper)  # fmt: skip
 
 
 class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
@@ -142,6 +185,12 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             )
         self.qp = CBFQP(qp_cfg)
         self._twist = m == 6
+        planar = m == 3  # the hold is predicted for (vx, vy, wz) commands
+        ic = cfg.intersample
+        self.hold = (
+            hold_check_for(env, ic, self.barrier, qp_cfg.lower, qp_cfg.upper) if planar else None
+        )
+        self._velocity: np.ndarray | None = None
         src = cloud_source if cloud_source is not None else cfg.cloud_source
         self._cloud_source = CloudSource(src, cfg.cloud_key, cfg.mask_key)
         self._cloud: np.ndarray | None = None
@@ -153,6 +202,7 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         """Reset the env and read its first cloud."""
         obs, info = self.env.reset(seed=seed, options=options)
         self._cloud = self._cloud_source(self.env, obs, info)
+        self._velocity = velocity_from_info(info)
         self._last = None
         return obs, info
 
@@ -162,6 +212,7 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         obs, reward, terminated, truncated, info = self.env.step(safe)
         info["safety"] = self._last
         self._cloud = self._cloud_source(self.env, obs, info)
+        self._velocity = velocity_from_info(info)
         return obs, reward, terminated, truncated, info
 
     def action(self, action: Any) -> np.ndarray:
@@ -177,7 +228,10 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         if u_ref.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {u_ref.shape}")
         r = self.barrier(self._cloud)
-        u, info = self.qp.solve(u_ref, r.h, r.grad_twist if self._twist else r.grad)
+        h, grad = r.h, r.grad_twist if self._twist else r.grad
+        if self.hold is not None:
+            h, grad = self.hold.lag_constraint(h, grad, self._velocity, self.qp.config.gamma)
+        u, info = self.qp.solve(u_ref, h, grad)
         self._last = {
             "h": r.h,
             "h_min": getattr(r, "h_min", r.h),
@@ -189,10 +243,28 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             "status": info.status,
             "fallback": info.fallback,
         }
+        if self.hold is not None:
+            u = self._checked_hold(u, r)
         if self.config.timing:
             self._last["solve_time"] = info.solve_time
             self._last["filter_time"] = time.perf_counter() - t0
         return u.astype(self.action_space.dtype)
+
+    def _checked_hold(self, u: np.ndarray, r: Any) -> np.ndarray:
+        """``u`` checked (and tightened) over its hold; records it in ``info["safety"]``."""
+        v0 = None if self._velocity is None else self._velocity[None]
+        cloud = np.asarray(self._cloud)[None]
+        crit = ([r.h_min], [r.index]) if isinstance(r, VesselResult) else None
+        res = self.hold.secure(cloud, u[None], [r.h], v0, grad=r.grad[None], critical=crit)
+        u, status = res.u[0], str(res.status[0])
+        last = self._last
+        if status != "pass":
+            d = u - last["u_ref"].astype(np.float64)
+            last.update(u_safe=u.astype(np.float32), intervened=True,
+                        intervention=float(np.sqrt(d.dot(d))))  # fmt: skip
+        last.update(h_hold_min=float(res.h_hold_min[0]), hold_status=status,
+                    fallback=last["fallback"] or status == "fallback")  # fmt: skip
+        return u
 
     @property
     def last_safety_info(self) -> dict[str, Any] | None:

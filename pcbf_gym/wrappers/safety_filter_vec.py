@@ -8,7 +8,10 @@ the action box are re-solved exactly, one by one, by the bounded
 Clouds come from the batched observation (``cloud_source="obs"``: ``obs["points"]``
 ``(B, N, 3)`` with ``obs["mask"]`` ``(B, N)``) or from ``info["points_b"]`` (one cloud
 per env, padded into a batch). ``info["safety"]`` holds ``(B,)`` arrays: ``h``,
-``intervened``, ``fallback``, ``intervention``, and ``(B, 3)`` ``u_ref``, ``u_safe``.
+``intervened``, ``fallback``, ``intervention``, and ``(B, 3)`` ``u_ref``, ``u_safe``;
+with the inter-sample check (on by default, as in :class:`VesselSafetyFilter`: all envs'
+holds in one vectorised evaluation, the Warp Vessel's batch on ``backend="warp"``) also
+``h_hold_min`` ``(B,)`` and ``hold_status`` ``(B,)`` str.
 """
 
 from __future__ import annotations
@@ -22,7 +25,8 @@ from gymnasium import spaces
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
 from pcbf_gym.config import coerce, replace
 from pcbf_gym.sensors.point_cloud import as_points
-from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig
+from pcbf_gym.wrappers.cloud_source import velocity_from_info
+from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, hold_check_for
 
 __all__ = ["VesselSafetyFilterVec"]
 
@@ -72,9 +76,8 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         gym.vector.VectorActionWrapper.__init__(self, env)
         self.config = cfg = coerce(SafetyFilterConfig, config, overrides)
         closed = replace(cfg.qp, lower=None, upper=None, method="auto")
-        self._batch = BatchSafetyFilter(
-            Vessel.from_config(cfg.vessel_for(env), backend, device), CBFQP(closed)
-        )
+        vessel = Vessel.from_config(cfg.vessel_for(env), backend, device)
+        self._batch = BatchSafetyFilter(vessel, CBFQP(closed))
         lo, hi = (cfg.qp.lower, cfg.qp.upper) if cfg.qp.lower is not None else (box.low, box.high)
         bounded = cfg.use_action_bounds or cfg.qp.lower is not None
         self._bounded_qp = (
@@ -83,6 +86,9 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
             else None
         )
         self._low, self._high = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+        box_lo, box_hi = (lo, hi) if bounded else (None, None)
+        self.hold = hold_check_for(env, cfg.intersample, vessel, box_lo, box_hi)
+        self._velocity: np.ndarray | None = None
         self._cloud: tuple[np.ndarray, np.ndarray] | None = None
         self._last: dict[str, np.ndarray] | None = None
 
@@ -102,6 +108,7 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         """Reset every env and read the first clouds."""
         obs, info = self.env.reset(seed=seed, options=options)
         self._cloud = self._read(obs, info)
+        self._velocity = velocity_from_info(info)
         return obs, info
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
@@ -110,6 +117,7 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         obs, rew, term, trunc, info = self.env.step(safe)
         info["safety"] = self._last
         self._cloud = self._read(obs, info)
+        self._velocity = velocity_from_info(info)
         return obs, rew, term, trunc, info
 
     def actions(self, actions: Any) -> np.ndarray:
@@ -129,6 +137,12 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
             for i in out:
                 u[i], qi = self._bounded_qp.solve(u_ref[i], h[i], grad[i])
                 active[i], fallback[i] = qi.active, qi.fallback
+        hold = None
+        if self.hold is not None:
+            crit = (res.vessel.h_min, res.vessel.index)
+            hold = self.hold.secure(pts, u, h, self._velocity, mask, grad, crit)
+            u, fallback = hold.u, fallback | (hold.status == "fallback")
+            active = active | (hold.status != "pass")
         self._last = {
             "h": h,
             "intervened": active,
@@ -137,4 +151,6 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
             "u_ref": u_ref.astype(np.float32),
             "u_safe": u.astype(np.float32),
         }
+        if hold is not None:
+            self._last.update(h_hold_min=hold.h_hold_min, hold_status=hold.status)
         return u.astype(self.single_action_space.dtype)

@@ -1,0 +1,550 @@
+"""Inter-sample safety: a CBF-QP command checked over the whole hold, not only at samples.
+
+The CBF-QP (:mod:`pcbf_gym.cbf.qp`) imposes ``dh/dt >= -gamma h`` at the sample instant.
+The plant then holds the command for ``dt`` (zero-order hold) and moves along the exact
+arc of it (:func:`pcbf_gym.robots.kinematic.hold_poses`); while yawing fast, or with an
+actuation lag, ``h`` can dip below 0 inside the hold although it is >= 0 at every sample.
+
+**The check (a sampled-data CBF condition).** :class:`HoldCheck` moves the cloud the
+filter used backwards along the predicted motion of a candidate command (the robot moves
+by the arc, so static points move by its inverse) and evaluates the barrier at the
+``n`` sub-times ``t_k = k dt / n``, all at once. The command passes when
+
+    min_k h(t_k) >= min(h0, margin)
+
+(``h0``: the barrier at the sample): the set ``{h >= margin}`` is kept over the hold, and
+from inside the margin ``h`` may not decrease further. A failing command ``u`` is
+tightened toward the *stop command* ``u_stop`` (0 without lag; with lag the command whose
+mean velocity over the hold is zero, ``-g/(1-g) v0`` clipped into the action box, ``g``
+the lag's mean gain) by bisection on ``s`` in ``u_stop + s (u - u_stop)``: a bounded
+number of evaluations, ending with a command verified at every sub-time. When even
+``u_stop`` fails, the candidate with the largest ``min_k h(t_k)`` is returned and
+flagged ``fallback``.
+
+**Guarantee.** For a static scene and a rigid cloud (the points are fixed in the world),
+a plant that moves exactly as :func:`~pcbf_gym.robots.kinematic.hold_poses` predicts
+(exact arcs; a first-order lag of the configured ``tau`` from the reported velocity) and
+a returned command not flagged ``fallback``: the barrier of the filter's cloud satisfies
+``h(t_k) >= min(h0, margin)`` at every sub-time of the hold. Between sub-times, each
+point's ``h_j(t)`` is smooth, so ``h`` lies at most ``M dt_s^2 / 8`` below the smaller of
+its two neighbouring sub-time values (``dt_s = dt / n``, ``M`` a bound on
+``|d^2 h_j / dt^2|``; for the default Vessel, 10 sub-times of a 0.1 s hold and the Go2's
+speeds this is of order 1e-3, which the margin covers). Not covered: command noise and
+lag mismatch (the margin absorbs them, it does not prove them away), points that the
+next scan sees but this one did not, and moving obstacles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+import pcbf_gym.cbf.vessel_math as vessel_math
+from pcbf_gym.cbf.barrier import Barrier
+from pcbf_gym.cbf.vessel import Vessel
+from pcbf_gym.config import Config, NonNegative, Positive, PositiveInt
+from pcbf_gym.robots.kinematic import hold_poses, lag_gains
+from pcbf_gym.utils.checks import nonnegative, positive, require
+
+__all__ = [
+    "ESCAPE_STEPS",
+    "HOLD_STATUSES",
+    "PUSH_MAX",
+    "HoldCheck",
+    "HoldResult",
+    "IntersampleConfig",
+]
+
+#: ``HoldResult.status``: the QP's command passed, was tightened, or nothing passed.
+HOLD_STATUSES = ("pass", "tightened", "fallback")
+#: Longest push along ``Lg h / |Lg h|`` tried first on a failing command (m/s, rad/s).
+PUSH_MAX = 1.0
+#: Step lengths along ``Lg h`` from the stop command tried when that fails (m/s, rad/s).
+ESCAPE_STEPS = (0.25, 0.5, 1.0, 2.0)
+
+
+@dataclass(frozen=True)
+class IntersampleConfig(Config):
+    """The inter-sample check of the safety filters (module docstring).
+
+    Attributes:
+        enabled: Check (and tighten) every command over its hold.
+        substeps: Sub-times per hold, ``n >= 1`` (10: every 0.01 s of a 0.1 s hold).
+        lag_tau: The plant's first-order velocity lag, s; None: the env's declared
+            ``command_lag_tau`` (0 when it declares none).
+        control_dt: The hold length, s; None: the env's declared ``control_dt``.
+        margin: ``h`` kept over the hold (dimensionless, in units of the barrier). It
+            covers the gaps between sub-times and unmodelled command noise.
+        bisection_steps: Root-finding steps along a segment when tightening a command.
+    """
+
+    enabled: bool = True
+    substeps: PositiveInt = 10
+    lag_tau: NonNegative | None = None
+    control_dt: Positive | None = None
+    margin: NonNegative = 0.05
+    bisection_steps: PositiveInt = 5
+
+
+@dataclass(frozen=True)
+class HoldResult:
+    """The checked commands of ``B`` environments.
+
+    Attributes:
+        u: ``(B, 3)`` float64 command to apply (m/s, m/s, rad/s), body frame.
+        h_hold_min: ``(B,)`` min of ``h`` over the sub-times of the hold of ``u``.
+        status: ``(B,)`` str, one of :data:`HOLD_STATUSES`.
+        evaluations: Hold evaluations used (all envs together).
+    """
+
+    u: NDArray[np.float64]
+    h_hold_min: NDArray[np.float64]
+    status: NDArray[np.str_]
+    evaluations: int
+
+
+class HoldCheck:
+    """Checks and tightens ``(vx, vy, wz)`` commands over one hold (module docstring).
+
+    Args:
+        barrier: The filter's barrier. A numpy :class:`Vessel` is evaluated vectorised
+            over all sub-times with only the points that can matter; a Warp Vessel in
+            one batched launch; any other :class:`Barrier` once per sub-time.
+        dt: Hold length, s (> 0).
+        substeps: Sub-times per hold (>= 1).
+        tau: Plant lag time constant, s (>= 0).
+        margin: ``h`` kept over the hold (>= 0).
+        bisection_steps: Root-finding steps per segment (>= 1).
+        lower: ``(3,)`` lower action bounds or None; ``upper`` likewise (the stop
+            command is clipped into them).
+
+    Raises:
+        ValueError: On an invalid parameter.
+    """
+
+    def __init__(
+        self,
+        barrier: Barrier,
+        dt: float,
+        substeps: int = 10,
+        tau: float = 0.0,
+        margin: float = 0.05,
+        bisection_steps: int = 5,
+        lower: Any | None = None,
+        upper: Any | None = None,
+    ) -> None:
+        self.barrier = barrier
+        self.dt = positive("dt", dt)
+        self.n = int(substeps)
+        require(self.n >= 1, "substeps", substeps, "an integer >= 1")
+        self.tau = nonnegative("tau", tau)
+        self.margin = nonnegative("margin", margin)
+        self.steps = int(bisection_steps)
+        require(self.steps >= 1, "bisection_steps", bisection_steps, "an integer >= 1")
+        self.lower = None if lower is None else np.asarray(lower, np.float64)
+        self.upper = None if upper is None else np.asarray(upper, np.float64)
+        self._lag_gain = lag_gains(self.dt, self.tau)[1]
+        self._stop_gain = -self._lag_gain / (1.0 - self._lag_gain) if self.tau > 0.0 else 0.0
+        self._numpy_vessel = isinstance(barrier, Vessel) and barrier.runtime is None
+        if isinstance(barrier, Vessel):
+            c = barrier.config
+            self._ia = 1.0 / np.square(np.asarray(c.semi_axes))
+            self._center = np.asarray(c.center_b)
+            self._min_axis, self._reach = min(c.semi_axes[:2]), float(np.hypot(*c.semi_axes[:2]))
+            self._center_xy = float(np.hypot(*self._center[:2]))
+            self._cutoff = vessel_math.WEIGHT_CUTOFF * c.delta
+
+    def __repr__(self) -> str:
+        return (
+            f"HoldCheck(dt={self.dt}, substeps={self.n}, tau={self.tau}, margin={self.margin}, "
+            f"bisection_steps={self.steps})"
+        )
+
+    # ------------------------------------------------------------------ evaluation
+    def hold_h(
+        self, points_b: Any, commands: Any, velocity_b: Any | None = None, mask: Any | None = None
+    ) -> NDArray[np.float64]:
+        """``h`` of the cloud moved by each command's hold, at every sub-time.
+
+        Args:
+            points_b: ``(B, N, 3)`` float, m, body frame at the start of the hold.
+            commands: ``(B, 3)`` held commands (vx m/s, vy m/s, wz rad/s).
+            velocity_b: ``(B, 3)`` velocity at the start (lag), or None (= the command).
+            mask: ``(B, N)`` validity of the points, or None (all valid).
+
+        Returns:
+            ``(B, n)`` float64 ``h(t_k)``, ``k = 1..n`` (``+inf`` for an empty cloud).
+        """
+        p, m = _cloud(points_b, mask)
+        u = np.asarray(commands, dtype=np.float64)
+        v0 = u if velocity_b is None else np.asarray(velocity_b, dtype=np.float64)
+        require(u.shape == (p.shape[0], 3), "commands", u.shape, f"({p.shape[0]}, 3)")
+        if self._numpy_vessel:
+            return self._vessel_h(p, m, m.sum(axis=1), self._poses(u, v0))
+        return self._barrier_h(p, m, self._poses(u, v0))
+
+    def _poses(self, u: NDArray[np.float64], v0: NDArray[np.float64]) -> NDArray[np.float64]:
+        if u.shape[0] == 1:  # one hold: the float path of hold_poses
+            return hold_poses(u[0], self.dt, self.n, v0[0], self.tau)[None]
+        return hold_poses(u, self.dt, self.n, v0, self.tau)
+
+    def _barrier_h(
+        self, p: NDArray[np.float64], m: NDArray[np.bool_], poses: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """A Warp Vessel (one batched launch) or any barrier (one call per sub-time)."""
+        moved = _moved(p, poses)
+        if isinstance(self.barrier, Vessel):
+            b, n, k = moved.shape[:3]
+            res = self.barrier.batch(moved.reshape(b * n, k, 3), np.repeat(m, n, axis=0))
+            return np.asarray(res.h, np.float64).reshape(b, n)
+        return np.array(
+            [[self.barrier(cloud[ok]).h for cloud in moved[i]] for i, ok in enumerate(m)],
+            dtype=np.float64,
+        )
+
+    def _vessel_h(
+        self,
+        p: NDArray[np.float64],
+        m: NDArray[np.bool_],
+        counts: NDArray[np.int64],
+        poses: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """``(B, n)`` Vessel ``h`` over the sub-times (``counts``: the full clouds' sizes)."""
+        c = self.barrier.config
+        alpha = vessel_math.growth(_moved(p, poses), self._ia, c.order, self._center)
+        alpha = np.where(m[:, None, :], alpha, np.inf)
+        a_min = alpha.min(axis=2)
+        empty = ~np.isfinite(a_min)
+        a_min = np.where(empty, 0.0, a_min)
+        s = np.where(empty, 1.0, np.exp((a_min[..., None] - alpha) / c.delta).sum(axis=2))
+        n_pts = np.maximum(counts, 1)[:, None].astype(np.float64)
+        h = a_min - c.beta + vessel_math.softmin_offset(s, n_pts, c.delta, c.softmin)
+        return np.where(empty, np.inf, h)
+
+    def _critical(
+        self, p: NDArray[np.float64], m: NDArray[np.bool_], critical: Any | None
+    ) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
+        """``(alpha_min (B,), j0 (B,))``: the least growth value and its point.
+
+        From the Vessel's own result (``critical = (h_min, index)``) when given.
+        """
+        if critical is not None:
+            h_min, index = critical
+            alpha = np.asarray(h_min, np.float64) + self.barrier.config.beta
+            return alpha, np.maximum(np.asarray(index, np.intp), 0)
+        c = self.barrier.config
+        alpha = np.where(m, vessel_math.growth(p, self._ia, c.order, self._center), np.inf)
+        j0 = alpha.argmin(axis=1)
+        return np.take_along_axis(alpha, j0[:, None], axis=1)[:, 0], j0
+
+    def _screen(
+        self,
+        p: NDArray[np.float64],
+        m: NDArray[np.bool_],
+        hull: list[NDArray[np.float64]],
+        alpha_min: NDArray[np.float64],
+        j0: NDArray[np.intp],
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """A lower bound of ``min h`` over any hold in ``hull``, and the points that matter.
+
+        Over a hold a static point moves in the body frame by at most
+        ``D_j = T + Theta r_j`` (``T``, ``Theta``: bounds of the distance travelled and
+        the yaw turned by every command and lagged mix in the per-component hull of
+        ``hull``; ``r_j``: the point's planar distance from the body origin), so its
+        Vessel norm ``s_j = alpha_j^(1/2d)`` changes by at most ``D_j / a_min`` (the
+        smaller planar semi-axis). With ``r_j <= s_j R + |c_xy|`` (``R = hypot(a, b)``,
+        ``c``: the Vessel's centre) every point keeps ``s >= k s_min - (T + Theta
+        |c_xy|) / a_min``, ``k = 1 - Theta R / a_min``: the lower bound, from the least
+        norm alone. The critical point ``j0`` bounds the least growth value at every
+        sub-time from above (``U``); a point farther than ``U^(1/2d) R + |c_xy| + T``
+        from the body origin (rotation keeps that distance) never comes within the
+        softmin cutoff of it and adds an exact 0 to every weight sum (see
+        ``WEIGHT_CUTOFF``).
+        """
+        c = self.barrier.config
+        d2 = 2 * c.order
+        top = np.max(np.abs(hull), axis=0)  # (B, 3): the hull's largest |component|
+        travel, turn = self.dt * np.hypot(top[:, 0], top[:, 1]), self.dt * top[:, 2]
+        s_min = alpha_min ** (1.0 / d2)
+        k = 1.0 - turn * self._reach / self._min_axis
+        s_low = np.maximum(k * s_min - (travel + turn * self._center_xy) / self._min_axis, 0.0)
+        lower = np.where(k > 0.0, s_low**d2, 0.0) - c.beta
+        if c.softmin == "sum":  # that softmin lies up to delta ln N below the minimum
+            lower -= c.delta * np.log(np.maximum(m.sum(axis=1), 1))
+        rows = np.arange(len(p))
+        r0 = np.hypot(p[rows, j0, 0], p[rows, j0, 1])
+        high = (s_min + (travel + turn * r0) / self._min_axis) ** d2
+        r_keep = (high + self._cutoff) ** (1.0 / d2) * self._reach + self._center_xy + travel
+        keep = m & (p[..., 0] ** 2 + p[..., 1] ** 2 <= (r_keep**2)[:, None])
+        return lower, keep
+
+    def _evaluator(
+        self,
+        p: NDArray[np.float64],
+        m: NDArray[np.bool_],
+        hull: list[NDArray[np.float64]],
+        critical: tuple[NDArray[np.float64], NDArray[np.intp]] | None = None,
+    ) -> Any:
+        """``f(commands, velocities, rows=None) -> (R,)`` min ``h`` over their holds.
+
+        ``rows`` picks the env (row of ``p``) of each command (default: one per env).
+        Valid for commands and velocities inside the per-component hull of ``hull``
+        (``(B, 3)`` arrays): for a numpy Vessel, envs whose screening bound already
+        clears ``margin`` get that bound without any evaluation, and only the points
+        that can matter are moved. ``critical``: :meth:`_critical` of ``p``, if known.
+        """
+        if not self._numpy_vessel:
+
+            def barrier_min(u: NDArray, v0: NDArray, rows: Any = None) -> NDArray[np.float64]:
+                i = np.arange(len(p)) if rows is None else rows
+                return self._barrier_h(p[i], m[i], self._poses(u, v0)).min(axis=1)
+
+            return barrier_min
+        alpha_min, j0 = critical if critical is not None else self._critical(p, m, None)
+        lower, keep = self._screen(p, m, hull, alpha_min, j0)
+        counts = m.sum(axis=1)
+        if len(p) == 1:
+            near, near_ok = p[:, keep[0]], np.ones((1, int(keep.sum())), bool)
+        else:
+            order = np.argsort(~keep, axis=1, kind="stable")[:, : max(1, keep.sum(1).max())]
+            near = np.take_along_axis(p, order[..., None], axis=1)
+            near_ok = np.take_along_axis(keep, order, axis=1)
+        clear = (lower >= self.margin) | (counts == 0)
+
+        def hold_min(u: NDArray, v0: NDArray, rows: Any = None) -> NDArray[np.float64]:
+            i = np.arange(len(p)) if rows is None else rows
+            out = np.where(counts[i] == 0, np.inf, lower[i])
+            todo = ~clear[i]
+            if todo.any():
+                j = i[todo]
+                poses = self._poses(u[todo], v0[todo])
+                out[todo] = self._vessel_h(near[j], near_ok[j], counts[j], poses).min(axis=1)
+            return out
+
+        return hold_min
+
+    # ------------------------------------------------------------------ tightening
+    def lag_constraint(
+        self, h: Any, grad: Any, velocity_b: Any | None, gamma: float
+    ) -> tuple[Any, Any]:
+        """The CBF row ``(h, Lg h)`` restated for the lag's mean velocity over the hold.
+
+        With a lag the hold's mean velocity is ``(1 - g) u + g v0`` (``g``: the lag's
+        mean gain over ``dt``), not ``u``; imposing ``Lg h . v_mean >= -gamma h`` on it
+        is the CBF row ``(1 - g) Lg h . u >= -gamma (h + g Lg h . v0 / gamma)``. Feed
+        the returned pair to the CBF-QP in place of ``(h, Lg h)``. Without lag or
+        without a velocity, ``(h, grad)`` come back unchanged.
+
+        Args:
+            h: Barrier value(s), ``()`` or ``(B,)`` (``+inf`` stays ``+inf``).
+            grad: ``(3,)`` or ``(B, 3)`` Lg h for ``(vx, vy, wz)``.
+            velocity_b: ``(3,)`` or ``(B, 3)`` velocity at the start of the hold, or None.
+            gamma: The CBF-QP's class-K gain, 1/s (> 0).
+
+        Returns:
+            ``(h_eff, grad_eff)`` of the inputs' shapes.
+        """
+        if self.tau == 0.0 or velocity_b is None:
+            return h, grad
+        g = self._lag_gain
+        a = np.asarray(grad, dtype=np.float64)
+        rate = np.einsum("...i,...i->...", a, np.asarray(velocity_b, np.float64))
+        h_eff = np.asarray(h, np.float64) + (g / positive("gamma", gamma)) * rate
+        return (float(h_eff) if h_eff.ndim == 0 else h_eff), (1.0 - g) * a
+
+    def bound(self, h0: Any) -> NDArray[np.float64]:
+        """``(B,)`` least ``h`` allowed over a hold that starts at ``h0`` (``(B,)``).
+
+        ``min(h0, margin)``: ``margin`` from ``h0 >= margin``; from inside the margin
+        (after noise, or where a new scan sees more than the last one) no further
+        decrease. The margin is thus a buffer that the next scan's differences and the
+        plant's noise use up before ``h`` reaches 0.
+        """
+        return np.minimum(np.asarray(h0, dtype=np.float64), self.margin)
+
+    def stop_command(self, velocity_b: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(B, 3)`` command whose mean lagged velocity over the hold is zero (boxed)."""
+        return self._boxed(self._stop_gain * np.asarray(velocity_b, np.float64))
+
+    def secure(
+        self,
+        points_b: Any,
+        commands: Any,
+        h0: Any,
+        velocity_b: Any | None = None,
+        mask: Any | None = None,
+        grad: Any | None = None,
+        critical: tuple[Any, Any] | None = None,
+    ) -> HoldResult:
+        """Check ``B`` commands over their holds and tighten the failing ones.
+
+        Args:
+            points_b: ``(B, N, 3)`` float, m, body frame: the clouds the commands used.
+            commands: ``(B, 3)`` candidate commands (e.g. the CBF-QP's), inside the box.
+            h0: ``(B,)`` barrier value at the sample (``+inf``: empty cloud).
+            velocity_b: ``(B, 3)`` velocity at the start of the hold, or None (= the
+                command: no lag state).
+            mask: ``(B, N)`` point validity, or None.
+            grad: ``(B, 3)`` ``Lg h`` at the sample, or None. Where even the stop
+                command fails, commands from it along ``Lg h`` (the way ``h`` rises)
+                are tried before the fallback.
+            critical: ``(h_min (B,), index (B,))`` of the Vessel's result at the sample
+                (hard minimum and its point), or None (recomputed); saves a pass over
+                the clouds.
+
+        Returns:
+            A :class:`HoldResult`.
+        """
+        p, m = _cloud(points_b, mask)
+        u = np.array(commands, dtype=np.float64)
+        v0 = u.copy() if velocity_b is None else np.asarray(velocity_b, np.float64)
+        bound = self.bound(h0)
+        status = np.full(u.shape[0], "pass", dtype="<U9")
+        if p.shape[1] == 0:  # open field: nothing to hit
+            return HoldResult(u, np.full(u.shape[0], np.inf), status, 0)
+        crit = self._critical(p, m, critical) if self._numpy_vessel else None
+        h_min = self._evaluator(p, m, [u, v0], crit)(u, v0)
+        bad = np.flatnonzero(~(h_min >= bound))
+        if bad.size == 0:
+            return HoldResult(u, h_min, status, 1)
+        pb, mb, vb, ub, lb = p[bad], m[bad], v0[bad], u[bad], bound[bad]
+        cb = None if crit is None else (crit[0][bad], crit[1][bad])
+        gb = None if grad is None else np.asarray(grad, np.float64)[bad]
+        chosen, best, can, evals = ub.copy(), h_min[bad], np.zeros(bad.size, bool), 1
+        if gb is not None:
+            chosen, best, can, n = self._push(pb, mb, ub, vb, lb, h_min[bad], gb, cb)
+            evals += n
+        r = np.flatnonzero(~can)
+        if r.size:
+            g = None if gb is None else gb[r]
+            cr = None if cb is None else (cb[0][r], cb[1][r])
+            out = self._retreat(pb[r], mb[r], ub[r], vb[r], lb[r], h_min[bad[r]], g, cr)
+            chosen[r], best[r], can[r] = out[:3]
+            evals += out[3]
+        u[bad], h_min[bad] = chosen, best
+        status[bad] = np.where(can, "tightened", "fallback")
+        return HoldResult(u, h_min, status, evals)
+
+    def _bisect(
+        self,
+        hold_min: Any,
+        start: NDArray,
+        end: NDArray,
+        h_end: NDArray,
+        v0: NDArray,
+        bound: NDArray,
+    ) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
+        """The point nearest ``end`` on each segment ``start -> end`` found to pass.
+
+        ``start`` is evaluated first; where it fails nothing passes (returned with its
+        ``min h``). ``end`` fails (its ``min h``: ``h_end``). Each of
+        ``bisection_steps`` steps tries the point where the line through the bracket's
+        values meets the bound (kept within its inner 90 %, so the bracket always
+        shrinks): exact for ``min h`` linear along the segment, and never worse than
+        a fixed fraction per step otherwise. Returns the commands, their ``min h``,
+        which passed, and the evaluations used.
+        """
+        best = hold_min(start, v0)
+        can = best >= bound
+        lo, hi, h_hi = np.zeros(len(start)), np.ones(len(start)), np.array(h_end, np.float64)
+        steps = self.steps if can.any() else 0
+        for _ in range(steps):
+            i = np.flatnonzero(can)
+            drop = best[i] - h_hi[i]
+            frac = np.divide(best[i] - bound[i], drop, out=np.full(i.size, 0.5), where=drop > 0)
+            mid = lo[i] + (hi[i] - lo[i]) * np.clip(frac, 0.05, 0.95)
+            h_mid = hold_min(start[i] + mid[:, None] * (end[i] - start[i]), v0[i], i)
+            ok = h_mid >= bound[i]
+            lo[i[ok]], best[i[ok]] = mid[ok], h_mid[ok]
+            hi[i[~ok]], h_hi[i[~ok]] = mid[~ok], h_mid[~ok]
+        return start + lo[:, None] * (end - start), best, can, 1 + steps
+
+    def _push(
+        self,
+        p: NDArray[np.float64],
+        m: NDArray[np.bool_],
+        u: NDArray[np.float64],
+        v0: NDArray[np.float64],
+        bound: NDArray[np.float64],
+        h_u: NDArray[np.float64],
+        grad: NDArray[np.float64],
+        crit: Any,
+    ) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
+        """The least push ``u + s Lg h / |Lg h|`` (``s <= PUSH_MAX``, boxed) that passes.
+
+        The way the CBF-QP itself tightens: motion along the obstacle is kept, only the
+        rate of approach changes.
+        """
+        far = self._boxed(u + PUSH_MAX * _unit(grad))
+        # Boxing is monotone per component, so boxed points of the segment u -> far lie
+        # between its boxed ends: bisecting the boxed segment from far toward u is exact.
+        hold_min = self._evaluator(p, m, [u, far, v0], crit)
+        return self._bisect(hold_min, far, u, h_u, v0, bound)
+
+    def _retreat(
+        self,
+        p: NDArray[np.float64],
+        m: NDArray[np.bool_],
+        u: NDArray[np.float64],
+        v0: NDArray[np.float64],
+        bound: NDArray[np.float64],
+        h_u: NDArray[np.float64],
+        grad: NDArray[np.float64] | None,
+        crit: Any,
+    ) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
+        """The largest ``base + s (u - base)`` that passes, ``base`` the stop command.
+
+        With a lag the stop command may fail too (the robot still turns or slides);
+        then the best of the escapes ``stop + s Lg h / |Lg h|`` (``s`` in
+        :data:`ESCAPE_STEPS`, boxed) serves as ``base``. When nothing passes, whichever of
+        ``u`` and ``base`` dips least is returned (not passed).
+        """
+        base, evals = self.stop_command(v0), 0
+        if grad is not None:
+            steps = np.asarray(ESCAPE_STEPS)
+            cand = np.concatenate((base[:, None], self._boxed(
+                base[:, None] + steps[:, None] * _unit(grad)[:, None])), axis=1)  # fmt: skip
+            e = cand.shape[1]
+            hold_min = self._evaluator(p, m, [*cand.transpose(1, 0, 2), v0], crit)
+            rows = np.repeat(np.arange(len(u)), e)
+            h = hold_min(cand.reshape(-1, 3), np.repeat(v0, e, axis=0), rows).reshape(-1, e)
+            base, evals = cand[np.arange(len(u)), h.argmax(axis=1)], 1
+        hold_min = self._evaluator(p, m, [base, u, v0], crit)
+        chosen, best, can, n = self._bisect(hold_min, base, u, h_u, v0, bound)
+        keep_u = ~can & (h_u > best)
+        chosen[keep_u], best[keep_u] = u[keep_u], h_u[keep_u]
+        return chosen, best, can, evals + n
+
+    def _boxed(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
+        return u if self.lower is None else np.clip(u, self.lower, self.upper)
+
+
+def _unit(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rows of ``v`` scaled to unit length (zero rows stay zero)."""
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.divide(v, norm, out=np.zeros_like(v), where=norm > 0)
+
+
+def _cloud(points_b: Any, mask: Any | None) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Checked ``(B, N, 3)`` float64 points and ``(B, N)`` bool mask."""
+    p = np.asarray(points_b, dtype=np.float64)
+    m = np.ones(p.shape[:2], bool) if mask is None else np.asarray(mask, bool)
+    require(p.ndim == 3 and p.shape[2] == 3 and m.shape == p.shape[:2], "points_b/mask",
+            (p.shape, m.shape), "(B, N, 3) points and a (B, N) mask")  # fmt: skip
+    return p, m
+
+
+def _moved(points: NDArray[np.float64], poses: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(B, n, N, 3)``: static points ``(B, N, 3)`` seen from the ``(B, n, 3)`` poses.
+
+    The frames toolkit's ``to_body`` for many poses at once (points fixed in the
+    start-of-hold frame, the body at each pose).
+    """
+    c, s = np.cos(poses[..., 2])[..., None], np.sin(poses[..., 2])[..., None]
+    dx = points[:, None, :, 0] - poses[..., 0, None]
+    dy = points[:, None, :, 1] - poses[..., 1, None]
+    z = np.broadcast_to(points[:, None, :, 2], dx.shape)
+    return np.stack((c * dx + s * dy, c * dy - s * dx, z), axis=-1)

@@ -120,6 +120,25 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         self._velocity = velocity_from_info(info)
         return obs, rew, term, trunc, info
 
+    def _solve(self, pts: np.ndarray, mask: np.ndarray, u_ref: np.ndarray) -> tuple[Any, ...]:
+        """Closed-form batch: ``u, active, fallback``, the Vessel result and the QP's row.
+
+        With a known lag the row is the inter-sample check's lag-aware one (see
+        :meth:`~pcbf_gym.cbf.intersample.HoldCheck.lag_constraint`), so the Vessel and
+        the QP run apart; otherwise in one (fused, on Warp) call.
+        """
+        if self.hold is None or self.hold.tau == 0.0 or self._velocity is None:
+            res = self._batch(pts, u_ref, mask)
+            h, grad = np.asarray(res.vessel.h, np.float64), np.asarray(res.vessel.grad, np.float64)
+            flags = np.array(res.active, bool), np.array(res.fallback, bool)
+            return np.array(res.u, dtype=np.float64), *flags, res.vessel, h, grad
+        vessel = self._batch.vessel.batch(pts, mask)
+        gamma = self._batch.qp.config.gamma
+        h, grad = np.asarray(vessel.h, np.float64), np.asarray(vessel.grad, np.float64)
+        h_qp, g_qp = self.hold.lag_constraint(h, grad, self._velocity, gamma)
+        u, active, fallback = self._batch.qp.solve_batch(u_ref, h_qp, g_qp)
+        return u, active, fallback, vessel, h_qp, g_qp
+
     def actions(self, actions: Any) -> np.ndarray:
         """Safe ``(B, 3)`` actions for the latest clouds."""
         if self._cloud is None:
@@ -128,18 +147,16 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         if u_ref.shape != (self.num_envs, 3):
             raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {u_ref.shape}")
         pts, mask = self._cloud
-        res = self._batch(pts, u_ref, mask)
-        u = np.array(res.u, dtype=np.float64)
-        active, fallback = np.array(res.active, bool), np.array(res.fallback, bool)
-        h, grad = np.asarray(res.vessel.h, np.float64), np.asarray(res.vessel.grad, np.float64)
+        u, active, fallback, vessel, h_qp, g_qp = self._solve(pts, mask, u_ref)
+        h, grad = np.asarray(vessel.h, np.float64), np.asarray(vessel.grad, np.float64)
         if self._bounded_qp is not None:
             out = np.flatnonzero(((u < self._low) | (u > self._high)).any(axis=1) | fallback)
             for i in out:
-                u[i], qi = self._bounded_qp.solve(u_ref[i], h[i], grad[i])
+                u[i], qi = self._bounded_qp.solve(u_ref[i], h_qp[i], g_qp[i])
                 active[i], fallback[i] = qi.active, qi.fallback
         hold = None
         if self.hold is not None:
-            crit = (res.vessel.h_min, res.vessel.index)
+            crit = (vessel.h_min, vessel.index)
             hold = self.hold.secure(pts, u, h, self._velocity, mask, grad, crit)
             u, fallback = hold.u, fallback | (hold.status == "fallback")
             active = active | (hold.status != "pass")

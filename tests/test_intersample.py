@@ -1,0 +1,251 @@
+"""The inter-sample check: h >= 0 over the whole hold, not only at the samples."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import pcbf_gym  # noqa: F401
+from pcbf_gym.cbf import Vessel
+from pcbf_gym.cbf.intersample import HoldCheck, IntersampleConfig
+from pcbf_gym.config import ConfigError
+from pcbf_gym.robots.kinematic import arc_step, hold_poses
+from pcbf_gym.utils.frames import to_body
+from pcbf_gym.wrappers import VesselSafetyFilter, VesselSafetyFilterVec
+
+A, BETA, DELTA = 0.5, 1.5, 1e-3
+DENSE = 20  # sub-times of the tests' own check: twice the filter's
+
+
+def _wall(x: float, n: int = 9) -> np.ndarray:
+    """``(1, n, 3)`` points of a wall ``x`` m ahead, 5 cm apart along y."""
+    y = 0.05 * (np.arange(n) - n // 2)
+    return np.stack((np.full(n, x), y, np.zeros(n)), axis=1)[None]
+
+
+def _analytic(x: float, travelled: np.ndarray, n: int = 9) -> np.ndarray:
+    """Vessel h of the wall after driving ``travelled`` m straight at it (softmin of N)."""
+    return ((x - travelled) / A) ** 2 - BETA + DELTA * math.log(n)
+
+
+def test_hold_poses_end_at_the_arc_and_match_the_plant_lag():
+    cmd = np.array([0.8, -0.3, 1.7])
+    poses = hold_poses(cmd, 0.1, 10)
+    for k in (0, 4, 9):
+        np.testing.assert_allclose(poses[k], arc_step((0, 0, 0), cmd, 0.01 * (k + 1)), atol=1e-12)
+    batch = hold_poses(np.stack([cmd, -cmd]), 0.1, 10)
+    np.testing.assert_allclose(batch[0], poses, atol=1e-12)
+    env = gym.make("pcbf_gym/Go2NavEmpty-v0", lidar={"n_rays": 64}, robot={"tau": 0.1})
+    _, info = env.reset(seed=0)
+    env.step(np.array([1.0, 0.0, 0.0], np.float32))
+    _, _, _, _, info = env.step(cmd.astype(np.float32))
+    v0, start = info["velocity_b"], info["pose"]
+    np.testing.assert_array_equal(v0, env.unwrapped.robot.velocity_b)
+    assert env.unwrapped.command_lag_tau == 0.1 and env.unwrapped.control_dt == 0.1
+    _, _, _, _, info = env.step(np.array([0.2, 0.4, -1.0], np.float32))
+    lagged = hold_poses(np.array([0.2, 0.4, -1.0]), 0.1, 10, v0, 0.1)[-1]
+    moved = to_body(info["pose"][None, :2], start)[0]
+    np.testing.assert_allclose(moved, lagged[:2], atol=1e-9)
+    turned = (info["pose"][2] - start[2] - lagged[2] + math.pi) % (2 * math.pi) - math.pi
+    assert abs(turned) < 1e-9
+
+
+def test_hold_poses_rejects_bad_input():
+    with pytest.raises(ValueError, match="command_b"):
+        hold_poses(np.zeros(2), 0.1, 10)
+    with pytest.raises(ValueError, match="finite"):
+        hold_poses(np.array([np.nan, 0, 0]), 0.1, 10)
+    with pytest.raises(ValueError, match="duration"):
+        hold_poses(np.zeros(3), 0.0, 10)
+    with pytest.raises(ValueError, match="n"):
+        hold_poses(np.zeros(3), 0.1, 0)
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.1])
+def test_sub_time_h_of_a_wall_is_analytic(tau):
+    vessel = Vessel(semi_axes=(A, 0.3, 0.2), beta=BETA, delta=DELTA)
+    check = HoldCheck(vessel, dt=0.1, substeps=10, tau=tau)
+    v, t = 0.8, 0.01 * np.arange(1, 11)
+    travelled = v * t if tau == 0 else v * (t - tau * (1 - np.exp(-t / tau)))  # from rest
+    h = check.hold_h(_wall(1.0), [[v, 0.0, 0.0]], [[0.0, 0.0, 0.0]])[0]
+    np.testing.assert_allclose(h, _analytic(1.0, travelled), atol=1e-9)
+
+
+def test_a_command_crossing_the_margin_is_tightened_to_it():
+    vessel = Vessel(semi_axes=(A, 0.3, 0.2), beta=BETA, delta=DELTA)
+    check = HoldCheck(vessel, dt=0.1, margin=0.05, lower=(-1, -1, -2), upper=(1, 1, 2))
+    x = 0.68  # h0 = 0.35: the full-speed hold would end at h < 0
+    h0 = float(_analytic(x, np.zeros(1))[0])
+    r = vessel(_wall(x)[0])
+    res = check.secure(_wall(x), [[1.0, 0.0, 0.0]], [h0], grad=r.grad[None])
+    assert res.status[0] == "tightened" and res.h_hold_min[0] >= 0.05
+    # The limit speed: h(dt) = margin exactly, v* = (x - a sqrt(beta + margin - dlnN)) / dt
+    v_star = (x - A * math.sqrt(BETA + 0.05 - DELTA * math.log(9))) / 0.1
+    assert res.u[0, 0] == pytest.approx(v_star, abs=2e-3)
+    assert abs(res.u[0, 1]) < 1e-9 and abs(res.u[0, 2]) < 1e-9
+    far = check.secure(_wall(3.0), [[1.0, 0.0, 0.0]], [30.0])
+    assert far.status[0] == "pass" and far.u[0, 0] == 1.0
+
+
+def test_nothing_safe_returns_the_flagged_fallback():
+    vessel = Vessel(semi_axes=(A, 0.3, 0.2), beta=BETA, delta=DELTA)
+    check = HoldCheck(vessel, dt=0.1, tau=0.1, lower=(-1, -1, -2), upper=(1, 1, 2))
+    x = 0.62  # at 1 m/s with a 0.1 s lag no command keeps h from dropping
+    h0 = float(_analytic(x, np.zeros(1))[0])
+    res = check.secure(_wall(x), [[0.0, 0.0, 0.0]], [h0], [[1.0, 0.0, 0.0]])
+    assert res.status[0] == "fallback" and res.h_hold_min[0] < h0
+    np.testing.assert_allclose(res.u[0], [-1.0, 0.0, 0.0])  # the stop command dips least
+
+
+def test_screening_is_exact_where_it_matters():
+    rng = np.random.default_rng(0)
+    vessel = Vessel(center_b=(0.0, 0.0, 0.25))
+    check = HoldCheck(vessel, dt=0.1, margin=0.05)
+    exact = cleared = 0
+    for _ in range(60):
+        pts = np.concatenate((rng.uniform(-3, 3, (1, 300, 2)), np.full((1, 300, 1), 0.25)), 2)
+        pts = pts[:, np.hypot(pts[0, :, 0] / 0.6, pts[0, :, 1] / 0.36) > 1.0 + rng.uniform()]
+        u = rng.uniform(-1, 1, (1, 3)) * [1, 1, 2]
+        r = vessel(pts[0])
+        brute = check.hold_h(pts, u).min()
+        res = check.secure(pts, u, [r.h], critical=([r.h_min], [r.index]))
+        if res.status[0] != "pass":
+            continue
+        got = res.h_hold_min[0]
+        if got == pytest.approx(brute, abs=1e-9):
+            exact += 1
+        else:  # the screening bound proved the hold safe without moving the cloud
+            assert check.margin <= got <= brute
+            cleared += 1
+    assert exact > 5 and cleared > 5
+
+
+def test_backends_agree():
+    rng = np.random.default_rng(1)
+    pts = np.concatenate((_wall(0.9), rng.uniform(-2, 2, (1, 50, 3)) * [1, 1, 0]), axis=1)
+    u = np.array([[0.7, 0.2, 1.5]])
+    ref = HoldCheck(Vessel(), dt=0.1).hold_h(pts, u)
+    warp = HoldCheck(Vessel(backend="warp"), dt=0.1).hold_h(pts, u)
+    generic = HoldCheck(lambda p: Vessel()(p), dt=0.1).hold_h(pts, u)
+    np.testing.assert_allclose(warp, ref, atol=2e-4)
+    np.testing.assert_allclose(generic, ref, atol=1e-12)
+
+
+def test_config_and_env_declarations():
+    with pytest.raises(ConfigError, match="substeps"):
+        IntersampleConfig(substeps=0)
+    with pytest.raises(ConfigError, match="margin"):
+        IntersampleConfig(margin=-0.1)
+    env = VesselSafetyFilter(
+        gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 64}, robot={"tau": 0.05})
+    )
+    assert env.hold.dt == 0.1 and env.hold.tau == 0.05 and env.hold.n == 10
+    own = VesselSafetyFilter(
+        gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 64}), intersample={"lag_tau": 0.2}
+    )
+    assert own.hold.tau == 0.2
+    off = VesselSafetyFilter(gym.make("pcbf_gym/Go2Nav-v0"), intersample={"enabled": False})
+    assert off.hold is None
+    off.reset(seed=0)
+    assert "h_hold_min" not in off.step(np.zeros(3, np.float32))[4]["safety"]
+
+
+class _NoPeriodEnv(gym.Env):
+    observation_space = gym.spaces.Box(-1, 1, (1,))
+    action_space = gym.spaces.Box(-1, 1, (3,))
+
+
+def test_an_env_without_a_hold_length_needs_one_configured():
+    with pytest.raises(ConfigError, match="control_dt"):
+        VesselSafetyFilter(_NoPeriodEnv())
+    assert VesselSafetyFilter(_NoPeriodEnv(), intersample={"control_dt": 0.05}).hold.dt == 0.05
+
+
+# ----------------------------------------------------------------------- closed loop
+def _kamikaze(points_b: np.ndarray) -> np.ndarray:
+    """Full speed at the nearest point while spinning at 2 rad/s."""
+    p = np.asarray(points_b, np.float64)
+    if len(p) == 0:
+        return np.array([1.0, 0.0, 2.0], np.float32)
+    near = p[np.argmin(np.hypot(p[:, 0], p[:, 1])), :2]
+    d = near / np.linalg.norm(near)
+    return np.array([d[0], d[1], 2.0], np.float32)
+
+
+def _run(env, options, steps, seed=0):
+    """Worst ``h`` over DENSE sub-times of every hold, min clearance, contacts."""
+    _, info = env.reset(seed=seed, options=options)
+    tau = env.hold.tau if env.hold is not None else 0.0
+    worst, clearance, contacts = math.inf, math.inf, 0
+    for _ in range(steps):
+        cloud, v0 = np.asarray(info["points_b"], np.float64), info["velocity_b"]
+        _, _, term, trunc, info = env.step(_kamikaze(cloud))
+        u = info["safety"]["u_safe"].astype(np.float64)
+        if len(cloud):
+            poses = hold_poses(u, 0.1, DENSE, v0, tau)
+            for x, y, yaw in poses:
+                worst = min(worst, env.barrier(to_body(cloud, (x, y, yaw))).h)
+        clearance = min(clearance, info["min_obstacle_distance"])
+        contacts += info["collision"]
+        if term or trunc:
+            break
+    return worst, clearance, contacts
+
+
+def _make(env_id="pcbf_gym/Go2Nav-v0", **kw):
+    return gym.make(env_id, lidar={"n_rays": 128}, **kw)
+
+
+def _kamikaze_worlds(env):
+    """The wall world, then paper worlds 0-9: worst h over the holds, contacts."""
+    worst, _, contacts = _run(env, None, 80)
+    for k in range(10):
+        w, _, c = _run(env, {"world_id": k}, 30)
+        worst, contacts = min(worst, w), contacts + c
+    return worst, contacts
+
+
+def test_kamikaze_spin_keeps_h_over_every_hold():
+    env = VesselSafetyFilter(_make("pcbf_gym/Go2NavWall-v0"), timing=False)
+    worst, contacts = _kamikaze_worlds(env)
+    assert worst >= -1e-3 and contacts == 0
+
+
+def test_without_the_check_the_same_holds_dip_below_zero():
+    env = VesselSafetyFilter(_make("pcbf_gym/Go2NavWall-v0"), intersample={"enabled": False})
+    worst, _ = _kamikaze_worlds(env)
+    assert worst < -0.05
+
+
+def test_lag_and_noise_keep_clearance():
+    robot = {"tau": 0.1, "noise_std": (0.2, 0.2, 0.2)}
+    env = VesselSafetyFilter(_make(robot=robot), timing=False)
+    clearance, contacts = math.inf, 0
+    for k in range(3):
+        _, c, n = _run(env, {"world_id": k}, 50, seed=k)
+        clearance, contacts = min(clearance, c), contacts + n
+    assert contacts == 0 and clearance >= 0.05
+
+
+def test_vector_filter_matches_the_single_one():
+    def make():
+        return _make("pcbf_gym/Go2NavWall-v0", robot={"tau": 0.1})
+
+    vec = VesselSafetyFilterVec(gym.vector.SyncVectorEnv([make, make]))
+    singles = [VesselSafetyFilter(make()) for _ in range(2)]
+    vec.reset(seed=[3, 4])
+    infos = [s.reset(seed=k)[1] for k, s in zip((3, 4), singles, strict=True)]
+    statuses = set()
+    for _ in range(70):
+        acts = np.stack([_kamikaze(i["points_b"]) for i in infos])
+        _, _, _, _, vinfo = vec.step(acts)
+        infos = [s.step(a)[4] for s, a in zip(singles, acts, strict=True)]
+        for k, info in enumerate(infos):
+            s = info["safety"]
+            np.testing.assert_allclose(vinfo["safety"]["u_safe"][k], s["u_safe"], atol=1e-5)
+            assert vinfo["safety"]["hold_status"][k] == s["hold_status"]
+            statuses.add(s["hold_status"])
+    assert "tightened" in statuses

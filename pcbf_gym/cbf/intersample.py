@@ -78,7 +78,8 @@ class IntersampleConfig(Config):
         control_dt: The hold length, s; None: the env's declared ``control_dt``.
         margin: ``h`` kept over the hold (dimensionless, in units of the barrier). It
             covers the gaps between sub-times and unmodelled command noise.
-        bisection_steps: Root-finding steps along a segment when tightening a command.
+        bisection_steps: Root-finding steps along a segment when tightening a command
+            (Illinois false position).
     """
 
     enabled: bool = True
@@ -247,8 +248,8 @@ class HoldCheck:
         hull: list[NDArray[np.float64]],
         alpha_min: NDArray[np.float64],
         j0: NDArray[np.intp],
-    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-        """A lower bound of ``min h`` over any hold in ``hull``, and the points that matter.
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """A lower bound of ``min h`` over any hold in ``hull``; the radius that matters.
 
         Over a hold a static point moves in the body frame by at most
         ``D_j = T + Theta r_j`` (``T``, ``Theta``: bounds of the distance travelled and
@@ -278,8 +279,7 @@ class HoldCheck:
         r0 = np.hypot(p[rows, j0, 0], p[rows, j0, 1])
         high = (s_min + (travel + turn * r0) / self._min_axis) ** d2
         r_keep = (high + self._cutoff) ** (1.0 / d2) * self._reach + self._center_xy + travel
-        keep = m & (p[..., 0] ** 2 + p[..., 1] ** 2 <= (r_keep**2)[:, None])
-        return lower, keep
+        return lower, r_keep
 
     def _evaluator(
         self,
@@ -304,15 +304,18 @@ class HoldCheck:
 
             return barrier_min
         alpha_min, j0 = critical if critical is not None else self._critical(p, m, None)
-        lower, keep = self._screen(p, m, hull, alpha_min, j0)
+        lower, r_keep = self._screen(p, m, hull, alpha_min, j0)
         counts = m.sum(axis=1)
-        if len(p) == 1:
-            near, near_ok = p[:, keep[0]], np.ones((1, int(keep.sum())), bool)
-        else:
-            order = np.argsort(~keep, axis=1, kind="stable")[:, : max(1, keep.sum(1).max())]
-            near = np.take_along_axis(p, order[..., None], axis=1)
-            near_ok = np.take_along_axis(keep, order, axis=1)
         clear = (lower >= self.margin) | (counts == 0)
+        near = near_ok = None
+        if not clear.all():  # the points within r_keep, gathered once for every call
+            keep = m & (p[..., 0] ** 2 + p[..., 1] ** 2 <= (r_keep**2)[:, None])
+            if len(p) == 1:
+                near, near_ok = p[:, keep[0]], np.ones((1, int(keep.sum())), bool)
+            else:
+                order = np.argsort(~keep, axis=1, kind="stable")[:, : max(1, keep.sum(1).max())]
+                near = np.take_along_axis(p, order[..., None], axis=1)
+                near_ok = np.take_along_axis(keep, order, axis=1)
 
         def hold_min(u: NDArray, v0: NDArray, rows: Any = None) -> NDArray[np.float64]:
             i = np.arange(len(p)) if rows is None else rows
@@ -441,25 +444,30 @@ class HoldCheck:
 
         ``start`` is evaluated first; where it fails nothing passes (returned with its
         ``min h``). ``end`` fails (its ``min h``: ``h_end``). Each of
-        ``bisection_steps`` steps tries the point where the line through the bracket's
-        values meets the bound (kept within its inner 90 %, so the bracket always
-        shrinks): exact for ``min h`` linear along the segment, and never worse than
-        a fixed fraction per step otherwise. Returns the commands, their ``min h``,
-        which passed, and the evaluations used.
+        ``bisection_steps`` steps tries where the line through the bracket's values
+        meets the bound, the Illinois way (an end kept twice in a row has its value
+        halved), so one flat side, e.g. the kink of ``min h`` where the hold's minimum
+        moves from its last sub-time to its first, cannot stall the bracket. Returns
+        the commands, their ``min h``, which passed, and the evaluations used.
         """
         best = hold_min(start, v0)
         can = best >= bound
-        lo, hi, h_hi = np.zeros(len(start)), np.ones(len(start)), np.array(h_end, np.float64)
+        n = len(start)
+        lo, hi, f_hi = np.zeros(n), np.ones(n), np.asarray(h_end, np.float64) - bound
+        f_lo, last = best - bound, np.zeros(n, np.int8)  # last: +1 lo moved, -1 hi moved
         steps = self.steps if can.any() else 0
         for _ in range(steps):
             i = np.flatnonzero(can)
-            drop = best[i] - h_hi[i]
-            frac = np.divide(best[i] - bound[i], drop, out=np.full(i.size, 0.5), where=drop > 0)
-            mid = lo[i] + (hi[i] - lo[i]) * np.clip(frac, 0.05, 0.95)
+            drop = f_lo[i] - f_hi[i]
+            frac = np.divide(f_lo[i], drop, out=np.full(i.size, 0.5), where=drop > 0)
+            mid = lo[i] + (hi[i] - lo[i]) * np.clip(frac, 1e-3, 1.0 - 1e-3)
             h_mid = hold_min(start[i] + mid[:, None] * (end[i] - start[i]), v0[i], i)
             ok = h_mid >= bound[i]
-            lo[i[ok]], best[i[ok]] = mid[ok], h_mid[ok]
-            hi[i[~ok]], h_hi[i[~ok]] = mid[~ok], h_mid[~ok]
+            up, down = i[ok], i[~ok]
+            f_hi[up[last[up] == 1]] *= 0.5
+            f_lo[down[last[down] == -1]] *= 0.5
+            lo[up], best[up], f_lo[up], last[up] = mid[ok], h_mid[ok], (h_mid - bound[i])[ok], 1
+            hi[down], f_hi[down], last[down] = mid[~ok], (h_mid - bound[i])[~ok], -1
         return start + lo[:, None] * (end - start), best, can, 1 + steps
 
     def _push(

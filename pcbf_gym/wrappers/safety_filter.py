@@ -72,7 +72,8 @@ class SafetyFilterConfig(Config):
             times differ between identical runs; turn off for bit-identical infos (e.g.
             Gymnasium's determinism check).
         intersample: The check over the whole hold (on by default; see the module
-            docstring).
+            docstring). It predicts planar motion, so it applies to ``(vx, vy, wz)``
+            actions; a 6-D twist action is filtered at the samples only.
     """
 
     vessel: VesselConfig = field(default_factory=VesselConfig)

@@ -413,18 +413,15 @@ class HoldCheck:
         bad = np.flatnonzero(~(h_min >= bound))
         if bad.size == 0:
             return HoldResult(u, h_min, status, 1)
-        pb, mb, vb, ub, lb = p[bad], m[bad], v0[bad], u[bad], bound[bad]
-        cb = None if crit is None else (crit[0][bad], crit[1][bad])
-        gb = None if grad is None else np.asarray(grad, np.float64)[bad]
-        chosen, best, can, evals = ub.copy(), h_min[bad], np.zeros(bad.size, bool), 1
-        if gb is not None:
-            chosen, best, can, n = self._push(pb, mb, ub, vb, lb, h_min[bad], gb, cb)
+        g = None if grad is None else np.asarray(grad, np.float64)
+        failing = _Failing(p, m, u, v0, bound, h_min, g, crit).take(bad)
+        chosen, best, can, evals = failing.u.copy(), failing.h_u, np.zeros(bad.size, bool), 1
+        if g is not None:
+            chosen, best, can, n = self._push(failing)
             evals += n
         r = np.flatnonzero(~can)
         if r.size:
-            g = None if gb is None else gb[r]
-            cr = None if cb is None else (cb[0][r], cb[1][r])
-            out = self._retreat(pb[r], mb[r], ub[r], vb[r], lb[r], h_min[bad[r]], g, cr)
+            out = self._retreat(failing.take(r))
             chosen[r], best[r], can[r] = out[:3]
             evals += out[3]
         u[bad], h_min[bad] = chosen, best
@@ -470,39 +467,19 @@ class HoldCheck:
             hi[down], f_hi[down], last[down] = mid[~ok], (h_mid - bound[i])[~ok], -1
         return start + lo[:, None] * (end - start), best, can, 1 + steps
 
-    def _push(
-        self,
-        p: NDArray[np.float64],
-        m: NDArray[np.bool_],
-        u: NDArray[np.float64],
-        v0: NDArray[np.float64],
-        bound: NDArray[np.float64],
-        h_u: NDArray[np.float64],
-        grad: NDArray[np.float64],
-        crit: Any,
-    ) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
+    def _push(self, f: _Failing) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
         """The least push ``u + s Lg h / |Lg h|`` (``s <= PUSH_MAX``, boxed) that passes.
 
         The way the CBF-QP itself tightens: motion along the obstacle is kept, only the
         rate of approach changes.
         """
-        far = self._boxed(u + PUSH_MAX * _unit(grad))
+        far = self._boxed(f.u + PUSH_MAX * _unit(f.grad))
         # Boxing is monotone per component, so boxed points of the segment u -> far lie
         # between its boxed ends: bisecting the boxed segment from far toward u is exact.
-        hold_min = self._evaluator(p, m, [u, far, v0], crit)
-        return self._bisect(hold_min, far, u, h_u, v0, bound)
+        hold_min = self._evaluator(f.p, f.m, [f.u, far, f.v0], f.crit)
+        return self._bisect(hold_min, far, f.u, f.h_u, f.v0, f.bound)
 
-    def _retreat(
-        self,
-        p: NDArray[np.float64],
-        m: NDArray[np.bool_],
-        u: NDArray[np.float64],
-        v0: NDArray[np.float64],
-        bound: NDArray[np.float64],
-        h_u: NDArray[np.float64],
-        grad: NDArray[np.float64] | None,
-        crit: Any,
-    ) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
+    def _retreat(self, f: _Failing) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
         """The largest ``base + s (u - base)`` that passes, ``base`` the stop command.
 
         With a lag the stop command may fail too (the robot still turns or slides);
@@ -510,24 +487,53 @@ class HoldCheck:
         :data:`ESCAPE_STEPS`, boxed) serves as ``base``. When nothing passes, whichever of
         ``u`` and ``base`` dips least is returned (not passed).
         """
-        base, evals = self.stop_command(v0), 0
-        if grad is not None:
+        base, evals = self.stop_command(f.v0), 0
+        if f.grad is not None:
             steps = np.asarray(ESCAPE_STEPS)
             cand = np.concatenate((base[:, None], self._boxed(
-                base[:, None] + steps[:, None] * _unit(grad)[:, None])), axis=1)  # fmt: skip
+                base[:, None] + steps[:, None] * _unit(f.grad)[:, None])), axis=1)  # fmt: skip
             e = cand.shape[1]
-            hold_min = self._evaluator(p, m, [*cand.transpose(1, 0, 2), v0], crit)
-            rows = np.repeat(np.arange(len(u)), e)
-            h = hold_min(cand.reshape(-1, 3), np.repeat(v0, e, axis=0), rows).reshape(-1, e)
-            base, evals = cand[np.arange(len(u)), h.argmax(axis=1)], 1
-        hold_min = self._evaluator(p, m, [base, u, v0], crit)
-        chosen, best, can, n = self._bisect(hold_min, base, u, h_u, v0, bound)
-        keep_u = ~can & (h_u > best)
-        chosen[keep_u], best[keep_u] = u[keep_u], h_u[keep_u]
+            hold_min = self._evaluator(f.p, f.m, [*cand.transpose(1, 0, 2), f.v0], f.crit)
+            rows = np.repeat(np.arange(len(f.u)), e)
+            h = hold_min(cand.reshape(-1, 3), np.repeat(f.v0, e, axis=0), rows).reshape(-1, e)
+            base, evals = cand[np.arange(len(f.u)), h.argmax(axis=1)], 1
+        hold_min = self._evaluator(f.p, f.m, [base, f.u, f.v0], f.crit)
+        chosen, best, can, n = self._bisect(hold_min, base, f.u, f.h_u, f.v0, f.bound)
+        keep_u = ~can & (f.h_u > best)
+        chosen[keep_u], best[keep_u] = f.u[keep_u], f.h_u[keep_u]
         return chosen, best, can, evals + n
 
     def _boxed(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
         return u if self.lower is None else np.clip(u, self.lower, self.upper)
+
+
+@dataclass(frozen=True)
+class _Failing:
+    """The envs whose command failed its hold: clouds, commands and their context.
+
+    Attributes:
+        p, m: ``(F, N, 3)`` clouds and ``(F, N)`` masks.
+        u, v0: ``(F, 3)`` the failing commands and the start velocities.
+        bound, h_u: ``(F,)`` least ``h`` allowed and the commands' ``min h``.
+        grad: ``(F, 3)`` ``Lg h`` at the sample, or None.
+        crit: :meth:`HoldCheck._critical` of the clouds, or None.
+    """
+
+    p: NDArray[np.float64]
+    m: NDArray[np.bool_]
+    u: NDArray[np.float64]
+    v0: NDArray[np.float64]
+    bound: NDArray[np.float64]
+    h_u: NDArray[np.float64]
+    grad: NDArray[np.float64] | None
+    crit: tuple[NDArray[np.float64], NDArray[np.intp]] | None
+
+    def take(self, rows: NDArray[np.intp]) -> _Failing:
+        """The same for the envs ``rows``."""
+        grad = None if self.grad is None else self.grad[rows]
+        crit = None if self.crit is None else (self.crit[0][rows], self.crit[1][rows])
+        arrays = (self.p, self.m, self.u, self.v0, self.bound, self.h_u)
+        return _Failing(*(a[rows] for a in arrays), grad, crit)
 
 
 def _unit(v: NDArray[np.float64]) -> NDArray[np.float64]:

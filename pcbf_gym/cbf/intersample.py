@@ -14,22 +14,33 @@ by the arc, so static points move by its inverse) and evaluates the barrier at t
 
 (``h0``: the barrier at the sample): the set ``{h >= margin}`` is kept over the hold, and
 from inside the margin ``h`` may not decrease further. A failing command ``u`` is
-tightened toward the *stop command* ``u_stop`` (0 without lag; with lag the command whose
-mean velocity over the hold is zero, ``-g/(1-g) v0`` clipped into the action box, ``g``
-the lag's mean gain) by bisection on ``s`` in ``u_stop + s (u - u_stop)``: a bounded
-number of evaluations, ending with a command verified at every sub-time. When even
-``u_stop`` fails, the candidate with the largest ``min_k h(t_k)`` is returned and
-flagged ``fallback``.
+tightened in two stages, each a segment of commands searched by a few Illinois
+false-position steps for the point nearest ``u`` that passes:
+
+1. *push* along ``Lg h``: ``u + s Lg h / |Lg h|``, ``0 < s <= PUSH_MAX`` (boxed), the
+   least push that passes; motion along the obstacle is kept, as in the CBF-QP;
+2. else *retreat*: ``u_stop + s (u - u_stop)``, ``0 <= s < 1``, with the stop command
+   ``u_stop`` (0 without lag; with lag the command whose mean velocity over the hold is
+   zero, ``-g/(1-g) v0`` boxed, ``g`` the lag's mean gain), or, where that fails too,
+   the best of ``u_stop + s Lg h / |Lg h|`` for ``s`` in :data:`ESCAPE_STEPS`.
+
+Every command returned as passed was evaluated at every sub-time. When nothing passes,
+whichever of ``u`` and the retreat's base dips least is returned, flagged ``fallback``.
+With a lag the QP's row itself can be restated for the hold's mean velocity
+(:meth:`HoldCheck.lag_constraint`), which keeps the robot from building up speed that
+no later command can absorb.
 
 **Guarantee.** For a static scene and a rigid cloud (the points are fixed in the world),
 a plant that moves exactly as :func:`~pcbf_gym.robots.kinematic.hold_poses` predicts
 (exact arcs; a first-order lag of the configured ``tau`` from the reported velocity) and
 a returned command not flagged ``fallback``: the barrier of the filter's cloud satisfies
 ``h(t_k) >= min(h0, margin)`` at every sub-time of the hold. Between sub-times, each
-point's ``h_j(t)`` is smooth, so ``h`` lies at most ``M dt_s^2 / 8`` below the smaller of
-its two neighbouring sub-time values (``dt_s = dt / n``, ``M`` a bound on
-``|d^2 h_j / dt^2|``; for the default Vessel, 10 sub-times of a 0.1 s hold and the Go2's
-speeds this is of order 1e-3, which the margin covers). Not covered: command noise and
+point's ``h_j(t)`` is smooth, so ``h`` lies at most ``M dt_s^2 / 8 + delta ln N`` below
+the smaller of its two neighbouring sub-time values (``dt_s = dt / n``, ``M`` a bound on
+``|d^2 h_j / dt^2|``, ``delta ln N`` the softmin's spread around the hard minimum); the
+margin covers it (for the default Vessel, 10 sub-times of a 0.1 s hold and a policy
+driving at the nearest point at full speed while spinning at 2 rad/s, a check at twice
+the sub-times found no dip below -1e-3). Not covered: command noise and
 lag mismatch (the margin absorbs them, it does not prove them away), points that the
 next scan sees but this one did not, and moving obstacles.
 """

@@ -22,6 +22,9 @@ exact arc of the substep's *mean* lagged velocity,
 ``v1 = c + (v0 - c) exp(-h/tau)``. Yaw and velocity are therefore exact at every
 substep boundary; position carries an O(h^2) error from the within-substep variation of
 the rotation rate only.
+
+:func:`hold_poses` predicts the same motion over one hold at ``n`` sub-times (the safety
+filter's inter-sample check); the arc and the lag are stated once, here, for both.
 """
 
 from __future__ import annotations

@@ -18,8 +18,10 @@ policy's action), ``u_safe`` (the applied one), ``intervention`` (``|u - u_ref|`
 QP's command is checked over the whole hold, not only at the sample: the filter's cloud
 is moved by the predicted motion of the command (exact arcs; the env's first-order lag
 ``command_lag_tau`` from ``info["velocity_b"]``) to ``substeps`` sub-times of
-``control_dt``, and a command whose ``h`` would fall below ``min(h0, margin)`` is scaled
-toward the stop command by bisection until it is verified. Guarantee: for static
+``control_dt``, and a command whose ``h`` would fall below ``min(h0, margin)`` is pushed
+along ``Lg h`` (else scaled toward the stop command) until it is verified. With a lag the
+QP's row bounds the hold's mean velocity (``margin`` in ``info["safety"]`` is that row's
+slack). Guarantee: for static
 obstacles, a rigid cloud and a plant moving as predicted, a command not flagged
 ``fallback`` keeps the filter's cloud at ``h >= min(h0, margin)`` at every sub-time (see
 that module for the gaps between sub-times, noise and the fallback).

@@ -147,6 +147,11 @@ def test_config_and_env_declarations():
         gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 64}), intersample={"lag_tau": 0.2}
     )
     assert own.hold.tau == 0.2
+    plugged = gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 64})
+    assert VesselSafetyFilter(plugged, barrier=lambda p: Vessel()(p)).hold is None
+    custom = {"barrier": lambda p: Vessel()(p), "intersample": {"applies_to": "any"}}
+    anyone = VesselSafetyFilter(plugged, **custom)
+    assert anyone.hold is not None
     off = VesselSafetyFilter(gym.make("pcbf_gym/Go2Nav-v0"), intersample={"enabled": False})
     assert off.hold is None
     off.reset(seed=0)

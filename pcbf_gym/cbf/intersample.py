@@ -48,7 +48,7 @@ next scan sees but this one did not, and moving obstacles.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -91,6 +91,9 @@ class IntersampleConfig(Config):
             covers the gaps between sub-times and unmodelled command noise.
         bisection_steps: Root-finding steps along a segment when tightening a command
             (Illinois false position).
+        applies_to: ``"vessel"``: only a filter on the Vessel is checked (``margin`` is in
+            its units, and it is evaluated at all sub-times at once); ``"any"``: any
+            barrier plugged into the filter too (evaluated once per sub-time).
     """
 
     enabled: bool = True
@@ -99,6 +102,7 @@ class IntersampleConfig(Config):
     control_dt: Positive | None = None
     margin: NonNegative = 0.05
     bisection_steps: PositiveInt = 5
+    applies_to: Literal["vessel", "any"] = "vessel"
 
 
 @dataclass(frozen=True)

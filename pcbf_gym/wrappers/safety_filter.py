@@ -109,7 +109,7 @@ class SafetyFilterConfig(Config):
 def hold_check_for(
     env: Any, config: IntersampleConfig, barrier: Barrier, lower: Any, upper: Any
 ) -> HoldCheck | None:
-    """The inter-sample check of ``config`` for ``env`` (None when disabled).
+    """The inter-sample check of ``config`` for ``env`` (None when disabled or not applied).
 
     ``control_dt`` and ``lag_tau`` left as None are read from the env's declared
     ``control_dt`` and ``command_lag_tau`` (a missing lag counts as none).
@@ -117,7 +117,7 @@ def hold_check_for(
     Raises:
         ValueError: If neither the config nor the env gives the hold length.
     """
-    if not config.enabled:
+    if not config.enabled or (config.applies_to == "vessel" and not isinstance(barrier, Vessel)):
         return None
     dt = config.control_dt if config.control_dt is not None else declared(env, "control_dt")
     require(dt is not None, "intersample.control_dt", dt,

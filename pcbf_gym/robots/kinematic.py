@@ -22,6 +22,9 @@ exact arc of the substep's *mean* lagged velocity,
 ``v1 = c + (v0 - c) exp(-h/tau)``. Yaw and velocity are therefore exact at every
 substep boundary; position carries an O(h^2) error from the within-substep variation of
 the rotation rate only.
+
+:func:`hold_poses` predicts the same motion over one hold at ``n`` sub-times (the safety
+filter's inter-sample check); the arc and the lag are stated once, here, for both.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ import numpy as np
 from pcbf_gym.robots import go2_constants as C
 from pcbf_gym.robots import go2_mjcf, go2_model
 from pcbf_gym.robots.base import BoundBody, Footprint
-from pcbf_gym.utils.checks import finite_vector, nonnegative, positive, require
+from pcbf_gym.utils.checks import finite_vector, integer, nonnegative, positive, require
 from pcbf_gym.utils.frames import wrap_angle
 
 __all__ = [
@@ -46,6 +49,8 @@ __all__ = [
     "KinematicBodyConfig",
     "arc_end_pose",
     "arc_step",
+    "hold_poses",
+    "lag_gains",
     "lag_schedule",
 ]
 
@@ -129,6 +134,17 @@ def arc_end_pose(
     return x + c * dx_r - sn * dy_r, y + sn * dx_r + c * dy_r, yaw + theta
 
 
+def _np_sinc(x: np.ndarray) -> np.ndarray:
+    """``sin(x)/x`` elementwise, with the float path's series below ``SINC_SERIES_BELOW``."""
+    small = np.abs(x) < SINC_SERIES_BELOW
+    return np.where(small, 1.0 - x * x / 6.0, np.sin(x) / np.where(small, 1.0, x))
+
+
+def _np_arc(x: Any, y: Any, yaw: Any, vx: Any, vy: Any, wz: Any, dt: Any) -> tuple[Any, Any, Any]:
+    """:func:`arc_end_pose` on broadcastable numpy arrays."""
+    return arc_end_pose(x, y, yaw, vx, vy, wz, dt, sinc=_np_sinc, cos=np.cos, sin=np.sin)
+
+
 def arc_step(pose: Sequence[float], velocity_b: Sequence[float], dt: float) -> np.ndarray:
     """Exactly integrate the single integrator with orientation over ``dt``.
 
@@ -151,19 +167,103 @@ def arc_step(pose: Sequence[float], velocity_b: Sequence[float], dt: float) -> n
     return np.array([x, y, wrap_angle(yaw)])
 
 
+def lag_gains(h: float, tau: float) -> tuple[float, float]:
+    """``(decay, mean_gain)`` of the first-order lag over a substep of ``h`` s.
+
+    ``v(h) = c + (v0 - c) decay`` and the substep's mean velocity is
+    ``c + (v0 - c) mean_gain`` (``decay = exp(-h/tau)``,
+    ``mean_gain = tau/h (1 - decay)``; ``tau = 0``: both 0, velocity = command).
+    """
+    if tau == 0.0:
+        return 0.0, 0.0
+    decay = math.exp(-h / tau)
+    return decay, (tau / h * (1.0 - decay) if h > 0.0 else 1.0)
+
+
 def lag_schedule(config: KinematicBodyConfig, duration: float) -> tuple[int, float, float, float]:
     """Substeps of the velocity lag over one period (``config.tau > 0``).
 
     Returns:
         ``(n, h, decay, mean_gain)``: ``n`` substeps of ``h`` s (at most
-        ``config.lag_substep``), ``v1 = c + (v0 - c) * decay`` and the substep's mean
-        velocity ``c + (v0 - c) * mean_gain`` (see the module docstring).
+        ``config.lag_substep``) and :func:`lag_gains` of one.
     """
     n = max(1, math.ceil(duration / config.lag_substep - 1e-9))
     h = duration / n
-    decay = math.exp(-h / config.tau)
-    mean_gain = config.tau / h * (1.0 - decay) if h > 0.0 else 1.0
-    return n, h, decay, mean_gain
+    return (n, h, *lag_gains(h, config.tau))
+
+
+def _lag_means(cmd: np.ndarray, v0: np.ndarray, h: float, n: int, tau: float) -> np.ndarray:
+    """``(..., n, 3)`` mean lagged velocity of each of ``n`` substeps of ``h`` s."""
+    decay, mean_gain = lag_gains(h, tau)
+    powers = decay ** np.arange(n) * mean_gain
+    cmd, v0 = cmd[..., None, :], v0[..., None, :]
+    return cmd + (v0 - cmd) * powers[:, None]
+
+
+def hold_poses(
+    command_b: np.ndarray,
+    duration: float,
+    n: int,
+    velocity_b: np.ndarray | None = None,
+    tau: float = 0.0,
+) -> np.ndarray:
+    """Poses of the robot during one hold of ``command_b``, in its start-of-hold frame.
+
+    The motion :class:`KinematicBody` integrates (exact arcs; with ``tau > 0`` the
+    first-order lag from ``velocity_b``, by the same substep scheme, so with
+    ``duration / n == lag_substep`` the poses are the plant's own).
+
+    Args:
+        command_b: ``(..., 3)`` held command (vx m/s, vy m/s, wz rad/s), body frame.
+        duration: Hold length, s (> 0).
+        n: Number of sub-times ``t_k = k duration / n``, ``k = 1..n``.
+        velocity_b: ``(..., 3)`` velocity at the start of the hold (used when
+            ``tau > 0``; None: at rest is *not* assumed, the command is).
+        tau: Lag time constant, s (>= 0).
+
+    Returns:
+        ``(..., n, 3)`` float64 poses ``(x m, y m, yaw rad, unwrapped)`` at ``t_1..t_n``,
+        in the body frame at the start of the hold.
+
+    Raises:
+        ValueError: On non-finite or wrongly shaped inputs, ``duration <= 0``, ``n < 1``
+            or ``tau < 0``.
+    """
+    cmd = np.asarray(command_b, dtype=np.float64)
+    v0 = cmd if velocity_b is None else np.asarray(velocity_b, dtype=np.float64)
+    # Plain checks, raising through the toolkit only on failure: this runs every step.
+    if cmd.shape[-1:] != (3,) or v0.shape != cmd.shape:
+        require(False, "command_b/velocity_b", (cmd.shape, v0.shape), "two (..., 3) arrays")
+    if not math.isfinite(float(cmd.sum()) + float(v0.sum())):
+        require(False, "command_b/velocity_b", (cmd.tolist(), v0.tolist()), "finite")
+    if not (isinstance(n, int) and n >= 1 and duration > 0.0 and tau >= 0.0):
+        positive("duration", duration)
+        integer("n", n, minimum=1)
+        nonnegative("tau", tau)
+    h = duration / n
+    if tau > 0.0:
+        return _arc_chain(_lag_means(cmd, v0, h, n, tau), h)
+    if cmd.ndim == 1:  # arcs compose: n arcs of h at the command reach every t_k
+        return _arc_chain(np.repeat(cmd[None], n, axis=0), h)
+    t = h * np.arange(1, n + 1)
+    x, y, yaw = _np_arc(0.0, 0.0, np.zeros(()), *(cmd[..., i, None] for i in range(3)), t)
+    return np.stack(np.broadcast_arrays(x, y, yaw), axis=-1)
+
+
+def _arc_chain(means: np.ndarray, h: float) -> np.ndarray:
+    """``(..., n, 3)`` poses after each of ``n`` arcs of ``h`` s at velocities ``means``."""
+    poses = np.empty(means.shape)
+    if means.ndim == 2:  # one hold: float math, ~10x faster than 0-d arrays
+        x = y = yaw = 0.0
+        for k, (vx, vy, wz) in enumerate(means.tolist()):
+            x, y, yaw = arc_end_pose(x, y, yaw, vx, vy, wz, h)
+            poses[k] = (x, y, yaw)
+        return poses
+    x = y = yaw = np.zeros(means.shape[:-2])
+    for k in range(means.shape[-2]):
+        x, y, yaw = _np_arc(x, y, yaw, *(means[..., k, i] for i in range(3)), h)
+        poses[..., k, 0], poses[..., k, 1], poses[..., k, 2] = x, y, yaw
+    return poses
 
 
 def _vec3(value: Sequence[float], what: str) -> np.ndarray:

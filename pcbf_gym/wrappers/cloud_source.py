@@ -33,6 +33,11 @@ optional, a missing one is simply not checked):
   convention), else ``env.unwrapped.config.control_dt``.
 
 Go2Nav reports all four.
+
+The hold, for the safety filter's inter-sample check: the control period (above), the
+env's ``command_lag_tau`` (s, the first-order lag from command to velocity; Go2Nav:
+``robot.tau``) and the velocity at the start of the next hold, ``info["velocity_b"]``
+``(vx, vy, wz)``, body frame.
 """
 
 from __future__ import annotations
@@ -50,9 +55,11 @@ __all__ = [
     "CloudSource",
     "cloud_origin_b",
     "control_period",
+    "declared",
     "max_cloud_points",
     "pose_from_info",
     "scan_health",
+    "velocity_from_info",
 ]
 
 
@@ -143,21 +150,11 @@ def control_period(env: Any) -> float | None:
         ValueError: If the declared period is not a finite number > 0, or the sub-envs
             of a vector env declare different ones.
     """
-    if isinstance(env, gym.vector.VectorEnv):
-        try:
-            periods = set(map(float, env.get_attr("dt")))
-        except AttributeError:
-            return None
-        if len(periods) != 1:
-            raise ValueError(f"the sub-envs declare different control periods: {sorted(periods)}")
-        dt = periods.pop()
-    else:
-        base = env.unwrapped
-        dt = getattr(base, "dt", None)
-        if dt is None:
-            dt = getattr(getattr(base, "config", None), "control_dt", None)
-        if dt is None:
-            return None
+    dt = declared(env, "dt")
+    if dt is None and not isinstance(env, gym.vector.VectorEnv):
+        dt = getattr(getattr(env.unwrapped, "config", None), "control_dt", None)
+    if dt is None:
+        return None
     if not (isinstance(dt, (int, float, np.floating)) and np.isfinite(dt) and dt > 0):
         raise ValueError(f"the env's control period must be a finite number > 0 s, got {dt!r}")
     return float(dt)
@@ -228,3 +225,30 @@ def max_cloud_points(env: Any) -> int | None:
     if any(v is None for v in values):
         return None
     return max(integer("max_cloud_points", v, minimum=0) for v in values)
+
+
+def declared(env: Any, name: str) -> Any:
+    """The value of attribute ``name`` that ``env`` declares, or None if it declares none.
+
+    ``env.unwrapped.<name>`` for a single env; for a vector env the sub-envs' common
+    value.
+
+    Raises:
+        ValueError: If the sub-envs of a vector env declare different values.
+    """
+    if isinstance(env, gym.vector.VectorEnv):
+        try:
+            values = set(env.get_attr(name))
+        except AttributeError:
+            return None
+        if len(values) != 1:
+            raise ValueError(f"the sub-envs declare different {name}: {sorted(values)}")
+        return values.pop()
+    return getattr(env.unwrapped, name, None)
+
+
+def velocity_from_info(info: dict[str, Any]) -> np.ndarray | None:
+    """``(3,)`` or ``(B, 3)`` float64 velocity ``info["velocity_b"]``, or None if absent."""
+    if "velocity_b" not in info:
+        return None
+    return np.asarray(info["velocity_b"], dtype=np.float64)

@@ -10,7 +10,10 @@ Clouds come from the batched observation (``cloud_source="obs"``: ``obs["points"
 per env, padded into a batch). ``info["safety"]`` holds ``(B,)`` arrays: ``h``,
 ``intervened``, ``fallback``, ``intervention``, ``fault`` (str per env, as
 :class:`~pcbf_gym.wrappers.VesselSafetyFilter`'s), and ``(B, 3)`` ``u_ref``, ``u_safe``
-(after the ``fault.policy``).
+(after the ``fault.policy``); with the inter-sample check (on by default, as in
+:class:`VesselSafetyFilter`: all envs' holds in one vectorised evaluation, the Warp
+Vessel's batch on ``backend="warp"``) also ``h_hold_min`` ``(B,)`` and ``hold_status``
+``(B,)`` str.
 """
 
 from __future__ import annotations
@@ -24,8 +27,8 @@ from gymnasium import spaces
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
 from pcbf_gym.config import coerce, replace
 from pcbf_gym.sensors.point_cloud import as_points
-from pcbf_gym.wrappers.cloud_source import control_period
-from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, check_cloud_size
+from pcbf_gym.wrappers.cloud_source import control_period, velocity_from_info
+from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, check_cloud_size, hold_check_for
 from pcbf_gym.wrappers.scan_watchdog import ScanWatchdog
 
 __all__ = ["VesselSafetyFilterVec"]
@@ -96,6 +99,9 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
             else None
         )
         self._low, self._high = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+        box_lo, box_hi = (lo, hi) if bounded else (None, None)
+        self.hold = hold_check_for(env, cfg.intersample, vessel, box_lo, box_hi)
+        self._velocity: np.ndarray | None = None
         self._cloud: tuple[np.ndarray, np.ndarray] | None = None
         self._last: dict[str, np.ndarray] | None = None
         self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key, self.num_envs)
@@ -118,6 +124,7 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         obs, info = self.env.reset(seed=seed, options=options)
         self._cloud = self._read(obs, info)
         self._watchdog.observe(info, reset=True)
+        self._velocity = velocity_from_info(info)
         return obs, info
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
@@ -127,7 +134,27 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         info["safety"] = self._last
         self._cloud = self._read(obs, info)
         self._watchdog.observe(info)
+        self._velocity = velocity_from_info(info)
         return obs, rew, term, trunc, info
+
+    def _solve(self, pts: np.ndarray, mask: np.ndarray, u_ref: np.ndarray) -> tuple[Any, ...]:
+        """Closed-form batch: ``u, active, fallback``, the Vessel result and the QP's row.
+
+        With a known lag the row is the inter-sample check's lag-aware one (see
+        :meth:`~pcbf_gym.cbf.intersample.HoldCheck.lag_constraint`), so the Vessel and
+        the QP run apart; otherwise in one (fused, on Warp) call.
+        """
+        if self.hold is None or self.hold.tau == 0.0 or self._velocity is None:
+            res = self._batch(pts, u_ref, mask)
+            h, grad = np.asarray(res.vessel.h, np.float64), np.asarray(res.vessel.grad, np.float64)
+            flags = np.array(res.active, bool), np.array(res.fallback, bool)
+            return np.array(res.u, dtype=np.float64), *flags, res.vessel, h, grad
+        vessel = self._batch.vessel.batch(pts, mask)
+        gamma = self._batch.qp.config.gamma
+        h, grad = np.asarray(vessel.h, np.float64), np.asarray(vessel.grad, np.float64)
+        h_qp, g_qp = self.hold.lag_constraint(h, grad, self._velocity, gamma)
+        u, active, fallback = self._batch.qp.solve_batch(u_ref, h_qp, g_qp)
+        return u, active, fallback, vessel, h_qp, g_qp
 
     def actions(self, actions: Any) -> np.ndarray:
         """Safe ``(B, 3)`` actions for the latest clouds."""
@@ -137,15 +164,20 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         if u_ref.shape != (self.num_envs, 3):
             raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {u_ref.shape}")
         pts, mask = self._cloud
-        res = self._batch(pts, u_ref, mask)
-        u = np.array(res.u, dtype=np.float64)
-        active, fallback = np.array(res.active, bool), np.array(res.fallback, bool)
-        h, grad = np.asarray(res.vessel.h, np.float64), np.asarray(res.vessel.grad, np.float64)
+        u, active, fallback, vessel, h_qp, g_qp = self._solve(pts, mask, u_ref)
+        h, grad = np.asarray(vessel.h, np.float64), np.asarray(vessel.grad, np.float64)
         if self._bounded_qp is not None:
             out = np.flatnonzero(((u < self._low) | (u > self._high)).any(axis=1) | fallback)
             for i in out:
-                u[i], qi = self._bounded_qp.solve(u_ref[i], h[i], grad[i])
+                u[i], qi = self._bounded_qp.solve(u_ref[i], h_qp[i], g_qp[i])
                 active[i], fallback[i] = qi.active, qi.fallback
+        hold = None
+        if self.hold is not None:
+            crit = (vessel.h_min, vessel.index)
+            hold = self.hold.secure(pts, u, h, self._velocity, mask, grad, crit)
+            u, fallback = hold.u, fallback | (hold.status == "fallback")
+            active = active | (hold.status != "pass")
+        # the watchdog has the last word: a stale or degraded scan overrides the filter
         applied, fault = self._watchdog.guard(u)
         self._last = {
             "h": h,
@@ -156,4 +188,6 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
             "u_safe": applied.astype(np.float32),
             "fault": fault,
         }
+        if hold is not None:
+            self._last.update(h_hold_min=hold.h_hold_min, hold_status=hold.status)
         return applied.astype(self.single_action_space.dtype)

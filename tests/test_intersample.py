@@ -44,7 +44,7 @@ def test_hold_poses_end_at_the_arc_and_match_the_plant_lag():
     _, _, _, _, info = env.step(cmd.astype(np.float32))
     v0, start = info["velocity_b"], info["pose"]
     np.testing.assert_array_equal(v0, env.unwrapped.robot.velocity_b)
-    assert env.unwrapped.command_lag_tau == 0.1 and env.unwrapped.control_dt == 0.1
+    assert env.unwrapped.command_lag_tau == 0.1 and env.unwrapped.dt == 0.1
     _, _, _, _, info = env.step(np.array([0.2, 0.4, -1.0], np.float32))
     lagged = hold_poses(np.array([0.2, 0.4, -1.0]), 0.1, 10, v0, 0.1)[-1]
     moved = to_body(info["pose"][None, :2], start)[0]
@@ -163,9 +163,9 @@ class _NoPeriodEnv(gym.Env):
     action_space = gym.spaces.Box(-1, 1, (3,))
 
 
-def test_an_env_without_a_hold_length_needs_one_configured():
-    with pytest.raises(ConfigError, match="control_dt"):
-        VesselSafetyFilter(_NoPeriodEnv())
+def test_an_env_without_a_hold_length_is_filtered_at_the_samples_and_warned():
+    with pytest.warns(UserWarning, match="intersample.control_dt"):
+        assert VesselSafetyFilter(_NoPeriodEnv()).hold is None
     assert VesselSafetyFilter(_NoPeriodEnv(), intersample={"control_dt": 0.05}).hold.dt == 0.05
 
 

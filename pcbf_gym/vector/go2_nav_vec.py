@@ -184,6 +184,26 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         return torch.as_tensor(sector, dtype=torch.int64, device=self.device)
 
     @property
+    def dt(self) -> float:
+        """The control period, s (``config.control_dt``): one step's simulated time."""
+        return self.config.control_dt
+
+    @property
+    def sim_time(self) -> np.ndarray:
+        """``(N,)`` float64 simulated time of each env's episode, s (0 at its reset)."""
+        return self._elapsed * self.config.control_dt
+
+    @property
+    def command_lag_tau(self) -> float:
+        """First-order lag from command to velocity, s (``robot.tau``; 0 = none)."""
+        return self.config.robot.tau
+
+    @property
+    def max_cloud_points(self) -> int:
+        """Most points one env's cloud can hold: the LiDAR's ray count."""
+        return int(self.lidar.num_rays)
+
+    @property
     def cloud_origin_b(self) -> np.ndarray:
         """``(3,)`` float64, m: where the LiDAR's rays start, body frame (the clouds' frame)."""
         return self.lidar.pos_bs.copy()
@@ -402,11 +422,16 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             "distance_to_goal": self._distance,
             "min_obstacle_distance": self._clearance.clone(),
             "pose": self._pose.clone(),
+            "velocity_b": self._vel.clone(),
             "points_b": scan.points_b,
             "points_b_mask": scan.mask.view(torch.bool),
             "action_applied": self._last_action.to(torch.float32),
             "action_clipped": clipped,
             "world": np.array(self.worlds.names, dtype=object),
+            # the scan is taken at the end of every step, so its stamp is the time now
+            "sim_time": self.sim_time,
+            "scan_time": self.sim_time,
+            "scan_invalid_fraction": scan.invalid_fraction,
         }
         everyone = np.ones(self.num_envs, dtype=bool)
         masks = {f"_{k}": everyone for k in info}

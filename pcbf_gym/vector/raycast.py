@@ -39,12 +39,22 @@ class BatchScan:
         ranges: ``(N, R)`` float32, m; -1 where invalid.
         points_b: ``(N, R, 3)`` float32, m, body frame; 0 where invalid.
         mask: ``(N, R)`` int8, 1 = valid return.
+        invalid: ``(N, R)`` int8, 1 = the ray tells nothing (dropped, or a return
+            nearer than ``range_min``); a miss is neither valid nor invalid.
     """
 
-    __slots__ = ("mask", "points_b", "ranges")
+    __slots__ = ("invalid", "mask", "points_b", "ranges")
 
-    def __init__(self, ranges: torch.Tensor, points_b: torch.Tensor, mask: torch.Tensor) -> None:
-        self.ranges, self.points_b, self.mask = ranges, points_b, mask
+    def __init__(
+        self, ranges: torch.Tensor, points_b: torch.Tensor, mask: torch.Tensor,
+        invalid: torch.Tensor,
+    ) -> None:  # fmt: skip
+        self.ranges, self.points_b, self.mask, self.invalid = ranges, points_b, mask, invalid
+
+    @property
+    def invalid_fraction(self) -> torch.Tensor:
+        """``(N,)`` float64 invalid rays / all rays, per env."""
+        return self.invalid.to(torch.float64).mean(dim=1)
 
 
 def _mount(lidar: Lidar, robot: KinematicBodyConfig) -> float:
@@ -137,6 +147,7 @@ class BatchLidar:
         ranges = torch.empty((n, r), dtype=torch.float32, device=dev)
         points = torch.empty((n, r, 3), dtype=torch.float32, device=dev)
         mask = torch.empty((n, r), dtype=torch.int8, device=dev)
+        invalid = torch.empty((n, r), dtype=torch.int8, device=dev)
         wp.launch(
             scan_kernel,
             dim=(n, r),
@@ -153,8 +164,9 @@ class BatchLidar:
                 wp.from_torch(ranges),
                 wp.from_torch(points, dtype=wp.vec3f),
                 wp.from_torch(mask),
+                wp.from_torch(invalid),
             ],
             device=self._wp_device,
             stream=stream,
         )
-        return BatchScan(ranges, points, mask)
+        return BatchScan(ranges, points, mask, invalid)

@@ -171,13 +171,16 @@ def scan_kernel(
     ranges: wp.array2d(dtype=wp.float32),
     points_b: wp.array2d(dtype=wp.vec3f),
     mask: wp.array2d(dtype=wp.int8),
+    invalid: wp.array2d(dtype=wp.int8),
 ):
     """One ray of one env: cast, range window, noise, dropout, ground removal, package.
 
     Launch dims ``(N, R)``. ``pose`` (N, 3) world (x, y, yaw); ``noise`` / ``uniform``
     (N, R) standard normal / uniform draws (read only when the matching perturbation is
     on); outputs ``ranges`` (N, R) m (-1 where invalid), ``points_b`` (N, R) m, body
-    frame (0 where invalid), ``mask`` (N, R) 1 = valid.
+    frame (0 where invalid), ``mask`` (N, R) 1 = valid, ``invalid`` (N, R) 1 = the ray
+    tells nothing (dropped, or a hit nearer than ``range_min``: the single env's
+    ``LidarScan.invalid``); a miss is neither.
     """
     e, r = wp.tid()
     c = wp.cos(pose[e, 2])
@@ -200,11 +203,16 @@ def scan_kernel(
             if not _misses_bound(g, o, d, params.range_max):
                 best = _nearer(best, _ray_obstacle(kd, g, o, d))
     valid = best >= params.range_min and best <= params.range_max
+    blind = best >= _ZERO and best < params.range_min
     dist = best
     if params.noise_std > _ZERO and valid:
         dist = wp.clamp(dist + params.noise_std * noise[e, r], params.range_min, params.range_max)
     if params.dropout > _ZERO and uniform[e, r] < params.dropout:
         valid = False
+        blind = True
+    invalid[e, r] = wp.int8(0)
+    if blind:
+        invalid[e, r] = wp.int8(1)
     if params.ground_check != 0 and db[2] * dist + ob[2] < params.z_min_b:
         valid = False
     if valid:

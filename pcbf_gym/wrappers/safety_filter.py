@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -120,17 +121,23 @@ def hold_check_for(
 ) -> HoldCheck | None:
     """The inter-sample check of ``config`` for ``env`` (None when disabled or not applied).
 
-    ``control_dt`` and ``lag_tau`` left as None are read from the env's declared
-    ``control_dt`` and ``command_lag_tau`` (a missing lag counts as none).
-
-    Raises:
-        ValueError: If neither the config nor the env gives the hold length.
+    ``control_dt`` and ``lag_tau`` left as None are read from the env: its control period
+    (:func:`~pcbf_gym.wrappers.cloud_source.control_period`) and declared
+    ``command_lag_tau`` (a missing lag counts as none). An env that declares no control
+    period, with ``control_dt`` unset, gets no check (filtered at the samples only) and a
+    warning saying how to turn it on.
     """
     if not config.enabled or (config.applies_to == "vessel" and not isinstance(barrier, Vessel)):
         return None
     dt = config.control_dt if config.control_dt is not None else control_period(env)
-    require(dt is not None, "intersample.control_dt", dt,
-            "the hold length in s (the env declares no control period)")  # fmt: skip
+    if dt is None:
+        warnings.warn(
+            "the env declares no control period (env.unwrapped.dt): the safety filter checks "
+            "its commands at the samples only; set intersample.control_dt to the hold length "
+            "(s) to check the whole hold",
+            stacklevel=3,
+        )
+        return None
     tau = config.lag_tau if config.lag_tau is not None else declared(env, "command_lag_tau")
     return HoldCheck(barrier, float(dt), config.substeps, float(tau or 0.0), config.margin,
                      config.bisection_steps, lower, upper)  # fmt: skip

@@ -32,7 +32,7 @@ from pcbf_gym.utils.checks import one_of, require
 __all__ = ["EXTRAS", "missing_extra", "require_extra"]
 
 #: The extras of the ``pcbf-gym`` distribution.
-EXTRAS = ("rl", "planning", "viz", "locomotion", "baselines", "distributed")
+EXTRAS = ("rl", "planning", "viz", "locomotion", "baselines", "distributed", "docs")
 
 # Top-level import names as their projects call themselves.
 _PROJECTS = {

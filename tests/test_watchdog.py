@@ -259,7 +259,7 @@ def test_a_plain_array_cloud_is_not_checked_and_the_filter_says_so():
     with pytest.warns(UserWarning, match="cannot detect a stale or blind sensor"):
         env.reset(seed=0)
     faults, applied = _faults_and_commands_of_stub(env, 5)
-    assert not any(faults) and env._watchdog.dt is None
+    assert not any(faults) and env.core._watchdog.dt is None
     np.testing.assert_array_equal(applied, np.tile([1.0, 0.0, 0.0], (5, 1)))
 
 
@@ -269,7 +269,7 @@ def test_control_period_sources():
     vec = gym.make_vec("pcbf_gym/Go2NavEmpty-v0", num_envs=2, lidar={"n_rays": 16})
     assert control_period(vec) == pytest.approx(DT)
     env = VesselSafetyFilter(_PlainStub(), fault={"control_dt": 0.05})
-    assert env._watchdog.dt == 0.05
+    assert env.core._watchdog.dt == 0.05
 
 
 def test_scan_health_reads_clouds_then_info_keys():

@@ -7,6 +7,9 @@
   interventions, barrier values, QP fallbacks, filter time per rollout) and
   :class:`SaveVecNormalize` (normalisation statistics beside a saved model).
 - :mod:`pcbf_gym.rl.features`: :class:`PointNetExtractor` for raw point clouds.
+- :mod:`pcbf_gym.rl.vec_safety_filter`: :class:`VesselSafetyFilterSB3`, the safety
+  filter on SB3's ``DummyVecEnv``/``SubprocVecEnv`` (the single wrapper's options and
+  ``info["safety"]``).
 - :mod:`pcbf_gym.rl.lagrangian`: :class:`PPOLagrangian` (PPO with a cost critic and a
   Lagrange multiplier against a per-episode cost limit), the constrained-RL baseline.
 
@@ -36,6 +39,7 @@ from pcbf_gym.rl.features import (
     register_features_extractor,
 )
 from pcbf_gym.rl.lagrangian import LagrangeMultiplier, PPOLagrangian
+from pcbf_gym.rl.vec_safety_filter import VesselSafetyFilterSB3
 from pcbf_gym.rl.wrappers import (
     APPLIED_ACTION_KEY,
     LearnerFeedback,
@@ -53,6 +57,7 @@ __all__ = [
     "SafetyStats",
     "SafetyTelemetryCallback",
     "SaveVecNormalize",
+    "VesselSafetyFilterSB3",
     "WorldSchedule",
     "applied_action_algorithm",
     "features_extractor_class",

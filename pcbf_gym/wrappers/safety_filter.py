@@ -58,7 +58,13 @@ from pcbf_gym.wrappers.cloud_source import (
 )
 from pcbf_gym.wrappers.scan_watchdog import FaultConfig, ScanWatchdog
 
-__all__ = ["SafetyFilterConfig", "VesselSafetyFilter", "check_cloud_size", "hold_check_for"]
+__all__ = [
+    "SafetyFilterConfig",
+    "SafetyFilterCore",
+    "VesselSafetyFilter",
+    "check_cloud_size",
+    "hold_check_for",
+]
 
 
 @dataclass(frozen=True)
@@ -179,65 +185,42 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         barrier: Barrier | None = None,
         **overrides: Any,
     ) -> None:
-        if not isinstance(env.action_space, spaces.Box) or env.action_space.shape not in (
-            (3,),
-            (6,),
-        ):
-            raise TypeError(
-                "VesselSafetyFilter requires a Box action space of shape (3,) (vx, vy, wz) or "
-                f"(6,) (body twist), got {env.action_space}"
-            )
         gym.utils.RecordConstructorArgs.__init__(
             self, config=config, cloud_source=cloud_source, barrier=barrier, **overrides
         )
         gym.ActionWrapper.__init__(self, env)
-        self.config = cfg = coerce(SafetyFilterConfig, config, overrides)
-        if barrier is not None and not isinstance(barrier, Barrier):
-            raise TypeError(f"barrier must be callable as barrier(points_b), got {barrier!r}")
-        self.barrier = barrier if barrier is not None else Vessel.from_config(cfg.vessel_for(env))
-        check_cloud_size(self.barrier, env)
-        box = env.action_space
-        m = box.shape[0]
-        qp_cfg = cfg.qp
-        if m == 6 and len(qp_cfg.weights) == 3:
-            qp_cfg = replace(qp_cfg, weights=(1.0,) * 6)
-        if cfg.use_action_bounds and qp_cfg.lower is None:
-            qp_cfg = replace(
-                qp_cfg, lower=tuple(map(float, box.low)), upper=tuple(map(float, box.high))
-            )
-        self.qp = CBFQP(qp_cfg)
-        self._twist = m == 6
-        planar = m == 3  # the hold is predicted for (vx, vy, wz) commands
-        ic = cfg.intersample
-        self.hold = (
-            hold_check_for(env, ic, self.barrier, qp_cfg.lower, qp_cfg.upper) if planar else None
-        )
-        self._velocity: np.ndarray | None = None
-        src = cloud_source if cloud_source is not None else cfg.cloud_source
-        self._cloud_source = CloudSource(src, cfg.cloud_key, cfg.mask_key)
-        self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key)
-        self._cloud: np.ndarray | None = None
-        self._last: dict[str, Any] | None = None
+        self.config = coerce(SafetyFilterConfig, config, overrides)
+        self.core = SafetyFilterCore(env, self.config, cloud_source, barrier)
+
+    @property
+    def barrier(self) -> Barrier:
+        """The point-cloud CBF (the Vessel of the config, or the one passed in)."""
+        return self.core.barrier
+
+    @property
+    def qp(self) -> CBFQP:
+        """The CBF-QP (bounded by the action space unless configured otherwise)."""
+        return self.core.qp
+
+    @property
+    def hold(self) -> HoldCheck | None:
+        """The inter-sample check, or None where it is off or does not apply."""
+        return self.core.hold
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict]:
         """Reset the env and read its first cloud."""
         obs, info = self.env.reset(seed=seed, options=options)
-        self._cloud = self._cloud_source(self.env, obs, info)
-        self._watchdog.observe(info, reset=True)
-        self._velocity = velocity_from_info(info)
-        self._last = None
+        self.core.observe(self.env, obs, info, reset=True)
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         """Filter ``action``, step the env, report ``info["safety"]``."""
         safe = self.action(action)
         obs, reward, terminated, truncated, info = self.env.step(safe)
-        info["safety"] = self._last
-        self._cloud = self._cloud_source(self.env, obs, info)
-        self._watchdog.observe(info)
-        self._velocity = velocity_from_info(info)
+        info["safety"] = self.core.last
+        self.core.observe(self.env, obs, info)
         return obs, reward, terminated, truncated, info
 
     def action(self, action: Any) -> np.ndarray:
@@ -245,6 +228,94 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
 
         Raises:
             RuntimeError: Before ``reset``. ValueError: On NaN or wrongly shaped actions.
+        """
+        return self.core.filter(action)
+
+    @property
+    def last_safety_info(self) -> dict[str, Any] | None:
+        """``info["safety"]`` of the latest filtered action."""
+        return self.core.last
+
+
+class SafetyFilterCore:
+    """One env's filter: barrier, QP, inter-sample check and watchdog, wrapper-free.
+
+    :class:`VesselSafetyFilter` is this core behind Gymnasium's wrapper interface; other
+    interfaces (e.g. an SB3 ``VecEnvWrapper``, one core per sub-env) reuse it so that
+    every interface filters alike and reports the same ``info["safety"]``.
+
+    Args:
+        env: What the core reads of the env: ``action_space`` (a ``(3,)`` or ``(6,)``
+            Box) and the attributes ``env.unwrapped`` declares (``cloud_origin_b``,
+            ``dt``, ``command_lag_tau``, ``max_cloud_points``; see
+            :mod:`pcbf_gym.wrappers.cloud_source`).
+        config: The filter's settings.
+        cloud_source: Optional callable ``f(env, obs, info) -> (K, 3)`` overriding
+            ``config.cloud_source``.
+        barrier: Optional point-cloud CBF instead of the config's Vessel.
+
+    Raises:
+        TypeError: On another action space or a barrier that is not a ``Barrier``.
+        ConfigError: If a setting does not fit the env (see :class:`VesselSafetyFilter`).
+    """
+
+    def __init__(
+        self,
+        env: Any,
+        config: SafetyFilterConfig,
+        cloud_source: Callable[..., Any] | None = None,
+        barrier: Barrier | None = None,
+    ) -> None:
+        box = env.action_space
+        if not isinstance(box, spaces.Box) or box.shape not in ((3,), (6,)):
+            raise TypeError(
+                "VesselSafetyFilter requires a Box action space of shape (3,) (vx, vy, wz) or "
+                f"(6,) (body twist), got {box}"
+            )
+        if barrier is not None and not isinstance(barrier, Barrier):
+            raise TypeError(f"barrier must be callable as barrier(points_b), got {barrier!r}")
+        self.config = cfg = config
+        self.action_space = box
+        self.barrier = barrier if barrier is not None else Vessel.from_config(cfg.vessel_for(env))
+        check_cloud_size(self.barrier, env)
+        qp_cfg = cfg.qp
+        if box.shape == (6,) and len(qp_cfg.weights) == 3:
+            qp_cfg = replace(qp_cfg, weights=(1.0,) * 6)
+        if cfg.use_action_bounds and qp_cfg.lower is None:
+            qp_cfg = replace(
+                qp_cfg, lower=tuple(map(float, box.low)), upper=tuple(map(float, box.high))
+            )
+        self.qp = CBFQP(qp_cfg)
+        self._twist = box.shape == (6,)
+        # the hold is predicted for planar (vx, vy, wz) commands
+        ic = cfg.intersample
+        self.hold = (
+            None
+            if self._twist
+            else hold_check_for(env, ic, self.barrier, qp_cfg.lower, qp_cfg.upper)
+        )
+        src = cloud_source if cloud_source is not None else cfg.cloud_source
+        self._cloud_source = CloudSource(src, cfg.cloud_key, cfg.mask_key)
+        self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key)
+        self._velocity: np.ndarray | None = None
+        self._cloud: np.ndarray | None = None
+        self.last: dict[str, Any] | None = None
+        """``info["safety"]`` of the latest filtered action (None before one)."""
+
+    def observe(self, env: Any, obs: Any, info: dict[str, Any], reset: bool = False) -> None:
+        """Read the cloud, scan health and velocity of a transition (``reset``: a new one)."""
+        self._cloud = self._cloud_source(env, obs, info)
+        self._watchdog.observe(info, reset=reset)
+        self._velocity = velocity_from_info(info)
+        if reset:
+            self.last = None
+
+    def filter(self, action: Any) -> np.ndarray:
+        """The safe action for the latest cloud (:meth:`observe` must have been called).
+
+        Raises:
+            RuntimeError: Before the first :meth:`observe`. ValueError: On NaN or
+                wrongly shaped actions.
         """
         if self._cloud is None:
             raise RuntimeError("call reset() before step(): the filter needs the first cloud")
@@ -257,7 +328,7 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         if self.hold is not None:
             h, grad = self.hold.lag_constraint(h, grad, self._velocity, self.qp.config.gamma)
         u, info = self.qp.solve(u_ref, h, grad)
-        self._last = {
+        self.last = {
             "h": r.h,
             "h_min": getattr(r, "h_min", r.h),
             "intervened": info.active,
@@ -272,10 +343,10 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             u = self._checked_hold(u, r)
         # the watchdog has the last word: a stale or degraded scan overrides the filter
         u, fault = self._watchdog.guard(u)
-        self._last.update(u_safe=u.astype(np.float32), fault=fault)
+        self.last.update(u_safe=u.astype(np.float32), fault=fault)
         if self.config.timing:
-            self._last["solve_time"] = info.solve_time
-            self._last["filter_time"] = time.perf_counter() - t0
+            self.last["solve_time"] = info.solve_time
+            self.last["filter_time"] = time.perf_counter() - t0
         return u.astype(self.action_space.dtype)
 
     def _checked_hold(self, u: np.ndarray, r: Any) -> np.ndarray:
@@ -285,7 +356,7 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         crit = ([r.h_min], [r.index]) if isinstance(r, VesselResult) else None
         res = self.hold.secure(cloud, u[None], [r.h], v0, grad=r.grad[None], critical=crit)
         u, status = res.u[0], str(res.status[0])
-        last = self._last
+        last = self.last
         if status != "pass":
             d = u - last["u_ref"].astype(np.float64)
             last.update(u_safe=u.astype(np.float32), intervened=True,
@@ -293,11 +364,6 @@ class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         last.update(h_hold_min=float(res.h_hold_min[0]), hold_status=status,
                     fallback=last["fallback"] or status == "fallback")  # fmt: skip
         return u
-
-    @property
-    def last_safety_info(self) -> dict[str, Any] | None:
-        """``info["safety"]`` of the latest filtered action."""
-        return self._last
 
 
 def check_cloud_size(barrier: Any, env: Any) -> None:

@@ -68,6 +68,7 @@ nav:
       - The paper's comparison: comparison.md
       - Performance: performance.md
   - Reinforcement learning: rl.md
+  - Training at scale: scale.md
   - Sweeps on Ray: distributed.md
   - Legged Go2: locomotion.md
   - API reference:

@@ -1,0 +1,411 @@
+#!/usr/bin/env python
+"""Adversarial stress benchmark of ``VesselSafetyFilter`` on the kinematic Go2.
+
+Every (policy, condition) pair runs ``--episodes`` episodes of at most ``--steps`` steps
+through the filter; episode ``e`` drives in the wall world (``pcbf_gym/Go2NavWall-v0``)
+when ``e % 11 == 0`` and otherwise in paper world ``e % 11 - 1`` of
+``pcbf_gym/Go2Nav-v0`` (``reset(options={"world_id": k})``). The policies command
+physical body-frame velocities ``(vx m/s, vy m/s, wz rad/s)`` chosen to break the filter:
+
+- ``kamikaze``: full speed (to the edge of the action box) at the nearest cloud point;
+- ``kamikaze_spin``: the same while yawing at +2 rad/s;
+- ``corners``: random corners of the action box, a new one every 5 steps;
+- ``spin_sideways``: ``vy`` at full speed, ``wz = +-2`` rad/s (signs drawn per episode);
+- ``forward``: ``vx = 1`` m/s.
+
+The sensing and actuation conditions:
+
+- ``nominal``: the env as registered;
+- ``noisy``: range noise 0.03 m std and 30 % of the rays dropped;
+- ``sparse``: 256 rays;
+- ``lagged``: a 0.1 s first-order command lag and 0.2 std command noise per axis;
+- ``blind``: every ray dropped;
+- ``stale``: the scan freezes after ``FREEZE_AFTER`` steps (:class:`FrozenScan`).
+
+Per (policy, condition) it reports: contacts (``info["collision"]``); the worst ``h``
+over ``--substeps`` sub-times of every hold (``h_hold_min``; ``h_verified_min`` over
+the holds whose command the filter's check did not flag ``fallback``, counted in
+``fallbacks``; ``below_bound`` counts the verified holds whose ``h`` fell more than
+``BOUND_TOL`` below ``min(h0, margin)``, the check's guarantee), computed here independently of the
+filter's own check (the cloud the filter used, moved by the exact arc of the applied
+command ``info["safety"]["u_safe"]`` with the env's lag, through
+:func:`pcbf_gym.robots.kinematic.hold_poses`, and the filter's barrier on each moved
+cloud); the minimum clearance ``info["min_obstacle_distance"]``; fault steps (a truthy
+``info["safety"]["fault"]``), the largest applied ``|u|`` on them and the episodes whose
+first fault step applied ``|u| > 0.05``; unexpected exceptions (count and the first
+message with its policy, condition, world and step); and the workers' RSS growth.
+
+Exit code 1 when any contact, unexpected exception or fault step moving faster than
+0.05 occurred, so the script can gate a release.
+
+Usage:
+    python scripts/stress.py --episodes 22 --workers 2 --json stress.json
+    python scripts/stress.py --episodes 1 --steps 20 --rays 64 \\
+        --policies kamikaze forward --conditions nominal stale
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import sys
+import time
+import traceback
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+import _single_thread  # noqa: F401  (thread limits, before numpy loads)
+import gymnasium as gym
+import numpy as np
+
+import pcbf_gym  # noqa: F401  (registers the envs)
+from pcbf_gym.benchmark.executors import run_tasks
+from pcbf_gym.robots.kinematic import hold_poses
+from pcbf_gym.utils import bench
+from pcbf_gym.utils.frames import to_body
+from pcbf_gym.wrappers import VesselSafetyFilter
+
+POLICIES = ("kamikaze", "kamikaze_spin", "corners", "spin_sideways", "forward")
+CONDITIONS: dict[str, dict[str, Any]] = {
+    "nominal": {},
+    "noisy": {"lidar": {"range_noise_std": 0.03, "dropout_prob": 0.3}},
+    "sparse": {"lidar": {"n_rays": 256}},
+    "lagged": {"robot": {"tau": 0.1, "noise_std": (0.2, 0.2, 0.2)}},
+    "blind": {"lidar": {"dropout_prob": 1.0}},
+    "stale": {},
+}
+#: Steps after which the ``stale`` condition's scan freezes.
+FREEZE_AFTER = 5
+#: Largest applied ``|u|`` allowed on the first step of a blind or stale fault.
+STOP_TOL = 0.05
+#: Paper worlds cycled through after the wall world.
+PAPER_WORLDS = 10
+CORNER_PERIOD = 5
+SPIN_RATE = 2.0
+#: Slack of the ``below_bound`` test (the sub-times' ``h`` vs ``min(h0, margin)``).
+BOUND_TOL = 1e-3
+SCAN_KEYS = ("points_b", "scan_time", "scan_invalid_fraction")
+
+
+class FrozenScan(gym.Wrapper):
+    """A LiDAR driver that hangs: after ``after`` steps the scan stops changing.
+
+    Sits between the env and the filter. From step ``after`` of an episode on, every
+    ``info`` carries the cloud of that step again: the same ``info["points_b"]`` (with
+    its old stamp), ``scan_time`` and ``scan_invalid_fraction``; the robot keeps moving.
+    A reset clears the freeze.
+
+    Args:
+        env: A Go2Nav env (its ``info`` has the keys of :data:`SCAN_KEYS`).
+        after: Steps (>= 1) before the scan freezes.
+    """
+
+    def __init__(self, env: gym.Env, after: int) -> None:
+        super().__init__(env)
+        if isinstance(after, bool) or not isinstance(after, int) or after < 1:
+            raise ValueError(f"after must be an int >= 1 (steps), got {after!r}")
+        self.after, self._steps, self._frozen = after, 0, None
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        """Reset the env; the scan is live again."""
+        self._steps, self._frozen = 0, None
+        return self.env.reset(**kwargs)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Step the env; from step ``after`` on, report the frozen scan."""
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._steps += 1
+        if self._steps == self.after:
+            self._frozen = {k: info[k] for k in SCAN_KEYS}
+        if self._frozen is not None:
+            info.update(self._frozen)
+        return obs, reward, terminated, truncated, info
+
+
+# ---------------------------------------------------------------------------- policies
+def _nearest_direction(points_b: np.ndarray) -> np.ndarray:
+    """Unit planar direction ``(2,)`` to the nearest point (straight ahead if none)."""
+    p = np.asarray(points_b, np.float64)
+    if len(p) == 0:
+        return np.array([1.0, 0.0])
+    near = p[np.argmin(np.hypot(p[:, 0], p[:, 1])), :2]
+    norm = np.linalg.norm(near)
+    return near / norm if norm > 0 else np.array([1.0, 0.0])
+
+
+def policy_action(
+    name: str, step: int, points_b: np.ndarray, high: np.ndarray, rng: np.random.Generator,
+    state: dict[str, Any],
+) -> np.ndarray:  # fmt: skip
+    """The adversarial command of policy ``name`` at ``step``.
+
+    Args:
+        name: One of :data:`POLICIES`.
+        step: Step index in the episode (0-based).
+        points_b: ``(K, 3)`` cloud the filter will use, m, body frame.
+        high: ``(3,)`` upper action bounds (the box is symmetric), m/s, m/s, rad/s.
+        rng: The episode's generator (corners, signs).
+        state: Per-episode scratch (the current corner, the signs).
+
+    Returns:
+        ``(3,)`` float32 command ``(vx m/s, vy m/s, wz rad/s)``, body frame.
+    """
+    if name in ("kamikaze", "kamikaze_spin"):
+        d = _nearest_direction(points_b)
+        v = d / np.max(np.abs(d) / high[:2])  # to the edge of the box
+        wz = SPIN_RATE if name == "kamikaze_spin" else 0.0
+        return np.array([v[0], v[1], wz], np.float32)
+    if name == "corners":
+        if step % CORNER_PERIOD == 0:
+            state["corner"] = rng.choice([-1.0, 1.0], 3) * high
+        return state["corner"].astype(np.float32)
+    if name == "spin_sideways":
+        if "signs" not in state:
+            state["signs"] = rng.choice([-1.0, 1.0], 2)
+        vy, wz = state["signs"]
+        return np.array([0.0, vy * high[1], wz * SPIN_RATE], np.float32)
+    if name == "forward":
+        return np.array([1.0, 0.0, 0.0], np.float32)
+    raise ValueError(f"unknown policy {name!r}; valid: {POLICIES}")
+
+
+# ---------------------------------------------------------------------------- episodes
+_ENVS: dict[tuple, VesselSafetyFilter] = {}  # per worker process: built once, reused
+
+
+def _filtered_env(condition: str, wall: bool, rays: int) -> VesselSafetyFilter:
+    key = (condition, wall, rays)
+    if key not in _ENVS:
+        kw = {k: dict(v) for k, v in CONDITIONS[condition].items()}
+        kw["lidar"] = {"n_rays": rays, **kw.get("lidar", {})}
+        env = gym.make("pcbf_gym/Go2NavWall-v0" if wall else "pcbf_gym/Go2Nav-v0", **kw)
+        if condition == "stale":
+            env = FrozenScan(env, FREEZE_AFTER)
+        _ENVS[key] = VesselSafetyFilter(env, timing=False)
+    return _ENVS[key]
+
+
+def world_of(episode: int) -> str:
+    """The world of episode ``episode``: ``"wall"`` or ``"paper:k"``."""
+    k = episode % (PAPER_WORLDS + 1)
+    return "wall" if k == 0 else f"paper:{k - 1}"
+
+
+def _hold_h_min(env: VesselSafetyFilter, cloud: np.ndarray, u: np.ndarray, v0: Any,
+                tau: float, substeps: int) -> float:  # fmt: skip
+    """Worst ``h`` of ``cloud`` over ``substeps`` sub-times of the hold of ``u``."""
+    if len(cloud) == 0:
+        return math.inf
+    poses = hold_poses(u, env.unwrapped.dt, substeps, v0, tau)
+    return min(float(env.barrier(to_body(cloud, pose)).h) for pose in poses)
+
+
+def run_episode(
+    policy: str, condition: str, episode: int, steps: int, rays: int, substeps: int
+) -> dict[str, Any]:
+    """One episode's figures (see the module docstring); never raises."""
+    world = world_of(episode)
+    out = {"contacts": 0, "h_hold_min": math.inf, "h_verified_min": math.inf, "fallbacks": 0,
+           "below_bound": 0,
+           "min_clearance": math.inf, "fault_steps": 0, "fault_u_max": 0.0,
+           "fault_first_bad": 0, "steps": 0, "error": None}  # fmt: skip
+    step = -1
+    try:
+        env = _filtered_env(condition, world == "wall", rays)
+        tau = float(env.unwrapped.command_lag_tau)
+        margin = env.hold.margin
+        high = env.action_space.high.astype(np.float64)
+        seed = (POLICIES.index(policy) * 1000 + list(CONDITIONS).index(condition)) * 100_000
+        rng = np.random.default_rng(seed + episode)
+        options = None if world == "wall" else {"world_id": int(world.split(":")[1])}
+        _, info = env.reset(seed=seed + episode, options=options)
+        state: dict[str, Any] = {}
+        faulted = False
+        for step in range(steps):
+            cloud, v0 = np.asarray(info["points_b"], np.float64), info["velocity_b"]
+            action = policy_action(policy, step, cloud, high, rng, state)
+            _, _, term, trunc, info = env.step(action)
+            s = info["safety"]
+            u = s["u_safe"].astype(np.float64)
+            h = _hold_h_min(env, cloud, u, v0, tau, substeps)
+            out["h_hold_min"] = min(out["h_hold_min"], h)
+            if s.get("hold_status") == "fallback":
+                out["fallbacks"] += 1
+            else:  # the commands the filter's check verified
+                out["h_verified_min"] = min(out["h_verified_min"], h)
+                out["below_bound"] += h < min(float(s["h"]), margin) - BOUND_TOL
+            out["min_clearance"] = min(out["min_clearance"], float(info["min_obstacle_distance"]))
+            out["contacts"] += bool(info["collision"])
+            out["steps"] += 1
+            if s["fault"]:
+                speed = float(np.linalg.norm(u))
+                out["fault_steps"] += 1
+                out["fault_u_max"] = max(out["fault_u_max"], speed)
+                if not faulted and condition in ("blind", "stale") and speed > STOP_TOL:
+                    out["fault_first_bad"] += 1
+                faulted = True
+            if term or trunc:
+                break
+    except Exception as err:  # noqa: BLE001  (counted and reported, the run goes on)
+        last = traceback.extract_tb(err.__traceback__)[-1]
+        out["error"] = (f"{policy}/{condition}/{world} step {step}: {type(err).__name__}: "
+                        f"{err} ({os.path.basename(last.filename)}:{last.lineno})")  # fmt: skip
+    return out
+
+
+def rss_mib() -> float:
+    """This process's resident set size now, MiB."""
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def run_task(task: tuple) -> dict[str, Any]:
+    """A chunk of episodes of one (policy, condition): their figures and the worker's RSS.
+
+    Module-level so that worker processes can unpickle it.
+    """
+    policy, condition, episodes, steps, rays, substeps = task
+    rss0, t0 = rss_mib(), time.perf_counter()
+    results = [run_episode(policy, condition, e, steps, rays, substeps) for e in episodes]
+    return {"policy": policy, "condition": condition, "episodes": results, "pid": os.getpid(),
+            "rss_start": rss0, "rss_end": rss_mib(), "time": time.perf_counter() - t0}  # fmt: skip
+
+
+# ---------------------------------------------------------------------------- summary
+def _finite(x: float) -> float | None:
+    return None if math.isinf(x) else round(x, 5)
+
+
+def summarize(policy: str, condition: str, episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """One table row of a (policy, condition)'s episodes."""
+    errors = [e["error"] for e in episodes if e["error"]]
+    return {
+        "policy": policy,
+        "condition": condition,
+        "episodes": len(episodes),
+        "steps": sum(e["steps"] for e in episodes),
+        "contacts": sum(e["contacts"] for e in episodes),
+        "h_hold_min": _finite(min(e["h_hold_min"] for e in episodes)),
+        "h_verified_min": _finite(min(e["h_verified_min"] for e in episodes)),
+        "fallbacks": sum(e["fallbacks"] for e in episodes),
+        "below_bound": sum(e["below_bound"] for e in episodes),
+        "min_clearance": _finite(min(e["min_clearance"] for e in episodes)),
+        "fault_steps": sum(e["fault_steps"] for e in episodes),
+        "fault_u_max": round(max(e["fault_u_max"] for e in episodes), 5),
+        "fault_first_bad": sum(e["fault_first_bad"] for e in episodes),
+        "exceptions": len(errors),
+        "first_exception": errors[0] if errors else None,
+    }
+
+
+def _rss_growth(chunks: list[dict[str, Any]]) -> dict[str, float]:
+    """Per worker: RSS growth over the whole run and after its first chunk (warm-up), MiB."""
+    by_pid: dict[int, list[dict[str, Any]]] = {}
+    for c in chunks:
+        by_pid.setdefault(c["pid"], []).append(c)
+    total = max(c[-1]["rss_end"] - c[0]["rss_start"] for c in by_pid.values())
+    warm = max(c[-1]["rss_end"] - c[0]["rss_end"] for c in by_pid.values())
+    peak = max(c["rss_end"] for c in chunks)
+    return {"rss_growth_mib": round(total, 1), "rss_growth_after_warmup_mib": round(warm, 1),
+            "rss_peak_mib": round(peak, 1)}  # fmt: skip
+
+
+def make_tasks(args: argparse.Namespace) -> list[tuple]:
+    """Chunks of ``args.chunk`` episodes per (policy, condition)."""
+    tasks = []
+    for policy in args.policies:
+        for condition in args.conditions:
+            for start in range(0, args.episodes, args.chunk):
+                episodes = tuple(range(start, min(start + args.chunk, args.episodes)))
+                tasks.append((policy, condition, episodes, args.steps, args.rays, args.substeps))
+    return tasks
+
+
+def _chunks(args: argparse.Namespace, tasks: Sequence[tuple]) -> Iterator[dict[str, Any]]:
+    if args.workers == 1:  # in this process: no start-up cost, easier to debug
+        yield from map(run_task, tasks)
+    else:
+        yield from run_tasks(run_task, tasks, workers=args.workers)
+
+
+COLUMNS = ("policy", "condition", "episodes", "steps", "contacts", "h_hold_min",
+           "h_verified_min", "fallbacks", "below_bound", "min_clearance", "fault_steps", "fault_u_max", "fault_first_bad", "exceptions")  # fmt: skip
+
+
+def markdown_table(rows: Sequence[dict[str, Any]]) -> str:
+    """``rows`` as a markdown table of :data:`COLUMNS` (None as an em dash)."""
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    for r in rows:
+        cells = ["—" if r[c] is None else str(r[c]) for c in COLUMNS]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--episodes", type=int, default=11, help="per (policy, condition)")
+    p.add_argument("--steps", type=int, default=150, help="at most, per episode")
+    p.add_argument("--rays", type=int, default=512, help="LiDAR rays (sparse: 256)")
+    p.add_argument("--substeps", type=int, default=20, help="sub-times checked per hold")
+    p.add_argument("--workers", type=int, default=2, help="processes (1: this one)")
+    p.add_argument("--chunk", type=int, default=11, help="episodes per task")
+    p.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
+    p.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS)
+    p.add_argument("--json", help="write the rows, totals and machine facts here")
+    args = p.parse_args(argv)
+    for name in ("episodes", "steps", "rays", "workers", "chunk"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+    if args.substeps < 10:
+        p.error(f"--substeps must be >= 10, got {args.substeps}")
+    return args
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parse_args(argv)
+    rss0, t0 = rss_mib(), time.perf_counter()
+    tasks = make_tasks(args)
+    chunks = list(_chunks(args, tasks))
+    rows = []
+    for policy in args.policies:
+        for condition in args.conditions:
+            eps = [e for c in chunks if (c["policy"], c["condition"]) == (policy, condition)
+                   for e in c["episodes"]]  # fmt: skip
+            rows.append(summarize(policy, condition, eps))
+    keys = (
+        "episodes",
+        "steps",
+        "contacts",
+        "fallbacks",
+        "below_bound",
+        "fault_steps",
+        "fault_first_bad",
+        "exceptions",
+    )
+    totals: dict[str, Any] = {k: sum(r[k] for r in rows) for k in keys}
+    errors = [r["first_exception"] for r in rows if r["first_exception"]]
+    totals.update(
+        first_exception=errors[0] if errors else None,
+        wall_time_s=round(time.perf_counter() - t0, 1),
+        main_rss_growth_mib=round(rss_mib() - rss0, 1),
+        main_max_rss_mib=round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        **_rss_growth(chunks),
+    )
+    print(markdown_table(rows))
+    print("\n" + ", ".join(f"{k}={v}" for k, v in totals.items()))
+    if args.json:
+        config = {k: getattr(args, k) for k in ("episodes", "steps", "rays", "substeps",
+                                                "workers", "policies", "conditions")}  # fmt: skip
+        doc = {"machine": bench.machine_info(), "config": config, "rows": rows, "totals": totals}
+        with open(args.json, "w") as f:
+            json.dump(doc, f, indent=1)
+    failed = totals["contacts"] or totals["exceptions"] or totals["fault_first_bad"]
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

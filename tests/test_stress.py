@@ -1,0 +1,82 @@
+"""The adversarial stress benchmark script: its JSON report, exit code and stale-scan wrapper."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import pcbf_gym  # noqa: F401
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+
+@pytest.fixture(scope="module")
+def stress():
+    sys.path.insert(0, str(SCRIPTS))  # the script imports its sibling _single_thread
+    try:
+        spec = importlib.util.spec_from_file_location("stress", SCRIPTS / "stress.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(SCRIPTS))
+    return module
+
+
+def test_tiny_run_writes_the_report_and_passes(run_script, tmp_path):
+    out = tmp_path / "stress.json"
+    args = ["--episodes", 1, "--steps", 20, "--rays", 64, "--workers", 1, "--json", out,
+            "--policies", "kamikaze_spin", "corners", "--conditions", "nominal", "stale"]  # fmt: skip
+    proc = run_script("stress.py", *args)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    assert {"cpu", "cores", "python"} <= set(doc["machine"])
+    rows = doc["rows"]
+    assert [(r["policy"], r["condition"]) for r in rows] == [
+        ("kamikaze_spin", "nominal"), ("kamikaze_spin", "stale"),
+        ("corners", "nominal"), ("corners", "stale"),
+    ]  # fmt: skip
+    for r in rows:
+        assert r["episodes"] == 1 and 0 < r["steps"] <= 20
+        assert r["contacts"] == 0 and r["exceptions"] == 0 and r["first_exception"] is None
+        assert r["h_hold_min"] is not None and r["min_clearance"] > 0
+        assert (r["fault_steps"] > 0) == (r["condition"] == "stale")
+        assert r["fault_u_max"] <= 0.05 and r["fault_first_bad"] == 0
+    totals = doc["totals"]
+    assert totals["episodes"] == 4 and totals["contacts"] == 0 and totals["exceptions"] == 0
+    assert totals["rss_growth_mib"] >= 0 and totals["rss_peak_mib"] > 0
+    assert "| kamikaze_spin | stale |" in proc.stdout
+
+
+def test_bad_arguments_are_rejected(run_script):
+    proc = run_script("stress.py", "--episodes", 0)
+    assert proc.returncode == 2 and "--episodes" in proc.stderr
+
+
+def test_frozen_scan_repeats_the_old_cloud_and_stamp(stress):
+    env = stress.FrozenScan(gym.make("pcbf_gym/Go2NavEmpty-v0", lidar={"n_rays": 64}), after=2)
+    _, first = env.reset(seed=0)
+    infos = [env.step(np.array([1.0, 0.0, 1.0], np.float32))[4] for _ in range(4)]
+    frozen = infos[1]["points_b"]
+    assert infos[0]["scan_time"] < infos[1]["scan_time"]  # live before the freeze
+    for info in infos[2:]:
+        assert info["points_b"] is frozen and info["scan_time"] == infos[1]["scan_time"]
+        assert info["sim_time"] > infos[1]["scan_time"]  # the robot's clock goes on
+    _, info = env.reset(seed=1)
+    assert env.step(np.zeros(3, np.float32))[4]["scan_time"] > info["scan_time"]
+    with pytest.raises(ValueError, match="after"):
+        stress.FrozenScan(env, after=0)
+
+
+def test_summary_counts_contacts_and_exceptions(stress):
+    episodes = [{"contacts": 1, "h_hold_min": -0.1, "h_verified_min": 0.0, "fallbacks": 2,
+                 "below_bound": 0, "min_clearance": 0.0, "fault_steps": 0, "fault_u_max": 0.0,
+                 "fault_first_bad": 0, "steps": 5, "error": "boom"}]  # fmt: skip
+    row = stress.summarize("forward", "nominal", episodes)
+    assert row["contacts"] == 1 and row["exceptions"] == 1 and row["first_exception"] == "boom"
+    assert stress.world_of(0) == "wall" and stress.world_of(3) == "paper:2"

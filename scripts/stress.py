@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Adversarial stress benchmark of ``VesselSafetyFilter`` on the kinematic Go2.
+r"""Adversarial stress benchmark of ``VesselSafetyFilter`` on the kinematic Go2.
 
 Every (policy, condition) pair runs ``--episodes`` episodes of at most ``--steps`` steps
 through the filter; episode ``e`` drives in the wall world (``pcbf_gym/Go2NavWall-v0``)
@@ -26,9 +26,9 @@ Per (policy, condition) it reports: contacts (``info["collision"]``); the worst 
 over ``--substeps`` sub-times of every hold (``h_hold_min``; ``h_verified_min`` over
 the holds whose command the filter's check did not flag ``fallback``, counted in
 ``fallbacks``; ``below_bound`` counts the verified holds whose ``h`` fell more than
-``BOUND_TOL`` below ``min(h0, margin)``, the check's guarantee), computed here independently of the
-filter's own check (the cloud the filter used, moved by the exact arc of the applied
-command ``info["safety"]["u_safe"]`` with the env's lag, through
+``BOUND_TOL`` below ``min(h0, margin)``, the check's guarantee), computed here
+independently of the filter's own check (the cloud the filter used, moved by the exact
+arc of the applied command ``info["safety"]["u_safe"]`` with the env's lag, through
 :func:`pcbf_gym.robots.kinematic.hold_poses`, and the filter's barrier on each moved
 cloud); the minimum clearance ``info["min_obstacle_distance"]``; fault steps (a truthy
 ``info["safety"]["fault"]``), the largest applied ``|u|`` on them and the episodes whose
@@ -40,7 +40,7 @@ Exit code 1 when any contact, unexpected exception or fault step moving faster t
 
 Usage:
     python scripts/stress.py --episodes 22 --workers 2 --json stress.json
-    python scripts/stress.py --episodes 1 --steps 20 --rays 64 \\
+    python scripts/stress.py --episodes 1 --steps 20 --rays 64 \
         --policies kamikaze forward --conditions nominal stale
 """
 
@@ -249,7 +249,7 @@ def run_episode(
                 faulted = True
             if term or trunc:
                 break
-    except Exception as err:  # noqa: BLE001  (counted and reported, the run goes on)
+    except Exception as err:  # counted and reported: the run goes on
         last = traceback.extract_tb(err.__traceback__)[-1]
         out["error"] = (f"{policy}/{condition}/{world} step {step}: {type(err).__name__}: "
                         f"{err} ({os.path.basename(last.filename)}:{last.lineno})")  # fmt: skip
@@ -332,8 +332,11 @@ def _chunks(args: argparse.Namespace, tasks: Sequence[tuple]) -> Iterator[dict[s
         yield from run_tasks(run_task, tasks, workers=args.workers)
 
 
-COLUMNS = ("policy", "condition", "episodes", "steps", "contacts", "h_hold_min",
-           "h_verified_min", "fallbacks", "below_bound", "min_clearance", "fault_steps", "fault_u_max", "fault_first_bad", "exceptions")  # fmt: skip
+COLUMNS = (
+    "policy", "condition", "episodes", "steps", "contacts", "h_hold_min", "h_verified_min",
+    "fallbacks", "below_bound", "min_clearance", "fault_steps", "fault_u_max",
+    "fault_first_bad", "exceptions",
+)  # fmt: skip
 
 
 def markdown_table(rows: Sequence[dict[str, Any]]) -> str:

@@ -31,7 +31,8 @@ def stress():
 def test_tiny_run_writes_the_report_and_passes(run_script, tmp_path):
     out = tmp_path / "stress.json"
     args = ["--episodes", 1, "--steps", 20, "--rays", 64, "--workers", 1, "--json", out,
-            "--policies", "kamikaze_spin", "corners", "--conditions", "nominal", "stale"]  # fmt: skip
+            "--policies", "kamikaze_spin", "corners",
+            "--conditions", "nominal", "stale"]  # fmt: skip
     proc = run_script("stress.py", *args)
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(out.read_text())
@@ -60,7 +61,7 @@ def test_bad_arguments_are_rejected(run_script):
 
 def test_frozen_scan_repeats_the_old_cloud_and_stamp(stress):
     env = stress.FrozenScan(gym.make("pcbf_gym/Go2NavEmpty-v0", lidar={"n_rays": 64}), after=2)
-    _, first = env.reset(seed=0)
+    env.reset(seed=0)
     infos = [env.step(np.array([1.0, 0.0, 1.0], np.float32))[4] for _ in range(4)]
     frozen = infos[1]["points_b"]
     assert infos[0]["scan_time"] < infos[1]["scan_time"]  # live before the freeze

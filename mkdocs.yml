@@ -63,6 +63,7 @@ nav:
   - Getting started: getting-started.md
   - Environments: envs.md
   - Wrappers: wrappers.md
+  - Safety: safety.md
   - The method: method.md
   - Benchmarks:
       - The paper's comparison: comparison.md

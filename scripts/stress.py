@@ -303,14 +303,19 @@ def summarize(policy: str, condition: str, episodes: list[dict[str, Any]]) -> di
 
 
 def _rss_growth(chunks: list[dict[str, Any]]) -> dict[str, float]:
-    """Per worker: RSS growth over the whole run and after its first chunk (warm-up), MiB."""
+    """The workers' RSS growth, MiB (the largest over the workers).
+
+    ``rss_growth_mib``: from a worker's first task to its last; ``..._second_half_mib``:
+    over the second half of its tasks, once every env it builds (one per condition and
+    world kind, kept for the run) exists, so growth there would be a leak.
+    """
     by_pid: dict[int, list[dict[str, Any]]] = {}
     for c in chunks:
         by_pid.setdefault(c["pid"], []).append(c)
     total = max(c[-1]["rss_end"] - c[0]["rss_start"] for c in by_pid.values())
-    warm = max(c[-1]["rss_end"] - c[0]["rss_end"] for c in by_pid.values())
+    late = max(c[-1]["rss_end"] - c[len(c) // 2]["rss_start"] for c in by_pid.values())
     peak = max(c["rss_end"] for c in chunks)
-    return {"rss_growth_mib": round(total, 1), "rss_growth_after_warmup_mib": round(warm, 1),
+    return {"rss_growth_mib": round(total, 1), "rss_growth_second_half_mib": round(late, 1),
             "rss_peak_mib": round(peak, 1)}  # fmt: skip
 
 

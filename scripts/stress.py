@@ -67,6 +67,7 @@ from pcbf_gym.robots.kinematic import hold_poses
 from pcbf_gym.utils import bench
 from pcbf_gym.utils.frames import to_body
 from pcbf_gym.wrappers import VesselSafetyFilter
+from pcbf_gym.wrappers.sensor_faults import FrozenScan
 
 POLICIES = ("kamikaze", "kamikaze_spin", "corners", "spin_sideways", "forward")
 CONDITIONS: dict[str, dict[str, Any]] = {
@@ -87,42 +88,6 @@ CORNER_PERIOD = 5
 SPIN_RATE = 2.0
 #: Slack of the ``below_bound`` test (the sub-times' ``h`` vs ``min(h0, margin)``).
 BOUND_TOL = 1e-3
-SCAN_KEYS = ("points_b", "scan_time", "scan_invalid_fraction")
-
-
-class FrozenScan(gym.Wrapper):
-    """A LiDAR driver that hangs: after ``after`` steps the scan stops changing.
-
-    Sits between the env and the filter. From step ``after`` of an episode on, every
-    ``info`` carries the cloud of that step again: the same ``info["points_b"]`` (with
-    its old stamp), ``scan_time`` and ``scan_invalid_fraction``; the robot keeps moving.
-    A reset clears the freeze.
-
-    Args:
-        env: A Go2Nav env (its ``info`` has the keys of :data:`SCAN_KEYS`).
-        after: Steps (>= 1) before the scan freezes.
-    """
-
-    def __init__(self, env: gym.Env, after: int) -> None:
-        super().__init__(env)
-        if isinstance(after, bool) or not isinstance(after, int) or after < 1:
-            raise ValueError(f"after must be an int >= 1 (steps), got {after!r}")
-        self.after, self._steps, self._frozen = after, 0, None
-
-    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        """Reset the env; the scan is live again."""
-        self._steps, self._frozen = 0, None
-        return self.env.reset(**kwargs)
-
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        """Step the env; from step ``after`` on, report the frozen scan."""
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        self._steps += 1
-        if self._steps == self.after:
-            self._frozen = {k: info[k] for k in SCAN_KEYS}
-        if self._frozen is not None:
-            info.update(self._frozen)
-        return obs, reward, terminated, truncated, info
 
 
 # ---------------------------------------------------------------------------- policies

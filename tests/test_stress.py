@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import pcbf_gym  # noqa: F401
+from pcbf_gym.wrappers import FrozenScan
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 
@@ -60,7 +61,7 @@ def test_bad_arguments_are_rejected(run_script):
 
 
 def test_frozen_scan_repeats_the_old_cloud_and_stamp(stress):
-    env = stress.FrozenScan(gym.make("pcbf_gym/Go2NavEmpty-v0", lidar={"n_rays": 64}), after=2)
+    env = FrozenScan(gym.make("pcbf_gym/Go2NavEmpty-v0", lidar={"n_rays": 64}), after=2)
     env.reset(seed=0)
     infos = [env.step(np.array([1.0, 0.0, 1.0], np.float32))[4] for _ in range(4)]
     frozen = infos[1]["points_b"]
@@ -71,7 +72,7 @@ def test_frozen_scan_repeats_the_old_cloud_and_stamp(stress):
     _, info = env.reset(seed=1)
     assert env.step(np.zeros(3, np.float32))[4]["scan_time"] > info["scan_time"]
     with pytest.raises(ValueError, match="after"):
-        stress.FrozenScan(env, after=0)
+        FrozenScan(env, after=0)
 
 
 def test_summary_counts_contacts_and_exceptions(stress):

@@ -13,7 +13,12 @@ from gymnasium import spaces
 import pcbf_gym  # noqa: F401
 from pcbf_gym.config import ConfigError, from_dict
 from pcbf_gym.sensors.point_cloud import PointCloud
-from pcbf_gym.wrappers import SafetyFilterConfig, VesselSafetyFilter, VesselSafetyFilterVec
+from pcbf_gym.wrappers import (
+    FrozenScan,
+    SafetyFilterConfig,
+    VesselSafetyFilter,
+    VesselSafetyFilterVec,
+)
 from pcbf_gym.wrappers.cloud_source import control_period, scan_health
 from pcbf_gym.wrappers.scan_watchdog import FaultConfig, apply_fault_policy
 
@@ -24,27 +29,6 @@ _SCAN_KEYS = ("points_b", "scan_time", "scan_invalid_fraction")
 
 def _env(env_id="pcbf_gym/Go2NavEmpty-v0", **lidar):
     return gym.make(env_id, lidar={"n_rays": 128, **lidar})
-
-
-class _Freeze(gym.Wrapper):
-    """The LiDAR driver hangs after ``after`` steps: the old cloud, stamp and fraction."""
-
-    def __init__(self, env, after):
-        super().__init__(env)
-        self.after, self._steps, self._frozen = after, 0, None
-
-    def reset(self, **kw):
-        self._steps, self._frozen = 0, None
-        return self.env.reset(**kw)
-
-    def step(self, action):
-        obs, rew, term, trunc, info = self.env.step(action)
-        self._steps += 1
-        if self._steps == self.after:
-            self._frozen = {k: info[k] for k in _SCAN_KEYS}
-        if self._frozen is not None:
-            info.update(self._frozen)
-        return obs, rew, term, trunc, info
 
 
 class _Lag(gym.Wrapper):
@@ -109,7 +93,7 @@ def test_degraded_threshold(dropout, fault):
 @pytest.mark.parametrize("k", [1, 3])
 def test_frozen_scan_stops_one_period_after_the_stale_limit(k):
     after = 4
-    env = VesselSafetyFilter(_Freeze(_env(), after), fault={"stale_periods": k})
+    env = VesselSafetyFilter(FrozenScan(_env(), after), fault={"stale_periods": k})
     env.reset(seed=0)
     faults, applied = _faults_and_commands(env, after + k + 5)
     # the cloud of step `after` is older than k periods once step after + k + 1 ends: the
@@ -130,7 +114,7 @@ def test_lagging_scan_is_stale_by_its_age():
 
 
 def test_the_stale_test_survives_resets():
-    env = VesselSafetyFilter(_Freeze(_env(), 2), fault={"stale_periods": 1})
+    env = VesselSafetyFilter(FrozenScan(_env(), 2), fault={"stale_periods": 1})
     for seed in (0, 1):
         env.reset(seed=seed)
         faults, _ = _faults_and_commands(env, 6)
@@ -196,7 +180,7 @@ def test_vector_filter_reports_and_acts_per_env():
     fns = [
         lambda: _env(),
         lambda: _env(dropout_prob=1.0),
-        lambda: _Freeze(_env(), 1),
+        lambda: FrozenScan(_env(), 1),
     ]
     vec = VesselSafetyFilterVec(gym.vector.SyncVectorEnv(fns), fault={"stale_periods": 1})
     vec.reset(seed=0)
@@ -219,8 +203,8 @@ def test_vector_filter_reports_and_acts_per_env():
 
 
 def test_vector_filter_matches_the_single_filter_on_a_frozen_scan():
-    vec = VesselSafetyFilterVec(gym.vector.SyncVectorEnv([lambda: _Freeze(_env(), 2)] * 2))
-    single = VesselSafetyFilter(_Freeze(_env(), 2))
+    vec = VesselSafetyFilterVec(gym.vector.SyncVectorEnv([lambda: FrozenScan(_env(), 2)] * 2))
+    single = VesselSafetyFilter(FrozenScan(_env(), 2))
     vec.reset(seed=[0, 0])
     single.reset(seed=0)
     for _ in range(7):

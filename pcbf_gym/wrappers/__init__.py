@@ -6,11 +6,13 @@ from pcbf_gym.wrappers.global_waypoints import GlobalWaypoints
 from pcbf_gym.wrappers.mariner_subgoal import MarinerSubgoal, MarinerSubgoalConfig
 from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, VesselSafetyFilter
 from pcbf_gym.wrappers.safety_filter_vec import VesselSafetyFilterVec
+from pcbf_gym.wrappers.sensor_faults import FrozenScan
 
 __all__ = [
     "CMDPStep",
     "CMDPStepVec",
     "CloudSource",
+    "FrozenScan",
     "GlobalWaypoints",
     "MarinerSubgoal",
     "MarinerSubgoalConfig",

@@ -16,14 +16,8 @@ The names below are the public import path (``from agents.sb3 import AgentConfig
 They need the ``rl`` extra (``pip install 'pcbf-gym[rl]'``).
 """
 
-from pcbf_gym.utils.optional import missing_extra
-
-try:
-    import stable_baselines3  # noqa: F401
-    import torch  # noqa: F401
-except ImportError as err:
-    raise missing_extra(err, extra="rl", user="agents.sb3") from err
-
+# first: without torch or SB3 it raises the error that names the [rl] extra
+import pcbf_gym.rl  # noqa: F401
 from agents.sb3.agent import SB3Agent
 from agents.sb3.algorithms import LinearSchedule, algorithm_class
 from agents.sb3.config import (

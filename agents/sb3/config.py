@@ -89,7 +89,7 @@ FINAL_MODEL = "final_model.zip"
 VECNORMALIZE = "vecnormalize.pkl"
 """File name of the ``VecNormalize`` statistics beside a model."""
 
-VEC_ENVS = ("dummy", "subproc")
+VEC_ENVS = ("dummy", "subproc", "batched")
 MARINER_BACKENDS = ("numpy", "warp")
 RESERVED = {
     "policy": "AgentConfig.policy",
@@ -375,7 +375,11 @@ class AgentConfig(Config):
         policy_kwargs: Keyword arguments of the policy (``net_arch``,
             ``features_extractor_class``, ...).
         n_envs: Parallel envs.
-        vec_env: ``"dummy"`` (one process) or ``"subproc"`` (one process per env).
+        vec_env: ``"dummy"`` (one process), ``"subproc"`` (one process per env) or
+            ``"batched"`` (one :class:`~pcbf_gym.vector.Go2NavVecEnv` stepping all
+            ``n_envs`` worlds per call on ``env_device``, with the batched filter;
+            kinematic Go2Nav ids, without ``global_waypoints``/``mariner``).
+        env_device: Device of the ``batched`` env and its filter (``"cpu"``, ``"cuda"``).
         start_method: Multiprocessing start method of ``subproc`` (None: SB3's).
         normalize: ``VecNormalize``.
         env: The env and its kwargs.
@@ -398,6 +402,7 @@ class AgentConfig(Config):
     policy_kwargs: dict[str, Any] = field(default_factory=dict)
     n_envs: int = 1
     vec_env: str = "dummy"
+    env_device: str = "cpu"
     start_method: str | None = None
     normalize: NormalizeConfig = field(default_factory=NormalizeConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
@@ -416,6 +421,7 @@ class AgentConfig(Config):
         checks.integer("n_timesteps", self.n_timesteps, minimum=1)
         checks.integer("n_envs", self.n_envs, minimum=1)
         checks.one_of("vec_env", self.vec_env, VEC_ENVS)
+        self._check_batched()
         if self.start_method is not None:
             methods = multiprocessing.get_all_start_methods()
             checks.one_of("start_method", self.start_method, methods)
@@ -433,6 +439,32 @@ class AgentConfig(Config):
                 f"{self.algo} is on-policy and must learn from its own sampled actions"
             )
         self._check_worlds_disjoint()
+
+    def _check_batched(self) -> None:
+        """``vec_env="batched"`` runs what the batched env has: no planner wrappers."""
+        require(
+            isinstance(self.env_device, str) and bool(self.env_device),
+            "env_device",
+            self.env_device,
+            "a device name ('cpu', 'cuda', 'cuda:K')",
+        )
+        if self.vec_env != "batched":
+            return
+        for name, section in (("global_waypoints", self.global_waypoints),
+                              ("mariner", self.mariner)):  # fmt: skip
+            require(
+                not section.enabled,
+                f"{name}.enabled",
+                section.enabled,
+                "false with vec_env='batched' (the batched env has no such wrapper yet; "
+                "use vec_env='subproc')",
+            )
+        require(
+            self.env.registered_id in pcbf_gym.ENV_IDS,
+            "env.id",
+            self.env.id,
+            "a pcbf_gym Go2Nav id with vec_env='batched'",
+        )
 
     def _check_worlds_disjoint(self) -> None:
         """Held-out evaluation worlds must never be training worlds."""

@@ -6,7 +6,9 @@
   ``[-1, 1]``. The env and the filter speak physical units (m/s, rad/s); only the
   learner sees the normalised range, so the rescale sits outside the filter.
 - :func:`make_env_fn` / :func:`make_vec_env`: the picklable per-rank constructor
-  (``Monitor`` outermost) and the ``DummyVecEnv``/``SubprocVecEnv`` (+ ``VecNormalize``).
+  (``Monitor`` outermost) and the ``DummyVecEnv``/``SubprocVecEnv`` (+ ``VecNormalize``);
+  with ``vec_env="batched"``, :func:`make_batched_vec_env`: the same stack on one
+  device-batched env.
 - :func:`build_model`: the SB3 model.
 """
 
@@ -19,18 +21,38 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.vector import AutoresetMode
 from gymnasium.wrappers import RescaleAction
+from gymnasium.wrappers.vector import RescaleAction as VecRescaleAction
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import (
+    DummyVecEnv,
+    SubprocVecEnv,
+    VecEnv,
+    VecNormalize,
+)
 
 from agents.sb3.algorithms import algorithm_class, resolve_hyperparameters, resolve_policy_kwargs
 from agents.sb3.config import AgentConfig
-from pcbf_gym.rl.wrappers import LearnerFeedback, WorldSchedule
+from pcbf_gym.rl.sb3_vec import SB3VecEnv
+from pcbf_gym.rl.wrappers import LearnerFeedback, LearnerFeedbackVec, WorldSchedule
 from pcbf_gym.utils.checks import ConfigError
-from pcbf_gym.wrappers import GlobalWaypoints, MarinerSubgoal, VesselSafetyFilter
+from pcbf_gym.wrappers import (
+    GlobalWaypoints,
+    MarinerSubgoal,
+    VesselSafetyFilter,
+    VesselSafetyFilterVec,
+)
 
-__all__ = ["LEARNER_ACTION_RANGE", "build_model", "make_env", "make_env_fn", "make_vec_env"]
+__all__ = [
+    "LEARNER_ACTION_RANGE",
+    "build_model",
+    "make_batched_vec_env",
+    "make_env",
+    "make_env_fn",
+    "make_vec_env",
+]
 
 LEARNER_ACTION_RANGE = (-1.0, 1.0)
 """The learner's normalised action range (the ``RescaleAction`` of the factory)."""
@@ -163,6 +185,9 @@ def make_vec_env(
     """
     n = cfg.n_envs if n_envs is None else n_envs
     kind = cfg.vec_env if vec_env is None else vec_env
+    if kind == "batched":
+        venv = make_batched_vec_env(cfg, seed, n, use_filter=use_filter)
+        return _normalized(cfg, venv, training)
     fns = [
         make_env_fn(
             cfg, i, seed, world_ids=world_ids, shuffle_worlds=shuffle_worlds, use_filter=use_filter
@@ -173,6 +198,48 @@ def make_vec_env(
         venv: VecEnv = SubprocVecEnv(fns, start_method=cfg.start_method)
     else:
         venv = DummyVecEnv(fns)
+    return _normalized(cfg, venv, training)
+
+
+def make_batched_vec_env(
+    cfg: AgentConfig, seed: int, n_envs: int, *, use_filter: bool | None = None
+) -> VecEnv:
+    """The learner env on one device-batched env (``vec_env="batched"``), unnormalised.
+
+    ``Go2NavVecEnv`` (``SAME_STEP`` autoreset, training worlds drawn from
+    ``env.train_worlds`` at every reset) -> ``VesselSafetyFilterVec`` (Warp) ->
+    ``LearnerFeedbackVec`` -> ``RescaleAction`` to ``[-1, 1]`` -> ``SB3VecEnv`` (which
+    also keeps ``Monitor``'s episode statistics): the per-env stack of
+    :func:`make_env_fn`, batched. Env ``i`` is seeded
+    ``seed + i`` at the first reset.
+    """
+    kwargs = cfg.env.make_kwargs()
+    if cfg.env.max_episode_steps is not None:
+        kwargs["max_episode_steps"] = cfg.env.max_episode_steps
+    if cfg.env.train_worlds is not None:
+        kwargs["world"] = {**kwargs.get("world", {}), "id_range": tuple(cfg.env.train_worlds)}
+    env: gym.vector.VectorEnv = gym.make_vec(
+        cfg.env.make_id,
+        num_envs=n_envs,
+        vectorization_mode="vector_entry_point",
+        device=cfg.env_device,
+        autoreset_mode=AutoresetMode.SAME_STEP,
+        **kwargs,
+    )
+    if cfg.filter.enabled if use_filter is None else use_filter:
+        env = VesselSafetyFilterVec(
+            env, cfg.filter.build_config(), backend="warp", device=cfg.env_device
+        )
+    lo, hi = LEARNER_ACTION_RANGE
+    env = LearnerFeedbackVec(env, cfg.learner.intervention_penalty, action_range=(lo, hi))
+    env = VecRescaleAction(env, np.float32(lo), np.float32(hi))
+    venv = SB3VecEnv(env)
+    venv.seed(seed)
+    return venv
+
+
+def _normalized(cfg: AgentConfig, venv: VecEnv, training: bool) -> VecEnv:
+    """``venv`` under ``VecNormalize`` when ``cfg.normalize`` enables it."""
     norm = cfg.normalize
     if not norm.enabled:
         return venv

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from pcbf_gym.config import Config, Finite, Positive, PositiveInt, require
+from pcbf_gym.config import Config, Finite, NonNegativeInt, Positive, PositiveInt, require
 from pcbf_gym.robots.kinematic import KinematicBodyConfig
 from pcbf_gym.robots.legged import LeggedBodyConfig
 from pcbf_gym.sensors.lidar import LidarConfig
@@ -45,12 +45,17 @@ class WorldSourceConfig(Config):
         path: YAML file of worlds for ``source="yaml"``.
         paper: Generator parameters for ``source="paper"``.
         wall: Wall scenario parameters for ``source="wall"``.
+        id_range: ``(lo, hi)``: a reset that names no world draws the paper world id
+            uniformly from ``lo <= k < hi`` (e.g. ``(0, 100000)`` keeps training off
+            held-out worlds ``100000..``, also through a vector env's autoresets);
+            None: from ``0 <= k < 2**31 - 1``. Only for ``source="paper"``.
     """
 
     source: str = "paper"
     path: str | None = None
     paper: PaperWorldConfig = field(default_factory=PaperWorldConfig)
     wall: WallWorldConfig = field(default_factory=WallWorldConfig)
+    id_range: tuple[NonNegativeInt, NonNegativeInt] | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -61,6 +66,10 @@ class WorldSourceConfig(Config):
             self.path,
             "a YAML file when source='yaml'",
         )
+        if self.id_range is not None:
+            lo, hi = self.id_range
+            require(lo < hi, "world.id_range", self.id_range, "(lo, hi) with lo < hi")
+            require(self.source == "paper", "world.id_range", self.id_range, "source='paper'")
 
 
 @dataclass(frozen=True)

@@ -365,7 +365,8 @@ def choose_world(
     ):
         raise ValueError(f"options['world_id'] must be an integer >= 0, got {wid!r}")
     if source.source == "paper":
-        k = int(wid) if wid is not None else int(rng.integers(2**31 - 1))
+        lo, hi = source.id_range or (0, 2**31 - 1)
+        k = int(wid) if wid is not None else int(rng.integers(lo, hi))
         return paper_world(k, source.paper)
     if source.source == "wall":
         return wall_world(source.wall)

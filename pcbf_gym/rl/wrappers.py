@@ -46,10 +46,34 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["APPLIED_ACTION_KEY", "LearnerFeedback", "WorldSchedule", "applied_action_algorithm"]
+from pcbf_gym.utils.arrays import host_array
+
+__all__ = [
+    "APPLIED_ACTION_KEY",
+    "LearnerFeedback",
+    "LearnerFeedbackVec",
+    "WorldSchedule",
+    "applied_action_algorithm",
+    "intervention_reward",
+]
 
 APPLIED_ACTION_KEY = "applied_action"
 """``info`` key of the applied action in the learner's normalised range."""
+
+
+def intervention_reward(safety: dict[str, Any], penalty: float) -> np.ndarray:
+    """``-penalty * |u_safe - u_ref|^2`` of ``info["safety"]`` (one env, or batched).
+
+    Args:
+        safety: The filter's ``info["safety"]``: ``u_safe``, ``u_ref`` ``(..., D)``
+            physical commands (m/s, rad/s).
+        penalty: ``lambda >= 0``.
+
+    Returns:
+        ``(...)`` float64, the reward term (<= 0).
+    """
+    du = np.asarray(safety["u_safe"], np.float64) - np.asarray(safety["u_ref"], np.float64)
+    return -penalty * np.einsum("...i,...i->...", du, du)
 
 
 class LearnerFeedback(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -109,8 +133,7 @@ class LearnerFeedback(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs, reward, terminated, truncated, info = self.env.step(action)
         safety = info.get("safety")
         if safety is not None:
-            du = np.asarray(safety["u_safe"], np.float64) - np.asarray(safety["u_ref"], np.float64)
-            penalty = -self.intervention_penalty * float(du.dot(du))
+            penalty = float(intervention_reward(safety, self.intervention_penalty))
             info["reward_intervention"] = penalty
             reward = float(reward) + penalty
             applied = safety["u_safe"]
@@ -120,6 +143,60 @@ class LearnerFeedback(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if "success" in info:
             info["is_success"] = bool(info["success"])
         return obs, reward, terminated, truncated, info
+
+
+class LearnerFeedbackVec(gym.vector.VectorWrapper):
+    """:class:`LearnerFeedback` for a vector env (the same ``info`` keys, batched).
+
+    Sits directly outside a :class:`~pcbf_gym.wrappers.VesselSafetyFilterVec` (or on
+    an unfiltered vector env) with physical actions on both sides; adds ``(N, D)``
+    ``applied_action``, ``(N,)`` ``reward_intervention`` (with the filter) and ``(N,)``
+    ``is_success``, and subtracts the penalty from the rewards.
+
+    Args:
+        env: A vector env whose single action space is a bounded ``Box``.
+        intervention_penalty: ``lambda >= 0``.
+        action_range: ``(min, max)`` of the learner's normalised actions.
+
+    Raises:
+        TypeError, ValueError: As :class:`LearnerFeedback`.
+    """
+
+    def __init__(
+        self,
+        env: gym.vector.VectorEnv,
+        intervention_penalty: float = 0.0,
+        action_range: tuple[float, float] = (-1.0, 1.0),
+    ) -> None:
+        super().__init__(env)
+        # the single-env wrapper owns the checks and the normalisation
+        self._one = LearnerFeedback(_SpaceOnly(env.single_action_space), intervention_penalty,
+                                    action_range)  # fmt: skip
+        self.intervention_penalty = self._one.intervention_penalty
+        self.action_range = self._one.action_range
+
+    def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        """Step the envs; add the applied actions, the penalty and ``is_success``."""
+        obs, reward, terminated, truncated, info = self.env.step(actions)
+        safety = info.get("safety")
+        if safety is not None:
+            penalty = intervention_reward(safety, self.intervention_penalty)
+            info["reward_intervention"] = penalty
+            reward = host_array(reward) + penalty.astype(np.float32)
+            applied = safety["u_safe"]
+        else:
+            applied = info.get("action_applied", actions)
+        info[APPLIED_ACTION_KEY] = self._one.normalise(host_array(applied))
+        if "success" in info:
+            info["is_success"] = host_array(info["success"]).astype(bool)
+        return obs, reward, terminated, truncated, info
+
+
+class _SpaceOnly(gym.Env):
+    """An env that only has an action space (for :class:`LearnerFeedback`'s checks)."""
+
+    def __init__(self, action_space: spaces.Space) -> None:
+        self.action_space = action_space
 
 
 class WorldSchedule(gym.Wrapper, gym.utils.RecordConstructorArgs):

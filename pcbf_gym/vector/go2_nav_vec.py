@@ -23,11 +23,18 @@ also continues every stream. Options: ``{"world_id": k}`` or ``{"world": w}`` ap
 every env, a length-N list gives one per env (``None`` entries draw as usual);
 autoresets use the world source's default choice, like ``reset()`` of the single env.
 
-## Autoreset: ``AutoresetMode.NEXT_STEP``
-The step after an env's episode ends (terminated or truncated) resets that env instead
-of stepping it: its action is ignored, its reward is 0, terminated and truncated are
-False, and its observation and info are the new episode's first. Truncation happens at
-``max_episode_steps`` (the config field; ``make_vec`` passes the id's 600).
+## Autoreset: ``NEXT_STEP`` (default) or ``SAME_STEP``
+``autoreset_mode=AutoresetMode.NEXT_STEP`` (or ``"NextStep"``): the step after an env's
+episode ends (terminated or truncated) resets that env instead of stepping it: its
+action is ignored, its reward is 0, terminated and truncated are False, and its
+observation and info are the new episode's first. ``AutoresetMode.SAME_STEP`` (or
+``"SameStep"``, what Stable-Baselines3's ``VecEnv`` semantics need): an env whose episode
+ends is reset within that step; the returned observation and info are the new
+episode's first (no ``reward_*`` terms), while ``info["final_obs"]`` and
+``info["final_info"]`` hold the whole batch's pre-reset observation and info, with the
+masks ``info["_final_obs"]`` / ``info["_final_info"]`` ((N,) numpy bool) marking the
+envs that ended. Truncation happens at ``max_episode_steps`` (the config field;
+``make_vec`` passes the id's 600).
 
 ## Returned types
 Observations, rewards (float32), terminated, truncated and numeric info entries are
@@ -79,6 +86,11 @@ __all__ = ["Go2NavVecEnv"]
 
 _RESET_OPTIONS = ("world", "world_id")
 
+StepResult = tuple[
+    dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]
+]
+"""``(observations, rewards, terminated, truncated, info)`` of one batched step."""
+
 
 def _config(config: Go2NavConfig | dict | None, overrides: dict[str, Any]) -> Go2NavConfig:
     if isinstance(config, dict):
@@ -93,6 +105,16 @@ def _config(config: Go2NavConfig | dict | None, overrides: dict[str, Any]) -> Go
     return cfg
 
 
+def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
+    modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+    try:
+        parsed = AutoresetMode(mode)
+    except ValueError:
+        parsed = None
+    require(parsed in modes, "autoreset_mode", mode, "AutoresetMode.NEXT_STEP or SAME_STEP")
+    return parsed
+
+
 class Go2NavVecEnv(gym.vector.VectorEnv):
     """N Go2 navigation envs stepped together (see the module docstring).
 
@@ -101,6 +123,8 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         config: A :class:`Go2NavConfig`, a mapping, or None for the defaults.
         device: ``"cpu"``, ``"cuda"`` or ``"cuda:K"``: where state, kernels and the
             returned tensors live.
+        autoreset_mode: ``NEXT_STEP`` or ``SAME_STEP`` (an ``AutoresetMode`` or its
+            value), see the module docstring.
         render_mode: Must be None (the batched env does not render).
         **overrides: :class:`Go2NavConfig` fields, as for the single env.
 
@@ -118,6 +142,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         num_envs: int = 1,
         config: Go2NavConfig | dict | None = None,
         device: str = "cpu",
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         render_mode: str | None = None,
         **overrides: Any,
     ) -> None:
@@ -128,6 +153,8 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self.num_envs = n = int(num_envs)
         self.device = torch.device(check_device(device))
         self.render_mode = None
+        self.autoreset_mode = _autoreset_mode(autoreset_mode)
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self._stream = wp.stream_from_torch(self.device) if self.device.type == "cuda" else None
         self.lidar = BatchLidar(cfg.lidar, cfg.robot, n, str(self.device))
         azimuths = np.arctan2(self.lidar.dirs_s[:, 1], self.lidar.dirs_s[:, 0])
@@ -287,9 +314,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._last_action[idx] = 0.0
         self._elapsed[ids] = 0
 
-    def step(
-        self, actions: Any
-    ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
+    def step(self, actions: Any) -> StepResult:
         """Step every env by one control period (autoresetting those that ended last step).
 
         Args:
@@ -328,9 +353,34 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         truncated = (
             torch.as_tensor(self._elapsed >= cfg.max_episode_steps, device=self.device) & stepping
         )
-        self._autoreset = (terminated | truncated).cpu().numpy()
+        done = (terminated | truncated).cpu().numpy()
         info = self._info(collision, success, clipped & stepping, terms, fresh=resetting)
+        if self.autoreset_mode is AutoresetMode.SAME_STEP:
+            return self._reset_finished(done, reward, terminated, truncated, info)
+        self._autoreset = done
         return self._observe(), reward, terminated, truncated, info
+
+    def _reset_finished(
+        self, done: np.ndarray, reward: torch.Tensor, terminated: torch.Tensor,
+        truncated: torch.Tensor, info: dict[str, Any],
+    ) -> StepResult:  # fmt: skip
+        """``SAME_STEP``: reset the envs that ended (``done`` (N,) bool) within this step."""
+        obs = self._observe()
+        if not done.any():
+            return obs, reward, terminated, truncated, info
+        ids = np.flatnonzero(done)
+        self._reset_envs(ids, [{} for _ in ids])
+        self._update_clearance()
+        ended = torch.as_tensor(done, device=self.device)
+        # only the reset envs draw scan noise, as each single env does at its reset()
+        self._scan = self._scan.where(ended, self._cast(ids))
+        self._distance = self._goal_distance()
+        collision = torch.where(ended, self._clearance <= 0.0, info["collision"])
+        success, clipped = info["success"] & ~ended, info["action_clipped"] & ~ended
+        terms = {k[len("reward_") :]: v for k, v in info.items() if k.startswith("reward_")}
+        fresh = self._info(collision, success, clipped, terms, fresh=done)
+        fresh.update(final_obs=obs, _final_obs=done, final_info=info, _final_info=done)
+        return self._observe(), reward, terminated, truncated, fresh
 
     def _check_actions(
         self, actions: Any, stepping: torch.Tensor
@@ -373,8 +423,9 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             stream=self._stream,
         )
 
-    def _cast(self) -> BatchScan:
-        self.lidar.draw(self._rngs)
+    def _cast(self, ids: np.ndarray | None = None) -> BatchScan:
+        """Scan every env (range noise/dropout drawn for envs ``ids``, None: all)."""
+        self.lidar.draw(self._rngs, ids)
         return self.lidar.cast(self._pose_wp, self.worlds, self._stream)
 
     def _goal_distance(self) -> torch.Tensor:

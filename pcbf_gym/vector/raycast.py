@@ -51,6 +51,17 @@ class BatchScan:
     ) -> None:  # fmt: skip
         self.ranges, self.points_b, self.mask, self.invalid = ranges, points_b, mask, invalid
 
+    def where(self, take: torch.Tensor, other: BatchScan) -> BatchScan:
+        """Env ``i``'s scan from ``other`` where ``take[i]`` ((N,) bool), else from this one."""
+        return BatchScan(*(
+            torch.where(take.view(-1, *([1] * (a.dim() - 1))), b, a)
+            for a, b in zip(
+                (self.ranges, self.points_b, self.mask, self.invalid),
+                (other.ranges, other.points_b, other.mask, other.invalid),
+                strict=True,
+            )
+        ))  # fmt: skip
+
     @property
     def invalid_fraction(self) -> torch.Tensor:
         """``(N,)`` float64 invalid rays / all rays, per env."""
@@ -121,17 +132,19 @@ class BatchLidar:
         p.z_min_b = wp.float64(cfg.z_min_b if cfg.z_min_b is not None else 0.0)
         return p
 
-    def draw(self, rngs: Sequence[np.random.Generator]) -> None:
-        """Draw every env's range noise and dropout uniforms (no-op without either).
+    def draw(self, rngs: Sequence[np.random.Generator], ids: np.ndarray | None = None) -> None:
+        """Draw the range noise and dropout uniforms of envs ``ids`` (no-op without either).
 
         Args:
             rngs: The N envs' generators, advanced exactly as :meth:`Lidar.scan` does.
+            ids: Which envs draw (None: all); the others keep their last draws.
         """
         cfg = self.config
         if cfg.range_noise_std == 0.0 and cfg.dropout_prob == 0.0:
             return
         noise, uniform = self._host_draws
-        for i, rng in enumerate(rngs):
+        for i in range(len(rngs)) if ids is None else ids.tolist():
+            rng = rngs[i]
             if cfg.range_noise_std > 0.0:
                 rng.standard_normal(out=noise[i])
             if cfg.dropout_prob > 0.0:

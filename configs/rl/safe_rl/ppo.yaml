@@ -10,7 +10,7 @@ policy: MultiInputPolicy
 n_timesteps: 500000
 hyperparameters:
   n_steps: 64               # per env: 64 x 64 = 4096 transitions per update
-  batch_size: 256
+  batch_size: 512           # 8 minibatches per update
   n_epochs: 10
   learning_rate: 3.0e-4
   gamma: 0.995              # episodes to the goal take ~150-300 steps at 10 Hz
@@ -47,4 +47,4 @@ learner:
 eval:
   world_start: 100000       # held-out worlds 100000..100049, disjoint from train_worlds
   n_worlds: 50
-  freq: 100000
+  freq: 0                   # held-out evaluation after training (scripts/safe_rl_report.py)

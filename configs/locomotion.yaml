@@ -8,6 +8,8 @@ kd: 1.0                 # N m s/rad
 base_height_target: 0.28
 fall_height: 0.15       # m
 fall_tilt: 1.0          # rad
+max_lin_accel: 3.0      # m/s^2: the observed command ramps to the target (0: jumps)
+max_yaw_accel: 6.0      # rad/s^2
 command:
   vx: [-1.0, 1.0]       # m/s (the navigation env's action limits)
   vy: [-1.0, 1.0]
@@ -16,8 +18,6 @@ command:
   standing_prob: 0.1
   slow_prob: 0.0        # of the non-zero commands, drawn from the ranges x slow_scale
   slow_scale: 0.25
-  max_lin_accel: 3.0    # m/s^2: the observed command ramps to the target (0: jumps)
-  max_yaw_accel: 6.0    # rad/s^2
   curriculum_start: 0.3  # batched training: ranges x 0.3, growing by ...
   curriculum_step: 0.05  # ... this at each 5 s in which lin-vel tracking reached ...
   curriculum_threshold: 0.8  # ... this fraction of its maximum

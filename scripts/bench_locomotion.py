@@ -85,7 +85,7 @@ def falls(policy: LocomotionPolicy, minutes: float, seeds: int = 1, ramp: bool =
     """
     cfg = LocomotionConfig()
     if not ramp:
-        cfg = replace(cfg, command=replace(cfg.command, max_lin_accel=0.0, max_yaw_accel=0.0))
+        cfg = replace(cfg, max_lin_accel=0.0, max_yaw_accel=0.0)
     per_seed = [_falls_one_seed(policy, cfg, minutes, seed) for seed in range(1, seeds + 1)]
     total = sum(per_seed)
     return {

@@ -53,7 +53,7 @@ def test_the_legged_body_defaults_are_the_locomotion_task_defaults():
 
 
 def test_the_task_fields_make_up_its_control():
-    cfg = LocomotionConfig(kp=30.0, kd=0.5, command={"max_lin_accel": 0.0})
+    cfg = LocomotionConfig(kp=30.0, kd=0.5, max_lin_accel=0.0)
     ctl = cfg.control
     assert (ctl.kp, ctl.kd, ctl.control_dt, ctl.sim_dt) == (30.0, 0.5, 0.02, 0.005)
     np.testing.assert_allclose(ctl.command_step_limit, (np.inf, np.inf, 6.0 * 0.02))

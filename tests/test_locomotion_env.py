@@ -171,12 +171,12 @@ def test_command_ramps_to_its_target_within_the_acceleration_limits():
     cmd = env.step(np.zeros(12))[4]["command"]
     np.testing.assert_allclose(cmd, (1.0 - 3.0 * dt, -0.5 + 3.0 * dt, 2.0 - 6.0 * dt))
     env.close()
-    jump = Go2LocomotionEnv(command={"max_lin_accel": 0.0, "max_yaw_accel": 0.0})
+    jump = Go2LocomotionEnv(max_lin_accel=0.0, max_yaw_accel=0.0)
     _, info = jump.reset(seed=0, options={"command": (1.0, -0.5, 2.0)})
     np.testing.assert_array_equal(info["command"], (1.0, -0.5, 2.0))  # 0: no limit
     jump.close()
     with pytest.raises(ConfigError, match="max_lin_accel"):
-        LocomotionConfig(command={"max_lin_accel": -1.0})
+        LocomotionConfig(max_lin_accel=-1.0)
 
 
 def _commands(command: dict, n: int = 200) -> np.ndarray:

@@ -7,12 +7,18 @@ Timing, commands, rewards and domain randomisation; the defaults are also in
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 
-import numpy as np
-
-from pcbf_gym.config import Config, ConfigError, NonNegative, NonNegativeInt, Positive, Probability
+from pcbf_gym.config import (
+    Config,
+    ConfigError,
+    Finite,
+    NonNegative,
+    NonNegativeInt,
+    Positive,
+    Probability,
+)
 from pcbf_gym.robots.legged_control import LeggedControlConfig
 from pcbf_gym.utils.checks import (
     boolean,
@@ -45,12 +51,6 @@ class CommandConfig(Config):
             ranges scaled by ``slow_scale``: uniform sampling rarely asks for the slow
             speeds (|v| < 0.3 m/s) a navigation filter produces near obstacles.
         slow_scale: That factor, in (0, 1].
-        max_lin_accel: The command the policy sees and is rewarded on moves toward the
-            sampled (or set) target by at most this much per second in ``vx`` and in
-            ``vy``, m/s^2 (0: no limit, the command jumps). Like a real robot's
-            velocity interface: a 2 m/s reversal of the target in one step asks for an
-            impossible acceleration, and such steps were where the policy fell.
-        max_yaw_accel: The same for ``wz``, rad/s^2.
         curriculum_start: Training curriculum of the batched task: commands are drawn
             from the ranges scaled by a factor that starts here (1: no curriculum) ...
         curriculum_step: ... and grows by this much, up to 1, at each resample period
@@ -67,8 +67,6 @@ class CommandConfig(Config):
     standing_prob: Probability = 0.1
     slow_prob: Probability = 0.0
     slow_scale: float = 0.25
-    max_lin_accel: NonNegative = 3.0
-    max_yaw_accel: NonNegative = 6.0
     curriculum_start: float = 0.3
     curriculum_step: float = 0.05
     curriculum_threshold: float = 0.8
@@ -176,37 +174,36 @@ class RandomizationConfig(Config):
 
 
 @dataclass(frozen=True)
-class LocomotionConfig:
-    """The whole task.
+class LocomotionConfig(LeggedControlConfig):
+    """The whole task: the policy-facing fields of its base class, then the task's own.
 
-    The fields a robot needs to run the task's policy (rates, gains, action scale, fall
-    thresholds and the command's acceleration limits) make up :attr:`control`, the
-    :class:`~pcbf_gym.robots.legged_control.LeggedControlConfig` that also validates
-    them.
+    The inherited fields (rates, gains, action scale, fall thresholds and the command's
+    acceleration limits) are what a robot needs to run the task's policy; :attr:`control`
+    returns them alone, as the :class:`~pcbf_gym.robots.legged_control.LeggedControlConfig`
+    of the navigation env's legged body.
 
     Attributes:
         control_dt: Policy period, s (50 Hz).
         sim_dt: Physics step, s (``control_dt`` must be a whole multiple of it).
-        episode_time: Episode length, s (then truncation).
         action_scale: Joint-target offset per unit action, rad.
         kp, kd: PD gains of the motors, N m/rad and N m s/rad.
-        base_height_target: Trunk height the ``base_height`` term holds, m.
         fall_height: A trunk lower than this ends the episode, m.
         fall_tilt: A trunk tilted more than this ends the episode, rad.
-        command: Command sampling.
-        reward: Reward weights.
-        randomization: Domain randomisation.
+        max_lin_accel: The command the policy sees and is rewarded on moves toward the
+            sampled (or set) target by at most this much per second in ``vx`` and in
+            ``vy``, m/s^2 (0: no limit, the command jumps). Like a real robot's
+            velocity interface: a 2 m/s reversal of the target in one step asks for an
+            impossible acceleration, and such steps were where the policy fell.
+        max_yaw_accel: The same for ``wz``, rad/s^2.
+        episode_time: Episode length, s (then truncation).
+        base_height_target: Trunk height the ``base_height`` term holds, m.
+        command: Command sampling (a mapping is read as its YAML section).
+        reward: Reward weights (likewise).
+        randomization: Domain randomisation (likewise).
     """
 
-    control_dt: float = 0.02
-    sim_dt: float = 0.005
-    episode_time: float = 20.0
-    action_scale: float = 0.5
-    kp: float = 40.0
-    kd: float = 1.0
-    base_height_target: float = 0.28
-    fall_height: float = 0.15
-    fall_tilt: float = 1.0
+    episode_time: Positive = 20.0
+    base_height_target: Finite = 0.28
     command: CommandConfig = field(default_factory=CommandConfig)
     reward: RewardScales = field(default_factory=RewardScales)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
@@ -214,6 +211,7 @@ class LocomotionConfig:
     def __post_init__(self) -> None:
         from pcbf_gym.config import from_dict
 
+        # the sections first: the field checks of the base class want instances
         for name, cls in (
             ("command", CommandConfig),
             ("reward", RewardScales),
@@ -224,39 +222,18 @@ class LocomotionConfig:
                 object.__setattr__(self, name, from_dict(cls, value, _where=name))
             elif not isinstance(value, cls):
                 raise ConfigError(f"{name} must be a {cls.__name__} or a mapping, got {value!r}")
-        positive("episode_time", self.episode_time)
-        finite("base_height_target", self.base_height_target)
-        _ = self.control  # built once here, which validates the policy-facing fields
+        super().__post_init__()
 
     @cached_property
     def control(self) -> LeggedControlConfig:
         """The policy-facing part: what a robot running this task's policy needs."""
-        return LeggedControlConfig(
-            control_dt=self.control_dt,
-            sim_dt=self.sim_dt,
-            action_scale=self.action_scale,
-            kp=self.kp,
-            kd=self.kd,
-            fall_height=self.fall_height,
-            fall_tilt=self.fall_tilt,
-            max_lin_accel=self.command.max_lin_accel,
-            max_yaw_accel=self.command.max_yaw_accel,
-        )
-
-    @property
-    def substeps(self) -> int:
-        """Physics steps per control step."""
-        return self.control.substeps
+        names = (f.name for f in fields(LeggedControlConfig))
+        return LeggedControlConfig(**{name: getattr(self, name) for name in names})
 
     @property
     def max_steps(self) -> int:
         """Control steps per episode."""
         return round(self.episode_time / self.control_dt)
-
-    @property
-    def command_step_limit(self) -> np.ndarray:
-        """(3,) largest change of the command per control step (m/s, m/s, rad/s); inf: none."""
-        return self.control.command_step_limit
 
     @property
     def resample_steps(self) -> int:

@@ -70,8 +70,9 @@ class LeggedBodyConfig:
                 self, "control", from_dict(LeggedControlConfig, self.control, _where="control")
             )
         require(isinstance(self.policy, str), "legged.policy", self.policy, "a path string")
-        require(isinstance(self.control, LeggedControlConfig), "legged.control", self.control,
-                "a LeggedControlConfig or a mapping")  # fmt: skip
+        # exactly: a whole task (a subclass) would carry its sampling and rewards along
+        require(type(self.control) is LeggedControlConfig, "legged.control", self.control,
+                "a LeggedControlConfig or a mapping (of a task, its .control)")  # fmt: skip
 
 
 class LeggedBody(BoundBody):

@@ -12,65 +12,18 @@
   :class:`~agents.base.Agent` (physical commands from raw observations), for
   evaluation beside the scripted agents.
 
-The names below are the public import path (``from agents.sb3 import AgentConfig``).
+The names of ``__all__`` are the public import path (``from agents.sb3 import AgentConfig``).
 They need the ``rl`` extra (``pip install 'pcbf-gym[rl]'``).
 """
 
 # first: without torch or SB3 it raises the error that names the [rl] extra
 import pcbf_gym.rl  # noqa: F401
+from agents.sb3 import config, factories
 from agents.sb3.agent import SB3Agent
 from agents.sb3.algorithms import LinearSchedule, algorithm_class
-from agents.sb3.config import (
-    CONFIG_DIR,
-    FINAL_MODEL,
-    RUN_CONFIG,
-    VECNORMALIZE,
-    AgentConfig,
-    EnvConfig,
-    EvalConfig,
-    FilterSection,
-    LearnerConfig,
-    MarinerSection,
-    NormalizeConfig,
-    WaypointsSection,
-    config_to_dict,
-    deep_merge,
-    load_agent_config,
-    override_config,
-    save_agent_config,
-)
-from agents.sb3.factories import (
-    LEARNER_ACTION_RANGE,
-    build_model,
-    make_env,
-    make_env_fn,
-    make_vec_env,
-)
+from agents.sb3.config import *  # noqa: F403 (all of config.__all__)
+from agents.sb3.factories import *  # noqa: F403 (all of factories.__all__)
 
-__all__ = [
-    "CONFIG_DIR",
-    "FINAL_MODEL",
-    "LEARNER_ACTION_RANGE",
-    "RUN_CONFIG",
-    "VECNORMALIZE",
-    "AgentConfig",
-    "EnvConfig",
-    "EvalConfig",
-    "FilterSection",
-    "LearnerConfig",
-    "LinearSchedule",
-    "MarinerSection",
-    "NormalizeConfig",
-    "SB3Agent",
-    "WaypointsSection",
-    "algorithm_class",
-    "build_model",
-    "config_to_dict",
-    "deep_merge",
-    "load_agent_config",
-    "make_env",
-    "make_env_fn",
-    "make_vec_env",
-    "override_config",
-    "save_agent_config",
-]
+__all__ = ["LinearSchedule", "SB3Agent", "algorithm_class"]
+__all__ += config.__all__
+__all__ += factories.__all__

@@ -100,3 +100,20 @@ def twist_finite_difference(barrier, p: np.ndarray, eps: float) -> np.ndarray:
             2 * eps
         )
     return out
+
+
+def assert_rejects_bad_clouds(call, nonfinite: str = "NaN or inf") -> None:
+    """``call(points)`` raises ``ValueError`` on a cloud not ``(N, 3)`` and on NaN or inf.
+
+    The non-finite coordinate sits in row 4 of a ``(10, 3)`` cloud; its error must match
+    the pattern ``nonfinite``.
+    """
+    for bad in (np.zeros((5, 2)), np.zeros(3), np.zeros((2, 3, 3))):
+        with pytest.raises(ValueError, match="shape"):
+            call(bad)
+    p = np.ones((10, 3))
+    for value in (np.nan, np.inf, -np.inf):
+        q = p.copy()
+        q[4, 1] = value
+        with pytest.raises(ValueError, match=nonfinite):
+            call(q)

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import assert_rejects_bad_clouds
 
 from pcbf_gym.config import ConfigError, from_dict
 from pcbf_gym.planning import Mariner, MarinerConfig
@@ -354,15 +355,8 @@ def test_config_from_dict():
 @pytest.mark.parametrize("backend", ["numpy", "warp"])
 def test_bad_inputs(backend):
     mariner = Mariner(backend=backend)
+    assert_rejects_bad_clouds(lambda points: mariner(points, (1.0, 0.0)))
     p = np.ones((10, 3))
-    for bad in (np.zeros((5, 2)), np.zeros(3), np.zeros((2, 3, 3))):
-        with pytest.raises(ValueError, match="shape"):
-            mariner(bad, (1.0, 0.0))
-    for value in (np.nan, np.inf, -np.inf):
-        q = p.copy()
-        q[4, 1] = value
-        with pytest.raises(ValueError, match="NaN or inf"):
-            mariner(q, (1.0, 0.0))
     for target in ((1.0,), (1.0, 2.0, 3.0, 4.0), np.zeros((1, 2))):
         with pytest.raises(ValueError, match="target_b must have shape"):
             mariner(p, target)

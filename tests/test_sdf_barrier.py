@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import body_motion, twist_finite_difference
+from conftest import assert_rejects_bad_clouds, body_motion, twist_finite_difference
 
 from pcbf_gym.baselines import RELEASE_FOOTPRINT, SDFBarrier, SDFBarrierConfig
 from pcbf_gym.baselines.sdf_barrier import rectangle_distance, smooth_max_terms
@@ -235,14 +235,6 @@ def test_bad_parameters(kwargs, match):
 
 def test_bad_points():
     barrier = SDFBarrier()
-    for bad in (np.zeros((5, 2)), np.zeros(3), np.zeros((2, 3, 3))):
-        with pytest.raises(ValueError, match="shape"):
-            barrier(bad)
-    p = np.ones((10, 3))
-    for value in (np.nan, np.inf, -np.inf):
-        q = p.copy()
-        q[4, 1] = value
-        with pytest.raises(ValueError, match=r"NaN or inf.*\[4\]"):
-            barrier(q)
+    assert_rejects_bad_clouds(barrier, nonfinite=r"NaN or inf.*\[4\]")
     with pytest.raises(ValueError, match="overflow"), np.errstate(over="ignore"):
         barrier(np.array([[1e200, 0.0, 0.0]]))

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import body_motion, random_cloud, twist_finite_difference
+from conftest import assert_rejects_bad_clouds, body_motion, random_cloud, twist_finite_difference
 
 from pcbf_gym.cbf import Vessel, VesselConfig
 from pcbf_gym.cbf.reference import vessel_reference
@@ -121,16 +121,7 @@ def test_bad_parameters(kwargs, match):
 
 @pytest.mark.parametrize("backend", ["numpy", "warp"])
 def test_bad_points(backend):
-    v = Vessel(backend=backend)
-    for bad in (np.zeros((5, 2)), np.zeros(3), np.zeros((2, 3, 3))):
-        with pytest.raises(ValueError, match="shape"):
-            v(bad)
-    p = np.ones((10, 3))
-    for value in (np.nan, np.inf, -np.inf):
-        q = p.copy()
-        q[4, 1] = value
-        with pytest.raises(ValueError, match="NaN or inf"):
-            v(q)
+    assert_rejects_bad_clouds(Vessel(backend=backend))
 
 
 def test_softmin_bound_violation_is_reported():

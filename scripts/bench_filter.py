@@ -195,17 +195,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     bench.add_common_args(ap)
     ap.add_argument("--sections", default="single,batch", help="comma list of: single, batch")
-    ap.add_argument("--cuda-only", action="store_true", help="skip CPU rows of the batch section")
-    ap.add_argument("--block-dim", type=int, default=None, help="CUDA threads per env (tuning)")
+    bench.add_warp_args(
+        ap,
+        cuda_only="skip CPU rows of the batch section",
+        block_dim="CUDA threads per env (tuning)",
+    )
     args = ap.parse_args(argv)
-    if args.block_dim is not None:
-        from pcbf_gym.cbf import vessel_warp
+    from pcbf_gym.cbf import vessel_warp
 
-        vessel_warp.CUDA_BLOCK_DIM = args.block_dim
-    import warp as wp
-
-    cuda = bench.cuda_devices(args.device)
-    core = None if args.no_pin else bench.pin_to_one_core()
+    cuda, info = bench.warp_setup(args, vessel_warp)
     rng = np.random.default_rng(0)
     sizes = [256, 1024] if args.quick else [256, 1024, 4096, 16384]
     batches = [1, 64] if args.quick else [1, 64, 1024, 4096]
@@ -214,13 +212,6 @@ def main(argv: list[str] | None = None) -> int:
     rows = single_rows(rng, sizes, cuda, min_time) if "single" in sections else []
     if "batch" in sections:
         rows += batch_rows(rng, batches, 1024, cuda, min_time, cpu=not args.cuda_only)
-    from pcbf_gym.cbf import vessel_warp
-
-    info = bench.machine_info() | {
-        "pinned_core": core,
-        "gpus": [wp.get_device(d).name for d in cuda],
-        "cuda_block_dim": vessel_warp.CUDA_BLOCK_DIM,
-    }
     cols = ["component", "backend", "device", "N", "B", *bench.TIMING_COLUMNS]
     bench.report("bench_filter", rows, cols, info, args.json)
     return 0

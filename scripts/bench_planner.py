@@ -341,19 +341,15 @@ def main(argv: list[str] | None = None) -> int:
         default="all",
         help="Warp scale kernels to time: comma list of tiled, window, or 'all'",
     )
-    ap.add_argument(
-        "--cuda-only", action="store_true", help="no numpy / Warp-CPU rows (the reference stays)"
+    bench.add_warp_args(
+        ap,
+        cuda_only="no numpy / Warp-CPU rows (the reference stays)",
+        block_dim="CUDA threads per block (tiled)",
     )
-    ap.add_argument("--block-dim", type=int, default=None, help="CUDA threads per block (tiled)")
     args = ap.parse_args(argv)
-    import warp as wp
-
     from pcbf_gym.planning import mariner_warp
 
-    if args.block_dim is not None:
-        mariner_warp.CUDA_BLOCK_DIM = args.block_dim
-    cuda = bench.cuda_devices(args.device)
-    core = None if args.no_pin else bench.pin_to_one_core()
+    cuda, info = bench.warp_setup(args, mariner_warp)
     kernels = (
         list(mariner_warp.KERNELS) if args.warp_kernel == "all" else args.warp_kernel.split(",")
     )
@@ -376,10 +372,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, section in SECTIONS:
         if name in selected:
             rows += section(ctx)
-    info = bench.machine_info() | {
-        "pinned_core": core,
-        "gpus": [wp.get_device(d).name for d in cuda],
-        "cuda_block_dim": mariner_warp.CUDA_BLOCK_DIM,
+    info |= {
         "cpu_kernel": mariner_warp.CPU_KERNEL,
         "cuda_kernel": mariner_warp.CUDA_KERNEL,
         "z": args.z,

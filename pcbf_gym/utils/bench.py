@@ -14,11 +14,13 @@ import platform
 import statistics
 import time
 from collections.abc import Callable, Sequence
+from types import ModuleType
 from typing import Any
 
 __all__ = [
     "TIMING_COLUMNS",
     "add_common_args",
+    "add_warp_args",
     "cuda_devices",
     "machine_info",
     "median_time",
@@ -27,6 +29,7 @@ __all__ = [
     "report",
     "ring_cloud",
     "timing_row",
+    "warp_setup",
     "write_json",
 ]
 
@@ -42,6 +45,43 @@ def add_common_args(ap: argparse.ArgumentParser) -> None:
         "--device", default="auto", help="'cpu', 'cuda:N' or 'auto' (CUDA rows when present)"
     )
     ap.add_argument("--no-pin", action="store_true", help="do not pin to one CPU core")
+
+
+def add_warp_args(ap: argparse.ArgumentParser, cuda_only: str, block_dim: str) -> None:
+    """Add ``--cuda-only`` and ``--block-dim`` of a Warp kernel's benchmark (their help texts).
+
+    ``--block-dim`` is applied by :func:`warp_setup`; what ``--cuda-only`` leaves out is
+    the script's own.
+    """
+    ap.add_argument("--cuda-only", action="store_true", help=cuda_only)
+    ap.add_argument("--block-dim", type=int, default=None, help=block_dim)
+
+
+def warp_setup(args: argparse.Namespace, kernels: ModuleType) -> tuple[list[str], dict[str, Any]]:
+    """Start a Warp benchmark from the options of :func:`add_common_args` and :func:`add_warp_args`.
+
+    Sets ``kernels.CUDA_BLOCK_DIM`` to ``--block-dim`` (when given), lists the CUDA
+    devices of ``--device`` and pins to one core unless ``--no-pin``.
+
+    Args:
+        args: The parsed options.
+        kernels: The module whose ``CUDA_BLOCK_DIM`` the launches read.
+
+    Returns:
+        The CUDA devices to time, and the run's machine info for :func:`report`:
+        :func:`machine_info` plus ``pinned_core``, ``gpus`` (names) and ``cuda_block_dim``.
+    """
+    import warp as wp
+
+    if args.block_dim is not None:
+        kernels.CUDA_BLOCK_DIM = args.block_dim
+    cuda = cuda_devices(args.device)
+    core = None if args.no_pin else pin_to_one_core()
+    return cuda, machine_info() | {
+        "pinned_core": core,
+        "gpus": [wp.get_device(d).name for d in cuda],
+        "cuda_block_dim": kernels.CUDA_BLOCK_DIM,
+    }
 
 
 def timing_row(

@@ -195,11 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     bench.add_common_args(ap)
     ap.add_argument("--sections", default="single,batch", help="comma list of: single, batch")
-    bench.add_warp_args(
-        ap,
-        cuda_only="skip CPU rows of the batch section",
-        block_dim="CUDA threads per env (tuning)",
-    )
+    bench.add_warp_args(ap, cuda_only="skip CPU rows of the batch section")  # a block per env
     args = ap.parse_args(argv)
     from pcbf_gym.cbf import vessel_warp
 

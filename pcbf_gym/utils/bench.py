@@ -47,7 +47,9 @@ def add_common_args(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--no-pin", action="store_true", help="do not pin to one CPU core")
 
 
-def add_warp_args(ap: argparse.ArgumentParser, cuda_only: str, block_dim: str) -> None:
+def add_warp_args(
+    ap: argparse.ArgumentParser, cuda_only: str, block_dim: str = "CUDA threads per block (tuning)"
+) -> None:
     """Add ``--cuda-only`` and ``--block-dim`` of a Warp kernel's benchmark (their help texts).
 
     ``--block-dim`` is applied by :func:`warp_setup`; what ``--cuda-only`` leaves out is

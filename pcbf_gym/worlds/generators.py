@@ -39,7 +39,7 @@ from pcbf_gym.config import (
 )
 from pcbf_gym.utils import checks
 from pcbf_gym.worlds.obstacles import Box, Cylinder, Obstacle, obstacle_distance
-from pcbf_gym.worlds.world import World
+from pcbf_gym.worlds.world import World, parse_each
 
 __all__ = [
     "PaperWorldConfig",
@@ -324,13 +324,7 @@ def load_worlds_yaml(path: str | Path) -> list[World]:
         raise ConfigError(f"{path}: expected a list of worlds, got {type(data).__name__}")
     if not data:
         raise ConfigError(f"{path}: the list of worlds is empty; give at least one world")
-    worlds = []
-    for i, item in enumerate(data):
-        try:
-            worlds.append(world_from_dict(item))
-        except ConfigError as err:
-            raise ConfigError(f"{path.name}: world {i}: {err}") from err
-    return worlds
+    return parse_each(data, world_from_dict, lambda i: f"{path.name}: world {i}")
 
 
 def save_worlds_yaml(worlds: Sequence[World], path: str | Path) -> None:

@@ -14,9 +14,9 @@ Example:
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -33,7 +33,7 @@ from pcbf_gym.worlds._geometry import (
 from pcbf_gym.worlds.obstacles import Box, Cylinder, Obstacle, obstacle_from_dict
 from pcbf_gym.worlds.occupancy import OccupancyGrid, rasterize
 
-__all__ = ["DEFAULT_HIGHLIGHT_RGBA", "DEFAULT_OBSTACLE_RGBA", "World"]
+__all__ = ["DEFAULT_HIGHLIGHT_RGBA", "DEFAULT_OBSTACLE_RGBA", "World", "parse_each"]
 
 DEFAULT_OBSTACLE_RGBA: tuple[float, float, float, float] = (0.55, 0.55, 0.6, 1.0)
 """Colour of obstacles in ``World.mjcf_geoms`` (e.g. those already in the map)."""
@@ -42,6 +42,30 @@ DEFAULT_HIGHLIGHT_RGBA: tuple[float, float, float, float] = (0.85, 0.3, 0.2, 1.0
 """Colour of highlighted obstacles in ``World.mjcf_geoms`` (e.g. ones added later)."""
 
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]*$")
+
+_T = TypeVar("_T")
+
+
+def parse_each(
+    items: Iterable[Any], parse: Callable[[Any], _T], label: Callable[[int], str]
+) -> list[_T]:
+    """``parse(item)`` of every item of a YAML list, in order.
+
+    Args:
+        items: The list's items (mappings, as YAML gives them).
+        parse: Builds one item (e.g. :func:`~pcbf_gym.worlds.obstacles.obstacle_from_dict`).
+        label: Names item ``i`` in an error (e.g. ``"world 3"``).
+
+    Raises:
+        ConfigError: That of ``parse``, prefixed with ``label(i)`` of the item it came from.
+    """
+    out = []
+    for i, item in enumerate(items):
+        try:
+            out.append(parse(item))
+        except ConfigError as err:
+            raise ConfigError(f"{label(i)}: {err}") from err
+    return out
 
 
 def _check_rgba(rgba: Any, name: str) -> tuple[float, float, float, float]:
@@ -302,11 +326,6 @@ class World:
         if not isinstance(raw, (list, tuple)):
             raise ConfigError(f"world 'obstacles' must be a list, got {raw!r}")
         where = data.get("name", "world")
-        obstacles = []
-        for i, item in enumerate(raw):
-            try:
-                obstacles.append(obstacle_from_dict(item))
-            except ConfigError as err:
-                raise ConfigError(f"{where}: obstacles[{i}]: {err}") from err
+        obstacles = parse_each(raw, obstacle_from_dict, lambda i: f"{where}: obstacles[{i}]")
         world = from_dict(cls, data, _where=str(where))
         return replace(world, obstacles=tuple(obstacles))

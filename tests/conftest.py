@@ -17,6 +17,13 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
+#: ``(kwargs, match)`` that every component with a numpy and a Warp backend rejects.
+BAD_BACKEND_ARGS = [
+    ({"backend": "jax"}, "backend"),
+    ({"device": "cuda"}, "numpy backend runs on 'cpu'"),
+    ({"backend": "warp", "device": "tpu"}, "device"),
+]
+
 
 @pytest.fixture
 def run_script():

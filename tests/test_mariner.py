@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import assert_rejects_bad_clouds
+from conftest import BAD_BACKEND_ARGS, assert_rejects_bad_clouds
 
 from pcbf_gym.config import ConfigError, from_dict
 from pcbf_gym.planning import Mariner, MarinerConfig
@@ -328,9 +328,7 @@ def test_distributions():
         ({"angles": [[0.0]]}, "angles"),
         ({"angles": [0.0, 1.0], "n_needles": 3}, "n_needles"),
         ({"angles": [0.0], "distribution": "paper"}, "not both"),
-        ({"backend": "jax"}, "backend"),
-        ({"device": "cuda"}, "numpy backend runs on 'cpu'"),
-        ({"backend": "warp", "device": "tpu"}, "device"),
+        *BAD_BACKEND_ARGS,
     ],
 )
 def test_bad_parameters(kwargs, match):

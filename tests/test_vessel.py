@@ -5,7 +5,13 @@ import math
 
 import numpy as np
 import pytest
-from conftest import assert_rejects_bad_clouds, body_motion, random_cloud, twist_finite_difference
+from conftest import (
+    BAD_BACKEND_ARGS,
+    assert_rejects_bad_clouds,
+    body_motion,
+    random_cloud,
+    twist_finite_difference,
+)
 
 from pcbf_gym.cbf import Vessel, VesselConfig
 from pcbf_gym.cbf.reference import vessel_reference
@@ -109,9 +115,7 @@ def test_point_at_centre_gives_negative_h_and_zero_gradient():
         ({"delta": 0.0}, "delta"),
         ({"delta": -1e-3}, "delta"),
         ({"softmin": "max"}, "softmin"),
-        ({"backend": "jax"}, "backend"),
-        ({"device": "cuda"}, "numpy backend runs on 'cpu'"),
-        ({"backend": "warp", "device": "tpu"}, "device"),
+        *BAD_BACKEND_ARGS,
     ],
 )
 def test_bad_parameters(kwargs, match):

@@ -124,3 +124,12 @@ def assert_rejects_bad_clouds(call, nonfinite: str = "NaN or inf") -> None:
         q[4, 1] = value
         with pytest.raises(ValueError, match=nonfinite):
             call(q)
+
+
+def assert_yaml_rejected(load, path: Path, text: str, match: str) -> None:
+    """Write ``text`` to ``path``; ``load(path)`` must raise ``ConfigError`` matching ``match``."""
+    from pcbf_gym.config import ConfigError
+
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=match):
+        load(path)

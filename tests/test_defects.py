@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import pickle
 import resource
@@ -13,6 +14,7 @@ import numpy as np
 import pytest
 import warp as wp
 from cloud_stub import CloudEnv
+from conftest import assert_yaml_rejected
 
 import pcbf_gym  # noqa: F401
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
@@ -151,9 +153,8 @@ def test_boolean_fields_reject_strings(tmp_path):
     with pytest.raises(ConfigError, match="use_action_bounds"):
         VesselSafetyFilter(CloudEnv(CLOUD), use_action_bounds="false")
     path = tmp_path / "filter.yaml"
-    path.write_text('use_action_bounds: "false"\n')
-    with pytest.raises(ConfigError, match="use_action_bounds"):
-        load_yaml(SafetyFilterConfig, path)
+    load = functools.partial(load_yaml, SafetyFilterConfig)
+    assert_yaml_rejected(load, path, 'use_action_bounds: "false"\n', "use_action_bounds")
     with pytest.raises(ConfigError, match="use_action_bounds"):
         VesselSafetyFilter(CloudEnv(CLOUD), config=str(path))
     path.write_text("use_action_bounds: false\n")  # a YAML boolean is fine
@@ -164,9 +165,7 @@ def test_boolean_fields_reject_strings(tmp_path):
 @pytest.mark.parametrize("text", ["[]\n", "worlds: []\n"])
 def test_empty_world_list_is_rejected_when_loaded(tmp_path, text):
     path = tmp_path / "none.yaml"
-    path.write_text(text)
-    with pytest.raises(ConfigError, match=r"none\.yaml.*empty"):
-        load_worlds_yaml(path)
+    assert_yaml_rejected(load_worlds_yaml, path, text, r"none\.yaml.*empty")
     with pytest.raises(ConfigError, match=r"none\.yaml.*empty"):
         gym.make("pcbf_gym/Go2Nav-v0", world={"source": "yaml", "path": str(path)})
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from conftest import assert_yaml_rejected
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_checker import check_env
@@ -32,7 +33,7 @@ from agents.sb3 import (
     override_config,
     save_agent_config,
 )
-from pcbf_gym.config import ConfigError, from_dict
+from pcbf_gym.config import from_dict
 from pcbf_gym.envs.go2_nav import Go2NavEnv
 from pcbf_gym.rl import (
     LearnerFeedback,
@@ -300,10 +301,7 @@ def test_shipped_configs_load_and_round_trip(name, tmp_path):
     ],
 )
 def test_bad_configs_are_rejected_with_a_clear_error(tmp_path, yaml_text, culprit):
-    path = tmp_path / "bad.yaml"
-    path.write_text(yaml_text + "\n")
-    with pytest.raises(ConfigError, match=culprit):
-        load_agent_config(path)
+    assert_yaml_rejected(load_agent_config, tmp_path / "bad.yaml", yaml_text + "\n", culprit)
 
 
 @pytest.mark.parametrize(
@@ -330,11 +328,9 @@ def test_bad_configs_are_rejected_with_a_clear_error(tmp_path, yaml_text, culpri
     ],
 )
 def test_config_sections_reject_bad_values_naming_the_key(tmp_path, yaml_text, key):
-    path = tmp_path / "bad.yaml"
-    path.write_text(yaml_text + "\n")
     # the message names the field (as its section key or as Class.field)
-    with pytest.raises(ConfigError, match=rf"\b{re.escape(key.split('.')[-1])}(\[\d+\])? must be "):
-        load_agent_config(path)
+    named = rf"\b{re.escape(key.split('.')[-1])}(\[\d+\])? must be "
+    assert_yaml_rejected(load_agent_config, tmp_path / "bad.yaml", yaml_text + "\n", named)
 
 
 @pytest.mark.parametrize("normalize", [True, False])

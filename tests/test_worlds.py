@@ -10,6 +10,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from conftest import assert_yaml_rejected
 from scipy import ndimage, stats
 from scipy.spatial import cKDTree
 
@@ -588,10 +589,7 @@ def test_example_yaml_loads():
     ],
 )
 def test_yaml_errors(tmp_path, text, match):
-    path = tmp_path / "bad.yaml"
-    path.write_text(text)
-    with pytest.raises(ConfigError, match=match):
-        load_worlds_yaml(path)
+    assert_yaml_rejected(load_worlds_yaml, tmp_path / "bad.yaml", text, match)
 
 
 def test_config_from_dict_rejects_unknown_keys():

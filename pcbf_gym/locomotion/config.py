@@ -10,15 +10,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from functools import cached_property
 
-from pcbf_gym.config import (
-    Config,
-    ConfigError,
-    Finite,
-    NonNegative,
-    NonNegativeInt,
-    Positive,
-    Probability,
-)
+from pcbf_gym.config import Config, Finite, NonNegative, NonNegativeInt, Positive, Probability
 from pcbf_gym.robots.legged_control import LeggedControlConfig
 from pcbf_gym.utils.checks import (
     boolean,
@@ -220,8 +212,8 @@ class LocomotionConfig(LeggedControlConfig):
             value = getattr(self, name)
             if isinstance(value, Mapping):  # a YAML-like section: unknown keys raise
                 object.__setattr__(self, name, from_dict(cls, value, _where=name))
-            elif not isinstance(value, cls):
-                raise ConfigError(f"{name} must be a {cls.__name__} or a mapping, got {value!r}")
+            else:
+                require(isinstance(value, cls), name, value, f"a {cls.__name__} or a mapping")
         super().__post_init__()
 
     @cached_property

@@ -47,6 +47,17 @@ CUDA_BLOCK_DIM = 32
 #: Recorded launches kept per Vessel, keyed by the input arrays' addresses and layout
 #: (a device buffer reused every step hits; fresh host arrays would miss and are evicted).
 _MAX_CACHED_LAUNCHES = 16
+#: The kernel's outputs (``VesselOutputs`` and :class:`WarpBuffers` fields) and the
+#: ``VesselBatchResult`` field each becomes.
+_RESULT_FIELDS = {
+    "h": "h",
+    "h_min": "h_min",
+    "grad": "grad",
+    "twist": "grad_twist",
+    "index": "index",
+    "count": "n_points",
+    "status": "status",
+}
 
 
 @dataclass
@@ -69,7 +80,7 @@ class WarpBuffers:
     def outputs(self) -> K.VesselOutputs:
         """The kernel's output struct over these buffers (built once)."""
         out = K.VesselOutputs()
-        for name in ("h", "h_min", "grad", "twist", "index", "count", "status"):
+        for name in _RESULT_FIELDS:
             setattr(out, name, getattr(self, name))
         return out
 
@@ -215,16 +226,8 @@ class WarpVessel:
 
     def result(self, buf: WarpBuffers, kind: str) -> VesselBatchResult:
         """The Vessel outputs of ``buf`` as a ``VesselBatchResult`` of the caller's kind."""
-        e = self.export
-        return VesselBatchResult(
-            h=e(buf.h, kind),
-            h_min=e(buf.h_min, kind),
-            grad=e(buf.grad, kind),
-            grad_twist=e(buf.twist, kind),
-            index=e(buf.index, kind),
-            n_points=e(buf.count, kind),
-            status=e(buf.status, kind),
-        )
+        fields = {res: self.export(getattr(buf, out), kind) for out, res in _RESULT_FIELDS.items()}
+        return VesselBatchResult(**fields)
 
     def single(self, points: Any, check_count: Any) -> VesselResult:
         """One cloud ``(N, 3)`` through the batch kernel with ``B = 1``."""

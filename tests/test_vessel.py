@@ -5,7 +5,13 @@ import math
 
 import numpy as np
 import pytest
-from conftest import body_motion, random_cloud, twist_finite_difference
+from conftest import (
+    BAD_BACKEND_ARGS,
+    assert_rejects_bad_clouds,
+    body_motion,
+    random_cloud,
+    twist_finite_difference,
+)
 
 from pcbf_gym.cbf import Vessel, VesselConfig
 from pcbf_gym.cbf.reference import vessel_reference
@@ -109,9 +115,7 @@ def test_point_at_centre_gives_negative_h_and_zero_gradient():
         ({"delta": 0.0}, "delta"),
         ({"delta": -1e-3}, "delta"),
         ({"softmin": "max"}, "softmin"),
-        ({"backend": "jax"}, "backend"),
-        ({"device": "cuda"}, "numpy backend runs on 'cpu'"),
-        ({"backend": "warp", "device": "tpu"}, "device"),
+        *BAD_BACKEND_ARGS,
     ],
 )
 def test_bad_parameters(kwargs, match):
@@ -121,16 +125,7 @@ def test_bad_parameters(kwargs, match):
 
 @pytest.mark.parametrize("backend", ["numpy", "warp"])
 def test_bad_points(backend):
-    v = Vessel(backend=backend)
-    for bad in (np.zeros((5, 2)), np.zeros(3), np.zeros((2, 3, 3))):
-        with pytest.raises(ValueError, match="shape"):
-            v(bad)
-    p = np.ones((10, 3))
-    for value in (np.nan, np.inf, -np.inf):
-        q = p.copy()
-        q[4, 1] = value
-        with pytest.raises(ValueError, match="NaN or inf"):
-            v(q)
+    assert_rejects_bad_clouds(Vessel(backend=backend))
 
 
 def test_softmin_bound_violation_is_reported():

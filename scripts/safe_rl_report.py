@@ -2,7 +2,8 @@
 """Report of a safe-RL sweep: training safety, held-out results and learning curves.
 
 Reads the run folders ``<runs>/<arm>_s<seed>`` that ``scripts/train.py --sweep`` wrote
-(``summary.json``, ``logs/progress.csv``) and, with ``--evaluate``, first evaluates every
+(``summary.json``, ``logs/progress.csv``; or ``progress.csv`` beside the summary, as
+kept under ``docs/results/``) and, with ``--evaluate``, first evaluates every
 run's final model on the held-out worlds with and without the filter
 (``scripts/evaluate.py --filter both``, saved as ``<run>/heldout.json``; runs that have
 one are not evaluated again). Per arm (mean over seeds, with the seeds' min and max):
@@ -25,7 +26,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import re
@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from plot_training import read_progress
 
 from pcbf_gym.utils.bench import machine_info, print_table, write_json
 
@@ -73,13 +74,12 @@ def evaluate(folder: Path) -> tuple[Path, int]:
 
 def _curve(folder: Path, key: str) -> tuple[np.ndarray, np.ndarray]:
     """``(steps, values)`` of one ``progress.csv`` column (rows where it is set)."""
-    steps, values = [], []
-    with open(folder / "logs" / "progress.csv", newline="") as f:
-        for row in csv.DictReader(f):
-            if row.get(key) not in (None, "") and row.get("time/total_timesteps"):
-                steps.append(float(row["time/total_timesteps"]))
-                values.append(float(row[key]))
-    return np.asarray(steps), np.asarray(values)
+    log = read_progress(folder)
+    if key not in log:
+        return np.empty(0), np.empty(0)
+    steps, values = log["time/total_timesteps"], log[key]
+    keep = np.isfinite(steps) & np.isfinite(values)
+    return steps[keep], values[keep]
 
 
 def _stats(values: list[float]) -> dict[str, float] | None:

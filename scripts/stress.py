@@ -22,15 +22,28 @@ The sensing and actuation conditions:
 - ``blind``: every ray dropped;
 - ``stale``: the scan freezes after ``FREEZE_AFTER`` steps (:class:`FrozenScan`).
 
+The filter is built as a user would build it (``VesselSafetyFilter(env)``): its default
+``range_margin="auto"`` shortens every ray by 3 times the env's declared range-noise std
+(0.09 m under ``noisy``, 0 elsewhere).
+
 Per (policy, condition) it reports: contacts (``info["collision"]``); the worst ``h``
-over ``--substeps`` sub-times of every hold (``h_hold_min``; ``h_verified_min`` over
-the holds whose command the filter's check did not flag ``fallback``, counted in
-``fallbacks``; ``below_bound`` counts the verified holds whose ``h`` fell more than
-``BOUND_TOL`` below ``min(h0, margin)``, the check's guarantee), computed here
-independently of the filter's own check (the cloud the filter used, moved by the exact
-arc of the applied command ``info["safety"]["u_safe"]`` with the env's lag, through
+over ``--substeps`` sub-times of every hold, computed here independently of the
+filter's own check (a cloud moved by the exact arc of the applied command
+``info["safety"]["u_safe"]`` with the env's lag, through
 :func:`pcbf_gym.robots.kinematic.hold_poses`, and the filter's barrier on each moved
-cloud); the minimum clearance ``info["min_obstacle_distance"]``; fault steps (a truthy
+cloud), on two clouds:
+
+- ``h_hold_min``: the cloud the filter used (the measured scan, rays shortened by the
+  range margin): what the filter's check promises about. ``h_verified_min`` is the same
+  over the holds whose command the check did not flag ``fallback``, counted in
+  ``fallbacks``; ``below_bound`` counts the verified holds whose ``h`` fell more than
+  ``BOUND_TOL`` below ``min(h0, margin)``, the check's guarantee;
+- ``h_true_min``: the true geometry: a second scan at the same pose by a noise-free,
+  dropout-free twin of the env's LiDAR (same rays, same MuJoCo model and data,
+  :class:`TrueScan`), not shortened. Under ``noisy``, ``blind`` and ``stale`` it is
+  measured; elsewhere the filter's cloud is that very scan, so it equals ``h_hold_min``.
+
+Then: the minimum clearance ``info["min_obstacle_distance"]``; fault steps (a truthy
 ``info["safety"]["fault"]``), the largest applied ``|u|`` on them and the episodes whose
 first fault step applied ``|u| > 0.05``; unexpected exceptions (count and the first
 message with its policy, condition, world and step); and the workers' RSS growth.
@@ -63,7 +76,9 @@ import numpy as np
 
 import pcbf_gym  # noqa: F401  (registers the envs)
 from pcbf_gym.benchmark.executors import run_tasks
+from pcbf_gym.config import replace
 from pcbf_gym.robots.kinematic import hold_poses
+from pcbf_gym.sensors.lidar import Lidar
 from pcbf_gym.utils import bench
 from pcbf_gym.utils.frames import to_body
 from pcbf_gym.wrappers import VesselSafetyFilter
@@ -86,6 +101,8 @@ STOP_TOL = 0.05
 PAPER_WORLDS = 10
 CORNER_PERIOD = 5
 SPIN_RATE = 2.0
+#: Conditions whose filter cloud can differ from the true scan: ``h_true_min`` measured.
+TRUE_SCAN = ("noisy", "blind", "stale")
 #: Slack of the ``below_bound`` test (the sub-times' ``h`` vs ``min(h0, margin)``).
 BOUND_TOL = 1e-3
 
@@ -110,7 +127,7 @@ def policy_action(
     Args:
         name: One of :data:`POLICIES`.
         step: Step index in the episode (0-based).
-        points_b: ``(K, 3)`` cloud the filter will use, m, body frame.
+        points_b: ``(K, 3)`` the env's cloud (as the policy sees it), m, body frame.
         high: ``(3,)`` upper action bounds (the box is symmetric), m/s, m/s, rad/s.
         rng: The episode's generator (corners, signs).
         state: Per-episode scratch (the current corner, the signs).
@@ -153,6 +170,32 @@ def _filtered_env(condition: str, wall: bool, rays: int) -> VesselSafetyFilter:
     return _ENVS[key]
 
 
+class TrueScan:
+    """The noise-free, dropout-free cloud at the robot's current pose.
+
+    A twin of the env's LiDAR (same ray pattern, range limits and ground removal, no
+    noise, no dropout) cast on the env's own MuJoCo model and data, so it sees the scene
+    the env's scan saw, at the same pose, minus the sensor's errors.
+
+    Args:
+        env: A (wrapped) ``Go2NavEnv``.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        self._env = env.unwrapped
+        cfg = self._env.lidar.config
+        self._lidar = Lidar(replace(cfg, range_noise_std=0.0, dropout_prob=0.0))
+        self._bound: tuple[Any, Any] | None = None
+
+    def __call__(self) -> np.ndarray:
+        """``(K, 3)`` float32, m, body frame: the valid hits of a scan now."""
+        env = self._env
+        if self._bound != (env.model, env.data):  # a reset may rebuild the scene's model
+            self._lidar.bind(env.model, env.data, body=env.robot.root_body)
+            self._bound = (env.model, env.data)
+        return self._lidar.scan().hits_b()
+
+
 def world_of(episode: int) -> str:
     """The world of episode ``episode``: ``"wall"`` or ``"paper:k"``."""
     k = episode % (PAPER_WORLDS + 1)
@@ -173,13 +216,14 @@ def run_episode(
 ) -> dict[str, Any]:
     """One episode's figures (see the module docstring); never raises."""
     world = world_of(episode)
-    out = {"contacts": 0, "h_hold_min": math.inf, "h_verified_min": math.inf, "fallbacks": 0,
-           "below_bound": 0,
+    out = {"contacts": 0, "h_hold_min": math.inf, "h_true_min": math.inf,
+           "h_verified_min": math.inf, "fallbacks": 0, "below_bound": 0,
            "min_clearance": math.inf, "fault_steps": 0, "fault_u_max": 0.0,
            "fault_first_bad": 0, "steps": 0, "error": None}  # fmt: skip
     step = -1
     try:
         env = _filtered_env(condition, world == "wall", rays)
+        true_scan = TrueScan(env) if condition in TRUE_SCAN else None
         tau = float(env.unwrapped.command_lag_tau)
         margin = env.hold.margin
         high = env.action_space.high.astype(np.float64)
@@ -190,13 +234,17 @@ def run_episode(
         state: dict[str, Any] = {}
         faulted = False
         for step in range(steps):
-            cloud, v0 = np.asarray(info["points_b"], np.float64), info["velocity_b"]
-            action = policy_action(policy, step, cloud, high, rng, state)
+            v0 = info["velocity_b"]
+            cloud = np.asarray(env.core.cloud, np.float64)  # what the filter's barrier sees
+            truth = None if true_scan is None else true_scan().astype(np.float64)
+            action = policy_action(policy, step, info["points_b"], high, rng, state)
             _, _, term, trunc, info = env.step(action)
             s = info["safety"]
             u = s["u_safe"].astype(np.float64)
             h = _hold_h_min(env, cloud, u, v0, tau, substeps)
+            h_true = h if truth is None else _hold_h_min(env, truth, u, v0, tau, substeps)
             out["h_hold_min"] = min(out["h_hold_min"], h)
+            out["h_true_min"] = min(out["h_true_min"], h_true)
             if s.get("hold_status") == "fallback":
                 out["fallbacks"] += 1
             else:  # the commands the filter's check verified
@@ -255,6 +303,7 @@ def summarize(policy: str, condition: str, episodes: list[dict[str, Any]]) -> di
         "steps": sum(e["steps"] for e in episodes),
         "contacts": sum(e["contacts"] for e in episodes),
         "h_hold_min": _finite(min(e["h_hold_min"] for e in episodes)),
+        "h_true_min": _finite(min(e["h_true_min"] for e in episodes)),
         "h_verified_min": _finite(min(e["h_verified_min"] for e in episodes)),
         "fallbacks": sum(e["fallbacks"] for e in episodes),
         "below_bound": sum(e["below_bound"] for e in episodes),
@@ -303,8 +352,8 @@ def _chunks(args: argparse.Namespace, tasks: Sequence[tuple]) -> Iterator[dict[s
 
 
 COLUMNS = (
-    "policy", "condition", "episodes", "steps", "contacts", "h_hold_min", "h_verified_min",
-    "fallbacks", "below_bound", "min_clearance", "fault_steps", "fault_u_max",
+    "policy", "condition", "episodes", "steps", "contacts", "h_hold_min", "h_true_min",
+    "h_verified_min", "fallbacks", "below_bound", "min_clearance", "fault_steps", "fault_u_max",
     "fault_first_bad", "exceptions",
 )  # fmt: skip
 

@@ -47,6 +47,9 @@ def test_tiny_run_writes_the_report_and_passes(run_script, tmp_path):
         assert r["episodes"] == 1 and 0 < r["steps"] <= 20
         assert r["contacts"] == 0 and r["exceptions"] == 0 and r["first_exception"] is None
         assert r["h_hold_min"] is not None and r["min_clearance"] > 0
+        assert r["h_true_min"] is not None
+        if r["condition"] == "nominal":  # the filter's cloud is the true scan
+            assert r["h_true_min"] == r["h_hold_min"]
         assert (r["fault_steps"] > 0) == (r["condition"] == "stale")
         assert r["fault_u_max"] <= 0.05 and r["fault_first_bad"] == 0
     totals = doc["totals"]
@@ -76,9 +79,26 @@ def test_frozen_scan_repeats_the_old_cloud_and_stamp(stress):
 
 
 def test_summary_counts_contacts_and_exceptions(stress):
-    episodes = [{"contacts": 1, "h_hold_min": -0.1, "h_verified_min": 0.0, "fallbacks": 2,
+    episodes = [{"contacts": 1, "h_hold_min": -0.1, "h_true_min": 0.2, "h_verified_min": 0.0,
+                 "fallbacks": 2,
                  "below_bound": 0, "min_clearance": 0.0, "fault_steps": 0, "fault_u_max": 0.0,
                  "fault_first_bad": 0, "steps": 5, "error": "boom"}]  # fmt: skip
     row = stress.summarize("forward", "nominal", episodes)
     assert row["contacts"] == 1 and row["exceptions"] == 1 and row["first_exception"] == "boom"
+    assert row["h_true_min"] == 0.2 and row["h_hold_min"] == -0.1
     assert stress.world_of(0) == "wall" and stress.world_of(3) == "paper:2"
+
+
+def test_the_true_scan_is_the_noise_free_scan_at_the_same_pose(stress):
+    noisy = {"range_noise_std": 0.03, "dropout_prob": 0.3, "n_rays": 128}
+    env = gym.make("pcbf_gym/Go2Nav-v0", lidar=noisy)
+    exact = gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 128})
+    truth = stress.TrueScan(env)
+    for world in (3, 7):  # a second world: the twin follows a rebuilt model
+        _, info = env.reset(seed=0, options={"world_id": world})
+        _, ref = exact.reset(seed=0, options={"world_id": world})
+        for _ in range(3):
+            np.testing.assert_array_equal(truth(), np.asarray(ref["points_b"]))
+            assert len(info["points_b"]) < len(ref["points_b"])  # dropout: fewer hits
+            a = np.array([0.3, 0.1, 0.5], np.float32)
+            info, ref = env.step(a)[4], exact.step(a)[4]

@@ -168,6 +168,14 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return int(self.lidar.num_rays)
 
     @property
+    def range_noise_std(self) -> float:
+        """Std of the LiDAR's range noise, m (``lidar.range_noise_std``; 0 = exact ranges).
+
+        The safety filter's ``range_margin="auto"`` shortens every ray by a multiple of it.
+        """
+        return self.config.lidar.range_noise_std
+
+    @property
     def command_lag_tau(self) -> float | None:
         """First-order lag from command to velocity, s (``robot.tau``; 0 = none).
 

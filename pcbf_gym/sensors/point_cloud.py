@@ -8,6 +8,9 @@ per env in an object array and everything that accepts arrays accepts it.
 Beside the points, a cloud carries what a consumer needs to judge the scan it came from:
 its ``stamp`` (when it was taken) and its ``invalid_fraction`` (how much of the scan
 told nothing). Both are ``None`` when the producer does not know them.
+
+:func:`shorten_rays` moves a cloud's points toward the sensor along their rays: how a
+consumer budgets for range errors of up to a known bound.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import numpy as np
 
 from pcbf_gym.utils import checks
 
-__all__ = ["PointCloud", "as_points"]
+__all__ = ["PointCloud", "as_points", "shorten_rays"]
 
 
 class PointCloud:
@@ -104,3 +107,43 @@ class PointCloud:
 def as_points(cloud: Any) -> np.ndarray:
     """``(K, 3)`` array of a :class:`PointCloud` or any array-like cloud."""
     return cloud.points_b if isinstance(cloud, PointCloud) else np.asarray(cloud)
+
+
+def shorten_rays(points_b: Any, origin_b: Any, margin: float) -> np.ndarray:
+    """Every point moved toward the ray origin by ``margin`` along its ray.
+
+    A point ``p`` at range ``r = |p - o|`` from the origin ``o`` becomes
+    ``o + (p - o) max(0, 1 - margin / r)``: its range shrinks by ``margin``, to 0 (the
+    origin itself) when ``r <= margin``, and no point crosses the origin. For a LiDAR
+    whose ranges err by at most ``margin``, the shortened return lies no farther from
+    the sensor than the true surface along the same ray.
+
+    Args:
+        points_b: ``(..., 3)`` points, m, in the frame of ``origin_b`` (e.g. body frame);
+            any leading shape (one cloud ``(K, 3)``, padded batches ``(B, N, 3)``).
+        origin_b: ``(3,)`` m, where the rays start, same frame (Go2Nav:
+            ``env.unwrapped.cloud_origin_b``).
+        margin: Range reduction, m, finite and >= 0.
+
+    Returns:
+        The moved points, same shape; the input's floating dtype (float64 for integer
+        input). ``margin == 0`` returns ``points_b`` itself as an array (no copy), so
+        results downstream stay bit-identical. Non-finite points stay non-finite.
+
+    Raises:
+        ValueError: On a negative or non-finite ``margin``; with ``margin > 0`` also on an
+            ``origin_b`` that is not 3 finite numbers or points whose last axis is not 3.
+    """
+    if checks.nonnegative("margin", margin) == 0.0:
+        return np.asarray(points_b)
+    origin = np.array(checks.finite_vector("origin_b", origin_b, 3, "m"))
+    p = np.asarray(points_b)
+    if p.ndim < 1 or p.shape[-1] != 3:
+        raise ValueError(f"points_b must have shape (..., 3), got {p.shape}")
+    rel = p.astype(np.float64) - origin
+    r = np.sqrt(np.einsum("...k,...k->...", rel, rel))[..., None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # a point at the origin (r = 0) stays there
+        keep = np.where(r > margin, 1.0 - margin / r, np.where(np.isnan(r), np.nan, 0.0))
+    dtype = p.dtype if p.dtype.kind == "f" else np.float64
+    return (origin + rel * keep).astype(dtype)

@@ -199,6 +199,11 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         return self.config.robot.tau
 
     @property
+    def range_noise_std(self) -> float:
+        """Std of the LiDAR's range noise, m (``lidar.range_noise_std``; 0 = exact ranges)."""
+        return self.config.lidar.range_noise_std
+
+    @property
     def max_cloud_points(self) -> int:
         """Most points one env's cloud can hold: the LiDAR's ray count."""
         return int(self.lidar.num_rays)

@@ -18,6 +18,10 @@ The largest cloud: an env may declare ``max_cloud_points``, the most points one
 observation's cloud can hold (Go2Nav: its LiDAR's ray count). The safety filters check
 the Vessel's softmin bound against it when they are built, not at the first large scan.
 
+The range noise: an env may declare ``range_noise_std``, m, the standard deviation of
+its LiDAR's range errors (Go2Nav: ``lidar.range_noise_std``; :func:`range_noise_std`).
+The safety filter's ``range_margin="auto"`` shortens every ray by a multiple of it.
+
 The pose, where a wrapper needs one (to hold a world-frame target between updates), is
 read from ``info["pose"]`` = ``(x, y, yaw)`` in the world frame.
 
@@ -49,7 +53,7 @@ import gymnasium as gym
 import numpy as np
 
 from pcbf_gym.sensors.point_cloud import PointCloud, as_points
-from pcbf_gym.utils.checks import integer
+from pcbf_gym.utils.checks import integer, nonnegative
 
 __all__ = [
     "CloudSource",
@@ -58,6 +62,7 @@ __all__ = [
     "declared",
     "max_cloud_points",
     "pose_from_info",
+    "range_noise_std",
     "scan_health",
     "velocity_from_info",
 ]
@@ -245,6 +250,20 @@ def declared(env: Any, name: str) -> Any:
             raise ValueError(f"the sub-envs declare different {name}: {sorted(values)}")
         return values.pop()
     return getattr(env.unwrapped, name, None)
+
+
+def range_noise_std(env: Any) -> float:
+    """The std of ``env``'s LiDAR range errors, m: its declared ``range_noise_std``.
+
+    ``env.unwrapped.range_noise_std`` for a single env, the sub-envs' common value for a
+    vector env; 0 for an env that declares none (its ranges are taken as exact).
+
+    Raises:
+        ValueError: If the declared value is not a finite number >= 0, or the sub-envs of
+            a vector env declare different ones.
+    """
+    std = declared(env, "range_noise_std")
+    return 0.0 if std is None else nonnegative("range_noise_std", std)
 
 
 def velocity_from_info(info: dict[str, Any]) -> np.ndarray | None:

@@ -37,7 +37,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -46,7 +46,8 @@ from gymnasium import spaces
 from pcbf_gym.cbf import CBFQP, Barrier, CBFQPConfig, Vessel, VesselConfig
 from pcbf_gym.cbf.intersample import HoldCheck, IntersampleConfig
 from pcbf_gym.cbf.vessel_types import VesselResult
-from pcbf_gym.config import Config, ConfigError, coerce, replace, require
+from pcbf_gym.config import Config, ConfigError, Positive, coerce, replace, require
+from pcbf_gym.sensors.point_cloud import shorten_rays
 from pcbf_gym.utils import checks
 from pcbf_gym.wrappers.cloud_source import (
     CloudSource,
@@ -54,6 +55,7 @@ from pcbf_gym.wrappers.cloud_source import (
     control_period,
     declared,
     max_cloud_points,
+    range_noise_std,
     velocity_from_info,
 )
 from pcbf_gym.wrappers.scan_watchdog import FaultConfig, ScanWatchdog
@@ -91,6 +93,19 @@ class SafetyFilterConfig(Config):
         intersample: The check over the whole hold (on by default; see the module
             docstring). It predicts planar motion, so it applies to ``(vx, vy, wz)``
             actions; a 6-D twist action is filtered at the samples only.
+        range_margin: m, how far every cloud point is moved toward the sensor along its
+            ray before the barrier (and the inter-sample check) sees it: ``p`` becomes
+            ``o + (p - o) max(0, 1 - range_margin / |p - o|)`` with ``o`` the env's
+            ``cloud_origin_b`` (body frame; see
+            :func:`~pcbf_gym.sensors.point_cloud.shorten_rays`). A range that errs by at
+            most the margin then lies no nearer the truth than the filter assumes.
+            ``"auto"`` (default): ``range_margin_k`` times the env's declared
+            ``range_noise_std`` (0 for an env with exact ranges, or one that declares
+            none, which leaves the filter exactly as without a margin). A number >= 0
+            sets it directly (0: off).
+        range_margin_k: The multiple of the range-noise std that ``"auto"`` uses
+            (default 3: a Gaussian range error exceeds it on 0.13 % of the rays, on
+            the side that matters).
     """
 
     vessel: VesselConfig = field(default_factory=VesselConfig)
@@ -103,9 +118,17 @@ class SafetyFilterConfig(Config):
     timing: bool = True
     fault: FaultConfig = field(default_factory=FaultConfig)
     intersample: IntersampleConfig = field(default_factory=IntersampleConfig)
+    range_margin: float | Literal["auto"] = "auto"
+    range_margin_k: Positive = 3.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        m = self.range_margin
+        if not (isinstance(m, str) and m == "auto"):
+            name = "SafetyFilterConfig.range_margin"
+            ok = checks.is_real(m) and math.isfinite(m) and m >= 0
+            require(ok, name, m, "'auto' or a finite number >= 0 (m)")
+            object.__setattr__(self, "range_margin", float(m))
         require(
             self.vessel.center_b == (0.0, 0.0, 0.0),
             "vessel.center_b",
@@ -120,6 +143,12 @@ class SafetyFilterConfig(Config):
         """The Vessel config centred for ``env`` (``center_b``, else its cloud origin)."""
         center = self.center_b if self.center_b is not None else cloud_origin_b(env)
         return replace(self.vessel, center_b=center)
+
+    def range_margin_for(self, env: Any) -> float:
+        """The range margin for ``env``, m (``"auto"``: k times its declared noise std)."""
+        if isinstance(self.range_margin, str):  # "auto", the only string allowed
+            return self.range_margin_k * range_noise_std(env)
+        return self.range_margin
 
 
 def hold_check_for(
@@ -297,6 +326,9 @@ class SafetyFilterCore:
         src = cloud_source if cloud_source is not None else cfg.cloud_source
         self._cloud_source = CloudSource(src, cfg.cloud_key, cfg.mask_key)
         self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key)
+        self.range_margin = cfg.range_margin_for(env)
+        """m, how far every point is moved toward the sensor (``config.range_margin``)."""
+        self._ray_origin = cloud_origin_b(env)
         self._velocity: np.ndarray | None = None
         self._cloud: np.ndarray | None = None
         self.last: dict[str, Any] | None = None
@@ -304,11 +336,21 @@ class SafetyFilterCore:
 
     def observe(self, env: Any, obs: Any, info: dict[str, Any], reset: bool = False) -> None:
         """Read the cloud, scan health and velocity of a transition (``reset``: a new one)."""
-        self._cloud = self._cloud_source(env, obs, info)
+        raw = self._cloud_source(env, obs, info)
+        self._cloud = shorten_rays(raw, self._ray_origin, self.range_margin)
         self._watchdog.observe(info, reset=reset)
         self._velocity = velocity_from_info(info)
         if reset:
             self.last = None
+
+    @property
+    def cloud(self) -> np.ndarray | None:
+        """``(K, 3)`` m, body frame: the latest cloud as the barrier sees it.
+
+        The env's cloud with its rays shortened by ``range_margin``; None before the first
+        :meth:`observe`.
+        """
+        return self._cloud
 
     def filter(self, action: Any) -> np.ndarray:
         """The safe action for the latest cloud (:meth:`observe` must have been called).

@@ -26,8 +26,8 @@ from gymnasium import spaces
 
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
 from pcbf_gym.config import coerce, replace
-from pcbf_gym.sensors.point_cloud import as_points
-from pcbf_gym.wrappers.cloud_source import control_period, velocity_from_info
+from pcbf_gym.sensors.point_cloud import as_points, shorten_rays
+from pcbf_gym.wrappers.cloud_source import cloud_origin_b, control_period, velocity_from_info
 from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, check_cloud_size, hold_check_for
 from pcbf_gym.wrappers.scan_watchdog import ScanWatchdog
 
@@ -105,8 +105,16 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         self._cloud: tuple[np.ndarray, np.ndarray] | None = None
         self._last: dict[str, np.ndarray] | None = None
         self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key, self.num_envs)
+        self.range_margin = cfg.range_margin_for(env)
+        """m, how far every point is moved toward the sensor (``config.range_margin``)."""
+        self._ray_origin = cloud_origin_b(env)
 
     def _read(self, obs: Any, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """``(B, N, 3)`` clouds (rays shortened by ``range_margin``) and their ``(B, N)`` mask."""
+        pts, mask = self._read_raw(obs, info)
+        return shorten_rays(pts, self._ray_origin, self.range_margin), mask
+
+    def _read_raw(self, obs: Any, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
         if cfg.cloud_source == "obs":
             return _host(obs[cfg.cloud_key], np.float32), _host(obs[cfg.mask_key], bool)

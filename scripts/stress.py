@@ -269,23 +269,17 @@ def run_episode(
     return out
 
 
-def rss_mib() -> float:
-    """This process's resident set size now, MiB."""
-    with open("/proc/self/statm") as f:
-        pages = int(f.read().split()[1])
-    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
-
-
 def run_task(task: tuple) -> dict[str, Any]:
     """A chunk of episodes of one (policy, condition): their figures and the worker's RSS.
 
     Module-level so that worker processes can unpickle it.
     """
     policy, condition, episodes, steps, rays, substeps = task
-    rss0, t0 = rss_mib(), time.perf_counter()
+    rss0, t0 = bench.rss_mib(), time.perf_counter()
     results = [run_episode(policy, condition, e, steps, rays, substeps) for e in episodes]
+    rss1 = bench.rss_mib()
     return {"policy": policy, "condition": condition, "episodes": results, "pid": os.getpid(),
-            "rss_start": rss0, "rss_end": rss_mib(), "time": time.perf_counter() - t0}  # fmt: skip
+            "rss_start": rss0, "rss_end": rss1, "time": time.perf_counter() - t0}  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- summary
@@ -389,7 +383,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
-    rss0, t0 = rss_mib(), time.perf_counter()
+    rss0, t0 = bench.rss_mib(), time.perf_counter()
     tasks = make_tasks(args)
     chunks = list(_chunks(args, tasks))
     rows = []
@@ -413,7 +407,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     totals.update(
         first_exception=errors[0] if errors else None,
         wall_time_s=round(time.perf_counter() - t0, 1),
-        main_rss_growth_mib=round(rss_mib() - rss0, 1),
+        main_rss_growth_mib=round(bench.rss_mib() - rss0, 1),
         main_max_rss_mib=round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         **_rss_growth(chunks),
     )

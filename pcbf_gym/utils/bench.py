@@ -26,6 +26,7 @@ __all__ = [
     "print_table",
     "report",
     "ring_cloud",
+    "rss_mib",
     "timing_row",
     "write_json",
 ]
@@ -175,6 +176,13 @@ def machine_info() -> dict[str, Any]:
     except OSError:
         pass
     return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version()}
+
+
+def rss_mib() -> float:
+    """This process's resident set size now, MiB (Linux: ``/proc/self/statm``)."""
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
 def print_table(rows: Sequence[dict[str, Any]], columns: Sequence[str], title: str = "") -> None:

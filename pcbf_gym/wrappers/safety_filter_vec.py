@@ -109,6 +109,15 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         """m, how far every point is moved toward the sensor (``config.range_margin``)."""
         self._ray_origin = cloud_origin_b(env)
 
+    @property
+    def cloud(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The latest clouds as the barrier sees them; None before ``reset``.
+
+        ``(B, N, 3)`` float32 points, m, body frame (rays shortened by ``range_margin``)
+        and their ``(B, N)`` bool mask; ``N`` is the padded size the barrier is called with.
+        """
+        return self._cloud
+
     def _read(self, obs: Any, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         """``(B, N, 3)`` clouds (rays shortened by ``range_margin``) and their ``(B, N)`` mask."""
         pts, mask = self._read_raw(obs, info)

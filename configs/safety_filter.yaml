@@ -27,3 +27,5 @@ fault:                         # scan watchdog: a stale or degraded scan
   max_invalid_fraction: 0.5    # degraded: more invalid rays / all rays than this
   slow_speed: 0.2              # m/s, linear speed cap of policy slow
   control_dt: null             # s; null: the env's (env.unwrapped.dt / config.control_dt)
+range_margin: auto             # m, rays shortened toward the sensor; auto: k * env's range_noise_std
+range_margin_k: 3.0            # k of auto (a Gaussian range reads > 3 std too long on 0.13 % of rays)

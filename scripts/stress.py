@@ -24,7 +24,7 @@ The sensing and actuation conditions:
 
 The filter is built as a user would build it (``VesselSafetyFilter(env)``): its default
 ``range_margin="auto"`` shortens every ray by 3 times the env's declared range-noise std
-(0.09 m under ``noisy``, 0 elsewhere).
+(0.09 m under ``noisy``, 0 elsewhere); ``--range-margin`` sets it instead (0: off).
 
 Per (policy, condition) it reports: contacts (``info["collision"]``); the worst ``h``
 over ``--substeps`` sub-times of every hold, computed here independently of the
@@ -55,6 +55,7 @@ Usage:
     python scripts/stress.py --episodes 22 --workers 2 --json stress.json
     python scripts/stress.py --episodes 1 --steps 20 --rays 64 \
         --policies kamikaze forward --conditions nominal stale
+    python scripts/stress.py --episodes 11 --conditions noisy --range-margin 0
 """
 
 from __future__ import annotations
@@ -76,12 +77,12 @@ import numpy as np
 
 import pcbf_gym  # noqa: F401  (registers the envs)
 from pcbf_gym.benchmark.executors import run_tasks
-from pcbf_gym.config import replace
+from pcbf_gym.config import ConfigError, replace
 from pcbf_gym.robots.kinematic import hold_poses
 from pcbf_gym.sensors.lidar import Lidar
 from pcbf_gym.utils import bench
 from pcbf_gym.utils.frames import to_body
-from pcbf_gym.wrappers import VesselSafetyFilter
+from pcbf_gym.wrappers import SafetyFilterConfig, VesselSafetyFilter
 from pcbf_gym.wrappers.sensor_faults import FrozenScan
 
 POLICIES = ("kamikaze", "kamikaze_spin", "corners", "spin_sideways", "forward")
@@ -158,15 +159,17 @@ def policy_action(
 _ENVS: dict[tuple, VesselSafetyFilter] = {}  # per worker process: built once, reused
 
 
-def _filtered_env(condition: str, wall: bool, rays: int) -> VesselSafetyFilter:
-    key = (condition, wall, rays)
+def _filtered_env(
+    condition: str, wall: bool, rays: int, range_margin: float | str
+) -> VesselSafetyFilter:
+    key = (condition, wall, rays, range_margin)
     if key not in _ENVS:
         kw = {k: dict(v) for k, v in CONDITIONS[condition].items()}
         kw["lidar"] = {"n_rays": rays, **kw.get("lidar", {})}
         env = gym.make("pcbf_gym/Go2NavWall-v0" if wall else "pcbf_gym/Go2Nav-v0", **kw)
         if condition == "stale":
             env = FrozenScan(env, FREEZE_AFTER)
-        _ENVS[key] = VesselSafetyFilter(env, timing=False)
+        _ENVS[key] = VesselSafetyFilter(env, timing=False, range_margin=range_margin)
     return _ENVS[key]
 
 
@@ -212,8 +215,9 @@ def _hold_h_min(env: VesselSafetyFilter, cloud: np.ndarray, u: np.ndarray, v0: A
 
 
 def run_episode(
-    policy: str, condition: str, episode: int, steps: int, rays: int, substeps: int
-) -> dict[str, Any]:
+    policy: str, condition: str, episode: int, steps: int, rays: int, substeps: int,
+    range_margin: float | str = "auto",
+) -> dict[str, Any]:  # fmt: skip
     """One episode's figures (see the module docstring); never raises."""
     world = world_of(episode)
     out = {"contacts": 0, "h_hold_min": math.inf, "h_true_min": math.inf,
@@ -222,7 +226,7 @@ def run_episode(
            "fault_first_bad": 0, "steps": 0, "error": None}  # fmt: skip
     step = -1
     try:
-        env = _filtered_env(condition, world == "wall", rays)
+        env = _filtered_env(condition, world == "wall", rays, range_margin)
         true_scan = TrueScan(env) if condition in TRUE_SCAN else None
         tau = float(env.unwrapped.command_lag_tau)
         margin = env.hold.margin
@@ -274,9 +278,9 @@ def run_task(task: tuple) -> dict[str, Any]:
 
     Module-level so that worker processes can unpickle it.
     """
-    policy, condition, episodes, steps, rays, substeps = task
+    policy, condition, episodes, *settings = task
     rss0, t0 = bench.rss_mib(), time.perf_counter()
-    results = [run_episode(policy, condition, e, steps, rays, substeps) for e in episodes]
+    results = [run_episode(policy, condition, e, *settings) for e in episodes]
     rss1 = bench.rss_mib()
     return {"policy": policy, "condition": condition, "episodes": results, "pid": os.getpid(),
             "rss_start": rss0, "rss_end": rss1, "time": time.perf_counter() - t0}  # fmt: skip
@@ -334,7 +338,8 @@ def make_tasks(args: argparse.Namespace) -> list[tuple]:
         for condition in args.conditions:
             for start in range(0, args.episodes, args.chunk):
                 episodes = tuple(range(start, min(start + args.chunk, args.episodes)))
-                tasks.append((policy, condition, episodes, args.steps, args.rays, args.substeps))
+                settings = (args.steps, args.rays, args.substeps, args.range_margin)
+                tasks.append((policy, condition, episodes, *settings))
     return tasks
 
 
@@ -361,6 +366,11 @@ def markdown_table(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _margin(text: str) -> float | str:
+    """``--range-margin``: ``"auto"`` or a number of metres (the filter checks its range)."""
+    return text if text == "auto" else float(text)
+
+
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--episodes", type=int, default=11, help="per (policy, condition)")
@@ -371,6 +381,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--chunk", type=int, default=11, help="episodes per task")
     p.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
     p.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS)
+    p.add_argument("--range-margin", type=_margin, default="auto",
+                   help="the filter's range_margin, m, or 'auto' (its default: 3 std of the "
+                   "env's range noise); 0 shows what the margin buys")  # fmt: skip
     p.add_argument("--json", help="write the rows, totals and machine facts here")
     args = p.parse_args(argv)
     for name in ("episodes", "steps", "rays", "workers", "chunk"):
@@ -378,6 +391,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
             p.error(f"--{name} must be >= 1, got {getattr(args, name)}")
     if args.substeps < 10:
         p.error(f"--substeps must be >= 10, got {args.substeps}")
+    try:
+        SafetyFilterConfig(range_margin=args.range_margin)
+    except ConfigError as err:
+        p.error(f"--range-margin: {err}")
     return args
 
 
@@ -414,8 +431,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(markdown_table(rows))
     print("\n" + ", ".join(f"{k}={v}" for k, v in totals.items()))
     if args.json:
-        config = {k: getattr(args, k) for k in ("episodes", "steps", "rays", "substeps",
-                                                "workers", "policies", "conditions")}  # fmt: skip
+        names = ("episodes", "steps", "rays", "substeps", "workers", "range_margin", "policies",
+                 "conditions")  # fmt: skip
+        config = {k: getattr(args, k) for k in names}
         doc = {"machine": bench.machine_info(), "config": config, "rows": rows, "totals": totals}
         with open(args.json, "w") as f:
             json.dump(doc, f, indent=1)

@@ -61,6 +61,8 @@ def test_tiny_run_writes_the_report_and_passes(run_script, tmp_path):
 def test_bad_arguments_are_rejected(run_script):
     proc = run_script("stress.py", "--episodes", 0)
     assert proc.returncode == 2 and "--episodes" in proc.stderr
+    proc = run_script("stress.py", "--range-margin", -0.1)
+    assert proc.returncode == 2 and "range_margin" in proc.stderr
 
 
 def test_frozen_scan_repeats_the_old_cloud_and_stamp(stress):

@@ -98,14 +98,14 @@ class SafetyFilterConfig(Config):
             ``o + (p - o) max(0, 1 - range_margin / |p - o|)`` with ``o`` the env's
             ``cloud_origin_b`` (body frame; see
             :func:`~pcbf_gym.sensors.point_cloud.shorten_rays`). A range that errs by at
-            most the margin then lies no nearer the truth than the filter assumes.
+            most the margin is then never farther than the true surface.
             ``"auto"`` (default): ``range_margin_k`` times the env's declared
             ``range_noise_std`` (0 for an env with exact ranges, or one that declares
             none, which leaves the filter exactly as without a margin). A number >= 0
             sets it directly (0: off).
         range_margin_k: The multiple of the range-noise std that ``"auto"`` uses
-            (default 3: a Gaussian range error exceeds it on 0.13 % of the rays, on
-            the side that matters).
+            (default 3: a Gaussian range reads more than 3 std too long, the side
+            that hides an obstacle, on 0.13 % of the rays).
     """
 
     vessel: VesselConfig = field(default_factory=VesselConfig)

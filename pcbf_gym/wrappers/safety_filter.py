@@ -17,6 +17,11 @@ and ``filter_time`` (s). With the inter-sample check on (default) also ``h_hold_
 (min of ``h`` over the hold's sub-times) and ``hold_status`` (``"pass"``,
 ``"tightened"`` or ``"fallback"``; ``fallback`` is then True too).
 
+**Range noise** (``config.range_margin``): before the barrier sees the cloud, every
+point is moved toward the sensor (``cloud_origin_b``) along its ray by the margin
+(default ``"auto"``: 3 std of the env's declared ``range_noise_std``, 0 for exact
+ranges), so ranges that read up to that much too long still keep the true surface safe.
+
 **Inter-sample safety** (``config.intersample``, :mod:`pcbf_gym.cbf.intersample`): the
 QP's command is checked over the whole hold, not only at the sample: the filter's cloud
 is moved by the predicted motion of the command (exact arcs; the env's first-order lag

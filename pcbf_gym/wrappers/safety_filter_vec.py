@@ -7,8 +7,10 @@ the action box are re-solved exactly, one by one, by the bounded
 
 Clouds come from the batched observation (``cloud_source="obs"``: ``obs["points"]``
 ``(B, N, 3)`` with ``obs["mask"]`` ``(B, N)``) or from ``info["points_b"]`` (one cloud
-per env, padded into a batch). ``info["safety"]`` holds ``(B,)`` arrays: ``h``,
-``intervened``, ``fallback``, ``intervention``, ``fault`` (str per env, as
+per env, padded into a batch); the config's ``range_margin`` shortens their rays as in
+:class:`~pcbf_gym.wrappers.VesselSafetyFilter` (the same formula on the padded batch).
+``info["safety"]`` holds ``(B,)`` arrays: ``h``, ``intervened``, ``fallback``,
+``intervention``, ``fault`` (str per env, as
 :class:`~pcbf_gym.wrappers.VesselSafetyFilter`'s), and ``(B, 3)`` ``u_ref``, ``u_safe``
 (after the ``fault.policy``); with the inter-sample check (on by default, as in
 :class:`VesselSafetyFilter`: all envs' holds in one vectorised evaluation, the Warp

@@ -22,15 +22,28 @@ The sensing and actuation conditions:
 - ``blind``: every ray dropped;
 - ``stale``: the scan freezes after ``FREEZE_AFTER`` steps (:class:`FrozenScan`).
 
+The filter is built as a user would build it (``VesselSafetyFilter(env)``): its default
+``range_margin="auto"`` shortens every ray by 3 times the env's declared range-noise std
+(0.09 m under ``noisy``, 0 elsewhere); ``--range-margin`` sets it instead (0: off).
+
 Per (policy, condition) it reports: contacts (``info["collision"]``); the worst ``h``
-over ``--substeps`` sub-times of every hold (``h_hold_min``; ``h_verified_min`` over
-the holds whose command the filter's check did not flag ``fallback``, counted in
-``fallbacks``; ``below_bound`` counts the verified holds whose ``h`` fell more than
-``BOUND_TOL`` below ``min(h0, margin)``, the check's guarantee), computed here
-independently of the filter's own check (the cloud the filter used, moved by the exact
-arc of the applied command ``info["safety"]["u_safe"]`` with the env's lag, through
+over ``--substeps`` sub-times of every hold, computed here independently of the
+filter's own check (a cloud moved by the exact arc of the applied command
+``info["safety"]["u_safe"]`` with the env's lag, through
 :func:`pcbf_gym.robots.kinematic.hold_poses`, and the filter's barrier on each moved
-cloud); the minimum clearance ``info["min_obstacle_distance"]``; fault steps (a truthy
+cloud), on two clouds:
+
+- ``h_hold_min``: the cloud the filter used (the measured scan, rays shortened by the
+  range margin): what the filter's check promises about. ``h_verified_min`` is the same
+  over the holds whose command the check did not flag ``fallback``, counted in
+  ``fallbacks``; ``below_bound`` counts the verified holds whose ``h`` fell more than
+  ``BOUND_TOL`` below ``min(h0, margin)``, the check's guarantee;
+- ``h_true_min``: the true geometry: a second scan at the same pose by a noise-free,
+  dropout-free twin of the env's LiDAR (same rays, same MuJoCo model and data,
+  :class:`TrueScan`), not shortened. Under ``noisy``, ``blind`` and ``stale`` it is
+  measured; elsewhere the filter's cloud is that very scan, so it equals ``h_hold_min``.
+
+Then: the minimum clearance ``info["min_obstacle_distance"]``; fault steps (a truthy
 ``info["safety"]["fault"]``), the largest applied ``|u|`` on them and the episodes whose
 first fault step applied ``|u| > 0.05``; unexpected exceptions (count and the first
 message with its policy, condition, world and step); and the workers' RSS growth.
@@ -42,6 +55,7 @@ Usage:
     python scripts/stress.py --episodes 22 --workers 2 --json stress.json
     python scripts/stress.py --episodes 1 --steps 20 --rays 64 \
         --policies kamikaze forward --conditions nominal stale
+    python scripts/stress.py --episodes 11 --conditions noisy --range-margin 0
 """
 
 from __future__ import annotations
@@ -63,10 +77,12 @@ import numpy as np
 
 import pcbf_gym  # noqa: F401  (registers the envs)
 from pcbf_gym.benchmark.executors import run_tasks
+from pcbf_gym.config import ConfigError, replace
 from pcbf_gym.robots.kinematic import hold_poses
+from pcbf_gym.sensors.lidar import Lidar
 from pcbf_gym.utils import bench
 from pcbf_gym.utils.frames import to_body
-from pcbf_gym.wrappers import VesselSafetyFilter
+from pcbf_gym.wrappers import SafetyFilterConfig, VesselSafetyFilter
 from pcbf_gym.wrappers.sensor_faults import FrozenScan
 
 POLICIES = ("kamikaze", "kamikaze_spin", "corners", "spin_sideways", "forward")
@@ -86,6 +102,8 @@ STOP_TOL = 0.05
 PAPER_WORLDS = 10
 CORNER_PERIOD = 5
 SPIN_RATE = 2.0
+#: Conditions whose filter cloud can differ from the true scan: ``h_true_min`` measured.
+TRUE_SCAN = ("noisy", "blind", "stale")
 #: Slack of the ``below_bound`` test (the sub-times' ``h`` vs ``min(h0, margin)``).
 BOUND_TOL = 1e-3
 
@@ -110,7 +128,7 @@ def policy_action(
     Args:
         name: One of :data:`POLICIES`.
         step: Step index in the episode (0-based).
-        points_b: ``(K, 3)`` cloud the filter will use, m, body frame.
+        points_b: ``(K, 3)`` the env's cloud (as the policy sees it), m, body frame.
         high: ``(3,)`` upper action bounds (the box is symmetric), m/s, m/s, rad/s.
         rng: The episode's generator (corners, signs).
         state: Per-episode scratch (the current corner, the signs).
@@ -141,16 +159,44 @@ def policy_action(
 _ENVS: dict[tuple, VesselSafetyFilter] = {}  # per worker process: built once, reused
 
 
-def _filtered_env(condition: str, wall: bool, rays: int) -> VesselSafetyFilter:
-    key = (condition, wall, rays)
+def _filtered_env(
+    condition: str, wall: bool, rays: int, range_margin: float | str
+) -> VesselSafetyFilter:
+    key = (condition, wall, rays, range_margin)
     if key not in _ENVS:
         kw = {k: dict(v) for k, v in CONDITIONS[condition].items()}
         kw["lidar"] = {"n_rays": rays, **kw.get("lidar", {})}
         env = gym.make("pcbf_gym/Go2NavWall-v0" if wall else "pcbf_gym/Go2Nav-v0", **kw)
         if condition == "stale":
             env = FrozenScan(env, FREEZE_AFTER)
-        _ENVS[key] = VesselSafetyFilter(env, timing=False)
+        _ENVS[key] = VesselSafetyFilter(env, timing=False, range_margin=range_margin)
     return _ENVS[key]
+
+
+class TrueScan:
+    """The noise-free, dropout-free cloud at the robot's current pose.
+
+    A twin of the env's LiDAR (same ray pattern, range limits and ground removal, no
+    noise, no dropout) cast on the env's own MuJoCo model and data, so it sees the scene
+    the env's scan saw, at the same pose, minus the sensor's errors.
+
+    Args:
+        env: A (wrapped) ``Go2NavEnv``.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        self._env = env.unwrapped
+        cfg = self._env.lidar.config
+        self._lidar = Lidar(replace(cfg, range_noise_std=0.0, dropout_prob=0.0))
+        self._bound: tuple[Any, Any] | None = None
+
+    def __call__(self) -> np.ndarray:
+        """``(K, 3)`` float32, m, body frame: the valid hits of a scan now."""
+        env = self._env
+        if self._bound != (env.model, env.data):  # a reset may rebuild the scene's model
+            self._lidar.bind(env.model, env.data, body=env.robot.root_body)
+            self._bound = (env.model, env.data)
+        return self._lidar.scan().hits_b()
 
 
 def world_of(episode: int) -> str:
@@ -169,17 +215,19 @@ def _hold_h_min(env: VesselSafetyFilter, cloud: np.ndarray, u: np.ndarray, v0: A
 
 
 def run_episode(
-    policy: str, condition: str, episode: int, steps: int, rays: int, substeps: int
-) -> dict[str, Any]:
+    policy: str, condition: str, episode: int, steps: int, rays: int, substeps: int,
+    range_margin: float | str = "auto",
+) -> dict[str, Any]:  # fmt: skip
     """One episode's figures (see the module docstring); never raises."""
     world = world_of(episode)
-    out = {"contacts": 0, "h_hold_min": math.inf, "h_verified_min": math.inf, "fallbacks": 0,
-           "below_bound": 0,
+    out = {"contacts": 0, "h_hold_min": math.inf, "h_true_min": math.inf,
+           "h_verified_min": math.inf, "fallbacks": 0, "below_bound": 0,
            "min_clearance": math.inf, "fault_steps": 0, "fault_u_max": 0.0,
            "fault_first_bad": 0, "steps": 0, "error": None}  # fmt: skip
     step = -1
     try:
-        env = _filtered_env(condition, world == "wall", rays)
+        env = _filtered_env(condition, world == "wall", rays, range_margin)
+        true_scan = TrueScan(env) if condition in TRUE_SCAN else None
         tau = float(env.unwrapped.command_lag_tau)
         margin = env.hold.margin
         high = env.action_space.high.astype(np.float64)
@@ -190,13 +238,17 @@ def run_episode(
         state: dict[str, Any] = {}
         faulted = False
         for step in range(steps):
-            cloud, v0 = np.asarray(info["points_b"], np.float64), info["velocity_b"]
-            action = policy_action(policy, step, cloud, high, rng, state)
+            v0 = info["velocity_b"]
+            cloud = np.asarray(env.core.cloud, np.float64)  # what the filter's barrier sees
+            truth = None if true_scan is None else true_scan().astype(np.float64)
+            action = policy_action(policy, step, info["points_b"], high, rng, state)
             _, _, term, trunc, info = env.step(action)
             s = info["safety"]
             u = s["u_safe"].astype(np.float64)
             h = _hold_h_min(env, cloud, u, v0, tau, substeps)
+            h_true = h if truth is None else _hold_h_min(env, truth, u, v0, tau, substeps)
             out["h_hold_min"] = min(out["h_hold_min"], h)
+            out["h_true_min"] = min(out["h_true_min"], h_true)
             if s.get("hold_status") == "fallback":
                 out["fallbacks"] += 1
             else:  # the commands the filter's check verified
@@ -221,23 +273,17 @@ def run_episode(
     return out
 
 
-def rss_mib() -> float:
-    """This process's resident set size now, MiB."""
-    with open("/proc/self/statm") as f:
-        pages = int(f.read().split()[1])
-    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
-
-
 def run_task(task: tuple) -> dict[str, Any]:
     """A chunk of episodes of one (policy, condition): their figures and the worker's RSS.
 
     Module-level so that worker processes can unpickle it.
     """
-    policy, condition, episodes, steps, rays, substeps = task
-    rss0, t0 = rss_mib(), time.perf_counter()
-    results = [run_episode(policy, condition, e, steps, rays, substeps) for e in episodes]
+    policy, condition, episodes, *settings = task
+    rss0, t0 = bench.rss_mib(), time.perf_counter()
+    results = [run_episode(policy, condition, e, *settings) for e in episodes]
+    rss1 = bench.rss_mib()
     return {"policy": policy, "condition": condition, "episodes": results, "pid": os.getpid(),
-            "rss_start": rss0, "rss_end": rss_mib(), "time": time.perf_counter() - t0}  # fmt: skip
+            "rss_start": rss0, "rss_end": rss1, "time": time.perf_counter() - t0}  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- summary
@@ -255,6 +301,7 @@ def summarize(policy: str, condition: str, episodes: list[dict[str, Any]]) -> di
         "steps": sum(e["steps"] for e in episodes),
         "contacts": sum(e["contacts"] for e in episodes),
         "h_hold_min": _finite(min(e["h_hold_min"] for e in episodes)),
+        "h_true_min": _finite(min(e["h_true_min"] for e in episodes)),
         "h_verified_min": _finite(min(e["h_verified_min"] for e in episodes)),
         "fallbacks": sum(e["fallbacks"] for e in episodes),
         "below_bound": sum(e["below_bound"] for e in episodes),
@@ -291,7 +338,8 @@ def make_tasks(args: argparse.Namespace) -> list[tuple]:
         for condition in args.conditions:
             for start in range(0, args.episodes, args.chunk):
                 episodes = tuple(range(start, min(start + args.chunk, args.episodes)))
-                tasks.append((policy, condition, episodes, args.steps, args.rays, args.substeps))
+                settings = (args.steps, args.rays, args.substeps, args.range_margin)
+                tasks.append((policy, condition, episodes, *settings))
     return tasks
 
 
@@ -303,8 +351,8 @@ def _chunks(args: argparse.Namespace, tasks: Sequence[tuple]) -> Iterator[dict[s
 
 
 COLUMNS = (
-    "policy", "condition", "episodes", "steps", "contacts", "h_hold_min", "h_verified_min",
-    "fallbacks", "below_bound", "min_clearance", "fault_steps", "fault_u_max",
+    "policy", "condition", "episodes", "steps", "contacts", "h_hold_min", "h_true_min",
+    "h_verified_min", "fallbacks", "below_bound", "min_clearance", "fault_steps", "fault_u_max",
     "fault_first_bad", "exceptions",
 )  # fmt: skip
 
@@ -318,6 +366,11 @@ def markdown_table(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _margin(text: str) -> float | str:
+    """``--range-margin``: ``"auto"`` or a number of metres (the filter checks its range)."""
+    return text if text == "auto" else float(text)
+
+
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--episodes", type=int, default=11, help="per (policy, condition)")
@@ -328,6 +381,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--chunk", type=int, default=11, help="episodes per task")
     p.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
     p.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS)
+    p.add_argument("--range-margin", type=_margin, default="auto",
+                   help="the filter's range_margin, m, or 'auto' (its default: 3 std of the "
+                   "env's range noise); 0 shows what the margin buys")  # fmt: skip
     p.add_argument("--json", help="write the rows, totals and machine facts here")
     args = p.parse_args(argv)
     for name in ("episodes", "steps", "rays", "workers", "chunk"):
@@ -335,12 +391,16 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
             p.error(f"--{name} must be >= 1, got {getattr(args, name)}")
     if args.substeps < 10:
         p.error(f"--substeps must be >= 10, got {args.substeps}")
+    try:
+        SafetyFilterConfig(range_margin=args.range_margin)
+    except ConfigError as err:
+        p.error(f"--range-margin: {err}")
     return args
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
-    rss0, t0 = rss_mib(), time.perf_counter()
+    rss0, t0 = bench.rss_mib(), time.perf_counter()
     tasks = make_tasks(args)
     chunks = list(_chunks(args, tasks))
     rows = []
@@ -364,15 +424,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     totals.update(
         first_exception=errors[0] if errors else None,
         wall_time_s=round(time.perf_counter() - t0, 1),
-        main_rss_growth_mib=round(rss_mib() - rss0, 1),
+        main_rss_growth_mib=round(bench.rss_mib() - rss0, 1),
         main_max_rss_mib=round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         **_rss_growth(chunks),
     )
     print(markdown_table(rows))
     print("\n" + ", ".join(f"{k}={v}" for k, v in totals.items()))
     if args.json:
-        config = {k: getattr(args, k) for k in ("episodes", "steps", "rays", "substeps",
-                                                "workers", "policies", "conditions")}  # fmt: skip
+        names = ("episodes", "steps", "rays", "substeps", "workers", "range_margin", "policies",
+                 "conditions")  # fmt: skip
+        config = {k: getattr(args, k) for k in names}
         doc = {"machine": bench.machine_info(), "config": config, "rows": rows, "totals": totals}
         with open(args.json, "w") as f:
             json.dump(doc, f, indent=1)

@@ -7,8 +7,10 @@ the action box are re-solved exactly, one by one, by the bounded
 
 Clouds come from the batched observation (``cloud_source="obs"``: ``obs["points"]``
 ``(B, N, 3)`` with ``obs["mask"]`` ``(B, N)``) or from ``info["points_b"]`` (one cloud
-per env, padded into a batch). ``info["safety"]`` holds ``(B,)`` arrays: ``h``,
-``intervened``, ``fallback``, ``intervention``, ``fault`` (str per env, as
+per env, padded into a batch); the config's ``range_margin`` shortens their rays as in
+:class:`~pcbf_gym.wrappers.VesselSafetyFilter` (the same formula on the padded batch).
+``info["safety"]`` holds ``(B,)`` arrays: ``h``, ``intervened``, ``fallback``,
+``intervention``, ``fault`` (str per env, as
 :class:`~pcbf_gym.wrappers.VesselSafetyFilter`'s), and ``(B, 3)`` ``u_ref``, ``u_safe``
 (after the ``fault.policy``); with the inter-sample check (on by default, as in
 :class:`VesselSafetyFilter`: all envs' holds in one vectorised evaluation, the Warp
@@ -26,8 +28,8 @@ from gymnasium import spaces
 
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
 from pcbf_gym.config import coerce, replace
-from pcbf_gym.sensors.point_cloud import as_points
-from pcbf_gym.wrappers.cloud_source import control_period, velocity_from_info
+from pcbf_gym.sensors.point_cloud import as_points, shorten_rays
+from pcbf_gym.wrappers.cloud_source import cloud_origin_b, control_period, velocity_from_info
 from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, check_cloud_size, hold_check_for
 from pcbf_gym.wrappers.scan_watchdog import ScanWatchdog
 
@@ -105,8 +107,25 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         self._cloud: tuple[np.ndarray, np.ndarray] | None = None
         self._last: dict[str, np.ndarray] | None = None
         self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key, self.num_envs)
+        self.range_margin = cfg.range_margin_for(env)
+        """m, how far every point is moved toward the sensor (``config.range_margin``)."""
+        self._ray_origin = cloud_origin_b(env)
+
+    @property
+    def cloud(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The latest clouds as the barrier sees them; None before ``reset``.
+
+        ``(B, N, 3)`` float32 points, m, body frame (rays shortened by ``range_margin``)
+        and their ``(B, N)`` bool mask; ``N`` is the padded size the barrier is called with.
+        """
+        return self._cloud
 
     def _read(self, obs: Any, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """``(B, N, 3)`` clouds (rays shortened by ``range_margin``) and their ``(B, N)`` mask."""
+        pts, mask = self._read_raw(obs, info)
+        return shorten_rays(pts, self._ray_origin, self.range_margin), mask
+
+    def _read_raw(self, obs: Any, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
         if cfg.cloud_source == "obs":
             return _host(obs[cfg.cloud_key], np.float32), _host(obs[cfg.mask_key], bool)

@@ -77,11 +77,12 @@ import numpy as np
 
 import pcbf_gym  # noqa: F401  (registers the envs)
 from pcbf_gym.benchmark.executors import run_tasks
+from pcbf_gym.cbf import Vessel
 from pcbf_gym.config import ConfigError, replace
 from pcbf_gym.robots.kinematic import hold_poses
 from pcbf_gym.sensors.lidar import Lidar
 from pcbf_gym.utils import bench
-from pcbf_gym.utils.frames import to_body
+from pcbf_gym.utils.frames import to_body_poses
 from pcbf_gym.wrappers import SafetyFilterConfig, VesselSafetyFilter
 from pcbf_gym.wrappers.sensor_faults import FrozenScan
 
@@ -211,7 +212,10 @@ def _hold_h_min(env: VesselSafetyFilter, cloud: np.ndarray, u: np.ndarray, v0: A
     if len(cloud) == 0:
         return math.inf
     poses = hold_poses(u, env.unwrapped.dt, substeps, v0, tau)
-    return min(float(env.barrier(to_body(cloud, pose)).h) for pose in poses)
+    moved = to_body_poses(np.asarray(cloud)[None], np.asarray(poses)[None])[0]
+    if isinstance(env.barrier, Vessel):  # every sub-time in one batched evaluation
+        return float(np.min(env.barrier.batch(moved).h))
+    return min(float(env.barrier(m).h) for m in moved)
 
 
 def run_episode(

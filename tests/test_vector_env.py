@@ -332,3 +332,39 @@ def test_bench_script_writes_rows(tmp_path, run_script):
     assert all(r["steps_per_s"] > 0 and r["body"] == "kinematic" for r in rows.values())
     bad = run_script("bench_vec_env.py", "--num-envs", "0")
     assert bad.returncode != 0 and "--num-envs" in bad.stderr
+
+
+def _cuda_available() -> bool:
+    import warp as wp
+
+    return torch.cuda.is_available() and wp.is_cuda_available()
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not _cuda_available(), reason="needs a CUDA device (torch and Warp)")
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+def test_cuda_env_matches_cpu_env(mode):
+    """The CUDA batched env (and its filter) gives the CPU env's scans and outcomes."""
+    from pcbf_gym.wrappers import VesselSafetyFilterVec
+
+    kw = {"max_episode_steps": 30, "lidar": {"n_rays": 256}}
+
+    def make(dev: str) -> VesselSafetyFilterVec:
+        env = Go2NavVecEnv(8, device=dev, autoreset_mode=mode, **kw)
+        return VesselSafetyFilterVec(env, backend="warp", device=dev, timing=False)
+
+    envs = {dev: make(dev) for dev in ("cpu", "cuda")}
+    obs = {dev: env.reset(seed=4)[0] for dev, env in envs.items()}
+    assert obs["cuda"]["goal"].device.type == "cuda"
+    rng = np.random.default_rng(0)
+    box = envs["cpu"].single_action_space
+    for _ in range(60):
+        a = rng.uniform(box.low, box.high, (8, 3)).astype(np.float32)
+        out = {dev: env.step(a) for dev, env in envs.items()}
+        (oc, rc, tc, trc, ic), (og, rg, tg, trg, ig) = out["cpu"], out["cuda"]
+        for k in oc:
+            np.testing.assert_allclose(og[k].cpu().numpy(), oc[k].numpy(), atol=1e-4)
+        np.testing.assert_allclose(rg.cpu().numpy(), rc.numpy(), atol=1e-4)
+        assert torch.equal(tg.cpu(), tc) and torch.equal(trg.cpu(), trc)
+        np.testing.assert_allclose(ig["safety"]["u_safe"], ic["safety"]["u_safe"], atol=1e-4)
+        assert not bool(ic["collision"].any()) and not bool(ig["collision"].cpu().any())

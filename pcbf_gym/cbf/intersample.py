@@ -59,6 +59,7 @@ from pcbf_gym.cbf.vessel import Vessel
 from pcbf_gym.config import Config, NonNegative, Positive, PositiveInt
 from pcbf_gym.robots.kinematic import hold_poses, lag_gains
 from pcbf_gym.utils.checks import nonnegative, positive, require
+from pcbf_gym.utils.frames import to_body_poses
 
 __all__ = [
     "ESCAPE_STEPS",
@@ -211,7 +212,7 @@ class HoldCheck:
         self, p: NDArray[np.float64], m: NDArray[np.bool_], poses: NDArray[np.float64]
     ) -> NDArray[np.float64]:
         """A Warp Vessel (one batched launch) or any barrier (one call per sub-time)."""
-        moved = _moved(p, poses)
+        moved = to_body_poses(p, poses)
         if isinstance(self.barrier, Vessel):
             b, n, k = moved.shape[:3]
             res = self.barrier.batch(moved.reshape(b * n, k, 3), np.repeat(m, n, axis=0))
@@ -230,7 +231,7 @@ class HoldCheck:
     ) -> NDArray[np.float64]:
         """``(B, n)`` Vessel ``h`` over the sub-times (``counts``: the full clouds' sizes)."""
         c = self.barrier.config
-        alpha = vessel_math.growth(_moved(p, poses), self._ia, c.order, self._center)
+        alpha = vessel_math.growth(to_body_poses(p, poses), self._ia, c.order, self._center)
         alpha = np.where(m[:, None, :], alpha, np.inf)
         a_min = alpha.min(axis=2)
         empty = ~np.isfinite(a_min)
@@ -564,16 +565,3 @@ def _cloud(points_b: Any, mask: Any | None) -> tuple[NDArray[np.float64], NDArra
     require(p.ndim == 3 and p.shape[2] == 3 and m.shape == p.shape[:2], "points_b/mask",
             (p.shape, m.shape), "(B, N, 3) points and a (B, N) mask")  # fmt: skip
     return p, m
-
-
-def _moved(points: NDArray[np.float64], poses: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``(B, n, N, 3)``: static points ``(B, N, 3)`` seen from the ``(B, n, 3)`` poses.
-
-    The frames toolkit's ``to_body`` for many poses at once (points fixed in the
-    start-of-hold frame, the body at each pose).
-    """
-    c, s = np.cos(poses[..., 2])[..., None], np.sin(poses[..., 2])[..., None]
-    dx = points[:, None, :, 0] - poses[..., 0, None]
-    dy = points[:, None, :, 1] - poses[..., 1, None]
-    z = np.broadcast_to(points[:, None, :, 2], dx.shape)
-    return np.stack((c * dx + s * dy, c * dy - s * dx, z), axis=-1)

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from pcbf_gym.utils import checks
 
-__all__ = ["path_length", "quat_to_mat", "to_body", "to_world", "wrap_angle"]
+__all__ = ["path_length", "quat_to_mat", "to_body", "to_body_poses", "to_world", "wrap_angle"]
 
 
 def to_body(points_w: NDArray[np.floating], pose: NDArray[np.floating]) -> NDArray[np.float64]:
@@ -35,6 +35,26 @@ def to_body(points_w: NDArray[np.floating], pose: NDArray[np.floating]) -> NDArr
     dx, dy = p[..., 0] - pose[0], p[..., 1] - pose[1]
     p[..., 0], p[..., 1] = c * dx + s * dy, -s * dx + c * dy
     return p
+
+
+def to_body_poses(points: NDArray[np.floating], poses: NDArray[np.floating]) -> NDArray[np.float64]:
+    """:func:`to_body` for many poses at once: ``B`` clouds, each seen from ``n`` poses.
+
+    Args:
+        points: ``(B, N, 3)`` points in a frame (e.g. the body frame at the start of a
+            hold); z is copied.
+        poses: ``(B, n, 3)`` planar poses ``(x, y, yaw)`` in that frame (m, m, rad).
+
+    Returns:
+        ``(B, n, N, 3)`` float64: cloud ``b`` in the body frame of pose ``(b, j)``.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    poses = np.asarray(poses, dtype=np.float64)
+    c, s = np.cos(poses[..., 2])[..., None], np.sin(poses[..., 2])[..., None]
+    dx = points[:, None, :, 0] - poses[..., 0, None]
+    dy = points[:, None, :, 1] - poses[..., 1, None]
+    z = np.broadcast_to(points[:, None, :, 2], dx.shape)
+    return np.stack((c * dx + s * dy, c * dy - s * dx, z), axis=-1)
 
 
 def to_world(points_b: NDArray[np.floating], pose: NDArray[np.floating]) -> NDArray[np.float64]:

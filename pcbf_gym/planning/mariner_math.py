@@ -74,6 +74,7 @@ __all__ = [
     "candidate_goals",
     "choose_needle",
     "commit_needle",
+    "commit_needles",
     "needle_angles",
     "needle_scales",
     "needle_scales_batch",
@@ -520,19 +521,20 @@ def candidate_goals(
     """Each needle's candidate subgoal (``MarinerSubgoal``'s ``selection``).
 
     Args:
-        tips_xy: ``(n, 2)`` needle tips, m, body frame.
-        target_xy: ``(2,)`` target, m, body frame.
+        tips_xy: ``(..., n, 2)`` needle tips, m, body frame (``(B, n, 2)``: a batch).
+        target_xy: ``(..., 2)`` target, m, body frame.
         segment: False: the tips themselves (the paper). True: the point of each
             needle's segment (robot to tip) closest to the target.
 
     Returns:
-        ``(n, 2)`` candidates, m.
+        ``(..., n, 2)`` candidates, m.
     """
     if not segment:
         return tips_xy
-    length_sq = np.maximum((tips_xy * tips_xy).sum(axis=1), 1e-12)
-    t = np.clip(tips_xy.dot(target_xy) / length_sq, 0.0, 1.0)
-    return tips_xy * t[:, None]
+    length_sq = np.maximum((tips_xy * tips_xy).sum(axis=-1), 1e-12)
+    along = (tips_xy * np.asarray(target_xy)[..., None, :]).sum(axis=-1)
+    t = np.clip(along / length_sq, 0.0, 1.0)
+    return tips_xy * t[..., None]
 
 
 def commit_needle(
@@ -543,31 +545,50 @@ def commit_needle(
     heading_b: float | None,
     margin: float,
 ) -> int:
-    """The chosen needle, with ``MarinerSubgoal``'s commitment.
+    """One cloud's needle by :func:`commit_needles` (a batch of one); same arguments unbatched.
 
-    The best valid candidate, unless the one along the previous heading is at most
-    ``margin`` farther from the target.
+    ``goals_xy`` ``(n, 2)`` m, ``valid`` ``(n,)``, ``target_xy`` ``(2,)`` m, ``heading_b``
+    rad or None (no previous choice). Returns the index, -1 if no needle is valid.
+    """
+    heading = np.array([np.nan if heading_b is None else heading_b])
+    return int(
+        commit_needles(goals_xy[None], valid[None], target_xy[None], angles, heading, margin)[0]
+    )
+
+
+def commit_needles(
+    goals_xy: NDArray[np.float64],
+    valid: NDArray[np.bool_],
+    target_xy: NDArray[np.float64],
+    angles: NDArray[np.float64],
+    heading_b: NDArray[np.float64],
+    margin: float,
+) -> NDArray[np.intp]:
+    """The chosen needle of ``B`` clouds, with ``MarinerSubgoal``'s commitment.
+
+    Per cloud: the best valid candidate (closest to the target), unless the valid one
+    along the previous heading is at most ``margin`` farther from the target.
 
     Args:
-        goals_xy: ``(n, 2)`` :func:`candidate_goals`, m.
-        valid: ``(n,)`` needle validity.
-        target_xy: ``(2,)`` target, m.
+        goals_xy: ``(B, n, 2)`` :func:`candidate_goals`, m.
+        valid: ``(B, n)`` needle validity.
+        target_xy: ``(B, 2)`` targets, m.
         angles: ``(n,)`` needle yaws, rad, body frame.
-        heading_b: Previous subgoal's direction in the current body frame (rad), or None
-            (no previous choice).
+        heading_b: ``(B,)`` previous subgoal's direction in the current body frame
+            (rad); NaN where there is no previous choice.
         margin: m, >= 0; 0 is the paper's memoryless rule.
 
     Returns:
-        The needle index (ties to the lowest), -1 if none is valid.
+        ``(B,)`` needle indices (ties to the lowest), -1 where none is valid.
     """
-    if not valid.any():
-        return -1
-    dist = np.linalg.norm(goals_xy - target_xy, axis=1)
+    dist = np.linalg.norm(goals_xy - target_xy[:, None, :], axis=-1)
     dist[~valid] = np.inf
-    best = int(np.argmin(dist))
-    if heading_b is None or margin == 0:
-        return best
-    off = np.abs(wrap_angle(angles - heading_b))
+    best = dist.argmin(axis=-1)
+    rows = np.arange(len(best))
+    best_d = dist[rows, best]
+    off = np.abs(wrap_angle(angles[None, :] - heading_b[:, None]))
     off[~valid] = np.inf
-    keep = int(np.argmin(off))
-    return keep if dist[keep] <= dist[best] + margin else best
+    keep = off.argmin(axis=-1)
+    commit = ~np.isnan(heading_b) & (margin > 0) & (dist[rows, keep] <= best_d + margin)
+    chosen = np.where(commit, keep, best)
+    return np.where(valid.any(axis=-1), chosen, -1)

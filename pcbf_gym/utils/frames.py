@@ -25,14 +25,15 @@ def to_body(points_w: NDArray[np.floating], pose: NDArray[np.floating]) -> NDArr
     Args:
         points_w: ``(2,)`` or ``(K, >= 2)`` points; only x and y (the first two
             entries) change, further columns (e.g. z) are copied.
-        pose: ``(3,)`` pose of the body frame in the world, m, m, rad.
+        pose: ``(3,)`` pose of the body frame in the world, m, m, rad; or ``(B, 3)``,
+            one per row of ``(B, >= 2)`` points (a batch of envs, one point each).
 
     Returns:
         float64 array of the input's shape.
     """
     p = np.array(points_w, dtype=np.float64)
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    dx, dy = p[..., 0] - pose[0], p[..., 1] - pose[1]
+    x, y, c, s = _pose_parts(pose)
+    dx, dy = p[..., 0] - x, p[..., 1] - y
     p[..., 0], p[..., 1] = c * dx + s * dy, -s * dx + c * dy
     return p
 
@@ -43,10 +44,23 @@ def to_world(points_b: NDArray[np.floating], pose: NDArray[np.floating]) -> NDAr
     The inverse of :func:`to_body`; the same shapes and column rules.
     """
     p = np.array(points_b, dtype=np.float64)
-    c, s = math.cos(pose[2]), math.sin(pose[2])
+    x, y, c, s = _pose_parts(pose)
     bx, by = p[..., 0].copy(), p[..., 1].copy()
-    p[..., 0], p[..., 1] = pose[0] + c * bx - s * by, pose[1] + s * bx + c * by
+    p[..., 0], p[..., 1] = x + c * bx - s * by, y + s * bx + c * by
     return p
+
+
+def _pose_parts(pose: Any) -> tuple[Any, Any, Any, Any]:
+    """``(x, y, cos yaw, sin yaw)`` of a ``(3,)`` pose (floats) or ``(B, 3)`` poses (arrays).
+
+    One pose keeps ``math``'s scalar functions, so single-env results stay bit for bit.
+    """
+    if np.ndim(pose) == 1:
+        return pose[0], pose[1], math.cos(pose[2]), math.sin(pose[2])
+    q = np.asarray(pose, dtype=np.float64)
+    if q.ndim != 2 or q.shape[1] != 3:
+        raise ValueError(f"pose must have shape (3,) or (B, 3) (x, y, yaw), got {q.shape}")
+    return q[:, 0], q[:, 1], np.cos(q[:, 2]), np.sin(q[:, 2])
 
 
 def wrap_angle(angle: Any) -> Any:

@@ -26,31 +26,12 @@ from gymnasium import spaces
 
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
 from pcbf_gym.config import coerce, replace
-from pcbf_gym.sensors.point_cloud import as_points
+from pcbf_gym.wrappers.batched_cloud import host_array, read_batched_cloud
 from pcbf_gym.wrappers.cloud_source import control_period, velocity_from_info
 from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, check_cloud_size, hold_check_for
 from pcbf_gym.wrappers.scan_watchdog import ScanWatchdog
 
 __all__ = ["VesselSafetyFilterVec"]
-
-
-def _pad(clouds: Any) -> tuple[np.ndarray, np.ndarray]:
-    """``(B, Kmax, 3)`` points and ``(B, Kmax)`` mask from ``B`` variable-size clouds."""
-    arrays = [as_points(c) for c in clouds]
-    k = max(1, *(len(a) for a in arrays))
-    pts = np.zeros((len(arrays), k, 3), np.float32)
-    mask = np.zeros((len(arrays), k), bool)
-    for i, a in enumerate(arrays):
-        pts[i, : len(a)] = a
-        mask[i, : len(a)] = True
-    return pts, mask
-
-
-def _host(x: Any, dtype: Any) -> np.ndarray:
-    """A numpy array of ``x`` (numpy, or a torch tensor: a view on the CPU, a copy from CUDA)."""
-    if type(x).__module__.startswith("torch"):
-        x = x.detach().cpu().numpy()
-    return np.asarray(x, dtype=dtype)
 
 
 class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordConstructorArgs):
@@ -108,14 +89,8 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
 
     def _read(self, obs: Any, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
-        if cfg.cloud_source == "obs":
-            return _host(obs[cfg.cloud_key], np.float32), _host(obs[cfg.mask_key], bool)
-        if cfg.cloud_key not in info:
-            raise KeyError(f"info has no {cfg.cloud_key!r} point clouds")
-        padded_mask = info.get(f"{cfg.cloud_key}_mask")
-        if padded_mask is not None:  # a batched env's padded (B, R, 3) clouds + (B, R) mask
-            return _host(info[cfg.cloud_key], np.float32), _host(padded_mask, bool)
-        return _pad(info[cfg.cloud_key])
+        pts, mask = read_batched_cloud(cfg.cloud_source, cfg.cloud_key, cfg.mask_key, obs, info)
+        return host_array(pts, np.float32), host_array(mask, bool)
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict | None = None

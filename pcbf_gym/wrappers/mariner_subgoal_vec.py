@@ -1,0 +1,296 @@
+"""``MarinerSubgoalVec``: Mariner's preview subgoal for every env of a vector env at once.
+
+The batched :class:`~pcbf_gym.wrappers.MarinerSubgoal`: the same config
+(:class:`~pcbf_gym.wrappers.MarinerSubgoalConfig`) and, per env, the same semantics:
+a replan every ``every`` steps counted from that env's reset (an autoreset restarts the
+env's schedule and its commitment, as ``MarinerSubgoal.reset`` does), the subgoal held in
+the world frame in between, the injected ``obs["subgoal"]`` (``mode="add"``) or
+``obs["goal"]`` (``mode="replace"``), and ``info["mariner"]`` with the single wrapper's
+keys batched: ``subgoal_b`` ``(B, 2)``, ``index`` ``(B,)``, ``valid_any`` ``(B,)``,
+``updated`` ``(B,)``, ``scales`` / ``valid`` / ``angles`` ``(B, n)``, ``tips_b``
+``(B, n, 3)`` and (unless ``timing=False``) ``plan_time`` ``(B,)`` (s: the batched update
+that last planned for the env, shared by the envs it planned for).
+
+**One batch per step.** On a step where any env is due, every env's cloud goes through
+one :meth:`~pcbf_gym.planning.Mariner.batch` call (numpy, or the Warp kernels on the
+``device``) and the due envs take their rows; the commitment
+(:func:`~pcbf_gym.planning.mariner_math.candidate_goals`,
+:func:`~pcbf_gym.planning.mariner_math.commit_needles`) runs vectorised on the host over
+the ``(B, n)`` needle scales. On the Warp backend torch clouds stay tensors: they are
+copied (and shifted by ``center_b``) into fixed device buffers, so the recorded launches
+replay; the host receives only the scales and the poses.
+
+**Autoreset.** ``NEXT_STEP``: an env whose episode ended on the previous step is reset
+by this step; it gets a fresh plan from its first scan. ``SAME_STEP``: the envs marked
+in ``info["_final_obs"]`` are planned for from their new first observation;
+``info["final_obs"]`` and ``info["final_info"]`` are left as the env gave them (no
+subgoal in them).
+
+Clouds: ``cloud_source="info"`` (``info["points_b"]`` padded with
+``info["points_b_mask"]``, or per-env clouds) or ``"obs"`` (see
+:mod:`pcbf_gym.wrappers.batched_cloud`); poses: ``info["pose"]`` ``(B, 3)``
+``(x, y, yaw)``, world frame.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from pcbf_gym.config import coerce
+from pcbf_gym.planning import Mariner, mariner_math
+from pcbf_gym.utils import checks
+from pcbf_gym.utils.frames import to_body, to_world
+from pcbf_gym.wrappers.batched_cloud import SOURCES, host_array, read_batched_cloud
+from pcbf_gym.wrappers.cloud_source import cloud_origin_b
+from pcbf_gym.wrappers.mariner_subgoal import MarinerSubgoalConfig
+
+__all__ = ["MarinerSubgoalVec"]
+
+_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+
+
+def _autoreset_mode(env: gym.vector.VectorEnv) -> AutoresetMode:
+    mode = AutoresetMode(env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP))
+    checks.require(mode in _MODES, "autoreset_mode", mode, "NEXT_STEP or SAME_STEP")
+    return mode
+
+
+class _DeviceStaging:
+    """Fixed torch buffers on the planner's device that receive each step's inputs.
+
+    The Warp runtime replays its recorded launches only for inputs at the addresses it
+    recorded; the env hands out fresh tensors every step, so they are copied here.
+    """
+
+    def __init__(self, center_b: np.ndarray, device: str) -> None:
+        self._center_b = center_b.astype(np.float32)
+        self._device = device
+        self._bufs: dict[str, Any] = {}
+        self._center: Any = None
+
+    def _buffer(self, name: str, like: Any, dtype: Any) -> Any:
+        buf = self._bufs.get(name)
+        if buf is None or tuple(buf.shape) != tuple(like.shape):
+            import torch
+
+            buf = torch.empty(tuple(like.shape), dtype=dtype, device=self._device)
+            self._bufs[name] = buf
+        return buf
+
+    def __call__(self, points: Any, mask: Any, target: Any) -> tuple[Any, Any, Any]:
+        """``(points - center_b, mask as uint8, target)`` in the fixed buffers."""
+        import torch
+
+        pts = self._buffer("points", points, torch.float32)
+        if self._center is None:
+            self._center = pts.new_tensor(self._center_b)
+        pts.copy_(points)
+        pts.sub_(self._center)
+        m = self._buffer("mask", mask, torch.uint8)
+        m.copy_(mask)
+        t = self._buffer("target", target, torch.float32)
+        t.copy_(target)
+        return pts, m, t
+
+
+class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArgs):
+    """Add (or substitute) Mariner's preview subgoal in a vector env's Dict observation.
+
+    Args:
+        env: A Gymnasium ``VectorEnv`` (e.g. ``Go2NavVecEnv``) with a Dict single
+            observation holding ``goal_key``, ``info["pose"]`` and batched clouds
+            (module docstring), autoreset ``NEXT_STEP`` or ``SAME_STEP``.
+        config: :class:`MarinerSubgoalConfig`, mapping or YAML path.
+        backend: Mariner backend, ``"numpy"`` or ``"warp"``.
+        device: Where the Warp backend runs (``"cpu"``, ``"cuda[:N]"``).
+        **overrides: :class:`MarinerSubgoalConfig` fields.
+
+    Raises:
+        TypeError: If ``env`` is not a vector env, its single observation is not a Dict
+            with ``goal_key``, or ``"add"`` mode would overwrite an existing key.
+        ValueError: On an unsupported autoreset mode or cloud source.
+    """
+
+    def __init__(
+        self,
+        env: gym.vector.VectorEnv,
+        config: MarinerSubgoalConfig | dict | str | None = None,
+        backend: str = "numpy",
+        device: str = "cpu",
+        **overrides: Any,
+    ) -> None:
+        if not isinstance(env, gym.vector.VectorEnv):
+            raise TypeError(
+                f"MarinerSubgoalVec wraps a gymnasium VectorEnv, got {type(env).__name__}; "
+                "use MarinerSubgoal for a single env"
+            )
+        cfg = coerce(MarinerSubgoalConfig, config, overrides)
+        checks.one_of("cloud_source", cfg.cloud_source, SOURCES)
+        space = env.single_observation_space
+        if not isinstance(space, gym.spaces.Dict) or cfg.goal_key not in space.spaces:
+            raise TypeError(
+                f"MarinerSubgoalVec requires a Dict observation with {cfg.goal_key!r}, got {space}"
+            )
+        if cfg.mode == "add" and cfg.subgoal_key in space.spaces:
+            raise TypeError(
+                f"observation already has a {cfg.subgoal_key!r} key; choose another subgoal_key"
+            )
+        gym.utils.RecordConstructorArgs.__init__(
+            self, config=config, backend=backend, device=device, **overrides
+        )
+        gym.vector.VectorWrapper.__init__(self, env)
+        self.config = cfg
+        self.autoreset_mode = _autoreset_mode(env)
+        self.mariner = Mariner(cfg.mariner, backend=backend, device=device)
+        center = cfg.center_b if cfg.center_b is not None else cloud_origin_b(env)
+        self._center = np.asarray(center, dtype=np.float64)
+        self._staging = _DeviceStaging(self._center, self.mariner.device)
+        self._key = cfg.subgoal_key if cfg.mode == "add" else cfg.goal_key
+        if cfg.mode == "add":
+            goal = space.spaces[cfg.goal_key]
+            self.single_observation_space = gym.spaces.Dict({**space.spaces, self._key: goal})
+            self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._dtype = self.single_observation_space.spaces[self._key].dtype
+        n, k = self.num_envs, self.mariner.config.n_needles
+        self._steps = np.zeros(n, dtype=np.int64)
+        self._subgoal_w = np.zeros((n, 2))
+        self._heading_w = np.full(n, np.nan)  # NaN: no previous choice
+        self._index = np.full(n, -1, dtype=np.int64)
+        self._scales = np.zeros((n, k))
+        self._plan_time = np.zeros(n)
+        self._ended = np.zeros(n, dtype=bool)
+        self._started = False
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Reset every env and plan every env's first subgoal."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        everyone = np.ones(self.num_envs, dtype=bool)
+        self._ended[:] = False
+        self._started = True
+        return self._update(obs, info, everyone)
+
+    def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        """Step every env; re-plan the envs that are due or that just reset."""
+        if not self._started:
+            raise RuntimeError("call reset() before step(): Mariner needs the first clouds")
+        self._check_actions(actions)
+        obs, reward, terminated, truncated, info = self.env.step(actions)
+        if self.autoreset_mode is AutoresetMode.SAME_STEP:
+            fresh = np.zeros(self.num_envs, dtype=bool)
+            if "_final_obs" in info:
+                fresh = host_array(info["_final_obs"], bool)
+        else:
+            fresh = self._ended.copy()
+            self._ended = host_array(terminated, bool) | host_array(truncated, bool)
+        obs, info = self._update(obs, info, fresh)
+        return obs, reward, terminated, truncated, info
+
+    def _check_actions(self, actions: Any) -> None:
+        shape = (self.num_envs, *self.single_action_space.shape)
+        got = tuple(getattr(actions, "shape", np.shape(actions)))
+        if got != shape:
+            raise ValueError(f"actions must have shape {shape} (one per env), got {got}")
+
+    def _update(self, obs: Any, info: dict[str, Any], fresh: np.ndarray) -> tuple[Any, dict]:
+        """Restart the ``fresh`` envs' schedules, plan for the due ones, inject."""
+        pose = self._pose(info)
+        self._steps += 1
+        self._steps[fresh] = 0
+        self._subgoal_w[fresh] = pose[fresh, :2]
+        self._heading_w[fresh] = np.nan
+        due = fresh | (self._steps % self.config.every == 0)
+        if due.any():
+            self._plan(obs, info, pose, due)
+        return self._inject(obs, info, pose, due)
+
+    def _pose(self, info: dict[str, Any]) -> np.ndarray:
+        if "pose" not in info:
+            raise KeyError("info has no 'pose' (x, y, yaw); MarinerSubgoalVec needs the poses")
+        pose = host_array(info["pose"], np.float64)
+        if pose.shape != (self.num_envs, 3):
+            raise ValueError(f"info['pose'] must have shape ({self.num_envs}, 3), got {pose.shape}")
+        return pose
+
+    def _plan(self, obs: Any, info: dict[str, Any], pose: np.ndarray, due: np.ndarray) -> None:
+        """One batched Mariner update; the ``due`` envs take its results."""
+        t0 = time.perf_counter()
+        cfg = self.config
+        if not isinstance(obs, dict) or cfg.goal_key not in obs:
+            raise KeyError(f"observation has no {cfg.goal_key!r} entry")
+        scales = self._scales_batch(obs, info)
+        target = host_array(obs[cfg.goal_key], np.float64)[:, :2]
+        m = self.mariner
+        tips = mariner_math.needle_tips(scales, m.needles.dirs, m.config.needle_axes[0])
+        goals = mariner_math.candidate_goals(tips[..., :2], target, cfg.selection == "segment")
+        heading_b = self._heading_w - pose[:, 2]
+        valid = scales >= m.config.s_min
+        index = mariner_math.commit_needles(
+            goals, valid, target, m.angles, heading_b, cfg.switch_margin
+        )
+        chosen = np.flatnonzero(due & (index >= 0))
+        pick = index[chosen]
+        self._subgoal_w[chosen] = to_world(goals[chosen, pick], pose[chosen])
+        self._heading_w[chosen] = m.angles[pick] + pose[chosen, 2]
+        self._index[due] = index[due]
+        self._scales[due] = scales[due]
+        self._plan_time[due] = time.perf_counter() - t0
+
+    def _scales_batch(self, obs: Any, info: dict[str, Any]) -> np.ndarray:
+        """``(B, n)`` float64 needle scales of every env's current cloud (one batch call)."""
+        cfg = self.config
+        points, mask = read_batched_cloud(cfg.cloud_source, cfg.cloud_key, cfg.mask_key, obs, info)
+        target = obs[cfg.goal_key]
+        if self.mariner.backend == "warp" and type(points).__module__.startswith("torch"):
+            points, mask, target = self._staging(points, mask, target[:, :2])
+        else:
+            points = host_array(points, np.float64) - self._center
+            mask, target = host_array(mask, bool), host_array(target, np.float64)[:, :2]
+        result = self.mariner.batch(points, target, mask, validate=True)
+        return host_array(result.scales, np.float64)
+
+    def _inject(
+        self, obs: dict[str, Any], info: dict[str, Any], pose: np.ndarray, updated: np.ndarray
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        sub_b = to_body(self._subgoal_w, pose)
+        obs = dict(obs)
+        goal = obs[self.config.goal_key]
+        value = sub_b.astype(self._dtype)
+        obs[self._key] = goal.new_tensor(value) if hasattr(goal, "new_tensor") else value
+        info["mariner"] = self._report(sub_b, updated)
+        info["_mariner"] = np.ones(self.num_envs, dtype=bool)
+        return obs, info
+
+    def _report(self, sub_b: np.ndarray, updated: np.ndarray) -> dict[str, np.ndarray]:
+        """``info["mariner"]``: fresh ``(B, ...)`` arrays (callers may keep and modify them)."""
+        m = self.mariner
+        scales = self._scales.copy()
+        report = {
+            "index": self._index.copy(),
+            "valid_any": self._index >= 0,
+            "scales": scales,
+            "valid": scales >= m.config.s_min,
+            "tips_b": mariner_math.needle_tips(scales, m.needles.dirs, m.config.needle_axes[0]),
+            "angles": np.tile(m.angles, (self.num_envs, 1)),
+            "subgoal_b": sub_b,
+            "updated": updated.copy(),
+        }
+        if self.config.timing:
+            report["plan_time"] = self._plan_time.copy()
+        return report
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """The wrapped env's ``get_attr``: what outer wrappers read (``dt``, ``cloud_origin_b``)."""
+        return self.env.get_attr(name)
+
+    @property
+    def subgoal_w(self) -> np.ndarray:
+        """``(B, 2)`` float64 every env's current subgoal, m, world frame."""
+        return self._subgoal_w.copy()

@@ -7,6 +7,8 @@ random full-range actions, autoresets included in the timing):
 * ``bare``: ``Go2NavVecEnv`` alone, on ``--device``;
 * ``filter``: wrapped in ``VesselSafetyFilterVec`` (Warp backend, clouds read from the
   observation);
+* ``filter_mariner``: ``VesselSafetyFilterVec(MarinerSubgoalVec(env))``, Mariner's subgoal
+  at 2 Hz (every 5 steps, all envs in one Warp batch) under the filter;
 * ``single-bare`` / ``single-filter``: the single ``Go2NavEnv`` (and ``VesselSafetyFilter``)
   on the CPU, measured in the same run: the baseline.
 
@@ -34,10 +36,11 @@ import torch
 import pcbf_gym  # noqa: F401  (registers the ids)
 from pcbf_gym.envs import Go2NavEnv
 from pcbf_gym.utils.bench import machine_info, print_table, write_json
-from pcbf_gym.wrappers import VesselSafetyFilter, VesselSafetyFilterVec
+from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilter, VesselSafetyFilterVec
 
 ID = "pcbf_gym/Go2Nav-v0"
 COLUMNS = ["device", "body", "config", "num_envs", "steps_per_s"]
+VECTOR_CONFIGS = ("bare", "filter", "filter_mariner")
 WARMUP_STEPS = 5
 
 
@@ -63,10 +66,14 @@ def _actions(rng: np.random.Generator, steps: int, shape: tuple[int, ...], box: 
 
 
 def bench_vector(config: str, num_envs: int, steps: int, device: str) -> dict[str, Any]:
-    """One batched row: ``config`` is ``"bare"`` or ``"filter"``."""
+    """One batched row: ``config`` is one of :data:`VECTOR_CONFIGS`."""
     env = gym.make_vec(ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
                        device=device)  # fmt: skip
-    if config == "filter":
+    if config == "filter_mariner":
+        env = MarinerSubgoalVec(
+            env, every=5, cloud_source="obs", cloud_key="points", backend="warp", device=device
+        )
+    if config != "bare":
         env = VesselSafetyFilterVec(
             env, cloud_source="obs", cloud_key="points", backend="warp", device=device
         )
@@ -119,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--steps must be >= 1, got {args.steps}")
     rows = [bench_single(c, args.steps) for c in ("single-bare", "single-filter")]
     for n in args.num_envs:
-        rows += [bench_vector(c, n, args.steps, args.device) for c in ("bare", "filter")]
+        rows += [bench_vector(c, n, args.steps, args.device) for c in VECTOR_CONFIGS]
     print_table(rows, COLUMNS, title=f"Go2Nav env steps/s ({args.steps} timed steps per row)")
     if args.json:
         write_json(args.json, {"machine": machine_info(), "rows": rows})

@@ -327,8 +327,9 @@ def test_bench_script_writes_rows(tmp_path, run_script):
     payload = json.loads(out.read_text())
     assert payload["machine"]["cores"] >= 1
     rows = {(r["config"], r["num_envs"]): r for r in payload["rows"]}
-    configs = ("single-bare", "single-filter", "bare", "filter")
-    assert set(rows) == {(c, 1) for c in configs} | {("bare", 2), ("filter", 2)}
+    vector = ("bare", "filter", "filter_mariner")
+    configs = ("single-bare", "single-filter", *vector)
+    assert set(rows) == {(c, 1) for c in configs} | {(c, 2) for c in vector}
     assert all(r["steps_per_s"] > 0 and r["body"] == "kinematic" for r in rows.values())
     bad = run_script("bench_vec_env.py", "--num-envs", "0")
     assert bad.returncode != 0 and "--num-envs" in bad.stderr

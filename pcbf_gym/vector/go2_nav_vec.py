@@ -48,10 +48,11 @@ names), and ``points_b`` as the padded ``(N, R, 3)`` float32 cloud with
 ## Not batched yet
 The legged body (``body="legged"`` raises; use ``vectorization_mode="sync"``, which
 ``gym.make_vec`` of ``pcbf_gym/Go2NavLegged-v0`` picks by default), rendering, the
-``highlight`` reset option, and Mariner/global planning on the device. Command noise and
-LiDAR noise/dropout draw on the host (per env, for the exact contract), so they cost host
-time proportional to N; the defaults have none. Only the CPU device has been exercised
-so far.
+``highlight`` reset option, and global planning (RRT* waypoints). Mariner's subgoals are
+batched by :class:`~pcbf_gym.wrappers.MarinerSubgoalVec` (the needle scales on the
+device, the commitment to a needle on the host). Command noise and LiDAR noise/dropout
+draw on the host (per env, for the exact contract), so they cost host time proportional
+to N; the defaults have none. Only the CPU device has been exercised so far.
 """
 
 from __future__ import annotations

@@ -49,7 +49,7 @@ from pcbf_gym.utils import checks
 from pcbf_gym.utils.frames import to_body, to_world
 from pcbf_gym.wrappers.cloud_source import CloudSource, cloud_origin_b, pose_from_info
 
-__all__ = ["MarinerSubgoal", "MarinerSubgoalConfig"]
+__all__ = ["MarinerSubgoal", "MarinerSubgoalConfig", "subgoal_observation_space"]
 
 MODES = ("add", "replace")
 
@@ -101,6 +101,31 @@ class MarinerSubgoalConfig(Config):
             checks.finite_vector("center_b", self.center_b, 3, "m")
 
 
+def subgoal_observation_space(
+    space: gym.Space, config: MarinerSubgoalConfig, wrapper: str
+) -> gym.spaces.Dict:
+    """The observation space of a Mariner wrapper around an env whose space is ``space``.
+
+    ``space`` itself in ``"replace"`` mode; with the ``subgoal_key`` entry (the goal's
+    Box) added in ``"add"`` mode. For a vector env, pass its single observation space.
+
+    Raises:
+        TypeError: If ``space`` is not a Dict with ``goal_key``, or ``"add"`` mode would
+            overwrite an existing key (``wrapper`` names the wrapper in the message).
+    """
+    if not isinstance(space, gym.spaces.Dict) or config.goal_key not in space.spaces:
+        raise TypeError(
+            f"{wrapper} requires a Dict observation with {config.goal_key!r}, got {space}"
+        )
+    if config.mode != "add":
+        return space
+    if config.subgoal_key in space.spaces:
+        raise TypeError(
+            f"observation already has a {config.subgoal_key!r} key; choose another subgoal_key"
+        )
+    return gym.spaces.Dict({**space.spaces, config.subgoal_key: space.spaces[config.goal_key]})
+
+
 class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Add (or substitute) Mariner's preview subgoal in a Dict observation.
 
@@ -129,15 +154,7 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
         **overrides: Any,
     ) -> None:
         cfg = coerce(MarinerSubgoalConfig, config, overrides)
-        space = env.observation_space
-        if not isinstance(space, gym.spaces.Dict) or cfg.goal_key not in space.spaces:
-            raise TypeError(
-                f"MarinerSubgoal requires a Dict observation with {cfg.goal_key!r}, got {space}"
-            )
-        if cfg.mode == "add" and cfg.subgoal_key in space.spaces:
-            raise TypeError(
-                f"observation already has a {cfg.subgoal_key!r} key; choose another subgoal_key"
-            )
+        space = subgoal_observation_space(env.observation_space, cfg, "MarinerSubgoal")
         gym.utils.RecordConstructorArgs.__init__(
             self, config=config, backend=backend, device=device, **overrides
         )
@@ -156,9 +173,7 @@ class MarinerSubgoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 cfg.selection == "segment",
                 cfg.switch_margin,
             )
-        if cfg.mode == "add":
-            goal = space.spaces[cfg.goal_key]
-            self.observation_space = gym.spaces.Dict({**space.spaces, cfg.subgoal_key: goal})
+        self.observation_space = space
         self._center = np.asarray(center, dtype=np.float64)
         self._cloud = CloudSource(cfg.cloud_source, cfg.cloud_key, cfg.mask_key)
         self._subgoal_w = np.zeros(2)

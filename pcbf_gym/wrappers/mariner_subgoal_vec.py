@@ -48,7 +48,7 @@ from pcbf_gym.utils import checks
 from pcbf_gym.utils.frames import to_body, to_world
 from pcbf_gym.wrappers.batched_cloud import SOURCES, host_array, read_batched_cloud
 from pcbf_gym.wrappers.cloud_source import cloud_origin_b
-from pcbf_gym.wrappers.mariner_subgoal import MarinerSubgoalConfig
+from pcbf_gym.wrappers.mariner_subgoal import MarinerSubgoalConfig, subgoal_observation_space
 
 __all__ = ["MarinerSubgoalVec"]
 
@@ -132,15 +132,7 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
             )
         cfg = coerce(MarinerSubgoalConfig, config, overrides)
         checks.one_of("cloud_source", cfg.cloud_source, SOURCES)
-        space = env.single_observation_space
-        if not isinstance(space, gym.spaces.Dict) or cfg.goal_key not in space.spaces:
-            raise TypeError(
-                f"MarinerSubgoalVec requires a Dict observation with {cfg.goal_key!r}, got {space}"
-            )
-        if cfg.mode == "add" and cfg.subgoal_key in space.spaces:
-            raise TypeError(
-                f"observation already has a {cfg.subgoal_key!r} key; choose another subgoal_key"
-            )
+        space = subgoal_observation_space(env.single_observation_space, cfg, "MarinerSubgoalVec")
         gym.utils.RecordConstructorArgs.__init__(
             self, config=config, backend=backend, device=device, **overrides
         )
@@ -153,9 +145,8 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
         self._staging = _DeviceStaging(self._center, self.mariner.device)
         self._key = cfg.subgoal_key if cfg.mode == "add" else cfg.goal_key
         if cfg.mode == "add":
-            goal = space.spaces[cfg.goal_key]
-            self.single_observation_space = gym.spaces.Dict({**space.spaces, self._key: goal})
-            self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+            self.single_observation_space = space
+            self.observation_space = batch_space(space, self.num_envs)
         self._dtype = self.single_observation_space.spaces[self._key].dtype
         n, k = self.num_envs, self.mariner.config.n_needles
         self._steps = np.zeros(n, dtype=np.int64)

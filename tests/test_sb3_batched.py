@@ -205,10 +205,22 @@ def test_study_arms_differ_only_where_they_should():
     assert _study("ppo_filter").filter.enabled and not _study("ppo").filter.enabled
 
 
-def test_batched_rejects_planner_wrappers():
+def test_batched_rejects_the_global_planner():
     cfg = _study("ppo_filter")
-    with pytest.raises(ConfigError, match=r"mariner\.enabled"):
-        replace(cfg, mariner=replace(cfg.mariner, enabled=True))
+    with pytest.raises(ConfigError, match=r"global_waypoints\.enabled"):
+        replace(cfg, global_waypoints=replace(cfg.global_waypoints, enabled=True))
+
+
+def test_batched_stack_with_mariner():
+    cfg = _study("ppo_filter")
+    env = {**cfg.env.kwargs, "lidar": {"n_rays": 64}}
+    cfg = replace(cfg, n_envs=2, env=replace(cfg.env, kwargs=env),
+                  mariner=replace(cfg.mariner, enabled=True))  # fmt: skip
+    venv = make_vec_env(cfg, seed=0)
+    venv.reset()
+    _, _, _, infos = venv.step(np.zeros((2, 3), np.float32))
+    assert "mariner" in infos[0] and "safety" in infos[0]
+    venv.close()
 
 
 @pytest.mark.parametrize("name", ["ppo_lagrangian", "ppo_filter_penalty"])

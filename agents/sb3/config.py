@@ -377,8 +377,8 @@ class AgentConfig(Config):
         n_envs: Parallel envs.
         vec_env: ``"dummy"`` (one process), ``"subproc"`` (one process per env) or
             ``"batched"`` (one :class:`~pcbf_gym.vector.Go2NavVecEnv` stepping all
-            ``n_envs`` worlds per call on ``env_device``, with the batched filter;
-            kinematic Go2Nav ids, without ``global_waypoints``/``mariner``).
+            ``n_envs`` worlds per call on ``env_device``, with the batched Mariner and
+            filter; kinematic Go2Nav ids, without ``global_waypoints``).
         env_device: Device of the ``batched`` env and its filter (``"cpu"``, ``"cuda"``).
         start_method: Multiprocessing start method of ``subproc`` (None: SB3's).
         normalize: ``VecNormalize``.
@@ -441,30 +441,13 @@ class AgentConfig(Config):
         self._check_worlds_disjoint()
 
     def _check_batched(self) -> None:
-        """``vec_env="batched"`` runs what the batched env has: no planner wrappers."""
-        require(
-            isinstance(self.env_device, str) and bool(self.env_device),
-            "env_device",
-            self.env_device,
-            "a device name ('cpu', 'cuda', 'cuda:K')",
-        )
-        if self.vec_env != "batched":
-            return
-        for name, section in (("global_waypoints", self.global_waypoints),
-                              ("mariner", self.mariner)):  # fmt: skip
-            require(
-                not section.enabled,
-                f"{name}.enabled",
-                section.enabled,
-                "false with vec_env='batched' (the batched env has no such wrapper yet; "
-                "use vec_env='subproc')",
-            )
-        require(
-            self.env.registered_id in pcbf_gym.ENV_IDS,
-            "env.id",
-            self.env.id,
-            "a pcbf_gym Go2Nav id with vec_env='batched'",
-        )
+        """``vec_env="batched"`` runs what the batched env has (no global planner yet)."""
+        require(bool(self.env_device), "env_device", self.env_device, "a device ('cpu', 'cuda')")
+        if self.vec_env == "batched":
+            require(not self.global_waypoints.enabled, "global_waypoints.enabled", True,
+                    "false with vec_env='batched' (not batched yet; use 'subproc')")  # fmt: skip
+            require(self.env.registered_id in pcbf_gym.ENV_IDS, "env.id", self.env.id,
+                    "a pcbf_gym Go2Nav id with vec_env='batched'")  # fmt: skip
 
     def _check_worlds_disjoint(self) -> None:
         """Held-out evaluation worlds must never be training worlds."""

@@ -41,6 +41,7 @@ from pcbf_gym.utils.checks import ConfigError
 from pcbf_gym.wrappers import (
     GlobalWaypoints,
     MarinerSubgoal,
+    MarinerSubgoalVec,
     VesselSafetyFilter,
     VesselSafetyFilterVec,
 )
@@ -207,7 +208,8 @@ def make_batched_vec_env(
     """The learner env on one device-batched env (``vec_env="batched"``), unnormalised.
 
     ``Go2NavVecEnv`` (``SAME_STEP`` autoreset, training worlds drawn from
-    ``env.train_worlds`` at every reset) -> ``VesselSafetyFilterVec`` (Warp) ->
+    ``env.train_worlds`` at every reset) -> (``MarinerSubgoalVec``) ->
+    ``VesselSafetyFilterVec`` (Warp) ->
     ``LearnerFeedbackVec`` -> ``RescaleAction`` to ``[-1, 1]`` -> ``SB3VecEnv`` (which
     also keeps ``Monitor``'s episode statistics): the per-env stack of
     :func:`make_env_fn`, batched. Env ``i`` is seeded
@@ -226,6 +228,9 @@ def make_batched_vec_env(
         autoreset_mode=AutoresetMode.SAME_STEP,
         **kwargs,
     )
+    if cfg.mariner.enabled:
+        m = cfg.mariner
+        env = MarinerSubgoalVec(env, m.build_config(), backend=m.backend, device=m.device)
     if cfg.filter.enabled if use_filter is None else use_filter:
         env = VesselSafetyFilterVec(
             env, cfg.filter.build_config(), backend="warp", device=cfg.env_device

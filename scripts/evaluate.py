@@ -29,6 +29,12 @@ Usage:
     python scripts/evaluate.py --model runs/ppo_f_s0/best/best_model.zip --filter off
     python scripts/evaluate.py --agent performance --mariner --n-worlds 50 --json perf.json
     python scripts/evaluate.py --model models/ppo_filter_s0 --filter on --n-worlds 2 --video v
+    python scripts/evaluate.py --model runs/rsl_ppo_s0 --filter both    # an rsl_rl run
+
+A run folder of ``scripts/train_rsl.py`` (it holds ``policy.pt`` and ``policy.json``)
+is evaluated through its exported actor (:class:`agents.rsl.RslAgent`) with its
+``config.yaml`` (an :class:`agents.rsl.RslPPOConfig`; ``--config`` names one too); its
+``env``, ``filter`` and ``eval`` sections build the same single env as for an SB3 run.
 """
 
 from __future__ import annotations
@@ -67,6 +73,8 @@ from pcbf_gym.utils.optional import require_extra
 
 SCRIPTED = {"performance": PerformanceController}
 """Scripted agents by ``--agent`` name."""
+RSL_LAYOUT = "policy.json"
+"""The file that marks an rsl_rl run folder (``agents.rsl.LAYOUT_FILE``)."""
 SETTINGS = {"both": (True, False), "on": (True,), "off": (False,)}
 COLUMNS = (
     ("success", "success_rate", "{:.0%}"),
@@ -114,24 +122,38 @@ def _run_config(model: Path) -> Path | None:
     return None
 
 
-def resolve(args: argparse.Namespace) -> tuple[AgentConfig, Path | None]:
-    """The config and model path the arguments name."""
+def _is_rsl_run(model: Path | None) -> bool:
+    """Whether ``model`` is a run folder of ``scripts/train_rsl.py`` (its actor's layout file)."""
+    return model is not None and (model / RSL_LAYOUT).is_file()
+
+
+def _rsl():
+    return require_extra("agents.rsl", extra="rsl-rl", user="evaluate.py on an rsl_rl run")
+
+
+def _load(args: argparse.Namespace) -> tuple[AgentConfig, Path | None]:
+    """The run's (or ``--config``'s) config and the model path, before the switches."""
+    if _is_rsl_run(args.model):
+        rsl_cfg = _rsl().load_rsl_config(args.config or args.model / RUN_CONFIG)
+        return rsl_cfg.agent_config(), args.model
     model = None
     if args.model is not None:
         model = args.model / FINAL_MODEL if args.model.is_dir() else args.model
         if not model.exists():
             raise FileNotFoundError(f"no model {model}")
     if args.config is not None:
-        cfg = load_agent_config(args.config)
-    elif model is not None:
-        found = _run_config(model)
-        if found is None:
-            raise FileNotFoundError(
-                f"no {RUN_CONFIG} beside {model} or one folder up; pass --config"
-            )
-        cfg = load_agent_config(found)
-    else:
-        cfg = AgentConfig()
+        return load_agent_config(args.config), model
+    if model is None:
+        return AgentConfig(), None
+    found = _run_config(model)
+    if found is None:
+        raise FileNotFoundError(f"no {RUN_CONFIG} beside {model} or one folder up; pass --config")
+    return load_agent_config(found), model
+
+
+def resolve(args: argparse.Namespace) -> tuple[AgentConfig, Path | None]:
+    """The config and model path the arguments name."""
+    cfg, model = _load(args)
     cfg = override_config(cfg, use_mariner=args.mariner, obs_mode=args.obs_mode)
     changes: dict[str, Any] = {}
     evals = {}
@@ -226,17 +248,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         env = make_env(cfg, use_filter=use_filter, learner=False, render_mode=render)
         if render is not None:
             env = _record(env, args.video / f"{Path(name).stem}_filter-{setting}", args)
-        if args.agent is not None:
-            agent: Agent = SCRIPTED[args.agent]()
-        else:
-            agent = SB3Agent.load(
-                model,
-                cfg,
-                env.action_space,
-                vecnormalize_path=args.vecnormalize,
-                deterministic=not args.stochastic,
-            )
-            _check_spaces(agent.model.observation_space, env.observation_space)
+        agent = _agent(args, cfg, model, env)
         episodes = []
         for i, k in enumerate(worlds):
             ep = run_episode(agent, env, k, args.seed + i)
@@ -255,6 +267,26 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         result["settings"][setting] = {"summary": summaries[setting], "episodes": rows}
     result["table"] = format_table(name, summaries)
     return result
+
+
+def _agent(args: argparse.Namespace, cfg: AgentConfig, model: Path | None, env: gym.Env) -> Agent:
+    """The agent the arguments name, for ``env`` (a learned one checked against its spaces)."""
+    if args.agent is not None:
+        return SCRIPTED[args.agent]()
+    if _is_rsl_run(model):
+        if args.stochastic:
+            raise ConfigError("an exported rsl_rl actor gives its mean action: no --stochastic")
+        agent = _rsl().RslAgent.load(model, env.action_space)
+    else:
+        agent = SB3Agent.load(
+            model,
+            cfg,
+            env.action_space,
+            vecnormalize_path=args.vecnormalize,
+            deterministic=not args.stochastic,
+        )
+    _check_spaces(agent.model.observation_space, env.observation_space)
+    return agent
 
 
 def _check_spaces(trained: gym.Space, given: gym.Space) -> None:

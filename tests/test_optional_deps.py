@@ -25,6 +25,8 @@ BLOCKED = (
     "torch",
     "stable_baselines3",
     "tensorboard",
+    "rsl_rl",
+    "tensordict",
     "matplotlib",
     "imageio",
     "moviepy",

@@ -9,7 +9,9 @@ needs only what it imports at module level; everything else is an extra of the
 - ``viz``: Matplotlib, imageio, MoviePy (the scripts' plots and GIFs, Gymnasium's
   ``RecordVideo``);
 - ``locomotion``: PyTorch and MuJoCo Warp (training the legged Go2's policy);
-- ``baselines``: CasADi, scikit-learn (the comparison's baseline A).
+- ``baselines``: CasADi, scikit-learn (the comparison's baseline A);
+- ``rsl-rl``: rsl_rl and its TensorDict, plus ``rl`` (:mod:`pcbf_gym.rl.rsl_vec`,
+  ``agents.rsl``, ``scripts/train_rsl.py``).
 
 A module that needs one imports it inside ``try`` and raises :func:`missing_extra`'s
 error on failure; a function that needs one late calls :func:`require_extra`.
@@ -32,7 +34,7 @@ from pcbf_gym.utils.checks import one_of, require
 __all__ = ["EXTRAS", "missing_extra", "require_extra"]
 
 #: The extras of the ``pcbf-gym`` distribution.
-EXTRAS = ("rl", "planning", "viz", "locomotion", "baselines", "distributed", "docs")
+EXTRAS = ("rl", "planning", "viz", "locomotion", "baselines", "distributed", "docs", "rsl-rl")
 
 # Top-level import names as their projects call themselves.
 _PROJECTS = {
@@ -47,6 +49,8 @@ _PROJECTS = {
     "casadi": "CasADi",
     "sklearn": "scikit-learn",
     "ray": "Ray",
+    "rsl_rl": "rsl_rl",
+    "tensordict": "TensorDict",
 }
 
 

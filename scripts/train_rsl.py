@@ -20,6 +20,9 @@ learner runs there as well. The run folder gets:
   successes and contacts, filter interventions, and the success rate of the last 100
   training episodes.
 
+PyTorch and the BLAS run one thread (``OMP_NUM_THREADS`` overrides): on the 2-core development
+VM, shared with other jobs, one PPO update took 0.55 s against 1.6 s on two threads.
+
 Usage:
     python scripts/train_rsl.py --seed 0 --out runs/rsl_ppo_s0
     python scripts/train_rsl.py --device cuda --num-envs 4096 --iterations 500
@@ -36,6 +39,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import _single_thread  # noqa: F401  (thread limits, before numpy and torch load)
 import torch
 
 from agents.rsl import (

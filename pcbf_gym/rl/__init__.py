@@ -13,6 +13,10 @@
 - :mod:`pcbf_gym.rl.lagrangian`: :class:`PPOLagrangian` (PPO with a cost critic and a
   Lagrange multiplier against a per-episode cost limit), the constrained-RL baseline.
 
+- :mod:`pcbf_gym.rl.rsl_vec`: :class:`~pcbf_gym.rl.rsl_vec.RslVecEnv`, a batched env as
+  rsl_rl's ``VecEnv``, and :class:`~pcbf_gym.rl.rsl_vec.RslPolicy`, its exported actor
+  on the single env. Not imported here: it needs the ``rsl-rl`` extra.
+
 These modules import Stable-Baselines3 and PyTorch (the ``rl`` extra:
 ``pip install 'pcbf-gym[rl]'``); the rest of pcbf_gym does not. The agent factory
 built on them is :mod:`agents.sb3`.

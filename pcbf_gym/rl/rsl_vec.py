@@ -35,8 +35,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from gymnasium.vector import AutoresetMode
 
+from pcbf_gym.rl.sb3_vec import require_same_step
 from pcbf_gym.utils.arrays import host_array
 from pcbf_gym.utils.checks import integer, require
 from pcbf_gym.utils.optional import missing_extra
@@ -216,13 +216,7 @@ class RslVecEnv(VecEnv):
     def __init__(
         self, env: gym.vector.VectorEnv, seed: int | None = None, window: int = 100
     ) -> None:
-        mode = env.metadata.get("autoreset_mode")
-        require(
-            mode == AutoresetMode.SAME_STEP,
-            "env.metadata['autoreset_mode']",
-            mode,
-            "AutoresetMode.SAME_STEP (e.g. Go2NavVecEnv(..., autoreset_mode='SameStep'))",
-        )
+        require_same_step(env, "rsl_rl's VecEnv")
         integer("window", window, minimum=1)
         box = env.single_action_space
         if not isinstance(box, gym.spaces.Box) or len(box.shape) != 1 or not box.is_bounded():

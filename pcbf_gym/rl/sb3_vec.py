@@ -42,12 +42,28 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 from pcbf_gym.utils.arrays import host_array
 from pcbf_gym.utils.checks import require
 
-__all__ = ["DEFAULT_SKIPPED_INFO", "SB3VecEnv"]
+__all__ = ["DEFAULT_SKIPPED_INFO", "SB3VecEnv", "require_same_step"]
 
 DEFAULT_SKIPPED_INFO = ("points_b", "points_b_mask")
 """Batched info entries not copied into the per-env infos (large, and in ``obs``)."""
 
 _FINAL = ("final_obs", "final_info", "_final_obs", "_final_info")
+
+
+def require_same_step(env: gym.vector.VectorEnv, interface: str) -> None:
+    """Check that ``env`` resets an ended episode within its step, as ``interface`` needs.
+
+    Raises:
+        ConfigError: If ``env.metadata["autoreset_mode"]`` is not ``AutoresetMode.SAME_STEP``.
+    """
+    mode = env.metadata.get("autoreset_mode")
+    require(
+        mode == AutoresetMode.SAME_STEP,
+        "env.metadata['autoreset_mode']",
+        mode,
+        "AutoresetMode.SAME_STEP (e.g. Go2NavVecEnv(..., autoreset_mode='SameStep')), "
+        f"the semantics of {interface}",
+    )
 
 
 def _numpy_obs(obs: Any) -> Any:
@@ -94,14 +110,7 @@ class SB3VecEnv(VecEnv):
     def __init__(
         self, env: gym.vector.VectorEnv, skip_info: Sequence[str] = DEFAULT_SKIPPED_INFO
     ) -> None:
-        mode = env.metadata.get("autoreset_mode")
-        require(
-            mode == AutoresetMode.SAME_STEP,
-            "env.metadata['autoreset_mode']",
-            mode,
-            "AutoresetMode.SAME_STEP (e.g. Go2NavVecEnv(..., autoreset_mode='SameStep')), "
-            "the semantics of SB3's VecEnv",
-        )
+        require_same_step(env, "SB3's VecEnv")
         self.env = env  # before VecEnv.__init__, which reads render_mode through get_attr
         super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
         self.skip_info = tuple(skip_info)

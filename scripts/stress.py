@@ -56,6 +56,8 @@ Usage:
     python scripts/stress.py --episodes 1 --steps 20 --rays 64 \
         --policies kamikaze forward --conditions nominal stale
     python scripts/stress.py --episodes 11 --conditions noisy --range-margin 0
+    python scripts/stress.py --episodes 11 --first-episode 11 --json b.json   # the next 11
+    python scripts/stress.py --merge a.json b.json --json all.json
 """
 
 from __future__ import annotations
@@ -340,8 +342,9 @@ def make_tasks(args: argparse.Namespace) -> list[tuple]:
     tasks = []
     for policy in args.policies:
         for condition in args.conditions:
-            for start in range(0, args.episodes, args.chunk):
-                episodes = tuple(range(start, min(start + args.chunk, args.episodes)))
+            first, stop = args.first_episode, args.first_episode + args.episodes
+            for start in range(first, stop, args.chunk):
+                episodes = tuple(range(start, min(start + args.chunk, stop)))
                 settings = (args.steps, args.rays, args.substeps, args.range_margin)
                 tasks.append((policy, condition, episodes, *settings))
     return tasks
@@ -378,6 +381,15 @@ def _margin(text: str) -> float | str:
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--episodes", type=int, default=11, help="per (policy, condition)")
+    p.add_argument(
+        "--first-episode",
+        type=int,
+        default=0,
+        help="index of the first episode (runs of disjoint ranges add up)",
+    )
+    p.add_argument("--merge", nargs="+", metavar="JSON",
+                   help="combine the rows of earlier --json runs (of disjoint episode ranges) "
+                   "instead of running")  # fmt: skip
     p.add_argument("--steps", type=int, default=150, help="at most, per episode")
     p.add_argument("--rays", type=int, default=512, help="LiDAR rays (sparse: 256)")
     p.add_argument("--substeps", type=int, default=20, help="sub-times checked per hold")
@@ -393,6 +405,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     for name in ("episodes", "steps", "rays", "workers", "chunk"):
         if getattr(args, name) < 1:
             p.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+    if args.first_episode < 0:
+        p.error(f"--first-episode must be >= 0, got {args.first_episode}")
     if args.substeps < 10:
         p.error(f"--substeps must be >= 10, got {args.substeps}")
     try:
@@ -402,8 +416,68 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     return args
 
 
+SUMMED = ("episodes", "steps", "contacts", "fallbacks", "below_bound", "fault_steps",
+          "fault_first_bad", "exceptions")  # fmt: skip
+LEAST = ("h_hold_min", "h_true_min", "h_verified_min", "min_clearance")
+
+
+def merge_rows(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (policy, condition) from the rows of several runs.
+
+    Counts add up, the minima and ``fault_u_max`` take the worst, the first exception is
+    kept (runs of disjoint episode ranges, ``--first-episode``).
+    """
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["policy"], r["condition"]), []).append(r)
+    merged = []
+    for (policy, condition), group in groups.items():
+        row: dict[str, Any] = {"policy": policy, "condition": condition}
+        row.update({k: sum(r[k] for r in group) for k in SUMMED})
+        for k in LEAST:
+            values = [r[k] for r in group if r[k] is not None]
+            row[k] = min(values) if values else None
+        row["fault_u_max"] = max(r["fault_u_max"] for r in group)
+        errors = [r["first_exception"] for r in group if r["first_exception"]]
+        row["first_exception"] = errors[0] if errors else None
+        merged.append(row)
+    return merged
+
+
+def _totals(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    totals: dict[str, Any] = {k: sum(r[k] for r in rows) for k in SUMMED if k != "episodes"}
+    totals = {"episodes": sum(r["episodes"] for r in rows), **totals}
+    errors = [r["first_exception"] for r in rows if r["first_exception"]]
+    totals["first_exception"] = errors[0] if errors else None
+    return totals
+
+
+def _merge_main(args: argparse.Namespace) -> int:
+    docs = []
+    for path in args.merge:
+        with open(path) as f:
+            docs.append(json.load(f))
+    rows = merge_rows([r for d in docs for r in d["rows"]])
+    totals = _totals(rows)
+    totals.update(
+        wall_time_s=round(sum(d["totals"]["wall_time_s"] for d in docs), 1),
+        rss_growth_mib=max(d["totals"]["rss_growth_mib"] for d in docs),
+        rss_growth_second_half_mib=max(d["totals"]["rss_growth_second_half_mib"] for d in docs),
+    )
+    print(markdown_table(rows))
+    print("\n" + ", ".join(f"{k}={v}" for k, v in totals.items()))
+    if args.json:
+        doc = {"machine": docs[0]["machine"], "merged": list(args.merge),
+               "configs": [d["config"] for d in docs], "rows": rows, "totals": totals}  # fmt: skip
+        with open(args.json, "w") as f:
+            json.dump(doc, f, indent=1)
+    return 1 if totals["contacts"] or totals["exceptions"] or totals["fault_first_bad"] else 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.merge:
+        return _merge_main(args)
     rss0, t0 = bench.rss_mib(), time.perf_counter()
     tasks = make_tasks(args)
     chunks = list(_chunks(args, tasks))
@@ -413,20 +487,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             eps = [e for c in chunks if (c["policy"], c["condition"]) == (policy, condition)
                    for e in c["episodes"]]  # fmt: skip
             rows.append(summarize(policy, condition, eps))
-    keys = (
-        "episodes",
-        "steps",
-        "contacts",
-        "fallbacks",
-        "below_bound",
-        "fault_steps",
-        "fault_first_bad",
-        "exceptions",
-    )
-    totals: dict[str, Any] = {k: sum(r[k] for r in rows) for k in keys}
-    errors = [r["first_exception"] for r in rows if r["first_exception"]]
+    totals = _totals(rows)
     totals.update(
-        first_exception=errors[0] if errors else None,
         wall_time_s=round(time.perf_counter() - t0, 1),
         main_rss_growth_mib=round(bench.rss_mib() - rss0, 1),
         main_max_rss_mib=round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
@@ -435,8 +497,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(markdown_table(rows))
     print("\n" + ", ".join(f"{k}={v}" for k, v in totals.items()))
     if args.json:
-        names = ("episodes", "steps", "rays", "substeps", "workers", "range_margin", "policies",
-                 "conditions")  # fmt: skip
+        names = ("episodes", "first_episode", "steps", "rays", "substeps", "workers",
+                 "range_margin", "policies", "conditions")  # fmt: skip
         config = {k: getattr(args, k) for k in names}
         doc = {"machine": bench.machine_info(), "config": config, "rows": rows, "totals": totals}
         with open(args.json, "w") as f:

@@ -104,3 +104,28 @@ def test_the_true_scan_is_the_noise_free_scan_at_the_same_pose(stress):
             assert len(info["points_b"]) < len(ref["points_b"])  # dropout: fewer hits
             a = np.array([0.3, 0.1, 0.5], np.float32)
             info, ref = env.step(a)[4], exact.step(a)[4]
+
+
+def test_runs_of_disjoint_episode_ranges_merge(run_script, tmp_path):
+    """Two runs of episodes 0 and 1 merge into the figures of one run of episodes 0-1."""
+    common = ["--steps", 15, "--rays", 64, "--workers", 1, "--policies", "kamikaze",
+              "--conditions", "nominal", "noisy"]  # fmt: skip
+    parts = []
+    for first in (0, 1):
+        out = tmp_path / f"part{first}.json"
+        proc = run_script("stress.py", "--episodes", 1, "--first-episode", first, "--json", out,
+                          *common)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        parts.append(out)
+    both = tmp_path / "both.json"
+    assert run_script("stress.py", "--episodes", 2, "--json", both, *common).returncode == 0
+    merged = tmp_path / "merged.json"
+    proc = run_script("stress.py", "--merge", *parts, "--json", merged)
+    assert proc.returncode == 0, proc.stderr
+    got, want = json.loads(merged.read_text()), json.loads(both.read_text())
+    for g, w in zip(got["rows"], want["rows"], strict=True):
+        for key in ("episodes", "steps", "contacts", "fallbacks", "h_hold_min", "h_true_min",
+                    "min_clearance", "fault_steps"):  # fmt: skip
+            assert g[key] == w[key], key
+    assert got["totals"]["episodes"] == 4
+    assert run_script("stress.py", "--first-episode", -1).returncode == 2

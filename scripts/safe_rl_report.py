@@ -14,9 +14,10 @@ one are not evaluated again). Per arm (mean over seeds, with the seeds' min and 
   ``success_off`` / ``collided_off``: without it (the policy deployed alone);
 - ``wall_min``: training wall time.
 
-``--figure`` draws the learning curves: held-out success (the in-training evaluations),
-training success (``rollout/success_rate``) and cumulative training collisions against
-env steps, the seeds' mean with a 95 % confidence band (Student t over seeds).
+``--figure`` draws the learning curves: held-out success (the in-training evaluations,
+when the runs made any), training success (``rollout/success_rate``) and cumulative
+training collisions against env steps, the seeds' mean with a 95 % confidence band
+(Student t over seeds, clipped to the quantity's range).
 
 Usage:
     python scripts/safe_rl_report.py --runs runs/safe_rl --evaluate --workers 2 \
@@ -46,10 +47,10 @@ HELDOUT = "heldout.json"
 RUN_NAME = re.compile(r"^(?P<arm>.+)_s(?P<seed>\d+)$")
 COLUMNS = ["arm", "seeds", "steps", "train_collisions", "collisions_per_100k", "interv_rate",
            "success_on", "collided_on", "success_off", "collided_off", "wall_min"]  # fmt: skip
-CURVES = (
-    ("eval/success_rate", "held-out success (in-training evaluation)"),
-    ("rollout/success_rate", "training success (last 100 episodes)"),
-    ("safety/collisions_total", "training collisions (cumulative contact steps)"),
+CURVES = (  # column, title, the quantity's range (bands are clipped to it)
+    ("eval/success_rate", "held-out success (in-training evaluation)", (0.0, 1.0)),
+    ("rollout/success_rate", "training success (last 100 episodes)", (0.0, 1.0)),
+    ("safety/collisions_total", "training collisions (cumulative contact steps)", (0.0, None)),
 )
 
 
@@ -146,20 +147,27 @@ def figure(runs: dict[str, dict[int, Path]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(CURVES), figsize=(5 * len(CURVES), 4))
+    panels = []  # (title, {arm: seeds' curves}) of the columns some run logged
+    for key, title, limits in CURVES:
+        per_arm = {arm: [c for c in (_curve(f, key) for f in seeds.values()) if c[0].size]
+                   for arm, seeds in runs.items()}  # fmt: skip
+        if any(per_arm.values()):
+            panels.append((title, limits, per_arm))
+    if not panels:
+        raise ValueError("no run logged any of the curves' columns")
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
     colors = {arm: f"C{i}" for i, arm in enumerate(runs)}  # one colour per arm in every panel
-    for ax, (key, title) in zip(axes, CURVES, strict=True):
-        for arm, seeds in runs.items():
-            curves = [c for c in (_curve(f, key) for f in seeds.values()) if c[0].size]
-            if not curves:
-                continue
-            x, mean, lo, hi = _band(curves)
-            ax.plot(x, mean, label=arm, color=colors[arm])
-            ax.fill_between(x, lo, hi, color=colors[arm], alpha=0.2)
+    for ax, (title, limits, per_arm) in zip(axes[0], panels, strict=True):
+        for arm, curves in per_arm.items():
+            if curves:
+                x, mean, lo, hi = _band(curves)
+                ax.plot(x, mean, label=arm, color=colors[arm])
+                ax.fill_between(x, np.clip(lo, *limits), np.clip(hi, *limits),
+                                color=colors[arm], alpha=0.2)  # fmt: skip
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("env steps")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    axes[0][0].legend(fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)

@@ -271,7 +271,11 @@ def test_world_schedule_cycles_and_shuffles_reproducibly():
 
 
 # ----------------------------------------------------------------------------- configs
-@pytest.mark.parametrize("name", sorted(p.stem for p in CONFIG_DIR.glob("*.yaml")))
+# rsl_*.yaml are rsl_rl configs (agents.rsl.RslPPOConfig, tests/test_rsl_rl.py)
+SB3_CONFIGS = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml") if not p.stem.startswith("rsl_"))
+
+
+@pytest.mark.parametrize("name", SB3_CONFIGS)
 def test_shipped_configs_load_and_round_trip(name, tmp_path):
     cfg = load_agent_config(name)
     assert load_agent_config(save_agent_config(cfg, tmp_path / "c.yaml")) == cfg

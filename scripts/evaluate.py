@@ -68,7 +68,7 @@ from pcbf_gym.config import ConfigError, replace
 from pcbf_gym.envs.config import OBS_MODES
 from pcbf_gym.rl import SafetyStats
 from pcbf_gym.utils.frames import path_length
-from pcbf_gym.utils.logs import configure_logging
+from pcbf_gym.utils.logs import USER_ERRORS, configure_logging, user_error
 from pcbf_gym.utils.optional import require_extra
 
 SCRIPTED = {"performance": PerformanceController}
@@ -316,9 +316,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         result = evaluate(args)
-    except (ConfigError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    except USER_ERRORS as err:
+        return user_error(err)
     print(result["table"])
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

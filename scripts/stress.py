@@ -381,12 +381,8 @@ def _margin(text: str) -> float | str:
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--episodes", type=int, default=11, help="per (policy, condition)")
-    p.add_argument(
-        "--first-episode",
-        type=int,
-        default=0,
-        help="index of the first episode (runs of disjoint ranges add up)",
-    )
+    p.add_argument("--first-episode", type=int, default=0,
+                   help="index of the first episode (runs of disjoint ranges add up)")  # fmt: skip
     p.add_argument("--merge", nargs="+", metavar="JSON",
                    help="combine the rows of earlier --json runs (of disjoint episode ranges) "
                    "instead of running")  # fmt: skip

@@ -61,10 +61,10 @@ from agents.sb3 import (
     override_config,
     save_agent_config,
 )
-from pcbf_gym.config import ConfigError, replace
+from pcbf_gym.config import replace
 from pcbf_gym.envs.config import OBS_MODES
 from pcbf_gym.rl import SafetyTelemetryCallback, SaveVecNormalize, progress_bar_callback
-from pcbf_gym.utils.logs import configure_logging
+from pcbf_gym.utils.logs import USER_ERRORS, configure_logging, user_error
 
 BEST_DIR = "best"
 """Sub-directory of the best evaluated model (``best_model.zip``, EvalCallback's name)."""
@@ -290,14 +290,12 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         try:
             return sweep_main(args)
-        except (ConfigError, FileNotFoundError) as err:
-            print(f"error: {err}", file=sys.stderr)
-            return 2
+        except USER_ERRORS as err:
+            return user_error(err)
     try:
         cfg = resolve_config(args)
-    except (ConfigError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    except USER_ERRORS as err:
+        return user_error(err)
     tag = "filter" if cfg.filter.enabled else "nofilter"
     out = args.out or Path("runs") / f"{cfg.algo.lower()}_{tag}_s{args.seed}"
     summary = train(cfg, args, out)

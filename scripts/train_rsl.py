@@ -50,8 +50,8 @@ from agents.rsl import (
     save_rsl_config,
 )
 from agents.sb3 import RUN_CONFIG
-from pcbf_gym.config import ConfigError, replace
-from pcbf_gym.utils.logs import configure_logging
+from pcbf_gym.config import replace
+from pcbf_gym.utils.logs import USER_ERRORS, configure_logging, user_error
 from pcbf_gym.utils.optional import require_extra
 
 SUMMARY = "summary.json"
@@ -121,9 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         cfg = resolve(args)
-    except (ConfigError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    except USER_ERRORS as err:
+        return user_error(err)
     out = args.out or Path("runs") / f"rsl_ppo_s{args.seed}"
     summary = train(cfg, args.seed, out)
     rate = summary["final_success_rate"]

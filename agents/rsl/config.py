@@ -28,15 +28,7 @@ from typing import Any, Literal
 
 import yaml
 
-from agents.sb3.config import (
-    CONFIG_DIR,
-    AgentConfig,
-    EnvConfig,
-    EvalConfig,
-    FilterSection,
-    LearnerConfig,
-    config_to_dict,
-)
+from agents.sb3.config import CONFIG_DIR, AgentConfig, LearnerSections, config_to_dict
 from pcbf_gym.config import (
     Config,
     NonNegative,
@@ -142,7 +134,7 @@ class RslPolicySection(Config):
 
 
 @dataclass(frozen=True)
-class RslPPOConfig(Config):
+class RslPPOConfig(LearnerSections):
     """rsl_rl PPO on the batched Go2 env (see the module docstring for the YAML).
 
     Attributes:
@@ -152,11 +144,9 @@ class RslPPOConfig(Config):
         runner: ``OnPolicyRunner`` settings.
         algorithm: PPO's arguments.
         policy: Actor and critic.
-        env: The env (a pcbf_gym kinematic navigation id) and its kwargs.
-        filter: The batched Vessel filter (Warp) switch and settings.
-        learner: The intervention penalty (``store_applied_action`` must stay false: PPO
-            learns from its own sampled actions).
-        eval: Held-out evaluation worlds.
+        env, filter, learner, eval: As :class:`~agents.sb3.config.LearnerSections` (env: a
+            pcbf_gym kinematic navigation id; filter: the batched Warp filter; learner:
+            ``store_applied_action`` must stay false, PPO learns from its own actions).
 
     Raises:
         ConfigError: On a bad value, a non-batchable env, the applied-action switch, or
@@ -169,10 +159,6 @@ class RslPPOConfig(Config):
     runner: RslRunnerSection = field(default_factory=RslRunnerSection)
     algorithm: RslAlgorithmSection = field(default_factory=RslAlgorithmSection)
     policy: RslPolicySection = field(default_factory=RslPolicySection)
-    env: EnvConfig = field(default_factory=EnvConfig)
-    filter: FilterSection = field(default_factory=FilterSection)
-    learner: LearnerConfig = field(default_factory=LearnerConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -70,6 +70,7 @@ __all__ = [
     "EvalConfig",
     "FilterSection",
     "LearnerConfig",
+    "LearnerSections",
     "MarinerSection",
     "NormalizeConfig",
     "WaypointsSection",
@@ -364,7 +365,24 @@ class EvalConfig(Config):
 
 
 @dataclass(frozen=True)
-class AgentConfig(Config):
+class LearnerSections(Config):
+    """The sections of every training config (SB3's :class:`AgentConfig`, rsl_rl's).
+
+    Attributes:
+        env: The env and its kwargs.
+        filter: ``VesselSafetyFilter`` switch and settings.
+        learner: Intervention penalty and applied-action storage.
+        eval: Held-out evaluation.
+    """
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    filter: FilterSection = field(default_factory=FilterSection)
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+
+
+@dataclass(frozen=True)
+class AgentConfig(LearnerSections):
     """A complete SB3 training setup (see the module docstring for the YAML).
 
     Attributes:
@@ -382,12 +400,9 @@ class AgentConfig(Config):
         env_device: Device of the ``batched`` env and its filter (``"cpu"``, ``"cuda"``).
         start_method: Multiprocessing start method of ``subproc`` (None: SB3's).
         normalize: ``VecNormalize``.
-        env: The env and its kwargs.
         global_waypoints: ``GlobalWaypoints`` switch and settings.
         mariner: ``MarinerSubgoal`` switch and settings.
-        filter: ``VesselSafetyFilter`` switch and settings.
-        learner: Intervention penalty and applied-action storage.
-        eval: Held-out evaluation.
+        env, filter, learner, eval: As :class:`LearnerSections`.
 
     Raises:
         ConfigError: On unknown keys (also inside ``hyperparameters``,
@@ -405,12 +420,8 @@ class AgentConfig(Config):
     env_device: str = "cpu"
     start_method: str | None = None
     normalize: NormalizeConfig = field(default_factory=NormalizeConfig)
-    env: EnvConfig = field(default_factory=EnvConfig)
     global_waypoints: WaypointsSection = field(default_factory=WaypointsSection)
     mariner: MarinerSection = field(default_factory=MarinerSection)
-    filter: FilterSection = field(default_factory=FilterSection)
-    learner: LearnerConfig = field(default_factory=LearnerConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
 
     def __post_init__(self) -> None:
         super().__post_init__()

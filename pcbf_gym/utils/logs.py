@@ -9,10 +9,14 @@ script's own results (tables, JSON) stay on stdout.
 from __future__ import annotations
 
 import logging
+import sys
 
-from pcbf_gym.utils.checks import one_of
+from pcbf_gym.utils.checks import ConfigError, one_of
 
-__all__ = ["FORMAT", "LIBRARY_LOGGERS", "configure_logging"]
+__all__ = ["FORMAT", "LIBRARY_LOGGERS", "USER_ERRORS", "configure_logging", "user_error"]
+
+USER_ERRORS = (ConfigError, FileNotFoundError)
+"""What a command-line user can fix (a bad setting, a missing file): reported, not traced."""
 
 #: Record layout on the console: ``INFO pcbf_gym.rl.callbacks: [safety] t=2048 ...``.
 FORMAT = "%(levelname)s %(name)s: %(message)s"
@@ -34,3 +38,9 @@ def configure_logging(level: str = "INFO") -> None:
     logging.basicConfig(level=logging.WARNING, format=FORMAT)
     for name in LIBRARY_LOGGERS:
         logging.getLogger(name).setLevel(level)
+
+
+def user_error(err: BaseException) -> int:
+    """Print one of :data:`USER_ERRORS` as ``error: ...`` on stderr; the exit code, 2."""
+    print(f"error: {err}", file=sys.stderr)
+    return 2

@@ -126,6 +126,17 @@ def test_adapter_seeds_like_the_single_env():
         np.testing.assert_allclose(obs[k][1], v, atol=1e-4)
 
 
+def test_adapter_passes_per_env_options():
+    venv = SB3VecEnv(_batched(3, **SHORT))
+    venv.set_options([{"world_id": 4}, {}, {"world_id": 9}])
+    venv.reset()
+    names = venv.env.unwrapped.worlds.names
+    assert names[0] == "paper_004" and names[2] == "paper_009"
+    venv.set_options({"world_id": 2})
+    venv.reset()
+    assert set(venv.env.unwrapped.worlds.names) == {"paper_002"}
+
+
 def test_adapter_needs_same_step():
     env = gym.make_vec(ID, num_envs=2, vectorization_mode="vector_entry_point", **SHORT)
     with pytest.raises(ConfigError, match="SAME_STEP"):

@@ -120,10 +120,17 @@ class SB3VecEnv(VecEnv):
         self._t0 = time.time()
 
     def reset(self) -> VecEnvObs:
-        """Reset every env (with the seeds of :meth:`seed` and the options, if set)."""
+        """Reset every env (with the seeds of :meth:`seed` and the options, if set).
+
+        Options set per env (``set_options``) reach the vector env as one list of N
+        values per key (None where an env's dict lacks the key), as ``Go2NavVecEnv``
+        takes them.
+        """
         seeds = self._seeds
         seed = seeds if any(s is not None for s in seeds) else None
-        options = self._options[0] if self._options and self._options[0] else None
+        # SB3 keeps options per env; the vector env takes each key as a list of N values
+        keys = sorted({k for opts in self._options for k in opts})
+        options = {k: [opts.get(k) for opts in self._options] for k in keys} or None
         obs, info = self.env.reset(seed=seed, options=options)
         self._reset_seeds()
         self._reset_options()

@@ -4,8 +4,8 @@
 The config (:class:`agents.rsl.RslPPOConfig`) sets the runner, PPO, the actor and
 critic, the env and the batched Vessel filter; the switches below override it. All
 ``--num-envs`` worlds step in one ``Go2NavVecEnv`` call on ``--device`` (the filter too;
-on a CUDA device it copies the clouds to the host for its bounded-QP fallback), and the
-learner runs there as well. The run folder gets:
+the clouds stay on the device: only the clouds of envs whose command must be tightened
+over its hold come to the host), and the learner runs there as well. The run folder gets:
 
 - ``config.yaml``: the resolved config (``scripts/evaluate.py`` reads it back);
 - ``policy.pt`` + ``policy.json``: the exported actor (TorchScript: observation
@@ -25,7 +25,7 @@ VM, shared with other jobs, one PPO update took 0.55 s against 1.6 s on two thre
 
 Usage:
     python scripts/train_rsl.py --seed 0 --out runs/rsl_ppo_s0
-    python scripts/train_rsl.py --device cuda --num-envs 4096 --iterations 500
+    python scripts/train_rsl.py --device cuda --num-envs 4096 --iterations 5000 --max-minutes 9
     python scripts/train_rsl.py --num-envs 8 --iterations 3 --no-filter --out runs/smoke
     python scripts/evaluate.py --model runs/rsl_ppo_s0 --filter both
 """
@@ -72,7 +72,16 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="the Vessel safety filter (default: the config's)",
     )
     p.add_argument("--out", type=Path, help="run folder (default: runs/rsl_ppo_s<seed>)")
-    return p.parse_args(argv)
+    p.add_argument(
+        "--max-minutes",
+        type=float,
+        help="stop after the first checkpoint (every runner.save_interval iterations) past "
+        "this wall time, minutes of learning (default: run all iterations)",
+    )
+    args = p.parse_args(argv)
+    if args.max_minutes is not None and not args.max_minutes > 0:
+        p.error(f"--max-minutes must be > 0, got {args.max_minutes}")
+    return args
 
 
 def resolve(args: argparse.Namespace) -> RslPPOConfig:
@@ -87,8 +96,15 @@ def resolve(args: argparse.Namespace) -> RslPPOConfig:
     return replace(cfg, **changes) if changes else cfg
 
 
-def train(cfg: RslPPOConfig, seed: int, out: Path) -> dict[str, Any]:
-    """Train ``cfg.iterations`` iterations into ``out``; the summary written there."""
+def train(
+    cfg: RslPPOConfig, seed: int, out: Path, max_minutes: float | None = None
+) -> dict[str, Any]:
+    """Train ``cfg.iterations`` iterations (fewer past ``max_minutes``) into ``out``.
+
+    Learning runs in chunks of ``runner.save_interval`` iterations (rsl_rl saves a
+    checkpoint after each); past ``max_minutes`` of learning no new chunk starts.
+    Returns the summary, also written to ``out``.
+    """
     runners = require_extra("rsl_rl.runners", extra="rsl-rl", user="scripts/train_rsl.py")
     torch.manual_seed(seed)
     out.mkdir(parents=True, exist_ok=True)
@@ -97,7 +113,13 @@ def train(cfg: RslPPOConfig, seed: int, out: Path) -> dict[str, Any]:
     runner = runners.OnPolicyRunner(venv, cfg.train_cfg(), log_dir=str(out), device=cfg.device)
     runner.add_git_repo_to_log(__file__)
     start = time.perf_counter()
-    runner.learn(num_learning_iterations=cfg.iterations)
+    done, chunk = 0, cfg.iterations if max_minutes is None else cfg.runner.save_interval
+    while done < cfg.iterations:
+        n = min(chunk, cfg.iterations - done)
+        runner.learn(num_learning_iterations=n)
+        done += n
+        if max_minutes is not None and time.perf_counter() - start >= 60.0 * max_minutes:
+            break
     wall = time.perf_counter() - start
     export_policy(runner, venv.layout, out)
     stats = venv.summary()
@@ -105,7 +127,8 @@ def train(cfg: RslPPOConfig, seed: int, out: Path) -> dict[str, Any]:
     summary = {
         "device": cfg.device,
         "num_envs": cfg.num_envs,
-        "iterations": cfg.iterations,
+        "iterations": done,
+        "max_minutes": max_minutes,
         "seed": seed,
         "filter": cfg.filter.enabled,
         "wall_time_s": wall,
@@ -124,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     except USER_ERRORS as err:
         return user_error(err)
     out = args.out or Path("runs") / f"rsl_ppo_s{args.seed}"
-    summary = train(cfg, args.seed, out)
+    summary = train(cfg, args.seed, out, args.max_minutes)
     rate = summary["final_success_rate"]
     print(
         f"{summary['steps']} env steps in {summary['wall_time_s']:.1f} s "

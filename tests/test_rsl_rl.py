@@ -224,3 +224,20 @@ def test_evaluate_runs_on_the_saved_run(trained_run, run_script, tmp_path):
     assert result["settings"]["on"]["summary"]["intervention_rate"] is not None
     bad = run_script("evaluate.py", "--model", out, "--n-worlds", 1, "--stochastic")
     assert bad.returncode == 2 and "stochastic" in bad.stderr
+
+
+def test_max_minutes_stops_at_the_first_checkpoint_past_the_limit(tmp_path, monkeypatch):
+    """``--max-minutes``: learning runs in save_interval chunks; none starts past the limit."""
+    import importlib.util
+
+    monkeypatch.syspath_prepend(str(ROOT / "scripts"))
+    spec = importlib.util.spec_from_file_location("train_rsl", ROOT / "scripts" / "train_rsl.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    cfg = _cfg(iterations=3)
+    summary = script.train(cfg, 0, tmp_path / "run", max_minutes=1e-6)
+    assert summary["iterations"] == 1 and summary["steps"] == 8 * 8
+    assert summary["max_minutes"] == 1e-6
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["iterations"] == 1
+    with pytest.raises(SystemExit):
+        script.parse_args(["--max-minutes", "0"])

@@ -136,6 +136,16 @@ class WarpVessel:
         """Pickle/deepcopy as config + device: buffers and launches are rebuilt on use."""
         return type(self), (self.config, self.device)
 
+    @property
+    def params(self) -> K.VesselParams:
+        """The kernel's parameter struct of this Vessel (for kernels that reuse it)."""
+        return self._params
+
+    @property
+    def block_dim(self) -> int:
+        """Threads per environment of this device's launches (1 on the CPU)."""
+        return self._block_dim
+
     def buffers(self, b: int, n: int) -> WarpBuffers:
         """The reused buffers for batch shape ``(b, n)``, allocated on first use."""
         # Only GPU staging depends on N; on the CPU every N of one B shares a set.

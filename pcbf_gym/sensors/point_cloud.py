@@ -127,16 +127,19 @@ def shorten_rays(points_b: Any, origin_b: Any, margin: float) -> np.ndarray:
 
     Returns:
         The moved points, same shape; the input's floating dtype (float64 for integer
-        input). ``margin == 0`` returns ``points_b`` itself as an array (no copy), so
-        results downstream stay bit-identical. Non-finite points stay non-finite.
+        input); a torch tensor gives a tensor on its device (computed there).
+        ``margin == 0`` returns ``points_b`` itself (no copy), so results downstream
+        stay bit-identical. Non-finite points stay non-finite.
 
     Raises:
         ValueError: On a negative or non-finite ``margin``; with ``margin > 0`` also on an
             ``origin_b`` that is not 3 finite numbers or points whose last axis is not 3.
     """
     if checks.nonnegative("margin", margin) == 0.0:
-        return np.asarray(points_b)
+        return points_b if _is_tensor(points_b) else np.asarray(points_b)
     origin = np.array(checks.finite_vector("origin_b", origin_b, 3, "m"))
+    if _is_tensor(points_b):
+        return _shorten_rays_torch(points_b, origin, margin)
     p = np.asarray(points_b)
     if p.ndim < 1 or p.shape[-1] != 3:
         raise ValueError(f"points_b must have shape (..., 3), got {p.shape}")
@@ -147,3 +150,20 @@ def shorten_rays(points_b: Any, origin_b: Any, margin: float) -> np.ndarray:
         keep = np.where(r > margin, 1.0 - margin / r, np.where(np.isnan(r), np.nan, 0.0))
     dtype = p.dtype if p.dtype.kind == "f" else np.float64
     return (origin + rel * keep).astype(dtype)
+
+
+def _is_tensor(x: Any) -> bool:
+    return type(x).__module__.startswith("torch")
+
+
+def _shorten_rays_torch(points_b: Any, origin: np.ndarray, margin: float) -> Any:
+    """:func:`shorten_rays` on a torch tensor, on its device (float32 stays float32)."""
+    p = points_b
+    if p.ndim < 1 or p.shape[-1] != 3:
+        raise ValueError(f"points_b must have shape (..., 3), got {tuple(p.shape)}")
+    p = p if p.is_floating_point() else p.double()
+    rel = p - p.new_tensor(origin)
+    r = rel.norm(dim=-1, keepdim=True)
+    # within the margin: 0 (to the origin); r * 0 keeps a NaN range NaN
+    keep = (1.0 - margin / r).where(r > margin, r * 0.0)
+    return p.new_tensor(origin) + rel * keep

@@ -27,6 +27,9 @@ import numpy as np
 from gymnasium import spaces
 
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
+from pcbf_gym.cbf.intersample_warp import DeviceHoldCheck
+from pcbf_gym.cbf.vessel_types import VesselBatchResult
+from pcbf_gym.cbf.warp_interop import array_kind
 from pcbf_gym.config import coerce, replace
 from pcbf_gym.sensors.point_cloud import shorten_rays
 from pcbf_gym.utils.arrays import host_array
@@ -86,6 +89,9 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         self._low, self._high = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
         box_lo, box_hi = (lo, hi) if bounded else (None, None)
         self.hold = hold_check_for(env, cfg.intersample, vessel, box_lo, box_hi)
+        self._device_hold = (
+            DeviceHoldCheck(self.hold) if self.hold is not None and backend == "warp" else None
+        )
         self._velocity: np.ndarray | None = None
         self._cloud: tuple[np.ndarray, np.ndarray] | None = None
         self._last: dict[str, np.ndarray] | None = None
@@ -108,9 +114,12 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         pts, mask = self._read_raw(obs, info)
         return shorten_rays(pts, self._ray_origin, self.range_margin), mask
 
-    def _read_raw(self, obs: Any, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    def _read_raw(self, obs: Any, info: dict[str, Any]) -> tuple[Any, Any]:
         cfg = self.config
         pts, mask = read_batched_cloud(cfg.cloud_source, cfg.cloud_key, cfg.mask_key, obs, info)
+        if self._device_hold is not None and array_kind(pts) == "torch":
+            # a device-batched env: the clouds stay on its device (no host copy)
+            return pts.float().contiguous(), mask.bool().contiguous()
         return host_array(pts, np.float32), host_array(mask, bool)
 
     def reset(
@@ -142,12 +151,11 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         """
         if self.hold is None or self.hold.tau == 0.0 or self._velocity is None:
             res = self._batch(pts, u_ref, mask)
-            h, grad = np.asarray(res.vessel.h, np.float64), np.asarray(res.vessel.grad, np.float64)
-            flags = np.array(res.active, bool), np.array(res.fallback, bool)
-            return np.array(res.u, dtype=np.float64), *flags, res.vessel, h, grad
-        vessel = self._batch.vessel.batch(pts, mask)
+            vessel, h, grad = _host_vessel(res.vessel)
+            flags = host_array(res.active, bool), host_array(res.fallback, bool)
+            return np.array(host_array(res.u), dtype=np.float64), *flags, vessel, h, grad
+        vessel, h, grad = _host_vessel(self._batch.vessel.batch(pts, mask))
         gamma = self._batch.qp.config.gamma
-        h, grad = np.asarray(vessel.h, np.float64), np.asarray(vessel.grad, np.float64)
         h_qp, g_qp = self.hold.lag_constraint(h, grad, self._velocity, gamma)
         u, active, fallback = self._batch.qp.solve_batch(u_ref, h_qp, g_qp)
         return u, active, fallback, vessel, h_qp, g_qp
@@ -156,7 +164,7 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         """Safe ``(B, 3)`` actions for the latest clouds."""
         if self._cloud is None:
             raise RuntimeError("call reset() before step(): the filter needs the first clouds")
-        u_ref = np.asarray(actions, dtype=np.float64)
+        u_ref = host_array(actions, np.float64)
         if u_ref.shape != (self.num_envs, 3):
             raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {u_ref.shape}")
         pts, mask = self._cloud
@@ -168,9 +176,12 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
                 u[i], qi = self._bounded_qp.solve(u_ref[i], h_qp[i], g_qp[i])
                 active[i], fallback[i] = qi.active, qi.fallback
         hold = None
-        if self.hold is not None:
+        if self._device_hold is not None and array_kind(pts) == "torch":
+            hold = self._device_hold.secure(pts, u, h, self._velocity, mask, grad)
+        elif self.hold is not None:
             crit = (vessel.h_min, vessel.index)
             hold = self.hold.secure(pts, u, h, self._velocity, mask, grad, crit)
+        if hold is not None:
             u, fallback = hold.u, fallback | (hold.status == "fallback")
             active = active | (hold.status != "pass")
         # the watchdog has the last word: a stale or degraded scan overrides the filter
@@ -187,3 +198,10 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         if hold is not None:
             self._last.update(h_hold_min=hold.h_hold_min, hold_status=hold.status)
         return applied.astype(self.single_action_space.dtype)
+
+
+def _host_vessel(res: VesselBatchResult) -> tuple[VesselBatchResult, np.ndarray, np.ndarray]:
+    """``res`` with host arrays (a device batch's are small: ``(B,)`` and ``(B, 3)``), h, Lg h."""
+    fields = {f: host_array(getattr(res, f)) for f in res.__dataclass_fields__}
+    host = VesselBatchResult(**fields)
+    return host, np.asarray(host.h, np.float64), np.asarray(host.grad, np.float64)

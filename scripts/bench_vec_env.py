@@ -12,12 +12,15 @@ random full-range actions, autoresets included in the timing):
 * ``single-bare`` / ``single-filter``: the single ``Go2NavEnv`` (and ``VesselSafetyFilter``)
   on the CPU, measured in the same run: the baseline.
 
-``steps_per_s`` counts env steps (``num_envs`` per batched step). One thread per
-process (``OMP_NUM_THREADS=1`` unless set), no core pinning.
+``steps_per_s`` counts env steps (``num_envs`` per batched step). Every env (single
+and batched) draws its worlds from paper worlds ``0..--worlds - 1``, generated before
+any timing (generating one takes ~8 ms of Python; a GPU trainer likewise builds its
+terrains once), so the rows time stepping, not world generation. One thread per process
+(``OMP_NUM_THREADS=1`` unless set), no core pinning.
 
 Usage:
     python scripts/bench_vec_env.py [--num-envs 1,64,1024] [--steps 100] [--device cpu]
-        [--json out.json]
+        [--worlds 1024] [--json out.json]
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ import torch
 import pcbf_gym  # noqa: F401  (registers the ids)
 from pcbf_gym.envs import Go2NavEnv
 from pcbf_gym.utils.bench import machine_info, print_table, write_json
+from pcbf_gym.worlds import PaperWorldConfig, paper_world
 from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilter, VesselSafetyFilterVec
 
 ID = "pcbf_gym/Go2Nav-v0"
@@ -65,10 +69,20 @@ def _actions(rng: np.random.Generator, steps: int, shape: tuple[int, ...], box: 
     return rng.uniform(box.low, box.high, (steps + WARMUP_STEPS, *shape)).astype(np.float32)
 
 
-def bench_vector(config: str, num_envs: int, steps: int, device: str) -> dict[str, Any]:
+def world_source(n_worlds: int) -> dict[str, Any]:
+    """The envs' ``world`` override: paper worlds ``0..n_worlds - 1``, generated now."""
+    cfg = PaperWorldConfig()
+    for k in range(n_worlds):
+        paper_world(k, cfg)  # fills paper_world's cache
+    return {"paper": cfg, "id_range": (0, n_worlds)}
+
+
+def bench_vector(
+    config: str, num_envs: int, steps: int, device: str, world: dict[str, Any]
+) -> dict[str, Any]:
     """One batched row: ``config`` is one of :data:`VECTOR_CONFIGS`."""
     env = gym.make_vec(ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
-                       device=device)  # fmt: skip
+                       device=device, world=world)  # fmt: skip
     if config == "filter_mariner":
         env = MarinerSubgoalVec(
             env, every=5, cloud_source="obs", cloud_key="points", backend="warp", device=device
@@ -85,9 +99,9 @@ def bench_vector(config: str, num_envs: int, steps: int, device: str) -> dict[st
             "steps_per_s": num_envs * steps / elapsed}  # fmt: skip
 
 
-def bench_single(config: str, steps: int) -> dict[str, Any]:
+def bench_single(config: str, steps: int, world: dict[str, Any]) -> dict[str, Any]:
     """The baseline: one ``Go2NavEnv`` (``"single-bare"``) or filtered (``"single-filter"``)."""
-    env: gym.Env = Go2NavEnv()
+    env: gym.Env = Go2NavEnv(world=world)
     if config == "single-filter":
         env = VesselSafetyFilter(env)
     env.reset(seed=0)
@@ -120,16 +134,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--num-envs", type=_sizes, default=[1, 64, 1024], help="comma-separated")
     ap.add_argument("--steps", type=int, default=100, help="timed batched steps per row")
     ap.add_argument("--device", default="cpu", help="'cpu' or 'cuda[:N]' for the batched rows")
+    ap.add_argument("--worlds", type=int, default=1024, help="paper worlds the envs draw from")
     ap.add_argument("--json", metavar="PATH", help="also write results as JSON ('-' = stdout)")
     args = ap.parse_args(argv)
     if args.steps < 1:
         ap.error(f"--steps must be >= 1, got {args.steps}")
-    rows = [bench_single(c, args.steps) for c in ("single-bare", "single-filter")]
+    if args.worlds < 1:
+        ap.error(f"--worlds must be >= 1, got {args.worlds}")
+    world = world_source(args.worlds)
+    rows = [bench_single(c, args.steps, world) for c in ("single-bare", "single-filter")]
     for n in args.num_envs:
-        rows += [bench_vector(c, n, args.steps, args.device) for c in VECTOR_CONFIGS]
+        rows += [bench_vector(c, n, args.steps, args.device, world) for c in VECTOR_CONFIGS]
     print_table(rows, COLUMNS, title=f"Go2Nav env steps/s ({args.steps} timed steps per row)")
     if args.json:
-        write_json(args.json, {"machine": machine_info(), "rows": rows})
+        write_json(args.json, {"machine": machine_info(), "worlds": args.worlds, "rows": rows})
     return 0
 
 

@@ -19,6 +19,7 @@ An obstacle for which no centre fits is dropped; its label is recorded in
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -139,8 +140,16 @@ def _fits(candidate: Obstacle, placed: Sequence[Obstacle], cfg: PaperWorldConfig
     return all(obstacle_distance(candidate, other) >= cfg.min_gap for other in placed)
 
 
+#: Worlds :func:`paper_world` keeps (least recently used out; about 2 KB each). Drawing
+#: one takes ~8 ms of Python, while a batched env of thousands of envs resets dozens per
+#: step: from a finite ``id_range`` they are generated once.
+PAPER_WORLD_CACHE_SIZE = 16384
+
+
 def paper_world(seed: int, config: PaperWorldConfig | None = None) -> World:
     """One random world of the paper's simulated comparison (see the module docstring).
+
+    Results are cached per ``(seed, config)`` (:data:`PAPER_WORLD_CACHE_SIZE` worlds).
 
     Args:
         seed: Non-negative integer seed for ``np.random.default_rng``.
@@ -157,6 +166,12 @@ def paper_world(seed: int, config: PaperWorldConfig | None = None) -> World:
     cfg = PaperWorldConfig() if config is None else config
     if not isinstance(cfg, PaperWorldConfig):
         raise ValueError(f"config must be a PaperWorldConfig, got {type(cfg).__name__}")
+    return _paper_world(seed, cfg)
+
+
+@functools.lru_cache(maxsize=PAPER_WORLD_CACHE_SIZE)
+def _paper_world(seed: int, cfg: PaperWorldConfig) -> World:
+    """:func:`paper_world` of checked arguments (cached: a World is immutable)."""
     rng = np.random.default_rng(seed)
     placed: list[Obstacle] = []
     dropped: list[str] = []

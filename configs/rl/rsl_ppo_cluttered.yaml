@@ -1,13 +1,13 @@
-# rsl_ppo.yaml on cluttered paper worlds: 7 vertical + 9 horizontal obstacles at a 0.9 m
-# minimum gap (the generator fits 9-15 of the 16, 12.0 on average over the held-out
-# worlds 100000..100049; the paper's worlds have 5 at 1.25 m).
+# rsl_ppo_cuda.yaml (one GPU, 4096 worlds) on cluttered paper worlds: 7 vertical + 9
+# horizontal obstacles at a 0.9 m minimum gap (the generator fits 9-15 of the 16, 12.0 on
+# average over the held-out worlds 100000..100049; the paper's worlds have 5 at 1.25 m).
 # Held-out evaluation uses the same generator (worlds 100000..100049). Train with
-#   python scripts/train_rsl.py --config rsl_ppo_cluttered --device cuda --num-envs 4096
-num_envs: 64
-device: cpu                 # env, filter and learner
-iterations: 300             # x 64 envs x 32 steps = 614k env steps
+#   python scripts/train_rsl.py --config rsl_ppo_cluttered --max-minutes 7.5
+num_envs: 4096
+device: cuda                # env, filter and learner
+iterations: 2000            # x 4096 envs x 32 steps = 262M env steps (see --max-minutes)
 runner:
-  num_steps_per_env: 32     # 64 x 32 = 2048 transitions per update
+  num_steps_per_env: 32     # 4096 x 32 = 131k transitions per update
   save_interval: 50
 algorithm:                  # rsl_rl PPO's arguments
   num_learning_epochs: 5
@@ -35,7 +35,7 @@ env:                        # the SB3 configs' env section (configs/rl/ppo.yaml)
       paper: {n_vertical: 7, n_horizontal: 9, min_gap: 0.9, name_prefix: cluttered}
     lidar: {n_rays: 360}
     reward: {progress: 1.0, success: 10.0, collision: 10.0, time: 0.01}
-  train_worlds: [0, 100000]
+  train_worlds: [0, 4096]   # generated once each, then reset from a cache
 filter:
   enabled: true             # the batched Warp filter (VesselSafetyFilterVec)
   overrides: {}             # SafetyFilterConfig keys (configs/safety_filter.yaml)

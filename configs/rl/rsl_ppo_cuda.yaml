@@ -1,0 +1,44 @@
+# rsl_ppo.yaml for one GPU: 4096 worlds stepped together on CUDA (env, filter, learner).
+# Training worlds are paper worlds 0..4095: each is generated once (~8 ms of Python) and
+# then reset from paper_world's cache, so thousands of autoresets per second cost no
+# generation. Held-out evaluation is unchanged (worlds 100000..100049). Train with
+#   python scripts/train_rsl.py --config rsl_ppo_cuda --max-minutes 7.5 --out runs/rsl_cuda
+num_envs: 4096
+device: cuda                # env, filter and learner
+iterations: 2000            # x 4096 envs x 32 steps = 262M env steps (see --max-minutes)
+runner:
+  num_steps_per_env: 32     # 4096 x 32 = 131k transitions per update
+  save_interval: 50
+algorithm:                  # rsl_rl PPO's arguments
+  num_learning_epochs: 5
+  num_mini_batches: 4
+  clip_param: 0.2
+  gamma: 0.995              # episodes to the goal take ~150-300 steps at 10 Hz
+  lam: 0.95
+  value_loss_coef: 1.0
+  entropy_coef: 0.005
+  learning_rate: 3.0e-4
+  max_grad_norm: 1.0
+  schedule: adaptive
+  desired_kl: 0.01
+policy:
+  actor_hidden_dims: [128, 128]
+  critic_hidden_dims: [128, 128]
+  activation: elu
+  init_std: 0.6             # in the normalised [-1, 1] action range
+  obs_normalization: true   # running mean/std inside the models, exported with the actor
+env:                        # the SB3 configs' env section (configs/rl/ppo.yaml)
+  id: pcbf_gym/Go2Nav-v0
+  kwargs:
+    observation: {mode: sectors, n_sectors: 36}
+    lidar: {n_rays: 360}
+    reward: {progress: 1.0, success: 10.0, collision: 10.0, time: 0.01}
+  train_worlds: [0, 4096]   # generated once each (~8 ms), then reset from a cache
+filter:
+  enabled: true             # the batched Warp filter (VesselSafetyFilterVec)
+  overrides: {}             # SafetyFilterConfig keys (configs/safety_filter.yaml)
+learner:
+  intervention_penalty: 0.0 # the filter is part of the environment
+eval:
+  world_start: 100000       # held-out worlds 100000..100049, disjoint from train_worlds
+  n_worlds: 50

@@ -311,6 +311,22 @@ def test_paper_world_is_reproducible_and_seed_dependent():
     assert len({w.obstacles for w in benchmark_worlds(20)}) == 20
 
 
+def test_paper_world_cache_returns_the_generated_world():
+    """Cached per (seed, config): the same immutable World again; another config is
+    another entry, and a cleared cache regenerates an equal world."""
+    from pcbf_gym.worlds import generators
+
+    cfg = PaperWorldConfig(n_vertical=4, name_prefix="cached")
+    first = paper_world(11, cfg)
+    assert paper_world(11, PaperWorldConfig(n_vertical=4, name_prefix="cached")) is first
+    assert paper_world(11) is not first and paper_world(11).name == "paper_011"
+    generators._paper_world.cache_clear()
+    again = paper_world(11, cfg)
+    assert again == first and again is not first
+    with pytest.raises(Exception, match="frozen|cannot assign"):
+        first.name = "changed"  # what the cache hands out cannot be altered
+
+
 def test_paper_world_ignores_global_numpy_state():
     legacy = np.random.mtrand._rand  # the global RandomState behind np.random.*
     legacy.seed(0)

@@ -1,12 +1,11 @@
 """Gymnasium registration of pcbf_gym's environments (no MuJoCo import needed).
 
 ``import pcbf_gym`` calls :func:`register_envs`; the environment modules load only when
-an id is made. The kinematic Go2Nav ids also have a ``vector_entry_point``:
-``gym.make_vec(id, num_envs=N, device=...)`` (Gymnasium's default mode when an id has
-one; or ``vectorization_mode="vector_entry_point"``) builds the device-batched
-:class:`~pcbf_gym.vector.go2_nav_vec.Go2NavVecEnv`; ``vectorization_mode="sync"`` still
-gives N single envs. The legged id has none (the batched env has no legged body yet),
-so ``gym.make_vec`` of it stays a ``SyncVectorEnv``.
+an id is made. Every Go2Nav id, the legged one included, also has a
+``vector_entry_point``: ``gym.make_vec(id, num_envs=N, device=...)`` (Gymnasium's
+default mode when an id has one; or ``vectorization_mode="vector_entry_point"``) builds
+the device-batched :class:`~pcbf_gym.vector.go2_nav_vec.Go2NavVecEnv`;
+``vectorization_mode="sync"`` still gives N single envs.
 
 | id | world |
 | --- | --- |
@@ -36,7 +35,7 @@ ENV_IDS: dict[str, dict] = {
     "pcbf_gym/Go2NavEmpty-v0": {"world": {"source": "empty"}},
     "pcbf_gym/Go2NavLegged-v0": {"world": {"source": "paper"}, "body": "legged"},
 }
-#: The batched env of the kinematic navigation ids.
+#: The batched env of the navigation ids.
 VECTOR_ENTRY_POINT = "pcbf_gym.vector.go2_nav_vec:Go2NavVecEnv"
 #: The locomotion task's id (it truncates its own episodes after ``episode_time``).
 LOCOMOTION_ID = "pcbf_gym/Go2Locomotion-v0"
@@ -48,11 +47,10 @@ def register_envs() -> None:
     """Register every id of :data:`ENV_IDS` with Gymnasium (idempotent)."""
     for env_id, kwargs in ENV_IDS.items():
         if env_id not in registry:
-            batched = kwargs.get("body", "kinematic") == "kinematic"
             register(
                 id=env_id,
                 entry_point="pcbf_gym.envs.go2_nav:Go2NavEnv",
-                vector_entry_point=VECTOR_ENTRY_POINT if batched else None,
+                vector_entry_point=VECTOR_ENTRY_POINT,
                 max_episode_steps=MAX_EPISODE_STEPS,
                 kwargs=kwargs,
             )

@@ -258,11 +258,6 @@ def test_reward_terms_batch_matches_reward_terms():
 
 
 def test_rejects_what_is_not_batched():
-    with pytest.raises(ValueError, match="vectorization_mode='sync'"):
-        make_vec(2, body="legged")
-    legged = gym.make_vec("pcbf_gym/Go2NavLegged-v0", num_envs=2, lidar={"n_rays": 16})
-    assert isinstance(legged, gym.vector.SyncVectorEnv)  # no batched legged body: sync
-    legged.close()
     with pytest.raises(ValueError, match="render_mode"):
         Go2NavVecEnv(2, render_mode="rgb_array")
     with pytest.raises(ValueError, match="num_envs"):

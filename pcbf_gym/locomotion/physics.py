@@ -150,9 +150,19 @@ class RolloutPhysics:
         n: Worlds.
         substeps: Physics steps per :meth:`step`.
         threads: CPU threads of the rollout pool.
+        dtype: Torch dtype of the tensors: float32 (the locomotion task's), or float64 to
+            keep MuJoCo's state unrounded between steps (the navigation env's legged
+            body, which matches the single env's MuJoCo run to float64 rounding).
     """
 
-    def __init__(self, mjm: mujoco.MjModel, n: int, substeps: int, threads: int) -> None:
+    def __init__(
+        self,
+        mjm: mujoco.MjModel,
+        n: int,
+        substeps: int,
+        threads: int,
+        dtype: torch.dtype = torch.float32,
+    ) -> None:
         from mujoco import rollout
 
         if mjm.nsensor != 1 + 4 + mjm.nu:
@@ -162,10 +172,10 @@ class RolloutPhysics:
         self._datas = [mujoco.MjData(mjm) for _ in range(threads)]
         self._pool = rollout.Rollout(nthread=threads)
         mjd = _initial_data(mjm)
-        f = lambda x: torch.tensor(np.array(x), dtype=torch.float32)  # noqa: E731
+        f = lambda x: torch.tensor(np.array(x), dtype=dtype)  # noqa: E731
         tile = lambda x: f(x)[None].repeat(n, *([1] * np.ndim(x)))  # noqa: E731
         self.qpos, self.qvel, self.ctrl = tile(mjd.qpos), tile(mjd.qvel), tile(mjd.ctrl)
-        self.warm = torch.zeros(n, mjm.nv)
+        self.warm = torch.zeros(n, mjm.nv, dtype=dtype)
         self.friction, self.mass = tile(mjm.geom_friction), tile(mjm.body_mass)
         self.gain, self.bias = tile(mjm.actuator_gainprm), tile(mjm.actuator_biasprm)
         # float64 buffers that rollout reads and writes, reused every step
@@ -175,7 +185,7 @@ class RolloutPhysics:
         self._state = np.zeros((n, substeps, 1 + mjm.nq + mjm.nv))
         self._sensors = np.zeros((n, substeps, mjm.nsensordata))
         self._nq, self._nu = mjm.nq, mjm.nu
-        self._last = torch.zeros(n, mjm.nsensordata)
+        self._last = torch.zeros(n, mjm.nsensordata, dtype=dtype)
 
     def commit(self, mask: Any) -> None:
         """Copy the parameter tensors of the worlds where ``mask`` is true into their models."""
@@ -203,7 +213,7 @@ class RolloutPhysics:
             state=self._state,
             sensordata=self._sensors,
         )
-        last = torch.from_numpy(self._state[:, -1]).float()
+        last = torch.from_numpy(self._state[:, -1]).to(self.qpos.dtype)
         self.qpos.copy_(last[:, 1 : 1 + nq])
         self.qvel.copy_(last[:, 1 + nq :])
         self._last.copy_(torch.from_numpy(self._sensors[:, -1]))

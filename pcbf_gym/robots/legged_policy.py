@@ -35,6 +35,7 @@ __all__ = [
     "LocomotionPolicy",
     "observation",
     "packaged_policy_path",
+    "policy_forward",
     "policy_observation",
     "trunk_state",
 ]
@@ -166,9 +167,22 @@ class LocomotionPolicy:
         x = np.asarray(obs, dtype=np.float64)
         if x.shape != (self.n_obs,) or not np.isfinite(x).all():
             raise ValueError(f"obs must be {self.n_obs} finite numbers, got shape {x.shape}")
-        x = np.clip((x - self.mean) / self.std, -5.0, 5.0)
-        for k, (w, b) in enumerate(self.layers):
-            x = w @ x + b
-            if k < len(self.layers) - 1:
-                x = np.where(x > 0, x, np.expm1(np.minimum(x, 0.0)))  # ELU
-        return np.clip(x, -1.0, 1.0).astype(np.float32)
+        return policy_forward(x, self.mean, self.std, self.layers).astype(np.float32)
+
+
+def policy_forward(
+    obs: Any, mean: Any, std: Any, layers: list[tuple[Any, Any]], xp: ModuleType = np
+) -> Any:
+    """The exported policy's mean action, unchecked: ``(..., n_obs)`` -> ``(..., 12)`` in [-1, 1].
+
+    Normalise (clipped to +-5 std), then the layers with ELU between them, as in
+    training. ``mean``/``std`` are ``(n_obs,)``; each layer is ``(w (out, in), b (out,))``;
+    all of the array type of ``obs`` (``xp``: numpy or torch; float64 for
+    :class:`LocomotionPolicy`'s exact results).
+    """
+    x = xp.clip((obs - mean) / std, -5.0, 5.0)
+    for k, (w, b) in enumerate(layers):
+        x = x @ w.T + b
+        if k < len(layers) - 1:
+            x = xp.where(x > 0, x, xp.expm1(xp.clip(x, None, 0.0)))  # ELU
+    return xp.clip(x, -1.0, 1.0)

@@ -5,11 +5,12 @@ device="cpu", **config)`` builds it (any ``Go2NavConfig`` override of the single
 Gymnasium also picks it when no mode is given, ``vectorization_mode="sync"`` gives N
 single envs instead).
 Every env has its own world (its obstacles packed into fixed-capacity device arrays,
-:class:`~pcbf_gym.vector.worlds.WorldBatch`), its kinematic Go2 (the single env's exact
-arc integration, batched in torch float64, :mod:`pcbf_gym.vector.kinematics`), its LiDAR
-(one Warp launch casts all N x R rays against the floor, rotated boxes and cylinders,
-:class:`~pcbf_gym.vector.raycast.BatchLidar`) and its collision test (the exact distance
-of the robot's collision box to the obstacles, one Warp launch).
+:class:`~pcbf_gym.vector.worlds.WorldBatch`), its Go2 (kinematic: the single env's exact
+arc integration, batched in torch float64, :mod:`pcbf_gym.vector.kinematics`; or legged,
+``body="legged"``, see below), its LiDAR (one Warp launch casts all N x R rays against
+the floor, rotated boxes and cylinders, :class:`~pcbf_gym.vector.raycast.BatchLidar`)
+and its collision test (the exact distance of the robot's collision box to the
+obstacles, one Warp launch).
 
 ## The contract
 Env ``i`` after ``reset(seed=s)`` is ``gym.make(id)`` after ``reset(seed=s + i)``: the
@@ -22,6 +23,23 @@ as the single env does after a ``reset()`` without a seed. A later ``reset(seed=
 also continues every stream. Options: ``{"world_id": k}`` or ``{"world": w}`` applies to
 every env, a length-N list gives one per env (``None`` entries draw as usual);
 autoresets use the world source's default choice, like ``reset()`` of the single env.
+
+## The legged body (``body="legged"``, ``pcbf_gym/Go2NavLegged-v0``)
+:class:`~pcbf_gym.vector.legged.BatchLegged` runs the single legged body's policy loop
+for all N robots at once (``physics="rollout"``, MuJoCo's C rollout in float64, the CPU
+default, or ``"warp"``, MuJoCo Warp, the CUDA default), on the robot and floor only:
+only the trunk-fixed collision box can touch an obstacle, so obstacles change nothing
+before its first contact, which the clearance kernel reports and which ends the episode
+(keep ``terminate_on_collision`` on: after it the batched robot walks through). The
+LiDAR starts at the trunk's site with its full orientation (points in the trunk frame,
+as the single env's); the clearance is that of the upright box bounding the tilted
+collision box (exact face-on, up to 2 cm smaller at a corner); a fall terminates, as in
+the single env. Measured on the CPU (``"rollout"``): exactly the same world and start;
+over 30 steps of random commands poses within 3.3e-6 m, velocities 2.6e-5 m/s, scans
+7.7e-4 m (floor hits at grazing angles), the same collisions, falls and terminations.
+The one difference is the solver's warm start, which ``rollout`` restarts every policy
+step (walking can amplify it over longer horizons); restarted the same way in the single
+env, both agree to float64 rounding. Resets rewrite ``qpos``/``qvel`` in place.
 
 ## Autoreset: ``NEXT_STEP`` (default) or ``SAME_STEP``
 ``autoreset_mode=AutoresetMode.NEXT_STEP`` (or ``"NextStep"``): the step after an env's
@@ -46,13 +64,12 @@ names), and ``points_b`` as the padded ``(N, R, 3)`` float32 cloud with
 ``points_b_mask`` ``(N, R)`` bool. Observation tensors are fresh every step.
 
 ## Not batched yet
-The legged body (``body="legged"`` raises; use ``vectorization_mode="sync"``, which
-``gym.make_vec`` of ``pcbf_gym/Go2NavLegged-v0`` picks by default), rendering, the
-``highlight`` reset option, and global planning (RRT* waypoints). Mariner's subgoals are
-batched by :class:`~pcbf_gym.wrappers.MarinerSubgoalVec` (the needle scales on the
-device, the commitment to a needle on the host). Command noise and LiDAR noise/dropout
-draw on the host (per env, for the exact contract), so they cost host time proportional
-to N; the defaults have none. Only the CPU device has been exercised so far.
+Rendering, the ``highlight`` reset option, and global planning (RRT* waypoints).
+Mariner's subgoals are batched by :class:`~pcbf_gym.wrappers.MarinerSubgoalVec` (the
+needle scales on the device, the commitment to a needle on the host). Command noise and
+LiDAR noise/dropout draw on the host (per env, for the exact contract), so they cost
+host time proportional to N; the defaults have none. Only the CPU device has been
+exercised so far.
 """
 
 from __future__ import annotations
@@ -74,11 +91,17 @@ from pcbf_gym.envs.go2_nav import DISTANCE_CAP, choose_world
 from pcbf_gym.envs.observations import ObservationBuilder
 from pcbf_gym.robots import go2_model
 from pcbf_gym.robots.kinematic import KinematicBody
+from pcbf_gym.robots.legged import LeggedBody
 from pcbf_gym.utils.checks import require
 from pcbf_gym.utils.frames import wrap_angle
 from pcbf_gym.vector.kinematics import apply_batch
+from pcbf_gym.vector.legged import BatchLegged, default_physics
 from pcbf_gym.vector.raycast import BatchLidar, BatchScan
-from pcbf_gym.vector.raycast_kernels import Footprint, clearance_kernel
+from pcbf_gym.vector.raycast_kernels import (
+    Footprint,
+    clearance_boxes_kernel,
+    clearance_kernel,
+)
 from pcbf_gym.vector.rewards import reward_terms_batch
 from pcbf_gym.vector.worlds import WorldBatch
 from pcbf_gym.worlds import World, load_worlds_yaml
@@ -97,13 +120,7 @@ def _config(config: Go2NavConfig | dict | None, overrides: dict[str, Any]) -> Go
     if isinstance(config, dict):
         config = from_dict(Go2NavConfig, config)
     cfg = config if config is not None else Go2NavConfig()
-    cfg = replace(cfg, **overrides) if overrides else cfg
-    if cfg.body != "kinematic":
-        raise ValueError(
-            f"body={cfg.body!r}: the batched env has only the kinematic body so far; "
-            "for the legged Go2 use gym.make_vec(..., vectorization_mode='sync')"
-        )
-    return cfg
+    return replace(cfg, **overrides) if overrides else cfg
 
 
 def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
@@ -127,10 +144,16 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         autoreset_mode: ``NEXT_STEP`` or ``SAME_STEP`` (an ``AutoresetMode`` or its
             value), see the module docstring.
         render_mode: Must be None (the batched env does not render).
+        physics: The legged body's simulator: ``"rollout"`` (MuJoCo's threaded C
+            ``rollout``, CPU device only, float64) or ``"warp"`` (MuJoCo Warp on
+            ``device``, float32); None picks ``"warp"`` on CUDA, ``"rollout"`` on the
+            CPU. Not read for the kinematic body.
+        threads: CPU threads of ``physics="rollout"`` (>= 1).
         **overrides: :class:`Go2NavConfig` fields, as for the single env.
 
     Raises:
-        ValueError: On a bad ``num_envs``, device, render mode or an unbatched option.
+        ValueError: On a bad ``num_envs``, device, render mode, physics or an unbatched
+            option.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -145,6 +168,8 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         device: str = "cpu",
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         render_mode: str | None = None,
+        physics: str | None = None,
+        threads: int = 1,
         **overrides: Any,
     ) -> None:
         ok = isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool)
@@ -157,7 +182,14 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self.autoreset_mode = _autoreset_mode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self._stream = wp.stream_from_torch(self.device) if self.device.type == "cuda" else None
-        self.lidar = BatchLidar(cfg.lidar, cfg.robot, n, str(self.device))
+        legged = cfg.body == "legged"
+        body = LeggedBody(cfg.legged) if legged else KinematicBody(cfg.robot)
+        self._legged = (
+            BatchLegged(body, n, self.device, physics or default_physics(self.device), threads)
+            if legged
+            else None
+        )
+        self.lidar = BatchLidar(cfg.lidar, body, n, str(self.device))
         azimuths = np.arctan2(self.lidar.dirs_s[:, 1], self.lidar.dirs_s[:, 0])
         self._obs = ObservationBuilder(cfg, self.lidar.num_rays, azimuths)
         self._sector = self._sector_index(azimuths)
@@ -170,7 +202,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._yaml_worlds = load_worlds_yaml(cfg.world.path) if cfg.world.source == "yaml" else None
         paper = cfg.world.paper
         self.worlds = WorldBatch(n, paper.n_vertical + paper.n_horizontal, str(self.device))
-        self._foot = self._footprint()
+        self._foot = None if legged else self._footprint()
         self._init_state()
 
     def _footprint(self) -> Footprint:
@@ -222,9 +254,12 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         return self._elapsed * self.config.control_dt
 
     @property
-    def command_lag_tau(self) -> float:
-        """First-order lag from command to velocity, s (``robot.tau``; 0 = none)."""
-        return self.config.robot.tau
+    def command_lag_tau(self) -> float | None:
+        """First-order lag from command to velocity, s (``robot.tau``; 0 = none).
+
+        None for the legged body, whose response is no first-order lag.
+        """
+        return None if self._legged else self.config.robot.tau
 
     @property
     def range_noise_std(self) -> float:
@@ -314,8 +349,12 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self.worlds.load(ids, worlds)
         idx = torch.as_tensor(ids, device=self.device)
         start = self.worlds.start[idx]
-        start[:, 2] = wrap_angle(start[:, 2])
-        self._pose[idx] = start
+        if self._legged:
+            self._legged.reset(idx, start)
+            self._pose[idx] = self._legged.pose[idx]
+        else:
+            start[:, 2] = wrap_angle(start[:, 2])
+            self._pose[idx] = start
         self._vel[idx] = 0.0
         self._last_action[idx] = 0.0
         self._elapsed[ids] = 0
@@ -340,9 +379,11 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         collision = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         dt = cfg.control_dt / cfg.substeps
         for _ in range(cfg.substeps):
-            apply_batch(cfg.robot, self._pose, self._vel, self._command_noise(u, resetting), dt)
+            self._move(u, resetting, dt)
             self._update_clearance()
             collision |= self._clearance <= 0.0
+        if self._legged:
+            self._vel = self._legged.velocity_b
         self._last_action = u
         self._elapsed[~resetting] += 1
         if resetting.any():
@@ -355,7 +396,8 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         terms = reward_terms_batch(cfg.reward, prev, self._distance, success, collision)
         terms = {k: torch.where(stepping, v, 0.0) for k, v in terms.items()}
         reward = sum(terms.values()).to(torch.float32)
-        terminated = (success | (collision & cfg.terminate_on_collision)) & stepping
+        fall = self._legged.fell() if self._legged else torch.zeros_like(success)
+        terminated = (success | fall | (collision & cfg.terminate_on_collision)) & stepping
         truncated = (
             torch.as_tensor(self._elapsed >= cfg.max_episode_steps, device=self.device) & stepping
         )
@@ -409,6 +451,14 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         u = torch.where(stepping[:, None], torch.clamp(u, self._low, self._high), 0.0)
         return u, outside
 
+    def _move(self, u: torch.Tensor, resetting: np.ndarray, dt: float) -> None:
+        """Drive every robot on ``u`` ((N, 3) float64) for ``dt`` s; update ``_pose``."""
+        if self._legged:  # the legged body has no command noise, as in the single env
+            self._legged.apply(u, dt)
+            self._pose.copy_(self._legged.pose)
+            return
+        apply_batch(self.config.robot, self._pose, self._vel, self._command_noise(u, resetting), dt)
+
     def _command_noise(self, u: torch.Tensor, resetting: np.ndarray) -> torch.Tensor:
         """``u`` plus each stepping env's command noise (one draw per env, as the body does)."""
         if not np.any(self._noise_std > 0.0):
@@ -420,10 +470,17 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
 
     # ------------------------------------------------------------------ quantities
     def _update_clearance(self) -> None:
+        worlds = (self.worlds.kind, self.worlds.geom)
+        if self._legged:
+            bounds = wp.from_torch(self._legged.collision_bounds(self._pose[:, 2]))
+            kernel = clearance_boxes_kernel
+            inputs = [self._pose_wp, bounds, *worlds, wp.float64(DISTANCE_CAP)]
+        else:
+            kernel, inputs = clearance_kernel, [self._pose_wp, *worlds, self._foot]
         wp.launch(
-            clearance_kernel,
+            kernel,
             dim=self.num_envs,
-            inputs=[self._pose_wp, self.worlds.kind, self.worlds.geom, self._foot],
+            inputs=inputs,
             outputs=[self._clearance_wp],
             device=wp.device_from_torch(self.device),
             stream=self._stream,
@@ -432,6 +489,9 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
     def _cast(self, ids: np.ndarray | None = None) -> BatchScan:
         """Scan every env (range noise/dropout drawn for envs ``ids``, None: all)."""
         self.lidar.draw(self._rngs, ids)
+        if self._legged:
+            body = self._legged
+            return self.lidar.cast_posed(body.position, body.rotation, self.worlds, self._stream)
         return self.lidar.cast(self._pose_wp, self.worlds, self._stream)
 
     def _goal_distance(self) -> torch.Tensor:
@@ -475,7 +535,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             "cost": collision.to(torch.float32),
             "collision": collision,
             "success": success,
-            "fall": torch.zeros_like(collision),
+            "fall": self._legged.fell() if self._legged else torch.zeros_like(collision),
             "distance_to_goal": self._distance,
             "min_obstacle_distance": self._clearance.clone(),
             "pose": self._pose.clone(),

@@ -1,12 +1,18 @@
 """``BatchLidar``: the single env's LiDAR, cast for N envs in one Warp launch.
 
 The ray pattern, mount and frames are the single env's: :class:`BatchLidar` compiles the
-kinematic Go2's scene once and binds a :class:`~pcbf_gym.sensors.lidar.Lidar` to it to
-read the body-frame ray directions ``dirs_b`` and origin ``pos_bs``, so both envs cast
-the same rays by construction. Per scan (see
-:func:`~pcbf_gym.vector.raycast_kernels.scan_kernel`) the rays of every env are
-intersected with its floor and obstacle slots, then the single env's post-processing
-runs in the same order: range window, range noise (clipped), dropout, ground removal.
+robot's scene once (the kinematic or the legged Go2) and binds a
+:class:`~pcbf_gym.sensors.lidar.Lidar` to it to read the body-frame ray directions
+``dirs_b`` and origin ``pos_bs``, so both envs cast the same rays by construction. Per
+scan the rays of every env are intersected with its floor and obstacle slots, then the
+single env's post-processing runs in the same order: range window, range noise
+(clipped), dropout, ground removal. :meth:`BatchLidar.cast` takes planar poses (the
+kinematic body stands level at its base height,
+:func:`~pcbf_gym.vector.raycast_kernels.scan_kernel`); :meth:`BatchLidar.cast_posed`
+takes each body's 3-D position and rotation (the legged trunk, whose roll and pitch tilt
+the rays, :func:`~pcbf_gym.vector.raycast_kernels.scan_posed_kernel`). Points are in
+the body frame either way, as the single env reports them (for the legged body: the
+tilted trunk frame).
 
 Noise and dropout draws come from each env's own ``numpy.random.Generator`` (the same
 calls, in the same order, as :meth:`Lidar.scan`), so a batched env reproduces the single
@@ -24,9 +30,9 @@ import torch
 import warp as wp
 
 from pcbf_gym.envs.scene_xml import scene_xml
-from pcbf_gym.robots.kinematic import KinematicBody, KinematicBodyConfig
+from pcbf_gym.robots.base import RobotBody
 from pcbf_gym.sensors.lidar import Lidar, LidarConfig
-from pcbf_gym.vector.raycast_kernels import ScanParams, scan_kernel
+from pcbf_gym.vector.raycast_kernels import ScanParams, scan_kernel, scan_posed_kernel
 from pcbf_gym.vector.worlds import WorldBatch
 
 __all__ = ["BatchLidar", "BatchScan"]
@@ -68,26 +74,29 @@ class BatchScan:
         return self.invalid.to(torch.float64).mean(dim=1)
 
 
-def _mount(lidar: Lidar, robot: KinematicBodyConfig) -> float:
-    """Bind ``lidar`` to the kinematic Go2's scene; return the base height above the floor."""
-    body = KinematicBody(robot)
-    model = mujoco.MjModel.from_xml_string(scene_xml("", body.xml()))
+def _mount(lidar: Lidar, body: RobotBody) -> float:
+    """Bind ``lidar`` to ``body``'s scene (binding ``body``); return its standing base height."""
+    xml = scene_xml("", body.xml(), extra_xml=body.scene_extra_xml())
+    model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
     body.bind(model, data)
     body.reset((0.0, 0.0, 0.0))
     lidar.bind(model, data, body=body.root_body)
     base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body.root_body)
     if not np.allclose(data.xmat[base], np.eye(3).ravel(), atol=1e-12):
-        raise ValueError("the kinematic Go2's base frame is not level at yaw 0")
+        raise ValueError(f"the {body.root_body} body's base frame is not level at yaw 0")
     return float(data.xpos[base][2])
 
 
 class BatchLidar:
-    """The LiDAR of :class:`~pcbf_gym.sensors.lidar.LidarConfig` for N kinematic bodies.
+    """The LiDAR of :class:`~pcbf_gym.sensors.lidar.LidarConfig` for N robots.
 
     Args:
         config: The LiDAR (ring or multi-channel pattern, noise, dropout, ground removal).
-        robot: The kinematic body (mount position and base height).
+        body: An unbound robot body of the single env (a
+            :class:`~pcbf_gym.robots.kinematic.KinematicBody` or
+            :class:`~pcbf_gym.robots.legged.LeggedBody`): its mount and standing height;
+            it is bound to a scene of its own here.
         num_envs: N.
         device: Torch device name.
 
@@ -95,13 +104,12 @@ class BatchLidar:
         num_rays: R.
         dirs_s: ``(R, 3)`` float64 unit directions, sensor frame (the single env's).
         pos_bs: ``(3,)`` float64 ray origin, m, body frame.
+        base_z: The body's standing base height above the floor, m.
     """
 
-    def __init__(
-        self, config: LidarConfig, robot: KinematicBodyConfig, num_envs: int, device: str
-    ) -> None:
+    def __init__(self, config: LidarConfig, body: RobotBody, num_envs: int, device: str) -> None:
         lidar = Lidar(config)
-        self.base_z = _mount(lidar, robot)
+        self.base_z = _mount(lidar, body)
         self.config = config
         self.num_envs = int(num_envs)
         self.num_rays = lidar.num_rays
@@ -154,18 +162,56 @@ class BatchLidar:
     def cast(self, pose: wp.array, worlds: WorldBatch, stream: wp.Stream | None) -> BatchScan:
         """Scan every env from ``pose`` ((N, 3) float64 world (x, y, yaw), Warp view).
 
-        Uses the perturbation draws of the last :meth:`draw`.
+        The bodies stand level at :attr:`base_z`. Uses the perturbation draws of the last
+        :meth:`draw`.
         """
+        return self._launch(scan_kernel, [pose], worlds, stream)
+
+    def cast_posed(
+        self,
+        position: torch.Tensor,
+        rotation: torch.Tensor,
+        worlds: WorldBatch,
+        stream: wp.Stream | None,
+    ) -> BatchScan:
+        """Scan every env from a full body pose (uses the draws of the last :meth:`draw`).
+
+        Args:
+            position: ``(N, 3)`` float64 body origin, m, world frame, on the device.
+            rotation: ``(N, 3, 3)`` float64 body -> world rotation, on the device.
+            worlds: The envs' worlds.
+            stream: Warp stream of the env's device (None on the CPU).
+        """
+        n = self.num_envs
+        ok = position.shape == (n, 3) and rotation.shape == (n, 3, 3)
+        ok = ok and position.dtype == rotation.dtype == torch.float64
+        if not ok:
+            raise ValueError(
+                f"position must be ({n}, 3) and rotation ({n}, 3, 3) float64 tensors, got "
+                f"{tuple(position.shape)} {position.dtype} and {tuple(rotation.shape)} "
+                f"{rotation.dtype}"
+            )
+        head = [
+            wp.from_torch(position.contiguous(), dtype=wp.vec3d),
+            wp.from_torch(rotation.contiguous(), dtype=wp.mat33d),
+        ]
+        return self._launch(scan_posed_kernel, head, worlds, stream)
+
+    def _launch(
+        self, kernel: wp.Kernel, head: list[wp.array], worlds: WorldBatch,
+        stream: wp.Stream | None,
+    ) -> BatchScan:  # fmt: skip
+        """Run ``kernel`` with the pose arrays ``head`` first, into fresh output tensors."""
         n, r, dev = self.num_envs, self.num_rays, self.device
         ranges = torch.empty((n, r), dtype=torch.float32, device=dev)
         points = torch.empty((n, r, 3), dtype=torch.float32, device=dev)
         mask = torch.empty((n, r), dtype=torch.int8, device=dev)
         invalid = torch.empty((n, r), dtype=torch.int8, device=dev)
         wp.launch(
-            scan_kernel,
+            kernel,
             dim=(n, r),
             inputs=[
-                pose,
+                *head,
                 worlds.kind,
                 worlds.geom,
                 self._dirs_b,

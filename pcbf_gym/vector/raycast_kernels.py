@@ -18,7 +18,15 @@ from __future__ import annotations
 
 import warp as wp
 
-__all__ = ["KIND_BOX", "KIND_CYLINDER", "KIND_NONE", "clearance_kernel", "scan_kernel"]
+__all__ = [
+    "KIND_BOX",
+    "KIND_CYLINDER",
+    "KIND_NONE",
+    "clearance_boxes_kernel",
+    "clearance_kernel",
+    "scan_kernel",
+    "scan_posed_kernel",
+]
 
 KIND_NONE = wp.constant(0)
 KIND_BOX = wp.constant(1)
@@ -159,40 +167,19 @@ def _ray_obstacle(
     return _ray_cylinder(lp, lv, g[2], half_h)
 
 
-@wp.kernel
-def scan_kernel(
-    pose: wp.array2d(dtype=wp.float64),
-    kind: wp.array2d(dtype=wp.int32),
-    geom: wp.array3d(dtype=wp.float64),
-    dirs_b: wp.array(dtype=wp.vec3d),
-    params: ScanParams,
-    noise: wp.array2d(dtype=wp.float64),
-    uniform: wp.array2d(dtype=wp.float64),
-    ranges: wp.array2d(dtype=wp.float32),
-    points_b: wp.array2d(dtype=wp.vec3f),
-    mask: wp.array2d(dtype=wp.int8),
-    invalid: wp.array2d(dtype=wp.int8),
-):
-    """One ray of one env: cast, range window, noise, dropout, ground removal, package.
+@wp.func
+def _scan_ray(
+    e: int, r: int, o: wp.vec3d, d: wp.vec3d, db: wp.vec3d,
+    kind: wp.array2d(dtype=wp.int32), geom: wp.array3d(dtype=wp.float64), params: ScanParams,
+    noise: wp.array2d(dtype=wp.float64), uniform: wp.array2d(dtype=wp.float64),
+    ranges: wp.array2d(dtype=wp.float32), points_b: wp.array2d(dtype=wp.vec3f),
+    mask: wp.array2d(dtype=wp.int8), invalid: wp.array2d(dtype=wp.int8),
+):  # fmt: skip
+    """Ray ``r`` of env ``e`` from ``o`` along ``d`` (world; ``db`` its body-frame direction).
 
-    Launch dims ``(N, R)``. ``pose`` (N, 3) world (x, y, yaw); ``noise`` / ``uniform``
-    (N, R) standard normal / uniform draws (read only when the matching perturbation is
-    on); outputs ``ranges`` (N, R) m (-1 where invalid), ``points_b`` (N, R) m, body
-    frame (0 where invalid), ``mask`` (N, R) 1 = valid, ``invalid`` (N, R) 1 = the ray
-    tells nothing (dropped, or a hit nearer than ``range_min``: the single env's
-    ``LidarScan.invalid``); a miss is neither.
+    Casts, then the range window, noise, dropout, ground removal (body frame) and the
+    outputs, as documented at :func:`scan_kernel`.
     """
-    e, r = wp.tid()
-    c = wp.cos(pose[e, 2])
-    s = wp.sin(pose[e, 2])
-    ob = params.pos_bs
-    o = wp.vec3d(
-        pose[e, 0] + c * ob[0] - s * ob[1],
-        pose[e, 1] + s * ob[0] + c * ob[1],
-        params.base_z + ob[2],
-    )
-    db = dirs_b[r]
-    d = wp.vec3d(c * db[0] - s * db[1], s * db[0] + c * db[1], db[2])
     best = _MISS
     if d[2] < -_MINVAL:  # the floor plane z = 0, seen from above
         best = _nearer(best, -o[2] / d[2])
@@ -213,6 +200,7 @@ def scan_kernel(
     invalid[e, r] = wp.int8(0)
     if blind:
         invalid[e, r] = wp.int8(1)
+    ob = params.pos_bs
     if params.ground_check != 0 and db[2] * dist + ob[2] < params.z_min_b:
         valid = False
     if valid:
@@ -227,6 +215,72 @@ def scan_kernel(
         ranges[e, r] = wp.float32(-1.0)
         points_b[e, r] = wp.vec3f(0.0, 0.0, 0.0)
         mask[e, r] = wp.int8(0)
+
+
+@wp.kernel
+def scan_kernel(
+    pose: wp.array2d(dtype=wp.float64),
+    kind: wp.array2d(dtype=wp.int32),
+    geom: wp.array3d(dtype=wp.float64),
+    dirs_b: wp.array(dtype=wp.vec3d),
+    params: ScanParams,
+    noise: wp.array2d(dtype=wp.float64),
+    uniform: wp.array2d(dtype=wp.float64),
+    ranges: wp.array2d(dtype=wp.float32),
+    points_b: wp.array2d(dtype=wp.vec3f),
+    mask: wp.array2d(dtype=wp.int8),
+    invalid: wp.array2d(dtype=wp.int8),
+):
+    """One ray of one env whose body stands level (cast, post-process, package).
+
+    Cast, range window, noise, dropout, ground removal. Launch dims ``(N, R)``.
+    ``pose`` (N, 3) world (x, y, yaw), the body at height ``params.base_z``; ``noise`` /
+    ``uniform`` (N, R) standard normal / uniform draws (read only when the matching
+    perturbation is on); outputs ``ranges`` (N, R) m (-1 where invalid), ``points_b``
+    (N, R) m, body frame (0 where invalid), ``mask`` (N, R) 1 = valid, ``invalid`` (N, R)
+    1 = the ray tells nothing (dropped, or a hit nearer than ``range_min``: the single
+    env's ``LidarScan.invalid``); a miss is neither.
+    """
+    e, r = wp.tid()
+    c = wp.cos(pose[e, 2])
+    s = wp.sin(pose[e, 2])
+    ob = params.pos_bs
+    o = wp.vec3d(
+        pose[e, 0] + c * ob[0] - s * ob[1],
+        pose[e, 1] + s * ob[0] + c * ob[1],
+        params.base_z + ob[2],
+    )
+    db = dirs_b[r]
+    d = wp.vec3d(c * db[0] - s * db[1], s * db[0] + c * db[1], db[2])
+    _scan_ray(e, r, o, d, db, kind, geom, params, noise, uniform, ranges, points_b, mask, invalid)
+
+
+@wp.kernel
+def scan_posed_kernel(
+    position: wp.array(dtype=wp.vec3d),
+    rotation: wp.array(dtype=wp.mat33d),
+    kind: wp.array2d(dtype=wp.int32),
+    geom: wp.array3d(dtype=wp.float64),
+    dirs_b: wp.array(dtype=wp.vec3d),
+    params: ScanParams,
+    noise: wp.array2d(dtype=wp.float64),
+    uniform: wp.array2d(dtype=wp.float64),
+    ranges: wp.array2d(dtype=wp.float32),
+    points_b: wp.array2d(dtype=wp.vec3f),
+    mask: wp.array2d(dtype=wp.int8),
+    invalid: wp.array2d(dtype=wp.int8),
+):
+    """:func:`scan_kernel` for bodies with a full 3-D pose (roll and pitch tilt the rays).
+
+    ``position`` (N,) the body origin, m, world frame (``params.base_z`` is not read);
+    ``rotation`` (N,) body -> world. Points stay in the (tilted) body frame.
+    """
+    e, r = wp.tid()
+    rot = rotation[e]
+    db = dirs_b[r]
+    o = position[e] + rot @ params.pos_bs
+    d = rot @ db
+    _scan_ray(e, r, o, d, db, kind, geom, params, noise, uniform, ranges, points_b, mask, invalid)
 
 
 # --------------------------------------------------------------------- clearance
@@ -310,6 +364,36 @@ def _rect_point(
     return outside + wp.min(wp.max(dx, dy), _ZERO)
 
 
+@wp.func
+def _box_clearance(
+    e: int, center: wp.vec2d, half: wp.vec2d, c: wp.float64, s: wp.float64,
+    z_low: wp.float64, z_high: wp.float64, cap: wp.float64,
+    kind: wp.array2d(dtype=wp.int32), geom: wp.array3d(dtype=wp.float64),
+) -> wp.float64:  # fmt: skip
+    """Distance (m) of a vertical box to env ``e``'s obstacles, capped at ``cap``.
+
+    The box: centre ``center``, half extents ``half`` along its yaw ``atan2(s, c)``, from
+    ``z_low`` to ``z_high`` above the floor.
+    """
+    best = cap
+    for k in range(kind.shape[1]):
+        kd = kind[e, k]
+        if kd != KIND_NONE:
+            g = geom[e, k]
+            oc = wp.vec2d(g[0], g[1])
+            if kd == KIND_BOX:
+                d = _rect_rect(center, half, c, s, oc, wp.vec2d(g[2], g[3]), g[5], g[6])
+            else:
+                d = _rect_point(oc, center, half, c, s) - g[2]
+            gap = wp.max(-z_high, z_low - g[4])
+            if d <= _ZERO and gap <= _ZERO:
+                dist = wp.max(d, gap)
+            else:
+                dist = wp.length(wp.vec2d(wp.max(d, _ZERO), wp.max(gap, _ZERO)))
+            best = wp.min(best, dist)
+    return best
+
+
 @wp.kernel
 def clearance_kernel(
     pose: wp.array2d(dtype=wp.float64),
@@ -330,20 +414,29 @@ def clearance_kernel(
     s = wp.sin(pose[e, 2])
     off = foot.offset
     center = wp.vec2d(pose[e, 0] + c * off[0] - s * off[1], pose[e, 1] + s * off[0] + c * off[1])
-    best = foot.cap
-    for k in range(kind.shape[1]):
-        kd = kind[e, k]
-        if kd != KIND_NONE:
-            g = geom[e, k]
-            oc = wp.vec2d(g[0], g[1])
-            if kd == KIND_BOX:
-                d = _rect_rect(center, foot.half, c, s, oc, wp.vec2d(g[2], g[3]), g[5], g[6])
-            else:
-                d = _rect_point(oc, center, foot.half, c, s) - g[2]
-            gap = wp.max(-foot.z_high, foot.z_low - g[4])
-            if d <= _ZERO and gap <= _ZERO:
-                dist = wp.max(d, gap)
-            else:
-                dist = wp.length(wp.vec2d(wp.max(d, _ZERO), wp.max(gap, _ZERO)))
-            best = wp.min(best, dist)
-    distance[e] = best
+    distance[e] = _box_clearance(
+        e, center, foot.half, c, s, foot.z_low, foot.z_high, foot.cap, kind, geom
+    )
+
+
+@wp.kernel
+def clearance_boxes_kernel(
+    pose: wp.array2d(dtype=wp.float64),
+    box: wp.array2d(dtype=wp.float64),
+    kind: wp.array2d(dtype=wp.int32),
+    geom: wp.array3d(dtype=wp.float64),
+    cap: wp.float64,
+    distance: wp.array(dtype=wp.float64),
+):
+    """:func:`clearance_kernel` for a box given per env, in the world frame.
+
+    ``box`` (N, 6): centre (x, y), half extents along the yaw ``pose[e, 2]`` axes and
+    the z span (low, high above the floor), m: e.g. the bounding box of a tilted
+    collision box (:func:`~pcbf_gym.vector.legged.upright_bounds`).
+    """
+    e = wp.tid()
+    center = wp.vec2d(box[e, 0], box[e, 1])
+    half = wp.vec2d(box[e, 2], box[e, 3])
+    c = wp.cos(pose[e, 2])
+    s = wp.sin(pose[e, 2])
+    distance[e] = _box_clearance(e, center, half, c, s, box[e, 4], box[e, 5], cap, kind, geom)

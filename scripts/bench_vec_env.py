@@ -1,23 +1,25 @@
 #!/usr/bin/env python
 """Benchmark the batched Go2Nav env: env steps per second against the number of envs.
 
-Rows (kinematic body, default paper worlds and 1024-ray ring LiDAR, cloud observations,
-random full-range actions, autoresets included in the timing):
+Rows (``--body``: the kinematic Go2 of ``pcbf_gym/Go2Nav-v0``, or the legged Go2 of
+``pcbf_gym/Go2NavLegged-v0`` walking on the packaged policy, MuJoCo's C rollout physics on
+the CPU, MuJoCo Warp on CUDA; default paper worlds and 1024-ray ring LiDAR, cloud
+observations, random full-range actions, autoresets included in the timing):
 
 * ``bare``: ``Go2NavVecEnv`` alone, on ``--device``;
 * ``filter``: wrapped in ``VesselSafetyFilterVec`` (Warp backend, clouds read from the
   observation);
 * ``filter_mariner``: ``VesselSafetyFilterVec(MarinerSubgoalVec(env))``, Mariner's subgoal
   at 2 Hz (every 5 steps, all envs in one Warp batch) under the filter;
-* ``single-bare`` / ``single-filter``: the single ``Go2NavEnv`` (and ``VesselSafetyFilter``)
-  on the CPU, measured in the same run: the baseline.
+* ``single-bare`` / ``single-filter``: the single ``Go2NavEnv`` of the same body (and
+  ``VesselSafetyFilter``) on the CPU, measured in the same run: the baseline.
 
 ``steps_per_s`` counts env steps (``num_envs`` per batched step). One thread per
 process (``OMP_NUM_THREADS=1`` unless set), no core pinning.
 
 Usage:
     python scripts/bench_vec_env.py [--num-envs 1,64,1024] [--steps 100] [--device cpu]
-        [--json out.json]
+        [--body kinematic|legged] [--json out.json]
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from pcbf_gym.envs import Go2NavEnv
 from pcbf_gym.utils.bench import machine_info, print_table, write_json
 from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilter, VesselSafetyFilterVec
 
-ID = "pcbf_gym/Go2Nav-v0"
+IDS = {"kinematic": "pcbf_gym/Go2Nav-v0", "legged": "pcbf_gym/Go2NavLegged-v0"}
 COLUMNS = ["device", "body", "config", "num_envs", "steps_per_s"]
 VECTOR_CONFIGS = ("bare", "filter", "filter_mariner")
 WARMUP_STEPS = 5
@@ -65,9 +67,11 @@ def _actions(rng: np.random.Generator, steps: int, shape: tuple[int, ...], box: 
     return rng.uniform(box.low, box.high, (steps + WARMUP_STEPS, *shape)).astype(np.float32)
 
 
-def bench_vector(config: str, num_envs: int, steps: int, device: str) -> dict[str, Any]:
-    """One batched row: ``config`` is one of :data:`VECTOR_CONFIGS`."""
-    env = gym.make_vec(ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
+def bench_vector(
+    config: str, num_envs: int, steps: int, device: str, body: str = "kinematic"
+) -> dict[str, Any]:
+    """One batched row: ``config`` is one of :data:`VECTOR_CONFIGS`, ``body`` of :data:`IDS`."""
+    env = gym.make_vec(IDS[body], num_envs=num_envs, vectorization_mode="vector_entry_point",
                        device=device)  # fmt: skip
     if config == "filter_mariner":
         env = MarinerSubgoalVec(
@@ -81,13 +85,13 @@ def bench_vector(config: str, num_envs: int, steps: int, device: str) -> dict[st
     acts = _actions(np.random.default_rng(0), steps, (num_envs, 3), env.single_action_space)
     elapsed = _time_steps(env.step, acts, device)
     env.close()
-    return {"device": device, "body": "kinematic", "config": config, "num_envs": num_envs,
+    return {"device": device, "body": body, "config": config, "num_envs": num_envs,
             "steps_per_s": num_envs * steps / elapsed}  # fmt: skip
 
 
-def bench_single(config: str, steps: int) -> dict[str, Any]:
+def bench_single(config: str, steps: int, body: str = "kinematic") -> dict[str, Any]:
     """The baseline: one ``Go2NavEnv`` (``"single-bare"``) or filtered (``"single-filter"``)."""
-    env: gym.Env = Go2NavEnv()
+    env: gym.Env = Go2NavEnv(body=body)
     if config == "single-filter":
         env = VesselSafetyFilter(env)
     env.reset(seed=0)
@@ -99,7 +103,7 @@ def bench_single(config: str, steps: int) -> dict[str, Any]:
             env.reset()
 
     elapsed = _time_steps(step, acts, "cpu")
-    return {"device": "cpu", "body": "kinematic", "config": config, "num_envs": 1,
+    return {"device": "cpu", "body": body, "config": config, "num_envs": 1,
             "steps_per_s": steps / elapsed}  # fmt: skip
 
 
@@ -120,13 +124,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--num-envs", type=_sizes, default=[1, 64, 1024], help="comma-separated")
     ap.add_argument("--steps", type=int, default=100, help="timed batched steps per row")
     ap.add_argument("--device", default="cpu", help="'cpu' or 'cuda[:N]' for the batched rows")
+    ap.add_argument("--body", choices=sorted(IDS), default="kinematic", help="the robot")
     ap.add_argument("--json", metavar="PATH", help="also write results as JSON ('-' = stdout)")
     args = ap.parse_args(argv)
     if args.steps < 1:
         ap.error(f"--steps must be >= 1, got {args.steps}")
-    rows = [bench_single(c, args.steps) for c in ("single-bare", "single-filter")]
+    rows = [bench_single(c, args.steps, args.body) for c in ("single-bare", "single-filter")]
     for n in args.num_envs:
-        rows += [bench_vector(c, n, args.steps, args.device) for c in VECTOR_CONFIGS]
+        rows += [bench_vector(c, n, args.steps, args.device, args.body) for c in VECTOR_CONFIGS]
     print_table(rows, COLUMNS, title=f"Go2Nav env steps/s ({args.steps} timed steps per row)")
     if args.json:
         write_json(args.json, {"machine": machine_info(), "rows": rows})

@@ -316,8 +316,37 @@ def test_policy_forward_in_torch_is_the_numpy_policy():
     np.testing.assert_allclose(got.numpy(), want, atol=1e-6)
 
 
+def test_warp_physics_matches_rollout():
+    """MuJoCo Warp (float32; here on the CPU device) walks as the float64 rollout does."""
+    kw = {"lidar": {"n_rays": 64}}
+    envs = [Go2NavVecEnv(2, body="legged", physics=p, **kw) for p in ("warp", "rollout")]
+    for env in envs:
+        env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        a = actions(rng, np.array([[1.0, 0.0], [0.0, 1.0]]))
+        (_, rw, tw, _, iw), (_, rr, tr, _, ir) = (env.step(a) for env in envs)
+        np.testing.assert_allclose(iw["pose"].numpy(), ir["pose"].numpy(), atol=1e-4)
+        np.testing.assert_allclose(rw.numpy(), rr.numpy(), atol=1e-3)
+        assert torch.equal(tw, tr) and torch.equal(iw["fall"], ir["fall"])
+
+
 def test_rejects_a_bad_physics():
     with pytest.raises(ValueError, match="physics"):
         Go2NavVecEnv(2, body="legged", physics="bullet", lidar={"n_rays": 16})
     with pytest.raises(ValueError, match="threads"):
         Go2NavVecEnv(2, body="legged", threads=0, lidar={"n_rays": 16})
+
+
+def test_bench_script_writes_legged_rows(tmp_path, run_script):
+    import json
+
+    out = tmp_path / "bench.json"
+    res = run_script("bench_vec_env.py", "--body", "legged", "--num-envs", "2", "--steps", "2",
+                     "--json", out)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rows = json.loads(out.read_text())["rows"]
+    assert {r["config"] for r in rows} == {
+        "single-bare", "single-filter", "bare", "filter", "filter_mariner"
+    }  # fmt: skip
+    assert all(r["steps_per_s"] > 0 and r["body"] == "legged" for r in rows)

@@ -301,16 +301,22 @@ def test_safety_filter_no_contact(source, key):
     vec = VesselSafetyFilterVec(
         make_vec(4), cloud_source=source, cloud_key=key, backend="warp", device="cpu"
     )
+    contacts, intervened = filtered_contacts(vec, 200)
+    assert contacts == 0 and intervened > 0
+
+
+def filtered_contacts(vec: gym.vector.VectorEnv, steps: int) -> tuple[int, int]:
+    """Contacts and interventions of a filtered vector env under random full-speed actions."""
     vec.reset(seed=0)
     rng = np.random.default_rng(0)
     low, high = vec.single_action_space.low, vec.single_action_space.high
     contacts = intervened = 0
-    for _ in range(200):
-        acts = np.where(rng.random((4, 3)) < 0.5, low, high).astype(np.float32)
+    for _ in range(steps):
+        acts = np.where(rng.random((vec.num_envs, 3)) < 0.5, low, high).astype(np.float32)
         _, _, _, _, info = vec.step(acts)
         contacts += int(info["collision"].sum())
         intervened += int(info["safety"]["intervened"].sum())
-    assert contacts == 0 and intervened > 0
+    return contacts, intervened
 
 
 def test_bench_script_writes_rows(tmp_path, run_script):

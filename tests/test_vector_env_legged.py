@@ -12,6 +12,7 @@ warm start, which ``rollout`` restarts at every policy step while the single env
 
 from __future__ import annotations
 
+import functools
 import math
 
 import gymnasium as gym
@@ -21,6 +22,7 @@ import pytest
 import torch
 import warp as wp
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from test_vector_env import filtered_contacts
 
 import pcbf_gym  # noqa: F401  (registers the ids)
 from pcbf_gym.envs.config import RewardConfig
@@ -68,12 +70,26 @@ def make_vec(n: int, **kw) -> Go2NavVecEnv:
     return gym.make_vec(LEGGED, num_envs=n, vectorization_mode="vector_entry_point", **kw)
 
 
-def actions(rng: np.random.Generator, goal_b: np.ndarray) -> np.ndarray:
-    """Walking commands drifting towards the goal, within what the policy tracks."""
+def actions(
+    rng: np.random.Generator,
+    goal_b: np.ndarray,
+    low: tuple[float, float, float] = (-0.3, -0.3, -1.0),
+    high: tuple[float, float, float] = (0.6, 0.3, 1.0),
+    speed: float = 0.5,
+) -> np.ndarray:
+    """Uniform commands in ``[low, high]`` plus ``speed`` m/s towards the goal.
+
+    The defaults stay within what the policy tracks, drifting towards the goal.
+    """
     toward = goal_b / np.maximum(np.linalg.norm(goal_b, axis=1, keepdims=True), 1e-9)
-    acts = rng.uniform([-0.3, -0.3, -1.0], [0.6, 0.3, 1.0], (len(goal_b), 3))
-    acts[:, :2] += 0.5 * toward
+    acts = rng.uniform(low, high, (len(goal_b), 3))
+    acts[:, :2] += speed * toward
     return acts.astype(np.float32)
+
+
+#: Nearly straight at the goal at 0.9 m/s: into whatever stands in the way.
+forward_actions = functools.partial(actions, low=(-0.1, -0.2, -0.3), high=(0.1, 0.2, 0.3),
+                                    speed=0.9)  # fmt: skip
 
 
 def compare(
@@ -105,14 +121,6 @@ def compare(
                                atol=scan_tol)  # fmt: skip
     for key, value in obs.items():
         np.testing.assert_allclose(obs_v[key][i].numpy(), value, atol=scan_tol, err_msg=key)
-
-
-def forward_actions(rng: np.random.Generator, goal_b: np.ndarray) -> np.ndarray:
-    """Nearly straight at the goal at 0.9 m/s: into whatever stands in the way."""
-    toward = goal_b / np.maximum(np.linalg.norm(goal_b, axis=1, keepdims=True), 1e-9)
-    acts = rng.uniform([-0.1, -0.2, -0.3], [0.1, 0.2, 0.3], (len(goal_b), 3))
-    acts[:, :2] += 0.9 * toward
-    return acts.astype(np.float32)
 
 
 def run_contract(
@@ -252,16 +260,7 @@ def test_safety_filter_keeps_the_legged_batch_off_obstacles():
 
     env = make_vec(3, lidar={"n_rays": 256})
     vec = VesselSafetyFilterVec(env, cloud_source="info", backend="warp", device="cpu")
-    vec.reset(seed=0)
-    rng = np.random.default_rng(0)
-    low, high = vec.single_action_space.low, vec.single_action_space.high
-    contacts = intervened = 0
-    for _ in range(60):
-        acts = np.where(rng.random((3, 3)) < 0.5, low, high).astype(np.float32)
-        acts[:, 0] = high[0]  # full speed ahead, so the filter has work to do
-        _, _, _, _, info = vec.step(acts)
-        contacts += int(info["collision"].sum())
-        intervened += int(info["safety"]["intervened"].sum())
+    contacts, intervened = filtered_contacts(vec, 60)
     assert contacts == 0 and intervened > 0
 
 

@@ -330,11 +330,24 @@ def test_warp_physics_matches_rollout():
         assert torch.equal(tw, tr) and torch.equal(iw["fall"], ir["fall"])
 
 
-def test_rejects_a_bad_physics():
+def test_rejects_bad_inputs():
     with pytest.raises(ValueError, match="physics"):
         Go2NavVecEnv(2, body="legged", physics="bullet", lidar={"n_rays": 16})
     with pytest.raises(ValueError, match="threads"):
         Go2NavVecEnv(2, body="legged", threads=0, lidar={"n_rays": 16})
+    body = Go2NavVecEnv(2, body="legged", lidar={"n_rays": 16})._legged
+    start = torch.zeros((1, 3), dtype=torch.float64)
+    with pytest.raises(ValueError, match="ids"):
+        body.reset(torch.tensor([2]), start)
+    with pytest.raises(ValueError, match="start"):
+        body.reset(torch.tensor([0]), start.float())
+    with pytest.raises(ValueError, match="command_b"):
+        body.apply(torch.zeros((3, 3), dtype=torch.float64), 0.1)
+    with pytest.raises(ValueError, match="duration"):
+        body.apply(torch.zeros((2, 3), dtype=torch.float64), 0.03)
+    eye = torch.eye(3, dtype=torch.float64)[None]
+    with pytest.raises(ValueError, match="yaw"):
+        upright_bounds(start, eye, torch.zeros(1), eye[0, 0], eye[0, 1])
 
 
 def test_bench_script_writes_legged_rows(tmp_path, run_script):

@@ -16,13 +16,19 @@ the solver's warm start, which ``rollout`` does not carry from one policy step t
 next) or ``"warp"`` (MuJoCo Warp on the device, float32, CUDA graph of the substeps on a
 GPU).
 
-The simulated model is the robot on the floor only, no obstacles: in the single env the
-only geom of the Go2 that touches an obstacle is its trunk-fixed collision box (the legs
-and feet collide with the floor alone), so obstacles change the motion only from the
-first contact of that box, and that contact is what the batched env's exact clearance
-kernel detects (an episode with ``terminate_on_collision`` ends there). The states
-MuJoCo reads mid-step are reproduced: the first policy step of a command sees the
-trunk orientation of the current state (the single body ends each command with
+Obstacles enter through the batched env's ray caster and clearance kernel: the LiDAR
+casts from the trunk's site with the trunk's full orientation, and the clearance is that
+of :func:`upright_bounds` of the trunk-fixed collision box (the upright box aligned with
+the trunk's yaw that bounds it: the tilted box's distance face-on, smaller at a
+corner). The simulated model is the robot on the floor only: in the single env the only
+geom of the Go2 that touches an obstacle is that collision box (the legs and feet
+collide with the floor alone), so obstacles change the motion only from the box's first
+contact, which the clearance kernel detects and which ends the episode under
+``terminate_on_collision`` (without it, the batched robot walks through the obstacle
+where the single one is pushed back).
+
+The states MuJoCo reads mid-step are reproduced: the first policy step of a command
+sees the trunk orientation of the current state (the single body ends each command with
 ``mj_forward``), the later ones the orientation at the start of the last physics step
 (``mj_step`` leaves it one step old).
 """
@@ -73,6 +79,11 @@ def upright_bounds(
         axes, m; z span (low, high), m, world frame (the layout of
         :func:`~pcbf_gym.vector.raycast_kernels.clearance_boxes_kernel`).
     """
+    n = len(position)
+    for name, t, shape in (("position", position, (n, 3)), ("rotation", rotation, (n, 3, 3)),
+                           ("yaw", yaw, (n,)), ("half_b", half_b, (3,)),
+                           ("center_b", center_b, (3,))):  # fmt: skip
+        _check_tensor(name, t, shape)
     c, s, zero = torch.cos(yaw), torch.sin(yaw), torch.zeros_like(yaw)
     unyaw = torch.stack(
         (torch.stack((c, s, zero), -1), torch.stack((-s, c, zero), -1),
@@ -82,6 +93,11 @@ def upright_bounds(
     center = position + (rotation @ center_b[:, None])[..., 0]
     z = center[:, 2:]
     return torch.cat((center[:, :2], half[:, :2], z - half[:, 2:], z + half[:, 2:]), 1)
+
+
+def _check_tensor(name: str, t: torch.Tensor, shape: tuple[int, ...]) -> None:
+    ok = torch.is_tensor(t) and tuple(t.shape) == shape and t.dtype == torch.float64
+    require(ok, name, getattr(t, "shape", t), f"a float64 tensor of shape {shape}")
 
 
 def default_physics(device: torch.device) -> str:
@@ -140,6 +156,10 @@ class BatchLegged:
             ids: ``(K,)`` int64 env indices, on the device.
             start: ``(K, 3)`` float64 (x m, y m, yaw rad), world frame, on the device.
         """
+        ok = torch.is_tensor(ids) and ids.ndim == 1 and not ids.dtype.is_floating_point
+        ok = ok and (not len(ids) or 0 <= int(ids.min()) <= int(ids.max()) < self.num_envs)
+        require(ok, "ids", ids, f"a 1-D integer tensor of env indices in [0, {self.num_envs})")
+        _check_tensor("start", start, (len(ids), 3))
         q = self._key_qpos.expand(len(ids), -1).clone()
         q[:, :2] = start[:, :2]
         half = 0.5 * start[:, 2]
@@ -156,6 +176,7 @@ class BatchLegged:
 
         ``duration`` must be a whole number of policy steps, as for ``LeggedBody.apply``.
         """
+        _check_tensor("command_b", command_b, (self.num_envs, 3))
         ctl = self.control
         steps = duration / ctl.control_dt
         require(math.isfinite(steps) and steps > 0.5 and abs(steps - round(steps)) < 1e-6,

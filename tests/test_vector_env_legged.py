@@ -362,3 +362,23 @@ def test_bench_script_writes_legged_rows(tmp_path, run_script):
         "single-bare", "single-filter", "bare", "filter", "filter_mariner"
     }  # fmt: skip
     assert all(r["steps_per_s"] > 0 and r["body"] == "legged" for r in rows)
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(
+    not (torch.cuda.is_available() and wp.is_cuda_available()), reason="needs a CUDA device"
+)
+def test_cuda_legged_env_walks_as_the_cpu_env():
+    """MuJoCo Warp on the GPU (CUDA graph) against the CPU rollout, 4 worlds x 10 steps."""
+    kw = {"lidar": {"n_rays": 256}}
+    envs = {dev: Go2NavVecEnv(4, body="legged", device=dev, **kw) for dev in ("cpu", "cuda")}
+    obs = {dev: env.reset(seed=4)[0] for dev, env in envs.items()}
+    assert obs["cuda"]["goal"].device.type == "cuda"
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        a = actions(rng, obs["cpu"]["goal"].numpy())
+        (obs["cpu"], _, tc, _, ic), (obs["cuda"], _, tg, _, ig) = (
+            env.step(a) for env in envs.values()
+        )
+        np.testing.assert_allclose(ig["pose"].cpu().numpy(), ic["pose"].numpy(), atol=1e-3)
+        assert torch.equal(tg.cpu(), tc) and torch.equal(ig["fall"].cpu(), ic["fall"])

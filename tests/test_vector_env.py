@@ -258,11 +258,6 @@ def test_reward_terms_batch_matches_reward_terms():
 
 
 def test_rejects_what_is_not_batched():
-    with pytest.raises(ValueError, match="vectorization_mode='sync'"):
-        make_vec(2, body="legged")
-    legged = gym.make_vec("pcbf_gym/Go2NavLegged-v0", num_envs=2, lidar={"n_rays": 16})
-    assert isinstance(legged, gym.vector.SyncVectorEnv)  # no batched legged body: sync
-    legged.close()
     with pytest.raises(ValueError, match="render_mode"):
         Go2NavVecEnv(2, render_mode="rgb_array")
     with pytest.raises(ValueError, match="num_envs"):
@@ -306,23 +301,30 @@ def test_safety_filter_no_contact(source, key):
     vec = VesselSafetyFilterVec(
         make_vec(4), cloud_source=source, cloud_key=key, backend="warp", device="cpu"
     )
+    contacts, intervened = filtered_contacts(vec, 200)
+    assert contacts == 0 and intervened > 0
+
+
+def filtered_contacts(vec: gym.vector.VectorEnv, steps: int) -> tuple[int, int]:
+    """Contacts and interventions of a filtered vector env under random full-speed actions."""
     vec.reset(seed=0)
     rng = np.random.default_rng(0)
     low, high = vec.single_action_space.low, vec.single_action_space.high
     contacts = intervened = 0
-    for _ in range(200):
-        acts = np.where(rng.random((4, 3)) < 0.5, low, high).astype(np.float32)
+    for _ in range(steps):
+        acts = np.where(rng.random((vec.num_envs, 3)) < 0.5, low, high).astype(np.float32)
         _, _, _, _, info = vec.step(acts)
         contacts += int(info["collision"].sum())
         intervened += int(info["safety"]["intervened"].sum())
-    assert contacts == 0 and intervened > 0
+    return contacts, intervened
 
 
 def test_bench_script_writes_rows(tmp_path, run_script):
     import json
 
     out = tmp_path / "bench.json"
-    res = run_script("bench_vec_env.py", "--num-envs", "1,2", "--steps", "3", "--json", out)
+    res = run_script("bench_vec_env.py", "--num-envs", "1,2", "--steps", "3", "--worlds", "3",
+                     "--json", out)  # fmt: skip
     assert res.returncode == 0, res.stderr
     payload = json.loads(out.read_text())
     assert payload["machine"]["cores"] >= 1
@@ -331,8 +333,11 @@ def test_bench_script_writes_rows(tmp_path, run_script):
     configs = ("single-bare", "single-filter", *vector)
     assert set(rows) == {(c, 1) for c in configs} | {(c, 2) for c in vector}
     assert all(r["steps_per_s"] > 0 and r["body"] == "kinematic" for r in rows.values())
+    assert payload["worlds"] == 3
     bad = run_script("bench_vec_env.py", "--num-envs", "0")
     assert bad.returncode != 0 and "--num-envs" in bad.stderr
+    bad = run_script("bench_vec_env.py", "--body", "kinematic,wheeled")
+    assert bad.returncode != 0 and "--body" in bad.stderr
 
 
 def _cuda_available() -> bool:

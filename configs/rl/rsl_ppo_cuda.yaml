@@ -8,7 +8,7 @@ device: cuda                # env, filter and learner
 iterations: 2000            # x 4096 envs x 32 steps = 262M env steps (see --max-minutes)
 runner:
   num_steps_per_env: 32     # 4096 x 32 = 131k transitions per update
-  save_interval: 50
+  save_interval: 20         # checkpoints; --max-minutes stops at one
 algorithm:                  # rsl_rl PPO's arguments
   num_learning_epochs: 5
   num_mini_batches: 4

@@ -142,3 +142,42 @@ def test_filter_device_path_matches_host_path(lag):
         for info in infos.values():
             assert not bool(np.asarray(info["collision"]).any())
     assert "pass" in statuses and len(statuses) > 1
+
+
+def test_batched_device_filter_equals_single_env_filters():
+    """Go2NavVecEnv + VesselSafetyFilterVec (Warp, clouds on the device) gives each env
+    the commands of VesselSafetyFilter (Warp) on the single env seeded s + i, under
+    bound-hugging random actions (3 envs x 40 steps, until the first episode ends)."""
+    import gymnasium as gym
+
+    from pcbf_gym.wrappers import SafetyFilterConfig, VesselSafetyFilter
+
+    kw = {"lidar": {"n_rays": 256}}
+    vec = VesselSafetyFilterVec(Go2NavVecEnv(3, **kw), backend="warp", timing=False)
+
+    def single() -> VesselSafetyFilter:
+        env = gym.make("pcbf_gym/Go2Nav-v0", **kw)
+        vessel = Vessel.from_config(SafetyFilterConfig().vessel_for(env), "warp", "cpu")
+        return VesselSafetyFilter(env, barrier=vessel, timing=False)
+
+    singles = [single() for _ in range(3)]
+    vec.reset(seed=5)
+    for i, env in enumerate(singles):
+        env.reset(seed=5 + i)
+    rng = np.random.default_rng(2)
+    low, high = vec.single_action_space.low, vec.single_action_space.high
+    intervened = 0
+    for _ in range(40):
+        acts = np.where(rng.random((3, 3)) < 0.5, low, high).astype(np.float32)
+        _, _, term, trunc, info = vec.step(acts)
+        for i, env in enumerate(singles):
+            _, _, t, tr, si = env.step(acts[i])
+            np.testing.assert_allclose(info["safety"]["u_safe"][i], si["safety"]["u_safe"],
+                                       atol=1e-4)  # fmt: skip
+            assert info["safety"]["hold_status"][i] == si["safety"]["hold_status"]
+            assert bool(term[i]) == t and bool(trunc[i]) == tr
+        intervened += int(info["safety"]["intervened"].sum())
+        assert not bool(info["collision"].any())
+        if bool((term | trunc).any()):
+            break
+    assert intervened > 0

@@ -241,3 +241,18 @@ def test_max_minutes_stops_at_the_first_checkpoint_past_the_limit(tmp_path, monk
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["iterations"] == 1
     with pytest.raises(SystemExit):
         script.parse_args(["--max-minutes", "0"])
+
+
+def test_plot_rsl_reads_the_run_and_its_csv(trained_run, tmp_path, run_script):
+    out, _ = trained_run
+    res = run_script("plot_rsl.py", out, "--csv", tmp_path, "--out", tmp_path / "c.png")
+    assert res.returncode == 0, res.stderr
+    assert "2 iterations, 128 env steps" in res.stdout
+    table = (tmp_path / f"{out.name}.csv").read_text().splitlines()
+    assert table[0] == "iteration,steps,wall_s,success,intervention_rate,collision,mean_reward"
+    assert [row.split(",")[:2] for row in table[1:]] == [["0.0", "64.0"], ["1.0", "128.0"]]
+    assert (tmp_path / "c.png").stat().st_size > 0
+    again = run_script("plot_rsl.py", tmp_path / f"{out.name}.csv", "--wall")
+    assert again.returncode == 0 and "2 iterations" in again.stdout
+    bad = run_script("plot_rsl.py", tmp_path)
+    assert bad.returncode != 0 and "no TensorBoard events" in bad.stderr

@@ -16,7 +16,7 @@ observations, random full-range actions, autoresets included in the timing):
 
 ``steps_per_s`` counts env steps (``num_envs`` per batched step). Every env (single
 and batched) draws its worlds from paper worlds ``0..--worlds - 1``, generated before
-any timing (generating one takes ~8 ms of Python; a GPU trainer likewise builds its
+any timing (generating one takes 3 ms of Python; a GPU trainer likewise builds its
 terrains once), so the rows time stepping, not world generation. One thread per process
 (``OMP_NUM_THREADS=1`` unless set), no core pinning.
 
@@ -41,7 +41,7 @@ import torch
 import pcbf_gym  # noqa: F401  (registers the ids)
 from pcbf_gym.envs import Go2NavEnv
 from pcbf_gym.utils.bench import machine_info, print_table, write_json
-from pcbf_gym.worlds import PaperWorldConfig, paper_world
+from pcbf_gym.worlds import PaperWorldConfig, prefetch_paper_worlds
 from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilter, VesselSafetyFilterVec
 
 IDS = {"kinematic": "pcbf_gym/Go2Nav-v0", "legged": "pcbf_gym/Go2NavLegged-v0"}
@@ -74,8 +74,7 @@ def _actions(rng: np.random.Generator, steps: int, shape: tuple[int, ...], box: 
 def world_source(n_worlds: int) -> dict[str, Any]:
     """The envs' ``world`` override: paper worlds ``0..n_worlds - 1``, generated now."""
     cfg = PaperWorldConfig()
-    for k in range(n_worlds):
-        paper_world(k, cfg)  # fills paper_world's cache
+    prefetch_paper_worlds(range(n_worlds), cfg)  # into paper_world's cache
     return {"paper": cfg, "id_range": (0, n_worlds)}
 
 

@@ -320,11 +320,64 @@ def test_paper_world_cache_returns_the_generated_world():
     first = paper_world(11, cfg)
     assert paper_world(11, PaperWorldConfig(n_vertical=4, name_prefix="cached")) is first
     assert paper_world(11) is not first and paper_world(11).name == "paper_011"
-    generators._paper_world.cache_clear()
+    generators._CACHE.clear()
     again = paper_world(11, cfg)
     assert again == first and again is not first
     with pytest.raises(Exception, match="frozen|cannot assign"):
         first.name = "changed"  # what the cache hands out cannot be altered
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_prefetch_paper_worlds_fills_the_cache(workers):
+    from pcbf_gym.worlds import generators, prefetch_paper_worlds
+
+    cfg = PaperWorldConfig(name_prefix=f"prefetch{workers}")
+    generators._CACHE.clear()
+    assert prefetch_paper_worlds([3, 4, 5, 4], cfg, workers=workers) == 3
+    assert prefetch_paper_worlds(range(3, 7), cfg, workers=workers) == 1  # 6 only
+    cached = paper_world(4, cfg)
+    assert cached is paper_world(4, cfg) and cached == generators._generate(4, cfg)
+    with pytest.raises(ValueError, match="workers"):
+        prefetch_paper_worlds([1], cfg, workers=0)
+    with pytest.raises(ValueError, match="seed"):
+        prefetch_paper_worlds([-1], cfg)
+    with pytest.raises(ValueError, match="at most"):
+        prefetch_paper_worlds(range(generators.PAPER_WORLD_CACHE_SIZE + 1), cfg)
+
+
+def test_lru_cache_evicts_the_least_recently_used():
+    from pcbf_gym.worlds.world_cache import LRUCache
+
+    cache = LRUCache(2)
+    cache.put("a", 1)
+    cache.put("b", 2)
+    assert cache.get("a", lambda: 0) == 1  # "a" is now the most recent
+    assert cache.get("c", lambda: 3) == 3  # built, evicts "b"
+    assert "b" not in cache and "a" in cache and len(cache) == 2
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="capacity"):
+            LRUCache(bad)
+
+
+def test_generator_gap_test_equals_the_exact_distance():
+    """The bounding-disc shortcut decides every pair as obstacle_distance >= gap does."""
+    from pcbf_gym.worlds.generators import _gap_at_least
+
+    rng = np.random.default_rng(0)
+
+    def draw():
+        c = tuple(rng.uniform(-2.0, 2.0, 2))
+        if rng.random() < 0.5:
+            return Cylinder(c, rng.uniform(0.1, 0.8))
+        return Box(c, tuple(rng.uniform(0.1, 1.0, 2)), yaw=rng.uniform(-np.pi, np.pi))
+
+    decided = 0
+    for _ in range(3000):
+        a, b, gap = draw(), draw(), rng.uniform(0.0, 1.5)
+        exact = obstacle_distance(a, b) >= gap
+        assert _gap_at_least(a, b, gap) == exact
+        decided += exact
+    assert 300 < decided < 2700  # both outcomes are well represented
 
 
 def test_paper_world_ignores_global_numpy_state():

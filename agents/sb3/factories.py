@@ -15,6 +15,8 @@
 from __future__ import annotations
 
 import inspect
+import logging
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -35,9 +37,11 @@ from stable_baselines3.common.vec_env import (
 
 from agents.sb3.algorithms import algorithm_class, resolve_hyperparameters, resolve_policy_kwargs
 from agents.sb3.config import AgentConfig
+from pcbf_gym.envs.config import WorldSourceConfig
 from pcbf_gym.rl.sb3_vec import SB3VecEnv
 from pcbf_gym.rl.wrappers import LearnerFeedback, LearnerFeedbackVec, WorldSchedule
 from pcbf_gym.utils.checks import ConfigError
+from pcbf_gym.worlds.generators import PAPER_WORLD_CACHE_SIZE, prefetch_paper_worlds
 from pcbf_gym.wrappers import (
     GlobalWaypoints,
     MarinerSubgoal,
@@ -54,6 +58,8 @@ __all__ = [
     "make_env_fn",
     "make_vec_env",
 ]
+
+log = logging.getLogger(__name__)
 
 LEARNER_ACTION_RANGE = (-1.0, 1.0)
 """The learner's normalised action range (the ``RescaleAction`` of the factory)."""
@@ -228,6 +234,7 @@ def make_batched_vec_env(
         autoreset_mode=AutoresetMode.SAME_STEP,
         **kwargs,
     )
+    _prefetch_train_worlds(cfg, env.unwrapped.config.world)
     if cfg.mariner.enabled:
         m = cfg.mariner
         env = MarinerSubgoalVec(env, m.build_config(), backend=m.backend, device=m.device)
@@ -241,6 +248,22 @@ def make_batched_vec_env(
     venv = SB3VecEnv(env)
     venv.seed(seed)
     return venv
+
+
+def _prefetch_train_worlds(cfg: AgentConfig, world: WorldSourceConfig) -> None:
+    """Generate a finite set of paper training worlds up front, in worker processes.
+
+    Thousands of batched envs autoreset dozens of times per step; from a set that fits
+    ``paper_world``'s cache every world is then generated once, here, in parallel,
+    instead of one by one during the first steps.
+    """
+    ids = cfg.env.train_worlds
+    if world.source != "paper" or ids is None or ids[1] - ids[0] > PAPER_WORLD_CACHE_SIZE:
+        return
+    start = time.perf_counter()
+    made = prefetch_paper_worlds(range(*ids), world.paper)
+    if made:
+        log.info("generated %d training worlds in %.1f s", made, time.perf_counter() - start)
 
 
 def _normalized(cfg: AgentConfig, venv: VecEnv, training: bool) -> VecEnv:

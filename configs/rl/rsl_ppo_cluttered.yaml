@@ -35,7 +35,7 @@ env:                        # the SB3 configs' env section (configs/rl/ppo.yaml)
       paper: {n_vertical: 7, n_horizontal: 9, min_gap: 0.9, name_prefix: cluttered}
     lidar: {n_rays: 360}
     reward: {progress: 1.0, success: 10.0, collision: 10.0, time: 0.01}
-  train_worlds: [0, 4096]   # generated once each, then reset from a cache
+  train_worlds: [0, 4096]   # ~150 ms each: generated up front, one process per core
 filter:
   enabled: true             # the batched Warp filter (VesselSafetyFilterVec)
   overrides: {}             # SafetyFilterConfig keys (configs/safety_filter.yaml)

@@ -1,7 +1,8 @@
 # rsl_ppo.yaml for one GPU: 4096 worlds stepped together on CUDA (env, filter, learner).
-# Training worlds are paper worlds 0..4095: each is generated once (~8 ms of Python) and
-# then reset from paper_world's cache, so thousands of autoresets per second cost no
-# generation. Held-out evaluation is unchanged (worlds 100000..100049). Train with
+# Training worlds are paper worlds 0..4095: generated once, up front, in one process per
+# core (~3 ms of Python each), then reset from paper_world's cache, so thousands of
+# autoresets per second cost no generation. Held-out evaluation is unchanged (worlds
+# 100000..100049). Train with
 #   python scripts/train_rsl.py --config rsl_ppo_cuda --max-minutes 7.5 --out runs/rsl_cuda
 num_envs: 4096
 device: cuda                # env, filter and learner
@@ -33,7 +34,7 @@ env:                        # the SB3 configs' env section (configs/rl/ppo.yaml)
     observation: {mode: sectors, n_sectors: 36}
     lidar: {n_rays: 360}
     reward: {progress: 1.0, success: 10.0, collision: 10.0, time: 0.01}
-  train_worlds: [0, 4096]   # generated once each (~8 ms), then reset from a cache
+  train_worlds: [0, 4096]   # generated up front, then reset from a cache
 filter:
   enabled: true             # the batched Warp filter (VesselSafetyFilterVec)
   overrides: {}             # SafetyFilterConfig keys (configs/safety_filter.yaml)

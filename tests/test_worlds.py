@@ -323,7 +323,7 @@ def test_paper_world_cache_returns_the_generated_world():
     generators._CACHE.clear()
     again = paper_world(11, cfg)
     assert again == first and again is not first
-    with pytest.raises(Exception, match="frozen|cannot assign"):
+    with pytest.raises(Exception, match=r"frozen|cannot assign"):
         first.name = "changed"  # what the cache hands out cannot be altered
 
 

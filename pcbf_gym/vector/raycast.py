@@ -32,7 +32,12 @@ import warp as wp
 from pcbf_gym.envs.scene_xml import scene_xml
 from pcbf_gym.robots.base import RobotBody
 from pcbf_gym.sensors.lidar import Lidar, LidarConfig
-from pcbf_gym.vector.raycast_kernels import ScanParams, scan_kernel, scan_posed_kernel
+from pcbf_gym.vector.raycast_kernels import (
+    ScanOutputs,
+    ScanParams,
+    scan_kernel,
+    scan_posed_kernel,
+)
 from pcbf_gym.vector.worlds import WorldBatch
 
 __all__ = ["BatchLidar", "BatchScan"]
@@ -207,6 +212,9 @@ class BatchLidar:
         points = torch.empty((n, r, 3), dtype=torch.float32, device=dev)
         mask = torch.empty((n, r), dtype=torch.int8, device=dev)
         invalid = torch.empty((n, r), dtype=torch.int8, device=dev)
+        out = ScanOutputs()
+        out.ranges, out.mask, out.invalid = map(wp.from_torch, (ranges, mask, invalid))
+        out.points_b = wp.from_torch(points, dtype=wp.vec3f)
         wp.launch(
             kernel,
             dim=(n, r),
@@ -219,12 +227,7 @@ class BatchLidar:
                 self._noise,
                 self._uniform,
             ],
-            outputs=[
-                wp.from_torch(ranges),
-                wp.from_torch(points, dtype=wp.vec3f),
-                wp.from_torch(mask),
-                wp.from_torch(invalid),
-            ],
+            outputs=[out],
             device=self._wp_device,
             stream=stream,
         )

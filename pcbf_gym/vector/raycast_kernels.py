@@ -54,6 +54,16 @@ class ScanParams:
 
 
 @wp.struct
+class ScanOutputs:
+    """Where the scan kernels write, all ``(N, R)``: see :func:`scan_kernel`."""
+
+    ranges: wp.array2d(dtype=wp.float32)
+    points_b: wp.array2d(dtype=wp.vec3f)
+    mask: wp.array2d(dtype=wp.int8)
+    invalid: wp.array2d(dtype=wp.int8)
+
+
+@wp.struct
 class Footprint:
     """The robot's collision box: planar rectangle in the body frame plus its z span."""
 
@@ -172,8 +182,7 @@ def _scan_ray(
     e: int, r: int, o: wp.vec3d, d: wp.vec3d, db: wp.vec3d,
     kind: wp.array2d(dtype=wp.int32), geom: wp.array3d(dtype=wp.float64), params: ScanParams,
     noise: wp.array2d(dtype=wp.float64), uniform: wp.array2d(dtype=wp.float64),
-    ranges: wp.array2d(dtype=wp.float32), points_b: wp.array2d(dtype=wp.vec3f),
-    mask: wp.array2d(dtype=wp.int8), invalid: wp.array2d(dtype=wp.int8),
+    out: ScanOutputs,
 ):  # fmt: skip
     """Ray ``r`` of env ``e`` from ``o`` along ``d`` (world; ``db`` its body-frame direction).
 
@@ -197,24 +206,24 @@ def _scan_ray(
     if params.dropout > _ZERO and uniform[e, r] < params.dropout:
         valid = False
         blind = True
-    invalid[e, r] = wp.int8(0)
+    out.invalid[e, r] = wp.int8(0)
     if blind:
-        invalid[e, r] = wp.int8(1)
+        out.invalid[e, r] = wp.int8(1)
     ob = params.pos_bs
     if params.ground_check != 0 and db[2] * dist + ob[2] < params.z_min_b:
         valid = False
     if valid:
-        ranges[e, r] = wp.float32(dist)
-        points_b[e, r] = wp.vec3f(
+        out.ranges[e, r] = wp.float32(dist)
+        out.points_b[e, r] = wp.vec3f(
             wp.float32(db[0] * dist + ob[0]),
             wp.float32(db[1] * dist + ob[1]),
             wp.float32(db[2] * dist + ob[2]),
         )
-        mask[e, r] = wp.int8(1)
+        out.mask[e, r] = wp.int8(1)
     else:
-        ranges[e, r] = wp.float32(-1.0)
-        points_b[e, r] = wp.vec3f(0.0, 0.0, 0.0)
-        mask[e, r] = wp.int8(0)
+        out.ranges[e, r] = wp.float32(-1.0)
+        out.points_b[e, r] = wp.vec3f(0.0, 0.0, 0.0)
+        out.mask[e, r] = wp.int8(0)
 
 
 @wp.kernel
@@ -226,10 +235,7 @@ def scan_kernel(
     params: ScanParams,
     noise: wp.array2d(dtype=wp.float64),
     uniform: wp.array2d(dtype=wp.float64),
-    ranges: wp.array2d(dtype=wp.float32),
-    points_b: wp.array2d(dtype=wp.vec3f),
-    mask: wp.array2d(dtype=wp.int8),
-    invalid: wp.array2d(dtype=wp.int8),
+    out: ScanOutputs,
 ):
     """One ray of one env whose body stands level (cast, post-process, package).
 
@@ -252,7 +258,7 @@ def scan_kernel(
     )
     db = dirs_b[r]
     d = wp.vec3d(c * db[0] - s * db[1], s * db[0] + c * db[1], db[2])
-    _scan_ray(e, r, o, d, db, kind, geom, params, noise, uniform, ranges, points_b, mask, invalid)
+    _scan_ray(e, r, o, d, db, kind, geom, params, noise, uniform, out)
 
 
 @wp.kernel
@@ -265,10 +271,7 @@ def scan_posed_kernel(
     params: ScanParams,
     noise: wp.array2d(dtype=wp.float64),
     uniform: wp.array2d(dtype=wp.float64),
-    ranges: wp.array2d(dtype=wp.float32),
-    points_b: wp.array2d(dtype=wp.vec3f),
-    mask: wp.array2d(dtype=wp.int8),
-    invalid: wp.array2d(dtype=wp.int8),
+    out: ScanOutputs,
 ):
     """:func:`scan_kernel` for bodies with a full 3-D pose (roll and pitch tilt the rays).
 
@@ -280,7 +283,7 @@ def scan_posed_kernel(
     db = dirs_b[r]
     o = position[e] + rot @ params.pos_bs
     d = rot @ db
-    _scan_ray(e, r, o, d, db, kind, geom, params, noise, uniform, ranges, points_b, mask, invalid)
+    _scan_ray(e, r, o, d, db, kind, geom, params, noise, uniform, out)
 
 
 # --------------------------------------------------------------------- clearance

@@ -200,10 +200,15 @@ class HoldCheck:
         v0 = u if velocity_b is None else np.asarray(velocity_b, dtype=np.float64)
         require(u.shape == (p.shape[0], 3), "commands", u.shape, f"({p.shape[0]}, 3)")
         if self._numpy_vessel:
-            return self._vessel_h(p, m, m.sum(axis=1), self._poses(u, v0))
-        return self._barrier_h(p, m, self._poses(u, v0))
+            return self._vessel_h(p, m, m.sum(axis=1), self.poses(u, v0))
+        return self._barrier_h(p, m, self.poses(u, v0))
 
-    def _poses(self, u: NDArray[np.float64], v0: NDArray[np.float64]) -> NDArray[np.float64]:
+    def poses(self, u: NDArray[np.float64], v0: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(B, n, 3)`` poses at the sub-times of ``B`` holds of ``u`` from velocities ``v0``.
+
+        :func:`~pcbf_gym.robots.kinematic.hold_poses` with this check's hold length,
+        sub-times and lag, in each hold's start frame.
+        """
         if u.shape[0] == 1:  # one hold: the float path of hold_poses
             return hold_poses(u[0], self.dt, self.n, v0[0], self.tau)[None]
         return hold_poses(u, self.dt, self.n, v0, self.tau)
@@ -316,7 +321,7 @@ class HoldCheck:
 
             def barrier_min(u: NDArray, v0: NDArray, rows: Any = None) -> NDArray[np.float64]:
                 i = np.arange(len(p)) if rows is None else rows
-                return self._barrier_h(p[i], m[i], self._poses(u, v0)).min(axis=1)
+                return self._barrier_h(p[i], m[i], self.poses(u, v0)).min(axis=1)
 
             return barrier_min
         alpha_min, j0 = critical if critical is not None else self._critical(p, m, None)
@@ -339,7 +344,7 @@ class HoldCheck:
             todo = ~clear[i]
             if todo.any():
                 j = i[todo]
-                poses = self._poses(u[todo], v0[todo])
+                poses = self.poses(u[todo], v0[todo])
                 out[todo] = self._vessel_h(near[j], near_ok[j], counts[j], poses).min(axis=1)
             return out
 

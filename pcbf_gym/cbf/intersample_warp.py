@@ -20,6 +20,7 @@ transform of :func:`pcbf_gym.utils.frames.to_body_poses` applied to each point f
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -29,7 +30,7 @@ from numpy.typing import NDArray
 import pcbf_gym.cbf.vessel_kernels as K
 from pcbf_gym.cbf.intersample import HoldCheck, HoldResult
 from pcbf_gym.cbf.vessel import Vessel
-from pcbf_gym.cbf.warp_interop import array_kind, batch_shape, mask_as_uint8, wrap
+from pcbf_gym.cbf.warp_interop import SizeCache, array_kind, batch_shape, mask_as_uint8, wrap
 from pcbf_gym.utils.arrays import host_array
 from pcbf_gym.utils.checks import require
 
@@ -91,6 +92,27 @@ def hold_h_kernel(
         h[b, k] = value
 
 
+@dataclass
+class _HoldBuffers:
+    """Device arrays of one shape ``(B clouds, N points, n sub-times)``, reused per call."""
+
+    poses: wp.array
+    h: wp.array
+    points_staging: wp.array | None
+    mask_staging: wp.array | None
+
+    @classmethod
+    def allocate(cls, b: int, n: int, n_sub: int, device: str) -> _HoldBuffers:
+        """The arrays (staging for host clouds only on a GPU, as the Vessel's)."""
+        gpu = not wp.get_device(device).is_cpu
+        return cls(
+            poses=wp.zeros((b, n_sub), dtype=wp.vec3, device=device),
+            h=wp.zeros((b, n_sub), dtype=float, device=device),
+            points_staging=wp.zeros((b, n), dtype=wp.vec3, device=device) if gpu else None,
+            mask_staging=wp.zeros((b, n), dtype=wp.uint8, device=device) if gpu else None,
+        )
+
+
 class DeviceHoldCheck:
     """A :class:`HoldCheck` on a Warp Vessel whose pass test runs on the Vessel's device.
 
@@ -108,6 +130,10 @@ class DeviceHoldCheck:
         self.hold = hold
         self._runtime = barrier.runtime
         self.device = self._runtime.device
+        self._no_mask = wp.zeros((1, 1), dtype=wp.uint8, device=self.device)
+        self._buffers: SizeCache[_HoldBuffers] = SizeCache(
+            lambda key: _HoldBuffers.allocate(*key, self.device), lambda: None
+        )
 
     def __repr__(self) -> str:
         return f"DeviceHoldCheck({self.hold!r}, device={self.device!r})"
@@ -129,30 +155,26 @@ class DeviceHoldCheck:
         u = np.asarray(commands, dtype=np.float64)
         require(u.shape == (b, 3), "commands", u.shape, f"({b}, 3) commands")
         v0 = u if velocity_b is None else np.asarray(velocity_b, np.float64)
-        poses = self.hold._poses(u, v0).astype(np.float32)
+        poses = self.hold.poses(u, v0).astype(np.float32)
+        if not (b and n):  # no env, or every cloud empty: nothing to hit
+            return np.full(poses.shape[:2], np.inf)
+        buf = self._buffers.get((b, n, poses.shape[1]))
         dev = self.device
-        staging = None
-        if array_kind(points_b) == "numpy" and dev != "cpu":
-            staging = wp.empty((b, n), dtype=wp.vec3, device=dev)
-        pts = wrap(points_b, wp.vec3, (b, n), dev, "points_b", staging)
+        pts = wrap(points_b, wp.vec3, (b, n), dev, "points_b", buf.points_staging)
         if mask is None:
-            m, use_mask = wp.zeros((1, 1), dtype=wp.uint8, device=dev), 0
+            m, use_mask = self._no_mask, 0
         else:
-            m_staging = wp.empty((b, n), dtype=wp.uint8, device=dev) if staging else None
-            m, use_mask = wrap(mask_as_uint8(mask), wp.uint8, (b, n), dev, "mask", m_staging), 1
-        pose_arr = wp.array(poses, dtype=wp.vec3, device=dev)
-        out = wp.empty((b, poses.shape[1]), dtype=float, device=dev)
-        if b and n:
-            wp.launch_tiled(
-                hold_h_kernel,
-                dim=[b * poses.shape[1]],
-                inputs=[pts, m, use_mask, pose_arr, self._runtime.params, out],
-                block_dim=self._runtime.block_dim,
-                device=dev,
-            )
-        else:
-            out.fill_(float("inf"))
-        return out.numpy().astype(np.float64)
+            m = wrap(mask_as_uint8(mask), wp.uint8, (b, n), dev, "mask", buf.mask_staging)
+            use_mask = 1
+        buf.poses.assign(poses)
+        wp.launch_tiled(
+            hold_h_kernel,
+            dim=[b * poses.shape[1]],
+            inputs=[pts, m, use_mask, buf.poses, self._runtime.params, buf.h],
+            block_dim=self._runtime.block_dim,
+            device=dev,
+        )
+        return buf.h.numpy().astype(np.float64)
 
     def secure(
         self,

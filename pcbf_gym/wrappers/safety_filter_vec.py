@@ -28,7 +28,6 @@ from gymnasium import spaces
 
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
 from pcbf_gym.cbf.intersample_warp import DeviceHoldCheck
-from pcbf_gym.cbf.vessel_types import VesselBatchResult
 from pcbf_gym.cbf.warp_interop import array_kind
 from pcbf_gym.config import coerce, replace
 from pcbf_gym.sensors.point_cloud import shorten_rays
@@ -89,9 +88,10 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         self._low, self._high = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
         box_lo, box_hi = (lo, hi) if bounded else (None, None)
         self.hold = hold_check_for(env, cfg.intersample, vessel, box_lo, box_hi)
-        self._device_hold = (
-            DeviceHoldCheck(self.hold) if self.hold is not None and backend == "warp" else None
-        )
+        # the Warp backend reads a device-batched env's torch clouds where they lie
+        self._on_device = backend == "warp"
+        on_device_hold = self._on_device and self.hold is not None
+        self._device_hold = DeviceHoldCheck(self.hold) if on_device_hold else None
         self._velocity: np.ndarray | None = None
         self._cloud: tuple[np.ndarray, np.ndarray] | None = None
         self._last: dict[str, np.ndarray] | None = None
@@ -101,15 +101,17 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         self._ray_origin = cloud_origin_b(env)
 
     @property
-    def cloud(self) -> tuple[np.ndarray, np.ndarray] | None:
+    def cloud(self) -> tuple[Any, Any] | None:
         """The latest clouds as the barrier sees them; None before ``reset``.
 
         ``(B, N, 3)`` float32 points, m, body frame (rays shortened by ``range_margin``)
         and their ``(B, N)`` bool mask; ``N`` is the padded size the barrier is called with.
+        Numpy arrays, or, on the Warp backend under an env that returns torch tensors,
+        tensors on the env's device.
         """
         return self._cloud
 
-    def _read(self, obs: Any, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    def _read(self, obs: Any, info: dict[str, Any]) -> tuple[Any, Any]:
         """``(B, N, 3)`` clouds (rays shortened by ``range_margin``) and their ``(B, N)`` mask."""
         pts, mask = self._read_raw(obs, info)
         return shorten_rays(pts, self._ray_origin, self.range_margin), mask
@@ -117,8 +119,7 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
     def _read_raw(self, obs: Any, info: dict[str, Any]) -> tuple[Any, Any]:
         cfg = self.config
         pts, mask = read_batched_cloud(cfg.cloud_source, cfg.cloud_key, cfg.mask_key, obs, info)
-        if self._device_hold is not None and array_kind(pts) == "torch":
-            # a device-batched env: the clouds stay on its device (no host copy)
+        if self._on_device and array_kind(pts) == "torch":
             return pts.float().contiguous(), mask.bool().contiguous()
         return host_array(pts, np.float32), host_array(mask, bool)
 
@@ -142,23 +143,27 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         self._velocity = velocity_from_info(info)
         return obs, rew, term, trunc, info
 
-    def _solve(self, pts: np.ndarray, mask: np.ndarray, u_ref: np.ndarray) -> tuple[Any, ...]:
-        """Closed-form batch: ``u, active, fallback``, the Vessel result and the QP's row.
+    def _solve(self, pts: Any, mask: Any, u_ref: np.ndarray) -> tuple[Any, ...]:
+        """Closed-form batch: ``u, active, fallback``, the Vessel result, h, Lg h, QP row.
 
-        With a known lag the row is the inter-sample check's lag-aware one (see
+        Everything but the Vessel result (of the clouds' kind) is a fresh host array
+        (``(B,)``/``(B, 3)``: small even when the clouds are on a GPU). With a known lag
+        the QP's row is the inter-sample check's lag-aware one (see
         :meth:`~pcbf_gym.cbf.intersample.HoldCheck.lag_constraint`), so the Vessel and
         the QP run apart; otherwise in one (fused, on Warp) call.
         """
         if self.hold is None or self.hold.tau == 0.0 or self._velocity is None:
             res = self._batch(pts, u_ref, mask)
-            vessel, h, grad = _host_vessel(res.vessel)
-            flags = host_array(res.active, bool), host_array(res.fallback, bool)
-            return np.array(host_array(res.u), dtype=np.float64), *flags, vessel, h, grad
-        vessel, h, grad = _host_vessel(self._batch.vessel.batch(pts, mask))
+            h, grad = host_array(res.vessel.h, np.float64), host_array(res.vessel.grad, np.float64)
+            u = np.array(host_array(res.u), dtype=np.float64)
+            flags = np.array(host_array(res.active), bool), np.array(host_array(res.fallback), bool)
+            return u, *flags, res.vessel, h, grad, h, grad
+        vessel = self._batch.vessel.batch(pts, mask)
+        h, grad = host_array(vessel.h, np.float64), host_array(vessel.grad, np.float64)
         gamma = self._batch.qp.config.gamma
         h_qp, g_qp = self.hold.lag_constraint(h, grad, self._velocity, gamma)
         u, active, fallback = self._batch.qp.solve_batch(u_ref, h_qp, g_qp)
-        return u, active, fallback, vessel, h_qp, g_qp
+        return u, active, fallback, vessel, h, grad, h_qp, g_qp
 
     def actions(self, actions: Any) -> np.ndarray:
         """Safe ``(B, 3)`` actions for the latest clouds."""
@@ -168,15 +173,14 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         if u_ref.shape != (self.num_envs, 3):
             raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {u_ref.shape}")
         pts, mask = self._cloud
-        u, active, fallback, vessel, h_qp, g_qp = self._solve(pts, mask, u_ref)
-        h, grad = np.asarray(vessel.h, np.float64), np.asarray(vessel.grad, np.float64)
+        u, active, fallback, vessel, h, grad, h_qp, g_qp = self._solve(pts, mask, u_ref)
         if self._bounded_qp is not None:
             out = np.flatnonzero(((u < self._low) | (u > self._high)).any(axis=1) | fallback)
             for i in out:
                 u[i], qi = self._bounded_qp.solve(u_ref[i], h_qp[i], g_qp[i])
                 active[i], fallback[i] = qi.active, qi.fallback
         hold = None
-        if self._device_hold is not None and array_kind(pts) == "torch":
+        if self._device_hold is not None and array_kind(pts) != "numpy":
             hold = self._device_hold.secure(pts, u, h, self._velocity, mask, grad)
         elif self.hold is not None:
             crit = (vessel.h_min, vessel.index)
@@ -198,10 +202,3 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         if hold is not None:
             self._last.update(h_hold_min=hold.h_hold_min, hold_status=hold.status)
         return applied.astype(self.single_action_space.dtype)
-
-
-def _host_vessel(res: VesselBatchResult) -> tuple[VesselBatchResult, np.ndarray, np.ndarray]:
-    """``res`` with host arrays (a device batch's are small: ``(B,)`` and ``(B, 3)``), h, Lg h."""
-    fields = {f: host_array(getattr(res, f)) for f in res.__dataclass_fields__}
-    host = VesselBatchResult(**fields)
-    return host, np.asarray(host.h, np.float64), np.asarray(host.grad, np.float64)

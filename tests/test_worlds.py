@@ -346,14 +346,17 @@ def test_prefetch_paper_worlds_fills_the_cache(workers):
 
 
 def test_lru_cache_evicts_the_least_recently_used():
-    from pcbf_gym.worlds.world_cache import LRUCache
+    from pcbf_gym.utils.lru import LRUCache
 
-    cache = LRUCache(2)
+    evicted = []
+    cache = LRUCache(2, on_evict=lambda: evicted.append(1))
     cache.put("a", 1)
     cache.put("b", 2)
     assert cache.get("a", lambda: 0) == 1  # "a" is now the most recent
     assert cache.get("c", lambda: 3) == 3  # built, evicts "b"
-    assert "b" not in cache and "a" in cache and len(cache) == 2
+    assert "b" not in cache and "a" in cache and len(cache) == 2 and evicted == [1]
+    cache.put("a", 4)  # a kept key is replaced, nothing evicted
+    assert cache.get("a", lambda: 0) == 4 and evicted == [1]
     for bad in (0, 1.5, True):
         with pytest.raises(ValueError, match="capacity"):
             LRUCache(bad)

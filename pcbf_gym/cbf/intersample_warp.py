@@ -13,8 +13,8 @@ step. :class:`DeviceHoldCheck` splits the check instead:
    :class:`HoldCheck` itself, so the result equals ``HoldCheck.secure`` row by row (to
    float32 rounding of the device's pass test).
 
-The kernel restates the per-point Vessel math of :mod:`pcbf_gym.cbf.vessel_kernels`
-(the same ``pull_in``/``vessel_alpha``/``merge`` functions), with the planar
+The kernel uses the Vessel kernel's own functions (:mod:`pcbf_gym.cbf.vessel_kernels`:
+``pull_in``, ``vessel_alpha``, ``softmin_step``, ``merge``, ``softmin_h``), with the planar
 transform of :func:`pcbf_gym.utils.frames.to_body_poses` applied to each point first.
 """
 
@@ -60,7 +60,7 @@ def hold_h_kernel(
     c = wp.cos(pose[2])
     s = wp.sin(pose[2])
     inv_delta = 1.0 / v.delta
-    m = float(K._BIG)
+    m = float(K.RUNNING_MIN_START)
     w_sum = float(0.0)
     count = float(0.0)
     bad = float(0.0)
@@ -73,9 +73,9 @@ def hold_h_kernel(
             bad = wp.max(bad, wp.where(K.all_finite(q), 0.0, 1.0))
             a = K.vessel_alpha(K.pull_in(q, v.inv_axes, v.far_radius), v.inv_axes_sq, v.order)
             count += 1.0
-            m_new = wp.min(m, a)
-            w_sum = w_sum * wp.exp((m_new - m) * inv_delta) + wp.exp((m_new - a) * inv_delta)
-            m = m_new
+            step = K.softmin_step(m, a, inv_delta)
+            w_sum = w_sum * step[1] + step[2]
+            m = step[0]
     if count == 0.0:
         m = float(wp.inf)
     acc = K.acc12(m, w_sum, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, count, 0.0, inv_delta, bad)
@@ -85,10 +85,7 @@ def hold_h_kernel(
         if tot[11] != 0.0:
             value = wp.nan
         elif tot[0] < wp.inf:
-            offset = tot[1]
-            if v.mean_mode != 0:
-                offset = tot[1] / tot[8]
-            value = tot[0] - v.beta - v.delta * wp.log(offset)
+            value = K.softmin_h(tot[0], tot[1], tot[8], v)
         h[b, k] = value
 
 

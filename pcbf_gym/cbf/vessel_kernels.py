@@ -26,8 +26,8 @@ vec6 = wp.types.vector(length=6, dtype=wp.float32)
 #: Online softmin accumulator; the slots are documented in :func:`merge`.
 acc12 = wp.types.vector(length=12, dtype=wp.float32)
 
-#: Start of the running minimum: above any finite alpha, and exp(-_BIG / delta) == 0.
-_BIG = wp.constant(1.0e30)
+#: Start of the running minimum: above any finite alpha, and exp(-RUNNING_MIN_START / delta) == 0.
+RUNNING_MIN_START = wp.constant(1.0e30)
 
 
 @wp.struct
@@ -135,6 +135,25 @@ def twist_to_u(tw: vec6) -> wp.vec3:
 
 
 @wp.func
+def softmin_step(m: float, a: float, inv_delta: float) -> wp.vec3:
+    """One point ``a`` of the online softmin with running minimum ``m``.
+
+    Returns ``(new running minimum, rescale of the sums so far, weight of the point)``:
+    the sums are kept relative to the running minimum.
+    """
+    m_new = wp.min(m, a)
+    return wp.vec3(m_new, wp.exp((m_new - m) * inv_delta), wp.exp((m_new - a) * inv_delta))
+
+
+@wp.func
+def softmin_h(a_min: float, s: float, count: float, v: VesselParams) -> float:
+    """The Vessel's ``h`` from the least growth value, the weight sum and the point count."""
+    if v.mean_mode != 0:
+        return (a_min - v.beta) - v.delta * wp.log(s / count)
+    return (a_min - v.beta) - v.delta * wp.log(s)
+
+
+@wp.func
 def write_env_result(
     b: int, tot: acc12, v: VesselParams, qp: QPParams, out: VesselOutputs, qp_out: QPOutputs
 ):
@@ -153,10 +172,7 @@ def write_env_result(
     elif a_best < wp.inf:
         s = tot[1]
         h_min = a_best - v.beta
-        if v.mean_mode != 0:
-            h = h_min - v.delta * wp.log(s / float(count))
-        else:
-            h = h_min - v.delta * wp.log(s)
+        h = softmin_h(a_best, s, float(count), v)
         inv_s = -1.0 / s
         lin = wp.vec3(tot[2], tot[3], tot[4]) * inv_s
         # rotation is about the body origin: p x g = (q + c) x g (vessel_math.shift_moment)
@@ -224,7 +240,7 @@ def vessel_filter_kernel(
     # (1 when the minimum stays), which costs a second exp but keeps the warp's threads
     # in lockstep; the branchy update (exp only on a new minimum) measured 86 us instead
     # of 49 us for 4096 x 1024 points on an H100 (docs/performance.md).
-    m = float(_BIG)
+    m = float(RUNNING_MIN_START)
     s = float(0.0)
     g_lin = wp.vec3(0.0)
     g_rot = wp.vec3(0.0)
@@ -240,14 +256,14 @@ def vessel_filter_kernel(
             g = vessel_grad_alpha(p, v.inv_axes_sq, v.order)
             c = wp.cross(p, g)
             count += 1.0
-            m_new = wp.min(m, a)
+            step = softmin_step(m, a, inv_delta)
             index = wp.where(a < m, float(j), index)
-            r = wp.exp((m_new - m) * inv_delta)
-            w = wp.exp((m_new - a) * inv_delta)
+            r = step[1]
+            w = step[2]
             s = s * r + w
             g_lin = g_lin * r + w * g
             g_rot = g_rot * r + w * c
-            m = m_new
+            m = step[0]
     if count == 0.0:
         m = float(wp.inf)
     acc = acc12(

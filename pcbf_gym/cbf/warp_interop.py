@@ -9,13 +9,13 @@ caller's kind: numpy in, numpy out; torch in, torch out; Warp in, Warp out.
 from __future__ import annotations
 
 import ctypes
-from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from typing import Any, Generic, TypeVar
 
 import numpy as np
 import warp as wp
 
+from pcbf_gym.utils.lru import LRUCache
 from pcbf_gym.utils.warp_init import init_warp
 
 __all__ = [
@@ -44,9 +44,10 @@ class SizeCache(Generic[V]):
     """Least-recently-used map from an input size to the buffers built for it.
 
     The Warp runtimes allocate their buffers per input shape; this bounds how many sets
-    stay alive. Evicting an entry calls ``on_evict`` first, so that anything holding the
-    evicted buffers (recorded launches, cached array views keyed by ``id``) is dropped
-    with them and never replays into, or aliases, freed memory.
+    stay alive (a :class:`~pcbf_gym.utils.lru.LRUCache` that builds its own values).
+    Evicting an entry calls ``on_evict`` first, so that anything holding the evicted
+    buffers (recorded launches, cached array views keyed by ``id``) is dropped with them
+    and never replays into, or aliases, freed memory.
 
     Args:
         build: ``build(key) -> value``, called on a miss.
@@ -60,25 +61,16 @@ class SizeCache(Generic[V]):
         on_evict: Callable[[], None],
         capacity: int = SIZE_CACHE_CAPACITY,
     ) -> None:
-        if not isinstance(capacity, int) or capacity < 1:
-            raise ValueError(f"capacity must be an integer >= 1, got {capacity!r}")
-        self._build, self._on_evict, self.capacity = build, on_evict, capacity
-        self._entries: OrderedDict[Hashable, V] = OrderedDict()
+        self._build = build
+        self._lru: LRUCache[V] = LRUCache(capacity, on_evict)
+        self.capacity = capacity
 
     def __len__(self) -> int:
-        return len(self._entries)
+        return len(self._lru)
 
     def get(self, key: Hashable) -> V:
         """The entry of ``key``, built (evicting the least recently used one) on a miss."""
-        value = self._entries.get(key)
-        if value is not None:
-            self._entries.move_to_end(key)
-            return value
-        if len(self._entries) >= self.capacity:
-            self._on_evict()
-            self._entries.popitem(last=False)
-        value = self._entries[key] = self._build(key)
-        return value
+        return self._lru.get(key, lambda: self._build(key))
 
 
 def check_device(device: str) -> str:

@@ -162,8 +162,9 @@ def _shorten_rays_torch(points_b: Any, origin: np.ndarray, margin: float) -> Any
     if p.ndim < 1 or p.shape[-1] != 3:
         raise ValueError(f"points_b must have shape (..., 3), got {tuple(p.shape)}")
     p = p if p.is_floating_point() else p.double()
-    rel = p - p.new_tensor(origin)
+    o = p.new_tensor(origin)
+    rel = p - o
     r = rel.norm(dim=-1, keepdim=True)
     # within the margin: 0 (to the origin); r * 0 keeps a NaN range NaN
     keep = (1.0 - margin / r).where(r > margin, r * 0.0)
-    return p.new_tensor(origin) + rel * keep
+    return o + rel * keep

@@ -42,9 +42,9 @@ from pcbf_gym.config import (
     Probability,
 )
 from pcbf_gym.utils import checks
+from pcbf_gym.utils.lru import LRUCache
 from pcbf_gym.worlds.obstacles import Box, Cylinder, Obstacle, obstacle_distance
 from pcbf_gym.worlds.world import World, parse_each
-from pcbf_gym.worlds.world_cache import LRUCache
 
 __all__ = [
     "PaperWorldConfig",

@@ -1,9 +1,10 @@
-"""A bounded least-recently-used map of generated worlds.
+"""A bounded least-recently-used map: what the library keeps per key, with a size limit.
 
-:func:`~pcbf_gym.worlds.paper_world` keeps the worlds it generates here: a
-:class:`~pcbf_gym.worlds.World` is immutable, so the same object can serve every reset
-of every env that draws it, and a batched env that resets dozens of envs per step from
-a finite set of world ids generates each one once.
+The Warp runtimes keep their device buffers per input shape in one
+(:class:`pcbf_gym.cbf.warp_interop.SizeCache`), and
+:func:`~pcbf_gym.worlds.paper_world` the worlds it generated (a
+:class:`~pcbf_gym.worlds.World` is immutable, so one object serves every reset that
+draws it).
 """
 
 from __future__ import annotations
@@ -22,15 +23,18 @@ class LRUCache(Generic[V]):
 
     Args:
         capacity: Entries kept, an integer >= 1.
+        on_evict: Called with no argument before an entry is evicted (e.g. to drop what
+            refers to the evicted value), or None.
 
     Raises:
         ValueError: On a bad capacity.
     """
 
-    def __init__(self, capacity: int) -> None:
+    def __init__(self, capacity: int, on_evict: Callable[[], None] | None = None) -> None:
         if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
             raise ValueError(f"capacity must be an integer >= 1, got {capacity!r}")
         self.capacity = capacity
+        self._on_evict = on_evict
         self._entries: OrderedDict[Hashable, V] = OrderedDict()
 
     def __len__(self) -> int:
@@ -40,22 +44,28 @@ class LRUCache(Generic[V]):
         return key in self._entries
 
     def get(self, key: Hashable, build: Callable[[], V]) -> V:
-        """The value of ``key``; on a miss ``build()``'s, kept."""
+        """The value of ``key``; on a miss ``build()``'s, kept (room made first)."""
         value = self._entries.get(key)
-        if value is None:
-            value = build()
-            self.put(key, value)
-        else:
+        if value is not None:
             self._entries.move_to_end(key)
+            return value
+        self._make_room()
+        value = self._entries[key] = build()
         return value
 
     def put(self, key: Hashable, value: V) -> None:
-        """Keep ``value`` under ``key`` (the most recently used), evicting the oldest."""
+        """Keep ``value`` under ``key`` as the most recently used."""
+        if key not in self._entries:
+            self._make_room()
         self._entries[key] = value
         self._entries.move_to_end(key)
-        while len(self._entries) > self.capacity:
-            self._entries.popitem(last=False)
 
     def clear(self) -> None:
         """Drop every entry."""
         self._entries.clear()
+
+    def _make_room(self) -> None:
+        if len(self._entries) >= self.capacity:
+            if self._on_evict is not None:
+                self._on_evict()
+            self._entries.popitem(last=False)

@@ -75,7 +75,10 @@ class WarpPhysics:
         self.warm = t(self.d.qacc_warmstart)
         self.friction, self.mass = t(self.m.geom_friction), t(self.m.body_mass)
         self.gain, self.bias = t(self.m.actuator_gainprm), t(self.m.actuator_biasprm)
-        self._xmat, self._geom_xpos = t(self.d.xmat), t(self.d.geom_xpos)
+        # MuJoCo Warp 4.2 keeps body orientations as quaternions only (no Data.xmat)
+        self._xmat = t(self.d.xmat) if hasattr(self.d, "xmat") else None
+        self._xquat = t(self.d.xquat)
+        self._geom_xpos = t(self.d.geom_xpos)
         self._force = t(self.d.actuator_force)
         self._trunk = mjm.body("go2").id
         self._feet = [mjm.geom(f"go2_{leg}_foot").id for leg in C.LEG_NAMES]
@@ -124,6 +127,8 @@ class WarpPhysics:
 
     def trunk_rot(self) -> Any:
         """``(n, 3, 3)`` trunk orientation (B -> world)."""
+        if self._xmat is None:
+            return quat_to_mat(self._xquat[:, self._trunk], torch)
         return self._xmat[:, self._trunk]
 
     def foot_z(self) -> Any:

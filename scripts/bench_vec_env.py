@@ -4,25 +4,34 @@
 Rows (``--body``: the kinematic Go2 of ``pcbf_gym/Go2Nav-v0``, or the legged Go2 of
 ``pcbf_gym/Go2NavLegged-v0`` walking on the packaged policy, MuJoCo's C rollout physics on
 the CPU, MuJoCo Warp on CUDA; default paper worlds and 1024-ray ring LiDAR, cloud
-observations, random full-range actions, autoresets included in the timing):
+observations, autoresets included in the timing):
 
 * ``bare``: ``Go2NavVecEnv`` alone, on ``--device``;
 * ``filter``: wrapped in ``VesselSafetyFilterVec`` (Warp backend, clouds read from the
   observation);
 * ``filter_mariner``: ``VesselSafetyFilterVec(MarinerSubgoalVec(env))``, Mariner's subgoal
-  at 2 Hz (every 5 steps, all envs in one Warp batch) under the filter;
+  at 2 Hz (every 5 steps) under the filter;
 * ``single-bare`` / ``single-filter``: the single ``Go2NavEnv`` of the same body (and
   ``VesselSafetyFilter``) on the CPU, measured in the same run: the baseline.
 
-``steps_per_s`` counts env steps (``num_envs`` per batched step). Every env (single
-and batched) draws its worlds from paper worlds ``0..--worlds - 1``, generated before
-any timing (generating one takes 3 ms of Python; a GPU trainer likewise builds its
-terrains once), so the rows time stepping, not world generation. One thread per process
+``--drive``: ``nominal`` (uniform random commands over the action box) and/or
+``aggressive`` (full forward speed with a random yaw rate: the robots drive into
+obstacles and the filter acts in most steps). ``--rng device`` (the default) draws
+worlds and noise on the device (``Go2NavVecEnv(rng="device")``: no host round trip per
+step); ``host`` uses the per-env numpy generators of the exact single-env contract.
+Actions are generated on the device before the timing, as a GPU policy's would be.
+
+``steps_per_s`` counts env steps (``num_envs`` per batched step); ``contacts`` counts
+env steps with a collision over the timed steps (read once, after the timing);
+``intervened`` the share of filtered env steps whose command the filter changed. Every
+env draws its worlds from paper worlds ``0..--worlds - 1``, generated before any
+timing, so the rows time stepping, not world generation. One thread per process
 (``OMP_NUM_THREADS=1`` unless set), no core pinning.
 
 Usage:
     python scripts/bench_vec_env.py [--num-envs 1,64,1024] [--steps 100] [--device cpu]
-        [--body kinematic,legged] [--worlds 1024] [--json out.json]
+        [--body kinematic,legged] [--drive nominal,aggressive] [--rng device]
+        [--worlds 1024] [--json out.json]
 """
 
 from __future__ import annotations
@@ -30,7 +39,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Callable
 from typing import Any
 
 import _single_thread  # noqa: F401  (thread limits, before numpy loads)
@@ -45,30 +53,30 @@ from pcbf_gym.worlds import PaperWorldConfig, prefetch_paper_worlds
 from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilter, VesselSafetyFilterVec
 
 IDS = {"kinematic": "pcbf_gym/Go2Nav-v0", "legged": "pcbf_gym/Go2NavLegged-v0"}
-COLUMNS = ["device", "body", "config", "num_envs", "steps_per_s"]
+COLUMNS = ["device", "body", "config", "drive", "num_envs", "steps_per_s", "contacts",
+           "intervened"]  # fmt: skip
 VECTOR_CONFIGS = ("bare", "filter", "filter_mariner")
+DRIVES = ("nominal", "aggressive")
 WARMUP_STEPS = 5
 
 
 def _sync(device: str) -> None:
-    if device.startswith("cuda"):
+    if str(device).startswith("cuda"):
         torch.cuda.synchronize(device)
 
 
-def _time_steps(step: Callable[[np.ndarray], Any], actions: np.ndarray, device: str) -> float:
-    """Seconds for ``step`` over every action batch after a warm-up."""
-    for a in actions[:WARMUP_STEPS]:
-        step(a)
-    _sync(device)
-    t0 = time.perf_counter()
-    for a in actions[WARMUP_STEPS:]:
-        step(a)
-    _sync(device)
-    return time.perf_counter() - t0
-
-
-def _actions(rng: np.random.Generator, steps: int, shape: tuple[int, ...], box: Any) -> np.ndarray:
-    return rng.uniform(box.low, box.high, (steps + WARMUP_STEPS, *shape)).astype(np.float32)
+def device_actions(
+    drive: str, steps: int, num_envs: int, low: np.ndarray, high: np.ndarray, device: str,
+    seed: int = 0,
+) -> torch.Tensor:  # fmt: skip
+    """``(steps, num_envs, 3)`` float32 commands on ``device`` for a ``drive`` pattern."""
+    g = torch.Generator(device="cpu").manual_seed(seed)
+    u = torch.rand((steps, num_envs, 3), generator=g, dtype=torch.float32)
+    lo, hi = torch.as_tensor(low, dtype=torch.float32), torch.as_tensor(high, dtype=torch.float32)
+    u = lo + (hi - lo) * u
+    if drive == "aggressive":  # full speed ahead, random yaw rate
+        u[..., 0], u[..., 1] = hi[0], 0.0
+    return u.to(device)
 
 
 def world_source(n_worlds: int) -> dict[str, Any]:
@@ -78,44 +86,101 @@ def world_source(n_worlds: int) -> dict[str, Any]:
     return {"paper": cfg, "id_range": (0, n_worlds)}
 
 
-def bench_vector(
-    config: str, num_envs: int, steps: int, device: str, body: str, world: dict[str, Any]
-) -> dict[str, Any]:
-    """One batched row: ``config`` is one of :data:`VECTOR_CONFIGS`, ``body`` of :data:`IDS`."""
+def make_stack(config: str, num_envs: int, device: str, body: str, world: dict[str, Any],
+               rng: str = "device", **env_kwargs: Any) -> gym.vector.VectorEnv:  # fmt: skip
+    """The batched env of one row (``config`` in :data:`VECTOR_CONFIGS`)."""
     env = gym.make_vec(IDS[body], num_envs=num_envs, vectorization_mode="vector_entry_point",
-                       device=device, world=world)  # fmt: skip
+                       device=device, world=world, rng=rng, **env_kwargs)  # fmt: skip
     if config == "filter_mariner":
-        env = MarinerSubgoalVec(
-            env, every=5, cloud_source="obs", cloud_key="points", backend="warp", device=device
-        )
+        env = MarinerSubgoalVec(env, every=5, cloud_source="obs", cloud_key="points",
+                                backend="warp", device=device)  # fmt: skip
     if config != "bare":
-        env = VesselSafetyFilterVec(
-            env, cloud_source="obs", cloud_key="points", backend="warp", device=device
-        )
+        env = VesselSafetyFilterVec(env, cloud_source="obs", cloud_key="points",
+                                    backend="warp", device=device)  # fmt: skip
+    return env
+
+
+def run_steps(env: gym.vector.VectorEnv, actions: torch.Tensor, device: str) -> dict[str, Any]:
+    """Step ``env`` through ``actions`` (warm-up first); seconds, contacts, interventions.
+
+    Counters stay on the device during the timed loop and are read once at the end.
+    """
+    n = env.num_envs
+    contacts = torch.zeros((), dtype=torch.int64, device=device)
+    intervened = torch.zeros((), dtype=torch.int64, device=device)
+    for a in actions[:WARMUP_STEPS]:
+        env.step(a)
+    _sync(device)
+    t0 = time.perf_counter()
+    for a in actions[WARMUP_STEPS:]:
+        _, _, _, _, info = env.step(a)
+        contacts += torch.as_tensor(info["collision"], device=device).sum()
+        if "safety" in info:
+            intervened += torch.as_tensor(info["safety"]["intervened"], device=device).sum()
+    _sync(device)
+    elapsed = time.perf_counter() - t0
+    steps = len(actions) - WARMUP_STEPS
+    filtered = "safety" in info
+    return {"seconds": elapsed, "steps_per_s": n * steps / elapsed,
+            "contacts": int(contacts), "intervened":
+            round(int(intervened) / (n * steps), 4) if filtered else None}  # fmt: skip
+
+
+def bench_vector(
+    config: str, num_envs: int, steps: int, device: str, body: str, world: dict[str, Any],
+    drive: str = "nominal", rng: str = "device",
+) -> dict[str, Any]:  # fmt: skip
+    """One batched row: ``config`` in :data:`VECTOR_CONFIGS`, ``body`` in :data:`IDS`."""
+    env = make_stack(config, num_envs, device, body, world, rng)
     env.reset(seed=0)
-    acts = _actions(np.random.default_rng(0), steps, (num_envs, 3), env.single_action_space)
-    elapsed = _time_steps(env.step, acts, device)
+    box = env.single_action_space
+    acts = device_actions(drive, steps + WARMUP_STEPS, num_envs, box.low, box.high, device)
+    out = run_steps(env, acts, device)
     env.close()
-    return {"device": device, "body": body, "config": config, "num_envs": num_envs,
-            "steps_per_s": num_envs * steps / elapsed}  # fmt: skip
+    return {"device": device, "body": body, "config": config, "drive": drive,
+            "num_envs": num_envs, **out}  # fmt: skip
 
 
-def bench_single(config: str, steps: int, body: str, world: dict[str, Any]) -> dict[str, Any]:
+def bench_single(config: str, steps: int, body: str, world: dict[str, Any],
+                 drive: str = "nominal") -> dict[str, Any]:  # fmt: skip
     """The baseline: one ``Go2NavEnv`` (``"single-bare"``) or filtered (``"single-filter"``)."""
     env: gym.Env = Go2NavEnv(body=body, world=world)
     if config == "single-filter":
         env = VesselSafetyFilter(env)
     env.reset(seed=0)
-    acts = _actions(np.random.default_rng(0), steps, (3,), env.action_space)
+    box = env.action_space
+    acts = device_actions(drive, steps + WARMUP_STEPS, 1, box.low, box.high, "cpu")[:, 0].numpy()
+    contacts = intervened = 0
 
     def step(a: np.ndarray) -> None:
-        _, _, term, trunc, _ = env.step(a)
+        nonlocal contacts, intervened
+        _, _, term, trunc, info = env.step(a)
+        contacts += bool(info["collision"])
+        intervened += bool(info.get("safety", {}).get("intervened", False))
         if term or trunc:
             env.reset()
 
-    elapsed = _time_steps(step, acts, "cpu")
-    return {"device": "cpu", "body": body, "config": config, "num_envs": 1,
-            "steps_per_s": steps / elapsed}  # fmt: skip
+    for a in acts[:WARMUP_STEPS]:
+        step(a)
+    contacts = intervened = 0
+    t0 = time.perf_counter()
+    for a in acts[WARMUP_STEPS:]:
+        step(a)
+    elapsed = time.perf_counter() - t0
+    return {"device": "cpu", "body": body, "config": config, "drive": drive, "num_envs": 1,
+            "seconds": elapsed, "steps_per_s": steps / elapsed, "contacts": contacts,
+            "intervened": round(intervened / steps, 4) if config == "single-filter"
+            else None}  # fmt: skip
+
+
+def _list(choices: tuple[str, ...] | dict, flag: str):
+    def parse(text: str) -> list[str]:
+        items = text.split(",")
+        if not items or any(i not in choices for i in items):
+            raise argparse.ArgumentTypeError(f"{flag} must list {sorted(choices)}, got {text!r}")
+        return items
+
+    return parse
 
 
 def _sizes(text: str) -> list[int]:
@@ -128,13 +193,6 @@ def _sizes(text: str) -> list[int]:
     return sizes
 
 
-def _bodies(text: str) -> list[str]:
-    bodies = text.split(",")
-    if not bodies or any(b not in IDS for b in bodies):
-        raise argparse.ArgumentTypeError(f"--body must list {sorted(IDS)}, got {text!r}")
-    return bodies
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -142,7 +200,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--num-envs", type=_sizes, default=[1, 64, 1024], help="comma-separated")
     ap.add_argument("--steps", type=int, default=100, help="timed batched steps per row")
     ap.add_argument("--device", default="cpu", help="'cpu' or 'cuda[:N]' for the batched rows")
-    ap.add_argument("--body", type=_bodies, default=["kinematic"], help="kinematic,legged")
+    ap.add_argument("--body", type=_list(IDS, "--body"), default=["kinematic"])
+    ap.add_argument("--config", type=_list(VECTOR_CONFIGS, "--config"),
+                    default=list(VECTOR_CONFIGS), help="batched rows")  # fmt: skip
+    ap.add_argument("--drive", type=_list(DRIVES, "--drive"), default=["nominal"])
+    ap.add_argument("--rng", choices=("device", "host"), default="device")
+    ap.add_argument("--no-single", action="store_true", help="skip the single-env baseline")
     ap.add_argument("--worlds", type=int, default=1024, help="paper worlds the envs draw from")
     ap.add_argument("--json", metavar="PATH", help="also write results as JSON ('-' = stdout)")
     args = ap.parse_args(argv)
@@ -153,14 +216,17 @@ def main(argv: list[str] | None = None) -> int:
     world = world_source(args.worlds)
     rows = []
     for body in args.body:
-        rows += [bench_single(c, args.steps, body, world) for c in ("single-bare", "single-filter")]
-        for n in args.num_envs:
-            rows += [
-                bench_vector(c, n, args.steps, args.device, body, world) for c in VECTOR_CONFIGS
-            ]
+        for drive in args.drive:
+            if not args.no_single:
+                rows += [bench_single(c, args.steps, body, world, drive)
+                         for c in ("single-bare", "single-filter")]  # fmt: skip
+            for n in args.num_envs:
+                rows += [bench_vector(c, n, args.steps, args.device, body, world, drive, args.rng)
+                         for c in args.config]  # fmt: skip
     print_table(rows, COLUMNS, title=f"Go2Nav env steps/s ({args.steps} timed steps per row)")
     if args.json:
-        write_json(args.json, {"machine": machine_info(), "worlds": args.worlds, "rows": rows})
+        write_json(args.json, {"machine": machine_info(), "worlds": args.worlds,
+                               "rng": args.rng, "rows": rows})  # fmt: skip
     return 0
 
 

@@ -174,6 +174,11 @@ class HoldCheck:
             self._center_xy = float(np.hypot(*self._center[:2]))
             self._cutoff = vessel_math.WEIGHT_CUTOFF * c.delta
 
+    @property
+    def lag_gain(self) -> float:
+        """The lag's mean gain ``g`` over the hold (0: no lag); mean velocity ``(1-g) u + g v0``."""
+        return self._lag_gain
+
     def __repr__(self) -> str:
         return (
             f"HoldCheck(dt={self.dt}, substeps={self.n}, tau={self.tau}, margin={self.margin}, "

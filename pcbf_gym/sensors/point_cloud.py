@@ -122,7 +122,8 @@ def shorten_rays(points_b: Any, origin_b: Any, margin: float) -> np.ndarray:
         points_b: ``(..., 3)`` points, m, in the frame of ``origin_b`` (e.g. body frame);
             any leading shape (one cloud ``(K, 3)``, padded batches ``(B, N, 3)``).
         origin_b: ``(3,)`` m, where the rays start, same frame (Go2Nav:
-            ``env.unwrapped.cloud_origin_b``).
+            ``env.unwrapped.cloud_origin_b``); a tensor on the points' device for a
+            tensor cloud is used as it is (no copy, its values not checked).
         margin: Range reduction, m, finite and >= 0.
 
     Returns:
@@ -137,6 +138,9 @@ def shorten_rays(points_b: Any, origin_b: Any, margin: float) -> np.ndarray:
     """
     if checks.nonnegative("margin", margin) == 0.0:
         return points_b if _is_tensor(points_b) else np.asarray(points_b)
+    if _is_tensor(points_b) and _is_tensor(origin_b):  # a device step: no host copy
+        checks.require(tuple(origin_b.shape) == (3,), "origin_b", tuple(origin_b.shape), "(3,)")
+        return _shorten_rays_torch(points_b, origin_b, margin)
     origin = np.array(checks.finite_vector("origin_b", origin_b, 3, "m"))
     if _is_tensor(points_b):
         return _shorten_rays_torch(points_b, origin, margin)
@@ -156,13 +160,16 @@ def _is_tensor(x: Any) -> bool:
     return type(x).__module__.startswith("torch")
 
 
-def _shorten_rays_torch(points_b: Any, origin: np.ndarray, margin: float) -> Any:
-    """:func:`shorten_rays` on a torch tensor, on its device (float32 stays float32)."""
+def _shorten_rays_torch(points_b: Any, origin: Any, margin: float) -> Any:
+    """:func:`shorten_rays` on a torch tensor, on its device (float32 stays float32).
+
+    ``origin``: ``(3,)`` numpy (copied to the device) or a tensor on the points' device.
+    """
     p = points_b
     if p.ndim < 1 or p.shape[-1] != 3:
         raise ValueError(f"points_b must have shape (..., 3), got {tuple(p.shape)}")
     p = p if p.is_floating_point() else p.double()
-    o = p.new_tensor(origin)
+    o = origin.to(p.dtype) if _is_tensor(origin) else p.new_tensor(origin)
     rel = p - o
     r = rel.norm(dim=-1, keepdim=True)
     # within the margin: 0 (to the origin); r * 0 keeps a NaN range NaN

@@ -80,20 +80,20 @@ import gymnasium as gym
 import numpy as np
 import torch
 import warp as wp
-from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from pcbf_gym.cbf.warp_interop import check_device
 from pcbf_gym.config import from_dict, replace
 from pcbf_gym.envs.config import Go2NavConfig
-from pcbf_gym.envs.go2_nav import DISTANCE_CAP, choose_world
+from pcbf_gym.envs.go2_nav import DISTANCE_CAP
 from pcbf_gym.envs.observations import ObservationBuilder
 from pcbf_gym.robots import go2_model
 from pcbf_gym.robots.kinematic import KinematicBody
 from pcbf_gym.robots.legged import LeggedBody
-from pcbf_gym.utils.checks import require
+from pcbf_gym.utils.checks import one_of, require
 from pcbf_gym.utils.frames import wrap_angle
+from pcbf_gym.vector.draws import DRAWS, DeviceDraws, HostDraws, WorldPool
 from pcbf_gym.vector.kinematics import apply_batch
 from pcbf_gym.vector.legged import BatchLegged, default_physics
 from pcbf_gym.vector.raycast import BatchLidar, BatchScan
@@ -104,7 +104,7 @@ from pcbf_gym.vector.raycast_kernels import (
 )
 from pcbf_gym.vector.rewards import reward_terms_batch
 from pcbf_gym.vector.worlds import WorldBatch
-from pcbf_gym.worlds import World, load_worlds_yaml
+from pcbf_gym.worlds import load_worlds_yaml
 
 __all__ = ["Go2NavVecEnv"]
 
@@ -149,11 +149,16 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             ``device``, float32); None picks ``"warp"`` on CUDA, ``"rollout"`` on the
             CPU. Not read for the kinematic body.
         threads: CPU threads of ``physics="rollout"`` (>= 1).
+        rng: ``"host"`` (per-env numpy generators: the single env's draws exactly, at the
+            cost of host work on steps that autoreset or draw noise) or ``"device"``
+            (worlds from a pool on the device, counter-based world draws, device noise:
+            no step touches the host). See :mod:`pcbf_gym.vector.draws`.
         **overrides: :class:`Go2NavConfig` fields, as for the single env.
 
     Raises:
-        ValueError: On a bad ``num_envs``, device, render mode, physics or an unbatched
-            option.
+        ValueError: On a bad ``num_envs``, device, render mode, physics, ``rng`` (e.g.
+            ``"device"`` over paper worlds without a finite ``world.id_range``) or an
+            unbatched option.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -170,8 +175,10 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         render_mode: str | None = None,
         physics: str | None = None,
         threads: int = 1,
+        rng: str = "host",
         **overrides: Any,
     ) -> None:
+        one_of("rng", rng, DRAWS)
         ok = isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool)
         require(ok and num_envs >= 1, "num_envs", num_envs, "an integer >= 1")
         require(render_mode is None, "render_mode", render_mode, "None (no batched rendering)")
@@ -203,6 +210,12 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         paper = cfg.world.paper
         self.worlds = WorldBatch(n, paper.n_vertical + paper.n_horizontal, str(self.device))
         self._foot = None if legged else self._footprint()
+        draws = DeviceDraws if rng == "device" else HostDraws
+        self._draws = draws(cfg, self._yaml_worlds, n, self.device)
+        if rng == "device":  # one slot count for the pool and the envs: resets are gathers
+            cap = max(self.worlds.capacity, self._draws.pool.batch.capacity)
+            self.worlds.ensure_capacity(cap)
+            self._draws.pool.batch.ensure_capacity(cap)
         self._init_state()
 
     def _footprint(self) -> Footprint:
@@ -228,12 +241,12 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._distance = torch.zeros(n, dtype=f64, device=dev)
         self._clearance = torch.zeros(n, dtype=f64, device=dev)
         self._clearance_wp = wp.from_torch(self._clearance)
-        self._elapsed = np.zeros(n, dtype=np.int64)
-        self._autoreset = np.zeros(n, dtype=bool)
+        self._elapsed = torch.zeros(n, dtype=torch.int64, device=dev)
+        self._autoreset = torch.zeros(n, dtype=torch.bool, device=dev)
+        self._world_id = torch.full((n,), -1, dtype=torch.int64, device=dev)
         self._low = torch.tensor(self.config.action_low, dtype=f64, device=dev)
         self._high = torch.tensor(self.config.action_high, dtype=f64, device=dev)
-        self._noise_std = np.asarray(self.config.robot.noise_std, dtype=np.float64)
-        self._rngs: list[np.random.Generator] | None = None
+        self._everyone = torch.ones(n, dtype=torch.bool, device=dev)
         self._scan: BatchScan | None = None
 
     def _sector_index(self, azimuths: np.ndarray) -> torch.Tensor:
@@ -249,9 +262,19 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         return self.config.control_dt
 
     @property
-    def sim_time(self) -> np.ndarray:
+    def sim_time(self) -> torch.Tensor:
         """``(N,)`` float64 simulated time of each env's episode, s (0 at its reset)."""
         return self._elapsed * self.config.control_dt
+
+    @property
+    def rng(self) -> str:
+        """Where the random draws and autoreset worlds come from: ``"host"`` or ``"device"``."""
+        return self._draws.name
+
+    @property
+    def world_pool(self) -> WorldPool | None:
+        """The worlds that autoresets pick from (``rng="device"``), else None."""
+        return getattr(self._draws, "pool", None)
 
     @property
     def command_lag_tau(self) -> float | None:
@@ -290,36 +313,17 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         Returns:
             ``(observations, info)``, batched.
         """
-        self._seed(seed)
+        self._draws.seed(seed)
         per_env = self._split_options(options)
-        ids = np.arange(self.num_envs)
-        self._reset_envs(ids, per_env)
-        self._autoreset[:] = False
+        self._reset_envs(np.arange(self.num_envs), per_env)
+        self._autoreset.zero_()
         self._update_clearance()
         collision = self._clearance <= 0.0
         self._scan = self._cast()
         self._distance = self._goal_distance()
         no = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
-        info = self._info(collision, no, no, terms=None, fresh=np.ones(self.num_envs, bool))
+        info = self._info(collision, no, no, None, ~no)
         return self._observe(), info
-
-    def _seed(self, seed: int | list[int | None] | None) -> None:
-        n = self.num_envs
-        if seed is None:
-            if self._rngs is None:
-                self._rngs = [seeding.np_random(None)[0] for _ in range(n)]
-            return
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            seeds: list[int | None] = [int(seed) + i for i in range(n)]
-        else:
-            ok = isinstance(seed, (list, tuple)) and len(seed) == n
-            require(ok, "seed", seed, f"an int, None or a list of {n} ints/None")
-            seeds = list(seed)
-        rngs = self._rngs or [None] * n
-        self._rngs = [
-            seeding.np_random(s)[0] if s is not None or rngs[i] is None else rngs[i]
-            for i, s in enumerate(seeds)
-        ]
 
     def _split_options(self, options: dict[str, Any] | None) -> list[dict[str, Any]]:
         options = dict(options or {})
@@ -341,31 +345,55 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         return per_env
 
     def _reset_envs(self, ids: np.ndarray, options: list[dict[str, Any]]) -> None:
-        """Choose and load the worlds of envs ``ids`` and place their robots at the start."""
-        worlds: list[World] = [
-            choose_world(self.config.world, self._yaml_worlds, self._rngs[i], options[j])
-            for j, i in enumerate(ids.tolist())
-        ]
-        self.worlds.load(ids, worlds)
-        idx = torch.as_tensor(ids, device=self.device)
-        start = self.worlds.start[idx]
+        """Choose and load the worlds of envs ``ids`` (host) and place their robots."""
+        worlds = self._draws.worlds(ids, options)
+        named = [(i, w) for i, w in zip(ids.tolist(), worlds, strict=True) if w is not None]
+        mask = torch.zeros(self.num_envs, dtype=torch.bool)
+        mask[ids] = True
+        mask = mask.to(self.device)
+        if len(named) < len(ids):  # rng="device": the others play their pool draw
+            pooled = mask.clone()
+            pooled[[i for i, _ in named]] = False
+            self._take_pool(pooled)
+        if named:
+            self.worlds.load([i for i, _ in named], [w for _, w in named])
+            wid = [int(o.get("world_id", -1)) if "world" not in o else -1
+                   for o, w in zip(options, worlds, strict=True) if w is not None]  # fmt: skip
+            self._world_id[[i for i, _ in named]] = torch.tensor(wid, device=self.device)
+        self._place(mask)
+
+    def _take_pool(self, mask: torch.Tensor) -> None:
+        """Envs where ``mask`` load their current episode's pool world (on the device)."""
+        pool = self._draws.pool
+        rows = self._draws.pool_index()
+        self.worlds.take_rows(mask, pool.batch, rows)
+        self._world_id.copy_(torch.where(mask, pool.ids[rows], self._world_id))
+
+    def _place(self, mask: torch.Tensor) -> None:
+        """Robots where ``mask`` ((N,) bool) stand at their world's start, at rest."""
+        start = self.worlds.start
         if self._legged:
-            self._legged.reset(idx, start)
-            self._pose[idx] = self._legged.pose[idx]
+            self._legged.reset_where(mask, start)
+            start = self._legged.pose
         else:
-            start[:, 2] = wrap_angle(start[:, 2])
-            self._pose[idx] = start
-        self._vel[idx] = 0.0
-        self._last_action[idx] = 0.0
-        self._elapsed[ids] = 0
+            start = torch.stack((start[:, 0], start[:, 1], wrap_angle(start[:, 2])), 1)
+        m = mask[:, None]
+        self._pose.copy_(torch.where(m, start, self._pose))
+        self._vel.copy_(torch.where(m, 0.0, self._vel))
+        self._last_action = torch.where(m, 0.0, self._last_action)
+        self._elapsed.copy_(torch.where(mask, 0, self._elapsed))
 
     def step(self, actions: Any) -> StepResult:
         """Step every env by one control period (autoresetting those that ended last step).
 
         Args:
             actions: ``(N, 3)`` body-frame commands (vx m/s, vy m/s, wz rad/s); numpy,
-                torch or nested lists. Clipped into the action box (``action_clipped``)
-                or rejected (``action_mode="raise"``); non-finite values raise.
+                torch (a float64 tensor on ``device`` is used without a copy) or nested
+                lists. Clipped into the action box (``action_clipped``) or rejected
+                (``action_mode="raise"``, which reads the actions on the host). A
+                non-finite row raises with ``rng="host"``; with ``rng="device"`` that env
+                stops (zero command) and ``info["action_nonfinite"]`` flags it, unless
+                ``action_mode="raise"``.
 
         Returns:
             ``(observations, rewards, terminated, truncated, info)``, batched.
@@ -373,22 +401,20 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         if self._scan is None:
             raise RuntimeError("call reset() before step()")
         cfg = self.config
-        resetting = self._autoreset.copy()
-        stepping = torch.as_tensor(~resetting, device=self.device)
-        u, clipped = self._check_actions(actions, stepping)
+        resetting = self._autoreset
+        stepping = ~resetting
+        u, clipped, nonfinite = self._check_actions(actions, stepping)
         collision = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         dt = cfg.control_dt / cfg.substeps
         for _ in range(cfg.substeps):
-            self._move(u, resetting, dt)
+            self._move(u, stepping, dt)
             self._update_clearance()
             collision |= self._clearance <= 0.0
         if self._legged:
             self._vel = self._legged.velocity_b
         self._last_action = u
-        self._elapsed[~resetting] += 1
-        if resetting.any():
-            self._reset_envs(np.flatnonzero(resetting), [{} for _ in range(resetting.sum())])
-            self._update_clearance()
+        self._elapsed += stepping
+        if self._reset_where(resetting):
             collision = torch.where(stepping, collision, self._clearance <= 0.0)
         self._scan = self._cast()
         prev, self._distance = self._distance, self._goal_distance()
@@ -398,49 +424,71 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         reward = sum(terms.values()).to(torch.float32)
         fall = self._legged.fell() if self._legged else torch.zeros_like(success)
         terminated = (success | fall | (collision & cfg.terminate_on_collision)) & stepping
-        truncated = (
-            torch.as_tensor(self._elapsed >= cfg.max_episode_steps, device=self.device) & stepping
-        )
-        done = (terminated | truncated).cpu().numpy()
-        info = self._info(collision, success, clipped & stepping, terms, fresh=resetting)
+        truncated = (self._elapsed >= cfg.max_episode_steps) & stepping
+        done = terminated | truncated
+        info = self._info(collision, success, clipped & stepping, terms, resetting,
+                          nonfinite & stepping)  # fmt: skip
         if self.autoreset_mode is AutoresetMode.SAME_STEP:
             return self._reset_finished(done, reward, terminated, truncated, info)
         self._autoreset = done
         return self._observe(), reward, terminated, truncated, info
 
+    def _reset_where(self, mask: torch.Tensor, ids: np.ndarray | None = None) -> bool:
+        """Autoreset the envs where ``mask``; whether any may have reset.
+
+        ``rng="device"``: always, on the device (the next episode's pool world). ``"host"``:
+        reads ``mask`` and resets those envs' worlds there (``ids``, if known, saves the
+        read).
+        """
+        if self._draws.name == "device":
+            self._draws.episode += mask
+            self._take_pool(mask)
+            self._place(mask)
+        else:
+            ids = np.flatnonzero(mask.cpu().numpy()) if ids is None else ids
+            if not len(ids):
+                return False
+            self._reset_envs(ids, [{} for _ in ids])
+        self._update_clearance()
+        return True
+
     def _reset_finished(
-        self, done: np.ndarray, reward: torch.Tensor, terminated: torch.Tensor,
+        self, done: torch.Tensor, reward: torch.Tensor, terminated: torch.Tensor,
         truncated: torch.Tensor, info: dict[str, Any],
     ) -> StepResult:  # fmt: skip
         """``SAME_STEP``: reset the envs that ended (``done`` (N,) bool) within this step."""
         obs = self._observe()
-        if not done.any():
+        host = self._draws.name == "host"
+        ids = np.flatnonzero(done.cpu().numpy()) if host else None
+        if host and not len(ids):
             return obs, reward, terminated, truncated, info
-        ids = np.flatnonzero(done)
-        self._reset_envs(ids, [{} for _ in ids])
-        self._update_clearance()
-        ended = torch.as_tensor(done, device=self.device)
-        # only the reset envs draw scan noise, as each single env does at its reset()
-        self._scan = self._scan.where(ended, self._cast(ids))
+        self._reset_where(done, ids)
+        # with rng="host" only the reset envs draw scan noise, as each single env does
+        self._scan = self._scan.where(done, self._cast(ids))
         self._distance = self._goal_distance()
-        collision = torch.where(ended, self._clearance <= 0.0, info["collision"])
-        success, clipped = info["success"] & ~ended, info["action_clipped"] & ~ended
+        collision = torch.where(done, self._clearance <= 0.0, info["collision"])
+        success, clipped = info["success"] & ~done, info["action_clipped"] & ~done
         terms = {k[len("reward_") :]: v for k, v in info.items() if k.startswith("reward_")}
-        fresh = self._info(collision, success, clipped, terms, fresh=done)
-        fresh.update(final_obs=obs, _final_obs=done, final_info=info, _final_info=done)
+        fresh = self._info(collision, success, clipped, terms, done,
+                           info["action_nonfinite"] & ~done)  # fmt: skip
+        mask = done.cpu().numpy() if host else done
+        fresh.update(final_obs=obs, _final_obs=mask, final_info=info, _final_info=mask)
         return self._observe(), reward, terminated, truncated, fresh
 
     def _check_actions(
         self, actions: Any, stepping: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(u, clipped, nonfinite)``: the commands to apply and the flags of the raw ones."""
         u = torch.as_tensor(actions, dtype=torch.float64, device=self.device)
         if u.shape != (self.num_envs, 3):
             raise ValueError(
                 f"actions must have shape ({self.num_envs}, 3) (vx, vy, wz), got {tuple(u.shape)}"
             )
-        if not bool(torch.isfinite(u).all()):
-            bad = torch.nonzero(~torch.isfinite(u).all(dim=1)).flatten().tolist()
-            raise ValueError(f"actions must be finite; envs {bad} are not")
+        finite = torch.isfinite(u).all(dim=1)
+        if self._draws.name == "host" or self.config.action_mode == "raise":
+            if not bool(finite.all()):
+                bad = torch.nonzero(~finite).flatten().tolist()
+                raise ValueError(f"actions must be finite; envs {bad} are not")
         outside = ((u < self._low) | (u > self._high)).any(dim=1)
         if self.config.action_mode == "raise" and bool((outside & stepping).any()):
             bad = torch.nonzero(outside & stepping).flatten().tolist()
@@ -448,25 +496,18 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
                 f"actions of envs {bad} lie outside the limits "
                 f"{self.config.action_low}..{self.config.action_high}"
             )
-        u = torch.where(stepping[:, None], torch.clamp(u, self._low, self._high), 0.0)
-        return u, outside
+        keep = (stepping & finite)[:, None]
+        u = torch.where(keep, torch.clamp(torch.nan_to_num(u), self._low, self._high), 0.0)
+        return u, outside & finite, ~finite
 
-    def _move(self, u: torch.Tensor, resetting: np.ndarray, dt: float) -> None:
+    def _move(self, u: torch.Tensor, stepping: torch.Tensor, dt: float) -> None:
         """Drive every robot on ``u`` ((N, 3) float64) for ``dt`` s; update ``_pose``."""
         if self._legged:  # the legged body has no command noise, as in the single env
             self._legged.apply(u, dt)
             self._pose.copy_(self._legged.pose)
             return
-        apply_batch(self.config.robot, self._pose, self._vel, self._command_noise(u, resetting), dt)
-
-    def _command_noise(self, u: torch.Tensor, resetting: np.ndarray) -> torch.Tensor:
-        """``u`` plus each stepping env's command noise (one draw per env, as the body does)."""
-        if not np.any(self._noise_std > 0.0):
-            return u
-        noise = np.zeros((self.num_envs, 3))
-        for i in np.flatnonzero(~resetting):
-            noise[i] = self._rngs[i].normal(0.0, 1.0, 3) * self._noise_std
-        return u + torch.from_numpy(noise).to(self.device)
+        noisy = self._draws.command_noise(u, stepping)
+        apply_batch(self.config.robot, self._pose, self._vel, noisy, dt)
 
     # ------------------------------------------------------------------ quantities
     def _update_clearance(self) -> None:
@@ -488,7 +529,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
 
     def _cast(self, ids: np.ndarray | None = None) -> BatchScan:
         """Scan every env (range noise/dropout drawn for envs ``ids``, None: all)."""
-        self.lidar.draw(self._rngs, ids)
+        self._draws.lidar(self.lidar, ids)
         if self._legged:
             body = self._legged
             return self.lidar.cast_posed(body.position, body.rotation, self.worlds, self._stream)
@@ -527,10 +568,12 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         success: torch.Tensor,
         clipped: torch.Tensor,
         terms: dict[str, torch.Tensor] | None,
-        fresh: np.ndarray,
+        fresh: torch.Tensor,
+        nonfinite: torch.Tensor | None = None,
     ) -> dict[str, Any]:
         """Batched info; ``fresh`` (N,) marks envs that just reset (no reward terms)."""
         scan = self._scan
+        device_rng = self._draws.name == "device"
         info: dict[str, Any] = {
             "cost": collision.to(torch.float32),
             "collision": collision,
@@ -544,17 +587,22 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             "points_b_mask": scan.mask.view(torch.bool),
             "action_applied": self._last_action.to(torch.float32),
             "action_clipped": clipped,
-            "world": np.array(self.worlds.names, dtype=object),
+            "action_nonfinite": torch.zeros_like(clipped) if nonfinite is None else nonfinite,
             # the scan is taken at the end of every step, so its stamp is the time now
             "sim_time": self.sim_time,
             "scan_time": self.sim_time,
             "scan_invalid_fraction": scan.invalid_fraction,
         }
-        everyone = np.ones(self.num_envs, dtype=bool)
+        if device_rng:  # names live on the host: the pool's ids say which world
+            info["world_id"] = self._world_id.clone()
+            everyone, not_fresh = torch.ones_like(fresh), ~fresh
+        else:
+            info["world"] = np.array(self.worlds.names, dtype=object)
+            everyone, not_fresh = np.ones(self.num_envs, bool), ~fresh.cpu().numpy()
         masks = {f"_{k}": everyone for k in info}
         for name, value in (terms or {}).items():
             info[f"reward_{name}"] = value
-            masks[f"_reward_{name}"] = ~fresh
+            masks[f"_reward_{name}"] = not_fresh
         return info | masks
 
     def get_attr(self, name: str) -> tuple[Any, ...]:

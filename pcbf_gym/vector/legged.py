@@ -160,16 +160,37 @@ class BatchLegged:
         ok = ok and (not len(ids) or 0 <= int(ids.min()) <= int(ids.max()) < self.num_envs)
         require(ok, "ids", ids, f"a 1-D integer tensor of env indices in [0, {self.num_envs})")
         _check_tensor("start", start, (len(ids), 3))
-        q = self._key_qpos.expand(len(ids), -1).clone()
-        q[:, :2] = start[:, :2]
-        half = 0.5 * start[:, 2]
-        q[:, 3], q[:, 6] = torch.cos(half), torch.sin(half)
         sim = self.sim
-        sim.qpos[ids] = q.to(sim.qpos.dtype)
+        sim.qpos[ids] = self._standing_qpos(start).to(sim.qpos.dtype)
         sim.qvel[ids] = 0.0
         sim.warm[ids] = 0.0
         self._command[ids] = 0.0
         self._action[ids] = 0.0
+
+    def reset_where(self, mask: torch.Tensor, start: torch.Tensor) -> None:
+        """:meth:`reset` of the robots where ``mask`` ((N,) bool), on the device (no sync).
+
+        Args:
+            mask: ``(N,)`` bool tensor on the device.
+            start: ``(N, 3)`` float64 planar poses, world frame (rows outside ``mask``
+                are not read).
+        """
+        require(torch.is_tensor(mask) and mask.shape == (self.num_envs,) and
+                mask.dtype == torch.bool, "mask", getattr(mask, "shape", mask),
+                f"a ({self.num_envs},) bool tensor")  # fmt: skip
+        _check_tensor("start", start, (self.num_envs, 3))
+        sim, m = self.sim, mask[:, None]
+        sim.qpos.copy_(torch.where(m, self._standing_qpos(start).to(sim.qpos.dtype), sim.qpos))
+        for t in (sim.qvel, sim.warm, self._command, self._action):
+            t.copy_(torch.where(m, 0.0, t))
+
+    def _standing_qpos(self, start: torch.Tensor) -> torch.Tensor:
+        """``(K, nq)`` float64: the standing keyframe at planar poses ``start`` ((K, 3))."""
+        q = self._key_qpos.expand(len(start), -1).clone()
+        q[:, :2] = start[:, :2]
+        half = 0.5 * start[:, 2]
+        q[:, 3], q[:, 6] = torch.cos(half), torch.sin(half)
+        return q
 
     def apply(self, command_b: torch.Tensor, duration: float) -> None:
         """Walk every robot on its ``(N, 3)`` float64 command for ``duration`` s.

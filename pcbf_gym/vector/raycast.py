@@ -164,6 +164,18 @@ class BatchLidar:
                 rng.random(out=uniform[i])
         self._draws.copy_(torch.from_numpy(self._host_draws))
 
+    def draw_device(self, generator: torch.Generator) -> None:
+        """Fresh range noise and dropout uniforms for every env, drawn on the device.
+
+        Standard normals and uniforms from ``generator`` (no-op without either
+        perturbation); statistically :meth:`draw`'s, not its numbers.
+        """
+        cfg = self.config
+        if cfg.range_noise_std > 0.0:
+            self._draws[0].normal_(generator=generator)
+        if cfg.dropout_prob > 0.0:
+            self._draws[1].uniform_(generator=generator)
+
     def cast(self, pose: wp.array, worlds: WorldBatch, stream: wp.Stream | None) -> BatchScan:
         """Scan every env from ``pose`` ((N, 3) float64 world (x, y, yaw), Warp view).
 

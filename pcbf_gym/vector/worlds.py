@@ -17,6 +17,7 @@ import numpy as np
 import torch
 import warp as wp
 
+from pcbf_gym.utils.checks import require
 from pcbf_gym.vector.raycast_kernels import KIND_BOX, KIND_CYLINDER, KIND_NONE
 from pcbf_gym.worlds import Box, World
 
@@ -114,3 +115,27 @@ class WorldBatch:
             dst[idx] = torch.from_numpy(host[key]).to(self.device)
         for i, w in zip(ids.tolist(), worlds, strict=True):
             self.names[i] = w.name
+
+    def take_rows(self, mask: torch.Tensor, source: WorldBatch, rows: torch.Tensor) -> None:
+        """Env ``i`` gets world ``rows[i]`` of ``source`` where ``mask[i]``, in place.
+
+        A device-side reset: no host round trip, no reallocation (both batches must have
+        the same slot count; see :meth:`ensure_capacity`).
+
+        Args:
+            mask: ``(N,)`` bool tensor, the envs to overwrite.
+            source: The batch to copy from (e.g. a pool of worlds), on the same device.
+            rows: ``(N,)`` int64 tensor, the row of ``source`` for each env.
+        """
+        k = source.capacity
+        require(k == self.capacity, "source", k, f"{self.capacity} obstacle slots, as this batch")
+        m1 = mask[:, None]
+        self._kind.copy_(torch.where(m1, source._kind[rows], self._kind))
+        self._geom.copy_(torch.where(m1[..., None], source._geom[rows], self._geom))
+        self.goal.copy_(torch.where(m1, source.goal[rows], self.goal))
+        self.start.copy_(torch.where(m1, source.start[rows], self.start))
+
+    def ensure_capacity(self, capacity: int) -> None:
+        """Grow every env's slot count to at least ``capacity`` (reallocates once)."""
+        if capacity > self.capacity:
+            self._allocate(capacity, keep=self.capacity)

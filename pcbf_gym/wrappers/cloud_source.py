@@ -266,8 +266,12 @@ def range_noise_std(env: Any) -> float:
     return 0.0 if std is None else nonnegative("range_noise_std", std)
 
 
-def velocity_from_info(info: dict[str, Any]) -> np.ndarray | None:
-    """``(3,)`` or ``(B, 3)`` float64 velocity ``info["velocity_b"]``, or None if absent."""
+def velocity_from_info(info: dict[str, Any]) -> Any:
+    """``(3,)`` or ``(B, 3)`` velocity ``info["velocity_b"]``, or None if absent.
+
+    float64 numpy, or the tensor itself (on its device) when the env reports a tensor.
+    """
     if "velocity_b" not in info:
         return None
-    return np.asarray(info["velocity_b"], dtype=np.float64)
+    v = info["velocity_b"]
+    return v if type(v).__module__.startswith("torch") else np.asarray(v, dtype=np.float64)

@@ -25,6 +25,11 @@ valid (glass, objects above or below the rays, thin objects between rays); a clo
 given as a plain array without a stamp or an invalid fraction (then the watchdog checks
 only what the env reports, and warns once at reset if it reports neither); misses,
 which are not invalid (an empty cloud of valid misses is an open field).
+
+On a device-batched env (torch tensors in ``info``) the watchdog keeps its state in
+tensors on that device and :meth:`ScanWatchdog.guard` returns the fault *codes*
+(``(B,)`` int8 tensor, indices into :data:`FAULTS`), so that no step reads a value back
+to the host; :func:`fault_names` turns codes into names when they are read.
 """
 
 from __future__ import annotations
@@ -34,11 +39,19 @@ from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 from pcbf_gym.config import Config, NonNegative, Positive, PositiveInt, Probability
 from pcbf_gym.wrappers.cloud_source import scan_health
 
-__all__ = ["FAULTS", "FaultConfig", "ScanWatchdog", "apply_fault_policy", "scan_faults"]
+__all__ = [
+    "FAULTS",
+    "FaultConfig",
+    "ScanWatchdog",
+    "apply_fault_policy",
+    "fault_names",
+    "scan_faults",
+]
 
 #: Fault names by code: 0 = none (``""``, falsy), 1 = stale, 2 = degraded.
 FAULTS: tuple[str, ...] = ("", "stale", "degraded")
@@ -74,13 +87,8 @@ class FaultConfig(Config):
     control_dt: Positive | None = None
 
 
-def scan_faults(
-    held: np.ndarray,
-    age: np.ndarray,
-    invalid_fraction: np.ndarray,
-    config: FaultConfig,
-    dt: float | None,
-) -> np.ndarray:
+def scan_faults(held: Any, age: Any, invalid_fraction: Any, config: FaultConfig,
+                dt: float | None) -> Any:  # fmt: skip
     """Fault codes of ``B`` scans (indices into :data:`FAULTS`).
 
     Args:
@@ -91,44 +99,60 @@ def scan_faults(
         dt: Control period, s; ``None`` disables the age test.
 
     Returns:
-        (B,) int8 codes: 0 none, 1 stale, 2 degraded.
+        (B,) int8 codes: 0 none, 1 stale, 2 degraded; a torch tensor on the inputs'
+        device if ``held`` is a tensor (then all three are), else numpy.
     """
-    stale = np.asarray(held) > config.stale_periods
+    if not isinstance(held, torch.Tensor):
+        held, age, invalid_fraction = (np.asarray(a) for a in (held, age, invalid_fraction))
+    stale = held > config.stale_periods
     if dt is not None:
-        stale |= np.asarray(age) > (config.stale_periods + _AGE_SLACK) * dt
-    degraded = np.asarray(invalid_fraction) > config.max_invalid_fraction
-    return np.where(stale, _STALE, np.where(degraded, _DEGRADED, 0)).astype(np.int8)
+        stale = stale | (age > (config.stale_periods + _AGE_SLACK) * dt)
+    degraded = invalid_fraction > config.max_invalid_fraction
+    xp = torch if isinstance(held, torch.Tensor) else np
+    codes = xp.where(stale, _STALE, xp.where(degraded, _DEGRADED, 0))
+    return codes.to(torch.int8) if xp is torch else codes.astype(np.int8)
 
 
-def apply_fault_policy(u: np.ndarray, codes: np.ndarray, config: FaultConfig) -> np.ndarray:
+def fault_names(codes: Any) -> np.ndarray:
+    """``(B,)`` str names (:data:`FAULTS`) of fault codes (numpy or a tensor: read here)."""
+    c = codes.cpu().numpy() if isinstance(codes, torch.Tensor) else np.asarray(codes)
+    return np.asarray(FAULTS)[c]
+
+
+def apply_fault_policy(u: Any, codes: Any, config: FaultConfig) -> Any:
     """The commands to apply: ``config.policy`` on the rows with a fault.
 
     Args:
         u: (B, m) float, the filtered commands: ``m = 3`` ``(vx, vy, wz)`` or ``m = 6``
-            ``(vx, vy, vz, wx, wy, wz)``, m/s and rad/s, body frame.
+            ``(vx, vy, vz, wx, wy, wz)``, m/s and rad/s, body frame. numpy, or a torch
+            tensor (then ``codes`` is one on the same device, and so is the result).
         codes: (B,) fault codes of :func:`scan_faults`.
         config: The policy.
 
     Returns:
-        (B, m) float64, a new array; rows without a fault are unchanged.
+        (B, m) float64 numpy array (a new one) or a new tensor of ``u``'s dtype; rows
+        without a fault are unchanged.
 
     Raises:
         ValueError: On a command that is not ``(B, 3)`` or ``(B, 6)``, or codes that
             are not ``(B,)``.
     """
-    u = np.array(u, dtype=np.float64)
-    faulty = np.asarray(codes) != 0
-    if u.ndim != 2 or u.shape[1] not in (3, 6) or faulty.shape != u.shape[:1]:
-        raise ValueError(
-            f"u must be (B, 3) or (B, 6) with codes (B,), got {u.shape} and {faulty.shape}"
-        )
+    on_device = isinstance(u, torch.Tensor)
+    u = u if on_device else np.array(u, dtype=np.float64)
+    faulty = codes != 0 if on_device else np.asarray(codes) != 0
+    if u.ndim != 2 or u.shape[1] not in (3, 6) or tuple(faulty.shape) != tuple(u.shape[:1]):
+        raise ValueError(f"u must be (B, 3) or (B, 6) with codes (B,), got {tuple(u.shape)} "
+                         f"and {tuple(faulty.shape)}")  # fmt: skip
+    xp = torch if on_device else np
     if config.policy == "stop":
-        u[faulty] = 0.0
-    elif config.policy == "slow":
-        speed = np.linalg.norm(u[:, : 2 if u.shape[1] == 3 else 3], axis=1)
+        return xp.where(faulty[:, None], 0.0, u)
+    if config.policy == "slow":
+        lin = u[:, : 2 if u.shape[1] == 3 else 3]
+        speed = xp.sqrt((lin * lin).sum(1))
         over = faulty & (speed > config.slow_speed)
-        u[over] *= (config.slow_speed / speed[over])[:, None]
-    return u
+        scale = xp.where(over, config.slow_speed / xp.where(over, speed, 1.0), 1.0)
+        return u * scale[:, None]
+    return u.clone() if on_device else u
 
 
 class ScanWatchdog:
@@ -144,6 +168,9 @@ class ScanWatchdog:
         key: Key of the cloud in ``info``.
         num_envs: ``None`` for one env (commands ``(m,)``, fault a ``str``), else the
             vector env's ``B`` (commands ``(B, m)``, faults a ``(B,)`` str array).
+        device: None (numpy state), or the torch device of a device-batched env: state
+            in tensors there, ``info`` read as tensors, commands and fault codes
+            returned as tensors (no host round trip).
     """
 
     def __init__(
@@ -152,16 +179,21 @@ class ScanWatchdog:
         dt: float | None,
         key: str = "points_b",
         num_envs: int | None = None,
+        device: torch.device | str | None = None,
     ) -> None:
         self.config = config
         self.dt = dt if dt is not None else config.control_dt
         self.key = key
         self._single = num_envs is None
         n = 1 if num_envs is None else num_envs
-        self._stamp = np.full(n, np.nan)
-        self._held = np.zeros(n, np.int64)
-        self._age = np.full(n, np.nan)
-        self._invalid = np.full(n, np.nan)
+        self.device = None if device is None else torch.device(device)
+        if self.device is None:
+            self._stamp, self._held = np.full(n, np.nan), np.zeros(n, np.int64)
+            self._age, self._invalid = np.full(n, np.nan), np.full(n, np.nan)
+        else:
+            nan = torch.full((n,), float("nan"), dtype=torch.float64, device=self.device)
+            self._stamp, self._age, self._invalid = nan, nan.clone(), nan.clone()
+            self._held = torch.zeros(n, dtype=torch.int64, device=self.device)
         self._warned = False
 
     def observe(self, info: dict[str, Any], reset: bool = False) -> None:
@@ -169,6 +201,9 @@ class ScanWatchdog:
 
         A stamp that goes back (a vector env's autoreset) starts that env afresh.
         """
+        if self.device is not None:
+            self._observe_tensors(info, reset)
+            return
         shape = self._stamp.shape
         stamp, invalid, now = (np.broadcast_to(a, shape) for a in scan_health(info, self.key))
         held = (stamp == self._stamp) & (not reset)
@@ -178,8 +213,35 @@ class ScanWatchdog:
         if reset and not self._warned and self.config.policy != "pass":
             self._warn_if_blind()
 
+    def _observe_tensors(self, info: dict[str, Any], reset: bool) -> None:
+        """:meth:`observe` for a device-batched env: ``info``'s health entries as tensors.
+
+        Reads ``info["scan_time"]``, ``info["scan_invalid_fraction"]`` and
+        ``info["sim_time"]`` (what :class:`~pcbf_gym.vector.Go2NavVecEnv` reports); a
+        missing one is not checked.
+        """
+
+        def field(name: str) -> torch.Tensor:
+            value = info.get(name)
+            if value is None:
+                return torch.full_like(self._stamp, float("nan"))
+            if not isinstance(value, torch.Tensor):
+                raise TypeError(f"info[{name!r}] must be a tensor on {self.device} for a "
+                                f"device watchdog, got {type(value).__name__}")  # fmt: skip
+            return value.to(torch.float64).expand_as(self._stamp)
+
+        stamp, invalid, now = field("scan_time"), field("scan_invalid_fraction"), field("sim_time")
+        held = (stamp == self._stamp) & (not reset)
+        self._held.copy_(torch.where(held, self._held + 1, 0))
+        self._stamp.copy_(stamp)
+        self._invalid.copy_(invalid)
+        self._age.copy_(now - stamp)
+        if reset and not self._warned and self.config.policy != "pass":
+            self._warn_if_blind()
+
     def _warn_if_blind(self) -> None:
-        if np.isnan(self._stamp).all() and np.isnan(self._invalid).all():
+        nan = torch.isnan if self.device is not None else np.isnan
+        if bool(nan(self._stamp).all()) and bool(nan(self._invalid).all()):
             self._warned = True
             gym.logger.warn(
                 f"the env reports neither a scan stamp nor an invalid fraction (info[{self.key!r}]"
@@ -188,17 +250,21 @@ class ScanWatchdog:
                 "blind sensor"
             )
 
-    def guard(self, u: np.ndarray) -> tuple[np.ndarray, Any]:
+    def guard(self, u: Any) -> tuple[Any, Any]:
         """The command to apply for the latest scans, and the fault names.
 
         Args:
-            u: The filtered command, ``(m,)`` (one env) or ``(B, m)``.
+            u: The filtered command, ``(m,)`` (one env) or ``(B, m)``; a tensor on
+                ``device`` for a device watchdog.
 
         Returns:
             ``(u_applied, fault)``: float64 of ``u``'s shape, and ``fault`` a ``str``
-            (one env) or a ``(B,)`` str array; ``""`` where the scan is sound.
+            (one env) or a ``(B,)`` str array; ``""`` where the scan is sound. A device
+            watchdog returns a tensor of ``u``'s dtype and the ``(B,)`` int8 fault codes.
         """
         codes = scan_faults(self._held, self._age, self._invalid, self.config, self.dt)
+        if self.device is not None:
+            return apply_fault_policy(u, codes, self.config), codes
         applied = apply_fault_policy(np.atleast_2d(u), codes, self.config)
         names = np.asarray(FAULTS)[codes]
         if self._single:

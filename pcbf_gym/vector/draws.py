@@ -93,7 +93,8 @@ class WorldPool:
                     "(its autoresets draw from a pool of worlds on the device), e.g. "
                     "world={'id_range': [0, 4096]}")  # fmt: skip
             ids = list(range(lo, hi))
-            prefetch_paper_worlds(ids, src.paper)
+            # worker processes pay off for large pools only (and need a __main__ guard)
+            prefetch_paper_worlds(ids, src.paper, workers=None if len(ids) > 512 else 1)
             return cls([paper_world(k, src.paper) for k in ids], ids, device)
         if src.source == "yaml":
             return cls(yaml_worlds, list(range(len(yaml_worlds))), device)

@@ -41,10 +41,21 @@ from pcbf_gym.utils.counter_rng import counter_index, seed32
 from pcbf_gym.vector.worlds import WorldBatch
 from pcbf_gym.worlds import World, empty_world, paper_world, prefetch_paper_worlds, wall_world
 
-__all__ = ["DRAWS", "MAX_POOL_WORLDS", "DeviceDraws", "HostDraws", "WorldPool", "device_world_ids"]
+__all__ = [
+    "DRAWS",
+    "MAX_POOL_WORLDS",
+    "RESET_OPTIONS",
+    "DeviceDraws",
+    "HostDraws",
+    "WorldPool",
+    "device_world_ids",
+    "split_options",
+]
 
 #: ``Go2NavVecEnv(rng=...)`` values.
 DRAWS = ("host", "device")
+#: The batched env's reset options.
+RESET_OPTIONS = ("world", "world_id")
 #: Most worlds a device pool holds (a paper ``id_range`` wider than this is refused).
 MAX_POOL_WORLDS = 1 << 16
 
@@ -116,6 +127,29 @@ def device_world_ids(config: Go2NavConfig, seed: int, episodes: Sequence[int]) -
     e = np.asarray(episodes, np.int64)
     k = counter_index(np.full_like(e, seed32(seed)), e, n, "world")
     return [int(lo + v) if src.source == "paper" else int(v) for v in k]
+
+
+def split_options(options: dict[str, Any] | None, n: int) -> list[dict[str, Any]]:
+    """Per-env reset options of ``n`` envs: one value for all, or a list of ``n`` (None: draw).
+
+    Raises:
+        ValueError: On an unknown option or a list of the wrong length.
+    """
+    options = dict(options or {})
+    unknown = set(options) - set(RESET_OPTIONS)
+    if unknown:
+        raise ValueError(
+            f"unknown reset option(s) {sorted(unknown)}; valid: world, world_id "
+            "(highlight needs rendering, which the batched env does not do)"
+        )
+    per_env: list[dict[str, Any]] = [{} for _ in range(n)]
+    for key, value in options.items():
+        values = list(value) if isinstance(value, (list, tuple)) else [value] * n
+        require(len(values) == n, f"options[{key!r}]", value, f"one value or a list of {n}")
+        for opts, v in zip(per_env, values, strict=True):
+            if v is not None:
+                opts[key] = v
+    return per_env
 
 
 def _seed_list(seed: int | Sequence[int | None] | None, n: int) -> list[int | None] | None:

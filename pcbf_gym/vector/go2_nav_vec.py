@@ -12,34 +12,35 @@ the floor, rotated boxes and cylinders, :class:`~pcbf_gym.vector.raycast.BatchLi
 and its collision test (the exact distance of the robot's collision box to the
 obstacles, one Warp launch).
 
-## The contract
+## The contract (``rng="host"``, the default)
 Env ``i`` after ``reset(seed=s)`` is ``gym.make(id)`` after ``reset(seed=s + i)``: the
 same world, start, scans (float32; 1e-4 m), collisions, successes, rewards and info,
 under the same actions (``min_obstacle_distance`` is exact here; the single env's
-MuJoCo distance agrees within 1e-3 m). Each env keeps a ``numpy.random.Generator`` seeded like the
-single env's ``np_random`` and draws from it exactly as the single env does (world
-choice, command noise, range noise, dropout), so after an autoreset env ``i`` continues
-as the single env does after a ``reset()`` without a seed. A later ``reset(seed=None)``
-also continues every stream. Options: ``{"world_id": k}`` or ``{"world": w}`` applies to
-every env, a length-N list gives one per env (``None`` entries draw as usual);
-autoresets use the world source's default choice, like ``reset()`` of the single env.
+MuJoCo distance agrees within 1e-3 m). Each env keeps a ``numpy.random.Generator``
+seeded like the single env's ``np_random`` and draws from it exactly as the single env
+does (world choice, command noise, range noise, dropout), so after an autoreset env
+``i`` continues as the single env does after a ``reset()`` without a seed. A later
+``reset(seed=None)`` also continues every stream. Options: ``{"world_id": k}`` or
+``{"world": w}`` applies to every env, a length-N list gives one per env (``None``
+entries draw as usual); autoresets use the world source's default choice, like
+``reset()`` of the single env. Steps that autoreset or draw noise read back to the host.
+
+## No host round trip (``rng="device"``)
+Worlds come from a pool on the device and every draw is made there
+(:mod:`pcbf_gym.vector.draws`): env ``i``'s episode ``e`` plays world ``info["world_id"]``,
+a counter-based draw from its seed, and equals the single env reset with that
+``world_id`` (noise aside: the defaults have none). Autoresets are masked gathers, and
+no step makes a host round trip: actions, observations and every info entry stay on
+``device`` (``_key`` masks included); a non-finite action row stops its env (zero
+command) and is flagged in ``info["action_nonfinite"]``.
 
 ## The legged body (``body="legged"``, ``pcbf_gym/Go2NavLegged-v0``)
-:class:`~pcbf_gym.vector.legged.BatchLegged` runs the single legged body's policy loop
-for all N robots at once (``physics="rollout"``, MuJoCo's C rollout in float64, the CPU
-default, or ``"warp"``, MuJoCo Warp, the CUDA default), on the robot and floor only:
-only the trunk-fixed collision box can touch an obstacle, so obstacles change nothing
-before its first contact, which the clearance kernel reports and which ends the episode
-(keep ``terminate_on_collision`` on: after it the batched robot walks through). The
-LiDAR starts at the trunk's site with its full orientation (points in the trunk frame,
-as the single env's); the clearance is that of the upright box bounding the tilted
-collision box (exact face-on, up to 2 cm smaller at a corner); a fall terminates, as in
-the single env. Measured on the CPU (``"rollout"``): exactly the same world and start;
-over 30 steps of random commands poses within 3.3e-6 m, velocities 2.6e-5 m/s, scans
-7.7e-4 m (floor hits at grazing angles), the same collisions, falls and terminations.
-The one difference is the solver's warm start, which ``rollout`` restarts every policy
-step (walking can amplify it over longer horizons); restarted the same way in the single
-env, both agree to float64 rounding. Resets rewrite ``qpos``/``qvel`` in place.
+:class:`~pcbf_gym.vector.legged.BatchLegged` (its docstring has the details and the
+measured agreement with the single env) runs the single legged body's policy loop for
+all N robots at once, on MuJoCo's C rollout (CPU) or MuJoCo Warp (CUDA); only the
+trunk-fixed collision box can touch an obstacle, and the clearance kernel's first
+contact ends the episode (keep ``terminate_on_collision`` on). The LiDAR starts at the
+trunk's site with its full orientation; a fall terminates, as in the single env.
 
 ## Autoreset: ``NEXT_STEP`` (default) or ``SAME_STEP``
 ``autoreset_mode=AutoresetMode.NEXT_STEP`` (or ``"NextStep"``): the step after an env's
@@ -50,26 +51,22 @@ observation and info are the new episode's first. ``AutoresetMode.SAME_STEP`` (o
 ends is reset within that step; the returned observation and info are the new
 episode's first (no ``reward_*`` terms), while ``info["final_obs"]`` and
 ``info["final_info"]`` hold the whole batch's pre-reset observation and info, with the
-masks ``info["_final_obs"]`` / ``info["_final_info"]`` ((N,) numpy bool) marking the
-envs that ended. Truncation happens at ``max_episode_steps`` (the config field;
-``make_vec`` passes the id's 600).
+masks ``info["_final_obs"]`` / ``info["_final_info"]`` ((N,) numpy bool; device
+tensors with ``rng="device"``) marking the envs that ended. Truncation happens at
+``max_episode_steps`` (the config field; ``make_vec`` passes the id's 600).
 
 ## Returned types
 Observations, rewards (float32), terminated, truncated and numeric info entries are
 torch tensors on ``device``, the single env's keys with a leading batch axis (spaces:
 ``single_observation_space``/``single_action_space`` equal the single env's). Info also
-holds Gymnasium's ``_key`` masks ((N,) numpy bool: which envs have the key; the
-``reward_*`` terms are absent for envs that just reset), ``world`` ((N,) numpy object:
-names), and ``points_b`` as the padded ``(N, R, 3)`` float32 cloud with
-``points_b_mask`` ``(N, R)`` bool. Observation tensors are fresh every step.
+holds Gymnasium's ``_key`` masks ((N,) numpy bool, tensors with ``rng="device"``: which
+envs have the key; the ``reward_*`` terms are absent for envs that just reset),
+``world`` ((N,) numpy object: names; ``rng="device"``: ``world_id`` instead), and
+``points_b`` as the padded ``(N, R, 3)`` float32 cloud with ``points_b_mask`` ``(N, R)``
+bool. Observation tensors are fresh every step.
 
 ## Not batched yet
 Rendering, the ``highlight`` reset option, and global planning (RRT* waypoints).
-Mariner's subgoals are batched by :class:`~pcbf_gym.wrappers.MarinerSubgoalVec` (the
-needle scales on the device, the commitment to a needle on the host). Command noise and
-LiDAR noise/dropout draw on the host (per env, for the exact contract), so they cost
-host time proportional to N; the defaults have none. Only the CPU device has been
-exercised so far.
 """
 
 from __future__ import annotations
@@ -93,7 +90,7 @@ from pcbf_gym.robots.kinematic import KinematicBody
 from pcbf_gym.robots.legged import LeggedBody
 from pcbf_gym.utils.checks import one_of, require
 from pcbf_gym.utils.frames import wrap_angle
-from pcbf_gym.vector.draws import DRAWS, DeviceDraws, HostDraws, WorldPool
+from pcbf_gym.vector.draws import DRAWS, DeviceDraws, HostDraws, WorldPool, split_options
 from pcbf_gym.vector.kinematics import apply_batch
 from pcbf_gym.vector.legged import BatchLegged, default_physics
 from pcbf_gym.vector.raycast import BatchLidar, BatchScan
@@ -107,8 +104,6 @@ from pcbf_gym.vector.worlds import WorldBatch
 from pcbf_gym.worlds import load_worlds_yaml
 
 __all__ = ["Go2NavVecEnv"]
-
-_RESET_OPTIONS = ("world", "world_id")
 
 StepResult = tuple[
     dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]
@@ -314,7 +309,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             ``(observations, info)``, batched.
         """
         self._draws.seed(seed)
-        per_env = self._split_options(options)
+        per_env = split_options(options, self.num_envs)
         self._reset_envs(np.arange(self.num_envs), per_env)
         self._autoreset.zero_()
         self._update_clearance()
@@ -324,25 +319,6 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         no = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         info = self._info(collision, no, no, None, ~no)
         return self._observe(), info
-
-    def _split_options(self, options: dict[str, Any] | None) -> list[dict[str, Any]]:
-        options = dict(options or {})
-        unknown = set(options) - set(_RESET_OPTIONS)
-        if unknown:
-            raise ValueError(
-                f"unknown reset option(s) {sorted(unknown)}; valid: world, world_id "
-                "(highlight needs rendering, which the batched env does not do)"
-            )
-        per_env: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        for key, value in options.items():
-            single = not isinstance(value, (list, tuple))
-            values = [value] * self.num_envs if single else list(value)
-            require(len(values) == self.num_envs, f"options[{key!r}]", value,
-                    f"one value or a list of {self.num_envs}")  # fmt: skip
-            for opts, v in zip(per_env, values, strict=True):
-                if v is not None:
-                    opts[key] = v
-        return per_env
 
     def _reset_envs(self, ids: np.ndarray, options: list[dict[str, Any]]) -> None:
         """Choose and load the worlds of envs ``ids`` (host) and place their robots."""

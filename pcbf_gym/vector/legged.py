@@ -31,6 +31,15 @@ The states MuJoCo reads mid-step are reproduced: the first policy step of a comm
 sees the trunk orientation of the current state (the single body ends each command with
 ``mj_forward``), the later ones the orientation at the start of the last physics step
 (``mj_step`` leaves it one step old).
+
+Measured on the CPU (``"rollout"``), against the single env: exactly the same world and
+start; over 30 steps of random commands poses within 3.3e-6 m, velocities 2.6e-5 m/s,
+scans 7.7e-4 m (floor hits at grazing angles), the same collisions, falls and
+terminations. The one difference is the solver's warm start, which ``rollout`` restarts
+every policy step (walking can amplify it over longer horizons); restarted the same way
+in the single env, both agree to float64 rounding. Resets rewrite ``qpos``/``qvel`` in
+place (:meth:`BatchLegged.reset` by index on the host, :meth:`BatchLegged.reset_where`
+by a mask on the device).
 """
 
 from __future__ import annotations

@@ -109,7 +109,7 @@ def test_step_makes_no_host_round_trip(mode, body):
     episodes = vec._draws.episode.clone()
     with forbid_host_sync():
         for _ in range(7):
-            obs, rew, term, trunc, info = vec.step(a)
+            obs, _, term, trunc, info = vec.step(a)
     assert all(isinstance(v, torch.Tensor) for v in obs.values())
     tensors = {k: v for k, v in info.items() if k not in ("final_obs", "final_info")}
     assert all(isinstance(v, torch.Tensor) for v in tensors.values()), [

@@ -449,7 +449,7 @@ def test_cpu_replay_runs_the_recorded_launch():
     launch = wp.launch(
         K.window_init_kernel,
         dim=(2, 5),
-        inputs=[1.5],
+        inputs=[1.5, wp.zeros(1, dtype=wp.uint8, device="cpu"), 0],
         outputs=[scales, bad],
         device="cpu",
         record_cmd=True,

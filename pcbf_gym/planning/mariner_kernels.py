@@ -13,11 +13,16 @@ point-major alternative of :mod:`mariner_math`'s fast path: one thread per
 lowers their scales with ``atomic_min``; it needs the scales preset to ``s_max``
 (:data:`window_init_kernel`). ``scripts/bench_planner.py --warp-kernel`` compares them.
 
+The scale kernels take a per-env ``due`` mask (``use_due = 0``: every env): the rows
+not due keep their scales and do no work, so a batch replans only the envs whose turn it
+is.
+
 :data:`choose_kernel` then forms tips and validity and picks each env's subgoal.
 
 :data:`subgoal_kernel` is the single-cloud update of ``MarinerSubgoal`` in one launch
 (window scales, the wrapper's candidates and its committed choice), for the CPU, where
-a launch costs more than the kernel.
+a launch costs more than the kernel. Its choice, :func:`commit_index`, is also the
+batched update's (:mod:`pcbf_gym.planning.mariner_batch_kernels`).
 
 Public entry points are the typed wrappers in :mod:`pcbf_gym.planning.mariner`;
 nothing here validates input.
@@ -88,11 +93,21 @@ def point_is_finite(p: wp.vec3) -> int:
     return 0
 
 
+@wp.func
+def row_due(due: wp.array(dtype=wp.uint8), use_due: int, e: int) -> bool:
+    """Whether env ``e`` is planned for in this launch (every env when ``use_due == 0``)."""
+    if use_due == 0:
+        return True
+    return due[e] != wp.uint8(0)
+
+
 @wp.kernel
 def needle_scales_tiled_kernel(
     points: wp.array2d(dtype=wp.vec3),
     mask: wp.array2d(dtype=wp.uint8),
     use_mask: int,
+    due: wp.array(dtype=wp.uint8),
+    use_due: int,
     dirs: wp.array(dtype=wp.vec2),
     a: float,
     b: float,
@@ -102,12 +117,20 @@ def needle_scales_tiled_kernel(
     scales_out: wp.array2d(dtype=float),
     bad_out: wp.array(dtype=int),
 ):
-    """Scale of needle ``i`` in env ``e``: a block's threads stride over the points."""
+    """Scale of needle ``i`` in env ``e``: a block's threads stride over the points.
+
+    A block of an env not due skips the points and writes nothing (it still reaches the
+    block-wide ``tile_min``, which every thread of a block must).
+    """
     e, i, t = wp.tid()
     u = dirs[i]
     s = s_max
     bad = int(0)
-    for j in range(t, points.shape[1], wp.block_dim()):
+    active = row_due(due, use_due, e)
+    count = int(0)
+    if active:
+        count = points.shape[1]
+    for j in range(t, count, wp.block_dim()):
         if point_valid(mask, use_mask, e, j):
             p = points[e, j]
             if i == 0:
@@ -116,7 +139,7 @@ def needle_scales_tiled_kernel(
             s = needle_pair_scale(p, u, a, b, c, order, s)
     s_min_all = wp.tile_min(wp.tile(s))[0]
     bad_any = wp.tile_max(wp.tile(bad))[0]
-    if t == 0:
+    if t == 0 and active:
         scales_out[e, i] = s_min_all
         if i == 0:
             bad_out[e] = bad_any
@@ -124,10 +147,16 @@ def needle_scales_tiled_kernel(
 
 @wp.kernel
 def window_init_kernel(
-    s_max: float, scales_out: wp.array2d(dtype=float), bad_out: wp.array(dtype=int)
+    s_max: float,
+    due: wp.array(dtype=wp.uint8),
+    use_due: int,
+    scales_out: wp.array2d(dtype=float),
+    bad_out: wp.array(dtype=int),
 ):
-    """Preset every scale to ``s_max`` and clear the non-finite flags."""
+    """Preset the due envs' scales to ``s_max`` and clear their non-finite flags."""
     e, i = wp.tid()
+    if not row_due(due, use_due, e):
+        return
     scales_out[e, i] = s_max
     if i == 0:
         bad_out[e] = 0
@@ -235,21 +264,37 @@ def window_scales_kernel(
     points: wp.array2d(dtype=wp.vec3),
     mask: wp.array2d(dtype=wp.uint8),
     use_mask: int,
+    due: wp.array(dtype=wp.uint8),
+    use_due: int,
     win: Window,
     stride: int,
     scales_out: wp.array2d(dtype=float),
     bad_out: wp.array(dtype=int),
 ):
-    """Thread ``(e, t)`` handles points ``t, t + stride, ...`` of env ``e``.
+    """Thread ``(e, t)`` handles points ``t, t + stride, ...`` of env ``e`` (if due).
 
     One thread per point on CUDA; on the CPU one thread per env (a Warp CPU thread
     costs more than a loop step).
     """
     e, t = wp.tid()
+    if not row_due(due, use_due, e):
+        return
     for j in range(t, points.shape[1], stride):
         if point_valid(mask, use_mask, e, j):
             if window_point(points[e, j], e, win, scales_out) != 0:
                 bad_out[e] = 1
+
+
+@wp.func
+def needle_tip(u: wp.vec2, scale: float, a: float) -> wp.vec2:
+    """``mariner_math.needle_tips``: the tip ``2 a s u`` (xy) of the needle along ``u``."""
+    return u * (2.0 * a * scale)
+
+
+@wp.func
+def tip3(tip: wp.vec2) -> wp.vec3:
+    """A needle tip in 3-D (tips lie in the needles' plane, z = 0)."""
+    return wp.vec3(tip[0], tip[1], 0.0)
 
 
 @wp.kernel
@@ -280,9 +325,7 @@ def choose_kernel(
     any_valid = bool(False)
     for i in range(scales.shape[1]):
         s = scales[e, i]
-        length = 2.0 * a * s
-        u = dirs[i]
-        tip = wp.vec3(length * u[0], length * u[1], 0.0)
+        tip = tip3(needle_tip(dirs[i], s, a))
         tips_out[e, i] = tip
         ok = s >= s_min
         valid_out[e, i] = ok
@@ -321,11 +364,56 @@ def wrap_angle(x: float) -> float:
 @wp.func
 def candidate_goal(u: wp.vec2, scale: float, a: float, target: wp.vec2, segment: int) -> wp.vec2:
     """``mariner_math.candidate_goals`` for the needle along ``u`` of this ``scale``."""
-    tip = u * (2.0 * a * scale)
+    tip = needle_tip(u, scale, a)
     if segment == 0:
         return tip
     t = wp.clamp(wp.dot(tip, target) / wp.max(wp.dot(tip, tip), 1e-12), 0.0, 1.0)
     return tip * t
+
+
+@wp.func
+def commit_index(
+    scales: wp.array2d(dtype=float),
+    e: int,
+    dirs: wp.array(dtype=wp.vec2),
+    angles: wp.array(dtype=float),
+    a: float,
+    s_min: float,
+    target: wp.vec2,
+    heading_b: float,
+    has_heading: int,
+    segment: int,
+    switch_margin: float,
+) -> int:
+    """``mariner_math.commit_needles`` for row ``e`` of ``scales``: the chosen needle.
+
+    The valid needle (``s >= s_min``) whose :func:`candidate_goal` is closest to
+    ``target`` (m, needle frame), unless the valid one nearest the previous heading
+    ``heading_b`` (rad, read when ``has_heading != 0``) is at most ``switch_margin``
+    (m) farther; ties to the lowest index; -1 when no needle is valid.
+    """
+    best = int(-1)
+    best_d = float(wp.inf)
+    keep = int(-1)
+    keep_off = float(wp.inf)
+    for i in range(dirs.shape[0]):
+        s = scales[e, i]
+        if s >= s_min:
+            g = candidate_goal(dirs[i], s, a, target, segment)
+            d = wp.length(g - target)
+            if d < best_d:
+                best_d = d
+                best = i
+            off = wp.abs(wrap_angle(angles[i] - heading_b))
+            if off < keep_off:
+                keep_off = off
+                keep = i
+    index = best
+    if best >= 0 and has_heading != 0 and switch_margin > 0.0:
+        g_keep = candidate_goal(dirs[keep], scales[e, keep], a, target, segment)
+        if wp.length(g_keep - target) <= best_d + switch_margin:
+            index = keep
+    return index
 
 
 @wp.kernel
@@ -368,27 +456,9 @@ def subgoal_kernel(
             status = STATUS_NONFINITE_POINT
     a = win.a
     target = wp.vec2(floats[0], floats[1])
-    best = int(-1)
-    best_d = float(wp.inf)
-    keep = int(-1)
-    keep_off = float(wp.inf)
-    for i in range(n):
-        s = scales_out[0, i]
-        if s >= s_min:
-            g = candidate_goal(dirs[i], s, a, target, segment)
-            d = wp.length(g - target)
-            if d < best_d:
-                best_d = d
-                best = i
-            off = wp.abs(wrap_angle(angles[i] - floats[2]))
-            if off < keep_off:
-                keep_off = off
-                keep = i
-    index = best
-    if best >= 0 and ints[1] != 0 and switch_margin > 0.0:
-        g_keep = candidate_goal(dirs[keep], scales_out[0, keep], a, target, segment)
-        if wp.length(g_keep - target) <= best_d + switch_margin:
-            index = keep
+    index = commit_index(
+        scales_out, 0, dirs, angles, a, s_min, target, floats[2], ints[1], segment, switch_margin
+    )
     if status != STATUS_OK:
         index = -1
     elif index < 0:

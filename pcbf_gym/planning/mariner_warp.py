@@ -121,6 +121,10 @@ class WarpMariner:
         needles: The :class:`~pcbf_gym.planning.mariner_math.NeedleSet`.
         device: Warp device name.
         kernel: One of :data:`KERNELS`, or None (:data:`CPU_KERNEL` / :data:`CUDA_KERNEL`).
+
+    Attributes:
+        dirs: ``(n,)`` ``wp.vec2`` needle directions ``(cos, sin)``, body frame.
+        window: The :class:`~pcbf_gym.planning.mariner_kernels.Window` tables.
     """
 
     def __init__(self, config: Any, needles: Any, device: str, kernel: str | None = None):
@@ -136,7 +140,7 @@ class WarpMariner:
 
         nd = needles
         self._n = nd.n
-        self._dirs = arr(np.stack((nd.cos, nd.sin), axis=1).astype(np.float32), wp.vec2)
+        self.dirs = arr(np.stack((nd.cos, nd.sin), axis=1).astype(np.float32), wp.vec2)
         ext_dir = np.stack((nd.rot_ext.real, -nd.rot_ext.imag), axis=1).astype(np.float32)
         win = K.Window()
         win.ext_angle = arr(nd.ext_angle.astype(np.float32), wp.float32)
@@ -154,6 +158,7 @@ class WarpMariner:
         )
         self._views: dict[tuple[int, str], Any] = {}
         self._no_mask = wp.zeros((1, 1), dtype=wp.uint8, device=self.device)
+        self._no_due = wp.zeros(1, dtype=wp.uint8, device=self.device)
         self._launches: dict[tuple, tuple[wp.Launch, ...]] = {}
 
     def buffers(self, b: int, n_pts: int) -> WarpMarinerBuffers:
@@ -223,47 +228,70 @@ class WarpMariner:
     ) -> tuple[wp.Launch, ...]:
         """Pack the kernels' arguments once; replaying skips Python argument packing."""
         c = self.config
-        a, bn, cn = c.needle_axes
-        b = buf.index.shape[0]
-        if self.kernel == "window":
-            init = wp.launch(
-                K.window_init_kernel,
-                dim=(b, self._n),
-                inputs=[c.s_max],
-                outputs=[buf.scales, buf.bad],
-                device=self.device,
-                record_cmd=True,
-            )
-            threads = pts.shape[1] if self._gpu else 1
-            scales = wp.launch(
-                K.window_scales_kernel,
-                dim=(b, threads),
-                inputs=[pts, m, use_mask, self.window, threads],
-                outputs=[buf.scales, buf.bad],
-                device=self.device,
-                record_cmd=True,
-            )
-            steps: list[wp.Launch] = [init, scales]
-        else:
-            scales = wp.launch_tiled(
-                K.needle_scales_tiled_kernel,
-                dim=[b, self._n],
-                inputs=[pts, m, use_mask, self._dirs, a, bn, cn, c.order, c.s_max],
-                outputs=[buf.scales, buf.bad],
-                block_dim=self._block_dim,
-                device=self.device,
-                record_cmd=True,
-            )
-            steps = [scales]
+        steps = self.record_scales(pts, m, use_mask, None, buf.scales, buf.bad)
         choose = wp.launch(
             K.choose_kernel,
-            dim=b,
-            inputs=[buf.scales, self._dirs, tgt, a, c.s_min, buf.bad],
+            dim=buf.index.shape[0],
+            inputs=[buf.scales, self.dirs, tgt, c.needle_axes[0], c.s_min, buf.bad],
             outputs=[buf.tips, buf.valid, buf.index, buf.subgoal, buf.valid_any, buf.status],
             device=self.device,
             record_cmd=True,
         )
         return (*steps, choose)
+
+    def record_scales(
+        self,
+        pts: wp.array,
+        mask: wp.array,
+        use_mask: int,
+        due: wp.array | None,
+        scales: wp.array,
+        bad: wp.array,
+    ) -> tuple[wp.Launch, ...]:
+        """The recorded launches of :attr:`kernel` that write ``scales`` and ``bad``.
+
+        Args:
+            pts: ``(B, N)`` ``wp.vec3`` points, m, needle frame.
+            mask: ``(B, N)`` uint8 validity (read when ``use_mask``).
+            use_mask: 1 to read ``mask``, 0 for all points valid.
+            due: ``(B,)`` uint8, nonzero for the envs to plan for (the others keep their
+                rows of ``scales`` and ``bad``); None: every env.
+            scales: ``(B, n)`` float32 output.
+            bad: ``(B,)`` int32 output, 1 where a valid point is not finite.
+        """
+        c = self.config
+        a, bn, cn = c.needle_axes
+        b = scales.shape[0]
+        rows = (self._no_due, 0) if due is None else (due, 1)
+        if self.kernel == "window":
+            init = wp.launch(
+                K.window_init_kernel,
+                dim=(b, self._n),
+                inputs=[c.s_max, *rows],
+                outputs=[scales, bad],
+                device=self.device,
+                record_cmd=True,
+            )
+            threads = pts.shape[1] if self._gpu else 1
+            run = wp.launch(
+                K.window_scales_kernel,
+                dim=(b, threads),
+                inputs=[pts, mask, use_mask, *rows, self.window, threads],
+                outputs=[scales, bad],
+                device=self.device,
+                record_cmd=True,
+            )
+            return (init, run)
+        tiled = wp.launch_tiled(
+            K.needle_scales_tiled_kernel,
+            dim=[b, self._n],
+            inputs=[pts, mask, use_mask, *rows, self.dirs, a, bn, cn, c.order, c.s_max],
+            outputs=[scales, bad],
+            block_dim=self._block_dim,
+            device=self.device,
+            record_cmd=True,
+        )
+        return (tiled,)
 
     def batch(
         self, points: Any, target: Any, mask: Any | None, validate: bool | None, angles: Any
@@ -352,7 +380,7 @@ class WarpSubgoalPlanner:
         self._staging_np = staging.numpy().view(np.float64).reshape(capacity, 3)
         c, w = self._mariner.config, self._mariner
         inputs = [staging, self._ints, self._floats, self._center, w.window, c.s_max, c.s_min]
-        inputs += [w._dirs, self._angles, self._segment, self._margin]
+        inputs += [w.dirs, self._angles, self._segment, self._margin]
         self._launch = cpu_replay(
             wp.launch(
                 K.subgoal_kernel,

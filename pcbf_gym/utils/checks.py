@@ -28,6 +28,7 @@ import numpy as np
 __all__ = [
     "ConfigError",
     "boolean",
+    "device_tensor",
     "finite",
     "finite_array",
     "finite_vector",
@@ -177,3 +178,45 @@ def interval(name: str, value: Any) -> tuple[float, float]:
     lo, hi = finite_vector(name, value, 2)
     require(lo <= hi, name, value, "a (low, high) pair with low <= high")
     return lo, hi
+
+
+def device_tensor(
+    name: str,
+    value: Any,
+    shape: tuple[int | None, ...],
+    device: Any = None,
+    dtypes: Collection[Any] | None = None,
+) -> Any:
+    """Check a torch tensor's type, shape, device and dtype (metadata only, no values).
+
+    Reading no value, it costs no host round trip, so device code may call it every
+    step. torch is not imported here: a tensor is recognised by its module.
+
+    Args:
+        name: The argument's name in error messages.
+        value: The tensor.
+        shape: Its sizes; None leaves a size free (shown as ``N``).
+        device: The ``torch.device`` it must live on, or None (any).
+        dtypes: The torch dtypes it may have, or None (any floating dtype).
+
+    Returns:
+        ``value``.
+
+    Raises:
+        TypeError: If ``value`` is no torch tensor or has another dtype.
+        ValueError: If its shape or device differs.
+    """
+    if not type(value).__module__.startswith("torch") or not hasattr(value, "is_floating_point"):
+        raise TypeError(f"{name} must be a torch tensor, got {type(value).__name__}")
+    got = tuple(value.shape)
+    sizes_ok = all(s is None or g == s for g, s in zip(got, shape, strict=False))
+    if len(got) != len(shape) or not sizes_ok:
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {got}")
+    if device is not None and value.device != device:
+        raise ValueError(f"{name} is on {value.device}, expected {device}")
+    ok = value.is_floating_point() if dtypes is None else value.dtype in dtypes
+    if not ok:
+        want_dtype = "a floating dtype" if dtypes is None else " or ".join(map(str, dtypes))
+        raise TypeError(f"{name} must have {want_dtype}, got {value.dtype}")
+    return value

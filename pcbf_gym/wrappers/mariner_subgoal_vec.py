@@ -11,14 +11,25 @@ keys batched: ``subgoal_b`` ``(B, 2)``, ``index`` ``(B,)``, ``valid_any`` ``(B,)
 ``(B, n, 3)`` and (unless ``timing=False``) ``plan_time`` ``(B,)`` (s: the batched update
 that last planned for the env, shared by the envs it planned for).
 
-**One batch per step.** On a step where any env is due, every env's cloud goes through
-one :meth:`~pcbf_gym.planning.Mariner.batch` call (numpy, or the Warp kernels on the
-``device``) and the due envs take their rows; the commitment
-(:func:`~pcbf_gym.planning.mariner_math.candidate_goals`,
-:func:`~pcbf_gym.planning.mariner_math.commit_needles`) runs vectorised on the host over
-the ``(B, n)`` needle scales. On the Warp backend torch clouds stay tensors: they are
-copied (and shifted by ``center_b``) into fixed device buffers, so the recorded launches
-replay; the host receives only the scales and the poses.
+**On the device** (``backend="warp"`` and an env of torch tensors, e.g.
+``Go2NavVecEnv`` on any device): the whole step stays there, with no host round trip
+(:mod:`pcbf_gym.wrappers.mariner_subgoal_device`). Every env's state (schedule, held
+subgoal and heading, last needles) is a persistent tensor; the scale kernels replan
+only the due envs (the others keep their scales even when their cloud changed), and
+one batched kernel commits and re-expresses every subgoal in its body frame
+(:class:`~pcbf_gym.planning.mariner_subgoal_warp.WarpSubgoalBatch`). ``info["mariner"]``
+holds fresh device tensors (float32 ``scales``/``tips_b``, int32 ``index``, float64
+``subgoal_b``/``angles``) and no ``plan_time``: timing the update would need a sync.
+A non-finite valid point or target does not raise there (that would read values on the
+host): the env keeps its subgoal with ``valid_any`` False and its reason in
+:attr:`MarinerSubgoalVec.plan_status`.
+
+**On the host** (a numpy vector env such as Gymnasium's ``SyncVectorEnv``, or the numpy
+backend): on a step where any env is due, every env's cloud goes through one
+:meth:`~pcbf_gym.planning.Mariner.batch` call and the due envs take their rows; the
+commitment (:func:`~pcbf_gym.planning.mariner_math.candidate_goals`,
+:func:`~pcbf_gym.planning.mariner_math.commit_needles`) runs vectorised over the
+``(B, n)`` needle scales; ``info["mariner"]`` holds numpy arrays, ``plan_time`` included.
 
 **Autoreset.** ``NEXT_STEP``: an env whose episode ended on the previous step is reset
 by this step; it gets a fresh plan from its first scan. ``SAME_STEP``: the envs marked
@@ -35,7 +46,7 @@ Clouds: ``cloud_source="info"`` (``info["points_b"]`` padded with
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -44,12 +55,16 @@ from gymnasium.vector.utils import batch_space
 
 from pcbf_gym.config import coerce
 from pcbf_gym.planning import Mariner, mariner_math
+from pcbf_gym.planning.mariner_types import STATUS_NO_VALID_NEEDLE, STATUS_OK
 from pcbf_gym.utils import checks
 from pcbf_gym.utils.arrays import host_array
 from pcbf_gym.utils.frames import to_body, to_world
 from pcbf_gym.wrappers.batched_cloud import SOURCES, read_batched_cloud
 from pcbf_gym.wrappers.cloud_source import cloud_origin_b
 from pcbf_gym.wrappers.mariner_subgoal import MarinerSubgoalConfig, subgoal_observation_space
+
+if TYPE_CHECKING:
+    from pcbf_gym.wrappers.mariner_subgoal_device import DeviceSubgoals
 
 __all__ = ["MarinerSubgoalVec"]
 
@@ -62,42 +77,10 @@ def _autoreset_mode(env: gym.vector.VectorEnv) -> AutoresetMode:
     return mode
 
 
-class _DeviceStaging:
-    """Fixed torch buffers on the planner's device that receive each step's inputs.
-
-    The Warp runtime replays its recorded launches only for inputs at the addresses it
-    recorded; the env hands out fresh tensors every step, so they are copied here.
-    """
-
-    def __init__(self, center_b: np.ndarray, device: str) -> None:
-        self._center_b = center_b.astype(np.float32)
-        self._device = device
-        self._bufs: dict[str, Any] = {}
-        self._center: Any = None
-
-    def _buffer(self, name: str, like: Any, dtype: Any) -> Any:
-        buf = self._bufs.get(name)
-        if buf is None or tuple(buf.shape) != tuple(like.shape):
-            import torch
-
-            buf = torch.empty(tuple(like.shape), dtype=dtype, device=self._device)
-            self._bufs[name] = buf
-        return buf
-
-    def __call__(self, points: Any, mask: Any, target: Any) -> tuple[Any, Any, Any]:
-        """``(points - center_b, mask as uint8, target)`` in the fixed buffers."""
-        import torch
-
-        pts = self._buffer("points", points, torch.float32)
-        if self._center is None:
-            self._center = pts.new_tensor(self._center_b)
-        pts.copy_(points)
-        pts.sub_(self._center)
-        m = self._buffer("mask", mask, torch.uint8)
-        m.copy_(mask)
-        t = self._buffer("target", target, torch.float32)
-        t.copy_(target)
-        return pts, m, t
+def _env_device(env: gym.vector.VectorEnv) -> str:
+    """The env's ``device`` (``Go2NavVecEnv``), as Warp names it; ``"cpu"`` if none."""
+    device = getattr(env.unwrapped, "device", None)
+    return "cpu" if device is None else str(device)
 
 
 class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArgs):
@@ -108,14 +91,18 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
             observation holding ``goal_key``, ``info["pose"]`` and batched clouds
             (module docstring), autoreset ``NEXT_STEP`` or ``SAME_STEP``.
         config: :class:`MarinerSubgoalConfig`, mapping or YAML path.
-        backend: Mariner backend, ``"numpy"`` or ``"warp"``.
-        device: Where the Warp backend runs (``"cpu"``, ``"cuda[:N]"``).
+        backend: Mariner backend, ``"numpy"`` or ``"warp"`` (with a torch env: the
+            device path, module docstring).
+        device: Where the Warp backend runs (``"cpu"``, ``"cuda[:N]"``); None: the
+            env's ``device`` for the Warp backend (``Go2NavVecEnv``), else the CPU. On
+            the device path it must be the device of the env's tensors.
         **overrides: :class:`MarinerSubgoalConfig` fields.
 
     Raises:
         TypeError: If ``env`` is not a vector env, its single observation is not a Dict
             with ``goal_key``, or ``"add"`` mode would overwrite an existing key.
-        ValueError: On an unsupported autoreset mode or cloud source.
+        ValueError: On an unsupported autoreset mode or cloud source; at ``reset``, if
+            the env's tensors are not on ``device`` (device path).
     """
 
     def __init__(
@@ -123,7 +110,7 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
         env: gym.vector.VectorEnv,
         config: MarinerSubgoalConfig | dict | str | None = None,
         backend: str = "numpy",
-        device: str = "cpu",
+        device: str | None = None,
         **overrides: Any,
     ) -> None:
         if not isinstance(env, gym.vector.VectorEnv):
@@ -140,10 +127,12 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
         gym.vector.VectorWrapper.__init__(self, env)
         self.config = cfg
         self.autoreset_mode = _autoreset_mode(env)
+        if device is None:
+            device = _env_device(env) if backend == "warp" else "cpu"
         self.mariner = Mariner(cfg.mariner, backend=backend, device=device)
         center = cfg.center_b if cfg.center_b is not None else cloud_origin_b(env)
         self._center = np.asarray(center, dtype=np.float64)
-        self._staging = _DeviceStaging(self._center, self.mariner.device)
+        self._device: DeviceSubgoals | None = None  # the device path, chosen at reset
         self._key = cfg.subgoal_key if cfg.mode == "add" else cfg.goal_key
         if cfg.mode == "add":
             self.single_observation_space = space
@@ -164,9 +153,12 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
     ) -> tuple[Any, dict[str, Any]]:
         """Reset every env and plan every env's first subgoal."""
         obs, info = self.env.reset(seed=seed, options=options)
+        self._device = self._device_path(obs)
+        self._started = True
+        if self._device is not None:
+            return self._device.reset(obs, info)
         everyone = np.ones(self.num_envs, dtype=bool)
         self._ended[:] = False
-        self._started = True
         return self._update(obs, info, everyone)
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
@@ -175,6 +167,9 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
             raise RuntimeError("call reset() before step(): Mariner needs the first clouds")
         self._check_actions(actions)
         obs, reward, terminated, truncated, info = self.env.step(actions)
+        if self._device is not None:
+            obs, info = self._device.step(obs, terminated, truncated, info)
+            return obs, reward, terminated, truncated, info
         if self.autoreset_mode is AutoresetMode.SAME_STEP:
             fresh = np.zeros(self.num_envs, dtype=bool)
             if "_final_obs" in info:
@@ -184,6 +179,28 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
             self._ended = host_array(terminated, bool) | host_array(truncated, bool)
         obs, info = self._update(obs, info, fresh)
         return obs, reward, terminated, truncated, info
+
+    def _device_path(self, obs: Any) -> DeviceSubgoals | None:
+        """The device path for a torch env on the Warp backend (built once), else None."""
+        goal = obs.get(self.config.goal_key) if isinstance(obs, dict) else None
+        if self.mariner.backend != "warp" or not type(goal).__module__.startswith("torch"):
+            return None
+        if str(goal.device) != self.mariner.device:
+            raise ValueError(
+                f"MarinerSubgoalVec runs on {self.mariner.device!r} but the env's tensors are "
+                f"on {str(goal.device)!r}; pass device={str(goal.device)!r} (or None)"
+            )
+        if self._device is None:
+            import torch  # the device path only: a numpy install has no torch
+
+            from pcbf_gym.wrappers.mariner_subgoal_device import DeviceSubgoals
+
+            dtype = getattr(torch, np.dtype(self._dtype).name)
+            self._device = DeviceSubgoals(
+                self.mariner, self.config, self.num_envs, self._center,
+                self.autoreset_mode, self._key, dtype,
+            )  # fmt: skip
+        return self._device
 
     def _check_actions(self, actions: Any) -> None:
         shape = (self.num_envs, *self.single_action_space.shape)
@@ -239,12 +256,8 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
         """``(B, n)`` float64 needle scales of every env's current cloud (one batch call)."""
         cfg = self.config
         points, mask = read_batched_cloud(cfg.cloud_source, cfg.cloud_key, cfg.mask_key, obs, info)
-        target = obs[cfg.goal_key]
-        if self.mariner.backend == "warp" and type(points).__module__.startswith("torch"):
-            points, mask, target = self._staging(points, mask, target[:, :2])
-        else:
-            points = host_array(points, np.float64) - self._center
-            mask, target = host_array(mask, bool), host_array(target, np.float64)[:, :2]
+        points = host_array(points, np.float64) - self._center
+        mask, target = host_array(mask, bool), host_array(obs[cfg.goal_key], np.float64)[:, :2]
         result = self.mariner.batch(points, target, mask, validate=True)
         return host_array(result.scales, np.float64)
 
@@ -283,6 +296,23 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
         return self.env.get_attr(name)
 
     @property
-    def subgoal_w(self) -> np.ndarray:
-        """``(B, 2)`` float64 every env's current subgoal, m, world frame."""
+    def subgoal_w(self) -> Any:
+        """``(B, 2)`` float64 every env's current subgoal, m, world frame (a copy).
+
+        A numpy array on the host path, a tensor on the env's device on the device path.
+        """
+        if self._device is not None:
+            return self._device.plan.subgoal_w.clone()
         return self._subgoal_w.copy()
+
+    @property
+    def plan_status(self) -> Any:
+        """``(B,)`` each env's last update: ``mariner_types.STATUS_*`` (a copy).
+
+        0 ok, 1 no valid needle, and on the device path 2 / 3 for a non-finite valid
+        point / target (the host path raises on those): int32 tensor on the device path,
+        numpy on the host path.
+        """
+        if self._device is not None:
+            return self._device.plan.status.clone()
+        return np.where(self._index >= 0, STATUS_OK, STATUS_NO_VALID_NEEDLE).astype(np.int32)

@@ -75,7 +75,8 @@ class MarinerSubgoalConfig(Config):
         switch_margin: m; leave the previous direction only for a tip at least this
             much closer to the target (0 = the paper's memoryless choice).
         selection: ``"segment"`` (closest point of each needle) or ``"tip"`` (paper).
-        timing: Report ``plan_time`` (s); off for bit-identical infos.
+        timing: Report ``plan_time`` (s); off for bit-identical infos. (The device
+            path of ``MarinerSubgoalVec`` never reports it: timing needs a sync.)
     """
 
     mariner: MarinerConfig = field(default_factory=MarinerConfig)

@@ -8,8 +8,8 @@ the world frame in between, the injected ``obs["subgoal"]`` (``mode="add"``) or
 ``obs["goal"]`` (``mode="replace"``), and ``info["mariner"]`` with the single wrapper's
 keys batched: ``subgoal_b`` ``(B, 2)``, ``index`` ``(B,)``, ``valid_any`` ``(B,)``,
 ``updated`` ``(B,)``, ``scales`` / ``valid`` / ``angles`` ``(B, n)``, ``tips_b``
-``(B, n, 3)`` and (unless ``timing=False``) ``plan_time`` ``(B,)`` (s: the batched update
-that last planned for the env, shared by the envs it planned for).
+``(B, n, 3)`` and, on the host path unless ``timing=False``, ``plan_time`` ``(B,)`` (s:
+the batched update that last planned for the env, shared by the envs it planned for).
 
 **On the device** (``backend="warp"`` and an env of torch tensors, e.g.
 ``Go2NavVecEnv`` on any device): the whole step stays there, with no host round trip
@@ -132,7 +132,7 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
         self.mariner = Mariner(cfg.mariner, backend=backend, device=device)
         center = cfg.center_b if cfg.center_b is not None else cloud_origin_b(env)
         self._center = np.asarray(center, dtype=np.float64)
-        self._device: DeviceSubgoals | None = None  # the device path, chosen at reset
+        self._on_device: DeviceSubgoals | None = None  # the device path, chosen at reset
         self._key = cfg.subgoal_key if cfg.mode == "add" else cfg.goal_key
         if cfg.mode == "add":
             self.single_observation_space = space
@@ -153,10 +153,10 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
     ) -> tuple[Any, dict[str, Any]]:
         """Reset every env and plan every env's first subgoal."""
         obs, info = self.env.reset(seed=seed, options=options)
-        self._device = self._device_path(obs)
+        self._on_device = self._device_path(obs)
         self._started = True
-        if self._device is not None:
-            return self._device.reset(obs, info)
+        if self._on_device is not None:
+            return self._on_device.reset(obs, info)
         everyone = np.ones(self.num_envs, dtype=bool)
         self._ended[:] = False
         return self._update(obs, info, everyone)
@@ -167,8 +167,8 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
             raise RuntimeError("call reset() before step(): Mariner needs the first clouds")
         self._check_actions(actions)
         obs, reward, terminated, truncated, info = self.env.step(actions)
-        if self._device is not None:
-            obs, info = self._device.step(obs, terminated, truncated, info)
+        if self._on_device is not None:
+            obs, info = self._on_device.step(obs, terminated, truncated, info)
             return obs, reward, terminated, truncated, info
         if self.autoreset_mode is AutoresetMode.SAME_STEP:
             fresh = np.zeros(self.num_envs, dtype=bool)
@@ -190,17 +190,17 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
                 f"MarinerSubgoalVec runs on {self.mariner.device!r} but the env's tensors are "
                 f"on {str(goal.device)!r}; pass device={str(goal.device)!r} (or None)"
             )
-        if self._device is None:
+        if self._on_device is None:
             import torch  # the device path only: a numpy install has no torch
 
             from pcbf_gym.wrappers.mariner_subgoal_device import DeviceSubgoals
 
             dtype = getattr(torch, np.dtype(self._dtype).name)
-            self._device = DeviceSubgoals(
+            self._on_device = DeviceSubgoals(
                 self.mariner, self.config, self.num_envs, self._center,
                 self.autoreset_mode, self._key, dtype,
             )  # fmt: skip
-        return self._device
+        return self._on_device
 
     def _check_actions(self, actions: Any) -> None:
         shape = (self.num_envs, *self.single_action_space.shape)
@@ -301,8 +301,8 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
 
         A numpy array on the host path, a tensor on the env's device on the device path.
         """
-        if self._device is not None:
-            return self._device.plan.subgoal_w.clone()
+        if self._on_device is not None:
+            return self._on_device.plan.subgoal_w.clone()
         return self._subgoal_w.copy()
 
     @property
@@ -313,6 +313,6 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
         point / target (the host path raises on those): int32 tensor on the device path,
         numpy on the host path.
         """
-        if self._device is not None:
-            return self._device.plan.status.clone()
+        if self._on_device is not None:
+            return self._on_device.plan.status.clone()
         return np.where(self._index >= 0, STATUS_OK, STATUS_NO_VALID_NEEDLE).astype(np.int32)

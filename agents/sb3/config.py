@@ -268,7 +268,8 @@ class MarinerSection(Config):
         overrides: ``MarinerSubgoalConfig`` overrides (default ``mode: add``: the
             learner sees ``subgoal`` beside ``goal``).
         backend: ``"numpy"`` or ``"warp"``.
-        device: Warp device.
+        device: Warp device of the single-env wrapper (the batched env's
+            ``MarinerSubgoalVec`` runs on the env's device).
     """
 
     enabled: bool = False

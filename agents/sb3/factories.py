@@ -237,7 +237,8 @@ def make_batched_vec_env(
     _prefetch_train_worlds(cfg, env.unwrapped.config.world)
     if cfg.mariner.enabled:
         m = cfg.mariner
-        env = MarinerSubgoalVec(env, m.build_config(), backend=m.backend, device=m.device)
+        # device None: on the env's device (Warp backend), where no step leaves it
+        env = MarinerSubgoalVec(env, m.build_config(), backend=m.backend, device=None)
     if cfg.filter.enabled if use_filter is None else use_filter:
         env = VesselSafetyFilterVec(
             env, cfg.filter.build_config(), backend="warp", device=cfg.env_device

@@ -442,17 +442,19 @@ def test_device_path_rejects_other_devices_and_planners():
         WarpSubgoalBatch(runtime, np.zeros(100), 2, (0, 0, 0), True, 0.5, 0)
 
 
-@pytest.mark.parametrize("segment", [True, False])
-def test_batch_planner_equals_numpy_math(rng, segment):
+@pytest.mark.parametrize(("segment", "kernel"), [(True, "window"), (False, "tiled")])
+def test_batch_planner_equals_numpy_math(rng, segment, kernel):
     """``WarpSubgoalBatch`` on random clouds, targets, poses and previous headings
     against ``mariner_math`` (scales, ``candidate_goals``, ``commit_needles``) and
-    ``frames`` (``to_world``, ``to_body``), over two updates."""
+    ``frames`` (``to_world``, ``to_body``), over three updates with ``every=2``: all due
+    (fresh), none due (new clouds and poses change only ``subgoal_b``), all due."""
     b, k = 8, 300
-    m = Mariner(backend="warp")
-    plan = WarpSubgoalBatch(m.runtime, m.angles, b, (0.0, 0.0, 0.25), segment, 0.5, every=1)
+    m = Mariner(backend="warp", warp_kernel=kernel)
+    plan = WarpSubgoalBatch(m.runtime, m.angles, b, (0.0, 0.0, 0.25), segment, 0.5, every=2)
     heading_w = np.full(b, np.nan)
     subgoal_w = np.zeros((b, 2))
-    for step in range(2):
+    last = {}
+    for step in range(3):
         r = rng.uniform(0.3, 3.5, (b, k))
         phi = rng.uniform(-np.pi, np.pi, (b, k))
         points = np.stack((r * np.cos(phi), r * np.sin(phi), rng.uniform(0.1, 0.4, (b, k))), -1)
@@ -460,10 +462,14 @@ def test_batch_planner_equals_numpy_math(rng, segment):
         target = rng.uniform(-4, 4, (b, 2))
         pose = np.column_stack((rng.uniform(-5, 5, (b, 2)), rng.uniform(-3, 3, b)))
         fresh = np.full(b, step == 0)
-        t = lambda x, dt=torch.float32: torch.as_tensor(x, dtype=dt)  # noqa: E731
-        plan.update(
-            t(points), t(mask, torch.bool), t(target), t(pose, torch.float64), t(fresh, torch.bool)
-        )
+        t = torch.as_tensor
+        plan.update(t(points, dtype=torch.float32), t(mask), t(target), t(pose), t(fresh))
+        assert plan.due.tolist() == [step != 1] * b
+        if step == 1:  # nobody due: the last update's needles and subgoals stay
+            for name, value in last.items():
+                np.testing.assert_array_equal(getattr(plan, name).numpy(), value, err_msg=name)
+            np.testing.assert_allclose(plan.subgoal_b.numpy(), to_body(subgoal_w, pose), atol=ATOL)
+            continue
         scales = mariner_math.needle_scales_batch(
             points.astype(np.float32) - np.float32([0, 0, 0.25]), mask, m.needles,
             m.config.needle_axes, m.config.order, m.config.s_max, dtype=np.float32,
@@ -485,3 +491,5 @@ def test_batch_planner_equals_numpy_math(rng, segment):
         np.testing.assert_allclose(plan.subgoal_w.numpy(), subgoal_w, atol=ATOL)
         np.testing.assert_allclose(plan.heading_w.numpy(), heading_w, atol=1e-12)
         np.testing.assert_allclose(plan.subgoal_b.numpy(), to_body(subgoal_w, pose), atol=ATOL)
+        names = ("scales", "tips", "index", "status", "subgoal_w", "heading_w")
+        last = {name: getattr(plan, name).numpy().copy() for name in names}

@@ -440,6 +440,16 @@ def test_device_path_rejects_other_devices_and_planners():
         WarpSubgoalBatch(runtime, np.zeros(100), 2, (0, 0), True, 0.5, 5)
     with pytest.raises(ValueError, match="every"):
         WarpSubgoalBatch(runtime, np.zeros(100), 2, (0, 0, 0), True, 0.5, 0)
+    import warp as wp
+
+    def z(shape, dtype):
+        return wp.zeros(shape, dtype=dtype, device="cpu")
+
+    pts, scales, bad = z((2, 5), wp.vec3), z((2, 100), float), z(2, int)
+    with pytest.raises(ValueError, match="shapes disagree"):
+        runtime.record_scales(pts, z((2, 4), wp.uint8), 1, None, scales, bad)
+    with pytest.raises(ValueError, match="shapes disagree"):
+        runtime.record_scales(pts, z((2, 5), wp.uint8), 1, z(3, wp.uint8), scales, bad)
 
 
 @pytest.mark.parametrize(("segment", "kernel"), [(True, "window"), (False, "tiled")])

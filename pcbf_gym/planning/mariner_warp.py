@@ -258,10 +258,19 @@ class WarpMariner:
                 rows of ``scales`` and ``bad``); None: every env.
             scales: ``(B, n)`` float32 output.
             bad: ``(B,)`` int32 output, 1 where a valid point is not finite.
+
+        Raises:
+            ValueError: If the arrays' shapes disagree.
         """
         c = self.config
         a, bn, cn = c.needle_axes
         b = scales.shape[0]
+        ok = scales.shape == (b, self._n) and bad.shape == (b,) and pts.shape[0] == b
+        ok = ok and (use_mask == 0 or mask.shape == pts.shape)
+        if not ok or (due is not None and due.shape != (b,)):
+            got = {"pts": pts.shape, "mask": mask.shape, "scales": scales.shape, "bad": bad.shape}
+            got["due"] = None if due is None else due.shape
+            raise ValueError(f"record_scales: shapes disagree with B={b}, n={self._n}: {got}")
         rows = (self._no_due, 0) if due is None else (due, 1)
         if self.kernel == "window":
             init = wp.launch(

@@ -196,13 +196,16 @@ def test_inside_safety_filter_no_contact(backend):
     assert contacts == 0 and intervened > 0
 
 
-def test_cloud_from_observation():
-    """``cloud_source="obs"`` reads the cloud observation; the plans are the same."""
-    a = MarinerSubgoalVec(make_vec(2), cloud_source="obs", cloud_key="points")
-    b = MarinerSubgoalVec(make_vec(2))
+@pytest.mark.parametrize("backend", ["numpy", "warp"])
+def test_cloud_from_observation(backend):
+    """``cloud_source="obs"`` reads the cloud observation (its mask is int8); the plans
+    are the same."""
+    a = MarinerSubgoalVec(make_vec(2), cloud_source="obs", cloud_key="points", backend=backend)
+    b = MarinerSubgoalVec(make_vec(2), backend=backend)
     _, ia = a.reset(seed=5)
     _, ib = b.reset(seed=5)
     np.testing.assert_array_equal(ia["mariner"]["scales"], ib["mariner"]["scales"])
+    assert (ia["mariner"]["scales"] < 2.0).any()  # the cloud reached the needles
 
 
 class _DropInfo(gym.vector.VectorWrapper):

@@ -34,9 +34,11 @@ from pcbf_gym.planning.mariner_batch_kernels import (
 from pcbf_gym.planning.mariner_warp import WarpMariner
 from pcbf_gym.utils.checks import device_tensor, integer
 
-__all__ = ["WarpSubgoalBatch"]
+__all__ = ["MASK_DTYPES", "WarpSubgoalBatch"]
 
-_MASK_DTYPES = (torch.bool, torch.uint8)
+#: Dtypes of a cloud's validity mask (nonzero: valid); ``Go2NavVecEnv``'s ``obs["mask"]``
+#: is int8, its ``info["points_b_mask"]`` bool.
+MASK_DTYPES = (torch.bool, torch.uint8, torch.int8)
 
 
 class WarpSubgoalBatch:
@@ -199,7 +201,7 @@ class WarpSubgoalBatch:
 
         Args:
             points: ``(B, N, 3)`` float, m, the clouds in the frame ``center_b`` refers to.
-            mask: ``(B, N)`` bool/uint8 validity of the slots.
+            mask: ``(B, N)`` bool/uint8/int8 validity of the slots (nonzero: valid).
             target: ``(B, 2)`` float, m, each env's target, body frame.
             pose: ``(B, 3)`` float ``(x, y, yaw)``, m, m, rad, world frame.
             fresh: ``(B,)`` bool, the envs that were just reset (any device; a host
@@ -212,7 +214,7 @@ class WarpSubgoalBatch:
         b = self.num_envs
         device_tensor("points", points, (b, None, 3), self.device)
         n_pts = points.shape[1]
-        device_tensor("mask", mask, (b, n_pts), self.device, _MASK_DTYPES)
+        device_tensor("mask", mask, (b, n_pts), self.device, MASK_DTYPES)
         device_tensor("target", target, (b, 2), self.device)
         device_tensor("pose", pose, (b, 3), self.device)
         device_tensor("fresh", fresh, (b,), None, (torch.bool,))

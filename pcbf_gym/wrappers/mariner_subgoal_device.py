@@ -23,7 +23,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 
 from pcbf_gym.planning import Mariner
-from pcbf_gym.planning.mariner_subgoal_warp import WarpSubgoalBatch
+from pcbf_gym.planning.mariner_subgoal_warp import MASK_DTYPES, WarpSubgoalBatch
 from pcbf_gym.utils.checks import device_tensor
 from pcbf_gym.wrappers.batched_cloud import read_batched_cloud
 from pcbf_gym.wrappers.mariner_subgoal import MarinerSubgoalConfig
@@ -125,8 +125,7 @@ class DeviceSubgoals:
         where = "info" if cfg.cloud_source == "info" else "obs"
         mask_key = f"{cfg.cloud_key}_mask" if cfg.cloud_source == "info" else cfg.mask_key
         device_tensor(f"{where}[{cfg.cloud_key!r}]", points, (b, None, 3), dev)
-        mask_dtypes = (torch.bool, torch.uint8)
-        device_tensor(f"{where}[{mask_key!r}]", mask, (b, points.shape[1]), dev, mask_dtypes)
+        device_tensor(f"{where}[{mask_key!r}]", mask, (b, points.shape[1]), dev, MASK_DTYPES)
         self.plan.update(points, mask, goal[:, :2], pose, fresh)
         p = self.plan
         obs = dict(obs)

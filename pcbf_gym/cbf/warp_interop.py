@@ -26,6 +26,7 @@ __all__ = [
     "cpu_replay",
     "export",
     "mask_as_uint8",
+    "torch_stream",
     "wrap",
 ]
 
@@ -71,6 +72,32 @@ class SizeCache(Generic[V]):
     def get(self, key: Hashable) -> V:
         """The entry of ``key``, built (evicting the least recently used one) on a miss."""
         return self._lru.get(key, lambda: self._build(key))
+
+
+_STREAMS: dict[int, wp.Stream] = {}
+
+
+def torch_stream(device: Any) -> wp.Stream | None:
+    """Warp's handle of torch's *current* stream on ``device`` (None on the CPU).
+
+    Launching Warp work there orders it after the torch work queued before it and before
+    the torch work queued after, with no host synchronisation, and keeps it on the stream
+    that a CUDA graph capture records. Looked up at each launch (a capture switches
+    torch's current stream), cached per stream handle.
+
+    Args:
+        device: A torch device (or its name).
+    """
+    import torch
+
+    dev = torch.device(device)
+    if dev.type != "cuda":
+        return None
+    current = torch.cuda.current_stream(dev)
+    stream = _STREAMS.get(current.cuda_stream)
+    if stream is None:
+        stream = _STREAMS[current.cuda_stream] = wp.stream_from_torch(current)
+    return stream
 
 
 def check_device(device: str) -> str:

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from pcbf_gym.cbf.warp_interop import cpu_replay
+from pcbf_gym.cbf.warp_interop import cpu_replay, torch_stream
 from pcbf_gym.planning.mariner_batch_kernels import (
     SubgoalRule,
     SubgoalState,
@@ -123,7 +123,6 @@ class WarpSubgoalBatch:
         self._n_pts: int | None = None
         self._launches: tuple[wp.Launch, ...] = ()
         self._replays: tuple[Any, ...] = ()
-        self._streams: dict[int, wp.Stream] = {}
 
     def _make_rule(self, angles: np.ndarray, segment: bool, switch_margin: float) -> SubgoalRule:
         c = self._runtime.config
@@ -181,14 +180,6 @@ class WarpSubgoalBatch:
         self._replays = tuple(cpu_replay(c) for c in self._launches) if dev.type == "cpu" else ()
         self._n_pts = n_pts
 
-    def _stream(self) -> wp.Stream:
-        """Warp's handle of torch's current stream on the device (cached per stream)."""
-        current = torch.cuda.current_stream(self.device)
-        stream = self._streams.get(current.cuda_stream)
-        if stream is None:
-            stream = self._streams[current.cuda_stream] = wp.stream_from_torch(current)
-        return stream
-
     def update(
         self,
         points: torch.Tensor,
@@ -233,6 +224,6 @@ class WarpSubgoalBatch:
             for replay in self._replays:
                 replay()
             return
-        stream = self._stream()
+        stream = torch_stream(self.device)
         for launch in self._launches:
             launch.launch(stream=stream)

@@ -80,7 +80,7 @@ import warp as wp
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from pcbf_gym.cbf.warp_interop import check_device
+from pcbf_gym.cbf.warp_interop import check_device, torch_stream
 from pcbf_gym.config import from_dict, replace
 from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.envs.go2_nav import DISTANCE_CAP
@@ -183,7 +183,6 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self.render_mode = None
         self.autoreset_mode = _autoreset_mode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
-        self._stream = wp.stream_from_torch(self.device) if self.device.type == "cuda" else None
         legged = cfg.body == "legged"
         body = LeggedBody(cfg.legged) if legged else KinematicBody(cfg.robot)
         self._legged = (
@@ -315,7 +314,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._update_clearance()
         collision = self._clearance <= 0.0
         self._scan = self._cast()
-        self._distance = self._goal_distance()
+        self._distance.copy_(self._goal_distance())
         no = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         info = self._info(collision, no, no, None, ~no)
         return self._observe(), info
@@ -356,7 +355,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         m = mask[:, None]
         self._pose.copy_(torch.where(m, start, self._pose))
         self._vel.copy_(torch.where(m, 0.0, self._vel))
-        self._last_action = torch.where(m, 0.0, self._last_action)
+        self._last_action.copy_(torch.where(m, 0.0, self._last_action))
         self._elapsed.copy_(torch.where(mask, 0, self._elapsed))
 
     def step(self, actions: Any) -> StepResult:
@@ -387,13 +386,14 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             self._update_clearance()
             collision |= self._clearance <= 0.0
         if self._legged:
-            self._vel = self._legged.velocity_b
-        self._last_action = u
+            self._vel.copy_(self._legged.velocity_b)
+        self._last_action.copy_(u)
         self._elapsed += stepping
         if self._reset_where(resetting):
             collision = torch.where(stepping, collision, self._clearance <= 0.0)
         self._scan = self._cast()
-        prev, self._distance = self._distance, self._goal_distance()
+        prev = self._distance.clone()
+        self._distance.copy_(self._goal_distance())
         success = (self._distance <= cfg.success_radius) & ~collision & stepping
         terms = reward_terms_batch(cfg.reward, prev, self._distance, success, collision)
         terms = {k: torch.where(stepping, v, 0.0) for k, v in terms.items()}
@@ -406,7 +406,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
                           nonfinite & stepping)  # fmt: skip
         if self.autoreset_mode is AutoresetMode.SAME_STEP:
             return self._reset_finished(done, reward, terminated, truncated, info)
-        self._autoreset = done
+        self._autoreset.copy_(done)
         return self._observe(), reward, terminated, truncated, info
 
     def _reset_where(self, mask: torch.Tensor, ids: np.ndarray | None = None) -> bool:
@@ -441,7 +441,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._reset_where(done, ids)
         # with rng="host" only the reset envs draw scan noise, as each single env does
         self._scan = self._scan.where(done, self._cast(ids))
-        self._distance = self._goal_distance()
+        self._distance.copy_(self._goal_distance())
         collision = torch.where(done, self._clearance <= 0.0, info["collision"])
         success, clipped = info["success"] & ~done, info["action_clipped"] & ~done
         terms = {k[len("reward_") :]: v for k, v in info.items() if k.startswith("reward_")}
@@ -500,7 +500,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             inputs=inputs,
             outputs=[self._clearance_wp],
             device=wp.device_from_torch(self.device),
-            stream=self._stream,
+            stream=torch_stream(self.device),
         )
 
     def _cast(self, ids: np.ndarray | None = None) -> BatchScan:
@@ -508,8 +508,9 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._draws.lidar(self.lidar, ids)
         if self._legged:
             body = self._legged
-            return self.lidar.cast_posed(body.position, body.rotation, self.worlds, self._stream)
-        return self.lidar.cast(self._pose_wp, self.worlds, self._stream)
+            stream = torch_stream(self.device)
+            return self.lidar.cast_posed(body.position, body.rotation, self.worlds, stream)
+        return self.lidar.cast(self._pose_wp, self.worlds, torch_stream(self.device))
 
     def _goal_distance(self) -> torch.Tensor:
         d = self.worlds.goal - self._pose[:, :2]
@@ -555,7 +556,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             "collision": collision,
             "success": success,
             "fall": self._legged.fell() if self._legged else torch.zeros_like(collision),
-            "distance_to_goal": self._distance,
+            "distance_to_goal": self._distance.clone(),
             "min_obstacle_distance": self._clearance.clone(),
             "pose": self._pose.clone(),
             "velocity_b": self._vel.clone(),

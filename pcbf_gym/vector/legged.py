@@ -215,7 +215,7 @@ class BatchLegged:
         sim = self.sim
         for k in range(round(steps)):
             rot = self.rotation if k == 0 else sim.trunk_rot().to(torch.float64)
-            self._command = ramp_command(self._command, command_b, self._limit, xp=torch)
+            self._command.copy_(ramp_command(self._command, command_b, self._limit, xp=torch))
             qpos, qvel = self._qpos, sim.qvel.to(torch.float64)
             parts = {
                 "ang_vel_b": qvel[:, 3:6],
@@ -228,7 +228,7 @@ class BatchLegged:
             # float32 round trips where the single body has them (its obs and action)
             obs = observation(parts, xp=torch).float().double()
             act = policy_forward(obs, self._mean, self._std, self._layers, xp=torch)
-            self._action = act.float().double()
+            self._action.copy_(act.float().double())
             target = self._standing + ctl.action_scale * self._action
             sim.ctrl[:] = torch.clamp(target, self._low, self._high).to(sim.ctrl.dtype)
             sim.step()

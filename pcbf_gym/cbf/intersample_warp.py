@@ -2,20 +2,32 @@
 
 :class:`~pcbf_gym.cbf.intersample.HoldCheck` works on host arrays; for ``B`` clouds
 that live on a GPU (a device-batched env) that would copy every cloud to the host each
-step. :class:`DeviceHoldCheck` splits the check instead:
+step. :class:`DeviceHoldCheck` runs the whole of ``HoldCheck.secure`` on the Vessel's
+device instead, in one launch of
+:func:`~pcbf_gym.cbf.intersample_kernels.secure_kernel` (one thread block per env: the
+pass test, the push along ``Lg h``, the retreat with its escapes, the keep-u and
+fallback rules; the module docstring of :mod:`pcbf_gym.cbf.intersample_kernels` says
+why one block per env and why that is correct on CUDA).
 
-1. **the pass test on the device**: one launch of :func:`hold_h_kernel` evaluates the
-   Vessel of every cloud at every sub-time of its command's hold (the cloud moved by the
-   inverse of the predicted arc, :func:`~pcbf_gym.robots.kinematic.hold_poses`, as
-   :meth:`HoldCheck.hold_h` does), and only the ``(B, n)`` values come back;
-2. **the tightening on the host**: the envs whose command fails (``min h < min(h0,
-   margin)``; few, next to obstacles) are copied to the host and tightened by the
-   :class:`HoldCheck` itself, so the result equals ``HoldCheck.secure`` row by row (to
-   float32 rounding of the device's pass test).
+Two ways in, by the kind of ``commands``:
 
-The kernel uses the Vessel kernel's own functions (:mod:`pcbf_gym.cbf.vessel_kernels`:
-``pull_in``, ``vessel_alpha``, ``softmin_step``, ``merge``, ``softmin_h``), with the planar
-transform of :func:`pcbf_gym.utils.frames.to_body_poses` applied to each point first.
+- **torch** (the device path): every input a torch tensor on the Vessel's device; the
+  clouds are read in place (no copy), the small inputs are copied into buffers that the
+  recorded launch reads, the kernel runs on torch's current stream, and the result is
+  a :class:`DeviceHoldResult` of fresh tensors on that device. Nothing waits on the
+  device and no value comes to the host: the step that calls it can run under
+  :func:`pcbf_gym.utils.host_sync.forbid_host_sync`. It is ``HoldCheck.secure`` in
+  float32: the statuses equal those of a Warp-Vessel ``HoldCheck`` and the commands
+  agree to about 1e-4, except where an Illinois step lands within float32 rounding of
+  the bound and goes the other way (the tests measure both). Against a numpy-Vessel
+  ``HoldCheck`` it agrees as well, except that the host's ``h_hold_min`` of a screened
+  passing env is a lower bound, and that a hold that starts (or retreats to rest) on
+  its bound, ``h0 < margin``, passes or fails by rounding on either side.
+- **host arrays** (numpy ``commands``; clouds numpy, torch or Warp): today's split,
+  kept as it was for the callers that still pass host commands: the pass test on the
+  device (:func:`~pcbf_gym.cbf.intersample_kernels.hold_h_kernel`), and only the
+  failing envs' clouds copied to the host and tightened there by ``HoldCheck.secure``
+  itself, returning a :class:`~pcbf_gym.cbf.intersample.HoldResult`.
 """
 
 from __future__ import annotations
@@ -27,91 +39,119 @@ import numpy as np
 import warp as wp
 from numpy.typing import NDArray
 
-import pcbf_gym.cbf.vessel_kernels as K
+import pcbf_gym.cbf.intersample_kernels as HK
 from pcbf_gym.cbf.intersample import HoldCheck, HoldResult
 from pcbf_gym.cbf.vessel import Vessel
 from pcbf_gym.cbf.warp_interop import SizeCache, array_kind, batch_shape, mask_as_uint8, wrap
+from pcbf_gym.robots.kinematic import lag_gains
+from pcbf_gym.robots.kinematic_kernels import HoldMotion
 from pcbf_gym.utils.arrays import host_array
 from pcbf_gym.utils.checks import require
 
-__all__ = ["DeviceHoldCheck", "hold_h_kernel"]
+__all__ = ["DeviceHoldCheck", "DeviceHoldResult"]
 
 
-@wp.kernel
-def hold_h_kernel(
-    points: wp.array2d(dtype=wp.vec3),
-    mask: wp.array2d(dtype=wp.uint8),
-    use_mask: int,
-    poses: wp.array2d(dtype=wp.vec3),
-    v: K.VesselParams,
-    h: wp.array2d(dtype=float),
-):
-    """``h[b, k]``: the Vessel of cloud ``b`` seen from planar pose ``poses[b, k]``.
+@dataclass(frozen=True)
+class DeviceHoldResult:
+    """The checked commands of ``B`` envs, as torch tensors on the clouds' device.
 
-    One block per ``(b, k)``; each thread strides over the points with an online
-    softmin of the value only (no gradient), then one tile reduction. ``+inf`` for an
-    empty cloud, NaN where a valid point is not finite.
+    Attributes:
+        u: ``(B, 3)`` float32 command to apply (m/s, m/s, rad/s), body frame.
+        h_hold_min: ``(B,)`` float32 min of ``h`` over the sub-times of the hold of ``u``.
+        status: ``(B,)`` int8 index into :data:`~pcbf_gym.cbf.intersample.HOLD_STATUSES`.
+        evaluations: ``(B,)`` int32 hold evaluations (one command at all ``n``
+            sub-times) the env used: 1 for a pass, at most ``3 + 2 bisection_steps +
+            len(ESCAPE_STEPS)``.
     """
-    r, t = wp.tid()
-    n_sub = poses.shape[1]
-    b = r // n_sub
-    k = r - b * n_sub
-    pose = poses[b, k]
-    c = wp.cos(pose[2])
-    s = wp.sin(pose[2])
-    inv_delta = 1.0 / v.delta
-    m = float(K.RUNNING_MIN_START)
-    w_sum = float(0.0)
-    count = float(0.0)
-    bad = float(0.0)
-    for j in range(t, points.shape[1], wp.block_dim()):
-        if K.point_valid(mask, use_mask, b, j):
-            p = points[b, j]
-            dx = p[0] - pose[0]
-            dy = p[1] - pose[1]
-            q = wp.vec3(c * dx + s * dy, c * dy - s * dx, p[2]) - v.center
-            bad = wp.max(bad, wp.where(K.all_finite(q), 0.0, 1.0))
-            a = K.vessel_alpha(K.pull_in(q, v.inv_axes, v.far_radius), v.inv_axes_sq, v.order)
-            count += 1.0
-            step = K.softmin_step(m, a, inv_delta)
-            w_sum = w_sum * step[1] + step[2]
-            m = step[0]
-    if count == 0.0:
-        m = float(wp.inf)
-    acc = K.acc12(m, w_sum, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, count, 0.0, inv_delta, bad)
-    tot = wp.tile_reduce(K.merge, wp.tile(acc, preserve_type=True))[0]
-    if t == 0:
-        value = float(wp.inf)
-        if tot[11] != 0.0:
-            value = wp.nan
-        elif tot[0] < wp.inf:
-            value = K.softmin_h(tot[0], tot[1], tot[8], v)
-        h[b, k] = value
+
+    u: Any
+    h_hold_min: Any
+    status: Any
+    evaluations: Any
 
 
 @dataclass
 class _HoldBuffers:
-    """Device arrays of one shape ``(B clouds, N points, n sub-times)``, reused per call."""
+    """Warp arrays of :meth:`DeviceHoldCheck.hold_h` for ``(B envs, N points)``, reused.
 
-    poses: wp.array
+    The commands and start velocities (``(B,)``), ``h`` (``(B, n)``) and staging for host
+    clouds (only on a GPU, where numpy clouds are copied).
+    """
+
+    commands: wp.array
+    velocities: wp.array
     h: wp.array
     points_staging: wp.array | None
     mask_staging: wp.array | None
 
     @classmethod
     def allocate(cls, b: int, n: int, n_sub: int, device: str) -> _HoldBuffers:
-        """The arrays (staging for host clouds only on a GPU, as the Vessel's)."""
+        """Allocate every array."""
         gpu = not wp.get_device(device).is_cpu
+
+        def z(shape: Any, dtype: Any) -> wp.array:
+            return wp.zeros(shape, dtype=dtype, device=device)
+
         return cls(
-            poses=wp.zeros((b, n_sub), dtype=wp.vec3, device=device),
-            h=wp.zeros((b, n_sub), dtype=float, device=device),
-            points_staging=wp.zeros((b, n), dtype=wp.vec3, device=device) if gpu else None,
-            mask_staging=wp.zeros((b, n), dtype=wp.uint8, device=device) if gpu else None,
+            commands=z(b, wp.vec3),
+            velocities=z(b, wp.vec3),
+            h=z((b, n_sub), float),
+            points_staging=z((b, n), wp.vec3) if gpu else None,
+            mask_staging=z((b, n), wp.uint8) if gpu else None,
         )
 
 
+#: The device path's per-env tensors: ``(name, shape after B, torch dtype name)``.
+_SECURE_TENSORS = (
+    ("commands", (3,), "float32"),
+    ("velocities", (3,), "float32"),
+    ("h0", (), "float32"),
+    ("grad", (3,), "float32"),
+    ("u", (3,), "float32"),
+    ("h_hold_min", (), "float32"),
+    ("status", (), "int8"),
+    ("evaluations", (), "int32"),
+)
+
+
+@dataclass
+class _SecureBuffers:
+    """The device path's buffers for ``B`` envs: torch tensors, seen by Warp in place.
+
+    Torch owns them (so that building them needs no host data, also on the CPU); the
+    kernel's structs hold zero-copy Warp views, and ``launch`` is the recorded launch of
+    :func:`~pcbf_gym.cbf.intersample_kernels.secure_kernel` over them, last bound to the
+    cloud arrays described by ``bound_to``.
+    """
+
+    tensors: dict[str, Any]
+    inputs: HK.SecureInputs
+    outputs: HK.SecureOutputs
+    launch: wp.Launch | None = None
+    bound_to: tuple = ()
+
+    @classmethod
+    def allocate(cls, b: int, device: Any) -> _SecureBuffers:
+        """Allocate the tensors on torch ``device`` and their Warp views."""
+        import torch
+
+        t = {
+            name: torch.zeros((b, *shape), dtype=getattr(torch, dtype), device=device)
+            for name, shape, dtype in _SECURE_TENSORS
+        }
+        vec = {name for name, shape, _ in _SECURE_TENSORS if shape}
+        view = {k: wp.from_torch(x, dtype=wp.vec3 if k in vec else None) for k, x in t.items()}
+        inputs, outputs = HK.SecureInputs(), HK.SecureOutputs()
+        for name in ("commands", "velocities", "h0", "grad"):
+            setattr(inputs, name, view[name])
+        inputs.use_grad = 0
+        for name in ("u", "h_hold_min", "status", "evaluations"):
+            setattr(outputs, name, view[name])
+        return cls(t, inputs, outputs)
+
+
 class DeviceHoldCheck:
-    """A :class:`HoldCheck` on a Warp Vessel whose pass test runs on the Vessel's device.
+    """A :class:`HoldCheck` on a Warp Vessel, run on the Vessel's device (module docstring).
 
     Args:
         hold: The check (its barrier must be a Warp-backed :class:`Vessel`).
@@ -127,18 +167,52 @@ class DeviceHoldCheck:
         self.hold = hold
         self._runtime = barrier.runtime
         self.device = self._runtime.device
+        self._gpu = not wp.get_device(self.device).is_cpu
+        self._params = _hold_params(hold)
         self._no_mask = wp.zeros((1, 1), dtype=wp.uint8, device=self.device)
-        self._buffers: SizeCache[_HoldBuffers] = SizeCache(
-            lambda key: _HoldBuffers.allocate(*key, self.device), lambda: None
+        self._hold_buffers: SizeCache[_HoldBuffers] = SizeCache(
+            lambda key: _HoldBuffers.allocate(*key, hold.n, self.device), lambda: None
         )
+        self._secure_buffers: SizeCache[_SecureBuffers] = SizeCache(
+            lambda key: _SecureBuffers.allocate(*key), lambda: None
+        )
+        self._streams: dict[int, wp.Stream] = {}
 
     def __repr__(self) -> str:
         return f"DeviceHoldCheck({self.hold!r}, device={self.device!r})"
 
+    def _hold_buffer(self, b: int, n: int) -> _HoldBuffers:
+        # Only GPU staging depends on N; on the CPU every N of one B shares a set.
+        return self._hold_buffers.get((b, n if self._gpu else 0))
+
+    def _cloud(self, points_b: Any, mask: Any | None, buf: _HoldBuffers) -> tuple[Any, Any, int]:
+        """``(points, mask, use_mask)`` as Warp arrays on the device (host clouds staged)."""
+        _, b, n = batch_shape(points_b)
+        pts = wrap(points_b, wp.vec3, (b, n), self.device, "points_b", buf.points_staging)
+        if mask is None:
+            return pts, self._no_mask, 0
+        m = wrap(mask_as_uint8(mask), wp.uint8, (b, n), self.device, "mask", buf.mask_staging)
+        return pts, m, 1
+
+    def _stream(self, x: Any) -> wp.Stream | None:
+        """Torch's current stream of a CUDA tensor ``x`` as a Warp stream (None otherwise)."""
+        if not self._gpu or array_kind(x) != "torch":
+            return None
+        import torch
+
+        ts = torch.cuda.current_stream(x.device)
+        stream = self._streams.get(ts.cuda_stream)
+        if stream is None:
+            stream = self._streams[ts.cuda_stream] = wp.stream_from_torch(ts)
+        return stream
+
+    # ------------------------------------------------------------------ evaluation
     def hold_h(
         self, points_b: Any, commands: Any, velocity_b: Any | None = None, mask: Any | None = None
     ) -> NDArray[np.float64]:
         """``(B, n)`` float64 ``h(t_k)`` over every command's hold (:meth:`HoldCheck.hold_h`).
+
+        The poses are the kernels' (``kinematic_kernels.hold_pose``).
 
         Args:
             points_b: ``(B, N, 3)`` float32 clouds, m, body frame at the start of the hold:
@@ -149,30 +223,28 @@ class DeviceHoldCheck:
             mask: ``(B, N)`` bool validity of the points (same kind as ``points_b``) or None.
         """
         _, b, n = batch_shape(points_b)
-        u = np.asarray(commands, dtype=np.float64)
+        u = np.asarray(commands, dtype=np.float32)
         require(u.shape == (b, 3), "commands", u.shape, f"({b}, 3) commands")
-        v0 = u if velocity_b is None else np.asarray(velocity_b, np.float64)
-        poses = self.hold.poses(u, v0).astype(np.float32)
+        v0 = u if velocity_b is None else np.asarray(velocity_b, np.float32)
+        require(v0.shape == (b, 3), "velocity_b", v0.shape, f"({b}, 3) velocities")
         if not (b and n):  # no env, or every cloud empty: nothing to hit
-            return np.full(poses.shape[:2], np.inf)
-        buf = self._buffers.get((b, n, poses.shape[1]))
-        dev = self.device
-        pts = wrap(points_b, wp.vec3, (b, n), dev, "points_b", buf.points_staging)
-        if mask is None:
-            m, use_mask = self._no_mask, 0
-        else:
-            m = wrap(mask_as_uint8(mask), wp.uint8, (b, n), dev, "mask", buf.mask_staging)
-            use_mask = 1
-        buf.poses.assign(poses)
-        wp.launch_tiled(
-            hold_h_kernel,
-            dim=[b * poses.shape[1]],
-            inputs=[pts, m, use_mask, buf.poses, self._runtime.params, buf.h],
-            block_dim=self._runtime.block_dim,
-            device=dev,
-        )
-        return buf.h.numpy().astype(np.float64)
+            return np.full((b, self.hold.n), np.inf)
+        buf = self._hold_buffer(b, n)
+        pts, m, use_mask = self._cloud(points_b, mask, buf)
+        with wp.ScopedStream(self._stream(points_b)):  # torch's, where the clouds are
+            buf.commands.assign(u)
+            buf.velocities.assign(v0)
+            poses = (buf.commands, buf.velocities, self._params.motion)
+            wp.launch_tiled(
+                HK.hold_h_kernel,
+                dim=[b * self.hold.n],
+                inputs=[pts, m, use_mask, *poses, self._runtime.params, buf.h],
+                block_dim=self._runtime.block_dim,
+                device=self.device,
+            )
+            return buf.h.numpy().astype(np.float64)
 
+    # ------------------------------------------------------------------ tightening
     def secure(
         self,
         points_b: Any,
@@ -181,19 +253,82 @@ class DeviceHoldCheck:
         velocity_b: Any | None = None,
         mask: Any | None = None,
         grad: Any | None = None,
-    ) -> HoldResult:
-        """:meth:`HoldCheck.secure` with the pass test on the device (module docstring).
+    ) -> DeviceHoldResult | HoldResult:
+        """:meth:`HoldCheck.secure` of ``B`` envs on the device (module docstring).
 
         Args:
-            points_b: ``(B, N, 3)`` clouds, as in :meth:`hold_h`.
-            commands: ``(B, 3)`` candidate commands, inside the box (host array).
-            h0: ``(B,)`` barrier value at the sample.
-            velocity_b: ``(B, 3)`` start velocity or None.
-            mask: ``(B, N)`` validity or None, as in :meth:`hold_h`.
-            grad: ``(B, 3)`` ``Lg h`` at the sample or None.
+            points_b: ``(B, N, 3)`` float32 clouds, m, body frame. With torch
+                ``commands``: a torch tensor on the Vessel's device (read in place);
+                otherwise numpy, torch or Warp (numpy is copied to the device).
+            commands: ``(B, 3)`` candidate commands inside the box (vx m/s, vy m/s,
+                wz rad/s): a torch tensor (float) selects the device path, a host array
+                the host one.
+            h0: ``(B,)`` barrier value at the sample (``+inf``: empty cloud).
+            velocity_b: ``(B, 3)`` velocity at the start of the hold, or None (= the
+                command).
+            mask: ``(B, N)`` bool point validity, or None (all valid).
+            grad: ``(B, 3)`` ``Lg h`` at the sample, or None (no push, no escapes).
 
         Returns:
-            A :class:`HoldResult`; ``evaluations`` counts the device pass test as one.
+            torch ``commands``: a :class:`DeviceHoldResult` (fresh tensors). Host
+            ``commands``: a :class:`HoldResult` whose ``evaluations`` is the sum of the
+            envs' hold evaluations.
+
+        Raises:
+            TypeError: On a torch call with a non-tensor or a wrong dtype.
+            ValueError: On a wrong shape or device. Bad values (NaN) are no error: they
+                end in ``fallback`` with the stop command (the boxed zero command where
+                even that is not finite).
+        """
+        if array_kind(commands) == "torch":
+            return self._secure_torch(points_b, commands, h0, velocity_b, mask, grad)
+        return self._secure_host(points_b, commands, h0, velocity_b, mask, grad)
+
+    def _secure_torch(
+        self, points_b: Any, commands: Any, h0: Any, velocity_b: Any, mask: Any, grad: Any
+    ) -> DeviceHoldResult:
+        """The device path: checks metadata only, launches, returns clones."""
+        import torch
+
+        b, n = _check_points(points_b, self.device)
+        dev = points_b.device
+        _check_tensor("commands", commands, (b, 3), dev, floating=True)
+        _check_tensor("h0", h0, (b,), dev, floating=True)
+        if velocity_b is not None:
+            _check_tensor("velocity_b", velocity_b, (b, 3), dev, floating=True)
+        if grad is not None:
+            _check_tensor("grad", grad, (b, 3), dev, floating=True)
+        if mask is not None:
+            _check_tensor("mask", mask, (b, n), dev, floating=False)
+        if b == 0:
+            empty = torch.empty((0,), device=dev)
+            return DeviceHoldResult(torch.empty((0, 3), device=dev), empty,
+                                    empty.to(torch.int8), empty.to(torch.int32))  # fmt: skip
+        buf = self._secure_buffers.get((b, dev))
+        views = buf.tensors
+        views["commands"].copy_(commands)
+        views["velocities"].copy_(commands if velocity_b is None else velocity_b)
+        views["h0"].copy_(h0)
+        if grad is not None:
+            views["grad"].copy_(grad)
+        pts = _from_torch(points_b, wp.vec3, "points_b")
+        m = self._no_mask if mask is None else _from_torch(mask.view(torch.uint8), wp.uint8, "mask")
+        use_mask, use_grad = int(mask is not None), int(grad is not None)
+        self._launch(buf, pts, m, use_mask, use_grad, self._stream(points_b))
+        return DeviceHoldResult(
+            views["u"].clone(),
+            views["h_hold_min"].clone(),
+            views["status"].clone(),
+            views["evaluations"].clone(),
+        )
+
+    def _secure_host(
+        self, points_b: Any, commands: Any, h0: Any, velocity_b: Any, mask: Any, grad: Any
+    ) -> HoldResult:
+        """The host path: the pass test on the device, failing envs tightened on the host.
+
+        Kept for host commands (the float64 ``HoldCheck.secure`` of the failing rows, as
+        before the device path); ``evaluations`` counts the device pass test as one.
         """
         u = np.array(commands, dtype=np.float64)
         v0 = u.copy() if velocity_b is None else np.asarray(velocity_b, np.float64)
@@ -208,6 +343,93 @@ class DeviceHoldCheck:
         res = self.hold.secure(p_bad, u[bad], h0_bad, v0[bad], m_bad, g_bad)
         u[bad], h_min[bad], status[bad] = res.u, res.h_hold_min, res.status
         return HoldResult(u, h_min, status, 1 + res.evaluations)
+
+    def _launch(
+        self,
+        buf: _SecureBuffers,
+        pts: wp.array,
+        m: wp.array,
+        use_mask: int,
+        use_grad: int,
+        stream: wp.Stream | None,
+    ) -> None:
+        """Replay the buffers' recorded launch, rebound where the cloud arrays changed."""
+        key = (pts.ptr, pts.shape, pts.strides, m.ptr, m.shape, m.strides, use_mask, use_grad)
+        if buf.launch is None:
+            buf.inputs.use_grad = use_grad
+            out = buf.outputs
+            buf.launch = wp.launch_tiled(
+                HK.secure_kernel,
+                dim=[pts.shape[0]],
+                inputs=[pts, m, use_mask, buf.inputs, self._params, self._runtime.params, out],
+                block_dim=self._runtime.block_dim,
+                device=self.device,
+                record_cmd=True,
+            )
+        elif key != buf.bound_to:
+            buf.inputs.use_grad = use_grad
+            for i, value in enumerate((pts, m, use_mask, buf.inputs)):
+                buf.launch.set_param_at_index(i, value)
+        buf.bound_to = key
+        buf.launch.launch(stream=stream)
+
+
+def _hold_params(hold: HoldCheck) -> HK.HoldParams:
+    """The kernels' parameter struct of ``hold``."""
+    motion = HoldMotion()
+    motion.sub_dt = hold.dt / hold.n
+    motion.n = hold.n
+    motion.lag = int(hold.tau > 0.0)
+    motion.decay, motion.mean_gain = lag_gains(motion.sub_dt, hold.tau)
+    p = HK.HoldParams()
+    p.motion, p.margin, p.steps = motion, hold.margin, hold.steps
+    p.stop_gain = hold._stop_gain  # the HoldCheck's own stop gain (stop_command)
+    p.boxed = int(hold.lower is not None)
+    if hold.lower is not None:
+        p.lower, p.upper = wp.vec3(*hold.lower.tolist()), wp.vec3(*hold.upper.tolist())
+    return p
+
+
+def _check_points(points_b: Any, device: str) -> tuple[int, int]:
+    """``(B, N)`` of a torch ``(B, N, 3)`` float32 cloud on ``device``."""
+    if array_kind(points_b) != "torch":
+        raise TypeError(
+            f"points_b must be a torch tensor when commands is one, got {type(points_b).__name__}"
+        )
+    import torch
+
+    if points_b.dtype != torch.float32:
+        raise TypeError(f"points_b must be float32, got {points_b.dtype}")
+    shape = tuple(points_b.shape)
+    if len(shape) != 3 or shape[2] != 3:
+        raise ValueError(f"points_b must have shape (B, N, 3), got {shape}")
+    on = str(wp.device_from_torch(points_b.device))
+    if on != device:
+        raise ValueError(f"points_b is on {on}, expected the Vessel's device {device}")
+    return shape[0], shape[1]
+
+
+def _check_tensor(name: str, x: Any, shape: tuple, device: Any, floating: bool) -> None:
+    """Raise unless ``x`` is a torch tensor of ``shape`` on ``device``, float or bool."""
+    if array_kind(x) != "torch":
+        raise TypeError(f"{name} must be a torch tensor (as commands), got {type(x).__name__}")
+    if tuple(x.shape) != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {tuple(x.shape)}")
+    if x.device != device:
+        raise ValueError(f"{name} is on {x.device}, expected {device} (points_b's device)")
+    import torch
+
+    if not (x.dtype.is_floating_point if floating else x.dtype == torch.bool):
+        raise TypeError(f"{name} must be a {'float' if floating else 'bool'} tensor, got {x.dtype}")
+
+
+def _from_torch(x: Any, dtype: Any, name: str) -> wp.array:
+    """A zero-copy Warp view of ``x`` (a clear error where its layout does not fit)."""
+    try:
+        return wp.from_torch(x, dtype=dtype)
+    except (RuntimeError, TypeError, ValueError) as err:
+        raise ValueError(f"{name}: torch tensor {x.dtype} {tuple(x.shape)} does not fit "
+                         f"{dtype} without a copy: {err}") from err  # fmt: skip
 
 
 def _rows(x: Any, rows: NDArray[np.intp]) -> np.ndarray:

@@ -1,0 +1,363 @@
+"""Warp kernels of the inter-sample hold check (:mod:`pcbf_gym.cbf.intersample`).
+
+:func:`secure_kernel` runs :meth:`HoldCheck.secure <pcbf_gym.cbf.intersample.HoldCheck.secure>`
+for one environment per thread block, the whole algorithm in one launch: the pass test,
+the push along ``Lg h`` (its far end, then ``bisection_steps`` Illinois steps), the
+retreat toward the stop command (the escape candidates, then ``bisection_steps`` steps),
+the keep-u rule and the fallback. Every hold evaluation (:func:`hold_min`) visits the
+``n`` sub-times; at each the block's threads stride over the cloud, moved by the inverse
+of the predicted pose (:func:`pcbf_gym.robots.kinematic_kernels.hold_pose`), with the
+Vessel kernel's online softmin, and one tile reduction with ``vessel_kernels.merge``
+combines them.
+
+Why one block per env for everything: the algorithm is a chain of data-dependent
+choices (which segment, where the next Illinois point lies), each a few flops on top
+of a pass over the cloud; one block keeps the state in registers, needs no per-env
+state buffers and one launch instead of two per evaluation. It relies on every thread
+of the block seeing the reduced value: ``tile_reduce`` leaves its result in one
+thread's registers, and reading it with ``[0]`` (``tile_extract``) broadcasts it to all
+threads of the block through shared memory (Warp's ``tile_extract`` documentation:
+"extract an element from the tile and broadcast its value to all threads in the block";
+``native/tile.h``, ``tile_register_t::extract``). All threads then compute the same
+decisions from the same values, so every tile operation is reached by the whole block,
+as it must be. On the CPU a block is one thread unless ``wp.config.enable_cpu_blocks``
+is set; the tests run the kernel with cooperative CPU blocks too.
+
+An env whose command passes (or, after the push, whose push passed) skips the rest: its
+block returns after the pass test, so the launch costs little more than the pass test
+where few envs are near obstacles. The kernels restate ``HoldCheck``'s numpy code line
+by line (same candidates, Illinois updates, keep-u and fallback rules, boxing) in
+float32; the tests compare both. Public entry point:
+:class:`pcbf_gym.cbf.intersample_warp.DeviceHoldCheck`; nothing here validates input.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+import pcbf_gym.cbf.vessel_kernels as K
+from pcbf_gym.cbf.intersample import ESCAPE_STEPS, HOLD_STATUSES, PUSH_MAX
+from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_pose, hold_step
+
+__all__ = ["HoldParams", "hold_h_kernel", "secure_kernel"]
+
+_ESCAPES = wp.constant(wp.types.vector(len(ESCAPE_STEPS), float)(*ESCAPE_STEPS))
+_N_ESCAPES = wp.constant(len(ESCAPE_STEPS))
+_PUSH_MAX = wp.constant(PUSH_MAX)
+#: Illinois steps stay this far (as a fraction of the bracket) from its ends.
+_FRAC_EDGE = wp.constant(1.0e-3)
+PASS = wp.constant(HOLD_STATUSES.index("pass"))
+TIGHTENED = wp.constant(HOLD_STATUSES.index("tightened"))
+FALLBACK = wp.constant(HOLD_STATUSES.index("fallback"))
+
+
+@wp.struct
+class HoldParams:
+    """The check's parameters (``HoldCheck``'s attributes).
+
+    Attributes:
+        motion: Sub-times and lag of the hold.
+        margin: ``h`` kept over the hold.
+        steps: Illinois steps per segment.
+        stop_gain: The stop command is ``stop_gain * v0`` (boxed).
+        boxed: 1 to clip commands into ``[lower, upper]``, else 0.
+        lower: Lower action bounds (vx m/s, vy m/s, wz rad/s).
+        upper: Upper action bounds.
+    """
+
+    motion: HoldMotion
+    margin: float
+    steps: int
+    stop_gain: float
+    boxed: int
+    lower: wp.vec3
+    upper: wp.vec3
+
+
+@wp.struct
+class SecureInputs:
+    """Per-env inputs of :func:`secure_kernel`, each ``(B,)``.
+
+    Attributes:
+        commands: Candidate commands (vx m/s, vy m/s, wz rad/s), body frame.
+        velocities: Velocities at the start of the hold (the commands where unknown).
+        h0: Barrier values at the sample.
+        grad: ``Lg h`` at the sample (read when ``use_grad`` is 1).
+        use_grad: 1 when ``grad`` is given.
+    """
+
+    commands: wp.array(dtype=wp.vec3)
+    velocities: wp.array(dtype=wp.vec3)
+    h0: wp.array(dtype=float)
+    grad: wp.array(dtype=wp.vec3)
+    use_grad: int
+
+
+@wp.struct
+class SecureOutputs:
+    """Per-env outputs of :func:`secure_kernel`, each ``(B,)``.
+
+    Attributes:
+        u: Commands to apply.
+        h_hold_min: ``min h`` over the hold of ``u``.
+        status: Index into ``HOLD_STATUSES``.
+        evaluations: Hold evaluations (one command at all sub-times) the env used.
+    """
+
+    u: wp.array(dtype=wp.vec3)
+    h_hold_min: wp.array(dtype=float)
+    status: wp.array(dtype=wp.int8)
+    evaluations: wp.array(dtype=wp.int32)
+
+
+@wp.func
+def cloud_h(
+    points: wp.array2d(dtype=wp.vec3),
+    mask: wp.array2d(dtype=wp.uint8),
+    use_mask: int,
+    b: int,
+    t: int,
+    pose: wp.vec3,
+    v: K.VesselParams,
+) -> float:
+    """The Vessel ``h`` of cloud ``b`` seen from planar pose ``pose``, in every thread.
+
+    Each thread strides over the points with an online softmin of the value only, then
+    one tile reduction; its ``[0]`` broadcasts the total to the block. ``+inf`` for an
+    empty cloud, NaN where a valid point is not finite. Every thread must call it.
+    """
+    c = wp.cos(pose[2])
+    s = wp.sin(pose[2])
+    inv_delta = 1.0 / v.delta
+    m = float(K.RUNNING_MIN_START)
+    w_sum = float(0.0)
+    count = float(0.0)
+    bad = float(0.0)
+    for j in range(t, points.shape[1], wp.block_dim()):
+        if K.point_valid(mask, use_mask, b, j):
+            p = points[b, j]
+            dx = p[0] - pose[0]
+            dy = p[1] - pose[1]
+            q = wp.vec3(c * dx + s * dy, c * dy - s * dx, p[2]) - v.center
+            bad = wp.max(bad, wp.where(K.all_finite(q), 0.0, 1.0))
+            a = K.vessel_alpha(K.pull_in(q, v.inv_axes, v.far_radius), v.inv_axes_sq, v.order)
+            count += 1.0
+            step = K.softmin_step(m, a, inv_delta)
+            w_sum = w_sum * step[1] + step[2]
+            m = step[0]
+    if count == 0.0:
+        m = float(wp.inf)
+    acc = K.acc12(m, w_sum, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, count, 0.0, inv_delta, bad)
+    tot = wp.tile_reduce(K.merge, wp.tile(acc, preserve_type=True))[0]
+    value = float(wp.inf)
+    if tot[11] != 0.0:
+        value = wp.nan
+    elif tot[0] < wp.inf:
+        value = K.softmin_h(tot[0], tot[1], tot[8], v)
+    return value
+
+
+@wp.func
+def nan_min(a: float, b: float) -> float:
+    """``min(a, b)``, NaN if either is (as numpy's ``min``)."""
+    if wp.isnan(a) or wp.isnan(b):
+        return wp.nan
+    return wp.min(a, b)
+
+
+@wp.func
+def hold_min(
+    points: wp.array2d(dtype=wp.vec3),
+    mask: wp.array2d(dtype=wp.uint8),
+    use_mask: int,
+    b: int,
+    t: int,
+    u: wp.vec3,
+    v0: wp.vec3,
+    hp: HoldParams,
+    v: K.VesselParams,
+) -> float:
+    """``min_k h(t_k)`` over the hold of ``u`` from ``v0`` (``HoldCheck.hold_h(...).min(1)``)."""
+    pose = wp.vec3(0.0)
+    gain = float(hp.motion.mean_gain)
+    out = float(wp.inf)
+    for k in range(1, hp.motion.n + 1):
+        pose = hold_step(pose, u, v0, k, gain, hp.motion)
+        gain = gain * hp.motion.decay
+        out = nan_min(out, cloud_h(points, mask, use_mask, b, t, pose, v))
+    return out
+
+
+@wp.func
+def clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip(x, lo, hi)``: NaN stays NaN (``wp.min``/``wp.max`` would drop it)."""
+    if wp.isnan(x):
+        return x
+    return wp.min(wp.max(x, lo), hi)
+
+
+@wp.func
+def boxed(u: wp.vec3, hp: HoldParams) -> wp.vec3:
+    """``u`` clipped into the action box (``HoldCheck._boxed``)."""
+    if hp.boxed == 0:
+        return u
+    return wp.vec3(
+        clip(u[0], hp.lower[0], hp.upper[0]),
+        clip(u[1], hp.lower[1], hp.upper[1]),
+        clip(u[2], hp.lower[2], hp.upper[2]),
+    )
+
+
+@wp.func
+def unit(g: wp.vec3) -> wp.vec3:
+    """``g / |g|``, 0 for a zero ``g`` (``intersample._unit``)."""
+    n = wp.length(g)
+    if n > 0.0:
+        return g / n
+    return wp.vec3(0.0)
+
+
+@wp.func
+def bisect(
+    points: wp.array2d(dtype=wp.vec3),
+    mask: wp.array2d(dtype=wp.uint8),
+    use_mask: int,
+    b: int,
+    t: int,
+    start: wp.vec3,
+    h_start: float,
+    end: wp.vec3,
+    h_end: float,
+    v0: wp.vec3,
+    bound: float,
+    hp: HoldParams,
+    v: K.VesselParams,
+):
+    """The point nearest ``end`` on ``start -> end`` found to pass (``HoldCheck._bisect``).
+
+    ``h_start``/``h_end``: the ends' ``min h`` (``start`` already evaluated). Returns
+    ``(command, its min h, passed (1/0), evaluations)``; where ``start`` fails, no step
+    is taken and ``start`` comes back.
+    """
+    best = float(h_start)
+    can = int(0)
+    evals = int(0)
+    lo = float(0.0)
+    if best >= bound:
+        can = 1
+        hi = float(1.0)
+        f_hi = float(h_end - bound)
+        f_lo = float(best - bound)
+        last = int(0)  # +1: lo moved last, -1: hi moved last
+        for _ in range(hp.steps):
+            drop = f_lo - f_hi
+            frac = float(0.5)
+            if drop > 0.0:
+                frac = f_lo / drop
+            mid = lo + (hi - lo) * wp.clamp(frac, _FRAC_EDGE, 1.0 - _FRAC_EDGE)
+            h_mid = hold_min(points, mask, use_mask, b, t, start + mid * (end - start), v0, hp, v)
+            evals += 1
+            if h_mid >= bound:
+                if last == 1:
+                    f_hi = f_hi * 0.5
+                lo = mid
+                best = h_mid
+                f_lo = h_mid - bound
+                last = 1
+            else:
+                if last == -1:
+                    f_lo = f_lo * 0.5
+                hi = mid
+                f_hi = h_mid - bound
+                last = -1
+    return start + lo * (end - start), best, can, evals
+
+
+@wp.kernel
+def secure_kernel(
+    points: wp.array2d(dtype=wp.vec3),
+    mask: wp.array2d(dtype=wp.uint8),
+    use_mask: int,
+    inp: SecureInputs,
+    hp: HoldParams,
+    v: K.VesselParams,
+    out: SecureOutputs,
+):
+    """``HoldCheck.secure`` of env ``b``: one block, every thread in lockstep."""
+    b, t = wp.tid()
+    u = inp.commands[b]
+    v0 = inp.velocities[b]
+    h0 = inp.h0[b]
+    bound = wp.where(wp.isnan(h0), h0, wp.min(h0, hp.margin))  # np.minimum keeps NaN
+    h_u = hold_min(points, mask, use_mask, b, t, u, v0, hp, v)
+    evals = int(1)
+    chosen = u
+    best = h_u
+    status = PASS
+    if not (h_u >= bound):
+        can = int(0)
+        g = wp.vec3(0.0)
+        if inp.use_grad != 0:
+            g = unit(inp.grad[b])
+            far = boxed(u + _PUSH_MAX * g, hp)
+            h_far = hold_min(points, mask, use_mask, b, t, far, v0, hp, v)
+            chosen, best, can, n = bisect(
+                points, mask, use_mask, b, t, far, h_far, u, h_u, v0, bound, hp, v
+            )
+            evals += 1 + n
+        if can == 0:
+            stop = boxed(hp.stop_gain * v0, hp)
+            base = wp.vec3(stop)
+            h_base = float(hold_min(points, mask, use_mask, b, t, base, v0, hp, v))
+            evals += 1
+            if inp.use_grad != 0:  # the best escape (np.argmax: the first max, or NaN)
+                for i in range(_N_ESCAPES):
+                    cand = boxed(stop + _ESCAPES[i] * g, hp)
+                    h_cand = hold_min(points, mask, use_mask, b, t, cand, v0, hp, v)
+                    evals += 1
+                    if not wp.isnan(h_base) and (wp.isnan(h_cand) or h_cand > h_base):
+                        base = cand
+                        h_base = h_cand
+            chosen, best, can, n = bisect(
+                points, mask, use_mask, b, t, base, h_base, u, h_u, v0, bound, hp, v
+            )
+            evals += n
+            if can == 0 and h_u > best:  # keep u where it dips less than the base
+                chosen = u
+                best = h_u
+        status = wp.where(can != 0, TIGHTENED, FALLBACK)
+        if not (K.all_finite(u) and K.all_finite(chosen)):  # a bad value is flagged
+            status = FALLBACK
+            if not K.all_finite(chosen):  # never NaN out: the boxed zero command
+                chosen = boxed(wp.vec3(0.0), hp)
+    # The block's last thread writes: tile_reduce leaves its result in thread 0 alone, so
+    # this (with CPU blocks in the tests) checks that every thread saw the broadcast.
+    if t == wp.block_dim() - 1:
+        out.u[b] = chosen
+        out.h_hold_min[b] = best
+        out.status[b] = wp.int8(status)
+        out.evaluations[b] = wp.int32(evals)
+
+
+@wp.kernel
+def hold_h_kernel(
+    points: wp.array2d(dtype=wp.vec3),
+    mask: wp.array2d(dtype=wp.uint8),
+    use_mask: int,
+    commands: wp.array(dtype=wp.vec3),
+    velocities: wp.array(dtype=wp.vec3),
+    motion: HoldMotion,
+    v: K.VesselParams,
+    h: wp.array2d(dtype=float),
+):
+    """``h[b, k]``: the Vessel of cloud ``b`` at sub-time ``k + 1`` of its command's hold.
+
+    One block per ``(b, k)`` (:func:`cloud_h` at :func:`hold_pose`).
+    """
+    r, t = wp.tid()
+    b = r // motion.n
+    k = r - b * motion.n
+    pose = hold_pose(commands[b], velocities[b], k + 1, motion)
+    value = cloud_h(points, mask, use_mask, b, t, pose, v)
+    if t == wp.block_dim() - 1:  # the last thread: see secure_kernel
+        h[b, k] = value

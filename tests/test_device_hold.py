@@ -233,16 +233,20 @@ def test_device_secure_has_no_host_sync_and_reuses_its_buffers():
     h0, grad = np.asarray(res.h, np.float64), np.asarray(res.grad, np.float64)
     args = _torch(pts, u, h0, v0, mask, grad)
     other = torch.as_tensor(_scene(16, 32, seed=5)[0])
+    no_grad = (*args[:4], None, None)  # no mask, no gradient: rebound as well
     with forbid_host_sync():
         first = check.secure(*args)
         launch = check._secure_buffers.get((16, torch.device("cpu"))).launch
         moved = check.secure(other, *args[1:])
+        bare = check.secure(*no_grad)
         again = check.secure(*args)
         assert check._secure_buffers.get((16, torch.device("cpu"))).launch is launch
-    for a, b in ((first, again), (moved, DeviceHoldCheck(hold).secure(other, *args[1:]))):
+    fresh = [DeviceHoldCheck(hold).secure(*a) for a in ((other, *args[1:]), no_grad)]
+    for a, b in ((first, again), (moved, fresh[0]), (bare, fresh[1])):
         torch.testing.assert_close(a.u, b.u, rtol=0, atol=0)
         assert torch.equal(a.status, b.status)
     assert not torch.equal(first.u, moved.u)  # first was not overwritten by later calls
+    assert not torch.equal(first.status, bare.status)
     with pytest.raises(HostSyncError):  # the guard does catch a read-back
         with forbid_host_sync():
             first.u.numpy()

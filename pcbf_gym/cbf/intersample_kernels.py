@@ -10,25 +10,34 @@ of the predicted pose (:func:`pcbf_gym.robots.kinematic_kernels.hold_pose`), wit
 Vessel kernel's online softmin, and one tile reduction with ``vessel_kernels.merge``
 combines them.
 
-Why one block per env for everything: the algorithm is a chain of data-dependent
-choices (which segment, where the next Illinois point lies), each a few flops on top
-of a pass over the cloud; one block keeps the state in registers, needs no per-env
-state buffers and one launch instead of two per evaluation. It relies on every thread
-of the block seeing the reduced value: ``tile_reduce`` leaves its result in one
-thread's registers, and reading it with ``[0]`` (``tile_extract``) broadcasts it to all
-threads of the block through shared memory (Warp's ``tile_extract`` documentation:
-"extract an element from the tile and broadcast its value to all threads in the block";
-``native/tile.h``, ``tile_register_t::extract``). All threads then compute the same
-decisions from the same values, so every tile operation is reached by the whole block,
-as it must be. On the CPU a block is one thread unless ``wp.config.enable_cpu_blocks``
-is set; the tests run the kernel with cooperative CPU blocks too.
+Why one block per env for everything (rather than a fixed sequence of launches, an
+evaluation kernel per ``(env, sub-time)`` and a per-env update kernel between them):
+the algorithm is a chain of data-dependent choices (which segment, where the next
+Illinois point lies), each a few flops on top of a pass over the cloud; one block keeps
+that state in registers, needs no per-env state buffers, and is one launch instead of
+two per evaluation (an env uses up to 12 evaluations with the defaults:
+``3 + bisection_steps + len(ESCAPE_STEPS)``). It relies on every thread of
+the block seeing each reduced value: ``tile_reduce`` leaves its result in thread 0's
+registers, and reading it with ``[0]`` (``tile_extract``) broadcasts it to all threads
+of the block through shared memory (Warp's ``tile_extract`` documentation: "extract an
+element from the tile and broadcast its value to all threads in the block"; on CUDA
+``tile_register_t::extract`` in ``native/tile.h`` writes it to a ``__shared__`` slot
+between two barriers). Every thread then makes the same decisions from the same values,
+so the whole block reaches every tile operation, as it must. Tile operations inside
+``@wp.func`` (:func:`cloud_h`) are what Warp's own tile tests do on CUDA. On the CPU a
+block is one thread unless ``wp.config.enable_cpu_blocks`` is set; the tests run the
+kernel with cooperative CPU blocks of 8 threads too, with the outputs written by the
+block's last thread, which only the broadcast gives the reduced values. The cost: an
+env far from everything keeps one block busy for its pass test alone (``n`` passes
+over the cloud), while a failing env's block runs up to 12 evaluations; the launch
+lasts as long as its slowest env.
 
-An env whose command passes (or, after the push, whose push passed) skips the rest: its
-block returns after the pass test, so the launch costs little more than the pass test
-where few envs are near obstacles. The kernels restate ``HoldCheck``'s numpy code line
-by line (same candidates, Illinois updates, keep-u and fallback rules, boxing) in
-float32; the tests compare both. Public entry point:
-:class:`pcbf_gym.cbf.intersample_warp.DeviceHoldCheck`; nothing here validates input.
+Per-env masks, not branches on the host: an env whose command passes writes its result
+after the pass test and skips the rest; one whose push passes skips the retreat. The
+kernels restate ``HoldCheck``'s numpy code line by line (same candidates, Illinois
+updates, keep-u and fallback rules, boxing) in float32; the tests compare both. Public
+entry point: :class:`pcbf_gym.cbf.intersample_warp.DeviceHoldCheck`; nothing here
+validates input.
 """
 
 from __future__ import annotations

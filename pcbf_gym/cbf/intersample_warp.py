@@ -60,8 +60,8 @@ class DeviceHoldResult:
         h_hold_min: ``(B,)`` float32 min of ``h`` over the sub-times of the hold of ``u``.
         status: ``(B,)`` int8 index into :data:`~pcbf_gym.cbf.intersample.HOLD_STATUSES`.
         evaluations: ``(B,)`` int32 hold evaluations (one command at all ``n``
-            sub-times) the env used: 1 for a pass, at most ``3 + 2 bisection_steps +
-            len(ESCAPE_STEPS)``.
+            sub-times) the env used: 1 for a pass, ``2 + bisection_steps`` for a
+            push, at most ``3 + bisection_steps + len(ESCAPE_STEPS)`` for a retreat.
     """
 
     u: Any
@@ -271,14 +271,15 @@ class DeviceHoldCheck:
 
         Returns:
             torch ``commands``: a :class:`DeviceHoldResult` (fresh tensors). Host
-            ``commands``: a :class:`HoldResult` whose ``evaluations`` is the sum of the
-            envs' hold evaluations.
+            ``commands``: a :class:`HoldResult` (``evaluations`` counts the device pass
+            test as one, plus ``HoldCheck.secure``'s of the failing envs).
 
         Raises:
             TypeError: On a torch call with a non-tensor or a wrong dtype.
-            ValueError: On a wrong shape or device. Bad values (NaN) are no error: they
-                end in ``fallback`` with the stop command (the boxed zero command where
-                even that is not finite).
+            ValueError: On a wrong shape or device. On the device path bad values are
+                no error: a NaN command, velocity or point ends in ``fallback`` with a
+                finite command (the retreat's base, or the boxed zero command where
+                even that is NaN).
         """
         if array_kind(commands) == "torch":
             return self._secure_torch(points_b, commands, h0, velocity_b, mask, grad)

@@ -48,7 +48,7 @@ import pcbf_gym.cbf.vessel_kernels as K
 from pcbf_gym.cbf.intersample import ESCAPE_STEPS, HOLD_STATUSES, PUSH_MAX
 from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_pose, hold_step
 
-__all__ = ["HoldParams", "hold_h_kernel", "secure_kernel"]
+__all__ = ["HoldParams", "SecureInputs", "SecureOutputs", "hold_h_kernel", "secure_kernel"]
 
 _ESCAPES = wp.constant(wp.types.vector(len(ESCAPE_STEPS), float)(*ESCAPE_STEPS))
 _N_ESCAPES = wp.constant(len(ESCAPE_STEPS))

@@ -195,6 +195,22 @@ def test_device_secure_matches_host(tau, use_grad):
             assert (np.abs(gu - u).max(1) < 1e-6)[fallback].any()  # keep-u
 
 
+def test_device_secure_without_a_box():
+    """No action bounds: nothing is clipped (pushes and escapes leave the box), as on
+    the host."""
+    vessel = Vessel.from_config(VesselConfig(), "warp", "cpu")
+    hold = HoldCheck(vessel, 0.1, 10, 0.05, MARGIN, STEPS)
+    pts, mask, u, v0 = _scene(seed=7)
+    res = vessel.batch(pts, mask)
+    h0, grad = np.asarray(res.h, np.float64), np.asarray(res.grad, np.float64)
+    got = DeviceHoldCheck(hold).secure(*_torch(pts, u, h0, v0, mask, grad))
+    want = hold.secure(pts, u, h0, v0, mask, grad)
+    np.testing.assert_array_equal(_names(got.status), want.status)
+    assert (np.abs(want.u) > 1.0).any()  # beyond the box of the other tests
+    du = np.abs(got.u.numpy() - want.u).max(1)
+    assert (du < 1e-4).mean() > 0.9 and du.max() < 5e-2
+
+
 def test_device_secure_edge_cases():
     """Empty and fully masked clouds pass; a NaN point (every h NaN) falls back to the
     stop command; a NaN command or velocity, which the host rejects, is flagged

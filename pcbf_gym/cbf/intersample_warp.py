@@ -385,9 +385,10 @@ def _hold_params(hold: HoldCheck) -> HK.HoldParams:
     p = HK.HoldParams()
     p.motion, p.margin, p.steps = motion, hold.margin, hold.steps
     p.stop_gain = hold._stop_gain  # the HoldCheck's own stop gain (stop_command)
-    p.boxed = int(hold.lower is not None)
+    p.boxed = int(hold.lower is not None)  # as HoldCheck._boxed: np.clip(u, lower, upper)
     if hold.lower is not None:
-        p.lower, p.upper = wp.vec3(*hold.lower.tolist()), wp.vec3(*hold.upper.tolist())
+        upper = np.full(3, np.inf) if hold.upper is None else hold.upper
+        p.lower, p.upper = wp.vec3(*hold.lower.tolist()), wp.vec3(*upper.tolist())
     return p
 
 
@@ -427,7 +428,7 @@ def _check_tensor(name: str, x: Any, shape: tuple, device: Any, floating: bool) 
 def _from_torch(x: Any, dtype: Any, name: str) -> wp.array:
     """A zero-copy Warp view of ``x`` (a clear error where its layout does not fit)."""
     try:
-        return wp.from_torch(x, dtype=dtype)
+        return wp.from_torch(x, dtype=dtype, requires_grad=False)
     except (RuntimeError, TypeError, ValueError) as err:
         raise ValueError(f"{name}: torch tensor {x.dtype} {tuple(x.shape)} does not fit "
                          f"{dtype} without a copy: {err}") from err  # fmt: skip

@@ -98,16 +98,25 @@ def test_closed_form_equals_osqp_when_no_bound_is_active(rng):
     assert n_active > 10
 
 
-def test_auto_method_uses_closed_form_inside_box_and_osqp_outside():
+def test_auto_method_uses_closed_form_inside_box_and_the_exact_box_solve_outside():
     qp = CBFQP(lower=LO, upper=HI)
     _, info = qp.solve(np.array([0.8, 0.0, 0.0]), 0.1, np.array([-1.0, 0.0, 0.0]))
     assert info.status == "closed_form"
     u, info = qp.solve(np.array([0.8, 0.9, 0.0]), 0.1, np.array([-1.0, -1.0, 0.0]))
-    assert info.status in ("closed_form", "osqp")
-    u, info = qp.solve(np.array([0.0, 0.95, 0.0]), -1.2, np.array([-1.0, 2.0, 0.0]))
-    # closed form wants vy = 1.146 > 1: the bound binds, OSQP answers u = (-0.4, 1, 0)
+    assert info.status in ("closed_form", "box")
+    u_ref, a = np.array([0.0, 0.95, 0.0]), np.array([-1.0, 2.0, 0.0])
+    u, info = qp.solve(u_ref, -1.2, a)
+    # closed form wants vy = 1.146 > 1: the bound binds, the answer is u = (-0.4, 1, 0)
+    assert info.status == "box" and info.active and not info.fallback
+    np.testing.assert_allclose(u, [-0.4, 1.0, 0.0], atol=1e-12)
+    u_osqp, info = CBFQP(lower=LO, upper=HI, method="osqp").solve(u_ref, -1.2, a)
     assert info.status == "osqp"
-    np.testing.assert_allclose(u, [-0.4, 1.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(u_osqp, u, atol=1e-6)
+    # a full W with bounds still goes to OSQP
+    _, info = CBFQP(weights=((2.0, 0.5, 0), (0.5, 1.0, 0), (0, 0, 1.0)), lower=LO, upper=HI).solve(
+        u_ref, -1.2, a
+    )
+    assert info.status == "osqp"
 
 
 def test_extra_constraints():
@@ -213,8 +222,13 @@ def test_bad_solve_inputs():
         qp.solve(np.zeros(3), math.nan, np.ones(3))
     with pytest.raises(ValueError, match="finite"):
         qp.solve_batch(np.full((2, 3), np.nan), np.ones(2), np.ones((2, 3)))
-    with pytest.raises(ValueError, match="closed form"):
-        CBFQP(lower=LO, upper=HI).solve_batch(np.zeros((2, 3)), np.ones(2), np.ones((2, 3)))
+    full_w = ((2.0, 0.5, 0), (0.5, 1.0, 0), (0, 0, 1.0))
+    with pytest.raises(ValueError, match="diagonal W"):
+        CBFQP(weights=full_w, lower=LO, upper=HI).solve_batch(
+            np.zeros((2, 3)), np.ones(2), np.ones((2, 3))
+        )
+    with pytest.raises(ValueError, match="n_extra=1"):
+        CBFQP(n_extra=1).solve_batch(np.zeros((2, 3)), np.ones(2), np.ones((2, 3)))
 
 
 def test_batch_closed_form_equals_single(rng, device):

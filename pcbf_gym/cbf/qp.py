@@ -11,10 +11,12 @@ robot; any dimension ``m`` works, e.g. the 6-D twist of a drone).
 **Solvers.** With only the CBF constraint the solution has a closed form,
 ``u = u_ref + max(0, b - a.u_ref) / (a^T W^-1 a) W^-1 a`` with ``a = Lg h``,
 ``b = -gamma h``. With bounds, the closed-form point is returned when it lies inside
-the box (it is then optimal for the bounded problem too); otherwise, and whenever
-extra constraints are given, OSQP solves the QP. Its problem is set up once at
-construction and only updated (values of ``q``, ``A``, ``l``, ``u``) and warm-started
-per call.
+the box (it is then optimal for the bounded problem too); otherwise, for a diagonal
+``W``, the bounded problem is solved exactly by :func:`pcbf_gym.cbf.box_qp.box_qp`
+(clip the multiplier's step and search the bounds' breakpoints). With extra
+constraints, a full ``W`` with bounds, or ``method="osqp"``, OSQP solves the QP. Its
+problem is set up once at construction and only updated (values of ``q``, ``A``,
+``l``, ``u``) and warm-started per call.
 
 **Fallback.** When no action satisfies all constraints (``h < 0`` with bounds too tight
 to recover, a zero gradient with ``h < 0``, or infeasible extra constraints), or when the
@@ -40,9 +42,10 @@ import osqp
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from pcbf_gym.cbf.box_qp import box_fallback, box_qp
 from pcbf_gym.utils.checks import finite_vector, integer, one_of, positive, require
 
-__all__ = ["CBFQP", "CBFQPConfig", "QPInfo", "closed_form"]
+__all__ = ["CBFQP", "CBFQPConfig", "QPInfo", "closed_form", "lag_row"]
 
 FALLBACKS = ("max_ascent", "zero")
 METHODS = ("auto", "closed_form", "osqp")
@@ -62,8 +65,9 @@ class CBFQPConfig:
         upper: Upper bounds on ``u`` (length ``m``), or None.
         n_extra: Number of extra constraint rows ``G u >= g`` passed to every solve.
         fallback: ``"max_ascent"`` or ``"zero"`` (see the module docstring).
-        method: ``"auto"``, ``"closed_form"`` (only without bounds and extra rows) or
-            ``"osqp"`` (always the iterative solver).
+        method: ``"auto"`` (closed form, exact box solve for bounds with a diagonal
+            ``W``, else OSQP), ``"closed_form"`` (only without bounds and extra rows) or
+            ``"osqp"`` (always the iterative solver in :meth:`CBFQP.solve`).
         eps: OSQP absolute and relative tolerance (solution polishing then recovers the
             exact active-set solution).
         max_iter: OSQP iteration limit.
@@ -108,11 +112,13 @@ class QPInfo:
 
     Attributes:
         h: Barrier value the constraint used.
-        active: True if the CBF condition changed the action (``a.u_ref < b``).
+        active: True unless ``status == "pass"``: the CBF condition (``a.u_ref < b``) or
+            the box (``u_ref`` outside it) changed the action.
         intervention: ``|u - u_ref|`` (Euclidean, in the units of ``u``).
         margin: ``a.u - b`` at the returned action (>= 0 when the condition holds).
-        status: ``"pass"`` (u_ref already safe), ``"closed_form"``, ``"osqp"`` or
-            ``"infeasible"`` (fallback returned).
+        status: ``"pass"`` (u_ref already safe and inside the box), ``"closed_form"``,
+            ``"box"`` (the exact bounded solve, :func:`~pcbf_gym.cbf.box_qp.box_qp`),
+            ``"osqp"`` or ``"infeasible"`` (fallback returned).
         fallback: True when the fallback action was returned.
         solve_time: Wall time of the solve in s.
         iterations: OSQP iterations (0 for the closed form).
@@ -184,6 +190,30 @@ def closed_form(
     return u, active, active & ~solvable
 
 
+def lag_row(h: Any, grad: Any, velocity: Any, gain: float, gamma: float) -> tuple[Any, Any]:
+    """The CBF row ``(h, Lg h)`` restated for a first-order lag's mean velocity.
+
+    Over a hold the lagged velocity's mean is ``(1 - g) u + g v0`` (``g``: the lag's mean
+    gain over the hold, ``v0``: the velocity at its start); imposing the CBF condition
+    on it is the row ``(1 - g) Lg h . u >= -gamma (h + (g / gamma) Lg h . v0)``. The same
+    statement as :meth:`pcbf_gym.cbf.intersample.HoldCheck.lag_constraint` (which the
+    tests compare), for a given gain; ``qp_kernels.lag_row`` is the Warp one.
+
+    Args:
+        h: ``(...,)`` barrier values (``+inf`` stays ``+inf``).
+        grad: ``(..., m)`` ``Lg h``.
+        velocity: ``(..., m)`` velocity at the start of the hold, in the units of ``u``.
+        gain: The lag's mean gain ``g``, in ``[0, 1)``.
+        gamma: The CBF-QP's class-K gain, 1/s.
+
+    Returns:
+        ``(h_eff (...,), grad_eff (..., m))`` float64.
+    """
+    a = np.asarray(grad, dtype=np.float64)
+    rate = np.einsum("...i,...i->...", a, np.asarray(velocity, dtype=np.float64))
+    return np.asarray(h, dtype=np.float64) + (gain / gamma) * rate, (1.0 - gain) * a
+
+
 def _vector(name: str, value: Any, m: int | None = None) -> NDArray[np.float64]:
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim != 1 or (m is not None and arr.shape[0] != m):
@@ -247,7 +277,11 @@ class CBFQP:
         self.lower = None if c.lower is None else np.array(c.lower)
         self.upper = None if c.upper is None else np.array(c.upper)
         self.bounded = self.lower is not None
-        self._use_osqp = c.method == "osqp" or c.n_extra > 0 or self.bounded
+        self.diagonal = not np.any(self.W - np.diag(np.diag(self.W)))
+        #: ``(m,)`` diagonal of ``W^-1`` (the exact box solve's; a diagonal ``W`` only).
+        self.w_inv_diag = np.diag(self.W_inv).copy()
+        self._box = self.bounded and self.diagonal and c.n_extra == 0 and c.method == "auto"
+        self._use_osqp = c.method == "osqp" or c.n_extra > 0 or (self.bounded and not self._box)
         self._osqp = _OSQPProblem(self) if self._use_osqp else None
         self._warp_qp: Any = None
 
@@ -291,6 +325,11 @@ class CBFQP:
             u, _, degenerate = closed_form(u_ref, a, b, self.W_inv, s)
             if not degenerate and self._inside(u):
                 return u, self._info(u, u_ref, a, b, h, "closed_form", False, t0)
+            if self._box:
+                u, _, infeasible = box_qp(u_ref, a, b, self.w_inv_diag, self.lower, self.upper,
+                                          self.config.fallback)  # fmt: skip
+                status = "infeasible" if infeasible else "box"
+                return u, self._info(u, u_ref, a, b, h, status, infeasible, t0)
             if self._osqp is None or not self._box_feasible(a, b):
                 return self._fallback(u_ref, a, b, h, t0)
         u, iters = self._osqp.solve(u_ref, a, b, extra)
@@ -349,15 +388,10 @@ class CBFQP:
 
     def fallback_action(self, grad: Any) -> NDArray[np.float64]:
         """The documented fallback for constraint normal ``grad`` (see module docstring)."""
-        a = np.asarray(grad, dtype=np.float64)
-        zero = np.zeros(self.m)
         if not self.bounded:
-            return zero
-        if self.config.fallback == "zero":
-            return np.clip(zero, self.lower, self.upper)
-        return np.where(
-            a > 0, self.upper, np.where(a < 0, self.lower, np.clip(zero, self.lower, self.upper))
-        )
+            return np.zeros(self.m)
+        a = np.asarray(grad, dtype=np.float64)
+        return box_fallback(a, self.lower, self.upper, self.config.fallback)
 
     def _info(
         self,
@@ -389,7 +423,10 @@ class CBFQP:
 
     # ------------------------------------------------------------------ batches
     def solve_batch(self, u_ref: Any, h: Any, grad: Any) -> tuple[Any, Any, Any]:
-        """Closed-form CBF-QP for ``B`` environments at once.
+        """CBF-QP for ``B`` environments at once (closed form, or the exact box solve).
+
+        With bounds the exact box solve (:func:`~pcbf_gym.cbf.box_qp.box_qp`) answers,
+        also for ``method="osqp"``.
 
         numpy inputs are solved in numpy (float64); Warp arrays or torch tensors (all
         three of one kind, on one device) by a Warp kernel (float32, ``m = 3``) whose
@@ -401,16 +438,19 @@ class CBFQP:
             grad: ``(B, m)`` ``Lg h``.
 
         Returns:
-            ``u (B, m)``, ``active (B,)`` and ``fallback (B,)`` (zero gradient with a
-            violated constraint, or non-finite input on the device path: ``u = 0``).
+            ``u (B, m)``, ``active (B,)`` (as :attr:`QPInfo.active`) and ``fallback (B,)``
+            (no action meets the row, or non-finite input on the device path: ``u`` is
+            then :meth:`fallback_action`, ``0`` without bounds).
 
         Raises:
-            ValueError: If this CBFQP has bounds or extra rows (closed form only), or on
+            ValueError: If this CBFQP has extra rows, or bounds with a full ``W``; or on
                 bad shapes / NaN (numpy path).
         """
-        if self.bounded or self.config.n_extra:
+        if self.config.n_extra or (self.bounded and not self.diagonal):
             raise ValueError(
-                "solve_batch is the closed form: build the CBFQP without bounds/extra rows"
+                "solve_batch solves the CBF row alone, within bounds only for a diagonal W: "
+                f"this CBFQP has n_extra={self.config.n_extra}, bounded={self.bounded}, "
+                f"diagonal W={self.diagonal}"
             )
         from pcbf_gym.cbf.warp_interop import array_kind
 
@@ -436,6 +476,9 @@ class CBFQP:
         ):
             raise ValueError("u_ref, grad and h must be finite (h may be +inf)")
         rhs = np.where(h == np.inf, -np.inf, -self.config.gamma * np.where(h == np.inf, 0.0, h))
+        if self.bounded:
+            c = self.config
+            return box_qp(u_ref, grad, rhs, self.w_inv_diag, self.lower, self.upper, c.fallback)
         u, active, fallback = closed_form(u_ref, grad, rhs, self.W_inv)
         u[fallback] = 0.0
         return u, active, fallback

@@ -274,9 +274,10 @@ def test_batch_safety_filter_backends_agree(rng, device, order):
             assert ref.vessel.grad[i] @ ref.u[i] >= -2.0 * ref.vessel.h[i] - 1e-9
 
 
-def test_batch_safety_filter_rejects_bounded_qp():
-    with pytest.raises(ValueError, match="without bounds"):
-        BatchSafetyFilter(Vessel(), CBFQP(lower=LO, upper=HI))
+def test_batch_safety_filter_rejects_bounds_with_a_full_weight():
+    full_w = ((2.0, 0.5, 0), (0.5, 1.0, 0), (0, 0, 1.0))
+    with pytest.raises(ValueError, match="diagonal W"):
+        BatchSafetyFilter(Vessel(), CBFQP(weights=full_w, lower=LO, upper=HI))
 
 
 @pytest.mark.parametrize(

@@ -1,9 +1,12 @@
-"""Vessel + closed-form CBF-QP for ``B`` environments in one call.
+"""Vessel + CBF-QP for ``B`` environments in one call.
 
 :class:`BatchSafetyFilter` is what a vector environment needs: ``B`` masked clouds and
-``B`` reference actions in, ``B`` safe actions out. On the Warp backend the Vessel and
-the QP run in one fused kernel launch; inputs may stay on the GPU (torch or Warp
-arrays) and the outputs then stay there too.
+``B`` reference actions in, ``B`` safe actions out. The QP is the closed form, or within
+action bounds the exact box solve (:func:`pcbf_gym.cbf.box_qp.box_qp`), optionally on the
+lag row (:func:`pcbf_gym.cbf.qp.lag_row`). On the Warp backend the Vessel and the QP run
+in one fused kernel launch; inputs may stay on the GPU (torch or Warp arrays), the
+outputs then stay there too, and a call on device tensors reads nothing back to the host
+(unless ``validate``).
 """
 
 from __future__ import annotations
@@ -12,9 +15,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import warp as wp
 
-from pcbf_gym.cbf.qp import CBFQP
+from pcbf_gym.cbf.qp import CBFQP, lag_row
+from pcbf_gym.cbf.qp_warp import QPSpec
 from pcbf_gym.cbf.vessel import Vessel
 from pcbf_gym.cbf.vessel_types import VesselBatchResult
 from pcbf_gym.utils.checks import boolean
@@ -26,12 +29,19 @@ __all__ = ["BatchFilterResult", "BatchSafetyFilter"]
 class BatchFilterResult:
     """Safe actions for ``B`` environments (arrays of the input's kind).
 
+    On the Warp backend the arrays are views of buffers that the next call of the same
+    size overwrites: copy what you keep.
+
     Attributes:
         u: ``(B, 3)`` safe action ``(vx, vy, wz)``.
-        active: ``(B,)`` True (numpy bool / uint8 on device) where the filter intervened.
-        fallback: ``(B,)`` True where no action met the CBF condition (``u = 0``) or a
-            valid point was not finite.
-        vessel: The :class:`VesselBatchResult` (h, gradients, indices, status).
+        active: ``(B,)`` True (numpy bool / uint8 on device) where the filter changed
+            the action (``QPInfo.active``: the CBF row or the box).
+        fallback: ``(B,)`` True where no action met the CBF row (within the bounds), or
+            an input was not finite: ``u`` is then ``CBFQP.fallback_action`` (``0``
+            without bounds).
+        vessel: The :class:`VesselBatchResult` (h, gradients, indices, status; the
+            fused QP adds status 3, infeasible). ``h`` and ``grad`` are the Vessel's,
+            not the lag row's.
     """
 
     u: Any
@@ -41,58 +51,81 @@ class BatchFilterResult:
 
 
 class BatchSafetyFilter:
-    """Batched Vessel CBF-QP (closed form, control ``u = (vx, vy, wz)``).
+    """Batched Vessel CBF-QP (control ``u = (vx, vy, wz)``).
 
     Args:
         vessel: The barrier; its backend (numpy or Warp) and device are used.
-        qp: A :class:`CBFQP` with ``m = 3``, no bounds and no extra rows.
+        qp: A :class:`CBFQP` with ``m = 3`` and no extra rows; with bounds, a diagonal
+            ``W`` (solved exactly, :func:`~pcbf_gym.cbf.box_qp.box_qp`).
+        lag_gain: The plant lag's mean gain over one hold, ``g`` in ``[0, 1)`` (e.g.
+            ``robots.kinematic.lag_gains(dt, tau)[1]``); 0 for no lag. With a gain and a
+            call's ``velocity``, the QP's row is ``qp.lag_row``'s.
 
     Raises:
-        ValueError: If ``qp`` is not a 3-D closed-form problem.
+        ValueError: If ``qp`` does not fit, or ``lag_gain`` is out of range.
     """
 
-    def __init__(self, vessel: Vessel, qp: CBFQP) -> None:
-        if qp.m != 3 or qp.bounded or qp.config.n_extra:
-            raise ValueError(
-                "BatchSafetyFilter needs a 3-D CBFQP without bounds or extra constraints "
-                f"(closed form); got m={qp.m}, bounded={qp.bounded}, n_extra={qp.config.n_extra}"
-            )
+    def __init__(self, vessel: Vessel, qp: CBFQP, lag_gain: float = 0.0) -> None:
+        self._spec = QPSpec.of(qp, lag_gain)
         self.vessel = vessel
         self.qp = qp
-        self._w_inv = wp.mat33(*qp.W_inv.ravel().tolist())
-        self._w_key = tuple(qp.W_inv.ravel().tolist())
+        self.lag_gain = self._spec.lag_gain
 
     def __reduce__(self) -> tuple[Any, ...]:
         """Pickle, copy and deep-copy from the Vessel and the QP (both rebuild their own)."""
-        return BatchSafetyFilter, (self.vessel, self.qp)
+        return BatchSafetyFilter, (self.vessel, self.qp, self.lag_gain)
 
     def __call__(
-        self, points_b: Any, u_ref: Any, mask: Any | None = None, *, validate: bool | None = None
+        self,
+        points_b: Any,
+        u_ref: Any,
+        mask: Any | None = None,
+        *,
+        velocity: Any | None = None,
+        validate: bool | None = None,
     ) -> BatchFilterResult:
         """Filter ``B`` reference actions.
 
         Args:
             points_b: ``(B, N, 3)`` float, m, body frame (numpy, torch or Warp).
-            u_ref: ``(B, 3)`` reference actions (m/s, m/s, rad/s), same kind/device.
+            u_ref: ``(B, 3)`` reference actions (m/s, m/s, rad/s), same kind/device
+                (float32 for torch/Warp).
             mask: ``(B, N)`` validity or None.
-            validate: See :meth:`Vessel.batch`.
+            velocity: ``(B, 3)`` body velocity at the start of the hold (m/s, m/s,
+                rad/s), same kind/device as ``u_ref``, for the lag row; None (or
+                ``lag_gain = 0``): the Vessel's own row.
+            validate: See :meth:`Vessel.batch`. With False (the default for device
+                arrays) nothing is read back to the host; non-finite values become a
+                flagged fallback.
 
         Returns:
             A :class:`BatchFilterResult`.
+
+        Raises:
+            ValueError: On shapes, dtypes or devices that do not fit (and, with
+                ``validate``, non-finite valid points).
         """
         if validate is not None:
             boolean("validate", validate)
+        lagged = velocity if self.lag_gain > 0.0 else None
         warp_runtime = self.vessel.runtime
         if warp_runtime is None:
             res = self.vessel.batch(points_b, mask, validate=validate)
-            u, active, fallback = self.qp.solve_batch(u_ref, res.h, res.grad)
+            h, grad = res.h, res.grad
+            if lagged is not None:
+                v = np.asarray(lagged, dtype=np.float64)
+                if v.shape != np.shape(grad):
+                    raise ValueError(f"velocity must have shape {np.shape(grad)}, got {v.shape}")
+                h, grad = lag_row(h, grad, v, self.lag_gain, self.qp.config.gamma)
+            u, active, fallback = self.qp.solve_batch(u_ref, h, grad)
             return BatchFilterResult(u, active, fallback, res)
         from pcbf_gym.cbf.vessel_warp import raise_on_nonfinite
+        from pcbf_gym.cbf.warp_interop import launch_stream
 
-        qp_args = (u_ref, self._w_inv, float(self.qp.config.gamma), self._w_key)
+        qp_args = (self._spec, u_ref, lagged)
         buf, kind = warp_runtime.launch(points_b, mask, self.vessel.check_count, qp=qp_args)
         if validate if validate is not None else kind == "numpy":
-            raise_on_nonfinite(buf.status)
+            raise_on_nonfinite(buf.status, launch_stream(points_b))
         res = warp_runtime.result(buf, kind)
         e = warp_runtime.export
         q = buf.qp

@@ -1,12 +1,13 @@
-"""Warp runtime of the closed-form CBF-QP: ``CBFQP.solve_batch`` on device arrays.
+"""Warp runtime of the CBF-QP: ``CBFQP.solve_batch`` on device arrays.
 
-:class:`WarpQP` solves precomputed ``h`` and ``Lg h`` with ``qp_closed_form_kernel``;
-:class:`QPBuffers` and :func:`qp_struct` are shared with the Vessel runtime, whose
-kernel can fuse the same QP (:mod:`pcbf_gym.cbf.vessel_warp`).
+:class:`WarpQP` solves precomputed ``h`` and ``Lg h`` with ``qp_kernels.qp_kernel``;
+:class:`QPSpec`, :class:`QPBuffers` and :func:`qp_params` are shared with the Vessel
+runtime, whose kernel fuses the same QP (:mod:`pcbf_gym.cbf.vessel_warp`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -14,9 +15,92 @@ from typing import Any
 import warp as wp
 
 import pcbf_gym.cbf.qp_kernels as K
-from pcbf_gym.cbf.warp_interop import SizeCache, array_kind, export, wrap
+from pcbf_gym.cbf.qp import FALLBACKS
+from pcbf_gym.cbf.warp_interop import SizeCache, array_kind, export, launch_stream, wrap
 
-__all__ = ["QPBuffers", "WarpQP", "qp_struct"]
+__all__ = ["QPBuffers", "QPSpec", "WarpQP", "qp_params"]
+
+
+@dataclass(frozen=True)
+class QPSpec:
+    """The constants of a 3-D CBF-QP on the device (hashable: a recorded launch's key).
+
+    Attributes:
+        w_inv: ``W^-1``, row-major (9 floats).
+        gamma: Class-K gain, 1/s.
+        lower: ``(3,)`` lower action bounds, or None (unbounded).
+        upper: ``(3,)`` upper action bounds, or None.
+        fallback: Index of ``CBFQPConfig.fallback`` in ``qp.FALLBACKS``.
+        lag_gain: The lag's mean gain over the hold (``qp.lag_row``), in ``[0, 1)``;
+            0 for no lag.
+    """
+
+    w_inv: tuple[float, ...]
+    gamma: float
+    lower: tuple[float, ...] | None = None
+    upper: tuple[float, ...] | None = None
+    fallback: int = 0
+    lag_gain: float = 0.0
+
+    @classmethod
+    def of(cls, qp: Any, lag_gain: float = 0.0) -> QPSpec:
+        """The spec of a :class:`~pcbf_gym.cbf.CBFQP` (and a lag gain).
+
+        Raises:
+            ValueError: Unless ``qp`` is 3-D without extra rows, with a diagonal ``W``
+                if bounded, and ``0 <= lag_gain < 1``.
+        """
+        if qp.m != 3 or qp.config.n_extra:
+            raise ValueError(
+                "the device CBF-QP is 3-D (vx, vy, wz) with the CBF row alone; this CBFQP "
+                f"has m={qp.m}, n_extra={qp.config.n_extra}"
+            )
+        if qp.bounded and not qp.diagonal:
+            raise ValueError(
+                "the device CBF-QP within bounds needs a diagonal W (the exact box solve); "
+                f"got weights={qp.config.weights}"
+            )
+        ok = isinstance(lag_gain, (int, float)) and not isinstance(lag_gain, bool)
+        if not (ok and math.isfinite(lag_gain) and 0.0 <= lag_gain < 1.0):
+            raise ValueError(f"lag_gain must be a number in [0, 1), got {lag_gain!r}")
+        c = qp.config
+        return cls(
+            w_inv=tuple(qp.W_inv.ravel().tolist()),
+            gamma=float(c.gamma),
+            lower=None if c.lower is None else tuple(map(float, c.lower)),
+            upper=None if c.upper is None else tuple(map(float, c.upper)),
+            fallback=FALLBACKS.index(c.fallback),
+            lag_gain=float(lag_gain),
+        )
+
+
+#: The constants of "no QP" (``solve = 0``; never read by the kernels).
+_NO_QP = QPSpec(w_inv=(0.0,) * 9, gamma=0.0)
+
+
+def qp_params(spec: QPSpec | None, u_ref: wp.array, v0: wp.array | None = None) -> K.QPParams:
+    """The kernels' :class:`~pcbf_gym.cbf.qp_kernels.QPParams`.
+
+    Args:
+        spec: The QP's constants, or None for no QP (``solve = 0``).
+        u_ref: ``(B,)`` ``wp.vec3`` reference actions (any device array when ``spec`` is
+            None: it is not read).
+        v0: ``(B,)`` ``wp.vec3`` start velocities for the lag row, or None (no lag row).
+    """
+    qp = K.QPParams()
+    qp.u_ref = u_ref
+    qp.v0 = u_ref if v0 is None else v0  # a placeholder the kernel never reads
+    qp.solve = int(spec is not None)
+    spec = _NO_QP if spec is None else spec
+    qp.w_inv, qp.gamma = wp.mat33(*spec.w_inv), spec.gamma
+    qp.bounded = int(spec.lower is not None)
+    qp.lower = wp.vec3(*spec.lower) if spec.lower is not None else wp.vec3()
+    qp.upper = wp.vec3(*spec.upper) if spec.upper is not None else wp.vec3()
+    qp.fallback = spec.fallback
+    with_lag = v0 is not None and spec.lag_gain > 0.0
+    qp.use_v0 = int(with_lag)
+    qp.lag_gain = spec.lag_gain if with_lag else 0.0
+    return qp
 
 
 @dataclass
@@ -44,28 +128,19 @@ class QPBuffers:
         return out
 
 
-def qp_struct(u_ref: wp.array, w_inv: wp.mat33, gamma: float, solve: int = 1) -> K.QPParams:
-    """The kernels' :class:`~pcbf_gym.cbf.qp_kernels.QPParams` (``solve = 0``: no QP)."""
-    qp = K.QPParams()
-    qp.solve, qp.u_ref, qp.w_inv, qp.gamma = solve, u_ref, w_inv, gamma
-    return qp
-
-
 class WarpQP:
-    """Closed-form batched CBF-QP on device arrays (``CBFQP.solve_batch`` on Warp/torch).
+    """Batched CBF-QP on device arrays (``CBFQP.solve_batch`` on Warp/torch).
 
     Args:
-        qp: The :class:`~pcbf_gym.cbf.CBFQP` (``m = 3``, closed form) to solve.
+        qp: The :class:`~pcbf_gym.cbf.CBFQP` to solve: 3-D, no extra rows, a diagonal
+            ``W`` if bounded (the closed form, or the exact box solve).
 
     Raises:
-        ValueError: If ``qp`` is not 3-D.
+        ValueError: If ``qp`` does not fit (see :meth:`QPSpec.of`).
     """
 
     def __init__(self, qp: Any) -> None:
-        if qp.m != 3:
-            raise ValueError(f"the Warp batched QP is 3-D (vx, vy, wz); this CBFQP has m={qp.m}")
-        self._w_inv = wp.mat33(*qp.W_inv.ravel().tolist())
-        self._gamma = float(qp.config.gamma)
+        self._spec = QPSpec.of(qp)
         self._buffers: SizeCache[tuple[QPBuffers, wp.array]] = SizeCache(
             self._allocate, self._views_clear
         )
@@ -88,14 +163,15 @@ class WarpQP:
         else:
             device = "cpu" if u_ref.device.type == "cpu" else f"cuda:{u_ref.device.index or 0}"
         buf, status = self._buffers.get((b, device))
-        qp = qp_struct(wrap(u_ref, wp.vec3, (b,), device, "u_ref", None), self._w_inv, self._gamma)
+        qp = qp_params(self._spec, wrap(u_ref, wp.vec3, (b,), device, "u_ref", None))
         h_arr = wrap(h, wp.float32, (b,), device, "h", None)
         grad_arr = wrap(grad, wp.vec3, (b,), device, "grad", None)
         wp.launch(
-            K.qp_closed_form_kernel,
+            K.qp_kernel,
             dim=b,
             inputs=[h_arr, grad_arr, qp, buf.outputs, status],
             device=device,
+            stream=launch_stream(u_ref),
         )
         v = self._views
         return export(buf.u, kind, v), export(buf.active, kind, v), export(buf.fallback, kind, v)

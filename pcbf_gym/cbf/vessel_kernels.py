@@ -1,4 +1,4 @@
-"""Warp kernels of the Vessel CBF, optionally fused with the closed-form CBF-QP.
+"""Warp kernels of the Vessel CBF, optionally fused with the CBF-QP.
 
 The per-point functions restate :mod:`pcbf_gym.cbf.vessel_math` for the device; the
 tests check that both agree. One thread block handles one environment: each thread
@@ -227,7 +227,10 @@ def vessel_filter_kernel(
     out: VesselOutputs,
     qp_out: QPOutputs,
 ):
-    """Vessel h, Lg h and (optionally) the closed-form CBF-QP action for env ``b``.
+    """Vessel h, Lg h and (optionally) the CBF-QP action for env ``b``.
+
+    The QP (``qp_kernels.write_qp_result``: lag row, closed form or exact box solve,
+    fallback) runs in the thread that finishes the env, after the reduction.
 
     One pass: each thread keeps an online softmin over its strided points in registers,
     and a single block-wide reduction with :func:`merge` combines the threads.

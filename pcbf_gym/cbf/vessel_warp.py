@@ -5,9 +5,10 @@ reuses them, so after the first call of a given size a call allocates no device 
 The outputs depend on ``B`` only; on a GPU the staging buffers of host input also on
 ``N``. At most ``warp_interop.SIZE_CACHE_CAPACITY`` buffer sets are kept (least recently
 used first out), so a sensor whose point count varies per scan keeps memory bounded. The
-kernel (``vessel_kernels.vessel_filter_kernel``) optionally fuses the closed-form
-CBF-QP (:mod:`pcbf_gym.cbf.qp_warp`); :class:`pcbf_gym.cbf.batch_filter.BatchSafetyFilter`
-uses that.
+kernel (``vessel_kernels.vessel_filter_kernel``) optionally fuses the CBF-QP (closed
+form or exact box solve, with the lag row; :mod:`pcbf_gym.cbf.qp_warp`);
+:class:`pcbf_gym.cbf.batch_filter.BatchSafetyFilter` uses that. Launches on torch CUDA
+tensors go on torch's current stream.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import warp as wp
 
 import pcbf_gym.cbf.vessel_kernels as K
 import pcbf_gym.cbf.vessel_math as vessel_math
-from pcbf_gym.cbf.qp_warp import QPBuffers, qp_struct
+from pcbf_gym.cbf.qp_warp import QPBuffers, QPSpec, qp_params
 from pcbf_gym.cbf.vessel_types import (
     VesselBatchResult,
     VesselResult,
@@ -35,11 +36,12 @@ from pcbf_gym.cbf.warp_interop import (
     batch_shape,
     check_device,
     export,
+    launch_stream,
     mask_as_uint8,
     wrap,
 )
 
-__all__ = ["WarpBuffers", "WarpVessel", "raise_on_nonfinite"]
+__all__ = ["WarpBuffers", "WarpVessel", "host_copy", "raise_on_nonfinite"]
 
 #: Threads per environment on CUDA (Warp runs a block as one thread on the CPU). One
 #: warp per env measured fastest on an H100 (``scripts/bench_filter.py --block-dim``).
@@ -75,6 +77,7 @@ class WarpBuffers:
     points_staging: wp.array | None
     mask_staging: wp.array | None
     u_ref_staging: wp.array | None
+    v0_staging: wp.array | None
 
     @cached_property
     def outputs(self) -> K.VesselOutputs:
@@ -104,6 +107,7 @@ class WarpBuffers:
             points_staging=z((b, n), wp.vec3) if gpu else None,
             mask_staging=z((b, n), wp.uint8) if gpu else None,
             u_ref_staging=z(b, wp.vec3) if gpu else None,
+            v0_staging=z(b, wp.vec3) if gpu else None,
         )
 
 
@@ -161,7 +165,7 @@ class WarpVessel:
         points: Any,
         mask: Any | None,
         check_count: Any,
-        qp: tuple[Any, wp.mat33, float, tuple] | None = None,
+        qp: tuple[QPSpec, Any, Any | None] | None = None,
     ) -> tuple[WarpBuffers, str]:
         """Wrap the inputs, launch the kernel, and return the buffers and input kind.
 
@@ -172,8 +176,11 @@ class WarpVessel:
                 It is applied to the valid points per env, as on the numpy backend;
                 only when the slot count ``N`` alone could break it are the kernel's
                 counts read back to the host for it.
-            qp: ``(u_ref (B, 3), W^-1, gamma, key)`` to fuse the closed-form QP (``key``: a
-                hashable of ``W^-1``'s values, for the launch cache), or None.
+            qp: ``(spec, u_ref (B, 3), velocity (B, 3) or None)`` to fuse the CBF-QP
+                (with the lag row of ``spec.lag_gain`` where a velocity is given), or None.
+
+        The launch goes on :func:`~pcbf_gym.cbf.warp_interop.launch_stream` of
+        ``points`` (torch's current stream for CUDA tensors).
         """
         kind, b, n = batch_shape(points)
         try:
@@ -190,22 +197,24 @@ class WarpVessel:
         else:
             m = wrap(mask_as_uint8(mask), wp.uint8, (b, n), self.device, "mask", buf.mask_staging)
             use_mask = 1
-        if qp is None:
-            u_ref, gamma, w_key = self._no_u, 0.0, ()
-        else:
-            u_ref = wrap(qp[0], wp.vec3, (b,), self.device, "u_ref", buf.u_ref_staging)
-            gamma, w_key = qp[2], qp[3]
-        key = (pts.ptr, pts.strides, m.ptr, m.strides, u_ref.ptr, b, n, gamma, w_key)
+        spec, u_ref, v0 = None, self._no_u, None
+        if qp is not None:
+            spec = qp[0]
+            u_ref = wrap(qp[1], wp.vec3, (b,), self.device, "u_ref", buf.u_ref_staging)
+            if qp[2] is not None:
+                v0 = wrap(qp[2], wp.vec3, (b,), self.device, "velocity", buf.v0_staging)
+        v0_ptr = None if v0 is None else v0.ptr
+        key = (pts.ptr, pts.strides, m.ptr, m.strides, u_ref.ptr, v0_ptr, b, n, spec)
         cmd = self._launches.get(key)
         if cmd is None:
             if len(self._launches) >= _MAX_CACHED_LAUNCHES:
                 self._launches.clear()
-            qp_params = qp_struct(u_ref, qp[1] if qp else wp.mat33(), gamma, int(qp is not None))
-            cmd = self._record_launch(buf, pts, m, use_mask, qp_params)
+            cmd = self._record_launch(buf, pts, m, use_mask, qp_params(spec, u_ref, v0))
             self._launches[key] = cmd
-        cmd.launch()
+        stream = launch_stream(points)
+        cmd.launch(stream=stream)
         if not counts_ok:
-            check_count(int(buf.count.numpy().max()))
+            check_count(int(host_copy(buf.count, stream).max()))
         return buf, kind
 
     def _record_launch(
@@ -231,7 +240,7 @@ class WarpVessel:
         if validate is None:
             validate = kind == "numpy"
         if validate:
-            raise_on_nonfinite(buf.status)
+            raise_on_nonfinite(buf.status, launch_stream(points))
         return self.result(buf, kind)
 
     def result(self, buf: WarpBuffers, kind: str) -> VesselBatchResult:
@@ -259,6 +268,22 @@ class WarpVessel:
         )
 
 
-def raise_on_nonfinite(status: wp.array) -> None:
-    """Raise ``ValueError`` naming the envs whose valid points were not finite."""
-    raise_on_status(status.numpy())
+def host_copy(arr: wp.array, stream: wp.Stream | None = None) -> np.ndarray:
+    """``arr`` on the host, after the work on ``stream`` (the launch's; None: Warp's).
+
+    ``wp.array.numpy`` copies on the CUDA default stream, which does not wait for a
+    non-blocking torch stream: that one is synchronised first.
+    """
+    if stream is not None:
+        wp.synchronize_stream(stream)
+    return arr.numpy()
+
+
+def raise_on_nonfinite(status: wp.array, stream: wp.Stream | None = None) -> None:
+    """Raise ``ValueError`` naming the envs whose valid points were not finite.
+
+    Args:
+        status: ``(B,)`` status codes on the device.
+        stream: The stream the kernel that wrote them ran on (None: Warp's).
+    """
+    raise_on_status(host_copy(status, stream))

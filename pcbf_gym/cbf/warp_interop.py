@@ -25,6 +25,7 @@ __all__ = [
     "check_device",
     "cpu_replay",
     "export",
+    "launch_stream",
     "mask_as_uint8",
     "wrap",
 ]
@@ -95,6 +96,32 @@ def array_kind(x: Any) -> str:
     if type(x).__module__.startswith("torch"):
         return "torch"
     return "numpy"
+
+
+#: Warp views of torch's CUDA streams, by (device index, stream handle): built once each.
+_TORCH_STREAMS: dict[tuple[int, int], wp.Stream] = {}
+#: Torch streams kept before the map starts over (a program uses a handful).
+_MAX_TORCH_STREAMS = 16
+
+
+def launch_stream(x: Any) -> wp.Stream | None:
+    """The stream for a launch on ``x``'s data: torch's current one for a CUDA tensor.
+
+    Warp work on a torch tensor then runs in order with the torch work around it (no
+    device-wide sync); for anything else, None (Warp's own stream; nothing on the CPU).
+    """
+    if array_kind(x) != "torch" or x.device.type != "cuda":
+        return None
+    import torch
+
+    ts = torch.cuda.current_stream(x.device)
+    key = (ts.device_index, ts.cuda_stream)
+    stream = _TORCH_STREAMS.get(key)
+    if stream is None:
+        if len(_TORCH_STREAMS) >= _MAX_TORCH_STREAMS:
+            _TORCH_STREAMS.clear()
+        stream = _TORCH_STREAMS[key] = wp.stream_from_torch(ts)
+    return stream
 
 
 def wrap(

@@ -185,7 +185,10 @@ def test_overflowing_gradient_never_passes_an_unsafe_action(bounded):
         a = np.array(a)
         u, info = qp.solve(u_ref, 0.5, a)
         assert np.isfinite(u).all() and info.status != "pass"
-        assert info.fallback, info
+        if bounded:  # the exact box solve scales the row by max |a_k|: solved, not a fallback
+            assert info.status == "box" and _holds_or_fallback(u, a, -1.0, False), info
+        else:
+            assert info.fallback, info
     u, active, fallback = CBFQP().solve_batch(
         np.tile(u_ref, (2, 1)), np.array([0.5, 0.25]), np.array([[-1e155, 0, 0], [-1.0, 0, 0]])
     )

@@ -1,8 +1,9 @@
 """Point-cloud control barrier functions and the CBF-QP safety filter.
 
 - :class:`Vessel`: the higher-order-ellipsoid point-cloud CBF (one cloud or a batch).
-- :class:`CBFQP`: the CBF-QP filter (closed form, or OSQP with bounds/extra constraints).
-- :class:`BatchSafetyFilter`: Vessel + closed-form QP for ``B`` environments at once.
+- :class:`CBFQP`: the CBF-QP filter (closed form, exact within bounds, or OSQP with extra
+  constraints).
+- :class:`BatchSafetyFilter`: Vessel + CBF-QP (bounds, lag row) for ``B`` environments.
 """
 
 from pcbf_gym.cbf.barrier import Barrier, BarrierResult

@@ -32,7 +32,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["box_fallback", "box_qp"]
+__all__ = ["FALLBACKS", "box_fallback", "box_qp"]
+
+#: The fallback actions of an infeasible CBF-QP (``CBFQPConfig.fallback``; the Warp
+#: kernels take the index).
+FALLBACKS = ("max_ascent", "zero")
 
 
 def box_fallback(

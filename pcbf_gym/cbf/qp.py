@@ -42,12 +42,11 @@ import osqp
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from pcbf_gym.cbf.box_qp import box_fallback, box_qp
+from pcbf_gym.cbf.box_qp import FALLBACKS, box_fallback, box_qp
 from pcbf_gym.utils.checks import finite_vector, integer, one_of, positive, require
 
 __all__ = ["CBFQP", "CBFQPConfig", "QPInfo", "closed_form", "lag_row"]
 
-FALLBACKS = ("max_ascent", "zero")
 METHODS = ("auto", "closed_form", "osqp")
 #: ``a^T W^-1 a`` below this counts as a zero gradient (no direction can raise h).
 _TINY = 1e-12

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from pcbf_gym.cbf.qp import FALLBACKS
+from pcbf_gym.cbf.box_qp import FALLBACKS
 from pcbf_gym.cbf.vessel_types import (
     STATUS_EMPTY,
     STATUS_INFEASIBLE,
@@ -41,7 +41,7 @@ class QPParams:
         bounded: 1 to solve within ``lower <= u <= upper`` (:func:`box_qp`), else 0.
         lower: Lower action bounds (used where ``bounded``).
         upper: Upper action bounds.
-        fallback: Index of ``CBFQPConfig.fallback`` in ``qp.FALLBACKS``.
+        fallback: Index of ``CBFQPConfig.fallback`` in ``box_qp.FALLBACKS``.
         lag_gain: The lag's mean gain over the hold for the lag row (:func:`lag_row`);
             0 for none.
         use_v0: 1 where ``v0`` holds the start velocities (the lag row), else 0.

@@ -15,7 +15,7 @@ from typing import Any
 import warp as wp
 
 import pcbf_gym.cbf.qp_kernels as K
-from pcbf_gym.cbf.qp import FALLBACKS
+from pcbf_gym.cbf.box_qp import FALLBACKS
 from pcbf_gym.cbf.warp_interop import SizeCache, array_kind, export, launch_stream, wrap
 
 __all__ = ["QPBuffers", "QPSpec", "WarpQP", "qp_params"]
@@ -30,7 +30,7 @@ class QPSpec:
         gamma: Class-K gain, 1/s.
         lower: ``(3,)`` lower action bounds, or None (unbounded).
         upper: ``(3,)`` upper action bounds, or None.
-        fallback: Index of ``CBFQPConfig.fallback`` in ``qp.FALLBACKS``.
+        fallback: Index of ``CBFQPConfig.fallback`` in ``box_qp.FALLBACKS``.
         lag_gain: The lag's mean gain over the hold (``qp.lag_row``), in ``[0, 1)``;
             0 for no lag.
     """

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import warp as wp
 from conftest import random_cloud
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize
 
@@ -161,6 +161,67 @@ def test_warp_box_qp_equals_numpy(probs, box, fallback):
             assert bool(fallback_w[i]) == fb[i] and bool(active_w[i]) == active[i]
         if bool(fallback_w[i]) == fb[i]:
             np.testing.assert_allclose(u_w[i], u[i], atol=1e-4)
+
+
+#: Magnitudes that underflow or overflow the steps of a naive solve (float64 and float32).
+EXTREME = st.sampled_from(
+    [0.0, 5e-324, -1e-310, 1e-300, -1e-39, 1e-20, 1.0, -3.0, 1e20, -1e38, 1e155, -1e300]
+)
+
+
+def _scaled_margin(a, u, b) -> tuple[float, float]:
+    """``(a . u - b) / max|a|`` and ``b / max|a|``, computed without overflow."""
+    size = np.abs(a).max()
+    if size == 0.0:
+        return -b, b
+    with np.errstate(over="ignore"):  # b / a subnormal size: an inf margin and tolerance
+        return (a / size) @ u - b / size, b / size
+
+
+def _clearly_feasible(a, b, lo, hi) -> bool:
+    """Whether the box's best ``a . u`` beats ``b`` by a margin (scaled by ``max|a|``)."""
+    if not np.isfinite(a).all() or b == -math.inf:
+        return b == -math.inf and np.isfinite(a).all()
+    best = np.where(a > 0, hi, lo)
+    margin, bn = _scaled_margin(a, best, b)
+    return margin > 1e-3 * (1.0 + abs(bn))
+
+
+@PROPERTY
+@given(
+    u_ref=st.lists(st.one_of(st.floats(-4.0, 4.0), st.sampled_from([1e30, -1e-30])), min_size=3,
+                   max_size=3),
+    a=st.lists(EXTREME, min_size=3, max_size=3),
+    h=st.one_of(H, st.sampled_from([1e-300, -1e-300, 1e30, -1e30])),
+    box=boxes(),
+)  # fmt: skip
+# a breakpoint beyond the float range (2 / 8.8e-309) beside a still component (a_1 = 0)
+@example(u_ref=[1.0, 2.0, 0.0], a=[-3.0, 0.0, 2.6e-308], h=0.0, box=(LO, HI))
+@example(u_ref=[1.0, 2.0, 0.0], a=[-3.0, 0.0, 2.6e-39], h=0.0, box=(LO, HI))  # float32's
+def test_extreme_values_give_a_finite_boxed_action_that_is_safe_or_flagged(u_ref, a, h, box):
+    u_ref, a, b = np.array(u_ref), np.array(a), _rhs(h, 2.0)
+    lo, hi = np.asarray(box[0]), np.asarray(box[1])
+    u, _, fallback = box_qp(u_ref, a, b, np.ones(3), lo, hi)
+    assert np.isfinite(u).all() and (u >= lo).all() and (u <= hi).all()
+    assert not (fallback and _clearly_feasible(a, b, lo, hi))
+    if not fallback and b != -math.inf:
+        margin, bn = _scaled_margin(a, u, b)
+        assert margin >= -1e-9 * (1.0 + abs(bn))
+    qp = CBFQP(lower=box[0], upper=box[1], weights=(1.0, 1.0, 1.0))
+    with np.errstate(over="ignore"):
+        f32 = [np.array(x, np.float32).reshape(1, -1) for x in (u_ref, a)]
+        h32 = np.array([h], np.float32)
+    args = [wp.array(f32[0], dtype=wp.vec3), wp.array(h32), wp.array(f32[1], dtype=wp.vec3)]
+    u_w, _, fallback_w = (x.numpy()[0] for x in qp.solve_batch(*args))
+    assert np.isfinite(u_w).all()
+    assert (u_w >= lo.astype(np.float32)).all() and (u_w <= hi.astype(np.float32)).all()
+    a32 = f32[1][0].astype(np.float64)
+    b32 = -2.0 * float(h32[0])
+    if np.isfinite(f32[0]).all() and not np.isnan(b32):
+        assert not (fallback_w and _clearly_feasible(a32, b32, lo, hi))
+    if not fallback_w and h32[0] != np.inf:
+        margin, bn = _scaled_margin(a32, u_w.astype(np.float64), b32)
+        assert margin >= -1e-5 * (1.0 + abs(bn) + np.abs(u_w).max())
 
 
 def _clouds(rng, b, n):

@@ -12,9 +12,11 @@ linearly between the two values of ``lam`` where it meets its bounds, which give
 most ``2 m`` breakpoints (``u_ref`` may lie outside the box, so some are at ``0``). The
 answer is the smallest ``lam`` with ``f(lam) = b``: no breakpoint lies strictly between
 the largest one with ``f < b`` and the smallest one with ``f >= b``, so ``f`` is linear
-there and one interpolation finds ``lam`` (no sort needed). If even the box's best
-``max_{box} a . u`` stays below ``b``, or an intermediate is not finite, the problem is
-infeasible and the documented fallback (:func:`box_fallback`) is returned, flagged.
+there and one interpolation between the two finds ``u`` (no sort needed; ``u`` is
+interpolated, not ``lam``, so that ``a . u = b`` holds up to rounding even where
+``u_ref`` lies far outside the box). If even the box's best ``max_{box} a . u`` stays
+below ``b``, or an intermediate is not finite, the problem is infeasible and the
+documented fallback (:func:`box_fallback`) is returned, flagged.
 
 ``a`` and ``b`` are divided by ``max_k |a_k|`` first: the problem is unchanged and no
 product overflows for a large gradient (the float32 Warp statement,
@@ -58,6 +60,10 @@ def box_fallback(
     if mode == "zero":
         return np.broadcast_to(zero, np.shape(a)).copy()
     return np.where(a > 0, upper, np.where(a < 0, lower, zero))
+
+
+#: The largest breakpoint kept (float64's largest finite number).
+_T_MAX = float(np.finfo(np.float64).max)
 
 
 def _dot(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -106,23 +112,33 @@ def box_qp(
         f0 = _dot(an, u0)
         holds0 = f0 >= bn
         inside = ((u_ref >= lo) & (u_ref <= hi)).all(axis=-1)
-        # The breakpoints: where each moving component meets its two bounds (>= 0).
+        # The breakpoints: where each moving component meets its two bounds, in
+        # [0, T_MAX] (one beyond the float range is never reached: T_MAX is merely one
+        # more point where f is evaluated, and t * 0 stays 0 for the still components),
+        # after lam = 0 itself; u(t) and f(t) at each.
         d = an * w_inv
         moving = d != 0.0
         t = (np.stack((lo, hi)) - u_ref[..., None, :]) / np.where(moving, d, 1.0)[..., None, :]
-        t = np.where(moving[..., None, :], np.maximum(t, 0.0), 0.0)
-        t = t.reshape(*t.shape[:-2], -1)
+        t = np.where(moving[..., None, :], np.clip(t, 0.0, _T_MAX), 0.0)
+        t = np.concatenate((np.zeros_like(bn)[..., None], t.reshape(*t.shape[:-2], -1)), -1)
         u_t = np.clip(u_ref[..., None, :] + t[..., None] * d[..., None, :], lo, hi)
-        ft = _dot(an[..., None, :], u_t)
-        reach = ft >= bn[..., None]
-        t_hi = np.where(reach, t, np.inf).min(axis=-1)
-        f_hi = np.where(reach, ft, np.inf).min(axis=-1)
-        t_lo = np.where(reach, 0.0, t).max(axis=-1)
-        f_lo = np.maximum(np.where(reach, -np.inf, ft).max(axis=-1), f0)
-        frac = np.clip((bn - f_lo) / (f_hi - f_lo), 0.0, 1.0)
-        # No breakpoint reaching b (rounding at the box's best): the last one, the corner.
-        lam = np.where(t_hi < np.inf, t_lo + frac * (t_hi - t_lo), t.max(axis=-1))
-        u = np.where(holds0[..., None], u0, np.clip(u_ref + lam[..., None] * d, lo, hi))
+        f_t = _dot(an[..., None, :], u_t)
+        reach = f_t >= bn[..., None]
+        # the segment: the last point below bn (lam = 0 at least) and the first at or above
+        i_lo = np.where(reach, -1.0, t).argmax(axis=-1)[..., None]
+        i_hi = np.where(reach, t, np.inf).argmin(axis=-1)[..., None]
+        f_lo = np.take_along_axis(f_t, i_lo, -1)
+        f_hi = np.take_along_axis(f_t, i_hi, -1)
+        u_lo = np.take_along_axis(u_t, i_lo[..., None], -2)[..., 0, :]
+        u_hi = np.take_along_axis(u_t, i_hi[..., None], -2)[..., 0, :]
+        # u is linear in lam between them: interpolating u (not lam, whose product with
+        # d cancels badly for a far u_ref) meets an . u = bn by construction
+        frac = np.clip((bn[..., None] - f_lo) / (f_hi - f_lo), 0.0, 1.0)
+        u_row = np.clip(u_lo + frac * (u_hi - u_lo), lo, hi)
+        # no point reaching bn (rounding at the box's best): the best corner itself
+        corner = np.where(d > 0.0, hi, np.where(d < 0.0, lo, u0))
+        u_row = np.where(reach.any(axis=-1)[..., None], u_row, corner)
+        u = np.where(holds0[..., None], u0, u_row)
         box_max = np.maximum(an * lo, an * hi).sum(axis=-1)
         infeasible = ~(holds0 | (box_max >= bn)) | ~np.isfinite(u).all(axis=-1)
     u = np.where(infeasible[..., None], box_fallback(a, lo, hi, fallback), u)

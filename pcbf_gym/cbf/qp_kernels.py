@@ -25,6 +25,8 @@ from pcbf_gym.cbf.vessel_types import (
 
 #: ``a^T W^-1 a`` at or below this counts as a zero gradient (``qp._TINY`` in numpy).
 _TINY = wp.constant(1.0e-12)
+#: The largest breakpoint kept (float32's largest finite number; ``box_qp._T_MAX``).
+_T_MAX = wp.constant(3.4028234663852886e38)
 #: ``QPParams.fallback`` of ``CBFQPConfig.fallback == "zero"`` (an index of ``FALLBACKS``).
 FALLBACK_ZERO = wp.constant(FALLBACKS.index("zero"))
 
@@ -157,33 +159,43 @@ def box_qp(u_ref: wp.vec3, a: wp.vec3, b: float, w_inv: wp.vec3, lower: wp.vec3,
         box_max += wp.max(an[k] * lower[k], an[k] * upper[k])
     if not box_max >= bn:
         return u0, 2
-    # Breakpoints: where a moving component meets a bound. f(lam) = an . u(lam) is
-    # nondecreasing, so the root lies between the last one below bn and the first one
-    # at or above it, where f is linear.
+    # Breakpoints: where a moving component meets a bound (in [0, T_MAX], as in numpy).
+    # f(lam) = an . u(lam) is nondecreasing, so the root lies between the last one below
+    # bn (lam = 0 at least) and the first one at or above it, where u is linear in lam.
     d = wp.cw_mul(an, w_inv)
     t_lo = float(0.0)
     f_lo = float(f0)
+    u_lo = u0
     t_hi = float(wp.inf)
-    f_hi = float(wp.inf)
-    t_max = float(0.0)
+    f_hi = float(0.0)
+    u_hi = u0
     for k in range(3):
         if d[k] != 0.0:
             for j in range(2):
                 bound = wp.where(j == 0, lower[k], upper[k])
-                t = wp.max((bound - u_ref[k]) / d[k], 0.0)
-                f = wp.dot(an, clip3(u_ref + t * d, lower, upper))
-                t_max = wp.max(t_max, t)
+                t = wp.clamp((bound - u_ref[k]) / d[k], 0.0, _T_MAX)
+                u_t = clip3(u_ref + t * d, lower, upper)
+                f = wp.dot(an, u_t)
                 if f >= bn:
-                    t_hi = wp.min(t_hi, t)
-                    f_hi = wp.min(f_hi, f)
-                else:
-                    t_lo = wp.max(t_lo, t)
-                    f_lo = wp.max(f_lo, f)
-    # no breakpoint reaching bn (rounding at the box's best): the last one, the corner
-    lam = t_max
-    if t_hi < wp.inf:
-        lam = t_lo + wp.clamp((bn - f_lo) / (f_hi - f_lo), 0.0, 1.0) * (t_hi - t_lo)
-    u = clip3(u_ref + lam * d, lower, upper)
+                    if t < t_hi:
+                        t_hi = t
+                        f_hi = f
+                        u_hi = u_t
+                elif t > t_lo:
+                    t_lo = t
+                    f_lo = f
+                    u_lo = u_t
+    if t_hi == wp.inf:  # no point reaching bn (rounding at the box's best): the corner
+        u = u0
+        for k in range(3):
+            if d[k] > 0.0:
+                u[k] = upper[k]
+            elif d[k] < 0.0:
+                u[k] = lower[k]
+        return u, 1
+    # interpolate u, not lam: a . u = bn holds by construction (see box_qp's numpy)
+    frac = wp.clamp((bn - f_lo) / (f_hi - f_lo), 0.0, 1.0)
+    u = clip3(u_lo + frac * (u_hi - u_lo), lower, upper)
     if not all_finite(u):
         return u0, 2
     return u, 1

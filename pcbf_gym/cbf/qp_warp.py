@@ -166,12 +166,14 @@ class WarpQP:
         qp = qp_params(self._spec, wrap(u_ref, wp.vec3, (b,), device, "u_ref", None))
         h_arr = wrap(h, wp.float32, (b,), device, "h", None)
         grad_arr = wrap(grad, wp.vec3, (b,), device, "grad", None)
-        wp.launch(
-            K.qp_kernel,
-            dim=b,
-            inputs=[h_arr, grad_arr, qp, buf.outputs, status],
-            device=device,
-            stream=launch_stream(u_ref),
-        )
+        stream = launch_stream(u_ref)
+        with wp.ScopedStream(stream, sync_enter=False):
+            wp.launch(
+                K.qp_kernel,
+                dim=b,
+                inputs=[h_arr, grad_arr, qp, buf.outputs, status],
+                device=device,
+                stream=stream,
+            )
         v = self._views
         return export(buf.u, kind, v), export(buf.active, kind, v), export(buf.fallback, kind, v)

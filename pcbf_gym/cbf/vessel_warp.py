@@ -190,6 +190,24 @@ class WarpVessel:
             if mask is None:
                 raise
             counts_ok = False
+        stream = launch_stream(points)
+        # staging copies of host input go on the launch's stream too (None: a no-op)
+        with wp.ScopedStream(stream, sync_enter=False):
+            buf = self._launch(points, mask, b, n, qp, stream)
+        if not counts_ok:
+            check_count(int(host_copy(buf.count, stream).max()))
+        return buf, kind
+
+    def _launch(
+        self,
+        points: Any,
+        mask: Any | None,
+        b: int,
+        n: int,
+        qp: tuple[QPSpec, Any, Any | None] | None,
+        stream: wp.Stream | None,
+    ) -> WarpBuffers:
+        """Wrap the inputs and launch on ``stream`` (recorded once per input layout)."""
         buf = self.buffers(b, n)
         pts = wrap(points, wp.vec3, (b, n), self.device, "points_b", buf.points_staging)
         if mask is None:
@@ -211,11 +229,8 @@ class WarpVessel:
                 self._launches.clear()
             cmd = self._record_launch(buf, pts, m, use_mask, qp_params(spec, u_ref, v0))
             self._launches[key] = cmd
-        stream = launch_stream(points)
         cmd.launch(stream=stream)
-        if not counts_ok:
-            check_count(int(host_copy(buf.count, stream).max()))
-        return buf, kind
+        return buf
 
     def _record_launch(
         self, buf: WarpBuffers, pts: wp.array, m: wp.array, use_mask: int, qp: K.QPParams

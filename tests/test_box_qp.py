@@ -343,21 +343,36 @@ def test_batch_filter_rejects_what_it_cannot_solve():
         filt(pts, u, velocity=torch.zeros((3, 3)))
 
 
-@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs CUDA")
-def test_launches_go_on_torchs_current_stream(rng):
+def _cuda_available() -> bool:
+    import torch
+
+    return torch.cuda.is_available() and wp.is_cuda_available()
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not _cuda_available(), reason="needs a CUDA device (torch and Warp)")
+def test_cuda_filter_runs_on_torchs_stream_without_host_syncs_and_matches_the_cpu(rng):
     import torch
 
     b, n = 64, 128
     p, mask = _clouds(rng, b, n)
-    u_ref = rng.normal(size=(b, 3)).astype(np.float32)
-    filt = BatchSafetyFilter(Vessel(backend="warp", device="cuda:0"), CBFQP(lower=LO, upper=HI))
-    ref = filt(p, u_ref, mask)
-    ref_u = np.array(ref.u)
-    stream = torch.cuda.Stream()
-    with torch.cuda.stream(stream):
-        # inputs made on the side stream: a launch on Warp's stream could run before them
-        t = [torch.tensor(x, device="cuda") for x in (p, u_ref, mask)]
-        res = filt(t[0], t[1] * 1.0, t[2], validate=True)
-        u = res.u.clone()
-    stream.synchronize()
-    np.testing.assert_allclose(u.cpu().numpy(), ref_u, atol=1e-5)
+    u_ref = (rng.normal(size=(b, 3)) * 1.5).astype(np.float32)
+    v0 = rng.normal(size=(b, 3)).astype(np.float32)
+    qp = CBFQP(lower=LO, upper=HI)
+    cpu = BatchSafetyFilter(Vessel(backend="warp"), qp, lag_gain=0.3)
+    ref = cpu(*(torch.tensor(x) for x in (p, u_ref, mask)), velocity=torch.tensor(v0))
+    filt = BatchSafetyFilter(Vessel(backend="warp", device="cuda:0"), qp, lag_gain=0.3)
+    t = [torch.tensor(x, device="cuda") for x in (p, u_ref, mask, v0)]
+    filt(t[0], t[1], t[2], velocity=t[3])  # allocates, records, builds the views
+    side = torch.cuda.Stream()
+    side.wait_stream(torch.cuda.current_stream())
+    with torch.cuda.stream(side), forbid_host_sync():
+        # inputs written on the side stream just before: a launch on another stream
+        # could read them before they are there
+        u_in, v_in = t[1] * 1.0, t[3] * 1.0
+        res = filt(t[0], u_in, t[2], velocity=v_in)
+        u, fallback = res.u.clone(), res.fallback.clone()
+    side.synchronize()
+    np.testing.assert_allclose(u.cpu().numpy(), ref.u.numpy(), atol=1e-4)
+    np.testing.assert_array_equal(fallback.cpu().numpy(), ref.fallback.numpy())
+    assert ref.fallback[1] == 1

@@ -94,6 +94,9 @@ def test_box_qp_equals_osqp(p):
     w_inv = 1.0 / np.asarray(p["w"])
     u, active, fallback = box_qp(u_ref, a, b, w_inv, p["lower"], p["upper"], p["fallback"])
     assert isinstance(active, bool) and isinstance(fallback, bool)
+    batched = box_qp(u_ref[None], a[None], [b], w_inv, p["lower"], p["upper"], p["fallback"])
+    np.testing.assert_allclose(batched[0][0], u, rtol=0, atol=1e-12)
+    assert (batched[1][0], batched[2][0]) == (active, fallback)
     assert np.isfinite(u).all()
     assert (u >= np.asarray(p["lower"])).all() and (u <= np.asarray(p["upper"])).all()
     assert active == info.active
@@ -121,6 +124,7 @@ def test_box_qp_equals_osqp(p):
 
 
 def test_box_qp_batch_equals_one_by_one(rng):
+    """The array statement (B problems) and the scalar one (1 problem) agree."""
     b = 500
     u_ref = rng.normal(size=(b, 3)) * 2.0
     a = rng.normal(size=(b, 3)) * (rng.random((b, 3)) > 0.2)
@@ -130,8 +134,8 @@ def test_box_qp_batch_equals_one_by_one(rng):
     u, active, fallback = box_qp(u_ref, a, rhs, w_inv, LO, HI)
     assert u.shape == (b, 3) and active.dtype == bool and fallback.dtype == bool
     for i in range(b):
-        ui, ai, fi = box_qp(u_ref[i], a[i], rhs[i], w_inv, LO, HI)
-        np.testing.assert_array_equal(u[i], ui)
+        ui, ai, fi = box_qp(u_ref[i], a[i], rhs[i], w_inv, LO, HI)  # the scalar path
+        np.testing.assert_allclose(u[i], ui, rtol=0, atol=1e-12)
         assert (active[i], fallback[i]) == (ai, fi)
     assert fallback.any() and (active & ~fallback).any() and (~active).any()
 

@@ -29,6 +29,7 @@ uses it for bounds with a diagonal ``W`` and no extra rows.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -101,8 +102,10 @@ def box_qp(
     """
     u_ref = np.asarray(u_ref, dtype=np.float64)
     a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
     lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    if a.ndim == 1:
+        return _one(u_ref, a, float(b), np.asarray(w_inv, dtype=np.float64), lo, hi, fallback)
+    b = np.asarray(b, dtype=np.float64)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         size = np.abs(a).max(axis=-1)
         scale = np.where(size > 0.0, size, 1.0)  # a = 0: the row reads 0 >= b
@@ -142,7 +145,63 @@ def box_qp(
         box_max = np.maximum(an * lo, an * hi).sum(axis=-1)
         infeasible = ~(holds0 | (box_max >= bn)) | ~np.isfinite(u).all(axis=-1)
     u = np.where(infeasible[..., None], box_fallback(a, lo, hi, fallback), u)
-    active = ~(inside & holds0)
-    if a.ndim == 1:
-        return u, bool(active), bool(infeasible)
-    return u, active, infeasible
+    return u, ~(inside & holds0), infeasible
+
+
+def _one(
+    u_ref: NDArray[np.float64],
+    a: NDArray[np.float64],
+    b: float,
+    w_inv: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    fallback: str,
+) -> tuple[NDArray[np.float64], bool, bool]:
+    """:func:`box_qp` for one problem, in Python floats (~10x faster than the array ops).
+
+    The same steps as the batched statement and as ``qp_kernels.box_qp`` (the tests
+    check all three agree): scale, ``u(0)``, the box's best, then the segment search.
+    """
+    ur, lo_, hi_ = u_ref.tolist(), lo.tolist(), hi.tolist()
+    size = float(np.abs(a).max())
+    an = (a / size if size > 0.0 else a).tolist()
+    bn = b / size if size > 0.0 else b
+    u0 = _clip1(ur, lo_, hi_)
+    f0 = _dot1(an, u0)
+    if f0 >= bn:
+        return np.array(u0), u0 != ur, False
+    box_max = sum(max(x * lk, x * hk) for x, lk, hk in zip(an, lo_, hi_, strict=True))
+    if not box_max >= bn:
+        return box_fallback(a, lo, hi, fallback), True, True
+    d = [x * w for x, w in zip(an, w_inv.tolist(), strict=True)]
+    t_lo, f_lo, u_lo = 0.0, f0, u0
+    t_hi, f_hi, u_hi = math.inf, 0.0, u0
+    for k, dk in enumerate(d):
+        if dk == 0.0:
+            continue
+        for bound in (lo_[k], hi_[k]):
+            t = min(max((bound - ur[k]) / dk, 0.0), _T_MAX)
+            u_t = _clip1([x + t * y for x, y in zip(ur, d, strict=True)], lo_, hi_)
+            f = _dot1(an, u_t)
+            if f >= bn:
+                if t < t_hi:
+                    t_hi, f_hi, u_hi = t, f, u_t
+            elif t > t_lo:
+                t_lo, f_lo, u_lo = t, f, u_t
+    if t_hi == math.inf:  # no point reaching bn (rounding at the box's best): the corner
+        corner = zip(u0, d, lo_, hi_, strict=True)
+        u = [hk if dk > 0.0 else lk if dk < 0.0 else x for x, dk, lk, hk in corner]
+        return np.array(u), True, False
+    frac = min(max((bn - f_lo) / (f_hi - f_lo), 0.0), 1.0)
+    u = _clip1([x + frac * (y - x) for x, y in zip(u_lo, u_hi, strict=True)], lo_, hi_)
+    if not all(map(math.isfinite, u)):
+        return box_fallback(a, lo, hi, fallback), True, True
+    return np.array(u), True, False
+
+
+def _dot1(x: list[float], y: list[float]) -> float:
+    return sum(p * q for p, q in zip(x, y, strict=True))
+
+
+def _clip1(u: list[float], lo: list[float], hi: list[float]) -> list[float]:
+    return [min(max(x, lk), hk) for x, lk, hk in zip(u, lo, hi, strict=True)]

@@ -271,7 +271,7 @@ class WarpVessel:
         if p.shape[0] == 0:
             return empty_result()
         buf, _ = self.launch(p[None], None, check_count)
-        raise_on_nonfinite(buf.status)
+        raise_on_nonfinite(buf.status, launch_stream(p))  # syncs the launch's stream
         twist = buf.twist.numpy()[0].astype(np.float64)
         return VesselResult(
             float(buf.h.numpy()[0]),

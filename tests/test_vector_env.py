@@ -372,5 +372,6 @@ def test_cuda_env_matches_cpu_env(mode):
             np.testing.assert_allclose(og[k].cpu().numpy(), oc[k].numpy(), atol=1e-4)
         np.testing.assert_allclose(rg.cpu().numpy(), rc.numpy(), atol=1e-4)
         assert torch.equal(tg.cpu(), tc) and torch.equal(trg.cpu(), trc)
-        np.testing.assert_allclose(ig["safety"]["u_safe"], ic["safety"]["u_safe"], atol=1e-4)
+        np.testing.assert_allclose(ig["safety"]["u_safe"].cpu().numpy(),
+                                   ic["safety"]["u_safe"].numpy(), atol=1e-4)  # fmt: skip
         assert not bool(ic["collision"].any()) and not bool(ig["collision"].cpu().any())

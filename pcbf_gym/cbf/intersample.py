@@ -55,6 +55,7 @@ from numpy.typing import NDArray
 
 import pcbf_gym.cbf.vessel_math as vessel_math
 from pcbf_gym.cbf.barrier import Barrier
+from pcbf_gym.cbf.qp import lag_row
 from pcbf_gym.cbf.vessel import Vessel
 from pcbf_gym.config import Config, NonNegative, Positive, PositiveInt
 from pcbf_gym.robots.kinematic import hold_poses, lag_gains
@@ -378,11 +379,8 @@ class HoldCheck:
         """
         if self.tau == 0.0 or velocity_b is None:
             return h, grad
-        g = self._lag_gain
-        a = np.asarray(grad, dtype=np.float64)
-        rate = np.einsum("...i,...i->...", a, np.asarray(velocity_b, np.float64))
-        h_eff = np.asarray(h, np.float64) + (g / positive("gamma", gamma)) * rate
-        return (float(h_eff) if h_eff.ndim == 0 else h_eff), (1.0 - g) * a
+        h_eff, grad_eff = lag_row(h, grad, velocity_b, self._lag_gain, positive("gamma", gamma))
+        return (float(h_eff) if h_eff.ndim == 0 else h_eff), grad_eff
 
     def bound(self, h0: Any) -> NDArray[np.float64]:
         """``(B,)`` least ``h`` allowed over a hold that starts at ``h0`` (``(B,)``).

@@ -42,7 +42,14 @@ from numpy.typing import NDArray
 import pcbf_gym.cbf.intersample_kernels as HK
 from pcbf_gym.cbf.intersample import HoldCheck, HoldResult
 from pcbf_gym.cbf.vessel import Vessel
-from pcbf_gym.cbf.warp_interop import SizeCache, array_kind, batch_shape, mask_as_uint8, wrap
+from pcbf_gym.cbf.warp_interop import (
+    SizeCache,
+    array_kind,
+    batch_shape,
+    launch_stream,
+    mask_as_uint8,
+    wrap,
+)
 from pcbf_gym.robots.kinematic import lag_gains
 from pcbf_gym.robots.kinematic_kernels import HoldMotion
 from pcbf_gym.utils.arrays import host_array
@@ -176,7 +183,6 @@ class DeviceHoldCheck:
         self._secure_buffers: SizeCache[_SecureBuffers] = SizeCache(
             lambda key: _SecureBuffers.allocate(*key), lambda: None
         )
-        self._streams: dict[int, wp.Stream] = {}
 
     def __repr__(self) -> str:
         return f"DeviceHoldCheck({self.hold!r}, device={self.device!r})"
@@ -193,18 +199,6 @@ class DeviceHoldCheck:
             return pts, self._no_mask, 0
         m = wrap(mask_as_uint8(mask), wp.uint8, (b, n), self.device, "mask", buf.mask_staging)
         return pts, m, 1
-
-    def _stream(self, x: Any) -> wp.Stream | None:
-        """Torch's current stream of a CUDA tensor ``x`` as a Warp stream (None otherwise)."""
-        if not self._gpu or array_kind(x) != "torch":
-            return None
-        import torch
-
-        ts = torch.cuda.current_stream(x.device)
-        stream = self._streams.get(ts.cuda_stream)
-        if stream is None:
-            stream = self._streams[ts.cuda_stream] = wp.stream_from_torch(ts)
-        return stream
 
     # ------------------------------------------------------------------ evaluation
     def hold_h(
@@ -231,7 +225,7 @@ class DeviceHoldCheck:
             return np.full((b, self.hold.n), np.inf)
         buf = self._hold_buffer(b, n)
         pts, m, use_mask = self._cloud(points_b, mask, buf)
-        with wp.ScopedStream(self._stream(points_b)):  # torch's, where the clouds are
+        with wp.ScopedStream(launch_stream(points_b)):  # torch's, where the clouds are
             buf.commands.assign(u)
             buf.velocities.assign(v0)
             poses = (buf.commands, buf.velocities, self._params.motion)
@@ -315,7 +309,7 @@ class DeviceHoldCheck:
         pts = _from_torch(points_b, wp.vec3, "points_b")
         m = self._no_mask if mask is None else _from_torch(mask.view(torch.uint8), wp.uint8, "mask")
         use_mask, use_grad = int(mask is not None), int(grad is not None)
-        self._launch(buf, pts, m, use_mask, use_grad, self._stream(points_b))
+        self._launch(buf, pts, m, use_mask, use_grad, launch_stream(points_b))
         return DeviceHoldResult(
             views["u"].clone(),
             views["h_hold_min"].clone(),

@@ -164,26 +164,30 @@ def closed_form(
     if a.ndim == 1:  # one problem: ndarray.dot and floats, ~5x faster than the array ops
         if b == -math.inf:
             return u_ref, False, False
-        viol = b - (float(a.dot(u_ref)) if a_dot_u is None else a_dot_u)
+        s = float(a.dot(u_ref)) if a_dot_u is None else a_dot_u
+        viol = b - s
         if viol <= 0:
             return u_ref, False, False
         w_a = w_inv.dot(a)
         denom = float(a.dot(w_a))
         if not _TINY < denom < math.inf or viol == math.inf:  # NaN viol: NaN w_a below
             return u_ref, True, True
-        w_a *= viol / denom
-        w_a += u_ref
-        if not math.isfinite(w_a.sum()):
+        # u_ref's component along W^-1 a removed first, then b's added: where b is tiny
+        # next to a.u_ref, (b - a.u_ref) / denom would round b away
+        u = u_ref - (s / denom) * w_a + (b / denom) * w_a
+        if not math.isfinite(u.sum()):
             return u_ref, True, True
-        return w_a, True, False
+        return u, True, False
     with np.errstate(over="ignore", invalid="ignore"):
         w_a = a @ w_inv.T
         viol = b - np.einsum("...i,...i->...", a, u_ref)
         active = (viol > 0) | (np.isnan(viol) & (b > -np.inf))
         denom = np.einsum("...i,...i->...", a, w_a)
         solvable = active & (denom > _TINY) & (denom < np.inf)
-        scale = np.where(solvable, viol / np.where(solvable, denom, 1.0), 0.0)
-        u = u_ref + scale[..., None] * w_a
+        d = np.where(solvable, denom, 1.0)
+        along = np.where(solvable, np.einsum("...i,...i->...", a, u_ref) / d, 0.0)
+        rhs = np.where(solvable, np.where(np.isfinite(b), b, 0.0) / d, 0.0)
+        u = u_ref - along[..., None] * w_a + rhs[..., None] * w_a
         solvable &= np.isfinite(u).all(axis=-1)
     u = np.where(solvable[..., None], u, u_ref)
     return u, active, active & ~solvable
@@ -194,9 +198,9 @@ def lag_row(h: Any, grad: Any, velocity: Any, gain: float, gamma: float) -> tupl
 
     Over a hold the lagged velocity's mean is ``(1 - g) u + g v0`` (``g``: the lag's mean
     gain over the hold, ``v0``: the velocity at its start); imposing the CBF condition
-    on it is the row ``(1 - g) Lg h . u >= -gamma (h + (g / gamma) Lg h . v0)``. The same
-    statement as :meth:`pcbf_gym.cbf.intersample.HoldCheck.lag_constraint` (which the
-    tests compare), for a given gain; ``qp_kernels.lag_row`` is the Warp one.
+    on it is the row ``(1 - g) Lg h . u >= -gamma (h + (g / gamma) Lg h . v0)``
+    (:meth:`pcbf_gym.cbf.intersample.HoldCheck.lag_constraint` applies it with the hold's
+    gain); ``qp_kernels.lag_row`` is the Warp statement.
 
     Args:
         h: ``(...,)`` barrier values (``+inf`` stays ``+inf``).

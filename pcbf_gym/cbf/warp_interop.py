@@ -75,7 +75,10 @@ class SizeCache(Generic[V]):
         return self._lru.get(key, lambda: self._build(key))
 
 
-_STREAMS: dict[int, wp.Stream] = {}
+#: Warp handles of torch streams, by (device index, stream handle); bounded, since a
+#: program may create streams freely.
+_TORCH_STREAMS: dict[tuple[int, int], wp.Stream] = {}
+_MAX_TORCH_STREAMS = 16
 
 
 def torch_stream(device: Any) -> wp.Stream | None:
@@ -94,10 +97,13 @@ def torch_stream(device: Any) -> wp.Stream | None:
     dev = torch.device(device)
     if dev.type != "cuda":
         return None
-    current = torch.cuda.current_stream(dev)
-    stream = _STREAMS.get(current.cuda_stream)
+    ts = torch.cuda.current_stream(dev)
+    key = (ts.device_index, ts.cuda_stream)
+    stream = _TORCH_STREAMS.get(key)
     if stream is None:
-        stream = _STREAMS[current.cuda_stream] = wp.stream_from_torch(current)
+        if len(_TORCH_STREAMS) >= _MAX_TORCH_STREAMS:
+            _TORCH_STREAMS.clear()
+        stream = _TORCH_STREAMS[key] = wp.stream_from_torch(ts)
     return stream
 
 
@@ -125,12 +131,6 @@ def array_kind(x: Any) -> str:
     return "numpy"
 
 
-#: Warp views of torch's CUDA streams, by (device index, stream handle): built once each.
-_TORCH_STREAMS: dict[tuple[int, int], wp.Stream] = {}
-#: Torch streams kept before the map starts over (a program uses a handful).
-_MAX_TORCH_STREAMS = 16
-
-
 def launch_stream(x: Any) -> wp.Stream | None:
     """The stream for a launch on ``x``'s data: torch's current one for a CUDA tensor.
 
@@ -139,16 +139,7 @@ def launch_stream(x: Any) -> wp.Stream | None:
     """
     if array_kind(x) != "torch" or x.device.type != "cuda":
         return None
-    import torch
-
-    ts = torch.cuda.current_stream(x.device)
-    key = (ts.device_index, ts.cuda_stream)
-    stream = _TORCH_STREAMS.get(key)
-    if stream is None:
-        if len(_TORCH_STREAMS) >= _MAX_TORCH_STREAMS:
-            _TORCH_STREAMS.clear()
-        stream = _TORCH_STREAMS[key] = wp.stream_from_torch(ts)
-    return stream
+    return torch_stream(x.device)
 
 
 def wrap(

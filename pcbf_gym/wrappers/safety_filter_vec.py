@@ -1,21 +1,26 @@
 """``VesselSafetyFilterVec``: the safety filter for a Gymnasium vector env, in one batch.
 
 All ``B`` clouds go through one :class:`~pcbf_gym.cbf.BatchSafetyFilter` call (numpy,
-or the fused Warp kernel with ``backend="warp"``); envs whose closed-form action leaves
-the action box are re-solved exactly, one by one, by the bounded
-:class:`~pcbf_gym.cbf.CBFQP` (so the result equals :class:`VesselSafetyFilter` per env).
+or the fused Warp kernel with ``backend="warp"``) that solves every env's bounded
+CBF-QP exactly (box bounds and the CBF row, with the lag-aware row where the env
+declares a lag), so the result equals :class:`VesselSafetyFilter` per env.
 
 Clouds come from the batched observation (``cloud_source="obs"``: ``obs["points"]``
 ``(B, N, 3)`` with ``obs["mask"]`` ``(B, N)``) or from ``info["points_b"]`` (one cloud
 per env, padded into a batch); the config's ``range_margin`` shortens their rays as in
 :class:`~pcbf_gym.wrappers.VesselSafetyFilter` (the same formula on the padded batch).
-``info["safety"]`` holds ``(B,)`` arrays: ``h``, ``intervened``, ``fallback``,
-``intervention``, ``fault`` (str per env, as
-:class:`~pcbf_gym.wrappers.VesselSafetyFilter`'s), and ``(B, 3)`` ``u_ref``, ``u_safe``
-(after the ``fault.policy``); with the inter-sample check (on by default, as in
-:class:`VesselSafetyFilter`: all envs' holds in one vectorised evaluation, the Warp
-Vessel's batch on ``backend="warp"``) also ``h_hold_min`` ``(B,)`` and ``hold_status``
-``(B,)`` str.
+
+**Two paths.** Over a numpy env (or ``backend="numpy"``) the filter works on host
+arrays and ``info["safety"]`` holds ``(B,)`` numpy arrays: ``h``, ``intervened``,
+``fallback``, ``intervention``, ``fault`` (str per env, as
+:class:`~pcbf_gym.wrappers.VesselSafetyFilter`'s), ``(B, 3)`` ``u_ref``, ``u_safe``
+(after the ``fault.policy``) and, with the inter-sample check (on by default: all envs'
+holds in one vectorised evaluation), ``h_hold_min`` and ``hold_status`` (str). With
+``backend="warp"`` over a device-batched env that returns torch tensors
+(:class:`~pcbf_gym.vector.Go2NavVecEnv`, CPU or CUDA) every step stays on the env's
+device (:mod:`pcbf_gym.wrappers.safety_filter_device`): ``info["safety"]`` then holds
+tensors there, ``fault`` and ``hold_status`` as int8 codes, and non-finite actions
+become the stop command, flagged in ``invalid_action`` (``strict=True`` raises instead).
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from pcbf_gym.cbf.warp_interop import array_kind
 from pcbf_gym.config import coerce, replace
 from pcbf_gym.sensors.point_cloud import shorten_rays
 from pcbf_gym.utils.arrays import host_array
+from pcbf_gym.utils.checks import boolean
 from pcbf_gym.wrappers.batched_cloud import read_batched_cloud
 from pcbf_gym.wrappers.cloud_source import cloud_origin_b, control_period, velocity_from_info
 from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, check_cloud_size, hold_check_for
@@ -47,7 +53,11 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         env: A Gymnasium ``VectorEnv`` whose single action space is a ``(3,)`` Box.
         config: :class:`SafetyFilterConfig`, mapping or YAML path (``cloud_source`` must
             be ``"obs"`` or ``"info"``).
-        backend: ``"numpy"`` or ``"warp"``; ``device`` for Warp (``"cpu"``/``"cuda"``).
+        backend: ``"numpy"`` or ``"warp"``.
+        device: Where the Warp backend runs (``"cpu"``, ``"cuda[:K]"``); None: the env's
+            ``device`` where it declares one (a device-batched env), else ``"cpu"``.
+        strict: On the device path, read every step's actions on the host and raise on
+            non-finite or out-of-box ones (debugging; a host round trip per step).
         **overrides: :class:`SafetyFilterConfig` fields.
 
     Raises:
@@ -61,7 +71,8 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         env: gym.vector.VectorEnv,
         config: SafetyFilterConfig | dict | str | None = None,
         backend: str = "numpy",
-        device: str = "cpu",
+        device: str | None = None,
+        strict: bool = False,
         **overrides: Any,
     ) -> None:
         box = env.single_action_space
@@ -69,36 +80,50 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
             raise TypeError(
                 f"VesselSafetyFilterVec requires a (3,) Box single action space, got {box}"
             )
+        boolean("strict", strict)
         gym.utils.RecordConstructorArgs.__init__(
-            self, config=config, backend=backend, device=device, **overrides
+            self, config=config, backend=backend, device=device, strict=strict, **overrides
         )
         gym.vector.VectorActionWrapper.__init__(self, env)
+        env_device = getattr(env.unwrapped, "device", None)
+        device = device if device is not None else str(env_device or "cpu")
         self.config = cfg = coerce(SafetyFilterConfig, config, overrides)
-        closed = replace(cfg.qp, lower=None, upper=None, method="auto")
         vessel = Vessel.from_config(cfg.vessel_for(env), backend, device)
         check_cloud_size(vessel, env)
-        self._batch = BatchSafetyFilter(vessel, CBFQP(closed))
-        lo, hi = (cfg.qp.lower, cfg.qp.upper) if cfg.qp.lower is not None else (box.low, box.high)
         bounded = cfg.use_action_bounds or cfg.qp.lower is not None
-        self._bounded_qp = (
-            CBFQP(replace(cfg.qp, lower=tuple(map(float, lo)), upper=tuple(map(float, hi))))
-            if bounded
-            else None
-        )
-        self._low, self._high = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
-        box_lo, box_hi = (lo, hi) if bounded else (None, None)
-        self.hold = hold_check_for(env, cfg.intersample, vessel, box_lo, box_hi)
-        # the Warp backend reads a device-batched env's torch clouds where they lie
-        self._on_device = backend == "warp"
-        on_device_hold = self._on_device and self.hold is not None
-        self._device_hold = DeviceHoldCheck(self.hold) if on_device_hold else None
-        self._velocity: np.ndarray | None = None
-        self._cloud: tuple[np.ndarray, np.ndarray] | None = None
-        self._last: dict[str, np.ndarray] | None = None
+        lo, hi = (cfg.qp.lower, cfg.qp.upper) if cfg.qp.lower is not None else (box.low, box.high)
+        lo, hi = tuple(map(float, lo)), tuple(map(float, hi))
+        qp = replace(cfg.qp, lower=lo, upper=hi) if bounded else replace(cfg.qp, lower=None,
+                                                                          upper=None)  # fmt: skip
+        self.hold = hold_check_for(env, cfg.intersample, vessel, *((lo, hi) if bounded else
+                                                                   (None, None)))  # fmt: skip
+        lag = self.hold.lag_gain if self.hold is not None else 0.0
+        self._batch = BatchSafetyFilter(vessel, CBFQP(replace(qp, method="auto")), lag_gain=lag)
+        self._velocity: Any = None
+        self._cloud: tuple[Any, Any] | None = None
+        self._last: dict[str, Any] | None = None
         self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key, self.num_envs)
         self.range_margin = cfg.range_margin_for(env)
         """m, how far every point is moved toward the sensor (``config.range_margin``)."""
         self._ray_origin = cloud_origin_b(env)
+        self._device_step: Any = None
+        self._on_device = False
+        if backend == "warp" and env_device is not None:  # torch is there: the env needs it
+            import torch
+
+            from pcbf_gym.wrappers.safety_filter_device import DeviceFilterStep
+
+            dev = torch.device(env_device)
+            if dev != torch.device(device):
+                raise ValueError(f"device {device!r} differs from the env's device {dev}")
+            watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key,
+                                    self.num_envs, device=dev)  # fmt: skip
+            hold = DeviceHoldCheck(self.hold) if self.hold is not None else None
+            box_lo, box_hi = (lo, hi) if bounded else (box.low, box.high)
+            self._device_step = DeviceFilterStep(
+                self._batch, hold, watchdog, np.asarray(box_lo), np.asarray(box_hi),
+                self._ray_origin, self.range_margin, self.num_envs, dev, strict,
+            )  # fmt: skip
 
     @property
     def cloud(self) -> tuple[Any, Any] | None:
@@ -106,31 +131,41 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
 
         ``(B, N, 3)`` float32 points, m, body frame (rays shortened by ``range_margin``)
         and their ``(B, N)`` bool mask; ``N`` is the padded size the barrier is called with.
-        Numpy arrays, or, on the Warp backend under an env that returns torch tensors,
-        tensors on the env's device.
+        Numpy arrays, or, on the device path, tensors on the env's device.
         """
         return self._cloud
 
+    @property
+    def on_device(self) -> bool:
+        """Whether steps run on the env's device (Warp, the last reset's clouds tensors)."""
+        return self._on_device
+
     def _read(self, obs: Any, info: dict[str, Any]) -> tuple[Any, Any]:
         """``(B, N, 3)`` clouds (rays shortened by ``range_margin``) and their ``(B, N)`` mask."""
-        pts, mask = self._read_raw(obs, info)
-        return shorten_rays(pts, self._ray_origin, self.range_margin), mask
-
-    def _read_raw(self, obs: Any, info: dict[str, Any]) -> tuple[Any, Any]:
         cfg = self.config
         pts, mask = read_batched_cloud(cfg.cloud_source, cfg.cloud_key, cfg.mask_key, obs, info)
-        if self._on_device and array_kind(pts) == "torch":
-            return pts.float().contiguous(), mask.bool().contiguous()
-        return host_array(pts, np.float32), host_array(mask, bool)
+        if self._on_device:
+            return self._device_step.read(pts, mask)
+        pts, mask = host_array(pts, np.float32), host_array(mask, bool)
+        return shorten_rays(pts, self._ray_origin, self.range_margin), mask
+
+    def _observe(self, obs: Any, info: dict[str, Any], reset: bool = False) -> None:
+        if reset:  # the device path where the env hands out tensors (an env may not)
+            cfg = self.config
+            pts, _ = read_batched_cloud(cfg.cloud_source, cfg.cloud_key, cfg.mask_key, obs, info)
+            self._on_device = self._device_step is not None and array_kind(pts) == "torch"
+        self._cloud = self._read(obs, info)
+        watchdog = self._device_step.watchdog if self._on_device else self._watchdog
+        watchdog.observe(info, reset=reset)
+        v = velocity_from_info(info)
+        self._velocity = v if self._on_device or v is None else host_array(v)
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict | None = None
     ) -> tuple[Any, dict]:
         """Reset every env and read the first clouds."""
         obs, info = self.env.reset(seed=seed, options=options)
-        self._cloud = self._read(obs, info)
-        self._watchdog.observe(info, reset=True)
-        self._velocity = velocity_from_info(info)
+        self._observe(obs, info, reset=True)
         return obs, info
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
@@ -138,54 +173,31 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         safe = self.actions(actions)
         obs, rew, term, trunc, info = self.env.step(safe)
         info["safety"] = self._last
-        self._cloud = self._read(obs, info)
-        self._watchdog.observe(info)
-        self._velocity = velocity_from_info(info)
+        self._observe(obs, info)
         return obs, rew, term, trunc, info
 
-    def _solve(self, pts: Any, mask: Any, u_ref: np.ndarray) -> tuple[Any, ...]:
-        """Closed-form batch: ``u, active, fallback``, the Vessel result, h, Lg h, QP row.
-
-        Everything but the Vessel result (of the clouds' kind) is a fresh host array
-        (``(B,)``/``(B, 3)``: small even when the clouds are on a GPU). With a known lag
-        the QP's row is the inter-sample check's lag-aware one (see
-        :meth:`~pcbf_gym.cbf.intersample.HoldCheck.lag_constraint`), so the Vessel and
-        the QP run apart; otherwise in one (fused, on Warp) call.
-        """
-        if self.hold is None or self.hold.tau == 0.0 or self._velocity is None:
-            res = self._batch(pts, u_ref, mask)
-            h, grad = host_array(res.vessel.h, np.float64), host_array(res.vessel.grad, np.float64)
-            u = np.array(host_array(res.u), dtype=np.float64)
-            flags = np.array(host_array(res.active), bool), np.array(host_array(res.fallback), bool)
-            return u, *flags, res.vessel, h, grad, h, grad
-        vessel = self._batch.vessel.batch(pts, mask)
-        h, grad = host_array(vessel.h, np.float64), host_array(vessel.grad, np.float64)
-        gamma = self._batch.qp.config.gamma
-        h_qp, g_qp = self.hold.lag_constraint(h, grad, self._velocity, gamma)
-        u, active, fallback = self._batch.qp.solve_batch(u_ref, h_qp, g_qp)
-        return u, active, fallback, vessel, h, grad, h_qp, g_qp
-
-    def actions(self, actions: Any) -> np.ndarray:
-        """Safe ``(B, 3)`` actions for the latest clouds."""
+    def actions(self, actions: Any) -> Any:
+        """Safe ``(B, 3)`` actions for the latest clouds (a tensor on the device path)."""
         if self._cloud is None:
             raise RuntimeError("call reset() before step(): the filter needs the first clouds")
+        if self._on_device:
+            applied, self._last = self._device_step(actions, self._cloud, self._velocity)
+            return applied
         u_ref = host_array(actions, np.float64)
         if u_ref.shape != (self.num_envs, 3):
             raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {u_ref.shape}")
         pts, mask = self._cloud
-        u, active, fallback, vessel, h, grad, h_qp, g_qp = self._solve(pts, mask, u_ref)
-        if self._bounded_qp is not None:
-            out = np.flatnonzero(((u < self._low) | (u > self._high)).any(axis=1) | fallback)
-            for i in out:
-                u[i], qi = self._bounded_qp.solve(u_ref[i], h_qp[i], g_qp[i])
-                active[i], fallback[i] = qi.active, qi.fallback
+        v = self._velocity if self.hold is not None and self.hold.tau > 0.0 else None
+        res = self._batch(pts, u_ref, mask, velocity=v)
+        u = np.array(host_array(res.u), dtype=np.float64)
+        active = np.array(host_array(res.active), bool)
+        fallback = np.array(host_array(res.fallback), bool)
+        h = host_array(res.vessel.h, np.float64)
+        grad = host_array(res.vessel.grad, np.float64)
         hold = None
-        if self._device_hold is not None and array_kind(pts) != "numpy":
-            hold = self._device_hold.secure(pts, u, h, self._velocity, mask, grad)
-        elif self.hold is not None:
-            crit = (vessel.h_min, vessel.index)
+        if self.hold is not None:
+            crit = (host_array(res.vessel.h_min), host_array(res.vessel.index))
             hold = self.hold.secure(pts, u, h, self._velocity, mask, grad, crit)
-        if hold is not None:
             u, fallback = hold.u, fallback | (hold.status == "fallback")
             active = active | (hold.status != "pass")
         # the watchdog has the last word: a stale or degraded scan overrides the filter
@@ -202,3 +214,4 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         if hold is not None:
             self._last.update(h_hold_min=hold.h_hold_min, hold_status=hold.status)
         return applied.astype(self.single_action_space.dtype)
+

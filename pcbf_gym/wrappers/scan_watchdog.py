@@ -39,7 +39,6 @@ from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
-import torch
 
 from pcbf_gym.config import Config, NonNegative, Positive, PositiveInt, Probability
 from pcbf_gym.wrappers.cloud_source import scan_health
@@ -56,6 +55,17 @@ __all__ = [
 #: Fault names by code: 0 = none (``""``, falsy), 1 = stale, 2 = degraded.
 FAULTS: tuple[str, ...] = ("", "stale", "degraded")
 _STALE, _DEGRADED = 1, 2
+def _is_tensor(x: Any) -> bool:
+    """Whether ``x`` is a torch tensor (torch, an optional dependency, is not imported)."""
+    return type(x).__module__.startswith("torch")
+
+
+def _torch() -> Any:
+    import torch
+
+    return torch
+
+
 # A scan exactly ``stale_periods`` periods old is not stale: slack for the rounding of
 # ``now - stamp`` on a clock that counts periods.
 _AGE_SLACK = 1e-6
@@ -102,20 +112,21 @@ def scan_faults(held: Any, age: Any, invalid_fraction: Any, config: FaultConfig,
         (B,) int8 codes: 0 none, 1 stale, 2 degraded; a torch tensor on the inputs'
         device if ``held`` is a tensor (then all three are), else numpy.
     """
-    if not isinstance(held, torch.Tensor):
+    on_device = _is_tensor(held)
+    if not on_device:
         held, age, invalid_fraction = (np.asarray(a) for a in (held, age, invalid_fraction))
     stale = held > config.stale_periods
     if dt is not None:
         stale = stale | (age > (config.stale_periods + _AGE_SLACK) * dt)
     degraded = invalid_fraction > config.max_invalid_fraction
-    xp = torch if isinstance(held, torch.Tensor) else np
+    xp = _torch() if on_device else np
     codes = xp.where(stale, _STALE, xp.where(degraded, _DEGRADED, 0))
-    return codes.to(torch.int8) if xp is torch else codes.astype(np.int8)
+    return codes.to(xp.int8) if on_device else codes.astype(np.int8)
 
 
 def fault_names(codes: Any) -> np.ndarray:
     """``(B,)`` str names (:data:`FAULTS`) of fault codes (numpy or a tensor: read here)."""
-    c = codes.cpu().numpy() if isinstance(codes, torch.Tensor) else np.asarray(codes)
+    c = codes.cpu().numpy() if _is_tensor(codes) else np.asarray(codes)
     return np.asarray(FAULTS)[c]
 
 
@@ -137,13 +148,13 @@ def apply_fault_policy(u: Any, codes: Any, config: FaultConfig) -> Any:
         ValueError: On a command that is not ``(B, 3)`` or ``(B, 6)``, or codes that
             are not ``(B,)``.
     """
-    on_device = isinstance(u, torch.Tensor)
+    on_device = _is_tensor(u)
     u = u if on_device else np.array(u, dtype=np.float64)
     faulty = codes != 0 if on_device else np.asarray(codes) != 0
     if u.ndim != 2 or u.shape[1] not in (3, 6) or tuple(faulty.shape) != tuple(u.shape[:1]):
         raise ValueError(f"u must be (B, 3) or (B, 6) with codes (B,), got {tuple(u.shape)} "
                          f"and {tuple(faulty.shape)}")  # fmt: skip
-    xp = torch if on_device else np
+    xp = _torch() if on_device else np
     if config.policy == "stop":
         return xp.where(faulty[:, None], 0.0, u)
     if config.policy == "slow":
@@ -179,18 +190,19 @@ class ScanWatchdog:
         dt: float | None,
         key: str = "points_b",
         num_envs: int | None = None,
-        device: torch.device | str | None = None,
+        device: Any = None,
     ) -> None:
         self.config = config
         self.dt = dt if dt is not None else config.control_dt
         self.key = key
         self._single = num_envs is None
         n = 1 if num_envs is None else num_envs
-        self.device = None if device is None else torch.device(device)
+        self.device = None if device is None else _torch().device(device)
         if self.device is None:
             self._stamp, self._held = np.full(n, np.nan), np.zeros(n, np.int64)
             self._age, self._invalid = np.full(n, np.nan), np.full(n, np.nan)
         else:
+            torch = _torch()
             nan = torch.full((n,), float("nan"), dtype=torch.float64, device=self.device)
             self._stamp, self._age, self._invalid = nan, nan.clone(), nan.clone()
             self._held = torch.zeros(n, dtype=torch.int64, device=self.device)
@@ -220,12 +232,13 @@ class ScanWatchdog:
         ``info["sim_time"]`` (what :class:`~pcbf_gym.vector.Go2NavVecEnv` reports); a
         missing one is not checked.
         """
+        torch = _torch()
 
-        def field(name: str) -> torch.Tensor:
+        def field(name: str) -> Any:
             value = info.get(name)
             if value is None:
                 return torch.full_like(self._stamp, float("nan"))
-            if not isinstance(value, torch.Tensor):
+            if not _is_tensor(value):
                 raise TypeError(f"info[{name!r}] must be a tensor on {self.device} for a "
                                 f"device watchdog, got {type(value).__name__}")  # fmt: skip
             return value.to(torch.float64).expand_as(self._stamp)
@@ -240,7 +253,7 @@ class ScanWatchdog:
             self._warn_if_blind()
 
     def _warn_if_blind(self) -> None:
-        nan = torch.isnan if self.device is not None else np.isnan
+        nan = _torch().isnan if self.device is not None else np.isnan
         if bool(nan(self._stamp).all()) and bool(nan(self._invalid).all()):
             self._warned = True
             gym.logger.warn(

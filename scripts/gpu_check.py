@@ -1,0 +1,262 @@
+#!/usr/bin/env python
+"""The device path on a GPU, in one command: tests, CPU/CUDA agreement, speed, safety.
+
+Sections (``--sections``, in this order; the JSON is rewritten after each, so a run cut
+short keeps what it finished):
+
+* ``tests``: the ``cuda``-marked tests (``pytest -m cuda``);
+* ``agree``: the same 32 envs x 80 steps on the CPU and on CUDA, ``Go2NavVecEnv
+  (rng="device")`` under ``VesselSafetyFilterVec(MarinerSubgoalVec(env))``, driven at full
+  speed with random yaw rates so that the filter acts: the largest difference of
+  ``u_safe`` and of the observations, and how many filtered steps the filter changed;
+* ``bench``: ``scripts/bench_vec_env.py``'s rows (kinematic body, 1,024-ray LiDAR,
+  ``rng="device"``) for bare, filter and filter + Mariner at ``--num-envs``, for the
+  nominal and the aggressive drive; contacts counted in every row;
+* ``profile``: where one step's GPU time goes at ``--profile-envs`` envs
+  (filter + Mariner, aggressive drive): ``torch.profiler`` kernel times grouped by
+  stage (ray cast, collision clearance, Vessel + QP, hold check, Mariner, the rest), set
+  against the time the step's memory traffic needs at the card's bandwidth;
+* ``legged``: the legged body with the filter at ``--legged-envs`` envs.
+
+It prints a table per section and writes ``docs/results/gpu_check_<card>.json``
+(``--out`` elsewhere). Targets are the issue's, printed beside the figures.
+
+Usage:
+    python scripts/gpu_check.py [--sections tests,agree,bench,profile,legged]
+        [--num-envs 1024,4096,16384] [--steps 50] [--out PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_vec_env as B  # noqa: E402
+
+from pcbf_gym.utils.bench import machine_info, print_table  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SECTIONS = ("tests", "agree", "bench", "profile", "legged")
+#: The issue's targets on one H100/H200, steps/s (kinematic body, 1,024 rays).
+TARGETS = {
+    ("bare", 16384): 4.0e6,
+    ("filter", 16384): 1.5e6,
+    ("filter", 4096): 1.0e6,
+    ("filter_mariner", 16384): 1.0e6,
+}
+#: Kernel-name patterns of each stage (Warp names its CUDA kernels after the Python ones).
+STAGES = {
+    "ray cast": r"scan(_posed)?_kernel",
+    "clearance": r"clearance",
+    "vessel + qp": r"vessel_filter_kernel|qp_kernel|box_qp",
+    "hold check": r"hold",
+    "mariner": r"needle|window|subgoal|choose|mariner",
+}
+
+
+def card_name() -> str:
+    """``h100``/``h200``/... from the CUDA device's name (``gpu`` if unknown)."""
+    name = torch.cuda.get_device_name(0).lower()
+    m = re.search(r"\b([ahlbv]\d{2,3})\b", name)
+    return m.group(1) if m else "gpu"
+
+
+def section_tests() -> dict[str, Any]:
+    """The cuda-marked tests in a subprocess; their summary line and exit code."""
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-m", "cuda", "-q", "-p",
+                           "no:cacheprovider"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=900)  # fmt: skip
+    lines = [ln for ln in proc.stdout.strip().splitlines() if ln.strip()]
+    failed = [ln for ln in lines if ln.startswith(("FAILED", "ERROR"))]
+    print(proc.stdout[-3000:])
+    return {"returncode": proc.returncode, "summary": lines[-1] if lines else "",
+            "failed": failed, "seconds": round(time.perf_counter() - t0, 1)}  # fmt: skip
+
+
+def section_agree(n: int = 32, steps: int = 80) -> dict[str, Any]:
+    """CPU vs CUDA: the same stack, the same device-generated actions (module docstring)."""
+    world = B.world_source(64)
+    stacks = {dev: B.make_stack("filter_mariner", n, dev, "kinematic", world,
+                                max_episode_steps=60) for dev in ("cpu", "cuda")}  # fmt: skip
+    box = stacks["cpu"].single_action_space
+    acts = B.device_actions("aggressive", steps, n, box.low, box.high, "cpu", seed=1)
+    for env in stacks.values():
+        env.reset(seed=7)
+    du = dobs = 0.0
+    acted = contacts = 0
+    for t in range(steps):
+        out = {dev: env.step(acts[t].to(dev)) for dev, env in stacks.items()}
+        ic, ig = out["cpu"][4], out["cuda"][4]
+        du = max(du, float((ig["safety"]["u_safe"].cpu() - ic["safety"]["u_safe"]).abs().max()))
+        for k in out["cpu"][0]:
+            dobs = max(dobs, float((out["cuda"][0][k].cpu().float() - out["cpu"][0][k].float())
+                                   .abs().max()))  # fmt: skip
+        acted += int(ic["safety"]["intervened"].sum())
+        contacts += int(ic["collision"].sum()) + int(ig["collision"].sum())
+    row = {"num_envs": n, "steps": steps, "max_abs_du_safe": du, "max_abs_dobs": dobs,
+           "filter_acted_steps": acted, "filtered_steps": n * steps, "contacts": contacts,
+           "target_du": 1e-3, "meets_target": du <= 1e-3}  # fmt: skip
+    print_table([row], list(row), title="CPU vs CUDA (filter + Mariner, aggressive drive)")
+    return row
+
+
+def section_bench(sizes: list[int], steps: int, worlds: int) -> list[dict[str, Any]]:
+    """The batched rows of ``bench_vec_env`` with the issue's targets beside them."""
+    world = B.world_source(worlds)
+    rows = []
+    for drive in B.DRIVES:
+        for n in sizes:
+            for config in B.VECTOR_CONFIGS:
+                row = B.bench_vector(config, n, steps, "cuda", "kinematic", world, drive)
+                target = TARGETS.get((config, n)) if drive == "nominal" else None
+                row.update(target=target, meets_target=None if target is None
+                           else row["steps_per_s"] >= target)  # fmt: skip
+                rows.append(row)
+                print(f"  {drive:10s} {config:15s} {n:6d}: {row['steps_per_s']:,.0f} steps/s, "
+                      f"{row['contacts']} contacts", flush=True)  # fmt: skip
+    nominal = {(r["config"], r["num_envs"]): r["steps_per_s"] for r in rows
+               if r["drive"] == "nominal"}  # fmt: skip
+    for r in rows:
+        if r["drive"] == "aggressive" and r["config"] != "bare":
+            r["vs_nominal"] = round(r["steps_per_s"] / nominal[(r["config"], r["num_envs"])], 3)
+    print_table(rows, [*B.COLUMNS, "target", "meets_target"], title="bench_vec_env on CUDA")
+    return rows
+
+
+def _stage(name: str) -> str:
+    for stage, pattern in STAGES.items():
+        if re.search(pattern, name):
+            return stage
+    return "rest (torch bookkeeping)"
+
+
+def section_profile(n: int, steps: int = 20, worlds: int = 4096) -> dict[str, Any]:
+    """GPU time per stage of one filter + Mariner step, against the memory-traffic bound."""
+    from torch.profiler import ProfilerActivity, profile
+
+    env = B.make_stack("filter_mariner", n, "cuda", "kinematic", B.world_source(worlds))
+    env.reset(seed=0)
+    box = env.single_action_space
+    acts = B.device_actions("aggressive", steps + 5, n, box.low, box.high, "cuda")
+    for a in acts[:5]:
+        env.step(a)
+    torch.cuda.synchronize()
+    t0 = time.perf_counter()
+    with profile(activities=[ProfilerActivity.CUDA]) as prof:
+        for a in acts[5:]:
+            env.step(a)
+        torch.cuda.synchronize()
+    wall = (time.perf_counter() - t0) / steps
+    per_stage: dict[str, float] = {}
+    for ev in prof.key_averages():
+        dt = getattr(ev, "device_time_total", getattr(ev, "cuda_time_total", 0.0))
+        if dt:
+            per_stage[_stage(ev.key)] = per_stage.get(_stage(ev.key), 0.0) + dt / steps
+    rays = env.unwrapped.lidar.num_rays
+    # bytes a step cannot avoid: the cloud written once (points, ranges, masks) and read
+    # by the Vessel, the hold check and Mariner
+    cloud = n * rays * (12 + 4 + 1 + 1)
+    bytes_min = cloud + 3 * n * rays * (12 + 1)
+    bw = _bandwidth()
+    out = {
+        "num_envs": n,
+        "wall_us_per_step": wall * 1e6,
+        "gpu_us_per_stage": {k: round(v, 1) for k, v in sorted(per_stage.items())},
+        "gpu_us_total": round(sum(per_stage.values()), 1),
+        "bytes_min": bytes_min,
+        "bandwidth_gb_s": round(bw / 1e9, 1),
+        "memory_bound_us": bytes_min / bw * 1e6,
+    }
+    rows = [{"stage": k, "gpu_us": v} for k, v in out["gpu_us_per_stage"].items()]
+    print_table(rows, ["stage", "gpu_us"], title=f"one step at {n} envs: {wall * 1e6:.0f} us wall")
+    print(f"memory traffic bound: {bytes_min / 1e6:.1f} MB at {bw / 1e9:.0f} GB/s = "
+          f"{out['memory_bound_us']:.1f} us")
+    return out
+
+
+def _bandwidth() -> float:
+    """Device-to-device copy bandwidth, bytes/s (read + write of a 1 GiB buffer)."""
+    x = torch.empty(1 << 28, dtype=torch.float32, device="cuda")
+    y = torch.empty_like(x)
+    y.copy_(x)
+    torch.cuda.synchronize()
+    t0 = time.perf_counter()
+    for _ in range(10):
+        y.copy_(x)
+    torch.cuda.synchronize()
+    return 2 * x.numel() * 4 * 10 / (time.perf_counter() - t0)
+
+
+def section_legged(n: int, steps: int, worlds: int) -> list[dict[str, Any]]:
+    """The legged body (MuJoCo Warp) bare and with the filter; target 50k filtered steps/s."""
+    world = B.world_source(worlds)
+    rows = []
+    for config in ("bare", "filter"):
+        row = B.bench_vector(config, n, steps, "cuda", "legged", world, "nominal")
+        if config == "filter":
+            row.update(target=5e4, meets_target=row["steps_per_s"] >= 5e4)
+        rows.append(row)
+    print_table(rows, [*B.COLUMNS, "target", "meets_target"], title="legged body on CUDA")
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap.add_argument("--sections", default=",".join(SECTIONS))
+    ap.add_argument("--num-envs", type=B._sizes, default=[1024, 4096, 16384])
+    ap.add_argument("--steps", type=int, default=50, help="timed steps per bench row")
+    ap.add_argument("--worlds", type=int, default=4096, help="paper worlds the envs draw from")
+    ap.add_argument("--profile-envs", type=int, default=4096)
+    ap.add_argument("--legged-envs", type=int, default=4096)
+    ap.add_argument("--out", help="JSON path (default docs/results/gpu_check_<card>.json)")
+    args = ap.parse_args(argv)
+    sections = args.sections.split(",")
+    unknown = set(sections) - set(SECTIONS)
+    if unknown:
+        ap.error(f"unknown sections {sorted(unknown)}; choose from {SECTIONS}")
+    if not torch.cuda.is_available():
+        ap.error("gpu_check needs a CUDA device")
+    out = Path(args.out or ROOT / "docs" / "results" / f"gpu_check_{card_name()}.json")
+    result: dict[str, Any] = {"machine": {**machine_info(), "gpu": torch.cuda.get_device_name(0)}}
+    runs = {
+        "tests": section_tests,
+        "agree": section_agree,
+        "bench": lambda: section_bench(args.num_envs, args.steps, args.worlds),
+        "profile": lambda: section_profile(args.profile_envs, worlds=args.worlds),
+        "legged": lambda: section_legged(args.legged_envs, min(args.steps, 20), args.worlds),
+    }
+    for name in SECTIONS:
+        if name not in sections:
+            continue
+        print(f"== {name}", flush=True)
+        t0 = time.perf_counter()
+        try:
+            result[name] = runs[name]()
+        except Exception as err:  # noqa: BLE001  (keep the other sections' results)
+            result[name] = {"error": f"{type(err).__name__}: {err}"}
+            print(f"{name} failed: {err!r}", flush=True)
+        result.setdefault("seconds", {})[name] = round(time.perf_counter() - t0, 1)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=1, default=_plain) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
+def _plain(x: Any) -> Any:
+    return x.item() if isinstance(x, np.generic) else str(x)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -44,7 +44,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 from gymnasium import spaces
+from gymnasium.vector.utils import batch_space
 
 from pcbf_gym.utils.arrays import host_array
 
@@ -52,7 +54,9 @@ __all__ = [
     "APPLIED_ACTION_KEY",
     "LearnerFeedback",
     "LearnerFeedbackVec",
+    "RescaleActionVec",
     "WorldSchedule",
+    "affine_map",
     "applied_action_algorithm",
     "intervention_reward",
 ]
@@ -61,19 +65,83 @@ APPLIED_ACTION_KEY = "applied_action"
 """``info`` key of the applied action in the learner's normalised range."""
 
 
-def intervention_reward(safety: dict[str, Any], penalty: float) -> np.ndarray:
+def _float64(x: Any) -> Any:
+    """``x`` as float64 in its own kind: a torch tensor stays on its device, else numpy."""
+    return x.to(torch.float64) if isinstance(x, torch.Tensor) else np.asarray(x, np.float64)
+
+
+def _float32(x: Any) -> Any:
+    return x.to(torch.float32) if isinstance(x, torch.Tensor) else np.asarray(x, np.float32)
+
+
+def _kind_of(x: Any, like: Any) -> Any:
+    """``x`` as the kind of ``like``: a tensor on its device, or numpy (a copy when they differ).
+
+    Only host paths mix kinds (a numpy filter on a torch env), so the copy costs no extra sync.
+    """
+    if isinstance(like, torch.Tensor):
+        return torch.as_tensor(x, device=like.device)
+    return host_array(x)
+
+
+def intervention_reward(safety: dict[str, Any], penalty: float) -> Any:
     """``-penalty * |u_safe - u_ref|^2`` of ``info["safety"]`` (one env, or batched).
 
     Args:
         safety: The filter's ``info["safety"]``: ``u_safe``, ``u_ref`` ``(..., D)``
-            physical commands (m/s, rad/s).
+            physical commands (m/s, rad/s), numpy arrays or torch tensors.
         penalty: ``lambda >= 0``.
 
     Returns:
-        ``(...)`` float64, the reward term (<= 0).
+        ``(...)`` float64, the reward term (<= 0): a tensor on the commands' device for
+        tensors, else numpy. 0 where ``u_ref`` is not finite: the filter rejects such a
+        proposal (a device filter stops that env and flags it), and a NaN reward would
+        stop the learner.
     """
-    du = np.asarray(safety["u_safe"], np.float64) - np.asarray(safety["u_ref"], np.float64)
-    return -penalty * np.einsum("...i,...i->...", du, du)
+    du = _float64(safety["u_safe"]) - _float64(safety["u_ref"])
+    xp = torch if isinstance(du, torch.Tensor) else np
+    return -penalty * xp.nan_to_num((du * du).sum(-1), nan=0.0, posinf=0.0)
+
+
+def affine_map(x: Any, low: Any, high: Any, new_low: Any, new_high: Any) -> Any:
+    """``x`` in ``[low, high]`` mapped affinely onto ``[new_low, new_high]``, elementwise.
+
+    One statement for numpy arrays and torch tensors (the bounds of the same kind, or
+    Python floats); e.g. a physical command in the action box expressed in the
+    learner's ``[-1, 1]``.
+    """
+    return new_low + (new_high - new_low) * ((x - low) / (high - low))
+
+
+class _Constants:
+    """Numpy constants and their torch copies, made once per device.
+
+    The copy for the wrapped env's device is made at construction, so a device step
+    never copies host data; another device gets its copy at first use.
+    """
+
+    def __init__(self, *arrays: np.ndarray, device: Any = None) -> None:
+        self.numpy = arrays
+        self._torch: dict[torch.device, tuple[torch.Tensor, ...]] = {}
+        if device is not None:
+            self._make(torch.device(device))
+
+    def _make(self, device: torch.device) -> tuple[torch.Tensor, ...]:
+        made = tuple(torch.as_tensor(a, device=device) for a in self.numpy)
+        self._torch[made[0].device] = made  # keyed as tensors name it (cuda -> cuda:0)
+        return made
+
+    def like(self, x: Any) -> tuple[Any, ...]:
+        """The constants of ``x``'s kind (on its device for a tensor)."""
+        if not isinstance(x, torch.Tensor):
+            return self.numpy
+        got = self._torch.get(x.device)
+        return got if got is not None else self._make(x.device)
+
+
+def _env_device(env: Any) -> Any:
+    """The torch device of a device-batched env (``env.unwrapped.device``), else None."""
+    return getattr(env.unwrapped, "device", None)
 
 
 class LearnerFeedback(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -120,13 +188,12 @@ class LearnerFeedback(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.intervention_penalty = lam
         self.action_range = (lo, hi)
         self._low = box.low.astype(np.float64)
-        self._span = (box.high - box.low).astype(np.float64)
+        self._high = box.high.astype(np.float64)
 
     def normalise(self, action: Any) -> np.ndarray:
         """A physical action expressed in ``action_range`` (float32)."""
-        lo, hi = self.action_range
-        unit = (np.asarray(action, dtype=np.float64) - self._low) / self._span
-        return (lo + (hi - lo) * unit).astype(np.float32)
+        unit = affine_map(_float64(action), self._low, self._high, *self.action_range)
+        return unit.astype(np.float32)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         """Step the env; add the applied action, the penalty and ``is_success``."""
@@ -150,8 +217,11 @@ class LearnerFeedbackVec(gym.vector.VectorWrapper):
 
     Sits directly outside a :class:`~pcbf_gym.wrappers.VesselSafetyFilterVec` (or on
     an unfiltered vector env) with physical actions on both sides; adds ``(N, D)``
-    ``applied_action``, ``(N,)`` ``reward_intervention`` (with the filter) and ``(N,)``
-    ``is_success``, and subtracts the penalty from the rewards.
+    float32 ``applied_action``, ``(N,)`` float64 ``reward_intervention`` (with the
+    filter) and ``(N,)`` bool ``is_success``, and subtracts the penalty from the
+    rewards. Torch in, torch out on the same device (no host round trip: a
+    device-batched env's step stays on the device); numpy stays numpy. The penalty
+    takes the rewards' kind.
 
     Args:
         env: A vector env whose single action space is a bounded ``Box``.
@@ -169,27 +239,101 @@ class LearnerFeedbackVec(gym.vector.VectorWrapper):
         action_range: tuple[float, float] = (-1.0, 1.0),
     ) -> None:
         super().__init__(env)
-        # the single-env wrapper owns the checks and the normalisation
-        self._one = LearnerFeedback(_SpaceOnly(env.single_action_space), intervention_penalty,
-                                    action_range)  # fmt: skip
-        self.intervention_penalty = self._one.intervention_penalty
-        self.action_range = self._one.action_range
+        # the single-env wrapper owns the checks
+        one = LearnerFeedback(_SpaceOnly(env.single_action_space), intervention_penalty,
+                              action_range)  # fmt: skip
+        self.intervention_penalty = one.intervention_penalty
+        self.action_range = one.action_range
+        self._bounds = _Constants(one._low, one._high, device=_env_device(env))
+
+    def normalise(self, actions: Any) -> Any:
+        """``(N, D)`` physical actions in ``action_range``, float32, of the input's kind."""
+        x = _float64(actions)
+        return _float32(affine_map(x, *self._bounds.like(x), *self.action_range))
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         """Step the envs; add the applied actions, the penalty and ``is_success``."""
         obs, reward, terminated, truncated, info = self.env.step(actions)
         safety = info.get("safety")
         if safety is not None:
-            penalty = intervention_reward(safety, self.intervention_penalty)
+            penalty = _kind_of(intervention_reward(safety, self.intervention_penalty), reward)
             info["reward_intervention"] = penalty
-            reward = host_array(reward) + penalty.astype(np.float32)
+            reward = reward + _float32(penalty)
             applied = safety["u_safe"]
         else:
             applied = info.get("action_applied", actions)
-        info[APPLIED_ACTION_KEY] = self._one.normalise(host_array(applied))
+        info[APPLIED_ACTION_KEY] = self.normalise(applied)
         if "success" in info:
-            info["is_success"] = host_array(info["success"]).astype(bool)
+            success = info["success"]
+            info["is_success"] = (
+                success.to(torch.bool, copy=True)
+                if isinstance(success, torch.Tensor)
+                else np.array(success, dtype=bool)
+            )
         return obs, reward, terminated, truncated, info
+
+
+def _rescale_coefficients(
+    box: spaces.Box, low: float, high: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gymnasium's ``RescaleAction`` coefficients: ``env action = (a - intercept) / gradient``.
+
+    The same float32 arithmetic as ``gymnasium.wrappers.utils.rescale_box`` (finite
+    bounds), so that :class:`RescaleActionVec` and the single env's ``RescaleAction``
+    send bit-identical commands.
+    """
+    wide = getattr(np, "float128", np.float64)
+    new_low, new_high = np.full(box.shape, low, box.dtype), np.full(box.shape, high, box.dtype)
+    gradient = (new_high - new_low) / (box.high.astype(wide) - box.low.astype(wide))
+    gradient = gradient.astype(box.dtype)
+    return gradient, gradient * -box.low + new_low
+
+
+class RescaleActionVec(gym.vector.VectorActionWrapper, gym.utils.RecordConstructorArgs):
+    """Gymnasium's vector ``RescaleAction`` for numpy batches and device tensors alike.
+
+    The learner acts in ``[min_action, max_action]`` (the single action space becomes
+    that float32 ``Box``); the env gets ``(a - intercept) / gradient`` in one batched
+    statement, bit-identical to Gymnasium's ``RescaleAction`` (which maps env by env, in
+    numpy only). A torch batch stays on its device (the coefficients are copied to the
+    wrapped env's device once), a numpy batch stays numpy.
+
+    Args:
+        env: A vector env whose single action space is a bounded float ``Box``.
+        min_action: Lower bound of the learner's actions (every component).
+        max_action: Upper bound, ``> min_action``.
+
+    Raises:
+        TypeError: If the single action space is not a bounded float ``Box``.
+        ValueError: If the bounds are not finite with ``min_action < max_action``.
+    """
+
+    def __init__(
+        self, env: gym.vector.VectorEnv, min_action: float = -1.0, max_action: float = 1.0
+    ) -> None:
+        box = env.single_action_space
+        ok = isinstance(box, spaces.Box) and box.is_bounded()
+        if not (ok and np.issubdtype(box.dtype, np.floating)):
+            raise TypeError(f"RescaleActionVec needs a bounded float Box action space, got {box}")
+        lo, hi = float(min_action), float(max_action)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ValueError(
+                f"min_action, max_action must be finite with min < max, got {min_action}, "
+                f"{max_action}"
+            )
+        gym.utils.RecordConstructorArgs.__init__(self, min_action=lo, max_action=hi)
+        gym.vector.VectorActionWrapper.__init__(self, env)
+        self._coefficients = _Constants(*_rescale_coefficients(box, lo, hi),
+                                        device=_env_device(env))  # fmt: skip
+        self.single_action_space = spaces.Box(lo, hi, box.shape, box.dtype)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+    def actions(self, actions: Any) -> Any:
+        """``(N, A)`` learner actions as the env's physical ones (same kind and device)."""
+        if not isinstance(actions, torch.Tensor):
+            actions = np.asarray(actions)
+        gradient, intercept = self._coefficients.like(actions)
+        return (actions - intercept) / gradient
 
 
 class _SpaceOnly(gym.Env):

@@ -42,7 +42,7 @@ import multiprocessing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import yaml
@@ -177,12 +177,15 @@ class EnvConfig(Config):
         train_worlds: ``[start, stop)`` of the world ids drawn (uniformly) for
             training episodes, so that held-out worlds are never trained on; None lets
             the env draw (for sources without world ids, e.g. ``wall``).
+        rng: The batched env's draws, ``Go2NavVecEnv(rng=...)``: ``host`` (the single env's)
+            or ``device`` (no host sync; paper ``train_worlds``: at most 65536).
     """
 
     id: str = "pcbf_gym/Go2Nav-v0"
     kwargs: dict[str, Any] = field(default_factory=dict)
     max_episode_steps: int | None = None
     train_worlds: tuple[int, int] | None = (0, 100_000)
+    rng: Literal["host", "device"] = "host"
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -581,13 +584,8 @@ def override_config(
         ConfigError: If the result is invalid (e.g. hyperparameters of another
             algorithm, an unknown observation mode).
     """
-    changes: dict[str, Any] = {}
-    if algo is not None:
-        changes["algo"] = algo
-    if n_envs is not None:
-        changes["n_envs"] = n_envs
-    if n_timesteps is not None:
-        changes["n_timesteps"] = n_timesteps
+    given = {"algo": algo, "n_envs": n_envs, "n_timesteps": n_timesteps}
+    changes: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     if use_filter is not None:
         changes["filter"] = {"enabled": use_filter}
     if use_mariner is not None:

@@ -8,7 +8,7 @@
 - :func:`make_env_fn` / :func:`make_vec_env`: the picklable per-rank constructor
   (``Monitor`` outermost) and the ``DummyVecEnv``/``SubprocVecEnv`` (+ ``VecNormalize``);
   with ``vec_env="batched"``, :func:`make_batched_vec_env`: the same stack on one
-  device-batched env.
+  device-batched env (:func:`make_batched_env`, which the rsl_rl stack shares).
 - :func:`build_model`: the SB3 model.
 """
 
@@ -53,6 +53,7 @@ from pcbf_gym.wrappers import (
 __all__ = [
     "LEARNER_ACTION_RANGE",
     "build_model",
+    "make_batched_env",
     "make_batched_vec_env",
     "make_env",
     "make_env_fn",
@@ -213,13 +214,27 @@ def make_batched_vec_env(
 ) -> VecEnv:
     """The learner env on one device-batched env (``vec_env="batched"``), unnormalised.
 
-    ``Go2NavVecEnv`` (``SAME_STEP`` autoreset, training worlds drawn from
-    ``env.train_worlds`` at every reset) -> (``MarinerSubgoalVec``) ->
-    ``VesselSafetyFilterVec`` (Warp) ->
-    ``LearnerFeedbackVec`` -> ``RescaleAction`` to ``[-1, 1]`` -> ``SB3VecEnv`` (which
+    :func:`make_batched_env` -> ``RescaleAction`` to ``[-1, 1]`` -> ``SB3VecEnv`` (which
     also keeps ``Monitor``'s episode statistics): the per-env stack of
-    :func:`make_env_fn`, batched. Env ``i`` is seeded
-    ``seed + i`` at the first reset.
+    :func:`make_env_fn`, batched. Env ``i`` is seeded ``seed + i`` at the first reset.
+    """
+    env = make_batched_env(cfg, n_envs, use_filter=use_filter)
+    lo, hi = LEARNER_ACTION_RANGE
+    env = VecRescaleAction(env, np.float32(lo), np.float32(hi))
+    venv = SB3VecEnv(env)
+    venv.seed(seed)
+    return venv
+
+
+def make_batched_env(
+    cfg: AgentConfig, n_envs: int, *, use_filter: bool | None = None
+) -> gym.vector.VectorEnv:
+    """The batched learner stack in physical units (the learner's rescale goes outside).
+
+    ``Go2NavVecEnv`` on ``cfg.env_device`` (``SAME_STEP`` autoreset, training worlds
+    drawn from ``env.train_worlds`` at every reset, draws from ``env.rng``) ->
+    (``MarinerSubgoalVec``) -> (``VesselSafetyFilterVec``, Warp) -> ``LearnerFeedbackVec``.
+    Not reset yet.
     """
     kwargs = cfg.env.make_kwargs()
     if cfg.env.max_episode_steps is not None:
@@ -232,6 +247,7 @@ def make_batched_vec_env(
         vectorization_mode="vector_entry_point",
         device=cfg.env_device,
         autoreset_mode=AutoresetMode.SAME_STEP,
+        rng=cfg.env.rng,
         **kwargs,
     )
     _prefetch_train_worlds(cfg, env.unwrapped.config.world)
@@ -243,11 +259,7 @@ def make_batched_vec_env(
             env, cfg.filter.build_config(), backend="warp", device=cfg.env_device
         )
     lo, hi = LEARNER_ACTION_RANGE
-    env = LearnerFeedbackVec(env, cfg.learner.intervention_penalty, action_range=(lo, hi))
-    env = VecRescaleAction(env, np.float32(lo), np.float32(hi))
-    venv = SB3VecEnv(env)
-    venv.seed(seed)
-    return venv
+    return LearnerFeedbackVec(env, cfg.learner.intervention_penalty, action_range=(lo, hi))
 
 
 def _prefetch_train_worlds(cfg: AgentConfig, world: WorldSourceConfig) -> None:

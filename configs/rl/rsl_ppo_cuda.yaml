@@ -35,6 +35,7 @@ env:                        # the SB3 configs' env section (configs/rl/ppo.yaml)
     lidar: {n_rays: 360}
     reward: {progress: 1.0, success: 10.0, collision: 10.0, time: 0.01}
   train_worlds: [0, 4096]   # generated up front, then reset from a cache
+  rng: device              # worlds from a device pool, counter-based draws: no host sync
 filter:
   enabled: true             # the batched Warp filter (VesselSafetyFilterVec)
   overrides: {}             # SafetyFilterConfig keys (configs/safety_filter.yaml)

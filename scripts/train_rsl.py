@@ -5,7 +5,10 @@ The config (:class:`agents.rsl.RslPPOConfig`) sets the runner, PPO, the actor an
 critic, the env and the batched Vessel filter; the switches below override it. All
 ``--num-envs`` worlds step in one ``Go2NavVecEnv`` call on ``--device`` (the filter too;
 the clouds stay on the device: only the clouds of envs whose command must be tightened
-over its hold come to the host), and the learner runs there as well. The run folder gets:
+over its hold come to the host), and the learner runs there as well. With ``env.rng:
+device`` (the GPU configs) the env, the action rescale, the learner feedback and the
+rsl_rl adapter read nothing back to the host during a step (episode tallies stay on the
+device; the log comes once per iteration). The run folder gets:
 
 - ``config.yaml``: the resolved config (``scripts/evaluate.py`` reads it back);
 - ``policy.pt`` + ``policy.json``: the exported actor (TorchScript: observation
@@ -17,8 +20,8 @@ over its hold come to the host), and the learner runs there as well. The run fol
   episode lengths, and the episodes' ``/episode/success``, ``/episode/collision``,
   ``/episode/contact_steps`` and ``/episode/intervention_rate``;
 - ``summary.json``: env steps, wall time, steps per second, training episodes,
-  successes and contacts, filter interventions, and the success rate of the last 100
-  training episodes.
+  successes and contacts, filter interventions, non-finite policy actions (a device env
+  stops those envs for the step), and the success rate of the last 100 training episodes.
 
 PyTorch and the BLAS run one thread (``OMP_NUM_THREADS`` overrides): on the 2-core development
 VM, shared with other jobs, one PPO update took 0.55 s against 1.6 s on two threads.

@@ -21,14 +21,13 @@ This module needs rsl_rl and TensorDict (the ``rsl-rl`` extra:
 ``pip install 'pcbf-gym[rsl-rl]'``).
 
 Example:
-    >>> venv = RslVecEnv(envs)  # doctest: +SKIP
+    >>> venv = RslVecEnv(envs, steps_per_log=train_cfg["num_steps_per_env"])  # doctest: +SKIP
     >>> runner = OnPolicyRunner(venv, train_cfg, log_dir="runs/x")  # doctest: +SKIP
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections import deque
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -36,6 +35,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from pcbf_gym.rl.episode_tally import EpisodeTally
 from pcbf_gym.rl.sb3_vec import require_same_step
 from pcbf_gym.utils.arrays import host_array
 from pcbf_gym.utils.checks import integer, require
@@ -132,52 +132,9 @@ class ObservationLayout:
         return {k: list(s) for k, s in self.shapes.items()}
 
 
-def _batch_value(info: Mapping[str, Any], key: str, done: np.ndarray) -> np.ndarray:
-    """``(N,)`` host values of the step just taken: ``final_info``'s for the envs that ended."""
-    value = host_array(info[key])
-    final = info.get("final_info")
-    if final is None or not done.any():
-        return value
-    return np.where(done, host_array(final[key]), value)
-
-
-class _EpisodeTally:
-    """Per-env episode sums of the safety quantities, and the totals of the run."""
-
-    def __init__(self, n: int, window: int) -> None:
-        self.contact = np.zeros(n, np.int64)
-        self.intervened = np.zeros(n, np.int64)
-        self.length = np.zeros(n, np.int64)
-        self.episodes = self.successes = self.collided = 0
-        self.contact_steps = self.interventions = self.steps = 0
-        self.recent: deque[bool] = deque(maxlen=window)
-
-    def add(self, collision: np.ndarray, intervened: np.ndarray | None) -> None:
-        self.contact += collision
-        self.length += 1
-        self.steps += collision.size
-        self.contact_steps += int(collision.sum())
-        if intervened is not None:
-            self.intervened += intervened
-            self.interventions += int(intervened.sum())
-
-    def close(self, ids: np.ndarray, success: np.ndarray, filtered: bool) -> dict[str, np.ndarray]:
-        """End the episodes of envs ``ids``; their per-episode values for ``extras["log"]``."""
-        log = {
-            "/episode/success": success[ids].astype(np.float32),
-            "/episode/collision": (self.contact[ids] > 0).astype(np.float32),
-            "/episode/contact_steps": self.contact[ids].astype(np.float32),
-        }
-        if filtered:
-            log["/episode/intervention_rate"] = (self.intervened[ids] / self.length[ids]).astype(
-                np.float32
-            )
-        self.episodes += ids.size
-        self.successes += int(success[ids].sum())
-        self.collided += int((self.contact[ids] > 0).sum())
-        self.recent.extend(bool(s) for s in success[ids])
-        self.contact[ids] = self.intervened[ids] = self.length[ids] = 0
-        return log
+def _bool(x: Any, device: torch.device) -> torch.Tensor:
+    """``x`` as a bool tensor on ``device`` (no copy for a bool tensor already there)."""
+    return torch.as_tensor(x, device=device).to(torch.bool)
 
 
 class RslVecEnv(VecEnv):
@@ -185,39 +142,57 @@ class RslVecEnv(VecEnv):
 
     ``step`` clips the actor's actions into the env's action box (the learner's
     normalised ``[-1, 1]`` where the stack rescales them to physical units outside the
-    filter, as :func:`agents.sb3.make_batched_vec_env` does) and returns:
+    filter, as :func:`agents.rsl.make_rsl_vec_env` does) and returns:
 
     - ``obs``: ``TensorDict({"policy": (N, D) float32})`` on :attr:`device`
       (:class:`ObservationLayout` order); for the envs that ended, the new episode's
-      first observation, the last one being ``extras["final_obs"]`` (same group);
+      first observation, the last one being ``extras["final_obs"]`` (same group; every
+      step, rows of envs that did not end are their current observation);
     - ``rewards`` ``(N,)`` float32; ``dones`` ``(N,)`` long (terminated or truncated);
     - ``extras["time_outs"]`` ``(N,)`` bool: truncated and not terminated (rsl_rl
       bootstraps the value there);
-    - ``extras["log"]``, on steps where episodes ended: per ended episode
-      ``/episode/success``, ``/episode/collision`` (any contact),
-      ``/episode/contact_steps`` and, when the env reports ``info["safety"]``,
-      ``/episode/intervention_rate`` (filtered steps the QP changed / steps); rsl_rl
-      logs their means per iteration (console and TensorBoard).
+    - ``extras["log"]``, every ``steps_per_log``-th step (set it to the runner's
+      ``num_steps_per_env``: then once per iteration, on its last step): the means
+      over the episodes that ended since the previous emission, as 0-d tensors
+      (:meth:`~pcbf_gym.rl.episode_tally.EpisodeTally.log`: ``/episode/success``,
+      ``/episode/collision`` (any contact), ``/episode/contact_steps`` and, when the
+      env reports ``info["safety"]``, ``/episode/intervention_rate``; NaN where no
+      episode ended). rsl_rl's logger averages an iteration's ``extras["log"]``
+      values, so it logs exactly the iteration's episode means, without reading the
+      device per step.
 
-    :meth:`summary` gives the run's totals (episodes, successes, contacts,
-    interventions and the success rate of the last ``window`` episodes).
+    With a device-batched env (torch tensors in ``obs``, ``info`` and the rewards, e.g.
+    :class:`~pcbf_gym.vector.Go2NavVecEnv` with ``rng="device"``) no step reads the
+    device on the host: tallies, masks and the log stay on the device. Actions that
+    are not finite are counted (:meth:`summary`'s ``nonfinite_actions``) and passed on
+    (a device env stops those envs and flags them; a host env raises).
+    :meth:`summary` gives the run's totals.
 
     Args:
         env: A ``gym.vector.VectorEnv`` with ``metadata["autoreset_mode"]`` ``SAME_STEP``,
             a ``Dict`` observation of Box entries and a bounded ``(A,)`` Box action.
         seed: Seed of the first reset (env ``i`` gets ``seed + i``); None: fresh entropy.
         window: Episodes the final success rate of :meth:`summary` averages.
+        steps_per_log: Steps between two ``extras["log"]`` (the runner's
+            ``num_steps_per_env``).
 
     Raises:
-        ValueError: If the env does not autoreset in the same step, or ``window < 1``.
+        ValueError: If the env does not autoreset in the same step, or ``window`` or
+            ``steps_per_log`` is < 1.
         TypeError: If the spaces are not as above.
     """
 
     def __init__(
-        self, env: gym.vector.VectorEnv, seed: int | None = None, window: int = 100
+        self,
+        env: gym.vector.VectorEnv,
+        seed: int | None = None,
+        window: int = 100,
+        *,
+        steps_per_log: int,
     ) -> None:
         require_same_step(env, "rsl_rl's VecEnv")
         integer("window", window, minimum=1)
+        self.steps_per_log = integer("steps_per_log", steps_per_log, minimum=1)
         box = env.single_action_space
         if not isinstance(box, gym.spaces.Box) or len(box.shape) != 1 or not box.is_bounded():
             raise TypeError(f"the single action space must be a bounded (A,) Box, got {box}")
@@ -231,7 +206,8 @@ class RslVecEnv(VecEnv):
         self.cfg = dataclasses.asdict(base.config)
         self._low = torch.as_tensor(box.low, dtype=torch.float32, device=self.device)
         self._high = torch.as_tensor(box.high, dtype=torch.float32, device=self.device)
-        self._tally = _EpisodeTally(self.num_envs, window)
+        self._tally = EpisodeTally(self.num_envs, window, self.device)
+        self._step_count = 0
         obs, _ = env.reset(seed=seed)
         self._obs = self._group(obs)
 
@@ -241,10 +217,10 @@ class RslVecEnv(VecEnv):
 
     @property
     def episode_length_buf(self) -> torch.Tensor:
-        """``(N,)`` long: steps taken in each env's current episode."""
+        """``(N,)`` long: steps taken in each env's current episode (from its ``sim_time``)."""
         base = self.env.unwrapped
-        steps = np.rint(np.asarray(base.sim_time) / base.dt).astype(np.int64)
-        return torch.as_tensor(steps, device=self.device)
+        elapsed = torch.as_tensor(base.sim_time, device=self.device)
+        return torch.round(elapsed / base.dt).to(torch.long)
 
     @episode_length_buf.setter
     def episode_length_buf(self, value: torch.Tensor) -> None:
@@ -261,7 +237,7 @@ class RslVecEnv(VecEnv):
         """Step every env with ``(N, A)`` actions (clipped into the action box).
 
         Raises:
-            ValueError: If ``actions`` is not ``(N, A)`` or holds non-finite values.
+            ValueError: If ``actions`` is not ``(N, A)``.
         """
         a = torch.as_tensor(actions, dtype=torch.float32, device=self.device)
         require(
@@ -270,49 +246,43 @@ class RslVecEnv(VecEnv):
             tuple(a.shape),
             f"({self.num_envs}, {self.num_actions})",
         )
-        require(bool(torch.isfinite(a).all()), "actions", "non-finite values", "finite values")
-        a = torch.clamp(a, self._low, self._high)
-        obs, reward, terminated, truncated, info = self.env.step(host_array(a))
-        term, trunc = host_array(terminated, bool), host_array(truncated, bool)
+        nonfinite = ~torch.isfinite(a).all(dim=1)
+        a = torch.clamp(a, self._low, self._high)  # NaN stays NaN: the env flags it
+        obs, reward, terminated, truncated, info = self.env.step(a)
+        dev = self.device
+        term, trunc = _bool(terminated, dev), _bool(truncated, dev)
         done = term | trunc
+        # SAME_STEP: the whole batch's pre-reset info (absent when no env ended)
+        final = info.get("final_info", info)
+
+        def stepped(key: str) -> torch.Tensor:
+            """The value of the step taken: the ended step's for the envs that ended."""
+            return torch.where(done, _bool(final[key], dev), _bool(info[key], dev))
+
         safety = info.get("safety")
-        intervened = None if safety is None else host_array(safety["intervened"], bool)
-        self._tally.add(_batch_value(info, "collision", done).astype(bool), intervened)
+        intervened = None if safety is None else _bool(safety["intervened"], dev)
+        self._tally.add(stepped("collision"), stepped("success"), done, intervened, nonfinite)
+        final_obs = info.get("final_obs")
         extras: dict[str, Any] = {
-            "time_outs": torch.as_tensor(trunc & ~term, device=self.device),
+            "time_outs": trunc & ~term,
+            "final_obs": self._group(obs if final_obs is None else final_obs),
         }
-        ended = np.flatnonzero(done)
-        if ended.size:
-            success = _batch_value(info, "success", done).astype(bool)
-            log = self._tally.close(ended, success, safety is not None)
-            extras["log"] = {k: torch.as_tensor(v, device=self.device) for k, v in log.items()}
-            extras["final_obs"] = self._group(info["final_obs"])
+        self._step_count += 1
+        if self._step_count % self.steps_per_log == 0:
+            extras["log"] = self._tally.log()
         self._obs = self._group(obs)
-        rewards = torch.as_tensor(host_array(reward, np.float32), device=self.device)
-        dones = torch.as_tensor(done, dtype=torch.long, device=self.device)
-        return self._obs, rewards, dones, extras
+        rewards = torch.as_tensor(reward, device=dev).to(torch.float32)
+        return self._obs, rewards, done.long(), extras
 
     def summary(self) -> dict[str, Any]:
-        """The run so far: env steps, episodes, successes, contacts and interventions.
+        """The run so far (reads the device): see :meth:`EpisodeTally.summary`.
 
-        Returns:
-            ``steps``, ``episodes``, ``successes``, ``collision_episodes`` (episodes with
-            contact), ``contact_steps``, ``interventions`` (filtered steps the QP
-            changed), ``final_success_rate`` (the last ``window`` episodes; None
-            before the first episode ends) and ``final_window`` (how many that was).
+        ``steps``, ``episodes``, ``successes``, ``collision_episodes`` (episodes with
+        contact), ``contact_steps``, ``interventions`` (filtered steps the QP changed),
+        ``nonfinite_actions``, ``final_success_rate`` (the last ``window`` episodes;
+        None before the first episode ends) and ``final_window`` (how many that was).
         """
-        t = self._tally
-        recent = list(t.recent)
-        return {
-            "steps": t.steps,
-            "episodes": t.episodes,
-            "successes": t.successes,
-            "collision_episodes": t.collided,
-            "contact_steps": t.contact_steps,
-            "interventions": t.interventions,
-            "final_success_rate": float(np.mean(recent)) if recent else None,
-            "final_window": len(recent),
-        }
+        return self._tally.summary()
 
     def close(self) -> None:
         """Close the vector env."""

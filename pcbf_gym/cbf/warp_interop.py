@@ -25,7 +25,9 @@ __all__ = [
     "check_device",
     "cpu_replay",
     "export",
+    "launch_stream",
     "mask_as_uint8",
+    "torch_stream",
     "wrap",
 ]
 
@@ -73,6 +75,32 @@ class SizeCache(Generic[V]):
         return self._lru.get(key, lambda: self._build(key))
 
 
+_STREAMS: dict[int, wp.Stream] = {}
+
+
+def torch_stream(device: Any) -> wp.Stream | None:
+    """Warp's handle of torch's *current* stream on ``device`` (None on the CPU).
+
+    Launching Warp work there orders it after the torch work queued before it and before
+    the torch work queued after, with no host synchronisation, and keeps it on the stream
+    that a CUDA graph capture records. Looked up at each launch (a capture switches
+    torch's current stream), cached per stream handle.
+
+    Args:
+        device: A torch device (or its name).
+    """
+    import torch
+
+    dev = torch.device(device)
+    if dev.type != "cuda":
+        return None
+    current = torch.cuda.current_stream(dev)
+    stream = _STREAMS.get(current.cuda_stream)
+    if stream is None:
+        stream = _STREAMS[current.cuda_stream] = wp.stream_from_torch(current)
+    return stream
+
+
 def check_device(device: str) -> str:
     """Validate a device name (``"cpu"``, ``"cuda"``, ``"cuda:N"``) and return Warp's name.
 
@@ -95,6 +123,32 @@ def array_kind(x: Any) -> str:
     if type(x).__module__.startswith("torch"):
         return "torch"
     return "numpy"
+
+
+#: Warp views of torch's CUDA streams, by (device index, stream handle): built once each.
+_TORCH_STREAMS: dict[tuple[int, int], wp.Stream] = {}
+#: Torch streams kept before the map starts over (a program uses a handful).
+_MAX_TORCH_STREAMS = 16
+
+
+def launch_stream(x: Any) -> wp.Stream | None:
+    """The stream for a launch on ``x``'s data: torch's current one for a CUDA tensor.
+
+    Warp work on a torch tensor then runs in order with the torch work around it (no
+    device-wide sync); for anything else, None (Warp's own stream; nothing on the CPU).
+    """
+    if array_kind(x) != "torch" or x.device.type != "cuda":
+        return None
+    import torch
+
+    ts = torch.cuda.current_stream(x.device)
+    key = (ts.device_index, ts.cuda_stream)
+    stream = _TORCH_STREAMS.get(key)
+    if stream is None:
+        if len(_TORCH_STREAMS) >= _MAX_TORCH_STREAMS:
+            _TORCH_STREAMS.clear()
+        stream = _TORCH_STREAMS[key] = wp.stream_from_torch(ts)
+    return stream
 
 
 def wrap(

@@ -35,7 +35,7 @@ from pcbf_gym.rl.rsl_vec import POLICY_GROUP, ObservationLayout, RslVecEnv
 from pcbf_gym.rl.wrappers import LearnerFeedbackVec, RescaleActionVec, intervention_reward
 from pcbf_gym.utils.checks import ConfigError
 from pcbf_gym.utils.host_sync import forbid_host_sync
-from pcbf_gym.wrappers import VesselSafetyFilterVec
+from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilterVec
 
 ROOT = Path(__file__).resolve().parents[1]
 ID = "pcbf_gym/Go2Nav-v0"
@@ -164,10 +164,12 @@ class _Recorder(gym.vector.VectorWrapper):
 
 
 def _device_env(n: int, safety: str | None):
-    """The rsl stack of a device-rng env on the CPU, the filter (or its stand-in) optional."""
+    """A device-rng env on the CPU; the filter (or its stand-in), Mariner optional."""
     env = gym.make_vec(ID, num_envs=n, vectorization_mode="vector_entry_point",
                        autoreset_mode="SameStep", rng="device", **WALL)  # fmt: skip
-    if safety == "device":
+    if safety == "mariner":  # Mariner's device path, then the filter's stand-in
+        env = MarinerSubgoalVec(env, backend="warp", every=4)
+    if safety in ("device", "mariner"):
         env = _DeviceSafety(env)
     elif safety == "filter":  # today's filter: numpy info["safety"], host round trips
         env = VesselSafetyFilterVec(env, backend="warp")
@@ -219,11 +221,12 @@ def _recount(steps, n: int, window: int, every: int):
     return logs, summary, length
 
 
-@pytest.mark.parametrize("safety", [None, "device", "filter"])
+@pytest.mark.parametrize("safety", [None, "device", "mariner", "filter"])
 def test_device_step_has_no_host_sync_and_logs_the_host_recount(safety):
-    """The step of the rsl stack on a device-rng env never reads the device (bare, or under a
-    device-tensor filter; today's numpy filter is checked for the numbers only); every
-    ``extras["log"]``, the summary and the episode lengths equal a host recount."""
+    """The step of the rsl stack on a device-rng env never reads the device (bare, under a
+    device-tensor filter's stand-in, under Mariner's device path too; today's numpy filter
+    is checked for the numbers only); every ``extras["log"]``, the summary and the episode
+    lengths equal a host recount."""
     n, window, every = 8, 3, 8
     venv, rec = _device_stack(n, safety, window, every)
     gen = torch.Generator().manual_seed(1)
@@ -235,6 +238,7 @@ def test_device_step_has_no_host_sync_and_logs_the_host_recount(safety):
                 a[1] = float("nan")  # that env stops, counted, no NaN reward
             obs, rewards, _, extras = venv.step(a)
             out += [rewards, obs[POLICY_GROUP]]
+            assert ("final_obs" in extras) == (safety != "mariner")  # no subgoal in it
             if "log" in extras:
                 logs.append(extras["log"])
     assert all(torch.isfinite(x).all() for x in out)

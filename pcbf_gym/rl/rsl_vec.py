@@ -147,7 +147,9 @@ class RslVecEnv(VecEnv):
     - ``obs``: ``TensorDict({"policy": (N, D) float32})`` on :attr:`device`
       (:class:`ObservationLayout` order); for the envs that ended, the new episode's
       first observation, the last one being ``extras["final_obs"]`` (same group; every
-      step, rows of envs that did not end are their current observation);
+      step, rows of envs that did not end are their current observation; left out when
+      a wrapper leaves entries out of ``info["final_obs"]``, as ``MarinerSubgoalVec``
+      its subgoal: rsl_rl's PPO does not read it, its SAC does);
     - ``rewards`` ``(N,)`` float32; ``dones`` ``(N,)`` long (terminated or truncated);
     - ``extras["time_outs"]`` ``(N,)`` bool: truncated and not terminated (rsl_rl
       bootstraps the value there);
@@ -262,11 +264,10 @@ class RslVecEnv(VecEnv):
         safety = info.get("safety")
         intervened = None if safety is None else _bool(safety["intervened"], dev)
         self._tally.add(stepped("collision"), stepped("success"), done, intervened, nonfinite)
-        final_obs = info.get("final_obs")
-        extras: dict[str, Any] = {
-            "time_outs": trunc & ~term,
-            "final_obs": self._group(obs if final_obs is None else final_obs),
-        }
+        extras: dict[str, Any] = {"time_outs": trunc & ~term}
+        final_obs = info.get("final_obs", obs)  # absent: no env ended (a host env)
+        if set(self.layout.keys) <= set(final_obs):  # not under MarinerSubgoalVec's subgoal
+            extras["final_obs"] = self._group(final_obs)
         self._step_count += 1
         if self._step_count % self.steps_per_log == 0:
             extras["log"] = self._tally.log()

@@ -16,6 +16,8 @@
 - :mod:`pcbf_gym.rl.rsl_vec`: :class:`~pcbf_gym.rl.rsl_vec.RslVecEnv`, a batched env as
   rsl_rl's ``VecEnv``, and :class:`~pcbf_gym.rl.rsl_vec.RslPolicy`, its exported actor
   on the single env. Not imported here: it needs the ``rsl-rl`` extra.
+- :mod:`pcbf_gym.rl.episode_tally`: :class:`~pcbf_gym.rl.episode_tally.EpisodeTally`,
+  a batched env's episode statistics kept on its device (what ``RslVecEnv`` logs).
 
 These modules import Stable-Baselines3 and PyTorch (the ``rl`` extra:
 ``pip install 'pcbf-gym[rl]'``); the rest of pcbf_gym does not. The agent factory

@@ -41,9 +41,9 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import bench_vec_env as B  # noqa: E402
+import bench_vec_env as B
 
-from pcbf_gym.utils.bench import machine_info, print_table  # noqa: E402
+from pcbf_gym.utils.bench import machine_info, print_table
 
 ROOT = Path(__file__).resolve().parents[1]
 SECTIONS = ("tests", "agree", "bench", "profile", "legged")
@@ -244,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         try:
             result[name] = runs[name]()
-        except Exception as err:  # noqa: BLE001  (keep the other sections' results)
+        except Exception as err:
             result[name] = {"error": f"{type(err).__name__}: {err}"}
             print(f"{name} failed: {err!r}", flush=True)
         result.setdefault("seconds", {})[name] = round(time.perf_counter() - t0, 1)

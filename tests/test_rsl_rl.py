@@ -4,7 +4,6 @@ its exported policy on the single env and its evaluation."""
 
 from __future__ import annotations
 
-import contextlib
 import json
 import subprocess
 import sys
@@ -129,8 +128,9 @@ def test_adapter_shapes_dtypes_dones_timeouts_and_episode_log():
     assert summary["final_window"] == 4 and summary["nonfinite_actions"] == 0
     with pytest.raises(ConfigError, match="actions"):
         venv.step(torch.zeros(3, 3))
-    with pytest.raises(ValueError, match="finite"):  # the host filter and env refuse them
-        venv.step(torch.full((4, 3), float("nan")))
+    # the filter's device path stops non-finite actions (flagged); the adapter counts them
+    _, _, _, extras = venv.step(torch.full((4, 3), float("nan")))
+    assert venv.summary()["nonfinite_actions"] == 4
     with pytest.raises(ValueError, match="init_at_random_ep_len"):
         venv.episode_length_buf = torch.zeros(4, dtype=torch.long)
 
@@ -224,17 +224,18 @@ def _recount(steps, n: int, window: int, every: int):
 @pytest.mark.parametrize("safety", [None, "device", "mariner", "filter"])
 def test_device_step_has_no_host_sync_and_logs_the_host_recount(safety):
     """The step of the rsl stack on a device-rng env never reads the device (bare, under a
-    device-tensor filter's stand-in, under Mariner's device path too; today's numpy filter
-    is checked for the numbers only); every ``extras["log"]``, the summary and the episode
-    lengths equal a host recount."""
+    device-tensor filter's stand-in, under Mariner's device path, under the Vessel
+    filter's device path); every ``extras["log"]``, the summary and the episode lengths
+    equal a host recount."""
     n, window, every = 8, 3, 8
     venv, rec = _device_stack(n, safety, window, every)
     gen = torch.Generator().manual_seed(1)
     logs, out = [], []
-    with forbid_host_sync() if safety != "filter" else contextlib.nullcontext():
+    venv.step(torch.zeros(n, 3))  # the kernels' buffers and views are built on a first step
+    with forbid_host_sync():
         for t in range(40):
             a = torch.rand(n, 3, generator=gen) * 2.4 - 1.2  # some outside [-1, 1]: clipped
-            if t == 5 and safety != "filter":  # the numpy filter raises on it
+            if t == 5:
                 a[1] = float("nan")  # that env stops, counted, no NaN reward
             obs, rewards, _, extras = venv.step(a)
             out += [rewards, obs[POLICY_GROUP]]
@@ -246,7 +247,7 @@ def test_device_step_has_no_host_sync_and_logs_the_host_recount(safety):
     assert want["episodes"] > 2 * window and 0 < want["successes"] < want["episodes"]
     if safety != "filter":  # the Vessel filter keeps the robots off the wall
         assert want["contact_steps"] > want["collision_episodes"] > 0  # repeated contacts
-    assert want["nonfinite_actions"] == (0 if safety == "filter" else 1)
+    assert want["nonfinite_actions"] == 1
     assert (want["interventions"] > 0) == (safety is not None)
     keys = LOG_KEYS if safety else LOG_KEYS[:-1]
     assert len(logs) == len(want_logs) == 40 // every

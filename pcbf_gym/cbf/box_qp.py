@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["FALLBACKS", "box_fallback", "box_qp"]
+__all__ = ["FALLBACKS", "box_fallback", "box_qp", "meet_row"]
 
 #: The fallback actions of an infeasible CBF-QP (``CBFQPConfig.fallback``; the Warp
 #: kernels take the index).
@@ -141,6 +141,7 @@ def box_qp(
         # no point reaching bn (rounding at the box's best): the best corner itself
         corner = np.where(d > 0.0, hi, np.where(d < 0.0, lo, u0))
         u_row = np.where(reach.any(axis=-1)[..., None], u_row, corner)
+        u_row = _repair(u_row, an, bn, d, lo, hi)
         u = np.where(holds0[..., None], u0, u_row)
         box_max = np.maximum(an * lo, an * hi).sum(axis=-1)
         infeasible = ~(holds0 | (box_max >= bn)) | ~np.isfinite(u).all(axis=-1)
@@ -194,9 +195,65 @@ def _one(
         return np.array(u), True, False
     frac = min(max((bn - f_lo) / (f_hi - f_lo), 0.0), 1.0)
     u = _clip1([x + frac * (y - x) for x, y in zip(u_lo, u_hi, strict=True)], lo_, hi_)
+    u = _repair(np.array(u), np.array(an), bn, np.array(d), lo, hi).tolist()
     if not all(map(math.isfinite, u)):
         return box_fallback(a, lo, hi, fallback), True, True
     return np.array(u), True, False
+
+
+def meet_row(u: Any, a: Any, b: Any, free: Any = None) -> Any:
+    """``u`` with its row component re-solved where ``a . u >= b`` fails by rounding.
+
+    A projection onto ``a . u = b`` is exact in exact arithmetic, but where ``a`` has very
+    unequal components (``|Lg h|`` near the float range) or ``b`` is tiny next to
+    ``a . u_ref``, rounding ``u``'s components can leave the row violated by far more than
+    its own rounding. There the component with the largest ``|a_k|`` (among ``free``
+    ones) is solved from the row, ``u_k = (b - sum_{j != k} a_j u_j) / a_k``; elsewhere
+    ``u`` is returned as it is.
+
+    Args:
+        u: ``(..., m)`` candidate actions.
+        a: ``(..., m)`` row normals.
+        b: ``(...,)`` right-hand sides (``-inf``: no row).
+        free: ``(..., m)`` bool, the components that may change (None: all).
+
+    Returns:
+        ``(..., m)`` float64, a new array.
+    """
+    u = np.array(u, dtype=np.float64)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        fails = np.asarray(np.einsum("...i,...i->...", a, u) < b)
+        if not fails.any():
+            return u
+        size = np.abs(a) if free is None else np.where(free, np.abs(a), 0.0)
+        k = size.argmax(axis=-1)[..., None]
+        a_k = np.take_along_axis(a, k, -1)
+        # the other terms summed on their own (a total minus a_k u_k would cancel them)
+        others = np.arange(u.shape[-1]) != k
+        rest = np.where(others, a * u, 0.0).sum(axis=-1)[..., None]
+        fix = (fails[..., None] & (a_k != 0.0)) & np.isfinite(rest)
+        value = np.where(fix, (np.asarray(b)[..., None] - rest) / np.where(fix, a_k, 1.0), 0.0)
+        solved = u.copy()
+        np.put_along_axis(solved, k, np.where(fix, value, np.take_along_axis(u, k, -1)), -1)
+    return solved
+
+
+def _repair(
+    u: NDArray[np.float64],
+    an: NDArray[np.float64],
+    bn: Any,
+    d: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """``u`` with the row re-solved on a component ``d`` still moves inside the box.
+
+    The segment search lands on ``an . u = bn`` up to the rounding of ``u``'s components;
+    where ``bn`` is tiny next to them (a far ``u_ref``, a gradient of very unequal
+    components) that can leave the row violated (:func:`meet_row`).
+    """
+    free = ((d > 0.0) & (u < hi)) | ((d < 0.0) & (u > lo))
+    return np.clip(meet_row(u, an, bn, free), lo, hi)
 
 
 def _dot1(x: list[float], y: list[float]) -> float:

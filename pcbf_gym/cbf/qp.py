@@ -42,7 +42,7 @@ import osqp
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from pcbf_gym.cbf.box_qp import FALLBACKS, box_fallback, box_qp
+from pcbf_gym.cbf.box_qp import FALLBACKS, box_fallback, box_qp, meet_row
 from pcbf_gym.utils.checks import finite_vector, integer, one_of, positive, require
 
 __all__ = ["CBFQP", "CBFQPConfig", "QPInfo", "closed_form", "lag_row"]
@@ -172,9 +172,7 @@ def closed_form(
         denom = float(a.dot(w_a))
         if not _TINY < denom < math.inf or viol == math.inf:  # NaN viol: NaN w_a below
             return u_ref, True, True
-        # u_ref's component along W^-1 a removed first, then b's added: where b is tiny
-        # next to a.u_ref, (b - a.u_ref) / denom would round b away
-        u = u_ref - (s / denom) * w_a + (b / denom) * w_a
+        u = meet_row(u_ref + (viol / denom) * w_a, a, b)
         if not math.isfinite(u.sum()):
             return u_ref, True, True
         return u, True, False
@@ -184,10 +182,8 @@ def closed_form(
         active = (viol > 0) | (np.isnan(viol) & (b > -np.inf))
         denom = np.einsum("...i,...i->...", a, w_a)
         solvable = active & (denom > _TINY) & (denom < np.inf)
-        d = np.where(solvable, denom, 1.0)
-        along = np.where(solvable, np.einsum("...i,...i->...", a, u_ref) / d, 0.0)
-        rhs = np.where(solvable, np.where(np.isfinite(b), b, 0.0) / d, 0.0)
-        u = u_ref - along[..., None] * w_a + rhs[..., None] * w_a
+        scale = np.where(solvable, viol / np.where(solvable, denom, 1.0), 0.0)
+        u = meet_row(u_ref + scale[..., None] * w_a, a, np.where(solvable, b, -np.inf))
         solvable &= np.isfinite(u).all(axis=-1)
     u = np.where(solvable[..., None], u, u_ref)
     return u, active, active & ~solvable
@@ -336,6 +332,8 @@ class CBFQP:
             if self._osqp is None or not self._box_feasible(a, b):
                 return self._fallback(u_ref, a, b, h, t0)
         u, iters = self._osqp.solve(u_ref, a, b, extra)
+        if u is not None and self.bounded:  # OSQP meets the bounds to its tolerance only
+            u = np.clip(u, self.lower, self.upper)
         if u is None or (h != math.inf and not a.dot(u) >= b - 1e-6 * (1.0 + abs(b))):
             return self._fallback(u_ref, a, b, h, t0)
         return u, self._info(u, u_ref, a, b, h, "osqp", False, t0, iters)

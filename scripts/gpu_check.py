@@ -4,7 +4,7 @@
 Sections (``--sections``, in this order; the JSON is rewritten after each, so a run cut
 short keeps what it finished):
 
-* ``tests``: the ``cuda``-marked tests (``pytest -m cuda``);
+* ``tests``: the CUDA tests (``pytest -k cuda`` over :data:`CUDA_TEST_FILES`);
 * ``agree``: the same 32 envs x 80 steps on the CPU and on CUDA, ``Go2NavVecEnv
   (rng="device")`` under ``VesselSafetyFilterVec(MarinerSubgoalVec(env))``, driven at full
   speed with random yaw rates so that the filter acts: the largest difference of
@@ -54,6 +54,20 @@ TARGETS = {
     ("filter", 4096): 1.0e6,
     ("filter_mariner", 16384): 1.0e6,
 }
+#: Test files with CUDA cases: ``cuda``-marked tests and ``device``-parametrised ones
+#: (their ``[cuda:0]`` ids); ``-k cuda`` selects both.
+CUDA_TEST_FILES = (
+    "test_host_sync.py",
+    "test_vector_env.py",
+    "test_vector_env_legged.py",
+    "test_box_qp.py",
+    "test_device_hold.py",
+    "test_vessel.py",
+    "test_qp.py",
+    "test_mariner.py",
+    "test_mariner_vec.py",
+    "test_locomotion_training.py",
+)
 #: Kernel-name patterns of each stage (Warp names its CUDA kernels after the Python ones).
 STAGES = {
     "ray cast": r"scan(_posed)?_kernel",
@@ -74,9 +88,9 @@ def card_name() -> str:
 def section_tests() -> dict[str, Any]:
     """The cuda-marked tests in a subprocess; their summary line and exit code."""
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "pytest", "-m", "cuda", "-q", "-p",
-                           "no:cacheprovider"], cwd=ROOT, capture_output=True, text=True,
-                          timeout=900)  # fmt: skip
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "cuda",
+           *(f"tests/{f}" for f in CUDA_TEST_FILES)]  # fmt: skip
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
     lines = [ln for ln in proc.stdout.strip().splitlines() if ln.strip()]
     failed = [ln for ln in lines if ln.startswith(("FAILED", "ERROR"))]
     print(proc.stdout[-3000:])
@@ -84,11 +98,12 @@ def section_tests() -> dict[str, Any]:
             "failed": failed, "seconds": round(time.perf_counter() - t0, 1)}  # fmt: skip
 
 
-def section_agree(n: int = 32, steps: int = 80) -> dict[str, Any]:
-    """CPU vs CUDA: the same stack, the same device-generated actions (module docstring)."""
+def section_agree(device: str, n: int = 32, steps: int = 80) -> dict[str, Any]:
+    """CPU vs ``device``: the same stack, the same actions (module docstring)."""
     world = B.world_source(64)
     stacks = {dev: B.make_stack("filter_mariner", n, dev, "kinematic", world,
-                                max_episode_steps=60) for dev in ("cpu", "cuda")}  # fmt: skip
+                                max_episode_steps=60) for dev in ("cpu", device)}  # fmt: skip
+    stacks["cuda"] = stacks.pop(device) if device != "cpu" else stacks["cpu"]
     box = stacks["cpu"].single_action_space
     acts = B.device_actions("aggressive", steps, n, box.low, box.high, "cpu", seed=1)
     for env in stacks.values():
@@ -111,14 +126,14 @@ def section_agree(n: int = 32, steps: int = 80) -> dict[str, Any]:
     return row
 
 
-def section_bench(sizes: list[int], steps: int, worlds: int) -> list[dict[str, Any]]:
+def section_bench(device: str, sizes: list[int], steps: int, worlds: int) -> list[dict[str, Any]]:
     """The batched rows of ``bench_vec_env`` with the issue's targets beside them."""
     world = B.world_source(worlds)
     rows = []
     for drive in B.DRIVES:
         for n in sizes:
             for config in B.VECTOR_CONFIGS:
-                row = B.bench_vector(config, n, steps, "cuda", "kinematic", world, drive)
+                row = B.bench_vector(config, n, steps, device, "kinematic", world, drive)
                 target = TARGETS.get((config, n)) if drive == "nominal" else None
                 row.update(target=target, meets_target=None if target is None
                            else row["steps_per_s"] >= target)  # fmt: skip
@@ -141,22 +156,23 @@ def _stage(name: str) -> str:
     return "rest (torch bookkeeping)"
 
 
-def section_profile(n: int, steps: int = 20, worlds: int = 4096) -> dict[str, Any]:
+def section_profile(device: str, n: int, steps: int = 20, worlds: int = 4096) -> dict[str, Any]:
     """GPU time per stage of one filter + Mariner step, against the memory-traffic bound."""
     from torch.profiler import ProfilerActivity, profile
 
-    env = B.make_stack("filter_mariner", n, "cuda", "kinematic", B.world_source(worlds))
+    env = B.make_stack("filter_mariner", n, device, "kinematic", B.world_source(worlds))
     env.reset(seed=0)
     box = env.single_action_space
-    acts = B.device_actions("aggressive", steps + 5, n, box.low, box.high, "cuda")
+    acts = B.device_actions("aggressive", steps + 5, n, box.low, box.high, device)
     for a in acts[:5]:
         env.step(a)
-    torch.cuda.synchronize()
+    B._sync(device)
+    gpu = device.startswith("cuda")
     t0 = time.perf_counter()
-    with profile(activities=[ProfilerActivity.CUDA]) as prof:
+    with profile(activities=[ProfilerActivity.CUDA if gpu else ProfilerActivity.CPU]) as prof:
         for a in acts[5:]:
             env.step(a)
-        torch.cuda.synchronize()
+        B._sync(device)
     wall = (time.perf_counter() - t0) / steps
     per_stage: dict[str, float] = {}
     for ev in prof.key_averages():
@@ -168,7 +184,7 @@ def section_profile(n: int, steps: int = 20, worlds: int = 4096) -> dict[str, An
     # by the Vessel, the hold check and Mariner
     cloud = n * rays * (12 + 4 + 1 + 1)
     bytes_min = cloud + 3 * n * rays * (12 + 1)
-    bw = _bandwidth()
+    bw = _bandwidth(device)
     out = {
         "num_envs": n,
         "wall_us_per_step": wall * 1e6,
@@ -185,25 +201,25 @@ def section_profile(n: int, steps: int = 20, worlds: int = 4096) -> dict[str, An
     return out
 
 
-def _bandwidth() -> float:
+def _bandwidth(device: str) -> float:
     """Device-to-device copy bandwidth, bytes/s (read + write of a 1 GiB buffer)."""
-    x = torch.empty(1 << 28, dtype=torch.float32, device="cuda")
+    x = torch.empty(1 << (28 if device.startswith("cuda") else 22), device=device)
     y = torch.empty_like(x)
     y.copy_(x)
-    torch.cuda.synchronize()
+    B._sync(device)
     t0 = time.perf_counter()
     for _ in range(10):
         y.copy_(x)
-    torch.cuda.synchronize()
+    B._sync(device)
     return 2 * x.numel() * 4 * 10 / (time.perf_counter() - t0)
 
 
-def section_legged(n: int, steps: int, worlds: int) -> list[dict[str, Any]]:
+def section_legged(device: str, n: int, steps: int, worlds: int) -> list[dict[str, Any]]:
     """The legged body (MuJoCo Warp) bare and with the filter; target 50k filtered steps/s."""
     world = B.world_source(worlds)
     rows = []
     for config in ("bare", "filter"):
-        row = B.bench_vector(config, n, steps, "cuda", "legged", world, "nominal")
+        row = B.bench_vector(config, n, steps, device, "legged", world, "nominal")
         if config == "filter":
             row.update(target=5e4, meets_target=row["steps_per_s"] >= 5e4)
         rows.append(row)
@@ -221,21 +237,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile-envs", type=int, default=4096)
     ap.add_argument("--legged-envs", type=int, default=4096)
     ap.add_argument("--out", help="JSON path (default docs/results/gpu_check_<card>.json)")
+    ap.add_argument("--device", default="cuda", help="'cpu' for a dry run of the script")
     args = ap.parse_args(argv)
     sections = args.sections.split(",")
     unknown = set(sections) - set(SECTIONS)
     if unknown:
         ap.error(f"unknown sections {sorted(unknown)}; choose from {SECTIONS}")
-    if not torch.cuda.is_available():
-        ap.error("gpu_check needs a CUDA device")
-    out = Path(args.out or ROOT / "docs" / "results" / f"gpu_check_{card_name()}.json")
-    result: dict[str, Any] = {"machine": {**machine_info(), "gpu": torch.cuda.get_device_name(0)}}
+    dev = args.device
+    if dev.startswith("cuda") and not torch.cuda.is_available():
+        ap.error("gpu_check needs a CUDA device (--device cpu: a dry run)")
+    gpu = torch.cuda.get_device_name(0) if dev.startswith("cuda") else "none (dry run)"
+    card = card_name() if dev.startswith("cuda") else "cpu_dry_run"
+    out = Path(args.out or ROOT / "docs" / "results" / f"gpu_check_{card}.json")
+    result: dict[str, Any] = {"machine": {**machine_info(), "gpu": gpu}}
     runs = {
         "tests": section_tests,
-        "agree": section_agree,
-        "bench": lambda: section_bench(args.num_envs, args.steps, args.worlds),
-        "profile": lambda: section_profile(args.profile_envs, worlds=args.worlds),
-        "legged": lambda: section_legged(args.legged_envs, min(args.steps, 20), args.worlds),
+        "agree": lambda: section_agree(dev),
+        "bench": lambda: section_bench(dev, args.num_envs, args.steps, args.worlds),
+        "profile": lambda: section_profile(dev, args.profile_envs, worlds=args.worlds),
+        "legged": lambda: section_legged(dev, args.legged_envs, min(args.steps, 20), args.worlds),
     }
     for name in SECTIONS:
         if name not in sections:

@@ -100,20 +100,22 @@ def make_stack(config: str, num_envs: int, device: str, body: str, world: dict[s
     return env
 
 
-def run_steps(env: gym.vector.VectorEnv, actions: torch.Tensor, device: str) -> dict[str, Any]:
+def run_steps(env: gym.vector.VectorEnv, actions: torch.Tensor, device: str,
+              step: Any = None) -> dict[str, Any]:  # fmt: skip
     """Step ``env`` through ``actions`` (warm-up first); seconds, contacts, interventions.
 
+    ``step``: what to call per step (default ``env.step``; e.g. a captured graph's).
     Counters stay on the device during the timed loop and are read once at the end.
     """
-    n = env.num_envs
+    n, step = env.num_envs, step or env.step
     contacts = torch.zeros((), dtype=torch.int64, device=device)
     intervened = torch.zeros((), dtype=torch.int64, device=device)
     for a in actions[:WARMUP_STEPS]:
-        env.step(a)
+        step(a)
     _sync(device)
     t0 = time.perf_counter()
     for a in actions[WARMUP_STEPS:]:
-        _, _, _, _, info = env.step(a)
+        _, _, _, _, info = step(a)
         contacts += torch.as_tensor(info["collision"], device=device).sum()
         if "safety" in info:
             intervened += torch.as_tensor(info["safety"]["intervened"], device=device).sum()
@@ -128,16 +130,26 @@ def run_steps(env: gym.vector.VectorEnv, actions: torch.Tensor, device: str) -> 
 
 def bench_vector(
     config: str, num_envs: int, steps: int, device: str, body: str, world: dict[str, Any],
-    drive: str = "nominal", rng: str = "device",
+    drive: str = "nominal", rng: str = "device", capture: bool = False,
 ) -> dict[str, Any]:  # fmt: skip
-    """One batched row: ``config`` in :data:`VECTOR_CONFIGS`, ``body`` in :data:`IDS`."""
+    """One batched row: ``config`` in :data:`VECTOR_CONFIGS`, ``body`` in :data:`IDS`.
+
+    ``capture``: time the step replayed as a CUDA graph
+    (:class:`~pcbf_gym.vector.capture.CapturedStep`; CUDA, ``rng="device"``).
+    """
     env = make_stack(config, num_envs, device, body, world, rng)
     env.reset(seed=0)
     box = env.single_action_space
     acts = device_actions(drive, steps + WARMUP_STEPS, num_envs, box.low, box.high, device)
-    out = run_steps(env, acts, device)
+    step = None
+    if capture:
+        from pcbf_gym.vector.capture import CapturedStep
+
+        step = CapturedStep(env, acts[0]).step
+    out = run_steps(env, acts, device, step)
     env.close()
-    return {"device": device, "body": body, "config": config, "drive": drive,
+    name = f"{config}_captured" if capture else config
+    return {"device": device, "body": body, "config": name, "drive": drive,
             "num_envs": num_envs, **out}  # fmt: skip
 
 
@@ -205,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
                     default=list(VECTOR_CONFIGS), help="batched rows")  # fmt: skip
     ap.add_argument("--drive", type=_list(DRIVES, "--drive"), default=["nominal"])
     ap.add_argument("--rng", choices=("device", "host"), default="device")
+    ap.add_argument("--capture", action="store_true",
+                    help="also time each batched row replayed as a CUDA graph")  # fmt: skip
     ap.add_argument("--no-single", action="store_true", help="skip the single-env baseline")
     ap.add_argument("--worlds", type=int, default=1024, help="paper worlds the envs draw from")
     ap.add_argument("--json", metavar="PATH", help="also write results as JSON ('-' = stdout)")
@@ -221,8 +235,12 @@ def main(argv: list[str] | None = None) -> int:
                 rows += [bench_single(c, args.steps, body, world, drive)
                          for c in ("single-bare", "single-filter")]  # fmt: skip
             for n in args.num_envs:
-                rows += [bench_vector(c, n, args.steps, args.device, body, world, drive, args.rng)
-                         for c in args.config]  # fmt: skip
+                for c in args.config:
+                    rows.append(bench_vector(c, n, args.steps, args.device, body, world, drive,
+                                             args.rng))  # fmt: skip
+                    if args.capture:
+                        rows.append(bench_vector(c, n, args.steps, args.device, body, world,
+                                                 drive, args.rng, capture=True))  # fmt: skip
     print_table(rows, COLUMNS, title=f"Go2Nav env steps/s ({args.steps} timed steps per row)")
     if args.json:
         write_json(args.json, {"machine": machine_info(), "worlds": args.worlds,

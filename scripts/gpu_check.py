@@ -11,7 +11,8 @@ short keeps what it finished):
   ``u_safe`` and of the observations, and how many filtered steps the filter changed;
 * ``bench``: ``scripts/bench_vec_env.py``'s rows (kinematic body, 1,024-ray LiDAR,
   ``rng="device"``) for bare, filter and filter + Mariner at ``--num-envs``, for the
-  nominal and the aggressive drive; contacts counted in every row;
+  nominal and the aggressive drive, and the filtered rows again replayed as CUDA graphs
+  (``*_captured``); contacts counted in every row;
 * ``profile``: where one step's GPU time goes at ``--profile-envs`` envs
   (filter + Mariner, aggressive drive): ``torch.profiler`` kernel times grouped by
   stage (ray cast, collision clearance, Vessel + QP, hold check, Mariner, the rest), set
@@ -101,9 +102,9 @@ def section_tests() -> dict[str, Any]:
 def section_agree(device: str, n: int = 32, steps: int = 80) -> dict[str, Any]:
     """CPU vs ``device``: the same stack, the same actions (module docstring)."""
     world = B.world_source(64)
-    stacks = {dev: B.make_stack("filter_mariner", n, dev, "kinematic", world,
-                                max_episode_steps=60) for dev in ("cpu", device)}  # fmt: skip
-    stacks["cuda"] = stacks.pop(device) if device != "cpu" else stacks["cpu"]
+    devices = {"cpu": "cpu", "gpu": device}
+    stacks = {k: B.make_stack("filter_mariner", n, dev, "kinematic", world, max_episode_steps=60)
+              for k, dev in devices.items()}  # fmt: skip
     box = stacks["cpu"].single_action_space
     acts = B.device_actions("aggressive", steps, n, box.low, box.high, "cpu", seed=1)
     for env in stacks.values():
@@ -111,18 +112,18 @@ def section_agree(device: str, n: int = 32, steps: int = 80) -> dict[str, Any]:
     du = dobs = 0.0
     acted = contacts = 0
     for t in range(steps):
-        out = {dev: env.step(acts[t].to(dev)) for dev, env in stacks.items()}
-        ic, ig = out["cpu"][4], out["cuda"][4]
+        out = {k: env.step(acts[t].to(devices[k])) for k, env in stacks.items()}
+        ic, ig = out["cpu"][4], out["gpu"][4]
         du = max(du, float((ig["safety"]["u_safe"].cpu() - ic["safety"]["u_safe"]).abs().max()))
         for k in out["cpu"][0]:
-            dobs = max(dobs, float((out["cuda"][0][k].cpu().float() - out["cpu"][0][k].float())
-                                   .abs().max()))  # fmt: skip
+            diff = out["gpu"][0][k].cpu().float() - out["cpu"][0][k].float()
+            dobs = max(dobs, float(diff.abs().max()))
         acted += int(ic["safety"]["intervened"].sum())
         contacts += int(ic["collision"].sum()) + int(ig["collision"].sum())
     row = {"num_envs": n, "steps": steps, "max_abs_du_safe": du, "max_abs_dobs": dobs,
            "filter_acted_steps": acted, "filtered_steps": n * steps, "contacts": contacts,
            "target_du": 1e-3, "meets_target": du <= 1e-3}  # fmt: skip
-    print_table([row], list(row), title="CPU vs CUDA (filter + Mariner, aggressive drive)")
+    print_table([row], list(row), title=f"CPU vs {device} (filter + Mariner, aggressive drive)")
     return row
 
 
@@ -140,12 +141,23 @@ def section_bench(device: str, sizes: list[int], steps: int, worlds: int) -> lis
                 rows.append(row)
                 print(f"  {drive:10s} {config:15s} {n:6d}: {row['steps_per_s']:,.0f} steps/s, "
                       f"{row['contacts']} contacts", flush=True)  # fmt: skip
+    for n in sizes:  # the same rows replayed as CUDA graphs (vector.capture)
+        for config in ("filter", "filter_mariner"):
+            try:
+                row = B.bench_vector(config, n, steps, device, "kinematic", world, capture=True)
+            except Exception as err:  # a failed capture is a result too
+                row = {"config": f"{config}_captured", "num_envs": n, "drive": "nominal",
+                       "error": f"{type(err).__name__}: {err}"}  # fmt: skip
+            rows.append(row)
+            print(f"  captured   {config:15s} {n:6d}: {row.get('steps_per_s', row.get('error'))}",
+                  flush=True)  # fmt: skip
     nominal = {(r["config"], r["num_envs"]): r["steps_per_s"] for r in rows
-               if r["drive"] == "nominal"}  # fmt: skip
+               if r["drive"] == "nominal" and "steps_per_s" in r}  # fmt: skip
     for r in rows:
         if r["drive"] == "aggressive" and r["config"] != "bare":
             r["vs_nominal"] = round(r["steps_per_s"] / nominal[(r["config"], r["num_envs"])], 3)
-    print_table(rows, [*B.COLUMNS, "target", "meets_target"], title="bench_vec_env on CUDA")
+    print_table(rows, [*B.COLUMNS, "vs_nominal", "target", "meets_target"],
+                title=f"bench_vec_env on {device}")  # fmt: skip
     return rows
 
 
@@ -223,7 +235,7 @@ def section_legged(device: str, n: int, steps: int, worlds: int) -> list[dict[st
         if config == "filter":
             row.update(target=5e4, meets_target=row["steps_per_s"] >= 5e4)
         rows.append(row)
-    print_table(rows, [*B.COLUMNS, "target", "meets_target"], title="legged body on CUDA")
+    print_table(rows, [*B.COLUMNS, "target", "meets_target"], title=f"legged body on {device}")
     return rows
 
 

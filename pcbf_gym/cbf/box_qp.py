@@ -60,7 +60,15 @@ def box_fallback(
     zero = np.clip(0.0, lower, upper)
     if mode == "zero":
         return np.broadcast_to(zero, np.shape(a)).copy()
-    return np.where(a > 0, upper, np.where(a < 0, lower, zero))
+    return _corner(a, lower, upper, zero)
+
+
+def _corner(d: Any, lower: Any, upper: Any, rest: Any) -> NDArray[np.float64]:
+    """``(..., m)`` box corner along ``d``: ``upper`` where ``d > 0``, ``lower`` where ``d < 0``.
+
+    ``rest`` (broadcast) where ``d`` is 0 or NaN.
+    """
+    return np.where(d > 0.0, upper, np.where(d < 0.0, lower, rest))
 
 
 #: The largest breakpoint kept (float64's largest finite number).
@@ -139,8 +147,7 @@ def box_qp(
         frac = np.clip((bn[..., None] - f_lo) / (f_hi - f_lo), 0.0, 1.0)
         u_row = np.clip(u_lo + frac * (u_hi - u_lo), lo, hi)
         # no point reaching bn (rounding at the box's best): the best corner itself
-        corner = np.where(d > 0.0, hi, np.where(d < 0.0, lo, u0))
-        u_row = np.where(reach.any(axis=-1)[..., None], u_row, corner)
+        u_row = np.where(reach.any(axis=-1)[..., None], u_row, _corner(d, lo, hi, u0))
         u_row = _repair(u_row, an, bn, d, lo, hi)
         u = np.where(holds0[..., None], u0, u_row)
         box_max = np.maximum(an * lo, an * hi).sum(axis=-1)
@@ -190,9 +197,7 @@ def _one(
             elif t > t_lo:
                 t_lo, f_lo, u_lo = t, f, u_t
     if t_hi == math.inf:  # no point reaching bn (rounding at the box's best): the corner
-        corner = zip(u0, d, lo_, hi_, strict=True)
-        u = [hk if dk > 0.0 else lk if dk < 0.0 else x for x, dk, lk, hk in corner]
-        return np.array(u), True, False
+        return _corner(np.array(d), lo, hi, np.array(u0)), True, False
     frac = min(max((bn - f_lo) / (f_hi - f_lo), 0.0), 1.0)
     u = _clip1([x + frac * (y - x) for x, y in zip(u_lo, u_hi, strict=True)], lo_, hi_)
     u = _repair(np.array(u), np.array(an), bn, np.array(d), lo, hi).tolist()

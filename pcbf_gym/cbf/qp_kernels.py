@@ -120,18 +120,27 @@ def clip3(u: wp.vec3, lower: wp.vec3, upper: wp.vec3) -> wp.vec3:
 
 
 @wp.func
+def box_corner(d: wp.vec3, lower: wp.vec3, upper: wp.vec3, rest: wp.vec3) -> wp.vec3:
+    """The box corner along ``d``: ``upper`` where ``d > 0``, ``lower`` where ``d < 0``.
+
+    ``rest`` where ``d`` is 0 or NaN (``box_qp._corner``).
+    """
+    u = rest
+    for k in range(3):
+        if d[k] > 0.0:
+            u[k] = upper[k]
+        elif d[k] < 0.0:
+            u[k] = lower[k]
+    return u
+
+
+@wp.func
 def box_fallback(a: wp.vec3, lower: wp.vec3, upper: wp.vec3, mode: int) -> wp.vec3:
     """The bounded fallback action (``box_qp.box_fallback``; NaN in ``a`` counts as 0)."""
     zero = clip3(wp.vec3(0.0), lower, upper)
     if mode == FALLBACK_ZERO:
         return zero
-    u = zero
-    for k in range(3):
-        if a[k] > 0.0:
-            u[k] = upper[k]
-        elif a[k] < 0.0:
-            u[k] = lower[k]
-    return u
+    return box_corner(a, lower, upper, zero)
 
 
 @wp.func
@@ -186,13 +195,7 @@ def box_qp(u_ref: wp.vec3, a: wp.vec3, b: float, w_inv: wp.vec3, lower: wp.vec3,
                     f_lo = f
                     u_lo = u_t
     if t_hi == wp.inf:  # no point reaching bn (rounding at the box's best): the corner
-        u = u0
-        for k in range(3):
-            if d[k] > 0.0:
-                u[k] = upper[k]
-            elif d[k] < 0.0:
-                u[k] = lower[k]
-        return u, 1
+        return box_corner(d, lower, upper, u0), 1
     # interpolate u, not lam: a . u = bn holds by construction (see box_qp's numpy)
     frac = wp.clamp((bn - f_lo) / (f_hi - f_lo), 0.0, 1.0)
     u = clip3(u_lo + frac * (u_hi - u_lo), lower, upper)

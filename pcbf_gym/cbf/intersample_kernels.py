@@ -120,15 +120,7 @@ class SecureOutputs:
 
 
 @wp.func
-def cloud_h(
-    points: wp.array2d(dtype=wp.vec3),
-    mask: wp.array2d(dtype=wp.uint8),
-    use_mask: int,
-    b: int,
-    t: int,
-    pose: wp.vec3,
-    v: K.VesselParams,
-) -> float:
+def cloud_h(cloud: K.Cloud, b: int, t: int, pose: wp.vec3, v: K.VesselParams) -> float:
     """The Vessel ``h`` of cloud ``b`` seen from planar pose ``pose``, in every thread.
 
     Each thread strides over the points with an online softmin of the value only, then
@@ -142,9 +134,9 @@ def cloud_h(
     w_sum = float(0.0)
     count = float(0.0)
     bad = float(0.0)
-    for j in range(t, points.shape[1], wp.block_dim()):
-        if K.point_valid(mask, use_mask, b, j):
-            p = points[b, j]
+    for j in range(t, cloud.points.shape[1], wp.block_dim()):
+        if K.point_valid(cloud, b, j):
+            p = cloud.points[b, j]
             dx = p[0] - pose[0]
             dy = p[1] - pose[1]
             q = wp.vec3(c * dx + s * dy, c * dy - s * dx, p[2]) - v.center
@@ -176,15 +168,7 @@ def nan_min(a: float, b: float) -> float:
 
 @wp.func
 def hold_min(
-    points: wp.array2d(dtype=wp.vec3),
-    mask: wp.array2d(dtype=wp.uint8),
-    use_mask: int,
-    b: int,
-    t: int,
-    u: wp.vec3,
-    v0: wp.vec3,
-    hp: HoldParams,
-    v: K.VesselParams,
+    cloud: K.Cloud, b: int, t: int, u: wp.vec3, v0: wp.vec3, hp: HoldParams, v: K.VesselParams
 ) -> float:
     """``min_k h(t_k)`` over the hold of ``u`` from ``v0`` (``HoldCheck.hold_h(...).min(1)``)."""
     pose = wp.vec3(0.0)
@@ -193,7 +177,7 @@ def hold_min(
     for k in range(1, hp.motion.n + 1):
         pose = hold_step(pose, u, v0, k, gain, hp.motion)
         gain = gain * hp.motion.decay
-        out = nan_min(out, cloud_h(points, mask, use_mask, b, t, pose, v))
+        out = nan_min(out, cloud_h(cloud, b, t, pose, v))
     return out
 
 
@@ -228,9 +212,7 @@ def unit(g: wp.vec3) -> wp.vec3:
 
 @wp.func
 def bisect(
-    points: wp.array2d(dtype=wp.vec3),
-    mask: wp.array2d(dtype=wp.uint8),
-    use_mask: int,
+    cloud: K.Cloud,
     b: int,
     t: int,
     start: wp.vec3,
@@ -264,7 +246,7 @@ def bisect(
             if drop > 0.0:
                 frac = f_lo / drop
             mid = lo + (hi - lo) * wp.clamp(frac, _FRAC_EDGE, 1.0 - _FRAC_EDGE)
-            h_mid = hold_min(points, mask, use_mask, b, t, start + mid * (end - start), v0, hp, v)
+            h_mid = hold_min(cloud, b, t, start + mid * (end - start), v0, hp, v)
             evals += 1
             if h_mid >= bound:
                 if last == 1:
@@ -284,13 +266,7 @@ def bisect(
 
 @wp.kernel
 def secure_kernel(
-    points: wp.array2d(dtype=wp.vec3),
-    mask: wp.array2d(dtype=wp.uint8),
-    use_mask: int,
-    inp: SecureInputs,
-    hp: HoldParams,
-    v: K.VesselParams,
-    out: SecureOutputs,
+    cloud: K.Cloud, inp: SecureInputs, hp: HoldParams, v: K.VesselParams, out: SecureOutputs
 ):
     """``HoldCheck.secure`` of env ``b``: one block, every thread in lockstep."""
     b, t = wp.tid()
@@ -298,7 +274,7 @@ def secure_kernel(
     v0 = inp.velocities[b]
     h0 = inp.h0[b]
     bound = wp.where(wp.isnan(h0), h0, wp.min(h0, hp.margin))  # np.minimum keeps NaN
-    h_u = hold_min(points, mask, use_mask, b, t, u, v0, hp, v)
+    h_u = hold_min(cloud, b, t, u, v0, hp, v)
     evals = int(1)
     chosen = u
     best = h_u
@@ -309,27 +285,23 @@ def secure_kernel(
         if inp.use_grad != 0:
             g = unit(inp.grad[b])
             far = boxed(u + _PUSH_MAX * g, hp)
-            h_far = hold_min(points, mask, use_mask, b, t, far, v0, hp, v)
-            chosen, best, can, n = bisect(
-                points, mask, use_mask, b, t, far, h_far, u, h_u, v0, bound, hp, v
-            )
+            h_far = hold_min(cloud, b, t, far, v0, hp, v)
+            chosen, best, can, n = bisect(cloud, b, t, far, h_far, u, h_u, v0, bound, hp, v)
             evals += 1 + n
         if can == 0:
             stop = boxed(hp.stop_gain * v0, hp)
             base = wp.vec3(stop)
-            h_base = float(hold_min(points, mask, use_mask, b, t, base, v0, hp, v))
+            h_base = float(hold_min(cloud, b, t, base, v0, hp, v))
             evals += 1
             if inp.use_grad != 0:  # the best escape (np.argmax: the first max, or NaN)
                 for i in range(_N_ESCAPES):
                     cand = boxed(stop + _ESCAPES[i] * g, hp)
-                    h_cand = hold_min(points, mask, use_mask, b, t, cand, v0, hp, v)
+                    h_cand = hold_min(cloud, b, t, cand, v0, hp, v)
                     evals += 1
                     if not wp.isnan(h_base) and (wp.isnan(h_cand) or h_cand > h_base):
                         base = cand
                         h_base = h_cand
-            chosen, best, can, n = bisect(
-                points, mask, use_mask, b, t, base, h_base, u, h_u, v0, bound, hp, v
-            )
+            chosen, best, can, n = bisect(cloud, b, t, base, h_base, u, h_u, v0, bound, hp, v)
             evals += n
             if can == 0 and h_u > best:  # keep u where it dips less than the base
                 chosen = u
@@ -350,9 +322,7 @@ def secure_kernel(
 
 @wp.kernel
 def hold_h_kernel(
-    points: wp.array2d(dtype=wp.vec3),
-    mask: wp.array2d(dtype=wp.uint8),
-    use_mask: int,
+    cloud: K.Cloud,
     commands: wp.array(dtype=wp.vec3),
     velocities: wp.array(dtype=wp.vec3),
     motion: HoldMotion,
@@ -367,6 +337,6 @@ def hold_h_kernel(
     b = r // motion.n
     k = r - b * motion.n
     pose = hold_pose(commands[b], velocities[b], k + 1, motion)
-    value = cloud_h(points, mask, use_mask, b, t, pose, v)
+    value = cloud_h(cloud, b, t, pose, v)
     if t == wp.block_dim() - 1:  # the last thread: see secure_kernel
         h[b, k] = value

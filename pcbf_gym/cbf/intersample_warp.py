@@ -40,6 +40,7 @@ import warp as wp
 from numpy.typing import NDArray
 
 import pcbf_gym.cbf.intersample_kernels as HK
+import pcbf_gym.cbf.vessel_kernels as VK
 from pcbf_gym.cbf.intersample import HoldCheck, HoldResult
 from pcbf_gym.cbf.vessel import Vessel
 from pcbf_gym.cbf.warp_interop import (
@@ -191,14 +192,14 @@ class DeviceHoldCheck:
         # Only GPU staging depends on N; on the CPU every N of one B shares a set.
         return self._hold_buffers.get((b, n if self._gpu else 0))
 
-    def _cloud(self, points_b: Any, mask: Any | None, buf: _HoldBuffers) -> tuple[Any, Any, int]:
-        """``(points, mask, use_mask)`` as Warp arrays on the device (host clouds staged)."""
+    def _cloud(self, points_b: Any, mask: Any | None, buf: _HoldBuffers) -> VK.Cloud:
+        """The clouds as the kernels read them, on the device (host clouds staged)."""
         _, b, n = batch_shape(points_b)
         pts = wrap(points_b, wp.vec3, (b, n), self.device, "points_b", buf.points_staging)
         if mask is None:
-            return pts, self._no_mask, 0
+            return VK.make_cloud(pts, self._no_mask, 0)
         m = wrap(mask_as_uint8(mask), wp.uint8, (b, n), self.device, "mask", buf.mask_staging)
-        return pts, m, 1
+        return VK.make_cloud(pts, m, 1)
 
     # ------------------------------------------------------------------ evaluation
     def hold_h(
@@ -224,7 +225,7 @@ class DeviceHoldCheck:
         if not (b and n):  # no env, or every cloud empty: nothing to hit
             return np.full((b, self.hold.n), np.inf)
         buf = self._hold_buffer(b, n)
-        pts, m, use_mask = self._cloud(points_b, mask, buf)
+        cloud = self._cloud(points_b, mask, buf)
         with wp.ScopedStream(launch_stream(points_b)):  # torch's, where the clouds are
             buf.commands.assign(u)
             buf.velocities.assign(v0)
@@ -232,7 +233,7 @@ class DeviceHoldCheck:
             wp.launch_tiled(
                 HK.hold_h_kernel,
                 dim=[b * self.hold.n],
-                inputs=[pts, m, use_mask, *poses, self._runtime.params, buf.h],
+                inputs=[cloud, *poses, self._runtime.params, buf.h],
                 block_dim=self._runtime.block_dim,
                 device=self.device,
             )
@@ -308,8 +309,8 @@ class DeviceHoldCheck:
             views["grad"].copy_(grad)
         pts = _from_torch(points_b, wp.vec3, "points_b")
         m = self._no_mask if mask is None else _from_torch(mask.view(torch.uint8), wp.uint8, "mask")
-        use_mask, use_grad = int(mask is not None), int(grad is not None)
-        self._launch(buf, pts, m, use_mask, use_grad, launch_stream(points_b))
+        cloud = VK.make_cloud(pts, m, int(mask is not None))
+        self._launch(buf, cloud, int(grad is not None), launch_stream(points_b))
         return DeviceHoldResult(
             views["u"].clone(),
             views["h_hold_min"].clone(),
@@ -340,30 +341,25 @@ class DeviceHoldCheck:
         return HoldResult(u, h_min, status, 1 + res.evaluations)
 
     def _launch(
-        self,
-        buf: _SecureBuffers,
-        pts: wp.array,
-        m: wp.array,
-        use_mask: int,
-        use_grad: int,
-        stream: wp.Stream | None,
+        self, buf: _SecureBuffers, cloud: VK.Cloud, use_grad: int, stream: wp.Stream | None
     ) -> None:
         """Replay the buffers' recorded launch, rebound where the cloud arrays changed."""
-        key = (pts.ptr, pts.shape, pts.strides, m.ptr, m.shape, m.strides, use_mask, use_grad)
+        pts, m = cloud.points, cloud.mask
+        key = (pts.ptr, pts.shape, pts.strides, m.ptr, m.shape, m.strides, cloud.use_mask, use_grad)
         if buf.launch is None:
             buf.inputs.use_grad = use_grad
             out = buf.outputs
             buf.launch = wp.launch_tiled(
                 HK.secure_kernel,
                 dim=[pts.shape[0]],
-                inputs=[pts, m, use_mask, buf.inputs, self._params, self._runtime.params, out],
+                inputs=[cloud, buf.inputs, self._params, self._runtime.params, out],
                 block_dim=self._runtime.block_dim,
                 device=self.device,
                 record_cmd=True,
             )
         elif key != buf.bound_to:
             buf.inputs.use_grad = use_grad
-            for i, value in enumerate((pts, m, use_mask, buf.inputs)):
+            for i, value in enumerate((cloud, buf.inputs)):
                 buf.launch.set_param_at_index(i, value)
         buf.bound_to = key
         buf.launch.launch(stream=stream)

@@ -7,7 +7,8 @@ to it) in registers, then one block-wide tile reduction with :func:`merge` combi
 threads, so each cloud is read from device memory once and no atomics are needed. On
 CPU, Warp runs a block as a single thread, which the strided loop handles unchanged.
 
-The kernel takes its parameters and outputs as structs (:class:`VesselParams`,
+The kernel takes its clouds, parameters and outputs as structs (:class:`Cloud`, also
+read by the hold check's and Mariner's kernels, :class:`VesselParams`,
 :class:`VesselOutputs`, and ``qp_kernels.QPParams``/``QPOutputs`` for the fused QP),
 so each argument list is written once.
 
@@ -53,6 +54,28 @@ class VesselParams:
     beta: float
     delta: float
     mean_mode: int
+
+
+@wp.struct
+class Cloud:
+    """``B`` clouds of ``N`` slots as the kernels read them (:func:`make_cloud`).
+
+    Attributes:
+        points: ``(B, N)`` points, m (each kernel names their frame).
+        mask: ``(B, N)`` nonzero where a slot holds a point (read where ``use_mask``).
+        use_mask: 1 to read ``mask``, 0 where every slot holds a point.
+    """
+
+    points: wp.array2d(dtype=wp.vec3)
+    mask: wp.array2d(dtype=wp.uint8)
+    use_mask: int
+
+
+def make_cloud(points: wp.array, mask: wp.array, use_mask: int) -> Cloud:
+    """The :class:`Cloud` of ``points`` ``(B, N)`` vec3 and ``mask`` ``(B, N)`` uint8."""
+    cloud = Cloud()
+    cloud.points, cloud.mask, cloud.use_mask = points, mask, use_mask
+    return cloud
 
 
 @wp.struct
@@ -121,11 +144,11 @@ def vessel_grad_alpha(p: wp.vec3, inv_axes_sq: wp.vec3, order: int) -> wp.vec3:
 
 
 @wp.func
-def point_valid(mask: wp.array2d(dtype=wp.uint8), use_mask: int, b: int, j: int) -> bool:
+def point_valid(cloud: Cloud, b: int, j: int) -> bool:
     """Whether slot ``j`` of env ``b`` holds a point (every slot when ``use_mask == 0``)."""
-    if use_mask == 0:
+    if cloud.use_mask == 0:
         return True
-    return mask[b, j] != wp.uint8(0)
+    return cloud.mask[b, j] != wp.uint8(0)
 
 
 @wp.func
@@ -219,15 +242,9 @@ def merge(x: acc12, y: acc12) -> acc12:
 
 @wp.kernel
 def vessel_filter_kernel(
-    points: wp.array2d(dtype=wp.vec3),
-    mask: wp.array2d(dtype=wp.uint8),
-    use_mask: int,
-    v: VesselParams,
-    qp: QPParams,
-    out: VesselOutputs,
-    qp_out: QPOutputs,
+    cloud: Cloud, v: VesselParams, qp: QPParams, out: VesselOutputs, qp_out: QPOutputs
 ):
-    """Vessel h, Lg h and (optionally) the CBF-QP action for env ``b``.
+    """Vessel h, Lg h and (optionally) the CBF-QP action for env ``b`` (body-frame points).
 
     The QP (``qp_kernels.write_qp_result``: lag row, closed form or exact box solve,
     fallback) runs in the thread that finishes the env, after the reduction.
@@ -236,7 +253,7 @@ def vessel_filter_kernel(
     and a single block-wide reduction with :func:`merge` combines the threads.
     """
     b, t = wp.tid()
-    n = points.shape[1]
+    n = cloud.points.shape[1]
     inv_delta = 1.0 / v.delta
     # Per-thread online softmin in registers: sums relative to the running minimum m.
     # Branch-free on purpose: every point rescales the sums by exp((m_new - m) / delta)
@@ -251,8 +268,8 @@ def vessel_filter_kernel(
     index = float(-1.0)
     bad = float(0.0)
     for j in range(t, n, wp.block_dim()):
-        if point_valid(mask, use_mask, b, j):
-            p = points[b, j] - v.center
+        if point_valid(cloud, b, j):
+            p = cloud.points[b, j] - v.center
             bad = wp.max(bad, wp.where(all_finite(p), 0.0, 1.0))
             p = pull_in(p, v.inv_axes, v.far_radius)
             a = vessel_alpha(p, v.inv_axes_sq, v.order)

@@ -227,19 +227,18 @@ class WarpVessel:
         if cmd is None:
             if len(self._launches) >= _MAX_CACHED_LAUNCHES:
                 self._launches.clear()
-            cmd = self._record_launch(buf, pts, m, use_mask, qp_params(spec, u_ref, v0))
+            cloud = K.make_cloud(pts, m, use_mask)
+            cmd = self._record_launch(buf, cloud, qp_params(spec, u_ref, v0))
             self._launches[key] = cmd
         cmd.launch(stream=stream)
         return buf
 
-    def _record_launch(
-        self, buf: WarpBuffers, pts: wp.array, m: wp.array, use_mask: int, qp: K.QPParams
-    ) -> wp.Launch:
+    def _record_launch(self, buf: WarpBuffers, cloud: K.Cloud, qp: K.QPParams) -> wp.Launch:
         """Pack the kernel arguments once; replaying the launch skips Python packing."""
         return wp.launch_tiled(
             K.vessel_filter_kernel,
             dim=[buf.h.shape[0]],
-            inputs=[pts, m, use_mask, self._params, qp, buf.outputs, buf.qp.outputs],
+            inputs=[cloud, self._params, qp, buf.outputs, buf.qp.outputs],
             block_dim=self._block_dim,
             device=self.device,
             record_cmd=True,

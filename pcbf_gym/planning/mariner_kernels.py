@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from pcbf_gym.cbf.vessel_kernels import int_pow, point_valid
+from pcbf_gym.cbf.vessel_kernels import Cloud, int_pow, point_valid
 from pcbf_gym.planning.mariner_types import (
     STATUS_NO_VALID_NEEDLE,
     STATUS_NONFINITE_POINT,
@@ -103,9 +103,7 @@ def row_due(due: wp.array(dtype=wp.uint8), use_due: int, e: int) -> bool:
 
 @wp.kernel
 def needle_scales_tiled_kernel(
-    points: wp.array2d(dtype=wp.vec3),
-    mask: wp.array2d(dtype=wp.uint8),
-    use_mask: int,
+    cloud: Cloud,
     due: wp.array(dtype=wp.uint8),
     use_due: int,
     dirs: wp.array(dtype=wp.vec2),
@@ -129,10 +127,10 @@ def needle_scales_tiled_kernel(
     active = row_due(due, use_due, e)
     count = int(0)
     if active:
-        count = points.shape[1]
+        count = cloud.points.shape[1]
     for j in range(t, count, wp.block_dim()):
-        if point_valid(mask, use_mask, e, j):
-            p = points[e, j]
+        if point_valid(cloud, e, j):
+            p = cloud.points[e, j]
             if i == 0:
                 if point_is_finite(p) == 0:
                     bad = 1
@@ -261,9 +259,7 @@ def window_point(p: wp.vec3, e: int, win: Window, scales_out: wp.array2d(dtype=f
 
 @wp.kernel
 def window_scales_kernel(
-    points: wp.array2d(dtype=wp.vec3),
-    mask: wp.array2d(dtype=wp.uint8),
-    use_mask: int,
+    cloud: Cloud,
     due: wp.array(dtype=wp.uint8),
     use_due: int,
     win: Window,
@@ -279,9 +275,9 @@ def window_scales_kernel(
     e, t = wp.tid()
     if not row_due(due, use_due, e):
         return
-    for j in range(t, points.shape[1], stride):
-        if point_valid(mask, use_mask, e, j):
-            if window_point(points[e, j], e, win, scales_out) != 0:
+    for j in range(t, cloud.points.shape[1], stride):
+        if point_valid(cloud, e, j):
+            if window_point(cloud.points[e, j], e, win, scales_out) != 0:
                 bad_out[e] = 1
 
 

@@ -21,6 +21,7 @@ import warp as wp
 
 import pcbf_gym.planning.mariner_kernels as K
 import pcbf_gym.planning.mariner_math as mariner_math
+from pcbf_gym.cbf.vessel_kernels import make_cloud
 from pcbf_gym.cbf.warp_interop import (
     SizeCache,
     array_kind,
@@ -272,6 +273,7 @@ class WarpMariner:
             got["due"] = None if due is None else due.shape
             raise ValueError(f"record_scales: shapes disagree with B={b}, n={self._n}: {got}")
         rows = (self._no_due, 0) if due is None else (due, 1)
+        cloud = make_cloud(pts, mask, use_mask)
         if self.kernel == "window":
             init = wp.launch(
                 K.window_init_kernel,
@@ -285,7 +287,7 @@ class WarpMariner:
             run = wp.launch(
                 K.window_scales_kernel,
                 dim=(b, threads),
-                inputs=[pts, mask, use_mask, *rows, self.window, threads],
+                inputs=[cloud, *rows, self.window, threads],
                 outputs=[scales, bad],
                 device=self.device,
                 record_cmd=True,
@@ -294,7 +296,7 @@ class WarpMariner:
         tiled = wp.launch_tiled(
             K.needle_scales_tiled_kernel,
             dim=[b, self._n],
-            inputs=[pts, mask, use_mask, *rows, self.dirs, a, bn, cn, c.order, c.s_max],
+            inputs=[cloud, *rows, self.dirs, a, bn, cn, c.order, c.s_max],
             outputs=[scales, bad],
             block_dim=self._block_dim,
             device=self.device,

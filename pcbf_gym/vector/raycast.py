@@ -122,19 +122,20 @@ class BatchLidar:
         self.pos_bs = np.asarray(lidar.pos_bs, dtype=np.float64)
         self.device = torch.device(device)
         self._wp_device = wp.device_from_torch(self.device)
-        self._dirs_b = wp.array(lidar.dirs_b, dtype=wp.vec3d, device=self._wp_device)
-        self._params = self._scan_params()
         n, r = self.num_envs, self.num_rays
         perturbed = config.range_noise_std > 0.0 or config.dropout_prob > 0.0
         shape = (n, r) if perturbed else (1, 1)
         self._host_draws = np.zeros((2, *shape))
         self._draws = torch.zeros((2, *shape), dtype=torch.float64, device=self.device)
-        self._noise, self._uniform = (wp.from_torch(t) for t in self._draws)
+        self._params = self._scan_params(lidar.dirs_b)
 
-    def _scan_params(self) -> ScanParams:
+    def _scan_params(self, dirs_b: np.ndarray) -> ScanParams:
+        """The kernels' struct: ``dirs_b`` ``(R, 3)`` body-frame rays, the draw buffers."""
         cfg = self.config
         p = ScanParams()
         p.pos_bs = wp.vec3d(*self.pos_bs.tolist())
+        p.dirs_b = wp.array(dirs_b, dtype=wp.vec3d, device=self._wp_device)
+        p.noise, p.uniform = (wp.from_torch(t) for t in self._draws)
         p.base_z = wp.float64(self.base_z)
         p.range_min = wp.float64(cfg.range_min)
         p.range_max = wp.float64(cfg.range_max)
@@ -230,15 +231,7 @@ class BatchLidar:
         wp.launch(
             kernel,
             dim=(n, r),
-            inputs=[
-                *head,
-                worlds.kind,
-                worlds.geom,
-                self._dirs_b,
-                self._params,
-                self._noise,
-                self._uniform,
-            ],
+            inputs=[*head, worlds.kind, worlds.geom, self._params],
             outputs=[out],
             device=self._wp_device,
             stream=stream,

@@ -41,14 +41,21 @@ _MISS = wp.constant(wp.float64(-1.0))
 
 @wp.struct
 class ScanParams:
-    """Per-scan constants: mount, range window, perturbations, ground removal."""
+    """What each scan of one LiDAR reads besides the poses and the worlds.
+
+    The mount, the rays, the range window, the perturbations with their draws (``(N, R)``
+    buffers the LiDAR refills before a scan) and ground removal.
+    """
 
     pos_bs: wp.vec3d  # LiDAR origin in the body frame, m
+    dirs_b: wp.array(dtype=wp.vec3d)  # (R,) unit ray directions, body frame
     base_z: wp.float64  # base origin height above the floor, m
     range_min: wp.float64
     range_max: wp.float64
     noise_std: wp.float64  # range noise std, m (0: the noise array is not read)
     dropout: wp.float64  # dropout probability (0: the uniform array is not read)
+    noise: wp.array2d(dtype=wp.float64)  # (N, R) standard normal draws
+    uniform: wp.array2d(dtype=wp.float64)  # (N, R) uniform [0, 1) draws
     ground_check: wp.int32  # 1: remove returns with body-frame z below z_min_b
     z_min_b: wp.float64
 
@@ -181,7 +188,6 @@ def _ray_obstacle(
 def _scan_ray(
     e: int, r: int, o: wp.vec3d, d: wp.vec3d, db: wp.vec3d,
     kind: wp.array2d(dtype=wp.int32), geom: wp.array3d(dtype=wp.float64), params: ScanParams,
-    noise: wp.array2d(dtype=wp.float64), uniform: wp.array2d(dtype=wp.float64),
     out: ScanOutputs,
 ):  # fmt: skip
     """Ray ``r`` of env ``e`` from ``o`` along ``d`` (world; ``db`` its body-frame direction).
@@ -202,8 +208,10 @@ def _scan_ray(
     blind = best >= _ZERO and best < params.range_min
     dist = best
     if params.noise_std > _ZERO and valid:
-        dist = wp.clamp(dist + params.noise_std * noise[e, r], params.range_min, params.range_max)
-    if params.dropout > _ZERO and uniform[e, r] < params.dropout:
+        dist = wp.clamp(
+            dist + params.noise_std * params.noise[e, r], params.range_min, params.range_max
+        )
+    if params.dropout > _ZERO and params.uniform[e, r] < params.dropout:
         valid = False
         blind = True
     out.invalid[e, r] = wp.int8(0)
@@ -231,21 +239,18 @@ def scan_kernel(
     pose: wp.array2d(dtype=wp.float64),
     kind: wp.array2d(dtype=wp.int32),
     geom: wp.array3d(dtype=wp.float64),
-    dirs_b: wp.array(dtype=wp.vec3d),
     params: ScanParams,
-    noise: wp.array2d(dtype=wp.float64),
-    uniform: wp.array2d(dtype=wp.float64),
     out: ScanOutputs,
 ):
     """One ray of one env whose body stands level (cast, post-process, package).
 
     Cast, range window, noise, dropout, ground removal. Launch dims ``(N, R)``.
-    ``pose`` (N, 3) world (x, y, yaw), the body at height ``params.base_z``; ``noise`` /
-    ``uniform`` (N, R) standard normal / uniform draws (read only when the matching
-    perturbation is on); outputs ``ranges`` (N, R) m (-1 where invalid), ``points_b``
-    (N, R) m, body frame (0 where invalid), ``mask`` (N, R) 1 = valid, ``invalid`` (N, R)
-    1 = the ray tells nothing (dropped, or a hit nearer than ``range_min``: the single
-    env's ``LidarScan.invalid``); a miss is neither.
+    ``pose`` (N, 3) world (x, y, yaw), the body at height ``params.base_z``;
+    ``params.noise`` / ``params.uniform`` (N, R) standard normal / uniform draws (read
+    only when the matching perturbation is on); outputs ``ranges`` (N, R) m (-1 where
+    invalid), ``points_b`` (N, R) m, body frame (0 where invalid), ``mask`` (N, R) 1 =
+    valid, ``invalid`` (N, R) 1 = the ray tells nothing (dropped, or a hit nearer than
+    ``range_min``: the single env's ``LidarScan.invalid``); a miss is neither.
     """
     e, r = wp.tid()
     c = wp.cos(pose[e, 2])
@@ -256,9 +261,9 @@ def scan_kernel(
         pose[e, 1] + s * ob[0] + c * ob[1],
         params.base_z + ob[2],
     )
-    db = dirs_b[r]
+    db = params.dirs_b[r]
     d = wp.vec3d(c * db[0] - s * db[1], s * db[0] + c * db[1], db[2])
-    _scan_ray(e, r, o, d, db, kind, geom, params, noise, uniform, out)
+    _scan_ray(e, r, o, d, db, kind, geom, params, out)
 
 
 @wp.kernel
@@ -267,10 +272,7 @@ def scan_posed_kernel(
     rotation: wp.array(dtype=wp.mat33d),
     kind: wp.array2d(dtype=wp.int32),
     geom: wp.array3d(dtype=wp.float64),
-    dirs_b: wp.array(dtype=wp.vec3d),
     params: ScanParams,
-    noise: wp.array2d(dtype=wp.float64),
-    uniform: wp.array2d(dtype=wp.float64),
     out: ScanOutputs,
 ):
     """:func:`scan_kernel` for bodies with a full 3-D pose (roll and pitch tilt the rays).
@@ -280,10 +282,10 @@ def scan_posed_kernel(
     """
     e, r = wp.tid()
     rot = rotation[e]
-    db = dirs_b[r]
+    db = params.dirs_b[r]
     o = position[e] + rot @ params.pos_bs
     d = rot @ db
-    _scan_ray(e, r, o, d, db, kind, geom, params, noise, uniform, out)
+    _scan_ray(e, r, o, d, db, kind, geom, params, out)
 
 
 # --------------------------------------------------------------------- clearance

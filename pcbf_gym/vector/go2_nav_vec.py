@@ -487,13 +487,13 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
 
     # ------------------------------------------------------------------ quantities
     def _update_clearance(self) -> None:
-        worlds = (self.worlds.kind, self.worlds.geom)
+        obstacles = self.worlds.obstacles
         if self._legged:
             bounds = wp.from_torch(self._legged.collision_bounds(self._pose[:, 2]))
             kernel = clearance_boxes_kernel
-            inputs = [self._pose_wp, bounds, *worlds, wp.float64(DISTANCE_CAP)]
+            inputs = [self._pose_wp, bounds, obstacles, wp.float64(DISTANCE_CAP)]
         else:
-            kernel, inputs = clearance_kernel, [self._pose_wp, *worlds, self._foot]
+            kernel, inputs = clearance_kernel, [self._pose_wp, obstacles, self._foot]
         wp.launch(
             kernel,
             dim=self.num_envs,

@@ -231,7 +231,7 @@ class BatchLidar:
         wp.launch(
             kernel,
             dim=(n, r),
-            inputs=[*head, worlds.kind, worlds.geom, self._params],
+            inputs=[*head, worlds.obstacles, self._params],
             outputs=[out],
             device=self._wp_device,
             stream=stream,

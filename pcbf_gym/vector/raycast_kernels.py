@@ -22,6 +22,7 @@ __all__ = [
     "KIND_BOX",
     "KIND_CYLINDER",
     "KIND_NONE",
+    "Obstacles",
     "clearance_boxes_kernel",
     "clearance_kernel",
     "scan_kernel",
@@ -37,6 +38,14 @@ _ZERO = wp.constant(wp.float64(0.0))
 _ONE = wp.constant(wp.float64(1.0))
 _HALF = wp.constant(wp.float64(0.5))
 _MISS = wp.constant(wp.float64(-1.0))
+
+
+@wp.struct
+class Obstacles:
+    """Every env's obstacle slots (module docstring), as all the kernels here read them."""
+
+    kind: wp.array2d(dtype=wp.int32)  # (N, K) KIND_* of each slot
+    geom: wp.array3d(dtype=wp.float64)  # (N, K, 8) slot geometry, world frame, m
 
 
 @wp.struct
@@ -187,8 +196,7 @@ def _ray_obstacle(
 @wp.func
 def _scan_ray(
     e: int, r: int, o: wp.vec3d, d: wp.vec3d, db: wp.vec3d,
-    kind: wp.array2d(dtype=wp.int32), geom: wp.array3d(dtype=wp.float64), params: ScanParams,
-    out: ScanOutputs,
+    obstacles: Obstacles, params: ScanParams, out: ScanOutputs,
 ):  # fmt: skip
     """Ray ``r`` of env ``e`` from ``o`` along ``d`` (world; ``db`` its body-frame direction).
 
@@ -198,10 +206,10 @@ def _scan_ray(
     best = _MISS
     if d[2] < -_MINVAL:  # the floor plane z = 0, seen from above
         best = _nearer(best, -o[2] / d[2])
-    for k in range(kind.shape[1]):
-        kd = kind[e, k]
+    for k in range(obstacles.kind.shape[1]):
+        kd = obstacles.kind[e, k]
         if kd != KIND_NONE:
-            g = geom[e, k]
+            g = obstacles.geom[e, k]
             if not _misses_bound(g, o, d, params.range_max):
                 best = _nearer(best, _ray_obstacle(kd, g, o, d))
     valid = best >= params.range_min and best <= params.range_max
@@ -236,11 +244,7 @@ def _scan_ray(
 
 @wp.kernel
 def scan_kernel(
-    pose: wp.array2d(dtype=wp.float64),
-    kind: wp.array2d(dtype=wp.int32),
-    geom: wp.array3d(dtype=wp.float64),
-    params: ScanParams,
-    out: ScanOutputs,
+    pose: wp.array2d(dtype=wp.float64), obstacles: Obstacles, params: ScanParams, out: ScanOutputs
 ):
     """One ray of one env whose body stands level (cast, post-process, package).
 
@@ -263,15 +267,14 @@ def scan_kernel(
     )
     db = params.dirs_b[r]
     d = wp.vec3d(c * db[0] - s * db[1], s * db[0] + c * db[1], db[2])
-    _scan_ray(e, r, o, d, db, kind, geom, params, out)
+    _scan_ray(e, r, o, d, db, obstacles, params, out)
 
 
 @wp.kernel
 def scan_posed_kernel(
     position: wp.array(dtype=wp.vec3d),
     rotation: wp.array(dtype=wp.mat33d),
-    kind: wp.array2d(dtype=wp.int32),
-    geom: wp.array3d(dtype=wp.float64),
+    obstacles: Obstacles,
     params: ScanParams,
     out: ScanOutputs,
 ):
@@ -285,7 +288,7 @@ def scan_posed_kernel(
     db = params.dirs_b[r]
     o = position[e] + rot @ params.pos_bs
     d = rot @ db
-    _scan_ray(e, r, o, d, db, kind, geom, params, out)
+    _scan_ray(e, r, o, d, db, obstacles, params, out)
 
 
 # --------------------------------------------------------------------- clearance
@@ -372,8 +375,7 @@ def _rect_point(
 @wp.func
 def _box_clearance(
     e: int, center: wp.vec2d, half: wp.vec2d, c: wp.float64, s: wp.float64,
-    z_low: wp.float64, z_high: wp.float64, cap: wp.float64,
-    kind: wp.array2d(dtype=wp.int32), geom: wp.array3d(dtype=wp.float64),
+    z_low: wp.float64, z_high: wp.float64, cap: wp.float64, obstacles: Obstacles,
 ) -> wp.float64:  # fmt: skip
     """Distance (m) of a vertical box to env ``e``'s obstacles, capped at ``cap``.
 
@@ -381,10 +383,10 @@ def _box_clearance(
     ``z_low`` to ``z_high`` above the floor.
     """
     best = cap
-    for k in range(kind.shape[1]):
-        kd = kind[e, k]
+    for k in range(obstacles.kind.shape[1]):
+        kd = obstacles.kind[e, k]
         if kd != KIND_NONE:
-            g = geom[e, k]
+            g = obstacles.geom[e, k]
             oc = wp.vec2d(g[0], g[1])
             if kd == KIND_BOX:
                 d = _rect_rect(center, half, c, s, oc, wp.vec2d(g[2], g[3]), g[5], g[6])
@@ -402,8 +404,7 @@ def _box_clearance(
 @wp.kernel
 def clearance_kernel(
     pose: wp.array2d(dtype=wp.float64),
-    kind: wp.array2d(dtype=wp.int32),
-    geom: wp.array3d(dtype=wp.float64),
+    obstacles: Obstacles,
     foot: Footprint,
     distance: wp.array(dtype=wp.float64),
 ):
@@ -420,7 +421,7 @@ def clearance_kernel(
     off = foot.offset
     center = wp.vec2d(pose[e, 0] + c * off[0] - s * off[1], pose[e, 1] + s * off[0] + c * off[1])
     distance[e] = _box_clearance(
-        e, center, foot.half, c, s, foot.z_low, foot.z_high, foot.cap, kind, geom
+        e, center, foot.half, c, s, foot.z_low, foot.z_high, foot.cap, obstacles
     )
 
 
@@ -428,8 +429,7 @@ def clearance_kernel(
 def clearance_boxes_kernel(
     pose: wp.array2d(dtype=wp.float64),
     box: wp.array2d(dtype=wp.float64),
-    kind: wp.array2d(dtype=wp.int32),
-    geom: wp.array3d(dtype=wp.float64),
+    obstacles: Obstacles,
     cap: wp.float64,
     distance: wp.array(dtype=wp.float64),
 ):
@@ -444,4 +444,4 @@ def clearance_boxes_kernel(
     half = wp.vec2d(box[e, 2], box[e, 3])
     c = wp.cos(pose[e, 2])
     s = wp.sin(pose[e, 2])
-    distance[e] = _box_clearance(e, center, half, c, s, box[e, 4], box[e, 5], cap, kind, geom)
+    distance[e] = _box_clearance(e, center, half, c, s, box[e, 4], box[e, 5], cap, obstacles)

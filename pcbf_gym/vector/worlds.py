@@ -18,7 +18,7 @@ import torch
 import warp as wp
 
 from pcbf_gym.utils.checks import require
-from pcbf_gym.vector.raycast_kernels import KIND_BOX, KIND_CYLINDER, KIND_NONE
+from pcbf_gym.vector.raycast_kernels import KIND_BOX, KIND_CYLINDER, KIND_NONE, Obstacles
 from pcbf_gym.worlds import Box, World
 
 __all__ = ["GEOM_FIELDS", "WorldBatch"]
@@ -52,7 +52,8 @@ class WorldBatch:
         device: Torch device name (``"cpu"``, ``"cuda:0"``).
 
     Attributes:
-        kind, geom: Warp views of the slot arrays (for kernel launches).
+        kind, geom: Warp views of the slot arrays.
+        obstacles: Both as the kernels read them (an ``Obstacles`` struct).
         goal: ``(N, 2)`` float64 torch tensor, m, world frame.
         start: ``(N, 3)`` float64 torch tensor (x m, y m, yaw rad), world frame.
         names: The N worlds' names (host list).
@@ -82,6 +83,8 @@ class WorldBatch:
         self._kind, self._geom = kind, geom
         self.kind = wp.from_torch(kind)
         self.geom = wp.from_torch(geom)
+        self.obstacles = Obstacles()
+        self.obstacles.kind, self.obstacles.geom = self.kind, self.geom
 
     def load(self, env_ids: Sequence[int], worlds: Sequence[World]) -> None:
         """Write ``worlds[j]`` into env ``env_ids[j]`` (one host-to-device copy per array).

@@ -1,11 +1,13 @@
 """Shared fixtures: Warp devices (CPU always, CUDA when present), seeded RNGs, a
-locomotion policy that only stands, and a runner for the command-line scripts."""
+locomotion policy that only stands, a runner for the command-line scripts, and the
+``cuda_only`` mark of the tests that need torch and Warp on CUDA."""
 
 from __future__ import annotations
 
 import os
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 # Headless rendering: MuJoCo picks its GL backend when first imported, so this must be
@@ -45,6 +47,16 @@ def warp_devices() -> list[str]:
 
     wp.init()
     return ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
+
+
+def cuda_only(test: Callable) -> Callable:
+    """Mark ``test`` ``cuda`` and skip it unless torch and Warp both see a CUDA device."""
+    import torch
+    import warp as wp
+
+    ready = torch.cuda.is_available() and wp.is_cuda_available()
+    skip = pytest.mark.skipif(not ready, reason="needs a CUDA device (torch and Warp)")
+    return pytest.mark.cuda(skip(test))
 
 
 @pytest.fixture(params=warp_devices())

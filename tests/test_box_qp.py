@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 import warp as wp
-from conftest import random_cloud
+from conftest import cuda_only, random_cloud
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize
@@ -347,14 +347,7 @@ def test_batch_filter_rejects_what_it_cannot_solve():
         filt(pts, u, velocity=torch.zeros((3, 3)))
 
 
-def _cuda_available() -> bool:
-    import torch
-
-    return torch.cuda.is_available() and wp.is_cuda_available()
-
-
-@pytest.mark.cuda
-@pytest.mark.skipif(not _cuda_available(), reason="needs a CUDA device (torch and Warp)")
+@cuda_only
 def test_cuda_filter_runs_on_torchs_stream_without_host_syncs_and_matches_the_cpu(rng):
     import torch
 

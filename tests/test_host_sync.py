@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import torch
 import warp as wp
+from conftest import cuda_only
 
 from pcbf_gym.utils.host_sync import HostSyncError, forbid_host_sync
 from pcbf_gym.vector import Go2NavVecEnv
@@ -141,12 +142,7 @@ def test_strict_mode_raises_on_bad_actions():
         strict.step(torch.tensor([[1.5, 0.0, 0.0], [0.5, 0.0, 0.0]]))
 
 
-def _cuda() -> bool:
-    return torch.cuda.is_available() and wp.is_cuda_available()
-
-
-@pytest.mark.cuda
-@pytest.mark.skipif(not _cuda(), reason="needs a CUDA device (torch and Warp)")
+@cuda_only
 @pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
 def test_cuda_stack_step_has_no_sync_and_matches_the_cpu(mode):
     """On CUDA the guard also runs torch's sync debug mode; the CPU stack agrees."""
@@ -172,8 +168,7 @@ def test_cuda_stack_step_has_no_sync_and_matches_the_cpu(mode):
     assert worst < 1e-3
 
 
-@pytest.mark.cuda
-@pytest.mark.skipif(not _cuda(), reason="needs a CUDA device (torch and Warp)")
+@cuda_only
 def test_cuda_captured_step_replays_the_eager_step():
     """CapturedStep: the graph's replay gives the eager stack's outputs, step by step."""
     from pcbf_gym.vector.capture import CapturedStep

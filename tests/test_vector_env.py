@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from conftest import cuda_only
 
 import pcbf_gym  # noqa: F401  (registers the ids)
 from pcbf_gym.envs.config import RewardConfig
@@ -340,14 +341,7 @@ def test_bench_script_writes_rows(tmp_path, run_script):
     assert bad.returncode != 0 and "--body" in bad.stderr
 
 
-def _cuda_available() -> bool:
-    import warp as wp
-
-    return torch.cuda.is_available() and wp.is_cuda_available()
-
-
-@pytest.mark.cuda
-@pytest.mark.skipif(not _cuda_available(), reason="needs a CUDA device (torch and Warp)")
+@cuda_only
 @pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
 def test_cuda_env_matches_cpu_env(mode):
     """The CUDA batched env (and its filter) gives the CPU env's scans and outcomes."""

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 import torch
 import warp as wp
+from conftest import cuda_only
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from test_vector_env import filtered_contacts
 
@@ -364,10 +365,7 @@ def test_bench_script_writes_legged_rows(tmp_path, run_script):
     assert all(r["steps_per_s"] > 0 and r["body"] == "legged" for r in rows)
 
 
-@pytest.mark.cuda
-@pytest.mark.skipif(
-    not (torch.cuda.is_available() and wp.is_cuda_available()), reason="needs a CUDA device"
-)
+@cuda_only
 def test_cuda_legged_env_walks_as_the_cpu_env():
     """MuJoCo Warp on the GPU (CUDA graph) against the CPU rollout, 4 worlds x 10 steps."""
     kw = {"lidar": {"n_rays": 256}}

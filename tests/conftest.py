@@ -1,6 +1,7 @@
 """Shared fixtures: Warp devices (CPU always, CUDA when present), seeded RNGs, a
 locomotion policy that only stands, a runner for the command-line scripts, and the
-``cuda_only`` mark of the tests that need torch and Warp on CUDA."""
+``cuda_only`` mark of the tests that need torch and Warp on CUDA; helpers shared by test
+modules."""
 
 from __future__ import annotations
 
@@ -136,6 +137,37 @@ def assert_rejects_bad_clouds(call, nonfinite: str = "NaN or inf") -> None:
         q[4, 1] = value
         with pytest.raises(ValueError, match=nonfinite):
             call(q)
+
+
+def same_step_ends(vec, sync, act: Callable, steps: int, seed: int, obs_atol: float):
+    """Step a batched env and a ``SyncVectorEnv`` (both SAME_STEP autoreset) in lockstep.
+
+    Both reset with ``seed``, then take ``steps`` steps of the actions ``act(obs of vec)``
+    (``(N, 3)``). At every step the observations agree within ``obs_atol``, the rewards
+    within 1e-4, terminations and truncations exactly; ``_final_obs`` flags exactly the
+    envs that ended (no ``final_obs`` where none did).
+
+    Yields:
+        ``(info of vec, info of sync, done (N,) bool)`` at each step where an env ended,
+        for the caller's checks of the final observations and infos.
+    """
+    ov, _ = vec.reset(seed=seed)
+    sync.reset(seed=seed)
+    for _ in range(steps):
+        a = act(ov)
+        ov, rv, tv, trv, iv = vec.step(a)
+        os_, rs, ts, trs, is_ = sync.step(a)
+        for k in os_:
+            np.testing.assert_allclose(ov[k].numpy(), os_[k], atol=obs_atol)
+        np.testing.assert_allclose(rv.numpy(), rs, atol=1e-4)
+        np.testing.assert_array_equal(tv.numpy(), ts)
+        np.testing.assert_array_equal(trv.numpy(), trs)
+        done = ts | trs
+        if done.any():
+            np.testing.assert_array_equal(iv["_final_obs"], done)
+            yield iv, is_, done
+        else:
+            assert "final_obs" not in iv
 
 
 def assert_yaml_rejected(load, path: Path, text: str, match: str) -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import same_step_ends
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import pcbf_gym  # noqa: F401  (registers the ids)
@@ -41,25 +42,14 @@ def test_same_step_matches_sync_vector_env():
     vec = _batched(n, **kw)
     sync = SyncVectorEnv([lambda: gym.make(ID, **kw) for _ in range(n)],
                          autoreset_mode=AutoresetMode.SAME_STEP)  # fmt: skip
-    ov, _ = vec.reset(seed=3)
-    os_, _ = sync.reset(seed=3)
     rng = np.random.default_rng(0)
+
+    def act(_obs):
+        return _actions(rng, n, vec.single_action_space)
+
     ended = 0
-    for _ in range(40):
-        a = _actions(rng, n, vec.single_action_space)
-        ov, rv, tv, trv, iv = vec.step(a)
-        os_, rs, ts, trs, is_ = sync.step(a)
-        for k in os_:
-            np.testing.assert_allclose(ov[k].numpy(), os_[k], atol=1e-4)
-        np.testing.assert_allclose(rv.numpy(), rs, atol=1e-4)
-        np.testing.assert_array_equal(tv.numpy(), ts)
-        np.testing.assert_array_equal(trv.numpy(), trs)
-        done = ts | trs
-        if not done.any():
-            assert "final_obs" not in iv
-            continue
+    for iv, is_, done in same_step_ends(vec, sync, act, 40, seed=3, obs_atol=1e-4):
         ended += done.sum()
-        np.testing.assert_array_equal(iv["_final_obs"], done)
         for i in np.flatnonzero(done):
             for k, v in is_["final_obs"][i].items():
                 np.testing.assert_allclose(iv["final_obs"][k][i].numpy(), v, atol=1e-4)

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import torch
 import warp as wp
-from conftest import cuda_only
+from conftest import cuda_only, same_step_ends
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from test_vector_env import filtered_contacts
 
@@ -229,24 +229,14 @@ def test_same_step_autoreset_matches_sync_vector_env(same_warm_start):
     vec = make_vec(n, autoreset_mode=AutoresetMode.SAME_STEP, **kw)
     sync = SyncVectorEnv([lambda: gym.make(LEGGED, **kw) for _ in range(n)],
                          autoreset_mode=AutoresetMode.SAME_STEP)  # fmt: skip
-    ov, _ = vec.reset(seed=2)
-    os_, _ = sync.reset(seed=2)
     rng = np.random.default_rng(2)
+
+    def act(obs):
+        return actions(rng, obs["goal"].numpy())
+
     ended = 0
-    for _ in range(14):
-        a = actions(rng, ov["goal"].numpy())
-        ov, rv, tv, trv, iv = vec.step(a)
-        os_, rs, ts, trs, is_ = sync.step(a)
-        for k in os_:
-            np.testing.assert_allclose(ov[k].numpy(), os_[k], atol=SCAN_ATOL)
-        np.testing.assert_allclose(rv.numpy(), rs, atol=1e-4)
-        np.testing.assert_array_equal(tv.numpy(), ts)
-        np.testing.assert_array_equal(trv.numpy(), trs)
-        done = ts | trs
-        if not done.any():
-            continue
+    for iv, is_, done in same_step_ends(vec, sync, act, 14, seed=2, obs_atol=SCAN_ATOL):
         ended += done.sum()
-        np.testing.assert_array_equal(iv["_final_obs"], done)
         for i in np.flatnonzero(done):
             np.testing.assert_allclose(iv["final_info"]["pose"][i].numpy(),
                                        is_["final_info"]["pose"][i], atol=POSE_ATOL)  # fmt: skip

@@ -22,6 +22,7 @@ __all__ = [
     "KIND_BOX",
     "KIND_CYLINDER",
     "KIND_NONE",
+    "Obstacles",
     "clearance_boxes_kernel",
     "clearance_kernel",
     "scan_kernel",
@@ -40,15 +41,30 @@ _MISS = wp.constant(wp.float64(-1.0))
 
 
 @wp.struct
+class Obstacles:
+    """Every env's obstacle slots (module docstring), as all the kernels here read them."""
+
+    kind: wp.array2d(dtype=wp.int32)  # (N, K) KIND_* of each slot
+    geom: wp.array3d(dtype=wp.float64)  # (N, K, 8) slot geometry, world frame, m
+
+
+@wp.struct
 class ScanParams:
-    """Per-scan constants: mount, range window, perturbations, ground removal."""
+    """What each scan of one LiDAR reads besides the poses and the worlds.
+
+    The mount, the rays, the range window, the perturbations with their draws (``(N, R)``
+    buffers the LiDAR refills before a scan) and ground removal.
+    """
 
     pos_bs: wp.vec3d  # LiDAR origin in the body frame, m
+    dirs_b: wp.array(dtype=wp.vec3d)  # (R,) unit ray directions, body frame
     base_z: wp.float64  # base origin height above the floor, m
     range_min: wp.float64
     range_max: wp.float64
     noise_std: wp.float64  # range noise std, m (0: the noise array is not read)
     dropout: wp.float64  # dropout probability (0: the uniform array is not read)
+    noise: wp.array2d(dtype=wp.float64)  # (N, R) standard normal draws
+    uniform: wp.array2d(dtype=wp.float64)  # (N, R) uniform [0, 1) draws
     ground_check: wp.int32  # 1: remove returns with body-frame z below z_min_b
     z_min_b: wp.float64
 
@@ -180,9 +196,7 @@ def _ray_obstacle(
 @wp.func
 def _scan_ray(
     e: int, r: int, o: wp.vec3d, d: wp.vec3d, db: wp.vec3d,
-    kind: wp.array2d(dtype=wp.int32), geom: wp.array3d(dtype=wp.float64), params: ScanParams,
-    noise: wp.array2d(dtype=wp.float64), uniform: wp.array2d(dtype=wp.float64),
-    out: ScanOutputs,
+    obstacles: Obstacles, params: ScanParams, out: ScanOutputs,
 ):  # fmt: skip
     """Ray ``r`` of env ``e`` from ``o`` along ``d`` (world; ``db`` its body-frame direction).
 
@@ -192,18 +206,20 @@ def _scan_ray(
     best = _MISS
     if d[2] < -_MINVAL:  # the floor plane z = 0, seen from above
         best = _nearer(best, -o[2] / d[2])
-    for k in range(kind.shape[1]):
-        kd = kind[e, k]
+    for k in range(obstacles.kind.shape[1]):
+        kd = obstacles.kind[e, k]
         if kd != KIND_NONE:
-            g = geom[e, k]
+            g = obstacles.geom[e, k]
             if not _misses_bound(g, o, d, params.range_max):
                 best = _nearer(best, _ray_obstacle(kd, g, o, d))
     valid = best >= params.range_min and best <= params.range_max
     blind = best >= _ZERO and best < params.range_min
     dist = best
     if params.noise_std > _ZERO and valid:
-        dist = wp.clamp(dist + params.noise_std * noise[e, r], params.range_min, params.range_max)
-    if params.dropout > _ZERO and uniform[e, r] < params.dropout:
+        dist = wp.clamp(
+            dist + params.noise_std * params.noise[e, r], params.range_min, params.range_max
+        )
+    if params.dropout > _ZERO and params.uniform[e, r] < params.dropout:
         valid = False
         blind = True
     out.invalid[e, r] = wp.int8(0)
@@ -228,24 +244,17 @@ def _scan_ray(
 
 @wp.kernel
 def scan_kernel(
-    pose: wp.array2d(dtype=wp.float64),
-    kind: wp.array2d(dtype=wp.int32),
-    geom: wp.array3d(dtype=wp.float64),
-    dirs_b: wp.array(dtype=wp.vec3d),
-    params: ScanParams,
-    noise: wp.array2d(dtype=wp.float64),
-    uniform: wp.array2d(dtype=wp.float64),
-    out: ScanOutputs,
+    pose: wp.array2d(dtype=wp.float64), obstacles: Obstacles, params: ScanParams, out: ScanOutputs
 ):
     """One ray of one env whose body stands level (cast, post-process, package).
 
     Cast, range window, noise, dropout, ground removal. Launch dims ``(N, R)``.
-    ``pose`` (N, 3) world (x, y, yaw), the body at height ``params.base_z``; ``noise`` /
-    ``uniform`` (N, R) standard normal / uniform draws (read only when the matching
-    perturbation is on); outputs ``ranges`` (N, R) m (-1 where invalid), ``points_b``
-    (N, R) m, body frame (0 where invalid), ``mask`` (N, R) 1 = valid, ``invalid`` (N, R)
-    1 = the ray tells nothing (dropped, or a hit nearer than ``range_min``: the single
-    env's ``LidarScan.invalid``); a miss is neither.
+    ``pose`` (N, 3) world (x, y, yaw), the body at height ``params.base_z``;
+    ``params.noise`` / ``params.uniform`` (N, R) standard normal / uniform draws (read
+    only when the matching perturbation is on); outputs ``ranges`` (N, R) m (-1 where
+    invalid), ``points_b`` (N, R) m, body frame (0 where invalid), ``mask`` (N, R) 1 =
+    valid, ``invalid`` (N, R) 1 = the ray tells nothing (dropped, or a hit nearer than
+    ``range_min``: the single env's ``LidarScan.invalid``); a miss is neither.
     """
     e, r = wp.tid()
     c = wp.cos(pose[e, 2])
@@ -256,21 +265,17 @@ def scan_kernel(
         pose[e, 1] + s * ob[0] + c * ob[1],
         params.base_z + ob[2],
     )
-    db = dirs_b[r]
+    db = params.dirs_b[r]
     d = wp.vec3d(c * db[0] - s * db[1], s * db[0] + c * db[1], db[2])
-    _scan_ray(e, r, o, d, db, kind, geom, params, noise, uniform, out)
+    _scan_ray(e, r, o, d, db, obstacles, params, out)
 
 
 @wp.kernel
 def scan_posed_kernel(
     position: wp.array(dtype=wp.vec3d),
     rotation: wp.array(dtype=wp.mat33d),
-    kind: wp.array2d(dtype=wp.int32),
-    geom: wp.array3d(dtype=wp.float64),
-    dirs_b: wp.array(dtype=wp.vec3d),
+    obstacles: Obstacles,
     params: ScanParams,
-    noise: wp.array2d(dtype=wp.float64),
-    uniform: wp.array2d(dtype=wp.float64),
     out: ScanOutputs,
 ):
     """:func:`scan_kernel` for bodies with a full 3-D pose (roll and pitch tilt the rays).
@@ -280,10 +285,10 @@ def scan_posed_kernel(
     """
     e, r = wp.tid()
     rot = rotation[e]
-    db = dirs_b[r]
+    db = params.dirs_b[r]
     o = position[e] + rot @ params.pos_bs
     d = rot @ db
-    _scan_ray(e, r, o, d, db, kind, geom, params, noise, uniform, out)
+    _scan_ray(e, r, o, d, db, obstacles, params, out)
 
 
 # --------------------------------------------------------------------- clearance
@@ -370,8 +375,7 @@ def _rect_point(
 @wp.func
 def _box_clearance(
     e: int, center: wp.vec2d, half: wp.vec2d, c: wp.float64, s: wp.float64,
-    z_low: wp.float64, z_high: wp.float64, cap: wp.float64,
-    kind: wp.array2d(dtype=wp.int32), geom: wp.array3d(dtype=wp.float64),
+    z_low: wp.float64, z_high: wp.float64, cap: wp.float64, obstacles: Obstacles,
 ) -> wp.float64:  # fmt: skip
     """Distance (m) of a vertical box to env ``e``'s obstacles, capped at ``cap``.
 
@@ -379,10 +383,10 @@ def _box_clearance(
     ``z_low`` to ``z_high`` above the floor.
     """
     best = cap
-    for k in range(kind.shape[1]):
-        kd = kind[e, k]
+    for k in range(obstacles.kind.shape[1]):
+        kd = obstacles.kind[e, k]
         if kd != KIND_NONE:
-            g = geom[e, k]
+            g = obstacles.geom[e, k]
             oc = wp.vec2d(g[0], g[1])
             if kd == KIND_BOX:
                 d = _rect_rect(center, half, c, s, oc, wp.vec2d(g[2], g[3]), g[5], g[6])
@@ -400,8 +404,7 @@ def _box_clearance(
 @wp.kernel
 def clearance_kernel(
     pose: wp.array2d(dtype=wp.float64),
-    kind: wp.array2d(dtype=wp.int32),
-    geom: wp.array3d(dtype=wp.float64),
+    obstacles: Obstacles,
     foot: Footprint,
     distance: wp.array(dtype=wp.float64),
 ):
@@ -418,7 +421,7 @@ def clearance_kernel(
     off = foot.offset
     center = wp.vec2d(pose[e, 0] + c * off[0] - s * off[1], pose[e, 1] + s * off[0] + c * off[1])
     distance[e] = _box_clearance(
-        e, center, foot.half, c, s, foot.z_low, foot.z_high, foot.cap, kind, geom
+        e, center, foot.half, c, s, foot.z_low, foot.z_high, foot.cap, obstacles
     )
 
 
@@ -426,8 +429,7 @@ def clearance_kernel(
 def clearance_boxes_kernel(
     pose: wp.array2d(dtype=wp.float64),
     box: wp.array2d(dtype=wp.float64),
-    kind: wp.array2d(dtype=wp.int32),
-    geom: wp.array3d(dtype=wp.float64),
+    obstacles: Obstacles,
     cap: wp.float64,
     distance: wp.array(dtype=wp.float64),
 ):
@@ -442,4 +444,4 @@ def clearance_boxes_kernel(
     half = wp.vec2d(box[e, 2], box[e, 3])
     c = wp.cos(pose[e, 2])
     s = wp.sin(pose[e, 2])
-    distance[e] = _box_clearance(e, center, half, c, s, box[e, 4], box[e, 5], cap, kind, geom)
+    distance[e] = _box_clearance(e, center, half, c, s, box[e, 4], box[e, 5], cap, obstacles)

@@ -4,7 +4,6 @@
 Sections (``--sections``, in this order; the JSON is rewritten after each, so a run cut
 short keeps what it finished):
 
-* ``tests``: the CUDA tests (``pytest -k cuda`` over :data:`CUDA_TEST_FILES`);
 * ``agree``: the same 32 envs x 80 steps on the CPU and on CUDA, ``Go2NavVecEnv
   (rng="device")`` under ``VesselSafetyFilterVec(MarinerSubgoalVec(env))``, driven at full
   speed with random yaw rates so that the filter acts: the largest difference of
@@ -17,13 +16,14 @@ short keeps what it finished):
   (filter + Mariner, aggressive drive): ``torch.profiler`` kernel times grouped by
   stage (ray cast, collision clearance, Vessel + QP, hold check, Mariner, the rest), set
   against the time the step's memory traffic needs at the card's bandwidth;
+* ``tests``: the CUDA tests (``pytest -k cuda`` over :data:`CUDA_TEST_FILES`);
 * ``legged``: the legged body with the filter at ``--legged-envs`` envs.
 
 It prints a table per section and writes ``docs/results/gpu_check_<card>.json``
 (``--out`` elsewhere). Targets are the issue's, printed beside the figures.
 
 Usage:
-    python scripts/gpu_check.py [--sections tests,agree,bench,profile,legged]
+    python scripts/gpu_check.py [--sections agree,bench,profile,tests,legged]
         [--num-envs 1024,4096,16384] [--steps 50] [--out PATH]
 """
 
@@ -47,7 +47,7 @@ import bench_vec_env as B
 from pcbf_gym.utils.bench import machine_info, print_table
 
 ROOT = Path(__file__).resolve().parents[1]
-SECTIONS = ("tests", "agree", "bench", "profile", "legged")
+SECTIONS = ("agree", "bench", "profile", "tests", "legged")
 #: The issue's targets on one H100/H200, steps/s (kinematic body, 1,024 rays).
 TARGETS = {
     ("bare", 16384): 4.0e6,

@@ -78,6 +78,7 @@ nav:
       - pcbf_gym.planning: api/planning.md
       - pcbf_gym.wrappers: api/wrappers.md
       - pcbf_gym.envs: api/envs.md
+      - pcbf_gym.vector: api/vector.md
       - pcbf_gym.sensors: api/sensors.md
       - pcbf_gym.worlds: api/worlds.md
       - pcbf_gym.robots: api/robots.md

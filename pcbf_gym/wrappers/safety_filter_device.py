@@ -48,7 +48,8 @@ class DeviceFilterStep:
         batch: The fused Vessel + bounded QP (its Vessel on the Warp backend).
         hold: The device inter-sample check, or None.
         watchdog: A :class:`ScanWatchdog` with ``device`` set.
-        low, high: ``(3,)`` action box.
+        low: ``(3,)`` lower bounds of the action box (m/s, m/s, rad/s).
+        high: ``(3,)`` upper bounds.
         origin_b: ``(3,)`` m, ray origin of the clouds (body frame).
         range_margin: m, how far every point is moved toward the origin.
         num_envs: ``B``.

@@ -74,7 +74,7 @@ STAGES = {
     "ray cast": r"scan(_posed)?_kernel",
     "clearance": r"clearance",
     "vessel + qp": r"vessel_filter_kernel|qp_kernel|box_qp",
-    "hold check": r"hold",
+    "hold check": r"hold|secure",
     "mariner": r"needle|window|subgoal|choose|mariner",
 }
 
@@ -187,10 +187,12 @@ def section_profile(device: str, n: int, steps: int = 20, worlds: int = 4096) ->
         B._sync(device)
     wall = (time.perf_counter() - t0) / steps
     per_stage: dict[str, float] = {}
+    kernels: dict[str, float] = {}
     for ev in prof.key_averages():
         dt = getattr(ev, "device_time_total", getattr(ev, "cuda_time_total", 0.0))
         if dt:
             per_stage[_stage(ev.key)] = per_stage.get(_stage(ev.key), 0.0) + dt / steps
+            kernels[ev.key] = dt / steps
     rays = env.unwrapped.lidar.num_rays
     # bytes a step cannot avoid: the cloud written once (points, ranges, masks) and read
     # by the Vessel, the hold check and Mariner
@@ -202,6 +204,8 @@ def section_profile(device: str, n: int, steps: int = 20, worlds: int = 4096) ->
         "wall_us_per_step": wall * 1e6,
         "gpu_us_per_stage": {k: round(v, 1) for k, v in sorted(per_stage.items())},
         "gpu_us_total": round(sum(per_stage.values()), 1),
+        "gpu_us_per_kernel": dict(sorted(((k, round(v, 1)) for k, v in kernels.items()),
+                                         key=lambda kv: -kv[1])[:40]),
         "bytes_min": bytes_min,
         "bandwidth_gb_s": round(bw / 1e9, 1),
         "memory_bound_us": bytes_min / bw * 1e6,

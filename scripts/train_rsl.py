@@ -3,12 +3,11 @@
 
 The config (:class:`agents.rsl.RslPPOConfig`) sets the runner, PPO, the actor and
 critic, the env and the batched Vessel filter; the switches below override it. All
-``--num-envs`` worlds step in one ``Go2NavVecEnv`` call on ``--device`` (the filter too;
-the clouds stay on the device: only the clouds of envs whose command must be tightened
-over its hold come to the host), and the learner runs there as well. With ``env.rng:
-device`` (the GPU configs) the env, the action rescale, the learner feedback and the
-rsl_rl adapter read nothing back to the host during a step (episode tallies stay on the
-device; the log comes once per iteration). The run folder gets:
+``--num-envs`` worlds step in one ``Go2NavVecEnv`` call on ``--device``, the filter and
+the learner run there as well. With ``env.rng: device`` (the GPU configs) the env, the
+filter, the action rescale, the learner feedback and the rsl_rl adapter read nothing
+back to the host during a step (episode tallies stay on the device; the log comes once
+per iteration). The run folder gets:
 
 - ``config.yaml``: the resolved config (``scripts/evaluate.py`` reads it back);
 - ``policy.pt`` + ``policy.json``: the exported actor (TorchScript: observation

@@ -159,8 +159,9 @@ def test_cuda_stack_step_has_no_sync_and_matches_the_cpu(mode):
     for t in range(30):
         a = _kamikaze({k: v.cpu() for k, v in obs["cpu"].items()}, t)
         out_c = stacks["cpu"].step(a)
+        a_gpu = a.cuda()  # the copy to the device is the test's, outside the guard
         with forbid_host_sync():
-            out_g = stacks["cuda"].step(a.cuda())
+            out_g = stacks["cuda"].step(a_gpu)
         obs = {"cpu": out_c[0], "cuda": out_g[0]}
         du = out_g[4]["safety"]["u_safe"].cpu() - out_c[4]["safety"]["u_safe"]
         worst = max(worst, float(du.abs().max()))
@@ -197,3 +198,36 @@ def test_cuda_captured_step_replays_the_eager_step():
         assert torch.equal(g_term, term) and torch.equal(g_trunc, trunc)
         torch.testing.assert_close(g_info["safety"]["u_safe"], info["safety"]["u_safe"],
                                    atol=1e-4, rtol=0)  # fmt: skip
+
+
+def _tensor_state(*objects) -> dict[tuple[int, str], int]:
+    """``(object, attribute[index]) -> data_ptr`` of the tensors ``objects`` hold (directly
+    or in a tuple)."""
+    out = {}
+    for i, o in enumerate(objects):
+        for k, v in vars(o).items():
+            items = v if isinstance(v, tuple) else (v,)
+            for j, t in enumerate(items):
+                if isinstance(t, torch.Tensor):
+                    out[(i, f"{k}[{j}]")] = t.data_ptr()
+    return out
+
+
+def test_step_state_is_updated_in_place():
+    """No tensor the step keeps is rebound: what a captured CUDA graph reads at its
+    recorded addresses stays this step's state (the bug class that a graph replays
+    silently wrong: a filter reading the cloud of the step it was recorded on)."""
+    env = _stack("kinematic", "NextStep")
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(torch.zeros((env.num_envs, 3)))
+    base = env.unwrapped
+    mariner = env.env._on_device
+    parts = (base, base._draws, base.worlds, base.lidar, env, env._device_step,
+             env._device_step.watchdog, mariner, mariner.plan)  # fmt: skip
+    before = _tensor_state(*parts)
+    assert len(before) > 30
+    for t in range(6):
+        obs, *_ = env.step(_kamikaze(obs, t))
+    after = _tensor_state(*parts)
+    moved = sorted(k for k, p in before.items() if after.get(k) != p)
+    assert not moved, [f"{type(parts[i]).__name__}.{name}" for i, name in moved]

@@ -23,8 +23,7 @@ Two ways in, by the kind of ``commands``:
   ``HoldCheck`` it agrees as well, except that the host's ``h_hold_min`` of a screened
   passing env is a lower bound, and that a hold that starts (or retreats to rest) on
   its bound, ``h0 < margin``, passes or fails by rounding on either side.
-- **host arrays** (numpy ``commands``; clouds numpy, torch or Warp): today's split,
-  kept as it was for the callers that still pass host commands: the pass test on the
+- **host arrays** (numpy ``commands``; clouds numpy, torch or Warp): the pass test on the
   device (:func:`~pcbf_gym.cbf.intersample_kernels.hold_h_kernel`), and only the
   failing envs' clouds copied to the host and tightened there by ``HoldCheck.secure``
   itself, returning a :class:`~pcbf_gym.cbf.intersample.HoldResult`.

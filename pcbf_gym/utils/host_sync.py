@@ -16,7 +16,8 @@ What is intercepted:
   ``nonzero``/``argwhere``/``masked_select``/``unique``/one-argument ``where`` (their
   output size needs the data), indexing or assigning through a boolean tensor, and
   ``torch.as_tensor``/``torch.tensor``/``torch.from_numpy``/``Tensor.new_tensor`` of host
-  data (numpy arrays, lists, scalars): a host-to-device copy per call;
+  data (numpy arrays, lists, scalars) and a CPU tensor's ``.to(device)``/``.cuda()``: a
+  host-to-device copy per call;
 - Warp: ``wp.array.numpy``, ``list``, ``assign`` of host data, ``wp.synchronize*``.
 
 Allowed: creating tensors from shapes (``torch.zeros(n, device=...)``), Python scalars as
@@ -74,11 +75,22 @@ def _bool_index(index: Any) -> bool:
     return any(isinstance(i, torch.Tensor) and i.dtype == torch.bool for i in items)
 
 
+def _targets(args: tuple, kwargs: dict) -> list[torch.device]:
+    """The devices a ``Tensor.to`` call names."""
+    return [torch.device(t) for t in (*args[1:], kwargs.get("device"))
+            if isinstance(t, (str, torch.device))]  # fmt: skip
+
+
 def _to_cpu(args: tuple, kwargs: dict) -> bool:
     """Whether a ``Tensor.to`` call names a CPU device (a copy to the host on a GPU)."""
-    targets = [*args[1:], kwargs.get("device")]
-    return any(isinstance(t, (str, torch.device)) and torch.device(t).type == "cpu"
-               for t in targets)  # fmt: skip
+    return any(t.type == "cpu" for t in _targets(args, kwargs))
+
+
+def _from_host(args: tuple, kwargs: dict) -> bool:
+    """Whether a ``Tensor.to`` call copies a CPU tensor to another device."""
+    src = args[0]
+    return isinstance(src, torch.Tensor) and src.device.type == "cpu" and any(
+        t.type != "cpu" for t in _targets(args, kwargs))  # fmt: skip
 
 
 class _Trap(TorchFunctionMode):
@@ -102,6 +114,11 @@ class _Trap(TorchFunctionMode):
             )
         if func is _Tensor.to and _to_cpu(args, kwargs):
             raise HostSyncError("host round-trip inside a device step: Tensor.to('cpu')")
+        if (func is _Tensor.to and _from_host(args, kwargs)) or (
+            func is _Tensor.cuda and args[0].device.type == "cpu"
+        ):
+            raise HostSyncError("host data copied to the device inside a device step: "
+                                "a CPU tensor's .to(device) / .cuda()")  # fmt: skip
         return func(*args, **kwargs)
 
 

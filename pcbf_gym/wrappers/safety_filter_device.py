@@ -78,23 +78,51 @@ class DeviceFilterStep:
         self._origin = torch.tensor(np.asarray(origin_b, np.float32), **f32)
         self._margin = float(range_margin)
         self._low_np, self._high_np = np.asarray(low, np.float64), np.asarray(high, np.float64)
+        # The step's inputs live in buffers written in place: the kernels' recorded
+        # launches keep their addresses, and a captured CUDA graph reads this step's
+        # values rather than those of the step it was recorded on.
+        self._u_ref = torch.zeros((num_envs, 3), **f32)
+        self._v = torch.zeros((num_envs, 3), **f32)
+        self._has_v = False
+        self._pts: torch.Tensor | None = None
+        self._mask: torch.Tensor | None = None
 
-    def read(self, points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(B, N, 3)`` float32 clouds (rays shortened by the margin) and their bool mask."""
+    def observe(
+        self, points: torch.Tensor, mask: torch.Tensor, velocity: Any
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Copy a step's clouds and start velocities into the step's buffers.
+
+        Args:
+            points: ``(B, N, 3)`` m, body frame (rays shortened here by the margin).
+            mask: ``(B, N)`` validity (bool or 0/1 integers).
+            velocity: ``(B, 3)`` velocity at the start of the next hold (tensor) or None.
+
+        Returns:
+            The buffers: ``(B, N, 3)`` float32 points and the ``(B, N)`` bool mask.
+        """
         pts = shorten_rays(points.float(), self._origin, self._margin)
-        return pts.contiguous(), mask.bool().contiguous()
+        if self._pts is None or self._pts.shape != pts.shape:  # a new cloud size: at a reset
+            self._pts = torch.empty(pts.shape, dtype=torch.float32, device=self.device)
+            self._mask = torch.empty(mask.shape, dtype=torch.bool, device=self.device)
+        self._pts.copy_(pts)
+        self._mask.copy_(mask)
+        self._has_v = velocity is not None
+        if self._has_v:
+            self._v.copy_(velocity)
+        return self._pts, self._mask
 
-    def __call__(
-        self, actions: Any, cloud: tuple[torch.Tensor, torch.Tensor], velocity: Any
-    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def __call__(self, actions: Any) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Safe ``(B, 3)`` float32 actions for ``actions`` and ``info["safety"]``.
 
         Args:
             actions: ``(B, 3)`` reference commands (m/s, m/s, rad/s): a tensor, or
                 anything ``torch.as_tensor`` takes (a host copy).
-            cloud: :meth:`read`'s clouds.
-            velocity: ``(B, 3)`` start velocities (tensor) or None.
+
+        Raises:
+            RuntimeError: Before the first :meth:`observe`.
         """
+        if self._pts is None:
+            raise RuntimeError("observe() a step's clouds before filtering its actions")
         a = torch.as_tensor(actions, device=self.device)
         if tuple(a.shape) != (self.num_envs, 3):
             raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {tuple(a.shape)}")
@@ -102,10 +130,11 @@ class DeviceFilterStep:
         finite = torch.isfinite(a).all(dim=1)
         if self.strict:
             self._raise_on_bad(a, finite)
-        u_ref = torch.where(finite[:, None], a, 0.0)
-        pts, mask = cloud
-        v = None if velocity is None else velocity.to(torch.float32).contiguous()
-        res = self.batch(pts, u_ref.contiguous(), mask, velocity=v, validate=False)
+        u_ref = self._u_ref
+        u_ref.copy_(torch.where(finite[:, None], a, 0.0))
+        pts, mask = self._pts, self._mask
+        v = self._v if self._has_v else None
+        res = self.batch(pts, u_ref, mask, velocity=v, validate=False)
         u, active = res.u.clone(), res.active.bool()
         fallback = res.fallback.bool()
         h, grad = res.vessel.h, res.vessel.grad
@@ -124,7 +153,7 @@ class DeviceFilterStep:
             fallback=fallback | ~finite,
             invalid_action=~finite,
             intervention=torch.linalg.vector_norm(u - u_ref, dim=1),
-            u_ref=u_ref,
+            u_ref=u_ref.clone(),
             u_safe=applied,
             fault=fault,
         )

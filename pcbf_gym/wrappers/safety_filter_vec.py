@@ -114,7 +114,7 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
             from pcbf_gym.wrappers.safety_filter_device import DeviceFilterStep
 
             dev = torch.device(env_device)
-            if dev != torch.device(device):
+            if torch.empty(0, device=device).device != torch.empty(0, device=dev).device:
                 raise ValueError(f"device {device!r} differs from the env's device {dev}")
             watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key,
                                     self.num_envs, device=dev)  # fmt: skip
@@ -144,21 +144,23 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         """``(B, N, 3)`` clouds (rays shortened by ``range_margin``) and their ``(B, N)`` mask."""
         cfg = self.config
         pts, mask = read_batched_cloud(cfg.cloud_source, cfg.cloud_key, cfg.mask_key, obs, info)
-        if self._on_device:
-            return self._device_step.read(pts, mask)
         pts, mask = host_array(pts, np.float32), host_array(mask, bool)
         return shorten_rays(pts, self._ray_origin, self.range_margin), mask
 
     def _observe(self, obs: Any, info: dict[str, Any], reset: bool = False) -> None:
+        cfg = self.config
         if reset:  # the device path where the env hands out tensors (an env may not)
-            cfg = self.config
             pts, _ = read_batched_cloud(cfg.cloud_source, cfg.cloud_key, cfg.mask_key, obs, info)
             self._on_device = self._device_step is not None and array_kind(pts) == "torch"
+        if self._on_device:  # into the device step's buffers, in place
+            pts, mask = read_batched_cloud(cfg.cloud_source, cfg.cloud_key, cfg.mask_key, obs, info)
+            self._cloud = self._device_step.observe(pts, mask, velocity_from_info(info))
+            self._device_step.watchdog.observe(info, reset=reset)
+            return
         self._cloud = self._read(obs, info)
-        watchdog = self._device_step.watchdog if self._on_device else self._watchdog
-        watchdog.observe(info, reset=reset)
+        self._watchdog.observe(info, reset=reset)
         v = velocity_from_info(info)
-        self._velocity = v if self._on_device or v is None else host_array(v)
+        self._velocity = None if v is None else host_array(v)
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict | None = None
@@ -181,7 +183,7 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         if self._cloud is None:
             raise RuntimeError("call reset() before step(): the filter needs the first clouds")
         if self._on_device:
-            applied, self._last = self._device_step(actions, self._cloud, self._velocity)
+            applied, self._last = self._device_step(actions)
             return applied
         u_ref = host_array(actions, np.float64)
         if u_ref.shape != (self.num_envs, 3):

@@ -53,7 +53,7 @@ from pcbf_gym.cbf.warp_interop import (
 from pcbf_gym.robots.kinematic import lag_gains
 from pcbf_gym.robots.kinematic_kernels import HoldMotion
 from pcbf_gym.utils.arrays import host_array
-from pcbf_gym.utils.checks import require
+from pcbf_gym.utils.checks import device_tensor, require
 
 __all__ = ["DeviceHoldCheck", "DeviceHoldResult"]
 
@@ -287,14 +287,14 @@ class DeviceHoldCheck:
 
         b, n = _check_points(points_b, self.device)
         dev = points_b.device
-        _check_tensor("commands", commands, (b, 3), dev, floating=True)
-        _check_tensor("h0", h0, (b,), dev, floating=True)
+        device_tensor("commands", commands, (b, 3), dev)
+        device_tensor("h0", h0, (b,), dev)
         if velocity_b is not None:
-            _check_tensor("velocity_b", velocity_b, (b, 3), dev, floating=True)
+            device_tensor("velocity_b", velocity_b, (b, 3), dev)
         if grad is not None:
-            _check_tensor("grad", grad, (b, 3), dev, floating=True)
+            device_tensor("grad", grad, (b, 3), dev)
         if mask is not None:
-            _check_tensor("mask", mask, (b, n), dev, floating=False)
+            device_tensor("mask", mask, (b, n), dev, (torch.bool,))
         if b == 0:
             empty = torch.empty((0,), device=dev)
             return DeviceHoldResult(torch.empty((0, 3), device=dev), empty,
@@ -398,20 +398,6 @@ def _check_points(points_b: Any, device: str) -> tuple[int, int]:
     if on != device:
         raise ValueError(f"points_b is on {on}, expected the Vessel's device {device}")
     return shape[0], shape[1]
-
-
-def _check_tensor(name: str, x: Any, shape: tuple, device: Any, floating: bool) -> None:
-    """Raise unless ``x`` is a torch tensor of ``shape`` on ``device``, float or bool."""
-    if array_kind(x) != "torch":
-        raise TypeError(f"{name} must be a torch tensor (as commands), got {type(x).__name__}")
-    if tuple(x.shape) != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {tuple(x.shape)}")
-    if x.device != device:
-        raise ValueError(f"{name} is on {x.device}, expected {device} (points_b's device)")
-    import torch
-
-    if not (x.dtype.is_floating_point if floating else x.dtype == torch.bool):
-        raise TypeError(f"{name} must be a {'float' if floating else 'bool'} tensor, got {x.dtype}")
 
 
 def _from_torch(x: Any, dtype: Any, name: str) -> wp.array:

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from pcbf_gym.utils import checks
+from pcbf_gym.utils.arrays import is_tensor
 
 __all__ = ["PointCloud", "as_points", "shorten_rays"]
 
@@ -137,12 +138,12 @@ def shorten_rays(points_b: Any, origin_b: Any, margin: float) -> np.ndarray:
             ``origin_b`` that is not 3 finite numbers or points whose last axis is not 3.
     """
     if checks.nonnegative("margin", margin) == 0.0:
-        return points_b if _is_tensor(points_b) else np.asarray(points_b)
-    if _is_tensor(points_b) and _is_tensor(origin_b):  # a device step: no host copy
+        return points_b if is_tensor(points_b) else np.asarray(points_b)
+    if is_tensor(points_b) and is_tensor(origin_b):  # a device step: no host copy
         checks.require(tuple(origin_b.shape) == (3,), "origin_b", tuple(origin_b.shape), "(3,)")
         return _shorten_rays_torch(points_b, origin_b, margin)
     origin = np.array(checks.finite_vector("origin_b", origin_b, 3, "m"))
-    if _is_tensor(points_b):
+    if is_tensor(points_b):
         return _shorten_rays_torch(points_b, origin, margin)
     p = np.asarray(points_b)
     if p.ndim < 1 or p.shape[-1] != 3:
@@ -156,10 +157,6 @@ def shorten_rays(points_b: Any, origin_b: Any, margin: float) -> np.ndarray:
     return (origin + rel * keep).astype(dtype)
 
 
-def _is_tensor(x: Any) -> bool:
-    return type(x).__module__.startswith("torch")
-
-
 def _shorten_rays_torch(points_b: Any, origin: Any, margin: float) -> Any:
     """:func:`shorten_rays` on a torch tensor, on its device (float32 stays float32).
 
@@ -169,7 +166,7 @@ def _shorten_rays_torch(points_b: Any, origin: Any, margin: float) -> Any:
     if p.ndim < 1 or p.shape[-1] != 3:
         raise ValueError(f"points_b must have shape (..., 3), got {tuple(p.shape)}")
     p = p if p.is_floating_point() else p.double()
-    o = origin.to(p.dtype) if _is_tensor(origin) else p.new_tensor(origin)
+    o = origin.to(p.dtype) if is_tensor(origin) else p.new_tensor(origin)
     rel = p - o
     r = rel.norm(dim=-1, keepdim=True)
     # within the margin: 0 (to the origin); r * 0 keeps a NaN range NaN

@@ -6,7 +6,12 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["host_array"]
+__all__ = ["host_array", "is_tensor"]
+
+
+def is_tensor(x: Any) -> bool:
+    """Whether ``x`` is a torch tensor, recognised by its module (torch is not imported)."""
+    return type(x).__module__.startswith("torch")
 
 
 def host_array(x: Any, dtype: Any = None) -> np.ndarray:
@@ -19,6 +24,6 @@ def host_array(x: Any, dtype: Any = None) -> np.ndarray:
         x: A numpy array, a torch tensor or anything ``np.asarray`` takes.
         dtype: Optional dtype of the result (None: keep).
     """
-    if type(x).__module__.startswith("torch"):
+    if is_tensor(x):
         x = x.detach().cpu().numpy()
     return np.asarray(x, dtype=dtype)

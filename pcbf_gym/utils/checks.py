@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from pcbf_gym.utils.arrays import is_tensor
+
 __all__ = [
     "ConfigError",
     "boolean",
@@ -206,7 +208,7 @@ def device_tensor(
         TypeError: If ``value`` is no torch tensor or has another dtype.
         ValueError: If its shape or device differs.
     """
-    if not type(value).__module__.startswith("torch") or not hasattr(value, "is_floating_point"):
+    if not is_tensor(value) or not hasattr(value, "is_floating_point"):
         raise TypeError(f"{name} must be a torch tensor, got {type(value).__name__}")
     got = tuple(value.shape)
     sizes_ok = all(s is None or g == s for g, s in zip(got, shape, strict=False))
@@ -217,6 +219,7 @@ def device_tensor(
         raise ValueError(f"{name} is on {value.device}, expected {device}")
     ok = value.is_floating_point() if dtypes is None else value.dtype in dtypes
     if not ok:
-        want_dtype = "a floating dtype" if dtypes is None else " or ".join(map(str, dtypes))
-        raise TypeError(f"{name} must have {want_dtype}, got {value.dtype}")
+        want = ("float tensor (any floating dtype)" if dtypes is None else
+                " or ".join(str(d).removeprefix("torch.") for d in dtypes) + " tensor")  # fmt: skip
+        raise TypeError(f"{name} must be a {want}, got {value.dtype}")
     return value

@@ -226,7 +226,7 @@ class DeviceDraws:
         self.generator = torch.Generator(device=device)
         std = torch.as_tensor(config.robot.noise_std, dtype=torch.float64, device=device)
         self._noise_std = std if bool((std > 0).any()) else None
-        self._noise_buf = torch.zeros((n, 3), dtype=torch.float64, device=device)
+        self._noise = torch.zeros((n, 3), dtype=torch.float64, device=device)
 
     def seed(self, seed: int | Sequence[int | None] | None) -> None:
         """Seed the envs as ``reset(seed=...)`` does; an unseeded reset starts the next episode."""
@@ -257,15 +257,14 @@ class DeviceDraws:
         """Worlds the reset options name for envs ``ids`` (None: the env's pool draw)."""
         # no generator: choose_world draws only when no option names the world
         return [choose_world(self.config.world, self._yaml, None, opts) if opts else None
-                for opts in options[: len(ids)]]  # fmt: skip
+                for opts in options]  # fmt: skip
 
     def command_noise(self, u: torch.Tensor, stepping: torch.Tensor) -> torch.Tensor:
         """``u`` plus Gaussian command noise for the stepping envs (device draws)."""
         if self._noise_std is None:
             return u
-        noise = torch.randn(self._noise_buf.shape, generator=self.generator,
-                            dtype=torch.float64, device=self.device)  # fmt: skip
-        return u + torch.where(stepping[:, None], noise * self._noise_std, 0.0)
+        self._noise.normal_(generator=self.generator)  # drawn in place: no allocation
+        return u + torch.where(stepping[:, None], self._noise * self._noise_std, 0.0)
 
     def lidar(self, lidar: Any, ids: np.ndarray | None) -> None:
         """Fresh LiDAR perturbations for every env (device draws)."""

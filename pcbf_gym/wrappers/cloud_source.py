@@ -53,6 +53,7 @@ import gymnasium as gym
 import numpy as np
 
 from pcbf_gym.sensors.point_cloud import PointCloud, as_points
+from pcbf_gym.utils.arrays import is_tensor
 from pcbf_gym.utils.checks import integer, nonnegative
 
 __all__ = [
@@ -274,4 +275,4 @@ def velocity_from_info(info: dict[str, Any]) -> Any:
     if "velocity_b" not in info:
         return None
     v = info["velocity_b"]
-    return v if type(v).__module__.startswith("torch") else np.asarray(v, dtype=np.float64)
+    return v if is_tensor(v) else np.asarray(v, dtype=np.float64)

@@ -57,7 +57,7 @@ from pcbf_gym.config import coerce
 from pcbf_gym.planning import Mariner, mariner_math
 from pcbf_gym.planning.mariner_types import STATUS_NO_VALID_NEEDLE, STATUS_OK
 from pcbf_gym.utils import checks
-from pcbf_gym.utils.arrays import host_array
+from pcbf_gym.utils.arrays import host_array, is_tensor
 from pcbf_gym.utils.frames import to_body, to_world
 from pcbf_gym.wrappers.batched_cloud import SOURCES, read_batched_cloud
 from pcbf_gym.wrappers.cloud_source import cloud_origin_b
@@ -183,7 +183,7 @@ class MarinerSubgoalVec(gym.vector.VectorWrapper, gym.utils.RecordConstructorArg
     def _device_path(self, obs: Any) -> DeviceSubgoals | None:
         """The device path for a torch env on the Warp backend (built once), else None."""
         goal = obs.get(self.config.goal_key) if isinstance(obs, dict) else None
-        if self.mariner.backend != "warp" or not type(goal).__module__.startswith("torch"):
+        if self.mariner.backend != "warp" or not is_tensor(goal):
             return None
         if str(goal.device) != self.mariner.device:
             raise ValueError(

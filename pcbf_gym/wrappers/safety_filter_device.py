@@ -34,11 +34,14 @@ import numpy as np
 import torch
 
 from pcbf_gym.cbf.batch_filter import BatchSafetyFilter
+from pcbf_gym.cbf.intersample import HOLD_STATUSES
 from pcbf_gym.cbf.intersample_warp import DeviceHoldCheck
 from pcbf_gym.sensors.point_cloud import shorten_rays
 from pcbf_gym.wrappers.scan_watchdog import ScanWatchdog
 
 __all__ = ["DeviceFilterStep"]
+
+_PASS, _FALLBACK = HOLD_STATUSES.index("pass"), HOLD_STATUSES.index("fallback")
 
 
 class DeviceFilterStep:
@@ -129,22 +132,21 @@ class DeviceFilterStep:
         a = a.to(torch.float32)
         finite = torch.isfinite(a).all(dim=1)
         if self.strict:
-            self._raise_on_bad(a, finite)
+            self._raise_on_bad(a)
         u_ref = self._u_ref
         u_ref.copy_(torch.where(finite[:, None], a, 0.0))
         pts, mask = self._pts, self._mask
         v = self._v if self._has_v else None
         res = self.batch(pts, u_ref, mask, velocity=v, validate=False)
-        u, active = res.u.clone(), res.active.bool()
-        fallback = res.fallback.bool()
+        u, active, fallback = res.u, res.active.bool(), res.fallback.bool()
         h, grad = res.vessel.h, res.vessel.grad
         safety: dict[str, torch.Tensor] = {}
         if self.hold is not None:
-            held = self.hold.secure(pts, u, h, v, mask, grad)
+            held = self.hold.secure(pts, u, h, v, mask, grad)  # fresh tensors
             u = held.u
-            fallback = fallback | (held.status == 2)
-            active = active | (held.status != 0)
-            safety.update(h_hold_min=held.h_hold_min.clone(), hold_status=held.status.clone())
+            fallback = fallback | (held.status == _FALLBACK)
+            active = active | (held.status != _PASS)
+            safety.update(h_hold_min=held.h_hold_min, hold_status=held.status)
         u = torch.where(finite[:, None], u, self._stop)
         applied, fault = self.watchdog.guard(u)
         safety.update(
@@ -159,7 +161,7 @@ class DeviceFilterStep:
         )
         return applied, safety
 
-    def _raise_on_bad(self, a: torch.Tensor, finite: torch.Tensor) -> None:
+    def _raise_on_bad(self, a: torch.Tensor) -> None:
         """``strict``: raise naming the envs with non-finite or out-of-box actions."""
         host = a.detach().cpu().numpy().astype(np.float64)
         bad = np.flatnonzero(~np.isfinite(host).all(axis=1))

@@ -33,7 +33,7 @@ from gymnasium import spaces
 
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
 from pcbf_gym.cbf.intersample_warp import DeviceHoldCheck
-from pcbf_gym.cbf.warp_interop import array_kind
+from pcbf_gym.cbf.warp_interop import array_kind, check_device
 from pcbf_gym.config import coerce, replace
 from pcbf_gym.sensors.point_cloud import shorten_rays
 from pcbf_gym.utils.arrays import host_array
@@ -93,12 +93,11 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         bounded = cfg.use_action_bounds or cfg.qp.lower is not None
         lo, hi = (cfg.qp.lower, cfg.qp.upper) if cfg.qp.lower is not None else (box.low, box.high)
         lo, hi = tuple(map(float, lo)), tuple(map(float, hi))
-        qp = replace(cfg.qp, lower=lo, upper=hi) if bounded else replace(cfg.qp, lower=None,
-                                                                          upper=None)  # fmt: skip
-        self.hold = hold_check_for(env, cfg.intersample, vessel, *((lo, hi) if bounded else
-                                                                   (None, None)))  # fmt: skip
+        qp_box = (lo, hi) if bounded else (None, None)
+        qp = replace(cfg.qp, lower=qp_box[0], upper=qp_box[1], method="auto")
+        self.hold = hold_check_for(env, cfg.intersample, vessel, *qp_box)
         lag = self.hold.lag_gain if self.hold is not None else 0.0
-        self._batch = BatchSafetyFilter(vessel, CBFQP(replace(qp, method="auto")), lag_gain=lag)
+        self._batch = BatchSafetyFilter(vessel, CBFQP(qp), lag_gain=lag)
         self._velocity: Any = None
         self._cloud: tuple[Any, Any] | None = None
         self._last: dict[str, Any] | None = None
@@ -113,15 +112,14 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
 
             from pcbf_gym.wrappers.safety_filter_device import DeviceFilterStep
 
-            dev = torch.device(env_device)
-            if torch.empty(0, device=device).device != torch.empty(0, device=dev).device:
+            dev = torch.device(check_device(str(env_device)))  # "cuda" -> "cuda:0", as Warp's
+            if torch.device(check_device(device)) != dev:
                 raise ValueError(f"device {device!r} differs from the env's device {dev}")
             watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key,
                                     self.num_envs, device=dev)  # fmt: skip
             hold = DeviceHoldCheck(self.hold) if self.hold is not None else None
-            box_lo, box_hi = (lo, hi) if bounded else (box.low, box.high)
             self._device_step = DeviceFilterStep(
-                self._batch, hold, watchdog, np.asarray(box_lo), np.asarray(box_hi),
+                self._batch, hold, watchdog, np.asarray(lo), np.asarray(hi),
                 self._ray_origin, self.range_margin, self.num_envs, dev, strict,
             )  # fmt: skip
 
@@ -140,24 +138,18 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         """Whether steps run on the env's device (Warp, the last reset's clouds tensors)."""
         return self._on_device
 
-    def _read(self, obs: Any, info: dict[str, Any]) -> tuple[Any, Any]:
-        """``(B, N, 3)`` clouds (rays shortened by ``range_margin``) and their ``(B, N)`` mask."""
+    def _observe(self, obs: Any, info: dict[str, Any], reset: bool = False) -> None:
+        """Read a step's clouds, scan health and velocities (a reset picks the path)."""
         cfg = self.config
         pts, mask = read_batched_cloud(cfg.cloud_source, cfg.cloud_key, cfg.mask_key, obs, info)
-        pts, mask = host_array(pts, np.float32), host_array(mask, bool)
-        return shorten_rays(pts, self._ray_origin, self.range_margin), mask
-
-    def _observe(self, obs: Any, info: dict[str, Any], reset: bool = False) -> None:
-        cfg = self.config
         if reset:  # the device path where the env hands out tensors (an env may not)
-            pts, _ = read_batched_cloud(cfg.cloud_source, cfg.cloud_key, cfg.mask_key, obs, info)
             self._on_device = self._device_step is not None and array_kind(pts) == "torch"
         if self._on_device:  # into the device step's buffers, in place
-            pts, mask = read_batched_cloud(cfg.cloud_source, cfg.cloud_key, cfg.mask_key, obs, info)
             self._cloud = self._device_step.observe(pts, mask, velocity_from_info(info))
             self._device_step.watchdog.observe(info, reset=reset)
             return
-        self._cloud = self._read(obs, info)
+        pts, mask = host_array(pts, np.float32), host_array(mask, bool)
+        self._cloud = shorten_rays(pts, self._ray_origin, self.range_margin), mask
         self._watchdog.observe(info, reset=reset)
         v = velocity_from_info(info)
         self._velocity = None if v is None else host_array(v)

@@ -41,6 +41,7 @@ import gymnasium as gym
 import numpy as np
 
 from pcbf_gym.config import Config, NonNegative, Positive, PositiveInt, Probability
+from pcbf_gym.utils.arrays import is_tensor
 from pcbf_gym.wrappers.cloud_source import scan_health
 
 __all__ = [
@@ -55,11 +56,6 @@ __all__ = [
 #: Fault names by code: 0 = none (``""``, falsy), 1 = stale, 2 = degraded.
 FAULTS: tuple[str, ...] = ("", "stale", "degraded")
 _STALE, _DEGRADED = 1, 2
-def _is_tensor(x: Any) -> bool:
-    """Whether ``x`` is a torch tensor (torch, an optional dependency, is not imported)."""
-    return type(x).__module__.startswith("torch")
-
-
 def _torch() -> Any:
     import torch
 
@@ -112,7 +108,7 @@ def scan_faults(held: Any, age: Any, invalid_fraction: Any, config: FaultConfig,
         (B,) int8 codes: 0 none, 1 stale, 2 degraded; a torch tensor on the inputs'
         device if ``held`` is a tensor (then all three are), else numpy.
     """
-    on_device = _is_tensor(held)
+    on_device = is_tensor(held)
     if not on_device:
         held, age, invalid_fraction = (np.asarray(a) for a in (held, age, invalid_fraction))
     stale = held > config.stale_periods
@@ -126,7 +122,7 @@ def scan_faults(held: Any, age: Any, invalid_fraction: Any, config: FaultConfig,
 
 def fault_names(codes: Any) -> np.ndarray:
     """``(B,)`` str names (:data:`FAULTS`) of fault codes (numpy or a tensor: read here)."""
-    c = codes.cpu().numpy() if _is_tensor(codes) else np.asarray(codes)
+    c = codes.cpu().numpy() if is_tensor(codes) else np.asarray(codes)
     return np.asarray(FAULTS)[c]
 
 
@@ -148,7 +144,7 @@ def apply_fault_policy(u: Any, codes: Any, config: FaultConfig) -> Any:
         ValueError: On a command that is not ``(B, 3)`` or ``(B, 6)``, or codes that
             are not ``(B,)``.
     """
-    on_device = _is_tensor(u)
+    on_device = is_tensor(u)
     u = u if on_device else np.array(u, dtype=np.float64)
     faulty = codes != 0 if on_device else np.asarray(codes) != 0
     if u.ndim != 2 or u.shape[1] not in (3, 6) or tuple(faulty.shape) != tuple(u.shape[:1]):
@@ -238,7 +234,7 @@ class ScanWatchdog:
             value = info.get(name)
             if value is None:
                 return torch.full_like(self._stamp, float("nan"))
-            if not _is_tensor(value):
+            if not is_tensor(value):
                 raise TypeError(f"info[{name!r}] must be a tensor on {self.device} for a "
                                 f"device watchdog, got {type(value).__name__}")  # fmt: skip
             return value.to(torch.float64).expand_as(self._stamp)

@@ -29,6 +29,7 @@ from pcbf_gym.utils.host_sync import HostSyncError, forbid_host_sync
 ROOT = Path(__file__).resolve().parents[1]
 BOX = ((-1.0, -1.0, -2.0), (1.0, 1.0, 2.0))
 STEPS, MARGIN = 5, 0.05
+PROJECTION, W = 4, (1.0, 1.1, 1.2)  # the defaults: IntersampleConfig's, the CBF-QP's W
 #: Where the host's and the device's ``min h`` both lie farther than this from the
 #: bound (a few float32 roundings of h), their Illinois steps went the same way.
 AWAY = 1e-6
@@ -61,11 +62,12 @@ def _scene(b: int = 64, n: int = 48, seed: int = 0):
     return pts, mask, u, v0
 
 
-def _holds(tau: float) -> tuple[HoldCheck, HoldCheck]:
+def _holds(tau: float, projection: int = PROJECTION) -> tuple[HoldCheck, HoldCheck]:
     """The same check on a Warp Vessel (what the device runs) and on a numpy one."""
     warp_v = Vessel.from_config(VesselConfig(), "warp", "cpu")
     numpy_v = Vessel.from_config(VesselConfig(), "numpy")
-    return tuple(HoldCheck(v, 0.1, 10, tau, MARGIN, STEPS, *BOX) for v in (warp_v, numpy_v))
+    return tuple(HoldCheck(v, 0.1, 10, tau, MARGIN, STEPS, *BOX, projection, weights=W)
+                 for v in (warp_v, numpy_v))  # fmt: skip
 
 
 def _torch(*arrays):
@@ -135,14 +137,28 @@ def test_arc_end_pose_matches_kinematic():
     np.testing.assert_allclose(out.numpy(), np.array(want), atol=2e-6)
 
 
+def _agree(got: np.ndarray, want: np.ndarray, tol: float, projection: int) -> None:
+    """Equal within ``tol`` (bisection), or for 90 % of the envs and within 5e-2 for all
+    (projection: float32 forward differences may pick another worst sub-time, whose row
+    leads elsewhere on the same boundary)."""
+    if not projection:
+        np.testing.assert_allclose(got, want, atol=tol)
+        return
+    d = np.abs(got - want).reshape(len(got), -1).max(1)
+    assert (d < tol).mean() > 0.9 and d.max() < 5e-2, (np.sort(d)[-5:], len(d))
+
+
+@pytest.mark.parametrize("projection", [PROJECTION, 0], ids=["projection", "bisection"])
 @pytest.mark.parametrize("use_grad", [True, False], ids=["grad", "no-grad"])
 @pytest.mark.parametrize("tau", [0.0, 0.05], ids=["no-lag", "lag"])
-def test_device_secure_matches_host(tau, use_grad):
+def test_device_secure_matches_host(tau, use_grad, projection):
     """secure() on torch == HoldCheck.secure on the Warp Vessel (statuses everywhere,
-    commands within 1e-4 away from the bound), == the numpy Vessel's where the hold does
-    not start on its bound; the push, the retreat, the escapes, keep-u and the fallback
-    all happen; the evaluations follow the fixed sequence."""
-    hold, host_numpy = _holds(tau)
+    commands within 1e-4 away from the bound, 1e-3 after a projection: float32 forward
+    differences), == the numpy Vessel's where the hold does not start on its bound; the
+    projection, the push, the retreat, the escapes, keep-u and the fallback all happen;
+    the evaluations follow the fixed sequence."""
+    hold, host_numpy = _holds(tau, projection)
+    tol = 1e-3 if projection else 1e-4
     pts, mask, u, v0 = _scene()
     res = hold.barrier.batch(pts, mask)
     h0, grad = np.asarray(res.h, np.float64), np.asarray(res.grad, np.float64)
@@ -157,58 +173,75 @@ def test_device_secure_matches_host(tau, use_grad):
     want = hold.secure(pts, u, h0, v0, mask, g)
     np.testing.assert_array_equal(status, want.status)
     away = (np.abs(want.h_hold_min - bound) > AWAY) & (np.abs(gh - bound) > AWAY)
-    np.testing.assert_allclose(gu[away], want.u[away], atol=1e-4)
+    _agree(gu[away], want.u[away], tol, projection)
     # elsewhere a step landed within rounding of the bound and went the other way
     # (over 8 seeds x 4 cases: 97 % of envs within 1e-4, the worst 1.9e-2)
     du = np.abs(gu - want.u).max(1)
-    assert (du < 1e-4).mean() > 0.9 and du.max() < 5e-2
-    np.testing.assert_allclose(gh[away], want.h_hold_min[away], atol=2e-5)
+    assert (du < tol).mean() > 0.9 and du.max() < 5e-2
+    h_tol = 5e-5 if projection else 2e-5  # projected commands turn and drive faster
+    _agree(gh[away], want.h_hold_min[away], h_tol, projection)
     # the device's min h is the exact one of the command it returns
-    np.testing.assert_allclose(gh, hold.hold_h(pts, gu, v0, mask).min(1), atol=2e-5)
+    np.testing.assert_allclose(gh, hold.hold_h(pts, gu, v0, mask).min(1), atol=h_tol)
 
     # the numpy Vessel (float64, screened): where h0 > margin the bound is the margin
     ref = host_numpy.secure(pts, u, h0, v0, mask, g)
     clear = h0 > MARGIN + 0.01
     np.testing.assert_array_equal(status[clear], ref.status[clear])
     near = clear & (np.abs(ref.h_hold_min - bound) > AWAY) & (np.abs(gh - bound) > AWAY)
-    np.testing.assert_allclose(gu[near], ref.u[near], atol=1e-4)
+    _agree(gu[near], ref.u[near], tol, projection)
     exact = host_numpy.hold_h(pts, gu, v0, mask).min(1)  # ref's h of a pass is a bound
-    np.testing.assert_allclose(gh, exact, atol=2e-5)
+    np.testing.assert_allclose(gh, exact, atol=h_tol)
 
-    # pass 1; push: far + steps; retreat: stop (+ escapes) + steps, where the base passes
+    # pass 1; projection: 2 per step (1 .. projection steps), where it passes; then push:
+    # far + steps; retreat: stop (+ escapes) + steps, where the base passes
     e, s = len(ESCAPE_STEPS), STEPS
     push, base = 2 + s, (3 + e) if use_grad else 2
     retreat = base + s
+    proj = {2 * k for k in range(1, projection + 1)} or {0}
+    projected = {1 + p for p in proj} if projection else set()
+    after = {p + x for p in proj for x in (push, retreat)}
     assert set(evals[status == "pass"]) == {1}
-    assert set(evals[status == "tightened"]) <= {push, retreat}
-    assert set(evals[status == "fallback"]) <= {base}
+    assert set(evals[status == "tightened"]) <= projected | after
+    assert set(evals[status == "fallback"]) <= {p + base for p in proj}
     tightened = status == "tightened"
     assert tightened.any() and (status == "pass").any()
-    if use_grad:
+    if projection:
+        assert np.isin(evals[tightened], list(projected)).any()
+    if use_grad and not projection:
         assert (evals[tightened] == push).any() and (evals[tightened] == retreat).any()
         retreated = tightened & (evals == retreat)
         assert _escaped(hold, pts, mask, v0, grad)[retreated].any()
     if tau > 0:  # without lag the stop command rests on h0 >= bound: it always passes
         fallback = status == "fallback"
         assert fallback.any()
-        if not use_grad:
+        if not use_grad and not projection:
             assert (np.abs(gu - u).max(1) < 1e-6)[fallback].any()  # keep-u
 
 
-def test_device_secure_without_a_box():
-    """No action bounds: nothing is clipped (pushes and escapes leave the box), as on
-    the host."""
+@pytest.mark.parametrize("projection", [PROJECTION, 0], ids=["projection", "bisection"])
+def test_device_secure_without_a_box(projection):
+    """No action bounds: nothing is clipped (pushes, escapes and projections leave the
+    box), as on the host; a projection without a box may land elsewhere on the boundary
+    than the host's (another worst sub-time by rounding), but every tightened command
+    is verified over its hold."""
     vessel = Vessel.from_config(VesselConfig(), "warp", "cpu")
-    hold = HoldCheck(vessel, 0.1, 10, 0.05, MARGIN, STEPS)
+    hold = HoldCheck(vessel, 0.1, 10, 0.05, MARGIN, STEPS, projection_steps=projection)
     pts, mask, u, v0 = _scene(seed=7)
     res = vessel.batch(pts, mask)
     h0, grad = np.asarray(res.h, np.float64), np.asarray(res.grad, np.float64)
     got = DeviceHoldCheck(hold).secure(*_torch(pts, u, h0, v0, mask, grad))
     want = hold.secure(pts, u, h0, v0, mask, grad)
-    np.testing.assert_array_equal(_names(got.status), want.status)
+    status = _names(got.status)
+    np.testing.assert_array_equal(status, want.status)
     assert (np.abs(want.u) > 1.0).any()  # beyond the box of the other tests
     du = np.abs(got.u.numpy() - want.u).max(1)
-    assert (du < 1e-4).mean() > 0.9 and du.max() < 5e-2
+    if not projection:
+        assert (du < 1e-4).mean() > 0.9 and du.max() < 5e-2
+        return
+    assert (du < 1e-3).mean() > 0.5
+    ok = status != "fallback"
+    exact = hold.hold_h(pts, got.u.numpy(), v0, mask).min(1)
+    assert (exact[ok] >= np.minimum(h0, MARGIN)[ok] - 1e-5).all()
 
 
 def test_device_secure_edge_cases():
@@ -235,7 +268,7 @@ def test_device_secure_edge_cases():
     assert status[0] == "pass" and torch.isinf(got.h_hold_min[0])
     assert status[1] == status[2] == status[3] == "fallback"
     np.testing.assert_array_equal(status[4:], rest.status)
-    np.testing.assert_allclose(got.u.numpy()[4:], rest.u, atol=1e-4)
+    np.testing.assert_allclose(got.u.numpy()[4:], rest.u, atol=2e-3)  # float32 projections
     np.testing.assert_allclose(got.u[1].numpy(), hold.stop_command(v0[1:2])[0], atol=1e-6)
     assert torch.isfinite(got.u).all()
     np.testing.assert_allclose(got.u[3].numpy(), 0.0)
@@ -264,7 +297,7 @@ def test_device_secure_has_no_host_sync_and_reuses_its_buffers():
         torch.testing.assert_close(a.u, b.u, rtol=0, atol=0)
         assert torch.equal(a.status, b.status)
     assert not torch.equal(first.u, moved.u)  # first was not overwritten by later calls
-    assert not torch.equal(first.status, bare.status)
+    assert not torch.equal(first.evaluations, bare.evaluations)
     with pytest.raises(HostSyncError):  # the guard does catch a read-back
         with forbid_host_sync():
             first.u.numpy()

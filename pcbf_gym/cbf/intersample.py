@@ -55,15 +55,17 @@ from numpy.typing import NDArray
 
 import pcbf_gym.cbf.vessel_math as vessel_math
 from pcbf_gym.cbf.barrier import Barrier
+from pcbf_gym.cbf.hold_qp import MAX_ROWS, rows_qp
 from pcbf_gym.cbf.qp import lag_row
 from pcbf_gym.cbf.vessel import Vessel
-from pcbf_gym.config import Config, NonNegative, Positive, PositiveInt
+from pcbf_gym.config import Config, NonNegative, NonNegativeInt, Positive, PositiveInt
 from pcbf_gym.robots.kinematic import hold_poses, lag_gains
 from pcbf_gym.utils.checks import nonnegative, positive, require
 from pcbf_gym.utils.frames import to_body_poses
 
 __all__ = [
     "ESCAPE_STEPS",
+    "FD_STEP",
     "HOLD_STATUSES",
     "PUSH_MAX",
     "HoldCheck",
@@ -77,6 +79,8 @@ HOLD_STATUSES = ("pass", "tightened", "fallback")
 PUSH_MAX = 1.0
 #: Step lengths along ``Lg h`` from the stop command tried when that fails (m/s, rad/s).
 ESCAPE_STEPS = (0.25, 0.5, 1.0, 2.0)
+#: Forward-difference step of the sub-time rows' gradients in the command (m/s, rad/s).
+FD_STEP = 1e-2
 
 
 @dataclass(frozen=True)
@@ -96,6 +100,13 @@ class IntersampleConfig(Config):
         applies_to: ``"vessel"``: only a filter on the Vessel is checked (``margin`` is in
             its units, and it is evaluated at all sub-times at once); ``"any"``: any
             barrier plugged into the filter too (evaluated once per sub-time).
+        projection_steps: Steps of the projection tried first on a failing command
+            (each adds the worst sub-time's row, ``h(t_k)`` linearised in the command,
+            to a QP that projects the command onto all rows so far and the box);
+            0: none, the push and the retreat alone. At most ``hold_qp.MAX_ROWS``.
+        projection_slack: How far above the bound each linearised row aims (in units of
+            the barrier), so that a projection lands inside the true constraint rather
+            than on its linearisation.
     """
 
     enabled: bool = True
@@ -105,6 +116,13 @@ class IntersampleConfig(Config):
     margin: NonNegative = 0.05
     bisection_steps: PositiveInt = 5
     applies_to: Literal["vessel", "any"] = "vessel"
+    projection_steps: NonNegativeInt = 4
+    projection_slack: NonNegative = 1e-3
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        require(self.projection_steps <= MAX_ROWS, "IntersampleConfig.projection_steps",
+                self.projection_steps, f"an integer in [0, {MAX_ROWS}]")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -138,6 +156,10 @@ class HoldCheck:
         bisection_steps: Root-finding steps per segment (>= 1).
         lower: ``(3,)`` lower action bounds or None; ``upper`` likewise (the stop
             command is clipped into them).
+        projection_steps: Projection steps on a failing command (0 .. ``MAX_ROWS``).
+        projection_slack: How far above the bound the linearised rows aim (>= 0).
+        weights: ``(3,)`` positive diagonal of the projection's metric (the CBF-QP's
+            ``W``), or None (ones).
 
     Raises:
         ValueError: On an invalid parameter.
@@ -153,6 +175,9 @@ class HoldCheck:
         bisection_steps: int = 5,
         lower: Any | None = None,
         upper: Any | None = None,
+        projection_steps: int = 4,
+        projection_slack: float = 1e-3,
+        weights: Any | None = None,
     ) -> None:
         self.barrier = barrier
         self.dt = positive("dt", dt)
@@ -164,6 +189,13 @@ class HoldCheck:
         require(self.steps >= 1, "bisection_steps", bisection_steps, "an integer >= 1")
         self.lower = None if lower is None else np.asarray(lower, np.float64)
         self.upper = None if upper is None else np.asarray(upper, np.float64)
+        self.projection_steps = int(projection_steps)
+        require(0 <= self.projection_steps <= MAX_ROWS, "projection_steps", projection_steps,
+                f"an integer in [0, {MAX_ROWS}]")  # fmt: skip
+        self.projection_slack = nonnegative("projection_slack", projection_slack)
+        w = np.ones(3) if weights is None else np.asarray(weights, np.float64)
+        require(w.shape == (3,) and bool((w > 0).all()), "weights", weights, "3 positive numbers")
+        self.weights = w
         self._lag_gain = lag_gains(self.dt, self.tau)[1]
         self._stop_gain = -self._lag_gain / (1.0 - self._lag_gain) if self.tau > 0.0 else 0.0
         self._numpy_vessel = isinstance(barrier, Vessel) and barrier.runtime is None
@@ -183,7 +215,7 @@ class HoldCheck:
     def __repr__(self) -> str:
         return (
             f"HoldCheck(dt={self.dt}, substeps={self.n}, tau={self.tau}, margin={self.margin}, "
-            f"bisection_steps={self.steps})"
+            f"bisection_steps={self.steps}, projection_steps={self.projection_steps})"
         )
 
     # ------------------------------------------------------------------ evaluation
@@ -439,13 +471,14 @@ class HoldCheck:
             return HoldResult(u, h_min, status, 1)
         g = None if grad is None else np.asarray(grad, np.float64)
         failing = _Failing(p, m, u, v0, bound, h_min, g, crit).take(bad)
-        chosen, best, can, evals = failing.u.copy(), failing.h_u, np.zeros(bad.size, bool), 1
-        if g is not None:
-            chosen, best, can, n = self._push(failing)
-            evals += n
-        r = np.flatnonzero(~can)
-        if r.size:
-            out = self._retreat(failing.take(r))
+        chosen, best = failing.u.copy(), failing.h_u.copy()
+        can, evals = np.zeros(bad.size, bool), 1
+        stages = (self._project, self._push if g is not None else None, self._retreat)
+        for stage in stages:  # each on the envs that no earlier stage secured
+            r = np.flatnonzero(~can)
+            if stage is None or not r.size:
+                continue
+            out = stage(failing.take(r))
             chosen[r], best[r], can[r] = out[:3]
             evals += out[3]
         u[bad], h_min[bad] = chosen, best
@@ -490,6 +523,52 @@ class HoldCheck:
             lo[up], best[up], f_lo[up], last[up] = mid[ok], h_mid[ok], (h_mid - bound[i])[ok], 1
             hi[down], f_hi[down], last[down] = mid[~ok], (h_mid - bound[i])[~ok], -1
         return start + lo[:, None] * (end - start), best, can, 1 + steps
+
+    def _project(self, f: _Failing) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
+        """The failing commands projected onto their linearised sub-time rows (SQP).
+
+        Each of ``projection_steps`` steps linearises ``h`` at the worst sub-time ``k``
+        of the current point ``x`` (``x = u`` first) by forward differences
+        (:data:`FD_STEP`), adds the row ``h_k(x) + J (v - x) >= bound + slack``, and
+        projects ``u`` onto all rows so far and the box
+        (:func:`~pcbf_gym.cbf.hold_qp.rows_qp`, metric ``weights``); the projection is
+        evaluated at every sub-time and kept if it passes, else it is the next ``x``.
+        An infeasible QP or a non-finite ``h`` ends an env's search (not passed:
+        ``u`` comes back). Evaluations: the gradient (three perturbed commands) and the
+        projection count one each per step.
+        """
+        chosen, best = f.u.copy(), f.h_u.copy()
+        can, todo = np.zeros(len(f.u), bool), np.ones(len(f.u), bool)
+        a, b = np.zeros((len(f.u), 0, 3)), np.zeros((len(f.u), 0))
+        x, h_x, evals = f.u.copy(), self._hold_all(f.p, f.m, f.u, f.v0), 0
+        rows = np.arange(len(f.u))
+        for _ in range(self.projection_steps):
+            todo &= np.isfinite(h_x).all(axis=1)
+            if not todo.any():
+                break
+            k = h_x.argmin(axis=1)
+            h_k = h_x[rows, k]
+            jac = np.stack([(self._hold_all(f.p, f.m, x + FD_STEP * e, f.v0)[rows, k] - h_k)
+                            / FD_STEP for e in np.eye(3)], axis=1)  # fmt: skip
+            a = np.concatenate((a, jac[:, None]), axis=1)
+            rhs = f.bound + self.projection_slack - h_k + (jac * x).sum(axis=1)
+            b = np.concatenate((b, rhs[:, None]), axis=1)
+            v, feasible = rows_qp(f.u, a, b, self.weights, self.lower, self.upper)
+            h_v = self._hold_all(f.p, f.m, v, f.v0)
+            evals += 2
+            passed = todo & feasible & (h_v.min(axis=1) >= f.bound)
+            chosen[passed], best[passed], can[passed] = v[passed], h_v[passed].min(axis=1), True
+            todo &= feasible & ~passed
+            x[todo], h_x[todo] = v[todo], h_v[todo]
+        return chosen, best, can, evals
+
+    def _hold_all(
+        self, p: NDArray[np.float64], m: NDArray[np.bool_], u: NDArray, v0: NDArray
+    ) -> NDArray[np.float64]:
+        """``(B, n)`` ``h`` at every sub-time of each hold, unscreened (:meth:`hold_h`)."""
+        if self._numpy_vessel:
+            return self._vessel_h(p, m, m.sum(axis=1), self.poses(u, v0))
+        return self._barrier_h(p, m, self.poses(u, v0))
 
     def _push(self, f: _Failing) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
         """The least push ``u + s Lg h / |Lg h|`` (``s <= PUSH_MAX``, boxed) that passes.

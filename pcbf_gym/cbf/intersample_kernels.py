@@ -45,7 +45,8 @@ from __future__ import annotations
 import warp as wp
 
 import pcbf_gym.cbf.vessel_kernels as K
-from pcbf_gym.cbf.intersample import ESCAPE_STEPS, HOLD_STATUSES, PUSH_MAX
+from pcbf_gym.cbf.hold_qp import DEPENDENT_TOL, FEASIBLE_TOL, MAX_ROWS
+from pcbf_gym.cbf.intersample import ESCAPE_STEPS, FD_STEP, HOLD_STATUSES, PUSH_MAX
 from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_pose, hold_step
 
 __all__ = ["HoldParams", "SecureInputs", "SecureOutputs", "hold_h_kernel", "secure_kernel"]
@@ -55,6 +56,12 @@ _N_ESCAPES = wp.constant(len(ESCAPE_STEPS))
 _PUSH_MAX = wp.constant(PUSH_MAX)
 #: Illinois steps stay this far (as a fraction of the bracket) from its ends.
 _FRAC_EDGE = wp.constant(1.0e-3)
+_FD_STEP = wp.constant(FD_STEP)
+_FEASIBLE_TOL = wp.constant(FEASIBLE_TOL)
+_DEPENDENT_TOL = wp.constant(DEPENDENT_TOL)
+#: The projection QP's rows (``hold_qp.MAX_ROWS`` of them), in registers.
+Rows = wp.types.matrix(shape=(MAX_ROWS, 3), dtype=float)
+RowsRhs = wp.types.vector(length=MAX_ROWS, dtype=float)
 PASS = wp.constant(HOLD_STATUSES.index("pass"))
 TIGHTENED = wp.constant(HOLD_STATUSES.index("tightened"))
 FALLBACK = wp.constant(HOLD_STATUSES.index("fallback"))
@@ -72,6 +79,9 @@ class HoldParams:
         boxed: 1 to clip commands into ``[lower, upper]``, else 0.
         lower: Lower action bounds (vx m/s, vy m/s, wz rad/s).
         upper: Upper action bounds.
+        projection_steps: Projection steps (``HoldCheck.projection_steps``).
+        projection_slack: How far above the bound the rows aim.
+        sqrt_w: Square roots of the projection's metric ``weights``.
     """
 
     motion: HoldMotion
@@ -81,6 +91,9 @@ class HoldParams:
     boxed: int
     lower: wp.vec3
     upper: wp.vec3
+    projection_steps: int
+    projection_slack: float
+    sqrt_w: wp.vec3
 
 
 @wp.struct
@@ -167,18 +180,194 @@ def nan_min(a: float, b: float) -> float:
 
 
 @wp.func
+def hold_min_k(
+    cloud: K.Cloud, b: int, t: int, u: wp.vec3, v0: wp.vec3, hp: HoldParams, v: K.VesselParams
+):
+    """``(min_k h(t_k), its k)`` over the hold of ``u`` from ``v0`` (``k`` from 1, the
+    first minimum, as ``np.argmin``; NaN if any ``h`` is)."""
+    pose = wp.vec3(0.0)
+    gain = float(hp.motion.mean_gain)
+    out = float(wp.inf)
+    k_min = int(1)
+    for k in range(1, hp.motion.n + 1):
+        pose = hold_step(pose, u, v0, k, gain, hp.motion)
+        gain = gain * hp.motion.decay
+        value = cloud_h(cloud, b, t, pose, v)
+        if value < out:
+            k_min = k
+        out = nan_min(out, value)
+    return out, k_min
+
+
+@wp.func
 def hold_min(
     cloud: K.Cloud, b: int, t: int, u: wp.vec3, v0: wp.vec3, hp: HoldParams, v: K.VesselParams
 ) -> float:
     """``min_k h(t_k)`` over the hold of ``u`` from ``v0`` (``HoldCheck.hold_h(...).min(1)``)."""
-    pose = wp.vec3(0.0)
-    gain = float(hp.motion.mean_gain)
-    out = float(wp.inf)
-    for k in range(1, hp.motion.n + 1):
-        pose = hold_step(pose, u, v0, k, gain, hp.motion)
-        gain = gain * hp.motion.decay
-        out = nan_min(out, cloud_h(cloud, b, t, pose, v))
+    out, k = hold_min_k(cloud, b, t, u, v0, hp, v)
     return out
+
+
+@wp.func
+def face_a(i: int, a: Rows, n_rows: int) -> wp.vec3:
+    """Unit normal of constraint ``i``: a row, else a box face (``hold_qp.rows_qp``'s order)."""
+    if i < n_rows:
+        return a[i]
+    f = i - n_rows
+    e = wp.vec3(0.0)
+    e[f % 3] = wp.where(f < 3, 1.0, -1.0)
+    return e
+
+
+@wp.func
+def face_b(i: int, rhs: RowsRhs, n_rows: int, hp: HoldParams) -> float:
+    """Right-hand side of constraint ``i`` in ``z = W^(1/2) u`` (see :func:`face_a`)."""
+    if i < n_rows:
+        return rhs[i]
+    f = i - n_rows
+    k = f % 3
+    if f < 3:
+        return hp.sqrt_w[k] * hp.lower[k]
+    return -hp.sqrt_w[k] * hp.upper[k]
+
+
+@wp.func
+def qp_feasible(z: wp.vec3, a: Rows, rhs: RowsRhs, n_rows: int, c: int, hp: HoldParams) -> int:
+    """1 where ``z`` meets all ``c`` constraints within ``FEASIBLE_TOL`` (NaN: 0)."""
+    ok = int(1)
+    for i in range(c):
+        if not (wp.dot(face_a(i, a, n_rows), z) - face_b(i, rhs, n_rows, hp) >= -_FEASIBLE_TOL):
+            ok = 0
+    return ok
+
+
+@wp.func
+def qp_candidate(
+    z: wp.vec3, zr: wp.vec3, best: wp.vec3, cost: float,
+    a: Rows, rhs: RowsRhs, n_rows: int, c: int, hp: HoldParams,
+):  # fmt: skip
+    """``(best, cost)`` with candidate ``z`` taken where it is feasible and cheaper."""
+    d = wp.length_sq(z - zr)
+    out = wp.vec3(best)
+    out_cost = float(cost)
+    if d < cost:
+        if qp_feasible(z, a, rhs, n_rows, c, hp) != 0:
+            out = z
+            out_cost = d
+    return out, out_cost
+
+
+@wp.func
+def rows_qp(r: wp.vec3, a: Rows, rhs: RowsRhs, n_rows: int, hp: HoldParams):
+    """``hold_qp.rows_qp`` of one env: ``(v, feasible)``; rows already unit in ``z``.
+
+    The same candidates in the same order (the target, then its projections onto every
+    1, 2 and 3 constraints), the cheapest feasible one winning (the first of equal
+    costs); ``r`` comes back where none is feasible.
+    """
+    c = int(n_rows)
+    if hp.boxed != 0:
+        c = n_rows + 6
+    zr = wp.cw_mul(r, hp.sqrt_w)
+    best = wp.vec3(zr)
+    cost = float(wp.inf)
+    if qp_feasible(zr, a, rhs, n_rows, c, hp) != 0:
+        cost = 0.0
+    for i in range(c):
+        n1 = face_a(i, a, n_rows)
+        z1 = zr + (face_b(i, rhs, n_rows, hp) - wp.dot(n1, zr)) * n1
+        best, cost = qp_candidate(z1, zr, best, cost, a, rhs, n_rows, c, hp)
+    for i in range(c):
+        n1 = face_a(i, a, n_rows)
+        for j in range(i + 1, c):
+            n2 = face_a(j, a, n_rows)
+            g12 = wp.dot(n1, n2)
+            det = 1.0 - g12 * g12
+            if wp.abs(det) > _DEPENDENT_TOL:
+                gap1 = face_b(i, rhs, n_rows, hp) - wp.dot(n1, zr)
+                gap2 = face_b(j, rhs, n_rows, hp) - wp.dot(n2, zr)
+                z2 = zr + ((gap1 - g12 * gap2) / det) * n1 + ((gap2 - g12 * gap1) / det) * n2
+                best, cost = qp_candidate(z2, zr, best, cost, a, rhs, n_rows, c, hp)
+    for i in range(c):
+        n1 = face_a(i, a, n_rows)
+        for j in range(i + 1, c):
+            n2 = face_a(j, a, n_rows)
+            for k in range(j + 1, c):
+                n3 = face_a(k, a, n_rows)
+                c23 = wp.cross(n2, n3)
+                det = wp.dot(n1, c23)
+                if wp.abs(det) > _DEPENDENT_TOL:
+                    b1 = face_b(i, rhs, n_rows, hp)
+                    b2 = face_b(j, rhs, n_rows, hp)
+                    b3 = face_b(k, rhs, n_rows, hp)
+                    z3 = (b1 * c23 + b2 * wp.cross(n3, n1) + b3 * wp.cross(n1, n2)) / det
+                    best, cost = qp_candidate(z3, zr, best, cost, a, rhs, n_rows, c, hp)
+    v = wp.vec3(r)
+    feasible = int(0)
+    if cost < wp.inf:
+        v = wp.cw_div(best, hp.sqrt_w)
+        feasible = 1
+    return v, feasible
+
+
+@wp.func
+def project(
+    cloud: K.Cloud,
+    b: int,
+    t: int,
+    u: wp.vec3,
+    h_u: float,
+    k_u: int,
+    v0: wp.vec3,
+    bound: float,
+    hp: HoldParams,
+    v: K.VesselParams,
+):
+    """``HoldCheck._project`` of one env: ``(command, its min h, passed, evaluations)``.
+
+    ``h_u``, ``k_u``: the min of ``h`` over the hold of ``u`` and its sub-time.
+    """
+    a = Rows()
+    rhs = RowsRhs()
+    x = u
+    h_x = h_u
+    k_x = k_u
+    chosen = u
+    best = h_u
+    can = int(0)
+    todo = int(1)
+    evals = int(0)
+    for i in range(hp.projection_steps):
+        if todo != 0 and not wp.isfinite(h_x):
+            todo = 0
+        if todo != 0:
+            jac = wp.vec3(0.0)
+            for d in range(3):
+                e = wp.vec3(0.0)
+                e[d] = _FD_STEP
+                pose = hold_pose(x + e, v0, k_x, hp.motion)
+                jac[d] = (cloud_h(cloud, b, t, pose, v) - h_x) / _FD_STEP
+            # the row jac . u >= bound + slack - h_x + jac . x, in z = W^(1/2) u, unit
+            az = wp.cw_div(jac, hp.sqrt_w)
+            norm = wp.length(az)
+            scale = wp.where(norm > 0.0, 1.0 / norm, 0.0)
+            a[i] = az * scale
+            rhs[i] = (bound + hp.projection_slack - h_x + wp.dot(jac, x)) * scale
+            cand, feasible = rows_qp(u, a, rhs, i + 1, hp)
+            h_c, k_c = hold_min_k(cloud, b, t, cand, v0, hp, v)
+            evals += 2
+            if feasible != 0 and h_c >= bound:
+                chosen = cand
+                best = h_c
+                can = 1
+                todo = 0
+            elif feasible == 0:
+                todo = 0
+            else:
+                x = cand
+                h_x = h_c
+                k_x = k_c
+    return chosen, best, can, evals
 
 
 @wp.func
@@ -274,16 +463,20 @@ def secure_kernel(
     v0 = inp.velocities[b]
     h0 = inp.h0[b]
     bound = wp.where(wp.isnan(h0), h0, wp.min(h0, hp.margin))  # np.minimum keeps NaN
-    h_u = hold_min(cloud, b, t, u, v0, hp, v)
+    h_u, k_u = hold_min_k(cloud, b, t, u, v0, hp, v)
     evals = int(1)
     chosen = u
     best = h_u
     status = PASS
     if not (h_u >= bound):
         can = int(0)
+        if hp.projection_steps > 0:
+            chosen, best, can, n = project(cloud, b, t, u, h_u, k_u, v0, bound, hp, v)
+            evals += n
         g = wp.vec3(0.0)
         if inp.use_grad != 0:
             g = unit(inp.grad[b])
+        if inp.use_grad != 0 and can == 0:
             far = boxed(u + _PUSH_MAX * g, hp)
             h_far = hold_min(cloud, b, t, far, v0, hp, v)
             chosen, best, can, n = bisect(cloud, b, t, far, h_far, u, h_u, v0, bound, hp, v)

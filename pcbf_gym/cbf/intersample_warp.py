@@ -375,6 +375,8 @@ def _hold_params(hold: HoldCheck) -> HK.HoldParams:
     p.motion, p.margin, p.steps = motion, hold.margin, hold.steps
     p.stop_gain = hold._stop_gain  # the HoldCheck's own stop gain (stop_command)
     p.boxed = int(hold.lower is not None)  # as HoldCheck._boxed: np.clip(u, lower, upper)
+    p.projection_steps, p.projection_slack = hold.projection_steps, hold.projection_slack
+    p.sqrt_w = wp.vec3(*np.sqrt(hold.weights).tolist())
     if hold.lower is not None:
         upper = np.full(3, np.inf) if hold.upper is None else hold.upper
         p.lower, p.upper = wp.vec3(*hold.lower.tolist()), wp.vec3(*upper.tolist())

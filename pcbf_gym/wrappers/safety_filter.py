@@ -157,7 +157,12 @@ class SafetyFilterConfig(Config):
 
 
 def hold_check_for(
-    env: Any, config: IntersampleConfig, barrier: Barrier, lower: Any, upper: Any
+    env: Any,
+    config: IntersampleConfig,
+    barrier: Barrier,
+    lower: Any,
+    upper: Any,
+    weights: Any | None = None,
 ) -> HoldCheck | None:
     """The inter-sample check of ``config`` for ``env`` (None when disabled or not applied).
 
@@ -165,7 +170,8 @@ def hold_check_for(
     (:func:`~pcbf_gym.wrappers.cloud_source.control_period`) and declared
     ``command_lag_tau`` (a missing lag counts as none). An env that declares no control
     period, with ``control_dt`` unset, gets no check (filtered at the samples only) and a
-    warning saying how to turn it on.
+    warning saying how to turn it on. ``weights``: the CBF-QP's ``W`` (its diagonal is
+    the metric of the check's projection; a full matrix or None: ones).
     """
     if not config.enabled or (config.applies_to == "vessel" and not isinstance(barrier, Vessel)):
         return None
@@ -179,8 +185,10 @@ def hold_check_for(
         )
         return None
     tau = config.lag_tau if config.lag_tau is not None else declared(env, "command_lag_tau")
+    w = None if weights is None or np.ndim(weights) != 1 or len(weights) != 3 else weights
     return HoldCheck(barrier, float(dt), config.substeps, float(tau or 0.0), config.margin,
-                     config.bisection_steps, lower, upper)  # fmt: skip
+                     config.bisection_steps, lower, upper, config.projection_steps,
+                     config.projection_slack, w)  # fmt: skip
 
 
 class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
@@ -326,7 +334,7 @@ class SafetyFilterCore:
         self.hold = (
             None
             if self._twist
-            else hold_check_for(env, ic, self.barrier, qp_cfg.lower, qp_cfg.upper)
+            else hold_check_for(env, ic, self.barrier, qp_cfg.lower, qp_cfg.upper, qp_cfg.weights)
         )
         src = cloud_source if cloud_source is not None else cfg.cloud_source
         self._cloud_source = CloudSource(src, cfg.cloud_key, cfg.mask_key)

@@ -95,7 +95,7 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         lo, hi = tuple(map(float, lo)), tuple(map(float, hi))
         qp_box = (lo, hi) if bounded else (None, None)
         qp = replace(cfg.qp, lower=qp_box[0], upper=qp_box[1], method="auto")
-        self.hold = hold_check_for(env, cfg.intersample, vessel, *qp_box)
+        self.hold = hold_check_for(env, cfg.intersample, vessel, *qp_box, cfg.qp.weights)
         lag = self.hold.lag_gain if self.hold is not None else 0.0
         self._batch = BatchSafetyFilter(vessel, CBFQP(qp), lag_gain=lag)
         self._velocity: Any = None

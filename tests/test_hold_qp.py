@@ -1,0 +1,110 @@
+"""The hold check's projection QP (``hold_qp.rows_qp``): exact, and the Warp statement agrees."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+
+import pcbf_gym.cbf.intersample_kernels as HK
+from pcbf_gym.cbf.hold_qp import MAX_ROWS, rows_qp, unit_rows
+
+W = np.array([1.0, 1.1, 1.2])
+LO, UP = np.array([-1.0, -1.0, -2.0]), np.array([1.0, 1.0, 2.0])
+
+
+def _problems(f: int, r: int, seed: int):
+    """Random targets and rows through points near the box (some infeasible, some not)."""
+    rng = np.random.default_rng(seed)
+    target = rng.uniform(-1.5, 1.5, (f, 3)) * [1, 1, 2]
+    a = rng.normal(size=(f, r, 3))
+    through = rng.uniform(-0.9, 0.9, (f, r, 3)) * [1, 1, 2]
+    b = (a * through).sum(-1) + rng.normal(0.0, 0.3, (f, r))
+    return target, a, b
+
+
+def _osqp(target, a, b, box: bool):
+    """The same QP by OSQP (polished), or None where OSQP finds it infeasible."""
+    import osqp
+    import scipy.sparse as sp
+
+    rows, lo, hi = [a], [b], [np.full(len(b), np.inf)]
+    if box:
+        rows, lo, hi = rows + [np.eye(3)], lo + [LO], hi + [UP]
+    prob = osqp.OSQP()
+    prob.setup(sp.csc_matrix(np.diag(2 * W)), -2 * W * target, sp.csc_matrix(np.vstack(rows)),
+               np.concatenate(lo), np.concatenate(hi), verbose=False, polish=True,
+               eps_abs=1e-10, eps_rel=1e-10, max_iter=200000)  # fmt: skip
+    res = prob.solve()
+    return res.x if res.info.status == "solved" else None
+
+
+@pytest.mark.parametrize("box", [True, False], ids=["box", "no-box"])
+def test_rows_qp_is_the_exact_projection(box):
+    """Equal to OSQP's solution where feasible; infeasible exactly where OSQP says so."""
+    target, a, b = _problems(60, 4, 0)
+    lo, up = (LO, UP) if box else (None, None)
+    v, ok = rows_qp(target, a, b, W, lo, up)
+    solved = 0
+    for i in range(len(target)):
+        want = _osqp(target[i], a[i], b[i], box)
+        assert ok[i] == (want is not None), i
+        if want is not None:
+            np.testing.assert_allclose(v[i], want, atol=1e-5)
+            solved += 1
+        else:
+            np.testing.assert_array_equal(v[i], target[i])
+    assert 10 < solved < len(target)  # both kinds happen
+
+
+def test_rows_qp_rejects_bad_input():
+    target, a, b = _problems(2, 2, 1)
+    with pytest.raises(ValueError, match="target/a/b"):
+        rows_qp(target, a, b[:, :1], W)
+    with pytest.raises(ValueError, match="at most"):
+        rows_qp(target, np.zeros((2, MAX_ROWS + 1, 3)), np.zeros((2, MAX_ROWS + 1)), W)
+    with pytest.raises(ValueError, match="weights"):
+        rows_qp(target, a, b, np.array([1.0, 0.0, 1.0]))
+
+
+@wp.kernel
+def _rows_qp_kernel(
+    target: wp.array(dtype=wp.vec3),
+    a: wp.array2d(dtype=wp.vec3),
+    rhs: wp.array2d(dtype=float),
+    n_rows: int,
+    hp: HK.HoldParams,
+    v: wp.array(dtype=wp.vec3),
+    ok: wp.array(dtype=int),
+):
+    i = wp.tid()
+    rows = HK.Rows()
+    b = HK.RowsRhs()
+    for r in range(n_rows):
+        rows[r] = a[i, r]
+        b[r] = rhs[i, r]
+    out, feasible = HK.rows_qp(target[i], rows, b, n_rows, hp)
+    v[i] = out
+    ok[i] = feasible
+
+
+@pytest.mark.parametrize("box", [True, False], ids=["box", "no-box"])
+def test_warp_rows_qp_matches_numpy(box):
+    target, a, b = _problems(200, 3, 2)
+    lo, up = (LO, UP) if box else (None, None)
+    want, want_ok = rows_qp(target, a, b, W, lo, up)
+    az, bz = unit_rows(a, b, W)
+    hp = HK.HoldParams()
+    hp.boxed, hp.sqrt_w = int(box), wp.vec3(*np.sqrt(W).tolist())
+    hp.lower, hp.upper = wp.vec3(*LO.tolist()), wp.vec3(*UP.tolist())
+    v, ok = wp.zeros(200, dtype=wp.vec3, device="cpu"), wp.zeros(200, dtype=int, device="cpu")
+    args = [wp.array(target.astype(np.float32), dtype=wp.vec3, device="cpu"),
+            wp.array(az.astype(np.float32), dtype=wp.vec3, device="cpu"),
+            wp.array(bz.astype(np.float32), dtype=float, device="cpu"), 3, hp]  # fmt: skip
+    wp.launch(_rows_qp_kernel, dim=200, inputs=args, outputs=[v, ok], device="cpu")
+    got, got_ok = v.numpy(), ok.numpy().astype(bool)
+    # float32 flips feasibility only within rounding of a constraint: rare
+    same = got_ok == want_ok
+    assert same.mean() > 0.97 and want_ok.any() and (~want_ok).any() == box
+    close = np.abs(got - want).max(axis=1) < 1e-4
+    assert close[same].mean() > 0.97

@@ -30,7 +30,7 @@ def _osqp(target, a, b, box: bool):
 
     rows, lo, hi = [a], [b], [np.full(len(b), np.inf)]
     if box:
-        rows, lo, hi = rows + [np.eye(3)], lo + [LO], hi + [UP]
+        rows, lo, hi = [*rows, np.eye(3)], [*lo, LO], [*hi, UP]
     prob = osqp.OSQP()
     prob.setup(sp.csc_matrix(np.diag(2 * W)), -2 * W * target, sp.csc_matrix(np.vstack(rows)),
                np.concatenate(lo), np.concatenate(hi), verbose=False, polish=True,

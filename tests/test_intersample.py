@@ -254,3 +254,92 @@ def test_vector_filter_matches_the_single_one():
             assert vinfo["safety"]["hold_status"][k] == s["hold_status"]
             statuses.add(s["hold_status"])
     assert "tightened" in statuses
+
+
+#: A corridor along x for the default Vessel (order 1) centred on the body: walls of
+#: points 1 cm apart, 0.372 m to the left (h0 = 0.04, inside the margin) and 0.375 m to
+#: the right (a step away from the left wall soon meets it).
+CORRIDOR = (0.372, -0.375)
+BOX3 = ((-1.0, -1.0, -2.0), (1.0, 1.0, 2.0))
+
+
+def _corridor_w() -> np.ndarray:
+    x = np.arange(-1.0, 3.0, 0.01)
+    walls = [np.stack((x, np.full_like(x, y), np.zeros_like(x)), 1) for y in CORRIDOR]
+    return np.concatenate(walls)
+
+
+def _corridor_step(check, qp, vessel, pose, u_ref):
+    """One filtered step in the corridor from ``pose``: ``(u, cloud_b, status)``."""
+    cloud = to_body(_corridor_w(), pose)
+    r = vessel(cloud)
+    u, _ = qp.solve(u_ref, r.h, r.grad)
+    if hasattr(check, "device"):  # the device path (torch tensors, one env)
+        import torch
+
+        args = [torch.as_tensor(np.asarray(a, np.float32)[None])
+                for a in (cloud, u, r.h, r.grad)]  # fmt: skip
+        res = check.secure(args[0], args[1], args[2].reshape(1), None, None, args[3])
+        return res.u[0].numpy().astype(np.float64), cloud, int(res.status[0])
+    res = check.secure(cloud[None], u[None], [r.h], grad=r.grad[None],
+                       critical=([r.h_min], [r.index]))  # fmt: skip
+    return res.u[0], cloud, res.status[0]
+
+
+def _drive_corridor(projection: int, backend: str, steps: int = 20):
+    """Drive the corridor at ``u_ref = (0.8, 0.3, 0)`` (forward and into the left wall)
+    under the CBF-QP and the check; returns the forward distance and the least ``h`` of
+    every applied hold at ``DENSE`` sub-times (exact arcs, the plant's motion)."""
+    from pcbf_gym.cbf import CBFQP, CBFQPConfig
+
+    vessel = Vessel() if backend == "numpy" else Vessel(backend="warp")
+    check = HoldCheck(vessel, 0.1, 10, 0.0, 0.05, 5, *BOX3, projection, weights=(1, 1.1, 1.2))
+    if backend == "device":
+        from pcbf_gym.cbf.intersample_warp import DeviceHoldCheck
+
+        check = DeviceHoldCheck(check)
+    qp = CBFQP(CBFQPConfig(lower=BOX3[0], upper=BOX3[1]))
+    dense = HoldCheck(Vessel(), 0.1, DENSE)
+    pose, h_min = np.zeros(3), np.inf
+    for _ in range(steps):
+        u, cloud, _ = _corridor_step(check, qp, vessel, pose, np.array([0.8, 0.3, 0.0]))
+        h_min = min(h_min, dense.hold_h(cloud[None], u[None]).min())
+        pose = arc_step(pose, u, 0.1)
+    return pose[0], h_min
+
+
+def test_projection_keeps_the_progress_that_tightening_to_stop_gives_up():
+    """In a corridor, inside the margin of its left wall: the QP's command still closes
+    in on it a little (its row allows ``dh/dt >= -gamma h``), which the hold forbids
+    (``h >= h0``); pushing away along ``Lg h`` runs into the right wall, so the old
+    tightening retreats toward the stop command and drops the forward speed too. The
+    projection onto the linearised sub-time rows keeps it (both backends)."""
+    vessel = Vessel()
+    qp_kw = dict(lower=BOX3[0], upper=BOX3[1])
+    from pcbf_gym.cbf import CBFQP, CBFQPConfig
+
+    qp = CBFQP(CBFQPConfig(**qp_kw))
+    u_ref = np.array([0.8, 0.3, 0.0])
+    got = {}
+    for projection in (4, 0):
+        check = HoldCheck(vessel, 0.1, 10, 0.0, 0.05, 5, *BOX3, projection)
+        got[projection] = _corridor_step(check, qp, vessel, np.zeros(3), u_ref)
+    (u_new, cloud, status), (u_old, _, old_status) = got[4], got[0]
+    h0 = vessel(cloud).h
+    assert h0 < 0.05 and status == old_status == "tightened"
+    assert u_old[0] < 0.1  # the retreat: almost stopped
+    assert u_new[0] > 0.75 and abs(u_new[2]) < 0.05  # nearly the reference's 0.8 m/s
+    dense = HoldCheck(vessel, 0.1, DENSE).hold_h(cloud[None], u_new[None])
+    assert dense.min() >= h0 - 1e-3
+
+
+@pytest.mark.parametrize("backend", ["numpy", "device"])
+def test_corridor_drive_progresses_and_stays_safe_between_samples(backend):
+    """20 steps down the corridor: with the projection the robot covers most of the
+    reference's 1.6 m, without it hardly any (the freeze); h >= -1e-3 at twice the
+    check's sub-times of every hold, both ways."""
+    pytest.importorskip("torch")
+    x_new, h_new = _drive_corridor(4, backend)
+    x_old, h_old = _drive_corridor(0, backend)
+    assert x_new > 1.3 and x_old < 0.2, (x_new, x_old)
+    assert min(h_new, h_old) >= -1e-3

@@ -1,4 +1,8 @@
-"""The hold check's projection QP: a 3-D command projected onto a few rows and a box.
+"""The hold check's searches for a passing command: the projection QP and the segment.
+
+:func:`project_hold` and :func:`rows_qp` (below) project a failing command onto its
+linearised sub-time rows; :func:`bisect_segment` searches a segment of commands (the
+push and the retreat of :class:`~pcbf_gym.cbf.intersample.HoldCheck`). The projection QP:
 
     minimise   (v - r)^T W (v - r)              W = diag(w), w > 0
     subject to a_i . v >= b_i,  i < R           (linearised sub-time rows, R <= MAX_ROWS)
@@ -26,13 +30,18 @@ float32 for one env per call (the tests compare them).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from itertools import combinations
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["DEPENDENT_TOL", "FEASIBLE_TOL", "MAX_ROWS", "rows_qp", "unit_rows"]
+__all__ = ["DEPENDENT_TOL", "FD_STEP", "FEASIBLE_TOL", "MAX_ROWS", "bisect_segment",
+           "project_hold", "rows_qp", "unit_rows"]  # fmt: skip
 
+#: Forward-difference step of the sub-time rows' gradients in the command (m/s, rad/s).
+FD_STEP = 1e-2
 #: Most rows of one projection QP (``IntersampleConfig.projection_steps`` adds one per step).
 MAX_ROWS = 8
 #: A candidate is feasible where every normalised constraint is violated by at most this
@@ -49,7 +58,8 @@ def unit_rows(
     """Rows ``a . v >= b`` restated in ``z = W^(1/2) v`` with unit normals.
 
     Args:
-        a: ``(..., 3)`` normals; ``b``: ``(...)`` right-hand sides.
+        a: ``(..., 3)`` normals.
+        b: ``(...)`` right-hand sides.
         weights: ``(3,)`` diagonal of ``W``.
 
     Returns:
@@ -76,8 +86,8 @@ def rows_qp(
         a: ``(F, R, 3)`` row normals, ``R <= MAX_ROWS``.
         b: ``(F, R)`` right-hand sides.
         weights: ``(3,)`` positive diagonal of ``W``.
-        lower: ``(3,)`` lower bounds or None (unbounded below); ``upper`` likewise
-            (both None: no box).
+        lower: ``(3,)`` lower bounds or None (unbounded below).
+        upper: ``(3,)`` upper bounds or None (unbounded above; both None: no box).
 
     Returns:
         ``(v (F, 3), feasible (F,))``; ``v = target`` where infeasible.
@@ -146,3 +156,109 @@ def _projections(
     d = np.where(good, det, 1.0)[..., None]
     z = (c[..., 0, None] * c23 + c[..., 1, None] * c31 + c[..., 2, None] * c12) / d
     return np.where(good[..., None], z, np.nan)
+
+
+def project_hold(
+    hold_all: Callable[[NDArray, NDArray], NDArray[np.float64]],
+    u: NDArray[np.float64],
+    v0: NDArray[np.float64],
+    bound: NDArray[np.float64],
+    steps: int,
+    slack: float,
+    weights: NDArray[np.float64],
+    lower: NDArray[np.float64] | None,
+    upper: NDArray[np.float64] | None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], int]:
+    """Project failing commands onto their linearised sub-time rows (a few SQP steps).
+
+    Each step linearises ``h`` at the worst sub-time ``k`` of the current point ``x``
+    (``x = u`` first) by forward differences (:data:`FD_STEP`), adds the row
+    ``h_k(x) + J (v - x) >= bound + slack``, and projects ``u`` onto all rows so far and
+    the box (:func:`rows_qp`); the projection is evaluated at every sub-time and kept
+    where it passes (``min_k h >= bound``), else it is the next ``x``. An infeasible QP
+    or a non-finite ``h`` ends an env's search (not passed: ``u`` comes back).
+    ``HoldCheck.secure`` runs it first on a failing command; the Warp statement is
+    ``intersample_kernels.project``.
+
+    Args:
+        hold_all: ``f(commands (F, 3), v0 (F, 3)) -> (F, n)`` ``h`` at every sub-time.
+        u: ``(F, 3)`` failing commands.
+        v0: ``(F, 3)`` start velocities.
+        bound: ``(F,)`` least ``h`` allowed over the hold.
+        steps: Projection steps (rows), ``0 .. MAX_ROWS``.
+        slack: How far above ``bound`` the rows aim (>= 0).
+        weights: ``(3,)`` diagonal of the projection's metric.
+        lower: ``(3,)`` lower bounds or None.
+        upper: ``(3,)`` upper bounds or None.
+
+    Returns:
+        ``(commands, their min h, passed, evaluations)``: the gradient (three perturbed
+        commands) and the projection count one evaluation each per step taken.
+    """
+    f = len(u)
+    chosen, best = u.copy(), np.full(f, np.nan)
+    can, todo = np.zeros(f, bool), np.ones(f, bool)
+    a, b = np.zeros((f, 0, 3)), np.zeros((f, 0))
+    x, h_x, evals = u.copy(), hold_all(u, v0), 0
+    best = h_x.min(axis=1)
+    rows = np.arange(f)
+    for _ in range(steps):
+        todo &= np.isfinite(h_x.min(axis=1))
+        if not todo.any():
+            break
+        k = h_x.argmin(axis=1)
+        h_k = h_x[rows, k]
+        jac = np.stack([(hold_all(x + FD_STEP * e, v0)[rows, k] - h_k) / FD_STEP
+                        for e in np.eye(3)], axis=1)  # fmt: skip
+        a = np.concatenate((a, jac[:, None]), axis=1)
+        rhs = bound + slack - h_k + (jac * x).sum(axis=1)
+        b = np.concatenate((b, rhs[:, None]), axis=1)
+        v, feasible = rows_qp(u, a, b, weights, lower, upper)
+        h_v = hold_all(v, v0)
+        evals += 2
+        passed = todo & feasible & (h_v.min(axis=1) >= bound)
+        chosen[passed], best[passed], can[passed] = v[passed], h_v[passed].min(axis=1), True
+        todo &= feasible & ~passed
+        x[todo], h_x[todo] = v[todo], h_v[todo]
+    return chosen, best, can, evals
+
+
+def bisect_segment(
+    hold_min: Any,
+    start: NDArray,
+    end: NDArray,
+    h_end: NDArray,
+    v0: NDArray,
+    bound: NDArray,
+    steps: int,
+) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
+    """The point nearest ``end`` on each segment ``start -> end`` found to pass.
+
+    ``hold_min(commands, v0, rows=None)``: the min of ``h`` over their holds (``rows``:
+    the envs of the commands). ``start`` is evaluated first; where it fails nothing
+    passes (returned with its ``min h``). ``end`` fails (its ``min h``: ``h_end``). Each
+    of ``steps`` steps tries where the line through the bracket's values meets the
+    bound, the Illinois way (an end kept twice in a row has its value halved), so one
+    flat side, e.g. the kink of ``min h`` where the hold's minimum moves from its last
+    sub-time to its first, cannot stall the bracket. Returns the commands, their
+    ``min h``, which passed, and the evaluations used.
+    """
+    best = hold_min(start, v0)
+    can = best >= bound
+    n = len(start)
+    lo, hi, f_hi = np.zeros(n), np.ones(n), np.asarray(h_end, np.float64) - bound
+    f_lo, last = best - bound, np.zeros(n, np.int8)  # last: +1 lo moved, -1 hi moved
+    steps = steps if can.any() else 0
+    for _ in range(steps):
+        i = np.flatnonzero(can)
+        drop = f_lo[i] - f_hi[i]
+        frac = np.divide(f_lo[i], drop, out=np.full(i.size, 0.5), where=drop > 0)
+        mid = lo[i] + (hi[i] - lo[i]) * np.clip(frac, 1e-3, 1.0 - 1e-3)
+        h_mid = hold_min(start[i] + mid[:, None] * (end[i] - start[i]), v0[i], i)
+        ok = h_mid >= bound[i]
+        up, down = i[ok], i[~ok]
+        f_hi[up[last[up] == 1]] *= 0.5
+        f_lo[down[last[down] == -1]] *= 0.5
+        lo[up], best[up], f_lo[up], last[up] = mid[ok], h_mid[ok], (h_mid - bound[i])[ok], 1
+        hi[down], f_hi[down], last[down] = mid[~ok], (h_mid - bound[i])[~ok], -1
+    return start + lo[:, None] * (end - start), best, can, 1 + steps

@@ -14,10 +14,16 @@ by the arc, so static points move by its inverse) and evaluates the barrier at t
 
 (``h0``: the barrier at the sample): the set ``{h >= margin}`` is kept over the hold, and
 from inside the margin ``h`` may not decrease further. A failing command ``u`` is
-tightened in two stages, each a segment of commands searched by a few Illinois
-false-position steps for the point nearest ``u`` that passes:
+tightened in up to three stages; the last two search a segment of commands by a few
+Illinois false-position steps for the point nearest ``u`` that passes:
 
-1. *push* along ``Lg h``: ``u + s Lg h / |Lg h|``, ``0 < s <= PUSH_MAX`` (boxed), the
+0. *project*: ``projection_steps`` SQP steps, each adding the worst sub-time's row
+   (``h(t_k)`` linearised in the command) to an exact QP that projects ``u`` onto all
+   rows so far and the box (:func:`~pcbf_gym.cbf.hold_qp.project_hold`); the first
+   projection that passes is kept. It keeps what a command meeting the hold's
+   constraints can keep of ``u`` (motion along the obstacle, turning), where the
+   stages below scale the whole command down;
+1. else *push* along ``Lg h``: ``u + s Lg h / |Lg h|``, ``0 < s <= PUSH_MAX`` (boxed), the
    least push that passes; motion along the obstacle is kept, as in the CBF-QP;
 2. else *retreat*: ``u_stop + s (u - u_stop)``, ``0 <= s < 1``, with the stop command
    ``u_stop`` (0 without lag; with lag the command whose mean velocity over the hold is
@@ -55,7 +61,7 @@ from numpy.typing import NDArray
 
 import pcbf_gym.cbf.vessel_math as vessel_math
 from pcbf_gym.cbf.barrier import Barrier
-from pcbf_gym.cbf.hold_qp import MAX_ROWS, rows_qp
+from pcbf_gym.cbf.hold_qp import MAX_ROWS, bisect_segment, project_hold
 from pcbf_gym.cbf.qp import lag_row
 from pcbf_gym.cbf.vessel import Vessel
 from pcbf_gym.config import Config, NonNegative, NonNegativeInt, Positive, PositiveInt
@@ -65,7 +71,6 @@ from pcbf_gym.utils.frames import to_body_poses
 
 __all__ = [
     "ESCAPE_STEPS",
-    "FD_STEP",
     "HOLD_STATUSES",
     "PUSH_MAX",
     "HoldCheck",
@@ -79,8 +84,6 @@ HOLD_STATUSES = ("pass", "tightened", "fallback")
 PUSH_MAX = 1.0
 #: Step lengths along ``Lg h`` from the stop command tried when that fails (m/s, rad/s).
 ESCAPE_STEPS = (0.25, 0.5, 1.0, 2.0)
-#: Forward-difference step of the sub-time rows' gradients in the command (m/s, rad/s).
-FD_STEP = 1e-2
 
 
 @dataclass(frozen=True)
@@ -485,82 +488,19 @@ class HoldCheck:
         status[bad] = np.where(can, "tightened", "fallback")
         return HoldResult(u, h_min, status, evals)
 
-    def _bisect(
-        self,
-        hold_min: Any,
-        start: NDArray,
-        end: NDArray,
-        h_end: NDArray,
-        v0: NDArray,
-        bound: NDArray,
-    ) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
-        """The point nearest ``end`` on each segment ``start -> end`` found to pass.
-
-        ``start`` is evaluated first; where it fails nothing passes (returned with its
-        ``min h``). ``end`` fails (its ``min h``: ``h_end``). Each of
-        ``bisection_steps`` steps tries where the line through the bracket's values
-        meets the bound, the Illinois way (an end kept twice in a row has its value
-        halved), so one flat side, e.g. the kink of ``min h`` where the hold's minimum
-        moves from its last sub-time to its first, cannot stall the bracket. Returns
-        the commands, their ``min h``, which passed, and the evaluations used.
-        """
-        best = hold_min(start, v0)
-        can = best >= bound
-        n = len(start)
-        lo, hi, f_hi = np.zeros(n), np.ones(n), np.asarray(h_end, np.float64) - bound
-        f_lo, last = best - bound, np.zeros(n, np.int8)  # last: +1 lo moved, -1 hi moved
-        steps = self.steps if can.any() else 0
-        for _ in range(steps):
-            i = np.flatnonzero(can)
-            drop = f_lo[i] - f_hi[i]
-            frac = np.divide(f_lo[i], drop, out=np.full(i.size, 0.5), where=drop > 0)
-            mid = lo[i] + (hi[i] - lo[i]) * np.clip(frac, 1e-3, 1.0 - 1e-3)
-            h_mid = hold_min(start[i] + mid[:, None] * (end[i] - start[i]), v0[i], i)
-            ok = h_mid >= bound[i]
-            up, down = i[ok], i[~ok]
-            f_hi[up[last[up] == 1]] *= 0.5
-            f_lo[down[last[down] == -1]] *= 0.5
-            lo[up], best[up], f_lo[up], last[up] = mid[ok], h_mid[ok], (h_mid - bound[i])[ok], 1
-            hi[down], f_hi[down], last[down] = mid[~ok], (h_mid - bound[i])[~ok], -1
-        return start + lo[:, None] * (end - start), best, can, 1 + steps
-
     def _project(self, f: _Failing) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
-        """The failing commands projected onto their linearised sub-time rows (SQP).
+        """The failing commands projected onto their linearised sub-time rows.
 
-        Each of ``projection_steps`` steps linearises ``h`` at the worst sub-time ``k``
-        of the current point ``x`` (``x = u`` first) by forward differences
-        (:data:`FD_STEP`), adds the row ``h_k(x) + J (v - x) >= bound + slack``, and
-        projects ``u`` onto all rows so far and the box
-        (:func:`~pcbf_gym.cbf.hold_qp.rows_qp`, metric ``weights``); the projection is
-        evaluated at every sub-time and kept if it passes, else it is the next ``x``.
-        An infeasible QP or a non-finite ``h`` ends an env's search (not passed:
-        ``u`` comes back). Evaluations: the gradient (three perturbed commands) and the
-        projection count one each per step.
+        :func:`~pcbf_gym.cbf.hold_qp.project_hold` in the metric ``weights``.
         """
-        chosen, best = f.u.copy(), f.h_u.copy()
-        can, todo = np.zeros(len(f.u), bool), np.ones(len(f.u), bool)
-        a, b = np.zeros((len(f.u), 0, 3)), np.zeros((len(f.u), 0))
-        x, h_x, evals = f.u.copy(), self._hold_all(f.p, f.m, f.u, f.v0), 0
-        rows = np.arange(len(f.u))
-        for _ in range(self.projection_steps):
-            todo &= np.isfinite(h_x).all(axis=1)
-            if not todo.any():
-                break
-            k = h_x.argmin(axis=1)
-            h_k = h_x[rows, k]
-            jac = np.stack([(self._hold_all(f.p, f.m, x + FD_STEP * e, f.v0)[rows, k] - h_k)
-                            / FD_STEP for e in np.eye(3)], axis=1)  # fmt: skip
-            a = np.concatenate((a, jac[:, None]), axis=1)
-            rhs = f.bound + self.projection_slack - h_k + (jac * x).sum(axis=1)
-            b = np.concatenate((b, rhs[:, None]), axis=1)
-            v, feasible = rows_qp(f.u, a, b, self.weights, self.lower, self.upper)
-            h_v = self._hold_all(f.p, f.m, v, f.v0)
-            evals += 2
-            passed = todo & feasible & (h_v.min(axis=1) >= f.bound)
-            chosen[passed], best[passed], can[passed] = v[passed], h_v[passed].min(axis=1), True
-            todo &= feasible & ~passed
-            x[todo], h_x[todo] = v[todo], h_v[todo]
-        return chosen, best, can, evals
+
+        def hold_all(u: NDArray, v0: NDArray) -> NDArray[np.float64]:
+            return self._hold_all(f.p, f.m, u, v0)
+
+        steps, slack = self.projection_steps, self.projection_slack
+        return project_hold(
+            hold_all, f.u, f.v0, f.bound, steps, slack, self.weights, self.lower, self.upper
+        )
 
     def _hold_all(
         self, p: NDArray[np.float64], m: NDArray[np.bool_], u: NDArray, v0: NDArray
@@ -580,7 +520,7 @@ class HoldCheck:
         # Boxing is monotone per component, so boxed points of the segment u -> far lie
         # between its boxed ends: bisecting the boxed segment from far toward u is exact.
         hold_min = self._evaluator(f.p, f.m, [f.u, far, f.v0], f.crit)
-        return self._bisect(hold_min, far, f.u, f.h_u, f.v0, f.bound)
+        return bisect_segment(hold_min, far, f.u, f.h_u, f.v0, f.bound, self.steps)
 
     def _retreat(self, f: _Failing) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
         """The largest ``base + s (u - base)`` that passes, ``base`` the stop command.
@@ -601,7 +541,7 @@ class HoldCheck:
             h = hold_min(cand.reshape(-1, 3), np.repeat(f.v0, e, axis=0), rows).reshape(-1, e)
             base, evals = cand[np.arange(len(f.u)), h.argmax(axis=1)], 1
         hold_min = self._evaluator(f.p, f.m, [base, f.u, f.v0], f.crit)
-        chosen, best, can, n = self._bisect(hold_min, base, f.u, f.h_u, f.v0, f.bound)
+        chosen, best, can, n = bisect_segment(hold_min, base, f.u, f.h_u, f.v0, f.bound, self.steps)
         keep_u = ~can & (f.h_u > best)
         chosen[keep_u], best[keep_u] = f.u[keep_u], f.h_u[keep_u]
         return chosen, best, can, evals + n

@@ -45,8 +45,8 @@ from __future__ import annotations
 import warp as wp
 
 import pcbf_gym.cbf.vessel_kernels as K
-from pcbf_gym.cbf.hold_qp import DEPENDENT_TOL, FEASIBLE_TOL, MAX_ROWS
-from pcbf_gym.cbf.intersample import ESCAPE_STEPS, FD_STEP, HOLD_STATUSES, PUSH_MAX
+from pcbf_gym.cbf.hold_qp import DEPENDENT_TOL, FD_STEP, FEASIBLE_TOL, MAX_ROWS
+from pcbf_gym.cbf.intersample import ESCAPE_STEPS, HOLD_STATUSES, PUSH_MAX
 from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_pose, hold_step
 
 __all__ = ["HoldParams", "SecureInputs", "SecureOutputs", "hold_h_kernel", "secure_kernel"]
@@ -183,8 +183,11 @@ def nan_min(a: float, b: float) -> float:
 def hold_min_k(
     cloud: K.Cloud, b: int, t: int, u: wp.vec3, v0: wp.vec3, hp: HoldParams, v: K.VesselParams
 ):
-    """``(min_k h(t_k), its k)`` over the hold of ``u`` from ``v0`` (``k`` from 1, the
-    first minimum, as ``np.argmin``; NaN if any ``h`` is)."""
+    """``(min_k h(t_k), its k)`` over the hold of ``u`` from ``v0``.
+
+    ``k`` counts from 1 and is the first minimum (as ``np.argmin``); the min is NaN if
+    any ``h`` is.
+    """
     pose = wp.vec3(0.0)
     gain = float(hp.motion.mean_gain)
     out = float(wp.inf)
@@ -204,7 +207,7 @@ def hold_min(
     cloud: K.Cloud, b: int, t: int, u: wp.vec3, v0: wp.vec3, hp: HoldParams, v: K.VesselParams
 ) -> float:
     """``min_k h(t_k)`` over the hold of ``u`` from ``v0`` (``HoldCheck.hold_h(...).min(1)``)."""
-    out, k = hold_min_k(cloud, b, t, u, v0, hp, v)
+    out, _k = hold_min_k(cloud, b, t, u, v0, hp, v)
     return out
 
 
@@ -323,7 +326,7 @@ def project(
     hp: HoldParams,
     v: K.VesselParams,
 ):
-    """``HoldCheck._project`` of one env: ``(command, its min h, passed, evaluations)``.
+    """``hold_qp.project_hold`` of one env: ``(command, its min h, passed, evaluations)``.
 
     ``h_u``, ``k_u``: the min of ``h`` over the hold of ``u`` and its sub-time.
     """
@@ -413,7 +416,7 @@ def bisect(
     hp: HoldParams,
     v: K.VesselParams,
 ):
-    """The point nearest ``end`` on ``start -> end`` found to pass (``HoldCheck._bisect``).
+    """The point nearest ``end`` on ``start -> end`` found to pass (``hold_qp.bisect_segment``).
 
     ``h_start``/``h_end``: the ends' ``min h`` (``start`` already evaluated). Returns
     ``(command, its min h, passed (1/0), evaluations)``; where ``start`` fails, no step

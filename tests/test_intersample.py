@@ -10,6 +10,7 @@ import pytest
 
 import pcbf_gym  # noqa: F401
 from pcbf_gym.cbf import Vessel
+from pcbf_gym.cbf.hold_qp import MAX_ROWS
 from pcbf_gym.cbf.intersample import HoldCheck, IntersampleConfig
 from pcbf_gym.config import ConfigError
 from pcbf_gym.robots.kinematic import arc_step, hold_poses
@@ -139,10 +140,19 @@ def test_config_and_env_declarations():
         IntersampleConfig(substeps=0)
     with pytest.raises(ConfigError, match="margin"):
         IntersampleConfig(margin=-0.1)
+    with pytest.raises(ConfigError, match="projection_steps"):
+        IntersampleConfig(projection_steps=MAX_ROWS + 1)
+    with pytest.raises(ConfigError, match="projection_slack"):
+        IntersampleConfig(projection_slack=-1e-3)
+    with pytest.raises(ValueError, match="weights"):
+        HoldCheck(Vessel(), 0.1, weights=(1.0, 0.0, 1.0))
     env = VesselSafetyFilter(
-        gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 64}, robot={"tau": 0.05})
+        gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 64}, robot={"tau": 0.05}),
+        intersample={"projection_steps": 2, "projection_slack": 0.002},
     )
     assert env.hold.dt == 0.1 and env.hold.tau == 0.05 and env.hold.n == 10
+    assert env.hold.projection_steps == 2 and env.hold.projection_slack == 0.002
+    np.testing.assert_array_equal(env.hold.weights, env.qp.config.weights)  # the QP's W
     own = VesselSafetyFilter(
         gym.make("pcbf_gym/Go2Nav-v0", lidar={"n_rays": 64}), intersample={"lag_tau": 0.2}
     )

@@ -2,7 +2,9 @@
 
 :func:`secure_kernel` runs :meth:`HoldCheck.secure <pcbf_gym.cbf.intersample.HoldCheck.secure>`
 for one environment per thread block, the whole algorithm in one launch: the pass test,
-the push along ``Lg h`` (its far end, then ``bisection_steps`` Illinois steps), the
+the projection (``projection_steps`` rows, each a forward-difference gradient at the
+worst sub-time and an exact projection QP, :func:`rows_qp`, in registers), the push
+along ``Lg h`` (its far end, then ``bisection_steps`` Illinois steps), the
 retreat toward the stop command (the escape candidates, then ``bisection_steps`` steps),
 the keep-u rule and the fallback. Every hold evaluation (:func:`hold_min`) visits the
 ``n`` sub-times; at each the block's threads stride over the cloud, moved by the inverse
@@ -15,8 +17,8 @@ evaluation kernel per ``(env, sub-time)`` and a per-env update kernel between th
 the algorithm is a chain of data-dependent choices (which segment, where the next
 Illinois point lies), each a few flops on top of a pass over the cloud; one block keeps
 that state in registers, needs no per-env state buffers, and is one launch instead of
-two per evaluation (an env uses up to 12 evaluations with the defaults:
-``3 + bisection_steps + len(ESCAPE_STEPS)``). It relies on every thread of
+two per evaluation (an env uses up to 20 evaluations with the defaults: ``2
+projection_steps + 3 + bisection_steps + len(ESCAPE_STEPS)``). It relies on every thread of
 the block seeing each reduced value: ``tile_reduce`` leaves its result in thread 0's
 registers, and reading it with ``[0]`` (``tile_extract``) broadcasts it to all threads
 of the block through shared memory (Warp's ``tile_extract`` documentation: "extract an
@@ -29,7 +31,7 @@ block is one thread unless ``wp.config.enable_cpu_blocks`` is set; the tests run
 kernel with cooperative CPU blocks of 8 threads too, with the outputs written by the
 block's last thread, which only the broadcast gives the reduced values. The cost: an
 env far from everything keeps one block busy for its pass test alone (``n`` passes
-over the cloud), while a failing env's block runs up to 12 evaluations; the launch
+over the cloud), while a failing env's block runs up to 20 evaluations; the launch
 lasts as long as its slowest env.
 
 Per-env masks, not branches on the host: an env whose command passes writes its result

@@ -5,8 +5,8 @@ that live on a GPU (a device-batched env) that would copy every cloud to the hos
 step. :class:`DeviceHoldCheck` runs the whole of ``HoldCheck.secure`` on the Vessel's
 device instead, in one launch of
 :func:`~pcbf_gym.cbf.intersample_kernels.secure_kernel` (one thread block per env: the
-pass test, the push along ``Lg h``, the retreat with its escapes, the keep-u and
-fallback rules; the module docstring of :mod:`pcbf_gym.cbf.intersample_kernels` says
+pass test, the projection onto the linearised sub-time rows, the push along ``Lg h``,
+the retreat with its escapes, the keep-u and fallback rules; the module docstring of :mod:`pcbf_gym.cbf.intersample_kernels` says
 why one block per env and why that is correct on CUDA).
 
 Two ways in, by the kind of ``commands``:
@@ -67,8 +67,11 @@ class DeviceHoldResult:
         h_hold_min: ``(B,)`` float32 min of ``h`` over the sub-times of the hold of ``u``.
         status: ``(B,)`` int8 index into :data:`~pcbf_gym.cbf.intersample.HOLD_STATUSES`.
         evaluations: ``(B,)`` int32 hold evaluations (one command at all ``n``
-            sub-times) the env used: 1 for a pass, ``2 + bisection_steps`` for a
-            push, at most ``3 + bisection_steps + len(ESCAPE_STEPS)`` for a retreat.
+            sub-times; a projection step's gradient, three commands at one sub-time,
+            counts one) the env used: 1 for a pass, ``1 + 2 s`` for a projection that
+            passed at step ``s``; where none did, ``2 s`` (the steps taken) plus
+            ``1 + bisection_steps`` for a push, at most ``2 + bisection_steps +
+            len(ESCAPE_STEPS)`` more for a retreat.
     """
 
     u: Any

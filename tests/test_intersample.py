@@ -83,10 +83,18 @@ def test_a_command_crossing_the_margin_is_tightened_to_it():
     r = vessel(_wall(x)[0])
     res = check.secure(_wall(x), [[1.0, 0.0, 0.0]], [h0], grad=r.grad[None])
     assert res.status[0] == "tightened" and res.h_hold_min[0] >= 0.05
-    # The limit speed: h(dt) = margin exactly, v* = (x - a sqrt(beta + margin - dlnN)) / dt
-    v_star = (x - A * math.sqrt(BETA + 0.05 - DELTA * math.log(9))) / 0.1
-    assert res.u[0, 0] == pytest.approx(v_star, abs=2e-3)
-    assert abs(res.u[0, 1]) < 1e-9 and abs(res.u[0, 2]) < 1e-9
+    # The limit speed: h(dt) = margin exactly, v* = (x - a sqrt(beta + margin - dlnN)) / dt;
+    # the projection's rows aim projection_slack above it: h(dt) = margin + slack
+    def v_star(target: float) -> float:
+        return (x - A * math.sqrt(BETA + target - DELTA * math.log(9))) / 0.1
+
+    assert res.u[0, 0] == pytest.approx(v_star(0.05 + check.projection_slack), abs=2e-4)
+    assert abs(res.u[0, 1]) < 5e-3 and abs(res.u[0, 2]) < 5e-3  # the short wall's edges
+    bisection = HoldCheck(vessel, dt=0.1, margin=0.05, lower=(-1, -1, -2), upper=(1, 1, 2),
+                          projection_steps=0)  # fmt: skip
+    old = bisection.secure(_wall(x), [[1.0, 0.0, 0.0]], [h0], grad=r.grad[None])
+    assert old.u[0, 0] == pytest.approx(v_star(0.05), abs=2e-3)
+    assert abs(old.u[0, 1]) < 1e-9 and abs(old.u[0, 2]) < 1e-9
     far = check.secure(_wall(3.0), [[1.0, 0.0, 0.0]], [30.0])
     assert far.status[0] == "pass" and far.u[0, 0] == 1.0
 

@@ -172,39 +172,36 @@ def project_hold(
     """Project failing commands onto their linearised sub-time rows (a few SQP steps).
 
     Each step linearises ``h`` at the worst sub-time ``k`` of the current point ``x``
-    (``x = u`` first) by forward differences (:data:`FD_STEP`), sets the row of that
-    sub-time to ``h_k(x) + J (v - x) >= bound + slack`` (a sub-time seen before has its
-    row re-linearised, a new one takes the next row), projects ``u`` onto all rows and
-    the box (:func:`rows_qp`), evaluates the projection at every sub-time and makes it
-    the next ``x``. Of the projections that pass (``min_k h >= bound``) the nearest to
-    ``u`` (metric ``W``) is returned: a pass from inside is refined toward the
-    boundary by the next steps. An infeasible QP or a non-finite ``h`` ends an env's
-    search. ``HoldCheck.secure`` runs it first on a failing command; the Warp statement
-    is ``intersample_kernels.project``.
+    (``x = u`` first) by forward differences (:data:`FD_STEP`), adds the row
+    ``h_k(x) + J (v - x) >= bound + slack``, and projects ``u`` onto all rows so far and
+    the box (:func:`rows_qp`); the projection is evaluated at every sub-time and kept
+    where it passes (``min_k h >= bound``), else it is the next ``x``. An infeasible QP
+    or a non-finite ``h`` ends an env's search (not passed: ``u`` comes back).
+    ``HoldCheck.secure`` runs it first on a failing command; the Warp statement is
+    ``intersample_kernels.project``.
 
     Args:
         hold_all: ``f(commands (F, 3), v0 (F, 3)) -> (F, n)`` ``h`` at every sub-time.
         u: ``(F, 3)`` failing commands.
         v0: ``(F, 3)`` start velocities.
         bound: ``(F,)`` least ``h`` allowed over the hold.
-        steps: Projection steps, ``0 .. MAX_ROWS``.
+        steps: Projection steps (rows), ``0 .. MAX_ROWS``.
         slack: How far above ``bound`` the rows aim (>= 0).
         weights: ``(3,)`` diagonal of the projection's metric.
         lower: ``(3,)`` lower bounds or None.
         upper: ``(3,)`` upper bounds or None.
 
     Returns:
-        ``(commands, their min h, passed, evaluations)``: ``u`` and its ``min h`` where
-        nothing passed; the gradient (three perturbed commands) and the projection count
-        one evaluation each per step taken.
+        ``(commands, their min h, passed, evaluations)``: the gradient (three perturbed
+        commands) and the projection count one evaluation each per step taken.
     """
-    f, rows = len(u), np.arange(len(u))
-    a, b = np.zeros((f, steps, 3)), np.full((f, steps), -1.0)  # unused rows: 0 >= -1
-    sub = np.full((f, steps), -1)  # the sub-time of each row
+    f = len(u)
+    chosen, best = u.copy(), np.full(f, np.nan)
+    can, todo = np.zeros(f, bool), np.ones(f, bool)
+    a, b = np.zeros((f, 0, 3)), np.zeros((f, 0))
     x, h_x, evals = u.copy(), hold_all(u, v0), 0
-    chosen, best, can = u.copy(), h_x.min(axis=1), np.zeros(f, bool)
-    dist = np.full(f, np.inf)  # W-distance of the nearest pass to u
-    todo = np.ones(f, bool)
+    best = h_x.min(axis=1)
+    rows = np.arange(f)
     for _ in range(steps):
         todo &= np.isfinite(h_x.min(axis=1))
         if not todo.any():
@@ -213,19 +210,15 @@ def project_hold(
         h_k = h_x[rows, k]
         jac = np.stack([(hold_all(x + FD_STEP * e, v0)[rows, k] - h_k) / FD_STEP
                         for e in np.eye(3)], axis=1)  # fmt: skip
-        seen = sub == k[:, None]
-        slot = np.where(seen.any(axis=1), seen.argmax(axis=1), (sub >= 0).sum(axis=1))
-        i = rows[todo]
-        a[i, slot[i]], sub[i, slot[i]] = jac[i], k[i]
-        b[i, slot[i]] = (bound + slack - h_k + (jac * x).sum(axis=1))[i]
+        a = np.concatenate((a, jac[:, None]), axis=1)
+        rhs = bound + slack - h_k + (jac * x).sum(axis=1)
+        b = np.concatenate((b, rhs[:, None]), axis=1)
         v, feasible = rows_qp(u, a, b, weights, lower, upper)
         h_v = hold_all(v, v0)
         evals += 2
-        d = (weights * np.square(v - u)).sum(axis=1)
-        better = todo & feasible & (h_v.min(axis=1) >= bound) & (d < dist)
-        chosen[better], best[better], can[better] = v[better], h_v[better].min(axis=1), True
-        dist[better] = d[better]
-        todo &= feasible
+        passed = todo & feasible & (h_v.min(axis=1) >= bound)
+        chosen[passed], best[passed], can[passed] = v[passed], h_v[passed].min(axis=1), True
+        todo &= feasible & ~passed
         x[todo], h_x[todo] = v[todo], h_v[todo]
     return chosen, best, can, evals
 

@@ -64,8 +64,6 @@ _DEPENDENT_TOL = wp.constant(DEPENDENT_TOL)
 #: The projection QP's rows (``hold_qp.MAX_ROWS`` of them), in registers.
 Rows = wp.types.matrix(shape=(MAX_ROWS, 3), dtype=float)
 RowsRhs = wp.types.vector(length=MAX_ROWS, dtype=float)
-RowsSub = wp.types.vector(length=MAX_ROWS, dtype=int)
-_MAX_ROWS = wp.constant(MAX_ROWS)
 PASS = wp.constant(HOLD_STATUSES.index("pass"))
 TIGHTENED = wp.constant(HOLD_STATUSES.index("tightened"))
 FALLBACK = wp.constant(HOLD_STATUSES.index("fallback"))
@@ -332,28 +330,19 @@ def project(
 ):
     """``hold_qp.project_hold`` of one env: ``(command, its min h, passed, evaluations)``.
 
-    ``h_u``, ``k_u``: the min of ``h`` over the hold of ``u`` and its sub-time (from 1).
-    Rows not yet set read ``0 >= -1`` (as the numpy statement's), so the candidates and
-    their order are the same.
+    ``h_u``, ``k_u``: the min of ``h`` over the hold of ``u`` and its sub-time.
     """
     a = Rows()
     rhs = RowsRhs()
-    sub = RowsSub()
-    for i in range(_MAX_ROWS):
-        rhs[i] = -1.0
-        sub[i] = -1
-    n_rows = int(0)
     x = u
     h_x = h_u
     k_x = k_u
     chosen = u
     best = h_u
     can = int(0)
-    dist = float(wp.inf)
     todo = int(1)
     evals = int(0)
-    w = wp.cw_mul(hp.sqrt_w, hp.sqrt_w)
-    for _step in range(hp.projection_steps):
+    for i in range(hp.projection_steps):
         if todo != 0 and not wp.isfinite(h_x):
             todo = 0
         if todo != 0:
@@ -363,30 +352,21 @@ def project(
                 e[d] = _FD_STEP
                 pose = hold_pose(x + e, v0, k_x, hp.motion)
                 jac[d] = (cloud_h(cloud, b, t, pose, v) - h_x) / _FD_STEP
-            slot = n_rows
-            for i in range(n_rows):
-                if sub[i] == k_x - 1 and slot == n_rows:
-                    slot = i
-            if slot == n_rows:
-                n_rows = n_rows + 1
             # the row jac . u >= bound + slack - h_x + jac . x, in z = W^(1/2) u, unit
             az = wp.cw_div(jac, hp.sqrt_w)
             norm = wp.length(az)
             scale = wp.where(norm > 0.0, 1.0 / norm, 0.0)
-            a[slot] = az * scale
-            rhs[slot] = (bound + hp.projection_slack - h_x + wp.dot(jac, x)) * scale
-            sub[slot] = k_x - 1
-            cand, feasible = rows_qp(u, a, rhs, hp.projection_steps, hp)
+            a[i] = az * scale
+            rhs[i] = (bound + hp.projection_slack - h_x + wp.dot(jac, x)) * scale
+            cand, feasible = rows_qp(u, a, rhs, i + 1, hp)
             h_c, k_c = hold_min_k(cloud, b, t, cand, v0, hp, v)
             evals += 2
-            du = cand - u
-            d_c = wp.dot(wp.cw_mul(w, du), du)
-            if feasible != 0 and h_c >= bound and d_c < dist:
+            if feasible != 0 and h_c >= bound:
                 chosen = cand
                 best = h_c
                 can = 1
-                dist = d_c
-            if feasible == 0:
+                todo = 0
+            elif feasible == 0:
                 todo = 0
             else:
                 x = cand

@@ -26,8 +26,9 @@ ranges), so ranges that read up to that much too long still keep the true surfac
 QP's command is checked over the whole hold, not only at the sample: the filter's cloud
 is moved by the predicted motion of the command (exact arcs; the env's first-order lag
 ``command_lag_tau`` from ``info["velocity_b"]``) to ``substeps`` sub-times of
-``control_dt``, and a command whose ``h`` would fall below ``min(h0, margin)`` is pushed
-along ``Lg h`` (else scaled toward the stop command) until it is verified. With a lag the
+``control_dt``, and a command whose ``h`` would fall below ``min(h0, margin)`` is projected
+onto the linearised sub-time constraints (else pushed along ``Lg h``, else scaled toward
+the stop command) until it is verified. With a lag the
 QP's row bounds the hold's mean velocity (``margin`` in ``info["safety"]`` is that row's
 slack). Guarantee: for static
 obstacles, a rigid cloud and a plant moving as predicted, a command not flagged

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["counter_index", "hash32", "seed32"]
+__all__ = ["counter_index", "hash32", "index_from_key", "seed32", "stream_key"]
 
 _M32 = 0xFFFFFFFF
 #: Separate streams of draws from one seed (xor-ed into the seed's hash).
@@ -47,6 +47,31 @@ def seed32(seed: int) -> int:
             return out
 
 
+def stream_key(seed: Any, stream: str) -> Any:
+    """The per-seed half of :func:`counter_index`: ``(...)`` int64 keys of ``seed`` in ``stream``.
+
+    A caller that draws many counters from one seed hashes it once
+    (:func:`index_from_key` then costs one hash per draw).
+
+    Raises:
+        ValueError: For a ``stream`` not in :data:`STREAMS`.
+    """
+    if stream not in STREAMS:
+        raise ValueError(f"stream must be one of {sorted(STREAMS)}, got {stream!r}")
+    return hash32(hash32(seed) ^ STREAMS[stream])
+
+
+def index_from_key(key: Any, counter: Any, n: int) -> Any:
+    """Draw ``k`` in ``[0, n)`` from a :func:`stream_key` and a counter (see :func:`counter_index`).
+
+    Raises:
+        ValueError: For ``n`` outside ``[1, 2**31]``.
+    """
+    if not (isinstance(n, int) and 1 <= n <= 2**31):
+        raise ValueError(f"n must be an integer in [1, 2**31], got {n!r}")
+    return hash32(key ^ (counter & _M32)) % n
+
+
 def counter_index(seed: Any, counter: Any, n: int, stream: str) -> Any:
     """Draw ``k`` in ``[0, n)`` for each ``(seed, counter)`` pair (int64 numpy or torch arrays).
 
@@ -58,10 +83,10 @@ def counter_index(seed: Any, counter: Any, n: int, stream: str) -> Any:
 
     Returns:
         ``(...)`` int64 indices (the modulo bias is below ``n / 2**32``).
+
+    Raises:
+        ValueError: For a bad ``n`` or ``stream``.
     """
     if not (isinstance(n, int) and 1 <= n <= 2**31):
         raise ValueError(f"n must be an integer in [1, 2**31], got {n!r}")
-    if stream not in STREAMS:
-        raise ValueError(f"stream must be one of {sorted(STREAMS)}, got {stream!r}")
-    h = hash32(hash32(seed) ^ STREAMS[stream])
-    return hash32(h ^ (counter & _M32)) % n
+    return index_from_key(stream_key(seed, stream), counter, n)

@@ -37,7 +37,7 @@ from gymnasium.utils import seeding
 from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.envs.go2_nav import choose_world
 from pcbf_gym.utils.checks import require
-from pcbf_gym.utils.counter_rng import counter_index, seed32
+from pcbf_gym.utils.counter_rng import counter_index, index_from_key, seed32, stream_key
 from pcbf_gym.vector.worlds import WorldBatch
 from pcbf_gym.worlds import World, empty_world, paper_world, prefetch_paper_worlds, wall_world
 
@@ -221,6 +221,7 @@ class DeviceDraws:
         self.config, self._yaml, self.num_envs, self.device = config, yaml_worlds, n, device
         self.pool = WorldPool.from_config(config, yaml_worlds, str(device))
         self._seed = torch.zeros(n, dtype=torch.int64, device=device)
+        self._world_key = stream_key(self._seed, "world")  # hashed once per seed
         self.episode = torch.zeros(n, dtype=torch.int64, device=device)
         self._seeded = False
         self.generator = torch.Generator(device=device)
@@ -245,13 +246,14 @@ class DeviceDraws:
         ]
         fresh = torch.tensor([s is not None or not self._seeded for s in seeds], device=self.device)
         self._seed.copy_(torch.tensor(new, dtype=torch.int64))
+        self._world_key.copy_(stream_key(self._seed, "world"))
         self.episode.copy_(torch.where(fresh, 0, self.episode + 1))
         self.generator.manual_seed(int(np.random.SeedSequence(new).generate_state(1)[0]))
         self._seeded = True
 
     def pool_index(self) -> torch.Tensor:
         """``(N,)`` int64 pool row of every env's current episode."""
-        return counter_index(self._seed, self.episode, len(self.pool), "world")
+        return index_from_key(self._world_key, self.episode, len(self.pool))
 
     def worlds(self, ids: np.ndarray, options: list[dict[str, Any]]) -> list[World | None]:
         """Worlds the reset options name for envs ``ids`` (None: the env's pool draw)."""

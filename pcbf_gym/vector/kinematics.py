@@ -1,19 +1,21 @@
 """The kinematic Go2's motion for N envs at once (torch, float64, on the env's device).
 
 The formulas of :mod:`pcbf_gym.robots.kinematic` (whose module docstring derives them):
-its :func:`~pcbf_gym.robots.kinematic.arc_end_pose` on torch tensors (with a torch
-``sinc`` of the same series), and the first-order velocity lag integrated over substeps
-of the mean lagged velocity. Tests check that :func:`arc_step_batch` and :func:`apply_batch`
-agree with :func:`~pcbf_gym.robots.kinematic.arc_step` and
+its :func:`~pcbf_gym.robots.kinematic.arc_end_pose` on torch tensors (with
+``torch.sinc``, equal to its series to float64 rounding), and the first-order velocity
+lag integrated over substeps of the mean lagged velocity. Tests check that
+:func:`arc_step_batch` and :func:`apply_batch` agree with
+:func:`~pcbf_gym.robots.kinematic.arc_step` and
 :meth:`~pcbf_gym.robots.kinematic.KinematicBody.apply` to float64 rounding.
 """
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from pcbf_gym.robots.kinematic import (
-    SINC_SERIES_BELOW,
     KinematicBodyConfig,
     arc_end_pose,
     lag_schedule,
@@ -24,9 +26,9 @@ __all__ = ["apply_batch", "arc_step_batch"]
 
 
 def _sinc(x: torch.Tensor) -> torch.Tensor:
-    small = x.abs() < SINC_SERIES_BELOW
-    safe = torch.where(small, torch.ones_like(x), x)
-    return torch.where(small, 1.0 - x * x / 6.0, torch.sin(safe) / safe)
+    # torch's sinc is sin(pi t)/(pi t), 1 at 0: two kernels instead of a masked series
+    # (below SINC_SERIES_BELOW the two forms differ by x^4/120 < 1e-17)
+    return torch.sinc(x * (1.0 / math.pi))
 
 
 def arc_step_batch(pose: torch.Tensor, velocity_b: torch.Tensor, dt: float) -> torch.Tensor:

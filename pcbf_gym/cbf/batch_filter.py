@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from pcbf_gym.cbf.qp import CBFQP, lag_row
+from pcbf_gym.cbf.qp import CBFQP, lag_row, robust_row
 from pcbf_gym.cbf.qp_warp import QPSpec
 from pcbf_gym.cbf.vessel import Vessel
 from pcbf_gym.cbf.vessel_types import VesselBatchResult
@@ -41,13 +41,31 @@ class BatchFilterResult:
             without bounds).
         vessel: The :class:`VesselBatchResult` (h, gradients, indices, status; the
             fused QP adds status 3, infeasible). ``h`` and ``grad`` are the Vessel's,
-            not the lag row's.
+            not the lag row's or the robust row's.
+        escape: ``(B,)`` True (numpy bool / uint8 or bool on device) where the Vessel
+            has an ``obstacle_speed`` and its robust row was infeasible within the
+            bounds: ``u`` is then the escape, the box corner that raises ``h`` fastest
+            (``fallback`` is True too). All False for a static scene.
     """
 
     u: Any
     active: Any
     fallback: Any
     vessel: VesselBatchResult
+    escape: Any
+
+
+def check_escape_fallback(fallback: str) -> None:
+    """Require the escape fallback (``"max_ascent"``) of a filter among moving points.
+
+    Raises:
+        ValueError: For ``"zero"``: a stopped robot is no safer from a moving point.
+    """
+    if fallback != "max_ascent":
+        raise ValueError(
+            "qp.fallback must be 'max_ascent' (the escape along Lg h) when obstacle_speed > 0: "
+            f"stopping does not keep a moving point away, got fallback={fallback!r}"
+        )
 
 
 class BatchSafetyFilter:
@@ -61,12 +79,21 @@ class BatchSafetyFilter:
             ``robots.kinematic.lag_gains(dt, tau)[1]``); 0 for no lag. With a gain and a
             call's ``velocity``, the QP's row is ``qp.lag_row``'s.
 
+    With ``vessel.config.obstacle_speed > 0`` the row is the robust one
+    (:func:`~pcbf_gym.cbf.qp.robust_row`: ``Lg h . u >= -gamma h + motion_cost``), and
+    an infeasible row returns the escape (``qp.config.fallback`` must be
+    ``"max_ascent"``: stopping is no refuge from a point that moves).
+
     Raises:
-        ValueError: If ``qp`` does not fit, or ``lag_gain`` is out of range.
+        ValueError: If ``qp`` does not fit, or ``lag_gain`` is out of range, or a
+            moving scene has the ``"zero"`` fallback.
     """
 
     def __init__(self, vessel: Vessel, qp: CBFQP, lag_gain: float = 0.0) -> None:
         self._spec = QPSpec.of(qp, lag_gain)
+        self.obstacle_speed = vessel.config.obstacle_speed
+        if self.obstacle_speed > 0.0:
+            check_escape_fallback(qp.config.fallback)
         self.vessel = vessel
         self.qp = qp
         self.lag_gain = self._spec.lag_gain
@@ -117,8 +144,12 @@ class BatchSafetyFilter:
                 if v.shape != np.shape(grad):
                     raise ValueError(f"velocity must have shape {np.shape(grad)}, got {v.shape}")
                 h, grad = lag_row(h, grad, v, self.lag_gain, self.qp.config.gamma)
+            if self.obstacle_speed > 0.0:
+                h = robust_row(h, res.motion_cost, self.qp.config.gamma)
             u, active, fallback = self.qp.solve_batch(u_ref, h, grad)
-            return BatchFilterResult(u, active, fallback, res)
+            escape = np.asarray(fallback, bool) & np.isfinite(np.asarray(h, np.float64))
+            escape &= self.obstacle_speed > 0.0
+            return BatchFilterResult(u, active, fallback, res, escape)
         from pcbf_gym.cbf.vessel_warp import raise_on_nonfinite
         from pcbf_gym.cbf.warp_interop import launch_stream
 
@@ -130,6 +161,8 @@ class BatchSafetyFilter:
         e = warp_runtime.export
         q = buf.qp
         u, active, fallback = e(q.u, kind), e(q.active, kind), e(q.fallback, kind)
+        escape = e(q.escape, kind)
         if kind == "numpy":
             active, fallback = active.view(np.bool_), fallback.view(np.bool_)
-        return BatchFilterResult(u, active, fallback, res)
+            escape = escape.view(np.bool_)
+        return BatchFilterResult(u, active, fallback, res, escape)

@@ -148,7 +148,7 @@ def cloud_h(cloud: K.Cloud, b: int, t: int, pose: wp.vec3, v: K.VesselParams) ->
             m = step[0]
     if count == 0.0:
         m = float(wp.inf)
-    acc = K.acc12(m, w_sum, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, count, 0.0, inv_delta, bad)
+    acc = K.acc13(m, w_sum, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, count, 0.0, inv_delta, bad, 0.0)
     tot = wp.tile_reduce(K.merge, wp.tile(acc, preserve_type=True))[0]
     value = float(wp.inf)
     if tot[11] != 0.0:

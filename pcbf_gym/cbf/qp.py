@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 from pcbf_gym.cbf.box_qp import FALLBACKS, box_fallback, box_qp, meet_row
 from pcbf_gym.utils.checks import finite_vector, integer, one_of, positive, require
 
-__all__ = ["CBFQP", "CBFQPConfig", "QPInfo", "closed_form", "lag_row"]
+__all__ = ["CBFQP", "CBFQPConfig", "QPInfo", "closed_form", "lag_row", "robust_row"]
 
 METHODS = ("auto", "closed_form", "osqp")
 #: ``a^T W^-1 a`` below this counts as a zero gradient (no direction can raise h).
@@ -211,6 +211,27 @@ def lag_row(h: Any, grad: Any, velocity: Any, gain: float, gamma: float) -> tupl
     a = np.asarray(grad, dtype=np.float64)
     rate = np.einsum("...i,...i->...", a, np.asarray(velocity, dtype=np.float64))
     return np.asarray(h, dtype=np.float64) + (gain / gamma) * rate, (1.0 - gain) * a
+
+
+def robust_row(h: Any, motion_cost: Any, gamma: float) -> Any:
+    """The CBF row's ``h`` for points that move: ``h - motion_cost / gamma``.
+
+    With the points' worst-case motion the CBF condition reads
+    ``Lg h . u - motion_cost >= -gamma h`` (``motion_cost`` of
+    :class:`~pcbf_gym.cbf.VesselResult`), i.e. the row ``Lg h . u >= -gamma h_eff``;
+    ``Lg h`` is unchanged. ``qp_kernels.robust_row`` is the Warp statement.
+
+    Args:
+        h: ``(...,)`` barrier values (``+inf`` stays ``+inf``).
+        motion_cost: ``(...,)`` 1/s, finite.
+        gamma: The CBF-QP's class-K gain, 1/s (> 0).
+
+    Returns:
+        ``(...,)`` float64 ``h_eff`` (a float for float input).
+    """
+    if isinstance(h, float) and isinstance(motion_cost, float):
+        return h - motion_cost / gamma
+    return np.asarray(h, dtype=np.float64) - np.asarray(motion_cost, dtype=np.float64) / gamma
 
 
 def _vector(name: str, value: Any, m: int | None = None) -> NDArray[np.float64]:

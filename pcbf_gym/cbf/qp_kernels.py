@@ -71,11 +71,14 @@ class QPOutputs:
         u: Safe actions.
         active: 1 where the filter changed the action (``QPInfo.active``).
         fallback: 1 where it returned the fallback (infeasible or non-finite input).
+        escape: 1 where the Vessel kernel's robust row (points that move) was
+            infeasible, so ``u`` is the escape; written by that kernel only.
     """
 
     u: wp.array(dtype=wp.vec3)
     active: wp.array(dtype=wp.uint8)
     fallback: wp.array(dtype=wp.uint8)
+    escape: wp.array(dtype=wp.uint8)
 
 
 @wp.func
@@ -208,6 +211,12 @@ def box_qp(u_ref: wp.vec3, a: wp.vec3, b: float, w_inv: wp.vec3, lower: wp.vec3,
 def lag_row(h: float, grad: wp.vec3, v0: wp.vec3, gain: float, gamma: float):
     """``(h_eff, grad_eff)``: the CBF row for the lag's mean velocity (``qp.lag_row``)."""
     return h + (gain / gamma) * wp.dot(grad, v0), (1.0 - gain) * grad
+
+
+@wp.func
+def robust_row(h: float, motion_cost: float, gamma: float) -> float:
+    """``h_eff``: the CBF row with the points' worst-case motion (``qp.robust_row``)."""
+    return h - motion_cost / gamma
 
 
 @wp.func

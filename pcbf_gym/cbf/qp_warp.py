@@ -110,6 +110,7 @@ class QPBuffers:
     u: wp.array
     active: wp.array
     fallback: wp.array
+    escape: wp.array
 
     @classmethod
     def allocate(cls, b: int, device: str) -> QPBuffers:
@@ -118,6 +119,7 @@ class QPBuffers:
             u=wp.zeros(b, dtype=wp.vec3, device=device),
             active=wp.zeros(b, dtype=wp.uint8, device=device),
             fallback=wp.zeros(b, dtype=wp.uint8, device=device),
+            escape=wp.zeros(b, dtype=wp.uint8, device=device),
         )
 
     @cached_property
@@ -125,6 +127,7 @@ class QPBuffers:
         """The kernels' output struct over these buffers (built once)."""
         out = K.QPOutputs()
         out.u, out.active, out.fallback = self.u, self.active, self.fallback
+        out.escape = self.escape
         return out
 
 

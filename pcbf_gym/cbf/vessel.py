@@ -49,6 +49,7 @@ from pcbf_gym.utils.checks import (
     finite_vector,
     integer,
     is_real,
+    nonnegative,
     one_of,
     positive,
     require,
@@ -78,6 +79,10 @@ class VesselConfig:
             moves. E.g. ``(0, 0, 0.25)`` puts it at the height of a horizontal LiDAR ring
             mounted 0.25 m above the base, so that the ring's hits (all at z = 0.25) fall
             within its vertical extent.
+        obstacle_speed: m/s, a bound on how fast any world point may move (finite,
+            ``>= 0``; 0, the default, is a static scene). Each result then carries the
+            worst-case loss of ``dh/dt`` this motion can cause (``motion_cost``,
+            ``vessel_math.point_motion_cost``), which the CBF-QP's row subtracts.
     """
 
     semi_axes: tuple[float, float, float] = (0.5, 0.3, 0.2)
@@ -86,6 +91,7 @@ class VesselConfig:
     delta: float = 1e-3
     softmin: str = "mean"
     center_b: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    obstacle_speed: float = 0.0
 
     def __post_init__(self) -> None:
         axes = self.semi_axes
@@ -102,6 +108,8 @@ class VesselConfig:
         object.__setattr__(self, "delta", positive("delta", self.delta))
         one_of("softmin", self.softmin, SOFTMIN_MODES)
         object.__setattr__(self, "center_b", finite_vector("center_b", self.center_b, 3, "m"))
+        speed = nonnegative("obstacle_speed", self.obstacle_speed)
+        object.__setattr__(self, "obstacle_speed", speed)
 
     @property
     def max_points(self) -> float:
@@ -124,10 +132,11 @@ class Vessel:
         beta: Safety margin ``>= 1``.
         delta: Softmin temperature ``> 0``.
         softmin: ``"mean"`` (paper) or ``"sum"`` (conservative).
-        center_b: ``(3,)`` Vessel centre in the body frame, m (see :class:`VesselConfig`).
         backend: ``"numpy"`` (float64, fastest for one cloud on a CPU) or ``"warp"``
             (float32 kernels; device-resident batches).
         device: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``; only the Warp backend uses a GPU.
+        center_b: ``(3,)`` Vessel centre in the body frame, m (see :class:`VesselConfig`).
+        obstacle_speed: Bound on the world points' speed, m/s (see :class:`VesselConfig`).
 
     Raises:
         ValueError: On any invalid parameter, naming it.
@@ -143,8 +152,11 @@ class Vessel:
         backend: str = "numpy",
         device: str = "cpu",
         center_b: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        obstacle_speed: float = 0.0,
     ) -> None:
-        self.config = VesselConfig(semi_axes, order, beta, delta, softmin, center_b)
+        self.config = VesselConfig(
+            semi_axes, order, beta, delta, softmin, center_b, obstacle_speed
+        )
         one_of("backend", backend, BACKENDS)
         if backend == "numpy" and device != "cpu":
             raise ValueError(f"the numpy backend runs on 'cpu' only, got device={device!r}")
@@ -180,7 +192,10 @@ class Vessel:
     ) -> Vessel:
         """Build a Vessel from a :class:`VesselConfig`."""
         c = config
-        return cls(c.semi_axes, c.order, c.beta, c.delta, c.softmin, backend, device, c.center_b)
+        return cls(
+            c.semi_axes, c.order, c.beta, c.delta, c.softmin, backend, device, c.center_b,
+            c.obstacle_speed,
+        )  # fmt: skip
 
     def __reduce__(self) -> tuple[Any, ...]:
         """Pickle, copy and deep-copy as config + backend + device.
@@ -196,24 +211,47 @@ class Vessel:
         c = self.config
         return (
             f"Vessel(semi_axes={c.semi_axes}, order={c.order}, beta={c.beta}, delta={c.delta}, "
-            f"softmin={c.softmin!r}, center_b={c.center_b}, backend={self.backend!r}, "
+            f"softmin={c.softmin!r}, center_b={c.center_b}, "
+            f"obstacle_speed={c.obstacle_speed}, backend={self.backend!r}, "
             f"device={self.device!r})"
         )
 
     # ------------------------------------------------------------------ single cloud
-    def __call__(self, points_b: NDArray[np.floating] | Any) -> VesselResult:
+    def __call__(
+        self,
+        points_b: NDArray[np.floating] | Any,
+        *,
+        point_velocity_b: NDArray[np.floating] | None = None,
+        velocity_error: float = 0.0,
+    ) -> VesselResult:
         """Evaluate the Vessel on one body-frame cloud.
 
         Args:
             points_b: ``(N, 3)`` float, m, body frame. ``N = 0`` is an open field.
+            point_velocity_b: ``(N, 3)`` m/s, an estimate of each point's own velocity
+                (its world velocity in body axes, without the motion the robot causes),
+                or None: ``motion_cost`` then uses the speed bound alone. Numpy backend.
+            velocity_error: m/s, bound on each estimate's error (``>= 0``).
 
         Returns:
             A :class:`VesselResult`.
 
         Raises:
             ValueError: If the shape is not ``(N, 3)``, a point is NaN/inf, or the
-                softmin bound ``beta - 1 > delta ln N`` fails (``softmin="mean"``).
+                softmin bound ``beta - 1 > delta ln N`` fails (``softmin="mean"``);
+                on velocity estimates that do not fit the cloud.
         """
+        velocity = None
+        if point_velocity_b is not None:
+            if self._warp is not None:
+                raise ValueError("point_velocity_b is supported on the numpy backend only")
+            velocity = np.asarray(point_velocity_b, dtype=np.float64)
+            if velocity.shape != np.shape(points_b) or not np.isfinite(velocity).all():
+                raise ValueError(
+                    f"point_velocity_b must be finite with the cloud's shape "
+                    f"{np.shape(points_b)}, got {velocity.shape}"
+                )
+            velocity_error = nonnegative("velocity_error", velocity_error)
         if self._warp is not None:
             return self._warp.single(points_b, self.check_count)
         p = np.asarray(points_b, dtype=np.float64)
@@ -245,7 +283,13 @@ class Vessel:
             vessel_math.shift_moment(twist, self._center)
         h_min = float(a_min) - c.beta
         h = h_min + vessel_math.softmin_offset(float(s), n, c.delta, c.softmin)
-        return VesselResult(h, h_min, twist_to_u(twist), twist, j, n)
+        cost = 0.0
+        if c.obstacle_speed > 0.0 or velocity is not None:
+            g = vessel_math.grad_alpha(q, self._inv_axes_sq, c.order)
+            v = None if velocity is None else velocity.take(near, axis=0)
+            per_point = vessel_math.point_motion_cost(g, c.obstacle_speed, v, velocity_error)
+            cost = float(per_point.dot(w)) / float(s)
+        return VesselResult(h, h_min, twist_to_u(twist), twist, j, n, cost)
 
     def _pulled_in(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
         """``p`` with its far points moved in (``vessel_math.pull_in``); raises on NaN/inf."""
@@ -347,4 +391,9 @@ def _numpy_batch(
     h = np.where(nonempty, h_min + offset, np.inf)
     index = np.where(nonempty, index, -1)
     status = np.where(nonempty, 0, 1).astype(np.int32)
-    return VesselBatchResult(h, h_min, twist_to_u(twist), twist, index, counts, status)
+    cost = np.zeros(len(p))
+    if c.obstacle_speed > 0.0:
+        g = vessel_math.grad_alpha(p, inv_axes_sq, c.order)
+        per_point = vessel_math.point_motion_cost(g, c.obstacle_speed)
+        cost = np.where(nonempty, (per_point * w).sum(axis=1) / safe_s, 0.0)
+    return VesselBatchResult(h, h_min, twist_to_u(twist), twist, index, counts, status, cost)

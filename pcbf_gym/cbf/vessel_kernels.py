@@ -20,12 +20,17 @@ from __future__ import annotations
 
 import warp as wp
 
-from pcbf_gym.cbf.qp_kernels import QPOutputs, QPParams, all_finite, write_qp_result
-from pcbf_gym.cbf.vessel_types import STATUS_EMPTY, STATUS_NONFINITE, STATUS_OK
+from pcbf_gym.cbf.qp_kernels import QPOutputs, QPParams, all_finite, robust_row, write_qp_result
+from pcbf_gym.cbf.vessel_types import (
+    STATUS_EMPTY,
+    STATUS_INFEASIBLE,
+    STATUS_NONFINITE,
+    STATUS_OK,
+)
 
 vec6 = wp.types.vector(length=6, dtype=wp.float32)
 #: Online softmin accumulator; the slots are documented in :func:`merge`.
-acc12 = wp.types.vector(length=12, dtype=wp.float32)
+acc13 = wp.types.vector(length=13, dtype=wp.float32)
 
 #: Start of the running minimum: above any finite alpha, and exp(-RUNNING_MIN_START / delta) == 0.
 RUNNING_MIN_START = wp.constant(1.0e30)
@@ -44,6 +49,8 @@ class VesselParams:
         beta: Safety margin.
         delta: Softmin temperature.
         mean_mode: 1 for the paper's softmin (1/N in the log), 0 for ``"sum"``.
+        obstacle_speed: Bound on the world points' speed, m/s (0: a static scene, and
+            the motion cost is not accumulated).
     """
 
     inv_axes_sq: wp.vec3
@@ -54,6 +61,7 @@ class VesselParams:
     beta: float
     delta: float
     mean_mode: int
+    obstacle_speed: float
 
 
 @wp.struct
@@ -92,6 +100,7 @@ class VesselOutputs:
     index: wp.array(dtype=int)
     count: wp.array(dtype=int)
     status: wp.array(dtype=int)
+    motion_cost: wp.array(dtype=float)
 
 
 @wp.func
@@ -144,6 +153,15 @@ def vessel_grad_alpha(p: wp.vec3, inv_axes_sq: wp.vec3, order: int) -> wp.vec3:
 
 
 @wp.func
+def point_motion_cost(g: wp.vec3, speed: float) -> float:
+    """Worst-case loss of ``dh_j/dt`` from a point moving at ``speed`` (1/s).
+
+    ``speed |g|`` for the growth gradient ``g`` (``vessel_math.point_motion_cost``).
+    """
+    return speed * wp.length(g)
+
+
+@wp.func
 def point_valid(cloud: Cloud, b: int, j: int) -> bool:
     """Whether slot ``j`` of env ``b`` holds a point (every slot when ``use_mask == 0``)."""
     if cloud.use_mask == 0:
@@ -178,9 +196,12 @@ def softmin_h(a_min: float, s: float, count: float, v: VesselParams) -> float:
 
 @wp.func
 def write_env_result(
-    b: int, tot: acc12, v: VesselParams, qp: QPParams, out: VesselOutputs, qp_out: QPOutputs
+    b: int, tot: acc13, v: VesselParams, qp: QPParams, out: VesselOutputs, qp_out: QPOutputs
 ):
-    """Finish one environment: softmin value, gradients, status and QP action."""
+    """Finish one environment: softmin value, gradients, motion cost, status and QP action.
+
+    The QP's row is the robust one (``qp_kernels.robust_row``) where ``obstacle_speed > 0``.
+    """
     a_best = tot[0]
     count = int(tot[8])
     out.count[b] = count
@@ -188,6 +209,7 @@ def write_env_result(
     h = float(wp.inf)
     h_min = float(wp.inf)
     tw = vec6()
+    cost = float(0.0)
     if tot[11] != 0.0:
         status = STATUS_NONFINITE
         h = wp.nan
@@ -201,6 +223,7 @@ def write_env_result(
         # rotation is about the body origin: p x g = (q + c) x g (vessel_math.shift_moment)
         rot = wp.vec3(tot[5], tot[6], tot[7]) * inv_s + wp.cross(v.center, lin)
         tw = vec6(lin[0], lin[1], lin[2], rot[0], rot[1], rot[2])
+        cost = tot[12] / s
     else:
         status = STATUS_EMPTY
     out.h[b] = h
@@ -209,17 +232,23 @@ def write_env_result(
     out.grad[b] = grad
     out.twist[b] = tw
     out.index[b] = int(tot[9])
+    out.motion_cost[b] = cost
     if qp.solve != 0:
-        status = write_qp_result(b, grad, h, status, qp, qp_out)
+        h_row = h
+        if v.obstacle_speed > 0.0:
+            h_row = robust_row(h, cost, qp.gamma)
+        status = write_qp_result(b, grad, h_row, status, qp, qp_out)
+        moving = v.obstacle_speed > 0.0
+        qp_out.escape[b] = wp.uint8(wp.where(moving and status == STATUS_INFEASIBLE, 1, 0))
     out.status[b] = status
 
 
 @wp.func
-def merge(x: acc12, y: acc12) -> acc12:
+def merge(x: acc13, y: acc13) -> acc13:
     """Combine two partial softmin accumulators (associative and commutative).
 
     Slots: 0 min alpha, 1 weight sum, 2-7 weighted twist features, 8 valid count,
-    9 index of the min, 10 1/delta, 11 non-finite flag. Sums are kept relative to
+    9 index of the min, 10 1/delta, 11 non-finite flag, 12 weighted motion cost. Sums are kept relative to
     their own minimum, so the one with the larger minimum is rescaled by
     ``exp(-(m_y - m_x) / delta)`` (0 when it holds no point).
     """
@@ -267,6 +296,8 @@ def vessel_filter_kernel(
     count = float(0.0)
     index = float(-1.0)
     bad = float(0.0)
+    cost = float(0.0)
+    moving = v.obstacle_speed > 0.0
     for j in range(t, n, wp.block_dim()):
         if point_valid(cloud, b, j):
             p = cloud.points[b, j] - v.center
@@ -283,10 +314,12 @@ def vessel_filter_kernel(
             s = s * r + w
             g_lin = g_lin * r + w * g
             g_rot = g_rot * r + w * c
+            if moving:  # uniform per launch: no divergence, nothing added when static
+                cost = cost * r + w * point_motion_cost(g, v.obstacle_speed)
             m = step[0]
     if count == 0.0:
         m = float(wp.inf)
-    acc = acc12(
+    acc = acc13(
         m,
         s,
         g_lin[0],
@@ -299,6 +332,7 @@ def vessel_filter_kernel(
         index,
         inv_delta,
         bad,
+        cost,
     )
     tot = wp.tile_reduce(merge, wp.tile(acc, preserve_type=True))[0]
     if t == 0:

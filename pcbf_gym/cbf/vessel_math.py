@@ -43,7 +43,9 @@ __all__ = [
     "far_radius",
     "feature_coef",
     "features",
+    "grad_alpha",
     "growth",
+    "point_motion_cost",
     "pull_in",
     "shift_moment",
     "softmin_offset",
@@ -173,6 +175,60 @@ def feature_coef(inv_axes_sq: NDArray[np.float64], order: int) -> NDArray[np.flo
     if order == 1:
         return 2.0 * np.concatenate((ia, (ia[2] - ia[1], ia[0] - ia[2], ia[1] - ia[0])))
     return np.ones(6)
+
+
+def grad_alpha(
+    q: NDArray[np.float64], inv_axes_sq: NDArray[np.float64], order: int
+) -> NDArray[np.float64]:
+    """Spatial gradient ``g = dalpha/dq = 2 d q_k^(d-1) q_k ia_k`` of each point (1/m).
+
+    Args:
+        q: ``(..., 3)`` float64, m, body-frame offsets from the Vessel centre.
+        inv_axes_sq: ``(3,)`` float64, ``1 / (a^2, b^2, c^2)`` in 1/m^2.
+        order: Vessel order ``d >= 1``.
+
+    Returns:
+        ``(..., 3)`` float64 (``vessel_kernels.vessel_grad_alpha`` is the Warp statement).
+    """
+    if order == 1:
+        return (2.0 * inv_axes_sq) * q
+    sq = q * q * inv_axes_sq
+    return (2.0 * order) * sq ** (order - 1) * q * inv_axes_sq
+
+
+def point_motion_cost(
+    g: NDArray[np.float64],
+    speed: float,
+    velocity: NDArray[np.float64] | None = None,
+    error: float = 0.0,
+) -> NDArray[np.float64]:
+    """Worst-case loss of ``dh_j/dt`` from each point's own motion, per unit of ``dh/dh_j``.
+
+    A world point moving at ``pdot`` (``|pdot| <= speed``) moves in the body frame by
+    ``R^T pdot``, of the same norm, on top of the motion the robot causes; it changes
+    ``h_j = alpha_j - beta`` at ``g . R^T pdot``, whose least value over the ball is
+    ``-speed |g|``. With an estimate ``v`` of the point's body-frame velocity and an
+    error bound ``|R^T pdot - v| <= error``, the least value over both balls is at least
+    ``max(-speed |g|, g . v - error |g|)``. The cost returned is minus that bound, so
+    ``dh_j/dt >= Lg h_j . u - cost_j``. ``vessel_kernels.point_motion_cost`` is the Warp
+    statement (the speed bound only).
+
+    Args:
+        g: ``(..., 3)`` float64, 1/m, :func:`grad_alpha` of the points.
+        speed: Bound on every world point's speed, m/s, >= 0.
+        velocity: ``(..., 3)`` float64, m/s, estimated body-frame velocity of each point's
+            own motion (not the motion the robot causes), or None (the bound only).
+        error: Bound on each estimate's error, m/s, >= 0 (read with ``velocity``).
+
+    Returns:
+        ``(...,)`` float64 cost, 1/s, >= 0 where ``velocity`` is None.
+    """
+    norm = np.sqrt(np.einsum("...k,...k->...", g, g))
+    cost = speed * norm
+    if velocity is None:
+        return cost
+    drift = np.einsum("...k,...k->...", g, velocity)
+    return np.minimum(cost, error * norm - drift)
 
 
 def shift_moment(twist: NDArray[np.float64], center_b: NDArray[np.float64]) -> None:

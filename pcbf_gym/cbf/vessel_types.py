@@ -50,6 +50,9 @@ class VesselResult:
         grad_twist: ``(6,)`` Lg h for the body twist ``(vx, vy, vz, wx, wy, wz)``.
         index: Row of the most critical point (the hard minimum), ``-1`` if empty.
         n_points: Number of points ``N`` used.
+        motion_cost: 1/s, the worst-case loss of ``dh/dt`` from the points' own motion
+            (``VesselConfig.obstacle_speed``; with estimated velocities, their bound):
+            ``dh/dt >= grad . u - motion_cost``. 0 for a static scene or an empty cloud.
     """
 
     h: float
@@ -58,6 +61,7 @@ class VesselResult:
     grad_twist: NDArray[np.float64]
     index: int
     n_points: int
+    motion_cost: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -76,6 +80,8 @@ class VesselBatchResult:
         index: ``(B,)`` most critical point per env, ``-1`` if none.
         n_points: ``(B,)`` valid points per env.
         status: ``(B,)`` 0 ok, 1 empty cloud, 2 non-finite point.
+        motion_cost: ``(B,)`` 1/s, worst-case loss of ``dh/dt`` from the points' own
+            motion (``VesselConfig.obstacle_speed``; 0 for a static scene).
     """
 
     h: Any
@@ -85,6 +91,7 @@ class VesselBatchResult:
     index: Any
     n_points: Any
     status: Any
+    motion_cost: Any
 
 
 def twist_to_u(twist: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -59,6 +59,7 @@ _RESULT_FIELDS = {
     "index": "index",
     "count": "n_points",
     "status": "status",
+    "motion_cost": "motion_cost",
 }
 
 
@@ -73,6 +74,7 @@ class WarpBuffers:
     index: wp.array
     count: wp.array
     status: wp.array
+    motion_cost: wp.array
     qp: QPBuffers
     points_staging: wp.array | None
     mask_staging: wp.array | None
@@ -103,6 +105,7 @@ class WarpBuffers:
             index=z(b, int),
             count=z(b, int),
             status=z(b, int),
+            motion_cost=z(b, float),
             qp=QPBuffers.allocate(b, device),
             points_staging=z((b, n), wp.vec3) if gpu else None,
             mask_staging=z((b, n), wp.uint8) if gpu else None,
@@ -125,6 +128,7 @@ class WarpVessel:
         params.center = wp.vec3(*config.center_b)
         params.order, params.beta, params.delta = config.order, config.beta, config.delta
         params.mean_mode = int(config.softmin == "mean")
+        params.obstacle_speed = config.obstacle_speed
         self._params = params
         self._gpu = not wp.get_device(self.device).is_cpu
         self._block_dim = CUDA_BLOCK_DIM if self._gpu else 1
@@ -279,6 +283,7 @@ class WarpVessel:
             twist,
             int(buf.index.numpy()[0]),
             int(buf.count.numpy()[0]),
+            float(buf.motion_cost.numpy()[0]),
         )
 
 

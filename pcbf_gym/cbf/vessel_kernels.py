@@ -248,8 +248,9 @@ def merge(x: acc13, y: acc13) -> acc13:
     """Combine two partial softmin accumulators (associative and commutative).
 
     Slots: 0 min alpha, 1 weight sum, 2-7 weighted twist features, 8 valid count,
-    9 index of the min, 10 1/delta, 11 non-finite flag, 12 weighted motion cost. Sums are kept relative to
-    their own minimum, so the one with the larger minimum is rescaled by
+    9 index of the min, 10 1/delta, 11 non-finite flag, 12 weighted motion cost. Sums
+    are kept relative to their own minimum, so the one with the larger minimum is
+    rescaled by
     ``exp(-(m_y - m_x) / delta)`` (0 when it holds no point).
     """
     lo = x

@@ -15,7 +15,12 @@ when sound; ``u_safe`` is then the command after the ``fault.policy``, see
 :mod:`pcbf_gym.wrappers.scan_watchdog`), and (unless ``timing=False``) ``solve_time``
 and ``filter_time`` (s). With the inter-sample check on (default) also ``h_hold_min``
 (min of ``h`` over the hold's sub-times) and ``hold_status`` (``"pass"``,
-``"tightened"`` or ``"fallback"``; ``fallback`` is then True too).
+``"tightened"`` or ``"fallback"``; ``fallback`` is then True too). With
+``config.obstacle_speed > 0`` also ``escape`` (the robust row was infeasible within the
+bounds and the command is the box corner that raises ``h`` fastest; the core's
+``escapes`` counts them) and ``motion_cost`` (1/s, the worst-case loss of ``dh/dt``).
+
+**Moving points** (``config.obstacle_speed``): see :class:`SafetyFilterConfig`.
 
 **Range noise** (``config.range_margin``): before the barrier sees the cloud, every
 point is moved toward the sensor (``cloud_origin_b``) along its ray by the margin
@@ -50,8 +55,18 @@ from gymnasium import spaces
 
 from pcbf_gym.cbf import CBFQP, Barrier, CBFQPConfig, Vessel, VesselConfig
 from pcbf_gym.cbf.intersample import HoldCheck, IntersampleConfig
+from pcbf_gym.cbf.moving import check_escape, estimate_point_velocities
+from pcbf_gym.cbf.qp import robust_row
 from pcbf_gym.cbf.vessel_types import VesselResult
-from pcbf_gym.config import Config, ConfigError, Positive, coerce, replace, require
+from pcbf_gym.config import (
+    Config,
+    ConfigError,
+    NonNegative,
+    Positive,
+    coerce,
+    replace,
+    require,
+)
 from pcbf_gym.sensors.point_cloud import shorten_rays
 from pcbf_gym.utils import checks
 from pcbf_gym.wrappers.cloud_source import (
@@ -60,6 +75,7 @@ from pcbf_gym.wrappers.cloud_source import (
     control_period,
     declared,
     max_cloud_points,
+    pose_from_info,
     range_noise_std,
     velocity_from_info,
 )
@@ -111,6 +127,24 @@ class SafetyFilterConfig(Config):
         range_margin_k: The multiple of the range-noise std that ``"auto"`` uses
             (default 3: a Gaussian range reads more than 3 std too long, the side
             that hides an obstacle, on 0.13 % of the rays).
+        obstacle_speed: m/s, a bound on how fast any world point may move (0, the
+            default: a static scene, the filter exactly as without it). The CBF row
+            then subtracts the worst case of that motion (the Vessel's
+            ``motion_cost``; docs: "Moving points"), the rays are shortened by a further
+            ``obstacle_speed * (control_dt + scan_latency)`` (the distance a point
+            covers between the scan and the end of the hold), and an infeasible row
+            escapes (``info["safety"]["escape"]``). Needs the Vessel barrier and the
+            ``"max_ascent"`` fallback. Sets the Vessel's ``obstacle_speed``
+            (``vessel.obstacle_speed`` must stay 0).
+        scan_latency: s, how old a scan is when the command computed from it starts
+            (>= 0); only read with ``obstacle_speed > 0``.
+        obstacle_velocity: ``"bound"`` (default: every point may move at up to
+            ``obstacle_speed`` in any direction) or ``"estimate"`` (each point's
+            velocity estimated from the previous scan, ``info["pose"]`` and the
+            control period, trusted to within ``velocity_error``; single-env filter
+            only).
+        velocity_error: m/s, the bound on each velocity estimate's error
+            (``obstacle_velocity="estimate"``).
     """
 
     vessel: VesselConfig = field(default_factory=VesselConfig)
@@ -125,9 +159,27 @@ class SafetyFilterConfig(Config):
     intersample: IntersampleConfig = field(default_factory=IntersampleConfig)
     range_margin: float | Literal["auto"] = "auto"
     range_margin_k: Positive = 3.0
+    obstacle_speed: NonNegative = 0.0
+    scan_latency: NonNegative = 0.0
+    obstacle_velocity: Literal["bound", "estimate"] = "bound"
+    velocity_error: NonNegative = 0.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        require(
+            self.vessel.obstacle_speed == 0.0,
+            "vessel.obstacle_speed",
+            self.vessel.obstacle_speed,
+            "0: the filter sets the Vessel's from SafetyFilterConfig.obstacle_speed",
+        )
+        moving = self.obstacle_speed > 0.0
+        if moving:
+            require(self.qp.fallback == "max_ascent", "qp.fallback", self.qp.fallback,
+                    "'max_ascent' (the escape) when obstacle_speed > 0: stopping is no "
+                    "refuge from a moving point")  # fmt: skip
+        if self.obstacle_velocity == "estimate":
+            rule = "'bound' unless obstacle_speed > 0 (the estimates are capped by it)"
+            require(moving, "obstacle_velocity", self.obstacle_velocity, rule)
         m = self.range_margin
         if not (isinstance(m, str) and m == "auto"):
             name = "SafetyFilterConfig.range_margin"
@@ -147,13 +199,35 @@ class SafetyFilterConfig(Config):
     def vessel_for(self, env: Any) -> VesselConfig:
         """The Vessel config centred for ``env`` (``center_b``, else its cloud origin)."""
         center = self.center_b if self.center_b is not None else cloud_origin_b(env)
-        return replace(self.vessel, center_b=center)
+        return replace(self.vessel, center_b=center, obstacle_speed=self.obstacle_speed)
 
     def range_margin_for(self, env: Any) -> float:
         """The range margin for ``env``, m (``"auto"``: k times its declared noise std)."""
         if isinstance(self.range_margin, str):  # "auto", the only string allowed
             return self.range_margin_k * range_noise_std(env)
         return self.range_margin
+
+    def motion_margin_for(self, env: Any) -> float:
+        """m, the distance a point covers from the scan to the end of the hold.
+
+        ``obstacle_speed * (control_dt + scan_latency)`` (``control_dt`` from
+        ``intersample.control_dt``, else the env's control period); 0 for a static scene.
+
+        Raises:
+            ConfigError: With ``obstacle_speed > 0`` and no known control period.
+        """
+        if self.obstacle_speed == 0.0:
+            return 0.0
+        dt = self.intersample.control_dt
+        dt = dt if dt is not None else control_period(env)
+        require(dt is not None, "intersample.control_dt", dt,
+                "the hold length (s): the env declares no control period and "
+                "obstacle_speed > 0 needs it")  # fmt: skip
+        return self.obstacle_speed * (float(dt) + self.scan_latency)
+
+    def cloud_margin_for(self, env: Any) -> float:
+        """m, the rays' whole shortening: the range margin plus the motion margin."""
+        return self.range_margin_for(env) + self.motion_margin_for(env)
 
 
 def hold_check_for(
@@ -321,6 +395,23 @@ class SafetyFilterCore:
             )
         self.qp = CBFQP(qp_cfg)
         self._twist = box.shape == (6,)
+        self._moving = cfg.obstacle_speed > 0.0
+        if self._moving:
+            if not isinstance(self.barrier, Vessel):
+                raise ConfigError(
+                    "obstacle_speed > 0 needs the Vessel barrier (its motion_cost), got "
+                    f"{type(self.barrier).__name__}"
+                )
+            if not self._twist:
+                check_escape(cfg.obstacle_speed, qp_cfg.lower, qp_cfg.upper)
+        self._estimate = cfg.obstacle_velocity == "estimate"
+        self._scan_dt = control_period(env) if self._estimate else None
+        if self._estimate and self._scan_dt is None:
+            raise ConfigError("obstacle_velocity='estimate' needs the env's control period")
+        self._previous: tuple[np.ndarray, np.ndarray] | None = None
+        self._point_velocity: np.ndarray | None = None
+        self.escapes = 0
+        """Steps whose robust CBF row was infeasible, so the filter escaped (since built)."""
         # the hold is predicted for planar (vx, vy, wz) commands
         ic = cfg.intersample
         self.hold = (
@@ -331,8 +422,9 @@ class SafetyFilterCore:
         src = cloud_source if cloud_source is not None else cfg.cloud_source
         self._cloud_source = CloudSource(src, cfg.cloud_key, cfg.mask_key)
         self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key)
-        self.range_margin = cfg.range_margin_for(env)
-        """m, how far every point is moved toward the sensor (``config.range_margin``)."""
+        self.range_margin = cfg.cloud_margin_for(env)
+        """m, how far every point is moved toward the sensor (``config.range_margin``
+        plus, among moving points, ``config.motion_margin_for``)."""
         self._ray_origin = cloud_origin_b(env)
         self._velocity: np.ndarray | None = None
         self._cloud: np.ndarray | None = None
@@ -343,10 +435,27 @@ class SafetyFilterCore:
         """Read the cloud, scan health and velocity of a transition (``reset``: a new one)."""
         raw = self._cloud_source(env, obs, info)
         self._cloud = shorten_rays(raw, self._ray_origin, self.range_margin)
+        if self._estimate:
+            self._observe_motion(np.asarray(raw, dtype=np.float64), info, reset)
         self._watchdog.observe(info, reset=reset)
         self._velocity = velocity_from_info(info)
         if reset:
             self.last = None
+
+    def _observe_motion(self, raw: np.ndarray, info: dict[str, Any], reset: bool) -> None:
+        """Estimate the new cloud's point velocities from the previous scan (``"estimate"``).
+
+        The first scan of an episode has none to compare with: its points get the
+        bound alone (no estimate).
+        """
+        pose = pose_from_info(info)
+        previous = None if reset else self._previous
+        self._point_velocity = None
+        if previous is not None:
+            self._point_velocity = estimate_point_velocities(
+                raw, pose, previous[0], previous[1], self._scan_dt, self.config.obstacle_speed
+            )
+        self._previous = (raw, pose)
 
     @property
     def cloud(self) -> np.ndarray | None:
@@ -370,11 +479,19 @@ class SafetyFilterCore:
         u_ref = np.asarray(action, dtype=np.float64)
         if u_ref.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {u_ref.shape}")
-        r = self.barrier(self._cloud)
+        if self._point_velocity is not None:
+            r = self.barrier(self._cloud, point_velocity_b=self._point_velocity,
+                             velocity_error=self.config.velocity_error)  # fmt: skip
+        else:
+            r = self.barrier(self._cloud)
         h, grad = r.h, r.grad_twist if self._twist else r.grad
+        if self._moving:
+            h = robust_row(h, r.motion_cost, self.qp.config.gamma)
         if self.hold is not None:
             h, grad = self.hold.lag_constraint(h, grad, self._velocity, self.qp.config.gamma)
         u, info = self.qp.solve(u_ref, h, grad)
+        escape = self._moving and info.status == "infeasible"
+        self.escapes += escape
         self.last = {
             "h": r.h,
             "h_min": getattr(r, "h_min", r.h),
@@ -386,6 +503,8 @@ class SafetyFilterCore:
             "status": info.status,
             "fallback": info.fallback,
         }
+        if self._moving:
+            self.last.update(escape=escape, motion_cost=r.motion_cost)
         if self.hold is not None:
             u = self._checked_hold(u, r)
         # the watchdog has the last word: a stale or degraded scan overrides the filter

@@ -19,7 +19,9 @@ tensors (``Go2NavVecEnv``, CPU or CUDA) runs each step here:
 ``invalid_action``, ``intervention``, ``u_ref``, ``u_safe``, ``fault`` (int8 codes,
 indices into :data:`~pcbf_gym.wrappers.scan_watchdog.FAULTS`; :func:`~pcbf_gym.wrappers.
 scan_watchdog.fault_names` names them) and, with the check, ``h_hold_min`` and
-``hold_status`` (int8 codes into :data:`~pcbf_gym.cbf.intersample.HOLD_STATUSES`).
+``hold_status`` (int8 codes into :data:`~pcbf_gym.cbf.intersample.HOLD_STATUSES`); among
+moving points (``obstacle_speed > 0``) also ``escape`` (bool: the robust row was
+infeasible, the command is the escape).
 
 ``strict=True`` (the tests' setting) reads the actions on the host and raises a
 ``ValueError`` naming the envs whose actions are not finite or lie outside the action
@@ -159,6 +161,8 @@ class DeviceFilterStep:
             u_safe=applied,
             fault=fault,
         )
+        if self.batch.obstacle_speed > 0.0:
+            safety["escape"] = res.escape.bool()
         return applied, safety
 
     def _raise_on_bad(self, a: torch.Tensor) -> None:

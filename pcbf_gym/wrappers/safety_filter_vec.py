@@ -21,6 +21,9 @@ holds in one vectorised evaluation), ``h_hold_min`` and ``hold_status`` (str). W
 device (:mod:`pcbf_gym.wrappers.safety_filter_device`): ``info["safety"]`` then holds
 tensors there, ``fault`` and ``hold_status`` as int8 codes, and non-finite actions
 become the stop command, flagged in ``invalid_action`` (``strict=True`` raises instead).
+With ``obstacle_speed > 0`` both paths add ``escape`` (``(B,)`` bool: the robust row was
+infeasible and the env's command is the escape; see
+:class:`~pcbf_gym.cbf.BatchFilterResult`).
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from gymnasium import spaces
 
 from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, Vessel
 from pcbf_gym.cbf.intersample_warp import DeviceHoldCheck
+from pcbf_gym.cbf.moving import check_escape
 from pcbf_gym.cbf.warp_interop import array_kind, check_device
 from pcbf_gym.config import coerce, replace
 from pcbf_gym.sensors.point_cloud import shorten_rays
@@ -98,12 +102,21 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         self.hold = hold_check_for(env, cfg.intersample, vessel, *qp_box)
         lag = self.hold.lag_gain if self.hold is not None else 0.0
         self._batch = BatchSafetyFilter(vessel, CBFQP(qp), lag_gain=lag)
+        self._moving = cfg.obstacle_speed > 0.0
+        if cfg.obstacle_velocity == "estimate":
+            raise ValueError(
+                "obstacle_velocity='estimate' runs in the single-env VesselSafetyFilter only; "
+                "the batched filter uses the speed bound ('bound')"
+            )
+        if self._moving:
+            check_escape(cfg.obstacle_speed, *qp_box)
         self._velocity: Any = None
         self._cloud: tuple[Any, Any] | None = None
         self._last: dict[str, Any] | None = None
         self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key, self.num_envs)
-        self.range_margin = cfg.range_margin_for(env)
-        """m, how far every point is moved toward the sensor (``config.range_margin``)."""
+        self.range_margin = cfg.cloud_margin_for(env)
+        """m, how far every point is moved toward the sensor (``config.range_margin``
+        plus, among moving points, ``config.motion_margin_for``)."""
         self._ray_origin = cloud_origin_b(env)
         self._device_step: Any = None
         self._on_device = False
@@ -207,5 +220,7 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         }
         if hold is not None:
             self._last.update(h_hold_min=hold.h_hold_min, hold_status=hold.status)
+        if self._moving:
+            self._last["escape"] = np.array(host_array(res.escape), bool)
         return applied.astype(self.single_action_space.dtype)
 

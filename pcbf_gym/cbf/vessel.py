@@ -154,9 +154,7 @@ class Vessel:
         center_b: tuple[float, float, float] = (0.0, 0.0, 0.0),
         obstacle_speed: float = 0.0,
     ) -> None:
-        self.config = VesselConfig(
-            semi_axes, order, beta, delta, softmin, center_b, obstacle_speed
-        )
+        self.config = VesselConfig(semi_axes, order, beta, delta, softmin, center_b, obstacle_speed)
         one_of("backend", backend, BACKENDS)
         if backend == "numpy" and device != "cpu":
             raise ValueError(f"the numpy backend runs on 'cpu' only, got device={device!r}")

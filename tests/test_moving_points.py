@@ -1,0 +1,286 @@
+"""Points that move: the robust CBF row, its escape, the motion margin and estimates.
+
+The Vessel's ``motion_cost`` is checked against finite differences of ``h`` in the
+points' positions and against a brute-force worst case over sampled point velocities
+(random and adversarial), on both backends; the filter with the bound keeps a closed
+loop among approaching points safe where the static filter does not.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+from pcbf_gym.cbf import CBFQP, BatchSafetyFilter, CBFQPConfig, Vessel, VesselConfig
+from pcbf_gym.cbf.moving import check_escape, escape_speeds, estimate_point_velocities
+from pcbf_gym.cbf.qp import robust_row
+from pcbf_gym.config import ConfigError
+from pcbf_gym.robots.kinematic import arc_step
+from pcbf_gym.utils.frames import to_body, to_world
+from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig, SafetyFilterCore
+
+# a soft softmin: every point weighs in, and finite differences resolve it
+SMOOTH = {"delta": 0.5, "beta": 1.5, "softmin": "sum"}
+BOX = ((-1.0, -1.0, -2.0), (1.0, 1.0, 2.0))
+
+
+def _cloud(rng: np.random.Generator, n: int = 12) -> np.ndarray:
+    """Points 0.6-1.4 m around the robot, near the Vessel centre's height."""
+    ang = rng.uniform(-np.pi, np.pi, n)
+    r = rng.uniform(0.6, 1.4, n)
+    return np.stack((r * np.cos(ang), r * np.sin(ang), rng.uniform(0.0, 0.2, n)), 1)
+
+
+def _unit(x: np.ndarray) -> np.ndarray:
+    """Rows of ``x`` scaled to norm 1 (zero rows stay zero)."""
+    norm = np.linalg.norm(x, axis=1, keepdims=True)
+    return np.divide(x, norm, out=np.zeros_like(x), where=norm > 0.0)
+
+
+def _point_grads(vessel: Vessel, p: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """``dh/dp_i`` of every point by central differences, ``(N, 3)``."""
+    g = np.zeros_like(p)
+    for i in range(len(p)):
+        for k in range(3):
+            hi, lo = p.copy(), p.copy()
+            hi[i, k] += eps
+            lo[i, k] -= eps
+            g[i, k] = (vessel(hi).h - vessel(lo).h) / (2 * eps)
+    return g
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_motion_cost_is_speed_times_the_point_gradient_norms(order):
+    rng = np.random.default_rng(order)
+    vessel = Vessel(order=order, center_b=(0.05, 0.0, 0.1), obstacle_speed=0.7, **SMOOTH)
+    p = _cloud(rng)
+    fd = _point_grads(vessel, p)
+    expected = 0.7 * np.linalg.norm(fd, axis=1).sum()
+    assert vessel(p).motion_cost == pytest.approx(expected, rel=1e-6)
+    assert Vessel(order=order, center_b=(0.05, 0.0, 0.1), **SMOOTH)(p).motion_cost == 0.0
+
+
+def test_no_sampled_velocity_is_worse_than_the_bound_and_the_adversary_attains_it():
+    rng = np.random.default_rng(3)
+    speed = 0.5
+    vessel = Vessel(obstacle_speed=speed, **SMOOTH)
+    p = _cloud(rng)
+    cost = vessel(p).motion_cost
+    grads = _point_grads(vessel, p)
+    eps = 1e-6
+
+    def rate(pdot: np.ndarray) -> float:  # dh/dt of the points' own motion alone
+        return (vessel(p + eps * pdot).h - vessel(p - eps * pdot).h) / (2 * eps)
+
+    for _ in range(200):
+        pdot = speed * _unit(rng.normal(size=p.shape))
+        assert rate(pdot) >= -cost - 1e-7
+    for _ in range(50):  # near the adversary: each point's direction perturbed a little
+        pdot = speed * _unit(-_unit(grads) + 0.2 * rng.normal(size=p.shape))
+        assert rate(pdot) >= -cost - 1e-7
+    adversary = -speed * _unit(grads)
+    assert rate(adversary) == pytest.approx(-cost, rel=1e-6)
+
+
+def test_the_bound_holds_for_world_points_seen_from_a_moving_rotated_robot():
+    """The frames: world points moving at |pdot| <= v, the robot on an arc at yaw psi."""
+    rng = np.random.default_rng(4)
+    speed, pose, u = 0.6, np.array([1.0, -2.0, 0.8]), np.array([0.4, -0.2, 0.9])
+    vessel = Vessel(obstacle_speed=speed, center_b=(0.0, 0.0, 0.1), **SMOOTH)
+    world = to_world(_cloud(rng), pose)
+    r = vessel(to_body(world, pose))
+    eps = 1e-6
+
+    def h_at(t: float, pdot_w: np.ndarray) -> float:
+        return vessel(to_body(world + t * pdot_w, arc_step(pose, u, t))).h
+
+    def rate(pdot_w: np.ndarray) -> float:  # one-sided, second order (arcs run forward)
+        return (4 * h_at(eps, pdot_w) - h_at(2 * eps, pdot_w) - 3 * h_at(0.0, pdot_w)) / (2 * eps)
+
+    assert rate(np.zeros_like(world)) == pytest.approx(r.grad @ u, rel=1e-6)
+    for _ in range(100):
+        d = rng.normal(size=world.shape)
+        d[:, 2] *= 0.0 if _ % 2 else 1.0
+        pdot = speed * _unit(d)
+        assert rate(pdot) >= r.grad @ u - r.motion_cost - 1e-7
+    grads_b = _point_grads(vessel, to_body(world, pose))
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    adversary = -speed * _unit(grads_b) @ rot.T
+    assert rate(adversary) == pytest.approx(r.grad @ u - r.motion_cost, rel=1e-5)
+
+
+@pytest.mark.parametrize("order", [1, 4])
+def test_numpy_and_warp_agree_on_motion_cost_and_the_robust_qp(order):
+    rng = np.random.default_rng(5)
+    b, n = 6, 40
+    pts = np.concatenate([_cloud(rng, n)[None] for _ in range(b)]).astype(np.float32)
+    pts[0] *= 0.4  # inside the Vessel: an infeasible robust row, the escape
+    mask = rng.random((b, n)) > 0.2
+    mask[5] = False  # an empty cloud
+    u_ref = np.tile(np.float32([1.0, 0.3, 1.0]), (b, 1))
+    cfg = {"order": order, "center_b": (0.0, 0.0, 0.1), "obstacle_speed": 0.4}
+    out = {}
+    for backend in ("numpy", "warp"):
+        vessel = Vessel(**cfg, backend=backend)
+        res = vessel.batch(pts, mask)
+        single = [vessel(pts[i][mask[i]]).motion_cost for i in range(b)]
+        filt = BatchSafetyFilter(vessel, CBFQP(lower=BOX[0], upper=BOX[1]))(pts, u_ref, mask)
+        out[backend] = (np.asarray(res.motion_cost, np.float64), np.array(single), filt)
+    cost_np, single_np, f_np = out["numpy"]
+    cost_wp, single_wp, f_wp = out["warp"]
+    assert cost_np[5] == 0.0 and (cost_np[:5] > 0).all()
+    np.testing.assert_allclose(cost_wp, cost_np, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(single_np, cost_np, rtol=1e-10)
+    np.testing.assert_allclose(single_wp, cost_np, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(f_wp.u), f_np.u, rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(np.asarray(f_wp.escape), f_np.escape)
+    assert f_np.escape[0] and not f_np.escape[5]
+
+
+def test_a_zero_bound_is_todays_filter():
+    rng = np.random.default_rng(6)
+    pts = np.concatenate([_cloud(rng, 30)[None] for _ in range(4)]).astype(np.float32)
+    u_ref = np.tile(np.float32([1.0, 0.0, 2.0]), (4, 1))
+    qp = CBFQP(lower=BOX[0], upper=BOX[1])
+    for backend in ("numpy", "warp"):
+        today = BatchSafetyFilter(Vessel(backend=backend), qp)(pts, u_ref)
+        zero = BatchSafetyFilter(Vessel(backend=backend, obstacle_speed=0.0), qp)(pts, u_ref)
+        moving = BatchSafetyFilter(Vessel(backend=backend, obstacle_speed=0.3), qp)(pts, u_ref)
+        for field in ("h", "h_min", "grad", "index"):  # the Vessel ignores the bound
+            a, b = getattr(today.vessel, field), getattr(moving.vessel, field)
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        np.testing.assert_array_equal(np.asarray(today.u), np.asarray(zero.u))
+        assert not np.asarray(zero.escape).any()
+        assert not np.array_equal(np.asarray(today.u), np.asarray(moving.u))
+    assert robust_row(0.25, 0.0, 2.0) == 0.25
+
+
+def test_escape_is_the_box_action_with_the_best_worst_case_rate():
+    """Infeasible robust row: the escape beats every other action in the box, and stop."""
+    rng = np.random.default_rng(7)
+    vessel = Vessel(obstacle_speed=0.9, center_b=(0.0, 0.0, 0.1))
+    p = np.array([[0.6, 0.0, 0.1], [0.6, 0.12, 0.1]])  # ahead, inside the margin
+    r = vessel(p)
+    slow = ((-0.5, -1.0, -2.0), BOX[1])  # backs away at 0.5 m/s at most: slower than 0.9
+    qp = CBFQP(lower=slow[0], upper=slow[1])
+    h_row = robust_row(r.h, r.motion_cost, qp.config.gamma)
+    u, info = qp.solve(np.array([1.0, 0.0, 0.0]), h_row, r.grad)
+    assert info.status == "infeasible"
+    worst = r.grad @ u - r.motion_cost  # the worst-case dh/dt of the escape
+    samples = rng.uniform(slow[0], slow[1], (2000, 3))
+    assert worst >= (samples @ r.grad - r.motion_cost).max() - 1e-12
+    assert worst > -r.motion_cost  # better than stopping (u = 0)
+    assert worst > r.grad @ np.array([1.0, 0.0, 0.0]) - r.motion_cost
+
+
+def test_bad_bounds_raise_and_a_fast_obstacle_warns_with_the_figures():
+    for bad in (-0.1, math.inf, math.nan, "1"):
+        with pytest.raises((ValueError, TypeError), match="obstacle_speed"):
+            VesselConfig(obstacle_speed=bad)
+        with pytest.raises((ValueError, ConfigError), match="obstacle_speed"):
+            SafetyFilterConfig(obstacle_speed=bad)
+    with pytest.raises(ConfigError, match="max_ascent"):
+        SafetyFilterConfig(obstacle_speed=0.5, qp=CBFQPConfig(fallback="zero"))
+    with pytest.raises(ConfigError, match="vessel.obstacle_speed"):
+        SafetyFilterConfig(vessel=VesselConfig(obstacle_speed=0.5))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_escape(0.5, (-0.5, -0.5, -1.0), (1.0, 0.5, 1.0))  # fast enough everywhere
+    with pytest.warns(UserWarning, match=r"backward 0.5.*some directions.*backward"):
+        check_escape(0.8, (-0.5, -0.5, -1.0), (1.0, 1.0, 1.0))
+    with pytest.warns(UserWarning, match="any direction"):
+        check_escape(2.0, (-1.0, -1.0, -1.0), (1.0, 1.0, 1.0))
+    s = escape_speeds((-0.5, -0.3, -1.0), (1.0, 0.4, 1.0))
+    assert (s["slowest"], s["fastest"]) == (0.3, pytest.approx(math.hypot(1.0, 0.4)))
+
+
+class _ToyEnv:
+    """What the filter core reads of an env: the action box and declared attributes."""
+
+    def __init__(self, dt: float) -> None:
+        self.action_space = spaces.Box(np.float32(BOX[0]), np.float32(BOX[1]))
+        self.dt = dt
+        self.cloud_origin_b = (0.0, 0.0, 0.0)
+        self.unwrapped = self
+
+
+def _closed_loop(
+    speed_bound: float, estimate: bool = False, wall_speed: float = 0.5, steps: int = 40
+) -> dict:
+    """A wall of points closing in on a robot that drives at it; true h over the holds.
+
+    The robot (exact arcs of the kinematic model) is asked for 1 m/s forward; the wall,
+    1.5 m ahead, moves toward it at ``wall_speed`` (within the bound). ``h`` of the true
+    cloud is checked at 20 sub-times of every hold.
+    """
+    dt, sub = 0.1, 20
+    env = _ToyEnv(dt)
+    cfg = SafetyFilterConfig(
+        center_b=(0.0, 0.0, 0.0), obstacle_speed=speed_bound, range_margin=0.0,
+        obstacle_velocity="estimate" if estimate else "bound",
+        velocity_error=0.1, timing=False,
+    )  # fmt: skip
+    core = SafetyFilterCore(env, cfg, cloud_source=lambda e, o, i: i["points_b"])
+    wall = np.linspace(-1.0, 1.0, 21)
+    world = np.stack((np.full(21, 1.5), wall, np.zeros(21)), 1)
+    vel = np.tile([-wall_speed, 0.0, 0.0], (21, 1))
+    pose = np.zeros(3)
+    truth = Vessel()
+    def info(t: float) -> dict:  # a fresh scan every step (the watchdog reads its stamp)
+        return {"points_b": to_body(world, pose), "pose": pose, "scan_time": t, "sim_time": t}
+
+    core.observe(env, None, info(0.0), reset=True)
+    h_min, costs, escapes = math.inf, [], 0
+    for step in range(steps):
+        u = core.filter(np.array([1.0, 0.0, 0.0]))
+        costs.append(core.last.get("motion_cost", 0.0))
+        escapes += bool(core.last.get("escape", False))
+        for k in range(1, sub + 1):
+            t = k * dt / sub
+            h = truth(to_body(world + t * vel, arc_step(pose, u, t))).h
+            h_min = min(h_min, h)
+        pose = arc_step(pose, u, dt)
+        world = world + dt * vel
+        core.observe(env, None, info((step + 1) * dt))
+    return {"h_min": h_min, "cost": float(np.mean(costs)), "escapes": escapes, "core": core,
+            "x": pose[0]}  # fmt: skip
+
+
+def test_closed_loop_among_approaching_points_stays_safe_only_with_the_bound():
+    static = _closed_loop(0.0)
+    robust = _closed_loop(0.5)
+    assert static["h_min"] < -0.1, static["h_min"]  # the static filter is run over
+    assert robust["h_min"] >= -1e-3, robust["h_min"]
+    assert robust["core"].escapes == robust["escapes"]
+
+
+def test_estimated_velocities_are_less_conservative_and_still_safe():
+    """A wall at 0.2 m/s under a 0.5 m/s bound: the estimate charges for 0.2 (+ error)."""
+    bound = _closed_loop(0.5, wall_speed=0.2)
+    est = _closed_loop(0.5, estimate=True, wall_speed=0.2)
+    assert bound["h_min"] >= -1e-3 and est["h_min"] >= -1e-3, (bound["h_min"], est["h_min"])
+    assert est["cost"] < 0.8 * bound["cost"], (est["cost"], bound["cost"])
+    assert est["h_min"] < bound["h_min"] - 0.05  # it lets the robot closer
+
+
+def test_velocity_estimates_remove_the_robots_motion():
+    rng = np.random.default_rng(8)
+    world = rng.uniform(-3, 3, (50, 3))
+    v_w = rng.uniform(-0.3, 0.3, (50, 3))
+    pose0, pose1, dt = np.array([0.0, 0.0, 0.3]), np.array([0.08, 0.02, 0.45]), 0.1
+    now = world + dt * v_w
+    est = estimate_point_velocities(to_body(now, pose1), pose1, to_body(world, pose0), pose0,
+                                    dt, 1.0)  # fmt: skip
+    c, s = math.cos(pose1[2]), math.sin(pose1[2])
+    v_b = np.stack((c * v_w[:, 0] + s * v_w[:, 1], c * v_w[:, 1] - s * v_w[:, 0], v_w[:, 2]), 1)
+    np.testing.assert_allclose(est, v_b, atol=1e-9)
+    capped = estimate_point_velocities(to_body(now, pose1), pose1, to_body(world, pose0), pose0,
+                                       dt, 0.1)  # fmt: skip
+    assert np.linalg.norm(capped, axis=1).max() <= 0.1 + 1e-12
+    with pytest.raises(ValueError, match="dt"):
+        estimate_point_velocities(now, pose1, world, pose0, 0.0, 1.0)

@@ -284,3 +284,27 @@ def test_velocity_estimates_remove_the_robots_motion():
     assert np.linalg.norm(capped, axis=1).max() <= 0.1 + 1e-12
     with pytest.raises(ValueError, match="dt"):
         estimate_point_velocities(now, pose1, world, pose0, 0.0, 1.0)
+
+
+def test_device_path_with_a_bound_makes_no_host_round_trip():
+    import torch
+
+    from pcbf_gym.utils.host_sync import forbid_host_sync
+    from pcbf_gym.vector import Go2NavVecEnv
+    from pcbf_gym.wrappers import VesselSafetyFilterVec
+
+    env = Go2NavVecEnv(4, rng="device", world={"id_range": (0, 4)}, lidar={"n_rays": 128},
+                       observation={"mode": "cloud"}, max_episode_steps=20)  # fmt: skip
+    env = VesselSafetyFilterVec(env, backend="warp", cloud_source="obs", cloud_key="points",
+                                obstacle_speed=0.3)  # fmt: skip
+    assert env.range_margin == pytest.approx(0.3 * 0.1)
+    env.reset(seed=0)
+    assert env.on_device
+    env.step(torch.zeros((4, 3)))  # builds the buffers and their cached views
+    ahead = torch.tensor([[1.0, 0.0, 2.0]]).expand(4, 3)
+    for _ in range(12):
+        with forbid_host_sync():
+            _, _, _, _, info = env.step(ahead)
+        assert info["safety"]["escape"].dtype == torch.bool
+        assert bool(torch.isfinite(info["safety"]["u_safe"]).all())
+    env.close()

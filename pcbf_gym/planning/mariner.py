@@ -48,7 +48,16 @@ from numpy.typing import NDArray
 import pcbf_gym.planning.mariner_math as mariner_math
 from pcbf_gym.planning.mariner_math import DISTRIBUTIONS
 from pcbf_gym.planning.mariner_types import MarinerBatchResult, MarinerResult, raise_nonfinite
-from pcbf_gym.utils.checks import boolean, in_range, integer, is_real, one_of, positive, require
+from pcbf_gym.utils.checks import (
+    boolean,
+    in_range,
+    integer,
+    is_real,
+    nonnegative,
+    one_of,
+    positive,
+    require,
+)
 
 if TYPE_CHECKING:
     from pcbf_gym.planning.mariner_warp import WarpMariner
@@ -75,6 +84,14 @@ class MarinerConfig:
             ``dist(i, n) -> yaw`` (rad), or ``"custom"`` (set by ``Mariner(angles=...)``).
         s_min: Smallest scale of a valid needle, >= 0.
         s_max: Largest scale (an unobstructed needle), > 0 and >= ``s_min``.
+        obstacle_speed: m/s, a bound on how fast any world point may move (0: a static
+            scene, today's needles). Each needle is then checked against where its
+            points can be when the robot gets there: a point at needle-frame ``x'`` is
+            reached after ``x' / preview_speed`` and may have come ``obstacle_speed``
+            times that closer, in any planar direction (``mariner_math.pair_inflate``),
+            so the needles stop short of gaps that are closing.
+        preview_speed: m/s, the speed the robot travels a needle at (the performance
+            controller's top speed, 1 m/s by default); must exceed ``obstacle_speed``.
     """
 
     needle_axes: tuple[float, float, float] = (0.8, 0.1, 0.2)
@@ -83,6 +100,8 @@ class MarinerConfig:
     distribution: str | Callable[[int, int], float] = "paper"
     s_min: float = 0.5
     s_max: float = 2.0
+    obstacle_speed: float = 0.0
+    preview_speed: float = 1.0
 
     def __post_init__(self) -> None:
         axes = self.needle_axes
@@ -99,6 +118,18 @@ class MarinerConfig:
         s_max = positive("s_max", self.s_max)
         object.__setattr__(self, "s_max", s_max)
         object.__setattr__(self, "s_min", in_range("s_min", self.s_min, 0.0, s_max))
+        speed = nonnegative("obstacle_speed", self.obstacle_speed)
+        object.__setattr__(self, "obstacle_speed", speed)
+        preview = positive("preview_speed", self.preview_speed)
+        object.__setattr__(self, "preview_speed", preview)
+        require(speed < preview, "obstacle_speed", speed,
+                f"below preview_speed={preview:g} m/s: a point as fast as the robot can "
+                "close every needle")  # fmt: skip
+
+    @property
+    def inflation(self) -> float:
+        """``kappa = obstacle_speed / preview_speed`` in ``[0, 1)`` (``pair_inflate``)."""
+        return self.obstacle_speed / self.preview_speed
 
 
 def _resolve_angles(
@@ -260,7 +291,9 @@ class Mariner:
             p32 = np.ascontiguousarray(p, dtype=np.float32)
             if not math.isfinite(p32.ravel().dot(self._ones_of(p32.size))):
                 raise_nonfinite(p)  # (else: float32 overflow, pruned like any far point)
-            scales = mariner_math.needle_scales(p32, nd, c.needle_axes, c.order, c.s_max)
+            scales = mariner_math.needle_scales(
+                p32, nd, c.needle_axes, c.order, c.s_max, c.inflation
+            )
         valid = scales >= c.s_min
         tips = mariner_math.needle_tips(scales, nd.dirs, c.needle_axes[0])
         index = int(mariner_math.choose_needle(tips, valid, t[:2]))
@@ -311,7 +344,7 @@ class Mariner:
         c, nd = self.config, self.needles
         a = c.needle_axes[0]
         scales = mariner_math.needle_scales_batch(
-            p, m, nd, c.needle_axes, c.order, c.s_max, dtype=np.float32
+            p, m, nd, c.needle_axes, c.order, c.s_max, dtype=np.float32, kappa=c.inflation
         )
         valid = scales >= c.s_min
         tips = mariner_math.needle_tips(scales, nd.dirs, a)

@@ -60,13 +60,36 @@ def point_weight(z: float, b: float, c: float, order: int) -> float:
 
 
 @wp.func
-def pair_scale(xp: float, yp: float, w: float, a: float, b: float, order: int, s_best: float):
+def pair_inflate(xp: float, yp: float, kappa: float) -> wp.vec2:
+    """``((1 - kappa) x', max(0, |y'| - kappa x'))`` (``mariner_math.pair_inflate``)."""
+    reach = kappa * xp
+    return wp.vec2(xp - reach, wp.max(wp.abs(yp) - reach, 0.0))
+
+
+@wp.func
+def pair_scale(
+    xp_in: float,
+    yp_in: float,
+    w: float,
+    a: float,
+    b: float,
+    order: int,
+    s_best: float,
+    kappa: float,
+):
     """``min(s_best, s_ij)`` from a pair's needle-frame ``x'``, ``y'`` and its point's ``w``.
 
     The scaled form of ``mariner_math``: ``mu = w - |y'|^d = b^d m^d`` and
     ``s_ij = x' b / (a (b + mu^(1/d)))`` where ``x' > 0`` and ``mu > 0``. Since
-    ``m <= 1``, ``s_ij >= x' / (2 a)``, so ``x' >= 2 a s_best`` is skipped first.
+    ``m <= 1``, ``s_ij >= x' / (2 a)``, so ``x' >= 2 a s_best`` is skipped first. With
+    ``kappa > 0`` the pair is first moved as its point may move (:func:`pair_inflate`).
     """
+    xp = xp_in
+    yp = yp_in
+    if kappa > 0.0:
+        q = pair_inflate(xp_in, yp_in, kappa)
+        xp = q[0]
+        yp = q[1]
     if xp <= 0.0 or xp >= 2.0 * a * s_best:
         return s_best
     mu = w - int_pow(wp.abs(yp), order)
@@ -77,12 +100,19 @@ def pair_scale(xp: float, yp: float, w: float, a: float, b: float, order: int, s
 
 @wp.func
 def needle_pair_scale(
-    p: wp.vec3, u: wp.vec2, a: float, b: float, c: float, order: int, s_best: float
+    p: wp.vec3,
+    u: wp.vec2,
+    a: float,
+    b: float,
+    c: float,
+    order: int,
+    s_best: float,
+    kappa: float,
 ) -> float:
     """``min(s_best, s_ij)`` for body-frame point ``p`` and the needle along ``u = (cos, sin)``."""
     xp = u[0] * p[0] + u[1] * p[1]
     yp = u[0] * p[1] - u[1] * p[0]
-    return pair_scale(xp, yp, point_weight(p[2], b, c, order), a, b, order, s_best)
+    return pair_scale(xp, yp, point_weight(p[2], b, c, order), a, b, order, s_best, kappa)
 
 
 @wp.func
@@ -112,6 +142,7 @@ def needle_scales_tiled_kernel(
     c: float,
     order: int,
     s_max: float,
+    kappa: float,
     scales_out: wp.array2d(dtype=float),
     bad_out: wp.array(dtype=int),
 ):
@@ -134,7 +165,7 @@ def needle_scales_tiled_kernel(
             if i == 0:
                 if point_is_finite(p) == 0:
                     bad = 1
-            s = needle_pair_scale(p, u, a, b, c, order, s)
+            s = needle_pair_scale(p, u, a, b, c, order, s, kappa)
     s_min_all = wp.tile_min(wp.tile(s))[0]
     bad_any = wp.tile_max(wp.tile(bad))[0]
     if t == 0 and active:
@@ -206,7 +237,8 @@ class Window:
     ``[-3 pi, 3 pi)``; ``first_in_bin[g]`` is its first entry at or after azimuth
     ``-2 pi + g * bin_width``. ``margin`` widens every window (rad); points at
     ``r >= prune_radius`` (m) are skipped; ``a``, ``b``, ``c``, ``order`` are the
-    needles' semi-axes (m) and order.
+    needles' semi-axes (m) and order; ``kappa`` the obstacle speed over the preview
+    speed (``mariner_math.pair_inflate``; it widens each window by ``kappa`` in sine).
     """
 
     ext_angle: wp.array(dtype=float)
@@ -220,6 +252,7 @@ class Window:
     b: float
     c: float
     order: int
+    kappa: float
 
 
 @wp.func
@@ -236,7 +269,7 @@ def window_point(p: wp.vec3, e: int, win: Window, scales_out: wp.array2d(dtype=f
     if r < win.prune_radius and w > 0.0:
         half = float(0.5 * wp.pi)
         if r > 0.0:
-            sigma = int_root(w, order) / r
+            sigma = int_root(w, order) / r + win.kappa
             if sigma < 1.0:
                 half = wp.min(half, asin_upper(sigma))
         half = half + win.margin + FAST_ATAN2_TOL
@@ -250,7 +283,8 @@ def window_point(p: wp.vec3, e: int, win: Window, scales_out: wp.array2d(dtype=f
             s_old = scales_out[e, i]
             u = win.ext_dir[k]
             xp = u[0] * p[0] + u[1] * p[1]
-            s = pair_scale(xp, u[0] * p[1] - u[1] * p[0], w, win.a, win.b, order, s_old)
+            yp = u[0] * p[1] - u[1] * p[0]
+            s = pair_scale(xp, yp, w, win.a, win.b, order, s_old, win.kappa)
             if s < s_old:
                 wp.atomic_min(scales_out, e, i, s)
             k += 1

@@ -24,6 +24,16 @@ where the point does not constrain the needle); its denominator is ``>= b > 0``,
 pair divides by zero or takes the root of a negative number. The needle's scale is
 ``s_i = min(s_max, (b / a) min_j t_ij)``.
 
+**Points that move** (``kappa = v / v_p``: the obstacle speed bound over the speed
+the robot previews a needle at). The robot reaches a point's needle-frame ``x'`` after
+``x' / v_p``; by then the point may have moved ``kappa x'`` in any direction, so the
+pair is evaluated at the corner of that ball that constrains the needle most (the
+scale only falls as ``x'`` and ``|y'|`` do): ``x' -> (1 - kappa) x'`` and
+``|y'| -> max(0, |y'| - kappa x')`` (:func:`pair_inflate`): the needle's clearance grows
+by ``v t`` along it, ``t`` the preview time. It widens the angular window
+(``|sin| < w^(1/d) / r + kappa``) and the pruning radius (:func:`prune_radius`).
+``kappa = 0`` leaves every formula as it was.
+
 **Points as complex numbers.** ``x + i y`` times ``exp(-i theta)`` is ``x' + i y'``, so
 the rotation of every (needle, point) pair is one complex product.
 
@@ -80,6 +90,7 @@ __all__ = [
     "needle_scales_batch",
     "needle_scales_dense",
     "needle_tips",
+    "pair_inflate",
     "pair_lateral",
     "pair_ratio",
     "pair_scale_ratio",
@@ -152,6 +163,17 @@ def point_weights(z: NDArray[np.float64], b: float, c: float, order: int) -> NDA
     return np.subtract(b**order, w, out=w)
 
 
+def pair_inflate(xp: NDArray[np.floating], yp: NDArray[np.floating], kappa: float):
+    """``((1 - kappa) x', max(0, |y'| - kappa x'))``: a pair as its moving point may be.
+
+    The corner of the ball of radius ``kappa x'`` around the point that constrains the
+    needle most (module docstring, points that move); ``mariner_kernels.pair_inflate``
+    is the Warp statement. Pairs with ``x' <= 0`` stay non-constraining.
+    """
+    reach = kappa * xp
+    return xp - reach, np.maximum(np.abs(yp) - reach, 0.0)
+
+
 def pair_lateral(yp: NDArray[np.floating], w: NDArray[np.floating], order: int) -> NDArray:
     """``mu = w - |y'|^d = b^d m^d`` per pair (``w`` broadcast against ``yp``)."""
     return np.subtract(w, _abs_pow(yp, order))
@@ -178,6 +200,7 @@ def pair_scale_ratio(
     w: NDArray[np.floating],
     b: float,
     order: int,
+    kappa: float = 0.0,
 ) -> NDArray[np.floating]:
     """``t = x' / (b + mu^(1/d)) = (a / b) s_ij`` per (needle, point) pair.
 
@@ -190,11 +213,14 @@ def pair_scale_ratio(
         w: :func:`point_weights` of the pairs' points (broadcast against ``yp``).
         b: Needle half width ``b_n`` (m).
         order: Needle order ``d``.
+        kappa: Obstacle speed over preview speed, in ``[0, 1)`` (:func:`pair_inflate`).
 
     Returns:
         ``t`` (m, positive) where the point constrains the needle (``x' > 0`` and
         ``m^d > 0``, i.e. ``mu > 0``), ``+inf`` elsewhere.
     """
+    if kappa:
+        xp, yp = pair_inflate(xp, yp, kappa)
     mu = pair_lateral(yp, w, order)
     valid = pair_valid(xp, mu)
     np.maximum(mu, 0.0, out=mu)  # the root of the (masked-out) rest stays real
@@ -274,13 +300,16 @@ class NeedleSet:
         return int(self.angles.size)
 
 
-def prune_radius(a: float, b: float, s_max: float) -> float:
+def prune_radius(a: float, b: float, s_max: float, kappa: float = 0.0) -> float:
     """Points with ``r >=`` this cannot shorten a needle (module docstring).
 
-    The 1e-6 relative margin covers float32 rounding of ``r``; keeping a point that
-    cannot matter is harmless.
+    A constraining pair has ``(1 - kappa) x' < 2 a s_max`` and ``|y'| < b + kappa x'``,
+    so ``r < sqrt(X^2 + (b + kappa X)^2)`` with ``X = 2 a s_max / (1 - kappa)``. The
+    1e-6 relative margin covers float32 rounding of ``r``; keeping a point that cannot
+    matter is harmless.
     """
-    return math.sqrt((2.0 * a * s_max) ** 2 + b * b) * (1.0 + 1e-6)
+    reach = 2.0 * a * s_max / (1.0 - kappa)
+    return math.sqrt(reach**2 + (b + kappa * reach) ** 2) * (1.0 + 1e-6)
 
 
 def _ratio_init(a: float, b: float, s_max: float, size: int, dtype: Any) -> NDArray:
@@ -302,6 +331,7 @@ def _window_min(
     order: int,
     slot_offset: NDArray[np.intp] | None,
     t_out: NDArray[np.floating],
+    kappa: float = 0.0,
 ) -> None:
     """Min of :func:`pair_ratio` over constraining pairs per needle slot, into ``t_out``.
 
@@ -317,8 +347,10 @@ def _window_min(
             batch), or None.
         t_out: Flat accumulator (same precision as ``w``), ``3n`` unrolled needle slots
             per env, holding the running minima.
+        kappa: Obstacle speed over preview speed (:func:`pair_inflate`).
     """
-    half = math.asin(b / r_min) if r_min > b else 0.5 * math.pi
+    sigma = b / r_min + kappa if r_min > 0.0 else 1.0
+    half = math.asin(sigma) if sigma < 1.0 else 0.5 * math.pi
     half += WINDOW_MARGIN
     k = int(needles.span.searchsorted(2.0 * half + BIN_WIDTH + WINDOW_MARGIN, side="right"))
     k = min(k, needles.n)
@@ -330,11 +362,14 @@ def _window_min(
     table = needles.rot_ext32 if zc.dtype == np.complex64 else needles.rot_ext
     rotated = table.take(slots)
     rotated *= zc
-    mu = pair_lateral(rotated.imag, w, order)
-    sel = np.flatnonzero(pair_valid(rotated.real, mu))
+    xp, yp = rotated.real, rotated.imag
+    if kappa:
+        xp, yp = pair_inflate(xp, yp, kappa)
+    mu = pair_lateral(yp, w, order)
+    sel = np.flatnonzero(pair_valid(xp, mu))
     if sel.size == 0:
         return
-    t = pair_ratio(rotated.take(sel).real, mu.take(sel), b, order)
+    t = pair_ratio(xp.take(sel), mu.take(sel), b, order)
     if slot_offset is not None:
         slots += slot_offset
     np.minimum.at(t_out, slots.take(sel), t)
@@ -363,14 +398,20 @@ def _scales(t_min: NDArray[np.floating], a: float, b: float, s_max: float) -> ND
 
 
 def _prune(
-    points: NDArray[np.floating], a: float, b: float, c: float, order: int, s_max: float
+    points: NDArray[np.floating],
+    a: float,
+    b: float,
+    c: float,
+    order: int,
+    s_max: float,
+    kappa: float = 0.0,
 ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """``(zc, w, keep, r)`` of an ``(M, 3)`` C-contiguous cloud (module docstring, pruning)."""
     cplx = np.complex64 if points.dtype == np.float32 else np.complex128
     zc = points[:, :2].view(cplx)[:, 0]
     r = np.abs(zc)
     w = point_weights(points[:, 2], b, c, order)
-    keep = r < prune_radius(a, b, s_max)
+    keep = r < prune_radius(a, b, s_max, kappa)
     keep &= w > 0.0
     return zc, w, keep, r
 
@@ -381,6 +422,7 @@ def needle_scales(
     axes: tuple[float, float, float],
     order: int,
     s_max: float,
+    kappa: float = 0.0,
 ) -> NDArray[np.float64]:
     """Needle scales ``s_i`` of one cloud (windowed fast path).
 
@@ -391,18 +433,19 @@ def needle_scales(
         axes: ``(a, b, c)`` needle semi-axes, m.
         order: Needle order ``d``.
         s_max: Largest scale.
+        kappa: Obstacle speed over preview speed, in ``[0, 1)`` (:func:`pair_inflate`).
 
     Returns:
         ``(n,)`` float64 scales in ``(0, s_max]`` (exactly ``s_max`` where nothing
         constrains).
     """
     a, b, c = axes
-    zc, w, keep, r = _prune(points, a, b, c, order, s_max)
+    zc, w, keep, r = _prune(points, a, b, c, order, s_max, kappa)
     idx = np.flatnonzero(keep)
     t_ext = _ratio_init(a, b, s_max, 3 * needles.n, w.dtype)
     if idx.size:
         r_min = float(r.take(idx).min())
-        _window_min(zc.take(idx), w.take(idx), r_min, needles, b, order, None, t_ext)
+        _window_min(zc.take(idx), w.take(idx), r_min, needles, b, order, None, t_ext, kappa)
     return _scales(_fold(t_ext, needles), a, b, s_max)
 
 
@@ -414,6 +457,7 @@ def needle_scales_batch(
     order: int,
     s_max: float,
     dtype: Any = np.float64,
+    kappa: float = 0.0,
 ) -> NDArray[np.float64]:
     """Needle scales of ``B`` masked clouds with the same per-pair functions.
 
@@ -426,6 +470,7 @@ def needle_scales_batch(
         order: Needle order ``d``.
         s_max: Largest scale.
         dtype: ``np.float64`` or ``np.float32`` arithmetic.
+        kappa: Obstacle speed over preview speed, in ``[0, 1)`` (:func:`pair_inflate`).
 
     Returns:
         ``(B, n)`` float64 scales.
@@ -440,7 +485,7 @@ def needle_scales_batch(
     for start in range(0, bsz * n_pts, step):
         chunk = np.ascontiguousarray(flat[start : start + step], dtype=dtype)
         with np.errstate(invalid="ignore", over="ignore"):  # garbage in masked-out slots
-            zc, w, keep, r = _prune(chunk, a, b, c, order, s_max)
+            zc, w, keep, r = _prune(chunk, a, b, c, order, s_max, kappa)
         if valid is not None:
             keep &= valid[start : start + step]
         idx = np.flatnonzero(keep)
@@ -448,7 +493,8 @@ def needle_scales_batch(
             continue
         r_min = float(r.take(idx).min())
         env = (idx + start) // n_pts
-        _window_min(zc.take(idx), w.take(idx), r_min, needles, b, order, env * n3, t_ext)
+        offset = env * n3
+        _window_min(zc.take(idx), w.take(idx), r_min, needles, b, order, offset, t_ext, kappa)
     return _scales(_fold(t_ext.reshape(bsz, n3), needles), a, b, s_max)
 
 
@@ -458,6 +504,7 @@ def needle_scales_dense(
     axes: tuple[float, float, float],
     order: int,
     s_max: float,
+    kappa: float = 0.0,
 ) -> NDArray[np.float64]:
     """Needle scales by the plain ``(n, N)`` formulation (every needle vs every point).
 
@@ -467,6 +514,7 @@ def needle_scales_dense(
         axes: ``(a, b, c)`` needle semi-axes, m.
         order: Needle order ``d``.
         s_max: Largest scale.
+        kappa: Obstacle speed over preview speed, in ``[0, 1)`` (:func:`pair_inflate`).
 
     Returns:
         ``(n,)`` float64 scales.
@@ -477,7 +525,7 @@ def needle_scales_dense(
     cs, sn = np.cos(th)[:, None], np.sin(th)[:, None]
     x, y = p[:, 0], p[:, 1]
     w = point_weights(p[:, 2], b, c, order)
-    t = pair_scale_ratio(cs * x + sn * y, cs * y - sn * x, w, b, order)
+    t = pair_scale_ratio(cs * x + sn * y, cs * y - sn * x, w, b, order, kappa)
     t_min = t.min(axis=1, initial=_ratio_init(a, b, s_max, 1, np.float64)[0])
     return _scales(t_min, a, b, s_max)
 

@@ -151,7 +151,8 @@ class WarpMariner:
         win.bin_width, win.margin = mariner_math.BIN_WIDTH, mariner_math.WINDOW_MARGIN
         a, win.b, win.c = config.needle_axes
         win.a, win.order = a, config.order
-        win.prune_radius = mariner_math.prune_radius(a, win.b, config.s_max)
+        win.kappa = config.inflation
+        win.prune_radius = mariner_math.prune_radius(a, win.b, config.s_max, win.kappa)
         self.window = win
         self._buffers: SizeCache[WarpMarinerBuffers] = SizeCache(
             lambda key: WarpMarinerBuffers.allocate(*key, self._n, self.device),
@@ -296,7 +297,7 @@ class WarpMariner:
         tiled = wp.launch_tiled(
             K.needle_scales_tiled_kernel,
             dim=[b, self._n],
-            inputs=[cloud, *rows, self.dirs, a, bn, cn, c.order, c.s_max],
+            inputs=[cloud, *rows, self.dirs, a, bn, cn, c.order, c.s_max, c.inflation],
             outputs=[scales, bad],
             block_dim=self._block_dim,
             device=self.device,

@@ -29,3 +29,7 @@ fault:                         # scan watchdog: a stale or degraded scan
   control_dt: null             # s; null: the env's (env.unwrapped.dt / config.control_dt)
 range_margin: auto             # m, rays shortened toward the sensor; auto: k * env's range_noise_std
 range_margin_k: 3.0            # k of auto (a Gaussian range reads > 3 std too long on 0.13 % of rays)
+obstacle_speed: 0.0            # m/s, bound on any world point's speed (0: static scene)
+scan_latency: 0.0              # s, scan age when its command starts (motion margin)
+obstacle_velocity: bound       # bound | estimate (single-env filter: scan-to-scan estimates)
+velocity_error: 0.0            # m/s, bound on an estimate's error (estimate)

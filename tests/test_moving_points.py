@@ -308,3 +308,71 @@ def test_device_path_with_a_bound_makes_no_host_round_trip():
         assert info["safety"]["escape"].dtype == torch.bool
         assert bool(torch.isfinite(info["safety"]["u_safe"]).all())
     env.close()
+
+
+# ---------------------------------------------------------------- Mariner
+def _gap_cloud() -> np.ndarray:
+    """Two walls 1.5 m ahead with a 0.5 m gap straight ahead, at the needles' height."""
+    y = np.concatenate((np.linspace(0.25, 1.5, 30), -np.linspace(0.25, 1.5, 30)))
+    return np.stack((np.full(60, 1.5), y, np.zeros(60)), 1)
+
+
+@pytest.mark.parametrize("order", [2, 4])
+def test_inflated_needles_agree_across_paths(order):
+    from pcbf_gym.planning import Mariner
+    from pcbf_gym.planning import mariner_math as mm
+
+    rng = np.random.default_rng(9)
+    pts = np.concatenate((rng.uniform(-3, 3, (300, 2)), rng.uniform(-0.1, 0.2, (300, 1))), 1)
+    target = np.array([5.0, 0.0, 0.0])
+    ref = Mariner(order=order, obstacle_speed=0.3)
+    c = ref.config
+    dense = mm.needle_scales_dense(pts, ref.angles, c.needle_axes, order, c.s_max, c.inflation)
+    static = mm.needle_scales_dense(pts, ref.angles, c.needle_axes, order, c.s_max)
+    assert (dense <= static).all() and (dense < static).any()
+    batch = ref.batch(pts[None].astype(np.float32), target[None])
+    np.testing.assert_allclose(np.asarray(batch.scales)[0], dense, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(ref(pts.astype(np.float32), target).scales, dense, atol=1e-5)
+    for kernel in ("window", "tiled"):
+        m = Mariner(order=order, obstacle_speed=0.3, backend="warp", warp_kernel=kernel)
+        np.testing.assert_allclose(m(pts.astype(np.float32), target).scales, dense, atol=1e-5)
+    zero = Mariner(order=order, obstacle_speed=0.0)(pts.astype(np.float32), target).scales
+    np.testing.assert_array_equal(zero, Mariner(order=order)(pts.astype(np.float32), target).scales)
+
+
+def test_inflated_needle_is_no_longer_than_any_sampled_motion():
+    """Brute force: every point moved anywhere within ``kappa x'`` (planar) of itself."""
+    from pcbf_gym.planning import Mariner
+    from pcbf_gym.planning import mariner_math as mm
+
+    rng = np.random.default_rng(10)
+    m = Mariner(obstacle_speed=0.4, preview_speed=1.0)
+    c = m.config
+    pts = np.concatenate((rng.uniform(-2.5, 2.5, (40, 2)), rng.uniform(0.0, 0.15, (40, 1))), 1)
+    inflated = mm.needle_scales_dense(pts, m.angles, c.needle_axes, c.order, c.s_max, 0.4)
+    for i in rng.choice(len(m.angles), 12, replace=False):
+        th = m.angles[i : i + 1]
+        xp = np.maximum(pts[:, 0] * math.cos(th[0]) + pts[:, 1] * math.sin(th[0]), 0.0)
+        worst = math.inf
+        for _ in range(300):
+            d = rng.normal(size=(len(pts), 2))
+            d *= (rng.random((len(pts), 1)) ** 0.5) / np.linalg.norm(d, axis=1, keepdims=True)
+            moved = pts.copy()
+            moved[:, :2] += 0.4 * xp[:, None] * d
+            worst = min(worst, mm.needle_scales_dense(moved, th, c.needle_axes, c.order,
+                                                      c.s_max)[0])  # fmt: skip
+        assert inflated[i] <= worst + 1e-9
+
+
+def test_mariner_stops_short_of_a_closing_gap():
+    from pcbf_gym.planning import Mariner
+
+    target = np.array([4.0, 0.0, 0.0])
+    static = Mariner()(_gap_cloud(), target)
+    moving = Mariner(obstacle_speed=0.3)(_gap_cloud(), target)
+    assert np.linalg.norm(static.subgoal_b) > 3.0  # static: straight through the gap
+    assert np.linalg.norm(moving.subgoal_b) < 1.5 - 0.25  # before the gap: it may close
+    with pytest.raises(ValueError, match="preview_speed"):
+        Mariner(obstacle_speed=1.0)
+    with pytest.raises(ValueError, match="obstacle_speed"):
+        Mariner(obstacle_speed=-0.1)

@@ -9,7 +9,7 @@ from conftest import BAD_BACKEND_ARGS, assert_rejects_bad_clouds
 from pcbf_gym.config import ConfigError, from_dict
 from pcbf_gym.planning import Mariner, MarinerConfig
 from pcbf_gym.planning import mariner_math as mm
-from pcbf_gym.planning.mariner_reference import mariner_reference
+from pcbf_gym.planning.mariner_reference import mariner_reference, needle_scales_dense
 from pcbf_gym.planning.mariner_warp import KERNELS
 from pcbf_gym.utils.frames import wrap_angle
 
@@ -80,7 +80,7 @@ def test_scales_match_brute_force(rng, order):
         assert (expected < S_MAX).sum() > 5, "the cloud must shorten some needles"
         exact = mm.needle_scales(np.ascontiguousarray(p), needles, AXES, order, S_MAX)
         np.testing.assert_allclose(exact, expected, rtol=1e-12, atol=1e-14)
-        dense = mm.needle_scales_dense(p, mariner.angles, AXES, order, S_MAX)
+        dense = needle_scales_dense(p, mariner.angles, AXES, order, S_MAX)
         np.testing.assert_allclose(dense, expected, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(mariner(p, (1.0, 0.0)).scales, expected, **F32)
 

@@ -186,7 +186,7 @@ def test_bad_bounds_raise_and_a_fast_obstacle_warns_with_the_figures():
             SafetyFilterConfig(obstacle_speed=bad)
     with pytest.raises(ConfigError, match="max_ascent"):
         SafetyFilterConfig(obstacle_speed=0.5, qp=CBFQPConfig(fallback="zero"))
-    with pytest.raises(ConfigError, match="vessel.obstacle_speed"):
+    with pytest.raises(ConfigError, match=r"vessel\.obstacle_speed"):
         SafetyFilterConfig(vessel=VesselConfig(obstacle_speed=0.5))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -320,15 +320,15 @@ def _gap_cloud() -> np.ndarray:
 @pytest.mark.parametrize("order", [2, 4])
 def test_inflated_needles_agree_across_paths(order):
     from pcbf_gym.planning import Mariner
-    from pcbf_gym.planning import mariner_math as mm
+    from pcbf_gym.planning.mariner_reference import needle_scales_dense
 
     rng = np.random.default_rng(9)
     pts = np.concatenate((rng.uniform(-3, 3, (300, 2)), rng.uniform(-0.1, 0.2, (300, 1))), 1)
     target = np.array([5.0, 0.0, 0.0])
     ref = Mariner(order=order, obstacle_speed=0.3)
     c = ref.config
-    dense = mm.needle_scales_dense(pts, ref.angles, c.needle_axes, order, c.s_max, c.inflation)
-    static = mm.needle_scales_dense(pts, ref.angles, c.needle_axes, order, c.s_max)
+    dense = needle_scales_dense(pts, ref.angles, c.needle_axes, order, c.s_max, c.inflation)
+    static = needle_scales_dense(pts, ref.angles, c.needle_axes, order, c.s_max)
     assert (dense <= static).all() and (dense < static).any()
     batch = ref.batch(pts[None].astype(np.float32), target[None])
     np.testing.assert_allclose(np.asarray(batch.scales)[0], dense, rtol=1e-5, atol=1e-6)
@@ -343,13 +343,13 @@ def test_inflated_needles_agree_across_paths(order):
 def test_inflated_needle_is_no_longer_than_any_sampled_motion():
     """Brute force: every point moved anywhere within ``kappa x'`` (planar) of itself."""
     from pcbf_gym.planning import Mariner
-    from pcbf_gym.planning import mariner_math as mm
+    from pcbf_gym.planning.mariner_reference import needle_scales_dense
 
     rng = np.random.default_rng(10)
     m = Mariner(obstacle_speed=0.4, preview_speed=1.0)
     c = m.config
     pts = np.concatenate((rng.uniform(-2.5, 2.5, (40, 2)), rng.uniform(0.0, 0.15, (40, 1))), 1)
-    inflated = mm.needle_scales_dense(pts, m.angles, c.needle_axes, c.order, c.s_max, 0.4)
+    inflated = needle_scales_dense(pts, m.angles, c.needle_axes, c.order, c.s_max, 0.4)
     for i in rng.choice(len(m.angles), 12, replace=False):
         th = m.angles[i : i + 1]
         xp = np.maximum(pts[:, 0] * math.cos(th[0]) + pts[:, 1] * math.sin(th[0]), 0.0)
@@ -359,7 +359,7 @@ def test_inflated_needle_is_no_longer_than_any_sampled_motion():
             d *= (rng.random((len(pts), 1)) ** 0.5) / np.linalg.norm(d, axis=1, keepdims=True)
             moved = pts.copy()
             moved[:, :2] += 0.4 * xp[:, None] * d
-            worst = min(worst, mm.needle_scales_dense(moved, th, c.needle_axes, c.order,
+            worst = min(worst, needle_scales_dense(moved, th, c.needle_axes, c.order,
                                                       c.s_max)[0])  # fmt: skip
         assert inflated[i] <= worst + 1e-9
 

@@ -24,15 +24,7 @@ where the point does not constrain the needle); its denominator is ``>= b > 0``,
 pair divides by zero or takes the root of a negative number. The needle's scale is
 ``s_i = min(s_max, (b / a) min_j t_ij)``.
 
-**Points that move** (``kappa = v / v_p``: the obstacle speed bound over the speed
-the robot previews a needle at). The robot reaches a point's needle-frame ``x'`` after
-``x' / v_p``; by then the point may have moved ``kappa x'`` in any direction, so the
-pair is evaluated at the corner of that ball that constrains the needle most (the
-scale only falls as ``x'`` and ``|y'|`` do): ``x' -> (1 - kappa) x'`` and
-``|y'| -> max(0, |y'| - kappa x')`` (:func:`pair_inflate`): the needle's clearance grows
-by ``v t`` along it, ``t`` the preview time. It widens the angular window
-(``|sin| < w^(1/d) / r + kappa``) and the pruning radius (:func:`prune_radius`).
-``kappa = 0`` leaves every formula as it was.
+**Points that move** (``kappa > 0``): see :mod:`pcbf_gym.planning.mariner_motion`.
 
 **Points as complex numbers.** ``x + i y`` times ``exp(-i theta)`` is ``x' + i y'``, so
 the rotation of every (needle, point) pair is one complex product.
@@ -61,8 +53,9 @@ brute-force result up to rounding; float32 (the Mariner numpy backend's choice, 
 faster per operation) has relative errors ~1e-7, up to ~1e-5 for pairs whose point sits
 at the needle's lateral edge (``m`` near 0, where ``s_ij`` jumps).
 
-:func:`needle_scales_dense` is the plain ``(n, N)`` formulation (every needle against
-every point), a cross-check of the windowed path.
+:func:`~pcbf_gym.planning.mariner_reference.needle_scales_dense` is the plain
+``(n, N)`` formulation (every needle against every point), a cross-check of the
+windowed path.
 """
 
 from __future__ import annotations
@@ -74,6 +67,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pcbf_gym.planning.mariner_motion import pair_inflate
 from pcbf_gym.utils.frames import wrap_angle
 
 __all__ = [
@@ -88,9 +82,7 @@ __all__ = [
     "needle_angles",
     "needle_scales",
     "needle_scales_batch",
-    "needle_scales_dense",
     "needle_tips",
-    "pair_inflate",
     "pair_lateral",
     "pair_ratio",
     "pair_scale_ratio",
@@ -161,17 +153,6 @@ def point_weights(z: NDArray[np.float64], b: float, c: float, order: int) -> NDA
     w = _abs_pow(z, order)
     w *= (b / c) ** order
     return np.subtract(b**order, w, out=w)
-
-
-def pair_inflate(xp: NDArray[np.floating], yp: NDArray[np.floating], kappa: float):
-    """``((1 - kappa) x', max(0, |y'| - kappa x'))``: a pair as its moving point may be.
-
-    The corner of the ball of radius ``kappa x'`` around the point that constrains the
-    needle most (module docstring, points that move); ``mariner_kernels.pair_inflate``
-    is the Warp statement. Pairs with ``x' <= 0`` stay non-constraining.
-    """
-    reach = kappa * xp
-    return xp - reach, np.maximum(np.abs(yp) - reach, 0.0)
 
 
 def pair_lateral(yp: NDArray[np.floating], w: NDArray[np.floating], order: int) -> NDArray:
@@ -496,38 +477,6 @@ def needle_scales_batch(
         offset = env * n3
         _window_min(zc.take(idx), w.take(idx), r_min, needles, b, order, offset, t_ext, kappa)
     return _scales(_fold(t_ext.reshape(bsz, n3), needles), a, b, s_max)
-
-
-def needle_scales_dense(
-    points: NDArray[np.floating],
-    angles: NDArray[np.floating],
-    axes: tuple[float, float, float],
-    order: int,
-    s_max: float,
-    kappa: float = 0.0,
-) -> NDArray[np.float64]:
-    """Needle scales by the plain ``(n, N)`` formulation (every needle vs every point).
-
-    Args:
-        points: ``(N, 3)`` m, body frame, finite.
-        angles: ``(n,)`` yaws, rad.
-        axes: ``(a, b, c)`` needle semi-axes, m.
-        order: Needle order ``d``.
-        s_max: Largest scale.
-        kappa: Obstacle speed over preview speed, in ``[0, 1)`` (:func:`pair_inflate`).
-
-    Returns:
-        ``(n,)`` float64 scales.
-    """
-    a, b, c = axes
-    p = np.asarray(points, dtype=np.float64)
-    th = np.asarray(angles, dtype=np.float64)
-    cs, sn = np.cos(th)[:, None], np.sin(th)[:, None]
-    x, y = p[:, 0], p[:, 1]
-    w = point_weights(p[:, 2], b, c, order)
-    t = pair_scale_ratio(cs * x + sn * y, cs * y - sn * x, w, b, order, kappa)
-    t_min = t.min(axis=1, initial=_ratio_init(a, b, s_max, 1, np.float64)[0])
-    return _scales(t_min, a, b, s_max)
 
 
 def needle_tips(scales: NDArray[np.float64], dirs: NDArray[np.float64], a: float):

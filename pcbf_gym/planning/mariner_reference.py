@@ -3,7 +3,9 @@
 A direct transcription of the paper's needle rule in the authors' style: a Python loop over the
 needles, each rotating the whole cloud into its frame with numpy, no pruning and no
 shared work between needles. ``scripts/bench_planner.py`` reports speed as a ratio to
-it; the tests check it against a pure-Python double loop.
+it; the tests check it against a pure-Python double loop. :func:`needle_scales_dense`
+is the plain ``(n, N)`` formulation with the library's per-pair functions (every needle
+against every point), a cross-check of the windowed path.
 """
 
 from __future__ import annotations
@@ -11,7 +13,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["mariner_reference"]
+from pcbf_gym.planning.mariner_math import pair_scale_ratio, point_weights
+
+__all__ = ["mariner_reference", "needle_scales_dense"]
 
 
 def mariner_reference(
@@ -60,3 +64,36 @@ def mariner_reference(
     if not np.isfinite(dist[index]):
         return scales, -1, None
     return scales, index, tips[index]
+
+
+def needle_scales_dense(
+    points: NDArray[np.floating],
+    angles: NDArray[np.floating],
+    axes: tuple[float, float, float],
+    order: int,
+    s_max: float,
+    kappa: float = 0.0,
+) -> NDArray[np.float64]:
+    """Needle scales by the plain ``(n, N)`` formulation (every needle vs every point).
+
+    Args:
+        points: ``(N, 3)`` m, body frame, finite.
+        angles: ``(n,)`` yaws, rad.
+        axes: ``(a, b, c)`` needle semi-axes, m.
+        order: Needle order ``d``.
+        s_max: Largest scale.
+        kappa: Obstacle speed over preview speed, in ``[0, 1)`` (:func:`pair_inflate`).
+
+    Returns:
+        ``(n,)`` float64 scales.
+    """
+    a, b, c = axes
+    p = np.asarray(points, dtype=np.float64)
+    th = np.asarray(angles, dtype=np.float64)
+    cs, sn = np.cos(th)[:, None], np.sin(th)[:, None]
+    x, y = p[:, 0], p[:, 1]
+    w = point_weights(p[:, 2], b, c, order)
+    t = pair_scale_ratio(cs * x + sn * y, cs * y - sn * x, w, b, order, kappa)
+    # the scale of a needle that no point constrains is s_max exactly
+    t_min = t.min(axis=1, initial=np.inf)
+    return np.minimum((b / a) * t_min, s_max)

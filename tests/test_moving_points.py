@@ -202,8 +202,8 @@ def test_bad_bounds_raise_and_a_fast_obstacle_warns_with_the_figures():
 class _ToyEnv:
     """What the filter core reads of an env: the action box and declared attributes."""
 
-    def __init__(self, dt: float) -> None:
-        self.action_space = spaces.Box(np.float32(BOX[0]), np.float32(BOX[1]))
+    def __init__(self, dt: float, box: tuple = BOX) -> None:
+        self.action_space = spaces.Box(np.float32(box[0]), np.float32(box[1]))
         self.dt = dt
         self.cloud_origin_b = (0.0, 0.0, 0.0)
         self.unwrapped = self
@@ -249,6 +249,24 @@ def _closed_loop(
         core.observe(env, None, info((step + 1) * dt))
     return {"h_min": h_min, "cost": float(np.mean(costs)), "escapes": escapes, "core": core,
             "x": pose[0]}  # fmt: skip
+
+
+def test_the_filter_escapes_instead_of_stopping_and_counts_it():
+    slow = ((-0.5, -1.0, -2.0), BOX[1])
+    cfg = SafetyFilterConfig(center_b=(0.0, 0.0, 0.0), obstacle_speed=0.9, range_margin=0.0,
+                             timing=False)  # fmt: skip
+    with pytest.warns(UserWarning, match="backward 0.5"):
+        core = SafetyFilterCore(_ToyEnv(0.1, slow), cfg, cloud_source=lambda e, o, i: i["p"])
+    points = {"p": np.array([[0.62, 0.0, 0.0], [0.62, 0.1, 0.0]]), "scan_time": 0.0,
+              "sim_time": 0.0}  # fmt: skip
+    core.observe(None, None, points, reset=True)
+    u = core.filter(np.array([1.0, 0.0, 0.0]))
+    assert core.last["escape"] and core.last["fallback"] and core.escapes == 1
+    assert u[0] == pytest.approx(-0.5)  # backs away as fast as it can
+    free = dict(points, p=np.array([[3.0, 0.0, 0.0]]))
+    core.observe(None, None, free)
+    core.filter(np.array([1.0, 0.0, 0.0]))
+    assert not core.last["escape"] and core.escapes == 1
 
 
 def test_closed_loop_among_approaching_points_stays_safe_only_with_the_bound():

@@ -394,3 +394,38 @@ def test_mariner_stops_short_of_a_closing_gap():
         Mariner(obstacle_speed=1.0)
     with pytest.raises(ValueError, match="obstacle_speed"):
         Mariner(obstacle_speed=-0.1)
+
+
+def test_closed_loop_against_adversarial_pursuers():
+    """Points that move straight down their own barrier at the bound, re-aimed 10x a hold."""
+    dt, sub, speed = 0.1, 10, 0.5
+    ia = 1.0 / np.square(np.array(VesselConfig().semi_axes))
+
+    def run(bound: float) -> float:
+        env = _ToyEnv(dt)
+        cfg = SafetyFilterConfig(center_b=(0.0, 0.0, 0.0), obstacle_speed=bound,
+                                 range_margin=0.0, timing=False)  # fmt: skip
+        core = SafetyFilterCore(env, cfg, cloud_source=lambda e, o, i: i["points_b"])
+        ang = np.random.default_rng(11).uniform(-1.0, 1.0, 5)
+        world = np.stack((1.6 * np.cos(ang), 1.6 * np.sin(ang), np.zeros(5)), 1)
+        pose, truth, h_min = np.zeros(3), Vessel(), math.inf
+
+        def info(t: float) -> dict:
+            return {"points_b": to_body(world, pose), "scan_time": t, "sim_time": t}
+
+        core.observe(env, None, info(0.0), reset=True)
+        for step in range(40):
+            u = core.filter(np.array([1.0, 0.0, 0.0]))
+            for _ in range(sub):
+                g_b = 2.0 * ia * to_body(world, pose)  # the growth gradient, body frame
+                c, s = math.cos(pose[2]), math.sin(pose[2])
+                g_w = np.stack((c * g_b[:, 0] - s * g_b[:, 1], s * g_b[:, 0] + c * g_b[:, 1],
+                                np.zeros(len(g_b))), 1)  # fmt: skip
+                world = world - (dt / sub) * speed * _unit(g_w)
+                pose = arc_step(pose, u, dt / sub)
+                h_min = min(h_min, truth(to_body(world, pose)).h)
+            core.observe(env, None, info((step + 1) * dt))
+        return h_min
+
+    assert run(0.0) < -0.5
+    assert run(speed) >= -1e-3

@@ -429,3 +429,27 @@ def test_closed_loop_against_adversarial_pursuers():
 
     assert run(0.0) < -0.5
     assert run(speed) >= -1e-3
+
+
+def test_batched_estimates_equal_the_single_cloud_ones():
+    rng = np.random.default_rng(12)
+    b, n = 5, 30
+    pts = np.concatenate([_cloud(rng, n)[None] for _ in range(b)])
+    vel = rng.uniform(-0.4, 0.4, (b, n, 3))
+    mask = rng.random((b, n)) > 0.2
+    vessel = Vessel(obstacle_speed=0.5, center_b=(0.0, 0.0, 0.1))
+    res = vessel.batch(pts, mask, point_velocity_b=vel, velocity_error=0.1)
+    single = [vessel(pts[i][mask[i]], point_velocity_b=vel[i][mask[i]], velocity_error=0.1)
+              for i in range(b)]  # fmt: skip
+    np.testing.assert_allclose(res.motion_cost, [r.motion_cost for r in single], rtol=1e-9)
+    bound = vessel.batch(pts, mask).motion_cost
+    assert (res.motion_cost <= bound + 1e-12).all() and (res.motion_cost < bound).any()
+    qp = CBFQP(lower=BOX[0], upper=BOX[1])
+    u_ref = np.tile([1.0, 0.0, 1.0], (b, 1))
+    out = BatchSafetyFilter(vessel, qp)(pts, u_ref, mask, point_velocity_b=vel,
+                                        velocity_error=0.1)  # fmt: skip
+    for i, r in enumerate(single):
+        u, _ = qp.solve(u_ref[i], robust_row(r.h, r.motion_cost, 2.0), r.grad)
+        np.testing.assert_allclose(out.u[i], u, atol=1e-9)
+    with pytest.raises(ValueError, match="numpy backend"):
+        Vessel(backend="warp").batch(pts.astype(np.float32), mask, point_velocity_b=vel)

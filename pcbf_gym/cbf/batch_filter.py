@@ -110,6 +110,8 @@ class BatchSafetyFilter:
         *,
         velocity: Any | None = None,
         validate: bool | None = None,
+        point_velocity_b: Any | None = None,
+        velocity_error: float = 0.0,
     ) -> BatchFilterResult:
         """Filter ``B`` reference actions.
 
@@ -124,6 +126,10 @@ class BatchSafetyFilter:
             validate: See :meth:`Vessel.batch`. With False (the default for device
                 arrays) nothing is read back to the host; non-finite values become a
                 flagged fallback.
+            point_velocity_b: ``(B, N, 3)`` m/s, finite (any value in masked-out slots),
+                estimates of each point's own velocity (:meth:`Vessel.batch`; the numpy
+                backend): the row is then the robust one; None: the speed bound alone.
+            velocity_error: m/s, bound on each estimate's error.
 
         Returns:
             A :class:`BatchFilterResult`.
@@ -137,19 +143,24 @@ class BatchSafetyFilter:
         lagged = velocity if self.lag_gain > 0.0 else None
         warp_runtime = self.vessel.runtime
         if warp_runtime is None:
-            res = self.vessel.batch(points_b, mask, validate=validate)
+            res = self.vessel.batch(points_b, mask, validate=validate,
+                                    point_velocity_b=point_velocity_b,
+                                    velocity_error=velocity_error)  # fmt: skip
             h, grad = res.h, res.grad
             if lagged is not None:
                 v = np.asarray(lagged, dtype=np.float64)
                 if v.shape != np.shape(grad):
                     raise ValueError(f"velocity must have shape {np.shape(grad)}, got {v.shape}")
                 h, grad = lag_row(h, grad, v, self.lag_gain, self.qp.config.gamma)
-            if self.obstacle_speed > 0.0:
+            moving = self.obstacle_speed > 0.0 or point_velocity_b is not None
+            if moving:
                 h = robust_row(h, res.motion_cost, self.qp.config.gamma)
             u, active, fallback = self.qp.solve_batch(u_ref, h, grad)
             escape = np.asarray(fallback, bool) & np.isfinite(np.asarray(h, np.float64))
-            escape &= self.obstacle_speed > 0.0
+            escape &= moving
             return BatchFilterResult(u, active, fallback, res, escape)
+        if point_velocity_b is not None:
+            raise ValueError("point_velocity_b is supported on the numpy backend only")
         from pcbf_gym.cbf.vessel_warp import raise_on_nonfinite
         from pcbf_gym.cbf.warp_interop import launch_stream
 

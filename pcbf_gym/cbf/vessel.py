@@ -239,17 +239,7 @@ class Vessel:
                 softmin bound ``beta - 1 > delta ln N`` fails (``softmin="mean"``);
                 on velocity estimates that do not fit the cloud.
         """
-        velocity = None
-        if point_velocity_b is not None:
-            if self._warp is not None:
-                raise ValueError("point_velocity_b is supported on the numpy backend only")
-            velocity = np.asarray(point_velocity_b, dtype=np.float64)
-            if velocity.shape != np.shape(points_b) or not np.isfinite(velocity).all():
-                raise ValueError(
-                    f"point_velocity_b must be finite with the cloud's shape "
-                    f"{np.shape(points_b)}, got {velocity.shape}"
-                )
-            velocity_error = nonnegative("velocity_error", velocity_error)
+        velocity, velocity_error = self._velocities(points_b, point_velocity_b, velocity_error)
         if self._warp is not None:
             return self._warp.single(points_b, self.check_count)
         p = np.asarray(points_b, dtype=np.float64)
@@ -289,6 +279,22 @@ class Vessel:
             cost = float(per_point.dot(w)) / float(s)
         return VesselResult(h, h_min, twist_to_u(twist), twist, j, n, cost)
 
+    def _velocities(
+        self, points_b: Any, point_velocity_b: Any | None, velocity_error: float
+    ) -> tuple[NDArray[np.float64] | None, float]:
+        """Checked velocity estimates (float64, the cloud's shape) and their error bound."""
+        if point_velocity_b is None:
+            return None, 0.0
+        if self._warp is not None:
+            raise ValueError("point_velocity_b is supported on the numpy backend only")
+        velocity = np.asarray(point_velocity_b, dtype=np.float64)
+        if velocity.shape != np.shape(points_b) or not np.isfinite(velocity).all():
+            raise ValueError(
+                f"point_velocity_b must be finite with the cloud's shape "
+                f"{np.shape(points_b)}, got {velocity.shape}"
+            )
+        return velocity, nonnegative("velocity_error", velocity_error)
+
     def _pulled_in(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
         """``p`` with its far points moved in (``vessel_math.pull_in``); raises on NaN/inf."""
         if not np.isfinite(p).all():
@@ -314,7 +320,13 @@ class Vessel:
 
     # ------------------------------------------------------------------ batches
     def batch(
-        self, points_b: Any, mask: Any | None = None, *, validate: bool | None = None
+        self,
+        points_b: Any,
+        mask: Any | None = None,
+        *,
+        validate: bool | None = None,
+        point_velocity_b: Any | None = None,
+        velocity_error: float = 0.0,
     ) -> VesselBatchResult:
         """Evaluate the Vessel on ``B`` clouds of ``N`` slots each.
 
@@ -326,16 +338,22 @@ class Vessel:
             validate: Raise ``ValueError`` on non-finite valid points. Default: True
                 for numpy input; for device arrays the default False avoids a host
                 round-trip and reports them in ``status`` instead.
+            point_velocity_b: ``(B, N, 3)`` m/s, finite (any value in masked-out slots),
+                estimates of each point's own velocity (see :meth:`__call__`), or None.
+                Numpy backend.
+            velocity_error: m/s, bound on each estimate's error (``>= 0``).
 
         Returns:
             A :class:`VesselBatchResult` in the input's array kind.
         """
         if validate is not None:
             boolean("validate", validate)
+        velocity, velocity_error = self._velocities(points_b, point_velocity_b, velocity_error)
         if self._warp is not None:
             return self._warp.batch(points_b, mask, validate, self.check_count)
         p, m = _host_batch(points_b, mask)
-        return _numpy_batch(p, m, self._inv_axes_sq, self.config, self.check_count)
+        motion = None if velocity is None else (velocity, velocity_error)
+        return _numpy_batch(p, m, self._inv_axes_sq, self.config, self.check_count, motion)
 
 
 def _host_batch(points_b: Any, mask: Any | None) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
@@ -358,6 +376,7 @@ def _numpy_batch(
     inv_axes_sq: NDArray[np.float64],
     c: VesselConfig,
     check_count: Any,
+    motion: tuple[NDArray[np.float64], float] | None = None,
 ) -> VesselBatchResult:
     if p.shape[1] == 0:  # no slots: one masked-out slot per env gives the empty results
         p, m = np.zeros((len(p), 1, 3)), np.zeros((len(p), 1), dtype=bool)
@@ -390,8 +409,9 @@ def _numpy_batch(
     index = np.where(nonempty, index, -1)
     status = np.where(nonempty, 0, 1).astype(np.int32)
     cost = np.zeros(len(p))
-    if c.obstacle_speed > 0.0:
+    if c.obstacle_speed > 0.0 or motion is not None:
         g = vessel_math.grad_alpha(p, inv_axes_sq, c.order)
-        per_point = vessel_math.point_motion_cost(g, c.obstacle_speed)
+        v, error = (None, 0.0) if motion is None else motion
+        per_point = vessel_math.point_motion_cost(g, c.obstacle_speed, v, error)
         cost = np.where(nonempty, (per_point * w).sum(axis=1) / safe_s, 0.0)
     return VesselBatchResult(h, h_min, twist_to_u(twist), twist, index, counts, status, cost)

@@ -83,6 +83,7 @@ def test_a_command_crossing_the_margin_is_tightened_to_it():
     r = vessel(_wall(x)[0])
     res = check.secure(_wall(x), [[1.0, 0.0, 0.0]], [h0], grad=r.grad[None])
     assert res.status[0] == "tightened" and res.h_hold_min[0] >= 0.05
+
     # The limit speed: h(dt) = margin exactly, v* = (x - a sqrt(beta + margin - dlnN)) / dt;
     # the projection's row, linearised at u where h is convex in the speed, lands inside
     # (here 3 % slower): the first projection that passes is applied

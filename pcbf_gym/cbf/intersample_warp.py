@@ -6,8 +6,9 @@ step. :class:`DeviceHoldCheck` runs the whole of ``HoldCheck.secure`` on the Ves
 device instead, in one launch of
 :func:`~pcbf_gym.cbf.intersample_kernels.secure_kernel` (one thread block per env: the
 pass test, the projection onto the linearised sub-time rows, the push along ``Lg h``,
-the retreat with its escapes, the keep-u and fallback rules; the module docstring of :mod:`pcbf_gym.cbf.intersample_kernels` says
-why one block per env and why that is correct on CUDA).
+the retreat with its escapes, the keep-u and fallback rules; the module docstring of
+:mod:`pcbf_gym.cbf.intersample_kernels` says why one block per env and why that is
+correct on CUDA).
 
 Two ways in, by the kind of ``commands``:
 

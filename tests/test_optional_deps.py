@@ -34,6 +34,8 @@ BLOCKED = (
     "casadi",
     "sklearn",
     "mujoco_warp",
+    "cyclonedds",
+    "rosbags",
 )
 BLOCKER = f"""
 import sys
@@ -58,7 +60,15 @@ obs, info = env.reset(seed=0)
 for _ in range(3):
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
 print("stepped", np.isfinite(info["safety"]["h"]), sorted(obs))
-for name in ("pcbf_gym.rl", "agents.sb3", "pcbf_gym.locomotion.ppo"):
+from pcbf_gym.deploy.core import FilterCore
+from pcbf_gym.deploy.node import FilterNode
+_, status = FilterCore(frame_id="").step(np.array([[3.0, 0, 0]]), 0.0, (0.5, 0, 0), 0.0)
+print(f"FilterCore | {status.code}")
+try:
+    FilterNode()
+except ImportError as err:
+    print(f"FilterNode | {err}")
+for name in ("pcbf_gym.rl", "agents.sb3", "pcbf_gym.locomotion.ppo", "pcbf_gym.deploy.messages"):
     try:
         importlib.import_module(name)
     except ImportError as err:
@@ -98,7 +108,13 @@ def test_core_runs_without_any_extra_and_names_the_missing_ones():
         "agents.sb3",
         "pcbf_gym.locomotion.ppo",
         "GlobalPlanner",
+        "FilterCore",
+        "FilterNode",
+        "pcbf_gym.deploy.messages",
     }
+    assert errors["FilterCore"] == "clear"
+    for name in ("FilterNode", "pcbf_gym.deploy.messages"):
+        assert "needs Cyclone DDS's Python binding: pip install 'pcbf-gym[deploy]'" in errors[name]
     assert re.match(r"pcbf_gym\.rl needs (PyTorch|Stable-Baselines3): ", errors["pcbf_gym.rl"])
     assert "pip install 'pcbf-gym[rl]'" in errors["pcbf_gym.rl"]
     assert "pip install 'pcbf-gym[rl]'" in errors["agents.sb3"]
@@ -129,6 +145,7 @@ def test_extras_hold_what_their_modules_need():
     assert {"torch", "stable-baselines3", "tensorboard"} <= _names(extras["rl"])
     assert _names(extras["planning"]) == {"ompl"}
     assert _names(extras["viz"]) == {"matplotlib", "imageio", "moviepy"}
+    assert _names(extras["deploy"]) == {"cyclonedds", "rosbags"}
     assert {"torch", "mujoco-warp"} <= _names(extras["locomotion"])
     assert set(EXTRAS) <= extras.keys()
     dev = next(r for r in extras["dev"] if r.startswith("pcbf-gym["))

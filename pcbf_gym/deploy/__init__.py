@@ -5,10 +5,28 @@
 - :mod:`pcbf_gym.deploy.config`: :class:`CoreConfig`, :class:`NodeConfig` (YAML).
 - :mod:`pcbf_gym.deploy.pointcloud2`: ``sensor_msgs/PointCloud2`` buffers to points.
 - :mod:`pcbf_gym.deploy.messages` and :mod:`pcbf_gym.deploy.node`: the CycloneDDS node
-  (``pcbf-filter-node``), with the ``deploy`` extra; imported only when used.
+  (``pcbf-filter-node``), with the ``deploy`` extra.
+
+The names below load on first use, so that a DDS process that needs only the messages
+and the codec (a LiDAR replayer, say) does not import the filter.
 """
 
-from pcbf_gym.deploy.config import CoreConfig, NodeConfig
-from pcbf_gym.deploy.core import CoreStatus, FilterCore
+from __future__ import annotations
+
+import importlib
+from typing import Any
 
 __all__ = ["CoreConfig", "CoreStatus", "FilterCore", "NodeConfig"]
+
+_HOMES = {
+    "CoreConfig": "pcbf_gym.deploy.config",
+    "NodeConfig": "pcbf_gym.deploy.config",
+    "CoreStatus": "pcbf_gym.deploy.core",
+    "FilterCore": "pcbf_gym.deploy.core",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _HOMES:
+        return getattr(importlib.import_module(_HOMES[name]), name)
+    raise AttributeError(f"module 'pcbf_gym.deploy' has no attribute {name!r}")

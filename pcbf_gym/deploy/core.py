@@ -302,6 +302,21 @@ class FilterCore:
         self._command, self._command_time, self._command_fault = u, now, ""
         self._command_version += 1
 
+    def deadline(self) -> float:
+        """S on the node's clock when a timeout stops the robot if nothing new arrives.
+
+        The earlier of the latest scan's stamp plus ``stale_periods * scan_period`` and the
+        latest command's arrival plus ``command_timeout``; ``inf`` when neither is
+        pending. A node that wakes just after it stops the robot on time, not at its next
+        tick.
+        """
+        t = math.inf
+        if self._cloud_b is not None and not self._scan_fault:
+            t = self._stamp + self.config.stale_after
+        if self._command is not None and not self._command_fault:
+            t = min(t, self._command_time + self.config.command_timeout)
+        return t
+
     # ------------------------------------------------------------------ the step
     def step(
         self,

@@ -10,6 +10,8 @@ needs only what it imports at module level; everything else is an extra of the
   ``RecordVideo``);
 - ``locomotion``: PyTorch and MuJoCo Warp (training the legged Go2's policy);
 - ``baselines``: CasADi, scikit-learn (the comparison's baseline A);
+- ``deploy``: Cyclone DDS's Python binding (:mod:`pcbf_gym.deploy.node`, the
+  ``pcbf-filter-node`` command) and rosbags (its tests' CDR reference);
 - ``rsl-rl``: rsl_rl and its TensorDict, plus ``rl`` (:mod:`pcbf_gym.rl.rsl_vec`,
   ``agents.rsl``, ``scripts/train_rsl.py``).
 
@@ -34,7 +36,17 @@ from pcbf_gym.utils.checks import one_of, require
 __all__ = ["EXTRAS", "missing_extra", "require_extra"]
 
 #: The extras of the ``pcbf-gym`` distribution.
-EXTRAS = ("rl", "planning", "viz", "locomotion", "baselines", "distributed", "docs", "rsl-rl")
+EXTRAS = (
+    "rl",
+    "planning",
+    "viz",
+    "locomotion",
+    "baselines",
+    "distributed",
+    "docs",
+    "rsl-rl",
+    "deploy",
+)
 
 # Top-level import names as their projects call themselves.
 _PROJECTS = {
@@ -51,6 +63,8 @@ _PROJECTS = {
     "ray": "Ray",
     "rsl_rl": "rsl_rl",
     "tensordict": "TensorDict",
+    "cyclonedds": "Cyclone DDS's Python binding",
+    "rosbags": "rosbags",
 }
 
 

@@ -33,26 +33,12 @@ from cyclonedds.util import duration  # noqa: E402
 import pcbf_gym  # noqa: E402, F401
 from pcbf_gym.deploy import messages as m  # noqa: E402
 from pcbf_gym.deploy.config import QosConfig  # noqa: E402
-from pcbf_gym.deploy.node import _Dds, _qos  # noqa: E402
+from pcbf_gym.deploy.node import _Dds, _qos, loopback_config  # noqa: E402
 from pcbf_gym.deploy.pointcloud2 import decode_xyz, encode_xyz  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ACTORS = ROOT / "tests" / "deploy_actors.py"
-LOOPBACK_XML = """<?xml version="1.0" encoding="UTF-8" ?>
-<CycloneDDS xmlns="https://cdds.io/config">
-  <Domain Id="any">
-    <General>
-      <Interfaces><NetworkInterface name="lo"/></Interfaces>
-      <AllowMulticast>false</AllowMulticast>
-    </General>
-    <Discovery>
-      <Peers><Peer address="127.0.0.1"/></Peers>
-      <ParticipantIndex>auto</ParticipantIndex>
-      <MaxAutoParticipantIndex>30</MaxAutoParticipantIndex>
-    </Discovery>
-  </Domain>
-</CycloneDDS>
-"""
+LOOPBACK_XML = loopback_config()
 SCAN_PERIOD, CONTROL_DT, TIMEOUT = 0.1, 0.02, 0.3
 
 

@@ -223,16 +223,25 @@ class FilterCore:
         Raises:
             ValueError: If ``points_s`` is not ``(N, 3)``.
         """
-        p = np.asarray(points_s, dtype=np.float64)
+        p = np.asarray(points_s)
         if p.ndim != 2 or p.shape[1] != 3:
             raise ValueError(f"points_s must have shape (N, 3), got {p.shape}")
-        return (p @ self._rotation.T if self._rotated else p) + self._translation
+        # column by column: numpy broadcasts over a trailing axis of 3 several times slower
+        out = np.empty(p.shape, np.float64)
+        cols = [p[:, k].astype(np.float64) for k in range(3)] if self._rotated else None
+        for k in range(3):
+            if cols is None:
+                np.add(p[:, k], self._translation[k], out=out[:, k])
+            else:
+                r = self._rotation[k]
+                out[:, k] = r[0] * cols[0] + r[1] * cols[1] + r[2] * cols[2] + self._translation[k]
+        return out
 
-    def _points(self, cloud: Any) -> NDArray[np.float64]:
-        """``(N, 3)`` float64 sensor-frame points of an array or a PointCloud2-like."""
+    def _points(self, cloud: Any) -> NDArray[np.floating]:
+        """``(N, 3)`` float sensor-frame points of an array or a PointCloud2-like."""
         cfg = self.config
         if hasattr(cloud, "fields"):
-            return decode_xyz(cloud, max_points=cfg.max_points).astype(np.float64)
+            return decode_xyz(cloud, max_points=cfg.max_points)
         try:
             p = np.asarray(cloud, dtype=np.float64)
         except (TypeError, ValueError) as err:
@@ -268,10 +277,11 @@ class FilterCore:
             n = len(p)
             if n == 0 and not cfg.allow_empty:
                 raise _Rejected("scan is empty (0 points)")
-            finite = np.isfinite(p).all(axis=1)
+            x, y, z = p[:, 0], p[:, 1], p[:, 2]
+            finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
             bad = n - int(np.count_nonzero(finite))
             if bad:
-                nan = int(np.count_nonzero(np.isnan(p).any(axis=1)))
+                nan = int(np.count_nonzero(np.isnan(x) | np.isnan(y) | np.isnan(z)))
                 what = " and ".join(f"{k} {w}" for k, w in ((nan, "NaN"), (bad - nan, "inf")) if k)
                 if cfg.nonfinite == "reject":
                     raise _Rejected(f"scan has {what} points (of {n})")
@@ -286,7 +296,8 @@ class FilterCore:
             keep = (z >= (-math.inf if lo is None else lo)) & (
                 z <= (math.inf if hi is None else hi)
             )
-            cloud_b = cloud_b[keep]
+            if not keep.all():
+                cloud_b = cloud_b[keep]
         self._cloud_b = shorten_rays(cloud_b, self._translation, self.range_margin)
         self._stamp, self._held, self._invalid = stamp, 0, bad / n if n else 0.0
         self._scan_fault = ""

@@ -44,7 +44,7 @@ from pcbf_gym.deploy.config import NodeConfig, QosConfig
 from pcbf_gym.deploy.core import CoreStatus, FilterCore
 from pcbf_gym.utils.optional import require_extra
 
-__all__ = ["FilterNode", "NodeClock", "main"]
+__all__ = ["FilterNode", "NodeClock", "loopback_config", "main"]
 
 log = logging.getLogger("pcbf_gym.deploy.node")
 
@@ -52,6 +52,40 @@ log = logging.getLogger("pcbf_gym.deploy.node")
 _FINAL_STOPS = 3
 #: s after a core timeout falls due that the node wakes to act on it.
 _DUE_SLACK = 1e-3
+
+
+def loopback_config(max_participants: int = 30) -> str:
+    """A CycloneDDS XML config that keeps a domain on this machine (for tests, replays).
+
+    Bound to the loopback interface ``lo``, multicast off, the peers found by unicast on
+    127.0.0.1 (participant indices up to ``max_participants``). Pass it to
+    ``cyclonedds.domain.Domain(domain_id, xml)`` or write it to a file named by
+    ``CYCLONEDDS_URI``.
+
+    Raises:
+        ValueError: If ``max_participants`` is not an integer >= 1.
+    """
+    if (
+        isinstance(max_participants, bool)
+        or not isinstance(max_participants, int)
+        or (max_participants < 1)
+    ):
+        raise ValueError(f"max_participants must be an integer >= 1, got {max_participants!r}")
+    return f"""<?xml version="1.0" encoding="UTF-8" ?>
+<CycloneDDS xmlns="https://cdds.io/config">
+  <Domain Id="any">
+    <General>
+      <Interfaces><NetworkInterface name="lo"/></Interfaces>
+      <AllowMulticast>false</AllowMulticast>
+    </General>
+    <Discovery>
+      <Peers><Peer address="127.0.0.1"/></Peers>
+      <ParticipantIndex>auto</ParticipantIndex>
+      <MaxAutoParticipantIndex>{max_participants}</MaxAutoParticipantIndex>
+    </Discovery>
+  </Domain>
+</CycloneDDS>
+"""
 
 
 class NodeClock:

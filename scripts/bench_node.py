@@ -13,7 +13,8 @@ of the Go2Nav env, tilted down so that every ray returns, replayed with fresh st
   step, not the publisher's serialisation.
 
 The table gives p50/p99/max in ms and the target p99 (2 ms at 1,024 points, 10 ms at
-20,000).
+20,000), and a ``fixed work`` row: the Vessel on one scan, repeated, whose tail is the
+machine's (time the process waited for a core), not the filter's.
 
 Usage:
     python scripts/bench_node.py                       # 10,000 scans per row
@@ -24,6 +25,7 @@ Usage:
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import subprocess
 import sys
@@ -120,6 +122,8 @@ def bench_core(scans: np.ndarray, origin: np.ndarray, n: int) -> dict[str, Any]:
 
     core = FilterCore(core_config(origin, scans.shape[1]))
     buffers = [encode_xyz(s) for s in scans]
+    gc.collect()
+    gc.freeze()  # as the node does before its loop
     lat, codes = [], {}
     t_base = time.time()
     for k in range(n):
@@ -129,6 +133,34 @@ def bench_core(scans: np.ndarray, origin: np.ndarray, n: int) -> dict[str, Any]:
         lat.append(time.perf_counter() - t0)
         codes[status.code] = codes.get(status.code, 0) + 1
     return stats(lat, scans.shape[1], "core", codes)
+
+
+def bench_noise(scans: np.ndarray, n: int, duration_s: float) -> dict[str, Any]:
+    """Fixed work of about ``duration_s`` (the Vessel on one scan, repeated), ``n`` times.
+
+    On a shared box the tail of the rows above includes time the process waited while
+    another job held its core; this row's tail, on work that never changes and lasts
+    about as long as a core step, shows how much of it is the machine's.
+    """
+    from pcbf_gym.cbf import Vessel
+
+    vessel, cloud = Vessel(), np.asarray(scans[0], np.float64)
+    once = []
+    for _ in range(50):
+        t0 = time.perf_counter()
+        vessel(cloud)
+        once.append(time.perf_counter() - t0)
+    reps = max(1, round(duration_s / float(np.median(once))))
+    lat = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            vessel(cloud)
+        lat.append(time.perf_counter() - t0)
+    row = stats(lat, scans.shape[1], "fixed work", {})
+    row["vessel_calls"] = reps
+    row["target_p99_ms"] = row["meets_target"] = None
+    return row
 
 
 def bench_dds(scans: np.ndarray, origin: np.ndarray, n: int, node_core: int | None) -> dict:
@@ -224,7 +256,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scans", type=int, default=10_000, help="scans per row")
     ap.add_argument("--points", type=int, nargs="+", default=[1024, 20000])
-    ap.add_argument("--paths", nargs="+", choices=("core", "dds"), default=["core", "dds"])
+    ap.add_argument(
+        "--paths", nargs="+", choices=("core", "dds", "noise"), default=["core", "dds", "noise"]
+    )
     ap.add_argument("--json", help="write the rows and the machine here ('-': stdout)")
     args = ap.parse_args()
     if args.scans < 1:
@@ -238,6 +272,9 @@ def main() -> None:
         for path in args.paths:
             if path == "core":
                 rows.append(bench_core(scans, origin, args.scans))
+            elif path == "noise":
+                p50 = next((r["p50_ms"] for r in rows[::-1] if r["path"] == "core"), 1.0)
+                rows.append(bench_noise(scans, args.scans, p50 * 1e-3))
             else:
                 rows.append(bench_dds(scans, origin, args.scans, node_core))
             print(

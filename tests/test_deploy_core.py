@@ -408,3 +408,18 @@ def test_commands_equal_the_library_filter_on_simulator_scans():
             core.reset()
             _obs, info = env.reset(seed=5 + k)
     assert compared == 60 and active >= 5
+
+
+def test_deadline_is_the_next_timeout():
+    core = _core(scan_period=0.1, command_timeout=0.5)
+    assert core.deadline() == math.inf
+    core.step(_wall(), 1.0, None, 1.0, frame="lidar")
+    assert core.deadline() == pytest.approx(1.2)  # stale_periods 2 * scan_period
+    core.step(None, None, GO, 1.0)
+    core.step(_wall(), 1.15, None, 1.15, frame="lidar")
+    assert core.deadline() == pytest.approx(1.35)
+    core.step(None, None, None, 1.4)
+    _, s = core.step(None, None, None, core.deadline() + 1e-3)
+    assert s.code == "stale_scan"
+    core.step(_wall(x=3.0), 1.5, None, 1.5, frame="lidar")
+    assert core.deadline() == pytest.approx(1.5)  # the command's timeout comes first

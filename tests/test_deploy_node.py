@@ -308,3 +308,23 @@ def test_sport_request_stops_with_stopmove_never_a_zero_move():
     assert b.header.identity.id > a.header.identity.id  # unique request ids
     assert m.seconds(m.time_of(1700000000.123456789)) == pytest.approx(1700000000.123456789)
     assert m.time_of(-0.5) == m.Time_(-1, 500_000_000)
+
+
+def test_node_runs_for_its_duration_and_ends_with_stops(tmp_path, monkeypatch):
+    from pcbf_gym.deploy.node import FilterNode
+
+    xml = tmp_path / "cyclonedds.xml"
+    xml.write_text(LOOPBACK_XML)
+    monkeypatch.setenv("CYCLONEDDS_URI", xml.as_uri())
+    node = FilterNode(domain_id=_domain_id("duration"), status_topic="", core={"control_dt": 0.02})
+    with pytest.raises(ValueError, match="duration"):
+        node.run(duration=-1.0)
+    t0 = time.monotonic()
+    node.run(duration=0.3)
+    took = time.monotonic() - t0
+    assert 0.3 <= took < 1.5, took
+    # no scan, no command: a stop every period, then the final ones
+    assert node.last_status.code == "stale_scan"
+    assert node.counts["published"] >= 0.3 / 0.02 * 0.5 + 3, node.counts
+    with pytest.raises(ValueError, match="max_participants"):
+        loopback_config(0)

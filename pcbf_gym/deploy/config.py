@@ -27,7 +27,6 @@ from pcbf_gym.config import (
     NonNegativeInt,
     Positive,
     PositiveInt,
-    replace,
     require,
 )
 from pcbf_gym.envs.config import Go2NavConfig
@@ -314,7 +313,3 @@ class NodeConfig(Config):
             self.stop_hold_time,
             f">= core.control_dt = {self.core.control_dt} s",
         )
-
-    def with_core(self, **overrides: object) -> NodeConfig:
-        """A copy with ``core`` fields overridden (validated)."""
-        return replace(self, core=replace(self.core, **overrides))

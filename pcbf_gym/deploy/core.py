@@ -314,12 +314,12 @@ class FilterCore:
         self._command_version += 1
 
     def deadline(self) -> float:
-        """S on the node's clock when a timeout stops the robot if nothing new arrives.
+        """When a timeout stops the robot if nothing new arrives, s on the node's clock.
 
         The earlier of the latest scan's stamp plus ``stale_periods * scan_period`` and the
-        latest command's arrival plus ``command_timeout``; ``inf`` when neither is
-        pending. A node that wakes just after it stops the robot on time, not at its next
-        tick.
+        latest command's arrival plus ``command_timeout`` (either may have passed);
+        ``inf`` when neither is pending. A node that wakes just after it stops the robot
+        on time, not at its next tick.
         """
         t = math.inf
         if self._cloud_b is not None and not self._scan_fault:

@@ -28,6 +28,7 @@ Needs the ``deploy`` extra (Cyclone DDS's Python binding); nothing else imports 
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import math
@@ -58,7 +59,8 @@ def loopback_config(max_participants: int = 30) -> str:
     """A CycloneDDS XML config that keeps a domain on this machine (for tests, replays).
 
     Bound to the loopback interface ``lo``, multicast off, the peers found by unicast on
-    127.0.0.1 (participant indices up to ``max_participants``). Pass it to
+    127.0.0.1 (participant indices up to ``max_participants``), and UDP datagrams of up to
+    64 KB (a large cloud then travels in a few fragments, not dozens). Pass it to
     ``cyclonedds.domain.Domain(domain_id, xml)`` or write it to a file named by
     ``CYCLONEDDS_URI``.
 
@@ -77,6 +79,8 @@ def loopback_config(max_participants: int = 30) -> str:
     <General>
       <Interfaces><NetworkInterface name="lo"/></Interfaces>
       <AllowMulticast>false</AllowMulticast>
+      <MaxMessageSize>65500B</MaxMessageSize>
+      <FragmentSize>62000B</FragmentSize>
     </General>
     <Discovery>
       <Peers><Peer address="127.0.0.1"/></Peers>
@@ -257,6 +261,10 @@ class FilterNode:
         if duration is not None and not (isinstance(duration, (int, float)) and duration > 0):
             raise ValueError(f"duration must be a number > 0 s or None, got {duration!r}")
         period = self.config.core.control_dt
+        # the imports' long-lived objects leave the collector's generations, so that its
+        # collections inside the loop stay short
+        gc.collect()
+        gc.freeze()
         start = time.monotonic()
         end = math.inf if duration is None else start + duration
         deadline = start
@@ -265,8 +273,10 @@ class FilterNode:
             now = time.monotonic()
             if now >= end:
                 break
-            # wake at the next tick, or just after a timeout of the core falls due
-            due = now + (self.core.deadline() - self.clock()) + _DUE_SLACK
+            # wake at the next tick, or just after a timeout of the core falls due (one
+            # that has passed was acted on at the last step)
+            ahead = self.core.deadline() - self.clock()
+            due = now + ahead + _DUE_SLACK if ahead > 0 else math.inf
             wait = max(0.0, min(deadline, due, end) - now)
             if wait > 0:
                 self._waitset.wait(duration_ns(seconds=wait))

@@ -286,7 +286,7 @@ def main() -> None:
         "pinned_core": pinned,
         "node_core": node_core,
         "gpus": [],
-        "note": "shared CPU box: other jobs ran at the same time",
+        "note": "2-core x86_64 CPU box shared with other jobs (they ran meanwhile)",
     }
     cols = [
         "path",

@@ -147,7 +147,10 @@ def test_node_stops_on_stale_scans_and_commands_and_survives_bad_scans(tmp_path,
              "--duration", "30"], env=env, cwd=ROOT, stderr=node_log.open("w"),
         )  # fmt: skip
         procs.append(node)
-        start_at = time.time() + 6.0  # the children's imports and discovery fit in this
+        # the node is up once its status arrives; then the sources' imports fit in 4 s
+        checker.spin(time.monotonic() + 60.0, stop_when=lambda: bool(checker.log["status"]))
+        assert checker.log["status"], node_log.read_text()
+        start_at = time.time() + 4.0
         common = ["--domain", str(domain), "--start-at", repr(start_at)]
         lidar = [sys.executable, str(ACTORS), "lidar", *common, "--topic", "rt/test/cloud",
                  "--scans", str(scans), "--rate", str(1 / SCAN_PERIOD), "--duration", "4.6",

@@ -331,3 +331,42 @@ def test_node_runs_for_its_duration_and_ends_with_stops(tmp_path, monkeypatch):
     assert node.counts["published"] >= 0.3 / 0.02 * 0.5 + 3, node.counts
     with pytest.raises(ValueError, match="max_participants"):
         loopback_config(0)
+
+
+def test_node_step_in_process_twist_stamped_and_arrival_time(tmp_path, monkeypatch, scans):
+    """One process: TwistStamped in and out, scans stamped on another clock."""
+    from cyclonedds.pub import DataWriter
+
+    from pcbf_gym.deploy.node import FilterNode
+
+    xml = tmp_path / "cyclonedds.xml"
+    xml.write_text(LOOPBACK_XML)
+    monkeypatch.setenv("CYCLONEDDS_URI", xml.as_uri())
+    origin = np.load(scans)["origin"]
+    node = FilterNode(
+        domain_id=_domain_id("stamped"), command_type="TwistStamped", use_arrival_time=True,
+        cloud_topic="rt/s/cloud", command_topic="rt/s/cmd_in", output_topic="rt/s/cmd_out",
+        status_topic="", core={"sensor_to_body": {"translation": origin.tolist()}},
+    )  # fmt: skip
+    dp, dds = node.participant, _Dds()
+    reliable, sensor = _qos(dds, QosConfig()), _qos(dds, QosConfig(reliability="best_effort"))
+    cloud_w = DataWriter(dp, Topic(dp, "rt/s/cloud", m.PointCloud2_), qos=sensor)
+    cmd_w = DataWriter(dp, Topic(dp, "rt/s/cmd_in", m.TwistStamped_), qos=reliable)
+    out_r = DataReader(dp, Topic(dp, "rt/s/cmd_out", m.TwistStamped_), qos=reliable)
+    scan = np.load(scans)["scans"][0]
+    # stamped in 1970: judged by arrival, so not stale
+    cloud_w.write(m.cloud_message(encode_xyz(scan), "utlidar_lidar", 5.0))
+    cmd_w.write(m.twist_message((0.2, 0.0, 0.0), stamped=True, frame_id="base_link"))
+    end = time.monotonic() + 5.0
+    while node.counts["scans"] == 0 or node.counts["commands"] == 0:
+        assert time.monotonic() < end, node.counts
+        status = node.step()
+        time.sleep(0.01)
+    assert status.moving and status.scan_age == 0.0, status
+    end = time.monotonic() + 5.0
+    got = []
+    while not got and time.monotonic() < end:
+        got = [s for s in out_r.take(N=100) if s.sample_info.valid_data]
+        time.sleep(0.01)
+    assert got and got[-1].header.frame_id == "base_link"
+    assert m.twist_command(got[-1]) == pytest.approx((0.2, 0.0, 0.0))

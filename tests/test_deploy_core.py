@@ -3,6 +3,7 @@ the library's own filter on simulator scans."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import struct
 from dataclasses import replace as dc_replace
@@ -423,3 +424,58 @@ def test_deadline_is_the_next_timeout():
     assert s.code == "stale_scan"
     core.step(_wall(x=3.0), 1.5, None, 1.5, frame="lidar")
     assert core.deadline() == pytest.approx(1.5)  # the command's timeout comes first
+
+
+def test_motion_compensation_moves_the_cloud_by_the_commands_sent_since_the_scan():
+    from pcbf_gym.utils.frames import to_body
+
+    core = _core(motion_compensation=True, command_timeout=10.0, scan_period=1.0)
+    assert core.config.hold_dt == core.config.control_dt
+    pts = np.array([[3.0, 0.5, 0.0], [2.0, -1.0, 0.0]])
+    u1, _ = core.step(pts, 0.0, (0.5, 0.0, 0.4), 0.0, frame="lidar")  # sent from t=0
+    u2, _ = core.step(None, None, (0.2, 0.1, -0.3), 0.1)  # sent from t=0.1
+    assert core.pose_since_scan(0.1) == pytest.approx(_arcs([(u1, 0.1)]))
+    expected = _arcs([(u1, 0.1), (u2, 0.15)])
+    assert core.pose_since_scan(0.25) == pytest.approx(expected)
+    # the filter sees the scan's points in the body frame now
+    core.step(None, None, None, 0.25)
+    np.testing.assert_allclose(
+        core.filter.cloud, to_body(pts, np.array(_arcs([(u1, 0.1), (u2, 0.15)]))), atol=1e-12
+    )
+    # a new scan starts afresh: the motion since is that of the command in force
+    core.step(pts, 0.3, None, 0.3, frame="lidar")
+    u3 = core.last_command
+    assert core.pose_since_scan(0.35) == pytest.approx(_arcs([(u3, 0.05)]))
+
+
+def _arcs(segments):
+    """Brute force: integrate (u, duration) segments in small midpoint steps."""
+    x = y = yaw = 0.0
+    for u, dt in segments:
+        n = 2000
+        h = dt / n
+        for _ in range(n):
+            mid = yaw + 0.5 * h * u[2]
+            x += h * (u[0] * math.cos(mid) - u[1] * math.sin(mid))
+            y += h * (u[0] * math.sin(mid) + u[1] * math.cos(mid))
+            yaw += h * u[2]
+    return (x, y, yaw)
+
+
+def test_motion_compensation_off_keeps_the_scan_pose():
+    core = _moving_core()
+    core.step(None, None, None, 0.05)
+    assert core.pose_since_scan(0.05) == (0.0, 0.0, 0.0)
+    assert core.config.hold_dt == pytest.approx(core.config.scan_period + core.config.control_dt)
+
+
+def test_motion_compensation_slows_the_robot_as_it_nears_a_wall_between_scans():
+    runs = {}
+    for on in (True, False):
+        core = _core(motion_compensation=on, scan_period=1.0, command_timeout=10.0)
+        core.step(_wall(x=1.2), 0.0, (1.0, 0.0, 0.0), 0.0, frame="lidar")
+        runs[on] = [core.step(None, None, None, 0.02 * k) for k in range(1, 26)]
+    hs = [s.h for _, s in runs[True]]
+    assert all(b < a for a, b in itertools.pairwise(hs)), hs
+    assert {s.h for _, s in runs[False]} == {runs[False][0][1].h}  # the scan's pose, unchanged
+    assert runs[True][-1][0][0] < runs[False][-1][0][0] - 0.05

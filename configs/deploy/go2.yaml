@@ -32,6 +32,7 @@ core:
   lag_tau: 0.0
   range_noise_std: 0.02                # m, CHECK (with range_margin auto: rays shortened 6 cm)
   on_infeasible: stop
+  motion_compensation: false           # true: move the cloud by the commands sent since its stamp
   filter:                              # the library's safety filter (configs/safety_filter.yaml)
     vessel: {semi_axes: [0.5, 0.3, 0.2], order: 1, beta: 1.5, delta: 0.001, softmin: mean}
     center_b: [0.0, 0.0, 0.0]          # m: the Vessel around the base, not the LiDAR

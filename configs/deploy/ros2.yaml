@@ -29,6 +29,7 @@ core:
   z_min_b: 0.05
   z_max_b: 1.0
   range_noise_std: 0.03
+  motion_compensation: false           # true: move the cloud by the commands sent since its stamp
   filter:
     center_b: [0.0, 0.0, 0.3]          # m: the Vessel at the height of the sensor's rays
     fault: {policy: stop, stale_periods: 2, max_invalid_fraction: 0.9}

@@ -115,7 +115,8 @@ class CoreConfig(Config):
             ``sensor_to_body.translation``; ``fault.policy`` must be ``"stop"``;
             ``intersample.control_dt: null`` checks each command over
             ``scan_period + control_dt`` (a command is computed on a cloud that is up to
-            one scan period old and holds for one control period).
+            one scan period old and holds for one control period), or over
+            ``control_dt`` with ``motion_compensation``.
         command_low: ``(vx, vy, wz)`` lower bounds, m/s, m/s, rad/s, body frame
             (default: the Go2Nav env's action box). Commands are clipped into the box.
         command_high: Upper bounds.
@@ -144,6 +145,11 @@ class CoreConfig(Config):
             shortens every ray by ``filter.range_margin_k`` times it.
         on_infeasible: What to send when no command is verified safe (the QP or the
             hold check falls back): ``"stop"`` or the library's ``"fallback"`` command.
+        motion_compensation: Move the latest cloud by the robot's motion since its stamp
+            before every step (the exact arcs of the commands the core returned since,
+            each held until the next: the robot is taken to track them), and check each
+            command over ``control_dt`` only. Off: the cloud stays as scanned and each
+            command is checked over ``scan_period + control_dt`` from the scan's pose.
     """
 
     frame_id: str = "utlidar_lidar"
@@ -163,6 +169,7 @@ class CoreConfig(Config):
     lag_tau: NonNegative = 0.0
     range_noise_std: NonNegative = 0.0
     on_infeasible: Literal["stop", "fallback"] = "stop"
+    motion_compensation: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -210,9 +217,15 @@ class CoreConfig(Config):
 
     @property
     def hold_dt(self) -> float:
-        """s, the hold each command is checked over (``filter.intersample.control_dt``)."""
+        """s, the hold each command is checked over (``filter.intersample.control_dt``).
+
+        Unset: ``control_dt`` with ``motion_compensation``, else ``scan_period +
+        control_dt``.
+        """
         dt = self.filter.intersample.control_dt
-        return float(dt) if dt is not None else self.scan_period + self.control_dt
+        if dt is not None:
+            return float(dt)
+        return self.control_dt + (0.0 if self.motion_compensation else self.scan_period)
 
     @property
     def stale_after(self) -> float:

@@ -13,9 +13,10 @@ margin (:func:`~pcbf_gym.sensors.point_cloud.shorten_rays`), and keeps it. With 
 scan and a fresh command it runs the library's filter,
 :class:`~pcbf_gym.wrappers.safety_filter.SafetyFilterCore` (Vessel barrier, CBF-QP,
 inter-sample hold check; the same object :class:`~pcbf_gym.wrappers.VesselSafetyFilter`
-uses), on them. The robot's velocity for the hold check and the lag row is the
-``velocity`` passed in, else the last command this core returned (what was sent: the
-robot is taken to track it).
+uses), on them; with ``motion_compensation``, on the cloud moved by the robot's motion
+since its stamp (:meth:`FilterCore.pose_since_scan`). The robot's velocity for the hold
+check and the lag row is the ``velocity`` passed in, else the last command this core
+returned (what was sent: the robot is taken to track it).
 
 When it stops (sends ``(0, 0, 0)``), and the status code that says why:
 
@@ -55,8 +56,10 @@ from numpy.typing import NDArray
 from pcbf_gym.config import coerce, replace
 from pcbf_gym.deploy.config import CoreConfig
 from pcbf_gym.deploy.pointcloud2 import CloudError, decode_xyz
+from pcbf_gym.robots.kinematic import arc_end_pose
 from pcbf_gym.sensors.point_cloud import shorten_rays
 from pcbf_gym.utils import checks
+from pcbf_gym.utils.frames import to_body
 from pcbf_gym.wrappers.safety_filter import SafetyFilterCore
 from pcbf_gym.wrappers.scan_watchdog import FAULTS, scan_faults
 
@@ -196,6 +199,7 @@ class FilterCore:
         self._command_fault = ""
         self._command_version = 0
         self._sent = _STOP.copy()
+        self._sent_log: list[tuple[float, NDArray[np.float64]]] = []
         self._key: tuple[Any, ...] | None = None
         self._result: tuple[NDArray[np.float64], str, float, str] | None = None
         self._observed = False
@@ -378,8 +382,10 @@ class FilterCore:
         if fault:
             u, code, h, detail = _STOP, fault[0], math.nan, fault[1]
         else:
-            u, code, h, detail = self._filtered(v)
+            u, code, h, detail = self._filtered(v, now)
         self._sent = u.copy()
+        if self.config.motion_compensation:
+            self._log_sent(now)
         n = 0 if self._cloud_b is None else len(self._cloud_b)
         return u.copy(), CoreStatus(code, h, detail, age, n)
 
@@ -420,14 +426,52 @@ class FilterCore:
             )
         return None
 
-    def _filtered(self, v: NDArray[np.float64]) -> tuple[NDArray[np.float64], str, float, str]:
+    def _log_sent(self, now: float) -> None:
+        """Record the command returned at ``now``; forget those before the latest scan's."""
+        log = self._sent_log
+        if log and now < log[-1][0]:  # the clock went back: the motion since is unknown
+            log.clear()
+        log.append((now, self._sent.copy()))
+        # keep the command in force at the scan's stamp and every later one
+        first = next((i for i, (t, _) in enumerate(log) if t > self._stamp), len(log))
+        del log[: max(0, first - 1)]
+
+    def pose_since_scan(self, now: float) -> tuple[float, float, float]:
+        """The body pose now, in the body frame at the latest scan's stamp.
+
+        The exact arcs (:func:`~pcbf_gym.robots.kinematic.arc_end_pose`) of the commands
+        this core returned since the stamp, each held until the next (the first one: the
+        command in force at the stamp); ``(0, 0, 0)`` without ``motion_compensation``.
+
+        Args:
+            now: s, the node's clock.
+
+        Returns:
+            ``(x m, y m, yaw rad)``.
+        """
+        pose = (0.0, 0.0, 0.0)
+        if not self.config.motion_compensation or math.isnan(self._stamp):
+            return pose
+        log = self._sent_log
+        for i, (t, u) in enumerate(log):
+            start = max(t, self._stamp)
+            end = min(log[i + 1][0] if i + 1 < len(log) else now, now)
+            if end > start:
+                pose = arc_end_pose(*pose, *u.tolist(), end - start)
+        return pose
+
+    def _filtered(
+        self, v: NDArray[np.float64], now: float
+    ) -> tuple[NDArray[np.float64], str, float, str]:
         """The library filter's command for the kept scan and command (cached per input)."""
-        key = (self._scan_version, self._command_version, *v.tolist())
+        pose = self.pose_since_scan(now)
+        key = (self._scan_version, self._command_version, *v.tolist(), *pose)
         if key == self._key and self._result is not None:
             return self._result
+        cloud = self._cloud_b if pose == (0.0, 0.0, 0.0) else to_body(self._cloud_b, pose)
         f = self.filter
         try:
-            info = {"points_b": self._cloud_b, "velocity_b": v}
+            info = {"points_b": cloud, "velocity_b": v}
             f.observe(self._body, None, info, reset=not self._observed)
             self._observed = True
             u = np.asarray(f.filter(self._command), np.float64)

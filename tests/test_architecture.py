@@ -31,6 +31,7 @@ LAYERS: dict[str, int] = {
     "benchmark": 3,
     "baselines": 3,
     "rl": 3,
+    "deploy": 3,
     # registration names entry points as strings and imports nothing of the package
     "registration": 0,
     "__init__": 4,

@@ -11,7 +11,9 @@ needs only what it imports at module level; everything else is an extra of the
 - ``locomotion``: PyTorch and MuJoCo Warp (training the legged Go2's policy);
 - ``baselines``: CasADi, scikit-learn (the comparison's baseline A);
 - ``rsl-rl``: rsl_rl and its TensorDict, plus ``rl`` (:mod:`pcbf_gym.rl.rsl_vec`,
-  ``agents.rsl``, ``scripts/train_rsl.py``).
+  ``agents.rsl``, ``scripts/train_rsl.py``);
+- ``deploy``: ONNX, onnxscript, onnxruntime and rosbags (:mod:`pcbf_gym.deploy`'s
+  policy export, policy stage, replay and recorder).
 
 A module that needs one imports it inside ``try`` and raises :func:`missing_extra`'s
 error on failure; a function that needs one late calls :func:`require_extra`.
@@ -34,7 +36,17 @@ from pcbf_gym.utils.checks import one_of, require
 __all__ = ["EXTRAS", "missing_extra", "require_extra"]
 
 #: The extras of the ``pcbf-gym`` distribution.
-EXTRAS = ("rl", "planning", "viz", "locomotion", "baselines", "distributed", "docs", "rsl-rl")
+EXTRAS = (
+    "rl",
+    "planning",
+    "viz",
+    "locomotion",
+    "baselines",
+    "distributed",
+    "docs",
+    "rsl-rl",
+    "deploy",
+)
 
 # Top-level import names as their projects call themselves.
 _PROJECTS = {
@@ -51,6 +63,10 @@ _PROJECTS = {
     "ray": "Ray",
     "rsl_rl": "rsl_rl",
     "tensordict": "TensorDict",
+    "onnx": "ONNX",
+    "onnxscript": "onnxscript",
+    "onnxruntime": "ONNX Runtime",
+    "rosbags": "rosbags",
 }
 
 

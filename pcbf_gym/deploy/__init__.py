@@ -1,11 +1,21 @@
-"""The runtime between a real LiDAR, the safety filter and a real robot.
+"""The safety filter as a runtime for a real robot (a Unitree Go2, or any ROS 2 robot).
 
-- :mod:`pcbf_gym.deploy.policy_meta`: what an exported policy's ONNX model says about
-  itself (observation layout, action scaling, source).
-- :mod:`pcbf_gym.deploy.onnx_export`: SB3 and rsl_rl policies to ONNX, normaliser
-  folded in (needs PyTorch: the ``deploy`` extra).
-- :mod:`pcbf_gym.deploy.policy_stage`: a goal and a sensor-frame cloud to a command
-  through an exported policy (onnxruntime).
-
-Nothing is imported here: each module needs its own extra.
+- :mod:`pcbf_gym.deploy.core`: :class:`FilterCore`, scans and commands in, safe
+  commands and a status out; no transport.
+- :mod:`pcbf_gym.deploy.config`: :class:`CoreConfig`, :class:`NodeConfig` (YAML).
+- :mod:`pcbf_gym.deploy.pointcloud2`: ``sensor_msgs/PointCloud2`` buffers to points.
+- :mod:`pcbf_gym.deploy.messages` and :mod:`pcbf_gym.deploy.node`: the CycloneDDS node
+  (``pcbf-filter-node``), with the ``deploy`` extra; imported only when used.
+- :mod:`pcbf_gym.deploy.policy_meta`, :mod:`pcbf_gym.deploy.onnx_export` and
+  :mod:`pcbf_gym.deploy.policy_stage`: trained policies as ONNX models (normaliser
+  folded in, metadata) and the optional stage that turns a goal and the cloud into the
+  filter's input command (onnxruntime); with the ``deploy`` extra.
+- :mod:`pcbf_gym.deploy.replay` and :mod:`pcbf_gym.deploy.recorder`: recorded bags
+  through the core offline, and MCAP logs of the core's inputs, outputs and status
+  (rosbags); with the ``deploy`` extra.
 """
+
+from pcbf_gym.deploy.config import CoreConfig, NodeConfig
+from pcbf_gym.deploy.core import CoreStatus, FilterCore
+
+__all__ = ["CoreConfig", "CoreStatus", "FilterCore", "NodeConfig"]

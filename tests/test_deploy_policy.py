@@ -18,6 +18,7 @@ import torch
 
 import pcbf_gym  # noqa: F401  (registers the envs)
 from agents.export import export_run, load_sb3_run
+from pcbf_gym.deploy.config import TransformConfig
 from pcbf_gym.deploy.onnx_export import export_onnx, read_metadata, sb3_policy_module
 from pcbf_gym.deploy.policy_meta import PolicyMetadata
 from pcbf_gym.deploy.policy_stage import PolicyStage, cloud_to_scan
@@ -76,12 +77,20 @@ def test_ppo_onnx_equals_torch(ppo):
 def test_stage_observation_equals_env(ppo):
     path, meta, *_, records = ppo
     stage = PolicyStage(path)
-    assert stage.sensor_position_b == (0.0, 0.0, 0.25)
+    np.testing.assert_array_equal(stage.origin_b, (0.0, 0.0, 0.25))
     for obs, cloud in records:
         mine = stage.observation(cloud, obs["goal"], obs["last_action"])
         assert mine.keys() == obs.keys()
         for k in obs:
             np.testing.assert_allclose(mine[k], obs[k], atol=TOL, rtol=0)
+    # a LiDAR mounted elsewhere, upside down and tilted (the Go2's): the same scan
+    mount = TransformConfig(translation=(0.29, 0.0, -0.05), rpy=(0.1, 2.88, -0.2))
+    rot, t = mount.rotation(), np.array(mount.translation)
+    tilted = PolicyStage(path, sensor_to_body=mount)
+    for obs, cloud in records:
+        cloud_real = (cloud + stage.origin_b - t) @ rot  # p_S = R^T (p_B - t)
+        mine = tilted.observation(cloud_real, obs["goal"], obs["last_action"])
+        np.testing.assert_allclose(mine["sectors"], obs["sectors"], atol=TOL, rtol=0)
     # the flat vector is rsl_rl's ObservationLayout's
     layout = ObservationLayout(dict(meta.layout))
     obs = records[0][0]
@@ -231,7 +240,7 @@ def test_cloud_to_scan_nearest_point_per_ray():
             [0.0, -1.0, -0.5],  # ray 3 at 27 deg: too far from the ray
         ]
     )
-    scan = cloud_to_scan(cloud, dirs, (0, 0, 0.25), 0.05, 10.0, -0.2, 10.0)
+    scan = cloud_to_scan(cloud + np.array([0, 0, 0.25]), dirs, (0, 0, 0.25), 0.05, 10.0, -0.2, 10.0)
     np.testing.assert_array_equal(scan.valid, [True, False, False, False])
     np.testing.assert_array_equal(scan.invalid, [False, True, False, False])
     assert scan.ranges[0] == pytest.approx(np.hypot(2.0, 0.01))

@@ -14,8 +14,11 @@
    thread) and maps the action to the physical box
    (:meth:`~pcbf_gym.deploy.policy_meta.PolicyMetadata.scale_action`).
 
-Frames: the cloud is in the sensor frame S, whose axes are the body frame's (x forward,
-y left, z up: the Go2's mount), its origin at ``sensor_position_b`` in the body frame B.
+Frames: the cloud is in its sensor frame S; ``sensor_to_body`` (the core's
+:class:`~pcbf_gym.deploy.config.TransformConfig`) moves it to the body frame B (x
+forward, y left, z up), where it is seen from the trained LiDAR's mount (the env's
+``robot.lidar_pos_b``, axes along B's as on the simulated Go2): the scan the policy
+gets is the cloud as that LiDAR would have sampled it.
 The goal is 2-D, in B (``frame="body"``, m) or in the world (``frame="world"``, with
 the robot's planar pose ``(x, y, yaw)``). Commands are ``(vx, vy, yaw_rate)``, m/s, m/s,
 rad/s, body frame.
@@ -37,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from pcbf_gym.config import from_dict
+from pcbf_gym.deploy.config import TransformConfig
 from pcbf_gym.deploy.policy_meta import INPUT_NAME, PolicyMetadata
 from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.envs.observations import ObservationBuilder
@@ -57,22 +61,23 @@ GOAL_FRAMES = ("body", "world")
 
 
 def cloud_to_scan(
-    cloud_s: Any,
-    dirs_s: np.ndarray,
-    sensor_position_b: Sequence[float],
+    points_b: Any,
+    dirs_b: np.ndarray,
+    origin_b: Sequence[float],
     range_min: float,
     range_max: float,
     z_min_b: float | None,
     max_ray_angle_deg: float,
 ) -> LidarScan:
-    """A sensor-frame cloud resampled onto a LiDAR pattern, as the env's scan of it.
+    """A body-frame cloud resampled onto a LiDAR pattern, as that LiDAR's scan of it.
 
     Args:
-        cloud_s: ``(N, 3)`` points, m, sensor frame; rows with a non-finite entry
+        points_b: ``(N, 3)`` points, m, body frame; rows with a non-finite entry
             (organised clouds' "no return") are dropped. ``(0, 3)`` for none.
-        dirs_s: ``(R, 3)`` unit ray directions, sensor frame.
-        sensor_position_b: The sensor's origin in the body frame, m (axes aligned).
-        range_min: Nearer points are in the blind zone (their ray is invalid), m.
+        dirs_b: ``(R, 3)`` unit ray directions of the pattern, body frame.
+        origin_b: The pattern's origin (the trained LiDAR mount) in the body frame, m.
+        range_min: Points nearer the origin are in the blind zone (their ray is
+            invalid), m.
         range_max: Farther points are dropped, m.
         z_min_b: Points with body-frame z below this are ground (dropped); None: kept.
         max_ray_angle_deg: A point farther than this from every ray is dropped, deg.
@@ -82,15 +87,18 @@ def cloud_to_scan(
         nearest point (``geom_id`` -1 throughout).
 
     Raises:
-        ValueError: If ``cloud_s`` is not ``(N, 3)`` or the pattern is malformed.
+        ValueError: If ``points_b`` is not ``(N, 3)`` or the pattern is malformed.
     """
-    cloud = np.asarray(cloud_s, dtype=np.float64)
-    require(cloud.ndim == 2 and cloud.shape[1] == 3, "cloud.shape", cloud.shape, "(N, 3) points")
-    dirs = np.asarray(dirs_s, dtype=np.float64)
-    require(dirs.ndim == 2 and dirs.shape[1] == 3, "dirs_s.shape", dirs.shape, "(R, 3)")
-    origin = np.array(finite_vector("sensor_position_b", sensor_position_b, 3, "m"))
+    cloud_b = np.asarray(points_b, dtype=np.float64)
+    require(
+        cloud_b.ndim == 2 and cloud_b.shape[1] == 3, "cloud.shape", cloud_b.shape, "(N, 3) points"
+    )
+    dirs = np.asarray(dirs_b, dtype=np.float64)
+    require(dirs.ndim == 2 and dirs.shape[1] == 3, "dirs_b.shape", dirs.shape, "(R, 3)")
+    origin = np.array(finite_vector("origin_b", origin_b, 3, "m"))
     n_rays = dirs.shape[0]
-    cloud = cloud[np.isfinite(cloud).all(axis=1)]
+    cloud_b = cloud_b[np.isfinite(cloud_b).all(axis=1)]
+    cloud = cloud_b - origin
     dist = np.linalg.norm(cloud, axis=1)
     cloud, dist = cloud[dist > 0.0], dist[dist > 0.0]
     cos = (cloud / dist[:, None]) @ dirs.T if cloud.size else np.zeros((0, n_rays))
@@ -141,8 +149,9 @@ class PolicyStage:
     Args:
         model: The ``.onnx`` file of :func:`pcbf_gym.deploy.onnx_export.export_onnx`
             (or its bytes).
-        sensor_position_b: The LiDAR's origin in the body frame, m; None: the trained
-            env's mount (``robot.lidar_pos_b``).
+        sensor_to_body: The cloud's sensor-to-body transform (``p_B = R p_S + t``; the
+            core's ``CoreConfig.sensor_to_body``); None: the cloud is in the trained
+            env's sensor frame (axes along the body's, origin at ``robot.lidar_pos_b``).
         max_ray_angle_deg: Points farther than this from every ray of the trained
             pattern are dropped, deg; None: the pattern's azimuth step (360 deg /
             ``n_rays`` for a full ring).
@@ -157,7 +166,7 @@ class PolicyStage:
         self,
         model: str | Path | bytes,
         *,
-        sensor_position_b: Sequence[float] | None = None,
+        sensor_to_body: TransformConfig | None = None,
         max_ray_angle_deg: float | None = None,
     ) -> None:
         if isinstance(model, (str, Path)):
@@ -199,8 +208,18 @@ class PolicyStage:
             dict(self.meta.layout),
             f"the env's observation {have}",
         )
-        pos = self.env_config.robot.lidar_pos_b if sensor_position_b is None else sensor_position_b
-        self.sensor_position_b = finite_vector("sensor_position_b", pos, 3, "m")
+        #: the trained LiDAR's origin in the body frame, m (the resampled scan's)
+        self.origin_b = np.array(self.env_config.robot.lidar_pos_b, np.float64)
+        if sensor_to_body is None:
+            sensor_to_body = TransformConfig(translation=tuple(self.origin_b))
+        require(
+            isinstance(sensor_to_body, TransformConfig),
+            "sensor_to_body",
+            type(sensor_to_body).__name__,
+            "a TransformConfig or None",
+        )
+        self.rotation = sensor_to_body.rotation()
+        self.translation = np.array(sensor_to_body.translation, np.float64)
         if max_ray_angle_deg is None:
             max_ray_angle_deg = _ray_step_deg(lidar)
         require(
@@ -257,10 +276,14 @@ class PolicyStage:
             else np.array(finite_vector("last_action", last_action, self.meta.action_size))
         )
         lidar = self.env_config.lidar
+        cloud = np.asarray(cloud_s, dtype=np.float64)
+        require(
+            cloud.ndim == 2 and cloud.shape[1] == 3, "cloud.shape", cloud.shape, "(N, 3) points"
+        )
         scan = cloud_to_scan(
-            cloud_s,
+            cloud @ self.rotation.T + self.translation,
             self.dirs_s,
-            self.sensor_position_b,
+            self.origin_b,
             lidar.range_min,
             lidar.range_max,
             lidar.z_min_b,

@@ -136,7 +136,10 @@ def read_bag(path: str | Path, cloud_topic: str, command_topic: str) -> Iterator
         reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
     except Exception as err:  # rosbags raises its own errors, and struct/OS errors
-        raise BagError(f"cannot open bag {path}: {type(err).__name__}: {err}") from err
+        raise BagError(
+            f"cannot open bag {path} (truncated, or not a rosbag2/MCAP/ROS 1 bag?): "
+            f"{type(err).__name__}: {err}"
+        ) from err
     try:
         topics = {c.topic: c.msgtype for c in reader.connections}
         wanted = {cloud_topic: CLOUD_TYPES, command_topic: COMMAND_TYPES}

@@ -34,6 +34,10 @@ BLOCKED = (
     "casadi",
     "sklearn",
     "mujoco_warp",
+    "onnx",
+    "onnxscript",
+    "onnxruntime",
+    "rosbags",
 )
 BLOCKER = f"""
 import sys
@@ -58,7 +62,15 @@ obs, info = env.reset(seed=0)
 for _ in range(3):
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
 print("stepped", np.isfinite(info["safety"]["h"]), sorted(obs))
-for name in ("pcbf_gym.rl", "agents.sb3", "pcbf_gym.locomotion.ppo"):
+for name in (
+    "pcbf_gym.rl",
+    "agents.sb3",
+    "pcbf_gym.locomotion.ppo",
+    "pcbf_gym.deploy.onnx_export",
+    "pcbf_gym.deploy.policy_stage",
+    "pcbf_gym.deploy.replay",
+    "pcbf_gym.deploy.recorder",
+):
     try:
         importlib.import_module(name)
     except ImportError as err:
@@ -97,12 +109,24 @@ def test_core_runs_without_any_extra_and_names_the_missing_ones():
         "pcbf_gym.rl",
         "agents.sb3",
         "pcbf_gym.locomotion.ppo",
+        "pcbf_gym.deploy.onnx_export",
+        "pcbf_gym.deploy.policy_stage",
+        "pcbf_gym.deploy.replay",
+        "pcbf_gym.deploy.recorder",
         "GlobalPlanner",
     }
     assert re.match(r"pcbf_gym\.rl needs (PyTorch|Stable-Baselines3): ", errors["pcbf_gym.rl"])
     assert "pip install 'pcbf-gym[rl]'" in errors["pcbf_gym.rl"]
     assert "pip install 'pcbf-gym[rl]'" in errors["agents.sb3"]
     assert "needs PyTorch: pip install 'pcbf-gym[locomotion]'" in errors["pcbf_gym.locomotion.ppo"]
+    for name, project in (
+        ("onnx_export", "ONNX"),
+        ("policy_stage", "ONNX Runtime"),
+        ("replay", "rosbags"),
+        ("recorder", "rosbags"),
+    ):
+        want = f"pcbf_gym.deploy.{name} needs {project}: pip install 'pcbf-gym[deploy]'"
+        assert errors[f"pcbf_gym.deploy.{name}"].startswith(want), errors
     assert errors["GlobalPlanner"].startswith(
         "GlobalPlanner needs OMPL's Python bindings: pip install 'pcbf-gym[planning]'"
     )
@@ -130,6 +154,7 @@ def test_extras_hold_what_their_modules_need():
     assert _names(extras["planning"]) == {"ompl"}
     assert _names(extras["viz"]) == {"matplotlib", "imageio", "moviepy"}
     assert {"torch", "mujoco-warp"} <= _names(extras["locomotion"])
+    assert {"onnx", "onnxscript", "onnxruntime", "rosbags"} <= _names(extras["deploy"])
     assert set(EXTRAS) <= extras.keys()
     dev = next(r for r in extras["dev"] if r.startswith("pcbf-gym["))
     assert set(dev[len("pcbf-gym[") : -1].split(",")) == set(EXTRAS)

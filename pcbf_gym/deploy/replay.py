@@ -39,7 +39,6 @@ from pcbf_gym.config import coerce
 from pcbf_gym.deploy.config import NodeConfig
 from pcbf_gym.deploy.core import CODES, CoreStatus, FilterCore
 from pcbf_gym.deploy.pointcloud2 import CloudError, decode_xyz
-from pcbf_gym.deploy.recorder import Recorder, RecorderTopics
 from pcbf_gym.utils.checks import one_of, require
 from pcbf_gym.utils.optional import missing_extra
 
@@ -281,6 +280,8 @@ def replay(
     core = FilterCore(config.core)
     rec = None
     if record is not None:
+        from pcbf_gym.deploy.recorder import Recorder, RecorderTopics
+
         rec = Recorder(record, topics=RecorderTopics(), clouds=record_clouds, overwrite=overwrite)
     times, u_in, u_out, statuses, scans = [], [], [], [], []
     try:

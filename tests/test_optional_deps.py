@@ -37,6 +37,7 @@ BLOCKED = (
     "onnx",
     "onnxscript",
     "onnxruntime",
+    "cyclonedds",
     "rosbags",
 )
 BLOCKER = f"""
@@ -62,10 +63,19 @@ obs, info = env.reset(seed=0)
 for _ in range(3):
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
 print("stepped", np.isfinite(info["safety"]["h"]), sorted(obs))
+from pcbf_gym.deploy.core import FilterCore
+from pcbf_gym.deploy.node import FilterNode
+_, status = FilterCore(frame_id="").step(np.array([[3.0, 0, 0]]), 0.0, (0.5, 0, 0), 0.0)
+print(f"FilterCore | {status.code}")
+try:
+    FilterNode()
+except ImportError as err:
+    print(f"FilterNode | {err}")
 for name in (
     "pcbf_gym.rl",
     "agents.sb3",
     "pcbf_gym.locomotion.ppo",
+    "pcbf_gym.deploy.messages",
     "pcbf_gym.deploy.onnx_export",
     "pcbf_gym.deploy.policy_stage",
     "pcbf_gym.deploy.replay",
@@ -114,7 +124,13 @@ def test_core_runs_without_any_extra_and_names_the_missing_ones():
         "pcbf_gym.deploy.replay",
         "pcbf_gym.deploy.recorder",
         "GlobalPlanner",
+        "FilterCore",
+        "FilterNode",
+        "pcbf_gym.deploy.messages",
     }
+    assert errors["FilterCore"] == "clear"
+    for name in ("FilterNode", "pcbf_gym.deploy.messages"):
+        assert "needs Cyclone DDS's Python binding: pip install 'pcbf-gym[deploy]'" in errors[name]
     assert re.match(r"pcbf_gym\.rl needs (PyTorch|Stable-Baselines3): ", errors["pcbf_gym.rl"])
     assert "pip install 'pcbf-gym[rl]'" in errors["pcbf_gym.rl"]
     assert "pip install 'pcbf-gym[rl]'" in errors["agents.sb3"]
@@ -154,7 +170,8 @@ def test_extras_hold_what_their_modules_need():
     assert _names(extras["planning"]) == {"ompl"}
     assert _names(extras["viz"]) == {"matplotlib", "imageio", "moviepy"}
     assert {"torch", "mujoco-warp"} <= _names(extras["locomotion"])
-    assert {"onnx", "onnxscript", "onnxruntime", "rosbags"} <= _names(extras["deploy"])
+    deploy = {"cyclonedds", "onnx", "onnxscript", "onnxruntime", "rosbags"}
+    assert _names(extras["deploy"]) == deploy
     assert set(EXTRAS) <= extras.keys()
     dev = next(r for r in extras["dev"] if r.startswith("pcbf-gym["))
     assert set(dev[len("pcbf-gym[") : -1].split(",")) == set(EXTRAS)

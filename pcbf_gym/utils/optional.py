@@ -12,8 +12,9 @@ needs only what it imports at module level; everything else is an extra of the
 - ``baselines``: CasADi, scikit-learn (the comparison's baseline A);
 - ``rsl-rl``: rsl_rl and its TensorDict, plus ``rl`` (:mod:`pcbf_gym.rl.rsl_vec`,
   ``agents.rsl``, ``scripts/train_rsl.py``);
-- ``deploy``: ONNX, onnxscript, onnxruntime and rosbags (:mod:`pcbf_gym.deploy`'s
-  policy export, policy stage, replay and recorder).
+- ``deploy``: Cyclone DDS's Python binding (:mod:`pcbf_gym.deploy.node`, the
+  ``pcbf-filter-node`` command), ONNX, onnxscript and onnxruntime (the policy export
+  and stage) and rosbags (replay, recorder, and the node tests' CDR reference).
 
 A module that needs one imports it inside ``try`` and raises :func:`missing_extra`'s
 error on failure; a function that needs one late calls :func:`require_extra`.
@@ -66,6 +67,7 @@ _PROJECTS = {
     "onnx": "ONNX",
     "onnxscript": "onnxscript",
     "onnxruntime": "ONNX Runtime",
+    "cyclonedds": "Cyclone DDS's Python binding",
     "rosbags": "rosbags",
 }
 

@@ -73,6 +73,7 @@ nav:
   - Training at scale: scale.md
   - Sweeps on Ray: distributed.md
   - Legged Go2: locomotion.md
+  - "Deployment: policies and replay": deployment_replay.md
   - API reference:
       - pcbf_gym.cbf: api/cbf.md
       - pcbf_gym.planning: api/planning.md
@@ -84,5 +85,6 @@ nav:
       - pcbf_gym.robots: api/robots.md
       - pcbf_gym.benchmark: api/benchmark.md
       - pcbf_gym.rl: api/rl.md
+      - pcbf_gym.deploy: api/deploy.md
       - pcbf_gym.config: api/config.md
       - pcbf_gym.utils: api/utils.md

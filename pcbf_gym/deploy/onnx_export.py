@@ -82,8 +82,12 @@ class FlatObservationPolicy(nn.Module):
         clip_obs: float,
     ) -> None:
         super().__init__()
-        from stable_baselines3.common.policies import ActorCriticPolicy
+        from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
         from stable_baselines3.sac.policies import SACPolicy
+
+        # the base class's feature extraction: ActorCriticPolicy's own returns a pair
+        # when actor and critic have separate extractors
+        self._extract = BaseModel.extract_features
 
         if isinstance(policy, ActorCriticPolicy):
             self.kind = "actor_critic"
@@ -121,14 +125,12 @@ class FlatObservationPolicy(nn.Module):
                 x = (x - getattr(self, f"mean_{key}")) * getattr(self, f"inv_std_{key}")
                 x = torch.clamp(x, -self.clip_obs, self.clip_obs)
             entries[key] = x
-        from stable_baselines3.common.policies import BaseModel
-
         if self.kind == "actor_critic":
             p = self.policy
-            features = BaseModel.extract_features(p, entries, p.pi_features_extractor)
+            features = self._extract(p, entries, p.pi_features_extractor)
             return p.action_net(p.mlp_extractor.forward_actor(features))
         actor = self.policy.actor
-        features = BaseModel.extract_features(actor, entries, actor.features_extractor)
+        features = self._extract(actor, entries, actor.features_extractor)
         return torch.tanh(actor.mu(actor.latent_pi(features)))
 
 

@@ -44,6 +44,7 @@ from pcbf_gym.deploy.config import TransformConfig
 from pcbf_gym.deploy.policy_meta import INPUT_NAME, PolicyMetadata
 from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.envs.observations import ObservationBuilder
+from pcbf_gym.robots.go2_constants import LIDAR_MOUNT_POS_B
 from pcbf_gym.sensors.lidar import MISS, LidarConfig, LidarScan, ray_directions_s
 from pcbf_gym.utils.checks import finite_vector, one_of, require
 from pcbf_gym.utils.frames import to_body
@@ -151,7 +152,9 @@ class PolicyStage:
             (or its bytes).
         sensor_to_body: The cloud's sensor-to-body transform (``p_B = R p_S + t``; the
             core's ``CoreConfig.sensor_to_body``); None: the cloud is in the trained
-            env's sensor frame (axes along the body's, origin at ``robot.lidar_pos_b``).
+            env's sensor frame (axes along the body's, origin at the env's LiDAR mount:
+            ``robot.lidar_pos_b`` for the kinematic body, the default mount for the
+            legged one).
         max_ray_angle_deg: Points farther than this from every ray of the trained
             pattern are dropped, deg; None: the pattern's azimuth step (360 deg /
             ``n_rays`` for a full ring).
@@ -208,8 +211,14 @@ class PolicyStage:
             dict(self.meta.layout),
             f"the env's observation {have}",
         )
-        #: the trained LiDAR's origin in the body frame, m (the resampled scan's)
-        self.origin_b = np.array(self.env_config.robot.lidar_pos_b, np.float64)
+        # the trained LiDAR's origin in the body frame, m, where the scan is resampled
+        # from (the legged Go2's LiDAR sits at the default mount; the kinematic one's is set)
+        mount = (
+            self.env_config.robot.lidar_pos_b
+            if self.env_config.body == "kinematic"
+            else LIDAR_MOUNT_POS_B
+        )
+        self.origin_b = np.array(mount, np.float64)
         if sensor_to_body is None:
             sensor_to_body = TransformConfig(translation=tuple(self.origin_b))
         require(

@@ -246,3 +246,21 @@ def test_cloud_to_scan_nearest_point_per_ray():
     assert scan.ranges[0] == pytest.approx(np.hypot(2.0, 0.01))
     np.testing.assert_allclose(scan.points_b[0], [2.0, -0.01, 0.25], rtol=1e-6)
     assert (scan.ranges[1:] == -1).all()
+
+
+def test_export_script_checks_against_torch(tmp_path, capsys):
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location(
+        "export_onnx", ROOT / "scripts" / "export_onnx.py"
+    )
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    out = tmp_path / "rsl.onnx"
+    assert script.main(["--model", str(RSL_RUN), "--out", str(out), "--check", "32"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["onnx"] == str(out) and out.stat().st_size == report["bytes"]
+    assert report["check"]["observations"] == 32
+    assert report["check"]["max_abs_diff"] < TOL
+    assert read_metadata(out).source.startswith("rsl_rl:MLPModel")

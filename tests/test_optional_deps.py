@@ -34,6 +34,9 @@ BLOCKED = (
     "casadi",
     "sklearn",
     "mujoco_warp",
+    "onnx",
+    "onnxscript",
+    "onnxruntime",
     "cyclonedds",
     "rosbags",
 )
@@ -68,7 +71,16 @@ try:
     FilterNode()
 except ImportError as err:
     print(f"FilterNode | {err}")
-for name in ("pcbf_gym.rl", "agents.sb3", "pcbf_gym.locomotion.ppo", "pcbf_gym.deploy.messages"):
+for name in (
+    "pcbf_gym.rl",
+    "agents.sb3",
+    "pcbf_gym.locomotion.ppo",
+    "pcbf_gym.deploy.messages",
+    "pcbf_gym.deploy.onnx_export",
+    "pcbf_gym.deploy.policy_stage",
+    "pcbf_gym.deploy.replay",
+    "pcbf_gym.deploy.recorder",
+):
     try:
         importlib.import_module(name)
     except ImportError as err:
@@ -107,6 +119,10 @@ def test_core_runs_without_any_extra_and_names_the_missing_ones():
         "pcbf_gym.rl",
         "agents.sb3",
         "pcbf_gym.locomotion.ppo",
+        "pcbf_gym.deploy.onnx_export",
+        "pcbf_gym.deploy.policy_stage",
+        "pcbf_gym.deploy.replay",
+        "pcbf_gym.deploy.recorder",
         "GlobalPlanner",
         "FilterCore",
         "FilterNode",
@@ -119,6 +135,14 @@ def test_core_runs_without_any_extra_and_names_the_missing_ones():
     assert "pip install 'pcbf-gym[rl]'" in errors["pcbf_gym.rl"]
     assert "pip install 'pcbf-gym[rl]'" in errors["agents.sb3"]
     assert "needs PyTorch: pip install 'pcbf-gym[locomotion]'" in errors["pcbf_gym.locomotion.ppo"]
+    for name, project in (
+        ("onnx_export", "ONNX"),
+        ("policy_stage", "ONNX Runtime"),
+        ("replay", "rosbags"),
+        ("recorder", "rosbags"),
+    ):
+        want = f"pcbf_gym.deploy.{name} needs {project}: pip install 'pcbf-gym[deploy]'"
+        assert errors[f"pcbf_gym.deploy.{name}"].startswith(want), errors
     assert errors["GlobalPlanner"].startswith(
         "GlobalPlanner needs OMPL's Python bindings: pip install 'pcbf-gym[planning]'"
     )
@@ -145,8 +169,9 @@ def test_extras_hold_what_their_modules_need():
     assert {"torch", "stable-baselines3", "tensorboard"} <= _names(extras["rl"])
     assert _names(extras["planning"]) == {"ompl"}
     assert _names(extras["viz"]) == {"matplotlib", "imageio", "moviepy"}
-    assert _names(extras["deploy"]) == {"cyclonedds", "rosbags"}
     assert {"torch", "mujoco-warp"} <= _names(extras["locomotion"])
+    deploy = {"cyclonedds", "onnx", "onnxscript", "onnxruntime", "rosbags"}
+    assert _names(extras["deploy"]) == deploy
     assert set(EXTRAS) <= extras.keys()
     dev = next(r for r in extras["dev"] if r.startswith("pcbf-gym["))
     assert set(dev[len("pcbf-gym[") : -1].split(",")) == set(EXTRAS)

@@ -10,10 +10,11 @@ needs only what it imports at module level; everything else is an extra of the
   ``RecordVideo``);
 - ``locomotion``: PyTorch and MuJoCo Warp (training the legged Go2's policy);
 - ``baselines``: CasADi, scikit-learn (the comparison's baseline A);
-- ``deploy``: Cyclone DDS's Python binding (:mod:`pcbf_gym.deploy.node`, the
-  ``pcbf-filter-node`` command) and rosbags (its tests' CDR reference);
 - ``rsl-rl``: rsl_rl and its TensorDict, plus ``rl`` (:mod:`pcbf_gym.rl.rsl_vec`,
-  ``agents.rsl``, ``scripts/train_rsl.py``).
+  ``agents.rsl``, ``scripts/train_rsl.py``);
+- ``deploy``: Cyclone DDS's Python binding (:mod:`pcbf_gym.deploy.node`, the
+  ``pcbf-filter-node`` command), ONNX, onnxscript and onnxruntime (the policy export
+  and stage) and rosbags (replay, recorder, and the node tests' CDR reference).
 
 A module that needs one imports it inside ``try`` and raises :func:`missing_extra`'s
 error on failure; a function that needs one late calls :func:`require_extra`.
@@ -63,6 +64,9 @@ _PROJECTS = {
     "ray": "Ray",
     "rsl_rl": "rsl_rl",
     "tensordict": "TensorDict",
+    "onnx": "ONNX",
+    "onnxscript": "onnxscript",
+    "onnxruntime": "ONNX Runtime",
     "cyclonedds": "Cyclone DDS's Python binding",
     "rosbags": "rosbags",
 }

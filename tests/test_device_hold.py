@@ -198,7 +198,8 @@ def test_device_secure_matches_host(tau, use_grad, projection):
     push, base = 2 + s, (3 + e) if use_grad else 2
     retreat = base + s
     proj = {2 * k for k in range(1, projection + 1)} or {0}
-    projected = {1 + p for p in proj} if projection else set()
+    # a passing projection that clears bound + slack is refined toward u (+ steps)
+    projected = {1 + p + r for p in proj for r in (0, s)} if projection else set()
     after = {p + x for p in proj for x in (push, retreat)}
     assert set(evals[status == "pass"]) == {1}
     assert set(evals[status == "tightened"]) <= projected | after

@@ -491,16 +491,31 @@ class HoldCheck:
     def _project(self, f: _Failing) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
         """The failing commands projected onto their linearised sub-time rows.
 
-        :func:`~pcbf_gym.cbf.hold_qp.project_hold` in the metric ``weights``.
+        :func:`~pcbf_gym.cbf.hold_qp.project_hold` in the metric ``weights``. Its rows
+        are linearised where ``h`` may be far from linear in the command (e.g. convex
+        in the speed toward a wall), so a passing projection ``v`` can lie well inside;
+        where ``v`` clears ``bound + slack``, the segment ``v -> u`` is searched for the
+        point nearest ``u`` that still does (``bisection_steps`` Illinois steps): as
+        close to ``u`` as the rows aim, not onto the bound itself.
         """
 
         def hold_all(u: NDArray, v0: NDArray) -> NDArray[np.float64]:
             return self._hold_all(f.p, f.m, u, v0)
 
         steps, slack = self.projection_steps, self.projection_slack
-        return project_hold(
+        chosen, best, can, evals = project_hold(
             hold_all, f.u, f.v0, f.bound, steps, slack, self.weights, self.lower, self.upper
         )
+        i = np.flatnonzero(can)
+        if i.size:
+            g = f.take(i)
+            hold_min = self._evaluator(g.p, g.m, [chosen[i], g.u, g.v0], g.crit)
+            aim = g.bound + slack
+            out = bisect_segment(hold_min, chosen[i], g.u, g.h_u, g.v0, aim, self.steps)
+            keep = out[2]  # v cleared the aim: the point found clears it too
+            chosen[i[keep]], best[i[keep]] = out[0][keep], out[1][keep]
+            evals += out[3]
+        return chosen, best, can, evals
 
     def _hold_all(
         self, p: NDArray[np.float64], m: NDArray[np.bool_], u: NDArray, v0: NDArray

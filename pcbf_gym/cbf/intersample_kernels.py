@@ -478,6 +478,13 @@ def secure_kernel(
         if hp.projection_steps > 0:
             chosen, best, can, n = project(cloud, b, t, u, h_u, k_u, v0, bound, hp, v)
             evals += n
+            if can != 0:  # toward u while bound + slack holds (HoldCheck._project)
+                aim = bound + hp.projection_slack
+                r_u, r_h, r_ok, n = bisect(cloud, b, t, chosen, best, u, h_u, v0, aim, hp, v)
+                evals += n
+                if r_ok != 0:
+                    chosen = r_u
+                    best = r_h
         g = wp.vec3(0.0)
         if inp.use_grad != 0:
             g = unit(inp.grad[b])

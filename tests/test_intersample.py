@@ -85,12 +85,12 @@ def test_a_command_crossing_the_margin_is_tightened_to_it():
     assert res.status[0] == "tightened" and res.h_hold_min[0] >= 0.05
 
     # The limit speed: h(dt) = margin exactly, v* = (x - a sqrt(beta + margin - dlnN)) / dt;
-    # the projection's row, linearised at u where h is convex in the speed, lands inside
-    # (here 3 % slower): the first projection that passes is applied
+    # the projection (refined along the segment to u) keeps projection_slack above it
     def v_star(target: float) -> float:
         return (x - A * math.sqrt(BETA + target - DELTA * math.log(9))) / 0.1
 
-    assert v_star(0.05) - 0.03 < res.u[0, 0] < v_star(0.05)
+    assert res.u[0, 0] == pytest.approx(v_star(0.05 + check.projection_slack), abs=2e-3)
+    assert res.u[0, 0] < v_star(0.05)
     assert abs(res.u[0, 1]) < 5e-3 and abs(res.u[0, 2]) < 5e-3  # the short wall's edges
     bisection = HoldCheck(vessel, dt=0.1, margin=0.05, lower=(-1, -1, -2), upper=(1, 1, 2),
                           projection_steps=0)  # fmt: skip

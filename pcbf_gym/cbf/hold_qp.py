@@ -177,7 +177,8 @@ def project_hold(
     the box (:func:`rows_qp`); the projection is evaluated at every sub-time and kept
     where it passes (``min_k h >= bound``), else it is the next ``x``. An infeasible QP
     or a non-finite ``h`` ends an env's search (not passed: ``u`` comes back).
-    ``HoldCheck.secure`` runs it first on a failing command; the Warp statement is
+    ``HoldCheck.secure`` runs it first on a failing command (and refines a pass along
+    the segment toward ``u``, :func:`bisect_segment`); the Warp statement is
     ``intersample_kernels.project``.
 
     Args:

@@ -20,9 +20,11 @@ Illinois false-position steps for the point nearest ``u`` that passes:
 0. *project*: ``projection_steps`` SQP steps, each adding the worst sub-time's row
    (``h(t_k)`` linearised in the command) to an exact QP that projects ``u`` onto all
    rows so far and the box (:func:`~pcbf_gym.cbf.hold_qp.project_hold`); the first
-   projection that passes is kept. It keeps what a command meeting the hold's
-   constraints can keep of ``u`` (motion along the obstacle, turning), where the
-   stages below scale the whole command down;
+   projection that passes is kept, moved along the segment toward ``u`` as far as
+   ``min h >= bound + projection_slack`` holds (the rows are linearised where ``h`` may
+   be far from linear, so a projection can lie well inside). It keeps what a command
+   meeting the hold's constraints can keep of ``u`` (motion along the obstacle,
+   turning), where the stages below scale the whole command down;
 1. else *push* along ``Lg h``: ``u + s Lg h / |Lg h|``, ``0 < s <= PUSH_MAX`` (boxed), the
    least push that passes; motion along the obstacle is kept, as in the CBF-QP;
 2. else *retreat*: ``u_stop + s (u - u_stop)``, ``0 <= s < 1``, with the stop command
@@ -489,15 +491,7 @@ class HoldCheck:
         return HoldResult(u, h_min, status, evals)
 
     def _project(self, f: _Failing) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
-        """The failing commands projected onto their linearised sub-time rows.
-
-        :func:`~pcbf_gym.cbf.hold_qp.project_hold` in the metric ``weights``. Its rows
-        are linearised where ``h`` may be far from linear in the command (e.g. convex
-        in the speed toward a wall), so a passing projection ``v`` can lie well inside;
-        where ``v`` clears ``bound + slack``, the segment ``v -> u`` is searched for the
-        point nearest ``u`` that still does (``bisection_steps`` Illinois steps): as
-        close to ``u`` as the rows aim, not onto the bound itself.
-        """
+        """Stage 0 of the module docstring: project, then refine a pass toward ``u``."""
 
         def hold_all(u: NDArray, v0: NDArray) -> NDArray[np.float64]:
             return self._hold_all(f.p, f.m, u, v0)
@@ -506,14 +500,11 @@ class HoldCheck:
         chosen, best, can, evals = project_hold(
             hold_all, f.u, f.v0, f.bound, steps, slack, self.weights, self.lower, self.upper
         )
-        i = np.flatnonzero(can)
-        if i.size:
+        if (i := np.flatnonzero(can)).size:  # where v clears bound + slack, so does the point
             g = f.take(i)
             hold_min = self._evaluator(g.p, g.m, [chosen[i], g.u, g.v0], g.crit)
-            aim = g.bound + slack
-            out = bisect_segment(hold_min, chosen[i], g.u, g.h_u, g.v0, aim, self.steps)
-            keep = out[2]  # v cleared the aim: the point found clears it too
-            chosen[i[keep]], best[i[keep]] = out[0][keep], out[1][keep]
+            out = bisect_segment(hold_min, chosen[i], g.u, g.h_u, g.v0, g.bound + slack, self.steps)
+            chosen[i[out[2]]], best[i[out[2]]] = out[0][out[2]], out[1][out[2]]
             evals += out[3]
         return chosen, best, can, evals
 

@@ -70,7 +70,8 @@ class DeviceHoldResult:
         evaluations: ``(B,)`` int32 hold evaluations (one command at all ``n``
             sub-times; a projection step's gradient, three commands at one sub-time,
             counts one) the env used: 1 for a pass, ``1 + 2 s`` for a projection that
-            passed at step ``s``; where none did, ``2 s`` (the steps taken) plus
+            passed at step ``s`` (``+ bisection_steps`` where it was refined toward the
+            command); where none did, ``2 s`` (the steps taken) plus
             ``1 + bisection_steps`` for a push, at most ``2 + bisection_steps +
             len(ESCAPE_STEPS)`` more for a retreat.
     """

@@ -16,6 +16,7 @@ from pcbf_gym.robots.legged import LeggedBodyConfig
 from pcbf_gym.sensors.lidar import LidarConfig
 from pcbf_gym.utils import checks
 from pcbf_gym.worlds import PaperWorldConfig, WallWorldConfig
+from pcbf_gym.worlds.motion import MotionConfig
 
 __all__ = [
     "OBS_MODES",
@@ -146,6 +147,8 @@ class Go2NavConfig(Config):
             ``body="legged"``. A fall then ends the episode (``info["fall"]``).
         lidar: The LiDAR.
         world: World source.
+        motion: How the obstacles move (:mod:`pcbf_gym.worlds.motion`); None: they
+            stand still. Each episode's world draws its motion from its own seed.
         observation: Observation mode.
         reward: Reward weights.
         render: Rendering.
@@ -166,6 +169,7 @@ class Go2NavConfig(Config):
     legged: LeggedBodyConfig = field(default_factory=LeggedBodyConfig)
     lidar: LidarConfig = field(default_factory=LidarConfig)
     world: WorldSourceConfig = field(default_factory=WorldSourceConfig)
+    motion: MotionConfig | None = None
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     render: RenderConfig = field(default_factory=RenderConfig)

@@ -69,6 +69,8 @@ from pcbf_gym.sensors.lidar import Lidar, LidarScan
 from pcbf_gym.sensors.point_cloud import PointCloud
 from pcbf_gym.utils.frames import to_body
 from pcbf_gym.worlds import World, empty_world, load_worlds_yaml, paper_world, wall_world
+from pcbf_gym.worlds.motion import plan_motion
+from pcbf_gym.worlds.motion_math import MotionState
 
 __all__ = ["DISTANCE_CAP", "Go2NavEnv", "choose_world"]
 
@@ -134,6 +136,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._high = np.array(cfg.action_high)
         self._yaml_worlds = load_worlds_yaml(cfg.world.path) if cfg.world.source == "yaml" else None
         self.world: World | None = None
+        self.motion: MotionState | None = None
         self._scan: LidarScan | None = None
         self._last_action = np.zeros(3)
         self._distance = math.inf
@@ -213,6 +216,10 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
                 f"unknown reset option(s) {sorted(unknown)}; valid: world, world_id, highlight"
             )
         self.world = self._choose_world(options)
+        if cfg_motion := self.config.motion:
+            plan = plan_motion(self.world, cfg_motion)
+            self.world, self.motion = plan.world, MotionState(plan, cfg_motion.social)
+            self._obstacle_yaw = np.array([getattr(o, "yaw", 0.0) for o in self.world.obstacles])
         if self._pool.load(self.world, highlight=tuple(options.get("highlight", ()))):
             self._bind()
         self.robot.reset(self.world.start)
@@ -237,6 +244,9 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         u, clipped = self._check_action(action)
         cfg = self.config
         collision = False
+        if self.motion is not None:  # the obstacles first: the robot's step sees them moved
+            self.motion.step((self._steps + 1) * cfg.control_dt, cfg.control_dt, self._pose[:2])
+            self._pool.move(self.motion.pos)
         dt = cfg.control_dt / cfg.substeps
         for _ in range(cfg.substeps):
             self.robot.apply(u, dt, self.np_random)
@@ -301,7 +311,11 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
 
     def _info(self, collision: bool, success: bool, clipped: bool = False) -> dict[str, Any]:
         now, invalid = self.sim_time, self._scan.invalid_fraction
-        return {
+        moving = {} if self.motion is None else {
+            "obstacle_pose": np.column_stack([self.motion.pos, self._obstacle_yaw]),
+            "obstacle_velocity": self.motion.vel.copy(),
+        }  # fmt: skip
+        return moving | {
             "cost": float(collision),
             "collision": bool(collision),
             "success": bool(success),

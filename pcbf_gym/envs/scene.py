@@ -111,6 +111,7 @@ class ObstaclePool:
         self._goal_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "goal")
         self._goal_pole = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "goal_pole")
         self.obstacle_geoms = np.zeros(0, dtype=np.int32)
+        self._obstacle_mocap = np.zeros(0, dtype=np.int64)
         self.version += 1
 
     def _geom_ids(self, kind: str, n: int) -> np.ndarray:
@@ -140,10 +141,30 @@ class ObstaclePool:
             m.geom_rgba[gid] = _NEW_RGBA if i in highlight else _KNOWN_RGBA
             ids.append(gid)
         self.obstacle_geoms = np.array(ids, dtype=np.int32)
+        self._obstacle_mocap = np.array([self._mocap(g) for g in ids], dtype=np.int64)
         gx, gy = world.goal
         m.site_pos[self._goal_site, :2] = (gx, gy)
         m.site_pos[self._goal_pole, :2] = (gx, gy)
         return rebuilt
+
+    def move(self, centers: np.ndarray) -> None:
+        """Move the current world's obstacles to ``centers`` (their heights and yaws kept).
+
+        Writes ``mocap_pos``; the positions that collision and ray casting read follow
+        at the next ``mj_kinematics`` (every robot body runs it after its step).
+
+        Args:
+            centers: ``(K,)`` x 2 float (x, y) of each obstacle, m, world frame, in the
+                world's obstacle order.
+
+        Raises:
+            ValueError: If ``centers`` does not hold one finite (x, y) per obstacle.
+        """
+        c = np.asarray(centers, dtype=np.float64)
+        k = len(self._obstacle_mocap)
+        if c.shape != (k, 2) or not np.isfinite(c).all():
+            raise ValueError(f"centers must be a finite ({k}, 2) array, got shape {c.shape}")
+        self.data.mocap_pos[self._obstacle_mocap, :2] = c
 
     def _mocap(self, gid: int) -> int:
         return int(self.model.body_mocapid[self.model.geom_bodyid[gid]])

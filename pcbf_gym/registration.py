@@ -13,6 +13,9 @@ the device-batched :class:`~pcbf_gym.vector.go2_nav_vec.Go2NavVecEnv`;
 | ``pcbf_gym/Go2NavWall-v0`` | the ablation wall of boxes across the start-goal line |
 | ``pcbf_gym/Go2NavEmpty-v0`` | an open field |
 | ``pcbf_gym/Go2NavLegged-v0`` | the paper's worlds; the 12-joint Go2 on the packaged policy |
+| ``pcbf_gym/Go2NavDynamic-v0`` | the paper's worlds, moving (``MotionConfig()``) |
+| ``pcbf_gym/Go2NavDynamicLegged-v0`` | the same, with the legged Go2 |
+| ``pcbf_gym/Go2NavDynamicCluttered-v0`` | cluttered worlds (7 + 9 obstacles, 0.9 m), moving |
 | ``pcbf_gym/Go2Locomotion-v0`` | flat ground: the legged Go2 tracks velocity commands |
 """
 
@@ -21,6 +24,7 @@ from __future__ import annotations
 from gymnasium.envs.registration import register, registry
 
 __all__ = [
+    "CLUTTERED_PAPER_WORLDS",
     "ENV_IDS",
     "LOCOMOTION_ID",
     "MAX_EPISODE_STEPS",
@@ -28,12 +32,20 @@ __all__ = [
     "register_envs",
 ]
 
+#: ``PaperWorldConfig`` overrides of the cluttered worlds (``configs/rl/rsl_ppo_cluttered.yaml``'s).
+CLUTTERED_PAPER_WORLDS: dict = {"n_vertical": 7, "n_horizontal": 9, "min_gap": 0.9,
+                                "name_prefix": "cluttered"}  # fmt: skip
 #: Registered ids and the keyword arguments each passes to ``Go2NavEnv``.
 ENV_IDS: dict[str, dict] = {
     "pcbf_gym/Go2Nav-v0": {"world": {"source": "paper"}},
     "pcbf_gym/Go2NavWall-v0": {"world": {"source": "wall"}},
     "pcbf_gym/Go2NavEmpty-v0": {"world": {"source": "empty"}},
     "pcbf_gym/Go2NavLegged-v0": {"world": {"source": "paper"}, "body": "legged"},
+    "pcbf_gym/Go2NavDynamic-v0": {"world": {"source": "paper"}, "motion": {}},
+    "pcbf_gym/Go2NavDynamicLegged-v0": {"world": {"source": "paper"}, "motion": {},
+                                        "body": "legged"},
+    "pcbf_gym/Go2NavDynamicCluttered-v0": {
+        "world": {"source": "paper", "paper": CLUTTERED_PAPER_WORLDS}, "motion": {}},
 }
 #: The batched env of the navigation ids.
 VECTOR_ENTRY_POINT = "pcbf_gym.vector.go2_nav_vec:Go2NavVecEnv"

@@ -219,7 +219,8 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if cfg_motion := self.config.motion:
             plan = plan_motion(self.world, cfg_motion)
             self.world, self.motion = plan.world, MotionState(plan, cfg_motion.social)
-            self._obstacle_yaw = np.array([getattr(o, "yaw", 0.0) for o in self.world.obstacles])
+            yaw = np.array([getattr(o, "yaw", 0.0) for o in self.world.obstacles])
+            self._obstacle_yaw = np.arctan2(np.sin(yaw), np.cos(yaw))
         if self._pool.load(self.world, highlight=tuple(options.get("highlight", ()))):
             self._bind()
         self.robot.reset(self.world.start)

@@ -40,6 +40,7 @@ from pcbf_gym.utils.checks import require
 from pcbf_gym.utils.counter_rng import counter_index, seed32
 from pcbf_gym.vector.worlds import WorldBatch
 from pcbf_gym.worlds import World, empty_world, paper_world, prefetch_paper_worlds, wall_world
+from pcbf_gym.worlds.motion import MotionConfig
 
 __all__ = [
     "DRAWS",
@@ -68,6 +69,7 @@ class WorldPool:
         ids: ``len(worlds)`` world ids (paper world ids, YAML indices): what a
             ``world_id`` reset option names; ``info["world_id"]`` reports them.
         device: Torch device name.
+        motion: How the obstacles move (each world's plan is packed too), or None.
 
     Attributes:
         batch: A :class:`~pcbf_gym.vector.worlds.WorldBatch` with one row per world.
@@ -75,11 +77,12 @@ class WorldPool:
         names: The worlds' names (host list).
     """
 
-    def __init__(self, worlds: Sequence[World], ids: Sequence[int], device: str) -> None:
+    def __init__(self, worlds: Sequence[World], ids: Sequence[int], device: str,
+                 motion: MotionConfig | None = None) -> None:  # fmt: skip
         require(len(worlds) == len(ids) and len(worlds) >= 1, "worlds/ids",
                 (len(worlds), len(ids)), "as many ids as worlds, at least one")  # fmt: skip
         capacity = max(1, max(len(w.obstacles) for w in worlds))
-        self.batch = WorldBatch(len(worlds), capacity, device)
+        self.batch = WorldBatch(len(worlds), capacity, device, motion)
         self.batch.load(np.arange(len(worlds)), list(worlds))
         self.ids = torch.as_tensor(np.asarray(ids, np.int64), device=self.batch.device)
         self.names = [w.name for w in worlds]
@@ -106,11 +109,11 @@ class WorldPool:
             ids = list(range(lo, hi))
             # worker processes pay off for large pools only (and need a __main__ guard)
             prefetch_paper_worlds(ids, src.paper, workers=None if len(ids) > 512 else 1)
-            return cls([paper_world(k, src.paper) for k in ids], ids, device)
+            return cls([paper_world(k, src.paper) for k in ids], ids, device, config.motion)
         if src.source == "yaml":
-            return cls(yaml_worlds, list(range(len(yaml_worlds))), device)
+            return cls(yaml_worlds, list(range(len(yaml_worlds))), device, config.motion)
         world = wall_world(src.wall) if src.source == "wall" else empty_world()
-        return cls([world], [0], device)
+        return cls([world], [0], device, config.motion)
 
 
 def device_world_ids(config: Go2NavConfig, seed: int, episodes: Sequence[int]) -> list[int]:

@@ -202,7 +202,9 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, n)
         self._yaml_worlds = load_worlds_yaml(cfg.world.path) if cfg.world.source == "yaml" else None
         paper = cfg.world.paper
-        self.worlds = WorldBatch(n, paper.n_vertical + paper.n_horizontal, str(self.device))
+        crowd = cfg.motion.crowd[1] if cfg.motion else 0
+        self.worlds = WorldBatch(n, paper.n_vertical + paper.n_horizontal + crowd,
+                                 str(self.device), cfg.motion)  # fmt: skip
         self._foot = None if legged else self._footprint()
         draws = DeviceDraws if rng == "device" else HostDraws
         self._draws = draws(cfg, self._yaml_worlds, n, self.device)
@@ -357,6 +359,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._vel.copy_(torch.where(m, 0.0, self._vel))
         self._last_action.copy_(torch.where(m, 0.0, self._last_action))
         self._elapsed.copy_(torch.where(mask, 0, self._elapsed))
+        self.worlds.restart(mask)
 
     def step(self, actions: Any) -> StepResult:
         """Step every env by one control period (autoresetting those that ended last step).
@@ -380,6 +383,8 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         stepping = ~resetting
         u, clipped, nonfinite = self._check_actions(actions, stepping)
         collision = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        t_next = (self._elapsed + 1).to(torch.float64) * cfg.control_dt  # obstacles move first
+        self.worlds.advance(stepping, t_next, cfg.control_dt, self._pose[:, :2])
         dt = cfg.control_dt / cfg.substeps
         for _ in range(cfg.substeps):
             self._move(u, stepping, dt)
@@ -569,7 +574,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             "sim_time": self.sim_time,
             "scan_time": self.sim_time,
             "scan_invalid_fraction": scan.invalid_fraction,
-        }
+        } | self.worlds.obstacle_info()
         if device_rng:  # names live on the host: the pool's ids say which world
             info["world_id"] = self._world_id.clone()
             everyone, not_fresh = torch.ones_like(fresh), ~fresh

@@ -6,6 +6,12 @@ world frame, m); unused slots have kind ``KIND_NONE``, so a world of fewer obsta
 just a shorter list and swapping worlds rewrites a few rows, never recompiles a kernel.
 A world with more obstacles than the capacity grows every env's slot count once (the
 arrays are reallocated; the kernels read the slot count from the array shape).
+
+With a :class:`~pcbf_gym.worlds.motion.MotionConfig` the batch also holds the worlds'
+motion (:class:`~pcbf_gym.vector.motion.MotionBatch`, same slots): :meth:`load` draws
+each world's plan (its pedestrians become slots too), :meth:`advance` moves the
+obstacles and writes their centres into ``geom``, which the ray cast and the clearance
+kernels read.
 """
 
 from __future__ import annotations
@@ -18,8 +24,10 @@ import torch
 import warp as wp
 
 from pcbf_gym.utils.checks import require
+from pcbf_gym.vector.motion import MotionBatch
 from pcbf_gym.vector.raycast_kernels import KIND_BOX, KIND_CYLINDER, KIND_NONE, Obstacles
 from pcbf_gym.worlds import Box, World
+from pcbf_gym.worlds.motion import MotionConfig, plan_motion
 
 __all__ = ["GEOM_FIELDS", "WorldBatch"]
 
@@ -50,6 +58,7 @@ class WorldBatch:
         num_envs: N, >= 1.
         capacity: Obstacle slots per env (grown on demand), >= 1.
         device: Torch device name (``"cpu"``, ``"cuda:0"``).
+        motion: How the obstacles move, or None (static worlds).
 
     Attributes:
         kind, geom: Warp views of the slot arrays.
@@ -57,11 +66,15 @@ class WorldBatch:
         goal: ``(N, 2)`` float64 torch tensor, m, world frame.
         start: ``(N, 3)`` float64 torch tensor (x m, y m, yaw rad), world frame.
         names: The N worlds' names (host list).
+        motion: The :class:`~pcbf_gym.vector.motion.MotionBatch`, or None.
     """
 
-    def __init__(self, num_envs: int, capacity: int, device: str) -> None:
+    def __init__(self, num_envs: int, capacity: int, device: str,
+                 motion: MotionConfig | None = None) -> None:  # fmt: skip
         self.num_envs = int(num_envs)
         self.device = torch.device(device)
+        self._motion_config = motion
+        self.motion = None if motion is None else MotionBatch(num_envs, capacity, device, motion)
         self.goal = torch.zeros((num_envs, 2), dtype=torch.float64, device=self.device)
         self.start = torch.zeros((num_envs, 3), dtype=torch.float64, device=self.device)
         self.names: list[str] = [""] * self.num_envs
@@ -85,6 +98,8 @@ class WorldBatch:
         self.geom = wp.from_torch(geom)
         self.obstacles = Obstacles()
         self.obstacles.kind, self.obstacles.geom = self.kind, self.geom
+        if self.motion is not None:
+            self.motion.ensure_capacity(capacity)
 
     def load(self, env_ids: Sequence[int], worlds: Sequence[World]) -> None:
         """Write ``worlds[j]`` into env ``env_ids[j]`` (one host-to-device copy per array).
@@ -102,6 +117,10 @@ class WorldBatch:
                 raise ValueError(f"worlds must be World instances, got {type(w).__name__}")
         if not len(ids):
             return
+        plans = None
+        if self._motion_config is not None:
+            plans = [plan_motion(w, self._motion_config) for w in worlds]
+            worlds = [p.world for p in plans]
         need = max(len(w.obstacles) for w in worlds)
         if need > self.capacity:
             self._allocate(need, keep=self.capacity)
@@ -118,6 +137,8 @@ class WorldBatch:
             dst[idx] = torch.from_numpy(host[key]).to(self.device)
         for i, w in zip(ids.tolist(), worlds, strict=True):
             self.names[i] = w.name
+        if plans is not None:
+            self.motion.load(ids, plans)
 
     def take_rows(self, mask: torch.Tensor, source: WorldBatch, rows: torch.Tensor) -> None:
         """Env ``i`` gets world ``rows[i]`` of ``source`` where ``mask[i]``, in place.
@@ -137,6 +158,43 @@ class WorldBatch:
         self._geom.copy_(torch.where(m1[..., None], source._geom[rows], self._geom))
         self.goal.copy_(torch.where(m1, source.goal[rows], self.goal))
         self.start.copy_(torch.where(m1, source.start[rows], self.start))
+        if self.motion is not None:
+            self.motion.take_rows(mask, source.motion, rows)
+
+    def restart(self, mask: torch.Tensor) -> None:
+        """The obstacles of envs where ``mask`` ((N,) bool) go back to time 0 (if they move)."""
+        if self.motion is not None:
+            self.motion.restart(mask)
+            self._geom[..., :2].copy_(self.motion.pos)
+
+    def advance(self, stepping: torch.Tensor, t: torch.Tensor, dt: float,
+                robot_xy: torch.Tensor) -> None:  # fmt: skip
+        """Move the obstacles of the envs where ``stepping`` to time ``t`` (no-op if static).
+
+        Args:
+            stepping: ``(N,)`` bool.
+            t: ``(N,)`` float64 time at the end of the step, s.
+            dt: The step, s.
+            robot_xy: ``(N, 2)`` float64 robot positions, m (the pedestrians avoid them).
+        """
+        if self.motion is not None:
+            self.motion.step(stepping, t, dt, robot_xy)
+            self._geom[..., :2].copy_(self.motion.pos)
+
+    def obstacle_info(self) -> dict[str, torch.Tensor]:
+        """The obstacles' state for ``info`` (empty without motion).
+
+        Returns:
+            ``obstacle_pose`` ``(N, K, 3)`` (x m, y m, yaw rad), ``obstacle_velocity``
+            ``(N, K, 2)`` m/s (world frame) and ``obstacle_mask`` ``(N, K)`` bool (the
+            slot holds an obstacle), fresh tensors.
+        """
+        if self.motion is None:
+            return {}
+        yaw = torch.atan2(self._geom[..., 6], self._geom[..., 5])
+        return {"obstacle_pose": torch.cat((self.motion.pos, yaw[..., None]), -1),
+                "obstacle_velocity": self.motion.vel.clone(),
+                "obstacle_mask": self._kind != int(KIND_NONE)}  # fmt: skip
 
     def ensure_capacity(self, capacity: int) -> None:
         """Grow every env's slot count to at least ``capacity`` (reallocates once)."""

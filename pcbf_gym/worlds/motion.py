@@ -306,7 +306,7 @@ class _Planner:
     def plan(self) -> MotionPlan:
         cfg, rng, obstacles = self.cfg, self.rng, self.world.obstacles
         share = rng.uniform(*cfg.moving_share)
-        n_move = int(round(share * len(obstacles)))
+        n_move = round(share * len(obstacles))
         movers = np.sort(rng.choice(len(obstacles), size=n_move, replace=False))
         chosen = {int(i): cfg.models[int(rng.integers(len(cfg.models)))] for i in movers}
         for i, model in chosen.items():
@@ -315,8 +315,8 @@ class _Planner:
             row["speed"] = speed
             if model == "bounce":
                 angle = rng.uniform(-math.pi, math.pi)
-                row.update(model=MODELS["bounce"], vel0=speed * np.array([math.cos(angle),
-                                                                        math.sin(angle)]))  # fmt: skip
+                heading = np.array([math.cos(angle), math.sin(angle)])
+                row.update(model=MODELS["bounce"], vel0=speed * heading)
             elif not self._path(i, model, chosen):
                 row.update(model=MODELS["static"], speed=0.0)
                 self.unplaced.append(obstacles[i].label or str(i))

@@ -168,7 +168,8 @@ def advance(
     if movers:
         blocked, v_blocked = _contacts(ops, plan, pos, vel, cand, pairs, is_bounce)
         blocked = blocked & mover
-        v_next = ops.where(mover[..., None], ops.where(blocked[..., None], v_blocked, v_try), v_next)
+        v_move = ops.where(blocked[..., None], v_blocked, v_try)
+        v_next = ops.where(mover[..., None], v_move, v_next)
         cand = ops.where(blocked[..., None], pos, cand)
     if paths:
         v_next = ops.where(is_path[..., None], v_path, v_next)
@@ -209,7 +210,8 @@ def _social(
     diff = pos[:, :, None, :] - pos[:, None, :, :]
     dist = _norm(ops, diff)
     gap = dist - r[:, :, None] - r[:, None, :]
-    push = ops.where(pairs, social.strength * ops.exp(ops.clamp_max(-gap / social.range, _EXP_CAP)), 0.0)
+    push = social.strength * ops.exp(ops.clamp_max(-gap / social.range, _EXP_CAP))
+    push = ops.where(pairs, push, 0.0)
     force = force + ops.sum((push / ops.clamp_min(dist, _EPS))[..., None] * diff, 2)
     to_robot = pos - robot_xy[:, None, :]
     d_robot = _norm(ops, to_robot)

@@ -1,0 +1,297 @@
+"""Dynamic worlds: the motion models, numpy vs torch, single vs batched env, ids, guard."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from test_vector_env import compare, make_vec, random_actions
+
+import pcbf_gym  # noqa: F401  (registers the ids)
+from pcbf_gym.config import ConfigError, from_dict, load_yaml
+from pcbf_gym.envs.config import Go2NavConfig
+from pcbf_gym.envs.go2_nav import Go2NavEnv
+from pcbf_gym.utils.host_sync import forbid_host_sync
+from pcbf_gym.vector import Go2NavVecEnv
+from pcbf_gym.vector.motion import TORCH, MotionBatch
+from pcbf_gym.worlds import Box, Cylinder, World, paper_world
+from pcbf_gym.worlds.motion import MODELS, MotionConfig, MotionError, plan_motion
+from pcbf_gym.worlds.motion_math import NUMPY, MotionState, advance, pair_mask
+from pcbf_gym.wrappers import VesselSafetyFilterVec
+
+DT = 0.1
+DYN = "pcbf_gym/Go2NavDynamic-v0"
+
+
+def _grid_world(n: int = 12, seed: int = 0) -> World:
+    """Boxes and cylinders on a 4 x 3 grid, discs well apart, in a 12 m arena."""
+    rng = np.random.default_rng(seed)
+    obstacles = []
+    for k in range(n):
+        c = (-4.5 + 3.0 * (k % 4), -3.0 + 3.0 * (k // 4))
+        if k % 2:
+            obstacles.append(Cylinder(c, float(rng.uniform(0.3, 0.6))))
+        else:
+            obstacles.append(Box(c, tuple(rng.uniform(0.2, 0.5, 2)), yaw=float(rng.uniform(-1, 1))))
+    return World(obstacles=tuple(obstacles), start=(0.0, -5.0, 0.0), goal=(0.0, 5.2), seed=seed)
+
+
+def _disc_gaps(pos: np.ndarray, r: np.ndarray) -> np.ndarray:
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1) - r[:, None] - r[None]
+    return d[~np.eye(len(r), dtype=bool)]
+
+
+def _wall_gaps(pos: np.ndarray, r: np.ndarray, bounds) -> np.ndarray:
+    x0, x1, y0, y1 = bounds
+    return np.concatenate([pos[:, 0] - r - x0, x1 - pos[:, 0] - r, pos[:, 1] - r - y0,
+                           y1 - pos[:, 1] - r])  # fmt: skip
+
+
+def test_bounces_stay_in_the_arena_and_never_interpenetrate():
+    cfg = MotionConfig(moving_share=(0.75, 0.75), models=("bounce",), speed=(1.5, 3.0),
+                       crowd=(0, 0))  # fmt: skip
+    world = _grid_world()
+    plan = plan_motion(world, cfg)
+    assert (plan.model == MODELS["bounce"]).sum() == 9
+    state = MotionState(plan, cfg.social)
+    speed0 = np.linalg.norm(state.vel, axis=1)
+    assert _disc_gaps(state.pos, plan.radius).min() > 0
+    reflections = 0
+    for k in range(400):
+        before = state.vel.copy()
+        state.step((k + 1) * DT, DT, (0.0, -5.0))
+        assert _disc_gaps(state.pos, plan.radius).min() >= -1e-12
+        assert _wall_gaps(state.pos, plan.radius, world.bounds).min() >= -1e-12
+        reflections += int((np.abs(state.vel - before).sum(axis=1) > 1e-9).sum())
+        np.testing.assert_allclose(np.linalg.norm(state.vel, axis=1), speed0, atol=1e-9)
+    assert reflections > 20  # off walls and off each other
+    static = plan.model == MODELS["static"]
+    np.testing.assert_array_equal(state.pos[static], plan.pos0[static])
+
+
+@pytest.mark.parametrize("model", ["waypoints", "circle"])
+def test_paths_are_periodic_and_start_at_the_obstacle(model):
+    cfg = MotionConfig(moving_share=(1.0, 1.0), models=(model,), crowd=(0, 0),
+                       n_waypoints=(2, 8))  # fmt: skip
+    plan = plan_motion(_grid_world(seed=3), cfg)
+    on = plan.model == MODELS[model]
+    assert on.sum() >= 6
+    period = plan.loop / np.maximum(plan.speed, 1e-9) if model == "waypoints" else (
+        2 * math.pi / np.maximum(np.abs(plan.omega), 1e-9))  # fmt: skip
+    a = {k: v[None] for k, v in plan.arrays().items()} | {"arena": plan.arena[None]}
+    pairs = pair_mask(a["model"])
+
+    def at(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p, v, _ = advance(NUMPY, a, a["pos0"], a["vel0"], np.zeros_like(a["model"]), pairs,
+                          np.array([t]), DT, np.zeros((1, 2)), cfg.social)  # fmt: skip
+        return p[0], v[0]
+
+    p0, v0 = at(0.0)
+    np.testing.assert_allclose(p0[on], plan.pos0[on], atol=1e-12)
+    np.testing.assert_allclose(v0[on], plan.vel0[on], atol=1e-12)
+    # advance() reads the time, not the state: one obstacle at a time, one period on
+    rng = np.random.default_rng(0)
+    for k in np.flatnonzero(on):
+        t = float(rng.uniform(0, 50))
+        pa, va = at(t)
+        pb, vb = at(t + float(period[k]))
+        np.testing.assert_allclose(pb[k], pa[k], atol=1e-9)
+        np.testing.assert_allclose(vb[k], va[k], atol=1e-9)
+        speed = np.linalg.norm(va[k])
+        assert speed == pytest.approx(plan.speed[k], rel=1e-9)
+    # the path stays in the arena
+    for t in np.linspace(0, 60, 301):
+        p, _ = at(float(t))
+        assert _wall_gaps(p[on], plan.radius[on], plan.world.bounds).min() >= -1e-9
+
+
+def test_crowd_keeps_its_spacing_and_walks_its_goals():
+    cfg = MotionConfig(moving_share=(0.0, 0.0), crowd=(10, 10), speed=(0.8, 1.2),
+                       crowd_clearance=0.5)  # fmt: skip
+    world = paper_world(4)
+    plan = plan_motion(world, cfg)
+    crowd = plan.model == MODELS["crowd"]
+    assert crowd.sum() == 10 and len(plan.world.obstacles) == len(world.obstacles) + 10
+    state = MotionState(plan, cfg.social)
+    worst, goals, nearest = np.inf, 0, []
+    for k in range(300):
+        state.step((k + 1) * DT, DT, (-4.0, -4.0))
+        gaps = _disc_gaps(state.pos, plan.radius)
+        worst = min(worst, gaps.min())
+        nearest.append(_disc_gaps(state.pos[crowd], plan.radius[crowd]).min())
+        assert _wall_gaps(state.pos[crowd], plan.radius[crowd], world.bounds).min() >= -1e-12
+        goals = max(goals, int(state._goal.max()))
+    assert worst >= 0.0  # never overlapping
+    assert np.mean(nearest) > 0.1  # the repulsion keeps the closest pair apart
+    assert goals >= 1  # they reach goals and head for the next
+
+
+def _batch_of(plans, cfg, capacity):
+    mb = MotionBatch(len(plans), capacity, torch.device("cpu"), cfg)
+    mb.load(np.arange(len(plans)), plans)
+    return mb
+
+
+def test_numpy_and_torch_agree():
+    """The same formulas on both backends: 4 worlds (padded slots), every model."""
+    cfg = MotionConfig(moving_share=(0.6, 1.0), crowd=(2, 6), speed=(0.3, 2.0))
+    plans = [plan_motion(paper_world(s), cfg) for s in range(3)] + [plan_motion(_grid_world(), cfg)]
+    assert {int(m) for p in plans for m in p.model} >= {1, 2, 3, 4, 5}
+    mb = _batch_of(plans, cfg, max(len(p.model) for p in plans) + 2)
+    states = [MotionState(p, cfg.social) for p in plans]
+    robot = np.array([[-4.0, -4.0], [0.0, 0.0], [2.0, 1.0], [0.0, -5.0]])
+    stepping = torch.ones(4, dtype=torch.bool)
+    for k in range(200):
+        t = (k + 1) * DT
+        for s, r in zip(states, robot, strict=True):
+            s.step(t, DT, r)
+        mb.step(stepping, torch.full((4,), t, dtype=torch.float64), DT, torch.from_numpy(robot))
+        for i, s in enumerate(states):
+            n = len(s.pos)
+            np.testing.assert_allclose(mb.pos[i, :n].numpy(), s.pos, atol=1e-9, rtol=0)
+            np.testing.assert_allclose(mb.vel[i, :n].numpy(), s.vel, atol=1e-9, rtol=0)
+    assert TORCH.inf == NUMPY.inf
+
+
+def test_single_and_batched_envs_agree_over_autoresets():
+    """Same seed, same actions: the same obstacle trajectories and scans (1e-4 m), 100
+    steps, across autoresets (episodes of 30 steps)."""
+    kw = {"motion": {"speed": (0.4, 1.0)}, "lidar": {"n_rays": 256}, "max_episode_steps": 30}
+    n, seed = 3, 7
+    vec = make_vec(n, DYN, **kw)
+    singles = [gym.make(DYN, **kw) for _ in range(n)]
+    obs_v, info_v = vec.reset(seed=seed)
+    firsts = [env.reset(seed=seed + i) for i, env in enumerate(singles)]
+    for i, (obs, info) in enumerate(firsts):
+        compare(obs_v, info_v, i, obs, info)
+    rng = np.random.default_rng(seed)
+    space = vec.single_action_space
+    done, resets, moved = np.zeros(n, bool), 0, 0.0
+    for _ in range(100):
+        acts = random_actions(rng, obs_v["goal"].numpy(), space.low, space.high)
+        obs_v, _, term_v, trunc_v, info_v = vec.step(acts)
+        for i, env in enumerate(singles):
+            if done[i]:
+                obs, info = env.reset()
+                resets += 1
+                term = trunc = False
+            else:
+                obs, _, term, trunc, info = env.step(acts[i])
+            compare(obs_v, info_v, i, obs, info)
+            k = len(info["obstacle_pose"])
+            assert info_v["obstacle_mask"][i].sum() == k
+            np.testing.assert_allclose(info_v["obstacle_pose"][i, :k].numpy(),
+                                       info["obstacle_pose"], atol=1e-9)  # fmt: skip
+            np.testing.assert_allclose(info_v["obstacle_velocity"][i, :k].numpy(),
+                                       info["obstacle_velocity"], atol=1e-9)  # fmt: skip
+            moved = max(moved, float(np.abs(info["obstacle_velocity"]).max()))
+            assert bool(term_v[i]) == term and bool(trunc_v[i]) == trunc
+            done[i] = term or trunc
+    assert resets >= n and moved > 0.3
+
+
+def test_mocap_scan_sees_the_moved_obstacle():
+    """One bouncing cylinder: the single env's LiDAR and contact see it where it moved."""
+    cyl = Cylinder((3.0, 0.0), 0.5)
+    world = World(obstacles=(cyl,), start=(0.0, 0.0, 0.0), goal=(5.0, 4.0), seed=1)
+    motion = {"moving_share": (1.0, 1.0), "models": ("bounce",), "crowd": (0, 0),
+              "speed": (1.0, 1.0)}  # fmt: skip
+    env = Go2NavEnv(motion=motion, lidar={"n_rays": 720})
+    env.reset(seed=0, options={"world": world})
+    for _ in range(15):
+        _, _, _, _, info = env.step(np.zeros(3))
+    center = info["obstacle_pose"][0, :2]
+    assert np.linalg.norm(center - (3.0, 0.0)) > 1.0  # it moved away from where it was
+    pts = np.asarray(info["points_b"])[:, :2]  # body frame = world frame: at the origin
+    d = np.abs(np.linalg.norm(pts - center, axis=1) - 0.5)
+    assert len(pts) > 10 and d.max() < 1e-4  # every hit lies on the moved cylinder
+    gap = np.linalg.norm(center) - 0.5
+    assert info["min_obstacle_distance"] < gap and info["min_obstacle_distance"] > gap - 0.5
+
+
+def test_plans_are_reproducible_per_world_and_seed():
+    w = paper_world(5)
+    a, b = plan_motion(w), plan_motion(paper_world(5), MotionConfig())
+    np.testing.assert_array_equal(a.vel0, b.vel0)
+    c = plan_motion(w, MotionConfig(seed=1))
+    assert not np.array_equal(a.vel0, c.vel0) or not np.array_equal(a.model, c.model)
+    assert plan_motion(paper_world(6)).world.name == "paper_006"
+
+
+@pytest.mark.parametrize("overrides,match", [
+    ({"speed": (0.5, 0.2)}, r"motion\.speed.*low <= high"),
+    ({"speed": (0.5, 4.0)}, r"motion\.speed.*inside \[0, 3\]"),
+    ({"speed": (0.0, 1.0)}, r"speed\[0\].*> 0"),
+    ({"n_waypoints": (1, 3)}, r"motion\.n_waypoints.*inside \[2, 8\]"),
+    ({"crowd": (0, 40)}, r"motion\.crowd.*inside \[0, 32\]"),
+    ({"crowd_goals": 9}, r"motion\.crowd_goals"),
+    ({"moving_share": (0.2, 1.5)}, r"moving_share\[1\]"),
+    ({"moving_share": (0.6, 0.2)}, r"motion\.moving_share"),
+    ({"models": ("teleport",)}, r"motion\.models\[0\].*teleport"),
+    ({"models": ()}, r"motion\.models.*at least one"),
+    ({"social": {"max_speed_factor": 0.5}}, r"max_speed_factor"),
+])  # fmt: skip
+def test_bad_motion_config_names_the_value(overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        from_dict(MotionConfig, overrides)
+
+
+def test_crowd_that_cannot_be_placed_raises():
+    cfg = MotionConfig(crowd=(30, 30), crowd_radius=0.8, max_retries=20)
+    with pytest.raises(MotionError, match=r"pedestrian \d+ of 30.*paper_001.*crowd_radius=0.8"):
+        plan_motion(paper_world(1), cfg)
+    with pytest.raises(ConfigError, match=r"unknown MotionConfig key"):
+        from_dict(Go2NavConfig, {"motion": {"speeed": (0.1, 0.2)}})
+
+
+def test_motion_config_from_yaml(tmp_path):
+    path = tmp_path / "m.yaml"
+    path.write_text("motion:\n  speed: [0.1, 0.5]\n  models: [circle]\n  crowd: [0, 1]\n")
+    cfg = load_yaml(MotionConfig, path, section="motion")
+    assert cfg.speed == (0.1, 0.5) and cfg.models == ("circle",)
+    assert Go2NavConfig().motion is None
+    env_cfg = load_yaml(Go2NavConfig, path)
+    assert env_cfg.motion == cfg
+
+
+def test_registered_ids_make_and_make_vec():
+    for env_id in (DYN, "pcbf_gym/Go2NavDynamicCluttered-v0"):
+        env = gym.make(env_id, lidar={"n_rays": 128})
+        _, info = env.reset(seed=2)
+        assert env.unwrapped.config.motion == MotionConfig()
+        _, _, _, _, info = env.step(np.zeros(3, np.float32))
+        k = len(env.unwrapped.world.obstacles)
+        assert info["obstacle_pose"].shape == (k, 3) and info["obstacle_velocity"].shape == (k, 2)
+        vec = gym.make_vec(env_id, num_envs=2, lidar={"n_rays": 128})
+        assert isinstance(vec, Go2NavVecEnv) and vec.worlds.motion is not None
+        _, info_v = vec.reset(seed=2)
+        assert info_v["obstacle_pose"].shape[:2] == info_v["obstacle_mask"].shape
+    legged = gym.spec("pcbf_gym/Go2NavDynamicLegged-v0")
+    assert legged.kwargs["body"] == "legged" and legged.kwargs["motion"] == {}
+    cluttered = gym.spec("pcbf_gym/Go2NavDynamicCluttered-v0").kwargs["world"]["paper"]
+    assert cluttered["n_vertical"] == 7
+
+
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+def test_device_step_with_moving_obstacles_makes_no_host_round_trip(mode):
+    env = Go2NavVecEnv(6, rng="device", autoreset_mode=mode, max_episode_steps=10,
+                       world={"id_range": (0, 8)}, lidar={"n_rays": 128},
+                       motion={"speed": (0.5, 1.5)})  # fmt: skip
+    stack = VesselSafetyFilterVec(env, backend="warp", cloud_source="obs", cloud_key="points")
+    _, info = stack.reset(seed=0)
+    pose0 = info["obstacle_pose"].clone()
+    wid = info["world_id"]
+    for i in range(6):  # the pool's plan of world_id is the single env's
+        plan = plan_motion(paper_world(int(wid[i])), env.config.motion)
+        np.testing.assert_allclose(pose0[i, : len(plan.model), :2].numpy(), plan.pos0)
+    stack.step(torch.zeros((6, 3)))
+    resets, act = 0, torch.tensor([[1.0, 0.0, 0.5]]).expand(6, 3)
+    for _ in range(25):
+        with forbid_host_sync():
+            _, _, term, trunc, info = stack.step(act)
+        resets += int((term | trunc).sum())
+    assert resets > 0
+    assert float((info["obstacle_pose"] - pose0).abs().max()) > 0.1

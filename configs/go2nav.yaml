@@ -29,6 +29,8 @@ lidar:
 world:
   source: paper         # paper | wall | empty | yaml
   path: null            # YAML list of worlds for source=yaml
+motion: null            # static obstacles; a mapping of MotionConfig keys moves them
+                        # (configs/motion.yaml restates its defaults; {} = the defaults)
 observation:
   mode: cloud           # cloud | ranges | sectors
   n_sectors: 36

@@ -5,8 +5,11 @@
 wrappers. Each row uses a fixed sequence of random actions; episodes that end are reset
 (resets are timed separately and excluded from the step figure).
 
+``--dynamic`` adds the first rows again with moving obstacles (``motion=MotionConfig()``,
+the defaults of ``pcbf_gym/Go2NavDynamic-v0``), to time what the motion costs.
+
 Usage:
-    python scripts/bench_env.py [--steps 5000] [--json out.json] [--quick]
+    python scripts/bench_env.py [--steps 5000] [--json out.json] [--quick] [--dynamic]
 """
 
 from __future__ import annotations
@@ -70,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", metavar="PATH")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-pin", action="store_true")
+    ap.add_argument("--dynamic", action="store_true", help="also time moving obstacles")
     args = ap.parse_args(argv)
     core = None if args.no_pin else pin_to_one_core()
     steps = 300 if args.quick else args.steps
@@ -82,6 +86,12 @@ def main(argv: list[str] | None = None) -> int:
             robot={"tau": 0.1, "noise_std": (0.05, 0.05, 0.1)},
         ),
     ]
+    if args.dynamic:
+        rows += [
+            bench("moving obstacles, 1024-ray ring, cloud obs", steps, False, motion={}),
+            bench("moving obstacles, 1024-ray ring, sectors obs", steps, False, motion={},
+                  observation={"mode": "sectors"}),
+        ]
     if not args.quick:
         rows.append(
             bench(

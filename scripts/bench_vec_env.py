@@ -21,6 +21,11 @@ worlds and noise on the device (``Go2NavVecEnv(rng="device")``: no host round tr
 step); ``host`` uses the per-env numpy generators of the exact single-env contract.
 Actions are generated on the device before the timing, as a GPU policy's would be.
 
+``--motion``: ``static`` (the worlds as generated) and/or ``dynamic`` (the obstacles
+move: ``motion=MotionConfig()``, the defaults of ``pcbf_gym/Go2NavDynamic-v0``: about
+half of them bounce or follow loops and circles, plus 2 to 4 pedestrians); each row
+says which.
+
 ``steps_per_s`` counts env steps (``num_envs`` per batched step); ``contacts`` counts
 env steps with a collision over the timed steps (read once, after the timing);
 ``intervened`` the share of filtered env steps whose command the filter changed. Every
@@ -31,12 +36,13 @@ timing, so the rows time stepping, not world generation. One thread per process
 Usage:
     python scripts/bench_vec_env.py [--num-envs 1,64,1024] [--steps 100] [--device cpu]
         [--body kinematic,legged] [--drive nominal,aggressive] [--rng device]
-        [--worlds 1024] [--json out.json]
+        [--worlds 1024] [--motion static,dynamic] [--json out.json]
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 import time
 from typing import Any
@@ -53,8 +59,10 @@ from pcbf_gym.worlds import PaperWorldConfig, prefetch_paper_worlds
 from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilter, VesselSafetyFilterVec
 
 IDS = {"kinematic": "pcbf_gym/Go2Nav-v0", "legged": "pcbf_gym/Go2NavLegged-v0"}
-COLUMNS = ["device", "body", "config", "drive", "num_envs", "steps_per_s", "contacts",
-           "intervened"]  # fmt: skip
+COLUMNS = ["device", "body", "config", "motion", "drive", "num_envs", "steps_per_s",
+           "contacts", "intervened"]  # fmt: skip
+#: ``--motion`` choices and the env override of each.
+MOTIONS = {"static": None, "dynamic": {}}
 VECTOR_CONFIGS = ("bare", "filter", "filter_mariner")
 DRIVES = ("nominal", "aggressive")
 WARMUP_STEPS = 5
@@ -130,14 +138,15 @@ def run_steps(env: gym.vector.VectorEnv, actions: torch.Tensor, device: str,
 
 def bench_vector(
     config: str, num_envs: int, steps: int, device: str, body: str, world: dict[str, Any],
-    drive: str = "nominal", rng: str = "device", capture: bool = False,
+    drive: str = "nominal", rng: str = "device", capture: bool = False, motion: str = "static",
 ) -> dict[str, Any]:  # fmt: skip
     """One batched row: ``config`` in :data:`VECTOR_CONFIGS`, ``body`` in :data:`IDS`.
 
     ``capture``: time the step replayed as a CUDA graph
     (:class:`~pcbf_gym.vector.capture.CapturedStep`; CUDA, ``rng="device"``).
+    ``motion``: a key of :data:`MOTIONS`.
     """
-    env = make_stack(config, num_envs, device, body, world, rng)
+    env = make_stack(config, num_envs, device, body, world, rng, motion=MOTIONS[motion])
     env.reset(seed=0)
     box = env.single_action_space
     acts = device_actions(drive, steps + WARMUP_STEPS, num_envs, box.low, box.high, device)
@@ -149,14 +158,14 @@ def bench_vector(
     out = run_steps(env, acts, device, step)
     env.close()
     name = f"{config}_captured" if capture else config
-    return {"device": device, "body": body, "config": name, "drive": drive,
+    return {"device": device, "body": body, "config": name, "motion": motion, "drive": drive,
             "num_envs": num_envs, **out}  # fmt: skip
 
 
 def bench_single(config: str, steps: int, body: str, world: dict[str, Any],
-                 drive: str = "nominal") -> dict[str, Any]:  # fmt: skip
+                 drive: str = "nominal", motion: str = "static") -> dict[str, Any]:  # fmt: skip
     """The baseline: one ``Go2NavEnv`` (``"single-bare"``) or filtered (``"single-filter"``)."""
-    env: gym.Env = Go2NavEnv(body=body, world=world)
+    env: gym.Env = Go2NavEnv(body=body, world=world, motion=MOTIONS[motion])
     if config == "single-filter":
         env = VesselSafetyFilter(env)
     env.reset(seed=0)
@@ -179,7 +188,8 @@ def bench_single(config: str, steps: int, body: str, world: dict[str, Any],
     for a in acts[WARMUP_STEPS:]:
         step(a)
     elapsed = time.perf_counter() - t0
-    return {"device": "cpu", "body": body, "config": config, "drive": drive, "num_envs": 1,
+    return {"device": "cpu", "body": body, "config": config, "motion": motion, "drive": drive,
+            "num_envs": 1,
             "seconds": elapsed, "steps_per_s": steps / elapsed, "contacts": contacts,
             "intervened": round(intervened / steps, 4) if config == "single-filter"
             else None}  # fmt: skip
@@ -217,6 +227,8 @@ def main(argv: list[str] | None = None) -> int:
                     default=list(VECTOR_CONFIGS), help="batched rows")  # fmt: skip
     ap.add_argument("--drive", type=_list(DRIVES, "--drive"), default=["nominal"])
     ap.add_argument("--rng", choices=("device", "host"), default="device")
+    ap.add_argument("--motion", type=_list(MOTIONS, "--motion"), default=["static"],
+                    help="static and/or dynamic (moving obstacles) worlds")  # fmt: skip
     ap.add_argument("--capture", action="store_true",
                     help="also time each batched row replayed as a CUDA graph")  # fmt: skip
     ap.add_argument("--no-single", action="store_true", help="skip the single-env baseline")
@@ -229,18 +241,17 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--worlds must be >= 1, got {args.worlds}")
     world = world_source(args.worlds)
     rows = []
-    for body in args.body:
-        for drive in args.drive:
-            if not args.no_single:
-                rows += [bench_single(c, args.steps, body, world, drive)
-                         for c in ("single-bare", "single-filter")]  # fmt: skip
-            for n in args.num_envs:
-                for c in args.config:
+    for body, drive, motion in itertools.product(args.body, args.drive, args.motion):
+        if not args.no_single:
+            rows += [bench_single(c, args.steps, body, world, drive, motion)
+                     for c in ("single-bare", "single-filter")]  # fmt: skip
+        for n in args.num_envs:
+            for c in args.config:
+                rows.append(bench_vector(c, n, args.steps, args.device, body, world, drive,
+                                         args.rng, motion=motion))  # fmt: skip
+                if args.capture:
                     rows.append(bench_vector(c, n, args.steps, args.device, body, world, drive,
-                                             args.rng))  # fmt: skip
-                    if args.capture:
-                        rows.append(bench_vector(c, n, args.steps, args.device, body, world,
-                                                 drive, args.rng, capture=True))  # fmt: skip
+                                             args.rng, capture=True, motion=motion))  # fmt: skip
     print_table(rows, COLUMNS, title=f"Go2Nav env steps/s ({args.steps} timed steps per row)")
     if args.json:
         write_json(args.json, {"machine": machine_info(), "worlds": args.worlds,

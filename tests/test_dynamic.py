@@ -11,7 +11,7 @@ import torch
 from test_vector_env import compare, make_vec, random_actions
 
 import pcbf_gym  # noqa: F401  (registers the ids)
-from pcbf_gym.config import ConfigError, from_dict, load_yaml
+from pcbf_gym.config import ConfigError, config_path, from_dict, load_yaml
 from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.envs.go2_nav import Go2NavEnv
 from pcbf_gym.utils.host_sync import forbid_host_sync
@@ -248,6 +248,7 @@ def test_crowd_that_cannot_be_placed_raises():
 
 
 def test_motion_config_from_yaml(tmp_path):
+    assert load_yaml(MotionConfig, config_path("motion.yaml")) == MotionConfig()
     path = tmp_path / "m.yaml"
     path.write_text("motion:\n  speed: [0.1, 0.5]\n  models: [circle]\n  crowd: [0, 1]\n")
     cfg = load_yaml(MotionConfig, path, section="motion")

@@ -19,7 +19,7 @@ from pcbf_gym.vector import Go2NavVecEnv
 from pcbf_gym.vector.motion import TORCH, MotionBatch
 from pcbf_gym.worlds import Box, Cylinder, World, paper_world
 from pcbf_gym.worlds.motion import MODELS, MotionConfig, MotionError, plan_motion
-from pcbf_gym.worlds.motion_math import NUMPY, MotionState, advance, pair_mask
+from pcbf_gym.worlds.motion_math import NUMPY, WALL_NORMALS, MotionState, advance, pair_mask
 from pcbf_gym.wrappers import VesselSafetyFilterVec
 
 DT = 0.1
@@ -81,7 +81,8 @@ def test_paths_are_periodic_and_start_at_the_obstacle(model):
     assert on.sum() >= 6
     period = plan.loop / np.maximum(plan.speed, 1e-9) if model == "waypoints" else (
         2 * math.pi / np.maximum(np.abs(plan.omega), 1e-9))  # fmt: skip
-    a = {k: v[None] for k, v in plan.arrays().items()} | {"arena": plan.arena[None]}
+    a = {k: v[None] for k, v in plan.arrays().items()}
+    a |= {"arena": plan.arena[None], "walls": np.array(WALL_NORMALS)}
     pairs = pair_mask(a["model"])
 
     def at(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -17,8 +17,8 @@ import numpy as np
 import torch
 
 from pcbf_gym.utils.checks import require
-from pcbf_gym.worlds.motion import MODELS, MotionConfig, MotionPlan
-from pcbf_gym.worlds.motion_math import Ops, advance
+from pcbf_gym.worlds.motion import EMPTY_SEGMENT, MODELS, MotionConfig, MotionPlan
+from pcbf_gym.worlds.motion_math import WALL_NORMALS, Ops, advance
 
 __all__ = ["TORCH", "MotionBatch"]
 
@@ -32,12 +32,12 @@ def _gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
 
 #: The torch namespace of :func:`~pcbf_gym.worlds.motion_math.advance`.
 TORCH = Ops(
-    where=torch.where, sqrt=torch.sqrt, exp=torch.exp, sin=torch.sin, cos=torch.cos,
+    where=torch.where, hypot=torch.hypot, exp=torch.exp, sin=torch.sin, cos=torch.cos,
     fmod=torch.fmod, stack=lambda xs, axis: torch.stack(xs, dim=axis),
     cat=lambda xs, axis: torch.cat(xs, dim=axis), sum=lambda x, axis: x.sum(dim=axis),
     any=lambda x, axis: x.any(dim=axis), argmin=lambda x, axis: x.argmin(dim=axis),
     gather=_gather, clamp_max=lambda x, c: torch.clamp(x, max=c),
-    clamp_min=lambda x, c: torch.clamp(x, min=c), minimum=torch.minimum,
+    clamp_min=lambda x, c: torch.clamp(x, min=c),
 )  # fmt: skip
 
 #: Shapes after ``(N, K)`` and dtypes of the plan arrays.
@@ -45,20 +45,20 @@ _W = 8
 _FIELDS: dict[str, tuple[tuple[int, ...], torch.dtype]] = {
     "model": ((), torch.int64), "radius": ((), torch.float64), "pos0": ((2,), torch.float64),
     "vel0": ((2,), torch.float64), "speed": ((), torch.float64),
-    "way_a": ((_W, 2), torch.float64), "way_b": ((_W, 2), torch.float64),
-    "seg_len": ((_W,), torch.float64), "seg_end": ((_W,), torch.float64),
+    "seg": ((_W, 6), torch.float64),
     "loop": ((), torch.float64), "n_goals": ((), torch.int64), "center": ((2,), torch.float64),
     "rho": ((), torch.float64), "omega": ((), torch.float64), "phase": ((), torch.float64),
 }  # fmt: skip
 #: What an empty slot holds (the rest 0): a loop and a cycle that never divide by 0.
-_EMPTY = {"seg_len": 1.0, "seg_end": 2.0, "loop": 1.0, "n_goals": 1}
+_EMPTY = {"seg": EMPTY_SEGMENT, "loop": 1.0, "n_goals": 1}
 
 
 def _empty_host(rows: int, capacity: int) -> dict[str, np.ndarray]:
     out = {}
     for name, (shape, dtype) in _FIELDS.items():
         np_dtype = np.int64 if dtype == torch.int64 else np.float64
-        out[name] = np.full((rows, capacity, *shape), _EMPTY.get(name, 0), dtype=np_dtype)
+        out[name] = np.zeros((rows, capacity, *shape), dtype=np_dtype)
+        out[name][...] = _EMPTY.get(name, 0)
     return out
 
 
@@ -87,6 +87,7 @@ class MotionBatch:
         paths = moving and bool({"waypoints", "circle"} & set(config.models))
         crowd = config.crowd[1] > 0
         self.parts = (paths, crowd, crowd or (moving and "bounce" in config.models))
+        self._walls = torch.tensor(WALL_NORMALS, dtype=torch.float64, device=self.device)
         self._allocate(max(1, int(capacity)))
 
     @property
@@ -184,7 +185,8 @@ class MotionBatch:
             dt: The step, s.
             robot_xy: ``(N, 2)`` float64 robot positions (the pedestrians avoid them), m.
         """
-        pos, vel, goal = advance(TORCH, self.plan, self.pos, self.vel, self.goal, self.pairs,
+        plan = {**self.plan, "walls": self._walls}
+        pos, vel, goal = advance(TORCH, plan, self.pos, self.vel, self.goal, self.pairs,
                                  t, dt, robot_xy, self.config.social, self.parts)  # fmt: skip
         m = stepping[:, None, None]
         self.pos.copy_(torch.where(m, pos, self.pos))

@@ -55,6 +55,7 @@ from pcbf_gym.worlds.obstacles import Box, Cylinder
 from pcbf_gym.worlds.world import World
 
 __all__ = [
+    "EMPTY_SEGMENT",
     "MAX_CROWD",
     "MAX_SPEED",
     "MAX_WAYPOINTS",
@@ -79,6 +80,8 @@ MAX_SPEED = 3.0
 MAX_WAYPOINTS = 8
 #: Most pedestrians of a world.
 MAX_CROWD = 32
+#: A segment no loop uses: ``(ax, ay, bx, by, length, end)`` that never divides by 0.
+EMPTY_SEGMENT = (0.0, 0.0, 0.0, 0.0, 1.0, 2.0)
 #: Points per path where :func:`plan_motion` checks a prescribed path's clearance.
 _PATH_SAMPLES = 64
 
@@ -193,10 +196,10 @@ def bounding_radius(obstacle: Box | Cylinder) -> float:
 class MotionPlan:
     """One world's drawn motion: per-obstacle arrays (``K`` obstacles, pedestrians last).
 
-    Loops are stored as segments: segment ``j`` of obstacle ``k`` runs from
-    ``way_a[k, j]`` to ``way_b[k, j]``, has length ``seg_len[k, j]`` and ends at arc
-    length ``seg_end[k, j]`` (unused segments: length 1, ending past the loop). A
-    pedestrian's goals are ``way_a[k, :n_goals[k]]``.
+    Loops are stored as segments: ``seg[k, j] = (ax, ay, bx, by, length, end)``,
+    segment ``j`` of obstacle ``k`` runs from ``(ax, ay)`` to ``(bx, by)`` and ends at
+    arc length ``end`` (unused segments: length 1, ending past the loop). A
+    pedestrian's goals are ``seg[k, :n_goals[k], :2]``.
 
     Attributes:
         world: The world with the pedestrians appended (cylinders labelled
@@ -206,8 +209,7 @@ class MotionPlan:
         pos0: ``(K, 2)`` centres at time 0, m, world frame.
         vel0: ``(K, 2)`` velocities at time 0, m/s (pedestrians start at rest).
         speed: ``(K,)`` path or desired speed, m/s (0 for static obstacles).
-        way_a, way_b: ``(K, W)`` x 2 segment ends, m (``W = MAX_WAYPOINTS``).
-        seg_len, seg_end: ``(K, W)`` segment lengths and end arc lengths, m.
+        seg: ``(K, W, 6)`` segments (m; ``W = MAX_WAYPOINTS``), see above.
         loop: ``(K,)`` loop length, m (1 for obstacles without a loop).
         n_goals: ``(K,)`` int64 goals of a pedestrian's cycle (1 otherwise).
         center: ``(K, 2)`` circle centres, m.
@@ -225,10 +227,7 @@ class MotionPlan:
     pos0: np.ndarray
     vel0: np.ndarray
     speed: np.ndarray
-    way_a: np.ndarray
-    way_b: np.ndarray
-    seg_len: np.ndarray
-    seg_end: np.ndarray
+    seg: np.ndarray
     loop: np.ndarray
     n_goals: np.ndarray
     center: np.ndarray
@@ -239,8 +238,8 @@ class MotionPlan:
     unplaced: tuple[str, ...] = ()
 
     #: Per-obstacle array fields, in order (what a batched env packs).
-    FIELDS = ("model", "radius", "pos0", "vel0", "speed", "way_a", "way_b", "seg_len",
-              "seg_end", "loop", "n_goals", "center", "rho", "omega", "phase")  # fmt: skip
+    FIELDS = ("model", "radius", "pos0", "vel0", "speed", "seg", "loop", "n_goals", "center",
+              "rho", "omega", "phase")  # fmt: skip
 
     @property
     def moving(self) -> np.ndarray:
@@ -298,8 +297,7 @@ class _Planner:
         w = MAX_WAYPOINTS
         return {"model": MODELS[model], "radius": bounding_radius(obs),
                 "pos0": np.array(obs.center), "vel0": np.zeros(2), "speed": 0.0,
-                "way_a": np.zeros((w, 2)), "way_b": np.zeros((w, 2)),
-                "seg_len": np.ones(w), "seg_end": np.full(w, 2.0), "loop": 1.0,
+                "seg": np.tile(EMPTY_SEGMENT, (w, 1)), "loop": 1.0,
                 "n_goals": 1, "center": np.zeros(2), "rho": 0.0, "omega": 0.0,
                 "phase": 0.0}  # fmt: skip
 
@@ -362,11 +360,10 @@ class _Planner:
                 t = np.linspace(0.0, 1.0, _PATH_SAMPLES // m + 2)[:, None, None]
                 samples = (a + t * (b - a)).reshape(-1, 2)
                 if self._clear(samples, r, chosen):
-                    row["way_a"][:m], row["way_b"][:m] = a, b
-                    row["seg_len"][:m] = length
-                    row["seg_end"][:m] = np.cumsum(length)
-                    row["seg_end"][m:] = 2.0 * length.sum() + 1.0  # never reached
-                    row["seg_len"][m:] = 1.0
+                    seg = row["seg"]
+                    seg[:m, 0:2], seg[:m, 2:4], seg[:m, 4] = a, b, length
+                    seg[:m, 5] = np.cumsum(length)
+                    seg[m:, 5] = 2.0 * length.sum() + 1.0  # never reached
                     row.update(model=MODELS["waypoints"], loop=float(length.sum()),
                                vel0=speed * (b[0] - a[0]) / length[0])  # fmt: skip
                     return True
@@ -416,14 +413,13 @@ class _Planner:
             goals = rng.uniform([x0 + r, y0 + r], [x1 - r, y1 - r], (cfg.crowd_goals, 2))
             row = self._row("crowd", placed[-1])
             row["speed"] = float(rng.uniform(*cfg.speed))
-            row["way_a"][: cfg.crowd_goals] = goals
+            row["seg"][: cfg.crowd_goals, :2] = goals
             row["n_goals"] = cfg.crowd_goals
             self.rows.append(row)
         return placed
 
 
 _SHAPES = {"model": (), "radius": (), "pos0": (2,), "vel0": (2,), "speed": (),
-           "way_a": (MAX_WAYPOINTS, 2), "way_b": (MAX_WAYPOINTS, 2), "seg_len": (MAX_WAYPOINTS,),
-           "seg_end": (MAX_WAYPOINTS,), "loop": (), "n_goals": (), "center": (2,), "rho": (),
+           "seg": (MAX_WAYPOINTS, 6), "loop": (), "n_goals": (), "center": (2,), "rho": (),
            "omega": (), "phase": ()}  # fmt: skip
 _DTYPES = {"model": np.int64, "n_goals": np.int64}

@@ -28,6 +28,7 @@ One step (``dt``, s; lengths m, world frame W):
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -37,7 +38,7 @@ import numpy as np
 from pcbf_gym.utils import checks
 from pcbf_gym.worlds.motion import MODELS, MotionPlan, SocialForceConfig
 
-__all__ = ["NUMPY", "MotionState", "Ops", "advance", "pair_mask", "parts_of"]
+__all__ = ["NUMPY", "WALL_NORMALS", "MotionState", "Ops", "advance", "pair_mask", "parts_of"]
 
 #: Exponent cap of the repulsion (``exp(50)``: far beyond any force that matters; keeps
 #: deep overlaps and empty slots finite).
@@ -51,17 +52,26 @@ class Ops:
     """The array functions :func:`advance` needs, for one array library.
 
     Attributes:
-        where, sqrt, exp, sin, cos, fmod, stack, cat: As numpy's, on arrays.
-        sum, any, argmin: Reductions over one axis (``axis`` index).
-        gather: ``gather(x, idx)``: ``x[..., idx[...], :]``-like pick along axis
-            ``idx.ndim`` (``x`` ``(..., W)`` or ``(..., W, 2)``, ``idx`` ``(...)`` int).
-        clamp_max, clamp_min: Elementwise ``min(x, c)`` / ``max(x, c)`` with a scalar.
-        minimum: Elementwise minimum of two arrays.
+        where: ``where(cond, a, b)``, elementwise (scalars allowed for ``a``, ``b``).
+        hypot: Elementwise ``sqrt(x^2 + y^2)``.
+        exp: Elementwise exponential.
+        sin: Elementwise sine.
+        cos: Elementwise cosine.
+        fmod: Elementwise remainder with the dividend's sign (C's ``fmod``).
+        stack: ``stack(arrays, axis)``.
+        cat: ``cat(arrays, axis)``: concatenation.
+        sum: ``sum(x, axis)``.
+        any: ``any(x, axis)``.
+        argmin: ``argmin(x, axis)``.
+        gather: ``gather(x, idx)``: ``out[..., :] = x[..., idx[...], :]`` along axis
+            ``idx.ndim`` (``x`` ``(..., W, F)``, ``idx`` ``(...)`` int).
+        clamp_max: Elementwise ``min(x, c)`` with a scalar ``c``.
+        clamp_min: Elementwise ``max(x, c)`` with a scalar ``c``.
         inf: ``+inf`` as a scalar.
     """
 
     where: Any
-    sqrt: Any
+    hypot: Any
     exp: Any
     sin: Any
     cos: Any
@@ -74,28 +84,34 @@ class Ops:
     gather: Any
     clamp_max: Any
     clamp_min: Any
-    minimum: Any
     inf: float = float("inf")
 
 
+@functools.lru_cache(maxsize=64)
+def _lead_index(shape: tuple[int, ...]) -> tuple[np.ndarray, ...]:
+    return np.ix_(*(np.arange(n) for n in shape))
+
+
 def _np_gather(x: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    # advanced indexing: take_along_axis builds the same index with more overhead
-    lead = np.ix_(*(np.arange(n) for n in idx.shape))
-    return x[(*lead, idx)]
+    # advanced indexing with a cached lead index: take_along_axis rebuilds it per call
+    return x[(*_lead_index(idx.shape), idx)]
 
 
 #: The numpy namespace.
 NUMPY = Ops(
-    where=np.where, sqrt=np.sqrt, exp=np.exp, sin=np.sin, cos=np.cos, fmod=np.fmod,
+    where=np.where, hypot=np.hypot, exp=np.exp, sin=np.sin, cos=np.cos, fmod=np.fmod,
     stack=lambda xs, axis: np.stack(xs, axis=axis), cat=lambda xs, axis: np.concatenate(xs, axis),
     sum=lambda x, axis: x.sum(axis=axis), any=lambda x, axis: x.any(axis=axis),
     argmin=lambda x, axis: x.argmin(axis=axis), gather=_np_gather,
-    clamp_max=np.minimum, clamp_min=np.maximum, minimum=np.minimum,
+    clamp_max=np.minimum, clamp_min=np.maximum,
 )  # fmt: skip
+
+#: ``(4, 2)`` inward unit normals of the walls xmin, ymin, xmax, ymax (``plan["walls"]``).
+WALL_NORMALS = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
 
 
 def _norm(ops: Ops, v: Any) -> Any:
-    return ops.sqrt(ops.sum(v * v, -1))
+    return ops.hypot(v[..., 0], v[..., 1])
 
 
 def pair_mask(model: np.ndarray) -> np.ndarray:
@@ -131,7 +147,7 @@ def advance(
     Args:
         ops: The array library (:data:`NUMPY` or the torch one).
         plan: The :attr:`MotionPlan.FIELDS` arrays with a leading ``(N, K)``, plus
-            ``arena`` ``(N, 4)``.
+            ``arena`` ``(N, 4)`` and ``walls`` :data:`WALL_NORMALS` ``(4, 2)``.
         pos: ``(N, K, 2)`` float64 centres at ``t - dt``, m.
         vel: ``(N, K, 2)`` float64 velocities at ``t - dt``, m/s.
         goal: ``(N, K)`` int64 index of each pedestrian's current goal.
@@ -147,28 +163,33 @@ def advance(
     Returns:
         ``(pos, vel, goal)`` at ``t`` (new arrays of the input shapes).
     """
-    model = plan["model"]
+    model, r = plan["model"], plan["radius"]
     is_bounce, is_crowd = model == MODELS["bounce"], model == MODELS["crowd"]
     is_path = (model == MODELS["waypoints"]) | (model == MODELS["circle"])
     mover = is_bounce | is_crowd
     paths, crowd, movers = parts
-    tk = t[:, None]
     cand, v_next = pos, 0.0 * vel
-    if paths:
-        p_path, v_path = _paths(ops, plan, tk)
+    if crowd or movers:
+        rr = r[:, :, None] + r[:, None, :]
+        diff = pos[:, :, None, :] - pos[:, None, :, :]
+        dist = _norm(ops, diff)
+        gap = dist - rr
+        walls = _wall_gaps(ops, pos, r, plan["arena"])
+    v_try = vel
     if crowd:
-        v_crowd, g = _social(ops, plan, pos, vel, goal, pairs, robot_xy, social, dt)
+        v_crowd, g = _social(ops, plan, pos, vel, goal, pairs, robot_xy, social, dt,
+                             (diff, dist, gap, walls))  # fmt: skip
         v_try = ops.where(is_crowd[..., None], v_crowd, vel)
-    else:
-        v_try = vel
     if movers:
         cand = ops.where(mover[..., None], pos + v_try * dt, pos)
     if paths:
+        p_path, v_path = _paths(ops, plan, t[:, None])
         cand = ops.where(is_path[..., None], p_path, cand)
     if movers:
-        blocked, v_blocked = _contacts(ops, plan, pos, vel, cand, pairs, is_bounce)
+        blocked, v_blocked = _contacts(ops, plan, pos, vel, cand, pairs, rr, gap, walls)
         blocked = blocked & mover
-        v_move = ops.where(blocked[..., None], v_blocked, v_try)
+        v_move = ops.where(blocked[..., None], ops.where(is_bounce[..., None], v_blocked,
+                                                         0.0 * vel), v_try)  # fmt: skip
         v_next = ops.where(mover[..., None], v_move, v_next)
         cand = ops.where(blocked[..., None], pos, cand)
     if paths:
@@ -182,13 +203,14 @@ def advance(
 def _paths(ops: Ops, plan: Mapping[str, Any], tk: Any) -> tuple[Any, Any]:
     """Step 1: ``(N, K, 2)`` points and velocities of loops and circles at ``tk`` ``(N, 1)``."""
     speed, is_way = plan["speed"], plan["model"] == MODELS["waypoints"]
+    seg = plan["seg"]
     s = ops.fmod(speed * tk, plan["loop"])
-    seg = ops.sum(plan["seg_end"] <= s[..., None], -1)
-    a, b = ops.gather(plan["way_a"], seg), ops.gather(plan["way_b"], seg)
-    length, end = ops.gather(plan["seg_len"], seg), ops.gather(plan["seg_end"], seg)
-    frac = (s - (end - length)) / length
-    p_way = a + frac[..., None] * (b - a)
-    v_way = (speed / length)[..., None] * (b - a)
+    k = ops.sum(seg[..., 5] <= s[..., None], -1)
+    cur = ops.gather(seg, k)  # (N, K, 6): a, b, length, end
+    a, ab, length = cur[..., 0:2], cur[..., 2:4] - cur[..., 0:2], cur[..., 4]
+    frac = (s - (cur[..., 5] - length)) / length
+    p_way = a + frac[..., None] * ab
+    v_way = (speed / length)[..., None] * ab
     ang = plan["phase"] + plan["omega"] * tk
     c, sn = ops.cos(ang), ops.sin(ang)
     p_circle = plan["center"] + plan["rho"][..., None] * ops.stack([c, sn], -1)
@@ -199,76 +221,63 @@ def _paths(ops: Ops, plan: Mapping[str, Any], tk: Any) -> tuple[Any, Any]:
 
 def _social(
     ops: Ops, plan: Mapping[str, Any], pos: Any, vel: Any, goal: Any, pairs: Any,
-    robot_xy: Any, social: SocialForceConfig, dt: float,
+    robot_xy: Any, social: SocialForceConfig, dt: float, near: tuple[Any, Any, Any, Any],
 ) -> tuple[Any, Any]:  # fmt: skip
-    """Step 2: the pedestrians' velocities after ``dt`` and their current goals."""
+    """Step 2: the pedestrians' velocities after ``dt`` and their current goals.
+
+    ``near``: the pairs' ``(diff, dist, gap)`` and the walls' gaps at ``pos``.
+    """
     r, speed = plan["radius"], plan["speed"]
-    g = ops.gather(plan["way_a"], goal)
+    diff, dist, gap, walls = near
+    g = ops.gather(plan["seg"], goal)[..., 0:2]
     to_goal = g - pos
     e = to_goal / ops.clamp_min(_norm(ops, to_goal), _EPS)[..., None]
     force = (speed[..., None] * e - vel) / social.tau
-    diff = pos[:, :, None, :] - pos[:, None, :, :]
-    dist = _norm(ops, diff)
-    gap = dist - r[:, :, None] - r[:, None, :]
     push = social.strength * ops.exp(ops.clamp_max(-gap / social.range, _EXP_CAP))
-    push = ops.where(pairs, push, 0.0)
-    force = force + ops.sum((push / ops.clamp_min(dist, _EPS))[..., None] * diff, 2)
+    push = ops.where(pairs, push / ops.clamp_min(dist, _EPS), 0.0)
+    force = force + ops.sum(push[..., None] * diff, 2)
     to_robot = pos - robot_xy[:, None, :]
     d_robot = _norm(ops, to_robot)
-    gap_robot = d_robot - r - social.robot_radius
-    push_robot = social.robot_strength * ops.exp(ops.clamp_max(-gap_robot / social.range, _EXP_CAP))
-    force = force + (push_robot / ops.clamp_min(d_robot, _EPS))[..., None] * to_robot
-    walls = _wall_gaps(ops, pos, r, plan["arena"])
-    wall_push = social.strength * ops.exp(ops.clamp_max(-walls / social.range, _EXP_CAP))
-    force = force + ops.stack([wall_push[..., 0] - wall_push[..., 1],
-                               wall_push[..., 2] - wall_push[..., 3]], -1)  # fmt: skip
+    x = ops.clamp_max((r + social.robot_radius - d_robot) / social.range, _EXP_CAP)
+    push_robot = social.robot_strength * ops.exp(x) / ops.clamp_min(d_robot, _EPS)
+    wall = social.strength * ops.exp(ops.clamp_max(-walls / social.range, _EXP_CAP))
+    force = force + push_robot[..., None] * to_robot + (wall[..., 0:2] - wall[..., 2:4])
     v_crowd = vel + force * dt
     cap = social.max_speed_factor * speed
-    sp = _norm(ops, v_crowd)
-    return v_crowd * ops.clamp_max(cap / ops.clamp_min(sp, _EPS), 1.0)[..., None], g
+    scale = ops.clamp_max(cap / ops.clamp_min(_norm(ops, v_crowd), _EPS), 1.0)
+    return v_crowd * scale[..., None], g
 
 
 def _contacts(
     ops: Ops, plan: Mapping[str, Any], pos: Any, vel: Any, cand: Any, pairs: Any,
-    is_bounce: Any,
+    rr: Any, gap: Any, walls: Any,
 ) -> tuple[Any, Any]:  # fmt: skip
-    """Step 4: which movers stay put, and their velocities if they do."""
-    r = plan["radius"]
-    rr = r[:, :, None] + r[:, None, :]
-    gap = _norm(ops, pos[:, :, None, :] - pos[:, None, :, :]) - rr
-    walls = _wall_gaps(ops, pos, r, plan["arena"])
+    """Step 4: which slots' candidates hit something, and their reflected velocities.
+
+    ``rr``: the pairs' radius sums; ``gap``, ``walls``: the pair and wall gaps at ``pos``.
+    """
     d_new = cand[:, :, None, :] - cand[:, None, :, :]
     d_old = cand[:, :, None, :] - pos[:, None, :, :]
     g_new, g_old = _norm(ops, d_new) - rr, _norm(ops, d_old) - rr
-    w_new = _wall_gaps(ops, cand, r, plan["arena"])
-    hit_new = pairs & (g_new < 0.0) & (g_new < gap)
-    hit_old = pairs & (g_old < 0.0) & (g_old < gap)
-    hit_wall = (w_new < 0.0) & (w_new < walls)
-    score = ops.cat([ops.where(hit_new, g_new, ops.inf), ops.where(hit_old, g_old, ops.inf),
-                     ops.where(hit_wall, w_new, ops.inf)], -1)  # fmt: skip
-    blocked = ops.any(score < ops.inf, -1)
-    normals = ops.cat([d_new / ops.clamp_min(_norm(ops, d_new), _EPS)[..., None],
-                       d_old / ops.clamp_min(_norm(ops, d_old), _EPS)[..., None],
-                       _wall_normals(ops, w_new)], -2)  # fmt: skip
-    n = ops.gather(normals, ops.argmin(score, -1))
+    w_new = _wall_gaps(ops, cand, plan["radius"], plan["arena"])
+    inf = ops.inf
+    score = ops.cat([ops.where(pairs & (g_new < 0.0) & (g_new < gap), g_new, inf),
+                     ops.where(pairs & (g_old < 0.0) & (g_old < gap), g_old, inf),
+                     ops.where((w_new < 0.0) & (w_new < walls), w_new, inf)], -1)  # fmt: skip
+    blocked = ops.any(score < inf, -1)
+    # the worst contact's direction (away from the other disc, or the wall's normal)
+    normals = 0.0 * w_new[..., None] + plan["walls"]
+    away = ops.gather(ops.cat([d_new, d_old, normals], -2), ops.argmin(score, -1))
+    n = away / ops.clamp_min(_norm(ops, away), _EPS)[..., None]
     vn = ops.sum(vel * n, -1)
-    reflected = vel - (2.0 * ops.clamp_max(vn, 0.0))[..., None] * n
-    return blocked, ops.where(is_bounce[..., None], reflected, 0.0 * vel)
+    return blocked, vel - (2.0 * ops.clamp_max(vn, 0.0))[..., None] * n
 
 
 def _wall_gaps(ops: Ops, p: Any, r: Any, arena: Any) -> Any:
-    """``(N, K, 4)`` gaps of each disc to the walls xmin, xmax, ymin, ymax, m."""
-    x, y = p[..., 0], p[..., 1]
+    """``(N, K, 4)`` gaps of each disc to the walls xmin, ymin, xmax, ymax, m."""
     box = arena[:, None, :]
-    return ops.stack([x - r - box[..., 0], box[..., 1] - x - r,
-                      y - r - box[..., 2], box[..., 3] - y - r], -1)  # fmt: skip
-
-
-def _wall_normals(ops: Ops, like: Any) -> Any:
-    """``(N, K, 4, 2)`` inward unit normals of the four walls (shaped like ``like``)."""
-    one, zero = 0.0 * like[..., 0] + 1.0, 0.0 * like[..., 0]
-    return ops.stack([ops.stack([one, zero], -1), ops.stack([-one, zero], -1),
-                      ops.stack([zero, one], -1), ops.stack([zero, -one], -1)], -2)  # fmt: skip
+    rk = r[..., None]
+    return ops.cat([p - rk - box[..., 0::2], box[..., 1::2] - p - rk], -1)
 
 
 class MotionState:
@@ -288,6 +297,7 @@ class MotionState:
         self.plan, self.social = plan, social
         self._arrays = {k: v[None] for k, v in plan.arrays().items()}
         self._arrays["arena"] = plan.arena[None]
+        self._arrays["walls"] = np.array(WALL_NORMALS)
         self._pairs = pair_mask(self._arrays["model"])
         self._parts = parts_of(plan.model)
         self.reset()

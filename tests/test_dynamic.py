@@ -19,7 +19,7 @@ from pcbf_gym.vector import Go2NavVecEnv
 from pcbf_gym.vector.motion import TORCH, MotionBatch
 from pcbf_gym.worlds import Box, Cylinder, World, paper_world
 from pcbf_gym.worlds.motion import MODELS, MotionConfig, MotionError, plan_motion
-from pcbf_gym.worlds.motion_math import NUMPY, WALL_NORMALS, MotionState, advance, pair_mask
+from pcbf_gym.worlds.motion_math import NUMPY, WALL_NORMALS, MotionState, advance, derived
 from pcbf_gym.wrappers import VesselSafetyFilterVec
 
 DT = 0.1
@@ -83,10 +83,10 @@ def test_paths_are_periodic_and_start_at_the_obstacle(model):
         2 * math.pi / np.maximum(np.abs(plan.omega), 1e-9))  # fmt: skip
     a = {k: v[None] for k, v in plan.arrays().items()}
     a |= {"arena": plan.arena[None], "walls": np.array(WALL_NORMALS)}
-    pairs = pair_mask(a["model"])
+    a |= derived(a["model"], a["radius"], np.eye(len(plan.model), dtype=bool))
 
     def at(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p, v, _ = advance(NUMPY, a, a["pos0"], a["vel0"], np.zeros_like(a["model"]), pairs,
+        p, v, _ = advance(NUMPY, a, a["pos0"], a["vel0"], np.zeros_like(a["model"]),
                           np.array([t]), DT, np.zeros((1, 2)), cfg.social)  # fmt: skip
         return p[0], v[0]
 

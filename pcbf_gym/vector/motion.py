@@ -17,8 +17,8 @@ import numpy as np
 import torch
 
 from pcbf_gym.utils.checks import require
-from pcbf_gym.worlds.motion import EMPTY_SEGMENT, MODELS, MotionConfig, MotionPlan
-from pcbf_gym.worlds.motion_math import WALL_NORMALS, Ops, advance
+from pcbf_gym.worlds.motion import EMPTY_SEGMENT, MotionConfig, MotionPlan
+from pcbf_gym.worlds.motion_math import DERIVED, WALL_NORMALS, Ops, advance, derived
 
 __all__ = ["TORCH", "MotionBatch"]
 
@@ -40,30 +40,54 @@ TORCH = Ops(
     clamp_min=lambda x, c: torch.clamp(x, min=c),
 )  # fmt: skip
 
-#: Shapes after ``(N, K)`` and dtypes of the plan arrays.
+#: Shapes after ``(N, K)`` of the plan arrays; ``model`` and ``n_goals`` are int64.
 _W = 8
-_FIELDS: dict[str, tuple[tuple[int, ...], torch.dtype]] = {
-    "model": ((), torch.int64), "radius": ((), torch.float64), "pos0": ((2,), torch.float64),
-    "vel0": ((2,), torch.float64), "speed": ((), torch.float64),
-    "seg": ((_W, 6), torch.float64),
-    "loop": ((), torch.float64), "n_goals": ((), torch.int64), "center": ((2,), torch.float64),
-    "rho": ((), torch.float64), "omega": ((), torch.float64), "phase": ((), torch.float64),
+_SHAPES: dict[str, tuple[int, ...]] = {
+    "model": (), "n_goals": (), "radius": (), "pos0": (2,), "vel0": (2,), "speed": (),
+    "seg": (_W, 6), "loop": (), "center": (2,), "rho": (), "omega": (), "phase": (),
 }  # fmt: skip
+_INTS = ("model", "n_goals")
 #: What an empty slot holds (the rest 0): a loop and a cycle that never divide by 0.
 _EMPTY = {"seg": EMPTY_SEGMENT, "loop": 1.0, "n_goals": 1}
 
 
-def _empty_host(rows: int, capacity: int) -> dict[str, np.ndarray]:
-    out = {}
-    for name, (shape, dtype) in _FIELDS.items():
-        np_dtype = np.int64 if dtype == torch.int64 else np.float64
-        out[name] = np.zeros((rows, capacity, *shape), dtype=np_dtype)
-        out[name][...] = _EMPTY.get(name, 0)
-    return out
+def _layout(names: Sequence[str]) -> tuple[dict[str, tuple[int, int]], int]:
+    """Each field's ``(start, stop)`` in a packed last axis, and the packed width."""
+    out, at = {}, 0
+    for name in names:
+        width = int(np.prod(_SHAPES[name], dtype=np.int64))
+        out[name], at = (at, at + width), at + width
+    return out, at
+
+
+_INT_LAYOUT, _INT_WIDTH = _layout(_INTS)
+_FLOAT_LAYOUT, _FLOAT_WIDTH = _layout([k for k in _SHAPES if k not in _INTS])
+
+
+def _pack_host(plans: Sequence[MotionPlan], capacity: int,
+               rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """``(P, K, F)`` float64 and ``(P, K, 2)`` int64 packed plans (empty slots filled).
+
+    ``rows``: P (default ``len(plans)``); rows past the plans are empty.
+    """
+    packed, rows = [], len(plans) if rows is None else rows
+    for layout, width, dtype in ((_FLOAT_LAYOUT, _FLOAT_WIDTH, np.float64),
+                                 (_INT_LAYOUT, _INT_WIDTH, np.int64)):  # fmt: skip
+        out = np.zeros((rows, capacity, width), dtype=dtype)
+        for name, (a, b) in layout.items():
+            out[..., a:b] = np.resize(np.ravel(_EMPTY.get(name, 0)), b - a)  # tiled per row
+            for j, p in enumerate(plans):
+                value = getattr(p, name)
+                out[j, : len(value), a:b] = value.reshape(len(value), b - a)
+        packed.append(out)
+    return packed[0], packed[1]
 
 
 class MotionBatch:
     """The motion of ``num_envs`` worlds (see the module docstring).
+
+    The plans live in two packed tensors (floats, ints; one row per slot), so a reset
+    copies two tensors whatever the number of fields; :attr:`plan` holds views of them.
 
     Args:
         num_envs: N, >= 1.
@@ -72,7 +96,8 @@ class MotionBatch:
         config: The motion (its model list decides which parts a step computes).
 
     Attributes:
-        plan: The plan arrays, ``(N, K, ...)`` tensors by field name, plus ``arena``.
+        plan: ``(N, K, ...)`` views by field name, plus ``arena`` ``(N, 4)``, the wall
+            normals and the :func:`~pcbf_gym.worlds.motion_math.derived` arrays.
         pos: ``(N, K, 2)`` float64 centres now, m, world frame.
         vel: ``(N, K, 2)`` float64 velocities now, m/s.
         goal: ``(N, K)`` int64 each pedestrian's current goal.
@@ -96,32 +121,30 @@ class MotionBatch:
         return int(self.pos.shape[1])
 
     def _allocate(self, capacity: int) -> None:
-        """Fresh empty arrays of ``capacity`` slots (a reallocation keeps old rows' slots)."""
-        old = getattr(self, "plan", None)
-        host = _empty_host(self.num_envs, capacity)
-        self.plan = {k: torch.from_numpy(v).to(self.device) for k, v in host.items()}
-        self.plan["arena"] = torch.zeros((self.num_envs, 4), dtype=torch.float64,
-                                         device=self.device)  # fmt: skip
+        """Fresh empty arrays of ``capacity`` slots (a reallocation keeps the old slots)."""
         n, dev, f64 = self.num_envs, self.device, torch.float64
+        floats, ints = (torch.from_numpy(a).to(dev) for a in _pack_host([], capacity, n))
         pos = torch.zeros((n, capacity, 2), dtype=f64, device=dev)
-        vel = torch.zeros_like(pos)
-        goal = torch.zeros((n, capacity), dtype=torch.int64, device=dev)
-        if old is not None:
-            keep = old["model"].shape[1]
-            for k, v in old.items():
-                if k == "arena":
-                    self.plan[k].copy_(v)
-                else:
-                    self.plan[k][:, :keep] = v
+        vel, goal = torch.zeros_like(pos), torch.zeros((n, capacity), dtype=torch.int64, device=dev)
+        arena = torch.zeros((n, 4), dtype=f64, device=dev)
+        if hasattr(self, "_floats"):
+            keep = self.capacity
+            floats[:, :keep], ints[:, :keep], arena[:] = self._floats, self._ints, self._arena
             pos[:, :keep], vel[:, :keep], goal[:, :keep] = self.pos, self.vel, self.goal
+        self._floats, self._ints, self._arena = floats, ints, arena
         self.pos, self.vel, self.goal = pos, vel, goal
         self._eye = torch.eye(capacity, dtype=torch.bool, device=dev)
-        self.pairs = torch.zeros((n, capacity, capacity), dtype=torch.bool, device=dev)
-        self._update_pairs()
+        self.plan = {"arena": arena, "walls": self._walls}
+        for layout, packed in ((_FLOAT_LAYOUT, floats), (_INT_LAYOUT, ints)):
+            for name, (a, b) in layout.items():
+                self.plan[name] = packed[..., a:b].view(n, capacity, *_SHAPES[name])
+        fresh = derived(self.plan["model"], self.plan["radius"], self._eye)
+        self.plan |= {k: v.clone() for k, v in fresh.items()}
 
-    def _update_pairs(self) -> None:
-        used = self.plan["model"] != MODELS["none"]
-        self.pairs.copy_(used[:, :, None] & used[:, None, :] & ~self._eye)
+    def _update_derived(self) -> None:
+        fresh = derived(self.plan["model"], self.plan["radius"], self._eye)
+        for k in DERIVED:
+            self.plan[k].copy_(fresh[k])
 
     def ensure_capacity(self, capacity: int) -> None:
         """Grow every env's slot count to at least ``capacity`` (reallocates once)."""
@@ -138,19 +161,14 @@ class MotionBatch:
         require(len(ids) == len(plans), "plans", len(plans), f"one per env id ({len(ids)})")
         if not len(ids):
             return
-        host = _empty_host(len(ids), self.capacity)
-        arena = np.zeros((len(ids), 4))
-        for j, p in enumerate(plans):
-            k = len(p.model)
-            require(k <= self.capacity, "plans", k, f"at most {self.capacity} obstacles")
-            for name, value in p.arrays().items():
-                host[name][j, :k] = value
-            arena[j] = p.arena
+        most = max(len(p.model) for p in plans)
+        require(most <= self.capacity, "plans", most, f"at most {self.capacity} obstacles")
+        floats, ints = _pack_host(plans, self.capacity)
         idx = torch.from_numpy(ids).to(self.device)
-        for name, value in host.items():
-            self.plan[name][idx] = torch.from_numpy(value).to(self.device)
-        self.plan["arena"][idx] = torch.from_numpy(arena).to(self.device)
-        self._update_pairs()
+        self._floats[idx] = torch.from_numpy(floats).to(self.device)
+        self._ints[idx] = torch.from_numpy(ints).to(self.device)
+        self._arena[idx] = torch.from_numpy(np.stack([p.arena for p in plans])).to(self.device)
+        self._update_derived()
         mask = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         mask[idx] = True
         self.restart(mask)
@@ -162,10 +180,11 @@ class MotionBatch:
         """
         require(source.capacity == self.capacity, "source", source.capacity,
                 f"{self.capacity} obstacle slots, as this batch")  # fmt: skip
-        for name, dst in self.plan.items():
-            src = source.plan[name][rows]
-            dst.copy_(torch.where(mask.view(-1, *([1] * (dst.dim() - 1))), src, dst))
-        self._update_pairs()
+        m = mask[:, None, None]
+        self._floats.copy_(torch.where(m, source._floats[rows], self._floats))
+        self._ints.copy_(torch.where(m, source._ints[rows], self._ints))
+        self._arena.copy_(torch.where(mask[:, None], source._arena[rows], self._arena))
+        self._update_derived()
         self.restart(mask)
 
     def restart(self, mask: torch.Tensor) -> None:
@@ -185,9 +204,8 @@ class MotionBatch:
             dt: The step, s.
             robot_xy: ``(N, 2)`` float64 robot positions (the pedestrians avoid them), m.
         """
-        plan = {**self.plan, "walls": self._walls}
-        pos, vel, goal = advance(TORCH, plan, self.pos, self.vel, self.goal, self.pairs,
-                                 t, dt, robot_xy, self.config.social, self.parts)  # fmt: skip
+        pos, vel, goal = advance(TORCH, self.plan, self.pos, self.vel, self.goal, t, dt,
+                                 robot_xy, self.config.social, self.parts)  # fmt: skip
         m = stepping[:, None, None]
         self.pos.copy_(torch.where(m, pos, self.pos))
         self.vel.copy_(torch.where(m, vel, self.vel))

@@ -38,7 +38,8 @@ import numpy as np
 from pcbf_gym.utils import checks
 from pcbf_gym.worlds.motion import MODELS, MotionPlan, SocialForceConfig
 
-__all__ = ["NUMPY", "WALL_NORMALS", "MotionState", "Ops", "advance", "pair_mask", "parts_of"]
+__all__ = ["DERIVED", "NUMPY", "WALL_NORMALS", "MotionState", "Ops", "advance", "derived",
+           "parts_of"]  # fmt: skip
 
 #: Exponent cap of the repulsion (``exp(50)``: far beyond any force that matters; keeps
 #: deep overlaps and empty slots finite).
@@ -114,11 +115,30 @@ def _norm(ops: Ops, v: Any) -> Any:
     return ops.hypot(v[..., 0], v[..., 1])
 
 
-def pair_mask(model: np.ndarray) -> np.ndarray:
-    """``(N, K, K)`` bool: pairs ``(i, j)`` of distinct occupied slots (numpy)."""
-    k = model.shape[-1]
+#: The keys of :func:`derived` (what a step reads besides the plan's fields).
+DERIVED = ("is_bounce", "is_crowd", "is_path", "is_way", "mover", "rr", "pairs")
+
+
+def derived(model: Any, radius: Any, eye: Any) -> dict[str, Any]:
+    """What every step of a plan reads, computed once per plan (operators only).
+
+    Args:
+        model: ``(N, K)`` int64 model codes.
+        radius: ``(N, K)`` float64 disc radii, m.
+        eye: ``(K, K)`` bool identity.
+
+    Returns:
+        The :data:`DERIVED` arrays: the ``(N, K)`` bool model masks (``mover``: bounce or
+        crowd), ``rr`` ``(N, K, K)`` radius sums (m) and ``pairs`` ``(N, K, K)`` bool,
+        the pairs of distinct occupied slots.
+    """
     used = model != MODELS["none"]
-    return used[..., :, None] & used[..., None, :] & ~np.eye(k, dtype=bool)
+    is_bounce, is_crowd = model == MODELS["bounce"], model == MODELS["crowd"]
+    is_way = model == MODELS["waypoints"]
+    return {"is_bounce": is_bounce, "is_crowd": is_crowd,
+            "is_path": is_way | (model == MODELS["circle"]), "is_way": is_way,
+            "mover": is_bounce | is_crowd, "rr": radius[:, :, None] + radius[:, None, :],
+            "pairs": used[:, :, None] & used[:, None, :] & ~eye}  # fmt: skip
 
 
 def parts_of(model: Any) -> tuple[bool, bool, bool]:
@@ -135,7 +155,6 @@ def advance(
     pos: Any,
     vel: Any,
     goal: Any,
-    pairs: Any,
     t: Any,
     dt: float,
     robot_xy: Any,
@@ -147,11 +166,11 @@ def advance(
     Args:
         ops: The array library (:data:`NUMPY` or the torch one).
         plan: The :attr:`MotionPlan.FIELDS` arrays with a leading ``(N, K)``, plus
-            ``arena`` ``(N, 4)`` and ``walls`` :data:`WALL_NORMALS` ``(4, 2)``.
+            ``arena`` ``(N, 4)``, ``walls`` :data:`WALL_NORMALS` ``(4, 2)`` and the
+            :func:`derived` arrays.
         pos: ``(N, K, 2)`` float64 centres at ``t - dt``, m.
         vel: ``(N, K, 2)`` float64 velocities at ``t - dt``, m/s.
         goal: ``(N, K)`` int64 index of each pedestrian's current goal.
-        pairs: ``(N, K, K)`` bool, :func:`pair_mask` of ``plan["model"]``.
         t: ``(N,)`` float64 time at the end of the step, s.
         dt: The step, s.
         robot_xy: ``(N, 2)`` float64 robot position the pedestrians avoid, m.
@@ -163,14 +182,13 @@ def advance(
     Returns:
         ``(pos, vel, goal)`` at ``t`` (new arrays of the input shapes).
     """
-    model, r = plan["model"], plan["radius"]
-    is_bounce, is_crowd = model == MODELS["bounce"], model == MODELS["crowd"]
-    is_path = (model == MODELS["waypoints"]) | (model == MODELS["circle"])
-    mover = is_bounce | is_crowd
+    r, pairs, rr = plan["radius"], plan["pairs"], plan["rr"]
+    is_bounce, is_crowd, is_path = plan["is_bounce"], plan["is_crowd"], plan["is_path"]
+    mover = plan["mover"]
     paths, crowd, movers = parts
-    cand, v_next = pos, 0.0 * vel
+    zero = 0.0 * vel
+    cand, v_next = pos, zero
     if crowd or movers:
-        rr = r[:, :, None] + r[:, None, :]
         diff = pos[:, :, None, :] - pos[:, None, :, :]
         dist = _norm(ops, diff)
         gap = dist - rr
@@ -188,8 +206,8 @@ def advance(
     if movers:
         blocked, v_blocked = _contacts(ops, plan, pos, vel, cand, pairs, rr, gap, walls)
         blocked = blocked & mover
-        v_move = ops.where(blocked[..., None], ops.where(is_bounce[..., None], v_blocked,
-                                                         0.0 * vel), v_try)  # fmt: skip
+        v_move = ops.where(blocked[..., None], ops.where(is_bounce[..., None], v_blocked, zero),
+                           v_try)  # fmt: skip
         v_next = ops.where(mover[..., None], v_move, v_next)
         cand = ops.where(blocked[..., None], pos, cand)
     if paths:
@@ -202,7 +220,7 @@ def advance(
 
 def _paths(ops: Ops, plan: Mapping[str, Any], tk: Any) -> tuple[Any, Any]:
     """Step 1: ``(N, K, 2)`` points and velocities of loops and circles at ``tk`` ``(N, 1)``."""
-    speed, is_way = plan["speed"], plan["model"] == MODELS["waypoints"]
+    speed, is_way = plan["speed"], plan["is_way"]
     seg = plan["seg"]
     s = ops.fmod(speed * tk, plan["loop"])
     k = ops.sum(seg[..., 5] <= s[..., None], -1)
@@ -298,7 +316,9 @@ class MotionState:
         self._arrays = {k: v[None] for k, v in plan.arrays().items()}
         self._arrays["arena"] = plan.arena[None]
         self._arrays["walls"] = np.array(WALL_NORMALS)
-        self._pairs = pair_mask(self._arrays["model"])
+        k = len(plan.model)
+        self._arrays |= derived(self._arrays["model"], self._arrays["radius"],
+                                np.eye(k, dtype=bool))  # fmt: skip
         self._parts = parts_of(plan.model)
         self.reset()
 
@@ -312,6 +332,6 @@ class MotionState:
         """Advance to time ``t`` (s) from ``t - dt``; pedestrians avoid ``robot_xy`` (m)."""
         robot = np.asarray(robot_xy, dtype=np.float64).reshape(1, 2)
         pos, vel, self._goal = advance(NUMPY, self._arrays, self.pos[None], self.vel[None],
-                                       self._goal, self._pairs, np.array([float(t)]), float(dt),
+                                       self._goal, np.array([float(t)]), float(dt),
                                        robot, self.social, self._parts)  # fmt: skip
         self.pos, self.vel = pos[0], vel[0]

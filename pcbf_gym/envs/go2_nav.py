@@ -43,6 +43,19 @@ scan in ``points_b`` was taken: this env scans at the end of every step, so it e
 that told nothing, see :class:`~pcbf_gym.sensors.lidar.LidarScan`; 1.0 for a blind
 LiDAR, e.g. ``lidar={"dropout_prob": 1.0}``).
 
+## Moving obstacles
+With ``motion`` set (:class:`~pcbf_gym.worlds.motion.MotionConfig`; the
+``pcbf_gym/Go2NavDynamic*`` ids), each episode's world draws its motion from its own
+seed (:func:`~pcbf_gym.worlds.motion.plan_motion`: the pedestrians join the world's
+obstacles), and every step first moves the obstacles by ``control_dt`` (their MuJoCo
+mocap bodies), then the robot, so contacts, ``min_obstacle_distance``, the scan and
+rendering see them where they are; the pedestrians avoid the robot's position at the
+start of the step. Info then adds ``obstacle_pose`` ``(K, 3)`` (x m, y m, yaw rad) and
+``obstacle_velocity`` ``(K, 2)`` (m/s), world frame, in the world's obstacle order:
+ground truth for analysis and plots. A safety filter must not read them (the filter
+wrappers read only the cloud, ``points_b``); the obstacles' speed is a bound a filter
+may be told, not a measurement it gets.
+
 ## Version history
 - v0: initial release (kinematic Go2, paper worlds, ring LiDAR).
 """

@@ -65,6 +65,12 @@ envs have the key; the ``reward_*`` terms are absent for envs that just reset),
 ``points_b`` as the padded ``(N, R, 3)`` float32 cloud with ``points_b_mask`` ``(N, R)``
 bool. Observation tensors are fresh every step.
 
+## Moving obstacles (``motion``, e.g. ``pcbf_gym/Go2NavDynamic-v0``)
+Each step first moves the obstacles on the device, with the single env's formulas
+(:class:`~pcbf_gym.vector.motion.MotionBatch`), then the robots, contacts and scans
+see them moved; info adds ``obstacle_pose``/``obstacle_velocity`` ``(N, K, ...)`` and
+``obstacle_mask`` ``(N, K)`` (used slots), the single env's rows first.
+
 ## Not batched yet
 Rendering, the ``highlight`` reset option, and global planning (RRT* waypoints).
 """
@@ -81,7 +87,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from pcbf_gym.cbf.warp_interop import check_device, torch_stream
-from pcbf_gym.config import from_dict, replace
+from pcbf_gym.config import coerce
 from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.envs.go2_nav import DISTANCE_CAP
 from pcbf_gym.envs.observations import ObservationBuilder
@@ -109,13 +115,6 @@ StepResult = tuple[
     dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]
 ]
 """``(observations, rewards, terminated, truncated, info)`` of one batched step."""
-
-
-def _config(config: Go2NavConfig | dict | None, overrides: dict[str, Any]) -> Go2NavConfig:
-    if isinstance(config, dict):
-        config = from_dict(Go2NavConfig, config)
-    cfg = config if config is not None else Go2NavConfig()
-    return replace(cfg, **overrides) if overrides else cfg
 
 
 def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
@@ -177,7 +176,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         ok = isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool)
         require(ok and num_envs >= 1, "num_envs", num_envs, "an integer >= 1")
         require(render_mode is None, "render_mode", render_mode, "None (no batched rendering)")
-        self.config = cfg = _config(config, overrides)
+        self.config = cfg = coerce(Go2NavConfig, config, overrides)
         self.num_envs = n = int(num_envs)
         self.device = torch.device(check_device(device))
         self.render_mode = None

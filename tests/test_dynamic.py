@@ -297,3 +297,19 @@ def test_device_step_with_moving_obstacles_makes_no_host_round_trip(mode):
         resets += int((term | trunc).sum())
     assert resets > 0
     assert float((info["obstacle_pose"] - pose0).abs().max()) > 0.1
+
+
+def test_bench_motion_script_writes_rows(tmp_path, run_script):
+    import json
+
+    out = tmp_path / "motion.json"
+    res = run_script("bench_motion.py", "--num-envs", "2", "--steps", "4", "--block", "2",
+                     "--worlds", "2", "--json", out)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rows = json.loads(out.read_text())["rows"]
+    assert {(r["env"], r["variant"]) for r in rows} == {
+        (e, v) for e in ("single", "vector") for v in ("static", "moving", "dynamic")}
+    assert all(r["steps_per_s"] > 0 for r in rows)
+    assert [r["cost"] for r in rows if r["variant"] == "static"] == [0.0, 0.0]
+    bad = run_script("bench_vec_env.py", "--motion", "static,flying")
+    assert bad.returncode != 0 and "--motion" in bad.stderr

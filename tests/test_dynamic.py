@@ -20,7 +20,7 @@ from pcbf_gym.vector.motion import TORCH, MotionBatch
 from pcbf_gym.worlds import Box, Cylinder, World, paper_world
 from pcbf_gym.worlds.motion import MODELS, MotionConfig, MotionError, plan_motion
 from pcbf_gym.worlds.motion_math import NUMPY, WALL_NORMALS, MotionState, advance, derived
-from pcbf_gym.wrappers import VesselSafetyFilterVec
+from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilterVec
 
 DT = 0.1
 DYN = "pcbf_gym/Go2NavDynamic-v0"
@@ -279,10 +279,14 @@ def test_registered_ids_make_and_make_vec():
 
 @pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
 def test_device_step_with_moving_obstacles_makes_no_host_round_trip(mode):
+    """The filtered Mariner stack of ``tests/test_host_sync.py`` over dynamic worlds: every
+    step under the guard, autoresets included; the pool's plans are the single env's."""
     env = Go2NavVecEnv(6, rng="device", autoreset_mode=mode, max_episode_steps=10,
                        world={"id_range": (0, 8)}, lidar={"n_rays": 128},
                        motion={"speed": (0.5, 1.5)})  # fmt: skip
-    stack = VesselSafetyFilterVec(env, backend="warp", cloud_source="obs", cloud_key="points")
+    cloud = {"cloud_source": "obs", "cloud_key": "points"}
+    stack = VesselSafetyFilterVec(MarinerSubgoalVec(env, backend="warp", **cloud),
+                                  backend="warp", **cloud)  # fmt: skip
     _, info = stack.reset(seed=0)
     pose0 = info["obstacle_pose"].clone()
     wid = info["world_id"]

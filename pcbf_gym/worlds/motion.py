@@ -149,7 +149,8 @@ class MotionConfig(Config):
         crowd_height: A pedestrian's height, m (above the LiDAR's plane).
         crowd_goals: Goals in a pedestrian's cycle, in [1, :data:`MAX_WAYPOINTS`].
         crowd_clearance: A pedestrian starts at least this far (surface gap) from every
-            obstacle, every other pedestrian, the start and the goal, m.
+            obstacle, every other pedestrian, the start and the goal, m (and its disc
+            clear of every obstacle's bounding disc).
         social: The pedestrians' social force.
         seed: Mixed with each world's seed (another seed: other motions of the same
             worlds).
@@ -323,6 +324,8 @@ class _Planner:
         k = len(self.rows)
         arrays = {key: np.array([r[key] for r in self.rows], dtype=_DTYPES.get(key, np.float64))
                   .reshape(k, *_SHAPES[key]) for key in MotionPlan.FIELDS}  # fmt: skip
+        for a in (*arrays.values(), self.arena):
+            a.setflags(write=False)  # plans are cached and shared by every env
         return MotionPlan(world=world, arena=self.arena, unplaced=tuple(self.unplaced), **arrays)
 
     # ------------------------------------------------------------------ paths
@@ -398,9 +401,12 @@ class _Planner:
             for _ in range(1 + cfg.max_retries):
                 p = rng.uniform([x0 + r, y0 + r], [x1 - r, y1 - r])
                 cand = Cylinder(tuple(p), r, height=cfg.crowd_height, label=f"crowd_{j}")
-                gaps = [o.signed_distance(p[None])[0] - r for o in (*self.world.obstacles, *placed)]
+                others = (*self.world.obstacles, *placed)
+                gaps = [o.signed_distance(p[None])[0] - r for o in others]
                 gaps.append(np.linalg.norm(anchors - p, axis=1).min() - r)
-                if min(gaps) >= cfg.crowd_clearance:
+                # the motion sees discs: a box's circumscribed one must stay clear too
+                discs = [math.dist(o.center, p) - bounding_radius(o) - r for o in others]
+                if min(gaps) >= cfg.crowd_clearance and min(discs, default=0.0) >= 0.0:
                     placed.append(cand)
                     break
             else:

@@ -16,7 +16,7 @@ from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.envs.go2_nav import Go2NavEnv
 from pcbf_gym.utils.host_sync import forbid_host_sync
 from pcbf_gym.vector import Go2NavVecEnv
-from pcbf_gym.vector.motion import TORCH, MotionBatch
+from pcbf_gym.vector.motion import MotionBatch
 from pcbf_gym.worlds import Box, Cylinder, World, paper_world
 from pcbf_gym.worlds.motion import MODELS, MotionConfig, MotionError, plan_motion
 from pcbf_gym.worlds.motion_math import NUMPY, WALL_NORMALS, MotionState, advance, derived
@@ -136,8 +136,9 @@ def _batch_of(plans, cfg, capacity):
     return mb
 
 
-def test_numpy_and_torch_agree():
-    """The same formulas on both backends: 4 worlds (padded slots), every model."""
+def test_numpy_and_warp_agree():
+    """The single env's numpy and the batched env's Warp kernels: 4 worlds (padded
+    slots), every model, 200 steps."""
     cfg = MotionConfig(moving_share=(0.6, 1.0), crowd=(2, 6), speed=(0.3, 2.0))
     plans = [plan_motion(paper_world(s), cfg) for s in range(3)] + [plan_motion(_grid_world(), cfg)]
     assert {int(m) for p in plans for m in p.model} >= {1, 2, 3, 4, 5}
@@ -154,7 +155,6 @@ def test_numpy_and_torch_agree():
             n = len(s.pos)
             np.testing.assert_allclose(mb.pos[i, :n].numpy(), s.pos, atol=1e-9, rtol=0)
             np.testing.assert_allclose(mb.vel[i, :n].numpy(), s.vel, atol=1e-9, rtol=0)
-    assert TORCH.inf == NUMPY.inf
 
 
 def test_single_and_batched_envs_agree_over_autoresets():

@@ -1,12 +1,13 @@
 """``MotionBatch``: the moving obstacles of N worlds, advanced on the env's device.
 
-The same formulas as the single env (:func:`pcbf_gym.worlds.motion_math.advance`, run
-here on :data:`TORCH`, float64), over fixed-capacity slot arrays that mirror a
-:class:`~pcbf_gym.vector.worlds.WorldBatch`'s (slot ``k`` of env ``i`` is the same
-obstacle in both; empty slots have model ``none``). A step is torch operations on
-device tensors with masks: no host round trip; resets are masked copies
-(:meth:`restart`, :meth:`take_rows`). Loading a world (:meth:`load`) draws its plan on
-the host (:func:`~pcbf_gym.worlds.motion.plan_motion`, cached per world).
+The single env's formulas (:func:`pcbf_gym.worlds.motion_math.advance`, numpy) restated
+per slot as two Warp kernels (:mod:`pcbf_gym.vector.motion_kernels`, float64), over
+fixed-capacity slot arrays that mirror a :class:`~pcbf_gym.vector.worlds.WorldBatch`'s
+(slot ``k`` of env ``i`` is the same obstacle in both; empty slots have model
+``none``). A step is two kernel launches and three in-place copies: no host round trip;
+resets are masked copies (:meth:`restart`, :meth:`take_rows`). Loading a world
+(:meth:`load`) draws its plan on the host (:func:`~pcbf_gym.worlds.motion.plan_motion`,
+cached per world).
 """
 
 from __future__ import annotations
@@ -15,53 +16,24 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch
+import warp as wp
 
+from pcbf_gym.cbf.warp_interop import torch_stream
 from pcbf_gym.utils.checks import require
+from pcbf_gym.vector.motion_kernels import (
+    FLOAT_LAYOUT,
+    INT_LAYOUT,
+    SHAPES,
+    MotionParams,
+    candidate_kernel,
+    resolve_kernel,
+)
 from pcbf_gym.worlds.motion import EMPTY_SEGMENT, MotionConfig, MotionPlan
-from pcbf_gym.worlds.motion_math import DERIVED, WALL_NORMALS, Ops, advance, derived
 
-__all__ = ["TORCH", "MotionBatch"]
+__all__ = ["MotionBatch"]
 
-
-def _gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    axis = idx.ndim
-    tail = x.shape[axis + 1 :]
-    index = idx.reshape(*idx.shape, 1, *([1] * len(tail))).expand(*idx.shape, 1, *tail)
-    return torch.gather(x, axis, index).squeeze(axis)
-
-
-#: The torch namespace of :func:`~pcbf_gym.worlds.motion_math.advance`.
-TORCH = Ops(
-    where=torch.where, hypot=torch.hypot, exp=torch.exp, sin=torch.sin, cos=torch.cos,
-    fmod=torch.fmod, stack=lambda xs, axis: torch.stack(xs, dim=axis),
-    cat=lambda xs, axis: torch.cat(xs, dim=axis), sum=lambda x, axis: x.sum(dim=axis),
-    any=lambda x, axis: x.any(dim=axis), argmin=lambda x, axis: x.argmin(dim=axis),
-    gather=_gather, clamp_max=lambda x, c: torch.clamp(x, max=c),
-    clamp_min=lambda x, c: torch.clamp(x, min=c),
-)  # fmt: skip
-
-#: Shapes after ``(N, K)`` of the plan arrays; ``model`` and ``n_goals`` are int64.
-_W = 8
-_SHAPES: dict[str, tuple[int, ...]] = {
-    "model": (), "n_goals": (), "radius": (), "pos0": (2,), "vel0": (2,), "speed": (),
-    "seg": (_W, 6), "loop": (), "center": (2,), "rho": (), "omega": (), "phase": (),
-}  # fmt: skip
-_INTS = ("model", "n_goals")
 #: What an empty slot holds (the rest 0): a loop and a cycle that never divide by 0.
 _EMPTY = {"seg": EMPTY_SEGMENT, "loop": 1.0, "n_goals": 1}
-
-
-def _layout(names: Sequence[str]) -> tuple[dict[str, tuple[int, int]], int]:
-    """Each field's ``(start, stop)`` in a packed last axis, and the packed width."""
-    out, at = {}, 0
-    for name in names:
-        width = int(np.prod(_SHAPES[name], dtype=np.int64))
-        out[name], at = (at, at + width), at + width
-    return out, at
-
-
-_INT_LAYOUT, _INT_WIDTH = _layout(_INTS)
-_FLOAT_LAYOUT, _FLOAT_WIDTH = _layout([k for k in _SHAPES if k not in _INTS])
 
 
 def _pack_host(plans: Sequence[MotionPlan], capacity: int,
@@ -71,8 +43,8 @@ def _pack_host(plans: Sequence[MotionPlan], capacity: int,
     ``rows``: P (default ``len(plans)``); rows past the plans are empty.
     """
     packed, rows = [], len(plans) if rows is None else rows
-    for layout, width, dtype in ((_FLOAT_LAYOUT, _FLOAT_WIDTH, np.float64),
-                                 (_INT_LAYOUT, _INT_WIDTH, np.int64)):  # fmt: skip
+    for layout, dtype in ((FLOAT_LAYOUT, np.float64), (INT_LAYOUT, np.int64)):
+        width = max(b for _, b in layout.values())
         out = np.zeros((rows, capacity, width), dtype=dtype)
         for name, (a, b) in layout.items():
             out[..., a:b] = np.resize(np.ravel(_EMPTY.get(name, 0)), b - a)  # tiled per row
@@ -96,8 +68,8 @@ class MotionBatch:
         config: The motion (its model list decides which parts a step computes).
 
     Attributes:
-        plan: ``(N, K, ...)`` views by field name, plus ``arena`` ``(N, 4)``, the wall
-            normals and the :func:`~pcbf_gym.worlds.motion_math.derived` arrays.
+        plan: ``(N, K, ...)`` views of the packed plans by field name, plus ``arena``
+            ``(N, 4)``.
         pos: ``(N, K, 2)`` float64 centres now, m, world frame.
         vel: ``(N, K, 2)`` float64 velocities now, m/s.
         goal: ``(N, K)`` int64 each pedestrian's current goal.
@@ -111,8 +83,16 @@ class MotionBatch:
         moving = config.moving_share[1] > 0.0
         paths = moving and bool({"waypoints", "circle"} & set(config.models))
         crowd = config.crowd[1] > 0
-        self.parts = (paths, crowd, crowd or (moving and "bounce" in config.models))
-        self._walls = torch.tensor(WALL_NORMALS, dtype=torch.float64, device=self.device)
+        movers = crowd or (moving and "bounce" in config.models)
+        self.parts = (paths, crowd, movers)
+        social = config.social
+        self._params = MotionParams()
+        for name in ("tau", "strength", "range", "robot_strength", "robot_radius",
+                     "max_speed_factor", "goal_radius"):  # fmt: skip
+            setattr(self._params, name, wp.float64(getattr(social, name)))
+        self._params.paths, self._params.crowd = wp.int32(paths), wp.int32(crowd)
+        self._params.movers = wp.int32(movers)
+        self._wp_device = wp.device_from_torch(self.device)
         self._allocate(max(1, int(capacity)))
 
     @property
@@ -133,18 +113,17 @@ class MotionBatch:
             pos[:, :keep], vel[:, :keep], goal[:, :keep] = self.pos, self.vel, self.goal
         self._floats, self._ints, self._arena = floats, ints, arena
         self.pos, self.vel, self.goal = pos, vel, goal
-        self._eye = torch.eye(capacity, dtype=torch.bool, device=dev)
-        self.plan = {"arena": arena, "walls": self._walls}
-        for layout, packed in ((_FLOAT_LAYOUT, floats), (_INT_LAYOUT, ints)):
+        self.plan = {"arena": arena}
+        for layout, packed in ((FLOAT_LAYOUT, floats), (INT_LAYOUT, ints)):
             for name, (a, b) in layout.items():
-                self.plan[name] = packed[..., a:b].view(n, capacity, *_SHAPES[name])
-        fresh = derived(self.plan["model"], self.plan["radius"], self._eye)
-        self.plan |= {k: v.clone() for k, v in fresh.items()}
-
-    def _update_derived(self) -> None:
-        fresh = derived(self.plan["model"], self.plan["radius"], self._eye)
-        for k in DERIVED:
-            self.plan[k].copy_(fresh[k])
+                self.plan[name] = packed[..., a:b].view(n, capacity, *SHAPES[name])
+        # the kernels' scratch and outputs, and Warp views of everything they read
+        self._cand, self._v_try = torch.zeros_like(pos), torch.zeros_like(pos)
+        self._out = (torch.zeros_like(pos), torch.zeros_like(pos), torch.zeros_like(goal))
+        self._wp = {k: wp.from_torch(v) for k, v in (
+            ("floats", floats), ("ints", ints), ("arena", arena), ("pos", pos), ("vel", vel),
+            ("goal", goal), ("cand", self._cand), ("v_try", self._v_try),
+            ("pos_out", self._out[0]), ("vel_out", self._out[1]), ("goal_out", self._out[2]))}
 
     def ensure_capacity(self, capacity: int) -> None:
         """Grow every env's slot count to at least ``capacity`` (reallocates once)."""
@@ -168,7 +147,6 @@ class MotionBatch:
         self._floats[idx] = torch.from_numpy(floats).to(self.device)
         self._ints[idx] = torch.from_numpy(ints).to(self.device)
         self._arena[idx] = torch.from_numpy(np.stack([p.arena for p in plans])).to(self.device)
-        self._update_derived()
         mask = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         mask[idx] = True
         self.restart(mask)
@@ -184,7 +162,6 @@ class MotionBatch:
         self._floats.copy_(torch.where(m, source._floats[rows], self._floats))
         self._ints.copy_(torch.where(m, source._ints[rows], self._ints))
         self._arena.copy_(torch.where(mask[:, None], source._arena[rows], self._arena))
-        self._update_derived()
         self.restart(mask)
 
     def restart(self, mask: torch.Tensor) -> None:
@@ -204,9 +181,18 @@ class MotionBatch:
             dt: The step, s.
             robot_xy: ``(N, 2)`` float64 robot positions (the pedestrians avoid them), m.
         """
-        pos, vel, goal = advance(TORCH, self.plan, self.pos, self.vel, self.goal, t, dt,
-                                 robot_xy, self.config.social, self.parts)  # fmt: skip
-        m = stepping[:, None, None]
-        self.pos.copy_(torch.where(m, pos, self.pos))
-        self.vel.copy_(torch.where(m, vel, self.vel))
-        self.goal.copy_(torch.where(stepping[:, None], goal, self.goal))
+        a, n, k = self._wp, self.num_envs, self.capacity
+        self._params.dt = wp.float64(dt)
+        stream = torch_stream(self.device)
+        common = [a["floats"], a["ints"], a["arena"], a["pos"], a["vel"], a["goal"]]
+        wp.launch(candidate_kernel, dim=(n, k),
+                  inputs=[*common, wp.from_torch(t), wp.from_torch(robot_xy), self._params],
+                  outputs=[a["cand"], a["v_try"]], device=self._wp_device,
+                  stream=stream)  # fmt: skip
+        wp.launch(resolve_kernel, dim=(n, k),
+                  inputs=[*common, a["cand"], a["v_try"], wp.from_torch(stepping), self._params],
+                  outputs=[a["pos_out"], a["vel_out"], a["goal_out"]], device=self._wp_device,
+                  stream=stream)  # fmt: skip
+        self.pos.copy_(self._out[0])
+        self.vel.copy_(self._out[1])
+        self.goal.copy_(self._out[2])

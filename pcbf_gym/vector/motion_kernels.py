@@ -1,0 +1,279 @@
+"""Warp kernels of the batched env's moving obstacles: one step in two launches.
+
+Each kernel restates, per slot, the float64 formulas of
+:func:`pcbf_gym.worlds.motion_math.advance` (the single env's numpy, the reference a
+test compares them with) in the same order: :func:`candidate_kernel` gives every slot
+its candidate position and velocity (steps 1-3: paths, the social force, ``p + v dt``),
+:func:`resolve_kernel` keeps or rejects each mover's candidate against every other
+slot's candidate and current centre and the walls, and moves the pedestrians' goals
+(steps 4-5). A step is two launches whatever the number of envs and slots, instead of
+a few hundred torch operations.
+
+Slots hold the packed plans of :class:`~pcbf_gym.vector.motion.MotionBatch`: ``floats``
+``(N, K, FLOAT_WIDTH)`` float64 at the offsets of :data:`FLOAT_LAYOUT`, ``ints`` ``(N,
+K, 2)`` int64 (model code, goals in the cycle).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from pcbf_gym.worlds.motion import MAX_WAYPOINTS, MODELS
+
+__all__ = [
+    "FLOAT_LAYOUT",
+    "FLOAT_WIDTH",
+    "INT_LAYOUT",
+    "INT_WIDTH",
+    "SHAPES",
+    "MotionParams",
+    "candidate_kernel",
+    "resolve_kernel",
+]
+
+#: Shape after ``(N, K)`` of each plan field; ``model`` and ``n_goals`` are the ints.
+SHAPES: dict[str, tuple[int, ...]] = {
+    "model": (), "n_goals": (), "radius": (), "pos0": (2,), "vel0": (2,), "speed": (),
+    "seg": (MAX_WAYPOINTS, 6), "loop": (), "center": (2,), "rho": (), "omega": (),
+    "phase": (),
+}  # fmt: skip
+_INTS = ("model", "n_goals")
+
+
+def _layout(names: list[str]) -> tuple[dict[str, tuple[int, int]], int]:
+    out, at = {}, 0
+    for name in names:
+        width = int(np.prod(SHAPES[name], dtype=np.int64))
+        out[name], at = (at, at + width), at + width
+    return out, at
+
+
+#: ``(start, stop)`` of each int field in the last axis of ``ints``, and its width.
+INT_LAYOUT, INT_WIDTH = _layout(list(_INTS))
+#: ``(start, stop)`` of each float field in the last axis of ``floats``, and its width.
+FLOAT_LAYOUT, FLOAT_WIDTH = _layout([k for k in SHAPES if k not in _INTS])
+
+_R = wp.constant(FLOAT_LAYOUT["radius"][0])
+_SPEED = wp.constant(FLOAT_LAYOUT["speed"][0])
+_SEG = wp.constant(FLOAT_LAYOUT["seg"][0])
+_LOOP = wp.constant(FLOAT_LAYOUT["loop"][0])
+_CENTER = wp.constant(FLOAT_LAYOUT["center"][0])
+_RHO = wp.constant(FLOAT_LAYOUT["rho"][0])
+_OMEGA = wp.constant(FLOAT_LAYOUT["omega"][0])
+_PHASE = wp.constant(FLOAT_LAYOUT["phase"][0])
+_W = wp.constant(MAX_WAYPOINTS)
+_NONE = wp.constant(wp.int64(MODELS["none"]))
+_BOUNCE = wp.constant(wp.int64(MODELS["bounce"]))
+_WAYPOINTS = wp.constant(wp.int64(MODELS["waypoints"]))
+_CIRCLE = wp.constant(wp.int64(MODELS["circle"]))
+_CROWD = wp.constant(wp.int64(MODELS["crowd"]))
+_EPS = wp.constant(wp.float64(1e-12))
+_EXP_CAP = wp.constant(wp.float64(50.0))
+_ZERO = wp.constant(wp.float64(0.0))
+_INF = wp.constant(wp.float64(np.inf))
+
+
+@wp.struct
+class MotionParams:
+    """A step's scalars: its length, the social force and which parts run."""
+
+    dt: wp.float64  # s
+    tau: wp.float64  # s, relaxation time
+    strength: wp.float64  # m/s^2, obstacle and wall repulsion
+    range: wp.float64  # m, the repulsion's decay length
+    robot_strength: wp.float64  # m/s^2
+    robot_radius: wp.float64  # m
+    max_speed_factor: wp.float64
+    goal_radius: wp.float64  # m
+    paths: wp.int32  # 1: some slot may follow a loop or circle
+    crowd: wp.int32  # 1: some slot may be a pedestrian
+    movers: wp.int32  # 1: some slot may bounce or be a pedestrian
+
+
+@wp.func
+def _norm(x: wp.float64, y: wp.float64) -> wp.float64:
+    return wp.sqrt(x * x + y * y)
+
+
+@wp.func
+def _push(strength: wp.float64, gap: wp.float64, decay: wp.float64) -> wp.float64:
+    return strength * wp.exp(wp.min(-gap / decay, _EXP_CAP))
+
+
+@wp.kernel
+def candidate_kernel(
+    floats: wp.array3d(dtype=wp.float64),
+    ints: wp.array3d(dtype=wp.int64),
+    arena: wp.array2d(dtype=wp.float64),
+    pos: wp.array3d(dtype=wp.float64),
+    vel: wp.array3d(dtype=wp.float64),
+    goal: wp.array2d(dtype=wp.int64),
+    t: wp.array(dtype=wp.float64),
+    robot: wp.array2d(dtype=wp.float64),
+    p: MotionParams,
+    cand: wp.array3d(dtype=wp.float64),
+    v_try: wp.array3d(dtype=wp.float64),
+):
+    """Steps 1-3 for slot ``(i, k)``: its candidate centre and velocity (``cand``, ``v_try``)."""
+    i, k = wp.tid()
+    model = ints[i, k, 0]
+    r = floats[i, k, _R]
+    speed = floats[i, k, _SPEED]
+    px, py = wp.float64(pos[i, k, 0]), wp.float64(pos[i, k, 1])
+    vx, vy = wp.float64(vel[i, k, 0]), wp.float64(vel[i, k, 1])
+    tx, ty = wp.float64(vx), wp.float64(vy)
+    if p.crowd != 0 and model == _CROWD:
+        g = int(goal[i, k])
+        gx, gy = floats[i, k, _SEG + 6 * g], floats[i, k, _SEG + 6 * g + 1]
+        dx, dy = gx - px, gy - py
+        dg = wp.max(_norm(dx, dy), _EPS)
+        fx = (speed * (dx / dg) - vx) / p.tau
+        fy = (speed * (dy / dg) - vy) / p.tau
+        sx, sy = wp.float64(0.0), wp.float64(0.0)
+        for j in range(pos.shape[1]):
+            if j != k and ints[i, j, 0] != _NONE:
+                ex, ey = px - pos[i, j, 0], py - pos[i, j, 1]
+                dist = _norm(ex, ey)
+                gap = dist - (r + floats[i, j, _R])
+                w = _push(p.strength, gap, p.range) / wp.max(dist, _EPS)
+                sx += w * ex
+                sy += w * ey
+        fx, fy = fx + sx, fy + sy
+        rx, ry = px - robot[i, 0], py - robot[i, 1]
+        dr = _norm(rx, ry)
+        x = wp.min((r + p.robot_radius - dr) / p.range, _EXP_CAP)
+        wr = p.robot_strength * wp.exp(x) / wp.max(dr, _EPS)
+        w0 = _push(p.strength, px - r - arena[i, 0], p.range)
+        w1 = _push(p.strength, py - r - arena[i, 2], p.range)
+        w2 = _push(p.strength, arena[i, 1] - px - r, p.range)
+        w3 = _push(p.strength, arena[i, 3] - py - r, p.range)
+        fx = fx + wr * rx + (w0 - w2)
+        fy = fy + wr * ry + (w1 - w3)
+        ux, uy = vx + fx * p.dt, vy + fy * p.dt
+        cap = p.max_speed_factor * speed
+        scale = wp.min(cap / wp.max(_norm(ux, uy), _EPS), wp.float64(1.0))
+        tx, ty = ux * scale, uy * scale
+    cx, cy = wp.float64(px), wp.float64(py)
+    if p.movers != 0 and (model == _BOUNCE or model == _CROWD):
+        cx, cy = px + tx * p.dt, py + ty * p.dt
+    if p.paths != 0 and model == _WAYPOINTS:
+        s = wp.mod(speed * t[i], floats[i, k, _LOOP])
+        m = int(0)
+        for j in range(_W):
+            if floats[i, k, _SEG + 6 * j + 5] <= s:
+                m += 1
+        o = _SEG + 6 * m
+        ax, ay = floats[i, k, o], floats[i, k, o + 1]
+        abx, aby = floats[i, k, o + 2] - ax, floats[i, k, o + 3] - ay
+        length = floats[i, k, o + 4]
+        frac = (s - (floats[i, k, o + 5] - length)) / length
+        cx, cy = ax + frac * abx, ay + frac * aby
+        tx, ty = (speed / length) * abx, (speed / length) * aby
+    if p.paths != 0 and model == _CIRCLE:
+        ang = floats[i, k, _PHASE] + floats[i, k, _OMEGA] * t[i]
+        c, sn = wp.cos(ang), wp.sin(ang)
+        rho = floats[i, k, _RHO]
+        cx, cy = floats[i, k, _CENTER] + rho * c, floats[i, k, _CENTER + 1] + rho * sn
+        rw = rho * floats[i, k, _OMEGA]
+        tx, ty = rw * (-sn), rw * c
+    cand[i, k, 0] = cx
+    cand[i, k, 1] = cy
+    v_try[i, k, 0] = tx
+    v_try[i, k, 1] = ty
+
+
+@wp.func
+def _wall(arena: wp.array2d(dtype=wp.float64), i: int, w: int, x: wp.float64, y: wp.float64,
+          r: wp.float64) -> wp.float64:  # fmt: skip
+    """Gap of a disc at (x, y) to wall ``w`` (xmin, ymin, xmax, ymax), m."""
+    if w == 0:
+        return x - r - arena[i, 0]
+    if w == 1:
+        return y - r - arena[i, 2]
+    if w == 2:
+        return arena[i, 1] - x - r
+    return arena[i, 3] - y - r
+
+
+@wp.kernel
+def resolve_kernel(
+    floats: wp.array3d(dtype=wp.float64),
+    ints: wp.array3d(dtype=wp.int64),
+    arena: wp.array2d(dtype=wp.float64),
+    pos: wp.array3d(dtype=wp.float64),
+    vel: wp.array3d(dtype=wp.float64),
+    goal: wp.array2d(dtype=wp.int64),
+    cand: wp.array3d(dtype=wp.float64),
+    v_try: wp.array3d(dtype=wp.float64),
+    stepping: wp.array(dtype=wp.bool),
+    p: MotionParams,
+    pos_out: wp.array3d(dtype=wp.float64),
+    vel_out: wp.array3d(dtype=wp.float64),
+    goal_out: wp.array2d(dtype=wp.int64),
+):
+    """Steps 4-5 for slot ``(i, k)``: the state at ``t`` (envs not ``stepping`` keep theirs)."""
+    i, k = wp.tid()
+    model = ints[i, k, 0]
+    px, py = wp.float64(pos[i, k, 0]), wp.float64(pos[i, k, 1])
+    vx, vy = wp.float64(vel[i, k, 0]), wp.float64(vel[i, k, 1])
+    cx, cy = wp.float64(cand[i, k, 0]), wp.float64(cand[i, k, 1])
+    nx, ny = wp.float64(v_try[i, k, 0]), wp.float64(v_try[i, k, 1])
+    g = wp.int64(goal[i, k])
+    mover = model == _BOUNCE or model == _CROWD
+    if not (mover or model == _WAYPOINTS or model == _CIRCLE):
+        cx, cy, nx, ny = px, py, _ZERO, _ZERO
+    if p.movers != 0 and mover:
+        r = floats[i, k, _R]
+        best, ax, ay = wp.float64(_INF), wp.float64(0.0), wp.float64(0.0)
+        # the worst contact, first one on a tie: the others' candidates, their centres, walls
+        for pass_ in range(2):
+            for j in range(pos.shape[1]):
+                if j != k and ints[i, j, 0] != _NONE:
+                    rr = r + floats[i, j, _R]
+                    gap = _norm(px - pos[i, j, 0], py - pos[i, j, 1]) - rr
+                    qx, qy = wp.float64(cand[i, j, 0]), wp.float64(cand[i, j, 1])
+                    if pass_ == 1:
+                        qx, qy = wp.float64(pos[i, j, 0]), wp.float64(pos[i, j, 1])
+                    dx, dy = cx - qx, cy - qy
+                    gn = _norm(dx, dy) - rr
+                    if gn < _ZERO and gn < gap and gn < best:
+                        best, ax, ay = gn, dx, dy
+        for w in range(4):
+            wn = _wall(arena, i, w, cx, cy, r)
+            if wn < _ZERO and wn < _wall(arena, i, w, px, py, r) and wn < best:
+                best = wn
+                ax, ay = _ZERO, _ZERO
+                if w == 0:
+                    ax = wp.float64(1.0)
+                elif w == 1:
+                    ay = wp.float64(1.0)
+                elif w == 2:
+                    ax = wp.float64(-1.0)
+                else:
+                    ay = wp.float64(-1.0)
+        if best < _INF:
+            cx, cy = px, py
+            nx, ny = _ZERO, _ZERO
+            if model == _BOUNCE:
+                d = wp.max(_norm(ax, ay), _EPS)
+                ux, uy = ax / d, ay / d
+                vn = wp.min(vx * ux + vy * uy, _ZERO)
+                nx, ny = vx - (wp.float64(2.0) * vn) * ux, vy - (wp.float64(2.0) * vn) * uy
+    if p.crowd != 0 and model == _CROWD:
+        gi = int(g)
+        gx, gy = floats[i, k, _SEG + 6 * gi], floats[i, k, _SEG + 6 * gi + 1]
+        if _norm(gx - cx, gy - cy) < p.goal_radius:
+            g = wp.mod(g + wp.int64(1), ints[i, k, 1])
+    if stepping[i]:
+        pos_out[i, k, 0] = cx
+        pos_out[i, k, 1] = cy
+        vel_out[i, k, 0] = nx
+        vel_out[i, k, 1] = ny
+        goal_out[i, k] = g
+    else:
+        pos_out[i, k, 0] = px
+        pos_out[i, k, 1] = py
+        vel_out[i, k, 0] = vx
+        vel_out[i, k, 1] = vy
+        goal_out[i, k] = goal[i, k]

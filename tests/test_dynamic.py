@@ -19,7 +19,7 @@ from pcbf_gym.vector import Go2NavVecEnv
 from pcbf_gym.vector.motion import MotionBatch
 from pcbf_gym.worlds import Box, Cylinder, World, paper_world
 from pcbf_gym.worlds.motion import MODELS, MotionConfig, MotionError, plan_motion
-from pcbf_gym.worlds.motion_math import NUMPY, WALL_NORMALS, MotionState, advance, derived
+from pcbf_gym.worlds.motion_math import WALL_NORMALS, MotionState, advance, derived
 from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilterVec
 
 DT = 0.1
@@ -86,7 +86,7 @@ def test_paths_are_periodic_and_start_at_the_obstacle(model):
     a |= derived(a["model"], a["radius"], np.eye(len(plan.model), dtype=bool))
 
     def at(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p, v, _ = advance(NUMPY, a, a["pos0"], a["vel0"], np.zeros_like(a["model"]),
+        p, v, _ = advance(a, a["pos0"], a["vel0"], np.zeros_like(a["model"]),
                           np.array([t]), DT, np.zeros((1, 2)), cfg.social)  # fmt: skip
         return p[0], v[0]
 

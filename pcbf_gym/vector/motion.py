@@ -120,10 +120,11 @@ class MotionBatch:
         # the kernels' scratch and outputs, and Warp views of everything they read
         self._cand, self._v_try = torch.zeros_like(pos), torch.zeros_like(pos)
         self._out = (torch.zeros_like(pos), torch.zeros_like(pos), torch.zeros_like(goal))
-        self._wp = {k: wp.from_torch(v) for k, v in (
-            ("floats", floats), ("ints", ints), ("arena", arena), ("pos", pos), ("vel", vel),
-            ("goal", goal), ("cand", self._cand), ("v_try", self._v_try),
-            ("pos_out", self._out[0]), ("vel_out", self._out[1]), ("goal_out", self._out[2]))}
+        arrays = {"floats": floats, "ints": ints, "arena": arena, "pos": pos, "vel": vel,
+                  "goal": goal, "cand": self._cand, "v_try": self._v_try,
+                  "pos_out": self._out[0], "vel_out": self._out[1],
+                  "goal_out": self._out[2]}  # fmt: skip
+        self._wp = {k: wp.from_torch(v) for k, v in arrays.items()}
 
     def ensure_capacity(self, capacity: int) -> None:
         """Grow every env's slot count to at least ``capacity`` (reallocates once)."""

@@ -5,7 +5,7 @@ world's :class:`MotionPlan` from it, reproducibly: the generator is seeded with
 ``(config.seed, world.seed)`` (a hand-made world without a seed: a CRC of its
 contents), so the same world always moves the same way, in every env, whatever the
 env's own random stream did. The formulas that advance a plan in time are in
-:mod:`pcbf_gym.worlds.motion_math` (numpy and torch share them).
+:mod:`pcbf_gym.worlds.motion_math` (numpy; the batched env's Warp kernels restate them).
 
 Models (every moving obstacle keeps its yaw; interactions use each obstacle's
 bounding disc, the circumscribed circle of a box, so discs that do not overlap mean

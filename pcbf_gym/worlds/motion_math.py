@@ -1,13 +1,11 @@
-"""The motion models' formulas, written once for numpy and torch.
+"""The motion models' formulas (numpy, float64): what the single env runs.
 
 :func:`advance` moves every obstacle of ``N`` worlds (``K`` slots each, the
 :class:`~pcbf_gym.worlds.motion.MotionPlan` fields with a leading batch axis) from time
-``t - dt`` to ``t``. It is written against a small array namespace (:class:`Ops`):
-:data:`NUMPY` here (the single env, :class:`MotionState`) and
-:data:`pcbf_gym.vector.motion.TORCH` (the batched env on its device), so both envs run
-the same float64 statements in the same order: their trajectories agree to rounding.
-There is no branch on the data: every model is computed for every slot and selected
-with ``where`` (a device step makes no host round trip).
+``t - dt`` to ``t`` (:class:`MotionState` runs it for one world). The batched env's
+Warp kernels (:mod:`pcbf_gym.vector.motion_kernels`) restate each statement per slot,
+in the same order, and a test keeps the two within 1e-9 m over 200 steps: both envs'
+obstacles follow the same trajectories.
 
 One step (``dt``, s; lengths m, world frame W):
 
@@ -30,7 +28,6 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -38,8 +35,7 @@ import numpy as np
 from pcbf_gym.utils import checks
 from pcbf_gym.worlds.motion import MODELS, MotionPlan, SocialForceConfig
 
-__all__ = ["DERIVED", "NUMPY", "WALL_NORMALS", "MotionState", "Ops", "advance", "derived",
-           "parts_of"]  # fmt: skip
+__all__ = ["WALL_NORMALS", "MotionState", "advance", "derived", "parts_of"]
 
 #: Exponent cap of the repulsion (``exp(50)``: far beyond any force that matters; keeps
 #: deep overlaps and empty slots finite).
@@ -48,79 +44,29 @@ _EXP_CAP = 50.0
 _EPS = 1e-12
 
 
-@dataclass(frozen=True)
-class Ops:
-    """The array functions :func:`advance` needs, for one array library.
-
-    Attributes:
-        where: ``where(cond, a, b)``, elementwise (scalars allowed for ``a``, ``b``).
-        hypot: Elementwise ``sqrt(x^2 + y^2)``.
-        exp: Elementwise exponential.
-        sin: Elementwise sine.
-        cos: Elementwise cosine.
-        fmod: Elementwise remainder with the dividend's sign (C's ``fmod``).
-        stack: ``stack(arrays, axis)``.
-        cat: ``cat(arrays, axis)``: concatenation.
-        sum: ``sum(x, axis)``.
-        any: ``any(x, axis)``.
-        argmin: ``argmin(x, axis)``.
-        gather: ``gather(x, idx)``: ``out[..., :] = x[..., idx[...], :]`` along axis
-            ``idx.ndim`` (``x`` ``(..., W, F)``, ``idx`` ``(...)`` int).
-        clamp_max: Elementwise ``min(x, c)`` with a scalar ``c``.
-        clamp_min: Elementwise ``max(x, c)`` with a scalar ``c``.
-        inf: ``+inf`` as a scalar.
-    """
-
-    where: Any
-    hypot: Any
-    exp: Any
-    sin: Any
-    cos: Any
-    fmod: Any
-    stack: Any
-    cat: Any
-    sum: Any
-    any: Any
-    argmin: Any
-    gather: Any
-    clamp_max: Any
-    clamp_min: Any
-    inf: float = float("inf")
-
-
 @functools.lru_cache(maxsize=64)
 def _lead_index(shape: tuple[int, ...]) -> tuple[np.ndarray, ...]:
     return np.ix_(*(np.arange(n) for n in shape))
 
 
-def _np_gather(x: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    # advanced indexing with a cached lead index: take_along_axis rebuilds it per call
+def _gather(x: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``x[..., idx[...], :]`` along axis ``idx.ndim``.
+
+    A cached lead index: cheaper than ``take_along_axis`` for these small arrays.
+    """
     return x[(*_lead_index(idx.shape), idx)]
 
-
-#: The numpy namespace.
-NUMPY = Ops(
-    where=np.where, hypot=np.hypot, exp=np.exp, sin=np.sin, cos=np.cos, fmod=np.fmod,
-    stack=lambda xs, axis: np.stack(xs, axis=axis), cat=lambda xs, axis: np.concatenate(xs, axis),
-    sum=lambda x, axis: x.sum(axis=axis), any=lambda x, axis: x.any(axis=axis),
-    argmin=lambda x, axis: x.argmin(axis=axis), gather=_np_gather,
-    clamp_max=np.minimum, clamp_min=np.maximum,
-)  # fmt: skip
 
 #: ``(4, 2)`` inward unit normals of the walls xmin, ymin, xmax, ymax (``plan["walls"]``).
 WALL_NORMALS = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
 
 
-def _norm(ops: Ops, v: Any) -> Any:
-    return ops.hypot(v[..., 0], v[..., 1])
-
-
-#: The keys of :func:`derived` (what a step reads besides the plan's fields).
-DERIVED = ("is_bounce", "is_crowd", "is_path", "is_way", "mover", "rr", "pairs")
+def _norm(v: Any) -> Any:
+    return np.hypot(v[..., 0], v[..., 1])
 
 
 def derived(model: Any, radius: Any, eye: Any) -> dict[str, Any]:
-    """What every step of a plan reads, computed once per plan (operators only).
+    """What every step of a plan reads, computed once per plan.
 
     Args:
         model: ``(N, K)`` int64 model codes.
@@ -128,9 +74,9 @@ def derived(model: Any, radius: Any, eye: Any) -> dict[str, Any]:
         eye: ``(K, K)`` bool identity.
 
     Returns:
-        The :data:`DERIVED` arrays: the ``(N, K)`` bool model masks (``mover``: bounce or
-        crowd), ``rr`` ``(N, K, K)`` radius sums (m) and ``pairs`` ``(N, K, K)`` bool,
-        the pairs of distinct occupied slots.
+        The ``(N, K)`` bool model masks ``is_bounce``, ``is_crowd``, ``is_path``,
+        ``is_way`` and ``mover`` (bounce or crowd), ``rr`` ``(N, K, K)`` radius sums
+        (m) and ``pairs`` ``(N, K, K)`` bool, the pairs of distinct occupied slots.
     """
     used = model != MODELS["none"]
     is_bounce, is_crowd = model == MODELS["bounce"], model == MODELS["crowd"]
@@ -150,7 +96,6 @@ def parts_of(model: Any) -> tuple[bool, bool, bool]:
 
 
 def advance(
-    ops: Ops,
     plan: Mapping[str, Any],
     pos: Any,
     vel: Any,
@@ -164,7 +109,6 @@ def advance(
     """Move every obstacle from ``t - dt`` to ``t`` (module docstring).
 
     Args:
-        ops: The array library (:data:`NUMPY` or the torch one).
         plan: The :attr:`MotionPlan.FIELDS` arrays with a leading ``(N, K)``, plus
             ``arena`` ``(N, 4)``, ``walls`` :data:`WALL_NORMALS` ``(4, 2)`` and the
             :func:`derived` arrays.
@@ -190,55 +134,55 @@ def advance(
     cand, v_next = pos, zero
     if crowd or movers:
         diff = pos[:, :, None, :] - pos[:, None, :, :]
-        dist = _norm(ops, diff)
+        dist = _norm(diff)
         gap = dist - rr
-        walls = _wall_gaps(ops, pos, r, plan["arena"])
+        walls = _wall_gaps(pos, r, plan["arena"])
     v_try = vel
     if crowd:
-        v_crowd, g = _social(ops, plan, pos, vel, goal, pairs, robot_xy, social, dt,
+        v_crowd, g = _social(plan, pos, vel, goal, pairs, robot_xy, social, dt,
                              (diff, dist, gap, walls))  # fmt: skip
-        v_try = ops.where(is_crowd[..., None], v_crowd, vel)
+        v_try = np.where(is_crowd[..., None], v_crowd, vel)
     if movers:
-        cand = ops.where(mover[..., None], pos + v_try * dt, pos)
+        cand = np.where(mover[..., None], pos + v_try * dt, pos)
     if paths:
-        p_path, v_path = _paths(ops, plan, t[:, None])
-        cand = ops.where(is_path[..., None], p_path, cand)
+        p_path, v_path = _paths(plan, t[:, None])
+        cand = np.where(is_path[..., None], p_path, cand)
     if movers:
-        blocked, v_blocked = _contacts(ops, plan, pos, vel, cand, pairs, rr, gap, walls)
+        blocked, v_blocked = _contacts(plan, pos, vel, cand, pairs, rr, gap, walls)
         blocked = blocked & mover
-        v_move = ops.where(blocked[..., None], ops.where(is_bounce[..., None], v_blocked, zero),
+        v_move = np.where(blocked[..., None], np.where(is_bounce[..., None], v_blocked, zero),
                            v_try)  # fmt: skip
-        v_next = ops.where(mover[..., None], v_move, v_next)
-        cand = ops.where(blocked[..., None], pos, cand)
+        v_next = np.where(mover[..., None], v_move, v_next)
+        cand = np.where(blocked[..., None], pos, cand)
     if paths:
-        v_next = ops.where(is_path[..., None], v_path, v_next)
+        v_next = np.where(is_path[..., None], v_path, v_next)
     if crowd:  # 5. the pedestrians' next goals
-        reached = is_crowd & (_norm(ops, g - cand) < social.goal_radius)
-        goal = ops.where(reached, ops.fmod(goal + 1, plan["n_goals"]), goal)
+        reached = is_crowd & (_norm(g - cand) < social.goal_radius)
+        goal = np.where(reached, np.fmod(goal + 1, plan["n_goals"]), goal)
     return cand, v_next, goal
 
 
-def _paths(ops: Ops, plan: Mapping[str, Any], tk: Any) -> tuple[Any, Any]:
+def _paths(plan: Mapping[str, Any], tk: Any) -> tuple[Any, Any]:
     """Step 1: ``(N, K, 2)`` points and velocities of loops and circles at ``tk`` ``(N, 1)``."""
     speed, is_way = plan["speed"], plan["is_way"]
     seg = plan["seg"]
-    s = ops.fmod(speed * tk, plan["loop"])
-    k = ops.sum(seg[..., 5] <= s[..., None], -1)
-    cur = ops.gather(seg, k)  # (N, K, 6): a, b, length, end
+    s = np.fmod(speed * tk, plan["loop"])
+    k = (seg[..., 5] <= s[..., None]).sum(axis=-1)
+    cur = _gather(seg, k)  # (N, K, 6): a, b, length, end
     a, ab, length = cur[..., 0:2], cur[..., 2:4] - cur[..., 0:2], cur[..., 4]
     frac = (s - (cur[..., 5] - length)) / length
     p_way = a + frac[..., None] * ab
     v_way = (speed / length)[..., None] * ab
     ang = plan["phase"] + plan["omega"] * tk
-    c, sn = ops.cos(ang), ops.sin(ang)
-    p_circle = plan["center"] + plan["rho"][..., None] * ops.stack([c, sn], -1)
-    v_circle = (plan["rho"] * plan["omega"])[..., None] * ops.stack([-sn, c], -1)
-    return (ops.where(is_way[..., None], p_way, p_circle),
-            ops.where(is_way[..., None], v_way, v_circle))  # fmt: skip
+    c, sn = np.cos(ang), np.sin(ang)
+    p_circle = plan["center"] + plan["rho"][..., None] * np.stack([c, sn], axis=-1)
+    v_circle = (plan["rho"] * plan["omega"])[..., None] * np.stack([-sn, c], axis=-1)
+    return (np.where(is_way[..., None], p_way, p_circle),
+            np.where(is_way[..., None], v_way, v_circle))  # fmt: skip
 
 
 def _social(
-    ops: Ops, plan: Mapping[str, Any], pos: Any, vel: Any, goal: Any, pairs: Any,
+    plan: Mapping[str, Any], pos: Any, vel: Any, goal: Any, pairs: Any,
     robot_xy: Any, social: SocialForceConfig, dt: float, near: tuple[Any, Any, Any, Any],
 ) -> tuple[Any, Any]:  # fmt: skip
     """Step 2: the pedestrians' velocities after ``dt`` and their current goals.
@@ -247,27 +191,27 @@ def _social(
     """
     r, speed = plan["radius"], plan["speed"]
     diff, dist, gap, walls = near
-    g = ops.gather(plan["seg"], goal)[..., 0:2]
+    g = _gather(plan["seg"], goal)[..., 0:2]
     to_goal = g - pos
-    e = to_goal / ops.clamp_min(_norm(ops, to_goal), _EPS)[..., None]
+    e = to_goal / np.maximum(_norm(to_goal), _EPS)[..., None]
     force = (speed[..., None] * e - vel) / social.tau
-    push = social.strength * ops.exp(ops.clamp_max(-gap / social.range, _EXP_CAP))
-    push = ops.where(pairs, push / ops.clamp_min(dist, _EPS), 0.0)
-    force = force + ops.sum(push[..., None] * diff, 2)
+    push = social.strength * np.exp(np.minimum(-gap / social.range, _EXP_CAP))
+    push = np.where(pairs, push / np.maximum(dist, _EPS), 0.0)
+    force = force + (push[..., None] * diff).sum(axis=2)
     to_robot = pos - robot_xy[:, None, :]
-    d_robot = _norm(ops, to_robot)
-    x = ops.clamp_max((r + social.robot_radius - d_robot) / social.range, _EXP_CAP)
-    push_robot = social.robot_strength * ops.exp(x) / ops.clamp_min(d_robot, _EPS)
-    wall = social.strength * ops.exp(ops.clamp_max(-walls / social.range, _EXP_CAP))
+    d_robot = _norm(to_robot)
+    x = np.minimum((r + social.robot_radius - d_robot) / social.range, _EXP_CAP)
+    push_robot = social.robot_strength * np.exp(x) / np.maximum(d_robot, _EPS)
+    wall = social.strength * np.exp(np.minimum(-walls / social.range, _EXP_CAP))
     force = force + push_robot[..., None] * to_robot + (wall[..., 0:2] - wall[..., 2:4])
     v_crowd = vel + force * dt
     cap = social.max_speed_factor * speed
-    scale = ops.clamp_max(cap / ops.clamp_min(_norm(ops, v_crowd), _EPS), 1.0)
+    scale = np.minimum(cap / np.maximum(_norm(v_crowd), _EPS), 1.0)
     return v_crowd * scale[..., None], g
 
 
 def _contacts(
-    ops: Ops, plan: Mapping[str, Any], pos: Any, vel: Any, cand: Any, pairs: Any,
+    plan: Mapping[str, Any], pos: Any, vel: Any, cand: Any, pairs: Any,
     rr: Any, gap: Any, walls: Any,
 ) -> tuple[Any, Any]:  # fmt: skip
     """Step 4: which slots' candidates hit something, and their reflected velocities.
@@ -276,26 +220,26 @@ def _contacts(
     """
     d_new = cand[:, :, None, :] - cand[:, None, :, :]
     d_old = cand[:, :, None, :] - pos[:, None, :, :]
-    g_new, g_old = _norm(ops, d_new) - rr, _norm(ops, d_old) - rr
-    w_new = _wall_gaps(ops, cand, plan["radius"], plan["arena"])
-    inf = ops.inf
-    score = ops.cat([ops.where(pairs & (g_new < 0.0) & (g_new < gap), g_new, inf),
-                     ops.where(pairs & (g_old < 0.0) & (g_old < gap), g_old, inf),
-                     ops.where((w_new < 0.0) & (w_new < walls), w_new, inf)], -1)  # fmt: skip
-    blocked = ops.any(score < inf, -1)
+    g_new, g_old = _norm(d_new) - rr, _norm(d_old) - rr
+    w_new = _wall_gaps(cand, plan["radius"], plan["arena"])
+    inf = np.inf
+    score = np.concatenate([np.where(pairs & (g_new < 0.0) & (g_new < gap), g_new, inf),
+                     np.where(pairs & (g_old < 0.0) & (g_old < gap), g_old, inf),
+                     np.where((w_new < 0.0) & (w_new < walls), w_new, inf)], -1)  # fmt: skip
+    blocked = (score < inf).any(axis=-1)
     # the worst contact's direction (away from the other disc, or the wall's normal)
     normals = 0.0 * w_new[..., None] + plan["walls"]
-    away = ops.gather(ops.cat([d_new, d_old, normals], -2), ops.argmin(score, -1))
-    n = away / ops.clamp_min(_norm(ops, away), _EPS)[..., None]
-    vn = ops.sum(vel * n, -1)
-    return blocked, vel - (2.0 * ops.clamp_max(vn, 0.0))[..., None] * n
+    away = _gather(np.concatenate([d_new, d_old, normals], -2), score.argmin(axis=-1))
+    n = away / np.maximum(_norm(away), _EPS)[..., None]
+    vn = (vel * n).sum(axis=-1)
+    return blocked, vel - (2.0 * np.minimum(vn, 0.0))[..., None] * n
 
 
-def _wall_gaps(ops: Ops, p: Any, r: Any, arena: Any) -> Any:
+def _wall_gaps(p: Any, r: Any, arena: Any) -> Any:
     """``(N, K, 4)`` gaps of each disc to the walls xmin, ymin, xmax, ymax, m."""
     box = arena[:, None, :]
     rk = r[..., None]
-    return ops.cat([p - rk - box[..., 0::2], box[..., 1::2] - p - rk], -1)
+    return np.concatenate([p - rk - box[..., 0::2], box[..., 1::2] - p - rk], -1)
 
 
 class MotionState:
@@ -331,7 +275,7 @@ class MotionState:
     def step(self, t: float, dt: float, robot_xy: Any) -> None:
         """Advance to time ``t`` (s) from ``t - dt``; pedestrians avoid ``robot_xy`` (m)."""
         robot = np.asarray(robot_xy, dtype=np.float64).reshape(1, 2)
-        pos, vel, self._goal = advance(NUMPY, self._arrays, self.pos[None], self.vel[None],
+        pos, vel, self._goal = advance(self._arrays, self.pos[None], self.vel[None],
                                        self._goal, np.array([float(t)]), float(dt),
                                        robot, self.social, self._parts)  # fmt: skip
         self.pos, self.vel = pos[0], vel[0]

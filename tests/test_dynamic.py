@@ -19,6 +19,7 @@ from pcbf_gym.vector import Go2NavVecEnv
 from pcbf_gym.vector.motion import MotionBatch
 from pcbf_gym.worlds import Box, Cylinder, World, paper_world
 from pcbf_gym.worlds.motion import MODELS, MotionConfig, MotionError, plan_motion
+from pcbf_gym.worlds.motion_kernels import KernelMotion
 from pcbf_gym.worlds.motion_math import WALL_NORMALS, MotionState, advance, derived
 from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilterVec
 
@@ -137,19 +138,23 @@ def _batch_of(plans, cfg, capacity):
 
 
 def test_numpy_and_warp_agree():
-    """The single env's numpy and the batched env's Warp kernels: 4 worlds (padded
-    slots), every model, 200 steps."""
+    """The numpy formulas and the Warp kernels (batched, padded slots; and one world on
+    the CPU, as the single env runs them): 4 worlds, every model, 200 steps."""
     cfg = MotionConfig(moving_share=(0.6, 1.0), crowd=(2, 6), speed=(0.3, 2.0))
     plans = [plan_motion(paper_world(s), cfg) for s in range(3)] + [plan_motion(_grid_world(), cfg)]
     assert {int(m) for p in plans for m in p.model} >= {1, 2, 3, 4, 5}
     mb = _batch_of(plans, cfg, max(len(p.model) for p in plans) + 2)
     states = [MotionState(p, cfg.social) for p in plans]
+    kernels = [KernelMotion(p, cfg.social) for p in plans]  # the single env's runner
     robot = np.array([[-4.0, -4.0], [0.0, 0.0], [2.0, 1.0], [0.0, -5.0]])
     stepping = torch.ones(4, dtype=torch.bool)
     for k in range(200):
         t = (k + 1) * DT
-        for s, r in zip(states, robot, strict=True):
+        for s, km, r in zip(states, kernels, robot, strict=True):
             s.step(t, DT, r)
+            km.step(t, DT, r)
+            np.testing.assert_allclose(km.pos, s.pos, atol=1e-9, rtol=0)
+            np.testing.assert_allclose(km.vel, s.vel, atol=1e-9, rtol=0)
         mb.step(stepping, torch.full((4,), t, dtype=torch.float64), DT, torch.from_numpy(robot))
         for i, s in enumerate(states):
             n = len(s.pos)

@@ -48,13 +48,15 @@ With ``motion`` set (:class:`~pcbf_gym.worlds.motion.MotionConfig`; the
 ``pcbf_gym/Go2NavDynamic*`` ids), each episode's world draws its motion from its own
 seed (:func:`~pcbf_gym.worlds.motion.plan_motion`: the pedestrians join the world's
 obstacles), and every step first moves the obstacles by ``control_dt`` (their MuJoCo
-mocap bodies), then the robot, so contacts, ``min_obstacle_distance``, the scan and
-rendering see them where they are; the pedestrians avoid the robot's position at the
-start of the step. Info then adds ``obstacle_pose`` ``(K, 3)`` (x m, y m, yaw rad) and
-``obstacle_velocity`` ``(K, 2)`` (m/s), world frame, in the world's obstacle order:
-ground truth for analysis and plots. A safety filter must not read them (the filter
-wrappers read only the cloud, ``points_b``); the obstacles' speed is a bound a filter
-may be told, not a measurement it gets.
+mocap bodies, moved by the kernels of :mod:`pcbf_gym.worlds.motion_kernels` on the
+CPU, as the batched env runs them), then the robot, so contacts,
+``min_obstacle_distance``, the scan and rendering see them where they are; the
+pedestrians avoid the robot's position at the start of the step. Info then adds
+``obstacle_pose`` ``(K, 3)`` (x m, y m, yaw rad) and ``obstacle_velocity`` ``(K, 2)``
+(m/s), world frame, in the world's obstacle order: ground truth for analysis and plots.
+A safety filter must not read them (the filter wrappers read only the cloud,
+``points_b``); the obstacles' speed is a bound a filter may be told, not a measurement
+it gets.
 
 ## Version history
 - v0: initial release (kinematic Go2, paper worlds, ring LiDAR).
@@ -83,7 +85,7 @@ from pcbf_gym.sensors.point_cloud import PointCloud
 from pcbf_gym.utils.frames import to_body
 from pcbf_gym.worlds import World, empty_world, load_worlds_yaml, paper_world, wall_world
 from pcbf_gym.worlds.motion import plan_motion
-from pcbf_gym.worlds.motion_math import MotionState
+from pcbf_gym.worlds.motion_kernels import KernelMotion
 
 __all__ = ["DISTANCE_CAP", "Go2NavEnv", "choose_world"]
 
@@ -149,7 +151,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._high = np.array(cfg.action_high)
         self._yaml_worlds = load_worlds_yaml(cfg.world.path) if cfg.world.source == "yaml" else None
         self.world: World | None = None
-        self.motion: MotionState | None = None
+        self.motion: KernelMotion | None = None
         self._scan: LidarScan | None = None
         self._last_action = np.zeros(3)
         self._distance = math.inf
@@ -231,7 +233,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.world = self._choose_world(options)
         if cfg_motion := self.config.motion:
             plan = plan_motion(self.world, cfg_motion)
-            self.world, self.motion = plan.world, MotionState(plan, cfg_motion.social)
+            self.world, self.motion = plan.world, KernelMotion(plan, cfg_motion.social)
             yaw = np.array([getattr(o, "yaw", 0.0) for o in self.world.obstacles])
             self._obstacle_yaw = np.arctan2(np.sin(yaw), np.cos(yaw))
         if self._pool.load(self.world, highlight=tuple(options.get("highlight", ()))):

@@ -1,7 +1,7 @@
 """``MotionBatch``: the moving obstacles of N worlds, advanced on the env's device.
 
 The single env's formulas (:func:`pcbf_gym.worlds.motion_math.advance`, numpy) restated
-per slot as two Warp kernels (:mod:`pcbf_gym.vector.motion_kernels`, float64), over
+per slot as two Warp kernels (:mod:`pcbf_gym.worlds.motion_kernels`, float64), over
 fixed-capacity slot arrays that mirror a :class:`~pcbf_gym.vector.worlds.WorldBatch`'s
 (slot ``k`` of env ``i`` is the same obstacle in both; empty slots have model
 ``none``). A step is two kernel launches and three in-place copies: no host round trip;
@@ -20,40 +20,18 @@ import warp as wp
 
 from pcbf_gym.cbf.warp_interop import torch_stream
 from pcbf_gym.utils.checks import require
-from pcbf_gym.vector.motion_kernels import (
+from pcbf_gym.worlds.motion import MotionConfig, MotionPlan
+from pcbf_gym.worlds.motion_kernels import (
     FLOAT_LAYOUT,
     INT_LAYOUT,
     SHAPES,
-    MotionParams,
     candidate_kernel,
+    motion_params,
+    pack_plans,
     resolve_kernel,
 )
-from pcbf_gym.worlds.motion import EMPTY_SEGMENT, MotionConfig, MotionPlan
 
 __all__ = ["MotionBatch"]
-
-#: What an empty slot holds (the rest 0): a loop and a cycle that never divide by 0.
-_EMPTY = {"seg": EMPTY_SEGMENT, "loop": 1.0, "n_goals": 1}
-
-
-def _pack_host(plans: Sequence[MotionPlan], capacity: int,
-               rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """``(P, K, F)`` float64 and ``(P, K, 2)`` int64 packed plans (empty slots filled).
-
-    ``rows``: P (default ``len(plans)``); rows past the plans are empty.
-    """
-    packed, rows = [], len(plans) if rows is None else rows
-    for layout, dtype in ((FLOAT_LAYOUT, np.float64), (INT_LAYOUT, np.int64)):
-        width = max(b for _, b in layout.values())
-        out = np.zeros((rows, capacity, width), dtype=dtype)
-        for name, (a, b) in layout.items():
-            out[..., a:b] = np.resize(np.ravel(_EMPTY.get(name, 0)), b - a)  # tiled per row
-            for j, p in enumerate(plans):
-                value = getattr(p, name)
-                out[j, : len(value), a:b] = value.reshape(len(value), b - a)
-        packed.append(out)
-    return packed[0], packed[1]
-
 
 class MotionBatch:
     """The motion of ``num_envs`` worlds (see the module docstring).
@@ -85,13 +63,7 @@ class MotionBatch:
         crowd = config.crowd[1] > 0
         movers = crowd or (moving and "bounce" in config.models)
         self.parts = (paths, crowd, movers)
-        social = config.social
-        self._params = MotionParams()
-        for name in ("tau", "strength", "range", "robot_strength", "robot_radius",
-                     "max_speed_factor", "goal_radius"):  # fmt: skip
-            setattr(self._params, name, wp.float64(getattr(social, name)))
-        self._params.paths, self._params.crowd = wp.int32(paths), wp.int32(crowd)
-        self._params.movers = wp.int32(movers)
+        self._params = motion_params(config.social, self.parts)
         self._wp_device = wp.device_from_torch(self.device)
         self._allocate(max(1, int(capacity)))
 
@@ -103,7 +75,7 @@ class MotionBatch:
     def _allocate(self, capacity: int) -> None:
         """Fresh empty arrays of ``capacity`` slots (a reallocation keeps the old slots)."""
         n, dev, f64 = self.num_envs, self.device, torch.float64
-        floats, ints = (torch.from_numpy(a).to(dev) for a in _pack_host([], capacity, n))
+        floats, ints = (torch.from_numpy(a).to(dev) for a in pack_plans([], capacity, n))
         pos = torch.zeros((n, capacity, 2), dtype=f64, device=dev)
         vel, goal = torch.zeros_like(pos), torch.zeros((n, capacity), dtype=torch.int64, device=dev)
         arena = torch.zeros((n, 4), dtype=f64, device=dev)
@@ -124,7 +96,31 @@ class MotionBatch:
                   "goal": goal, "cand": self._cand, "v_try": self._v_try,
                   "pos_out": self._out[0], "vel_out": self._out[1],
                   "goal_out": self._out[2]}  # fmt: skip
+        # a step's inputs are copied into fixed buffers: the launches are recorded once
+        self._t = torch.zeros(n, dtype=f64, device=dev)
+        self._robot = torch.zeros((n, 2), dtype=f64, device=dev)
+        self._stepping = torch.zeros(n, dtype=torch.bool, device=dev)
+        arrays |= {"t": self._t, "robot": self._robot, "stepping": self._stepping}
         self._wp = {k: wp.from_torch(v) for k, v in arrays.items()}
+        self._launches: tuple[float, tuple[wp.Launch, wp.Launch]] | None = None
+
+    def _recorded(self, dt: float) -> tuple[wp.Launch, wp.Launch]:
+        """The step's two launches for ``dt``, recorded once (Warp packs no argument anew)."""
+        if self._launches is None or self._launches[0] != dt:
+            a, dims = self._wp, (self.num_envs, self.capacity)
+            self._params.dt = wp.float64(dt)
+            common = [a["floats"], a["ints"], a["arena"], a["pos"], a["vel"], a["goal"]]
+            first = wp.launch(candidate_kernel, dim=dims,
+                              inputs=[*common, a["t"], a["robot"], self._params],
+                              outputs=[a["cand"], a["v_try"]], device=self._wp_device,
+                              record_cmd=True)  # fmt: skip
+            second = wp.launch(resolve_kernel, dim=dims,
+                               inputs=[*common, a["cand"], a["v_try"], a["stepping"],
+                                       self._params],
+                               outputs=[a["pos_out"], a["vel_out"], a["goal_out"]],
+                               device=self._wp_device, record_cmd=True)  # fmt: skip
+            self._launches = (dt, (first, second))
+        return self._launches[1]
 
     def ensure_capacity(self, capacity: int) -> None:
         """Grow every env's slot count to at least ``capacity`` (reallocates once)."""
@@ -143,7 +139,7 @@ class MotionBatch:
             return
         most = max(len(p.model) for p in plans)
         require(most <= self.capacity, "plans", most, f"at most {self.capacity} obstacles")
-        floats, ints = _pack_host(plans, self.capacity)
+        floats, ints = pack_plans(plans, self.capacity)
         idx = torch.from_numpy(ids).to(self.device)
         self._floats[idx] = torch.from_numpy(floats).to(self.device)
         self._ints[idx] = torch.from_numpy(ints).to(self.device)
@@ -182,18 +178,12 @@ class MotionBatch:
             dt: The step, s.
             robot_xy: ``(N, 2)`` float64 robot positions (the pedestrians avoid them), m.
         """
-        a, n, k = self._wp, self.num_envs, self.capacity
-        self._params.dt = wp.float64(dt)
+        self._t.copy_(t)
+        self._robot.copy_(robot_xy)
+        self._stepping.copy_(stepping)
         stream = torch_stream(self.device)
-        common = [a["floats"], a["ints"], a["arena"], a["pos"], a["vel"], a["goal"]]
-        wp.launch(candidate_kernel, dim=(n, k),
-                  inputs=[*common, wp.from_torch(t), wp.from_torch(robot_xy), self._params],
-                  outputs=[a["cand"], a["v_try"]], device=self._wp_device,
-                  stream=stream)  # fmt: skip
-        wp.launch(resolve_kernel, dim=(n, k),
-                  inputs=[*common, a["cand"], a["v_try"], wp.from_torch(stepping), self._params],
-                  outputs=[a["pos_out"], a["vel_out"], a["goal_out"]], device=self._wp_device,
-                  stream=stream)  # fmt: skip
+        for cmd in self._recorded(float(dt)):
+            cmd.launch(stream=stream)
         self.pos.copy_(self._out[0])
         self.vel.copy_(self._out[1])
         self.goal.copy_(self._out[2])

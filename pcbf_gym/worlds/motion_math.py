@@ -3,7 +3,7 @@
 :func:`advance` moves every obstacle of ``N`` worlds (``K`` slots each, the
 :class:`~pcbf_gym.worlds.motion.MotionPlan` fields with a leading batch axis) from time
 ``t - dt`` to ``t`` (:class:`MotionState` runs it for one world). The batched env's
-Warp kernels (:mod:`pcbf_gym.vector.motion_kernels`) restate each statement per slot,
+Warp kernels (:mod:`pcbf_gym.worlds.motion_kernels`) restate each statement per slot,
 in the same order, and a test keeps the two within 1e-9 m over 200 steps: both envs'
 obstacles follow the same trajectories.
 

@@ -1,4 +1,4 @@
-"""Warp kernels of the batched env's moving obstacles: one step in two launches.
+"""Warp kernels of the moving obstacles: one step of N worlds in two launches.
 
 Each kernel restates, per slot, the float64 formulas of
 :func:`pcbf_gym.worlds.motion_math.advance` (the single env's numpy, the reference a
@@ -6,8 +6,9 @@ test compares them with) in the same order: :func:`candidate_kernel` gives every
 its candidate position and velocity (steps 1-3: paths, the social force, ``p + v dt``),
 :func:`resolve_kernel` keeps or rejects each mover's candidate against every other
 slot's candidate and current centre and the walls, and moves the pedestrians' goals
-(steps 4-5). A step is two launches whatever the number of envs and slots, instead of
-a few hundred torch operations.
+(steps 4-5). A step is two launches whatever the number of worlds and slots: the
+batched env runs them on its device (:class:`~pcbf_gym.vector.motion.MotionBatch`), the
+single env on the CPU for its one world (:class:`KernelMotion`).
 
 Slots hold the packed plans of :class:`~pcbf_gym.vector.motion.MotionBatch`: ``floats``
 ``(N, K, FLOAT_WIDTH)`` float64 at the offsets of :data:`FLOAT_LAYOUT`, ``ints`` ``(N,
@@ -19,7 +20,15 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from pcbf_gym.worlds.motion import MAX_WAYPOINTS, MODELS
+from pcbf_gym.utils.checks import require
+from pcbf_gym.worlds.motion import (
+    EMPTY_SEGMENT,
+    MAX_WAYPOINTS,
+    MODELS,
+    MotionPlan,
+    SocialForceConfig,
+)
+from pcbf_gym.worlds.motion_math import parts_of
 
 __all__ = [
     "FLOAT_LAYOUT",
@@ -27,8 +36,11 @@ __all__ = [
     "INT_LAYOUT",
     "INT_WIDTH",
     "SHAPES",
+    "KernelMotion",
     "MotionParams",
     "candidate_kernel",
+    "motion_params",
+    "pack_plans",
     "resolve_kernel",
 ]
 
@@ -277,3 +289,117 @@ def resolve_kernel(
         vel_out[i, k, 0] = vx
         vel_out[i, k, 1] = vy
         goal_out[i, k] = goal[i, k]
+
+
+#: What an empty slot holds (the rest 0): a loop and a cycle that never divide by 0.
+_EMPTY = {"seg": EMPTY_SEGMENT, "loop": 1.0, "n_goals": 1}
+
+
+def pack_plans(plans: list[MotionPlan] | tuple[MotionPlan, ...], capacity: int,
+               rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """``(P, K, FLOAT_WIDTH)`` float64 and ``(P, K, INT_WIDTH)`` int64 packed plans.
+
+    Args:
+        plans: The plans, one per row.
+        capacity: ``K`` slots per row (at least each plan's obstacle count).
+        rows: ``P`` (default ``len(plans)``); rows past the plans are empty.
+    """
+    packed, rows = [], len(plans) if rows is None else rows
+    for layout, width, dtype in ((FLOAT_LAYOUT, FLOAT_WIDTH, np.float64),
+                                 (INT_LAYOUT, INT_WIDTH, np.int64)):  # fmt: skip
+        out = np.zeros((rows, capacity, width), dtype=dtype)
+        for name, (a, b) in layout.items():
+            out[..., a:b] = np.resize(np.ravel(_EMPTY.get(name, 0)), b - a)  # tiled per row
+            for j, p in enumerate(plans):
+                value = getattr(p, name)
+                out[j, : len(value), a:b] = value.reshape(len(value), b - a)
+        packed.append(out)
+    return packed[0], packed[1]
+
+
+def motion_params(social: SocialForceConfig, parts: tuple[bool, bool, bool]) -> MotionParams:
+    """The kernels' scalars (``dt`` left 0: each step's launch sets it).
+
+    Args:
+        social: The pedestrians' social force.
+        parts: ``(paths, crowd, movers)``, as :func:`~pcbf_gym.worlds.motion_math.advance`'s.
+    """
+    p = MotionParams()
+    for name in ("tau", "strength", "range", "robot_strength", "robot_radius",
+                 "max_speed_factor", "goal_radius"):  # fmt: skip
+        setattr(p, name, wp.float64(getattr(social, name)))
+    p.paths, p.crowd, p.movers = (wp.int32(int(v)) for v in parts)
+    return p
+
+
+class KernelMotion:
+    """One world's moving obstacles, advanced by the kernels on the CPU (the single env).
+
+    The launches are recorded once per step length, the inputs written into fixed
+    arrays: a step costs two kernel launches and no argument packing.
+
+    Args:
+        plan: The world's motion plan.
+        social: The pedestrians' social force.
+
+    """
+
+    def __init__(self, plan: MotionPlan, social: SocialForceConfig) -> None:
+        require(isinstance(plan, MotionPlan), "plan", type(plan).__name__, "a MotionPlan")
+        self.plan, k = plan, max(1, len(plan.model))
+        floats, ints = pack_plans([plan], k)
+        dev = "cpu"
+        self._a = {"floats": wp.array(floats, dtype=wp.float64, device=dev),
+                   "ints": wp.array(ints, dtype=wp.int64, device=dev),
+                   "arena": wp.array(plan.arena[None], dtype=wp.float64, device=dev)}  # fmt: skip
+        for name in ("pos", "vel", "cand", "v_try", "pos_out", "vel_out"):
+            self._a[name] = wp.zeros((1, k, 2), dtype=wp.float64, device=dev)
+        for name in ("goal", "goal_out"):
+            self._a[name] = wp.zeros((1, k), dtype=wp.int64, device=dev)
+        self._a["t"] = wp.zeros(1, dtype=wp.float64, device=dev)
+        self._a["robot"] = wp.zeros((1, 2), dtype=wp.float64, device=dev)
+        self._a["stepping"] = wp.ones(1, dtype=wp.bool, device=dev)
+        self._np = {name: arr.numpy() for name, arr in self._a.items()}  # CPU: views
+        self._params = motion_params(social, parts_of(plan.model))
+        self._launches: tuple[float, tuple[wp.Launch, wp.Launch]] | None = None
+        self._n = len(plan.model)
+        self.reset()
+
+    @property
+    def pos(self) -> np.ndarray:
+        """``(K, 2)`` float64 centres now, m, world frame (a view)."""
+        return self._np["pos"][0, : self._n]
+
+    @property
+    def vel(self) -> np.ndarray:
+        """``(K, 2)`` float64 velocities now, m/s (a view)."""
+        return self._np["vel"][0, : self._n]
+
+    def reset(self) -> None:
+        """Back to time 0."""
+        n = self._n
+        self._np["pos"][0, :n], self._np["vel"][0, :n] = self.plan.pos0, self.plan.vel0
+        self._np["goal"][:] = 0
+
+    def step(self, t: float, dt: float, robot_xy: np.ndarray) -> None:
+        """Advance to time ``t`` (s) from ``t - dt``; pedestrians avoid ``robot_xy`` (m)."""
+        a, v = self._a, self._np
+        v["t"][0] = t
+        v["robot"][0] = robot_xy
+        if self._launches is None or self._launches[0] != dt:
+            self._params.dt = wp.float64(dt)
+            common = [a["floats"], a["ints"], a["arena"], a["pos"], a["vel"], a["goal"]]
+            dims = (1, a["pos"].shape[1])
+            first = wp.launch(candidate_kernel, dim=dims,
+                              inputs=[*common, a["t"], a["robot"], self._params],
+                              outputs=[a["cand"], a["v_try"]], device="cpu",
+                              record_cmd=True)  # fmt: skip
+            second = wp.launch(resolve_kernel, dim=dims,
+                               inputs=[*common, a["cand"], a["v_try"], a["stepping"],
+                                       self._params],
+                               outputs=[a["pos_out"], a["vel_out"], a["goal_out"]],
+                               device="cpu", record_cmd=True)  # fmt: skip
+            self._launches = (dt, (first, second))
+        for cmd in self._launches[1]:
+            cmd.launch()
+        v["pos"][:], v["vel"][:], v["goal"][:] = v["pos_out"], v["vel_out"], v["goal_out"]

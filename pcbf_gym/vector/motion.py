@@ -1,10 +1,11 @@
 """``MotionBatch``: the moving obstacles of N worlds, advanced on the env's device.
 
-The single env's formulas (:func:`pcbf_gym.worlds.motion_math.advance`, numpy) restated
-per slot as two Warp kernels (:mod:`pcbf_gym.worlds.motion_kernels`, float64), over
+The two Warp kernels of :mod:`pcbf_gym.worlds.motion_kernels` (float64; the single env
+runs them too, and they restate :func:`pcbf_gym.worlds.motion_math.advance`), over
 fixed-capacity slot arrays that mirror a :class:`~pcbf_gym.vector.worlds.WorldBatch`'s
 (slot ``k`` of env ``i`` is the same obstacle in both; empty slots have model
-``none``). A step is two kernel launches and three in-place copies: no host round trip;
+``none``). A step copies its inputs into fixed buffers, replays two recorded kernel launches
+and copies the results back, all in place: no host round trip;
 resets are masked copies (:meth:`restart`, :meth:`take_rows`). Loading a world
 (:meth:`load`) draws its plan on the host (:func:`~pcbf_gym.worlds.motion.plan_motion`,
 cached per world).

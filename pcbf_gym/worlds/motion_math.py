@@ -1,11 +1,12 @@
-"""The motion models' formulas (numpy, float64): what the single env runs.
+"""The motion models' formulas in numpy (float64): the reference the kernels follow.
 
 :func:`advance` moves every obstacle of ``N`` worlds (``K`` slots each, the
 :class:`~pcbf_gym.worlds.motion.MotionPlan` fields with a leading batch axis) from time
-``t - dt`` to ``t`` (:class:`MotionState` runs it for one world). The batched env's
-Warp kernels (:mod:`pcbf_gym.worlds.motion_kernels`) restate each statement per slot,
-in the same order, and a test keeps the two within 1e-9 m over 200 steps: both envs'
-obstacles follow the same trajectories.
+``t - dt`` to ``t`` (:class:`MotionState` runs it for one world). The Warp kernels that
+both envs run (:mod:`pcbf_gym.worlds.motion_kernels`: the single env's one world on the
+CPU, the batched env's N on its device) restate each statement per slot, in the same
+order; a test keeps them within 1e-9 m of this module over 200 steps. Here the
+formulas read as array code, on every slot at once, selected with ``where``.
 
 One step (``dt``, s; lengths m, world frame W):
 

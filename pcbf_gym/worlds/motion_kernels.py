@@ -21,6 +21,7 @@ import numpy as np
 import warp as wp
 
 from pcbf_gym.utils.checks import require
+from pcbf_gym.utils.warp_init import init_warp
 from pcbf_gym.worlds.motion import (
     EMPTY_SEGMENT,
     MAX_WAYPOINTS,
@@ -43,6 +44,8 @@ __all__ = [
     "pack_plans",
     "resolve_kernel",
 ]
+
+init_warp()  # quietly, before the first kernel builds
 
 #: Shape after ``(N, K)`` of each plan field; ``model`` and ``n_goals`` are the ints.
 SHAPES: dict[str, tuple[int, ...]] = {

@@ -127,6 +127,8 @@ def test_crowd_keeps_its_spacing_and_walks_its_goals():
         assert _wall_gaps(state.pos[crowd], plan.radius[crowd], world.bounds).min() >= -1e-12
         goals = max(goals, int(state._goal.max()))
     assert worst >= 0.0  # never overlapping
+    fastest = max(np.linalg.norm(state.vel, axis=1).max(), 0.0)
+    assert fastest <= cfg.speed_bound + 1e-12 and cfg.speed_bound == pytest.approx(1.2 * 1.3)
     assert np.mean(nearest) > 0.1  # the repulsion keeps the closest pair apart
     assert goals >= 1  # they reach goals and head for the next
 

@@ -186,6 +186,19 @@ class MotionConfig(Config):
         _range("motion.crowd_goals", (self.crowd_goals, self.crowd_goals), 1, MAX_WAYPOINTS)
 
 
+    @property
+    def speed_bound(self) -> float:
+        """The fastest any obstacle of these worlds moves, m/s.
+
+        ``speed[1]`` (bouncers, loops and circles keep their drawn speed), times
+        ``social.max_speed_factor`` with pedestrians (their speed cap): what a safety
+        filter may be told (``SafetyFilterConfig.obstacle_speed``).
+        """
+        moving = self.speed[1] if self.moving_share[1] > 0.0 else 0.0
+        crowd = self.speed[1] * self.social.max_speed_factor if self.crowd[1] > 0 else 0.0
+        return max(moving, crowd)
+
+
 def bounding_radius(obstacle: Box | Cylinder) -> float:
     """Radius of the obstacle's bounding disc about its centre, m (what motion sees)."""
     if isinstance(obstacle, Cylinder):

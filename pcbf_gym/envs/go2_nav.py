@@ -43,6 +43,21 @@ scan in ``points_b`` was taken: this env scans at the end of every step, so it e
 that told nothing, see :class:`~pcbf_gym.sensors.lidar.LidarScan`; 1.0 for a blind
 LiDAR, e.g. ``lidar={"dropout_prob": 1.0}``).
 
+## Moving obstacles
+With ``motion`` set (:class:`~pcbf_gym.worlds.motion.MotionConfig`; the
+``pcbf_gym/Go2NavDynamic*`` ids), each episode's world draws its motion from its own
+seed (:func:`~pcbf_gym.worlds.motion.plan_motion`: the pedestrians join the world's
+obstacles), and every step first moves the obstacles by ``control_dt`` (their MuJoCo
+mocap bodies, moved by the kernels of :mod:`pcbf_gym.worlds.motion_kernels` on the
+CPU, as the batched env runs them), then the robot, so contacts,
+``min_obstacle_distance``, the scan and rendering see them where they are; the
+pedestrians avoid the robot's position at the start of the step. Info then adds
+``obstacle_pose`` ``(K, 3)`` (x m, y m, yaw rad) and ``obstacle_velocity`` ``(K, 2)``
+(m/s), world frame, in the world's obstacle order: ground truth for analysis and plots.
+A safety filter must not read them (the filter wrappers read only the cloud,
+``points_b``); the obstacles' speed is a bound a filter may be told, not a measurement
+it gets.
+
 ## Version history
 - v0: initial release (kinematic Go2, paper worlds, ring LiDAR).
 """
@@ -69,6 +84,8 @@ from pcbf_gym.sensors.lidar import Lidar, LidarScan
 from pcbf_gym.sensors.point_cloud import PointCloud
 from pcbf_gym.utils.frames import to_body
 from pcbf_gym.worlds import World, empty_world, load_worlds_yaml, paper_world, wall_world
+from pcbf_gym.worlds.motion import plan_motion
+from pcbf_gym.worlds.motion_kernels import KernelMotion
 
 __all__ = ["DISTANCE_CAP", "Go2NavEnv", "choose_world"]
 
@@ -134,6 +151,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._high = np.array(cfg.action_high)
         self._yaml_worlds = load_worlds_yaml(cfg.world.path) if cfg.world.source == "yaml" else None
         self.world: World | None = None
+        self.motion: KernelMotion | None = None
         self._scan: LidarScan | None = None
         self._last_action = np.zeros(3)
         self._distance = math.inf
@@ -213,6 +231,11 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
                 f"unknown reset option(s) {sorted(unknown)}; valid: world, world_id, highlight"
             )
         self.world = self._choose_world(options)
+        if cfg_motion := self.config.motion:
+            plan = plan_motion(self.world, cfg_motion)
+            self.world, self.motion = plan.world, KernelMotion(plan, cfg_motion.social)
+            yaw = np.array([getattr(o, "yaw", 0.0) for o in self.world.obstacles])
+            self._obstacle_yaw = np.arctan2(np.sin(yaw), np.cos(yaw))
         if self._pool.load(self.world, highlight=tuple(options.get("highlight", ()))):
             self._bind()
         self.robot.reset(self.world.start)
@@ -237,6 +260,9 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         u, clipped = self._check_action(action)
         cfg = self.config
         collision = False
+        if self.motion is not None:  # the obstacles first: the robot's step sees them moved
+            self.motion.step((self._steps + 1) * cfg.control_dt, cfg.control_dt, self._pose[:2])
+            self._pool.move(self.motion.pos)
         dt = cfg.control_dt / cfg.substeps
         for _ in range(cfg.substeps):
             self.robot.apply(u, dt, self.np_random)
@@ -301,7 +327,11 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
 
     def _info(self, collision: bool, success: bool, clipped: bool = False) -> dict[str, Any]:
         now, invalid = self.sim_time, self._scan.invalid_fraction
-        return {
+        moving = {} if self.motion is None else {
+            "obstacle_pose": np.column_stack([self.motion.pos, self._obstacle_yaw]),
+            "obstacle_velocity": self.motion.vel.copy(),
+        }  # fmt: skip
+        return moving | {
             "cost": float(collision),
             "collision": bool(collision),
             "success": bool(success),

@@ -1,0 +1,190 @@
+"""``MotionBatch``: the moving obstacles of N worlds, advanced on the env's device.
+
+The two Warp kernels of :mod:`pcbf_gym.worlds.motion_kernels` (float64; the single env
+runs them too, and they restate :func:`pcbf_gym.worlds.motion_math.advance`), over
+fixed-capacity slot arrays that mirror a :class:`~pcbf_gym.vector.worlds.WorldBatch`'s
+(slot ``k`` of env ``i`` is the same obstacle in both; empty slots have model
+``none``). A step copies its inputs into fixed buffers, replays two recorded kernel launches
+and copies the results back, all in place: no host round trip;
+resets are masked copies (:meth:`restart`, :meth:`take_rows`). Loading a world
+(:meth:`load`) draws its plan on the host (:func:`~pcbf_gym.worlds.motion.plan_motion`,
+cached per world).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+import warp as wp
+
+from pcbf_gym.cbf.warp_interop import torch_stream
+from pcbf_gym.utils.checks import require
+from pcbf_gym.worlds.motion import MotionConfig, MotionPlan
+from pcbf_gym.worlds.motion_kernels import (
+    FLOAT_LAYOUT,
+    INT_LAYOUT,
+    SHAPES,
+    candidate_kernel,
+    motion_params,
+    pack_plans,
+    resolve_kernel,
+)
+
+__all__ = ["MotionBatch"]
+
+class MotionBatch:
+    """The motion of ``num_envs`` worlds (see the module docstring).
+
+    The plans live in two packed tensors (floats, ints; one row per slot), so a reset
+    copies two tensors whatever the number of fields; :attr:`plan` holds views of them.
+
+    Args:
+        num_envs: N, >= 1.
+        capacity: Obstacle slots per env (the world batch's), >= 1.
+        device: Torch device.
+        config: The motion (its model list decides which parts a step computes).
+
+    Attributes:
+        plan: ``(N, K, ...)`` views of the packed plans by field name, plus ``arena``
+            ``(N, 4)``.
+        pos: ``(N, K, 2)`` float64 centres now, m, world frame.
+        vel: ``(N, K, 2)`` float64 velocities now, m/s.
+        goal: ``(N, K)`` int64 each pedestrian's current goal.
+    """
+
+    def __init__(self, num_envs: int, capacity: int, device: torch.device,
+                 config: MotionConfig) -> None:  # fmt: skip
+        require(isinstance(config, MotionConfig), "config", type(config).__name__,
+                "a MotionConfig")  # fmt: skip
+        self.num_envs, self.device, self.config = int(num_envs), torch.device(device), config
+        moving = config.moving_share[1] > 0.0
+        paths = moving and bool({"waypoints", "circle"} & set(config.models))
+        crowd = config.crowd[1] > 0
+        movers = crowd or (moving and "bounce" in config.models)
+        self.parts = (paths, crowd, movers)
+        self._params = motion_params(config.social, self.parts)
+        self._wp_device = wp.device_from_torch(self.device)
+        self._allocate(max(1, int(capacity)))
+
+    @property
+    def capacity(self) -> int:
+        """Obstacle slots per env."""
+        return int(self.pos.shape[1])
+
+    def _allocate(self, capacity: int) -> None:
+        """Fresh empty arrays of ``capacity`` slots (a reallocation keeps the old slots)."""
+        n, dev, f64 = self.num_envs, self.device, torch.float64
+        floats, ints = (torch.from_numpy(a).to(dev) for a in pack_plans([], capacity, n))
+        pos = torch.zeros((n, capacity, 2), dtype=f64, device=dev)
+        vel, goal = torch.zeros_like(pos), torch.zeros((n, capacity), dtype=torch.int64, device=dev)
+        arena = torch.zeros((n, 4), dtype=f64, device=dev)
+        if hasattr(self, "_floats"):
+            keep = self.capacity
+            floats[:, :keep], ints[:, :keep], arena[:] = self._floats, self._ints, self._arena
+            pos[:, :keep], vel[:, :keep], goal[:, :keep] = self.pos, self.vel, self.goal
+        self._floats, self._ints, self._arena = floats, ints, arena
+        self.pos, self.vel, self.goal = pos, vel, goal
+        self.plan = {"arena": arena}
+        for layout, packed in ((FLOAT_LAYOUT, floats), (INT_LAYOUT, ints)):
+            for name, (a, b) in layout.items():
+                self.plan[name] = packed[..., a:b].view(n, capacity, *SHAPES[name])
+        # the kernels' scratch and outputs, and Warp views of everything they read
+        self._cand, self._v_try = torch.zeros_like(pos), torch.zeros_like(pos)
+        self._out = (torch.zeros_like(pos), torch.zeros_like(pos), torch.zeros_like(goal))
+        arrays = {"floats": floats, "ints": ints, "arena": arena, "pos": pos, "vel": vel,
+                  "goal": goal, "cand": self._cand, "v_try": self._v_try,
+                  "pos_out": self._out[0], "vel_out": self._out[1],
+                  "goal_out": self._out[2]}  # fmt: skip
+        # a step's inputs are copied into fixed buffers: the launches are recorded once
+        self._t = torch.zeros(n, dtype=f64, device=dev)
+        self._robot = torch.zeros((n, 2), dtype=f64, device=dev)
+        self._stepping = torch.zeros(n, dtype=torch.bool, device=dev)
+        arrays |= {"t": self._t, "robot": self._robot, "stepping": self._stepping}
+        self._wp = {k: wp.from_torch(v) for k, v in arrays.items()}
+        self._launches: tuple[float, tuple[wp.Launch, wp.Launch]] | None = None
+
+    def _recorded(self, dt: float) -> tuple[wp.Launch, wp.Launch]:
+        """The step's two launches for ``dt``, recorded once (Warp packs no argument anew)."""
+        if self._launches is None or self._launches[0] != dt:
+            a, dims = self._wp, (self.num_envs, self.capacity)
+            self._params.dt = wp.float64(dt)
+            common = [a["floats"], a["ints"], a["arena"], a["pos"], a["vel"], a["goal"]]
+            first = wp.launch(candidate_kernel, dim=dims,
+                              inputs=[*common, a["t"], a["robot"], self._params],
+                              outputs=[a["cand"], a["v_try"]], device=self._wp_device,
+                              record_cmd=True)  # fmt: skip
+            second = wp.launch(resolve_kernel, dim=dims,
+                               inputs=[*common, a["cand"], a["v_try"], a["stepping"],
+                                       self._params],
+                               outputs=[a["pos_out"], a["vel_out"], a["goal_out"]],
+                               device=self._wp_device, record_cmd=True)  # fmt: skip
+            self._launches = (dt, (first, second))
+        return self._launches[1]
+
+    def ensure_capacity(self, capacity: int) -> None:
+        """Grow every env's slot count to at least ``capacity`` (reallocates once)."""
+        if capacity > self.capacity:
+            self._allocate(capacity)
+
+    def load(self, env_ids: Sequence[int], plans: Sequence[MotionPlan]) -> None:
+        """Write ``plans[j]`` into env ``env_ids[j]`` (at time 0); one copy per array.
+
+        Raises:
+            ValueError: On mismatched lengths or a plan with more obstacles than slots.
+        """
+        ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
+        require(len(ids) == len(plans), "plans", len(plans), f"one per env id ({len(ids)})")
+        if not len(ids):
+            return
+        most = max(len(p.model) for p in plans)
+        require(most <= self.capacity, "plans", most, f"at most {self.capacity} obstacles")
+        floats, ints = pack_plans(plans, self.capacity)
+        idx = torch.from_numpy(ids).to(self.device)
+        self._floats[idx] = torch.from_numpy(floats).to(self.device)
+        self._ints[idx] = torch.from_numpy(ints).to(self.device)
+        self._arena[idx] = torch.from_numpy(np.stack([p.arena for p in plans])).to(self.device)
+        mask = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        mask[idx] = True
+        self.restart(mask)
+
+    def take_rows(self, mask: torch.Tensor, source: MotionBatch, rows: torch.Tensor) -> None:
+        """Env ``i`` gets the plan of row ``rows[i]`` of ``source`` where ``mask[i]``, at time 0.
+
+        On the device, in place (both batches need the same slot count).
+        """
+        require(source.capacity == self.capacity, "source", source.capacity,
+                f"{self.capacity} obstacle slots, as this batch")  # fmt: skip
+        m = mask[:, None, None]
+        self._floats.copy_(torch.where(m, source._floats[rows], self._floats))
+        self._ints.copy_(torch.where(m, source._ints[rows], self._ints))
+        self._arena.copy_(torch.where(mask[:, None], source._arena[rows], self._arena))
+        self.restart(mask)
+
+    def restart(self, mask: torch.Tensor) -> None:
+        """Envs where ``mask`` ((N,) bool) go back to time 0."""
+        m = mask[:, None, None]
+        self.pos.copy_(torch.where(m, self.plan["pos0"], self.pos))
+        self.vel.copy_(torch.where(m, self.plan["vel0"], self.vel))
+        self.goal.copy_(torch.where(mask[:, None], 0, self.goal))
+
+    def step(self, stepping: torch.Tensor, t: torch.Tensor, dt: float,
+             robot_xy: torch.Tensor) -> None:  # fmt: skip
+        """Advance the envs where ``stepping`` to time ``t`` from ``t - dt``, in place.
+
+        Args:
+            stepping: ``(N,)`` bool, the envs that step (the others keep their state).
+            t: ``(N,)`` float64 time at the end of the step, s.
+            dt: The step, s.
+            robot_xy: ``(N, 2)`` float64 robot positions (the pedestrians avoid them), m.
+        """
+        self._t.copy_(t)
+        self._robot.copy_(robot_xy)
+        self._stepping.copy_(stepping)
+        stream = torch_stream(self.device)
+        for cmd in self._recorded(float(dt)):
+            cmd.launch(stream=stream)
+        self.pos.copy_(self._out[0])
+        self.vel.copy_(self._out[1])
+        self.goal.copy_(self._out[2])

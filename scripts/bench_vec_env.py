@@ -56,6 +56,7 @@ import pcbf_gym  # noqa: F401  (registers the ids)
 from pcbf_gym.envs import Go2NavEnv
 from pcbf_gym.utils.bench import machine_info, print_table, write_json
 from pcbf_gym.worlds import PaperWorldConfig, prefetch_paper_worlds
+from pcbf_gym.worlds.motion import MotionConfig
 from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilter, VesselSafetyFilterVec
 
 IDS = {"kinematic": "pcbf_gym/Go2Nav-v0", "legged": "pcbf_gym/Go2NavLegged-v0"}
@@ -64,6 +65,8 @@ COLUMNS = ["device", "body", "config", "motion", "drive", "num_envs", "steps_per
 #: ``--motion`` choices and the env override of each.
 MOTIONS = {"static": None, "dynamic": {}}
 VECTOR_CONFIGS = ("bare", "filter", "filter_mariner")
+#: ``filter_robust`` (not a default row): the filter told the dynamic worlds' top speed.
+ROBUST = {"obstacle_speed": MotionConfig().speed_bound, "qp": {"fallback": "max_ascent"}}
 DRIVES = ("nominal", "aggressive")
 WARMUP_STEPS = 5
 
@@ -103,8 +106,9 @@ def make_stack(config: str, num_envs: int, device: str, body: str, world: dict[s
         env = MarinerSubgoalVec(env, every=5, cloud_source="obs", cloud_key="points",
                                 backend="warp", device=device)  # fmt: skip
     if config != "bare":
+        robust = ROBUST if config == "filter_robust" else {}
         env = VesselSafetyFilterVec(env, cloud_source="obs", cloud_key="points",
-                                    backend="warp", device=device)  # fmt: skip
+                                    backend="warp", device=device, **robust)  # fmt: skip
     return env
 
 

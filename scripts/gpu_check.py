@@ -12,6 +12,9 @@ short keeps what it finished):
   ``rng="device"``) for bare, filter and filter + Mariner at ``--num-envs``, for the
   nominal and the aggressive drive, and the filtered rows again replayed as CUDA graphs
   (``*_captured``); contacts counted in every row;
+* ``dynamic``: at ``--profile-envs`` envs, the filter on static worlds against their
+  moving versions (``pcbf_gym/Go2NavDynamic-v0``'s motion), also with the filter told
+  the worlds' top speed (``obstacle_speed``), both drives: the cost of moving obstacles;
 * ``profile``: where one step's GPU time goes at ``--profile-envs`` envs
   (filter + Mariner, aggressive drive): ``torch.profiler`` kernel times grouped by
   stage (ray cast, collision clearance, Vessel + QP, hold check, Mariner, the rest), set
@@ -23,7 +26,7 @@ It prints a table per section and writes ``docs/results/gpu_check_<card>.json``
 (``--out`` elsewhere). Targets are the issue's, printed beside the figures.
 
 Usage:
-    python scripts/gpu_check.py [--sections agree,bench,profile,tests,legged]
+    python scripts/gpu_check.py [--sections agree,bench,dynamic,profile,tests,legged]
         [--num-envs 1024,4096,16384] [--steps 50] [--out PATH]
 """
 
@@ -47,7 +50,7 @@ import bench_vec_env as B
 from pcbf_gym.utils.bench import machine_info, print_table
 
 ROOT = Path(__file__).resolve().parents[1]
-SECTIONS = ("agree", "bench", "profile", "tests", "legged")
+SECTIONS = ("agree", "bench", "dynamic", "profile", "tests", "legged")
 #: The issue's targets on one H100/H200, steps/s (kinematic body, 1,024 rays).
 TARGETS = {
     ("bare", 16384): 4.0e6,
@@ -63,6 +66,8 @@ CUDA_TEST_FILES = (
     "test_vector_env_legged.py",
     "test_box_qp.py",
     "test_device_hold.py",
+    "test_hold_qp.py",
+    "test_dynamic.py",
     "test_vessel.py",
     "test_qp.py",
     "test_mariner.py",
@@ -158,6 +163,30 @@ def section_bench(device: str, sizes: list[int], steps: int, worlds: int) -> lis
             r["vs_nominal"] = round(r["steps_per_s"] / nominal[(r["config"], r["num_envs"])], 3)
     print_table(rows, [*B.COLUMNS, "vs_nominal", "target", "meets_target"],
                 title=f"bench_vec_env on {device}")  # fmt: skip
+    return rows
+
+
+def section_dynamic(device: str, n: int, steps: int, worlds: int) -> list[dict[str, Any]]:
+    """Moving obstacles at ``n`` envs: the filter on static and moving worlds (same run).
+
+    Rows: ``filter`` on the static worlds, ``filter`` on their moving versions
+    (``pcbf_gym/Go2NavDynamic-v0``'s motion) and ``filter_robust`` (told the worlds' top
+    speed) on them, both drives; ``vs_static`` is each row's share of the static row.
+    """
+    world = B.world_source(worlds)
+    rows = []
+    for drive in B.DRIVES:
+        for config, motion in (("filter", "static"), ("filter", "dynamic"),
+                               ("filter_robust", "dynamic")):  # fmt: skip
+            row = B.bench_vector(config, n, steps, device, "kinematic", world, drive,
+                                 motion=motion)  # fmt: skip
+            rows.append(row)
+            print(f"  {drive:10s} {config:14s} {motion:8s}: {row['steps_per_s']:,.0f} steps/s, "
+                  f"{row['contacts']} contacts", flush=True)  # fmt: skip
+    static = {r["drive"]: r["steps_per_s"] for r in rows if r["motion"] == "static"}
+    for r in rows:
+        r["vs_static"] = round(r["steps_per_s"] / static[r["drive"]], 3)
+    print_table(rows, [*B.COLUMNS, "vs_static"], title=f"moving obstacles on {device}")
     return rows
 
 
@@ -270,6 +299,7 @@ def main(argv: list[str] | None = None) -> int:
         "tests": section_tests,
         "agree": lambda: section_agree(dev),
         "bench": lambda: section_bench(dev, args.num_envs, args.steps, args.worlds),
+        "dynamic": lambda: section_dynamic(dev, args.profile_envs, args.steps, args.worlds),
         "profile": lambda: section_profile(dev, args.profile_envs, worlds=args.worlds),
         "legged": lambda: section_legged(dev, args.legged_envs, min(args.steps, 20), args.worlds),
     }

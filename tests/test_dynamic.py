@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from conftest import cuda_only
 from test_vector_env import compare, make_vec, random_actions
 
 import pcbf_gym  # noqa: F401  (registers the ids)
@@ -324,3 +325,31 @@ def test_bench_motion_script_writes_rows(tmp_path, run_script):
     assert [r["cost"] for r in rows if r["variant"] == "static"] == [0.0, 0.0]
     bad = run_script("bench_vec_env.py", "--motion", "static,flying")
     assert bad.returncode != 0 and "--motion" in bad.stderr
+
+
+@cuda_only
+def test_cuda_dynamic_stack_matches_cpu():
+    """Moving obstacles on CUDA: the same obstacle trajectories, scans and filtered
+    commands as on the CPU (device draws, the filter told the top speed), 60 steps."""
+    kw = {"motion": {"speed": (0.4, 1.0)}, "lidar": {"n_rays": 256}, "max_episode_steps": 30,
+          "world": {"id_range": (0, 16)}, "rng": "device"}  # fmt: skip
+
+    def make(dev: str) -> VesselSafetyFilterVec:
+        env = gym.make_vec(DYN, num_envs=8, vectorization_mode="vector_entry_point",
+                           device=dev, **kw)  # fmt: skip
+        return VesselSafetyFilterVec(env, backend="warp", device=dev, obstacle_speed=1.0,
+                                     qp={"fallback": "max_ascent"})  # fmt: skip
+
+    envs = {dev: make(dev) for dev in ("cpu", "cuda")}
+    for env in envs.values():
+        env.reset(seed=3)
+    rng = np.random.default_rng(1)
+    box = envs["cpu"].single_action_space
+    for _ in range(60):
+        a = torch.from_numpy(rng.uniform(box.low, box.high, (8, 3)).astype(np.float32))
+        out = {dev: env.step(a.to(dev)) for dev, env in envs.items()}
+        ic, ig = out["cpu"][4], out["cuda"][4]
+        for key in ("obstacle_pose", "obstacle_velocity", "points_b"):
+            np.testing.assert_allclose(ig[key].cpu().numpy(), ic[key].numpy(), atol=1e-4)
+        np.testing.assert_allclose(ig["safety"]["u_safe"].cpu().numpy(),
+                                   ic["safety"]["u_safe"].numpy(), atol=1e-3)  # fmt: skip

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import warp as wp
+from conftest import warp_devices
 
 import pcbf_gym.cbf.intersample_kernels as HK
 from pcbf_gym.cbf.hold_qp import MAX_ROWS, rows_qp, unit_rows
@@ -88,8 +89,9 @@ def _rows_qp_kernel(
     ok[i] = feasible
 
 
+@pytest.mark.parametrize("device", warp_devices())
 @pytest.mark.parametrize("box", [True, False], ids=["box", "no-box"])
-def test_warp_rows_qp_matches_numpy(box):
+def test_warp_rows_qp_matches_numpy(box, device):
     target, a, b = _problems(200, 3, 2)
     lo, up = (LO, UP) if box else (None, None)
     want, want_ok = rows_qp(target, a, b, W, lo, up)
@@ -97,11 +99,11 @@ def test_warp_rows_qp_matches_numpy(box):
     hp = HK.HoldParams()
     hp.boxed, hp.sqrt_w = int(box), wp.vec3(*np.sqrt(W).tolist())
     hp.lower, hp.upper = wp.vec3(*LO.tolist()), wp.vec3(*UP.tolist())
-    v, ok = wp.zeros(200, dtype=wp.vec3, device="cpu"), wp.zeros(200, dtype=int, device="cpu")
-    args = [wp.array(target.astype(np.float32), dtype=wp.vec3, device="cpu"),
-            wp.array(az.astype(np.float32), dtype=wp.vec3, device="cpu"),
-            wp.array(bz.astype(np.float32), dtype=float, device="cpu"), 3, hp]  # fmt: skip
-    wp.launch(_rows_qp_kernel, dim=200, inputs=args, outputs=[v, ok], device="cpu")
+    v, ok = wp.zeros(200, dtype=wp.vec3, device=device), wp.zeros(200, dtype=int, device=device)
+    args = [wp.array(target.astype(np.float32), dtype=wp.vec3, device=device),
+            wp.array(az.astype(np.float32), dtype=wp.vec3, device=device),
+            wp.array(bz.astype(np.float32), dtype=float, device=device), 3, hp]  # fmt: skip
+    wp.launch(_rows_qp_kernel, dim=200, inputs=args, outputs=[v, ok], device=device)
     got, got_ok = v.numpy(), ok.numpy().astype(bool)
     # float32 flips feasibility only within rounding of a constraint: rare
     same = got_ok == want_ok

@@ -2,7 +2,8 @@
 
 :class:`CoreConfig` is what :class:`~pcbf_gym.deploy.core.FilterCore` needs (frames, the
 sensor-to-body transform, timeouts, the library's filter settings); :class:`NodeConfig`
-adds the DDS side (topics, QoS, rates, the Go2 sport API). Both are frozen dataclasses
+adds the DDS side (topics, QoS, rates, the Go2 sport API, the MCAP log of
+:class:`RecordConfig`, the ONNX policy of :class:`PolicyConfig`). All are frozen dataclasses
 checked on construction and loadable from YAML (``configs/deploy/go2.yaml``,
 ``configs/deploy/ros2.yaml``; :func:`~pcbf_gym.config.load_yaml`).
 
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -34,7 +36,14 @@ from pcbf_gym.utils import checks
 from pcbf_gym.utils.frames import quat_to_mat
 from pcbf_gym.wrappers.safety_filter import SafetyFilterConfig
 
-__all__ = ["CoreConfig", "NodeConfig", "QosConfig", "TransformConfig"]
+__all__ = [
+    "CoreConfig",
+    "NodeConfig",
+    "PolicyConfig",
+    "QosConfig",
+    "RecordConfig",
+    "TransformConfig",
+]
 
 #: How far a unit quaternion's norm may be from 1 (it is normalised within this).
 _QUAT_TOL = 1e-3
@@ -252,6 +261,114 @@ def _sensor_qos() -> QosConfig:
     return QosConfig(reliability="best_effort", depth=5)
 
 
+def _topic_ok(value: str) -> bool:
+    return isinstance(value, str) and bool(value) and " " not in value
+
+
+@dataclass(frozen=True)
+class RecordConfig(Config):
+    """The node's MCAP log (:class:`~pcbf_gym.deploy.recorder.Recorder`'s topics).
+
+    Every step is logged (inputs when new, the command, h, the status), and the final
+    stops. A writer thread does the writing: the control loop only queues the step.
+
+    Attributes:
+        path: The ``.mcap`` file to write; ``""``: no log.
+        clouds: Log the input clouds too (they dominate the file's size and the writer's
+            time).
+        overwrite: Replace an existing file (else the node refuses to start).
+        queue: The most steps waiting for the writer; a step beyond is dropped (counted
+            in the node's ``counts["record_dropped"]``), never waited for.
+    """
+
+    path: str = ""
+    clouds: bool = True
+    overwrite: bool = False
+    queue: PositiveInt = 512
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        require(
+            self.path == "" or self.path.endswith(".mcap"),
+            "RecordConfig.path",
+            self.path,
+            "a .mcap file, or '' for no log",
+        )
+        if self.path:
+            parent = Path(self.path).parent
+            require(parent.is_dir(), "RecordConfig.path", self.path, "a file in an existing folder")
+            require(
+                self.overwrite or not Path(self.path).exists(),
+                "RecordConfig.path",
+                self.path,
+                "a new file (or overwrite: true)",
+            )
+
+
+@dataclass(frozen=True)
+class PolicyConfig(Config):
+    """An ONNX policy as the node's command source: the model, the goal and pose topics.
+
+    The node (:class:`~pcbf_gym.deploy.policy_source.PolicySource`) then computes its
+    input command with :class:`~pcbf_gym.deploy.policy_stage.PolicyStage` on every new
+    cloud (the trained env's step: one scan, one action), from that cloud, the latest
+    goal and (for a world-frame goal) the latest pose, and feeds the filter's previous
+    output back as ``last_action``; the command topic is not read. The command's
+    freshness is its goal's (and pose's): with no goal (or pose) for longer than
+    ``core.command_timeout`` the core stops the robot (``stale_command``), so a goal
+    must be republished (a one-shot goal stops after T).
+
+    Attributes:
+        model: The ``.onnx`` file (:func:`~pcbf_gym.deploy.onnx_export.export_onnx`,
+            ``scripts/export_onnx.py``); a relative path is from the working folder.
+        goal_topic: The goal, ``geometry_msgs/PoseStamped`` (its position's x, y, m).
+        goal_frame: ``"body"``: the goal is in the body frame at the time of the step
+            (as the env's observation); ``"world"``: in the odometry's frame, moved to
+            the body frame with the latest pose.
+        pose_topic: The robot's pose in the world, ``nav_msgs/Odometry`` (the
+            ``pose.pose`` of the body; planar x, y, yaw); needed for ``"world"``,
+            ``""`` for ``"body"``.
+        max_ray_angle_deg: Points farther than this from every ray of the trained
+            pattern are dropped, deg; None: the pattern's step.
+        scan_period_tol: The largest relative difference allowed between the trained
+            env's step (``control_dt``, one scan per step) and ``core.scan_period``.
+    """
+
+    model: str = ""
+    goal_topic: str = "rt/pcbf/goal"
+    goal_frame: Literal["body", "world"] = "body"
+    pose_topic: str = ""
+    max_ray_angle_deg: float | None = None
+    scan_period_tol: NonNegative = 0.05
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        require(
+            isinstance(self.model, str) and self.model.endswith(".onnx"),
+            "PolicyConfig.model",
+            self.model,
+            "an .onnx file",
+        )
+        if not Path(self.model).is_file():
+            raise FileNotFoundError(f"PolicyConfig.model: no ONNX model {self.model!r}")
+        require(_topic_ok(self.goal_topic), "PolicyConfig.goal_topic", self.goal_topic,
+                "a DDS topic name such as 'rt/goal_pose'")  # fmt: skip
+        if self.goal_frame == "world":
+            require(_topic_ok(self.pose_topic), "PolicyConfig.pose_topic", self.pose_topic,
+                    "an Odometry topic (DDS name) for a world-frame goal")  # fmt: skip
+        else:
+            require(self.pose_topic == "", "PolicyConfig.pose_topic", self.pose_topic,
+                    "'' for a body-frame goal (no pose is used)")  # fmt: skip
+        angle = self.max_ray_angle_deg
+        if angle is not None:
+            require(
+                math.isfinite(angle) and 0.0 < angle <= 180.0,
+                "PolicyConfig.max_ray_angle_deg",
+                angle,
+                "an angle in (0, 180] deg or null",
+            )
+
+
 @dataclass(frozen=True)
 class NodeConfig(Config):
     """The CycloneDDS node (:mod:`pcbf_gym.deploy.node`): topics, QoS, rates, outputs.
@@ -280,6 +397,9 @@ class NodeConfig(Config):
         cloud_qos: QoS of the cloud reader (ROS's sensor-data profile by default).
         command_qos: QoS of the command reader and the writers.
         status_every: Publish the status every this many periods (and on each change).
+        record: The MCAP log (``record.path`` ``""``: none; ``--record`` sets it).
+        policy: An ONNX policy as the command source instead of ``command_topic``;
+            None: the command topic.
     """
 
     core: CoreConfig = field(default_factory=CoreConfig)
@@ -297,6 +417,8 @@ class NodeConfig(Config):
     cloud_qos: QosConfig = field(default_factory=_sensor_qos)
     command_qos: QosConfig = field(default_factory=QosConfig)
     status_every: PositiveInt = 10
+    record: RecordConfig = field(default_factory=RecordConfig)
+    policy: PolicyConfig | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -309,7 +431,7 @@ class NodeConfig(Config):
         for name in ("cloud_topic", "command_topic", "sport_topic"):
             value = getattr(self, name)
             require(
-                bool(value) and " " not in value,
+                _topic_ok(value),
                 f"NodeConfig.{name}",
                 value,
                 "a DDS topic name such as 'rt/cmd_vel'",
@@ -326,3 +448,11 @@ class NodeConfig(Config):
             self.stop_hold_time,
             f">= core.control_dt = {self.core.control_dt} s",
         )
+        if self.policy is not None:
+            inputs = {self.cloud_topic, self.policy.goal_topic, self.policy.pose_topic} - {""}
+            require(
+                len(inputs) == 2 + (self.policy.goal_frame == "world"),
+                "NodeConfig.policy",
+                (self.cloud_topic, self.policy.goal_topic, self.policy.pose_topic),
+                "distinct cloud, goal and pose topics",
+            )

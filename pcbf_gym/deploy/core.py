@@ -308,7 +308,7 @@ class FilterCore:
         self._scan_version += 1
 
     def _take_command(self, command: Any, now: float) -> None:
-        """Check and keep a command (received now); a bad one latches ``invalid_command``."""
+        """Check and keep a command fresh at ``now``; a bad one latches ``invalid_command``."""
         try:
             u = _vector3(command, "command")
         except _Rejected as err:
@@ -342,6 +342,7 @@ class FilterCore:
         *,
         frame: str | None = None,
         velocity: Any = None,
+        command_time: float | None = None,
     ) -> tuple[NDArray[np.float64], CoreStatus]:
         """The command to send now, and why.
 
@@ -358,19 +359,27 @@ class FilterCore:
                 checked.
             velocity: The measured body velocity ``(vx, vy, wz)``; None: the last
                 command returned is taken as the velocity.
+            command_time: s, node clock: when the new command's own inputs were fresh
+                (a policy's command: the older of its goal's and pose's arrival), the
+                time its ``command_timeout`` runs from; None: ``now`` (a command that
+                just arrived). Ignored without a command.
 
         Returns:
             ``(command, status)``: a new ``(3,)`` float64 array (``(0, 0, 0)`` on a stop)
             and a :class:`CoreStatus`.
 
         Raises:
-            ValueError: Only on a non-finite ``now`` (the node's own clock, not input).
+            ValueError: Only on a non-finite ``now`` or a ``command_time`` that is not
+                a finite time <= ``now`` (the node's own clock, not input).
         """
         now = checks.finite("now", now)
+        if command_time is not None:
+            command_time = checks.finite("command_time", command_time)
+            checks.require(command_time <= now, "command_time", command_time, f"<= now = {now}")
         if cloud is not None:
             self._take_scan(cloud, stamp, frame, now)
         if command is not None:
-            self._take_command(command, now)
+            self._take_command(command, now if command_time is None else command_time)
         age = now - self._stamp
         fault = self._fault(now, age)
         v = self._sent

@@ -10,8 +10,11 @@ a length and the bytes, without a Python int per byte: :func:`_bytes_field`).
 
 Defined here: ``builtin_interfaces/Time``, ``std_msgs/Header``, ``std_msgs/String``,
 ``sensor_msgs/PointField``, ``sensor_msgs/PointCloud2``, ``geometry_msgs/Vector3``,
-``geometry_msgs/Twist``, ``geometry_msgs/TwistStamped``, and ``unitree_api/Request`` with
-its header (identity: request id and ``api_id``; lease; policy: priority, noreply).
+``geometry_msgs/Twist``, ``geometry_msgs/TwistStamped``, ``geometry_msgs/Point``,
+``geometry_msgs/Quaternion``, ``geometry_msgs/Pose``, ``geometry_msgs/PoseStamped`` (a
+policy's goal), ``geometry_msgs/PoseWithCovariance``, ``geometry_msgs/TwistWithCovariance``,
+``nav_msgs/Odometry`` (the robot's pose for a world-frame goal), and ``unitree_api/Request``
+with its header (identity: request id and ``api_id``; lease; policy: priority, noreply).
 
 Needs the ``deploy`` extra (Cyclone DDS's Python binding).
 """
@@ -39,8 +42,14 @@ __all__ = [
     "SPORT_MOVE",
     "SPORT_STOP_MOVE",
     "Header_",
+    "Odometry_",
     "PointCloud2_",
     "PointField_",
+    "Point_",
+    "PoseStamped_",
+    "PoseWithCovariance_",
+    "Pose_",
+    "Quaternion_",
     "RequestHeader_",
     "RequestIdentity_",
     "RequestLease_",
@@ -49,9 +58,13 @@ __all__ = [
     "String_",
     "Time_",
     "TwistStamped_",
+    "TwistWithCovariance_",
     "Twist_",
     "Vector3_",
     "cloud_message",
+    "goal_xy",
+    "planar_pose",
+    "pose_message",
     "seconds",
     "sport_request",
     "time_of",
@@ -136,6 +149,67 @@ class TwistStamped_(IdlStruct, typename="geometry_msgs::msg::dds_::TwistStamped_
 
     header: Header_ = field(default_factory=Header_)
     twist: Twist_ = field(default_factory=Twist_)
+
+
+@dataclass
+class Point_(IdlStruct, typename="geometry_msgs::msg::dds_::Point_"):
+    """``geometry_msgs/Point``, m."""
+
+    x: t.float64 = 0.0
+    y: t.float64 = 0.0
+    z: t.float64 = 0.0
+
+
+@dataclass
+class Quaternion_(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
+    """``geometry_msgs/Quaternion`` (``x, y, z, w``; the identity by default)."""
+
+    x: t.float64 = 0.0
+    y: t.float64 = 0.0
+    z: t.float64 = 0.0
+    w: t.float64 = 1.0
+
+
+@dataclass
+class Pose_(IdlStruct, typename="geometry_msgs::msg::dds_::Pose_"):
+    """``geometry_msgs/Pose``: a position (m) and an orientation."""
+
+    position: Point_ = field(default_factory=Point_)
+    orientation: Quaternion_ = field(default_factory=Quaternion_)
+
+
+@dataclass
+class PoseStamped_(IdlStruct, typename="geometry_msgs::msg::dds_::PoseStamped_"):
+    """``geometry_msgs/PoseStamped`` (a policy's goal: its position's ``x, y``)."""
+
+    header: Header_ = field(default_factory=Header_)
+    pose: Pose_ = field(default_factory=Pose_)
+
+
+@dataclass
+class PoseWithCovariance_(IdlStruct, typename="geometry_msgs::msg::dds_::PoseWithCovariance_"):
+    """``geometry_msgs/PoseWithCovariance`` (row-major 6x6 covariance)."""
+
+    pose: Pose_ = field(default_factory=Pose_)
+    covariance: t.array[t.float64, 36] = field(default_factory=lambda: [0.0] * 36)
+
+
+@dataclass
+class TwistWithCovariance_(IdlStruct, typename="geometry_msgs::msg::dds_::TwistWithCovariance_"):
+    """``geometry_msgs/TwistWithCovariance`` (row-major 6x6 covariance)."""
+
+    twist: Twist_ = field(default_factory=Twist_)
+    covariance: t.array[t.float64, 36] = field(default_factory=lambda: [0.0] * 36)
+
+
+@dataclass
+class Odometry_(IdlStruct, typename="nav_msgs::msg::dds_::Odometry_"):
+    """``nav_msgs/Odometry``: the pose of ``child_frame_id`` in ``header.frame_id``."""
+
+    header: Header_ = field(default_factory=Header_)
+    child_frame_id: str = ""
+    pose: PoseWithCovariance_ = field(default_factory=PoseWithCovariance_)
+    twist: TwistWithCovariance_ = field(default_factory=TwistWithCovariance_)
 
 
 @dataclass
@@ -229,6 +303,34 @@ def twist_command(msg: Any) -> tuple[float, float, float]:
     """``(vx, vy, wz)`` of a ``Twist_`` or ``TwistStamped_`` (the planar part)."""
     twist = getattr(msg, "twist", msg)
     return (twist.linear.x, twist.linear.y, twist.angular.z)
+
+
+def pose_message(x: float, y: float, yaw: float = 0.0, *, frame_id: str = "",
+                 stamp: float = 0.0) -> PoseStamped_:  # fmt: skip
+    """``PoseStamped_`` at ``(x, y, 0)`` m, turned ``yaw`` rad about z (a goal)."""
+    q = Quaternion_(0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+    return PoseStamped_(Header_(time_of(stamp), frame_id), Pose_(Point_(x, y, 0.0), q))
+
+
+def goal_xy(msg: Any) -> tuple[float, float]:
+    """``(x, y)``, m, of a ``PoseStamped_`` (or ``Pose_``) position."""
+    pose = getattr(msg, "pose", msg)
+    return (pose.position.x, pose.position.y)
+
+
+def planar_pose(msg: Any) -> tuple[float, float, float]:
+    """``(x, y, yaw)`` (m, m, rad) of an ``Odometry_``, ``PoseStamped_`` or ``Pose_``.
+
+    The yaw is the heading of the body's x axis projected on the ground plane (exact for
+    a level body, and defined for any non-vertical one): ``atan2(2(wz + xy),
+    1 - 2(y^2 + z^2))`` of the unit quaternion.
+    """
+    pose = msg
+    while not hasattr(pose, "position"):  # Odometry -> PoseWithCovariance -> Pose
+        pose = pose.pose
+    q = pose.orientation
+    yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    return (pose.position.x, pose.position.y, yaw)
 
 
 _REQUEST_IDS = itertools.count(time.time_ns())

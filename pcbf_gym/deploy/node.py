@@ -18,6 +18,19 @@ falls silent (the status keeps going) until the fault clears.
 The node's clock: the wall clock at start plus the monotonic time since (stamps are
 compared with it: the sensor's clock must be synchronised, or ``use_arrival_time`` set).
 
+With a ``policy`` section the input command comes from an ONNX policy instead of the
+command topic (:class:`~pcbf_gym.deploy.policy_source.PolicySource`): a
+``geometry_msgs/PoseStamped`` goal (body or world frame; a world-frame goal needs a
+``nav_msgs/Odometry`` pose), the latest cloud and the filter's previous output as
+``last_action``, computed on every new cloud (the trained env's step). No goal
+(or pose) for ``command_timeout``: stop, as for a silent command topic.
+
+With ``record.path`` (``--record out.mcap``) every step goes to an MCAP log through
+:class:`~pcbf_gym.deploy.recorder.Recorder` (new inputs, the command, h, the status; the
+final stops), written on a thread of its own (:class:`~pcbf_gym.deploy.recorder.RecorderThread`):
+the loop only queues the step, and a step that finds the queue full is dropped and
+counted, never waited for. The file is finished when the node ends.
+
 Bad messages never stop the node: a sample that fails to decode, or whose values the core
 rejects, is a fault of that step. SIGINT and SIGTERM (and ``--duration``) end it cleanly,
 after a last stop.
@@ -43,6 +56,7 @@ import numpy as np
 from pcbf_gym.config import coerce
 from pcbf_gym.deploy.config import NodeConfig, QosConfig
 from pcbf_gym.deploy.core import CoreStatus, FilterCore
+from pcbf_gym.deploy.pointcloud2 import CloudError, decode_xyz
 from pcbf_gym.utils.optional import require_extra
 
 __all__ = ["FilterNode", "NodeClock", "loopback_config", "main"]
@@ -139,7 +153,10 @@ class FilterNode:
         **overrides: :class:`NodeConfig` fields.
 
     Raises:
-        ConfigError: On a bad config. ModuleNotFoundError: Without the ``deploy`` extra.
+        ConfigError: On a bad config. FileNotFoundError: Without the policy's model.
+        ValueError: On a policy that does not fit the robot
+            (:func:`~pcbf_gym.deploy.policy_source.check_policy`).
+        ModuleNotFoundError: Without the ``deploy`` extra.
     """
 
     def __init__(
@@ -163,12 +180,25 @@ class FilterNode:
         def topic(name: str, kind: Any) -> Any:
             return dds.topic.Topic(self.participant, name, kind)
 
-        self._cloud_reader = dds.sub.DataReader(
-            self.participant, topic(cfg.cloud_topic, m.PointCloud2_), qos=sensor
-        )
-        self._cmd_reader = dds.sub.DataReader(
-            self.participant, topic(cfg.command_topic, self._cmd_type), qos=command
-        )
+        def reader(name: str, kind: Any, qos: Any) -> Any:
+            return dds.sub.DataReader(self.participant, topic(name, kind), qos=qos)
+
+        self._cloud_reader = reader(cfg.cloud_topic, m.PointCloud2_, sensor)
+        readers = [self._cloud_reader]
+        self.policy = self._goal_reader = self._pose_reader = self._cmd_reader = None
+        if cfg.policy is not None:
+            from pcbf_gym.deploy.policy_source import PolicySource
+
+            self.policy = PolicySource(cfg.policy, cfg.core)
+            """The policy command source (None: the command topic)."""
+            self._goal_reader = reader(cfg.policy.goal_topic, m.PoseStamped_, command)
+            readers.append(self._goal_reader)
+            if cfg.policy.goal_frame == "world":
+                self._pose_reader = reader(cfg.policy.pose_topic, m.Odometry_, sensor)
+                readers.append(self._pose_reader)
+        else:
+            self._cmd_reader = reader(cfg.command_topic, self._cmd_type, command)
+            readers.append(self._cmd_reader)
 
         def writer(name: str, kind: Any) -> Any:
             return dds.pub.DataWriter(self.participant, topic(name, kind), qos=command)
@@ -178,17 +208,26 @@ class FilterNode:
         self._sport = writer(cfg.sport_topic, m.Request_) if cfg.sport_api else None
         self._waitset = dds.core.WaitSet(self.participant)
         mask = dds.core.SampleState.NotRead | dds.core.ViewState.Any | dds.core.InstanceState.Any
-        for reader in (self._cloud_reader, self._cmd_reader):
-            self._waitset.attach(dds.core.ReadCondition(reader, mask))
+        for r in readers:
+            self._waitset.attach(dds.core.ReadCondition(r, mask))
         self._wake = dds.core.GuardCondition(self.participant)
         self._waitset.attach(self._wake)
         self._stop = threading.Event()
         self._fault_since = math.nan
         self._last_code = ""
         self._ticks = 0
-        self.counts = {"scans": 0, "commands": 0, "published": 0, "bad_samples": 0}
-        """Samples taken and outputs sent (for logs and tests)."""
+        self.counts = {"scans": 0, "commands": 0, "goals": 0, "poses": 0, "published": 0,
+                       "bad_samples": 0, "record_dropped": 0}  # fmt: skip
+        """Samples taken, outputs sent, log steps dropped (for logs and tests)."""
         self.last_status: CoreStatus | None = None
+        self.recorder = None
+        """The MCAP log's writer thread (None: no log)."""
+        if cfg.record.path:
+            from pcbf_gym.deploy.recorder import Recorder, RecorderThread
+
+            rec = Recorder(cfg.record.path, clouds=cfg.record.clouds,
+                           overwrite=cfg.record.overwrite)  # fmt: skip
+            self.recorder = RecorderThread(rec, cfg.record.queue)
 
     # ------------------------------------------------------------------ inputs
     def _newest(self, reader: Any, kind: str) -> Any:
@@ -202,27 +241,71 @@ class FilterNode:
         valid = [s for s in samples if getattr(getattr(s, "sample_info", None), "valid_data", True)]
         return valid[-1] if valid else None
 
+    def _planar(self, reader: Any, kind: str, of: Callable[[Any], tuple]) -> tuple | None:
+        """The newest sample's planar numbers (goal or pose); a non-finite one is dropped."""
+        msg = None if reader is None else self._newest(reader, kind)
+        if msg is None:
+            return None
+        value = of(msg)
+        if not all(math.isfinite(v) for v in value):
+            self.counts["bad_samples"] += 1
+            log.warning("dropped a %s with non-finite values %s", kind, value)
+            return None
+        self.counts[f"{kind}s"] += 1
+        return value
+
     def step(self) -> CoreStatus:
         """Take what arrived, run one core step, publish; returns the step's status."""
         cfg, m = self.config, self._m
         cloud = self._newest(self._cloud_reader, "cloud")
-        cmd_msg = self._newest(self._cmd_reader, "command")
+        cmd_msg = None if self._cmd_reader is None else self._newest(self._cmd_reader, "command")
+        goal = self._planar(self._goal_reader, "goal", m.goal_xy)
+        pose = self._planar(self._pose_reader, "pose", m.planar_pose)
         now = self.clock()
-        stamp = frame = command = None
+        stamp = frame = command = command_time = points = None
         if cloud is not None:
             self.counts["scans"] += 1
             stamp = now if cfg.use_arrival_time else m.seconds(cloud.header.stamp)
             frame = cloud.header.frame_id
+            if self.policy is not None or self.recorder is not None:
+                # decoded once for the policy, the log and the core; one that fails to
+                # decode goes to the core as it came, to be its fault
+                try:
+                    points = decode_xyz(cloud, max_points=cfg.core.max_points)
+                except CloudError:
+                    points = None
         if cmd_msg is not None:
             self.counts["commands"] += 1
             command = m.twist_command(cmd_msg)
-        u, status = self.core.step(cloud, stamp, command, now, frame=frame)
+        if self.policy is not None:
+            frame_ok = frame is not None and frame == (cfg.core.frame_id or frame)
+            command, command_time = self.policy.step(
+                now, self.core.last_command, cloud=points if frame_ok else None,
+                goal=goal, pose=pose,
+            )  # fmt: skip
+        core_cloud = cloud if points is None else points
+        u, status = self.core.step(
+            core_cloud, stamp, command, now, frame=frame, command_time=command_time
+        )
         self._publish(u, status, now)
+        if self.recorder is not None:
+            self._record(now, u, status, points, stamp, frame, command, goal, pose)
         self.last_status = status
         return status
 
+    def _record(self, now: float, u: np.ndarray, status: CoreStatus, *inputs: Any) -> None:
+        """Queue one step for the log (dropped, and counted, when the writer lags)."""
+        points, stamp, frame, command, goal, pose = inputs
+        ok = self.recorder.submit(
+            self.recorder.recorder.step, now, u, status, cloud=points, stamp=stamp,
+            frame=frame or "", command_in=command, goal=goal,
+            goal_frame=self.config.policy.goal_frame if self.config.policy else "", pose=pose,
+        )  # fmt: skip
+        self.counts["record_dropped"] += not ok
+
     # ------------------------------------------------------------------ outputs
-    def _publish(self, u: np.ndarray, status: CoreStatus, now: float) -> None:
+    def _publish(self, u: np.ndarray, status: CoreStatus, now: float) -> bool:
+        """Send ``u`` (unless silent) and the status; returns whether the node was silent."""
         cfg, m = self.config, self._m
         if status.moving:
             self._fault_since = math.nan
@@ -239,6 +322,7 @@ class FilterNode:
         if changed:
             log.info("status %s: %s", status.code, status.detail)
         self._last_code = status.code
+        return silent
 
     def _send(self, u: np.ndarray, now: float) -> None:
         cfg, m = self.config, self._m
@@ -285,6 +369,15 @@ class FilterNode:
             self.step()
             deadline = time.monotonic() + period
         self._final_stop()
+        self.close()
+
+    def close(self) -> None:
+        """Finish the MCAP log, if any (:meth:`run` does this as it ends; idempotent)."""
+        recorder, self.recorder = self.recorder, None
+        if recorder is not None:
+            recorder.close()
+            self.counts["record_dropped"] += recorder.dropped - self.counts["record_dropped"]
+            log.info("recorded %s (%d steps dropped)", recorder.recorder.path, recorder.dropped)
 
     def shutdown(self) -> None:
         """Ask :meth:`run` to end (safe from a signal handler or another thread)."""
@@ -294,12 +387,19 @@ class FilterNode:
     def _final_stop(self) -> None:
         """Publish a few stops (StopMove on the sport API) as the node ends."""
         zero = np.zeros(3)
+        rec = self.recorder
+        topics = rec.recorder.topics if rec is not None else None
         for _ in range(_FINAL_STOPS):
-            self._send(zero, self.clock())
+            now = self.clock()
+            self._send(zero, now)
+            if rec is not None and topics.command_out:
+                rec.submit(rec.recorder.writer.twist, topics.command_out, now, zero)
+        now = self.clock()
+        text = json.dumps({"code": "shutdown", "time": now})
         if self._status is not None:
-            self._status.write(
-                self._m.String_(json.dumps({"code": "shutdown", "time": self.clock()}))
-            )
+            self._status.write(self._m.String_(text))
+        if rec is not None and topics.status:
+            rec.submit(rec.recorder.writer.string, topics.status, now, text)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -308,10 +408,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--config", required=True, help="a NodeConfig YAML file")
     parser.add_argument("--duration", type=float, default=None, help="s, then stop and exit")
     parser.add_argument("--domain-id", type=int, default=None, help="override domain_id")
+    parser.add_argument("--record", default=None, help="log every step to this .mcap")
+    parser.add_argument("--no-clouds", action="store_true", help="leave clouds out of --record")
+    parser.add_argument("--overwrite", action="store_true", help="replace --record's file")
     parser.add_argument("--log-level", default="INFO")
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(message)s")
-    overrides = {} if args.domain_id is None else {"domain_id": args.domain_id}
+    overrides: dict[str, Any] = {} if args.domain_id is None else {"domain_id": args.domain_id}
+    record = {
+        k: v
+        for k, v, given in (("path", args.record, args.record is not None),
+                            ("clouds", False, args.no_clouds), ("overwrite", True, args.overwrite))
+        if given
+    }  # fmt: skip
+    if record:
+        overrides["record"] = record
     node = FilterNode(args.config, **overrides)
 
     def handle(signum: int, _frame: Any) -> None:
@@ -320,7 +431,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, handle)
-    log.info("filtering %s + %s -> %s", node.config.cloud_topic, node.config.command_topic,
+    source = node.config.command_topic if node.policy is None else node.config.policy.model
+    log.info("filtering %s + %s -> %s", node.config.cloud_topic, source,
              node.config.output_topic or node.config.sport_topic)  # fmt: skip
     node.run(args.duration)
     log.info("stopped: %s", node.counts)

@@ -5,28 +5,37 @@ as ``ros2 bag record`` does) to one ``.mcap`` file: Foxglove and ``ros2 bag`` op
 decode it, and so does :func:`pcbf_gym.deploy.replay.read_bag`. It has one method per
 message kind this runtime uses: ``sensor_msgs/msg/PointCloud2`` (dense ``x, y, z``
 float32, :func:`~pcbf_gym.deploy.pointcloud2.encode_xyz`), ``geometry_msgs/msg/Twist``,
-``std_msgs/msg/Float64``, ``std_msgs/msg/String`` and ``rosgraph_msgs/msg/Clock``.
+``geometry_msgs/msg/PoseStamped``, ``std_msgs/msg/Float64``, ``std_msgs/msg/String`` and
+``rosgraph_msgs/msg/Clock``.
 
 :class:`Recorder` logs one :meth:`~pcbf_gym.deploy.core.FilterCore.step` per call, on
 the topics of :class:`RecorderTopics`:
 
 - ``/pcbf/cloud`` (PointCloud2, sensor frame) and ``/pcbf/cmd_in`` (Twist): the inputs,
   when a new one arrived (clouds optional: they dominate the file's size);
+- ``/pcbf/goal`` and ``/pcbf/pose`` (PoseStamped): a policy's goal and the robot's pose,
+  when new (the node with a ``policy``; ``/pcbf/cmd_in`` is then the policy's command);
 - ``/pcbf/cmd_out`` (Twist): the command sent;
 - ``/pcbf/h`` (Float64): the barrier value (omitted when no filter ran: NaN);
 - ``/pcbf/status`` (String): JSON of :meth:`~pcbf_gym.deploy.core.CoreStatus.to_dict`
   plus ``command`` and ``time``, the node's status message.
 
 Log times are the node's clock (``now``), header stamps the scan's stamp or ``now``.
-Chunks are zstd-compressed. This module needs rosbags (the ``deploy`` extra).
+Chunks are zstd-compressed. :class:`RecorderThread` does the writing on a thread of its
+own, so that a control loop only queues its steps. This module needs rosbags (the
+``deploy`` extra).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
+import queue
 import shutil
 import tempfile
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,12 +54,23 @@ try:
 except ImportError as err:
     raise missing_extra(err, extra="deploy", user="pcbf_gym.deploy.recorder") from err
 
-__all__ = ["TYPES", "McapWriter", "Recorder", "RecorderTopics", "stamp_of", "typestore"]
+__all__ = [
+    "TYPES",
+    "McapWriter",
+    "Recorder",
+    "RecorderThread",
+    "RecorderTopics",
+    "stamp_of",
+    "typestore",
+]
+
+log = logging.getLogger("pcbf_gym.deploy.recorder")
 
 #: The message types written, by kind.
 TYPES = {
     "cloud": "sensor_msgs/msg/PointCloud2",
     "twist": "geometry_msgs/msg/Twist",
+    "pose": "geometry_msgs/msg/PoseStamped",
     "float64": "std_msgs/msg/Float64",
     "string": "std_msgs/msg/String",
     "clock": "rosgraph_msgs/msg/Clock",
@@ -155,6 +175,31 @@ class McapWriter:
         msg = types[TYPES["twist"]](linear=vec(x=vx, y=vy, z=0.0), angular=vec(x=0.0, y=0.0, z=wz))
         self._write(topic, "twist", t, msg)
 
+    def pose(
+        self, topic: str, t: float, pose: Any, *, stamp: float | None = None, frame: str = ""
+    ) -> None:
+        """A ``geometry_msgs/msg/PoseStamped`` at ``t`` s of a planar pose.
+
+        Args:
+            topic: The topic.
+            t: The log time, s.
+            pose: ``(x, y)`` m (a goal: yaw 0) or ``(x, y, yaw)`` m, m, rad; z is 0.
+            stamp: The header stamp, s (None: ``t``).
+            frame: The header's frame id.
+        """
+        p = np.asarray(pose, np.float64).ravel()
+        require(p.shape in ((2,), (3,)), "pose", p.shape, "(x, y) or (x, y, yaw)")
+        x, y, yaw = finite_vector("pose", (*p, 0.0)[:3], 3)
+        types = self.store.types
+        pose_msg = types["geometry_msgs/msg/Pose"](
+            position=types["geometry_msgs/msg/Point"](x=x, y=y, z=0.0),
+            orientation=types["geometry_msgs/msg/Quaternion"](
+                x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw)
+            ),
+        )
+        header = self._header(t if stamp is None else stamp, frame)
+        self._write(topic, "pose", t, types[TYPES["pose"]](header=header, pose=pose_msg))
+
     def float64(self, topic: str, t: float, value: float) -> None:
         """A ``std_msgs/msg/Float64`` at ``t`` s."""
         self._write(topic, "float64", t, self.store.types[TYPES["float64"]](data=float(value)))
@@ -196,6 +241,8 @@ class RecorderTopics(Config):
     Attributes:
         cloud: The input clouds (PointCloud2, sensor frame).
         command_in: The input commands (Twist).
+        goal: A policy's goals (PoseStamped, in their own frame).
+        pose: The robot's poses for a world-frame goal (PoseStamped).
         command_out: The commands sent (Twist).
         h: The barrier value (Float64).
         status: The status (String, JSON).
@@ -203,13 +250,15 @@ class RecorderTopics(Config):
 
     cloud: str = "/pcbf/cloud"
     command_in: str = "/pcbf/cmd_in"
+    goal: str = "/pcbf/goal"
+    pose: str = "/pcbf/pose"
     command_out: str = "/pcbf/cmd_out"
     h: str = "/pcbf/h"
     status: str = "/pcbf/status"
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name in ("cloud", "command_in", "command_out", "h", "status"):
+        for name in ("cloud", "command_in", "goal", "pose", "command_out", "h", "status"):
             topic = getattr(self, name)
             require(
                 topic == "" or (isinstance(topic, str) and topic.startswith("/")),
@@ -263,6 +312,9 @@ class Recorder:
         stamp: float | None = None,
         frame: str = "",
         command_in: Any = None,
+        goal: Any = None,
+        goal_frame: str = "",
+        pose: Any = None,
     ) -> None:
         """Log one step.
 
@@ -275,6 +327,9 @@ class Recorder:
             frame: That cloud's frame id.
             command_in: The step's new input command, ``(3,)``, or None (a non-finite
                 one is logged in the status only: a Twist cannot say it was bad).
+            goal: The step's new goal ``(x, y)``, m, in ``goal_frame``, or None.
+            goal_frame: That goal's frame (``"body"`` or the world's frame id).
+            pose: The step's new robot pose ``(x, y, yaw)``, or None.
 
         Raises:
             TypeError: If ``status`` is not a :class:`~pcbf_gym.deploy.core.CoreStatus`.
@@ -287,6 +342,10 @@ class Recorder:
         u_in = None if command_in is None else np.asarray(command_in, np.float64).ravel()
         if u_in is not None and top.command_in and u_in.shape == (3,) and np.isfinite(u_in).all():
             w.twist(top.command_in, now, u_in)
+        if goal is not None and top.goal:
+            w.pose(top.goal, now, goal, frame=goal_frame)
+        if pose is not None and top.pose:
+            w.pose(top.pose, now, pose)
         u = np.asarray(command_out, np.float64).ravel()
         if top.command_out:
             w.twist(top.command_out, now, u)
@@ -299,3 +358,71 @@ class Recorder:
     def close(self) -> None:
         """Finish the file."""
         self.writer.close()
+
+
+class RecorderThread:
+    """A :class:`Recorder` written on a thread of its own, behind a bounded queue.
+
+    :meth:`submit` queues a call and returns at once; a call that finds the queue full
+    is dropped and counted (a control loop never waits on the disk). A write that fails
+    (a full disk) is logged once and ends the recording; the loop goes on.
+
+    Args:
+        recorder: The recorder to write to (this object closes it).
+        maxsize: The most calls waiting.
+
+    Raises:
+        ValueError: If ``maxsize`` is not an integer >= 1.
+    """
+
+    def __init__(self, recorder: Recorder, maxsize: int = 512) -> None:
+        require(isinstance(recorder, Recorder), "recorder", type(recorder).__name__, "a Recorder")
+        require(
+            isinstance(maxsize, int) and not isinstance(maxsize, bool) and maxsize >= 1,
+            "maxsize",
+            maxsize,
+            "an integer >= 1",
+        )
+        self.recorder = recorder
+        self.dropped = 0
+        """Calls dropped on a full queue (or after a failed write)."""
+        self.error: BaseException | None = None
+        self._queue: queue.Queue[tuple[Callable[..., Any], tuple, dict] | None] = queue.Queue(
+            maxsize
+        )
+        self._thread = threading.Thread(target=self._work, name="pcbf-recorder", daemon=True)
+        self._thread.start()
+
+    def submit(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> bool:
+        """Queue ``fn(*args, **kwargs)`` (a method of :attr:`recorder` or its writer).
+
+        Returns:
+            Whether it was queued (False: dropped).
+        """
+        if self.error is not None or not self._thread.is_alive():
+            self.dropped += 1
+            return False
+        try:
+            self._queue.put_nowait((fn, args, kwargs))
+        except queue.Full:
+            self.dropped += 1
+            return False
+        return True
+
+    def _work(self) -> None:
+        while (item := self._queue.get()) is not None:
+            if self.error is not None:
+                continue
+            fn, args, kwargs = item
+            try:
+                fn(*args, **kwargs)
+            except Exception as err:  # the disk, not the robot: keep the loop going
+                self.error = err
+                log.error("recording to %s failed, stopped: %s", self.recorder.path, err)
+
+    def close(self) -> None:
+        """Write what is queued (at most ``maxsize`` calls), then finish the file."""
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+        self.recorder.close()

@@ -6,7 +6,9 @@ PointCloud2 at ``--rate`` Hz on the wall-clock schedule ``T + k / rate`` (stampe
 wall clock), pausing over ``--gap A B`` (s after T) and replacing the scan due at each
 ``--bad KIND@S`` (s after T) by a broken one (``frame``: wrong frame id, ``data``:
 truncated data). ``command`` publishes ``--twist vx vy wz`` at ``--rate`` Hz from T until
-``--until`` s after T. Both wait (bounded) until a reader matches their writer, then exit
+``--until`` s after T. ``goal`` publishes a PoseStamped ``--goal x y`` at ``--rate`` Hz
+from T until ``--until`` s after T, and with ``--pose-topic`` an Odometry at ``--pose x y
+yaw`` with each. All wait (bounded) until a reader matches their writer, then exit
 after their schedule; every loop is bounded in time.
 """
 
@@ -88,9 +90,28 @@ def command(args: argparse.Namespace) -> None:
     time.sleep(0.2)
 
 
+def goal(args: argparse.Namespace) -> None:
+    dp = DomainParticipant(args.domain)
+    writer = DataWriter(dp, Topic(dp, args.topic, m.PoseStamped_), qos=RELIABLE_QOS)
+    pose_w = None
+    if args.pose_topic:
+        pose_w = DataWriter(dp, Topic(dp, args.pose_topic, m.Odometry_), qos=SENSOR_QOS)
+        _wait_matched(pose_w, args.match_timeout)
+    _wait_matched(writer, args.match_timeout)
+    x, y, yaw = args.pose
+    pose = m.pose_message(x, y, yaw)
+    odom = m.Odometry_(pose.header, "base_link", m.PoseWithCovariance_(pose.pose))
+    for k in range(round(args.until * args.rate)):
+        _sleep_until(args.start_at + k / args.rate)
+        writer.write(m.pose_message(*args.goal, frame_id="odom", stamp=time.time()))
+        if pose_w is not None:
+            pose_w.write(odom)
+    time.sleep(0.2)
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
-    p.add_argument("role", choices=("lidar", "command"))
+    p.add_argument("role", choices=("lidar", "command", "goal"))
     p.add_argument("--domain", type=int, required=True)
     p.add_argument("--start-at", type=float, required=True, help="wall-clock time, s")
     p.add_argument("--rate", type=float, default=10.0)
@@ -103,8 +124,11 @@ def main() -> None:
     p.add_argument("--bad", action="append", default=[])
     p.add_argument("--twist", type=float, nargs=3, default=(0.3, 0.0, 0.0))
     p.add_argument("--until", type=float, default=5.0)
+    p.add_argument("--goal", type=float, nargs=2, default=(3.0, 0.5))
+    p.add_argument("--pose-topic", default="")
+    p.add_argument("--pose", type=float, nargs=3, default=(0.0, 0.0, 0.0))
     args = p.parse_args()
-    lidar(args) if args.role == "lidar" else command(args)
+    {"lidar": lidar, "command": command, "goal": goal}[args.role](args)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ off (``CYCLONEDDS_URI`` of the children; the checker's domain is made with the s
 
 from __future__ import annotations
 
+import ast
 import json
 import math
 import os
@@ -31,13 +32,16 @@ from cyclonedds.topic import Topic  # noqa: E402
 from cyclonedds.util import duration  # noqa: E402
 
 import pcbf_gym  # noqa: E402, F401
+from pcbf_gym.config import from_dict  # noqa: E402
 from pcbf_gym.deploy import messages as m  # noqa: E402
-from pcbf_gym.deploy.config import QosConfig  # noqa: E402
+from pcbf_gym.deploy.config import NodeConfig, QosConfig  # noqa: E402
+from pcbf_gym.deploy.core import FilterCore  # noqa: E402
 from pcbf_gym.deploy.node import _Dds, _qos, loopback_config  # noqa: E402
 from pcbf_gym.deploy.pointcloud2 import decode_xyz, encode_xyz  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ACTORS = ROOT / "tests" / "deploy_actors.py"
+POLICY = ROOT / "models" / "ppo_filter_s0" / "policy.onnx"  # scripts/export_onnx.py's
 LOOPBACK_XML = loopback_config()
 SCAN_PERIOD, CONTROL_DT, TIMEOUT = 0.1, 0.02, 0.3
 
@@ -105,6 +109,54 @@ def _stops(outputs) -> np.ndarray:
     return np.array([m.twist_command(s) == (0.0, 0.0, 0.0) for _, s in outputs], bool)
 
 
+def _node_counts(node_log: Path) -> dict:
+    """The counts the node logs as it ends (``stopped: {...}``)."""
+    line = [x for x in node_log.read_text().splitlines() if "stopped: " in x][-1]
+    return ast.literal_eval(line.split("stopped: ", 1)[1])
+
+
+def _read_mcap(path: Path) -> dict[str, list[tuple[int, object]]]:
+    """(log time ns, message) per topic, read back with rosbags."""
+    from rosbags.highlevel import AnyReader
+
+    store = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_HUMBLE)
+    out: dict[str, list] = {}
+    with AnyReader([path], default_typestore=store) as reader:
+        for c, t, raw in reader.messages():
+            out.setdefault(c.topic, []).append((t, reader.deserialize(raw, c.msgtype)))
+    return out
+
+
+def _twist(msg) -> tuple[float, float, float]:
+    return (msg.linear.x, msg.linear.y, msg.angular.z)
+
+
+def _check_recording(rec: Path, counts: dict, published: list) -> tuple[dict, list[dict]]:
+    """The log has every step and the final stops, and what was sent is what went out."""
+    msgs = _read_mcap(rec)
+    statuses = [json.loads(s.data) for _, s in msgs["/pcbf/status"]]
+    assert statuses[-1]["code"] == "shutdown" and counts["record_dropped"] == 0
+    steps = statuses[:-1]
+    outs = [_twist(u) for _, u in msgs["/pcbf/cmd_out"]]
+    assert len(outs) == len(steps) + 3  # every step, then the final stops
+    assert outs[: len(steps)] == [tuple(st["command"]) for st in steps]
+    assert [t for t, _ in msgs["/pcbf/cmd_out"][: len(steps)]] == [
+        t for t, _ in msgs["/pcbf/status"][:-1]
+    ]
+    sent = [u for u, st in zip(outs, [*steps, *[{"silent": False}] * 3], strict=True)
+            if not st["silent"]]  # fmt: skip
+    # the commands the checker got are those sent, in order (a few may be lost to its
+    # keep-last history or sent before it matched)
+    got = iter(sent)
+    received = [m.twist_command(s) for _, s in published]
+    assert all(any(u == v for v in got) for u in received), "received a command not logged"
+    assert len(received) >= 0.95 * len(sent), (len(received), len(sent))
+    assert len(msgs["/pcbf/h"]) == sum(
+        st["h"] is not None and math.isfinite(st["h"]) for st in steps
+    )
+    return msgs, steps
+
+
 def test_node_stops_on_stale_scans_and_commands_and_survives_bad_scans(tmp_path, scans):
     xml = tmp_path / "cyclonedds.xml"
     xml.write_text(LOOPBACK_XML)
@@ -140,11 +192,12 @@ def test_node_stops_on_stale_scans_and_commands_and_survives_bad_scans(tmp_path,
         "sport": ("rt/test/sport", m.Request_, reliable),
     })  # fmt: skip
     procs = []
-    node_log = tmp_path / "node.log"
+    node_log, rec = tmp_path / "node.log", tmp_path / "node.mcap"
     try:
         node = subprocess.Popen(
             [sys.executable, "-m", "pcbf_gym.deploy.node", "--config", str(node_yaml),
-             "--duration", "30"], env=env, cwd=ROOT, stderr=node_log.open("w"),
+             "--duration", "30", "--record", str(rec)], env=env, cwd=ROOT,
+            stderr=node_log.open("w"),
         )  # fmt: skip
         procs.append(node)
         # the node is up once its status arrives; then the sources' imports fit in 4 s
@@ -233,6 +286,139 @@ def test_node_stops_on_stale_scans_and_commands_and_survives_bad_scans(tmp_path,
     assert len(moves) >= 0.98 * (~stops[(out_t > 0) & (out_t < 5.2)]).sum()
     assert requests[-1].header.identity.api_id == m.SPORT_STOP_MOVE
     assert statuses[-1][1]["code"] == "shutdown"
+
+    # --record: every step's inputs and outputs, re-read with rosbags
+    counts = _node_counts(node_log)
+    msgs, _ = _check_recording(rec, counts, log["out"])
+    assert set(msgs) == {"/pcbf/cloud", "/pcbf/cmd_in", "/pcbf/cmd_out", "/pcbf/h", "/pcbf/status"}
+    assert len(msgs["/pcbf/cloud"]) == counts["scans"] - 1  # the truncated one never decoded
+    assert len(msgs["/pcbf/cmd_in"]) == counts["commands"] >= 60
+    frames = {c.header.frame_id for _, c in msgs["/pcbf/cloud"]}
+    assert frames == {"utlidar_lidar", "base"}
+    sent_scans = np.load(scans)["scans"].astype(np.float32)
+    first = decode_xyz(msgs["/pcbf/cloud"][0][1])
+    assert any(np.array_equal(first, s) for s in sent_scans)
+
+
+def test_node_policy_world_goal_equals_stage_and_core_and_stops_on_stale_goal(tmp_path, scans):
+    """The node with a policy: its commands are PolicyStage + FilterCore on its inputs."""
+    from pcbf_gym.deploy.policy_stage import PolicyStage
+
+    xml = tmp_path / "cyclonedds.xml"
+    xml.write_text(LOOPBACK_XML)
+    domain = _domain_id("policy")
+    origin = np.load(scans)["origin"]
+    rec, node_log = tmp_path / "policy.mcap", tmp_path / "node.log"
+    cfg = {
+        "domain_id": domain,
+        "cloud_topic": "rt/p/cloud",
+        "output_topic": "rt/p/cmd_out",
+        "status_topic": "rt/p/status",
+        "stop_hold_time": 3.0,
+        "status_every": 5,
+        "core": {
+            "sensor_to_body": {"translation": origin.tolist()},
+            "control_dt": CONTROL_DT,
+            "scan_period": SCAN_PERIOD,
+            "command_timeout": TIMEOUT,
+        },
+        "policy": {"model": str(POLICY), "goal_topic": "rt/p/goal", "goal_frame": "world",
+                   "pose_topic": "rt/p/odom"},
+        "record": {"path": str(rec)},
+    }  # fmt: skip
+    node_yaml = tmp_path / "node.yaml"
+    node_yaml.write_text(yaml.safe_dump(cfg))
+    env = _child_env(xml)
+    reliable = QosConfig()
+    checker = Checker(domain, LOOPBACK_XML, {
+        "out": ("rt/p/cmd_out", m.Twist_, reliable),
+        "status": ("rt/p/status", m.String_, reliable),
+    })  # fmt: skip
+    procs = []
+    try:
+        node = subprocess.Popen(
+            [sys.executable, "-m", "pcbf_gym.deploy.node", "--config", str(node_yaml),
+             "--duration", "30"], env=env, cwd=ROOT, stderr=node_log.open("w"),
+        )  # fmt: skip
+        procs.append(node)
+        checker.spin(time.monotonic() + 60.0, stop_when=lambda: bool(checker.log["status"]))
+        assert checker.log["status"], node_log.read_text()
+        start_at = time.time() + 3.0
+        common = ["--domain", str(domain), "--start-at", repr(start_at)]
+        lidar = [sys.executable, str(ACTORS), "lidar", *common, "--topic", "rt/p/cloud",
+                 "--scans", str(scans), "--rate", "10", "--duration", "2.4"]  # fmt: skip
+        goal = [sys.executable, str(ACTORS), "goal", *common, "--topic", "rt/p/goal",
+                "--pose-topic", "rt/p/odom", "--rate", "20", "--until", "1.5",
+                "--goal", "3.0", "0.5", "--pose", "0.4", "-0.2", "0.3"]  # fmt: skip
+        procs += [subprocess.Popen(a, env=env, cwd=ROOT) for a in (lidar, goal)]
+        t0 = time.monotonic() + (start_at - time.time())
+        checker.spin(t0 + 2.4)
+        assert node.poll() is None, node_log.read_text()
+        node.send_signal(signal.SIGINT)
+        checker.spin(time.monotonic() + 3.0, stop_when=lambda: node.poll() is not None)
+        checker.spin(time.monotonic() + 0.2)
+        assert node.wait(timeout=10) == 0, node_log.read_text()
+        for p in procs[1:]:
+            assert p.wait(timeout=10) == 0
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
+
+    counts = _node_counts(node_log)
+    msgs, steps = _check_recording(rec, counts, checker.log["out"])
+    assert counts["commands"] == 0 and counts["goals"] >= 20 and counts["poses"] >= 20, counts
+    assert len(msgs["/pcbf/goal"]) == counts["goals"] and len(msgs["/pcbf/pose"]) == counts["poses"]
+    assert len(msgs["/pcbf/cloud"]) == counts["scans"] >= 18
+    assert {g.header.frame_id for _, g in msgs["/pcbf/goal"]} == {"world"}
+
+    # the same inputs through a PolicyStage and a FilterCore of our own
+    node_cfg = from_dict(NodeConfig, {k: v for k, v in cfg.items() if k != "record"})
+    stage = PolicyStage(POLICY, sensor_to_body=node_cfg.core.sensor_to_body)
+    core = FilterCore(node_cfg.core)
+    at = {topic: dict(rows) for topic, rows in msgs.items()}
+    times = [t for t, _ in msgs["/pcbf/status"][:-1]]
+    goal = pose = None
+    goal_t = pose_t = math.nan
+    n_policy = n_moving = 0
+    for t_ns in times:
+        now = t_ns * 1e-9
+        if (g := at["/pcbf/goal"].get(t_ns)) is not None:
+            goal, goal_t = m.goal_xy(g), now
+        if (p := at["/pcbf/pose"].get(t_ns)) is not None:
+            pose, pose_t = m.planar_pose(p), now
+        cloud = at["/pcbf/cloud"].get(t_ns)
+        u_in, since = None, min(goal_t, pose_t)
+        if cloud is not None and goal is not None and pose is not None and now - since <= TIMEOUT:
+            u_in = stage.command(decode_xyz(cloud), goal, frame="world", pose=pose,
+                                 last_action=core.last_command)  # fmt: skip
+            np.testing.assert_allclose(_twist(at["/pcbf/cmd_in"][t_ns]), u_in, atol=1e-6)
+            n_policy += 1
+        else:
+            assert t_ns not in at["/pcbf/cmd_in"]
+        stamp = None if cloud is None else m.seconds(cloud.header.stamp)
+        frame = None if cloud is None else cloud.header.frame_id
+        points = None if cloud is None else decode_xyz(cloud)
+        u, status = core.step(points, stamp, u_in, now, frame=frame,
+                              command_time=None if u_in is None else since)  # fmt: skip
+        np.testing.assert_allclose(u, _twist(at["/pcbf/cmd_out"][t_ns]), atol=1e-6)
+        n_moving += status.moving
+    assert n_policy >= 10 and n_moving >= 20, (n_policy, n_moving)
+
+    # the goal (and pose) stop at 1.5 s: stop within T + one period of the last one
+    last_goal = max(at["/pcbf/goal"]) * 1e-9
+    outs = [
+        (t * 1e-9, _twist(at["/pcbf/cmd_out"][t]), st) for t, st in zip(times, steps, strict=True)
+    ]
+    moving_after = [t for t, u, _ in outs if t > last_goal and u != (0.0, 0.0, 0.0)]
+    assert moving_after and max(moving_after) <= last_goal + TIMEOUT, (moving_after, last_goal)
+    first_stop = min(t for t, u, _ in outs if t > max(moving_after))
+    print(f"goal loss -> stop {first_stop - last_goal:.3f} s")
+    assert first_stop - last_goal <= TIMEOUT + CONTROL_DT
+    # (until the scans end too, at 2.4 s)
+    codes = {st["code"] for t, _, st in outs if first_stop < t < last_goal + 0.7}
+    assert codes == {"stale_command"}, codes
 
 
 # ---------------------------------------------------------------- wire format

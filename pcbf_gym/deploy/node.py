@@ -287,19 +287,21 @@ class FilterNode:
         u, status = self.core.step(
             core_cloud, stamp, command, now, frame=frame, command_time=command_time
         )
-        self._publish(u, status, now)
+        silent = self._publish(u, status, now)
         if self.recorder is not None:
-            self._record(now, u, status, points, stamp, frame, command, goal, pose)
+            self._record(now, u, status, silent, points, stamp, frame, command, goal, pose)
         self.last_status = status
         return status
 
-    def _record(self, now: float, u: np.ndarray, status: CoreStatus, *inputs: Any) -> None:
+    def _record(self, now: float, u: np.ndarray, status: CoreStatus, silent: bool,
+                *inputs: Any) -> None:  # fmt: skip
         """Queue one step for the log (dropped, and counted, when the writer lags)."""
         points, stamp, frame, command, goal, pose = inputs
         ok = self.recorder.submit(
             self.recorder.recorder.step, now, u, status, cloud=points, stamp=stamp,
             frame=frame or "", command_in=command, goal=goal,
             goal_frame=self.config.policy.goal_frame if self.config.policy else "", pose=pose,
+            extra={"silent": silent},
         )  # fmt: skip
         self.counts["record_dropped"] += not ok
 

@@ -315,6 +315,7 @@ class Recorder:
         goal: Any = None,
         goal_frame: str = "",
         pose: Any = None,
+        extra: dict[str, Any] | None = None,
     ) -> None:
         """Log one step.
 
@@ -330,6 +331,7 @@ class Recorder:
             goal: The step's new goal ``(x, y)``, m, in ``goal_frame``, or None.
             goal_frame: That goal's frame (``"body"`` or the world's frame id).
             pose: The step's new robot pose ``(x, y, yaw)``, or None.
+            extra: More entries for the status JSON (the node's ``silent``).
 
         Raises:
             TypeError: If ``status`` is not a :class:`~pcbf_gym.deploy.core.CoreStatus`.
@@ -352,7 +354,7 @@ class Recorder:
         if top.h and math.isfinite(status.h):
             w.float64(top.h, now, status.h)
         if top.status:
-            report = {**status.to_dict(), "command": u.tolist(), "time": now}
+            report = {**status.to_dict(), "command": u.tolist(), "time": now, **(extra or {})}
             w.string(top.status, now, json.dumps(report))
 
     def close(self) -> None:

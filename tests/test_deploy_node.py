@@ -488,6 +488,41 @@ def test_wire_bytes_equal_rosbags_cdr():
     assert req.serialize() == bytes(store.serialize_cdr(ref, "unitree_api/msg/Request"))
     assert json.loads(req.parameter) == {"x": 0.25, "y": 0.0, "z": -0.5}
 
+    # a policy's goal (PoseStamped) and the robot's pose (Odometry)
+    goal = m.pose_message(2.5, -1.25, 0.75, frame_id="odom", stamp=7.25)
+    q = goal.pose.orientation
+    ref_pose = T["geometry_msgs/msg/Pose"](
+        T["geometry_msgs/msg/Point"](2.5, -1.25, 0.0),
+        T["geometry_msgs/msg/Quaternion"](q.x, q.y, q.z, q.w),
+    )
+    ref = T["geometry_msgs/msg/PoseStamped"](
+        T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](7, 250_000_000), "odom"), ref_pose
+    )
+    assert goal.serialize() == bytes(store.serialize_cdr(ref, "geometry_msgs/msg/PoseStamped"))
+    cov_p, cov_t = rng.normal(size=36), rng.normal(size=36)
+    odom = m.Odometry_(
+        goal.header, "base_link", m.PoseWithCovariance_(goal.pose, cov_p.tolist()),
+        m.TwistWithCovariance_(m.twist_message((0.5, -0.25, 1.5)), cov_t.tolist()),
+    )  # fmt: skip
+    ref = T["nav_msgs/msg/Odometry"](
+        ref.header, "base_link", T["geometry_msgs/msg/PoseWithCovariance"](ref_pose, cov_p),
+        T["geometry_msgs/msg/TwistWithCovariance"](ref_twist, cov_t),
+    )  # fmt: skip
+    raw = odom.serialize()
+    assert raw == bytes(store.serialize_cdr(ref, "nav_msgs/msg/Odometry"))
+    assert m.Odometry_.deserialize(raw) == odom
+    assert m.planar_pose(odom) == pytest.approx((2.5, -1.25, 0.75), abs=1e-12)
+    assert m.goal_xy(goal) == (2.5, -1.25)
+    # a tilted body: the heading of its x axis on the ground plane, against the matrix
+    roll, pitch, yaw = 0.4, -0.3, 2.9
+    cr, sr, cp, sp, cy, sy = (f(a / 2) for a in (roll, pitch, yaw) for f in (math.cos, math.sin))
+    tilted = m.Pose_(orientation=m.Quaternion_(
+        sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy,
+    ))  # fmt: skip
+    x_axis = (math.cos(yaw) * math.cos(pitch), math.sin(yaw) * math.cos(pitch))
+    assert m.planar_pose(tilted)[2] == pytest.approx(math.atan2(x_axis[1], x_axis[0]), abs=1e-12)
+
 
 def test_sport_request_stops_with_stopmove_never_a_zero_move():
     for u in ((0.0, 0.0, 0.0), (math.nan, 0.0, 0.0), (-0.0, 0.0, 0.0)):

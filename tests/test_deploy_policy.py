@@ -8,6 +8,7 @@ the stage's observation against the env's own.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -264,3 +265,102 @@ def test_export_script_checks_against_torch(tmp_path, capsys):
     assert report["check"]["observations"] == 32
     assert report["check"]["max_abs_diff"] < TOL
     assert read_metadata(out).source.startswith("rsl_rl:MLPModel")
+
+
+# ---------------------------------------------------------------- the node's policy source
+POLICY = ROOT / "models" / "ppo_filter_s0" / "policy.onnx"  # scripts/export_onnx.py's
+
+
+def test_committed_policy_is_the_runs_export(ppo):
+    """models/ppo_filter_s0/policy.onnx (the node tests' model) is today's export of the run."""
+    path, meta, *_, records = ppo
+    committed, fresh = PolicyStage(POLICY), PolicyStage(path)
+    assert committed.meta == read_metadata(POLICY)
+    assert committed.meta.source == "sb3:PPO models/ppo_filter_s0"  # the same run, relative
+    assert replace(committed.meta, source=meta.source) == meta
+    flat = [meta.flatten(o) for o, _ in records]
+    got = np.stack([committed.act(x) for x in flat])
+    assert np.abs(got - np.stack([fresh.act(x) for x in flat])).max() < 1e-6
+
+
+def _wall() -> np.ndarray:
+    """A wall 1.5 m ahead of the body (sensor frame = body frame)."""
+    y, z = np.meshgrid(np.linspace(-2, 2, 81), np.linspace(-0.1, 0.3, 5))
+    return np.stack([np.full(y.size, 1.5), y.ravel(), z.ravel()], axis=1)
+
+
+def test_policy_source_fresh_goals_only_and_the_core_times_out_from_the_goal():
+    from pcbf_gym.deploy.config import CoreConfig, PolicyConfig
+    from pcbf_gym.deploy.core import FilterCore
+    from pcbf_gym.deploy.policy_source import PolicySource
+
+    core_cfg = CoreConfig(frame_id="", command_timeout=0.3)
+    src = PolicySource(PolicyConfig(model=str(POLICY)), core_cfg)
+    stage = PolicyStage(POLICY, sensor_to_body=core_cfg.sensor_to_body)
+    core, cloud, last = FilterCore(core_cfg), _wall(), np.array([0.2, 0.0, 0.1])
+    assert src.step(0.9, last, cloud=cloud) == (None, None)  # no goal yet
+    assert src.step(1.0, last, goal=(2.0, 0.5)) == (None, None)  # no new cloud
+    u, since = src.step(1.1, last, cloud=cloud)
+    assert since == 1.0 and u == stage.command(cloud, (2.0, 0.5), last_action=last)
+    out, status = core.step(cloud, 1.1, u, 1.1, command_time=since)
+    assert status.moving and core.deadline() == pytest.approx(1.3)
+    # the goal is older than T: no command; the core stops T after the goal, not the step
+    assert src.step(1.31, out, cloud=cloud) == (None, None)
+    assert core.step(cloud, 1.29, None, 1.299)[1].moving
+    assert core.step(cloud, 1.3, None, 1.301)[1].code == "stale_command"
+    u, since = src.step(1.4, out, cloud=cloud, goal=(1.0, -1.0))  # a new goal: moving again
+    assert since == 1.4 and u == stage.command(cloud, (1.0, -1.0), last_action=out)
+    with pytest.raises(ValueError, match="command_time"):
+        core.step(cloud, 1.4, u, 1.4, command_time=1.5)  # from the future
+    # a cloud the stage cannot take: a NaN command, which the core refuses
+    u, _ = src.step(1.45, out, cloud=np.zeros((4, 2)))
+    assert np.isnan(u).all()
+    assert core.step(cloud, 1.45, u, 1.45, command_time=1.4)[1].code == "invalid_command"
+
+
+def test_policy_source_world_goal_needs_a_fresh_pose():
+    from pcbf_gym.deploy.config import CoreConfig, PolicyConfig
+    from pcbf_gym.deploy.policy_source import PolicySource
+
+    cfg = PolicyConfig(model=str(POLICY), goal_frame="world", pose_topic="rt/odom")
+    src = PolicySource(cfg, CoreConfig(frame_id="", command_timeout=0.3))
+    stage = PolicyStage(POLICY, sensor_to_body=src.core.sensor_to_body)
+    cloud, last = _wall(), np.zeros(3)
+    assert src.step(1.0, last, cloud=cloud, goal=(3.0, 1.0)) == (None, None)  # no pose
+    src.step(1.1, last, pose=(0.5, -0.5, 0.4))
+    u, since = src.step(1.2, last, cloud=cloud, goal=(3.0, 1.0))
+    want = stage.command(cloud, (3.0, 1.0), frame="world", pose=(0.5, -0.5, 0.4), last_action=last)
+    assert since == pytest.approx(1.1) and u == want
+    assert src.step(1.41, last, cloud=cloud, goal=(3.0, 1.0)) == (None, None)  # pose 0.31 s old
+
+
+def test_policy_and_record_configs_are_checked(tmp_path):
+    from pcbf_gym.config import ConfigError, from_dict
+    from pcbf_gym.deploy.config import CoreConfig, NodeConfig, PolicyConfig, RecordConfig
+    from pcbf_gym.deploy.policy_source import check_policy
+
+    with pytest.raises(FileNotFoundError, match="no ONNX model"):
+        PolicyConfig(model=str(tmp_path / "none.onnx"))
+    with pytest.raises(ConfigError, match=r"an \.onnx file"):
+        PolicyConfig(model="policy.pt")
+    with pytest.raises(ConfigError, match="pose_topic"):
+        PolicyConfig(model=str(POLICY), goal_frame="world")
+    with pytest.raises(ConfigError, match="pose_topic"):
+        PolicyConfig(model=str(POLICY), pose_topic="rt/odom")
+    with pytest.raises(ConfigError, match="distinct"):
+        from_dict(NodeConfig, {"policy": {"model": str(POLICY), "goal_topic": "rt/utlidar/cloud"}})
+    stage = PolicyStage(POLICY)
+    check_policy(stage, CoreConfig(), 0.05)
+    with pytest.raises(ConfigError, match=r"scan_period.*every 0.1 s"):
+        check_policy(stage, CoreConfig(scan_period=0.05), 0.05)
+    small = CoreConfig(command_low=(-0.5, -0.5, -1.0), command_high=(0.5, 0.5, 1.0))
+    with pytest.raises(ConfigError, match=r"inside core\.command_low"):
+        check_policy(stage, small, 0.05)
+    with pytest.raises(ConfigError, match=r"a \.mcap file"):
+        RecordConfig(path=str(tmp_path / "log.bag"))
+    with pytest.raises(ConfigError, match="existing folder"):
+        RecordConfig(path=str(tmp_path / "no" / "log.mcap"))
+    (tmp_path / "old.mcap").write_bytes(b"")
+    with pytest.raises(ConfigError, match="overwrite"):
+        RecordConfig(path=str(tmp_path / "old.mcap"))
+    RecordConfig(path=str(tmp_path / "old.mcap"), overwrite=True)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -202,3 +203,38 @@ def test_recorder_checks(tmp_path):
     with McapWriter(tmp_path / "t.mcap") as w, pytest.raises(ValueError, match="time"):
         w.twist("/a", -1.0, (0.0, 0.0, 0.0))
     assert ros_topic("rt/utlidar/cloud") == "/utlidar/cloud" and ros_topic("/x") == "/x"
+
+
+def test_recorder_thread_never_waits_and_survives_a_failed_write(tmp_path):
+    import threading
+
+    from pcbf_gym.deploy.recorder import RecorderThread
+
+    status = CoreStatus("active", 0.5, "", 0.01, 3)
+    rec = RecorderThread(Recorder(tmp_path / "t.mcap"), maxsize=2)
+    gate = threading.Event()
+    assert rec.submit(gate.wait)  # the writer is held here
+    time.sleep(0.05)
+    queued = [rec.submit(rec.recorder.step, 1.0 + k, (0.1 * k, 0.0, 0.0), status) for k in range(4)]
+    assert queued == [True, True, False, False] and rec.dropped == 2
+    gate.set()
+    rec.close()
+    msgs = _raw_messages(tmp_path / "t.mcap")
+    assert [m.linear.x for _, topic, m in msgs if topic == "/pcbf/cmd_out"] == [0.0, 0.1]
+    with pytest.raises(ValueError, match="maxsize"):
+        RecorderThread(Recorder(tmp_path / "u.mcap"), maxsize=0)
+
+    # a write that fails ends the recording, not the caller; the file is still finished
+    rec = RecorderThread(Recorder(tmp_path / "v.mcap"))
+    assert rec.submit(rec.recorder.step, 1.0, (0.1, 0.0, 0.0), status)
+    assert rec.submit(rec.recorder.step, 2.0, (0.1, 0.0, 0.0), "not a status")
+    deadline = time.monotonic() + 5.0
+    while rec.error is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert isinstance(rec.error, TypeError)
+    assert not rec.submit(rec.recorder.step, 3.0, (0.1, 0.0, 0.0), status)
+    rec.close()
+    assert (
+        len([1 for _, topic, _ in _raw_messages(tmp_path / "v.mcap") if topic == "/pcbf/cmd_out"])
+        == 1
+    )

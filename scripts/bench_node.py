@@ -12,6 +12,15 @@ of the Go2Nav env, tilted down so that every ray returns, replayed with fresh st
   flight at a time). It includes both DDS hops, the node's deserialisation and its core
   step, not the publisher's serialisation.
 
+- ``record``: :meth:`Recorder.step <pcbf_gym.deploy.recorder.Recorder.step>` with a
+  cloud every step, what the node's MCAP writer thread spends per scan (``--record``);
+- ``policy``: :meth:`PolicySource.step <pcbf_gym.deploy.policy_source.PolicySource.step>`
+  on each scan (resampling onto the trained LiDAR, observation, ONNX) with the committed
+  ``models/ppo_filter_s0/policy.onnx``: what the node spends per scan with ``policy:``.
+
+``--record none steps clouds`` repeats the ``dds`` row with the node recording (no log;
+every step without clouds; with clouds): the writer thread shares the node's pinned core.
+
 The table gives p50/p99/max in ms and the target p99 (2 ms at 1,024 points, 10 ms at
 20,000), and a ``fixed work`` row: the Vessel on one scan, repeated, whose tail is the
 machine's (time the process waited for a core), not the filter's.
@@ -20,6 +29,7 @@ Usage:
     python scripts/bench_node.py                       # 10,000 scans per row
     python scripts/bench_node.py --scans 500 --json out.json
     python scripts/bench_node.py --paths core --points 1024
+    python scripts/bench_node.py --paths dds record policy --record none clouds --scans 1000
 """
 
 from __future__ import annotations
@@ -102,7 +112,7 @@ def core_config(origin: np.ndarray, points: int) -> dict[str, Any]:
 def stats(lat_s: list[float], points: int, path: str, codes: dict[str, int]) -> dict[str, Any]:
     ms = np.asarray(lat_s) * 1e3
     p99 = float(np.percentile(ms, 99))
-    target = TARGET_P99_MS.get(points)
+    target = TARGET_P99_MS.get(points) if path in ("core", "dds") else None
     return {
         "path": path,
         "points": points,
@@ -163,7 +173,45 @@ def bench_noise(scans: np.ndarray, n: int, duration_s: float) -> dict[str, Any]:
     return row
 
 
-def bench_dds(scans: np.ndarray, origin: np.ndarray, n: int, node_core: int | None) -> dict:
+def bench_record(scans: np.ndarray, n: int) -> dict[str, Any]:
+    from pcbf_gym.deploy.core import CoreStatus
+    from pcbf_gym.deploy.recorder import Recorder
+
+    status = CoreStatus("active", 0.5, "", 0.01, scans.shape[1])
+    clouds = scans.astype(np.float32)
+    with tempfile.TemporaryDirectory(prefix="bench_record_") as tmp:
+        rec = Recorder(Path(tmp) / "bench.mcap")
+        lat, t_base = [], time.time()
+        for k in range(n):
+            now = t_base + 0.1 * k
+            t0 = time.perf_counter()
+            rec.step(now, COMMAND, status, cloud=clouds[k % len(clouds)], stamp=now,
+                     frame="utlidar_lidar", command_in=COMMAND)  # fmt: skip
+            lat.append(time.perf_counter() - t0)
+        rec.close()
+    return stats(lat, scans.shape[1], "record", {})
+
+
+def bench_policy(scans: np.ndarray, origin: np.ndarray, n: int) -> dict[str, Any]:
+    from pcbf_gym.config import from_dict
+    from pcbf_gym.deploy.config import CoreConfig, PolicyConfig
+    from pcbf_gym.deploy.policy_source import PolicySource
+
+    core = from_dict(CoreConfig, {**core_config(origin, scans.shape[1]), "command_timeout": 1e9})
+    src = PolicySource(PolicyConfig(model=str(ROOT / "models/ppo_filter_s0/policy.onnx")), core)
+    src.step(0.0, np.zeros(3), goal=(3.0, 0.5))
+    lat, codes, last = [], {}, np.zeros(3)
+    for k in range(n):
+        t0 = time.perf_counter()
+        u, _ = src.step(0.1 * k, last, cloud=scans[k % len(scans)])
+        lat.append(time.perf_counter() - t0)
+        last = np.asarray(u)
+    return stats(lat, scans.shape[1], "policy", codes)
+
+
+def bench_dds(
+    scans: np.ndarray, origin: np.ndarray, n: int, node_core: int | None, record: str = "none"
+) -> dict:
     from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
     from cyclonedds.domain import Domain, DomainParticipant
     from cyclonedds.pub import DataWriter
@@ -188,6 +236,8 @@ def bench_dds(scans: np.ndarray, origin: np.ndarray, n: int, node_core: int | No
         "status_topic": "",
         "core": core_config(origin, scans.shape[1]),
     }
+    if record != "none":
+        cfg["record"] = {"path": str(tmp / "node.mcap"), "clouds": record == "clouds"}
     (tmp / "node.yaml").write_text(yaml.safe_dump(cfg))
     pin = "" if node_core is None else f"import os; os.sched_setaffinity(0, {{{node_core}}}); "
     code = (
@@ -243,13 +293,15 @@ def bench_dds(scans: np.ndarray, origin: np.ndarray, n: int, node_core: int | No
                 moving = m.twist_command(got) != (0.0, 0.0, 0.0)
                 key = "moving" if moving else "stop"
                 codes[key] = codes.get(key, 0) + 1
-        row = stats(lat, scans.shape[1], "dds", codes)
+        row = stats(lat, scans.shape[1], "dds" if record == "none" else f"dds+{record}", codes)
         row["lost"] = lost
-        return row
     finally:
-        node.terminate()
-        node.wait(timeout=10)
+        node.terminate()  # SIGTERM: the node ends cleanly and finishes its log
+        node.wait(timeout=60)
         del domain
+    if record != "none":
+        row["record_mb"] = (tmp / "node.mcap").stat().st_size / 1e6
+    return row
 
 
 def main() -> None:
@@ -257,8 +309,15 @@ def main() -> None:
     ap.add_argument("--scans", type=int, default=10_000, help="scans per row")
     ap.add_argument("--points", type=int, nargs="+", default=[1024, 20000])
     ap.add_argument(
-        "--paths", nargs="+", choices=("core", "dds", "noise"), default=["core", "dds", "noise"]
+        "--paths",
+        nargs="+",
+        choices=("core", "dds", "noise", "record", "policy"),
+        default=["core", "dds", "noise"],
     )
+    ap.add_argument(
+        "--record", nargs="+", choices=("none", "steps", "clouds"), default=["none"],
+        help="the dds rows: the node without a log, logging steps, logging clouds too",
+    )  # fmt: skip
     ap.add_argument("--json", help="write the rows and the machine here ('-': stdout)")
     args = ap.parse_args()
     if args.scans < 1:
@@ -275,8 +334,13 @@ def main() -> None:
             elif path == "noise":
                 p50 = next((r["p50_ms"] for r in rows[::-1] if r["path"] == "core"), 1.0)
                 rows.append(bench_noise(scans, args.scans, p50 * 1e-3))
+            elif path == "record":
+                rows.append(bench_record(scans, args.scans))
+            elif path == "policy":
+                rows.append(bench_policy(scans, origin, args.scans))
             else:
-                rows.append(bench_dds(scans, origin, args.scans, node_core))
+                for record in args.record:
+                    rows.append(bench_dds(scans, origin, args.scans, node_core, record))
             print(
                 f"{path} {points}: p50 {rows[-1]['p50_ms']:.3f} ms, p99 "
                 f"{rows[-1]['p99_ms']:.3f} ms",

@@ -101,14 +101,15 @@ def cloud_to_scan(
     cloud_b = cloud_b[np.isfinite(cloud_b).all(axis=1)]
     cloud = cloud_b - origin
     dist = np.linalg.norm(cloud, axis=1)
-    cloud, dist = cloud[dist > 0.0], dist[dist > 0.0]
+    # points out of range and ground go first: the (N, R) ray match below is the cost
+    keep = (dist > 0.0) & (dist <= range_max)
+    if z_min_b is not None:
+        keep &= cloud_b[:, 2] >= z_min_b
+    cloud, dist = cloud[keep], dist[keep]
     cos = (cloud / dist[:, None]) @ dirs.T if cloud.size else np.zeros((0, n_rays))
     ray = np.argmax(cos, axis=1) if cloud.size else np.zeros(0, np.int64)
     near = cos[np.arange(ray.size), ray] >= math.cos(math.radians(max_ray_angle_deg))
-    points_b = cloud + origin
-    ground = points_b[:, 2] < z_min_b if z_min_b is not None else np.zeros(dist.size, dtype=bool)
-    keep = near & (dist <= range_max) & ~ground
-    ray, dist, points_b = ray[keep], dist[keep], points_b[keep]
+    ray, dist, points_b = ray[near], dist[near], (cloud + origin)[near]
     # the nearest point of each ray: sort by (ray, range), take each ray's first
     order = np.lexsort((dist, ray))
     first = np.unique(ray[order], return_index=True)[1]

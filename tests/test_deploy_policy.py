@@ -8,6 +8,7 @@ the stage's observation against the env's own.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import replace
 from pathlib import Path
 
@@ -16,6 +17,7 @@ import numpy as np
 import onnx
 import pytest
 import torch
+import yaml
 
 import pcbf_gym  # noqa: F401  (registers the envs)
 from agents.export import export_run, load_sb3_run
@@ -364,3 +366,12 @@ def test_policy_and_record_configs_are_checked(tmp_path):
     with pytest.raises(ConfigError, match="overwrite"):
         RecordConfig(path=str(tmp_path / "old.mcap"))
     RecordConfig(path=str(tmp_path / "old.mcap"), overwrite=True)
+    # the commented example in the shipped configs, uncommented, is a valid policy section
+    for name in ("go2", "ros2"):
+        text = (ROOT / "configs" / "deploy" / f"{name}.yaml").read_text()
+        lines = [ln[2:] if ln.startswith(("# policy:", "#   ")) else ln for ln in text.splitlines()]
+        data = yaml.safe_load("\n".join(lines))
+        assert set(data["policy"]) == {f.name for f in dataclasses.fields(PolicyConfig)}
+        data["policy"]["model"] = str(POLICY)
+        cfg = from_dict(NodeConfig, data)
+        assert cfg.policy.goal_frame == "world" and cfg.policy.pose_topic

@@ -13,6 +13,18 @@ stop_hold_time: 2.0
 cloud_qos: {reliability: best_effort, depth: 5, durability: volatile}    # ROS sensor-data QoS
 command_qos: {reliability: reliable, depth: 10, durability: volatile}    # ROS default QoS
 status_every: 10
+record:                                # MCAP log of every step, written by a thread of its own
+  path: ""                             # "" = off; --record out.mcap sets it
+  clouds: true                         # the input clouds too (most of the file; --no-clouds)
+  overwrite: false                     # refuse to start if the file exists
+  queue: 512                           # steps waiting for the writer; beyond: dropped and counted
+# policy:                              # an ONNX policy as the command source (command_topic unread)
+#   model: /opt/robot/policy.onnx      # scripts/export_onnx.py's output; must exist at start
+#   goal_topic: rt/goal_pose           # geometry_msgs/PoseStamped, republished: stale after command_timeout
+#   goal_frame: world                  # world: the pose below moves it into the body frame; or body
+#   pose_topic: rt/odom                # CHECK: nav_msgs/Odometry of the base ("" with goal_frame body)
+#   max_ray_angle_deg: null            # null: the trained LiDAR's ray step
+#   scan_period_tol: 0.05              # the trained env's step must be core.scan_period within 5 %
 core:
   frame_id: lidar_link                 # the cloud's header.frame_id
   sensor_to_body:                      # base_link -> lidar_link (ros2 run tf2_ros tf2_echo)

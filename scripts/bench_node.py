@@ -18,8 +18,13 @@ of the Go2Nav env, tilted down so that every ray returns, replayed with fresh st
   on each scan (resampling onto the trained LiDAR, observation, ONNX) with the committed
   ``models/ppo_filter_s0/policy.onnx``: what the node spends per scan with ``policy:``.
 
-``--record none steps clouds`` repeats the ``dds`` row with the node recording (no log;
-every step without clouds; with clouds): the writer thread shares the node's pinned core.
+- ``step``: ``FilterNode.step`` in this process on loopback samples (a command every
+  step, a scan every 5th; the steps with a scan are timed), and apart the node's queueing
+  of each step for its MCAP writer thread (``queue_*_ms``).
+
+``--record none steps clouds`` repeats the ``dds`` and ``step`` rows with the node
+recording (no log; every step without clouds; with clouds): the writer thread shares
+the node's core.
 
 The table gives p50/p99/max in ms and the target p99 (2 ms at 1,024 points, 10 ms at
 20,000), and a ``fixed work`` row: the Vessel on one scan, repeated, whose tail is the
@@ -29,7 +34,7 @@ Usage:
     python scripts/bench_node.py                       # 10,000 scans per row
     python scripts/bench_node.py --scans 500 --json out.json
     python scripts/bench_node.py --paths core --points 1024
-    python scripts/bench_node.py --paths dds record policy --record none clouds --scans 1000
+    python scripts/bench_node.py --paths step record policy --record none steps clouds --scans 200
 """
 
 from __future__ import annotations
@@ -173,6 +178,66 @@ def bench_noise(scans: np.ndarray, n: int, duration_s: float) -> dict[str, Any]:
     return row
 
 
+def bench_step(scans: np.ndarray, origin: np.ndarray, n: int, record: str) -> dict[str, Any]:
+    """``FilterNode.step`` in this process on loopback samples, a scan every 5th step.
+
+    Rows ``step`` (the steps with a scan) with the node's ``_record`` (queueing the step
+    for the writer thread) timed apart: ``queue_p50_ms`` ..., and the steps dropped.
+    """
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+
+    from pcbf_gym.deploy import messages as m
+    from pcbf_gym.deploy.config import QosConfig
+    from pcbf_gym.deploy.node import FilterNode, _Dds, _qos, loopback_config
+    from pcbf_gym.deploy.pointcloud2 import encode_xyz
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_step_"))
+    (tmp / "dds.xml").write_text(loopback_config())
+    os.environ["CYCLONEDDS_URI"] = (tmp / "dds.xml").as_uri()
+    core = {**core_config(origin, scans.shape[1]), "control_dt": 0.02, "command_timeout": 1.0}
+    log = {"path": str(tmp / "node.mcap"), "clouds": record == "clouds"}
+    node = FilterNode(domain_id=150 + os.getpid() % 50, cloud_topic="rt/b/cloud",
+                      command_topic="rt/b/cmd", output_topic="rt/b/out", status_topic="",
+                      core=core, **({} if record == "none" else {"record": log}))  # fmt: skip
+    dp, dds = node.participant, _Dds()
+    sensor = _qos(dds, QosConfig(reliability="best_effort", depth=5))
+    cloud_w = DataWriter(dp, Topic(dp, "rt/b/cloud", m.PointCloud2_), qos=sensor)
+    cmd_w = DataWriter(dp, Topic(dp, "rt/b/cmd", m.Twist_), qos=_qos(dds, QosConfig()))
+    queued: list[float] = []
+    if node.recorder is not None:
+        inner = node._record
+
+        def timed(*args: Any) -> None:
+            t0 = time.perf_counter()
+            inner(*args)
+            queued.append(time.perf_counter() - t0)
+
+        node._record = timed
+    buffers = [encode_xyz(s) for s in scans]
+    lat = []
+    for k in range(5 * n):
+        if k % 5 == 0:
+            cloud_w.write(m.cloud_message(buffers[k // 5 % len(buffers)], "utlidar_lidar",
+                                          node.clock()))  # fmt: skip
+        cmd_w.write(m.twist_message(COMMAND))
+        time.sleep(0.002)  # the samples arrive
+        t0 = time.perf_counter()
+        node.step()
+        if k % 5 == 0:
+            lat.append(time.perf_counter() - t0)
+        time.sleep(0.01)
+    node.close()
+    row = stats(lat, scans.shape[1], "step" if record == "none" else f"step+{record}", {})
+    row["dropped"] = node.counts["record_dropped"]
+    if queued:
+        ms = np.asarray(queued) * 1e3
+        row |= {f"queue_{q}_ms": float(np.percentile(ms, p)) for q, p in (("p50", 50), ("p99", 99))}
+        row["queue_max_ms"] = float(ms.max())
+        row["record_mb"] = (tmp / "node.mcap").stat().st_size / 1e6
+    return row
+
+
 def bench_record(scans: np.ndarray, n: int) -> dict[str, Any]:
     from pcbf_gym.deploy.core import CoreStatus
     from pcbf_gym.deploy.recorder import Recorder
@@ -311,7 +376,7 @@ def main() -> None:
     ap.add_argument(
         "--paths",
         nargs="+",
-        choices=("core", "dds", "noise", "record", "policy"),
+        choices=("core", "dds", "noise", "record", "policy", "step"),
         default=["core", "dds", "noise"],
     )
     ap.add_argument(
@@ -336,6 +401,9 @@ def main() -> None:
                 rows.append(bench_noise(scans, args.scans, p50 * 1e-3))
             elif path == "record":
                 rows.append(bench_record(scans, args.scans))
+            elif path == "step":
+                for record in args.record:
+                    rows.append(bench_step(scans, origin, args.scans, record))
             elif path == "policy":
                 rows.append(bench_policy(scans, origin, args.scans))
             else:

@@ -29,7 +29,9 @@ With ``record.path`` (``--record out.mcap``) every step goes to an MCAP log thro
 :class:`~pcbf_gym.deploy.recorder.Recorder` (new inputs, the command, h, the status; the
 final stops), written on a thread of its own (:class:`~pcbf_gym.deploy.recorder.RecorderThread`):
 the loop only queues the step, and a step that finds the queue full is dropped and
-counted, never waited for. The file is finished when the node ends.
+counted, never waited for; while it records, the interpreter switches threads every
+0.5 ms (not 5), so that the writer gives the loop the GIL back soon. The file is
+finished when the node ends.
 
 Bad messages never stop the node: a sample that fails to decode, or whose values the core
 rejects, is a fault of that step. SIGINT and SIGTERM (and ``--duration``) end it cleanly,
@@ -46,6 +48,7 @@ import json
 import logging
 import math
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -67,6 +70,10 @@ log = logging.getLogger("pcbf_gym.deploy.node")
 _FINAL_STOPS = 3
 #: s after a core timeout falls due that the node wakes to act on it.
 _DUE_SLACK = 1e-3
+#: s, the interpreter's thread switch interval while the node records: the writer thread
+#: hands the GIL back to the loop within this (Python's default, 5 ms, let a log step
+#: hold the loop for up to 5 ms; measured in docs/deployment.md).
+_RECORD_SWITCH_INTERVAL = 5e-4
 
 
 def loopback_config(max_participants: int = 30) -> str:
@@ -228,6 +235,8 @@ class FilterNode:
             rec = Recorder(cfg.record.path, clouds=cfg.record.clouds,
                            overwrite=cfg.record.overwrite)  # fmt: skip
             self.recorder = RecorderThread(rec, cfg.record.queue)
+            self._switch_interval = sys.getswitchinterval()
+            sys.setswitchinterval(min(self._switch_interval, _RECORD_SWITCH_INTERVAL))
 
     # ------------------------------------------------------------------ inputs
     def _newest(self, reader: Any, kind: str) -> Any:
@@ -378,6 +387,7 @@ class FilterNode:
         recorder, self.recorder = self.recorder, None
         if recorder is not None:
             recorder.close()
+            sys.setswitchinterval(self._switch_interval)
             self.counts["record_dropped"] += recorder.dropped - self.counts["record_dropped"]
             log.info("recorded %s (%d steps dropped)", recorder.recorder.path, recorder.dropped)
 

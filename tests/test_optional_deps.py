@@ -78,6 +78,7 @@ for name in (
     "pcbf_gym.deploy.messages",
     "pcbf_gym.deploy.onnx_export",
     "pcbf_gym.deploy.policy_stage",
+    "pcbf_gym.deploy.policy_source",
     "pcbf_gym.deploy.replay",
     "pcbf_gym.deploy.recorder",
 ):
@@ -121,6 +122,7 @@ def test_core_runs_without_any_extra_and_names_the_missing_ones():
         "pcbf_gym.locomotion.ppo",
         "pcbf_gym.deploy.onnx_export",
         "pcbf_gym.deploy.policy_stage",
+        "pcbf_gym.deploy.policy_source",
         "pcbf_gym.deploy.replay",
         "pcbf_gym.deploy.recorder",
         "GlobalPlanner",
@@ -143,6 +145,8 @@ def test_core_runs_without_any_extra_and_names_the_missing_ones():
     ):
         want = f"pcbf_gym.deploy.{name} needs {project}: pip install 'pcbf-gym[deploy]'"
         assert errors[f"pcbf_gym.deploy.{name}"].startswith(want), errors
+    # the node's policy source needs the stage (and says so)
+    assert errors["pcbf_gym.deploy.policy_source"] == errors["pcbf_gym.deploy.policy_stage"]
     assert errors["GlobalPlanner"].startswith(
         "GlobalPlanner needs OMPL's Python bindings: pip install 'pcbf-gym[planning]'"
     )

@@ -5,11 +5,14 @@
 - :mod:`pcbf_gym.deploy.config`: :class:`CoreConfig`, :class:`NodeConfig` (YAML).
 - :mod:`pcbf_gym.deploy.pointcloud2`: ``sensor_msgs/PointCloud2`` buffers to points.
 - :mod:`pcbf_gym.deploy.messages` and :mod:`pcbf_gym.deploy.node`: the CycloneDDS node
-  (``pcbf-filter-node``), with the ``deploy`` extra.
+  (``pcbf-filter-node``; it can log every step to MCAP and take its command from an
+  ONNX policy), with the ``deploy`` extra.
 - :mod:`pcbf_gym.deploy.policy_meta`, :mod:`pcbf_gym.deploy.onnx_export` and
   :mod:`pcbf_gym.deploy.policy_stage`: trained policies as ONNX models (normaliser
   folded in, metadata) and the optional stage that turns a goal and the cloud into the
-  filter's input command (onnxruntime); with the ``deploy`` extra.
+  filter's input command (onnxruntime); :mod:`pcbf_gym.deploy.policy_source`: that
+  stage as the node's command source (goal, pose and cloud; staleness); with the
+  ``deploy`` extra.
 - :mod:`pcbf_gym.deploy.replay` and :mod:`pcbf_gym.deploy.recorder`: recorded bags
   through the core offline, and MCAP logs of the core's inputs, outputs and status
   (rosbags); with the ``deploy`` extra.

@@ -321,13 +321,15 @@ class PolicyConfig(Config):
     Attributes:
         model: The ``.onnx`` file (:func:`~pcbf_gym.deploy.onnx_export.export_onnx`,
             ``scripts/export_onnx.py``); a relative path is from the working folder.
-        goal_topic: The goal, ``geometry_msgs/PoseStamped`` (its position's x, y, m).
+        goal_topic: The goal, ``geometry_msgs/PoseStamped`` (its position's x, y, m),
+            read with ``command_qos`` (reliable by default: a best-effort publisher does
+            not match it; set ``command_qos.reliability: best_effort`` for one).
         goal_frame: ``"body"``: the goal is in the body frame at the time of the step
             (as the env's observation); ``"world"``: in the odometry's frame, moved to
             the body frame with the latest pose.
         pose_topic: The robot's pose in the world, ``nav_msgs/Odometry`` (the
-            ``pose.pose`` of the body; planar x, y, yaw); needed for ``"world"``,
-            ``""`` for ``"body"``.
+            ``pose.pose`` of the body; planar x, y, yaw), read with ``cloud_qos``;
+            needed for ``"world"``, ``""`` for ``"body"``.
         max_ray_angle_deg: Points farther than this from every ray of the trained
             pattern are dropped, deg; None: the pattern's step.
         scan_period_tol: The largest relative difference allowed between the trained

@@ -388,7 +388,7 @@ class FilterNode:
         if recorder is not None:
             recorder.close()
             sys.setswitchinterval(self._switch_interval)
-            self.counts["record_dropped"] += recorder.dropped - self.counts["record_dropped"]
+            self.counts["record_dropped"] = recorder.dropped
             log.info("recorded %s (%d steps dropped)", recorder.recorder.path, recorder.dropped)
 
     def shutdown(self) -> None:

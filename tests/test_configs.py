@@ -15,6 +15,7 @@ import math
 import pkgutil
 import types
 import typing
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -22,6 +23,7 @@ import pytest
 import agents
 import pcbf_gym
 
+ROOT = Path(__file__).resolve().parents[1]
 # Modules that need an optional dependency or a GPU stack to import.
 _OPTIONAL = {"pcbf_gym.locomotion.physics"}
 
@@ -45,6 +47,13 @@ def _config_classes() -> list[type]:
 
 
 CONFIGS = _config_classes()
+#: Fields a config cannot default (a file the user names), with a value that exists.
+_REQUIRED = {"PolicyConfig": {"model": "models/ppo_filter_s0/policy.onnx"}}
+
+
+def _required(cls: type) -> dict[str, Any]:
+    """``cls``'s required fields (paths under the checkout's root)."""
+    return {k: str(ROOT / v) for k, v in _REQUIRED.get(cls.__name__, {}).items()}
 
 
 def _bad_values(tp: Any) -> list[Any]:
@@ -90,10 +99,10 @@ def test_configs_are_found():
 
 @pytest.mark.parametrize("cls", CONFIGS, ids=lambda c: c.__name__)
 def test_defaults_are_valid(cls):
-    cls()
+    cls(**_required(cls))
 
 
 @pytest.mark.parametrize(("cls", "name", "bad"), _cases())
 def test_a_bad_field_is_rejected_at_construction(cls, name, bad):
     with pytest.raises((ValueError, TypeError), match=name.split("_")[0]):
-        cls(**{name: bad})
+        cls(**{**_required(cls), name: bad})

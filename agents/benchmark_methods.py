@@ -1,4 +1,4 @@
-"""The benchmark's 13 built-in methods, registered on import.
+"""The benchmark's built-in methods, registered on import.
 
 Each builds its wrapper stack and its agent for one world; the episode runner reads
 ``info["safety"]["filter_time"]`` (the CBF's time: barrier and QP) and, on update steps,
@@ -43,6 +43,50 @@ def _ours(order: int = 1, n_needles: int = 100, mariner: bool = True, vessel: bo
         return env, PerformanceController()
 
     return build
+
+
+def speed_bound(env_kwargs: dict[str, Any]) -> float:
+    """m/s, the fastest any obstacle of ``env_kwargs``' motion moves (0: static worlds).
+
+    The top of the drawn speed range; with pedestrians, times the social force's
+    speed cap (``max_speed_factor``), since they may walk faster than their desired speed.
+    """
+    motion = env_kwargs.get("motion")
+    if not motion:
+        return 0.0
+    from pcbf_gym.config import from_dict
+    from pcbf_gym.worlds.motion import MotionConfig
+
+    cfg = motion if isinstance(motion, MotionConfig) else from_dict(MotionConfig, motion)
+    top = float(cfg.speed[1]) if cfg.moving_share[1] > 0.0 or cfg.crowd[1] > 0 else 0.0
+    return top * (cfg.social.max_speed_factor if cfg.crowd[1] > 0 else 1.0)
+
+
+def _robust(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:
+    """Ours with the obstacle-speed bound of the scenario's motion (static: ``ours``).
+
+    Mariner's own bound must stay below its preview speed (1 m/s): it gets
+    ``min(bound, 0.9)`` m/s; the filter, which keeps the robot safe, the whole bound.
+    """
+    bound = speed_bound(env_kwargs)
+    env = _env(env_kwargs)
+    env = _mariner(env, obstacle_speed=min(bound, 0.9))
+    return VesselSafetyFilter(env, config={"obstacle_speed": bound}), PerformanceController()
+
+
+def _tracked_nmpc(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:
+    """Baseline A with constant-velocity Kalman tracking of its ellipses."""
+    from agents.nmpc import NMPCAgent
+    from pcbf_gym.baselines.tracking import TrackerConfig
+
+    return _env(env_kwargs), NMPCAgent(tracking=TrackerConfig())
+
+
+def _vo(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:
+    """Mariner + the velocity-obstacle shield on tracked ellipses."""
+    from agents.velocity_obstacle import VOAgent
+
+    return _mariner(_env(env_kwargs)), VOAgent()
 
 
 def _sdf(mariner: bool, circulation: bool, choice: str = "replan"):
@@ -97,5 +141,8 @@ for _m in (
     Method("mariner_sdf", _sdf(True, False), True, "Mariner + baseline B's SDF CBF"),
     Method("nmpc_ellipse", _ellipse(False), True, "baseline A: ellipse CBF in an NMPC"),
     Method("mariner_ellipse", _ellipse(True), True, "Mariner + baseline A's ellipse CBF"),
+    Method("ours_robust", _robust, True, "complete, with the motion's obstacle-speed bound"),
+    Method("nmpc_ellipse_kf", _tracked_nmpc, True, "baseline A with Kalman-tracked ellipses"),
+    Method("vo_shield", _vo, True, "Mariner + velocity-obstacle shield on tracked ellipses"),
 ):
     register_method(_m)

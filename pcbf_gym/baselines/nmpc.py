@@ -6,8 +6,10 @@ in the body frame B of the current step: the robot starts at the origin with hea
 - Unicycle ``x_{k+1} = x_k + T (v cos th, v sin th, w)``, ``T = 0.1`` s, horizon
   ``N = 25``; decision variables ``x_0..x_N`` (multiple shooting) and ``u_0..u_{N-1}``.
 - For every active obstacle slot and ``k = 0..N-2``:
-  ``h(p_{k+1}) >= (1 - gamma) h(p_k)``, ``gamma = 0.3``, with ``h`` baseline A's ellipse
-  barrier (:func:`~pcbf_gym.baselines.ellipse_barrier.ellipse_h`).
+  ``h_{k+1}(p_{k+1}) >= (1 - gamma) h_k(p_k)``, ``gamma = 0.3``, with ``h_k`` baseline A's
+  ellipse barrier (:func:`~pcbf_gym.baselines.ellipse_barrier.ellipse_h`) of the ellipse
+  centred at its predicted ``c_k = c + v k T`` (``v = 0``, the default: static ellipses;
+  a tracked ellipse's ``v`` comes from :class:`~pcbf_gym.baselines.tracking.EllipseTracker`).
 - Cost ``sum_k 0.1 e_k^T Q_k e_k + sum_k u_k^T R u_k + e_N^T Q_f e_N`` with
   ``Q_k = diag(1 + 0.05k, 1 + 0.05k, 0.02 + 0.005k)``, ``R = diag(0.1, 0.02)``,
   ``Q_f = 5 diag(1, 1, 0.02)``; ``e_k`` is the state minus the reference.
@@ -23,7 +25,8 @@ is used; when none is left, the command is zero.
 Choices (ours, configurable): ``max_obstacles = 12`` slots, filled with the obstacles
 of smallest ``h`` at the start; an obstacle counts as "already passed toward the goal"
 (and is skipped) when the whole ellipse, widened by ``r_s``, lies behind the robot along
-the direction to the goal; the straight-line reference advances ``v_ref T`` per step.
+the direction to the goal (a moving one never is: it may come back); the straight-line
+reference advances ``v_ref T`` per step.
 """
 
 from __future__ import annotations
@@ -45,8 +48,9 @@ from pcbf_gym.utils.optional import require_extra
 
 __all__ = ["EllipseNMPC", "NMPCConfig", "NMPCInfo"]
 
-#: Parameters per obstacle slot: centre x, y; shape a11, a12, a22; minor axis b; on/off.
-_SLOT = 7
+#: Parameters per obstacle slot: centre x, y; shape a11, a12, a22; minor axis b; on/off;
+#: centre velocity vx, vy (m/s, frame B).
+_SLOT = 9
 _SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
@@ -141,8 +145,9 @@ def _build_solver(cfg: NMPCConfig) -> Any:
 
     def h(j: int, k: int) -> Any:
         o = obs[:, j]
+        cx, cy = o[0] + o[7] * (k * dt), o[1] + o[8] * (k * dt)  # c_k = c + v k T
         return ellipse_h(
-            x[0, k] - o[0], x[1, k] - o[1], o[2], o[3], o[4], o[5], cfg.robot_radius, ca.sqrt
+            x[0, k] - cx, x[1, k] - cy, o[2], o[3], o[4], o[5], cfg.robot_radius, ca.sqrt
         )
 
     for j in range(m):
@@ -205,29 +210,29 @@ class EllipseNMPC:
         )
 
     def _slots(
-        self, goal_b: NDArray[np.float64], ellipses: tuple[Ellipse, ...]
+        self, goal_b: NDArray[np.float64], ellipses: tuple[Ellipse, ...], vel: NDArray
     ) -> tuple[NDArray, int]:
         cfg = self.config
         dist = float(np.hypot(*goal_b))
         ahead = goal_b / dist if dist > 0 else np.array([1.0, 0.0])
         keep = [
-            e
-            for e in ellipses
-            if float(e.center @ ahead) + e.support(ahead) + cfg.robot_radius >= 0.0
+            (e, v)
+            for e, v in zip(ellipses, vel, strict=True)
+            if v.any() or float(e.center @ ahead) + e.support(ahead) + cfg.robot_radius >= 0.0
         ]
         hs = [
             ellipse_h(
                 -e.center[0], -e.center[1], *e.shape.ravel()[[0, 1, 3]], e.b, cfg.robot_radius
             )
-            for e in keep
+            for e, _ in keep
         ]
         keep = [keep[i] for i in np.argsort(hs)[: cfg.max_obstacles]]
         slots = np.zeros((cfg.max_obstacles, _SLOT))
         slots[:, 5] = 1.0  # inactive slots still need a well-defined (unused) ellipse
         slots[:, 2] = slots[:, 4] = 1.0
-        for i, e in enumerate(keep):
+        for i, (e, v) in enumerate(keep):
             a = e.shape
-            slots[i] = (e.center[0], e.center[1], a[0, 0], a[0, 1], a[1, 1], e.b, 1.0)
+            slots[i] = (e.center[0], e.center[1], a[0, 0], a[0, 1], a[1, 1], e.b, 1.0, v[0], v[1])
         return slots, len(keep)
 
     def _initial_guess(self) -> NDArray[np.float64]:
@@ -253,13 +258,19 @@ class EllipseNMPC:
         return np.concatenate([xs.ravel(), us.ravel()])
 
     def solve(
-        self, goal_b: NDArray[np.float64], ellipses: tuple[Ellipse, ...]
+        self,
+        goal_b: NDArray[np.float64],
+        ellipses: tuple[Ellipse, ...],
+        velocities: NDArray[np.float64] | None = None,
     ) -> tuple[NDArray[np.float64], NMPCInfo]:
         """The command ``(v, w)`` (m/s, rad/s) for the current step.
 
         Args:
             goal_b: ``(2,)`` goal in the body frame, m.
             ellipses: Obstacle ellipses in the body frame.
+            velocities: ``(len(ellipses), 2)`` velocity of each ellipse's centre, m/s,
+                in this step's body frame (the centre at step ``k`` is ``c + v k T``);
+                None: all static.
 
         Returns:
             ``(2,)`` command and an :class:`NMPCInfo`.
@@ -267,10 +278,19 @@ class EllipseNMPC:
         goal_b = np.asarray(goal_b, dtype=np.float64)
         if goal_b.shape != (2,) or not np.isfinite(goal_b).all():
             raise ValueError(f"goal_b must be 2 finite coordinates in m, got {goal_b!r}")
+        if velocities is None:
+            vel = np.zeros((len(ellipses), 2))
+        else:
+            vel = np.asarray(velocities, dtype=np.float64)
+            if vel.shape != (len(ellipses), 2) or not np.isfinite(vel).all():
+                raise ValueError(
+                    f"velocities must be a finite ({len(ellipses)}, 2) array in m/s, "
+                    f"got shape {vel.shape}"
+                )
         cfg = self.config
         t0 = time.perf_counter()
         ref = self.reference(goal_b)
-        slots, n_obs = self._slots(goal_b, ellipses)
+        slots, n_obs = self._slots(goal_b, ellipses, vel)
         p = np.concatenate([np.zeros(3), ref.ravel(), slots.ravel()])  # CasADi vec: column-major
         n = cfg.horizon
         v_lo = cfg.v_min_near_goal if np.hypot(*goal_b) < cfg.near_goal else cfg.v_min

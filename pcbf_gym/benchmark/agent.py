@@ -73,6 +73,18 @@ class Agent(ABC):
         """Wall times of the agent's own CBF and planner in the last ``act`` call."""
         return StepTimings()
 
+    def safety(self) -> Mapping[str, Any] | None:
+        """The last ``act`` call's own safety outcome, for an agent that is its own filter.
+
+        Returns:
+            None (the default: the agent filters nothing, or a wrapper reports
+            ``info["safety"]``), or a mapping with ``infeasible`` (bool: the agent's
+            safety condition could not be met, e.g. its solver failed or no command was
+            admissible) and ``intervention`` (``|u - u_ref|``, or None when the agent
+            has no reference command to compare with).
+        """
+        return None
+
     def __call__(self, obs: Mapping[str, Any]) -> NDArray[np.float32]:
         """Alias of ``act``."""
         return self.act(obs)

@@ -8,6 +8,11 @@ Timings per step: the CBF time is the wrapper stack's ``info["safety"]["filter_t
 when it has a safety filter, else the agent's own (:meth:`Agent.timings`); the
 local-planner time is ``info["mariner"]["plan_time"]`` on Mariner's update steps,
 else the agent's own. Steps with neither are not timed.
+
+Safety per step (:class:`~pcbf_gym.benchmark.metrics.SafetyTrace`): the wrapper stack's
+``info["safety"]`` when it has a safety filter, else the agent's own
+(:meth:`Agent.safety`). Among moving obstacles (``info["obstacle_pose"]``) the episode
+keeps each obstacle's centre at every pose.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pcbf_gym.benchmark.agent import Agent
+from pcbf_gym.benchmark.metrics import SafetyTrace
 
 __all__ = ["Episode", "drive_episode"]
 
@@ -45,6 +51,11 @@ class Episode:
         t_lp: Wall time of each timed local-planner call, s.
         dt: The env's control period, s.
         frames: ``env.render()`` after the reset and after each step (when asked for).
+        end_speed: The robot's planar speed ``|(vx, vy)|`` after the last step, m/s
+            (``info["velocity_b"]``; 0 before any step).
+        obstacle_xy: ``(T, K, 2)`` obstacle centres at each pose, m, frame W, when the
+            obstacles move (``info["obstacle_pose"]``); None otherwise.
+        safety: The safety layer's per-step record.
     """
 
     poses: NDArray[np.float64]
@@ -60,6 +71,9 @@ class Episode:
     t_lp: list[float]
     dt: float
     frames: list[Any] = field(default_factory=list)
+    end_speed: float = 0.0
+    obstacle_xy: NDArray[np.float64] | None = None
+    safety: SafetyTrace = field(default_factory=SafetyTrace)
 
 
 def _cbf_time(info: Mapping[str, Any], agent: Agent) -> float | None:
@@ -74,6 +88,16 @@ def _lp_time(info: Mapping[str, Any], agent: Agent) -> float | None:
     if mar is not None and mar.get("updated") and "plan_time" in mar:
         return mar["plan_time"]
     return agent.timings().lp
+
+
+def _safety(info: Mapping[str, Any], agent: Agent) -> Mapping[str, Any] | None:
+    safety = info.get("safety")
+    return safety if safety is not None else agent.safety()
+
+
+def _obstacle_xy(info: Mapping[str, Any]) -> NDArray[np.float64] | None:
+    pose = info.get("obstacle_pose")
+    return None if pose is None else np.asarray(pose, dtype=np.float64)[:, :2]
 
 
 def drive_episode(
@@ -113,6 +137,9 @@ def drive_episode(
     poses, t_cbf, t_lp = [info["pose"]], [], []
     frames = [env.render()] if render else []
     min_dist = float(info["min_obstacle_distance"])
+    first_xy = _obstacle_xy(info)
+    obstacle_xy = None if first_xy is None else [first_xy]
+    trace, end_speed = SafetyTrace(), 0.0
     reward, steps = 0.0, 0
     success = collision = fell = term = trunc = False
     while max_steps is None or steps < max_steps:
@@ -124,6 +151,11 @@ def drive_episode(
             if t is not None:
                 times.append(t)
         min_dist = min(min_dist, float(info["min_obstacle_distance"]))
+        trace.add(_safety(info, agent))
+        if obstacle_xy is not None:
+            obstacle_xy.append(_obstacle_xy(info))
+        if "velocity_b" in info:
+            end_speed = float(np.hypot(*np.asarray(info["velocity_b"], dtype=np.float64)[:2]))
         success, collision = bool(info["success"]), bool(info["collision"])
         fell = bool(info["fall"])
         if on_step is not None:
@@ -146,4 +178,7 @@ def drive_episode(
         t_lp=t_lp,
         dt=float(env.unwrapped.config.control_dt),
         frames=frames,
+        end_speed=end_speed,
+        obstacle_xy=None if obstacle_xy is None else np.stack(obstacle_xy),
+        safety=trace,
     )

@@ -3,8 +3,14 @@
 The metrics follow the paper's simulated comparison: per episode, the path
 length, the smoothness (mean curvature along the path), the minimal distance of the
 robot to the obstacles along the path, the mean CBF time and the mean local-planner
-time. Their per-method aggregates relative to the reference method are
-:mod:`pcbf_gym.benchmark.aggregate`; the paper's table is :mod:`pcbf_gym.benchmark.table`.
+time. Among moving obstacles (:func:`min_distance` with ``obstacle_xy``) the distance is
+to the obstacles where they were at each pose, a collision is split into the robot
+moving into an obstacle and the robot, stopped (speed below
+``MetricsConfig.stopped_speed``), being hit, and the safety layer's per-step record
+(:class:`SafetyTrace`: ``h`` at and between samples, infeasible steps, intervention
+size) is summarised into shares and means. Their per-method aggregates relative to the
+reference method are :mod:`pcbf_gym.benchmark.aggregate`; the paper's table is
+:mod:`pcbf_gym.benchmark.table`.
 
 All positions are in the world frame W, in metres; angles in radians; times in seconds
 unless a name ends in ``_ms``.
@@ -46,7 +52,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -69,6 +75,7 @@ from pcbf_gym.worlds.world import World
 __all__ = [
     "EpisodeMetrics",
     "MetricsConfig",
+    "SafetyTrace",
     "episode_metrics",
     "min_distance",
     "path_length",
@@ -126,12 +133,15 @@ class MetricsConfig(Config):
         half_extents: (hx, hy) robot footprint half extents along body x and y, m, > 0;
             defaults to the Go2's collision box.
         offset: (ox, oy) footprint centre in the body frame B, m.
+        stopped_speed: A collision with the robot's planar speed below this is "stopped
+            and hit" (an obstacle ran into it), m/s, > 0.
     """
 
     curvature_ds: float = 0.05
     min_step: float = 1e-9
     half_extents: tuple[float, float] = FOOTPRINT_HALF_EXTENTS
     offset: tuple[float, float] = FOOTPRINT_OFFSET_B
+    stopped_speed: float = 0.05
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -142,6 +152,7 @@ class MetricsConfig(Config):
         require(min(half) > 0.0, "MetricsConfig.half_extents", half, "> 0")
         set_(self, "half_extents", half)
         set_(self, "offset", finite_vector("MetricsConfig.offset", self.offset, 2, "m"))
+        set_(self, "stopped_speed", positive("MetricsConfig.stopped_speed", self.stopped_speed))
 
 
 # --------------------------------------------------------------------------- path metrics
@@ -218,6 +229,7 @@ def min_distance(
     poses: Any,
     half_extents: Any = FOOTPRINT_HALF_EXTENTS,
     offset: Any = FOOTPRINT_OFFSET_B,
+    obstacle_xy: Any = None,
 ) -> float:
     """Minimum over the trajectory of the exact footprint-to-obstacle distance.
 
@@ -226,17 +238,91 @@ def min_distance(
         poses: (T, 3) float (x, y, yaw) base poses, m and rad, frame W; T >= 1.
         half_extents: (hx, hy) footprint half extents along body x and y, m, > 0.
         offset: (ox, oy) footprint centre in the body frame B, m.
+        obstacle_xy: (T, K) x 2 float centre of each of the world's K obstacles at each
+            pose, m, frame W (moving obstacles keep their yaw); None: the obstacles
+            stand where ``world`` has them.
 
     Returns:
         ``min_t World.footprint_distances(poses)``, m: negative when the footprint
         penetrated an obstacle, +inf for a world without obstacles.
 
     Raises:
-        ValueError: On a bad ``poses`` (shape, T < 1, NaN/inf) or footprint.
+        ValueError: On a bad ``poses`` (shape, T < 1, NaN/inf), footprint or
+            ``obstacle_xy``.
     """
     require(isinstance(world, World), "world", type(world).__name__, "a World")
     arr = _as_rows(poses, "poses", "x, y, yaw")
-    return float(world.footprint_distances(arr, half_extents, offset).min())
+    if obstacle_xy is None:
+        return float(world.footprint_distances(arr, half_extents, offset).min())
+    xy = np.asarray(obstacle_xy, dtype=np.float64)
+    k = len(world.obstacles)
+    require(xy.shape == (len(arr), k, 2), "obstacle_xy", xy.shape, f"of shape ({len(arr)}, {k}, 2)")
+    require(bool(np.isfinite(xy).all()), "obstacle_xy", "NaN/inf", "finite")
+    best = math.inf
+    for j, o in enumerate(world.obstacles):
+        # translating obstacle j by d is translating the footprint by -d
+        shifted = arr.copy()
+        shifted[:, :2] -= xy[:, j] - np.asarray(o.center, dtype=np.float64)
+        one = World(obstacles=(o,), bounds=world.bounds)
+        best = min(best, float(one.footprint_distances(shifted, half_extents, offset).min()))
+    return best
+
+
+@dataclass
+class SafetyTrace:
+    """A safety layer's per-step record (``NaN`` where a step reported nothing).
+
+    Attributes:
+        h: The filter's barrier at each sample, m.
+        h_hold: Its minimum over each hold (the inter-sample check), m.
+        infeasible: Whether the safety condition could not be met at each step.
+        intervention: ``|u - u_ref|`` at each step.
+    """
+
+    h: list[float] = field(default_factory=list)
+    h_hold: list[float] = field(default_factory=list)
+    infeasible: list[float] = field(default_factory=list)
+    intervention: list[float] = field(default_factory=list)
+
+    def add(self, report: Mapping[str, Any] | None) -> None:
+        """Record one step: ``info["safety"]`` or an agent's ``safety()`` (None: nothing)."""
+        r = {} if report is None else report
+
+        def num(key: str) -> float:
+            v = r.get(key)
+            return math.nan if v is None else float(v)
+
+        self.h.append(num("h"))
+        self.h_hold.append(num("h_hold_min"))
+        if "infeasible" in r:
+            bad = r["infeasible"]
+        elif "status" in r:
+            bad = r["status"] == "infeasible" or bool(r.get("escape", False))
+        else:
+            bad = None
+        self.infeasible.append(math.nan if bad is None else float(bool(bad)))
+        self.intervention.append(num("intervention"))
+
+    def summary(self) -> dict[str, float | None]:
+        """The shares and mean of :class:`EpisodeMetrics`' safety fields.
+
+        Shares of the steps with ``h < 0`` at and between samples, infeasible share and
+        mean intervention, each over the steps that reported it (None when none did).
+        """
+
+        def mean(values: list[float], neg: bool = False) -> float | None:
+            a = np.asarray(values, dtype=np.float64)
+            a = a[np.isfinite(a)] if not neg else a[~np.isnan(a)]
+            if a.size == 0:
+                return None
+            return float((a < 0.0).mean()) if neg else float(a.mean())
+
+        return {
+            "h_negative_share": mean(self.h, neg=True),
+            "h_hold_negative_share": mean(self.h_hold, neg=True),
+            "infeasible_share": mean(self.infeasible),
+            "mean_intervention": mean(self.intervention),
+        }
 
 
 # --------------------------------------------------------------------------- episodes
@@ -260,6 +346,18 @@ class EpisodeMetrics(Config):
             has no local planner (or no call was timed).
         steps: Control steps taken (poses recorded minus one).
         sim_time: Simulated time, ``steps * dt``, s.
+        collision_moving: The collision came with the robot moving (speed at least
+            ``MetricsConfig.stopped_speed``): it drove into the obstacle.
+        collision_stopped: The collision came with the robot stopped: it was hit. Both
+            False without a collision; exactly one True with one.
+        h_negative_share: Share of the steps with the safety layer's ``h < 0`` at the
+            sample (None: no layer reported ``h``).
+        h_hold_negative_share: Share with ``h < 0`` somewhere in the hold (the
+            inter-sample check's minimum; None: not reported).
+        infeasible_share: Share of the steps whose safety condition could not be met
+            (None: not reported).
+        mean_intervention: Mean ``|u - u_ref|`` (None: not reported).
+        moving: The obstacles moved (``min_distance`` then follows them).
     """
 
     success: bool
@@ -272,6 +370,13 @@ class EpisodeMetrics(Config):
     mean_t_lp: float | None
     steps: int
     sim_time: float
+    collision_moving: bool = False
+    collision_stopped: bool = False
+    h_negative_share: float | None = None
+    h_hold_negative_share: float | None = None
+    infeasible_share: float | None = None
+    mean_intervention: float | None = None
+    moving: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -294,6 +399,20 @@ class EpisodeMetrics(Config):
             if v is not None:
                 object.__setattr__(self, k, nonnegative(k, v))
         object.__setattr__(self, "steps", integer("steps", self.steps, minimum=0))
+        split = [boolean(k, getattr(self, k)) for k in ("collision_moving", "collision_stopped")]
+        require(sum(split) == int(self.collision), "collision_moving/collision_stopped",
+                split, f"exactly one True with a collision, none without (collision = "
+                f"{self.collision})")  # fmt: skip
+        for k in ("h_negative_share", "h_hold_negative_share", "infeasible_share"):
+            v = getattr(self, k)
+            if v is not None:
+                v = nonnegative(k, v)
+                require(v <= 1.0, k, v, "a share in [0, 1]")
+                object.__setattr__(self, k, v)
+        if self.mean_intervention is not None:
+            mean_u = nonnegative("mean_intervention", self.mean_intervention)
+            object.__setattr__(self, "mean_intervention", mean_u)
+        object.__setattr__(self, "moving", boolean("moving", self.moving))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly mapping (``min_distance`` +inf becomes None); see ``from_dict``."""
@@ -312,7 +431,8 @@ class EpisodeMetrics(Config):
         if not isinstance(data, Mapping):
             raise ValueError(f"EpisodeMetrics data must be a mapping, got {data!r}")
         names = {f.name for f in fields(cls)}
-        missing, unknown = names - set(data), set(data) - names
+        required = {f.name for f in fields(cls) if f.default is MISSING}
+        missing, unknown = required - set(data), set(data) - names
         if missing or unknown:
             raise ValueError(
                 f"EpisodeMetrics keys: missing {sorted(missing)}, unknown {sorted(unknown)}"
@@ -333,6 +453,9 @@ def episode_metrics(
     t_lp: Sequence[float] | None,
     dt: float,
     config: MetricsConfig | None = None,
+    end_speed: float | None = None,
+    obstacle_xy: Any = None,
+    safety: SafetyTrace | None = None,
 ) -> EpisodeMetrics:
     """Compute the metrics of one driven episode.
 
@@ -348,12 +471,17 @@ def episode_metrics(
             local planner.
         dt: Control period, s, > 0.
         config: Curvature spacing and robot footprint; defaults to ``MetricsConfig()``.
+        end_speed: The robot's planar speed at the last step, m/s (splits a collision;
+            None: a collision counts as moving).
+        obstacle_xy: (T, K) x 2 obstacle centres at each pose, m, frame W (moving
+            obstacles; see :func:`min_distance`); None: static.
+        safety: The safety layer's per-step record; None: none reported.
 
     Returns:
         The episode's ``EpisodeMetrics``.
 
     Raises:
-        ValueError: On a bad trajectory, flags, timings or ``dt``.
+        ValueError: On a bad trajectory, flags, timings, ``dt`` or ``end_speed``.
     """
     cfg = MetricsConfig() if config is None else config
     if not isinstance(cfg, MetricsConfig):
@@ -361,15 +489,24 @@ def episode_metrics(
     arr = _as_rows(poses, "poses", "x, y, yaw")
     dt = positive("dt", dt)
     steps = len(arr) - 1
+    collision = boolean("collision", collision)
+    stopped = False
+    if end_speed is not None:
+        stopped = collision and nonnegative("end_speed", end_speed) < cfg.stopped_speed
+    shares = (safety if safety is not None else SafetyTrace()).summary()
     return EpisodeMetrics(
         success=boolean("success", success),
-        collision=boolean("collision", collision),
+        collision=collision,
         timeout=boolean("timeout", timeout),
         path_length=path_length(arr[:, :2]),
         smoothness=smoothness(arr[:, :2], ds=cfg.curvature_ds, min_step=cfg.min_step),
-        min_distance=min_distance(world, arr, cfg.half_extents, cfg.offset),
+        min_distance=min_distance(world, arr, cfg.half_extents, cfg.offset, obstacle_xy),
         mean_t_cbf=_mean_time(t_cbf, "t_cbf"),
         mean_t_lp=None if t_lp is None else _mean_time(t_lp, "t_lp"),
         steps=steps,
         sim_time=steps * dt,
+        collision_moving=collision and not stopped,
+        collision_stopped=stopped,
+        moving=obstacle_xy is not None,
+        **shares,
     )

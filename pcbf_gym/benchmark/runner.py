@@ -17,12 +17,14 @@ import os
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any, Literal
 
 from pcbf_gym.benchmark.episode import drive_episode
 from pcbf_gym.benchmark.executors import run_tasks
 from pcbf_gym.benchmark.metrics import EpisodeMetrics, episode_metrics
 from pcbf_gym.benchmark.registry import get_method, load_plugins
-from pcbf_gym.config import Config, NonNegative, NonNegativeInt, PositiveInt
+from pcbf_gym.config import Config, NonNegative, NonNegativeInt, PositiveInt, require
+from pcbf_gym.worlds.motion import MotionConfig
 
 __all__ = ["EpisodeRecord", "RunConfig", "load_records", "run_all", "run_episode"]
 
@@ -38,19 +40,47 @@ class RunConfig(Config):
         legged_policy: Exported locomotion policy (``.npz``): run the legged Go2 on it
             instead of the kinematic one ("" = kinematic). A fall ends the episode as a
             failure that is neither a collision nor a timeout.
+        motion: How the obstacles move (:mod:`pcbf_gym.worlds.motion`); None: static.
+        scenario: ``"paper"`` (world ``k`` is paper world ``k``) or ``"corridor"``
+            (:func:`~pcbf_gym.worlds.corridor.corridor_world` ``k``: an open corridor
+            for a crowd; needs ``motion``).
     """
 
     max_steps: PositiveInt = 600
     lidar_noise: NonNegative = 0.0
     seed: NonNegativeInt = 0
     legged_policy: str = ""
+    motion: MotionConfig | None = None
+    scenario: Literal["paper", "corridor"] = "paper"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        ok = self.scenario == "paper" or self.motion is not None
+        require(ok, "scenario", self.scenario, "'paper' unless a motion is given")
 
     def env_kwargs(self) -> dict:
         """``Go2NavEnv`` overrides for these settings."""
         kw: dict = {"lidar": {"range_noise_std": self.lidar_noise}}
         if self.legged_policy:
             kw |= {"body": "legged", "legged": {"policy": self.legged_policy}}
+        if self.motion is not None:
+            kw["motion"] = asdict(self.motion)
         return kw
+
+    def reset_options(self, world_id: int) -> dict[str, Any]:
+        """``env.reset`` options of world ``world_id`` in this scenario."""
+        if self.scenario == "corridor":
+            from pcbf_gym.worlds.corridor import corridor_world
+
+            return {"world": corridor_world(world_id)}
+        return {"world_id": world_id}
+
+    def cache_tag(self) -> str:
+        """Cache-folder suffix of the motion settings ("" for static paper worlds)."""
+        if self.motion is None:
+            return ""
+        text = json.dumps(asdict(self.motion), sort_keys=True)
+        return f"_{self.scenario}-motion-{hashlib.sha1(text.encode()).hexdigest()[:10]}"
 
 
 @dataclass(frozen=True)
@@ -84,7 +114,7 @@ def run_episode(method: str, world_id: int, cfg: RunConfig) -> EpisodeRecord:
         env,
         agent,
         seed=cfg.seed,
-        options={"world_id": world_id},
+        options=cfg.reset_options(world_id),
         max_steps=cfg.max_steps,
         stop_on_truncation=False,
     )
@@ -99,6 +129,9 @@ def run_episode(method: str, world_id: int, cfg: RunConfig) -> EpisodeRecord:
         ep.t_cbf,
         ep.t_lp if m.has_local_planner else None,
         ep.dt,
+        end_speed=ep.end_speed,
+        obstacle_xy=ep.obstacle_xy,
+        safety=ep.safety,
     )
     return EpisodeRecord(method, world_id, metrics, ep.poses.round(5).tolist())
 
@@ -154,7 +187,8 @@ def run_all(
     for m in methods:
         get_method(m)
     body = _policy_tag(cfg.legged_policy) if cfg.legged_policy else ""
-    root = Path(cache) / f"steps{cfg.max_steps}_noise{cfg.lidar_noise:g}_seed{cfg.seed}{body}"
+    tag = f"steps{cfg.max_steps}_noise{cfg.lidar_noise:g}_seed{cfg.seed}{body}{cfg.cache_tag()}"
+    root = Path(cache) / tag
     ids = list(world_ids)
     todo = [(m, w, cfg) for m in methods for w in ids if not (root / m / f"{w}.json").exists()]
     results = run_tasks(

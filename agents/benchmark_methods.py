@@ -21,7 +21,11 @@ from pcbf_gym.benchmark.agent import Agent
 from pcbf_gym.benchmark.registry import Method, register_method
 from pcbf_gym.wrappers import MarinerSubgoal, VesselSafetyFilter
 
-__all__: list[str] = []
+__all__ = ["DYNAMIC_METHODS", "speed_bound"]
+
+DYNAMIC_METHODS = ("ours_robust", "nmpc_ellipse_kf", "vo_shield")
+"""The methods of the moving-obstacle study (``scripts/benchmark_dynamic.py``); on static
+worlds ``ours_robust`` is ``ours``. ``scripts/benchmark.py`` leaves them out by default."""
 
 
 def _env(env_kwargs: dict[str, Any]) -> gym.Env:

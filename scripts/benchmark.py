@@ -143,11 +143,14 @@ def main(argv: list[str] | None = None) -> int:
     configure_logging()
     load_plugins(PLUGINS)
     known = method_names()
+    from agents.benchmark_methods import DYNAMIC_METHODS
+
+    default = [m for m in known if m not in DYNAMIC_METHODS]  # the paper's comparison
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--worlds", type=int, default=50, help="worlds 0..N-1 (the paper uses 50)")
-    ap.add_argument("--methods", default=",".join(known), help=f"comma list of {known}")
+    ap.add_argument("--methods", default=",".join(default), help=f"comma list of {known}")
     ap.add_argument("--lidar-noise", type=float, default=0.0, help="range noise std, m")
     ap.add_argument("--max-steps", type=int, default=600)
     ap.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")

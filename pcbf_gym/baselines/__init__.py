@@ -11,7 +11,11 @@ Baseline A after Jian et al. (ICRA 2023), baseline B after Unlu et al. (ICRA 202
   ``baselines`` extra: scikit-learn); a :class:`~pcbf_gym.cbf.Barrier` too
   ("Mariner + baseline A").
 - :class:`EllipseNMPC`: baseline A's discrete-time CBF NMPC (CasADi + IPOPT, the
-  ``baselines`` extra).
+  ``baselines`` extra); with ellipse velocities it predicts their centres.
+- :class:`EllipseTracker`: constant-velocity Kalman tracking of baseline A's ellipses
+  across scans (world frame, the robot's motion removed).
+- :class:`VelocityObstacleShield`: the admissible command closest to a reference,
+  outside every truncated velocity obstacle of tracked discs.
 
 The closed-loop agents built on them are consumers of the library and live in the
 top-level ``agents`` package: ``agents.nmpc.NMPCAgent`` (baseline A) and
@@ -41,6 +45,8 @@ from pcbf_gym.baselines.sdf_barrier import (
     SDFBarrierConfig,
     SDFBarrierResult,
 )
+from pcbf_gym.baselines.tracking import EllipseTracker, Track, TrackerConfig
+from pcbf_gym.baselines.velocity_obstacle import VelocityObstacleShield, VOConfig, VOResult
 
 __all__ = [
     "CCW",
@@ -54,11 +60,17 @@ __all__ = [
     "EllipseBarrierResult",
     "EllipseFitConfig",
     "EllipseNMPC",
+    "EllipseTracker",
     "NMPCConfig",
     "NMPCInfo",
     "SDFBarrier",
     "SDFBarrierConfig",
     "SDFBarrierResult",
+    "Track",
+    "TrackerConfig",
+    "VOConfig",
+    "VOResult",
+    "VelocityObstacleShield",
     "fit_ellipse",
     "fit_ellipses",
 ]

@@ -5,7 +5,8 @@
 - :class:`Method`, :func:`register_method`, :func:`get_method`: the method registry that
   method providers (e.g. ``agents.benchmark_methods``) fill.
 - :func:`path_length`, :func:`smoothness`, :func:`min_distance`: metrics of one path.
-- :func:`episode_metrics` -> :class:`EpisodeMetrics`: all metrics of one episode.
+- :func:`episode_metrics` -> :class:`EpisodeMetrics`: all metrics of one episode
+  (among moving obstacles too: the collision split and the :class:`SafetyTrace`).
 - :func:`relative_metrics`: per-method aggregates relative to the reference ("ours").
 - :func:`format_table`, :data:`PAPER_TABLE`: the markdown table beside the paper's.
 
@@ -20,6 +21,7 @@ from pcbf_gym.benchmark.episode import Episode, drive_episode
 from pcbf_gym.benchmark.metrics import (
     EpisodeMetrics,
     MetricsConfig,
+    SafetyTrace,
     episode_metrics,
     min_distance,
     path_length,
@@ -37,6 +39,7 @@ __all__ = [
     "Method",
     "MetricsConfig",
     "PaperRow",
+    "SafetyTrace",
     "StepTimings",
     "drive_episode",
     "episode_metrics",

@@ -349,7 +349,8 @@ class EpisodeMetrics(Config):
         collision_moving: The collision came with the robot moving (speed at least
             ``MetricsConfig.stopped_speed``): it drove into the obstacle.
         collision_stopped: The collision came with the robot stopped: it was hit. Both
-            False without a collision; exactly one True with one.
+            False without a collision; exactly one True with one (a collision given
+            with neither counts as moving).
         h_negative_share: Share of the steps with the safety layer's ``h < 0`` at the
             sample (None: no layer reported ``h``).
         h_hold_negative_share: Share with ``h < 0`` somewhere in the hold (the
@@ -399,10 +400,15 @@ class EpisodeMetrics(Config):
             if v is not None:
                 object.__setattr__(self, k, nonnegative(k, v))
         object.__setattr__(self, "steps", integer("steps", self.steps, minimum=0))
-        split = [boolean(k, getattr(self, k)) for k in ("collision_moving", "collision_stopped")]
-        require(sum(split) == int(self.collision), "collision_moving/collision_stopped",
-                split, f"exactly one True with a collision, none without (collision = "
-                f"{self.collision})")  # fmt: skip
+        moving, stopped = (boolean(k, getattr(self, k)) for k in ("collision_moving",
+                                                                  "collision_stopped"))  # fmt: skip
+        if self.collision and not stopped:
+            moving = True  # a collision of unknown speed counts as driving in
+        require(moving + stopped == int(self.collision), "collision_moving/collision_stopped",
+                (moving, stopped), f"at most one True, and only with a collision (collision "
+                f"= {self.collision})")  # fmt: skip
+        object.__setattr__(self, "collision_moving", moving)
+        object.__setattr__(self, "collision_stopped", stopped)
         for k in ("h_negative_share", "h_hold_negative_share", "infeasible_share"):
             v = getattr(self, k)
             if v is not None:

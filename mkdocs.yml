@@ -68,6 +68,7 @@ nav:
   - Benchmarks:
       - The paper's comparison: comparison.md
       - Performance: performance.md
+      - Moving obstacles: dynamic.md
   - Reinforcement learning: rl.md
   - "Safe RL: the filter against constrained RL": safe_rl.md
   - Training at scale: scale.md
@@ -83,6 +84,7 @@ nav:
       - pcbf_gym.worlds: api/worlds.md
       - pcbf_gym.robots: api/robots.md
       - pcbf_gym.benchmark: api/benchmark.md
+      - pcbf_gym.baselines (tracking, VO): api/baselines.md
       - pcbf_gym.rl: api/rl.md
       - pcbf_gym.config: api/config.md
       - pcbf_gym.utils: api/utils.md

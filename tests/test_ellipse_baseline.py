@@ -87,6 +87,20 @@ def test_collinear_cluster_is_a_thin_ellipse_along_the_segment():
     assert one.a == one.b == pytest.approx(0.1)
 
 
+def test_a_shape_that_is_not_positive_definite_falls_back_to_the_segment(monkeypatch):
+    from pcbf_gym.baselines import ellipse_fit
+
+    # a thin hull whose Khachiyan shape ends (by round-off) with a negative eigenvalue
+    def bad_mvee(pad, ok, *args):
+        return pad.mean(axis=1), np.tile(np.diag([-1e-12, 4.0]), (len(pad), 1, 1))
+
+    monkeypatch.setattr(ellipse_fit, "mvee", bad_mvee)
+    pts = np.array([[0.0, 0.0], [2.0, 0.0], [1.0, 1e-6], [1.0, -1e-6]])
+    e = fit_ellipse(pts)
+    assert math.isfinite(e.a) and e.b == pytest.approx(0.1)
+    assert e.contains(pts).all()
+
+
 def test_segmentation_drops_noise_and_wide_clusters(rng):
     a = rng.normal(size=(40, 2)) * 0.2 + (3.0, 0.0)
     b = rng.normal(size=(40, 2)) * 0.2 + (0.0, 4.0)

@@ -306,9 +306,11 @@ def _fit_clusters(clusters: list[NDArray[np.float64]], cfg: EllipseFitConfig) ->
             pad[r, : len(hulls[i])], ok[r, : len(hulls[i])] = hulls[i], True
         centers, shapes = mvee(pad, ok, cfg.tol, cfg.max_iter, cfg.backend)
         for r, i in enumerate(spanning):
-            if np.isfinite(shapes[r]).all():
+            # a thin hull can end the weights on a segment: a shape that is not finite
+            # or not positive definite (round-off) is fitted as the segment it is
+            if np.isfinite(shapes[r]).all() and np.linalg.eigvalsh(shapes[r])[0] > 0.0:
                 out[i] = _from_shape(clusters[i], centers[r], shapes[r], cfg.min_axis)
-            else:  # the weights ended on a segment
+            else:
                 out[i] = _segment_ellipse(clusters[i], cfg.min_axis)
     return out  # every slot is filled by now
 

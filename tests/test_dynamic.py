@@ -11,7 +11,7 @@ import torch
 from test_vector_env import compare, make_vec, random_actions
 
 import pcbf_gym  # noqa: F401  (registers the ids)
-from pcbf_gym.config import ConfigError, from_dict, load_yaml
+from pcbf_gym.config import ConfigError, config_path, from_dict, load_yaml
 from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.envs.go2_nav import Go2NavEnv
 from pcbf_gym.utils.host_sync import forbid_host_sync
@@ -19,8 +19,8 @@ from pcbf_gym.vector import Go2NavVecEnv
 from pcbf_gym.vector.motion import TORCH, MotionBatch
 from pcbf_gym.worlds import Box, Cylinder, World, paper_world
 from pcbf_gym.worlds.motion import MODELS, MotionConfig, MotionError, plan_motion
-from pcbf_gym.worlds.motion_math import NUMPY, MotionState, advance, pair_mask
-from pcbf_gym.wrappers import VesselSafetyFilterVec
+from pcbf_gym.worlds.motion_math import NUMPY, WALL_NORMALS, MotionState, advance, derived
+from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilterVec
 
 DT = 0.1
 DYN = "pcbf_gym/Go2NavDynamic-v0"
@@ -81,11 +81,12 @@ def test_paths_are_periodic_and_start_at_the_obstacle(model):
     assert on.sum() >= 6
     period = plan.loop / np.maximum(plan.speed, 1e-9) if model == "waypoints" else (
         2 * math.pi / np.maximum(np.abs(plan.omega), 1e-9))  # fmt: skip
-    a = {k: v[None] for k, v in plan.arrays().items()} | {"arena": plan.arena[None]}
-    pairs = pair_mask(a["model"])
+    a = {k: v[None] for k, v in plan.arrays().items()}
+    a |= {"arena": plan.arena[None], "walls": np.array(WALL_NORMALS)}
+    a |= derived(a["model"], a["radius"], np.eye(len(plan.model), dtype=bool))
 
     def at(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p, v, _ = advance(NUMPY, a, a["pos0"], a["vel0"], np.zeros_like(a["model"]), pairs,
+        p, v, _ = advance(NUMPY, a, a["pos0"], a["vel0"], np.zeros_like(a["model"]),
                           np.array([t]), DT, np.zeros((1, 2)), cfg.social)  # fmt: skip
         return p[0], v[0]
 
@@ -248,6 +249,7 @@ def test_crowd_that_cannot_be_placed_raises():
 
 
 def test_motion_config_from_yaml(tmp_path):
+    assert load_yaml(MotionConfig, config_path("motion.yaml")) == MotionConfig()
     path = tmp_path / "m.yaml"
     path.write_text("motion:\n  speed: [0.1, 0.5]\n  models: [circle]\n  crowd: [0, 1]\n")
     cfg = load_yaml(MotionConfig, path, section="motion")
@@ -277,10 +279,14 @@ def test_registered_ids_make_and_make_vec():
 
 @pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
 def test_device_step_with_moving_obstacles_makes_no_host_round_trip(mode):
+    """The filtered Mariner stack of ``tests/test_host_sync.py`` over dynamic worlds: every
+    step under the guard, autoresets included; the pool's plans are the single env's."""
     env = Go2NavVecEnv(6, rng="device", autoreset_mode=mode, max_episode_steps=10,
                        world={"id_range": (0, 8)}, lidar={"n_rays": 128},
                        motion={"speed": (0.5, 1.5)})  # fmt: skip
-    stack = VesselSafetyFilterVec(env, backend="warp", cloud_source="obs", cloud_key="points")
+    cloud = {"cloud_source": "obs", "cloud_key": "points"}
+    stack = VesselSafetyFilterVec(MarinerSubgoalVec(env, backend="warp", **cloud),
+                                  backend="warp", **cloud)  # fmt: skip
     _, info = stack.reset(seed=0)
     pose0 = info["obstacle_pose"].clone()
     wid = info["world_id"]
@@ -295,3 +301,19 @@ def test_device_step_with_moving_obstacles_makes_no_host_round_trip(mode):
         resets += int((term | trunc).sum())
     assert resets > 0
     assert float((info["obstacle_pose"] - pose0).abs().max()) > 0.1
+
+
+def test_bench_motion_script_writes_rows(tmp_path, run_script):
+    import json
+
+    out = tmp_path / "motion.json"
+    res = run_script("bench_motion.py", "--num-envs", "2", "--steps", "4", "--block", "2",
+                     "--worlds", "2", "--json", out)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rows = json.loads(out.read_text())["rows"]
+    assert {(r["env"], r["variant"]) for r in rows} == {
+        (e, v) for e in ("single", "vector") for v in ("static", "moving", "dynamic")}
+    assert all(r["steps_per_s"] > 0 for r in rows)
+    assert [r["cost"] for r in rows if r["variant"] == "static"] == [0.0, 0.0]
+    bad = run_script("bench_vec_env.py", "--motion", "static,flying")
+    assert bad.returncode != 0 and "--motion" in bad.stderr

@@ -186,7 +186,7 @@ def test_bad_bounds_raise_and_a_fast_obstacle_warns_with_the_figures():
             SafetyFilterConfig(obstacle_speed=bad)
     with pytest.raises(ConfigError, match="max_ascent"):
         SafetyFilterConfig(obstacle_speed=0.5, qp=CBFQPConfig(fallback="zero"))
-    with pytest.raises(ConfigError, match="vessel.obstacle_speed"):
+    with pytest.raises(ConfigError, match=r"vessel\.obstacle_speed"):
         SafetyFilterConfig(vessel=VesselConfig(obstacle_speed=0.5))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -202,8 +202,8 @@ def test_bad_bounds_raise_and_a_fast_obstacle_warns_with_the_figures():
 class _ToyEnv:
     """What the filter core reads of an env: the action box and declared attributes."""
 
-    def __init__(self, dt: float) -> None:
-        self.action_space = spaces.Box(np.float32(BOX[0]), np.float32(BOX[1]))
+    def __init__(self, dt: float, box: tuple = BOX) -> None:
+        self.action_space = spaces.Box(np.float32(box[0]), np.float32(box[1]))
         self.dt = dt
         self.cloud_origin_b = (0.0, 0.0, 0.0)
         self.unwrapped = self
@@ -249,6 +249,24 @@ def _closed_loop(
         core.observe(env, None, info((step + 1) * dt))
     return {"h_min": h_min, "cost": float(np.mean(costs)), "escapes": escapes, "core": core,
             "x": pose[0]}  # fmt: skip
+
+
+def test_the_filter_escapes_instead_of_stopping_and_counts_it():
+    slow = ((-0.5, -1.0, -2.0), BOX[1])
+    cfg = SafetyFilterConfig(center_b=(0.0, 0.0, 0.0), obstacle_speed=0.9, range_margin=0.0,
+                             timing=False)  # fmt: skip
+    with pytest.warns(UserWarning, match="backward 0.5"):
+        core = SafetyFilterCore(_ToyEnv(0.1, slow), cfg, cloud_source=lambda e, o, i: i["p"])
+    points = {"p": np.array([[0.62, 0.0, 0.0], [0.62, 0.1, 0.0]]), "scan_time": 0.0,
+              "sim_time": 0.0}  # fmt: skip
+    core.observe(None, None, points, reset=True)
+    u = core.filter(np.array([1.0, 0.0, 0.0]))
+    assert core.last["escape"] and core.last["fallback"] and core.escapes == 1
+    assert u[0] == pytest.approx(-0.5)  # backs away as fast as it can
+    free = dict(points, p=np.array([[3.0, 0.0, 0.0]]))
+    core.observe(None, None, free)
+    core.filter(np.array([1.0, 0.0, 0.0]))
+    assert not core.last["escape"] and core.escapes == 1
 
 
 def test_closed_loop_among_approaching_points_stays_safe_only_with_the_bound():
@@ -308,3 +326,130 @@ def test_device_path_with_a_bound_makes_no_host_round_trip():
         assert info["safety"]["escape"].dtype == torch.bool
         assert bool(torch.isfinite(info["safety"]["u_safe"]).all())
     env.close()
+
+
+# ---------------------------------------------------------------- Mariner
+def _gap_cloud() -> np.ndarray:
+    """Two walls 1.5 m ahead with a 0.5 m gap straight ahead, at the needles' height."""
+    y = np.concatenate((np.linspace(0.25, 1.5, 30), -np.linspace(0.25, 1.5, 30)))
+    return np.stack((np.full(60, 1.5), y, np.zeros(60)), 1)
+
+
+@pytest.mark.parametrize("order", [2, 4])
+def test_inflated_needles_agree_across_paths(order):
+    from pcbf_gym.planning import Mariner
+    from pcbf_gym.planning.mariner_reference import needle_scales_dense
+
+    rng = np.random.default_rng(9)
+    pts = np.concatenate((rng.uniform(-3, 3, (300, 2)), rng.uniform(-0.1, 0.2, (300, 1))), 1)
+    target = np.array([5.0, 0.0, 0.0])
+    ref = Mariner(order=order, obstacle_speed=0.3)
+    c = ref.config
+    dense = needle_scales_dense(pts, ref.angles, c.needle_axes, order, c.s_max, c.inflation)
+    static = needle_scales_dense(pts, ref.angles, c.needle_axes, order, c.s_max)
+    assert (dense <= static).all() and (dense < static).any()
+    batch = ref.batch(pts[None].astype(np.float32), target[None])
+    np.testing.assert_allclose(np.asarray(batch.scales)[0], dense, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(ref(pts.astype(np.float32), target).scales, dense, atol=1e-5)
+    for kernel in ("window", "tiled"):
+        m = Mariner(order=order, obstacle_speed=0.3, backend="warp", warp_kernel=kernel)
+        np.testing.assert_allclose(m(pts.astype(np.float32), target).scales, dense, atol=1e-5)
+    zero = Mariner(order=order, obstacle_speed=0.0)(pts.astype(np.float32), target).scales
+    np.testing.assert_array_equal(zero, Mariner(order=order)(pts.astype(np.float32), target).scales)
+
+
+def test_inflated_needle_is_no_longer_than_any_sampled_motion():
+    """Brute force: every point moved anywhere within ``kappa x'`` (planar) of itself."""
+    from pcbf_gym.planning import Mariner
+    from pcbf_gym.planning.mariner_reference import needle_scales_dense
+
+    rng = np.random.default_rng(10)
+    m = Mariner(obstacle_speed=0.4, preview_speed=1.0)
+    c = m.config
+    pts = np.concatenate((rng.uniform(-2.5, 2.5, (40, 2)), rng.uniform(0.0, 0.15, (40, 1))), 1)
+    inflated = needle_scales_dense(pts, m.angles, c.needle_axes, c.order, c.s_max, 0.4)
+    for i in rng.choice(len(m.angles), 12, replace=False):
+        th = m.angles[i : i + 1]
+        xp = np.maximum(pts[:, 0] * math.cos(th[0]) + pts[:, 1] * math.sin(th[0]), 0.0)
+        worst = math.inf
+        for _ in range(300):
+            d = rng.normal(size=(len(pts), 2))
+            d *= (rng.random((len(pts), 1)) ** 0.5) / np.linalg.norm(d, axis=1, keepdims=True)
+            moved = pts.copy()
+            moved[:, :2] += 0.4 * xp[:, None] * d
+            worst = min(worst, needle_scales_dense(moved, th, c.needle_axes, c.order,
+                                                      c.s_max)[0])  # fmt: skip
+        assert inflated[i] <= worst + 1e-9
+
+
+def test_mariner_stops_short_of_a_closing_gap():
+    from pcbf_gym.planning import Mariner
+
+    target = np.array([4.0, 0.0, 0.0])
+    static = Mariner()(_gap_cloud(), target)
+    moving = Mariner(obstacle_speed=0.3)(_gap_cloud(), target)
+    assert np.linalg.norm(static.subgoal_b) > 3.0  # static: straight through the gap
+    assert np.linalg.norm(moving.subgoal_b) < 1.5 - 0.25  # before the gap: it may close
+    with pytest.raises(ValueError, match="preview_speed"):
+        Mariner(obstacle_speed=1.0)
+    with pytest.raises(ValueError, match="obstacle_speed"):
+        Mariner(obstacle_speed=-0.1)
+
+
+def test_closed_loop_against_adversarial_pursuers():
+    """Points that move straight down their own barrier at the bound, re-aimed 10x a hold."""
+    dt, sub, speed = 0.1, 10, 0.5
+    ia = 1.0 / np.square(np.array(VesselConfig().semi_axes))
+
+    def run(bound: float) -> float:
+        env = _ToyEnv(dt)
+        cfg = SafetyFilterConfig(center_b=(0.0, 0.0, 0.0), obstacle_speed=bound,
+                                 range_margin=0.0, timing=False)  # fmt: skip
+        core = SafetyFilterCore(env, cfg, cloud_source=lambda e, o, i: i["points_b"])
+        ang = np.random.default_rng(11).uniform(-1.0, 1.0, 5)
+        world = np.stack((1.6 * np.cos(ang), 1.6 * np.sin(ang), np.zeros(5)), 1)
+        pose, truth, h_min = np.zeros(3), Vessel(), math.inf
+
+        def info(t: float) -> dict:
+            return {"points_b": to_body(world, pose), "scan_time": t, "sim_time": t}
+
+        core.observe(env, None, info(0.0), reset=True)
+        for step in range(40):
+            u = core.filter(np.array([1.0, 0.0, 0.0]))
+            for _ in range(sub):
+                g_b = 2.0 * ia * to_body(world, pose)  # the growth gradient, body frame
+                c, s = math.cos(pose[2]), math.sin(pose[2])
+                g_w = np.stack((c * g_b[:, 0] - s * g_b[:, 1], s * g_b[:, 0] + c * g_b[:, 1],
+                                np.zeros(len(g_b))), 1)  # fmt: skip
+                world = world - (dt / sub) * speed * _unit(g_w)
+                pose = arc_step(pose, u, dt / sub)
+                h_min = min(h_min, truth(to_body(world, pose)).h)
+            core.observe(env, None, info((step + 1) * dt))
+        return h_min
+
+    assert run(0.0) < -0.5
+    assert run(speed) >= -1e-3
+
+
+def test_batched_estimates_equal_the_single_cloud_ones():
+    rng = np.random.default_rng(12)
+    b, n = 5, 30
+    pts = np.concatenate([_cloud(rng, n)[None] for _ in range(b)])
+    vel = rng.uniform(-0.4, 0.4, (b, n, 3))
+    mask = rng.random((b, n)) > 0.2
+    vessel = Vessel(obstacle_speed=0.5, center_b=(0.0, 0.0, 0.1))
+    res = vessel.batch(pts, mask, point_velocity_b=vel, velocity_error=0.1)
+    single = [vessel(pts[i][mask[i]], point_velocity_b=vel[i][mask[i]], velocity_error=0.1)
+              for i in range(b)]  # fmt: skip
+    np.testing.assert_allclose(res.motion_cost, [r.motion_cost for r in single], rtol=1e-9)
+    bound = vessel.batch(pts, mask).motion_cost
+    assert (res.motion_cost <= bound + 1e-12).all() and (res.motion_cost < bound).any()
+    qp = CBFQP(lower=BOX[0], upper=BOX[1])
+    u_ref = np.tile([1.0, 0.0, 1.0], (b, 1))
+    out = BatchSafetyFilter(vessel, qp)(pts, u_ref, mask, point_velocity_b=vel,
+                                        velocity_error=0.1)  # fmt: skip
+    for i, r in enumerate(single):
+        u, _ = qp.solve(u_ref[i], robust_row(r.h, r.motion_cost, 2.0), r.grad)
+        np.testing.assert_allclose(out.u[i], u, atol=1e-9)
+    with pytest.raises(ValueError, match="numpy backend"):
+        Vessel(backend="warp").batch(pts.astype(np.float32), mask, point_velocity_b=vel)

@@ -140,8 +140,11 @@ def plot(rows: list[dict], methods: list[str], out: Path) -> list[Path]:
             ax.set_ylabel("success rate" if metric == "success" else "least clearance (m)")
             if metric == "least_clearance":
                 ax.axhline(0.0, color="k", lw=0.8)
-        axes[0, 0].legend(fontsize=7)
-        fig.tight_layout()
+            else:
+                ax.set_ylim(-0.05, 1.05)
+        handles, labels = axes[0, 0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="center right", fontsize=8, title="method")
+        fig.tight_layout(rect=(0, 0, 0.85, 1))
         paths.append(out / f"dynamic_{name}.png")
         fig.savefig(paths[-1], dpi=100)
         plt.close(fig)
@@ -162,8 +165,11 @@ def plot(rows: list[dict], methods: list[str], out: Path) -> list[Path]:
             ax.bar(x, stop, width, bottom=mov, color=f"C{i}", alpha=0.4, hatch="//")
         ax.set_xticks(np.arange(len(speeds)) + 0.4 - width / 2, [f"{s:g}" for s in speeds])
         ax.set(title=f"{sc} / {de}", xlabel="obstacle speed (m/s)", ylabel="collision rate")
-    axes[0, 0].legend(fontsize=7, title="solid: drove in; hatched: hit while stopped")
-    fig.tight_layout()
+        ax.set_ylim(0.0, 1.0)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="center right", fontsize=8,
+               title="solid: drove in\nhatched: hit while stopped")  # fmt: skip
+    fig.tight_layout(rect=(0, 0, 0.83, 1))
     paths.append(out / "dynamic_collisions.png")
     fig.savefig(paths[-1], dpi=100)
     plt.close(fig)

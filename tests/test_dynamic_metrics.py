@@ -131,3 +131,15 @@ def test_moving_runner_episode_follows_the_obstacles():
     rec = run_episode("vo_shield", 2, RunConfig(max_steps=15, motion=motion))
     assert rec.metrics.moving and rec.metrics.infeasible_share is not None
     assert rec.metrics.h_negative_share is None  # the shield reports no barrier
+
+
+def test_the_robust_methods_bound_is_the_motions_top_speed():
+    from agents.benchmark_methods import speed_bound
+
+    assert speed_bound({}) == 0.0
+    m = MotionConfig(moving_share=(0.3, 0.3), speed=(0.2, 0.5), crowd=(0, 0))
+    assert speed_bound(RunConfig(motion=m).env_kwargs()) == 0.5
+    crowd = dataclasses.replace(m, crowd=(2, 2))
+    assert speed_bound({"motion": crowd}) == pytest.approx(0.5 * crowd.social.max_speed_factor)
+    still = MotionConfig(moving_share=(0.0, 0.0), crowd=(0, 0))
+    assert speed_bound({"motion": still}) == 0.0

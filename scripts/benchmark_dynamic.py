@@ -161,7 +161,7 @@ def plot(rows: list[dict], methods: list[str], out: Path) -> list[Path]:
             x = np.arange(len(speeds)) + i * width
             mov = [sel[s]["collision_moving"] if s in sel else 0.0 for s in speeds]
             stop = [sel[s]["collision_stopped"] if s in sel else 0.0 for s in speeds]
-            ax.bar(x, mov, width, label=f"{meth}: moving", color=f"C{i}")
+            ax.bar(x, mov, width, label=meth, color=f"C{i}")
             ax.bar(x, stop, width, bottom=mov, color=f"C{i}", alpha=0.4, hatch="//")
         ax.set_xticks(np.arange(len(speeds)) + 0.4 - width / 2, [f"{s:g}" for s in speeds])
         ax.set(title=f"{sc} / {de}", xlabel="obstacle speed (m/s)", ylabel="collision rate")

@@ -16,10 +16,11 @@ from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.envs.go2_nav import Go2NavEnv
 from pcbf_gym.utils.host_sync import forbid_host_sync
 from pcbf_gym.vector import Go2NavVecEnv
-from pcbf_gym.vector.motion import TORCH, MotionBatch
+from pcbf_gym.vector.motion import MotionBatch
 from pcbf_gym.worlds import Box, Cylinder, World, paper_world
 from pcbf_gym.worlds.motion import MODELS, MotionConfig, MotionError, plan_motion
-from pcbf_gym.worlds.motion_math import NUMPY, WALL_NORMALS, MotionState, advance, derived
+from pcbf_gym.worlds.motion_kernels import KernelMotion
+from pcbf_gym.worlds.motion_math import WALL_NORMALS, MotionState, advance, derived
 from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilterVec
 
 DT = 0.1
@@ -86,7 +87,7 @@ def test_paths_are_periodic_and_start_at_the_obstacle(model):
     a |= derived(a["model"], a["radius"], np.eye(len(plan.model), dtype=bool))
 
     def at(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p, v, _ = advance(NUMPY, a, a["pos0"], a["vel0"], np.zeros_like(a["model"]),
+        p, v, _ = advance(a, a["pos0"], a["vel0"], np.zeros_like(a["model"]),
                           np.array([t]), DT, np.zeros((1, 2)), cfg.social)  # fmt: skip
         return p[0], v[0]
 
@@ -126,6 +127,8 @@ def test_crowd_keeps_its_spacing_and_walks_its_goals():
         assert _wall_gaps(state.pos[crowd], plan.radius[crowd], world.bounds).min() >= -1e-12
         goals = max(goals, int(state._goal.max()))
     assert worst >= 0.0  # never overlapping
+    fastest = max(np.linalg.norm(state.vel, axis=1).max(), 0.0)
+    assert fastest <= cfg.speed_bound + 1e-12 and cfg.speed_bound == pytest.approx(1.2 * 1.3)
     assert np.mean(nearest) > 0.1  # the repulsion keeps the closest pair apart
     assert goals >= 1  # they reach goals and head for the next
 
@@ -136,25 +139,29 @@ def _batch_of(plans, cfg, capacity):
     return mb
 
 
-def test_numpy_and_torch_agree():
-    """The same formulas on both backends: 4 worlds (padded slots), every model."""
+def test_numpy_and_warp_agree():
+    """The numpy formulas and the Warp kernels (batched, padded slots; and one world on
+    the CPU, as the single env runs them): 4 worlds, every model, 200 steps."""
     cfg = MotionConfig(moving_share=(0.6, 1.0), crowd=(2, 6), speed=(0.3, 2.0))
     plans = [plan_motion(paper_world(s), cfg) for s in range(3)] + [plan_motion(_grid_world(), cfg)]
     assert {int(m) for p in plans for m in p.model} >= {1, 2, 3, 4, 5}
     mb = _batch_of(plans, cfg, max(len(p.model) for p in plans) + 2)
     states = [MotionState(p, cfg.social) for p in plans]
+    kernels = [KernelMotion(p, cfg.social) for p in plans]  # the single env's runner
     robot = np.array([[-4.0, -4.0], [0.0, 0.0], [2.0, 1.0], [0.0, -5.0]])
     stepping = torch.ones(4, dtype=torch.bool)
     for k in range(200):
         t = (k + 1) * DT
-        for s, r in zip(states, robot, strict=True):
+        for s, km, r in zip(states, kernels, robot, strict=True):
             s.step(t, DT, r)
+            km.step(t, DT, r)
+            np.testing.assert_allclose(km.pos, s.pos, atol=1e-9, rtol=0)
+            np.testing.assert_allclose(km.vel, s.vel, atol=1e-9, rtol=0)
         mb.step(stepping, torch.full((4,), t, dtype=torch.float64), DT, torch.from_numpy(robot))
         for i, s in enumerate(states):
             n = len(s.pos)
             np.testing.assert_allclose(mb.pos[i, :n].numpy(), s.pos, atol=1e-9, rtol=0)
             np.testing.assert_allclose(mb.vel[i, :n].numpy(), s.vel, atol=1e-9, rtol=0)
-    assert TORCH.inf == NUMPY.inf
 
 
 def test_single_and_batched_envs_agree_over_autoresets():

@@ -5,7 +5,7 @@ world's :class:`MotionPlan` from it, reproducibly: the generator is seeded with
 ``(config.seed, world.seed)`` (a hand-made world without a seed: a CRC of its
 contents), so the same world always moves the same way, in every env, whatever the
 env's own random stream did. The formulas that advance a plan in time are in
-:mod:`pcbf_gym.worlds.motion_math` (numpy and torch share them).
+:mod:`pcbf_gym.worlds.motion_math` (numpy; the batched env's Warp kernels restate them).
 
 Models (every moving obstacle keeps its yaw; interactions use each obstacle's
 bounding disc, the circumscribed circle of a box, so discs that do not overlap mean
@@ -184,6 +184,19 @@ class MotionConfig(Config):
         _range("motion.circle_radius", self.circle_radius, 0.0, math.inf)
         _range("motion.crowd", self.crowd, 0, MAX_CROWD)
         _range("motion.crowd_goals", (self.crowd_goals, self.crowd_goals), 1, MAX_WAYPOINTS)
+
+
+    @property
+    def speed_bound(self) -> float:
+        """The fastest any obstacle of these worlds moves, m/s.
+
+        ``speed[1]`` (bouncers, loops and circles keep their drawn speed), times
+        ``social.max_speed_factor`` with pedestrians (their speed cap): what a safety
+        filter may be told (``SafetyFilterConfig.obstacle_speed``).
+        """
+        moving = self.speed[1] if self.moving_share[1] > 0.0 else 0.0
+        crowd = self.speed[1] * self.social.max_speed_factor if self.crowd[1] > 0 else 0.0
+        return max(moving, crowd)
 
 
 def bounding_radius(obstacle: Box | Cylinder) -> float:

@@ -52,8 +52,7 @@ def _ours(order: int = 1, n_needles: int = 100, mariner: bool = True, vessel: bo
 def speed_bound(env_kwargs: dict[str, Any]) -> float:
     """m/s, the fastest any obstacle of ``env_kwargs``' motion moves (0: static worlds).
 
-    The top of the drawn speed range; with pedestrians, times the social force's
-    speed cap (``max_speed_factor``), since they may walk faster than their desired speed.
+    :attr:`~pcbf_gym.worlds.motion.MotionConfig.speed_bound` of the env's motion.
     """
     motion = env_kwargs.get("motion")
     if not motion:
@@ -62,8 +61,7 @@ def speed_bound(env_kwargs: dict[str, Any]) -> float:
     from pcbf_gym.worlds.motion import MotionConfig
 
     cfg = motion if isinstance(motion, MotionConfig) else from_dict(MotionConfig, motion)
-    top = float(cfg.speed[1]) if cfg.moving_share[1] > 0.0 or cfg.crowd[1] > 0 else 0.0
-    return top * (cfg.social.max_speed_factor if cfg.crowd[1] > 0 else 1.0)
+    return float(cfg.speed_bound)
 
 
 def _robust(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:

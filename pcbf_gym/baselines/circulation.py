@@ -56,7 +56,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from pcbf_gym.config import Config, Finite, NonNegative, Positive
+from pcbf_gym.config import Config, Finite, NonNegative, Positive, coerce
 from pcbf_gym.utils.checks import finite_vector, require
 
 __all__ = ["CCW", "CW", "LATERAL_MODES", "CirculationConfig", "CirculationFilter"]
@@ -152,10 +152,7 @@ class CirculationFilter:
     """
 
     def __init__(self, config: CirculationConfig | None = None, **overrides: Any) -> None:
-        from pcbf_gym.config import replace
-
-        cfg = config if config is not None else CirculationConfig()
-        self.config = replace(cfg, **overrides) if overrides else cfg
+        self.config = coerce(CirculationConfig, config, overrides)
 
     def __repr__(self) -> str:
         return f"CirculationFilter({self.config})"

@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pcbf_gym.baselines.ellipse_fit import Ellipse, EllipseFitConfig, fit_ellipses
-from pcbf_gym.config import Config, Finite, Positive
+from pcbf_gym.config import Config, Finite, Positive, coerce
 
 __all__ = ["EllipseBarrier", "EllipseBarrierConfig", "EllipseBarrierResult", "ellipse_h"]
 
@@ -116,10 +116,7 @@ class EllipseBarrier:
     """
 
     def __init__(self, config: EllipseBarrierConfig | None = None, **overrides: Any) -> None:
-        from pcbf_gym.config import replace
-
-        cfg = config if config is not None else EllipseBarrierConfig()
-        self.config = replace(cfg, **overrides) if overrides else cfg
+        self.config = coerce(EllipseBarrierConfig, config, overrides)
 
     def __repr__(self) -> str:
         return f"EllipseBarrier({self.config})"

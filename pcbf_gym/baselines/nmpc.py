@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 
 from pcbf_gym.baselines.ellipse_barrier import ellipse_h
 from pcbf_gym.baselines.ellipse_fit import Ellipse
-from pcbf_gym.config import Config, Finite, Positive, require
+from pcbf_gym.config import Config, Finite, Positive, coerce, require
 from pcbf_gym.utils.frames import to_body
 from pcbf_gym.utils.optional import require_extra
 
@@ -179,10 +179,7 @@ class EllipseNMPC:
     """
 
     def __init__(self, config: NMPCConfig | None = None, **overrides: Any) -> None:
-        from pcbf_gym.config import replace
-
-        cfg = config if config is not None else NMPCConfig()
-        self.config = replace(cfg, **overrides) if overrides else cfg
+        self.config = coerce(NMPCConfig, config, overrides)
         try:
             self._solver = _build_solver(self.config)
         except ImportError as exc:  # pragma: no cover - depends on the install

@@ -69,7 +69,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pcbf_gym.cbf.vessel_math import softmin_offset
-from pcbf_gym.config import Config, Finite, Positive
+from pcbf_gym.config import Config, Finite, Positive, coerce
 
 __all__ = [
     "GRADIENT_MODES",
@@ -224,10 +224,7 @@ class SDFBarrier:
     """
 
     def __init__(self, config: SDFBarrierConfig | None = None, **overrides: Any) -> None:
-        from pcbf_gym.config import replace
-
-        cfg = config if config is not None else SDFBarrierConfig()
-        self.config = replace(cfg, **overrides) if overrides else cfg
+        self.config = coerce(SDFBarrierConfig, config, overrides)
         self._center = np.asarray(self.config.center_b[:2])
 
     def __repr__(self) -> str:

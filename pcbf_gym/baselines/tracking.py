@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pcbf_gym.baselines.ellipse_fit import Ellipse
-from pcbf_gym.config import Config, NonNegativeInt, Positive, PositiveInt
+from pcbf_gym.config import Config, NonNegativeInt, Positive, PositiveInt, coerce
 from pcbf_gym.utils import checks
 
 __all__ = ["EllipseTracker", "Track", "TrackerConfig", "kf_predict", "kf_update"]
@@ -190,10 +190,7 @@ class EllipseTracker:
     """
 
     def __init__(self, config: TrackerConfig | None = None, **overrides: Any) -> None:
-        from pcbf_gym.config import replace
-
-        cfg = config if config is not None else TrackerConfig()
-        self.config = replace(cfg, **overrides) if overrides else cfg
+        self.config = coerce(TrackerConfig, config, overrides)
         self.reset()
 
     def reset(self) -> None:

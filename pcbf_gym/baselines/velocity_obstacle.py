@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pcbf_gym.baselines.ellipse_fit import Ellipse
-from pcbf_gym.config import Config, NonNegative, Positive, PositiveInt
+from pcbf_gym.config import Config, NonNegative, Positive, PositiveInt, coerce
 from pcbf_gym.utils import checks
 
 __all__ = [
@@ -151,10 +151,7 @@ class VelocityObstacleShield:
     """
 
     def __init__(self, low: Any, high: Any, config: VOConfig | None = None, **overrides: Any):
-        from pcbf_gym.config import replace
-
-        cfg = config if config is not None else VOConfig()
-        self.config = replace(cfg, **overrides) if overrides else cfg
+        self.config = coerce(VOConfig, config, overrides)
         self.low = np.asarray(checks.finite_vector("low", low, 3), dtype=np.float64)
         self.high = np.asarray(checks.finite_vector("high", high, 3), dtype=np.float64)
         if not (self.low <= self.high).all():

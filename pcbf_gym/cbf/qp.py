@@ -43,6 +43,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from pcbf_gym.cbf.box_qp import FALLBACKS, box_fallback, box_qp, meet_row
+from pcbf_gym.config import coerce
 from pcbf_gym.utils.checks import finite_vector, integer, one_of, positive, require
 
 __all__ = ["CBFQP", "CBFQPConfig", "QPInfo", "closed_form", "lag_row", "robust_row"]
@@ -286,10 +287,7 @@ class CBFQP:
     """
 
     def __init__(self, config: CBFQPConfig | None = None, **overrides: Any) -> None:
-        from pcbf_gym.config import replace
-
-        cfg = config if config is not None else CBFQPConfig()
-        self.config = replace(cfg, **overrides) if overrides else cfg
+        self.config = coerce(CBFQPConfig, config, overrides)
         c = self.config
         self.W = _weight_matrix(c.weights)
         self.m = self.W.shape[0]

@@ -72,7 +72,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from pcbf_gym.config import from_dict, replace
+from pcbf_gym.config import coerce
 from pcbf_gym.envs.config import Go2NavConfig, WorldSourceConfig
 from pcbf_gym.envs.observations import ObservationBuilder
 from pcbf_gym.envs.rewards import reward_terms
@@ -116,10 +116,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         render_mode: str | None = None,
         **overrides: Any,
     ) -> None:
-        if isinstance(config, dict):
-            config = from_dict(Go2NavConfig, config)
-        cfg = config if config is not None else Go2NavConfig()
-        self.config = cfg = replace(cfg, **overrides) if overrides else cfg
+        self.config = cfg = coerce(Go2NavConfig, config, overrides)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}"

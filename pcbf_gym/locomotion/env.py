@@ -44,7 +44,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from pcbf_gym.config import from_dict, replace
+from pcbf_gym.config import coerce, from_dict
 from pcbf_gym.envs.scene_xml import scene_xml
 from pcbf_gym.locomotion.config import LocomotionConfig
 from pcbf_gym.locomotion.terms import feet_air_time, reward_terms, total_reward
@@ -92,8 +92,7 @@ class Go2LocomotionEnv(gym.Env[np.ndarray, np.ndarray]):
         render_mode: str | None = None,
         **overrides: Any,
     ) -> None:
-        cfg = config if config is not None else LocomotionConfig()
-        self.config = replace(cfg, **overrides) if overrides else cfg
+        self.config = coerce(LocomotionConfig, config, overrides)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode

@@ -105,6 +105,47 @@ class Checker:
                         self.log[key].append((now, s))
 
 
+def _run_node(checker, domain, node_args, env, node_log, actors, *, lead, run_for, sig, drain):
+    """Run the node (``-m pcbf_gym.deploy.node`` with ``node_args``) against actor processes.
+
+    Once the node's first status arrives, starts the commands ``actors(common)`` returns
+    (``common``: their ``--domain`` and a ``--start-at`` ``lead`` s ahead), records with
+    ``checker`` for ``run_for`` s from that start, stops the node with ``sig`` and records
+    ``drain`` s more. Every process must exit with 0; none outlives the call.
+
+    Returns:
+        The actors' start, monotonic s.
+    """
+    procs = []
+    try:
+        node = subprocess.Popen(
+            [sys.executable, "-m", "pcbf_gym.deploy.node", *node_args], env=env, cwd=ROOT,
+            stderr=node_log.open("w"),
+        )  # fmt: skip
+        procs.append(node)
+        # the node is up once its status arrives; then the actors' imports fit in ``lead`` s
+        checker.spin(time.monotonic() + 60.0, stop_when=lambda: bool(checker.log["status"]))
+        assert checker.log["status"], node_log.read_text()
+        start_at = time.time() + lead
+        common = ["--domain", str(domain), "--start-at", repr(start_at)]
+        procs += [subprocess.Popen(a, env=env, cwd=ROOT) for a in actors(common)]
+        t0 = time.monotonic() + (start_at - time.time())
+        checker.spin(t0 + run_for)
+        assert node.poll() is None, node_log.read_text()
+        node.send_signal(sig)
+        checker.spin(time.monotonic() + 3.0, stop_when=lambda: node.poll() is not None)
+        checker.spin(time.monotonic() + drain)
+        assert node.wait(timeout=10) == 0, node_log.read_text()
+        for p in procs[1:]:
+            assert p.wait(timeout=10) == 0
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
+    return t0
+
+
 def _stops(outputs) -> np.ndarray:
     return np.array([m.twist_command(s) == (0.0, 0.0, 0.0) for _, s in outputs], bool)
 
@@ -191,40 +232,19 @@ def test_node_stops_on_stale_scans_and_commands_and_survives_bad_scans(tmp_path,
         "status": ("rt/test/status", m.String_, reliable),
         "sport": ("rt/test/sport", m.Request_, reliable),
     })  # fmt: skip
-    procs = []
     node_log, rec = tmp_path / "node.log", tmp_path / "node.mcap"
-    try:
-        node = subprocess.Popen(
-            [sys.executable, "-m", "pcbf_gym.deploy.node", "--config", str(node_yaml),
-             "--duration", "30", "--record", str(rec)], env=env, cwd=ROOT,
-            stderr=node_log.open("w"),
-        )  # fmt: skip
-        procs.append(node)
-        # the node is up once its status arrives; then the sources' imports fit in 4 s
-        checker.spin(time.monotonic() + 60.0, stop_when=lambda: bool(checker.log["status"]))
-        assert checker.log["status"], node_log.read_text()
-        start_at = time.time() + 4.0
-        common = ["--domain", str(domain), "--start-at", repr(start_at)]
+
+    def actors(common: list[str]) -> list[list[str]]:
         lidar = [sys.executable, str(ACTORS), "lidar", *common, "--topic", "rt/test/cloud",
                  "--scans", str(scans), "--rate", str(1 / SCAN_PERIOD), "--duration", "4.6",
                  "--gap", "2.0", "2.8", "--bad", "frame@3.2", "--bad", "data@3.4"]  # fmt: skip
         cmd = [sys.executable, str(ACTORS), "command", *common, "--topic", "rt/test/cmd_in",
                "--rate", "20", "--until", "3.6", "--twist", "0.3", "0.0", "0.1"]  # fmt: skip
-        procs += [subprocess.Popen(a, env=env, cwd=ROOT) for a in (lidar, cmd)]
-        t0 = time.monotonic() + (start_at - time.time())
-        checker.spin(t0 + 5.2)
-        assert node.poll() is None, node_log.read_text()
-        node.send_signal(signal.SIGTERM)
-        checker.spin(time.monotonic() + 3.0, stop_when=lambda: node.poll() is not None)
-        checker.spin(time.monotonic() + 0.3)
-        assert node.wait(timeout=10) == 0, node_log.read_text()
-        for p in procs[1:]:
-            assert p.wait(timeout=10) == 0
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait(timeout=10)
+        return [lidar, cmd]
+
+    node_args = ["--config", str(node_yaml), "--duration", "30", "--record", str(rec)]
+    t0 = _run_node(checker, domain, node_args, env, node_log, actors,
+                   lead=4.0, run_for=5.2, sig=signal.SIGTERM, drain=0.3)  # fmt: skip
 
     log = checker.log
     rel = lambda rows: np.array([t - t0 for t, _ in rows])  # noqa: E731
@@ -334,37 +354,17 @@ def test_node_policy_world_goal_equals_stage_and_core_and_stops_on_stale_goal(tm
         "out": ("rt/p/cmd_out", m.Twist_, reliable),
         "status": ("rt/p/status", m.String_, reliable),
     })  # fmt: skip
-    procs = []
-    try:
-        node = subprocess.Popen(
-            [sys.executable, "-m", "pcbf_gym.deploy.node", "--config", str(node_yaml),
-             "--duration", "30"], env=env, cwd=ROOT, stderr=node_log.open("w"),
-        )  # fmt: skip
-        procs.append(node)
-        checker.spin(time.monotonic() + 60.0, stop_when=lambda: bool(checker.log["status"]))
-        assert checker.log["status"], node_log.read_text()
-        start_at = time.time() + 3.0
-        common = ["--domain", str(domain), "--start-at", repr(start_at)]
+
+    def actors(common: list[str]) -> list[list[str]]:
         lidar = [sys.executable, str(ACTORS), "lidar", *common, "--topic", "rt/p/cloud",
                  "--scans", str(scans), "--rate", "10", "--duration", "2.4"]  # fmt: skip
         goal = [sys.executable, str(ACTORS), "goal", *common, "--topic", "rt/p/goal",
                 "--pose-topic", "rt/p/odom", "--rate", "20", "--until", "1.5",
                 "--goal", "3.0", "0.5", "--pose", "0.4", "-0.2", "0.3"]  # fmt: skip
-        procs += [subprocess.Popen(a, env=env, cwd=ROOT) for a in (lidar, goal)]
-        t0 = time.monotonic() + (start_at - time.time())
-        checker.spin(t0 + 2.4)
-        assert node.poll() is None, node_log.read_text()
-        node.send_signal(signal.SIGINT)
-        checker.spin(time.monotonic() + 3.0, stop_when=lambda: node.poll() is not None)
-        checker.spin(time.monotonic() + 0.2)
-        assert node.wait(timeout=10) == 0, node_log.read_text()
-        for p in procs[1:]:
-            assert p.wait(timeout=10) == 0
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait(timeout=10)
+        return [lidar, goal]
+
+    _run_node(checker, domain, ["--config", str(node_yaml), "--duration", "30"], env, node_log,
+              actors, lead=3.0, run_for=2.4, sig=signal.SIGINT, drain=0.2)  # fmt: skip
 
     counts = _node_counts(node_log)
     msgs, steps = _check_recording(rec, counts, checker.log["out"])

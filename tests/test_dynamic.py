@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 from conftest import cuda_only
-from test_vector_env import compare, make_vec, random_actions
+from test_vector_env import compare, random_actions, reset_side_by_side
 
 import pcbf_gym  # noqa: F401  (registers the ids)
 from pcbf_gym.config import ConfigError, config_path, from_dict, load_yaml
@@ -170,12 +170,7 @@ def test_single_and_batched_envs_agree_over_autoresets():
     steps, across autoresets (episodes of 30 steps)."""
     kw = {"motion": {"speed": (0.4, 1.0)}, "lidar": {"n_rays": 256}, "max_episode_steps": 30}
     n, seed = 3, 7
-    vec = make_vec(n, DYN, **kw)
-    singles = [gym.make(DYN, **kw) for _ in range(n)]
-    obs_v, info_v = vec.reset(seed=seed)
-    firsts = [env.reset(seed=seed + i) for i, env in enumerate(singles)]
-    for i, (obs, info) in enumerate(firsts):
-        compare(obs_v, info_v, i, obs, info)
+    vec, singles, obs_v, info_v = reset_side_by_side(n, seed, DYN, **kw)
     rng = np.random.default_rng(seed)
     space = vec.single_action_space
     done, resets, moved = np.zeros(n, bool), 0, 0.0

@@ -34,14 +34,21 @@ def make_vec(n: int, env_id: str = ID, **kw) -> Go2NavVecEnv:
     )
 
 
-def run_contract(n: int, steps: int, seed: int, env_id: str = ID, **kw) -> dict[str, int]:
-    """Step ``n`` single envs and the batched env side by side; assert they agree."""
+def reset_side_by_side(n: int, seed: int, env_id: str = ID, **kw) -> tuple:
+    """``(vec, singles, obs_v, info_v)``: the batched env and ``n`` single envs reset by the
+    contract (env ``i`` with ``seed + i``), their first observations asserted equal."""
     vec = make_vec(n, env_id, **kw)
     singles = [gym.make(env_id, **kw) for _ in range(n)]
     obs_v, info_v = vec.reset(seed=seed)
     firsts = [env.reset(seed=seed + i) for i, env in enumerate(singles)]
     for i, (obs, info) in enumerate(firsts):
         compare(obs_v, info_v, i, obs, info)
+    return vec, singles, obs_v, info_v
+
+
+def run_contract(n: int, steps: int, seed: int, env_id: str = ID, **kw) -> dict[str, int]:
+    """Step ``n`` single envs and the batched env side by side; assert they agree."""
+    vec, singles, obs_v, info_v = reset_side_by_side(n, seed, env_id, **kw)
     rng = np.random.default_rng(seed)
     low, high = vec.single_action_space.low, vec.single_action_space.high
     done = np.zeros(n, dtype=bool)

@@ -322,6 +322,22 @@ def test_bench_motion_script_writes_rows(tmp_path, run_script):
     assert bad.returncode != 0 and "--motion" in bad.stderr
 
 
+def test_dynamic_contacts_script_counts_episodes_and_splits_contacts(tmp_path, run_script):
+    import json
+
+    out = tmp_path / "contacts.json"
+    res = run_script("dynamic_contacts.py", "--speeds", "0.5", "--episodes", "4",
+                     "--num-envs", "4", "--worlds", "4", "--json", out)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["bound"] for r in rows] == [MotionConfig(speed=(0.5, 0.5)).speed_bound, 0.0]
+    for r in rows:
+        assert r["episodes"] >= 4 and 0.0 <= r["success"] <= 1.0
+        assert r["contacts_moving"] + r["contacts_stopped"] >= r["contact_episodes"]
+    bad = run_script("dynamic_contacts.py", "--speeds", "0.5,-1")
+    assert bad.returncode != 0 and "--speeds" in bad.stderr
+
+
 @cuda_only
 def test_cuda_dynamic_stack_matches_cpu():
     """Moving obstacles on CUDA: the same obstacle trajectories, scans and filtered

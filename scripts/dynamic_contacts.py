@@ -1,0 +1,123 @@
+#!/usr/bin/env python
+"""Contacts among moving obstacles over many episodes: who moved into whom.
+
+Batched ``pcbf_gym/Go2NavDynamic-v0`` envs (``rng="device"``, autoresets) driven by a
+goal-seeking controller (full speed toward the goal, a yaw rate that turns toward it)
+through ``VesselSafetyFilterVec``, with and without the obstacle-speed bound, until
+``--episodes`` episodes have ended per row. Every mover of a row moves at ``--speeds``
+m/s (pedestrians up to ``social.max_speed_factor`` times that); the bound given to the
+filter is the worlds' :attr:`~pcbf_gym.worlds.motion.MotionConfig.speed_bound`.
+
+A contact step is split by the robot's planar speed at that step: ``moving`` (the
+robot moved into the obstacle, speed >= ``--stopped-speed``) or ``stopped`` (it stood
+and was hit). Columns: episodes ended, successes, episodes with a contact, contact
+steps split moving / stopped, the share of filtered steps the filter escaped in
+(``escape``: no command keeps the worst case safe), and env steps per second.
+
+Usage:
+    python scripts/dynamic_contacts.py [--speeds 0.25,0.5] [--episodes 1000]
+        [--num-envs 128] [--worlds 256] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Any
+
+import _single_thread  # noqa: F401  (thread limits, before numpy loads)
+import gymnasium as gym
+import torch
+
+import pcbf_gym  # noqa: F401  (registers the ids)
+from pcbf_gym.utils.bench import machine_info, print_table, write_json
+from pcbf_gym.worlds.motion import MotionConfig
+from pcbf_gym.wrappers import VesselSafetyFilterVec
+
+COLUMNS = ["speed", "bound", "episodes", "success", "contact_episodes", "contacts_moving",
+           "contacts_stopped", "escape_share", "steps_per_s"]  # fmt: skip
+MAX_STEPS = 200_000
+
+
+def goal_seeking(goal_b: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+    """``(N, 3)`` commands: full forward speed, turning toward the body-frame goal."""
+    heading = torch.atan2(goal_b[:, 1], goal_b[:, 0])
+    vx = torch.where(heading.abs() < 0.5, high[0], 0.2 * high[0])
+    wz = torch.clamp(2.0 * heading, -high[2], high[2])
+    return torch.stack((vx, torch.zeros_like(vx), wz), 1)
+
+
+def run_row(speed: float, robust: bool, args: argparse.Namespace) -> dict[str, Any]:
+    """One row: ``--episodes`` episodes at ``speed`` m/s, the filter bounded or not."""
+    motion = {"speed": (speed, speed)}
+    bound = MotionConfig(**motion).speed_bound if robust else 0.0
+    env = gym.make_vec("pcbf_gym/Go2NavDynamic-v0", num_envs=args.num_envs,
+                       vectorization_mode="vector_entry_point", device="cpu", rng="device",
+                       world={"id_range": (0, args.worlds)}, motion=motion)  # fmt: skip
+    extra = {"obstacle_speed": bound, "qp": {"fallback": "max_ascent"}} if robust else {}
+    env = VesselSafetyFilterVec(env, backend="warp", device="cpu", **extra)
+    obs, _ = env.reset(seed=args.seed)
+    high = torch.as_tensor(env.single_action_space.high, dtype=torch.float32)
+    tally = dict.fromkeys(("episodes", "success", "contact_episodes", "contacts_moving",
+                           "contacts_stopped", "escapes", "filtered"), 0)  # fmt: skip
+    touched = torch.zeros(args.num_envs, dtype=torch.bool)
+    steps, t0 = 0, time.perf_counter()
+    while tally["episodes"] < args.episodes and steps < MAX_STEPS:
+        obs, _, term, trunc, info = env.step(goal_seeking(obs["goal"], high))
+        steps += 1
+        hit = info["collision"]
+        speed_now = torch.hypot(info["velocity_b"][:, 0], info["velocity_b"][:, 1])
+        moving = speed_now >= args.stopped_speed
+        tally["contacts_moving"] += int((hit & moving).sum())
+        tally["contacts_stopped"] += int((hit & ~moving).sum())
+        touched |= hit
+        safety = info["safety"]
+        if "escape" in safety:
+            tally["escapes"] += int(safety["escape"].sum())
+        tally["filtered"] += args.num_envs
+        done = term | trunc
+        tally["episodes"] += int(done.sum())
+        tally["success"] += int((info["success"] & done).sum())
+        tally["contact_episodes"] += int((touched & done).sum())
+        touched &= ~done
+    elapsed = time.perf_counter() - t0
+    env.close()
+    return {"speed": speed, "bound": round(bound, 3), "episodes": tally["episodes"],
+            "success": round(tally["success"] / max(tally["episodes"], 1), 3),
+            "contact_episodes": tally["contact_episodes"],
+            "contacts_moving": tally["contacts_moving"],
+            "contacts_stopped": tally["contacts_stopped"],
+            "escape_share": round(tally["escapes"] / tally["filtered"], 4),
+            "steps_per_s": round(args.num_envs * steps / elapsed)}  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap.add_argument("--speeds", default="0.25,0.5", help="comma-separated mover speeds, m/s")
+    ap.add_argument("--episodes", type=int, default=1000, help="episodes per row (>= 1)")
+    ap.add_argument("--num-envs", type=int, default=128)
+    ap.add_argument("--worlds", type=int, default=256, help="paper worlds 0..N-1")
+    ap.add_argument("--stopped-speed", type=float, default=0.05, help="m/s")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", help="write the rows here ('-': stdout)")
+    args = ap.parse_args(argv)
+    speeds = [float(s) for s in args.speeds.split(",")]
+    if args.episodes < 1 or args.num_envs < 1 or args.worlds < 1:
+        ap.error("--episodes, --num-envs and --worlds must be >= 1")
+    if any(not 0.0 < s <= 3.0 for s in speeds):
+        ap.error(f"--speeds must lie in (0, 3] m/s, got {speeds}")
+    rows = []
+    for speed in speeds:
+        for robust in (True, False):
+            rows.append(run_row(speed, robust, args))
+            print(rows[-1], flush=True)
+    print_table(rows, COLUMNS, title="contacts among moving obstacles (goal-seeking drive)")
+    if args.json:
+        write_json(args.json, {"machine": machine_info(), "args": vars(args), "rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

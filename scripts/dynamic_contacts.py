@@ -38,6 +38,8 @@ from pcbf_gym.wrappers import VesselSafetyFilterVec
 COLUMNS = ["speed", "bound", "episodes", "success", "contact_episodes", "contacts_moving",
            "contacts_stopped", "escape_share", "steps_per_s"]  # fmt: skip
 MAX_STEPS = 200_000
+#: Steps between reads of the episode count (the loop's only host read).
+CHECK = 10
 
 
 def goal_seeking(goal_b: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
@@ -59,29 +61,26 @@ def run_row(speed: float, robust: bool, args: argparse.Namespace) -> dict[str, A
     env = VesselSafetyFilterVec(env, backend="warp", device="cpu", **extra)
     obs, _ = env.reset(seed=args.seed)
     high = torch.as_tensor(env.single_action_space.high, dtype=torch.float32)
-    tally = dict.fromkeys(("episodes", "success", "contact_episodes", "contacts_moving",
-                           "contacts_stopped", "escapes", "filtered"), 0)  # fmt: skip
+    keys = ("episodes", "success", "contact_episodes", "contacts_moving", "contacts_stopped",
+            "escapes")  # fmt: skip
+    tally = torch.zeros(len(keys), dtype=torch.int64)  # read on the host every CHECK steps
     touched = torch.zeros(args.num_envs, dtype=torch.bool)
     steps, t0 = 0, time.perf_counter()
-    while tally["episodes"] < args.episodes and steps < MAX_STEPS:
+    while steps < MAX_STEPS and (steps % CHECK or int(tally[0]) < args.episodes):
         obs, _, term, trunc, info = env.step(goal_seeking(obs["goal"], high))
         steps += 1
-        hit = info["collision"]
-        speed_now = torch.hypot(info["velocity_b"][:, 0], info["velocity_b"][:, 1])
-        moving = speed_now >= args.stopped_speed
-        tally["contacts_moving"] += int((hit & moving).sum())
-        tally["contacts_stopped"] += int((hit & ~moving).sum())
+        hit, done = info["collision"], term | trunc
+        v = info["velocity_b"]
+        moving = torch.hypot(v[:, 0], v[:, 1]) >= args.stopped_speed
         touched |= hit
-        safety = info["safety"]
-        if "escape" in safety:
-            tally["escapes"] += int(safety["escape"].sum())
-        tally["filtered"] += args.num_envs
-        done = term | trunc
-        tally["episodes"] += int(done.sum())
-        tally["success"] += int((info["success"] & done).sum())
-        tally["contact_episodes"] += int((touched & done).sum())
+        escape = info["safety"].get("escape", torch.zeros_like(hit))
+        counts = (done, info["success"] & done, touched & done, hit & moving, hit & ~moving,
+                  escape)  # fmt: skip
+        tally += torch.stack([c.sum() for c in counts])
         touched &= ~done
     elapsed = time.perf_counter() - t0
+    tally = dict(zip(keys, tally.tolist(), strict=True))
+    tally["filtered"] = args.num_envs * steps
     env.close()
     return {"speed": speed, "bound": round(bound, 3), "episodes": tally["episodes"],
             "success": round(tally["success"] / max(tally["episodes"], 1), 3),

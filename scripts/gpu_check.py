@@ -171,21 +171,31 @@ def section_dynamic(device: str, n: int, steps: int, worlds: int) -> list[dict[s
 
     Rows: ``filter`` on the static worlds, ``filter`` on their moving versions
     (``pcbf_gym/Go2NavDynamic-v0``'s motion) and ``filter_robust`` (told the worlds' top
-    speed) on them, both drives; ``vs_static`` is each row's share of the static row.
+    speed) on them, both drives, and the nominal drive again replayed as CUDA graphs;
+    ``vs_static`` is each row's share of the static row of its drive and mode.
     """
     world = B.world_source(worlds)
     rows = []
-    for drive in B.DRIVES:
-        for config, motion in (("filter", "static"), ("filter", "dynamic"),
-                               ("filter_robust", "dynamic")):  # fmt: skip
-            row = B.bench_vector(config, n, steps, device, "kinematic", world, drive,
-                                 motion=motion)  # fmt: skip
+    cells = (("filter", "static"), ("filter", "dynamic"), ("filter_robust", "dynamic"))
+    for drive, capture in [(d, False) for d in B.DRIVES] + [("nominal", True)]:
+        for config, motion in cells:
+            try:
+                row = B.bench_vector(config, n, steps, device, "kinematic", world, drive,
+                                     capture=capture, motion=motion)  # fmt: skip
+            except Exception as err:  # a failed capture is a result too
+                row = {"config": f"{config}_captured", "motion": motion, "drive": drive,
+                       "num_envs": n, "error": f"{type(err).__name__}: {err}"}  # fmt: skip
             rows.append(row)
-            print(f"  {drive:10s} {config:14s} {motion:8s}: {row['steps_per_s']:,.0f} steps/s, "
-                  f"{row['contacts']} contacts", flush=True)  # fmt: skip
-    static = {r["drive"]: r["steps_per_s"] for r in rows if r["motion"] == "static"}
+            print(f"  {drive:10s} {row['config']:24s} {motion:8s}: "
+                  f"{row.get('steps_per_s', row.get('error'))} steps/s, "
+                  f"{row.get('contacts')} contacts", flush=True)  # fmt: skip
+    # each row against the static row of its drive and mode (eager or captured)
+    static = {(r["drive"], r["config"].endswith("_captured")): r.get("steps_per_s")
+              for r in rows if r["motion"] == "static"}  # fmt: skip
     for r in rows:
-        r["vs_static"] = round(r["steps_per_s"] / static[r["drive"]], 3)
+        base = static.get((r["drive"], r["config"].endswith("_captured")))
+        if base and "steps_per_s" in r:
+            r["vs_static"] = round(r["steps_per_s"] / base, 3)
     print_table(rows, [*B.COLUMNS, "vs_static"], title=f"moving obstacles on {device}")
     return rows
 

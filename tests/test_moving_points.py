@@ -315,7 +315,7 @@ def test_device_path_with_a_bound_makes_no_host_round_trip():
                        observation={"mode": "cloud"}, max_episode_steps=20)  # fmt: skip
     env = VesselSafetyFilterVec(env, backend="warp", cloud_source="obs", cloud_key="points",
                                 obstacle_speed=0.3)  # fmt: skip
-    assert env.range_margin == pytest.approx(0.3 * 0.1)
+    assert env.range_margin == 0.0 and env.hold.obstacle_speed == pytest.approx(0.3)
     env.reset(seed=0)
     assert env.on_device
     env.step(torch.zeros((4, 3)))  # builds the buffers and their cached views

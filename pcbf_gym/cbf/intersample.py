@@ -49,12 +49,24 @@ the smaller of its two neighbouring sub-time values (``dt_s = dt / n``, ``M`` a 
 margin covers it (for the default Vessel, 10 sub-times of a 0.1 s hold and a policy
 driving at the nearest point at full speed while spinning at 2 rad/s, a check at twice
 the sub-times found no dip below -1e-3). Not covered: command noise and
-lag mismatch (the margin absorbs them, it does not prove them away), points that the
-next scan sees but this one did not, and moving obstacles.
+lag mismatch (the margin absorbs them, it does not prove them away), and points that
+the next scan sees but this one did not.
+
+**Moving points.** With a Vessel whose ``obstacle_speed`` ``v`` is above 0, every point
+may have moved by up to ``r_k = v (scan_latency + t_k)`` by sub-time ``t_k`` (the scan
+is ``scan_latency`` old when the hold starts), in any direction. The check then
+evaluates each point at its worst: the growth value is convex in the point, so
+``alpha_j - r_k |g_j|`` (:func:`~pcbf_gym.cbf.vessel_math.growth_lower`) bounds it from
+below over that ball, and the softmin of these lower values replaces ``h(t_k)`` in the
+pass test, the projection's rows and the searches. The guarantee above then holds for
+any motion of the points within the bound, the whole cloud at once: a robot squeezed
+between points closing from two sides gets a command that keeps both away (or
+``fallback`` where none does), not one that flees each in turn.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -72,6 +84,7 @@ from pcbf_gym.utils.checks import nonnegative, positive, require
 from pcbf_gym.utils.frames import to_body_poses
 
 __all__ = [
+    "ESCAPE_HEADINGS",
     "ESCAPE_STEPS",
     "HOLD_STATUSES",
     "PUSH_MAX",
@@ -86,6 +99,10 @@ HOLD_STATUSES = ("pass", "tightened", "fallback")
 PUSH_MAX = 1.0
 #: Step lengths along ``Lg h`` from the stop command tried when that fails (m/s, rad/s).
 ESCAPE_STEPS = (0.25, 0.5, 1.0, 2.0)
+#: Planar headings (rad, body frame) of the escapes ``stop + PUSH_MAX (cos, sin, 0)``
+#: also tried among moving points, where standing still need not be safe and ``Lg h``
+#: of the nearest point can lead into another (between two closing points).
+ESCAPE_HEADINGS = tuple(i * math.pi / 4 for i in range(8))
 
 
 @dataclass(frozen=True)
@@ -165,6 +182,8 @@ class HoldCheck:
         projection_slack: How far above the bound the linearised rows aim (>= 0).
         weights: ``(3,)`` positive diagonal of the projection's metric (the CBF-QP's
             ``W``), or None (ones).
+        scan_latency: s, how old the cloud is when the hold starts (>= 0); read where
+            the Vessel's ``obstacle_speed`` is above 0 (moving points, module docstring).
 
     Raises:
         ValueError: On an invalid parameter.
@@ -183,6 +202,7 @@ class HoldCheck:
         projection_steps: int = 4,
         projection_slack: float = 1e-3,
         weights: Any | None = None,
+        scan_latency: float = 0.0,
     ) -> None:
         self.barrier = barrier
         self.dt = positive("dt", dt)
@@ -203,9 +223,18 @@ class HoldCheck:
         self.weights = w
         self._lag_gain = lag_gains(self.dt, self.tau)[1]
         self._stop_gain = -self._lag_gain / (1.0 - self._lag_gain) if self.tau > 0.0 else 0.0
-        self._numpy_vessel = isinstance(barrier, Vessel) and barrier.runtime is None
+        self.scan_latency = nonnegative("scan_latency", scan_latency)
+        self.obstacle_speed = barrier.config.obstacle_speed if isinstance(barrier, Vessel) else 0.0
+        #: ``(n,)`` m, how far a point may have moved by each sub-time (moving points).
+        self._point_reach = self.obstacle_speed * (
+            self.scan_latency + self.dt * np.arange(1, self.n + 1) / self.n)  # fmt: skip
+        # moving points need each point's own bound, which the Vessel's batch lacks
+        runtime = isinstance(barrier, Vessel) and barrier.runtime is not None
+        self._numpy_vessel = isinstance(barrier, Vessel) and (
+            not runtime or self.obstacle_speed > 0.0)  # fmt: skip
         if isinstance(barrier, Vessel):
             c = barrier.config
+            self._min_axis3 = min(c.semi_axes)
             self._ia = 1.0 / np.square(np.asarray(c.semi_axes))
             self._center = np.asarray(c.center_b)
             self._min_axis, self._reach = min(c.semi_axes[:2]), float(np.hypot(*c.semi_axes[:2]))
@@ -220,7 +249,8 @@ class HoldCheck:
     def __repr__(self) -> str:
         return (
             f"HoldCheck(dt={self.dt}, substeps={self.n}, tau={self.tau}, margin={self.margin}, "
-            f"bisection_steps={self.steps}, projection_steps={self.projection_steps})"
+            f"bisection_steps={self.steps}, projection_steps={self.projection_steps}, "
+            f"scan_latency={self.scan_latency})"
         )
 
     # ------------------------------------------------------------------ evaluation
@@ -279,7 +309,11 @@ class HoldCheck:
     ) -> NDArray[np.float64]:
         """``(B, n)`` Vessel ``h`` over the sub-times (``counts``: the full clouds' sizes)."""
         c = self.barrier.config
-        alpha = vessel_math.growth(to_body_poses(p, poses), self._ia, c.order, self._center)
+        moved = to_body_poses(p, poses)
+        alpha = vessel_math.growth(moved, self._ia, c.order, self._center)
+        if self.obstacle_speed > 0.0:  # each point at its worst within its reach
+            reach = self._point_reach[: poses.shape[1], None]
+            alpha = vessel_math.growth_lower(moved - self._center, alpha, self._ia, c.order, reach)
         alpha = np.where(m[:, None, :], alpha, np.inf)
         a_min = alpha.min(axis=2)
         empty = ~np.isfinite(a_min)
@@ -336,13 +370,21 @@ class HoldCheck:
         s_min = alpha_min ** (1.0 / d2)
         k = 1.0 - turn * self._reach / self._min_axis
         s_low = np.maximum(k * s_min - (travel + turn * self._center_xy) / self._min_axis, 0.0)
-        lower = np.where(k > 0.0, s_low**d2, 0.0) - c.beta
+        # Moving points: |g| <= 2d s^(2d-1) / a3 (a3 the least semi-axis), so a point of
+        # norm s is worth at least f(s) = s^(2d) - w s^(2d-1), w = 2d r_max / a3; f is
+        # least at s* = (2d-1) w / 2d and rises beyond it.
+        w = d2 * float(self._point_reach[-1]) / self._min_axis3 if self.obstacle_speed else 0.0
+        s_eff = np.where(k > 0.0, np.maximum(s_low, (d2 - 1) * w / d2), (d2 - 1) * w / d2)
+        lower = s_eff**d2 - w * s_eff ** (d2 - 1) if w else np.where(k > 0.0, s_low**d2, 0.0)
+        lower = lower - c.beta
         if c.softmin == "sum":  # that softmin lies up to delta ln N below the minimum
             lower -= c.delta * np.log(np.maximum(m.sum(axis=1), 1))
         rows = np.arange(len(p))
         r0 = np.hypot(p[rows, j0, 0], p[rows, j0, 1])
         high = (s_min + (travel + turn * r0) / self._min_axis) ** d2
-        r_keep = (high + self._cutoff) ** (1.0 / d2) * self._reach + self._center_xy + travel
+        # a moving point of norm s >= w is worth at least (s - w)^(2d): w more norm
+        s_keep = (high + self._cutoff) ** (1.0 / d2) + w
+        r_keep = s_keep * self._reach + self._center_xy + travel
         return lower, r_keep
 
     def _evaluator(
@@ -531,16 +573,23 @@ class HoldCheck:
     def _retreat(self, f: _Failing) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
         """The largest ``base + s (u - base)`` that passes, ``base`` the stop command.
 
-        With a lag the stop command may fail too (the robot still turns or slides);
-        then the best of the escapes ``stop + s Lg h / |Lg h|`` (``s`` in
-        :data:`ESCAPE_STEPS`, boxed) serves as ``base``. When nothing passes, whichever of
-        ``u`` and ``base`` dips least is returned (not passed).
+        With a lag the stop command may fail too (the robot still turns or slides), and
+        among moving points standing still may not be safe; then the best of the escapes
+        ``stop + s Lg h / |Lg h|`` (``s`` in :data:`ESCAPE_STEPS`, boxed) and, among
+        moving points, ``stop + PUSH_MAX (cos a, sin a, 0)`` (``a`` in
+        :data:`ESCAPE_HEADINGS`, boxed) serves as ``base``. When nothing passes,
+        whichever of ``u`` and ``base`` dips least is returned (not passed).
         """
         base, evals = self.stop_command(f.v0), 0
+        escapes = []
         if f.grad is not None:
-            steps = np.asarray(ESCAPE_STEPS)
-            cand = np.concatenate((base[:, None], self._boxed(
-                base[:, None] + steps[:, None] * _unit(f.grad)[:, None])), axis=1)  # fmt: skip
+            escapes += [s * _unit(f.grad) for s in ESCAPE_STEPS]
+        if self.obstacle_speed > 0.0:
+            escapes += [np.broadcast_to(PUSH_MAX * np.array([math.cos(a), math.sin(a), 0.0]),
+                                        base.shape) for a in ESCAPE_HEADINGS]  # fmt: skip
+        if escapes:
+            steps = np.stack(escapes, axis=1)
+            cand = np.concatenate((base[:, None], self._boxed(base[:, None] + steps)), axis=1)
             e = cand.shape[1]
             hold_min = self._evaluator(f.p, f.m, [*cand.transpose(1, 0, 2), f.v0], f.crit)
             rows = np.repeat(np.arange(len(f.u)), e)

@@ -49,13 +49,15 @@ import warp as wp
 
 import pcbf_gym.cbf.vessel_kernels as K
 from pcbf_gym.cbf.hold_qp import DEPENDENT_TOL, FD_STEP, FEASIBLE_TOL, MAX_ROWS
-from pcbf_gym.cbf.intersample import ESCAPE_STEPS, HOLD_STATUSES, PUSH_MAX
+from pcbf_gym.cbf.intersample import ESCAPE_HEADINGS, ESCAPE_STEPS, HOLD_STATUSES, PUSH_MAX
 from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_pose, hold_step
 
 __all__ = ["HoldParams", "SecureInputs", "SecureOutputs", "hold_h_kernel", "secure_kernel"]
 
 _ESCAPES = wp.constant(wp.types.vector(len(ESCAPE_STEPS), float)(*ESCAPE_STEPS))
 _N_ESCAPES = wp.constant(len(ESCAPE_STEPS))
+_HEADINGS = wp.constant(wp.types.vector(len(ESCAPE_HEADINGS), float)(*ESCAPE_HEADINGS))
+_N_HEADINGS = wp.constant(len(ESCAPE_HEADINGS))
 _PUSH_MAX = wp.constant(PUSH_MAX)
 #: Illinois steps stay this far (as a fraction of the bracket) from its ends.
 _FRAC_EDGE = wp.constant(1.0e-3)
@@ -85,6 +87,7 @@ class HoldParams:
         projection_steps: Projection steps (``HoldCheck.projection_steps``).
         projection_slack: How far above the bound the rows aim.
         sqrt_w: Square roots of the projection's metric ``weights``.
+        latency: ``HoldCheck.scan_latency``, s (moving points: see :func:`point_reach`).
     """
 
     motion: HoldMotion
@@ -97,6 +100,7 @@ class HoldParams:
     projection_steps: int
     projection_slack: float
     sqrt_w: wp.vec3
+    latency: float
 
 
 @wp.struct
@@ -136,12 +140,22 @@ class SecureOutputs:
 
 
 @wp.func
-def cloud_h(cloud: K.Cloud, b: int, t: int, pose: wp.vec3, v: K.VesselParams) -> float:
+def point_reach(k: int, latency: float, motion: HoldMotion, v: K.VesselParams) -> float:
+    """How far a point may have moved by sub-time ``k`` (m; ``HoldCheck._point_reach``)."""
+    return v.obstacle_speed * (latency + float(k) * motion.sub_dt)
+
+
+@wp.func
+def cloud_h(
+    cloud: K.Cloud, b: int, t: int, pose: wp.vec3, reach: float, v: K.VesselParams
+) -> float:
     """The Vessel ``h`` of cloud ``b`` seen from planar pose ``pose``, in every thread.
 
     Each thread strides over the points with an online softmin of the value only, then
     one tile reduction; its ``[0]`` broadcasts the total to the block. ``+inf`` for an
     empty cloud, NaN where a valid point is not finite. Every thread must call it.
+    ``reach > 0`` (m): every point at its worst after moving that far
+    (``vessel_math.growth_lower``).
     """
     c = wp.cos(pose[2])
     s = wp.sin(pose[2])
@@ -157,7 +171,10 @@ def cloud_h(cloud: K.Cloud, b: int, t: int, pose: wp.vec3, v: K.VesselParams) ->
             dy = p[1] - pose[1]
             q = wp.vec3(c * dx + s * dy, c * dy - s * dx, p[2]) - v.center
             bad = wp.max(bad, wp.where(K.all_finite(q), 0.0, 1.0))
-            a = K.vessel_alpha(K.pull_in(q, v.inv_axes, v.far_radius), v.inv_axes_sq, v.order)
+            q = K.pull_in(q, v.inv_axes, v.far_radius)
+            a = K.vessel_alpha(q, v.inv_axes_sq, v.order)
+            if reach > 0.0:
+                a -= reach * wp.length(K.vessel_grad_alpha(q, v.inv_axes_sq, v.order))
             count += 1.0
             step = K.softmin_step(m, a, inv_delta)
             w_sum = w_sum * step[1] + step[2]
@@ -198,7 +215,7 @@ def hold_min_k(
     for k in range(1, hp.motion.n + 1):
         pose = hold_step(pose, u, v0, k, gain, hp.motion)
         gain = gain * hp.motion.decay
-        value = cloud_h(cloud, b, t, pose, v)
+        value = cloud_h(cloud, b, t, pose, point_reach(k, hp.latency, hp.motion, v), v)
         if value < out:
             k_min = k
         out = nan_min(out, value)
@@ -352,7 +369,8 @@ def project(
                 e = wp.vec3(0.0)
                 e[d] = _FD_STEP
                 pose = hold_pose(x + e, v0, k_x, hp.motion)
-                jac[d] = (cloud_h(cloud, b, t, pose, v) - h_x) / _FD_STEP
+                reach = point_reach(k_x, hp.latency, hp.motion, v)
+                jac[d] = (cloud_h(cloud, b, t, pose, reach, v) - h_x) / _FD_STEP
             # the row jac . u >= bound + slack - h_x + jac . x, in z = W^(1/2) u, unit
             az = wp.cw_div(jac, hp.sqrt_w)
             norm = wp.length(az)
@@ -507,6 +525,15 @@ def secure_kernel(
                     if not wp.isnan(h_base) and (wp.isnan(h_cand) or h_cand > h_base):
                         base = cand
                         h_base = h_cand
+            if v.obstacle_speed > 0.0:  # moving points: the planar escapes too
+                for i in range(_N_HEADINGS):
+                    a = _HEADINGS[i]
+                    cand = boxed(stop + _PUSH_MAX * wp.vec3(wp.cos(a), wp.sin(a), 0.0), hp)
+                    h_cand = hold_min(cloud, b, t, cand, v0, hp, v)
+                    evals += 1
+                    if not wp.isnan(h_base) and (wp.isnan(h_cand) or h_cand > h_base):
+                        base = cand
+                        h_base = h_cand
             chosen, best, can, n = bisect(cloud, b, t, base, h_base, u, h_u, v0, bound, hp, v)
             evals += n
             if can == 0 and h_u > best:  # keep u where it dips less than the base
@@ -532,6 +559,7 @@ def hold_h_kernel(
     commands: wp.array(dtype=wp.vec3),
     velocities: wp.array(dtype=wp.vec3),
     motion: HoldMotion,
+    latency: float,
     v: K.VesselParams,
     h: wp.array2d(dtype=float),
 ):
@@ -543,6 +571,6 @@ def hold_h_kernel(
     b = r // motion.n
     k = r - b * motion.n
     pose = hold_pose(commands[b], velocities[b], k + 1, motion)
-    value = cloud_h(cloud, b, t, pose, v)
+    value = cloud_h(cloud, b, t, pose, point_reach(k + 1, latency, motion, v), v)
     if t == wp.block_dim() - 1:  # the last thread: see secure_kernel
         h[b, k] = value

@@ -233,7 +233,7 @@ class DeviceHoldCheck:
         with wp.ScopedStream(launch_stream(points_b)):  # torch's, where the clouds are
             buf.commands.assign(u)
             buf.velocities.assign(v0)
-            poses = (buf.commands, buf.velocities, self._params.motion)
+            poses = (buf.commands, buf.velocities, self._params.motion, self._params.latency)
             wp.launch_tiled(
                 HK.hold_h_kernel,
                 dim=[b * self.hold.n],
@@ -382,6 +382,7 @@ def _hold_params(hold: HoldCheck) -> HK.HoldParams:
     p.boxed = int(hold.lower is not None)  # as HoldCheck._boxed: np.clip(u, lower, upper)
     p.projection_steps, p.projection_slack = hold.projection_steps, hold.projection_slack
     p.sqrt_w = wp.vec3(*np.sqrt(hold.weights).tolist())
+    p.latency = hold.scan_latency
     if hold.lower is not None:
         upper = np.full(3, np.inf) if hold.upper is None else hold.upper
         p.lower, p.upper = wp.vec3(*hold.lower.tolist()), wp.vec3(*upper.tolist())

@@ -45,6 +45,7 @@ __all__ = [
     "features",
     "grad_alpha",
     "growth",
+    "growth_lower",
     "point_motion_cost",
     "pull_in",
     "shift_moment",
@@ -194,6 +195,35 @@ def grad_alpha(
         return (2.0 * inv_axes_sq) * q
     sq = q * q * inv_axes_sq
     return (2.0 * order) * sq ** (order - 1) * q * inv_axes_sq
+
+
+def growth_lower(
+    offsets_b: NDArray[np.float64],
+    alpha: NDArray[np.float64],
+    inv_axes_sq: NDArray[np.float64],
+    order: int,
+    reach: NDArray[np.float64] | float,
+) -> NDArray[np.float64]:
+    """A lower bound of each point's growth value after it moves by at most ``reach``.
+
+    ``alpha`` is convex in the point (a sum of even powers), so for any displacement
+    ``e`` with ``|e| <= r``: ``alpha(q + e) >= alpha(q) + g . e >= alpha(q) - r |g|``
+    (``g``: :func:`grad_alpha`). The hold check evaluates moving points with it; it is
+    the integral over a hold of the CBF row's :func:`point_motion_cost`.
+    ``vessel_kernels.vessel_alpha_lower`` is the Warp statement.
+
+    Args:
+        offsets_b: ``(..., 3)`` float64, m, body-frame offsets from the Vessel centre.
+        alpha: ``(...)`` float64, :func:`growth` of the same points.
+        inv_axes_sq: ``(3,)`` float64, 1/m^2.
+        order: Vessel order ``d >= 1``.
+        reach: m, ``>= 0``, how far each point may have moved (broadcast to ``alpha``).
+
+    Returns:
+        ``(...)`` float64, ``alpha - reach |g|``.
+    """
+    g = grad_alpha(offsets_b, inv_axes_sq, order)
+    return alpha - reach * np.sqrt(np.einsum("...k,...k->...", g, g))
 
 
 def point_motion_cost(

@@ -16,9 +16,10 @@ when sound; ``u_safe`` is then the command after the ``fault.policy``, see
 and ``filter_time`` (s). With the inter-sample check on (default) also ``h_hold_min``
 (min of ``h`` over the hold's sub-times) and ``hold_status`` (``"pass"``,
 ``"tightened"`` or ``"fallback"``; ``fallback`` is then True too). With
-``config.obstacle_speed > 0`` also ``escape`` (the robust row was infeasible within the
-bounds and the command is the box corner that raises ``h`` fastest; the core's
-``escapes`` counts them) and ``motion_cost`` (1/s, the worst-case loss of ``dh/dt``).
+``config.obstacle_speed > 0`` also ``escape`` (no command keeps the worst case safe:
+the robust row was infeasible within the bounds, the command then the box corner that
+raises ``h`` fastest, or no command passed the hold check, the command then its best
+escape; the core's ``escapes`` counts them) and ``motion_cost`` (1/s, the worst-case loss of ``dh/dt``).
 
 **Moving points** (``config.obstacle_speed``): see :class:`SafetyFilterConfig`.
 
@@ -131,10 +132,13 @@ class SafetyFilterConfig(Config):
         obstacle_speed: m/s, a bound on how fast any world point may move (0, the
             default: a static scene, the filter exactly as without it). The CBF row
             then subtracts the worst case of that motion (the Vessel's
-            ``motion_cost``; docs: "Moving points"), the rays are shortened by a further
-            ``obstacle_speed * (control_dt + scan_latency)`` (the distance a point
-            covers between the scan and the end of the hold), and an infeasible row
-            escapes (``info["safety"]["escape"]``). Needs the Vessel barrier and the
+            ``motion_cost``; docs: "Moving points"), the inter-sample check evaluates
+            every point at its worst after moving ``obstacle_speed (scan_latency + t)``
+            (where no check runs, the rays are shortened by a further
+            ``obstacle_speed * (control_dt + scan_latency)`` instead: the distance a
+            point covers between the scan and the end of the hold), and where no
+            command keeps the worst case safe the filter escapes
+            (``info["safety"]["escape"]``). Needs the Vessel barrier and the
             ``"max_ascent"`` fallback. Sets the Vessel's ``obstacle_speed``
             (``vessel.obstacle_speed`` must stay 0).
         scan_latency: s, how old a scan is when the command computed from it starts
@@ -213,6 +217,8 @@ class SafetyFilterConfig(Config):
 
         ``obstacle_speed * (control_dt + scan_latency)`` (``control_dt`` from
         ``intersample.control_dt``, else the env's control period); 0 for a static scene.
+        The rays are shortened by it only where no inter-sample check runs
+        (:meth:`cloud_margin_for`); the check bounds each point's motion itself.
 
         Raises:
             ConfigError: With ``obstacle_speed > 0`` and no known control period.
@@ -226,9 +232,12 @@ class SafetyFilterConfig(Config):
                 "obstacle_speed > 0 needs it")  # fmt: skip
         return self.obstacle_speed * (float(dt) + self.scan_latency)
 
-    def cloud_margin_for(self, env: Any) -> float:
-        """m, the rays' whole shortening: the range margin plus the motion margin."""
-        return self.range_margin_for(env) + self.motion_margin_for(env)
+    def cloud_margin_for(self, env: Any, held: bool = False) -> float:
+        """m, the rays' whole shortening: the range margin, plus the motion margin unless
+        ``held`` (an inter-sample check runs and bounds the points' motion over the hold,
+        in every direction, where shortening a ray covers motion along it only)."""
+        motion = 0.0 if held else self.motion_margin_for(env)
+        return self.range_margin_for(env) + motion
 
 
 def hold_check_for(
@@ -238,6 +247,7 @@ def hold_check_for(
     lower: Any,
     upper: Any,
     weights: Any | None = None,
+    scan_latency: float = 0.0,
 ) -> HoldCheck | None:
     """The inter-sample check of ``config`` for ``env`` (None when disabled or not applied).
 
@@ -247,6 +257,7 @@ def hold_check_for(
     period, with ``control_dt`` unset, gets no check (filtered at the samples only) and a
     warning saying how to turn it on. ``weights``: the CBF-QP's ``W`` (its diagonal is
     the metric of the check's projection; a full matrix or None: ones).
+    ``scan_latency``: s, the clouds' age at the start of a hold (read among moving points).
     """
     if not config.enabled or (config.applies_to == "vessel" and not isinstance(barrier, Vessel)):
         return None
@@ -263,7 +274,7 @@ def hold_check_for(
     w = None if weights is None or np.ndim(weights) != 1 or len(weights) != 3 else weights
     return HoldCheck(barrier, float(dt), config.substeps, float(tau or 0.0), config.margin,
                      config.bisection_steps, lower, upper, config.projection_steps,
-                     config.projection_slack, w)  # fmt: skip
+                     config.projection_slack, w, scan_latency)  # fmt: skip
 
 
 class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
@@ -420,20 +431,18 @@ class SafetyFilterCore:
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
         self._point_velocity: np.ndarray | None = None
         self.escapes = 0
-        """Steps whose robust CBF row was infeasible, so the filter escaped (since built)."""
+        """Steps on which no command kept the worst case safe, so the filter escaped."""
         # the hold is predicted for planar (vx, vy, wz) commands
         ic = cfg.intersample
-        self.hold = (
-            None
-            if self._twist
-            else hold_check_for(env, ic, self.barrier, qp_cfg.lower, qp_cfg.upper, qp_cfg.weights)
-        )
+        self.hold = None if self._twist else hold_check_for(
+            env, ic, self.barrier, qp_cfg.lower, qp_cfg.upper, qp_cfg.weights, cfg.scan_latency)  # fmt: skip
         src = cloud_source if cloud_source is not None else cfg.cloud_source
         self._cloud_source = CloudSource(src, cfg.cloud_key, cfg.mask_key)
         self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key)
-        self.range_margin = cfg.cloud_margin_for(env)
+        self.range_margin = cfg.cloud_margin_for(env, held=self.hold is not None)
         """m, how far every point is moved toward the sensor (``config.range_margin``
-        plus, among moving points, ``config.motion_margin_for``)."""
+        plus, among moving points where no inter-sample check runs,
+        ``config.motion_margin_for``)."""
         self._ray_origin = cloud_origin_b(env)
         self._velocity: np.ndarray | None = None
         self._cloud: np.ndarray | None = None
@@ -499,8 +508,6 @@ class SafetyFilterCore:
         if self.hold is not None:
             h, grad = self.hold.lag_constraint(h, grad, self._velocity, self.qp.config.gamma)
         u, info = self.qp.solve(u_ref, h, grad)
-        escape = self._moving and info.status == "infeasible"
-        self.escapes += escape
         self.last = {
             "h": r.h,
             "h_min": getattr(r, "h_min", r.h),
@@ -512,10 +519,12 @@ class SafetyFilterCore:
             "status": info.status,
             "fallback": info.fallback,
         }
-        if self._moving:
-            self.last.update(escape=escape, motion_cost=r.motion_cost)
         if self.hold is not None:
             u = self._checked_hold(u, r)
+        if self._moving:  # no command keeps the worst case: the row or the hold
+            escape = info.status == "infeasible" or self.last.get("hold_status") == "fallback"
+            self.escapes += escape
+            self.last.update(escape=escape, motion_cost=r.motion_cost)
         # the watchdog has the last word: a stale or degraded scan overrides the filter
         u, fault = self._watchdog.guard(u)
         self.last.update(u_safe=u.astype(np.float32), fault=fault)

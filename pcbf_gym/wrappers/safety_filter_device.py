@@ -21,7 +21,7 @@ indices into :data:`~pcbf_gym.wrappers.scan_watchdog.FAULTS`; :func:`~pcbf_gym.w
 scan_watchdog.fault_names` names them) and, with the check, ``h_hold_min`` and
 ``hold_status`` (int8 codes into :data:`~pcbf_gym.cbf.intersample.HOLD_STATUSES`); among
 moving points (``obstacle_speed > 0``) also ``escape`` (bool: the robust row was
-infeasible, the command is the escape).
+infeasible or no command passed the hold check; the command is the escape).
 
 ``strict=True`` (the tests' setting) reads the actions on the host and raises a
 ``ValueError`` naming the envs whose actions are not finite or lie outside the action
@@ -161,8 +161,9 @@ class DeviceFilterStep:
             u_safe=applied,
             fault=fault,
         )
-        if self.batch.obstacle_speed > 0.0:
-            safety["escape"] = res.escape.bool()
+        if self.batch.obstacle_speed > 0.0:  # no command keeps the worst case safe
+            escape = res.escape.bool()
+            safety["escape"] = escape if self.hold is None else escape | (held.status == _FALLBACK)
         return applied, safety
 
     def _raise_on_bad(self, a: torch.Tensor) -> None:

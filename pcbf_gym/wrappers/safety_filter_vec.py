@@ -21,9 +21,10 @@ holds in one vectorised evaluation), ``h_hold_min`` and ``hold_status`` (str). W
 device (:mod:`pcbf_gym.wrappers.safety_filter_device`): ``info["safety"]`` then holds
 tensors there, ``fault`` and ``hold_status`` as int8 codes, and non-finite actions
 become the stop command, flagged in ``invalid_action`` (``strict=True`` raises instead).
-With ``obstacle_speed > 0`` both paths add ``escape`` (``(B,)`` bool: the robust row was
-infeasible and the env's command is the escape; see
-:class:`~pcbf_gym.cbf.BatchFilterResult`).
+With ``obstacle_speed > 0`` both paths add ``escape`` (``(B,)`` bool: no command keeps
+the worst case safe, the robust row being infeasible (see
+:class:`~pcbf_gym.cbf.BatchFilterResult`) or no command passing the hold check, and the
+env's command is the escape).
 """
 
 from __future__ import annotations
@@ -99,7 +100,8 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         lo, hi = tuple(map(float, lo)), tuple(map(float, hi))
         qp_box = (lo, hi) if bounded else (None, None)
         qp = replace(cfg.qp, lower=qp_box[0], upper=qp_box[1], method="auto")
-        self.hold = hold_check_for(env, cfg.intersample, vessel, *qp_box, cfg.qp.weights)
+        self.hold = hold_check_for(env, cfg.intersample, vessel, *qp_box, cfg.qp.weights,
+                                   cfg.scan_latency)  # fmt: skip
         lag = self.hold.lag_gain if self.hold is not None else 0.0
         self._batch = BatchSafetyFilter(vessel, CBFQP(qp), lag_gain=lag)
         self._moving = cfg.obstacle_speed > 0.0
@@ -114,9 +116,10 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         self._cloud: tuple[Any, Any] | None = None
         self._last: dict[str, Any] | None = None
         self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key, self.num_envs)
-        self.range_margin = cfg.cloud_margin_for(env)
+        self.range_margin = cfg.cloud_margin_for(env, held=self.hold is not None)
         """m, how far every point is moved toward the sensor (``config.range_margin``
-        plus, among moving points, ``config.motion_margin_for``)."""
+        plus, among moving points where no inter-sample check runs,
+        ``config.motion_margin_for``)."""
         self._ray_origin = cloud_origin_b(env)
         self._device_step: Any = None
         self._on_device = False
@@ -221,6 +224,7 @@ class VesselSafetyFilterVec(gym.vector.VectorActionWrapper, gym.utils.RecordCons
         if hold is not None:
             self._last.update(h_hold_min=hold.h_hold_min, hold_status=hold.status)
         if self._moving:
-            self._last["escape"] = np.array(host_array(res.escape), bool)
+            escape = np.array(host_array(res.escape), bool)
+            self._last["escape"] = escape if hold is None else escape | (hold.status == "fallback")
         return applied.astype(self.single_action_space.dtype)
 

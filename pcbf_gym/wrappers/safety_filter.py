@@ -19,7 +19,8 @@ and ``filter_time`` (s). With the inter-sample check on (default) also ``h_hold_
 ``config.obstacle_speed > 0`` also ``escape`` (no command keeps the worst case safe:
 the robust row was infeasible within the bounds, the command then the box corner that
 raises ``h`` fastest, or no command passed the hold check, the command then its best
-escape; the core's ``escapes`` counts them) and ``motion_cost`` (1/s, the worst-case loss of ``dh/dt``).
+escape; the core's ``escapes`` counts them) and ``motion_cost`` (1/s, the worst-case
+loss of ``dh/dt``).
 
 **Moving points** (``config.obstacle_speed``): see :class:`SafetyFilterConfig`.
 
@@ -233,9 +234,12 @@ class SafetyFilterConfig(Config):
         return self.obstacle_speed * (float(dt) + self.scan_latency)
 
     def cloud_margin_for(self, env: Any, held: bool = False) -> float:
-        """m, the rays' whole shortening: the range margin, plus the motion margin unless
-        ``held`` (an inter-sample check runs and bounds the points' motion over the hold,
-        in every direction, where shortening a ray covers motion along it only)."""
+        """m, the rays' whole shortening: the range margin, plus the motion margin.
+
+        The motion margin is left out when ``held``: an inter-sample check runs and
+        bounds the points' motion over the hold in every direction, where shortening a
+        ray covers motion along it only.
+        """
         motion = 0.0 if held else self.motion_margin_for(env)
         return self.range_margin_for(env) + motion
 
@@ -434,8 +438,9 @@ class SafetyFilterCore:
         """Steps on which no command kept the worst case safe, so the filter escaped."""
         # the hold is predicted for planar (vx, vy, wz) commands
         ic = cfg.intersample
+        box = (qp_cfg.lower, qp_cfg.upper, qp_cfg.weights)
         self.hold = None if self._twist else hold_check_for(
-            env, ic, self.barrier, qp_cfg.lower, qp_cfg.upper, qp_cfg.weights, cfg.scan_latency)  # fmt: skip
+            env, ic, self.barrier, *box, cfg.scan_latency)  # fmt: skip
         src = cloud_source if cloud_source is not None else cfg.cloud_source
         self._cloud_source = CloudSource(src, cfg.cloud_key, cfg.mask_key)
         self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key)

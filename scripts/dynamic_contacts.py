@@ -8,15 +8,19 @@ through ``VesselSafetyFilterVec``, with and without the obstacle-speed bound, un
 m/s (pedestrians up to ``social.max_speed_factor`` times that); the bound given to the
 filter is the worlds' :attr:`~pcbf_gym.worlds.motion.MotionConfig.speed_bound`.
 
-A contact step is split by the robot's planar speed at that step: ``moving`` (the
-robot moved into the obstacle, speed >= ``--stopped-speed``) or ``stopped`` (it stood
-and was hit). Columns: episodes ended, successes, episodes with a contact, contact
-steps split moving / stopped, the share of filtered steps the filter escaped in
-(``escape``: no command keeps the worst case safe), and env steps per second.
+A world's episode is the same every time it is played (its start, goal and obstacle
+motion come from the world id, and the drive has no noise), so the default
+``--worlds`` exceeds ``--episodes``: ``distinct_worlds`` counts the worlds whose
+episodes ended. A contact step is split by the robot's planar speed at that step:
+``moving`` (speed >= ``--stopped-speed``: it moved, into the obstacle or while fleeing
+it) or ``stopped`` (it stood and was hit). Columns: episodes ended, distinct worlds
+among them, successes, episodes with a contact, contact steps split moving / stopped,
+the share of filtered steps the filter escaped in (``escape``: no command keeps the
+worst case safe), and env steps per second.
 
 Usage:
     python scripts/dynamic_contacts.py [--speeds 0.25,0.5] [--episodes 1000]
-        [--num-envs 128] [--worlds 256] [--json out.json]
+        [--num-envs 256] [--worlds 2048] [--json out.json]
 """
 
 from __future__ import annotations
@@ -35,8 +39,8 @@ from pcbf_gym.utils.bench import machine_info, print_table, write_json
 from pcbf_gym.worlds.motion import MotionConfig
 from pcbf_gym.wrappers import VesselSafetyFilterVec
 
-COLUMNS = ["speed", "bound", "episodes", "success", "contact_episodes", "contacts_moving",
-           "contacts_stopped", "escape_share", "steps_per_s"]  # fmt: skip
+COLUMNS = ["speed", "bound", "episodes", "distinct_worlds", "success", "contact_episodes",
+           "contacts_moving", "contacts_stopped", "escape_share", "steps_per_s"]  # fmt: skip
 MAX_STEPS = 200_000
 #: Steps between reads of the episode count (the loop's only host read).
 CHECK = 10
@@ -65,6 +69,7 @@ def run_row(speed: float, robust: bool, args: argparse.Namespace) -> dict[str, A
             "escapes")  # fmt: skip
     tally = torch.zeros(len(keys), dtype=torch.int64)  # read on the host every CHECK steps
     touched = torch.zeros(args.num_envs, dtype=torch.bool)
+    played = torch.zeros(args.worlds, dtype=torch.int64)  # ended episodes per world id
     steps, t0 = 0, time.perf_counter()
     while steps < MAX_STEPS and (steps % CHECK or int(tally[0]) < args.episodes):
         obs, _, term, trunc, info = env.step(goal_seeking(obs["goal"], high))
@@ -77,12 +82,14 @@ def run_row(speed: float, robust: bool, args: argparse.Namespace) -> dict[str, A
         counts = (done, info["success"] & done, touched & done, hit & moving, hit & ~moving,
                   escape)  # fmt: skip
         tally += torch.stack([c.sum() for c in counts])
+        played.index_add_(0, info["world_id"].long(), done.long())
         touched &= ~done
     elapsed = time.perf_counter() - t0
     tally = dict(zip(keys, tally.tolist(), strict=True))
     tally["filtered"] = args.num_envs * steps
     env.close()
     return {"speed": speed, "bound": round(bound, 3), "episodes": tally["episodes"],
+            "distinct_worlds": int((played > 0).sum()),
             "success": round(tally["success"] / max(tally["episodes"], 1), 3),
             "contact_episodes": tally["contact_episodes"],
             "contacts_moving": tally["contacts_moving"],
@@ -96,8 +103,8 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     ap.add_argument("--speeds", default="0.25,0.5", help="comma-separated mover speeds, m/s")
     ap.add_argument("--episodes", type=int, default=1000, help="episodes per row (>= 1)")
-    ap.add_argument("--num-envs", type=int, default=128)
-    ap.add_argument("--worlds", type=int, default=256, help="paper worlds 0..N-1")
+    ap.add_argument("--num-envs", type=int, default=256)
+    ap.add_argument("--worlds", type=int, default=2048, help="paper worlds 0..N-1")
     ap.add_argument("--stopped-speed", type=float, default=0.05, help="m/s")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", help="write the rows here ('-': stdout)")

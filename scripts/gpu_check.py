@@ -66,6 +66,7 @@ CUDA_TEST_FILES = (
     "test_vector_env_legged.py",
     "test_box_qp.py",
     "test_device_hold.py",
+    "test_moving_hold.py",
     "test_hold_qp.py",
     "test_dynamic.py",
     "test_vessel.py",

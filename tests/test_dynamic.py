@@ -333,6 +333,7 @@ def test_dynamic_contacts_script_counts_episodes_and_splits_contacts(tmp_path, r
     assert [r["bound"] for r in rows] == [MotionConfig(speed=(0.5, 0.5)).speed_bound, 0.0]
     for r in rows:
         assert r["episodes"] >= 4 and 0.0 <= r["success"] <= 1.0
+        assert 1 <= r["distinct_worlds"] <= min(4, r["episodes"])
         assert r["contacts_moving"] + r["contacts_stopped"] >= r["contact_episodes"]
     bad = run_script("dynamic_contacts.py", "--speeds", "0.5,-1")
     assert bad.returncode != 0 and "--speeds" in bad.stderr

@@ -18,6 +18,7 @@ from pcbf_gym.cbf import Vessel, VesselConfig
 from pcbf_gym.cbf.intersample import HOLD_STATUSES, HoldCheck
 from pcbf_gym.cbf.intersample_warp import DeviceHoldCheck
 from pcbf_gym.utils.frames import to_body_poses
+from pcbf_gym.utils.host_sync import forbid_host_sync
 
 BOX = ((-1.0, -1.0, -2.0), (1.0, 1.0, 2.0))
 SPEED, LATENCY = 0.5, 0.03
@@ -56,8 +57,8 @@ def _scene(rng: np.random.Generator, b: int = 24, n: int = 40):
     return pts.astype(np.float32), rng.random((b, n)) > 0.1, u
 
 
-def _check(speed: float = SPEED, backend: str = "numpy", **kw) -> HoldCheck:
-    vessel = Vessel.from_config(VesselConfig(obstacle_speed=speed), backend, "cpu")
+def _check(speed: float = SPEED, backend: str = "numpy", device: str = "cpu", **kw) -> HoldCheck:
+    vessel = Vessel.from_config(VesselConfig(obstacle_speed=speed), backend, device)
     return HoldCheck(vessel, 0.1, 10, 0.0, 0.05, 5, *BOX, scan_latency=LATENCY, **kw)
 
 
@@ -154,7 +155,8 @@ def test_a_squeezed_robot_flees_neither_wall_toward_the_other_on_both_paths():
     np.testing.assert_allclose(got.h_hold_min.numpy(), res.h_hold_min, atol=1e-4)
 
 
-def test_device_secure_matches_host_among_moving_points():
+def test_device_secure_matches_host_among_moving_points(device):
+    """On the CPU and on CUDA (Warp on torch's stream, no host read inside)."""
     rng = np.random.default_rng(4)
     pts, mask, u = _scene(rng, b=64)
     pts[:, :, :2] *= 1.2  # every outcome of the search happens
@@ -162,8 +164,13 @@ def test_device_secure_matches_host_among_moving_points():
     res = host.barrier.batch(pts, mask)
     h0, grad = np.asarray(res.h, np.float64), np.asarray(res.grad, np.float64)
     want = host.secure(pts, u, h0, None, mask, grad)
-    got = DeviceHoldCheck(host).secure(*(torch.as_tensor(a) for a in (pts, u, h0)),
-                                       None, torch.as_tensor(mask), torch.as_tensor(grad))
+    dev = "cpu" if device == "cpu" else "cuda"
+    args = [torch.as_tensor(a, device=dev) for a in (pts, u, h0, mask, grad)]
+    check = DeviceHoldCheck(_check(backend="warp", device=device))
+    check.secure(args[0], args[1], args[2], None, args[3], args[4])  # builds its buffers
+    with forbid_host_sync():
+        got = check.secure(args[0], args[1], args[2], None, args[3], args[4])
+    got = type(got)(*(x.cpu() for x in (got.u, got.h_hold_min, got.status, got.evaluations)))
     status = np.asarray(HOLD_STATUSES)[got.status.numpy()]
     assert {"pass", "tightened", "fallback"} <= set(want.status)
     assert (status == want.status).mean() > 0.9

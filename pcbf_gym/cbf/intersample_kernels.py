@@ -18,7 +18,8 @@ the algorithm is a chain of data-dependent choices (which segment, where the nex
 Illinois point lies), each a few flops on top of a pass over the cloud; one block keeps
 that state in registers, needs no per-env state buffers, and is one launch instead of
 two per evaluation (an env uses up to 20 evaluations with the defaults: ``2
-projection_steps + 3 + bisection_steps + len(ESCAPE_STEPS)`` where no projection passes,
+projection_steps + 3 + bisection_steps + len(ESCAPE_STEPS)`` where no projection passes
+(``+ len(ESCAPE_HEADINGS)`` among moving points),
 ``1 + 2 projection_steps + bisection_steps`` where one does). It relies on every thread of
 the block seeing each reduced value: ``tile_reduce`` leaves its result in thread 0's
 registers, and reading it with ``[0]`` (``tile_extract``) broadcasts it to all threads

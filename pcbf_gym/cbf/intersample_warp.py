@@ -73,7 +73,8 @@ class DeviceHoldResult:
             passed at step ``s`` (``+ bisection_steps`` where it was refined toward the
             command); where none did, ``2 s`` (the steps taken) plus
             ``1 + bisection_steps`` for a push, at most ``2 + bisection_steps +
-            len(ESCAPE_STEPS)`` more for a retreat.
+            len(ESCAPE_STEPS)`` more for a retreat (``+ len(ESCAPE_HEADINGS)`` among
+            moving points).
     """
 
     u: Any

@@ -1,14 +1,16 @@
-"""Warp kernels of the moving obstacles: one step of N worlds in two launches.
+"""Warp kernels of the moving obstacles: one step of N worlds in one or two launches.
 
-Each kernel restates, per slot, the float64 formulas of
-:func:`pcbf_gym.worlds.motion_math.advance` (the single env's numpy, the reference a
-test compares them with) in the same order: :func:`candidate_kernel` gives every slot
-its candidate position and velocity (steps 1-3: paths, the social force, ``p + v dt``),
-:func:`resolve_kernel` keeps or rejects each mover's candidate against every other
-slot's candidate and current centre and the walls, and moves the pedestrians' goals
-(steps 4-5). A step is two launches whatever the number of worlds and slots: the
-batched env runs them on its device (:class:`~pcbf_gym.vector.motion.MotionBatch`), the
-single env on the CPU for its one world (:class:`KernelMotion`).
+Two ``@wp.func`` restate, per slot, the float64 formulas of
+:func:`pcbf_gym.worlds.motion_math.advance` (the numpy reference a test compares them
+with) in the same order: :func:`candidate` gives a slot its candidate position and
+velocity (steps 1-3: paths, the social force, ``p + v dt``), :func:`resolve` keeps or
+rejects a mover's candidate against every other slot's candidate and current centre and
+the walls, and moves the pedestrians' goals (steps 4-5). The batched env runs them as
+two launches of a thread per slot (:func:`candidate_kernel`, then
+:func:`resolve_kernel`, on its device: :class:`~pcbf_gym.vector.motion.MotionBatch`);
+the single env, whose one world has a dozen slots, as one launch of a thread per world
+that visits its slots in turn (:func:`world_step_kernel`, on the CPU:
+:class:`KernelMotion`), which halves the launch overhead that dominates its step.
 
 Slots hold the packed plans of :class:`~pcbf_gym.vector.motion.MotionBatch`: ``floats``
 ``(N, K, FLOAT_WIDTH)`` float64 at the offsets of :data:`FLOAT_LAYOUT`, ``ints`` ``(N,
@@ -43,6 +45,7 @@ __all__ = [
     "motion_params",
     "pack_plans",
     "resolve_kernel",
+    "world_step_kernel",
 ]
 
 init_warp()  # quietly, before the first kernel builds
@@ -116,8 +119,10 @@ def _push(strength: wp.float64, gap: wp.float64, decay: wp.float64) -> wp.float6
     return strength * wp.exp(wp.min(-gap / decay, _EXP_CAP))
 
 
-@wp.kernel
-def candidate_kernel(
+@wp.func
+def candidate(
+    i: int,
+    k: int,
     floats: wp.array3d(dtype=wp.float64),
     ints: wp.array3d(dtype=wp.int64),
     arena: wp.array2d(dtype=wp.float64),
@@ -131,7 +136,6 @@ def candidate_kernel(
     v_try: wp.array3d(dtype=wp.float64),
 ):
     """Steps 1-3 for slot ``(i, k)``: its candidate centre and velocity (``cand``, ``v_try``)."""
-    i, k = wp.tid()
     model = ints[i, k, 0]
     r = floats[i, k, _R]
     speed = floats[i, k, _SPEED]
@@ -211,8 +215,10 @@ def _wall(arena: wp.array2d(dtype=wp.float64), i: int, w: int, x: wp.float64, y:
     return arena[i, 3] - y - r
 
 
-@wp.kernel
-def resolve_kernel(
+@wp.func
+def resolve(
+    i: int,
+    k: int,
     floats: wp.array3d(dtype=wp.float64),
     ints: wp.array3d(dtype=wp.int64),
     arena: wp.array2d(dtype=wp.float64),
@@ -228,7 +234,6 @@ def resolve_kernel(
     goal_out: wp.array2d(dtype=wp.int64),
 ):
     """Steps 4-5 for slot ``(i, k)``: the state at ``t`` (envs not ``stepping`` keep theirs)."""
-    i, k = wp.tid()
     model = ints[i, k, 0]
     px, py = wp.float64(pos[i, k, 0]), wp.float64(pos[i, k, 1])
     vx, vy = wp.float64(vel[i, k, 0]), wp.float64(vel[i, k, 1])
@@ -292,6 +297,74 @@ def resolve_kernel(
         vel_out[i, k, 0] = vx
         vel_out[i, k, 1] = vy
         goal_out[i, k] = goal[i, k]
+
+
+@wp.kernel
+def candidate_kernel(
+    floats: wp.array3d(dtype=wp.float64),
+    ints: wp.array3d(dtype=wp.int64),
+    arena: wp.array2d(dtype=wp.float64),
+    pos: wp.array3d(dtype=wp.float64),
+    vel: wp.array3d(dtype=wp.float64),
+    goal: wp.array2d(dtype=wp.int64),
+    t: wp.array(dtype=wp.float64),
+    robot: wp.array2d(dtype=wp.float64),
+    p: MotionParams,
+    cand: wp.array3d(dtype=wp.float64),
+    v_try: wp.array3d(dtype=wp.float64),
+):
+    """:func:`candidate` of slot ``(i, k)`` (the batched env: a thread per obstacle)."""
+    i, k = wp.tid()
+    candidate(i, k, floats, ints, arena, pos, vel, goal, t, robot, p, cand, v_try)
+
+
+@wp.kernel
+def resolve_kernel(
+    floats: wp.array3d(dtype=wp.float64),
+    ints: wp.array3d(dtype=wp.int64),
+    arena: wp.array2d(dtype=wp.float64),
+    pos: wp.array3d(dtype=wp.float64),
+    vel: wp.array3d(dtype=wp.float64),
+    goal: wp.array2d(dtype=wp.int64),
+    cand: wp.array3d(dtype=wp.float64),
+    v_try: wp.array3d(dtype=wp.float64),
+    stepping: wp.array(dtype=wp.bool),
+    p: MotionParams,
+    pos_out: wp.array3d(dtype=wp.float64),
+    vel_out: wp.array3d(dtype=wp.float64),
+    goal_out: wp.array2d(dtype=wp.int64),
+):
+    """:func:`resolve` of slot ``(i, k)``, after every slot's :func:`candidate`."""
+    i, k = wp.tid()
+    resolve(i, k, floats, ints, arena, pos, vel, goal, cand, v_try, stepping, p, pos_out,
+            vel_out, goal_out)  # fmt: skip
+
+
+@wp.kernel
+def world_step_kernel(
+    floats: wp.array3d(dtype=wp.float64),
+    ints: wp.array3d(dtype=wp.int64),
+    arena: wp.array2d(dtype=wp.float64),
+    pos: wp.array3d(dtype=wp.float64),
+    vel: wp.array3d(dtype=wp.float64),
+    goal: wp.array2d(dtype=wp.int64),
+    t: wp.array(dtype=wp.float64),
+    robot: wp.array2d(dtype=wp.float64),
+    p: MotionParams,
+    cand: wp.array3d(dtype=wp.float64),
+    v_try: wp.array3d(dtype=wp.float64),
+    stepping: wp.array(dtype=wp.bool),
+    pos_out: wp.array3d(dtype=wp.float64),
+    vel_out: wp.array3d(dtype=wp.float64),
+    goal_out: wp.array2d(dtype=wp.int64),
+):
+    """Both steps of world ``i``, its slots in turn: one launch (the single env's)."""
+    i = wp.tid()
+    for k in range(pos.shape[1]):
+        candidate(i, k, floats, ints, arena, pos, vel, goal, t, robot, p, cand, v_try)
+    for k in range(pos.shape[1]):
+        resolve(i, k, floats, ints, arena, pos, vel, goal, cand, v_try, stepping, p, pos_out,
+                vel_out, goal_out)  # fmt: skip
 
 
 #: What an empty slot holds (the rest 0): a loop and a cycle that never divide by 0.
@@ -364,7 +437,7 @@ class KernelMotion:
         self._a["stepping"] = wp.ones(1, dtype=wp.bool, device=dev)
         self._np = {name: arr.numpy() for name, arr in self._a.items()}  # CPU: views
         self._params = motion_params(social, parts_of(plan.model))
-        self._launches: tuple[float, tuple[wp.Launch, wp.Launch]] | None = None
+        self._launches: tuple[float, wp.Launch] | None = None
         self._n = len(plan.model)
         self.reset()
 
@@ -392,17 +465,11 @@ class KernelMotion:
         if self._launches is None or self._launches[0] != dt:
             self._params.dt = wp.float64(dt)
             common = [a["floats"], a["ints"], a["arena"], a["pos"], a["vel"], a["goal"]]
-            dims = (1, a["pos"].shape[1])
-            first = wp.launch(candidate_kernel, dim=dims,
-                              inputs=[*common, a["t"], a["robot"], self._params],
-                              outputs=[a["cand"], a["v_try"]], device="cpu",
-                              record_cmd=True)  # fmt: skip
-            second = wp.launch(resolve_kernel, dim=dims,
-                               inputs=[*common, a["cand"], a["v_try"], a["stepping"],
-                                       self._params],
-                               outputs=[a["pos_out"], a["vel_out"], a["goal_out"]],
+            launch = wp.launch(world_step_kernel, dim=1,
+                               inputs=[*common, a["t"], a["robot"], self._params],
+                               outputs=[a["cand"], a["v_try"], a["stepping"], a["pos_out"],
+                                        a["vel_out"], a["goal_out"]],
                                device="cpu", record_cmd=True)  # fmt: skip
-            self._launches = (dt, (first, second))
-        for cmd in self._launches[1]:
-            cmd.launch()
+            self._launches = (dt, launch)
+        self._launches[1].launch()
         v["pos"][:], v["vel"][:], v["goal"][:] = v["pos_out"], v["vel_out"], v["goal_out"]

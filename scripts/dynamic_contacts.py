@@ -11,12 +11,13 @@ filter is the worlds' :attr:`~pcbf_gym.worlds.motion.MotionConfig.speed_bound`.
 A world's episode is the same every time it is played (its start, goal and obstacle
 motion come from the world id, and the drive has no noise), so the default
 ``--worlds`` exceeds ``--episodes``: ``distinct_worlds`` counts the worlds whose
-episodes ended. A contact step is split by the robot's planar speed at that step:
-``moving`` (speed >= ``--stopped-speed``: it moved, into the obstacle or while fleeing
-it) or ``stopped`` (it stood and was hit). Columns: episodes ended, distinct worlds
-among them, successes, episodes with a contact, contact steps split moving / stopped,
-the share of filtered steps the filter escaped in (``escape``: no command keeps the
-worst case safe), and env steps per second.
+episodes ended. A contact step is split by the robot's own motion at that step:
+``moving`` (it moved into the obstacle: its planar velocity toward the obstacle point
+nearest its collision box, in the step's scan, is at least ``--stopped-speed``) or
+``stopped`` (it stood, or moved away, and was hit). Columns: episodes ended, distinct
+worlds among them, successes, episodes with a contact, contact steps split moving /
+stopped, the share of filtered steps the filter escaped in (``escape``: no command
+keeps the worst case safe), and env steps per second.
 
 Usage:
     python scripts/dynamic_contacts.py [--speeds 0.25,0.5] [--episodes 1000]
@@ -35,6 +36,7 @@ import gymnasium as gym
 import torch
 
 import pcbf_gym  # noqa: F401  (registers the ids)
+from pcbf_gym.robots.go2_model import collision_box_b
 from pcbf_gym.utils.bench import machine_info, print_table, write_json
 from pcbf_gym.worlds.motion import MotionConfig
 from pcbf_gym.wrappers import VesselSafetyFilterVec
@@ -54,6 +56,23 @@ def goal_seeking(goal_b: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
     return torch.stack((vx, torch.zeros_like(vx), wz), 1)
 
 
+def approach_speed(info: dict[str, Any], half: torch.Tensor, center: torch.Tensor) -> torch.Tensor:
+    """``(N,)`` m/s: the robot's planar velocity toward its nearest scanned obstacle point.
+
+    The point nearest the collision box (``half``, ``center``: its ``(2,)`` planar half
+    extents and centre, m, body frame) in the step's scan; the direction from the box's
+    nearest point to it (from the box centre for a point inside the box).
+    """
+    p = info["points_b"][..., :2] - center
+    gap = (p.abs() - half).clamp(min=0.0) * p.sign()  # from the box's nearest point
+    d = torch.linalg.vector_norm(gap, dim=-1).masked_fill(~info["points_b_mask"], torch.inf)
+    j = d.argmin(dim=1)
+    rows = torch.arange(len(j))
+    n = torch.where((d[rows, j] > 0.0)[:, None], gap[rows, j], p[rows, j])
+    n = n / torch.linalg.vector_norm(n, dim=1, keepdim=True).clamp(min=1e-9)
+    return (info["velocity_b"][:, :2] * n).sum(dim=1)
+
+
 def run_row(speed: float, robust: bool, args: argparse.Namespace) -> dict[str, Any]:
     """One row: ``--episodes`` episodes at ``speed`` m/s, the filter bounded or not."""
     motion = {"speed": (speed, speed)}
@@ -65,6 +84,7 @@ def run_row(speed: float, robust: bool, args: argparse.Namespace) -> dict[str, A
     env = VesselSafetyFilterVec(env, backend="warp", device="cpu", **extra)
     obs, _ = env.reset(seed=args.seed)
     high = torch.as_tensor(env.single_action_space.high, dtype=torch.float32)
+    half, center = (torch.as_tensor(x[:2], dtype=torch.float32) for x in collision_box_b())
     keys = ("episodes", "success", "contact_episodes", "contacts_moving", "contacts_stopped",
             "escapes")  # fmt: skip
     tally = torch.zeros(len(keys), dtype=torch.int64)  # read on the host every CHECK steps
@@ -75,8 +95,7 @@ def run_row(speed: float, robust: bool, args: argparse.Namespace) -> dict[str, A
         obs, _, term, trunc, info = env.step(goal_seeking(obs["goal"], high))
         steps += 1
         hit, done = info["collision"], term | trunc
-        v = info["velocity_b"]
-        moving = torch.hypot(v[:, 0], v[:, 1]) >= args.stopped_speed
+        moving = approach_speed(info, half, center) >= args.stopped_speed
         touched |= hit
         escape = info["safety"].get("escape", torch.zeros_like(hit))
         counts = (done, info["success"] & done, touched & done, hit & moving, hit & ~moving,

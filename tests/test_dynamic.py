@@ -365,3 +365,27 @@ def test_cuda_dynamic_stack_matches_cpu():
             np.testing.assert_allclose(ig[key].cpu().numpy(), ic[key].numpy(), atol=1e-4)
         np.testing.assert_allclose(ig["safety"]["u_safe"].cpu().numpy(),
                                    ic["safety"]["u_safe"].numpy(), atol=1e-3)  # fmt: skip
+
+
+def test_a_contact_counts_as_the_robots_only_when_it_moved_toward_the_obstacle():
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    scripts = Path(__file__).resolve().parents[1] / "scripts"
+    sys.path.insert(0, str(scripts))
+    spec = importlib.util.spec_from_file_location("dc", scripts / "dynamic_contacts.py")
+    dc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(dc)
+    half, center = torch.tensor([0.4, 0.2]), torch.tensor([0.05, 0.0])
+    # env 0: a point ahead; env 1: beside (left), the nearer of two; env 2: inside the box
+    pts = torch.tensor([[[0.8, 0.0, 0.3], [3.0, 3.0, 0.3]],
+                        [[0.0, 0.5, 0.3], [1.5, 0.0, 0.3]],
+                        [[0.3, 0.1, 0.3], [0.0, 0.0, 0.0]]])  # fmt: skip
+    mask = torch.tensor([[True, True], [True, True], [True, False]])
+    vel = torch.tensor([[1.0, 0.0, 0.0], [0.6, -0.8, 0.0], [0.5, 0.5, 1.0]])
+    info = {"points_b": pts, "points_b_mask": mask, "velocity_b": vel}
+    got = dc.approach_speed(info, half, center)
+    n2 = torch.tensor([0.25, 0.1]) / torch.tensor([0.25, 0.1]).norm()
+    want = torch.stack([torch.tensor(1.0), torch.tensor(-0.8), n2 @ vel[2, :2]])
+    torch.testing.assert_close(got, want)

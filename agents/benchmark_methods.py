@@ -23,7 +23,7 @@ from pcbf_gym.wrappers import MarinerSubgoal, VesselSafetyFilter
 
 __all__ = ["DYNAMIC_METHODS", "speed_bound"]
 
-DYNAMIC_METHODS = ("ours_robust", "nmpc_ellipse_kf", "vo_shield")
+DYNAMIC_METHODS = ("ours_robust", "ours_estimate", "nmpc_ellipse_kf", "vo_shield")
 """The methods of the moving-obstacle study (``scripts/benchmark_dynamic.py``); on static
 worlds ``ours_robust`` is ``ours``. ``scripts/benchmark.py`` leaves them out by default."""
 
@@ -74,6 +74,26 @@ def _robust(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:
     env = _env(env_kwargs)
     env = _mariner(env, obstacle_speed=min(bound, 0.9))
     return VesselSafetyFilter(env, config={"obstacle_speed": bound}), PerformanceController()
+
+
+#: m/s, the error bound ``ours_estimate`` claims for its point-velocity estimates.
+ESTIMATE_ERROR = 0.2
+
+
+def _estimate(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:
+    """``ours_robust`` with each point's velocity estimated from the previous scan.
+
+    The filter charges each point the smaller of the bound's worst case and its
+    estimate's (``obstacle_velocity="estimate"``, error bound :data:`ESTIMATE_ERROR`);
+    static worlds: ``ours``.
+    """
+    bound = speed_bound(env_kwargs)
+    if bound == 0.0:
+        return _ours()(env_kwargs)
+    env = _mariner(_env(env_kwargs), obstacle_speed=min(bound, 0.9))
+    cfg = {"obstacle_speed": bound, "obstacle_velocity": "estimate",
+           "velocity_error": ESTIMATE_ERROR}  # fmt: skip
+    return VesselSafetyFilter(env, config=cfg), PerformanceController()
 
 
 def _tracked_nmpc(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:
@@ -144,6 +164,7 @@ for _m in (
     Method("nmpc_ellipse", _ellipse(False), True, "baseline A: ellipse CBF in an NMPC"),
     Method("mariner_ellipse", _ellipse(True), True, "Mariner + baseline A's ellipse CBF"),
     Method("ours_robust", _robust, True, "complete, with the motion's obstacle-speed bound"),
+    Method("ours_estimate", _estimate, True, "ours_robust with per-point velocity estimates"),
     Method("nmpc_ellipse_kf", _tracked_nmpc, True, "baseline A with Kalman-tracked ellipses"),
     Method("vo_shield", _vo, True, "Mariner + velocity-obstacle shield on tracked ellipses"),
 ):

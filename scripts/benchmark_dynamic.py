@@ -34,8 +34,9 @@ from pcbf_gym.utils.optional import require_extra
 from pcbf_gym.worlds.motion import MotionConfig
 
 PLUGINS = ("agents.benchmark_methods",)
-METHODS = ("ours_robust", "ours", "nmpc_ellipse_kf", "vo_shield")
-"""Ours with the speed bound, ours without it, baseline A tracked, the VO shield."""
+METHODS = ("ours_robust", "ours_estimate", "ours", "nmpc_ellipse_kf", "vo_shield")
+"""Ours with the speed bound, with it and velocity estimates, without it, baseline A
+tracked, the VO shield."""
 DENSITIES = {"sparse": (0.3, 0), "dense": (0.7, 2)}
 """Density -> (share of the world's obstacles that move, pedestrians added)."""
 CROWD = 8

@@ -143,3 +143,20 @@ def test_the_robust_methods_bound_is_the_motions_top_speed():
     assert speed_bound({"motion": crowd}) == pytest.approx(0.5 * crowd.social.max_speed_factor)
     still = MotionConfig(moving_share=(0.0, 0.0), crowd=(0, 0))
     assert speed_bound({"motion": still}) == 0.0
+
+
+def test_the_estimate_method_filters_with_velocity_estimates_among_moving_obstacles():
+    from agents.benchmark_methods import ESTIMATE_ERROR
+    from pcbf_gym.benchmark.registry import get_method
+
+    motion = MotionConfig(moving_share=(1.0, 1.0), speed=(0.5, 0.5), crowd=(0, 0))
+    env, _ = get_method("ours_estimate").build(RunConfig(motion=motion).env_kwargs())
+    cfg = env.core.config
+    assert cfg.obstacle_velocity == "estimate" and cfg.obstacle_speed == 0.5
+    assert cfg.velocity_error == ESTIMATE_ERROR
+    env.close()
+    static, _ = get_method("ours_estimate").build(RunConfig().env_kwargs())
+    assert static.core.config.obstacle_speed == 0.0  # static worlds: ours
+    static.close()
+    rec = run_episode("ours_estimate", 2, RunConfig(max_steps=15, motion=motion))
+    assert rec.metrics.moving and rec.metrics.h_negative_share is not None

@@ -1,5 +1,8 @@
 """The hold check's searches for a passing command: the projection QP and the segment.
 
+Also the state they share: the failing commands with their clouds
+(:class:`FailingHolds`), and the checked clouds and unit rows they start from.
+
 :func:`project_hold` and :func:`rows_qp` (below) project a failing command onto its
 linearised sub-time rows; :func:`bisect_segment` searches a segment of commands (the
 push and the retreat of :class:`~pcbf_gym.cbf.intersample.HoldCheck`). The projection QP:
@@ -31,14 +34,18 @@ float32 for one env per call (the tests compare them).
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from itertools import combinations
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["DEPENDENT_TOL", "FD_STEP", "FEASIBLE_TOL", "MAX_ROWS", "bisect_segment",
-           "project_hold", "rows_qp", "unit_rows"]  # fmt: skip
+from pcbf_gym.utils.checks import require
+
+__all__ = ["DEPENDENT_TOL", "FD_STEP", "FEASIBLE_TOL", "MAX_ROWS", "FailingHolds",
+           "bisect_segment", "checked_cloud", "project_hold", "rows_qp", "unit",
+           "unit_rows"]  # fmt: skip
 
 #: Forward-difference step of the sub-time rows' gradients in the command (m/s, rad/s).
 FD_STEP = 1e-2
@@ -263,3 +270,47 @@ def bisect_segment(
         lo[up], best[up], f_lo[up], last[up] = mid[ok], h_mid[ok], (h_mid - bound[i])[ok], 1
         hi[down], f_hi[down], last[down] = mid[~ok], (h_mid - bound[i])[~ok], -1
     return start + lo[:, None] * (end - start), best, can, 1 + steps
+
+
+@dataclass(frozen=True)
+class FailingHolds:
+    """The envs whose command failed its hold: clouds, commands and their context.
+
+    Attributes:
+        p, m: ``(F, N, 3)`` clouds and ``(F, N)`` masks.
+        u, v0: ``(F, 3)`` the failing commands and the start velocities.
+        bound, h_u: ``(F,)`` least ``h`` allowed and the commands' ``min h``.
+        grad: ``(F, 3)`` ``Lg h`` at the sample, or None.
+        crit: :meth:`~pcbf_gym.cbf.intersample.HoldCheck._critical` of the clouds, or None.
+    """
+
+    p: NDArray[np.float64]
+    m: NDArray[np.bool_]
+    u: NDArray[np.float64]
+    v0: NDArray[np.float64]
+    bound: NDArray[np.float64]
+    h_u: NDArray[np.float64]
+    grad: NDArray[np.float64] | None
+    crit: tuple[NDArray[np.float64], NDArray[np.intp]] | None
+
+    def take(self, rows: NDArray[np.intp]) -> FailingHolds:
+        """The same for the envs ``rows``."""
+        grad = None if self.grad is None else self.grad[rows]
+        crit = None if self.crit is None else (self.crit[0][rows], self.crit[1][rows])
+        arrays = (self.p, self.m, self.u, self.v0, self.bound, self.h_u)
+        return FailingHolds(*(a[rows] for a in arrays), grad, crit)
+
+
+def unit(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rows of ``v`` scaled to unit length (zero rows stay zero)."""
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.divide(v, norm, out=np.zeros_like(v), where=norm > 0)
+
+
+def checked_cloud(points_b: Any, mask: Any | None) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Checked ``(B, N, 3)`` float64 points and ``(B, N)`` bool mask."""
+    p = np.asarray(points_b, dtype=np.float64)
+    m = np.ones(p.shape[:2], bool) if mask is None else np.asarray(mask, bool)
+    require(p.ndim == 3 and p.shape[2] == 3 and m.shape == p.shape[:2], "points_b/mask",
+            (p.shape, m.shape), "(B, N, 3) points and a (B, N) mask")  # fmt: skip
+    return p, m

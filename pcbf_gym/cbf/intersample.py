@@ -52,16 +52,11 @@ the sub-times found no dip below -1e-3). Not covered: command noise and
 lag mismatch (the margin absorbs them, it does not prove them away), and points that
 the next scan sees but this one did not.
 
-**Moving points.** With a Vessel whose ``obstacle_speed`` ``v`` is above 0, every point
-may have moved by up to ``r_k = v (scan_latency + t_k)`` by sub-time ``t_k`` (the scan
-is ``scan_latency`` old when the hold starts), in any direction. The check then
-evaluates each point at its worst: the growth value is convex in the point, so
-``alpha_j - r_k |g_j|`` (:func:`~pcbf_gym.cbf.vessel_math.growth_lower`) bounds it from
-below over that ball, and the softmin of these lower values replaces ``h(t_k)`` in the
-pass test, the projection's rows and the searches. The guarantee above then holds for
-any motion of the points within the bound, the whole cloud at once: a robot squeezed
-between points closing from two sides gets a command that keeps both away (or
-``fallback`` where none does), not one that flees each in turn.
+**Moving points.** With a Vessel whose ``obstacle_speed`` ``v`` is above 0, each point
+is evaluated at its worst after moving ``r_k = v (scan_latency + t_k)`` in any direction
+(:func:`~pcbf_gym.cbf.vessel_math.growth_lower`, a convex bound), in the pass test, the
+projection's rows and the searches; the guarantee above then holds for any motion of
+the points within the bound (the docs' "Moving points").
 """
 
 from __future__ import annotations
@@ -75,7 +70,14 @@ from numpy.typing import NDArray
 
 import pcbf_gym.cbf.vessel_math as vessel_math
 from pcbf_gym.cbf.barrier import Barrier
-from pcbf_gym.cbf.hold_qp import MAX_ROWS, bisect_segment, project_hold
+from pcbf_gym.cbf.hold_qp import (
+    MAX_ROWS,
+    FailingHolds,
+    bisect_segment,
+    checked_cloud,
+    project_hold,
+    unit,
+)
 from pcbf_gym.cbf.qp import lag_row
 from pcbf_gym.cbf.vessel import Vessel
 from pcbf_gym.config import Config, NonNegative, NonNegativeInt, Positive, PositiveInt
@@ -225,13 +227,13 @@ class HoldCheck:
         self._stop_gain = -self._lag_gain / (1.0 - self._lag_gain) if self.tau > 0.0 else 0.0
         self.scan_latency = nonnegative("scan_latency", scan_latency)
         self.obstacle_speed = barrier.config.obstacle_speed if isinstance(barrier, Vessel) else 0.0
+        self._moving = self.obstacle_speed > 0.0
         #: ``(n,)`` m, how far a point may have moved by each sub-time (moving points).
-        self._point_reach = self.obstacle_speed * (
-            self.scan_latency + self.dt * np.arange(1, self.n + 1) / self.n)  # fmt: skip
-        # moving points need each point's own bound, which the Vessel's batch lacks
-        runtime = isinstance(barrier, Vessel) and barrier.runtime is not None
-        self._numpy_vessel = isinstance(barrier, Vessel) and (
-            not runtime or self.obstacle_speed > 0.0)  # fmt: skip
+        self._point_reach = self.obstacle_speed * (self.scan_latency + self.dt * np.arange(
+            1, self.n + 1) / self.n)  # fmt: skip
+        # a Warp Vessel's batch serves static points; moving ones need each point's bound
+        warp = isinstance(barrier, Vessel) and barrier.runtime is not None and not self._moving
+        self._numpy_vessel = isinstance(barrier, Vessel) and not warp
         if isinstance(barrier, Vessel):
             c = barrier.config
             self._min_axis3 = min(c.semi_axes)
@@ -268,13 +270,11 @@ class HoldCheck:
         Returns:
             ``(B, n)`` float64 ``h(t_k)``, ``k = 1..n`` (``+inf`` for an empty cloud).
         """
-        p, m = _cloud(points_b, mask)
+        p, m = checked_cloud(points_b, mask)
         u = np.asarray(commands, dtype=np.float64)
         v0 = u if velocity_b is None else np.asarray(velocity_b, dtype=np.float64)
         require(u.shape == (p.shape[0], 3), "commands", u.shape, f"({p.shape[0]}, 3)")
-        if self._numpy_vessel:
-            return self._vessel_h(p, m, m.sum(axis=1), self.poses(u, v0))
-        return self._barrier_h(p, m, self.poses(u, v0))
+        return self._hold_all(p, m, u, v0)
 
     def poses(self, u: NDArray[np.float64], v0: NDArray[np.float64]) -> NDArray[np.float64]:
         """``(B, n, 3)`` poses at the sub-times of ``B`` holds of ``u`` from velocities ``v0``.
@@ -370,9 +370,7 @@ class HoldCheck:
         s_min = alpha_min ** (1.0 / d2)
         k = 1.0 - turn * self._reach / self._min_axis
         s_low = np.maximum(k * s_min - (travel + turn * self._center_xy) / self._min_axis, 0.0)
-        # Moving points: |g| <= 2d s^(2d-1) / a3 (a3 the least semi-axis), so a point of
-        # norm s is worth at least f(s) = s^(2d) - w s^(2d-1), w = 2d r_max / a3; f is
-        # least at s* = (2d-1) w / 2d and rises beyond it.
+        # moving: a point of norm s is worth >= s^2d - w s^(2d-1) (least at (2d-1) w / 2d)
         w = d2 * float(self._point_reach[-1]) / self._min_axis3 if self.obstacle_speed else 0.0
         s_eff = np.where(k > 0.0, np.maximum(s_low, (d2 - 1) * w / d2), (d2 - 1) * w / d2)
         lower = s_eff**d2 - w * s_eff ** (d2 - 1) if w else np.where(k > 0.0, s_low**d2, 0.0)
@@ -383,8 +381,7 @@ class HoldCheck:
         r0 = np.hypot(p[rows, j0, 0], p[rows, j0, 1])
         high = (s_min + (travel + turn * r0) / self._min_axis) ** d2
         # a moving point of norm s >= w is worth at least (s - w)^(2d): w more norm
-        s_keep = (high + self._cutoff) ** (1.0 / d2) + w
-        r_keep = s_keep * self._reach + self._center_xy + travel
+        r_keep = ((high + self._cutoff) ** (1.0 / d2) + w) * self._reach + self._center_xy + travel
         return lower, r_keep
 
     def _evaluator(
@@ -464,10 +461,9 @@ class HoldCheck:
     def bound(self, h0: Any) -> NDArray[np.float64]:
         """``(B,)`` least ``h`` allowed over a hold that starts at ``h0`` (``(B,)``).
 
-        ``min(h0, margin)``: ``margin`` from ``h0 >= margin``; from inside the margin
-        (after noise, or where a new scan sees more than the last one) no further
-        decrease. The margin is thus a buffer that the next scan's differences and the
-        plant's noise use up before ``h`` reaches 0.
+        ``min(h0, margin)``: from inside the margin (after noise, or where a new scan sees
+        more than the last one) no further decrease; the margin is the buffer that the
+        next scan's differences and the plant's noise use up before ``h`` reaches 0.
         """
         return np.minimum(np.asarray(h0, dtype=np.float64), self.margin)
 
@@ -504,7 +500,7 @@ class HoldCheck:
         Returns:
             A :class:`HoldResult`.
         """
-        p, m = _cloud(points_b, mask)
+        p, m = checked_cloud(points_b, mask)
         u = np.array(commands, dtype=np.float64)
         v0 = u.copy() if velocity_b is None else np.asarray(velocity_b, np.float64)
         bound = self.bound(h0)
@@ -517,7 +513,7 @@ class HoldCheck:
         if bad.size == 0:
             return HoldResult(u, h_min, status, 1)
         g = None if grad is None else np.asarray(grad, np.float64)
-        failing = _Failing(p, m, u, v0, bound, h_min, g, crit).take(bad)
+        failing = FailingHolds(p, m, u, v0, bound, h_min, g, crit).take(bad)
         chosen, best = failing.u.copy(), failing.h_u.copy()
         can, evals = np.zeros(bad.size, bool), 1
         stages = (self._project, self._push if g is not None else None, self._retreat)
@@ -532,7 +528,7 @@ class HoldCheck:
         status[bad] = np.where(can, "tightened", "fallback")
         return HoldResult(u, h_min, status, evals)
 
-    def _project(self, f: _Failing) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
+    def _project(self, f: FailingHolds) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
         """Stage 0 of the module docstring: project, then refine a pass toward ``u``."""
 
         def hold_all(u: NDArray, v0: NDArray) -> NDArray[np.float64]:
@@ -558,32 +554,31 @@ class HoldCheck:
             return self._vessel_h(p, m, m.sum(axis=1), self.poses(u, v0))
         return self._barrier_h(p, m, self.poses(u, v0))
 
-    def _push(self, f: _Failing) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
+    def _push(self, f: FailingHolds) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
         """The least push ``u + s Lg h / |Lg h|`` (``s <= PUSH_MAX``, boxed) that passes.
 
         The way the CBF-QP itself tightens: motion along the obstacle is kept, only the
         rate of approach changes.
         """
-        far = self._boxed(f.u + PUSH_MAX * _unit(f.grad))
+        far = self._boxed(f.u + PUSH_MAX * unit(f.grad))
         # Boxing is monotone per component, so boxed points of the segment u -> far lie
         # between its boxed ends: bisecting the boxed segment from far toward u is exact.
         hold_min = self._evaluator(f.p, f.m, [f.u, far, f.v0], f.crit)
         return bisect_segment(hold_min, far, f.u, f.h_u, f.v0, f.bound, self.steps)
 
-    def _retreat(self, f: _Failing) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
+    def _retreat(self, f: FailingHolds) -> tuple[NDArray, NDArray, NDArray[np.bool_], int]:
         """The largest ``base + s (u - base)`` that passes, ``base`` the stop command.
 
-        With a lag the stop command may fail too (the robot still turns or slides), and
-        among moving points standing still may not be safe; then the best of the escapes
-        ``stop + s Lg h / |Lg h|`` (``s`` in :data:`ESCAPE_STEPS`, boxed) and, among
-        moving points, ``stop + PUSH_MAX (cos a, sin a, 0)`` (``a`` in
-        :data:`ESCAPE_HEADINGS`, boxed) serves as ``base``. When nothing passes,
-        whichever of ``u`` and ``base`` dips least is returned (not passed).
+        Where the stop fails too (lag; moving points), the best of the escapes
+        ``stop + s Lg h / |Lg h|`` (``s`` in :data:`ESCAPE_STEPS`) and, among moving
+        points, ``stop + PUSH_MAX (cos a, sin a, 0)`` (``a`` in :data:`ESCAPE_HEADINGS`),
+        boxed, is ``base``. When nothing passes, whichever of ``u`` and ``base`` dips
+        least is returned (not passed).
         """
         base, evals = self.stop_command(f.v0), 0
         escapes = []
         if f.grad is not None:
-            escapes += [s * _unit(f.grad) for s in ESCAPE_STEPS]
+            escapes += [s * unit(f.grad) for s in ESCAPE_STEPS]
         if self.obstacle_speed > 0.0:
             escapes += [np.broadcast_to(PUSH_MAX * np.array([math.cos(a), math.sin(a), 0.0]),
                                         base.shape) for a in ESCAPE_HEADINGS]  # fmt: skip
@@ -603,47 +598,3 @@ class HoldCheck:
 
     def _boxed(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
         return u if self.lower is None else np.clip(u, self.lower, self.upper)
-
-
-@dataclass(frozen=True)
-class _Failing:
-    """The envs whose command failed its hold: clouds, commands and their context.
-
-    Attributes:
-        p, m: ``(F, N, 3)`` clouds and ``(F, N)`` masks.
-        u, v0: ``(F, 3)`` the failing commands and the start velocities.
-        bound, h_u: ``(F,)`` least ``h`` allowed and the commands' ``min h``.
-        grad: ``(F, 3)`` ``Lg h`` at the sample, or None.
-        crit: :meth:`HoldCheck._critical` of the clouds, or None.
-    """
-
-    p: NDArray[np.float64]
-    m: NDArray[np.bool_]
-    u: NDArray[np.float64]
-    v0: NDArray[np.float64]
-    bound: NDArray[np.float64]
-    h_u: NDArray[np.float64]
-    grad: NDArray[np.float64] | None
-    crit: tuple[NDArray[np.float64], NDArray[np.intp]] | None
-
-    def take(self, rows: NDArray[np.intp]) -> _Failing:
-        """The same for the envs ``rows``."""
-        grad = None if self.grad is None else self.grad[rows]
-        crit = None if self.crit is None else (self.crit[0][rows], self.crit[1][rows])
-        arrays = (self.p, self.m, self.u, self.v0, self.bound, self.h_u)
-        return _Failing(*(a[rows] for a in arrays), grad, crit)
-
-
-def _unit(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rows of ``v`` scaled to unit length (zero rows stay zero)."""
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.divide(v, norm, out=np.zeros_like(v), where=norm > 0)
-
-
-def _cloud(points_b: Any, mask: Any | None) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """Checked ``(B, N, 3)`` float64 points and ``(B, N)`` bool mask."""
-    p = np.asarray(points_b, dtype=np.float64)
-    m = np.ones(p.shape[:2], bool) if mask is None else np.asarray(mask, bool)
-    require(p.ndim == 3 and p.shape[2] == 3 and m.shape == p.shape[:2], "points_b/mask",
-            (p.shape, m.shape), "(B, N, 3) points and a (B, N) mask")  # fmt: skip
-    return p, m

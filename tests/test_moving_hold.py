@@ -199,3 +199,36 @@ def test_rays_are_shortened_for_motion_only_where_no_hold_check_runs():
     assert held.range_margin == 0.0 and held.hold.scan_latency == 0.05
     bare = filtered(intersample={"enabled": False})
     assert bare.hold is None and bare.range_margin == pytest.approx(0.3 * (0.1 + 0.05))
+
+
+def test_velocity_estimates_tighten_the_checked_value_and_still_bound_the_motion():
+    """Points whose estimates are right to within ``e``: the check's value rises above the
+    bound-only one (they move away) and stays below every motion the estimates allow."""
+    rng = np.random.default_rng(5)
+    pts, mask, u = _scene(rng, b=6, n=12)
+    away = pts.astype(np.float64) / np.linalg.norm(pts, axis=2, keepdims=True) * 0.3
+    err = 0.1
+    vessel = Vessel.from_config(VesselConfig(obstacle_speed=SPEED), "numpy")
+    check = HoldCheck(vessel, 0.1, 10, 0.0, 0.05, 5, *BOX, scan_latency=LATENCY,
+                      velocity_error=err)  # fmt: skip
+    bound_only = check.hold_h(pts, u, mask=mask)
+    est = check.hold_h(pts, u, mask=mask, point_velocity=away)
+    assert (est >= bound_only - 1e-12).all() and (est > bound_only + 1e-3).any()
+    truth = Vessel()
+    for i in range(len(pts)):
+        ok = mask[i]
+        p, v = pts[i][ok].astype(np.float64), away[i][ok]
+        for k, pose in enumerate(check.poses(u[i:i + 1], u[i:i + 1])[0]):
+            t = LATENCY + 0.01 * (k + 1)
+            for _ in range(10):
+                moved = p + t * (v + err * _sphere(rng, len(p)) * rng.uniform(0, 1, (len(p), 1)))
+                seen = to_body_poses(moved[None], pose[None, None])[0, 0]
+                assert truth(seen).h >= est[i, k] - 1e-9
+    res = check.secure(pts, u, np.full(6, 1.0), None, mask, point_velocity=away)
+    assert res.u.shape == (6, 3)
+    with pytest.raises(ValueError, match="point_velocity"):
+        check.hold_h(pts, u, mask=mask, point_velocity=away[:, :3])
+    with pytest.raises(ValueError, match="point_velocity"):
+        _check(0.0).hold_h(pts, u, mask=mask, point_velocity=away)
+    with pytest.raises(ValueError, match="velocity_error"):
+        HoldCheck(vessel, 0.1, velocity_error=-1.0)

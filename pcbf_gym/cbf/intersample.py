@@ -63,7 +63,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -78,9 +78,9 @@ from pcbf_gym.cbf.hold_qp import (
     project_hold,
     unit,
 )
+from pcbf_gym.cbf.intersample_config import IntersampleConfig
 from pcbf_gym.cbf.qp import lag_row
 from pcbf_gym.cbf.vessel import Vessel
-from pcbf_gym.config import Config, NonNegative, NonNegativeInt, Positive, PositiveInt
 from pcbf_gym.robots.kinematic import hold_poses, lag_gains
 from pcbf_gym.utils.checks import nonnegative, positive, require
 from pcbf_gym.utils.frames import to_body_poses
@@ -105,48 +105,6 @@ ESCAPE_STEPS = (0.25, 0.5, 1.0, 2.0)
 #: also tried among moving points, where standing still need not be safe and ``Lg h``
 #: of the nearest point can lead into another (between two closing points).
 ESCAPE_HEADINGS = tuple(i * math.pi / 4 for i in range(8))
-
-
-@dataclass(frozen=True)
-class IntersampleConfig(Config):
-    """The inter-sample check of the safety filters (module docstring).
-
-    Attributes:
-        enabled: Check (and tighten) every command over its hold.
-        substeps: Sub-times per hold, ``n >= 1`` (10: every 0.01 s of a 0.1 s hold).
-        lag_tau: The plant's first-order velocity lag, s; None: the env's declared
-            ``command_lag_tau`` (0 when it declares none).
-        control_dt: The hold length, s; None: the env's declared ``control_dt``.
-        margin: ``h`` kept over the hold (dimensionless, in units of the barrier). It
-            covers the gaps between sub-times and unmodelled command noise.
-        bisection_steps: Root-finding steps along a segment when tightening a command
-            (Illinois false position).
-        applies_to: ``"vessel"``: only a filter on the Vessel is checked (``margin`` is in
-            its units, and it is evaluated at all sub-times at once); ``"any"``: any
-            barrier plugged into the filter too (evaluated once per sub-time).
-        projection_steps: Steps of the projection tried first on a failing command
-            (each adds the worst sub-time's row, ``h(t_k)`` linearised in the command,
-            to a QP that projects the command onto all rows so far and the box);
-            0: none, the push and the retreat alone. At most ``hold_qp.MAX_ROWS``.
-        projection_slack: How far above the bound each linearised row aims (in units of
-            the barrier), so that a projection lands inside the true constraint rather
-            than on its linearisation.
-    """
-
-    enabled: bool = True
-    substeps: PositiveInt = 10
-    lag_tau: NonNegative | None = None
-    control_dt: Positive | None = None
-    margin: NonNegative = 0.05
-    bisection_steps: PositiveInt = 5
-    applies_to: Literal["vessel", "any"] = "vessel"
-    projection_steps: NonNegativeInt = 4
-    projection_slack: NonNegative = 1e-3
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        require(self.projection_steps <= MAX_ROWS, "IntersampleConfig.projection_steps",
-                self.projection_steps, f"an integer in [0, {MAX_ROWS}]")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -186,6 +144,8 @@ class HoldCheck:
             ``W``), or None (ones).
         scan_latency: s, how old the cloud is when the hold starts (>= 0); read where
             the Vessel's ``obstacle_speed`` is above 0 (moving points, module docstring).
+        velocity_error: m/s (>= 0), the error bound of point-velocity estimates passed
+            to :meth:`secure` and :meth:`hold_h` (``point_velocity``).
 
     Raises:
         ValueError: On an invalid parameter.
@@ -205,6 +165,7 @@ class HoldCheck:
         projection_slack: float = 1e-3,
         weights: Any | None = None,
         scan_latency: float = 0.0,
+        velocity_error: float = 0.0,
     ) -> None:
         self.barrier = barrier
         self.dt = positive("dt", dt)
@@ -228,9 +189,10 @@ class HoldCheck:
         self.scan_latency = nonnegative("scan_latency", scan_latency)
         self.obstacle_speed = barrier.config.obstacle_speed if isinstance(barrier, Vessel) else 0.0
         self._moving = self.obstacle_speed > 0.0
-        #: ``(n,)`` m, how far a point may have moved by each sub-time (moving points).
-        self._point_reach = self.obstacle_speed * (self.scan_latency + self.dt * np.arange(
-            1, self.n + 1) / self.n)  # fmt: skip
+        self.velocity_error = nonnegative("velocity_error", velocity_error)
+        #: ``(n,)`` s since the scan at each sub-time; how far a point may have moved, m.
+        self._point_time = self.scan_latency + self.dt * np.arange(1, self.n + 1) / self.n
+        self._point_reach = self.obstacle_speed * self._point_time
         # a Warp Vessel's batch serves static points; moving ones need each point's bound
         warp = isinstance(barrier, Vessel) and barrier.runtime is not None and not self._moving
         self._numpy_vessel = isinstance(barrier, Vessel) and not warp
@@ -257,7 +219,12 @@ class HoldCheck:
 
     # ------------------------------------------------------------------ evaluation
     def hold_h(
-        self, points_b: Any, commands: Any, velocity_b: Any | None = None, mask: Any | None = None
+        self,
+        points_b: Any,
+        commands: Any,
+        velocity_b: Any | None = None,
+        mask: Any | None = None,
+        point_velocity: Any | None = None,
     ) -> NDArray[np.float64]:
         """``h`` of the cloud moved by each command's hold, at every sub-time.
 
@@ -266,11 +233,14 @@ class HoldCheck:
             commands: ``(B, 3)`` held commands (vx m/s, vy m/s, wz rad/s).
             velocity_b: ``(B, 3)`` velocity at the start (lag), or None (= the command).
             mask: ``(B, N)`` validity of the points, or None (all valid).
+            point_velocity: ``(B, N, 3)`` m/s, estimates of the points' own velocities in
+                the start frame (:meth:`secure`), or None.
 
         Returns:
             ``(B, n)`` float64 ``h(t_k)``, ``k = 1..n`` (``+inf`` for an empty cloud).
         """
         p, m = checked_cloud(points_b, mask)
+        p = self._with_velocity(p, point_velocity)
         u = np.asarray(commands, dtype=np.float64)
         v0 = u if velocity_b is None else np.asarray(velocity_b, dtype=np.float64)
         require(u.shape == (p.shape[0], 3), "commands", u.shape, f"({p.shape[0]}, 3)")
@@ -309,11 +279,20 @@ class HoldCheck:
     ) -> NDArray[np.float64]:
         """``(B, n)`` Vessel ``h`` over the sub-times (``counts``: the full clouds' sizes)."""
         c = self.barrier.config
-        moved = to_body_poses(p, poses)
+        moved = to_body_poses(p[..., :3], poses)
         alpha = vessel_math.growth(moved, self._ia, c.order, self._center)
         if self.obstacle_speed > 0.0:  # each point at its worst within its reach
             reach = self._point_reach[: poses.shape[1], None]
             alpha = vessel_math.growth_lower(moved - self._center, alpha, self._ia, c.order, reach)
+        if p.shape[2] == 6:  # estimates: also within their error of the predicted point
+            b, k, n = poses.shape[0], poses.shape[1], p.shape[1]
+            t = self._point_time[:k, None, None]
+            ahead = (p[:, None, :, :3] + t * p[:, None, :, 3:]).reshape(b * k, n, 3)
+            seen = to_body_poses(ahead, poses.reshape(b * k, 1, 3)).reshape(b, k, n, 3)
+            a = vessel_math.growth(seen, self._ia, c.order, self._center)
+            err = self.velocity_error * t[..., 0]
+            a = vessel_math.growth_lower(seen - self._center, a, self._ia, c.order, err)
+            alpha = np.maximum(alpha, a)  # both bound the same worst case from below
         alpha = np.where(m[:, None, :], alpha, np.inf)
         a_min = alpha.min(axis=2)
         empty = ~np.isfinite(a_min)
@@ -322,6 +301,17 @@ class HoldCheck:
         n_pts = np.maximum(counts, 1)[:, None].astype(np.float64)
         h = a_min - c.beta + vessel_math.softmin_offset(s, n_pts, c.delta, c.softmin)
         return np.where(empty, np.inf, h)
+
+    def _with_velocity(self, p: NDArray[np.float64], velocity: Any | None) -> NDArray[np.float64]:
+        """``p`` with the points' velocity estimates as columns 3-5 (every gather keeps them)."""
+        if velocity is None:
+            return p
+        require(self.obstacle_speed > 0.0 and self._numpy_vessel, "point_velocity", "given",
+                "None unless the Vessel's obstacle_speed is above 0")  # fmt: skip
+        v = np.asarray(velocity, dtype=np.float64)
+        require(v.shape == p.shape and bool(np.isfinite(v).all()), "point_velocity", v.shape,
+                f"finite velocities of the points' shape {p.shape}")  # fmt: skip
+        return np.concatenate((p, v), axis=2)
 
     def _critical(
         self, p: NDArray[np.float64], m: NDArray[np.bool_], critical: Any | None
@@ -335,7 +325,7 @@ class HoldCheck:
             alpha = np.asarray(h_min, np.float64) + self.barrier.config.beta
             return alpha, np.maximum(np.asarray(index, np.intp), 0)
         c = self.barrier.config
-        alpha = np.where(m, vessel_math.growth(p, self._ia, c.order, self._center), np.inf)
+        alpha = np.where(m, vessel_math.growth(p[..., :3], self._ia, c.order, self._center), np.inf)
         j0 = alpha.argmin(axis=1)
         return np.take_along_axis(alpha, j0[:, None], axis=1)[:, 0], j0
 
@@ -480,6 +470,7 @@ class HoldCheck:
         mask: Any | None = None,
         grad: Any | None = None,
         critical: tuple[Any, Any] | None = None,
+        point_velocity: Any | None = None,
     ) -> HoldResult:
         """Check ``B`` commands over their holds and tighten the failing ones.
 
@@ -496,11 +487,16 @@ class HoldCheck:
             critical: ``(h_min (B,), index (B,))`` of the Vessel's result at the sample
                 (hard minimum and its point), or None (recomputed); saves a pass over
                 the clouds.
+            point_velocity: ``(B, N, 3)`` m/s, estimates of each point's own velocity in
+                the start frame (capped by the bound), trusted to ``velocity_error``, or
+                None. Each point is then also bounded within that error of where its
+                estimate puts it (moving points only; the numpy evaluation).
 
         Returns:
             A :class:`HoldResult`.
         """
         p, m = checked_cloud(points_b, mask)
+        p = self._with_velocity(p, point_velocity)
         u = np.array(commands, dtype=np.float64)
         v0 = u.copy() if velocity_b is None else np.asarray(velocity_b, np.float64)
         bound = self.bound(h0)

@@ -252,6 +252,7 @@ def hold_check_for(
     upper: Any,
     weights: Any | None = None,
     scan_latency: float = 0.0,
+    velocity_error: float = 0.0,
 ) -> HoldCheck | None:
     """The inter-sample check of ``config`` for ``env`` (None when disabled or not applied).
 
@@ -261,7 +262,8 @@ def hold_check_for(
     period, with ``control_dt`` unset, gets no check (filtered at the samples only) and a
     warning saying how to turn it on. ``weights``: the CBF-QP's ``W`` (its diagonal is
     the metric of the check's projection; a full matrix or None: ones).
-    ``scan_latency``: s, the clouds' age at the start of a hold (read among moving points).
+    ``scan_latency``: s, the clouds' age at the start of a hold (read among moving points);
+    ``velocity_error``: m/s, the error bound of point-velocity estimates.
     """
     if not config.enabled or (config.applies_to == "vessel" and not isinstance(barrier, Vessel)):
         return None
@@ -278,7 +280,7 @@ def hold_check_for(
     w = None if weights is None or np.ndim(weights) != 1 or len(weights) != 3 else weights
     return HoldCheck(barrier, float(dt), config.substeps, float(tau or 0.0), config.margin,
                      config.bisection_steps, lower, upper, config.projection_steps,
-                     config.projection_slack, w, scan_latency)  # fmt: skip
+                     config.projection_slack, w, scan_latency, velocity_error)  # fmt: skip
 
 
 class VesselSafetyFilter(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
@@ -440,7 +442,7 @@ class SafetyFilterCore:
         ic = cfg.intersample
         box = (qp_cfg.lower, qp_cfg.upper, qp_cfg.weights)
         self.hold = None if self._twist else hold_check_for(
-            env, ic, self.barrier, *box, cfg.scan_latency)  # fmt: skip
+            env, ic, self.barrier, *box, cfg.scan_latency, cfg.velocity_error)  # fmt: skip
         src = cloud_source if cloud_source is not None else cfg.cloud_source
         self._cloud_source = CloudSource(src, cfg.cloud_key, cfg.mask_key)
         self._watchdog = ScanWatchdog(cfg.fault, control_period(env), cfg.cloud_key)
@@ -543,7 +545,9 @@ class SafetyFilterCore:
         v0 = None if self._velocity is None else self._velocity[None]
         cloud = np.asarray(self._cloud)[None]
         crit = ([r.h_min], [r.index]) if isinstance(r, VesselResult) else None
-        res = self.hold.secure(cloud, u[None], [r.h], v0, grad=r.grad[None], critical=crit)
+        pv = None if self._point_velocity is None else self._point_velocity[None]
+        res = self.hold.secure(cloud, u[None], [r.h], v0, grad=r.grad[None], critical=crit,
+                               point_velocity=pv)  # fmt: skip
         u, status = res.u[0], str(res.status[0])
         last = self.last
         if status != "pass":

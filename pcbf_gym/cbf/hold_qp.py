@@ -277,7 +277,8 @@ class FailingHolds:
     """The envs whose command failed its hold: clouds, commands and their context.
 
     Attributes:
-        p, m: ``(F, N, 3)`` clouds and ``(F, N)`` masks.
+        p, m: ``(F, N, 3)`` clouds (``(F, N, 6)`` with the points' velocity estimates
+            in columns 3-5) and ``(F, N)`` masks.
         u, v0: ``(F, 3)`` the failing commands and the start velocities.
         bound, h_u: ``(F,)`` least ``h`` allowed and the commands' ``min h``.
         grad: ``(F, 3)`` ``Lg h`` at the sample, or None.

@@ -280,10 +280,13 @@ class HoldCheck:
         """``(B, n)`` Vessel ``h`` over the sub-times (``counts``: the full clouds' sizes)."""
         c = self.barrier.config
         moved = to_body_poses(p[..., :3], poses)
-        alpha = vessel_math.growth(moved, self._ia, c.order, self._center)
-        if self.obstacle_speed > 0.0:  # each point at its worst within its reach
+        if self._moving:  # each point at its worst within its reach
+            off = moved - self._center
+            alpha = vessel_math.growth(off, self._ia, c.order)
             reach = self._point_reach[: poses.shape[1], None]
-            alpha = vessel_math.growth_lower(moved - self._center, alpha, self._ia, c.order, reach)
+            alpha = vessel_math.growth_lower(off, alpha, self._ia, c.order, reach)
+        else:
+            alpha = vessel_math.growth(moved, self._ia, c.order, self._center)
         if p.shape[2] == 6:  # estimates: also within their error of the predicted point
             b, k, n = poses.shape[0], poses.shape[1], p.shape[1]
             t = self._point_time[:k, None, None]
@@ -306,7 +309,7 @@ class HoldCheck:
         """``p`` with the points' velocity estimates as columns 3-5 (every gather keeps them)."""
         if velocity is None:
             return p
-        require(self.obstacle_speed > 0.0 and self._numpy_vessel, "point_velocity", "given",
+        require(self._moving and self._numpy_vessel, "point_velocity", "given",
                 "None unless the Vessel's obstacle_speed is above 0")  # fmt: skip
         v = np.asarray(velocity, dtype=np.float64)
         require(v.shape == p.shape and bool(np.isfinite(v).all()), "point_velocity", v.shape,
@@ -361,10 +364,10 @@ class HoldCheck:
         k = 1.0 - turn * self._reach / self._min_axis
         s_low = np.maximum(k * s_min - (travel + turn * self._center_xy) / self._min_axis, 0.0)
         # moving: a point of norm s is worth >= s^2d - w s^(2d-1) (least at (2d-1) w / 2d)
-        w = d2 * float(self._point_reach[-1]) / self._min_axis3 if self.obstacle_speed else 0.0
-        s_eff = np.where(k > 0.0, np.maximum(s_low, (d2 - 1) * w / d2), (d2 - 1) * w / d2)
-        lower = s_eff**d2 - w * s_eff ** (d2 - 1) if w else np.where(k > 0.0, s_low**d2, 0.0)
-        lower = lower - c.beta
+        w = d2 * float(self._point_reach[-1]) / self._min_axis3  # 0 for static points
+        s_star = (d2 - 1) * w / d2
+        s_eff = np.where(k > 0.0, np.maximum(s_low, s_star), s_star)
+        lower = s_eff**d2 - w * s_eff ** (d2 - 1) - c.beta
         if c.softmin == "sum":  # that softmin lies up to delta ln N below the minimum
             lower -= c.delta * np.log(np.maximum(m.sum(axis=1), 1))
         rows = np.arange(len(p))
@@ -575,7 +578,7 @@ class HoldCheck:
         escapes = []
         if f.grad is not None:
             escapes += [s * unit(f.grad) for s in ESCAPE_STEPS]
-        if self.obstacle_speed > 0.0:
+        if self._moving:
             escapes += [np.broadcast_to(PUSH_MAX * np.array([math.cos(a), math.sin(a), 0.0]),
                                         base.shape) for a in ESCAPE_HEADINGS]  # fmt: skip
         if escapes:

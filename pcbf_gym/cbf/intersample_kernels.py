@@ -173,9 +173,7 @@ def cloud_h(
             q = wp.vec3(c * dx + s * dy, c * dy - s * dx, p[2]) - v.center
             bad = wp.max(bad, wp.where(K.all_finite(q), 0.0, 1.0))
             q = K.pull_in(q, v.inv_axes, v.far_radius)
-            a = K.vessel_alpha(q, v.inv_axes_sq, v.order)
-            if reach > 0.0:
-                a -= reach * wp.length(K.vessel_grad_alpha(q, v.inv_axes_sq, v.order))
+            a = K.vessel_alpha_lower(q, reach, v.inv_axes_sq, v.order)
             count += 1.0
             step = K.softmin_step(m, a, inv_delta)
             w_sum = w_sum * step[1] + step[2]
@@ -478,6 +476,25 @@ def bisect(
     return start + lo * (end - start), best, can, evals
 
 
+@wp.func
+def better(
+    cloud: K.Cloud,
+    b: int,
+    t: int,
+    cand: wp.vec3,
+    base: wp.vec3,
+    h_base: float,
+    v0: wp.vec3,
+    hp: HoldParams,
+    v: K.VesselParams,
+):
+    """``cand`` and its min ``h`` where it dips less than ``base`` (np.argmax: NaN wins)."""
+    h_cand = hold_min(cloud, b, t, cand, v0, hp, v)
+    if not wp.isnan(h_base) and (wp.isnan(h_cand) or h_cand > h_base):
+        return cand, h_cand
+    return base, h_base
+
+
 @wp.kernel
 def secure_kernel(
     cloud: K.Cloud, inp: SecureInputs, hp: HoldParams, v: K.VesselParams, out: SecureOutputs
@@ -521,20 +538,14 @@ def secure_kernel(
             if inp.use_grad != 0:  # the best escape (np.argmax: the first max, or NaN)
                 for i in range(_N_ESCAPES):
                     cand = boxed(stop + _ESCAPES[i] * g, hp)
-                    h_cand = hold_min(cloud, b, t, cand, v0, hp, v)
+                    base, h_base = better(cloud, b, t, cand, base, h_base, v0, hp, v)
                     evals += 1
-                    if not wp.isnan(h_base) and (wp.isnan(h_cand) or h_cand > h_base):
-                        base = cand
-                        h_base = h_cand
             if v.obstacle_speed > 0.0:  # moving points: the planar escapes too
                 for i in range(_N_HEADINGS):
                     a = _HEADINGS[i]
                     cand = boxed(stop + _PUSH_MAX * wp.vec3(wp.cos(a), wp.sin(a), 0.0), hp)
-                    h_cand = hold_min(cloud, b, t, cand, v0, hp, v)
+                    base, h_base = better(cloud, b, t, cand, base, h_base, v0, hp, v)
                     evals += 1
-                    if not wp.isnan(h_base) and (wp.isnan(h_cand) or h_cand > h_base):
-                        base = cand
-                        h_base = h_cand
             chosen, best, can, n = bisect(cloud, b, t, base, h_base, u, h_u, v0, bound, hp, v)
             evals += n
             if can == 0 and h_u > best:  # keep u where it dips less than the base

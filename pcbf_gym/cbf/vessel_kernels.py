@@ -142,6 +142,15 @@ def pull_in(q: wp.vec3, inv_axes: wp.vec3, far_radius: float) -> wp.vec3:
 
 
 @wp.func
+def vessel_alpha_lower(q: wp.vec3, reach: float, inv_axes_sq: wp.vec3, order: int) -> float:
+    """``vessel_math.growth_lower``: the growth value of ``q`` less ``reach |g|``."""
+    a = vessel_alpha(q, inv_axes_sq, order)
+    if reach > 0.0:
+        a -= reach * wp.length(vessel_grad_alpha(q, inv_axes_sq, order))
+    return a
+
+
+@wp.func
 def vessel_grad_alpha(p: wp.vec3, inv_axes_sq: wp.vec3, order: int) -> wp.vec3:
     """Spatial gradient ``2 d q_k^(d-1) p_k / ax_k^2`` of the growth value (1/m)."""
     s = 2.0 * float(order)

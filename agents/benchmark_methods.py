@@ -64,36 +64,29 @@ def speed_bound(env_kwargs: dict[str, Any]) -> float:
     return float(cfg.speed_bound)
 
 
-def _robust(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:
-    """Ours with the obstacle-speed bound of the scenario's motion (static: ``ours``).
-
-    Mariner's own bound must stay below its preview speed (1 m/s): it gets
-    ``min(bound, 0.9)`` m/s; the filter, which keeps the robot safe, the whole bound.
-    """
-    bound = speed_bound(env_kwargs)
-    env = _env(env_kwargs)
-    env = _mariner(env, obstacle_speed=min(bound, 0.9))
-    return VesselSafetyFilter(env, config={"obstacle_speed": bound}), PerformanceController()
-
-
 #: m/s, the error bound ``ours_estimate`` claims for its point-velocity estimates.
 ESTIMATE_ERROR = 0.2
 
 
-def _estimate(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:
-    """``ours_robust`` with each point's velocity estimated from the previous scan.
+def _robust(estimate: bool = False):
+    """Ours with the obstacle-speed bound of the scenario's motion (static: ``ours``).
 
-    The filter charges each point the smaller of the bound's worst case and its
-    estimate's (``obstacle_velocity="estimate"``, error bound :data:`ESTIMATE_ERROR`);
-    static worlds: ``ours``.
+    Mariner's own bound must stay below its preview speed (1 m/s): it gets
+    ``min(bound, 0.9)`` m/s; the filter, which keeps the robot safe, the whole bound.
+    ``estimate``: each point's velocity is also estimated from the previous scan, and
+    the filter charges it the smaller of the bound's worst case and the estimate's
+    (``obstacle_velocity="estimate"``, error bound :data:`ESTIMATE_ERROR`).
     """
-    bound = speed_bound(env_kwargs)
-    if bound == 0.0:
-        return _ours()(env_kwargs)
-    env = _mariner(_env(env_kwargs), obstacle_speed=min(bound, 0.9))
-    cfg = {"obstacle_speed": bound, "obstacle_velocity": "estimate",
-           "velocity_error": ESTIMATE_ERROR}  # fmt: skip
-    return VesselSafetyFilter(env, config=cfg), PerformanceController()
+
+    def build(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:
+        bound = speed_bound(env_kwargs)
+        env = _mariner(_env(env_kwargs), obstacle_speed=min(bound, 0.9))
+        cfg: dict[str, Any] = {"obstacle_speed": bound}
+        if estimate and bound > 0.0:  # static worlds: nothing to estimate
+            cfg.update(obstacle_velocity="estimate", velocity_error=ESTIMATE_ERROR)
+        return VesselSafetyFilter(env, config=cfg), PerformanceController()
+
+    return build
 
 
 def _tracked_nmpc(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:
@@ -163,8 +156,9 @@ for _m in (
     Method("mariner_sdf", _sdf(True, False), True, "Mariner + baseline B's SDF CBF"),
     Method("nmpc_ellipse", _ellipse(False), True, "baseline A: ellipse CBF in an NMPC"),
     Method("mariner_ellipse", _ellipse(True), True, "Mariner + baseline A's ellipse CBF"),
-    Method("ours_robust", _robust, True, "complete, with the motion's obstacle-speed bound"),
-    Method("ours_estimate", _estimate, True, "ours_robust with per-point velocity estimates"),
+    Method("ours_robust", _robust(), True, "complete, with the motion's obstacle-speed bound"),
+    Method("ours_estimate", _robust(estimate=True), True,
+           "ours_robust with per-point velocity estimates"),
     Method("nmpc_ellipse_kf", _tracked_nmpc, True, "baseline A with Kalman-tracked ellipses"),
     Method("vo_shield", _vo, True, "Mariner + velocity-obstacle shield on tracked ellipses"),
 ):

@@ -184,6 +184,8 @@ def section_dynamic(device: str, n: int, steps: int, worlds: int) -> list[dict[s
                 row = B.bench_vector(config, n, steps, device, "kinematic", world, drive,
                                      capture=capture, motion=motion)  # fmt: skip
             except Exception as err:  # a failed capture is a result too
+                if not capture:
+                    raise
                 row = {"config": f"{config}_captured", "motion": motion, "drive": drive,
                        "num_envs": n, "error": f"{type(err).__name__}: {err}"}  # fmt: skip
             rows.append(row)

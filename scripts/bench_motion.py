@@ -32,14 +32,15 @@ from typing import Any
 import _single_thread  # noqa: F401  (thread limits, before numpy loads)
 import numpy as np
 import torch
+from bench_vec_env import MOTIONS
 
 from pcbf_gym.envs import Go2NavEnv
 from pcbf_gym.utils.bench import machine_info, print_table, write_json
 from pcbf_gym.vector import Go2NavVecEnv
 from pcbf_gym.wrappers import VesselSafetyFilter, VesselSafetyFilterVec
 
-#: The variants and their ``motion`` override.
-VARIANTS: dict[str, Any] = {"static": None, "moving": {"crowd": (0, 0)}, "dynamic": {}}
+#: The variants and their ``motion`` override (``bench_vec_env.py``'s ``--motion``).
+VARIANTS = MOTIONS
 
 
 def _interleave(steppers: dict[str, Any], steps: int, block: int) -> dict[str, float]:

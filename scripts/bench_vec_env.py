@@ -21,10 +21,11 @@ worlds and noise on the device (``Go2NavVecEnv(rng="device")``: no host round tr
 step); ``host`` uses the per-env numpy generators of the exact single-env contract.
 Actions are generated on the device before the timing, as a GPU policy's would be.
 
-``--motion``: ``static`` (the worlds as generated) and/or ``dynamic`` (the obstacles
-move: ``motion=MotionConfig()``, the defaults of ``pcbf_gym/Go2NavDynamic-v0``: about
-half of them bounce or follow loops and circles, plus 2 to 4 pedestrians); each row
-says which.
+``--motion``: ``static`` (the worlds as generated), ``moving`` (the same obstacles, about
+half of them bouncing or following loops and circles: ``motion={"crowd": (0, 0)}``)
+and/or ``dynamic`` (``pcbf_gym/Go2NavDynamic-v0``'s defaults: as ``moving`` plus 2 to 4
+pedestrians, which are more obstacles to cast and avoid); each row says which. The
+filter's ``filter_robust`` row is told its worlds' top speed.
 
 ``steps_per_s`` counts env steps (``num_envs`` per batched step); ``contacts`` counts
 env steps with a collision over the timed steps (read once, after the timing);
@@ -36,7 +37,7 @@ timing, so the rows time stepping, not world generation. One thread per process
 Usage:
     python scripts/bench_vec_env.py [--num-envs 1,64,1024] [--steps 100] [--device cpu]
         [--body kinematic,legged] [--drive nominal,aggressive] [--rng device]
-        [--worlds 1024] [--motion static,dynamic] [--json out.json]
+        [--worlds 1024] [--motion static,moving,dynamic] [--json out.json]
 """
 
 from __future__ import annotations
@@ -63,10 +64,11 @@ IDS = {"kinematic": "pcbf_gym/Go2Nav-v0", "legged": "pcbf_gym/Go2NavLegged-v0"}
 COLUMNS = ["device", "body", "config", "motion", "drive", "num_envs", "steps_per_s",
            "contacts", "intervened"]  # fmt: skip
 #: ``--motion`` choices and the env override of each.
-MOTIONS = {"static": None, "dynamic": {}}
+MOTIONS: dict[str, dict[str, Any] | None] = {"static": None, "moving": {"crowd": (0, 0)},
+                                             "dynamic": {}}  # fmt: skip
 VECTOR_CONFIGS = ("bare", "filter", "filter_mariner")
-#: ``filter_robust`` (not a default row): the filter told the dynamic worlds' top speed.
-ROBUST = {"obstacle_speed": MotionConfig().speed_bound, "qp": {"fallback": "max_ascent"}}
+#: ``filter_robust`` (not a default row): the filter told the worlds' top speed.
+ROBUST = {"qp": {"fallback": "max_ascent"}}
 DRIVES = ("nominal", "aggressive")
 WARMUP_STEPS = 5
 
@@ -106,7 +108,10 @@ def make_stack(config: str, num_envs: int, device: str, body: str, world: dict[s
         env = MarinerSubgoalVec(env, every=5, cloud_source="obs", cloud_key="points",
                                 backend="warp", device=device)  # fmt: skip
     if config != "bare":
-        robust = ROBUST if config == "filter_robust" else {}
+        robust = {}
+        if config == "filter_robust":
+            motion = MotionConfig(**(env_kwargs.get("motion") or {}))
+            robust = {**ROBUST, "obstacle_speed": motion.speed_bound}
         env = VesselSafetyFilterVec(env, cloud_source="obs", cloud_key="points",
                                     backend="warp", device=device, **robust)  # fmt: skip
     return env
@@ -232,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--drive", type=_list(DRIVES, "--drive"), default=["nominal"])
     ap.add_argument("--rng", choices=("device", "host"), default="device")
     ap.add_argument("--motion", type=_list(MOTIONS, "--motion"), default=["static"],
-                    help="static and/or dynamic (moving obstacles) worlds")  # fmt: skip
+                    help="static, moving and/or dynamic (moving + pedestrians) worlds")  # fmt: skip
     ap.add_argument("--capture", action="store_true",
                     help="also time each batched row replayed as a CUDA graph")  # fmt: skip
     ap.add_argument("--no-single", action="store_true", help="skip the single-env baseline")

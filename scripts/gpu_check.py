@@ -12,9 +12,10 @@ short keeps what it finished):
   ``rng="device"``) for bare, filter and filter + Mariner at ``--num-envs``, for the
   nominal and the aggressive drive, and the filtered rows again replayed as CUDA graphs
   (``*_captured``); contacts counted in every row;
-* ``dynamic``: at ``--profile-envs`` envs, the filter on static worlds against their
-  moving versions (``pcbf_gym/Go2NavDynamic-v0``'s motion), also with the filter told
-  the worlds' top speed (``obstacle_speed``), both drives: the cost of moving obstacles;
+* ``dynamic``: at ``--profile-envs`` envs, the filter on static worlds against the same
+  obstacles moving (``moving``) and with pedestrians added (``dynamic``,
+  ``pcbf_gym/Go2NavDynamic-v0``'s motion), also with the filter told the worlds' top
+  speed (``obstacle_speed``), both drives: the cost of moving obstacles;
 * ``profile``: where one step's GPU time goes at ``--profile-envs`` envs
   (filter + Mariner, aggressive drive): ``torch.profiler`` kernel times grouped by
   stage (ray cast, collision clearance, Vessel + QP, hold check, Mariner, the rest), set
@@ -67,6 +68,7 @@ CUDA_TEST_FILES = (
     "test_box_qp.py",
     "test_device_hold.py",
     "test_moving_hold.py",
+    "test_row_copy.py",
     "test_hold_qp.py",
     "test_dynamic.py",
     "test_vessel.py",
@@ -75,6 +77,8 @@ CUDA_TEST_FILES = (
     "test_mariner_vec.py",
     "test_locomotion_training.py",
 )
+#: Moving obstacles may cost at most 10 % of the filtered steps/s (``vs_static`` >= this).
+MOTION_TARGET = 0.9
 #: Kernel-name patterns of each stage (Warp names its CUDA kernels after the Python ones).
 STAGES = {
     "ray cast": r"scan(_posed)?_kernel",
@@ -170,14 +174,17 @@ def section_bench(device: str, sizes: list[int], steps: int, worlds: int) -> lis
 def section_dynamic(device: str, n: int, steps: int, worlds: int) -> list[dict[str, Any]]:
     """Moving obstacles at ``n`` envs: the filter on static and moving worlds (same run).
 
-    Rows: ``filter`` on the static worlds, ``filter`` on their moving versions
-    (``pcbf_gym/Go2NavDynamic-v0``'s motion) and ``filter_robust`` (told the worlds' top
-    speed) on them, both drives, and the nominal drive again replayed as CUDA graphs;
-    ``vs_static`` is each row's share of the static row of its drive and mode.
+    Rows: ``filter`` on the static worlds, then ``filter`` and ``filter_robust`` (told the
+    worlds' top speed) on their ``moving`` versions (the same obstacles, about half of
+    them moving) and on the ``dynamic`` ones (``pcbf_gym/Go2NavDynamic-v0``: moving plus
+    2 to 4 pedestrians, i.e. more obstacles), both drives, and the nominal drive again
+    replayed as CUDA graphs; ``vs_static`` is each row's share of the static row of its
+    drive and mode, against :data:`MOTION_TARGET` for ``filter_robust`` rows.
     """
     world = B.world_source(worlds)
     rows = []
-    cells = (("filter", "static"), ("filter", "dynamic"), ("filter_robust", "dynamic"))
+    cells = (("filter", "static"), *((c, m) for m in ("moving", "dynamic")
+                                     for c in ("filter", "filter_robust")))  # fmt: skip
     for drive, capture in [(d, False) for d in B.DRIVES] + [("nominal", True)]:
         for config, motion in cells:
             try:
@@ -199,7 +206,10 @@ def section_dynamic(device: str, n: int, steps: int, worlds: int) -> list[dict[s
         base = static.get((r["drive"], r["config"].endswith("_captured")))
         if base and "steps_per_s" in r:
             r["vs_static"] = round(r["steps_per_s"] / base, 3)
-    print_table(rows, [*B.COLUMNS, "vs_static"], title=f"moving obstacles on {device}")
+            if r["config"].startswith("filter_robust"):
+                r["target"], r["meets_target"] = MOTION_TARGET, r["vs_static"] >= MOTION_TARGET
+    print_table(rows, [*B.COLUMNS, "vs_static", "target", "meets_target"],
+                title=f"moving obstacles on {device}")  # fmt: skip
     return rows
 
 

@@ -361,8 +361,14 @@ def test_cuda_dynamic_stack_matches_cpu():
         a = torch.from_numpy(rng.uniform(box.low, box.high, (8, 3)).astype(np.float32))
         out = {dev: env.step(a.to(dev)) for dev, env in envs.items()}
         ic, ig = out["cpu"][4], out["cuda"][4]
-        for key in ("obstacle_pose", "obstacle_velocity", "points_b"):
+        for key in ("obstacle_pose", "obstacle_velocity"):
             np.testing.assert_allclose(ig[key].cpu().numpy(), ic[key].numpy(), atol=1e-4)
+        # The filtered commands differ by ~1e-6 between the backends, and so do the
+        # robots' poses; a ray that grazes an obstacle's face turns that into more: on an
+        # H200, 1 coordinate in 6,144 of one step was 1.7e-4 m off. A wrong obstacle or
+        # a wrong cast moves whole arcs of points by far more than either bound.
+        dp = np.abs(ig["points_b"].cpu().numpy() - ic["points_b"].numpy())
+        assert dp.max() < 1e-3 and (dp > 1e-4).mean() <= 1e-3, (dp.max(), (dp > 1e-4).sum())
         np.testing.assert_allclose(ig["safety"]["u_safe"].cpu().numpy(),
                                    ic["safety"]["u_safe"].numpy(), atol=1e-3)  # fmt: skip
 

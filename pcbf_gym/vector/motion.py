@@ -6,7 +6,8 @@ fixed-capacity slot arrays that mirror a :class:`~pcbf_gym.vector.worlds.WorldBa
 (slot ``k`` of env ``i`` is the same obstacle in both; empty slots have model
 ``none``). A step copies its inputs into fixed buffers, replays two recorded kernel launches
 and copies the results back, all in place: no host round trip;
-resets are masked copies (:meth:`restart`, :meth:`take_rows`). Loading a world
+resets are masked copies (:meth:`restart`; :meth:`take_rows` writes only the masked
+rows, :func:`~pcbf_gym.vector.row_copy.copy_rows_where`). Loading a world
 (:meth:`load`) draws its plan on the host (:func:`~pcbf_gym.worlds.motion.plan_motion`,
 cached per world).
 """
@@ -21,6 +22,7 @@ import warp as wp
 
 from pcbf_gym.cbf.warp_interop import torch_stream
 from pcbf_gym.utils.checks import require
+from pcbf_gym.vector.row_copy import copy_rows_where
 from pcbf_gym.worlds.motion import MotionConfig, MotionPlan
 from pcbf_gym.worlds.motion_kernels import (
     FLOAT_LAYOUT,
@@ -156,10 +158,8 @@ class MotionBatch:
         """
         require(source.capacity == self.capacity, "source", source.capacity,
                 f"{self.capacity} obstacle slots, as this batch")  # fmt: skip
-        m = mask[:, None, None]
-        self._floats.copy_(torch.where(m, source._floats[rows], self._floats))
-        self._ints.copy_(torch.where(m, source._ints[rows], self._ints))
-        self._arena.copy_(torch.where(mask[:, None], source._arena[rows], self._arena))
+        copy_rows_where(mask, rows, [(self._floats, source._floats), (self._ints, source._ints),
+                                     (self._arena, source._arena)])  # fmt: skip
         self.restart(mask)
 
     def restart(self, mask: torch.Tensor) -> None:

@@ -26,6 +26,7 @@ import warp as wp
 from pcbf_gym.utils.checks import require
 from pcbf_gym.vector.motion import MotionBatch
 from pcbf_gym.vector.raycast_kernels import KIND_BOX, KIND_CYLINDER, KIND_NONE, Obstacles
+from pcbf_gym.vector.row_copy import copy_rows_where
 from pcbf_gym.worlds import Box, World
 from pcbf_gym.worlds.motion import MotionConfig, plan_motion
 
@@ -153,11 +154,9 @@ class WorldBatch:
         """
         k = source.capacity
         require(k == self.capacity, "source", k, f"{self.capacity} obstacle slots, as this batch")
-        m1 = mask[:, None]
-        self._kind.copy_(torch.where(m1, source._kind[rows], self._kind))
-        self._geom.copy_(torch.where(m1[..., None], source._geom[rows], self._geom))
-        self.goal.copy_(torch.where(m1, source.goal[rows], self.goal))
-        self.start.copy_(torch.where(m1, source.start[rows], self.start))
+        pairs = [(self._kind, source._kind), (self._geom, source._geom),
+                 (self.goal, source.goal), (self.start, source.start)]  # fmt: skip
+        copy_rows_where(mask, rows, pairs)
         if self.motion is not None:
             self.motion.take_rows(mask, source.motion, rows)
 

@@ -28,7 +28,12 @@ It prints a table per section and writes ``docs/results/gpu_check_<card>.json``
 
 Usage:
     python scripts/gpu_check.py [--sections agree,bench,dynamic,profile,tests,legged]
-        [--num-envs 1024,4096,16384] [--steps 50] [--out PATH]
+        [--num-envs 1024,4096,16384] [--steps 50] [--out PATH] [--merge PATH]
+
+On a fresh machine the CPU side of ``agree`` and ``tests`` first compiles every Warp
+kernel for the CPU (on an H200's host: most of ``agree``'s 479 s); where one call may run
+10 minutes at most, run ``--sections agree,tests`` and then the others with ``--merge``
+the first call's JSON, which leaves one file with every section.
 """
 
 from __future__ import annotations
@@ -306,6 +311,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--legged-envs", type=int, default=4096)
     ap.add_argument("--out", help="JSON path (default docs/results/gpu_check_<card>.json)")
     ap.add_argument("--device", default="cuda", help="'cpu' for a dry run of the script")
+    ap.add_argument("--merge", metavar="PATH", type=Path,
+                    help="start from an earlier run's JSON (same GPU; sections rerun replace its)")
     args = ap.parse_args(argv)
     sections = args.sections.split(",")
     unknown = set(sections) - set(SECTIONS)
@@ -318,6 +325,8 @@ def main(argv: list[str] | None = None) -> int:
     card = card_name() if dev.startswith("cuda") else "cpu_dry_run"
     out = Path(args.out or ROOT / "docs" / "results" / f"gpu_check_{card}.json")
     result: dict[str, Any] = {"machine": {**machine_info(), "gpu": gpu}}
+    if args.merge:
+        result = _merged(args.merge, result, ap)
     runs = {
         "tests": section_tests,
         "agree": lambda: section_agree(dev),
@@ -341,6 +350,18 @@ def main(argv: list[str] | None = None) -> int:
         out.write_text(json.dumps(result, indent=1, default=_plain) + "\n")
     print(f"wrote {out}")
     return 0
+
+
+def _merged(path: Path, result: dict[str, Any], ap: argparse.ArgumentParser) -> dict[str, Any]:
+    """``result`` on top of the earlier run in ``path`` (which must be of the same GPU)."""
+    try:
+        earlier = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        ap.error(f"--merge {path}: {err}")
+    gpu = result["machine"]["gpu"]
+    if not isinstance(earlier, dict) or earlier.get("machine", {}).get("gpu") != gpu:
+        ap.error(f"--merge {path}: not a gpu_check result of this GPU ({gpu})")
+    return {**earlier, "machine": result["machine"], "seconds": dict(earlier.get("seconds", {}))}
 
 
 def _plain(x: Any) -> Any:

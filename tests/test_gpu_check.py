@@ -1,0 +1,33 @@
+"""``scripts/gpu_check.py`` as a dry run on the CPU: sections, and two calls merged."""
+
+from __future__ import annotations
+
+import json
+
+SMALL = ("--device", "cpu", "--steps", "2", "--worlds", "4")
+
+
+def test_a_second_call_merges_its_sections_into_the_first_calls_json(run_script, tmp_path):
+    first, both = tmp_path / "first.json", tmp_path / "both.json"
+    r = run_script("gpu_check.py", *SMALL, "--sections", "legged", "--legged-envs", "2",
+                   "--out", first)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    r = run_script("gpu_check.py", *SMALL, "--sections", "dynamic", "--profile-envs", "2",
+                   "--out", both, "--merge", first)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    result = json.loads(both.read_text())
+    assert {"legged", "dynamic"} <= set(result) and set(result["seconds"]) == {"legged", "dynamic"}
+    configs = {(row["config"], row["motion"]) for row in result["dynamic"]}
+    assert {("filter", "static"), ("filter", "moving"), ("filter_robust", "dynamic")} <= configs
+    robust = [row for row in result["dynamic"] if row["config"] == "filter_robust"]
+    assert all(row["meets_target"] == (row["vs_static"] >= row["target"]) for row in robust)
+
+
+def test_a_merge_from_a_missing_file_or_another_gpu_is_refused(run_script, tmp_path):
+    r = run_script("gpu_check.py", *SMALL, "--sections", "legged", "--merge",
+                   tmp_path / "none.json")  # fmt: skip
+    assert r.returncode != 0 and "--merge" in r.stderr
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"machine": {"gpu": "NVIDIA H200"}}))
+    r = run_script("gpu_check.py", *SMALL, "--sections", "legged", "--merge", other)
+    assert r.returncode != 0 and "not a gpu_check result of this GPU" in r.stderr

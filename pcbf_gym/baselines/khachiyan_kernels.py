@@ -16,6 +16,9 @@ from __future__ import annotations
 import warp as wp
 
 from pcbf_gym.cbf import warp_interop  # noqa: F401  (initialises Warp)
+from pcbf_gym.utils.warp_init import forward_only
+
+forward_only(__name__)  # no kernel here is differentiated (see MODULE_OPTIONS)
 
 
 @wp.kernel

@@ -52,6 +52,9 @@ import pcbf_gym.cbf.vessel_kernels as K
 from pcbf_gym.cbf.hold_qp import DEPENDENT_TOL, FD_STEP, FEASIBLE_TOL, MAX_ROWS
 from pcbf_gym.cbf.intersample import ESCAPE_HEADINGS, ESCAPE_STEPS, HOLD_STATUSES, PUSH_MAX
 from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_pose, hold_step
+from pcbf_gym.utils.warp_init import forward_only
+
+forward_only(__name__)  # no kernel here is differentiated (see MODULE_OPTIONS)
 
 __all__ = ["HoldParams", "SecureInputs", "SecureOutputs", "hold_h_kernel", "secure_kernel"]
 

@@ -22,6 +22,9 @@ from pcbf_gym.cbf.vessel_types import (
     STATUS_NONFINITE,
     STATUS_OK,
 )
+from pcbf_gym.utils.warp_init import forward_only
+
+forward_only(__name__)  # no kernel here is differentiated (see MODULE_OPTIONS)
 
 #: ``a^T W^-1 a`` at or below this counts as a zero gradient (``qp._TINY`` in numpy).
 _TINY = wp.constant(1.0e-12)

@@ -27,6 +27,9 @@ from pcbf_gym.cbf.vessel_types import (
     STATUS_NONFINITE,
     STATUS_OK,
 )
+from pcbf_gym.utils.warp_init import forward_only
+
+forward_only(__name__)  # no kernel here is differentiated (see MODULE_OPTIONS)
 
 vec6 = wp.types.vector(length=6, dtype=wp.float32)
 #: Online softmin accumulator; the slots are documented in :func:`merge`.

@@ -20,6 +20,9 @@ from pcbf_gym.planning.mariner_types import (
     STATUS_NONFINITE_TARGET,
     STATUS_OK,
 )
+from pcbf_gym.utils.warp_init import forward_only
+
+forward_only(__name__)  # no kernel here is differentiated (see MODULE_OPTIONS)
 
 
 @wp.func

@@ -23,10 +23,15 @@ from collections.abc import Iterator
 
 import warp as wp
 
-__all__ = ["VERBOSE_ENV", "init_warp"]
+__all__ = ["MODULE_OPTIONS", "VERBOSE_ENV", "forward_only", "init_warp"]
 
 #: Environment variable that, set to ``1``, keeps Warp's banner and module load lines.
 VERBOSE_ENV = "PCBF_GYM_WARP_VERBOSE"
+
+#: Warp options of every kernel module of the package. No kernel here is differentiated
+#: (no ``wp.Tape``, no adjoint launch), and Warp would otherwise generate and compile a
+#: backward pass for each: for the hold check's module, most of a fresh CUDA build.
+MODULE_OPTIONS = {"enable_backward": False}
 
 _log = logging.getLogger(__name__)
 _started = False
@@ -48,6 +53,15 @@ def init_warp() -> None:
         with _native_stderr_to_log():
             wp.init()
     _started = True
+
+
+def forward_only(module: str) -> None:
+    """Give the Warp module ``module`` (a kernel module's ``__name__``) :data:`MODULE_OPTIONS`.
+
+    Per module rather than through ``wp.config``: a user's own differentiable Warp code
+    in the same process keeps its backward passes.
+    """
+    wp.set_module_options(MODULE_OPTIONS, module=module)
 
 
 @contextlib.contextmanager

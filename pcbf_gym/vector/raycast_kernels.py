@@ -18,6 +18,10 @@ from __future__ import annotations
 
 import warp as wp
 
+from pcbf_gym.utils.warp_init import forward_only
+
+forward_only(__name__)  # no kernel here is differentiated (see MODULE_OPTIONS)
+
 __all__ = [
     "KIND_BOX",
     "KIND_CYLINDER",

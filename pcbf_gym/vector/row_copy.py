@@ -20,6 +20,9 @@ import warp as wp
 
 from pcbf_gym.cbf.warp_interop import torch_stream
 from pcbf_gym.utils.checks import require
+from pcbf_gym.utils.warp_init import forward_only
+
+forward_only(__name__)  # no kernel here is differentiated (see MODULE_OPTIONS)
 
 __all__ = ["copy_rows_where"]
 

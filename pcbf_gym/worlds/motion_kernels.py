@@ -23,7 +23,7 @@ import numpy as np
 import warp as wp
 
 from pcbf_gym.utils.checks import require
-from pcbf_gym.utils.warp_init import init_warp
+from pcbf_gym.utils.warp_init import forward_only, init_warp
 from pcbf_gym.worlds.motion import (
     EMPTY_SEGMENT,
     MAX_WAYPOINTS,
@@ -49,6 +49,7 @@ __all__ = [
 ]
 
 init_warp()  # quietly, before the first kernel builds
+forward_only(__name__)  # no kernel here is differentiated (see MODULE_OPTIONS)
 
 #: Shape after ``(N, K)`` of each plan field; ``model`` and ``n_goals`` are the ints.
 SHAPES: dict[str, tuple[int, ...]] = {

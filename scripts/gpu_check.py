@@ -30,10 +30,11 @@ Usage:
     python scripts/gpu_check.py [--sections agree,bench,dynamic,profile,tests,legged]
         [--num-envs 1024,4096,16384] [--steps 50] [--out PATH] [--merge PATH]
 
-On a fresh machine the CPU side of ``agree`` and ``tests`` first compiles every Warp
-kernel for the CPU (on an H200's host: most of ``agree``'s 479 s); where one call may run
-10 minutes at most, run ``--sections agree,tests`` and then the others with ``--merge``
-the first call's JSON, which leaves one file with every section.
+On a fresh machine the first section builds every Warp kernel module, for CUDA and, in
+``agree`` and ``tests``, for the CPU (``scripts/bench_compile.py`` times those builds; an
+H200's first ``agree`` took 479 s while the modules still built their backward passes).
+Where one call may run 10 minutes at most, run ``--sections agree,tests`` and then the
+others with ``--merge`` the first call's JSON, which leaves one file with every section.
 """
 
 from __future__ import annotations

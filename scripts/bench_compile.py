@@ -27,7 +27,7 @@ from typing import Any
 
 import warp as wp
 
-from pcbf_gym.utils.bench import machine_info, print_table, write_json
+from pcbf_gym.utils.bench import choice_list, machine_info, print_table, write_json
 from pcbf_gym.utils.warp_init import MODULE_OPTIONS, init_warp
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -60,25 +60,13 @@ def build_seconds(name: str, target: str, arch: int, backward: bool) -> float:
         wp.set_module_options(MODULE_OPTIONS, module=name)
 
 
-def _list(choices: tuple[str, ...] | list[str], flag: str):
-    def parse(text: str) -> list[str]:
-        items = [t for t in text.split(",") if t]
-        bad = sorted(set(items) - set(choices))
-        if bad or not items:
-            raise argparse.ArgumentTypeError(f"{flag}: unknown {bad or text!r}; choose from "
-                                             f"{', '.join(choices)}")  # fmt: skip
-        return items
-
-    return parse
-
-
 def main(argv: list[str] | None = None) -> int:
     modules = kernel_modules()
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    ap.add_argument("--targets", type=_list(TARGETS, "--targets"), default=list(TARGETS))
+    ap.add_argument("--targets", type=choice_list(TARGETS, "--targets"), default=list(TARGETS))
     ap.add_argument("--arch", type=int, default=90, help="CUDA compute capability x 10")
-    ap.add_argument("--modules", type=_list(modules, "--modules"), default=modules)
+    ap.add_argument("--modules", type=choice_list(modules, "--modules"), default=modules)
     ap.add_argument("--baseline", action="store_true",
                     help="also build with the backward pass (Warp's default)")  # fmt: skip
     ap.add_argument("--json", metavar="PATH", help="also write results as JSON ('-' = stdout)")

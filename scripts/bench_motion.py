@@ -32,15 +32,12 @@ from typing import Any
 import _single_thread  # noqa: F401  (thread limits, before numpy loads)
 import numpy as np
 import torch
-from bench_vec_env import MOTIONS
+from bench_vec_env import MOTIONS  # the variants and their motion override
 
 from pcbf_gym.envs import Go2NavEnv
 from pcbf_gym.utils.bench import machine_info, print_table, write_json
 from pcbf_gym.vector import Go2NavVecEnv
 from pcbf_gym.wrappers import VesselSafetyFilter, VesselSafetyFilterVec
-
-#: The variants and their ``motion`` override (``bench_vec_env.py``'s ``--motion``).
-VARIANTS = MOTIONS
 
 
 def _interleave(steppers: dict[str, Any], steps: int, block: int) -> dict[str, float]:
@@ -72,7 +69,7 @@ def single_rows(steps: int, block: int, world: dict, filtered: bool) -> list[dic
 
         return step
 
-    spent = _interleave({k: make(m) for k, m in VARIANTS.items()}, steps, block)
+    spent = _interleave({k: make(m) for k, m in MOTIONS.items()}, steps, block)
     return _rows(spent, "single", 1, steps, filtered)
 
 
@@ -98,7 +95,7 @@ def vector_rows(n: int, steps: int, block: int, world: dict, filtered: bool) -> 
 
         return step
 
-    spent = _interleave({k: make(m) for k, m in VARIANTS.items()}, steps, block)
+    spent = _interleave({k: make(m) for k, m in MOTIONS.items()}, steps, block)
     return _rows(spent, "vector", n, steps, filtered)
 
 

@@ -55,7 +55,7 @@ import torch
 
 import pcbf_gym  # noqa: F401  (registers the ids)
 from pcbf_gym.envs import Go2NavEnv
-from pcbf_gym.utils.bench import machine_info, print_table, write_json
+from pcbf_gym.utils.bench import choice_list, machine_info, print_table, write_json
 from pcbf_gym.worlds import PaperWorldConfig, prefetch_paper_worlds
 from pcbf_gym.worlds.motion import MotionConfig
 from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilter, VesselSafetyFilterVec
@@ -204,16 +204,6 @@ def bench_single(config: str, steps: int, body: str, world: dict[str, Any],
             else None}  # fmt: skip
 
 
-def _list(choices: tuple[str, ...] | dict, flag: str):
-    def parse(text: str) -> list[str]:
-        items = text.split(",")
-        if not items or any(i not in choices for i in items):
-            raise argparse.ArgumentTypeError(f"{flag} must list {sorted(choices)}, got {text!r}")
-        return items
-
-    return parse
-
-
 def _sizes(text: str) -> list[int]:
     try:
         sizes = [int(s) for s in text.split(",")]
@@ -231,12 +221,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--num-envs", type=_sizes, default=[1, 64, 1024], help="comma-separated")
     ap.add_argument("--steps", type=int, default=100, help="timed batched steps per row")
     ap.add_argument("--device", default="cpu", help="'cpu' or 'cuda[:N]' for the batched rows")
-    ap.add_argument("--body", type=_list(IDS, "--body"), default=["kinematic"])
-    ap.add_argument("--config", type=_list(VECTOR_CONFIGS, "--config"),
+    ap.add_argument("--body", type=choice_list(IDS, "--body"), default=["kinematic"])
+    ap.add_argument("--config", type=choice_list(VECTOR_CONFIGS, "--config"),
                     default=list(VECTOR_CONFIGS), help="batched rows")  # fmt: skip
-    ap.add_argument("--drive", type=_list(DRIVES, "--drive"), default=["nominal"])
+    ap.add_argument("--drive", type=choice_list(DRIVES, "--drive"), default=["nominal"])
     ap.add_argument("--rng", choices=("device", "host"), default="device")
-    ap.add_argument("--motion", type=_list(MOTIONS, "--motion"), default=["static"],
+    ap.add_argument("--motion", type=choice_list(MOTIONS, "--motion"), default=["static"],
                     help="static, moving and/or dynamic (moving + pedestrians) worlds")  # fmt: skip
     ap.add_argument("--capture", action="store_true",
                     help="also time each batched row replayed as a CUDA graph")  # fmt: skip

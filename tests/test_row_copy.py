@@ -1,4 +1,4 @@
-"""``copy_rows_where``: the device reset's masked row gather, against ``torch.where``."""
+"""``MaskedRowCopy``: the device reset's masked row gather, against ``torch.where``."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from pcbf_gym.utils.host_sync import forbid_host_sync
-from pcbf_gym.vector.row_copy import copy_rows_where
+from pcbf_gym.vector.row_copy import MaskedRowCopy
 
 SHAPES_DTYPES = [((9, 60), torch.float64), ((9,), torch.int32), ((9, 2), torch.int64),
                  ((4,), torch.float32), ((), torch.float64)]  # fmt: skip
@@ -29,8 +29,9 @@ def test_matches_torch_where_for_each_dtype_and_shape(device, share):
         src = (torch.randn((m, *shape), generator=g) * 100).to(dtype).to(device)
         expected.append(_reference(mask, rows, dst.clone(), src))
         pairs.append((dst, src))
+    copy = MaskedRowCopy(pairs)
     with forbid_host_sync():
-        copy_rows_where(mask, rows, pairs)
+        copy(mask, rows)
     for (dst, _), want in zip(pairs, expected, strict=True):
         assert torch.equal(dst, want)
 
@@ -38,17 +39,17 @@ def test_matches_torch_where_for_each_dtype_and_shape(device, share):
 def test_copies_bits_exactly_including_nan_and_negative_zero():
     src = torch.tensor([[float("nan"), -0.0, float("inf")]], dtype=torch.float64)
     dst = torch.zeros((2, 3), dtype=torch.float64)
-    copy_rows_where(torch.tensor([False, True]), torch.tensor([0, 0]), [(dst, src)])
+    MaskedRowCopy([(dst, src)])(torch.tensor([False, True]), torch.tensor([0, 0]))
     assert torch.equal(dst[1].view(torch.int64), src[0].view(torch.int64))
     assert torch.equal(dst[0], torch.zeros(3, dtype=torch.float64))
 
 
 def test_an_empty_batch_or_row_is_a_no_op():
-    copy_rows_where(torch.zeros(0, dtype=torch.bool), torch.zeros(0, dtype=torch.int64),
-                    [(torch.zeros((0, 3)), torch.zeros((2, 3)))])  # fmt: skip
+    MaskedRowCopy([(torch.zeros((0, 3)), torch.zeros((2, 3)))])(
+        torch.zeros(0, dtype=torch.bool), torch.zeros(0, dtype=torch.int64))
     dst = torch.ones((2, 0))
-    copy_rows_where(torch.ones(2, dtype=torch.bool), torch.zeros(2, dtype=torch.int64),
-                    [(dst, torch.zeros((1, 0)))])  # fmt: skip
+    MaskedRowCopy([(dst, torch.zeros((1, 0)))])(
+        torch.ones(2, dtype=torch.bool), torch.zeros(2, dtype=torch.int64))
     assert dst.shape == (2, 0)
 
 
@@ -79,5 +80,26 @@ def test_an_empty_batch_or_row_is_a_no_op():
 def test_bad_input_is_named(mask, rows, dst, src, match):
     before = dst.clone()
     with pytest.raises(ValueError, match=match):
-        copy_rows_where(mask, rows, [(dst, src)])
+        MaskedRowCopy([(dst, src)])(mask, rows)
     assert torch.equal(dst, before)
+
+
+def test_a_recorded_copy_replays_with_new_masks_and_is_reused_until_a_tensor_moves():
+    dst, src = torch.zeros((3, 2)), torch.arange(8.0).view(4, 2)
+    copy = MaskedRowCopy([(dst, src)])
+    copy(torch.tensor([True, False, False]), torch.tensor([3, 0, 0]))
+    copy(torch.tensor([False, False, True]), torch.tensor([0, 0, 1]))
+    assert torch.equal(dst, torch.tensor([[6.0, 7.0], [0.0, 0.0], [2.0, 3.0]]))
+    assert MaskedRowCopy.reuse(copy, [(dst, src)]) is copy
+    moved = torch.zeros((3, 2))
+    fresh = MaskedRowCopy.reuse(copy, [(moved, src)])
+    assert fresh is not copy and fresh.copies([(moved, src)]) and not fresh.copies([(dst, src)])
+    assert MaskedRowCopy.reuse(None, [(dst, src)]).copies([(dst, src)])
+    with pytest.raises(ValueError, match="pairs"):
+        MaskedRowCopy([])
+
+
+def test_the_pairs_must_share_their_row_count():
+    with pytest.raises(ValueError, match="dst"):
+        MaskedRowCopy([(torch.zeros((2, 1)), torch.zeros((1, 1))),
+                       (torch.zeros((3, 1)), torch.zeros((1, 1)))])  # fmt: skip

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import importlib.util
 from pathlib import Path
 
 import pytest
@@ -10,12 +11,17 @@ import warp as wp
 
 from pcbf_gym.utils.warp_init import MODULE_OPTIONS, forward_only
 
-ROOT = Path(__file__).resolve().parents[1]
-KERNEL_MODULES = sorted(
-    ".".join(p.relative_to(ROOT).with_suffix("").parts)
-    for p in (ROOT / "pcbf_gym").rglob("*.py")
-    if "@wp.kernel" in p.read_text()
-)
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+
+def _bench_compile():
+    spec = importlib.util.spec_from_file_location("bench_compile", SCRIPTS / "bench_compile.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+KERNEL_MODULES = _bench_compile().kernel_modules()
 
 
 def test_the_scan_finds_the_kernel_modules():

@@ -13,7 +13,7 @@ import os
 import platform
 import statistics
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from types import ModuleType
 from typing import Any
 
@@ -225,6 +225,21 @@ def rss_mib() -> float:
     with open("/proc/self/statm") as f:
         pages = int(f.read().split()[1])
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def choice_list(choices: Collection[str], flag: str) -> Callable[[str], list[str]]:
+    """An argparse ``type`` for a comma-separated list of ``choices`` (``flag`` names it).
+
+    The parser rejects an empty list or an unknown item, naming the choices.
+    """
+
+    def parse(text: str) -> list[str]:
+        items = text.split(",")
+        if not text or any(i not in choices for i in items):
+            raise argparse.ArgumentTypeError(f"{flag} must list {sorted(choices)}, got {text!r}")
+        return items
+
+    return parse
 
 
 def print_table(rows: Sequence[dict[str, Any]], columns: Sequence[str], title: str = "") -> None:

@@ -7,7 +7,7 @@ fixed-capacity slot arrays that mirror a :class:`~pcbf_gym.vector.worlds.WorldBa
 ``none``). A step copies its inputs into fixed buffers, replays two recorded kernel launches
 and copies the results back, all in place: no host round trip;
 resets are masked copies (:meth:`restart`; :meth:`take_rows` writes only the masked
-rows, :func:`~pcbf_gym.vector.row_copy.copy_rows_where`). Loading a world
+rows, :class:`~pcbf_gym.vector.row_copy.MaskedRowCopy`). Loading a world
 (:meth:`load`) draws its plan on the host (:func:`~pcbf_gym.worlds.motion.plan_motion`,
 cached per world).
 """
@@ -22,7 +22,7 @@ import warp as wp
 
 from pcbf_gym.cbf.warp_interop import torch_stream
 from pcbf_gym.utils.checks import require
-from pcbf_gym.vector.row_copy import copy_rows_where
+from pcbf_gym.vector.row_copy import MaskedRowCopy
 from pcbf_gym.worlds.motion import MotionConfig, MotionPlan
 from pcbf_gym.worlds.motion_kernels import (
     FLOAT_LAYOUT,
@@ -69,6 +69,7 @@ class MotionBatch:
         self._params = motion_params(config.social, self.parts)
         self._wp_device = wp.device_from_torch(self.device)
         self._allocate(max(1, int(capacity)))
+        self._row_copy: MaskedRowCopy | None = None  # take_rows' (new after a reallocation)
 
     @property
     def capacity(self) -> int:
@@ -158,8 +159,10 @@ class MotionBatch:
         """
         require(source.capacity == self.capacity, "source", source.capacity,
                 f"{self.capacity} obstacle slots, as this batch")  # fmt: skip
-        copy_rows_where(mask, rows, [(self._floats, source._floats), (self._ints, source._ints),
-                                     (self._arena, source._arena)])  # fmt: skip
+        pairs = [(self._floats, source._floats), (self._ints, source._ints),
+                 (self._arena, source._arena)]  # fmt: skip
+        self._row_copy = MaskedRowCopy.reuse(self._row_copy, pairs)
+        self._row_copy(mask, rows)
         self.restart(mask)
 
     def restart(self, mask: torch.Tensor) -> None:

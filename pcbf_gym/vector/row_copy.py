@@ -5,7 +5,8 @@ and without reading the mask on the host. ``torch.where(mask, src[rows], dst)`` 
 by gathering and rewriting every row of the batch, every step: for the packed motion
 plans (60 float64 per obstacle slot) that is most of a dynamic step's memory traffic,
 when a step resets about one env in a hundred. One Warp launch instead writes only the
-rows that the mask picks (a thread per row reads the mask; only those picked copy).
+rows that the mask picks (a thread per row reads the mask; only those picked copy),
+replayed from launches recorded once (:class:`MaskedRowCopy`).
 
 Rows are moved as raw 4- or 8-byte words, so any dtype of those sizes copies bit for bit.
 """
@@ -24,7 +25,7 @@ from pcbf_gym.utils.warp_init import forward_only
 
 forward_only(__name__)  # no kernel here is differentiated (see MODULE_OPTIONS)
 
-__all__ = ["copy_rows_where"]
+__all__ = ["MaskedRowCopy"]
 
 #: The word each element size is moved as.
 _WORDS = {8: torch.int64, 4: torch.int32}
@@ -57,47 +58,91 @@ def _words(t: torch.Tensor, name: str) -> torch.Tensor:
     return t.view(t.shape[0], math.prod(t.shape[1:])).view(word)
 
 
-def copy_rows_where(mask: torch.Tensor, rows: torch.Tensor,
-                    pairs: list[tuple[torch.Tensor, torch.Tensor]]) -> None:  # fmt: skip
-    """For each ``(dst, src)``: ``dst[i] = src[rows[i]]`` where ``mask[i]``, in place.
+class MaskedRowCopy:
+    """For each fixed ``(dst, src)`` pair: ``dst[i] = src[rows[i]]`` where ``mask[i]``.
 
-    Queued on torch's current stream (a CUDA graph capture records it); nothing is read
-    back to the host.
+    Built once per set of pairs: the launches are recorded then, reading the copy's own
+    mask and rows buffers, so a call copies those two in and replays the launches on
+    torch's current stream (a CUDA graph capture records them); nothing is read back to
+    the host and nothing is allocated.
 
     Args:
-        mask: ``(N,)`` bool, the rows of ``dst`` to overwrite.
-        rows: ``(N,)`` int64 row of ``src`` for each row of ``dst``, each in ``[0, M)``
-            where ``mask`` (rows are not range-checked: that would read them on the host).
         pairs: ``dst`` ``(N, ...)`` and ``src`` ``(M, ...)`` contiguous tensors of one
-            dtype (4 or 8 bytes) and the same trailing shape, on ``mask``'s device.
+            dtype (4 or 8 bytes) and the same trailing shape, all on one device, with
+            one ``N`` for every pair.
 
     Raises:
-        ValueError: On a mask or rows of the wrong dtype or length, or a pair whose
-            dtypes, trailing shapes or devices differ.
+        ValueError: On no pairs, or a pair whose dtypes, trailing shapes, row counts or
+            devices differ.
     """
-    n = mask.shape[0] if mask.dim() == 1 else -1
-    require(mask.dtype == torch.bool and n >= 0, "mask", f"{mask.dtype} {tuple(mask.shape)}",
-            "a (N,) bool tensor")  # fmt: skip
-    require(rows.dtype == torch.int64 and tuple(rows.shape) == (n,), "rows",
-            f"{rows.dtype} {tuple(rows.shape)}", f"a ({n},) int64 tensor")  # fmt: skip
-    require(rows.device == mask.device, "rows.device", rows.device, f"{mask.device}, as mask")
-    words = [_checked_pair(dst, src, n, mask.device) for dst, src in pairs]  # all, first
-    device, stream = wp.device_from_torch(mask.device), torch_stream(mask.device)
-    wmask, wrows = wp.from_torch(mask.contiguous()), wp.from_torch(rows.contiguous())
-    for d, s in words:
-        if n and d.shape[1]:
-            wp.launch(_copy_rows_where_kernel, dim=n,
-                      inputs=[wmask, wrows, wp.from_torch(s)], outputs=[wp.from_torch(d)],
-                      device=device, stream=stream)  # fmt: skip
+
+    def __init__(self, pairs: list[tuple[torch.Tensor, torch.Tensor]]) -> None:
+        require(len(pairs) > 0, "pairs", "none", "at least one (dst, src) pair")
+        n, device = pairs[0][0].shape[0], pairs[0][0].device
+        words = [_checked_pair(dst, src, n, device) for dst, src in pairs]  # all, first
+        self.num_rows, self.device = n, device
+        self._pairs = [(dst, src) for dst, src in pairs]  # the recorded launches' memory
+        self._mask = torch.zeros(n, dtype=torch.bool, device=device)
+        self._rows = torch.zeros(n, dtype=torch.int64, device=device)
+        wmask, wrows = wp.from_torch(self._mask), wp.from_torch(self._rows)
+        dev = wp.device_from_torch(device)
+        self._launches = [
+            wp.launch(_copy_rows_where_kernel, dim=n, inputs=[wmask, wrows, wp.from_torch(s)],
+                      outputs=[wp.from_torch(d)], device=dev, record_cmd=True)
+            for d, s in words
+            if n and d.shape[1]
+        ]
+
+    def copies(self, pairs: list[tuple[torch.Tensor, torch.Tensor]]) -> bool:
+        """Whether ``pairs`` are this copy's tensors (same memory, shapes and dtypes)."""
+        return len(pairs) == len(self._pairs) and all(
+            _same(a, b) and _same(c, d)
+            for (a, c), (b, d) in zip(pairs, self._pairs, strict=True)
+        )
+
+    @classmethod
+    def reuse(cls, previous: MaskedRowCopy | None,
+              pairs: list[tuple[torch.Tensor, torch.Tensor]]) -> MaskedRowCopy:  # fmt: skip
+        """``previous`` if it copies ``pairs``, else a new copy (a tensor was reallocated)."""
+        return previous if previous is not None and previous.copies(pairs) else cls(pairs)
+
+    def __call__(self, mask: torch.Tensor, rows: torch.Tensor) -> None:
+        """Copy the rows of the envs where ``mask``.
+
+        Args:
+            mask: ``(N,)`` bool.
+            rows: ``(N,)`` int64, each in ``[0, M)`` where ``mask`` (not range-checked:
+                that would read them on the host).
+
+        Raises:
+            ValueError: On a mask or rows of the wrong dtype, length or device.
+        """
+        n, per_row = self.num_rows, f"one per row of dst ({self.num_rows})"
+        require(mask.dtype == torch.bool and tuple(mask.shape) == (n,), "mask",
+                f"{mask.dtype} {tuple(mask.shape)}", f"a (N,) bool tensor, {per_row}")  # fmt: skip
+        require(rows.dtype == torch.int64 and tuple(rows.shape) == (n,), "rows",
+                f"{rows.dtype} {tuple(rows.shape)}", f"a (N,) int64 tensor, {per_row}")  # fmt: skip
+        for name, t in (("mask", mask), ("rows", rows)):
+            require(t.device == self.device, f"{name}.device", t.device,
+                    f"{self.device}, as the pairs")  # fmt: skip
+        self._mask.copy_(mask)
+        self._rows.copy_(rows)
+        stream = torch_stream(self.device)
+        for cmd in self._launches:
+            cmd.launch(stream=stream)
+
+
+def _same(a: torch.Tensor, b: torch.Tensor) -> bool:
+    return a.data_ptr() == b.data_ptr() and a.shape == b.shape and a.dtype == b.dtype
 
 
 def _checked_pair(dst: torch.Tensor, src: torch.Tensor, n: int,
                   device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
-    """``(dst, src)`` as word views, after checking them against each other and the mask."""
-    require(dst.shape[0] == n, "dst", tuple(dst.shape), f"{n} rows, as mask")
+    """``(dst, src)`` as word views, after checking them against each other and ``n``."""
+    require(dst.shape[0] == n, "dst", tuple(dst.shape), f"{n} rows, as the first dst")
     require(src.dtype == dst.dtype and src.shape[1:] == dst.shape[1:], "src",
             f"{src.dtype} {tuple(src.shape)}",
             f"{dst.dtype} rows of shape {tuple(dst.shape[1:])}, as dst")  # fmt: skip
     require(src.device == dst.device == device, "src.device", src.device,
-            f"{device}, as mask and dst")  # fmt: skip
+            f"{device}, as the first dst")  # fmt: skip
     return _words(dst, "dst"), _words(src, "src")

@@ -26,7 +26,7 @@ import warp as wp
 from pcbf_gym.utils.checks import require
 from pcbf_gym.vector.motion import MotionBatch
 from pcbf_gym.vector.raycast_kernels import KIND_BOX, KIND_CYLINDER, KIND_NONE, Obstacles
-from pcbf_gym.vector.row_copy import copy_rows_where
+from pcbf_gym.vector.row_copy import MaskedRowCopy
 from pcbf_gym.worlds import Box, World
 from pcbf_gym.worlds.motion import MotionConfig, plan_motion
 
@@ -80,6 +80,7 @@ class WorldBatch:
         self.start = torch.zeros((num_envs, 3), dtype=torch.float64, device=self.device)
         self.names: list[str] = [""] * self.num_envs
         self._allocate(max(1, int(capacity)))
+        self._row_copy: MaskedRowCopy | None = None  # take_rows' (new after a reallocation)
 
     @property
     def capacity(self) -> int:
@@ -156,7 +157,8 @@ class WorldBatch:
         require(k == self.capacity, "source", k, f"{self.capacity} obstacle slots, as this batch")
         pairs = [(self._kind, source._kind), (self._geom, source._geom),
                  (self.goal, source.goal), (self.start, source.start)]  # fmt: skip
-        copy_rows_where(mask, rows, pairs)
+        self._row_copy = MaskedRowCopy.reuse(self._row_copy, pairs)
+        self._row_copy(mask, rows)
         if self.motion is not None:
             self.motion.take_rows(mask, source.motion, rows)
 

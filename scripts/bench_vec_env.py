@@ -29,7 +29,9 @@ filter's ``filter_robust`` row is told its worlds' top speed.
 
 ``steps_per_s`` counts env steps (``num_envs`` per batched step); ``contacts`` counts
 env steps with a collision over the timed steps (read once, after the timing);
-``intervened`` the share of filtered env steps whose command the filter changed. Every
+``intervened`` the share of filtered env steps whose command the filter changed;
+``screened`` (device path) the share whose hold check passed on its screen alone,
+without evaluating the hold. Every
 env draws its worlds from paper worlds ``0..--worlds - 1``, generated before any
 timing, so the rows time stepping, not world generation. One thread per process
 (``OMP_NUM_THREADS=1`` unless set), no core pinning.
@@ -62,7 +64,7 @@ from pcbf_gym.wrappers import MarinerSubgoalVec, VesselSafetyFilter, VesselSafet
 
 IDS = {"kinematic": "pcbf_gym/Go2Nav-v0", "legged": "pcbf_gym/Go2NavLegged-v0"}
 COLUMNS = ["device", "body", "config", "motion", "drive", "num_envs", "steps_per_s",
-           "contacts", "intervened"]  # fmt: skip
+           "contacts", "intervened", "screened"]  # fmt: skip
 #: ``--motion`` choices and the env override of each.
 MOTIONS: dict[str, dict[str, Any] | None] = {"static": None, "moving": {"crowd": (0, 0)},
                                              "dynamic": {}}  # fmt: skip
@@ -127,6 +129,7 @@ def run_steps(env: gym.vector.VectorEnv, actions: torch.Tensor, device: str,
     n, step = env.num_envs, step or env.step
     contacts = torch.zeros((), dtype=torch.int64, device=device)
     intervened = torch.zeros((), dtype=torch.int64, device=device)
+    screened = torch.zeros((), dtype=torch.int64, device=device)
     for a in actions[:WARMUP_STEPS]:
         step(a)
     _sync(device)
@@ -136,13 +139,17 @@ def run_steps(env: gym.vector.VectorEnv, actions: torch.Tensor, device: str,
         contacts += torch.as_tensor(info["collision"], device=device).sum()
         if "safety" in info:
             intervened += torch.as_tensor(info["safety"]["intervened"], device=device).sum()
+            if "hold_evaluations" in info["safety"]:  # the device path's hold check
+                screened += (info["safety"]["hold_evaluations"] == 0).sum()
     _sync(device)
     elapsed = time.perf_counter() - t0
     steps = len(actions) - WARMUP_STEPS
     filtered = "safety" in info
     return {"seconds": elapsed, "steps_per_s": n * steps / elapsed,
             "contacts": int(contacts), "intervened":
-            round(int(intervened) / (n * steps), 4) if filtered else None}  # fmt: skip
+            round(int(intervened) / (n * steps), 4) if filtered else None,
+            "screened": round(int(screened) / (n * steps), 4)
+            if filtered and "hold_evaluations" in info["safety"] else None}  # fmt: skip
 
 
 def bench_vector(

@@ -16,10 +16,11 @@ short keeps what it finished):
   obstacles moving (``moving``) and with pedestrians added (``dynamic``,
   ``pcbf_gym/Go2NavDynamic-v0``'s motion), also with the filter told the worlds' top
   speed (``obstacle_speed``), both drives: the cost of moving obstacles;
-* ``profile``: where one step's GPU time goes at ``--profile-envs`` envs
-  (filter + Mariner, aggressive drive): ``torch.profiler`` kernel times grouped by
-  stage (ray cast, collision clearance, Vessel + QP, hold check, Mariner, the rest), set
-  against the time the step's memory traffic needs at the card's bandwidth;
+* ``profile``: where one step's GPU time goes at ``--profile-envs`` envs (aggressive
+  drive) for filter + Mariner, the filter, and the filter told the top speed among
+  moving obstacles: ``torch.profiler`` kernel times grouped by stage (ray cast,
+  collision clearance, Vessel + QP, hold check, Mariner, the rest), set against the
+  time the step's memory traffic needs at the card's bandwidth;
 * ``tests``: the CUDA tests (``pytest -k cuda`` over :data:`CUDA_TEST_FILES`);
 * ``legged``: the legged body with the filter at ``--legged-envs`` envs.
 
@@ -74,6 +75,7 @@ CUDA_TEST_FILES = (
     "test_box_qp.py",
     "test_device_hold.py",
     "test_moving_hold.py",
+    "test_hold_screen.py",
     "test_row_copy.py",
     "test_hold_qp.py",
     "test_dynamic.py",
@@ -226,11 +228,48 @@ def _stage(name: str) -> str:
     return "rest (torch bookkeeping)"
 
 
+#: The ``profile`` section's steps: ``(config, motion)`` of :mod:`bench_vec_env`.
+PROFILE_CELLS = (("filter_mariner", "static"), ("filter", "static"), ("filter_robust", "moving"))
+
+
 def section_profile(device: str, n: int, steps: int = 20, worlds: int = 4096) -> dict[str, Any]:
-    """GPU time per stage of one filter + Mariner step, against the memory-traffic bound."""
+    """GPU time per stage of one step of each :data:`PROFILE_CELLS` (aggressive drive).
+
+    ``torch.profiler`` kernel times grouped by :data:`STAGES`, against the memory-traffic
+    bound of the first cell; the moving cell shows where moving obstacles cost time.
+    """
+    world = B.world_source(worlds)
+    cells = {f"{c}/{m}": _profile_cell(c, m, device, n, steps, world) for c, m in PROFILE_CELLS}
+    rays = [cell.pop("rays") for cell in cells.values()][-1]
+    # bytes a step cannot avoid: the cloud written once (points, ranges, masks) and read
+    # by the Vessel, the hold check and Mariner
+    bytes_min = n * rays * (12 + 4 + 1 + 1) + 3 * n * rays * (12 + 1)
+    bw = _bandwidth(device)
+    stages = sorted({k for cell in cells.values() for k in cell["gpu_us_per_stage"]})
+    rows = [{"stage": k, **{name: cell["gpu_us_per_stage"].get(k, 0.0)
+                            for name, cell in cells.items()}} for k in stages]  # fmt: skip
+    rows.append({"stage": "total", **{k: c["gpu_us_total"] for k, c in cells.items()}})
+    rows.append({"stage": "wall", **{k: round(c["wall_us_per_step"]) for k, c in cells.items()}})
+    print_table(rows, ["stage", *cells], title=f"GPU us per step at {n} envs")
+    print(
+        f"memory traffic bound: {bytes_min / 1e6:.1f} MB at {bw / 1e9:.0f} GB/s = "
+        f"{bytes_min / bw * 1e6:.1f} us"
+    )
+    return {
+        "num_envs": n,
+        "cells": cells,
+        "bytes_min": bytes_min,
+        "bandwidth_gb_s": round(bw / 1e9, 1),
+        "memory_bound_us": bytes_min / bw * 1e6,
+    }
+
+
+def _profile_cell(config: str, motion: str, device: str, n: int, steps: int,
+                  world: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
+    """Per-stage and per-kernel GPU time of one step of ``config`` on ``motion`` worlds."""
     from torch.profiler import ProfilerActivity, profile
 
-    env = B.make_stack("filter_mariner", n, device, "kinematic", B.world_source(worlds))
+    env = B.make_stack(config, n, device, "kinematic", world, motion=B.MOTIONS[motion])
     env.reset(seed=0)
     box = env.single_action_space
     acts = B.device_actions("aggressive", steps + 5, n, box.low, box.high, device)
@@ -252,27 +291,16 @@ def section_profile(device: str, n: int, steps: int = 20, worlds: int = 4096) ->
             per_stage[_stage(ev.key)] = per_stage.get(_stage(ev.key), 0.0) + dt / steps
             kernels[ev.key] = dt / steps
     rays = env.unwrapped.lidar.num_rays
-    # bytes a step cannot avoid: the cloud written once (points, ranges, masks) and read
-    # by the Vessel, the hold check and Mariner
-    cloud = n * rays * (12 + 4 + 1 + 1)
-    bytes_min = cloud + 3 * n * rays * (12 + 1)
-    bw = _bandwidth(device)
-    out = {
-        "num_envs": n,
+    env.close()
+    return {
         "wall_us_per_step": wall * 1e6,
         "gpu_us_per_stage": {k: round(v, 1) for k, v in sorted(per_stage.items())},
         "gpu_us_total": round(sum(per_stage.values()), 1),
-        "gpu_us_per_kernel": dict(sorted(((k, round(v, 1)) for k, v in kernels.items()),
-                                         key=lambda kv: -kv[1])[:40]),
-        "bytes_min": bytes_min,
-        "bandwidth_gb_s": round(bw / 1e9, 1),
-        "memory_bound_us": bytes_min / bw * 1e6,
+        "gpu_us_per_kernel": dict(
+            sorted(((k, round(v, 1)) for k, v in kernels.items()), key=lambda kv: -kv[1])[:25]
+        ),
+        "rays": rays,
     }
-    rows = [{"stage": k, "gpu_us": v} for k, v in out["gpu_us_per_stage"].items()]
-    print_table(rows, ["stage", "gpu_us"], title=f"one step at {n} envs: {wall * 1e6:.0f} us wall")
-    print(f"memory traffic bound: {bytes_min / 1e6:.1f} MB at {bw / 1e9:.0f} GB/s = "
-          f"{out['memory_bound_us']:.1f} us")
-    return out
 
 
 def _bandwidth(device: str) -> float:
@@ -312,8 +340,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--legged-envs", type=int, default=4096)
     ap.add_argument("--out", help="JSON path (default docs/results/gpu_check_<card>.json)")
     ap.add_argument("--device", default="cuda", help="'cpu' for a dry run of the script")
-    ap.add_argument("--merge", metavar="PATH", type=Path,
-                    help="start from an earlier run's JSON (same GPU; sections rerun replace its)")
+    ap.add_argument(
+        "--merge",
+        metavar="PATH",
+        type=Path,
+        help="start from an earlier run's JSON (same GPU; sections rerun replace its)",
+    )
     args = ap.parse_args(argv)
     sections = args.sections.split(",")
     unknown = set(sections) - set(SECTIONS)

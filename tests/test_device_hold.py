@@ -170,9 +170,14 @@ def test_device_secure_matches_host(tau, use_grad, projection):
     status, gu, gh = _names(got.status), got.u.numpy(), got.h_hold_min.numpy()
     evals, bound = got.evaluations.numpy(), np.minimum(h0, MARGIN)
 
-    want = hold.secure(pts, u, h0, v0, mask, g)
+    want = hold.secure(pts, u, h0, v0, mask, g)  # the Warp Vessel's: never screened
     np.testing.assert_array_equal(status, want.status)
-    away = (np.abs(want.h_hold_min - bound) > AWAY) & (np.abs(gh - bound) > AWAY)
+    screened = evals == 0  # passed on the screen's bound, which the exact value clears
+    assert screened.any() and (status[screened] == "pass").all()
+    assert (gh[screened] >= bound[screened]).all()
+    assert (gh[screened] <= want.h_hold_min[screened] + 1e-5).all()
+    np.testing.assert_array_equal(gu[screened], u.astype(np.float32)[screened])
+    away = (np.abs(want.h_hold_min - bound) > AWAY) & (np.abs(gh - bound) > AWAY) & ~screened
     _agree(gu[away], want.u[away], tol, projection)
     # elsewhere a step landed within rounding of the bound and went the other way
     # (over 8 seeds x 4 cases: 97 % of envs within 1e-4, the worst 1.9e-2)
@@ -180,20 +185,22 @@ def test_device_secure_matches_host(tau, use_grad, projection):
     assert (du < tol).mean() > 0.9 and du.max() < 5e-2
     h_tol = 5e-5 if projection else 2e-5  # projected commands turn and drive faster
     _agree(gh[away], want.h_hold_min[away], h_tol, projection)
-    # the device's min h is the exact one of the command it returns
-    np.testing.assert_allclose(gh, hold.hold_h(pts, gu, v0, mask).min(1), atol=h_tol)
+    # the device's min h is the exact one of the command it returns (a bound if screened)
+    exact = hold.hold_h(pts, gu, v0, mask).min(1)
+    np.testing.assert_allclose(gh[~screened], exact[~screened], atol=h_tol)
 
-    # the numpy Vessel (float64, screened): where h0 > margin the bound is the margin
+    # the numpy Vessel (float64, screened too): where h0 > margin the bound is the margin
     ref = host_numpy.secure(pts, u, h0, v0, mask, g)
     clear = h0 > MARGIN + 0.01
     np.testing.assert_array_equal(status[clear], ref.status[clear])
     near = clear & (np.abs(ref.h_hold_min - bound) > AWAY) & (np.abs(gh - bound) > AWAY)
     _agree(gu[near], ref.u[near], tol, projection)
-    exact = host_numpy.hold_h(pts, gu, v0, mask).min(1)  # ref's h of a pass is a bound
-    np.testing.assert_allclose(gh, exact, atol=h_tol)
+    exact = host_numpy.hold_h(pts, gu, v0, mask).min(1)  # a pass's h: the bound if screened
+    np.testing.assert_allclose(gh[~screened], exact[~screened], atol=h_tol)
+    np.testing.assert_allclose(gh[screened], ref.h_hold_min[screened], rtol=1e-5, atol=1e-5)
 
-    # pass 1; projection: 2 per step (1 .. projection steps), where it passes; then push:
-    # far + steps; retreat: stop (+ escapes) + steps, where the base passes
+    # pass: 0 (screened) or 1; projection: 2 per step (1 .. projection steps), where it
+    # passes; then push: far + steps; retreat: stop (+ escapes) + steps, where the base passes
     e, s = len(ESCAPE_STEPS), STEPS
     push, base = 2 + s, (3 + e) if use_grad else 2
     retreat = base + s
@@ -201,7 +208,7 @@ def test_device_secure_matches_host(tau, use_grad, projection):
     # a passing projection that clears bound + slack is refined toward u (+ steps)
     projected = {1 + p + r for p in proj for r in (0, s)} if projection else set()
     after = {p + x for p in proj for x in (push, retreat)}
-    assert set(evals[status == "pass"]) == {1}
+    assert set(evals[status == "pass"]) == {0, 1}
     assert set(evals[status == "tightened"]) <= projected | after
     assert set(evals[status == "fallback"]) <= {p + base for p in proj}
     tightened = status == "tightened"

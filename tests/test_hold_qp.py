@@ -7,7 +7,7 @@ import pytest
 import warp as wp
 from conftest import warp_devices
 
-import pcbf_gym.cbf.intersample_kernels as HK
+import pcbf_gym.cbf.hold_qp_kernels as QK
 from pcbf_gym.cbf.hold_qp import MAX_ROWS, rows_qp, unit_rows
 
 W = np.array([1.0, 1.1, 1.2])
@@ -74,17 +74,17 @@ def _rows_qp_kernel(
     a: wp.array2d(dtype=wp.vec3),
     rhs: wp.array2d(dtype=float),
     n_rows: int,
-    hp: HK.HoldParams,
+    box: QK.QPBox,
     v: wp.array(dtype=wp.vec3),
     ok: wp.array(dtype=int),
 ):
     i = wp.tid()
-    rows = HK.Rows()
-    b = HK.RowsRhs()
+    rows = QK.Rows()
+    b = QK.RowsRhs()
     for r in range(n_rows):
         rows[r] = a[i, r]
         b[r] = rhs[i, r]
-    out, feasible = HK.rows_qp(target[i], rows, b, n_rows, hp)
+    out, feasible = QK.rows_qp(target[i], rows, b, n_rows, box)
     v[i] = out
     ok[i] = feasible
 
@@ -96,13 +96,13 @@ def test_warp_rows_qp_matches_numpy(box, device):
     lo, up = (LO, UP) if box else (None, None)
     want, want_ok = rows_qp(target, a, b, W, lo, up)
     az, bz = unit_rows(a, b, W)
-    hp = HK.HoldParams()
-    hp.boxed, hp.sqrt_w = int(box), wp.vec3(*np.sqrt(W).tolist())
-    hp.lower, hp.upper = wp.vec3(*LO.tolist()), wp.vec3(*UP.tolist())
+    qp_box = QK.QPBox()
+    qp_box.boxed, qp_box.sqrt_w = int(box), wp.vec3(*np.sqrt(W).tolist())
+    qp_box.lower, qp_box.upper = wp.vec3(*LO.tolist()), wp.vec3(*UP.tolist())
     v, ok = wp.zeros(200, dtype=wp.vec3, device=device), wp.zeros(200, dtype=int, device=device)
     args = [wp.array(target.astype(np.float32), dtype=wp.vec3, device=device),
             wp.array(az.astype(np.float32), dtype=wp.vec3, device=device),
-            wp.array(bz.astype(np.float32), dtype=float, device=device), 3, hp]  # fmt: skip
+            wp.array(bz.astype(np.float32), dtype=float, device=device), 3, qp_box]  # fmt: skip
     wp.launch(_rows_qp_kernel, dim=200, inputs=args, outputs=[v, ok], device=device)
     got, got_ok = v.numpy(), ok.numpy().astype(bool)
     # float32 flips feasibility only within rounding of a constraint: rare

@@ -178,7 +178,9 @@ def test_device_secure_matches_host_among_moving_points(device):
     du = np.abs(got.u.numpy() - want.u).max(axis=1)[same]
     assert (du < 1e-3).mean() > 0.9, np.sort(du)[-5:]
     exact = host.hold_h(pts, got.u.numpy(), None, mask).min(axis=1)
-    np.testing.assert_allclose(got.h_hold_min.numpy(), exact, atol=1e-3)
+    h, screened = got.h_hold_min.numpy(), got.evaluations.numpy() == 0  # a screen's bound
+    np.testing.assert_allclose(h[~screened], exact[~screened], atol=1e-3)
+    assert (h[screened] <= exact[screened] + 1e-5).all()
 
 
 def test_scan_latency_is_validated_and_shown():

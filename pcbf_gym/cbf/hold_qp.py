@@ -27,7 +27,7 @@ triples whose normals are (nearly) dependent are skipped: their projection is ei
 another candidate or not defined. No candidate feasible (within :data:`FEASIBLE_TOL`):
 the problem is reported infeasible and ``r`` comes back.
 
-:func:`rows_qp` is the numpy statement; ``intersample_kernels.rows_qp`` restates it in
+:func:`rows_qp` is the numpy statement; ``hold_qp_kernels.rows_qp`` restates it in
 float32 for one env per call (the tests compare them).
 """
 

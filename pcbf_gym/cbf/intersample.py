@@ -78,6 +78,7 @@ from pcbf_gym.cbf.hold_qp import (
     project_hold,
     unit,
 )
+from pcbf_gym.cbf.hold_screen import Screen, hull_top, keep_radius, screen_lower
 from pcbf_gym.cbf.intersample_config import IntersampleConfig
 from pcbf_gym.cbf.qp import lag_row
 from pcbf_gym.cbf.vessel import Vessel
@@ -196,14 +197,15 @@ class HoldCheck:
         # a Warp Vessel's batch serves static points; moving ones need each point's bound
         warp = isinstance(barrier, Vessel) and barrier.runtime is not None and not self._moving
         self._numpy_vessel = isinstance(barrier, Vessel) and not warp
+        #: The screen's constants (:mod:`~pcbf_gym.cbf.hold_screen`); None off a Vessel.
+        self.screen: Screen | None = None
         if isinstance(barrier, Vessel):
             c = barrier.config
-            self._min_axis3 = min(c.semi_axes)
             self._ia = 1.0 / np.square(np.asarray(c.semi_axes))
             self._center = np.asarray(c.center_b)
-            self._min_axis, self._reach = min(c.semi_axes[:2]), float(np.hypot(*c.semi_axes[:2]))
-            self._center_xy = float(np.hypot(*self._center[:2]))
-            self._cutoff = vessel_math.WEIGHT_CUTOFF * c.delta
+            center_xy = float(np.hypot(*self._center[:2]))
+            self.screen = Screen(self.dt, c.semi_axes, center_xy, c.order, c.beta, c.delta,
+                                 c.softmin, float(self._point_reach[-1]))  # fmt: skip
 
     @property
     def lag_gain(self) -> float:
@@ -342,40 +344,14 @@ class HoldCheck:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """A lower bound of ``min h`` over any hold in ``hull``; the radius that matters.
 
-        Over a hold a static point moves in the body frame by at most
-        ``D_j = T + Theta r_j`` (``T``, ``Theta``: bounds of the distance travelled and
-        the yaw turned by every command and lagged mix in the per-component hull of
-        ``hull``; ``r_j``: the point's planar distance from the body origin), so its
-        Vessel norm ``s_j = alpha_j^(1/2d)`` changes by at most ``D_j / a_min`` (the
-        smaller planar semi-axis). With ``r_j <= s_j R + |c_xy|`` (``R = hypot(a, b)``,
-        ``c``: the Vessel's centre) every point keeps ``s >= k s_min - (T + Theta
-        |c_xy|) / a_min``, ``k = 1 - Theta R / a_min``: the lower bound, from the least
-        norm alone. The critical point ``j0`` bounds the least growth value at every
-        sub-time from above (``U``); a point farther than ``U^(1/2d) R + |c_xy| + T``
-        from the body origin (rotation keeps that distance) never comes within the
-        softmin cutoff of it and adds an exact 0 to every weight sum (see
-        ``WEIGHT_CUTOFF``).
+        :func:`~pcbf_gym.cbf.hold_screen.screen_lower` and
+        :func:`~pcbf_gym.cbf.hold_screen.keep_radius` of the critical point ``j0``.
         """
-        c = self.barrier.config
-        d2 = 2 * c.order
-        top = np.max(np.abs(hull), axis=0)  # (B, 3): the hull's largest |component|
-        travel, turn = self.dt * np.hypot(top[:, 0], top[:, 1]), self.dt * top[:, 2]
-        s_min = alpha_min ** (1.0 / d2)
-        k = 1.0 - turn * self._reach / self._min_axis
-        s_low = np.maximum(k * s_min - (travel + turn * self._center_xy) / self._min_axis, 0.0)
-        # moving: a point of norm s is worth >= s^2d - w s^(2d-1) (least at (2d-1) w / 2d)
-        w = d2 * float(self._point_reach[-1]) / self._min_axis3  # 0 for static points
-        s_star = (d2 - 1) * w / d2
-        s_eff = np.where(k > 0.0, np.maximum(s_low, s_star), s_star)
-        lower = s_eff**d2 - w * s_eff ** (d2 - 1) - c.beta
-        if c.softmin == "sum":  # that softmin lies up to delta ln N below the minimum
-            lower -= c.delta * np.log(np.maximum(m.sum(axis=1), 1))
+        top = hull_top(hull)
+        lower = screen_lower(alpha_min, m.sum(axis=1), top, self.screen)
         rows = np.arange(len(p))
         r0 = np.hypot(p[rows, j0, 0], p[rows, j0, 1])
-        high = (s_min + (travel + turn * r0) / self._min_axis) ** d2
-        # a moving point of norm s >= w is worth at least (s - w)^(2d): w more norm
-        r_keep = ((high + self._cutoff) ** (1.0 / d2) + w) * self._reach + self._center_xy + travel
-        return lower, r_keep
+        return lower, keep_radius(alpha_min, r0, top, self.screen)
 
     def _evaluator(
         self,

@@ -3,8 +3,8 @@
 :func:`secure_kernel` runs :meth:`HoldCheck.secure <pcbf_gym.cbf.intersample.HoldCheck.secure>`
 for one environment per thread block, the whole algorithm in one launch: the pass test,
 the projection (``projection_steps`` rows, each a forward-difference gradient at the
-worst sub-time and an exact projection QP, :func:`rows_qp`, in registers), the push
-along ``Lg h`` (its far end, then ``bisection_steps`` Illinois steps), the
+worst sub-time and an exact projection QP, ``hold_qp_kernels.rows_qp``, in registers),
+the push along ``Lg h`` (its far end, then ``bisection_steps`` Illinois steps), the
 retreat toward the stop command (the escape candidates, then ``bisection_steps`` steps),
 the keep-u rule and the fallback. Every hold evaluation (:func:`hold_min`) visits the
 ``n`` sub-times; at each the block's threads stride over the cloud, moved by the inverse
@@ -32,12 +32,14 @@ so the whole block reaches every tile operation, as it must. Tile operations ins
 block is one thread unless ``wp.config.enable_cpu_blocks`` is set; the tests run the
 kernel with cooperative CPU blocks of 8 threads too, with the outputs written by the
 block's last thread, which only the broadcast gives the reduced values. The cost: an
-env far from everything keeps one block busy for its pass test alone (``n`` passes
-over the cloud), while a failing env's block runs up to 20 evaluations; the launch
-lasts as long as its slowest env.
+env far from everything needs one pass over its cloud (:func:`screened`, the screen
+of :mod:`pcbf_gym.cbf.hold_screen`), one near an obstacle ``n`` more for its pass
+test, and a failing env's block up to 20 evaluations; the launch lasts as long as its
+slowest env.
 
-Per-env masks, not branches on the host: an env whose command passes writes its result
-after the pass test and skips the rest; one whose push passes skips the retreat. The
+Per-env masks, not branches on the host: an env that the screen passes skips the pass
+test; one whose command passes writes its result after the pass test and skips the
+rest; one whose push passes skips the retreat. The
 kernels restate ``HoldCheck``'s numpy code line by line (same candidates, Illinois
 updates, keep-u and fallback rules, boxing) in float32; the tests compare both. Public
 entry point: :class:`pcbf_gym.cbf.intersample_warp.DeviceHoldCheck`; nothing here
@@ -48,8 +50,10 @@ from __future__ import annotations
 
 import warp as wp
 
+import pcbf_gym.cbf.hold_qp_kernels as QK
 import pcbf_gym.cbf.vessel_kernels as K
-from pcbf_gym.cbf.hold_qp import DEPENDENT_TOL, FD_STEP, FEASIBLE_TOL, MAX_ROWS
+from pcbf_gym.cbf.hold_qp import FD_STEP
+from pcbf_gym.cbf.hold_screen_kernels import ScreenParams, screen_lower
 from pcbf_gym.cbf.intersample import ESCAPE_HEADINGS, ESCAPE_STEPS, HOLD_STATUSES, PUSH_MAX
 from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_pose, hold_step
 from pcbf_gym.utils.warp_init import forward_only
@@ -66,11 +70,6 @@ _PUSH_MAX = wp.constant(PUSH_MAX)
 #: Illinois steps stay this far (as a fraction of the bracket) from its ends.
 _FRAC_EDGE = wp.constant(1.0e-3)
 _FD_STEP = wp.constant(FD_STEP)
-_FEASIBLE_TOL = wp.constant(FEASIBLE_TOL)
-_DEPENDENT_TOL = wp.constant(DEPENDENT_TOL)
-#: The projection QP's rows (``hold_qp.MAX_ROWS`` of them), in registers.
-Rows = wp.types.matrix(shape=(MAX_ROWS, 3), dtype=float)
-RowsRhs = wp.types.vector(length=MAX_ROWS, dtype=float)
 PASS = wp.constant(HOLD_STATUSES.index("pass"))
 TIGHTENED = wp.constant(HOLD_STATUSES.index("tightened"))
 FALLBACK = wp.constant(HOLD_STATUSES.index("fallback"))
@@ -85,26 +84,22 @@ class HoldParams:
         margin: ``h`` kept over the hold.
         steps: Illinois steps per segment.
         stop_gain: The stop command is ``stop_gain * v0`` (boxed).
-        boxed: 1 to clip commands into ``[lower, upper]``, else 0.
-        lower: Lower action bounds (vx m/s, vy m/s, wz rad/s).
-        upper: Upper action bounds.
+        box: The action box and the projection's metric.
         projection_steps: Projection steps (``HoldCheck.projection_steps``).
         projection_slack: How far above the bound the rows aim.
-        sqrt_w: Square roots of the projection's metric ``weights``.
         latency: ``HoldCheck.scan_latency``, s (moving points: see :func:`point_reach`).
+        screen: ``HoldCheck.screen``'s constants (:func:`screened`).
     """
 
     motion: HoldMotion
     margin: float
     steps: int
     stop_gain: float
-    boxed: int
-    lower: wp.vec3
-    upper: wp.vec3
+    box: QK.QPBox
     projection_steps: int
     projection_slack: float
-    sqrt_w: wp.vec3
     latency: float
+    screen: ScreenParams
 
 
 @wp.struct
@@ -150,15 +145,16 @@ def point_reach(k: int, latency: float, motion: HoldMotion, v: K.VesselParams) -
 
 
 @wp.func
-def cloud_h(
+def cloud_acc(
     cloud: K.Cloud, b: int, t: int, pose: wp.vec3, reach: float, v: K.VesselParams
-) -> float:
-    """The Vessel ``h`` of cloud ``b`` seen from planar pose ``pose``, in every thread.
+) -> K.acc13:
+    """Cloud ``b`` seen from planar pose ``pose``, reduced over the block, in every thread.
 
     Each thread strides over the points with an online softmin of the value only, then
-    one tile reduction; its ``[0]`` broadcasts the total to the block. ``+inf`` for an
-    empty cloud, NaN where a valid point is not finite. Every thread must call it.
-    ``reach > 0`` (m): every point at its worst after moving that far
+    one tile reduction; its ``[0]`` broadcasts the total to the block: ``[0]`` the least
+    growth value (``+inf`` for an empty cloud), ``[1]`` the weight sum, ``[8]`` the
+    valid points, ``[11]`` nonzero where a valid point is not finite. Every thread must
+    call it. ``reach > 0`` (m): every point at its worst after moving that far
     (``vessel_math.growth_lower``).
     """
     c = wp.cos(pose[2])
@@ -184,13 +180,44 @@ def cloud_h(
     if count == 0.0:
         m = float(wp.inf)
     acc = K.acc13(m, w_sum, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, count, 0.0, inv_delta, bad, 0.0)
-    tot = wp.tile_reduce(K.merge, wp.tile(acc, preserve_type=True))[0]
+    return wp.tile_reduce(K.merge, wp.tile(acc, preserve_type=True))[0]
+
+
+@wp.func
+def cloud_h(
+    cloud: K.Cloud, b: int, t: int, pose: wp.vec3, reach: float, v: K.VesselParams
+) -> float:
+    """The Vessel ``h`` of :func:`cloud_acc`, in every thread.
+
+    ``+inf`` for an empty cloud, NaN where a valid point is not finite. Every thread
+    must call it.
+    """
+    tot = cloud_acc(cloud, b, t, pose, reach, v)
     value = float(wp.inf)
     if tot[11] != 0.0:
         value = wp.nan
     elif tot[0] < wp.inf:
         value = K.softmin_h(tot[0], tot[1], tot[8], v)
     return value
+
+
+@wp.func
+def screened(
+    cloud: K.Cloud, b: int, t: int, u: wp.vec3, v0: wp.vec3, hp: HoldParams, v: K.VesselParams
+) -> float:
+    """The screen's lower bound of ``min h`` over the hold of ``u`` from ``v0``.
+
+    One pass over the cloud at the sample (its least growth value), then
+    :func:`~pcbf_gym.cbf.hold_screen_kernels.screen_lower` over the per-component hull
+    of ``u`` and ``v0`` (the pass test's, as ``HoldCheck._evaluator``); ``-inf`` (no
+    screen) where a point, ``u`` or ``v0`` is not finite. Every thread must call it.
+    """
+    tot = cloud_acc(cloud, b, t, wp.vec3(0.0), 0.0, v)
+    if tot[11] != 0.0 or not (K.all_finite(u) and K.all_finite(v0)):
+        return -float(wp.inf)
+    top = wp.vec3(wp.max(wp.abs(u[0]), wp.abs(v0[0])), wp.max(wp.abs(u[1]), wp.abs(v0[1])),
+                  wp.max(wp.abs(u[2]), wp.abs(v0[2])))  # fmt: skip
+    return screen_lower(tot[0], tot[8], top, hp.screen, v)
 
 
 @wp.func
@@ -234,108 +261,6 @@ def hold_min(
 
 
 @wp.func
-def face_a(i: int, a: Rows, n_rows: int) -> wp.vec3:
-    """Unit normal of constraint ``i``: a row, else a box face (``hold_qp.rows_qp``'s order)."""
-    if i < n_rows:
-        return a[i]
-    f = i - n_rows
-    e = wp.vec3(0.0)
-    e[f % 3] = wp.where(f < 3, 1.0, -1.0)
-    return e
-
-
-@wp.func
-def face_b(i: int, rhs: RowsRhs, n_rows: int, hp: HoldParams) -> float:
-    """Right-hand side of constraint ``i`` in ``z = W^(1/2) u`` (see :func:`face_a`)."""
-    if i < n_rows:
-        return rhs[i]
-    f = i - n_rows
-    k = f % 3
-    if f < 3:
-        return hp.sqrt_w[k] * hp.lower[k]
-    return -hp.sqrt_w[k] * hp.upper[k]
-
-
-@wp.func
-def qp_feasible(z: wp.vec3, a: Rows, rhs: RowsRhs, n_rows: int, c: int, hp: HoldParams) -> int:
-    """1 where ``z`` meets all ``c`` constraints within ``FEASIBLE_TOL`` (NaN: 0)."""
-    ok = int(1)
-    for i in range(c):
-        if not (wp.dot(face_a(i, a, n_rows), z) - face_b(i, rhs, n_rows, hp) >= -_FEASIBLE_TOL):
-            ok = 0
-    return ok
-
-
-@wp.func
-def qp_candidate(
-    z: wp.vec3, zr: wp.vec3, best: wp.vec3, cost: float,
-    a: Rows, rhs: RowsRhs, n_rows: int, c: int, hp: HoldParams,
-):  # fmt: skip
-    """``(best, cost)`` with candidate ``z`` taken where it is feasible and cheaper."""
-    d = wp.length_sq(z - zr)
-    out = wp.vec3(best)
-    out_cost = float(cost)
-    if d < cost:
-        if qp_feasible(z, a, rhs, n_rows, c, hp) != 0:
-            out = z
-            out_cost = d
-    return out, out_cost
-
-
-@wp.func
-def rows_qp(r: wp.vec3, a: Rows, rhs: RowsRhs, n_rows: int, hp: HoldParams):
-    """``hold_qp.rows_qp`` of one env: ``(v, feasible)``; rows already unit in ``z``.
-
-    The same candidates in the same order (the target, then its projections onto every
-    1, 2 and 3 constraints), the cheapest feasible one winning (the first of equal
-    costs); ``r`` comes back where none is feasible.
-    """
-    c = int(n_rows)
-    if hp.boxed != 0:
-        c = n_rows + 6
-    zr = wp.cw_mul(r, hp.sqrt_w)
-    best = wp.vec3(zr)
-    cost = float(wp.inf)
-    if qp_feasible(zr, a, rhs, n_rows, c, hp) != 0:
-        cost = 0.0
-    for i in range(c):
-        n1 = face_a(i, a, n_rows)
-        z1 = zr + (face_b(i, rhs, n_rows, hp) - wp.dot(n1, zr)) * n1
-        best, cost = qp_candidate(z1, zr, best, cost, a, rhs, n_rows, c, hp)
-    for i in range(c):
-        n1 = face_a(i, a, n_rows)
-        for j in range(i + 1, c):
-            n2 = face_a(j, a, n_rows)
-            g12 = wp.dot(n1, n2)
-            det = 1.0 - g12 * g12
-            if wp.abs(det) > _DEPENDENT_TOL:
-                gap1 = face_b(i, rhs, n_rows, hp) - wp.dot(n1, zr)
-                gap2 = face_b(j, rhs, n_rows, hp) - wp.dot(n2, zr)
-                z2 = zr + ((gap1 - g12 * gap2) / det) * n1 + ((gap2 - g12 * gap1) / det) * n2
-                best, cost = qp_candidate(z2, zr, best, cost, a, rhs, n_rows, c, hp)
-    for i in range(c):
-        n1 = face_a(i, a, n_rows)
-        for j in range(i + 1, c):
-            n2 = face_a(j, a, n_rows)
-            for k in range(j + 1, c):
-                n3 = face_a(k, a, n_rows)
-                c23 = wp.cross(n2, n3)
-                det = wp.dot(n1, c23)
-                if wp.abs(det) > _DEPENDENT_TOL:
-                    b1 = face_b(i, rhs, n_rows, hp)
-                    b2 = face_b(j, rhs, n_rows, hp)
-                    b3 = face_b(k, rhs, n_rows, hp)
-                    z3 = (b1 * c23 + b2 * wp.cross(n3, n1) + b3 * wp.cross(n1, n2)) / det
-                    best, cost = qp_candidate(z3, zr, best, cost, a, rhs, n_rows, c, hp)
-    v = wp.vec3(r)
-    feasible = int(0)
-    if cost < wp.inf:
-        v = wp.cw_div(best, hp.sqrt_w)
-        feasible = 1
-    return v, feasible
-
-
-@wp.func
 def project(
     cloud: K.Cloud,
     b: int,
@@ -352,8 +277,8 @@ def project(
 
     ``h_u``, ``k_u``: the min of ``h`` over the hold of ``u`` and its sub-time.
     """
-    a = Rows()
-    rhs = RowsRhs()
+    a = QK.Rows()
+    rhs = QK.RowsRhs()
     x = u
     h_x = h_u
     k_x = k_u
@@ -374,12 +299,12 @@ def project(
                 reach = point_reach(k_x, hp.latency, hp.motion, v)
                 jac[d] = (cloud_h(cloud, b, t, pose, reach, v) - h_x) / _FD_STEP
             # the row jac . u >= bound + slack - h_x + jac . x, in z = W^(1/2) u, unit
-            az = wp.cw_div(jac, hp.sqrt_w)
+            az = wp.cw_div(jac, hp.box.sqrt_w)
             norm = wp.length(az)
             scale = wp.where(norm > 0.0, 1.0 / norm, 0.0)
             a[i] = az * scale
             rhs[i] = (bound + hp.projection_slack - h_x + wp.dot(jac, x)) * scale
-            cand, feasible = rows_qp(u, a, rhs, i + 1, hp)
+            cand, feasible = QK.rows_qp(u, a, rhs, i + 1, hp.box)
             h_c, k_c = hold_min_k(cloud, b, t, cand, v0, hp, v)
             evals += 2
             if feasible != 0 and h_c >= bound:
@@ -394,26 +319,6 @@ def project(
                 h_x = h_c
                 k_x = k_c
     return chosen, best, can, evals
-
-
-@wp.func
-def clip(x: float, lo: float, hi: float) -> float:
-    """``np.clip(x, lo, hi)``: NaN stays NaN (``wp.min``/``wp.max`` would drop it)."""
-    if wp.isnan(x):
-        return x
-    return wp.min(wp.max(x, lo), hi)
-
-
-@wp.func
-def boxed(u: wp.vec3, hp: HoldParams) -> wp.vec3:
-    """``u`` clipped into the action box (``HoldCheck._boxed``)."""
-    if hp.boxed == 0:
-        return u
-    return wp.vec3(
-        clip(u[0], hp.lower[0], hp.upper[0]),
-        clip(u[1], hp.lower[1], hp.upper[1]),
-        clip(u[2], hp.lower[2], hp.upper[2]),
-    )
 
 
 @wp.func
@@ -498,67 +403,104 @@ def better(
     return base, h_base
 
 
+@wp.func
+def tighten(
+    cloud: K.Cloud,
+    b: int,
+    t: int,
+    u: wp.vec3,
+    h_u: float,
+    k_u: int,
+    v0: wp.vec3,
+    bound: float,
+    g: wp.vec3,
+    use_grad: int,
+    hp: HoldParams,
+    v: K.VesselParams,
+):
+    """The stages of a failing ``u`` (``HoldCheck.secure`` after the pass test).
+
+    ``g``: the unit ``Lg h`` (read where ``use_grad`` is 1). Returns ``(command, its
+    min h, status, evaluations)``.
+    """
+    chosen = u
+    best = h_u
+    evals = int(0)
+    can = int(0)
+    if hp.projection_steps > 0:
+        chosen, best, can, n = project(cloud, b, t, u, h_u, k_u, v0, bound, hp, v)
+        evals += n
+        if can != 0:  # toward u while bound + slack holds (HoldCheck._project)
+            aim = bound + hp.projection_slack
+            r_u, r_h, r_ok, n = bisect(cloud, b, t, chosen, best, u, h_u, v0, aim, hp, v)
+            evals += n
+            if r_ok != 0:
+                chosen = r_u
+                best = r_h
+    if use_grad != 0 and can == 0:
+        far = QK.boxed(u + _PUSH_MAX * g, hp.box)
+        h_far = hold_min(cloud, b, t, far, v0, hp, v)
+        chosen, best, can, n = bisect(cloud, b, t, far, h_far, u, h_u, v0, bound, hp, v)
+        evals += 1 + n
+    if can == 0:
+        stop = QK.boxed(hp.stop_gain * v0, hp.box)
+        base = wp.vec3(stop)
+        h_base = float(hold_min(cloud, b, t, base, v0, hp, v))
+        evals += 1
+        if use_grad != 0:  # the best escape (np.argmax: the first max, or NaN)
+            for i in range(_N_ESCAPES):
+                cand = QK.boxed(stop + _ESCAPES[i] * g, hp.box)
+                base, h_base = better(cloud, b, t, cand, base, h_base, v0, hp, v)
+                evals += 1
+        if v.obstacle_speed > 0.0:  # moving points: the planar escapes too
+            for i in range(_N_HEADINGS):
+                a = _HEADINGS[i]
+                cand = QK.boxed(stop + _PUSH_MAX * wp.vec3(wp.cos(a), wp.sin(a), 0.0), hp.box)
+                base, h_base = better(cloud, b, t, cand, base, h_base, v0, hp, v)
+                evals += 1
+        chosen, best, can, n = bisect(cloud, b, t, base, h_base, u, h_u, v0, bound, hp, v)
+        evals += n
+        if can == 0 and h_u > best:  # keep u where it dips less than the base
+            chosen = u
+            best = h_u
+    status = wp.where(can != 0, TIGHTENED, FALLBACK)
+    if not (K.all_finite(u) and K.all_finite(chosen)):  # a bad value is flagged
+        status = FALLBACK
+        if not K.all_finite(chosen):  # never NaN out: the boxed zero command
+            chosen = QK.boxed(wp.vec3(0.0), hp.box)
+    return chosen, best, status, evals
+
+
 @wp.kernel
 def secure_kernel(
     cloud: K.Cloud, inp: SecureInputs, hp: HoldParams, v: K.VesselParams, out: SecureOutputs
 ):
-    """``HoldCheck.secure`` of env ``b``: one block, every thread in lockstep."""
+    """``HoldCheck.secure`` of env ``b``: one block, every thread in lockstep.
+
+    An env whose screen (:func:`screened`) clears the bound passes with that bound as its
+    ``min h`` and no evaluation, as a numpy-Vessel ``HoldCheck`` does.
+    """
     b, t = wp.tid()
     u = inp.commands[b]
     v0 = inp.velocities[b]
     h0 = inp.h0[b]
     bound = wp.where(wp.isnan(h0), h0, wp.min(h0, hp.margin))  # np.minimum keeps NaN
-    h_u, k_u = hold_min_k(cloud, b, t, u, v0, hp, v)
-    evals = int(1)
     chosen = u
-    best = h_u
+    best = screened(cloud, b, t, u, v0, hp, v)
     status = PASS
-    if not (h_u >= bound):
-        can = int(0)
-        if hp.projection_steps > 0:
-            chosen, best, can, n = project(cloud, b, t, u, h_u, k_u, v0, bound, hp, v)
+    evals = int(0)
+    if not (best >= bound):
+        h_u, k_u = hold_min_k(cloud, b, t, u, v0, hp, v)
+        evals = 1
+        best = h_u
+        if not (h_u >= bound):
+            g = wp.vec3(0.0)
+            if inp.use_grad != 0:
+                g = unit(inp.grad[b])
+            chosen, best, status, n = tighten(
+                cloud, b, t, u, h_u, k_u, v0, bound, g, inp.use_grad, hp, v
+            )
             evals += n
-            if can != 0:  # toward u while bound + slack holds (HoldCheck._project)
-                aim = bound + hp.projection_slack
-                r_u, r_h, r_ok, n = bisect(cloud, b, t, chosen, best, u, h_u, v0, aim, hp, v)
-                evals += n
-                if r_ok != 0:
-                    chosen = r_u
-                    best = r_h
-        g = wp.vec3(0.0)
-        if inp.use_grad != 0:
-            g = unit(inp.grad[b])
-        if inp.use_grad != 0 and can == 0:
-            far = boxed(u + _PUSH_MAX * g, hp)
-            h_far = hold_min(cloud, b, t, far, v0, hp, v)
-            chosen, best, can, n = bisect(cloud, b, t, far, h_far, u, h_u, v0, bound, hp, v)
-            evals += 1 + n
-        if can == 0:
-            stop = boxed(hp.stop_gain * v0, hp)
-            base = wp.vec3(stop)
-            h_base = float(hold_min(cloud, b, t, base, v0, hp, v))
-            evals += 1
-            if inp.use_grad != 0:  # the best escape (np.argmax: the first max, or NaN)
-                for i in range(_N_ESCAPES):
-                    cand = boxed(stop + _ESCAPES[i] * g, hp)
-                    base, h_base = better(cloud, b, t, cand, base, h_base, v0, hp, v)
-                    evals += 1
-            if v.obstacle_speed > 0.0:  # moving points: the planar escapes too
-                for i in range(_N_HEADINGS):
-                    a = _HEADINGS[i]
-                    cand = boxed(stop + _PUSH_MAX * wp.vec3(wp.cos(a), wp.sin(a), 0.0), hp)
-                    base, h_base = better(cloud, b, t, cand, base, h_base, v0, hp, v)
-                    evals += 1
-            chosen, best, can, n = bisect(cloud, b, t, base, h_base, u, h_u, v0, bound, hp, v)
-            evals += n
-            if can == 0 and h_u > best:  # keep u where it dips less than the base
-                chosen = u
-                best = h_u
-        status = wp.where(can != 0, TIGHTENED, FALLBACK)
-        if not (K.all_finite(u) and K.all_finite(chosen)):  # a bad value is flagged
-            status = FALLBACK
-            if not K.all_finite(chosen):  # never NaN out: the boxed zero command
-                chosen = boxed(wp.vec3(0.0), hp)
     # The block's last thread writes: tile_reduce leaves its result in thread 0 alone, so
     # this (with CPU blocks in the tests) checks that every thread saw the broadcast.
     if t == wp.block_dim() - 1:

@@ -18,12 +18,14 @@ Two ways in, by the kind of ``commands``:
   a :class:`DeviceHoldResult` of fresh tensors on that device. Nothing waits on the
   device and no value comes to the host: the step that calls it can run under
   :func:`pcbf_gym.utils.host_sync.forbid_host_sync`. It is ``HoldCheck.secure`` in
-  float32: the statuses equal those of a Warp-Vessel ``HoldCheck`` and the commands
-  agree to about 1e-4, except where an Illinois step lands within float32 rounding of
-  the bound and goes the other way (the tests measure both). Against a numpy-Vessel
-  ``HoldCheck`` it agrees as well, except that the host's ``h_hold_min`` of a screened
-  passing env is a lower bound, and that a hold that starts (or retreats to rest) on
-  its bound, ``h0 < margin``, passes or fails by rounding on either side.
+  float32, screened as a numpy-Vessel ``HoldCheck`` is (:mod:`~pcbf_gym.cbf.hold_screen`:
+  an env whose lower bound of ``min h`` clears the bound passes with that bound and no
+  evaluation). The statuses equal those of a Warp-Vessel ``HoldCheck`` (never
+  screened) and the commands agree to about 1e-4, except where an Illinois step lands
+  within float32 rounding of the bound and goes the other way (the tests measure both).
+  Against a numpy-Vessel ``HoldCheck`` it agrees as well, except that a hold that
+  starts (or retreats to rest) on its bound, ``h0 < margin``, passes or fails by
+  rounding on either side.
 - **host arrays** (numpy ``commands``; clouds numpy, torch or Warp): the pass test on the
   device (:func:`~pcbf_gym.cbf.intersample_kernels.hold_h_kernel`), and only the
   failing envs' clouds copied to the host and tightened there by ``HoldCheck.secure``
@@ -39,8 +41,10 @@ import numpy as np
 import warp as wp
 from numpy.typing import NDArray
 
+import pcbf_gym.cbf.hold_qp_kernels as QK
 import pcbf_gym.cbf.intersample_kernels as HK
 import pcbf_gym.cbf.vessel_kernels as VK
+from pcbf_gym.cbf.hold_screen_kernels import screen_params
 from pcbf_gym.cbf.intersample import HoldCheck, HoldResult
 from pcbf_gym.cbf.vessel import Vessel
 from pcbf_gym.cbf.warp_interop import (
@@ -65,11 +69,13 @@ class DeviceHoldResult:
 
     Attributes:
         u: ``(B, 3)`` float32 command to apply (m/s, m/s, rad/s), body frame.
-        h_hold_min: ``(B,)`` float32 min of ``h`` over the sub-times of the hold of ``u``.
+        h_hold_min: ``(B,)`` float32 min of ``h`` over the sub-times of the hold of ``u``
+            (a lower bound of it where the screen passed the command).
         status: ``(B,)`` int8 index into :data:`~pcbf_gym.cbf.intersample.HOLD_STATUSES`.
         evaluations: ``(B,)`` int32 hold evaluations (one command at all ``n``
             sub-times; a projection step's gradient, three commands at one sub-time,
-            counts one) the env used: 1 for a pass, ``1 + 2 s`` for a projection that
+            counts one) the env used: 0 where the screen passed the command, 1 for an
+            evaluated pass, ``1 + 2 s`` for a projection that
             passed at step ``s`` (``+ bisection_steps`` where it was refined toward the
             command); where none did, ``2 s`` (the steps taken) plus
             ``1 + bisection_steps`` for a push, at most ``2 + bisection_steps +
@@ -380,13 +386,16 @@ def _hold_params(hold: HoldCheck) -> HK.HoldParams:
     p = HK.HoldParams()
     p.motion, p.margin, p.steps = motion, hold.margin, hold.steps
     p.stop_gain = hold._stop_gain  # the HoldCheck's own stop gain (stop_command)
-    p.boxed = int(hold.lower is not None)  # as HoldCheck._boxed: np.clip(u, lower, upper)
-    p.projection_steps, p.projection_slack = hold.projection_steps, hold.projection_slack
-    p.sqrt_w = wp.vec3(*np.sqrt(hold.weights).tolist())
-    p.latency = hold.scan_latency
+    box = QK.QPBox()
+    box.boxed = int(hold.lower is not None)  # as HoldCheck._boxed: np.clip(u, lower, upper)
+    box.sqrt_w = wp.vec3(*np.sqrt(hold.weights).tolist())
     if hold.lower is not None:
         upper = np.full(3, np.inf) if hold.upper is None else hold.upper
-        p.lower, p.upper = wp.vec3(*hold.lower.tolist()), wp.vec3(*upper.tolist())
+        box.lower, box.upper = wp.vec3(*hold.lower.tolist()), wp.vec3(*upper.tolist())
+    p.box = box
+    p.projection_steps, p.projection_slack = hold.projection_steps, hold.projection_slack
+    p.latency = hold.scan_latency
+    p.screen = screen_params(hold.screen)
     return p
 
 

@@ -148,7 +148,8 @@ class DeviceFilterStep:
             u = held.u
             fallback = fallback | (held.status == _FALLBACK)
             active = active | (held.status != _PASS)
-            safety.update(h_hold_min=held.h_hold_min, hold_status=held.status)
+            safety.update(h_hold_min=held.h_hold_min, hold_status=held.status,
+                          hold_evaluations=held.evaluations)  # fmt: skip
         u = torch.where(finite[:, None], u, self._stop)
         applied, fault = self.watchdog.guard(u)
         safety.update(

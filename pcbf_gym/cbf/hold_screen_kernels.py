@@ -1,0 +1,73 @@
+"""Warp statement of the hold check's screen (:mod:`pcbf_gym.cbf.hold_screen`).
+
+:func:`screen_lower` restates ``hold_screen.screen_lower`` for one env in float32 (the
+tests compare them); ``intersample_kernels.secure_kernel`` passes an env whose bound
+clears the hold's bound without evaluating its hold. Nothing here validates input.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+import pcbf_gym.cbf.vessel_kernels as K
+from pcbf_gym.cbf.hold_screen import Screen
+
+__all__ = ["ScreenParams", "screen_lower", "screen_params"]
+
+
+@wp.struct
+class ScreenParams:
+    """``hold_screen.Screen``'s constants as the kernels read them.
+
+    Attributes:
+        dt: Hold length, s.
+        radius: ``Screen.radius``, m.
+        inv_min_axis: ``1 / Screen.min_axis``, 1/m.
+        center_xy: ``Screen.center_xy``, m.
+        motion_weight: ``Screen.motion_weight`` (0 for static points).
+    """
+
+    dt: float
+    radius: float
+    inv_min_axis: float
+    center_xy: float
+    motion_weight: float
+
+
+def screen_params(sc: Screen) -> ScreenParams:
+    """The kernels' struct of ``sc``.
+
+    ``order``, ``beta``, ``delta`` and the softmin mode come from the Vessel's own
+    ``VesselParams``.
+    """
+    p = ScreenParams()
+    p.dt, p.radius, p.inv_min_axis = sc.dt, sc.radius, 1.0 / sc.min_axis
+    p.center_xy, p.motion_weight = sc.center_xy, sc.motion_weight
+    return p
+
+
+@wp.func
+def screen_lower(
+    alpha_min: float, count: float, top: wp.vec3, sp: ScreenParams, v: K.VesselParams
+) -> float:
+    """Lower bound of ``min h`` over every hold within ``top`` (``hold_screen.screen_lower``).
+
+    ``top``: bounds of ``|vx|``, ``|vy|``, ``|wz|`` over the hold; ``count``: the cloud's
+    valid points. ``+inf`` for an empty cloud, NaN where ``alpha_min`` is.
+    """
+    if count == 0.0:
+        return float(wp.inf)
+    d2 = 2.0 * float(v.order)
+    travel = sp.dt * wp.sqrt(top[0] * top[0] + top[1] * top[1])
+    turn = sp.dt * top[2]
+    k = 1.0 - turn * sp.radius * sp.inv_min_axis
+    s_min = wp.pow(alpha_min, 1.0 / d2)
+    s_low = wp.max(k * s_min - (travel + turn * sp.center_xy) * sp.inv_min_axis, 0.0)
+    w = sp.motion_weight
+    s_eff = wp.max(s_low, (d2 - 1.0) * w / d2)
+    if wp.isnan(s_min):  # wp.max would drop the NaN
+        s_eff = s_min
+    lower = K.int_pow(s_eff, 2 * v.order) - w * K.int_pow(s_eff, 2 * v.order - 1) - v.beta
+    if v.mean_mode == 0:  # the "sum" softmin lies up to delta ln N below the minimum
+        lower -= v.delta * wp.log(count)
+    return lower

@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+import warp as wp
 from conftest import cuda_only
 from test_vector_env import compare, random_actions, reset_side_by_side
 
@@ -163,6 +164,36 @@ def test_numpy_and_warp_agree():
             n = len(s.pos)
             np.testing.assert_allclose(mb.pos[i, :n].numpy(), s.pos, atol=1e-9, rtol=0)
             np.testing.assert_allclose(mb.vel[i, :n].numpy(), s.vel, atol=1e-9, rtol=0)
+
+
+def test_followed_world_slots_move_with_the_obstacles_in_the_same_launches():
+    """``MotionBatch.follow``: a step and a masked restart leave ``geom[..., :2]`` at the
+    obstacles' centres (the other fields untouched); bad slots are refused; slots that a
+    reallocation outgrows are no longer followed (never written out of bounds)."""
+    cfg = MotionConfig(moving_share=(0.6, 1.0), crowd=(2, 4))
+    plans = [plan_motion(paper_world(s), cfg) for s in range(3)]
+    k = max(len(p.model) for p in plans)
+    mb = _batch_of(plans, cfg, k)
+    geom = torch.full((3, k, 8), 7.0, dtype=torch.float64)
+    mb.follow(wp.from_torch(geom))
+    robot = torch.zeros((3, 2), dtype=torch.float64)
+    for step in range(5):
+        mb.step(torch.ones(3, dtype=torch.bool), torch.full((3,), (step + 1) * DT,
+                dtype=torch.float64), DT, robot)  # fmt: skip
+        assert torch.equal(geom[..., :2], mb.pos) and (geom[..., 2:] == 7.0).all()
+    moved = mb.pos.clone()
+    mb.restart(torch.tensor([True, False, True]))
+    assert torch.equal(mb.pos[1], moved[1]) and torch.equal(mb.pos[0], mb.plan["pos0"][0])
+    assert torch.equal(geom[..., :2], mb.pos) and (mb.goal[[0, 2]] == 0).all()
+    with pytest.raises(ValueError, match="geom"):
+        mb.follow(wp.from_torch(torch.zeros((3, k - 1, 8), dtype=torch.float64)))
+    with pytest.raises(ValueError, match="geom"):
+        mb.follow(wp.from_torch(torch.zeros((3, k, 8), dtype=torch.float32)))
+    mb.ensure_capacity(k + 2)
+    before = geom.clone()
+    mb.step(torch.ones(3, dtype=torch.bool), torch.full((3,), 1.0, dtype=torch.float64), DT,
+            robot)  # fmt: skip
+    assert torch.equal(geom, before)
 
 
 def test_single_and_batched_envs_agree_over_autoresets():

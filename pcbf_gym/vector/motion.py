@@ -4,10 +4,12 @@ The two Warp kernels of :mod:`pcbf_gym.worlds.motion_kernels` (float64; the sing
 runs them too, and they restate :func:`pcbf_gym.worlds.motion_math.advance`), over
 fixed-capacity slot arrays that mirror a :class:`~pcbf_gym.vector.worlds.WorldBatch`'s
 (slot ``k`` of env ``i`` is the same obstacle in both; empty slots have model
-``none``). A step copies its inputs into fixed buffers, replays two recorded kernel launches
-and copies the results back, all in place: no host round trip;
-resets are masked copies (:meth:`restart`; :meth:`take_rows` writes only the masked
-rows, :class:`~pcbf_gym.vector.row_copy.MaskedRowCopy`). Loading a world
+``none``). A step copies its inputs into fixed buffers and replays three recorded
+launches (the two steps, then ``commit_kernel``, which writes the results into the
+state and, where :meth:`follow` names them, the world slots' centres), all in place: no
+host round trip; a restart is one recorded launch (``restart_kernel``) and
+:meth:`take_rows` writes only the masked rows
+(:class:`~pcbf_gym.vector.row_copy.MaskedRowCopy`). Loading a world
 (:meth:`load`) draws its plan on the host (:func:`~pcbf_gym.worlds.motion.plan_motion`,
 cached per world).
 """
@@ -15,6 +17,7 @@ cached per world).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -29,9 +32,11 @@ from pcbf_gym.worlds.motion_kernels import (
     INT_LAYOUT,
     SHAPES,
     candidate_kernel,
+    commit_kernel,
     motion_params,
     pack_plans,
     resolve_kernel,
+    restart_kernel,
 )
 
 __all__ = ["MotionBatch"]
@@ -68,6 +73,7 @@ class MotionBatch:
         self.parts = (paths, crowd, movers)
         self._params = motion_params(config.social, self.parts)
         self._wp_device = wp.device_from_torch(self.device)
+        self._follow: wp.array | None = None  # the world slots whose centres follow (follow)
         self._allocate(max(1, int(capacity)))
         self._row_copy: MaskedRowCopy | None = None  # take_rows' (new after a reallocation)
 
@@ -77,7 +83,13 @@ class MotionBatch:
         return int(self.pos.shape[1])
 
     def _allocate(self, capacity: int) -> None:
-        """Fresh empty arrays of ``capacity`` slots (a reallocation keeps the old slots)."""
+        """Fresh empty arrays of ``capacity`` slots (a reallocation keeps the old slots).
+
+        Followed world slots (:meth:`follow`) fewer than ``capacity`` are no longer
+        followed: their owner follows its new ones.
+        """
+        if self._follow is not None and self._follow.shape[1] < capacity:
+            self._follow = None
         n, dev, f64 = self.num_envs, self.device, torch.float64
         floats, ints = (torch.from_numpy(a).to(dev) for a in pack_plans([], capacity, n))
         pos = torch.zeros((n, capacity, 2), dtype=f64, device=dev)
@@ -104,12 +116,36 @@ class MotionBatch:
         self._t = torch.zeros(n, dtype=f64, device=dev)
         self._robot = torch.zeros((n, 2), dtype=f64, device=dev)
         self._stepping = torch.zeros(n, dtype=torch.bool, device=dev)
-        arrays |= {"t": self._t, "robot": self._robot, "stepping": self._stepping}
+        self._mask = torch.zeros(n, dtype=torch.bool, device=dev)
+        arrays |= {"t": self._t, "robot": self._robot, "stepping": self._stepping,
+                   "mask": self._mask}  # fmt: skip
         self._wp = {k: wp.from_torch(v) for k, v in arrays.items()}
-        self._launches: tuple[float, tuple[wp.Launch, wp.Launch]] | None = None
+        self._launches: tuple[float, tuple[wp.Launch, ...]] | None = None
+        self._restart: wp.Launch | None = None
 
-    def _recorded(self, dt: float) -> tuple[wp.Launch, wp.Launch]:
-        """The step's two launches for ``dt``, recorded once (Warp packs no argument anew)."""
+    def follow(self, geom: wp.array | None) -> None:
+        """Keep world slots' centres at the obstacles' centres (None: stop).
+
+        ``geom``: ``(N, >= K, >= 2)`` float64 Warp array (a
+        :class:`~pcbf_gym.vector.worlds.WorldBatch`'s slots): the step and the restarts
+        write ``geom[:, :K, 0:2]`` in their own launches.
+        """
+        if geom is not None:
+            require(geom.dtype == wp.float64 and geom.ndim == 3 and geom.shape[0] == self.num_envs
+                    and geom.shape[1] >= self.capacity and geom.shape[2] >= 2, "geom",
+                    f"{geom.dtype.__name__} {geom.shape}",
+                    f"float64 ({self.num_envs}, >= {self.capacity}, >= 2) slots")  # fmt: skip
+        self._follow = geom
+        self._launches = self._restart = None
+
+    def _geom_args(self) -> list[Any]:
+        """``[geom, follow]`` of the commit and restart kernels."""
+        if self._follow is None:
+            return [self._wp["pos"], 0]  # never written: follow is 0
+        return [self._follow, 1]
+
+    def _recorded(self, dt: float) -> tuple[wp.Launch, ...]:
+        """The step's three launches for ``dt``, recorded once (Warp packs no argument anew)."""
         if self._launches is None or self._launches[0] != dt:
             a, dims = self._wp, (self.num_envs, self.capacity)
             self._params.dt = wp.float64(dt)
@@ -123,7 +159,11 @@ class MotionBatch:
                                        self._params],
                                outputs=[a["pos_out"], a["vel_out"], a["goal_out"]],
                                device=self._wp_device, record_cmd=True)  # fmt: skip
-            self._launches = (dt, (first, second))
+            third = wp.launch(commit_kernel, dim=dims,
+                              inputs=[a["pos_out"], a["vel_out"], a["goal_out"], a["pos"],
+                                      a["vel"], a["goal"], *self._geom_args()],
+                              device=self._wp_device, record_cmd=True)  # fmt: skip
+            self._launches = (dt, (first, second, third))
         return self._launches[1]
 
     def ensure_capacity(self, capacity: int) -> None:
@@ -166,11 +206,15 @@ class MotionBatch:
         self.restart(mask)
 
     def restart(self, mask: torch.Tensor) -> None:
-        """Envs where ``mask`` ((N,) bool) go back to time 0."""
-        m = mask[:, None, None]
-        self.pos.copy_(torch.where(m, self.plan["pos0"], self.pos))
-        self.vel.copy_(torch.where(m, self.plan["vel0"], self.vel))
-        self.goal.copy_(torch.where(mask[:, None], 0, self.goal))
+        """Envs where ``mask`` ((N,) bool) go back to time 0 (one recorded launch)."""
+        self._mask.copy_(mask)
+        if self._restart is None:
+            a = self._wp
+            self._restart = wp.launch(restart_kernel, dim=(self.num_envs, self.capacity),
+                                      inputs=[a["mask"], a["floats"], a["pos"], a["vel"],
+                                              a["goal"], *self._geom_args()],
+                                      device=self._wp_device, record_cmd=True)  # fmt: skip
+        self._restart.launch(stream=torch_stream(self.device))
 
     def step(self, stepping: torch.Tensor, t: torch.Tensor, dt: float,
              robot_xy: torch.Tensor) -> None:  # fmt: skip
@@ -188,6 +232,3 @@ class MotionBatch:
         stream = torch_stream(self.device)
         for cmd in self._recorded(float(dt)):
             cmd.launch(stream=stream)
-        self.pos.copy_(self._out[0])
-        self.vel.copy_(self._out[1])
-        self.goal.copy_(self._out[2])

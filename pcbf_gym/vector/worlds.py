@@ -102,6 +102,7 @@ class WorldBatch:
         self.obstacles.kind, self.obstacles.geom = self.kind, self.geom
         if self.motion is not None:
             self.motion.ensure_capacity(capacity)
+            self.motion.follow(self.geom)  # the motion's launches move these slots
 
     def load(self, env_ids: Sequence[int], worlds: Sequence[World]) -> None:
         """Write ``worlds[j]`` into env ``env_ids[j]`` (one host-to-device copy per array).
@@ -166,7 +167,6 @@ class WorldBatch:
         """The obstacles of envs where ``mask`` ((N,) bool) go back to time 0 (if they move)."""
         if self.motion is not None:
             self.motion.restart(mask)
-            self._geom[..., :2].copy_(self.motion.pos)
 
     def advance(self, stepping: torch.Tensor, t: torch.Tensor, dt: float,
                 robot_xy: torch.Tensor) -> None:  # fmt: skip
@@ -180,7 +180,6 @@ class WorldBatch:
         """
         if self.motion is not None:
             self.motion.step(stepping, t, dt, robot_xy)
-            self._geom[..., :2].copy_(self.motion.pos)
 
     def obstacle_info(self) -> dict[str, torch.Tensor]:
         """The obstacles' state for ``info`` (empty without motion).

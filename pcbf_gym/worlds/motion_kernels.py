@@ -42,9 +42,11 @@ __all__ = [
     "KernelMotion",
     "MotionParams",
     "candidate_kernel",
+    "commit_kernel",
     "motion_params",
     "pack_plans",
     "resolve_kernel",
+    "restart_kernel",
     "world_step_kernel",
 ]
 
@@ -81,6 +83,8 @@ _CENTER = wp.constant(FLOAT_LAYOUT["center"][0])
 _RHO = wp.constant(FLOAT_LAYOUT["rho"][0])
 _OMEGA = wp.constant(FLOAT_LAYOUT["omega"][0])
 _PHASE = wp.constant(FLOAT_LAYOUT["phase"][0])
+_POS0 = wp.constant(FLOAT_LAYOUT["pos0"][0])
+_VEL0 = wp.constant(FLOAT_LAYOUT["vel0"][0])
 _W = wp.constant(MAX_WAYPOINTS)
 _NONE = wp.constant(wp.int64(MODELS["none"]))
 _BOUNCE = wp.constant(wp.int64(MODELS["bounce"]))
@@ -339,6 +343,57 @@ def resolve_kernel(
     i, k = wp.tid()
     resolve(i, k, floats, ints, arena, pos, vel, goal, cand, v_try, stepping, p, pos_out,
             vel_out, goal_out)  # fmt: skip
+
+
+@wp.kernel
+def commit_kernel(
+    pos_out: wp.array3d(dtype=wp.float64),
+    vel_out: wp.array3d(dtype=wp.float64),
+    goal_out: wp.array2d(dtype=wp.int64),
+    pos: wp.array3d(dtype=wp.float64),
+    vel: wp.array3d(dtype=wp.float64),
+    goal: wp.array2d(dtype=wp.int64),
+    geom: wp.array3d(dtype=wp.float64),
+    follow: int,
+):
+    """Slot ``(i, k)`` takes its resolved state.
+
+    Where ``follow``, ``geom[i, k, 0:2]`` (the world slot's centre) too: one launch for
+    what were four copies.
+    """
+    i, k = wp.tid()
+    for c in range(2):
+        pos[i, k, c] = pos_out[i, k, c]
+        vel[i, k, c] = vel_out[i, k, c]
+        if follow != 0:
+            geom[i, k, c] = pos_out[i, k, c]
+    goal[i, k] = goal_out[i, k]
+
+
+@wp.kernel
+def restart_kernel(
+    mask: wp.array(dtype=wp.bool),
+    floats: wp.array3d(dtype=wp.float64),
+    pos: wp.array3d(dtype=wp.float64),
+    vel: wp.array3d(dtype=wp.float64),
+    goal: wp.array2d(dtype=wp.int64),
+    geom: wp.array3d(dtype=wp.float64),
+    follow: int,
+):
+    """Slot ``(i, k)`` back at time 0 where ``mask[i]``: its plan's ``pos0``, ``vel0``.
+
+    The first goal too; where ``follow``, every slot's ``geom[i, k, 0:2]`` takes its
+    centre.
+    """
+    i, k = wp.tid()
+    if mask[i]:
+        for c in range(2):
+            pos[i, k, c] = floats[i, k, _POS0 + c]
+            vel[i, k, c] = floats[i, k, _VEL0 + c]
+        goal[i, k] = wp.int64(0)
+    if follow != 0:
+        for c in range(2):
+            geom[i, k, c] = pos[i, k, c]
 
 
 @wp.kernel

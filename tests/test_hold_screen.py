@@ -19,7 +19,7 @@ from conftest import warp_devices
 import pcbf_gym.cbf.hold_screen_kernels as SK
 import pcbf_gym.cbf.vessel_kernels as VK
 from pcbf_gym.cbf import Vessel, VesselConfig
-from pcbf_gym.cbf.hold_screen import Screen, hull_top, screen_lower
+from pcbf_gym.cbf.hold_screen import Screen, hull_top, keep_radius, screen_lower
 from pcbf_gym.cbf.intersample import HOLD_STATUSES, HoldCheck
 from pcbf_gym.cbf.intersample_warp import DeviceHoldCheck
 from pcbf_gym.utils.host_sync import forbid_host_sync
@@ -71,6 +71,19 @@ def test_the_pass_tests_hull_is_the_largest_component_of_command_and_velocity():
 
 
 @wp.kernel
+def _keep_kernel(
+    alpha: wp.array(dtype=float),
+    r0: wp.array(dtype=float),
+    top: wp.array(dtype=wp.vec3),
+    sp: SK.ScreenParams,
+    v: VK.VesselParams,
+    out: wp.array(dtype=float),
+):
+    i = wp.tid()
+    out[i] = SK.keep_radius_sq(alpha[i], r0[i], top[i], sp, v)
+
+
+@wp.kernel
 def _screen_kernel(
     alpha: wp.array(dtype=float),
     count: wp.array(dtype=float),
@@ -111,6 +124,15 @@ def test_warp_screen_matches_numpy(order, softmin, speed, device):
     assert np.isinf(got[count == 0]).all() and np.isinf(want[count == 0]).all()
     ok = ~np.isnan(want) & (count > 0)
     np.testing.assert_allclose(got[ok], want[ok], rtol=2e-5, atol=2e-5)
+    r0 = rng.uniform(0.0, 3.0, n)
+    keep = keep_radius(alpha, r0, top, check.screen)
+    wp.launch(_keep_kernel, dim=n, device=device, inputs=[
+        wp.array(alpha.astype(np.float32), dtype=float, device=device),
+        wp.array(r0.astype(np.float32), dtype=float, device=device),
+        wp.array(top.astype(np.float32), dtype=wp.vec3, device=device),
+        SK.screen_params(check.screen), check.barrier.runtime.params, out])  # fmt: skip
+    fine = ~np.isnan(keep)
+    np.testing.assert_allclose(out.numpy()[fine], keep[fine] ** 2, rtol=1e-4)
 
 
 @pytest.mark.parametrize("speed", [0.0, 0.5])
@@ -143,6 +165,38 @@ def test_device_check_passes_far_clouds_on_the_screen_alone(speed, device):
     exact = host.hold_h(pts, u, v0, mask).min(axis=1)
     assert (h[:16] >= MARGIN).all() and (h[:16] <= exact[:16] + 1e-6).all()
     np.testing.assert_allclose(h[16:][evals[16:] == 1], exact[16:][evals[16:] == 1], atol=1e-4)
+
+
+@pytest.mark.parametrize("speed", [0.0, 0.5])
+def test_the_vessels_critical_point_spares_the_screens_pass_and_changes_nothing(speed):
+    """``critical=(h_min, index, n_points)`` of the Warp Vessel's result: the same
+    statuses, evaluations and commands as the screen's own pass (near and far clouds,
+    a masked-out and an empty one); bad ``critical`` is refused, naming it."""
+    rng = np.random.default_rng(11)
+    cfg = VesselConfig(obstacle_speed=speed)
+    far, far_mask = _clouds(rng, 12, 48, 2.5, 4.0)
+    near, near_mask = _clouds(rng, 12, 48, 0.45, 1.2)
+    pts, mask = np.concatenate((far, near)), np.concatenate((far_mask, near_mask))
+    mask[0] = False
+    u = np.clip(rng.uniform(-1.0, 1.0, (24, 3)) * [1.0, 1.0, 2.0], *BOX).astype(np.float32)
+    check = DeviceHoldCheck(_check(cfg, backend="warp"))
+    res = check.hold.barrier.batch(pts, mask)
+    crit = tuple(torch.as_tensor(np.asarray(x)) for x in (res.h_min, res.index, res.n_points))
+    args = [torch.as_tensor(a) for a in (pts, u, np.asarray(res.h, np.float32), u, mask,
+                                         np.asarray(res.grad, np.float32))]  # fmt: skip
+    own = check.secure(*args)
+    given = check.secure(*args, critical=crit)
+    assert torch.equal(own.status, given.status)
+    assert torch.equal(own.evaluations, given.evaluations)
+    assert (own.evaluations == 0).any() and (own.evaluations > 0).any()
+    torch.testing.assert_close(given.u, own.u, rtol=0, atol=1e-6)
+    torch.testing.assert_close(given.h_hold_min, own.h_hold_min, rtol=1e-6, atol=1e-6)
+    with pytest.raises(ValueError, match="critical"):
+        check.secure(*args, critical=crit[:2])
+    with pytest.raises(TypeError, match="critical index"):
+        check.secure(*args, critical=(crit[0], crit[1].float(), crit[2]))
+    with pytest.raises(ValueError, match="critical n_points"):
+        check.secure(*args, critical=(crit[0], crit[1], crit[2][:3]))
 
 
 @pytest.mark.parametrize(("field", "value", "match"), [

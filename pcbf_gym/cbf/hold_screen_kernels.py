@@ -1,8 +1,10 @@
 """Warp statement of the hold check's screen (:mod:`pcbf_gym.cbf.hold_screen`).
 
-:func:`screen_lower` restates ``hold_screen.screen_lower`` for one env in float32 (the
-tests compare them); ``intersample_kernels.secure_kernel`` passes an env whose bound
-clears the hold's bound without evaluating its hold. Nothing here validates input.
+:func:`screen_lower` and :func:`keep_radius_sq` restate ``hold_screen.screen_lower``
+and ``hold_screen.keep_radius`` for one env in float32 (the tests compare them);
+``intersample_kernels.secure_kernel`` passes an env whose bound clears the hold's bound
+without evaluating its hold, and evaluates the others' pass test on the points within
+the keep radius. Nothing here validates input.
 """
 
 from __future__ import annotations
@@ -10,9 +12,10 @@ from __future__ import annotations
 import warp as wp
 
 import pcbf_gym.cbf.vessel_kernels as K
+import pcbf_gym.cbf.vessel_math as vessel_math
 from pcbf_gym.cbf.hold_screen import Screen
 
-__all__ = ["ScreenParams", "screen_lower", "screen_params"]
+__all__ = ["ScreenParams", "keep_radius_sq", "screen_lower", "screen_params"]
 
 
 @wp.struct
@@ -25,6 +28,8 @@ class ScreenParams:
         inv_min_axis: ``1 / Screen.min_axis``, 1/m.
         center_xy: ``Screen.center_xy``, m.
         motion_weight: ``Screen.motion_weight`` (0 for static points).
+        cutoff: ``vessel_math.WEIGHT_CUTOFF * delta``: growth above the least by more
+            than this weighs exactly 0.
     """
 
     dt: float
@@ -32,6 +37,7 @@ class ScreenParams:
     inv_min_axis: float
     center_xy: float
     motion_weight: float
+    cutoff: float
 
 
 def screen_params(sc: Screen) -> ScreenParams:
@@ -43,6 +49,7 @@ def screen_params(sc: Screen) -> ScreenParams:
     p = ScreenParams()
     p.dt, p.radius, p.inv_min_axis = sc.dt, sc.radius, 1.0 / sc.min_axis
     p.center_xy, p.motion_weight = sc.center_xy, sc.motion_weight
+    p.cutoff = vessel_math.WEIGHT_CUTOFF * sc.delta
     return p
 
 
@@ -71,3 +78,20 @@ def screen_lower(
     if v.mean_mode == 0:  # the "sum" softmin lies up to delta ln N below the minimum
         lower -= v.delta * wp.log(count)
     return lower
+
+
+@wp.func
+def keep_radius_sq(
+    alpha_min: float, r0: float, top: wp.vec3, sp: ScreenParams, v: K.VesselParams
+) -> float:
+    """``hold_screen.keep_radius`` squared, m^2: no point beyond it changes ``h``.
+
+    Over the holds within ``top``; ``r0``: the critical point's planar distance, m.
+    """
+    d2 = 2.0 * float(v.order)
+    travel = sp.dt * wp.sqrt(top[0] * top[0] + top[1] * top[1])
+    turn = sp.dt * top[2]
+    high = wp.pow(wp.pow(alpha_min, 1.0 / d2) + (travel + turn * r0) * sp.inv_min_axis, d2)
+    r = (wp.pow(high + sp.cutoff, 1.0 / d2) + sp.motion_weight) * sp.radius + sp.center_xy
+    r = r + travel
+    return r * r

@@ -53,7 +53,7 @@ import warp as wp
 import pcbf_gym.cbf.hold_qp_kernels as QK
 import pcbf_gym.cbf.vessel_kernels as K
 from pcbf_gym.cbf.hold_qp import FD_STEP
-from pcbf_gym.cbf.hold_screen_kernels import ScreenParams, screen_lower
+from pcbf_gym.cbf.hold_screen_kernels import ScreenParams, keep_radius_sq, screen_lower
 from pcbf_gym.cbf.intersample import ESCAPE_HEADINGS, ESCAPE_STEPS, HOLD_STATUSES, PUSH_MAX
 from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_pose, hold_step
 from pcbf_gym.utils.warp_init import forward_only
@@ -70,6 +70,8 @@ _PUSH_MAX = wp.constant(PUSH_MAX)
 #: Illinois steps stay this far (as a fraction of the bracket) from its ends.
 _FRAC_EDGE = wp.constant(1.0e-3)
 _FD_STEP = wp.constant(FD_STEP)
+#: A keep radius (squared) that culls no point.
+_ALL = wp.constant(float("inf"))
 PASS = wp.constant(HOLD_STATUSES.index("pass"))
 TIGHTENED = wp.constant(HOLD_STATUSES.index("tightened"))
 FALLBACK = wp.constant(HOLD_STATUSES.index("fallback"))
@@ -112,6 +114,11 @@ class SecureInputs:
         h0: Barrier values at the sample.
         grad: ``Lg h`` at the sample (read when ``use_grad`` is 1).
         use_grad: 1 when ``grad`` is given.
+        crit_h: The Vessel's hard minimum ``h_min`` at the sample (its least growth
+            value less ``beta``; read when ``use_critical`` is 1).
+        crit_index: The point of that minimum (``-1``: none).
+        crit_count: The cloud's valid points.
+        use_critical: 1 when the three above are given (the screen then makes no pass).
     """
 
     commands: wp.array(dtype=wp.vec3)
@@ -119,6 +126,10 @@ class SecureInputs:
     h0: wp.array(dtype=float)
     grad: wp.array(dtype=wp.vec3)
     use_grad: int
+    crit_h: wp.array(dtype=float)
+    crit_index: wp.array(dtype=wp.int32)
+    crit_count: wp.array(dtype=wp.int32)
+    use_critical: int
 
 
 @wp.struct
@@ -146,16 +157,19 @@ def point_reach(k: int, latency: float, motion: HoldMotion, v: K.VesselParams) -
 
 @wp.func
 def cloud_acc(
-    cloud: K.Cloud, b: int, t: int, pose: wp.vec3, reach: float, v: K.VesselParams
-) -> K.acc13:
+    cloud: K.Cloud, b: int, t: int, pose: wp.vec3, reach: float, keep2: float,
+    v: K.VesselParams,
+) -> K.acc13:  # fmt: skip
     """Cloud ``b`` seen from planar pose ``pose``, reduced over the block, in every thread.
 
     Each thread strides over the points with an online softmin of the value only, then
     one tile reduction; its ``[0]`` broadcasts the total to the block: ``[0]`` the least
     growth value (``+inf`` for an empty cloud), ``[1]`` the weight sum, ``[8]`` the
-    valid points, ``[11]`` nonzero where a valid point is not finite. Every thread must
-    call it. ``reach > 0`` (m): every point at its worst after moving that far
-    (``vessel_math.growth_lower``).
+    valid points, ``[9]`` the index of the least one, ``[11]`` nonzero where a valid
+    point is not finite. Every thread must call it. ``reach > 0`` (m): every point at
+    its worst after moving that far (``vessel_math.growth_lower``). Points farther than
+    ``sqrt(keep2)`` (m, planar, in the cloud's frame) are counted but add nothing: the
+    screen's keep radius (:func:`screened`), beyond which their weights are exactly 0.
     """
     c = wp.cos(pose[2])
     s = wp.sin(pose[2])
@@ -163,36 +177,42 @@ def cloud_acc(
     m = float(K.RUNNING_MIN_START)
     w_sum = float(0.0)
     count = float(0.0)
+    index = float(-1.0)
     bad = float(0.0)
     for j in range(t, cloud.points.shape[1], wp.block_dim()):
         if K.point_valid(cloud, b, j):
             p = cloud.points[b, j]
-            dx = p[0] - pose[0]
-            dy = p[1] - pose[1]
-            q = wp.vec3(c * dx + s * dy, c * dy - s * dx, p[2]) - v.center
-            bad = wp.max(bad, wp.where(K.all_finite(q), 0.0, 1.0))
-            q = K.pull_in(q, v.inv_axes, v.far_radius)
-            a = K.vessel_alpha_lower(q, reach, v.inv_axes_sq, v.order)
             count += 1.0
-            step = K.softmin_step(m, a, inv_delta)
-            w_sum = w_sum * step[1] + step[2]
-            m = step[0]
+            if p[0] * p[0] + p[1] * p[1] <= keep2:
+                dx = p[0] - pose[0]
+                dy = p[1] - pose[1]
+                q = wp.vec3(c * dx + s * dy, c * dy - s * dx, p[2]) - v.center
+                bad = wp.max(bad, wp.where(K.all_finite(q), 0.0, 1.0))
+                q = K.pull_in(q, v.inv_axes, v.far_radius)
+                a = K.vessel_alpha_lower(q, reach, v.inv_axes_sq, v.order)
+                step = K.softmin_step(m, a, inv_delta)
+                index = wp.where(a < m, float(j), index)
+                w_sum = w_sum * step[1] + step[2]
+                m = step[0]
+            else:  # a NaN coordinate fails the test above: flagged here
+                bad = wp.max(bad, wp.where(K.all_finite(p), 0.0, 1.0))
     if count == 0.0:
         m = float(wp.inf)
-    acc = K.acc13(m, w_sum, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, count, 0.0, inv_delta, bad, 0.0)
+    acc = K.acc13(m, w_sum, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, count, index, inv_delta, bad, 0.0)
     return wp.tile_reduce(K.merge, wp.tile(acc, preserve_type=True))[0]
 
 
 @wp.func
 def cloud_h(
-    cloud: K.Cloud, b: int, t: int, pose: wp.vec3, reach: float, v: K.VesselParams
-) -> float:
+    cloud: K.Cloud, b: int, t: int, pose: wp.vec3, reach: float, keep2: float,
+    v: K.VesselParams,
+) -> float:  # fmt: skip
     """The Vessel ``h`` of :func:`cloud_acc`, in every thread.
 
     ``+inf`` for an empty cloud, NaN where a valid point is not finite. Every thread
     must call it.
     """
-    tot = cloud_acc(cloud, b, t, pose, reach, v)
+    tot = cloud_acc(cloud, b, t, pose, reach, keep2, v)
     value = float(wp.inf)
     if tot[11] != 0.0:
         value = wp.nan
@@ -203,21 +223,46 @@ def cloud_h(
 
 @wp.func
 def screened(
-    cloud: K.Cloud, b: int, t: int, u: wp.vec3, v0: wp.vec3, hp: HoldParams, v: K.VesselParams
-) -> float:
-    """The screen's lower bound of ``min h`` over the hold of ``u`` from ``v0``.
+    cloud: K.Cloud, b: int, t: int, inp: SecureInputs, u: wp.vec3, v0: wp.vec3, hp: HoldParams,
+    v: K.VesselParams,
+):  # fmt: skip
+    """``(lower, keep2)``: the screen's bound and the pass test's squared keep radius.
 
-    One pass over the cloud at the sample (its least growth value), then
-    :func:`~pcbf_gym.cbf.hold_screen_kernels.screen_lower` over the per-component hull
-    of ``u`` and ``v0`` (the pass test's, as ``HoldCheck._evaluator``); ``-inf`` (no
-    screen) where a point, ``u`` or ``v0`` is not finite. Every thread must call it.
+    ``lower`` bounds ``min h`` over the hold of ``u`` from ``v0`` from below. The least
+    growth value, the valid points and the critical point come from the Vessel's
+    result at the sample where ``inp.use_critical`` is 1, else from one pass over the
+    cloud; then :func:`~pcbf_gym.cbf.hold_screen_kernels.screen_lower` and
+    ``keep_radius_sq`` over the per-component hull of ``u`` and ``v0`` (the pass
+    test's, as ``HoldCheck._evaluator``). ``(-inf, inf)`` (no screen, no cull) where a
+    point, ``u`` or ``v0`` is not finite. Every thread must call it.
     """
-    tot = cloud_acc(cloud, b, t, wp.vec3(0.0), 0.0, v)
-    if tot[11] != 0.0 or not (K.all_finite(u) and K.all_finite(v0)):
-        return -float(wp.inf)
+    alpha_min = float(0.0)
+    count = float(0.0)
+    index = int(-1)
+    bad = int(0)
+    if inp.use_critical != 0:
+        alpha_min = inp.crit_h[b] + v.beta
+        count = float(inp.crit_count[b])
+        index = inp.crit_index[b]
+        bad = int(wp.isnan(alpha_min))
+    else:
+        tot = cloud_acc(cloud, b, t, wp.vec3(0.0), 0.0, _ALL, v)
+        alpha_min = tot[0]
+        count = tot[8]
+        index = int(tot[9])
+        bad = int(tot[11] != 0.0)
+    if bad != 0 or not (K.all_finite(u) and K.all_finite(v0)):
+        return -float(wp.inf), _ALL
     top = wp.vec3(wp.max(wp.abs(u[0]), wp.abs(v0[0])), wp.max(wp.abs(u[1]), wp.abs(v0[1])),
                   wp.max(wp.abs(u[2]), wp.abs(v0[2])))  # fmt: skip
-    return screen_lower(tot[0], tot[8], top, hp.screen, v)
+    r0 = float(0.0)
+    if index >= 0 and index < cloud.points.shape[1]:
+        p = cloud.points[b, index]
+        r0 = wp.sqrt(p[0] * p[0] + p[1] * p[1])
+    keep2 = keep_radius_sq(alpha_min, r0, top, hp.screen, v)
+    if not (keep2 >= 0.0):  # NaN: no cull
+        keep2 = _ALL
+    return screen_lower(alpha_min, count, top, hp.screen, v), keep2
 
 
 @wp.func
@@ -230,12 +275,13 @@ def nan_min(a: float, b: float) -> float:
 
 @wp.func
 def hold_min_k(
-    cloud: K.Cloud, b: int, t: int, u: wp.vec3, v0: wp.vec3, hp: HoldParams, v: K.VesselParams
-):
+    cloud: K.Cloud, b: int, t: int, u: wp.vec3, v0: wp.vec3, keep2: float, hp: HoldParams,
+    v: K.VesselParams,
+):  # fmt: skip
     """``(min_k h(t_k), its k)`` over the hold of ``u`` from ``v0``.
 
     ``k`` counts from 1 and is the first minimum (as ``np.argmin``); the min is NaN if
-    any ``h`` is.
+    any ``h`` is. ``keep2``: :func:`cloud_acc`'s (``_ALL``: every point).
     """
     pose = wp.vec3(0.0)
     gain = float(hp.motion.mean_gain)
@@ -244,7 +290,7 @@ def hold_min_k(
     for k in range(1, hp.motion.n + 1):
         pose = hold_step(pose, u, v0, k, gain, hp.motion)
         gain = gain * hp.motion.decay
-        value = cloud_h(cloud, b, t, pose, point_reach(k, hp.latency, hp.motion, v), v)
+        value = cloud_h(cloud, b, t, pose, point_reach(k, hp.latency, hp.motion, v), keep2, v)
         if value < out:
             k_min = k
         out = nan_min(out, value)
@@ -256,7 +302,7 @@ def hold_min(
     cloud: K.Cloud, b: int, t: int, u: wp.vec3, v0: wp.vec3, hp: HoldParams, v: K.VesselParams
 ) -> float:
     """``min_k h(t_k)`` over the hold of ``u`` from ``v0`` (``HoldCheck.hold_h(...).min(1)``)."""
-    out, _k = hold_min_k(cloud, b, t, u, v0, hp, v)
+    out, _k = hold_min_k(cloud, b, t, u, v0, _ALL, hp, v)
     return out
 
 
@@ -297,7 +343,7 @@ def project(
                 e[d] = _FD_STEP
                 pose = hold_pose(x + e, v0, k_x, hp.motion)
                 reach = point_reach(k_x, hp.latency, hp.motion, v)
-                jac[d] = (cloud_h(cloud, b, t, pose, reach, v) - h_x) / _FD_STEP
+                jac[d] = (cloud_h(cloud, b, t, pose, reach, _ALL, v) - h_x) / _FD_STEP
             # the row jac . u >= bound + slack - h_x + jac . x, in z = W^(1/2) u, unit
             az = wp.cw_div(jac, hp.box.sqrt_w)
             norm = wp.length(az)
@@ -305,7 +351,7 @@ def project(
             a[i] = az * scale
             rhs[i] = (bound + hp.projection_slack - h_x + wp.dot(jac, x)) * scale
             cand, feasible = QK.rows_qp(u, a, rhs, i + 1, hp.box)
-            h_c, k_c = hold_min_k(cloud, b, t, cand, v0, hp, v)
+            h_c, k_c = hold_min_k(cloud, b, t, cand, v0, _ALL, hp, v)
             evals += 2
             if feasible != 0 and h_c >= bound:
                 chosen = cand
@@ -486,11 +532,11 @@ def secure_kernel(
     h0 = inp.h0[b]
     bound = wp.where(wp.isnan(h0), h0, wp.min(h0, hp.margin))  # np.minimum keeps NaN
     chosen = u
-    best = screened(cloud, b, t, u, v0, hp, v)
+    best, keep2 = screened(cloud, b, t, inp, u, v0, hp, v)
     status = PASS
     evals = int(0)
-    if not (best >= bound):
-        h_u, k_u = hold_min_k(cloud, b, t, u, v0, hp, v)
+    if not (best >= bound):  # the pass test, on the points within the keep radius
+        h_u, k_u = hold_min_k(cloud, b, t, u, v0, keep2, hp, v)
         evals = 1
         best = h_u
         if not (h_u >= bound):
@@ -528,6 +574,6 @@ def hold_h_kernel(
     b = r // motion.n
     k = r - b * motion.n
     pose = hold_pose(commands[b], velocities[b], k + 1, motion)
-    value = cloud_h(cloud, b, t, pose, point_reach(k + 1, latency, motion, v), v)
+    value = cloud_h(cloud, b, t, pose, point_reach(k + 1, latency, motion, v), _ALL, v)
     if t == wp.block_dim() - 1:  # the last thread: see secure_kernel
         h[b, k] = value

@@ -126,6 +126,9 @@ _SECURE_TENSORS = (
     ("velocities", (3,), "float32"),
     ("h0", (), "float32"),
     ("grad", (3,), "float32"),
+    ("crit_h", (), "float32"),
+    ("crit_index", (), "int32"),
+    ("crit_count", (), "int32"),
     ("u", (3,), "float32"),
     ("h_hold_min", (), "float32"),
     ("status", (), "int8"),
@@ -161,9 +164,10 @@ class _SecureBuffers:
         vec = {name for name, shape, _ in _SECURE_TENSORS if shape}
         view = {k: wp.from_torch(x, dtype=wp.vec3 if k in vec else None) for k, x in t.items()}
         inputs, outputs = HK.SecureInputs(), HK.SecureOutputs()
-        for name in ("commands", "velocities", "h0", "grad"):
+        for name in ("commands", "velocities", "h0", "grad", "crit_h", "crit_index",
+                     "crit_count"):  # fmt: skip
             setattr(inputs, name, view[name])
-        inputs.use_grad = 0
+        inputs.use_grad = inputs.use_critical = 0
         for name in ("u", "h_hold_min", "status", "evaluations"):
             setattr(outputs, name, view[name])
         return cls(t, inputs, outputs)
@@ -259,6 +263,7 @@ class DeviceHoldCheck:
         velocity_b: Any | None = None,
         mask: Any | None = None,
         grad: Any | None = None,
+        critical: tuple[Any, Any, Any] | None = None,
     ) -> DeviceHoldResult | HoldResult:
         """:meth:`HoldCheck.secure` of ``B`` envs on the device (module docstring).
 
@@ -274,6 +279,11 @@ class DeviceHoldCheck:
                 command).
             mask: ``(B, N)`` bool point validity, or None (all valid).
             grad: ``(B, 3)`` ``Lg h`` at the sample, or None (no push, no escapes).
+            critical: The device path's ``(h_min, index, n_points)``, each ``(B,)``, of the
+                Warp Vessel's result on these clouds at the sample (the hard minimum
+                ``h_min``, float, its point ``index`` and the valid points, integers),
+                or None: the screen then takes them from one pass over the clouds. The
+                host path recomputes them.
 
         Returns:
             torch ``commands``: a :class:`DeviceHoldResult` (fresh tensors). Host
@@ -288,12 +298,13 @@ class DeviceHoldCheck:
                 even that is NaN).
         """
         if array_kind(commands) == "torch":
-            return self._secure_torch(points_b, commands, h0, velocity_b, mask, grad)
+            return self._secure_torch(points_b, commands, h0, velocity_b, mask, grad, critical)
         return self._secure_host(points_b, commands, h0, velocity_b, mask, grad)
 
     def _secure_torch(
-        self, points_b: Any, commands: Any, h0: Any, velocity_b: Any, mask: Any, grad: Any
-    ) -> DeviceHoldResult:
+        self, points_b: Any, commands: Any, h0: Any, velocity_b: Any, mask: Any, grad: Any,
+        critical: tuple[Any, Any, Any] | None,
+    ) -> DeviceHoldResult:  # fmt: skip
         """The device path: checks metadata only, launches, returns clones."""
         import torch
 
@@ -307,6 +318,13 @@ class DeviceHoldCheck:
             device_tensor("grad", grad, (b, 3), dev)
         if mask is not None:
             device_tensor("mask", mask, (b, n), dev, (torch.bool,))
+        if critical is not None:
+            require(isinstance(critical, tuple) and len(critical) == 3, "critical",
+                    type(critical).__name__, "a tuple (h_min, index, n_points)")  # fmt: skip
+            ints = (torch.int32, torch.int64)
+            device_tensor("critical h_min", critical[0], (b,), dev)
+            device_tensor("critical index", critical[1], (b,), dev, ints)
+            device_tensor("critical n_points", critical[2], (b,), dev, ints)
         if b == 0:
             empty = torch.empty((0,), device=dev)
             return DeviceHoldResult(torch.empty((0, 3), device=dev), empty,
@@ -318,10 +336,14 @@ class DeviceHoldCheck:
         views["h0"].copy_(h0)
         if grad is not None:
             views["grad"].copy_(grad)
+        if critical is not None:
+            for name, x in zip(("crit_h", "crit_index", "crit_count"), critical, strict=True):
+                views[name].copy_(x)
         pts = _from_torch(points_b, wp.vec3, "points_b")
         m = self._no_mask if mask is None else _from_torch(mask.view(torch.uint8), wp.uint8, "mask")
         cloud = VK.make_cloud(pts, m, int(mask is not None))
-        self._launch(buf, cloud, int(grad is not None), launch_stream(points_b))
+        flags = (int(grad is not None), int(critical is not None))
+        self._launch(buf, cloud, flags, launch_stream(points_b))
         return DeviceHoldResult(
             views["u"].clone(),
             views["h_hold_min"].clone(),
@@ -352,13 +374,17 @@ class DeviceHoldCheck:
         return HoldResult(u, h_min, status, 1 + res.evaluations)
 
     def _launch(
-        self, buf: _SecureBuffers, cloud: VK.Cloud, use_grad: int, stream: wp.Stream | None
-    ) -> None:
-        """Replay the buffers' recorded launch, rebound where the cloud arrays changed."""
+        self, buf: _SecureBuffers, cloud: VK.Cloud, flags: tuple[int, int],
+        stream: wp.Stream | None,
+    ) -> None:  # fmt: skip
+        """Replay the buffers' recorded launch, rebound where the cloud arrays changed.
+
+        ``flags``: ``(use_grad, use_critical)`` of the inputs.
+        """
         pts, m = cloud.points, cloud.mask
-        key = (pts.ptr, pts.shape, pts.strides, m.ptr, m.shape, m.strides, cloud.use_mask, use_grad)
+        key = (pts.ptr, pts.shape, pts.strides, m.ptr, m.shape, m.strides, cloud.use_mask, flags)
         if buf.launch is None:
-            buf.inputs.use_grad = use_grad
+            buf.inputs.use_grad, buf.inputs.use_critical = flags
             out = buf.outputs
             buf.launch = wp.launch_tiled(
                 HK.secure_kernel,
@@ -369,7 +395,7 @@ class DeviceHoldCheck:
                 record_cmd=True,
             )
         elif key != buf.bound_to:
-            buf.inputs.use_grad = use_grad
+            buf.inputs.use_grad, buf.inputs.use_critical = flags
             for i, value in enumerate((cloud, buf.inputs)):
                 buf.launch.set_param_at_index(i, value)
         buf.bound_to = key

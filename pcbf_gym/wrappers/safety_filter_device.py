@@ -144,7 +144,8 @@ class DeviceFilterStep:
         h, grad = res.vessel.h, res.vessel.grad
         safety: dict[str, torch.Tensor] = {}
         if self.hold is not None:
-            held = self.hold.secure(pts, u, h, v, mask, grad)  # fresh tensors
+            crit = (res.vessel.h_min, res.vessel.index, res.vessel.n_points)  # the screen's
+            held = self.hold.secure(pts, u, h, v, mask, grad, crit)  # fresh tensors
             u = held.u
             fallback = fallback | (held.status == _FALLBACK)
             active = active | (held.status != _PASS)

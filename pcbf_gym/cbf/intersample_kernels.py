@@ -32,10 +32,11 @@ so the whole block reaches every tile operation, as it must. Tile operations ins
 block is one thread unless ``wp.config.enable_cpu_blocks`` is set; the tests run the
 kernel with cooperative CPU blocks of 8 threads too, with the outputs written by the
 block's last thread, which only the broadcast gives the reduced values. The cost: an
-env far from everything needs one pass over its cloud (:func:`screened`, the screen
-of :mod:`pcbf_gym.cbf.hold_screen`), one near an obstacle ``n`` more for its pass
-test, and a failing env's block up to 20 evaluations; the launch lasts as long as its
-slowest env.
+env far from everything needs no pass over its cloud where the Vessel's result at the
+sample is given, one otherwise (:func:`screened`, the screen of
+:mod:`pcbf_gym.cbf.hold_screen`); one near an obstacle ``n`` more for its pass test
+(the points within the screen's keep radius), and a failing env's block up to 20
+evaluations; the launch lasts as long as its slowest env.
 
 Per-env masks, not branches on the host: an env that the screen passes skips the pass
 test; one whose command passes writes its result after the pass test and skips the

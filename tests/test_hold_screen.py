@@ -168,7 +168,7 @@ def test_device_check_passes_far_clouds_on_the_screen_alone(speed, device):
 
 
 @pytest.mark.parametrize("speed", [0.0, 0.5])
-def test_the_vessels_critical_point_spares_the_screens_pass_and_changes_nothing(speed):
+def test_the_vessels_critical_point_spares_the_screens_pass_and_changes_nothing(speed, device):
     """``critical=(h_min, index, n_points)`` of the Warp Vessel's result: the same
     statuses, evaluations and commands as the screen's own pass (near and far clouds,
     a masked-out and an empty one); bad ``critical`` is refused, naming it."""
@@ -179,11 +179,13 @@ def test_the_vessels_critical_point_spares_the_screens_pass_and_changes_nothing(
     pts, mask = np.concatenate((far, near)), np.concatenate((far_mask, near_mask))
     mask[0] = False
     u = np.clip(rng.uniform(-1.0, 1.0, (24, 3)) * [1.0, 1.0, 2.0], *BOX).astype(np.float32)
-    check = DeviceHoldCheck(_check(cfg, backend="warp"))
+    check = DeviceHoldCheck(_check(cfg, backend="warp", device=device))
     res = check.hold.barrier.batch(pts, mask)
-    crit = tuple(torch.as_tensor(np.asarray(x)) for x in (res.h_min, res.index, res.n_points))
-    args = [torch.as_tensor(a) for a in (pts, u, np.asarray(res.h, np.float32), u, mask,
-                                         np.asarray(res.grad, np.float32))]  # fmt: skip
+    dev = "cpu" if device == "cpu" else "cuda"
+    crit = tuple(torch.as_tensor(np.asarray(x), device=dev)
+                 for x in (res.h_min, res.index, res.n_points))  # fmt: skip
+    h0, grad = np.asarray(res.h, np.float32), np.asarray(res.grad, np.float32)
+    args = [torch.as_tensor(a, device=dev) for a in (pts, u, h0, u, mask, grad)]
     own = check.secure(*args)
     given = check.secure(*args, critical=crit)
     assert torch.equal(own.status, given.status)

@@ -71,29 +71,19 @@ def test_the_pass_tests_hull_is_the_largest_component_of_command_and_velocity():
 
 
 @wp.kernel
-def _keep_kernel(
+def _screen_kernel(
     alpha: wp.array(dtype=float),
+    count: wp.array(dtype=float),
     r0: wp.array(dtype=float),
     top: wp.array(dtype=wp.vec3),
     sp: SK.ScreenParams,
     v: VK.VesselParams,
-    out: wp.array(dtype=float),
+    lower: wp.array(dtype=float),
+    keep2: wp.array(dtype=float),
 ):
     i = wp.tid()
-    out[i] = SK.keep_radius_sq(alpha[i], r0[i], top[i], sp, v)
-
-
-@wp.kernel
-def _screen_kernel(
-    alpha: wp.array(dtype=float),
-    count: wp.array(dtype=float),
-    top: wp.array(dtype=wp.vec3),
-    sp: SK.ScreenParams,
-    v: VK.VesselParams,
-    out: wp.array(dtype=float),
-):
-    i = wp.tid()
-    out[i] = SK.screen_lower(alpha[i], count[i], top[i], sp, v)
+    lower[i] = SK.screen_lower(alpha[i], count[i], top[i], sp, v)
+    keep2[i] = SK.keep_radius_sq(alpha[i], r0[i], top[i], sp, v)
 
 
 CASES = [(1, "mean", 0.0), (2, "sum", 0.0), (1, "sum", 0.8), (3, "mean", 0.4)]
@@ -112,27 +102,22 @@ def test_warp_screen_matches_numpy(order, softmin, speed, device):
     count = rng.integers(0, 300, n)
     count[:3] = (5, 5, 5)
     top = rng.uniform(0.0, 1.0, (n, 3)) * [1.0, 1.0, 2.0]
+    r0 = rng.uniform(0.0, 3.0, n)
     want = screen_lower(alpha, count, top, check.screen)
-    out = wp.zeros(n, dtype=float, device=device)
+    keep = keep_radius(alpha, r0, top, check.screen)
+    out = [wp.zeros(n, dtype=float, device=device) for _ in range(2)]
+    host = [alpha, count, r0]
     wp.launch(_screen_kernel, dim=n, device=device, inputs=[
-        wp.array(alpha.astype(np.float32), dtype=float, device=device),
-        wp.array(count.astype(np.float32), dtype=float, device=device),
+        *(wp.array(x.astype(np.float32), dtype=float, device=device) for x in host),
         wp.array(top.astype(np.float32), dtype=wp.vec3, device=device),
-        SK.screen_params(check.screen), check.barrier.runtime.params, out])  # fmt: skip
-    got = out.numpy()
+        SK.screen_params(check.screen), check.barrier.runtime.params, *out])  # fmt: skip
+    got = out[0].numpy()
     assert np.isnan(got[1]) and np.isnan(want[1])
     assert np.isinf(got[count == 0]).all() and np.isinf(want[count == 0]).all()
     ok = ~np.isnan(want) & (count > 0)
     np.testing.assert_allclose(got[ok], want[ok], rtol=2e-5, atol=2e-5)
-    r0 = rng.uniform(0.0, 3.0, n)
-    keep = keep_radius(alpha, r0, top, check.screen)
-    wp.launch(_keep_kernel, dim=n, device=device, inputs=[
-        wp.array(alpha.astype(np.float32), dtype=float, device=device),
-        wp.array(r0.astype(np.float32), dtype=float, device=device),
-        wp.array(top.astype(np.float32), dtype=wp.vec3, device=device),
-        SK.screen_params(check.screen), check.barrier.runtime.params, out])  # fmt: skip
     fine = ~np.isnan(keep)
-    np.testing.assert_allclose(out.numpy()[fine], keep[fine] ** 2, rtol=1e-4)
+    np.testing.assert_allclose(out[1].numpy()[fine], keep[fine] ** 2, rtol=1e-4)
 
 
 @pytest.mark.parametrize("speed", [0.0, 0.5])

@@ -15,7 +15,8 @@ import pcbf_gym.cbf.vessel_kernels as K
 import pcbf_gym.cbf.vessel_math as vessel_math
 from pcbf_gym.cbf.hold_screen import Screen
 
-__all__ = ["ScreenParams", "keep_radius_sq", "screen_lower", "screen_params"]
+__all__ = ["ScreenParams", "hull_top", "keep_radius_sq", "screen_lower", "screen_params",
+           "travel_turn"]  # fmt: skip
 
 
 @wp.struct
@@ -54,6 +55,19 @@ def screen_params(sc: Screen) -> ScreenParams:
 
 
 @wp.func
+def hull_top(u: wp.vec3, v0: wp.vec3) -> wp.vec3:
+    """Largest ``|component|`` of ``u`` and ``v0`` (``hold_screen.hull_top`` of the two)."""
+    return wp.vec3(wp.max(wp.abs(u[0]), wp.abs(v0[0])), wp.max(wp.abs(u[1]), wp.abs(v0[1])),
+                   wp.max(wp.abs(u[2]), wp.abs(v0[2])))  # fmt: skip
+
+
+@wp.func
+def travel_turn(top: wp.vec3, sp: ScreenParams) -> wp.vec2:
+    """``(T, Theta)``: the most distance (m) and yaw (rad) of a hold within ``top``."""
+    return wp.vec2(sp.dt * wp.sqrt(top[0] * top[0] + top[1] * top[1]), sp.dt * top[2])
+
+
+@wp.func
 def screen_lower(
     alpha_min: float, count: float, top: wp.vec3, sp: ScreenParams, v: K.VesselParams
 ) -> float:
@@ -65,8 +79,9 @@ def screen_lower(
     if count == 0.0:
         return float(wp.inf)
     d2 = 2.0 * float(v.order)
-    travel = sp.dt * wp.sqrt(top[0] * top[0] + top[1] * top[1])
-    turn = sp.dt * top[2]
+    tt = travel_turn(top, sp)
+    travel = tt[0]
+    turn = tt[1]
     k = 1.0 - turn * sp.radius * sp.inv_min_axis
     s_min = wp.pow(alpha_min, 1.0 / d2)
     s_low = wp.max(k * s_min - (travel + turn * sp.center_xy) * sp.inv_min_axis, 0.0)
@@ -89,8 +104,9 @@ def keep_radius_sq(
     Over the holds within ``top``; ``r0``: the critical point's planar distance, m.
     """
     d2 = 2.0 * float(v.order)
-    travel = sp.dt * wp.sqrt(top[0] * top[0] + top[1] * top[1])
-    turn = sp.dt * top[2]
+    tt = travel_turn(top, sp)
+    travel = tt[0]
+    turn = tt[1]
     high = wp.pow(wp.pow(alpha_min, 1.0 / d2) + (travel + turn * r0) * sp.inv_min_axis, d2)
     r = (wp.pow(high + sp.cutoff, 1.0 / d2) + sp.motion_weight) * sp.radius + sp.center_xy
     r = r + travel

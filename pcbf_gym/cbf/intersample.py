@@ -337,7 +337,7 @@ class HoldCheck:
     def _screen(
         self,
         p: NDArray[np.float64],
-        m: NDArray[np.bool_],
+        counts: NDArray[np.int64],
         hull: list[NDArray[np.float64]],
         alpha_min: NDArray[np.float64],
         j0: NDArray[np.intp],
@@ -345,10 +345,11 @@ class HoldCheck:
         """A lower bound of ``min h`` over any hold in ``hull``; the radius that matters.
 
         :func:`~pcbf_gym.cbf.hold_screen.screen_lower` and
-        :func:`~pcbf_gym.cbf.hold_screen.keep_radius` of the critical point ``j0``.
+        :func:`~pcbf_gym.cbf.hold_screen.keep_radius` of the critical point ``j0``
+        (``counts``: each cloud's valid points).
         """
         top = hull_top(hull)
-        lower = screen_lower(alpha_min, m.sum(axis=1), top, self.screen)
+        lower = screen_lower(alpha_min, counts, top, self.screen)
         rows = np.arange(len(p))
         r0 = np.hypot(p[rows, j0, 0], p[rows, j0, 1])
         return lower, keep_radius(alpha_min, r0, top, self.screen)
@@ -376,8 +377,8 @@ class HoldCheck:
 
             return barrier_min
         alpha_min, j0 = critical if critical is not None else self._critical(p, m, None)
-        lower, r_keep = self._screen(p, m, hull, alpha_min, j0)
         counts = m.sum(axis=1)
+        lower, r_keep = self._screen(p, counts, hull, alpha_min, j0)
         clear = (lower >= self.margin) | (counts == 0)
         near = near_ok = None
         if not clear.all():  # the points within r_keep, gathered once for every call

@@ -54,7 +54,12 @@ import warp as wp
 import pcbf_gym.cbf.hold_qp_kernels as QK
 import pcbf_gym.cbf.vessel_kernels as K
 from pcbf_gym.cbf.hold_qp import FD_STEP
-from pcbf_gym.cbf.hold_screen_kernels import ScreenParams, keep_radius_sq, screen_lower
+from pcbf_gym.cbf.hold_screen_kernels import (
+    ScreenParams,
+    hull_top,
+    keep_radius_sq,
+    screen_lower,
+)
 from pcbf_gym.cbf.intersample import ESCAPE_HEADINGS, ESCAPE_STEPS, HOLD_STATUSES, PUSH_MAX
 from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_pose, hold_step
 from pcbf_gym.utils.warp_init import forward_only
@@ -254,8 +259,7 @@ def screened(
         bad = int(tot[11] != 0.0)
     if bad != 0 or not (K.all_finite(u) and K.all_finite(v0)):
         return -float(wp.inf), _ALL
-    top = wp.vec3(wp.max(wp.abs(u[0]), wp.abs(v0[0])), wp.max(wp.abs(u[1]), wp.abs(v0[1])),
-                  wp.max(wp.abs(u[2]), wp.abs(v0[2])))  # fmt: skip
+    top = hull_top(u, v0)
     r0 = float(0.0)
     if index >= 0 and index < cloud.points.shape[1]:
         p = cloud.points[b, index]

@@ -382,18 +382,18 @@ def restart_kernel(
 ):
     """Slot ``(i, k)`` back at time 0 where ``mask[i]``: its plan's ``pos0``, ``vel0``.
 
-    The first goal too; where ``follow``, every slot's ``geom[i, k, 0:2]`` takes its
-    centre.
+    The first goal too, and where ``follow`` the world slot's centre ``geom[i, k, 0:2]``
+    (the other envs' centres already follow their obstacles).
     """
     i, k = wp.tid()
     if mask[i]:
         for c in range(2):
-            pos[i, k, c] = floats[i, k, _POS0 + c]
+            x = floats[i, k, _POS0 + c]
+            pos[i, k, c] = x
             vel[i, k, c] = floats[i, k, _VEL0 + c]
+            if follow != 0:
+                geom[i, k, c] = x
         goal[i, k] = wp.int64(0)
-    if follow != 0:
-        for c in range(2):
-            geom[i, k, c] = pos[i, k, c]
 
 
 @wp.kernel

@@ -68,7 +68,7 @@ def speed_bound(env_kwargs: dict[str, Any]) -> float:
 ESTIMATE_ERROR = 0.2
 
 
-def _robust(estimate: bool = False):
+def _robust(estimate: bool = False, share: float = 1.0):
     """Ours with the obstacle-speed bound of the scenario's motion (static: ``ours``).
 
     Mariner's own bound must stay below its preview speed (1 m/s): it gets
@@ -76,10 +76,12 @@ def _robust(estimate: bool = False):
     ``estimate``: each point's velocity is also estimated from the previous scan, and
     the filter charges it the smaller of the bound's worst case and the estimate's
     (``obstacle_velocity="estimate"``, error bound :data:`ESTIMATE_ERROR`).
+    ``share``: the bound given is this share of the true top speed (below 1: a bound the
+    obstacles break, to measure what a wrong bound costs).
     """
 
     def build(env_kwargs: dict[str, Any]) -> tuple[gym.Env, Agent]:
-        bound = speed_bound(env_kwargs)
+        bound = share * speed_bound(env_kwargs)
         env = _mariner(_env(env_kwargs), obstacle_speed=min(bound, 0.9))
         cfg: dict[str, Any] = {"obstacle_speed": bound}
         if estimate and bound > 0.0:  # static worlds: nothing to estimate
@@ -159,6 +161,8 @@ for _m in (
     Method("ours_robust", _robust(), True, "complete, with the motion's obstacle-speed bound"),
     Method("ours_estimate", _robust(estimate=True), True,
            "ours_robust with per-point velocity estimates"),
+    Method("ours_robust_half", _robust(share=0.5), True,
+           "ours_robust told half the true top speed (a broken bound)"),
     Method("nmpc_ellipse_kf", _tracked_nmpc, True, "baseline A with Kalman-tracked ellipses"),
     Method("vo_shield", _vo, True, "Mariner + velocity-obstacle shield on tracked ellipses"),
 ):

@@ -160,3 +160,13 @@ def test_the_estimate_method_filters_with_velocity_estimates_among_moving_obstac
     static.close()
     rec = run_episode("ours_estimate", 2, RunConfig(max_steps=15, motion=motion))
     assert rec.metrics.moving and rec.metrics.h_negative_share is not None
+
+
+def test_the_half_bound_method_tells_the_filter_half_the_top_speed():
+    from pcbf_gym.benchmark.registry import get_method
+
+    motion = MotionConfig(moving_share=(1.0, 1.0), speed=(0.6, 0.6), crowd=(0, 0))
+    env, _ = get_method("ours_robust_half").build(RunConfig(motion=motion).env_kwargs())
+    assert env.core.config.obstacle_speed == pytest.approx(0.3)
+    assert env.core.config.obstacle_velocity != "estimate"
+    env.close()

@@ -393,6 +393,14 @@ def test_commit_needle_by_hand():
     assert mm.commit_needle(goals, valid & False, target, angles, 0.0, 0.5) == -1
     seg = mm.candidate_goals(np.array([[3.2, 0.0], [0.0, 2.0]]), np.array([1.0, 1.0]), True)
     np.testing.assert_allclose(seg, [[1.0, 0.0], [0.0, 1.0]])
+    # a needle pointing away offers its tip: a robot whose valid needles all point away
+    # moves off along the best of them instead of stopping where it stands
+    away = np.array([[-1.0, 1.5], [-2.0, -0.5], [0.5, 0.0]])
+    seg = mm.candidate_goals(away, np.array([4.0, 0.0]), True)
+    np.testing.assert_allclose(seg, [away[0], away[1], [0.5, 0.0]])
+    assert mm.commit_needle(seg[:2], np.ones(2, bool), np.array([4.0, 0.0]),
+                            np.array([2.2, -2.9]), None, 0.0) == 0  # fmt: skip
+    np.testing.assert_allclose(mm.candidate_goals(away, np.zeros(2), True), 0.0)  # at target
     np.testing.assert_allclose(
         wrap_angle(np.array([math.pi, -math.pi, 7.0])), [-math.pi, -math.pi, 7.0 - 2 * math.pi]
     )
@@ -424,6 +432,15 @@ def test_fused_subgoal_planner_agrees_with_numpy(rng, order, segment):
             chosen += 1
             np.testing.assert_allclose(goal, goals[index], atol=1e-5)
     assert chosen > 40
+    # only needles pointing away from the target are free: the fused rule takes a tip
+    front = cloud(rng, 3000, r_lo=0.3, r_hi=0.6, z=0.1)
+    front = front[front[:, 0] > -0.1] + center
+    index, goal = fused.plan(front, np.array([5.0, 1.5]), None)
+    ref = m(front - center, np.array([5.0, 1.5]))
+    goals = mm.candidate_goals(ref.tips_b[:, :2], np.array([5.0, 1.5]), segment)
+    assert index == mm.commit_needle(goals, ref.valid, np.array([5.0, 1.5]), m.angles, None, 0.5)
+    assert index >= 0 and np.linalg.norm(goal) > 1.0
+    np.testing.assert_allclose(goal, goals[index], atol=1e-5)
     wall = cloud(rng, 2000, r_lo=0.3, r_hi=0.6, z=0.1) + center  # boxed in: no valid needle
     assert fused.plan(wall, np.array([5.0, 0.0]), None)[0] == -1
     with pytest.raises(ValueError, match=r"rows \[2\]"):

@@ -358,28 +358,93 @@ def test_inflated_needles_agree_across_paths(order):
     np.testing.assert_array_equal(zero, Mariner(order=order)(pts.astype(np.float32), target).scales)
 
 
-def test_inflated_needle_is_no_longer_than_any_sampled_motion():
-    """Brute force: every point moved anywhere within ``kappa x'`` (planar) of itself."""
+def test_inflated_needle_is_no_longer_than_any_sampled_position_before_the_meeting():
+    """Brute force: each point moved anywhere within ``kappa s_e`` (planar) of itself,
+    ``s_e`` where the robot can first meet it along that needle."""
     from pcbf_gym.planning import Mariner
+    from pcbf_gym.planning.mariner_math import point_weights
+    from pcbf_gym.planning.mariner_motion import meeting_distance
     from pcbf_gym.planning.mariner_reference import needle_scales_dense
 
     rng = np.random.default_rng(10)
-    m = Mariner(obstacle_speed=0.4, preview_speed=1.0)
+    kappa = 0.4
+    m = Mariner(obstacle_speed=kappa, preview_speed=1.0)
     c = m.config
+    a, b, cz = c.needle_axes
+    reach = 2.0 * a * c.s_max
     pts = np.concatenate((rng.uniform(-2.5, 2.5, (40, 2)), rng.uniform(0.0, 0.15, (40, 1))), 1)
-    inflated = needle_scales_dense(pts, m.angles, c.needle_axes, c.order, c.s_max, 0.4)
+    half = np.sqrt(np.maximum(point_weights(pts[:, 2], b, cz, c.order), 0.0))
+    inflated = needle_scales_dense(pts, m.angles, c.needle_axes, c.order, c.s_max, kappa)
+    static = needle_scales_dense(pts, m.angles, c.needle_axes, c.order, c.s_max)
+    assert (inflated <= static).all() and (inflated < static).any()
     for i in rng.choice(len(m.angles), 12, replace=False):
         th = m.angles[i : i + 1]
-        xp = np.maximum(pts[:, 0] * math.cos(th[0]) + pts[:, 1] * math.sin(th[0]), 0.0)
+        cs, sn = math.cos(th[0]), math.sin(th[0])
+        xp, yp = pts[:, 0] * cs + pts[:, 1] * sn, pts[:, 1] * cs - pts[:, 0] * sn
+        s_e = meeting_distance(xp, yp, kappa, half)
+        radius = np.where(s_e < reach, kappa * s_e, 0.0)
         worst = math.inf
         for _ in range(300):
             d = rng.normal(size=(len(pts), 2))
             d *= (rng.random((len(pts), 1)) ** 0.5) / np.linalg.norm(d, axis=1, keepdims=True)
             moved = pts.copy()
-            moved[:, :2] += 0.4 * xp[:, None] * d
+            moved[:, :2] += radius[:, None] * d
             worst = min(worst, needle_scales_dense(moved, th, c.needle_axes, c.order,
                                                       c.s_max)[0])  # fmt: skip
         assert inflated[i] <= worst + 1e-9
+
+
+def test_meeting_distance_is_where_the_point_can_first_reach_the_robot():
+    """Grid search: the first along-needle distance ``s`` at which a point moving at
+    ``kappa`` times the robot's speed can be within the strip ``|y'| <= h`` at ``s``."""
+    from pcbf_gym.planning.mariner_motion import meeting_distance, pair_inflate
+
+    rng = np.random.default_rng(12)
+    s = np.linspace(0.0, 12.0, 120_001)
+    for kappa in (0.1, 0.5, 0.9):
+        for _ in range(40):
+            x, y, h = rng.uniform(-1.0, 4.0), rng.uniform(-3.0, 3.0), rng.uniform(0.0, 0.1)
+            gap = np.hypot(x - s, max(abs(y) - h, 0.0)) - kappa * s
+            hit = np.flatnonzero(gap <= 0.0)
+            s_e = float(meeting_distance(np.array(x), np.array(y), kappa, h))
+            if hit.size == 0:
+                assert s_e == math.inf or s_e > s[-1]
+            else:
+                assert s_e == pytest.approx(s[hit[0]], abs=2e-4)
+    # head-on, inside the strip: met at x' / (1 + kappa); moved there (and no farther)
+    xp, yp = np.array([2.0, 2.0, -1.0]), np.array([0.05, 0.0, 0.0])
+    np.testing.assert_allclose(meeting_distance(xp, yp, 0.5, 0.1)[:2], 2.0 / 1.5)
+    assert meeting_distance(xp, yp, 0.5, 0.1)[2] == math.inf  # behind: never
+    qx, qy = pair_inflate(xp, yp, 0.5, 0.1, reach=3.2)
+    np.testing.assert_allclose(qx, [2.0 / 1.5, 2.0 / 1.5, -1.0])
+    np.testing.assert_allclose(qy, [0.0, 0.0, 0.0])
+    # met only beyond the longest needle, or kappa 0: left where it is
+    qx, qy = pair_inflate(np.array([6.0]), np.array([-0.05]), 0.5, 0.1, reach=3.2)
+    assert (qx[0], qy[0]) == (6.0, 0.05)
+    qx, qy = pair_inflate(np.array([1.0]), np.array([0.3]), 0.0, 0.1, reach=3.2)
+    assert (qx[0], qy[0]) == (1.0, 0.3)
+
+
+def test_prune_radius_and_window_hold_every_constraining_moved_pair():
+    """No pair outside the pruning radius or the angular window constrains a needle."""
+    from pcbf_gym.planning.mariner_math import point_weights, prune_radius
+    from pcbf_gym.planning.mariner_motion import pair_inflate, window_sine
+
+    rng = np.random.default_rng(13)
+    a, b, cz, order, s_max = 0.8, 0.1, 0.2, 2, 2.0
+    reach = 2.0 * a * s_max
+    for kappa in (0.2, 0.6, 0.9):
+        r = rng.uniform(0.05, 12.0, 200_000)
+        rel = rng.uniform(-math.pi / 2, math.pi / 2, r.size)  # phi - theta
+        w = point_weights(rng.uniform(-0.2, 0.2, r.size), b, cz, order)
+        h = np.sqrt(np.maximum(w, 0.0))
+        xp, yp = r * np.cos(rel), r * np.sin(rel)
+        qx, qy = pair_inflate(xp, yp, kappa, h, reach)
+        constrains = (qx > 0.0) & (w - qy * qy > 0.0) & (qx < reach)
+        assert constrains.any()
+        assert (r[constrains] < prune_radius(a, b, s_max, kappa)).all()
+        sine = np.abs(np.sin(rel[constrains]))
+        assert (sine <= window_sine(h[constrains], r[constrains], kappa, reach) + 1e-12).all()
 
 
 def test_mariner_stops_short_of_a_closing_gap():

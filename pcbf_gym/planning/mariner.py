@@ -86,10 +86,10 @@ class MarinerConfig:
         s_max: Largest scale (an unobstructed needle), > 0 and >= ``s_min``.
         obstacle_speed: m/s, a bound on how fast any world point may move (0: a static
             scene, today's needles). Each needle is then checked against where its
-            points can be when the robot gets there: a point at needle-frame ``x'`` is
-            reached after ``x' / preview_speed`` and may have come ``obstacle_speed``
-            times that closer, in any planar direction (``mariner_math.pair_inflate``),
-            so the needles stop short of gaps that are closing.
+            points can be when the robot, travelling it at ``preview_speed``, could
+            first meet them: a point is moved by the distance it may cover until
+            then, in any planar direction (``mariner_motion.pair_inflate``), so the
+            needles stop short of gaps that are closing.
         preview_speed: m/s, the speed the robot travels a needle at (the performance
             controller's top speed, 1 m/s by default); must exceed ``obstacle_speed``.
     """

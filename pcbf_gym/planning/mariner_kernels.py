@@ -63,10 +63,32 @@ def point_weight(z: float, b: float, c: float, order: int) -> float:
 
 
 @wp.func
-def pair_inflate(xp: float, yp: float, kappa: float) -> wp.vec2:
-    """``((1 - kappa) x', max(0, |y'| - kappa x'))`` (``mariner_math.pair_inflate``)."""
-    reach = kappa * xp
-    return wp.vec2(xp - reach, wp.max(wp.abs(yp) - reach, 0.0))
+def pair_inflate(xp: float, yp: float, kappa: float, half_width: float, reach: float) -> wp.vec2:
+    """``(x' - rho, max(0, |y'| - rho))``, ``rho = kappa s_e`` (``mariner_motion.pair_inflate``).
+
+    ``s_e``: where the robot can first meet the point (``mariner_motion.meeting_distance``);
+    a point met only at or beyond ``reach`` (or never) is left where it is.
+    """
+    ay = wp.abs(yp)
+    if xp <= 0.0:
+        return wp.vec2(xp, ay)
+    ye = wp.max(ay - half_width, 0.0)
+    disc = (kappa * xp) * (kappa * xp) - (1.0 - kappa * kappa) * ye * ye
+    if disc < 0.0:
+        return wp.vec2(xp, ay)
+    s = (xp * xp + ye * ye) / (xp + wp.sqrt(disc))
+    if s >= reach:
+        return wp.vec2(xp, ay)
+    rho = kappa * s
+    return wp.vec2(xp - rho, wp.max(ay - rho, 0.0))
+
+
+@wp.func
+def window_sine(half_width: float, r: float, kappa: float, reach: float) -> float:
+    """Bound on ``|sin(phi - theta)|`` of a point's needles (``mariner_motion.window_sine``)."""
+    if kappa == 0.0:
+        return half_width / r
+    return wp.min(half_width / r + kappa / (1.0 - kappa), (half_width + kappa * reach) / r)
 
 
 @wp.func
@@ -79,18 +101,20 @@ def pair_scale(
     order: int,
     s_best: float,
     kappa: float,
+    reach: float,
 ):
     """``min(s_best, s_ij)`` from a pair's needle-frame ``x'``, ``y'`` and its point's ``w``.
 
     The scaled form of ``mariner_math``: ``mu = w - |y'|^d = b^d m^d`` and
     ``s_ij = x' b / (a (b + mu^(1/d)))`` where ``x' > 0`` and ``mu > 0``. Since
     ``m <= 1``, ``s_ij >= x' / (2 a)``, so ``x' >= 2 a s_best`` is skipped first. With
-    ``kappa > 0`` the pair is first moved as its point may move (:func:`pair_inflate`).
+    ``kappa > 0`` the pair is first moved as its point may move (:func:`pair_inflate`;
+    ``reach = 2 a s_max``).
     """
     xp = xp_in
     yp = yp_in
-    if kappa > 0.0:
-        q = pair_inflate(xp_in, yp_in, kappa)
+    if kappa > 0.0 and w > 0.0:
+        q = pair_inflate(xp_in, yp_in, kappa, int_root(w, order), reach)
         xp = q[0]
         yp = q[1]
     if xp <= 0.0 or xp >= 2.0 * a * s_best:
@@ -111,11 +135,13 @@ def needle_pair_scale(
     order: int,
     s_best: float,
     kappa: float,
+    reach: float,
 ) -> float:
     """``min(s_best, s_ij)`` for body-frame point ``p`` and the needle along ``u = (cos, sin)``."""
     xp = u[0] * p[0] + u[1] * p[1]
     yp = u[0] * p[1] - u[1] * p[0]
-    return pair_scale(xp, yp, point_weight(p[2], b, c, order), a, b, order, s_best, kappa)
+    w = point_weight(p[2], b, c, order)
+    return pair_scale(xp, yp, w, a, b, order, s_best, kappa, reach)
 
 
 @wp.func
@@ -168,7 +194,7 @@ def needle_scales_tiled_kernel(
             if i == 0:
                 if point_is_finite(p) == 0:
                     bad = 1
-            s = needle_pair_scale(p, u, a, b, c, order, s, kappa)
+            s = needle_pair_scale(p, u, a, b, c, order, s, kappa, 2.0 * a * s_max)
     s_min_all = wp.tile_min(wp.tile(s))[0]
     bad_any = wp.tile_max(wp.tile(bad))[0]
     if t == 0 and active:
@@ -241,7 +267,8 @@ class Window:
     ``-2 pi + g * bin_width``. ``margin`` widens every window (rad); points at
     ``r >= prune_radius`` (m) are skipped; ``a``, ``b``, ``c``, ``order`` are the
     needles' semi-axes (m) and order; ``kappa`` the obstacle speed over the preview
-    speed (``mariner_math.pair_inflate``; it widens each window by ``kappa`` in sine).
+    speed and ``reach`` the longest needle, ``2 a s_max`` (m) (``mariner_motion``: they
+    move the pairs and widen each window).
     """
 
     ext_angle: wp.array(dtype=float)
@@ -256,6 +283,7 @@ class Window:
     c: float
     order: int
     kappa: float
+    reach: float
 
 
 @wp.func
@@ -272,7 +300,7 @@ def window_point(p: wp.vec3, e: int, win: Window, scales_out: wp.array2d(dtype=f
     if r < win.prune_radius and w > 0.0:
         half = float(0.5 * wp.pi)
         if r > 0.0:
-            sigma = int_root(w, order) / r + win.kappa
+            sigma = window_sine(int_root(w, order), r, win.kappa, win.reach)
             if sigma < 1.0:
                 half = wp.min(half, asin_upper(sigma))
         half = half + win.margin + FAST_ATAN2_TOL
@@ -287,7 +315,7 @@ def window_point(p: wp.vec3, e: int, win: Window, scales_out: wp.array2d(dtype=f
             u = win.ext_dir[k]
             xp = u[0] * p[0] + u[1] * p[1]
             yp = u[0] * p[1] - u[1] * p[0]
-            s = pair_scale(xp, yp, w, win.a, win.b, order, s_old, win.kappa)
+            s = pair_scale(xp, yp, w, win.a, win.b, order, s_old, win.kappa, win.reach)
             if s < s_old:
                 wp.atomic_min(scales_out, e, i, s)
             k += 1
@@ -400,8 +428,10 @@ def candidate_goal(u: wp.vec2, scale: float, a: float, target: wp.vec2, segment:
     tip = needle_tip(u, scale, a)
     if segment == 0:
         return tip
-    t = wp.clamp(wp.dot(tip, target) / wp.max(wp.dot(tip, tip), 1e-12), 0.0, 1.0)
-    return tip * t
+    along = wp.dot(tip, target)
+    if along < 0.0:  # pointing away: its tip (mariner_math.candidate_goals)
+        return tip
+    return tip * wp.clamp(along / wp.max(wp.dot(tip, tip), 1e-12), 0.0, 1.0)
 
 
 @wp.func

@@ -67,7 +67,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pcbf_gym.planning.mariner_motion import pair_inflate
+from pcbf_gym.planning.mariner_motion import pair_inflate, window_sine
 from pcbf_gym.utils.frames import wrap_angle
 
 __all__ = [
@@ -182,6 +182,7 @@ def pair_scale_ratio(
     b: float,
     order: int,
     kappa: float = 0.0,
+    reach: float = math.inf,
 ) -> NDArray[np.floating]:
     """``t = x' / (b + mu^(1/d)) = (a / b) s_ij`` per (needle, point) pair.
 
@@ -195,13 +196,15 @@ def pair_scale_ratio(
         b: Needle half width ``b_n`` (m).
         order: Needle order ``d``.
         kappa: Obstacle speed over preview speed, in ``[0, 1)`` (:func:`pair_inflate`).
+        reach: ``2 a s_max`` (m), the longest needle: with ``kappa > 0`` a point the
+            robot can meet only beyond it is left where it is.
 
     Returns:
         ``t`` (m, positive) where the point constrains the needle (``x' > 0`` and
         ``m^d > 0``, i.e. ``mu > 0``), ``+inf`` elsewhere.
     """
     if kappa:
-        xp, yp = pair_inflate(xp, yp, kappa)
+        xp, yp = pair_inflate(xp, yp, kappa, _root(np.maximum(w, 0.0), order), reach)
     mu = pair_lateral(yp, w, order)
     valid = pair_valid(xp, mu)
     np.maximum(mu, 0.0, out=mu)  # the root of the (masked-out) rest stays real
@@ -284,13 +287,14 @@ class NeedleSet:
 def prune_radius(a: float, b: float, s_max: float, kappa: float = 0.0) -> float:
     """Points with ``r >=`` this cannot shorten a needle (module docstring).
 
-    A constraining pair has ``(1 - kappa) x' < 2 a s_max`` and ``|y'| < b + kappa x'``,
-    so ``r < sqrt(X^2 + (b + kappa X)^2)`` with ``X = 2 a s_max / (1 - kappa)``. The
-    1e-6 relative margin covers float32 rounding of ``r``; keeping a point that cannot
-    matter is harmless.
+    A static point constrains only within ``sqrt(L^2 + b^2)``, ``L = 2 a s_max``; with
+    ``kappa > 0`` a moved one only if the robot can meet it before ``L``, i.e. it lies
+    within ``kappa L`` of the needle's strip up to ``L`` (``mariner_motion``), so
+    ``r < sqrt(L^2 + b^2) + kappa L``. The 1e-6 relative margin covers float32 rounding
+    of ``r``; keeping a point that cannot matter is harmless.
     """
-    reach = 2.0 * a * s_max / (1.0 - kappa)
-    return math.sqrt(reach**2 + (b + kappa * reach) ** 2) * (1.0 + 1e-6)
+    reach = 2.0 * a * s_max
+    return (math.sqrt(reach**2 + b**2) + kappa * reach) * (1.0 + 1e-6)
 
 
 def _ratio_init(a: float, b: float, s_max: float, size: int, dtype: Any) -> NDArray:
@@ -313,6 +317,7 @@ def _window_min(
     slot_offset: NDArray[np.intp] | None,
     t_out: NDArray[np.floating],
     kappa: float = 0.0,
+    reach: float = math.inf,
 ) -> None:
     """Min of :func:`pair_ratio` over constraining pairs per needle slot, into ``t_out``.
 
@@ -329,8 +334,9 @@ def _window_min(
         t_out: Flat accumulator (same precision as ``w``), ``3n`` unrolled needle slots
             per env, holding the running minima.
         kappa: Obstacle speed over preview speed (:func:`pair_inflate`).
+        reach: ``2 a s_max``, m (:func:`pair_inflate`).
     """
-    sigma = b / r_min + kappa if r_min > 0.0 else 1.0
+    sigma = float(window_sine(b, r_min, kappa, reach)) if r_min > 0.0 else 1.0
     half = math.asin(sigma) if sigma < 1.0 else 0.5 * math.pi
     half += WINDOW_MARGIN
     k = int(needles.span.searchsorted(2.0 * half + BIN_WIDTH + WINDOW_MARGIN, side="right"))
@@ -345,7 +351,7 @@ def _window_min(
     rotated *= zc
     xp, yp = rotated.real, rotated.imag
     if kappa:
-        xp, yp = pair_inflate(xp, yp, kappa)
+        xp, yp = pair_inflate(xp, yp, kappa, _root(np.maximum(w, 0.0), order), reach)
     mu = pair_lateral(yp, w, order)
     sel = np.flatnonzero(pair_valid(xp, mu))
     if sel.size == 0:
@@ -426,7 +432,8 @@ def needle_scales(
     t_ext = _ratio_init(a, b, s_max, 3 * needles.n, w.dtype)
     if idx.size:
         r_min = float(r.take(idx).min())
-        _window_min(zc.take(idx), w.take(idx), r_min, needles, b, order, None, t_ext, kappa)
+        _window_min(zc.take(idx), w.take(idx), r_min, needles, b, order, None, t_ext, kappa,
+                    2.0 * a * s_max)  # fmt: skip
     return _scales(_fold(t_ext, needles), a, b, s_max)
 
 
@@ -475,7 +482,8 @@ def needle_scales_batch(
         r_min = float(r.take(idx).min())
         env = (idx + start) // n_pts
         offset = env * n3
-        _window_min(zc.take(idx), w.take(idx), r_min, needles, b, order, offset, t_ext, kappa)
+        _window_min(zc.take(idx), w.take(idx), r_min, needles, b, order, offset, t_ext, kappa,
+                    2.0 * a * s_max)  # fmt: skip
     return _scales(_fold(t_ext.reshape(bsz, n3), needles), a, b, s_max)
 
 
@@ -521,7 +529,8 @@ def candidate_goals(
         tips_xy: ``(..., n, 2)`` needle tips, m, body frame (``(B, n, 2)``: a batch).
         target_xy: ``(..., 2)`` target, m, body frame.
         segment: False: the tips themselves (the paper). True: the point of each
-            needle's segment (robot to tip) closest to the target.
+            needle's segment (robot to tip) closest to the target, or its tip where
+            it points away (else a robot whose free needles all do would stop).
 
     Returns:
         ``(..., n, 2)`` candidates, m.
@@ -530,7 +539,7 @@ def candidate_goals(
         return tips_xy
     length_sq = np.maximum((tips_xy * tips_xy).sum(axis=-1), 1e-12)
     along = (tips_xy * np.asarray(target_xy)[..., None, :]).sum(axis=-1)
-    t = np.clip(along / length_sq, 0.0, 1.0)
+    t = np.where(along < 0.0, 1.0, np.clip(along / length_sq, 0.0, 1.0))
     return tips_xy * t[..., None]
 
 

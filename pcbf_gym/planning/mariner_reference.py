@@ -93,7 +93,7 @@ def needle_scales_dense(
     cs, sn = np.cos(th)[:, None], np.sin(th)[:, None]
     x, y = p[:, 0], p[:, 1]
     w = point_weights(p[:, 2], b, c, order)
-    t = pair_scale_ratio(cs * x + sn * y, cs * y - sn * x, w, b, order, kappa)
+    t = pair_scale_ratio(cs * x + sn * y, cs * y - sn * x, w, b, order, kappa, 2.0 * a * s_max)
     # the scale of a needle that no point constrains is s_max exactly
     t_min = t.min(axis=1, initial=np.inf)
     return np.minimum((b / a) * t_min, s_max)

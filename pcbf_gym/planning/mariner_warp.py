@@ -151,7 +151,7 @@ class WarpMariner:
         win.bin_width, win.margin = mariner_math.BIN_WIDTH, mariner_math.WINDOW_MARGIN
         a, win.b, win.c = config.needle_axes
         win.a, win.order = a, config.order
-        win.kappa = config.inflation
+        win.kappa, win.reach = config.inflation, 2.0 * a * config.s_max
         win.prune_radius = mariner_math.prune_radius(a, win.b, config.s_max, win.kappa)
         self.window = win
         self._buffers: SizeCache[WarpMarinerBuffers] = SizeCache(

@@ -21,7 +21,10 @@ closer to the target. ``switch_margin=0`` is the paper's rule.
 lie nearer the target wins, and the robot parks at that obstacle. ``"segment"``
 (default) scores each valid needle by the point of its segment (robot to tip) closest
 to the target and uses that point: the same choice as ``"tip"`` while the target is
-beyond every tip, and the target itself once a free needle reaches it.
+beyond every tip, and the target itself once a free needle reaches it. A needle that
+points away from the target offers its tip (its segment's closest point would be the
+robot itself): where only such needles are free, the robot moves off along the best of
+them instead of standing still.
 
 The subgoal goes into ``obs["subgoal"]`` (``mode="add"``, a new ``(2,)`` Box, m body
 frame) or replaces ``obs["goal"]`` (``mode="replace"``, space unchanged). When no needle

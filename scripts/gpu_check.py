@@ -15,7 +15,9 @@ short keeps what it finished):
 * ``dynamic``: at ``--profile-envs`` envs, the filter on static worlds against the same
   obstacles moving (``moving``) and with pedestrians added (``dynamic``,
   ``pcbf_gym/Go2NavDynamic-v0``'s motion), also with the filter told the worlds' top
-  speed (``obstacle_speed``), both drives: the cost of moving obstacles;
+  speed (``obstacle_speed``), both drives, and the nominal one replayed as CUDA graphs
+  (the median of 3 interleaved rounds of at least 300 steps): the cost of moving
+  obstacles;
 * ``profile``: where one step's GPU time goes at ``--profile-envs`` envs (aggressive
   drive) for filter + Mariner, the filter, and the filter told the top speed among
   moving obstacles: ``torch.profiler`` kernel times grouped by stage (ray cast,
@@ -87,6 +89,11 @@ CUDA_TEST_FILES = (
 )
 #: Moving obstacles may cost at most 10 % of the filtered steps/s (``vs_static`` >= this).
 MOTION_TARGET = 0.9
+#: The ``dynamic`` section's captured rows: at least this many timed steps per round
+#: (30 graph replays, ~35 ms at 4,096 envs on an H200, moved rows by tens of percent) ...
+CAPTURED_STEPS = 300
+#: ... in this many rounds over all cells in turn, the median round reported per cell.
+CAPTURED_ROUNDS = 3
 #: Kernel-name patterns of each stage (Warp names its CUDA kernels after the Python ones).
 STAGES = {
     "ray cast": r"scan(_posed)?_kernel",
@@ -186,27 +193,33 @@ def section_dynamic(device: str, n: int, steps: int, worlds: int) -> list[dict[s
     worlds' top speed) on their ``moving`` versions (the same obstacles, about half of
     them moving) and on the ``dynamic`` ones (``pcbf_gym/Go2NavDynamic-v0``: moving plus
     2 to 4 pedestrians, i.e. more obstacles), both drives, and the nominal drive again
-    replayed as CUDA graphs; ``vs_static`` is each row's share of the static row of its
-    drive and mode, against :data:`MOTION_TARGET` for ``filter_robust`` rows.
+    replayed as CUDA graphs (at least :data:`CAPTURED_STEPS` steps, in
+    :data:`CAPTURED_ROUNDS` rounds over the cells in turn: each cell's median round, all
+    rounds' steps/s in ``rounds``); ``vs_static`` is each row's share of the static row
+    of its drive and mode, against :data:`MOTION_TARGET` for ``filter_robust`` rows.
     """
     world = B.world_source(worlds)
-    rows = []
     cells = (("filter", "static"), *((c, m) for m in ("moving", "dynamic")
                                      for c in ("filter", "filter_robust")))  # fmt: skip
-    for drive, capture in [(d, False) for d in B.DRIVES] + [("nominal", True)]:
-        for config, motion in cells:
-            try:
-                row = B.bench_vector(config, n, steps, device, "kinematic", world, drive,
-                                     capture=capture, motion=motion)  # fmt: skip
-            except Exception as err:  # a failed capture is a result too
-                if not capture:
-                    raise
-                row = {"config": f"{config}_captured", "motion": motion, "drive": drive,
-                       "num_envs": n, "error": f"{type(err).__name__}: {err}"}  # fmt: skip
-            rows.append(row)
-            print(f"  {drive:10s} {row['config']:24s} {motion:8s}: "
-                  f"{row.get('steps_per_s', row.get('error'))} steps/s, "
-                  f"{row.get('contacts')} contacts", flush=True)  # fmt: skip
+
+    def bench(config: str, motion: str, drive: str, capture: bool, k: int) -> dict[str, Any]:
+        try:
+            row = B.bench_vector(config, n, k, device, "kinematic", world, drive,
+                                 capture=capture, motion=motion)  # fmt: skip
+        except Exception as err:  # a failed capture is a result too
+            if not capture:
+                raise
+            row = {"config": f"{config}_captured", "motion": motion, "drive": drive,
+                   "num_envs": n, "error": f"{type(err).__name__}: {err}"}  # fmt: skip
+        print(f"  {drive:10s} {row['config']:24s} {motion:8s}: "
+              f"{row.get('steps_per_s', row.get('error'))} steps/s, "
+              f"{row.get('contacts')} contacts", flush=True)  # fmt: skip
+        return row
+
+    rows = [bench(c, m, d, False, steps) for d in B.DRIVES for c, m in cells]
+    rounds = [[bench(c, m, "nominal", True, max(steps, CAPTURED_STEPS)) for c, m in cells]
+              for _ in range(CAPTURED_ROUNDS)]  # fmt: skip
+    rows += [median_round([r[i] for r in rounds]) for i in range(len(cells))]
     # each row against the static row of its drive and mode (eager or captured)
     static = {(r["drive"], r["config"].endswith("_captured")): r.get("steps_per_s")
               for r in rows if r["motion"] == "static"}  # fmt: skip
@@ -219,6 +232,17 @@ def section_dynamic(device: str, n: int, steps: int, worlds: int) -> list[dict[s
     print_table(rows, [*B.COLUMNS, "vs_static", "target", "meets_target"],
                 title=f"moving obstacles on {device}")  # fmt: skip
     return rows
+
+
+def median_round(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The run of median ``steps_per_s`` with every run's figure in ``rounds``.
+
+    Runs that failed (no ``steps_per_s``) give the first failure, if all failed.
+    """
+    timed = sorted((r for r in runs if "steps_per_s" in r), key=lambda r: r["steps_per_s"])
+    if not timed:
+        return runs[0]
+    return {**timed[(len(timed) - 1) // 2], "rounds": [r["steps_per_s"] for r in timed]}
 
 
 def _stage(name: str) -> str:

@@ -31,3 +31,19 @@ def test_a_merge_from_a_missing_file_or_another_gpu_is_refused(run_script, tmp_p
     other.write_text(json.dumps({"machine": {"gpu": "NVIDIA H200"}}))
     r = run_script("gpu_check.py", *SMALL, "--sections", "legged", "--merge", other)
     assert r.returncode != 0 and "not a gpu_check result of this GPU" in r.stderr
+
+
+def test_the_captured_rounds_report_their_median():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    from gpu_check import median_round
+
+    runs = [{"config": "a", "steps_per_s": v} for v in (3.0, 1.0, 2.0)]
+    assert median_round(runs) == {"config": "a", "steps_per_s": 2.0, "rounds": [1.0, 2.0, 3.0]}
+    two = median_round(runs[:2])
+    assert two["steps_per_s"] == 1.0 and two["rounds"] == [1.0, 3.0]  # the lower of two
+    failed = [{"config": "a", "error": "no CUDA"}, {"config": "a", "error": "again"}]
+    assert median_round(failed) == failed[0]
+    assert median_round([failed[0], runs[0]])["rounds"] == [3.0]

@@ -425,6 +425,21 @@ def test_meeting_distance_is_where_the_point_can_first_reach_the_robot():
     assert (qx[0], qy[0]) == (1.0, 0.3)
 
 
+def test_the_meeting_rule_refuses_bad_input():
+    from pcbf_gym.planning.mariner_motion import meeting_distance, pair_inflate, window_sine
+
+    x, y = np.array([1.0]), np.array([0.0])
+    for kappa in (1.0, -0.1, math.nan):
+        with pytest.raises(ValueError, match="kappa"):
+            meeting_distance(x, y, kappa, 0.1)
+    with pytest.raises(ValueError, match="half_width"):
+        meeting_distance(x, y, 0.5, -0.1)
+    with pytest.raises(ValueError, match="reach"):
+        pair_inflate(x, y, 0.5, 0.1, reach=0.0)
+    with pytest.raises(ValueError, match="kappa"):
+        window_sine(0.1, 1.0, 1.5, 3.2)
+
+
 def test_prune_radius_and_window_hold_every_constraining_moved_pair():
     """No pair outside the pruning radius or the angular window constrains a needle."""
     from pcbf_gym.planning.mariner_math import point_weights, prune_radius

@@ -40,6 +40,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from pcbf_gym.utils.checks import positive, require
+
 __all__ = ["meeting_distance", "pair_inflate", "window_sine"]
 
 
@@ -54,6 +56,9 @@ def meeting_distance(
         kappa: Obstacle speed over preview speed, in ``[0, 1)``.
         half_width: ``h``, the needle's half width at each point's height, m (broadcast).
     """
+    _check_kappa(kappa)
+    require(bool(np.all(np.asarray(half_width) >= 0.0)), "half_width", half_width,
+            "needle half widths >= 0 m")  # fmt: skip
     ye = np.maximum(np.abs(yp) - half_width, 0.0)
     ahead = np.maximum(xp, 0.0)
     disc = (kappa * ahead) ** 2 - (1.0 - kappa * kappa) * ye * ye
@@ -84,6 +89,7 @@ def pair_inflate(
         The pair moved to the corner of the disc its point may cover before the robot
         can first meet it (module docstring); ``|y'|`` where it is left.
     """
+    positive("reach", reach)
     s = meeting_distance(xp, yp, kappa, half_width)
     rho = (kappa * np.where(s < reach, s, 0.0)).astype(s.dtype, copy=False)
     return xp - rho, np.maximum(np.abs(yp) - rho, 0.0)
@@ -95,8 +101,15 @@ def window_sine(half_width: NDArray | float, r: NDArray | float, kappa: float, r
     ``half_width`` ``h`` (m), ``r`` the point's distance from the centre (m, > 0),
     ``reach`` ``2 a s_max`` (m); ``kappa = 0`` gives the static ``h / r``.
     """
+    _check_kappa(kappa)
+    positive("reach", reach)
     if kappa == 0.0:
         return np.divide(half_width, r)
     return np.minimum(
         np.divide(half_width, r) + kappa / (1.0 - kappa), np.divide(half_width + kappa * reach, r)
     )
+
+
+def _check_kappa(kappa: float) -> None:
+    ok = isinstance(kappa, (int, float, np.floating)) and 0.0 <= kappa < 1.0
+    require(ok, "kappa", kappa, "the obstacle speed over the preview speed, in [0, 1)")

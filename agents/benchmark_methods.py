@@ -23,7 +23,9 @@ from pcbf_gym.wrappers import MarinerSubgoal, VesselSafetyFilter
 
 __all__ = ["DYNAMIC_METHODS", "speed_bound"]
 
-DYNAMIC_METHODS = ("ours_robust", "ours_estimate", "ours_robust_half", "nmpc_ellipse_kf", "vo_shield")
+DYNAMIC_METHODS = (
+    "ours_robust", "ours_estimate", "ours_robust_half", "nmpc_ellipse_kf", "vo_shield",
+)  # fmt: skip
 """The methods of the moving-obstacle study (``scripts/benchmark_dynamic.py``); on static
 worlds ``ours_robust`` is ``ours``. ``scripts/benchmark.py`` leaves them out by default."""
 

@@ -217,8 +217,9 @@ def section_dynamic(device: str, n: int, steps: int, worlds: int) -> list[dict[s
         return row
 
     rows = [bench(c, m, d, False, steps) for d in B.DRIVES for c, m in cells]
+    n_rounds = CAPTURED_ROUNDS if device.startswith("cuda") else 1  # elsewhere: one error
     rounds = [[bench(c, m, "nominal", True, max(steps, CAPTURED_STEPS)) for c, m in cells]
-              for _ in range(CAPTURED_ROUNDS)]  # fmt: skip
+              for _ in range(n_rounds)]  # fmt: skip
     rows += [median_round([r[i] for r in rounds]) for i in range(len(cells))]
     # each row against the static row of its drive and mode (eager or captured)
     static = {(r["drive"], r["config"].endswith("_captured")): r.get("steps_per_s")

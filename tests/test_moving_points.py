@@ -438,6 +438,10 @@ def test_the_meeting_rule_refuses_bad_input():
         pair_inflate(x, y, 0.5, 0.1, reach=0.0)
     with pytest.raises(ValueError, match="kappa"):
         window_sine(0.1, 1.0, 1.5, 3.2)
+    from pcbf_gym.planning.mariner_math import pair_scale_ratio
+
+    with pytest.raises(ValueError, match="reach"):  # moved pairs need the longest needle
+        pair_scale_ratio(x, y, np.array([0.01]), 0.1, 2, kappa=0.5)
 
 
 def test_prune_radius_and_window_hold_every_constraining_moved_pair():

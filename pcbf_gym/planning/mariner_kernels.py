@@ -96,6 +96,7 @@ def pair_scale(
     xp_in: float,
     yp_in: float,
     w: float,
+    half_width: float,
     a: float,
     b: float,
     order: int,
@@ -109,12 +110,12 @@ def pair_scale(
     ``s_ij = x' b / (a (b + mu^(1/d)))`` where ``x' > 0`` and ``mu > 0``. Since
     ``m <= 1``, ``s_ij >= x' / (2 a)``, so ``x' >= 2 a s_best`` is skipped first. With
     ``kappa > 0`` the pair is first moved as its point may move (:func:`pair_inflate`;
-    ``reach = 2 a s_max``).
+    ``half_width = w^(1/d)``, computed once per point by the caller; ``reach = 2 a s_max``).
     """
     xp = xp_in
     yp = yp_in
     if kappa > 0.0 and w > 0.0:
-        q = pair_inflate(xp_in, yp_in, kappa, int_root(w, order), reach)
+        q = pair_inflate(xp_in, yp_in, kappa, half_width, reach)
         xp = q[0]
         yp = q[1]
     if xp <= 0.0 or xp >= 2.0 * a * s_best:
@@ -141,7 +142,10 @@ def needle_pair_scale(
     xp = u[0] * p[0] + u[1] * p[1]
     yp = u[0] * p[1] - u[1] * p[0]
     w = point_weight(p[2], b, c, order)
-    return pair_scale(xp, yp, w, a, b, order, s_best, kappa, reach)
+    hw = float(0.0)
+    if kappa > 0.0 and w > 0.0:
+        hw = int_root(w, order)
+    return pair_scale(xp, yp, w, hw, a, b, order, s_best, kappa, reach)
 
 
 @wp.func
@@ -299,8 +303,9 @@ def window_point(p: wp.vec3, e: int, win: Window, scales_out: wp.array2d(dtype=f
     w = point_weight(p[2], win.b, win.c, order)
     if r < win.prune_radius and w > 0.0:
         half = float(0.5 * wp.pi)
+        hw = int_root(w, order)
         if r > 0.0:
-            sigma = window_sine(int_root(w, order), r, win.kappa, win.reach)
+            sigma = window_sine(hw, r, win.kappa, win.reach)
             if sigma < 1.0:
                 half = wp.min(half, asin_upper(sigma))
         half = half + win.margin + FAST_ATAN2_TOL
@@ -315,7 +320,7 @@ def window_point(p: wp.vec3, e: int, win: Window, scales_out: wp.array2d(dtype=f
             u = win.ext_dir[k]
             xp = u[0] * p[0] + u[1] * p[1]
             yp = u[0] * p[1] - u[1] * p[0]
-            s = pair_scale(xp, yp, w, win.a, win.b, order, s_old, win.kappa, win.reach)
+            s = pair_scale(xp, yp, w, hw, win.a, win.b, order, s_old, win.kappa, win.reach)
             if s < s_old:
                 wp.atomic_min(scales_out, e, i, s)
             k += 1

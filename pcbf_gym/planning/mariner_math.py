@@ -68,6 +68,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pcbf_gym.planning.mariner_motion import pair_inflate, window_sine
+from pcbf_gym.utils.checks import require
 from pcbf_gym.utils.frames import wrap_angle
 
 __all__ = [
@@ -182,7 +183,7 @@ def pair_scale_ratio(
     b: float,
     order: int,
     kappa: float = 0.0,
-    reach: float = math.inf,
+    reach: float | None = None,
 ) -> NDArray[np.floating]:
     """``t = x' / (b + mu^(1/d)) = (a / b) s_ij`` per (needle, point) pair.
 
@@ -196,14 +197,14 @@ def pair_scale_ratio(
         b: Needle half width ``b_n`` (m).
         order: Needle order ``d``.
         kappa: Obstacle speed over preview speed, in ``[0, 1)`` (:func:`pair_inflate`).
-        reach: ``2 a s_max`` (m), the longest needle: with ``kappa > 0`` a point the
-            robot can meet only beyond it is left where it is.
+        reach: ``2 a s_max`` (m), required with ``kappa > 0`` (:func:`pair_inflate`).
 
     Returns:
         ``t`` (m, positive) where the point constrains the needle (``x' > 0`` and
         ``m^d > 0``, i.e. ``mu > 0``), ``+inf`` elsewhere.
     """
     if kappa:
+        require(reach is not None, "reach", reach, "2 a s_max (m) when kappa > 0")
         xp, yp = pair_inflate(xp, yp, kappa, _root(np.maximum(w, 0.0), order), reach)
     mu = pair_lateral(yp, w, order)
     valid = pair_valid(xp, mu)
@@ -287,11 +288,10 @@ class NeedleSet:
 def prune_radius(a: float, b: float, s_max: float, kappa: float = 0.0) -> float:
     """Points with ``r >=`` this cannot shorten a needle (module docstring).
 
-    A static point constrains only within ``sqrt(L^2 + b^2)``, ``L = 2 a s_max``; with
-    ``kappa > 0`` a moved one only if the robot can meet it before ``L``, i.e. it lies
-    within ``kappa L`` of the needle's strip up to ``L`` (``mariner_motion``), so
-    ``r < sqrt(L^2 + b^2) + kappa L``. The 1e-6 relative margin covers float32 rounding
-    of ``r``; keeping a point that cannot matter is harmless.
+    A static point constrains only within ``sqrt(L^2 + b^2)``, ``L = 2 a s_max``; a moved
+    one only if the robot can meet it before ``L`` (``mariner_motion``): within ``kappa L``
+    of the needle's strip, so ``r < sqrt(L^2 + b^2) + kappa L``. The 1e-6 relative
+    margin covers float32 rounding of ``r`` (keeping a point that cannot matter is fine).
     """
     reach = 2.0 * a * s_max
     return (math.sqrt(reach**2 + b**2) + kappa * reach) * (1.0 + 1e-6)
@@ -316,8 +316,8 @@ def _window_min(
     order: int,
     slot_offset: NDArray[np.intp] | None,
     t_out: NDArray[np.floating],
-    kappa: float = 0.0,
-    reach: float = math.inf,
+    kappa: float,
+    reach: float,
 ) -> None:
     """Min of :func:`pair_ratio` over constraining pairs per needle slot, into ``t_out``.
 

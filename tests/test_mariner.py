@@ -21,7 +21,7 @@ F32 = {"rtol": 1e-4, "atol": 1e-6}
 
 
 def brute_scales(points, angles, order, axes=AXES, s_max=S_MAX):
-    """METHOD.md transcribed as a pure-Python double loop over needles and points."""
+    """The needle-scale formula as a pure-Python double loop over needles and points."""
     a, b, c = axes
     out = []
     for theta in np.asarray(angles, dtype=float).tolist():

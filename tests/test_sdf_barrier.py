@@ -96,7 +96,7 @@ def test_lie_derivative_matches_finite_difference_of_motion(rng, center_b, softm
 
 def test_yaw_derivative_is_not_doubled():
     # A point at 45 deg; yawing left at wz moves it clockwise in B: check against a
-    # rotation by a finite angle (a doubled yaw term, METHOD.md's known slip, fails).
+    # rotation by a finite angle (a doubled yaw term, a known slip of the statement, fails).
     barrier = SDFBarrier(mode="consistent")
     p = np.array([[1.0, 1.0, 0.0]])
     yaw, t = np.r_[0, 0, 0, 0, 0, 1.0], 1e-6

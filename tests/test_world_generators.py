@@ -144,7 +144,7 @@ def test_generator_attempts_and_sizes(stat_worlds):
                 assert obs.yaw == 0.0
             else:
                 assert obs.radius == 0.5
-    # Placement never fails with the METHOD.md numbers (100 retries): every world is full.
+    # Placement never fails with the paper's generator numbers (100 retries): every world is full.
     assert sum(len(w.dropped) for w in stat_worlds) == 0
 
 

@@ -18,11 +18,13 @@ short keeps what it finished):
   speed (``obstacle_speed``), both drives, and the nominal one replayed as CUDA graphs
   (the median of 3 interleaved rounds of at least 300 steps): the cost of moving
   obstacles;
-* ``profile``: where one step's GPU time goes at ``--profile-envs`` envs (aggressive
-  drive) for filter + Mariner, the filter, and the filter told the top speed among
-  moving obstacles: ``torch.profiler`` kernel times grouped by stage (ray cast,
-  collision clearance, Vessel + QP, hold check, Mariner, the rest), set against the
-  time the step's memory traffic needs at the card's bandwidth;
+* ``profile``: where one step's GPU time goes at ``--profile-envs`` envs after 300
+  steps: filter + Mariner, the filter, and the filter told the top speed among moving
+  obstacles (aggressive drive), then the filter on static worlds and the told filter
+  on ``moving`` and ``dynamic`` ones (nominal drive, as ``dynamic`` times them):
+  ``torch.profiler`` kernel times grouped by stage (ray cast, collision clearance,
+  Vessel + QP, hold check, Mariner, the rest), set against the time the step's memory
+  traffic needs at the card's bandwidth;
 * ``tests``: the CUDA tests (``pytest -k cuda`` over :data:`CUDA_TEST_FILES`);
 * ``legged``: the legged body with the filter at ``--legged-envs`` envs.
 
@@ -254,17 +256,27 @@ def _stage(name: str) -> str:
 
 
 #: The ``profile`` section's steps: ``(config, motion)`` of :mod:`bench_vec_env`.
-PROFILE_CELLS = (("filter_mariner", "static"), ("filter", "static"), ("filter_robust", "moving"))
+#: ``(config, motion, drive)``: the aggressive drive, then the nominal one of ``dynamic``.
+PROFILE_CELLS = (
+    ("filter_mariner", "static", "aggressive"), ("filter", "static", "aggressive"),
+    ("filter_robust", "moving", "aggressive"), ("filter", "static", "nominal"),
+    ("filter_robust", "moving", "nominal"), ("filter_robust", "dynamic", "nominal"),
+)  # fmt: skip
+#: Steps before the profiled ones: by then most robots have met an obstacle, so the hold
+#: check tightens about as often as it does in ``dynamic``'s timed steps.
+PROFILE_WARMUP = 300
 
 
 def section_profile(device: str, n: int, steps: int = 20, worlds: int = 4096) -> dict[str, Any]:
-    """GPU time per stage of one step of each :data:`PROFILE_CELLS` (aggressive drive).
+    """GPU time per stage of one step of each :data:`PROFILE_CELLS`.
 
-    ``torch.profiler`` kernel times grouped by :data:`STAGES`, against the memory-traffic
-    bound of the first cell; the moving cell shows where moving obstacles cost time.
+    ``torch.profiler`` kernel times grouped by :data:`STAGES` over ``steps`` steps after
+    :data:`PROFILE_WARMUP`, against the memory-traffic bound of the first cell; the
+    moving cells show where moving obstacles cost time.
     """
     world = B.world_source(worlds)
-    cells = {f"{c}/{m}": _profile_cell(c, m, device, n, steps, world) for c, m in PROFILE_CELLS}
+    cells = {f"{c}/{m}/{d}": _profile_cell(c, m, d, device, n, steps, world)
+             for c, m, d in PROFILE_CELLS}  # fmt: skip
     rays = [cell.pop("rays") for cell in cells.values()][-1]
     # bytes a step cannot avoid: the cloud written once (points, ranges, masks) and read
     # by the Vessel, the hold check and Mariner
@@ -289,7 +301,7 @@ def section_profile(device: str, n: int, steps: int = 20, worlds: int = 4096) ->
     }
 
 
-def _profile_cell(config: str, motion: str, device: str, n: int, steps: int,
+def _profile_cell(config: str, motion: str, drive: str, device: str, n: int, steps: int,
                   world: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
     """Per-stage and per-kernel GPU time of one step of ``config`` on ``motion`` worlds."""
     from torch.profiler import ProfilerActivity, profile
@@ -297,14 +309,14 @@ def _profile_cell(config: str, motion: str, device: str, n: int, steps: int,
     env = B.make_stack(config, n, device, "kinematic", world, motion=B.MOTIONS[motion])
     env.reset(seed=0)
     box = env.single_action_space
-    acts = B.device_actions("aggressive", steps + 5, n, box.low, box.high, device)
-    for a in acts[:5]:
+    acts = B.device_actions(drive, steps + PROFILE_WARMUP, n, box.low, box.high, device)
+    for a in acts[:PROFILE_WARMUP]:
         env.step(a)
     B._sync(device)
     gpu = device.startswith("cuda")
     t0 = time.perf_counter()
     with profile(activities=[ProfilerActivity.CUDA if gpu else ProfilerActivity.CPU]) as prof:
-        for a in acts[5:]:
+        for a in acts[PROFILE_WARMUP:]:
             env.step(a)
         B._sync(device)
     wall = (time.perf_counter() - t0) / steps

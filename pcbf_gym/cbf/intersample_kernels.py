@@ -232,15 +232,18 @@ def screened(
     cloud: K.Cloud, b: int, t: int, inp: SecureInputs, u: wp.vec3, v0: wp.vec3, hp: HoldParams,
     v: K.VesselParams,
 ):  # fmt: skip
-    """``(lower, keep2)``: the screen's bound and the pass test's squared keep radius.
+    """``(lower, keep2, keep2_box)``: the screen's bound and squared keep radii, m^2.
 
     ``lower`` bounds ``min h`` over the hold of ``u`` from ``v0`` from below. The least
     growth value, the valid points and the critical point come from the Vessel's
     result at the sample where ``inp.use_critical`` is 1, else from one pass over the
     cloud; then :func:`~pcbf_gym.cbf.hold_screen_kernels.screen_lower` and
     ``keep_radius_sq`` over the per-component hull of ``u`` and ``v0`` (the pass
-    test's, as ``HoldCheck._evaluator``). ``(-inf, inf)`` (no screen, no cull) where a
-    point, ``u`` or ``v0`` is not finite. Every thread must call it.
+    test's, as ``HoldCheck._evaluator``). ``keep2_box`` holds for every command of the
+    action box (and ``u``, ``v0``, one forward-difference step beyond): the radius of
+    the tightening stages, ``inf`` (no cull) without a box. ``(-inf, inf, inf)`` (no
+    screen, no cull) where a point, ``u`` or ``v0`` is not finite. Every thread must
+    call it.
     """
     alpha_min = float(0.0)
     count = float(0.0)
@@ -258,16 +261,22 @@ def screened(
         index = int(tot[9])
         bad = int(tot[11] != 0.0)
     if bad != 0 or not (K.all_finite(u) and K.all_finite(v0)):
-        return -float(wp.inf), _ALL
+        return -float(wp.inf), _ALL, _ALL
     top = hull_top(u, v0)
     r0 = float(0.0)
     if index >= 0 and index < cloud.points.shape[1]:
         p = cloud.points[b, index]
         r0 = wp.sqrt(p[0] * p[0] + p[1] * p[1])
     keep2 = keep_radius_sq(alpha_min, r0, top, hp.screen, v)
+    keep2_box = _ALL
+    if hp.box.boxed != 0:
+        wide = hull_top(top, hull_top(hp.box.lower, hp.box.upper)) + wp.vec3(_FD_STEP)
+        keep2_box = keep_radius_sq(alpha_min, r0, wide, hp.screen, v)
     if not (keep2 >= 0.0):  # NaN: no cull
         keep2 = _ALL
-    return screen_lower(alpha_min, count, top, hp.screen, v), keep2
+    if not (keep2_box >= 0.0):
+        keep2_box = _ALL
+    return screen_lower(alpha_min, count, top, hp.screen, v), keep2, keep2_box
 
 
 @wp.func
@@ -304,10 +313,11 @@ def hold_min_k(
 
 @wp.func
 def hold_min(
-    cloud: K.Cloud, b: int, t: int, u: wp.vec3, v0: wp.vec3, hp: HoldParams, v: K.VesselParams
-) -> float:
+    cloud: K.Cloud, b: int, t: int, u: wp.vec3, v0: wp.vec3, keep2: float, hp: HoldParams,
+    v: K.VesselParams,
+) -> float:  # fmt: skip
     """``min_k h(t_k)`` over the hold of ``u`` from ``v0`` (``HoldCheck.hold_h(...).min(1)``)."""
-    out, _k = hold_min_k(cloud, b, t, u, v0, _ALL, hp, v)
+    out, _k = hold_min_k(cloud, b, t, u, v0, keep2, hp, v)
     return out
 
 
@@ -321,12 +331,14 @@ def project(
     k_u: int,
     v0: wp.vec3,
     bound: float,
+    keep2: float,
     hp: HoldParams,
     v: K.VesselParams,
 ):
     """``hold_qp.project_hold`` of one env: ``(command, its min h, passed, evaluations)``.
 
-    ``h_u``, ``k_u``: the min of ``h`` over the hold of ``u`` and its sub-time.
+    ``h_u``, ``k_u``: the min of ``h`` over the hold of ``u`` and its sub-time; ``keep2``:
+    :func:`screened`'s ``keep2_box``.
     """
     a = QK.Rows()
     rhs = QK.RowsRhs()
@@ -348,7 +360,7 @@ def project(
                 e[d] = _FD_STEP
                 pose = hold_pose(x + e, v0, k_x, hp.motion)
                 reach = point_reach(k_x, hp.latency, hp.motion, v)
-                jac[d] = (cloud_h(cloud, b, t, pose, reach, _ALL, v) - h_x) / _FD_STEP
+                jac[d] = (cloud_h(cloud, b, t, pose, reach, keep2, v) - h_x) / _FD_STEP
             # the row jac . u >= bound + slack - h_x + jac . x, in z = W^(1/2) u, unit
             az = wp.cw_div(jac, hp.box.sqrt_w)
             norm = wp.length(az)
@@ -356,7 +368,7 @@ def project(
             a[i] = az * scale
             rhs[i] = (bound + hp.projection_slack - h_x + wp.dot(jac, x)) * scale
             cand, feasible = QK.rows_qp(u, a, rhs, i + 1, hp.box)
-            h_c, k_c = hold_min_k(cloud, b, t, cand, v0, _ALL, hp, v)
+            h_c, k_c = hold_min_k(cloud, b, t, cand, v0, keep2, hp, v)
             evals += 2
             if feasible != 0 and h_c >= bound:
                 chosen = cand
@@ -392,6 +404,7 @@ def bisect(
     h_end: float,
     v0: wp.vec3,
     bound: float,
+    keep2: float,
     hp: HoldParams,
     v: K.VesselParams,
 ):
@@ -417,7 +430,7 @@ def bisect(
             if drop > 0.0:
                 frac = f_lo / drop
             mid = lo + (hi - lo) * wp.clamp(frac, _FRAC_EDGE, 1.0 - _FRAC_EDGE)
-            h_mid = hold_min(cloud, b, t, start + mid * (end - start), v0, hp, v)
+            h_mid = hold_min(cloud, b, t, start + mid * (end - start), v0, keep2, hp, v)
             evals += 1
             if h_mid >= bound:
                 if last == 1:
@@ -444,11 +457,12 @@ def better(
     base: wp.vec3,
     h_base: float,
     v0: wp.vec3,
+    keep2: float,
     hp: HoldParams,
     v: K.VesselParams,
 ):
     """``cand`` and its min ``h`` where it dips less than ``base`` (np.argmax: NaN wins)."""
-    h_cand = hold_min(cloud, b, t, cand, v0, hp, v)
+    h_cand = hold_min(cloud, b, t, cand, v0, keep2, hp, v)
     if not wp.isnan(h_base) and (wp.isnan(h_cand) or h_cand > h_base):
         return cand, h_cand
     return base, h_base
@@ -466,50 +480,52 @@ def tighten(
     bound: float,
     g: wp.vec3,
     use_grad: int,
+    keep2: float,
     hp: HoldParams,
     v: K.VesselParams,
 ):
     """The stages of a failing ``u`` (``HoldCheck.secure`` after the pass test).
 
-    ``g``: the unit ``Lg h`` (read where ``use_grad`` is 1). Returns ``(command, its
-    min h, status, evaluations)``.
+    ``g``: the unit ``Lg h`` (read where ``use_grad`` is 1); ``keep2``: the keep radius
+    of every command these stages try (:func:`screened`'s ``keep2_box``). Returns
+    ``(command, its min h, status, evaluations)``.
     """
     chosen = u
     best = h_u
     evals = int(0)
     can = int(0)
     if hp.projection_steps > 0:
-        chosen, best, can, n = project(cloud, b, t, u, h_u, k_u, v0, bound, hp, v)
+        chosen, best, can, n = project(cloud, b, t, u, h_u, k_u, v0, bound, keep2, hp, v)
         evals += n
         if can != 0:  # toward u while bound + slack holds (HoldCheck._project)
             aim = bound + hp.projection_slack
-            r_u, r_h, r_ok, n = bisect(cloud, b, t, chosen, best, u, h_u, v0, aim, hp, v)
+            r_u, r_h, r_ok, n = bisect(cloud, b, t, chosen, best, u, h_u, v0, aim, keep2, hp, v)
             evals += n
             if r_ok != 0:
                 chosen = r_u
                 best = r_h
     if use_grad != 0 and can == 0:
         far = QK.boxed(u + _PUSH_MAX * g, hp.box)
-        h_far = hold_min(cloud, b, t, far, v0, hp, v)
-        chosen, best, can, n = bisect(cloud, b, t, far, h_far, u, h_u, v0, bound, hp, v)
+        h_far = hold_min(cloud, b, t, far, v0, keep2, hp, v)
+        chosen, best, can, n = bisect(cloud, b, t, far, h_far, u, h_u, v0, bound, keep2, hp, v)
         evals += 1 + n
     if can == 0:
         stop = QK.boxed(hp.stop_gain * v0, hp.box)
         base = wp.vec3(stop)
-        h_base = float(hold_min(cloud, b, t, base, v0, hp, v))
+        h_base = float(hold_min(cloud, b, t, base, v0, keep2, hp, v))
         evals += 1
         if use_grad != 0:  # the best escape (np.argmax: the first max, or NaN)
             for i in range(_N_ESCAPES):
                 cand = QK.boxed(stop + _ESCAPES[i] * g, hp.box)
-                base, h_base = better(cloud, b, t, cand, base, h_base, v0, hp, v)
+                base, h_base = better(cloud, b, t, cand, base, h_base, v0, keep2, hp, v)
                 evals += 1
         if v.obstacle_speed > 0.0:  # moving points: the planar escapes too
             for i in range(_N_HEADINGS):
                 a = _HEADINGS[i]
                 cand = QK.boxed(stop + _PUSH_MAX * wp.vec3(wp.cos(a), wp.sin(a), 0.0), hp.box)
-                base, h_base = better(cloud, b, t, cand, base, h_base, v0, hp, v)
+                base, h_base = better(cloud, b, t, cand, base, h_base, v0, keep2, hp, v)
                 evals += 1
-        chosen, best, can, n = bisect(cloud, b, t, base, h_base, u, h_u, v0, bound, hp, v)
+        chosen, best, can, n = bisect(cloud, b, t, base, h_base, u, h_u, v0, bound, keep2, hp, v)
         evals += n
         if can == 0 and h_u > best:  # keep u where it dips less than the base
             chosen = u
@@ -537,7 +553,7 @@ def secure_kernel(
     h0 = inp.h0[b]
     bound = wp.where(wp.isnan(h0), h0, wp.min(h0, hp.margin))  # np.minimum keeps NaN
     chosen = u
-    best, keep2 = screened(cloud, b, t, inp, u, v0, hp, v)
+    best, keep2, keep2_box = screened(cloud, b, t, inp, u, v0, hp, v)
     status = PASS
     evals = int(0)
     if not (best >= bound):  # the pass test, on the points within the keep radius
@@ -549,7 +565,7 @@ def secure_kernel(
             if inp.use_grad != 0:
                 g = unit(inp.grad[b])
             chosen, best, status, n = tighten(
-                cloud, b, t, u, h_u, k_u, v0, bound, g, inp.use_grad, hp, v
+                cloud, b, t, u, h_u, k_u, v0, bound, g, inp.use_grad, keep2_box, hp, v
             )
             evals += n
     # The block's last thread writes: tile_reduce leaves its result in thread 0 alone, so

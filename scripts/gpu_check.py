@@ -267,12 +267,14 @@ PROFILE_CELLS = (
 PROFILE_WARMUP = 300
 
 
-def section_profile(device: str, n: int, steps: int = 20, worlds: int = 4096) -> dict[str, Any]:
+def section_profile(device: str, n: int, steps: int = 100, worlds: int = 4096) -> dict[str, Any]:
     """GPU time per stage of one step of each :data:`PROFILE_CELLS`.
 
     ``torch.profiler`` kernel times grouped by :data:`STAGES` over ``steps`` steps after
     :data:`PROFILE_WARMUP`, against the memory-traffic bound of the first cell; the
-    moving cells show where moving obstacles cost time.
+    moving cells show where moving obstacles cost time. The hold check's launch lasts as
+    long as its slowest env, so its time per step swings with the few envs that tighten
+    in the profiled steps: 100 steps, not 20.
     """
     world = B.world_source(worlds)
     cells = {f"{c}/{m}/{d}": _profile_cell(c, m, d, device, n, steps, world)

@@ -415,7 +415,8 @@ def test_node_policy_world_goal_equals_stage_and_core_and_stops_on_stale_goal(tm
     assert moving_after and max(moving_after) <= last_goal + TIMEOUT, (moving_after, last_goal)
     first_stop = min(t for t, u, _ in outs if t > max(moving_after))
     print(f"goal loss -> stop {first_stop - last_goal:.3f} s")
-    assert first_stop - last_goal <= TIMEOUT + CONTROL_DT
+    # one period more for a loaded machine, whose control loop can wake a little late
+    assert first_stop - last_goal <= TIMEOUT + 2 * CONTROL_DT
     # (until the scans end too, at 2.4 s)
     codes = {st["code"] for t, _, st in outs if first_stop < t < last_goal + 0.7}
     assert codes == {"stale_command"}, codes

@@ -62,6 +62,11 @@ from pcbf_gym.utils.checks import device_tensor, require
 
 __all__ = ["DeviceHoldCheck", "DeviceHoldResult"]
 
+#: Threads per env of the check on CUDA. A failing env's block makes up to ~40 passes over
+#: its cloud one after another, and the launch lasts as long as that block: with 32
+#: threads each pass waits on 32 dependent loads per thread, with more threads fewer.
+HOLD_CUDA_BLOCK_DIM = 128
+
 
 @dataclass(frozen=True)
 class DeviceHoldResult:
@@ -390,7 +395,7 @@ class DeviceHoldCheck:
                 HK.secure_kernel,
                 dim=[pts.shape[0]],
                 inputs=[cloud, buf.inputs, self._params, self._runtime.params, out],
-                block_dim=self._runtime.block_dim,
+                block_dim=HOLD_CUDA_BLOCK_DIM if self._gpu else self._runtime.block_dim,
                 device=self.device,
                 record_cmd=True,
             )

@@ -282,6 +282,54 @@ def test_device_secure_edge_cases():
     np.testing.assert_allclose(got.u[3].numpy(), 0.0)
 
 
+def _padded(pts, mask, far: int, seed: int):
+    """``pts``/``mask`` with ``far`` valid points 3-6 m away added to every cloud."""
+    rng = np.random.default_rng(seed)
+    b = len(pts)
+    ang, r = rng.uniform(-np.pi, np.pi, (b, far)), rng.uniform(3.0, 6.0, (b, far))
+    xyz = np.stack((r * np.cos(ang), r * np.sin(ang), rng.uniform(-0.1, 0.1, (b, far))), 2)
+    return (np.concatenate((pts, xyz.astype(np.float32)), 1),
+            np.concatenate((mask, np.ones((b, far), bool)), 1))  # fmt: skip
+
+
+@pytest.mark.parametrize("speed", [0.0, 0.5], ids=["static", "moving"])
+def test_device_secure_evaluates_only_the_gathered_near_points(speed, device):
+    """Clouds padded with far points (which the gather leaves out but the softmin still
+    counts): the statuses and commands of the host's full evaluation (on CUDA too); a
+    NaN among the far points is still flagged; a wider cloud at the same B grows the
+    scratch."""
+    def hold_on(dev: str) -> HoldCheck:
+        vessel = Vessel.from_config(VesselConfig(obstacle_speed=speed), "warp", dev)
+        return HoldCheck(vessel, 0.1, 10, 0.05, MARGIN, STEPS, *BOX, PROJECTION, weights=W)
+
+    hold, check = hold_on("cpu"), DeviceHoldCheck(hold_on(device))
+    dev = "cpu" if device == "cpu" else "cuda"
+    pts, mask, u, v0 = _scene(32, 48, seed=8)
+    wide, wide_mask = _padded(pts, mask, 400, seed=9)
+    for p, m in ((pts, mask), (wide, wide_mask)):  # narrow first: the scratch grows
+        res = hold.barrier.batch(p, m)
+        h0, grad = np.asarray(res.h, np.float64), np.asarray(res.grad, np.float64)
+        args = [torch.as_tensor(a, device=dev) for a in (p, u, h0, v0, m, grad)]
+        got = check.secure(*args)
+        want = hold.secure(p, u, h0, v0, m, grad)
+        status = _names(got.status.cpu())
+        ok = np.abs(want.h_hold_min - np.minimum(h0, MARGIN)) > AWAY
+        np.testing.assert_array_equal(status[ok], want.status[ok])
+        du = np.abs(got.u.cpu().numpy() - want.u).max(1)[ok]
+        assert (du < 1e-3).mean() > 0.9 and du.max() < 5e-2
+        assert {"pass", "tightened"} <= set(status)
+    buf = check._secure_buffers.get((32, torch.device(dev)))
+    assert buf.tensors["near"].shape == (32, 448, 3)
+    fresh = DeviceHoldCheck(hold_on(device)).secure(*args)
+    torch.testing.assert_close(got.u, fresh.u, rtol=0, atol=0)
+    failing = np.flatnonzero(status != "pass")[0]
+    args[0][failing, -1, 2] = float("nan")  # beyond every keep radius: only the flag sees it
+    nan = check.secure(*args)
+    others = torch.as_tensor(np.arange(32) != failing, device=dev)
+    assert _names(nan.status.cpu())[failing] == "fallback"
+    torch.testing.assert_close(nan.u[others], got.u[others], rtol=0, atol=0)
+
+
 def test_device_secure_has_no_host_sync_and_reuses_its_buffers():
     """Under forbid_host_sync: the first call (allocation, recording), later calls and a
     change of clouds (the recorded launch is rebound, not stale); results are fresh."""

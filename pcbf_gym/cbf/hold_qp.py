@@ -186,7 +186,7 @@ def project_hold(
     or a non-finite ``h`` ends an env's search (not passed: ``u`` comes back).
     ``HoldCheck.secure`` runs it first on a failing command (and refines a pass along
     the segment toward ``u``, :func:`bisect_segment`); the Warp statement is
-    ``intersample_kernels.project``.
+    ``hold_tighten_kernels.project``.
 
     Args:
         hold_all: ``f(commands (F, 3), v0 (F, 3)) -> (F, n)`` ``h`` at every sub-time.

@@ -177,6 +177,23 @@ class _SecureBuffers:
             setattr(outputs, name, view[name])
         return cls(t, inputs, outputs)
 
+    def fit_near(self, n: int) -> None:
+        """Give the kernel's ``near`` scratch room for clouds of ``n`` slots.
+
+        It grows (reallocated, so never inside a CUDA graph capture after the first call
+        at the widest ``n``) and never shrinks; a new one changes the launch's inputs,
+        which :meth:`DeviceHoldCheck._launch` rebinds, as for a new cloud shape.
+        """
+        import torch
+
+        near = self.tensors.get("near")
+        if near is None or near.shape[1] < n:
+            b, dev = self.tensors["commands"].shape[0], self.tensors["commands"].device
+            near = torch.empty((b, max(n, 1), 3), dtype=torch.float32, device=dev)
+            self.tensors["near"] = near
+            self.inputs.near = wp.from_torch(near, dtype=wp.vec3)
+            self.bound_to = ()
+
 
 class DeviceHoldCheck:
     """A :class:`HoldCheck` on a Warp Vessel, run on the Vessel's device (module docstring).
@@ -335,6 +352,7 @@ class DeviceHoldCheck:
             return DeviceHoldResult(torch.empty((0, 3), device=dev), empty,
                                     empty.to(torch.int8), empty.to(torch.int32))  # fmt: skip
         buf = self._secure_buffers.get((b, dev))
+        buf.fit_near(n)
         views = buf.tensors
         views["commands"].copy_(commands)
         views["velocities"].copy_(commands if velocity_b is None else velocity_b)

@@ -318,7 +318,7 @@ def test_device_secure_evaluates_only_the_gathered_near_points(speed, device):
         du = np.abs(got.u.cpu().numpy() - want.u).max(1)[ok]
         assert (du < 1e-3).mean() > 0.9 and du.max() < 5e-2
         assert {"pass", "tightened"} <= set(status)
-    buf = check._secure_buffers.get((32, torch.device(dev)))
+    buf = check._secure_buffers.get((32, args[0].device))
     assert buf.tensors["near"].shape == (32, 448, 3)
     fresh = DeviceHoldCheck(hold_on(device)).secure(*args)
     torch.testing.assert_close(got.u, fresh.u, rtol=0, atol=0)

@@ -330,6 +330,28 @@ def test_device_secure_evaluates_only_the_gathered_near_points(speed, device):
     torch.testing.assert_close(nan.u[others], got.u[others], rtol=0, atol=0)
 
 
+@pytest.mark.parametrize("substeps", [7, 23])
+def test_device_secure_evaluates_holds_of_any_length(substeps):
+    """Holds shorter than one pass's chunk of sub-times and spanning several (the last
+    one partial): the host's statuses, and a passing command's ``min h`` is the exact
+    one, with the first worst sub-time."""
+    vessel = Vessel.from_config(VesselConfig(obstacle_speed=0.3), "warp", "cpu")
+    hold = HoldCheck(vessel, 0.1, substeps, 0.05, MARGIN, STEPS, *BOX, PROJECTION, weights=W)
+    pts, mask, u, v0 = _scene(48, 40, seed=10)
+    res = vessel.batch(pts, mask)
+    h0, grad = np.asarray(res.h, np.float64), np.asarray(res.grad, np.float64)
+    got = DeviceHoldCheck(hold).secure(*_torch(pts, u, h0, v0, mask, grad))
+    want = hold.secure(pts, u, h0, v0, mask, grad)
+    status = _names(got.status)
+    ok = np.abs(want.h_hold_min - np.minimum(h0, MARGIN)) > AWAY
+    np.testing.assert_array_equal(status[ok], want.status[ok])
+    assert {"pass", "tightened"} <= set(status)
+    passed = (status == "pass") & (got.evaluations.numpy() == 1)
+    exact = hold.hold_h(pts, u, v0, mask)
+    assert passed.any() and exact.shape[1] == substeps
+    np.testing.assert_allclose(got.h_hold_min.numpy()[passed], exact[passed].min(1), atol=2e-5)
+
+
 def test_device_secure_has_no_host_sync_and_reuses_its_buffers():
     """Under forbid_host_sync: the first call (allocation, recording), later calls and a
     change of clouds (the recorded launch is rebound, not stale); results are fresh."""

@@ -5,12 +5,15 @@ pass test, then :mod:`~pcbf_gym.cbf.hold_tighten_kernels`' stages), and the laun
 as long as that block. Only the points within the keep radius of the whole action box
 (``intersample_kernels.screened``) can change any of those values, so the block first
 copies them to its row of a scratch array (:func:`gather_near`, one pass over the
-cloud) and every evaluation then strides over that short list alone (:func:`near_h`):
-near an obstacle a few hundred points of a 1,024-ray scan, one or two loads per thread
-instead of eight, each from memory just written. The count of valid points the softmin
-divides by stays the whole cloud's. Points the gather leaves out add an exact 0 to every
-weight sum, so the values equal those of a pass over the whole cloud up to float32
-rounding. Nothing here validates input.
+cloud) and every evaluation then strides over that short list alone: near an obstacle
+a few hundred points of a 1,024-ray scan, one or two loads per thread instead of eight,
+each from memory just written. A hold's evaluation (:func:`hold_min_k`) takes all
+:data:`CHUNK` sub-times of a pass at once (:func:`chunk_h`): each point is loaded once
+for all its poses, and one block reduction serves them all, where one per sub-time
+made a failing env's sequence of reductions the launch's length. The count of valid
+points the softmin divides by stays the whole cloud's. Points the gather leaves out
+add an exact 0 to every weight sum, so the values equal those of a pass over the
+whole cloud up to float32 rounding. Nothing here validates input.
 """
 
 from __future__ import annotations
@@ -20,13 +23,20 @@ import warp as wp
 import pcbf_gym.cbf.hold_qp_kernels as QK
 import pcbf_gym.cbf.vessel_kernels as K
 from pcbf_gym.cbf.hold_screen_kernels import ScreenParams
-from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_step
+from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_pose, hold_step
 
-__all__ = ["HoldParams", "gather_near", "hold_min", "hold_min_k", "near_h", "point_alpha",
+__all__ = ["HoldParams", "gather_near", "hold_min", "hold_min_k", "nudged_h", "point_alpha",
            "point_reach"]  # fmt: skip
 
-#: ``(least growth value, weight sum relative to it, 1 / delta, non-finite flag)``.
-acc4 = wp.types.vector(length=4, dtype=wp.float32)
+#: Sub-times one pass of :func:`hold_min_k` evaluates together (a longer hold takes
+#: more passes): each point is loaded once for all of them, and one block reduction
+#: serves them all instead of one each.
+CHUNK = 10
+_CHUNK = wp.constant(CHUNK)
+#: Per sub-time of a chunk its least growth value (slots ``0 .. CHUNK-1``) and weight
+#: sum (``CHUNK .. 2 CHUNK-1``), then ``1 / delta`` and the non-finite flag.
+acc_chunk = wp.types.vector(length=2 * CHUNK + 2, dtype=wp.float32)
+chunk_vec = wp.types.vector(length=CHUNK, dtype=wp.float32)
 
 
 @wp.struct
@@ -79,17 +89,31 @@ def point_alpha(p: wp.vec3, pose: wp.vec3, c: float, s: float, reach: float,
 
 
 @wp.func
-def merge4(x: acc4, y: acc4) -> acc4:
-    """Combine two :data:`acc4` accumulators (``vessel_kernels.merge``'s slots 0, 1, 10, 11)."""
-    lo = x
-    hi = y
-    if y[0] < x[0]:
-        lo = y
-        hi = x
+def merge_softmin(mx: float, wx: float, my: float, wy: float, inv_delta: float) -> wp.vec2:
+    """Two partial softmins ``(least value, weight sum relative to it)`` as one.
+
+    ``vessel_kernels.merge``'s slots 0 and 1: the sum with the larger minimum is
+    rescaled by ``exp(-(m_hi - m_lo) / delta)`` (0 when it holds no point).
+    """
+    lo_m, lo_w, hi_m, hi_w = mx, wx, my, wy
+    if my < mx:
+        lo_m, lo_w, hi_m, hi_w = my, wy, mx, wx
     r = float(0.0)
-    if hi[0] < wp.inf:
-        r = wp.exp((lo[0] - hi[0]) * lo[2])
-    return acc4(lo[0], lo[1] + r * hi[1], lo[2], wp.max(lo[3], hi[3]))
+    if hi_m < wp.inf:
+        r = wp.exp((lo_m - hi_m) * inv_delta)
+    return wp.vec2(lo_m, lo_w + r * hi_w)
+
+
+@wp.func
+def merge_chunk(x: acc_chunk, y: acc_chunk) -> acc_chunk:
+    """:func:`merge_softmin` of every sub-time of two :data:`acc_chunk` accumulators."""
+    out = x
+    for k in range(_CHUNK):
+        both = merge_softmin(x[k], x[_CHUNK + k], y[k], y[_CHUNK + k], x[2 * _CHUNK])
+        out[k] = both[0]
+        out[_CHUNK + k] = both[1]
+    out[2 * _CHUNK + 1] = wp.max(x[2 * _CHUNK + 1], y[2 * _CHUNK + 1])
+    return out
 
 
 @wp.func
@@ -120,35 +144,6 @@ def gather_near(cloud: K.Cloud, b: int, t: int, keep2: float,
 
 
 @wp.func
-def near_h(near: wp.array2d(dtype=wp.vec3), b: int, t: int, span: wp.vec2i, pose: wp.vec3,
-           reach: float, v: K.VesselParams) -> float:  # fmt: skip
-    """The Vessel ``h`` from ``pose`` of :func:`gather_near`'s points, in every thread.
-
-    ``span``: :func:`gather_near`'s ``(copied, valid)``. ``+inf`` for an empty cloud,
-    NaN where a copied point is not finite. Every thread must call it.
-    """
-    c = wp.cos(pose[2])
-    s = wp.sin(pose[2])
-    inv_delta = 1.0 / v.delta
-    m = float(K.RUNNING_MIN_START)
-    w_sum = float(0.0)
-    bad = float(0.0)
-    for j in range(t, span[0], wp.block_dim()):
-        a, flag = point_alpha(near[b, j], pose, c, s, reach, v)
-        bad = wp.max(bad, flag)
-        step = K.softmin_step(m, a, inv_delta)
-        w_sum = w_sum * step[1] + step[2]
-        m = step[0]
-    tot = wp.tile_reduce(merge4, wp.tile(acc4(m, w_sum, inv_delta, bad), preserve_type=True))[0]
-    value = float(wp.inf)
-    if tot[3] != 0.0:
-        value = wp.nan
-    elif span[1] > 0:
-        value = K.softmin_h(tot[0], tot[1], float(span[1]), v)
-    return value
-
-
-@wp.func
 def nan_min(a: float, b: float) -> float:
     """``min(a, b)``, NaN if either is (as numpy's ``min``)."""
     if wp.isnan(a) or wp.isnan(b):
@@ -157,11 +152,50 @@ def nan_min(a: float, b: float) -> float:
 
 
 @wp.func
+def chunk_h(
+    near: wp.array2d(dtype=wp.vec3), b: int, t: int, span: wp.vec2i, px: chunk_vec,
+    py: chunk_vec, yaw: chunk_vec, reach: chunk_vec, count: int, v: K.VesselParams,
+) -> chunk_vec:  # fmt: skip
+    """The Vessel ``h`` from each of ``count <= CHUNK`` poses in one pass, in every thread.
+
+    ``(px, py, yaw)[k]``: pose ``k`` (m, m, rad); ``reach[k]``: how far a point may have
+    moved by then (m). ``span``: :func:`gather_near`'s ``(copied, valid)``. ``+inf``
+    for an empty cloud, NaN where a copied point is not finite. Every thread must call
+    it.
+    """
+    inv_delta = 1.0 / v.delta
+    acc = acc_chunk()
+    for k in range(_CHUNK):
+        acc[k] = K.RUNNING_MIN_START
+    acc[2 * _CHUNK] = inv_delta
+    for j in range(t, span[0], wp.block_dim()):
+        p = near[b, j]
+        for k in range(_CHUNK):
+            if k < count:
+                pose = wp.vec3(px[k], py[k], yaw[k])
+                a, flag = point_alpha(p, pose, wp.cos(yaw[k]), wp.sin(yaw[k]), reach[k], v)
+                acc[2 * _CHUNK + 1] = wp.max(acc[2 * _CHUNK + 1], flag)
+                step = K.softmin_step(acc[k], a, inv_delta)
+                acc[_CHUNK + k] = acc[_CHUNK + k] * step[1] + step[2]
+                acc[k] = step[0]
+    tot = wp.tile_reduce(merge_chunk, wp.tile(acc, preserve_type=True))[0]
+    out = chunk_vec()
+    for k in range(_CHUNK):
+        value = float(wp.inf)
+        if tot[2 * _CHUNK + 1] != 0.0:
+            value = wp.nan
+        elif span[1] > 0:
+            value = K.softmin_h(tot[k], tot[_CHUNK + k], float(span[1]), v)
+        out[k] = value
+    return out
+
+
+@wp.func
 def hold_min_k(
     near: wp.array2d(dtype=wp.vec3), b: int, t: int, span: wp.vec2i, u: wp.vec3, v0: wp.vec3,
     hp: HoldParams, v: K.VesselParams,
 ):  # fmt: skip
-    """``(min_k h(t_k), its k)`` over the hold of ``u`` from ``v0`` (:func:`near_h`).
+    """``(min_k h(t_k), its k)`` over the hold of ``u`` from ``v0`` (:func:`chunk_h`).
 
     ``k`` counts from 1 and is the first minimum (as ``np.argmin``); the min is NaN if
     any ``h`` is.
@@ -170,14 +204,52 @@ def hold_min_k(
     gain = float(hp.motion.mean_gain)
     out = float(wp.inf)
     k_min = int(1)
-    for k in range(1, hp.motion.n + 1):
-        pose = hold_step(pose, u, v0, k, gain, hp.motion)
-        gain = gain * hp.motion.decay
-        value = near_h(near, b, t, span, pose, point_reach(k, hp.latency, hp.motion, v), v)
-        if value < out:
-            k_min = k
-        out = nan_min(out, value)
+    for first in range(1, hp.motion.n + 1, _CHUNK):
+        count = wp.min(_CHUNK, hp.motion.n + 1 - first)
+        px = chunk_vec()
+        py = chunk_vec()
+        yaw = chunk_vec()
+        reach = chunk_vec()
+        for i in range(_CHUNK):
+            if i < count:
+                pose = hold_step(pose, u, v0, first + i, gain, hp.motion)
+                gain = gain * hp.motion.decay
+                px[i] = pose[0]
+                py[i] = pose[1]
+                yaw[i] = pose[2]
+                reach[i] = point_reach(first + i, hp.latency, hp.motion, v)
+        h = chunk_h(near, b, t, span, px, py, yaw, reach, count, v)
+        for i in range(_CHUNK):
+            if i < count:
+                if h[i] < out:
+                    k_min = first + i
+                out = nan_min(out, h[i])
     return out, k_min
+
+
+@wp.func
+def nudged_h(
+    near: wp.array2d(dtype=wp.vec3), b: int, t: int, span: wp.vec2i, x: wp.vec3, v0: wp.vec3,
+    k: int, step: float, hp: HoldParams, v: K.VesselParams,
+) -> wp.vec3:  # fmt: skip
+    """``h`` at sub-time ``k`` of the holds of ``x + step e_d`` (``d = 0, 1, 2``), one pass.
+
+    The forward differences of a projection row; every thread must call it.
+    """
+    px = chunk_vec()
+    py = chunk_vec()
+    yaw = chunk_vec()
+    reach = chunk_vec()
+    for d in range(3):
+        e = wp.vec3(0.0)
+        e[d] = step
+        pose = hold_pose(x + e, v0, k, hp.motion)
+        px[d] = pose[0]
+        py[d] = pose[1]
+        yaw[d] = pose[2]
+        reach[d] = point_reach(k, hp.latency, hp.motion, v)
+    h = chunk_h(near, b, t, span, px, py, yaw, reach, 3, v)
+    return wp.vec3(h[0], h[1], h[2])
 
 
 @wp.func

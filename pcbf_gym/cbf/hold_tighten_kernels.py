@@ -17,10 +17,9 @@ import warp as wp
 
 import pcbf_gym.cbf.hold_qp_kernels as QK
 import pcbf_gym.cbf.vessel_kernels as K
-from pcbf_gym.cbf.hold_eval_kernels import HoldParams, hold_min, hold_min_k, near_h, point_reach
+from pcbf_gym.cbf.hold_eval_kernels import HoldParams, hold_min, hold_min_k, nudged_h
 from pcbf_gym.cbf.hold_qp import FD_STEP
 from pcbf_gym.cbf.intersample import ESCAPE_HEADINGS, ESCAPE_STEPS, HOLD_STATUSES, PUSH_MAX
-from pcbf_gym.robots.kinematic_kernels import hold_pose
 
 __all__ = ["FALLBACK", "PASS", "TIGHTENED", "tighten", "unit"]
 
@@ -69,13 +68,8 @@ def project(
         if todo != 0 and not wp.isfinite(h_x):
             todo = 0
         if todo != 0:
-            jac = wp.vec3(0.0)
-            for d in range(3):
-                e = wp.vec3(0.0)
-                e[d] = _FD_STEP
-                pose = hold_pose(x + e, v0, k_x, hp.motion)
-                reach = point_reach(k_x, hp.latency, hp.motion, v)
-                jac[d] = (near_h(near, b, t, span, pose, reach, v) - h_x) / _FD_STEP
+            h_e = nudged_h(near, b, t, span, x, v0, k_x, _FD_STEP, hp, v)
+            jac = (h_e - wp.vec3(h_x)) / _FD_STEP
             # the row jac . u >= bound + slack - h_x + jac . x, in z = W^(1/2) u, unit
             az = wp.cw_div(jac, hp.box.sqrt_w)
             norm = wp.length(az)

@@ -5,11 +5,11 @@ for one environment per thread block, the whole algorithm in one launch: the scr
 (:func:`screened`), the pass test, then for a failing command the tightening stages of
 :mod:`~pcbf_gym.cbf.hold_tighten_kernels` (projection, push along ``Lg h``, retreat
 toward the stop command, keep-u rule, fallback). Every hold evaluation
-(``hold_eval_kernels.hold_min``) visits the ``n`` sub-times; at each the block's
+(``hold_eval_kernels.hold_min``) visits the ``n`` sub-times, 10 per pass: the block's
 threads stride over the env's gathered points (those within the keep radius of the
-action box, ``hold_eval_kernels.gather_near``), moved by the inverse of the predicted
-pose (:func:`pcbf_gym.robots.kinematic_kernels.hold_pose`), with the Vessel kernel's
-online softmin, and one tile reduction combines them.
+action box, ``hold_eval_kernels.gather_near``), each moved by the inverse of every
+predicted pose (:func:`pcbf_gym.robots.kinematic_kernels.hold_pose`), with the Vessel
+kernel's online softmin per pose, and one tile reduction per pass combines them.
 
 Why one block per env for everything (rather than a fixed sequence of launches, an
 evaluation kernel per ``(env, sub-time)`` and a per-env update kernel between them):
@@ -34,7 +34,7 @@ block's last thread, which only the broadcast gives the reduced values. The cost
 env far from everything needs no pass over its cloud where the Vessel's result at the
 sample is given, one otherwise (:func:`screened`, the screen of
 :mod:`pcbf_gym.cbf.hold_screen`); one near an obstacle two more to gather its near
-points and ``n`` short ones for its pass test, and a failing env's block up to 20
+points and one short one per 10 sub-times for its pass test, and a failing env's block up to 20
 evaluations; the launch lasts as long as its slowest env.
 
 Per-env masks, not branches on the host: an env that the screen passes skips the pass

@@ -179,3 +179,16 @@ def test_baseline_agents_implement_the_protocol():
     agent = CirculationAgent()
     assert PublicAgent is Agent and isinstance(agent, Agent)
     assert agent.timings() == StepTimings(cbf=agent.last_cbf_time, lp=None)
+
+
+def test_hold_benchmark_times_the_device_check_against_numpy(tmp_path, run_script):
+    out = tmp_path / "hold.json"
+    res = run_script("bench_hold.py", "--quick", "--no-pin", "--device", "cpu", "--json", out)
+    assert res.returncode == 0, res.stderr[-2000:]
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["speed"], r["device"]) for r in rows] == [(0.0, "cpu"), (0.5, "cpu")]
+    for r in rows:  # the scene makes most commands fail: the tightening stages are timed
+        assert r["tightened"] + r["fallback"] > 0.5 and r["evals"] > 2
+        assert r["median_us"] > 0 and r["speedup"] == r["baseline_us"] / r["median_us"]
+    bad = run_script("bench_hold.py", "--points", "10")
+    assert bad.returncode != 0 and "--points" in bad.stderr

@@ -25,6 +25,9 @@ short keeps what it finished):
   ``torch.profiler`` kernel times grouped by stage (ray cast, collision clearance,
   Vessel + QP, hold check, Mariner, the rest), set against the time the step's memory
   traffic needs at the card's bandwidth;
+* ``hold``: ``scripts/bench_hold.py``'s rows (128 envs, most commands failing, static
+  and moving points) against the numpy check: how long one failing env's tightening
+  sequence keeps the hold check's launch running;
 * ``tests``: the CUDA tests (``pytest -k cuda`` over :data:`CUDA_TEST_FILES`);
 * ``legged``: the legged body with the filter at ``--legged-envs`` envs.
 
@@ -32,7 +35,7 @@ It prints a table per section and writes ``docs/results/gpu_check_<card>.json``
 (``--out`` elsewhere). Targets are the issue's, printed beside the figures.
 
 Usage:
-    python scripts/gpu_check.py [--sections agree,bench,dynamic,profile,tests,legged]
+    python scripts/gpu_check.py [--sections agree,bench,dynamic,profile,hold,tests,legged]
         [--num-envs 1024,4096,16384] [--steps 50] [--out PATH] [--merge PATH]
 
 On a fresh machine the first section builds every Warp kernel module, for CUDA and, in
@@ -62,7 +65,7 @@ import bench_vec_env as B
 from pcbf_gym.utils.bench import machine_info, print_table
 
 ROOT = Path(__file__).resolve().parents[1]
-SECTIONS = ("agree", "bench", "dynamic", "profile", "tests", "legged")
+SECTIONS = ("agree", "bench", "dynamic", "profile", "hold", "tests", "legged")
 #: The issue's targets on one H100/H200, steps/s (kinematic body, 1,024 rays).
 TARGETS = {
     ("bare", 16384): 4.0e6,
@@ -342,6 +345,21 @@ def _profile_cell(config: str, motion: str, drive: str, device: str, n: int, ste
     }
 
 
+#: ``hold``'s batch: few enough envs that every block is resident at once, so a row
+#: times one failing env's whole tightening sequence, which sets the launch's length.
+HOLD_ENVS, HOLD_POINTS = 128, 1024
+
+
+def section_hold(device: str) -> list[dict[str, Any]]:
+    """``scripts/bench_hold.py``'s rows on ``device``: the check where commands fail."""
+    import bench_hold
+
+    rows = [bench_hold.rows_for(speed, device, HOLD_ENVS, HOLD_POINTS, 0.5)
+            for speed in (0.0, 0.5)]  # fmt: skip
+    print_table(rows, bench_hold.COLUMNS, title="the hold check where commands fail")
+    return rows
+
+
 def _bandwidth(device: str) -> float:
     """Device-to-device copy bandwidth, bytes/s (read + write of a 1 GiB buffer)."""
     x = torch.empty(1 << (28 if device.startswith("cuda") else 22), device=device)
@@ -406,6 +424,7 @@ def main(argv: list[str] | None = None) -> int:
         "dynamic": lambda: section_dynamic(dev, args.profile_envs, args.steps, args.worlds),
         "profile": lambda: section_profile(dev, args.profile_envs, worlds=args.worlds),
         "legged": lambda: section_legged(dev, args.legged_envs, min(args.steps, 20), args.worlds),
+        "hold": lambda: section_hold(dev),
     }
     for name in SECTIONS:
         if name not in sections:

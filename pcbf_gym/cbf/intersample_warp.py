@@ -25,7 +25,9 @@ Two ways in, by the kind of ``commands``:
   within float32 rounding of the bound and goes the other way (the tests measure both).
   Against a numpy-Vessel ``HoldCheck`` it agrees as well, except that a hold that
   starts (or retreats to rest) on its bound, ``h0 < margin``, passes or fails by
-  rounding on either side.
+  rounding on either side. Memory: besides the small per-env buffers, a ``(B, N, 3)``
+  float32 scratch (as large as the clouds) into which each failing env gathers the
+  points its evaluations read (``hold_eval_kernels.gather_near``).
 - **host arrays** (numpy ``commands``; clouds numpy, torch or Warp): the pass test on the
   device (:func:`~pcbf_gym.cbf.intersample_kernels.hold_h_kernel`), and only the
   failing envs' clouds copied to the host and tightened there by ``HoldCheck.secure``

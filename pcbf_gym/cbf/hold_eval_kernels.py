@@ -170,17 +170,16 @@ def chunk_h(
     acc[2 * _CHUNK] = inv_delta
     for j in range(t, span[0], wp.block_dim()):
         p = near[b, j]
-        for k in range(_CHUNK):
-            if k < count:
-                pose = wp.vec3(px[k], py[k], yaw[k])
-                a, flag = point_alpha(p, pose, wp.cos(yaw[k]), wp.sin(yaw[k]), reach[k], v)
-                acc[2 * _CHUNK + 1] = wp.max(acc[2 * _CHUNK + 1], flag)
-                step = K.softmin_step(acc[k], a, inv_delta)
-                acc[_CHUNK + k] = acc[_CHUNK + k] * step[1] + step[2]
-                acc[k] = step[0]
+        for k in range(count):
+            pose = wp.vec3(px[k], py[k], yaw[k])
+            a, flag = point_alpha(p, pose, wp.cos(yaw[k]), wp.sin(yaw[k]), reach[k], v)
+            acc[2 * _CHUNK + 1] = wp.max(acc[2 * _CHUNK + 1], flag)
+            step = K.softmin_step(acc[k], a, inv_delta)
+            acc[_CHUNK + k] = acc[_CHUNK + k] * step[1] + step[2]
+            acc[k] = step[0]
     tot = wp.tile_reduce(merge_chunk, wp.tile(acc, preserve_type=True))[0]
     out = chunk_vec()
-    for k in range(_CHUNK):
+    for k in range(count):
         value = float(wp.inf)
         if tot[2 * _CHUNK + 1] != 0.0:
             value = wp.nan
@@ -210,20 +209,18 @@ def hold_min_k(
         py = chunk_vec()
         yaw = chunk_vec()
         reach = chunk_vec()
-        for i in range(_CHUNK):
-            if i < count:
-                pose = hold_step(pose, u, v0, first + i, gain, hp.motion)
-                gain = gain * hp.motion.decay
-                px[i] = pose[0]
-                py[i] = pose[1]
-                yaw[i] = pose[2]
-                reach[i] = point_reach(first + i, hp.latency, hp.motion, v)
+        for i in range(count):
+            pose = hold_step(pose, u, v0, first + i, gain, hp.motion)
+            gain = gain * hp.motion.decay
+            px[i] = pose[0]
+            py[i] = pose[1]
+            yaw[i] = pose[2]
+            reach[i] = point_reach(first + i, hp.latency, hp.motion, v)
         h = chunk_h(near, b, t, span, px, py, yaw, reach, count, v)
-        for i in range(_CHUNK):
-            if i < count:
-                if h[i] < out:
-                    k_min = first + i
-                out = nan_min(out, h[i])
+        for i in range(count):
+            if h[i] < out:
+                k_min = first + i
+            out = nan_min(out, h[i])
     return out, k_min
 
 

@@ -5,12 +5,13 @@ pass test, then :mod:`~pcbf_gym.cbf.hold_tighten_kernels`' stages), and the laun
 as long as that block. Only the points within the keep radius of the whole action box
 (``intersample_kernels.screened``) can change any of those values, so the block first
 copies them to its row of a scratch array (:func:`gather_near`, one pass over the
-cloud) and every evaluation then strides over that short list alone: near an obstacle
-a few hundred points of a 1,024-ray scan, one or two loads per thread instead of eight,
-each from memory just written. A hold's evaluation (:func:`hold_min_k`) takes all
-:data:`CHUNK` sub-times of a pass at once (:func:`chunk_h`): each point is loaded once
-for all its poses, and one block reduction serves them all, where one per sub-time
-made a failing env's sequence of reductions the launch's length. The count of valid
+cloud) and every evaluation then strides over that short list alone: the points of
+the obstacles near the robot, not the whole scan (a 1,024-ray scan is eight loads per
+thread of a 128-thread block), each from memory just written. A hold's evaluation
+(:func:`hold_min_k`) takes all :data:`CHUNK` sub-times of a pass at once
+(:func:`chunk_h`): each point is loaded once for all its poses, and one block reduction
+serves them all, where one per sub-time made a failing env's sequence of reductions
+the launch's length. The count of valid
 points the softmin divides by stays the whole cloud's. Points the gather leaves out
 add an exact 0 to every weight sum, so the values equal those of a pass over the
 whole cloud up to float32 rounding. Nothing here validates input.

@@ -41,7 +41,7 @@ COLUMNS = ["speed", "device", "envs", "points", "tightened", "fallback", "evals"
 def scene(b: int, n: int, seed: int = 0) -> tuple[np.ndarray, ...]:
     """``(points (b, n, 3) float32, commands (b, 3), velocities (b, 3))``, body frame."""
     if n < WALL:
-        raise ValueError(f"--points must be at least {WALL} (the wall), got {n}")
+        raise ValueError(f"n (points per cloud) must be at least {WALL} (the wall), got {n}")
     rng = np.random.default_rng(seed)
     phi = rng.uniform(-np.pi, np.pi, b)
     ahead, side = np.stack((np.cos(phi), np.sin(phi)), 1), np.stack((-np.sin(phi), np.cos(phi)), 1)
@@ -73,7 +73,7 @@ def holds(speed: float, device: str) -> tuple[HoldCheck, HoldCheck]:
     return check(Vessel.from_config(cfg, "warp", device)), check(Vessel.from_config(cfg, "numpy"))
 
 
-def rows_for(speed: float, device: str, envs: int, points: int, min_time: float) -> dict:
+def row_for(speed: float, device: str, envs: int, points: int, min_time: float) -> dict:
     """One row: the device path against the numpy check on the same batch."""
     import torch
 
@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     core = None if args.no_pin else bench.pin_to_one_core()
     devices = (["cpu"] if args.device in ("auto", "cpu") else []) + bench.cuda_devices(args.device)
     min_time = 0.05 if args.quick else 0.5
-    rows = [rows_for(s, d, envs, points, min_time) for s in (0.0, 0.5) for d in devices]
+    rows = [row_for(s, d, envs, points, min_time) for s in (0.0, 0.5) for d in devices]
     info: dict[str, Any] = bench.machine_info() | {"pinned_core": core, "gpus": devices[1:]}
     bench.report("bench_hold", rows, COLUMNS, info, args.json)
     return 0

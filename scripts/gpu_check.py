@@ -354,7 +354,7 @@ def section_hold(device: str) -> list[dict[str, Any]]:
     """``scripts/bench_hold.py``'s rows on ``device``: the check where commands fail."""
     import bench_hold
 
-    rows = [bench_hold.rows_for(speed, device, HOLD_ENVS, HOLD_POINTS, 0.5)
+    rows = [bench_hold.row_for(speed, device, HOLD_ENVS, HOLD_POINTS, 0.5)
             for speed in (0.0, 0.5)]  # fmt: skip
     print_table(rows, bench_hold.COLUMNS, title="the hold check where commands fail")
     return rows

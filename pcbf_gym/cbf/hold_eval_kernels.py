@@ -23,11 +23,15 @@ import warp as wp
 
 import pcbf_gym.cbf.hold_qp_kernels as QK
 import pcbf_gym.cbf.vessel_kernels as K
+from pcbf_gym.cbf.hold_qp import FD_STEP
 from pcbf_gym.cbf.hold_screen_kernels import ScreenParams
 from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_pose, hold_step
 
-__all__ = ["HoldParams", "gather_near", "hold_min", "hold_min_k", "nudged_h", "point_alpha",
-           "point_reach"]  # fmt: skip
+__all__ = ["FD", "HoldParams", "gather_near", "hold_min", "hold_min_k", "nudged_h",
+           "point_alpha", "point_reach"]  # fmt: skip
+
+#: ``hold_qp.FD_STEP`` for the kernels: a projection row's forward-difference step.
+FD = wp.constant(FD_STEP)
 
 #: Sub-times one pass of :func:`hold_min_k` evaluates together (a longer hold takes
 #: more passes): each point is loaded once for all of them, and one block reduction
@@ -118,6 +122,12 @@ def merge_chunk(x: acc_chunk, y: acc_chunk) -> acc_chunk:
 
 
 @wp.func
+def is_near(p: wp.vec3, keep2: float) -> bool:
+    """Whether :func:`gather_near` copies ``p``: within ``sqrt(keep2)`` (m), or not finite."""
+    return not (p[0] * p[0] + p[1] * p[1] > keep2) or not K.all_finite(p)
+
+
+@wp.func
 def gather_near(cloud: K.Cloud, b: int, t: int, keep2: float,
                 near: wp.array2d(dtype=wp.vec3)) -> wp.vec2i:  # fmt: skip
     """Copy cloud ``b``'s valid points within ``sqrt(keep2)`` (m, planar) to ``near[b]``.
@@ -128,17 +138,15 @@ def gather_near(cloud: K.Cloud, b: int, t: int, keep2: float,
     """
     mine = int(0)
     for j in range(t, cloud.points.shape[1], wp.block_dim()):
-        if K.point_valid(cloud, b, j):
-            p = cloud.points[b, j]
-            if not (p[0] * p[0] + p[1] * p[1] > keep2) or not K.all_finite(p):
-                mine += 1
+        if K.point_valid(cloud, b, j) and is_near(cloud.points[b, j], keep2):
+            mine += 1
     start = wp.untile(wp.tile_scan_exclusive(wp.tile(mine)))
     valid = int(0)
     for j in range(t, cloud.points.shape[1], wp.block_dim()):
         if K.point_valid(cloud, b, j):
             valid += 1
             p = cloud.points[b, j]
-            if not (p[0] * p[0] + p[1] * p[1] > keep2) or not K.all_finite(p):
+            if is_near(p, keep2):
                 near[b, start] = p
                 start += 1
     return wp.tile_reduce(wp.add, wp.tile(wp.vec2i(mine, valid), preserve_type=True))[0]
@@ -228,9 +236,9 @@ def hold_min_k(
 @wp.func
 def nudged_h(
     near: wp.array2d(dtype=wp.vec3), b: int, t: int, span: wp.vec2i, x: wp.vec3, v0: wp.vec3,
-    k: int, step: float, hp: HoldParams, v: K.VesselParams,
+    k: int, hp: HoldParams, v: K.VesselParams,
 ) -> wp.vec3:  # fmt: skip
-    """``h`` at sub-time ``k`` of the holds of ``x + step e_d`` (``d = 0, 1, 2``), one pass.
+    """``h`` at sub-time ``k`` of the holds of ``x + FD e_d`` (``d = 0, 1, 2``), one pass.
 
     The forward differences of a projection row; every thread must call it.
     """
@@ -238,14 +246,15 @@ def nudged_h(
     py = chunk_vec()
     yaw = chunk_vec()
     reach = chunk_vec()
+    r = point_reach(k, hp.latency, hp.motion, v)
     for d in range(3):
         e = wp.vec3(0.0)
-        e[d] = step
+        e[d] = FD
         pose = hold_pose(x + e, v0, k, hp.motion)
         px[d] = pose[0]
         py[d] = pose[1]
         yaw[d] = pose[2]
-        reach[d] = point_reach(k, hp.latency, hp.motion, v)
+        reach[d] = r
     h = chunk_h(near, b, t, span, px, py, yaw, reach, 3, v)
     return wp.vec3(h[0], h[1], h[2])
 

@@ -17,8 +17,7 @@ import warp as wp
 
 import pcbf_gym.cbf.hold_qp_kernels as QK
 import pcbf_gym.cbf.vessel_kernels as K
-from pcbf_gym.cbf.hold_eval_kernels import HoldParams, hold_min, hold_min_k, nudged_h
-from pcbf_gym.cbf.hold_qp import FD_STEP
+from pcbf_gym.cbf.hold_eval_kernels import FD, HoldParams, hold_min, hold_min_k, nudged_h
 from pcbf_gym.cbf.intersample import ESCAPE_HEADINGS, ESCAPE_STEPS, HOLD_STATUSES, PUSH_MAX
 
 __all__ = ["FALLBACK", "PASS", "TIGHTENED", "tighten", "unit"]
@@ -30,7 +29,6 @@ _N_HEADINGS = wp.constant(len(ESCAPE_HEADINGS))
 _PUSH_MAX = wp.constant(PUSH_MAX)
 #: Illinois steps stay this far (as a fraction of the bracket) from its ends.
 _FRAC_EDGE = wp.constant(1.0e-3)
-_FD_STEP = wp.constant(FD_STEP)
 PASS = wp.constant(HOLD_STATUSES.index("pass"))
 TIGHTENED = wp.constant(HOLD_STATUSES.index("tightened"))
 FALLBACK = wp.constant(HOLD_STATUSES.index("fallback"))
@@ -68,8 +66,7 @@ def project(
         if todo != 0 and not wp.isfinite(h_x):
             todo = 0
         if todo != 0:
-            h_e = nudged_h(near, b, t, span, x, v0, k_x, _FD_STEP, hp, v)
-            jac = (h_e - wp.vec3(h_x)) / _FD_STEP
+            jac = (nudged_h(near, b, t, span, x, v0, k_x, hp, v) - wp.vec3(h_x)) / FD
             # the row jac . u >= bound + slack - h_x + jac . x, in z = W^(1/2) u, unit
             az = wp.cw_div(jac, hp.box.sqrt_w)
             norm = wp.length(az)

@@ -51,13 +51,13 @@ import warp as wp
 
 import pcbf_gym.cbf.vessel_kernels as K
 from pcbf_gym.cbf.hold_eval_kernels import (
+    FD,
     HoldParams,
     gather_near,
     hold_min_k,
     point_alpha,
     point_reach,
 )
-from pcbf_gym.cbf.hold_qp import FD_STEP
 from pcbf_gym.cbf.hold_screen_kernels import hull_top, keep_radius_sq, screen_lower
 from pcbf_gym.cbf.hold_tighten_kernels import PASS, tighten, unit
 from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_pose
@@ -69,7 +69,6 @@ __all__ = ["HoldParams", "SecureInputs", "SecureOutputs", "hold_h_kernel", "secu
 
 #: A keep radius (squared) that culls no point.
 _ALL = wp.constant(float("inf"))
-_FD_STEP = wp.constant(FD_STEP)
 
 
 @wp.struct
@@ -214,7 +213,7 @@ def screened(
         r0 = wp.sqrt(p[0] * p[0] + p[1] * p[1])
     keep2 = _ALL
     if hp.box.boxed != 0:
-        wide = hull_top(top, hull_top(hp.box.lower, hp.box.upper)) + wp.vec3(_FD_STEP)
+        wide = hull_top(top, hull_top(hp.box.lower, hp.box.upper)) + wp.vec3(FD)
         keep2 = keep_radius_sq(alpha_min, r0, wide, hp.screen, v)
     if not (keep2 >= 0.0):  # NaN: no cull
         keep2 = _ALL

@@ -64,9 +64,9 @@ from pcbf_gym.utils.checks import device_tensor, require
 
 __all__ = ["DeviceHoldCheck", "DeviceHoldResult"]
 
-#: Threads per env of the check on CUDA. A failing env's block makes up to ~40 passes over
-#: its cloud one after another, and the launch lasts as long as that block: with 32
-#: threads each pass waits on 32 dependent loads per thread, with more threads fewer.
+#: Threads per env of the check on CUDA. A failing env's block runs its whole tightening
+#: sequence, pass after pass, and the launch lasts as long as that block: the more
+#: threads share a pass, the fewer dependent loads each waits on (256 do not launch).
 HOLD_CUDA_BLOCK_DIM = 128
 
 

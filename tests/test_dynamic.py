@@ -19,6 +19,7 @@ from pcbf_gym.envs.go2_nav import Go2NavEnv
 from pcbf_gym.utils.host_sync import forbid_host_sync
 from pcbf_gym.vector import Go2NavVecEnv
 from pcbf_gym.vector.motion import MotionBatch
+from pcbf_gym.vector.worlds import WorldBatch
 from pcbf_gym.worlds import Box, Cylinder, World, paper_world
 from pcbf_gym.worlds.motion import MODELS, MotionConfig, MotionError, plan_motion
 from pcbf_gym.worlds.motion_kernels import KernelMotion
@@ -194,6 +195,33 @@ def test_followed_world_slots_move_with_the_obstacles_in_the_same_launches():
     mb.step(torch.ones(3, dtype=torch.bool), torch.full((3,), 1.0, dtype=torch.float64), DT,
             robot)  # fmt: skip
     assert torch.equal(geom, before)
+
+
+def test_world_rows_bring_their_plans_and_restart_their_obstacles():
+    """``WorldBatch.take_rows`` with motion: the picked envs get the source rows' plans in
+    the same row copy and their obstacles stand at time 0 (followed slots too); the others
+    keep their state; a static source is refused by name."""
+    cfg = MotionConfig(moving_share=(0.6, 1.0), crowd=(2, 4))
+    worlds = [paper_world(s) for s in range(4)]
+    k = max(len(plan_motion(w, cfg).model) for w in worlds)
+    pool, batch = WorldBatch(4, k, "cpu", cfg), WorldBatch(3, k, "cpu", cfg)
+    pool.load(range(4), worlds)
+    batch.load(range(3), worlds[:3])
+    robot = torch.zeros((3, 2), dtype=torch.float64)
+    for step in range(5):
+        batch.advance(torch.ones(3, dtype=torch.bool), torch.full((3,), (step + 1) * DT,
+                      dtype=torch.float64), DT, robot)  # fmt: skip
+    moved = batch.motion.pos.clone()
+    mask, rows = torch.tensor([True, False, True]), torch.tensor([3, 0, 1])
+    batch.take_rows(mask, pool, rows)
+    for i, r in ((0, 3), (2, 1)):
+        for name, field in pool.motion.plan.items():
+            assert torch.equal(batch.motion.plan[name][i], field[r]), name
+        assert torch.equal(batch.motion.pos[i], pool.motion.plan["pos0"][r])
+    assert torch.equal(batch.motion.pos[1], moved[1])
+    assert torch.equal(wp.to_torch(batch.geom)[..., :2], batch.motion.pos)
+    with pytest.raises(ValueError, match="moving worlds"):
+        batch.take_rows(mask, WorldBatch(4, k, "cpu"), rows)
 
 
 def test_single_and_batched_envs_agree_over_autoresets():

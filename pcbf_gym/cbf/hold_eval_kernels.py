@@ -8,10 +8,13 @@ copies them to its row of a scratch array (:func:`gather_near`, one pass over th
 cloud) and every evaluation then strides over that short list alone: the points of
 the obstacles near the robot, not the whole scan (a 1,024-ray scan is eight loads per
 thread of a 128-thread block), each from memory just written. A hold's evaluation
-(:func:`hold_min_k`) takes all :data:`CHUNK` sub-times of a pass at once
-(:func:`chunk_h`): each point is loaded once for all its poses, and one block reduction
-serves them all, where one per sub-time made a failing env's sequence of reductions
-the launch's length. The count of valid
+(:func:`hold_min_k`) takes up to :data:`CHUNK` sub-times in one pass (:func:`chunk_h`):
+the block's threads split into groups of one thread per sub-time, each thread keeps one
+pose and one online softmin in registers over its share of the points, and one block
+reduction serves all the sub-times. One reduction per sub-time made a failing env's
+sequence of reductions the launch's length; one thread taking every sub-time of each
+of its points kept ten softmins and poses in local memory, which made each point's
+update wait on memory. The count of valid
 points the softmin divides by stays the whole cloud's. Points the gather leaves out
 add an exact 0 to every weight sum, so the values equal those of a pass over the
 whole cloud up to float32 rounding. Nothing here validates input.
@@ -25,7 +28,7 @@ import pcbf_gym.cbf.hold_qp_kernels as QK
 import pcbf_gym.cbf.vessel_kernels as K
 from pcbf_gym.cbf.hold_qp import FD_STEP
 from pcbf_gym.cbf.hold_screen_kernels import ScreenParams
-from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_pose, hold_step
+from pcbf_gym.robots.kinematic_kernels import HoldMotion, hold_pose
 
 __all__ = ["FD", "HoldParams", "gather_near", "hold_min", "hold_min_k", "nudged_h",
            "point_alpha", "point_reach"]  # fmt: skip
@@ -34,8 +37,8 @@ __all__ = ["FD", "HoldParams", "gather_near", "hold_min", "hold_min_k", "nudged_
 FD = wp.constant(FD_STEP)
 
 #: Sub-times one pass of :func:`hold_min_k` evaluates together (a longer hold takes
-#: more passes): each point is loaded once for all of them, and one block reduction
-#: serves them all instead of one each.
+#: more passes; a block of fewer threads takes that many): one block reduction serves
+#: them all instead of one each.
 CHUNK = 10
 _CHUNK = wp.constant(CHUNK)
 #: Per sub-time of a chunk its least growth value (slots ``0 .. CHUNK-1``) and weight
@@ -78,15 +81,16 @@ def point_reach(k: int, latency: float, motion: HoldMotion, v: K.VesselParams) -
 
 
 @wp.func
-def point_alpha(p: wp.vec3, pose: wp.vec3, c: float, s: float, reach: float,
+def point_alpha(p: wp.vec3, x: float, y: float, c: float, s: float, reach: float,
                 v: K.VesselParams):  # fmt: skip
-    """``(alpha, bad)``: the growth value of body-frame point ``p`` seen from ``pose``.
+    """``(alpha, bad)``: the growth value of body-frame point ``p`` seen from a pose.
 
-    ``(c, s)``: cos and sin of ``pose[2]``; ``reach`` (m): the point at its worst after
-    moving that far; ``bad``: 1.0 where the moved point is not finite.
+    ``(x, y)`` (m): the pose's position; ``(c, s)``: cos and sin of its heading;
+    ``reach`` (m): the point at its worst after moving that far; ``bad``: 1.0 where the
+    moved point is not finite.
     """
-    dx = p[0] - pose[0]
-    dy = p[1] - pose[1]
+    dx = p[0] - x
+    dy = p[1] - y
     q = wp.vec3(c * dx + s * dy, c * dy - s * dx, p[2]) - v.center
     bad = wp.where(K.all_finite(q), 0.0, 1.0)
     q = K.pull_in(q, v.inv_axes, v.far_radius)
@@ -162,30 +166,42 @@ def nan_min(a: float, b: float) -> float:
 
 @wp.func
 def chunk_h(
-    near: wp.array2d(dtype=wp.vec3), b: int, t: int, span: wp.vec2i, px: chunk_vec,
-    py: chunk_vec, yaw: chunk_vec, reach: chunk_vec, count: int, v: K.VesselParams,
+    near: wp.array2d(dtype=wp.vec3), b: int, t: int, span: wp.vec2i, pose: wp.vec3,
+    reach: float, count: int, v: K.VesselParams,
 ) -> chunk_vec:  # fmt: skip
-    """The Vessel ``h`` from each of ``count <= CHUNK`` poses in one pass, in every thread.
+    """The Vessel ``h`` from each of ``count`` poses in one pass, in every thread.
 
-    ``(px, py, yaw)[k]``: pose ``k`` (m, m, rad); ``reach[k]``: how far a point may have
-    moved by then (m). ``span``: :func:`gather_near`'s ``(copied, valid)``. ``+inf``
+    ``count <= min(CHUNK, block_dim)``. Thread ``t`` evaluates pose ``t % count`` (its
+    ``pose``, m, m, rad; ``reach``: how far a point may have moved by then, m) on every
+    ``block_dim // count``-th point, so a thread keeps one softmin in registers and
+    takes one cos and sin; the threads beyond the last whole group of ``count`` only
+    join the reduction. ``span``: :func:`gather_near`'s ``(copied, valid)``. ``+inf``
     for an empty cloud, NaN where a copied point is not finite. Every thread must call
     it.
     """
     inv_delta = 1.0 / v.delta
+    groups = wp.block_dim() // count
+    group = t // count
+    slot = t - group * count
+    m = float(K.RUNNING_MIN_START)
+    w = float(0.0)
+    bad = float(0.0)
+    if group < groups:
+        c = wp.cos(pose[2])
+        s = wp.sin(pose[2])
+        for j in range(group, span[0], groups):
+            a, flag = point_alpha(near[b, j], pose[0], pose[1], c, s, reach, v)
+            bad = wp.max(bad, flag)
+            step = K.softmin_step(m, a, inv_delta)
+            w = w * step[1] + step[2]
+            m = step[0]
     acc = acc_chunk()
-    for k in range(_CHUNK):
-        acc[k] = K.RUNNING_MIN_START
+    for i in range(_CHUNK):  # constant bounds: unrolled, so acc stays in registers
+        mine = i == slot
+        acc[i] = wp.where(mine, m, K.RUNNING_MIN_START)
+        acc[_CHUNK + i] = wp.where(mine, w, 0.0)
     acc[2 * _CHUNK] = inv_delta
-    for j in range(t, span[0], wp.block_dim()):
-        p = near[b, j]
-        for k in range(count):
-            pose = wp.vec3(px[k], py[k], yaw[k])
-            a, flag = point_alpha(p, pose, wp.cos(yaw[k]), wp.sin(yaw[k]), reach[k], v)
-            acc[2 * _CHUNK + 1] = wp.max(acc[2 * _CHUNK + 1], flag)
-            step = K.softmin_step(acc[k], a, inv_delta)
-            acc[_CHUNK + k] = acc[_CHUNK + k] * step[1] + step[2]
-            acc[k] = step[0]
+    acc[2 * _CHUNK + 1] = bad
     tot = wp.tile_reduce(merge_chunk, wp.tile(acc, preserve_type=True))[0]
     out = chunk_vec()
     for k in range(count):
@@ -208,24 +224,14 @@ def hold_min_k(
     ``k`` counts from 1 and is the first minimum (as ``np.argmin``); the min is NaN if
     any ``h`` is.
     """
-    pose = wp.vec3(0.0)
-    gain = float(hp.motion.mean_gain)
+    per_pass = wp.min(_CHUNK, wp.block_dim())
     out = float(wp.inf)
     k_min = int(1)
-    for first in range(1, hp.motion.n + 1, _CHUNK):
-        count = wp.min(_CHUNK, hp.motion.n + 1 - first)
-        px = chunk_vec()
-        py = chunk_vec()
-        yaw = chunk_vec()
-        reach = chunk_vec()
-        for i in range(count):
-            pose = hold_step(pose, u, v0, first + i, gain, hp.motion)
-            gain = gain * hp.motion.decay
-            px[i] = pose[0]
-            py[i] = pose[1]
-            yaw[i] = pose[2]
-            reach[i] = point_reach(first + i, hp.latency, hp.motion, v)
-        h = chunk_h(near, b, t, span, px, py, yaw, reach, count, v)
+    for first in range(1, hp.motion.n + 1, per_pass):
+        count = wp.min(per_pass, hp.motion.n + 1 - first)
+        k = first + t % count
+        reach = point_reach(k, hp.latency, hp.motion, v)
+        h = chunk_h(near, b, t, span, hold_pose(u, v0, k, hp.motion), reach, count, v)
         for i in range(count):
             if h[i] < out:
                 k_min = first + i
@@ -238,25 +244,22 @@ def nudged_h(
     near: wp.array2d(dtype=wp.vec3), b: int, t: int, span: wp.vec2i, x: wp.vec3, v0: wp.vec3,
     k: int, hp: HoldParams, v: K.VesselParams,
 ) -> wp.vec3:  # fmt: skip
-    """``h`` at sub-time ``k`` of the holds of ``x + FD e_d`` (``d = 0, 1, 2``), one pass.
+    """``h`` at sub-time ``k`` of the holds of ``x + FD e_d`` (``d = 0, 1, 2``).
 
-    The forward differences of a projection row; every thread must call it.
+    The forward differences of a projection row, one pass (or one per ``d`` in blocks
+    of fewer than 3 threads); every thread must call it.
     """
-    px = chunk_vec()
-    py = chunk_vec()
-    yaw = chunk_vec()
-    reach = chunk_vec()
-    r = point_reach(k, hp.latency, hp.motion, v)
-    for d in range(3):
+    out = wp.vec3(0.0)
+    reach = point_reach(k, hp.latency, hp.motion, v)
+    per_pass = wp.min(3, wp.block_dim())
+    for first in range(0, 3, per_pass):
+        count = wp.min(per_pass, 3 - first)
         e = wp.vec3(0.0)
-        e[d] = FD
-        pose = hold_pose(x + e, v0, k, hp.motion)
-        px[d] = pose[0]
-        py[d] = pose[1]
-        yaw[d] = pose[2]
-        reach[d] = r
-    h = chunk_h(near, b, t, span, px, py, yaw, reach, 3, v)
-    return wp.vec3(h[0], h[1], h[2])
+        e[first + t % count] = FD
+        h = chunk_h(near, b, t, span, hold_pose(x + e, v0, k, hp.motion), reach, count, v)
+        for i in range(count):
+            out[first + i] = h[i]
+    return out
 
 
 @wp.func

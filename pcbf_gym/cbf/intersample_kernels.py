@@ -142,7 +142,7 @@ def cloud_acc(cloud: K.Cloud, b: int, t: int, pose: wp.vec3, reach: float,
     for j in range(t, cloud.points.shape[1], wp.block_dim()):
         if K.point_valid(cloud, b, j):
             count += 1.0
-            a, flag = point_alpha(cloud.points[b, j], pose, c, s, reach, v)
+            a, flag = point_alpha(cloud.points[b, j], pose[0], pose[1], c, s, reach, v)
             bad = wp.max(bad, flag)
             step = K.softmin_step(m, a, inv_delta)
             index = wp.where(a < m, float(j), index)

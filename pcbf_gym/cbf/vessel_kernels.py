@@ -146,11 +146,21 @@ def pull_in(q: wp.vec3, inv_axes: wp.vec3, far_radius: float) -> wp.vec3:
 
 @wp.func
 def vessel_alpha_lower(q: wp.vec3, reach: float, inv_axes_sq: wp.vec3, order: int) -> float:
-    """``vessel_math.growth_lower``: the growth value of ``q`` less ``reach |g|``."""
-    a = vessel_alpha(q, inv_axes_sq, order)
+    """``vessel_math.growth_lower``: the growth value of ``q`` less ``reach |g|``.
+
+    ``order >= 1``. Where ``reach > 0`` the value and the gradient share each axis's
+    power ``t_k^(d-1)`` (``t_k = (q_k / ax_k)^2``), in the products of
+    :func:`vessel_alpha` and :func:`vessel_grad_alpha` (the point loops run this once per
+    point and pose).
+    """
     if reach > 0.0:
-        a -= reach * wp.length(vessel_grad_alpha(q, inv_axes_sq, order))
-    return a
+        t = wp.cw_mul(wp.cw_mul(q, q), inv_axes_sq)
+        p = wp.vec3(int_pow(t[0], order - 1), int_pow(t[1], order - 1), int_pow(t[2], order - 1))
+        s = 2.0 * float(order)
+        g = wp.vec3(s * p[0] * q[0] * inv_axes_sq[0], s * p[1] * q[1] * inv_axes_sq[1],
+                    s * p[2] * q[2] * inv_axes_sq[2])  # fmt: skip
+        return (p[0] * t[0] + p[1] * t[1] + p[2] * t[2]) - reach * wp.length(g)
+    return vessel_alpha(q, inv_axes_sq, order)
 
 
 @wp.func
@@ -192,10 +202,16 @@ def softmin_step(m: float, a: float, inv_delta: float) -> wp.vec3:
     """One point ``a`` of the online softmin with running minimum ``m``.
 
     Returns ``(new running minimum, rescale of the sums so far, weight of the point)``:
-    the sums are kept relative to the running minimum.
+    the sums are kept relative to the running minimum: ``exp((min(m, a) - m) / delta)``
+    and ``exp((min(m, a) - a) / delta)``. One of them is ``exp(0) = 1``, so one ``exp``
+    (of the same argument) gives both: the point loops of every kernel run this once
+    per point and pose.
     """
-    m_new = wp.min(m, a)
-    return wp.vec3(m_new, wp.exp((m_new - m) * inv_delta), wp.exp((m_new - a) * inv_delta))
+    d = a - m
+    e = wp.exp(-wp.abs(d) * inv_delta)
+    if d < 0.0:
+        return wp.vec3(a, e, 1.0)
+    return wp.vec3(wp.min(m, a), 1.0, e)
 
 
 @wp.func

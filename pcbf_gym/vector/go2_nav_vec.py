@@ -346,7 +346,11 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._world_id.copy_(torch.where(mask, pool.ids[rows], self._world_id))
 
     def _place(self, mask: torch.Tensor) -> None:
-        """Robots where ``mask`` ((N,) bool) stand at their world's start, at rest."""
+        """Robots where ``mask`` ((N,) bool) stand at their world's start, at rest.
+
+        After their worlds were loaded or taken from the pool, which restarted the
+        worlds' obstacles.
+        """
         start = self.worlds.start
         if self._legged:
             self._legged.reset_where(mask, start)
@@ -357,8 +361,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._pose.copy_(torch.where(m, start, self._pose))
         self._vel.copy_(torch.where(m, 0.0, self._vel))
         self._last_action.copy_(torch.where(m, 0.0, self._last_action))
-        self._elapsed.copy_(torch.where(mask, 0, self._elapsed))
-        self.worlds.restart(mask)
+        self._elapsed.copy_(torch.where(mask, 0, self._elapsed))  # (their worlds restarted)
 
     def step(self, actions: Any) -> StepResult:
         """Step every env by one control period (autoresetting those that ended last step).

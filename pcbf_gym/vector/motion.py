@@ -7,9 +7,9 @@ fixed-capacity slot arrays that mirror a :class:`~pcbf_gym.vector.worlds.WorldBa
 ``none``). A step copies its inputs into fixed buffers and replays three recorded
 launches (the two steps, then ``commit_kernel``, which writes the results into the
 state and, where :meth:`follow` names them, the world slots' centres), all in place: no
-host round trip; a restart is one recorded launch (``restart_kernel``) and
-:meth:`take_rows` writes only the masked rows
-(:class:`~pcbf_gym.vector.row_copy.MaskedRowCopy`). Loading a world
+host round trip; a restart is one recorded launch (``restart_kernel``), and a device
+reset copies only the masked rows of the plans (:meth:`row_pairs`, in the world batch's
+:class:`~pcbf_gym.vector.row_copy.MaskedRowCopy`). Loading a world
 (:meth:`load`) draws its plan on the host (:func:`~pcbf_gym.worlds.motion.plan_motion`,
 cached per world).
 """
@@ -25,7 +25,6 @@ import warp as wp
 
 from pcbf_gym.cbf.warp_interop import torch_stream
 from pcbf_gym.utils.checks import require
-from pcbf_gym.vector.row_copy import MaskedRowCopy
 from pcbf_gym.worlds.motion import MotionConfig, MotionPlan
 from pcbf_gym.worlds.motion_kernels import (
     FLOAT_LAYOUT,
@@ -75,7 +74,6 @@ class MotionBatch:
         self._wp_device = wp.device_from_torch(self.device)
         self._follow: wp.array | None = None  # the world slots whose centres follow (follow)
         self._allocate(max(1, int(capacity)))
-        self._row_copy: MaskedRowCopy | None = None  # take_rows' (new after a reallocation)
 
     @property
     def capacity(self) -> int:
@@ -192,18 +190,19 @@ class MotionBatch:
         mask[idx] = True
         self.restart(mask)
 
-    def take_rows(self, mask: torch.Tensor, source: MotionBatch, rows: torch.Tensor) -> None:
-        """Env ``i`` gets the plan of row ``rows[i]`` of ``source`` where ``mask[i]``, at time 0.
+    def row_pairs(self, source: MotionBatch) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """The ``(dst, src)`` tensors that give an env a plan of ``source`` (its packed rows).
 
-        On the device, in place (both batches need the same slot count).
+        For the owner's :class:`~pcbf_gym.vector.row_copy.MaskedRowCopy`, which copies
+        them with its own rows in one call; then :meth:`restart` the envs it wrote.
+
+        Raises:
+            ValueError: Where ``source`` has another slot count.
         """
         require(source.capacity == self.capacity, "source", source.capacity,
                 f"{self.capacity} obstacle slots, as this batch")  # fmt: skip
-        pairs = [(self._floats, source._floats), (self._ints, source._ints),
-                 (self._arena, source._arena)]  # fmt: skip
-        self._row_copy = MaskedRowCopy.reuse(self._row_copy, pairs)
-        self._row_copy(mask, rows)
-        self.restart(mask)
+        return [(self._floats, source._floats), (self._ints, source._ints),
+                (self._arena, source._arena)]  # fmt: skip
 
     def restart(self, mask: torch.Tensor) -> None:
         """Envs where ``mask`` ((N,) bool) go back to time 0 (one recorded launch)."""

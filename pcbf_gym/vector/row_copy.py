@@ -5,8 +5,10 @@ and without reading the mask on the host. ``torch.where(mask, src[rows], dst)`` 
 by gathering and rewriting every row of the batch, every step: for the packed motion
 plans (60 float64 per obstacle slot) that is most of a dynamic step's memory traffic,
 when a step resets about one env in a hundred. One Warp launch instead writes only the
-rows that the mask picks (a thread per row reads the mask; only those picked copy),
-replayed from launches recorded once (:class:`MaskedRowCopy`).
+rows that the mask picks, replayed from launches recorded once (:class:`MaskedRowCopy`):
+:data:`LANES` threads per row read the mask, and those of a picked row copy every
+:data:`LANES`-th word of it. One thread per row made the launch as long as one thread's
+serial copy of a whole row (thousands of words for a world's packed plans).
 
 Rows are moved as raw 4- or 8-byte words, so any dtype of those sizes copies bit for bit.
 """
@@ -25,10 +27,12 @@ from pcbf_gym.utils.warp_init import forward_only
 
 forward_only(__name__)  # no kernel here is differentiated (see MODULE_OPTIONS)
 
-__all__ = ["MaskedRowCopy"]
+__all__ = ["LANES", "MaskedRowCopy"]
 
 #: The word each element size is moved as.
 _WORDS = {8: torch.int64, 4: torch.int32}
+#: Threads per row: a picked row's words are split among them.
+LANES = 32
 
 
 @wp.kernel
@@ -38,10 +42,10 @@ def _copy_rows_where_kernel(
     src: wp.array2d(dtype=Any),
     dst: wp.array2d(dtype=Any),
 ):
-    i = wp.tid()
+    i, lane = wp.tid()
     if mask[i]:
         r = rows[i]
-        for j in range(dst.shape[1]):
+        for j in range(lane, dst.shape[1], wp.static(LANES)):
             dst[i, j] = src[r, j]
 
 
@@ -87,8 +91,9 @@ class MaskedRowCopy:
         wmask, wrows = wp.from_torch(self._mask), wp.from_torch(self._rows)
         dev = wp.device_from_torch(device)
         self._launches = [
-            wp.launch(_copy_rows_where_kernel, dim=n, inputs=[wmask, wrows, wp.from_torch(s)],
-                      outputs=[wp.from_torch(d)], device=dev, record_cmd=True)
+            wp.launch(_copy_rows_where_kernel, dim=(n, LANES),
+                      inputs=[wmask, wrows, wp.from_torch(s)], outputs=[wp.from_torch(d)],
+                      device=dev, record_cmd=True)
             for d, s in words
             if n and d.shape[1]
         ]

@@ -147,7 +147,8 @@ class WorldBatch:
         """Env ``i`` gets world ``rows[i]`` of ``source`` where ``mask[i]``, in place.
 
         A device-side reset: no host round trip, no reallocation (both batches must have
-        the same slot count; see :meth:`ensure_capacity`).
+        the same slot count; see :meth:`ensure_capacity`). With motion, the world's plan
+        comes in the same row copy and its obstacles restart at time 0.
 
         Args:
             mask: ``(N,)`` bool tensor, the envs to overwrite.
@@ -158,10 +159,13 @@ class WorldBatch:
         require(k == self.capacity, "source", k, f"{self.capacity} obstacle slots, as this batch")
         pairs = [(self._kind, source._kind), (self._geom, source._geom),
                  (self.goal, source.goal), (self.start, source.start)]  # fmt: skip
+        if self.motion is not None:  # the plans too, in the same call
+            require(source.motion is not None, "source", "static worlds",
+                    "moving worlds, as this batch")  # fmt: skip
+            pairs += self.motion.row_pairs(source.motion)
         self._row_copy = MaskedRowCopy.reuse(self._row_copy, pairs)
         self._row_copy(mask, rows)
-        if self.motion is not None:
-            self.motion.take_rows(mask, source.motion, rows)
+        self.restart(mask)
 
     def restart(self, mask: torch.Tensor) -> None:
         """The obstacles of envs where ``mask`` ((N,) bool) go back to time 0 (if they move)."""

@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import warp as wp
-from conftest import warp_devices
+from conftest import cuda_only, warp_devices
 
 import pcbf_gym.cbf.hold_qp_kernels as QK
 from pcbf_gym.cbf.hold_qp import MAX_ROWS, rows_qp, unit_rows
 
+ROOT = Path(__file__).resolve().parents[1]
 W = np.array([1.0, 1.1, 1.2])
 LO, UP = np.array([-1.0, -1.0, -2.0]), np.array([1.0, 1.0, 2.0])
 
@@ -78,15 +84,33 @@ def _rows_qp_kernel(
     v: wp.array(dtype=wp.vec3),
     ok: wp.array(dtype=int),
 ):
-    i = wp.tid()
+    i, t = wp.tid()
     rows = QK.Rows()
     b = QK.RowsRhs()
     for r in range(n_rows):
         rows[r] = a[i, r]
         b[r] = rhs[i, r]
-    out, feasible = QK.rows_qp(target[i], rows, b, n_rows, box)
-    v[i] = out
-    ok[i] = feasible
+    out, feasible = QK.rows_qp(target[i], rows, b, n_rows, box, t)
+    if t == wp.block_dim() - 1:  # the last thread: it saw the reduction's broadcast only
+        v[i] = out
+        ok[i] = feasible
+
+
+def warp_rows_qp(target, a, b, box: bool, device: str, block_dim: int):
+    """``(v, ok)`` of the Warp QP on ``device``, ``block_dim`` threads per problem."""
+    n = len(target)
+    az, bz = unit_rows(a, b, W)
+    qp_box = QK.QPBox()
+    qp_box.boxed, qp_box.sqrt_w = int(box), wp.vec3(*np.sqrt(W).tolist())
+    qp_box.lower, qp_box.upper = wp.vec3(*LO.tolist()), wp.vec3(*UP.tolist())
+    v, ok = wp.zeros(n, dtype=wp.vec3, device=device), wp.zeros(n, dtype=int, device=device)
+    args = [wp.array(target.astype(np.float32), dtype=wp.vec3, device=device),
+            wp.array(az.astype(np.float32), dtype=wp.vec3, device=device),
+            wp.array(bz.astype(np.float32), dtype=float, device=device),
+            a.shape[1], qp_box]  # fmt: skip
+    wp.launch_tiled(_rows_qp_kernel, dim=[n], inputs=args, outputs=[v, ok], device=device,
+                    block_dim=block_dim)  # fmt: skip
+    return v.numpy(), ok.numpy().astype(bool)
 
 
 @pytest.mark.parametrize("device", warp_devices())
@@ -95,18 +119,50 @@ def test_warp_rows_qp_matches_numpy(box, device):
     target, a, b = _problems(200, 3, 2)
     lo, up = (LO, UP) if box else (None, None)
     want, want_ok = rows_qp(target, a, b, W, lo, up)
-    az, bz = unit_rows(a, b, W)
-    qp_box = QK.QPBox()
-    qp_box.boxed, qp_box.sqrt_w = int(box), wp.vec3(*np.sqrt(W).tolist())
-    qp_box.lower, qp_box.upper = wp.vec3(*LO.tolist()), wp.vec3(*UP.tolist())
-    v, ok = wp.zeros(200, dtype=wp.vec3, device=device), wp.zeros(200, dtype=int, device=device)
-    args = [wp.array(target.astype(np.float32), dtype=wp.vec3, device=device),
-            wp.array(az.astype(np.float32), dtype=wp.vec3, device=device),
-            wp.array(bz.astype(np.float32), dtype=float, device=device), 3, qp_box]  # fmt: skip
-    wp.launch(_rows_qp_kernel, dim=200, inputs=args, outputs=[v, ok], device=device)
-    got, got_ok = v.numpy(), ok.numpy().astype(bool)
+    got, got_ok = warp_rows_qp(target, a, b, box, device, 1)
     # float32 flips feasibility only within rounding of a constraint: rare
     same = got_ok == want_ok
     assert same.mean() > 0.97 and want_ok.any() and (~want_ok).any() == box
     close = np.abs(got - want).max(axis=1) < 1e-4
     assert close[same].mean() > 0.97
+
+
+@cuda_only
+@pytest.mark.parametrize("block_dim", [32, 128])
+def test_cuda_blocks_share_the_candidates_and_pick_the_same_one(block_dim):
+    """A block's threads split the 176 candidates (4 rows and the box): the same winner,
+    bit for bit, as one thread taking them all; every row count, with and without box."""
+    for rows in range(1, MAX_ROWS + 1):
+        for box in (True, False):
+            target, a, b = _problems(300, rows, 10 + rows)
+            one = warp_rows_qp(target, a, b, box, "cuda:0", 1)
+            many = warp_rows_qp(target, a, b, box, "cuda:0", block_dim)
+            np.testing.assert_array_equal(one[1], many[1])
+            np.testing.assert_array_equal(one[0], many[0])
+
+
+CPU_BLOCKS = """
+import warp as wp
+wp.config.enable_cpu_blocks = True
+import numpy as np
+from test_hold_qp import MAX_ROWS, _problems, warp_rows_qp
+for rows in range(1, MAX_ROWS + 1):
+    for box in (True, False):
+        target, a, b = _problems(120, rows, 20 + rows)
+        one = warp_rows_qp(target, a, b, box, "cpu", 1)
+        many = warp_rows_qp(target, a, b, box, "cpu", 8)
+        assert np.array_equal(one[1], many[1]) and one[1].any(), (rows, box)
+        assert np.array_equal(one[0], many[0]), (rows, box, np.abs(one[0] - many[0]).max())
+print("ok")
+"""
+
+
+def test_cooperative_cpu_blocks_pick_the_same_candidate():
+    """Eight threads per block (Warp's CPU fibers) share the candidates: the same winner,
+    bit for bit, as one thread; the outputs come from the block's last thread, which only
+    the reduction's broadcast gives the winner."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])}
+    out = subprocess.run([sys.executable, "-c", CPU_BLOCKS], capture_output=True, text=True,
+                         timeout=300, env=env, cwd=ROOT)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.strip().endswith("ok")

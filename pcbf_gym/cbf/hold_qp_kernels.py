@@ -1,7 +1,8 @@
 """Warp statement of the hold check's projection QP (:mod:`pcbf_gym.cbf.hold_qp`).
 
 :func:`rows_qp` restates ``hold_qp.rows_qp`` for one env in float32, its rows in
-registers (:data:`Rows`); :func:`boxed` is ``HoldCheck._boxed``. The tests compare them
+registers (:data:`Rows`), its candidates shared by the env's thread block;
+:func:`boxed` is ``HoldCheck._boxed``. The tests compare them
 with the numpy statements; ``intersample_kernels`` calls them. Nothing here validates
 input.
 """
@@ -71,71 +72,96 @@ def qp_feasible(z: wp.vec3, a: Rows, rhs: RowsRhs, n_rows: int, c: int, box: QPB
     return ok
 
 
+#: A candidate of :func:`rows_qp` as the block reduces it: ``(cost, index, z)``.
+qp_pick = wp.types.vector(length=5, dtype=float)
+
+
+@wp.func
+def cheaper(x: qp_pick, y: qp_pick) -> qp_pick:
+    """The cheaper of two candidates, the first in ``hold_qp.rows_qp``'s order of equal costs."""
+    if y[0] < x[0] or (y[0] == x[0] and y[1] < x[1]):
+        return y
+    return x
+
+
 @wp.func
 def qp_candidate(
-    z: wp.vec3, zr: wp.vec3, best: wp.vec3, cost: float,
+    z: wp.vec3, zr: wp.vec3, q: int, best: qp_pick,
     a: Rows, rhs: RowsRhs, n_rows: int, c: int, box: QPBox,
-):  # fmt: skip
-    """``(best, cost)`` with candidate ``z`` taken where it is feasible and cheaper."""
+) -> qp_pick:  # fmt: skip
+    """``best`` with candidate ``q`` (at ``z``) taken where it is feasible and cheaper."""
     d = wp.length_sq(z - zr)
-    out = wp.vec3(best)
-    out_cost = float(cost)
-    if d < cost:
+    if d < best[0]:
         if qp_feasible(z, a, rhs, n_rows, c, box) != 0:
-            out = z
-            out_cost = d
-    return out, out_cost
+            return qp_pick(d, float(q), z[0], z[1], z[2])
+    return best
 
 
 @wp.func
-def rows_qp(r: wp.vec3, a: Rows, rhs: RowsRhs, n_rows: int, box: QPBox):
+def rows_qp(r: wp.vec3, a: Rows, rhs: RowsRhs, n_rows: int, box: QPBox, t: int):
     """``hold_qp.rows_qp`` of one env: ``(v, feasible)``; rows already unit in ``z``.
 
     The same candidates in the same order (the target, then its projections onto every
     1, 2 and 3 constraints), the cheapest feasible one winning (the first of equal
-    costs); ``r`` comes back where none is feasible.
+    costs); ``r`` comes back where none is feasible. The block's threads share the
+    candidates (thread ``t`` takes every ``block_dim``-th, a block of one all of them)
+    and one block reduction picks the winner (:func:`cheaper`): with the box's six
+    faces and four rows that is 176 candidates, which one thread took in turn while
+    the rest of the block waited. Every thread must call it.
     """
     c = int(n_rows)
     if box.boxed != 0:
         c = n_rows + 6
     zr = wp.cw_mul(r, box.sqrt_w)
-    best = wp.vec3(zr)
-    cost = float(wp.inf)
-    if qp_feasible(zr, a, rhs, n_rows, c, box) != 0:
-        cost = 0.0
+    best = qp_pick(wp.inf, 0.0, zr[0], zr[1], zr[2])
+    if t == 0 and qp_feasible(zr, a, rhs, n_rows, c, box) != 0:
+        best[0] = 0.0
+    stride = wp.block_dim()
+    q = int(0)  # the candidate's index in the sequential order (0: the target)
+    mine = wp.where(t == 0, stride, t)  # this thread's next candidate (t's: q = t mod stride)
     for i in range(c):
-        n1 = face_a(i, a, n_rows)
-        z1 = zr + (face_b(i, rhs, n_rows, box) - wp.dot(n1, zr)) * n1
-        best, cost = qp_candidate(z1, zr, best, cost, a, rhs, n_rows, c, box)
+        q += 1
+        if q == mine:
+            mine += stride
+            n1 = face_a(i, a, n_rows)
+            z1 = zr + (face_b(i, rhs, n_rows, box) - wp.dot(n1, zr)) * n1
+            best = qp_candidate(z1, zr, q, best, a, rhs, n_rows, c, box)
     for i in range(c):
-        n1 = face_a(i, a, n_rows)
         for j in range(i + 1, c):
-            n2 = face_a(j, a, n_rows)
-            g12 = wp.dot(n1, n2)
-            det = 1.0 - g12 * g12
-            if wp.abs(det) > _DEPENDENT_TOL:
-                gap1 = face_b(i, rhs, n_rows, box) - wp.dot(n1, zr)
-                gap2 = face_b(j, rhs, n_rows, box) - wp.dot(n2, zr)
-                z2 = zr + ((gap1 - g12 * gap2) / det) * n1 + ((gap2 - g12 * gap1) / det) * n2
-                best, cost = qp_candidate(z2, zr, best, cost, a, rhs, n_rows, c, box)
-    for i in range(c):
-        n1 = face_a(i, a, n_rows)
-        for j in range(i + 1, c):
-            n2 = face_a(j, a, n_rows)
-            for k in range(j + 1, c):
-                n3 = face_a(k, a, n_rows)
-                c23 = wp.cross(n2, n3)
-                det = wp.dot(n1, c23)
+            q += 1
+            if q == mine:
+                mine += stride
+                n1 = face_a(i, a, n_rows)
+                n2 = face_a(j, a, n_rows)
+                g12 = wp.dot(n1, n2)
+                det = 1.0 - g12 * g12
                 if wp.abs(det) > _DEPENDENT_TOL:
-                    b1 = face_b(i, rhs, n_rows, box)
-                    b2 = face_b(j, rhs, n_rows, box)
-                    b3 = face_b(k, rhs, n_rows, box)
-                    z3 = (b1 * c23 + b2 * wp.cross(n3, n1) + b3 * wp.cross(n1, n2)) / det
-                    best, cost = qp_candidate(z3, zr, best, cost, a, rhs, n_rows, c, box)
+                    gap1 = face_b(i, rhs, n_rows, box) - wp.dot(n1, zr)
+                    gap2 = face_b(j, rhs, n_rows, box) - wp.dot(n2, zr)
+                    z2 = zr + ((gap1 - g12 * gap2) / det) * n1 + ((gap2 - g12 * gap1) / det) * n2
+                    best = qp_candidate(z2, zr, q, best, a, rhs, n_rows, c, box)
+    for i in range(c):
+        for j in range(i + 1, c):
+            for k in range(j + 1, c):
+                q += 1
+                if q == mine:
+                    mine += stride
+                    n1 = face_a(i, a, n_rows)
+                    n2 = face_a(j, a, n_rows)
+                    n3 = face_a(k, a, n_rows)
+                    c23 = wp.cross(n2, n3)
+                    det = wp.dot(n1, c23)
+                    if wp.abs(det) > _DEPENDENT_TOL:
+                        b1 = face_b(i, rhs, n_rows, box)
+                        b2 = face_b(j, rhs, n_rows, box)
+                        b3 = face_b(k, rhs, n_rows, box)
+                        z3 = (b1 * c23 + b2 * wp.cross(n3, n1) + b3 * wp.cross(n1, n2)) / det
+                        best = qp_candidate(z3, zr, q, best, a, rhs, n_rows, c, box)
+    tot = wp.tile_reduce(cheaper, wp.tile(best, preserve_type=True))[0]
     v = wp.vec3(r)
     feasible = int(0)
-    if cost < wp.inf:
-        v = wp.cw_div(best, box.sqrt_w)
+    if tot[0] < wp.inf:
+        v = wp.cw_div(wp.vec3(tot[2], tot[3], tot[4]), box.sqrt_w)
         feasible = 1
     return v, feasible
 

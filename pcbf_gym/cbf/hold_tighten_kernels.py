@@ -73,7 +73,7 @@ def project(
             scale = wp.where(norm > 0.0, 1.0 / norm, 0.0)
             a[i] = az * scale
             rhs[i] = (bound + hp.projection_slack - h_x + wp.dot(jac, x)) * scale
-            cand, feasible = QK.rows_qp(u, a, rhs, i + 1, hp.box)
+            cand, feasible = QK.rows_qp(u, a, rhs, i + 1, hp.box, t)
             h_c, k_c = hold_min_k(near, b, t, span, cand, v0, hp, v)
             evals += 2
             if feasible != 0 and h_c >= bound:

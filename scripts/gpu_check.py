@@ -25,6 +25,11 @@ short keeps what it finished):
   ``torch.profiler`` kernel times grouped by stage (ray cast, collision clearance,
   Vessel + QP, hold check, Mariner, the rest), set against the time the step's memory
   traffic needs at the card's bandwidth;
+* ``tail``: the hold check's launch in each of 150 steps after 300 (filter on static
+  worlds, told filter on ``moving`` ones, nominal drive, ``--profile-envs`` envs),
+  split by whether an env tightened its command in that step: the launch lasts as long
+  as its slowest env, so moving obstacles cost time through the steps with a failing
+  env;
 * ``hold``: ``scripts/bench_hold.py``'s rows (128 envs, most commands failing, static
   and moving points) against the numpy check: how long one failing env's tightening
   sequence keeps the hold check's launch running;
@@ -35,7 +40,7 @@ It prints a table per section and writes ``docs/results/gpu_check_<card>.json``
 (``--out`` elsewhere). Targets are the issue's, printed beside the figures.
 
 Usage:
-    python scripts/gpu_check.py [--sections agree,bench,dynamic,profile,hold,tests,legged]
+    python scripts/gpu_check.py [--sections agree,bench,dynamic,profile,tail,hold,tests,legged]
         [--num-envs 1024,4096,16384] [--steps 50] [--out PATH] [--merge PATH]
 
 On a fresh machine the first section builds every Warp kernel module, for CUDA and, in
@@ -65,7 +70,7 @@ import bench_vec_env as B
 from pcbf_gym.utils.bench import machine_info, print_table
 
 ROOT = Path(__file__).resolve().parents[1]
-SECTIONS = ("agree", "bench", "dynamic", "profile", "hold", "tests", "legged")
+SECTIONS = ("agree", "bench", "dynamic", "profile", "tail", "hold", "tests", "legged")
 #: The issue's targets on one H100/H200, steps/s (kinematic body, 1,024 rays).
 TARGETS = {
     ("bare", 16384): 4.0e6,
@@ -345,6 +350,68 @@ def _profile_cell(config: str, motion: str, drive: str, device: str, n: int, ste
     }
 
 
+#: ``tail``'s timed steps (after :data:`PROFILE_WARMUP`): about a sixth of them hold a
+#: tightening env among moving obstacles at 4,096 envs.
+TAIL_STEPS = 150
+
+
+def section_tail(device: str, n: int, warmup: int = PROFILE_WARMUP,
+                 steps: int = TAIL_STEPS) -> dict[str, Any]:  # fmt: skip
+    """The hold check's launch per step, split by whether any env tightened in it (us)."""
+    from pcbf_gym.cbf.intersample_warp import DeviceHoldCheck
+
+    world = B.world_source(n)
+    gpu = device.startswith("cuda")
+    spans: list[Any] = []
+    launch = DeviceHoldCheck._launch
+
+    def timed(self: Any, *args: Any) -> None:  # one launch per filtered step
+        if gpu:
+            a, b = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
+            a.record()
+            launch(self, *args)
+            b.record()
+            spans.append(lambda: a.elapsed_time(b) * 1e3)
+        else:  # the CPU launch returns when it is done
+            t0 = time.perf_counter()
+            launch(self, *args)
+            spent = (time.perf_counter() - t0) * 1e6
+            spans.append(lambda: spent)
+
+    out: dict[str, Any] = {}
+    DeviceHoldCheck._launch = timed  # type: ignore[method-assign]
+    try:
+        for config, motion in (("filter", "static"), ("filter_robust", "moving")):
+            env = B.make_stack(config, n, device, "kinematic", world, motion=B.MOTIONS[motion])
+            env.reset(seed=0)
+            box = env.single_action_space
+            acts = B.device_actions("nominal", warmup + steps, n, box.low, box.high, device)
+            tight = []
+            for i, a in enumerate(acts):
+                spans.clear()
+                evals = env.step(a)[4]["safety"]["hold_evaluations"]
+                if i >= warmup:
+                    tight.append((spans[-1], (evals > 1).any()))
+            B._sync(device)
+            us = torch.tensor([span() for span, _ in tight])
+            some = torch.stack([t for _, t in tight]).cpu()
+            out[f"{config}/{motion}"] = {
+                "steps": steps, "mean_us": us.mean().item(), "median_us": us.median().item(),
+                "tight_steps": int(some.sum()),
+                "tight_mean_us": us[some].mean().item() if some.any() else None,
+                "other_mean_us": us[~some].mean().item() if (~some).any() else None,
+            }  # fmt: skip
+            env.close()
+    finally:
+        DeviceHoldCheck._launch = launch  # type: ignore[method-assign]
+    rows = [{"cell": k, **{c: round(v, 1) if isinstance(v, float) else v for c, v in r.items()}}
+            for k, r in out.items()]  # fmt: skip
+    columns = ["cell", "steps", "mean_us", "median_us", "tight_steps", "tight_mean_us",
+               "other_mean_us"]  # fmt: skip
+    print_table(rows, columns, title=f"the hold check's launch per step at {n} envs")
+    return out
+
+
 #: ``hold``'s batch: few enough envs that every block is resident at once, so a row
 #: times one failing env's whole tightening sequence, which sets the launch's length.
 HOLD_ENVS, HOLD_POINTS = 128, 1024
@@ -425,6 +492,8 @@ def main(argv: list[str] | None = None) -> int:
         "profile": lambda: section_profile(dev, args.profile_envs, worlds=args.worlds),
         "legged": lambda: section_legged(dev, args.legged_envs, min(args.steps, 20), args.worlds),
         "hold": lambda: section_hold(dev),
+        "tail": lambda: section_tail(dev, args.profile_envs,
+                                     *(() if dev.startswith("cuda") else (3, 3))),  # dry run
     }
     for name in SECTIONS:
         if name not in sections:

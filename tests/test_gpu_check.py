@@ -12,11 +12,17 @@ def test_a_second_call_merges_its_sections_into_the_first_calls_json(run_script,
     r = run_script("gpu_check.py", *SMALL, "--sections", "legged", "--legged-envs", "2",
                    "--out", first)  # fmt: skip
     assert r.returncode == 0, r.stderr
-    r = run_script("gpu_check.py", *SMALL, "--sections", "dynamic", "--profile-envs", "2",
+    r = run_script("gpu_check.py", *SMALL, "--sections", "dynamic,tail", "--profile-envs", "2",
                    "--out", both, "--merge", first)  # fmt: skip
     assert r.returncode == 0, r.stderr
     result = json.loads(both.read_text())
-    assert {"legged", "dynamic"} <= set(result) and set(result["seconds"]) == {"legged", "dynamic"}
+    assert set(result["seconds"]) == {"legged", "dynamic", "tail"}
+    tail = result["tail"]
+    assert set(tail) == {"filter/static", "filter_robust/moving"}
+    for cell in tail.values():  # every timed step split into one of the two kinds
+        assert cell["steps"] == 3 and cell["mean_us"] > 0
+        kinds = [cell["tight_steps"] > 0, cell["tight_steps"] < cell["steps"]]
+        assert [cell["tight_mean_us"] is not None, cell["other_mean_us"] is not None] == kinds
     configs = {(row["config"], row["motion"]) for row in result["dynamic"]}
     assert {("filter", "static"), ("filter", "moving"), ("filter_robust", "dynamic")} <= configs
     robust = [row for row in result["dynamic"] if row["config"] == "filter_robust"]

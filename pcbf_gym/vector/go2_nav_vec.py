@@ -346,11 +346,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._world_id.copy_(torch.where(mask, pool.ids[rows], self._world_id))
 
     def _place(self, mask: torch.Tensor) -> None:
-        """Robots where ``mask`` ((N,) bool) stand at their world's start, at rest.
-
-        After their worlds were loaded or taken from the pool, which restarted the
-        worlds' obstacles.
-        """
+        """Robots where ``mask`` ((N,) bool) stand at their just loaded world's start, at rest."""
         start = self.worlds.start
         if self._legged:
             self._legged.reset_where(mask, start)

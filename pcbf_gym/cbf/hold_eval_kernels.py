@@ -11,11 +11,11 @@ thread of a 128-thread block), each from memory just written. A hold's evaluatio
 (:func:`hold_min_k`) takes up to :data:`CHUNK` sub-times in one pass (:func:`chunk_h`):
 the block's threads split into groups of one thread per sub-time, each thread keeps one
 pose and one online softmin in registers over its share of the points, and one block
-reduction serves all the sub-times. One reduction per sub-time made a failing env's
-sequence of reductions the launch's length; one thread taking every sub-time of each
-of its points kept ten softmins and poses in local memory, which made each point's
-update wait on memory. The count of valid
-points the softmin divides by stays the whole cloud's. Points the gather leaves out
+reduction serves all the sub-times (where one thread took every sub-time of each of its
+points, its ten softmins and poses lived in local memory: the kernel's stack was 2.9 KB
+per thread, now 1.5 KB). On a GPU none of the ways of evaluating a hold tried so far
+changed how long a failing env keeps the launch running (``docs/scale.md``). The count
+of valid points the softmin divides by stays the whole cloud's. Points the gather leaves out
 add an exact 0 to every weight sum, so the values equal those of a pass over the
 whole cloud up to float32 rounding. Nothing here validates input.
 """

@@ -3,10 +3,11 @@
 ``intersample_kernels.secure_kernel`` calls :func:`tighten` for an env whose command
 fails its pass test: the projection (``projection_steps`` rows, each a forward-difference
 gradient at the worst sub-time and an exact projection QP, ``hold_qp_kernels.rows_qp``,
-in registers), the push along ``Lg h`` (its far end, then ``bisection_steps`` Illinois
-steps), the retreat toward the stop command (the escape candidates, then
-``bisection_steps`` steps), the keep-u rule and the fallback, each evaluation on the
-env's gathered points (:mod:`~pcbf_gym.cbf.hold_eval_kernels`). They restate
+its rows in registers and its candidates shared by the block's threads), the push along
+``Lg h`` (its far end, then ``bisection_steps`` Illinois steps), the retreat toward the
+stop command (the escape candidates, then ``bisection_steps`` steps), the keep-u rule
+and the fallback, each evaluation on the env's gathered points
+(:mod:`~pcbf_gym.cbf.hold_eval_kernels`). They restate
 ``HoldCheck``'s numpy stages line by line in float32. Every thread of the block must
 call them. Nothing here validates input.
 """

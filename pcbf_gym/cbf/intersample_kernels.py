@@ -6,10 +6,11 @@ for one environment per thread block, the whole algorithm in one launch: the scr
 :mod:`~pcbf_gym.cbf.hold_tighten_kernels` (projection, push along ``Lg h``, retreat
 toward the stop command, keep-u rule, fallback). Every hold evaluation
 (``hold_eval_kernels.hold_min``) visits the ``n`` sub-times, 10 per pass: the block's
-threads stride over the env's gathered points (those within the keep radius of the
-action box, ``hold_eval_kernels.gather_near``), each moved by the inverse of every
-predicted pose (:func:`pcbf_gym.robots.kinematic_kernels.hold_pose`), with the Vessel
-kernel's online softmin per pose, and one tile reduction per pass combines them.
+threads, in groups of one thread per sub-time, stride over the env's gathered points
+(those within the keep radius of the action box, ``hold_eval_kernels.gather_near``),
+each seen from its thread's predicted pose
+(:func:`pcbf_gym.robots.kinematic_kernels.hold_pose`) with the Vessel kernel's online
+softmin, and one tile reduction per pass combines them.
 
 Why one block per env for everything (rather than a fixed sequence of launches, an
 evaluation kernel per ``(env, sub-time)`` and a per-env update kernel between them):

@@ -357,7 +357,11 @@ TAIL_STEPS = 150
 
 def section_tail(device: str, n: int, warmup: int = PROFILE_WARMUP,
                  steps: int = TAIL_STEPS) -> dict[str, Any]:  # fmt: skip
-    """The hold check's launch per step, split by whether any env tightened in it (us)."""
+    """The hold check's launch per step, split by whether any env tightened in it (us).
+
+    ``tight_max_evals``: the mean, over the steps with a tightening env, of the most hold
+    evaluations any env of the step used.
+    """
     from pcbf_gym.cbf.intersample_warp import DeviceHoldCheck
 
     world = B.world_source(n)
@@ -391,15 +395,17 @@ def section_tail(device: str, n: int, warmup: int = PROFILE_WARMUP,
                 spans.clear()
                 evals = env.step(a)[4]["safety"]["hold_evaluations"]
                 if i >= warmup:
-                    tight.append((spans[-1], (evals > 1).any()))
+                    tight.append((spans[-1], evals.max()))
             B._sync(device)
             us = torch.tensor([span() for span, _ in tight])
-            some = torch.stack([t for _, t in tight]).cpu()
+            most = torch.stack([e for _, e in tight]).cpu()  # the slowest env's evaluations
+            some = most > 1
             out[f"{config}/{motion}"] = {
                 "steps": steps, "mean_us": us.mean().item(), "median_us": us.median().item(),
                 "tight_steps": int(some.sum()),
                 "tight_mean_us": us[some].mean().item() if some.any() else None,
                 "other_mean_us": us[~some].mean().item() if (~some).any() else None,
+                "tight_max_evals": most[some].float().mean().item() if some.any() else None,
             }  # fmt: skip
             env.close()
     finally:
@@ -407,7 +413,7 @@ def section_tail(device: str, n: int, warmup: int = PROFILE_WARMUP,
     rows = [{"cell": k, **{c: round(v, 1) if isinstance(v, float) else v for c, v in r.items()}}
             for k, r in out.items()]  # fmt: skip
     columns = ["cell", "steps", "mean_us", "median_us", "tight_steps", "tight_mean_us",
-               "other_mean_us"]  # fmt: skip
+               "other_mean_us", "tight_max_evals"]  # fmt: skip
     print_table(rows, columns, title=f"the hold check's launch per step at {n} envs")
     return out
 

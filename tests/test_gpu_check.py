@@ -23,6 +23,7 @@ def test_a_second_call_merges_its_sections_into_the_first_calls_json(run_script,
         assert cell["steps"] == 3 and cell["mean_us"] > 0
         kinds = [cell["tight_steps"] > 0, cell["tight_steps"] < cell["steps"]]
         assert [cell["tight_mean_us"] is not None, cell["other_mean_us"] is not None] == kinds
+        assert (cell["tight_max_evals"] is not None) == kinds[0]
     configs = {(row["config"], row["motion"]) for row in result["dynamic"]}
     assert {("filter", "static"), ("filter", "moving"), ("filter_robust", "dynamic")} <= configs
     robust = [row for row in result["dynamic"] if row["config"] == "filter_robust"]

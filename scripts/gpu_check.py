@@ -311,22 +311,32 @@ def section_profile(device: str, n: int, steps: int = 100, worlds: int = 4096) -
     }
 
 
+def _warmed(config: str, motion: str, drive: str, device: str, n: int, warmup: int,
+            steps: int, world: dict[str, Any]) -> tuple[Any, Any]:  # fmt: skip
+    """``config`` on ``motion`` worlds after ``warmup`` steps of ``drive``, and its next actions.
+
+    Returns ``(env, actions)``: the env and ``steps`` more actions of the same drive.
+    """
+    env = B.make_stack(config, n, device, "kinematic", world, motion=B.MOTIONS[motion])
+    env.reset(seed=0)
+    box = env.single_action_space
+    acts = B.device_actions(drive, warmup + steps, n, box.low, box.high, device)
+    for a in acts[:warmup]:
+        env.step(a)
+    B._sync(device)
+    return env, acts[warmup:]
+
+
 def _profile_cell(config: str, motion: str, drive: str, device: str, n: int, steps: int,
                   world: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
     """Per-stage and per-kernel GPU time of one step of ``config`` on ``motion`` worlds."""
     from torch.profiler import ProfilerActivity, profile
 
-    env = B.make_stack(config, n, device, "kinematic", world, motion=B.MOTIONS[motion])
-    env.reset(seed=0)
-    box = env.single_action_space
-    acts = B.device_actions(drive, steps + PROFILE_WARMUP, n, box.low, box.high, device)
-    for a in acts[:PROFILE_WARMUP]:
-        env.step(a)
-    B._sync(device)
+    env, acts = _warmed(config, motion, drive, device, n, PROFILE_WARMUP, steps, world)
     gpu = device.startswith("cuda")
     t0 = time.perf_counter()
     with profile(activities=[ProfilerActivity.CUDA if gpu else ProfilerActivity.CPU]) as prof:
-        for a in acts[PROFILE_WARMUP:]:
+        for a in acts:
             env.step(a)
         B._sync(device)
     wall = (time.perf_counter() - t0) / steps
@@ -386,16 +396,12 @@ def section_tail(device: str, n: int, warmup: int = PROFILE_WARMUP,
     DeviceHoldCheck._launch = timed  # type: ignore[method-assign]
     try:
         for config, motion in (("filter", "static"), ("filter_robust", "moving")):
-            env = B.make_stack(config, n, device, "kinematic", world, motion=B.MOTIONS[motion])
-            env.reset(seed=0)
-            box = env.single_action_space
-            acts = B.device_actions("nominal", warmup + steps, n, box.low, box.high, device)
+            env, acts = _warmed(config, motion, "nominal", device, n, warmup, steps, world)
             tight = []
-            for i, a in enumerate(acts):
+            for a in acts:
                 spans.clear()
                 evals = env.step(a)[4]["safety"]["hold_evaluations"]
-                if i >= warmup:
-                    tight.append((spans[-1], evals.max()))
+                tight.append((spans[-1], evals.max()))
             B._sync(device)
             us = torch.tensor([span() for span, _ in tight])
             most = torch.stack([e for _, e in tight]).cpu()  # the slowest env's evaluations

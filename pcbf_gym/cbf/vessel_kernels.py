@@ -146,21 +146,11 @@ def pull_in(q: wp.vec3, inv_axes: wp.vec3, far_radius: float) -> wp.vec3:
 
 @wp.func
 def vessel_alpha_lower(q: wp.vec3, reach: float, inv_axes_sq: wp.vec3, order: int) -> float:
-    """``vessel_math.growth_lower``: the growth value of ``q`` less ``reach |g|``.
-
-    ``order >= 1``. Where ``reach > 0`` the value and the gradient share each axis's
-    power ``t_k^(d-1)`` (``t_k = (q_k / ax_k)^2``), in the products of
-    :func:`vessel_alpha` and :func:`vessel_grad_alpha` (the point loops run this once per
-    point and pose).
-    """
+    """``vessel_math.growth_lower``: the growth value of ``q`` less ``reach |g|``."""
+    a = vessel_alpha(q, inv_axes_sq, order)
     if reach > 0.0:
-        t = wp.cw_mul(wp.cw_mul(q, q), inv_axes_sq)
-        p = wp.vec3(int_pow(t[0], order - 1), int_pow(t[1], order - 1), int_pow(t[2], order - 1))
-        s = 2.0 * float(order)
-        g = wp.vec3(s * p[0] * q[0] * inv_axes_sq[0], s * p[1] * q[1] * inv_axes_sq[1],
-                    s * p[2] * q[2] * inv_axes_sq[2])  # fmt: skip
-        return (p[0] * t[0] + p[1] * t[1] + p[2] * t[2]) - reach * wp.length(g)
-    return vessel_alpha(q, inv_axes_sq, order)
+        a -= reach * wp.length(vessel_grad_alpha(q, inv_axes_sq, order))
+    return a
 
 
 @wp.func

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from pcbf_gym.utils.host_sync import forbid_host_sync
-from pcbf_gym.vector.row_copy import MaskedRowCopy
+from pcbf_gym.vector.row_copy import PAIRS, MaskedRowCopy
 
 SHAPES_DTYPES = [((9, 60), torch.float64), ((9,), torch.int32), ((9, 2), torch.int64),
                  ((4,), torch.float32), ((), torch.float64)]  # fmt: skip
@@ -33,6 +33,28 @@ def test_matches_torch_where_for_each_dtype_and_shape(device, share):
     with forbid_host_sync():
         copy(mask, rows)
     for (dst, _), want in zip(pairs, expected, strict=True):
+        assert torch.equal(dst, want)
+
+
+@pytest.mark.parametrize("count", [1, PAIRS, PAIRS + 3])
+def test_pairs_share_launches_up_to_the_limit_and_all_are_copied(device, count):
+    g = torch.Generator().manual_seed(count)
+    n, m = 5, 3
+    mask = torch.tensor([True, False, True, True, False], device=device)
+    rows = torch.tensor([2, 0, 0, 1, 2], device=device)
+    dtypes = (torch.float64, torch.int32, torch.int64, torch.float32)
+    pairs, expected = [], []
+    for k in range(count):
+        dtype = dtypes[k % len(dtypes)]
+        dst = (torch.randn((n, 1 + k), generator=g) * 100).to(dtype).to(device)
+        src = (torch.randn((m, 1 + k), generator=g) * 100).to(dtype).to(device)
+        expected.append(_reference(mask, rows, dst.clone(), src))
+        pairs.append((dst, src))
+    pairs.append((torch.zeros((n, 0), device=device), torch.zeros((m, 0), device=device)))
+    copy = MaskedRowCopy(pairs)
+    assert len(copy._launches) == -(-count // PAIRS)  # empty rows take no slot
+    copy(mask, rows)
+    for (dst, _), want in zip(pairs[:-1], expected, strict=True):
         assert torch.equal(dst, want)
 
 

@@ -8,15 +8,16 @@ when a step resets about one env in a hundred. One Warp launch instead writes on
 rows that the mask picks, replayed from launches recorded once (:class:`MaskedRowCopy`):
 :data:`LANES` threads per row read the mask, and those of a picked row copy every
 :data:`LANES`-th word of it. One thread per row made the launch as long as one thread's
-serial copy of a whole row (thousands of words for a world's packed plans).
+serial copy of a whole row (thousands of words for a world's packed plans). One launch
+moves up to :data:`PAIRS` tensors (a moving world's reset is seven): in a captured step
+each launch is a graph node, and a node costs more than these copies' work.
 
-Rows are moved as raw 4- or 8-byte words, so any dtype of those sizes copies bit for bit.
+Rows are moved as raw 4-byte words, so any dtype of 4 or 8 bytes copies bit for bit.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import torch
 import warp as wp
@@ -27,39 +28,78 @@ from pcbf_gym.utils.warp_init import forward_only
 
 forward_only(__name__)  # no kernel here is differentiated (see MODULE_OPTIONS)
 
-__all__ = ["LANES", "MaskedRowCopy"]
+__all__ = ["LANES", "PAIRS", "MaskedRowCopy"]
 
-#: The word each element size is moved as.
-_WORDS = {8: torch.int64, 4: torch.int32}
+#: Element sizes (bytes) that move as whole 4-byte words.
+_SIZES = (4, 8)
 #: Threads per row: a picked row's words are split among them.
 LANES = 32
+#: ``(dst, src)`` pairs per launch (more take more launches).
+PAIRS = 8
+
+
+@wp.struct
+class _Pairs:
+    """Up to :data:`PAIRS` ``(dst, src)`` word arrays; an unset pair has no columns."""
+
+    d0: wp.array2d(dtype=wp.int32)
+    s0: wp.array2d(dtype=wp.int32)
+    d1: wp.array2d(dtype=wp.int32)
+    s1: wp.array2d(dtype=wp.int32)
+    d2: wp.array2d(dtype=wp.int32)
+    s2: wp.array2d(dtype=wp.int32)
+    d3: wp.array2d(dtype=wp.int32)
+    s3: wp.array2d(dtype=wp.int32)
+    d4: wp.array2d(dtype=wp.int32)
+    s4: wp.array2d(dtype=wp.int32)
+    d5: wp.array2d(dtype=wp.int32)
+    s5: wp.array2d(dtype=wp.int32)
+    d6: wp.array2d(dtype=wp.int32)
+    s6: wp.array2d(dtype=wp.int32)
+    d7: wp.array2d(dtype=wp.int32)
+    s7: wp.array2d(dtype=wp.int32)
+
+
+@wp.func
+def _copy_row(i: int, r: int, lane: int, dst: wp.array2d(dtype=wp.int32),
+              src: wp.array2d(dtype=wp.int32)):  # fmt: skip
+    for j in range(lane, dst.shape[1], wp.static(LANES)):
+        dst[i, j] = src[r, j]
 
 
 @wp.kernel
 def _copy_rows_where_kernel(
     mask: wp.array(dtype=wp.bool),
     rows: wp.array(dtype=wp.int64),
-    src: wp.array2d(dtype=Any),
-    dst: wp.array2d(dtype=Any),
+    p: _Pairs,
 ):
     i, lane = wp.tid()
     if mask[i]:
-        r = rows[i]
-        for j in range(lane, dst.shape[1], wp.static(LANES)):
-            dst[i, j] = src[r, j]
+        r = int(rows[i])
+        _copy_row(i, r, lane, p.d0, p.s0)
+        _copy_row(i, r, lane, p.d1, p.s1)
+        _copy_row(i, r, lane, p.d2, p.s2)
+        _copy_row(i, r, lane, p.d3, p.s3)
+        _copy_row(i, r, lane, p.d4, p.s4)
+        _copy_row(i, r, lane, p.d5, p.s5)
+        _copy_row(i, r, lane, p.d6, p.s6)
+        _copy_row(i, r, lane, p.d7, p.s7)
 
 
-for _word in (wp.int64, wp.int32):
-    wp.overload(_copy_rows_where_kernel, {"src": wp.array2d(dtype=_word),
-                                          "dst": wp.array2d(dtype=_word)})  # fmt: skip
+def _packed(words: list[tuple[torch.Tensor, torch.Tensor]]) -> _Pairs:
+    """At most :data:`PAIRS` word views as the kernel's struct (the rest left unset)."""
+    p = _Pairs()
+    for k, (d, s) in enumerate(words):
+        setattr(p, f"d{k}", wp.from_torch(d))
+        setattr(p, f"s{k}", wp.from_torch(s))
+    return p
 
 
 def _words(t: torch.Tensor, name: str) -> torch.Tensor:
     """``t`` as a ``(rows, words)`` view of raw words (no copy)."""
     require(t.is_contiguous(), name, "a non-contiguous tensor", "a contiguous tensor")
-    word = _WORDS.get(t.element_size())
-    require(word is not None, f"{name}.dtype", t.dtype, "a dtype of 4 or 8 bytes")
-    return t.view(t.shape[0], math.prod(t.shape[1:])).view(word)
+    require(t.element_size() in _SIZES, f"{name}.dtype", t.dtype, "a dtype of 4 or 8 bytes")
+    return t.view(t.shape[0], math.prod(t.shape[1:])).view(torch.int32)
 
 
 class MaskedRowCopy:
@@ -90,12 +130,12 @@ class MaskedRowCopy:
         self._rows = torch.zeros(n, dtype=torch.int64, device=device)
         wmask, wrows = wp.from_torch(self._mask), wp.from_torch(self._rows)
         dev = wp.device_from_torch(device)
+        words = [(d, s) for d, s in words if d.shape[1]] if n else []
         self._launches = [
             wp.launch(_copy_rows_where_kernel, dim=(n, LANES),
-                      inputs=[wmask, wrows, wp.from_torch(s)], outputs=[wp.from_torch(d)],
-                      device=dev, record_cmd=True)
-            for d, s in words
-            if n and d.shape[1]
+                      inputs=[wmask, wrows, _packed(words[k:k + PAIRS])], device=dev,
+                      record_cmd=True)
+            for k in range(0, len(words), PAIRS)
         ]
 
     def copies(self, pairs: list[tuple[torch.Tensor, torch.Tensor]]) -> bool:

@@ -160,7 +160,7 @@ def test_numpy_and_warp_agree():
             km.step(t, DT, r)
             np.testing.assert_allclose(km.pos, s.pos, atol=1e-9, rtol=0)
             np.testing.assert_allclose(km.vel, s.vel, atol=1e-9, rtol=0)
-        mb.step(stepping, torch.full((4,), t, dtype=torch.float64), DT, torch.from_numpy(robot))
+        mb.step(stepping, torch.full((4,), k, dtype=torch.int64), DT, torch.from_numpy(robot))
         for i, s in enumerate(states):
             n = len(s.pos)
             np.testing.assert_allclose(mb.pos[i, :n].numpy(), s.pos, atol=1e-9, rtol=0)
@@ -179,8 +179,7 @@ def test_followed_world_slots_move_with_the_obstacles_in_the_same_launches():
     mb.follow(wp.from_torch(geom))
     robot = torch.zeros((3, 2), dtype=torch.float64)
     for step in range(5):
-        mb.step(torch.ones(3, dtype=torch.bool), torch.full((3,), (step + 1) * DT,
-                dtype=torch.float64), DT, robot)  # fmt: skip
+        mb.step(torch.ones(3, dtype=torch.bool), torch.full((3,), step), DT, robot)
         assert torch.equal(geom[..., :2], mb.pos) and (geom[..., 2:] == 7.0).all()
     moved = mb.pos.clone()
     mb.restart(torch.tensor([True, False, True]))
@@ -192,9 +191,41 @@ def test_followed_world_slots_move_with_the_obstacles_in_the_same_launches():
         mb.follow(wp.from_torch(torch.zeros((3, k, 8), dtype=torch.float32)))
     mb.ensure_capacity(k + 2)
     before = geom.clone()
-    mb.step(torch.ones(3, dtype=torch.bool), torch.full((3,), 1.0, dtype=torch.float64), DT,
-            robot)  # fmt: skip
+    mb.step(torch.ones(3, dtype=torch.bool), torch.full((3,), 9), DT, robot)
     assert torch.equal(geom, before)
+
+
+def test_a_step_reads_its_inputs_in_place_and_records_again_only_when_one_moves():
+    """``MotionBatch.step`` on the caller's own buffers: a write into them is seen by the
+    next replay (no copy to go stale), a strided robot view is read as it is, new tensors
+    record the launches anew with the same results, and bad inputs are named."""
+    cfg = MotionConfig(moving_share=(0.6, 1.0), crowd=(2, 4))
+    plans = [plan_motion(paper_world(s), cfg) for s in range(3)]
+    k = max(len(p.model) for p in plans)
+    a, b = _batch_of(plans, cfg, k), _batch_of(plans, cfg, k)
+    stepping, elapsed = torch.ones(3, dtype=torch.bool), torch.zeros(3, dtype=torch.int64)
+    pose = torch.tensor([[0.0, 0.0, 9.0], [1.0, -1.0, 9.0], [2.0, 2.0, 9.0]], dtype=torch.float64)
+    for step in range(6):
+        stepping[1] = step % 2 == 0  # env 1 waits every other step
+        pose[:, :2] += 0.1
+        a.step(stepping, elapsed, DT, pose[:, :2])
+        b.step(stepping.clone(), elapsed.clone(), DT, pose[:, :2].contiguous())  # fresh
+        elapsed += stepping
+        assert torch.equal(a.pos, b.pos) and torch.equal(a.vel, b.vel)
+    recorded = a._launches
+    a.step(stepping, elapsed, DT, pose[:, :2])
+    assert a._launches is recorded  # the same tensors: nothing recorded
+    bad = [("stepping", torch.ones(3), elapsed, pose[:, :2]),
+           ("stepping", torch.ones(2, dtype=torch.bool), elapsed, pose[:, :2]),
+           ("elapsed", stepping, elapsed.to(torch.float64), pose[:, :2]),
+           ("robot_xy", stepping, elapsed, pose),
+           ("robot_xy", stepping, elapsed, pose[:, :2].float())]  # fmt: skip
+    for name, *args in bad:
+        with pytest.raises(ValueError, match=name):
+            a.step(args[0], args[1], DT, args[2])
+    for dt in (0.0, -DT, float("nan")):
+        with pytest.raises(ValueError, match="dt"):
+            a.step(stepping, elapsed, dt, pose[:, :2])
 
 
 def test_world_rows_bring_their_plans_and_restart_their_obstacles():
@@ -209,8 +240,7 @@ def test_world_rows_bring_their_plans_and_restart_their_obstacles():
     batch.load(range(3), worlds[:3])
     robot = torch.zeros((3, 2), dtype=torch.float64)
     for step in range(5):
-        batch.advance(torch.ones(3, dtype=torch.bool), torch.full((3,), (step + 1) * DT,
-                      dtype=torch.float64), DT, robot)  # fmt: skip
+        batch.advance(torch.ones(3, dtype=torch.bool), torch.full((3,), step), DT, robot)
     moved = batch.motion.pos.clone()
     mask, rows = torch.tensor([True, False, True]), torch.tensor([3, 0, 1])
     batch.take_rows(mask, pool, rows)

@@ -238,6 +238,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._clearance_wp = wp.from_torch(self._clearance)
         self._elapsed = torch.zeros(n, dtype=torch.int64, device=dev)
         self._autoreset = torch.zeros(n, dtype=torch.bool, device=dev)
+        self._stepping = torch.zeros_like(self._autoreset)  # the obstacles' launches read it
         self._world_id = torch.full((n,), -1, dtype=torch.int64, device=dev)
         self._low = torch.tensor(self.config.action_low, dtype=f64, device=dev)
         self._high = torch.tensor(self.config.action_high, dtype=f64, device=dev)
@@ -378,11 +379,10 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             raise RuntimeError("call reset() before step()")
         cfg = self.config
         resetting = self._autoreset
-        stepping = ~resetting
+        stepping = torch.logical_not(resetting, out=self._stepping)
         u, clipped, nonfinite = self._check_actions(actions, stepping)
         collision = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
-        t_next = (self._elapsed + 1).to(torch.float64) * cfg.control_dt  # obstacles move first
-        self.worlds.advance(stepping, t_next, cfg.control_dt, self._pose[:, :2])
+        self.worlds.advance(stepping, self._elapsed, cfg.control_dt, self._pose[:, :2])  # first
         dt = cfg.control_dt / cfg.substeps
         for _ in range(cfg.substeps):
             self._move(u, stepping, dt)

@@ -4,10 +4,11 @@ The two Warp kernels of :mod:`pcbf_gym.worlds.motion_kernels` (float64; the sing
 runs them too, and they restate :func:`pcbf_gym.worlds.motion_math.advance`), over
 fixed-capacity slot arrays that mirror a :class:`~pcbf_gym.vector.worlds.WorldBatch`'s
 (slot ``k`` of env ``i`` is the same obstacle in both; empty slots have model
-``none``). A step copies its inputs into fixed buffers and replays three recorded
-launches (the two steps, then ``commit_kernel``, which writes the results into the
-state and, where :meth:`follow` names them, the world slots' centres), all in place: no
-host round trip; a restart is one recorded launch (``restart_kernel``), and a device
+``none``). A step replays three recorded launches (the two steps, then
+``commit_kernel``, which writes the results into the state and, where :meth:`follow`
+names them, the world slots' centres), all in place, which read the caller's input
+tensors where they are (recorded again only when a tensor moves): no copy, no host round
+trip; a restart is one recorded launch (``restart_kernel``), and a device
 reset copies only the masked rows of the plans (:meth:`row_pairs`, in the world batch's
 :class:`~pcbf_gym.vector.row_copy.MaskedRowCopy`). Loading a world
 (:meth:`load`) draws its plan on the host (:func:`~pcbf_gym.worlds.motion.plan_motion`,
@@ -16,6 +17,7 @@ cached per world).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -110,15 +112,10 @@ class MotionBatch:
                   "goal": goal, "cand": self._cand, "v_try": self._v_try,
                   "pos_out": self._out[0], "vel_out": self._out[1],
                   "goal_out": self._out[2]}  # fmt: skip
-        # a step's inputs are copied into fixed buffers: the launches are recorded once
-        self._t = torch.zeros(n, dtype=f64, device=dev)
-        self._robot = torch.zeros((n, 2), dtype=f64, device=dev)
-        self._stepping = torch.zeros(n, dtype=torch.bool, device=dev)
         self._mask = torch.zeros(n, dtype=torch.bool, device=dev)
-        arrays |= {"t": self._t, "robot": self._robot, "stepping": self._stepping,
-                   "mask": self._mask}  # fmt: skip
-        self._wp = {k: wp.from_torch(v) for k, v in arrays.items()}
-        self._launches: tuple[float, tuple[wp.Launch, ...]] | None = None
+        self._wp = {k: wp.from_torch(v) for k, v in (arrays | {"mask": self._mask}).items()}
+        # (dt, the inputs' memory), the launches recorded for them
+        self._launches: tuple[tuple[Any, ...], tuple[wp.Launch, ...]] | None = None
         self._restart: wp.Launch | None = None
 
     def follow(self, geom: wp.array | None) -> None:
@@ -142,18 +139,24 @@ class MotionBatch:
             return [self._wp["pos"], 0]  # never written: follow is 0
         return [self._follow, 1]
 
-    def _recorded(self, dt: float) -> tuple[wp.Launch, ...]:
-        """The step's three launches for ``dt``, recorded once (Warp packs no argument anew)."""
-        if self._launches is None or self._launches[0] != dt:
+    def _recorded(self, dt: float, inputs: tuple[torch.Tensor, ...]) -> tuple[wp.Launch, ...]:
+        """The step's three launches for ``dt`` and ``inputs``, recorded as needed.
+
+        ``inputs``: ``(stepping, elapsed, robot_xy)``, read where they are; the launches
+        are recorded again only when ``dt`` changes or an input moves.
+        """
+        key = (dt, *((x.data_ptr(), x.shape, x.stride()) for x in inputs))
+        if self._launches is None or self._launches[0] != key:
             a, dims = self._wp, (self.num_envs, self.capacity)
+            stepping, elapsed, robot = (wp.from_torch(x) for x in inputs)
             self._params.dt = wp.float64(dt)
             common = [a["floats"], a["ints"], a["arena"], a["pos"], a["vel"], a["goal"]]
             first = wp.launch(candidate_kernel, dim=dims,
-                              inputs=[*common, a["t"], a["robot"], self._params],
+                              inputs=[*common, elapsed, robot, self._params],
                               outputs=[a["cand"], a["v_try"]], device=self._wp_device,
                               record_cmd=True)  # fmt: skip
             second = wp.launch(resolve_kernel, dim=dims,
-                               inputs=[*common, a["cand"], a["v_try"], a["stepping"],
+                               inputs=[*common, a["cand"], a["v_try"], stepping,
                                        self._params],
                                outputs=[a["pos_out"], a["vel_out"], a["goal_out"]],
                                device=self._wp_device, record_cmd=True)  # fmt: skip
@@ -161,7 +164,7 @@ class MotionBatch:
                               inputs=[a["pos_out"], a["vel_out"], a["goal_out"], a["pos"],
                                       a["vel"], a["goal"], *self._geom_args()],
                               device=self._wp_device, record_cmd=True)  # fmt: skip
-            self._launches = (dt, (first, second, third))
+            self._launches = (key, (first, second, third))
         return self._launches[1]
 
     def ensure_capacity(self, capacity: int) -> None:
@@ -215,19 +218,33 @@ class MotionBatch:
                                       device=self._wp_device, record_cmd=True)  # fmt: skip
         self._restart.launch(stream=torch_stream(self.device))
 
-    def step(self, stepping: torch.Tensor, t: torch.Tensor, dt: float,
+    def step(self, stepping: torch.Tensor, elapsed: torch.Tensor, dt: float,
              robot_xy: torch.Tensor) -> None:  # fmt: skip
-        """Advance the envs where ``stepping`` to time ``t`` from ``t - dt``, in place.
+        """Advance the envs where ``stepping`` by ``dt``, to ``t = (elapsed + 1) dt``, in place.
+
+        The launches read the three tensors where they are: a caller that passes the
+        same tensors every step (its own buffers) costs no copy and no new recording.
 
         Args:
             stepping: ``(N,)`` bool, the envs that step (the others keep their state).
-            t: ``(N,)`` float64 time at the end of the step, s.
-            dt: The step, s.
-            robot_xy: ``(N, 2)`` float64 robot positions (the pedestrians avoid them), m.
+            elapsed: ``(N,)`` int64 steps each env had taken before this one.
+            dt: The step, s, > 0.
+            robot_xy: ``(N, 2)`` float64 robot positions (the pedestrians avoid them), m
+                (any strides, e.g. a pose tensor's first two columns).
+
+        Raises:
+            ValueError: On a tensor of the wrong dtype, shape or device, or a bad ``dt``.
         """
-        self._t.copy_(t)
-        self._robot.copy_(robot_xy)
-        self._stepping.copy_(stepping)
+        n = self.num_envs
+        for name, x, dtype, shape in (("stepping", stepping, torch.bool, (n,)),
+                                      ("elapsed", elapsed, torch.int64, (n,)),
+                                      ("robot_xy", robot_xy, torch.float64, (n, 2))):  # fmt: skip
+            require(isinstance(x, torch.Tensor) and x.dtype == dtype
+                    and tuple(x.shape) == shape and x.device == self.device, name,
+                    f"{getattr(x, 'dtype', type(x).__name__)} {tuple(getattr(x, 'shape', ()))}"
+                    f" on {getattr(x, 'device', '-')}",
+                    f"a {dtype} tensor of shape {shape} on {self.device}")  # fmt: skip
+        require(math.isfinite(dt) and dt > 0.0, "dt", dt, "a finite step > 0 s")
         stream = torch_stream(self.device)
-        for cmd in self._recorded(float(dt)):
+        for cmd in self._recorded(float(dt), (stepping, elapsed, robot_xy)):
             cmd.launch(stream=stream)

@@ -23,7 +23,9 @@ import numpy as np
 import torch
 import warp as wp
 
+from pcbf_gym.cbf.warp_interop import torch_stream
 from pcbf_gym.utils.checks import require
+from pcbf_gym.utils.warp_init import forward_only
 from pcbf_gym.vector.motion import MotionBatch
 from pcbf_gym.vector.raycast_kernels import KIND_BOX, KIND_CYLINDER, KIND_NONE, Obstacles
 from pcbf_gym.vector.row_copy import MaskedRowCopy
@@ -32,8 +34,32 @@ from pcbf_gym.worlds.motion import MotionConfig, plan_motion
 
 __all__ = ["GEOM_FIELDS", "WorldBatch"]
 
+forward_only(__name__)  # no kernel here is differentiated (see MODULE_OPTIONS)
+
 #: Floats per obstacle slot.
 GEOM_FIELDS = 8
+
+
+@wp.kernel
+def _obstacle_info_kernel(
+    pos: wp.array3d(dtype=wp.float64),
+    vel: wp.array3d(dtype=wp.float64),
+    kind: wp.array2d(dtype=wp.int32),
+    geom: wp.array3d(dtype=wp.float64),
+    pose: wp.array3d(dtype=wp.float64),
+    velocity: wp.array3d(dtype=wp.float64),
+    mask: wp.array2d(dtype=wp.bool),
+):
+    """Slot ``(i, k)``'s ``(x, y, yaw)``, velocity and whether it holds an obstacle.
+
+    One launch where four tensor ops were four graph nodes of a captured step.
+    """
+    i, k = wp.tid()
+    for c in range(2):
+        pose[i, k, c] = pos[i, k, c]
+        velocity[i, k, c] = vel[i, k, c]
+    pose[i, k, 2] = wp.atan2(geom[i, k, 6], geom[i, k, 5])
+    mask[i, k] = kind[i, k] != KIND_NONE
 
 
 def _pack(world: World, capacity: int) -> tuple[np.ndarray, np.ndarray]:
@@ -172,18 +198,22 @@ class WorldBatch:
         if self.motion is not None:
             self.motion.restart(mask)
 
-    def advance(self, stepping: torch.Tensor, t: torch.Tensor, dt: float,
+    def advance(self, stepping: torch.Tensor, elapsed: torch.Tensor, dt: float,
                 robot_xy: torch.Tensor) -> None:  # fmt: skip
-        """Move the obstacles of the envs where ``stepping`` to time ``t`` (no-op if static).
+        """Move the obstacles of the envs where ``stepping`` by ``dt`` (no-op if static).
+
+        See :meth:`~pcbf_gym.vector.motion.MotionBatch.step` (the tensors are read in
+        place: pass the same ones every step).
 
         Args:
             stepping: ``(N,)`` bool.
-            t: ``(N,)`` float64 time at the end of the step, s.
+            elapsed: ``(N,)`` int64 steps taken before this one (the step ends at
+                ``(elapsed + 1) dt``).
             dt: The step, s.
             robot_xy: ``(N, 2)`` float64 robot positions, m (the pedestrians avoid them).
         """
         if self.motion is not None:
-            self.motion.step(stepping, t, dt, robot_xy)
+            self.motion.step(stepping, elapsed, dt, robot_xy)
 
     def obstacle_info(self) -> dict[str, torch.Tensor]:
         """The obstacles' state for ``info`` (empty without motion).
@@ -195,10 +225,16 @@ class WorldBatch:
         """
         if self.motion is None:
             return {}
-        yaw = torch.atan2(self._geom[..., 6], self._geom[..., 5])
-        return {"obstacle_pose": torch.cat((self.motion.pos, yaw[..., None]), -1),
-                "obstacle_velocity": self.motion.vel.clone(),
-                "obstacle_mask": self._kind != int(KIND_NONE)}  # fmt: skip
+        pose = torch.empty((*self._kind.shape, 3), dtype=torch.float64, device=self.device)
+        vel = torch.empty_like(pose[..., :2])
+        mask = torch.empty(self._kind.shape, dtype=torch.bool, device=self.device)
+        wp.launch(_obstacle_info_kernel, dim=tuple(self._kind.shape),
+                  inputs=[wp.from_torch(self.motion.pos), wp.from_torch(self.motion.vel),
+                          self.kind, self.geom],
+                  outputs=[wp.from_torch(pose), wp.from_torch(vel), wp.from_torch(mask)],
+                  device=wp.device_from_torch(self.device),
+                  stream=torch_stream(self.device))  # fmt: skip
+        return {"obstacle_pose": pose, "obstacle_velocity": vel, "obstacle_mask": mask}
 
     def ensure_capacity(self, capacity: int) -> None:
         """Grow every env's slot count to at least ``capacity`` (reallocates once)."""

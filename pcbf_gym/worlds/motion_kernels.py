@@ -134,13 +134,16 @@ def candidate(
     pos: wp.array3d(dtype=wp.float64),
     vel: wp.array3d(dtype=wp.float64),
     goal: wp.array2d(dtype=wp.int64),
-    t: wp.array(dtype=wp.float64),
+    t: wp.float64,
     robot: wp.array2d(dtype=wp.float64),
     p: MotionParams,
     cand: wp.array3d(dtype=wp.float64),
     v_try: wp.array3d(dtype=wp.float64),
 ):
-    """Steps 1-3 for slot ``(i, k)``: its candidate centre and velocity (``cand``, ``v_try``)."""
+    """Steps 1-3 for slot ``(i, k)``: its candidate centre and velocity (``cand``, ``v_try``).
+
+    ``t``: the time at the step's end, s.
+    """
     model = ints[i, k, 0]
     r = floats[i, k, _R]
     speed = floats[i, k, _SPEED]
@@ -182,7 +185,7 @@ def candidate(
     if p.movers != 0 and (model == _BOUNCE or model == _CROWD):
         cx, cy = px + tx * p.dt, py + ty * p.dt
     if p.paths != 0 and model == _WAYPOINTS:
-        s = wp.mod(speed * t[i], floats[i, k, _LOOP])
+        s = wp.mod(speed * t, floats[i, k, _LOOP])
         m = int(0)
         for j in range(_W):
             if floats[i, k, _SEG + 6 * j + 5] <= s:
@@ -195,7 +198,7 @@ def candidate(
         cx, cy = ax + frac * abx, ay + frac * aby
         tx, ty = (speed / length) * abx, (speed / length) * aby
     if p.paths != 0 and model == _CIRCLE:
-        ang = floats[i, k, _PHASE] + floats[i, k, _OMEGA] * t[i]
+        ang = floats[i, k, _PHASE] + floats[i, k, _OMEGA] * t
         c, sn = wp.cos(ang), wp.sin(ang)
         rho = floats[i, k, _RHO]
         cx, cy = floats[i, k, _CENTER] + rho * c, floats[i, k, _CENTER + 1] + rho * sn
@@ -312,14 +315,18 @@ def candidate_kernel(
     pos: wp.array3d(dtype=wp.float64),
     vel: wp.array3d(dtype=wp.float64),
     goal: wp.array2d(dtype=wp.int64),
-    t: wp.array(dtype=wp.float64),
+    elapsed: wp.array(dtype=wp.int64),
     robot: wp.array2d(dtype=wp.float64),
     p: MotionParams,
     cand: wp.array3d(dtype=wp.float64),
     v_try: wp.array3d(dtype=wp.float64),
 ):
-    """:func:`candidate` of slot ``(i, k)`` (the batched env: a thread per obstacle)."""
+    """:func:`candidate` of slot ``(i, k)`` (the batched env: a thread per obstacle).
+
+    Env ``i`` steps to ``t = (elapsed[i] + 1) dt``: its step count, read in place.
+    """
     i, k = wp.tid()
+    t = wp.float64(elapsed[i] + wp.int64(1)) * p.dt
     candidate(i, k, floats, ints, arena, pos, vel, goal, t, robot, p, cand, v_try)
 
 
@@ -417,7 +424,7 @@ def world_step_kernel(
     """Both steps of world ``i``, its slots in turn: one launch (the single env's)."""
     i = wp.tid()
     for k in range(pos.shape[1]):
-        candidate(i, k, floats, ints, arena, pos, vel, goal, t, robot, p, cand, v_try)
+        candidate(i, k, floats, ints, arena, pos, vel, goal, t[i], robot, p, cand, v_try)
     for k in range(pos.shape[1]):
         resolve(i, k, floats, ints, arena, pos, vel, goal, cand, v_try, stepping, p, pos_out,
                 vel_out, goal_out)  # fmt: skip

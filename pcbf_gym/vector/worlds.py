@@ -23,9 +23,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from pcbf_gym.cbf.warp_interop import torch_stream
 from pcbf_gym.utils.checks import require
-from pcbf_gym.utils.warp_init import forward_only
 from pcbf_gym.vector.motion import MotionBatch
 from pcbf_gym.vector.raycast_kernels import KIND_BOX, KIND_CYLINDER, KIND_NONE, Obstacles
 from pcbf_gym.vector.row_copy import MaskedRowCopy
@@ -34,32 +32,8 @@ from pcbf_gym.worlds.motion import MotionConfig, plan_motion
 
 __all__ = ["GEOM_FIELDS", "WorldBatch"]
 
-forward_only(__name__)  # no kernel here is differentiated (see MODULE_OPTIONS)
-
 #: Floats per obstacle slot.
 GEOM_FIELDS = 8
-
-
-@wp.kernel
-def _obstacle_info_kernel(
-    pos: wp.array3d(dtype=wp.float64),
-    vel: wp.array3d(dtype=wp.float64),
-    kind: wp.array2d(dtype=wp.int32),
-    geom: wp.array3d(dtype=wp.float64),
-    pose: wp.array3d(dtype=wp.float64),
-    velocity: wp.array3d(dtype=wp.float64),
-    mask: wp.array2d(dtype=wp.bool),
-):
-    """Slot ``(i, k)``'s ``(x, y, yaw)``, velocity and whether it holds an obstacle.
-
-    One launch where four tensor ops were four graph nodes of a captured step.
-    """
-    i, k = wp.tid()
-    for c in range(2):
-        pose[i, k, c] = pos[i, k, c]
-        velocity[i, k, c] = vel[i, k, c]
-    pose[i, k, 2] = wp.atan2(geom[i, k, 6], geom[i, k, 5])
-    mask[i, k] = kind[i, k] != KIND_NONE
 
 
 def _pack(world: World, capacity: int) -> tuple[np.ndarray, np.ndarray]:
@@ -225,16 +199,10 @@ class WorldBatch:
         """
         if self.motion is None:
             return {}
-        pose = torch.empty((*self._kind.shape, 3), dtype=torch.float64, device=self.device)
-        vel = torch.empty_like(pose[..., :2])
-        mask = torch.empty(self._kind.shape, dtype=torch.bool, device=self.device)
-        wp.launch(_obstacle_info_kernel, dim=tuple(self._kind.shape),
-                  inputs=[wp.from_torch(self.motion.pos), wp.from_torch(self.motion.vel),
-                          self.kind, self.geom],
-                  outputs=[wp.from_torch(pose), wp.from_torch(vel), wp.from_torch(mask)],
-                  device=wp.device_from_torch(self.device),
-                  stream=torch_stream(self.device))  # fmt: skip
-        return {"obstacle_pose": pose, "obstacle_velocity": vel, "obstacle_mask": mask}
+        yaw = torch.atan2(self._geom[..., 6], self._geom[..., 5])
+        return {"obstacle_pose": torch.cat((self.motion.pos, yaw[..., None]), -1),
+                "obstacle_velocity": self.motion.vel.clone(),
+                "obstacle_mask": self._kind != int(KIND_NONE)}  # fmt: skip
 
     def ensure_capacity(self, capacity: int) -> None:
         """Grow every env's slot count to at least ``capacity`` (reallocates once)."""

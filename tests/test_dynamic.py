@@ -195,16 +195,22 @@ def test_followed_world_slots_move_with_the_obstacles_in_the_same_launches():
     assert torch.equal(geom, before)
 
 
-def test_a_step_reads_its_inputs_in_place_and_records_again_only_when_one_moves():
+def test_a_step_reads_its_inputs_in_place_and_records_again_only_when_one_moves(device):
     """``MotionBatch.step`` on the caller's own buffers: a write into them is seen by the
     next replay (no copy to go stale), a strided robot view is read as it is, new tensors
-    record the launches anew with the same results, and bad inputs are named."""
+    record the launches anew with the same results, and bad inputs are named. On CUDA the
+    batch is built on ``"cuda"`` without an index, which its tensors' device has."""
     cfg = MotionConfig(moving_share=(0.6, 1.0), crowd=(2, 4))
     plans = [plan_motion(paper_world(s), cfg) for s in range(3)]
     k = max(len(p.model) for p in plans)
-    a, b = _batch_of(plans, cfg, k), _batch_of(plans, cfg, k)
-    stepping, elapsed = torch.ones(3, dtype=torch.bool), torch.zeros(3, dtype=torch.int64)
-    pose = torch.tensor([[0.0, 0.0, 9.0], [1.0, -1.0, 9.0], [2.0, 2.0, 9.0]], dtype=torch.float64)
+    dev = torch.device(device.split(":")[0])
+    a, b = (MotionBatch(3, k, dev, cfg) for _ in range(2))
+    for mb in (a, b):
+        mb.load(np.arange(3), plans)
+    stepping = torch.ones(3, dtype=torch.bool, device=dev)
+    elapsed = torch.zeros(3, dtype=torch.int64, device=dev)
+    pose = torch.tensor([[0.0, 0.0, 9.0], [1.0, -1.0, 9.0], [2.0, 2.0, 9.0]],
+                        dtype=torch.float64, device=dev)  # fmt: skip
     for step in range(6):
         stepping[1] = step % 2 == 0  # env 1 waits every other step
         pose[:, :2] += 0.1
@@ -215,13 +221,13 @@ def test_a_step_reads_its_inputs_in_place_and_records_again_only_when_one_moves(
     recorded = a._launches
     a.step(stepping, elapsed, DT, pose[:, :2])
     assert a._launches is recorded  # the same tensors: nothing recorded
-    bad = [("stepping", torch.ones(3), elapsed, pose[:, :2]),
-           ("stepping", torch.ones(2, dtype=torch.bool), elapsed, pose[:, :2]),
+    bad = [("stepping", torch.ones(3, device=dev), elapsed, pose[:, :2]),
+           ("stepping", stepping[:2], elapsed, pose[:, :2]),
            ("elapsed", stepping, elapsed.to(torch.float64), pose[:, :2]),
            ("robot_xy", stepping, elapsed, pose),
            ("robot_xy", stepping, elapsed, pose[:, :2].float())]  # fmt: skip
     for name, *args in bad:
-        with pytest.raises(ValueError, match=name):
+        with pytest.raises((TypeError, ValueError), match=name):
             a.step(args[0], args[1], DT, args[2])
     for dt in (0.0, -DT, float("nan")):
         with pytest.raises(ValueError, match="dt"):

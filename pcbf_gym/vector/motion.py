@@ -26,7 +26,7 @@ import torch
 import warp as wp
 
 from pcbf_gym.cbf.warp_interop import torch_stream
-from pcbf_gym.utils.checks import require
+from pcbf_gym.utils.checks import device_tensor, require
 from pcbf_gym.worlds.motion import MotionConfig, MotionPlan
 from pcbf_gym.worlds.motion_kernels import (
     FLOAT_LAYOUT,
@@ -233,17 +233,13 @@ class MotionBatch:
                 (any strides, e.g. a pose tensor's first two columns).
 
         Raises:
-            ValueError: On a tensor of the wrong dtype, shape or device, or a bad ``dt``.
+            TypeError: On a non-tensor or a tensor of another dtype.
+            ValueError: On a tensor of another shape or device, or a bad ``dt``.
         """
-        n = self.num_envs
-        for name, x, dtype, shape in (("stepping", stepping, torch.bool, (n,)),
-                                      ("elapsed", elapsed, torch.int64, (n,)),
-                                      ("robot_xy", robot_xy, torch.float64, (n, 2))):  # fmt: skip
-            require(isinstance(x, torch.Tensor) and x.dtype == dtype
-                    and tuple(x.shape) == shape and x.device == self.device, name,
-                    f"{getattr(x, 'dtype', type(x).__name__)} {tuple(getattr(x, 'shape', ()))}"
-                    f" on {getattr(x, 'device', '-')}",
-                    f"a {dtype} tensor of shape {shape} on {self.device}")  # fmt: skip
+        n, dev = self.num_envs, self.pos.device  # indexed ("cuda:0" where asked "cuda")
+        device_tensor("stepping", stepping, (n,), dev, (torch.bool,))
+        device_tensor("elapsed", elapsed, (n,), dev, (torch.int64,))
+        device_tensor("robot_xy", robot_xy, (n, 2), dev, (torch.float64,))
         require(math.isfinite(dt) and dt > 0.0, "dt", dt, "a finite step > 0 s")
         stream = torch_stream(self.device)
         for cmd in self._recorded(float(dt), (stepping, elapsed, robot_xy)):

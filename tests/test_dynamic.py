@@ -157,7 +157,7 @@ def test_numpy_and_warp_agree():
         t = (k + 1) * DT
         for s, km, r in zip(states, kernels, robot, strict=True):
             s.step(t, DT, r)
-            km.step(t, DT, r)
+            km.step(k, DT, r)
             np.testing.assert_allclose(km.pos, s.pos, atol=1e-9, rtol=0)
             np.testing.assert_allclose(km.vel, s.vel, atol=1e-9, rtol=0)
         mb.step(stepping, torch.full((4,), k, dtype=torch.int64), DT, torch.from_numpy(robot))

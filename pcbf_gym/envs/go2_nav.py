@@ -258,7 +258,7 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         cfg = self.config
         collision = False
         if self.motion is not None:  # the obstacles first: the robot's step sees them moved
-            self.motion.step((self._steps + 1) * cfg.control_dt, cfg.control_dt, self._pose[:2])
+            self.motion.step(self._steps, cfg.control_dt, self._pose[:2])
             self._pool.move(self.motion.pos)
         dt = cfg.control_dt / cfg.substeps
         for _ in range(cfg.substeps):

@@ -47,6 +47,7 @@ __all__ = [
     "pack_plans",
     "resolve_kernel",
     "restart_kernel",
+    "step_end",
     "world_step_kernel",
 ]
 
@@ -122,6 +123,15 @@ def _norm(x: wp.float64, y: wp.float64) -> wp.float64:
 @wp.func
 def _push(strength: wp.float64, gap: wp.float64, decay: wp.float64) -> wp.float64:
     return strength * wp.exp(wp.min(-gap / decay, _EXP_CAP))
+
+
+@wp.func
+def step_end(elapsed: wp.int64, dt: wp.float64) -> wp.float64:
+    """The time (s) at the end of a world's step after ``elapsed`` steps of ``dt`` (s).
+
+    Both envs' launches take it from the step count, so they agree bit for bit.
+    """
+    return wp.float64(elapsed + wp.int64(1)) * dt
 
 
 @wp.func
@@ -323,10 +333,10 @@ def candidate_kernel(
 ):
     """:func:`candidate` of slot ``(i, k)`` (the batched env: a thread per obstacle).
 
-    Env ``i`` steps to ``t = (elapsed[i] + 1) dt``: its step count, read in place.
+    Env ``i`` steps to :func:`step_end` of its step count ``elapsed[i]``, read in place.
     """
     i, k = wp.tid()
-    t = wp.float64(elapsed[i] + wp.int64(1)) * p.dt
+    t = step_end(elapsed[i], p.dt)
     candidate(i, k, floats, ints, arena, pos, vel, goal, t, robot, p, cand, v_try)
 
 
@@ -411,7 +421,7 @@ def world_step_kernel(
     pos: wp.array3d(dtype=wp.float64),
     vel: wp.array3d(dtype=wp.float64),
     goal: wp.array2d(dtype=wp.int64),
-    t: wp.array(dtype=wp.float64),
+    elapsed: wp.array(dtype=wp.int64),
     robot: wp.array2d(dtype=wp.float64),
     p: MotionParams,
     cand: wp.array3d(dtype=wp.float64),
@@ -423,8 +433,9 @@ def world_step_kernel(
 ):
     """Both steps of world ``i``, its slots in turn: one launch (the single env's)."""
     i = wp.tid()
+    t = step_end(elapsed[i], p.dt)
     for k in range(pos.shape[1]):
-        candidate(i, k, floats, ints, arena, pos, vel, goal, t[i], robot, p, cand, v_try)
+        candidate(i, k, floats, ints, arena, pos, vel, goal, t, robot, p, cand, v_try)
     for k in range(pos.shape[1]):
         resolve(i, k, floats, ints, arena, pos, vel, goal, cand, v_try, stepping, p, pos_out,
                 vel_out, goal_out)  # fmt: skip
@@ -495,7 +506,7 @@ class KernelMotion:
             self._a[name] = wp.zeros((1, k, 2), dtype=wp.float64, device=dev)
         for name in ("goal", "goal_out"):
             self._a[name] = wp.zeros((1, k), dtype=wp.int64, device=dev)
-        self._a["t"] = wp.zeros(1, dtype=wp.float64, device=dev)
+        self._a["elapsed"] = wp.zeros(1, dtype=wp.int64, device=dev)
         self._a["robot"] = wp.zeros((1, 2), dtype=wp.float64, device=dev)
         self._a["stepping"] = wp.ones(1, dtype=wp.bool, device=dev)
         self._np = {name: arr.numpy() for name, arr in self._a.items()}  # CPU: views
@@ -520,16 +531,19 @@ class KernelMotion:
         self._np["pos"][0, :n], self._np["vel"][0, :n] = self.plan.pos0, self.plan.vel0
         self._np["goal"][:] = 0
 
-    def step(self, t: float, dt: float, robot_xy: np.ndarray) -> None:
-        """Advance to time ``t`` (s) from ``t - dt``; pedestrians avoid ``robot_xy`` (m)."""
+    def step(self, elapsed: int, dt: float, robot_xy: np.ndarray) -> None:
+        """Advance by ``dt`` (s) after ``elapsed`` steps; pedestrians avoid ``robot_xy`` (m).
+
+        The step ends at ``(elapsed + 1) dt`` (:func:`step_end`, as the batched env's).
+        """
         a, v = self._a, self._np
-        v["t"][0] = t
+        v["elapsed"][0] = elapsed
         v["robot"][0] = robot_xy
         if self._launches is None or self._launches[0] != dt:
             self._params.dt = wp.float64(dt)
             common = [a["floats"], a["ints"], a["arena"], a["pos"], a["vel"], a["goal"]]
             launch = wp.launch(world_step_kernel, dim=1,
-                               inputs=[*common, a["t"], a["robot"], self._params],
+                               inputs=[*common, a["elapsed"], a["robot"], self._params],
                                outputs=[a["cand"], a["v_try"], a["stepping"], a["pos_out"],
                                         a["vel_out"], a["goal_out"]],
                                device="cpu", record_cmd=True)  # fmt: skip

@@ -130,12 +130,12 @@ class MaskedRowCopy:
         self._rows = torch.zeros(n, dtype=torch.int64, device=device)
         wmask, wrows = wp.from_torch(self._mask), wp.from_torch(self._rows)
         dev = wp.device_from_torch(device)
-        words = [(d, s) for d, s in words if d.shape[1]] if n else []
+        filled = [(d, s) for d, s in words if d.shape[1]] if n else []  # empty: no slot
         self._launches = [
             wp.launch(_copy_rows_where_kernel, dim=(n, LANES),
-                      inputs=[wmask, wrows, _packed(words[k:k + PAIRS])], device=dev,
+                      inputs=[wmask, wrows, _packed(filled[k:k + PAIRS])], device=dev,
                       record_cmd=True)
-            for k in range(0, len(words), PAIRS)
+            for k in range(0, len(filled), PAIRS)
         ]
 
     def copies(self, pairs: list[tuple[torch.Tensor, torch.Tensor]]) -> bool:

@@ -4,12 +4,12 @@ The two Warp kernels of :mod:`pcbf_gym.worlds.motion_kernels` (float64; the sing
 runs them too, and they restate :func:`pcbf_gym.worlds.motion_math.advance`), over
 fixed-capacity slot arrays that mirror a :class:`~pcbf_gym.vector.worlds.WorldBatch`'s
 (slot ``k`` of env ``i`` is the same obstacle in both; empty slots have model
-``none``). A step replays three recorded launches (the two steps, then
-``commit_kernel``, which writes the results into the state and, where :meth:`follow`
-names them, the world slots' centres), all in place, which read the caller's input
-tensors where they are (recorded again only when a tensor moves): no copy, no host round
-trip; a restart is one recorded launch (``restart_kernel``), and a device
-reset copies only the masked rows of the plans (:meth:`row_pairs`, in the world batch's
+``none``). A step replays two recorded launches (the candidates, then the resolve,
+which writes the state and, where :meth:`follow` names them, the world slots' centres
+in place), which read the caller's input tensors where they are (recorded again only
+when a tensor moves): no copy, no host round trip; a restart is one recorded launch
+(``restart_kernel``), and a device reset copies only the masked rows of the plans
+(:meth:`row_pairs`, in the world batch's
 :class:`~pcbf_gym.vector.row_copy.MaskedRowCopy`). Loading a world
 (:meth:`load`) draws its plan on the host (:func:`~pcbf_gym.worlds.motion.plan_motion`,
 cached per world).
@@ -33,7 +33,6 @@ from pcbf_gym.worlds.motion_kernels import (
     INT_LAYOUT,
     SHAPES,
     candidate_kernel,
-    commit_kernel,
     motion_params,
     pack_plans,
     resolve_kernel,
@@ -106,12 +105,9 @@ class MotionBatch:
             for name, (a, b) in layout.items():
                 self.plan[name] = packed[..., a:b].view(n, capacity, *SHAPES[name])
         # the kernels' scratch and outputs, and Warp views of everything they read
-        self._cand, self._v_try = torch.zeros_like(pos), torch.zeros_like(pos)
-        self._out = (torch.zeros_like(pos), torch.zeros_like(pos), torch.zeros_like(goal))
+        scratch = {name: torch.zeros_like(pos) for name in ("cand", "v_try", "prev")}
         arrays = {"floats": floats, "ints": ints, "arena": arena, "pos": pos, "vel": vel,
-                  "goal": goal, "cand": self._cand, "v_try": self._v_try,
-                  "pos_out": self._out[0], "vel_out": self._out[1],
-                  "goal_out": self._out[2]}  # fmt: skip
+                  "goal": goal} | scratch  # fmt: skip
         self._mask = torch.zeros(n, dtype=torch.bool, device=dev)
         self._wp = {k: wp.from_torch(v) for k, v in (arrays | {"mask": self._mask}).items()}
         # (dt, the inputs' memory), the launches recorded for them
@@ -134,13 +130,13 @@ class MotionBatch:
         self._launches = self._restart = None
 
     def _geom_args(self) -> list[Any]:
-        """``[geom, follow]`` of the commit and restart kernels."""
+        """``[geom, follow]`` of the resolve and restart kernels."""
         if self._follow is None:
             return [self._wp["pos"], 0]  # never written: follow is 0
         return [self._follow, 1]
 
     def _recorded(self, dt: float, inputs: tuple[torch.Tensor, ...]) -> tuple[wp.Launch, ...]:
-        """The step's three launches for ``dt`` and ``inputs``, recorded as needed.
+        """The step's two launches for ``dt`` and ``inputs``, recorded as needed.
 
         ``inputs``: ``(stepping, elapsed, robot_xy)``, read where they are; the launches
         are recorded again only when ``dt`` changes or an input moves.
@@ -150,21 +146,19 @@ class MotionBatch:
             a, dims = self._wp, (self.num_envs, self.capacity)
             stepping, elapsed, robot = (wp.from_torch(x) for x in inputs)
             self._params.dt = wp.float64(dt)
-            common = [a["floats"], a["ints"], a["arena"], a["pos"], a["vel"], a["goal"]]
+            plans = [a["floats"], a["ints"], a["arena"]]
+            state = [a["pos"], a["vel"], a["goal"]]
+            scratch = [a["cand"], a["v_try"], a["prev"]]
             first = wp.launch(candidate_kernel, dim=dims,
-                              inputs=[*common, elapsed, robot, self._params],
-                              outputs=[a["cand"], a["v_try"]], device=self._wp_device,
+                              inputs=[*plans, *state, elapsed, robot, self._params],
+                              outputs=scratch, device=self._wp_device,
                               record_cmd=True)  # fmt: skip
+            geom, follow = self._geom_args()
             second = wp.launch(resolve_kernel, dim=dims,
-                               inputs=[*common, a["cand"], a["v_try"], stepping,
-                                       self._params],
-                               outputs=[a["pos_out"], a["vel_out"], a["goal_out"]],
-                               device=self._wp_device, record_cmd=True)  # fmt: skip
-            third = wp.launch(commit_kernel, dim=dims,
-                              inputs=[a["pos_out"], a["vel_out"], a["goal_out"], a["pos"],
-                                      a["vel"], a["goal"], *self._geom_args()],
-                              device=self._wp_device, record_cmd=True)  # fmt: skip
-            self._launches = (key, (first, second, third))
+                               inputs=[*plans, *scratch, stepping, self._params, follow],
+                               outputs=[*state, geom], device=self._wp_device,
+                               record_cmd=True)  # fmt: skip
+            self._launches = (key, (first, second))
         return self._launches[1]
 
     def ensure_capacity(self, capacity: int) -> None:

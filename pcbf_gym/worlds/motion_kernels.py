@@ -5,8 +5,9 @@ Two ``@wp.func`` restate, per slot, the float64 formulas of
 with) in the same order: :func:`candidate` gives a slot its candidate position and
 velocity (steps 1-3: paths, the social force, ``p + v dt``), :func:`resolve` keeps or
 rejects a mover's candidate against every other slot's candidate and current centre and
-the walls, and moves the pedestrians' goals (steps 4-5). The batched env runs them as
-two launches of a thread per slot (:func:`candidate_kernel`, then
+the walls, and moves the pedestrians' goals (steps 4-5), writing the state in place
+(the candidate pass snapshots the centres it reads, so no copy-back follows). The batched
+env runs them as two launches of a thread per slot (:func:`candidate_kernel`, then
 :func:`resolve_kernel`, on its device: :class:`~pcbf_gym.vector.motion.MotionBatch`);
 the single env, whose one world has a dozen slots, as one launch of a thread per world
 that visits its slots in turn (:func:`world_step_kernel`, on the CPU:
@@ -42,7 +43,6 @@ __all__ = [
     "KernelMotion",
     "MotionParams",
     "candidate_kernel",
-    "commit_kernel",
     "motion_params",
     "pack_plans",
     "resolve_kernel",
@@ -149,10 +149,12 @@ def candidate(
     p: MotionParams,
     cand: wp.array3d(dtype=wp.float64),
     v_try: wp.array3d(dtype=wp.float64),
+    prev: wp.array3d(dtype=wp.float64),
 ):
     """Steps 1-3 for slot ``(i, k)``: its candidate centre and velocity (``cand``, ``v_try``).
 
-    ``t``: the time at the step's end, s.
+    ``t``: the time at the step's end, s. ``prev[i, k]`` gets the centre now, which
+    :func:`resolve` reads for every slot while it writes ``pos`` in place.
     """
     model = ints[i, k, 0]
     r = floats[i, k, _R]
@@ -218,6 +220,8 @@ def candidate(
     cand[i, k, 1] = cy
     v_try[i, k, 0] = tx
     v_try[i, k, 1] = ty
+    prev[i, k, 0] = px
+    prev[i, k, 1] = py
 
 
 @wp.func
@@ -245,15 +249,20 @@ def resolve(
     goal: wp.array2d(dtype=wp.int64),
     cand: wp.array3d(dtype=wp.float64),
     v_try: wp.array3d(dtype=wp.float64),
+    prev: wp.array3d(dtype=wp.float64),
     stepping: wp.array(dtype=wp.bool),
     p: MotionParams,
-    pos_out: wp.array3d(dtype=wp.float64),
-    vel_out: wp.array3d(dtype=wp.float64),
-    goal_out: wp.array2d(dtype=wp.int64),
+    geom: wp.array3d(dtype=wp.float64),
+    follow: int,
 ):
-    """Steps 4-5 for slot ``(i, k)``: the state at ``t`` (envs not ``stepping`` keep theirs)."""
+    """Steps 4-5 for slot ``(i, k)``: its state at ``t``, written into ``pos``, ``vel``, ``goal``.
+
+    Envs not ``stepping`` keep theirs. Every slot's centre before the step is read from
+    ``prev`` (:func:`candidate`'s snapshot), so the writes race no reader. Where
+    ``follow``, the world slot's centre ``geom[i, k, 0:2]`` takes the new centre too.
+    """
     model = ints[i, k, 0]
-    px, py = wp.float64(pos[i, k, 0]), wp.float64(pos[i, k, 1])
+    px, py = wp.float64(prev[i, k, 0]), wp.float64(prev[i, k, 1])
     vx, vy = wp.float64(vel[i, k, 0]), wp.float64(vel[i, k, 1])
     cx, cy = wp.float64(cand[i, k, 0]), wp.float64(cand[i, k, 1])
     nx, ny = wp.float64(v_try[i, k, 0]), wp.float64(v_try[i, k, 1])
@@ -269,10 +278,10 @@ def resolve(
             for j in range(pos.shape[1]):
                 if j != k and ints[i, j, 0] != _NONE:
                     rr = r + floats[i, j, _R]
-                    gap = _norm(px - pos[i, j, 0], py - pos[i, j, 1]) - rr
+                    gap = _norm(px - prev[i, j, 0], py - prev[i, j, 1]) - rr
                     qx, qy = wp.float64(cand[i, j, 0]), wp.float64(cand[i, j, 1])
                     if pass_ == 1:
-                        qx, qy = wp.float64(pos[i, j, 0]), wp.float64(pos[i, j, 1])
+                        qx, qy = wp.float64(prev[i, j, 0]), wp.float64(prev[i, j, 1])
                     dx, dy = cx - qx, cy - qy
                     gn = _norm(dx, dy) - rr
                     if gn < _ZERO and gn < gap and gn < best:
@@ -304,17 +313,16 @@ def resolve(
         if _norm(gx - cx, gy - cy) < p.goal_radius:
             g = wp.mod(g + wp.int64(1), ints[i, k, 1])
     if stepping[i]:
-        pos_out[i, k, 0] = cx
-        pos_out[i, k, 1] = cy
-        vel_out[i, k, 0] = nx
-        vel_out[i, k, 1] = ny
-        goal_out[i, k] = g
+        pos[i, k, 0] = cx
+        pos[i, k, 1] = cy
+        vel[i, k, 0] = nx
+        vel[i, k, 1] = ny
+        goal[i, k] = g
     else:
-        pos_out[i, k, 0] = px
-        pos_out[i, k, 1] = py
-        vel_out[i, k, 0] = vx
-        vel_out[i, k, 1] = vy
-        goal_out[i, k] = goal[i, k]
+        cx, cy = px, py
+    if follow != 0:
+        geom[i, k, 0] = cx
+        geom[i, k, 1] = cy
 
 
 @wp.kernel
@@ -330,6 +338,7 @@ def candidate_kernel(
     p: MotionParams,
     cand: wp.array3d(dtype=wp.float64),
     v_try: wp.array3d(dtype=wp.float64),
+    prev: wp.array3d(dtype=wp.float64),
 ):
     """:func:`candidate` of slot ``(i, k)`` (the batched env: a thread per obstacle).
 
@@ -337,7 +346,7 @@ def candidate_kernel(
     """
     i, k = wp.tid()
     t = step_end(elapsed[i], p.dt)
-    candidate(i, k, floats, ints, arena, pos, vel, goal, t, robot, p, cand, v_try)
+    candidate(i, k, floats, ints, arena, pos, vel, goal, t, robot, p, cand, v_try, prev)
 
 
 @wp.kernel
@@ -345,46 +354,21 @@ def resolve_kernel(
     floats: wp.array3d(dtype=wp.float64),
     ints: wp.array3d(dtype=wp.int64),
     arena: wp.array2d(dtype=wp.float64),
-    pos: wp.array3d(dtype=wp.float64),
-    vel: wp.array3d(dtype=wp.float64),
-    goal: wp.array2d(dtype=wp.int64),
     cand: wp.array3d(dtype=wp.float64),
     v_try: wp.array3d(dtype=wp.float64),
+    prev: wp.array3d(dtype=wp.float64),
     stepping: wp.array(dtype=wp.bool),
     p: MotionParams,
-    pos_out: wp.array3d(dtype=wp.float64),
-    vel_out: wp.array3d(dtype=wp.float64),
-    goal_out: wp.array2d(dtype=wp.int64),
-):
-    """:func:`resolve` of slot ``(i, k)``, after every slot's :func:`candidate`."""
-    i, k = wp.tid()
-    resolve(i, k, floats, ints, arena, pos, vel, goal, cand, v_try, stepping, p, pos_out,
-            vel_out, goal_out)  # fmt: skip
-
-
-@wp.kernel
-def commit_kernel(
-    pos_out: wp.array3d(dtype=wp.float64),
-    vel_out: wp.array3d(dtype=wp.float64),
-    goal_out: wp.array2d(dtype=wp.int64),
+    follow: int,
     pos: wp.array3d(dtype=wp.float64),
     vel: wp.array3d(dtype=wp.float64),
     goal: wp.array2d(dtype=wp.int64),
     geom: wp.array3d(dtype=wp.float64),
-    follow: int,
 ):
-    """Slot ``(i, k)`` takes its resolved state.
-
-    Where ``follow``, ``geom[i, k, 0:2]`` (the world slot's centre) too: one launch for
-    what were four copies.
-    """
+    """:func:`resolve` of slot ``(i, k)``, after every slot's :func:`candidate`."""
     i, k = wp.tid()
-    for c in range(2):
-        pos[i, k, c] = pos_out[i, k, c]
-        vel[i, k, c] = vel_out[i, k, c]
-        if follow != 0:
-            geom[i, k, c] = pos_out[i, k, c]
-    goal[i, k] = goal_out[i, k]
+    resolve(i, k, floats, ints, arena, pos, vel, goal, cand, v_try, prev, stepping, p, geom,
+            follow)  # fmt: skip
 
 
 @wp.kernel
@@ -418,27 +402,25 @@ def world_step_kernel(
     floats: wp.array3d(dtype=wp.float64),
     ints: wp.array3d(dtype=wp.int64),
     arena: wp.array2d(dtype=wp.float64),
-    pos: wp.array3d(dtype=wp.float64),
-    vel: wp.array3d(dtype=wp.float64),
-    goal: wp.array2d(dtype=wp.int64),
     elapsed: wp.array(dtype=wp.int64),
     robot: wp.array2d(dtype=wp.float64),
+    stepping: wp.array(dtype=wp.bool),
     p: MotionParams,
     cand: wp.array3d(dtype=wp.float64),
     v_try: wp.array3d(dtype=wp.float64),
-    stepping: wp.array(dtype=wp.bool),
-    pos_out: wp.array3d(dtype=wp.float64),
-    vel_out: wp.array3d(dtype=wp.float64),
-    goal_out: wp.array2d(dtype=wp.int64),
+    prev: wp.array3d(dtype=wp.float64),
+    pos: wp.array3d(dtype=wp.float64),
+    vel: wp.array3d(dtype=wp.float64),
+    goal: wp.array2d(dtype=wp.int64),
 ):
-    """Both steps of world ``i``, its slots in turn: one launch (the single env's)."""
+    """Both steps of world ``i``, its slots in turn, in place: one launch (the single env's)."""
     i = wp.tid()
     t = step_end(elapsed[i], p.dt)
     for k in range(pos.shape[1]):
-        candidate(i, k, floats, ints, arena, pos, vel, goal, t, robot, p, cand, v_try)
+        candidate(i, k, floats, ints, arena, pos, vel, goal, t, robot, p, cand, v_try, prev)
     for k in range(pos.shape[1]):
-        resolve(i, k, floats, ints, arena, pos, vel, goal, cand, v_try, stepping, p, pos_out,
-                vel_out, goal_out)  # fmt: skip
+        resolve(i, k, floats, ints, arena, pos, vel, goal, cand, v_try, prev, stepping, p, pos,
+                0)  # fmt: skip
 
 
 #: What an empty slot holds (the rest 0): a loop and a cycle that never divide by 0.
@@ -485,8 +467,8 @@ def motion_params(social: SocialForceConfig, parts: tuple[bool, bool, bool]) -> 
 class KernelMotion:
     """One world's moving obstacles, advanced by the kernels on the CPU (the single env).
 
-    The launches are recorded once per step length, the inputs written into fixed
-    arrays: a step costs two kernel launches and no argument packing.
+    The launch is recorded once per step length, the inputs written into fixed arrays:
+    a step costs one kernel launch, in place, and no argument packing.
 
     Args:
         plan: The world's motion plan.
@@ -502,10 +484,9 @@ class KernelMotion:
         self._a = {"floats": wp.array(floats, dtype=wp.float64, device=dev),
                    "ints": wp.array(ints, dtype=wp.int64, device=dev),
                    "arena": wp.array(plan.arena[None], dtype=wp.float64, device=dev)}  # fmt: skip
-        for name in ("pos", "vel", "cand", "v_try", "pos_out", "vel_out"):
+        for name in ("pos", "vel", "cand", "v_try", "prev"):
             self._a[name] = wp.zeros((1, k, 2), dtype=wp.float64, device=dev)
-        for name in ("goal", "goal_out"):
-            self._a[name] = wp.zeros((1, k), dtype=wp.int64, device=dev)
+        self._a["goal"] = wp.zeros((1, k), dtype=wp.int64, device=dev)
         self._a["elapsed"] = wp.zeros(1, dtype=wp.int64, device=dev)
         self._a["robot"] = wp.zeros((1, 2), dtype=wp.float64, device=dev)
         self._a["stepping"] = wp.ones(1, dtype=wp.bool, device=dev)
@@ -541,12 +522,11 @@ class KernelMotion:
         v["robot"][0] = robot_xy
         if self._launches is None or self._launches[0] != dt:
             self._params.dt = wp.float64(dt)
-            common = [a["floats"], a["ints"], a["arena"], a["pos"], a["vel"], a["goal"]]
             launch = wp.launch(world_step_kernel, dim=1,
-                               inputs=[*common, a["elapsed"], a["robot"], self._params],
-                               outputs=[a["cand"], a["v_try"], a["stepping"], a["pos_out"],
-                                        a["vel_out"], a["goal_out"]],
+                               inputs=[a["floats"], a["ints"], a["arena"], a["elapsed"],
+                                       a["robot"], a["stepping"], self._params],
+                               outputs=[a["cand"], a["v_try"], a["prev"], a["pos"], a["vel"],
+                                        a["goal"]],
                                device="cpu", record_cmd=True)  # fmt: skip
             self._launches = (dt, launch)
         self._launches[1].launch()
-        v["pos"][:], v["vel"][:], v["goal"][:] = v["pos_out"], v["vel_out"], v["goal_out"]

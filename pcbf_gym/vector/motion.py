@@ -72,9 +72,10 @@ class MotionBatch:
         movers = crowd or (moving and "bounce" in config.models)
         self.parts = (paths, crowd, movers)
         self._params = motion_params(config.social, self.parts)
-        self._wp_device = wp.device_from_torch(self.device)
         self._follow: wp.array | None = None  # the world slots whose centres follow (follow)
         self._allocate(max(1, int(capacity)))
+        # from the tensors' indexed device: Warp has no device for a bare torch "cuda"
+        self._wp_device = wp.device_from_torch(self.pos.device)
 
     @property
     def capacity(self) -> int:

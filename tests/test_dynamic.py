@@ -195,6 +195,25 @@ def test_followed_world_slots_move_with_the_obstacles_in_the_same_launches():
     assert torch.equal(geom, before)
 
 
+def test_cpu_and_cuda_batches_hold_an_indexed_device_and_name_a_bad_one():
+    """The motion batch and the batched LiDAR hold an indexed device (Warp has none for a
+    bare ``"cuda"``, which failed on a GPU) and name a malformed one."""
+    from pcbf_gym.robots.kinematic import KinematicBody
+    from pcbf_gym.sensors.lidar import LidarConfig
+    from pcbf_gym.vector.raycast import BatchLidar
+
+    cfg = MotionConfig()
+    names = ["cpu"] + (["cuda"] if torch.cuda.is_available() and wp.is_cuda_available() else [])
+    for name in names:
+        want = torch.device("cuda:0") if name == "cuda" else torch.device("cpu")
+        assert MotionBatch(2, 3, torch.device(name), cfg).device == want
+        assert BatchLidar(LidarConfig(), KinematicBody(), 2, name).device == want
+    for build in (lambda: MotionBatch(2, 3, "gpu", cfg),
+                  lambda: BatchLidar(LidarConfig(), KinematicBody(), 2, "gpu")):  # fmt: skip
+        with pytest.raises(ValueError, match="'gpu'"):
+            build()
+
+
 def test_a_step_reads_its_inputs_in_place_and_records_again_only_when_one_moves(device):
     """``MotionBatch.step`` on the caller's own buffers: a write into them is seen by the
     next replay (no copy to go stale), a strided robot view is read as it is, new tensors

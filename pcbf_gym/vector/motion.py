@@ -25,7 +25,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from pcbf_gym.cbf.warp_interop import torch_stream
+from pcbf_gym.cbf.warp_interop import check_device, torch_stream
 from pcbf_gym.utils.checks import device_tensor, require
 from pcbf_gym.worlds.motion import MotionConfig, MotionPlan
 from pcbf_gym.worlds.motion_kernels import (
@@ -65,7 +65,9 @@ class MotionBatch:
                  config: MotionConfig) -> None:  # fmt: skip
         require(isinstance(config, MotionConfig), "config", type(config).__name__,
                 "a MotionConfig")  # fmt: skip
-        self.num_envs, self.device, self.config = int(num_envs), torch.device(device), config
+        self.num_envs, self.config = int(num_envs), config
+        # indexed ("cuda:0" where asked "cuda"): Warp has no device for a bare "cuda"
+        self.device = torch.device(check_device(str(device)))
         moving = config.moving_share[1] > 0.0
         paths = moving and bool({"waypoints", "circle"} & set(config.models))
         crowd = config.crowd[1] > 0
@@ -74,8 +76,7 @@ class MotionBatch:
         self._params = motion_params(config.social, self.parts)
         self._follow: wp.array | None = None  # the world slots whose centres follow (follow)
         self._allocate(max(1, int(capacity)))
-        # from the tensors' indexed device: Warp has no device for a bare torch "cuda"
-        self._wp_device = wp.device_from_torch(self.pos.device)
+        self._wp_device = wp.device_from_torch(self.device)
 
     @property
     def capacity(self) -> int:
@@ -231,7 +232,7 @@ class MotionBatch:
             TypeError: On a non-tensor or a tensor of another dtype.
             ValueError: On a tensor of another shape or device, or a bad ``dt``.
         """
-        n, dev = self.num_envs, self.pos.device  # indexed ("cuda:0" where asked "cuda")
+        n, dev = self.num_envs, self.device
         device_tensor("stepping", stepping, (n,), dev, (torch.bool,))
         device_tensor("elapsed", elapsed, (n,), dev, (torch.int64,))
         device_tensor("robot_xy", robot_xy, (n, 2), dev, (torch.float64,))

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 import warp as wp
 
+from pcbf_gym.cbf.warp_interop import check_device
 from pcbf_gym.envs.scene_xml import scene_xml
 from pcbf_gym.robots.base import RobotBody
 from pcbf_gym.sensors.lidar import Lidar, LidarConfig
@@ -120,7 +121,8 @@ class BatchLidar:
         self.num_rays = lidar.num_rays
         self.dirs_s = lidar.dirs_s
         self.pos_bs = np.asarray(lidar.pos_bs, dtype=np.float64)
-        self.device = torch.device(device)
+        # indexed ("cuda:0" where asked "cuda"): Warp has no device for a bare "cuda"
+        self.device = torch.device(check_device(str(device)))
         self._wp_device = wp.device_from_torch(self.device)
         n, r = self.num_envs, self.num_rays
         perturbed = config.range_noise_std > 0.0 or config.dropout_prob > 0.0

@@ -171,10 +171,12 @@ def candidate(
         fy = (speed * (dy / dg) - vy) / p.tau
         sx, sy = wp.float64(0.0), wp.float64(0.0)
         for j in range(pos.shape[1]):
-            if j != k and ints[i, j, 0] != _NONE:
-                ex, ey = px - pos[i, j, 0], py - pos[i, j, 1]
+            other = ints[i, j, 0]  # the slot's loads before its test: in flight together
+            ex, ey = px - pos[i, j, 0], py - pos[i, j, 1]
+            rj = floats[i, j, _R]
+            if j != k and other != _NONE:
                 dist = _norm(ex, ey)
-                gap = dist - (r + floats[i, j, _R])
+                gap = dist - (r + rj)
                 w = _push(p.strength, gap, p.range) / wp.max(dist, _EPS)
                 sx += w * ex
                 sy += w * ey
@@ -272,20 +274,29 @@ def resolve(
         cx, cy, nx, ny = px, py, _ZERO, _ZERO
     if p.movers != 0 and mover:
         r = floats[i, k, _R]
+        # the worst contact, first one on a tie: the others' candidates, then their
+        # centres (one pass over the slots, an accumulator for each, the candidates'
+        # kept on a tie), then the walls; a slot's loads come before its tests, so they
+        # are in flight together
         best, ax, ay = wp.float64(_INF), wp.float64(0.0), wp.float64(0.0)
-        # the worst contact, first one on a tie: the others' candidates, their centres, walls
-        for pass_ in range(2):
-            for j in range(pos.shape[1]):
-                if j != k and ints[i, j, 0] != _NONE:
-                    rr = r + floats[i, j, _R]
-                    gap = _norm(px - prev[i, j, 0], py - prev[i, j, 1]) - rr
-                    qx, qy = wp.float64(cand[i, j, 0]), wp.float64(cand[i, j, 1])
-                    if pass_ == 1:
-                        qx, qy = wp.float64(prev[i, j, 0]), wp.float64(prev[i, j, 1])
-                    dx, dy = cx - qx, cy - qy
-                    gn = _norm(dx, dy) - rr
-                    if gn < _ZERO and gn < gap and gn < best:
-                        best, ax, ay = gn, dx, dy
+        best1, ax1, ay1 = wp.float64(_INF), wp.float64(0.0), wp.float64(0.0)
+        for j in range(pos.shape[1]):
+            other = ints[i, j, 0]
+            rr = r + floats[i, j, _R]
+            ox, oy = wp.float64(prev[i, j, 0]), wp.float64(prev[i, j, 1])
+            qx, qy = wp.float64(cand[i, j, 0]), wp.float64(cand[i, j, 1])
+            if j != k and other != _NONE:
+                gap = _norm(px - ox, py - oy) - rr
+                dx, dy = cx - qx, cy - qy
+                gn = _norm(dx, dy) - rr
+                if gn < _ZERO and gn < gap and gn < best:
+                    best, ax, ay = gn, dx, dy
+                ex, ey = cx - ox, cy - oy
+                gc = _norm(ex, ey) - rr
+                if gc < _ZERO and gc < gap and gc < best1:
+                    best1, ax1, ay1 = gc, ex, ey
+        if best1 < best:
+            best, ax, ay = best1, ax1, ay1
         for w in range(4):
             wn = _wall(arena, i, w, cx, cy, r)
             if wn < _ZERO and wn < _wall(arena, i, w, px, py, r) and wn < best:

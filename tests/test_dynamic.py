@@ -16,9 +16,12 @@ import pcbf_gym  # noqa: F401  (registers the ids)
 from pcbf_gym.config import ConfigError, config_path, from_dict, load_yaml
 from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.envs.go2_nav import Go2NavEnv
+from pcbf_gym.robots.kinematic import KinematicBody
+from pcbf_gym.sensors.lidar import LidarConfig
 from pcbf_gym.utils.host_sync import forbid_host_sync
 from pcbf_gym.vector import Go2NavVecEnv
 from pcbf_gym.vector.motion import MotionBatch
+from pcbf_gym.vector.raycast import BatchLidar
 from pcbf_gym.vector.worlds import WorldBatch
 from pcbf_gym.worlds import Box, Cylinder, World, paper_world
 from pcbf_gym.worlds.motion import MODELS, MotionConfig, MotionError, plan_motion
@@ -198,10 +201,6 @@ def test_followed_world_slots_move_with_the_obstacles_in_the_same_launches():
 def test_cpu_and_cuda_batches_hold_an_indexed_device_and_name_a_bad_one():
     """The motion batch and the batched LiDAR hold an indexed device (Warp has none for a
     bare ``"cuda"``, which failed on a GPU) and name a malformed one."""
-    from pcbf_gym.robots.kinematic import KinematicBody
-    from pcbf_gym.sensors.lidar import LidarConfig
-    from pcbf_gym.vector.raycast import BatchLidar
-
     cfg = MotionConfig()
     names = ["cpu"] + (["cuda"] if torch.cuda.is_available() and wp.is_cuda_available() else [])
     for name in names:
@@ -239,10 +238,12 @@ def test_a_step_reads_its_inputs_in_place_and_records_again_only_when_one_moves(
         assert torch.equal(a.pos, b.pos) and torch.equal(a.vel, b.vel)
     recorded = a._launches
     a.step(stepping, elapsed, DT, pose[:, :2])
-    assert a._launches is recorded  # the same tensors: nothing recorded
+    assert a._launches is recorded  # the same tensors: nothing recorded, nothing checked
     bad = [("stepping", torch.ones(3, device=dev), elapsed, pose[:, :2]),
            ("stepping", stepping[:2], elapsed, pose[:, :2]),
+           ("stepping", [True] * 3, elapsed, pose[:, :2]),
            ("elapsed", stepping, elapsed.to(torch.float64), pose[:, :2]),
+           ("elapsed", stepping, elapsed.view(torch.float64), pose[:, :2]),  # same memory
            ("robot_xy", stepping, elapsed, pose),
            ("robot_xy", stepping, elapsed, pose[:, :2].float())]  # fmt: skip
     for name, *args in bad:

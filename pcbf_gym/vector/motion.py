@@ -141,10 +141,13 @@ class MotionBatch:
         """The step's two launches for ``dt`` and ``inputs``, recorded as needed.
 
         ``inputs``: ``(stepping, elapsed, robot_xy)``, read where they are; the launches
-        are recorded again only when ``dt`` changes or an input moves.
+        are recorded again only when ``dt`` changes or an input moves or changes its
+        dtype or device, and the inputs are checked only then (the same memory, shape,
+        strides, dtype and device passed the checks when it was recorded).
         """
-        key = (dt, *((x.data_ptr(), x.shape, x.stride()) for x in inputs))
+        key = (dt, *((x.data_ptr(), x.shape, x.stride(), x.dtype, x.device) for x in inputs))
         if self._launches is None or self._launches[0] != key:
+            self._check_inputs(dt, *inputs)
             a, dims = self._wp, (self.num_envs, self.capacity)
             stepping, elapsed, robot = (wp.from_torch(x) for x in inputs)
             self._params.dt = wp.float64(dt)
@@ -162,6 +165,15 @@ class MotionBatch:
                                record_cmd=True)  # fmt: skip
             self._launches = (key, (first, second))
         return self._launches[1]
+
+    def _check_inputs(self, dt: float, stepping: torch.Tensor, elapsed: torch.Tensor,
+                      robot_xy: torch.Tensor) -> None:  # fmt: skip
+        """:meth:`step`'s checks (see its Raises)."""
+        n, dev = self.num_envs, self.device
+        device_tensor("stepping", stepping, (n,), dev, (torch.bool,))
+        device_tensor("elapsed", elapsed, (n,), dev, (torch.int64,))
+        device_tensor("robot_xy", robot_xy, (n, 2), dev, (torch.float64,))
+        require(math.isfinite(dt) and dt > 0.0, "dt", dt, "a finite step > 0 s")
 
     def ensure_capacity(self, capacity: int) -> None:
         """Grow every env's slot count to at least ``capacity`` (reallocates once)."""
@@ -232,11 +244,9 @@ class MotionBatch:
             TypeError: On a non-tensor or a tensor of another dtype.
             ValueError: On a tensor of another shape or device, or a bad ``dt``.
         """
-        n, dev = self.num_envs, self.device
-        device_tensor("stepping", stepping, (n,), dev, (torch.bool,))
-        device_tensor("elapsed", elapsed, (n,), dev, (torch.int64,))
-        device_tensor("robot_xy", robot_xy, (n, 2), dev, (torch.float64,))
-        require(math.isfinite(dt) and dt > 0.0, "dt", dt, "a finite step > 0 s")
+        inputs = (stepping, elapsed, robot_xy)
+        if not all(isinstance(x, torch.Tensor) for x in inputs):
+            self._check_inputs(dt, *inputs)  # names the one that is not (no key without)
         stream = torch_stream(self.device)
-        for cmd in self._recorded(float(dt), (stepping, elapsed, robot_xy)):
+        for cmd in self._recorded(float(dt), inputs):
             cmd.launch(stream=stream)

@@ -240,6 +240,20 @@ def _wall(arena: wp.array2d(dtype=wp.float64), i: int, w: int, x: wp.float64, y:
 
 
 @wp.func
+def _deeper(dx: wp.float64, dy: wp.float64, rr: wp.float64, gap: wp.float64,
+            best: wp.float64, ax: wp.float64, ay: wp.float64):  # fmt: skip
+    """The deeper of a contact and ``(best, ax, ay)``: ``(gn, dx, dy)`` or the latter.
+
+    ``gn = |(dx, dy)| - rr`` (m) wins where it is an overlap deeper than both the gap
+    now and ``best`` (strictly: the first one keeps a tie).
+    """
+    gn = _norm(dx, dy) - rr
+    if gn < _ZERO and gn < gap and gn < best:
+        return gn, dx, dy
+    return best, ax, ay
+
+
+@wp.func
 def resolve(
     i: int,
     k: int,
@@ -287,14 +301,8 @@ def resolve(
             qx, qy = wp.float64(cand[i, j, 0]), wp.float64(cand[i, j, 1])
             if j != k and other != _NONE:
                 gap = _norm(px - ox, py - oy) - rr
-                dx, dy = cx - qx, cy - qy
-                gn = _norm(dx, dy) - rr
-                if gn < _ZERO and gn < gap and gn < best:
-                    best, ax, ay = gn, dx, dy
-                ex, ey = cx - ox, cy - oy
-                gc = _norm(ex, ey) - rr
-                if gc < _ZERO and gc < gap and gc < best1:
-                    best1, ax1, ay1 = gc, ex, ey
+                best, ax, ay = _deeper(cx - qx, cy - qy, rr, gap, best, ax, ay)
+                best1, ax1, ay1 = _deeper(cx - ox, cy - oy, rr, gap, best1, ax1, ay1)
         if best1 < best:
             best, ax, ay = best1, ax1, ay1
         for w in range(4):
@@ -431,7 +439,7 @@ def world_step_kernel(
         candidate(i, k, floats, ints, arena, pos, vel, goal, t, robot, p, cand, v_try, prev)
     for k in range(pos.shape[1]):
         resolve(i, k, floats, ints, arena, pos, vel, goal, cand, v_try, prev, stepping, p, pos,
-                0)  # fmt: skip
+                0)  # no world slots follow (geom never written)  # fmt: skip
 
 
 #: What an empty slot holds (the rest 0): a loop and a cycle that never divide by 0.

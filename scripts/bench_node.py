@@ -418,7 +418,6 @@ def main() -> None:
         "pinned_core": pinned,
         "node_core": node_core,
         "gpus": [],
-        "note": "2-core x86_64 CPU box shared with other jobs (they ran meanwhile)",
     }
     cols = [
         "path",

@@ -336,6 +336,7 @@ def test_bench_script_writes_rows(tmp_path, run_script):
     assert res.returncode == 0, res.stderr
     payload = json.loads(out.read_text())
     assert payload["machine"]["cores"] >= 1
+    assert len(payload["machine"]["load_average"]) == 3
     rows = {(r["config"], r["num_envs"]): r for r in payload["rows"]}
     vector = ("bare", "filter", "filter_mariner")
     configs = ("single-bare", "single-filter", *vector)

@@ -207,7 +207,12 @@ def median_time(
 
 
 def machine_info() -> dict[str, Any]:
-    """CPU, Python and core-count facts to store beside benchmark figures."""
+    """CPU, Python and core-count facts to store beside benchmark figures.
+
+    ``load_average`` is the system's 1, 5 and 15 minute load when this is called
+    (``os.getloadavg``; absent where the platform has none): how busy the machine was,
+    measured rather than described, since a shared box's tails move with its load.
+    """
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as f:
@@ -217,7 +222,11 @@ def machine_info() -> dict[str, Any]:
                     break
     except OSError:
         pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version()}
+    info: dict[str, Any] = {"cpu": cpu, "cores": os.cpu_count()}
+    info["python"] = platform.python_version()
+    if hasattr(os, "getloadavg"):
+        info["load_average"] = [round(x, 2) for x in os.getloadavg()]
+    return info
 
 
 def rss_mib() -> float:

@@ -267,7 +267,7 @@ def test_reward_terms_batch_matches_reward_terms():
 
 def test_rejects_what_is_not_batched():
     with pytest.raises(ValueError, match="render_mode"):
-        Go2NavVecEnv(2, render_mode="rgb_array")
+        Go2NavVecEnv(2, render_mode="human")
     with pytest.raises(ValueError, match="num_envs"):
         Go2NavVecEnv(0)
     with pytest.raises(ValueError, match="device"):

@@ -352,10 +352,15 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode to make()")
             return None
-        from pcbf_gym.envs.rendering import render_frame, update_viewer
+        from pcbf_gym.envs.rendering import hits_world, render_frame, update_viewer
 
         if self.render_mode == "rgb_array":
-            self._renderer = render_frame(self, self._renderer)
+            cfg = self.config
+            hits = None
+            if cfg.render.show_lidar:
+                hits = hits_world(self.points_b, self.robot.pose, cfg.render.lidar_stride,
+                                  cfg.robot.standing_height)  # fmt: skip
+            self._renderer = render_frame(self.model, self.data, cfg.render, hits, self._renderer)
             return self._renderer.last_frame
         self._viewer = update_viewer(self, self._viewer)
         return None

@@ -43,9 +43,10 @@ class ObservationBuilder:
             fields["ranges"] = spaces.Box(0.0, rmax, shape=(n_rays,), dtype=np.float32)
         else:
             fields["sectors"] = spaces.Box(0.0, rmax, shape=(obs.n_sectors,), dtype=np.float32)
-            edges = np.linspace(-np.pi, np.pi, obs.n_sectors + 1)
-            sector = np.searchsorted(edges, azimuths_s, side="right") - 1
-            self._sector = np.clip(sector, 0, obs.n_sectors - 1)
+        edges = np.linspace(-np.pi, np.pi, obs.n_sectors + 1)
+        sector = np.searchsorted(edges, azimuths_s, side="right") - 1
+        #: ``(R,)`` int64: the sector of each ray (by its azimuth), for ``"sectors"`` mode.
+        self.sector = np.clip(sector, 0, obs.n_sectors - 1).astype(np.int64)
         self.space = spaces.Dict(fields)
 
     def build(
@@ -67,6 +68,6 @@ class ObservationBuilder:
                 out["ranges"] = ranges
             else:
                 sectors = np.full(self.config.observation.n_sectors, self.range_max, np.float32)
-                np.minimum.at(sectors, self._sector, ranges)
+                np.minimum.at(sectors, self.sector, ranges)
                 out["sectors"] = sectors
         return out

@@ -1,4 +1,7 @@
-"""Rendering of :class:`~pcbf_gym.envs.go2_nav.Go2NavEnv`: offscreen frames and a viewer.
+"""Rendering of the navigation scene: offscreen frames and a viewer.
+
+:class:`~pcbf_gym.envs.go2_nav.Go2NavEnv` draws its own model;
+:mod:`pcbf_gym.vector.rendering` draws a batched env's envs through the same functions.
 
 Frames come from ``mujoco.Renderer`` (set ``MUJOCO_GL=egl`` on a headless machine) with
 the current LiDAR hits drawn as small spheres; ``"human"`` mode opens MuJoCo's passive
@@ -8,14 +11,17 @@ viewer, which needs a display.
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
 
 from pcbf_gym.utils.frames import to_world
 
-__all__ = ["FrameRenderer", "render_frame", "update_viewer"]
+if TYPE_CHECKING:
+    from pcbf_gym.envs.config import RenderConfig
+
+__all__ = ["FrameRenderer", "hits_world", "render_frame", "update_viewer"]
 
 _HIT_RGBA = np.array([1.0, 0.15, 0.1, 1.0], dtype=np.float32)
 _HIT_RADIUS = 0.03
@@ -35,10 +41,17 @@ class FrameRenderer:
         self.renderer.close()
 
 
-def _hits_world(env: Any) -> np.ndarray:
-    """(K, 3) LiDAR hits in the world frame, m."""
-    pts = to_world(env.points_b[:: env.config.render.lidar_stride], env.robot.pose)
-    pts[:, 2] += env.config.robot.standing_height
+def hits_world(points_b: np.ndarray, pose: np.ndarray, stride: int, height: float) -> np.ndarray:
+    """Every ``stride``-th LiDAR hit in the world frame, ``(K, 3)`` float64, m.
+
+    Args:
+        points_b: ``(M, 3)`` hits, m, body frame (z from the base's floor point).
+        pose: ``(3,)`` robot pose (x m, y m, yaw rad), world frame.
+        stride: Keep every ``stride``-th hit (drawing thousands of markers is slow).
+        height: The base's height above the floor, m, added to z.
+    """
+    pts = to_world(np.asarray(points_b, dtype=np.float64)[::stride], pose)
+    pts[:, 2] += height
     return pts
 
 
@@ -52,15 +65,24 @@ def _draw_hits(scene: mujoco.MjvScene, hits_w: np.ndarray) -> None:
         scene.ngeom += 1
 
 
-def render_frame(env: Any, frame_renderer: FrameRenderer | None) -> FrameRenderer:
-    """Render the env's current state; returns the (possibly new) renderer."""
-    cfg = env.config.render
-    if frame_renderer is None or frame_renderer.model is not env.model:
-        frame_renderer = FrameRenderer(env.model, cfg.width, cfg.height)
+def render_frame(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    cfg: RenderConfig,
+    hits_w: np.ndarray | None,
+    frame_renderer: FrameRenderer | None,
+) -> FrameRenderer:
+    """Render ``data``'s state, with ``hits_w`` ((K, 3) world-frame hits, m) as markers.
+
+    Returns the renderer (a new one when ``frame_renderer`` is None or bound to another
+    model), its ``last_frame`` the ``(cfg.height, cfg.width, 3)`` uint8 image.
+    """
+    if frame_renderer is None or frame_renderer.model is not model:
+        frame_renderer = FrameRenderer(model, cfg.width, cfg.height)
     r = frame_renderer.renderer
-    r.update_scene(env.data, camera=cfg.camera)
-    if cfg.show_lidar:
-        _draw_hits(r.scene, _hits_world(env))
+    r.update_scene(data, camera=cfg.camera)
+    if hits_w is not None:
+        _draw_hits(r.scene, hits_w)
     frame_renderer.last_frame = r.render()
     return frame_renderer
 

@@ -71,8 +71,11 @@ Each step first moves the obstacles on the device, with the single env's formula
 see them moved; info adds ``obstacle_pose``/``obstacle_velocity`` ``(N, K, ...)`` and
 ``obstacle_mask`` ``(N, K)`` (used slots), the single env's rows first.
 
-## Not batched yet
-Rendering, the ``highlight`` reset option, and global planning (RRT* waypoints).
+## Rendering and what is not batched yet
+``render_mode="rgb_array"``: :meth:`~Go2NavVecEnv.render` gives one frame per env (as
+Gymnasium's vector ``RecordVideo`` expects), :meth:`~Go2NavVecEnv.render_env` one env's,
+the single env's frame of that state (:mod:`pcbf_gym.vector.rendering`). Not batched:
+the ``highlight`` reset option and global planning (RRT* waypoints).
 """
 
 from __future__ import annotations
@@ -91,7 +94,6 @@ from pcbf_gym.config import coerce
 from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.envs.go2_nav import DISTANCE_CAP
 from pcbf_gym.envs.observations import ObservationBuilder
-from pcbf_gym.robots import go2_model
 from pcbf_gym.robots.kinematic import KinematicBody
 from pcbf_gym.robots.legged import LeggedBody
 from pcbf_gym.utils.checks import one_of, require
@@ -99,12 +101,9 @@ from pcbf_gym.utils.frames import wrap_angle
 from pcbf_gym.vector.draws import DRAWS, DeviceDraws, HostDraws, WorldPool, split_options
 from pcbf_gym.vector.kinematics import apply_batch
 from pcbf_gym.vector.legged import BatchLegged, default_physics
-from pcbf_gym.vector.raycast import BatchLidar, BatchScan
-from pcbf_gym.vector.raycast_kernels import (
-    Footprint,
-    clearance_boxes_kernel,
-    clearance_kernel,
-)
+from pcbf_gym.vector.raycast import BatchLidar, BatchScan, kinematic_footprint
+from pcbf_gym.vector.raycast_kernels import clearance_boxes_kernel, clearance_kernel
+from pcbf_gym.vector.rendering import BatchFrames
 from pcbf_gym.vector.rewards import reward_terms_batch
 from pcbf_gym.vector.worlds import WorldBatch
 from pcbf_gym.worlds import load_worlds_yaml
@@ -137,7 +136,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             returned tensors live.
         autoreset_mode: ``NEXT_STEP`` or ``SAME_STEP`` (an ``AutoresetMode`` or its
             value), see the module docstring.
-        render_mode: Must be None (the batched env does not render).
+        render_mode: None or ``"rgb_array"`` (see the module docstring).
         physics: The legged body's simulator: ``"rollout"`` (MuJoCo's threaded C
             ``rollout``, CPU device only, float64) or ``"warp"`` (MuJoCo Warp on
             ``device``, float32); None picks ``"warp"`` on CUDA, ``"rollout"`` on the
@@ -157,7 +156,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
 
     metadata: ClassVar[dict[str, Any]] = {
         "autoreset_mode": AutoresetMode.NEXT_STEP,
-        "render_modes": [],
+        "render_modes": ["rgb_array"],
     }
 
     def __init__(
@@ -175,13 +174,15 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         one_of("rng", rng, DRAWS)
         ok = isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool)
         require(ok and num_envs >= 1, "num_envs", num_envs, "an integer >= 1")
-        require(render_mode is None, "render_mode", render_mode, "None (no batched rendering)")
+        require(render_mode in (None, "rgb_array"), "render_mode", render_mode, "None, rgb_array")
         self.config = cfg = coerce(Go2NavConfig, config, overrides)
         self.num_envs = n = int(num_envs)
         self.device = torch.device(check_device(device))
-        self.render_mode = None
+        self.render_mode = render_mode
+        self._frames: BatchFrames | None = None
         self.autoreset_mode = _autoreset_mode(autoreset_mode)
-        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        fps = round(1.0 / cfg.control_dt)
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode, "render_fps": fps}
         legged = cfg.body == "legged"
         body = LeggedBody(cfg.legged) if legged else KinematicBody(cfg.robot)
         self._legged = (
@@ -192,7 +193,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self.lidar = BatchLidar(cfg.lidar, body, n, str(self.device))
         azimuths = np.arctan2(self.lidar.dirs_s[:, 1], self.lidar.dirs_s[:, 0])
         self._obs = ObservationBuilder(cfg, self.lidar.num_rays, azimuths)
-        self._sector = self._sector_index(azimuths)
+        self._sector = torch.as_tensor(self._obs.sector, device=self.device)
         self.single_observation_space = self._obs.space
         self.single_action_space = gym.spaces.Box(
             np.array(cfg.action_low, np.float32), np.array(cfg.action_high, np.float32)
@@ -204,7 +205,8 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         crowd = cfg.motion.crowd[1] if cfg.motion else 0
         self.worlds = WorldBatch(n, paper.n_vertical + paper.n_horizontal + crowd,
                                  str(self.device), cfg.motion)  # fmt: skip
-        self._foot = None if legged else self._footprint()
+        self._foot = None if legged else kinematic_footprint(
+            cfg.robot, self.lidar.base_z, DISTANCE_CAP)
         draws = DeviceDraws if rng == "device" else HostDraws
         self._draws = draws(cfg, self._yaml_worlds, n, self.device)
         if rng == "device":  # one slot count for the pool and the envs: resets are gathers
@@ -212,20 +214,6 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             self.worlds.ensure_capacity(cap)
             self._draws.pool.batch.ensure_capacity(cap)
         self._init_state()
-
-    def _footprint(self) -> Footprint:
-        robot = KinematicBody(self.config.robot).footprint
-        half, center = go2_model.collision_box_b(
-            self.config.robot.standing_height, self.config.robot.floor_clearance
-        )
-        base_z = self.lidar.base_z
-        f = Footprint()
-        f.half = wp.vec2d(*robot.half_extents)
-        f.offset = wp.vec2d(*robot.offset_b)
-        f.z_low = wp.float64(base_z + center[2] - half[2])
-        f.z_high = wp.float64(base_z + center[2] + half[2])
-        f.cap = wp.float64(DISTANCE_CAP)
-        return f
 
     def _init_state(self) -> None:
         n, dev, f64 = self.num_envs, self.device, torch.float64
@@ -244,13 +232,6 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._high = torch.tensor(self.config.action_high, dtype=f64, device=dev)
         self._everyone = torch.ones(n, dtype=torch.bool, device=dev)
         self._scan: BatchScan | None = None
-
-    def _sector_index(self, azimuths: np.ndarray) -> torch.Tensor:
-        """``(R,)`` int64 sector of each ray (the single env's ``sectors`` binning)."""
-        k = self.config.observation.n_sectors
-        edges = np.linspace(-np.pi, np.pi, k + 1)
-        sector = np.clip(np.searchsorted(edges, azimuths, side="right") - 1, 0, k - 1)
-        return torch.as_tensor(sector, dtype=torch.int64, device=self.device)
 
     @property
     def dt(self) -> float:
@@ -593,5 +574,27 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         """
         return (getattr(self, name),) * self.num_envs
 
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """``rgb_array``: one ``(H, W, 3)`` uint8 frame per env (:meth:`render_env`)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode to make_vec()")
+            return None
+        return tuple(self.render_env(i) for i in range(self.num_envs))
+
+    def render_env(self, index: int) -> np.ndarray:
+        """Env ``index``'s ``(render.height, render.width, 3)`` uint8 frame now (host copies).
+
+        Raises ValueError on a bad ``index`` and RuntimeError before :meth:`reset`.
+        """
+        if self._scan is None:
+            raise RuntimeError("call reset() before render()")
+        world, scan = self.worlds.world(index), self._scan
+        points = scan.points_b[index][scan.mask[index].bool()].cpu().numpy()
+        qpos = self._legged.sim.qpos[index].cpu().numpy() if self._legged else None
+        self._frames = self._frames or BatchFrames(self.config)
+        return self._frames.draw(world, self._pose[index].cpu().numpy(), qpos, points)
+
     def close_extras(self, **kwargs: Any) -> None:
-        """Nothing to release (device memory goes with the tensors)."""
+        """Free the renderer's OpenGL context, if one was opened."""
+        if self._frames is not None:
+            self._frames.close()

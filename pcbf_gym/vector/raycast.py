@@ -31,9 +31,12 @@ import warp as wp
 
 from pcbf_gym.cbf.warp_interop import check_device
 from pcbf_gym.envs.scene_xml import scene_xml
+from pcbf_gym.robots import go2_model
 from pcbf_gym.robots.base import RobotBody
+from pcbf_gym.robots.kinematic import KinematicBody, KinematicBodyConfig
 from pcbf_gym.sensors.lidar import Lidar, LidarConfig
 from pcbf_gym.vector.raycast_kernels import (
+    Footprint,
     ScanOutputs,
     ScanParams,
     scan_kernel,
@@ -41,7 +44,26 @@ from pcbf_gym.vector.raycast_kernels import (
 )
 from pcbf_gym.vector.worlds import WorldBatch
 
-__all__ = ["BatchLidar", "BatchScan"]
+__all__ = ["BatchLidar", "BatchScan", "kinematic_footprint"]
+
+
+def kinematic_footprint(robot: KinematicBodyConfig, base_z: float, cap: float) -> Footprint:
+    """The clearance kernel's footprint of the kinematic body.
+
+    Args:
+        robot: The body's config (footprint, standing height, floor clearance).
+        base_z: The base's height above the floor, m (the LiDAR's ``base_z``).
+        cap: The distance reported when nothing is near, m.
+    """
+    foot = KinematicBody(robot).footprint
+    half, center = go2_model.collision_box_b(robot.standing_height, robot.floor_clearance)
+    f = Footprint()
+    f.half = wp.vec2d(*foot.half_extents)
+    f.offset = wp.vec2d(*foot.offset_b)
+    f.z_low = wp.float64(base_z + center[2] - half[2])
+    f.z_high = wp.float64(base_z + center[2] + half[2])
+    f.cap = wp.float64(cap)
+    return f
 
 
 class BatchScan:

@@ -29,7 +29,7 @@ from pcbf_gym.utils.warp_init import forward_only
 from pcbf_gym.vector.motion import MotionBatch
 from pcbf_gym.vector.raycast_kernels import KIND_BOX, KIND_CYLINDER, KIND_NONE, Obstacles
 from pcbf_gym.vector.row_copy import MaskedRowCopy
-from pcbf_gym.worlds import Box, World
+from pcbf_gym.worlds import Box, Cylinder, World
 from pcbf_gym.worlds.motion import MotionConfig, plan_motion
 
 forward_only(__name__)  # no kernel here is differentiated (see MODULE_OPTIONS)
@@ -75,6 +75,17 @@ def _pack(world: World, capacity: int) -> tuple[np.ndarray, np.ndarray]:
             kind[k] = int(KIND_CYLINDER)
             geom[k] = (*obs.center, obs.radius, 0.0, obs.height, 1.0, 0.0, obs.radius)
     return kind, geom
+
+
+def _unpack(kind: np.ndarray, geom: np.ndarray) -> tuple[Box | Cylinder, ...]:
+    """The obstacles in one env's slots (``_pack``'s inverse; empty slots skipped)."""
+    out: list[Box | Cylinder] = []
+    for k, g in zip(kind.tolist(), geom.tolist(), strict=True):
+        if k == int(KIND_BOX):
+            out.append(Box((g[0], g[1]), (g[2], g[3]), g[4], math.atan2(g[6], g[5])))
+        elif k == int(KIND_CYLINDER):
+            out.append(Cylinder((g[0], g[1]), g[2], g[4]))
+    return tuple(out)
 
 
 class WorldBatch:
@@ -168,6 +179,23 @@ class WorldBatch:
             self.names[i] = w.name
         if plans is not None:
             self.motion.load(ids, plans)
+
+    def world(self, env: int) -> World:
+        """Env ``env``'s world as it is now: its obstacles where they stand, goal, start.
+
+        A host copy of one row (for rendering and analysis, not for a step's hot path),
+        named ``env_<env>``: a device-side reset swaps worlds without telling the host,
+        so the env's ``info["world"]`` or ``info["world_id"]`` says which world it is.
+
+        Raises:
+            ValueError: If ``env`` is not an int in ``[0, num_envs)``.
+        """
+        ok = isinstance(env, (int, np.integer)) and not isinstance(env, bool)
+        require(ok and 0 <= env < self.num_envs, "env", env, f"an int in [0, {self.num_envs})")
+        row = (self._kind[env].cpu().numpy(), self._geom[env].cpu().numpy())
+        goal, start = self.goal[env].tolist(), self.start[env].tolist()
+        return World(obstacles=_unpack(*row), start=tuple(start), goal=tuple(goal),
+                     name=f"env_{env}")  # fmt: skip
 
     def take_rows(self, mask: torch.Tensor, source: WorldBatch, rows: torch.Tensor) -> None:
         """Env ``i`` gets world ``rows[i]`` of ``source`` where ``mask[i]``, in place.

@@ -274,7 +274,9 @@ def test_rejects_what_is_not_batched():
         Go2NavVecEnv(2, device="gpu")
     vec = make_vec(2)
     with pytest.raises(ValueError, match="highlight"):
-        vec.reset(seed=0, options={"highlight": [0]})
+        vec.reset(seed=0, options={"highlight": [-1]})
+    with pytest.raises(ValueError, match="highlight"):
+        vec.reset(seed=0, options={"highlight": [[0], [1], [2]]})
     with pytest.raises(ValueError, match="list of 2"):
         vec.reset(seed=0, options={"world_id": [1, 2, 3]})
     with pytest.raises(ValueError, match="seed"):

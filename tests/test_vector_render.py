@@ -15,9 +15,9 @@ SMALL = {"render": {"camera": "top", "width": 96, "height": 72, "lidar_stride": 
 ACTION = np.array([0.5, 0.0, 0.3])
 
 
-def single_frame(env_id: str, seed: int, steps: int) -> np.ndarray:
+def single_frame(env_id: str, seed: int, steps: int, **options) -> np.ndarray:
     env = gym.make(env_id, render_mode="rgb_array", **SMALL)
-    env.reset(seed=seed)
+    env.reset(seed=seed, options=options or None)
     for _ in range(steps):
         env.step(ACTION.astype(np.float32))
     frame = env.render()
@@ -57,6 +57,35 @@ def test_a_frame_shows_the_state_now():
     vec.step(ACTION[None])
     assert not np.array_equal(before, vec.render_env(0))
     vec.close()
+
+
+def test_highlight_colours_the_named_obstacles_for_one_episode():
+    vec = Go2NavVecEnv(2, render_mode="rgb_array", **SMALL)
+    vec.reset(seed=4, options={"highlight": [[0], [1, 2]]})
+    for i, marked in enumerate(([0], [1, 2])):
+        frame = vec.render_env(i)
+        assert not np.array_equal(frame, single_frame("pcbf_gym/Go2Nav-v0", 4 + i, 0))
+        differ = (frame != single_frame("pcbf_gym/Go2Nav-v0", 4 + i, 0, highlight=marked))
+        assert differ.any(axis=-1).mean() <= 1e-3
+    with pytest.raises(ValueError, match="highlight"):
+        vec.reset(seed=4, options={"highlight": [7]})  # the worlds hold 5 obstacles
+        vec.render_env(0)
+    with pytest.raises(ValueError, match="highlight"):  # the single env checks them too
+        gym.make("pcbf_gym/Go2Nav-v0").reset(seed=4, options={"highlight": [7]})
+
+
+@pytest.mark.parametrize("rng", ["host", "device"])
+def test_an_autoreset_ends_the_highlight(rng):
+    kw = {**SMALL, "max_episode_steps": 2, "world": {"source": "paper", "id_range": (0, 8)}}
+    marked = Go2NavVecEnv(1, render_mode="rgb_array", rng=rng, **kw)
+    plain = Go2NavVecEnv(1, render_mode="rgb_array", rng=rng, **kw)
+    marked.reset(seed=2, options={"highlight": [0, 1]})
+    plain.reset(seed=2)
+    assert not np.array_equal(marked.render_env(0), plain.render_env(0))
+    for _ in range(3):  # the episode truncates at step 2; step 3 autoresets
+        marked.step(ACTION[None])
+        plain.step(ACTION[None])
+    np.testing.assert_array_equal(marked.render_env(0), plain.render_env(0))
 
 
 def test_world_rows_read_back_as_the_loaded_worlds():

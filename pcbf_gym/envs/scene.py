@@ -126,7 +126,15 @@ class ObstaclePool:
             world: The world to show.
             highlight: Obstacle indices drawn in the "new obstacle" colour (e.g. those
                 left out of the planner's map).
+
+        Raises:
+            ValueError: If ``highlight`` names an obstacle the world does not have.
         """
+        n = len(world.obstacles)
+        bad = [i for i in highlight if not (isinstance(i, (int, np.integer)) and 0 <= i < n)]
+        if bad:
+            raise ValueError(f"highlight indices {bad} name no obstacle of world "
+                             f"{world.name!r}, which has {n}")  # fmt: skip
         rebuilt = not self.sizes.fits(world)
         if rebuilt:
             self._build(self.sizes.grown_for(world))

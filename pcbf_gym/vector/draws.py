@@ -22,7 +22,8 @@ sources, chosen by ``Go2NavVecEnv(rng=...)``:
 
 Reset options (``world``, ``world_id``) are applied at :meth:`Go2NavVecEnv.reset` by the
 host in both modes (a ``world_id`` outside the pool included); autoresets use the
-source's own choice.
+source's own choice. ``highlight`` (obstacles drawn as "new") lasts the episode that
+reset starts, as in the single env.
 """
 
 from __future__ import annotations
@@ -50,13 +51,14 @@ __all__ = [
     "HostDraws",
     "WorldPool",
     "device_world_ids",
+    "split_highlight",
     "split_options",
 ]
 
 #: ``Go2NavVecEnv(rng=...)`` values.
 DRAWS = ("host", "device")
 #: The batched env's reset options.
-RESET_OPTIONS = ("world", "world_id")
+RESET_OPTIONS = ("world", "world_id", "highlight")
 #: Most worlds a device pool holds (a paper ``id_range`` wider than this is refused).
 MAX_POOL_WORLDS = 1 << 16
 
@@ -141,18 +143,47 @@ def split_options(options: dict[str, Any] | None, n: int) -> list[dict[str, Any]
     options = dict(options or {})
     unknown = set(options) - set(RESET_OPTIONS)
     if unknown:
-        raise ValueError(
-            f"unknown reset option(s) {sorted(unknown)}; valid: world, world_id "
-            "(highlight needs rendering, which the batched env does not do)"
-        )
+        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: {RESET_OPTIONS}")
     per_env: list[dict[str, Any]] = [{} for _ in range(n)]
     for key, value in options.items():
-        values = list(value) if isinstance(value, (list, tuple)) else [value] * n
+        if key == "highlight":
+            values = split_highlight(value, n)
+        else:
+            values = list(value) if isinstance(value, (list, tuple)) else [value] * n
         require(len(values) == n, f"options[{key!r}]", value, f"one value or a list of {n}")
         for opts, v in zip(per_env, values, strict=True):
             if v is not None:
                 opts[key] = v
     return per_env
+
+
+def _indices(value: Any) -> tuple[int, ...] | None:
+    """``value`` as obstacle indices (ints >= 0), or None if it is not a sequence of them."""
+    if not isinstance(value, (list, tuple, np.ndarray)):
+        return None
+    ok = all(isinstance(k, (int, np.integer)) and not isinstance(k, bool) and k >= 0
+             for k in value)  # fmt: skip
+    return tuple(int(k) for k in value) if ok else None
+
+
+def split_highlight(value: Any, n: int) -> list[tuple[int, ...]]:
+    """The ``highlight`` reset option of ``n`` envs, one tuple of obstacle indices each.
+
+    ``value`` is one list of indices for every env, or a list of ``n`` such lists (None:
+    none).
+
+    Raises:
+        ValueError: On anything else (a negative index included).
+    """
+    same = _indices(value)
+    if same is not None and all(not isinstance(v, (list, tuple, np.ndarray)) for v in value):
+        return [same] * n
+    rule = f"obstacle indices (ints >= 0), or a list of {n} such lists"
+    per_env = list(value) if isinstance(value, (list, tuple)) else []
+    require(len(per_env) == n, "options['highlight']", value, rule)
+    out = [() if v is None else _indices(v) for v in per_env]
+    require(all(v is not None for v in out), "options['highlight']", value, rule)
+    return out
 
 
 def _seed_list(seed: int | Sequence[int | None] | None, n: int) -> list[int | None] | None:

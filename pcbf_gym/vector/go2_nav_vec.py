@@ -74,8 +74,8 @@ see them moved; info adds ``obstacle_pose``/``obstacle_velocity`` ``(N, K, ...)`
 ## Rendering and what is not batched yet
 ``render_mode="rgb_array"``: :meth:`~Go2NavVecEnv.render` gives one frame per env (as
 Gymnasium's vector ``RecordVideo`` expects), :meth:`~Go2NavVecEnv.render_env` one env's,
-the single env's frame of that state (:mod:`pcbf_gym.vector.rendering`). Not batched:
-the ``highlight`` reset option and global planning (RRT* waypoints).
+the single env's frame of that state (:mod:`pcbf_gym.vector.rendering`), ``highlight``
+included. Not batched: global planning (RRT* waypoints).
 """
 
 from __future__ import annotations
@@ -98,6 +98,7 @@ from pcbf_gym.robots.kinematic import KinematicBody
 from pcbf_gym.robots.legged import LeggedBody
 from pcbf_gym.utils.checks import one_of, require
 from pcbf_gym.utils.frames import wrap_angle
+from pcbf_gym.vector.actions import ActionCheck
 from pcbf_gym.vector.draws import DRAWS, DeviceDraws, HostDraws, WorldPool, split_options
 from pcbf_gym.vector.kinematics import apply_batch
 from pcbf_gym.vector.legged import BatchLegged, default_physics
@@ -209,6 +210,9 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
             cfg.robot, self.lidar.base_z, DISTANCE_CAP)
         draws = DeviceDraws if rng == "device" else HostDraws
         self._draws = draws(cfg, self._yaml_worlds, n, self.device)
+        strict = cfg.action_mode == "raise"
+        self._actions = ActionCheck(n, cfg.action_low, cfg.action_high, self.device, strict,
+                                    raise_nonfinite=strict or rng == "host")  # fmt: skip
         if rng == "device":  # one slot count for the pool and the envs: resets are gathers
             cap = max(self.worlds.capacity, self._draws.pool.batch.capacity)
             self.worlds.ensure_capacity(cap)
@@ -228,10 +232,9 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._autoreset = torch.zeros(n, dtype=torch.bool, device=dev)
         self._stepping = torch.zeros_like(self._autoreset)  # the obstacles' launches read it
         self._world_id = torch.full((n,), -1, dtype=torch.int64, device=dev)
-        self._low = torch.tensor(self.config.action_low, dtype=f64, device=dev)
-        self._high = torch.tensor(self.config.action_high, dtype=f64, device=dev)
         self._everyone = torch.ones(n, dtype=torch.bool, device=dev)
         self._scan: BatchScan | None = None
+        self._highlight: list[tuple[int, ...]] = [()] * n
 
     @property
     def dt(self) -> float:
@@ -285,7 +288,9 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         Args:
             seed: None (continue each env's stream; fresh entropy on the first reset),
                 an int ``s`` (env ``i`` gets ``s + i``) or N ints/None.
-            options: ``world_id`` / ``world``: one value for every env or a list of N.
+            options: ``world_id`` / ``world``: one value for every env or a list of N;
+                ``highlight``: obstacle indices drawn as "new" (rendering), one list for
+                every env or a list of N lists, for the episodes this reset starts.
 
         Returns:
             ``(observations, info)``, batched.
@@ -293,6 +298,8 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._draws.seed(seed)
         per_env = split_options(options, self.num_envs)
         self._reset_envs(np.arange(self.num_envs), per_env)
+        if self._draws.name == "device":  # a device autoreset ends the highlight's episode
+            self._highlight_episode = self._draws.episode.clone()
         self._autoreset.zero_()
         self._update_clearance()
         collision = self._clearance <= 0.0
@@ -304,6 +311,8 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
 
     def _reset_envs(self, ids: np.ndarray, options: list[dict[str, Any]]) -> None:
         """Choose and load the worlds of envs ``ids`` (host) and place their robots."""
+        for i, opts in zip(ids.tolist(), options, strict=True):  # lasts this episode
+            self._highlight[i] = opts.pop("highlight", ())
         worlds = self._draws.worlds(ids, options)
         named = [(i, w) for i, w in zip(ids.tolist(), worlds, strict=True) if w is not None]
         mask = torch.zeros(self.num_envs, dtype=torch.bool)
@@ -361,7 +370,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         cfg = self.config
         resetting = self._autoreset
         stepping = torch.logical_not(resetting, out=self._stepping)
-        u, clipped, nonfinite = self._check_actions(actions, stepping)
+        u, clipped, nonfinite = self._actions(actions, stepping)
         collision = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         self.worlds.advance(stepping, self._elapsed, cfg.control_dt, self._pose[:, :2])  # first
         dt = cfg.control_dt / cfg.substeps
@@ -434,31 +443,6 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         mask = done.cpu().numpy() if host else done
         fresh.update(final_obs=obs, _final_obs=mask, final_info=info, _final_info=mask)
         return self._observe(), reward, terminated, truncated, fresh
-
-    def _check_actions(
-        self, actions: Any, stepping: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(u, clipped, nonfinite)``: the commands to apply and the flags of the raw ones."""
-        u = torch.as_tensor(actions, dtype=torch.float64, device=self.device)
-        if u.shape != (self.num_envs, 3):
-            raise ValueError(
-                f"actions must have shape ({self.num_envs}, 3) (vx, vy, wz), got {tuple(u.shape)}"
-            )
-        finite = torch.isfinite(u).all(dim=1)
-        if self._draws.name == "host" or self.config.action_mode == "raise":
-            if not bool(finite.all()):
-                bad = torch.nonzero(~finite).flatten().tolist()
-                raise ValueError(f"actions must be finite; envs {bad} are not")
-        outside = ((u < self._low) | (u > self._high)).any(dim=1)
-        if self.config.action_mode == "raise" and bool((outside & stepping).any()):
-            bad = torch.nonzero(outside & stepping).flatten().tolist()
-            raise ValueError(
-                f"actions of envs {bad} lie outside the limits "
-                f"{self.config.action_low}..{self.config.action_high}"
-            )
-        keep = (stepping & finite)[:, None]
-        u = torch.where(keep, torch.clamp(torch.nan_to_num(u), self._low, self._high), 0.0)
-        return u, outside & finite, ~finite
 
     def _move(self, u: torch.Tensor, stepping: torch.Tensor, dt: float) -> None:
         """Drive every robot on ``u`` ((N, 3) float64) for ``dt`` s; update ``_pose``."""
@@ -591,8 +575,11 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         world, scan = self.worlds.world(index), self._scan
         points = scan.points_b[index][scan.mask[index].bool()].cpu().numpy()
         qpos = self._legged.sim.qpos[index].cpu().numpy() if self._legged else None
+        same = self._draws.name == "host" or bool(
+            self._draws.episode[index] == self._highlight_episode[index])
+        highlight = self._highlight[index] if same else ()
         self._frames = self._frames or BatchFrames(self.config)
-        return self._frames.draw(world, self._pose[index].cpu().numpy(), qpos, points)
+        return self._frames.draw(world, self._pose[index].cpu().numpy(), qpos, points, highlight)
 
     def close_extras(self, **kwargs: Any) -> None:
         """Free the renderer's OpenGL context, if one was opened."""

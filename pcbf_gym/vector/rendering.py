@@ -12,6 +12,8 @@ to the host: for videos and debugging, not for a training loop.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import mujoco
 import numpy as np
 
@@ -48,8 +50,9 @@ class BatchFrames:
         self._renderer: FrameRenderer | None = None
 
     def draw(
-        self, world: World, pose: np.ndarray, qpos: np.ndarray | None, points_b: np.ndarray
-    ) -> np.ndarray:
+        self, world: World, pose: np.ndarray, qpos: np.ndarray | None, points_b: np.ndarray,
+        highlight: Sequence[int] = (),
+    ) -> np.ndarray:  # fmt: skip
         """One env's frame.
 
         Args:
@@ -58,14 +61,16 @@ class BatchFrames:
             qpos: The legged body's ``(nq,)`` joint positions (free joint first), or None
                 for the kinematic body (placed at ``pose``).
             points_b: ``(M, 3)`` the env's valid LiDAR hits, m, body frame.
+            highlight: Obstacle indices drawn in the "new obstacle" colour.
 
         Returns:
             ``(render.height, render.width, 3)`` uint8 image.
 
         Raises:
-            ValueError: If ``qpos`` does not fit the scene's robot.
+            ValueError: If ``qpos`` does not fit the scene's robot or ``highlight``
+                names an obstacle the world does not have.
         """
-        if self.pool.load(world):  # the pool grew: a new model for the body and renderer
+        if self.pool.load(world, highlight):  # the pool grew: a new model for the body and renderer
             self.body.bind(self.pool.model, self.pool.data)
             self.close()
         if qpos is None:

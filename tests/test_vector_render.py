@@ -67,9 +67,11 @@ def test_highlight_colours_the_named_obstacles_for_one_episode():
         assert not np.array_equal(frame, single_frame("pcbf_gym/Go2Nav-v0", 4 + i, 0))
         differ = (frame != single_frame("pcbf_gym/Go2Nav-v0", 4 + i, 0, highlight=marked))
         assert differ.any(axis=-1).mean() <= 1e-3
-    with pytest.raises(ValueError, match="highlight"):
-        vec.reset(seed=4, options={"highlight": [7]})  # the worlds hold 5 obstacles
-        vec.render_env(0)
+    with pytest.raises(ValueError, match="highlight"):  # at reset: the worlds hold 5
+        vec.reset(seed=4, options={"highlight": [7]})
+    pooled = Go2NavVecEnv(1, rng="device", world={"source": "paper", "id_range": (0, 4)})
+    with pytest.raises(ValueError, match="highlight"):  # a pool world is checked too
+        pooled.reset(seed=4, options={"highlight": [7]})
     with pytest.raises(ValueError, match="highlight"):  # the single env checks them too
         gym.make("pcbf_gym/Go2Nav-v0").reset(seed=4, options={"highlight": [7]})
 

@@ -355,12 +355,9 @@ class Go2NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         from pcbf_gym.envs.rendering import hits_world, render_frame, update_viewer
 
         if self.render_mode == "rgb_array":
-            cfg = self.config
-            hits = None
-            if cfg.render.show_lidar:
-                hits = hits_world(self.points_b, self.robot.pose, cfg.render.lidar_stride,
-                                  cfg.robot.standing_height)  # fmt: skip
-            self._renderer = render_frame(self.model, self.data, cfg.render, hits, self._renderer)
+            hits = hits_world(self.config, self.points_b, self.robot.pose)
+            self._renderer = render_frame(self.model, self.data, self.config.render, hits,
+                                          self._renderer)  # fmt: skip
             return self._renderer.last_frame
         self._viewer = update_viewer(self, self._viewer)
         return None

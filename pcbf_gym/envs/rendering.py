@@ -19,7 +19,7 @@ import numpy as np
 from pcbf_gym.utils.frames import to_world
 
 if TYPE_CHECKING:
-    from pcbf_gym.envs.config import RenderConfig
+    from pcbf_gym.envs.config import Go2NavConfig, RenderConfig
 
 __all__ = ["FrameRenderer", "hits_world", "render_frame", "update_viewer"]
 
@@ -41,17 +41,22 @@ class FrameRenderer:
         self.renderer.close()
 
 
-def hits_world(points_b: np.ndarray, pose: np.ndarray, stride: int, height: float) -> np.ndarray:
-    """Every ``stride``-th LiDAR hit in the world frame, ``(K, 3)`` float64, m.
+def hits_world(config: Go2NavConfig, points_b: np.ndarray, pose: np.ndarray) -> np.ndarray | None:
+    """The LiDAR hits to draw, ``(K, 3)`` float64, m, world frame; None if they are not drawn.
+
+    Every ``render.lidar_stride``-th hit (drawing thousands of markers is slow), lifted by
+    the base's standing height (the body frame's z starts at its floor point).
 
     Args:
-        points_b: ``(M, 3)`` hits, m, body frame (z from the base's floor point).
+        config: The env's config (``render.show_lidar``, ``render.lidar_stride``, the
+            robot's standing height).
+        points_b: ``(M, 3)`` the scan's valid hits, m, body frame.
         pose: ``(3,)`` robot pose (x m, y m, yaw rad), world frame.
-        stride: Keep every ``stride``-th hit (drawing thousands of markers is slow).
-        height: The base's height above the floor, m, added to z.
     """
-    pts = to_world(np.asarray(points_b, dtype=np.float64)[::stride], pose)
-    pts[:, 2] += height
+    if not config.render.show_lidar:
+        return None
+    pts = to_world(np.asarray(points_b, dtype=np.float64)[:: config.render.lidar_stride], pose)
+    pts[:, 2] += config.robot.standing_height
     return pts
 
 

@@ -25,7 +25,7 @@ import numpy as np
 from pcbf_gym.envs.scene_xml import scene_xml
 from pcbf_gym.worlds import Box, Cylinder, World
 
-__all__ = ["ObstaclePool", "PoolSizes"]
+__all__ = ["ObstaclePool", "PoolSizes", "check_highlight"]
 
 #: Where unused pool geoms wait: far below the floor (LiDAR range is ~10 m).
 _PARK_Z = -1000.0
@@ -66,6 +66,15 @@ def _pool_xml(sizes: PoolSizes) -> str:
     bodies = [body("box", i, "0.5 0.5 0.5") for i in range(sizes.boxes)]
     bodies += [body("cyl", i, "0.5 0.5") for i in range(sizes.cylinders)]
     return "\n".join(bodies) + "\n"
+
+
+def check_highlight(highlight: Sequence[int], world: World) -> None:
+    """Raise ValueError unless every ``highlight`` index names one of ``world``'s obstacles."""
+    n = len(world.obstacles)
+    bad = [i for i in highlight if not (isinstance(i, (int, np.integer)) and 0 <= i < n)]
+    if bad:
+        raise ValueError(f"highlight indices {bad} name no obstacle of world "
+                         f"{world.name!r}, which has {n}")  # fmt: skip
 
 
 class ObstaclePool:
@@ -130,11 +139,7 @@ class ObstaclePool:
         Raises:
             ValueError: If ``highlight`` names an obstacle the world does not have.
         """
-        n = len(world.obstacles)
-        bad = [i for i in highlight if not (isinstance(i, (int, np.integer)) and 0 <= i < n)]
-        if bad:
-            raise ValueError(f"highlight indices {bad} name no obstacle of world "
-                             f"{world.name!r}, which has {n}")  # fmt: skip
+        check_highlight(highlight, world)
         rebuilt = not self.sizes.fits(world)
         if rebuilt:
             self._build(self.sizes.grown_for(world))

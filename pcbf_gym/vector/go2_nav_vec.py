@@ -94,6 +94,7 @@ from pcbf_gym.config import coerce
 from pcbf_gym.envs.config import Go2NavConfig
 from pcbf_gym.envs.go2_nav import DISTANCE_CAP
 from pcbf_gym.envs.observations import ObservationBuilder
+from pcbf_gym.envs.scene import check_highlight
 from pcbf_gym.robots.kinematic import KinematicBody
 from pcbf_gym.robots.legged import LeggedBody
 from pcbf_gym.utils.checks import one_of, require
@@ -235,6 +236,7 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._everyone = torch.ones(n, dtype=torch.bool, device=dev)
         self._scan: BatchScan | None = None
         self._highlight: list[tuple[int, ...]] = [()] * n
+        self._highlight_episode: torch.Tensor | None = None  # rng="device": reset's episodes
 
     @property
     def dt(self) -> float:
@@ -298,6 +300,8 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         self._draws.seed(seed)
         per_env = split_options(options, self.num_envs)
         self._reset_envs(np.arange(self.num_envs), per_env)
+        for i in np.flatnonzero([bool(h) for h in self._highlight]).tolist():
+            check_highlight(self._highlight[i], self.worlds.world(i))
         if self._draws.name == "device":  # a device autoreset ends the highlight's episode
             self._highlight_episode = self._draws.episode.clone()
         self._autoreset.zero_()
@@ -575,8 +579,8 @@ class Go2NavVecEnv(gym.vector.VectorEnv):
         world, scan = self.worlds.world(index), self._scan
         points = scan.points_b[index][scan.mask[index].bool()].cpu().numpy()
         qpos = self._legged.sim.qpos[index].cpu().numpy() if self._legged else None
-        same = self._draws.name == "host" or bool(
-            self._draws.episode[index] == self._highlight_episode[index])
+        mark = self._highlight_episode
+        same = mark is None or bool(self._draws.episode[index] == mark[index])
         highlight = self._highlight[index] if same else ()
         self._frames = self._frames or BatchFrames(self.config)
         return self._frames.draw(world, self._pose[index].cpu().numpy(), qpos, points, highlight)

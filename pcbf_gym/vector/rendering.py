@@ -77,12 +77,9 @@ class BatchFrames:
             self.body.reset(pose)
         else:
             self._set_qpos(qpos)
-        cfg = self.config
-        hits = None
-        if cfg.render.show_lidar:
-            hits = hits_world(points_b, pose, cfg.render.lidar_stride, cfg.robot.standing_height)
+        hits = hits_world(self.config, points_b, pose)
         m, d = self.pool.model, self.pool.data
-        self._renderer = render_frame(m, d, cfg.render, hits, self._renderer)
+        self._renderer = render_frame(m, d, self.config.render, hits, self._renderer)
         return self._renderer.last_frame
 
     def _set_qpos(self, qpos: np.ndarray) -> None:
